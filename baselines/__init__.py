@@ -1,0 +1,1 @@
+"""Comparators from classical state estimation (filterpy-based), importable as ``twinbench.baselines``."""

@@ -1,0 +1,80 @@
+"""The approaches compared: what each one perceives, with which σ, and which controller it feeds.
+
+The paper's five (Sec. 4.1–4.2): ground truth, physical twin, uncertainty-aware physical twin,
+uncertainty-aware digital twin and the mitigated digital twin system. Each is a record; the engines
+(:mod:`twinbench.lockstep` for the paper semantics) read its ``code``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from twinbench import lockstep
+from twinbench.errors import TwinbenchError
+
+
+@dataclass(frozen=True)
+class Approach:
+    """One approach: how the perceived temperature T ± σ is formed and how it is used."""
+
+    name: str
+    description: str
+    assumes: str
+    code: int
+    uncertainty_aware: bool
+    """True: the uncertainty-aware controller (P(T ≤ lower) ≥ c ...); False: the classical one."""
+    uses_reading: bool
+    uses_twin: bool
+
+
+APPROACHES: dict[str, Approach] = {
+    a.name: a
+    for a in (
+        Approach(
+            "GT", "ground truth: the true box temperature, perfect sensing, classical controller",
+            "a perfect sensor (unreachable; the reference line)", lockstep.GT, False, False, False,
+        ),
+        Approach(
+            "PT", "physical twin: the noisy averaged reading, its σ ignored, classical controller",
+            "nothing about noise", lockstep.PT, False, True, False,
+        ),
+        Approach(
+            "UAPT", "uncertainty-aware physical twin: the reading ± σ_reading, uncertainty-aware controller",
+            "sensor errors independent, σ known", lockstep.UAPT, True, True, False,
+        ),
+        Approach(
+            "UADT", "uncertainty-aware digital twin: the model stepped with uncertain parameters, its σ grows",
+            "the model is right up to its parameter σ's; never looks at the plant", lockstep.UADT, True, False, True,
+        ),
+        Approach(
+            "MDTS", "mitigated DTS: reading and twin fused by inverse variance; twin reset when σ > limit",
+            "twin and reading independent and consistent", lockstep.MDTS, True, True, True,
+        ),
+    )
+}
+
+PAPER_APPROACHES: tuple[str, ...] = ("PT", "UAPT", "UADT", "MDTS")
+"""The four approaches of the paper's study (Sec. 5.1)."""
+
+
+def approach(name: str) -> Approach:
+    """The approach called ``name`` (case-insensitive); a one-line error naming the known ones."""
+    key = name.strip().upper()
+    if key not in APPROACHES:
+        known = ", ".join(APPROACHES)
+        raise TwinbenchError(f"unknown approach {name!r} (known: {known})")
+    return APPROACHES[key]
+
+
+def parse_approaches(text: str) -> tuple[Approach, ...]:
+    """``"PT,UAPT"`` -> the records, in order, without duplicates."""
+    names = [t for t in (s.strip() for s in text.split(",")) if t]
+    if not names:
+        raise TwinbenchError("--approaches is empty")
+    out: list[Approach] = []
+    for n in names:
+        a = approach(n)
+        if a in out:
+            raise TwinbenchError(f"approach {a.name} listed twice in --approaches")
+        out.append(a)
+    return tuple(out)

@@ -1,0 +1,136 @@
+"""The ``twinbench`` command line: thin — parse, call, print. Bad input: one line, exit 2."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+from twinbench import __version__
+from twinbench.errors import TwinbenchError
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse with one-line errors (exit 2), no usage dump."""
+
+    def error(self, message: str) -> None:  # type: ignore[override]
+        raise TwinbenchError(f"{self.prog}: {message}")
+
+
+def _runs(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"runs must be a whole number >= 1, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"runs must be a whole number >= 1, got {text!r}")
+    return value
+
+
+def _seed(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"seed must be a whole number >= 0, got {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"seed must be a whole number >= 0, got {text!r}")
+    return value
+
+
+def _positive(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number > 0, got {text!r}") from None
+    if not value > 0 or value == float("inf"):
+        raise argparse.ArgumentTypeError(f"expected a finite number > 0, got {text!r}")
+    return value
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(
+        prog="twinbench",
+        description="Benchmarks of digital-twin uncertainty mitigation (MDTS) against its baselines.",
+    )
+    parser.add_argument("--version", action="version", version=f"twinbench {__version__}")
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+
+    rep = sub.add_parser("reproduce", help="reproduce a study of the paper", description="Reproduce a study of the paper.")
+    rep_sub = rep.add_subparsers(dest="study", required=True, parser_class=_Parser)
+    paper = rep_sub.add_parser(
+        "paper",
+        help="the incubator study: PT, UAPT, UADT, MDTS, 100 runs x 2500 s",
+        description=(
+            "Run the paper's incubator study (PT, UAPT, UADT, MDTS; 100 runs x 2500 s at 1 ms Euler "
+            "steps, paper semantics), print the switch-error table and write switch_errors.csv, "
+            "uncertainty.csv, summary.json and manifest.json to --out."
+        ),
+    )
+    paper.add_argument("--runs", type=_runs, default=100, help="Monte Carlo runs (default 100)")
+    paper.add_argument("--seed", type=_seed, default=0, help="experiment seed, the SeedSequence entropy (default 0)")
+    paper.add_argument("--out", type=Path, default=None, help="results folder (default: a fresh one under results/)")
+    paper.add_argument("--approaches", default="PT,UAPT,UADT,MDTS", help="comma-separated (default PT,UAPT,UADT,MDTS)")
+    paper.add_argument("--preset", default="paper", help="plant preset (default paper; see 'twinbench list')")
+    paper.add_argument("--duration", type=_positive, default=None, help="seconds per run (default: the preset's)")
+    paper.add_argument("--quiet", action="store_true", help="no progress output")
+
+    sub.add_parser("list", help="list presets and approaches", description="List presets and approaches.")
+    return parser
+
+
+def _progress(quiet: bool):  # type: ignore[no-untyped-def]
+    if quiet or not sys.stderr.isatty():
+        return None
+    return lambda msg: print(msg, file=sys.stderr, flush=True)
+
+
+def cmd_reproduce_paper(args: argparse.Namespace, argv: list[str]) -> int:
+    from twinbench import harness, plants, reproduce, results
+    from twinbench.approaches import parse_approaches
+
+    chosen = parse_approaches(args.approaches)
+    scenario = harness.paper_scenario(plants.preset(args.preset), args.duration)
+    protocol = reproduce.PaperProtocol(scenario, tuple(a.name for a in chosen), args.runs, args.seed)
+    out = args.out if args.out is not None else results.default_out_dir("paper")
+    if out.exists() and (not out.is_dir() or any(out.iterdir())):
+        raise TwinbenchError(f"output folder {out} already exists and is not empty")
+    t0 = time.perf_counter()
+    traces, summary, timings = reproduce.run_protocol(scenario, chosen, args.runs, args.seed, _progress(args.quiet))
+    summary["wall_time_s"] = {k: round(v, 3) for k, v in timings.items()}
+    reproduce.write_folder(out, traces, summary, protocol, args.seed, ["twinbench", *argv])
+    print(reproduce.table(summary))
+    print(f"\n{args.runs} runs x {scenario.duration_s:g} s, seed {args.seed}, "
+          f"{time.perf_counter() - t0:.1f} s wall; results in {out}")
+    return 0
+
+
+def cmd_list() -> int:
+    from twinbench.approaches import APPROACHES
+    from twinbench.plants import PRESETS
+
+    print("presets:")
+    for name, factory in PRESETS.items():
+        first = (factory.__doc__ or "").strip().splitlines()[0]
+        print(f"  {name:<10} {first}")
+    print("approaches:")
+    for a in APPROACHES.values():
+        print(f"  {a.name:<10} {a.description}")
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    try:
+        args = build_parser().parse_args(argv)
+        if args.command == "reproduce" and args.study == "paper":
+            return cmd_reproduce_paper(args, argv)
+        if args.command == "list":
+            return cmd_list()
+        raise TwinbenchError(f"unknown command {args.command!r}")
+    except TwinbenchError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return exc.exit_code
+    except KeyboardInterrupt:
+        print("error: interrupted", file=sys.stderr)
+        return 130

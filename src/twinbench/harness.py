@@ -1,0 +1,210 @@
+"""The closed-loop harness: seeds, per-run random streams, and one trace per approach.
+
+The true plant is driven by the heater command of the approach under study (the paper's
+error-measurement architecture, Fig. 11). All runs of a batch advance together.
+
+Randomness: one :class:`numpy.random.SeedSequence` per experiment; run i uses its child
+``SeedSequence(entropy, spawn_key=(i,))`` (what ``root.spawn(n)[i]`` returns) and, under it, one
+stream per purpose (:data:`STREAM_TICK_READINGS`, :data:`STREAM_EVENT_READINGS`). Every approach of
+run i reads the same streams, so the approaches see the same sensor errors at the same ticks
+(common random numbers), and nothing depends on how runs are batched or on the number of workers.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from twinbench import lockstep
+from twinbench.approaches import Approach
+from twinbench.controllers import BangBang
+from twinbench.errors import TwinbenchError, require_non_negative, require_positive
+from twinbench.plants import PlantPreset
+from twinbench.sensors import AveragedSensor
+
+STREAM_TICK_READINGS = 0
+"""Per-run stream of the sensor uniforms read at control ticks, shape (n_ticks, n_sensors)."""
+STREAM_EVENT_READINGS = 1
+"""Per-run stream of the sensor uniforms read between ticks (MDTS resets), drawn in order."""
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """Everything a closed-loop run needs except the approach, the number of runs and the seed."""
+
+    plant: PlantPreset
+    sensor: AveragedSensor = field(default_factory=AveragedSensor)
+    controller: BangBang = field(default_factory=BangBang)
+    reliability_limit_c: float = 0.3
+    """MDTS resets its twin when the twin's σ_T exceeds this (°C); paper: 0.3."""
+    duration_s: float = 2500.0
+    numerical_error: bool = True
+    """Paper semantics: add dt² to the twin's σ after every Euler step (the authors' term)."""
+
+    def __post_init__(self) -> None:
+        require_positive("reliability_limit_c", self.reliability_limit_c)
+        require_positive("duration_s", self.duration_s)
+        if self.duration_s < self.plant.solver_step_s:
+            raise TwinbenchError(f"duration_s={self.duration_s} is shorter than one solver step")
+
+    @property
+    def steps_per_tick(self) -> int:
+        return int(round(self.plant.control_period_s / self.plant.solver_step_s))
+
+    @property
+    def n_steps(self) -> int:
+        """Solver steps: t = 0, dt, ..., duration (the reference's ``while (time <= simulationTime)``)."""
+        return int(round(self.duration_s / self.plant.solver_step_s)) + 1
+
+    @property
+    def n_ticks(self) -> int:
+        return (self.n_steps - 1) // self.steps_per_tick + 1
+
+    @property
+    def tick_times_s(self) -> np.ndarray:
+        return np.arange(self.n_ticks) * self.plant.control_period_s
+
+
+def paper_scenario(plant: PlantPreset, duration_s: float | None = None) -> Scenario:
+    """The paper's set-up for a plant preset: averaged DS18S20 pair, band from the preset, c = 0.95."""
+    return Scenario(
+        plant=plant,
+        sensor=AveragedSensor(half_width_c=0.5, n_sensors=2, quantisation_c=0.0),
+        controller=BangBang(lower_c=plant.lower_c, upper_c=plant.upper_c, confidence=0.95),
+        reliability_limit_c=0.3,
+        duration_s=plant.duration_s if duration_s is None else duration_s,
+    )
+
+
+@dataclass(frozen=True)
+class Trace:
+    """What one approach did in every run: per control tick, run axis first."""
+
+    approach: str
+    time_s: np.ndarray
+    """Tick times (n_ticks,), s."""
+    true_t: np.ndarray
+    perceived_t: np.ndarray
+    perceived_sigma: np.ndarray
+    command: np.ndarray
+    """Heater command decided at the tick (0/1, int8)."""
+    sigma_reading: np.ndarray
+    """U′: σ of the reading the approach used (NaN where it uses none)."""
+    sigma_model: np.ndarray
+    """U: σ_T of the digital twin (NaN where there is none)."""
+    sigma_fused: np.ndarray
+    """μ: σ of the fused value (NaN where there is none)."""
+    syncs: np.ndarray
+    """Times the twin took information from the physical side in (tick n, tick n+1] (int)."""
+    final_twin_sigma: np.ndarray
+    """σ of the twin's (T, Th) after the last step, (n_runs, 2); NaN without a twin."""
+
+    @property
+    def n_runs(self) -> int:
+        return int(self.true_t.shape[0])
+
+
+def check_runs(n_runs: int) -> int:
+    """The number of runs as an int >= 1, or a one-line error."""
+    if isinstance(n_runs, bool) or int(n_runs) != n_runs or n_runs < 1:
+        raise TwinbenchError(f"runs must be a whole number >= 1, got {n_runs!r}")
+    return int(n_runs)
+
+
+def run_stream(entropy: int, run: int, purpose: int) -> np.random.Generator:
+    """The generator of one run's stream for one purpose (see the module docstring)."""
+    return np.random.Generator(np.random.PCG64(np.random.SeedSequence(entropy, spawn_key=(run, purpose))))
+
+
+def tick_uniforms(entropy: int, runs: np.ndarray, n_ticks: int, n_sensors: int) -> np.ndarray:
+    """Sensor uniforms at every tick for the given run indices: (len(runs), n_ticks, n_sensors)."""
+    return np.stack([run_stream(entropy, int(r), STREAM_TICK_READINGS).random((n_ticks, n_sensors)) for r in runs])
+
+
+def event_uniforms(entropy: int, runs: np.ndarray, n_events: int, n_sensors: int) -> np.ndarray:
+    """The first ``n_events`` between-tick readings' uniforms of each run (a prefix of one stream)."""
+    return np.stack([run_stream(entropy, int(r), STREAM_EVENT_READINGS).random((n_events, n_sensors)) for r in runs])
+
+
+def _tile(v: np.ndarray, n: int) -> np.ndarray:
+    return np.ascontiguousarray(np.tile(np.asarray(v, dtype=float), (n, 1)))
+
+
+def run_paper(scenario: Scenario, approach: Approach, runs: np.ndarray, entropy: int) -> Trace:
+    """Run one approach in the paper's lock-step semantics for the given run indices."""
+    runs = np.asarray(runs, dtype=np.int64)
+    n = len(runs)
+    p = scenario.plant
+    sensor = scenario.sensor
+    nt = scenario.n_ticks
+    ticks = tick_uniforms(entropy, runs, nt, sensor.n_sensors)
+    pool = 64
+    while True:
+        events = event_uniforms(entropy, runs, pool, sensor.n_sensors)
+        out = [np.empty((n, nt)) for _ in range(3)]
+        command = np.zeros((n, nt), dtype=np.int8)
+        sig_model = np.empty((n, nt))
+        sig_fused = np.empty((n, nt))
+        resets = np.zeros((n, nt), dtype=np.int32)
+        final = np.empty((n, 2))
+        used = np.zeros(n, dtype=np.int64)
+        tw = p.twin_initial
+        lockstep.run_lockstep(
+            approach.code,
+            _tile(p.truth.as_array(), n),
+            _tile([p.truth_initial.t_c, p.truth_initial.th_c], n),
+            _tile(p.twin.as_array(), n),
+            _tile(p.twin_sigma.as_array(), n),
+            _tile([tw.t_c, tw.th_c], n),
+            _tile([tw.t_sigma_c, tw.th_sigma_c], n),
+            float(p.t_room_c),
+            float(p.solver_step_s),
+            scenario.n_steps,
+            scenario.steps_per_tick,
+            float(scenario.controller.lower_c),
+            float(scenario.controller.upper_c),
+            bool(approach.uncertainty_aware),
+            float(scenario.controller.confidence),
+            float(sensor.half_width_c),
+            float(sensor.quantisation_c),
+            float(sensor.sigma_c),
+            float(scenario.reliability_limit_c),
+            bool(p.shared_initial_object),
+            float(p.solver_step_s**2) if scenario.numerical_error else 0.0,
+            ticks,
+            events,
+            out[0],
+            out[1],
+            out[2],
+            command,
+            sig_model,
+            sig_fused,
+            resets,
+            final,
+            used,
+        )
+        if used.max(initial=0) <= pool:
+            break
+        pool = int(used.max()) * 2
+    sig_reading = np.full((n, nt), sensor.sigma_c if approach.uses_reading else np.nan)
+    return Trace(
+        approach=approach.name,
+        time_s=scenario.tick_times_s,
+        true_t=out[0],
+        perceived_t=out[1],
+        perceived_sigma=out[2],
+        command=command,
+        sigma_reading=sig_reading,
+        sigma_model=sig_model,
+        sigma_fused=sig_fused,
+        syncs=resets.astype(np.int64),
+        final_twin_sigma=final,
+    )
+
+
+def run(scenario: Scenario, approach: Approach, n_runs: int, entropy: int) -> Trace:
+    """All ``n_runs`` runs of one approach, seeded by ``entropy`` (the experiment's SeedSequence)."""
+    n_runs = check_runs(n_runs)
+    require_non_negative("seed", entropy)
+    return run_paper(scenario, approach, np.arange(n_runs), int(entropy))

@@ -1,0 +1,290 @@
+"""The paper-semantics closed loop, compiled: truth and twin advance in lock-step at solver resolution.
+
+In the paper's semantics (reference: atenearesearchgroup/uncertainty-mitigation-dts,
+``comparison/to/measurand/*ToMeasurand.java``) one loop iteration at time t = k·dt does, in order:
+
+1. the true plant takes one forward-Euler step with the current heater command;
+2. the digital twin (UADT, MDTS) takes one Euler step in UReal arithmetic (independent,
+   root-sum-square propagation) and, as the authors' "numerical error", adds dt² to the σ of
+   both states (``tempT.setU(tempT.getU() + timeStep*timeStep)``);
+3. on a control tick (k a multiple of control_period/dt) the sensor is read, the approach forms
+   the perceived temperature, the controller decides, and a switch error is logged if the command
+   changed;
+4. MDTS only: if the twin's σ_T exceeds the reliability limit, its T is reset to the fused value
+   and its Th to the plain average (Th_twin + Th_read)/2 in UReal arithmetic, where Th_read is the
+   true heater temperature plus the same sensor error as the box reading of that instant.
+
+The reference evaluates ``time % 3 < dt`` on a float clock; here ticks fall on exact step indices.
+Sensor readings are drawn from per-run pre-drawn uniforms: ``tick_u`` (one set per control tick)
+and ``event_u`` (one set per reset that falls between ticks), so every approach of a run sees the
+same sensor errors at the same ticks (common random numbers).
+
+All arrays have the run axis first. The kernel is pure: it writes only its output arrays.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit, prange
+
+GT, PT, UAPT, UADT, MDTS = 0, 1, 2, 3, 4
+"""Approach codes understood by :func:`run_lockstep`."""
+
+BLOCK = 8
+"""Runs advanced together in the inner (vectorised) loop."""
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _read(true_t: float, u: np.ndarray, half_width: float, quant: float) -> tuple[float, float]:
+    """Averaged reading T + mean(e_i) and the mean error, e_i = -a + 2a·u_i (sensors.AveragedSensor)."""
+    n = u.shape[0]
+    if quant > 0.0:
+        total = 0.0
+        err_total = 0.0
+        for i in range(n):
+            e = -half_width + 2.0 * half_width * u[i]
+            total += np.round((true_t + e) / quant) * quant
+            err_total += e
+        return total / n, err_total / n
+    err_total = 0.0
+    for i in range(n):
+        err_total += -half_width + 2.0 * half_width * u[i]
+    e = err_total / n
+    return true_t + e, e
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _prob_le(x: float, s: float, c: float) -> float:
+    """P(X ≤ c) for X ~ N(x, s²), exact; crisp (s = 0): 1 if x ≤ c else 0."""
+    if s > 0.0:
+        return 0.5 * math.erfc(-((c - x) / s) / math.sqrt(2.0))
+    return 1.0 if x <= c else 0.0
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _prob_ge(x: float, s: float, c: float) -> float:
+    """P(X ≥ c) for X ~ N(x, s²), exact; crisp (s = 0): 1 if x ≥ c else 0."""
+    if s > 0.0:
+        return 0.5 * math.erfc(-((x - c) / s) / math.sqrt(2.0))
+    return 1.0 if x >= c else 0.0
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _control(heating: bool, x: float, s: float, lower: float, upper: float, aware: bool, conf: float) -> bool:
+    """Bang-bang CoolingDown ⇄ Heating; classical compares x, aware compares P(·) ≥ conf."""
+    if not heating:
+        if aware:
+            return _prob_le(x, s, lower) >= conf
+        return x <= lower
+    if aware:
+        return not (_prob_ge(x, s, upper) >= conf)
+    return not (x >= upper)
+
+
+@njit(parallel=True, cache=True, error_model="numpy")
+def run_lockstep(
+    approach: int,
+    truth: np.ndarray,
+    truth_x0: np.ndarray,
+    twin_mean: np.ndarray,
+    twin_sigma: np.ndarray,
+    twin_x0: np.ndarray,
+    twin_s0: np.ndarray,
+    t_room: float,
+    dt: float,
+    n_steps: int,
+    steps_per_tick: int,
+    lower: float,
+    upper: float,
+    aware: bool,
+    confidence: float,
+    half_width: float,
+    quant: float,
+    sigma_reading: float,
+    reliability_limit: float,
+    shared_initial: bool,
+    numerical_error: float,
+    tick_u: np.ndarray,
+    event_u: np.ndarray,
+    out_true: np.ndarray,
+    out_perceived: np.ndarray,
+    out_perceived_sigma: np.ndarray,
+    out_command: np.ndarray,
+    out_sigma_model: np.ndarray,
+    out_sigma_fused: np.ndarray,
+    out_resets: np.ndarray,
+    out_final_sigma: np.ndarray,
+    out_events_used: np.ndarray,
+) -> None:
+    """Run ``n_steps`` Euler steps of one approach for every run (see the module docstring).
+
+    Parameters arrays are in :data:`twinbench.plants.PARAM_NAMES` order (shape (n_runs, 6) so that
+    runs may differ). ``tick_u`` (n_runs, n_ticks, n_sensors) and ``event_u`` (n_runs, n_events,
+    n_sensors) are uniforms on [0, 1). Outputs per tick have shape (n_runs, n_ticks).
+    ``out_events_used[r]`` > n_events means the event pool ran out (the caller redraws larger).
+    """
+    n_runs = truth.shape[0]
+    n_events = event_u.shape[1]
+    twin_on = approach == UADT or approach == MDTS
+    n_blocks = (n_runs + BLOCK - 1) // BLOCK
+    for blk in prange(n_blocks):
+        r0 = blk * BLOCK
+        r1 = min(r0 + BLOCK, n_runs)
+        nb = r1 - r0
+        # true plant (crisp), Euler
+        tt = np.empty(nb)
+        th = np.empty(nb)
+        # twin: means and UReal sigmas
+        mt = np.empty(nb)
+        mth = np.empty(nb)
+        st = np.empty(nb)
+        sth = np.empty(nb)
+        heat = np.zeros(nb)
+        heating = np.zeros(nb, dtype=np.bool_)
+        events = np.zeros(nb, dtype=np.int64)
+        # per-run constants
+        t_inv_ca = np.empty(nb)
+        t_inv_ch = np.empty(nb)
+        t_gb = np.empty(nb)
+        t_gh = np.empty(nb)
+        t_p = np.empty(nb)
+        m_ca_x = np.empty(nb)
+        m_ca_u = np.empty(nb)
+        m_ch_x = np.empty(nb)
+        m_ch_u = np.empty(nb)
+        m_gb_x = np.empty(nb)
+        m_gb_u = np.empty(nb)
+        m_gh_x = np.empty(nb)
+        m_gh_u = np.empty(nb)
+        m_p_x = np.empty(nb)
+        m_p_u = np.empty(nb)
+        for j in range(nb):
+            r = r0 + j
+            tt[j] = truth_x0[r, 0]
+            th[j] = truth_x0[r, 1]
+            t_inv_ca[j] = 1.0 / truth[r, 0]
+            t_gb[j] = truth[r, 1]
+            t_inv_ch[j] = 1.0 / truth[r, 2]
+            t_gh[j] = truth[r, 3]
+            t_p[j] = truth[r, 4] * truth[r, 5]
+            mt[j] = twin_x0[r, 0]
+            mth[j] = twin_x0[r, 1]
+            st[j] = twin_s0[r, 0]
+            sth[j] = twin_s0[r, 1]
+            # UReal: (1,0).divideBy(C): this is crisp -> x = 1/C, u = u_C / C^2
+            m_ca_x[j] = 1.0 / twin_mean[r, 0]
+            m_ca_u[j] = twin_sigma[r, 0] / (twin_mean[r, 0] * twin_mean[r, 0])
+            m_gb_x[j] = twin_mean[r, 1]
+            m_gb_u[j] = twin_sigma[r, 1]
+            m_ch_x[j] = 1.0 / twin_mean[r, 2]
+            m_ch_u[j] = twin_sigma[r, 2] / (twin_mean[r, 2] * twin_mean[r, 2])
+            m_gh_x[j] = twin_mean[r, 3]
+            m_gh_u[j] = twin_sigma[r, 3]
+            # V.mult(I): u^2 = I^2 uV^2 + V^2 uI^2
+            v, i, uv, ui = twin_mean[r, 4], twin_mean[r, 5], twin_sigma[r, 4], twin_sigma[r, 5]
+            m_p_x[j] = v * i
+            m_p_u[j] = math.sqrt(i * i * uv * uv + v * v * ui * ui)
+        for k in range(n_steps):
+            # 1. true plant, one Euler step
+            for j in range(nb):
+                pth = t_gh[j] * (th[j] - tt[j])
+                pob = t_gb[j] * (tt[j] - t_room)
+                d_t = t_inv_ca[j] * (pth - pob) * dt
+                d_th = t_inv_ch[j] * (heat[j] * t_p[j] - pth) * dt
+                tt[j] = tt[j] + d_t
+                th[j] = th[j] + d_th
+            # 2. the twin, one Euler step in UReal arithmetic
+            if twin_on:
+                same = shared_initial and k == 0
+                for j in range(nb):
+                    px = heat[j] * m_p_x[j]
+                    pu = heat[j] * m_p_u[j]
+                    dx = mth[j] - mt[j]
+                    du = 0.0 if same else math.sqrt(sth[j] * sth[j] + st[j] * st[j])
+                    pth_x = m_gh_x[j] * dx
+                    pth_u = math.sqrt(dx * dx * m_gh_u[j] * m_gh_u[j] + m_gh_x[j] * m_gh_x[j] * du * du)
+                    tph_x = px - pth_x
+                    tph_u = math.sqrt(pu * pu + pth_u * pth_u)
+                    ex = mt[j] - t_room
+                    eu = st[j]
+                    pob_x = m_gb_x[j] * ex
+                    pob_u = math.sqrt(ex * ex * m_gb_u[j] * m_gb_u[j] + m_gb_x[j] * m_gb_x[j] * eu * eu)
+                    tpb_x = pth_x - pob_x
+                    tpb_u = math.sqrt(pth_u * pth_u + pob_u * pob_u)
+                    a_x = m_ca_x[j] * tpb_x
+                    a_u = math.sqrt(tpb_x * tpb_x * m_ca_u[j] * m_ca_u[j] + m_ca_x[j] * m_ca_x[j] * tpb_u * tpb_u)
+                    dtx = a_x * dt
+                    dtu = math.sqrt(dt * dt * a_u * a_u)
+                    b_x = m_ch_x[j] * tph_x
+                    b_u = math.sqrt(tph_x * tph_x * m_ch_u[j] * m_ch_u[j] + m_ch_x[j] * m_ch_x[j] * tph_u * tph_u)
+                    dthx = b_x * dt
+                    dthu = math.sqrt(dt * dt * b_u * b_u)
+                    mt[j] = mt[j] + dtx
+                    st[j] = math.sqrt(st[j] * st[j] + dtu * dtu) + numerical_error
+                    mth[j] = mth[j] + dthx
+                    sth[j] = math.sqrt(sth[j] * sth[j] + dthu * dthu) + numerical_error
+            # 3. control tick
+            tick = k % steps_per_tick == 0
+            n = k // steps_per_tick
+            for j in range(nb):
+                r = r0 + j
+                reading = 0.0
+                err = 0.0
+                fx = 0.0
+                fs = 0.0
+                if tick or (approach == MDTS and st[j] > reliability_limit):
+                    if tick:
+                        reading, err = _read(tt[j], tick_u[r, n], half_width, quant)
+                    else:
+                        e_idx = events[j]
+                        events[j] += 1
+                        if e_idx < n_events:
+                            reading, err = _read(tt[j], event_u[r, e_idx], half_width, quant)
+                        else:
+                            reading, err = tt[j], 0.0
+                    if approach == MDTS:
+                        vp = sigma_reading * sigma_reading
+                        vd = st[j] * st[j]
+                        tot = vp + vd
+                        if tot > 0.0:
+                            fx = (reading * vd + mt[j] * vp) / tot
+                            fs = math.sqrt((vp * vd) / tot)
+                        else:
+                            fx = 0.5 * (reading + mt[j])
+                            fs = 0.0
+                if tick:
+                    if approach == GT:
+                        px, ps = tt[j], 0.0
+                    elif approach == PT:
+                        px, ps = reading, 0.0
+                    elif approach == UAPT:
+                        px, ps = reading, sigma_reading
+                    elif approach == UADT:
+                        px, ps = mt[j], st[j]
+                    else:
+                        px, ps = fx, fs
+                    new = _control(heating[j], px, ps, lower, upper, aware, confidence)
+                    heating[j] = new
+                    heat[j] = 1.0 if new else 0.0
+                    out_true[r, n] = tt[j]
+                    out_perceived[r, n] = px
+                    out_perceived_sigma[r, n] = ps
+                    out_command[r, n] = 1 if new else 0
+                    out_sigma_model[r, n] = st[j] if twin_on else np.nan
+                    out_sigma_fused[r, n] = fs if approach == MDTS else np.nan
+                # 4. MDTS reliability reset
+                if approach == MDTS and st[j] > reliability_limit:
+                    # Th_read = (Th + e, sigma_reading); (Th_twin + Th_read) / 2 in UReal arithmetic
+                    th_read = th[j] + err
+                    mth[j] = (mth[j] + th_read) / 2.0
+                    sth[j] = math.sqrt(sth[j] * sth[j] + sigma_reading * sigma_reading) / 2.0
+                    mt[j] = fx
+                    st[j] = fs
+                    out_resets[r, n] += 1
+        for j in range(nb):
+            r = r0 + j
+            out_final_sigma[r, 0] = st[j] if twin_on else np.nan
+            out_final_sigma[r, 1] = sth[j] if twin_on else np.nan
+            out_events_used[r] = events[j]

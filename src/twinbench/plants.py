@@ -1,0 +1,279 @@
+"""The incubator plant: a two-state Newton-cooling model, its parameters, presets and solvers.
+
+States x = [T, Th] (box air and heater temperature, °C); inputs u = [heater, T_room] with
+heater in {0, 1} (off/on) and T_room in °C::
+
+    C_air    dT/dt  = G_heater (Th - T) - G_box (T - T_room)              (1)
+    C_heater dTh/dt = heater * V * I - G_heater (Th - T)                  (2)
+
+so that dx/dt = A x + B u with
+
+    A = [[-(G_heater + G_box) / C_air,  G_heater / C_air],
+         [  G_heater / C_heater,       -G_heater / C_heater]]
+    B = [[0,                 G_box / C_air],
+         [V * I / C_heater,  0           ]]
+
+Two solvers: forward Euler at a step ``dt`` (x' = x + dt (A x + B u)), and the exact zero-order
+hold over a step (x' = Ad x + Bd u, Ad = exp(A dt), from ``control.c2d``). All functions take the
+run axis first: states have shape (n_runs, 2).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, fields
+
+import control
+import numpy as np
+
+from twinbench.errors import TwinbenchError, require_finite, require_non_negative, require_positive
+
+
+@dataclass(frozen=True)
+class IncubatorParams:
+    """Physical parameters of the two-state incubator model (SI units in the names)."""
+
+    c_air_j_per_k: float
+    """Heat capacity of the box air, J/K."""
+    g_box_w_per_k: float
+    """Thermal conductance box air -> room, W/K."""
+    c_heater_j_per_k: float
+    """Heat capacity of the heater, J/K."""
+    g_heater_w_per_k: float
+    """Thermal conductance heater -> box air, W/K."""
+    v_heater_v: float
+    """Heater supply voltage, V."""
+    i_heater_a: float
+    """Heater current when on, A."""
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            require_positive(f"plant parameter {f.name}", getattr(self, f.name))
+
+    def as_array(self) -> np.ndarray:
+        """The six parameters in field order, shape (6,)."""
+        return np.array([getattr(self, f.name) for f in fields(self)], dtype=float)
+
+    @property
+    def heater_power_w(self) -> float:
+        """P_on = V I, the heater power when on (W)."""
+        return self.v_heater_v * self.i_heater_a
+
+
+@dataclass(frozen=True)
+class ParamUncertainty:
+    """Standard uncertainties (1 σ) of the six parameters, same units as :class:`IncubatorParams`."""
+
+    c_air_j_per_k: float
+    g_box_w_per_k: float
+    c_heater_j_per_k: float
+    g_heater_w_per_k: float
+    v_heater_v: float
+    i_heater_a: float
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            require_non_negative(f"parameter uncertainty {f.name}", getattr(self, f.name))
+
+    def as_array(self) -> np.ndarray:
+        """The six standard uncertainties in field order, shape (6,)."""
+        return np.array([getattr(self, f.name) for f in fields(self)], dtype=float)
+
+
+PARAM_NAMES: tuple[str, ...] = tuple(f.name for f in fields(IncubatorParams))
+
+
+@dataclass(frozen=True)
+class InitialState:
+    """Initial box and heater temperature (°C) with standard uncertainties (°C)."""
+
+    t_c: float
+    th_c: float
+    t_sigma_c: float = 0.0
+    th_sigma_c: float = 0.0
+
+    def __post_init__(self) -> None:
+        require_finite("initial T", self.t_c)
+        require_finite("initial Th", self.th_c)
+        require_non_negative("initial T sigma", self.t_sigma_c)
+        require_non_negative("initial Th sigma", self.th_sigma_c)
+
+
+@dataclass(frozen=True)
+class PlantPreset:
+    """A plant and the digital twin's belief about it.
+
+    ``truth`` drives the simulated physical plant; ``twin`` and ``twin_sigma`` are the digital
+    twin's parameter estimates and their standard uncertainties. ``shared_initial_object`` records a
+    quirk of the paper's reference code (see :func:`paper`).
+    """
+
+    name: str
+    source: str
+    truth: IncubatorParams
+    truth_initial: InitialState
+    twin: IncubatorParams
+    twin_sigma: ParamUncertainty
+    twin_initial: InitialState
+    t_room_c: float
+    solver_step_s: float
+    duration_s: float
+    control_period_s: float
+    lower_c: float
+    upper_c: float
+    shared_initial_object: bool = False
+
+    def __post_init__(self) -> None:
+        require_finite("t_room_c", self.t_room_c)
+        require_positive("solver_step_s", self.solver_step_s)
+        require_positive("duration_s", self.duration_s)
+        require_positive("control_period_s", self.control_period_s)
+        if not self.lower_c < self.upper_c:
+            raise TwinbenchError(
+                f"controller band lower_c={self.lower_c} must be below upper_c={self.upper_c}"
+            )
+        steps = self.control_period_s / self.solver_step_s
+        if abs(steps - round(steps)) > 1e-9 * steps:
+            raise TwinbenchError(
+                f"control_period_s={self.control_period_s} is not a whole number of "
+                f"solver_step_s={self.solver_step_s}"
+            )
+
+
+def paper() -> PlantPreset:
+    """The paper's synthetic incubator.
+
+    Source: atenearesearchgroup/uncertainty-mitigation-dts (Java reference of the paper),
+    ``models/PerfectPlantModel.java`` (truth: C_air 20.0, G_box 0.74, C_heater 243.46,
+    G_heater 0.87, V 12.0, I 10.45), ``models/UncertainPlantModel.java`` (twin: 20.01±0.006,
+    0.76±0.015, 243.40±0.035, 0.91±0.04, 12.01±0.005, 10.46±0.005), ``SimulationConstants.java``
+    (1 ms step, 2500 s, 3 s control period) and ``ControllerModel*.java`` (desired 45 ± 10 °C,
+    so on at 35, off at 55). T_room = 21 °C exact.
+
+    Quirk reproduced: the reference initialises both states with the C_air *object*
+    (``setT(CAir); setTHeater(CAir)``), so T(0) = Th(0) = 20.0 (truth) and 20.01±0.006 (twin),
+    and at the very first step ``Th.minus(T)`` hits UReal's ``r == this`` rule and has σ = 0.
+    ``shared_initial_object=True`` asks the paper kernel to do the same.
+    """
+    return PlantPreset(
+        name="paper",
+        source="atenearesearchgroup/uncertainty-mitigation-dts, models/*PlantModel.java",
+        truth=IncubatorParams(20.0, 0.74, 243.46, 0.87, 12.0, 10.45),
+        truth_initial=InitialState(20.0, 20.0),
+        twin=IncubatorParams(20.01, 0.76, 243.40, 0.91, 12.01, 10.46),
+        twin_sigma=ParamUncertainty(0.006, 0.015, 0.035, 0.04, 0.005, 0.005),
+        twin_initial=InitialState(20.01, 20.01, 0.006, 0.006),
+        t_room_c=21.0,
+        solver_step_s=0.001,
+        duration_s=2500.0,
+        control_period_s=3.0,
+        lower_c=35.0,
+        upper_c=55.0,
+        shared_initial_object=True,
+    )
+
+
+def incubator() -> PlantPreset:
+    """The real incubator's four-parameter model, recalibrated on 2023-06-05.
+
+    Source: INTO-CPS-Association/example_digital-twin_incubator,
+    software/incubator/models/plant_models/ (four-parameter model): C_air 267.55929458,
+    G_box 0.5763498, C_heater 329.25376821, G_heater 1.67053237, V 12.15579391, I 1.53551347.
+
+    The twin's σ's are a choice made here, not data: 1 % of each value for the thermal
+    parameters (calibration residual of that order, see the upstream calibration notes) and
+    0.1 % for V and I (multimeter class). The data-calibration work replaces them with fitted ones.
+    The controller band 35–40 °C (desired 35, bounds as in the 2021 lid-opening run) and T_room
+    21 °C are also choices. Control period 3 s (upstream controller), Euler step 10 ms.
+    """
+    truth = IncubatorParams(267.55929458, 0.5763498, 329.25376821, 1.67053237, 12.15579391, 1.53551347)
+    rel = np.array([0.01, 0.01, 0.01, 0.01, 0.001, 0.001])
+    return PlantPreset(
+        name="incubator",
+        source="INTO-CPS-Association/example_digital-twin_incubator, four-parameter model (2023-06-05)",
+        truth=truth,
+        truth_initial=InitialState(21.0, 21.0),
+        twin=truth,
+        twin_sigma=ParamUncertainty(*(rel * truth.as_array()).tolist()),
+        twin_initial=InitialState(21.0, 21.0, 0.1, 0.1),
+        t_room_c=21.0,
+        solver_step_s=0.01,
+        duration_s=2500.0,
+        control_period_s=3.0,
+        lower_c=35.0,
+        upper_c=40.0,
+    )
+
+
+PRESETS = {"paper": paper, "incubator": incubator}
+"""Named presets: name -> factory. Each factory's docstring gives the source of its numbers."""
+
+
+def preset(name: str) -> PlantPreset:
+    """The preset called ``name``; a one-line error listing the known ones otherwise."""
+    try:
+        factory = PRESETS[name]
+    except KeyError:
+        known = ", ".join(sorted(PRESETS))
+        raise TwinbenchError(f"unknown preset {name!r} (known: {known})") from None
+    return factory()
+
+
+def continuous_matrices(p: IncubatorParams) -> tuple[np.ndarray, np.ndarray]:
+    """A (2, 2) and B (2, 2) of dx/dt = A x + B u, u = [heater, T_room]; equations (1)-(2)."""
+    a = np.array(
+        [
+            [-(p.g_heater_w_per_k + p.g_box_w_per_k) / p.c_air_j_per_k, p.g_heater_w_per_k / p.c_air_j_per_k],
+            [p.g_heater_w_per_k / p.c_heater_j_per_k, -p.g_heater_w_per_k / p.c_heater_j_per_k],
+        ]
+    )
+    b = np.array(
+        [
+            [0.0, p.g_box_w_per_k / p.c_air_j_per_k],
+            [p.heater_power_w / p.c_heater_j_per_k, 0.0],
+        ]
+    )
+    return a, b
+
+
+def state_space(p: IncubatorParams) -> control.StateSpace:
+    """The plant as a python-control system with named signals (inputs heater, T_room)."""
+    a, b = continuous_matrices(p)
+    return control.ss(
+        a, b, np.eye(2), np.zeros((2, 2)),
+        inputs=["heater", "T_room"], outputs=["T", "Th"], states=["T", "Th"], name="incubator",
+    )
+
+
+def zoh_matrices(p: IncubatorParams, dt_s: float) -> tuple[np.ndarray, np.ndarray]:
+    """Exact zero-order-hold discretisation over ``dt_s``: (Ad, Bd) from ``control.c2d``."""
+    require_positive("dt_s", dt_s)
+    sysd = control.c2d(state_space(p), dt_s, method="zoh")
+    return np.asarray(sysd.A, dtype=float), np.asarray(sysd.B, dtype=float)
+
+
+def euler_matrices(p: IncubatorParams, dt_s: float) -> tuple[np.ndarray, np.ndarray]:
+    """One forward-Euler step as a linear map: (I + A dt, B dt)."""
+    a, b = continuous_matrices(p)
+    return np.eye(2) + a * dt_s, b * dt_s
+
+
+def step(x: np.ndarray, u: np.ndarray, ad: np.ndarray, bd: np.ndarray) -> np.ndarray:
+    """x' = Ad x + Bd u for a batch: x (n, 2), u (n, 2) -> (n, 2)."""
+    return x @ ad.T + u @ bd.T
+
+
+def simulate(
+    x0: np.ndarray, heater: np.ndarray, t_room_c: float, ad: np.ndarray, bd: np.ndarray
+) -> np.ndarray:
+    """Open-loop trajectory for a batch: x0 (n, 2), heater (n_steps,) or (n, n_steps) in {0,1}.
+
+    Returns the states after each step, shape (n, n_steps, 2).
+    """
+    x = np.atleast_2d(np.asarray(x0, dtype=float))
+    h = np.broadcast_to(np.asarray(heater, dtype=float), (x.shape[0], np.shape(heater)[-1]))
+    out = np.empty((x.shape[0], h.shape[1], 2))
+    for k in range(h.shape[1]):
+        u = np.stack([h[:, k], np.full(x.shape[0], t_room_c)], axis=1)
+        x = step(x, u, ad, bd)
+        out[:, k] = x
+    return out
