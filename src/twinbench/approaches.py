@@ -7,10 +7,16 @@ uncertainty-aware digital twin and the mitigated digital twin system. Each is a 
 
 from __future__ import annotations
 
+import importlib
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 from twinbench import lockstep
 from twinbench.errors import TwinbenchError
+
+if TYPE_CHECKING:
+    from twinbench.estimators import TickEstimator
+    from twinbench.harness import Scenario
 
 
 @dataclass(frozen=True)
@@ -20,11 +26,21 @@ class Approach:
     name: str
     description: str
     assumes: str
-    code: int
+    code: int | None
+    """Lock-step kernel code (paper semantics); None for a per-tick estimator."""
     uncertainty_aware: bool
     """True: the uncertainty-aware controller (P(T ≤ lower) ≥ c ...); False: the classical one."""
     uses_reading: bool
     uses_twin: bool
+    factory: str | None = None
+    """``"module:function"`` building the per-tick estimator from a scenario (imported lazily)."""
+
+    def make_estimator(self, scenario: Scenario) -> TickEstimator:
+        """The per-tick estimator of this approach for ``scenario``."""
+        if self.factory is None:
+            raise TwinbenchError(f"approach {self.name} is not a per-tick estimator")
+        module, _, func = self.factory.partition(":")
+        return getattr(importlib.import_module(module), func)(scenario)
 
 
 APPROACHES: dict[str, Approach] = {

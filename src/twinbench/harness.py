@@ -16,9 +16,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from twinbench import lockstep
+from twinbench import controllers, lockstep
 from twinbench.approaches import Approach
 from twinbench.controllers import BangBang
+from twinbench.estimators import TickEstimator
 from twinbench.errors import TwinbenchError, require_non_negative, require_positive
 from twinbench.plants import PlantPreset
 from twinbench.sensors import AveragedSensor
@@ -99,6 +100,13 @@ class Trace:
     """Times the twin took information from the physical side in (tick n, tick n+1] (int)."""
     final_twin_sigma: np.ndarray
     """σ of the twin's (T, Th) after the last step, (n_runs, 2); NaN without a twin."""
+    reading: np.ndarray
+    """The averaged box reading at the tick (every approach has the sensor, used or not)."""
+    model_t: np.ndarray
+    """The twin's / filter's predicted T at the tick before using the reading (NaN: none)."""
+    innovation_var: np.ndarray
+    """Variance of (reading − model_t) as the approach models it: σ_model² + σ_reading² for a
+    twin, H P⁻ Hᵀ + R for a Kalman filter (NaN: none)."""
 
     @property
     def n_runs(self) -> int:
@@ -142,7 +150,7 @@ def run_paper(scenario: Scenario, approach: Approach, runs: np.ndarray, entropy:
     pool = 64
     while True:
         events = event_uniforms(entropy, runs, pool, sensor.n_sensors)
-        out = [np.empty((n, nt)) for _ in range(3)]
+        out = [np.empty((n, nt)) for _ in range(5)]
         command = np.zeros((n, nt), dtype=np.int8)
         sig_model = np.empty((n, nt))
         sig_fused = np.empty((n, nt))
@@ -183,6 +191,8 @@ def run_paper(scenario: Scenario, approach: Approach, runs: np.ndarray, entropy:
             resets,
             final,
             used,
+            out[3],
+            out[4],
         )
         if used.max(initial=0) <= pool:
             break
@@ -200,6 +210,67 @@ def run_paper(scenario: Scenario, approach: Approach, runs: np.ndarray, entropy:
         sigma_fused=sig_fused,
         syncs=resets.astype(np.int64),
         final_twin_sigma=final,
+        reading=out[3],
+        model_t=out[4],
+        innovation_var=sig_model**2 + sensor.sigma_c**2,
+    )
+
+
+def run_tick(scenario: Scenario, estimator: TickEstimator, runs: np.ndarray, entropy: int) -> Trace:
+    """Run a per-tick estimator in the same closed loop, for the given run indices.
+
+    The true plant advances between ticks with the very Euler arithmetic of the lock-step kernel
+    (:func:`twinbench.lockstep.advance_truth`: one solver step before the first tick, then one
+    control period of steps between ticks, as in the reference loop), and the sensor errors come
+    from the same per-run streams, so a tick estimator and a lock-step approach of the same run see
+    the same truth under the same commands and the same readings.
+    """
+    runs = np.asarray(runs, dtype=np.int64)
+    n = len(runs)
+    p = scenario.plant
+    sensor = scenario.sensor
+    nt = scenario.n_ticks
+    ticks = tick_uniforms(entropy, runs, nt, sensor.n_sensors)
+    truth = _tile(p.truth.as_array(), n)
+    x = _tile([p.truth_initial.t_c, p.truth_initial.th_c], n)
+    heat = np.zeros(n)
+    heating = np.zeros(n, dtype=bool)
+    state = estimator.init(n)
+    names = ("true", "perceived", "sigma", "reading", "model", "model_sigma", "fused", "innovation_var")
+    out = {k: np.empty((n, nt)) for k in names}
+    command = np.zeros((n, nt), dtype=np.int8)
+    syncs = np.zeros((n, nt), dtype=np.int64)
+    for k in range(nt):
+        lockstep.advance_truth(x, heat, truth, float(p.t_room_c), float(p.solver_step_s), 1 if k == 0 else scenario.steps_per_tick)
+        reading = sensor.read(x[:, 0], ticks[:, k])
+        state, est = estimator.step(state, reading, heat.copy(), 0.0 if k == 0 else float(p.control_period_s))
+        heating = controllers.step(heating, est.x, est.sigma, scenario.controller, estimator.uncertainty_aware)
+        heat = heating.astype(float)
+        out["true"][:, k] = x[:, 0]
+        out["perceived"][:, k] = est.x
+        out["sigma"][:, k] = est.sigma
+        out["reading"][:, k] = reading
+        out["model"][:, k] = est.prior_x
+        out["model_sigma"][:, k] = est.prior_sigma
+        out["fused"][:, k] = np.where(est.synced, est.sigma, np.nan)
+        out["innovation_var"][:, k] = est.innovation_var
+        command[:, k] = heating
+        syncs[:, k] = est.synced
+    return Trace(
+        approach=estimator.name,
+        time_s=scenario.tick_times_s,
+        true_t=out["true"],
+        perceived_t=out["perceived"],
+        perceived_sigma=out["sigma"],
+        command=command,
+        sigma_reading=np.full((n, nt), sensor.sigma_c),
+        sigma_model=out["model_sigma"],
+        sigma_fused=out["fused"],
+        syncs=syncs,
+        final_twin_sigma=np.full((n, 2), np.nan),
+        reading=out["reading"],
+        model_t=out["model"],
+        innovation_var=out["innovation_var"],
     )
 
 
@@ -207,4 +278,7 @@ def run(scenario: Scenario, approach: Approach, n_runs: int, entropy: int) -> Tr
     """All ``n_runs`` runs of one approach, seeded by ``entropy`` (the experiment's SeedSequence)."""
     n_runs = check_runs(n_runs)
     require_non_negative("seed", entropy)
-    return run_paper(scenario, approach, np.arange(n_runs), int(entropy))
+    runs = np.arange(n_runs)
+    if approach.code is not None:
+        return run_paper(scenario, approach, runs, int(entropy))
+    return run_tick(scenario, approach.make_estimator(scenario), runs, int(entropy))

@@ -83,6 +83,40 @@ def _control(heating: bool, x: float, s: float, lower: float, upper: float, awar
     return not (x >= upper)
 
 
+@njit(cache=True, inline="always", error_model="numpy")
+def _truth_step(
+    t: float, th: float, heat: float, inv_ca: float, gb: float, inv_ch: float, gh: float, p_on: float,
+    t_room: float, dt: float,
+) -> tuple[float, float]:
+    """One forward-Euler step of the crisp plant, in the reference's order of operations."""
+    pth = gh * (th - t)
+    pob = gb * (t - t_room)
+    d_t = inv_ca * (pth - pob) * dt
+    d_th = inv_ch * (heat * p_on - pth) * dt
+    return t + d_t, th + d_th
+
+
+@njit(parallel=True, cache=True, error_model="numpy")
+def advance_truth(
+    x: np.ndarray, heat: np.ndarray, truth: np.ndarray, t_room: float, dt: float, n_steps: int
+) -> None:
+    """Advance the true plant of every run ``n_steps`` Euler steps in place, heater held.
+
+    ``x`` (n_runs, 2) = [T, Th]; ``heat`` (n_runs,) in {0, 1}; ``truth`` (n_runs, 6) parameters.
+    Bit-identical to the truth inside :func:`run_lockstep` (same function, same order).
+    """
+    for r in prange(x.shape[0]):
+        t = x[r, 0]
+        th = x[r, 1]
+        inv_ca = 1.0 / truth[r, 0]
+        inv_ch = 1.0 / truth[r, 2]
+        p_on = truth[r, 4] * truth[r, 5]
+        for _ in range(n_steps):
+            t, th = _truth_step(t, th, heat[r], inv_ca, truth[r, 1], inv_ch, truth[r, 3], p_on, t_room, dt)
+        x[r, 0] = t
+        x[r, 1] = th
+
+
 @njit(parallel=True, cache=True, error_model="numpy")
 def run_lockstep(
     approach: int,
@@ -117,6 +151,8 @@ def run_lockstep(
     out_resets: np.ndarray,
     out_final_sigma: np.ndarray,
     out_events_used: np.ndarray,
+    out_reading: np.ndarray,
+    out_model_t: np.ndarray,
 ) -> None:
     """Run ``n_steps`` Euler steps of one approach for every run (see the module docstring).
 
@@ -124,6 +160,8 @@ def run_lockstep(
     runs may differ). ``tick_u`` (n_runs, n_ticks, n_sensors) and ``event_u`` (n_runs, n_events,
     n_sensors) are uniforms on [0, 1). Outputs per tick have shape (n_runs, n_ticks).
     ``out_events_used[r]`` > n_events means the event pool ran out (the caller redraws larger).
+    The sensor is read at every tick whatever the approach (``out_reading``; an approach that does
+    not use it still has a sensor, which detectors may watch); ``out_model_t`` is the twin's mean.
     """
     n_runs = truth.shape[0]
     n_events = event_u.shape[1]
@@ -189,12 +227,9 @@ def run_lockstep(
         for k in range(n_steps):
             # 1. true plant, one Euler step
             for j in range(nb):
-                pth = t_gh[j] * (th[j] - tt[j])
-                pob = t_gb[j] * (tt[j] - t_room)
-                d_t = t_inv_ca[j] * (pth - pob) * dt
-                d_th = t_inv_ch[j] * (heat[j] * t_p[j] - pth) * dt
-                tt[j] = tt[j] + d_t
-                th[j] = th[j] + d_th
+                tt[j], th[j] = _truth_step(
+                    tt[j], th[j], heat[j], t_inv_ca[j], t_gb[j], t_inv_ch[j], t_gh[j], t_p[j], t_room, dt
+                )
             # 2. the twin, one Euler step in UReal arithmetic
             if twin_on:
                 same = shared_initial and k == 0
@@ -269,6 +304,8 @@ def run_lockstep(
                     heating[j] = new
                     heat[j] = 1.0 if new else 0.0
                     out_true[r, n] = tt[j]
+                    out_reading[r, n] = reading
+                    out_model_t[r, n] = mt[j] if twin_on else np.nan
                     out_perceived[r, n] = px
                     out_perceived_sigma[r, n] = ps
                     out_command[r, n] = 1 if new else 0
