@@ -16,10 +16,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from twinbench import controllers, lockstep
+from twinbench import controllers, detectors, lockstep
 from twinbench.approaches import Approach
 from twinbench.controllers import BangBang
+from twinbench.detectors import Detector
 from twinbench.estimators import TickEstimator
+from twinbench.faults import CompiledFaults, Fault, compile_faults, label
 from twinbench.errors import TwinbenchError, require_non_negative, require_positive
 from twinbench.plants import PlantPreset
 from twinbench.sensors import AveragedSensor
@@ -42,6 +44,8 @@ class Scenario:
     duration_s: float = 2500.0
     numerical_error: bool = True
     """Paper semantics: add dt² to the twin's σ after every Euler step (the authors' term)."""
+    faults: tuple[Fault, ...] = ()
+    """Faults of the true plant and its sensor (none by default)."""
 
     def __post_init__(self) -> None:
         require_positive("reliability_limit_c", self.reliability_limit_c)
@@ -65,6 +69,9 @@ class Scenario:
     @property
     def tick_times_s(self) -> np.ndarray:
         return np.arange(self.n_ticks) * self.plant.control_period_s
+
+    def compiled_faults(self) -> CompiledFaults:
+        return compile_faults(self.faults, self.plant.truth, self.plant.solver_step_s)
 
 
 def paper_scenario(plant: PlantPreset, duration_s: float | None = None) -> Scenario:
@@ -107,6 +114,10 @@ class Trace:
     innovation_var: np.ndarray
     """Variance of (reading − model_t) as the approach models it: σ_model² + σ_reading² for a
     twin, H P⁻ Hᵀ + R for a Kalman filter (NaN: none)."""
+    alarm_tick: np.ndarray
+    """(n_runs,) tick index of the detector's (latching) alarm, -1 for none."""
+    detector: str = "none"
+    fault: str = "none"
 
     @property
     def n_runs(self) -> int:
@@ -139,8 +150,12 @@ def _tile(v: np.ndarray, n: int) -> np.ndarray:
     return np.ascontiguousarray(np.tile(np.asarray(v, dtype=float), (n, 1)))
 
 
-def run_paper(scenario: Scenario, approach: Approach, runs: np.ndarray, entropy: int) -> Trace:
+def run_paper(
+    scenario: Scenario, approach: Approach, runs: np.ndarray, entropy: int, detector: Detector | None = None
+) -> Trace:
     """Run one approach in the paper's lock-step semantics for the given run indices."""
+    det = detectors.no_detector() if detector is None else detector
+    cf = scenario.compiled_faults()
     runs = np.asarray(runs, dtype=np.int64)
     n = len(runs)
     p = scenario.plant
@@ -157,6 +172,7 @@ def run_paper(scenario: Scenario, approach: Approach, runs: np.ndarray, entropy:
         resets = np.zeros((n, nt), dtype=np.int32)
         final = np.empty((n, 2))
         used = np.zeros(n, dtype=np.int64)
+        alarm = np.empty(n, dtype=np.int64)
         tw = p.twin_initial
         lockstep.run_lockstep(
             approach.code,
@@ -180,6 +196,15 @@ def run_paper(scenario: Scenario, approach: Approach, runs: np.ndarray, entropy:
             float(scenario.reliability_limit_c),
             bool(p.shared_initial_object),
             float(p.solver_step_s**2) if scenario.numerical_error else 0.0,
+            cf.change_steps,
+            np.ascontiguousarray(np.broadcast_to(cf.change_params, (n, *cf.change_params.shape))),
+            int(cf.bias_step),
+            float(cf.bias_c),
+            int(cf.stuck_step),
+            int(det.kind),
+            float(det.p1),
+            float(det.p2),
+            int(det.n_consecutive),
             ticks,
             events,
             out[0],
@@ -193,6 +218,7 @@ def run_paper(scenario: Scenario, approach: Approach, runs: np.ndarray, entropy:
             used,
             out[3],
             out[4],
+            alarm,
         )
         if used.max(initial=0) <= pool:
             break
@@ -213,10 +239,15 @@ def run_paper(scenario: Scenario, approach: Approach, runs: np.ndarray, entropy:
         reading=out[3],
         model_t=out[4],
         innovation_var=sig_model**2 + sensor.sigma_c**2,
+        alarm_tick=alarm,
+        detector=det.name,
+        fault=label(scenario.faults),
     )
 
 
-def run_tick(scenario: Scenario, estimator: TickEstimator, runs: np.ndarray, entropy: int) -> Trace:
+def run_tick(
+    scenario: Scenario, estimator: TickEstimator, runs: np.ndarray, entropy: int, detector: Detector | None = None
+) -> Trace:
     """Run a per-tick estimator in the same closed loop, for the given run indices.
 
     The true plant advances between ticks with the very Euler arithmetic of the lock-step kernel
@@ -225,13 +256,24 @@ def run_tick(scenario: Scenario, estimator: TickEstimator, runs: np.ndarray, ent
     from the same per-run streams, so a tick estimator and a lock-step approach of the same run see
     the same truth under the same commands and the same readings.
     """
+    det = detectors.no_detector() if detector is None else detector
+    cf = scenario.compiled_faults()
     runs = np.asarray(runs, dtype=np.int64)
     n = len(runs)
     p = scenario.plant
     sensor = scenario.sensor
     nt = scenario.n_ticks
+    spt = scenario.steps_per_tick
     ticks = tick_uniforms(entropy, runs, nt, sensor.n_sensors)
     truth = _tile(p.truth.as_array(), n)
+    change_params = np.ascontiguousarray(np.broadcast_to(cf.change_params, (n, *cf.change_params.shape)))
+    det_count = np.zeros(n, dtype=np.int64)
+    det_gp = np.zeros(n)
+    det_gn = np.zeros(n)
+    alarm_now = np.zeros(n, dtype=np.bool_)
+    alarmed = np.zeros(n, dtype=bool)
+    alarm_tick = np.full(n, -1, dtype=np.int64)
+    last_reading = np.full(n, np.nan)
     x = _tile([p.truth_initial.t_c, p.truth_initial.th_c], n)
     heat = np.zeros(n)
     heating = np.zeros(n, dtype=bool)
@@ -241,10 +283,31 @@ def run_tick(scenario: Scenario, estimator: TickEstimator, runs: np.ndarray, ent
     command = np.zeros((n, nt), dtype=np.int8)
     syncs = np.zeros((n, nt), dtype=np.int64)
     for k in range(nt):
-        lockstep.advance_truth(x, heat, truth, float(p.t_room_c), float(p.solver_step_s), 1 if k == 0 else scenario.steps_per_tick)
+        k0 = 0 if k == 0 else (k - 1) * spt + 1
+        lockstep.advance_truth(
+            x, heat, truth, cf.change_steps, change_params, k0, 1 if k == 0 else spt,
+            float(p.t_room_c), float(p.solver_step_s),
+        )
+        step_k = k * spt
         reading = sensor.read(x[:, 0], ticks[:, k])
+        if cf.bias_step >= 0 and step_k >= cf.bias_step:
+            reading = reading + cf.bias_c
+        if cf.stuck_step >= 0 and step_k >= cf.stuck_step:
+            last_reading = np.where(np.isnan(last_reading), reading, last_reading)
+            reading = last_reading.copy()
+        else:
+            last_reading = reading.copy()
         state, est = estimator.step(state, reading, heat.copy(), 0.0 if k == 0 else float(p.control_period_s))
+        detectors.detector_batch(
+            det.kind, det.p1, det.p2, det.n_consecutive, np.ascontiguousarray(est.prior_x, dtype=float),
+            np.ascontiguousarray(est.prior_sigma, dtype=float), reading, float(sensor.sigma_c),
+            np.ascontiguousarray(est.innovation_var, dtype=float), det_count, det_gp, det_gn, alarm_now,
+        )
+        fresh = alarm_now & ~alarmed
+        alarm_tick[fresh] = k
+        alarmed |= fresh
         heating = controllers.step(heating, est.x, est.sigma, scenario.controller, estimator.uncertainty_aware)
+        heating &= ~alarmed
         heat = heating.astype(float)
         out["true"][:, k] = x[:, 0]
         out["perceived"][:, k] = est.x
@@ -271,14 +334,25 @@ def run_tick(scenario: Scenario, estimator: TickEstimator, runs: np.ndarray, ent
         reading=out["reading"],
         model_t=out["model"],
         innovation_var=out["innovation_var"],
+        alarm_tick=alarm_tick,
+        detector=det.name,
+        fault=label(scenario.faults),
     )
 
 
-def run(scenario: Scenario, approach: Approach, n_runs: int, entropy: int) -> Trace:
-    """All ``n_runs`` runs of one approach, seeded by ``entropy`` (the experiment's SeedSequence)."""
+def run(
+    scenario: Scenario, approach: Approach, n_runs: int, entropy: int, detector: Detector | None = None
+) -> Trace:
+    """All ``n_runs`` runs of one approach, seeded by ``entropy`` (the experiment's SeedSequence).
+
+    ``detector`` (default none) watches the approach's model and reading; its alarm latches safe
+    mode. An approach without a model (GT, PT, UAPT) cannot run a detector.
+    """
     n_runs = check_runs(n_runs)
     require_non_negative("seed", entropy)
+    if detector is not None and detector.kind != detectors.NONE and not approach.uses_twin:
+        raise TwinbenchError(f"approach {approach.name} has no model for detector {detector.name} to watch")
     runs = np.arange(n_runs)
     if approach.code is not None:
-        return run_paper(scenario, approach, runs, int(entropy))
-    return run_tick(scenario, approach.make_estimator(scenario), runs, int(entropy))
+        return run_paper(scenario, approach, runs, int(entropy), detector)
+    return run_tick(scenario, approach.make_estimator(scenario), runs, int(entropy), detector)

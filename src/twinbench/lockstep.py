@@ -14,6 +14,11 @@ In the paper's semantics (reference: atenearesearchgroup/uncertainty-mitigation-
    and its Th to the plain average (Th_twin + Th_read)/2 in UReal arithmetic, where Th_read is the
    true heater temperature plus the same sensor error as the box reading of that instant.
 
+Faults (:mod:`twinbench.faults`) change the *true* parameters at scheduled steps and bias or
+freeze the reading; a detector (:mod:`twinbench.detectors`) watches (twin T ± σ, reading ± σ) at
+every tick, and its alarm latches safe mode: heater off to the end, and MDTS stops fusing and
+resetting (its perceived value is then the twin's own T ± σ).
+
 The reference evaluates ``time % 3 < dt`` on a float clock; here ticks fall on exact step indices.
 Sensor readings are drawn from per-run pre-drawn uniforms: ``tick_u`` (one set per control tick)
 and ``event_u`` (one set per reset that falls between ticks), so every approach of a run sees the
@@ -28,6 +33,8 @@ import math
 
 import numpy as np
 from numba import njit, prange
+
+from twinbench.detectors import detector_tick
 
 GT, PT, UAPT, UADT, MDTS = 0, 1, 2, 3, 4
 """Approach codes understood by :func:`run_lockstep`."""
@@ -96,23 +103,46 @@ def _truth_step(
     return t + d_t, th + d_th
 
 
+@njit(cache=True, inline="always", error_model="numpy")
+def _load_truth(params: np.ndarray) -> tuple[float, float, float, float, float]:
+    """(1/C_air, G_box, 1/C_heater, G_heater, P_on) of a parameter row."""
+    return 1.0 / params[0], params[1], 1.0 / params[2], params[3], params[4] * params[5]
+
+
 @njit(parallel=True, cache=True, error_model="numpy")
 def advance_truth(
-    x: np.ndarray, heat: np.ndarray, truth: np.ndarray, t_room: float, dt: float, n_steps: int
+    x: np.ndarray,
+    heat: np.ndarray,
+    truth: np.ndarray,
+    change_steps: np.ndarray,
+    change_params: np.ndarray,
+    k0: int,
+    n_steps: int,
+    t_room: float,
+    dt: float,
 ) -> None:
-    """Advance the true plant of every run ``n_steps`` Euler steps in place, heater held.
+    """Advance the true plant of every run over steps k0 .. k0 + n_steps - 1 in place, heater held.
 
-    ``x`` (n_runs, 2) = [T, Th]; ``heat`` (n_runs,) in {0, 1}; ``truth`` (n_runs, 6) parameters.
+    ``x`` (n_runs, 2) = [T, Th]; ``heat`` (n_runs,) in {0, 1}; ``truth`` (n_runs, 6) parameters
+    before any fault; from step ``change_steps[c]`` on the parameters are ``change_params[r, c]``.
     Bit-identical to the truth inside :func:`run_lockstep` (same function, same order).
     """
+    n_changes = change_steps.shape[0]
     for r in prange(x.shape[0]):
         t = x[r, 0]
         th = x[r, 1]
-        inv_ca = 1.0 / truth[r, 0]
-        inv_ch = 1.0 / truth[r, 2]
-        p_on = truth[r, 4] * truth[r, 5]
-        for _ in range(n_steps):
-            t, th = _truth_step(t, th, heat[r], inv_ca, truth[r, 1], inv_ch, truth[r, 3], p_on, t_room, dt)
+        c = 0
+        while c < n_changes and change_steps[c] <= k0:
+            c += 1
+        if c == 0:
+            inv_ca, gb, inv_ch, gh, p_on = _load_truth(truth[r])
+        else:
+            inv_ca, gb, inv_ch, gh, p_on = _load_truth(change_params[r, c - 1])
+        for k in range(k0, k0 + n_steps):
+            if c < n_changes and k >= change_steps[c]:
+                inv_ca, gb, inv_ch, gh, p_on = _load_truth(change_params[r, c])
+                c += 1
+            t, th = _truth_step(t, th, heat[r], inv_ca, gb, inv_ch, gh, p_on, t_room, dt)
         x[r, 0] = t
         x[r, 1] = th
 
@@ -140,6 +170,15 @@ def run_lockstep(
     reliability_limit: float,
     shared_initial: bool,
     numerical_error: float,
+    change_steps: np.ndarray,
+    change_params: np.ndarray,
+    bias_step: int,
+    bias_c: float,
+    stuck_step: int,
+    det_kind: int,
+    det_p1: float,
+    det_p2: float,
+    det_n: int,
     tick_u: np.ndarray,
     event_u: np.ndarray,
     out_true: np.ndarray,
@@ -153,18 +192,24 @@ def run_lockstep(
     out_events_used: np.ndarray,
     out_reading: np.ndarray,
     out_model_t: np.ndarray,
+    out_alarm_tick: np.ndarray,
 ) -> None:
     """Run ``n_steps`` Euler steps of one approach for every run (see the module docstring).
 
-    Parameters arrays are in :data:`twinbench.plants.PARAM_NAMES` order (shape (n_runs, 6) so that
-    runs may differ). ``tick_u`` (n_runs, n_ticks, n_sensors) and ``event_u`` (n_runs, n_events,
-    n_sensors) are uniforms on [0, 1). Outputs per tick have shape (n_runs, n_ticks).
-    ``out_events_used[r]`` > n_events means the event pool ran out (the caller redraws larger).
-    The sensor is read at every tick whatever the approach (``out_reading``; an approach that does
-    not use it still has a sensor, which detectors may watch); ``out_model_t`` is the twin's mean.
+    Parameter arrays are in :data:`twinbench.plants.PARAM_NAMES` order, shape (n_runs, 6), so runs
+    may differ; ``change_steps``/``change_params`` are the fault schedule of the true parameters
+    (see :func:`advance_truth`); ``bias_step``/``stuck_step`` (-1: never) the sensor faults;
+    ``det_*`` the detector (:func:`twinbench.detectors.detector_tick`). ``tick_u`` (n_runs,
+    n_ticks, n_sensors) and ``event_u`` (n_runs, n_events, n_sensors) are uniforms on [0, 1).
+    Outputs per tick have shape (n_runs, n_ticks). ``out_events_used[r]`` > n_events means the
+    event pool ran out (the caller redraws a larger one). The sensor is read at every tick whatever
+    the approach (``out_reading``: an approach that ignores it still has a sensor, which detectors
+    may watch); ``out_model_t`` is the twin's mean; ``out_alarm_tick[r]`` the tick of the alarm
+    (-1: none).
     """
     n_runs = truth.shape[0]
     n_events = event_u.shape[1]
+    n_changes = change_steps.shape[0]
     twin_on = approach == UADT or approach == MDTS
     n_blocks = (n_runs + BLOCK - 1) // BLOCK
     for blk in prange(n_blocks):
@@ -182,6 +227,11 @@ def run_lockstep(
         heat = np.zeros(nb)
         heating = np.zeros(nb, dtype=np.bool_)
         events = np.zeros(nb, dtype=np.int64)
+        last_reading = np.full(nb, np.nan)
+        det_count = np.zeros(nb, dtype=np.int64)
+        det_gp = np.zeros(nb)
+        det_gn = np.zeros(nb)
+        alarmed = np.zeros(nb, dtype=np.bool_)
         # per-run constants
         t_inv_ca = np.empty(nb)
         t_inv_ch = np.empty(nb)
@@ -202,11 +252,7 @@ def run_lockstep(
             r = r0 + j
             tt[j] = truth_x0[r, 0]
             th[j] = truth_x0[r, 1]
-            t_inv_ca[j] = 1.0 / truth[r, 0]
-            t_gb[j] = truth[r, 1]
-            t_inv_ch[j] = 1.0 / truth[r, 2]
-            t_gh[j] = truth[r, 3]
-            t_p[j] = truth[r, 4] * truth[r, 5]
+            t_inv_ca[j], t_gb[j], t_inv_ch[j], t_gh[j], t_p[j] = _load_truth(truth[r])
             mt[j] = twin_x0[r, 0]
             mth[j] = twin_x0[r, 1]
             st[j] = twin_s0[r, 0]
@@ -224,7 +270,14 @@ def run_lockstep(
             v, i, uv, ui = twin_mean[r, 4], twin_mean[r, 5], twin_sigma[r, 4], twin_sigma[r, 5]
             m_p_x[j] = v * i
             m_p_u[j] = math.sqrt(i * i * uv * uv + v * v * ui * ui)
+            out_alarm_tick[r] = -1
+        c = 0
         for k in range(n_steps):
+            # 0. faults of the true plant scheduled for this step
+            if c < n_changes and k >= change_steps[c]:
+                for j in range(nb):
+                    t_inv_ca[j], t_gb[j], t_inv_ch[j], t_gh[j], t_p[j] = _load_truth(change_params[r0 + j, c])
+                c += 1
             # 1. true plant, one Euler step
             for j in range(nb):
                 tt[j], th[j] = _truth_step(
@@ -265,30 +318,41 @@ def run_lockstep(
             n = k // steps_per_tick
             for j in range(nb):
                 r = r0 + j
+                mitigating = approach == MDTS and not alarmed[j]
+                reset = mitigating and st[j] > reliability_limit
+                if not (tick or reset):
+                    continue
                 reading = 0.0
                 err = 0.0
+                if tick:
+                    reading, err = _read(tt[j], tick_u[r, n], half_width, quant)
+                else:
+                    e_idx = events[j]
+                    events[j] += 1
+                    if e_idx < n_events:
+                        reading, err = _read(tt[j], event_u[r, e_idx], half_width, quant)
+                    else:
+                        reading, err = tt[j], 0.0
+                if bias_step >= 0 and k >= bias_step:
+                    reading = reading + bias_c
+                if stuck_step >= 0 and k >= stuck_step:
+                    if math.isnan(last_reading[j]):
+                        last_reading[j] = reading
+                    reading = last_reading[j]
+                else:
+                    last_reading[j] = reading
                 fx = 0.0
                 fs = 0.0
-                if tick or (approach == MDTS and st[j] > reliability_limit):
-                    if tick:
-                        reading, err = _read(tt[j], tick_u[r, n], half_width, quant)
+                if mitigating:
+                    vp = sigma_reading * sigma_reading
+                    vd = st[j] * st[j]
+                    tot = vp + vd
+                    if tot > 0.0:
+                        fx = (reading * vd + mt[j] * vp) / tot
+                        fs = math.sqrt((vp * vd) / tot)
                     else:
-                        e_idx = events[j]
-                        events[j] += 1
-                        if e_idx < n_events:
-                            reading, err = _read(tt[j], event_u[r, e_idx], half_width, quant)
-                        else:
-                            reading, err = tt[j], 0.0
-                    if approach == MDTS:
-                        vp = sigma_reading * sigma_reading
-                        vd = st[j] * st[j]
-                        tot = vp + vd
-                        if tot > 0.0:
-                            fx = (reading * vd + mt[j] * vp) / tot
-                            fs = math.sqrt((vp * vd) / tot)
-                        else:
-                            fx = 0.5 * (reading + mt[j])
-                            fs = 0.0
+                        fx = 0.5 * (reading + mt[j])
+                        fs = 0.0
                 if tick:
                     if approach == GT:
                         px, ps = tt[j], 0.0
@@ -296,11 +360,28 @@ def run_lockstep(
                         px, ps = reading, 0.0
                     elif approach == UAPT:
                         px, ps = reading, sigma_reading
-                    elif approach == UADT:
+                    elif approach == UADT or not mitigating:
                         px, ps = mt[j], st[j]
                     else:
                         px, ps = fx, fs
-                    new = _control(heating[j], px, ps, lower, upper, aware, confidence)
+                    if not alarmed[j]:
+                        a, det_count[j], det_gp[j], det_gn[j] = detector_tick(
+                            det_kind, det_p1, det_p2, det_n,
+                            mt[j] if twin_on else np.nan, st[j], reading, sigma_reading,
+                            st[j] * st[j] + sigma_reading * sigma_reading,
+                            det_count[j], det_gp[j], det_gn[j],
+                        )
+                        if a:
+                            alarmed[j] = True
+                            out_alarm_tick[r] = n
+                            if approach == MDTS:
+                                px, ps = mt[j], st[j]
+                                mitigating = False
+                                reset = False
+                    if alarmed[j]:
+                        new = False
+                    else:
+                        new = _control(heating[j], px, ps, lower, upper, aware, confidence)
                     heating[j] = new
                     heat[j] = 1.0 if new else 0.0
                     out_true[r, n] = tt[j]
@@ -310,9 +391,9 @@ def run_lockstep(
                     out_perceived_sigma[r, n] = ps
                     out_command[r, n] = 1 if new else 0
                     out_sigma_model[r, n] = st[j] if twin_on else np.nan
-                    out_sigma_fused[r, n] = fs if approach == MDTS else np.nan
+                    out_sigma_fused[r, n] = fs if mitigating else np.nan
                 # 4. MDTS reliability reset
-                if approach == MDTS and st[j] > reliability_limit:
+                if reset:
                     # Th_read = (Th + e, sigma_reading); (Th_twin + Th_read) / 2 in UReal arithmetic
                     th_read = th[j] + err
                     mth[j] = (mth[j] + th_read) / 2.0

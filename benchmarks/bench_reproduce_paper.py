@@ -1,0 +1,55 @@
+"""Benchmark: the whole ``reproduce paper`` protocol — PT, UAPT, UADT, MDTS × 100 runs × 2500 s,
+1 ms Euler steps in the paper's semantics (2.5 million steps per run, 10⁹ run-steps in all).
+
+Run:  python benchmarks/bench_reproduce_paper.py [--runs 100] [--repeats 3]
+
+Prints the compile/load time of the kernel, the wall time of each approach and of the protocol
+(simulation only, and with the results folder written). Target (issue 2): at most 10 s wall on
+the 2-core machine. For scale, the authors' Java implementation takes 103–138 s per approach.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import tempfile
+import time
+from pathlib import Path
+
+from twinbench import harness, plants, reproduce
+from twinbench.approaches import PAPER_APPROACHES, approach
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--runs", type=int, default=100)
+    parser.add_argument("--repeats", type=int, default=3)
+    args = parser.parse_args()
+
+    print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
+          f"Python {platform.python_version()}")
+    scenario = harness.paper_scenario(plants.paper())
+    chosen = tuple(approach(a) for a in PAPER_APPROACHES)
+
+    t0 = time.perf_counter()
+    harness.run(harness.paper_scenario(plants.paper(), 3.0), approach("MDTS"), 1, 0)
+    print(f"kernel compile or cache load: {time.perf_counter() - t0:.2f} s")
+
+    best = float("inf")
+    for rep in range(args.repeats):
+        t0 = time.perf_counter()
+        traces, summary, timings = reproduce.run_protocol(scenario, chosen, args.runs, 0)
+        sim = time.perf_counter() - t0
+        with tempfile.TemporaryDirectory() as tmp:
+            reproduce.write_folder(Path(tmp) / "out", traces, summary, {"bench": True}, 0, ["bench"])
+        total = time.perf_counter() - t0
+        best = min(best, total)
+        per = ", ".join(f"{k} {v:.2f} s" for k, v in timings.items())
+        print(f"repeat {rep}: simulation {sim:.2f} s ({per}); with results folder {total:.2f} s")
+    print(f"best of {args.repeats}: {best:.2f} s for {len(chosen)} approaches x {args.runs} runs x "
+          f"{scenario.duration_s:g} s (target <= 10 s)")
+
+
+if __name__ == "__main__":
+    main()
