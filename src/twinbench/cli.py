@@ -75,6 +75,23 @@ def build_parser() -> argparse.ArgumentParser:
     paper.add_argument("--duration", type=_positive, default=None, help="seconds per run (default: the preset's)")
     paper.add_argument("--quiet", action="store_true", help="no progress output")
 
+    fail = rep_sub.add_parser(
+        "failure",
+        help="the failure experiment: faults, detectors, latency and false alarms",
+        description=(
+            "Run the paper's failure experiment (box broken at 600 s of 2500 s runs) for PT, MDTS and "
+            "the Kalman filter with each detector, plus fault-free runs (false alarms) and a small "
+            "fault (G_box x 1.5); sweep each detector's threshold for the trade-off curves. Writes "
+            "detections.csv, tradeoff.csv, summary.json, manifest.json and the figures to --out."
+        ),
+    )
+    fail.add_argument("--runs", type=_runs, default=100, help="Monte Carlo runs per case (default 100)")
+    fail.add_argument("--seed", type=_seed, default=0, help="experiment seed (default 0)")
+    fail.add_argument("--out", type=Path, default=None, help="results folder (default: a fresh one under results/)")
+    fail.add_argument("--sweep-runs", type=_runs, default=None, help="runs per trade-off point (default: --runs)")
+    fail.add_argument("--no-sweep", action="store_true", help="skip the trade-off curves")
+    fail.add_argument("--quiet", action="store_true", help="no progress output")
+
     sub.add_parser("list", help="list presets and approaches", description="List presets and approaches.")
     return parser
 
@@ -105,6 +122,41 @@ def cmd_reproduce_paper(args: argparse.Namespace, argv: list[str]) -> int:
     return 0
 
 
+def cmd_reproduce_failure(args: argparse.Namespace, argv: list[str]) -> int:
+    from twinbench import alarms, failure, figures, harness, plants, reproduce, results
+
+    scenario = harness.paper_scenario(plants.paper())
+    out = args.out if args.out is not None else results.default_out_dir("failure")
+    if out.exists() and (not out.is_dir() or any(out.iterdir())):
+        raise TwinbenchError(f"output folder {out} already exists and is not empty")
+    progress = _progress(args.quiet)
+    t0 = time.perf_counter()
+    configs = failure.default_configs()
+    summary, rows, ref = failure.run_failure(scenario, configs, args.runs, args.seed, progress)
+    sweep: list[dict[str, object]] = []
+    if not args.no_sweep:
+        kf = "BKF" if "BKF" in failure.APPROACHES else None
+        pairs = [("MDTS", "consistency"), ("MDTS", "nis"), ("MDTS", "cusum")]
+        if kf is not None:
+            pairs += [(kf, "consistency"), (kf, "nis"), (kf, "cusum")]
+        sweep = failure.tradeoff(scenario, tuple(pairs), args.sweep_runs or args.runs, args.seed, progress)
+        summary["tradeoff"] = sweep
+    protocol = {"scenario": scenario, "configs": configs, "runs": args.runs, "seed": args.seed,
+                "deadline_s": failure.DEADLINE_S}
+    with results.atomic_dir(out) as tmp:
+        results.write_text(tmp, "detections.csv", alarms.detections_csv(rows))
+        if sweep:
+            results.write_text(tmp, "tradeoff.csv", failure.tradeoff_csv(sweep))
+            figures.tradeoff_figure(sweep, tmp)
+        shown = {k: v for k, v in ref.items() if k in ("PT/none", "MDTS/consistency")}
+        figures.failure_figure(shown, 0, 600.0, tmp)
+        results.write_text(tmp, "summary.json", results.dumps(summary))
+        results.write_text(tmp, "manifest.json", results.dumps(results.manifest(protocol, args.seed, ["twinbench", *argv])))
+    print(failure.table(summary))
+    print(f"\n{args.runs} runs per case, seed {args.seed}, {time.perf_counter() - t0:.1f} s wall; results in {out}")
+    return 0
+
+
 def cmd_list() -> int:
     from twinbench.approaches import APPROACHES
     from twinbench.plants import PRESETS
@@ -125,6 +177,8 @@ def main(argv: list[str] | None = None) -> int:
         args = build_parser().parse_args(argv)
         if args.command == "reproduce" and args.study == "paper":
             return cmd_reproduce_paper(args, argv)
+        if args.command == "reproduce" and args.study == "failure":
+            return cmd_reproduce_failure(args, argv)
         if args.command == "list":
             return cmd_list()
         raise TwinbenchError(f"unknown command {args.command!r}")

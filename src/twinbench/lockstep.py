@@ -104,6 +104,50 @@ def _truth_step(
 
 
 @njit(cache=True, inline="always", error_model="numpy")
+def twin_step_paper(
+    heat: float, mt: float, st: float, mth: float, sth: float,
+    inv_ca_x: float, inv_ca_u: float, gb_x: float, gb_u: float, inv_ch_x: float, inv_ch_u: float,
+    gh_x: float, gh_u: float, p_x: float, p_u: float,
+    t_room: float, dt: float, numerical_error: float, same_object: bool,
+) -> tuple[float, float, float, float]:
+    """One Euler step of the twin in UReal arithmetic (``UncertainPlantModel.doStep``).
+
+    Inputs: heater 0/1, the states (T ± σ, Th ± σ), the parameters as UReal pairs — 1/C_air and
+    1/C_heater as ``(1,0).divideBy(C)`` gives them (x = 1/C, u = u_C/C²), G_box, G_heater, and
+    P_on = V·I (u² = I²u_V² + V²u_I²) — T_room crisp, the step, and the numerical-error term added
+    to both σ's (dt² in the paper). ``same_object``: T and Th are one UReal object (the reference's
+    first step), so Th − T has σ = 0. Returns (T, σ_T, Th, σ_Th) after the step.
+    """
+    px = heat * p_x
+    pu = heat * p_u
+    dx = mth - mt
+    du = 0.0 if same_object else math.sqrt(sth * sth + st * st)
+    pth_x = gh_x * dx
+    pth_u = math.sqrt(dx * dx * gh_u * gh_u + gh_x * gh_x * du * du)
+    tph_x = px - pth_x
+    tph_u = math.sqrt(pu * pu + pth_u * pth_u)
+    ex = mt - t_room
+    pob_x = gb_x * ex
+    pob_u = math.sqrt(ex * ex * gb_u * gb_u + gb_x * gb_x * st * st)
+    tpb_x = pth_x - pob_x
+    tpb_u = math.sqrt(pth_u * pth_u + pob_u * pob_u)
+    a_x = inv_ca_x * tpb_x
+    a_u = math.sqrt(tpb_x * tpb_x * inv_ca_u * inv_ca_u + inv_ca_x * inv_ca_x * tpb_u * tpb_u)
+    dtx = a_x * dt
+    dtu = math.sqrt(dt * dt * a_u * a_u)
+    b_x = inv_ch_x * tph_x
+    b_u = math.sqrt(tph_x * tph_x * inv_ch_u * inv_ch_u + inv_ch_x * inv_ch_x * tph_u * tph_u)
+    dthx = b_x * dt
+    dthu = math.sqrt(dt * dt * b_u * b_u)
+    return (
+        mt + dtx,
+        math.sqrt(st * st + dtu * dtu) + numerical_error,
+        mth + dthx,
+        math.sqrt(sth * sth + dthu * dthu) + numerical_error,
+    )
+
+
+@njit(cache=True, inline="always", error_model="numpy")
 def _load_truth(params: np.ndarray) -> tuple[float, float, float, float, float]:
     """(1/C_air, G_box, 1/C_heater, G_heater, P_on) of a parameter row."""
     return 1.0 / params[0], params[1], 1.0 / params[2], params[3], params[4] * params[5]
@@ -287,32 +331,11 @@ def run_lockstep(
             if twin_on:
                 same = shared_initial and k == 0
                 for j in range(nb):
-                    px = heat[j] * m_p_x[j]
-                    pu = heat[j] * m_p_u[j]
-                    dx = mth[j] - mt[j]
-                    du = 0.0 if same else math.sqrt(sth[j] * sth[j] + st[j] * st[j])
-                    pth_x = m_gh_x[j] * dx
-                    pth_u = math.sqrt(dx * dx * m_gh_u[j] * m_gh_u[j] + m_gh_x[j] * m_gh_x[j] * du * du)
-                    tph_x = px - pth_x
-                    tph_u = math.sqrt(pu * pu + pth_u * pth_u)
-                    ex = mt[j] - t_room
-                    eu = st[j]
-                    pob_x = m_gb_x[j] * ex
-                    pob_u = math.sqrt(ex * ex * m_gb_u[j] * m_gb_u[j] + m_gb_x[j] * m_gb_x[j] * eu * eu)
-                    tpb_x = pth_x - pob_x
-                    tpb_u = math.sqrt(pth_u * pth_u + pob_u * pob_u)
-                    a_x = m_ca_x[j] * tpb_x
-                    a_u = math.sqrt(tpb_x * tpb_x * m_ca_u[j] * m_ca_u[j] + m_ca_x[j] * m_ca_x[j] * tpb_u * tpb_u)
-                    dtx = a_x * dt
-                    dtu = math.sqrt(dt * dt * a_u * a_u)
-                    b_x = m_ch_x[j] * tph_x
-                    b_u = math.sqrt(tph_x * tph_x * m_ch_u[j] * m_ch_u[j] + m_ch_x[j] * m_ch_x[j] * tph_u * tph_u)
-                    dthx = b_x * dt
-                    dthu = math.sqrt(dt * dt * b_u * b_u)
-                    mt[j] = mt[j] + dtx
-                    st[j] = math.sqrt(st[j] * st[j] + dtu * dtu) + numerical_error
-                    mth[j] = mth[j] + dthx
-                    sth[j] = math.sqrt(sth[j] * sth[j] + dthu * dthu) + numerical_error
+                    mt[j], st[j], mth[j], sth[j] = twin_step_paper(
+                        heat[j], mt[j], st[j], mth[j], sth[j], m_ca_x[j], m_ca_u[j], m_gb_x[j], m_gb_u[j],
+                        m_ch_x[j], m_ch_u[j], m_gh_x[j], m_gh_u[j], m_p_x[j], m_p_u[j],
+                        t_room, dt, numerical_error, same,
+                    )
             # 3. control tick
             tick = k % steps_per_tick == 0
             n = k // steps_per_tick
