@@ -20,7 +20,10 @@ run axis first: states have shape (n_runs, 2).
 
 from __future__ import annotations
 
-from dataclasses import dataclass, fields
+import json
+import tomllib
+from dataclasses import MISSING, dataclass, fields
+from pathlib import Path
 
 import control
 import numpy as np
@@ -208,8 +211,97 @@ PRESETS = {"paper": paper, "incubator": incubator}
 """Named presets: name -> factory. Each factory's docstring gives the source of its numbers."""
 
 
+PRESET_FILE_KEYS: dict[str, object] = {
+    "name": str, "source": str, "t_room_c": float, "solver_step_s": float, "duration_s": float,
+    "control_period_s": float, "lower_c": float, "upper_c": float, "shared_initial_object": bool,
+    "truth": IncubatorParams, "truth_initial": InitialState, "twin": IncubatorParams,
+    "twin_sigma": ParamUncertainty, "twin_initial": InitialState,
+}
+"""Keys of a preset file (TOML): scalars at the top level, one table per record."""
+
+
+def _record(cls: type, table: object, where: str) -> object:
+    if not isinstance(table, dict):
+        raise TwinbenchError(f"{where}: expected a table")
+    names = [f.name for f in fields(cls)]
+    for k in table:
+        if k not in names:
+            raise TwinbenchError(f"{where}.{k}: unknown key (known: {', '.join(names)})")
+    required = [f.name for f in fields(cls) if f.default is MISSING]
+    for k in required:
+        if k not in table:
+            raise TwinbenchError(f"{where}.{k}: missing")
+    values = {}
+    for k, v in table.items():
+        if isinstance(v, bool) or not isinstance(v, (int, float)):
+            raise TwinbenchError(f"{where}.{k}: expected a number, got {v!r}")
+        values[k] = float(v)
+    try:
+        return cls(**values)
+    except TwinbenchError as exc:
+        raise TwinbenchError(f"{where}: {exc}") from None
+
+
+def load_preset_file(path: str | Path) -> PlantPreset:
+    """A preset from a TOML file (the format :func:`dump_preset_file` writes); errors name file and key."""
+    path = Path(path)
+    try:
+        data = tomllib.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise TwinbenchError(f"{path}: no such preset file") from None
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+        raise TwinbenchError(f"{path}: not valid TOML ({exc})") from None
+    for k in data:
+        if k not in PRESET_FILE_KEYS:
+            raise TwinbenchError(f"{path}: {k}: unknown key (known: {', '.join(PRESET_FILE_KEYS)})")
+    values: dict[str, object] = {}
+    for k, kind in PRESET_FILE_KEYS.items():
+        if k not in data:
+            if k in ("shared_initial_object", "source"):
+                continue
+            raise TwinbenchError(f"{path}: {k}: missing")
+        v = data[k]
+        if kind is str:
+            if not isinstance(v, str):
+                raise TwinbenchError(f"{path}: {k}: expected a string, got {v!r}")
+            values[k] = v
+        elif kind is bool:
+            if not isinstance(v, bool):
+                raise TwinbenchError(f"{path}: {k}: expected true or false, got {v!r}")
+            values[k] = v
+        elif kind is float:
+            if isinstance(v, bool) or not isinstance(v, (int, float)):
+                raise TwinbenchError(f"{path}: {k}: expected a number, got {v!r}")
+            values[k] = float(v)
+        else:
+            values[k] = _record(kind, v, f"{path}: {k}")  # type: ignore[arg-type]
+    values.setdefault("source", str(path))
+    try:
+        return PlantPreset(**values)  # type: ignore[arg-type]
+    except TwinbenchError as exc:
+        raise TwinbenchError(f"{path}: {exc}") from None
+
+
+def dump_preset_file(p: PlantPreset) -> str:
+    """The TOML text of a preset (read back by :func:`load_preset_file`)."""
+    lines = []
+    for k in ("name", "source"):
+        lines.append(f"{k} = {json.dumps(getattr(p, k))}")
+    for k in ("t_room_c", "solver_step_s", "duration_s", "control_period_s", "lower_c", "upper_c"):
+        lines.append(f"{k} = {float(getattr(p, k))!r}")
+    lines.append(f"shared_initial_object = {'true' if p.shared_initial_object else 'false'}")
+    for k in ("truth", "truth_initial", "twin", "twin_sigma", "twin_initial"):
+        rec = getattr(p, k)
+        lines.append(f"\n[{k}]")
+        for f in fields(rec):
+            lines.append(f"{f.name} = {float(getattr(rec, f.name))!r}")
+    return "\n".join(lines) + "\n"
+
+
 def preset(name: str) -> PlantPreset:
-    """The preset called ``name``; a one-line error listing the known ones otherwise."""
+    """The preset called ``name``, or read from ``name`` if it ends in ``.toml``; one-line errors."""
+    if name.endswith(".toml"):
+        return load_preset_file(name)
     try:
         factory = PRESETS[name]
     except KeyError:
