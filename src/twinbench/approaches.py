@@ -66,6 +66,22 @@ APPROACHES: dict[str, Approach] = {
             "MDTS", "mitigated DTS: reading and twin fused by inverse variance; twin reset when σ > limit",
             "twin and reading independent and consistent", lockstep.MDTS, True, True, True,
         ),
+        Approach(
+            "KF", "Kalman filter (filterpy, one per run) on the twin's ZOH model, updated with every reading",
+            "linear model; parameter error first-order and white per tick (Q = J Σθ Jᵀ + Q_model); "
+            "sensor noise white with known σ (treated as Gaussian)",
+            None, True, True, True, factory="twinbench.baselines.kf:make_kf",
+        ),
+        Approach(
+            "UKF", "unscented Kalman filter (filterpy, one per run) estimating T, Th and G_box",
+            "G_box a slow random walk; the other parameters' error first-order and white per tick; "
+            "sensor noise white with known σ (treated as Gaussian)",
+            None, True, True, True, factory="twinbench.baselines.ukf:make_ukf",
+        ),
+        Approach(
+            "BKF", "the KF vectorised over runs in numpy (same math as KF)",
+            "as KF", None, True, True, True, factory="twinbench.baselines.batch_kf:make_batch_kf",
+        ),
     )
 }
 

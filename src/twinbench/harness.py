@@ -126,7 +126,10 @@ class Trace:
 
 def check_runs(n_runs: int) -> int:
     """The number of runs as an int >= 1, or a one-line error."""
-    if isinstance(n_runs, bool) or int(n_runs) != n_runs or n_runs < 1:
+    whole = isinstance(n_runs, (int, np.integer)) or (
+        isinstance(n_runs, float) and np.isfinite(n_runs) and float(n_runs).is_integer()
+    )
+    if isinstance(n_runs, bool) or not whole or n_runs < 1:
         raise TwinbenchError(f"runs must be a whole number >= 1, got {n_runs!r}")
     return int(n_runs)
 

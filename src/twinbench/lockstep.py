@@ -370,12 +370,12 @@ def run_lockstep(
                     vp = sigma_reading * sigma_reading
                     vd = st[j] * st[j]
                     tot = vp + vd
-                    if tot > 0.0:
+                    if vp == 0.0 or vd == 0.0:  # a crisp side wins exactly (uncertain.fuse_arrays)
+                        fx = 0.5 * (reading + mt[j]) if tot == 0.0 else (reading if vp == 0.0 else mt[j])
+                        fs = 0.0
+                    else:
                         fx = (reading * vd + mt[j] * vp) / tot
                         fs = math.sqrt((vp * vd) / tot)
-                    else:
-                        fx = 0.5 * (reading + mt[j])
-                        fs = 0.0
                 if tick:
                     if approach == GT:
                         px, ps = tt[j], 0.0

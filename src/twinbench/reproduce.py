@@ -61,12 +61,15 @@ def table(summary: dict[str, object]) -> str:
     assert isinstance(rows, dict)
     head = (
         f"{'approach':<8} {'mean|err|':>9} {'95% CI':>17} {'median':>7} {'q1':>6} {'q3':>6} "
-        f"{'sw/run':>6} {'syncs/run':>9} {'U range':>15} {'mu range':>15} {'sigma(end)':>10}"
+        f"{'sw/run':>6} {'syncs/run':>9} {'cov2s':>6} {'NIS':>6} {'U range':>15} {'mu range':>15} {'sigma(end)':>10}"
     )
     lines = [head, "-" * len(head)]
 
     def rng(v: object) -> str:
         return "-" if v is None else f"{v[0]:.3f}-{v[1]:.3f}"  # type: ignore[index]
+
+    def opt(v: object, width: int) -> str:
+        return f"{'-':>{width}}" if v is None else f"{v:{width}.3f}"
 
     for name, s in rows.items():
         m = s["mean_abs_switch_error_c"]
@@ -75,6 +78,7 @@ def table(summary: dict[str, object]) -> str:
             f"{name:<8} {m['value']:9.4f} [{m['ci95'][0]:.4f}, {m['ci95'][1]:.4f}] "
             f"{s['median_abs_switch_error_c']:7.4f} {s['quartiles_abs_switch_error_c'][0]:6.3f} "
             f"{s['quartiles_abs_switch_error_c'][1]:6.3f} {s['switches_per_run']:6.2f} {s['syncs_per_run']:9.2f} "
+            f"{opt(s.get('coverage_2sigma'), 6)} {opt(s.get('nis_mean'), 6)} "
             f"{rng(s['sigma_model_range_c']):>15} {rng(s['sigma_fused_range_c']):>15} "
             f"{'-' if fin is None else f'{fin:.4f}':>10}"
         )

@@ -38,9 +38,9 @@ DEPENDENCIES = ("numpy", "scipy", "filterpy", "control", "numba", "matplotlib")
 
 
 def _fmt(a: np.ndarray) -> np.ndarray:
-    """Numbers as text with 15 significant digits; NaN as an empty field."""
+    """Numbers as text that reads back to the same float (shortest repr); NaN as an empty field."""
     flat = np.asarray(a, dtype=float).ravel()
-    out = np.array([f"{v:.15g}" if v == v and abs(v) != float("inf") else "" for v in flat.tolist()], dtype=object)
+    out = np.array([repr(v) if v == v and abs(v) != float("inf") else "" for v in flat.tolist()], dtype=object)
     return out.reshape(np.shape(a))
 
 

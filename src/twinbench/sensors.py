@@ -46,6 +46,7 @@ class AveragedSensor:
         ``true_t_c`` has shape (...,); ``uniforms`` has shape (..., n_sensors) with values in [0, 1)
         (one per sensor, from the run's generator). Returns shape (...,).
         """
+        true_t_c = np.asarray(true_t_c, dtype=float)
         errors = -self.half_width_c + 2.0 * self.half_width_c * np.asarray(uniforms, dtype=float)
         if self.quantisation_c > 0.0:
             per_sensor = true_t_c[..., None] + errors

@@ -397,12 +397,15 @@ def fuse_arrays(
 
     x = (σd² xp + σp² xd) / (σp² + σd²),  σ² = σp² σd² / (σp² + σd²).
 
-    Where both σ are 0 the result is the plain mean with σ = 0 (no division by zero).
+    Where one σ is 0 the result is exactly that value (σ = 0); where both are, the plain mean.
     """
+    xp, xd = np.asarray(xp, float), np.asarray(xd, float)
     vp, vd = np.asarray(sp, float) ** 2, np.asarray(sd, float) ** 2
     total = vp + vd
     safe = np.where(total > 0, total, 1.0)
-    x = np.where(total > 0, (vd * xp + vp * xd) / safe, 0.5 * (np.asarray(xp) + np.asarray(xd)))
+    x = np.where(total > 0, (vd * xp + vp * xd) / safe, 0.5 * (xp + xd))
+    # a crisp side wins exactly (the formula would round (vd*xp)/vd)
+    x = np.where((vp == 0) & (vd > 0), xp, np.where((vd == 0) & (vp > 0), xd, x))
     sigma = np.sqrt(np.where(total > 0, vp * vd / safe, 0.0))
     return x, sigma
 
