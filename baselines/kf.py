@@ -1,0 +1,83 @@
+"""KF: a linear Kalman filter per run on the twin's ZOH model, with filterpy's ``KalmanFilter``.
+
+One ``filterpy.kalman.KalmanFilter`` per run (dim_x = 2, dim_z = 1, dim_u = 2). Each tick, for
+every run: if interval_s > 0, ``predict(u, B, F, Q)`` with u = [heater, T_room] and
+Q = Q(x̂, u) of (M3) in :mod:`twinbench.baselines.model` (evaluated at the posterior mean before
+the prediction); the prior T, its σ and S = H P⁻ Hᵀ + R are recorded; then ``update(z=reading)``
+(filterpy's Joseph-form update). The reading is used at every tick, so synced is True throughout.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from filterpy.kalman import KalmanFilter
+
+from twinbench.baselines import model as mdl
+from twinbench.baselines.model import KFConfig, LinearModel
+from twinbench.estimators import TickEstimate
+from twinbench.harness import Scenario
+
+
+def new_filter(m: LinearModel) -> KalmanFilter:
+    """A filterpy KF at the model's initial state (x0, P0), H = [1, 0], R = σ_reading²."""
+    kf = KalmanFilter(dim_x=2, dim_z=1, dim_u=2)
+    kf.x = m.x0.reshape(2, 1).copy()
+    kf.P = m.p0.copy()
+    kf.F = m.f.copy()
+    kf.B = m.b.copy()
+    kf.Q = m.q_model.copy()
+    kf.H = mdl.H.copy()
+    kf.R = np.array([[m.r_c2]])
+    return kf
+
+
+@dataclass(frozen=True)
+class FilterpyKF:
+    """The KF approach (TickEstimator protocol); its state is the list of per-run filters."""
+
+    scenario: Scenario
+    config: KFConfig
+    model: LinearModel
+    name: str = "KF"
+    uncertainty_aware: bool = True
+
+    def model_for(self, interval_s: float) -> LinearModel:
+        """The model over ``interval_s`` (the prebuilt one for the control period)."""
+        if abs(interval_s - self.model.dt_s) <= 1e-12 * self.model.dt_s:
+            return self.model
+        return mdl.build(self.scenario, self.config, interval_s)
+
+    def init(self, n_runs: int) -> list[KalmanFilter]:
+        return [new_filter(self.model) for _ in range(n_runs)]
+
+    def step(
+        self, state: list[KalmanFilter], reading: np.ndarray, heater: np.ndarray, interval_s: float
+    ) -> tuple[list[KalmanFilter], TickEstimate]:
+        n = len(state)
+        if interval_s > 0:
+            m = self.model_for(interval_s)
+            u = m.inputs(heater)
+            q = m.q(np.stack([kf.x[:, 0] for kf in state]), u)
+            for r, kf in enumerate(state):
+                kf.predict(u=u[r].reshape(2, 1), B=m.b, F=m.f, Q=q[r])
+        prior_x = np.array([kf.x[0, 0] for kf in state])
+        prior_sigma = np.sqrt([kf.P[0, 0] for kf in state])
+        s = np.array([kf.P[0, 0] + self.model.r_c2 for kf in state])
+        for r, kf in enumerate(state):
+            kf.update(z=float(reading[r]))
+        est = TickEstimate(
+            x=np.array([kf.x[0, 0] for kf in state]),
+            sigma=np.sqrt([kf.P[0, 0] for kf in state]),
+            synced=np.ones(n, dtype=bool),
+            prior_x=prior_x,
+            prior_sigma=prior_sigma,
+            innovation_var=s,
+        )
+        return state, est
+
+
+def make_kf(scenario: Scenario, config: KFConfig = KFConfig()) -> FilterpyKF:
+    """The KF approach's estimator for ``scenario`` (factory of ``approaches.APPROACHES['KF']``)."""
+    return FilterpyKF(scenario, config, mdl.build(scenario, config))

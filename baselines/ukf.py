@@ -1,0 +1,221 @@
+"""UKF: an unscented Kalman filter that also estimates G_box (optionally C_air), with filterpy.
+
+State s = [T, Th, G_box] (or [T, Th, G_box, C_air] with ``augment_c_air``). One
+``filterpy.kalman.UnscentedKalmanFilter`` with ``MerweScaledSigmaPoints`` per run. The transition
+is the exact zero-order hold of equations (1)-(2) of :mod:`twinbench.plants` over the interval,
+heater held, with the parameters of the sigma point (nonlinear in G_box, C_air)::
+
+    x(Δ) = x_ss + e^{AΔ} (x − x_ss),   x_ss = −A⁻¹ B_c u                                  (U1)
+    e^{AΔ} = e^{τΔ} [cosh(ωΔ) I + sinh(ωΔ)/ω (A − τ I)],  τ = tr A / 2,  ω² = τ² − det A    (U2)
+
+(U2) is the closed form of the 2×2 exponential; ω² = ((a₀₀ − a₁₁)/2)² + a₀₁ a₁₀ > 0 here since
+both couplings are positive, so ω is real. The augmented parameters are random walks,
+θ_{k+1} = θ_k + w, w ~ N(0, q_rw²) per tick. The remaining (non-augmented) parameters' uncertainty
+enters the [T, Th] block of Q as Q_param (M3) of :mod:`twinbench.baselines.model` with the
+augmented parameters removed from Σ_θ, plus Q_model — the same white-per-tick approximation as KF.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from filterpy.kalman import MerweScaledSigmaPoints, UnscentedKalmanFilter
+
+from twinbench.baselines import model as mdl
+from twinbench.baselines.model import KFConfig, LinearModel
+from twinbench.errors import require_non_negative, require_positive
+from twinbench.estimators import TickEstimate
+from twinbench.harness import Scenario
+
+
+@dataclass(frozen=True)
+class UKFConfig:
+    """Choices of the UKF baseline; defaults documented per field."""
+
+    kf: KFConfig = field(default_factory=KFConfig)
+    """Q_model, Σ_θ scale and P0 floor, as for KF."""
+    augment_c_air: bool = False
+    """Also estimate C_air (state [T, Th, G_box, C_air])."""
+    g_box_rw_w_per_k: float = 1e-4
+    """σ of the G_box random walk per control tick, W/K. A choice: small against the twin's
+    σ_G_box = 0.015 W/K (paper preset), so G_box is learnt as a near-constant; over 2500 s
+    (834 ticks) the walk alone would spread it by only ≈ 0.003 W/K."""
+    c_air_rw_j_per_k: float = 1e-4
+    """σ of the C_air random walk per control tick, J/K (used with ``augment_c_air``)."""
+    g_box_sigma0_w_per_k: float | None = None
+    """Initial σ of G_box, W/K; None: the twin's σ (times ``kf.param_sigma_scale``)."""
+    c_air_sigma0_j_per_k: float | None = None
+    """Initial σ of C_air, J/K; None: the twin's σ (times ``kf.param_sigma_scale``)."""
+    alpha: float = 0.5
+    """Merwe spread α (a choice: moderate, keeps the central weight O(1))."""
+    beta: float = 2.0
+    """Merwe β = 2, optimal for Gaussian priors (Van der Merwe 2004)."""
+    kappa: float = 0.0
+    """Merwe κ (0, the common choice 3 − n for n = 3)."""
+
+    def __post_init__(self) -> None:
+        require_non_negative("g_box_rw_w_per_k", self.g_box_rw_w_per_k)
+        require_non_negative("c_air_rw_j_per_k", self.c_air_rw_j_per_k)
+        if self.g_box_sigma0_w_per_k is not None:
+            require_positive("g_box_sigma0_w_per_k", self.g_box_sigma0_w_per_k)
+        if self.c_air_sigma0_j_per_k is not None:
+            require_positive("c_air_sigma0_j_per_k", self.c_air_sigma0_j_per_k)
+        require_positive("alpha", self.alpha)
+
+    @property
+    def dim_x(self) -> int:
+        return 4 if self.augment_c_air else 3
+
+
+def zoh_propagate(
+    t: float, th: float, heater: float, t_room: float,
+    c_air: float, g_box: float, c_heater: float, g_heater: float, p_on: float, dt: float,
+) -> tuple[float, float]:
+    """(U1)-(U2): the exact ZOH state after ``dt`` seconds with the heater held (scalars)."""
+    a00 = -(g_heater + g_box) / c_air
+    a01 = g_heater / c_air
+    a10 = g_heater / c_heater
+    a11 = -g_heater / c_heater
+    b0 = g_box / c_air * t_room
+    b1 = p_on / c_heater * heater
+    det = a00 * a11 - a01 * a10
+    # x_ss = -A^{-1} b
+    ss0 = -(a11 * b0 - a01 * b1) / det
+    ss1 = -(-a10 * b0 + a00 * b1) / det
+    tau = 0.5 * (a00 + a11)
+    omega = math.sqrt(0.25 * (a00 - a11) ** 2 + a01 * a10)
+    e = math.exp(tau * dt)
+    ch = math.cosh(omega * dt)
+    sh = math.sinh(omega * dt) / omega if omega > 0.0 else dt
+    d0 = t - ss0
+    d1 = th - ss1
+    n0 = e * (ch * d0 + sh * ((a00 - tau) * d0 + a01 * d1))
+    n1 = e * (ch * d1 + sh * (a10 * d0 + (a11 - tau) * d1))
+    return ss0 + n0, ss1 + n1
+
+
+@dataclass(frozen=True)
+class Transition:
+    """fx(s, dt, heater) of the UKF: (U1) with the sigma point's G_box (and C_air); θ random walk."""
+
+    theta: np.ndarray
+    """The twin's six parameters (PARAM_NAMES order); augmented ones are taken from s."""
+    t_room_c: float
+    augment_c_air: bool
+
+    def __call__(self, s: np.ndarray, dt: float, heater: float) -> np.ndarray:
+        ca = float(s[3]) if self.augment_c_air else float(self.theta[0])
+        t, th = zoh_propagate(
+            float(s[0]), float(s[1]), heater, self.t_room_c,
+            ca, float(s[2]), float(self.theta[2]), float(self.theta[3]), float(self.theta[4] * self.theta[5]), dt,
+        )
+        out = s.copy()
+        out[0] = t
+        out[1] = th
+        return out
+
+
+def measure(s: np.ndarray) -> np.ndarray:
+    """hx(s) = H s = [T]."""
+    return s[:1].copy()
+
+
+@dataclass(frozen=True)
+class FilterpyUKF:
+    """The UKF approach (TickEstimator protocol); its state is the list of per-run filters."""
+
+    scenario: Scenario
+    config: UKFConfig
+    model: LinearModel
+    """The linear model with the augmented parameters removed from Σ_θ (for Q_param)."""
+    name: str = "UKF"
+    uncertainty_aware: bool = True
+
+    def model_for(self, interval_s: float) -> LinearModel:
+        if abs(interval_s - self.model.dt_s) <= 1e-12 * self.model.dt_s:
+            return self.model
+        return mdl.build(self.scenario, self.config.kf, interval_s, state_block_mask(self.config))
+
+    def q_params(self) -> np.ndarray:
+        """Random-walk variances of the augmented parameters per tick."""
+        rw = [self.config.g_box_rw_w_per_k**2]
+        if self.config.augment_c_air:
+            rw.append(self.config.c_air_rw_j_per_k**2)
+        return np.array(rw)
+
+    def new_filter(self) -> UnscentedKalmanFilter:
+        c = self.config
+        p = self.scenario.plant
+        scale = c.kf.param_sigma_scale
+        n = c.dim_x
+        points = MerweScaledSigmaPoints(n, alpha=c.alpha, beta=c.beta, kappa=c.kappa)
+        fx = Transition(p.twin.as_array(), float(p.t_room_c), c.augment_c_air)
+        ukf = UnscentedKalmanFilter(dim_x=n, dim_z=1, dt=p.control_period_s, hx=measure, fx=fx, points=points)
+        x0 = [self.model.x0[0], self.model.x0[1], p.twin.g_box_w_per_k]
+        s0 = [c.g_box_sigma0_w_per_k if c.g_box_sigma0_w_per_k is not None else scale * p.twin_sigma.g_box_w_per_k]
+        if c.augment_c_air:
+            x0.append(p.twin.c_air_j_per_k)
+            s0.append(c.c_air_sigma0_j_per_k if c.c_air_sigma0_j_per_k is not None else scale * p.twin_sigma.c_air_j_per_k)
+        ukf.x = np.array(x0, dtype=float)
+        p0 = np.zeros((n, n))
+        p0[:2, :2] = self.model.p0
+        p0[2:, 2:] = np.diag(np.maximum(np.square(s0), 0.0))
+        ukf.P = p0
+        ukf.R = np.array([[self.model.r_c2]])
+        return ukf
+
+    def init(self, n_runs: int) -> list[UnscentedKalmanFilter]:
+        return [self.new_filter() for _ in range(n_runs)]
+
+    def step(
+        self, state: list[UnscentedKalmanFilter], reading: np.ndarray, heater: np.ndarray, interval_s: float
+    ) -> tuple[list[UnscentedKalmanFilter], TickEstimate]:
+        n = len(state)
+        nx = self.config.dim_x
+        if interval_s > 0:
+            m = self.model_for(interval_s)
+            u = m.inputs(heater)
+            q2 = m.q(np.stack([f.x[:2] for f in state]), u)
+            qp = np.diag(self.q_params())
+            for r, f in enumerate(state):
+                q = np.zeros((nx, nx))
+                q[:2, :2] = q2[r]
+                q[2:, 2:] = qp
+                f.Q = q
+                f.predict(dt=interval_s, heater=float(heater[r]))
+        else:
+            # no prediction: the update's sigma points come straight from (x0, P0)
+            for f in state:
+                f.sigmas_f = f.points_fn.sigma_points(f.x, f.P)
+                f.x_prior = f.x.copy()
+                f.P_prior = f.P.copy()
+        prior_x = np.array([f.x[0] for f in state])
+        prior_sigma = np.sqrt([f.P[0, 0] for f in state])
+        s = np.array([f.P[0, 0] + self.model.r_c2 for f in state])
+        for r, f in enumerate(state):
+            f.update(np.array([float(reading[r])]))
+        est = TickEstimate(
+            x=np.array([f.x[0] for f in state]),
+            sigma=np.sqrt([f.P[0, 0] for f in state]),
+            synced=np.ones(n, dtype=bool),
+            prior_x=prior_x,
+            prior_sigma=prior_sigma,
+            innovation_var=s,
+        )
+        return state, est
+
+
+def state_block_mask(config: UKFConfig) -> np.ndarray:
+    """Which parameters stay in Σ_θ of the [T, Th] block: all but the augmented ones."""
+    keep = np.ones(6, dtype=bool)
+    keep[1] = False
+    if config.augment_c_air:
+        keep[0] = False
+    return keep
+
+
+def make_ukf(scenario: Scenario, config: UKFConfig = UKFConfig()) -> FilterpyUKF:
+    """The UKF approach's estimator for ``scenario`` (factory of ``approaches.APPROACHES['UKF']``)."""
+    return FilterpyUKF(scenario, config, mdl.build(scenario, config.kf, None, state_block_mask(config)))

@@ -1,0 +1,87 @@
+"""Benchmark: the Kalman baselines KF (filterpy), UKF (filterpy) and BKF (numpy batch), 100 runs × 2500 s.
+
+Run:  python benchmarks/bench_kf.py [--runs 100] [--repeats 3]
+
+Prints, for each filter, (a) the closed-loop wall time of ``harness.run`` on the paper preset
+(true plant at 1 ms Euler steps + sensor + filter + controller) and (b) the filter alone: its
+``step`` calls replayed on the readings and heater commands recorded in (a) (the replay is checked
+to reproduce the closed-loop estimates). The harness floor — the same closed loop with the
+reading itself as the estimator — is printed too, so (a) − floor is the filter's share.
+Target (issue 3): BKF handles the 100 runs in under 0.5 s.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import time
+
+import numpy as np
+
+from twinbench import harness, plants
+from twinbench.approaches import approach
+from twinbench.estimators import ReadingEstimator, TickEstimator
+from twinbench.harness import Scenario, Trace
+
+
+def replay(scenario: Scenario, est: TickEstimator, trace: Trace) -> tuple[float, np.ndarray]:
+    """Wall time of the estimator's steps on the trace's readings and held commands; its estimates."""
+    n, nt = trace.reading.shape
+    held = np.concatenate([np.zeros((n, 1)), trace.command[:, :-1].astype(float)], axis=1)
+    period = float(scenario.plant.control_period_s)
+    out = np.empty((n, nt))
+    t0 = time.perf_counter()
+    state = est.init(n)
+    for k in range(nt):
+        state, e = est.step(state, trace.reading[:, k], held[:, k], 0.0 if k == 0 else period)
+        out[:, k] = e.x
+    return time.perf_counter() - t0, out
+
+
+def best_of(repeats: int, fn):  # type: ignore[no-untyped-def]
+    best, result = float("inf"), None
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        result = fn()
+        best = min(best, time.perf_counter() - t0)
+    return best, result
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--runs", type=int, default=100)
+    parser.add_argument("--repeats", type=int, default=3)
+    args = parser.parse_args()
+    print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
+          f"Python {platform.python_version()}")
+    scenario = harness.paper_scenario(plants.paper())
+    runs = np.arange(args.runs)
+
+    t0 = time.perf_counter()
+    harness.run(harness.paper_scenario(plants.paper(), 3.0), approach("BKF"), 1, 0)
+    print(f"kernel compile or cache load: {time.perf_counter() - t0:.2f} s")
+
+    floor, _ = best_of(args.repeats, lambda: harness.run_tick(scenario, ReadingEstimator(scenario.sensor.sigma_c), runs, 0))
+    print(f"harness floor (truth 1 ms Euler + sensor + controller, reading as estimator): {floor:.3f} s")
+    print(f"{args.runs} runs x {scenario.duration_s:g} s ({scenario.n_ticks} ticks):")
+    for name in ("BKF", "KF", "UKF"):
+        a = approach(name)
+        reps = args.repeats if name == "BKF" else 1
+        closed, trace = best_of(reps, lambda: harness.run(scenario, a, args.runs, 0))
+        est = a.make_estimator(scenario)
+        alone = float("inf")
+        for _ in range(reps):
+            t, x = replay(scenario, est, trace)
+            alone = min(alone, t)
+        dev = float(np.max(np.abs(x - trace.perceived_t)))
+        print(f"  {name:<4} closed loop {closed:7.3f} s (floor {floor:.3f} s + filter ~{closed - floor:.3f} s); "
+              f"filter alone {alone:7.3f} s ({1e6 * alone / (args.runs * scenario.n_ticks):.2f} µs per run-tick); "
+              f"replay max |Δx| {dev:.1e}")
+        if name == "BKF":
+            print(f"       BKF target < 0.5 s: filter alone {'met' if alone < 0.5 else 'NOT met'}, "
+                  f"closed loop {'met' if closed < 0.5 else 'NOT met'}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,73 @@
+"""KF (filterpy): steady-state gain against control.dlqe; closed-loop consistency and syncs."""
+
+from __future__ import annotations
+
+import control
+import numpy as np
+import pytest
+
+from twinbench import harness, metrics, plants
+from twinbench.approaches import APPROACHES
+from twinbench.baselines import kf
+from twinbench.baselines import model as mdl
+from twinbench.harness import Trace
+
+
+@pytest.mark.parametrize("q", [1e-4, 1e-2])
+def test_steady_state_gain_matches_dlqe(q: float) -> None:
+    """Constant Q, R: after many steps filterpy's K satisfies F K = L of dlqe (predictor form).
+
+    dlqe's estimator is x̂⁻_{k+1} = F x̂⁻_k + B u + L (y_k − H x̂⁻_k), so L = F P Hᵀ S⁻¹ = F K
+    with P the steady prior covariance, which is dlqe's P.
+    """
+    sc = harness.paper_scenario(plants.paper())
+    m = mdl.build(sc, mdl.KFConfig(q_model_t_c2=q, q_model_th_c2=q, param_noise=False))
+    f = kf.new_filter(m)
+    for _ in range(2000):
+        f.predict(u=np.array([[1.0], [21.0]]), B=m.b, F=m.f, Q=m.q_model)
+        f.update(z=30.0)
+    big_l, p, _ = control.dlqe(m.f, np.eye(2), mdl.H, m.q_model, np.array([[m.r_c2]]))
+    np.testing.assert_allclose(m.f @ f.K, big_l, rtol=0, atol=1e-6)
+    np.testing.assert_allclose(f.K, np.linalg.solve(m.f, big_l), rtol=0, atol=1e-6)
+    np.testing.assert_allclose(f.P_prior, p, rtol=0, atol=1e-6)
+
+
+@pytest.fixture(scope="module")
+def kf_trace() -> Trace:
+    """KF in the closed loop on the paper preset: 20 runs x 600 s."""
+    sc = harness.paper_scenario(plants.paper(), 600.0)
+    return harness.run(sc, APPROACHES["KF"], 20, 0)
+
+
+def test_closed_loop_nis_inside_chi2_band(kf_trace: Trace) -> None:
+    """Default Q (Q_param + (0.01 °C)² per tick): NIS, averaged over runs, inside its 95 % band.
+
+    Measured at the defaults: NIS mean 0.85 in [0.48, 1.71]; 92 % of ticks inside the band.
+    """
+    ni = metrics.nis(kf_trace)
+    assert ni is not None and ni.n_runs == 20
+    lo, hi = ni.band95
+    assert lo < ni.mean < hi
+    assert ni.frac_in_band95 > 0.85
+    ne = metrics.nees(kf_trace)
+    assert ne is not None and ne.band95[0] < ne.mean < ne.band95[1]
+
+
+def test_closed_loop_coverage(kf_trace: Trace) -> None:
+    assert 0.9 < metrics.coverage(kf_trace, 2.0) <= 1.0
+
+
+def test_syncs_every_tick(kf_trace: Trace) -> None:
+    n_ticks = kf_trace.time_s.size
+    assert n_ticks == 201
+    assert np.all(kf_trace.syncs.sum(axis=1) == n_ticks)
+    assert metrics.syncs_per_run(kf_trace) == n_ticks
+
+
+def test_registered_baselines_build_their_estimators() -> None:
+    sc = harness.paper_scenario(plants.paper(), 30.0)
+    for name in ("KF", "UKF", "BKF"):
+        a = APPROACHES[name]
+        assert a.code is None and a.uncertainty_aware
+        est = a.make_estimator(sc)
+        assert est.name == name and est.uncertainty_aware
