@@ -92,14 +92,63 @@ def build_parser() -> argparse.ArgumentParser:
     fail.add_argument("--no-sweep", action="store_true", help="skip the trade-off curves")
     fail.add_argument("--quiet", action="store_true", help="no progress output")
 
-    sub.add_parser("list", help="list presets and approaches", description="List presets and approaches.")
+    runp = sub.add_parser(
+        "run",
+        help="run an experiment file (TOML)",
+        description=(
+            "Run an experiment file: every grid point x approach x detector on the same seeds. Writes "
+            "switch_errors.csv, uncertainty.csv, runs.csv, trace_run0.csv, detections.csv (with "
+            "detectors or faults), summary.json and manifest.json to --out. See benchmarks/*.toml."
+        ),
+    )
+    runp.add_argument("experiment", type=Path, help="the experiment file (TOML)")
+    runp.add_argument("--runs", type=_runs, default=None, help="override the file's runs")
+    runp.add_argument("--seed", type=_seed, default=None, help="override the file's seed")
+    runp.add_argument("--out", type=Path, default=None, help="results folder (default: a fresh one under results/)")
+    runp.add_argument("--quiet", action="store_true", help="no progress output")
+
+    cmp_ = sub.add_parser(
+        "compare",
+        help="compare results folders: means, bootstrap CIs, paired differences",
+        description=(
+            "Compare the runs.csv of one or more 'twinbench run' folders: for each metric and label "
+            "(approach[/detector]), the mean over runs with a 95%% bootstrap CI, and the paired "
+            "difference against --reference on common seeds and runs."
+        ),
+    )
+    cmp_.add_argument("folders", type=Path, nargs="+", help="results folders")
+    cmp_.add_argument("--reference", default=None, help="reference label (default: the first); e.g. MDTS or DIR:MDTS")
+    cmp_.add_argument("--json", type=Path, default=None, help="also write the comparison as JSON here")
+
+    rpt = sub.add_parser(
+        "report",
+        help="figures and a Markdown report of a results folder",
+        description="Write figures/ (PNG and SVG) and report.md into a results folder, from its data files.",
+    )
+    rpt.add_argument("folder", type=Path, help="a results folder")
+
+    sub.add_parser(
+        "list",
+        help="list presets, approaches, detectors, faults and metrics",
+        description="List presets, approaches, detectors, faults and metrics, one line each.",
+    )
     return parser
 
 
 def _progress(quiet: bool):  # type: ignore[no-untyped-def]
+    """A one-line progress display on a terminal (rewritten in place); None when quiet or piped."""
     if quiet or not sys.stderr.isatty():
         return None
-    return lambda msg: print(msg, file=sys.stderr, flush=True)
+
+    def show(msg: str) -> None:
+        print(f"\r\x1b[2K{msg}", end="", file=sys.stderr, flush=True)
+
+    return show
+
+
+def _done(progress: object) -> None:
+    if progress is not None:
+        print(file=sys.stderr, flush=True)
 
 
 def cmd_reproduce_paper(args: argparse.Namespace, argv: list[str]) -> int:
@@ -157,6 +206,42 @@ def cmd_reproduce_failure(args: argparse.Namespace, argv: list[str]) -> int:
     return 0
 
 
+def cmd_run(args: argparse.Namespace, argv: list[str]) -> int:
+    from twinbench import experiments, results, runner
+
+    exps = experiments.with_overrides(experiments.load(args.experiment), args.runs, args.seed)
+    out = args.out if args.out is not None else results.default_out_dir(exps[0].name)
+    if out.exists() and (not out.is_dir() or any(out.iterdir())):
+        raise TwinbenchError(f"output folder {out} already exists and is not empty")
+    progress = _progress(args.quiet)
+    t0 = time.perf_counter()
+    outcomes = runner.run_experiments(exps, progress)
+    _done(progress)
+    summary = runner.write_results(out, exps, outcomes, ["twinbench", *argv])
+    print(runner.table(summary))
+    print(f"{exps[0].name}: {len(exps)} point(s), {exps[0].runs} runs, seed {exps[0].seed}, "
+          f"{time.perf_counter() - t0:.1f} s wall; results in {out}")
+    return 0
+
+
+def cmd_compare(args: argparse.Namespace) -> int:
+    from twinbench import compare, results
+
+    result = compare.compare(list(args.folders), args.reference)
+    print(compare.table(result))
+    if args.json is not None:
+        args.json.write_text(results.dumps(result), encoding="utf-8")
+    return 0
+
+
+def cmd_report(args: argparse.Namespace) -> int:
+    from twinbench import report
+
+    path = report.build(args.folder)
+    print(f"wrote {path} and {path.parent / 'figures'}")
+    return 0
+
+
 def cmd_list() -> int:
     from twinbench.approaches import APPROACHES
     from twinbench.plants import PRESETS
@@ -168,7 +253,30 @@ def cmd_list() -> int:
     print("approaches:")
     for a in APPROACHES.values():
         print(f"  {a.name:<10} {a.description}")
+    from twinbench.detectors import DETECTOR_DESCRIPTIONS
+    from twinbench.faults import FAULT_DESCRIPTIONS
+
+    print("detectors:")
+    for name, text in DETECTOR_DESCRIPTIONS.items():
+        print(f"  {name:<20} {text}")
+    print("faults:")
+    for name, text in FAULT_DESCRIPTIONS.items():
+        print(f"  {name:<18} {text}")
+    print("metrics:")
+    for name, text in METRIC_DESCRIPTIONS.items():
+        print(f"  {name:<24} {text}")
     return 0
+
+
+METRIC_DESCRIPTIONS = {
+    "mean_abs_switch_error_c": "mean |perceived - true T| at heater switches, with a run-bootstrap 95% CI",
+    "rmse_c": "RMSE of perceived vs true T over all ticks",
+    "coverage_2sigma": "fraction of ticks with true T within perceived T +- 2 sigma (ideal 0.95)",
+    "nees / nis": "normalised estimation error / innovation squared, with chi2 95% bands",
+    "syncs_per_run": "times per run the twin took information from the plant (resets, updates)",
+    "latency_s": "alarm time - fault time (detections.csv)",
+    "false_alarms_per_hour": "alarms on fault-free runs per monitored hour",
+}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -179,6 +287,12 @@ def main(argv: list[str] | None = None) -> int:
             return cmd_reproduce_paper(args, argv)
         if args.command == "reproduce" and args.study == "failure":
             return cmd_reproduce_failure(args, argv)
+        if args.command == "run":
+            return cmd_run(args, argv)
+        if args.command == "compare":
+            return cmd_compare(args)
+        if args.command == "report":
+            return cmd_report(args)
         if args.command == "list":
             return cmd_list()
         raise TwinbenchError(f"unknown command {args.command!r}")

@@ -65,3 +65,48 @@ def tradeoff_figure(rows: list[dict[str, object]], out: Path, stem: str = "detec
     ax.legend(fontsize=8)
     ax.grid(alpha=0.3)
     return _save(fig, out, stem)
+
+
+def switch_error_violins(errors: dict[str, np.ndarray], out: Path, stem: str = "switch_errors") -> Path:
+    """Violin plot of perceived − true temperature at heater switches per approach (paper Fig. 12)."""
+    fig, ax = plt.subplots(figsize=(max(5, 1.3 * len(errors) + 2), 4.5))
+    names = [k for k, v in errors.items() if len(v)]
+    ax.violinplot([errors[k] for k in names], showmedians=True, showextrema=True)
+    ax.set_xticks(range(1, len(names) + 1), names, rotation=20)
+    ax.axhline(0.0, color="k", lw=0.8)
+    ax.set_ylabel("perceived − true T at switch (°C)")
+    ax.set_title("Error at heater switches")
+    ax.grid(alpha=0.3, axis="y")
+    return _save(fig, out, stem)
+
+
+def uncertainty_violins(sigmas: dict[str, np.ndarray], out: Path, stem: str = "uncertainties") -> Path:
+    """Violin plot of U′ (reading σ), U (twin σ) and μ (fused σ) over all ticks (paper Fig. 13)."""
+    fig, ax = plt.subplots(figsize=(6, 4.5))
+    names = [k for k, v in sigmas.items() if len(v)]
+    ax.violinplot([sigmas[k] for k in names], showmedians=True, showextrema=True)
+    ax.set_xticks(range(1, len(names) + 1), names)
+    ax.set_ylabel("standard uncertainty (°C)")
+    ax.set_title("Uncertainties at every control tick")
+    ax.grid(alpha=0.3, axis="y")
+    return _save(fig, out, stem)
+
+
+def flow_pipe(
+    time_s: np.ndarray, true_t: np.ndarray, perceived: np.ndarray, sigma: np.ndarray, command: np.ndarray,
+    label: str, out: Path, stem: str = "flow_pipe",
+) -> Path:
+    """One run: true T, perceived T ± 2σ (the flow pipe) and the heater command (paper Fig. 7)."""
+    fig, (ax, ax_h) = plt.subplots(2, 1, figsize=(9, 5.5), sharex=True, height_ratios=(3, 1))
+    ax.plot(time_s, true_t, color="C3", lw=1.0, label="true T")
+    ax.plot(time_s, perceived, color="C0", lw=1.0, label=f"{label}: perceived T")
+    ok = np.isfinite(sigma)
+    ax.fill_between(time_s, np.where(ok, perceived - 2 * sigma, np.nan), np.where(ok, perceived + 2 * sigma, np.nan),
+                    color="C0", alpha=0.25, label="± 2σ")
+    ax.set_ylabel("box temperature (°C)")
+    ax.legend(fontsize=8)
+    ax_h.step(time_s, command, where="post", color="C1")
+    ax_h.set_ylabel("heater")
+    ax_h.set_xlabel("time (s)")
+    ax.set_title(f"Flow pipe of one run: {label}")
+    return _save(fig, out, stem)

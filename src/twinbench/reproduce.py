@@ -92,5 +92,6 @@ def write_folder(
     with results.atomic_dir(out) as tmp:
         results.write_text(tmp, "switch_errors.csv", results.switch_errors_csv(traces))
         results.write_text(tmp, "uncertainty.csv", results.uncertainty_csv(traces))
+        results.write_text(tmp, "trace_run0.csv", results.trace_run_csv(traces, 0))
         results.write_text(tmp, "summary.json", results.dumps(summary))
         results.write_text(tmp, "manifest.json", results.dumps(results.manifest(protocol, seed, command)))

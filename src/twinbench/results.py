@@ -33,11 +33,12 @@ from twinbench.harness import Trace
 from twinbench.metrics import switch_errors
 
 SWITCH_COLUMNS = ("approach", "run", "switch", "time_s", "perceived", "actual", "error")
+TRACE_COLUMNS = ("approach", "detector", "time_s", "true_t", "perceived_t", "perceived_sigma", "command", "reading")
 UNCERTAINTY_COLUMNS = ("approach", "run", "time_s", "sigma_reading", "sigma_model", "sigma_fused")
 DEPENDENCIES = ("numpy", "scipy", "filterpy", "control", "numba", "matplotlib")
 
 
-def _fmt(a: np.ndarray) -> np.ndarray:
+def format_numbers(a: np.ndarray) -> np.ndarray:
     """Numbers as text that reads back to the same float (shortest repr); NaN as an empty field."""
     flat = np.asarray(a, dtype=float).ravel()
     out = np.array([repr(v) if v == v and abs(v) != float("inf") else "" for v in flat.tolist()], dtype=object)
@@ -50,7 +51,7 @@ def switch_errors_csv(traces: list[Trace]) -> str:
     buf.write(",".join(SWITCH_COLUMNS) + "\n")
     for tr in traces:
         se = switch_errors(tr)
-        cols = [_fmt(se.time_s), _fmt(se.perceived), _fmt(se.actual), _fmt(se.error)]
+        cols = [format_numbers(se.time_s), format_numbers(se.perceived), format_numbers(se.actual), format_numbers(se.error)]
         for i in range(len(se.run)):
             buf.write(f"{tr.approach},{se.run[i]},{se.switch[i]},{cols[0][i]},{cols[1][i]},{cols[2][i]},{cols[3][i]}\n")
     return buf.getvalue()
@@ -61,11 +62,25 @@ def uncertainty_csv(traces: list[Trace]) -> str:
     buf = io.StringIO()
     buf.write(",".join(UNCERTAINTY_COLUMNS) + "\n")
     for tr in traces:
-        t = _fmt(tr.time_s)
-        sr, sm, sf = _fmt(tr.sigma_reading), _fmt(tr.sigma_model), _fmt(tr.sigma_fused)
+        t = format_numbers(tr.time_s)
+        sr, sm, sf = format_numbers(tr.sigma_reading), format_numbers(tr.sigma_model), format_numbers(tr.sigma_fused)
         for r in range(tr.n_runs):
             lines = [f"{tr.approach},{r},{t[k]},{sr[r, k]},{sm[r, k]},{sf[r, k]}" for k in range(len(t))]
             buf.write("\n".join(lines) + "\n")
+    return buf.getvalue()
+
+
+def trace_run_csv(traces: list[Trace], run: int = 0, header: bool = True) -> str:
+    """Every tick of one run of each trace (``trace_run0.csv``), for flow-pipe figures."""
+    buf = io.StringIO()
+    if header:
+        buf.write(",".join(TRACE_COLUMNS) + "\n")
+    for tr in traces:
+        cols = [format_numbers(tr.time_s), format_numbers(tr.true_t[run]), format_numbers(tr.perceived_t[run]), format_numbers(tr.perceived_sigma[run]),
+                format_numbers(tr.reading[run])]
+        for k in range(len(tr.time_s)):
+            buf.write(f"{tr.approach},{tr.detector},{cols[0][k]},{cols[1][k]},{cols[2][k]},{cols[3][k]},"
+                      f"{int(tr.command[run, k])},{cols[4][k]}\n")
     return buf.getvalue()
 
 

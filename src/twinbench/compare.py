@@ -1,0 +1,123 @@
+"""``twinbench compare DIR [DIR ...]``: a table per metric with honest statistics.
+
+Reads ``runs.csv`` of each results folder (``twinbench run``). For every label (folder:approach
+[/detector][@point]) and metric: the mean over runs with a 95 % percentile bootstrap CI, and the
+paired difference against a reference label on the runs both share (same seed entropy and run
+index, i.e. the same sensor errors: common random numbers), with its bootstrap CI.
+"""
+
+from __future__ import annotations
+
+import csv
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from twinbench.errors import TwinbenchError
+
+METRICS = ("mean_abs_switch_error_c", "rmse_c", "coverage_2sigma", "syncs", "alarm_time_s")
+"""Metrics compared (columns of ``runs.csv``)."""
+
+
+@dataclass(frozen=True)
+class Column:
+    """One label's per-run values of one metric, keyed by (seed, run)."""
+
+    label: str
+    keys: tuple[tuple[int, int], ...]
+    values: np.ndarray
+
+
+def read_runs(folder: Path) -> dict[str, dict[str, dict[tuple[int, int], float]]]:
+    """label → metric → {(seed, run): value} from ``folder/runs.csv``."""
+    path = Path(folder) / "runs.csv"
+    if not path.is_file():
+        raise TwinbenchError(f"{folder}: no runs.csv (is it a 'twinbench run' results folder?)")
+    out: dict[str, dict[str, dict[tuple[int, int], float]]] = {}
+    with path.open(newline="", encoding="utf-8") as fh:
+        reader = csv.DictReader(fh)
+        fixed = {"approach", "detector", "run", "seed", *METRICS, "switches"}
+        if reader.fieldnames is None or not {"approach", "detector", "run", "seed"} <= set(reader.fieldnames):
+            raise TwinbenchError(f"{path}: missing columns approach,detector,run,seed")
+        extra = [c for c in reader.fieldnames if c not in fixed]
+        for i, row in enumerate(reader, start=2):
+            label = row["approach"] + ("" if row["detector"] == "none" else f"/{row['detector']}")
+            if extra:
+                label += "@" + ",".join(f"{c}={row[c]}" for c in extra)
+            try:
+                key = (int(row["seed"]), int(row["run"]))
+                vals = {m: float(row[m]) if row[m] != "" else float("nan") for m in METRICS if m in row}
+            except ValueError:
+                raise TwinbenchError(f"{path}: row {i}: not a number") from None
+            for m, v in vals.items():
+                out.setdefault(label, {}).setdefault(m, {})[key] = v
+    return out
+
+
+def _boot(values: np.ndarray, rng: np.random.Generator, n_boot: int = 2000) -> tuple[float, float, float]:
+    v = values[np.isfinite(values)]
+    if v.size == 0:
+        return float("nan"), float("nan"), float("nan")
+    idx = rng.integers(0, v.size, size=(n_boot, v.size))
+    boot = v[idx].mean(axis=1)
+    lo, hi = np.quantile(boot, [0.025, 0.975])
+    m = float(v.mean())
+    return m, min(float(lo), m), max(float(hi), m)
+
+
+def compare(folders: list[Path], reference: str | None, seed: int = 0) -> dict[str, object]:
+    """The comparison as a dict: metric → label → {mean, ci95, n, diff, diff_ci95, n_paired}."""
+    data: dict[str, dict[str, dict[tuple[int, int], float]]] = {}
+    multi = len(folders) > 1
+    for f in folders:
+        for label, d in read_runs(f).items():
+            data[f"{Path(f).name}:{label}" if multi else label] = d
+    if not data:
+        raise TwinbenchError("nothing to compare: the folders hold no runs")
+    labels = list(data)
+    ref = labels[0] if reference is None else reference
+    if ref not in data:
+        raise TwinbenchError(f"--reference {ref!r} is not one of: {', '.join(labels)}")
+    rng = np.random.Generator(np.random.PCG64(np.random.SeedSequence([seed, 0xC0B9])))
+    out: dict[str, object] = {"reference": ref}
+    for m in METRICS:
+        block: dict[str, object] = {}
+        for label in labels:
+            if m not in data[label]:
+                continue
+            vals = data[label][m]
+            arr = np.array(list(vals.values()))
+            mean, lo, hi = _boot(arr, rng)
+            row: dict[str, object] = {"mean": mean, "ci95": [lo, hi], "n": int(np.isfinite(arr).sum())}
+            if label != ref and m in data[ref]:
+                common = sorted(set(vals) & set(data[ref][m]))
+                d = np.array([vals[k] - data[ref][m][k] for k in common])
+                dm, dlo, dhi = _boot(d, rng)
+                row.update({"diff": dm, "diff_ci95": [dlo, dhi], "n_paired": int(np.isfinite(d).sum())})
+            block[label] = row
+        if any(np.isfinite(r["mean"]) for r in block.values()):  # type: ignore[index]
+            out[m] = block
+    return out
+
+
+def table(result: dict[str, object]) -> str:
+    """Printed tables, one per metric."""
+    ref = result["reference"]
+    lines = [f"reference: {ref} (paired differences on common seeds and runs)"]
+    for m, block in result.items():
+        if m == "reference":
+            continue
+        assert isinstance(block, dict)
+        lines.append(f"\n{m}")
+        head = f"  {'label':<34} {'mean':>9} {'95% CI':>21} {'diff vs ref':>11} {'95% CI':>21} {'n':>5}"
+        lines.append(head)
+        for label, r in block.items():
+            ci = f"[{r['ci95'][0]:9.4f},{r['ci95'][1]:9.4f}]"
+            if "diff" in r:
+                dci = f"[{r['diff_ci95'][0]:9.4f},{r['diff_ci95'][1]:9.4f}]"
+                diff = f"{r['diff']:11.4f}"
+            else:
+                dci, diff = f"{'':>21}", f"{'(ref)' if label == ref else '':>11}"
+            lines.append(f"  {label:<34} {r['mean']:9.4f} {ci} {diff} {dci} {r['n']:5d}")
+    return "\n".join(lines)
