@@ -15,7 +15,7 @@ import pytest
 from twinbench import cli
 
 CONSOLE_SCRIPT = Path(sys.executable).with_name("twinbench")
-FILES = {"switch_errors.csv", "uncertainty.csv", "summary.json", "manifest.json"}
+FILES = {"switch_errors.csv", "uncertainty.csv", "summary.json", "manifest.json", "trace_run0.csv"}
 
 
 def module_cmd(*args: str) -> list[str]:
