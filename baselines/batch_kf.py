@@ -17,6 +17,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from twinbench import batchops
 from twinbench.baselines import model as mdl
 from twinbench.baselines.model import KFConfig, LinearModel
 from twinbench.estimators import TickEstimate
@@ -33,7 +34,7 @@ class BatchState(NamedTuple):
 def predict(x: np.ndarray, p: np.ndarray, u: np.ndarray, m: LinearModel) -> tuple[np.ndarray, np.ndarray]:
     """(K1) for a batch: x (n, 2), P (n, 2, 2), u (n, 2) -> prior (x⁻, P⁻)."""
     q = m.q(x, u)
-    return x @ m.f.T + u @ m.b.T, m.f @ p @ m.f.T + q
+    return batchops.mv(m.f, x) + batchops.mv(m.b, u), batchops.sandwich(m.f, p) + q
 
 
 def update(x: np.ndarray, p: np.ndarray, z: np.ndarray, r_c2: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -43,7 +44,7 @@ def update(x: np.ndarray, p: np.ndarray, z: np.ndarray, r_c2: float) -> tuple[np
     x = x + k * (z - x[:, 0])[:, None]
     ikh = np.broadcast_to(np.eye(2), p.shape).copy()
     ikh[:, :, 0] -= k
-    p = ikh @ p @ np.swapaxes(ikh, 1, 2) + r_c2 * k[:, :, None] * k[:, None, :]
+    p = batchops.sandwich(ikh, p) + r_c2 * k[:, :, None] * k[:, None, :]
     return x, p, s
 
 

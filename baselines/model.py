@@ -42,7 +42,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.linalg import expm_frechet
 
-from twinbench import plants
+from twinbench import batchops, plants
 from twinbench.errors import require_non_negative, require_positive
 from twinbench.harness import Scenario
 from twinbench.plants import IncubatorParams
@@ -149,7 +149,9 @@ class LinearModel:
 
     def jacobian(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
         """J(x, u) of (M2) for a batch: x, u (n, 2) -> (n, 2, 6)."""
-        return np.einsum("iab,nb->nai", self.df, x) + np.einsum("iab,nb->nai", self.db, u)
+        # J[n, a, i] = Σ_b dF_i[a, b] x[n, b] + dB_i[a, b] u[n, b], spelled out (batchops)
+        cols = [batchops.mv(self.df[i], x) + batchops.mv(self.db[i], u) for i in range(self.df.shape[0])]
+        return np.stack(cols, axis=-1)
 
     def q(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
         """Q = J Σ_θ Jᵀ + Q_model (M3) for a batch: x, u (n, 2) -> (n, 2, 2)."""
@@ -157,7 +159,8 @@ class LinearModel:
         out = np.broadcast_to(self.q_model, (n, 2, 2)).copy()
         if self.param_noise:
             j = self.jacobian(x, u)
-            out += np.einsum("nai,i,nbi->nab", j, self.theta_var, j)
+            for i in range(j.shape[-1]):  # Σ_i J[:, :, i] var_i J[:, :, i]ᵀ, in a fixed order
+                out = out + self.theta_var[i] * j[:, :, i, None] * j[:, None, :, i]
         return out
 
 

@@ -12,6 +12,7 @@ run i reads the same streams, so the approaches see the same sensor errors at th
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -351,11 +352,38 @@ def run(
     ``detector`` (default none) watches the approach's model and reading; its alarm latches safe
     mode. An approach without a model (GT, PT, UAPT) cannot run a detector.
     """
-    n_runs = check_runs(n_runs)
+    return run_indices(scenario, approach, np.arange(check_runs(n_runs)), entropy, detector)
+
+
+def run_indices(
+    scenario: Scenario, approach: Approach, runs: np.ndarray, entropy: int, detector: Detector | None = None
+) -> Trace:
+    """The given runs (indices into the experiment's runs) of one approach; see :func:`run`.
+
+    Run i's numbers depend only on (entropy, i), so any split of the runs into blocks, computed
+    anywhere, concatenates (:func:`concat`) to exactly the trace of :func:`run`.
+    """
     require_non_negative("seed", entropy)
+    runs = np.asarray(runs, dtype=np.int64)
+    if runs.ndim != 1 or runs.size == 0 or np.any(runs < 0):
+        raise TwinbenchError("runs must be a non-empty list of run indices >= 0")
     if detector is not None and detector.kind != detectors.NONE and not approach.uses_twin:
         raise TwinbenchError(f"approach {approach.name} has no model for detector {detector.name} to watch")
-    runs = np.arange(n_runs)
     if approach.code is not None:
         return run_paper(scenario, approach, runs, int(entropy), detector)
     return run_tick(scenario, approach.make_estimator(scenario), runs, int(entropy), detector)
+
+
+def concat(traces: list[Trace]) -> Trace:
+    """Traces of consecutive run blocks of one approach joined along the run axis."""
+    first = traces[0]
+    if len(traces) == 1:
+        return first
+    joined: dict[str, object] = {}
+    for f in dataclasses.fields(Trace):
+        v = getattr(first, f.name)
+        if isinstance(v, np.ndarray) and f.name != "time_s":
+            joined[f.name] = np.concatenate([getattr(t, f.name) for t in traces], axis=0)
+        else:
+            joined[f.name] = v
+    return Trace(**joined)  # type: ignore[arg-type]

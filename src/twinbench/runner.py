@@ -19,7 +19,10 @@ has a model) is run on the same seeds. The folder holds:
 
 from __future__ import annotations
 
+import hashlib
 import io
+import os
+import pickle
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -27,8 +30,9 @@ from typing import Callable
 
 import numpy as np
 
-from twinbench import alarms, detectors, harness, metrics, results
-from twinbench.approaches import approach
+from twinbench import alarms, harness, metrics, results
+from twinbench.backends import Backend, InProcess, configs, tasks_of
+from twinbench.errors import TwinbenchError
 from twinbench.experiments import Experiment
 from twinbench.faults import first_fault_time
 from twinbench.harness import Trace
@@ -74,25 +78,72 @@ def per_run(trace: Trace) -> dict[str, np.ndarray]:
     }
 
 
-def run_experiments(exps: list[Experiment], progress: ProgressFn | None = None) -> list[Outcome]:
-    """Run every point × approach × detector of ``exps`` (same seeds for all)."""
-    out: list[Outcome] = []
-    total = sum(len(e.approaches) * (1 + len(e.detectors)) for e in exps)
-    done = 0
+def fingerprint(exps: list[Experiment], block_runs: int | None) -> str:
+    """What a task store belongs to: the resolved experiment, the blocking and the package version."""
+    from twinbench import __version__
+
+    text = repr((exps, block_runs, __version__)).encode("utf-8")
+    return hashlib.sha256(text).hexdigest()
+
+
+def _load_store(store: Path, fp: str) -> dict[str, list[Trace]]:
+    """Finished tasks of an interrupted run (empty for a new store)."""
+    store.mkdir(parents=True, exist_ok=True)
+    marker = store / "fingerprint.txt"
+    if marker.exists():
+        if marker.read_text(encoding="utf-8").strip() != fp:
+            raise TwinbenchError(
+                f"{store} holds tasks of a different experiment or version; delete it to start afresh"
+            )
+    else:
+        _atomic_bytes(marker, (fp + "\n").encode("utf-8"))
+    done = {}
+    for f in sorted(store.glob("p*-b*.pkl")):
+        with f.open("rb") as fh:
+            done[f.stem] = pickle.load(fh)
+    return done
+
+
+def _atomic_bytes(path: Path, data: bytes) -> None:
+    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+    tmp.write_bytes(data)
+    os.replace(tmp, path)
+
+
+def run_experiments(
+    exps: list[Experiment],
+    progress: ProgressFn | None = None,
+    backend: Backend | None = None,
+    block_runs: int | None = None,
+    store: Path | None = None,
+) -> list[Outcome]:
+    """Run every point × approach × detector of ``exps`` (same seeds for all).
+
+    The work is split into tasks (point × block of ``block_runs`` runs) run by ``backend``
+    (in-process by default). With a ``store`` folder each finished task is saved there
+    atomically as it completes, and a rerun after an interruption computes only what is missing;
+    the assembled outcomes are the same whatever the backend, blocking or interruptions.
+    """
+    backend = InProcess() if backend is None else backend
+    tasks = tasks_of(exps, block_runs)
+    done: dict[str, list[Trace]] = {} if store is None else _load_store(store, fingerprint(exps, block_runs))
+    todo = [t for t in tasks if t.key not in done]
     t0 = time.perf_counter()
-    for e in exps:
+    if progress is not None and len(done):
+        progress(f"resuming: {len(done)} of {len(tasks)} tasks already done")
+    for task, traces in backend.run(todo):
+        done[task.key] = traces
+        if store is not None:
+            _atomic_bytes(store / f"{task.key}.pkl", pickle.dumps(traces, protocol=pickle.HIGHEST_PROTOCOL))
+        if progress is not None:
+            progress(f"[{len(done)}/{len(tasks)} tasks] point {task.point_index}, runs {task.run_start}-"
+                     f"{task.run_stop - 1} ({backend.name})  {time.perf_counter() - t0:.0f} s")
+    out: list[Outcome] = []
+    for p, e in enumerate(exps):
+        blocks = sorted((t for t in tasks if t.point_index == p), key=lambda t: t.block_index)
         t_f = first_fault_time(e.scenario.faults)
-        for name in e.approaches:
-            a = approach(name)
-            configs: list[str] = ["none"] + ([d for d in e.detectors] if a.uses_twin else [])
-            for d in configs:
-                det = None if d == "none" else detectors.detector(d)
-                tr = harness.run(e.scenario, a, e.runs, e.seed, det)
-                out.append(Outcome(e.point, tr, t_f))
-                done += 1
-                if progress is not None:
-                    progress(f"[{done}/{total}] {a.name}{'' if d == 'none' else '/' + d}"
-                             f"{' ' + str(dict(e.point)) if e.point else ''}  {time.perf_counter() - t0:.0f} s")
+        for ci, _ in enumerate(configs(e)):
+            out.append(Outcome(e.point, harness.concat([done[t.key][ci] for t in blocks]), t_f))
     return out
 
 
