@@ -82,6 +82,31 @@ APPROACHES: dict[str, Approach] = {
             "BKF", "the KF vectorised over runs in numpy (same math as KF)",
             "as KF", None, True, True, True, factory="twinbench.baselines.batch_kf:make_batch_kf",
         ),
+        Approach(
+            "UADT-L", "UADT with 'linear' propagation: twin state and parameters one Gaussian, exact ZOH, no dt² term",
+            "the model is right up to its parameter σ's (first order in them); never looks at the plant",
+            None, True, False, True, factory="twinbench.linear_twin:make_uadt_l",
+        ),
+        Approach(
+            "MDTS-L", "MDTS on the linear twin: fused by inverse variance; T reset with its exact covariance when σ > limit",
+            "twin and reading independent; first order in the parameters; the reset corrects T only (not a Kalman update)",
+            None, True, True, True, factory="twinbench.linear_twin:make_mdts_l",
+        ),
+        Approach(
+            "VKF", "variance-triggered KF (Trimpe & D'Andrea 2014): BKF updated only when H P⁻ Hᵀ ≥ (0.3 °C)²",
+            "as KF; the reading is sent only when requested by the filter's own prediction variance",
+            None, True, True, True, factory="twinbench.baselines.triggered_kf:make_vkf",
+        ),
+        Approach(
+            "IKF", "innovation-triggered (send-on-delta) KF: BKF updated only when |y − H x⁻| ≥ 0.5 °C",
+            "as KF; no update (and no 'no news' correction) between triggers",
+            None, True, True, True, factory="twinbench.baselines.triggered_kf:make_ikf",
+        ),
+        Approach(
+            "PKF", "periodic KF: BKF updated every 10th tick (30 s at the paper's 3 s period)",
+            "as KF; open-loop prediction between updates",
+            None, True, True, True, factory="twinbench.baselines.triggered_kf:make_pkf",
+        ),
     )
 }
 

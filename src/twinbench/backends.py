@@ -23,6 +23,7 @@ import numpy as np
 
 from twinbench import detectors, harness
 from twinbench.approaches import approach
+from twinbench.baselines import triggered_kf
 from twinbench.errors import TwinbenchError
 from twinbench.experiments import Experiment
 from twinbench.harness import Trace
@@ -60,7 +61,11 @@ def compute(task: Task) -> list[Trace]:
     out = []
     for name, d in configs(e):
         det = None if d == "none" else detectors.detector(d)
-        out.append(harness.run_indices(e.scenario, approach(name), runs, e.seed, det))
+        if e.triggers is not None and name in triggered_kf.TRIGGERED:  # [triggers]: thresholds of the file
+            est = triggered_kf.build(name, e.scenario, e.triggers)
+            out.append(harness.run_tick(e.scenario, est, runs, e.seed, det))
+        else:
+            out.append(harness.run_indices(e.scenario, approach(name), runs, e.seed, det))
     return out
 
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import shutil
 import sys
 import time
 from pathlib import Path
@@ -92,6 +93,42 @@ def build_parser() -> argparse.ArgumentParser:
     fail.add_argument("--no-sweep", action="store_true", help="skip the trade-off curves")
     fail.add_argument("--quiet", action="store_true", help="no progress output")
 
+    unc = rep_sub.add_parser(
+        "uncertainty",
+        help="is the twin's sigma trustworthy: paper vs linear vs Monte Carlo, and the ablation",
+        description=(
+            "Calibrate the twin's uncertainty open loop (paper rules, linear propagation and a Monte "
+            "Carlo reference under the paper UADT's heater schedule: sigma(t), coverage of +-2 sigma, "
+            "the error budget), then rerun the paper's comparison with the linear twin (UADT-L, "
+            "MDTS-L) next to PT, UAPT, UADT, MDTS and KF, and sweep MDTS-L's reliability limit. Writes "
+            "sigma_t.csv, ablation.csv, summary.json, manifest.json and flow_pipes.png/svg to --out."
+        ),
+    )
+    unc.add_argument("--out", type=Path, default=None, help="results folder (default: a fresh one under results/)")
+    unc.add_argument("--samples", type=_runs, default=10_000, help="Monte Carlo samples (default 10000)")
+    unc.add_argument("--runs", type=_runs, default=100, help="closed-loop runs per approach and per limit (default 100)")
+    unc.add_argument("--seed", type=_seed, default=0, help="experiment seed (default 0)")
+    unc.add_argument("--quiet", action="store_true", help="no progress output")
+
+    tro = rep_sub.add_parser(
+        "tradeoff",
+        help="communication against accuracy: MDTS vs variance-, innovation-triggered and periodic KFs",
+        description=(
+            "Sweep the triggered Kalman filters (VKF, IKF, PKF) over their thresholds and MDTS (paper "
+            "semantics) / MDTS-L (linear) over the reliability limit, with the per-step KF and the "
+            "never-syncing twin as end points, on the same seeds: syncs per hour against mean |switch "
+            "error| (95% CI), RMSE and coverage; the approaches at 5, 20 and 100 syncs per hour by "
+            "interpolation. Writes front.csv, matched.csv, summary.json, manifest.json and "
+            "tradeoff_front.png/svg to --out."
+        ),
+    )
+    tro.add_argument("--runs", type=_runs, default=100, help="Monte Carlo runs per point (default 100)")
+    tro.add_argument("--seed", type=_seed, default=0, help="experiment seed (default 0)")
+    tro.add_argument("--out", type=Path, default=None, help="results folder (default: a fresh one under results/)")
+    tro.add_argument("--semantics", default="paper,linear", help="comma-separated: paper, linear (default paper,linear)")
+    tro.add_argument("--duration", type=_positive, default=None, help="seconds per run (default: the preset's)")
+    tro.add_argument("--quiet", action="store_true", help="no progress output")
+
     runp = sub.add_parser(
         "run",
         help="run an experiment file (TOML)",
@@ -106,6 +143,10 @@ def build_parser() -> argparse.ArgumentParser:
     runp.add_argument("--seed", type=_seed, default=None, help="override the file's seed")
     runp.add_argument("--out", type=Path, default=None, help="results folder (default: a fresh one under results/)")
     runp.add_argument("--quiet", action="store_true", help="no progress output")
+    runp.add_argument("--workers", type=_runs, default=None, help="run tasks in a local pool of N processes")
+    runp.add_argument("--scheduler", default=None, help="run tasks on a dask.distributed scheduler (tcp://HOST:PORT)")
+    runp.add_argument("--task-runs", type=_runs, default=None,
+                      help="runs per task (default: all runs of a point in-process, 25 with --workers/--scheduler)")
 
     cmp_ = sub.add_parser(
         "compare",
@@ -126,6 +167,8 @@ def build_parser() -> argparse.ArgumentParser:
         description="Write figures/ (PNG and SVG) and report.md into a results folder, from its data files.",
     )
     rpt.add_argument("folder", type=Path, help="a results folder")
+
+    _add_data_commands(sub)
 
     sub.add_parser(
         "list",
@@ -213,11 +256,23 @@ def cmd_run(args: argparse.Namespace, argv: list[str]) -> int:
     out = args.out if args.out is not None else results.default_out_dir(exps[0].name)
     if out.exists() and (not out.is_dir() or any(out.iterdir())):
         raise TwinbenchError(f"output folder {out} already exists and is not empty")
+    from twinbench import backends
+
+    if args.workers is not None and args.scheduler is not None:
+        raise TwinbenchError("--workers and --scheduler exclude each other")
+    backend: backends.Backend = backends.InProcess()
+    if args.workers is not None:
+        backend = backends.ProcessPool(args.workers)
+    elif args.scheduler is not None:
+        backend = backends.Dask(args.scheduler)
+    block = args.task_runs if args.task_runs is not None else (None if args.workers is None and args.scheduler is None else 25)
+    store = out.parent / f".{out.name}.tasks"
     progress = _progress(args.quiet)
     t0 = time.perf_counter()
-    outcomes = runner.run_experiments(exps, progress)
+    outcomes = runner.run_experiments(exps, progress, backend, block, store)
     _done(progress)
     summary = runner.write_results(out, exps, outcomes, ["twinbench", *argv])
+    shutil.rmtree(store, ignore_errors=True)
     print(runner.table(summary))
     print(f"{exps[0].name}: {len(exps)} point(s), {exps[0].runs} runs, seed {exps[0].seed}, "
           f"{time.perf_counter() - t0:.1f} s wall; results in {out}")
@@ -231,6 +286,53 @@ def cmd_compare(args: argparse.Namespace) -> int:
     print(compare.table(result))
     if args.json is not None:
         args.json.write_text(results.dumps(result), encoding="utf-8")
+    return 0
+
+
+def cmd_reproduce_uncertainty(args: argparse.Namespace, argv: list[str]) -> int:
+    from twinbench import harness, plants, results, uncertainty_study
+
+    if args.samples < 2:
+        raise TwinbenchError(f"--samples must be >= 2, got {args.samples}")
+    scenario = harness.paper_scenario(plants.paper())
+    protocol = uncertainty_study.UncertaintyProtocol(
+        scenario=scenario, samples=args.samples, runs=args.runs, sweep_runs=args.runs, seed=args.seed
+    )
+    out = args.out if args.out is not None else results.default_out_dir("uncertainty")
+    if out.exists() and (not out.is_dir() or any(out.iterdir())):
+        raise TwinbenchError(f"output folder {out} already exists and is not empty")
+    t0 = time.perf_counter()
+    result = uncertainty_study.run_study(protocol, _progress(args.quiet))
+    uncertainty_study.write_folder(out, result, protocol, ["twinbench", *argv])
+    print(uncertainty_study.table(result.summary))
+    print(f"\n{args.samples} MC samples, {args.runs} runs, seed {args.seed}, "
+          f"{time.perf_counter() - t0:.1f} s wall; results in {out}")
+    return 0
+
+
+def cmd_reproduce_tradeoff(args: argparse.Namespace, argv: list[str]) -> int:
+    from twinbench import harness, plants, results, tradeoff
+
+    semantics = tradeoff.parse_semantics(args.semantics)
+    missing = tradeoff.missing_approaches(semantics)
+    if missing:
+        raise TwinbenchError(f"--semantics {','.join(semantics)} needs approach(es) {', '.join(missing)}, not registered")
+    scenario = harness.paper_scenario(plants.paper(), args.duration)
+    protocol = tradeoff.TradeoffProtocol(scenario=scenario, runs=args.runs, seed=args.seed, semantics=semantics)
+    out = args.out if args.out is not None else results.default_out_dir("tradeoff")
+    if out.exists() and (not out.is_dir() or any(out.iterdir())):
+        raise TwinbenchError(f"output folder {out} already exists and is not empty")
+    progress = _progress(args.quiet)
+    t0 = time.perf_counter()
+    points = tradeoff.run_front(protocol, progress)
+    _done(progress)
+    rows = tradeoff.matched(points, protocol.targets_per_hour)
+    tradeoff.write_folder(out, points, rows, protocol, ["twinbench", *argv])
+    print(tradeoff.front_table(points))
+    print("\nat matched sync rates (interpolated in log syncs/h between bracketing points; '-': outside the curve)")
+    print(tradeoff.matched_table(rows))
+    print(f"\n{args.runs} runs x {scenario.duration_s:g} s per point, seed {args.seed}, "
+          f"{time.perf_counter() - t0:.1f} s wall; results in {out}")
     return 0
 
 
@@ -279,6 +381,214 @@ METRIC_DESCRIPTIONS = {
 }
 
 
+def _columns(text: str) -> tuple[str, ...]:
+    cols = tuple(c.strip() for c in text.split(",") if c.strip())
+    if not cols:
+        raise argparse.ArgumentTypeError(f"expected comma-separated column names, got {text!r}")
+    return cols
+
+
+def _horizons(text: str) -> tuple[int, ...]:
+    try:
+        hs = tuple(int(h) for h in text.split(",") if h.strip())
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"horizons must be whole numbers >= 1, got {text!r}") from None
+    if not hs or min(hs) < 1:
+        raise argparse.ArgumentTypeError(f"horizons must be whole numbers >= 1, got {text!r}")
+    return hs
+
+
+def _number(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if value != value or abs(value) == float("inf"):
+        raise argparse.ArgumentTypeError(f"expected a finite number, got {text!r}")
+    return value
+
+
+def _add_layout_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--layout", default="auto",
+                   help="column layout: auto (known file names, else room = the steadiest of t1..t3), "
+                        "lid2021 (box t2,t3; room t1; ns), cal2023 (box t1,t2; room t3; ns), y2020 (box t2,t3; room t1; s)")
+    p.add_argument("--box-columns", type=_columns, default=None, help="override: comma-separated box sensor columns")
+    p.add_argument("--room-column", default=None, help="override: the room sensor column")
+
+
+def _add_data_commands(sub) -> None:  # type: ignore[no-untyped-def]
+    """The real-data subcommands: data fetch/list, calibrate, replay."""
+    dat = sub.add_parser("data", help="recorded runs of the real incubator: list, fetch",
+                         description="Recorded runs of the real incubator (INTO-CPS-Association/example_digital-twin_incubator).")
+    dat_sub = dat.add_subparsers(dest="data_command", required=True, parser_class=_Parser)
+    fetch = dat_sub.add_parser(
+        "fetch", help="download a recording (hash-pinned) from the upstream repository",
+        description=(
+            "Download the named recording from INTO-CPS-Association/example_digital-twin_incubator at "
+            "commit 2f08c4f6916258582715e6fc705b4c315d55baaa into DEST/<folder>/<file>, check its pinned "
+            "SHA-256 and move it into place atomically; on a mismatch nothing is written. A file already "
+            "there with the right hash is kept. Names: see 'twinbench data list'."
+        ),
+    )
+    fetch.add_argument("name", help="recording name (see 'twinbench data list')")
+    fetch.add_argument("--dest", type=Path, default=Path("data") / "incubator", help="destination folder (default data/incubator)")
+    fetch.add_argument("--base-url", default=None, help="download from BASE/<folder>/<file> instead of GitHub (a mirror)")
+    fetch.add_argument("--timeout", type=_positive, default=30.0, help="network timeout in seconds (default 30)")
+    lst = dat_sub.add_parser("list", help="known recordings with sizes and SHA-256",
+                             description="List the known recordings: name, size, SHA-256, upstream path, and whether a copy is present.")
+    lst.add_argument("--dir", type=Path, default=None, help="where to look for copies (default ../shared/data/incubator)")
+
+    cal = sub.add_parser(
+        "calibrate", help="fit the two-state model to a recording; print parameters +- sigma; write a preset",
+        description=(
+            "Fit C_air, G_box, C_heater, G_heater (and the unknown initial heater temperature) of the "
+            "two-state model by least squares on the open-loop prediction of the box temperature, driven "
+            "by the recorded heater command and room temperature (exact ZOH over the actual sample "
+            "intervals). P_on = V*I is fixed at the start preset's (the overall scale of C, G and P is not "
+            "identifiable). Prints each parameter +- its standard uncertainty (s^2 (J^T J)^-1) and the "
+            "correlations; --out writes a preset TOML (twin = truth = fitted, twin_sigma = fitted sigmas)."
+        ),
+    )
+    cal.add_argument("data", type=Path, metavar="DATA.csv", help="recording CSV")
+    cal.add_argument("--out", type=Path, default=None, metavar="PRESET.toml", help="write the calibrated preset here (TOML; must not exist)")
+    cal.add_argument("--start", default="incubator",
+                     help="start values and V, I: incubator, incubator-2021, paper or a .toml (default incubator)")
+    cal.add_argument("--check", action="append", default=[], metavar="DATA.csv[,EVENTS.csv]",
+                     help="also report h-step-ahead prediction errors on this recording (lid-open windows of "
+                          "EVENTS.csv left out; layout auto); repeatable")
+    cal.add_argument("--horizons", type=_horizons, default=(1, 100), help="prediction horizons in samples (default 1,100)")
+    _add_layout_args(cal)
+
+    rp = sub.add_parser(
+        "replay", help="replay a recording open loop: UADT, MDTS, KF, UKF with every detector",
+        description=(
+            "Replay a recording open loop (the recorded heater command is the input): UADT and MDTS in the "
+            "paper's semantics and the KF/UKF baselines follow the readings; every detector watches each "
+            "approach. An alarm re-synchronises the approach with the reading and re-arms the detector. "
+            "Writes alarms.csv (approach,detector,time_s), summary.json (with --events: latency per lid "
+            "opening and false alarms outside [open, close + 60 s]), replay.png/svg and manifest.json to --out."
+        ),
+    )
+    rp.add_argument("data", type=Path, metavar="DATA.csv", help="recording CSV")
+    rp.add_argument("--events", type=Path, default=None, metavar="EVENTS.csv", help="events.csv with the lid openings (time in ns, event)")
+    rp.add_argument("--preset", default="incubator",
+                    help="plant preset: incubator, incubator-2021 (the 2020-2021 hardware), paper, or a .toml (default incubator)")
+    rp.add_argument("--out", type=Path, default=None, help="results folder (default: a fresh one under results/)")
+    rp.add_argument("--approaches", default="UADT,MDTS,KF,UKF", help="comma-separated (default UADT,MDTS,KF,UKF)")
+    rp.add_argument("--th0", type=_number, default=None, help="heater temperature at the first sample, C (default: the first reading)")
+    rp.add_argument("--tune-on", type=Path, default=None,
+                    metavar="CAL.csv",
+                    help="choose each detector's threshold as the most sensitive one with no alarm on this lid-closed "
+                         "recording (layout auto; default: the detectors' defaults)")
+    rp.add_argument("--tune-preset", default=None, help="preset for --tune-on (default: --preset)")
+    rp.add_argument("--tune-th0", type=_number, default=None, help="--th0 for the --tune-on recording")
+    _add_layout_args(rp)
+    rp.add_argument("--quiet", action="store_true", help="no progress output")
+
+
+def _load_recording(args: argparse.Namespace, path: Path):  # type: ignore[no-untyped-def]
+    from twinbench import data
+
+    return data.load(path, args.layout, args.box_columns, args.room_column)
+
+
+def cmd_data_fetch(args: argparse.Namespace) -> int:
+    from twinbench import fetch
+
+    got = fetch.fetch(args.name, args.dest, args.base_url or fetch.BASE_URL, args.timeout)
+    verb = "downloaded" if got.downloaded else "already present"
+    print(f"{got.name}: {verb}, {got.size_bytes} bytes, sha256 {got.sha256}: {got.path}")
+    return 0
+
+
+def cmd_data_list(args: argparse.Namespace) -> int:
+    from twinbench import data, fetch
+
+    root = args.dir if args.dir is not None else data.default_data_dir()
+    print(f"recordings (upstream commit {fetch.COMMIT}; copies looked for in {root}):")
+    for r in data.RECORDINGS.values():
+        path = data.known_path(r.name, root)
+        if not path.is_file():
+            state = "absent"
+        else:
+            state = "present" if fetch.sha256_file(path) == r.sha256 else "present, HASH DIFFERS"
+        print(f"  {r.name:<17} {r.size_bytes:>7} B  sha256 {r.sha256}  {r.folder}/{r.file}  [{state}]  {r.what}")
+    return 0
+
+
+def cmd_calibrate(args: argparse.Namespace) -> int:
+    import os
+    import tempfile
+
+    from twinbench import calibration, data, plants, replay
+
+    rec = _load_recording(args, args.data)
+    start = replay.resolve_preset(args.start)
+    if args.out is not None and args.out.exists():
+        raise TwinbenchError(f"{args.out} already exists")
+    cal = calibration.calibrate(rec, start.twin)
+    print(calibration.table(cal))
+    if args.check:
+        print(f"\nh-step-ahead prediction errors of the calibrated model (RMSE / mean, C; horizons {args.horizons} samples):")
+        for spec in args.check:
+            parts = spec.split(",")
+            if len(parts) > 2:
+                raise TwinbenchError(f"--check {spec!r}: expected DATA.csv or DATA.csv,EVENTS.csv")
+            other = data.load(parts[0])
+            windows = data.load_events(parts[1], other).intervals if len(parts) == 2 else ()
+            pe = calibration.prediction_errors(other, cal.params, args.horizons, windows)
+            cells = "  ".join(f"h={h}: {r:.3f} / {b:+.3f} (n={n})"
+                              for h, r, b, n in zip(pe.horizon_steps, pe.rmse_c, pe.bias_c, pe.n_predictions))
+            print(f"  {other.name}: {cells}")
+    if args.out is not None:
+        preset = calibration.calibrated_preset(cal, f"twinbench calibrate {args.data}")
+        text = plants.dump_preset_file(preset)
+        args.out.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(prefix=f".{args.out.name}.", dir=args.out.parent)
+        try:
+            with os.fdopen(fd, "w", encoding="utf-8") as f:
+                f.write(text)
+            os.replace(tmp, args.out)
+        finally:
+            if os.path.exists(tmp):
+                os.unlink(tmp)
+        print(f"\npreset written to {args.out}")
+    return 0
+
+
+def cmd_replay(args: argparse.Namespace, argv: list[str]) -> int:
+    import dataclasses
+
+    from twinbench import data, replay, results
+
+    approaches = replay.parse_approaches(args.approaches)
+    rec = _load_recording(args, args.data)
+    events = data.load_events(args.events, rec) if args.events is not None else None
+    preset = replay.resolve_preset(args.preset)
+    config = replay.ReplayConfig(th0_c=args.th0)
+    out = args.out if args.out is not None else results.default_out_dir("replay")
+    if out.exists() and (not out.is_dir() or any(out.iterdir())):
+        raise TwinbenchError(f"output folder {out} already exists and is not empty")
+    progress = _progress(args.quiet)
+    t0 = time.perf_counter()
+    if args.tune_on is not None:
+        tune_rec = data.load(args.tune_on)
+        tune_preset = replay.resolve_preset(args.tune_preset) if args.tune_preset else preset
+        if progress:
+            progress(f"choosing thresholds on {tune_rec.name} ...")
+        settings = replay.choose_settings(tune_rec, tune_preset, approaches, dataclasses.replace(config, th0_c=args.tune_th0))
+    else:
+        settings = replay.default_settings(approaches)
+    if progress:
+        progress(f"replaying {rec.name}: {len(settings)} approach x detector runs ...")
+    signals = replay.replay(rec, preset, settings, config)
+    summ = replay.write_folder(out, rec, preset, settings, signals, events, config, ["twinbench", *argv])
+    print(replay.table(summ))
+    print(f"\n{rec.name}: {rec.n_samples} samples, preset {preset.name}, "
+          f"{time.perf_counter() - t0:.1f} s wall; results in {out}  (! = no clean threshold on the tuning run)")
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     try:
@@ -287,12 +597,24 @@ def main(argv: list[str] | None = None) -> int:
             return cmd_reproduce_paper(args, argv)
         if args.command == "reproduce" and args.study == "failure":
             return cmd_reproduce_failure(args, argv)
+        if args.command == "reproduce" and args.study == "uncertainty":
+            return cmd_reproduce_uncertainty(args, argv)
+        if args.command == "reproduce" and args.study == "tradeoff":
+            return cmd_reproduce_tradeoff(args, argv)
         if args.command == "run":
             return cmd_run(args, argv)
         if args.command == "compare":
             return cmd_compare(args)
         if args.command == "report":
             return cmd_report(args)
+        if args.command == "data" and args.data_command == "fetch":
+            return cmd_data_fetch(args)
+        if args.command == "data" and args.data_command == "list":
+            return cmd_data_list(args)
+        if args.command == "calibrate":
+            return cmd_calibrate(args)
+        if args.command == "replay":
+            return cmd_replay(args, argv)
         if args.command == "list":
             return cmd_list()
         raise TwinbenchError(f"unknown command {args.command!r}")

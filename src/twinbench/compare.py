@@ -70,9 +70,14 @@ def compare(folders: list[Path], reference: str | None, seed: int = 0) -> dict[s
     """The comparison as a dict: metric → label → {mean, ci95, n, diff, diff_ci95, n_paired}."""
     data: dict[str, dict[str, dict[tuple[int, int], float]]] = {}
     multi = len(folders) > 1
-    for f in folders:
+    names = [Path(f).name for f in folders]
+    if len(set(names)) < len(names):  # same basename twice: label by the path as given
+        names = [str(f) for f in folders]
+    if len(set(names)) < len(names):
+        raise TwinbenchError("the same results folder is listed twice")
+    for f, name in zip(folders, names):
         for label, d in read_runs(f).items():
-            data[f"{Path(f).name}:{label}" if multi else label] = d
+            data[f"{name}:{label}" if multi else label] = d
     if not data:
         raise TwinbenchError("nothing to compare: the folders hold no runs")
     labels = list(data)

@@ -22,7 +22,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from numba import njit, prange
+from numba import njit
 from scipy.stats import chi2
 
 from twinbench.errors import TwinbenchError, require_non_negative, require_positive
@@ -65,8 +65,11 @@ def nis(gate: float = float(chi2.ppf(0.99, 1)), n_consecutive: int = 3, name: st
 def cusum(h: float = 8.0, drift: float = 0.5, name: str = "cusum") -> Detector:
     """Two-sided CUSUM on the normalised innovation, threshold ``h``, allowance ``drift`` (σ units).
 
-    Defaults h = 8, k = 0.5: the textbook choice for detecting a 1σ mean shift with an in-control
-    average run length of several thousand ticks (Montgomery, Introduction to SQC, Table 9.3).
+    Defaults h = 8, k = 0.5: for white N(0, 1) normalised innovations this detects a 1σ mean shift
+    with an in-control average run length of thousands of ticks (Montgomery, Introduction to
+    Statistical Quality Control, Sec. 9.1). The twins' innovations here are not white N(0, 1)
+    (MDTS: mean −0.11, variance 0.63, lag-1 correlation 0.24 — the twin's bias between resets), so
+    on fault-free paper runs CUSUM false-alarms often: see ``twinbench reproduce failure``.
     """
     require_positive("cusum h", h)
     require_non_negative("cusum drift", drift)
@@ -140,14 +143,14 @@ def detector_tick(
     return (g_pos > p1 or g_neg > p1), count, g_pos, g_neg
 
 
-@njit(parallel=True, cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy")
 def detector_batch(
     kind: int, p1: float, p2: float, n_consecutive: int,
     prior_x: np.ndarray, prior_sigma: np.ndarray, reading: np.ndarray, sigma_reading: float,
     innovation_var: np.ndarray, count: np.ndarray, g_pos: np.ndarray, g_neg: np.ndarray, alarm: np.ndarray,
 ) -> None:
-    """:func:`detector_tick` for every run in place (the tick engine's call)."""
-    for r in prange(prior_x.shape[0]):
+    """:func:`detector_tick` for every run in place (the tick engine's call; serial: tiny work)."""
+    for r in range(prior_x.shape[0]):
         a, c, gp, gn = detector_tick(
             kind, p1, p2, n_consecutive, prior_x[r], prior_sigma[r], reading[r], sigma_reading,
             innovation_var[r], count[r], g_pos[r], g_neg[r],

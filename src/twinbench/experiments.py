@@ -32,8 +32,17 @@ approaches and detectors to compare, faults, runs, duration, seed and the propag
     start_s = 600.0
     g_box_factor = 8.108
 
+    [triggers]                     # optional: thresholds of VKF, IKF, PKF (defaults: theirs)
+    vkf_threshold_c2 = 0.09
+    ikf_delta_c = 0.5
+    pkf_period_ticks = 10
+
     [sweep]                        # optional: grids, expanded into independent points
     "mdts.reliability_limit_c" = [0.1, 0.2, 0.3]
+
+    sweep_mode = "product"         # optional, top level: "product" (every combination of the
+                                   # grids) or "zip" (grids of equal length, point i takes the
+                                   # i-th value of each: one 1-D sweep per approach side by side)
 
 Unknown keys, wrong types and out-of-range values give one line naming the key path (exit 2).
 """
@@ -48,6 +57,7 @@ from pathlib import Path
 
 from twinbench import plants
 from twinbench.approaches import APPROACHES, approach
+from twinbench.baselines.triggered_kf import TRIGGERED, TriggerSettings
 from twinbench.controllers import BangBang
 from twinbench.detectors import DETECTORS
 from twinbench.errors import TwinbenchError
@@ -61,17 +71,23 @@ SEMANTICS_MAP = {"linear": {"UADT": "UADT-L", "MDTS": "MDTS-L"}}
 TOP_KEYS = {
     "name": str, "description": str, "runs": int, "seed": int, "duration_s": float, "semantics": str,
     "approaches": list, "detectors": list, "plant": dict, "sensor": dict, "controller": dict,
-    "mdts": dict, "faults": list, "sweep": dict, "numerical_error": bool,
+    "mdts": dict, "faults": list, "sweep": dict, "numerical_error": bool, "triggers": dict, "sweep_mode": str,
 }
-DEFAULTS: dict[str, object] = {"runs": 100, "seed": 0, "semantics": "paper", "description": "", "preset": "paper"}
+DEFAULTS: dict[str, object] = {
+    "runs": 100, "seed": 0, "semantics": "paper", "description": "", "preset": "paper", "sweep_mode": "product",
+}
 """Values of the optional top-level keys (and ``plant.preset``) when a file leaves them out."""
 
 SWEEPABLE = (
     "mdts.reliability_limit_c", "controller.confidence", "sensor.half_width_c", "sensor.n_sensors",
     "sensor.quantisation_c", "duration_s", "faults.0.g_box_factor", "faults.0.start_s",
-    "faults.0.bias_c", "faults.0.power_factor",
+    "faults.0.bias_c", "faults.0.power_factor", "triggers.vkf_threshold_c2", "triggers.ikf_delta_c",
+    "triggers.pkf_period_ticks",
 )
 """Key paths a ``[sweep]`` table may list."""
+WHOLE_SWEEPS = ("sensor.n_sensors", "triggers.pkf_period_ticks")
+"""Swept key paths whose values are whole numbers."""
+SWEEP_MODES = ("product", "zip")
 
 
 @dataclass(frozen=True)
@@ -87,6 +103,8 @@ class Experiment:
     seed: int
     semantics: str
     point: tuple[tuple[str, float], ...] = field(default=())
+    triggers: TriggerSettings | None = None
+    """Thresholds of the triggered filters (VKF, IKF, PKF) from ``[triggers]``; None: their defaults."""
 
 
 def _opt(data: dict[str, object], key: str) -> object:
@@ -249,6 +267,8 @@ def resolve(data: dict[str, object], where: str, here: Path, point: tuple[tuple[
                 raise _err(f"{where}: mdts.{k}", "unknown key (known: reliability_limit_c)")
         if "reliability_limit_c" in m:
             limit = float(_check_type(f"{where}: mdts.reliability_limit_c", m["reliability_limit_c"], float))  # type: ignore[arg-type]
+            if not limit > 0:
+                raise _err(f"{where}: mdts.reliability_limit_c", f"must be > 0, got {limit!r}")
     duration = float(data["duration_s"]) if "duration_s" in data else plant.duration_s  # type: ignore[arg-type]
     faults = _faults(data["faults"], f"{where}: faults") if "faults" in data else ()
     try:
@@ -259,6 +279,10 @@ def resolve(data: dict[str, object], where: str, here: Path, point: tuple[tuple[
         )
     except TwinbenchError as exc:
         raise _err(where, str(exc)) from None
+    try:
+        scenario.compiled_faults()
+    except TwinbenchError as exc:
+        raise _err(f"{where}: faults", str(exc)) from None
     names = _names(data["approaches"], f"{where}: approaches", APPROACHES)  # type: ignore[arg-type]
     mapping = SEMANTICS_MAP.get(semantics, {})
     names = tuple(mapping.get(n, n) for n in names)
@@ -266,11 +290,20 @@ def resolve(data: dict[str, object], where: str, here: Path, point: tuple[tuple[
         if n not in APPROACHES:
             raise _err(f"{where}: approaches[{i}]", f"{n} is not available")
     dets = _names(data["detectors"], f"{where}: detectors", DETECTORS) if "detectors" in data else ()  # type: ignore[arg-type]
+    triggers = None
+    if "triggers" in data:
+        triggers = _record(TriggerSettings, data["triggers"], f"{where}: triggers")
+        if not any(n in TRIGGERED for n in names):
+            raise _err(f"{where}: triggers", f"no listed approach is a triggered filter ({', '.join(TRIGGERED)})")
+    mode = str(_opt(data, "sweep_mode"))
+    if mode not in SWEEP_MODES:
+        raise _err(f"{where}: sweep_mode", f"expected 'product' or 'zip', got {mode!r}")
     if dets and not any(approach(n).uses_twin for n in names):
         raise _err(f"{where}: detectors", "no listed approach has a model for a detector to watch")
     return Experiment(
         name=str(data["name"]), description=str(_opt(data, "description")),
         scenario=scenario, approaches=names, detectors=dets, runs=runs, seed=seed, semantics=semantics, point=point,
+        triggers=triggers,  # type: ignore[arg-type]
     )
 
 
@@ -292,13 +325,23 @@ def expand(data: dict[str, object], where: str, here: Path) -> list[Experiment]:
         vals = [_check_type(f"{w}[{i}]", x, float) for i, x in enumerate(v)]
         if k.startswith("faults.") and "faults" not in base:
             raise _err(w, "sweeps a fault but the experiment has no [[faults]]")
+        if k in WHOLE_SWEEPS:
+            for i, x in enumerate(vals):
+                if not float(x).is_integer():  # type: ignore[arg-type]
+                    raise _err(f"{w}[{i}]", f"expected a whole number, got {x!r}")
         keys.append(k)
         grids.append(vals)  # type: ignore[arg-type]
+    zipped = "sweep_mode" in base and base["sweep_mode"] == "zip"
+    if zipped:
+        for k, g in zip(keys, grids):
+            if len(g) != len(grids[0]):
+                raise _err(f"{where}: sweep.{k}", f"sweep_mode 'zip' needs arrays of equal length "
+                                                   f"({len(g)} values, {keys[0]} has {len(grids[0])})")
     out = []
-    for combo in itertools.product(*grids):
+    for combo in (zip(*grids) if zipped else itertools.product(*grids)):
         d = base
         for k, v in zip(keys, combo):
-            value: object = int(v) if k == "sensor.n_sensors" else v
+            value: object = int(v) if k in WHOLE_SWEEPS else v
             d = _set_path(d, k, value)
         out.append(resolve(d, where, here, tuple(zip(keys, combo))))
     return out

@@ -42,11 +42,13 @@ class Config:
 
 
 def default_configs() -> tuple[Config, ...]:
-    """PT without detector; MDTS with every detector; the Kalman filter with every detector."""
+    """PT without detector; MDTS with every detector; the (batch) Kalman filter with every detector."""
     out = [Config("PT", "none")]
     for d in ("consistency", "consistency-authors", "nis", "cusum"):
         out.append(Config("MDTS", d))
-    kf = "KF" if "KF" in APPROACHES else None
+    # BKF: the Kalman filter of baselines/kf.py vectorised over runs, equal to filterpy's to 1e-10
+    # (tests/baselines/test_batch_kf.py) and ~30x faster, so 100-run tables take seconds.
+    kf = "BKF" if "BKF" in APPROACHES else None
     if kf is not None:
         for d in ("consistency", "nis", "cusum"):
             out.append(Config(kf, d))

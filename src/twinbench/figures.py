@@ -110,3 +110,122 @@ def flow_pipe(
     ax_h.set_xlabel("time (s)")
     ax.set_title(f"Flow pipe of one run: {label}")
     return _save(fig, out, stem)
+
+
+def replay_figure(
+    time_s: np.ndarray,
+    reading_c: np.ndarray,
+    models: dict[str, tuple[np.ndarray, np.ndarray]],
+    alarms: dict[str, np.ndarray],
+    windows_s: tuple[tuple[float, float], ...] | None,
+    out: Path,
+    stem: str = "replay",
+) -> Path:
+    """Replay of a recording: per approach, the reading and the model's prior T ± 2σ (alarm-free run),
+    with each detector's alarms of that approach as markers and the lid-open windows shaded."""
+    names = list(models)
+    fig, axes = plt.subplots(len(names), 1, figsize=(10, 2.6 * len(names)), sharex=True, squeeze=False)
+    dets = sorted({k.split("/", 1)[1] for k in alarms})
+    for ax, name in zip(axes[:, 0], names):
+        mean, sigma = models[name]
+        ax.plot(time_s, reading_c, color="k", lw=0.8, label="reading")
+        ax.plot(time_s, mean, color="C0", lw=1.0, label=f"{name} prior T")
+        ax.fill_between(time_s, mean - 2 * sigma, mean + 2 * sigma, color="C0", alpha=0.2, lw=0, label="±2σ")
+        lo, hi = float(np.nanmin(reading_c)), float(np.nanmax(reading_c))
+        span = hi - lo if hi > lo else 1.0
+        for j, det in enumerate(dets):
+            t_a = alarms.get(f"{name}/{det}")
+            if t_a is None or len(t_a) == 0:
+                continue
+            ax.plot(t_a, np.full(len(t_a), hi + span * (0.06 + 0.06 * j)), ls="none", marker="|", ms=8,
+                    color=f"C{j + 1}", label=f"alarm: {det}")
+        for w0, w1 in windows_s or ():
+            ax.axvspan(w0, min(w1, float(time_s[-1])), color="0.85", zorder=0)
+        ax.set_ylim(lo - 0.1 * span, hi + span * (0.12 + 0.06 * len(dets)))
+        ax.set_ylabel("box T (°C)")
+        ax.legend(fontsize=7, loc="lower right", ncol=3)
+        ax.set_title(f"{name}: band of the alarm-free run; markers: alarms with the re-arm rule", fontsize=9)
+    axes[-1, 0].set_xlabel("time from first sample (s); shaded: lid open")
+    return _save(fig, out, stem)
+
+
+def flow_pipes_figure(
+    time_s: np.ndarray,
+    true_t: np.ndarray,
+    pipes: dict[str, tuple[np.ndarray, np.ndarray]],
+    out: Path,
+    k_sigma: float = 2.0,
+    stem: str = "flow_pipes",
+) -> Path:
+    """Flow pipes mean ± k σ of T for each propagation rule on one plot, truth on top; σ(t) below."""
+    fig, (ax_t, ax_s) = plt.subplots(2, 1, figsize=(9, 7), sharex=True, height_ratios=(3, 2))
+    styles = ("-", "--", ":", "-.")
+    for i, (name, (mean, sigma)) in enumerate(pipes.items()):
+        c, ls = f"C{i}", styles[i % len(styles)]
+        lo, hi = mean - k_sigma * sigma, mean + k_sigma * sigma
+        ax_t.fill_between(time_s, lo, hi, color=c, alpha=0.15, lw=0)
+        ax_t.plot(time_s, lo, color=c, lw=1.0, ls=ls, label=f"{name}: mean ± {k_sigma:g}σ")
+        ax_t.plot(time_s, hi, color=c, lw=1.0, ls=ls)
+        ax_s.plot(time_s, sigma, color=c, lw=1.4, ls=ls, label=name)
+    ax_t.plot(time_s, true_t, color="k", lw=0.8, ls="--", label="true plant")
+    ax_t.set_ylabel("box temperature (°C)")
+    ax_t.legend(fontsize=8, loc="lower right")
+    ax_t.set_title("Open-loop twin under one heater schedule: flow pipes of three propagation rules")
+    ax_s.set_yscale("log")
+    ax_s.set_ylabel("σ_T (°C)")
+    ax_s.set_xlabel("time (s)")
+    ax_s.legend(fontsize=8)
+    ax_s.grid(alpha=0.3, which="both")
+    return _save(fig, out, stem)
+
+
+def tradeoff_front_figure(points: list[dict[str, object]], out: Path, stem: str = "tradeoff_front") -> Path:
+    """Communication against accuracy: error vs syncs per hour (log), one curve per approach.
+
+    ``points`` are rows of :class:`twinbench.tradeoff.FrontPoint` as dicts. One column of panels per
+    semantics; top mean |switch error| (95 % CI bars), bottom RMSE over all ticks. End points
+    (parameter "none") are markers; one with no syncs is drawn as a dotted line across the panel
+    with its marker at the left edge (log x has no 0).
+    """
+    sems = list(dict.fromkeys(str(p["semantics"]) for p in points))
+    apps = list(dict.fromkeys(str(p["approach"]) for p in points))
+    colour = {a: f"C{i % 10}" for i, a in enumerate(apps)}
+    pos = [float(p["syncs_per_hour"]) for p in points if float(p["syncs_per_hour"]) > 0]  # type: ignore[arg-type]
+    x_zero = 0.5 * min(pos) if pos else 1.0
+    metrics_ = (("mean_abs_switch_error_c", "ci_lo", "ci_hi", "mean |switch error| (°C)"),
+                ("rmse_c", "rmse_ci_lo", "rmse_ci_hi", "RMSE over all ticks (°C)"))
+    fig, axes = plt.subplots(2, len(sems), figsize=(6.5 * len(sems), 8), sharex=True, squeeze=False)
+    for j, sem in enumerate(sems):
+        rows = [p for p in points if p["semantics"] == sem]
+        for i, (key, lo_k, hi_k, ylabel) in enumerate(metrics_):
+            ax = axes[i, j]
+            for app in dict.fromkeys(str(p["approach"]) for p in rows):
+                pts = [p for p in rows if p["approach"] == app]
+                x = np.array([float(p["syncs_per_hour"]) for p in pts])  # type: ignore[arg-type]
+                y = np.array([float(p[key]) for p in pts])  # type: ignore[arg-type]
+                lo = np.array([float(p[lo_k]) for p in pts])  # type: ignore[arg-type]
+                hi = np.array([float(p[hi_k]) for p in pts])  # type: ignore[arg-type]
+                err = np.vstack([np.maximum(y - lo, 0.0), np.maximum(hi - y, 0.0)])
+                if all(p["parameter"] == "none" for p in pts):
+                    for xk, yk, ek in zip(x, y, err.T):
+                        if xk > 0:
+                            ax.errorbar([xk], [yk], yerr=ek[:, None], marker="*", ms=12, ls="none",
+                                        color=colour[app], label=f"{app} (end point)")
+                        else:
+                            ax.axhline(yk, color=colour[app], ls=":", lw=1.2)
+                            ax.errorbar([x_zero], [yk], yerr=ek[:, None], marker="D", ms=7, ls="none",
+                                        color=colour[app], label=f"{app} (no sync; drawn at left edge)")
+                    continue
+                ok = x > 0
+                order = np.argsort(x[ok])
+                ax.errorbar(x[ok][order], y[ok][order], yerr=err[:, ok][:, order], marker="o", ms=4, lw=1.2,
+                            capsize=2, color=colour[app], label=app)
+            ax.set_xscale("log")
+            ax.set_ylabel(ylabel)
+            ax.grid(alpha=0.3, which="both")
+            if i == 0:
+                ax.set_title(f"{sem} semantics")
+                ax.legend(fontsize=7, loc="upper right")
+        axes[1, j].set_xlabel("syncs per hour (log; 1200/h = every 3 s tick)")
+    fig.suptitle("Communication against accuracy: MDTS vs triggered Kalman filters (same seeds)")
+    return _save(fig, out, stem)

@@ -153,7 +153,7 @@ def _load_truth(params: np.ndarray) -> tuple[float, float, float, float, float]:
     return 1.0 / params[0], params[1], 1.0 / params[2], params[3], params[4] * params[5]
 
 
-@njit(parallel=True, cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy")
 def advance_truth(
     x: np.ndarray,
     heat: np.ndarray,
@@ -169,10 +169,12 @@ def advance_truth(
 
     ``x`` (n_runs, 2) = [T, Th]; ``heat`` (n_runs,) in {0, 1}; ``truth`` (n_runs, 6) parameters
     before any fault; from step ``change_steps[c]`` on the parameters are ``change_params[r, c]``.
-    Bit-identical to the truth inside :func:`run_lockstep` (same function, same order).
+    Bit-identical to the truth inside :func:`run_lockstep` (same function, same order). Serial on
+    purpose: it is called once per control tick, and launching threads each time costs more than
+    the work (milliseconds per launch on a busy machine).
     """
     n_changes = change_steps.shape[0]
-    for r in prange(x.shape[0]):
+    for r in range(x.shape[0]):
         t = x[r, 0]
         th = x[r, 1]
         c = 0

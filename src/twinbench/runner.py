@@ -87,16 +87,12 @@ def fingerprint(exps: list[Experiment], block_runs: int | None) -> str:
 
 
 def _load_store(store: Path, fp: str) -> dict[str, list[Trace]]:
-    """Finished tasks of an interrupted run (empty for a new store)."""
-    store.mkdir(parents=True, exist_ok=True)
+    """Finished tasks of an interrupted run (empty when there is no store yet)."""
     marker = store / "fingerprint.txt"
-    if marker.exists():
-        if marker.read_text(encoding="utf-8").strip() != fp:
-            raise TwinbenchError(
-                f"{store} holds tasks of a different experiment or version; delete it to start afresh"
-            )
-    else:
-        _atomic_bytes(marker, (fp + "\n").encode("utf-8"))
+    if not store.exists():
+        return {}
+    if not marker.exists() or marker.read_text(encoding="utf-8").strip() != fp:
+        raise TwinbenchError(f"{store} holds tasks of a different experiment or version; delete it to start afresh")
     done = {}
     for f in sorted(store.glob("p*-b*.pkl")):
         with f.open("rb") as fh:
@@ -133,6 +129,9 @@ def run_experiments(
         progress(f"resuming: {len(done)} of {len(tasks)} tasks already done")
     for task, traces in backend.run(todo):
         done[task.key] = traces
+        if store is not None and not store.exists():  # created with the first finished task
+            store.mkdir(parents=True)
+            _atomic_bytes(store / "fingerprint.txt", (fingerprint(exps, block_runs) + "\n").encode("utf-8"))
         if store is not None:
             _atomic_bytes(store / f"{task.key}.pkl", pickle.dumps(traces, protocol=pickle.HIGHEST_PROTOCOL))
         if progress is not None:
