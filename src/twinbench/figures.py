@@ -225,7 +225,7 @@ def tradeoff_front_figure(points: list[dict[str, object]], out: Path, stem: str 
             ax.grid(alpha=0.3, which="both")
             if i == 0:
                 ax.set_title(f"{sem} semantics")
-                ax.legend(fontsize=7, loc="upper right")
+                ax.legend(fontsize=7, loc="best")
         axes[1, j].set_xlabel("syncs per hour (log; 1200/h = every 3 s tick)")
     fig.suptitle("Communication against accuracy: MDTS vs triggered Kalman filters (same seeds)")
     return _save(fig, out, stem)

@@ -330,16 +330,30 @@ def run_lockstep(
                     tt[j], th[j], heat[j], t_inv_ca[j], t_gb[j], t_inv_ch[j], t_gh[j], t_p[j], t_room, dt
                 )
             # 2. the twin, one Euler step in UReal arithmetic
-            if twin_on:
-                same = shared_initial and k == 0
+            if twin_on and shared_initial and k == 0:
                 for j in range(nb):
                     mt[j], st[j], mth[j], sth[j] = twin_step_paper(
                         heat[j], mt[j], st[j], mth[j], sth[j], m_ca_x[j], m_ca_u[j], m_gb_x[j], m_gb_u[j],
                         m_ch_x[j], m_ch_u[j], m_gh_x[j], m_gh_u[j], m_p_x[j], m_p_u[j],
-                        t_room, dt, numerical_error, same,
+                        t_room, dt, numerical_error, True,
                     )
-            # 3. control tick
+            elif twin_on:  # the hot loop: same_object is a constant False here
+                for j in range(nb):
+                    mt[j], st[j], mth[j], sth[j] = twin_step_paper(
+                        heat[j], mt[j], st[j], mth[j], sth[j], m_ca_x[j], m_ca_u[j], m_gb_x[j], m_gb_u[j],
+                        m_ch_x[j], m_ch_u[j], m_gh_x[j], m_gh_u[j], m_p_x[j], m_p_u[j],
+                        t_room, dt, numerical_error, False,
+                    )
+            # 3. control tick (and MDTS resets): skip the per-run work on the other steps
             tick = k % steps_per_tick == 0
+            if not tick:
+                if approach != MDTS:
+                    continue
+                over = False
+                for j in range(nb):
+                    over = over or st[j] > reliability_limit
+                if not over:
+                    continue
             n = k // steps_per_tick
             for j in range(nb):
                 r = r0 + j

@@ -20,6 +20,7 @@ run axis first: states have shape (n_runs, 2).
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import tomllib
 from dataclasses import MISSING, dataclass, fields
@@ -207,7 +208,30 @@ def incubator() -> PlantPreset:
     )
 
 
-PRESETS = {"paper": paper, "incubator": incubator}
+def incubator_2021() -> PlantPreset:
+    """The incubator as it was in 2020–2021 (the lid-opening and 2020 recordings): a ~125 W heater.
+
+    Source: the four-parameter values in the README of upstream's
+    ``datasets/20210122_lid_opening_kalman`` (INTO-CPS-Association/example_digital-twin_incubator:
+    C_air 177.62927865, G_box 0.77307655, C_heater 239.61236331, G_heater 2.31872819, fitted
+    upstream on ``exp2_ht20_hg30.csv``) with the heater constants of that era, V = 12.0 V,
+    I = 10.45 A (as in the paper's reference, :func:`paper`). The 2023 values (:func:`incubator`,
+    P_on = 18.7 W) do not describe these runs: open loop over the first 650 s of the lid run they
+    are off by 8.5 °C RMS, these by 0.23 °C. σ's: the same choice as :func:`incubator` (1 % thermal,
+    0.1 % V and I); everything else is that preset's.
+    """
+    inc = incubator()
+    p = IncubatorParams(177.62927865, 0.77307655, 239.61236331, 2.31872819, 12.0, 10.45)
+    rel = np.array([0.01, 0.01, 0.01, 0.01, 0.001, 0.001])
+    return dataclasses.replace(
+        inc, name="incubator-2021",
+        source="INTO-CPS-Association/example_digital-twin_incubator, datasets/20210122_lid_opening_kalman/README.md "
+               "(four-parameter model), V = 12.0 V, I = 10.45 A",
+        truth=p, twin=p, twin_sigma=ParamUncertainty(*(rel * p.as_array()).tolist()),
+    )
+
+
+PRESETS = {"paper": paper, "incubator": incubator, "incubator-2021": incubator_2021}
 """Named presets: name -> factory. Each factory's docstring gives the source of its numbers."""
 
 

@@ -106,40 +106,16 @@ class Signals:
 
 
 def preset_2021() -> PlantPreset:
-    """The incubator as it was in 2020–2021 (the lid-opening and 2020 recordings): a ~125 W heater.
-
-    Source: the four-parameter values in the README of upstream's
-    ``datasets/20210122_lid_opening_kalman`` (C_air 177.62927865, G_box 0.77307655,
-    C_heater 239.61236331, G_heater 2.31872819; fitted upstream on ``exp2_ht20_hg30.csv`` by
-    ``tests/modelling_tests/test_four_parameter_model.py``) with the heater constants of that era,
-    V = 12.0 V, I = 10.45 A (as in the paper's reference, :func:`twinbench.plants.paper`). The 2023
-    values (:func:`twinbench.plants.incubator`, P_on = 18.7 W) do not describe these runs: open loop
-    over the first 650 s of the lid run they are off by 8.5 °C RMS, these by 0.23 °C. σ's: the same
-    choice as the 'incubator' preset (1 % thermal, 0.1 % V and I); everything else is that preset's.
-    """
+    """The incubator of 2020–2021 (:func:`twinbench.plants.incubator_2021`)."""
     from twinbench import plants
 
-    inc = plants.incubator()
-    p = plants.IncubatorParams(177.62927865, 0.77307655, 239.61236331, 2.31872819, 12.0, 10.45)
-    rel = np.array([0.01, 0.01, 0.01, 0.01, 0.001, 0.001])
-    return replace(
-        inc, name="incubator-2021",
-        source="INTO-CPS-Association/example_digital-twin_incubator, datasets/20210122_lid_opening_kalman/README.md "
-               "(four-parameter model), V = 12.0 V, I = 10.45 A",
-        truth=p, twin=p, twin_sigma=plants.ParamUncertainty(*(rel * p.as_array()).tolist()),
-    )
-
-
-EXTRA_PRESETS = {"incubator-2021": preset_2021}
-"""Presets known to ``twinbench replay`` besides :data:`twinbench.plants.PRESETS`."""
+    return plants.incubator_2021()
 
 
 def resolve_preset(name: str) -> PlantPreset:
-    """A replay preset: a name of :data:`EXTRA_PRESETS`, else :func:`twinbench.plants.preset` (names, .toml)."""
+    """A replay preset: a name of :data:`twinbench.plants.PRESETS` or a preset file (.toml)."""
     from twinbench import plants
 
-    if name in EXTRA_PRESETS:
-        return EXTRA_PRESETS[name]()
     return plants.preset(name)
 
 
