@@ -154,7 +154,7 @@ def _load_truth(params: np.ndarray) -> tuple[float, float, float, float, float]:
 
 
 @njit(cache=True, error_model="numpy")
-def advance_truth(
+def _advance_truth_serial(
     x: np.ndarray,
     heat: np.ndarray,
     truth: np.ndarray,
@@ -169,9 +169,7 @@ def advance_truth(
 
     ``x`` (n_runs, 2) = [T, Th]; ``heat`` (n_runs,) in {0, 1}; ``truth`` (n_runs, 6) parameters
     before any fault; from step ``change_steps[c]`` on the parameters are ``change_params[r, c]``.
-    Bit-identical to the truth inside :func:`run_lockstep` (same function, same order). Serial on
-    purpose: it is called once per control tick, and launching threads each time costs more than
-    the work (milliseconds per launch on a busy machine).
+    Bit-identical to the truth inside :func:`run_lockstep` (same function, same order).
     """
     n_changes = change_steps.shape[0]
     for r in range(x.shape[0]):
@@ -191,6 +189,73 @@ def advance_truth(
             t, th = _truth_step(t, th, heat[r], inv_ca, gb, inv_ch, gh, p_on, t_room, dt)
         x[r, 0] = t
         x[r, 1] = th
+
+
+
+@njit(parallel=True, cache=True, error_model="numpy")
+def _advance_truth_parallel(
+    x: np.ndarray,
+    heat: np.ndarray,
+    truth: np.ndarray,
+    change_steps: np.ndarray,
+    change_params: np.ndarray,
+    k0: int,
+    n_steps: int,
+    t_room: float,
+    dt: float,
+) -> None:
+    """Advance the true plant of every run over steps k0 .. k0 + n_steps - 1 in place, heater held.
+
+    ``x`` (n_runs, 2) = [T, Th]; ``heat`` (n_runs,) in {0, 1}; ``truth`` (n_runs, 6) parameters
+    before any fault; from step ``change_steps[c]`` on the parameters are ``change_params[r, c]``.
+    Bit-identical to the truth inside :func:`run_lockstep` (same function, same order).
+    """
+    n_changes = change_steps.shape[0]
+    for r in prange(x.shape[0]):
+        t = x[r, 0]
+        th = x[r, 1]
+        c = 0
+        while c < n_changes and change_steps[c] <= k0:
+            c += 1
+        if c == 0:
+            inv_ca, gb, inv_ch, gh, p_on = _load_truth(truth[r])
+        else:
+            inv_ca, gb, inv_ch, gh, p_on = _load_truth(change_params[r, c - 1])
+        for k in range(k0, k0 + n_steps):
+            if c < n_changes and k >= change_steps[c]:
+                inv_ca, gb, inv_ch, gh, p_on = _load_truth(change_params[r, c])
+                c += 1
+            t, th = _truth_step(t, th, heat[r], inv_ca, gb, inv_ch, gh, p_on, t_room, dt)
+        x[r, 0] = t
+        x[r, 1] = th
+
+
+
+PARALLEL_MIN_RUN_STEPS = 200_000
+"""Below this many run-steps per call, :func:`advance_truth` stays on one thread (a thread launch
+per control tick costs more than the work; milliseconds on a busy machine)."""
+
+
+def advance_truth(
+    x: np.ndarray,
+    heat: np.ndarray,
+    truth: np.ndarray,
+    change_steps: np.ndarray,
+    change_params: np.ndarray,
+    k0: int,
+    n_steps: int,
+    t_room: float,
+    dt: float,
+) -> None:
+    """Advance the true plant of every run over steps k0 .. k0 + n_steps - 1 in place, heater held.
+
+    ``x`` (n_runs, 2) = [T, Th]; ``heat`` (n_runs,) in {0, 1}; ``truth`` (n_runs, 6) parameters
+    before any fault; from step ``change_steps[c]`` on the parameters are ``change_params[r, c]``.
+    Bit-identical to the truth inside :func:`run_lockstep` (same function, same order), and the
+    same whether it runs on one thread or several (runs are independent).
+    """
+    kernel = _advance_truth_parallel if x.shape[0] * n_steps >= PARALLEL_MIN_RUN_STEPS else _advance_truth_serial
+    kernel(x, heat, truth, change_steps, change_params, k0, n_steps, t_room, dt)
 
 
 @njit(parallel=True, cache=True, error_model="numpy")
