@@ -80,21 +80,8 @@ class KFConfig:
 
 
 def continuous_derivatives(p: IncubatorParams) -> tuple[np.ndarray, np.ndarray]:
-    """∂A/∂θ_i and ∂B_c/∂θ_i of equations (1)-(2), each of shape (6, 2, 2), θ in PARAM_NAMES order."""
-    ca, gb, ch, gh, v, i = p.as_array()
-    a, b = plants.continuous_matrices(p)
-    da = np.zeros((6, 2, 2))
-    db = np.zeros((6, 2, 2))
-    da[0, 0] = -a[0] / ca
-    db[0, 0] = -b[0] / ca
-    da[1] = [[-1.0 / ca, 0.0], [0.0, 0.0]]
-    db[1] = [[0.0, 1.0 / ca], [0.0, 0.0]]
-    da[2, 1] = -a[1] / ch
-    db[2, 1] = -b[1] / ch
-    da[3] = [[-1.0 / ca, 1.0 / ca], [1.0 / ch, -1.0 / ch]]
-    db[4] = [[0.0, 0.0], [i / ch, 0.0]]
-    db[5] = [[0.0, 0.0], [v / ch, 0.0]]
-    return da, db
+    """∂A/∂θ_i and ∂B_c/∂θ_i of equations (1)-(2) (:func:`twinbench.plants.continuous_derivatives`)."""
+    return plants.continuous_derivatives(p)
 
 
 def discrete_derivatives(p: IncubatorParams, dt_s: float) -> tuple[np.ndarray, np.ndarray]:

@@ -51,7 +51,7 @@ from scipy.linalg import expm
 from twinbench import batchops
 from twinbench.errors import TwinbenchError, require_non_negative, require_positive
 from twinbench.estimators import TickEstimate
-from twinbench.plants import IncubatorParams, PlantPreset, continuous_matrices
+from twinbench.plants import IncubatorParams, PlantPreset, continuous_derivatives, continuous_matrices
 
 if TYPE_CHECKING:
     from twinbench.harness import Scenario
@@ -215,19 +215,8 @@ def incubator_model(p: IncubatorParams) -> ContinuousModel:
     With A = [[-(Gh+Gb)/Ca, Gh/Ca], [Gh/Ch, -Gh/Ch]], B = [[0, Gb/Ca], [V I/Ch, 0]]:
     ∂/∂Ca scales row 0 by -1/Ca, ∂/∂Ch scales row 1 by -1/Ch, and Gb, Gh, V, I enter linearly.
     """
-    ca, gb, ch, gh, v, i = p.as_array()
     a, b = continuous_matrices(p)
-    da = np.zeros((N_PARAMS, 2, 2))
-    db = np.zeros((N_PARAMS, 2, 2))
-    da[0, 0] = -a[0] / ca
-    db[0, 0] = -b[0] / ca
-    da[1] = [[-1.0 / ca, 0.0], [0.0, 0.0]]
-    db[1] = [[0.0, 1.0 / ca], [0.0, 0.0]]
-    da[2, 1] = -a[1] / ch
-    db[2, 1] = -b[1] / ch
-    da[3] = [[-1.0 / ca, 1.0 / ca], [1.0 / ch, -1.0 / ch]]
-    db[4] = [[0.0, 0.0], [i / ch, 0.0]]
-    db[5] = [[0.0, 0.0], [v / ch, 0.0]]
+    da, db = continuous_derivatives(p)
     return ContinuousModel(a, b, da, db)
 
 

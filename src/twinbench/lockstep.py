@@ -153,82 +153,47 @@ def _load_truth(params: np.ndarray) -> tuple[float, float, float, float, float]:
     return 1.0 / params[0], params[1], 1.0 / params[2], params[3], params[4] * params[5]
 
 
+@njit(cache=True, inline="always", error_model="numpy")
+def _advance_run(
+    x: np.ndarray, heat: np.ndarray, truth: np.ndarray, change_steps: np.ndarray, change_params: np.ndarray,
+    k0: int, n_steps: int, t_room: float, dt: float, r: int,
+) -> None:
+    """Run r of :func:`advance_truth`."""
+    n_changes = change_steps.shape[0]
+    t = x[r, 0]
+    th = x[r, 1]
+    c = 0
+    while c < n_changes and change_steps[c] <= k0:
+        c += 1
+    if c == 0:
+        inv_ca, gb, inv_ch, gh, p_on = _load_truth(truth[r])
+    else:
+        inv_ca, gb, inv_ch, gh, p_on = _load_truth(change_params[r, c - 1])
+    for k in range(k0, k0 + n_steps):
+        if c < n_changes and k >= change_steps[c]:
+            inv_ca, gb, inv_ch, gh, p_on = _load_truth(change_params[r, c])
+            c += 1
+        t, th = _truth_step(t, th, heat[r], inv_ca, gb, inv_ch, gh, p_on, t_room, dt)
+    x[r, 0] = t
+    x[r, 1] = th
+
+
 @njit(cache=True, error_model="numpy")
 def _advance_truth_serial(
-    x: np.ndarray,
-    heat: np.ndarray,
-    truth: np.ndarray,
-    change_steps: np.ndarray,
-    change_params: np.ndarray,
-    k0: int,
-    n_steps: int,
-    t_room: float,
-    dt: float,
+    x: np.ndarray, heat: np.ndarray, truth: np.ndarray, change_steps: np.ndarray, change_params: np.ndarray,
+    k0: int, n_steps: int, t_room: float, dt: float,
 ) -> None:
-    """Advance the true plant of every run over steps k0 .. k0 + n_steps - 1 in place, heater held.
-
-    ``x`` (n_runs, 2) = [T, Th]; ``heat`` (n_runs,) in {0, 1}; ``truth`` (n_runs, 6) parameters
-    before any fault; from step ``change_steps[c]`` on the parameters are ``change_params[r, c]``.
-    Bit-identical to the truth inside :func:`run_lockstep` (same function, same order).
-    """
-    n_changes = change_steps.shape[0]
     for r in range(x.shape[0]):
-        t = x[r, 0]
-        th = x[r, 1]
-        c = 0
-        while c < n_changes and change_steps[c] <= k0:
-            c += 1
-        if c == 0:
-            inv_ca, gb, inv_ch, gh, p_on = _load_truth(truth[r])
-        else:
-            inv_ca, gb, inv_ch, gh, p_on = _load_truth(change_params[r, c - 1])
-        for k in range(k0, k0 + n_steps):
-            if c < n_changes and k >= change_steps[c]:
-                inv_ca, gb, inv_ch, gh, p_on = _load_truth(change_params[r, c])
-                c += 1
-            t, th = _truth_step(t, th, heat[r], inv_ca, gb, inv_ch, gh, p_on, t_room, dt)
-        x[r, 0] = t
-        x[r, 1] = th
-
+        _advance_run(x, heat, truth, change_steps, change_params, k0, n_steps, t_room, dt, r)
 
 
 @njit(parallel=True, cache=True, error_model="numpy")
 def _advance_truth_parallel(
-    x: np.ndarray,
-    heat: np.ndarray,
-    truth: np.ndarray,
-    change_steps: np.ndarray,
-    change_params: np.ndarray,
-    k0: int,
-    n_steps: int,
-    t_room: float,
-    dt: float,
+    x: np.ndarray, heat: np.ndarray, truth: np.ndarray, change_steps: np.ndarray, change_params: np.ndarray,
+    k0: int, n_steps: int, t_room: float, dt: float,
 ) -> None:
-    """Advance the true plant of every run over steps k0 .. k0 + n_steps - 1 in place, heater held.
-
-    ``x`` (n_runs, 2) = [T, Th]; ``heat`` (n_runs,) in {0, 1}; ``truth`` (n_runs, 6) parameters
-    before any fault; from step ``change_steps[c]`` on the parameters are ``change_params[r, c]``.
-    Bit-identical to the truth inside :func:`run_lockstep` (same function, same order).
-    """
-    n_changes = change_steps.shape[0]
     for r in prange(x.shape[0]):
-        t = x[r, 0]
-        th = x[r, 1]
-        c = 0
-        while c < n_changes and change_steps[c] <= k0:
-            c += 1
-        if c == 0:
-            inv_ca, gb, inv_ch, gh, p_on = _load_truth(truth[r])
-        else:
-            inv_ca, gb, inv_ch, gh, p_on = _load_truth(change_params[r, c - 1])
-        for k in range(k0, k0 + n_steps):
-            if c < n_changes and k >= change_steps[c]:
-                inv_ca, gb, inv_ch, gh, p_on = _load_truth(change_params[r, c])
-                c += 1
-            t, th = _truth_step(t, th, heat[r], inv_ca, gb, inv_ch, gh, p_on, t_room, dt)
-        x[r, 0] = t
-        x[r, 1] = th
-
+        _advance_run(x, heat, truth, change_steps, change_params, k0, n_steps, t_room, dt, r)
 
 
 PARALLEL_MIN_RUN_STEPS = 200_000

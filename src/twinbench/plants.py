@@ -351,6 +351,28 @@ def continuous_matrices(p: IncubatorParams) -> tuple[np.ndarray, np.ndarray]:
     return a, b
 
 
+def continuous_derivatives(p: IncubatorParams) -> tuple[np.ndarray, np.ndarray]:
+    """∂A/∂θ_i and ∂B/∂θ_i of equations (1)-(2), each (6, 2, 2), θ in :data:`PARAM_NAMES` order.
+
+    ∂/∂C_air scales row 0 of A and B by -1/C_air, ∂/∂C_heater row 1 by -1/C_heater, and G_box,
+    G_heater, V, I enter linearly.
+    """
+    ca, gb, ch, gh, v, i = p.as_array()
+    a, b = continuous_matrices(p)
+    da = np.zeros((6, 2, 2))
+    db = np.zeros((6, 2, 2))
+    da[0, 0] = -a[0] / ca
+    db[0, 0] = -b[0] / ca
+    da[1] = [[-1.0 / ca, 0.0], [0.0, 0.0]]
+    db[1] = [[0.0, 1.0 / ca], [0.0, 0.0]]
+    da[2, 1] = -a[1] / ch
+    db[2, 1] = -b[1] / ch
+    da[3] = [[-1.0 / ca, 1.0 / ca], [1.0 / ch, -1.0 / ch]]
+    db[4] = [[0.0, 0.0], [i / ch, 0.0]]
+    db[5] = [[0.0, 0.0], [v / ch, 0.0]]
+    return da, db
+
+
 def state_space(p: IncubatorParams) -> control.StateSpace:
     """The plant as a python-control system with named signals (inputs heater, T_room)."""
     a, b = continuous_matrices(p)
