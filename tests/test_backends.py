@@ -99,3 +99,37 @@ def test_store_of_another_experiment_is_refused(sweep_file: Path, tmp_path: Path
     (store / "fingerprint.txt").write_text("something else\n", encoding="utf-8")
     with pytest.raises(Exception, match="different experiment"):
         runner.run_experiments(exps, None, backends.InProcess(), 2, store)
+
+
+def test_dask_worker_killed_mid_sweep_is_retried(sweep_file: Path, tmp_path: Path) -> None:
+    """Kill a dask worker process while the sweep runs: its task is rerun, the tables are unchanged."""
+    distributed = pytest.importorskip("distributed", reason="dask.distributed is not installed")
+    import threading
+
+    sweep_file = tmp_path / "longer.toml"  # long enough that the kill lands mid-sweep
+    sweep_file.write_text(SWEEP.replace("duration_s = 90.0", "duration_s = 600.0"), encoding="utf-8")
+    assert _run([str(sweep_file), "--out", str(tmp_path / "ref"), "--task-runs", "1"]) == 0
+    out = tmp_path / "killed"
+    store = tmp_path / ".killed.tasks"
+    with distributed.LocalCluster(
+        n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1", dashboard_address=None
+    ) as cluster, distributed.Client(cluster) as client:
+        pids = client.run(os.getpid)
+        codes: list[int] = []
+        worker = threading.Thread(
+            target=lambda: codes.append(
+                _run([str(sweep_file), "--out", str(out), "--scheduler", cluster.scheduler_address, "--task-runs", "1"])
+            )
+        )
+        worker.start()
+        deadline = time.monotonic() + 120
+        while time.monotonic() < deadline and not list(store.glob("p*-b*.pkl")) and worker.is_alive():
+            time.sleep(0.05)
+        done_at_kill = len(list(store.glob("p*-b*.pkl")))
+        running_at_kill = worker.is_alive()
+        for victim in sorted(pids.values())[:1]:
+            os.kill(victim, signal.SIGKILL)
+        worker.join(timeout=300)
+    assert running_at_kill and 1 <= done_at_kill < 8, (running_at_kill, done_at_kill)
+    assert codes == [0]
+    assert _tables(tmp_path / "ref") == _tables(out)
