@@ -33,10 +33,12 @@ import csv
 import math
 from dataclasses import dataclass
 from pathlib import Path
+from collections.abc import Iterator
 
 import numpy as np
 
 from twinbench.errors import TwinbenchError
+from twinbench.textfiles import read_text
 
 TIME_COLUMN = "time"
 HEATER_COLUMN = "heater_on"
@@ -226,17 +228,7 @@ def load(
     :class:`TwinbenchError` naming file and row.
     """
     path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise TwinbenchError(f"{path}: no such file") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise TwinbenchError(f"{path}: cannot read ({exc})") from None
-    reader = csv.reader(text.splitlines())
-    header = next(reader, None)
-    if header is None or not any(h.strip() for h in header):
-        raise TwinbenchError(f"{path}: empty file (no header)")
-    header = [h.strip() for h in header]
+    header, reader = _csv_with_header(path)
     rows = [r for r in reader if r and any(c.strip() for c in r)]
     if not rows:
         raise TwinbenchError(f"{path}: no data rows after the header")
@@ -333,6 +325,15 @@ _EVENT_KINDS = {"lid opened": "open", "lid_open": "open", "open": "open",
                 "lid closed": "close", "lid_close": "close", "close": "close"}
 
 
+def _csv_with_header(path: Path) -> tuple[list[str], Iterator[list[str]]]:
+    """The stripped header and a reader over the remaining rows; one-line errors naming the file."""
+    reader = csv.reader(read_text(path).splitlines())
+    header = next(reader, None)
+    if header is None or not any(h.strip() for h in header):
+        raise TwinbenchError(f"{path}: empty file (no header)")
+    return [h.strip() for h in header], reader
+
+
 def load_events(path: str | Path, recording: Recording) -> Events:
     """Read an events.csv (columns ``time`` in ns since the epoch, ``event`` "Lid Opened"/"Lid Closed";
     upstream's later ``code`` column lid_open/lid_close is accepted too) onto ``recording``'s clock.
@@ -340,17 +341,7 @@ def load_events(path: str | Path, recording: Recording) -> Events:
     Opens and closes must alternate, starting with an open; errors name file and row.
     """
     path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise TwinbenchError(f"{path}: no such file") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise TwinbenchError(f"{path}: cannot read ({exc})") from None
-    reader = csv.reader(text.splitlines())
-    header = next(reader, None)
-    if header is None or not any(h.strip() for h in header):
-        raise TwinbenchError(f"{path}: empty file (no header)")
-    header = [h.strip() for h in header]
+    header, reader = _csv_with_header(path)
     label = "code" if "code" in header else "event"
     for c in (TIME_COLUMN, label):
         if c not in header:

@@ -51,7 +51,6 @@ from __future__ import annotations
 
 import dataclasses
 import itertools
-import tomllib
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 
@@ -64,6 +63,7 @@ from twinbench.errors import TwinbenchError
 from twinbench.faults import FAULT_KINDS, Fault
 from twinbench.harness import Scenario
 from twinbench.sensors import AveragedSensor
+from twinbench.textfiles import read_toml
 
 SEMANTICS_MAP = {"linear": {"UADT": "UADT-L", "MDTS": "MDTS-L"}}
 """Approach names that change implementation with the semantics."""
@@ -350,13 +350,7 @@ def expand(data: dict[str, object], where: str, here: Path) -> list[Experiment]:
 def load(path: str | Path) -> list[Experiment]:
     """Read an experiment file; every error is one line naming the file and key path."""
     path = Path(path)
-    try:
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise TwinbenchError(f"{path}: no such experiment file") from None
-    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
-        raise TwinbenchError(f"{path}: not valid TOML ({exc})") from None
-    return expand(data, str(path), path.parent)
+    return expand(read_toml(path, "experiment file"), str(path), path.parent)
 
 
 def with_overrides(exps: list[Experiment], runs: int | None, seed: int | None) -> list[Experiment]:

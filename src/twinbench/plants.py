@@ -22,7 +22,6 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import tomllib
 from dataclasses import MISSING, dataclass, fields
 from pathlib import Path
 
@@ -30,6 +29,7 @@ import control
 import numpy as np
 
 from twinbench.errors import TwinbenchError, require_finite, require_non_negative, require_positive
+from twinbench.textfiles import read_toml
 
 
 @dataclass(frozen=True)
@@ -269,12 +269,7 @@ def _record(cls: type, table: object, where: str) -> object:
 def load_preset_file(path: str | Path) -> PlantPreset:
     """A preset from a TOML file (the format :func:`dump_preset_file` writes); errors name file and key."""
     path = Path(path)
-    try:
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise TwinbenchError(f"{path}: no such preset file") from None
-    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
-        raise TwinbenchError(f"{path}: not valid TOML ({exc})") from None
+    data = read_toml(path, "preset file")
     for k in data:
         if k not in PRESET_FILE_KEYS:
             raise TwinbenchError(f"{path}: {k}: unknown key (known: {', '.join(PRESET_FILE_KEYS)})")
