@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import argparse
+import os
+import re
 import shutil
 import sys
 import time
@@ -184,7 +186,12 @@ def _progress(quiet: bool):  # type: ignore[no-untyped-def]
         return None
 
     def show(msg: str) -> None:
-        print(f"\r\x1b[2K{msg}", end="", file=sys.stderr, flush=True)
+        counted = re.match(r"\[(\d+)/(\d+)", msg)  # "[k/n ...]": draw a bar in front
+        bar = ""
+        if counted and int(counted.group(2)) > 0:
+            filled = int(24 * int(counted.group(1)) / int(counted.group(2)))
+            bar = "|" + "#" * filled + "-" * (24 - filled) + "| "
+        print(f"\r\x1b[2K{bar}{msg}", end="", file=sys.stderr, flush=True)
 
     return show
 
@@ -351,10 +358,10 @@ def cmd_list() -> int:
     print("presets:")
     for name, factory in PRESETS.items():
         first = (factory.__doc__ or "").strip().splitlines()[0]
-        print(f"  {name:<10} {first}")
+        print(f"  {name:<16} {first}")
     print("approaches:")
     for a in APPROACHES.values():
-        print(f"  {a.name:<10} {a.description}")
+        print(f"  {a.name:<16} {a.description}")
     from twinbench.detectors import DETECTOR_DESCRIPTIONS
     from twinbench.faults import FAULT_DESCRIPTIONS
 
@@ -624,3 +631,7 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("error: interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:  # e.g. `twinbench list | head`: the reader left; stop quietly
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        return 141
