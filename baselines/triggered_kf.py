@@ -169,6 +169,10 @@ class TriggeredKF:
     trigger: VKFConfig | IKFConfig | PKFConfig
     name: str
     uncertainty_aware: bool = True
+    fuse_output: bool = False
+    """True: the controller gets the update with the current reading at *every* tick, while the
+    filter's state takes it only where the trigger fires — MDTS's pattern (fuse every tick, sync
+    on demand) done as a Kalman filter: the like-for-like comparator of MDTS at equal syncs."""
 
     def init(self, n_runs: int) -> TriggeredState:
         x, p = self.kf.init(n_runs)
@@ -188,9 +192,10 @@ class TriggeredKF:
         fire = np.asarray(self.trigger.fires(prior_var, z - prior_x, tick), dtype=bool)
         x_new = np.where(fire[:, None], x_up, x)
         p_new = np.where(fire[:, None, None], p_up, self.trigger.silent(p, s))
+        out_x, out_p = (x_up, p_up) if self.fuse_output else (x_new, p_new)
         est = TickEstimate(
-            x=x_new[:, 0].copy(),
-            sigma=np.sqrt(p_new[:, 0, 0]),
+            x=out_x[:, 0].copy(),
+            sigma=np.sqrt(out_p[:, 0, 0]),
             synced=fire,
             prior_x=prior_x,
             prior_sigma=np.sqrt(prior_var),
@@ -214,6 +219,16 @@ def ikf(
 def pkf(scenario: Scenario, period_ticks: int, config: KFConfig = KFConfig()) -> TriggeredKF:
     """The PKF updating every ``period_ticks`` ticks — for sweeps."""
     return TriggeredKF(batch_kf.make_batch_kf(scenario, config), PKFConfig(period_ticks), "PKF")
+
+
+def vkf_fused(scenario: Scenario, threshold_c2: float, config: KFConfig = KFConfig()) -> TriggeredKF:
+    """The VKF whose output fuses the current reading at every tick (``fuse_output``) — for sweeps."""
+    return TriggeredKF(batch_kf.make_batch_kf(scenario, config), VKFConfig(threshold_c2), "VKF-F", fuse_output=True)
+
+
+def make_vkf_fused(scenario: Scenario) -> TriggeredKF:
+    """The VKF-F approach (factory of ``approaches.APPROACHES['VKF-F']``), default threshold."""
+    return vkf_fused(scenario, VKFConfig().threshold_c2)
 
 
 def make_vkf(scenario: Scenario) -> TriggeredKF:

@@ -107,6 +107,11 @@ APPROACHES: dict[str, Approach] = {
             "as KF; open-loop prediction between updates",
             None, True, True, True, factory="twinbench.baselines.triggered_kf:make_pkf",
         ),
+        Approach(
+            "VKF-F", "VKF whose output fuses every reading (state updated only when H P⁻ Hᵀ ≥ (0.3 °C)²): MDTS's pattern as a KF",
+            "as KF; the controller sees the one-step update every tick, the state keeps it only at syncs",
+            None, True, True, True, factory="twinbench.baselines.triggered_kf:make_vkf_fused",
+        ),
     )
 }
 

@@ -174,3 +174,51 @@ def test_factories_and_registration(scenario: harness.Scenario) -> None:
 def test_bad_configs_are_one_line_errors(bad) -> None:
     with pytest.raises(TwinbenchError):
         bad()
+
+
+def test_vkf_fused_output_is_the_update_state_only_at_syncs() -> None:
+    """VKF-F: output = the update with the current reading every tick; state as the VKF's."""
+    import dataclasses as _dc
+
+    import numpy as _np
+
+    from twinbench import harness as _h
+    from twinbench import plants as _p
+    from twinbench.baselines import batch_kf as _bkf
+    from twinbench.baselines import triggered_kf as _tk
+
+    sc = _h.paper_scenario(_p.paper(), 300.0)
+    plain = _tk.vkf(sc, 0.03)
+    fused = _dc.replace(plain, fuse_output=True, name="VKF-F")
+    rng = _np.random.default_rng(4)
+    s_plain, s_fused = plain.init(3), fused.init(3)
+    heater = _np.ones(3)
+    for k in range(40):
+        reading = 20.0 + 0.5 * k + rng.normal(0.0, 0.2, 3)
+        interval = 0.0 if k == 0 else 3.0
+        prior_x, prior_p = s_fused.x, s_fused.p
+        if interval > 0:
+            m = fused.kf.model_for(interval)
+            prior_x, prior_p = _bkf.predict(prior_x, prior_p, m.inputs(heater), m)
+        x_up, p_up, _ = _bkf.update(prior_x, prior_p, reading, fused.kf.model.r_c2)
+        s_plain, e_plain = plain.step(s_plain, reading, heater, interval)
+        s_fused, e_fused = fused.step(s_fused, reading, heater, interval)
+        assert _np.array_equal(s_plain.x, s_fused.x) and _np.array_equal(s_plain.p, s_fused.p)
+        assert _np.array_equal(e_plain.synced, e_fused.synced)
+        assert _np.array_equal(e_fused.x, x_up[:, 0])
+        assert _np.array_equal(e_fused.sigma, _np.sqrt(p_up[:, 0, 0]))
+
+
+def test_vkf_fused_with_threshold_zero_is_the_bkf() -> None:
+    import numpy as _np
+
+    from twinbench import harness as _h
+    from twinbench import plants as _p
+    from twinbench.approaches import approach as _approach
+    from twinbench.baselines import triggered_kf as _tk
+
+    sc = _h.paper_scenario(_p.paper(), 600.0)
+    a = _h.run_tick(sc, _tk.vkf_fused(sc, 0.0), _np.arange(3), 2)
+    b = _h.run(sc, _approach("BKF"), 3, 2)
+    for f in ("perceived_t", "perceived_sigma", "command", "syncs"):
+        assert _np.array_equal(getattr(a, f), getattr(b, f)), f
