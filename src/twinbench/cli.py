@@ -208,9 +208,7 @@ def cmd_reproduce_paper(args: argparse.Namespace, argv: list[str]) -> int:
     chosen = parse_approaches(args.approaches)
     scenario = harness.paper_scenario(plants.preset(args.preset), args.duration)
     protocol = reproduce.PaperProtocol(scenario, tuple(a.name for a in chosen), args.runs, args.seed)
-    out = args.out if args.out is not None else results.default_out_dir("paper")
-    if out.exists() and (not out.is_dir() or any(out.iterdir())):
-        raise TwinbenchError(f"output folder {out} already exists and is not empty")
+    out = results.output_dir(args.out, "paper")
     t0 = time.perf_counter()
     traces, summary, timings = reproduce.run_protocol(scenario, chosen, args.runs, args.seed, _progress(args.quiet))
     summary["wall_time_s"] = {k: round(v, 3) for k, v in timings.items()}
@@ -225,9 +223,7 @@ def cmd_reproduce_failure(args: argparse.Namespace, argv: list[str]) -> int:
     from twinbench import alarms, failure, figures, harness, plants, reproduce, results
 
     scenario = harness.paper_scenario(plants.paper())
-    out = args.out if args.out is not None else results.default_out_dir("failure")
-    if out.exists() and (not out.is_dir() or any(out.iterdir())):
-        raise TwinbenchError(f"output folder {out} already exists and is not empty")
+    out = results.output_dir(args.out, "failure")
     progress = _progress(args.quiet)
     t0 = time.perf_counter()
     configs = failure.default_configs()
@@ -260,9 +256,7 @@ def cmd_run(args: argparse.Namespace, argv: list[str]) -> int:
     from twinbench import experiments, results, runner
 
     exps = experiments.with_overrides(experiments.load(args.experiment), args.runs, args.seed)
-    out = args.out if args.out is not None else results.default_out_dir(exps[0].name)
-    if out.exists() and (not out.is_dir() or any(out.iterdir())):
-        raise TwinbenchError(f"output folder {out} already exists and is not empty")
+    out = results.output_dir(args.out, exps[0].name)
     from twinbench import backends
 
     if args.workers is not None and args.scheduler is not None:
@@ -305,9 +299,7 @@ def cmd_reproduce_uncertainty(args: argparse.Namespace, argv: list[str]) -> int:
     protocol = uncertainty_study.UncertaintyProtocol(
         scenario=scenario, samples=args.samples, runs=args.runs, sweep_runs=args.runs, seed=args.seed
     )
-    out = args.out if args.out is not None else results.default_out_dir("uncertainty")
-    if out.exists() and (not out.is_dir() or any(out.iterdir())):
-        raise TwinbenchError(f"output folder {out} already exists and is not empty")
+    out = results.output_dir(args.out, "uncertainty")
     t0 = time.perf_counter()
     result = uncertainty_study.run_study(protocol, _progress(args.quiet))
     uncertainty_study.write_folder(out, result, protocol, ["twinbench", *argv])
@@ -326,9 +318,7 @@ def cmd_reproduce_tradeoff(args: argparse.Namespace, argv: list[str]) -> int:
         raise TwinbenchError(f"--semantics {','.join(semantics)} needs approach(es) {', '.join(missing)}, not registered")
     scenario = harness.paper_scenario(plants.paper(), args.duration)
     protocol = tradeoff.TradeoffProtocol(scenario=scenario, runs=args.runs, seed=args.seed, semantics=semantics)
-    out = args.out if args.out is not None else results.default_out_dir("tradeoff")
-    if out.exists() and (not out.is_dir() or any(out.iterdir())):
-        raise TwinbenchError(f"output folder {out} already exists and is not empty")
+    out = results.output_dir(args.out, "tradeoff")
     progress = _progress(args.quiet)
     t0 = time.perf_counter()
     points = tradeoff.run_front(protocol, progress)
@@ -573,9 +563,7 @@ def cmd_replay(args: argparse.Namespace, argv: list[str]) -> int:
     events = data.load_events(args.events, rec) if args.events is not None else None
     preset = replay.resolve_preset(args.preset)
     config = replay.ReplayConfig(th0_c=args.th0)
-    out = args.out if args.out is not None else results.default_out_dir("replay")
-    if out.exists() and (not out.is_dir() or any(out.iterdir())):
-        raise TwinbenchError(f"output folder {out} already exists and is not empty")
+    out = results.output_dir(args.out, "replay")
     progress = _progress(args.quiet)
     t0 = time.perf_counter()
     if args.tune_on is not None:

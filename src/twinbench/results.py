@@ -157,15 +157,26 @@ def default_out_dir(kind: str) -> Path:
     return out
 
 
+def require_free(target: Path) -> Path:
+    """``target``, if it does not exist or is an empty folder; else a one-line error."""
+    if target.exists() and (not target.is_dir() or any(target.iterdir())):
+        raise TwinbenchError(f"output folder {target} already exists and is not empty")
+    return target
+
+
+def output_dir(out: Path | None, kind: str) -> Path:
+    """The results folder of a command: ``--out`` if given, else a fresh one (:func:`default_out_dir`),
+    checked up front (:func:`require_free`) so a run never starts towards a folder it cannot write."""
+    return require_free(Path(out) if out is not None else default_out_dir(kind))
+
+
 @contextmanager
 def atomic_dir(target: Path) -> Iterator[Path]:
     """Yield a scratch folder; on success it becomes ``target``; on error it is removed.
 
     ``target`` must not exist, or be an empty folder.
     """
-    target = Path(target)
-    if target.exists() and (not target.is_dir() or any(target.iterdir())):
-        raise TwinbenchError(f"output folder {target} already exists and is not empty")
+    target = require_free(Path(target))
     target.parent.mkdir(parents=True, exist_ok=True)
     scratch = target.parent / f".{target.name}.partial-{os.getpid()}"
     if scratch.exists():
