@@ -362,6 +362,13 @@ class TwinState(NamedTuple):
     cov: np.ndarray
 
 
+def predicted(twin: LinearTwin, state: TwinState, heater: np.ndarray, interval_s: float) -> TwinState:
+    """The belief after the interval that just ended (a fresh copy at the first tick, interval 0)."""
+    if interval_s > 0:
+        return TwinState(*twin.predict(state.mean, state.cov, heater, interval_s))
+    return TwinState(state.mean.copy(), state.cov.copy())
+
+
 def fuse_weight(var_twin: np.ndarray, var_reading: float) -> np.ndarray:
     """w = σ_d² / (σ_d² + σ_p²): the reading's weight in the paper's inverse-variance average."""
     total = var_twin + var_reading
@@ -381,9 +388,7 @@ class UADTLinear:
         return TwinState(*self.twin.initial(n_runs))
 
     def step(self, state: TwinState, reading: np.ndarray, heater: np.ndarray, interval_s: float) -> tuple[TwinState, TickEstimate]:
-        mean, cov = state
-        if interval_s > 0:
-            mean, cov = self.twin.predict(mean, cov, heater, interval_s)
+        mean, cov = predicted(self.twin, state, heater, interval_s)
         x = mean[:, 0].copy()
         var = cov[:, 0, 0].copy()
         est = TickEstimate(
@@ -432,11 +437,7 @@ class MDTSLinear:
         return TwinState(*self.twin.initial(n_runs))
 
     def step(self, state: TwinState, reading: np.ndarray, heater: np.ndarray, interval_s: float) -> tuple[TwinState, TickEstimate]:
-        mean, cov = state
-        if interval_s > 0:
-            mean, cov = self.twin.predict(mean, cov, heater, interval_s)
-        else:
-            mean, cov = mean.copy(), cov.copy()
+        mean, cov = predicted(self.twin, state, heater, interval_s)
         prior_x = mean[:, 0].copy()
         var_d = cov[:, 0, 0].copy()
         var_p = self.sigma_reading_c**2
