@@ -81,7 +81,12 @@ def test_unknown_name_and_http_error(server: tuple[str, Path], tmp_path: Path) -
         fetch.fetch("nope", tmp_path, url)
     with pytest.raises(TwinbenchError, match="HTTP 404"):
         fetch.fetch("toy", tmp_path / "d", url, recordings=_table(b"x"))
-    assert list((tmp_path / "d" / "toy_folder").iterdir()) == []
+    assert not (tmp_path / "d").exists()  # a failed download leaves no (empty) destination folder behind
+    kept = tmp_path / "kept"
+    kept.mkdir()
+    with pytest.raises(TwinbenchError, match="HTTP 404"):
+        fetch.fetch("toy", kept, url, recordings=_table(b"x"))
+    assert kept.is_dir() and list(kept.iterdir()) == []  # a folder that was there stays
 
 
 def test_pinned_hashes_match_the_shared_copies() -> None:
@@ -117,3 +122,22 @@ def test_cli_fetch_real_name_from_loopback(server: tuple[str, Path], tmp_path: P
     assert cli.main(["data", "fetch", "nope"]) == 2
     assert cli.main(["data", "list"]) == 0
     assert "lid-2021" in capsys.readouterr().out
+
+
+def test_cli_fetch_writes_to_twinbench_data_by_default(
+    server: tuple[str, Path], tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """Without --dest, `data fetch` writes where `data list` looks first ($TWINBENCH_DATA here)."""
+    url, root = server
+    rec = RECORDINGS["lid-2021-events"]
+    if not (DATA_DIR / rec.folder / rec.file).is_file():
+        pytest.skip(f"recordings not found at {DATA_DIR}")
+    _serve(root, rec.folder, rec.file, (DATA_DIR / rec.folder / rec.file).read_bytes())
+    monkeypatch.setenv("TWINBENCH_DATA", str(tmp_path / "mine"))
+    monkeypatch.chdir(tmp_path)
+    assert cli.main(["data", "fetch", "lid-2021-events", "--base-url", url]) == 0
+    assert (tmp_path / "mine" / rec.folder / rec.file).is_file()
+    capsys.readouterr()
+    assert cli.main(["data", "list"]) == 0
+    line = next(x for x in capsys.readouterr().out.splitlines() if x.strip().startswith("lid-2021-events"))
+    assert "present ($TWINBENCH_DATA)]" in line

@@ -272,27 +272,36 @@ def calibrate(rec: Recording, start: IncubatorParams | None = None) -> Calibrati
         raise TwinbenchError(f"{rec.source}: {n} samples are too few to fit {p} parameters")
     f = _residual_fn(rec, base)
     z0 = np.array([math.log(getattr(base, k)) for k in FITTED] + [float(rec.box_c[0])])
-    sol = least_squares(f, z0, method="trf", x_scale="jac", xtol=1e-12, ftol=1e-12, gtol=1e-12, max_nfev=2000)
-    z = sol.x
-    if not np.all(np.isfinite(z)):
-        raise TwinbenchError(f"{rec.source}: calibration failed ({sol.message})")
-    r = f(z)
-    s2 = float(r @ r) / (n - p)
-    jac = _central_jacobian(f, z)
-    jtj = jac.T @ jac
-    try:
-        cov = s2 * np.linalg.inv(jtj)
-    except np.linalg.LinAlgError:
-        raise TwinbenchError(f"{rec.source}: the parameters are not identifiable from this recording (JᵀJ singular)") from None
-    sd = np.sqrt(np.diag(cov))
-    corr = cov / np.outer(sd, sd)
-    fitted = _params_from_z(z, base)
+    with np.errstate(all="ignore"):  # a recording that cannot identify the model is reported below, once
+        sol = least_squares(f, z0, method="trf", x_scale="jac", xtol=1e-12, ftol=1e-12, gtol=1e-12, max_nfev=2000)
+        z = sol.x
+        if not np.all(np.isfinite(z)):
+            raise TwinbenchError(f"{rec.source}: calibration failed ({sol.message})")
+        r = f(z)
+        s2 = float(r @ r) / (n - p)
+        jac = _central_jacobian(f, z)
+        jtj = jac.T @ jac
+        try:
+            cov = s2 * np.linalg.inv(jtj)
+        except np.linalg.LinAlgError:
+            raise TwinbenchError(f"{rec.source}: the parameters are not identifiable from this recording (JᵀJ singular)") from None
+        sd = np.sqrt(np.diag(cov))
+        corr = cov / np.outer(sd, sd)
+    if not (np.all(np.isfinite(cov)) and np.all(np.isfinite(corr)) and np.all(sd > 0)):
+        raise TwinbenchError(
+            f"{rec.source}: the parameters are not identifiable from this recording (their covariance is not "
+            "finite: does the heater switch and the temperature move?)"
+        )
     start_sigma = plants.incubator().twin_sigma
-    sig = {k: float(getattr(fitted, k)) * float(sd[i]) for i, k in enumerate(FITTED)}
-    sigma = ParamUncertainty(
-        **sig, v_heater_v=start_sigma.v_heater_v * base.v_heater_v / plants.incubator().twin.v_heater_v,
-        i_heater_a=start_sigma.i_heater_a * base.i_heater_a / plants.incubator().twin.i_heater_a,
-    )
+    try:
+        fitted = _params_from_z(z, base)
+        sig = {k: float(getattr(fitted, k)) * float(sd[i]) for i, k in enumerate(FITTED)}
+        sigma = ParamUncertainty(
+            **sig, v_heater_v=start_sigma.v_heater_v * base.v_heater_v / plants.incubator().twin.v_heater_v,
+            i_heater_a=start_sigma.i_heater_a * base.i_heater_a / plants.incubator().twin.i_heater_a,
+        )
+    except (TwinbenchError, OverflowError) as exc:
+        raise TwinbenchError(f"{rec.source}: the parameters are not identifiable from this recording ({exc})") from None
     return Calibration(
         recording=rec.name, params=fitted, sigma=sigma, th0_c=float(z[4]), th0_sigma_c=float(sd[4]),
         correlation=corr, residual_rms_c=float(math.sqrt(float(r @ r) / n)), n_samples=n, n_fitted=p,

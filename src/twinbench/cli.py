@@ -3,11 +3,13 @@
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import re
 import shutil
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 from twinbench import __version__
@@ -21,24 +23,28 @@ class _Parser(argparse.ArgumentParser):
         raise TwinbenchError(f"{self.prog}: {message}")
 
 
-def _runs(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"runs must be a whole number >= 1, got {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"runs must be a whole number >= 1, got {text!r}")
-    return value
+def _whole(option: str, minimum: int) -> Callable[[str], int]:
+    """An argparse type for a whole number >= ``minimum`` whose error names ``option``."""
+
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            value = minimum - 1
+        if value < minimum:
+            raise argparse.ArgumentTypeError(f"{option} must be a whole number >= {minimum}, got {text!r}")
+        return value
+
+    return parse
 
 
-def _seed(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"seed must be a whole number >= 0, got {text!r}") from None
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"seed must be a whole number >= 0, got {text!r}")
-    return value
+def _count(option: str) -> Callable[[str], int]:
+    """A whole number >= 1 (runs, workers, samples ...)."""
+    return _whole(option, 1)
+
+
+_runs = _count("runs")
+_seed = _whole("seed", 0)
 
 
 def _positive(text: str) -> float:
@@ -91,7 +97,7 @@ def build_parser() -> argparse.ArgumentParser:
     fail.add_argument("--runs", type=_runs, default=100, help="Monte Carlo runs per case (default 100)")
     fail.add_argument("--seed", type=_seed, default=0, help="experiment seed (default 0)")
     fail.add_argument("--out", type=Path, default=None, help="results folder (default: a fresh one under results/)")
-    fail.add_argument("--sweep-runs", type=_runs, default=None, help="runs per trade-off point (default: --runs)")
+    fail.add_argument("--sweep-runs", type=_count("--sweep-runs"), default=None, help="runs per trade-off point (default: --runs)")
     fail.add_argument("--no-sweep", action="store_true", help="skip the trade-off curves")
     fail.add_argument("--quiet", action="store_true", help="no progress output")
 
@@ -107,7 +113,7 @@ def build_parser() -> argparse.ArgumentParser:
         ),
     )
     unc.add_argument("--out", type=Path, default=None, help="results folder (default: a fresh one under results/)")
-    unc.add_argument("--samples", type=_runs, default=10_000, help="Monte Carlo samples (default 10000)")
+    unc.add_argument("--samples", type=_count("--samples"), default=10_000, help="Monte Carlo samples (default 10000)")
     unc.add_argument("--runs", type=_runs, default=100, help="closed-loop runs per approach and per limit (default 100)")
     unc.add_argument("--seed", type=_seed, default=0, help="experiment seed (default 0)")
     unc.add_argument("--quiet", action="store_true", help="no progress output")
@@ -137,7 +143,7 @@ def build_parser() -> argparse.ArgumentParser:
         description=(
             "Run an experiment file: every grid point x approach x detector on the same seeds. Writes "
             "switch_errors.csv, uncertainty.csv, runs.csv, trace_run0.csv, detections.csv (with "
-            "detectors or faults), summary.json and manifest.json to --out. See benchmarks/*.toml."
+            "detectors or faults), summary.json and manifest.json to --out. Examples: benchmarks/experiments/*.toml."
         ),
     )
     runp.add_argument("experiment", type=Path, help="the experiment file (TOML)")
@@ -145,9 +151,9 @@ def build_parser() -> argparse.ArgumentParser:
     runp.add_argument("--seed", type=_seed, default=None, help="override the file's seed")
     runp.add_argument("--out", type=Path, default=None, help="results folder (default: a fresh one under results/)")
     runp.add_argument("--quiet", action="store_true", help="no progress output")
-    runp.add_argument("--workers", type=_runs, default=None, help="run tasks in a local pool of N processes")
+    runp.add_argument("--workers", type=_count("--workers"), default=None, help="run tasks in a local pool of N processes")
     runp.add_argument("--scheduler", default=None, help="run tasks on a dask.distributed scheduler (tcp://HOST:PORT)")
-    runp.add_argument("--task-runs", type=_runs, default=None,
+    runp.add_argument("--task-runs", type=_count("--task-runs"), default=None,
                       help="runs per task (default: all runs of a point in-process, 25 with --workers/--scheduler)")
 
     cmp_ = sub.add_parser(
@@ -155,7 +161,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="compare results folders: means, bootstrap CIs, paired differences",
         description=(
             "Compare the runs.csv of one or more 'twinbench run' folders: for each metric and label "
-            "(approach[/detector]), the mean over runs with a 95%% bootstrap CI, and the paired "
+            "(approach[/detector]), the mean over runs with a 95% bootstrap CI, and the paired "
             "difference against --reference on common seeds and runs."
         ),
     )
@@ -180,37 +186,76 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def _progress(quiet: bool):  # type: ignore[no-untyped-def]
-    """A one-line progress display on a terminal (rewritten in place); None when quiet or piped."""
-    if quiet or not sys.stderr.isatty():
-        return None
+class _Progress:
+    """Progress of long work on stderr: on a terminal one line rewritten in place (with a bar for
+    "[k/n ..." messages); otherwise (a log file, a pipe) one time-stamped line per message, at most
+    one every :attr:`interval_s` seconds, so a redirected run still shows it is alive."""
 
-    def show(msg: str) -> None:
+    interval_s = 5.0
+
+    def __init__(self) -> None:
+        self.tty = sys.stderr.isatty()
+        self.t0 = time.perf_counter()
+        self.last_line = -math.inf
+        self.pending = ""
+
+    def __call__(self, msg: str) -> None:
+        now = time.perf_counter()
+        if not self.tty:
+            self.pending = msg
+            if now - self.last_line >= self.interval_s:
+                self._line(now)
+            return
         counted = re.match(r"\[(\d+)/(\d+)", msg)  # "[k/n ...]": draw a bar in front
         bar = ""
         if counted and int(counted.group(2)) > 0:
             filled = int(24 * int(counted.group(1)) / int(counted.group(2)))
             bar = "|" + "#" * filled + "-" * (24 - filled) + "| "
         print(f"\r\x1b[2K{bar}{msg}", end="", file=sys.stderr, flush=True)
+        self.pending = msg
 
-    return show
+    def _line(self, now: float) -> None:
+        print(f"[{now - self.t0:7.1f} s] {self.pending}", file=sys.stderr, flush=True)
+        self.last_line, self.pending = now, ""
+
+    def done(self) -> None:
+        """End the display: the terminal line is closed; a throttled last message is printed."""
+        if self.tty:
+            print(file=sys.stderr, flush=True)
+        elif self.pending:
+            self._line(time.perf_counter())
 
 
-def _done(progress: object) -> None:
+def _progress(quiet: bool) -> _Progress | None:
+    """The progress display of a command; None with ``--quiet``."""
+    return None if quiet else _Progress()
+
+
+def _done(progress: _Progress | None) -> None:
     if progress is not None:
-        print(file=sys.stderr, flush=True)
+        progress.done()
+
+
+def _closed_loop_work(what: str, scenario: object, runs: int, series: int) -> object:
+    """The :class:`twinbench.limits.Work` of ``runs`` closed-loop runs of ``series`` approaches."""
+    from twinbench import limits
+
+    return limits.Work(what, runs, scenario.n_ticks, series, scenario.n_steps)  # type: ignore[attr-defined]
 
 
 def cmd_reproduce_paper(args: argparse.Namespace, argv: list[str]) -> int:
-    from twinbench import harness, plants, reproduce, results
+    from twinbench import harness, limits, plants, reproduce, results
     from twinbench.approaches import parse_approaches
 
     chosen = parse_approaches(args.approaches)
     scenario = harness.paper_scenario(plants.preset(args.preset), args.duration)
     protocol = reproduce.PaperProtocol(scenario, tuple(a.name for a in chosen), args.runs, args.seed)
     out = results.output_dir(args.out, "paper")
+    limits.check(_closed_loop_work("reproduce paper", scenario, args.runs, len(chosen)))  # type: ignore[arg-type]
+    progress = _progress(args.quiet)
     t0 = time.perf_counter()
-    traces, summary, timings = reproduce.run_protocol(scenario, chosen, args.runs, args.seed, _progress(args.quiet))
+    traces, summary, timings = reproduce.run_protocol(scenario, chosen, args.runs, args.seed, progress)
+    _done(progress)
     summary["wall_time_s"] = {k: round(v, 3) for k, v in timings.items()}
     reproduce.write_folder(out, traces, summary, protocol, args.seed, ["twinbench", *argv])
     print(reproduce.table(summary))
@@ -220,13 +265,14 @@ def cmd_reproduce_paper(args: argparse.Namespace, argv: list[str]) -> int:
 
 
 def cmd_reproduce_failure(args: argparse.Namespace, argv: list[str]) -> int:
-    from twinbench import alarms, failure, figures, harness, plants, reproduce, results
+    from twinbench import alarms, failure, figures, harness, limits, plants, reproduce, results
 
     scenario = harness.paper_scenario(plants.paper())
     out = results.output_dir(args.out, "failure")
+    configs = failure.default_configs()
+    limits.check(_closed_loop_work("reproduce failure", scenario, args.runs, 3 * len(configs)))  # type: ignore[arg-type]
     progress = _progress(args.quiet)
     t0 = time.perf_counter()
-    configs = failure.default_configs()
     summary, rows, ref = failure.run_failure(scenario, configs, args.runs, args.seed, progress)
     sweep: list[dict[str, object]] = []
     if not args.no_sweep:
@@ -236,6 +282,7 @@ def cmd_reproduce_failure(args: argparse.Namespace, argv: list[str]) -> int:
             pairs += [(kf, "consistency"), (kf, "nis"), (kf, "cusum")]
         sweep = failure.tradeoff(scenario, tuple(pairs), args.sweep_runs or args.runs, args.seed, progress)
         summary["tradeoff"] = sweep
+    _done(progress)
     protocol = {"scenario": scenario, "configs": configs, "runs": args.runs, "seed": args.seed,
                 "deadline_s": failure.DEADLINE_S}
     with results.atomic_dir(out) as tmp:
@@ -253,22 +300,28 @@ def cmd_reproduce_failure(args: argparse.Namespace, argv: list[str]) -> int:
 
 
 def cmd_run(args: argparse.Namespace, argv: list[str]) -> int:
-    from twinbench import experiments, results, runner
-
-    exps = experiments.with_overrides(experiments.load(args.experiment), args.runs, args.seed)
-    out = results.output_dir(args.out, exps[0].name)
-    from twinbench import backends
+    from twinbench import backends, experiments, limits, results, runner
 
     if args.workers is not None and args.scheduler is not None:
         raise TwinbenchError("--workers and --scheduler exclude each other")
+    exps = experiments.with_overrides(experiments.load(args.experiment), args.runs, args.seed)
+    block = args.task_runs if args.task_runs is not None else (None if args.workers is None and args.scheduler is None else 25)
+    fp = runner.fingerprint(exps, block)
+    resumed = runner.find_resumable(Path("results"), exps[0].name, fp) if args.out is None else None
+    out = results.output_dir(args.out if resumed is None else resumed, exps[0].name)
+    limits.check(limits.Work(
+        str(args.experiment), sum(e.runs for e in exps), max(e.scenario.n_ticks for e in exps),
+        max(len(backends.configs(e)) for e in exps), max(e.scenario.n_steps for e in exps),
+    ))
     backend: backends.Backend = backends.InProcess()
     if args.workers is not None:
         backend = backends.ProcessPool(args.workers)
     elif args.scheduler is not None:
         backend = backends.Dask(args.scheduler)
-    block = args.task_runs if args.task_runs is not None else (None if args.workers is None and args.scheduler is None else 25)
     store = out.parent / f".{out.name}.tasks"
     progress = _progress(args.quiet)
+    if resumed is not None and progress is not None:
+        progress(f"resuming the interrupted run in {out}")
     t0 = time.perf_counter()
     outcomes = runner.run_experiments(exps, progress, backend, block, store)
     _done(progress)
@@ -283,15 +336,19 @@ def cmd_run(args: argparse.Namespace, argv: list[str]) -> int:
 def cmd_compare(args: argparse.Namespace) -> int:
     from twinbench import compare, results
 
+    if args.json is not None:
+        results.new_file(args.json, "--json")
     result = compare.compare(list(args.folders), args.reference)
+    for warning in compare.pairing_warnings(list(args.folders)):
+        print(f"warning: {warning}", file=sys.stderr)
     print(compare.table(result))
     if args.json is not None:
-        args.json.write_text(results.dumps(result), encoding="utf-8")
+        results.write_new_file(args.json, results.dumps(result), "--json")
     return 0
 
 
 def cmd_reproduce_uncertainty(args: argparse.Namespace, argv: list[str]) -> int:
-    from twinbench import harness, plants, results, uncertainty_study
+    from twinbench import harness, limits, plants, results, uncertainty_study
 
     if args.samples < 2:
         raise TwinbenchError(f"--samples must be >= 2, got {args.samples}")
@@ -300,8 +357,14 @@ def cmd_reproduce_uncertainty(args: argparse.Namespace, argv: list[str]) -> int:
         scenario=scenario, samples=args.samples, runs=args.runs, sweep_runs=args.runs, seed=args.seed
     )
     out = results.output_dir(args.out, "uncertainty")
+    limits.check(limits.Work("reproduce uncertainty (Monte Carlo)", args.samples, scenario.n_ticks, 2,
+                             scenario.n_steps, bytes_per_item=64))
+    limits.check(_closed_loop_work("reproduce uncertainty", scenario, args.runs,
+                                   len(protocol.approaches) + len(protocol.limits_c)))  # type: ignore[arg-type]
+    progress = _progress(args.quiet)
     t0 = time.perf_counter()
-    result = uncertainty_study.run_study(protocol, _progress(args.quiet))
+    result = uncertainty_study.run_study(protocol, progress)
+    _done(progress)
     uncertainty_study.write_folder(out, result, protocol, ["twinbench", *argv])
     print(uncertainty_study.table(result.summary))
     print(f"\n{args.samples} MC samples, {args.runs} runs, seed {args.seed}, "
@@ -310,7 +373,7 @@ def cmd_reproduce_uncertainty(args: argparse.Namespace, argv: list[str]) -> int:
 
 
 def cmd_reproduce_tradeoff(args: argparse.Namespace, argv: list[str]) -> int:
-    from twinbench import harness, plants, results, tradeoff
+    from twinbench import harness, limits, plants, results, tradeoff
 
     semantics = tradeoff.parse_semantics(args.semantics)
     missing = tradeoff.missing_approaches(semantics)
@@ -319,6 +382,9 @@ def cmd_reproduce_tradeoff(args: argparse.Namespace, argv: list[str]) -> int:
     scenario = harness.paper_scenario(plants.paper(), args.duration)
     protocol = tradeoff.TradeoffProtocol(scenario=scenario, runs=args.runs, seed=args.seed, semantics=semantics)
     out = results.output_dir(args.out, "tradeoff")
+    series = (1 + len(protocol.vkf_thresholds_c2) + len(protocol.ikf_deltas_c) + len(protocol.pkf_periods)
+              + len(protocol.mdts_limits_c) + len(protocol.mdts_l_limits_c) + 2)
+    limits.check(_closed_loop_work("reproduce tradeoff", scenario, args.runs, series))  # type: ignore[arg-type]
     progress = _progress(args.quiet)
     t0 = time.perf_counter()
     points = tradeoff.run_front(protocol, progress)
@@ -428,12 +494,16 @@ def _add_data_commands(sub) -> None:  # type: ignore[no-untyped-def]
         ),
     )
     fetch.add_argument("name", help="recording name (see 'twinbench data list')")
-    fetch.add_argument("--dest", type=Path, default=Path("data") / "incubator", help="destination folder (default data/incubator)")
+    fetch.add_argument("--dest", type=Path, default=None,
+                       help="destination folder (default: $TWINBENCH_DATA if set, else the per-user data folder; "
+                            "'twinbench data list' shows it)")
     fetch.add_argument("--base-url", default=None, help="download from BASE/<folder>/<file> instead of GitHub (a mirror)")
     fetch.add_argument("--timeout", type=_positive, default=30.0, help="network timeout in seconds (default 30)")
     lst = dat_sub.add_parser("list", help="known recordings with sizes and SHA-256",
                              description="List the known recordings: name, size, SHA-256, upstream path, and whether a copy is present.")
-    lst.add_argument("--dir", type=Path, default=None, help="where to look for copies (default ../shared/data/incubator)")
+    lst.add_argument("--dir", type=Path, default=None,
+                     help="look for copies only here (default: $TWINBENCH_DATA, the source checkout's "
+                          "../shared/data/incubator, the per-user data folder, in that order)")
 
     cal = sub.add_parser(
         "calibrate", help="fit the two-state model to a recording; print parameters +- sigma; write a preset",
@@ -483,72 +553,68 @@ def _add_data_commands(sub) -> None:  # type: ignore[no-untyped-def]
     rp.add_argument("--quiet", action="store_true", help="no progress output")
 
 
-def _load_recording(args: argparse.Namespace, path: Path):  # type: ignore[no-untyped-def]
+def _load_recording(args: argparse.Namespace, path: Path, purpose: str):  # type: ignore[no-untyped-def]
     from twinbench import data
 
-    return data.load(path, args.layout, args.box_columns, args.room_column)
+    return data.require_samples(data.load(path, args.layout, args.box_columns, args.room_column), purpose)
 
 
 def cmd_data_fetch(args: argparse.Namespace) -> int:
-    from twinbench import fetch
+    from twinbench import fetch, paths
 
-    got = fetch.fetch(args.name, args.dest, args.base_url or fetch.BASE_URL, args.timeout)
+    dest = args.dest if args.dest is not None else paths.default_fetch_dir()
+    got = fetch.fetch(args.name, dest, args.base_url or fetch.BASE_URL, args.timeout)
     verb = "downloaded" if got.downloaded else "already present"
     print(f"{got.name}: {verb}, {got.size_bytes} bytes, sha256 {got.sha256}: {got.path}")
     return 0
 
 
 def cmd_data_list(args: argparse.Namespace) -> int:
-    from twinbench import data, fetch
+    from twinbench import data, fetch, paths
 
-    root = args.dir if args.dir is not None else data.default_data_dir()
-    print(f"recordings (upstream commit {fetch.COMMIT}; copies looked for in {root}):")
+    where = (("--dir", args.dir),) if args.dir is not None else paths.data_search_dirs()
+    print("copies are looked for in (first match wins):")
+    for what, folder in where:
+        print(f"  {what:<16} {folder}{'' if folder.is_dir() else '  (no such folder)'}")
+    print(f"recordings (upstream commit {fetch.COMMIT}):")
     for r in data.RECORDINGS.values():
-        path = data.known_path(r.name, root)
-        if not path.is_file():
-            state = "absent"
-        else:
-            state = "present" if fetch.sha256_file(path) == r.sha256 else "present, HASH DIFFERS"
+        state = "absent"
+        for what, folder in where:
+            path = data.known_path(r.name, folder)
+            if path.is_file():
+                ok = fetch.sha256_file(path) == r.sha256
+                state = f"present ({what}){'' if ok else ', HASH DIFFERS'}"
+                break
         print(f"  {r.name:<17} {r.size_bytes:>7} B  sha256 {r.sha256}  {r.folder}/{r.file}  [{state}]  {r.what}")
     return 0
 
 
 def cmd_calibrate(args: argparse.Namespace) -> int:
-    import os
-    import tempfile
+    from twinbench import calibration, data, plants, replay, results
 
-    from twinbench import calibration, data, plants, replay
-
-    rec = _load_recording(args, args.data)
+    if args.out is not None:
+        results.new_file(args.out, "--out")
+    rec = _load_recording(args, args.data, "calibrate the model")
     start = replay.resolve_preset(args.start)
-    if args.out is not None and args.out.exists():
-        raise TwinbenchError(f"{args.out} already exists")
+    checks = []
+    for spec in args.check:
+        parts = spec.split(",")
+        if len(parts) > 2:
+            raise TwinbenchError(f"--check {spec!r}: expected DATA.csv or DATA.csv,EVENTS.csv")
+        other = data.load(parts[0])
+        checks.append((other, data.load_events(parts[1], other).intervals if len(parts) == 2 else ()))
     cal = calibration.calibrate(rec, start.twin)
     print(calibration.table(cal))
-    if args.check:
+    if checks:
         print(f"\nh-step-ahead prediction errors of the calibrated model (RMSE / mean, C; horizons {args.horizons} samples):")
-        for spec in args.check:
-            parts = spec.split(",")
-            if len(parts) > 2:
-                raise TwinbenchError(f"--check {spec!r}: expected DATA.csv or DATA.csv,EVENTS.csv")
-            other = data.load(parts[0])
-            windows = data.load_events(parts[1], other).intervals if len(parts) == 2 else ()
+        for other, windows in checks:
             pe = calibration.prediction_errors(other, cal.params, args.horizons, windows)
             cells = "  ".join(f"h={h}: {r:.3f} / {b:+.3f} (n={n})"
                               for h, r, b, n in zip(pe.horizon_steps, pe.rmse_c, pe.bias_c, pe.n_predictions))
             print(f"  {other.name}: {cells}")
     if args.out is not None:
         preset = calibration.calibrated_preset(cal, f"twinbench calibrate {args.data}")
-        text = plants.dump_preset_file(preset)
-        args.out.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(prefix=f".{args.out.name}.", dir=args.out.parent)
-        try:
-            with os.fdopen(fd, "w", encoding="utf-8") as f:
-                f.write(text)
-            os.replace(tmp, args.out)
-        finally:
-            if os.path.exists(tmp):
-                os.unlink(tmp)
+        results.write_new_file(args.out, plants.dump_preset_file(preset), "--out")
         print(f"\npreset written to {args.out}")
     return 0
 
@@ -559,15 +625,15 @@ def cmd_replay(args: argparse.Namespace, argv: list[str]) -> int:
     from twinbench import data, replay, results
 
     approaches = replay.parse_approaches(args.approaches)
-    rec = _load_recording(args, args.data)
+    rec = _load_recording(args, args.data, "replay it")
     events = data.load_events(args.events, rec) if args.events is not None else None
     preset = replay.resolve_preset(args.preset)
     config = replay.ReplayConfig(th0_c=args.th0)
+    tune_rec = data.require_samples(data.load(args.tune_on), "tune on it") if args.tune_on is not None else None
     out = results.output_dir(args.out, "replay")
     progress = _progress(args.quiet)
     t0 = time.perf_counter()
-    if args.tune_on is not None:
-        tune_rec = data.load(args.tune_on)
+    if tune_rec is not None:
         tune_preset = replay.resolve_preset(args.tune_preset) if args.tune_preset else preset
         if progress:
             progress(f"choosing thresholds on {tune_rec.name} ...")
@@ -577,6 +643,7 @@ def cmd_replay(args: argparse.Namespace, argv: list[str]) -> int:
     if progress:
         progress(f"replaying {rec.name}: {len(settings)} approach x detector runs ...")
     signals = replay.replay(rec, preset, settings, config)
+    _done(progress)
     summ = replay.write_folder(out, rec, preset, settings, signals, events, config, ["twinbench", *argv])
     print(replay.table(summ))
     print(f"\n{rec.name}: {rec.n_samples} samples, preset {preset.name}, "

@@ -8,13 +8,13 @@ index, i.e. the same sensor errors: common random numbers), with its bootstrap C
 
 from __future__ import annotations
 
-import csv
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from twinbench.errors import TwinbenchError
+from twinbench.textfiles import cell_number, read_csv_rows, read_json
 
 METRICS = ("mean_abs_switch_error_c", "rmse_c", "coverage_2sigma", "syncs", "alarm_time_s")
 """Metrics compared (columns of ``runs.csv``)."""
@@ -32,26 +32,47 @@ class Column:
 def read_runs(folder: Path) -> dict[str, dict[str, dict[tuple[int, int], float]]]:
     """label → metric → {(seed, run): value} from ``folder/runs.csv``."""
     path = Path(folder) / "runs.csv"
+    if not Path(folder).is_dir():
+        raise TwinbenchError(f"{folder}: no such results folder")
     if not path.is_file():
         raise TwinbenchError(f"{folder}: no runs.csv (is it a 'twinbench run' results folder?)")
+    rows = read_csv_rows(path, ("approach", "detector", "run", "seed"))
     out: dict[str, dict[str, dict[tuple[int, int], float]]] = {}
-    with path.open(newline="", encoding="utf-8") as fh:
-        reader = csv.DictReader(fh)
-        fixed = {"approach", "detector", "run", "seed", *METRICS, "switches"}
-        if reader.fieldnames is None or not {"approach", "detector", "run", "seed"} <= set(reader.fieldnames):
-            raise TwinbenchError(f"{path}: missing columns approach,detector,run,seed")
-        extra = [c for c in reader.fieldnames if c not in fixed]
-        for i, row in enumerate(reader, start=2):
-            label = row["approach"] + ("" if row["detector"] == "none" else f"/{row['detector']}")
-            if extra:
-                label += "@" + ",".join(f"{c}={row[c]}" for c in extra)
-            try:
-                key = (int(row["seed"]), int(row["run"]))
-                vals = {m: float(row[m]) if row[m] != "" else float("nan") for m in METRICS if m in row}
-            except ValueError:
-                raise TwinbenchError(f"{path}: row {i}: not a number") from None
-            for m, v in vals.items():
-                out.setdefault(label, {}).setdefault(m, {})[key] = v
+    fixed = {"approach", "detector", "run", "seed", *METRICS, "switches"}
+    extra = [c for c in (rows[0] if rows else {}) if c not in fixed]
+    for i, row in enumerate(rows, start=2):
+        label = row["approach"] + ("" if row["detector"] == "none" else f"/{row['detector']}")
+        if extra:
+            label += "@" + ",".join(f"{c}={row[c]}" for c in extra)
+        try:
+            key = (int(row["seed"]), int(row["run"]))
+        except ValueError:
+            raise TwinbenchError(f"{path}: row {i}: seed and run must be whole numbers") from None
+        for m in METRICS:
+            if m in row:
+                out.setdefault(label, {}).setdefault(m, {})[key] = cell_number(path, i, m, row[m])
+    if not out:
+        raise TwinbenchError(f"{path}: no runs after the header")
+    return out
+
+
+def pairing_warnings(folders: list[Path]) -> list[str]:
+    """Why runs of different folders may not be paired: different seeds or different experiments
+    (read from each folder's ``manifest.json``; a folder without one is not checked)."""
+    seen: list[tuple[Path, object, object]] = []
+    for f in folders:
+        path = Path(f) / "manifest.json"
+        if path.is_file():
+            m = read_json(path)
+            if isinstance(m, dict) and "seed_entropy" in m and "resolved" in m:
+                seen.append((Path(f), m["seed_entropy"], m["resolved"]))
+    out = []
+    for f, seed, resolved in seen[1:]:
+        f0, seed0, resolved0 = seen[0]
+        if seed != seed0:
+            out.append(f"{f} has seed {seed}, {f0} has seed {seed0}: their runs share no sensor errors")
+        elif resolved != resolved0:
+            out.append(f"{f} and {f0} are different experiments: paired differences compare unlike set-ups")
     return out
 
 
@@ -97,6 +118,11 @@ def compare(folders: list[Path], reference: str | None, seed: int = 0) -> dict[s
             row: dict[str, object] = {"mean": mean, "ci95": [lo, hi], "n": int(np.isfinite(arr).sum())}
             if label != ref and m in data[ref]:
                 common = sorted(set(vals) & set(data[ref][m]))
+                if not common:
+                    raise TwinbenchError(
+                        f"{label} and the reference {ref} have no run in common (same seed and run index): "
+                        "nothing to pair; compare folders run with the same seed"
+                    )
                 d = np.array([vals[k] - data[ref][m][k] for k in common])
                 dm, dlo, dhi = _boot(d, rng)
                 row.update({"diff": dm, "diff_ci95": [dlo, dhi], "n_paired": int(np.isfinite(d).sum())})

@@ -37,7 +37,8 @@ from collections.abc import Iterator
 
 import numpy as np
 
-from twinbench.errors import TwinbenchError
+from twinbench import paths
+from twinbench.errors import TwinbenchError, warn
 from twinbench.textfiles import read_text
 
 TIME_COLUMN = "time"
@@ -45,6 +46,12 @@ HEATER_COLUMN = "heater_on"
 SENSOR_COLUMNS = ("t1", "t2", "t3")
 NS_THRESHOLD = 1e12
 """A first time stamp above this is taken as ns since the epoch (1e12 s is year 33658)."""
+SENSOR_RANGE_C = (-55.0, 125.0)
+"""Measuring range of the incubator's DS18S20 sensors, °C (Maxim Integrated, DS18S20 data sheet:
+"measures temperatures from -55°C to +125°C"); a reading outside it is a corrupt cell."""
+MIN_SAMPLES = 10
+"""Fewest samples a recording must have: calibration fits 5 unknowns and replay's detectors need
+several ticks in a row (5 for the consistency rule); fewer rows are a truncated file."""
 DEFAULT_GAP_S = 6.0
 """A spacing above this (two 3 s control periods) is a gap (README of the copies: '5 gaps > 6 s')."""
 
@@ -192,15 +199,32 @@ def _number(path: Path, row: int, column: str, text: str) -> float:
     return v
 
 
+def _temperature(path: Path, row: int, column: str, text: str) -> float:
+    """A sensor reading, °C, within the sensor's measuring range :data:`SENSOR_RANGE_C`."""
+    v = _number(path, row, column, text)
+    lo, hi = SENSOR_RANGE_C
+    if not lo <= v <= hi:
+        raise TwinbenchError(
+            f"{path}: row {row}, column {column}: {text.strip()} °C is outside the sensors' range {lo:g} to {hi:g} °C"
+        )
+    return v
+
+
 def _time_ns(path: Path, row: int, text: str, unit: str) -> int:
-    """A time stamp as integer ns: integer text exactly, decimals via float (s files)."""
+    """A time stamp as integer ns: integer text exactly, decimals via float (s files); it must lie
+    in [0, 2^63) ns (1970 to 2262), the range of the int64 clock."""
     t = text.strip()
     if unit == "ns":
         try:
-            return int(t)
+            ns = int(t)
         except ValueError:
-            return int(round(_number(path, row, TIME_COLUMN, t)))
-    return int(round(_number(path, row, TIME_COLUMN, t) * 1e9))
+            ns = None
+        value = float(ns) if ns is not None else _number(path, row, TIME_COLUMN, t)
+    else:
+        value = _number(path, row, TIME_COLUMN, t) * 1e9
+    if not 0.0 <= value < 2.0**63:
+        raise TwinbenchError(f"{path}: row {row}, column {TIME_COLUMN}: {t!r} is not a time stamp in 1970-2262 ({unit})")
+    return ns if unit == "ns" and ns is not None else int(round(value))
 
 
 def _heater(path: Path, row: int, text: str) -> int:
@@ -210,6 +234,13 @@ def _heater(path: Path, row: int, text: str) -> int:
     if t in ("false", "0", "0.0"):
         return 0
     raise TwinbenchError(f"{path}: row {row}, column {HEATER_COLUMN}: {text!r} is not True/False")
+
+
+def require_samples(rec: Recording, purpose: str) -> Recording:
+    """``rec`` if it has at least :data:`MIN_SAMPLES` samples, else a one-line error naming it."""
+    if rec.n_samples < MIN_SAMPLES:
+        raise TwinbenchError(f"{rec.source}: {rec.n_samples} data rows, at least {MIN_SAMPLES} are needed to {purpose}")
+    return rec
 
 
 def load(
@@ -264,7 +295,7 @@ def load(
                 f"after {rows[i - 1][col[TIME_COLUMN]].strip()})"
             )
         for c in sensor_names:
-            values[c][i] = _number(path, row, c, r[col[c]])
+            values[c][i] = _temperature(path, row, c, r[col[c]])
         heater[i] = _heater(path, row, r[col[HEATER_COLUMN]])
     if chosen is None and (box_columns is None or room_column is None):
         ranges = {c: float(np.ptp(values[c])) for c in SENSOR_COLUMNS}
@@ -368,18 +399,34 @@ def load_events(path: str | Path, recording: Recording) -> Events:
         kinds.append(kind)
     if not kinds:
         raise TwinbenchError(f"{path}: no events after the header")
+    span = float(recording.time_s[-1])
+    outside = [t for t in times if not 0.0 <= t <= span]
+    if outside:
+        warn(
+            f"{path}: {len(outside)} of {len(times)} events lie outside the recording {recording.source} "
+            f"(0 to {span:.0f} s; first at {outside[0]:.6g} s): they can never be detected "
+            "(are the times in ns since the epoch, from the same run?)"
+        )
     return Events(np.array(times, dtype=np.float64), tuple(kinds), path)
 
 
 def default_data_dir() -> Path:
-    """``../shared/data/incubator`` next to the repository root (where the copies live)."""
-    return Path(__file__).resolve().parents[2].parent / "shared" / "data" / "incubator"
+    """The first folder of :func:`twinbench.paths.data_search_dirs` (where copies are looked for first)."""
+    return paths.data_search_dirs()[0][1]
 
 
 def known_path(name: str, root: str | Path | None = None) -> Path:
-    """Where the known recording ``name`` lives under ``root`` (default :func:`default_data_dir`)."""
+    """Where the known recording ``name`` lives: under ``root`` if given, else in the first folder
+    of the search order (:func:`twinbench.paths.data_search_dirs`) that holds it; if none does,
+    where ``twinbench data fetch`` would put it."""
     try:
         r = RECORDINGS[name]
     except KeyError:
         raise TwinbenchError(f"unknown recording {name!r} (known: {', '.join(RECORDINGS)})") from None
-    return Path(root if root is not None else default_data_dir()) / r.folder / r.file
+    if root is not None:
+        return Path(root) / r.folder / r.file
+    for _, folder in paths.data_search_dirs():
+        candidate = folder / r.folder / r.file
+        if candidate.is_file():
+            return candidate
+    return paths.default_fetch_dir() / r.folder / r.file

@@ -54,7 +54,7 @@ import itertools
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 
-from twinbench import plants
+from twinbench import plants, results
 from twinbench.approaches import APPROACHES, approach
 from twinbench.baselines.triggered_kf import TRIGGERED, TriggerSettings
 from twinbench.controllers import BangBang
@@ -218,6 +218,17 @@ def _names(items: object, where: str, known: dict[str, object]) -> tuple[str, ..
     return tuple(out)
 
 
+def _check_fault_path(data: dict[str, object], path: str, where: str) -> None:
+    """A swept ``faults.N.key`` must name a key of the N-th listed fault's kind."""
+    _, index, key = path.split(".")
+    items = data["faults"] if "faults" in data else []
+    if not isinstance(items, list) or int(index) >= len(items) or not isinstance(items[int(index)], dict):
+        raise _err(where, f"sweeps fault {index} but the experiment lists {len(items) if isinstance(items, list) else 0} [[faults]]")
+    kind = items[int(index)]["kind"] if "kind" in items[int(index)] else None
+    if kind in FAULT_KINDS and key not in {f.name for f in fields(FAULT_KINDS[str(kind)])}:
+        raise _err(where, f"fault {index} is a {kind}, which has no {key}")
+
+
 def _set_path(data: dict[str, object], path: str, value: object) -> dict[str, object]:
     """A deep copy of ``data`` with the dotted ``path`` set (``faults.0.x``: first fault's x)."""
     import copy
@@ -245,6 +256,7 @@ def resolve(data: dict[str, object], where: str, here: Path, point: tuple[tuple[
     for k in ("name", "approaches"):
         if k not in data:
             raise _err(f"{where}: {k}", "missing")
+    results.check_name(str(data["name"]), f"{where}: name")
     runs = int(_opt(data, "runs"))  # type: ignore[call-overload]
     if runs < 1:
         raise _err(f"{where}: runs", f"must be >= 1, got {runs}")
@@ -323,8 +335,8 @@ def expand(data: dict[str, object], where: str, here: Path) -> list[Experiment]:
         if not isinstance(v, list) or not v:
             raise _err(w, "expected a non-empty array of values")
         vals = [_check_type(f"{w}[{i}]", x, float) for i, x in enumerate(v)]
-        if k.startswith("faults.") and "faults" not in base:
-            raise _err(w, "sweeps a fault but the experiment has no [[faults]]")
+        if k.startswith("faults."):
+            _check_fault_path(base, k, w)
         if k in WHOLE_SWEEPS:
             for i, x in enumerate(vals):
                 if not float(x).is_integer():  # type: ignore[arg-type]

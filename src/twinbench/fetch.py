@@ -81,8 +81,12 @@ def fetch(
     if target.is_file() and sha256_file(target) == rec.sha256:
         return Fetched(name, target, rec.sha256, target.stat().st_size, False)
     url = url_for(rec, base_url)
-    target.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp_name = tempfile.mkstemp(prefix=f".{rec.file}.", suffix=".partial", dir=target.parent)
+    created = [d for d in (target.parent, *target.parent.parents) if not d.exists()]
+    try:
+        target.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp_name = tempfile.mkstemp(prefix=f".{rec.file}.", suffix=".partial", dir=target.parent)
+    except OSError as exc:
+        raise TwinbenchError(f"{dest}: cannot write there ({exc.strerror or exc})") from None
     tmp = Path(tmp_name)
     try:
         h = hashlib.sha256()
@@ -109,6 +113,15 @@ def fetch(
                 f"{url}: SHA-256 mismatch for {name} (got {got}, expected {rec.sha256}); nothing written"
             )
         os.replace(tmp, target)
+    except BaseException:
+        if tmp.exists():
+            tmp.unlink()
+        for folder in created:  # innermost first: leave no empty folders behind a failed download
+            try:
+                folder.rmdir()
+            except OSError:
+                break
+        raise
     finally:
         if tmp.exists():
             tmp.unlink()

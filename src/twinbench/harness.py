@@ -53,6 +53,12 @@ class Scenario:
         require_positive("duration_s", self.duration_s)
         if self.duration_s < self.plant.solver_step_s:
             raise TwinbenchError(f"duration_s={self.duration_s} is shorter than one solver step")
+        for i, f in enumerate(self.faults):
+            if f.start_s >= self.duration_s:
+                raise TwinbenchError(
+                    f"faults[{i}].start_s={f.start_s:g} is not before the end of the run "
+                    f"(duration_s={self.duration_s:g}): the fault would never act"
+                )
 
     @property
     def steps_per_tick(self) -> int:

@@ -28,6 +28,7 @@ from pathlib import Path
 import control
 import numpy as np
 
+from twinbench import limits
 from twinbench.errors import TwinbenchError, require_finite, require_non_negative, require_positive
 from twinbench.textfiles import read_toml
 
@@ -131,6 +132,9 @@ class PlantPreset:
         require_positive("solver_step_s", self.solver_step_s)
         require_positive("duration_s", self.duration_s)
         require_positive("control_period_s", self.control_period_s)
+        require_finite("lower_c", self.lower_c)
+        require_finite("upper_c", self.upper_c)
+        limits.check_steps_per_tick(self.control_period_s, self.solver_step_s)
         if not self.lower_c < self.upper_c:
             raise TwinbenchError(
                 f"controller band lower_c={self.lower_c} must be below upper_c={self.upper_c}"

@@ -7,22 +7,18 @@ Every figure is regenerated from the data files, so a figure is one command from
 
 from __future__ import annotations
 
-import csv
-import json
+import os
+import shutil
 from pathlib import Path
 
 import numpy as np
 
 from twinbench.errors import TwinbenchError
+from twinbench.textfiles import cell_number, read_csv_rows, read_json
 
 
-def _rows(path: Path) -> list[dict[str, str]]:
-    with path.open(newline="", encoding="utf-8") as fh:
-        return list(csv.DictReader(fh))
-
-
-def _num(v: str) -> float:
-    return float(v) if v != "" else float("nan")
+def _rows(path: Path, required: tuple[str, ...]) -> list[dict[str, str]]:
+    return read_csv_rows(path, required)
 
 
 def _label(row: dict[str, str]) -> str:
@@ -30,59 +26,116 @@ def _label(row: dict[str, str]) -> str:
     return row["approach"] if det == "none" else f"{row['approach']}/{det}"
 
 
-def build(folder: Path) -> Path:
-    """Write ``figures/`` and ``report.md`` into ``folder``; returns the report path."""
-    from twinbench import figures
+FILES: dict[str, tuple[str, ...]] = {
+    "switch_errors.csv": ("approach", "error"),
+    "uncertainty.csv": ("approach", "sigma_reading", "sigma_model", "sigma_fused"),
+    "trace_run0.csv": ("approach", "time_s", "true_t", "perceived_t", "perceived_sigma", "command"),
+    "tradeoff.csv": ("approach", "detector", "parameter"),
+    "runs.csv": ("approach", "detector", "run"),
+}
+"""The data files a report reads (when present) and the columns each must have."""
 
-    folder = Path(folder)
+
+def _load(folder: Path) -> tuple[dict[str, list[dict[str, str]]], dict[str, object]]:
+    """Every data file of ``folder`` and its summary, read and checked before anything is written."""
     if not folder.is_dir():
         raise TwinbenchError(f"{folder}: no such results folder")
     if not (folder / "summary.json").is_file():
         raise TwinbenchError(f"{folder}: no summary.json (not a complete results folder)")
-    fig_dir = folder / "figures"
-    fig_dir.mkdir(exist_ok=True)
-    made: list[tuple[str, Path]] = []
-    if (folder / "switch_errors.csv").is_file():
+    summary = read_json(folder / "summary.json")
+    if not isinstance(summary, dict):
+        raise TwinbenchError(f"{folder / 'summary.json'}: expected a JSON object")
+    tables = {name: _rows(folder / name, cols) for name, cols in FILES.items() if (folder / name).is_file()}
+    return tables, summary
+
+
+def _num(path: Path, i: int, column: str, row: dict[str, str]) -> float:
+    return cell_number(path, i, column, row[column])
+
+
+def build(folder: Path) -> Path:
+    """Write ``figures/`` and ``report.md`` into ``folder``; returns the report path.
+
+    Every input is read and checked first; the figures are drawn into a hidden scratch folder that
+    replaces ``figures/`` only when all are drawn, and ``report.md`` is written last, atomically: a
+    failure leaves the folder as it was.
+    """
+    from twinbench import figures
+
+    folder = Path(folder)
+    tables, summary = _load(folder)
+    series: dict[str, object] = {}
+    if "switch_errors.csv" in tables:
+        path = folder / "switch_errors.csv"
         errs: dict[str, list[float]] = {}
-        for r in _rows(folder / "switch_errors.csv"):
-            errs.setdefault(_label(r), []).append(_num(r["error"]))
-        made.append(("Error at heater switches", figures.switch_error_violins({k: np.array(v) for k, v in errs.items()}, fig_dir)))
-    if (folder / "uncertainty.csv").is_file():
+        for i, r in enumerate(tables["switch_errors.csv"], start=2):
+            errs.setdefault(_label(r), []).append(_num(path, i, "error", r))
+        series["switch"] = {k: np.array(v) for k, v in errs.items()}
+    if "uncertainty.csv" in tables:
+        path = folder / "uncertainty.csv"
         sig: dict[str, list[float]] = {"U′ (reading)": [], "U (twin)": [], "μ (fused)": []}
-        for r in _rows(folder / "uncertainty.csv"):
+        for i, r in enumerate(tables["uncertainty.csv"], start=2):
             if r["approach"] == "UAPT" and r["sigma_reading"]:
-                sig["U′ (reading)"].append(float(r["sigma_reading"]))
+                sig["U′ (reading)"].append(_num(path, i, "sigma_reading", r))
             if r["approach"] in ("MDTS", "MDTS-L"):
                 if r["sigma_model"]:
-                    sig["U (twin)"].append(float(r["sigma_model"]))
+                    sig["U (twin)"].append(_num(path, i, "sigma_model", r))
                 if r["sigma_fused"]:
-                    sig["μ (fused)"].append(float(r["sigma_fused"]))
+                    sig["μ (fused)"].append(_num(path, i, "sigma_fused", r))
         if any(sig.values()):
-            made.append(("Uncertainties U′, U, μ", figures.uncertainty_violins({k: np.array(v) for k, v in sig.items()}, fig_dir)))
-    if (folder / "trace_run0.csv").is_file():
-        per: dict[str, list[dict[str, str]]] = {}
-        for r in _rows(folder / "trace_run0.csv"):
-            per.setdefault(_label(r), []).append(r)
+            series["uncertainty"] = {k: np.array(v) for k, v in sig.items()}
+    if "trace_run0.csv" in tables:
+        path = folder / "trace_run0.csv"
+        per: dict[str, list[tuple[int, dict[str, str]]]] = {}
+        for i, r in enumerate(tables["trace_run0.csv"], start=2):
+            per.setdefault(_label(r), []).append((i, r))
         pick = next((k for k in ("MDTS", "MDTS-L", "KF", "UADT") if k in per), next(iter(per), None))
         if pick is not None:
-            rows = per[pick]
-            col = {k: np.array([_num(r[k]) for r in rows]) for k in ("time_s", "true_t", "perceived_t", "perceived_sigma", "command")}
-            made.append((f"Flow pipe of run 0 ({pick})", figures.flow_pipe(
-                col["time_s"], col["true_t"], col["perceived_t"], col["perceived_sigma"], col["command"], pick, fig_dir)))
-    if (folder / "tradeoff.csv").is_file():
-        rows = _rows(folder / "tradeoff.csv")
-        conv = [{k: (None if v == "" else (v if k in ("approach", "detector", "parameter") else float(v))) for k, v in r.items()} for r in rows]
-        made.append(("Detector trade-off", figures.tradeoff_figure(conv, fig_dir)))
-    summary = json.loads((folder / "summary.json").read_text(encoding="utf-8"))
-    lines = [f"# Results: {folder.name}", ""]
+            cols = ("time_s", "true_t", "perceived_t", "perceived_sigma", "command")
+            series["flow"] = (pick, {k: np.array([_num(path, i, k, r) for i, r in per[pick]]) for k in cols})
+    if "tradeoff.csv" in tables:
+        path = folder / "tradeoff.csv"
+        text_cols = ("approach", "detector", "parameter")
+        series["tradeoff"] = [
+            {k: (None if v == "" else (v if k in text_cols else cell_number(path, i, k, v))) for k, v in r.items()}
+            for i, r in enumerate(tables["tradeoff.csv"], start=2)
+        ]
     table = _summary_table(summary)
+
+    scratch = folder / f".figures.partial-{os.getpid()}"
+    shutil.rmtree(scratch, ignore_errors=True)
+    scratch.mkdir()
+    made: list[tuple[str, str]] = []
+    try:
+        if "switch" in series:
+            made.append(("Error at heater switches", figures.switch_error_violins(series["switch"], scratch).name))  # type: ignore[arg-type]
+        if "uncertainty" in series:
+            made.append(("Uncertainties U′, U, μ", figures.uncertainty_violins(series["uncertainty"], scratch).name))  # type: ignore[arg-type]
+        if "flow" in series:
+            pick, col = series["flow"]  # type: ignore[misc]
+            made.append((f"Flow pipe of run 0 ({pick})", figures.flow_pipe(
+                col["time_s"], col["true_t"], col["perceived_t"], col["perceived_sigma"], col["command"], pick, scratch).name))
+        if "tradeoff" in series:
+            made.append(("Detector trade-off", figures.tradeoff_figure(series["tradeoff"], scratch).name))  # type: ignore[arg-type]
+    except BaseException:
+        shutil.rmtree(scratch, ignore_errors=True)
+        raise
+    lines = [f"# Results: {folder.name}", ""]
     if table:
         lines += ["## Summary", "", *table, ""]
     lines += ["## Figures", ""]
     for title, png in made:
-        lines += [f"### {title}", "", f"![{title}](figures/{png.name})", ""]
+        lines += [f"### {title}", "", f"![{title}](figures/{png})", ""]
+    fig_dir = folder / "figures"
+    old = folder / f".figures.old-{os.getpid()}"
+    if fig_dir.exists():
+        os.rename(fig_dir, old)  # the figures report itself drew last time
+    os.rename(scratch, fig_dir)
+    shutil.rmtree(old, ignore_errors=True)
     out = folder / "report.md"
-    out.write_text("\n".join(lines), encoding="utf-8")
+    tmp = folder / f".report.md.partial-{os.getpid()}"
+    tmp.write_text("\n".join(lines), encoding="utf-8")
+    os.replace(tmp, out)
     return out
 
 

@@ -91,13 +91,31 @@ def _load_store(store: Path, fp: str) -> dict[str, list[Trace]]:
     marker = store / "fingerprint.txt"
     if not store.exists():
         return {}
+    for leftover in store.glob(".*.tmp-*"):  # a write killed before its rename
+        leftover.unlink(missing_ok=True)
     if not marker.exists() or marker.read_text(encoding="utf-8").strip() != fp:
         raise TwinbenchError(f"{store} holds tasks of a different experiment or version; delete it to start afresh")
     done = {}
     for f in sorted(store.glob("p*-b*.pkl")):
-        with f.open("rb") as fh:
-            done[f.stem] = pickle.load(fh)
+        try:
+            with f.open("rb") as fh:
+                done[f.stem] = pickle.load(fh)
+        except (OSError, pickle.UnpicklingError, EOFError) as exc:
+            raise TwinbenchError(f"{f}: unreadable stored task ({exc}); delete {store} to start afresh") from None
     return done
+
+
+def find_resumable(root: Path, name: str, fp: str) -> Path | None:
+    """The results folder under ``root`` of an interrupted run of the same experiment (a task store
+    ``.NAME-STAMP.tasks`` with fingerprint ``fp`` whose folder was never completed), newest first."""
+    if not root.is_dir():
+        return None
+    for store in sorted(root.glob(f".{name}-*.tasks"), reverse=True):
+        marker = store / "fingerprint.txt"
+        target = root / store.name[1 : -len(".tasks")]
+        if marker.is_file() and marker.read_text(encoding="utf-8").strip() == fp and not target.exists():
+            return target
+    return None
 
 
 def _atomic_bytes(path: Path, data: bytes) -> None:

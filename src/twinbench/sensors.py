@@ -17,6 +17,10 @@ import numpy as np
 from twinbench.errors import TwinbenchError, require_non_negative
 
 
+MAX_SENSORS = 1000
+"""Most sensors one averaged reading may combine (each adds a random draw per run and tick)."""
+
+
 @dataclass(frozen=True)
 class AveragedSensor:
     """n independent sensors with uniform error on ±``half_width_c``, averaged."""
@@ -31,8 +35,8 @@ class AveragedSensor:
     def __post_init__(self) -> None:
         require_non_negative("sensor half_width_c", self.half_width_c)
         require_non_negative("sensor quantisation_c", self.quantisation_c)
-        if int(self.n_sensors) != self.n_sensors or self.n_sensors < 1:
-            raise TwinbenchError(f"sensor n_sensors must be a whole number >= 1, got {self.n_sensors!r}")
+        if int(self.n_sensors) != self.n_sensors or not 1 <= self.n_sensors <= MAX_SENSORS:
+            raise TwinbenchError(f"sensor n_sensors must be a whole number from 1 to {MAX_SENSORS}, got {self.n_sensors!r}")
 
     @property
     def sigma_c(self) -> float:
