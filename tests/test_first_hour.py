@@ -221,3 +221,15 @@ def test_compare_warns_when_folders_are_different_experiments(
     assert len(err) == 1 and "different experiments" in err[0]
     assert (tmp_path / "c.json").is_file()
     assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]  # no temporary left behind
+
+
+def test_single_file_writes_leave_no_scratch_and_clean_old_ones(tmp_path: Path) -> None:
+    from twinbench import writes
+
+    stale = tmp_path / ".p.toml.partial-999999999"
+    stale.write_text("half a preset", encoding="utf-8")
+    writes.write_new_file(tmp_path / "p.toml", "x = 1\n", "--out")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["p.toml"]
+    with pytest.raises(Exception, match="already exists"):
+        writes.write_new_file(tmp_path / "p.toml", "x = 2\n", "--out")
+    assert (tmp_path / "p.toml").read_text(encoding="utf-8") == "x = 1\n"

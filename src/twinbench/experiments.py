@@ -54,7 +54,7 @@ import itertools
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 
-from twinbench import plants, results
+from twinbench import plants, writes
 from twinbench.approaches import APPROACHES, approach
 from twinbench.baselines.triggered_kf import TRIGGERED, TriggerSettings
 from twinbench.controllers import BangBang
@@ -256,7 +256,7 @@ def resolve(data: dict[str, object], where: str, here: Path, point: tuple[tuple[
     for k in ("name", "approaches"):
         if k not in data:
             raise _err(f"{where}: {k}", "missing")
-    results.check_name(str(data["name"]), f"{where}: name")
+    writes.check_name(str(data["name"]), f"{where}: name")
     runs = int(_opt(data, "runs"))  # type: ignore[call-overload]
     if runs < 1:
         raise _err(f"{where}: runs", f"must be >= 1, got {runs}")

@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import hashlib
 import os
-import tempfile
 import urllib.error
 import urllib.request
 from collections.abc import Mapping
@@ -21,6 +20,7 @@ from pathlib import Path
 
 from twinbench.data import RECORDINGS, KnownRecording
 from twinbench.errors import TwinbenchError
+from twinbench.writes import clean_leftovers, partial_name
 
 COMMIT = "2f08c4f6916258582715e6fc705b4c315d55baaa"
 BASE_URL = (
@@ -84,10 +84,11 @@ def fetch(
     created = [d for d in (target.parent, *target.parent.parents) if not d.exists()]
     try:
         target.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp_name = tempfile.mkstemp(prefix=f".{rec.file}.", suffix=".partial", dir=target.parent)
+        clean_leftovers(target.parent)  # a killed earlier download
+        tmp = partial_name(target)
+        fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o644)
     except OSError as exc:
         raise TwinbenchError(f"{dest}: cannot write there ({exc.strerror or exc})") from None
-    tmp = Path(tmp_name)
     try:
         h = hashlib.sha256()
         size = 0

@@ -13,6 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
+from twinbench import writes
 from twinbench.errors import TwinbenchError
 from twinbench.textfiles import cell_number, read_csv_rows, read_json
 
@@ -64,6 +65,7 @@ def build(folder: Path) -> Path:
 
     folder = Path(folder)
     tables, summary = _load(folder)
+    writes.clean_leftovers(folder)  # scratch of a killed earlier report
     series: dict[str, object] = {}
     if "switch_errors.csv" in tables:
         path = folder / "switch_errors.csv"
@@ -102,7 +104,8 @@ def build(folder: Path) -> Path:
         ]
     table = _summary_table(summary)
 
-    scratch = folder / f".figures.partial-{os.getpid()}"
+    fig_dir = folder / "figures"
+    scratch = writes.partial_name(fig_dir)
     shutil.rmtree(scratch, ignore_errors=True)
     scratch.mkdir()
     made: list[tuple[str, str]] = []
@@ -126,14 +129,13 @@ def build(folder: Path) -> Path:
     lines += ["## Figures", ""]
     for title, png in made:
         lines += [f"### {title}", "", f"![{title}](figures/{png})", ""]
-    fig_dir = folder / "figures"
-    old = folder / f".figures.old-{os.getpid()}"
+    old = folder / f".figures.old.partial-{os.getpid()}"
     if fig_dir.exists():
         os.rename(fig_dir, old)  # the figures report itself drew last time
     os.rename(scratch, fig_dir)
     shutil.rmtree(old, ignore_errors=True)
     out = folder / "report.md"
-    tmp = folder / f".report.md.partial-{os.getpid()}"
+    tmp = writes.partial_name(out)
     tmp.write_text("\n".join(lines), encoding="utf-8")
     os.replace(tmp, out)
     return out

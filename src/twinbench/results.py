@@ -1,7 +1,8 @@
 """Results folders: tidy CSVs, ``summary.json`` and ``manifest.json``, written atomically.
 
 A results folder is assembled in a hidden sibling ``.NAME.partial-PID`` and renamed into place
-only when every file is written, so an interrupted run never leaves a folder that looks complete.
+only when every file is written (:mod:`twinbench.writes`), so an interrupted run never leaves a
+folder that looks complete.
 
 Columns (contracts other tools read; extend, never rename):
 
@@ -17,13 +18,8 @@ import io
 import json
 import os
 import platform
-import re
-import shutil
 import subprocess
 import sys
-import tempfile
-from collections.abc import Iterator
-from contextlib import contextmanager
 from dataclasses import asdict, is_dataclass
 from importlib import metadata
 from pathlib import Path
@@ -31,6 +27,10 @@ from pathlib import Path
 import numpy as np
 
 from twinbench.errors import TwinbenchError
+from twinbench.writes import (  # noqa: F401  (re-exported: the results API)
+    NAME_MAX, NAME_PATTERN, atomic_dir, check_name, check_writable, clean_leftovers, existing_ancestor, new_file,
+    partial_name, require_free, write_new_file,
+)
 from twinbench.harness import Trace
 from twinbench.metrics import switch_errors
 
@@ -148,29 +148,6 @@ def dumps(obj: object) -> str:
     return json.dumps(_jsonable(obj), indent=2, allow_nan=False) + "\n"
 
 
-NAME_PATTERN = re.compile(r"[A-Za-z0-9][A-Za-z0-9._+-]*")
-"""A name that becomes a folder name (experiment ``name``, default results folders): letters,
-digits and ``. _ + -``, not starting with a dot (no hidden folders, no ``..``, no separators)."""
-NAME_MAX = 100
-"""Longest such name: leaves room for the hidden ``.NAME.partial-PID`` / ``.NAME.tasks`` siblings
-and a time stamp within the usual 255-byte limit of a file name."""
-PARTIAL = re.compile(r"\.(?P<name>.+)\.partial-(?P<pid>\d+)")
-"""The hidden scratch folder :func:`atomic_dir` assembles a results folder in."""
-
-
-def check_name(name: str, where: str) -> str:
-    """``name`` if it is usable as a folder name (:data:`NAME_PATTERN`, at most :data:`NAME_MAX`
-    characters); else a one-line error naming ``where``."""
-    if not NAME_PATTERN.fullmatch(name) or ".." in name:
-        raise TwinbenchError(
-            f"{where}: {name!r} is not usable as a folder name (letters, digits and . _ + -, "
-            "not starting with a dot, no '..')"
-        )
-    if len(name) > NAME_MAX:
-        raise TwinbenchError(f"{where}: name is {len(name)} characters long, at most {NAME_MAX} allowed")
-    return name
-
-
 def default_out_dir(kind: str) -> Path:
     """A fresh folder name under ``results/``: results/KIND-YYYYmmdd-HHMMSS[-N]."""
     stamp = _dt.datetime.now().strftime("%Y%m%d-%H%M%S")
@@ -182,127 +159,14 @@ def default_out_dir(kind: str) -> Path:
     return out
 
 
-def require_free(target: Path) -> Path:
-    """``target``, if it does not exist or is an empty folder; else a one-line error."""
-    if target.exists() and not target.is_dir():
-        raise TwinbenchError(f"output {target} is a file, not a folder")
-    if target.is_dir() and any(target.iterdir()):
-        raise TwinbenchError(f"output folder {target} already exists and is not empty")
-    return target
-
-
-def _pid_alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except (PermissionError, OSError):
-        return True
-    return True
-
-
-def clean_leftovers(parent: Path) -> list[Path]:
-    """Remove the scratch folders (``.NAME.partial-PID``) of killed writes in ``parent``: those whose
-    process no longer runs. Returns what was removed."""
-    removed: list[Path] = []
-    if not parent.is_dir():
-        return removed
-    for entry in parent.iterdir():
-        m = PARTIAL.fullmatch(entry.name)
-        if m and entry.is_dir() and int(m.group("pid")) != os.getpid() and not _pid_alive(int(m.group("pid"))):
-            shutil.rmtree(entry, ignore_errors=True)
-            removed.append(entry)
-    return removed
-
-
-def _existing_ancestor(path: Path) -> Path:
-    """The nearest ancestor of ``path`` (or ``path`` itself) that exists."""
-    for candidate in (path, *path.parents):
-        if candidate.exists():
-            return candidate
-    return Path(".")
-
-
-def check_writable(target: Path, what: str = "output") -> Path:
-    """Check up front that ``target`` (a file or folder to be created) can be written: every existing
-    ancestor is a folder, and the nearest one accepts a new entry (tried, then removed). One-line
-    error otherwise; nothing is left behind."""
-    target = Path(target)
-    if len(target.name.encode("utf-8")) > 200:
-        raise TwinbenchError(f"{what} {target}: name too long ({len(target.name)} characters)")
-    anchor = _existing_ancestor(target.parent)
-    if not anchor.is_dir():
-        raise TwinbenchError(f"{what} {target}: {anchor} is a file, not a folder")
-    try:
-        probe = Path(tempfile.mkdtemp(prefix=".twinbench-probe-", dir=anchor))
-        probe.rmdir()
-    except OSError as exc:
-        raise TwinbenchError(f"{what} {target}: cannot write in {anchor} ({exc.strerror or exc})") from None
-    return target
-
-
 def output_dir(out: Path | None, kind: str) -> Path:
     """The results folder of a command: ``--out`` if given, else a fresh one (:func:`default_out_dir`),
     checked up front — free (:func:`require_free`) and writable (:func:`check_writable`) — so a run
     never starts towards a folder it cannot write; leftovers of killed writes beside it are removed."""
     target = require_free(Path(out) if out is not None else default_out_dir(kind))
     check_writable(target)
-    clean_leftovers(_existing_ancestor(target.parent))
+    clean_leftovers(existing_ancestor(target.parent))
     return target
-
-
-def new_file(path: Path, what: str) -> Path:
-    """``path`` for a file the user asked for (``--json``, a preset): it must not exist yet (twinbench
-    never replaces a file) and its folder must be writable; checked before any work is done."""
-    path = Path(path)
-    if path.exists() or path.is_symlink():
-        raise TwinbenchError(f"{what} {path} already exists; twinbench does not overwrite files")
-    return check_writable(path, what)
-
-
-def write_new_file(path: Path, text: str, what: str) -> None:
-    """Write ``text`` to the new file ``path`` atomically (a hidden temporary, then a rename that
-    refuses to replace anything created meanwhile)."""
-    path = new_file(path, what)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".partial", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as f:
-            f.write(text)
-        os.link(tmp, path)  # fails if path appeared meanwhile: never replaces a file
-    except FileExistsError:
-        raise TwinbenchError(f"{what} {path} already exists; twinbench does not overwrite files") from None
-    except OSError as exc:
-        raise TwinbenchError(f"{what} {path}: cannot write ({exc.strerror or exc})") from None
-    finally:
-        os.unlink(tmp)
-
-
-@contextmanager
-def atomic_dir(target: Path) -> Iterator[Path]:
-    """Yield a scratch folder; on success it becomes ``target``; on error it is removed.
-
-    ``target`` must not exist, or be an empty folder. Scratch folders of killed earlier writes in
-    the same parent are removed first (:func:`clean_leftovers`).
-    """
-    target = require_free(Path(target))
-    try:
-        target.parent.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise TwinbenchError(f"output {target}: cannot create {target.parent} ({exc.strerror or exc})") from None
-    clean_leftovers(target.parent)
-    scratch = target.parent / f".{target.name}.partial-{os.getpid()}"
-    if scratch.exists():
-        shutil.rmtree(scratch)
-    scratch.mkdir()
-    try:
-        yield scratch
-        if target.exists():
-            target.rmdir()
-        os.rename(scratch, target)
-    except BaseException:
-        shutil.rmtree(scratch, ignore_errors=True)
-        raise
 
 
 def write_text(folder: Path, name: str, text: str) -> None:
