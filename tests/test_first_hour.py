@@ -233,3 +233,19 @@ def test_single_file_writes_leave_no_scratch_and_clean_old_ones(tmp_path: Path) 
     with pytest.raises(Exception, match="already exists"):
         writes.write_new_file(tmp_path / "p.toml", "x = 2\n", "--out")
     assert (tmp_path / "p.toml").read_text(encoding="utf-8") == "x = 1\n"
+
+
+def test_a_failing_disk_is_one_line_not_a_traceback(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    (tmp_path / "tiny.toml").write_text(SMALL, encoding="utf-8")
+
+    def full(folder: Path, name: str, text: str) -> None:
+        raise OSError(28, "No space left on device", str(Path(folder) / name))
+
+    monkeypatch.setattr(results, "write_text", full)
+    code = cli.main(["run", str(tmp_path / "tiny.toml"), "--out", str(tmp_path / "res"), "--quiet"])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 1 and len(err) == 1 and "No space left on device" in err[0]
+    assert not (tmp_path / "res").exists()
+    assert not [p for p in tmp_path.iterdir() if ".partial-" in p.name]

@@ -690,3 +690,10 @@ def main(argv: list[str] | None = None) -> int:
         devnull = os.open(os.devnull, os.O_WRONLY)
         os.dup2(devnull, sys.stdout.fileno())
         return 141
+    except OSError as exc:  # the machine, not the input: a full disk, a folder removed mid-run
+        where = f"{exc.filename}: " if exc.filename else ""
+        print(f"error: {where}{exc.strerror or exc} (nothing was left half-written)", file=sys.stderr)
+        return 1
+    except MemoryError:
+        print("error: out of memory (use fewer runs or a shorter duration; nothing was written)", file=sys.stderr)
+        return 1
