@@ -101,7 +101,7 @@ def configure_numba_cache() -> Path:
 def source_checkout_data_dir() -> Path | None:
     """``../shared/data/incubator`` beside the repository root, when running from a source checkout
     (an editable install or ``src`` on the path); None for an installed copy of the package."""
-    package = Path(__file__).resolve().parent
+    package = next(d for d in Path(__file__).resolve().parents if d.name == "twinbench")
     root = package.parents[1]
     if package.parent.name != "src" or not (root / "pyproject.toml").is_file():
         return None

@@ -100,7 +100,7 @@ def _load_store(store: Path, fp: str) -> dict[str, list[Trace]]:
         try:
             with f.open("rb") as fh:
                 done[f.stem] = pickle.load(fh)
-        except (OSError, pickle.UnpicklingError, EOFError) as exc:
+        except (OSError, pickle.UnpicklingError, EOFError, ImportError, AttributeError) as exc:
             raise TwinbenchError(f"{f}: unreadable stored task ({exc}); delete {store} to start afresh") from None
     return done
 
