@@ -86,10 +86,7 @@ def continuous_derivatives(p: IncubatorParams) -> tuple[np.ndarray, np.ndarray]:
 
 def discrete_derivatives(p: IncubatorParams, dt_s: float) -> tuple[np.ndarray, np.ndarray]:
     """∂F/∂θ_i and ∂B/∂θ_i of (M1), each (6, 2, 2): Fréchet derivative of expm of the augmented matrix."""
-    a, b = plants.continuous_matrices(p)
-    m = np.zeros((4, 4))
-    m[:2, :2] = a * dt_s
-    m[:2, 2:] = b * dt_s
+    m = plants.augmented_matrix(*plants.continuous_matrices(p)) * dt_s
     da, db = continuous_derivatives(p)
     df = np.empty((6, 2, 2))
     dbd = np.empty((6, 2, 2))

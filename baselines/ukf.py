@@ -17,12 +17,12 @@ augmented parameters removed from Σ_θ, plus Q_model — the same white-per-tic
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 
 import numpy as np
 from filterpy.kalman import MerweScaledSigmaPoints, UnscentedKalmanFilter
 
+from twinbench.arith import expm2_terms, incubator_ab
 from twinbench.baselines import model as mdl
 from twinbench.baselines.model import KFConfig, LinearModel
 from twinbench.errors import require_non_negative, require_positive
@@ -73,22 +73,19 @@ def zoh_propagate(
     t: float, th: float, heater: float, t_room: float,
     c_air: float, g_box: float, c_heater: float, g_heater: float, p_on: float, dt: float,
 ) -> tuple[float, float]:
-    """(U1)-(U2): the exact ZOH state after ``dt`` seconds with the heater held (scalars)."""
-    a00 = -(g_heater + g_box) / c_air
-    a01 = g_heater / c_air
-    a10 = g_heater / c_heater
-    a11 = -g_heater / c_heater
-    b0 = g_box / c_air * t_room
-    b1 = p_on / c_heater * heater
+    """(U1)-(U2): the exact ZOH state after ``dt`` seconds with the heater held (scalars).
+
+    A, B: :func:`twinbench.arith.incubator_ab`; (U2): :func:`twinbench.arith.expm2_terms` (run
+    interpreted, ``py_func``: a per-sigma-point call from filterpy costs less that way).
+    """
+    a00, a01, a10, a11, b01, b10 = incubator_ab.py_func(c_air, g_box, c_heater, g_heater, p_on)
+    b0 = b01 * t_room
+    b1 = b10 * heater
     det = a00 * a11 - a01 * a10
     # x_ss = -A^{-1} b
     ss0 = -(a11 * b0 - a01 * b1) / det
     ss1 = -(-a10 * b0 + a00 * b1) / det
-    tau = 0.5 * (a00 + a11)
-    omega = math.sqrt(0.25 * (a00 - a11) ** 2 + a01 * a10)
-    e = math.exp(tau * dt)
-    ch = math.cosh(omega * dt)
-    sh = math.sinh(omega * dt) / omega if omega > 0.0 else dt
+    e, ch, sh, tau = expm2_terms.py_func(a00, a01, a10, a11, dt)
     d0 = t - ss0
     d1 = th - ss1
     n0 = e * (ch * d0 + sh * ((a00 - tau) * d0 + a01 * d1))

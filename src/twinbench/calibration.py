@@ -52,6 +52,7 @@ from numba import njit
 from scipy.optimize import least_squares
 
 from twinbench import plants
+from twinbench.arith import expm2, incubator_ab
 from twinbench.data import Recording
 from twinbench.errors import TwinbenchError
 from twinbench.plants import IncubatorParams, ParamUncertainty, PlantPreset
@@ -70,15 +71,11 @@ OBSERVER_TH_SIGMA0_C = 5.0
 @njit(cache=True, error_model="numpy")
 def discretise(params: np.ndarray, dt: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(Ad, Bd) of (C1)-(C2) for every interval: params (5,) = (C_air, G_box, C_heater, G_heater,
-    P_on), dt (n,) -> Ad (n, 2, 2), Bd (n, 2, 2) with columns [heater, T_room]."""
-    ca, gb, ch, gh, p_on = params[0], params[1], params[2], params[3], params[4]
-    a00 = -(gh + gb) / ca
-    a01 = gh / ca
-    a10 = gh / ch
-    a11 = -gh / ch
+    P_on), dt (n,) -> Ad (n, 2, 2), Bd (n, 2, 2) with columns [heater, T_room].
+
+    A, B: :func:`twinbench.arith.incubator_ab`; e^{AΔ}: :func:`twinbench.arith.expm2` (C2)."""
+    a00, a01, a10, a11, b01, b10 = incubator_ab(params[0], params[1], params[2], params[3], params[4])
     b00 = 0.0
-    b01 = gb / ca
-    b10 = p_on / ch
     b11 = 0.0
     det = a00 * a11 - a01 * a10
     # A^{-1}
@@ -86,20 +83,11 @@ def discretise(params: np.ndarray, dt: np.ndarray) -> tuple[np.ndarray, np.ndarr
     i01 = -a01 / det
     i10 = -a10 / det
     i11 = a00 / det
-    tau = 0.5 * (a00 + a11)
-    omega = math.sqrt(0.25 * (a00 - a11) ** 2 + a01 * a10)
     n = dt.shape[0]
     ad = np.empty((n, 2, 2))
     bd = np.empty((n, 2, 2))
     for k in range(n):
-        d = dt[k]
-        e = math.exp(tau * d)
-        c = math.cosh(omega * d)
-        s = math.sinh(omega * d) / omega if omega > 0.0 else d
-        e00 = e * (c + s * (a00 - tau))
-        e01 = e * s * a01
-        e10 = e * s * a10
-        e11 = e * (c + s * (a11 - tau))
+        e00, e01, e10, e11 = expm2(a00, a01, a10, a11, dt[k])
         ad[k, 0, 0] = e00
         ad[k, 0, 1] = e01
         ad[k, 1, 0] = e10

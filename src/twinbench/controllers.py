@@ -15,8 +15,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.special import ndtr
 
+from twinbench import arith
 from twinbench.errors import TwinbenchError, require_finite
 
 
@@ -38,27 +38,17 @@ class BangBang:
 
 
 def prob_le(x: np.ndarray, sigma: np.ndarray, c: float) -> np.ndarray:
-    """P(T ≤ c), T ~ N(x, σ²); crisp where σ = 0."""
-    s = np.asarray(sigma, float)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        return np.where(s > 0, ndtr((c - x) / np.where(s > 0, s, 1.0)), (np.asarray(x) <= c).astype(float))
+    """P(T ≤ c), T ~ N(x, σ²); crisp where σ = 0 (:func:`twinbench.arith.prob_le`)."""
+    return arith.prob_le_arrays(x, sigma, c)
 
 
 def prob_ge(x: np.ndarray, sigma: np.ndarray, c: float) -> np.ndarray:
-    """P(T ≥ c), T ~ N(x, σ²); crisp where σ = 0."""
-    s = np.asarray(sigma, float)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        return np.where(s > 0, ndtr((x - c) / np.where(s > 0, s, 1.0)), (np.asarray(x) >= c).astype(float))
+    """P(T ≥ c), T ~ N(x, σ²); crisp where σ = 0 (:func:`twinbench.arith.prob_ge`)."""
+    return arith.prob_ge_arrays(x, sigma, c)
 
 
 def step(
     heating: np.ndarray, x: np.ndarray, sigma: np.ndarray, config: BangBang, aware: bool
 ) -> np.ndarray:
-    """Next heater state for a batch (bool arrays, run axis first)."""
-    if aware:
-        turn_on = prob_le(x, sigma, config.lower_c) >= config.confidence
-        turn_off = prob_ge(x, sigma, config.upper_c) >= config.confidence
-    else:
-        turn_on = np.asarray(x) <= config.lower_c
-        turn_off = np.asarray(x) >= config.upper_c
-    return np.where(heating, ~turn_off, turn_on)
+    """Next heater state for a batch (bool arrays, run axis first): :func:`twinbench.arith.switch`."""
+    return arith.switch_arrays(heating, x, sigma, config.lower_c, config.upper_c, aware, config.confidence)

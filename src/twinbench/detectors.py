@@ -25,6 +25,7 @@ import numpy as np
 from numba import njit
 from scipy.stats import chi2
 
+from twinbench.arith import consistency_degree
 from twinbench.errors import TwinbenchError, require_non_negative, require_positive
 
 NONE, CONSISTENCY, NIS, CUSUM = 0, 1, 2, 3
@@ -101,20 +102,6 @@ def detector(name: str) -> Detector:
 def no_detector() -> Detector:
     """The absent detector (never alarms)."""
     return Detector("none", NONE, 0.0, 0.0, 1)
-
-
-@njit(cache=True, inline="always", error_model="numpy")
-def consistency_degree(xa: float, sa: float, xb: float, sb: float, k: float) -> float:
-    """Scalar twin of :func:`twinbench.uncertain.consistency_arrays`."""
-    a_lo = xa - k * sa
-    a_hi = xa + k * sa
-    b_lo = xb - k * sb
-    b_hi = xb + k * sb
-    if (a_hi >= b_hi and a_lo <= b_lo) or (b_hi >= a_hi and b_lo <= a_lo):
-        return 1.0
-    if a_lo >= b_hi or b_lo >= a_hi:
-        return 0.0
-    return (min(a_hi, b_hi) - max(a_lo, b_lo)) / (max(a_hi, b_hi) - min(a_lo, b_lo))
 
 
 @njit(cache=True, inline="always", error_model="numpy")

@@ -51,7 +51,9 @@ from scipy.linalg import expm
 from twinbench import batchops
 from twinbench.errors import TwinbenchError, require_non_negative, require_positive
 from twinbench.estimators import TickEstimate
-from twinbench.plants import IncubatorParams, PlantPreset, continuous_derivatives, continuous_matrices
+from twinbench.plants import (
+    IncubatorParams, PlantPreset, augmented_matrix, continuous_derivatives, continuous_matrices, zoh,
+)
 
 if TYPE_CHECKING:
     from twinbench.harness import Scenario
@@ -98,9 +100,7 @@ class ContinuousModel:
     def augmented(self) -> tuple[np.ndarray, np.ndarray]:
         """M = [[A, B], [0, 0]] (n, n) and E_i = ∂M/∂θ_i (np, n, n), n = nx + nu."""
         nx, nu = self.nx, self.nu
-        m = np.zeros((nx + nu, nx + nu))
-        m[:nx, :nx] = self.a
-        m[:nx, nx:] = self.b
+        m = augmented_matrix(self.a, self.b)
         e = np.zeros((self.n_params, nx + nu, nx + nu))
         e[:, :nx, :nx] = self.da
         e[:, :nx, nx:] = self.db
@@ -135,7 +135,10 @@ def euler_steps(period_s: float, step_s: float) -> int:
 
 
 def discretise(model: ContinuousModel, period_s: float, solver: Solver = "zoh", solver_step_s: float | None = None) -> Discretisation:
-    """(Ad, Bd) and their exact derivatives over ``period_s``: (L1) or (L2), derivatives by (L6)."""
+    """(Ad, Bd) and their exact derivatives over ``period_s``: (L1) or (L2), derivatives by (L6).
+
+    (L1) is :func:`twinbench.plants.zoh`, the one ZOH of a single model.
+    """
     require_positive("period_s", period_s)
     if solver not in SOLVERS:
         raise TwinbenchError(f"unknown solver {solver!r} (known: {', '.join(SOLVERS)})")
@@ -147,7 +150,7 @@ def discretise(model: ContinuousModel, period_s: float, solver: Solver = "zoh", 
         big[:, n:, n:] = m * period_s
         big[:, :n, n:] = e * period_s
         out = expm(big) if model.n_params else np.zeros((0, 2 * n, 2 * n))
-        full = expm(m * period_s)
+        ad, bd = zoh(model.a, model.b, period_s)
         step = None
     else:
         if solver_step_s is None:
@@ -160,11 +163,12 @@ def discretise(model: ContinuousModel, period_s: float, solver: Solver = "zoh", 
         big[:, :n, n:] = e * step
         out = np.linalg.matrix_power(big, k) if model.n_params else np.zeros((0, 2 * n, 2 * n))
         full = np.linalg.matrix_power(nm, k)
+        ad, bd = full[:model.nx, :model.nx], full[:model.nx, model.nx:]
     nx = model.nx
     d = out[:, :n, n:]
     return Discretisation(
         period_s=float(period_s), solver=solver, solver_step_s=step,
-        ad=full[:nx, :nx], bd=full[:nx, nx:], dad=d[:, :nx, :nx], dbd=d[:, :nx, nx:],
+        ad=ad, bd=bd, dad=d[:, :nx, :nx], dbd=d[:, :nx, nx:],
     )
 
 

@@ -17,6 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from twinbench.arith import incubator_ab
 from twinbench.errors import TwinbenchError, require_positive
 from twinbench.linear_twin import SOLVERS, Solver, euler_steps
 from twinbench.plants import PlantPreset
@@ -78,22 +79,25 @@ def sample_twin(preset: PlantPreset, n: int, seed: np.random.SeedSequence) -> En
 
 
 def augmented_batch(params: np.ndarray) -> np.ndarray:
-    """M = [[A, B], [0, 0]] of equations (1)-(2) for every parameter row: (n, 6) -> (n, 4, 4)."""
+    """M = [[A, B], [0, 0]] of equations (1)-(2) for every parameter row: (n, 6) -> (n, 4, 4).
+
+    The entries are :func:`twinbench.arith.incubator_ab` (the one definition), on arrays.
+    """
     ca, gb, ch, gh, v, i = (params[:, k] for k in range(6))
     m = np.zeros((params.shape[0], 4, 4))
-    m[:, 0, 0] = -(gh + gb) / ca
-    m[:, 0, 1] = gh / ca
-    m[:, 1, 0] = gh / ch
-    m[:, 1, 1] = -gh / ch
-    m[:, 0, 3] = gb / ca
-    m[:, 1, 2] = v * i / ch
+    m[:, 0, 0], m[:, 0, 1], m[:, 1, 0], m[:, 1, 1], m[:, 0, 3], m[:, 1, 2] = incubator_ab.py_func(ca, gb, ch, gh, v * i)
     return m
 
 
 def discretise_batch(
     params: np.ndarray, period_s: float, solver: Solver = "zoh", solver_step_s: float | None = None
 ) -> tuple[np.ndarray, np.ndarray]:
-    """(Ad, Bd), each (n, 2, 2), over ``period_s`` for every parameter row."""
+    """(Ad, Bd), each (n, 2, 2), over ``period_s`` for every parameter row.
+
+    zoh: (Z1) of :func:`twinbench.plants.zoh` with the exponential of :func:`expm_batch` (one
+    batched Taylor series for every sample: this is not a second ZOH but a batched matrix
+    exponential; ``scipy.linalg.expm`` per sample agrees to rounding, tests/test_montecarlo.py).
+    """
     require_positive("period_s", period_s)
     m = augmented_batch(np.atleast_2d(np.asarray(params, dtype=float)))
     if solver == "zoh":

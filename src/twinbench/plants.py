@@ -14,7 +14,7 @@ so that dx/dt = A x + B u with
          [V * I / C_heater,  0           ]]
 
 Two solvers: forward Euler at a step ``dt`` (x' = x + dt (A x + B u)), and the exact zero-order
-hold over a step (x' = Ad x + Bd u, Ad = exp(A dt), from ``control.c2d``). All functions take the
+hold over a step (x' = Ad x + Bd u, [[Ad, Bd], [0, I]] = exp([[A, B], [0, 0]] dt): :func:`zoh`). All functions take the
 run axis first: states have shape (n_runs, 2).
 """
 
@@ -27,8 +27,10 @@ from pathlib import Path
 
 import control
 import numpy as np
+from scipy.linalg import expm
 
 from twinbench import limits
+from twinbench.arith import incubator_ab
 from twinbench.errors import TwinbenchError, require_finite, require_non_negative, require_positive
 from twinbench.textfiles import read_toml
 
@@ -334,20 +336,36 @@ def preset(name: str) -> PlantPreset:
 
 
 def continuous_matrices(p: IncubatorParams) -> tuple[np.ndarray, np.ndarray]:
-    """A (2, 2) and B (2, 2) of dx/dt = A x + B u, u = [heater, T_room]; equations (1)-(2)."""
-    a = np.array(
-        [
-            [-(p.g_heater_w_per_k + p.g_box_w_per_k) / p.c_air_j_per_k, p.g_heater_w_per_k / p.c_air_j_per_k],
-            [p.g_heater_w_per_k / p.c_heater_j_per_k, -p.g_heater_w_per_k / p.c_heater_j_per_k],
-        ]
+    """A (2, 2) and B (2, 2) of dx/dt = A x + B u, u = [heater, T_room]; equations (1)-(2).
+
+    The entries are :func:`twinbench.arith.incubator_ab` (the one definition).
+    """
+    a00, a01, a10, a11, b01, b10 = incubator_ab.py_func(
+        p.c_air_j_per_k, p.g_box_w_per_k, p.c_heater_j_per_k, p.g_heater_w_per_k, p.heater_power_w
     )
-    b = np.array(
-        [
-            [0.0, p.g_box_w_per_k / p.c_air_j_per_k],
-            [p.heater_power_w / p.c_heater_j_per_k, 0.0],
-        ]
-    )
-    return a, b
+    return np.array([[a00, a01], [a10, a11]]), np.array([[0.0, b01], [b10, 0.0]])
+
+
+def augmented_matrix(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """M = [[A, B], [0, 0]] ((nx + nu) × (nx + nu)): exp(M Δ) = [[Ad, Bd], [0, I]] is the ZOH (Z1)."""
+    nx, nu = a.shape[0], b.shape[1]
+    m = np.zeros((nx + nu, nx + nu))
+    m[:nx, :nx] = a
+    m[:nx, nx:] = b
+    return m
+
+
+def zoh(a: np.ndarray, b: np.ndarray, dt_s: float) -> tuple[np.ndarray, np.ndarray]:
+    """Exact zero-order-hold discretisation of dx/dt = A x + B u over ``dt_s`` (any nx, nu)::
+
+        [[Ad, Bd], [0, I]] = exp([[A, B], [0, 0]] Δ)                                      (Z1)
+
+    by ``scipy.linalg.expm``: the one ZOH of a single model (``control.c2d`` computes the same
+    matrices, bit for bit; tests/test_plants.py).
+    """
+    nx = a.shape[0]
+    e = expm(augmented_matrix(a, b) * dt_s)
+    return e[:nx, :nx], e[:nx, nx:]
 
 
 def continuous_derivatives(p: IncubatorParams) -> tuple[np.ndarray, np.ndarray]:
@@ -382,10 +400,10 @@ def state_space(p: IncubatorParams) -> control.StateSpace:
 
 
 def zoh_matrices(p: IncubatorParams, dt_s: float) -> tuple[np.ndarray, np.ndarray]:
-    """Exact zero-order-hold discretisation over ``dt_s``: (Ad, Bd) from ``control.c2d``."""
+    """Exact zero-order-hold discretisation of equations (1)-(2) over ``dt_s``: (Ad, Bd) of (Z1)."""
     require_positive("dt_s", dt_s)
-    sysd = control.c2d(state_space(p), dt_s, method="zoh")
-    return np.asarray(sysd.A, dtype=float), np.asarray(sysd.B, dtype=float)
+    a, b = continuous_matrices(p)
+    return zoh(a, b, dt_s)
 
 
 def euler_matrices(p: IncubatorParams, dt_s: float) -> tuple[np.ndarray, np.ndarray]:

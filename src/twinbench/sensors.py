@@ -14,6 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from twinbench import arith
 from twinbench.errors import TwinbenchError, require_non_negative
 
 
@@ -45,17 +46,9 @@ class AveragedSensor:
         return math.sqrt(per_sensor_var / self.n_sensors)
 
     def read(self, true_t_c: np.ndarray, uniforms: np.ndarray) -> np.ndarray:
-        """Averaged readings for a batch.
+        """Averaged readings for a batch (:func:`twinbench.arith.sensor_read`, the one definition).
 
         ``true_t_c`` has shape (...,); ``uniforms`` has shape (..., n_sensors) with values in [0, 1)
         (one per sensor, from the run's generator). Returns shape (...,).
         """
-        true_t_c = np.asarray(true_t_c, dtype=float)
-        errors = -self.half_width_c + 2.0 * self.half_width_c * np.asarray(uniforms, dtype=float)
-        if self.quantisation_c > 0.0:
-            per_sensor = true_t_c[..., None] + errors
-            per_sensor = np.round(per_sensor / self.quantisation_c) * self.quantisation_c
-            return per_sensor.sum(axis=-1) / self.n_sensors
-        # Unquantised: T + mean error, the reference's order of operations
-        # (NoisyPhysicalPlantMock.java: T + (e1 + e2) / 2).
-        return true_t_c + errors.sum(axis=-1) / self.n_sensors
+        return arith.sensor_read_arrays(true_t_c, uniforms, self.half_width_c, self.quantisation_c)

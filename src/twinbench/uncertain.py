@@ -29,8 +29,8 @@ from __future__ import annotations
 from typing import Literal, Union
 
 import numpy as np
-from scipy.special import ndtr
 
+from twinbench import arith
 from twinbench.errors import TwinbenchError
 
 Semantics = Literal["paper", "linear"]
@@ -143,7 +143,7 @@ class PaperUncertain(Uncertain):
 
     def __add__(self, other: PaperUncertain | Crisp) -> PaperUncertain:
         bx, bs = self._parts(other)
-        return PaperUncertain(self._x + bx, np.sqrt(self._sigma**2 + bs**2))
+        return PaperUncertain(*arith.u_add.py_func(self._x, self._sigma, bx, bs))
 
     __radd__ = __add__
 
@@ -151,27 +151,23 @@ class PaperUncertain(Uncertain):
         bx, bs = self._parts(other)
         if other is self:  # UReal.minus: r == this -> 0 ± 0
             return PaperUncertain(self._x - bx, np.zeros_like(self._x))
-        return PaperUncertain(self._x - bx, np.sqrt(self._sigma**2 + bs**2))
+        return PaperUncertain(*arith.u_sub.py_func(self._x, self._sigma, bx, bs))
 
     def __rsub__(self, other: Crisp) -> PaperUncertain:
         ax, asg = self._parts(other)
-        return PaperUncertain(ax - self._x, np.sqrt(asg**2 + self._sigma**2))
+        return PaperUncertain(*arith.u_sub.py_func(ax, asg, self._x, self._sigma))
 
     def __mul__(self, other: PaperUncertain | Crisp) -> PaperUncertain:
         bx, bs = self._parts(other)
-        return PaperUncertain(self._x * bx, np.sqrt(bx * bx * self._sigma**2 + self._x**2 * bs**2))
+        return PaperUncertain(*arith.u_mul.py_func(self._x, self._sigma, bx, bs))
 
     __rmul__ = __mul__
 
     @staticmethod
     def _divide(ax: np.ndarray, asg: np.ndarray, bx: np.ndarray, bs: np.ndarray) -> PaperUncertain:
-        with np.errstate(divide="ignore", invalid="ignore"):
-            x = ax / bx
-            both = np.sqrt(asg**2 / np.abs(bx) + ax**2 * bs**2 / bx**4)
-            sigma = np.where(bs == 0.0, asg / bx, np.where(asg == 0.0, bs / (bx * bx), both))
-        if np.any(bx == 0.0):
+        if np.any(np.asarray(bx) == 0.0):
             raise ZeroDivisionError("uncertain division by a value with mean 0")
-        return PaperUncertain(x, np.abs(sigma))
+        return PaperUncertain(*arith.u_div_arrays(ax, asg, bx, bs))
 
     def __truediv__(self, other: PaperUncertain | Crisp) -> PaperUncertain:
         if other is self:  # UReal.divideBy: r == this -> 1 ± 0
@@ -327,7 +323,7 @@ def _crossing(a: Uncertain | Crisp, b: Uncertain | Crisp) -> tuple[np.ndarray, n
     s1, s2 = np.where(swap, bsg, asg), np.where(swap, asg, bsg)
 
     def cdf(z: np.ndarray, mu: np.ndarray, s: np.ndarray) -> np.ndarray:
-        return ndtr((z - mu) / s)
+        return arith.prob_le_arrays(mu, s, z)
 
     lt = np.zeros(m1.shape)
     eq = np.zeros(m1.shape)
@@ -372,9 +368,7 @@ def prob_lt(a: Uncertain | Crisp, b: Uncertain | Crisp, method: ComparisonMethod
     if method != "exact":
         raise TwinbenchError(f"unknown comparison method {method!r} (known: exact, crossing)")
     d, s = _difference(a, b)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        p = np.where(s > 0, ndtr(-d / np.where(s > 0, s, 1.0)), (d < 0).astype(float))
-    return UBool(p)
+    return UBool(arith.prob_lt_arrays(d, s, 0.0))
 
 
 def prob_le(a: Uncertain | Crisp, b: Uncertain | Crisp, method: ComparisonMethod = "exact") -> UBool:
@@ -385,29 +379,20 @@ def prob_le(a: Uncertain | Crisp, b: Uncertain | Crisp, method: ComparisonMethod
     if method != "exact":
         raise TwinbenchError(f"unknown comparison method {method!r} (known: exact, crossing)")
     d, s = _difference(a, b)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        p = np.where(s > 0, ndtr(-d / np.where(s > 0, s, 1.0)), (d <= 0).astype(float))
-    return UBool(p)
+    return UBool(arith.prob_le_arrays(d, s, 0.0))
 
 
 def fuse_arrays(
     xp: np.ndarray, sp: np.ndarray, xd: np.ndarray, sd: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Inverse-variance fusion of two independent estimates (paper, Sec. 4.2):
+    """Inverse-variance fusion of two independent estimates (paper, Sec. 4.2), elementwise:
 
     x = (σd² xp + σp² xd) / (σp² + σd²),  σ² = σp² σd² / (σp² + σd²).
 
     Where one σ is 0 the result is exactly that value (σ = 0); where both are, the plain mean.
+    The one definition is :func:`twinbench.arith.fuse`.
     """
-    xp, xd = np.asarray(xp, float), np.asarray(xd, float)
-    vp, vd = np.asarray(sp, float) ** 2, np.asarray(sd, float) ** 2
-    total = vp + vd
-    safe = np.where(total > 0, total, 1.0)
-    x = np.where(total > 0, (vd * xp + vp * xd) / safe, 0.5 * (xp + xd))
-    # a crisp side wins exactly (the formula would round (vd*xp)/vd)
-    x = np.where((vp == 0) & (vd > 0), xp, np.where((vd == 0) & (vp > 0), xd, x))
-    sigma = np.sqrt(np.where(total > 0, vp * vd / safe, 0.0))
-    return x, sigma
+    return arith.fuse_arrays(xp, sp, xd, sd)
 
 
 def fuse(physical: Uncertain, digital: Uncertain) -> Uncertain:
@@ -422,29 +407,18 @@ def fuse(physical: Uncertain, digital: Uncertain) -> Uncertain:
     x, sigma = fuse_arrays(physical.x, physical.sigma, digital.x, digital.sigma)
     if isinstance(physical, PaperUncertain):
         return PaperUncertain(x, sigma)
-    vp, vd = physical.sigma**2, digital.sigma**2
-    total = vp + vd
-    w = np.where(total > 0, vd / np.where(total > 0, total, 1.0), 0.5)
+    w = arith.fuse_weighted_arrays(0.0, digital.sigma**2, 0.0, physical.sigma**2)[2]
     return physical * w + digital * (1.0 - w)
 
 
 def consistency_arrays(
     xa: np.ndarray, sa: np.ndarray, xb: np.ndarray, sb: np.ndarray, k: float = 2.0
 ) -> np.ndarray:
-    """Degree of consistency of [xa ± k σa] and [xb ± k σb] (paper, Sec. 4.3, operator ≎):
-
-    1 if one interval contains the other, 0 if they are disjoint (or only touch), otherwise
-    |intersection| / |union|. Same case order as the reference ``ConsistencyChecker.java``.
+    """Degree of consistency of [xa ± k σa] and [xb ± k σb] (paper, Sec. 4.3, operator ≎),
+    elementwise: 1 if one interval contains the other, 0 if they are disjoint (or only touch),
+    otherwise |intersection| / |union|. The one definition is :func:`twinbench.arith.consistency_degree`.
     """
-    a_lo, a_hi = xa - k * sa, xa + k * sa
-    b_lo, b_hi = xb - k * sb, xb + k * sb
-    contains = ((a_hi >= b_hi) & (a_lo <= b_lo)) | ((b_hi >= a_hi) & (b_lo <= a_lo))
-    disjoint = (a_lo >= b_hi) | (b_lo >= a_hi)
-    union = np.maximum(a_hi, b_hi) - np.minimum(a_lo, b_lo)
-    inter = np.minimum(a_hi, b_hi) - np.maximum(a_lo, b_lo)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        ratio = inter / np.where(union > 0, union, 1.0)
-    return np.where(contains, 1.0, np.where(disjoint, 0.0, ratio))
+    return arith.consistency_arrays(xa, sa, xb, sb, k)
 
 
 def consistency(a: Uncertain, b: Uncertain, k: float = 2.0) -> np.ndarray:
