@@ -11,7 +11,7 @@ Paper: Deantoni et al. 2024 (``../shared/paper/``); equations cited by section.
 
 * UReal (paper semantics, Sec. 2.1; the authors' ``UReal.java``): every operation treats its
   operands as independent, σ by root-sum-square — :func:`u_add`, :func:`u_sub`, :func:`u_mul`,
-  :func:`u_div` (with UReal's two division quirks, see there). Branch-free ones also work on numpy
+  :func:`u_scale`, :func:`u_div` (with UReal's two division quirks, see there). Branch-free ones also work on numpy
   arrays through their ``py_func``.
 * Probabilistic comparisons P(X ≤ c), P(X ≥ c), P(X < c) for X ~ N(x, σ²), exact normal CDF
   (Sec. 2.1): :func:`prob_le`, :func:`prob_ge`, :func:`prob_lt`.
@@ -51,6 +51,12 @@ def u_sub(ax: float, au: float, bx: float, bu: float) -> tuple[float, float]:
 def u_mul(ax: float, au: float, bx: float, bu: float) -> tuple[float, float]:
     """(a ± σa)(b ± σb) = ab ± √(b²σa² + a²σb²) (UReal.mult), in the kernel's operation order."""
     return ax * bx, np.sqrt(bx * bx * au * au + ax * ax * bu * bu)
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def u_scale(ax: float, au: float, c: float) -> tuple[float, float]:
+    """(a ± σa) · c for a crisp c: ac ± √(c²σa²) (UReal.mult by a crisp value; the Euler step's ·dt)."""
+    return ax * c, np.sqrt(c * c * au * au)
 
 
 @njit(cache=True, inline="always", error_model="numpy")

@@ -172,84 +172,54 @@ def run_paper(
     sensor = scenario.sensor
     nt = scenario.n_ticks
     ticks = tick_uniforms(entropy, runs, nt, sensor.n_sensors)
+    tw = p.twin_initial
+    plant = lockstep.TruePlant(
+        _tile(p.truth.as_array(), n), _tile([p.truth_initial.t_c, p.truth_initial.th_c], n), cf.change_steps,
+        np.ascontiguousarray(np.broadcast_to(cf.change_params, (n, *cf.change_params.shape))), float(p.t_room_c),
+    )
+    twin = lockstep.PaperTwin(
+        _tile(p.twin.as_array(), n), _tile(p.twin_sigma.as_array(), n), _tile([tw.t_c, tw.th_c], n),
+        _tile([tw.t_sigma_c, tw.th_sigma_c], n), bool(p.shared_initial_object),
+        float(p.solver_step_s**2) if scenario.numerical_error else 0.0,
+    )
+    ctl = scenario.controller
+    loop = lockstep.LoopSpec(
+        approach.code, float(p.solver_step_s), scenario.n_steps, scenario.steps_per_tick, float(ctl.lower_c),
+        float(ctl.upper_c), bool(approach.uncertainty_aware), float(ctl.confidence), float(scenario.reliability_limit_c),
+    )
+    spec = lockstep.DetectorSpec(int(det.kind), float(det.p1), float(det.p2), int(det.n_consecutive))
     pool = 64
     while True:
-        events = event_uniforms(entropy, runs, pool, sensor.n_sensors)
-        out = [np.empty((n, nt)) for _ in range(5)]
-        command = np.zeros((n, nt), dtype=np.int8)
-        sig_model = np.empty((n, nt))
-        sig_fused = np.empty((n, nt))
-        resets = np.zeros((n, nt), dtype=np.int32)
-        final = np.empty((n, 2))
-        used = np.zeros(n, dtype=np.int64)
-        alarm = np.empty(n, dtype=np.int64)
-        tw = p.twin_initial
-        lockstep.run_lockstep(
-            approach.code,
-            _tile(p.truth.as_array(), n),
-            _tile([p.truth_initial.t_c, p.truth_initial.th_c], n),
-            _tile(p.twin.as_array(), n),
-            _tile(p.twin_sigma.as_array(), n),
-            _tile([tw.t_c, tw.th_c], n),
-            _tile([tw.t_sigma_c, tw.th_sigma_c], n),
-            float(p.t_room_c),
-            float(p.solver_step_s),
-            scenario.n_steps,
-            scenario.steps_per_tick,
-            float(scenario.controller.lower_c),
-            float(scenario.controller.upper_c),
-            bool(approach.uncertainty_aware),
-            float(scenario.controller.confidence),
-            float(sensor.half_width_c),
-            float(sensor.quantisation_c),
-            float(sensor.sigma_c),
-            float(scenario.reliability_limit_c),
-            bool(p.shared_initial_object),
-            float(p.solver_step_s**2) if scenario.numerical_error else 0.0,
-            cf.change_steps,
-            np.ascontiguousarray(np.broadcast_to(cf.change_params, (n, *cf.change_params.shape))),
-            int(cf.bias_step),
-            float(cf.bias_c),
-            int(cf.stuck_step),
-            int(det.kind),
-            float(det.p1),
-            float(det.p2),
-            int(det.n_consecutive),
-            ticks,
-            events,
-            out[0],
-            out[1],
-            out[2],
-            command,
-            sig_model,
-            sig_fused,
-            resets,
-            final,
-            used,
-            out[3],
-            out[4],
-            alarm,
+        sens = lockstep.SensorSpec(
+            float(sensor.half_width_c), float(sensor.quantisation_c), float(sensor.sigma_c), int(cf.bias_step),
+            float(cf.bias_c), int(cf.stuck_step), ticks, event_uniforms(entropy, runs, pool, sensor.n_sensors),
         )
-        if used.max(initial=0) <= pool:
+        out = lockstep.LockstepOut(
+            np.empty((n, nt)), np.empty((n, nt)), np.empty((n, nt)), np.zeros((n, nt), dtype=np.int8),
+            np.empty((n, nt)), np.empty((n, nt)), np.zeros((n, nt), dtype=np.int32), np.empty((n, 2)),
+            np.zeros(n, dtype=np.int64), np.empty((n, nt)), np.empty((n, nt)), np.empty(n, dtype=np.int64),
+        )
+        lockstep.run_lockstep(plant, twin, loop, sens, spec, out)
+        if out.events_used.max(initial=0) <= pool:
             break
-        pool = int(used.max()) * 2
+        pool = int(out.events_used.max()) * 2
     sig_reading = np.full((n, nt), sensor.sigma_c if approach.uses_reading else np.nan)
     return Trace(
         approach=approach.name,
         time_s=scenario.tick_times_s,
-        true_t=out[0],
-        perceived_t=out[1],
-        perceived_sigma=out[2],
-        command=command,
+        true_t=out.true_t,
+        perceived_t=out.perceived,
+        perceived_sigma=out.perceived_sigma,
+        command=out.command,
         sigma_reading=sig_reading,
-        sigma_model=sig_model,
-        sigma_fused=sig_fused,
-        syncs=resets.astype(np.int64),
-        final_twin_sigma=final,
-        reading=out[3],
-        model_t=out[4],
-        innovation_var=sig_model**2 + sensor.sigma_c**2,
-        alarm_tick=alarm,
+        sigma_model=out.sigma_model,
+        sigma_fused=out.sigma_fused,
+        syncs=out.resets.astype(np.int64),
+        final_twin_sigma=out.final_sigma,
+        reading=out.reading,
+        model_t=out.model_t,
+        innovation_var=out.sigma_model**2 + sensor.sigma_c**2,
+        alarm_tick=out.alarm_tick,
         detector=det.name,
         fault=label(scenario.faults),
     )

@@ -30,10 +30,12 @@ All arrays have the run axis first. The kernel is pure: it writes only its outpu
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numpy as np
 from numba import njit, prange
 
+from twinbench.arith import fuse, sensor_fault, sensor_read, switch, u_add, u_div, u_mul, u_scale, u_sub
 from twinbench.detectors import detector_tick
 
 GT, PT, UAPT, UADT, MDTS = 0, 1, 2, 3, 4
@@ -41,53 +43,6 @@ GT, PT, UAPT, UADT, MDTS = 0, 1, 2, 3, 4
 
 BLOCK = 8
 """Runs advanced together in the inner (vectorised) loop."""
-
-
-@njit(cache=True, inline="always", error_model="numpy")
-def _read(true_t: float, u: np.ndarray, half_width: float, quant: float) -> tuple[float, float]:
-    """Averaged reading T + mean(e_i) and the mean error, e_i = -a + 2a·u_i (sensors.AveragedSensor)."""
-    n = u.shape[0]
-    if quant > 0.0:
-        total = 0.0
-        err_total = 0.0
-        for i in range(n):
-            e = -half_width + 2.0 * half_width * u[i]
-            total += np.round((true_t + e) / quant) * quant
-            err_total += e
-        return total / n, err_total / n
-    err_total = 0.0
-    for i in range(n):
-        err_total += -half_width + 2.0 * half_width * u[i]
-    e = err_total / n
-    return true_t + e, e
-
-
-@njit(cache=True, inline="always", error_model="numpy")
-def _prob_le(x: float, s: float, c: float) -> float:
-    """P(X ≤ c) for X ~ N(x, s²), exact; crisp (s = 0): 1 if x ≤ c else 0."""
-    if s > 0.0:
-        return 0.5 * math.erfc(-((c - x) / s) / math.sqrt(2.0))
-    return 1.0 if x <= c else 0.0
-
-
-@njit(cache=True, inline="always", error_model="numpy")
-def _prob_ge(x: float, s: float, c: float) -> float:
-    """P(X ≥ c) for X ~ N(x, s²), exact; crisp (s = 0): 1 if x ≥ c else 0."""
-    if s > 0.0:
-        return 0.5 * math.erfc(-((x - c) / s) / math.sqrt(2.0))
-    return 1.0 if x >= c else 0.0
-
-
-@njit(cache=True, inline="always", error_model="numpy")
-def _control(heating: bool, x: float, s: float, lower: float, upper: float, aware: bool, conf: float) -> bool:
-    """Bang-bang CoolingDown ⇄ Heating; classical compares x, aware compares P(·) ≥ conf."""
-    if not heating:
-        if aware:
-            return _prob_le(x, s, lower) >= conf
-        return x <= lower
-    if aware:
-        return not (_prob_ge(x, s, upper) >= conf)
-    return not (x >= upper)
 
 
 @njit(cache=True, inline="always", error_model="numpy")
@@ -103,48 +58,62 @@ def _truth_step(
     return t + d_t, th + d_th
 
 
+class TwinParams(NamedTuple):
+    """The twin's parameters as UReal pairs (x, u), as the reference builds them (:func:`twin_params`)."""
+
+    inv_ca_x: float
+    inv_ca_u: float
+    gb_x: float
+    gb_u: float
+    inv_ch_x: float
+    inv_ch_u: float
+    gh_x: float
+    gh_u: float
+    p_x: float
+    p_u: float
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def twin_params(mean: np.ndarray, sigma: np.ndarray) -> TwinParams:
+    """A parameter row (PARAM_NAMES order) ± its σ's as UReal pairs: 1/C_air and 1/C_heater as
+    ``(1,0).divideBy(C)`` gives them (x = 1/C, u = u_C/C², :func:`~twinbench.arith.u_div`),
+    G_box, G_heater, and P_on = ``V.mult(I)`` (:func:`~twinbench.arith.u_mul`)."""
+    ca_x, ca_u = u_div(1.0, 0.0, mean[0], sigma[0])
+    ch_x, ch_u = u_div(1.0, 0.0, mean[2], sigma[2])
+    p_x, p_u = u_mul(mean[4], sigma[4], mean[5], sigma[5])
+    return TwinParams(ca_x, ca_u, mean[1], sigma[1], ch_x, ch_u, mean[3], sigma[3], p_x, p_u)
+
+
 @njit(cache=True, inline="always", error_model="numpy")
 def twin_step_paper(
-    heat: float, mt: float, st: float, mth: float, sth: float,
-    inv_ca_x: float, inv_ca_u: float, gb_x: float, gb_u: float, inv_ch_x: float, inv_ch_u: float,
-    gh_x: float, gh_u: float, p_x: float, p_u: float,
+    heat: float, mt: float, st: float, mth: float, sth: float, tp: TwinParams,
     t_room: float, dt: float, numerical_error: float, same_object: bool,
 ) -> tuple[float, float, float, float]:
     """One Euler step of the twin in UReal arithmetic (``UncertainPlantModel.doStep``).
 
-    Inputs: heater 0/1, the states (T ± σ, Th ± σ), the parameters as UReal pairs — 1/C_air and
-    1/C_heater as ``(1,0).divideBy(C)`` gives them (x = 1/C, u = u_C/C²), G_box, G_heater, and
-    P_on = V·I (u² = I²u_V² + V²u_I²) — T_room crisp, the step, and the numerical-error term added
-    to both σ's (dt² in the paper). ``same_object``: T and Th are one UReal object (the reference's
-    first step), so Th − T has σ = 0. Returns (T, σ_T, Th, σ_Th) after the step.
+    Inputs: heater 0/1, the states (T ± σ, Th ± σ), the parameters (:func:`twin_params`), T_room
+    crisp, the step, and the numerical-error term added to both σ's (dt² in the paper).
+    ``same_object``: T and Th are one UReal object (the reference's first step), so Th − T has
+    σ = 0. Returns (T, σ_T, Th, σ_Th) after the step. Every operation is a
+    :mod:`twinbench.arith` UReal operation; the heater power h·P_on (h ∈ {0, 1}) is h·x ± h·u.
     """
-    px = heat * p_x
-    pu = heat * p_u
-    dx = mth - mt
-    du = 0.0 if same_object else math.sqrt(sth * sth + st * st)
-    pth_x = gh_x * dx
-    pth_u = math.sqrt(dx * dx * gh_u * gh_u + gh_x * gh_x * du * du)
-    tph_x = px - pth_x
-    tph_u = math.sqrt(pu * pu + pth_u * pth_u)
-    ex = mt - t_room
-    pob_x = gb_x * ex
-    pob_u = math.sqrt(ex * ex * gb_u * gb_u + gb_x * gb_x * st * st)
-    tpb_x = pth_x - pob_x
-    tpb_u = math.sqrt(pth_u * pth_u + pob_u * pob_u)
-    a_x = inv_ca_x * tpb_x
-    a_u = math.sqrt(tpb_x * tpb_x * inv_ca_u * inv_ca_u + inv_ca_x * inv_ca_x * tpb_u * tpb_u)
-    dtx = a_x * dt
-    dtu = math.sqrt(dt * dt * a_u * a_u)
-    b_x = inv_ch_x * tph_x
-    b_u = math.sqrt(tph_x * tph_x * inv_ch_u * inv_ch_u + inv_ch_x * inv_ch_x * tph_u * tph_u)
-    dthx = b_x * dt
-    dthu = math.sqrt(dt * dt * b_u * b_u)
-    return (
-        mt + dtx,
-        math.sqrt(st * st + dtu * dtu) + numerical_error,
-        mth + dthx,
-        math.sqrt(sth * sth + dthu * dthu) + numerical_error,
-    )
+    px = heat * tp.p_x
+    pu = heat * tp.p_u
+    if same_object:
+        dx, du = mth - mt, 0.0
+    else:
+        dx, du = u_sub(mth, sth, mt, st)
+    pth_x, pth_u = u_mul(tp.gh_x, tp.gh_u, dx, du)
+    tph_x, tph_u = u_sub(px, pu, pth_x, pth_u)
+    pob_x, pob_u = u_mul(tp.gb_x, tp.gb_u, mt - t_room, st)
+    tpb_x, tpb_u = u_sub(pth_x, pth_u, pob_x, pob_u)
+    a_x, a_u = u_mul(tp.inv_ca_x, tp.inv_ca_u, tpb_x, tpb_u)
+    dtx, dtu = u_scale(a_x, a_u, dt)
+    b_x, b_u = u_mul(tp.inv_ch_x, tp.inv_ch_u, tph_x, tph_u)
+    dthx, dthu = u_scale(b_x, b_u, dt)
+    t_x, t_u = u_add(mt, st, dtx, dtu)
+    th_x, th_u = u_add(mth, sth, dthx, dthu)
+    return t_x, t_u + numerical_error, th_x, th_u + numerical_error
 
 
 @njit(cache=True, inline="always", error_model="numpy")
@@ -223,255 +192,312 @@ def advance_truth(
     kernel(x, heat, truth, change_steps, change_params, k0, n_steps, t_room, dt)
 
 
+class TruePlant(NamedTuple):
+    """The true plant of every run (run axis first; parameters in PARAM_NAMES order)."""
+
+    params: np.ndarray
+    """(n_runs, 6) parameters before any fault."""
+    x0: np.ndarray
+    """(n_runs, 2) initial [T, Th]."""
+    change_steps: np.ndarray
+    """(n_changes,) int64: from step change_steps[c] on the parameters are ..."""
+    change_params: np.ndarray
+    """(n_runs, n_changes, 6): ... change_params[r, c] (the fault schedule, :mod:`twinbench.faults`)."""
+    t_room: float
+
+
+class PaperTwin(NamedTuple):
+    """The digital twin's belief (UADT, MDTS) for every run."""
+
+    mean: np.ndarray
+    """(n_runs, 6) parameter estimates."""
+    sigma: np.ndarray
+    """(n_runs, 6) their σ's."""
+    x0: np.ndarray
+    """(n_runs, 2) initial [T, Th]."""
+    s0: np.ndarray
+    """(n_runs, 2) their σ's."""
+    shared_initial: bool
+    """T and Th start as one UReal object (:func:`twinbench.plants.paper`)."""
+    numerical_error: float
+    """Added to both σ's after every step (dt² in the paper, 0 to drop it)."""
+
+
+class LoopSpec(NamedTuple):
+    """The approach, the clock, the controller and the reliability limit."""
+
+    approach: int
+    """:data:`GT`, :data:`PT`, :data:`UAPT`, :data:`UADT` or :data:`MDTS`."""
+    dt: float
+    n_steps: int
+    steps_per_tick: int
+    lower: float
+    upper: float
+    aware: bool
+    confidence: float
+    reliability_limit: float
+
+
+class SensorSpec(NamedTuple):
+    """The averaged sensor, its faults and the per-run uniforms it reads."""
+
+    half_width: float
+    quant: float
+    sigma: float
+    """σ of the averaged reading (U′)."""
+    bias_step: int
+    """-1: never."""
+    bias_c: float
+    stuck_step: int
+    """-1: never."""
+    tick_u: np.ndarray
+    """(n_runs, n_ticks, n_sensors) uniforms on [0, 1) read at the ticks."""
+    event_u: np.ndarray
+    """(n_runs, n_events, n_sensors) uniforms read between ticks (MDTS resets), in order."""
+
+
+class DetectorSpec(NamedTuple):
+    """A detector as :func:`twinbench.detectors.detector_tick` takes it."""
+
+    kind: int
+    p1: float
+    p2: float
+    n_consecutive: int
+
+
+class LockstepOut(NamedTuple):
+    """The kernel's outputs (written, never read): per tick (n_runs, n_ticks) unless said."""
+
+    true_t: np.ndarray
+    perceived: np.ndarray
+    perceived_sigma: np.ndarray
+    command: np.ndarray
+    """int8 heater command decided at the tick."""
+    sigma_model: np.ndarray
+    sigma_fused: np.ndarray
+    resets: np.ndarray
+    """int32 MDTS resets in (tick n − 1, tick n]; must start at 0."""
+    final_sigma: np.ndarray
+    """(n_runs, 2) twin σ of (T, Th) after the last step."""
+    events_used: np.ndarray
+    """(n_runs,) between-tick readings drawn; > n_events means the pool ran out."""
+    reading: np.ndarray
+    model_t: np.ndarray
+    alarm_tick: np.ndarray
+    """(n_runs,) tick of the latching alarm, -1: none."""
+
+
+class _Block(NamedTuple):
+    """State of a block of runs r0 .. r0 + nb - 1 (index j = r - r0)."""
+
+    tt: np.ndarray
+    th: np.ndarray
+    mt: np.ndarray
+    mth: np.ndarray
+    st: np.ndarray
+    sth: np.ndarray
+    heat: np.ndarray
+    heating: np.ndarray
+    events: np.ndarray
+    last_reading: np.ndarray
+    det_count: np.ndarray
+    det_gp: np.ndarray
+    det_gn: np.ndarray
+    alarmed: np.ndarray
+    truth: np.ndarray
+    """(5, nb): 1/C_air, G_box, 1/C_heater, G_heater, P_on of the true plant now."""
+    twin: np.ndarray
+    """(10, nb): the twin's :class:`TwinParams`."""
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _new_block(r0: int, nb: int, plant: TruePlant, twin: PaperTwin) -> _Block:
+    """Allocate a block and load its runs' initial states and parameters."""
+    b = _Block(
+        np.empty(nb), np.empty(nb), np.empty(nb), np.empty(nb), np.empty(nb), np.empty(nb), np.zeros(nb),
+        np.zeros(nb, dtype=np.bool_), np.zeros(nb, dtype=np.int64), np.full(nb, np.nan),
+        np.zeros(nb, dtype=np.int64), np.zeros(nb), np.zeros(nb), np.zeros(nb, dtype=np.bool_),
+        np.empty((5, nb)), np.empty((10, nb)),
+    )
+    for j in range(nb):
+        r = r0 + j
+        b.tt[j] = plant.x0[r, 0]
+        b.th[j] = plant.x0[r, 1]
+        _set_truth(b.truth, j, plant.params[r])
+        b.mt[j] = twin.x0[r, 0]
+        b.mth[j] = twin.x0[r, 1]
+        b.st[j] = twin.s0[r, 0]
+        b.sth[j] = twin.s0[r, 1]
+        tp = twin_params(twin.mean[r], twin.sigma[r])
+        b.twin[0, j], b.twin[1, j], b.twin[2, j], b.twin[3, j], b.twin[4, j] = tp[0], tp[1], tp[2], tp[3], tp[4]
+        b.twin[5, j], b.twin[6, j], b.twin[7, j], b.twin[8, j], b.twin[9, j] = tp[5], tp[6], tp[7], tp[8], tp[9]
+    return b
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _set_truth(truth: np.ndarray, j: int, params: np.ndarray) -> None:
+    truth[0, j], truth[1, j], truth[2, j], truth[3, j], truth[4, j] = _load_truth(params)
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _twin_of(tw: np.ndarray, j: int) -> TwinParams:
+    return TwinParams(tw[0, j], tw[1, j], tw[2, j], tw[3, j], tw[4, j], tw[5, j], tw[6, j], tw[7, j], tw[8, j], tw[9, j])
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _measure(j: int, r: int, k: int, n: int, tick: bool, b: _Block, sensor: SensorSpec) -> tuple[float, float]:
+    """The reading of run r at step k (tick n, or a between-tick reset) after the sensor faults,
+    and the mean sensor error (the reference reuses it for its heater "reading")."""
+    reading = 0.0
+    err = 0.0
+    if tick:
+        reading, err = sensor_read(b.tt[j], sensor.tick_u[r, n], sensor.half_width, sensor.quant)
+    else:
+        e_idx = b.events[j]
+        b.events[j] += 1
+        if e_idx < sensor.event_u.shape[1]:
+            reading, err = sensor_read(b.tt[j], sensor.event_u[r, e_idx], sensor.half_width, sensor.quant)
+        else:
+            reading, err = b.tt[j], 0.0
+    reading, b.last_reading[j] = sensor_fault(
+        reading, k, sensor.bias_step, sensor.bias_c, sensor.stuck_step, b.last_reading[j]
+    )
+    return reading, err
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _tick_run(
+    j: int, r: int, k: int, n: int, tick: bool, mitigating: bool, reset: bool, twin_on: bool,
+    b: _Block, loop: LoopSpec, sensor: SensorSpec, det: DetectorSpec, out: LockstepOut,
+) -> None:
+    """Step 3 and 4 of the module docstring for run r = r0 + j at step k (tick n if ``tick``)."""
+    reading, err = _measure(j, r, k, n, tick, b, sensor)
+    fx = 0.0
+    fs = 0.0
+    if mitigating:
+        fx, fs = fuse(reading, sensor.sigma, b.mt[j], b.st[j])
+    if tick:
+        approach = loop.approach
+        if approach == GT:
+            px, ps = b.tt[j], 0.0
+        elif approach == PT:
+            px, ps = reading, 0.0
+        elif approach == UAPT:
+            px, ps = reading, sensor.sigma
+        elif approach == UADT or not mitigating:
+            px, ps = b.mt[j], b.st[j]
+        else:
+            px, ps = fx, fs
+        if not b.alarmed[j]:
+            a, b.det_count[j], b.det_gp[j], b.det_gn[j] = detector_tick(
+                det.kind, det.p1, det.p2, det.n_consecutive,
+                b.mt[j] if twin_on else np.nan, b.st[j], reading, sensor.sigma,
+                b.st[j] * b.st[j] + sensor.sigma * sensor.sigma,
+                b.det_count[j], b.det_gp[j], b.det_gn[j],
+            )
+            if a:
+                b.alarmed[j] = True
+                out.alarm_tick[r] = n
+                if approach == MDTS:
+                    px, ps = b.mt[j], b.st[j]
+                    mitigating = False
+                    reset = False
+        if b.alarmed[j]:
+            new = False
+        else:
+            new = switch(b.heating[j], px, ps, loop.lower, loop.upper, loop.aware, loop.confidence)
+        b.heating[j] = new
+        b.heat[j] = 1.0 if new else 0.0
+        out.true_t[r, n] = b.tt[j]
+        out.reading[r, n] = reading
+        out.model_t[r, n] = b.mt[j] if twin_on else np.nan
+        out.perceived[r, n] = px
+        out.perceived_sigma[r, n] = ps
+        out.command[r, n] = 1 if new else 0
+        out.sigma_model[r, n] = b.st[j] if twin_on else np.nan
+        out.sigma_fused[r, n] = fs if mitigating else np.nan
+    if reset:
+        # 4. MDTS reliability reset. Th_read = (Th + e) ± sigma_reading; Th := (Th_twin + Th_read) / 2
+        mx, mu = u_add(b.mth[j], b.sth[j], b.th[j] + err, sensor.sigma)
+        b.mth[j], b.sth[j] = u_div(mx, mu, 2.0, 0.0)
+        b.mt[j] = fx
+        b.st[j] = fs
+        out.resets[r, n] += 1
+
+
+@njit(cache=True, error_model="numpy")
+def _run_block(
+    r0: int, nb: int, plant: TruePlant, twin: PaperTwin, loop: LoopSpec, sensor: SensorSpec,
+    det: DetectorSpec, out: LockstepOut,
+) -> None:
+    """Runs r0 .. r0 + nb - 1 of :func:`run_lockstep` (the hot loop: steps 0-2 for every run of
+    the block, then the per-run tick work only on ticks and MDTS resets)."""
+    approach = loop.approach
+    twin_on = approach == UADT or approach == MDTS
+    n_changes = plant.change_steps.shape[0]
+    t_room, dt, ne, limit, spt = plant.t_room, loop.dt, twin.numerical_error, loop.reliability_limit, loop.steps_per_tick
+    b = _new_block(r0, nb, plant, twin)
+    tt, th, mt, mth, st, sth, heat, tr, tw = b.tt, b.th, b.mt, b.mth, b.st, b.sth, b.heat, b.truth, b.twin
+    for j in range(nb):
+        out.alarm_tick[r0 + j] = -1
+    c = 0
+    for k in range(loop.n_steps):
+        # 0. faults of the true plant scheduled for this step
+        if c < n_changes and k >= plant.change_steps[c]:
+            for j in range(nb):
+                _set_truth(tr, j, plant.change_params[r0 + j, c])
+            c += 1
+        # 1. true plant, one Euler step
+        for j in range(nb):
+            tt[j], th[j] = _truth_step(tt[j], th[j], heat[j], tr[0, j], tr[1, j], tr[2, j], tr[3, j], tr[4, j], t_room, dt)
+        # 2. the twin, one Euler step in UReal arithmetic
+        if twin_on and twin.shared_initial and k == 0:
+            for j in range(nb):
+                mt[j], st[j], mth[j], sth[j] = twin_step_paper(
+                    heat[j], mt[j], st[j], mth[j], sth[j], _twin_of(tw, j), t_room, dt, ne, True
+                )
+        elif twin_on:  # the hot loop: same_object is a constant False here
+            for j in range(nb):
+                mt[j], st[j], mth[j], sth[j] = twin_step_paper(
+                    heat[j], mt[j], st[j], mth[j], sth[j], _twin_of(tw, j), t_room, dt, ne, False
+                )
+        # 3. control tick (and MDTS resets): skip the per-run work on the other steps
+        tick = k % spt == 0
+        if not tick:
+            if approach != MDTS:
+                continue
+            over = False
+            for j in range(nb):
+                over = over or st[j] > limit
+            if not over:
+                continue
+        n = k // spt
+        for j in range(nb):
+            mitigating = approach == MDTS and not b.alarmed[j]
+            reset = mitigating and st[j] > limit
+            if tick or reset:
+                _tick_run(j, r0 + j, k, n, tick, mitigating, reset, twin_on, b, loop, sensor, det, out)
+    for j in range(nb):
+        r = r0 + j
+        out.final_sigma[r, 0] = st[j] if twin_on else np.nan
+        out.final_sigma[r, 1] = sth[j] if twin_on else np.nan
+        out.events_used[r] = b.events[j]
+
+
 @njit(parallel=True, cache=True, error_model="numpy")
 def run_lockstep(
-    approach: int,
-    truth: np.ndarray,
-    truth_x0: np.ndarray,
-    twin_mean: np.ndarray,
-    twin_sigma: np.ndarray,
-    twin_x0: np.ndarray,
-    twin_s0: np.ndarray,
-    t_room: float,
-    dt: float,
-    n_steps: int,
-    steps_per_tick: int,
-    lower: float,
-    upper: float,
-    aware: bool,
-    confidence: float,
-    half_width: float,
-    quant: float,
-    sigma_reading: float,
-    reliability_limit: float,
-    shared_initial: bool,
-    numerical_error: float,
-    change_steps: np.ndarray,
-    change_params: np.ndarray,
-    bias_step: int,
-    bias_c: float,
-    stuck_step: int,
-    det_kind: int,
-    det_p1: float,
-    det_p2: float,
-    det_n: int,
-    tick_u: np.ndarray,
-    event_u: np.ndarray,
-    out_true: np.ndarray,
-    out_perceived: np.ndarray,
-    out_perceived_sigma: np.ndarray,
-    out_command: np.ndarray,
-    out_sigma_model: np.ndarray,
-    out_sigma_fused: np.ndarray,
-    out_resets: np.ndarray,
-    out_final_sigma: np.ndarray,
-    out_events_used: np.ndarray,
-    out_reading: np.ndarray,
-    out_model_t: np.ndarray,
-    out_alarm_tick: np.ndarray,
+    plant: TruePlant, twin: PaperTwin, loop: LoopSpec, sensor: SensorSpec, det: DetectorSpec, out: LockstepOut
 ) -> None:
-    """Run ``n_steps`` Euler steps of one approach for every run (see the module docstring).
+    """Run ``loop.n_steps`` Euler steps of one approach for every run (see the module docstring).
 
-    Parameter arrays are in :data:`twinbench.plants.PARAM_NAMES` order, shape (n_runs, 6), so runs
-    may differ; ``change_steps``/``change_params`` are the fault schedule of the true parameters
-    (see :func:`advance_truth`); ``bias_step``/``stuck_step`` (-1: never) the sensor faults;
-    ``det_*`` the detector (:func:`twinbench.detectors.detector_tick`). ``tick_u`` (n_runs,
-    n_ticks, n_sensors) and ``event_u`` (n_runs, n_events, n_sensors) are uniforms on [0, 1).
-    Outputs per tick have shape (n_runs, n_ticks). ``out_events_used[r]`` > n_events means the
-    event pool ran out (the caller redraws a larger one). The sensor is read at every tick whatever
-    the approach (``out_reading``: an approach that ignores it still has a sensor, which detectors
-    may watch); ``out_model_t`` is the twin's mean; ``out_alarm_tick[r]`` the tick of the alarm
-    (-1: none).
+    Runs may differ in every per-run array; blocks of :data:`BLOCK` runs advance together in the
+    inner loop and blocks run in parallel. The sensor is read at every tick whatever the approach
+    (``out.reading``: an approach that ignores it still has a sensor, which detectors may watch);
+    ``out.model_t`` is the twin's mean. ``out.events_used[r]`` > n_events means the event pool ran
+    out (the caller redraws a larger one).
     """
-    n_runs = truth.shape[0]
-    n_events = event_u.shape[1]
-    n_changes = change_steps.shape[0]
-    twin_on = approach == UADT or approach == MDTS
+    n_runs = plant.params.shape[0]
     n_blocks = (n_runs + BLOCK - 1) // BLOCK
     for blk in prange(n_blocks):
         r0 = blk * BLOCK
-        r1 = min(r0 + BLOCK, n_runs)
-        nb = r1 - r0
-        # true plant (crisp), Euler
-        tt = np.empty(nb)
-        th = np.empty(nb)
-        # twin: means and UReal sigmas
-        mt = np.empty(nb)
-        mth = np.empty(nb)
-        st = np.empty(nb)
-        sth = np.empty(nb)
-        heat = np.zeros(nb)
-        heating = np.zeros(nb, dtype=np.bool_)
-        events = np.zeros(nb, dtype=np.int64)
-        last_reading = np.full(nb, np.nan)
-        det_count = np.zeros(nb, dtype=np.int64)
-        det_gp = np.zeros(nb)
-        det_gn = np.zeros(nb)
-        alarmed = np.zeros(nb, dtype=np.bool_)
-        # per-run constants
-        t_inv_ca = np.empty(nb)
-        t_inv_ch = np.empty(nb)
-        t_gb = np.empty(nb)
-        t_gh = np.empty(nb)
-        t_p = np.empty(nb)
-        m_ca_x = np.empty(nb)
-        m_ca_u = np.empty(nb)
-        m_ch_x = np.empty(nb)
-        m_ch_u = np.empty(nb)
-        m_gb_x = np.empty(nb)
-        m_gb_u = np.empty(nb)
-        m_gh_x = np.empty(nb)
-        m_gh_u = np.empty(nb)
-        m_p_x = np.empty(nb)
-        m_p_u = np.empty(nb)
-        for j in range(nb):
-            r = r0 + j
-            tt[j] = truth_x0[r, 0]
-            th[j] = truth_x0[r, 1]
-            t_inv_ca[j], t_gb[j], t_inv_ch[j], t_gh[j], t_p[j] = _load_truth(truth[r])
-            mt[j] = twin_x0[r, 0]
-            mth[j] = twin_x0[r, 1]
-            st[j] = twin_s0[r, 0]
-            sth[j] = twin_s0[r, 1]
-            # UReal: (1,0).divideBy(C): this is crisp -> x = 1/C, u = u_C / C^2
-            m_ca_x[j] = 1.0 / twin_mean[r, 0]
-            m_ca_u[j] = twin_sigma[r, 0] / (twin_mean[r, 0] * twin_mean[r, 0])
-            m_gb_x[j] = twin_mean[r, 1]
-            m_gb_u[j] = twin_sigma[r, 1]
-            m_ch_x[j] = 1.0 / twin_mean[r, 2]
-            m_ch_u[j] = twin_sigma[r, 2] / (twin_mean[r, 2] * twin_mean[r, 2])
-            m_gh_x[j] = twin_mean[r, 3]
-            m_gh_u[j] = twin_sigma[r, 3]
-            # V.mult(I): u^2 = I^2 uV^2 + V^2 uI^2
-            v, i, uv, ui = twin_mean[r, 4], twin_mean[r, 5], twin_sigma[r, 4], twin_sigma[r, 5]
-            m_p_x[j] = v * i
-            m_p_u[j] = math.sqrt(i * i * uv * uv + v * v * ui * ui)
-            out_alarm_tick[r] = -1
-        c = 0
-        for k in range(n_steps):
-            # 0. faults of the true plant scheduled for this step
-            if c < n_changes and k >= change_steps[c]:
-                for j in range(nb):
-                    t_inv_ca[j], t_gb[j], t_inv_ch[j], t_gh[j], t_p[j] = _load_truth(change_params[r0 + j, c])
-                c += 1
-            # 1. true plant, one Euler step
-            for j in range(nb):
-                tt[j], th[j] = _truth_step(
-                    tt[j], th[j], heat[j], t_inv_ca[j], t_gb[j], t_inv_ch[j], t_gh[j], t_p[j], t_room, dt
-                )
-            # 2. the twin, one Euler step in UReal arithmetic
-            if twin_on and shared_initial and k == 0:
-                for j in range(nb):
-                    mt[j], st[j], mth[j], sth[j] = twin_step_paper(
-                        heat[j], mt[j], st[j], mth[j], sth[j], m_ca_x[j], m_ca_u[j], m_gb_x[j], m_gb_u[j],
-                        m_ch_x[j], m_ch_u[j], m_gh_x[j], m_gh_u[j], m_p_x[j], m_p_u[j],
-                        t_room, dt, numerical_error, True,
-                    )
-            elif twin_on:  # the hot loop: same_object is a constant False here
-                for j in range(nb):
-                    mt[j], st[j], mth[j], sth[j] = twin_step_paper(
-                        heat[j], mt[j], st[j], mth[j], sth[j], m_ca_x[j], m_ca_u[j], m_gb_x[j], m_gb_u[j],
-                        m_ch_x[j], m_ch_u[j], m_gh_x[j], m_gh_u[j], m_p_x[j], m_p_u[j],
-                        t_room, dt, numerical_error, False,
-                    )
-            # 3. control tick (and MDTS resets): skip the per-run work on the other steps
-            tick = k % steps_per_tick == 0
-            if not tick:
-                if approach != MDTS:
-                    continue
-                over = False
-                for j in range(nb):
-                    over = over or st[j] > reliability_limit
-                if not over:
-                    continue
-            n = k // steps_per_tick
-            for j in range(nb):
-                r = r0 + j
-                mitigating = approach == MDTS and not alarmed[j]
-                reset = mitigating and st[j] > reliability_limit
-                if not (tick or reset):
-                    continue
-                reading = 0.0
-                err = 0.0
-                if tick:
-                    reading, err = _read(tt[j], tick_u[r, n], half_width, quant)
-                else:
-                    e_idx = events[j]
-                    events[j] += 1
-                    if e_idx < n_events:
-                        reading, err = _read(tt[j], event_u[r, e_idx], half_width, quant)
-                    else:
-                        reading, err = tt[j], 0.0
-                if bias_step >= 0 and k >= bias_step:
-                    reading = reading + bias_c
-                if stuck_step >= 0 and k >= stuck_step:
-                    if math.isnan(last_reading[j]):
-                        last_reading[j] = reading
-                    reading = last_reading[j]
-                else:
-                    last_reading[j] = reading
-                fx = 0.0
-                fs = 0.0
-                if mitigating:
-                    vp = sigma_reading * sigma_reading
-                    vd = st[j] * st[j]
-                    tot = vp + vd
-                    if vp == 0.0 or vd == 0.0:  # a crisp side wins exactly (uncertain.fuse_arrays)
-                        fx = 0.5 * (reading + mt[j]) if tot == 0.0 else (reading if vp == 0.0 else mt[j])
-                        fs = 0.0
-                    else:
-                        fx = (reading * vd + mt[j] * vp) / tot
-                        fs = math.sqrt((vp * vd) / tot)
-                if tick:
-                    if approach == GT:
-                        px, ps = tt[j], 0.0
-                    elif approach == PT:
-                        px, ps = reading, 0.0
-                    elif approach == UAPT:
-                        px, ps = reading, sigma_reading
-                    elif approach == UADT or not mitigating:
-                        px, ps = mt[j], st[j]
-                    else:
-                        px, ps = fx, fs
-                    if not alarmed[j]:
-                        a, det_count[j], det_gp[j], det_gn[j] = detector_tick(
-                            det_kind, det_p1, det_p2, det_n,
-                            mt[j] if twin_on else np.nan, st[j], reading, sigma_reading,
-                            st[j] * st[j] + sigma_reading * sigma_reading,
-                            det_count[j], det_gp[j], det_gn[j],
-                        )
-                        if a:
-                            alarmed[j] = True
-                            out_alarm_tick[r] = n
-                            if approach == MDTS:
-                                px, ps = mt[j], st[j]
-                                mitigating = False
-                                reset = False
-                    if alarmed[j]:
-                        new = False
-                    else:
-                        new = _control(heating[j], px, ps, lower, upper, aware, confidence)
-                    heating[j] = new
-                    heat[j] = 1.0 if new else 0.0
-                    out_true[r, n] = tt[j]
-                    out_reading[r, n] = reading
-                    out_model_t[r, n] = mt[j] if twin_on else np.nan
-                    out_perceived[r, n] = px
-                    out_perceived_sigma[r, n] = ps
-                    out_command[r, n] = 1 if new else 0
-                    out_sigma_model[r, n] = st[j] if twin_on else np.nan
-                    out_sigma_fused[r, n] = fs if mitigating else np.nan
-                # 4. MDTS reliability reset
-                if reset:
-                    # Th_read = (Th + e, sigma_reading); (Th_twin + Th_read) / 2 in UReal arithmetic
-                    th_read = th[j] + err
-                    mth[j] = (mth[j] + th_read) / 2.0
-                    sth[j] = math.sqrt(sth[j] * sth[j] + sigma_reading * sigma_reading) / 2.0
-                    mt[j] = fx
-                    st[j] = fs
-                    out_resets[r, n] += 1
-        for j in range(nb):
-            r = r0 + j
-            out_final_sigma[r, 0] = st[j] if twin_on else np.nan
-            out_final_sigma[r, 1] = sth[j] if twin_on else np.nan
-            out_events_used[r] = events[j]
+        _run_block(r0, min(r0 + BLOCK, n_runs) - r0, plant, twin, loop, sensor, det, out)

@@ -49,7 +49,8 @@ from twinbench import detectors as det_mod
 from twinbench.data import Events, Recording
 from twinbench.detectors import Detector, detector_tick
 from twinbench.errors import TwinbenchError, require_positive
-from twinbench.lockstep import twin_step_paper
+from twinbench.arith import fuse
+from twinbench.lockstep import twin_params, twin_step_paper
 from twinbench.plants import PlantPreset
 from twinbench.sensors import AveragedSensor
 
@@ -132,18 +133,7 @@ def _twin_replay(
     out_px: np.ndarray, out_ps: np.ndarray, out_alarm: np.ndarray, out_resets: np.ndarray,
 ) -> None:
     """UADT/MDTS over the samples with the re-arm rule (module docstring); writes the out_ arrays."""
-    # parameters as UReal pairs, as run_lockstep loads them
-    inv_ca_x = 1.0 / theta[0]
-    inv_ca_u = theta_sigma[0] / (theta[0] * theta[0])
-    gb_x = theta[1]
-    gb_u = theta_sigma[1]
-    inv_ch_x = 1.0 / theta[2]
-    inv_ch_u = theta_sigma[2] / (theta[2] * theta[2])
-    gh_x = theta[3]
-    gh_u = theta_sigma[3]
-    v, i, uv, ui = theta[4], theta[5], theta_sigma[4], theta_sigma[5]
-    p_x = v * i
-    p_u = math.sqrt(i * i * uv * uv + v * v * ui * ui)
+    tp = twin_params(theta, theta_sigma)  # the parameters as UReal pairs, as run_lockstep loads them
     mt = y[0]
     st = sigma_reading
     mth = th0
@@ -159,10 +149,7 @@ def _twin_replay(
             h = d / n
             ne = h * h if numerical_error else 0.0
             for _ in range(n):
-                mt, st, mth, sth = twin_step_paper(
-                    heater[k - 1], mt, st, mth, sth, inv_ca_x, inv_ca_u, gb_x, gb_u, inv_ch_x, inv_ch_u,
-                    gh_x, gh_u, p_x, p_u, room[k - 1], h, ne, False,
-                )
+                mt, st, mth, sth = twin_step_paper(heater[k - 1], mt, st, mth, sth, tp, room[k - 1], h, ne, False)
         out_prior_x[k] = mt
         out_prior_s[k] = st
         s_var = st * st + vr
@@ -183,10 +170,7 @@ def _twin_replay(
             out_ps[k] = st
             continue
         if mdts:
-            vd = st * st
-            tot = vr + vd
-            fx = (y[k] * vd + mt * vr) / tot
-            fs = math.sqrt(vr * vd / tot)
+            fx, fs = fuse(y[k], sigma_reading, mt, st)
             out_px[k] = fx
             out_ps[k] = fs
             if st > limit:

@@ -105,19 +105,13 @@ def _paper_open_loop(
     out: np.ndarray,
 ) -> None:
     """The kernel's twin (UADT) alone: step k uses the command of the last tick before it."""
-    ca_x = 1.0 / twin[0]
-    ca_u = twin_sigma[0] / (twin[0] * twin[0])
-    ch_x = 1.0 / twin[2]
-    ch_u = twin_sigma[2] / (twin[2] * twin[2])
-    p_x = twin[4] * twin[5]
-    p_u = math.sqrt(twin[5] ** 2 * twin_sigma[4] ** 2 + twin[4] ** 2 * twin_sigma[5] ** 2)
+    tp = lockstep.twin_params(twin, twin_sigma)
     mt, st, mth, sth = x0[0], s0[0], x0[1], s0[1]
     heat = 0.0
     n_ticks = commands.shape[0]
     for k in range(n_steps):
         mt, st, mth, sth = lockstep.twin_step_paper(
-            heat, mt, st, mth, sth, ca_x, ca_u, twin[1], twin_sigma[1], ch_x, ch_u, twin[3], twin_sigma[3],
-            p_x, p_u, t_room, dt, numerical_error, shared_initial and k == 0,
+            heat, mt, st, mth, sth, tp, t_room, dt, numerical_error, shared_initial and k == 0
         )
         if k % steps_per_tick == 0:
             n = k // steps_per_tick
