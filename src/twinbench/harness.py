@@ -17,7 +17,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from twinbench import controllers, detectors, lockstep
+from twinbench import arith, controllers, detectors, lockstep
 from twinbench.approaches import Approach
 from twinbench.controllers import BangBang
 from twinbench.detectors import Detector
@@ -269,14 +269,9 @@ def run_tick(
             float(p.t_room_c), float(p.solver_step_s),
         )
         step_k = k * spt
-        reading = sensor.read(x[:, 0], ticks[:, k])
-        if cf.bias_step >= 0 and step_k >= cf.bias_step:
-            reading = reading + cf.bias_c
-        if cf.stuck_step >= 0 and step_k >= cf.stuck_step:
-            last_reading = np.where(np.isnan(last_reading), reading, last_reading)
-            reading = last_reading.copy()
-        else:
-            last_reading = reading.copy()
+        reading = arith.sensor_fault_arrays(
+            sensor.read(x[:, 0], ticks[:, k]), step_k, cf.bias_step, cf.bias_c, cf.stuck_step, last_reading
+        )
         state, est = estimator.step(state, reading, heat.copy(), 0.0 if k == 0 else float(p.control_period_s))
         detectors.detector_batch(
             det.kind, det.p1, det.p2, det.n_consecutive, np.ascontiguousarray(est.prior_x, dtype=float),

@@ -49,6 +49,7 @@ import numpy as np
 from scipy.linalg import expm
 
 from twinbench import batchops
+from twinbench.arith import fuse_weighted_arrays
 from twinbench.errors import TwinbenchError, require_non_negative, require_positive
 from twinbench.estimators import TickEstimate
 from twinbench.plants import (
@@ -373,12 +374,6 @@ def predicted(twin: LinearTwin, state: TwinState, heater: np.ndarray, interval_s
     return TwinState(state.mean.copy(), state.cov.copy())
 
 
-def fuse_weight(var_twin: np.ndarray, var_reading: float) -> np.ndarray:
-    """w = σ_d² / (σ_d² + σ_p²): the reading's weight in the paper's inverse-variance average."""
-    total = var_twin + var_reading
-    return np.where(total > 0, var_twin / np.where(total > 0, total, 1.0), 0.5)
-
-
 @dataclass(frozen=True)
 class UADTLinear:
     """UADT-L: the linear twin alone feeds the uncertainty-aware controller (no syncs)."""
@@ -445,10 +440,8 @@ class MDTSLinear:
         prior_x = mean[:, 0].copy()
         var_d = cov[:, 0, 0].copy()
         var_p = self.sigma_reading_c**2
-        w = fuse_weight(var_d, var_p)
-        fused = (1.0 - w) * prior_x + w * np.asarray(reading, dtype=float)
+        fused, fused_var, w = fuse_weighted_arrays(prior_x, var_d, reading, var_p)  # (R1)
         total = var_d + var_p
-        fused_var = np.where(total > 0, var_d * var_p / np.where(total > 0, total, 1.0), 0.0)
         reset = np.sqrt(var_d) > self.reliability_limit_c
         if reset.any():
             r = np.nonzero(reset)[0]
