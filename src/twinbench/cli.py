@@ -58,6 +58,11 @@ def _positive(text: str) -> float:
 
 
 def build_parser() -> argparse.ArgumentParser:
+    """The argument parser of every command.
+
+    Long (~130 lines) on purpose: it is a flat declaration of the commands and their options, one
+    ``add_argument`` per line, read top to bottom; splitting it would scatter the CLI's reference.
+    """
     parser = _Parser(
         prog="twinbench",
         description="Benchmarks of digital-twin uncertainty mitigation (MDTS) against its baselines.",
