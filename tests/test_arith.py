@@ -39,10 +39,10 @@ def test_division_keeps_the_ureal_quirks() -> None:
 def test_ureal_array_forms_equal_the_compiled_scalars(ax: float, au: float, bx: float, bu: float) -> None:
     for op in (arith.u_add, arith.u_sub, arith.u_mul):
         arr = op.py_func(np.array([ax]), np.array([au]), np.array([bx]), np.array([bu]))
-        assert (arr[0][0], arr[1][0]) == op(ax, au, bx, bu)
+        np.testing.assert_array_equal([arr[0][0], arr[1][0]], op(ax, au, bx, bu))  # NaN == NaN here
     if bx != 0.0:
         d = arith.u_div_arrays(ax, au, bx, bu)
-        assert (float(d[0]), float(d[1])) == arith.u_div(ax, au, bx, bu)
+        np.testing.assert_array_equal([float(d[0]), float(d[1])], arith.u_div(ax, au, bx, bu))
 
 
 def test_probabilities_are_the_normal_cdf() -> None:

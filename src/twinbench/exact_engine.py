@@ -164,7 +164,8 @@ def _run(n_ticks: int, md: ExactModel, rule: ExactRule, uniforms: np.ndarray, ou
     """Every run (in parallel) over ``n_ticks`` ticks; ``uniforms`` (n_runs, n_ticks, n_sensors).
 
     The per-run work is a separate (not inlined) function: numba 0.68 drops stores made directly
-    inside a prange body through the member arrays of a NamedTuple argument.
+    inside a prange body through the member arrays of a NamedTuple argument (numba/numba#7135,
+    #10338, open); :func:`twinbench.lockstep.run_lockstep` does the same for that reason.
     """
     for r in prange(uniforms.shape[0]):
         _run_one(r, n_ticks, md, rule, uniforms, out)

@@ -29,7 +29,6 @@ All arrays have the run axis first. The kernel is pure: it writes only its outpu
 
 from __future__ import annotations
 
-import math
 from typing import NamedTuple
 
 import numpy as np
@@ -498,6 +497,8 @@ def run_lockstep(
     """
     n_runs = plant.params.shape[0]
     n_blocks = (n_runs + BLOCK - 1) // BLOCK
+    # the block is a separate function: stores through NamedTuple members directly in a prange
+    # body are dropped by numba 0.68 (numba/numba#7135)
     for blk in prange(n_blocks):
         r0 = blk * BLOCK
         _run_block(r0, min(r0 + BLOCK, n_runs) - r0, plant, twin, loop, sensor, det, out)
