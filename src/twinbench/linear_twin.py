@@ -49,9 +49,12 @@ import numpy as np
 from scipy.linalg import expm
 
 from twinbench import batchops
+from twinbench.arith import fuse_weighted_arrays
 from twinbench.errors import TwinbenchError, require_non_negative, require_positive
 from twinbench.estimators import TickEstimate
-from twinbench.plants import IncubatorParams, PlantPreset, continuous_derivatives, continuous_matrices
+from twinbench.plants import (
+    IncubatorParams, PlantPreset, augmented_matrix, continuous_derivatives, continuous_matrices, zoh,
+)
 
 if TYPE_CHECKING:
     from twinbench.harness import Scenario
@@ -98,9 +101,7 @@ class ContinuousModel:
     def augmented(self) -> tuple[np.ndarray, np.ndarray]:
         """M = [[A, B], [0, 0]] (n, n) and E_i = ∂M/∂θ_i (np, n, n), n = nx + nu."""
         nx, nu = self.nx, self.nu
-        m = np.zeros((nx + nu, nx + nu))
-        m[:nx, :nx] = self.a
-        m[:nx, nx:] = self.b
+        m = augmented_matrix(self.a, self.b)
         e = np.zeros((self.n_params, nx + nu, nx + nu))
         e[:, :nx, :nx] = self.da
         e[:, :nx, nx:] = self.db
@@ -135,7 +136,10 @@ def euler_steps(period_s: float, step_s: float) -> int:
 
 
 def discretise(model: ContinuousModel, period_s: float, solver: Solver = "zoh", solver_step_s: float | None = None) -> Discretisation:
-    """(Ad, Bd) and their exact derivatives over ``period_s``: (L1) or (L2), derivatives by (L6)."""
+    """(Ad, Bd) and their exact derivatives over ``period_s``: (L1) or (L2), derivatives by (L6).
+
+    (L1) is :func:`twinbench.plants.zoh`, the one ZOH of a single model.
+    """
     require_positive("period_s", period_s)
     if solver not in SOLVERS:
         raise TwinbenchError(f"unknown solver {solver!r} (known: {', '.join(SOLVERS)})")
@@ -147,7 +151,7 @@ def discretise(model: ContinuousModel, period_s: float, solver: Solver = "zoh", 
         big[:, n:, n:] = m * period_s
         big[:, :n, n:] = e * period_s
         out = expm(big) if model.n_params else np.zeros((0, 2 * n, 2 * n))
-        full = expm(m * period_s)
+        ad, bd = zoh(model.a, model.b, period_s)
         step = None
     else:
         if solver_step_s is None:
@@ -160,11 +164,12 @@ def discretise(model: ContinuousModel, period_s: float, solver: Solver = "zoh", 
         big[:, :n, n:] = e * step
         out = np.linalg.matrix_power(big, k) if model.n_params else np.zeros((0, 2 * n, 2 * n))
         full = np.linalg.matrix_power(nm, k)
+        ad, bd = full[:model.nx, :model.nx], full[:model.nx, model.nx:]
     nx = model.nx
     d = out[:, :n, n:]
     return Discretisation(
         period_s=float(period_s), solver=solver, solver_step_s=step,
-        ad=full[:nx, :nx], bd=full[:nx, nx:], dad=d[:, :nx, :nx], dbd=d[:, :nx, nx:],
+        ad=ad, bd=bd, dad=d[:, :nx, :nx], dbd=d[:, :nx, nx:],
     )
 
 
@@ -369,12 +374,6 @@ def predicted(twin: LinearTwin, state: TwinState, heater: np.ndarray, interval_s
     return TwinState(state.mean.copy(), state.cov.copy())
 
 
-def fuse_weight(var_twin: np.ndarray, var_reading: float) -> np.ndarray:
-    """w = σ_d² / (σ_d² + σ_p²): the reading's weight in the paper's inverse-variance average."""
-    total = var_twin + var_reading
-    return np.where(total > 0, var_twin / np.where(total > 0, total, 1.0), 0.5)
-
-
 @dataclass(frozen=True)
 class UADTLinear:
     """UADT-L: the linear twin alone feeds the uncertainty-aware controller (no syncs)."""
@@ -441,10 +440,8 @@ class MDTSLinear:
         prior_x = mean[:, 0].copy()
         var_d = cov[:, 0, 0].copy()
         var_p = self.sigma_reading_c**2
-        w = fuse_weight(var_d, var_p)
-        fused = (1.0 - w) * prior_x + w * np.asarray(reading, dtype=float)
+        fused, fused_var, w = fuse_weighted_arrays(prior_x, var_d, reading, var_p)  # (R1)
         total = var_d + var_p
-        fused_var = np.where(total > 0, var_d * var_p / np.where(total > 0, total, 1.0), 0.0)
         reset = np.sqrt(var_d) > self.reliability_limit_c
         if reset.any():
             r = np.nonzero(reset)[0]
