@@ -29,6 +29,7 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
+from twinbench.arith import expm2_terms, incubator_ab
 from twinbench.baselines import model as mdl
 from twinbench.baselines.model import LinearModel
 from twinbench.baselines.ukf import UKFConfig, make_ukf, state_block_mask
@@ -46,26 +47,19 @@ class UKFState(NamedTuple):
 @njit(cache=True, inline="always", error_model="numpy")
 def _zoh(t: float, th: float, heater: float, t_room: float, c_air: float, g_box: float, c_heater: float,
          g_heater: float, p_on: float, dt: float) -> tuple[float, float]:
-    """(U1)-(U2) of :mod:`twinbench.baselines.ukf` (the same operations in the same order)."""
-    a00 = -(g_heater + g_box) / c_air
-    a01 = g_heater / c_air
-    a10 = g_heater / c_heater
-    a11 = -g_heater / c_heater
-    b0 = g_box / c_air * t_room
-    b1 = p_on / c_heater * heater
+    """:func:`twinbench.baselines.ukf.zoh_propagate` compiled: the same A, B
+    (:func:`twinbench.arith.incubator_ab`) and exponential (:func:`twinbench.arith.expm2_terms`),
+    combined in the same order (the filterpy UKF runs that function interpreted, per sigma point)."""
+    a00, a01, a10, a11, b01, b10 = incubator_ab(c_air, g_box, c_heater, g_heater, p_on)
+    b0 = b01 * t_room
+    b1 = b10 * heater
     det = a00 * a11 - a01 * a10
     ss0 = -(a11 * b0 - a01 * b1) / det
     ss1 = -(-a10 * b0 + a00 * b1) / det
-    tau = 0.5 * (a00 + a11)
-    omega = math.sqrt(0.25 * (a00 - a11) ** 2 + a01 * a10)
-    e = math.exp(tau * dt)
-    ch = math.cosh(omega * dt)
-    sh = math.sinh(omega * dt) / omega if omega > 0.0 else dt
+    e, ch, sh, tau = expm2_terms(a00, a01, a10, a11, dt)
     d0 = t - ss0
     d1 = th - ss1
-    n0 = e * (ch * d0 + sh * ((a00 - tau) * d0 + a01 * d1))
-    n1 = e * (ch * d1 + sh * (a10 * d0 + (a11 - tau) * d1))
-    return ss0 + n0, ss1 + n1
+    return ss0 + e * (ch * d0 + sh * ((a00 - tau) * d0 + a01 * d1)), ss1 + e * (ch * d1 + sh * (a10 * d0 + (a11 - tau) * d1))
 
 
 @njit(cache=True, inline="always", error_model="numpy")
