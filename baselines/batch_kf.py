@@ -20,7 +20,7 @@ import numpy as np
 from twinbench import batchops
 from twinbench.baselines import model as mdl
 from twinbench.baselines.model import KFConfig, LinearModel
-from twinbench.estimators import TickEstimate
+from twinbench.estimators import KnownInputs, TickEstimate, heater_of
 from twinbench.harness import Scenario
 
 
@@ -67,7 +67,8 @@ class BatchKF:
     def init(self, n_runs: int) -> BatchState:
         return BatchState(np.tile(self.model.x0, (n_runs, 1)), np.tile(self.model.p0, (n_runs, 1, 1)))
 
-    def step(self, state: BatchState, reading: np.ndarray, heater: np.ndarray, interval_s: float) -> tuple[BatchState, TickEstimate]:
+    def step(self, state: BatchState, reading: np.ndarray, inputs: KnownInputs | np.ndarray, interval_s: float) -> tuple[BatchState, TickEstimate]:
+        heater = heater_of(inputs)
         x, p = state
         if interval_s > 0:
             m = self.model_for(interval_s)

@@ -16,7 +16,7 @@ from filterpy.kalman import KalmanFilter
 
 from twinbench.baselines import model as mdl
 from twinbench.baselines.model import KFConfig, LinearModel
-from twinbench.estimators import TickEstimate
+from twinbench.estimators import KnownInputs, TickEstimate, heater_of
 from twinbench.harness import Scenario
 
 
@@ -53,8 +53,9 @@ class FilterpyKF:
         return [new_filter(self.model) for _ in range(n_runs)]
 
     def step(
-        self, state: list[KalmanFilter], reading: np.ndarray, heater: np.ndarray, interval_s: float
+        self, state: list[KalmanFilter], reading: np.ndarray, inputs: KnownInputs | np.ndarray, interval_s: float
     ) -> tuple[list[KalmanFilter], TickEstimate]:
+        heater = heater_of(inputs)
         n = len(state)
         if interval_s > 0:
             m = self.model_for(interval_s)

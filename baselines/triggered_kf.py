@@ -48,7 +48,7 @@ from twinbench.baselines import batch_kf
 from twinbench.baselines.batch_kf import BatchKF
 from twinbench.baselines.model import KFConfig
 from twinbench.errors import TwinbenchError
-from twinbench.estimators import TickEstimate
+from twinbench.estimators import KnownInputs, TickEstimate, heater_of
 from twinbench.harness import Scenario
 
 TRIGGERED: tuple[str, ...] = ("VKF", "IKF", "PKF")
@@ -179,8 +179,9 @@ class TriggeredKF:
         return TriggeredState(x, p, 0)
 
     def step(
-        self, state: TriggeredState, reading: np.ndarray, heater: np.ndarray, interval_s: float
+        self, state: TriggeredState, reading: np.ndarray, inputs: KnownInputs | np.ndarray, interval_s: float
     ) -> tuple[TriggeredState, TickEstimate]:
+        heater = heater_of(inputs)
         x, p, tick = state
         if interval_s > 0:
             m = self.kf.model_for(interval_s)

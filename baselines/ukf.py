@@ -26,7 +26,7 @@ from twinbench.arith import expm2_terms, incubator_ab
 from twinbench.baselines import model as mdl
 from twinbench.baselines.model import KFConfig, LinearModel
 from twinbench.errors import require_non_negative, require_positive
-from twinbench.estimators import TickEstimate
+from twinbench.estimators import KnownInputs, TickEstimate, heater_of
 from twinbench.harness import Scenario
 
 
@@ -167,8 +167,9 @@ class FilterpyUKF:
         return [self.new_filter() for _ in range(n_runs)]
 
     def step(
-        self, state: list[UnscentedKalmanFilter], reading: np.ndarray, heater: np.ndarray, interval_s: float
+        self, state: list[UnscentedKalmanFilter], reading: np.ndarray, inputs: KnownInputs | np.ndarray, interval_s: float
     ) -> tuple[list[UnscentedKalmanFilter], TickEstimate]:
+        heater = heater_of(inputs)
         n = len(state)
         nx = self.config.dim_x
         if interval_s > 0:

@@ -1,22 +1,32 @@
 """The approaches compared: what each one perceives, with which σ, and which controller it feeds.
 
 The paper's five (Sec. 4.1–4.2): ground truth, physical twin, uncertainty-aware physical twin,
-uncertainty-aware digital twin and the mitigated digital twin system. Each is a record; the engines
-(:mod:`twinbench.lockstep` for the paper semantics) read its ``code``.
+uncertainty-aware digital twin and the mitigated digital twin system, then the Kalman baselines
+and the linear twins. Each is a record; the paper-semantics ones run on the lock-step kernel
+(:mod:`twinbench.lockstep`, which reads ``code``), the others are per-tick estimators
+(:mod:`twinbench.estimators`) built by ``factory`` and run by :func:`twinbench.harness.run_tick`.
+
+:data:`REGISTRY` holds the built-ins (:data:`APPROACHES`) and plug-ins: entry points of the group
+``twinbench.estimators`` and ``"package.module:factory"`` strings (:mod:`twinbench.registry`). A
+plug-in names either a factory ``f(scenario) -> TickEstimator`` (its docstring's first line is the
+description) or an :class:`Approach` record with ``code=None`` and a ``factory``.
 """
 
 from __future__ import annotations
 
-import importlib
+import dataclasses
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
-from twinbench import lockstep
+from twinbench import lockstep, registry
 from twinbench.errors import TwinbenchError
 
 if TYPE_CHECKING:
     from twinbench.estimators import TickEstimator
     from twinbench.harness import Scenario
+
+Factory = Callable[["Scenario"], "TickEstimator"]
 
 
 @dataclass(frozen=True)
@@ -24,23 +34,43 @@ class Approach:
     """One approach: how the perceived temperature T ± σ is formed and how it is used."""
 
     name: str
+    """Registered name: the label in every results file (``approach`` column)."""
     description: str
+    """One line for ``twinbench list``."""
     assumes: str
+    """What the approach takes for granted (the README's "assumes" column)."""
     code: int | None
     """Lock-step kernel code (paper semantics); None for a per-tick estimator."""
     uncertainty_aware: bool
-    """True: the uncertainty-aware controller (P(T ≤ lower) ≥ c ...); False: the classical one."""
+    """True: the uncertainty-aware controller (P(T ≤ lower) ≥ c ...); False: the classical one.
+    For a per-tick estimator the estimator's own ``uncertainty_aware`` decides in the loop."""
     uses_reading: bool
+    """True: the approach looks at the sensor (σ_reading is reported for it)."""
     uses_twin: bool
-    factory: str | None = None
-    """``"module:function"`` building the per-tick estimator from a scenario (imported lazily)."""
+    """True: it has a model whose prediction a detector can watch."""
+    factory: str | Factory | None = None
+    """Builds the per-tick estimator from a scenario: a ``"module:function"`` string (imported
+    lazily) or, for a plug-in, the function itself; None for a lock-step approach."""
+    origin: str = registry.BUILT_IN
+    """``"built-in"``, or how the plug-in was found (entry point / "module:factory" string)."""
+
+    @property
+    def builtin(self) -> bool:
+        return self.origin == registry.BUILT_IN
 
     def make_estimator(self, scenario: Scenario) -> TickEstimator:
-        """The per-tick estimator of this approach for ``scenario``."""
+        """The per-tick estimator of this approach for ``scenario`` (a plug-in's checked and wrapped)."""
+        from twinbench.estimators import PluginEstimator, check_estimator
+
         if self.factory is None:
             raise TwinbenchError(f"approach {self.name} is not a per-tick estimator")
-        module, _, func = self.factory.partition(":")
-        return getattr(importlib.import_module(module), func)(scenario)
+        if self.builtin:
+            assert isinstance(self.factory, str)
+            return registry.import_object(self.factory, f"approach {self.name}")(scenario)  # type: ignore[operator, no-any-return]
+        what = registry.plugin_what("approach", self.name, self.origin)
+        factory = registry.import_object(self.factory, what) if isinstance(self.factory, str) else self.factory
+        est = check_estimator(registry.call_factory(factory, (scenario,), what), what)
+        return PluginEstimator(self.name, est, what)  # type: ignore[return-value]
 
 
 APPROACHES: dict[str, Approach] = {
@@ -119,13 +149,43 @@ PAPER_APPROACHES: tuple[str, ...] = ("PT", "UAPT", "UADT", "MDTS")
 """The four approaches of the paper's study (Sec. 5.1)."""
 
 
-def approach(name: str) -> Approach:
-    """The approach called ``name`` (case-insensitive); a one-line error naming the known ones."""
-    key = name.strip().upper()
-    if key not in APPROACHES:
-        known = ", ".join(APPROACHES)
-        raise TwinbenchError(f"unknown approach {name!r} (known: {known})")
-    return APPROACHES[key]
+def _plugin(obj: object, name: str, origin: str) -> Approach:
+    """A plug-in's loaded object as an :class:`Approach` (see the module docstring)."""
+    what = registry.plugin_what("approach", name, origin)
+    if isinstance(obj, Approach):
+        if obj.code is not None or obj.factory is None:
+            raise TwinbenchError(f"{what}: a plug-in Approach needs code=None and a factory")
+        return dataclasses.replace(obj, name=name, origin=origin)
+    if not callable(obj):
+        raise TwinbenchError(f"{what}: expected a factory f(scenario) -> TickEstimator or an Approach, "
+                             f"got {type(obj).__name__}")
+    return Approach(
+        name, registry.first_doc_line(obj, "(plug-in estimator, no description)"),
+        "see the plug-in's documentation", None, True, True, True, factory=obj, origin=origin,  # type: ignore[arg-type]
+    )
+
+
+def _builtins() -> dict[str, registry.Entry[Approach]]:
+    return {k: registry.Entry(k, a.description, registry.BUILT_IN, (lambda a=a: a)) for k, a in APPROACHES.items()}
+
+
+REGISTRY: registry.Registry[Approach] = registry.track(registry.Registry("approach", _builtins, _plugin, casefold=True))
+"""Built-in approaches and plug-ins (group ``twinbench.estimators``)."""
+
+
+def approach(name: str, where: str = "") -> Approach:
+    """The approach called ``name`` (case-insensitive), a plug-in, or a "module:factory" string;
+    a one-line error naming the known ones (prefixed by ``where``)."""
+    return REGISTRY.get(name, where)
+
+
+def check(a: Approach, scenario: Scenario, where: str = "") -> None:
+    """Build a plug-in's estimator once for ``scenario`` so a broken plug-in fails before any run."""
+    if not a.builtin:
+        try:
+            a.make_estimator(scenario)
+        except TwinbenchError as exc:
+            raise TwinbenchError(f"{where}: {exc}" if where else str(exc)) from None
 
 
 def parse_approaches(text: str) -> tuple[Approach, ...]:
@@ -135,8 +195,8 @@ def parse_approaches(text: str) -> tuple[Approach, ...]:
         raise TwinbenchError("--approaches is empty")
     out: list[Approach] = []
     for n in names:
-        a = approach(n)
-        if a in out:
+        a = approach(n, "--approaches")
+        if any(o.name == a.name for o in out):
             raise TwinbenchError(f"approach {a.name} listed twice in --approaches")
         out.append(a)
     return tuple(out)

@@ -13,18 +13,34 @@ and resetting.
 * ``cusum``: two-sided CUSUM on z = ν/√S (Page 1954): g⁺ = max(0, g⁺ + z − k),
   g⁻ = max(0, g⁻ − z − k); alarm when either exceeds h.
 
-The per-tick logic is :func:`detector_tick`, compiled, and shared by both engines.
+The per-tick logic of the built-ins is :func:`detector_tick`, compiled, and shared by every engine
+(inside the lock-step and replay kernels, and through :meth:`Detector.step` in the tick engine).
+
+Plug-in detectors (entry points of the group ``twinbench.detectors``, or a
+``"package.module:factory"`` string; :data:`REGISTRY`) are plain Python objects with the
+:class:`TickDetector` protocol over the run axis::
+
+    state = det.init(n_runs)
+    state, alarm = det.step(state, signals)     # signals: DetectorSignals; alarm: bool (n_runs,)
+
+The registry wraps them in :class:`PluginDetector` (checked outputs, one-line errors). They run in
+the per-tick engine (:func:`twinbench.harness.run_tick`: every per-tick estimator, built-in or
+plug-in) and in replay's Python loops (KF, UKF, plug-in estimators); the compiled paper-semantics
+kernels (lock-step UADT/MDTS, replay's UADT/MDTS twins) run the built-in detectors only, and refuse
+a plug-in with a one-line error (an experiment file simply does not pair them).
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
+from typing import Any, NamedTuple, Protocol
 
 import numpy as np
 from numba import njit
 from scipy.stats import chi2
 
+from twinbench import registry
 from twinbench.arith import consistency_degree
 from twinbench.errors import TwinbenchError, require_non_negative, require_positive
 
@@ -32,8 +48,48 @@ NONE, CONSISTENCY, NIS, CUSUM = 0, 1, 2, 3
 
 
 @dataclass(frozen=True)
+class DetectorSignals:
+    """What a detector sees at one tick; arrays of shape (n_runs,)."""
+
+    tick: int
+    """Index of the control tick (or replay sample), from 0."""
+    time_s: float
+    """Time of the tick, s (replay: from the first sample)."""
+    reading: np.ndarray
+    """The averaged reading y, °C."""
+    sigma_reading: float
+    """σ_y of the reading, °C."""
+    prior_x: np.ndarray
+    """The model's prediction x⁻ of the box temperature before the reading (NaN: no model)."""
+    prior_sigma: np.ndarray
+    """σ⁻ of that prediction."""
+    innovation_var: np.ndarray
+    """S: the variance the approach assigns to ν = y − x⁻, °C²."""
+
+
+class TickDetector(Protocol):
+    """The detector protocol (see the module docstring); an alarm latches in closed loop."""
+
+    def init(self, n_runs: int) -> Any:
+        """The detector state of ``n_runs`` runs before the first tick."""
+        ...
+
+    def step(self, state: Any, signals: DetectorSignals) -> tuple[Any, np.ndarray]:
+        """One tick: the new state and the alarm (bool, (n_runs,)) of every run."""
+        ...
+
+
+class BuiltinState(NamedTuple):
+    """State of a built-in detector per run: consecutive count, CUSUM g⁺ and g⁻."""
+
+    count: np.ndarray
+    g_pos: np.ndarray
+    g_neg: np.ndarray
+
+
+@dataclass(frozen=True)
 class Detector:
-    """A detector: its kind and three parameters (meaning per kind, see :func:`make`)."""
+    """A built-in detector: its kind and three parameters (meaning per kind, see the factories)."""
 
     name: str
     kind: int
@@ -44,6 +100,75 @@ class Detector:
     def __post_init__(self) -> None:
         if int(self.n_consecutive) != self.n_consecutive or self.n_consecutive < 1:
             raise TwinbenchError(f"detector {self.name}: n_consecutive must be a whole number >= 1")
+
+    @property
+    def builtin(self) -> bool:
+        return True
+
+    @property
+    def threshold_name(self) -> str:
+        """The one threshold a sweep varies: r (consistency), gate (NIS), h (CUSUM)."""
+        return "r" if self.kind == CONSISTENCY else ("gate" if self.kind == NIS else "h")
+
+    @property
+    def threshold(self) -> float:
+        return self.p2 if self.kind == CONSISTENCY else self.p1
+
+    def with_threshold(self, value: float) -> Detector:
+        """This detector with its swept threshold (:attr:`threshold_name`) set to ``value``."""
+        return replace(self, p2=float(value)) if self.kind == CONSISTENCY else replace(self, p1=float(value))
+
+    def init(self, n_runs: int) -> BuiltinState:
+        return BuiltinState(np.zeros(n_runs, dtype=np.int64), np.zeros(n_runs), np.zeros(n_runs))
+
+    def step(self, state: BuiltinState, signals: DetectorSignals) -> tuple[BuiltinState, np.ndarray]:
+        """:func:`detector_batch` (compiled) on the signals; updates ``state`` in place."""
+        alarm = np.zeros(state.count.shape[0], dtype=np.bool_)
+        detector_batch(
+            self.kind, self.p1, self.p2, self.n_consecutive, np.ascontiguousarray(signals.prior_x, dtype=float),
+            np.ascontiguousarray(signals.prior_sigma, dtype=float), np.ascontiguousarray(signals.reading, dtype=float),
+            float(signals.sigma_reading), np.ascontiguousarray(signals.innovation_var, dtype=float),
+            state.count, state.g_pos, state.g_neg, alarm,
+        )
+        return state, alarm
+
+
+@dataclass(frozen=True)
+class PluginDetector:
+    """A third-party detector behind the protocol's checks (``name``: its registered name)."""
+
+    name: str
+    impl: Any
+    origin: str
+
+    @property
+    def builtin(self) -> bool:
+        return False
+
+    @property
+    def what(self) -> str:
+        return registry.plugin_what("detector", self.name, self.origin)
+
+    def init(self, n_runs: int) -> Any:
+        try:
+            return self.impl.init(n_runs)
+        except Exception as exc:  # noqa: BLE001 - third-party code: one line, no traceback
+            raise TwinbenchError(f"{self.what}: init raised {type(exc).__name__}: {exc}") from None
+
+    def step(self, state: Any, signals: DetectorSignals) -> tuple[Any, np.ndarray]:
+        try:
+            out = self.impl.step(state, signals)
+        except Exception as exc:  # noqa: BLE001
+            raise TwinbenchError(f"{self.what}: step raised {type(exc).__name__}: {exc}") from None
+        if not isinstance(out, tuple) or len(out) != 2:
+            raise TwinbenchError(f"{self.what}: step must return (state, alarm array), got {type(out).__name__}")
+        alarm = np.asarray(out[1])
+        if alarm.shape != signals.reading.shape:
+            raise TwinbenchError(f"{self.what}: step's alarm has shape {alarm.shape}, expected {signals.reading.shape}")
+        return out[0], alarm.astype(bool)
+
+
+AnyDetector = Detector | PluginDetector
 
 
 def consistency(k: float = 2.0, r: float = 0.05, n_consecutive: int = 5, name: str = "consistency") -> Detector:
@@ -91,12 +216,29 @@ DETECTOR_DESCRIPTIONS = {
 }
 
 
-def detector(name: str) -> Detector:
-    """The named detector at its default setting; a one-line error naming the known ones."""
-    try:
-        return DETECTORS[name]()
-    except KeyError:
-        raise TwinbenchError(f"unknown detector {name!r} (known: {', '.join(DETECTORS)})") from None
+def _plugin(obj: object, name: str, origin: str) -> PluginDetector:
+    """A plug-in's loaded object (a class or factory of no arguments, or an instance) as a detector."""
+    what = registry.plugin_what("detector", name, origin)
+    has_protocol = callable(getattr(obj, "init", None)) and callable(getattr(obj, "step", None))
+    if isinstance(obj, type) or not has_protocol:
+        obj = registry.call_factory(obj, (), what)
+    missing = [m for m in ("init", "step") if not callable(getattr(obj, m, None))]
+    if missing:
+        raise TwinbenchError(f"{what}: {type(obj).__name__} is not a detector (missing {', '.join(missing)})")
+    return PluginDetector(name, obj, origin)
+
+
+def _builtins() -> dict[str, registry.Entry[AnyDetector]]:
+    return {k: registry.Entry(k, DETECTOR_DESCRIPTIONS[k], registry.BUILT_IN, f) for k, f in DETECTORS.items()}
+
+
+REGISTRY: registry.Registry[AnyDetector] = registry.track(registry.Registry("detector", _builtins, _plugin))
+"""Built-in detectors (:data:`DETECTORS`, at their defaults) and plug-ins (group ``twinbench.detectors``)."""
+
+
+def detector(name: str, where: str = "") -> AnyDetector:
+    """The named detector at its default setting (or a plug-in); a one-line error naming the known ones."""
+    return REGISTRY.get(name, where)
 
 
 def no_detector() -> Detector:

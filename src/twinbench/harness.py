@@ -20,8 +20,8 @@ import numpy as np
 from twinbench import arith, controllers, detectors, lockstep
 from twinbench.approaches import Approach
 from twinbench.controllers import BangBang
-from twinbench.detectors import Detector
-from twinbench.estimators import TickEstimator
+from twinbench.detectors import AnyDetector, Detector, DetectorSignals
+from twinbench.estimators import KnownInputs, TickEstimator
 from twinbench.faults import CompiledFaults, Fault, compile_faults, label
 from twinbench.errors import TwinbenchError, require_non_negative, require_positive
 from twinbench.plants import PlantPreset
@@ -226,9 +226,13 @@ def run_paper(
 
 
 def run_tick(
-    scenario: Scenario, estimator: TickEstimator, runs: np.ndarray, entropy: int, detector: Detector | None = None
+    scenario: Scenario, estimator: TickEstimator, runs: np.ndarray, entropy: int, detector: AnyDetector | None = None
 ) -> Trace:
     """Run a per-tick estimator in the same closed loop, for the given run indices.
+
+    The estimator gets the known inputs as :class:`~twinbench.estimators.KnownInputs` (heater
+    command held since the last tick, the scenario's room temperature); the detector (built-in or
+    plug-in) gets :class:`~twinbench.detectors.DetectorSignals` through its ``step``.
 
     The true plant advances between ticks with the very Euler arithmetic of the lock-step kernel
     (:func:`twinbench.lockstep.advance_truth`: one solver step before the first tick, then one
@@ -247,10 +251,8 @@ def run_tick(
     ticks = tick_uniforms(entropy, runs, nt, sensor.n_sensors)
     truth = _tile(p.truth.as_array(), n)
     change_params = np.ascontiguousarray(np.broadcast_to(cf.change_params, (n, *cf.change_params.shape)))
-    det_count = np.zeros(n, dtype=np.int64)
-    det_gp = np.zeros(n)
-    det_gn = np.zeros(n)
-    alarm_now = np.zeros(n, dtype=np.bool_)
+    det_state = det.init(n)
+    room = np.full(n, float(p.t_room_c))
     alarmed = np.zeros(n, dtype=bool)
     alarm_tick = np.full(n, -1, dtype=np.int64)
     last_reading = np.full(n, np.nan)
@@ -272,12 +274,13 @@ def run_tick(
         reading = arith.sensor_fault_arrays(
             sensor.read(x[:, 0], ticks[:, k]), step_k, cf.bias_step, cf.bias_c, cf.stuck_step, last_reading
         )
-        state, est = estimator.step(state, reading, heat.copy(), 0.0 if k == 0 else float(p.control_period_s))
-        detectors.detector_batch(
-            det.kind, det.p1, det.p2, det.n_consecutive, np.ascontiguousarray(est.prior_x, dtype=float),
-            np.ascontiguousarray(est.prior_sigma, dtype=float), reading, float(sensor.sigma_c),
-            np.ascontiguousarray(est.innovation_var, dtype=float), det_count, det_gp, det_gn, alarm_now,
+        inputs = KnownInputs(heater=heat.copy(), room_c=room.copy())
+        state, est = estimator.step(state, reading, inputs, 0.0 if k == 0 else float(p.control_period_s))
+        signals = DetectorSignals(
+            tick=k, time_s=float(k * p.control_period_s), reading=reading, sigma_reading=float(sensor.sigma_c),
+            prior_x=est.prior_x, prior_sigma=est.prior_sigma, innovation_var=est.innovation_var,
         )
+        det_state, alarm_now = det.step(det_state, signals)
         fresh = alarm_now & ~alarmed
         alarm_tick[fresh] = k
         alarmed |= fresh
@@ -316,7 +319,7 @@ def run_tick(
 
 
 def run(
-    scenario: Scenario, approach: Approach, n_runs: int, entropy: int, detector: Detector | None = None
+    scenario: Scenario, approach: Approach, n_runs: int, entropy: int, detector: AnyDetector | None = None
 ) -> Trace:
     """All ``n_runs`` runs of one approach, seeded by ``entropy`` (the experiment's SeedSequence).
 
@@ -327,7 +330,7 @@ def run(
 
 
 def run_indices(
-    scenario: Scenario, approach: Approach, runs: np.ndarray, entropy: int, detector: Detector | None = None
+    scenario: Scenario, approach: Approach, runs: np.ndarray, entropy: int, detector: AnyDetector | None = None
 ) -> Trace:
     """The given runs (indices into the experiment's runs) of one approach; see :func:`run`.
 
@@ -338,11 +341,18 @@ def run_indices(
     runs = np.asarray(runs, dtype=np.int64)
     if runs.ndim != 1 or runs.size == 0 or np.any(runs < 0):
         raise TwinbenchError("runs must be a non-empty list of run indices >= 0")
-    if detector is not None and detector.kind != detectors.NONE and not approach.uses_twin:
-        raise TwinbenchError(f"approach {approach.name} has no model for detector {detector.name} to watch")
+    if detector is not None and not (isinstance(detector, Detector) and detector.kind == detectors.NONE):
+        if not approach.uses_twin:
+            raise TwinbenchError(f"approach {approach.name} has no model for detector {detector.name} to watch")
     if approach.code is not None:
+        if detector is not None and not isinstance(detector, Detector):
+            raise TwinbenchError(
+                f"detector {detector.name} is a plug-in: it runs on per-tick estimators, not on {approach.name}'s "
+                "compiled lock-step kernel (paper semantics); use a per-tick approach (e.g. MDTS-L, KF)"
+            )
         return run_paper(scenario, approach, runs, int(entropy), detector)
-    return run_tick(scenario, approach.make_estimator(scenario), runs, int(entropy), detector)
+    tr = run_tick(scenario, approach.make_estimator(scenario), runs, int(entropy), detector)
+    return tr if tr.approach == approach.name else dataclasses.replace(tr, approach=approach.name)
 
 
 def concat(traces: list[Trace]) -> Trace:

@@ -51,7 +51,7 @@ from scipy.linalg import expm
 from twinbench import batchops
 from twinbench.arith import fuse_weighted_arrays
 from twinbench.errors import TwinbenchError, require_non_negative, require_positive
-from twinbench.estimators import TickEstimate
+from twinbench.estimators import KnownInputs, TickEstimate, heater_of
 from twinbench.plants import (
     IncubatorParams, PlantPreset, augmented_matrix, continuous_derivatives, continuous_matrices, zoh,
 )
@@ -386,7 +386,8 @@ class UADTLinear:
     def init(self, n_runs: int) -> TwinState:
         return TwinState(*self.twin.initial(n_runs))
 
-    def step(self, state: TwinState, reading: np.ndarray, heater: np.ndarray, interval_s: float) -> tuple[TwinState, TickEstimate]:
+    def step(self, state: TwinState, reading: np.ndarray, inputs: KnownInputs | np.ndarray, interval_s: float) -> tuple[TwinState, TickEstimate]:
+        heater = heater_of(inputs)
         mean, cov = predicted(self.twin, state, heater, interval_s)
         x = mean[:, 0].copy()
         var = cov[:, 0, 0].copy()
@@ -435,7 +436,8 @@ class MDTSLinear:
     def init(self, n_runs: int) -> TwinState:
         return TwinState(*self.twin.initial(n_runs))
 
-    def step(self, state: TwinState, reading: np.ndarray, heater: np.ndarray, interval_s: float) -> tuple[TwinState, TickEstimate]:
+    def step(self, state: TwinState, reading: np.ndarray, inputs: KnownInputs | np.ndarray, interval_s: float) -> tuple[TwinState, TickEstimate]:
+        heater = heater_of(inputs)
         mean, cov = predicted(self.twin, state, heater, interval_s)
         prior_x = mean[:, 0].copy()
         var_d = cov[:, 0, 0].copy()
