@@ -15,6 +15,7 @@ from __future__ import annotations
 
 from collections.abc import Iterable, Iterator
 from concurrent.futures import ProcessPoolExecutor, as_completed
+import dataclasses
 from dataclasses import dataclass
 from typing import Protocol
 
@@ -25,7 +26,7 @@ from twinbench import detectors, harness
 from twinbench.approaches import approach
 from twinbench.baselines import triggered_kf
 from twinbench.errors import TwinbenchError
-from twinbench.experiments import Experiment
+from twinbench.experiments import Experiment, runs_detector
 from twinbench.harness import Trace
 
 
@@ -45,12 +46,13 @@ class Task:
 
 
 def configs(e: Experiment) -> list[tuple[str, str]]:
-    """(approach, detector) pairs of a point: each approach alone, then with each detector it can run."""
+    """(approach, detector) pairs of a point: each approach alone, then with each detector it can run
+    (:func:`twinbench.experiments.runs_detector`)."""
     out: list[tuple[str, str]] = []
     for name in e.approaches:
         out.append((name, "none"))
-        if approach(name).uses_twin:
-            out.extend((name, d) for d in e.detectors)
+        a = approach(name)
+        out.extend((name, d) for d in e.detectors if runs_detector(a, d))
     return out
 
 
@@ -63,9 +65,10 @@ def compute(task: Task) -> list[Trace]:
         det = None if d == "none" else detectors.detector(d)
         if e.triggers is not None and name in triggered_kf.TRIGGERED:  # [triggers]: thresholds of the file
             est = triggered_kf.build(name, e.scenario, e.triggers)
-            out.append(harness.run_tick(e.scenario, est, runs, e.seed, det))
+            tr = harness.run_tick(e.scenario, est, runs, e.seed, det)
         else:
-            out.append(harness.run_indices(e.scenario, approach(name), runs, e.seed, det))
+            tr = harness.run_indices(e.scenario, approach(name), runs, e.seed, det)
+        out.append(tr if tr.detector == d or d == "none" else dataclasses.replace(tr, detector=d))
     return out
 
 

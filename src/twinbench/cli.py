@@ -84,8 +84,10 @@ def build_parser() -> argparse.ArgumentParser:
     paper.add_argument("--runs", type=_runs, default=100, help="Monte Carlo runs (default 100)")
     paper.add_argument("--seed", type=_seed, default=0, help="experiment seed, the SeedSequence entropy (default 0)")
     paper.add_argument("--out", type=Path, default=None, help="results folder (default: a fresh one under results/)")
-    paper.add_argument("--approaches", default="PT,UAPT,UADT,MDTS", help="comma-separated (default PT,UAPT,UADT,MDTS)")
-    paper.add_argument("--preset", default="paper", help="plant preset (default paper; see 'twinbench list')")
+    paper.add_argument("--approaches", default="PT,UAPT,UADT,MDTS",
+                       help="comma-separated (default PT,UAPT,UADT,MDTS); also plug-ins or 'package.module:factory'")
+    paper.add_argument("--preset", default="paper",
+                       help="plant preset (default paper; see 'twinbench list'), a plug-in, 'package.module:factory' or a .toml")
     paper.add_argument("--duration", type=_positive, default=None, help="seconds per run (default: the preset's)")
     paper.add_argument("--quiet", action="store_true", help="no progress output")
 
@@ -250,10 +252,12 @@ def _closed_loop_work(what: str, scenario: object, runs: int, series: int) -> ob
 
 def cmd_reproduce_paper(args: argparse.Namespace, argv: list[str]) -> int:
     from twinbench import harness, limits, plants, reproduce, results
-    from twinbench.approaches import parse_approaches
+    from twinbench.approaches import check, parse_approaches
 
     chosen = parse_approaches(args.approaches)
     scenario = harness.paper_scenario(plants.preset(args.preset), args.duration)
+    for a in chosen:
+        check(a, scenario, "--approaches")
     protocol = reproduce.PaperProtocol(scenario, tuple(a.name for a in chosen), args.runs, args.seed)
     out = results.output_dir(args.out, "paper")
     limits.check(_closed_loop_work("reproduce paper", scenario, args.runs, len(chosen)))  # type: ignore[arg-type]
@@ -412,23 +416,28 @@ def cmd_report(args: argparse.Namespace) -> int:
     return 0
 
 
-def cmd_list() -> int:
-    from twinbench.approaches import APPROACHES
-    from twinbench.plants import PRESETS
+def _listed(entry: object, width: int) -> str:
+    """One line of ``twinbench list``: name, description, and the origin of a plug-in."""
+    from twinbench.registry import Entry
 
-    print("presets:")
-    for name, factory in PRESETS.items():
-        first = (factory.__doc__ or "").strip().splitlines()[0]
-        print(f"  {name:<16} {first}")
-    print("approaches:")
-    for a in APPROACHES.values():
-        print(f"  {a.name:<16} {a.description}")
-    from twinbench.detectors import DETECTOR_DESCRIPTIONS
+    assert isinstance(entry, Entry)
+    mark = "" if entry.builtin else f"  [plug-in: {entry.origin}]"
+    return f"  {entry.name:<{width}} {entry.description}{mark}"
+
+
+def cmd_list() -> int:
+    from twinbench import approaches, detectors, plants
     from twinbench.faults import FAULT_DESCRIPTIONS
 
+    print("presets:")
+    for e in plants.REGISTRY.entries():
+        print(_listed(e, 16))
+    print("approaches:")
+    for e in approaches.REGISTRY.entries():
+        print(_listed(e, 16))
     print("detectors:")
-    for name, text in DETECTOR_DESCRIPTIONS.items():
-        print(f"  {name:<20} {text}")
+    for e in detectors.REGISTRY.entries():
+        print(_listed(e, 20))
     print("faults:")
     for name, text in FAULT_DESCRIPTIONS.items():
         print(f"  {name:<18} {text}")
@@ -546,7 +555,11 @@ def _add_data_commands(sub) -> None:  # type: ignore[no-untyped-def]
     rp.add_argument("--preset", default="incubator",
                     help="plant preset: incubator, incubator-2021 (the 2020-2021 hardware), paper, or a .toml (default incubator)")
     rp.add_argument("--out", type=Path, default=None, help="results folder (default: a fresh one under results/)")
-    rp.add_argument("--approaches", default="UADT,MDTS,KF,UKF", help="comma-separated (default UADT,MDTS,KF,UKF)")
+    rp.add_argument("--approaches", default="UADT,MDTS,KF,UKF",
+                    help="comma-separated (default UADT,MDTS,KF,UKF); also plug-in estimators or 'package.module:factory'")
+    rp.add_argument("--detectors", default=None,
+                    help="comma-separated detectors (default: every built-in); also plug-ins or 'package.module:factory' "
+                         "(plug-ins run on KF, UKF and plug-in estimators)")
     rp.add_argument("--th0", type=_number, default=None, help="heater temperature at the first sample, C (default: the first reading)")
     rp.add_argument("--tune-on", type=Path, default=None,
                     metavar="CAL.csv",
@@ -630,6 +643,7 @@ def cmd_replay(args: argparse.Namespace, argv: list[str]) -> int:
     from twinbench import data, replay, results
 
     approaches = replay.parse_approaches(args.approaches)
+    detector_names = replay.parse_detectors(args.detectors)
     rec = _load_recording(args, args.data, "replay it")
     events = data.load_events(args.events, rec) if args.events is not None else None
     preset = replay.resolve_preset(args.preset)
@@ -642,9 +656,10 @@ def cmd_replay(args: argparse.Namespace, argv: list[str]) -> int:
         tune_preset = replay.resolve_preset(args.tune_preset) if args.tune_preset else preset
         if progress:
             progress(f"choosing thresholds on {tune_rec.name} ...")
-        settings = replay.choose_settings(tune_rec, tune_preset, approaches, dataclasses.replace(config, th0_c=args.tune_th0))
+        settings = replay.choose_settings(tune_rec, tune_preset, approaches, dataclasses.replace(config, th0_c=args.tune_th0),
+                                          detector_names)
     else:
-        settings = replay.default_settings(approaches)
+        settings = replay.default_settings(approaches, detector_names)
     if progress:
         progress(f"replaying {rec.name}: {len(settings)} approach x detector runs ...")
     signals = replay.replay(rec, preset, settings, config)

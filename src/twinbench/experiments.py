@@ -8,11 +8,14 @@ approaches and detectors to compare, faults, runs, duration, seed and the propag
     seed = 0
     duration_s = 2500.0
     semantics = "paper"            # or "linear": UADT/MDTS run as UADT-L/MDTS-L
-    approaches = ["PT", "UAPT", "UADT", "MDTS", "KF"]
-    detectors = ["consistency"]    # optional; each runs on every approach with a model
+    approaches = ["PT", "UAPT", "UADT", "MDTS", "KF"]   # or plug-ins: an entry-point name or
+                                   # "package.module:factory" (see twinbench.registry)
+    detectors = ["consistency"]    # optional; each runs on every approach with a model (a plug-in
+                                   # detector: on the per-tick ones, not the lock-step UADT/MDTS)
 
     [plant]
-    preset = "paper"               # a name, or a preset file path (relative to this file)
+    preset = "paper"               # a name (or plug-in, or "module:factory"), or a preset file
+                                   # path (relative to this file)
     [plant.truth]                  # optional overrides, same keys as the preset's records
     g_box_w_per_k = 0.8
 
@@ -54,12 +57,14 @@ import itertools
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 
+from twinbench import approaches as approaches_mod
+from twinbench import detectors as detectors_mod
 from twinbench import plants, writes
-from twinbench.approaches import APPROACHES, approach
+from twinbench.approaches import approach
 from twinbench.baselines.triggered_kf import TRIGGERED, TriggerSettings
 from twinbench.controllers import BangBang
-from twinbench.detectors import DETECTORS
 from twinbench.errors import TwinbenchError
+from twinbench.registry import Registry
 from twinbench.faults import FAULT_KINDS, Fault
 from twinbench.harness import Scenario
 from twinbench.sensors import AveragedSensor
@@ -202,16 +207,20 @@ def _faults(items: object, where: str) -> tuple[Fault, ...]:
     return tuple(out)
 
 
-def _names(items: object, where: str, known: dict[str, object]) -> tuple[str, ...]:
+def _names(items: object, where: str, known: Registry[object]) -> tuple[str, ...]:
+    """Registered names (built-in, plug-in or "module:factory"), checked and loaded once."""
     if not isinstance(items, list) or not items:
         raise _err(where, "expected a non-empty array of names")
     out = []
     for i, v in enumerate(items):
         if not isinstance(v, str):
             raise _err(f"{where}[{i}]", f"expected a name, got {v!r}")
-        key = v if v in known else v.upper()
-        if key not in known:
-            raise _err(f"{where}[{i}]", f"unknown name {v!r} (known: {', '.join(known)})")
+        entry = known.entry(v, f"{where}[{i}]")
+        try:
+            entry.load()
+        except TwinbenchError as exc:
+            raise _err(f"{where}[{i}]", str(exc)) from None
+        key = entry.name
         if key in out:
             raise _err(f"{where}[{i}]", f"{key} listed twice")
         out.append(key)
@@ -227,6 +236,14 @@ def _check_fault_path(data: dict[str, object], path: str, where: str) -> None:
     kind = items[int(index)]["kind"] if "kind" in items[int(index)] else None
     if kind in FAULT_KINDS and key not in {f.name for f in fields(FAULT_KINDS[str(kind)])}:
         raise _err(where, f"fault {index} is a {kind}, which has no {key}")
+
+
+def runs_detector(a: approaches_mod.Approach, detector_name: str) -> bool:
+    """True if approach ``a`` runs detector ``detector_name`` in an experiment: it has a model, and a
+    plug-in detector needs a per-tick approach (the lock-step kernel runs the built-ins only)."""
+    if not a.uses_twin:
+        return False
+    return a.code is None or detectors_mod.REGISTRY.entry(detector_name).builtin
 
 
 def _set_path(data: dict[str, object], path: str, value: object) -> dict[str, object]:
@@ -295,13 +312,17 @@ def resolve(data: dict[str, object], where: str, here: Path, point: tuple[tuple[
         scenario.compiled_faults()
     except TwinbenchError as exc:
         raise _err(f"{where}: faults", str(exc)) from None
-    names = _names(data["approaches"], f"{where}: approaches", APPROACHES)  # type: ignore[arg-type]
-    mapping = SEMANTICS_MAP.get(semantics, {})
-    names = tuple(mapping.get(n, n) for n in names)
+    names = _names(data["approaches"], f"{where}: approaches", approaches_mod.REGISTRY)  # type: ignore[arg-type]
+    mapping = SEMANTICS_MAP[semantics] if semantics in SEMANTICS_MAP else {}
+    names = tuple(mapping[n] if n in mapping else n for n in names)
     for i, n in enumerate(names):
-        if n not in APPROACHES:
-            raise _err(f"{where}: approaches[{i}]", f"{n} is not available")
-    dets = _names(data["detectors"], f"{where}: detectors", DETECTORS) if "detectors" in data else ()  # type: ignore[arg-type]
+        approaches_mod.check(approach(n, f"{where}: approaches[{i}]"), scenario, f"{where}: approaches[{i}]")
+    dets = (_names(data["detectors"], f"{where}: detectors", detectors_mod.REGISTRY)  # type: ignore[arg-type]
+            if "detectors" in data else ())
+    for i, d in enumerate(dets):
+        if not any(runs_detector(approach(n), d) for n in names):
+            raise _err(f"{where}: detectors[{i}]", f"no listed approach can run {d} (a plug-in detector runs on "
+                                                   "per-tick approaches with a model, not the lock-step UADT/MDTS)")
     triggers = None
     if "triggers" in data:
         triggers = _record(TriggerSettings, data["triggers"], f"{where}: triggers")

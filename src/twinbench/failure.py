@@ -24,6 +24,7 @@ import numpy as np
 from twinbench import alarms, detectors, harness
 from twinbench.approaches import APPROACHES, approach
 from twinbench.detectors import Detector
+from twinbench.errors import TwinbenchError
 from twinbench.faults import Fault, InsulationLoss, first_fault_time, reference_fault
 from twinbench.harness import Scenario, Trace
 
@@ -100,11 +101,11 @@ SWEEPS: dict[str, tuple[str, tuple[float, ...]]] = {
 
 
 def swept_detector(kind: str, value: float) -> Detector:
-    if kind == "consistency":
-        return detectors.consistency(r=value)
-    if kind == "nis":
-        return detectors.nis(gate=value)
-    return detectors.cusum(h=value)
+    """Built-in detector ``kind`` at its defaults with its threshold (:data:`SWEEPS`) set to ``value``."""
+    d = detectors.detector(kind)
+    if not isinstance(d, Detector):
+        raise TwinbenchError(f"detector {kind} is a plug-in: the failure study sweeps built-in thresholds only")
+    return d.with_threshold(value)
 
 
 def tradeoff(

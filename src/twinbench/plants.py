@@ -29,7 +29,7 @@ import control
 import numpy as np
 from scipy.linalg import expm
 
-from twinbench import limits
+from twinbench import limits, registry
 from twinbench.arith import incubator_ab
 from twinbench.errors import TwinbenchError, require_finite, require_non_negative, require_positive
 from twinbench.textfiles import read_toml
@@ -241,6 +241,23 @@ PRESETS = {"paper": paper, "incubator": incubator, "incubator-2021": incubator_2
 """Named presets: name -> factory. Each factory's docstring gives the source of its numbers."""
 
 
+def _plugin(obj: object, name: str, origin: str) -> PlantPreset:
+    """A plug-in preset: a :class:`PlantPreset`, or a factory of no arguments returning one."""
+    what = registry.plugin_what("plant preset", name, origin)
+    value = obj if isinstance(obj, PlantPreset) else registry.call_factory(obj, (), what)
+    if not isinstance(value, PlantPreset):
+        raise TwinbenchError(f"{what}: expected a twinbench.plants.PlantPreset, got {type(value).__name__}")
+    return value
+
+
+def _builtins() -> dict[str, registry.Entry[PlantPreset]]:
+    return {k: registry.Entry(k, registry.first_doc_line(f, k), registry.BUILT_IN, f) for k, f in PRESETS.items()}
+
+
+REGISTRY: registry.Registry[PlantPreset] = registry.track(registry.Registry("plant preset", _builtins, _plugin))
+"""Built-in presets (:data:`PRESETS`) and plug-ins (group ``twinbench.plants``)."""
+
+
 PRESET_FILE_KEYS: dict[str, object] = {
     "name": str, "source": str, "t_room_c": float, "solver_step_s": float, "duration_s": float,
     "control_period_s": float, "lower_c": float, "upper_c": float, "shared_initial_object": bool,
@@ -324,15 +341,11 @@ def dump_preset_file(p: PlantPreset) -> str:
 
 
 def preset(name: str) -> PlantPreset:
-    """The preset called ``name``, or read from ``name`` if it ends in ``.toml``; one-line errors."""
+    """The preset called ``name`` (built-in, plug-in or "module:factory"), or read from ``name`` if
+    it ends in ``.toml``; one-line errors."""
     if name.endswith(".toml"):
         return load_preset_file(name)
-    try:
-        factory = PRESETS[name]
-    except KeyError:
-        known = ", ".join(sorted(PRESETS))
-        raise TwinbenchError(f"unknown preset {name!r} (known: {known})") from None
-    return factory()
+    return REGISTRY.get(name)
 
 
 def continuous_matrices(p: IncubatorParams) -> tuple[np.ndarray, np.ndarray]:

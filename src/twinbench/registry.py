@@ -34,7 +34,7 @@ from twinbench.errors import TwinbenchError
 T = TypeVar("T")
 
 BUILT_IN = "built-in"
-GROUPS = {"approach": "twinbench.estimators", "detector": "twinbench.detectors", "plant": "twinbench.plants"}
+GROUPS = {"approach": "twinbench.estimators", "detector": "twinbench.detectors", "plant preset": "twinbench.plants"}
 """Entry-point group of each registry kind."""
 
 
@@ -114,7 +114,7 @@ class Registry(Generic[T]):
     """
 
     kind: str
-    """"approach", "detector" or "plant" (in messages, and the key of :data:`GROUPS`)."""
+    """"approach", "detector" or "plant preset" (in messages, and the key of :data:`GROUPS`)."""
     builtins: Callable[[], Mapping[str, Entry[T]]]
     adapt: Callable[[object, str, str], T]
     casefold: bool = False

@@ -22,6 +22,13 @@ Approaches (:data:`APPROACHES`):
   ``baselines/model.py``), predicting over each actual interval (its ZOH model is built per interval,
   rounded to :attr:`ReplayConfig.kf_interval_resolution_s`) with u = [heater, recorded T_room].
 * ``UKF``: the unscented filter of ``baselines/ukf.py`` (state T, Th, G_box), same inputs.
+* plug-in estimators (an entry point of ``twinbench.estimators`` or a "module:factory" string,
+  :mod:`twinbench.registry`): the per-tick protocol (:mod:`twinbench.estimators`) with one run,
+  built for the preset's scenario, fed the recorded heater and room temperature held over each
+  actual interval (:class:`~twinbench.estimators.KnownInputs`) — :func:`run_estimator`.
+
+Detectors: the built-ins (:data:`twinbench.detectors.DETECTORS`) by default; plug-in detectors
+(``--detectors``) run on KF, UKF and plug-in estimators, not on the compiled UADT/MDTS twins.
 
 Initial state: T(0) = the first reading ± σ_y; Th(0) = T(0) (or ``th0_c``) ± the preset's
 ``twin_initial.th_sigma_c``.
@@ -29,7 +36,8 @@ Initial state: T(0) = the first reading ± σ_y; Th(0) = T(0) (or ``th0_c``) ± 
 Re-arm rule (one rule, every approach, every detector): an alarm does not latch. At the sample of an
 alarm the approach is re-synchronised with the reading — T := y, σ_T := σ_y, Th := Th + (y − T⁻)
 (the model's T − Th kept), σ_Th kept, and for a Kalman filter the T row/column of P replaced by
-(σ_y², 0) — and the detector's state (consecutive count, CUSUM sums) is zeroed. The next alarm can
+(σ_y², 0); a plug-in estimator through its optional ``resync`` hook, applied after its step — and
+the detector's state (consecutive count, CUSUM sums; a plug-in's ``init``) is reset. The next alarm can
 fire from the next sample on. Until the first alarm a run is identical to the alarm-free run, which
 is what :func:`choose_settings` uses.
 
@@ -45,11 +53,14 @@ from pathlib import Path
 import numpy as np
 from numba import njit
 
+from twinbench import approaches as approaches_mod
 from twinbench import detectors as det_mod
+from twinbench import registry
 from twinbench.data import Events, Recording
-from twinbench.detectors import Detector, detector_tick
+from twinbench.detectors import AnyDetector, Detector, DetectorSignals, detector_tick
 from twinbench.errors import TwinbenchError, require_positive
 from twinbench.arith import fuse
+from twinbench.estimators import KnownInputs
 from twinbench.lockstep import twin_params, twin_step_paper
 from twinbench.plants import PlantPreset
 from twinbench.sensors import AveragedSensor
@@ -195,10 +206,13 @@ def _th0(rec: Recording, config: ReplayConfig) -> float:
     return float(rec.box_c[0]) if config.th0_c is None else float(config.th0_c)
 
 
-def run_twin(rec: Recording, preset: PlantPreset, approach: str, det: Detector, config: ReplayConfig) -> Signals:
+def run_twin(rec: Recording, preset: PlantPreset, approach: str, det: AnyDetector, config: ReplayConfig) -> Signals:
     """UADT or MDTS over ``rec`` with detector ``det`` (see the module docstring)."""
     if approach not in ("UADT", "MDTS"):
         raise TwinbenchError(f"run_twin: approach must be UADT or MDTS, got {approach!r}")
+    if not isinstance(det, Detector):
+        raise TwinbenchError(f"detector {det.name} is a plug-in: replay's compiled {approach} twin runs the built-in "
+                             "detectors only (plug-in detectors run on KF, UKF and plug-in estimators)")
     n = rec.n_samples
     o = _empty(n)
     _twin_replay(
@@ -214,7 +228,28 @@ def run_twin(rec: Recording, preset: PlantPreset, approach: str, det: Detector, 
     return Signals(approach, det.name, rec.time_s, rec.box_c, **o)
 
 
-# --- the Kalman baselines ----------------------------------------------------------------------
+# --- the Kalman baselines and plug-in estimators -------------------------------------------------
+
+
+def _detect(det: AnyDetector, state: object, k: int, time_s: float, prior_x: float, prior_sigma: float,
+            reading: float, sigma_reading: float, innovation_var: float) -> tuple[object, bool]:
+    """One sample of ``det`` for one run: the compiled :func:`detector_tick` for a built-in (its
+    state a (count, g⁺, g⁻) tuple), the protocol's ``step`` for a plug-in."""
+    if isinstance(det, Detector):
+        count, gp, gn = state  # type: ignore[misc]
+        alarm, count, gp, gn = detector_tick(det.kind, det.p1, det.p2, det.n_consecutive, prior_x, prior_sigma,
+                                             reading, sigma_reading, innovation_var, count, gp, gn)
+        return (count, gp, gn), bool(alarm)
+    sig = DetectorSignals(k, time_s, np.array([reading]), sigma_reading, np.array([prior_x]),
+                          np.array([prior_sigma]), np.array([innovation_var]))
+    state, alarm = det.step(state, sig)
+    return state, bool(alarm[0])
+
+
+def _detector_state(det: AnyDetector) -> object:
+    """A fresh (re-armed) detector state for one run."""
+    return (0, 0.0, 0.0) if isinstance(det, Detector) else det.init(1)
+
 
 
 @dataclass
@@ -246,7 +281,7 @@ def _initial_cov(preset: PlantPreset, config: ReplayConfig) -> np.ndarray:
     return np.diag([config.sensor.sigma_c**2, max(preset.twin_initial.th_sigma_c**2, 1e-6)])
 
 
-def run_kf(rec: Recording, preset: PlantPreset, det: Detector, config: ReplayConfig,
+def run_kf(rec: Recording, preset: PlantPreset, det: AnyDetector, config: ReplayConfig,
            cache: _ModelCache | None = None) -> Signals:
     """The KF baseline (``baselines/batch_kf.py`` predict/update) over ``rec`` with detector ``det``."""
     from twinbench.baselines import batch_kf
@@ -259,7 +294,7 @@ def run_kf(rec: Recording, preset: PlantPreset, det: Detector, config: ReplayCon
     r_c2 = config.sensor.sigma_c**2
     x = np.array([[rec.box_c[0], _th0(rec, config)]])
     p = _initial_cov(preset, config)[None]
-    count, gp, gn = 0, 0.0, 0.0
+    dstate = _detector_state(det)
     for k in range(n):
         y = float(rec.box_c[k])
         if k > 0:
@@ -269,20 +304,19 @@ def run_kf(rec: Recording, preset: PlantPreset, det: Detector, config: ReplayCon
         px, ps = float(x[0, 0]), math.sqrt(float(p[0, 0, 0]))
         s_var = float(p[0, 0, 0]) + r_c2
         o["prior_x"][k], o["prior_sigma"][k], o["innovation_var"][k] = px, ps, s_var
-        alarm, count, gp, gn = detector_tick(det.kind, det.p1, det.p2, det.n_consecutive, px, ps, y,
-                                             config.sensor.sigma_c, s_var, count, gp, gn)
+        dstate, alarm = _detect(det, dstate, k, float(rec.time_s[k]), px, ps, y, config.sensor.sigma_c, s_var)
         o["alarm"][k] = alarm
         if alarm:
             x = np.array([[y, float(x[0, 1]) + (y - px)]])
             p = np.array([[[r_c2, 0.0], [0.0, float(p[0, 1, 1])]]])
-            count, gp, gn = 0, 0.0, 0.0
+            dstate = _detector_state(det)
         else:
             x, p, _ = batch_kf.update(x, p, np.array([y]), r_c2)
         o["perceived_x"][k], o["perceived_sigma"][k] = float(x[0, 0]), math.sqrt(float(p[0, 0, 0]))
     return Signals("KF", det.name, rec.time_s, rec.box_c, **o)
 
 
-def run_ukf(rec: Recording, preset: PlantPreset, det: Detector, config: ReplayConfig,
+def run_ukf(rec: Recording, preset: PlantPreset, det: AnyDetector, config: ReplayConfig,
             cache: _ModelCache | None = None) -> Signals:
     """The UKF baseline (``baselines/ukf.py``: T, Th, G_box) over ``rec`` with detector ``det``."""
     from twinbench.baselines import ukf as ukf_mod
@@ -305,7 +339,7 @@ def run_ukf(rec: Recording, preset: PlantPreset, det: Detector, config: ReplayCo
     qp = np.diag(est.q_params())
     n = rec.n_samples
     o = _empty(n)
-    count, gp, gn = 0, 0.0, 0.0
+    dstate = _detector_state(det)
     for k in range(n):
         y = float(rec.box_c[k])
         if k > 0:
@@ -325,8 +359,7 @@ def run_ukf(rec: Recording, preset: PlantPreset, det: Detector, config: ReplayCo
         px, ps = float(f.x[0]), math.sqrt(float(f.P[0, 0]))
         s_var = float(f.P[0, 0]) + r_c2
         o["prior_x"][k], o["prior_sigma"][k], o["innovation_var"][k] = px, ps, s_var
-        alarm, count, gp, gn = detector_tick(det.kind, det.p1, det.p2, det.n_consecutive, px, ps, y,
-                                             config.sensor.sigma_c, s_var, count, gp, gn)
+        dstate, alarm = _detect(det, dstate, k, float(rec.time_s[k]), px, ps, y, config.sensor.sigma_c, s_var)
         o["alarm"][k] = alarm
         if alarm:
             f.x[1] = f.x[1] + (y - px)
@@ -334,11 +367,48 @@ def run_ukf(rec: Recording, preset: PlantPreset, det: Detector, config: ReplayCo
             f.P[0, :] = 0.0
             f.P[:, 0] = 0.0
             f.P[0, 0] = r_c2
-            count, gp, gn = 0, 0.0, 0.0
+            dstate = _detector_state(det)
         else:
             f.update(np.array([y]))
         o["perceived_x"][k], o["perceived_sigma"][k] = float(f.x[0]), math.sqrt(float(f.P[0, 0]))
     return Signals("UKF", det.name, rec.time_s, rec.box_c, **o)
+
+
+def run_estimator(rec: Recording, preset: PlantPreset, approach: approaches_mod.Approach, det: AnyDetector,
+                  config: ReplayConfig) -> Signals:
+    """A per-tick (plug-in) estimator over ``rec``, one run, with detector ``det`` and the re-arm rule.
+
+    Sample k: ``step`` with the reading, the heater command and room temperature recorded at
+    sample k − 1 (held over the interval; at k = 0 those of sample 0 and interval 0), then the
+    detector on the estimate's prior; on an alarm the estimator's ``resync`` hook (if any) is
+    applied to the post-step state, the perceived value becomes the reading ± σ_y, and the
+    detector is re-armed. ``resets`` counts the estimator's syncs.
+    """
+    est = approach.make_estimator(_scenario(preset, config))
+    resync = getattr(est, "resync", None)
+    sr = float(config.sensor.sigma_c)
+    n = rec.n_samples
+    o = _empty(n)
+    state = est.init(1)
+    dstate = _detector_state(det)
+    for k in range(n):
+        y = np.array([float(rec.box_c[k])])
+        j = max(k - 1, 0)
+        inputs = KnownInputs(heater=np.array([float(rec.heater[j])]), room_c=np.array([float(rec.room_c[j])]))
+        interval = float(rec.time_s[k] - rec.time_s[k - 1]) if k > 0 else 0.0
+        state, e = est.step(state, y, inputs, interval)
+        px, ps, s_var = float(e.prior_x[0]), float(e.prior_sigma[0]), float(e.innovation_var[0])
+        o["prior_x"][k], o["prior_sigma"][k], o["innovation_var"][k] = px, ps, s_var
+        dstate, alarm = _detect(det, dstate, k, float(rec.time_s[k]), px, ps, float(y[0]), sr, s_var)
+        o["alarm"][k] = alarm
+        o["resets"][k] = int(bool(e.synced[0]))
+        o["perceived_x"][k], o["perceived_sigma"][k] = float(e.x[0]), float(e.sigma[0])
+        if alarm:
+            if resync is not None:
+                state = resync(state, y, sr, np.array([True]))
+                o["perceived_x"][k], o["perceived_sigma"][k] = float(y[0]), sr
+            dstate = _detector_state(det)
+    return Signals(approach.name, det.name, rec.time_s, rec.box_c, **o)
 
 
 def model_cache(preset: PlantPreset, approach: str, config: ReplayConfig = ReplayConfig()) -> _ModelCache | None:
@@ -355,28 +425,60 @@ def model_cache(preset: PlantPreset, approach: str, config: ReplayConfig = Repla
     return None
 
 
-def run(rec: Recording, preset: PlantPreset, approach: str, det: Detector, config: ReplayConfig = ReplayConfig(),
+def run(rec: Recording, preset: PlantPreset, approach: str, det: AnyDetector, config: ReplayConfig = ReplayConfig(),
         cache: _ModelCache | None = None) -> Signals:
-    """One approach with one detector over ``rec`` (dispatch to run_twin / run_kf / run_ukf);
-    ``cache``: from :func:`model_cache` for the same preset and approach, or None."""
+    """One approach with one detector over ``rec`` (dispatch to run_twin / run_kf / run_ukf, or
+    :func:`run_estimator` for a plug-in); ``cache``: from :func:`model_cache` for the same preset
+    and approach, or None."""
     if approach in ("UADT", "MDTS"):
         return run_twin(rec, preset, approach, det, config)
     if approach == "KF":
         return run_kf(rec, preset, det, config, cache)
     if approach == "UKF":
         return run_ukf(rec, preset, det, config, cache)
-    raise TwinbenchError(f"unknown replay approach {approach!r} (known: {', '.join(APPROACHES)})")
+    return run_estimator(rec, preset, replay_approach(approach), det, config)
+
+
+def replay_approach(name: str) -> approaches_mod.Approach:
+    """A plug-in approach for replay; built-ins other than :data:`APPROACHES` are refused."""
+    if not registry.is_spec(name) and approaches_mod.REGISTRY.entry(name, "replay").builtin:
+        raise TwinbenchError(f"unknown replay approach {name!r} (known: {', '.join(APPROACHES)}, "
+                             "or a plug-in estimator)")
+    return approaches_mod.approach(name, "replay")
 
 
 def parse_approaches(text: str) -> tuple[str, ...]:
-    """Comma-separated replay approaches, checked."""
-    names = tuple(a.strip() for a in text.split(",") if a.strip())
-    for a in names:
-        if a not in APPROACHES:
-            raise TwinbenchError(f"unknown replay approach {a!r} (known: {', '.join(APPROACHES)})")
+    """Comma-separated replay approaches (built-in or plug-in), checked."""
+    names: list[str] = []
+    for a in (t.strip() for t in text.split(",") if t.strip()):
+        name = a if a in APPROACHES else replay_approach(a).name
+        if name in names:
+            raise TwinbenchError(f"replay approach {name} listed twice")
+        names.append(name)
     if not names:
         raise TwinbenchError("no replay approach given")
-    return names
+    return tuple(names)
+
+
+def runs_detector(approach: str, det: AnyDetector) -> bool:
+    """True if replay pairs ``approach`` with ``det`` (the compiled twins run built-ins only)."""
+    return isinstance(det, Detector) or approach not in ("UADT", "MDTS")
+
+
+def parse_detectors(text: str | None) -> tuple[str, ...]:
+    """``--detectors``: comma-separated names (built-in, plug-in, "module:factory"); None: the built-ins."""
+    if text is None:
+        return tuple(det_mod.DETECTORS)
+    names: list[str] = []
+    for d in (t.strip() for t in text.split(",") if t.strip()):
+        entry = det_mod.REGISTRY.entry(d, "--detectors")
+        entry.load()
+        if entry.name in names:
+            raise TwinbenchError(f"detector {entry.name} listed twice in --detectors")
+        names.append(entry.name)
+    if not names:
+        raise TwinbenchError("--detectors is empty")
+    return tuple(names)
 
 
 # --- detector settings ---------------------------------------------------------------------------
@@ -393,26 +495,24 @@ quantiles 2.706, 3.841, 6.635, 10.83."""
 
 
 def with_threshold(name: str, value: float) -> Detector:
-    """The named detector at its defaults with its swept threshold set to ``value``."""
+    """The named built-in detector at its defaults with its swept threshold set to ``value``."""
     d = det_mod.detector(name)
-    key = SWEEP_GRIDS[name][0]
-    if key == "r":
-        return replace(d, p2=float(value))
-    return replace(d, p1=float(value))
+    if not isinstance(d, Detector):
+        raise TwinbenchError(f"detector {name} is a plug-in: it has no threshold to tune")
+    return d.with_threshold(value)
 
 
 def threshold_of(name: str, d: Detector) -> float:
     """The swept threshold's value of a detector."""
-    return d.p2 if SWEEP_GRIDS[name][0] == "r" else d.p1
+    return d.threshold
 
 
-def first_alarm(sig: Signals, d: Detector, sigma_reading: float) -> int:
+def first_alarm(sig: Signals, d: AnyDetector, sigma_reading: float) -> int:
     """Index of the first sample where ``d`` fires on ``sig``'s signals (-1: never)."""
-    count, gp, gn = 0, 0.0, 0.0
+    state = _detector_state(d)
     for k in range(sig.time_s.shape[0]):
-        a, count, gp, gn = detector_tick(d.kind, d.p1, d.p2, d.n_consecutive, float(sig.prior_x[k]),
-                                         float(sig.prior_sigma[k]), float(sig.reading[k]), sigma_reading,
-                                         float(sig.innovation_var[k]), count, gp, gn)
+        state, a = _detect(d, state, k, float(sig.time_s[k]), float(sig.prior_x[k]), float(sig.prior_sigma[k]),
+                           float(sig.reading[k]), sigma_reading, float(sig.innovation_var[k]))
         if a:
             return k
     return -1
@@ -423,9 +523,11 @@ class Setting:
     """A detector setting chosen for one approach, and how."""
 
     approach: str
-    detector: Detector
+    detector: AnyDetector
     threshold_name: str
+    """The tuned threshold's name ("" for a plug-in detector: none)."""
     threshold: float
+    """Its value (NaN for a plug-in detector)."""
     clean: bool
     """True: no alarm on the tuning recording; False: every grid value alarmed (least sensitive kept)."""
     how: str
@@ -433,9 +535,11 @@ class Setting:
 
 def choose_settings(
     rec: Recording, preset: PlantPreset, approaches: tuple[str, ...], config: ReplayConfig = ReplayConfig(),
+    detector_names: tuple[str, ...] = tuple(SWEEP_GRIDS),
 ) -> dict[tuple[str, str], Setting]:
     """Per approach and detector, the most sensitive grid threshold (:data:`SWEEP_GRIDS`) with no
-    alarm on ``rec`` (a lid-closed run: every alarm there is false).
+    alarm on ``rec`` (a lid-closed run: every alarm there is false). A detector without a grid (a
+    plug-in) keeps its default.
 
     By the re-arm rule a run equals the alarm-free run up to its first alarm, so "no alarm" is
     checked on the alarm-free signals (one replay per approach).
@@ -443,7 +547,11 @@ def choose_settings(
     out: dict[tuple[str, str], Setting] = {}
     for a in approaches:
         sig = run(rec, preset, a, det_mod.no_detector(), config, model_cache(preset, a, config))
-        for name, (key, grid) in SWEEP_GRIDS.items():
+        for name in detector_names:
+            if name not in SWEEP_GRIDS:
+                out.update(default_settings((a,), (name,)))
+                continue
+            key, grid = SWEEP_GRIDS[name]
             chosen: float | None = None
             for v in grid:
                 if first_alarm(sig, with_threshold(name, v), config.sensor.sigma_c) < 0:
@@ -458,13 +566,20 @@ def choose_settings(
     return out
 
 
-def default_settings(approaches: tuple[str, ...]) -> dict[tuple[str, str], Setting]:
-    """Every detector at its default (:data:`twinbench.detectors.DETECTORS`) for every approach."""
+def default_settings(approaches: tuple[str, ...], detector_names: tuple[str, ...] = tuple(det_mod.DETECTORS),
+                     ) -> dict[tuple[str, str], Setting]:
+    """Every detector of ``detector_names`` (default: the built-ins) at its default for every
+    approach that runs it (:func:`runs_detector`)."""
     out = {}
     for a in approaches:
-        for name in det_mod.DETECTORS:
+        for name in detector_names:
             d = det_mod.detector(name)
-            out[(a, name)] = Setting(a, d, SWEEP_GRIDS[name][0], threshold_of(name, d), True, "default")
+            if not runs_detector(a, d):
+                continue
+            if isinstance(d, Detector):
+                out[(a, name)] = Setting(a, d, d.threshold_name, d.threshold, True, "default")
+            else:
+                out[(a, name)] = Setting(a, d, "", float("nan"), True, "default (plug-in, no threshold)")
     return out
 
 
@@ -536,7 +651,7 @@ def summary(rec: Recording, preset: PlantPreset, settings: dict[tuple[str, str],
         m = event_metrics(s, events, margin_s)
         rows.append({"approach": s.approach, "detector": s.detector, "threshold_name": st.threshold_name,
                      "threshold": st.threshold, "setting_clean": st.clean, "setting_how": st.how,
-                     "n_consecutive": st.detector.n_consecutive, "resets": int(s.resets.sum()), **m})
+                     "n_consecutive": st.detector.n_consecutive if isinstance(st.detector, Detector) else None, "resets": int(s.resets.sum()), **m})
     return {
         "recording": str(rec.source), "n_samples": rec.n_samples, "duration_s": float(rec.time_s[-1]),
         "layout": rec.layout, "preset": preset.name, "preset_source": preset.source,
@@ -563,7 +678,8 @@ def table(summ: dict[str, object]) -> str:
             v = e["latency_s"]
             lat += f" {('miss' if v is None else f'{v:.0f}'):>9}"
         fah = r["false_alarms_per_hour"]
-        thr = f"{r['threshold_name']}={r['threshold']:g}" + ("" if r["setting_clean"] else "!")
+        thr = (f"{r['threshold_name']}={r['threshold']:g}" if r["threshold_name"] else "-") + (
+            "" if r["setting_clean"] else "!")
         lines.append(f"{r['approach']:<6} {r['detector']:<20} {thr:>12}{lat} {r['false_alarms']:>6} "
                      f"{('-' if fah is None else f'{fah:.1f}'):>7} {r['resets']:>6}")
     return "\n".join(lines)

@@ -112,7 +112,11 @@ def _jsonable(obj: object) -> object:
         return obj.item()
     if isinstance(obj, float) and not np.isfinite(obj):
         return None
-    return obj
+    if obj is None or isinstance(obj, (str, int, float, bool)):
+        return obj
+    if callable(obj) and hasattr(obj, "__qualname__"):  # a plug-in's factory
+        return f"{getattr(obj, '__module__', '?')}:{obj.__qualname__}"
+    return repr(obj)  # a plug-in's object: its repr
 
 
 def manifest(resolved: object, entropy: int, command: list[str]) -> dict[str, object]:
