@@ -1,0 +1,1 @@
+"""Example twinbench plug-in: :mod:`.ewma` (an estimator) and :mod:`.residual` (a detector)."""
