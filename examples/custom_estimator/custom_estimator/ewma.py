@@ -10,8 +10,9 @@ Its σ. With readings y_n = T + e_n, e_n white with variance σ_y² (T constant)
     Var(x) = α² σ_y² Σ_k (1 − α)^{2k} = α² σ_y² / (1 − (1 − α)²) = σ_y² α / (2 − α)         (E2)
 
 and σ_x = σ_y √(α / (2 − α)): with α = 0.3, σ_x = 0.42 σ_y ≈ 0.086 °C. (E2) ignores the lag of
-(E1) behind a changing T (≈ (1 − α)/α · dT/dt per tick: 0.07 °C at the incubator's ~0.03 °C/tick
-warm-up), which is why its ±2σ coverage falls short while heating — the point of benchmarking it.
+(E1) behind a changing T: ≈ (1 − α)/α · ΔT for a rise of ΔT per tick, 1.6 °C during the paper
+incubator's warm-up (~0.7 °C per 3 s tick) against σ_x ≈ 0.09 °C — which is why its ±2σ coverage
+falls short and its detectors false-alarm while heating: the point of benchmarking it.
 
 For the detectors, the prediction of y_n is the last smoothed value (a random-walk model): prior
 x⁻ = x_{n−1}, σ⁻ = σ_x, and ν = y_n − x_{n−1} has variance S = σ_y² + σ_x² = 2σ_y² / (2 − α).
