@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from twinbench import approaches, cli, detectors, harness, plants, registry
+from twinbench import approaches, cli, detectors, harness, plants, registry, replay
 from twinbench.detectors import DetectorSignals
 from twinbench.errors import TwinbenchError
 
@@ -115,6 +115,16 @@ def test_builtin_detector_step_is_the_compiled_rule() -> None:
         state, alarm = det.step(state, sig)
         seen.append(alarm.tolist())
     assert seen == [[False, False], [True, False], [False, False]]
+
+
+def test_a_new_builtin_detector_needs_no_other_list(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Adding to DETECTORS (and its description) is enough: replay's defaults and settings follow."""
+    monkeypatch.setitem(detectors.DETECTORS, "nis-5", lambda: detectors.nis(n_consecutive=5, name="nis-5"))
+    monkeypatch.setitem(detectors.DETECTOR_DESCRIPTIONS, "nis-5", "NIS above the 0.99 gate for 5 ticks")
+    settings = replay.default_settings(("MDTS", "KF"))
+    assert settings[("KF", "nis-5")].threshold_name == "gate"
+    assert settings[("MDTS", "nis-5")].detector.n_consecutive == 5
+    assert "nis-5" in detectors.REGISTRY.names()
 
 
 # --- the example through entry points ---------------------------------------------------------------

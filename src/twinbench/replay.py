@@ -535,19 +535,20 @@ class Setting:
 
 def choose_settings(
     rec: Recording, preset: PlantPreset, approaches: tuple[str, ...], config: ReplayConfig = ReplayConfig(),
-    detector_names: tuple[str, ...] = tuple(SWEEP_GRIDS),
+    detector_names: tuple[str, ...] | None = None,
 ) -> dict[tuple[str, str], Setting]:
     """Per approach and detector, the most sensitive grid threshold (:data:`SWEEP_GRIDS`) with no
     alarm on ``rec`` (a lid-closed run: every alarm there is false). A detector without a grid (a
-    plug-in) keeps its default.
+    plug-in) keeps its default. ``detector_names`` None: those of :data:`SWEEP_GRIDS`.
 
     By the re-arm rule a run equals the alarm-free run up to its first alarm, so "no alarm" is
     checked on the alarm-free signals (one replay per approach).
     """
+    names = tuple(SWEEP_GRIDS) if detector_names is None else detector_names
     out: dict[tuple[str, str], Setting] = {}
     for a in approaches:
         sig = run(rec, preset, a, det_mod.no_detector(), config, model_cache(preset, a, config))
-        for name in detector_names:
+        for name in names:
             if name not in SWEEP_GRIDS:
                 out.update(default_settings((a,), (name,)))
                 continue
@@ -566,13 +567,14 @@ def choose_settings(
     return out
 
 
-def default_settings(approaches: tuple[str, ...], detector_names: tuple[str, ...] = tuple(det_mod.DETECTORS),
+def default_settings(approaches: tuple[str, ...], detector_names: tuple[str, ...] | None = None,
                      ) -> dict[tuple[str, str], Setting]:
-    """Every detector of ``detector_names`` (default: the built-ins) at its default for every
-    approach that runs it (:func:`runs_detector`)."""
+    """Every detector of ``detector_names`` (None: the built-ins, :data:`twinbench.detectors.DETECTORS`)
+    at its default for every approach that runs it (:func:`runs_detector`)."""
+    names = tuple(det_mod.DETECTORS) if detector_names is None else detector_names
     out = {}
     for a in approaches:
-        for name in detector_names:
+        for name in names:
             d = det_mod.detector(name)
             if not runs_detector(a, d):
                 continue
