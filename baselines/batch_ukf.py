@@ -33,7 +33,7 @@ from twinbench.arith import expm2_terms, incubator_ab
 from twinbench.baselines import model as mdl
 from twinbench.baselines.model import LinearModel
 from twinbench.baselines.ukf import UKFConfig, make_ukf, state_block_mask
-from twinbench.estimators import TickEstimate
+from twinbench.estimators import KnownInputs, TickEstimate, heater_of
 from twinbench.harness import Scenario
 
 
@@ -225,10 +225,11 @@ class BatchUKF:
     def init(self, n_runs: int) -> UKFState:
         return UKFState(np.tile(self.x0, (n_runs, 1)), np.tile(self.p0, (n_runs, 1, 1)))
 
-    def step(self, state: UKFState, reading: np.ndarray, heater: np.ndarray, interval_s: float) -> tuple[UKFState, TickEstimate]:
+    def step(self, state: UKFState, reading: np.ndarray, inputs: KnownInputs | np.ndarray,
+             interval_s: float) -> tuple[UKFState, TickEstimate]:
         x, p = state.x.copy(), state.p.copy()
         n_runs, nx = x.shape
-        heater = np.asarray(heater, dtype=float)
+        heater = np.asarray(heater_of(inputs), dtype=float)
         m = self.model
         if interval_s > 0 and abs(interval_s - m.dt_s) > 1e-12 * m.dt_s:
             m = mdl.build(self.scenario, self.config.kf, interval_s, state_block_mask(self.config))
