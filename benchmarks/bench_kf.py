@@ -1,4 +1,4 @@
-"""Benchmark: the Kalman baselines KF (filterpy), UKF (filterpy) and BKF (numpy batch), 100 runs × 2500 s.
+"""Benchmark: the Kalman baselines KF, UKF (filterpy), BKF (numpy batch) and BUKF (compiled batch), 100 runs × 2500 s.
 
 Run:  python benchmarks/bench_kf.py [--runs 100] [--repeats 3]
 
@@ -7,7 +7,8 @@ Prints, for each filter, (a) the closed-loop wall time of ``harness.run`` on the
 ``step`` calls replayed on the readings and heater commands recorded in (a) (the replay is checked
 to reproduce the closed-loop estimates). The harness floor — the same closed loop with the
 reading itself as the estimator — is printed too, so (a) − floor is the filter's share.
-Target (issue 3): BKF handles the 100 runs in under 0.5 s.
+Targets: BKF handles the 100 runs in under 0.5 s (issue 3); BUKF's closed loop takes at most 1.5 s
+and equals the filterpy UKF within 1e-9 (issue 16; the agreement is printed as max |ΔUKF|).
 """
 
 from __future__ import annotations
@@ -65,9 +66,10 @@ def main() -> None:
     floor, _ = best_of(args.repeats, lambda: harness.run_tick(scenario, ReadingEstimator(scenario.sensor.sigma_c), runs, 0))
     print(f"harness floor (truth 1 ms Euler + sensor + controller, reading as estimator): {floor:.3f} s")
     print(f"{args.runs} runs x {scenario.duration_s:g} s ({scenario.n_ticks} ticks):")
-    for name in ("BKF", "KF", "UKF"):
+    closed_of: dict[str, tuple[float, Trace]] = {}
+    for name in ("BKF", "BUKF", "KF", "UKF"):
         a = approach(name)
-        reps = args.repeats if name == "BKF" else 1
+        reps = args.repeats if name in ("BKF", "BUKF") else 1
         closed, trace = best_of(reps, lambda: harness.run(scenario, a, args.runs, 0))
         est = a.make_estimator(scenario)
         alone = float("inf")
@@ -78,9 +80,15 @@ def main() -> None:
         print(f"  {name:<4} closed loop {closed:7.3f} s (floor {floor:.3f} s + filter ~{closed - floor:.3f} s); "
               f"filter alone {alone:7.3f} s ({1e6 * alone / (args.runs * scenario.n_ticks):.2f} µs per run-tick); "
               f"replay max |Δx| {dev:.1e}")
+        closed_of[name] = (closed, trace)
         if name == "BKF":
             print(f"       BKF target < 0.5 s: filter alone {'met' if alone < 0.5 else 'NOT met'}, "
                   f"closed loop {'met' if closed < 0.5 else 'NOT met'}")
+    (t_fast, fast), (t_ref, ref) = closed_of["BUKF"], closed_of["UKF"]
+    same = bool((fast.command == ref.command).all())
+    delta = float(np.max(np.abs(fast.perceived_t - ref.perceived_t)))
+    print(f"  BUKF vs UKF: closed loop {t_fast:.3f} s vs {t_ref:.3f} s ({t_ref / t_fast:.1f}x), target <= 1.5 s "
+          f"{'met' if t_fast <= 1.5 else 'NOT met'}; same heater commands: {same}; max |ΔUKF| {delta:.1e} °C")
 
 
 if __name__ == "__main__":

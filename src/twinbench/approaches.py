@@ -113,6 +113,10 @@ APPROACHES: dict[str, Approach] = {
             "as KF", None, True, True, True, factory="twinbench.baselines.batch_kf:make_batch_kf",
         ),
         Approach(
+            "BUKF", "the UKF batched over runs in one compiled pass per tick (same filter as UKF, within 1e-9)",
+            "as UKF", None, True, True, True, factory="twinbench.baselines.batch_ukf:make_batch_ukf",
+        ),
+        Approach(
             "UADT-L", "UADT with 'linear' propagation: twin state and parameters one Gaussian, exact ZOH, no dt² term",
             "the model is right up to its parameter σ's (first order in them); never looks at the plant",
             None, True, False, True, factory="twinbench.linear_twin:make_uadt_l",
