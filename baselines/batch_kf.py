@@ -17,11 +17,11 @@ from typing import NamedTuple
 
 import numpy as np
 
-from twinbench import batchops
+from twinbench.core import batchops
 from twinbench.baselines import model as mdl
 from twinbench.baselines.model import KFConfig, LinearModel
-from twinbench.estimators import KnownInputs, TickEstimate, heater_of
-from twinbench.harness import Scenario
+from twinbench.estimators.base import KnownInputs, TickEstimate, heater_of
+from twinbench.engines.harness import Scenario
 
 
 class BatchState(NamedTuple):

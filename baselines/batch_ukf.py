@@ -29,12 +29,12 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
-from twinbench.arith import expm2_terms, incubator_ab
+from twinbench.core.arith import expm2_terms, incubator_ab
 from twinbench.baselines import model as mdl
 from twinbench.baselines.model import LinearModel
 from twinbench.baselines.ukf import UKFConfig, make_ukf, state_block_mask
-from twinbench.estimators import KnownInputs, TickEstimate, heater_of
-from twinbench.harness import Scenario
+from twinbench.estimators.base import KnownInputs, TickEstimate, heater_of
+from twinbench.engines.harness import Scenario
 
 
 class UKFState(NamedTuple):
@@ -48,7 +48,7 @@ class UKFState(NamedTuple):
 def _zoh(t: float, th: float, heater: float, t_room: float, c_air: float, g_box: float, c_heater: float,
          g_heater: float, p_on: float, dt: float) -> tuple[float, float]:
     """:func:`twinbench.baselines.ukf.zoh_propagate` compiled: the same A, B
-    (:func:`twinbench.arith.incubator_ab`) and exponential (:func:`twinbench.arith.expm2_terms`),
+    (:func:`twinbench.core.arith.incubator_ab`) and exponential (:func:`twinbench.core.arith.expm2_terms`),
     combined in the same order (the filterpy UKF runs that function interpreted, per sigma point)."""
     a00, a01, a10, a11, b01, b10 = incubator_ab(c_air, g_box, c_heater, g_heater, p_on)
     b0 = b01 * t_room

@@ -1,12 +1,12 @@
 """The discrete linear incubator model shared by the Kalman baselines (KF, BKF, UKF).
 
 State x = [T, Th] (°C), input u = [heater, T_room] (heater in {0, 1}, T_room in °C). Over one
-control period Δ with the heater held (zero-order hold) the twin's model (:mod:`twinbench.plants`,
+control period Δ with the heater held (zero-order hold) the twin's model (:mod:`twinbench.system.plants`,
 equations (1)-(2)) is exactly
 
     x_{k+1} = F(θ) x_k + B(θ) u_k,   [[F, B], [0, I]] = exp([[A(θ), B_c(θ)], [0, 0]] Δ)      (M1)
 
-with (F, B) from ``control.c2d`` (:func:`twinbench.plants.zoh_matrices`) at the twin's parameter
+with (F, B) from ``control.c2d`` (:func:`twinbench.system.plants.zoh_matrices`) at the twin's parameter
 estimate θ̂ = (C_air, G_box, C_heater, G_heater, V, I) and measurement y_k = H x_k + v_k,
 H = [1, 0], v_k ~ (0, R), R = σ_reading² (the averaged sensor's σ).
 
@@ -42,10 +42,11 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.linalg import expm_frechet
 
-from twinbench import batchops, plants
-from twinbench.errors import require_non_negative, require_positive
-from twinbench.harness import Scenario
-from twinbench.plants import IncubatorParams
+from twinbench.core import batchops
+from twinbench.system import plants
+from twinbench.core.errors import require_non_negative, require_positive
+from twinbench.engines.harness import Scenario
+from twinbench.system.plants import IncubatorParams
 
 H = np.array([[1.0, 0.0]])
 """Measurement matrix: the box sensor reads T."""
@@ -80,7 +81,7 @@ class KFConfig:
 
 
 def continuous_derivatives(p: IncubatorParams) -> tuple[np.ndarray, np.ndarray]:
-    """∂A/∂θ_i and ∂B_c/∂θ_i of equations (1)-(2) (:func:`twinbench.plants.continuous_derivatives`)."""
+    """∂A/∂θ_i and ∂B_c/∂θ_i of equations (1)-(2) (:func:`twinbench.system.plants.continuous_derivatives`)."""
     return plants.continuous_derivatives(p)
 
 

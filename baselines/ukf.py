@@ -2,7 +2,7 @@
 
 State s = [T, Th, G_box] (or [T, Th, G_box, C_air] with ``augment_c_air``). One
 ``filterpy.kalman.UnscentedKalmanFilter`` with ``MerweScaledSigmaPoints`` per run. The transition
-is the exact zero-order hold of equations (1)-(2) of :mod:`twinbench.plants` over the interval,
+is the exact zero-order hold of equations (1)-(2) of :mod:`twinbench.system.plants` over the interval,
 heater held, with the parameters of the sigma point (nonlinear in G_box, C_air)::
 
     x(Δ) = x_ss + e^{AΔ} (x − x_ss),   x_ss = −A⁻¹ B_c u                                  (U1)
@@ -22,12 +22,12 @@ from dataclasses import dataclass, field
 import numpy as np
 from filterpy.kalman import MerweScaledSigmaPoints, UnscentedKalmanFilter
 
-from twinbench.arith import expm2_terms, incubator_ab
+from twinbench.core.arith import expm2_terms, incubator_ab
 from twinbench.baselines import model as mdl
 from twinbench.baselines.model import KFConfig, LinearModel
-from twinbench.errors import require_non_negative, require_positive
-from twinbench.estimators import KnownInputs, TickEstimate, heater_of
-from twinbench.harness import Scenario
+from twinbench.core.errors import require_non_negative, require_positive
+from twinbench.estimators.base import KnownInputs, TickEstimate, heater_of
+from twinbench.engines.harness import Scenario
 
 
 @dataclass(frozen=True)
@@ -75,7 +75,7 @@ def zoh_propagate(
 ) -> tuple[float, float]:
     """(U1)-(U2): the exact ZOH state after ``dt`` seconds with the heater held (scalars).
 
-    A, B: :func:`twinbench.arith.incubator_ab`; (U2): :func:`twinbench.arith.expm2_terms` (run
+    A, B: :func:`twinbench.core.arith.incubator_ab`; (U2): :func:`twinbench.core.arith.expm2_terms` (run
     interpreted, ``py_func``: a per-sigma-point call from filterpy costs less that way).
     """
     a00, a01, a10, a11, b01, b10 = incubator_ab.py_func(c_air, g_box, c_heater, g_heater, p_on)

@@ -20,10 +20,11 @@ import time
 
 import numpy as np
 
-from twinbench import harness, plants
-from twinbench.approaches import approach
-from twinbench.estimators import ReadingEstimator, TickEstimator
-from twinbench.harness import Scenario, Trace
+from twinbench.engines import harness
+from twinbench.system import plants
+from twinbench.estimators.approaches import approach
+from twinbench.estimators.base import ReadingEstimator, TickEstimator
+from twinbench.engines.harness import Scenario, Trace
 
 
 def replay(scenario: Scenario, est: TickEstimator, trace: Trace) -> tuple[float, np.ndarray]:

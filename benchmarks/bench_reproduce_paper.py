@@ -17,8 +17,10 @@ import tempfile
 import time
 from pathlib import Path
 
-from twinbench import harness, plants, reproduce
-from twinbench.approaches import PAPER_APPROACHES, approach
+from twinbench.engines import harness
+from twinbench.system import plants
+from twinbench.studies import paper as reproduce
+from twinbench.estimators.approaches import PAPER_APPROACHES, approach
 
 
 def main() -> None:

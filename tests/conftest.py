@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, settings
 
-from twinbench import harness, plants
+from twinbench.engines import harness
+from twinbench.system import plants
 
 # No deadlines: the suite asserts results, never timings (the first call into numba compiles).
 settings.register_profile(

@@ -1,4 +1,4 @@
-"""twinbench.alarms: detection metrics computed from hand-made traces."""
+"""twinbench.analysis.alarms: detection metrics computed from hand-made traces."""
 
 from __future__ import annotations
 
@@ -9,9 +9,12 @@ import io
 import numpy as np
 import pytest
 
-from twinbench import alarms, detectors, harness, plants
-from twinbench.approaches import approach
-from twinbench.faults import HeaterPowerLoss, InsulationLoss
+from twinbench.analysis import alarms
+from twinbench.detectors import base as detectors
+from twinbench.engines import harness
+from twinbench.system import plants
+from twinbench.estimators.approaches import approach
+from twinbench.system.faults import HeaterPowerLoss, InsulationLoss
 
 PERIOD = 3.0
 N_TICKS = 10  # ticks at 0, 3, ..., 27 s

@@ -1,4 +1,4 @@
-"""The single definitions of the paper's arithmetic (twinbench.arith): closed forms and algebraic laws."""
+"""The single definitions of the paper's arithmetic (twinbench.core.arith): closed forms and algebraic laws."""
 
 from __future__ import annotations
 
@@ -11,7 +11,9 @@ from hypothesis import given
 from hypothesis import strategies as st
 from scipy.linalg import expm
 
-from twinbench import arith, plants, sensors
+from twinbench.core import arith
+from twinbench.system import plants
+from twinbench.system import sensors
 
 finite = st.floats(-1e3, 1e3, allow_nan=False)
 sigma = st.floats(1e-3, 1e2, allow_nan=False)

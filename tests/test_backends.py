@@ -11,7 +11,9 @@ from pathlib import Path
 
 import pytest
 
-from twinbench import backends, experiments, runner
+from twinbench.experiments import backends
+from twinbench.experiments import spec as experiments
+from twinbench.experiments import runner
 from twinbench.cli import main
 
 SWEEP = """

@@ -57,7 +57,7 @@ def experiment(extra: str = "", name: str = "tiny", head: str | None = None) -> 
 
 
 def preset_text() -> str:
-    from twinbench import plants
+    from twinbench.system import plants
 
     return plants.dump_preset_file(plants.paper())
 

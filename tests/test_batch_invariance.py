@@ -7,8 +7,9 @@ import dataclasses
 import numpy as np
 import pytest
 
-from twinbench import harness, plants
-from twinbench.approaches import APPROACHES, approach
+from twinbench.engines import harness
+from twinbench.system import plants
+from twinbench.estimators.approaches import APPROACHES, approach
 
 
 @pytest.mark.parametrize("name", sorted(APPROACHES))

@@ -8,8 +8,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from twinbench import calibration as C
-from twinbench import cli, data, plants
+from twinbench.studies import calibration as C
+from twinbench import cli
+from twinbench.data import recordings as data
+from twinbench.system import plants
 
 DATA_DIR = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "incubator"
 TRUTH = plants.incubator().twin

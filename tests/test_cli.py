@@ -36,8 +36,9 @@ def run(cmd: list[str], cwd: Path) -> subprocess.CompletedProcess[str]:
 def warm_kernel():
     """Compile the lock-step kernel once in this process first: numba's on-disk cache then serves
     the subprocesses below (a cold cache would otherwise be compiled twice, here and there)."""
-    from twinbench import harness, plants
-    from twinbench.approaches import approach
+    from twinbench.engines import harness
+    from twinbench.system import plants
+    from twinbench.estimators.approaches import approach
 
     harness.run(harness.paper_scenario(plants.paper(), 3.0), approach("MDTS"), 1, 0)
 

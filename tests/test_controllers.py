@@ -1,4 +1,4 @@
-"""twinbench.controllers: classical and uncertainty-aware bang-bang."""
+"""twinbench.system.controllers: classical and uncertainty-aware bang-bang."""
 
 from __future__ import annotations
 
@@ -8,9 +8,9 @@ import scipy.stats
 from hypothesis import assume, given
 from hypothesis import strategies as st
 
-from twinbench import controllers
-from twinbench.controllers import BangBang
-from twinbench.errors import TwinbenchError
+from twinbench.system import controllers
+from twinbench.system.controllers import BangBang
+from twinbench.core.errors import TwinbenchError
 
 CFG = BangBang(lower_c=35.0, upper_c=55.0, confidence=0.95)
 

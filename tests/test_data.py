@@ -7,8 +7,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from twinbench import data
-from twinbench.errors import TwinbenchError
+from twinbench.data import recordings as data
+from twinbench.core.errors import TwinbenchError
 
 DATA_DIR = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "incubator"
 needs_data = pytest.mark.skipif(not DATA_DIR.is_dir(), reason=f"recordings not found at {DATA_DIR}")

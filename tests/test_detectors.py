@@ -1,4 +1,4 @@
-"""twinbench.detectors: the per-tick logic (compiled) and the latching alarm in closed loop."""
+"""twinbench.detectors.base: the per-tick logic (compiled) and the latching alarm in closed loop."""
 
 from __future__ import annotations
 
@@ -11,11 +11,15 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from twinbench import alarms, detectors, faults, harness, plants
-from twinbench.approaches import approach
-from twinbench.detectors import CONSISTENCY, CUSUM, NIS, NONE, detector_tick
-from twinbench.errors import TwinbenchError
-from twinbench.uncertain import consistency_arrays
+from twinbench.analysis import alarms
+from twinbench.detectors import base as detectors
+from twinbench.system import faults
+from twinbench.engines import harness
+from twinbench.system import plants
+from twinbench.estimators.approaches import approach
+from twinbench.detectors.base import CONSISTENCY, CUSUM, NIS, NONE, detector_tick
+from twinbench.core.errors import TwinbenchError
+from twinbench.core.uncertain import consistency_arrays
 
 NAN = float("nan")
 

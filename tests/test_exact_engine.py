@@ -4,8 +4,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from twinbench import exact_engine, harness, metrics, plants
-from twinbench.approaches import approach
+from twinbench.engines import exact as exact_engine
+from twinbench.engines import harness
+from twinbench.analysis import metrics
+from twinbench.system import plants
+from twinbench.estimators.approaches import approach
 
 
 def _scenario(duration_s: float = 600.0) -> harness.Scenario:

@@ -1,4 +1,4 @@
-"""twinbench.experiments: experiment files, their sweeps, and one-line errors for bad ones."""
+"""twinbench.experiments.spec: experiment files, their sweeps, and one-line errors for bad ones."""
 
 from __future__ import annotations
 
@@ -9,8 +9,9 @@ from pathlib import Path
 
 import pytest
 
-from twinbench import experiments, faults
-from twinbench.errors import TwinbenchError
+from twinbench.experiments import spec as experiments
+from twinbench.system import faults
+from twinbench.core.errors import TwinbenchError
 
 ROOT = Path(__file__).resolve().parents[1]
 BENCH = ROOT / "benchmarks" / "experiments"

@@ -16,7 +16,11 @@ import json
 import numba
 import pytest
 
-from twinbench import alarms, cli, failure, harness, plants
+from twinbench import cli
+from twinbench.analysis import alarms
+from twinbench.studies import failure
+from twinbench.engines import harness
+from twinbench.system import plants
 
 TINY = {"consistency": ("r", (0.05,)), "nis": ("gate", (6.635,)), "cusum": ("h", (8.0,))}
 DETECTIONS_HEAD = "approach,detector,run,fault,fault_time_s,alarm_time_s,latency_s"

@@ -1,4 +1,4 @@
-"""twinbench.faults: fault records, their compiled schedule, and faults in the closed loop."""
+"""twinbench.system.faults: fault records, their compiled schedule, and faults in the closed loop."""
 
 from __future__ import annotations
 
@@ -8,11 +8,13 @@ import numba
 import numpy as np
 import pytest
 
-from twinbench import faults, harness, plants
-from twinbench.approaches import approach
-from twinbench.errors import TwinbenchError
-from twinbench.estimators import ReadingEstimator
-from twinbench.faults import HeaterPowerLoss, InsulationLoss, LidOpen, SensorBias, StuckSensor
+from twinbench.system import faults
+from twinbench.engines import harness
+from twinbench.system import plants
+from twinbench.estimators.approaches import approach
+from twinbench.core.errors import TwinbenchError
+from twinbench.estimators.base import ReadingEstimator
+from twinbench.system.faults import HeaterPowerLoss, InsulationLoss, LidOpen, SensorBias, StuckSensor
 
 DT = 0.001
 TRUTH = plants.paper().truth

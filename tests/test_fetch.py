@@ -11,9 +11,10 @@ from pathlib import Path
 
 import pytest
 
-from twinbench import cli, fetch
-from twinbench.data import RECORDINGS, KnownRecording
-from twinbench.errors import TwinbenchError
+from twinbench import cli
+from twinbench.data import fetch
+from twinbench.data.recordings import RECORDINGS, KnownRecording
+from twinbench.core.errors import TwinbenchError
 
 DATA_DIR = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "incubator"
 

@@ -11,7 +11,10 @@ from pathlib import Path
 
 import pytest
 
-from twinbench import cli, data, paths, results
+from twinbench import cli
+from twinbench.data import recordings as data
+from twinbench.core import paths
+from twinbench.output import results
 
 PACKAGE_DIR = Path(__file__).resolve().parents[1] / "src" / "twinbench"
 SMALL = 'name = "tiny"\nruns = 2\nseed = 0\nduration_s = 30.0\napproaches = ["PT", "MDTS"]\n'
@@ -35,7 +38,7 @@ def test_numba_cache_goes_to_the_user_cache_dir_never_the_package(tmp_path: Path
     proc = _python(
         """
         import numba, twinbench
-        from twinbench import detectors
+        from twinbench.detectors import base as detectors
         import numpy as np
         print(numba.config.CACHE_DIR)
         detectors.consistency_degree(1.0, 0.1, 1.05, 0.1, 2.0)
@@ -224,7 +227,7 @@ def test_compare_warns_when_folders_are_different_experiments(
 
 
 def test_single_file_writes_leave_no_scratch_and_clean_old_ones(tmp_path: Path) -> None:
-    from twinbench import writes
+    from twinbench.core import writes
 
     stale = tmp_path / ".p.toml.partial-999999999"
     stale.write_text("half a preset", encoding="utf-8")

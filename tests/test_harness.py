@@ -1,4 +1,4 @@
-"""twinbench.harness: scenarios, seeds and streams, and the closed-loop traces."""
+"""twinbench.engines.harness: scenarios, seeds and streams, and the closed-loop traces."""
 
 from __future__ import annotations
 
@@ -7,10 +7,11 @@ import dataclasses
 import numpy as np
 import pytest
 
-from twinbench import harness, plants
-from twinbench.approaches import APPROACHES, approach
-from twinbench.errors import TwinbenchError
-from twinbench.sensors import AveragedSensor
+from twinbench.engines import harness
+from twinbench.system import plants
+from twinbench.estimators.approaches import APPROACHES, approach
+from twinbench.core.errors import TwinbenchError
+from twinbench.system.sensors import AveragedSensor
 
 
 def array_fields(tr: harness.Trace) -> dict[str, np.ndarray]:

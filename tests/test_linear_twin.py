@@ -1,4 +1,4 @@
-"""twinbench.linear_twin: exact Jacobians, closed forms, propagation consistency, UADT-L and MDTS-L."""
+"""twinbench.estimators.linear_twin: exact Jacobians, closed forms, propagation consistency, UADT-L and MDTS-L."""
 
 from __future__ import annotations
 
@@ -7,10 +7,13 @@ import dataclasses
 import numpy as np
 import pytest
 
-from twinbench import harness, lockstep, montecarlo, plants
-from twinbench import linear_twin as lt
-from twinbench.approaches import APPROACHES, approach
-from twinbench.errors import TwinbenchError
+from twinbench.engines import harness
+from twinbench.engines import lockstep
+from twinbench.engines import montecarlo
+from twinbench.system import plants
+from twinbench.estimators import linear_twin as lt
+from twinbench.estimators.approaches import APPROACHES, approach
+from twinbench.core.errors import TwinbenchError
 
 
 def scalar_decay(a: float) -> lt.ContinuousModel:

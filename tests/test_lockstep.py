@@ -1,7 +1,7 @@
 """The compiled lock-step kernel, checked against the same loop written out in Python.
 
-The twin's step is recomputed with :class:`twinbench.uncertain.PaperUncertain` arithmetic,
-following the reference's ``UncertainPlantModel`` (see the :mod:`twinbench.lockstep` docstring):
+The twin's step is recomputed with :class:`twinbench.core.uncertain.PaperUncertain` arithmetic,
+following the reference's ``UncertainPlantModel`` (see the :mod:`twinbench.engines.lockstep` docstring):
 
     power_in = V * I if on, else 0
     pth = Gh * (Th - T);  tph = power_in - pth
@@ -20,9 +20,11 @@ import dataclasses
 import numpy as np
 import pytest
 
-from twinbench import controllers, harness, plants
-from twinbench.approaches import approach
-from twinbench.uncertain import PaperUncertain
+from twinbench.system import controllers
+from twinbench.engines import harness
+from twinbench.system import plants
+from twinbench.estimators.approaches import approach
+from twinbench.core.uncertain import PaperUncertain
 
 
 def hand_uadt(scenario: harness.Scenario, commands: np.ndarray):

@@ -1,11 +1,11 @@
-"""twinbench.metrics: switch errors and bootstrap CIs, on hand-made traces."""
+"""twinbench.analysis.metrics: switch errors and bootstrap CIs, on hand-made traces."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from twinbench import metrics
+from twinbench.analysis import metrics
 
 COMMAND = np.array(
     [

@@ -1,4 +1,4 @@
-"""twinbench.montecarlo: batched discretisation, seeding, the 1/√n rate, agreement with linear."""
+"""twinbench.engines.montecarlo: batched discretisation, seeding, the 1/√n rate, agreement with linear."""
 
 from __future__ import annotations
 
@@ -8,10 +8,10 @@ import numpy as np
 import pytest
 from scipy.linalg import expm
 
-from twinbench import montecarlo as mc
-from twinbench import linear_twin as lt
-from twinbench import plants
-from twinbench.errors import TwinbenchError
+from twinbench.engines import montecarlo as mc
+from twinbench.estimators import linear_twin as lt
+from twinbench.system import plants
+from twinbench.core.errors import TwinbenchError
 
 
 def test_expm_batch_matches_scipy():

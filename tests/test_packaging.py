@@ -68,7 +68,9 @@ def test_built_wheel_ships_baselines(tmp_path):
         entry_points = next((zf.read(n).decode() for n in names if n.endswith(".dist-info/entry_points.txt")), "")
     assert "twinbench/__init__.py" in names
     assert "twinbench/baselines/__init__.py" in names
-    assert "twinbench/cli.py" in names and "twinbench/lockstep.py" in names
+    assert "twinbench/cli.py" in names and "twinbench/engines/lockstep.py" in names
+    for role in ("core", "system", "estimators", "detectors", "engines", "experiments", "analysis", "studies", "data", "output"):
+        assert f"twinbench/{role}/__init__.py" in names, role
     assert not any(n.startswith(("baselines/", "src/", "tests/")) for n in names), sorted(names)
     assert "twinbench = twinbench.cli:main" in entry_points
 

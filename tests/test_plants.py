@@ -1,4 +1,4 @@
-"""twinbench.plants: the two-state incubator model, its presets and solvers."""
+"""twinbench.system.plants: the two-state incubator model, its presets and solvers."""
 
 from __future__ import annotations
 
@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 import scipy.linalg
 
-from twinbench import plants
-from twinbench.errors import TwinbenchError
+from twinbench.system import plants
+from twinbench.core.errors import TwinbenchError
 
 TRUTH = plants.paper().truth
 X0 = np.array([[20.0, 20.0]])

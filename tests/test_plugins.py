@@ -22,9 +22,15 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from twinbench import approaches, cli, detectors, harness, plants, registry, replay
-from twinbench.detectors import DetectorSignals
-from twinbench.errors import TwinbenchError
+from twinbench import cli
+from twinbench.estimators import approaches
+from twinbench.detectors import base as detectors
+from twinbench.engines import harness
+from twinbench.system import plants
+from twinbench.core import registry
+from twinbench.studies import replay
+from twinbench.detectors.base import DetectorSignals
+from twinbench.core.errors import TwinbenchError
 
 ROOT = Path(__file__).resolve().parents[1]
 EXAMPLE = ROOT / "examples" / "custom_estimator"
@@ -237,7 +243,7 @@ def test_module_factory_strings_on_the_command_line(tmp_path: Path, monkeypatch:
     (tmp_path / "hot_preset.py").write_text(textwrap.dedent('''
         """A plant-preset plug-in: the paper's incubator in a 30 C room."""
         import dataclasses
-        from twinbench import plants
+        from twinbench.system import plants
 
         def hot():
             """paper preset, room at 30 C"""
@@ -255,7 +261,7 @@ def test_plant_preset_entry_point(tmp_path: Path, monkeypatch: pytest.MonkeyPatc
                                   capsys: pytest.CaptureFixture[str]) -> None:
     (tmp_path / "warm_room.py").write_text(textwrap.dedent('''
         import dataclasses
-        from twinbench import plants
+        from twinbench.system import plants
 
         def warm():
             """the paper's incubator in a 25 C room"""
@@ -396,7 +402,7 @@ def test_name_clash_with_a_builtin(bad: Path, monkeypatch: pytest.MonkeyPatch,
 def test_plugin_approach_record() -> None:
     """An entry point may name a full Approach record; it is registered under the entry's name."""
     rec = approaches.Approach("x", "UAPT as a plug-in record", "as UAPT", None, True, True, False,
-                              factory="twinbench.estimators:ReadingEstimator")
+                              factory="twinbench.estimators.base:ReadingEstimator")
     a = approaches._plugin(rec, "MYUAPT", "entry point MYUAPT = m:rec (d 1)")
     assert dataclasses.replace(a, name="x", origin=registry.BUILT_IN) == rec
     with pytest.raises(TwinbenchError, match="a plug-in Approach needs code=None"):

@@ -6,9 +6,9 @@ from pathlib import Path
 
 import pytest
 
-from twinbench import plants
+from twinbench.system import plants
 from twinbench.cli import main
-from twinbench.errors import TwinbenchError
+from twinbench.core.errors import TwinbenchError
 
 
 def test_dump_and_load_round_trip(tmp_path: Path) -> None:

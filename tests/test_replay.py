@@ -9,8 +9,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from twinbench import calibration, cli, data, detectors, plants, replay
-from twinbench.data import Events
+from twinbench import cli
+from twinbench.studies import calibration
+from twinbench.data import recordings as data
+from twinbench.detectors import base as detectors
+from twinbench.system import plants
+from twinbench.studies import replay
+from twinbench.data.recordings import Events
 
 PRESET = plants.incubator()
 WINDOWS = ((300.0, 360.0), (600.0, 660.0))

@@ -1,4 +1,4 @@
-"""twinbench.results: atomic results folders, the CSV contracts, JSON."""
+"""twinbench.output.results: atomic results folders, the CSV contracts, JSON."""
 
 from __future__ import annotations
 
@@ -9,8 +9,8 @@ import json
 import numpy as np
 import pytest
 
-from twinbench import results
-from twinbench.errors import TwinbenchError
+from twinbench.output import results
+from twinbench.core.errors import TwinbenchError
 
 SWITCH_HEADER = "approach,run,switch,time_s,perceived,actual,error"
 UNCERTAINTY_HEADER = "approach,run,time_s,sigma_reading,sigma_model,sigma_fused"
@@ -151,7 +151,7 @@ def test_csv_of_no_traces_is_the_header():
 
 
 def test_dumps_converts_nan_arrays_and_dataclasses():
-    from twinbench.sensors import AveragedSensor
+    from twinbench.system.sensors import AveragedSensor
 
     text = results.dumps({"a": np.array([1.0, 2.0]), "b": float("nan"), "c": np.float64(3.5), "s": AveragedSensor()})
     obj = json.loads(text)

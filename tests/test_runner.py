@@ -17,7 +17,8 @@ from pathlib import Path
 import numba
 import pytest
 
-from twinbench import cli, results
+from twinbench import cli
+from twinbench.output import results
 
 ROOT = Path(__file__).resolve().parents[1]
 BENCH = ROOT / "benchmarks" / "experiments"
@@ -118,7 +119,8 @@ def test_run_each_experiment_file(bench_runs, stem):
 
 @pytest.mark.parametrize("stem", [f.stem for f in FILES])
 def test_runs_csv_has_every_config_and_run(bench_runs, stem):
-    from twinbench import backends, experiments
+    from twinbench.experiments import backends
+    from twinbench.experiments import spec as experiments
 
     exps = experiments.with_overrides(experiments.load(BENCH / f"{stem}.toml"), 2, None)
     expected = sum(len(backends.configs(e)) for e in exps) * 2
@@ -332,8 +334,8 @@ def test_interrupted_atomic_dir_leaves_nothing(tmp_path):
 
 
 def test_compare_folders_with_the_same_name(bench_runs, tmp_path):
-    from twinbench import compare
-    from twinbench.errors import TwinbenchError
+    from twinbench.analysis import compare
+    from twinbench.core.errors import TwinbenchError
 
     x, y = tmp_path / "x" / "res", tmp_path / "y" / "res"
     shutil.copytree(bench_runs["paper_nominal"][2], x)  # PT, UAPT, UADT, MDTS, KF

@@ -1,4 +1,4 @@
-"""twinbench.sensors: the averaged DS18S20-like pair with uniform error."""
+"""twinbench.system.sensors: the averaged DS18S20-like pair with uniform error."""
 
 from __future__ import annotations
 
@@ -7,8 +7,8 @@ import math
 import numpy as np
 import pytest
 
-from twinbench.errors import TwinbenchError
-from twinbench.sensors import AveragedSensor
+from twinbench.core.errors import TwinbenchError
+from twinbench.system.sensors import AveragedSensor
 
 
 def test_sigma_of_the_paper_pair():

@@ -1,12 +1,12 @@
-"""twinbench.solver_error: Richardson vs the true Euler error, the budget, and the paper's h² term."""
+"""twinbench.analysis.solver_error: Richardson vs the true Euler error, the budget, and the paper's h² term."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from twinbench import linear_twin as lt
-from twinbench import solver_error as se
+from twinbench.estimators import linear_twin as lt
+from twinbench.analysis import solver_error as se
 
 
 @pytest.mark.parametrize("step_s", [0.1, 0.001])

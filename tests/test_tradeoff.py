@@ -10,9 +10,12 @@ import math
 import numpy as np
 import pytest
 
-from twinbench import cli, harness, plants, tradeoff
-from twinbench.approaches import APPROACHES
-from twinbench.errors import TwinbenchError
+from twinbench import cli
+from twinbench.engines import harness
+from twinbench.system import plants
+from twinbench.studies import tradeoff
+from twinbench.estimators.approaches import APPROACHES
+from twinbench.core.errors import TwinbenchError
 
 
 def test_interpolation_is_linear_in_log_rate() -> None:
@@ -152,7 +155,7 @@ approaches = ["VKF", "PKF", "MDTS"]
 
 
 def test_shipped_front_file_is_the_paper_sweep() -> None:
-    from twinbench import experiments
+    from twinbench.experiments import spec as experiments
 
     exps = experiments.load(BENCH / "tradeoff_front.toml")
     assert len(exps) == 12 and all(e.semantics == "paper" and e.runs == 100 for e in exps)
@@ -166,7 +169,7 @@ def test_shipped_front_file_is_the_paper_sweep() -> None:
 
 
 def test_zip_and_triggers_errors(tmp_path) -> None:
-    from twinbench import experiments
+    from twinbench.experiments import spec as experiments
 
     cases = {
         'sweep_mode = "zip"\n[sweep]\n"mdts.reliability_limit_c" = [0.2, 0.3]\n"triggers.ikf_delta_c" = [0.1]\n':
@@ -190,7 +193,7 @@ def test_zip_and_triggers_errors(tmp_path) -> None:
 
 
 def test_product_stays_the_default(tmp_path) -> None:
-    from twinbench import experiments
+    from twinbench.experiments import spec as experiments
 
     path = tmp_path / "e.toml"
     path.write_text(TRIGGERED_FILE + '[sweep]\n"mdts.reliability_limit_c" = [0.2, 0.3]\n"triggers.pkf_period_ticks" = [1, 2, 3]\n',
@@ -203,7 +206,8 @@ def test_product_stays_the_default(tmp_path) -> None:
 
 
 def test_runner_uses_the_file_thresholds(tmp_path) -> None:
-    from twinbench import experiments, runner
+    from twinbench.experiments import spec as experiments
+    from twinbench.experiments import runner
 
     path = tmp_path / "e.toml"
     path.write_text(TRIGGERED_FILE + 'sweep_mode = "zip"\n[sweep]\n"triggers.vkf_threshold_c2" = [0.0, inf]\n'

@@ -1,4 +1,4 @@
-"""twinbench.uncertain: the two propagation semantics, comparisons, fusion and consistency."""
+"""twinbench.core.uncertain: the two propagation semantics, comparisons, fusion and consistency."""
 
 from __future__ import annotations
 
@@ -11,8 +11,8 @@ import scipy.stats
 from hypothesis import assume, given
 from hypothesis import strategies as st
 
-from twinbench.errors import TwinbenchError
-from twinbench.uncertain import (
+from twinbench.core.errors import TwinbenchError
+from twinbench.core.uncertain import (
     LinearUncertain,
     PaperUncertain,
     UBool,

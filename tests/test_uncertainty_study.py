@@ -1,4 +1,4 @@
-"""twinbench.uncertainty_study: the paper twin open loop, calibration, ablation plumbing, CLI."""
+"""twinbench.studies.uncertainty: the paper twin open loop, calibration, ablation plumbing, CLI."""
 
 from __future__ import annotations
 
@@ -7,10 +7,11 @@ import json
 import numpy as np
 import pytest
 
-from twinbench import cli, harness
-from twinbench import solver_error as se
-from twinbench import uncertainty_study as us
-from twinbench.approaches import APPROACHES
+from twinbench import cli
+from twinbench.engines import harness
+from twinbench.analysis import solver_error as se
+from twinbench.studies import uncertainty as us
+from twinbench.estimators.approaches import APPROACHES
 
 
 def test_paper_open_loop_reproduces_the_kernels_twin(short_paper_scenario):

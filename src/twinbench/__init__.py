@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from importlib import metadata
 
-from twinbench.paths import configure_numba_cache
+from twinbench.core.paths import configure_numba_cache
 
 configure_numba_cache()  # before any kernel module imports numba: never cache into the package
 

@@ -13,7 +13,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 from twinbench import __version__
-from twinbench.errors import TwinbenchError
+from twinbench.core.errors import TwinbenchError
 
 
 class _Parser(argparse.ArgumentParser):
@@ -244,15 +244,19 @@ def _done(progress: _Progress | None) -> None:
 
 
 def _closed_loop_work(what: str, scenario: object, runs: int, series: int) -> object:
-    """The :class:`twinbench.limits.Work` of ``runs`` closed-loop runs of ``series`` approaches."""
-    from twinbench import limits
+    """The :class:`twinbench.core.limits.Work` of ``runs`` closed-loop runs of ``series`` approaches."""
+    from twinbench.core import limits
 
     return limits.Work(what, runs, scenario.n_ticks, series, scenario.n_steps)  # type: ignore[attr-defined]
 
 
 def cmd_reproduce_paper(args: argparse.Namespace, argv: list[str]) -> int:
-    from twinbench import harness, limits, plants, reproduce, results
-    from twinbench.approaches import check, parse_approaches
+    from twinbench.engines import harness
+    from twinbench.core import limits
+    from twinbench.system import plants
+    from twinbench.studies import paper as reproduce
+    from twinbench.output import results
+    from twinbench.estimators.approaches import check, parse_approaches
 
     chosen = parse_approaches(args.approaches)
     scenario = harness.paper_scenario(plants.preset(args.preset), args.duration)
@@ -274,7 +278,14 @@ def cmd_reproduce_paper(args: argparse.Namespace, argv: list[str]) -> int:
 
 
 def cmd_reproduce_failure(args: argparse.Namespace, argv: list[str]) -> int:
-    from twinbench import alarms, failure, figures, harness, limits, plants, reproduce, results
+    from twinbench.analysis import alarms
+    from twinbench.studies import failure
+    from twinbench.output import figures
+    from twinbench.engines import harness
+    from twinbench.core import limits
+    from twinbench.system import plants
+    from twinbench.studies import paper as reproduce
+    from twinbench.output import results
 
     scenario = harness.paper_scenario(plants.paper())
     out = results.output_dir(args.out, "failure")
@@ -309,7 +320,11 @@ def cmd_reproduce_failure(args: argparse.Namespace, argv: list[str]) -> int:
 
 
 def cmd_run(args: argparse.Namespace, argv: list[str]) -> int:
-    from twinbench import backends, experiments, limits, results, runner
+    from twinbench.experiments import backends
+    from twinbench.experiments import spec as experiments
+    from twinbench.core import limits
+    from twinbench.output import results
+    from twinbench.experiments import runner
 
     if args.workers is not None and args.scheduler is not None:
         raise TwinbenchError("--workers and --scheduler exclude each other")
@@ -343,7 +358,8 @@ def cmd_run(args: argparse.Namespace, argv: list[str]) -> int:
 
 
 def cmd_compare(args: argparse.Namespace) -> int:
-    from twinbench import compare, results
+    from twinbench.analysis import compare
+    from twinbench.output import results
 
     if args.json is not None:
         results.new_file(args.json, "--json")
@@ -357,7 +373,11 @@ def cmd_compare(args: argparse.Namespace) -> int:
 
 
 def cmd_reproduce_uncertainty(args: argparse.Namespace, argv: list[str]) -> int:
-    from twinbench import harness, limits, plants, results, uncertainty_study
+    from twinbench.engines import harness
+    from twinbench.core import limits
+    from twinbench.system import plants
+    from twinbench.output import results
+    from twinbench.studies import uncertainty as uncertainty_study
 
     if args.samples < 2:
         raise TwinbenchError(f"--samples must be >= 2, got {args.samples}")
@@ -382,7 +402,11 @@ def cmd_reproduce_uncertainty(args: argparse.Namespace, argv: list[str]) -> int:
 
 
 def cmd_reproduce_tradeoff(args: argparse.Namespace, argv: list[str]) -> int:
-    from twinbench import harness, limits, plants, results, tradeoff
+    from twinbench.engines import harness
+    from twinbench.core import limits
+    from twinbench.system import plants
+    from twinbench.output import results
+    from twinbench.studies import tradeoff
 
     semantics = tradeoff.parse_semantics(args.semantics)
     missing = tradeoff.missing_approaches(semantics)
@@ -409,7 +433,7 @@ def cmd_reproduce_tradeoff(args: argparse.Namespace, argv: list[str]) -> int:
 
 
 def cmd_report(args: argparse.Namespace) -> int:
-    from twinbench import report
+    from twinbench.output import report
 
     path = report.build(args.folder)
     print(f"wrote {path} and {path.parent / 'figures'}")
@@ -418,7 +442,7 @@ def cmd_report(args: argparse.Namespace) -> int:
 
 def _listed(entry: object, width: int) -> str:
     """One line of ``twinbench list``: name, description, and the origin of a plug-in."""
-    from twinbench.registry import Entry
+    from twinbench.core.registry import Entry
 
     assert isinstance(entry, Entry)
     mark = "" if entry.builtin else f"  [plug-in: {entry.origin}]"
@@ -426,8 +450,10 @@ def _listed(entry: object, width: int) -> str:
 
 
 def cmd_list() -> int:
-    from twinbench import approaches, detectors, plants
-    from twinbench.faults import FAULT_DESCRIPTIONS
+    from twinbench.estimators import approaches
+    from twinbench.detectors import base as detectors
+    from twinbench.system import plants
+    from twinbench.system.faults import FAULT_DESCRIPTIONS
 
     print("presets:")
     for e in plants.REGISTRY.entries():
@@ -572,13 +598,14 @@ def _add_data_commands(sub) -> None:  # type: ignore[no-untyped-def]
 
 
 def _load_recording(args: argparse.Namespace, path: Path, purpose: str):  # type: ignore[no-untyped-def]
-    from twinbench import data
+    from twinbench.data import recordings as data
 
     return data.require_samples(data.load(path, args.layout, args.box_columns, args.room_column), purpose)
 
 
 def cmd_data_fetch(args: argparse.Namespace) -> int:
-    from twinbench import fetch, paths
+    from twinbench.data import fetch
+    from twinbench.core import paths
 
     dest = args.dest if args.dest is not None else paths.default_fetch_dir()
     got = fetch.fetch(args.name, dest, args.base_url or fetch.BASE_URL, args.timeout)
@@ -588,7 +615,9 @@ def cmd_data_fetch(args: argparse.Namespace) -> int:
 
 
 def cmd_data_list(args: argparse.Namespace) -> int:
-    from twinbench import data, fetch, paths
+    from twinbench.data import recordings as data
+    from twinbench.data import fetch
+    from twinbench.core import paths
 
     where = (("--dir", args.dir),) if args.dir is not None else paths.data_search_dirs()
     print("copies are looked for in (first match wins):")
@@ -608,7 +637,11 @@ def cmd_data_list(args: argparse.Namespace) -> int:
 
 
 def cmd_calibrate(args: argparse.Namespace) -> int:
-    from twinbench import calibration, data, plants, replay, results
+    from twinbench.studies import calibration
+    from twinbench.data import recordings as data
+    from twinbench.system import plants
+    from twinbench.studies import replay
+    from twinbench.output import results
 
     if args.out is not None:
         results.new_file(args.out, "--out")
@@ -640,7 +673,9 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
 def cmd_replay(args: argparse.Namespace, argv: list[str]) -> int:
     import dataclasses
 
-    from twinbench import data, replay, results
+    from twinbench.data import recordings as data
+    from twinbench.studies import replay
+    from twinbench.output import results
 
     approaches = replay.parse_approaches(args.approaches)
     detector_names = replay.parse_detectors(args.detectors)

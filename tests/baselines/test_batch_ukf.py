@@ -5,7 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from twinbench import harness, plants
+from twinbench.engines import harness
+from twinbench.system import plants
 from twinbench.baselines import batch_ukf, ukf
 
 TOL = 1e-9

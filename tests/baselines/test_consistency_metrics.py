@@ -7,7 +7,7 @@ import math
 import numpy as np
 from scipy.stats import chi2
 
-from twinbench import metrics
+from twinbench.analysis import metrics
 
 
 def test_coverage_counts_only_stated_sigmas(trace_factory) -> None:

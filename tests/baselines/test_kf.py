@@ -6,11 +6,13 @@ import control
 import numpy as np
 import pytest
 
-from twinbench import harness, metrics, plants
-from twinbench.approaches import APPROACHES
+from twinbench.engines import harness
+from twinbench.analysis import metrics
+from twinbench.system import plants
+from twinbench.estimators.approaches import APPROACHES
 from twinbench.baselines import kf
 from twinbench.baselines import model as mdl
-from twinbench.harness import Trace
+from twinbench.engines.harness import Trace
 
 
 @pytest.mark.parametrize("q", [1e-4, 1e-2])

@@ -8,9 +8,10 @@ import numpy as np
 import pytest
 import scipy.linalg
 
-from twinbench import harness, plants
+from twinbench.engines import harness
+from twinbench.system import plants
 from twinbench.baselines import model as mdl
-from twinbench.plants import IncubatorParams
+from twinbench.system.plants import IncubatorParams
 
 
 def augmented_expm(p: IncubatorParams, dt: float) -> np.ndarray:

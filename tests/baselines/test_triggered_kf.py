@@ -8,12 +8,13 @@ import numpy as np
 import pytest
 from scipy.stats import truncnorm
 
-from twinbench import harness, plants
-from twinbench.approaches import APPROACHES
+from twinbench.engines import harness
+from twinbench.system import plants
+from twinbench.estimators.approaches import APPROACHES
 from twinbench.baselines import batch_kf
 from twinbench.baselines import model as mdl
 from twinbench.baselines import triggered_kf as tk
-from twinbench.errors import TwinbenchError
+from twinbench.core.errors import TwinbenchError
 
 RUNS = 3
 SEED = 5
@@ -182,8 +183,8 @@ def test_vkf_fused_output_is_the_update_state_only_at_syncs() -> None:
 
     import numpy as _np
 
-    from twinbench import harness as _h
-    from twinbench import plants as _p
+    from twinbench.engines import harness as _h
+    from twinbench.system import plants as _p
     from twinbench.baselines import batch_kf as _bkf
     from twinbench.baselines import triggered_kf as _tk
 
@@ -212,9 +213,9 @@ def test_vkf_fused_output_is_the_update_state_only_at_syncs() -> None:
 def test_vkf_fused_with_threshold_zero_is_the_bkf() -> None:
     import numpy as _np
 
-    from twinbench import harness as _h
-    from twinbench import plants as _p
-    from twinbench.approaches import approach as _approach
+    from twinbench.engines import harness as _h
+    from twinbench.system import plants as _p
+    from twinbench.estimators.approaches import approach as _approach
     from twinbench.baselines import triggered_kf as _tk
 
     sc = _h.paper_scenario(_p.paper(), 600.0)

@@ -8,10 +8,11 @@ import numpy as np
 from hypothesis import given
 from hypothesis import strategies as st
 
-from twinbench import harness, plants
+from twinbench.engines import harness
+from twinbench.system import plants
 from twinbench.baselines import kf, ukf
 from twinbench.baselines import model as mdl
-from twinbench.plants import IncubatorParams
+from twinbench.system.plants import IncubatorParams
 
 
 @given(

@@ -28,7 +28,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from twinbench.estimators import KnownInputs, TickEstimate
-from twinbench.harness import Scenario
+from twinbench.engines.harness import Scenario
 
 
 @dataclass(frozen=True)

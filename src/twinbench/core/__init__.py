@@ -1,0 +1,1 @@
+"""Core values and plumbing: uncertain values and the paper's arithmetic, errors, registries, files."""

@@ -1,0 +1,1 @@
+"""Recorded runs of the real incubator: loader and pinned fetch."""

@@ -1,0 +1,40 @@
+"""Fault detectors: the per-tick protocol a plug-in implements and the built-ins (consistency, NIS,
+CUSUM) with their registry, in :mod:`twinbench.detectors.base` (re-exported here)."""
+
+from twinbench.detectors.base import (  # the public API of this role, importable as twinbench.detectors
+    DetectorSignals,
+    TickDetector,
+    BuiltinState,
+    Detector,
+    PluginDetector,
+    AnyDetector,
+    consistency,
+    nis,
+    cusum,
+    DETECTORS,
+    DETECTOR_DESCRIPTIONS,
+    REGISTRY,
+    detector,
+    no_detector,
+    detector_tick,
+    detector_batch,
+)
+
+__all__ = [
+    "DetectorSignals",
+    "TickDetector",
+    "BuiltinState",
+    "Detector",
+    "PluginDetector",
+    "AnyDetector",
+    "consistency",
+    "nis",
+    "cusum",
+    "DETECTORS",
+    "DETECTOR_DESCRIPTIONS",
+    "REGISTRY",
+    "detector",
+    "no_detector",
+    "detector_tick",
+    "detector_batch",
+]

@@ -1,0 +1,290 @@
+"""Fault detectors: one interface, one alarm semantics.
+
+Every detector looks, at each control tick, at the model's prediction of the box temperature
+(x⁻ ± σ⁻: the twin's T for UADT/MDTS, the prior for a Kalman filter), the reading y ± σ_y, and
+the innovation variance S the approach assigns to ν = y − x⁻. In closed loop an alarm *latches*:
+the controller goes to its safe state (heater off) until the end of the run, and MDTS stops fusing
+and resetting.
+
+* ``consistency`` (paper Sec. 4.3–4.4): degree (x⁻ ± Kσ⁻) ≎ (y ± Kσ_y) ≤ R for n consecutive
+  ticks. Paper: K = 2, R = 0.05. Variant ``consistency-authors``: K = 3, R = 0.1, 5 consecutive
+  (``MitigatedControlFailureComparisonRun.java`` in atenearesearchgroup/uncertainty-mitigation-dts).
+* ``nis``: ν²/S above the χ²(1) gate (default its 0.99 quantile, 6.635) for n consecutive ticks.
+* ``cusum``: two-sided CUSUM on z = ν/√S (Page 1954): g⁺ = max(0, g⁺ + z − k),
+  g⁻ = max(0, g⁻ − z − k); alarm when either exceeds h.
+
+The per-tick logic of the built-ins is :func:`detector_tick`, compiled, and shared by every engine
+(inside the lock-step and replay kernels, and through :meth:`Detector.step` in the tick engine).
+
+Plug-in detectors (entry points of the group ``twinbench.detectors.base``, or a
+``"package.module:factory"`` string; :data:`REGISTRY`) are plain Python objects with the
+:class:`TickDetector` protocol over the run axis::
+
+    state = det.init(n_runs)
+    state, alarm = det.step(state, signals)     # signals: DetectorSignals; alarm: bool (n_runs,)
+
+The registry wraps them in :class:`PluginDetector` (checked outputs, one-line errors). They run in
+the per-tick engine (:func:`twinbench.engines.harness.run_tick`: every per-tick estimator, built-in or
+plug-in) and in replay's Python loops (KF, UKF, plug-in estimators); the compiled paper-semantics
+kernels (lock-step UADT/MDTS, replay's UADT/MDTS twins) run the built-in detectors only, and refuse
+a plug-in with a one-line error (an experiment file simply does not pair them).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+from typing import Any, NamedTuple, Protocol
+
+import numpy as np
+from numba import njit
+from scipy.stats import chi2
+
+from twinbench.core import registry
+from twinbench.core.arith import consistency_degree
+from twinbench.core.errors import TwinbenchError, require_non_negative, require_positive
+
+NONE, CONSISTENCY, NIS, CUSUM = 0, 1, 2, 3
+
+
+@dataclass(frozen=True)
+class DetectorSignals:
+    """What a detector sees at one tick; arrays of shape (n_runs,)."""
+
+    tick: int
+    """Index of the control tick (or replay sample), from 0."""
+    time_s: float
+    """Time of the tick, s (replay: from the first sample)."""
+    reading: np.ndarray
+    """The averaged reading y, °C."""
+    sigma_reading: float
+    """σ_y of the reading, °C."""
+    prior_x: np.ndarray
+    """The model's prediction x⁻ of the box temperature before the reading (NaN: no model)."""
+    prior_sigma: np.ndarray
+    """σ⁻ of that prediction."""
+    innovation_var: np.ndarray
+    """S: the variance the approach assigns to ν = y − x⁻, °C²."""
+
+
+class TickDetector(Protocol):
+    """The detector protocol (see the module docstring); an alarm latches in closed loop."""
+
+    def init(self, n_runs: int) -> Any:
+        """The detector state of ``n_runs`` runs before the first tick."""
+        ...
+
+    def step(self, state: Any, signals: DetectorSignals) -> tuple[Any, np.ndarray]:
+        """One tick: the new state and the alarm (bool, (n_runs,)) of every run."""
+        ...
+
+
+class BuiltinState(NamedTuple):
+    """State of a built-in detector per run: consecutive count, CUSUM g⁺ and g⁻."""
+
+    count: np.ndarray
+    g_pos: np.ndarray
+    g_neg: np.ndarray
+
+
+@dataclass(frozen=True)
+class Detector:
+    """A built-in detector: its kind and three parameters (meaning per kind, see the factories)."""
+
+    name: str
+    kind: int
+    p1: float
+    p2: float
+    n_consecutive: int
+
+    def __post_init__(self) -> None:
+        if int(self.n_consecutive) != self.n_consecutive or self.n_consecutive < 1:
+            raise TwinbenchError(f"detector {self.name}: n_consecutive must be a whole number >= 1")
+
+    @property
+    def builtin(self) -> bool:
+        return True
+
+    @property
+    def threshold_name(self) -> str:
+        """The one threshold a sweep varies: r (consistency), gate (NIS), h (CUSUM)."""
+        return "r" if self.kind == CONSISTENCY else ("gate" if self.kind == NIS else "h")
+
+    @property
+    def threshold(self) -> float:
+        return self.p2 if self.kind == CONSISTENCY else self.p1
+
+    def with_threshold(self, value: float) -> Detector:
+        """This detector with its swept threshold (:attr:`threshold_name`) set to ``value``."""
+        return replace(self, p2=float(value)) if self.kind == CONSISTENCY else replace(self, p1=float(value))
+
+    def init(self, n_runs: int) -> BuiltinState:
+        return BuiltinState(np.zeros(n_runs, dtype=np.int64), np.zeros(n_runs), np.zeros(n_runs))
+
+    def step(self, state: BuiltinState, signals: DetectorSignals) -> tuple[BuiltinState, np.ndarray]:
+        """:func:`detector_batch` (compiled) on the signals; updates ``state`` in place."""
+        alarm = np.zeros(state.count.shape[0], dtype=np.bool_)
+        detector_batch(
+            self.kind, self.p1, self.p2, self.n_consecutive, np.ascontiguousarray(signals.prior_x, dtype=float),
+            np.ascontiguousarray(signals.prior_sigma, dtype=float), np.ascontiguousarray(signals.reading, dtype=float),
+            float(signals.sigma_reading), np.ascontiguousarray(signals.innovation_var, dtype=float),
+            state.count, state.g_pos, state.g_neg, alarm,
+        )
+        return state, alarm
+
+
+@dataclass(frozen=True)
+class PluginDetector:
+    """A third-party detector behind the protocol's checks (``name``: its registered name)."""
+
+    name: str
+    impl: Any
+    origin: str
+
+    @property
+    def builtin(self) -> bool:
+        return False
+
+    @property
+    def what(self) -> str:
+        return registry.plugin_what("detector", self.name, self.origin)
+
+    def init(self, n_runs: int) -> Any:
+        try:
+            return self.impl.init(n_runs)
+        except Exception as exc:  # noqa: BLE001 - third-party code: one line, no traceback
+            raise TwinbenchError(f"{self.what}: init raised {type(exc).__name__}: {exc}") from None
+
+    def step(self, state: Any, signals: DetectorSignals) -> tuple[Any, np.ndarray]:
+        try:
+            out = self.impl.step(state, signals)
+        except Exception as exc:  # noqa: BLE001
+            raise TwinbenchError(f"{self.what}: step raised {type(exc).__name__}: {exc}") from None
+        if not isinstance(out, tuple) or len(out) != 2:
+            raise TwinbenchError(f"{self.what}: step must return (state, alarm array), got {type(out).__name__}")
+        alarm = np.asarray(out[1])
+        if alarm.shape != signals.reading.shape:
+            raise TwinbenchError(f"{self.what}: step's alarm has shape {alarm.shape}, expected {signals.reading.shape}")
+        return out[0], alarm.astype(bool)
+
+
+AnyDetector = Detector | PluginDetector
+
+
+def consistency(k: float = 2.0, r: float = 0.05, n_consecutive: int = 5, name: str = "consistency") -> Detector:
+    """The paper's consistency detector: degree ≤ ``r`` with ±``k``σ intervals, n ticks in a row.
+
+    Paper: K = 2, R = 0.05 (Sec. 4.3). n = 5 as in the authors' failure run.
+    """
+    require_positive("consistency k", k)
+    if not 0.0 <= r < 1.0:
+        raise TwinbenchError(f"consistency r must be in [0, 1), got {r!r}")
+    return Detector(name, CONSISTENCY, float(k), float(r), int(n_consecutive))
+
+
+def nis(gate: float = float(chi2.ppf(0.99, 1)), n_consecutive: int = 3, name: str = "nis") -> Detector:
+    """NIS ν²/S above ``gate`` (default χ²₁ 0.99 quantile = 6.635) for n consecutive ticks."""
+    require_positive("nis gate", gate)
+    return Detector(name, NIS, float(gate), 0.0, int(n_consecutive))
+
+
+def cusum(h: float = 8.0, drift: float = 0.5, name: str = "cusum") -> Detector:
+    """Two-sided CUSUM on the normalised innovation, threshold ``h``, allowance ``drift`` (σ units).
+
+    Defaults h = 8, k = 0.5: for white N(0, 1) normalised innovations this detects a 1σ mean shift
+    with an in-control average run length of thousands of ticks (Montgomery, Introduction to
+    Statistical Quality Control, Sec. 9.1). The twins' innovations here are not white N(0, 1)
+    (MDTS: mean −0.11, variance 0.63, lag-1 correlation 0.24 — the twin's bias between resets), so
+    on fault-free paper runs CUSUM false-alarms often: see ``twinbench reproduce failure``.
+    """
+    require_positive("cusum h", h)
+    require_non_negative("cusum drift", drift)
+    return Detector(name, CUSUM, float(h), float(drift), 1)
+
+
+DETECTORS = {
+    "consistency": lambda: consistency(),
+    "consistency-authors": lambda: consistency(k=3.0, r=0.1, n_consecutive=5, name="consistency-authors"),
+    "nis": lambda: nis(),
+    "cusum": lambda: cusum(),
+}
+DETECTOR_DESCRIPTIONS = {
+    "consistency": "paper: interval overlap degree (K=2) <= R=0.05 for 5 consecutive ticks",
+    "consistency-authors": "authors' code: K=3, R=0.1, 5 consecutive ticks",
+    "nis": "normalised innovation squared above the chi2(1) 0.99 gate for 3 consecutive ticks",
+    "cusum": "two-sided CUSUM on normalised innovations, h=8, drift 0.5",
+}
+
+
+def _plugin(obj: object, name: str, origin: str) -> PluginDetector:
+    """A plug-in's loaded object (a class or factory of no arguments, or an instance) as a detector."""
+    what = registry.plugin_what("detector", name, origin)
+    has_protocol = callable(getattr(obj, "init", None)) and callable(getattr(obj, "step", None))
+    if isinstance(obj, type) or not has_protocol:
+        obj = registry.call_factory(obj, (), what)
+    missing = [m for m in ("init", "step") if not callable(getattr(obj, m, None))]
+    if missing:
+        raise TwinbenchError(f"{what}: {type(obj).__name__} is not a detector (missing {', '.join(missing)})")
+    return PluginDetector(name, obj, origin)
+
+
+def _builtins() -> dict[str, registry.Entry[AnyDetector]]:
+    return {k: registry.Entry(k, DETECTOR_DESCRIPTIONS[k], registry.BUILT_IN, f) for k, f in DETECTORS.items()}
+
+
+REGISTRY: registry.Registry[AnyDetector] = registry.track(registry.Registry("detector", _builtins, _plugin))
+"""Built-in detectors (:data:`DETECTORS`, at their defaults) and plug-ins (group ``twinbench.detectors.base``)."""
+
+
+def detector(name: str, where: str = "") -> AnyDetector:
+    """The named detector at its default setting (or a plug-in); a one-line error naming the known ones."""
+    return REGISTRY.get(name, where)
+
+
+def no_detector() -> Detector:
+    """The absent detector (never alarms)."""
+    return Detector("none", NONE, 0.0, 0.0, 1)
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def detector_tick(
+    kind: int, p1: float, p2: float, n_consecutive: int,
+    prior_x: float, prior_sigma: float, reading: float, sigma_reading: float, innovation_var: float,
+    count: int, g_pos: float, g_neg: float,
+) -> tuple[bool, int, float, float]:
+    """One tick of a detector: (alarm now, count, g⁺, g⁻). Non-finite signals count as no evidence."""
+    if kind == NONE or not (math.isfinite(prior_x) and math.isfinite(reading)):
+        return False, count, g_pos, g_neg
+    if kind == CONSISTENCY:
+        bad = consistency_degree(prior_x, prior_sigma, reading, sigma_reading, p1) <= p2
+        count = count + 1 if bad else 0
+        return count >= n_consecutive, count, g_pos, g_neg
+    nu = reading - prior_x
+    if not (innovation_var > 0.0):
+        return False, count, g_pos, g_neg
+    if kind == NIS:
+        bad = nu * nu / innovation_var > p1
+        count = count + 1 if bad else 0
+        return count >= n_consecutive, count, g_pos, g_neg
+    z = nu / math.sqrt(innovation_var)
+    g_pos = max(0.0, g_pos + z - p2)
+    g_neg = max(0.0, g_neg - z - p2)
+    return (g_pos > p1 or g_neg > p1), count, g_pos, g_neg
+
+
+@njit(cache=True, error_model="numpy")
+def detector_batch(
+    kind: int, p1: float, p2: float, n_consecutive: int,
+    prior_x: np.ndarray, prior_sigma: np.ndarray, reading: np.ndarray, sigma_reading: float,
+    innovation_var: np.ndarray, count: np.ndarray, g_pos: np.ndarray, g_neg: np.ndarray, alarm: np.ndarray,
+) -> None:
+    """:func:`detector_tick` for every run in place (the tick engine's call; serial: tiny work)."""
+    for r in range(prior_x.shape[0]):
+        a, c, gp, gn = detector_tick(
+            kind, p1, p2, n_consecutive, prior_x[r], prior_sigma[r], reading[r], sigma_reading,
+            innovation_var[r], count[r], g_pos[r], g_neg[r],
+        )
+        alarm[r] = a
+        count[r] = c
+        g_pos[r] = gp
+        g_neg[r] = gn

@@ -1,0 +1,1 @@
+"""Engines that run the closed loop: per tick (harness), paper lock-step, exact, Monte Carlo."""

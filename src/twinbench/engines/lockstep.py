@@ -1,0 +1,504 @@
+"""The paper-semantics closed loop, compiled: truth and twin advance in lock-step at solver resolution.
+
+In the paper's semantics (reference: atenearesearchgroup/uncertainty-mitigation-dts,
+``comparison/to/measurand/*ToMeasurand.java``) one loop iteration at time t = k·dt does, in order:
+
+1. the true plant takes one forward-Euler step with the current heater command;
+2. the digital twin (UADT, MDTS) takes one Euler step in UReal arithmetic (independent,
+   root-sum-square propagation) and, as the authors' "numerical error", adds dt² to the σ of
+   both states (``tempT.setU(tempT.getU() + timeStep*timeStep)``);
+3. on a control tick (k a multiple of control_period/dt) the sensor is read, the approach forms
+   the perceived temperature, the controller decides, and a switch error is logged if the command
+   changed;
+4. MDTS only: if the twin's σ_T exceeds the reliability limit, its T is reset to the fused value
+   and its Th to the plain average (Th_twin + Th_read)/2 in UReal arithmetic, where Th_read is the
+   true heater temperature plus the same sensor error as the box reading of that instant.
+
+Faults (:mod:`twinbench.system.faults`) change the *true* parameters at scheduled steps and bias or
+freeze the reading; a detector (:mod:`twinbench.detectors.base`) watches (twin T ± σ, reading ± σ) at
+every tick, and its alarm latches safe mode: heater off to the end, and MDTS stops fusing and
+resetting (its perceived value is then the twin's own T ± σ).
+
+The reference evaluates ``time % 3 < dt`` on a float clock; here ticks fall on exact step indices.
+Sensor readings are drawn from per-run pre-drawn uniforms: ``tick_u`` (one set per control tick)
+and ``event_u`` (one set per reset that falls between ticks), so every approach of a run sees the
+same sensor errors at the same ticks (common random numbers).
+
+All arrays have the run axis first. The kernel is pure: it writes only its output arrays.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+from numba import njit, prange
+
+from twinbench.core.arith import fuse, sensor_fault, sensor_read, switch, u_add, u_div, u_mul, u_scale, u_sub
+from twinbench.detectors.base import detector_tick
+
+GT, PT, UAPT, UADT, MDTS = 0, 1, 2, 3, 4
+"""Approach codes understood by :func:`run_lockstep`."""
+
+BLOCK = 8
+"""Runs advanced together in the inner (vectorised) loop."""
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _truth_step(
+    t: float, th: float, heat: float, inv_ca: float, gb: float, inv_ch: float, gh: float, p_on: float,
+    t_room: float, dt: float,
+) -> tuple[float, float]:
+    """One forward-Euler step of the crisp plant, in the reference's order of operations."""
+    pth = gh * (th - t)
+    pob = gb * (t - t_room)
+    d_t = inv_ca * (pth - pob) * dt
+    d_th = inv_ch * (heat * p_on - pth) * dt
+    return t + d_t, th + d_th
+
+
+class TwinParams(NamedTuple):
+    """The twin's parameters as UReal pairs (x, u), as the reference builds them (:func:`twin_params`)."""
+
+    inv_ca_x: float
+    inv_ca_u: float
+    gb_x: float
+    gb_u: float
+    inv_ch_x: float
+    inv_ch_u: float
+    gh_x: float
+    gh_u: float
+    p_x: float
+    p_u: float
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def twin_params(mean: np.ndarray, sigma: np.ndarray) -> TwinParams:
+    """A parameter row (PARAM_NAMES order) ± its σ's as UReal pairs: 1/C_air and 1/C_heater as
+    ``(1,0).divideBy(C)`` gives them (x = 1/C, u = u_C/C², :func:`~twinbench.core.arith.u_div`),
+    G_box, G_heater, and P_on = ``V.mult(I)`` (:func:`~twinbench.core.arith.u_mul`)."""
+    ca_x, ca_u = u_div(1.0, 0.0, mean[0], sigma[0])
+    ch_x, ch_u = u_div(1.0, 0.0, mean[2], sigma[2])
+    p_x, p_u = u_mul(mean[4], sigma[4], mean[5], sigma[5])
+    return TwinParams(ca_x, ca_u, mean[1], sigma[1], ch_x, ch_u, mean[3], sigma[3], p_x, p_u)
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def twin_step_paper(
+    heat: float, mt: float, st: float, mth: float, sth: float, tp: TwinParams,
+    t_room: float, dt: float, numerical_error: float, same_object: bool,
+) -> tuple[float, float, float, float]:
+    """One Euler step of the twin in UReal arithmetic (``UncertainPlantModel.doStep``).
+
+    Inputs: heater 0/1, the states (T ± σ, Th ± σ), the parameters (:func:`twin_params`), T_room
+    crisp, the step, and the numerical-error term added to both σ's (dt² in the paper).
+    ``same_object``: T and Th are one UReal object (the reference's first step), so Th − T has
+    σ = 0. Returns (T, σ_T, Th, σ_Th) after the step. Every operation is a
+    :mod:`twinbench.core.arith` UReal operation; the heater power h·P_on (h ∈ {0, 1}) is h·x ± h·u.
+    """
+    px = heat * tp.p_x
+    pu = heat * tp.p_u
+    if same_object:
+        dx, du = mth - mt, 0.0
+    else:
+        dx, du = u_sub(mth, sth, mt, st)
+    pth_x, pth_u = u_mul(tp.gh_x, tp.gh_u, dx, du)
+    tph_x, tph_u = u_sub(px, pu, pth_x, pth_u)
+    pob_x, pob_u = u_mul(tp.gb_x, tp.gb_u, mt - t_room, st)
+    tpb_x, tpb_u = u_sub(pth_x, pth_u, pob_x, pob_u)
+    a_x, a_u = u_mul(tp.inv_ca_x, tp.inv_ca_u, tpb_x, tpb_u)
+    dtx, dtu = u_scale(a_x, a_u, dt)
+    b_x, b_u = u_mul(tp.inv_ch_x, tp.inv_ch_u, tph_x, tph_u)
+    dthx, dthu = u_scale(b_x, b_u, dt)
+    t_x, t_u = u_add(mt, st, dtx, dtu)
+    th_x, th_u = u_add(mth, sth, dthx, dthu)
+    return t_x, t_u + numerical_error, th_x, th_u + numerical_error
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _load_truth(params: np.ndarray) -> tuple[float, float, float, float, float]:
+    """(1/C_air, G_box, 1/C_heater, G_heater, P_on) of a parameter row."""
+    return 1.0 / params[0], params[1], 1.0 / params[2], params[3], params[4] * params[5]
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _advance_run(
+    x: np.ndarray, heat: np.ndarray, truth: np.ndarray, change_steps: np.ndarray, change_params: np.ndarray,
+    k0: int, n_steps: int, t_room: float, dt: float, r: int,
+) -> None:
+    """Run r of :func:`advance_truth`."""
+    n_changes = change_steps.shape[0]
+    t = x[r, 0]
+    th = x[r, 1]
+    c = 0
+    while c < n_changes and change_steps[c] <= k0:
+        c += 1
+    if c == 0:
+        inv_ca, gb, inv_ch, gh, p_on = _load_truth(truth[r])
+    else:
+        inv_ca, gb, inv_ch, gh, p_on = _load_truth(change_params[r, c - 1])
+    for k in range(k0, k0 + n_steps):
+        if c < n_changes and k >= change_steps[c]:
+            inv_ca, gb, inv_ch, gh, p_on = _load_truth(change_params[r, c])
+            c += 1
+        t, th = _truth_step(t, th, heat[r], inv_ca, gb, inv_ch, gh, p_on, t_room, dt)
+    x[r, 0] = t
+    x[r, 1] = th
+
+
+@njit(cache=True, error_model="numpy")
+def _advance_truth_serial(
+    x: np.ndarray, heat: np.ndarray, truth: np.ndarray, change_steps: np.ndarray, change_params: np.ndarray,
+    k0: int, n_steps: int, t_room: float, dt: float,
+) -> None:
+    for r in range(x.shape[0]):
+        _advance_run(x, heat, truth, change_steps, change_params, k0, n_steps, t_room, dt, r)
+
+
+@njit(parallel=True, cache=True, error_model="numpy")
+def _advance_truth_parallel(
+    x: np.ndarray, heat: np.ndarray, truth: np.ndarray, change_steps: np.ndarray, change_params: np.ndarray,
+    k0: int, n_steps: int, t_room: float, dt: float,
+) -> None:
+    for r in prange(x.shape[0]):
+        _advance_run(x, heat, truth, change_steps, change_params, k0, n_steps, t_room, dt, r)
+
+
+PARALLEL_MIN_RUN_STEPS = 200_000
+"""Below this many run-steps per call, :func:`advance_truth` stays on one thread (a thread launch
+per control tick costs more than the work; milliseconds on a busy machine)."""
+
+
+def advance_truth(
+    x: np.ndarray,
+    heat: np.ndarray,
+    truth: np.ndarray,
+    change_steps: np.ndarray,
+    change_params: np.ndarray,
+    k0: int,
+    n_steps: int,
+    t_room: float,
+    dt: float,
+) -> None:
+    """Advance the true plant of every run over steps k0 .. k0 + n_steps - 1 in place, heater held.
+
+    ``x`` (n_runs, 2) = [T, Th]; ``heat`` (n_runs,) in {0, 1}; ``truth`` (n_runs, 6) parameters
+    before any fault; from step ``change_steps[c]`` on the parameters are ``change_params[r, c]``.
+    Bit-identical to the truth inside :func:`run_lockstep` (same function, same order), and the
+    same whether it runs on one thread or several (runs are independent).
+    """
+    kernel = _advance_truth_parallel if x.shape[0] * n_steps >= PARALLEL_MIN_RUN_STEPS else _advance_truth_serial
+    kernel(x, heat, truth, change_steps, change_params, k0, n_steps, t_room, dt)
+
+
+class TruePlant(NamedTuple):
+    """The true plant of every run (run axis first; parameters in PARAM_NAMES order)."""
+
+    params: np.ndarray
+    """(n_runs, 6) parameters before any fault."""
+    x0: np.ndarray
+    """(n_runs, 2) initial [T, Th]."""
+    change_steps: np.ndarray
+    """(n_changes,) int64: from step change_steps[c] on the parameters are ..."""
+    change_params: np.ndarray
+    """(n_runs, n_changes, 6): ... change_params[r, c] (the fault schedule, :mod:`twinbench.system.faults`)."""
+    t_room: float
+
+
+class PaperTwin(NamedTuple):
+    """The digital twin's belief (UADT, MDTS) for every run."""
+
+    mean: np.ndarray
+    """(n_runs, 6) parameter estimates."""
+    sigma: np.ndarray
+    """(n_runs, 6) their σ's."""
+    x0: np.ndarray
+    """(n_runs, 2) initial [T, Th]."""
+    s0: np.ndarray
+    """(n_runs, 2) their σ's."""
+    shared_initial: bool
+    """T and Th start as one UReal object (:func:`twinbench.system.plants.paper`)."""
+    numerical_error: float
+    """Added to both σ's after every step (dt² in the paper, 0 to drop it)."""
+
+
+class LoopSpec(NamedTuple):
+    """The approach, the clock, the controller and the reliability limit."""
+
+    approach: int
+    """:data:`GT`, :data:`PT`, :data:`UAPT`, :data:`UADT` or :data:`MDTS`."""
+    dt: float
+    n_steps: int
+    steps_per_tick: int
+    lower: float
+    upper: float
+    aware: bool
+    confidence: float
+    reliability_limit: float
+
+
+class SensorSpec(NamedTuple):
+    """The averaged sensor, its faults and the per-run uniforms it reads."""
+
+    half_width: float
+    quant: float
+    sigma: float
+    """σ of the averaged reading (U′)."""
+    bias_step: int
+    """-1: never."""
+    bias_c: float
+    stuck_step: int
+    """-1: never."""
+    tick_u: np.ndarray
+    """(n_runs, n_ticks, n_sensors) uniforms on [0, 1) read at the ticks."""
+    event_u: np.ndarray
+    """(n_runs, n_events, n_sensors) uniforms read between ticks (MDTS resets), in order."""
+
+
+class DetectorSpec(NamedTuple):
+    """A detector as :func:`twinbench.detectors.base.detector_tick` takes it."""
+
+    kind: int
+    p1: float
+    p2: float
+    n_consecutive: int
+
+
+class LockstepOut(NamedTuple):
+    """The kernel's outputs (written, never read): per tick (n_runs, n_ticks) unless said."""
+
+    true_t: np.ndarray
+    perceived: np.ndarray
+    perceived_sigma: np.ndarray
+    command: np.ndarray
+    """int8 heater command decided at the tick."""
+    sigma_model: np.ndarray
+    sigma_fused: np.ndarray
+    resets: np.ndarray
+    """int32 MDTS resets in (tick n − 1, tick n]; must start at 0."""
+    final_sigma: np.ndarray
+    """(n_runs, 2) twin σ of (T, Th) after the last step."""
+    events_used: np.ndarray
+    """(n_runs,) between-tick readings drawn; > n_events means the pool ran out."""
+    reading: np.ndarray
+    model_t: np.ndarray
+    alarm_tick: np.ndarray
+    """(n_runs,) tick of the latching alarm, -1: none."""
+
+
+class _Block(NamedTuple):
+    """State of a block of runs r0 .. r0 + nb - 1 (index j = r - r0)."""
+
+    tt: np.ndarray
+    th: np.ndarray
+    mt: np.ndarray
+    mth: np.ndarray
+    st: np.ndarray
+    sth: np.ndarray
+    heat: np.ndarray
+    heating: np.ndarray
+    events: np.ndarray
+    last_reading: np.ndarray
+    det_count: np.ndarray
+    det_gp: np.ndarray
+    det_gn: np.ndarray
+    alarmed: np.ndarray
+    truth: np.ndarray
+    """(5, nb): 1/C_air, G_box, 1/C_heater, G_heater, P_on of the true plant now."""
+    twin: np.ndarray
+    """(10, nb): the twin's :class:`TwinParams`."""
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _new_block(r0: int, nb: int, plant: TruePlant, twin: PaperTwin) -> _Block:
+    """Allocate a block and load its runs' initial states and parameters."""
+    b = _Block(
+        np.empty(nb), np.empty(nb), np.empty(nb), np.empty(nb), np.empty(nb), np.empty(nb), np.zeros(nb),
+        np.zeros(nb, dtype=np.bool_), np.zeros(nb, dtype=np.int64), np.full(nb, np.nan),
+        np.zeros(nb, dtype=np.int64), np.zeros(nb), np.zeros(nb), np.zeros(nb, dtype=np.bool_),
+        np.empty((5, nb)), np.empty((10, nb)),
+    )
+    for j in range(nb):
+        r = r0 + j
+        b.tt[j] = plant.x0[r, 0]
+        b.th[j] = plant.x0[r, 1]
+        _set_truth(b.truth, j, plant.params[r])
+        b.mt[j] = twin.x0[r, 0]
+        b.mth[j] = twin.x0[r, 1]
+        b.st[j] = twin.s0[r, 0]
+        b.sth[j] = twin.s0[r, 1]
+        tp = twin_params(twin.mean[r], twin.sigma[r])
+        b.twin[0, j], b.twin[1, j], b.twin[2, j], b.twin[3, j], b.twin[4, j] = tp[0], tp[1], tp[2], tp[3], tp[4]
+        b.twin[5, j], b.twin[6, j], b.twin[7, j], b.twin[8, j], b.twin[9, j] = tp[5], tp[6], tp[7], tp[8], tp[9]
+    return b
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _set_truth(truth: np.ndarray, j: int, params: np.ndarray) -> None:
+    truth[0, j], truth[1, j], truth[2, j], truth[3, j], truth[4, j] = _load_truth(params)
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _twin_of(tw: np.ndarray, j: int) -> TwinParams:
+    return TwinParams(tw[0, j], tw[1, j], tw[2, j], tw[3, j], tw[4, j], tw[5, j], tw[6, j], tw[7, j], tw[8, j], tw[9, j])
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _measure(j: int, r: int, k: int, n: int, tick: bool, b: _Block, sensor: SensorSpec) -> tuple[float, float]:
+    """The reading of run r at step k (tick n, or a between-tick reset) after the sensor faults,
+    and the mean sensor error (the reference reuses it for its heater "reading")."""
+    reading = 0.0
+    err = 0.0
+    if tick:
+        reading, err = sensor_read(b.tt[j], sensor.tick_u[r, n], sensor.half_width, sensor.quant)
+    else:
+        e_idx = b.events[j]
+        b.events[j] += 1
+        if e_idx < sensor.event_u.shape[1]:
+            reading, err = sensor_read(b.tt[j], sensor.event_u[r, e_idx], sensor.half_width, sensor.quant)
+        else:
+            reading, err = b.tt[j], 0.0
+    reading, b.last_reading[j] = sensor_fault(
+        reading, k, sensor.bias_step, sensor.bias_c, sensor.stuck_step, b.last_reading[j]
+    )
+    return reading, err
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _tick_run(
+    j: int, r: int, k: int, n: int, tick: bool, mitigating: bool, reset: bool, twin_on: bool,
+    b: _Block, loop: LoopSpec, sensor: SensorSpec, det: DetectorSpec, out: LockstepOut,
+) -> None:
+    """Step 3 and 4 of the module docstring for run r = r0 + j at step k (tick n if ``tick``)."""
+    reading, err = _measure(j, r, k, n, tick, b, sensor)
+    fx = 0.0
+    fs = 0.0
+    if mitigating:
+        fx, fs = fuse(reading, sensor.sigma, b.mt[j], b.st[j])
+    if tick:
+        approach = loop.approach
+        if approach == GT:
+            px, ps = b.tt[j], 0.0
+        elif approach == PT:
+            px, ps = reading, 0.0
+        elif approach == UAPT:
+            px, ps = reading, sensor.sigma
+        elif approach == UADT or not mitigating:
+            px, ps = b.mt[j], b.st[j]
+        else:
+            px, ps = fx, fs
+        if not b.alarmed[j]:
+            a, b.det_count[j], b.det_gp[j], b.det_gn[j] = detector_tick(
+                det.kind, det.p1, det.p2, det.n_consecutive,
+                b.mt[j] if twin_on else np.nan, b.st[j], reading, sensor.sigma,
+                b.st[j] * b.st[j] + sensor.sigma * sensor.sigma,
+                b.det_count[j], b.det_gp[j], b.det_gn[j],
+            )
+            if a:
+                b.alarmed[j] = True
+                out.alarm_tick[r] = n
+                if approach == MDTS:
+                    px, ps = b.mt[j], b.st[j]
+                    mitigating = False
+                    reset = False
+        if b.alarmed[j]:
+            new = False
+        else:
+            new = switch(b.heating[j], px, ps, loop.lower, loop.upper, loop.aware, loop.confidence)
+        b.heating[j] = new
+        b.heat[j] = 1.0 if new else 0.0
+        out.true_t[r, n] = b.tt[j]
+        out.reading[r, n] = reading
+        out.model_t[r, n] = b.mt[j] if twin_on else np.nan
+        out.perceived[r, n] = px
+        out.perceived_sigma[r, n] = ps
+        out.command[r, n] = 1 if new else 0
+        out.sigma_model[r, n] = b.st[j] if twin_on else np.nan
+        out.sigma_fused[r, n] = fs if mitigating else np.nan
+    if reset:
+        # 4. MDTS reliability reset. Th_read = (Th + e) ± sigma_reading; Th := (Th_twin + Th_read) / 2
+        mx, mu = u_add(b.mth[j], b.sth[j], b.th[j] + err, sensor.sigma)
+        b.mth[j], b.sth[j] = u_div(mx, mu, 2.0, 0.0)
+        b.mt[j] = fx
+        b.st[j] = fs
+        out.resets[r, n] += 1
+
+
+@njit(cache=True, error_model="numpy")
+def _run_block(
+    r0: int, nb: int, plant: TruePlant, twin: PaperTwin, loop: LoopSpec, sensor: SensorSpec,
+    det: DetectorSpec, out: LockstepOut,
+) -> None:
+    """Runs r0 .. r0 + nb - 1 of :func:`run_lockstep` (the hot loop: steps 0-2 for every run of
+    the block, then the per-run tick work only on ticks and MDTS resets)."""
+    approach = loop.approach
+    twin_on = approach == UADT or approach == MDTS
+    n_changes = plant.change_steps.shape[0]
+    t_room, dt, ne, limit, spt = plant.t_room, loop.dt, twin.numerical_error, loop.reliability_limit, loop.steps_per_tick
+    b = _new_block(r0, nb, plant, twin)
+    tt, th, mt, mth, st, sth, heat, tr, tw = b.tt, b.th, b.mt, b.mth, b.st, b.sth, b.heat, b.truth, b.twin
+    for j in range(nb):
+        out.alarm_tick[r0 + j] = -1
+    c = 0
+    for k in range(loop.n_steps):
+        # 0. faults of the true plant scheduled for this step
+        if c < n_changes and k >= plant.change_steps[c]:
+            for j in range(nb):
+                _set_truth(tr, j, plant.change_params[r0 + j, c])
+            c += 1
+        # 1. true plant, one Euler step
+        for j in range(nb):
+            tt[j], th[j] = _truth_step(tt[j], th[j], heat[j], tr[0, j], tr[1, j], tr[2, j], tr[3, j], tr[4, j], t_room, dt)
+        # 2. the twin, one Euler step in UReal arithmetic
+        if twin_on and twin.shared_initial and k == 0:
+            for j in range(nb):
+                mt[j], st[j], mth[j], sth[j] = twin_step_paper(
+                    heat[j], mt[j], st[j], mth[j], sth[j], _twin_of(tw, j), t_room, dt, ne, True
+                )
+        elif twin_on:  # the hot loop: same_object is a constant False here
+            for j in range(nb):
+                mt[j], st[j], mth[j], sth[j] = twin_step_paper(
+                    heat[j], mt[j], st[j], mth[j], sth[j], _twin_of(tw, j), t_room, dt, ne, False
+                )
+        # 3. control tick (and MDTS resets): skip the per-run work on the other steps
+        tick = k % spt == 0
+        if not tick:
+            if approach != MDTS:
+                continue
+            over = False
+            for j in range(nb):
+                over = over or st[j] > limit
+            if not over:
+                continue
+        n = k // spt
+        for j in range(nb):
+            mitigating = approach == MDTS and not b.alarmed[j]
+            reset = mitigating and st[j] > limit
+            if tick or reset:
+                _tick_run(j, r0 + j, k, n, tick, mitigating, reset, twin_on, b, loop, sensor, det, out)
+    for j in range(nb):
+        r = r0 + j
+        out.final_sigma[r, 0] = st[j] if twin_on else np.nan
+        out.final_sigma[r, 1] = sth[j] if twin_on else np.nan
+        out.events_used[r] = b.events[j]
+
+
+@njit(parallel=True, cache=True, error_model="numpy")
+def run_lockstep(
+    plant: TruePlant, twin: PaperTwin, loop: LoopSpec, sensor: SensorSpec, det: DetectorSpec, out: LockstepOut
+) -> None:
+    """Run ``loop.n_steps`` Euler steps of one approach for every run (see the module docstring).
+
+    Runs may differ in every per-run array; blocks of :data:`BLOCK` runs advance together in the
+    inner loop and blocks run in parallel. The sensor is read at every tick whatever the approach
+    (``out.reading``: an approach that ignores it still has a sensor, which detectors may watch);
+    ``out.model_t`` is the twin's mean. ``out.events_used[r]`` > n_events means the event pool ran
+    out (the caller redraws a larger one).
+    """
+    n_runs = plant.params.shape[0]
+    n_blocks = (n_runs + BLOCK - 1) // BLOCK
+    # the block is a separate function: stores through NamedTuple members directly in a prange
+    # body are dropped by numba 0.68 (numba/numba#7135)
+    for blk in prange(n_blocks):
+        r0 = blk * BLOCK
+        _run_block(r0, min(r0 + BLOCK, n_runs) - r0, plant, twin, loop, sensor, det, out)

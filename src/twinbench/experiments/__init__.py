@@ -1,0 +1,1 @@
+"""Experiment files (spec), tasks and backends (local, process pool, dask), the runner."""

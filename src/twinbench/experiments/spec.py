@@ -1,0 +1,395 @@
+"""Experiment files (TOML): typed records that reproduce a run exactly, and their sweeps.
+
+An experiment file names a plant preset (with overrides), the sensor, the controller, the
+approaches and detectors to compare, faults, runs, duration, seed and the propagation semantics::
+
+    name = "paper-nominal"
+    runs = 100
+    seed = 0
+    duration_s = 2500.0
+    semantics = "paper"            # or "linear": UADT/MDTS run as UADT-L/MDTS-L
+    approaches = ["PT", "UAPT", "UADT", "MDTS", "KF"]   # or plug-ins: an entry-point name or
+                                   # "package.module:factory" (see twinbench.core.registry)
+    detectors = ["consistency"]    # optional; each runs on every approach with a model (a plug-in
+                                   # detector: on the per-tick ones, not the lock-step UADT/MDTS)
+
+    [plant]
+    preset = "paper"               # a name (or plug-in, or "module:factory"), or a preset file
+                                   # path (relative to this file)
+    [plant.truth]                  # optional overrides, same keys as the preset's records
+    g_box_w_per_k = 0.8
+
+    [sensor]                       # optional
+    half_width_c = 0.5
+    n_sensors = 2
+    quantisation_c = 0.0
+
+    [controller]                   # optional; default band from the preset, confidence 0.95
+    confidence = 0.95
+
+    [mdts]
+    reliability_limit_c = 0.3
+
+    [[faults]]                     # optional, any number
+    kind = "insulation_loss"
+    start_s = 600.0
+    g_box_factor = 8.108
+
+    [triggers]                     # optional: thresholds of VKF, IKF, PKF (defaults: theirs)
+    vkf_threshold_c2 = 0.09
+    ikf_delta_c = 0.5
+    pkf_period_ticks = 10
+
+    [sweep]                        # optional: grids, expanded into independent points
+    "mdts.reliability_limit_c" = [0.1, 0.2, 0.3]
+
+    sweep_mode = "product"         # optional, top level: "product" (every combination of the
+                                   # grids) or "zip" (grids of equal length, point i takes the
+                                   # i-th value of each: one 1-D sweep per approach side by side)
+
+Unknown keys, wrong types and out-of-range values give one line naming the key path (exit 2).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import itertools
+from dataclasses import dataclass, field, fields
+from pathlib import Path
+
+from twinbench.estimators import approaches as approaches_mod
+from twinbench.detectors import base as detectors_mod
+from twinbench.system import plants
+from twinbench.core import writes
+from twinbench.estimators.approaches import approach
+from twinbench.baselines.triggered_kf import TRIGGERED, TriggerSettings
+from twinbench.system.controllers import BangBang
+from twinbench.core.errors import TwinbenchError
+from twinbench.core.registry import Registry
+from twinbench.system.faults import FAULT_KINDS, Fault
+from twinbench.engines.harness import Scenario
+from twinbench.system.sensors import AveragedSensor
+from twinbench.core.textfiles import read_toml
+
+SEMANTICS_MAP = {"linear": {"UADT": "UADT-L", "MDTS": "MDTS-L"}}
+"""Approach names that change implementation with the semantics."""
+
+TOP_KEYS = {
+    "name": str, "description": str, "runs": int, "seed": int, "duration_s": float, "semantics": str,
+    "approaches": list, "detectors": list, "plant": dict, "sensor": dict, "controller": dict,
+    "mdts": dict, "faults": list, "sweep": dict, "numerical_error": bool, "triggers": dict, "sweep_mode": str,
+}
+DEFAULTS: dict[str, object] = {
+    "runs": 100, "seed": 0, "semantics": "paper", "description": "", "preset": "paper", "sweep_mode": "product",
+}
+"""Values of the optional top-level keys (and ``plant.preset``) when a file leaves them out."""
+
+SWEEPABLE = (
+    "mdts.reliability_limit_c", "controller.confidence", "sensor.half_width_c", "sensor.n_sensors",
+    "sensor.quantisation_c", "duration_s", "faults.0.g_box_factor", "faults.0.start_s",
+    "faults.0.bias_c", "faults.0.power_factor", "triggers.vkf_threshold_c2", "triggers.ikf_delta_c",
+    "triggers.pkf_period_ticks",
+)
+"""Key paths a ``[sweep]`` table may list."""
+WHOLE_SWEEPS = ("sensor.n_sensors", "triggers.pkf_period_ticks")
+"""Swept key paths whose values are whole numbers."""
+SWEEP_MODES = ("product", "zip")
+
+
+@dataclass(frozen=True)
+class Experiment:
+    """A resolved experiment: one grid point (``point`` holds the swept values, if any)."""
+
+    name: str
+    description: str
+    scenario: Scenario
+    approaches: tuple[str, ...]
+    detectors: tuple[str, ...]
+    runs: int
+    seed: int
+    semantics: str
+    point: tuple[tuple[str, float], ...] = field(default=())
+    triggers: TriggerSettings | None = None
+    """Thresholds of the triggered filters (VKF, IKF, PKF) from ``[triggers]``; None: their defaults."""
+
+
+def _opt(data: dict[str, object], key: str) -> object:
+    """``data[key]``, or its documented default from :data:`DEFAULTS`."""
+    return data[key] if key in data else DEFAULTS[key]
+
+
+def _err(where: str, msg: str) -> TwinbenchError:
+    return TwinbenchError(f"{where}: {msg}")
+
+
+def _check_type(where: str, value: object, kind: type) -> object:
+    if kind is float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise _err(where, f"expected a number, got {value!r}")
+        if value != value:
+            raise _err(where, "expected a number, got nan")
+        return float(value)
+    if kind is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise _err(where, f"expected a whole number, got {value!r}")
+        return value
+    if not isinstance(value, kind):
+        raise _err(where, f"expected {kind.__name__}, got {value!r}")
+    return value
+
+
+def _record(cls: type, table: object, where: str, base: object | None = None) -> object:
+    """Build record ``cls`` from a TOML table (overriding ``base``), errors naming key paths."""
+    if not isinstance(table, dict):
+        raise _err(where, "expected a table")
+    names = {f.name: f for f in fields(cls)}
+    values = {} if base is None else {k: getattr(base, k) for k in names}
+    for k, v in table.items():
+        if k not in names:
+            raise _err(f"{where}.{k}", f"unknown key (known: {', '.join(names)})")
+        kind = int if names[k].type in ("int", int) else float
+        values[k] = _check_type(f"{where}.{k}", v, kind)
+    missing = [k for k in names if k not in values and names[k].default is dataclasses.MISSING]
+    if missing:
+        raise _err(f"{where}.{missing[0]}", "missing")
+    try:
+        return cls(**values)
+    except TwinbenchError as exc:
+        raise _err(where, str(exc)) from None
+    except TypeError as exc:
+        raise _err(where, str(exc)) from None
+
+
+def _plant(table: object, where: str, here: Path) -> plants.PlantPreset:
+    if not isinstance(table, dict):
+        raise _err(where, "expected a table")
+    allowed = {"preset", "truth", "twin", "twin_sigma", "truth_initial", "twin_initial", "t_room_c", "solver_step_s"}
+    for k in table:
+        if k not in allowed:
+            raise _err(f"{where}.{k}", f"unknown key (known: {', '.join(sorted(allowed))})")
+    name = table["preset"] if "preset" in table else DEFAULTS["preset"]
+    _check_type(f"{where}.preset", name, str)
+    if str(name).endswith(".toml") and not Path(str(name)).is_absolute():
+        name = str(here / str(name))
+    try:
+        p = plants.preset(str(name))
+    except TwinbenchError as exc:
+        raise _err(f"{where}.preset", str(exc)) from None
+    changes: dict[str, object] = {}
+    for k, cls in (
+        ("truth", plants.IncubatorParams), ("twin", plants.IncubatorParams),
+        ("twin_sigma", plants.ParamUncertainty), ("truth_initial", plants.InitialState),
+        ("twin_initial", plants.InitialState),
+    ):
+        if k in table:
+            changes[k] = _record(cls, table[k], f"{where}.{k}", getattr(p, k))
+    for k in ("t_room_c", "solver_step_s"):
+        if k in table:
+            changes[k] = _check_type(f"{where}.{k}", table[k], float)
+    try:
+        return dataclasses.replace(p, **changes)  # type: ignore[arg-type]
+    except TwinbenchError as exc:
+        raise _err(where, str(exc)) from None
+
+
+def _faults(items: object, where: str) -> tuple[Fault, ...]:
+    if not isinstance(items, list):
+        raise _err(where, "expected an array of tables ([[faults]])")
+    out: list[Fault] = []
+    for i, item in enumerate(items):
+        w = f"{where}[{i}]"
+        if not isinstance(item, dict):
+            raise _err(w, "expected a table")
+        kind = item["kind"] if "kind" in item else None
+        if kind not in FAULT_KINDS:
+            raise _err(f"{w}.kind", f"expected one of {', '.join(FAULT_KINDS)}, got {kind!r}")
+        rest = {k: v for k, v in item.items() if k != "kind"}
+        out.append(_record(FAULT_KINDS[str(kind)], rest, w))  # type: ignore[arg-type]
+    return tuple(out)
+
+
+def _names(items: object, where: str, known: Registry[object]) -> tuple[str, ...]:
+    """Registered names (built-in, plug-in or "module:factory"), checked and loaded once."""
+    if not isinstance(items, list) or not items:
+        raise _err(where, "expected a non-empty array of names")
+    out = []
+    for i, v in enumerate(items):
+        if not isinstance(v, str):
+            raise _err(f"{where}[{i}]", f"expected a name, got {v!r}")
+        entry = known.entry(v, f"{where}[{i}]")
+        try:
+            entry.load()
+        except TwinbenchError as exc:
+            raise _err(f"{where}[{i}]", str(exc)) from None
+        key = entry.name
+        if key in out:
+            raise _err(f"{where}[{i}]", f"{key} listed twice")
+        out.append(key)
+    return tuple(out)
+
+
+def _check_fault_path(data: dict[str, object], path: str, where: str) -> None:
+    """A swept ``faults.N.key`` must name a key of the N-th listed fault's kind."""
+    _, index, key = path.split(".")
+    items = data["faults"] if "faults" in data else []
+    if not isinstance(items, list) or int(index) >= len(items) or not isinstance(items[int(index)], dict):
+        raise _err(where, f"sweeps fault {index} but the experiment lists {len(items) if isinstance(items, list) else 0} [[faults]]")
+    kind = items[int(index)]["kind"] if "kind" in items[int(index)] else None
+    if kind in FAULT_KINDS and key not in {f.name for f in fields(FAULT_KINDS[str(kind)])}:
+        raise _err(where, f"fault {index} is a {kind}, which has no {key}")
+
+
+def runs_detector(a: approaches_mod.Approach, detector_name: str) -> bool:
+    """True if approach ``a`` runs detector ``detector_name`` in an experiment: it has a model, and a
+    plug-in detector needs a per-tick approach (the lock-step kernel runs the built-ins only)."""
+    if not a.uses_twin:
+        return False
+    return a.code is None or detectors_mod.REGISTRY.entry(detector_name).builtin
+
+
+def _set_path(data: dict[str, object], path: str, value: object) -> dict[str, object]:
+    """A deep copy of ``data`` with the dotted ``path`` set (``faults.0.x``: first fault's x)."""
+    import copy
+
+    out = copy.deepcopy(data)
+    node: object = out
+    parts = path.split(".")
+    for p in parts[:-1]:
+        if isinstance(node, list):
+            node = node[int(p)]
+        else:
+            assert isinstance(node, dict)
+            node = node.setdefault(p, {})
+    assert isinstance(node, dict)
+    node[parts[-1]] = value
+    return out
+
+
+def resolve(data: dict[str, object], where: str, here: Path, point: tuple[tuple[str, float], ...] = ()) -> Experiment:
+    """One experiment from parsed TOML ``data`` (no sweep)."""
+    for k, v in data.items():
+        if k not in TOP_KEYS:
+            raise _err(f"{where}: {k}", f"unknown key (known: {', '.join(TOP_KEYS)})")
+        _check_type(f"{where}: {k}", v, TOP_KEYS[k])  # type: ignore[arg-type]
+    for k in ("name", "approaches"):
+        if k not in data:
+            raise _err(f"{where}: {k}", "missing")
+    writes.check_name(str(data["name"]), f"{where}: name")
+    runs = int(_opt(data, "runs"))  # type: ignore[call-overload]
+    if runs < 1:
+        raise _err(f"{where}: runs", f"must be >= 1, got {runs}")
+    seed = int(_opt(data, "seed"))  # type: ignore[call-overload]
+    if seed < 0:
+        raise _err(f"{where}: seed", f"must be >= 0, got {seed}")
+    semantics = str(_opt(data, "semantics"))
+    if semantics not in ("paper", "linear"):
+        raise _err(f"{where}: semantics", f"expected 'paper' or 'linear', got {semantics!r}")
+    plant = _plant(data["plant"], f"{where}: plant", here) if "plant" in data else plants.paper()
+    sensor = _record(AveragedSensor, data["sensor"], f"{where}: sensor") if "sensor" in data else AveragedSensor()
+    ctrl_base = BangBang(lower_c=plant.lower_c, upper_c=plant.upper_c, confidence=0.95)
+    controller = _record(BangBang, data["controller"], f"{where}: controller", ctrl_base) if "controller" in data else ctrl_base
+    limit = 0.3
+    if "mdts" in data:
+        m = data["mdts"]
+        assert isinstance(m, dict)
+        for k in m:
+            if k != "reliability_limit_c":
+                raise _err(f"{where}: mdts.{k}", "unknown key (known: reliability_limit_c)")
+        if "reliability_limit_c" in m:
+            limit = float(_check_type(f"{where}: mdts.reliability_limit_c", m["reliability_limit_c"], float))  # type: ignore[arg-type]
+            if not limit > 0:
+                raise _err(f"{where}: mdts.reliability_limit_c", f"must be > 0, got {limit!r}")
+    duration = float(data["duration_s"]) if "duration_s" in data else plant.duration_s  # type: ignore[arg-type]
+    faults = _faults(data["faults"], f"{where}: faults") if "faults" in data else ()
+    try:
+        scenario = Scenario(
+            plant=plant, sensor=sensor, controller=controller, reliability_limit_c=limit, duration_s=duration,
+            numerical_error=bool(data["numerical_error"]) if "numerical_error" in data else semantics == "paper",
+            faults=faults,
+        )
+    except TwinbenchError as exc:
+        raise _err(where, str(exc)) from None
+    try:
+        scenario.compiled_faults()
+    except TwinbenchError as exc:
+        raise _err(f"{where}: faults", str(exc)) from None
+    names = _names(data["approaches"], f"{where}: approaches", approaches_mod.REGISTRY)  # type: ignore[arg-type]
+    mapping = SEMANTICS_MAP[semantics] if semantics in SEMANTICS_MAP else {}
+    names = tuple(mapping[n] if n in mapping else n for n in names)
+    for i, n in enumerate(names):
+        approaches_mod.check(approach(n, f"{where}: approaches[{i}]"), scenario, f"{where}: approaches[{i}]")
+    dets = (_names(data["detectors"], f"{where}: detectors", detectors_mod.REGISTRY)  # type: ignore[arg-type]
+            if "detectors" in data else ())
+    for i, d in enumerate(dets):
+        if not any(runs_detector(approach(n), d) for n in names):
+            raise _err(f"{where}: detectors[{i}]", f"no listed approach can run {d} (a plug-in detector runs on "
+                                                   "per-tick approaches with a model, not the lock-step UADT/MDTS)")
+    triggers = None
+    if "triggers" in data:
+        triggers = _record(TriggerSettings, data["triggers"], f"{where}: triggers")
+        if not any(n in TRIGGERED for n in names):
+            raise _err(f"{where}: triggers", f"no listed approach is a triggered filter ({', '.join(TRIGGERED)})")
+    mode = str(_opt(data, "sweep_mode"))
+    if mode not in SWEEP_MODES:
+        raise _err(f"{where}: sweep_mode", f"expected 'product' or 'zip', got {mode!r}")
+    if dets and not any(approach(n).uses_twin for n in names):
+        raise _err(f"{where}: detectors", "no listed approach has a model for a detector to watch")
+    return Experiment(
+        name=str(data["name"]), description=str(_opt(data, "description")),
+        scenario=scenario, approaches=names, detectors=dets, runs=runs, seed=seed, semantics=semantics, point=point,
+        triggers=triggers,  # type: ignore[arg-type]
+    )
+
+
+def expand(data: dict[str, object], where: str, here: Path) -> list[Experiment]:
+    """All grid points of an experiment (one when there is no ``[sweep]``), in a fixed order."""
+    if "sweep" not in data:
+        return [resolve(data, where, here)]
+    sweep = data["sweep"]
+    assert isinstance(sweep, dict)
+    base = {k: v for k, v in data.items() if k != "sweep"}
+    keys: list[str] = []
+    grids: list[list[float]] = []
+    for k, v in sweep.items():
+        w = f"{where}: sweep.{k}"
+        if k not in SWEEPABLE:
+            raise _err(w, f"not sweepable (sweepable: {', '.join(SWEEPABLE)})")
+        if not isinstance(v, list) or not v:
+            raise _err(w, "expected a non-empty array of values")
+        vals = [_check_type(f"{w}[{i}]", x, float) for i, x in enumerate(v)]
+        if k.startswith("faults."):
+            _check_fault_path(base, k, w)
+        if k in WHOLE_SWEEPS:
+            for i, x in enumerate(vals):
+                if not float(x).is_integer():  # type: ignore[arg-type]
+                    raise _err(f"{w}[{i}]", f"expected a whole number, got {x!r}")
+        keys.append(k)
+        grids.append(vals)  # type: ignore[arg-type]
+    zipped = "sweep_mode" in base and base["sweep_mode"] == "zip"
+    if zipped:
+        for k, g in zip(keys, grids):
+            if len(g) != len(grids[0]):
+                raise _err(f"{where}: sweep.{k}", f"sweep_mode 'zip' needs arrays of equal length "
+                                                   f"({len(g)} values, {keys[0]} has {len(grids[0])})")
+    out = []
+    for combo in (zip(*grids) if zipped else itertools.product(*grids)):
+        d = base
+        for k, v in zip(keys, combo):
+            value: object = int(v) if k in WHOLE_SWEEPS else v
+            d = _set_path(d, k, value)
+        out.append(resolve(d, where, here, tuple(zip(keys, combo))))
+    return out
+
+
+def load(path: str | Path) -> list[Experiment]:
+    """Read an experiment file; every error is one line naming the file and key path."""
+    path = Path(path)
+    return expand(read_toml(path, "experiment file"), str(path), path.parent)
+
+
+def with_overrides(exps: list[Experiment], runs: int | None, seed: int | None) -> list[Experiment]:
+    """The experiments with ``--runs`` / ``--seed`` from the command line applied."""
+    out = []
+    for e in exps:
+        out.append(dataclasses.replace(e, runs=e.runs if runs is None else runs, seed=e.seed if seed is None else seed))
+    return out

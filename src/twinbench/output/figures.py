@@ -1,0 +1,231 @@
+"""Figures (matplotlib, Agg): kept out of the numerical core, imported only by the commands that plot.
+
+Each function writes PNG and SVG next to each other and returns the PNG path.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from twinbench.engines.harness import Trace  # noqa: E402
+
+
+def _save(fig: plt.Figure, out: Path, stem: str) -> Path:
+    png = Path(out) / f"{stem}.png"
+    fig.savefig(png, dpi=120, bbox_inches="tight")
+    fig.savefig(Path(out) / f"{stem}.svg", bbox_inches="tight")
+    plt.close(fig)
+    return png
+
+
+def failure_figure(traces: dict[str, Trace], run: int, fault_time_s: float, out: Path, stem: str = "failure") -> Path:
+    """True box temperature and heater command of one run for each labelled trace (paper Fig. 15)."""
+    fig, (ax_t, ax_h) = plt.subplots(2, 1, figsize=(9, 6), sharex=True, height_ratios=(3, 1))
+    for i, (name, tr) in enumerate(traces.items()):
+        ax_t.plot(tr.time_s, tr.true_t[run], label=f"{name}: true T", lw=1.2)
+        ax_h.step(tr.time_s, tr.command[run] + 1.1 * i, where="post", label=name, lw=1.0)
+        if tr.alarm_tick[run] >= 0:
+            t_a = tr.time_s[tr.alarm_tick[run]]
+            ax_t.axvline(t_a, ls=":", color=f"C{i}", lw=1)
+            ax_t.annotate(f"{name} alarm {t_a - fault_time_s:.0f} s after fault", (t_a, ax_t.get_ylim()[1]),
+                          fontsize=8, color=f"C{i}", va="top", ha="left", rotation=90)
+    for ax in (ax_t, ax_h):
+        ax.axvline(fault_time_s, color="k", ls="--", lw=1)
+    ax_t.set_ylabel("box temperature (°C)")
+    ax_h.set_ylabel("heater (stacked)")
+    ax_h.set_xlabel("time (s)")
+    ax_t.legend(fontsize=8, loc="lower right")
+    ax_h.legend(fontsize=8, loc="upper right", ncol=3)
+    ax_t.set_title(f"Failure at {fault_time_s:g} s (run {run}): dashed line; dotted: alarms")
+    return _save(fig, out, stem)
+
+
+def tradeoff_figure(rows: list[dict[str, object]], out: Path, stem: str = "detector_tradeoff") -> Path:
+    """Median detection latency against false alarms per hour, one curve per approach/detector."""
+    fig, ax = plt.subplots(figsize=(7, 5))
+    keys = sorted({(str(r["approach"]), str(r["detector"])) for r in rows})
+    for app, det in keys:
+        pts = [r for r in rows if r["approach"] == app and r["detector"] == det and r["latency_median_s"] is not None]
+        if not pts:
+            continue
+        fa = np.array([float(r["false_alarms_per_hour"] or 0.0) for r in pts])
+        lat = np.array([float(r["latency_median_s"]) for r in pts])
+        order = np.argsort(fa)
+        ax.plot(fa[order], lat[order], marker="o", label=f"{app} / {det}")
+    ax.set_xscale("symlog", linthresh=0.01)
+    ax.set_xlabel("false alarms per hour (fault-free runs)")
+    ax.set_ylabel("median detection latency (s), small fault")
+    ax.set_title("Detector trade-off: G_box × 1.5 at 600 s")
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3)
+    return _save(fig, out, stem)
+
+
+def switch_error_violins(errors: dict[str, np.ndarray], out: Path, stem: str = "switch_errors") -> Path:
+    """Violin plot of perceived − true temperature at heater switches per approach (paper Fig. 12)."""
+    fig, ax = plt.subplots(figsize=(max(5, 1.3 * len(errors) + 2), 4.5))
+    names = [k for k, v in errors.items() if len(v)]
+    ax.violinplot([errors[k] for k in names], showmedians=True, showextrema=True)
+    ax.set_xticks(range(1, len(names) + 1), names, rotation=20)
+    ax.axhline(0.0, color="k", lw=0.8)
+    ax.set_ylabel("perceived − true T at switch (°C)")
+    ax.set_title("Error at heater switches")
+    ax.grid(alpha=0.3, axis="y")
+    return _save(fig, out, stem)
+
+
+def uncertainty_violins(sigmas: dict[str, np.ndarray], out: Path, stem: str = "uncertainties") -> Path:
+    """Violin plot of U′ (reading σ), U (twin σ) and μ (fused σ) over all ticks (paper Fig. 13)."""
+    fig, ax = plt.subplots(figsize=(6, 4.5))
+    names = [k for k, v in sigmas.items() if len(v)]
+    ax.violinplot([sigmas[k] for k in names], showmedians=True, showextrema=True)
+    ax.set_xticks(range(1, len(names) + 1), names)
+    ax.set_ylabel("standard uncertainty (°C)")
+    ax.set_title("Uncertainties at every control tick")
+    ax.grid(alpha=0.3, axis="y")
+    return _save(fig, out, stem)
+
+
+def flow_pipe(
+    time_s: np.ndarray, true_t: np.ndarray, perceived: np.ndarray, sigma: np.ndarray, command: np.ndarray,
+    label: str, out: Path, stem: str = "flow_pipe",
+) -> Path:
+    """One run: true T, perceived T ± 2σ (the flow pipe) and the heater command (paper Fig. 7)."""
+    fig, (ax, ax_h) = plt.subplots(2, 1, figsize=(9, 5.5), sharex=True, height_ratios=(3, 1))
+    ax.plot(time_s, true_t, color="C3", lw=1.0, label="true T")
+    ax.plot(time_s, perceived, color="C0", lw=1.0, label=f"{label}: perceived T")
+    ok = np.isfinite(sigma)
+    ax.fill_between(time_s, np.where(ok, perceived - 2 * sigma, np.nan), np.where(ok, perceived + 2 * sigma, np.nan),
+                    color="C0", alpha=0.25, label="± 2σ")
+    ax.set_ylabel("box temperature (°C)")
+    ax.legend(fontsize=8)
+    ax_h.step(time_s, command, where="post", color="C1")
+    ax_h.set_ylabel("heater")
+    ax_h.set_xlabel("time (s)")
+    ax.set_title(f"Flow pipe of one run: {label}")
+    return _save(fig, out, stem)
+
+
+def replay_figure(
+    time_s: np.ndarray,
+    reading_c: np.ndarray,
+    models: dict[str, tuple[np.ndarray, np.ndarray]],
+    alarms: dict[str, np.ndarray],
+    windows_s: tuple[tuple[float, float], ...] | None,
+    out: Path,
+    stem: str = "replay",
+) -> Path:
+    """Replay of a recording: per approach, the reading and the model's prior T ± 2σ (alarm-free run),
+    with each detector's alarms of that approach as markers and the lid-open windows shaded."""
+    names = list(models)
+    fig, axes = plt.subplots(len(names), 1, figsize=(10, 2.6 * len(names)), sharex=True, squeeze=False)
+    dets = sorted({k.split("/", 1)[1] for k in alarms})
+    for ax, name in zip(axes[:, 0], names):
+        mean, sigma = models[name]
+        ax.plot(time_s, reading_c, color="k", lw=0.8, label="reading")
+        ax.plot(time_s, mean, color="C0", lw=1.0, label=f"{name} prior T")
+        ax.fill_between(time_s, mean - 2 * sigma, mean + 2 * sigma, color="C0", alpha=0.2, lw=0, label="±2σ")
+        lo, hi = float(np.nanmin(reading_c)), float(np.nanmax(reading_c))
+        span = hi - lo if hi > lo else 1.0
+        for j, det in enumerate(dets):
+            t_a = alarms.get(f"{name}/{det}")
+            if t_a is None or len(t_a) == 0:
+                continue
+            ax.plot(t_a, np.full(len(t_a), hi + span * (0.06 + 0.06 * j)), ls="none", marker="|", ms=8,
+                    color=f"C{j + 1}", label=f"alarm: {det}")
+        for w0, w1 in windows_s or ():
+            ax.axvspan(w0, min(w1, float(time_s[-1])), color="0.85", zorder=0)
+        ax.set_ylim(lo - 0.1 * span, hi + span * (0.12 + 0.06 * len(dets)))
+        ax.set_ylabel("box T (°C)")
+        ax.legend(fontsize=7, loc="lower right", ncol=3)
+        ax.set_title(f"{name}: band of the alarm-free run; markers: alarms with the re-arm rule", fontsize=9)
+    axes[-1, 0].set_xlabel("time from first sample (s); shaded: lid open")
+    return _save(fig, out, stem)
+
+
+def flow_pipes_figure(
+    time_s: np.ndarray,
+    true_t: np.ndarray,
+    pipes: dict[str, tuple[np.ndarray, np.ndarray]],
+    out: Path,
+    k_sigma: float = 2.0,
+    stem: str = "flow_pipes",
+) -> Path:
+    """Flow pipes mean ± k σ of T for each propagation rule on one plot, truth on top; σ(t) below."""
+    fig, (ax_t, ax_s) = plt.subplots(2, 1, figsize=(9, 7), sharex=True, height_ratios=(3, 2))
+    styles = ("-", "--", ":", "-.")
+    for i, (name, (mean, sigma)) in enumerate(pipes.items()):
+        c, ls = f"C{i}", styles[i % len(styles)]
+        lo, hi = mean - k_sigma * sigma, mean + k_sigma * sigma
+        ax_t.fill_between(time_s, lo, hi, color=c, alpha=0.15, lw=0)
+        ax_t.plot(time_s, lo, color=c, lw=1.0, ls=ls, label=f"{name}: mean ± {k_sigma:g}σ")
+        ax_t.plot(time_s, hi, color=c, lw=1.0, ls=ls)
+        ax_s.plot(time_s, sigma, color=c, lw=1.4, ls=ls, label=name)
+    ax_t.plot(time_s, true_t, color="k", lw=0.8, ls="--", label="true plant")
+    ax_t.set_ylabel("box temperature (°C)")
+    ax_t.legend(fontsize=8, loc="lower right")
+    ax_t.set_title("Open-loop twin under one heater schedule: flow pipes of three propagation rules")
+    ax_s.set_yscale("log")
+    ax_s.set_ylabel("σ_T (°C)")
+    ax_s.set_xlabel("time (s)")
+    ax_s.legend(fontsize=8)
+    ax_s.grid(alpha=0.3, which="both")
+    return _save(fig, out, stem)
+
+
+def tradeoff_front_figure(points: list[dict[str, object]], out: Path, stem: str = "tradeoff_front") -> Path:
+    """Communication against accuracy: error vs syncs per hour (log), one curve per approach.
+
+    ``points`` are rows of :class:`twinbench.studies.tradeoff.FrontPoint` as dicts. One column of panels per
+    semantics; top mean |switch error| (95 % CI bars), bottom RMSE over all ticks. End points
+    (parameter "none") are markers; one with no syncs is drawn as a dotted line across the panel
+    with its marker at the left edge (log x has no 0).
+    """
+    sems = list(dict.fromkeys(str(p["semantics"]) for p in points))
+    apps = list(dict.fromkeys(str(p["approach"]) for p in points))
+    colour = {a: f"C{i % 10}" for i, a in enumerate(apps)}
+    pos = [float(p["syncs_per_hour"]) for p in points if float(p["syncs_per_hour"]) > 0]  # type: ignore[arg-type]
+    x_zero = 0.5 * min(pos) if pos else 1.0
+    metrics_ = (("mean_abs_switch_error_c", "ci_lo", "ci_hi", "mean |switch error| (°C)"),
+                ("rmse_c", "rmse_ci_lo", "rmse_ci_hi", "RMSE over all ticks (°C)"))
+    fig, axes = plt.subplots(2, len(sems), figsize=(6.5 * len(sems), 8), sharex=True, squeeze=False)
+    for j, sem in enumerate(sems):
+        rows = [p for p in points if p["semantics"] == sem]
+        for i, (key, lo_k, hi_k, ylabel) in enumerate(metrics_):
+            ax = axes[i, j]
+            for app in dict.fromkeys(str(p["approach"]) for p in rows):
+                pts = [p for p in rows if p["approach"] == app]
+                x = np.array([float(p["syncs_per_hour"]) for p in pts])  # type: ignore[arg-type]
+                y = np.array([float(p[key]) for p in pts])  # type: ignore[arg-type]
+                lo = np.array([float(p[lo_k]) for p in pts])  # type: ignore[arg-type]
+                hi = np.array([float(p[hi_k]) for p in pts])  # type: ignore[arg-type]
+                err = np.vstack([np.maximum(y - lo, 0.0), np.maximum(hi - y, 0.0)])
+                if all(p["parameter"] == "none" for p in pts):
+                    for xk, yk, ek in zip(x, y, err.T):
+                        if xk > 0:
+                            ax.errorbar([xk], [yk], yerr=ek[:, None], marker="*", ms=12, ls="none",
+                                        color=colour[app], label=f"{app} (end point)")
+                        else:
+                            ax.axhline(yk, color=colour[app], ls=":", lw=1.2)
+                            ax.errorbar([x_zero], [yk], yerr=ek[:, None], marker="D", ms=7, ls="none",
+                                        color=colour[app], label=f"{app} (no sync; drawn at left edge)")
+                    continue
+                ok = x > 0
+                order = np.argsort(x[ok])
+                ax.errorbar(x[ok][order], y[ok][order], yerr=err[:, ok][:, order], marker="o", ms=4, lw=1.2,
+                            capsize=2, color=colour[app], label=app)
+            ax.set_xscale("log")
+            ax.set_ylabel(ylabel)
+            ax.grid(alpha=0.3, which="both")
+            if i == 0:
+                ax.set_title(f"{sem} semantics")
+                ax.legend(fontsize=7, loc="best")
+        axes[1, j].set_xlabel("syncs per hour (log; 1200/h = every 3 s tick)")
+    fig.suptitle("Communication against accuracy: MDTS vs triggered Kalman filters (same seeds)")
+    return _save(fig, out, stem)

@@ -1,0 +1,1 @@
+"""The studies: paper, failure, uncertainty, trade-off, replay of recordings, calibration."""

@@ -1,0 +1,175 @@
+"""``twinbench reproduce failure``: the paper's failure experiment (Sec. 5.2), with detectors compared.
+
+The paper breaks the box at 600 s of a 2500 s run (:func:`twinbench.system.faults.reference_fault`) and
+shows that MDTS, checking the consistency of its twins, notices and turns the heater off while the
+classical PT keeps heating. Here every detector runs on the same faults and seeds:
+
+* the reference fault, 100 runs: latency, misses, temperature and heater energy after the fault;
+* 100 fault-free runs: false alarms per hour at each detector's default setting;
+* a small fault (G_box × 1.5 at 600 s), where detectors differ;
+* trade-off curves: each detector's threshold swept, latency on the small fault against false
+  alarms per hour on fault-free runs (one curve per detector).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import io
+import time
+from dataclasses import dataclass
+from typing import Callable
+
+import numpy as np
+
+from twinbench.analysis import alarms
+from twinbench.detectors import base as detectors
+from twinbench.engines import harness
+from twinbench.estimators.approaches import APPROACHES, approach
+from twinbench.detectors.base import Detector
+from twinbench.core.errors import TwinbenchError
+from twinbench.system.faults import Fault, InsulationLoss, first_fault_time, reference_fault
+from twinbench.engines.harness import Scenario, Trace
+
+ProgressFn = Callable[[str], None]
+
+DEADLINE_S = 300.0
+"""A detection later than this after the fault counts as missed."""
+
+
+@dataclass(frozen=True)
+class Config:
+    """One approach with one detector (``none``: the classical system, no detector)."""
+
+    approach: str
+    detector: str
+
+
+def default_configs() -> tuple[Config, ...]:
+    """PT without detector; MDTS with every detector; the (batch) Kalman filter with every detector."""
+    out = [Config("PT", "none")]
+    for d in ("consistency", "consistency-authors", "nis", "cusum"):
+        out.append(Config("MDTS", d))
+    # BKF: the Kalman filter of baselines/kf.py vectorised over runs, equal to filterpy's to 1e-10
+    # (tests/baselines/test_batch_kf.py) and ~30x faster, so 100-run tables take seconds.
+    kf = "BKF" if "BKF" in APPROACHES else None
+    if kf is not None:
+        for d in ("consistency", "nis", "cusum"):
+            out.append(Config(kf, d))
+    return tuple(out)
+
+
+def small_fault() -> InsulationLoss:
+    """G_box × 1.5 from 600 s: a fault a detector has to work for."""
+    return InsulationLoss(start_s=600.0, g_box_factor=1.5)
+
+
+def run_config(scenario: Scenario, cfg: Config, runs: int, seed: int) -> Trace:
+    det = None if cfg.detector == "none" else detectors.detector(cfg.detector)
+    return harness.run(scenario, approach(cfg.approach), runs, seed, det)
+
+
+def run_failure(
+    base: Scenario, configs: tuple[Config, ...], runs: int, seed: int, progress: ProgressFn | None = None
+) -> tuple[dict[str, object], list[tuple[Trace, float | None]], dict[str, Trace]]:
+    """Every config on the reference fault, fault-free and the small fault (same seeds)."""
+    cases: dict[str, tuple[Fault, ...]] = {"reference": (reference_fault(),), "none": (), "small": (small_fault(),)}
+    summary: dict[str, object] = {}
+    rows: list[tuple[Trace, float | None]] = []
+    reference_traces: dict[str, Trace] = {}
+    for case, faults in cases.items():
+        sc = dataclasses.replace(base, faults=faults)
+        block: dict[str, object] = {}
+        for cfg in configs:
+            if progress is not None:
+                progress(f"{case} fault: {cfg.approach} with {cfg.detector}, {runs} runs")
+            t0 = time.perf_counter()
+            tr = run_config(sc, cfg, runs, seed)
+            s = alarms.detection_summary(tr, sc, DEADLINE_S)
+            s["wall_time_s"] = round(time.perf_counter() - t0, 3)
+            block[f"{cfg.approach}/{cfg.detector}"] = s
+            rows.append((tr, first_fault_time(faults)))
+            if case == "reference":
+                reference_traces[f"{cfg.approach}/{cfg.detector}"] = tr
+        summary[case] = block
+    return summary, rows, reference_traces
+
+
+SWEEPS: dict[str, tuple[str, tuple[float, ...]]] = {
+    "consistency": ("r", (0.05, 0.2, 0.4, 0.6, 0.8, 0.9, 0.95)),
+    "nis": ("gate", (1.0, 1.5, 2.0, 3.0, 4.0, 6.635)),
+    "cusum": ("h", (0.5, 1.0, 2.0, 3.0, 5.0, 8.0)),
+}
+"""Threshold grids of the trade-off curves (parameter name, values)."""
+
+
+def swept_detector(kind: str, value: float) -> Detector:
+    """Built-in detector ``kind`` at its defaults with its threshold (:data:`SWEEPS`) set to ``value``."""
+    d = detectors.detector(kind)
+    if not isinstance(d, Detector):
+        raise TwinbenchError(f"detector {kind} is a plug-in: the failure study sweeps built-in thresholds only")
+    return d.with_threshold(value)
+
+
+def tradeoff(
+    base: Scenario, pairs: tuple[tuple[str, str], ...], runs: int, seed: int, progress: ProgressFn | None = None
+) -> list[dict[str, object]]:
+    """Latency on the small fault vs false alarms per hour, per (approach, detector kind) and threshold."""
+    clean = dataclasses.replace(base, faults=())
+    faulty = dataclasses.replace(base, faults=(small_fault(),))
+    out: list[dict[str, object]] = []
+    for app, kind in pairs:
+        pname, grid = SWEEPS[kind]
+        for v in grid:
+            if progress is not None:
+                progress(f"trade-off: {app} {kind} {pname}={v:g}")
+            det = swept_detector(kind, v)
+            fa = alarms.false_alarm_summary(harness.run(clean, approach(app), runs, seed, det))
+            ds = alarms.detection_summary(harness.run(faulty, approach(app), runs, seed, det), faulty, DEADLINE_S)
+            out.append(
+                {
+                    "approach": app, "detector": kind, "parameter": pname, "value": v,
+                    "false_alarms_per_hour": fa["false_alarms_per_hour"],
+                    "latency_median_s": ds["latency_median_s"],
+                    "detected": ds["detected_within_deadline"], "missed": ds["missed"],
+                    "alarms_before_fault": ds["alarms_before_fault"], "runs": runs,
+                }
+            )
+    return out
+
+
+TRADEOFF_COLUMNS = (
+    "approach", "detector", "parameter", "value", "false_alarms_per_hour", "latency_median_s",
+    "detected", "missed", "alarms_before_fault", "runs",
+)
+
+
+def tradeoff_csv(rows: list[dict[str, object]]) -> str:
+    buf = io.StringIO()
+    buf.write(",".join(TRADEOFF_COLUMNS) + "\n")
+    for r in rows:
+        buf.write(",".join("" if r[c] is None else str(r[c]) for c in TRADEOFF_COLUMNS) + "\n")
+    return buf.getvalue()
+
+
+def table(summary: dict[str, object]) -> str:
+    """The printed table: one line per approach/detector and fault case."""
+    lines = [
+        f"{'fault':<10} {'approach/detector':<26} {'detected':>8} {'missed':>6} {'early':>5} "
+        f"{'lat med':>7} {'FA/h':>7} {'maxT':>6} {'E kJ':>7}"
+    ]
+    lines.append("-" * len(lines[0]))
+    for case, block in summary.items():
+        if not isinstance(block, dict) or case not in ("reference", "none", "small"):
+            continue
+        for key, s in block.items():
+            if case == "none":
+                fa = s["false_alarms_per_hour"]
+                lines.append(f"{case:<10} {key:<26} {'':>8} {'':>6} {'':>5} {'':>7} {fa:7.4f}")
+                continue
+            lat = s["latency_median_s"]
+            lines.append(
+                f"{case:<10} {key:<26} {s['detected_within_deadline']:>8} {s['missed']:>6} "
+                f"{s['alarms_before_fault']:>5} {'-' if lat is None else f'{lat:.0f}':>7} {'':>7} "
+                f"{s['max_true_t_after_fault_c']:6.1f} {s['heater_energy_after_fault_kj_mean']:7.1f}"
+            )
+    return "\n".join(lines)

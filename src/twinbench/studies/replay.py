@@ -1,0 +1,713 @@
+"""Open-loop replay of a recorded run: twins and Kalman baselines on the real readings, every detector.
+
+The recorded heater command is the input (held from one sample to the next, :mod:`twinbench.data.recordings`),
+so nothing is controlled here: each approach follows the recording and each detector watches the
+approach's signals at every sample — the model's prediction x⁻ ± σ⁻ of the box temperature before
+the reading, the reading y ± σ_y (σ_y = 0.5/√3/√2 ≈ 0.204 °C, ``sensors.AveragedSensor().sigma_c``)
+and the innovation variance S of ν = y − x⁻ (:mod:`twinbench.detectors.base`).
+
+Approaches (:data:`APPROACHES`):
+
+* ``UADT``: the twin alone, in the paper's semantics. Between samples it takes Euler steps of
+  :func:`twinbench.engines.lockstep.twin_step_paper` (UReal arithmetic) at the preset's solver step — an
+  interval Δ is cut into n = max(1, round(Δ/dt)) equal steps of Δ/n — adding the paper's numerical
+  error (step²) to both σ's per step. T_room is the recorded room temperature, held like the heater.
+  Prior = the twin's T ± σ_T, S = σ_T² + σ_y².
+* ``MDTS``: the same twin; at each sample it fuses the twin with the reading (inverse variance,
+  paper Sec. 4.2) and, when σ_T exceeds the reliability limit (0.3 °C), resets T to the fused value.
+  The paper also resets Th to the mean of the twin's and a *heater reading*; the real incubator has
+  no heater sensor, so Th is shifted by the same correction as T (the twin's T − Th is kept) and
+  σ_Th is kept. Resets happen only at samples (there are no readings in between).
+* ``KF``: the linear Kalman filter of ``baselines/batch_kf.py`` ((K1)-(K3); model and Q of
+  ``baselines/model.py``), predicting over each actual interval (its ZOH model is built per interval,
+  rounded to :attr:`ReplayConfig.kf_interval_resolution_s`) with u = [heater, recorded T_room].
+* ``UKF``: the unscented filter of ``baselines/ukf.py`` (state T, Th, G_box), same inputs.
+* plug-in estimators (an entry point of ``twinbench.estimators.base`` or a "module:factory" string,
+  :mod:`twinbench.core.registry`): the per-tick protocol (:mod:`twinbench.estimators.base`) with one run,
+  built for the preset's scenario, fed the recorded heater and room temperature held over each
+  actual interval (:class:`~twinbench.estimators.base.KnownInputs`) — :func:`run_estimator`.
+
+Detectors: the built-ins (:data:`twinbench.detectors.base.DETECTORS`) by default; plug-in detectors
+(``--detectors``) run on KF, UKF and plug-in estimators, not on the compiled UADT/MDTS twins.
+
+Initial state: T(0) = the first reading ± σ_y; Th(0) = T(0) (or ``th0_c``) ± the preset's
+``twin_initial.th_sigma_c``.
+
+Re-arm rule (one rule, every approach, every detector): an alarm does not latch. At the sample of an
+alarm the approach is re-synchronised with the reading — T := y, σ_T := σ_y, Th := Th + (y − T⁻)
+(the model's T − Th kept), σ_Th kept, and for a Kalman filter the T row/column of P replaced by
+(σ_y², 0); a plug-in estimator through its optional ``resync`` hook, applied after its step — and
+the detector's state (consecutive count, CUSUM sums; a plug-in's ``init``) is reset. The next alarm can
+fire from the next sample on. Until the first alarm a run is identical to the alarm-free run, which
+is what :func:`choose_settings` uses.
+
+Gaps (missing ticks) are predicted across with the recorded heater and room temperature held.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+
+import numpy as np
+from numba import njit
+
+from twinbench.estimators import approaches as approaches_mod
+from twinbench.detectors import base as det_mod
+from twinbench.core import registry
+from twinbench.data.recordings import Events, Recording
+from twinbench.detectors.base import AnyDetector, Detector, DetectorSignals, detector_tick
+from twinbench.core.errors import TwinbenchError, require_positive
+from twinbench.core.arith import fuse
+from twinbench.estimators.base import KnownInputs
+from twinbench.engines.lockstep import twin_params, twin_step_paper
+from twinbench.system.plants import PlantPreset
+from twinbench.system.sensors import AveragedSensor
+
+APPROACHES: tuple[str, ...] = ("UADT", "MDTS", "KF", "UKF")
+EVENT_MARGIN_S = 60.0
+"""An alarm up to this long after a lid closes still counts as detecting that opening (a choice)."""
+
+
+@dataclass(frozen=True)
+class ReplayConfig:
+    """Choices of the replay; defaults documented per field."""
+
+    sensor: AveragedSensor = field(default_factory=AveragedSensor)
+    """The averaged DS18S20 pair: σ_y = 0.5/√3/√2 ≈ 0.204 °C (paper Sec. 3.1)."""
+    reliability_limit_c: float = 0.3
+    """MDTS resets when σ_T exceeds this (paper: 0.3 °C)."""
+    numerical_error: bool = True
+    """Paper semantics: add step² to the twin's σ's after every Euler step."""
+    th0_c: float | None = None
+    """Th at the first sample (°C); None: the first reading."""
+    kf_interval_resolution_s: float = 0.01
+    """Kalman models are built for intervals rounded to this (s): at most 5 ms off a ~3 s interval,
+    while the box warms by at most ~0.1 °C/s in these recordings (≤ 0.5 mK, against σ_y = 0.2 °C)."""
+
+    def __post_init__(self) -> None:
+        require_positive("reliability_limit_c", self.reliability_limit_c)
+        require_positive("kf_interval_resolution_s", self.kf_interval_resolution_s)
+
+
+@dataclass(frozen=True)
+class Signals:
+    """One approach with one detector over a recording; per-sample arrays of shape (n_samples,)."""
+
+    approach: str
+    detector: str
+    time_s: np.ndarray
+    reading: np.ndarray
+    prior_x: np.ndarray
+    """The model's T before the reading, °C."""
+    prior_sigma: np.ndarray
+    innovation_var: np.ndarray
+    """S, °C²."""
+    perceived_x: np.ndarray
+    """What the approach would hand a controller (twin T, fused value, KF posterior), °C."""
+    perceived_sigma: np.ndarray
+    alarm: np.ndarray
+    """bool: the detector fired at the sample (then the re-arm rule re-synchronised the approach)."""
+    resets: np.ndarray
+    """int: MDTS reliability resets at the sample (0 elsewhere)."""
+
+    @property
+    def alarm_times_s(self) -> np.ndarray:
+        return self.time_s[self.alarm]
+
+
+def preset_2021() -> PlantPreset:
+    """The incubator of 2020–2021 (:func:`twinbench.system.plants.incubator_2021`)."""
+    from twinbench.system import plants
+
+    return plants.incubator_2021()
+
+
+def resolve_preset(name: str) -> PlantPreset:
+    """A replay preset: a name of :data:`twinbench.system.plants.PRESETS` or a preset file (.toml)."""
+    from twinbench.system import plants
+
+    return plants.preset(name)
+
+
+# --- the twin (UADT, MDTS), compiled -----------------------------------------------------------
+
+
+@njit(cache=True, error_model="numpy")
+def _twin_replay(
+    mdts: bool, time_s: np.ndarray, y: np.ndarray, heater: np.ndarray, room: np.ndarray,
+    theta: np.ndarray, theta_sigma: np.ndarray, th0: float, sth0: float,
+    dt_solver: float, numerical_error: bool, sigma_reading: float, limit: float,
+    det_kind: int, det_p1: float, det_p2: float, det_n: int,
+    out_prior_x: np.ndarray, out_prior_s: np.ndarray, out_innov: np.ndarray,
+    out_px: np.ndarray, out_ps: np.ndarray, out_alarm: np.ndarray, out_resets: np.ndarray,
+) -> None:
+    """UADT/MDTS over the samples with the re-arm rule (module docstring); writes the out_ arrays."""
+    tp = twin_params(theta, theta_sigma)  # the parameters as UReal pairs, as run_lockstep loads them
+    mt = y[0]
+    st = sigma_reading
+    mth = th0
+    sth = sth0
+    count = 0
+    gp = 0.0
+    gn = 0.0
+    vr = sigma_reading * sigma_reading
+    for k in range(y.shape[0]):
+        if k > 0:
+            d = time_s[k] - time_s[k - 1]
+            n = max(1, int(round(d / dt_solver)))
+            h = d / n
+            ne = h * h if numerical_error else 0.0
+            for _ in range(n):
+                mt, st, mth, sth = twin_step_paper(heater[k - 1], mt, st, mth, sth, tp, room[k - 1], h, ne, False)
+        out_prior_x[k] = mt
+        out_prior_s[k] = st
+        s_var = st * st + vr
+        out_innov[k] = s_var
+        alarm, count, gp, gn = detector_tick(
+            det_kind, det_p1, det_p2, det_n, mt, st, y[k], sigma_reading, s_var, count, gp, gn
+        )
+        out_alarm[k] = alarm
+        out_resets[k] = 0
+        if alarm:
+            mth = mth + (y[k] - mt)
+            mt = y[k]
+            st = sigma_reading
+            count = 0
+            gp = 0.0
+            gn = 0.0
+            out_px[k] = mt
+            out_ps[k] = st
+            continue
+        if mdts:
+            fx, fs = fuse(y[k], sigma_reading, mt, st)
+            out_px[k] = fx
+            out_ps[k] = fs
+            if st > limit:
+                mth = mth + (fx - mt)
+                mt = fx
+                st = fs
+                out_resets[k] = 1
+        else:
+            out_px[k] = mt
+            out_ps[k] = st
+
+
+def _empty(n: int) -> dict[str, np.ndarray]:
+    return {
+        "prior_x": np.empty(n), "prior_sigma": np.empty(n), "innovation_var": np.empty(n),
+        "perceived_x": np.empty(n), "perceived_sigma": np.empty(n),
+        "alarm": np.zeros(n, dtype=np.bool_), "resets": np.zeros(n, dtype=np.int64),
+    }
+
+
+def _th0(rec: Recording, config: ReplayConfig) -> float:
+    return float(rec.box_c[0]) if config.th0_c is None else float(config.th0_c)
+
+
+def run_twin(rec: Recording, preset: PlantPreset, approach: str, det: AnyDetector, config: ReplayConfig) -> Signals:
+    """UADT or MDTS over ``rec`` with detector ``det`` (see the module docstring)."""
+    if approach not in ("UADT", "MDTS"):
+        raise TwinbenchError(f"run_twin: approach must be UADT or MDTS, got {approach!r}")
+    if not isinstance(det, Detector):
+        raise TwinbenchError(f"detector {det.name} is a plug-in: replay's compiled {approach} twin runs the built-in "
+                             "detectors only (plug-in detectors run on KF, UKF and plug-in estimators)")
+    n = rec.n_samples
+    o = _empty(n)
+    _twin_replay(
+        approach == "MDTS", np.ascontiguousarray(rec.time_s, dtype=np.float64),
+        np.ascontiguousarray(rec.box_c, dtype=np.float64), rec.heater.astype(np.float64),
+        np.ascontiguousarray(rec.room_c, dtype=np.float64),
+        preset.twin.as_array(), preset.twin_sigma.as_array(), _th0(rec, config), float(preset.twin_initial.th_sigma_c),
+        float(preset.solver_step_s), bool(config.numerical_error), float(config.sensor.sigma_c),
+        float(config.reliability_limit_c), int(det.kind), float(det.p1), float(det.p2), int(det.n_consecutive),
+        o["prior_x"], o["prior_sigma"], o["innovation_var"], o["perceived_x"], o["perceived_sigma"],
+        o["alarm"], o["resets"],
+    )
+    return Signals(approach, det.name, rec.time_s, rec.box_c, **o)
+
+
+# --- the Kalman baselines and plug-in estimators -------------------------------------------------
+
+
+def _detect(det: AnyDetector, state: object, k: int, time_s: float, prior_x: float, prior_sigma: float,
+            reading: float, sigma_reading: float, innovation_var: float) -> tuple[object, bool]:
+    """One sample of ``det`` for one run: the compiled :func:`detector_tick` for a built-in (its
+    state a (count, g⁺, g⁻) tuple), the protocol's ``step`` for a plug-in."""
+    if isinstance(det, Detector):
+        count, gp, gn = state  # type: ignore[misc]
+        alarm, count, gp, gn = detector_tick(det.kind, det.p1, det.p2, det.n_consecutive, prior_x, prior_sigma,
+                                             reading, sigma_reading, innovation_var, count, gp, gn)
+        return (count, gp, gn), bool(alarm)
+    sig = DetectorSignals(k, time_s, np.array([reading]), sigma_reading, np.array([prior_x]),
+                          np.array([prior_sigma]), np.array([innovation_var]))
+    state, alarm = det.step(state, sig)
+    return state, bool(alarm[0])
+
+
+def _detector_state(det: AnyDetector) -> object:
+    """A fresh (re-armed) detector state for one run."""
+    return (0, 0.0, 0.0) if isinstance(det, Detector) else det.init(1)
+
+
+
+@dataclass
+class _ModelCache:
+    """Kalman models per rounded interval, built on demand (a per-replay cache, not global)."""
+
+    scenario: object
+    resolution_s: float
+    mask: np.ndarray | None
+    kf_config: object
+    models: dict[int, object] = field(default_factory=dict)
+
+    def get(self, interval_s: float):  # type: ignore[no-untyped-def]
+        from twinbench.baselines import model as mdl
+
+        key = max(1, int(round(interval_s / self.resolution_s)))
+        if key not in self.models:
+            self.models[key] = mdl.build(self.scenario, self.kf_config, key * self.resolution_s, self.mask)  # type: ignore[arg-type]
+        return self.models[key]
+
+
+def _scenario(preset: PlantPreset, config: ReplayConfig):  # type: ignore[no-untyped-def]
+    from twinbench.engines.harness import Scenario
+
+    return Scenario(plant=preset, sensor=config.sensor, reliability_limit_c=config.reliability_limit_c)
+
+
+def _initial_cov(preset: PlantPreset, config: ReplayConfig) -> np.ndarray:
+    return np.diag([config.sensor.sigma_c**2, max(preset.twin_initial.th_sigma_c**2, 1e-6)])
+
+
+def run_kf(rec: Recording, preset: PlantPreset, det: AnyDetector, config: ReplayConfig,
+           cache: _ModelCache | None = None) -> Signals:
+    """The KF baseline (``baselines/batch_kf.py`` predict/update) over ``rec`` with detector ``det``."""
+    from twinbench.baselines import batch_kf
+
+    if cache is None:
+        cache = model_cache(preset, "KF", config)
+    assert cache is not None
+    n = rec.n_samples
+    o = _empty(n)
+    r_c2 = config.sensor.sigma_c**2
+    x = np.array([[rec.box_c[0], _th0(rec, config)]])
+    p = _initial_cov(preset, config)[None]
+    dstate = _detector_state(det)
+    for k in range(n):
+        y = float(rec.box_c[k])
+        if k > 0:
+            m = cache.get(float(rec.time_s[k] - rec.time_s[k - 1]))
+            u = np.array([[float(rec.heater[k - 1]), float(rec.room_c[k - 1])]])
+            x, p = batch_kf.predict(x, p, u, m)
+        px, ps = float(x[0, 0]), math.sqrt(float(p[0, 0, 0]))
+        s_var = float(p[0, 0, 0]) + r_c2
+        o["prior_x"][k], o["prior_sigma"][k], o["innovation_var"][k] = px, ps, s_var
+        dstate, alarm = _detect(det, dstate, k, float(rec.time_s[k]), px, ps, y, config.sensor.sigma_c, s_var)
+        o["alarm"][k] = alarm
+        if alarm:
+            x = np.array([[y, float(x[0, 1]) + (y - px)]])
+            p = np.array([[[r_c2, 0.0], [0.0, float(p[0, 1, 1])]]])
+            dstate = _detector_state(det)
+        else:
+            x, p, _ = batch_kf.update(x, p, np.array([y]), r_c2)
+        o["perceived_x"][k], o["perceived_sigma"][k] = float(x[0, 0]), math.sqrt(float(p[0, 0, 0]))
+    return Signals("KF", det.name, rec.time_s, rec.box_c, **o)
+
+
+def run_ukf(rec: Recording, preset: PlantPreset, det: AnyDetector, config: ReplayConfig,
+            cache: _ModelCache | None = None) -> Signals:
+    """The UKF baseline (``baselines/ukf.py``: T, Th, G_box) over ``rec`` with detector ``det``."""
+    from twinbench.baselines import ukf as ukf_mod
+
+    ucfg = ukf_mod.UKFConfig()
+    scenario = _scenario(preset, config)
+    if cache is None:
+        cache = model_cache(preset, "UKF", config)
+    assert cache is not None
+    est = ukf_mod.make_ukf(scenario, ucfg)
+    f = est.new_filter()
+    nx = ucfg.dim_x
+    r_c2 = config.sensor.sigma_c**2
+    f.x[0] = rec.box_c[0]
+    f.x[1] = _th0(rec, config)
+    f.P[:2, :2] = _initial_cov(preset, config)
+    f.P[:2, 2:] = 0.0
+    f.P[2:, :2] = 0.0
+    theta = preset.twin.as_array()
+    qp = np.diag(est.q_params())
+    n = rec.n_samples
+    o = _empty(n)
+    dstate = _detector_state(det)
+    for k in range(n):
+        y = float(rec.box_c[k])
+        if k > 0:
+            d = float(rec.time_s[k] - rec.time_s[k - 1])
+            m = cache.get(d)
+            u = np.array([[float(rec.heater[k - 1]), float(rec.room_c[k - 1])]])
+            q = np.zeros((nx, nx))
+            q[:2, :2] = m.q(f.x[None, :2].copy(), u)[0]
+            q[2:, 2:] = qp
+            f.Q = q
+            fx = ukf_mod.Transition(theta, float(rec.room_c[k - 1]), ucfg.augment_c_air)
+            f.predict(dt=d, fx=fx, heater=float(rec.heater[k - 1]))
+        else:
+            f.sigmas_f = f.points_fn.sigma_points(f.x, f.P)
+            f.x_prior = f.x.copy()
+            f.P_prior = f.P.copy()
+        px, ps = float(f.x[0]), math.sqrt(float(f.P[0, 0]))
+        s_var = float(f.P[0, 0]) + r_c2
+        o["prior_x"][k], o["prior_sigma"][k], o["innovation_var"][k] = px, ps, s_var
+        dstate, alarm = _detect(det, dstate, k, float(rec.time_s[k]), px, ps, y, config.sensor.sigma_c, s_var)
+        o["alarm"][k] = alarm
+        if alarm:
+            f.x[1] = f.x[1] + (y - px)
+            f.x[0] = y
+            f.P[0, :] = 0.0
+            f.P[:, 0] = 0.0
+            f.P[0, 0] = r_c2
+            dstate = _detector_state(det)
+        else:
+            f.update(np.array([y]))
+        o["perceived_x"][k], o["perceived_sigma"][k] = float(f.x[0]), math.sqrt(float(f.P[0, 0]))
+    return Signals("UKF", det.name, rec.time_s, rec.box_c, **o)
+
+
+def run_estimator(rec: Recording, preset: PlantPreset, approach: approaches_mod.Approach, det: AnyDetector,
+                  config: ReplayConfig) -> Signals:
+    """A per-tick (plug-in) estimator over ``rec``, one run, with detector ``det`` and the re-arm rule.
+
+    Sample k: ``step`` with the reading, the heater command and room temperature recorded at
+    sample k − 1 (held over the interval; at k = 0 those of sample 0 and interval 0), then the
+    detector on the estimate's prior; on an alarm the estimator's ``resync`` hook (if any) is
+    applied to the post-step state, the perceived value becomes the reading ± σ_y, and the
+    detector is re-armed. ``resets`` counts the estimator's syncs.
+    """
+    est = approach.make_estimator(_scenario(preset, config))
+    resync = getattr(est, "resync", None)
+    sr = float(config.sensor.sigma_c)
+    n = rec.n_samples
+    o = _empty(n)
+    state = est.init(1)
+    dstate = _detector_state(det)
+    for k in range(n):
+        y = np.array([float(rec.box_c[k])])
+        j = max(k - 1, 0)
+        inputs = KnownInputs(heater=np.array([float(rec.heater[j])]), room_c=np.array([float(rec.room_c[j])]))
+        interval = float(rec.time_s[k] - rec.time_s[k - 1]) if k > 0 else 0.0
+        state, e = est.step(state, y, inputs, interval)
+        px, ps, s_var = float(e.prior_x[0]), float(e.prior_sigma[0]), float(e.innovation_var[0])
+        o["prior_x"][k], o["prior_sigma"][k], o["innovation_var"][k] = px, ps, s_var
+        dstate, alarm = _detect(det, dstate, k, float(rec.time_s[k]), px, ps, float(y[0]), sr, s_var)
+        o["alarm"][k] = alarm
+        o["resets"][k] = int(bool(e.synced[0]))
+        o["perceived_x"][k], o["perceived_sigma"][k] = float(e.x[0]), float(e.sigma[0])
+        if alarm:
+            if resync is not None:
+                state = resync(state, y, sr, np.array([True]))
+                o["perceived_x"][k], o["perceived_sigma"][k] = float(y[0]), sr
+            dstate = _detector_state(det)
+    return Signals(approach.name, det.name, rec.time_s, rec.box_c, **o)
+
+
+def model_cache(preset: PlantPreset, approach: str, config: ReplayConfig = ReplayConfig()) -> _ModelCache | None:
+    """A cache of Kalman models for one preset and approach (None for the twins), to share across runs."""
+    from twinbench.baselines import ukf as ukf_mod
+    from twinbench.baselines.model import KFConfig
+
+    if approach == "KF":
+        return _ModelCache(_scenario(preset, config), config.kf_interval_resolution_s, None, KFConfig())
+    if approach == "UKF":
+        ucfg = ukf_mod.UKFConfig()
+        return _ModelCache(_scenario(preset, config), config.kf_interval_resolution_s,
+                           ukf_mod.state_block_mask(ucfg), ucfg.kf)
+    return None
+
+
+def run(rec: Recording, preset: PlantPreset, approach: str, det: AnyDetector, config: ReplayConfig = ReplayConfig(),
+        cache: _ModelCache | None = None) -> Signals:
+    """One approach with one detector over ``rec`` (dispatch to run_twin / run_kf / run_ukf, or
+    :func:`run_estimator` for a plug-in); ``cache``: from :func:`model_cache` for the same preset
+    and approach, or None."""
+    if approach in ("UADT", "MDTS"):
+        return run_twin(rec, preset, approach, det, config)
+    if approach == "KF":
+        return run_kf(rec, preset, det, config, cache)
+    if approach == "UKF":
+        return run_ukf(rec, preset, det, config, cache)
+    return run_estimator(rec, preset, replay_approach(approach), det, config)
+
+
+def replay_approach(name: str) -> approaches_mod.Approach:
+    """A plug-in approach for replay; built-ins other than :data:`APPROACHES` are refused."""
+    if not registry.is_spec(name) and approaches_mod.REGISTRY.entry(name, "replay").builtin:
+        raise TwinbenchError(f"unknown replay approach {name!r} (known: {', '.join(APPROACHES)}, "
+                             "or a plug-in estimator)")
+    return approaches_mod.approach(name, "replay")
+
+
+def parse_approaches(text: str) -> tuple[str, ...]:
+    """Comma-separated replay approaches (built-in or plug-in), checked."""
+    names: list[str] = []
+    for a in (t.strip() for t in text.split(",") if t.strip()):
+        name = a if a in APPROACHES else replay_approach(a).name
+        if name in names:
+            raise TwinbenchError(f"replay approach {name} listed twice")
+        names.append(name)
+    if not names:
+        raise TwinbenchError("no replay approach given")
+    return tuple(names)
+
+
+def runs_detector(approach: str, det: AnyDetector) -> bool:
+    """True if replay pairs ``approach`` with ``det`` (the compiled twins run built-ins only)."""
+    return isinstance(det, Detector) or approach not in ("UADT", "MDTS")
+
+
+def parse_detectors(text: str | None) -> tuple[str, ...]:
+    """``--detectors``: comma-separated names (built-in, plug-in, "module:factory"); None: the built-ins."""
+    if text is None:
+        return tuple(det_mod.DETECTORS)
+    names: list[str] = []
+    for d in (t.strip() for t in text.split(",") if t.strip()):
+        entry = det_mod.REGISTRY.entry(d, "--detectors")
+        entry.load()
+        if entry.name in names:
+            raise TwinbenchError(f"detector {entry.name} listed twice in --detectors")
+        names.append(entry.name)
+    if not names:
+        raise TwinbenchError("--detectors is empty")
+    return tuple(names)
+
+
+# --- detector settings ---------------------------------------------------------------------------
+
+SWEEP_GRIDS: dict[str, tuple[str, tuple[float, ...]]] = {
+    "consistency": ("r", (0.0, 0.01, 0.02, 0.05, 0.1, 0.2, 0.3, 0.5, 0.7, 0.9)),
+    "consistency-authors": ("r", (0.0, 0.01, 0.02, 0.05, 0.1, 0.2, 0.3, 0.5, 0.7, 0.9)),
+    "nis": ("gate", (1000.0, 500.0, 200.0, 100.0, 50.0, 30.0, 20.0, 15.0, 10.83, 6.635, 3.841, 2.706)),
+    "cusum": ("h", (256.0, 128.0, 64.0, 48.0, 32.0, 24.0, 16.0, 12.0, 8.0, 6.0, 4.0, 2.0)),
+}
+"""The one threshold swept per detector, least to most sensitive (the others stay at their defaults:
+consistency K and n, NIS n = 3, CUSUM drift 0.5). NIS gates include the χ²₁ 0.90/0.95/0.99/0.999
+quantiles 2.706, 3.841, 6.635, 10.83."""
+
+
+def with_threshold(name: str, value: float) -> Detector:
+    """The named built-in detector at its defaults with its swept threshold set to ``value``."""
+    d = det_mod.detector(name)
+    if not isinstance(d, Detector):
+        raise TwinbenchError(f"detector {name} is a plug-in: it has no threshold to tune")
+    return d.with_threshold(value)
+
+
+def threshold_of(name: str, d: Detector) -> float:
+    """The swept threshold's value of a detector."""
+    return d.threshold
+
+
+def first_alarm(sig: Signals, d: AnyDetector, sigma_reading: float) -> int:
+    """Index of the first sample where ``d`` fires on ``sig``'s signals (-1: never)."""
+    state = _detector_state(d)
+    for k in range(sig.time_s.shape[0]):
+        state, a = _detect(d, state, k, float(sig.time_s[k]), float(sig.prior_x[k]), float(sig.prior_sigma[k]),
+                           float(sig.reading[k]), sigma_reading, float(sig.innovation_var[k]))
+        if a:
+            return k
+    return -1
+
+
+@dataclass(frozen=True)
+class Setting:
+    """A detector setting chosen for one approach, and how."""
+
+    approach: str
+    detector: AnyDetector
+    threshold_name: str
+    """The tuned threshold's name ("" for a plug-in detector: none)."""
+    threshold: float
+    """Its value (NaN for a plug-in detector)."""
+    clean: bool
+    """True: no alarm on the tuning recording; False: every grid value alarmed (least sensitive kept)."""
+    how: str
+
+
+def choose_settings(
+    rec: Recording, preset: PlantPreset, approaches: tuple[str, ...], config: ReplayConfig = ReplayConfig(),
+    detector_names: tuple[str, ...] | None = None,
+) -> dict[tuple[str, str], Setting]:
+    """Per approach and detector, the most sensitive grid threshold (:data:`SWEEP_GRIDS`) with no
+    alarm on ``rec`` (a lid-closed run: every alarm there is false). A detector without a grid (a
+    plug-in) keeps its default. ``detector_names`` None: those of :data:`SWEEP_GRIDS`.
+
+    By the re-arm rule a run equals the alarm-free run up to its first alarm, so "no alarm" is
+    checked on the alarm-free signals (one replay per approach).
+    """
+    names = tuple(SWEEP_GRIDS) if detector_names is None else detector_names
+    out: dict[tuple[str, str], Setting] = {}
+    for a in approaches:
+        sig = run(rec, preset, a, det_mod.no_detector(), config, model_cache(preset, a, config))
+        for name in names:
+            if name not in SWEEP_GRIDS:
+                out.update(default_settings((a,), (name,)))
+                continue
+            key, grid = SWEEP_GRIDS[name]
+            chosen: float | None = None
+            for v in grid:
+                if first_alarm(sig, with_threshold(name, v), config.sensor.sigma_c) < 0:
+                    chosen = v
+                else:
+                    break
+            clean = chosen is not None
+            value = chosen if chosen is not None else grid[0]
+            how = (f"most sensitive {key} on the grid with no alarm on {rec.name}" if clean
+                   else f"every {key} on the grid alarms on {rec.name}; least sensitive kept")
+            out[(a, name)] = Setting(a, with_threshold(name, value), key, float(value), clean, how)
+    return out
+
+
+def default_settings(approaches: tuple[str, ...], detector_names: tuple[str, ...] | None = None,
+                     ) -> dict[tuple[str, str], Setting]:
+    """Every detector of ``detector_names`` (None: the built-ins, :data:`twinbench.detectors.base.DETECTORS`)
+    at its default for every approach that runs it (:func:`runs_detector`)."""
+    names = tuple(det_mod.DETECTORS) if detector_names is None else detector_names
+    out = {}
+    for a in approaches:
+        for name in names:
+            d = det_mod.detector(name)
+            if not runs_detector(a, d):
+                continue
+            if isinstance(d, Detector):
+                out[(a, name)] = Setting(a, d, d.threshold_name, d.threshold, True, "default")
+            else:
+                out[(a, name)] = Setting(a, d, "", float("nan"), True, "default (plug-in, no threshold)")
+    return out
+
+
+def replay(
+    rec: Recording, preset: PlantPreset, settings: dict[tuple[str, str], Setting], config: ReplayConfig = ReplayConfig(),
+) -> list[Signals]:
+    """Every (approach, detector) of ``settings`` over ``rec``, in the settings' order."""
+    caches = {a: model_cache(preset, a, config) for a in dict.fromkeys(a for a, _ in settings)}
+    return [replace(run(rec, preset, a, s.detector, config, caches[a]), detector=name)
+            for (a, name), s in settings.items()]
+
+
+# --- metrics and output ----------------------------------------------------------------------------
+
+ALARM_COLUMNS = ("approach", "detector", "time_s")
+EVENT_COLUMNS = ("event", "kind", "time_s")
+
+
+def alarms_csv(signals: list[Signals]) -> str:
+    """``alarms.csv``: approach,detector,time_s (s from the first sample)."""
+    lines = [",".join(ALARM_COLUMNS)]
+    for s in signals:
+        lines += [f"{s.approach},{s.detector},{t:.15g}" for t in s.alarm_times_s.tolist()]
+    return "\n".join(lines) + "\n"
+
+
+def events_csv(events: Events) -> str:
+    """``events.csv`` of a results folder: event,kind,time_s (event numbered from 1, kind open/close)."""
+    lines = [",".join(EVENT_COLUMNS)]
+    lines += [f"{i + 1},{k},{t:.15g}" for i, (k, t) in enumerate(zip(events.kind, events.time_s.tolist()))]
+    return "\n".join(lines) + "\n"
+
+
+def event_metrics(sig: Signals, events: Events | None, margin_s: float = EVENT_MARGIN_S) -> dict[str, object]:
+    """Latency per opening and false alarms.
+
+    Window of opening i: [open_i, close_i + ``margin_s``]. Latency = first alarm in the window −
+    open_i (None: missed). False alarms = alarms outside every window; also given per hour of the
+    time outside the windows.
+    """
+    t = sig.alarm_times_s
+    total_s = float(sig.time_s[-1] - sig.time_s[0])
+    if events is None:
+        return {"alarms": int(t.size), "false_alarms": int(t.size),
+                "false_alarms_per_hour": (t.size / (total_s / 3600.0)) if total_s > 0 else None}
+    inside = np.zeros(t.shape, dtype=bool)
+    per_event = []
+    covered = 0.0
+    for i, (lo, hi) in enumerate(events.intervals):
+        end = hi + margin_s
+        w = (t >= lo) & (t <= end)
+        inside |= w
+        covered += max(0.0, min(end, float(sig.time_s[-1])) - max(lo, float(sig.time_s[0])))
+        first = float(t[w][0] - lo) if w.any() else None
+        per_event.append({"opening": i + 1, "open_s": lo, "close_s": hi if math.isfinite(hi) else None,
+                          "latency_s": first, "alarms_in_window": int(w.sum())})
+    outside_s = max(total_s - covered, 0.0)
+    fa = int((~inside).sum())
+    return {"alarms": int(t.size), "openings": per_event, "false_alarms": fa,
+            "false_alarms_per_hour": (fa / (outside_s / 3600.0)) if outside_s > 0 else None}
+
+
+def summary(rec: Recording, preset: PlantPreset, settings: dict[tuple[str, str], Setting], signals: list[Signals],
+            events: Events | None, config: ReplayConfig, margin_s: float = EVENT_MARGIN_S) -> dict[str, object]:
+    """``summary.json`` content: inputs, settings and per (approach, detector) metrics."""
+    rows = []
+    for s in signals:
+        st = settings[(s.approach, s.detector)]
+        m = event_metrics(s, events, margin_s)
+        rows.append({"approach": s.approach, "detector": s.detector, "threshold_name": st.threshold_name,
+                     "threshold": st.threshold, "setting_clean": st.clean, "setting_how": st.how,
+                     "n_consecutive": st.detector.n_consecutive if isinstance(st.detector, Detector) else None, "resets": int(s.resets.sum()), **m})
+    return {
+        "recording": str(rec.source), "n_samples": rec.n_samples, "duration_s": float(rec.time_s[-1]),
+        "layout": rec.layout, "preset": preset.name, "preset_source": preset.source,
+        "sigma_reading_c": config.sensor.sigma_c, "config": config,
+        "events": None if events is None else {"file": str(events.source), "intervals_s": events.intervals,
+                                               "margin_s": margin_s},
+        "re_arm_rule": ("on alarm: T := reading, sigma_T := sigma_reading, Th shifted by the same amount, "
+                        "detector state zeroed; the next alarm can fire from the next sample"),
+        "results": rows,
+    }
+
+
+def table(summ: dict[str, object]) -> str:
+    """Text table: approach × detector → threshold, latency per opening, false alarms."""
+    rows = summ["results"]
+    assert isinstance(rows, list)
+    n_open = max((len(r.get("openings", [])) for r in rows), default=0)
+    head = f"{'approach':<6} {'detector':<20} {'threshold':>12}" + "".join(
+        f" {'lat' + str(i + 1) + ' (s)':>9}" for i in range(n_open)) + f" {'false':>6} {'FA/h':>7} {'resets':>6}"
+    lines = [head]
+    for r in rows:
+        lat = ""
+        for e in r.get("openings", []):
+            v = e["latency_s"]
+            lat += f" {('miss' if v is None else f'{v:.0f}'):>9}"
+        fah = r["false_alarms_per_hour"]
+        thr = (f"{r['threshold_name']}={r['threshold']:g}" if r["threshold_name"] else "-") + (
+            "" if r["setting_clean"] else "!")
+        lines.append(f"{r['approach']:<6} {r['detector']:<20} {thr:>12}{lat} {r['false_alarms']:>6} "
+                     f"{('-' if fah is None else f'{fah:.1f}'):>7} {r['resets']:>6}")
+    return "\n".join(lines)
+
+
+def write_folder(out: Path, rec: Recording, preset: PlantPreset, settings: dict[tuple[str, str], Setting],
+                 signals: list[Signals], events: Events | None, config: ReplayConfig, command: list[str]) -> dict[str, object]:
+    """Write alarms.csv, summary.json, manifest.json, (events.csv) and the figure atomically to ``out``."""
+    from twinbench.output import figures
+    from twinbench.output import results
+
+    summ = summary(rec, preset, settings, signals, events, config)
+    free = {a: run(rec, preset, a, det_mod.no_detector(), config, model_cache(preset, a, config))
+            for a in dict.fromkeys(s.approach for s in signals)}
+    with results.atomic_dir(out) as tmp:
+        results.write_text(tmp, "alarms.csv", alarms_csv(signals))
+        if events is not None:
+            results.write_text(tmp, "events.csv", events_csv(events))
+        results.write_text(tmp, "summary.json", results.dumps(summ))
+        resolved = {"recording": str(rec.source), "preset": preset, "config": config,
+                    "settings": {f"{a}/{d}": s for (a, d), s in settings.items()}}
+        results.write_text(tmp, "manifest.json", results.dumps(results.manifest(resolved, 0, command)))
+        figures.replay_figure(
+            rec.time_s, rec.box_c,
+            {a: (s.prior_x, s.prior_sigma) for a, s in free.items()},
+            {f"{s.approach}/{s.detector}": s.alarm_times_s for s in signals},
+            None if events is None else events.intervals, tmp,
+        )
+    return summ

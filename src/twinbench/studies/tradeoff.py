@@ -1,0 +1,358 @@
+"""``twinbench reproduce tradeoff``: communication against accuracy (issue 9).
+
+Every approach that takes information from the plant only sometimes is swept over its threshold,
+on the same seeds (:func:`twinbench.engines.harness.run` / :func:`~twinbench.engines.harness.run_tick`, common
+random numbers), and placed at (syncs per hour, error):
+
+* VKF, IKF, PKF (:mod:`twinbench.baselines.triggered_kf`) over threshold_c2 / delta_c /
+  period_ticks. They do not depend on the semantics (no lock-step twin), so they are run once and
+  their rows are repeated under every semantics;
+* paper semantics: MDTS over ``scenario.reliability_limit_c``; linear: MDTS-L over the same;
+* end points: the per-step KF (BKF, every tick) and the twin that never syncs (UADT / UADT-L).
+
+Per point: syncs per hour = mean syncs per run / (duration_s / 3600 s) (at a 3 s period every
+tick is 1200.96 /h for 2500 s); mean |switch error| with the 95 % run-bootstrap CI of
+:func:`twinbench.analysis.metrics.bootstrap_mean_ci`; RMSE of perceived vs true T over all ticks and runs,
+its CI the same bootstrap of the per-run mean squared error, square-rooted (runs have equal
+ticks, so the mean of per-run MSEs is the pooled MSE and √ is monotone); coverage of ±2σ
+(:func:`twinbench.analysis.metrics.coverage`).
+
+What a "sync" counts differs (read this before comparing curves). A triggered KF's output at a
+tick without a sync uses no reading at all. MDTS / MDTS-L fuse the reading into the perceived
+temperature at *every* tick; their syncs count only twin resets (and the lock-step MDTS may reset
+several times between ticks, reading the sensor each time). ``readings_per_hour`` (summary.json)
+therefore reports the ticks per hour whose perceived value used that tick's reading
+(:data:`READS_EVERY_TICK`).
+
+Matched rates (:func:`matched`): along each swept curve, points with syncs/h > 0 are sorted by
+syncs/h (points with equal syncs/h averaged) and every figure — mean, CI bounds, RMSE and its CI
+bounds, coverage, parameter — is interpolated linearly in log(syncs/h) between the two bracketing
+points. The CI so obtained is the bracketing points' CIs interpolated, not a CI recomputed at the
+matched rate. No extrapolation: a rate outside a curve's range gives NaN (blank).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import io
+import math
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from twinbench.engines import harness
+from twinbench.analysis import metrics
+from twinbench.output import results
+from twinbench.estimators.approaches import APPROACHES
+from twinbench.baselines import triggered_kf as tkf
+from twinbench.core.errors import TwinbenchError
+from twinbench.engines.harness import Scenario, Trace
+from twinbench.studies.paper import bootstrap_rng
+
+ProgressFn = Callable[[str], None]
+
+FRONT_COLUMNS = (
+    "semantics", "approach", "parameter", "value", "syncs_per_hour", "mean_abs_switch_error_c", "ci_lo",
+    "ci_hi", "rmse_c", "rmse_ci_lo", "rmse_ci_hi", "coverage_2sigma", "runs",
+)
+MATCHED_COLUMNS = (
+    "semantics", "approach", "syncs_per_hour", "parameter", "value", "mean_abs_switch_error_c", "ci_lo",
+    "ci_hi", "rmse_c", "rmse_ci_lo", "rmse_ci_hi", "coverage_2sigma",
+)
+INTERPOLATED = (
+    "value", "mean_abs_switch_error_c", "ci_lo", "ci_hi", "rmse_c", "rmse_ci_lo", "rmse_ci_hi", "coverage_2sigma",
+)
+"""The figures of a front point interpolated at a matched rate."""
+
+SEMANTICS: tuple[str, ...] = ("paper", "linear")
+TWIN = {"paper": ("MDTS", "UADT"), "linear": ("MDTS-L", "UADT-L")}
+"""Per semantics: (the mitigated twin swept over its limit, the twin that never syncs)."""
+READS_EVERY_TICK = frozenset({"MDTS", "MDTS-L", "BKF"})
+"""Approaches whose perceived value uses the reading at every tick (the others: at syncs only)."""
+
+VKF_THRESHOLDS_C2: tuple[float, ...] = (0.0, 0.01, 0.02, 0.03, 0.04, 0.05, 0.06, 0.07, 0.08, 0.085, 0.0875, 0.088)
+"""°C². Measured (paper preset, 10 runs, seed 0): the BKF's steady P⁻₀₀ ≈ 0.021 °C², the open-loop
+filter's P⁻₀₀ never exceeds ≈ 0.0885 °C² (its model is stable, Q bounded), so 0.01 gives ≈ 1150 /h,
+0.08 ≈ 10 /h, 0.088 ≈ 3 /h and 0.0885 none; the grid is dense near that ceiling."""
+IKF_DELTAS_C: tuple[float, ...] = (0.0, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9, 1.0, 1.1)
+"""°C. Measured as above: 0.2 gives ≈ 510 /h, 0.8 ≈ 21 /h, 1.1 ≈ 0.6 /h, 1.2 none."""
+PKF_PERIODS: tuple[int, ...] = (1, 2, 3, 5, 10, 20, 50, 100, 200, 400, 600, 834)
+"""Ticks; 834 = one update per 2500 s run (1.44 /h), 1 = every tick."""
+MDTS_LIMITS_C: tuple[float, ...] = (0.05, 0.07, 0.1, 0.15, 0.2, 0.25, 0.3, 0.4, 0.6, 1.0, 1.5, 2.5)
+"""°C, paper semantics. Measured as above: 0.05 gives ≈ 2500 /h (several resets per tick), 0.1
+≈ 340 /h, 0.3 ≈ 24 /h, 1.5 and above one reset per run (1.44 /h)."""
+MDTS_L_LIMITS_C: tuple[float, ...] = (0.1, 0.15, 0.2, 0.25, 0.3, 0.35, 0.4, 0.45, 0.5, 0.6, 0.65, 0.7)
+"""°C, linear semantics. Measured as above: 0.1 gives ≈ 1190 /h, 0.5 ≈ 28 /h, 0.7 ≈ 1.4 /h, 0.75
+none (the linear twin's σ_T stays below ≈ 0.72 °C)."""
+TARGETS_PER_HOUR: tuple[float, ...] = (5.0, 20.0, 100.0)
+# All five grids have 12 points: benchmarks/experiments/tradeoff_front.toml runs the paper-semantics
+# sweep as a zipped sweep (point i: the i-th value of each grid), which needs equal lengths.
+
+
+@dataclass(frozen=True)
+class TradeoffProtocol:
+    """What ``reproduce tradeoff`` runs (written to ``manifest.json``)."""
+
+    scenario: Scenario
+    runs: int
+    seed: int
+    semantics: tuple[str, ...] = SEMANTICS
+    vkf_thresholds_c2: tuple[float, ...] = VKF_THRESHOLDS_C2
+    ikf_deltas_c: tuple[float, ...] = IKF_DELTAS_C
+    pkf_periods: tuple[int, ...] = PKF_PERIODS
+    mdts_limits_c: tuple[float, ...] = MDTS_LIMITS_C
+    mdts_l_limits_c: tuple[float, ...] = MDTS_L_LIMITS_C
+    targets_per_hour: tuple[float, ...] = TARGETS_PER_HOUR
+
+    def __post_init__(self) -> None:
+        harness.check_runs(self.runs)
+        for s in self.semantics:
+            if s not in SEMANTICS:
+                raise TwinbenchError(f"unknown semantics {s!r} (known: {', '.join(SEMANTICS)})")
+        if not self.semantics:
+            raise TwinbenchError("no semantics to run")
+
+
+@dataclass(frozen=True)
+class FrontPoint:
+    """One point of a front: an approach at one parameter value (a row of ``front.csv``)."""
+
+    semantics: str
+    approach: str
+    parameter: str
+    """Name of the swept parameter ("none" for an end point)."""
+    value: float
+    """Its value (NaN for an end point)."""
+    syncs_per_hour: float
+    mean_abs_switch_error_c: float
+    ci_lo: float
+    ci_hi: float
+    rmse_c: float
+    rmse_ci_lo: float
+    rmse_ci_hi: float
+    coverage_2sigma: float
+    runs: int
+    readings_per_hour: float
+    """Ticks per hour whose perceived value used that tick's reading (see the module docstring)."""
+
+
+def parse_semantics(text: str) -> tuple[str, ...]:
+    """``"paper,linear"`` -> ("paper", "linear"); one-line errors for unknown or repeated names."""
+    names = [t.strip().lower() for t in text.split(",") if t.strip()]
+    if not names:
+        raise TwinbenchError("--semantics is empty")
+    out: list[str] = []
+    for n in names:
+        if n not in SEMANTICS:
+            raise TwinbenchError(f"unknown semantics {n!r} (known: {', '.join(SEMANTICS)})")
+        if n in out:
+            raise TwinbenchError(f"semantics {n} listed twice")
+        out.append(n)
+    return tuple(out)
+
+
+def missing_approaches(semantics: tuple[str, ...]) -> list[str]:
+    """Approaches the requested semantics need that are not registered (e.g. MDTS-L while pending)."""
+    need = ["BKF", *(a for s in semantics for a in TWIN[s])]
+    return [a for a in need if a not in APPROACHES]
+
+
+def point(trace: Trace, scenario: Scenario, semantics: str, parameter: str, value: float, seed: int) -> FrontPoint:
+    """The figures of one trace (see the module docstring)."""
+    hours = scenario.duration_s / 3600.0
+    se = metrics.switch_errors(trace)
+    mean, lo, hi = metrics.bootstrap_mean_ci(np.abs(se.error), se.run, bootstrap_rng(seed))
+    mse = np.mean((trace.perceived_t - trace.true_t) ** 2, axis=1)
+    m_mse, lo_mse, hi_mse = metrics.bootstrap_mean_ci(mse, np.arange(trace.n_runs), bootstrap_rng(seed))
+    if trace.approach in READS_EVERY_TICK:
+        reads = float(trace.command.shape[1])
+    else:
+        reads = float(trace.syncs.astype(bool).sum(axis=1).mean())
+    return FrontPoint(
+        semantics=semantics, approach=trace.approach, parameter=parameter, value=float(value),
+        syncs_per_hour=float(trace.syncs.sum(axis=1).mean()) / hours,
+        mean_abs_switch_error_c=mean, ci_lo=lo, ci_hi=hi,
+        rmse_c=math.sqrt(m_mse), rmse_ci_lo=math.sqrt(lo_mse), rmse_ci_hi=math.sqrt(hi_mse),
+        coverage_2sigma=metrics.coverage(trace, 2.0), runs=trace.n_runs, readings_per_hour=reads / hours,
+    )
+
+
+def _tick(scenario: Scenario, est: tkf.TriggeredKF, runs: int, seed: int) -> Trace:
+    return harness.run_tick(scenario, est, np.arange(runs), seed)
+
+
+def run_front(protocol: TradeoffProtocol, progress: ProgressFn | None = None) -> list[FrontPoint]:
+    """Every point of every curve and the end points, in a fixed order (same seeds throughout)."""
+    missing = missing_approaches(protocol.semantics)
+    if missing:
+        raise TwinbenchError(f"approach(es) {', '.join(missing)} not registered (needed by the requested semantics)")
+    sc, runs, seed = protocol.scenario, protocol.runs, protocol.seed
+    t0 = time.perf_counter()
+
+    def say(msg: str) -> None:
+        if progress is not None:
+            progress(f"{msg}, {runs} runs  [{time.perf_counter() - t0:.0f} s]")
+
+    shared: list[tuple[Trace, str, float]] = []
+    say("BKF (every tick)")
+    shared.append((harness.run(sc, APPROACHES["BKF"], runs, seed), "none", float("nan")))
+    for v in protocol.vkf_thresholds_c2:
+        say(f"VKF threshold {v:g} °C²")
+        shared.append((_tick(sc, tkf.vkf(sc, v), runs, seed), "threshold_c2", v))
+    for v in protocol.ikf_deltas_c:
+        say(f"IKF delta {v:g} °C")
+        shared.append((_tick(sc, tkf.ikf(sc, v), runs, seed), "delta_c", v))
+    for n in protocol.pkf_periods:
+        say(f"PKF period {n} ticks")
+        shared.append((_tick(sc, tkf.pkf(sc, int(n)), runs, seed), "period_ticks", float(n)))
+    out: list[FrontPoint] = []
+    for sem in protocol.semantics:
+        base = dataclasses.replace(sc, numerical_error=sem == "paper")
+        out += [point(tr, base, sem, p, v, seed) for tr, p, v in shared]
+        mdts, uadt = TWIN[sem]
+        limits = protocol.mdts_limits_c if sem == "paper" else protocol.mdts_l_limits_c
+        for lim in limits:
+            say(f"{mdts} reliability limit {lim:g} °C")
+            s = dataclasses.replace(base, reliability_limit_c=lim)
+            out.append(point(harness.run(s, APPROACHES[mdts], runs, seed), s, sem, "reliability_limit_c", lim, seed))
+        say(f"{uadt} (no sync)")
+        out.append(point(harness.run(base, APPROACHES[uadt], runs, seed), base, sem, "none", float("nan"), seed))
+    return out
+
+
+def curves(points: list[FrontPoint]) -> dict[tuple[str, str], list[FrontPoint]]:
+    """The swept points grouped by (semantics, approach), end points left out, in sweep order."""
+    out: dict[tuple[str, str], list[FrontPoint]] = {}
+    for p in points:
+        if p.parameter != "none":
+            out.setdefault((p.semantics, p.approach), []).append(p)
+    return out
+
+
+def interpolate_curve(
+    syncs_per_hour: np.ndarray, values: dict[str, np.ndarray], targets: tuple[float, ...]
+) -> dict[str, np.ndarray]:
+    """Each of ``values`` at the ``targets`` (syncs/h), linear in log(syncs/h), no extrapolation.
+
+    Points with syncs/h <= 0 (or NaN) are dropped; points with equal syncs/h are averaged.
+    Returns arrays of len(targets), NaN where a target lies outside the curve's range.
+    """
+    x = np.asarray(syncs_per_hour, dtype=float)
+    keep = np.isfinite(x) & (x > 0)
+    t = np.log(np.asarray(targets, dtype=float))
+    nan = np.full(len(targets), np.nan)
+    if not keep.any():
+        return {k: nan.copy() for k in values}
+    lx = np.log(x[keep])
+    uniq, inv = np.unique(lx, return_inverse=True)
+    counts = np.bincount(inv, minlength=len(uniq)).astype(float)
+    inside = (t >= uniq[0]) & (t <= uniq[-1])
+    out: dict[str, np.ndarray] = {}
+    for k, v in values.items():
+        y = np.bincount(inv, weights=np.asarray(v, dtype=float)[keep], minlength=len(uniq)) / counts
+        out[k] = np.where(inside, np.interp(t, uniq, y), np.nan)
+    return out
+
+
+def matched(points: list[FrontPoint], targets: tuple[float, ...] = TARGETS_PER_HOUR) -> list[dict[str, object]]:
+    """Rows of ``matched.csv``: every curve at every target rate (see the module docstring)."""
+    rows: list[dict[str, object]] = []
+    for (sem, app), pts in curves(points).items():
+        x = np.array([p.syncs_per_hour for p in pts])
+        vals = {k: np.array([getattr(p, k) for p in pts], dtype=float) for k in INTERPOLATED}
+        got = interpolate_curve(x, vals, targets)
+        for i, target in enumerate(targets):
+            row: dict[str, object] = {"semantics": sem, "approach": app, "syncs_per_hour": float(target),
+                                      "parameter": pts[0].parameter}
+            row.update({k: float(got[k][i]) for k in INTERPOLATED})
+            rows.append(row)
+    return rows
+
+
+def _fmt(v: object) -> str:
+    if isinstance(v, str):
+        return v
+    if isinstance(v, (int, np.integer)) and not isinstance(v, bool):
+        return str(int(v))
+    return str(results.format_numbers(np.asarray([v], dtype=float))[0])
+
+
+def front_csv(points: list[FrontPoint]) -> str:
+    """The text of ``front.csv`` (columns :data:`FRONT_COLUMNS`; NaN blank)."""
+    buf = io.StringIO()
+    buf.write(",".join(FRONT_COLUMNS) + "\n")
+    for p in points:
+        buf.write(",".join(_fmt(getattr(p, c)) for c in FRONT_COLUMNS) + "\n")
+    return buf.getvalue()
+
+
+def matched_csv(rows: list[dict[str, object]]) -> str:
+    """The text of ``matched.csv`` (columns :data:`MATCHED_COLUMNS`; NaN blank)."""
+    buf = io.StringIO()
+    buf.write(",".join(MATCHED_COLUMNS) + "\n")
+    for r in rows:
+        buf.write(",".join(_fmt(r[c]) for c in MATCHED_COLUMNS) + "\n")
+    return buf.getvalue()
+
+
+def _num(v: float, width: int, digits: int = 4) -> str:
+    return f"{'-':>{width}}" if not np.isfinite(v) else f"{v:{width}.{digits}f}"
+
+
+def front_table(points: list[FrontPoint]) -> str:
+    """The printed front: one line per point."""
+    head = (f"{'sem':<6} {'approach':<8} {'parameter':<19} {'value':>7} {'syncs/h':>8} {'reads/h':>8} "
+            f"{'mean|sw err|':>12} {'95% CI':>17} {'rmse':>7} {'95% CI':>17} {'cov2s':>6}")
+    lines = [head, "-" * len(head)]
+    for p in points:
+        lines.append(
+            f"{p.semantics:<6} {p.approach:<8} {p.parameter:<19} {_num(p.value, 7, 4)} {p.syncs_per_hour:8.2f} "
+            f"{p.readings_per_hour:8.1f} {_num(p.mean_abs_switch_error_c, 12)} [{_num(p.ci_lo, 7)},{_num(p.ci_hi, 7)}] "
+            f"{_num(p.rmse_c, 7)} [{_num(p.rmse_ci_lo, 7)},{_num(p.rmse_ci_hi, 7)}] {_num(p.coverage_2sigma, 6, 3)}"
+        )
+    return "\n".join(lines)
+
+
+def matched_table(rows: list[dict[str, object]]) -> str:
+    """The printed matched-rate table (interpolated; '-' outside a curve's range)."""
+    head = (f"{'sem':<6} {'approach':<8} {'syncs/h':>7} {'parameter':<19} {'value':>7} {'mean|sw err|':>12} "
+            f"{'95% CI':>17} {'rmse':>7} {'95% CI':>17} {'cov2s':>6}")
+    lines = [head, "-" * len(head)]
+    for r in rows:
+        f = {k: float(r[k]) for k in INTERPOLATED}  # type: ignore[arg-type]
+        lines.append(
+            f"{r['semantics']:<6} {r['approach']:<8} {float(r['syncs_per_hour']):7g} {r['parameter']!s:<19} "  # type: ignore[arg-type]
+            f"{_num(f['value'], 7, 4)} {_num(f['mean_abs_switch_error_c'], 12)} [{_num(f['ci_lo'], 7)},{_num(f['ci_hi'], 7)}] "
+            f"{_num(f['rmse_c'], 7)} [{_num(f['rmse_ci_lo'], 7)},{_num(f['rmse_ci_hi'], 7)}] {_num(f['coverage_2sigma'], 6, 3)}"
+        )
+    return "\n".join(lines)
+
+
+def summary(points: list[FrontPoint], rows: list[dict[str, object]]) -> dict[str, object]:
+    """``summary.json``: every point (with readings_per_hour) and the matched rows."""
+    return {
+        "front": [dataclasses.asdict(p) for p in points],
+        "matched": rows,
+        "notes": [
+            "VKF/IKF/PKF and BKF do not depend on the semantics: the same runs are listed under each.",
+            "MDTS and MDTS-L fuse the reading at every tick; their syncs count twin resets only "
+            "(readings_per_hour: ticks per hour whose perceived value used that tick's reading).",
+            "matched: linear interpolation in log(syncs/h) between bracketing points, CIs included; no extrapolation.",
+        ],
+    }
+
+
+def write_folder(out: Path, points: list[FrontPoint], rows: list[dict[str, object]],
+                 protocol: TradeoffProtocol, command: list[str]) -> None:
+    """Write front.csv, matched.csv, summary.json, manifest.json and the figure, atomically."""
+    from twinbench.output import figures
+
+    with results.atomic_dir(Path(out)) as tmp:
+        results.write_text(tmp, "front.csv", front_csv(points))
+        results.write_text(tmp, "matched.csv", matched_csv(rows))
+        results.write_text(tmp, "summary.json", results.dumps(summary(points, rows)))
+        results.write_text(tmp, "manifest.json", results.dumps(results.manifest(protocol, protocol.seed, command)))
+        figures.tradeoff_front_figure([dataclasses.asdict(p) for p in points], tmp)

@@ -1,0 +1,1 @@
+"""The simulated system: plants, sensors, controllers and faults."""
