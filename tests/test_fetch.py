@@ -95,6 +95,9 @@ def test_pinned_hashes_match_the_shared_copies() -> None:
         pytest.skip(f"recordings not found at {DATA_DIR}")
     for r in RECORDINGS.values():
         path = DATA_DIR / r.folder / r.file
+        assert path.is_file() != r.upstream_only, r.name  # every copied file is present, no other
+        if r.upstream_only:
+            continue
         assert fetch.sha256_file(path) == r.sha256
         assert path.stat().st_size == r.size_bytes
     assert fetch.url_for(RECORDINGS["lid-2021-events"]) == (

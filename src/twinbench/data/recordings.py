@@ -32,6 +32,7 @@ from __future__ import annotations
 import csv
 import math
 from dataclasses import dataclass
+from typing import NamedTuple
 from pathlib import Path
 from collections.abc import Iterator
 
@@ -43,6 +44,7 @@ from twinbench.core.textfiles import read_text
 
 TIME_COLUMN = "time"
 HEATER_COLUMN = "heater_on"
+CURRENT_COLUMN = "current"
 SENSOR_COLUMNS = ("t1", "t2", "t3")
 NS_THRESHOLD = 1e12
 """A first time stamp above this is taken as ns since the epoch (1e12 s is year 33658)."""
@@ -58,12 +60,21 @@ DEFAULT_GAP_S = 6.0
 
 @dataclass(frozen=True)
 class Layout:
-    """Which columns hold the box and room temperatures, and the time unit ('s', 'ns' or 'auto')."""
+    """Which columns hold the box and room temperatures, and the time unit ('s', 'ns' or 'auto').
+
+    ``room_column`` None: no sensor hangs in the room (the 2020 uniformity runs put all three in the
+    box); such a recording loads with ``room_c`` NaN and is refused by :func:`require_samples`.
+    """
 
     name: str
     box_columns: tuple[str, ...]
-    room_column: str
+    room_column: str | None
     time_unit: str = "auto"
+
+    def describe(self) -> str:
+        """``box t2,t3; room t1; time ns`` (for ``twinbench data list``)."""
+        room = self.room_column if self.room_column is not None else "none (all sensors in the box)"
+        return f"box {','.join(self.box_columns)}; room {room}; time {self.time_unit}"
 
     def __post_init__(self) -> None:
         if not self.box_columns:
@@ -78,13 +89,23 @@ LAYOUTS: dict[str, Layout] = {
     "lid2021": Layout("lid2021", ("t2", "t3"), "t1", "ns"),
     "cal2023": Layout("cal2023", ("t1", "t2"), "t3", "ns"),
     "y2020": Layout("y2020", ("t2", "t3"), "t1", "s"),
+    "uniform2020": Layout("uniform2020", ("t1", "t2", "t3"), None, "s"),
 }
 """Named layouts (sources in the module docstring)."""
 
 
+KINDS = ("recording", "events", "currents")
+"""What a known file holds: a temperature recording (:func:`load`), an events file
+(:func:`load_events`) or heater current measurements (:func:`load_currents`)."""
+
+
 @dataclass(frozen=True)
 class KnownRecording:
-    """A recording of the upstream repository: where it lives, its pinned SHA-256 and layout."""
+    """A file of the upstream repository: where it lives, its pinned SHA-256 and size, its layout.
+
+    Every CSV upstream is one (``UPSTREAM.sha256`` of the copies lists them); ``upstream_only``
+    marks the ones not copied in ``../shared/data/incubator/`` (available by download only).
+    """
 
     name: str
     folder: str
@@ -92,42 +113,110 @@ class KnownRecording:
     sha256: str
     size_bytes: int
     layout: str | None
-    """Key of :data:`LAYOUTS`; None for an events file."""
+    """Key of :data:`LAYOUTS`; None for an events or currents file."""
     what: str
+    kind: str = ""
+    """One of :data:`KINDS`; empty: 'recording' if there is a layout, else 'events' (the first release's table)."""
+    events: str | None = None
+    """Name of the events file of this recording, if upstream has one."""
+    upstream_only: bool = False
 
+    def __post_init__(self) -> None:
+        if not self.kind:
+            object.__setattr__(self, "kind", "recording" if self.layout is not None else "events")
+        if self.kind not in KINDS:
+            raise TwinbenchError(f"recording {self.name}: kind must be one of {', '.join(KINDS)}, got {self.kind!r}")
+        if (self.layout is None) != (self.kind != "recording"):
+            raise TwinbenchError(f"recording {self.name}: a layout is needed exactly for kind 'recording'")
+
+    def describe_layout(self) -> str:
+        """The columns and time unit, in words (for ``twinbench data list``)."""
+        if self.kind == "events":
+            return "events: time ns, event[, code]"
+        if self.kind == "currents":
+            return "currents: time ns, current A"
+        assert self.layout is not None
+        return LAYOUTS[self.layout].describe()
+
+
+def _k(name: str, folder: str, file: str, sha256: str, size: int, layout: str | None, what: str,
+       kind: str = "recording", events: str | None = None, upstream_only: bool = False) -> KnownRecording:
+    return KnownRecording(name, folder, file, sha256, size, layout, what, kind, events, upstream_only)
+
+
+_UNIFORM = "20200712_uniform_temperature"
+_FAN12 = "20200917_calibration_fan_12v"
+_TUNING = "20201221_controller_tunning"
+_LID_JAN = "20210122_lid_opening_kalman"
+_LID_MAR = "20210321_lid_opening_7pmodel"
+_TEMPEH = "20230501_tempeh_batch"
 
 RECORDINGS: dict[str, KnownRecording] = {
     r.name: r
     for r in (
-        KnownRecording(
-            "lid-2021", "20210122_lid_opening_kalman", "lid_opening_experiment_jan_2021.csv",
-            "b8cc1857a3830ba882175081bb6cc1c3f4f7fce6bc52680e7011ee5a277759e8", 62223, "lid2021",
-            "closed-loop run, lid opened twice (467 rows)",
-        ),
-        KnownRecording(
-            "lid-2021-events", "20210122_lid_opening_kalman", "events.csv",
-            "a91c3213b6fcd69f060a102ef8ea7ace842f0d619035cf7afd97f28250a8d507", 148, None,
-            "lid open/close times of lid-2021 (4 events)",
-        ),
-        KnownRecording(
-            "calibration-2023", "20230501_calibration_empty_system", "20230501_calibration_empty_system.csv",
-            "f9a0a4dcc71ba2b5636ab827f43ae6d94cd3d8b64bfb52c363ae48a81dbb14dc", 313839, "cal2023",
-            "heating/cooling for calibration, lid closed (2216 rows, 5 gaps)",
-        ),
-        KnownRecording(
-            "tuning-2020", "20201221_controller_tunning", "exp2_ht20_hg30.csv",
-            "42e96a99f6ee4b3fdd56d34faf14c0256fb2ad16afe341641f48d78ed0237bb4", 144136, "y2020",
-            "bang-bang run, desired 35, lower 30 (1121 rows)",
-        ),
-        KnownRecording(
-            "ramp-2020", "20200917_calibration_fan_12v", "ramp_up_cool_down.csv",
-            "670b262635fc8388c9431523cd8b3c4a75bbd4bc21fc4b55e56c38ebd6a9a477", 252448, "y2020",
-            "ramp up then cool down (1962 rows)",
-        ),
+        # the five names of the first release (contracts), then the rest in UPSTREAM.sha256 order
+        _k("lid-2021", _LID_JAN, "lid_opening_experiment_jan_2021.csv",
+           "b8cc1857a3830ba882175081bb6cc1c3f4f7fce6bc52680e7011ee5a277759e8", 62223, "lid2021",
+           "closed-loop run, lid opened twice (467 rows)", events="lid-2021-events"),
+        _k("lid-2021-events", _LID_JAN, "events.csv",
+           "a91c3213b6fcd69f060a102ef8ea7ace842f0d619035cf7afd97f28250a8d507", 148, None,
+           "lid open/close times of lid-2021 (4 events)", kind="events"),
+        _k("calibration-2023", "20230501_calibration_empty_system", "20230501_calibration_empty_system.csv",
+           "f9a0a4dcc71ba2b5636ab827f43ae6d94cd3d8b64bfb52c363ae48a81dbb14dc", 313839, "cal2023",
+           "heating/cooling for calibration, lid closed (2216 rows, 5 gaps)"),
+        _k("tuning-2020", _TUNING, "exp2_ht20_hg30.csv",
+           "42e96a99f6ee4b3fdd56d34faf14c0256fb2ad16afe341641f48d78ed0237bb4", 144136, "y2020",
+           "bang-bang run, desired 35, lower 30, heating time 30 s, gap 20 (1121 rows)"),
+        _k("ramp-2020", _FAN12, "ramp_up_cool_down.csv",
+           "670b262635fc8388c9431523cd8b3c4a75bbd4bc21fc4b55e56c38ebd6a9a477", 252448, "y2020",
+           "ramp up then cool down (1962 rows)"),
+        _k("uniform-2020", _UNIFORM, "uniform_temperature.csv",
+           "4b8bd793a612f1ac98c644b86af15e48b857b61800b735eddd2bae6626068f90", 58300, "uniform2020",
+           "temperature uniformity test, 12 V fan, step input; all sensors in the box (454 rows)"),
+        _k("uniform-2020-better-fan", _UNIFORM, "uniform_temperature_better_fan.csv",
+           "de55904ec049ca0eaad163dda36897432659be5bacaae5fe145250560513725f", 31218, "uniform2020",
+           "temperature uniformity test, 18 V fan, step input; all sensors in the box (243 rows)"),
+        _k("random-2020", _FAN12, "random_on_off_sequences.csv",
+           "e3818a4ed8f7f30f34369971f5202710111c846394b61dfd824cdda65b27b6e1", 39542, "y2020",
+           "heater switched on/off at random, main set (611 rows)"),
+        _k("random-2020-1", _FAN12, "random_on_off_sequences_1.csv",
+           "cd2606de8da7bf8f1bfe5c596a248cb0326343c56e7b297407855e3d223114c3", 196058, "y2020",
+           "heater switched on/off at random, extended set 1 (1529 rows)"),
+        _k("random-2020-2", _FAN12, "random_on_off_sequences_2.csv",
+           "feac7646265c35117b735568dd9a914f7f9968390379724571b512f1750a8b2a", 65147, "y2020",
+           "heater switched on/off at random, extended set 2 (506 rows)"),
+        _k("semi-random-2020", "20200918_calibration_fan_24V", "semi_random_movement.csv",
+           "5ed02f670a938b9b07a3b5ec0e776fdd0fee1f74849d1eb4c52c4d34dde4982e", 301379, "y2020",
+           "24 V fan, semi-random heater sequence (2348 rows)"),
+        _k("tuning-2020-ht3", _TUNING, "exp1_ht3_hg2.csv",
+           "2c629c44b3bf3b454a4a3ca7b9a92a310e5f2ff7777db3810228a8d8fddb42bf", 126079, "y2020",
+           "bang-bang run, desired 35, lower 30, heating time 3 s, gap 2 (979 rows)"),
+        _k("lid-2021-mar", _LID_MAR, "lid_opening_experiment_mar_2021.csv",
+           "d77e0dd13660c93b00ff0597962007f9e29263980bc6c8479058ffd73a9281d5", 898903, "lid2021",
+           "closed loop, lid opened 7 times, a cup of water added and removed", events="lid-2021-mar-events",
+           upstream_only=True),
+        _k("lid-2021-mar-events", _LID_MAR, "events.csv",
+           "5bd90a17ef631c29d3ee20687803678f0166ec64df2f11b262fcf3d1a01afd37", 753, None,
+           "lid and object events of lid-2021-mar (16 events, time,event,code)", kind="events", upstream_only=True),
+        _k("tempeh-2023", _TEMPEH, "rec_2023-05-01__08_09_06.csv",
+           "1e8258286c3a7e7808809f15b68d9f3d0ab798c69e058d7f601da75dc93dcc8c", 3743020, "cal2023",
+           "tempeh batch, closed loop at 38 C then set to 30 C; gaps from network drops",
+           events="tempeh-2023-events", upstream_only=True),
+        _k("tempeh-2023-events", _TEMPEH, "events.csv",
+           "e5c536e25c69248d44e0cb336b877d0a7eb337a025f3f735ab6765eda45ffd15", 83, None,
+           "set-point change of tempeh-2023 (1 event, time,event,code)", kind="events", upstream_only=True),
+        _k("currents-2023", "20230605_measure_voltage_current", "currents.csv",
+           "647c0537972afbc0c4938857606473e34c9405c169bfb70a387371d53cbd075e", 311, None,
+           "heater current under load, 12.16 V supply (11 rows; not a temperature recording)", kind="currents"),
     )
 }
-"""The recordings copied in ``../shared/data/incubator/`` (SHA-256 and sizes of those copies, which
-the README states are unchanged from the upstream commit)."""
+"""Every CSV of the upstream repository at commit 2f08c4f6916258582715e6fc705b4c315d55baaa,
+``software/incubator/datasets/`` (SHA-256 and sizes from ``UPSTREAM.sha256`` of the copies; the
+copied ones are unchanged from that commit, their README states). Layouts: the copies' README for
+the 2021 and 2023 runs; the upstream-only March 2021 and tempeh 2023 files have the 2021/2023
+header, and their ``average_temperature`` column is (t2 + t3)/2 and (t1 + t2)/2 respectively, with
+t1 (March 2021) and t3 (tempeh) steady near 21 and 23 °C (the first rows upstream); the
+uniformity runs' README says all three sensors were placed in the box (t1 hottest, t3 coldest)."""
 
 
 @dataclass(frozen=True)
@@ -140,7 +229,7 @@ class Recording:
     box_c: np.ndarray
     """Box air temperature (mean of the layout's box sensors), °C."""
     room_c: np.ndarray
-    """Room temperature, °C."""
+    """Room temperature, °C (NaN when the layout has no room sensor)."""
     heater: np.ndarray
     """Heater command decided at the sample and held until the next one, 0/1 (int8)."""
     source: Path
@@ -237,7 +326,13 @@ def _heater(path: Path, row: int, text: str) -> int:
 
 
 def require_samples(rec: Recording, purpose: str) -> Recording:
-    """``rec`` if it has at least :data:`MIN_SAMPLES` samples, else a one-line error naming it."""
+    """``rec`` if it has at least :data:`MIN_SAMPLES` samples and a room sensor, else a one-line
+    error naming it (the model is driven by the room temperature: calibrate and replay need it)."""
+    if rec.layout.room_column is None:
+        raise TwinbenchError(
+            f"{rec.source}: layout {rec.layout.name} has no room sensor ({', '.join(rec.layout.box_columns)} are all "
+            f"in the box); give --room-column (and --box-columns) to {purpose}"
+        )
     if rec.n_samples < MIN_SAMPLES:
         raise TwinbenchError(f"{rec.source}: {rec.n_samples} data rows, at least {MIN_SAMPLES} are needed to {purpose}")
     return rec
@@ -260,17 +355,28 @@ def load(
     """
     path = Path(path)
     header, reader = _csv_with_header(path)
+    if CURRENT_COLUMN in header and HEATER_COLUMN not in header:
+        raise TwinbenchError(
+            f"{path}: heater current measurements ({','.join(header)}), not a temperature recording; "
+            "read them with twinbench.data.recordings.load_currents"
+        )
     rows = [r for r in reader if r and any(c.strip() for c in r)]
     if not rows:
         raise TwinbenchError(f"{path}: no data rows after the header")
     chosen = _layout_for(path, layout)
+    if (chosen is not None and chosen.room_column is None and room_column is not None and box_columns is None
+            and room_column in chosen.box_columns):
+        # a room sensor named for a layout that has every sensor in the box: the others are the box
+        box_columns = tuple(c for c in chosen.box_columns if c != room_column)
     needed = [TIME_COLUMN, HEATER_COLUMN]
     if chosen is None and (box_columns is None or room_column is None):
         needed += list(SENSOR_COLUMNS)
     else:
         assert chosen is not None or (box_columns is not None and room_column is not None)
         needed += list(box_columns if box_columns is not None else chosen.box_columns)  # type: ignore[union-attr]
-        needed.append(room_column if room_column is not None else chosen.room_column)  # type: ignore[union-attr]
+        room_needed = room_column if room_column is not None else chosen.room_column  # type: ignore[union-attr]
+        if room_needed is not None:
+            needed.append(room_needed)
     for c in needed:
         if c not in header:
             raise TwinbenchError(f"{path}: row 0 (header): missing column {c!r} (header: {','.join(header)})")
@@ -313,11 +419,12 @@ def load(
             unit,
         )
     box_c = np.mean(np.stack([values[c] for c in chosen.box_columns]), axis=0)
+    room_c = values[chosen.room_column].copy() if chosen.room_column is not None else np.full(n, np.nan)
     return Recording(
         name=name if name is not None else path.stem,
         time_s=(t_ns - t_ns[0]).astype(np.float64) / 1e9,
         box_c=box_c,
-        room_c=values[chosen.room_column].copy(),
+        room_c=room_c,
         heater=heater,
         source=path,
         start_unix_ns=int(t_ns[0]),
@@ -325,25 +432,73 @@ def load(
     )
 
 
+LID, OBJECT, ANNOTATION = "lid", "object", "annotation"
+LABELS = (LID, OBJECT)
+"""Labels of the event windows: a lid opening (open → close) and an object in the box (add → remove)."""
+CODES: dict[str, tuple[str, str]] = {
+    "lid_open": (LID, "open"),
+    "lid_close": (LID, "close"),
+    "object_add": (OBJECT, "add"),
+    "object_remove": (OBJECT, "remove"),
+    "set_temperature_desired": (ANNOTATION, "note"),
+}
+"""Known event codes → (label, kind). Upstream's ``time,event,code`` files (20210321_lid_opening_7pmodel,
+20230501_tempeh_batch at the pinned commit) use these five; any other code is kept as an annotation."""
+_ALIASES = {"lid opened": "lid_open", "open": "lid_open", "lid closed": "lid_close", "close": "lid_close"}
+"""Event texts of the ``time,event`` form (the 2021 file: "Lid Opened"/"Lid Closed") → code."""
+_PAIRS = {LID: ("open", "close"), OBJECT: ("add", "remove")}
+
+
+class Annotation(NamedTuple):
+    """An event that opens no window (a set-point change, an unknown code), s on the recording's clock."""
+
+    time_s: float
+    code: str
+    text: str
+
+
 @dataclass(frozen=True)
 class Events:
-    """Lid events on a recording's clock (s from its first sample), in file order."""
+    """Events on a recording's clock (s from its first sample), in file order; every event of the
+    file is kept. Each has a ``kind`` — 'open'/'close' (lid), 'add'/'remove' (object), 'note'
+    (annotation) — and a ``code`` (``lid_open``, ..., or the file's own code), and ``text`` (the
+    file's ``event`` column). ``code``/``text`` default from ``kind`` for lid-only tables."""
 
     time_s: np.ndarray
     """(n_events,) float64."""
     kind: tuple[str, ...]
-    """'open' or 'close' per event."""
+    """'open', 'close', 'add', 'remove' or 'note' per event."""
     source: Path
+    code: tuple[str, ...] = ()
+    text: tuple[str, ...] = ()
+
+    def __post_init__(self) -> None:
+        n = int(self.time_s.shape[0])
+        default = {"open": "lid_open", "close": "lid_close", "add": "object_add", "remove": "object_remove"}
+        if not self.code:
+            object.__setattr__(self, "code", tuple(default.get(k, k) for k in self.kind))
+        if not self.text:
+            object.__setattr__(self, "text", self.code)
+        if not len(self.kind) == len(self.code) == len(self.text) == n:
+            raise TwinbenchError(f"{self.source}: {n} event times but {len(self.kind)} kinds, {len(self.code)} codes")
 
     @property
-    def intervals(self) -> tuple[tuple[float, float], ...]:
-        """(open, close) pairs, s; an opening never closed lasts to +inf."""
+    def label(self) -> tuple[str, ...]:
+        """'lid', 'object' or 'annotation' per event."""
+        return tuple(LID if k in _PAIRS[LID] else OBJECT if k in _PAIRS[OBJECT] else ANNOTATION for k in self.kind)
+
+    def windows(self, label: str) -> tuple[tuple[float, float], ...]:
+        """(start, end) pairs of ``label`` (:data:`LABELS`), s; a window never closed lasts to +inf."""
+        try:
+            start, end = _PAIRS[label]
+        except KeyError:
+            raise TwinbenchError(f"unknown event label {label!r} (known: {', '.join(LABELS)})") from None
         out = []
         opened: float | None = None
         for t, k in zip(self.time_s.tolist(), self.kind):
-            if k == "open":
+            if k == start:
                 opened = t
-            else:
+            elif k == end:
                 assert opened is not None
                 out.append((opened, t))
                 opened = None
@@ -351,9 +506,16 @@ class Events:
             out.append((opened, math.inf))
         return tuple(out)
 
+    @property
+    def intervals(self) -> tuple[tuple[float, float], ...]:
+        """Lid (open, close) pairs, s; an opening never closed lasts to +inf (replay, calibration)."""
+        return self.windows(LID)
 
-_EVENT_KINDS = {"lid opened": "open", "lid_open": "open", "open": "open",
-                "lid closed": "close", "lid_close": "close", "close": "close"}
+    @property
+    def annotations(self) -> tuple[Annotation, ...]:
+        """The events that open no window, in file order."""
+        return tuple(Annotation(t, c, x) for t, k, c, x in zip(self.time_s.tolist(), self.kind, self.code, self.text)
+                     if k == "note")
 
 
 def _csv_with_header(path: Path) -> tuple[list[str], Iterator[list[str]]]:
@@ -366,20 +528,31 @@ def _csv_with_header(path: Path) -> tuple[list[str], Iterator[list[str]]]:
 
 
 def load_events(path: str | Path, recording: Recording) -> Events:
-    """Read an events.csv (columns ``time`` in ns since the epoch, ``event`` "Lid Opened"/"Lid Closed";
-    upstream's later ``code`` column lid_open/lid_close is accepted too) onto ``recording``'s clock.
+    """Read an events.csv onto ``recording``'s clock; both upstream forms:
 
-    Opens and closes must alternate, starting with an open; errors name file and row.
+    * ``time,event`` (20210122_lid_opening_kalman): ``event`` "Lid Opened"/"Lid Closed";
+    * ``time,event,code`` (later runs): ``code`` one of :data:`CODES` or any other (an empty code
+      falls back to the event text).
+
+    ``time`` is ns since the epoch. Lid openings and object changes become windows
+    (:meth:`Events.windows`); each label's starts and ends must alternate, starting with a start.
+    A code never seen before is kept as an annotation with one ``warning:`` line per code; events
+    outside the recording are kept with a warning. Errors name file and row.
     """
     path = Path(path)
     header, reader = _csv_with_header(path)
-    label = "code" if "code" in header else "event"
-    for c in (TIME_COLUMN, label):
+    for c in (TIME_COLUMN, "event" if "code" not in header else "code"):
         if c not in header:
             raise TwinbenchError(f"{path}: row 0 (header): missing column {c!r} (header: {','.join(header)})")
-    it, il = header.index(TIME_COLUMN), header.index(label)
+    it = header.index(TIME_COLUMN)
+    ie = header.index("event") if "event" in header else None
+    ic = header.index("code") if "code" in header else None
     times: list[float] = []
     kinds: list[str] = []
+    codes: list[str] = []
+    texts: list[str] = []
+    last: dict[str, str] = {}
+    unknown: dict[str, list[int]] = {}
     prev_ns: int | None = None
     for i, r in enumerate(r for r in reader if r and any(c.strip() for c in r)):
         row = i + 1
@@ -389,16 +562,33 @@ def load_events(path: str | Path, recording: Recording) -> Events:
         if prev_ns is not None and t_ns < prev_ns:
             raise TwinbenchError(f"{path}: row {row}: time goes backwards ({r[it].strip()})")
         prev_ns = t_ns
-        kind = _EVENT_KINDS.get(r[il].strip().lower())
-        if kind is None:
-            raise TwinbenchError(f"{path}: row {row}, column {label}: unknown event {r[il].strip()!r}")
-        expected = "open" if not kinds or kinds[-1] == "close" else "close"
-        if kind != expected:
-            raise TwinbenchError(f"{path}: row {row}: lid {kind} event, expected {expected}")
+        text = r[ie].strip() if ie is not None else ""
+        raw = r[ic].strip() if ic is not None and r[ic].strip() else text
+        code = _ALIASES.get(raw.lower(), raw.lower())
+        if code in CODES:
+            label, kind = CODES[code]
+        else:
+            label, kind = ANNOTATION, "note"
+            unknown.setdefault(raw, []).append(row)
+        if label in _PAIRS:
+            start, end = _PAIRS[label]
+            expected = start if last.get(label, end) == end else end
+            if kind != expected:
+                what = "lid" if label == LID else "object"
+                raise TwinbenchError(f"{path}: row {row}: {what} {kind} event, expected {expected}")
+            last[label] = kind
         times.append((t_ns - recording.start_unix_ns) / 1e9)
         kinds.append(kind)
+        codes.append(code)
+        texts.append(text or raw)
     if not kinds:
         raise TwinbenchError(f"{path}: no events after the header")
+    for raw, rows in unknown.items():
+        warn(
+            f"{path}: unknown event code {raw!r} (row{'s' if len(rows) > 1 else ''} "
+            f"{', '.join(map(str, rows[:5]))}{', ...' if len(rows) > 5 else ''}): kept as an annotation "
+            f"(known: {', '.join(CODES)})"
+        )
     span = float(recording.time_s[-1])
     outside = [t for t in times if not 0.0 <= t <= span]
     if outside:
@@ -407,7 +597,45 @@ def load_events(path: str | Path, recording: Recording) -> Events:
             f"(0 to {span:.0f} s; first at {outside[0]:.6g} s): they can never be detected "
             "(are the times in ns since the epoch, from the same run?)"
         )
-    return Events(np.array(times, dtype=np.float64), tuple(kinds), path)
+    return Events(np.array(times, dtype=np.float64), tuple(kinds), path, tuple(codes), tuple(texts))
+
+
+@dataclass(frozen=True)
+class Currents:
+    """Heater current measurements (20230605_measure_voltage_current/currents.csv), sample axis first."""
+
+    time_s: np.ndarray
+    """Time since the first measurement, s (float64), (n,)."""
+    current_a: np.ndarray
+    """Current through the heater under load, A, (n,)."""
+    source: Path
+    start_unix_ns: int
+
+
+def load_currents(path: str | Path) -> Currents:
+    """Read a ``time,current`` file (time in ns since the epoch, current in A; upstream README of
+    20230605_measure_voltage_current). Errors name file and row."""
+    path = Path(path)
+    header, reader = _csv_with_header(path)
+    for c in (TIME_COLUMN, CURRENT_COLUMN):
+        if c not in header:
+            raise TwinbenchError(f"{path}: row 0 (header): missing column {c!r} (header: {','.join(header)})")
+    it, ia = header.index(TIME_COLUMN), header.index(CURRENT_COLUMN)
+    t_ns: list[int] = []
+    amps: list[float] = []
+    for i, r in enumerate(r for r in reader if r and any(c.strip() for c in r)):
+        row = i + 1
+        if len(r) != len(header):
+            raise TwinbenchError(f"{path}: row {row}: {len(r)} fields, the header has {len(header)}")
+        t = _time_ns(path, row, r[it], "ns")
+        if t_ns and t <= t_ns[-1]:
+            raise TwinbenchError(f"{path}: row {row}: time goes backwards or repeats ({r[it].strip()})")
+        t_ns.append(t)
+        amps.append(_number(path, row, CURRENT_COLUMN, r[ia]))
+    if not t_ns:
+        raise TwinbenchError(f"{path}: no data rows after the header")
+    t = np.array(t_ns, dtype=np.int64)
+    return Currents((t - t[0]).astype(np.float64) / 1e9, np.array(amps), path, int(t[0]))
 
 
 def default_data_dir() -> Path:
