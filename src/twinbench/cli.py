@@ -514,7 +514,8 @@ def _number(text: str) -> float:
 def _add_layout_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--layout", default="auto",
                    help="column layout: auto (known file names, else room = the steadiest of t1..t3), "
-                        "lid2021 (box t2,t3; room t1; ns), cal2023 (box t1,t2; room t3; ns), y2020 (box t2,t3; room t1; s)")
+                        "lid2021 (box t2,t3; room t1; ns), cal2023 (box t1,t2; room t3; ns), y2020 (box t2,t3; room t1; s), "
+                        "uniform2020 (box t1,t2,t3; no room sensor; s)")
     p.add_argument("--box-columns", type=_columns, default=None, help="override: comma-separated box sensor columns")
     p.add_argument("--room-column", default=None, help="override: the room sensor column")
 
@@ -540,7 +541,8 @@ def _add_data_commands(sub) -> None:  # type: ignore[no-untyped-def]
     fetch.add_argument("--base-url", default=None, help="download from BASE/<folder>/<file> instead of GitHub (a mirror)")
     fetch.add_argument("--timeout", type=_positive, default=30.0, help="network timeout in seconds (default 30)")
     lst = dat_sub.add_parser("list", help="known recordings with sizes and SHA-256",
-                             description="List the known recordings: name, size, SHA-256, upstream path, and whether a copy is present.")
+                             description="List every upstream recording: name, size, SHA-256, upstream path, whether a copy "
+                                         "is present, kind and layout (box/room sensor columns, time unit), its events file.")
     lst.add_argument("--dir", type=Path, default=None,
                      help="look for copies only here (default: $TWINBENCH_DATA, the source checkout's "
                           "../shared/data/incubator, the per-user data folder, in that order)")
@@ -623,16 +625,20 @@ def cmd_data_list(args: argparse.Namespace) -> int:
     print("copies are looked for in (first match wins):")
     for what, folder in where:
         print(f"  {what:<16} {folder}{'' if folder.is_dir() else '  (no such folder)'}")
-    print(f"recordings (upstream commit {fetch.COMMIT}):")
-    for r in data.RECORDINGS.values():
-        state = "absent"
+    known = sorted(data.RECORDINGS.values(), key=lambda r: (r.folder, r.file))  # the order of UPSTREAM.sha256
+    print(f"recordings (upstream commit {fetch.COMMIT}; {len(known)} files, "
+          f"{sum(r.upstream_only for r in known)} upstream only):")
+    width = max(len(r.name) for r in known)
+    for r in known:
+        state = "absent" + (", upstream only: 'twinbench data fetch' needs the network" if r.upstream_only else "")
         for what, folder in where:
             path = data.known_path(r.name, folder)
             if path.is_file():
                 ok = fetch.sha256_file(path) == r.sha256
                 state = f"present ({what}){'' if ok else ', HASH DIFFERS'}"
                 break
-        print(f"  {r.name:<17} {r.size_bytes:>7} B  sha256 {r.sha256}  {r.folder}/{r.file}  [{state}]  {r.what}")
+        print(f"  {r.name:<{width}} {r.size_bytes:>7} B  sha256 {r.sha256}  {r.folder}/{r.file}  [{state}]  "
+              f"{r.kind}: {r.describe_layout()}{f'; events {r.events}' if r.events else ''}  {r.what}")
     return 0
 
 

@@ -1,9 +1,11 @@
 """``twinbench data fetch``: download a known recording from the upstream repository, hash-pinned.
 
 Upstream: INTO-CPS-Association/example_digital-twin_incubator at commit :data:`COMMIT`, files
-under ``software/incubator/datasets/<folder>/<file>`` (raw URL pattern :data:`BASE_URL`). Each name
-of :data:`twinbench.data.recordings.RECORDINGS` pins the SHA-256 of the copy in ``../shared/data/incubator/``,
-which its README states is unchanged from that commit. The download goes to a temporary file next
+under ``software/incubator/datasets/<folder>/<file>`` (raw URL pattern :data:`BASE_URL`). Each of the
+17 names of :data:`twinbench.data.recordings.RECORDINGS` pins the SHA-256 and size that
+``../shared/data/incubator/UPSTREAM.sha256`` lists for that commit (:func:`read_manifest` reads it);
+the 4 "upstream only" files have no copy there and can only be downloaded: offline, their fetch is
+refused with one line saying so. The download goes to a temporary file next
 to the destination and is moved into place with ``os.replace`` only if its SHA-256 matches; on a
 mismatch the temporary file is deleted and nothing is written. urllib only.
 """
@@ -30,7 +32,7 @@ BASE_URL = (
 """Files are at ``BASE_URL/<folder>/<file>``."""
 CHUNK = 1 << 16
 MAX_BYTES = 64 << 20
-"""Refuse responses larger than this (the largest recording is 0.3 MB)."""
+"""Refuse responses larger than this (the largest recording, tempeh-2023, is 3.7 MB)."""
 
 
 @dataclass(frozen=True)
@@ -107,11 +109,17 @@ def fetch(
             raise TwinbenchError(f"{url}: HTTP {exc.code} {exc.reason}") from None
         except (urllib.error.URLError, OSError) as exc:
             reason = getattr(exc, "reason", exc)
-            raise TwinbenchError(f"{url}: download failed ({reason})") from None
+            hint = (
+                f"; {name} is upstream only (no copy ships with the shared data), so it needs the network: "
+                f"fetch it where {url.split('/')[2] if '//' in url else url} is reachable, or put the file "
+                f"(sha256 {rec.sha256}, {rec.size_bytes} bytes) at {target}"
+            ) if rec.upstream_only else ""
+            raise TwinbenchError(f"{url}: download failed ({reason}){hint}") from None
         got = h.hexdigest()
-        if got != rec.sha256:
+        if got != rec.sha256 or size != rec.size_bytes:
             raise TwinbenchError(
-                f"{url}: SHA-256 mismatch for {name} (got {got}, expected {rec.sha256}); nothing written"
+                f"{url}: SHA-256 mismatch for {name} (got {got}, {size} bytes; expected {rec.sha256}, "
+                f"{rec.size_bytes} bytes); nothing written"
             )
         os.replace(tmp, target)
     except BaseException:
@@ -127,3 +135,33 @@ def fetch(
         if tmp.exists():
             tmp.unlink()
     return Fetched(name, target, got, size, True)
+
+
+@dataclass(frozen=True)
+class ManifestEntry:
+    """One line of ``UPSTREAM.sha256``: sha256, size and path under the upstream datasets folder."""
+
+    sha256: str
+    size_bytes: int
+    path: str
+    upstream_only: bool
+
+
+def read_manifest(path: str | Path) -> tuple[ManifestEntry, ...]:
+    """Parse ``UPSTREAM.sha256`` (``sha256  bytes  folder/file  [(upstream only)]`` per line, '#'
+    comments); one-line errors naming file and line."""
+    path = Path(path)
+    try:
+        lines = path.read_text(encoding="utf-8").splitlines()
+    except OSError as exc:
+        raise TwinbenchError(f"{path}: cannot read ({exc.strerror or exc})") from None
+    out = []
+    for i, line in enumerate(lines, start=1):
+        if not line.strip() or line.lstrip().startswith("#"):
+            continue
+        parts = line.split()
+        ok = len(parts) >= 3 and len(parts[0]) == 64 and parts[1].isdigit()
+        if not ok:
+            raise TwinbenchError(f"{path}: line {i}: expected 'sha256 bytes path', got {line.strip()!r}")
+        out.append(ManifestEntry(parts[0].lower(), int(parts[1]), parts[2], "(upstream only)" in line))
+    return tuple(out)

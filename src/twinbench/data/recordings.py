@@ -132,9 +132,9 @@ class KnownRecording:
     def describe_layout(self) -> str:
         """The columns and time unit, in words (for ``twinbench data list``)."""
         if self.kind == "events":
-            return "events: time ns, event[, code]"
+            return "time ns, event[, code]"
         if self.kind == "currents":
-            return "currents: time ns, current A"
+            return "time ns, current A"
         assert self.layout is not None
         return LAYOUTS[self.layout].describe()
 
