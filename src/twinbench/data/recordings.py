@@ -1,4 +1,4 @@
-"""Recorded runs of the real incubator: CSV loader, layouts, gaps and lid events.
+"""Recorded runs of the real incubator: CSV loader, layouts, gaps, events and every upstream file.
 
 Source of the recordings: INTO-CPS-Association/example_digital-twin_incubator, commit
 2f08c4f6916258582715e6fc705b4c315d55baaa, ``software/incubator/datasets/`` (copies in
@@ -15,7 +15,9 @@ Which DS18S20 sensors are in the box and which one hangs in the room differs by 
 * 2021 lid-opening run: box = mean(t2, t3), room = t1 (README of the copies; its
   ``average_temperature`` column is exactly (t2 + t3)/2);
 * 2023 calibration run: box = mean(t1, t2), room = t3 (README of the copies);
-* 2020 files: box = mean(t2, t3), room = t1. Chosen from the data — t1 stays within 24.125–24.25 °C
+* 2020 uniformity runs (``uniform2020``): box = mean(t1, t2, t3), no room sensor — their README:
+  the three sensors sit in the box at different distances from the heat bed (t1 hottest, t3 coldest);
+* other 2020 files: box = mean(t2, t3), room = t1. Chosen from the data — t1 stays within 24.125–24.25 °C
   (ramp) and 21.25–21.44 °C (controller tuning) while t2 and t3 swing by 15–30 °C with the heater —
   and from upstream, whose 2020 calibration code feeds ``t1`` to the model as the room temperature
   (``models/plant_models/model_functions.py``, ``in_room_temperature = ... data["t1"]``).
