@@ -3,9 +3,7 @@
 from __future__ import annotations
 
 import argparse
-import math
 import os
-import re
 import shutil
 import sys
 import time
@@ -13,7 +11,10 @@ from collections.abc import Callable
 from pathlib import Path
 
 from twinbench import __version__
+from twinbench.core import registry
 from twinbench.core.errors import TwinbenchError
+from twinbench.output import progress as console
+from twinbench.studies import base as studies_base
 
 
 class _Parser(argparse.ArgumentParser):
@@ -23,45 +24,20 @@ class _Parser(argparse.ArgumentParser):
         raise TwinbenchError(f"{self.prog}: {message}")
 
 
-def _whole(option: str, minimum: int) -> Callable[[str], int]:
-    """An argparse type for a whole number >= ``minimum`` whose error names ``option``."""
-
-    def parse(text: str) -> int:
-        try:
-            value = int(text)
-        except ValueError:
-            value = minimum - 1
-        if value < minimum:
-            raise argparse.ArgumentTypeError(f"{option} must be a whole number >= {minimum}, got {text!r}")
-        return value
-
-    return parse
+_whole = studies_base.whole
+_count = studies_base.count
+_runs = studies_base.runs
+_seed = studies_base.seed
+_positive = studies_base.positive
+_Progress = console.Progress
+_progress = console.progress
+_done = console.done
 
 
-def _count(option: str) -> Callable[[str], int]:
-    """A whole number >= 1 (runs, workers, samples ...)."""
-    return _whole(option, 1)
+def build_parser(extra_studies: tuple[str, ...] = ()) -> argparse.ArgumentParser:
+    """The argument parser of every command (``reproduce``'s subcommands: the study registry).
 
-
-_runs = _count("runs")
-_seed = _whole("seed", 0)
-
-
-def _positive(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number > 0, got {text!r}") from None
-    if not value > 0 or value == float("inf"):
-        raise argparse.ArgumentTypeError(f"expected a finite number > 0, got {text!r}")
-    return value
-
-
-def build_parser() -> argparse.ArgumentParser:
-    """The argument parser of every command.
-
-    Long (~130 lines) on purpose: it is a flat declaration of the commands and their options, one
-    ``add_argument`` per line, read top to bottom; splitting it would scatter the CLI's reference.
+    ``extra_studies``: ``"package.module:factory"`` strings added as ``reproduce`` subcommands.
     """
     parser = _Parser(
         prog="twinbench",
@@ -69,81 +45,55 @@ def build_parser() -> argparse.ArgumentParser:
     )
     parser.add_argument("--version", action="version", version=f"twinbench {__version__}")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+    _add_reproduce(sub, extra_studies)
+    _add_run_commands(sub)
+    _add_data_commands(sub)
+    sub.add_parser(
+        "list",
+        help="list presets, approaches, detectors, faults and metrics",
+        description="List presets, approaches, detectors, faults and metrics, one line each.",
+    )
+    return parser
 
+
+def _broken_study(exc: TwinbenchError) -> Callable[[argparse.Namespace, list[str]], int]:
+    """The run of a study plug-in that failed to load: its one-line error, when (only) it is asked for."""
+
+    def run(args: argparse.Namespace, argv: list[str]) -> int:
+        raise exc
+
+    return run
+
+
+def _add_reproduce(sub, extra_studies: tuple[str, ...]) -> None:  # type: ignore[no-untyped-def]
+    """``reproduce NAME`` for every study of :data:`twinbench.studies.base.REGISTRY` (built-ins, the
+    ``twinbench.studies`` entry points) and ``extra_studies``. A plug-in that fails to load (or a
+    broken entry-point scan) fails only ``reproduce``, with its one-line error."""
     rep = sub.add_parser("reproduce", help="reproduce a study of the paper", description="Reproduce a study of the paper.")
     rep_sub = rep.add_subparsers(dest="study", required=True, parser_class=_Parser)
-    paper = rep_sub.add_parser(
-        "paper",
-        help="the incubator study: PT, UAPT, UADT, MDTS, 100 runs x 2500 s",
-        description=(
-            "Run the paper's incubator study (PT, UAPT, UADT, MDTS; 100 runs x 2500 s at 1 ms Euler "
-            "steps, paper semantics), print the switch-error table and write switch_errors.csv, "
-            "uncertainty.csv, summary.json and manifest.json to --out."
-        ),
-    )
-    paper.add_argument("--runs", type=_runs, default=100, help="Monte Carlo runs (default 100)")
-    paper.add_argument("--seed", type=_seed, default=0, help="experiment seed, the SeedSequence entropy (default 0)")
-    paper.add_argument("--out", type=Path, default=None, help="results folder (default: a fresh one under results/)")
-    paper.add_argument("--approaches", default="PT,UAPT,UADT,MDTS",
-                       help="comma-separated (default PT,UAPT,UADT,MDTS); also plug-ins or 'package.module:factory'")
-    paper.add_argument("--preset", default="paper",
-                       help="plant preset (default paper; see 'twinbench list'), a plug-in, 'package.module:factory' or a .toml")
-    paper.add_argument("--duration", type=_positive, default=None, help="seconds per run (default: the preset's)")
-    paper.add_argument("--quiet", action="store_true", help="no progress output")
+    reg = studies_base.REGISTRY
+    try:
+        entries = [*reg.builtins().values(), *reg.plugins().values(), *(reg.entry(x) for x in extra_studies)]
+    except TwinbenchError as exc:  # a clash or a bad name among the entry points: reported by `reproduce`
+        rep.set_defaults(study_error=exc)
+        entries = list(reg.builtins().values())
+    for entry in entries:
+        try:
+            study = entry.load()
+        except TwinbenchError as exc:
+            if entry.builtin:
+                raise
+            p = rep_sub.add_parser(entry.name, help=f"(plug-in that does not load: {exc})", add_help=False)
+            p.add_argument("rest", nargs=argparse.REMAINDER)
+            p.set_defaults(run_study=_broken_study(exc))
+            continue
+        p = rep_sub.add_parser(entry.name, help=study.help, description=study.description)
+        study.add_arguments(p)
+        p.set_defaults(run_study=study.run)
 
-    fail = rep_sub.add_parser(
-        "failure",
-        help="the failure experiment: faults, detectors, latency and false alarms",
-        description=(
-            "Run the paper's failure experiment (box broken at 600 s of 2500 s runs) for PT, MDTS and "
-            "the Kalman filter with each detector, plus fault-free runs (false alarms) and a small "
-            "fault (G_box x 1.5); sweep each detector's threshold for the trade-off curves. Writes "
-            "detections.csv, tradeoff.csv, summary.json, manifest.json and the figures to --out."
-        ),
-    )
-    fail.add_argument("--runs", type=_runs, default=100, help="Monte Carlo runs per case (default 100)")
-    fail.add_argument("--seed", type=_seed, default=0, help="experiment seed (default 0)")
-    fail.add_argument("--out", type=Path, default=None, help="results folder (default: a fresh one under results/)")
-    fail.add_argument("--sweep-runs", type=_count("--sweep-runs"), default=None, help="runs per trade-off point (default: --runs)")
-    fail.add_argument("--no-sweep", action="store_true", help="skip the trade-off curves")
-    fail.add_argument("--quiet", action="store_true", help="no progress output")
 
-    unc = rep_sub.add_parser(
-        "uncertainty",
-        help="is the twin's sigma trustworthy: paper vs linear vs Monte Carlo, and the ablation",
-        description=(
-            "Calibrate the twin's uncertainty open loop (paper rules, linear propagation and a Monte "
-            "Carlo reference under the paper UADT's heater schedule: sigma(t), coverage of +-2 sigma, "
-            "the error budget), then rerun the paper's comparison with the linear twin (UADT-L, "
-            "MDTS-L) next to PT, UAPT, UADT, MDTS and KF, and sweep MDTS-L's reliability limit. Writes "
-            "sigma_t.csv, ablation.csv, summary.json, manifest.json and flow_pipes.png/svg to --out."
-        ),
-    )
-    unc.add_argument("--out", type=Path, default=None, help="results folder (default: a fresh one under results/)")
-    unc.add_argument("--samples", type=_count("--samples"), default=10_000, help="Monte Carlo samples (default 10000)")
-    unc.add_argument("--runs", type=_runs, default=100, help="closed-loop runs per approach and per limit (default 100)")
-    unc.add_argument("--seed", type=_seed, default=0, help="experiment seed (default 0)")
-    unc.add_argument("--quiet", action="store_true", help="no progress output")
-
-    tro = rep_sub.add_parser(
-        "tradeoff",
-        help="communication against accuracy: MDTS vs variance-, innovation-triggered and periodic KFs",
-        description=(
-            "Sweep the triggered Kalman filters (VKF, IKF, PKF) over their thresholds and MDTS (paper "
-            "semantics) / MDTS-L (linear) over the reliability limit, with the per-step KF and the "
-            "never-syncing twin as end points, on the same seeds: syncs per hour against mean |switch "
-            "error| (95% CI), RMSE and coverage; the approaches at 5, 20 and 100 syncs per hour by "
-            "interpolation. Writes front.csv, matched.csv, summary.json, manifest.json and "
-            "tradeoff_front.png/svg to --out."
-        ),
-    )
-    tro.add_argument("--runs", type=_runs, default=100, help="Monte Carlo runs per point (default 100)")
-    tro.add_argument("--seed", type=_seed, default=0, help="experiment seed (default 0)")
-    tro.add_argument("--out", type=Path, default=None, help="results folder (default: a fresh one under results/)")
-    tro.add_argument("--semantics", default="paper,linear", help="comma-separated: paper, linear (default paper,linear)")
-    tro.add_argument("--duration", type=_positive, default=None, help="seconds per run (default: the preset's)")
-    tro.add_argument("--quiet", action="store_true", help="no progress output")
-
+def _add_run_commands(sub) -> None:  # type: ignore[no-untyped-def]
+    """The experiment-file subcommands: run, compare, report."""
     runp = sub.add_parser(
         "run",
         help="run an experiment file (TOML)",
@@ -182,141 +132,6 @@ def build_parser() -> argparse.ArgumentParser:
         description="Write figures/ (PNG and SVG) and report.md into a results folder, from its data files.",
     )
     rpt.add_argument("folder", type=Path, help="a results folder")
-
-    _add_data_commands(sub)
-
-    sub.add_parser(
-        "list",
-        help="list presets, approaches, detectors, faults and metrics",
-        description="List presets, approaches, detectors, faults and metrics, one line each.",
-    )
-    return parser
-
-
-class _Progress:
-    """Progress of long work on stderr: on a terminal one line rewritten in place (with a bar for
-    "[k/n ..." messages); otherwise (a log file, a pipe) one time-stamped line per message, at most
-    one every :attr:`interval_s` seconds, so a redirected run still shows it is alive."""
-
-    interval_s = 5.0
-
-    def __init__(self) -> None:
-        self.tty = sys.stderr.isatty()
-        self.t0 = time.perf_counter()
-        self.last_line = -math.inf
-        self.pending = ""
-
-    def __call__(self, msg: str) -> None:
-        now = time.perf_counter()
-        if not self.tty:
-            self.pending = msg
-            if now - self.last_line >= self.interval_s:
-                self._line(now)
-            return
-        counted = re.match(r"\[(\d+)/(\d+)", msg)  # "[k/n ...]": draw a bar in front
-        bar = ""
-        if counted and int(counted.group(2)) > 0:
-            filled = int(24 * int(counted.group(1)) / int(counted.group(2)))
-            bar = "|" + "#" * filled + "-" * (24 - filled) + "| "
-        print(f"\r\x1b[2K{bar}{msg}", end="", file=sys.stderr, flush=True)
-        self.pending = msg
-
-    def _line(self, now: float) -> None:
-        print(f"[{now - self.t0:7.1f} s] {self.pending}", file=sys.stderr, flush=True)
-        self.last_line, self.pending = now, ""
-
-    def done(self) -> None:
-        """End the display: the terminal line is closed; a throttled last message is printed."""
-        if self.tty:
-            print(file=sys.stderr, flush=True)
-        elif self.pending:
-            self._line(time.perf_counter())
-
-
-def _progress(quiet: bool) -> _Progress | None:
-    """The progress display of a command; None with ``--quiet``."""
-    return None if quiet else _Progress()
-
-
-def _done(progress: _Progress | None) -> None:
-    if progress is not None:
-        progress.done()
-
-
-def _closed_loop_work(what: str, scenario: object, runs: int, series: int) -> object:
-    """The :class:`twinbench.core.limits.Work` of ``runs`` closed-loop runs of ``series`` approaches."""
-    from twinbench.core import limits
-
-    return limits.Work(what, runs, scenario.n_ticks, series, scenario.n_steps)  # type: ignore[attr-defined]
-
-
-def cmd_reproduce_paper(args: argparse.Namespace, argv: list[str]) -> int:
-    from twinbench.engines import harness
-    from twinbench.core import limits
-    from twinbench.system import plants
-    from twinbench.studies import paper as reproduce
-    from twinbench.output import results
-    from twinbench.estimators.approaches import check, parse_approaches
-
-    chosen = parse_approaches(args.approaches)
-    scenario = harness.paper_scenario(plants.preset(args.preset), args.duration)
-    for a in chosen:
-        check(a, scenario, "--approaches")
-    protocol = reproduce.PaperProtocol(scenario, tuple(a.name for a in chosen), args.runs, args.seed)
-    out = results.output_dir(args.out, "paper")
-    limits.check(_closed_loop_work("reproduce paper", scenario, args.runs, len(chosen)))  # type: ignore[arg-type]
-    progress = _progress(args.quiet)
-    t0 = time.perf_counter()
-    traces, summary, timings = reproduce.run_protocol(scenario, chosen, args.runs, args.seed, progress)
-    _done(progress)
-    summary["wall_time_s"] = {k: round(v, 3) for k, v in timings.items()}
-    reproduce.write_folder(out, traces, summary, protocol, args.seed, ["twinbench", *argv])
-    print(reproduce.table(summary))
-    print(f"\n{args.runs} runs x {scenario.duration_s:g} s, seed {args.seed}, "
-          f"{time.perf_counter() - t0:.1f} s wall; results in {out}")
-    return 0
-
-
-def cmd_reproduce_failure(args: argparse.Namespace, argv: list[str]) -> int:
-    from twinbench.analysis import alarms
-    from twinbench.studies import failure
-    from twinbench.output import figures
-    from twinbench.engines import harness
-    from twinbench.core import limits
-    from twinbench.system import plants
-    from twinbench.studies import paper as reproduce
-    from twinbench.output import results
-
-    scenario = harness.paper_scenario(plants.paper())
-    out = results.output_dir(args.out, "failure")
-    configs = failure.default_configs()
-    limits.check(_closed_loop_work("reproduce failure", scenario, args.runs, 3 * len(configs)))  # type: ignore[arg-type]
-    progress = _progress(args.quiet)
-    t0 = time.perf_counter()
-    summary, rows, ref = failure.run_failure(scenario, configs, args.runs, args.seed, progress)
-    sweep: list[dict[str, object]] = []
-    if not args.no_sweep:
-        kf = "BKF" if "BKF" in failure.APPROACHES else None
-        pairs = [("MDTS", "consistency"), ("MDTS", "nis"), ("MDTS", "cusum")]
-        if kf is not None:
-            pairs += [(kf, "consistency"), (kf, "nis"), (kf, "cusum")]
-        sweep = failure.tradeoff(scenario, tuple(pairs), args.sweep_runs or args.runs, args.seed, progress)
-        summary["tradeoff"] = sweep
-    _done(progress)
-    protocol = {"scenario": scenario, "configs": configs, "runs": args.runs, "seed": args.seed,
-                "deadline_s": failure.DEADLINE_S}
-    with results.atomic_dir(out) as tmp:
-        results.write_text(tmp, "detections.csv", alarms.detections_csv(rows))
-        if sweep:
-            results.write_text(tmp, "tradeoff.csv", failure.tradeoff_csv(sweep))
-            figures.tradeoff_figure(sweep, tmp)
-        shown = {k: v for k, v in ref.items() if k in ("PT/none", "MDTS/consistency")}
-        figures.failure_figure(shown, 0, 600.0, tmp)
-        results.write_text(tmp, "summary.json", results.dumps(summary))
-        results.write_text(tmp, "manifest.json", results.dumps(results.manifest(protocol, args.seed, ["twinbench", *argv])))
-    print(failure.table(summary))
-    print(f"\n{args.runs} runs per case, seed {args.seed}, {time.perf_counter() - t0:.1f} s wall; results in {out}")
-    return 0
 
 
 def cmd_run(args: argparse.Namespace, argv: list[str]) -> int:
@@ -369,66 +184,6 @@ def cmd_compare(args: argparse.Namespace) -> int:
     print(compare.table(result))
     if args.json is not None:
         results.write_new_file(args.json, results.dumps(result), "--json")
-    return 0
-
-
-def cmd_reproduce_uncertainty(args: argparse.Namespace, argv: list[str]) -> int:
-    from twinbench.engines import harness
-    from twinbench.core import limits
-    from twinbench.system import plants
-    from twinbench.output import results
-    from twinbench.studies import uncertainty as uncertainty_study
-
-    if args.samples < 2:
-        raise TwinbenchError(f"--samples must be >= 2, got {args.samples}")
-    scenario = harness.paper_scenario(plants.paper())
-    protocol = uncertainty_study.UncertaintyProtocol(
-        scenario=scenario, samples=args.samples, runs=args.runs, sweep_runs=args.runs, seed=args.seed
-    )
-    out = results.output_dir(args.out, "uncertainty")
-    limits.check(limits.Work("reproduce uncertainty (Monte Carlo)", args.samples, scenario.n_ticks, 2,
-                             scenario.n_steps, bytes_per_item=64))
-    limits.check(_closed_loop_work("reproduce uncertainty", scenario, args.runs,
-                                   len(protocol.approaches) + len(protocol.limits_c)))  # type: ignore[arg-type]
-    progress = _progress(args.quiet)
-    t0 = time.perf_counter()
-    result = uncertainty_study.run_study(protocol, progress)
-    _done(progress)
-    uncertainty_study.write_folder(out, result, protocol, ["twinbench", *argv])
-    print(uncertainty_study.table(result.summary))
-    print(f"\n{args.samples} MC samples, {args.runs} runs, seed {args.seed}, "
-          f"{time.perf_counter() - t0:.1f} s wall; results in {out}")
-    return 0
-
-
-def cmd_reproduce_tradeoff(args: argparse.Namespace, argv: list[str]) -> int:
-    from twinbench.engines import harness
-    from twinbench.core import limits
-    from twinbench.system import plants
-    from twinbench.output import results
-    from twinbench.studies import tradeoff
-
-    semantics = tradeoff.parse_semantics(args.semantics)
-    missing = tradeoff.missing_approaches(semantics)
-    if missing:
-        raise TwinbenchError(f"--semantics {','.join(semantics)} needs approach(es) {', '.join(missing)}, not registered")
-    scenario = harness.paper_scenario(plants.paper(), args.duration)
-    protocol = tradeoff.TradeoffProtocol(scenario=scenario, runs=args.runs, seed=args.seed, semantics=semantics)
-    out = results.output_dir(args.out, "tradeoff")
-    series = (1 + len(protocol.vkf_thresholds_c2) + len(protocol.ikf_deltas_c) + len(protocol.pkf_periods)
-              + len(protocol.mdts_limits_c) + len(protocol.mdts_l_limits_c) + 2)
-    limits.check(_closed_loop_work("reproduce tradeoff", scenario, args.runs, series))  # type: ignore[arg-type]
-    progress = _progress(args.quiet)
-    t0 = time.perf_counter()
-    points = tradeoff.run_front(protocol, progress)
-    _done(progress)
-    rows = tradeoff.matched(points, protocol.targets_per_hour)
-    tradeoff.write_folder(out, points, rows, protocol, ["twinbench", *argv])
-    print(tradeoff.front_table(points))
-    print("\nat matched sync rates (interpolated in log syncs/h between bracketing points; '-': outside the curve)")
-    print(tradeoff.matched_table(rows))
-    print(f"\n{args.runs} runs x {scenario.duration_s:g} s per point, seed {args.seed}, "
-          f"{time.perf_counter() - t0:.1f} s wall; results in {out}")
     return 0
 
 
@@ -715,15 +470,12 @@ def cmd_replay(args: argparse.Namespace, argv: list[str]) -> int:
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     try:
-        args = build_parser().parse_args(argv)
-        if args.command == "reproduce" and args.study == "paper":
-            return cmd_reproduce_paper(args, argv)
-        if args.command == "reproduce" and args.study == "failure":
-            return cmd_reproduce_failure(args, argv)
-        if args.command == "reproduce" and args.study == "uncertainty":
-            return cmd_reproduce_uncertainty(args, argv)
-        if args.command == "reproduce" and args.study == "tradeoff":
-            return cmd_reproduce_tradeoff(args, argv)
+        extra = (argv[1],) if argv[:1] == ["reproduce"] and len(argv) > 1 and registry.is_spec(argv[1]) else ()
+        args = build_parser(extra).parse_args(argv)
+        if args.command == "reproduce":
+            if getattr(args, "study_error", None) is not None:
+                raise args.study_error
+            return args.run_study(args, argv)
         if args.command == "run":
             return cmd_run(args, argv)
         if args.command == "compare":

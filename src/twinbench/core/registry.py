@@ -34,9 +34,10 @@ from twinbench.core.errors import TwinbenchError
 T = TypeVar("T")
 
 BUILT_IN = "built-in"
-GROUPS = {"approach": "twinbench.estimators", "detector": "twinbench.detectors", "plant preset": "twinbench.plants"}
-"""Entry-point groups (names fixed by issue 13: a contract with plug-in packages, not module paths)."""
-"""Entry-point group of each registry kind."""
+GROUPS = {"approach": "twinbench.estimators", "detector": "twinbench.detectors", "plant preset": "twinbench.plants",
+          "study": "twinbench.studies"}
+"""Entry-point group of each registry kind (names fixed by issue 13: a contract with plug-in
+packages, not module paths; ``twinbench.studies``: the ``reproduce`` subcommands)."""
 
 
 @dataclass(frozen=True)

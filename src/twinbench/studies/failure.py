@@ -13,10 +13,12 @@ classical PT keeps heating. Here every detector runs on the same faults and seed
 
 from __future__ import annotations
 
+import argparse
 import dataclasses
 import io
 import time
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Callable
 
 import numpy as np
@@ -29,6 +31,11 @@ from twinbench.detectors.base import Detector
 from twinbench.core.errors import TwinbenchError
 from twinbench.system.faults import Fault, InsulationLoss, first_fault_time, reference_fault
 from twinbench.engines.harness import Scenario, Trace
+from twinbench.core import limits
+from twinbench.output import results
+from twinbench.output import progress as console
+from twinbench.studies import base
+from twinbench.system import plants
 
 ProgressFn = Callable[[str], None]
 
@@ -173,3 +180,64 @@ def table(summary: dict[str, object]) -> str:
                 f"{s['max_true_t_after_fault_c']:6.1f} {s['heater_energy_after_fault_kj_mean']:7.1f}"
             )
     return "\n".join(lines)
+
+
+# --- the `twinbench reproduce failure` subcommand -------------------------------------------------
+
+DESCRIPTION = (
+    "Run the paper's failure experiment (box broken at 600 s of 2500 s runs) for PT, MDTS and "
+    "the Kalman filter with each detector, plus fault-free runs (false alarms) and a small "
+    "fault (G_box x 1.5); sweep each detector's threshold for the trade-off curves. Writes "
+    "detections.csv, tradeoff.csv, summary.json, manifest.json and the figures to --out."
+)
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    """The options of ``reproduce failure``."""
+    p.add_argument("--runs", type=base.runs, default=100, help="Monte Carlo runs per case (default 100)")
+    p.add_argument("--seed", type=base.seed, default=0, help="experiment seed (default 0)")
+    p.add_argument("--out", type=Path, default=None, help="results folder (default: a fresh one under results/)")
+    p.add_argument("--sweep-runs", type=base.count("--sweep-runs"), default=None, help="runs per trade-off point (default: --runs)")
+    p.add_argument("--no-sweep", action="store_true", help="skip the trade-off curves")
+    p.add_argument("--quiet", action="store_true", help="no progress output")
+
+
+def run_command(args: argparse.Namespace, argv: list[str]) -> int:
+    """``reproduce failure``: every case and the threshold sweeps, the folder written, the table printed."""
+    from twinbench.output import figures  # matplotlib: imported only when the figures are drawn
+
+    scenario = harness.paper_scenario(plants.paper())
+    out = results.output_dir(args.out, "failure")
+    configs = default_configs()
+    limits.check(base.closed_loop_work("reproduce failure", scenario, args.runs, 3 * len(configs)))  # type: ignore[arg-type]
+    display = console.progress(args.quiet)
+    t0 = time.perf_counter()
+    summary, rows, ref = run_failure(scenario, configs, args.runs, args.seed, display)
+    sweep: list[dict[str, object]] = []
+    if not args.no_sweep:
+        kf = "BKF" if "BKF" in APPROACHES else None
+        pairs = [("MDTS", "consistency"), ("MDTS", "nis"), ("MDTS", "cusum")]
+        if kf is not None:
+            pairs += [(kf, "consistency"), (kf, "nis"), (kf, "cusum")]
+        sweep = tradeoff(scenario, tuple(pairs), args.sweep_runs or args.runs, args.seed, display)
+        summary["tradeoff"] = sweep
+    console.done(display)
+    protocol = {"scenario": scenario, "configs": configs, "runs": args.runs, "seed": args.seed,
+                "deadline_s": DEADLINE_S}
+    with results.atomic_dir(out) as tmp:
+        results.write_text(tmp, "detections.csv", alarms.detections_csv(rows))
+        if sweep:
+            results.write_text(tmp, "tradeoff.csv", tradeoff_csv(sweep))
+            figures.tradeoff_figure(sweep, tmp)
+        shown = {k: v for k, v in ref.items() if k in ("PT/none", "MDTS/consistency")}
+        figures.failure_figure(shown, 0, 600.0, tmp)
+        results.write_text(tmp, "summary.json", results.dumps(summary))
+        results.write_text(tmp, "manifest.json", results.dumps(results.manifest(protocol, args.seed, ["twinbench", *argv])))
+    print(table(summary))
+    print(f"\n{args.runs} runs per case, seed {args.seed}, {time.perf_counter() - t0:.1f} s wall; results in {out}")
+    return 0
+
+
+def study() -> base.Study:
+    """The paper's failure experiment (Sec. 5.2) with the detectors compared."""
+    return base.Study("failure", base.HELP["failure"], DESCRIPTION, add_arguments, run_command)

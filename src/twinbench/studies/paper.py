@@ -7,6 +7,7 @@ uncertainties U′, U, μ at every tick, MDTS's resets, and the UADT σ at 2500 
 
 from __future__ import annotations
 
+import argparse
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -17,7 +18,11 @@ import numpy as np
 from twinbench.engines import harness
 from twinbench.analysis import metrics
 from twinbench.output import results
-from twinbench.estimators.approaches import Approach
+from twinbench.core import limits
+from twinbench.estimators.approaches import Approach, check, parse_approaches
+from twinbench.output import progress as console
+from twinbench.studies import base
+from twinbench.system import plants
 from twinbench.engines.harness import Scenario, Trace
 
 ProgressFn = Callable[[str], None]
@@ -97,3 +102,51 @@ def write_folder(
         results.write_text(tmp, "trace_run0.csv", results.trace_run_csv(traces, 0))
         results.write_text(tmp, "summary.json", results.dumps(summary))
         results.write_text(tmp, "manifest.json", results.dumps(results.manifest(protocol, seed, command)))
+
+
+# --- the `twinbench reproduce paper` subcommand ---------------------------------------------------
+
+DESCRIPTION = (
+    "Run the paper's incubator study (PT, UAPT, UADT, MDTS; 100 runs x 2500 s at 1 ms Euler "
+    "steps, paper semantics), print the switch-error table and write switch_errors.csv, "
+    "uncertainty.csv, summary.json and manifest.json to --out."
+)
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    """The options of ``reproduce paper``."""
+    p.add_argument("--runs", type=base.runs, default=100, help="Monte Carlo runs (default 100)")
+    p.add_argument("--seed", type=base.seed, default=0, help="experiment seed, the SeedSequence entropy (default 0)")
+    p.add_argument("--out", type=Path, default=None, help="results folder (default: a fresh one under results/)")
+    p.add_argument("--approaches", default="PT,UAPT,UADT,MDTS",
+                   help="comma-separated (default PT,UAPT,UADT,MDTS); also plug-ins or 'package.module:factory'")
+    p.add_argument("--preset", default="paper",
+                   help="plant preset (default paper; see 'twinbench list'), a plug-in, 'package.module:factory' or a .toml")
+    p.add_argument("--duration", type=base.positive, default=None, help="seconds per run (default: the preset's)")
+    p.add_argument("--quiet", action="store_true", help="no progress output")
+
+
+def run_command(args: argparse.Namespace, argv: list[str]) -> int:
+    """``reproduce paper``: the protocol of the options, run, written to the folder, the table printed."""
+    chosen = parse_approaches(args.approaches)
+    scenario = harness.paper_scenario(plants.preset(args.preset), args.duration)
+    for a in chosen:
+        check(a, scenario, "--approaches")
+    protocol = PaperProtocol(scenario, tuple(a.name for a in chosen), args.runs, args.seed)
+    out = results.output_dir(args.out, "paper")
+    limits.check(base.closed_loop_work("reproduce paper", scenario, args.runs, len(chosen)))  # type: ignore[arg-type]
+    display = console.progress(args.quiet)
+    t0 = time.perf_counter()
+    traces, summary, timings = run_protocol(scenario, chosen, args.runs, args.seed, display)
+    console.done(display)
+    summary["wall_time_s"] = {k: round(v, 3) for k, v in timings.items()}
+    write_folder(out, traces, summary, protocol, args.seed, ["twinbench", *argv])
+    print(table(summary))
+    print(f"\n{args.runs} runs x {scenario.duration_s:g} s, seed {args.seed}, "
+          f"{time.perf_counter() - t0:.1f} s wall; results in {out}")
+    return 0
+
+
+def study() -> base.Study:
+    """The paper's incubator study (Sec. 5.1)."""
+    return base.Study("paper", base.HELP["paper"], DESCRIPTION, add_arguments, run_command)

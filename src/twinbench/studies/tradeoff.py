@@ -33,6 +33,7 @@ matched rate. No extrapolation: a rate outside a curve's range gives NaN (blank)
 
 from __future__ import annotations
 
+import argparse
 import dataclasses
 import io
 import math
@@ -51,6 +52,10 @@ from twinbench.baselines import triggered_kf as tkf
 from twinbench.core.errors import TwinbenchError
 from twinbench.engines.harness import Scenario, Trace
 from twinbench.studies.paper import bootstrap_rng
+from twinbench.core import limits as work_limits
+from twinbench.output import progress as console
+from twinbench.studies import base
+from twinbench.system import plants
 
 ProgressFn = Callable[[str], None]
 
@@ -356,3 +361,56 @@ def write_folder(out: Path, points: list[FrontPoint], rows: list[dict[str, objec
         results.write_text(tmp, "summary.json", results.dumps(summary(points, rows)))
         results.write_text(tmp, "manifest.json", results.dumps(results.manifest(protocol, protocol.seed, command)))
         figures.tradeoff_front_figure([dataclasses.asdict(p) for p in points], tmp)
+
+
+# --- the `twinbench reproduce tradeoff` subcommand ------------------------------------------------
+
+DESCRIPTION = (
+    "Sweep the triggered Kalman filters (VKF, IKF, PKF) over their thresholds and MDTS (paper "
+    "semantics) / MDTS-L (linear) over the reliability limit, with the per-step KF and the "
+    "never-syncing twin as end points, on the same seeds: syncs per hour against mean |switch "
+    "error| (95% CI), RMSE and coverage; the approaches at 5, 20 and 100 syncs per hour by "
+    "interpolation. Writes front.csv, matched.csv, summary.json, manifest.json and "
+    "tradeoff_front.png/svg to --out."
+)
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    """The options of ``reproduce tradeoff``."""
+    p.add_argument("--runs", type=base.runs, default=100, help="Monte Carlo runs per point (default 100)")
+    p.add_argument("--seed", type=base.seed, default=0, help="experiment seed (default 0)")
+    p.add_argument("--out", type=Path, default=None, help="results folder (default: a fresh one under results/)")
+    p.add_argument("--semantics", default="paper,linear", help="comma-separated: paper, linear (default paper,linear)")
+    p.add_argument("--duration", type=base.positive, default=None, help="seconds per run (default: the preset's)")
+    p.add_argument("--quiet", action="store_true", help="no progress output")
+
+
+def run_command(args: argparse.Namespace, argv: list[str]) -> int:
+    """``reproduce tradeoff``: the front and the matched rates, the folder written, the tables printed."""
+    semantics = parse_semantics(args.semantics)
+    missing = missing_approaches(semantics)
+    if missing:
+        raise TwinbenchError(f"--semantics {','.join(semantics)} needs approach(es) {', '.join(missing)}, not registered")
+    scenario = harness.paper_scenario(plants.paper(), args.duration)
+    protocol = TradeoffProtocol(scenario=scenario, runs=args.runs, seed=args.seed, semantics=semantics)
+    out = results.output_dir(args.out, "tradeoff")
+    series = (1 + len(protocol.vkf_thresholds_c2) + len(protocol.ikf_deltas_c) + len(protocol.pkf_periods)
+              + len(protocol.mdts_limits_c) + len(protocol.mdts_l_limits_c) + 2)
+    work_limits.check(base.closed_loop_work("reproduce tradeoff", scenario, args.runs, series))  # type: ignore[arg-type]
+    display = console.progress(args.quiet)
+    t0 = time.perf_counter()
+    points = run_front(protocol, display)
+    console.done(display)
+    rows = matched(points, protocol.targets_per_hour)
+    write_folder(out, points, rows, protocol, ["twinbench", *argv])
+    print(front_table(points))
+    print("\nat matched sync rates (interpolated in log syncs/h between bracketing points; '-': outside the curve)")
+    print(matched_table(rows))
+    print(f"\n{args.runs} runs x {scenario.duration_s:g} s per point, seed {args.seed}, "
+          f"{time.perf_counter() - t0:.1f} s wall; results in {out}")
+    return 0
+
+
+def study() -> base.Study:
+    """Communication against accuracy: MDTS against the triggered Kalman filters."""
+    return base.Study("tradeoff", base.HELP["tradeoff"], DESCRIPTION, add_arguments, run_command)

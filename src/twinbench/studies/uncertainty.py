@@ -23,6 +23,7 @@ reliability limit swept.
 
 from __future__ import annotations
 
+import argparse
 import dataclasses
 import io
 import math
@@ -45,6 +46,11 @@ from twinbench.estimators.approaches import APPROACHES
 from twinbench.engines.harness import Scenario, Trace
 from twinbench.system.plants import PlantPreset
 from twinbench.studies.paper import bootstrap_rng
+from twinbench.core import limits
+from twinbench.core.errors import TwinbenchError
+from twinbench.output import progress as console
+from twinbench.studies import base
+from twinbench.system import plants
 
 ProgressFn = Callable[[str], None]
 
@@ -568,3 +574,52 @@ def write_folder(out: Path, result: StudyResult, protocol: UncertaintyProtocol, 
         )
         results.write_text(tmp, "summary.json", results.dumps(result.summary))
         results.write_text(tmp, "manifest.json", results.dumps(results.manifest(protocol, protocol.seed, command)))
+
+
+# --- the `twinbench reproduce uncertainty` subcommand ---------------------------------------------
+
+DESCRIPTION = (
+    "Calibrate the twin's uncertainty open loop (paper rules, linear propagation and a Monte "
+    "Carlo reference under the paper UADT's heater schedule: sigma(t), coverage of +-2 sigma, "
+    "the error budget), then rerun the paper's comparison with the linear twin (UADT-L, "
+    "MDTS-L) next to PT, UAPT, UADT, MDTS and KF, and sweep MDTS-L's reliability limit. Writes "
+    "sigma_t.csv, ablation.csv, summary.json, manifest.json and flow_pipes.png/svg to --out."
+)
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    """The options of ``reproduce uncertainty``."""
+    p.add_argument("--out", type=Path, default=None, help="results folder (default: a fresh one under results/)")
+    p.add_argument("--samples", type=base.count("--samples"), default=10_000, help="Monte Carlo samples (default 10000)")
+    p.add_argument("--runs", type=base.runs, default=100, help="closed-loop runs per approach and per limit (default 100)")
+    p.add_argument("--seed", type=base.seed, default=0, help="experiment seed (default 0)")
+    p.add_argument("--quiet", action="store_true", help="no progress output")
+
+
+def run_command(args: argparse.Namespace, argv: list[str]) -> int:
+    """``reproduce uncertainty``: calibration, ablation and limit sweep, the folder written, the table printed."""
+    if args.samples < 2:
+        raise TwinbenchError(f"--samples must be >= 2, got {args.samples}")
+    scenario = harness.paper_scenario(plants.paper())
+    protocol = UncertaintyProtocol(
+        scenario=scenario, samples=args.samples, runs=args.runs, sweep_runs=args.runs, seed=args.seed
+    )
+    out = results.output_dir(args.out, "uncertainty")
+    limits.check(limits.Work("reproduce uncertainty (Monte Carlo)", args.samples, scenario.n_ticks, 2,
+                             scenario.n_steps, bytes_per_item=64))
+    limits.check(base.closed_loop_work("reproduce uncertainty", scenario, args.runs,
+                                       len(protocol.approaches) + len(protocol.limits_c)))  # type: ignore[arg-type]
+    display = console.progress(args.quiet)
+    t0 = time.perf_counter()
+    result = run_study(protocol, display)
+    console.done(display)
+    write_folder(out, result, protocol, ["twinbench", *argv])
+    print(table(result.summary))
+    print(f"\n{args.samples} MC samples, {args.runs} runs, seed {args.seed}, "
+          f"{time.perf_counter() - t0:.1f} s wall; results in {out}")
+    return 0
+
+
+def study() -> base.Study:
+    """Is the twin's σ trustworthy: paper vs linear vs Monte Carlo, and the ablation."""
+    return base.Study("uncertainty", base.HELP["uncertainty"], DESCRIPTION, add_arguments, run_command)

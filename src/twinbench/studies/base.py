@@ -1,0 +1,124 @@
+"""The study protocol and registry: one file per ``twinbench reproduce NAME`` subcommand.
+
+A study is a :class:`Study` record — name, one-line help, description, ``add_arguments(parser)``
+and ``run(args, argv) -> int`` (compute, write the results folder, print the table, return the exit
+code). The built-ins are listed in :data:`BUILT_IN_STUDIES` (``"module:factory"`` strings, imported
+only when that study is loaded); third parties add one with an entry point in the group
+``twinbench.studies`` (``NAME = "their.module:factory"``, the factory taking no argument and
+returning a :class:`Study`) without editing twinbench. ``twinbench.cli`` builds ``reproduce``'s
+subcommands from :data:`REGISTRY`.
+
+The argparse types the studies share (``--runs``, ``--seed``, ``--duration`` ...) live here too, so
+a study's options are declared in its own file exactly as the CLI's others are.
+"""
+
+from __future__ import annotations
+
+import argparse
+from collections.abc import Callable
+from dataclasses import dataclass
+
+from twinbench.core import registry
+from twinbench.core.errors import TwinbenchError
+
+
+@dataclass(frozen=True)
+class Study:
+    """One ``twinbench reproduce NAME`` subcommand."""
+
+    name: str
+    """The subcommand name."""
+    help: str
+    """One line, shown by ``twinbench reproduce --help`` and ``twinbench list``."""
+    description: str
+    """The paragraph of ``twinbench reproduce NAME --help``."""
+    add_arguments: Callable[[argparse.ArgumentParser], None]
+    """Declares the study's options on its subparser."""
+    run: Callable[[argparse.Namespace, list[str]], int]
+    """Computes, writes the results folder, prints the table; ``argv`` goes to ``manifest.json``."""
+
+
+BUILT_IN_STUDIES = {
+    "paper": "twinbench.studies.paper:study",
+    "failure": "twinbench.studies.failure:study",
+    "uncertainty": "twinbench.studies.uncertainty:study",
+    "tradeoff": "twinbench.studies.tradeoff:study",
+}
+"""The built-in studies, in ``reproduce --help`` order (each module's ``study()`` factory)."""
+
+HELP = {
+    "paper": "the incubator study: PT, UAPT, UADT, MDTS, 100 runs x 2500 s",
+    "failure": "the failure experiment: faults, detectors, latency and false alarms",
+    "uncertainty": "is the twin's sigma trustworthy: paper vs linear vs Monte Carlo, and the ablation",
+    "tradeoff": "communication against accuracy: MDTS vs variance-, innovation-triggered and periodic KFs",
+}
+"""The built-ins' one-line help, here so listing the studies imports none of them."""
+
+
+def _adapt(obj: object, name: str, origin: str) -> Study:
+    """A plug-in's object (a :class:`Study` or a factory returning one), checked."""
+    what = registry.plugin_what("study", name, origin)
+    value = obj if isinstance(obj, Study) else registry.call_factory(obj, (), what)
+    if not isinstance(value, Study):
+        raise TwinbenchError(f"{what}: expected a twinbench.studies.base.Study, got {type(value).__name__}")
+    if value.name != name and name != origin:  # an ad-hoc "module:factory" study is called by its string
+        raise TwinbenchError(f"{what}: the study calls itself {value.name!r}, registered as {name!r}")
+    return value
+
+
+def _builtin_loader(name: str, spec: str) -> Callable[[], Study]:
+    return lambda: _adapt(registry.import_object(spec, f"study {name!r}"), name, registry.BUILT_IN)
+
+
+def _builtins() -> dict[str, registry.Entry[Study]]:
+    return {k: registry.Entry(k, HELP[k], registry.BUILT_IN, _builtin_loader(k, spec))
+            for k, spec in BUILT_IN_STUDIES.items()}
+
+
+REGISTRY: registry.Registry[Study] = registry.track(registry.Registry("study", _builtins, _adapt))
+"""Every study: the built-ins plus the entry points of ``twinbench.studies``."""
+
+
+# --- argparse types shared by the studies' options ------------------------------------------------
+
+
+def whole(option: str, minimum: int) -> Callable[[str], int]:
+    """An argparse type for a whole number >= ``minimum`` whose error names ``option``."""
+
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            value = minimum - 1
+        if value < minimum:
+            raise argparse.ArgumentTypeError(f"{option} must be a whole number >= {minimum}, got {text!r}")
+        return value
+
+    return parse
+
+
+def count(option: str) -> Callable[[str], int]:
+    """A whole number >= 1 (runs, workers, samples ...)."""
+    return whole(option, 1)
+
+
+runs = count("runs")
+seed = whole("seed", 0)
+
+
+def positive(text: str) -> float:
+    """A finite number > 0 (durations, timeouts)."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number > 0, got {text!r}") from None
+    if not value > 0 or value == float("inf"):
+        raise argparse.ArgumentTypeError(f"expected a finite number > 0, got {text!r}")
+    return value
+
+
+def closed_loop_work(what: str, scenario: object, n_runs: int, series: int) -> object:
+    """The :class:`twinbench.core.limits.Work` of ``n_runs`` closed-loop runs of ``series`` approaches."""
+    from twinbench.core import limits
+
+    return limits.Work(what, n_runs, scenario.n_ticks, series, scenario.n_steps)  # type: ignore[attr-defined]
