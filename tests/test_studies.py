@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import importlib
+import sys
 import textwrap
 from collections.abc import Iterator
 from pathlib import Path
@@ -104,3 +105,13 @@ def test_study_clashing_with_a_builtin(toy: Path, capsys: pytest.CaptureFixture[
     _dist_info(toy, {"twinbench.studies": {"paper": "toy_study:study"}})
     assert cli.main(["reproduce", "paper", "--runs", "1"]) == 2
     assert "clashes with a built-in study" in capsys.readouterr().err
+
+
+def test_other_commands_do_not_load_study_plugins(toy: Path, monkeypatch: pytest.MonkeyPatch,
+                                                  capsys: pytest.CaptureFixture[str]) -> None:
+    _dist_info(toy, {"twinbench.studies": {"toy": "toy_study:study"}})
+    monkeypatch.delitem(sys.modules, "toy_study", raising=False)
+    assert cli.main(["data", "list", "--dir", str(toy)]) == 0
+    assert "toy_study" not in sys.modules and "error" not in capsys.readouterr().err
+    assert cli.main(["reproduce", "toy", "--out", str(toy / "a.txt")]) == 0
+    assert "toy_study" in sys.modules

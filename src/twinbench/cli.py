@@ -34,10 +34,12 @@ _progress = console.progress
 _done = console.done
 
 
-def build_parser(extra_studies: tuple[str, ...] = ()) -> argparse.ArgumentParser:
+def build_parser(extra_studies: tuple[str, ...] = (), study_plugins: bool = True) -> argparse.ArgumentParser:
     """The argument parser of every command (``reproduce``'s subcommands: the study registry).
 
-    ``extra_studies``: ``"package.module:factory"`` strings added as ``reproduce`` subcommands.
+    ``extra_studies``: ``"package.module:factory"`` strings added as ``reproduce`` subcommands;
+    ``study_plugins``: False leaves the ``twinbench.studies`` entry points unscanned and unimported
+    (:func:`main` for every command but ``reproduce``).
     """
     parser = _Parser(
         prog="twinbench",
@@ -45,7 +47,7 @@ def build_parser(extra_studies: tuple[str, ...] = ()) -> argparse.ArgumentParser
     )
     parser.add_argument("--version", action="version", version=f"twinbench {__version__}")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
-    _add_reproduce(sub, extra_studies)
+    _add_reproduce(sub, extra_studies, study_plugins)
     _add_run_commands(sub)
     _add_data_commands(sub)
     sub.add_parser(
@@ -65,7 +67,7 @@ def _broken_study(exc: TwinbenchError) -> Callable[[argparse.Namespace, list[str
     return run
 
 
-def _add_reproduce(sub, extra_studies: tuple[str, ...]) -> None:  # type: ignore[no-untyped-def]
+def _add_reproduce(sub, extra_studies: tuple[str, ...], plugins: bool) -> None:  # type: ignore[no-untyped-def]
     """``reproduce NAME`` for every study of :data:`twinbench.studies.base.REGISTRY` (built-ins, the
     ``twinbench.studies`` entry points) and ``extra_studies``. A plug-in that fails to load (or a
     broken entry-point scan) fails only ``reproduce``, with its one-line error."""
@@ -73,7 +75,8 @@ def _add_reproduce(sub, extra_studies: tuple[str, ...]) -> None:  # type: ignore
     rep_sub = rep.add_subparsers(dest="study", required=True, parser_class=_Parser)
     reg = studies_base.REGISTRY
     try:
-        entries = [*reg.builtins().values(), *reg.plugins().values(), *(reg.entry(x) for x in extra_studies)]
+        found = reg.plugins().values() if plugins else ()
+        entries = [*reg.builtins().values(), *found, *(reg.entry(x) for x in extra_studies)]
     except TwinbenchError as exc:  # a clash or a bad name among the entry points: reported by `reproduce`
         rep.set_defaults(study_error=exc)
         entries = list(reg.builtins().values())
@@ -470,8 +473,9 @@ def cmd_replay(args: argparse.Namespace, argv: list[str]) -> int:
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     try:
-        extra = (argv[1],) if argv[:1] == ["reproduce"] and len(argv) > 1 and registry.is_spec(argv[1]) else ()
-        args = build_parser(extra).parse_args(argv)
+        reproducing = argv[:1] == ["reproduce"]
+        extra = (argv[1],) if reproducing and len(argv) > 1 and registry.is_spec(argv[1]) else ()
+        args = build_parser(extra, reproducing).parse_args(argv)
         if args.command == "reproduce":
             if getattr(args, "study_error", None) is not None:
                 raise args.study_error
