@@ -115,3 +115,12 @@ def test_other_commands_do_not_load_study_plugins(toy: Path, monkeypatch: pytest
     assert "toy_study" not in sys.modules and "error" not in capsys.readouterr().err
     assert cli.main(["reproduce", "toy", "--out", str(toy / "a.txt")]) == 0
     assert "toy_study" in sys.modules
+
+
+def test_list_shows_the_studies(toy: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    _dist_info(toy, {"twinbench.studies": {"toy": "toy_study:study"}})
+    assert cli.main(["list"]) == 0
+    out = capsys.readouterr().out
+    studies = out[out.index("studies (twinbench reproduce NAME):"):].splitlines()[1:]
+    assert [line.split()[0] for line in studies] == ["paper", "failure", "uncertainty", "tradeoff", "toy"]
+    assert studies[-1].split(None, 1)[1] == "a toy study  [plug-in: entry point toy = toy_study:study (toy-studies 0.1.0)]"

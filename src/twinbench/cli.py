@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import os
 import shutil
 import sys
@@ -52,8 +53,8 @@ def build_parser(extra_studies: tuple[str, ...] = (), study_plugins: bool = True
     _add_data_commands(sub)
     sub.add_parser(
         "list",
-        help="list presets, approaches, detectors, faults and metrics",
-        description="List presets, approaches, detectors, faults and metrics, one line each.",
+        help="list presets, approaches, detectors, faults, metrics and studies",
+        description="List presets, approaches, detectors, faults, metrics and studies, one line each.",
     )
     return parser
 
@@ -228,6 +229,9 @@ def cmd_list() -> int:
     print("metrics:")
     for name, text in METRIC_DESCRIPTIONS.items():
         print(f"  {name:<24} {text}")
+    print("studies (twinbench reproduce NAME):")
+    for e in studies_base.REGISTRY.entries():  # a plug-in's line: its Study's one-line help
+        print(_listed(e if e.builtin else dataclasses.replace(e, description=e.load().help), 16))
     return 0
 
 
