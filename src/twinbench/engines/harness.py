@@ -5,7 +5,8 @@ error-measurement architecture, Fig. 11). All runs of a batch advance together.
 
 Randomness: one :class:`numpy.random.SeedSequence` per experiment; run i uses its child
 ``SeedSequence(entropy, spawn_key=(i,))`` (what ``root.spawn(n)[i]`` returns) and, under it, one
-stream per purpose (:data:`STREAM_TICK_READINGS`, :data:`STREAM_EVENT_READINGS`). Every approach of
+stream per purpose (:data:`STREAM_TICK_READINGS`, :data:`STREAM_EVENT_READINGS`,
+:data:`STREAM_ESTIMATOR`). Every approach of
 run i reads the same streams, so the approaches see the same sensor errors at the same ticks
 (common random numbers), and nothing depends on how runs are batched or on the number of workers.
 """
@@ -24,7 +25,7 @@ from twinbench.engines import lockstep
 from twinbench.estimators.approaches import Approach
 from twinbench.system.controllers import BangBang
 from twinbench.detectors.base import AnyDetector, Detector, DetectorSignals
-from twinbench.estimators.base import KnownInputs, TickEstimator
+from twinbench.estimators.base import KnownInputs, TickEstimator, initial_state
 from twinbench.system.faults import CompiledFaults, Fault, compile_faults, label
 from twinbench.core.errors import TwinbenchError, require_non_negative, require_positive
 from twinbench.system.plants import PlantPreset
@@ -34,6 +35,8 @@ STREAM_TICK_READINGS = 0
 """Per-run stream of the sensor uniforms read at control ticks, shape (n_ticks, n_sensors)."""
 STREAM_EVENT_READINGS = 1
 """Per-run stream of the sensor uniforms read between ticks (MDTS resets), drawn in order."""
+STREAM_ESTIMATOR = 2
+"""Per-run stream handed to a stochastic estimator (``init_random``: ensemble, particle filters)."""
 
 
 @dataclass(frozen=True)
@@ -159,6 +162,11 @@ def event_uniforms(entropy: int, runs: np.ndarray, n_events: int, n_sensors: int
     return np.stack([run_stream(entropy, int(r), STREAM_EVENT_READINGS).random((n_events, n_sensors)) for r in runs])
 
 
+def estimator_streams(entropy: int, runs: np.ndarray) -> list[np.random.Generator]:
+    """The :data:`STREAM_ESTIMATOR` generators of the given (global) run indices, in order."""
+    return [run_stream(entropy, int(r), STREAM_ESTIMATOR) for r in runs]
+
+
 def _tile(v: np.ndarray, n: int) -> np.ndarray:
     return np.ascontiguousarray(np.tile(np.asarray(v, dtype=float), (n, 1)))
 
@@ -262,7 +270,7 @@ def run_tick(
     x = _tile([p.truth_initial.t_c, p.truth_initial.th_c], n)
     heat = np.zeros(n)
     heating = np.zeros(n, dtype=bool)
-    state = estimator.init(n)
+    state = initial_state(estimator, n, lambda: estimator_streams(entropy, runs))
     names = ("true", "perceived", "sigma", "reading", "model", "model_sigma", "fused", "innovation_var")
     out = {k: np.empty((n, nt)) for k in names}
     command = np.zeros((n, nt), dtype=np.int8)

@@ -9,6 +9,7 @@ perceives, with its σ, and what it did::
     state = estimator.init(n_runs)
     state, est = estimator.step(state, reading, inputs, interval_s)
     state = estimator.resync(state, reading, sigma_reading, where)      # optional hook
+    state = estimator.init_random(rngs)                                  # optional, instead of init
 
 ``interval_s`` is the time since the previous tick (0 at the first tick: no prediction).
 ``est.synced`` is True where the estimator took information from the physical side at this tick
@@ -22,6 +23,15 @@ calls it with the runs that alarmed (``where``, bool (n_runs,)) so the estimator
 perceived T to the reading ± σ_reading; an estimator without it keeps its state (only the
 detector is re-armed).
 
+``init_random`` (optional) is for an estimator that draws random numbers (the ensemble and particle
+filters): the engine calls it *instead of* ``init`` with one :class:`numpy.random.Generator` per
+run (``rngs[j]`` for the j-th run of the batch), the stream ``STREAM_ESTIMATOR`` of
+:mod:`twinbench.engines.harness` keyed by the experiment seed and the run's *global* index. The
+estimator keeps the generators in its state and draws only from them (never from numpy's global
+state), so its numbers do not depend on batching or workers, and every stochastic approach of run
+i sees the same stream (common random numbers). Replay (one run) passes run 0's stream of
+``ReplayConfig.seed``. :func:`initial_state` is the engines' dispatch.
+
 Backwards compatibility: the built-in estimators also accept a bare heater array in place of the
 record (what ``step`` took before :class:`KnownInputs`; the room temperature is then the
 scenario's constant one); :func:`heater_of` is that adapter. Plug-ins always get the record.
@@ -30,6 +40,7 @@ scenario's constant one); :func:`heater_of` is that adapter. Plug-ins always get
 from __future__ import annotations
 
 from dataclasses import dataclass
+from collections.abc import Callable, Sequence
 from typing import Any, NamedTuple, Protocol
 
 import numpy as np
@@ -96,6 +107,30 @@ class Resyncable(Protocol):
         ...
 
 
+class RandomInit(Protocol):
+    """The optional initialisation with per-run random streams (see the module docstring)."""
+
+    def init_random(self, rngs: Sequence[np.random.Generator]) -> Any:
+        """The state of ``len(rngs)`` runs before the first tick; run j draws only from ``rngs[j]``."""
+        ...
+
+
+def initial_state(estimator: Any, n_runs: int, rngs: Callable[[], Sequence[np.random.Generator]]) -> Any:
+    """``estimator.init_random(rngs())`` if the estimator has that hook, else ``estimator.init(n_runs)``.
+
+    ``rngs`` builds the per-run generators only when they are needed.
+    """
+    hook = getattr(estimator, "init_random", None)
+    if isinstance(estimator, PluginEstimator):
+        hook = estimator.init_random if callable(getattr(estimator.impl, "init_random", None)) else None
+    if hook is None:
+        return estimator.init(n_runs)
+    gens = list(rngs())
+    if len(gens) != n_runs:
+        raise TwinbenchError(f"{getattr(estimator, 'name', estimator)}: {len(gens)} random streams for {n_runs} runs")
+    return hook(gens)
+
+
 ESTIMATE_FIELDS = TickEstimate._fields
 
 
@@ -122,6 +157,18 @@ class PluginEstimator:
             raise
         except Exception as exc:  # noqa: BLE001 - third-party code: one line, no traceback
             raise TwinbenchError(f"{self.what}: init raised {type(exc).__name__}: {exc}") from None
+
+    def init_random(self, rngs: Sequence[np.random.Generator]) -> Any:
+        """The plug-in's ``init_random`` (or ``init(len(rngs))`` if it has none), errors in one line."""
+        hook = getattr(self.impl, "init_random", None)
+        if hook is None:
+            return self.init(len(rngs))
+        try:
+            return hook(rngs)
+        except TwinbenchError:
+            raise
+        except Exception as exc:  # noqa: BLE001
+            raise TwinbenchError(f"{self.what}: init_random raised {type(exc).__name__}: {exc}") from None
 
     def step(self, state: Any, reading: np.ndarray, inputs: KnownInputs, interval_s: float) -> tuple[Any, TickEstimate]:
         try:
@@ -168,6 +215,8 @@ def check_estimator(obj: object, what: str) -> object:
         problems.append("uncertainty_aware (bool)")
     if getattr(obj, "resync", None) is not None and not callable(obj.resync):  # type: ignore[attr-defined]
         problems.append("resync (callable)")
+    if getattr(obj, "init_random", None) is not None and not callable(obj.init_random):  # type: ignore[attr-defined]
+        problems.append("init_random (callable)")
     if problems:
         raise TwinbenchError(f"{what}: {type(obj).__name__} is not a TickEstimator (missing {', '.join(problems)})")
     return obj

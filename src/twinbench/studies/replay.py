@@ -58,9 +58,10 @@ from twinbench.detectors import base as det_mod
 from twinbench.core import registry
 from twinbench.data.recordings import Events, Recording
 from twinbench.detectors.base import AnyDetector, Detector, DetectorSignals, detector_tick
-from twinbench.core.errors import TwinbenchError, require_positive
+from twinbench.core.errors import TwinbenchError, require_non_negative, require_positive
 from twinbench.core.arith import fuse
-from twinbench.estimators.base import KnownInputs
+from twinbench.estimators.base import KnownInputs, initial_state
+from twinbench.engines import harness
 from twinbench.engines.lockstep import twin_params, twin_step_paper
 from twinbench.system.plants import PlantPreset
 from twinbench.system.sensors import AveragedSensor
@@ -86,7 +87,12 @@ class ReplayConfig:
     """Kalman models are built for intervals rounded to this (s): at most 5 ms off a ~3 s interval,
     while the box warms by at most ~0.1 °C/s in these recordings (≤ 0.5 mK, against σ_y = 0.2 °C)."""
 
+    seed: int = 0
+    """Seed of the per-run stream a stochastic estimator (``init_random``: EnKF, PF) draws from:
+    replay is run 0 of this seed (:func:`twinbench.engines.harness.estimator_streams`)."""
+
     def __post_init__(self) -> None:
+        require_non_negative("seed", self.seed)
         require_positive("reliability_limit_c", self.reliability_limit_c)
         require_positive("kf_interval_resolution_s", self.kf_interval_resolution_s)
 
@@ -389,7 +395,7 @@ def run_estimator(rec: Recording, preset: PlantPreset, approach: approaches_mod.
     sr = float(config.sensor.sigma_c)
     n = rec.n_samples
     o = _empty(n)
-    state = est.init(1)
+    state = initial_state(est, 1, lambda: harness.estimator_streams(config.seed, np.array([0])))
     dstate = _detector_state(det)
     for k in range(n):
         y = np.array([float(rec.box_c[k])])
