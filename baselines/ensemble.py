@@ -74,14 +74,17 @@ def factor(c: np.ndarray) -> np.ndarray:
 
 
 class NormalStreams:
-    """Standard normals of every run, read in order from its generator in blocks.
+    """Standard normals (or, with ``uniform``, uniforms on [0, 1)) of every run, read in order from
+    its generator in blocks.
 
-    ``take(k)`` returns the next k normals of every run, (n_runs, k). A generator's normals do not
+    ``take(k)`` returns the next k numbers of every run, (n_runs, k). A generator's numbers do not
     depend on how they are requested (``standard_normal(a)`` then ``(b)`` is ``(a + b)``'s
-    values), so the blocks are an implementation detail: run j's numbers are its stream's.
+    values; the same for ``random``), so the blocks are an implementation detail: run j's numbers
+    are its stream's.
     """
 
-    def __init__(self, rngs: Sequence[np.random.Generator], block: int) -> None:
+    def __init__(self, rngs: Sequence[np.random.Generator], block: int, uniform: bool = False) -> None:
+        self.uniform = uniform
         self.rngs = list(rngs)
         self.block = max(int(block), 1)
         self.buf = np.empty((len(self.rngs), 0))
@@ -91,7 +94,7 @@ class NormalStreams:
         if self.pos + k > self.buf.shape[1]:
             rest = self.buf[:, self.pos:]
             more = max(self.block, k - rest.shape[1])
-            self.buf = np.concatenate([rest, np.stack([g.standard_normal(more) for g in self.rngs])], axis=1)
+            self.buf = np.concatenate([rest, np.stack([g.random(more) if self.uniform else g.standard_normal(more) for g in self.rngs])], axis=1)
             self.pos = 0
         out = self.buf[:, self.pos:self.pos + k]
         self.pos += k

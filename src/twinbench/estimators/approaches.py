@@ -118,6 +118,16 @@ APPROACHES: dict[str, Approach] = {
             "as UKF", None, True, True, True, factory="twinbench.baselines.batch_ukf:make_batch_ukf",
         ),
         Approach(
+            "EnKF", "ensemble Kalman filter (100 members, perturbed observations) estimating T, Th and G_box, batched",
+            "as UKF; the ensemble's mean and covariance stand for the posterior (Monte Carlo error ~ 1/√N)",
+            None, True, True, True, factory="twinbench.baselines.ensemble:make_enkf",
+        ),
+        Approach(
+            "PF", "bootstrap particle filter (100 particles, systematic resampling) over T, Th and a jittered G_box, batched",
+            "as UKF's model (G_box jittered by its random walk), noise Gaussian; no linearisation, Monte Carlo error ~ 1/√N",
+            None, True, True, True, factory="twinbench.baselines.particle:make_pf",
+        ),
+        Approach(
             "UADT-L", "UADT with 'linear' propagation: twin state and parameters one Gaussian, exact ZOH, no dt² term",
             "the model is right up to its parameter σ's (first order in them); never looks at the plant",
             None, True, False, True, factory="twinbench.estimators.linear_twin:make_uadt_l",

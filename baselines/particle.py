@@ -1,0 +1,213 @@
+"""PF: a bootstrap particle filter on the parameter-uncertain model, batched over runs and compiled.
+
+Particles s = [T, Th, G_box] (or with C_air, ``UKFConfig.augment_c_air``) on the UKF's model of
+:mod:`twinbench.baselines.ukf` (Gordon, Salmond & Smith 1993, the bootstrap filter)::
+
+    s⁽ⁱ⁾₀ ~ N(x0, P0)                                              (the UKF's x0, P0)      (B0)
+    predict:  s⁽ⁱ⁾ ← f(s⁽ⁱ⁾, Δ) + w⁽ⁱ⁾,  w⁽ⁱ⁾ ~ N(0, Q)                                      (B1)
+    weight:   w̃ᵢ ∝ exp(−(y − T⁽ⁱ⁾)² / (2 σ_y²))                (Gaussian reading likelihood) (B2)
+    estimate: T̂ = Σ w̃ᵢ T⁽ⁱ⁾,  σ_T² = Σ w̃ᵢ (T⁽ⁱ⁾ − T̂)²          (weighted mean ± std)        (B3)
+    resample: systematic, every tick (Kitagawa 1996): u ~ U[0, 1), the j-th copy is the particle
+              i with c_{i−1} ≤ (u + j)/N < c_i, c the cumulative weights                         (B4)
+
+f is the exact ZOH (U1)-(U2) with the particle's own G_box (compiled, ``batch_ukf._zoh``). Q is
+the UKF's (``batch_ukf._q`` at the posterior mean): Q_param of the non-augmented parameters plus
+Q_model on [T, Th], and on G_box the UKF's random walk (``UKFConfig.g_box_rw_w_per_k``, σ 1e-4
+W/K per tick). The choice: G_box *lightly jittered*, so the PF and the UKF filter the very same
+model (only the approximation differs) and resampling does not collapse G_box onto a few values;
+static parameter particles are ``g_box_rw_w_per_k = 0``. (B4) leaves particle i with ⌊N w̃ᵢ⌋ or
+⌈N w̃ᵢ⌉ copies. The prior (before the reading) is the predicted particles' mean and variance of T
+(uniform weights after (B4)); the innovation variance is that variance + σ_y².
+
+Random numbers, per run from its generator ``g`` (``init_random``): ``g.spawn(2)`` gives a normal
+stream — N·n for (B0), then N·n per prediction — and a uniform stream, one u per tick for (B4).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import NamedTuple
+
+import numpy as np
+from numba import njit
+
+from twinbench.baselines import batch_ukf as bu
+from twinbench.baselines import model as mdl
+from twinbench.baselines.ensemble import NormalStreams, check_count, factor
+from twinbench.baselines.model import LinearModel
+from twinbench.baselines.ukf import UKFConfig, make_ukf, state_block_mask
+from twinbench.core.errors import TwinbenchError
+from twinbench.engines.harness import Scenario
+from twinbench.estimators.base import KnownInputs, TickEstimate, heater_of
+
+DEFAULT_PARTICLES = 100
+"""Particles by default (the issue's benchmark size)."""
+
+
+@dataclass(frozen=True)
+class PFConfig:
+    """Choices of the particle filter baseline."""
+
+    ukf: UKFConfig = field(default_factory=UKFConfig)
+    """Model, initial state and Q: the UKF's (its G_box random walk is the particles' jitter)."""
+    particles: int = DEFAULT_PARTICLES
+    """Particle count N."""
+
+    def __post_init__(self) -> None:
+        check_count("particles", self.particles)
+
+
+class PFState(NamedTuple):
+    """Every run's particles (n_runs, N, n) and posterior mean (n_runs, n), and its streams."""
+
+    particles: np.ndarray
+    x: np.ndarray
+    normals: NormalStreams
+    uniforms: NormalStreams
+
+
+@njit(cache=True, error_model="numpy")
+def systematic_indices(w: np.ndarray, u: float, out: np.ndarray) -> None:
+    """(B4): ``out[j]`` = the i with c_{i−1} ≤ (u + j)/N < c_i for normalised weights ``w``."""
+    n = w.shape[0]
+    i = 0
+    c = w[0]
+    for j in range(out.shape[0]):
+        pos = (u + j) / out.shape[0]
+        while pos >= c and i < n - 1:
+            i += 1
+            c += w[i]
+        out[j] = i
+
+
+@njit(cache=True, error_model="numpy")
+def pf_tick(
+    parts: np.ndarray, x: np.ndarray, qm: bu.QModel, heater: np.ndarray, reading: np.ndarray, theta: np.ndarray,
+    t_room: float, dt: float, augment_c_air: bool, r: float, zq: np.ndarray, u: np.ndarray,
+    post_x: np.ndarray, post_var: np.ndarray, prior_x: np.ndarray, prior_var: np.ndarray,
+) -> None:
+    """One tick for every run, in place: (B1) when ``dt`` > 0 (normals ``zq`` (m, N·n)), (B2)-(B4)
+    (uniform ``u`` (m,)); writes the posterior and prior T and their variances."""
+    m, npt, n = parts.shape
+    q = np.empty((n, n))
+    logw = np.empty(npt)
+    w = np.empty(npt)
+    idx = np.empty(npt, dtype=np.int64)
+    tmp = np.empty((npt, n))
+    for run in range(m):
+        p = parts[run]
+        if dt > 0.0:
+            bu._q(x[run], heater[run], t_room, qm, q)
+            f = factor(q)
+            for i in range(npt):
+                ca = p[i, 3] if augment_c_air else theta[0]
+                t, th = bu._zoh(p[i, 0], p[i, 1], heater[run], t_room, ca, p[i, 2], theta[2], theta[3],
+                                theta[4] * theta[5], dt)
+                p[i, 0] = t
+                p[i, 1] = th
+                for b in range(n):
+                    acc = 0.0
+                    for a in range(n):
+                        acc += zq[run, i * n + a] * f[a, b]
+                    p[i, b] += acc
+        mean = 0.0
+        for i in range(npt):
+            mean += p[i, 0]
+        mean /= npt
+        var = 0.0
+        for i in range(npt):
+            var += (p[i, 0] - mean) * (p[i, 0] - mean)
+        prior_x[run] = mean
+        prior_var[run] = var / npt
+        top = -np.inf
+        for i in range(npt):
+            d = reading[run] - p[i, 0]
+            logw[i] = -0.5 * d * d / r
+            top = max(top, logw[i])
+        tot = 0.0
+        for i in range(npt):
+            w[i] = math.exp(logw[i] - top)
+            tot += w[i]
+        for i in range(npt):
+            w[i] /= tot
+        for a in range(n):
+            acc = 0.0
+            for i in range(npt):
+                acc += w[i] * p[i, a]
+            x[run, a] = acc
+        acc = 0.0
+        for i in range(npt):
+            acc += w[i] * (p[i, 0] - x[run, 0]) * (p[i, 0] - x[run, 0])
+        post_x[run] = x[run, 0]
+        post_var[run] = acc
+        systematic_indices(w, u[run], idx)
+        for j in range(npt):
+            for a in range(n):
+                tmp[j, a] = p[idx[j], a]
+        for j in range(npt):
+            for a in range(n):
+                p[j, a] = tmp[j, a]
+
+
+@dataclass(frozen=True)
+class BatchPF:
+    """The bootstrap particle filter for all runs at once (TickEstimator protocol with ``init_random``)."""
+
+    scenario: Scenario
+    config: PFConfig
+    model: LinearModel
+    """The UKF's linear model (augmented parameters removed from Σ_θ, for Q_param)."""
+    x0: np.ndarray
+    p0: np.ndarray
+    q_rw: np.ndarray
+    """Jitter variances of the augmented parameters per tick (the UKF's random walk)."""
+    name: str = "PF"
+    uncertainty_aware: bool = True
+
+    def init(self, n_runs: int) -> PFState:
+        raise TwinbenchError(f"{self.name} draws random numbers: it needs init_random(rngs), not init(n_runs)")
+
+    def init_random(self, rngs: Sequence[np.random.Generator]) -> PFState:
+        npt, n = self.config.particles, self.x0.shape[0]
+        pairs = [g.spawn(2) for g in rngs]
+        normals = NormalStreams([a for a, _ in pairs], 64 * npt * n)
+        uniforms = NormalStreams([b for _, b in pairs], 256, uniform=True)
+        z = normals.take(npt * n).reshape(len(rngs), npt, n)
+        parts = np.ascontiguousarray(self.x0 + z @ factor(self.p0))  # (B0)
+        return PFState(parts, np.tile(self.x0, (len(rngs), 1)), normals, uniforms)
+
+    def step(self, state: PFState, reading: np.ndarray, inputs: KnownInputs | np.ndarray,
+             interval_s: float) -> tuple[PFState, TickEstimate]:
+        parts, x = state.particles.copy(), state.x.copy()
+        n_runs, npt, n = parts.shape
+        heater = np.asarray(heater_of(inputs), dtype=float)
+        m = self.model
+        if interval_s > 0 and abs(interval_s - m.dt_s) > 1e-12 * m.dt_s:
+            m = mdl.build(self.scenario, self.config.ukf.kf, interval_s, state_block_mask(self.config.ukf))
+        qm = bu.QModel(m.df, m.db, m.theta_var, m.q_model, self.q_rw, bool(m.param_noise))
+        zq = state.normals.take(npt * n) if interval_s > 0 else np.zeros((n_runs, 0))
+        u = state.uniforms.take(1)[:, 0]
+        post_x, post_var, prior_x, prior_var = (np.empty(n_runs) for _ in range(4))
+        pf_tick(parts, x, qm, heater, np.asarray(reading, dtype=float), self.scenario.plant.twin.as_array(),
+                float(m.t_room_c), float(interval_s), self.config.ukf.augment_c_air, float(self.model.r_c2),
+                np.ascontiguousarray(zq), np.ascontiguousarray(u), post_x, post_var, prior_x, prior_var)
+        est = TickEstimate(
+            x=post_x, sigma=np.sqrt(post_var), synced=np.ones(n_runs, dtype=bool),
+            prior_x=prior_x, prior_sigma=np.sqrt(prior_var), innovation_var=prior_var + self.model.r_c2,
+        )
+        return PFState(parts, x, state.normals, state.uniforms), est
+
+
+def make_pf_n(scenario: Scenario, particles: int, ukf: UKFConfig = UKFConfig()) -> BatchPF:
+    """The bootstrap PF with ``particles`` particles on the UKF's model, initial state and noise."""
+    cfg = PFConfig(ukf, check_count("particles", particles))
+    ref = make_ukf(scenario, ukf)
+    f = ref.new_filter()
+    return BatchPF(scenario, cfg, ref.model, np.array(f.x, dtype=float), np.array(f.P, dtype=float), ref.q_params())
+
+
+def make_pf(scenario: Scenario) -> BatchPF:
+    """Bootstrap particle filter (100 particles, systematic resampling) over T, Th and a jittered G_box, batched."""
+    return make_pf_n(scenario, DEFAULT_PARTICLES)
