@@ -12,10 +12,15 @@ Particles s = [T, Th, G_box] (or with C_air, ``UKFConfig.augment_c_air``) on the
 
 f is the exact ZOH (U1)-(U2) with the particle's own G_box (compiled, ``batch_ukf._zoh``). Q is
 the UKF's (``batch_ukf._q`` at the posterior mean): Q_param of the non-augmented parameters plus
-Q_model on [T, Th], and on G_box the UKF's random walk (``UKFConfig.g_box_rw_w_per_k``, σ 1e-4
-W/K per tick). The choice: G_box *lightly jittered*, so the PF and the UKF filter the very same
-model (only the approximation differs) and resampling does not collapse G_box onto a few values;
-static parameter particles are ``g_box_rw_w_per_k = 0``. (B4) leaves particle i with ⌊N w̃ᵢ⌋ or
+Q_model on [T, Th]; on G_box a jitter of σ ``PFConfig.g_box_jitter_w_per_k`` per tick (C_air, if
+augmented: the UKF's random walk). The choice: G_box *jittered* (artificial parameter evolution,
+Liu & West 2001), by 1e-3 W/K per tick, ten times the UKF's random walk: with the UKF's 1e-4 the
+resampled G_box values collapse onto a few (sample impoverishment) and 100 particles lose the
+temperature (RMSE 0.43 °C over 10 runs × 2500 s, against 0.14 with 1000 and 0.13 with 3000
+particles), with 1e-3 100 particles give 0.092 °C (the UKF 0.097; ``benchmarks/bench_ensemble.py``).
+``g_box_jitter_w_per_k=None`` is the UKF's random walk (the UKF's very model); 0 makes the
+parameter particles static.
+(B4) leaves particle i with ⌊N w̃ᵢ⌋ or
 ⌈N w̃ᵢ⌉ copies. The prior (before the reading) is the predicted particles' mean and variance of T
 (uniform weights after (B4)); the innovation variance is that variance + σ_y².
 
@@ -38,7 +43,7 @@ from twinbench.baselines import model as mdl
 from twinbench.baselines.ensemble import NormalStreams, check_count, factor
 from twinbench.baselines.model import LinearModel
 from twinbench.baselines.ukf import UKFConfig, make_ukf, state_block_mask
-from twinbench.core.errors import TwinbenchError
+from twinbench.core.errors import TwinbenchError, require_non_negative
 from twinbench.engines.harness import Scenario
 from twinbench.estimators.base import KnownInputs, TickEstimate, heater_of
 
@@ -54,9 +59,21 @@ class PFConfig:
     """Model, initial state and Q: the UKF's (its G_box random walk is the particles' jitter)."""
     particles: int = DEFAULT_PARTICLES
     """Particle count N."""
+    g_box_jitter_w_per_k: float | None = 1e-3
+    """σ of the G_box jitter per control tick, W/K (see the module docstring: a choice, measured);
+    None: the UKF's random walk ``ukf.g_box_rw_w_per_k``."""
 
     def __post_init__(self) -> None:
         check_count("particles", self.particles)
+        if self.g_box_jitter_w_per_k is not None:
+            require_non_negative("g_box_jitter_w_per_k", self.g_box_jitter_w_per_k)
+
+    def q_rw(self, ukf_q_rw: np.ndarray) -> np.ndarray:
+        """The jitter variances per tick: G_box's, then (augmented) C_air's random walk."""
+        out = np.array(ukf_q_rw, dtype=float)
+        if self.g_box_jitter_w_per_k is not None:
+            out[0] = self.g_box_jitter_w_per_k**2
+        return out
 
 
 class PFState(NamedTuple):
@@ -200,12 +217,15 @@ class BatchPF:
         return PFState(parts, x, state.normals, state.uniforms), est
 
 
-def make_pf_n(scenario: Scenario, particles: int, ukf: UKFConfig = UKFConfig()) -> BatchPF:
-    """The bootstrap PF with ``particles`` particles on the UKF's model, initial state and noise."""
-    cfg = PFConfig(ukf, check_count("particles", particles))
+def make_pf_n(scenario: Scenario, particles: int, ukf: UKFConfig = UKFConfig(),
+              g_box_jitter_w_per_k: float | None = PFConfig.g_box_jitter_w_per_k) -> BatchPF:
+    """The bootstrap PF with ``particles`` particles on the UKF's model, initial state and noise
+    (G_box jittered by ``g_box_jitter_w_per_k`` per tick; None: the UKF's random walk)."""
+    cfg = PFConfig(ukf, check_count("particles", particles), g_box_jitter_w_per_k)
     ref = make_ukf(scenario, ukf)
     f = ref.new_filter()
-    return BatchPF(scenario, cfg, ref.model, np.array(f.x, dtype=float), np.array(f.P, dtype=float), ref.q_params())
+    return BatchPF(scenario, cfg, ref.model, np.array(f.x, dtype=float), np.array(f.P, dtype=float),
+                   cfg.q_rw(ref.q_params()))
 
 
 def make_pf(scenario: Scenario) -> BatchPF:

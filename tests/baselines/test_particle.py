@@ -33,7 +33,7 @@ def test_approaches_the_kalman_posterior() -> None:
     cfg = ukf.UKFConfig(g_box_rw_w_per_k=0.0, g_box_sigma0_w_per_k=1e-9)
     sc = harness.paper_scenario(plants.paper(), 2500.0)
     kf = batch_ukf.make_batch_ukf(sc, cfg)
-    pf = particle.make_pf_n(sc, 20000, cfg)
+    pf = particle.make_pf_n(sc, 20000, cfg, g_box_jitter_w_per_k=None)
     n = 2
     sk, sp = kf.init(n), pf.init_random(harness.estimator_streams(3, np.arange(n)))
     rng = np.random.default_rng(1)
@@ -67,5 +67,15 @@ def test_bad_counts() -> None:
     for bad in (1, -3, 7.0, None):
         with pytest.raises(TwinbenchError, match="particles"):
             particle.make_pf_n(sc, bad)  # type: ignore[arg-type]
+    with pytest.raises(TwinbenchError, match="g_box_jitter_w_per_k"):
+        particle.make_pf_n(sc, 10, g_box_jitter_w_per_k=-1.0)
     with pytest.raises(TwinbenchError, match="init_random"):
         particle.make_pf(sc).init(2)
+
+
+def test_jitter_choice() -> None:
+    sc = harness.paper_scenario(plants.paper(), 30.0)
+    assert particle.make_pf(sc).q_rw[0] == pytest.approx(1e-6)
+    assert particle.make_pf_n(sc, 10, g_box_jitter_w_per_k=None).q_rw[0] == pytest.approx(ukf.UKFConfig().g_box_rw_w_per_k**2)
+    aug = particle.make_pf_n(sc, 10, ukf.UKFConfig(augment_c_air=True))
+    assert aug.q_rw.shape == (2,) and aug.q_rw[1] == pytest.approx(ukf.UKFConfig().c_air_rw_j_per_k**2)

@@ -124,7 +124,7 @@ APPROACHES: dict[str, Approach] = {
         ),
         Approach(
             "PF", "bootstrap particle filter (100 particles, systematic resampling) over T, Th and a jittered G_box, batched",
-            "as UKF's model (G_box jittered by its random walk), noise Gaussian; no linearisation, Monte Carlo error ~ 1/√N",
+            "as UKF's model but G_box jittered by 1e-3 W/K per tick (10x the UKF's walk, against sample impoverishment); noise Gaussian; no linearisation, Monte Carlo error ~ 1/√N",
             None, True, True, True, factory="twinbench.baselines.particle:make_pf",
         ),
         Approach(

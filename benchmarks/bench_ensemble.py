@@ -1,0 +1,104 @@
+"""Benchmark: EnKF and PF (batched, compiled), 100 runs × 2500 s closed loop, beside KF/UKF/MDTS.
+
+Run:  python benchmarks/bench_ensemble.py [--runs 100] [--repeats 3] [--counts 10,30,100,300]
+
+Prints (paper preset, seed 0):
+(a) the closed-loop wall time of ``harness.run`` (true plant at 1 ms Euler + sensor + filter +
+    controller), best of ``--repeats``, for EnKF and PF with 100 members/particles — target ≤ 5 s
+    each (issue 16) — next to the harness floor (the reading itself as the estimator);
+(b) mean |switch error| with its 95 % bootstrap CI over runs (``twinbench.analysis.metrics``)
+    for BKF (= KF, same math), BUKF (= UKF, within 1e-9), MDTS, EnKF and PF, plus the RMSE of the
+    perceived T against the true T over every tick and the mean σ reported;
+(c) the same for EnKF and PF at each member/particle count of ``--counts`` (time best of one
+    run per count), to see whether they approach the UKF and at what cost; ``PF-rw`` is the PF
+    with the UKF's G_box random walk (1e-4 W/K per tick) in place of its default jitter (1e-3);
+(d) filterpy's EnsembleKalmanFilter (one per run, interpreted) on a few runs against the batched
+    EnKF fed the same draws: time per run and the largest difference.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import time
+from collections.abc import Callable
+
+import numpy as np
+
+from twinbench.analysis import metrics
+from twinbench.baselines import ensemble, particle
+from twinbench.engines import harness
+from twinbench.engines.harness import Scenario, Trace
+from twinbench.estimators.approaches import approach
+from twinbench.estimators.base import ReadingEstimator, TickEstimator
+from twinbench.system import plants
+
+
+def best_of(repeats: int, fn: Callable[[], Trace]) -> tuple[float, Trace]:
+    best, result = float("inf"), None
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        result = fn()
+        best = min(best, time.perf_counter() - t0)
+    assert result is not None
+    return best, result
+
+
+def accuracy(trace: Trace) -> str:
+    se = metrics.switch_errors(trace)
+    mean, lo, hi = metrics.bootstrap_mean_ci(np.abs(se.error), se.run, np.random.default_rng(0))
+    rmse = float(np.sqrt(np.mean((trace.perceived_t - trace.true_t) ** 2)))
+    return (f"mean|err| {mean:.4f} [{lo:.4f}, {hi:.4f}]  rmse(all ticks) {rmse:.4f}  "
+            f"mean σ {float(np.nanmean(trace.perceived_sigma)):.4f}")
+
+
+def run_est(scenario: Scenario, est: TickEstimator, runs: np.ndarray) -> Trace:
+    return harness.run_tick(scenario, est, runs, 0)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--runs", type=int, default=100)
+    parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--counts", default="10,30,100,300")
+    parser.add_argument("--filterpy-runs", type=int, default=3)
+    args = parser.parse_args()
+    counts = [int(c) for c in args.counts.split(",") if c.strip()]
+    print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
+          f"Python {platform.python_version()}, load average {os.getloadavg()[0]:.2f}")
+    scenario = harness.paper_scenario(plants.paper())
+    runs = np.arange(args.runs)
+    t0 = time.perf_counter()
+    short = harness.paper_scenario(plants.paper(), 9.0)
+    for est in (ensemble.make_enkf_n(short, 5), particle.make_pf_n(short, 5)):
+        run_est(short, est, np.arange(1))
+    print(f"kernel compile or cache load: {time.perf_counter() - t0:.2f} s")
+    floor, _ = best_of(args.repeats, lambda: run_est(scenario, ReadingEstimator(scenario.sensor.sigma_c), runs))
+    print(f"harness floor (truth 1 ms Euler + sensor + controller, reading as estimator): {floor:.3f} s")
+    print(f"{args.runs} runs x {scenario.duration_s:g} s ({scenario.n_ticks} ticks), closed loop, best of {args.repeats}:")
+    for name in ("BKF", "BUKF", "MDTS", "EnKF", "PF"):
+        a = approach(name)
+        t, tr = best_of(args.repeats, lambda: harness.run(scenario, a, args.runs, 0))
+        verdict = f"  target <= 5 s {'met' if t <= 5.0 else 'NOT met'}" if name in ("EnKF", "PF") else ""
+        print(f"  {name:<5} {t:7.3f} s  {accuracy(tr)}{verdict}")
+    print("by member / particle count (one closed loop each):")
+    for n in counts:
+        for label, est in (("EnKF", ensemble.make_enkf_n(scenario, n)), ("PF", particle.make_pf_n(scenario, n)),
+                           ("PF-rw", particle.make_pf_n(scenario, n, g_box_jitter_w_per_k=None))):
+            t, tr = best_of(1, lambda: run_est(scenario, est, runs))
+            print(f"  {label:<5} N={n:<5} {t:7.3f} s ({1e6 * (t - floor) / (args.runs * scenario.n_ticks):6.2f} µs "
+                  f"per run-tick over the floor)  {accuracy(tr)}")
+    k = args.filterpy_runs
+    if k > 0:
+        fast = ensemble.make_enkf_n(scenario, ensemble.DEFAULT_MEMBERS)
+        t_ref, ref = best_of(1, lambda: run_est(scenario, ensemble.FilterpyEnKF(fast), np.arange(k)))
+        t_fast, mine = best_of(1, lambda: run_est(scenario, fast, np.arange(k)))
+        same = bool((ref.command == mine.command).all())
+        print(f"filterpy EnsembleKalmanFilter, {k} runs: {t_ref:.2f} s ({t_ref / k:.2f} s per run) vs batched "
+              f"{t_fast:.3f} s; same heater commands: {same}; max |Δx| "
+              f"{float(np.max(np.abs(ref.perceived_t - mine.perceived_t))):.1e} °C")
+
+
+if __name__ == "__main__":
+    main()
