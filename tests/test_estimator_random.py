@@ -90,15 +90,16 @@ def test_plugin_init_random_errors_are_one_line() -> None:
 
 def test_replay_gives_run_zero_of_its_seed() -> None:
     """Replay runs a stochastic estimator (here the PF, by its "module:factory" string) on run 0's
-    stream of ``ReplayConfig.seed``: the same seed gives the same numbers, another seed others."""
+    stream of ``seed`` (default ``replay.ESTIMATOR_SEED``): the same seed gives the same numbers, another others."""
     rec = _synthetic(120)
     det = replay.det_mod.no_detector()
     spec = "twinbench.baselines.particle:make_pf"
     a = replay.run(rec, PRESET, spec, det, replay.ReplayConfig())
-    b = replay.run(rec, PRESET, spec, det, replay.ReplayConfig(seed=0))
-    c = replay.run(rec, PRESET, spec, det, replay.ReplayConfig(seed=1))
+    pf = replay.replay_approach(spec)
+    b = replay.run_estimator(rec, PRESET, pf, det, replay.ReplayConfig(), seed=replay.ESTIMATOR_SEED)
+    c = replay.run_estimator(rec, PRESET, pf, det, replay.ReplayConfig(), seed=1)
     np.testing.assert_array_equal(a.perceived_x, b.perceived_x)
     assert not np.array_equal(a.perceived_x, c.perceived_x)
     assert np.isfinite(a.perceived_x).all()
     with pytest.raises(TwinbenchError, match="seed"):
-        replay.ReplayConfig(seed=-1)
+        replay.run_estimator(rec, PRESET, pf, det, replay.ReplayConfig(), seed=-1)

@@ -30,7 +30,7 @@ run (``rngs[j]`` for the j-th run of the batch), the stream ``STREAM_ESTIMATOR``
 estimator keeps the generators in its state and draws only from them (never from numpy's global
 state), so its numbers do not depend on batching or workers, and every stochastic approach of run
 i sees the same stream (common random numbers). Replay (one run) passes run 0's stream of
-``ReplayConfig.seed``. :func:`initial_state` is the engines' dispatch.
+``replay.ESTIMATOR_SEED``. :func:`initial_state` is the engines' dispatch.
 
 Backwards compatibility: the built-in estimators also accept a bare heater array in place of the
 record (what ``step`` took before :class:`KnownInputs`; the room temperature is then the

@@ -71,6 +71,12 @@ EVENT_MARGIN_S = 60.0
 """An alarm up to this long after a lid closes still counts as detecting that opening (a choice)."""
 
 
+ESTIMATOR_SEED = 0
+"""Seed of the stream a stochastic estimator (``init_random``: EnKF, PF) draws from in replay:
+a recording is run 0 of this seed (:func:`twinbench.engines.harness.estimator_streams`);
+:func:`run_estimator` takes another."""
+
+
 @dataclass(frozen=True)
 class ReplayConfig:
     """Choices of the replay; defaults documented per field."""
@@ -87,12 +93,7 @@ class ReplayConfig:
     """Kalman models are built for intervals rounded to this (s): at most 5 ms off a ~3 s interval,
     while the box warms by at most ~0.1 °C/s in these recordings (≤ 0.5 mK, against σ_y = 0.2 °C)."""
 
-    seed: int = 0
-    """Seed of the per-run stream a stochastic estimator (``init_random``: EnKF, PF) draws from:
-    replay is run 0 of this seed (:func:`twinbench.engines.harness.estimator_streams`)."""
-
     def __post_init__(self) -> None:
-        require_non_negative("seed", self.seed)
         require_positive("reliability_limit_c", self.reliability_limit_c)
         require_positive("kf_interval_resolution_s", self.kf_interval_resolution_s)
 
@@ -381,21 +382,23 @@ def run_ukf(rec: Recording, preset: PlantPreset, det: AnyDetector, config: Repla
 
 
 def run_estimator(rec: Recording, preset: PlantPreset, approach: approaches_mod.Approach, det: AnyDetector,
-                  config: ReplayConfig) -> Signals:
+                  config: ReplayConfig, seed: int = ESTIMATOR_SEED) -> Signals:
     """A per-tick (plug-in) estimator over ``rec``, one run, with detector ``det`` and the re-arm rule.
 
     Sample k: ``step`` with the reading, the heater command and room temperature recorded at
     sample k − 1 (held over the interval; at k = 0 those of sample 0 and interval 0), then the
     detector on the estimate's prior; on an alarm the estimator's ``resync`` hook (if any) is
     applied to the post-step state, the perceived value becomes the reading ± σ_y, and the
-    detector is re-armed. ``resets`` counts the estimator's syncs.
+    detector is re-armed. ``resets`` counts the estimator's syncs. A stochastic estimator
+    (``init_random``) draws from run 0's stream of ``seed``.
     """
+    require_non_negative("seed", seed)
     est = approach.make_estimator(_scenario(preset, config))
     resync = getattr(est, "resync", None)
     sr = float(config.sensor.sigma_c)
     n = rec.n_samples
     o = _empty(n)
-    state = initial_state(est, 1, lambda: harness.estimator_streams(config.seed, np.array([0])))
+    state = initial_state(est, 1, lambda: harness.estimator_streams(seed, np.array([0])))
     dstate = _detector_state(det)
     for k in range(n):
         y = np.array([float(rec.box_c[k])])
