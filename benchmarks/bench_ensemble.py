@@ -12,6 +12,8 @@ Prints (paper preset, seed 0):
 (c) the same for EnKF and PF at each member/particle count of ``--counts`` (time best of one
     run per count), to see whether they approach the UKF and at what cost; ``PF-rw`` is the PF
     with the UKF's G_box random walk (1e-4 W/K per tick) in place of its default jitter (1e-3);
+    The filter alone (its steps replayed on the closed loop's readings and commands) is printed
+    for EnKF and PF: the closed loop minus the floor on an idle machine;
 (d) filterpy's EnsembleKalmanFilter (one per run, interpreted) on a few runs against the batched
     EnKF fed the same draws: time per run and the largest difference.
 """
@@ -53,6 +55,21 @@ def accuracy(trace: Trace) -> str:
             f"mean σ {float(np.nanmean(trace.perceived_sigma)):.4f}")
 
 
+def alone(scenario: Scenario, est: TickEstimator, trace: Trace, rngs_seed: int = 0) -> tuple[float, float]:
+    """Wall time of the estimator's own steps replayed on the trace's readings and held commands
+    (the closed loop's streams, so the estimates must reproduce the trace's), and max |Δx|."""
+    n, nt = trace.reading.shape
+    held = np.concatenate([np.zeros((n, 1)), trace.command[:, :-1].astype(float)], axis=1)
+    period = float(scenario.plant.control_period_s)
+    out = np.empty((n, nt))
+    t0 = time.perf_counter()
+    state = est.init_random(harness.estimator_streams(rngs_seed, np.arange(n)))  # type: ignore[attr-defined]
+    for k in range(nt):
+        state, e = est.step(state, trace.reading[:, k], held[:, k], 0.0 if k == 0 else period)
+        out[:, k] = e.x
+    return time.perf_counter() - t0, float(np.max(np.abs(out - trace.perceived_t)))
+
+
 def run_est(scenario: Scenario, est: TickEstimator, runs: np.ndarray) -> Trace:
     return harness.run_tick(scenario, est, runs, 0)
 
@@ -80,7 +97,12 @@ def main() -> None:
     for name in ("BKF", "BUKF", "MDTS", "EnKF", "PF"):
         a = approach(name)
         t, tr = best_of(args.repeats, lambda: harness.run(scenario, a, args.runs, 0))
-        verdict = f"  target <= 5 s {'met' if t <= 5.0 else 'NOT met'}" if name in ("EnKF", "PF") else ""
+        verdict = ""
+        if name in ("EnKF", "PF"):
+            est = a.make_estimator(scenario)
+            t_alone, dev = min(alone(scenario, est, tr) for _ in range(args.repeats))
+            verdict = (f"  target <= 5 s {'met' if t <= 5.0 else 'NOT met'}; filter alone {t_alone:.3f} s "
+                       f"({1e6 * t_alone / (args.runs * scenario.n_ticks):.2f} µs per run-tick, replay max |Δx| {dev:.0e})")
         print(f"  {name:<5} {t:7.3f} s  {accuracy(tr)}{verdict}")
     print("by member / particle count (one closed loop each):")
     for n in counts:
