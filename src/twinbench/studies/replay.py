@@ -58,9 +58,10 @@ from twinbench.detectors import base as det_mod
 from twinbench.core import registry
 from twinbench.data.recordings import Events, Recording
 from twinbench.detectors.base import AnyDetector, Detector, DetectorSignals, detector_tick
-from twinbench.core.errors import TwinbenchError, require_positive
+from twinbench.core.errors import TwinbenchError, require_non_negative, require_positive
 from twinbench.core.arith import fuse
-from twinbench.estimators.base import KnownInputs
+from twinbench.estimators.base import KnownInputs, initial_state
+from twinbench.engines import harness
 from twinbench.engines.lockstep import twin_params, twin_step_paper
 from twinbench.system.plants import PlantPreset
 from twinbench.system.sensors import AveragedSensor
@@ -68,6 +69,12 @@ from twinbench.system.sensors import AveragedSensor
 APPROACHES: tuple[str, ...] = ("UADT", "MDTS", "KF", "UKF")
 EVENT_MARGIN_S = 60.0
 """An alarm up to this long after a lid closes still counts as detecting that opening (a choice)."""
+
+
+ESTIMATOR_SEED = 0
+"""Seed of the stream a stochastic estimator (``init_random``: EnKF, PF) draws from in replay:
+a recording is run 0 of this seed (:func:`twinbench.engines.harness.estimator_streams`);
+:func:`run_estimator` takes another."""
 
 
 @dataclass(frozen=True)
@@ -375,21 +382,23 @@ def run_ukf(rec: Recording, preset: PlantPreset, det: AnyDetector, config: Repla
 
 
 def run_estimator(rec: Recording, preset: PlantPreset, approach: approaches_mod.Approach, det: AnyDetector,
-                  config: ReplayConfig) -> Signals:
+                  config: ReplayConfig, seed: int = ESTIMATOR_SEED) -> Signals:
     """A per-tick (plug-in) estimator over ``rec``, one run, with detector ``det`` and the re-arm rule.
 
     Sample k: ``step`` with the reading, the heater command and room temperature recorded at
     sample k − 1 (held over the interval; at k = 0 those of sample 0 and interval 0), then the
     detector on the estimate's prior; on an alarm the estimator's ``resync`` hook (if any) is
     applied to the post-step state, the perceived value becomes the reading ± σ_y, and the
-    detector is re-armed. ``resets`` counts the estimator's syncs.
+    detector is re-armed. ``resets`` counts the estimator's syncs. A stochastic estimator
+    (``init_random``) draws from run 0's stream of ``seed``.
     """
+    require_non_negative("seed", seed)
     est = approach.make_estimator(_scenario(preset, config))
     resync = getattr(est, "resync", None)
     sr = float(config.sensor.sigma_c)
     n = rec.n_samples
     o = _empty(n)
-    state = est.init(1)
+    state = initial_state(est, 1, lambda: harness.estimator_streams(seed, np.array([0])))
     dstate = _detector_state(det)
     for k in range(n):
         y = np.array([float(rec.box_c[k])])
