@@ -25,7 +25,7 @@ import numpy as np
 from twinbench.detectors import base as detectors
 from twinbench.engines import harness
 from twinbench.estimators.approaches import approach
-from twinbench.baselines import triggered_kf
+from twinbench.baselines import ensemble, triggered_kf
 from twinbench.core.errors import TwinbenchError
 from twinbench.experiments.spec import Experiment, runs_detector
 from twinbench.engines.harness import Trace
@@ -67,6 +67,8 @@ def compute(task: Task) -> list[Trace]:
         if e.triggers is not None and name in triggered_kf.TRIGGERED:  # [triggers]: thresholds of the file
             est = triggered_kf.build(name, e.scenario, e.triggers)
             tr = harness.run_tick(e.scenario, est, runs, e.seed, det)
+        elif e.ensemble is not None and name in ensemble.SAMPLING:  # [ensemble]: counts of the file
+            tr = harness.run_tick(e.scenario, ensemble.build(name, e.scenario, e.ensemble), runs, e.seed, det)
         else:
             tr = harness.run_indices(e.scenario, approach(name), runs, e.seed, det)
         out.append(tr if tr.detector == d or d == "none" else dataclasses.replace(tr, detector=d))

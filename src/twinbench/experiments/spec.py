@@ -35,6 +35,10 @@ approaches and detectors to compare, faults, runs, duration, seed and the propag
     start_s = 600.0
     g_box_factor = 8.108
 
+    [ensemble]                     # optional: EnKF members, PF particles (defaults: 100 each)
+    members = 100
+    particles = 100
+
     [triggers]                     # optional: thresholds of VKF, IKF, PKF (defaults: theirs)
     vkf_threshold_c2 = 0.09
     ikf_delta_c = 0.5
@@ -62,6 +66,7 @@ from twinbench.detectors import base as detectors_mod
 from twinbench.system import plants
 from twinbench.core import writes
 from twinbench.estimators.approaches import approach
+from twinbench.baselines.ensemble import SAMPLING, EnsembleSettings
 from twinbench.baselines.triggered_kf import TRIGGERED, TriggerSettings
 from twinbench.system.controllers import BangBang
 from twinbench.core.errors import TwinbenchError
@@ -78,6 +83,7 @@ TOP_KEYS = {
     "name": str, "description": str, "runs": int, "seed": int, "duration_s": float, "semantics": str,
     "approaches": list, "detectors": list, "plant": dict, "sensor": dict, "controller": dict,
     "mdts": dict, "faults": list, "sweep": dict, "numerical_error": bool, "triggers": dict, "sweep_mode": str,
+    "ensemble": dict,
 }
 DEFAULTS: dict[str, object] = {
     "runs": 100, "seed": 0, "semantics": "paper", "description": "", "preset": "paper", "sweep_mode": "product",
@@ -88,10 +94,10 @@ SWEEPABLE = (
     "mdts.reliability_limit_c", "controller.confidence", "sensor.half_width_c", "sensor.n_sensors",
     "sensor.quantisation_c", "duration_s", "faults.0.g_box_factor", "faults.0.start_s",
     "faults.0.bias_c", "faults.0.power_factor", "triggers.vkf_threshold_c2", "triggers.ikf_delta_c",
-    "triggers.pkf_period_ticks",
+    "triggers.pkf_period_ticks", "ensemble.members", "ensemble.particles",
 )
 """Key paths a ``[sweep]`` table may list."""
-WHOLE_SWEEPS = ("sensor.n_sensors", "triggers.pkf_period_ticks")
+WHOLE_SWEEPS = ("sensor.n_sensors", "triggers.pkf_period_ticks", "ensemble.members", "ensemble.particles")
 """Swept key paths whose values are whole numbers."""
 SWEEP_MODES = ("product", "zip")
 
@@ -111,6 +117,8 @@ class Experiment:
     point: tuple[tuple[str, float], ...] = field(default=())
     triggers: TriggerSettings | None = None
     """Thresholds of the triggered filters (VKF, IKF, PKF) from ``[triggers]``; None: their defaults."""
+    ensemble: EnsembleSettings | None = None
+    """Member / particle counts of EnKF and PF from ``[ensemble]``; None: their defaults."""
 
 
 def _opt(data: dict[str, object], key: str) -> object:
@@ -329,6 +337,11 @@ def resolve(data: dict[str, object], where: str, here: Path, point: tuple[tuple[
         triggers = _record(TriggerSettings, data["triggers"], f"{where}: triggers")
         if not any(n in TRIGGERED for n in names):
             raise _err(f"{where}: triggers", f"no listed approach is a triggered filter ({', '.join(TRIGGERED)})")
+    sampling = None
+    if "ensemble" in data:
+        sampling = _record(EnsembleSettings, data["ensemble"], f"{where}: ensemble")
+        if not any(n in SAMPLING for n in names):
+            raise _err(f"{where}: ensemble", f"no listed approach is a sampling filter ({', '.join(SAMPLING)})")
     mode = str(_opt(data, "sweep_mode"))
     if mode not in SWEEP_MODES:
         raise _err(f"{where}: sweep_mode", f"expected 'product' or 'zip', got {mode!r}")
@@ -338,6 +351,7 @@ def resolve(data: dict[str, object], where: str, here: Path, point: tuple[tuple[
         name=str(data["name"]), description=str(_opt(data, "description")),
         scenario=scenario, approaches=names, detectors=dets, runs=runs, seed=seed, semantics=semantics, point=point,
         triggers=triggers,  # type: ignore[arg-type]
+        ensemble=sampling,  # type: ignore[arg-type]
     )
 
 
