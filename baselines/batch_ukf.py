@@ -230,10 +230,8 @@ class BatchUKF:
         x, p = state.x.copy(), state.p.copy()
         n_runs, nx = x.shape
         heater = np.asarray(heater_of(inputs), dtype=float)
-        m = self.model
-        if interval_s > 0 and abs(interval_s - m.dt_s) > 1e-12 * m.dt_s:
-            m = mdl.build(self.scenario, self.config.kf, interval_s, state_block_mask(self.config))
-        qm = QModel(m.df, m.db, m.theta_var, m.q_model, self.q_rw, bool(m.param_noise))
+        m = model_over(self.scenario, self.config, self.model, interval_s)
+        qm = q_model(m, self.q_rw)
         wm, wc, scale = self.weights()
         prior_x, prior_var, s = np.empty(n_runs), np.empty(n_runs), np.empty(n_runs)
         plant = self.scenario.plant
@@ -248,8 +246,39 @@ class BatchUKF:
         return UKFState(x, p), est
 
 
-def make_batch_ukf(scenario: Scenario, config: UKFConfig = UKFConfig()) -> BatchUKF:
-    """The BUKF approach's estimator: the filterpy UKF's model, initial state and noise, batched."""
+class UKFStart(NamedTuple):
+    """What every filter on the UKF's model starts from (BUKF, EnKF, PF): the filterpy UKF's."""
+
+    model: LinearModel
+    """The linear model with the augmented parameters removed from Σ_θ (for Q_param)."""
+    x0: np.ndarray
+    """Initial state (n,)."""
+    p0: np.ndarray
+    """Initial covariance (n, n)."""
+    q_rw: np.ndarray
+    """Random-walk variances of the augmented parameters per tick."""
+
+
+def ukf_start(scenario: Scenario, config: UKFConfig) -> UKFStart:
+    """The filterpy UKF's model, initial state, covariance and random walks for ``scenario``."""
     ref = make_ukf(scenario, config)
     f = ref.new_filter()
-    return BatchUKF(scenario, config, ref.model, np.array(f.x, dtype=float), np.array(f.P, dtype=float), ref.q_params())
+    return UKFStart(ref.model, np.array(f.x, dtype=float), np.array(f.P, dtype=float), ref.q_params())
+
+
+def model_over(scenario: Scenario, config: UKFConfig, model: LinearModel, interval_s: float) -> LinearModel:
+    """``model`` (built for the control period), or the same model rebuilt for another interval."""
+    if interval_s > 0 and abs(interval_s - model.dt_s) > 1e-12 * model.dt_s:
+        return mdl.build(scenario, config.kf, interval_s, state_block_mask(config))
+    return model
+
+
+def q_model(m: LinearModel, q_rw: np.ndarray) -> QModel:
+    """The kernels' record of Q for model ``m`` and the augmented parameters' walks ``q_rw``."""
+    return QModel(m.df, m.db, m.theta_var, m.q_model, q_rw, bool(m.param_noise))
+
+
+def make_batch_ukf(scenario: Scenario, config: UKFConfig = UKFConfig()) -> BatchUKF:
+    """The BUKF approach's estimator: the filterpy UKF's model, initial state and noise, batched."""
+    start = ukf_start(scenario, config)
+    return BatchUKF(scenario, config, start.model, start.x0, start.p0, start.q_rw)

@@ -34,9 +34,8 @@ import numpy as np
 from numba import njit
 
 from twinbench.baselines import batch_ukf as bu
-from twinbench.baselines import model as mdl
 from twinbench.baselines.model import LinearModel
-from twinbench.baselines.ukf import UKFConfig, make_ukf, measure, state_block_mask, zoh_propagate
+from twinbench.baselines.ukf import UKFConfig, measure, zoh_propagate
 from twinbench.core.errors import TwinbenchError
 from twinbench.engines.harness import Scenario
 from twinbench.estimators.base import KnownInputs, TickEstimate, heater_of
@@ -232,10 +231,8 @@ class BatchEnKF:
         ens, x, p = state.ens.copy(), state.x.copy(), state.p.copy()
         n_runs, nm, n = ens.shape
         heater = np.asarray(heater_of(inputs), dtype=float)
-        m = self.model
-        if interval_s > 0 and abs(interval_s - m.dt_s) > 1e-12 * m.dt_s:
-            m = mdl.build(self.scenario, self.config.ukf.kf, interval_s, state_block_mask(self.config.ukf))
-        qm = bu.QModel(m.df, m.db, m.theta_var, m.q_model, self.q_rw, bool(m.param_noise))
+        m = bu.model_over(self.scenario, self.config.ukf, self.model, interval_s)
+        qm = bu.q_model(m, self.q_rw)
         zq = state.normals.take(nm * n) if interval_s > 0 else np.zeros((n_runs, 0))
         zr = state.normals.take(nm)
         prior_x, prior_var, s = np.empty(n_runs), np.empty(n_runs), np.empty(n_runs)
@@ -252,9 +249,8 @@ class BatchEnKF:
 def make_enkf_n(scenario: Scenario, members: int, ukf: UKFConfig = UKFConfig()) -> BatchEnKF:
     """The EnKF with ``members`` members on the UKF's model, initial state and noise."""
     cfg = EnKFConfig(ukf, check_count("members", members))
-    ref = make_ukf(scenario, ukf)
-    f = ref.new_filter()
-    return BatchEnKF(scenario, cfg, ref.model, np.array(f.x, dtype=float), np.array(f.P, dtype=float), ref.q_params())
+    start = bu.ukf_start(scenario, ukf)
+    return BatchEnKF(scenario, cfg, start.model, start.x0, start.p0, start.q_rw)
 
 
 def make_enkf(scenario: Scenario) -> BatchEnKF:
@@ -323,8 +319,7 @@ class FilterpyEnKF:
         aug = b.config.ukf.augment_c_air
         n = len(state)
         prior_x, prior_var = np.empty(n), np.empty(n)
-        m = b.model if interval_s <= 0 or abs(interval_s - b.model.dt_s) <= 1e-12 * b.model.dt_s else mdl.build(
-            b.scenario, b.config.ukf.kf, interval_s, state_block_mask(b.config.ukf))
+        m = bu.model_over(b.scenario, b.config.ukf, b.model, interval_s)
         for r, (kf, g) in enumerate(state):
             with filterpy_draws_from(g):
                 if interval_s > 0:

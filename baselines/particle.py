@@ -39,10 +39,9 @@ import numpy as np
 from numba import njit
 
 from twinbench.baselines import batch_ukf as bu
-from twinbench.baselines import model as mdl
 from twinbench.baselines.ensemble import NormalStreams, check_count, factor
 from twinbench.baselines.model import LinearModel
-from twinbench.baselines.ukf import UKFConfig, make_ukf, state_block_mask
+from twinbench.baselines.ukf import UKFConfig
 from twinbench.core.errors import TwinbenchError, require_non_negative
 from twinbench.engines.harness import Scenario
 from twinbench.estimators.base import KnownInputs, TickEstimate, heater_of
@@ -200,10 +199,8 @@ class BatchPF:
         parts, x = state.particles.copy(), state.x.copy()
         n_runs, npt, n = parts.shape
         heater = np.asarray(heater_of(inputs), dtype=float)
-        m = self.model
-        if interval_s > 0 and abs(interval_s - m.dt_s) > 1e-12 * m.dt_s:
-            m = mdl.build(self.scenario, self.config.ukf.kf, interval_s, state_block_mask(self.config.ukf))
-        qm = bu.QModel(m.df, m.db, m.theta_var, m.q_model, self.q_rw, bool(m.param_noise))
+        m = bu.model_over(self.scenario, self.config.ukf, self.model, interval_s)
+        qm = bu.q_model(m, self.q_rw)
         zq = state.normals.take(npt * n) if interval_s > 0 else np.zeros((n_runs, 0))
         u = state.uniforms.take(1)[:, 0]
         post_x, post_var, prior_x, prior_var = (np.empty(n_runs) for _ in range(4))
@@ -222,10 +219,8 @@ def make_pf_n(scenario: Scenario, particles: int, ukf: UKFConfig = UKFConfig(),
     """The bootstrap PF with ``particles`` particles on the UKF's model, initial state and noise
     (G_box jittered by ``g_box_jitter_w_per_k`` per tick; None: the UKF's random walk)."""
     cfg = PFConfig(ukf, check_count("particles", particles), g_box_jitter_w_per_k)
-    ref = make_ukf(scenario, ukf)
-    f = ref.new_filter()
-    return BatchPF(scenario, cfg, ref.model, np.array(f.x, dtype=float), np.array(f.P, dtype=float),
-                   cfg.q_rw(ref.q_params()))
+    start = bu.ukf_start(scenario, ukf)
+    return BatchPF(scenario, cfg, start.model, start.x0, start.p0, cfg.q_rw(start.q_rw))
 
 
 def make_pf(scenario: Scenario) -> BatchPF:
