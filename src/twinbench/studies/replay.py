@@ -49,6 +49,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field, replace
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 from numba import njit
@@ -268,6 +269,8 @@ class _ModelCache:
     mask: np.ndarray | None
     kf_config: object
     models: dict[int, object] = field(default_factory=dict)
+    memo: dict[str, object] = field(default_factory=dict)
+    """Other per-preset pieces built once (the compiled UKF's start and weights)."""
 
     def get(self, interval_s: float):  # type: ignore[no-untyped-def]
         from twinbench.baselines import model as mdl
@@ -381,6 +384,128 @@ def run_ukf(rec: Recording, preset: PlantPreset, det: AnyDetector, config: Repla
     return Signals("UKF", det.name, rec.time_s, rec.box_c, **o)
 
 
+# --- the compiled Kalman paths (studies/replay_kernels.py); run_kf / run_ukf are their reference ------
+
+
+class _Stacked(NamedTuple):
+    """The models of a recording's intervals, stacked for the kernels: ``key[k]`` indexes the model
+    of the interval ending at sample k (key[0] = 0, unused)."""
+
+    key: np.ndarray
+    f: np.ndarray
+    b: np.ndarray
+    df: np.ndarray
+    db: np.ndarray
+    theta_var: np.ndarray
+    q_model: np.ndarray
+    param_noise: bool
+
+
+def _stacked(rec: Recording, cache: _ModelCache) -> _Stacked:
+    """One model per distinct rounded interval of ``rec`` (from ``cache``, as the reference builds them)."""
+    keys = np.maximum(1, np.rint(np.diff(rec.time_s) / cache.resolution_s).astype(np.int64))
+    uniq, inv = np.unique(keys, return_inverse=True)
+    models = [cache.get(float(u) * cache.resolution_s) for u in uniq.tolist()]
+    if not models:  # a one-sample recording: no interval
+        models = [cache.get(cache.resolution_s)]
+    key = np.zeros(rec.n_samples, dtype=np.int64)
+    key[1:] = inv
+    m0 = models[0]
+    return _Stacked(key, np.stack([m.f for m in models]), np.stack([m.b for m in models]),
+                    np.stack([m.df for m in models]), np.stack([m.db for m in models]),
+                    np.asarray(m0.theta_var, dtype=np.float64), np.asarray(m0.q_model, dtype=np.float64),
+                    bool(m0.param_noise))
+
+
+def _inputs(rec: Recording) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    return (np.ascontiguousarray(rec.time_s, dtype=np.float64), np.ascontiguousarray(rec.box_c, dtype=np.float64),
+            rec.heater.astype(np.float64), np.ascontiguousarray(rec.room_c, dtype=np.float64))
+
+
+TRIGGERED_APPROACHES: tuple[str, ...] = ("VKF", "IKF", "PKF")
+"""The event-triggered KFs replay runs compiled (``baselines/triggered_kf.py``, default thresholds)."""
+
+
+def _trigger(approach: str) -> tuple[int, float]:
+    """(kernel trigger code, threshold) of a Kalman approach: KF, or a triggered KF at its default."""
+    from twinbench.baselines import triggered_kf as tkf
+    from twinbench.studies import replay_kernels as rk
+
+    if approach == "KF":
+        return rk.TRIGGER_EVERY, 0.0
+    if approach == "VKF":
+        return rk.TRIGGER_VARIANCE, float(tkf.VKFConfig().threshold_c2)
+    if approach == "IKF":
+        return rk.TRIGGER_INNOVATION, float(tkf.IKFConfig().delta_c)
+    if approach == "PKF":
+        return rk.TRIGGER_PERIODIC, float(tkf.PKFConfig().period_ticks)
+    raise TwinbenchError(f"not a compiled Kalman replay approach: {approach!r}")
+
+
+def run_kf_fast(rec: Recording, preset: PlantPreset, det: Detector, config: ReplayConfig,
+                cache: _ModelCache | None = None, approach: str = "KF") -> Signals:
+    """:func:`run_kf` compiled (:func:`twinbench.studies.replay_kernels.kf_replay`), built-in detectors;
+    ``approach`` VKF / IKF / PKF: the triggered KF (update only where its trigger fires; ``resets``
+    counts those updates), with the same initial state, model and re-arm rule."""
+    from twinbench.studies import replay_kernels as rk
+
+    if cache is None:
+        cache = model_cache(preset, "KF", config)
+    assert cache is not None
+    trig, value = _trigger(approach)
+    st = _stacked(rec, cache)
+    n = rec.n_samples
+    o = _empty(n)
+    syncs = np.zeros(n, dtype=np.int64)
+    _, y, heater, room = _inputs(rec)
+    r_c2 = float(config.sensor.sigma_c**2)
+    rk.kf_replay(y, heater, room, st.key, st.f, st.b, st.df, st.db, st.theta_var, st.q_model, st.param_noise,
+                 np.array([y[0], _th0(rec, config)]), _initial_cov(preset, config), r_c2, float(config.sensor.sigma_c),
+                 trig, value, int(det.kind), float(det.p1), float(det.p2), int(det.n_consecutive),
+                 o["prior_x"], o["prior_sigma"], o["innovation_var"], o["perceived_x"], o["perceived_sigma"],
+                 o["alarm"], syncs)
+    if approach != "KF":  # the KF's "resets" stay 0 (a per-step filter has no resets); syncs: its updates
+        o["resets"] = syncs
+    return Signals(approach, det.name, rec.time_s, rec.box_c, **o)
+
+
+def run_ukf_fast(rec: Recording, preset: PlantPreset, det: Detector, config: ReplayConfig,
+                 cache: _ModelCache | None = None) -> Signals:
+    """:func:`run_ukf` compiled (:func:`twinbench.studies.replay_kernels.ukf_replay`), built-in detectors."""
+    from twinbench.baselines import batch_ukf
+    from twinbench.baselines import ukf as ukf_mod
+    from twinbench.studies import replay_kernels as rk
+
+    ucfg = ukf_mod.UKFConfig()
+    scenario = _scenario(preset, config)
+    if cache is None:
+        cache = model_cache(preset, "UKF", config)
+    assert cache is not None
+    if "batch_ukf" not in cache.memo:
+        cache.memo["batch_ukf"] = batch_ukf.make_batch_ukf(scenario, ucfg)
+    bu = cache.memo["batch_ukf"]
+    assert isinstance(bu, batch_ukf.BatchUKF)
+    wm, wc, scale = bu.weights()
+    x0 = np.array(bu.x0, dtype=np.float64)
+    x0[0] = rec.box_c[0]
+    x0[1] = _th0(rec, config)
+    p0 = np.array(bu.p0, dtype=np.float64)
+    p0[:2, :2] = _initial_cov(preset, config)
+    p0[:2, 2:] = 0.0
+    p0[2:, :2] = 0.0
+    st = _stacked(rec, cache)
+    n = rec.n_samples
+    o = _empty(n)
+    t, y, heater, room = _inputs(rec)
+    rk.ukf_replay(t, y, heater, room, st.key, st.df, st.db, st.theta_var, st.q_model, st.param_noise,
+                  np.asarray(bu.q_rw, dtype=np.float64), preset.twin.as_array(), bool(ucfg.augment_c_air),
+                  wm, wc, float(scale), x0, p0, float(config.sensor.sigma_c**2), float(config.sensor.sigma_c),
+                  int(det.kind), float(det.p1), float(det.p2), int(det.n_consecutive),
+                  o["prior_x"], o["prior_sigma"], o["innovation_var"], o["perceived_x"], o["perceived_sigma"],
+                  o["alarm"])
+    return Signals("UKF", det.name, rec.time_s, rec.box_c, **o)
+
+
 def run_estimator(rec: Recording, preset: PlantPreset, approach: approaches_mod.Approach, det: AnyDetector,
                   config: ReplayConfig, seed: int = ESTIMATOR_SEED) -> Signals:
     """A per-tick (plug-in) estimator over ``rec``, one run, with detector ``det`` and the re-arm rule.
@@ -442,8 +567,12 @@ def run(rec: Recording, preset: PlantPreset, approach: str, det: AnyDetector, co
     if approach in ("UADT", "MDTS"):
         return run_twin(rec, preset, approach, det, config)
     if approach == "KF":
+        if isinstance(det, Detector):
+            return run_kf_fast(rec, preset, det, config, cache)
         return run_kf(rec, preset, det, config, cache)
     if approach == "UKF":
+        if isinstance(det, Detector):
+            return run_ukf_fast(rec, preset, det, config, cache)
         return run_ukf(rec, preset, det, config, cache)
     return run_estimator(rec, preset, replay_approach(approach), det, config)
 
@@ -518,6 +647,14 @@ def threshold_of(name: str, d: Detector) -> float:
 
 def first_alarm(sig: Signals, d: AnyDetector, sigma_reading: float) -> int:
     """Index of the first sample where ``d`` fires on ``sig``'s signals (-1: never)."""
+    if isinstance(d, Detector):
+        from twinbench.studies import replay_kernels as rk
+
+        return int(rk.first_alarm(int(d.kind), float(d.p1), float(d.p2), int(d.n_consecutive),
+                                  np.ascontiguousarray(sig.prior_x, dtype=np.float64),
+                                  np.ascontiguousarray(sig.prior_sigma, dtype=np.float64),
+                                  np.ascontiguousarray(sig.reading, dtype=np.float64), float(sigma_reading),
+                                  np.ascontiguousarray(sig.innovation_var, dtype=np.float64)))
     state = _detector_state(d)
     for k in range(sig.time_s.shape[0]):
         state, a = _detect(d, state, k, float(sig.time_s[k]), float(sig.prior_x[k]), float(sig.prior_sigma[k]),

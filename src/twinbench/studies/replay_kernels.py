@@ -1,0 +1,277 @@
+"""Replay's Kalman filters compiled: one pass over a recording per approach and detector setting.
+
+The per-sample Python filters of :mod:`twinbench.studies.replay` (``run_kf``: ``baselines/batch_kf.py``
+called once per sample; ``run_ukf``: filterpy's ``UnscentedKalmanFilter``) stay as the reference;
+these kernels do the same arithmetic in the same order, with the built-in detectors
+(:func:`twinbench.detectors.base.detector_tick`) and the re-arm rule inside the loop, and are tested
+against them to 1e-9 (``tests/test_replay_fast.py``).
+
+* :func:`kf_replay` — (K1)-(K3) of ``baselines/batch_kf.py`` with Q = (M3) of ``baselines/model.py``,
+  spelled out as :mod:`twinbench.core.batchops` spells them (same multiply-add order), and the
+  update taken where a trigger fires (``baselines/triggered_kf.py``): every sample (KF), (T1)
+  P⁻₀₀ ≥ c (VKF), (T2) |y − x⁻| ≥ c (IKF), (T4) (k + 1) mod N = 0 (PKF).
+* :func:`ukf_replay` — the filterpy UKF step of ``baselines/batch_ukf.py`` ((S1)-(S2), (P1)-(P2),
+  (U1)-(U3)), predicting over each actual interval with the recorded room temperature.
+
+Models per interval: the Kalman matrices are built once per distinct interval rounded to
+``ReplayConfig.kf_interval_resolution_s`` (the reference's ``_ModelCache``) and passed stacked, with
+``key[k]`` the model of the interval ending at sample k (k ≥ 1).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from twinbench.baselines.batch_ukf import _sigma_points, _zoh
+from twinbench.detectors.base import detector_tick
+
+TRIGGER_EVERY = 0
+"""KF: the update at every sample."""
+TRIGGER_VARIANCE = 1
+"""VKF (T1): update iff P⁻₀₀ ≥ the threshold (°C²)."""
+TRIGGER_INNOVATION = 2
+"""IKF (T2): update iff |y − x⁻₀| ≥ the threshold (°C)."""
+TRIGGER_PERIODIC = 3
+"""PKF (T4): update at samples k with (k + 1) mod N = 0 (N the threshold, a whole number)."""
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _kf_q(x0: float, x1: float, u0: float, u1: float, df: np.ndarray, db: np.ndarray, theta_var: np.ndarray,
+          q_model: np.ndarray, param_noise: bool, out: np.ndarray) -> None:
+    """Q = J Σ_θ Jᵀ + Q_model (M3) at x, u; ``LinearModel.q``'s operations in its order."""
+    for a in range(2):
+        for b in range(2):
+            out[a, b] = q_model[a, b]
+    if param_noise:
+        for i in range(df.shape[0]):
+            j0 = (df[i, 0, 0] * x0 + df[i, 0, 1] * x1) + (db[i, 0, 0] * u0 + db[i, 0, 1] * u1)
+            j1 = (df[i, 1, 0] * x0 + df[i, 1, 1] * x1) + (db[i, 1, 0] * u0 + db[i, 1, 1] * u1)
+            out[0, 0] = out[0, 0] + theta_var[i] * j0 * j0
+            out[0, 1] = out[0, 1] + theta_var[i] * j0 * j1
+            out[1, 0] = out[1, 0] + theta_var[i] * j1 * j0
+            out[1, 1] = out[1, 1] + theta_var[i] * j1 * j1
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _sandwich2(a: np.ndarray, p: np.ndarray, out: np.ndarray) -> None:
+    """a p aᵀ for 2×2 (``batchops.sandwich``'s order: (a p) then (a p) aᵀ)."""
+    ap00 = a[0, 0] * p[0, 0] + a[0, 1] * p[1, 0]
+    ap01 = a[0, 0] * p[0, 1] + a[0, 1] * p[1, 1]
+    ap10 = a[1, 0] * p[0, 0] + a[1, 1] * p[1, 0]
+    ap11 = a[1, 0] * p[0, 1] + a[1, 1] * p[1, 1]
+    out[0, 0] = ap00 * a[0, 0] + ap01 * a[0, 1]
+    out[0, 1] = ap00 * a[1, 0] + ap01 * a[1, 1]
+    out[1, 0] = ap10 * a[0, 0] + ap11 * a[0, 1]
+    out[1, 1] = ap10 * a[1, 0] + ap11 * a[1, 1]
+
+
+@njit(cache=True, error_model="numpy")
+def kf_replay(
+    y: np.ndarray, heater: np.ndarray, room: np.ndarray, key: np.ndarray,
+    f: np.ndarray, b: np.ndarray, df: np.ndarray, db: np.ndarray, theta_var: np.ndarray, q_model: np.ndarray,
+    param_noise: bool, x0: np.ndarray, p0: np.ndarray, r: float, sigma_reading: float,
+    trigger: int, trigger_value: float,
+    det_kind: int, det_p1: float, det_p2: float, det_n: int,
+    out_prior_x: np.ndarray, out_prior_s: np.ndarray, out_innov: np.ndarray,
+    out_px: np.ndarray, out_ps: np.ndarray, out_alarm: np.ndarray, out_syncs: np.ndarray,
+) -> None:
+    """The KF (or a triggered KF) over the samples with detector ``det_*`` and the re-arm rule.
+
+    f, b (n_models, 2, 2), df, db (n_models, 6, 2, 2): the models; ``key`` (n,) the model index of
+    the interval ending at each sample (key[0] unused). Writes the out_ arrays; ``out_syncs`` 1
+    where the filter's own update took the reading.
+    """
+    x = np.empty(2)
+    x[0] = x0[0]
+    x[1] = x0[1]
+    p = p0.copy()
+    q = np.empty((2, 2))
+    fp = np.empty((2, 2))
+    ikh = np.empty((2, 2))
+    count = 0
+    gp = 0.0
+    gn = 0.0
+    for k in range(y.shape[0]):
+        if k > 0:
+            m = key[k]
+            u0 = heater[k - 1]
+            u1 = room[k - 1]
+            _kf_q(x[0], x[1], u0, u1, df[m], db[m], theta_var, q_model, param_noise, q)
+            n0 = (f[m, 0, 0] * x[0] + f[m, 0, 1] * x[1]) + (b[m, 0, 0] * u0 + b[m, 0, 1] * u1)
+            n1 = (f[m, 1, 0] * x[0] + f[m, 1, 1] * x[1]) + (b[m, 1, 0] * u0 + b[m, 1, 1] * u1)
+            x[0] = n0
+            x[1] = n1
+            _sandwich2(f[m], p, fp)
+            for i in range(2):
+                for j in range(2):
+                    p[i, j] = fp[i, j] + q[i, j]
+        px = x[0]
+        s = p[0, 0] + r
+        out_prior_x[k] = px
+        out_prior_s[k] = math.sqrt(p[0, 0])
+        out_innov[k] = s
+        alarm, count, gp, gn = detector_tick(det_kind, det_p1, det_p2, det_n, px, out_prior_s[k], y[k],
+                                             sigma_reading, s, count, gp, gn)
+        out_alarm[k] = alarm
+        out_syncs[k] = 0
+        if alarm:
+            x[1] = x[1] + (y[k] - px)
+            x[0] = y[k]
+            p[0, 0] = r
+            p[0, 1] = 0.0
+            p[1, 0] = 0.0
+            count = 0
+            gp = 0.0
+            gn = 0.0
+        else:
+            if trigger == TRIGGER_EVERY:
+                fire = True
+            elif trigger == TRIGGER_VARIANCE:
+                fire = p[0, 0] >= trigger_value
+            elif trigger == TRIGGER_INNOVATION:
+                fire = abs(y[k] - px) >= trigger_value
+            else:
+                fire = (k + 1) % int(trigger_value) == 0
+            if fire:
+                k0 = p[0, 0] / s
+                k1 = p[1, 0] / s
+                nu = y[k] - x[0]
+                x[0] = x[0] + k0 * nu
+                x[1] = x[1] + k1 * nu
+                ikh[0, 0] = 1.0 - k0
+                ikh[0, 1] = 0.0
+                ikh[1, 0] = 0.0 - k1
+                ikh[1, 1] = 1.0
+                _sandwich2(ikh, p, fp)
+                p[0, 0] = fp[0, 0] + r * k0 * k0
+                p[0, 1] = fp[0, 1] + r * k0 * k1
+                p[1, 0] = fp[1, 0] + r * k1 * k0
+                p[1, 1] = fp[1, 1] + r * k1 * k1
+                out_syncs[k] = 1
+        out_px[k] = x[0]
+        out_ps[k] = math.sqrt(p[0, 0])
+
+
+@njit(cache=True, error_model="numpy")
+def ukf_replay(
+    time_s: np.ndarray, y: np.ndarray, heater: np.ndarray, room: np.ndarray, key: np.ndarray,
+    df: np.ndarray, db: np.ndarray, theta_var: np.ndarray, q_model: np.ndarray, param_noise: bool,
+    q_rw: np.ndarray, theta: np.ndarray, augment_c_air: bool, wm: np.ndarray, wc: np.ndarray, scale: float,
+    x0: np.ndarray, p0: np.ndarray, r: float, sigma_reading: float,
+    det_kind: int, det_p1: float, det_p2: float, det_n: int,
+    out_prior_x: np.ndarray, out_prior_s: np.ndarray, out_innov: np.ndarray,
+    out_px: np.ndarray, out_ps: np.ndarray, out_alarm: np.ndarray,
+) -> None:
+    """The UKF (T, Th, G_box[, C_air]) over the samples with detector ``det_*`` and the re-arm rule.
+
+    Prediction over the actual interval time_s[k] − time_s[k−1] with heater and room of sample
+    k − 1; Q_param from the rounded interval's model ``key[k]`` at the posterior (T, Th), plus the
+    random walks ``q_rw`` (the reference's ``f.Q``).
+    """
+    n = x0.shape[0]
+    k_pts = 2 * n + 1
+    x = x0.copy()
+    p = p0.copy()
+    chi = np.empty((k_pts, n))
+    chi_f = np.empty((k_pts, n))
+    q = np.zeros((n, n))
+    q2 = np.empty((2, 2))
+    gain = np.empty(n)
+    count = 0
+    gp = 0.0
+    gn = 0.0
+    for k in range(y.shape[0]):
+        if k > 0:
+            m = key[k]
+            h = heater[k - 1]
+            t_room = room[k - 1]
+            dt = time_s[k] - time_s[k - 1]
+            _kf_q(x[0], x[1], h, t_room, df[m], db[m], theta_var, q_model, param_noise, q2)
+            for a in range(n):
+                for c in range(n):
+                    q[a, c] = 0.0
+            for a in range(2):
+                for c in range(2):
+                    q[a, c] = q2[a, c]
+            for i in range(q_rw.shape[0]):
+                q[2 + i, 2 + i] = q_rw[i]
+            _sigma_points(x, p, scale, chi)
+            for i in range(k_pts):
+                ca = chi[i, 3] if augment_c_air else theta[0]
+                t, th = _zoh(chi[i, 0], chi[i, 1], h, t_room, ca, chi[i, 2], theta[2], theta[3],
+                             theta[4] * theta[5], dt)
+                for j in range(n):
+                    chi_f[i, j] = chi[i, j]
+                chi_f[i, 0] = t
+                chi_f[i, 1] = th
+            for j in range(n):
+                acc = 0.0
+                for i in range(k_pts):
+                    acc += wm[i] * chi_f[i, j]
+                x[j] = acc
+            for a in range(n):
+                for c in range(n):
+                    acc = 0.0
+                    for i in range(k_pts):
+                        acc += (chi_f[i, a] - x[a]) * wc[i] * (chi_f[i, c] - x[c])
+                    p[a, c] = acc + q[a, c]
+        _sigma_points(x, p, scale, chi)  # (P2), or from (x0, P0) at the first sample
+        px = x[0]
+        sv = p[0, 0] + r
+        out_prior_x[k] = px
+        out_prior_s[k] = math.sqrt(p[0, 0])
+        out_innov[k] = sv
+        alarm, count, gp, gn = detector_tick(det_kind, det_p1, det_p2, det_n, px, out_prior_s[k], y[k],
+                                             sigma_reading, sv, count, gp, gn)
+        out_alarm[k] = alarm
+        if alarm:
+            x[1] = x[1] + (y[k] - px)
+            x[0] = y[k]
+            for a in range(n):
+                p[0, a] = 0.0
+                p[a, 0] = 0.0
+            p[0, 0] = r
+            count = 0
+            gp = 0.0
+            gn = 0.0
+        else:
+            zp = 0.0
+            for i in range(k_pts):
+                zp += wm[i] * chi[i, 0]
+            s = 0.0
+            for i in range(k_pts):
+                s += (chi[i, 0] - zp) * wc[i] * (chi[i, 0] - zp)
+            s += r
+            for a in range(n):
+                acc = 0.0
+                for i in range(k_pts):
+                    acc += wc[i] * (chi[i, a] - x[a]) * (chi[i, 0] - zp)
+                gain[a] = acc * (1.0 / s)
+            innov = y[k] - zp
+            for a in range(n):
+                x[a] = x[a] + gain[a] * innov
+            for a in range(n):
+                for c in range(n):
+                    p[a, c] = p[a, c] - gain[a] * (s * gain[c])
+        out_px[k] = x[0]
+        out_ps[k] = math.sqrt(p[0, 0])
+
+
+@njit(cache=True, error_model="numpy")
+def first_alarm(
+    det_kind: int, det_p1: float, det_p2: float, det_n: int, prior_x: np.ndarray, prior_sigma: np.ndarray,
+    reading: np.ndarray, sigma_reading: float, innovation_var: np.ndarray,
+) -> int:
+    """Index of the first sample where the built-in detector fires on the signals (-1: never)."""
+    count = 0
+    gp = 0.0
+    gn = 0.0
+    for k in range(prior_x.shape[0]):
+        alarm, count, gp, gn = detector_tick(det_kind, det_p1, det_p2, det_n, prior_x[k], prior_sigma[k],
+                                             reading[k], sigma_reading, innovation_var[k], count, gp, gn)
+        if alarm:
+            return k
+    return -1
