@@ -60,7 +60,7 @@ from twinbench.core import registry
 from twinbench.data.recordings import Events, Recording
 from twinbench.detectors.base import AnyDetector, Detector, DetectorSignals, detector_tick
 from twinbench.core.errors import TwinbenchError, require_non_negative, require_positive
-from twinbench.core.arith import fuse
+from twinbench.core.arith import fuse, fuse_weighted_arrays
 from twinbench.estimators.base import KnownInputs, initial_state
 from twinbench.engines import harness
 from twinbench.engines.lockstep import twin_params, twin_step_paper
@@ -506,6 +506,147 @@ def run_ukf_fast(rec: Recording, preset: PlantPreset, det: Detector, config: Rep
     return Signals("UKF", det.name, rec.time_s, rec.box_c, **o)
 
 
+# --- the linear twin (UADT-L, MDTS-L) in replay --------------------------------------------------
+
+LINEAR_APPROACHES: tuple[str, ...] = ("UADT-L", "MDTS-L")
+"""The linear-semantics twins (``estimators/linear_twin.py``) replay runs beside UADT and MDTS."""
+
+
+@dataclass
+class _LinearCache:
+    """The linear twin's exact ZOH per rounded interval (a per-replay cache, not global)."""
+
+    twin: object
+    """The :class:`twinbench.estimators.linear_twin.LinearTwin` of the preset."""
+    resolution_s: float
+    models: dict[int, object] = field(default_factory=dict)
+
+    def get(self, interval_s: float):  # type: ignore[no-untyped-def]
+        from twinbench.estimators import linear_twin as lt
+
+        key = max(1, int(round(interval_s / self.resolution_s)))
+        if key not in self.models:
+            tw = self.twin
+            assert isinstance(tw, lt.LinearTwin)
+            self.models[key] = lt.discretise(tw.model, key * self.resolution_s, "zoh")
+        return self.models[key]
+
+
+def _linear_start(rec: Recording, preset: PlantPreset, config: ReplayConfig) -> tuple[np.ndarray, np.ndarray]:
+    """z(0) = [first reading, Th(0), θ̂] and P(0) = diag(σ_y², σ_Th0², σ_θ²) (replay's start, the
+    twin's parameter belief: the preset's parameter covariance when it carries one)."""
+    theta = preset.twin.as_array()
+    z0 = np.concatenate([[float(rec.box_c[0]), _th0(rec, config)], theta])
+    p0 = np.zeros((8, 8))
+    p0[0, 0] = config.sensor.sigma_c**2
+    p0[1, 1] = float(preset.twin_initial.th_sigma_c) ** 2
+    p0[2:, 2:] = _param_cov(preset)
+    return z0, p0
+
+
+def _param_cov(preset: PlantPreset) -> np.ndarray:
+    """Σ_θ of the twin's parameters (6, 6): the preset's covariance if it has one, else diag(σ²)."""
+    cov = getattr(preset, "twin_cov", None)
+    if cov is not None:
+        return np.array(cov, dtype=np.float64)
+    return np.diag(preset.twin_sigma.as_array() ** 2)
+
+
+def run_linear(rec: Recording, preset: PlantPreset, approach: str, det: AnyDetector, config: ReplayConfig,
+               cache: _LinearCache | None = None) -> Signals:
+    """UADT-L or MDTS-L over ``rec``, per sample in numpy (the reference of :func:`run_linear_fast`).
+
+    The linear twin's (L3)-(L5) over each interval (rounded as the KF's) with the recorded heater
+    and room temperature, (R1)-(R2) for MDTS-L, the detector and the re-arm rule (module docstring).
+    """
+    from twinbench.estimators import linear_twin as lt
+
+    if approach not in LINEAR_APPROACHES:
+        raise TwinbenchError(f"run_linear: approach must be UADT-L or MDTS-L, got {approach!r}")
+    if cache is None:
+        cache = model_cache(preset, approach, config)  # type: ignore[assignment]
+    assert isinstance(cache, _LinearCache)
+    tw = cache.twin
+    assert isinstance(tw, lt.LinearTwin)
+    z0, p0 = _linear_start(rec, preset, config)
+    mean, cov = z0[None].copy(), p0[None].copy()
+    vp = config.sensor.sigma_c**2
+    sr = float(config.sensor.sigma_c)
+    n = rec.n_samples
+    o = _empty(n)
+    dstate = _detector_state(det)
+    for k in range(n):
+        y = float(rec.box_c[k])
+        if k > 0:
+            d = float(rec.time_s[k] - rec.time_s[k - 1])
+            disc = cache.get(d)
+            q = tw.q_for(max(1, int(round(d / cache.resolution_s))) * cache.resolution_s)
+            u = np.array([[float(rec.heater[k - 1]), float(rec.room_c[k - 1])]])
+            mean, cov = lt.predict(mean, cov, u, disc, q if q.any() else None)
+        px, vd = float(mean[0, 0]), float(cov[0, 0, 0])
+        o["prior_x"][k], o["prior_sigma"][k], o["innovation_var"][k] = px, math.sqrt(vd), vd + vp
+        dstate, alarm = _detect(det, dstate, k, float(rec.time_s[k]), px, math.sqrt(vd), y, sr, vd + vp)
+        o["alarm"][k] = alarm
+        if alarm:
+            mean[0, 1] += y - px
+            mean[0, 0] = y
+            cov[0, 0, :] = 0.0
+            cov[0, :, 0] = 0.0
+            cov[0, 0, 0] = vp
+            o["perceived_x"][k], o["perceived_sigma"][k] = y, sr
+            dstate = _detector_state(det)
+            continue
+        if approach == "MDTS-L":
+            fx, fv, w = (float(v[0]) for v in fuse_weighted_arrays(np.array([px]), np.array([vd]), np.array([y]), vp))
+            o["perceived_x"][k], o["perceived_sigma"][k] = fx, math.sqrt(fv)
+            if math.sqrt(vd) > config.reliability_limit_c:
+                mean[0, 0] = fx
+                cov[0, 0, :] *= 1.0 - w
+                cov[0, :, 0] *= 1.0 - w
+                cov[0, 0, 0] += w**2 * vp
+                o["resets"][k] = 1
+        else:
+            o["perceived_x"][k], o["perceived_sigma"][k] = px, math.sqrt(vd)
+    return Signals(approach, det.name, rec.time_s, rec.box_c, **o)
+
+
+def run_linear_fast(rec: Recording, preset: PlantPreset, approach: str, det: Detector, config: ReplayConfig,
+                    cache: _LinearCache | None = None) -> Signals:
+    """:func:`run_linear` compiled (:func:`twinbench.studies.replay_kernels.linear_replay`), built-in detectors."""
+    from twinbench.estimators import linear_twin as lt
+    from twinbench.studies import replay_kernels as rk
+
+    if approach not in LINEAR_APPROACHES:
+        raise TwinbenchError(f"run_linear_fast: approach must be UADT-L or MDTS-L, got {approach!r}")
+    if cache is None:
+        cache = model_cache(preset, approach, config)  # type: ignore[assignment]
+    assert isinstance(cache, _LinearCache)
+    tw = cache.twin
+    assert isinstance(tw, lt.LinearTwin)
+    keys = np.maximum(1, np.rint(np.diff(rec.time_s) / cache.resolution_s).astype(np.int64))
+    uniq, inv = np.unique(keys, return_inverse=True)
+    if uniq.size == 0:
+        uniq = np.array([1], dtype=np.int64)
+    discs = [cache.get(float(u) * cache.resolution_s) for u in uniq.tolist()]
+    key = np.zeros(rec.n_samples, dtype=np.int64)
+    key[1:] = inv
+    qs = np.array([np.diag(tw.q_for(float(u) * cache.resolution_s)) for u in uniq.tolist()])
+    z0, p0 = _linear_start(rec, preset, config)
+    n = rec.n_samples
+    o = _empty(n)
+    _, y, heater, room = _inputs(rec)
+    rk.linear_replay(approach == "MDTS-L", y, heater, room, key,
+                     np.stack([d.ad for d in discs]), np.stack([d.bd for d in discs]),
+                     np.ascontiguousarray(np.stack([d.dad for d in discs])),
+                     np.ascontiguousarray(np.stack([d.dbd for d in discs])),
+                     np.ascontiguousarray(qs[:, 0]), np.ascontiguousarray(qs[:, 1]), z0, p0,
+                     float(config.sensor.sigma_c), float(config.reliability_limit_c),
+                     int(det.kind), float(det.p1), float(det.p2), int(det.n_consecutive),
+                     o["prior_x"], o["prior_sigma"], o["innovation_var"], o["perceived_x"], o["perceived_sigma"],
+                     o["alarm"], o["resets"])
+    return Signals(approach, det.name, rec.time_s, rec.box_c, **o)
+
+
 def run_estimator(rec: Recording, preset: PlantPreset, approach: approaches_mod.Approach, det: AnyDetector,
                   config: ReplayConfig, seed: int = ESTIMATOR_SEED) -> Signals:
     """A per-tick (plug-in) estimator over ``rec``, one run, with detector ``det`` and the re-arm rule.
@@ -550,8 +691,12 @@ def model_cache(preset: PlantPreset, approach: str, config: ReplayConfig = Repla
     from twinbench.baselines import ukf as ukf_mod
     from twinbench.baselines.model import KFConfig
 
-    if approach == "KF":
+    if approach in ("KF", *TRIGGERED_APPROACHES):
         return _ModelCache(_scenario(preset, config), config.kf_interval_resolution_s, None, KFConfig())
+    if approach in LINEAR_APPROACHES:
+        from twinbench.estimators import linear_twin as lt
+
+        return _LinearCache(lt.linear_twin(preset), config.kf_interval_resolution_s)  # type: ignore[return-value]
     if approach == "UKF":
         ucfg = ukf_mod.UKFConfig()
         return _ModelCache(_scenario(preset, config), config.kf_interval_resolution_s,
@@ -574,13 +719,28 @@ def run(rec: Recording, preset: PlantPreset, approach: str, det: AnyDetector, co
         if isinstance(det, Detector):
             return run_ukf_fast(rec, preset, det, config, cache)
         return run_ukf(rec, preset, det, config, cache)
+    if approach in TRIGGERED_APPROACHES:
+        if not isinstance(det, Detector):
+            raise TwinbenchError(f"detector {det.name} is a plug-in: replay's compiled {approach} runs the built-in "
+                                 "detectors only (plug-in detectors run on KF, UKF and plug-in estimators)")
+        return run_kf_fast(rec, preset, det, config, cache, approach)
+    if approach in LINEAR_APPROACHES:
+        if isinstance(det, Detector):
+            return run_linear_fast(rec, preset, approach, det, config, cache)  # type: ignore[arg-type]
+        return run_linear(rec, preset, approach, det, config, cache)  # type: ignore[arg-type]
     return run_estimator(rec, preset, replay_approach(approach), det, config)
 
 
+def all_approaches() -> tuple[str, ...]:
+    """Every built-in replay approach: :data:`APPROACHES` (the default set), the linear twins and the
+    triggered KFs."""
+    return APPROACHES + LINEAR_APPROACHES + TRIGGERED_APPROACHES
+
+
 def replay_approach(name: str) -> approaches_mod.Approach:
-    """A plug-in approach for replay; built-ins other than :data:`APPROACHES` are refused."""
+    """A plug-in approach for replay; built-ins other than :func:`all_approaches` are refused."""
     if not registry.is_spec(name) and approaches_mod.REGISTRY.entry(name, "replay").builtin:
-        raise TwinbenchError(f"unknown replay approach {name!r} (known: {', '.join(APPROACHES)}, "
+        raise TwinbenchError(f"unknown replay approach {name!r} (known: {', '.join(all_approaches())}, "
                              "or a plug-in estimator)")
     return approaches_mod.approach(name, "replay")
 
@@ -589,7 +749,7 @@ def parse_approaches(text: str) -> tuple[str, ...]:
     """Comma-separated replay approaches (built-in or plug-in), checked."""
     names: list[str] = []
     for a in (t.strip() for t in text.split(",") if t.strip()):
-        name = a if a in APPROACHES else replay_approach(a).name
+        name = a if a in all_approaches() else replay_approach(a).name
         if name in names:
             raise TwinbenchError(f"replay approach {name} listed twice")
         names.append(name)
@@ -599,8 +759,8 @@ def parse_approaches(text: str) -> tuple[str, ...]:
 
 
 def runs_detector(approach: str, det: AnyDetector) -> bool:
-    """True if replay pairs ``approach`` with ``det`` (the compiled twins run built-ins only)."""
-    return isinstance(det, Detector) or approach not in ("UADT", "MDTS")
+    """True if replay pairs ``approach`` with ``det`` (the compiled twins and triggered KFs run built-ins only)."""
+    return isinstance(det, Detector) or approach not in ("UADT", "MDTS", *TRIGGERED_APPROACHES)
 
 
 def parse_detectors(text: str | None) -> tuple[str, ...]:

@@ -275,3 +275,113 @@ def first_alarm(
         if alarm:
             return k
     return -1
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _sandwich_n(g: np.ndarray, p: np.ndarray, tmp: np.ndarray, out: np.ndarray) -> None:
+    """g p gᵀ, n×n, in ``batchops.sandwich``'s order (inner index ascending, first term first)."""
+    n = g.shape[0]
+    for i in range(n):
+        for j in range(n):
+            acc = g[i, 0] * p[0, j]
+            for t in range(1, n):
+                acc = acc + g[i, t] * p[t, j]
+            tmp[i, j] = acc
+    for i in range(n):
+        for j in range(n):
+            acc = tmp[i, 0] * g[j, 0]
+            for t in range(1, n):
+                acc = acc + tmp[i, t] * g[j, t]
+            out[i, j] = acc
+
+
+@njit(cache=True, error_model="numpy")
+def linear_replay(
+    mdts: bool, y: np.ndarray, heater: np.ndarray, room: np.ndarray, key: np.ndarray,
+    ad: np.ndarray, bd: np.ndarray, dad: np.ndarray, dbd: np.ndarray, q_t: np.ndarray, q_th: np.ndarray,
+    m0: np.ndarray, p0: np.ndarray, sigma_reading: float, limit: float,
+    det_kind: int, det_p1: float, det_p2: float, det_n: int,
+    out_prior_x: np.ndarray, out_prior_s: np.ndarray, out_innov: np.ndarray,
+    out_px: np.ndarray, out_ps: np.ndarray, out_alarm: np.ndarray, out_resets: np.ndarray,
+) -> None:
+    """UADT-L / MDTS-L (``estimators/linear_twin.py`` (L3)-(L5), (R1)-(R2)) over the samples, z = [T, Th, θ].
+
+    ad, bd (n_models, 2, 2), dad, dbd (n_models, 6, 2, 2): the exact ZOH and its derivatives per
+    interval model; q_t, q_th (n_models,) Q_model's diagonal over each. At an alarm the re-arm rule:
+    T := y, the T row/column of P := (σ_y², 0), Th shifted by y − T⁻.
+    """
+    nz = m0.shape[0]
+    npar = nz - 2
+    z = m0.copy()
+    p = p0.copy()
+    g = np.zeros((nz, nz))
+    for i in range(2, nz):
+        g[i, i] = 1.0
+    tmp = np.empty((nz, nz))
+    newp = np.empty((nz, nz))
+    vp = sigma_reading * sigma_reading
+    count = 0
+    gp = 0.0
+    gn = 0.0
+    for k in range(y.shape[0]):
+        if k > 0:
+            m = key[k]
+            u0 = heater[k - 1]
+            u1 = room[k - 1]
+            x0 = z[0]
+            x1 = z[1]
+            for a in range(2):
+                g[a, 0] = ad[m, a, 0]
+                g[a, 1] = ad[m, a, 1]
+                for i in range(npar):
+                    g[a, 2 + i] = (dad[m, i, a, 0] * x0 + dad[m, i, a, 1] * x1) + (dbd[m, i, a, 0] * u0 + dbd[m, i, a, 1] * u1)
+            z[0] = (ad[m, 0, 0] * x0 + ad[m, 0, 1] * x1) + (bd[m, 0, 0] * u0 + bd[m, 0, 1] * u1)
+            z[1] = (ad[m, 1, 0] * x0 + ad[m, 1, 1] * x1) + (bd[m, 1, 0] * u0 + bd[m, 1, 1] * u1)
+            _sandwich_n(g, p, tmp, newp)
+            if q_t[m] != 0.0 or q_th[m] != 0.0:
+                newp[0, 0] += q_t[m]
+                newp[1, 1] += q_th[m]
+            for i in range(nz):
+                for j in range(nz):
+                    p[i, j] = 0.5 * (newp[i, j] + newp[j, i])
+        px = z[0]
+        vd = p[0, 0]
+        tot = vd + vp
+        out_prior_x[k] = px
+        out_prior_s[k] = math.sqrt(vd)
+        out_innov[k] = tot
+        alarm, count, gp, gn = detector_tick(det_kind, det_p1, det_p2, det_n, px, out_prior_s[k], y[k],
+                                             sigma_reading, tot, count, gp, gn)
+        out_alarm[k] = alarm
+        out_resets[k] = 0
+        if alarm:
+            z[1] = z[1] + (y[k] - px)
+            z[0] = y[k]
+            for j in range(nz):
+                p[0, j] = 0.0
+                p[j, 0] = 0.0
+            p[0, 0] = vp
+            count = 0
+            gp = 0.0
+            gn = 0.0
+            out_px[k] = y[k]
+            out_ps[k] = sigma_reading
+            continue
+        if mdts:
+            w = vd / tot if tot > 0.0 else 0.5
+            fx = (1.0 - w) * px + w * y[k]
+            fv = vd * vp / tot if tot > 0.0 else 0.0
+            out_px[k] = fx
+            out_ps[k] = math.sqrt(fv)
+            if math.sqrt(vd) > limit:  # (R2)
+                sc = 1.0 - w
+                z[0] = fx
+                for j in range(nz):
+                    p[0, j] *= sc
+                for j in range(nz):
+                    p[j, 0] *= sc
+                p[0, 0] += w**2 * vp
+                out_resets[k] = 1
+        else:
+            out_px[k] = px
+            out_ps[k] = math.sqrt(vd)
