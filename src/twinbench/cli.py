@@ -465,9 +465,10 @@ def cmd_replay(args: argparse.Namespace, argv: list[str]) -> int:
         settings = replay.default_settings(approaches, detector_names)
     if progress:
         progress(f"replaying {rec.name}: {len(settings)} approach x detector runs ...")
-    signals = replay.replay(rec, preset, settings, config)
+    caches = replay.model_caches(preset, approaches, config)
+    signals = replay.replay(rec, preset, settings, config, caches)
     _done(progress)
-    summ = replay.write_folder(out, rec, preset, settings, signals, events, config, ["twinbench", *argv])
+    summ = replay.write_folder(out, rec, preset, settings, signals, events, config, ["twinbench", *argv], caches)
     print(replay.table(summ))
     print(f"\n{rec.name}: {rec.n_samples} samples, preset {preset.name}, "
           f"{time.perf_counter() - t0:.1f} s wall; results in {out}  (! = no clean threshold on the tuning run)")

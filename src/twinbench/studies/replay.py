@@ -271,13 +271,21 @@ class _ModelCache:
     models: dict[int, object] = field(default_factory=dict)
     memo: dict[str, object] = field(default_factory=dict)
     """Other per-preset pieces built once (the compiled UKF's start and weights)."""
+    base: "_ModelCache | None" = None
+    """A cache of the same scenario and noise settings without ``mask``: models are taken from it with
+    Σ_θ masked (``baselines/model.py`` ``build`` does exactly that), so each interval's matrices
+    are built once for KF, the triggered KFs and the UKF."""
 
     def get(self, interval_s: float):  # type: ignore[no-untyped-def]
         from twinbench.baselines import model as mdl
 
         key = max(1, int(round(interval_s / self.resolution_s)))
         if key not in self.models:
-            self.models[key] = mdl.build(self.scenario, self.kf_config, key * self.resolution_s, self.mask)  # type: ignore[arg-type]
+            if self.base is not None and self.mask is not None:
+                m = self.base.get(key * self.resolution_s)
+                self.models[key] = replace(m, theta_var=np.where(np.asarray(self.mask, dtype=bool), m.theta_var, 0.0))
+            else:
+                self.models[key] = mdl.build(self.scenario, self.kf_config, key * self.resolution_s, self.mask)  # type: ignore[arg-type]
         return self.models[key]
 
 
@@ -704,6 +712,34 @@ def model_cache(preset: PlantPreset, approach: str, config: ReplayConfig = Repla
     return None
 
 
+def model_caches(preset: PlantPreset, approaches: tuple[str, ...], config: ReplayConfig = ReplayConfig()
+                 ) -> dict[str, object]:
+    """:func:`model_cache` for each approach, shared where the models are the same: one for KF and
+    the triggered KFs, the UKF's taken from it (Σ_θ masked), one for UADT-L and MDTS-L."""
+    from twinbench.baselines import ukf as ukf_mod
+    from twinbench.baselines.model import KFConfig
+
+    out: dict[str, object] = {}
+    kf: _ModelCache | None = None
+    lin: object = None
+    for a in approaches:
+        if a in ("KF", *TRIGGERED_APPROACHES, "UKF"):
+            if kf is None:
+                kf = model_cache(preset, "KF", config)
+            if a == "UKF":
+                uc = model_cache(preset, "UKF", config)
+                assert uc is not None
+                out[a] = replace(uc, base=kf) if ukf_mod.UKFConfig().kf == KFConfig() else uc
+            else:
+                out[a] = kf
+        elif a in LINEAR_APPROACHES:
+            lin = model_cache(preset, a, config) if lin is None else lin
+            out[a] = lin
+        else:
+            out[a] = model_cache(preset, a, config)
+    return out
+
+
 def run(rec: Recording, preset: PlantPreset, approach: str, det: AnyDetector, config: ReplayConfig = ReplayConfig(),
         cache: _ModelCache | None = None) -> Signals:
     """One approach with one detector over ``rec`` (dispatch to run_twin / run_kf / run_ukf, or
@@ -852,8 +888,9 @@ def choose_settings(
     """
     names = tuple(SWEEP_GRIDS) if detector_names is None else detector_names
     out: dict[tuple[str, str], Setting] = {}
+    caches = model_caches(preset, approaches, config)
     for a in approaches:
-        sig = run(rec, preset, a, det_mod.no_detector(), config, model_cache(preset, a, config))
+        sig = run(rec, preset, a, det_mod.no_detector(), config, caches[a])  # type: ignore[arg-type]
         for name in names:
             if name not in SWEEP_GRIDS:
                 out.update(default_settings((a,), (name,)))
@@ -893,10 +930,13 @@ def default_settings(approaches: tuple[str, ...], detector_names: tuple[str, ...
 
 def replay(
     rec: Recording, preset: PlantPreset, settings: dict[tuple[str, str], Setting], config: ReplayConfig = ReplayConfig(),
+    caches: dict[str, object] | None = None,
 ) -> list[Signals]:
-    """Every (approach, detector) of ``settings`` over ``rec``, in the settings' order."""
-    caches = {a: model_cache(preset, a, config) for a in dict.fromkeys(a for a, _ in settings)}
-    return [replace(run(rec, preset, a, s.detector, config, caches[a]), detector=name)
+    """Every (approach, detector) of ``settings`` over ``rec``, in the settings' order; ``caches``:
+    from :func:`model_caches` for the same preset and config (None: built here)."""
+    if caches is None:
+        caches = model_caches(preset, tuple(dict.fromkeys(a for a, _ in settings)), config)
+    return [replace(run(rec, preset, a, s.detector, config, caches[a]), detector=name)  # type: ignore[arg-type]
             for (a, name), s in settings.items()]
 
 
@@ -994,14 +1034,18 @@ def table(summ: dict[str, object]) -> str:
 
 
 def write_folder(out: Path, rec: Recording, preset: PlantPreset, settings: dict[tuple[str, str], Setting],
-                 signals: list[Signals], events: Events | None, config: ReplayConfig, command: list[str]) -> dict[str, object]:
+                 signals: list[Signals], events: Events | None, config: ReplayConfig, command: list[str],
+                 caches: dict[str, object] | None = None) -> dict[str, object]:
     """Write alarms.csv, summary.json, manifest.json, (events.csv) and the figure atomically to ``out``."""
     from twinbench.output import figures
     from twinbench.output import results
 
     summ = summary(rec, preset, settings, signals, events, config)
-    free = {a: run(rec, preset, a, det_mod.no_detector(), config, model_cache(preset, a, config))
-            for a in dict.fromkeys(s.approach for s in signals)}
+    names = tuple(dict.fromkeys(s.approach for s in signals))
+    if caches is None:
+        caches = model_caches(preset, names, config)
+    free = {a: run(rec, preset, a, det_mod.no_detector(), config, caches.get(a))  # type: ignore[arg-type]
+            for a in names}
     with results.atomic_dir(out) as tmp:
         results.write_text(tmp, "alarms.csv", alarms_csv(signals))
         if events is not None:
