@@ -67,9 +67,7 @@ def replay_all(rec: data.Recording, preset: plants.PlantPreset, approaches: tupl
     settings = replay.default_settings(approaches)
     caches = replay.model_caches(preset, approaches)
     out = replay.replay(rec, preset, settings, replay.ReplayConfig(), caches)
-    for a in approaches:
-        out.append(replay.run(rec, preset, a, det_mod.no_detector(), replay.ReplayConfig(), caches[a]))  # type: ignore[arg-type]
-    return out
+    return out + list(replay.alarm_free(rec, preset, approaches, replay.ReplayConfig(), caches).values())
 
 
 def best_of(repeats: int, fn):  # type: ignore[no-untyped-def]

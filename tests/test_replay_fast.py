@@ -136,3 +136,15 @@ class _PlugIn:
 
     def step(self, state: None, signals: object) -> tuple[None, np.ndarray]:
         return None, np.zeros(1, dtype=bool)
+
+
+def test_twins_in_lanes_equal_one_pass_each() -> None:
+    lanes = [(a, detectors.detector(n)) for a in ("UADT", "MDTS") for n in detectors.DETECTORS]
+    lanes += [(a, detectors.no_detector()) for a in ("UADT", "MDTS")]
+    multi = replay.run_twins(REC, PRESET, lanes, CONFIG)  # type: ignore[arg-type]
+    assert any(s.alarm.any() for s in multi) and any(s.resets.any() for s in multi)
+    for (a, d), m in zip(lanes, multi):
+        one = replay.run_twin(REC, PRESET, a, d, CONFIG)
+        assert (m.approach, m.detector) == (a, d.name)
+        for f in (*FIELDS, "alarm", "resets"):
+            np.testing.assert_array_equal(getattr(m, f), getattr(one, f), err_msg=f"{a}/{d.name} {f}")

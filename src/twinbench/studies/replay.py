@@ -202,6 +202,108 @@ def _twin_replay(
             out_ps[k] = st
 
 
+@njit(cache=True, error_model="numpy")
+def _twin_replay_lanes(
+    mdts: np.ndarray, time_s: np.ndarray, y: np.ndarray, heater: np.ndarray, room: np.ndarray,
+    theta: np.ndarray, theta_sigma: np.ndarray, th0: float, sth0: float,
+    dt_solver: float, numerical_error: bool, sigma_reading: float, limit: float,
+    det_kind: np.ndarray, det_p1: np.ndarray, det_p2: np.ndarray, det_n: np.ndarray,
+    out_prior_x: np.ndarray, out_prior_s: np.ndarray, out_innov: np.ndarray,
+    out_px: np.ndarray, out_ps: np.ndarray, out_alarm: np.ndarray, out_resets: np.ndarray,
+) -> None:
+    """:func:`_twin_replay` for L (approach, detector) lanes at once: lane j is UADT (mdts[j] False)
+    or MDTS with detector j; out_ arrays (L, n_samples). Each lane does the single-lane kernel's
+    operations in its order (the same numbers); the lanes' independent Euler steps are interleaved,
+    which the twin's chain of square roots (latency-bound alone) runs several times faster."""
+    tp = twin_params(theta, theta_sigma)
+    n_lanes = mdts.shape[0]
+    mt = np.full(n_lanes, y[0])
+    st = np.full(n_lanes, sigma_reading)
+    mth = np.full(n_lanes, th0)
+    sth = np.full(n_lanes, sth0)
+    count = np.zeros(n_lanes, dtype=np.int64)
+    gp = np.zeros(n_lanes)
+    gn = np.zeros(n_lanes)
+    vr = sigma_reading * sigma_reading
+    for k in range(y.shape[0]):
+        if k > 0:
+            d = time_s[k] - time_s[k - 1]
+            n = max(1, int(round(d / dt_solver)))
+            h = d / n
+            ne = h * h if numerical_error else 0.0
+            hk = heater[k - 1]
+            rk = room[k - 1]
+            for _ in range(n):
+                for j in range(n_lanes):
+                    mt[j], st[j], mth[j], sth[j] = twin_step_paper(hk, mt[j], st[j], mth[j], sth[j], tp, rk, h, ne, False)
+        for j in range(n_lanes):
+            out_prior_x[j, k] = mt[j]
+            out_prior_s[j, k] = st[j]
+            s_var = st[j] * st[j] + vr
+            out_innov[j, k] = s_var
+            alarm, c, g1, g2 = detector_tick(
+                det_kind[j], det_p1[j], det_p2[j], det_n[j], mt[j], st[j], y[k], sigma_reading, s_var, count[j], gp[j], gn[j]
+            )
+            count[j] = c
+            gp[j] = g1
+            gn[j] = g2
+            out_alarm[j, k] = alarm
+            out_resets[j, k] = 0
+            if alarm:
+                mth[j] = mth[j] + (y[k] - mt[j])
+                mt[j] = y[k]
+                st[j] = sigma_reading
+                count[j] = 0
+                gp[j] = 0.0
+                gn[j] = 0.0
+                out_px[j, k] = mt[j]
+                out_ps[j, k] = st[j]
+                continue
+            if mdts[j]:
+                fx, fs = fuse(y[k], sigma_reading, mt[j], st[j])
+                out_px[j, k] = fx
+                out_ps[j, k] = fs
+                if st[j] > limit:
+                    mth[j] = mth[j] + (fx - mt[j])
+                    mt[j] = fx
+                    st[j] = fs
+                    out_resets[j, k] = 1
+            else:
+                out_px[j, k] = mt[j]
+                out_ps[j, k] = st[j]
+
+
+def run_twins(rec: Recording, preset: PlantPreset, lanes: list[tuple[str, Detector]], config: ReplayConfig
+              ) -> list[Signals]:
+    """:func:`run_twin` for several (UADT or MDTS, built-in detector) pairs in one compiled pass
+    (:func:`_twin_replay_lanes`); the same signals as one :func:`run_twin` call per pair."""
+    for a, det in lanes:
+        if a not in ("UADT", "MDTS"):
+            raise TwinbenchError(f"run_twins: approach must be UADT or MDTS, got {a!r}")
+        if not isinstance(det, Detector):
+            raise TwinbenchError(f"detector {det.name} is a plug-in: replay's compiled {a} twin runs the built-in "
+                                 "detectors only (plug-in detectors run on KF, UKF and plug-in estimators)")
+    if not lanes:
+        return []
+    n, m = rec.n_samples, len(lanes)
+    o = {k: np.empty((m, n)) for k in ("prior_x", "prior_sigma", "innovation_var", "perceived_x", "perceived_sigma")}
+    o["alarm"] = np.zeros((m, n), dtype=np.bool_)
+    o["resets"] = np.zeros((m, n), dtype=np.int64)
+    t, y, heater, room = _inputs(rec)
+    _twin_replay_lanes(
+        np.array([a == "MDTS" for a, _ in lanes]), t, y, heater, room,
+        preset.twin.as_array(), preset.twin_sigma.as_array(), _th0(rec, config), float(preset.twin_initial.th_sigma_c),
+        float(preset.solver_step_s), bool(config.numerical_error), float(config.sensor.sigma_c),
+        float(config.reliability_limit_c), np.array([int(d.kind) for _, d in lanes], dtype=np.int64),
+        np.array([float(d.p1) for _, d in lanes]), np.array([float(d.p2) for _, d in lanes]),
+        np.array([int(d.n_consecutive) for _, d in lanes], dtype=np.int64),
+        o["prior_x"], o["prior_sigma"], o["innovation_var"], o["perceived_x"], o["perceived_sigma"],
+        o["alarm"], o["resets"],
+    )
+    return [Signals(a, d.name, rec.time_s, rec.box_c, **{k: v[j].copy() for k, v in o.items()})
+            for j, (a, d) in enumerate(lanes)]
+
+
 def _empty(n: int) -> dict[str, np.ndarray]:
     return {
         "prior_x": np.empty(n), "prior_sigma": np.empty(n), "innovation_var": np.empty(n),
@@ -888,9 +990,9 @@ def choose_settings(
     """
     names = tuple(SWEEP_GRIDS) if detector_names is None else detector_names
     out: dict[tuple[str, str], Setting] = {}
-    caches = model_caches(preset, approaches, config)
+    free = alarm_free(rec, preset, approaches, config)
     for a in approaches:
-        sig = run(rec, preset, a, det_mod.no_detector(), config, caches[a])  # type: ignore[arg-type]
+        sig = free[a]
         for name in names:
             if name not in SWEEP_GRIDS:
                 out.update(default_settings((a,), (name,)))
@@ -936,8 +1038,24 @@ def replay(
     from :func:`model_caches` for the same preset and config (None: built here)."""
     if caches is None:
         caches = model_caches(preset, tuple(dict.fromkeys(a for a, _ in settings)), config)
-    return [replace(run(rec, preset, a, s.detector, config, caches[a]), detector=name)  # type: ignore[arg-type]
+    twins = [(key, s) for key, s in settings.items() if key[0] in ("UADT", "MDTS") and isinstance(s.detector, Detector)]
+    done = dict(zip((key for key, _ in twins),
+                    run_twins(rec, preset, [(a, s.detector) for (a, _), s in twins], config)))  # type: ignore[misc]
+    return [replace(done[(a, name)] if (a, name) in done else run(rec, preset, a, s.detector, config, caches[a]),  # type: ignore[arg-type]
+                    detector=name)
             for (a, name), s in settings.items()]
+
+
+def alarm_free(rec: Recording, preset: PlantPreset, approaches: tuple[str, ...], config: ReplayConfig = ReplayConfig(),
+               caches: dict[str, object] | None = None) -> dict[str, Signals]:
+    """Each approach without a detector (the figure's lines, :func:`choose_settings`' signals);
+    UADT and MDTS in one compiled pass."""
+    if caches is None:
+        caches = model_caches(preset, approaches, config)
+    twins = [a for a in approaches if a in ("UADT", "MDTS")]
+    done = dict(zip(twins, run_twins(rec, preset, [(a, det_mod.no_detector()) for a in twins], config)))
+    return {a: done[a] if a in done else run(rec, preset, a, det_mod.no_detector(), config, caches.get(a))  # type: ignore[arg-type]
+            for a in approaches}
 
 
 # --- metrics and output ----------------------------------------------------------------------------
@@ -1044,8 +1162,7 @@ def write_folder(out: Path, rec: Recording, preset: PlantPreset, settings: dict[
     names = tuple(dict.fromkeys(s.approach for s in signals))
     if caches is None:
         caches = model_caches(preset, names, config)
-    free = {a: run(rec, preset, a, det_mod.no_detector(), config, caches.get(a))  # type: ignore[arg-type]
-            for a in names}
+    free = alarm_free(rec, preset, names, config, caches)
     with results.atomic_dir(out) as tmp:
         results.write_text(tmp, "alarms.csv", alarms_csv(signals))
         if events is not None:
