@@ -337,7 +337,10 @@ def _add_data_commands(sub) -> None:  # type: ignore[no-untyped-def]
             "paper's semantics and the KF/UKF baselines follow the readings; every detector watches each "
             "approach. An alarm re-synchronises the approach with the reading and re-arms the detector. "
             "Writes alarms.csv (approach,detector,time_s), summary.json (with --events: latency per lid "
-            "opening and false alarms outside [open, close + 60 s]), replay.png/svg and manifest.json to --out."
+            "opening and false alarms outside [open, close + 60 s]), metrics.csv (per approach and detector: "
+            "syncs per hour, lid and object windows detected with mean latency, false alarms per hour outside "
+            "every window), window_latency.csv (with --events: one row per window), replay.png/svg and "
+            "manifest.json to --out."
         ),
     )
     rp.add_argument("data", type=Path, metavar="DATA.csv", help="recording CSV")
@@ -346,7 +349,8 @@ def _add_data_commands(sub) -> None:  # type: ignore[no-untyped-def]
                     help="plant preset: incubator, incubator-2021 (the 2020-2021 hardware), paper, or a .toml (default incubator)")
     rp.add_argument("--out", type=Path, default=None, help="results folder (default: a fresh one under results/)")
     rp.add_argument("--approaches", default="UADT,MDTS,KF,UKF",
-                    help="comma-separated (default UADT,MDTS,KF,UKF); also plug-in estimators or 'package.module:factory'")
+                    help="comma-separated (default UADT,MDTS,KF,UKF; also UADT-L, MDTS-L (linear twin), VKF, IKF, PKF "
+                         "(event-triggered KFs)); also plug-in estimators or 'package.module:factory'")
     rp.add_argument("--detectors", default=None,
                     help="comma-separated detectors (default: every built-in); also plug-ins or 'package.module:factory' "
                          "(plug-ins run on KF, UKF and plug-in estimators)")
@@ -358,6 +362,9 @@ def _add_data_commands(sub) -> None:  # type: ignore[no-untyped-def]
     rp.add_argument("--tune-preset", default=None, help="preset for --tune-on (default: --preset)")
     rp.add_argument("--tune-th0", type=_number, default=None, help="--th0 for the --tune-on recording")
     _add_layout_args(rp)
+    rp.add_argument("--per-event", action="store_true",
+                    help="also print the per-event table of metrics.csv: syncs per hour, lid and object windows "
+                         "detected and mean latency, false alarms per hour outside every window")
     rp.add_argument("--quiet", action="store_true", help="no progress output")
 
 
@@ -470,6 +477,8 @@ def cmd_replay(args: argparse.Namespace, argv: list[str]) -> int:
     _done(progress)
     summ = replay.write_folder(out, rec, preset, settings, signals, events, config, ["twinbench", *argv], caches)
     print(replay.table(summ))
+    if args.per_event:
+        print("\n" + replay.metrics_table(signals, settings, events))
     print(f"\n{rec.name}: {rec.n_samples} samples, preset {preset.name}, "
           f"{time.perf_counter() - t0:.1f} s wall; results in {out}  (! = no clean threshold on the tuning run)")
     return 0

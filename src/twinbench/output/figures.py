@@ -112,6 +112,75 @@ def flow_pipe(
     return _save(fig, out, stem)
 
 
+REPLAY_EVENT_STYLE = {
+    "lid": {"color": "0.80", "label": "lid open"},
+    "object": {"color": "#f6d7a7", "label": "object in the box"},
+}
+"""Shading of the labelled windows in the replay figure."""
+
+
+def replay_axes(
+    time_s: np.ndarray,
+    reading_c: np.ndarray,
+    models: dict[str, tuple[np.ndarray, np.ndarray]],
+    alarms: dict[str, np.ndarray],
+    windows_s: tuple[tuple[float, float], ...] | None,
+    object_windows_s: tuple[tuple[float, float], ...] = (),
+    annotations: tuple[tuple[float, str], ...] = (),
+) -> plt.Figure:
+    """The replay figure (see :func:`replay_figure`), not saved: one panel per approach, one legend
+    for the whole figure in a strip above the panels (so it never covers the data)."""
+    names = list(models)
+    n = len(names)
+    height = 1.0 + 2.3 * n
+    fig, axes = plt.subplots(n, 1, figsize=(10, height), sharex=True, squeeze=False)
+    top = 1.0 - 0.95 / height  # the legend strip: 0.95 in
+    fig.subplots_adjust(left=0.08, right=0.98, bottom=0.55 / height + 0.02, top=top, hspace=0.32)
+    dets = sorted({k.split("/", 1)[1] for k in alarms})
+    t_end = float(time_s[-1])
+    lo, hi = float(np.nanmin(reading_c)), float(np.nanmax(reading_c))
+    span = hi - lo if hi > lo else 1.0
+    handles: dict[str, object] = {}
+    for ax, name in zip(axes[:, 0], names):
+        mean, sigma = models[name]
+        handles["reading"] = ax.plot(time_s, reading_c, color="k", lw=0.8, label="reading")[0]
+        handles["prior T (alarm-free run)"] = ax.plot(time_s, mean, color="C0", lw=1.0, label="prior T (alarm-free run)")[0]
+        handles["prior T ± 2σ"] = ax.fill_between(time_s, mean - 2 * sigma, mean + 2 * sigma, color="C0", alpha=0.2,
+                                                   lw=0, label="prior T ± 2σ")
+        for j, det in enumerate(dets):
+            t_a = alarms.get(f"{name}/{det}")
+            if t_a is None or len(t_a) == 0:
+                continue
+            handles[f"alarm: {det}"] = ax.plot(
+                t_a, np.full(len(t_a), hi + span * (0.08 + 0.07 * j)), ls="none", marker="|", ms=7,
+                color=f"C{j + 1}", label=f"alarm: {det}")[0]
+        for label, wins in (("lid", windows_s or ()), ("object", object_windows_s)):
+            st = REPLAY_EVENT_STYLE[label]
+            for w0, w1 in wins:
+                if w0 > t_end or min(w1, t_end) < float(time_s[0]):
+                    continue
+                handles[st["label"]] = ax.axvspan(max(w0, float(time_s[0])), min(w1, t_end), color=st["color"],
+                                                  zorder=0, lw=0, label=st["label"])
+        for t_n, text in annotations:
+            if not float(time_s[0]) <= t_n <= t_end:
+                continue
+            handles["annotation"] = ax.axvline(t_n, color="C7", ls="--", lw=0.9, label="annotation")
+            ax.text(t_n, 0.03, f" {text}", transform=ax.get_xaxis_transform(), fontsize=7, color="C7",
+                    rotation=90, va="bottom", ha="left", clip_on=True)
+        ax.set_ylim(lo - 0.12 * span, hi + span * (0.14 + 0.07 * len(dets)))
+        ax.set_xlim(float(time_s[0]), t_end)
+        ax.set_ylabel("box T (°C)")
+        ax.set_title(f"{name}: prior of the alarm-free run; markers: alarms with the re-arm rule", fontsize=9, pad=3)
+    axes[-1, 0].set_xlabel("time from first sample (s)")
+    order = ["reading", "prior T (alarm-free run)", "prior T ± 2σ", *(f"alarm: {d}" for d in dets),
+             *(st["label"] for st in REPLAY_EVENT_STYLE.values()), "annotation"]
+    labels = [k for k in order if k in handles]
+    fig.legend([handles[k] for k in labels], labels,
+               loc="upper center", bbox_to_anchor=(0.5, 1.0 - 0.08 / height), ncol=min(5, len(labels)),
+               fontsize=8, frameon=False)
+    return fig
+
+
 def replay_figure(
     time_s: np.ndarray,
     reading_c: np.ndarray,
@@ -120,33 +189,14 @@ def replay_figure(
     windows_s: tuple[tuple[float, float], ...] | None,
     out: Path,
     stem: str = "replay",
+    object_windows_s: tuple[tuple[float, float], ...] = (),
+    annotations: tuple[tuple[float, str], ...] = (),
 ) -> Path:
     """Replay of a recording: per approach, the reading and the model's prior T ± 2σ (alarm-free run),
-    with each detector's alarms of that approach as markers and the lid-open windows shaded."""
-    names = list(models)
-    fig, axes = plt.subplots(len(names), 1, figsize=(10, 2.6 * len(names)), sharex=True, squeeze=False)
-    dets = sorted({k.split("/", 1)[1] for k in alarms})
-    for ax, name in zip(axes[:, 0], names):
-        mean, sigma = models[name]
-        ax.plot(time_s, reading_c, color="k", lw=0.8, label="reading")
-        ax.plot(time_s, mean, color="C0", lw=1.0, label=f"{name} prior T")
-        ax.fill_between(time_s, mean - 2 * sigma, mean + 2 * sigma, color="C0", alpha=0.2, lw=0, label="±2σ")
-        lo, hi = float(np.nanmin(reading_c)), float(np.nanmax(reading_c))
-        span = hi - lo if hi > lo else 1.0
-        for j, det in enumerate(dets):
-            t_a = alarms.get(f"{name}/{det}")
-            if t_a is None or len(t_a) == 0:
-                continue
-            ax.plot(t_a, np.full(len(t_a), hi + span * (0.06 + 0.06 * j)), ls="none", marker="|", ms=8,
-                    color=f"C{j + 1}", label=f"alarm: {det}")
-        for w0, w1 in windows_s or ():
-            ax.axvspan(w0, min(w1, float(time_s[-1])), color="0.85", zorder=0)
-        ax.set_ylim(lo - 0.1 * span, hi + span * (0.12 + 0.06 * len(dets)))
-        ax.set_ylabel("box T (°C)")
-        ax.legend(fontsize=7, loc="lower right", ncol=3)
-        ax.set_title(f"{name}: band of the alarm-free run; markers: alarms with the re-arm rule", fontsize=9)
-    axes[-1, 0].set_xlabel("time from first sample (s); shaded: lid open")
-    return _save(fig, out, stem)
+    with each detector's alarms of that approach as markers; lid openings shaded grey, objects in
+    the box shaded orange, annotations (set-point changes, unknown codes) as dashed lines with
+    their text."""
+    return _save(replay_axes(time_s, reading_c, models, alarms, windows_s, object_windows_s, annotations), out, stem)
 
 
 def flow_pipes_figure(

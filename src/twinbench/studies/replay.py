@@ -1108,6 +1108,154 @@ def event_metrics(sig: Signals, events: Events | None, margin_s: float = EVENT_M
             "false_alarms_per_hour": (fa / (outside_s / 3600.0)) if outside_s > 0 else None}
 
 
+def syncs_of(sig: Signals) -> int:
+    """Samples at which the approach took the reading into its state by its own rule: KF and UKF
+    every sample without an alarm (their update), MDTS / MDTS-L their reliability resets, the
+    triggered KFs their triggered updates, a plug-in estimator its ``synced`` ticks, UADT / UADT-L
+    none. The re-arm rule's re-synchronisations are the alarms, counted apart."""
+    if sig.approach in ("KF", "UKF"):
+        return int((~sig.alarm).sum())
+    return int(sig.resets.sum())
+
+
+class WindowLatency(NamedTuple):
+    """Detection of one labelled window (a lid opening or an object in the box) by one detector."""
+
+    label: str
+    """'lid' or 'object'."""
+    index: int
+    """1-based, per label."""
+    start_s: float
+    end_s: float
+    """Close / removal time (inf: never closed)."""
+    latency_s: float | None
+    """First alarm in [start, end + margin] − start (None: missed)."""
+    alarms_in_window: int
+
+
+class WindowMetrics(NamedTuple):
+    """Per-event metrics of one (approach, detector) over a recording (:func:`window_metrics`)."""
+
+    windows: tuple[WindowLatency, ...]
+    alarms: int
+    false_alarms: int
+    """Alarms outside every window (lid and object, each to its end + margin)."""
+    outside_h: float
+    """Hours of the recording outside every window."""
+    false_alarms_per_hour: float | None
+    syncs: int
+    syncs_per_hour: float | None
+    duration_h: float
+
+
+def _union_length(spans: list[tuple[float, float]]) -> float:
+    total, cur_lo, cur_hi = 0.0, None, None
+    for lo, hi in sorted(spans):
+        if cur_hi is None or lo > cur_hi:
+            if cur_hi is not None:
+                total += cur_hi - cur_lo  # type: ignore[operator]
+            cur_lo, cur_hi = lo, hi
+        else:
+            cur_hi = max(cur_hi, hi)
+    if cur_hi is not None:
+        total += cur_hi - cur_lo  # type: ignore[operator]
+    return total
+
+
+def window_metrics(sig: Signals, events: Events | None, margin_s: float = EVENT_MARGIN_S) -> WindowMetrics:
+    """Latency per lid opening and per object window, false alarms outside all of them, syncs.
+
+    Window of a lid opening i: [open_i, close_i + ``margin_s``]; of object j: [add_j, remove_j +
+    ``margin_s``] (the object changes the box's heat capacity and losses while it is in: the model
+    is wrong all that time). Latency = first alarm in the window − its start (None: missed). False
+    alarms are the alarms outside every window, per hour of the time outside them; annotations
+    (set-point changes, unknown codes) open no window. Every detector is run with the same re-arm
+    rule (module docstring), so the counts compare like with like.
+    """
+    t = sig.alarm_times_s
+    t0, t1 = float(sig.time_s[0]), float(sig.time_s[-1])
+    total_s = t1 - t0
+    inside = np.zeros(t.shape, dtype=bool)
+    rows: list[WindowLatency] = []
+    spans: list[tuple[float, float]] = []
+    if events is not None:
+        from twinbench.data.recordings import LABELS
+
+        for label in LABELS:
+            for i, (lo, hi) in enumerate(events.windows(label)):
+                end = hi + margin_s
+                w = (t >= lo) & (t <= end)
+                inside |= w
+                a, b = max(lo, t0), min(end, t1)
+                if b > a:
+                    spans.append((a, b))
+                rows.append(WindowLatency(label, i + 1, float(lo), float(hi),
+                                          float(t[w][0] - lo) if w.any() else None, int(w.sum())))
+    outside_s = max(total_s - _union_length(spans), 0.0)
+    fa = int((~inside).sum())
+    n_sync = syncs_of(sig)
+    return WindowMetrics(
+        tuple(rows), int(t.size), fa, outside_s / 3600.0, (fa / (outside_s / 3600.0)) if outside_s > 0 else None,
+        n_sync, (n_sync / (total_s / 3600.0)) if total_s > 0 else None, total_s / 3600.0,
+    )
+
+
+METRIC_COLUMNS = (
+    "approach", "detector", "threshold_name", "threshold", "duration_h", "alarms", "resets", "syncs", "syncs_per_hour",
+    "lid_windows", "lid_detected", "lid_latency_mean_s", "object_windows", "object_detected",
+    "object_latency_mean_s", "false_alarms", "outside_h", "false_alarms_per_hour",
+)
+"""Columns of ``metrics.csv`` (one row per approach and detector)."""
+LATENCY_COLUMNS = ("approach", "detector", "label", "window", "start_s", "end_s", "latency_s", "alarms_in_window")
+"""Columns of ``window_latency.csv`` (one row per approach, detector and labelled window)."""
+
+
+def _g(v: float | None) -> str:
+    return "" if v is None or not math.isfinite(v) else f"{v:.15g}"
+
+
+def metrics_csv(signals: list[Signals], settings: dict[tuple[str, str], Setting], events: Events | None,
+                margin_s: float = EVENT_MARGIN_S) -> tuple[str, str]:
+    """``metrics.csv`` and ``window_latency.csv`` (columns :data:`METRIC_COLUMNS`, :data:`LATENCY_COLUMNS`;
+    blank: none / missed / not applicable)."""
+    lines = [",".join(METRIC_COLUMNS)]
+    lat = [",".join(LATENCY_COLUMNS)]
+    for s in signals:
+        st = settings[(s.approach, s.detector)]
+        m = window_metrics(s, events, margin_s)
+        cells: list[str] = [s.approach, s.detector, st.threshold_name, _g(st.threshold), _g(m.duration_h),
+                            str(m.alarms), str(int(s.resets.sum())), str(m.syncs), _g(m.syncs_per_hour)]
+        for label in ("lid", "object"):
+            ws = [w for w in m.windows if w.label == label]
+            got = [w.latency_s for w in ws if w.latency_s is not None]
+            cells += [str(len(ws)), str(len(got)), _g(float(np.mean(got)) if got else None)]
+        cells += [str(m.false_alarms), _g(m.outside_h), _g(m.false_alarms_per_hour)]
+        lines.append(",".join(cells))
+        lat += [f"{s.approach},{s.detector},{w.label},{w.index},{_g(w.start_s)},{_g(w.end_s)},{_g(w.latency_s)},"
+                f"{w.alarms_in_window}" for w in m.windows]
+    return "\n".join(lines) + "\n", "\n".join(lat) + "\n"
+
+
+def metrics_table(signals: list[Signals], settings: dict[tuple[str, str], Setting], events: Events | None,
+                  margin_s: float = EVENT_MARGIN_S) -> str:
+    """Text table of ``metrics.csv``: syncs per hour, lid and object detection, false alarms per hour."""
+    head = (f"{'approach':<7} {'detector':<20} {'syncs/h':>8} {'lid det':>8} {'lid lat':>8} {'obj det':>8} "
+            f"{'obj lat':>8} {'FA/h':>7}")
+    lines = [head]
+    for s in signals:
+        m = window_metrics(s, events, margin_s)
+        cells = []
+        for label in ("lid", "object"):
+            ws = [w for w in m.windows if w.label == label]
+            got = [w.latency_s for w in ws if w.latency_s is not None]
+            cells += [f"{len(got)}/{len(ws)}" if ws else "-", f"{np.mean(got):.0f} s" if got else "-"]
+        fah = "-" if m.false_alarms_per_hour is None else f"{m.false_alarms_per_hour:.1f}"
+        sph = "-" if m.syncs_per_hour is None else f"{m.syncs_per_hour:.0f}"
+        lines.append(f"{s.approach:<7} {s.detector:<20} {sph:>8} {cells[0]:>8} {cells[1]:>8} {cells[2]:>8} "
+                     f"{cells[3]:>8} {fah:>7}")
+    return "\n".join(lines)
+
+
 def summary(rec: Recording, preset: PlantPreset, settings: dict[tuple[str, str], Setting], signals: list[Signals],
             events: Events | None, config: ReplayConfig, margin_s: float = EVENT_MARGIN_S) -> dict[str, object]:
     """``summary.json`` content: inputs, settings and per (approach, detector) metrics."""
@@ -1168,6 +1316,10 @@ def write_folder(out: Path, rec: Recording, preset: PlantPreset, settings: dict[
         if events is not None:
             results.write_text(tmp, "events.csv", events_csv(events))
         results.write_text(tmp, "summary.json", results.dumps(summ))
+        per_run, per_window = metrics_csv(signals, settings, events)
+        results.write_text(tmp, "metrics.csv", per_run)
+        if events is not None:
+            results.write_text(tmp, "window_latency.csv", per_window)
         resolved = {"recording": str(rec.source), "preset": preset, "config": config,
                     "settings": {f"{a}/{d}": s for (a, d), s in settings.items()}}
         results.write_text(tmp, "manifest.json", results.dumps(results.manifest(resolved, 0, command)))
@@ -1176,5 +1328,7 @@ def write_folder(out: Path, rec: Recording, preset: PlantPreset, settings: dict[
             {a: (s.prior_x, s.prior_sigma) for a, s in free.items()},
             {f"{s.approach}/{s.detector}": s.alarm_times_s for s in signals},
             None if events is None else events.intervals, tmp,
+            object_windows_s=() if events is None else events.windows("object"),
+            annotations=() if events is None else tuple((a.time_s, a.text or a.code) for a in events.annotations),
         )
     return summ

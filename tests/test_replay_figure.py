@@ -1,0 +1,58 @@
+"""The replay figure: axis labels with units, a legend entry per series drawn, nothing outside the frame."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from twinbench.output import figures
+
+
+def _figure():  # type: ignore[no-untyped-def]
+    t = np.arange(0.0, 3000.0, 3.0)
+    y = 30.0 + np.sin(t / 300.0)
+    y[(t >= 600) & (t < 700)] -= 4.0  # a lid dip
+    models = {a: (y + 0.1, np.full(t.shape, 0.3)) for a in ("MDTS", "KF")}
+    alarms = {"MDTS/nis": np.array([610.0, 640.0]), "MDTS/cusum": np.array([615.0]), "KF/nis": np.array([620.0, 2500.0])}
+    return figures.replay_axes(t, y, models, alarms, ((600.0, 700.0),), object_windows_s=((1500.0, 2000.0),),
+                               annotations=((2200.0, "set_temperature_desired 38"),))
+
+
+def _labelled(ax) -> set[str]:  # type: ignore[no-untyped-def]
+    arts = [*ax.lines, *ax.collections, *ax.patches]
+    return {a.get_label() for a in arts if a.get_label() and not a.get_label().startswith("_")}
+
+
+def test_axis_labels_carry_units_and_every_series_has_a_legend_entry() -> None:
+    fig = _figure()
+    axes = fig.axes
+    assert all("(°C)" in ax.get_ylabel() for ax in axes)
+    assert "(s)" in axes[-1].get_xlabel()
+    drawn = set().union(*(_labelled(ax) for ax in axes))
+    assert {"reading", "prior T (alarm-free run)", "prior T ± 2σ", "alarm: nis", "alarm: cusum", "lid open",
+            "object in the box", "annotation"} <= drawn
+    (legend,) = fig.legends
+    entries = [t.get_text() for t in legend.get_texts()]
+    assert sorted(entries) == sorted(drawn) and len(entries) == len(set(entries))
+
+
+def test_nothing_outside_the_frame_and_the_legend_covers_no_panel(tmp_path: Path) -> None:
+    fig = _figure()
+    fig.canvas.draw()
+    r = fig.canvas.get_renderer()
+    frame = fig.bbox
+    (legend,) = fig.legends
+    boxes = [legend.get_window_extent(r)] + [ax.get_tightbbox(r) for ax in fig.axes]
+    for b in boxes:
+        assert b.x0 >= frame.x0 - 1 and b.y0 >= frame.y0 - 1 and b.x1 <= frame.x1 + 1 and b.y1 <= frame.y1 + 1, b
+    lb = legend.get_window_extent(r)
+    for ax in fig.axes:
+        assert not lb.overlaps(ax.get_window_extent(r))
+    # annotation texts stay inside their panel
+    for ax in fig.axes:
+        for txt in ax.texts:
+            e, a = txt.get_window_extent(r), ax.get_window_extent(r)
+            assert a.y0 - 1 <= e.y0 and e.y1 <= a.y1 + 1
+    png = figures._save(fig, tmp_path, "replay")
+    assert png.is_file() and (tmp_path / "replay.svg").is_file()
