@@ -654,6 +654,17 @@ def _linear_start(rec: Recording, preset: PlantPreset, config: ReplayConfig) -> 
     return z0, p0
 
 
+def linear_config(preset: PlantPreset):  # type: ignore[no-untyped-def]
+    """The linear twin's settings for a preset: exact ZOH; Q_model the calibrated process noise of a
+    :class:`~twinbench.system.plants.CalibratedPreset` (none for a plain preset)."""
+    from twinbench.estimators import linear_twin as lt
+    from twinbench.system.plants import CalibratedPreset
+
+    if isinstance(preset, CalibratedPreset):
+        return lt.LinearTwinConfig(q_model_t_c2=preset.process_noise_t_c2, q_model_th_c2=preset.process_noise_th_c2)
+    return lt.LinearTwinConfig()
+
+
 def _param_cov(preset: PlantPreset) -> np.ndarray:
     """Σ_θ of the twin's parameters (6, 6): the preset's covariance if it has one, else diag(σ²)."""
     cov = getattr(preset, "twin_cov", None)
@@ -806,7 +817,7 @@ def model_cache(preset: PlantPreset, approach: str, config: ReplayConfig = Repla
     if approach in LINEAR_APPROACHES:
         from twinbench.estimators import linear_twin as lt
 
-        return _LinearCache(lt.linear_twin(preset), config.kf_interval_resolution_s)  # type: ignore[return-value]
+        return _LinearCache(lt.linear_twin(preset, linear_config(preset)), config.kf_interval_resolution_s)  # type: ignore[return-value]
     if approach == "UKF":
         ucfg = ukf_mod.UKFConfig()
         return _ModelCache(_scenario(preset, config), config.kf_interval_resolution_s,

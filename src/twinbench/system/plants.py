@@ -150,6 +150,40 @@ class PlantPreset:
             )
 
 
+
+@dataclass(frozen=True)
+class CalibratedPreset(PlantPreset):
+    """A preset whose twin uncertainty was measured (``twinbench calibrate``): beside the parameter
+    σ's (``twin_sigma``) their correlations, so Σ_θ = D R D with D = diag(σ), and the model's
+    process noise. A plain :class:`PlantPreset` is the special case R = I, no process noise; the
+    subclass keeps every existing preset's records (and results files) as they were."""
+
+    twin_correlation: tuple[tuple[float, ...], ...] = ()
+    """R, (6, 6) in :data:`PARAM_NAMES` order, symmetric, unit diagonal, positive semi-definite."""
+    process_noise_t_c2: float = 0.0
+    """Additive process noise on T, °C² per control period (white: variance ∝ time)."""
+    process_noise_th_c2: float = 0.0
+    """Additive process noise on Th, °C² per control period."""
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        require_non_negative("process_noise_t_c2", self.process_noise_t_c2)
+        require_non_negative("process_noise_th_c2", self.process_noise_th_c2)
+        r = np.array(self.twin_correlation, dtype=float)
+        n = len(PARAM_NAMES)
+        if r.shape != (n, n) or not np.all(np.isfinite(r)):
+            raise TwinbenchError(f"twin_correlation: expected a finite {n}x{n} matrix, got shape {r.shape}")
+        if not np.allclose(r, r.T, atol=1e-9) or not np.allclose(np.diag(r), 1.0, atol=1e-9):
+            raise TwinbenchError("twin_correlation: must be symmetric with unit diagonal")
+        if np.any(np.abs(r) > 1.0 + 1e-9) or np.linalg.eigvalsh(0.5 * (r + r.T)).min() < -1e-9:
+            raise TwinbenchError("twin_correlation: not a correlation matrix (entries beyond ±1 or not positive semi-definite)")
+
+    @property
+    def twin_cov(self) -> np.ndarray:
+        """Σ_θ = D R D, (6, 6), in the units of :class:`IncubatorParams` squared."""
+        d = self.twin_sigma.as_array()
+        return np.array(self.twin_correlation, dtype=float) * np.outer(d, d)
+
 def paper() -> PlantPreset:
     """The paper's synthetic incubator.
 
@@ -266,6 +300,10 @@ PRESET_FILE_KEYS: dict[str, object] = {
     "twin_sigma": ParamUncertainty, "twin_initial": InitialState,
 }
 """Keys of a preset file (TOML): scalars at the top level, one table per record."""
+CALIBRATED_FILE_KEYS: tuple[str, ...] = ("twin_correlation", "process_noise")
+"""Optional tables of a calibrated preset file (:class:`CalibratedPreset`): ``[twin_correlation]`` one
+row per parameter (``c_air_j_per_k = [1.0, ...]``, :data:`PARAM_NAMES` order), ``[process_noise]``
+``t_c2`` and ``th_c2`` (°C² per control period). A file without them is a plain preset."""
 
 
 def _record(cls: type, table: object, where: str) -> object:
@@ -295,8 +333,8 @@ def load_preset_file(path: str | Path) -> PlantPreset:
     path = Path(path)
     data = read_toml(path, "preset file")
     for k in data:
-        if k not in PRESET_FILE_KEYS:
-            raise TwinbenchError(f"{path}: {k}: unknown key (known: {', '.join(PRESET_FILE_KEYS)})")
+        if k not in PRESET_FILE_KEYS and k not in CALIBRATED_FILE_KEYS:
+            raise TwinbenchError(f"{path}: {k}: unknown key (known: {', '.join((*PRESET_FILE_KEYS, *CALIBRATED_FILE_KEYS))})")
     values: dict[str, object] = {}
     for k, kind in PRESET_FILE_KEYS.items():
         if k not in data:
@@ -319,10 +357,50 @@ def load_preset_file(path: str | Path) -> PlantPreset:
         else:
             values[k] = _record(kind, v, f"{path}: {k}")  # type: ignore[arg-type]
     values.setdefault("source", str(path))
+    if any(k in data for k in CALIBRATED_FILE_KEYS):
+        values.update(_calibrated_tables(data, path))
     try:
+        if any(k in data for k in CALIBRATED_FILE_KEYS):
+            return CalibratedPreset(**values)  # type: ignore[arg-type]
         return PlantPreset(**values)  # type: ignore[arg-type]
     except TwinbenchError as exc:
         raise TwinbenchError(f"{path}: {exc}") from None
+
+
+def _calibrated_tables(data: dict[str, object], path: Path) -> dict[str, object]:
+    """The :class:`CalibratedPreset` fields of a preset file's optional tables; errors name file and key."""
+    out: dict[str, object] = {}
+    n = len(PARAM_NAMES)
+    corr = data.get("twin_correlation")
+    if corr is None:
+        out["twin_correlation"] = tuple(tuple(1.0 if i == j else 0.0 for j in range(n)) for i in range(n))
+    else:
+        if not isinstance(corr, dict):
+            raise TwinbenchError(f"{path}: twin_correlation: expected a table")
+        for k in corr:
+            if k not in PARAM_NAMES:
+                raise TwinbenchError(f"{path}: twin_correlation.{k}: unknown key (known: {', '.join(PARAM_NAMES)})")
+        rows = []
+        for k in PARAM_NAMES:
+            row = corr.get(k)
+            if row is None:
+                raise TwinbenchError(f"{path}: twin_correlation.{k}: missing")
+            if (not isinstance(row, list) or len(row) != n
+                    or any(isinstance(v, bool) or not isinstance(v, (int, float)) for v in row)):
+                raise TwinbenchError(f"{path}: twin_correlation.{k}: expected a list of {n} numbers, got {row!r}")
+            rows.append(tuple(float(v) for v in row))
+        out["twin_correlation"] = tuple(rows)
+    noise = data.get("process_noise", {})
+    if not isinstance(noise, dict):
+        raise TwinbenchError(f"{path}: process_noise: expected a table")
+    for k, v in noise.items():
+        if k not in ("t_c2", "th_c2"):
+            raise TwinbenchError(f"{path}: process_noise.{k}: unknown key (known: t_c2, th_c2)")
+        if isinstance(v, bool) or not isinstance(v, (int, float)):
+            raise TwinbenchError(f"{path}: process_noise.{k}: expected a number, got {v!r}")
+    out["process_noise_t_c2"] = float(noise.get("t_c2", 0.0))
+    out["process_noise_th_c2"] = float(noise.get("th_c2", 0.0))
+    return out
 
 
 def dump_preset_file(p: PlantPreset) -> str:
@@ -338,6 +416,13 @@ def dump_preset_file(p: PlantPreset) -> str:
         lines.append(f"\n[{k}]")
         for f in fields(rec):
             lines.append(f"{f.name} = {float(getattr(rec, f.name))!r}")
+    if isinstance(p, CalibratedPreset):
+        lines.append("\n[twin_correlation]")
+        for name, row in zip(PARAM_NAMES, p.twin_correlation):
+            lines.append(f"{name} = [{', '.join(repr(float(v)) for v in row)}]")
+        lines.append("\n[process_noise]")
+        lines.append(f"t_c2 = {float(p.process_noise_t_c2)!r}")
+        lines.append(f"th_c2 = {float(p.process_noise_th_c2)!r}")
     return "\n".join(lines) + "\n"
 
 
