@@ -320,13 +320,19 @@ def _add_data_commands(sub) -> None:  # type: ignore[no-untyped-def]
             "correlations; --out writes a preset TOML (twin = truth = fitted, twin_sigma = fitted sigmas)."
         ),
     )
-    cal.add_argument("data", type=Path, metavar="DATA.csv", help="recording CSV")
-    cal.add_argument("--out", type=Path, default=None, metavar="PRESET.toml", help="write the calibrated preset here (TOML; must not exist)")
+    cal.add_argument("data", type=Path, metavar="DATA.csv", nargs="+",
+                     help="recording CSV; several: one joint fit (one parameter set, a Th(0) per recording)")
+    cal.add_argument("--out", type=Path, default=None, metavar="PRESET.toml",
+                     help="write the calibrated preset here (TOML; must not exist): parameters, their sigmas and "
+                          "correlations, and the process noise (maximum likelihood of the model's Kalman filter)")
+    cal.add_argument("--noise", action="store_true",
+                     help="also estimate and print the process noise (implied by --out, --check and several DATA)")
     cal.add_argument("--start", default="incubator",
                      help="start values and V, I: incubator, incubator-2021, paper or a .toml (default incubator)")
     cal.add_argument("--check", action="append", default=[], metavar="DATA.csv[,EVENTS.csv]",
                      help="also report h-step-ahead prediction errors on this recording (lid-open windows of "
-                          "EVENTS.csv left out; layout auto); repeatable")
+                          "EVENTS.csv left out; layout auto), and the +-2 sigma coverage of the twin's and the "
+                          "Kalman filter's h-step predictions; repeatable")
     cal.add_argument("--horizons", type=_horizons, default=(1, 100), help="prediction horizons in samples (default 1,100)")
     _add_layout_args(cal)
 
@@ -420,7 +426,8 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
 
     if args.out is not None:
         results.new_file(args.out, "--out")
-    rec = _load_recording(args, args.data, "calibrate the model")
+    recs = [_load_recording(args, path, "calibrate the model") for path in args.data]
+    rec = recs[0]
     start = replay.resolve_preset(args.start)
     checks = []
     for spec in args.check:
@@ -429,17 +436,33 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
             raise TwinbenchError(f"--check {spec!r}: expected DATA.csv or DATA.csv,EVENTS.csv")
         other = data.load(parts[0])
         checks.append((other, data.load_events(parts[1], other).intervals if len(parts) == 2 else ()))
-    cal = calibration.calibrate(rec, start.twin)
-    print(calibration.table(cal))
+    if len(recs) == 1:
+        cal = calibration.calibrate(rec, start.twin)
+        print(calibration.table(cal))
+        joint = calibration.joint_from_single(cal)
+    else:
+        joint = calibration.calibrate_joint(tuple(recs), start.twin)
+    noise = None
+    if args.noise or args.out is not None or checks or len(recs) > 1:
+        noise = calibration.process_noise(tuple(recs), joint.params, joint.th0_c)
+        print(("\n" if len(recs) == 1 else "") + calibration.joint_table(joint, noise))
     if checks:
         print(f"\nh-step-ahead prediction errors of the calibrated model (RMSE / mean, C; horizons {args.horizons} samples):")
         for other, windows in checks:
-            pe = calibration.prediction_errors(other, cal.params, args.horizons, windows)
+            pe = calibration.prediction_errors(other, joint.params, args.horizons, windows)
             cells = "  ".join(f"h={h}: {r:.3f} / {b:+.3f} (n={n})"
                               for h, r, b, n in zip(pe.horizon_steps, pe.rmse_c, pe.bias_c, pe.n_predictions))
             print(f"  {other.name}: {cells}")
+        assert noise is not None
+        print(f"\n+-2 sigma coverage of h-step-ahead predictions (twin: parameter covariance + process noise; "
+              f"KF: process noise only; horizons {args.horizons} samples):")
+        for other, windows in checks:
+            cv = calibration.coverage(other, joint.params, calibration.param_cov4(joint), noise, args.horizons, windows)
+            cells = "  ".join(f"h={h}: twin {a:.3f} KF {b:.3f} (n={n})" for h, a, b, n in zip(cv.horizon_steps, cv.twin, cv.kf, cv.n))
+            print(f"  {other.name}: {cells}")
     if args.out is not None:
-        preset = calibration.calibrated_preset(cal, f"twinbench calibrate {args.data}")
+        assert noise is not None
+        preset = calibration.joint_preset(joint, noise, "twinbench calibrate " + " ".join(str(p) for p in args.data))
         results.write_new_file(args.out, plants.dump_preset_file(preset), "--out")
         print(f"\npreset written to {args.out}")
     return 0

@@ -46,6 +46,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, fields, replace
+from typing import NamedTuple
 
 import numpy as np
 from numba import njit
@@ -439,3 +440,273 @@ def simulate_recording(
     y = out + rng.normal(0.0, noise_c, out.shape)
     y[0] = template.box_c[0]
     return replace(template, name=name, box_c=y)
+
+
+# --- joint fit, process noise, predictive coverage (issue 15 item 2) ------------------------------
+
+PROCESS_NOISE_PERIOD_S = 3.0
+"""Process noise is stated per this period (the incubator's control period, ``incubator`` preset) and
+scaled with each actual interval (white noise: variance ∝ time)."""
+
+
+@dataclass(frozen=True)
+class JointCalibration:
+    """A fit of one parameter set to several recordings (one nuisance Th(0) each), with the
+    parameter covariance and, once estimated, the model's process noise."""
+
+    recordings: tuple[str, ...]
+    params: IncubatorParams
+    sigma: ParamUncertainty
+    correlation: np.ndarray
+    """Correlations of (ln C_air, ln G_box, ln C_heater, ln G_heater), (4, 4) (ln σ ≈ relative σ)."""
+    th0_c: tuple[float, ...]
+    residual_rms_c: float
+    n_samples: int
+    converged: bool
+
+
+def calibrate_joint(recs: tuple[Recording, ...], start: IncubatorParams | None = None) -> JointCalibration:
+    """Fit C_air, G_box, C_heater, G_heater to all of ``recs`` at once (open-loop residuals of each,
+    concatenated; one Th(0) per recording), as :func:`calibrate` does for one; P_on fixed.
+
+    cov(z) = s² (JᵀJ)⁻¹ over z = (ln θ, Th0_1, ..., Th0_m); σ(θ_i) = θ_i σ(ln θ_i)."""
+    if not recs:
+        raise TwinbenchError("calibrate: no recording given")
+    base = plants.incubator().twin if start is None else start
+    fns = [_residual_fn(r, base) for r in recs]
+    m = len(recs)
+    n = sum(r.n_samples for r in recs)
+    p = 4 + m
+    if n <= p + 1:
+        raise TwinbenchError(f"{recs[0].source}: {n} samples are too few to fit {p} parameters")
+
+    def f(z: np.ndarray) -> np.ndarray:
+        return np.concatenate([fn(np.r_[z[:4], z[4 + i]]) for i, fn in enumerate(fns)])
+
+    z0 = np.array([math.log(getattr(base, k)) for k in FITTED] + [float(r.box_c[0]) for r in recs])
+    with np.errstate(all="ignore"):
+        sol = least_squares(f, z0, method="trf", x_scale="jac", xtol=1e-12, ftol=1e-12, gtol=1e-12, max_nfev=2000)
+        z = sol.x
+        r = f(z)
+        s2 = float(r @ r) / (n - p)
+        jac = _central_jacobian(f, z)
+        try:
+            cov = s2 * np.linalg.inv(jac.T @ jac)
+        except np.linalg.LinAlgError:
+            raise TwinbenchError(f"{', '.join(x.name for x in recs)}: the parameters are not identifiable (JᵀJ singular)") from None
+    sd = np.sqrt(np.diag(cov))
+    if not (np.all(np.isfinite(z)) and np.all(np.isfinite(cov)) and np.all(sd > 0)):
+        raise TwinbenchError(f"{', '.join(x.name for x in recs)}: the parameters are not identifiable from these recordings")
+    fitted = _params_from_z(z, base)
+    inc = plants.incubator()
+    sigma = ParamUncertainty(
+        **{k: float(getattr(fitted, k)) * float(sd[i]) for i, k in enumerate(FITTED)},
+        v_heater_v=inc.twin_sigma.v_heater_v * base.v_heater_v / inc.twin.v_heater_v,
+        i_heater_a=inc.twin_sigma.i_heater_a * base.i_heater_a / inc.twin.i_heater_a,
+    )
+    c4 = cov[:4, :4] / np.outer(sd[:4], sd[:4])
+    return JointCalibration(tuple(x.name for x in recs), fitted, sigma, c4, tuple(float(v) for v in z[4:]),
+                            float(math.sqrt(float(r @ r) / n)), n, bool(sol.success))
+
+
+@njit(cache=True, error_model="numpy")
+def kalman_pass(
+    ad: np.ndarray, bd: np.ndarray, dt: np.ndarray, x0: np.ndarray, p0: np.ndarray, heater: np.ndarray,
+    room: np.ndarray, y: np.ndarray, r_c2: float, q_t: float, q_th: float, period_s: float,
+    out_x: np.ndarray, out_p: np.ndarray,
+) -> float:
+    """The observer's Kalman filter with Q = diag(q_t, q_th)·Δ/period: posterior means (n, 2) and
+    covariances (n, 2, 2) into out_x / out_p; returns the innovations' Gaussian log-likelihood
+    −½ Σ (ln 2πS_k + ν_k²/S_k)."""
+    n = y.shape[0]
+    x = x0.copy()
+    p = p0.copy()
+    ll = 0.0
+    for k in range(n):
+        if k > 0:
+            j = k - 1
+            x0n = ad[j, 0, 0] * x[0] + ad[j, 0, 1] * x[1] + bd[j, 0, 0] * heater[j] + bd[j, 0, 1] * room[j]
+            x1n = ad[j, 1, 0] * x[0] + ad[j, 1, 1] * x[1] + bd[j, 1, 0] * heater[j] + bd[j, 1, 1] * room[j]
+            x[0] = x0n
+            x[1] = x1n
+            p = ad[j] @ p @ ad[j].T
+            sc = dt[j] / period_s
+            p[0, 0] += q_t * sc
+            p[1, 1] += q_th * sc
+        s = p[0, 0] + r_c2
+        nu = y[k] - x[0]
+        ll -= 0.5 * (math.log(2.0 * math.pi * s) + nu * nu / s)
+        k0 = p[0, 0] / s
+        k1 = p[1, 0] / s
+        x[0] += k0 * nu
+        x[1] += k1 * nu
+        ikh = np.eye(2)
+        ikh[0, 0] -= k0
+        ikh[1, 0] -= k1
+        kk = np.array([[k0 * k0, k0 * k1], [k1 * k0, k1 * k1]])
+        p = ikh @ p @ ikh.T + r_c2 * kk
+        out_x[k, 0] = x[0]
+        out_x[k, 1] = x[1]
+        out_p[k] = p
+    return ll
+
+
+class ProcessNoise(NamedTuple):
+    """Maximum-likelihood noise of the calibrated model's Kalman filter on the fitting recordings."""
+
+    q_t_c2: float
+    """Process noise on T, °C² per :data:`PROCESS_NOISE_PERIOD_S`."""
+    q_th_c2: float
+    r_c2: float
+    """Measurement noise of the recorded box reading, °C² (fitted too: the readings are averaged
+    and quantised to 0.0625 °C, not the averaged sensor model's uniform ±0.5 °C errors)."""
+    log_likelihood: float
+
+
+def _pass(rec: Recording, params: IncubatorParams, th0_c: float, r_c2: float, q_t: float, q_th: float
+          ) -> tuple[float, np.ndarray, np.ndarray]:
+    ad, bd = discretise(model_vector(params), rec.intervals_s)
+    y = np.ascontiguousarray(rec.box_c, dtype=np.float64)
+    xs, ps = np.empty((rec.n_samples, 2)), np.empty((rec.n_samples, 2, 2))
+    ll = kalman_pass(ad, bd, np.ascontiguousarray(rec.intervals_s), np.array([y[0], th0_c]),
+                     np.diag([r_c2, OBSERVER_TH_SIGMA0_C**2]), rec.heater.astype(np.float64),
+                     np.ascontiguousarray(rec.room_c, dtype=np.float64), y, r_c2, q_t, q_th, PROCESS_NOISE_PERIOD_S,
+                     xs, ps)
+    return ll, xs, ps
+
+
+def process_noise(recs: tuple[Recording, ...], params: IncubatorParams, th0_c: tuple[float, ...]) -> ProcessNoise:
+    """Maximum likelihood of (q_T, q_Th, R) for the Kalman filter of the model ``params`` over ``recs``
+    jointly (each from its fitted Th(0)); Nelder–Mead on the logarithms (scipy)."""
+    from scipy.optimize import minimize
+
+    def nll(w: np.ndarray) -> float:
+        q_t, q_th, r = (math.exp(v) for v in w)
+        return -sum(_pass(rec, params, th, r, q_t, q_th)[0] for rec, th in zip(recs, th0_c))
+
+    w0 = np.log([1e-4, 1e-4, 0.01])
+    sol = minimize(nll, w0, method="Nelder-Mead", options={"xatol": 1e-3, "fatol": 1e-3, "maxiter": 400})
+    q_t, q_th, r = (float(math.exp(v)) for v in sol.x)
+    return ProcessNoise(q_t, q_th, r, float(-sol.fun))
+
+
+class Coverage(NamedTuple):
+    """Fraction of readings inside the ±2σ band of the h-step-ahead prediction, per horizon."""
+
+    recording: str
+    horizon_steps: tuple[int, ...]
+    twin: tuple[float, ...]
+    """The twin: state, parameter covariance Σ_θ (first order) and process noise."""
+    kf: tuple[float, ...]
+    """The Kalman filter of the calibrated model: state and process noise only (θ known)."""
+    n: tuple[int, ...]
+
+
+def coverage(rec: Recording, params: IncubatorParams, param_cov4: np.ndarray, noise: ProcessNoise,
+             horizon_steps: tuple[int, ...] = (1, 10, 100), exclude_s: tuple[tuple[float, float], ...] = (),
+             margin_s: float = 60.0, burn_in: int = 20) -> Coverage:
+    """±2σ coverage of h-step-ahead predictions of the reading on ``rec`` (not used in the fit).
+
+    From the filter's posterior at every kept sample k (after ``burn_in``), predict y_{k+h} with
+    the recorded inputs: KF variance = P_TT(k+h|k) (posterior P propagated, Q added per interval) + R;
+    twin variance = that + g Σ_θ gᵀ, g = ∂T̂_{k+h}/∂θ of the four fitted parameters (central
+    differences of the h-step prediction; posterior state and θ taken independent). Samples in
+    ``exclude_s`` (lid open) + ``margin_s`` are left out as origin and target."""
+    ll, xs, ps = _pass(rec, params, float(rec.box_c[0]), noise.r_c2, noise.q_t_c2, noise.q_th_c2)
+    theta = model_vector(params)
+    dt = rec.intervals_s
+    ad, bd = discretise(theta, dt)
+    y = np.ascontiguousarray(rec.box_c, dtype=np.float64)
+    heater = rec.heater.astype(np.float64)
+    room = np.ascontiguousarray(rec.room_c, dtype=np.float64)
+    t = rec.time_s
+    keep = np.ones(t.shape, dtype=bool)
+    for lo, hi in exclude_s:
+        keep &= ~((t >= lo) & (t <= hi + margin_s))
+    keep[:burn_in] = False
+    grads = []
+    for i in range(4):
+        hstep = 1e-5 * theta[i]
+        tp, tm = theta.copy(), theta.copy()
+        tp[i] += hstep
+        tm[i] -= hstep
+        grads.append((discretise(tp, dt), discretise(tm, dt), 2 * hstep))
+    out_twin, out_kf, out_n = [], [], []
+    for h in horizon_steps:
+        e = ahead_errors(ad, bd, xs, heater, room, y, int(h))
+        var = _ahead_var(ad, ps, dt, noise.q_t_c2, noise.q_th_c2, PROCESS_NOISE_PERIOD_S, int(h)) + noise.r_c2
+        g = np.stack([(ahead_errors(m[0], m[1], xs, heater, room, y, int(h))
+                       - ahead_errors(p_[0], p_[1], xs, heater, room, y, int(h))) / d for p_, m, d in grads], axis=1)
+        # e = y − T̂, so ∂T̂/∂θ = −∂e/∂θ = (e(θ−) − e(θ+))/(2h): the sign cancels in g Σ gᵀ
+        var_twin = var + np.einsum("ni,ij,nj->n", g, param_cov4, g)
+        ok = keep.copy()
+        ok[len(ok) - int(h):] = False
+        ok[: len(ok) - int(h)] &= keep[int(h):]
+        ok &= np.isfinite(e)
+        sel = np.flatnonzero(ok)
+        out_n.append(int(sel.size))
+        out_kf.append(float(np.mean(np.abs(e[sel]) <= 2 * np.sqrt(var[sel]))) if sel.size else float("nan"))
+        out_twin.append(float(np.mean(np.abs(e[sel]) <= 2 * np.sqrt(var_twin[sel]))) if sel.size else float("nan"))
+    return Coverage(rec.name, tuple(int(h) for h in horizon_steps), tuple(out_twin), tuple(out_kf), tuple(out_n))
+
+
+@njit(cache=True, error_model="numpy")
+def _ahead_var(ad: np.ndarray, ps: np.ndarray, dt: np.ndarray, q_t: float, q_th: float, period_s: float,
+               h: int) -> np.ndarray:
+    """P_TT(k+h|k) for every k: the posterior P_k propagated h intervals with Q (NaN past the end)."""
+    n = ps.shape[0]
+    out = np.full(n, np.nan)
+    for k in range(n - h):
+        p = ps[k].copy()
+        for j in range(k, k + h):
+            p = ad[j] @ p @ ad[j].T
+            sc = dt[j] / period_s
+            p[0, 0] += q_t * sc
+            p[1, 1] += q_th * sc
+        out[k] = p[0, 0]
+    return out
+
+
+def param_cov4(cal: JointCalibration) -> np.ndarray:
+    """Σ of the four fitted parameters in their units (from the log-space correlations and σ's)."""
+    s = np.array([float(getattr(cal.sigma, k)) for k in FITTED])
+    return cal.correlation * np.outer(s, s)
+
+
+def joint_preset(cal: JointCalibration, noise: ProcessNoise, source: str) -> plants.CalibratedPreset:
+    """The 'incubator' preset with truth = twin = the joint fit, twin_sigma its σ's, the correlations
+    (V, I uncorrelated with the rest) and the ML process noise (per 3 s control period)."""
+    inc = plants.incubator()
+    n = len(plants.PARAM_NAMES)
+    corr = np.eye(n)
+    corr[:4, :4] = 0.5 * (cal.correlation + cal.correlation.T)
+    np.fill_diagonal(corr, 1.0)
+    fields_ = {f.name: getattr(inc, f.name) for f in fields(inc)}
+    fields_.update(name=f"calibrated-{'+'.join(cal.recordings)}", source=source, truth=cal.params, twin=cal.params,
+                   twin_sigma=cal.sigma)
+    return plants.CalibratedPreset(**fields_, twin_correlation=tuple(tuple(float(v) for v in row) for row in corr),
+                                   process_noise_t_c2=noise.q_t_c2, process_noise_th_c2=noise.q_th_c2)
+
+
+def joint_table(cal: JointCalibration, noise: ProcessNoise | None) -> str:
+    """Text: the joint fit's parameters ± σ, correlations, Th(0)'s and the process noise."""
+    lines = [f"joint fit on {', '.join(cal.recordings)}: {cal.n_samples} samples, residual RMS {cal.residual_rms_c:.4f} °C"
+             + ("" if cal.converged else " — WARNING: not converged")]
+    for k in FITTED:
+        v, s = float(getattr(cal.params, k)), float(getattr(cal.sigma, k))
+        lines.append(f"  {k:<18} {v:>12.6g} ± {s:<10.3g} ({s / v:.2%})")
+    lines.append("  Th(0) per recording: " + ", ".join(f"{t:.2f}" for t in cal.th0_c))
+    lines.append("  correlations (ln C_air, ln G_box, ln C_heater, ln G_heater):")
+    for row in cal.correlation:
+        lines.append("   " + "".join(f"{v:>9.3f}" for v in row))
+    if noise is not None:
+        lines.append(f"  process noise (ML of the KF, per {PROCESS_NOISE_PERIOD_S:g} s): q_T = {noise.q_t_c2:.3g} °C², "
+                     f"q_Th = {noise.q_th_c2:.3g} °C²; reading noise R = {noise.r_c2:.3g} °C² "
+                     f"(σ {math.sqrt(noise.r_c2):.3f} °C); log-likelihood {noise.log_likelihood:.1f}")
+    return "\n".join(lines)
+
+
+def joint_from_single(cal: Calibration) -> JointCalibration:
+    """A one-recording :class:`Calibration` as a :class:`JointCalibration` (the same fit)."""
+    return JointCalibration((cal.recording,), cal.params, cal.sigma, np.array(cal.correlation[:4, :4]), (cal.th0_c,),
+                            cal.residual_rms_c, cal.n_samples, cal.converged)
