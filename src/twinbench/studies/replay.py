@@ -22,6 +22,14 @@ Approaches (:data:`APPROACHES`):
   ``baselines/model.py``), predicting over each actual interval (its ZOH model is built per interval,
   rounded to :attr:`ReplayConfig.kf_interval_resolution_s`) with u = [heater, recorded T_room].
 * ``UKF``: the unscented filter of ``baselines/ukf.py`` (state T, Th, G_box), same inputs.
+* ``UADT-L``, ``MDTS-L`` (:data:`LINEAR_APPROACHES`): the linear twin of ``estimators/linear_twin.py``
+  ((L3)-(L5), (R1)-(R2)), z = [T, Th, θ] one Gaussian, exact ZOH per interval (rounded as the KF's)
+  with the recorded heater and room; P(0) = diag(σ_y², σ_Th0²) ⊕ Σ_θ (the preset's parameter
+  covariance: :class:`~twinbench.system.plants.CalibratedPreset`, else diag σ²), Q_model the preset's
+  calibrated process noise (none for a plain preset).
+* ``VKF``, ``IKF``, ``PKF`` (:data:`TRIGGERED_APPROACHES`): the KF above updated only where the trigger
+  of ``baselines/triggered_kf.py`` fires (defaults: P⁻₀₀ ≥ (0.3 °C)², |ν| ≥ 0.5 °C, every 10th
+  sample); ``resets`` counts those updates.
 * plug-in estimators (an entry point of ``twinbench.estimators.base`` or a "module:factory" string,
   :mod:`twinbench.core.registry`): the per-tick protocol (:mod:`twinbench.estimators.base`) with one run,
   built for the preset's scenario, fed the recorded heater and room temperature held over each
@@ -42,6 +50,13 @@ fire from the next sample on. Until the first alarm a run is identical to the al
 is what :func:`choose_settings` uses.
 
 Gaps (missing ticks) are predicted across with the recorded heater and room temperature held.
+
+Speed: every built-in approach with a built-in detector is one compiled pass over the samples
+(:mod:`twinbench.studies.replay_kernels` for the Kalman filters and the linear twin; UADT and MDTS
+with all their detector settings in one pass of interleaved lanes, :func:`run_twins`); the
+per-sample :func:`run_kf`, :func:`run_ukf` (filterpy) and :func:`run_linear` are the references they
+are tested against (1e-9) and what plug-in detectors run on. Kalman models are built once per
+distinct interval and shared between approaches (:func:`model_caches`).
 """
 
 from __future__ import annotations
@@ -143,66 +158,6 @@ def resolve_preset(name: str) -> PlantPreset:
 
 
 @njit(cache=True, error_model="numpy")
-def _twin_replay(
-    mdts: bool, time_s: np.ndarray, y: np.ndarray, heater: np.ndarray, room: np.ndarray,
-    theta: np.ndarray, theta_sigma: np.ndarray, th0: float, sth0: float,
-    dt_solver: float, numerical_error: bool, sigma_reading: float, limit: float,
-    det_kind: int, det_p1: float, det_p2: float, det_n: int,
-    out_prior_x: np.ndarray, out_prior_s: np.ndarray, out_innov: np.ndarray,
-    out_px: np.ndarray, out_ps: np.ndarray, out_alarm: np.ndarray, out_resets: np.ndarray,
-) -> None:
-    """UADT/MDTS over the samples with the re-arm rule (module docstring); writes the out_ arrays."""
-    tp = twin_params(theta, theta_sigma)  # the parameters as UReal pairs, as run_lockstep loads them
-    mt = y[0]
-    st = sigma_reading
-    mth = th0
-    sth = sth0
-    count = 0
-    gp = 0.0
-    gn = 0.0
-    vr = sigma_reading * sigma_reading
-    for k in range(y.shape[0]):
-        if k > 0:
-            d = time_s[k] - time_s[k - 1]
-            n = max(1, int(round(d / dt_solver)))
-            h = d / n
-            ne = h * h if numerical_error else 0.0
-            for _ in range(n):
-                mt, st, mth, sth = twin_step_paper(heater[k - 1], mt, st, mth, sth, tp, room[k - 1], h, ne, False)
-        out_prior_x[k] = mt
-        out_prior_s[k] = st
-        s_var = st * st + vr
-        out_innov[k] = s_var
-        alarm, count, gp, gn = detector_tick(
-            det_kind, det_p1, det_p2, det_n, mt, st, y[k], sigma_reading, s_var, count, gp, gn
-        )
-        out_alarm[k] = alarm
-        out_resets[k] = 0
-        if alarm:
-            mth = mth + (y[k] - mt)
-            mt = y[k]
-            st = sigma_reading
-            count = 0
-            gp = 0.0
-            gn = 0.0
-            out_px[k] = mt
-            out_ps[k] = st
-            continue
-        if mdts:
-            fx, fs = fuse(y[k], sigma_reading, mt, st)
-            out_px[k] = fx
-            out_ps[k] = fs
-            if st > limit:
-                mth = mth + (fx - mt)
-                mt = fx
-                st = fs
-                out_resets[k] = 1
-        else:
-            out_px[k] = mt
-            out_ps[k] = st
-
-
-@njit(cache=True, error_model="numpy")
 def _twin_replay_lanes(
     mdts: np.ndarray, time_s: np.ndarray, y: np.ndarray, heater: np.ndarray, room: np.ndarray,
     theta: np.ndarray, theta_sigma: np.ndarray, th0: float, sth0: float,
@@ -211,10 +166,10 @@ def _twin_replay_lanes(
     out_prior_x: np.ndarray, out_prior_s: np.ndarray, out_innov: np.ndarray,
     out_px: np.ndarray, out_ps: np.ndarray, out_alarm: np.ndarray, out_resets: np.ndarray,
 ) -> None:
-    """:func:`_twin_replay` for L (approach, detector) lanes at once: lane j is UADT (mdts[j] False)
-    or MDTS with detector j; out_ arrays (L, n_samples). Each lane does the single-lane kernel's
-    operations in its order (the same numbers); the lanes' independent Euler steps are interleaved,
-    which the twin's chain of square roots (latency-bound alone) runs several times faster."""
+    """UADT/MDTS over the samples with the re-arm rule (module docstring) for L (approach, detector)
+    lanes at once: lane j is UADT (mdts[j] False) or MDTS with detector j; out_ arrays (L, n_samples).
+    Each lane's numbers are those of a pass of its own (tested); the lanes' independent Euler steps
+    are interleaved, which the twin's chain of square roots (latency-bound alone) runs ~2.4x faster."""
     tp = twin_params(theta, theta_sigma)
     n_lanes = mdts.shape[0]
     mt = np.full(n_lanes, y[0])
@@ -275,8 +230,8 @@ def _twin_replay_lanes(
 
 def run_twins(rec: Recording, preset: PlantPreset, lanes: list[tuple[str, Detector]], config: ReplayConfig
               ) -> list[Signals]:
-    """:func:`run_twin` for several (UADT or MDTS, built-in detector) pairs in one compiled pass
-    (:func:`_twin_replay_lanes`); the same signals as one :func:`run_twin` call per pair."""
+    """UADT / MDTS for several (approach, built-in detector) pairs in one compiled pass
+    (:func:`_twin_replay_lanes`); the same signals as one call per pair."""
     for a, det in lanes:
         if a not in ("UADT", "MDTS"):
             raise TwinbenchError(f"run_twins: approach must be UADT or MDTS, got {a!r}")
@@ -317,25 +272,11 @@ def _th0(rec: Recording, config: ReplayConfig) -> float:
 
 
 def run_twin(rec: Recording, preset: PlantPreset, approach: str, det: AnyDetector, config: ReplayConfig) -> Signals:
-    """UADT or MDTS over ``rec`` with detector ``det`` (see the module docstring)."""
+    """UADT or MDTS over ``rec`` with detector ``det`` (see the module docstring): one lane of
+    :func:`run_twins`."""
     if approach not in ("UADT", "MDTS"):
         raise TwinbenchError(f"run_twin: approach must be UADT or MDTS, got {approach!r}")
-    if not isinstance(det, Detector):
-        raise TwinbenchError(f"detector {det.name} is a plug-in: replay's compiled {approach} twin runs the built-in "
-                             "detectors only (plug-in detectors run on KF, UKF and plug-in estimators)")
-    n = rec.n_samples
-    o = _empty(n)
-    _twin_replay(
-        approach == "MDTS", np.ascontiguousarray(rec.time_s, dtype=np.float64),
-        np.ascontiguousarray(rec.box_c, dtype=np.float64), rec.heater.astype(np.float64),
-        np.ascontiguousarray(rec.room_c, dtype=np.float64),
-        preset.twin.as_array(), preset.twin_sigma.as_array(), _th0(rec, config), float(preset.twin_initial.th_sigma_c),
-        float(preset.solver_step_s), bool(config.numerical_error), float(config.sensor.sigma_c),
-        float(config.reliability_limit_c), int(det.kind), float(det.p1), float(det.p2), int(det.n_consecutive),
-        o["prior_x"], o["prior_sigma"], o["innovation_var"], o["perceived_x"], o["perceived_sigma"],
-        o["alarm"], o["resets"],
-    )
-    return Signals(approach, det.name, rec.time_s, rec.box_c, **o)
+    return run_twins(rec, preset, [(approach, det)], config)[0]  # type: ignore[list-item]
 
 
 # --- the Kalman baselines and plug-in estimators -------------------------------------------------
