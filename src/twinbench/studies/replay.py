@@ -22,6 +22,14 @@ Approaches (:data:`APPROACHES`):
   ``baselines/model.py``), predicting over each actual interval (its ZOH model is built per interval,
   rounded to :attr:`ReplayConfig.kf_interval_resolution_s`) with u = [heater, recorded T_room].
 * ``UKF``: the unscented filter of ``baselines/ukf.py`` (state T, Th, G_box), same inputs.
+* ``UADT-L``, ``MDTS-L`` (:data:`LINEAR_APPROACHES`): the linear twin of ``estimators/linear_twin.py``
+  ((L3)-(L5), (R1)-(R2)), z = [T, Th, θ] one Gaussian, exact ZOH per interval (rounded as the KF's)
+  with the recorded heater and room; P(0) = diag(σ_y², σ_Th0²) ⊕ Σ_θ (the preset's parameter
+  covariance: :class:`~twinbench.system.plants.CalibratedPreset`, else diag σ²), Q_model the preset's
+  calibrated process noise (none for a plain preset).
+* ``VKF``, ``IKF``, ``PKF`` (:data:`TRIGGERED_APPROACHES`): the KF above updated only where the trigger
+  of ``baselines/triggered_kf.py`` fires (defaults: P⁻₀₀ ≥ (0.3 °C)², |ν| ≥ 0.5 °C, every 10th
+  sample); ``resets`` counts those updates.
 * plug-in estimators (an entry point of ``twinbench.estimators.base`` or a "module:factory" string,
   :mod:`twinbench.core.registry`): the per-tick protocol (:mod:`twinbench.estimators.base`) with one run,
   built for the preset's scenario, fed the recorded heater and room temperature held over each
@@ -42,6 +50,13 @@ fire from the next sample on. Until the first alarm a run is identical to the al
 is what :func:`choose_settings` uses.
 
 Gaps (missing ticks) are predicted across with the recorded heater and room temperature held.
+
+Speed: every built-in approach with a built-in detector is one compiled pass over the samples
+(:mod:`twinbench.studies.replay_kernels` for the Kalman filters and the linear twin; UADT and MDTS
+with all their detector settings in one pass of interleaved lanes, :func:`run_twins`); the
+per-sample :func:`run_kf`, :func:`run_ukf` (filterpy) and :func:`run_linear` are the references they
+are tested against (1e-9) and what plug-in detectors run on. Kalman models are built once per
+distinct interval and shared between approaches (:func:`model_caches`).
 """
 
 from __future__ import annotations
@@ -49,6 +64,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field, replace
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 from numba import njit
@@ -59,7 +75,7 @@ from twinbench.core import registry
 from twinbench.data.recordings import Events, Recording
 from twinbench.detectors.base import AnyDetector, Detector, DetectorSignals, detector_tick
 from twinbench.core.errors import TwinbenchError, require_non_negative, require_positive
-from twinbench.core.arith import fuse
+from twinbench.core.arith import fuse, fuse_weighted_arrays
 from twinbench.estimators.base import KnownInputs, initial_state
 from twinbench.engines import harness
 from twinbench.engines.lockstep import twin_params, twin_step_paper
@@ -142,23 +158,27 @@ def resolve_preset(name: str) -> PlantPreset:
 
 
 @njit(cache=True, error_model="numpy")
-def _twin_replay(
-    mdts: bool, time_s: np.ndarray, y: np.ndarray, heater: np.ndarray, room: np.ndarray,
+def _twin_replay_lanes(
+    mdts: np.ndarray, time_s: np.ndarray, y: np.ndarray, heater: np.ndarray, room: np.ndarray,
     theta: np.ndarray, theta_sigma: np.ndarray, th0: float, sth0: float,
     dt_solver: float, numerical_error: bool, sigma_reading: float, limit: float,
-    det_kind: int, det_p1: float, det_p2: float, det_n: int,
+    det_kind: np.ndarray, det_p1: np.ndarray, det_p2: np.ndarray, det_n: np.ndarray,
     out_prior_x: np.ndarray, out_prior_s: np.ndarray, out_innov: np.ndarray,
     out_px: np.ndarray, out_ps: np.ndarray, out_alarm: np.ndarray, out_resets: np.ndarray,
 ) -> None:
-    """UADT/MDTS over the samples with the re-arm rule (module docstring); writes the out_ arrays."""
-    tp = twin_params(theta, theta_sigma)  # the parameters as UReal pairs, as run_lockstep loads them
-    mt = y[0]
-    st = sigma_reading
-    mth = th0
-    sth = sth0
-    count = 0
-    gp = 0.0
-    gn = 0.0
+    """UADT/MDTS over the samples with the re-arm rule (module docstring) for L (approach, detector)
+    lanes at once: lane j is UADT (mdts[j] False) or MDTS with detector j; out_ arrays (L, n_samples).
+    Each lane's numbers are those of a pass of its own (tested); the lanes' independent Euler steps
+    are interleaved, which the twin's chain of square roots (latency-bound alone) runs ~2.4x faster."""
+    tp = twin_params(theta, theta_sigma)
+    n_lanes = mdts.shape[0]
+    mt = np.full(n_lanes, y[0])
+    st = np.full(n_lanes, sigma_reading)
+    mth = np.full(n_lanes, th0)
+    sth = np.full(n_lanes, sth0)
+    count = np.zeros(n_lanes, dtype=np.int64)
+    gp = np.zeros(n_lanes)
+    gn = np.zeros(n_lanes)
     vr = sigma_reading * sigma_reading
     for k in range(y.shape[0]):
         if k > 0:
@@ -166,39 +186,77 @@ def _twin_replay(
             n = max(1, int(round(d / dt_solver)))
             h = d / n
             ne = h * h if numerical_error else 0.0
+            hk = heater[k - 1]
+            rk = room[k - 1]
             for _ in range(n):
-                mt, st, mth, sth = twin_step_paper(heater[k - 1], mt, st, mth, sth, tp, room[k - 1], h, ne, False)
-        out_prior_x[k] = mt
-        out_prior_s[k] = st
-        s_var = st * st + vr
-        out_innov[k] = s_var
-        alarm, count, gp, gn = detector_tick(
-            det_kind, det_p1, det_p2, det_n, mt, st, y[k], sigma_reading, s_var, count, gp, gn
-        )
-        out_alarm[k] = alarm
-        out_resets[k] = 0
-        if alarm:
-            mth = mth + (y[k] - mt)
-            mt = y[k]
-            st = sigma_reading
-            count = 0
-            gp = 0.0
-            gn = 0.0
-            out_px[k] = mt
-            out_ps[k] = st
-            continue
-        if mdts:
-            fx, fs = fuse(y[k], sigma_reading, mt, st)
-            out_px[k] = fx
-            out_ps[k] = fs
-            if st > limit:
-                mth = mth + (fx - mt)
-                mt = fx
-                st = fs
-                out_resets[k] = 1
-        else:
-            out_px[k] = mt
-            out_ps[k] = st
+                for j in range(n_lanes):
+                    mt[j], st[j], mth[j], sth[j] = twin_step_paper(hk, mt[j], st[j], mth[j], sth[j], tp, rk, h, ne, False)
+        for j in range(n_lanes):
+            out_prior_x[j, k] = mt[j]
+            out_prior_s[j, k] = st[j]
+            s_var = st[j] * st[j] + vr
+            out_innov[j, k] = s_var
+            alarm, c, g1, g2 = detector_tick(
+                det_kind[j], det_p1[j], det_p2[j], det_n[j], mt[j], st[j], y[k], sigma_reading, s_var, count[j], gp[j], gn[j]
+            )
+            count[j] = c
+            gp[j] = g1
+            gn[j] = g2
+            out_alarm[j, k] = alarm
+            out_resets[j, k] = 0
+            if alarm:
+                mth[j] = mth[j] + (y[k] - mt[j])
+                mt[j] = y[k]
+                st[j] = sigma_reading
+                count[j] = 0
+                gp[j] = 0.0
+                gn[j] = 0.0
+                out_px[j, k] = mt[j]
+                out_ps[j, k] = st[j]
+                continue
+            if mdts[j]:
+                fx, fs = fuse(y[k], sigma_reading, mt[j], st[j])
+                out_px[j, k] = fx
+                out_ps[j, k] = fs
+                if st[j] > limit:
+                    mth[j] = mth[j] + (fx - mt[j])
+                    mt[j] = fx
+                    st[j] = fs
+                    out_resets[j, k] = 1
+            else:
+                out_px[j, k] = mt[j]
+                out_ps[j, k] = st[j]
+
+
+def run_twins(rec: Recording, preset: PlantPreset, lanes: list[tuple[str, Detector]], config: ReplayConfig
+              ) -> list[Signals]:
+    """UADT / MDTS for several (approach, built-in detector) pairs in one compiled pass
+    (:func:`_twin_replay_lanes`); the same signals as one call per pair."""
+    for a, det in lanes:
+        if a not in ("UADT", "MDTS"):
+            raise TwinbenchError(f"run_twins: approach must be UADT or MDTS, got {a!r}")
+        if not isinstance(det, Detector):
+            raise TwinbenchError(f"detector {det.name} is a plug-in: replay's compiled {a} twin runs the built-in "
+                                 "detectors only (plug-in detectors run on KF, UKF and plug-in estimators)")
+    if not lanes:
+        return []
+    n, m = rec.n_samples, len(lanes)
+    o = {k: np.empty((m, n)) for k in ("prior_x", "prior_sigma", "innovation_var", "perceived_x", "perceived_sigma")}
+    o["alarm"] = np.zeros((m, n), dtype=np.bool_)
+    o["resets"] = np.zeros((m, n), dtype=np.int64)
+    t, y, heater, room = _inputs(rec)
+    _twin_replay_lanes(
+        np.array([a == "MDTS" for a, _ in lanes]), t, y, heater, room,
+        preset.twin.as_array(), preset.twin_sigma.as_array(), _th0(rec, config), float(preset.twin_initial.th_sigma_c),
+        float(preset.solver_step_s), bool(config.numerical_error), float(config.sensor.sigma_c),
+        float(config.reliability_limit_c), np.array([int(d.kind) for _, d in lanes], dtype=np.int64),
+        np.array([float(d.p1) for _, d in lanes]), np.array([float(d.p2) for _, d in lanes]),
+        np.array([int(d.n_consecutive) for _, d in lanes], dtype=np.int64),
+        o["prior_x"], o["prior_sigma"], o["innovation_var"], o["perceived_x"], o["perceived_sigma"],
+        o["alarm"], o["resets"],
+    )
+    return [Signals(a, d.name, rec.time_s, rec.box_c, **{k: v[j].copy() for k, v in o.items()})
+            for j, (a, d) in enumerate(lanes)]
 
 
 def _empty(n: int) -> dict[str, np.ndarray]:
@@ -214,25 +272,11 @@ def _th0(rec: Recording, config: ReplayConfig) -> float:
 
 
 def run_twin(rec: Recording, preset: PlantPreset, approach: str, det: AnyDetector, config: ReplayConfig) -> Signals:
-    """UADT or MDTS over ``rec`` with detector ``det`` (see the module docstring)."""
+    """UADT or MDTS over ``rec`` with detector ``det`` (see the module docstring): one lane of
+    :func:`run_twins`."""
     if approach not in ("UADT", "MDTS"):
         raise TwinbenchError(f"run_twin: approach must be UADT or MDTS, got {approach!r}")
-    if not isinstance(det, Detector):
-        raise TwinbenchError(f"detector {det.name} is a plug-in: replay's compiled {approach} twin runs the built-in "
-                             "detectors only (plug-in detectors run on KF, UKF and plug-in estimators)")
-    n = rec.n_samples
-    o = _empty(n)
-    _twin_replay(
-        approach == "MDTS", np.ascontiguousarray(rec.time_s, dtype=np.float64),
-        np.ascontiguousarray(rec.box_c, dtype=np.float64), rec.heater.astype(np.float64),
-        np.ascontiguousarray(rec.room_c, dtype=np.float64),
-        preset.twin.as_array(), preset.twin_sigma.as_array(), _th0(rec, config), float(preset.twin_initial.th_sigma_c),
-        float(preset.solver_step_s), bool(config.numerical_error), float(config.sensor.sigma_c),
-        float(config.reliability_limit_c), int(det.kind), float(det.p1), float(det.p2), int(det.n_consecutive),
-        o["prior_x"], o["prior_sigma"], o["innovation_var"], o["perceived_x"], o["perceived_sigma"],
-        o["alarm"], o["resets"],
-    )
-    return Signals(approach, det.name, rec.time_s, rec.box_c, **o)
+    return run_twins(rec, preset, [(approach, det)], config)[0]  # type: ignore[list-item]
 
 
 # --- the Kalman baselines and plug-in estimators -------------------------------------------------
@@ -268,13 +312,23 @@ class _ModelCache:
     mask: np.ndarray | None
     kf_config: object
     models: dict[int, object] = field(default_factory=dict)
+    memo: dict[str, object] = field(default_factory=dict)
+    """Other per-preset pieces built once (the compiled UKF's start and weights)."""
+    base: "_ModelCache | None" = None
+    """A cache of the same scenario and noise settings without ``mask``: models are taken from it with
+    Σ_θ masked (``baselines/model.py`` ``build`` does exactly that), so each interval's matrices
+    are built once for KF, the triggered KFs and the UKF."""
 
     def get(self, interval_s: float):  # type: ignore[no-untyped-def]
         from twinbench.baselines import model as mdl
 
         key = max(1, int(round(interval_s / self.resolution_s)))
         if key not in self.models:
-            self.models[key] = mdl.build(self.scenario, self.kf_config, key * self.resolution_s, self.mask)  # type: ignore[arg-type]
+            if self.base is not None and self.mask is not None:
+                m = self.base.get(key * self.resolution_s)
+                self.models[key] = replace(m, theta_var=np.where(np.asarray(self.mask, dtype=bool), m.theta_var, 0.0))
+            else:
+                self.models[key] = mdl.build(self.scenario, self.kf_config, key * self.resolution_s, self.mask)  # type: ignore[arg-type]
         return self.models[key]
 
 
@@ -381,6 +435,280 @@ def run_ukf(rec: Recording, preset: PlantPreset, det: AnyDetector, config: Repla
     return Signals("UKF", det.name, rec.time_s, rec.box_c, **o)
 
 
+# --- the compiled Kalman paths (studies/replay_kernels.py); run_kf / run_ukf are their reference ------
+
+
+class _Stacked(NamedTuple):
+    """The models of a recording's intervals, stacked for the kernels: ``key[k]`` indexes the model
+    of the interval ending at sample k (key[0] = 0, unused)."""
+
+    key: np.ndarray
+    f: np.ndarray
+    b: np.ndarray
+    df: np.ndarray
+    db: np.ndarray
+    theta_var: np.ndarray
+    q_model: np.ndarray
+    param_noise: bool
+
+
+def _stacked(rec: Recording, cache: _ModelCache) -> _Stacked:
+    """One model per distinct rounded interval of ``rec`` (from ``cache``, as the reference builds them)."""
+    keys = np.maximum(1, np.rint(np.diff(rec.time_s) / cache.resolution_s).astype(np.int64))
+    uniq, inv = np.unique(keys, return_inverse=True)
+    models = [cache.get(float(u) * cache.resolution_s) for u in uniq.tolist()]
+    if not models:  # a one-sample recording: no interval
+        models = [cache.get(cache.resolution_s)]
+    key = np.zeros(rec.n_samples, dtype=np.int64)
+    key[1:] = inv
+    m0 = models[0]
+    return _Stacked(key, np.stack([m.f for m in models]), np.stack([m.b for m in models]),
+                    np.stack([m.df for m in models]), np.stack([m.db for m in models]),
+                    np.asarray(m0.theta_var, dtype=np.float64), np.asarray(m0.q_model, dtype=np.float64),
+                    bool(m0.param_noise))
+
+
+def _inputs(rec: Recording) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    return (np.ascontiguousarray(rec.time_s, dtype=np.float64), np.ascontiguousarray(rec.box_c, dtype=np.float64),
+            rec.heater.astype(np.float64), np.ascontiguousarray(rec.room_c, dtype=np.float64))
+
+
+TRIGGERED_APPROACHES: tuple[str, ...] = ("VKF", "IKF", "PKF")
+"""The event-triggered KFs replay runs compiled (``baselines/triggered_kf.py``, default thresholds)."""
+
+
+def _trigger(approach: str) -> tuple[int, float]:
+    """(kernel trigger code, threshold) of a Kalman approach: KF, or a triggered KF at its default."""
+    from twinbench.baselines import triggered_kf as tkf
+    from twinbench.studies import replay_kernels as rk
+
+    if approach == "KF":
+        return rk.TRIGGER_EVERY, 0.0
+    if approach == "VKF":
+        return rk.TRIGGER_VARIANCE, float(tkf.VKFConfig().threshold_c2)
+    if approach == "IKF":
+        return rk.TRIGGER_INNOVATION, float(tkf.IKFConfig().delta_c)
+    if approach == "PKF":
+        return rk.TRIGGER_PERIODIC, float(tkf.PKFConfig().period_ticks)
+    raise TwinbenchError(f"not a compiled Kalman replay approach: {approach!r}")
+
+
+def run_kf_fast(rec: Recording, preset: PlantPreset, det: Detector, config: ReplayConfig,
+                cache: _ModelCache | None = None, approach: str = "KF") -> Signals:
+    """:func:`run_kf` compiled (:func:`twinbench.studies.replay_kernels.kf_replay`), built-in detectors;
+    ``approach`` VKF / IKF / PKF: the triggered KF (update only where its trigger fires; ``resets``
+    counts those updates), with the same initial state, model and re-arm rule."""
+    from twinbench.studies import replay_kernels as rk
+
+    if cache is None:
+        cache = model_cache(preset, "KF", config)
+    assert cache is not None
+    trig, value = _trigger(approach)
+    st = _stacked(rec, cache)
+    n = rec.n_samples
+    o = _empty(n)
+    syncs = np.zeros(n, dtype=np.int64)
+    _, y, heater, room = _inputs(rec)
+    r_c2 = float(config.sensor.sigma_c**2)
+    rk.kf_replay(y, heater, room, st.key, st.f, st.b, st.df, st.db, st.theta_var, st.q_model, st.param_noise,
+                 np.array([y[0], _th0(rec, config)]), _initial_cov(preset, config), r_c2, float(config.sensor.sigma_c),
+                 trig, value, int(det.kind), float(det.p1), float(det.p2), int(det.n_consecutive),
+                 o["prior_x"], o["prior_sigma"], o["innovation_var"], o["perceived_x"], o["perceived_sigma"],
+                 o["alarm"], syncs)
+    if approach != "KF":  # the KF's "resets" stay 0 (a per-step filter has no resets); syncs: its updates
+        o["resets"] = syncs
+    return Signals(approach, det.name, rec.time_s, rec.box_c, **o)
+
+
+def run_ukf_fast(rec: Recording, preset: PlantPreset, det: Detector, config: ReplayConfig,
+                 cache: _ModelCache | None = None) -> Signals:
+    """:func:`run_ukf` compiled (:func:`twinbench.studies.replay_kernels.ukf_replay`), built-in detectors."""
+    from twinbench.baselines import batch_ukf
+    from twinbench.baselines import ukf as ukf_mod
+    from twinbench.studies import replay_kernels as rk
+
+    ucfg = ukf_mod.UKFConfig()
+    scenario = _scenario(preset, config)
+    if cache is None:
+        cache = model_cache(preset, "UKF", config)
+    assert cache is not None
+    if "batch_ukf" not in cache.memo:
+        cache.memo["batch_ukf"] = batch_ukf.make_batch_ukf(scenario, ucfg)
+    bu = cache.memo["batch_ukf"]
+    assert isinstance(bu, batch_ukf.BatchUKF)
+    wm, wc, scale = bu.weights()
+    x0 = np.array(bu.x0, dtype=np.float64)
+    x0[0] = rec.box_c[0]
+    x0[1] = _th0(rec, config)
+    p0 = np.array(bu.p0, dtype=np.float64)
+    p0[:2, :2] = _initial_cov(preset, config)
+    p0[:2, 2:] = 0.0
+    p0[2:, :2] = 0.0
+    st = _stacked(rec, cache)
+    n = rec.n_samples
+    o = _empty(n)
+    t, y, heater, room = _inputs(rec)
+    rk.ukf_replay(t, y, heater, room, st.key, st.df, st.db, st.theta_var, st.q_model, st.param_noise,
+                  np.asarray(bu.q_rw, dtype=np.float64), preset.twin.as_array(), bool(ucfg.augment_c_air),
+                  wm, wc, float(scale), x0, p0, float(config.sensor.sigma_c**2), float(config.sensor.sigma_c),
+                  int(det.kind), float(det.p1), float(det.p2), int(det.n_consecutive),
+                  o["prior_x"], o["prior_sigma"], o["innovation_var"], o["perceived_x"], o["perceived_sigma"],
+                  o["alarm"])
+    return Signals("UKF", det.name, rec.time_s, rec.box_c, **o)
+
+
+# --- the linear twin (UADT-L, MDTS-L) in replay --------------------------------------------------
+
+LINEAR_APPROACHES: tuple[str, ...] = ("UADT-L", "MDTS-L")
+"""The linear-semantics twins (``estimators/linear_twin.py``) replay runs beside UADT and MDTS."""
+
+
+@dataclass
+class _LinearCache:
+    """The linear twin's exact ZOH per rounded interval (a per-replay cache, not global)."""
+
+    twin: object
+    """The :class:`twinbench.estimators.linear_twin.LinearTwin` of the preset."""
+    resolution_s: float
+    models: dict[int, object] = field(default_factory=dict)
+
+    def get(self, interval_s: float):  # type: ignore[no-untyped-def]
+        from twinbench.estimators import linear_twin as lt
+
+        key = max(1, int(round(interval_s / self.resolution_s)))
+        if key not in self.models:
+            tw = self.twin
+            assert isinstance(tw, lt.LinearTwin)
+            self.models[key] = lt.discretise(tw.model, key * self.resolution_s, "zoh")
+        return self.models[key]
+
+
+def _linear_start(rec: Recording, preset: PlantPreset, config: ReplayConfig) -> tuple[np.ndarray, np.ndarray]:
+    """z(0) = [first reading, Th(0), θ̂] and P(0) = diag(σ_y², σ_Th0², σ_θ²) (replay's start, the
+    twin's parameter belief: the preset's parameter covariance when it carries one)."""
+    theta = preset.twin.as_array()
+    z0 = np.concatenate([[float(rec.box_c[0]), _th0(rec, config)], theta])
+    p0 = np.zeros((8, 8))
+    p0[0, 0] = config.sensor.sigma_c**2
+    p0[1, 1] = float(preset.twin_initial.th_sigma_c) ** 2
+    p0[2:, 2:] = _param_cov(preset)
+    return z0, p0
+
+
+def linear_config(preset: PlantPreset):  # type: ignore[no-untyped-def]
+    """The linear twin's settings for a preset: exact ZOH; Q_model the calibrated process noise of a
+    :class:`~twinbench.system.plants.CalibratedPreset` (none for a plain preset)."""
+    from twinbench.estimators import linear_twin as lt
+    from twinbench.system.plants import CalibratedPreset
+
+    if isinstance(preset, CalibratedPreset):
+        return lt.LinearTwinConfig(q_model_t_c2=preset.process_noise_t_c2, q_model_th_c2=preset.process_noise_th_c2)
+    return lt.LinearTwinConfig()
+
+
+def _param_cov(preset: PlantPreset) -> np.ndarray:
+    """Σ_θ of the twin's parameters (6, 6): the preset's covariance if it has one, else diag(σ²)."""
+    cov = getattr(preset, "twin_cov", None)
+    if cov is not None:
+        return np.array(cov, dtype=np.float64)
+    return np.diag(preset.twin_sigma.as_array() ** 2)
+
+
+def run_linear(rec: Recording, preset: PlantPreset, approach: str, det: AnyDetector, config: ReplayConfig,
+               cache: _LinearCache | None = None) -> Signals:
+    """UADT-L or MDTS-L over ``rec``, per sample in numpy (the reference of :func:`run_linear_fast`).
+
+    The linear twin's (L3)-(L5) over each interval (rounded as the KF's) with the recorded heater
+    and room temperature, (R1)-(R2) for MDTS-L, the detector and the re-arm rule (module docstring).
+    """
+    from twinbench.estimators import linear_twin as lt
+
+    if approach not in LINEAR_APPROACHES:
+        raise TwinbenchError(f"run_linear: approach must be UADT-L or MDTS-L, got {approach!r}")
+    if cache is None:
+        cache = model_cache(preset, approach, config)  # type: ignore[assignment]
+    assert isinstance(cache, _LinearCache)
+    tw = cache.twin
+    assert isinstance(tw, lt.LinearTwin)
+    z0, p0 = _linear_start(rec, preset, config)
+    mean, cov = z0[None].copy(), p0[None].copy()
+    vp = config.sensor.sigma_c**2
+    sr = float(config.sensor.sigma_c)
+    n = rec.n_samples
+    o = _empty(n)
+    dstate = _detector_state(det)
+    for k in range(n):
+        y = float(rec.box_c[k])
+        if k > 0:
+            d = float(rec.time_s[k] - rec.time_s[k - 1])
+            disc = cache.get(d)
+            q = tw.q_for(max(1, int(round(d / cache.resolution_s))) * cache.resolution_s)
+            u = np.array([[float(rec.heater[k - 1]), float(rec.room_c[k - 1])]])
+            mean, cov = lt.predict(mean, cov, u, disc, q if q.any() else None)
+        px, vd = float(mean[0, 0]), float(cov[0, 0, 0])
+        o["prior_x"][k], o["prior_sigma"][k], o["innovation_var"][k] = px, math.sqrt(vd), vd + vp
+        dstate, alarm = _detect(det, dstate, k, float(rec.time_s[k]), px, math.sqrt(vd), y, sr, vd + vp)
+        o["alarm"][k] = alarm
+        if alarm:
+            mean[0, 1] += y - px
+            mean[0, 0] = y
+            cov[0, 0, :] = 0.0
+            cov[0, :, 0] = 0.0
+            cov[0, 0, 0] = vp
+            o["perceived_x"][k], o["perceived_sigma"][k] = y, sr
+            dstate = _detector_state(det)
+            continue
+        if approach == "MDTS-L":
+            fx, fv, w = (float(v[0]) for v in fuse_weighted_arrays(np.array([px]), np.array([vd]), np.array([y]), vp))
+            o["perceived_x"][k], o["perceived_sigma"][k] = fx, math.sqrt(fv)
+            if math.sqrt(vd) > config.reliability_limit_c:
+                mean[0, 0] = fx
+                cov[0, 0, :] *= 1.0 - w
+                cov[0, :, 0] *= 1.0 - w
+                cov[0, 0, 0] += w**2 * vp
+                o["resets"][k] = 1
+        else:
+            o["perceived_x"][k], o["perceived_sigma"][k] = px, math.sqrt(vd)
+    return Signals(approach, det.name, rec.time_s, rec.box_c, **o)
+
+
+def run_linear_fast(rec: Recording, preset: PlantPreset, approach: str, det: Detector, config: ReplayConfig,
+                    cache: _LinearCache | None = None) -> Signals:
+    """:func:`run_linear` compiled (:func:`twinbench.studies.replay_kernels.linear_replay`), built-in detectors."""
+    from twinbench.estimators import linear_twin as lt
+    from twinbench.studies import replay_kernels as rk
+
+    if approach not in LINEAR_APPROACHES:
+        raise TwinbenchError(f"run_linear_fast: approach must be UADT-L or MDTS-L, got {approach!r}")
+    if cache is None:
+        cache = model_cache(preset, approach, config)  # type: ignore[assignment]
+    assert isinstance(cache, _LinearCache)
+    tw = cache.twin
+    assert isinstance(tw, lt.LinearTwin)
+    keys = np.maximum(1, np.rint(np.diff(rec.time_s) / cache.resolution_s).astype(np.int64))
+    uniq, inv = np.unique(keys, return_inverse=True)
+    if uniq.size == 0:
+        uniq = np.array([1], dtype=np.int64)
+    discs = [cache.get(float(u) * cache.resolution_s) for u in uniq.tolist()]
+    key = np.zeros(rec.n_samples, dtype=np.int64)
+    key[1:] = inv
+    qs = np.array([np.diag(tw.q_for(float(u) * cache.resolution_s)) for u in uniq.tolist()])
+    z0, p0 = _linear_start(rec, preset, config)
+    n = rec.n_samples
+    o = _empty(n)
+    _, y, heater, room = _inputs(rec)
+    rk.linear_replay(approach == "MDTS-L", y, heater, room, key,
+                     np.stack([d.ad for d in discs]), np.stack([d.bd for d in discs]),
+                     np.ascontiguousarray(np.stack([d.dad for d in discs])),
+                     np.ascontiguousarray(np.stack([d.dbd for d in discs])),
+                     np.ascontiguousarray(qs[:, 0]), np.ascontiguousarray(qs[:, 1]), z0, p0,
+                     float(config.sensor.sigma_c), float(config.reliability_limit_c),
+                     int(det.kind), float(det.p1), float(det.p2), int(det.n_consecutive),
+                     o["prior_x"], o["prior_sigma"], o["innovation_var"], o["perceived_x"], o["perceived_sigma"],
+                     o["alarm"], o["resets"])
+    return Signals(approach, det.name, rec.time_s, rec.box_c, **o)
+
+
 def run_estimator(rec: Recording, preset: PlantPreset, approach: approaches_mod.Approach, det: AnyDetector,
                   config: ReplayConfig, seed: int = ESTIMATOR_SEED) -> Signals:
     """A per-tick (plug-in) estimator over ``rec``, one run, with detector ``det`` and the re-arm rule.
@@ -425,13 +753,45 @@ def model_cache(preset: PlantPreset, approach: str, config: ReplayConfig = Repla
     from twinbench.baselines import ukf as ukf_mod
     from twinbench.baselines.model import KFConfig
 
-    if approach == "KF":
+    if approach in ("KF", *TRIGGERED_APPROACHES):
         return _ModelCache(_scenario(preset, config), config.kf_interval_resolution_s, None, KFConfig())
+    if approach in LINEAR_APPROACHES:
+        from twinbench.estimators import linear_twin as lt
+
+        return _LinearCache(lt.linear_twin(preset, linear_config(preset)), config.kf_interval_resolution_s)  # type: ignore[return-value]
     if approach == "UKF":
         ucfg = ukf_mod.UKFConfig()
         return _ModelCache(_scenario(preset, config), config.kf_interval_resolution_s,
                            ukf_mod.state_block_mask(ucfg), ucfg.kf)
     return None
+
+
+def model_caches(preset: PlantPreset, approaches: tuple[str, ...], config: ReplayConfig = ReplayConfig()
+                 ) -> dict[str, object]:
+    """:func:`model_cache` for each approach, shared where the models are the same: one for KF and
+    the triggered KFs, the UKF's taken from it (Σ_θ masked), one for UADT-L and MDTS-L."""
+    from twinbench.baselines import ukf as ukf_mod
+    from twinbench.baselines.model import KFConfig
+
+    out: dict[str, object] = {}
+    kf: _ModelCache | None = None
+    lin: object = None
+    for a in approaches:
+        if a in ("KF", *TRIGGERED_APPROACHES, "UKF"):
+            if kf is None:
+                kf = model_cache(preset, "KF", config)
+            if a == "UKF":
+                uc = model_cache(preset, "UKF", config)
+                assert uc is not None
+                out[a] = replace(uc, base=kf) if ukf_mod.UKFConfig().kf == KFConfig() else uc
+            else:
+                out[a] = kf
+        elif a in LINEAR_APPROACHES:
+            lin = model_cache(preset, a, config) if lin is None else lin
+            out[a] = lin
+        else:
+            out[a] = model_cache(preset, a, config)
+    return out
 
 
 def run(rec: Recording, preset: PlantPreset, approach: str, det: AnyDetector, config: ReplayConfig = ReplayConfig(),
@@ -442,16 +802,35 @@ def run(rec: Recording, preset: PlantPreset, approach: str, det: AnyDetector, co
     if approach in ("UADT", "MDTS"):
         return run_twin(rec, preset, approach, det, config)
     if approach == "KF":
+        if isinstance(det, Detector):
+            return run_kf_fast(rec, preset, det, config, cache)
         return run_kf(rec, preset, det, config, cache)
     if approach == "UKF":
+        if isinstance(det, Detector):
+            return run_ukf_fast(rec, preset, det, config, cache)
         return run_ukf(rec, preset, det, config, cache)
+    if approach in TRIGGERED_APPROACHES:
+        if not isinstance(det, Detector):
+            raise TwinbenchError(f"detector {det.name} is a plug-in: replay's compiled {approach} runs the built-in "
+                                 "detectors only (plug-in detectors run on KF, UKF and plug-in estimators)")
+        return run_kf_fast(rec, preset, det, config, cache, approach)
+    if approach in LINEAR_APPROACHES:
+        if isinstance(det, Detector):
+            return run_linear_fast(rec, preset, approach, det, config, cache)  # type: ignore[arg-type]
+        return run_linear(rec, preset, approach, det, config, cache)  # type: ignore[arg-type]
     return run_estimator(rec, preset, replay_approach(approach), det, config)
 
 
+def all_approaches() -> tuple[str, ...]:
+    """Every built-in replay approach: :data:`APPROACHES` (the default set), the linear twins and the
+    triggered KFs."""
+    return APPROACHES + LINEAR_APPROACHES + TRIGGERED_APPROACHES
+
+
 def replay_approach(name: str) -> approaches_mod.Approach:
-    """A plug-in approach for replay; built-ins other than :data:`APPROACHES` are refused."""
+    """A plug-in approach for replay; built-ins other than :func:`all_approaches` are refused."""
     if not registry.is_spec(name) and approaches_mod.REGISTRY.entry(name, "replay").builtin:
-        raise TwinbenchError(f"unknown replay approach {name!r} (known: {', '.join(APPROACHES)}, "
+        raise TwinbenchError(f"unknown replay approach {name!r} (known: {', '.join(all_approaches())}, "
                              "or a plug-in estimator)")
     return approaches_mod.approach(name, "replay")
 
@@ -460,7 +839,7 @@ def parse_approaches(text: str) -> tuple[str, ...]:
     """Comma-separated replay approaches (built-in or plug-in), checked."""
     names: list[str] = []
     for a in (t.strip() for t in text.split(",") if t.strip()):
-        name = a if a in APPROACHES else replay_approach(a).name
+        name = a if a in all_approaches() else replay_approach(a).name
         if name in names:
             raise TwinbenchError(f"replay approach {name} listed twice")
         names.append(name)
@@ -470,8 +849,8 @@ def parse_approaches(text: str) -> tuple[str, ...]:
 
 
 def runs_detector(approach: str, det: AnyDetector) -> bool:
-    """True if replay pairs ``approach`` with ``det`` (the compiled twins run built-ins only)."""
-    return isinstance(det, Detector) or approach not in ("UADT", "MDTS")
+    """True if replay pairs ``approach`` with ``det`` (the compiled twins and triggered KFs run built-ins only)."""
+    return isinstance(det, Detector) or approach not in ("UADT", "MDTS", *TRIGGERED_APPROACHES)
 
 
 def parse_detectors(text: str | None) -> tuple[str, ...]:
@@ -518,6 +897,14 @@ def threshold_of(name: str, d: Detector) -> float:
 
 def first_alarm(sig: Signals, d: AnyDetector, sigma_reading: float) -> int:
     """Index of the first sample where ``d`` fires on ``sig``'s signals (-1: never)."""
+    if isinstance(d, Detector):
+        from twinbench.studies import replay_kernels as rk
+
+        return int(rk.first_alarm(int(d.kind), float(d.p1), float(d.p2), int(d.n_consecutive),
+                                  np.ascontiguousarray(sig.prior_x, dtype=np.float64),
+                                  np.ascontiguousarray(sig.prior_sigma, dtype=np.float64),
+                                  np.ascontiguousarray(sig.reading, dtype=np.float64), float(sigma_reading),
+                                  np.ascontiguousarray(sig.innovation_var, dtype=np.float64)))
     state = _detector_state(d)
     for k in range(sig.time_s.shape[0]):
         state, a = _detect(d, state, k, float(sig.time_s[k]), float(sig.prior_x[k]), float(sig.prior_sigma[k]),
@@ -555,8 +942,9 @@ def choose_settings(
     """
     names = tuple(SWEEP_GRIDS) if detector_names is None else detector_names
     out: dict[tuple[str, str], Setting] = {}
+    free = alarm_free(rec, preset, approaches, config)
     for a in approaches:
-        sig = run(rec, preset, a, det_mod.no_detector(), config, model_cache(preset, a, config))
+        sig = free[a]
         for name in names:
             if name not in SWEEP_GRIDS:
                 out.update(default_settings((a,), (name,)))
@@ -596,11 +984,30 @@ def default_settings(approaches: tuple[str, ...], detector_names: tuple[str, ...
 
 def replay(
     rec: Recording, preset: PlantPreset, settings: dict[tuple[str, str], Setting], config: ReplayConfig = ReplayConfig(),
+    caches: dict[str, object] | None = None,
 ) -> list[Signals]:
-    """Every (approach, detector) of ``settings`` over ``rec``, in the settings' order."""
-    caches = {a: model_cache(preset, a, config) for a in dict.fromkeys(a for a, _ in settings)}
-    return [replace(run(rec, preset, a, s.detector, config, caches[a]), detector=name)
+    """Every (approach, detector) of ``settings`` over ``rec``, in the settings' order; ``caches``:
+    from :func:`model_caches` for the same preset and config (None: built here)."""
+    if caches is None:
+        caches = model_caches(preset, tuple(dict.fromkeys(a for a, _ in settings)), config)
+    twins = [(key, s) for key, s in settings.items() if key[0] in ("UADT", "MDTS") and isinstance(s.detector, Detector)]
+    done = dict(zip((key for key, _ in twins),
+                    run_twins(rec, preset, [(a, s.detector) for (a, _), s in twins], config)))  # type: ignore[misc]
+    return [replace(done[(a, name)] if (a, name) in done else run(rec, preset, a, s.detector, config, caches[a]),  # type: ignore[arg-type]
+                    detector=name)
             for (a, name), s in settings.items()]
+
+
+def alarm_free(rec: Recording, preset: PlantPreset, approaches: tuple[str, ...], config: ReplayConfig = ReplayConfig(),
+               caches: dict[str, object] | None = None) -> dict[str, Signals]:
+    """Each approach without a detector (the figure's lines, :func:`choose_settings`' signals);
+    UADT and MDTS in one compiled pass."""
+    if caches is None:
+        caches = model_caches(preset, approaches, config)
+    twins = [a for a in approaches if a in ("UADT", "MDTS")]
+    done = dict(zip(twins, run_twins(rec, preset, [(a, det_mod.no_detector()) for a in twins], config)))
+    return {a: done[a] if a in done else run(rec, preset, a, det_mod.no_detector(), config, caches.get(a))  # type: ignore[arg-type]
+            for a in approaches}
 
 
 # --- metrics and output ----------------------------------------------------------------------------
@@ -653,6 +1060,154 @@ def event_metrics(sig: Signals, events: Events | None, margin_s: float = EVENT_M
             "false_alarms_per_hour": (fa / (outside_s / 3600.0)) if outside_s > 0 else None}
 
 
+def syncs_of(sig: Signals) -> int:
+    """Samples at which the approach took the reading into its state by its own rule: KF and UKF
+    every sample without an alarm (their update), MDTS / MDTS-L their reliability resets, the
+    triggered KFs their triggered updates, a plug-in estimator its ``synced`` ticks, UADT / UADT-L
+    none. The re-arm rule's re-synchronisations are the alarms, counted apart."""
+    if sig.approach in ("KF", "UKF"):
+        return int((~sig.alarm).sum())
+    return int(sig.resets.sum())
+
+
+class WindowLatency(NamedTuple):
+    """Detection of one labelled window (a lid opening or an object in the box) by one detector."""
+
+    label: str
+    """'lid' or 'object'."""
+    index: int
+    """1-based, per label."""
+    start_s: float
+    end_s: float
+    """Close / removal time (inf: never closed)."""
+    latency_s: float | None
+    """First alarm in [start, end + margin] − start (None: missed)."""
+    alarms_in_window: int
+
+
+class WindowMetrics(NamedTuple):
+    """Per-event metrics of one (approach, detector) over a recording (:func:`window_metrics`)."""
+
+    windows: tuple[WindowLatency, ...]
+    alarms: int
+    false_alarms: int
+    """Alarms outside every window (lid and object, each to its end + margin)."""
+    outside_h: float
+    """Hours of the recording outside every window."""
+    false_alarms_per_hour: float | None
+    syncs: int
+    syncs_per_hour: float | None
+    duration_h: float
+
+
+def _union_length(spans: list[tuple[float, float]]) -> float:
+    total, cur_lo, cur_hi = 0.0, None, None
+    for lo, hi in sorted(spans):
+        if cur_hi is None or lo > cur_hi:
+            if cur_hi is not None:
+                total += cur_hi - cur_lo  # type: ignore[operator]
+            cur_lo, cur_hi = lo, hi
+        else:
+            cur_hi = max(cur_hi, hi)
+    if cur_hi is not None:
+        total += cur_hi - cur_lo  # type: ignore[operator]
+    return total
+
+
+def window_metrics(sig: Signals, events: Events | None, margin_s: float = EVENT_MARGIN_S) -> WindowMetrics:
+    """Latency per lid opening and per object window, false alarms outside all of them, syncs.
+
+    Window of a lid opening i: [open_i, close_i + ``margin_s``]; of object j: [add_j, remove_j +
+    ``margin_s``] (the object changes the box's heat capacity and losses while it is in: the model
+    is wrong all that time). Latency = first alarm in the window − its start (None: missed). False
+    alarms are the alarms outside every window, per hour of the time outside them; annotations
+    (set-point changes, unknown codes) open no window. Every detector is run with the same re-arm
+    rule (module docstring), so the counts compare like with like.
+    """
+    t = sig.alarm_times_s
+    t0, t1 = float(sig.time_s[0]), float(sig.time_s[-1])
+    total_s = t1 - t0
+    inside = np.zeros(t.shape, dtype=bool)
+    rows: list[WindowLatency] = []
+    spans: list[tuple[float, float]] = []
+    if events is not None:
+        from twinbench.data.recordings import LABELS
+
+        for label in LABELS:
+            for i, (lo, hi) in enumerate(events.windows(label)):
+                end = hi + margin_s
+                w = (t >= lo) & (t <= end)
+                inside |= w
+                a, b = max(lo, t0), min(end, t1)
+                if b > a:
+                    spans.append((a, b))
+                rows.append(WindowLatency(label, i + 1, float(lo), float(hi),
+                                          float(t[w][0] - lo) if w.any() else None, int(w.sum())))
+    outside_s = max(total_s - _union_length(spans), 0.0)
+    fa = int((~inside).sum())
+    n_sync = syncs_of(sig)
+    return WindowMetrics(
+        tuple(rows), int(t.size), fa, outside_s / 3600.0, (fa / (outside_s / 3600.0)) if outside_s > 0 else None,
+        n_sync, (n_sync / (total_s / 3600.0)) if total_s > 0 else None, total_s / 3600.0,
+    )
+
+
+METRIC_COLUMNS = (
+    "approach", "detector", "threshold_name", "threshold", "duration_h", "alarms", "resets", "syncs", "syncs_per_hour",
+    "lid_windows", "lid_detected", "lid_latency_mean_s", "object_windows", "object_detected",
+    "object_latency_mean_s", "false_alarms", "outside_h", "false_alarms_per_hour",
+)
+"""Columns of ``metrics.csv`` (one row per approach and detector)."""
+LATENCY_COLUMNS = ("approach", "detector", "label", "window", "start_s", "end_s", "latency_s", "alarms_in_window")
+"""Columns of ``window_latency.csv`` (one row per approach, detector and labelled window)."""
+
+
+def _g(v: float | None) -> str:
+    return "" if v is None or not math.isfinite(v) else f"{v:.15g}"
+
+
+def metrics_csv(signals: list[Signals], settings: dict[tuple[str, str], Setting], events: Events | None,
+                margin_s: float = EVENT_MARGIN_S) -> tuple[str, str]:
+    """``metrics.csv`` and ``window_latency.csv`` (columns :data:`METRIC_COLUMNS`, :data:`LATENCY_COLUMNS`;
+    blank: none / missed / not applicable)."""
+    lines = [",".join(METRIC_COLUMNS)]
+    lat = [",".join(LATENCY_COLUMNS)]
+    for s in signals:
+        st = settings[(s.approach, s.detector)]
+        m = window_metrics(s, events, margin_s)
+        cells: list[str] = [s.approach, s.detector, st.threshold_name, _g(st.threshold), _g(m.duration_h),
+                            str(m.alarms), str(int(s.resets.sum())), str(m.syncs), _g(m.syncs_per_hour)]
+        for label in ("lid", "object"):
+            ws = [w for w in m.windows if w.label == label]
+            got = [w.latency_s for w in ws if w.latency_s is not None]
+            cells += [str(len(ws)), str(len(got)), _g(float(np.mean(got)) if got else None)]
+        cells += [str(m.false_alarms), _g(m.outside_h), _g(m.false_alarms_per_hour)]
+        lines.append(",".join(cells))
+        lat += [f"{s.approach},{s.detector},{w.label},{w.index},{_g(w.start_s)},{_g(w.end_s)},{_g(w.latency_s)},"
+                f"{w.alarms_in_window}" for w in m.windows]
+    return "\n".join(lines) + "\n", "\n".join(lat) + "\n"
+
+
+def metrics_table(signals: list[Signals], settings: dict[tuple[str, str], Setting], events: Events | None,
+                  margin_s: float = EVENT_MARGIN_S) -> str:
+    """Text table of ``metrics.csv``: syncs per hour, lid and object detection, false alarms per hour."""
+    head = (f"{'approach':<7} {'detector':<20} {'syncs/h':>8} {'lid det':>8} {'lid lat':>8} {'obj det':>8} "
+            f"{'obj lat':>8} {'FA/h':>7}")
+    lines = [head]
+    for s in signals:
+        m = window_metrics(s, events, margin_s)
+        cells = []
+        for label in ("lid", "object"):
+            ws = [w for w in m.windows if w.label == label]
+            got = [w.latency_s for w in ws if w.latency_s is not None]
+            cells += [f"{len(got)}/{len(ws)}" if ws else "-", f"{np.mean(got):.0f} s" if got else "-"]
+        fah = "-" if m.false_alarms_per_hour is None else f"{m.false_alarms_per_hour:.1f}"
+        sph = "-" if m.syncs_per_hour is None else f"{m.syncs_per_hour:.0f}"
+        lines.append(f"{s.approach:<7} {s.detector:<20} {sph:>8} {cells[0]:>8} {cells[1]:>8} {cells[2]:>8} "
+                     f"{cells[3]:>8} {fah:>7}")
+    return "\n".join(lines)
+
+
 def summary(rec: Recording, preset: PlantPreset, settings: dict[tuple[str, str], Setting], signals: list[Signals],
             events: Events | None, config: ReplayConfig, margin_s: float = EVENT_MARGIN_S) -> dict[str, object]:
     """``summary.json`` content: inputs, settings and per (approach, detector) metrics."""
@@ -697,19 +1252,26 @@ def table(summ: dict[str, object]) -> str:
 
 
 def write_folder(out: Path, rec: Recording, preset: PlantPreset, settings: dict[tuple[str, str], Setting],
-                 signals: list[Signals], events: Events | None, config: ReplayConfig, command: list[str]) -> dict[str, object]:
+                 signals: list[Signals], events: Events | None, config: ReplayConfig, command: list[str],
+                 caches: dict[str, object] | None = None) -> dict[str, object]:
     """Write alarms.csv, summary.json, manifest.json, (events.csv) and the figure atomically to ``out``."""
     from twinbench.output import figures
     from twinbench.output import results
 
     summ = summary(rec, preset, settings, signals, events, config)
-    free = {a: run(rec, preset, a, det_mod.no_detector(), config, model_cache(preset, a, config))
-            for a in dict.fromkeys(s.approach for s in signals)}
+    names = tuple(dict.fromkeys(s.approach for s in signals))
+    if caches is None:
+        caches = model_caches(preset, names, config)
+    free = alarm_free(rec, preset, names, config, caches)
     with results.atomic_dir(out) as tmp:
         results.write_text(tmp, "alarms.csv", alarms_csv(signals))
         if events is not None:
             results.write_text(tmp, "events.csv", events_csv(events))
         results.write_text(tmp, "summary.json", results.dumps(summ))
+        per_run, per_window = metrics_csv(signals, settings, events)
+        results.write_text(tmp, "metrics.csv", per_run)
+        if events is not None:
+            results.write_text(tmp, "window_latency.csv", per_window)
         resolved = {"recording": str(rec.source), "preset": preset, "config": config,
                     "settings": {f"{a}/{d}": s for (a, d), s in settings.items()}}
         results.write_text(tmp, "manifest.json", results.dumps(results.manifest(resolved, 0, command)))
@@ -718,5 +1280,7 @@ def write_folder(out: Path, rec: Recording, preset: PlantPreset, settings: dict[
             {a: (s.prior_x, s.prior_sigma) for a, s in free.items()},
             {f"{s.approach}/{s.detector}": s.alarm_times_s for s in signals},
             None if events is None else events.intervals, tmp,
+            object_windows_s=() if events is None else events.windows("object"),
+            annotations=() if events is None else tuple((a.time_s, a.text or a.code) for a in events.annotations),
         )
     return summ
