@@ -214,9 +214,16 @@ def cmd_list() -> int:
     from twinbench.system import plants
     from twinbench.system.faults import FAULT_DESCRIPTIONS
 
+    entries = plants.REGISTRY.entries()
     print("presets:")
-    for e in plants.REGISTRY.entries():
-        print(_listed(e, 16))
+    for e in entries:
+        if e.name in plants.PRESETS or (not e.builtin and isinstance(e.load(), plants.PlantPreset)):
+            print(_listed(e, 16))
+    print("plants:")
+    print(f"  {'incubator':<16} the heated incubator of the paper (two-state Newton cooling, bang-bang heater); presets above")
+    for e in entries:
+        if e.name not in plants.PRESETS and (e.builtin or not isinstance(e.load(), plants.PlantPreset)):
+            print(_listed(e, 16))
     print("approaches:")
     for e in approaches.REGISTRY.entries():
         print(_listed(e, 16))

@@ -11,7 +11,7 @@ Paper: Deantoni et al. 2024 (``../shared/paper/``); equations cited by section.
 
 * UReal (paper semantics, Sec. 2.1; the authors' ``UReal.java``): every operation treats its
   operands as independent, σ by root-sum-square — :func:`u_add`, :func:`u_sub`, :func:`u_mul`,
-  :func:`u_scale`, :func:`u_div` (with UReal's two division quirks, see there). Branch-free ones also work on numpy
+  :func:`u_scale`, :func:`u_div` (with UReal's two division quirks, see there), :func:`u_sqrt`, :func:`u_abs`. Branch-free ones also work on numpy
   arrays through their ``py_func``.
 * Probabilistic comparisons P(X ≤ c), P(X ≥ c), P(X < c) for X ~ N(x, σ²), exact normal CDF
   (Sec. 2.1): :func:`prob_le`, :func:`prob_ge`, :func:`prob_lt`.
@@ -73,6 +73,28 @@ def u_div(ax: float, au: float, bx: float, bu: float) -> tuple[float, float]:
         return x, abs(bu / (bx * bx))
     b2 = bx * bx
     return x, math.sqrt(au * au / abs(bx) + ax * ax * bu * bu / (b2 * b2))
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def u_sqrt(ax: float, au: float) -> tuple[float, float]:
+    """√(a ± σa) = √a ± σa / (2√a), first order (UReal.sqrt); (0 ± 0) gives (0 ± 0).
+
+    Source: atenearesearchgroup/uncertainty, ``uDataTypes/Libraries/Java/src/uDataTypes/UReal.java``
+    (``sqrt``: x = √a, u = u / (2√a), with the exact-zero case). An older version of that file also
+    subtracted a second-order bias u²/(8 a^(3/2)) from x, with ``3/2`` an integer division in Java;
+    the current one drops it, and so does this. Needed by the tank models (Torricelli outflow √h).
+    At a = 0 with σa > 0 the first-order σ is infinite, as in UReal.
+    """
+    if ax == 0.0 and au == 0.0:
+        return 0.0, 0.0
+    r = math.sqrt(ax)
+    return r, au / (2.0 * r)
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def u_abs(ax: float, au: float) -> tuple[float, float]:
+    """|a ± σa| = |a| ± σa (UReal.abs: the value's magnitude, the σ unchanged)."""
+    return abs(ax), au
 
 
 # --- probabilistic comparisons -------------------------------------------------------------------

@@ -26,6 +26,7 @@ from twinbench.core.errors import TwinbenchError
 if TYPE_CHECKING:
     from twinbench.estimators.base import TickEstimator
     from twinbench.engines.harness import Scenario
+    from twinbench.system.model import PlantModel
 
 Factory = Callable[["Scenario"], "TickEstimator"]
 
@@ -54,10 +55,36 @@ class Approach:
     lazily) or, for a plug-in, the function itself; None for a lock-step approach."""
     origin: str = registry.BUILT_IN
     """``"built-in"``, or how the plug-in was found (entry point / "module:factory" string)."""
+    model_factory: str | Callable[["PlantModel"], "TickEstimator"] | None = None
+    """Builds the per-tick estimator for a generic plant model (:mod:`twinbench.system.model`:
+    water-tank, three-tank, plug-in plants); None: the approach is written for the incubator only.
+    A lock-step approach (``code``) runs on every plant through :mod:`twinbench.engines.model_loop`."""
 
     @property
     def builtin(self) -> bool:
         return self.origin == registry.BUILT_IN
+
+    def applies_to_models(self) -> bool:
+        """True if the approach runs on generic plant models (a paper code or a ``model_factory``)."""
+        return self.code is not None or self.model_factory is not None
+
+    def make_model_estimator(self, model: PlantModel) -> TickEstimator:
+        """The per-tick estimator of this approach for a plant model, or a one-line error saying it
+        does not apply (a plug-in's checked and wrapped)."""
+        from twinbench.estimators.base import PluginEstimator, check_estimator
+
+        if self.model_factory is None:
+            raise TwinbenchError(
+                f"approach {self.name} does not apply to plant {model.name}: it is written for the incubator's "
+                "model (applicable: GT, PT, UAPT, UADT, MDTS, UADT-L, MDTS-L, EKF, UKF)"
+            )
+        if self.builtin:
+            assert isinstance(self.model_factory, str)
+            return registry.import_object(self.model_factory, f"approach {self.name}")(model)  # type: ignore[operator, no-any-return]
+        what = registry.plugin_what("approach", self.name, self.origin)
+        factory = registry.import_object(self.model_factory, what) if isinstance(self.model_factory, str) else self.model_factory
+        est = check_estimator(registry.call_factory(factory, (model,), what), what)
+        return PluginEstimator(self.name, est, what)  # type: ignore[return-value]
 
     def make_estimator(self, scenario: Scenario) -> TickEstimator:
         """The per-tick estimator of this approach for ``scenario`` (a plug-in's checked and wrapped)."""
@@ -108,6 +135,15 @@ APPROACHES: dict[str, Approach] = {
             "G_box a slow random walk; the other parameters' error first-order and white per tick; "
             "sensor noise white with known σ (treated as Gaussian)",
             None, True, True, True, factory="twinbench.baselines.ukf:make_ukf",
+            model_factory="twinbench.baselines.model_filters:make_ukf",
+        ),
+        Approach(
+            "EKF", "extended Kalman filter; on the incubator (linear) it is the KF (BKF), on other plants "
+            "filterpy's EKF equations batched",
+            "model linearised per tick; parameter error first-order and white per tick (Q = G Σθ Gᵀ + Q_model); "
+            "sensor noise white with known σ (treated as Gaussian)",
+            None, True, True, True, factory="twinbench.baselines.batch_kf:make_batch_kf",
+            model_factory="twinbench.baselines.model_filters:make_ekf",
         ),
         Approach(
             "BKF", "the KF vectorised over runs in numpy (same math as KF)",
@@ -131,11 +167,13 @@ APPROACHES: dict[str, Approach] = {
             "UADT-L", "UADT with 'linear' propagation: twin state and parameters one Gaussian, exact ZOH, no dt² term",
             "the model is right up to its parameter σ's (first order in them); never looks at the plant",
             None, True, False, True, factory="twinbench.estimators.linear_twin:make_uadt_l",
+            model_factory="twinbench.estimators.model_linear:make_uadt_l",
         ),
         Approach(
             "MDTS-L", "MDTS on the linear twin: fused by inverse variance; T reset with its exact covariance when σ > limit",
             "twin and reading independent; first order in the parameters; the reset corrects T only (not a Kalman update)",
             None, True, True, True, factory="twinbench.estimators.linear_twin:make_mdts_l",
+            model_factory="twinbench.estimators.model_linear:make_mdts_l",
         ),
         Approach(
             "VKF", "variance-triggered KF (Trimpe & D'Andrea 2014): BKF updated only when H P⁻ Hᵀ ≥ (0.3 °C)²",

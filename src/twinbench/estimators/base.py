@@ -58,6 +58,20 @@ class KnownInputs:
     """Room temperature over the interval (°C): the scenario's constant in closed loop, the
     recorded (held) value in replay."""
 
+    @property
+    def command(self) -> np.ndarray:
+        """The switched actuator's command (the heater), as :class:`PlantInputs` names it."""
+        return self.heater
+
+
+@dataclass(frozen=True)
+class PlantInputs:
+    """The known input of a :class:`~twinbench.system.model.PlantModel` over the interval that just
+    ended: the actuator command held (0/1 float, shape (n_runs,)); the plant's other inputs are
+    constants of the model (its parameters)."""
+
+    command: np.ndarray
+
 
 def heater_of(inputs: KnownInputs | np.ndarray) -> np.ndarray:
     """The heater command of ``inputs`` (a :class:`KnownInputs`, or a bare heater array: the

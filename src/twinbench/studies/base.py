@@ -43,6 +43,7 @@ BUILT_IN_STUDIES = {
     "failure": "twinbench.studies.failure:study",
     "uncertainty": "twinbench.studies.uncertainty:study",
     "tradeoff": "twinbench.studies.tradeoff:study",
+    "plants": "twinbench.studies.plants:study",
 }
 """The built-in studies, in ``reproduce --help`` order (each module's ``study()`` factory)."""
 
@@ -51,6 +52,7 @@ HELP = {
     "failure": "the failure experiment: faults, detectors, latency and false alarms",
     "uncertainty": "is the twin's sigma trustworthy: paper vs linear vs Monte Carlo, and the ablation",
     "tradeoff": "communication against accuracy: MDTS vs variance-, innovation-triggered and periodic KFs",
+    "plants": "does the result generalise: every approach on the incubator, water-tank and three-tank",
 }
 """The built-ins' one-line help, here so listing the studies imports none of them."""
 

@@ -24,6 +24,7 @@ import dataclasses
 import json
 from dataclasses import MISSING, dataclass, fields
 from pathlib import Path
+from typing import TYPE_CHECKING, Union
 
 import control
 import numpy as np
@@ -34,6 +35,9 @@ from twinbench.core import registry
 from twinbench.core.arith import incubator_ab
 from twinbench.core.errors import TwinbenchError, require_finite, require_non_negative, require_positive
 from twinbench.core.textfiles import read_toml
+
+if TYPE_CHECKING:
+    from twinbench.system.model import PlantModel
 
 
 @dataclass(frozen=True)
@@ -242,21 +246,58 @@ PRESETS = {"paper": paper, "incubator": incubator, "incubator-2021": incubator_2
 """Named presets: name -> factory. Each factory's docstring gives the source of its numbers."""
 
 
-def _plugin(obj: object, name: str, origin: str) -> PlantPreset:
-    """A plug-in preset: a :class:`PlantPreset`, or a factory of no arguments returning one."""
+MODELS = {"water-tank": "twinbench.system.tanks:water_tank", "three-tank": "twinbench.system.tanks:three_tank"}
+"""Built-in plant models of the generic protocol (:mod:`twinbench.system.model`): name -> factory."""
+MODEL_DESCRIPTIONS = {
+    "water-tank": "INTO-CPS single water tank: level (m) kept in 1-2 m by an on/off drain valve; linear",
+    "three-tank": "three tanks in series (DTS200-type), Torricelli outflows; pump on/off keeps h1 in 0.40-0.50 m; nonlinear",
+}
+"""One line each, here so listing the plants imports (and compiles) none of them."""
+
+AnyPlant = Union[PlantPreset, "PlantModel"]
+
+
+def _plugin(obj: object, name: str, origin: str) -> AnyPlant:
+    """A plug-in plant: a :class:`PlantPreset` (the incubator's model) or a
+    :class:`~twinbench.system.model.PlantModel`, or a factory of no arguments returning one."""
+    from twinbench.system.model import PlantModel
+
     what = registry.plugin_what("plant preset", name, origin)
-    value = obj if isinstance(obj, PlantPreset) else registry.call_factory(obj, (), what)
-    if not isinstance(value, PlantPreset):
-        raise TwinbenchError(f"{what}: expected a twinbench.system.plants.PlantPreset, got {type(value).__name__}")
+    value = obj if isinstance(obj, (PlantPreset, PlantModel)) else registry.call_factory(obj, (), what)
+    if not isinstance(value, (PlantPreset, PlantModel)):
+        raise TwinbenchError(
+            f"{what}: expected a twinbench.system.plants.PlantPreset or a twinbench.system.model.PlantModel, "
+            f"got {type(value).__name__}"
+        )
     return value
 
 
-def _builtins() -> dict[str, registry.Entry[PlantPreset]]:
-    return {k: registry.Entry(k, registry.first_doc_line(f, k), registry.BUILT_IN, f) for k, f in PRESETS.items()}
+def _builtins() -> dict[str, registry.Entry[AnyPlant]]:
+    out: dict[str, registry.Entry[AnyPlant]] = {
+        k: registry.Entry(k, registry.first_doc_line(f, k), registry.BUILT_IN, f) for k, f in PRESETS.items()
+    }
+    for k, spec in MODELS.items():
+        out[k] = registry.Entry(k, MODEL_DESCRIPTIONS[k], registry.BUILT_IN,
+                                (lambda spec=spec, k=k: registry.import_object(spec, f"plant {k}")()), spec)
+    return out
 
 
-REGISTRY: registry.Registry[PlantPreset] = registry.track(registry.Registry("plant preset", _builtins, _plugin))
-"""Built-in presets (:data:`PRESETS`) and plug-ins (group ``twinbench.system.plants``)."""
+REGISTRY: registry.Registry[AnyPlant] = registry.track(registry.Registry("plant preset", _builtins, _plugin))
+"""Built-in presets (:data:`PRESETS`), plant models (:data:`MODELS`) and plug-ins (group ``twinbench.plants``)."""
+
+
+def plant_model(name: str, where: str = "") -> PlantModel:
+    """The generic plant model called ``name`` (built-in, plug-in or "module:factory"); one-line errors."""
+    from twinbench.system.model import PlantModel
+
+    value = REGISTRY.get(name, where)
+    if not isinstance(value, PlantModel):
+        prefix = f"{where}: " if where else ""
+        raise TwinbenchError(
+            f"{prefix}plant {name!r} is an incubator preset, not a generic plant model "
+            f"(models: {', '.join(n for n in REGISTRY.names() if n not in PRESETS)})"
+        )
+    return value
 
 
 PRESET_FILE_KEYS: dict[str, object] = {
@@ -346,7 +387,13 @@ def preset(name: str) -> PlantPreset:
     it ends in ``.toml``; one-line errors."""
     if name.endswith(".toml"):
         return load_preset_file(name)
-    return REGISTRY.get(name)
+    value = REGISTRY.get(name)
+    if not isinstance(value, PlantPreset):
+        raise TwinbenchError(
+            f"plant {name!r} is a generic plant model ({value.description}): the incubator engines need an "
+            "incubator preset; run it with 'twinbench reproduce plants --plants NAME'"
+        )
+    return value
 
 
 def continuous_matrices(p: IncubatorParams) -> tuple[np.ndarray, np.ndarray]:

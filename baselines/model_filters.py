@@ -1,0 +1,278 @@
+"""Kalman baselines on any plant model: the extended KF and the unscented KF, batched over runs.
+
+Both use the estimators' model (G1) of :mod:`twinbench.estimators.model_linear` at the twin's
+parameter estimate θ̂, measurement y = x_m + v, R = σ_reading², and the process noise of the
+incubator's KF (:mod:`twinbench.baselines.model`, (M2)-(M3)) for a nonlinear model::
+
+    Q = G Σ_θ Gᵀ + diag(q_model),   G = ∂Φ/∂θ at the prior mean                              (E1)
+
+(parameter error first-order and white per tick — the same stated approximation as the KF's).
+P0 = diag(σ0²) from the model's initial-state σ's.
+
+``EKF`` — filterpy's ``ExtendedKalmanFilter`` equations: x⁻ = Φ(x), P⁻ = F P Fᵀ + Q (F = ∂Φ/∂x);
+K = P⁻Hᵀ S⁻¹, S = H P⁻ Hᵀ + R; x = x⁻ + K (y − x⁻_m); P = (I − KH) P⁻ (I − KH)ᵀ + K R Kᵀ (Joseph).
+:class:`FilterpyEKF` runs filterpy's object per run (``predict_x`` overridden by Φ) as the reference
+the batched :class:`BatchEKF` is tested against (1e-9).
+
+``UKF`` — filterpy's ``UnscentedKalmanFilter`` with ``MerweScaledSigmaPoints`` (α = 0.5, β = 2,
+κ = 0, as the incubator's UKF): sigma points x ± rows of chol_upper((n + λ) P); prior by the
+unscented transform of Φ plus Q; the sigma points are redrawn from (x⁻, P⁻) before the update
+(filterpy 2.0.0 does); x = x⁻ + K (y − ŷ), P = P⁻ − K S Kᵀ. Q at the prior mean (E1).
+:class:`FilterpyUKF` is the per-run reference of :class:`BatchUKF`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import NamedTuple
+
+import numpy as np
+from filterpy.kalman import ExtendedKalmanFilter, MerweScaledSigmaPoints, UnscentedKalmanFilter
+
+from twinbench.estimators.base import PlantInputs, TickEstimate
+from twinbench.estimators.model_linear import SUBSTEPS, active_params, jacobians, tick_map
+from twinbench.system.model import PlantModel
+
+
+class FilterState(NamedTuple):
+    x: np.ndarray
+    """(n, n_x)"""
+    p: np.ndarray
+    """(n, n_x, n_x)"""
+
+
+def _q(model: PlantModel, g: np.ndarray) -> np.ndarray:
+    """(E1) for every run: G (n, n_x, n_a) -> Q (n, n_x, n_x)."""
+    act = active_params(model)
+    var = model.twin_sigmas()[act] ** 2
+    q = np.einsum("nia,a,nja->nij", g, var, g)
+    if model.q_model:
+        q = q + np.diag(np.asarray(model.q_model, dtype=float))
+    return q
+
+
+def _theta(model: PlantModel, n: int) -> np.ndarray:
+    return np.ascontiguousarray(np.tile(model.twin_params(), (n, 1)))
+
+
+def _initial(model: PlantModel, n: int) -> FilterState:
+    x0 = np.asarray(model.twin_x0, dtype=float)
+    p0 = np.diag(np.asarray(model.twin_x0_sigma, dtype=float) ** 2)
+    return FilterState(np.tile(x0, (n, 1)), np.tile(p0, (n, 1, 1)))
+
+
+@dataclass(frozen=True)
+class BatchEKF:
+    """The extended Kalman filter on a plant model, all runs at once (see the module docstring)."""
+
+    model: PlantModel
+    substeps: int = SUBSTEPS
+    name: str = "EKF"
+    uncertainty_aware: bool = True
+
+    def init(self, n_runs: int) -> FilterState:
+        return _initial(self.model, n_runs)
+
+    def predict(self, state: FilterState, c: np.ndarray, interval_s: float) -> FilterState:
+        m = self.model
+        if interval_s <= 0.0:
+            return state
+        phi, f, g = jacobians(m, state.x, c, _theta(m, state.x.shape[0]), interval_s, active_params(m), self.substeps)
+        p = f @ state.p @ np.transpose(f, (0, 2, 1)) + _q(m, g)
+        return FilterState(phi, p)
+
+    def step(self, state: FilterState, reading: np.ndarray, inputs: PlantInputs, interval_s: float) -> tuple[FilterState, TickEstimate]:
+        m = self.model
+        i = m.measured
+        x, p = self.predict(state, np.asarray(inputs.command, dtype=float), interval_s)
+        r = m.sigma_reading ** 2
+        s = p[:, i, i] + r
+        k = p[:, :, i] / s[:, None]
+        nu = reading - x[:, i]
+        x_post = x + k * nu[:, None]
+        nx = m.n_x
+        ikh = np.tile(np.eye(nx), (x.shape[0], 1, 1))
+        ikh[:, :, i] -= k
+        p_post = ikh @ p @ np.transpose(ikh, (0, 2, 1)) + r * k[:, :, None] * k[:, None, :]
+        est = TickEstimate(x=x_post[:, i].copy(), sigma=np.sqrt(p_post[:, i, i]), synced=np.ones(x.shape[0], dtype=bool),
+                           prior_x=x[:, i].copy(), prior_sigma=np.sqrt(p[:, i, i]), innovation_var=s)
+        return FilterState(x_post, p_post), est
+
+
+def _merwe(n: int, alpha: float = 0.5, beta: float = 2.0, kappa: float = 0.0) -> tuple[float, np.ndarray, np.ndarray]:
+    """(λ, Wm, Wc) of Merwe's scaled sigma points (filterpy's ``MerweScaledSigmaPoints``)."""
+    lam = alpha**2 * (n + kappa) - n
+    wm = np.full(2 * n + 1, 0.5 / (n + lam))
+    wc = wm.copy()
+    wm[0] = lam / (n + lam)
+    wc[0] = lam / (n + lam) + (1.0 - alpha**2 + beta)
+    return lam, wm, wc
+
+
+def _sigmas(x: np.ndarray, p: np.ndarray, lam: float) -> np.ndarray:
+    """(n, 2 n_x + 1, n_x): x, x + U_k, x − U_k with U = upper Cholesky of (n_x + λ) P."""
+    nx = x.shape[1]
+    u = np.transpose(np.linalg.cholesky((nx + lam) * p), (0, 2, 1))
+    return np.concatenate([x[:, None, :], x[:, None, :] + u, x[:, None, :] - u], axis=1)
+
+
+@dataclass(frozen=True)
+class BatchUKF:
+    """The unscented Kalman filter on a plant model, all runs at once (see the module docstring)."""
+
+    model: PlantModel
+    substeps: int = SUBSTEPS
+    alpha: float = 0.5
+    beta: float = 2.0
+    kappa: float = 0.0
+    name: str = "UKF"
+    uncertainty_aware: bool = True
+
+    def init(self, n_runs: int) -> FilterState:
+        return _initial(self.model, n_runs)
+
+    def step(self, state: FilterState, reading: np.ndarray, inputs: PlantInputs, interval_s: float) -> tuple[FilterState, TickEstimate]:
+        m = self.model
+        nx, i = m.n_x, m.measured
+        n = state.x.shape[0]
+        lam, wm, wc = _merwe(nx, self.alpha, self.beta, self.kappa)
+        c = np.asarray(inputs.command, dtype=float)
+        if interval_s > 0.0:
+            sig = _sigmas(state.x, state.p, lam)
+            npts = sig.shape[1]
+            sf = tick_map(m, sig.reshape(-1, nx), np.repeat(c, npts), np.repeat(_theta(m, n), npts, axis=0),
+                          interval_s, self.substeps).reshape(n, npts, nx)
+            x = np.einsum("k,nkj->nj", wm, sf)
+            y = sf - x[:, None, :]
+            _, _, g = jacobians(m, x, c, _theta(m, n), interval_s, active_params(m), self.substeps)
+            p = np.einsum("k,nki,nkj->nij", wc, y, y) + _q(m, g)
+        else:
+            x, p = state.x.copy(), state.p.copy()
+        sig = _sigmas(x, p, lam)  # filterpy redraws from the prior before the update
+        h = sig[:, :, i]
+        zp = h @ wm
+        dz = h - zp[:, None]
+        s = dz**2 @ wc + m.sigma_reading ** 2
+        pxz = np.einsum("k,nkj,nk->nj", wc, sig - x[:, None, :], dz)
+        k = pxz / s[:, None]
+        x_post = x + k * (reading - zp)[:, None]
+        p_post = p - s[:, None, None] * k[:, :, None] * k[:, None, :]
+        est = TickEstimate(x=x_post[:, i].copy(), sigma=np.sqrt(p_post[:, i, i]), synced=np.ones(n, dtype=bool),
+                           prior_x=zp, prior_sigma=np.sqrt(p[:, i, i]), innovation_var=s)
+        return FilterState(x_post, p_post), est
+
+
+# --- the filterpy references (one object per run) ----------------------------------------------
+
+
+class _EKF(ExtendedKalmanFilter):  # type: ignore[misc]
+    """filterpy's EKF with the model's Φ as its state prediction."""
+
+    phi: object = None
+
+    def predict_x(self, u: object = 0) -> None:
+        self.x = self.phi(self.x[:, 0])[:, None]  # type: ignore[operator]
+
+
+@dataclass(frozen=True)
+class FilterpyEKF:
+    """filterpy's ``ExtendedKalmanFilter`` per run, F and Q from the batched code's Jacobians (reference)."""
+
+    model: PlantModel
+    substeps: int = SUBSTEPS
+    name: str = "EKF-filterpy"
+    uncertainty_aware: bool = True
+
+    def init(self, n_runs: int) -> list[_EKF]:
+        s0 = _initial(self.model, 1)
+        out = []
+        for _ in range(n_runs):
+            f = _EKF(dim_x=self.model.n_x, dim_z=1)
+            f.x = s0.x[0][:, None].copy()
+            f.P = s0.p[0].copy()
+            f.R = np.array([[self.model.sigma_reading ** 2]])
+            out.append(f)
+        return out
+
+    def step(self, state: list[_EKF], reading: np.ndarray, inputs: PlantInputs, interval_s: float) -> tuple[list[_EKF], TickEstimate]:
+        m = self.model
+        i = m.measured
+        hm = np.zeros((1, m.n_x))
+        hm[0, i] = 1.0
+        est = {k: np.empty(len(state)) for k in ("x", "s", "px", "ps", "iv")}
+        for r, f in enumerate(state):
+            c = float(np.asarray(inputs.command)[r])
+            if interval_s > 0.0:
+                th = _theta(m, 1)
+                _, jf, jg = jacobians(m, f.x[:, 0][None, :], np.array([c]), th, interval_s, active_params(m), self.substeps)
+                f.F = jf[0]
+                f.Q = _q(m, jg)[0]
+                f.phi = lambda x, c=c, th=th: tick_map(m, x[None, :], np.array([c]), th, interval_s, self.substeps)[0]
+                f.predict()
+            est["px"][r], est["ps"][r] = f.x[i, 0], np.sqrt(f.P[i, i])
+            f.update(np.array([reading[r]]), HJacobian=lambda _x: hm, Hx=lambda x: x[[i]])
+            est["x"][r], est["s"][r], est["iv"][r] = f.x[i, 0], np.sqrt(f.P[i, i]), f.S[0, 0]
+        n = len(state)
+        return state, TickEstimate(x=est["x"], sigma=est["s"], synced=np.ones(n, dtype=bool), prior_x=est["px"],
+                                   prior_sigma=est["ps"], innovation_var=est["iv"])
+
+
+@dataclass(frozen=True)
+class FilterpyUKF:
+    """filterpy's ``UnscentedKalmanFilter`` per run, Q from the batched code's Jacobians (reference)."""
+
+    model: PlantModel
+    substeps: int = SUBSTEPS
+    name: str = "UKF-filterpy"
+    uncertainty_aware: bool = True
+
+    def init(self, n_runs: int) -> list[UnscentedKalmanFilter]:
+        m = self.model
+        s0 = _initial(m, 1)
+        out = []
+        for _ in range(n_runs):
+            pts = MerweScaledSigmaPoints(m.n_x, alpha=0.5, beta=2.0, kappa=0.0)
+            f = UnscentedKalmanFilter(dim_x=m.n_x, dim_z=1, dt=m.control_period_s, fx=lambda x, dt: x,
+                                      hx=lambda x: x[[m.measured]], points=pts)
+            f.x = s0.x[0].copy()
+            f.P = s0.p[0].copy()
+            f.R = np.array([[m.sigma_reading ** 2]])
+            out.append(f)
+        return out
+
+    def step(self, state: list[UnscentedKalmanFilter], reading: np.ndarray, inputs: PlantInputs,
+             interval_s: float) -> tuple[list[UnscentedKalmanFilter], TickEstimate]:
+        m = self.model
+        i = m.measured
+        est = {k: np.empty(len(state)) for k in ("x", "s", "px", "ps", "iv")}
+        for r, f in enumerate(state):
+            c = float(np.asarray(inputs.command)[r])
+            th = _theta(m, 1)
+            if interval_s > 0.0:
+                def fx(x: np.ndarray, dt: float, c: float = c) -> np.ndarray:
+                    return tick_map(m, x[None, :], np.array([c]), th, dt, self.substeps)[0]
+
+                # Q at the prior mean, as the batched filter: the mean of the propagated points first
+                pts = f.points_fn.sigma_points(f.x, f.P)
+                prior = np.array([fx(p, interval_s) for p in pts]).T @ f.Wm
+                _, _, jg = jacobians(m, prior[None, :], np.array([c]), th, interval_s, active_params(m), self.substeps)
+                f.Q = _q(m, jg)[0]
+                f.predict(dt=interval_s, fx=fx)
+            else:  # no prediction at the first tick: filterpy's update reads sigmas_f, so draw them from (x, P)
+                f.sigmas_f = f.points_fn.sigma_points(f.x, f.P)
+            est["px"][r], est["ps"][r] = f.x[i], np.sqrt(f.P[i, i])
+            f.update(np.array([reading[r]]))
+            est["x"][r], est["s"][r], est["iv"][r] = f.x[i], np.sqrt(f.P[i, i]), f.S[0, 0]
+        n = len(state)
+        return state, TickEstimate(x=est["x"], sigma=est["s"], synced=np.ones(n, dtype=bool), prior_x=est["px"],
+                                   prior_sigma=est["ps"], innovation_var=est["iv"])
+
+
+def make_ekf(model: PlantModel) -> BatchEKF:
+    """EKF on a plant model (batched; filterpy's equations)."""
+    return BatchEKF(model)
+
+
+def make_ukf(model: PlantModel) -> BatchUKF:
+    """UKF on a plant model (batched; filterpy's equations)."""
+    return BatchUKF(model)

@@ -1,0 +1,394 @@
+"""The closed loop of any :class:`~twinbench.system.model.PlantModel`: one engine for every approach.
+
+Per control tick n (times n·Δ, Δ the control period), for every run at once:
+
+1. the true plant advances by forward Euler at the solver step with the actuator held (one step
+   before the first tick, then Δ / h steps; :func:`twinbench.system.model_kernels.advance_truth_rows`,
+   faults of the true plant applied); a paper-semantics twin (UADT, MDTS) advances with it step by
+   step in UReal arithmetic, and MDTS resets it at any step where its σ of x_m exceeds the
+   reliability limit, reading the sensor between ticks (:func:`_advance_paper`: the lock-step
+   semantics of :mod:`twinbench.engines.lockstep`, for any plant);
+2. the averaged sensor reads x_m (the shared read and sensor faults of :mod:`twinbench.core.arith`);
+3. the approach forms the perceived x_m ± σ: the reading (PT, UAPT), the twin (UADT), the fused
+   value (MDTS), or a per-tick estimator's ``step`` (:mod:`twinbench.estimators.base`; its
+   ``inputs`` is :class:`~twinbench.estimators.base.PlantInputs`, the held actuator command);
+4. the detector watches (prior, reading); its alarm latches the safe state (controller state
+   "raising" off: heater/pump off, drain valve open) and stops MDTS's fusion and resets;
+5. the bang-bang controller (classical or uncertainty-aware) decides the next command.
+
+Random streams are those of :mod:`twinbench.engines.harness` (tick readings, between-tick
+readings, estimator stream) keyed by (seed, run index): common random numbers across approaches,
+independent of batching. The MDTS reset rule for unmeasured states generalises the reference's
+quirk (its heater temperature is averaged with the *true* heater temperature plus the box
+sensor's error): each unmeasured state j is set to ((x_j ± σ_j) + (true x_j + e ± σ_y)) / 2 in UReal
+arithmetic. The numerical-error term (the paper's dt² added to every σ after each Euler step, in
+the state's unit) is on by default, as in the incubator's paper semantics.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, NamedTuple
+
+import numpy as np
+from numba import njit
+
+from twinbench.core import arith
+from twinbench.core.arith import fuse, sensor_fault, sensor_read, u_add, u_div
+from twinbench.core.errors import TwinbenchError
+from twinbench.detectors import base as detectors
+from twinbench.detectors.base import AnyDetector, DetectorSignals
+from twinbench.engines import lockstep
+from twinbench.engines.harness import Trace, estimator_streams, event_uniforms, tick_uniforms
+from twinbench.estimators.base import PlantInputs, TickEstimator, initial_state
+from twinbench.system import controllers
+from twinbench.system.controllers import BangBang
+from twinbench.system.faults import SensorBias, StuckSensor
+from twinbench.system.model import ParameterFault, PlantModel, StuckActuator
+from twinbench.system.model_kernels import advance_truth_rows, ureal_euler
+
+if TYPE_CHECKING:
+    from twinbench.estimators.approaches import Approach
+
+PAPER_CODES = (lockstep.GT, lockstep.PT, lockstep.UAPT, lockstep.UADT, lockstep.MDTS)
+
+
+@dataclass(frozen=True)
+class ModelScenario:
+    """A closed-loop set-up of a plant model: its clock and limits, the faults of the run."""
+
+    model: PlantModel
+    duration_s: float
+    reliability_limit: float
+    numerical_error: bool = True
+    """Paper semantics: add dt² to the twin's σ's after every Euler step (the authors' term)."""
+    fault: str | None = None
+    """Name of one of the plant's faults (:attr:`PlantModel.faults`), acting from ``fault_start_s``."""
+    fault_start_s: float = 0.0
+    sensor_faults: tuple[SensorBias | StuckSensor, ...] = ()
+
+    def __post_init__(self) -> None:
+        if self.fault is not None:
+            self.model.fault(self.fault)
+            if not 0.0 <= self.fault_start_s < self.duration_s:
+                raise TwinbenchError(f"fault_start_s={self.fault_start_s:g} is not inside the run (0, {self.duration_s:g})")
+
+    @property
+    def n_steps(self) -> int:
+        return int(round(self.duration_s / self.model.solver_step_s)) + 1
+
+    @property
+    def n_ticks(self) -> int:
+        return (self.n_steps - 1) // self.model.steps_per_tick + 1
+
+    @property
+    def tick_times_s(self) -> np.ndarray:
+        return np.arange(self.n_ticks) * self.model.control_period_s
+
+    @property
+    def controller(self) -> BangBang:
+        m = self.model
+        return BangBang(lower_c=m.lower, upper_c=m.upper, confidence=m.confidence)
+
+    @property
+    def label(self) -> str:
+        parts = [self.fault] if self.fault else []
+        parts += [type(f).__name__ for f in self.sensor_faults]
+        return "+".join(parts) or "none"
+
+
+def default_scenario(model: PlantModel, fault: str | None = None) -> ModelScenario:
+    """The model's own run length and limit; a fault at the model's ``fault_time_s``."""
+    return ModelScenario(model, model.duration_s, model.reliability_limit, fault=fault,
+                         fault_start_s=model.fault_time_s if fault else 0.0)
+
+
+class TruthSpec(NamedTuple):
+    """The true plant of every run and its fault schedule (solver-step indices; −1: never)."""
+
+    theta: np.ndarray
+    change_steps: np.ndarray
+    change_params: np.ndarray
+    stuck_step: int
+    stuck_cmd: float
+
+
+class PaperSpec(NamedTuple):
+    """The paper-semantics twin and the MDTS rule of :func:`_advance_paper`."""
+
+    mean: np.ndarray
+    """(n_runs, n_θ) parameter estimates."""
+    sigma: np.ndarray
+    numerical_error: float
+    mdts: bool
+    limit: float
+    measured: int
+    sigma_reading: float
+    half_width: float
+    quant: float
+    bias_step: int
+    bias_c: float
+    stuck_step: int
+    event_u: np.ndarray
+    """(n_runs, n_events, n_sensors) uniforms of between-tick readings."""
+
+
+def _schedule(sc: ModelScenario, n: int) -> TruthSpec:
+    m = sc.model
+    theta = np.ascontiguousarray(np.tile(m.truth_params(), (n, 1)))
+    steps = np.zeros(0, dtype=np.int64)
+    params = np.zeros((n, 0, len(m.parameters)))
+    stuck_step, stuck_cmd = -1, 0.0
+    if sc.fault is not None:
+        f = m.fault(sc.fault)
+        k = int(np.ceil(sc.fault_start_s / m.solver_step_s - 1e-9))
+        if isinstance(f, ParameterFault):
+            p = m.truth_params()
+            i = m.param_names.index(f.param)
+            p[i] = f.value if f.value is not None else p[i] * float(f.factor)  # type: ignore[arg-type]
+            steps = np.array([k], dtype=np.int64)
+            params = np.ascontiguousarray(np.tile(p, (n, 1, 1)))
+        elif isinstance(f, StuckActuator):
+            stuck_step, stuck_cmd = k, float(f.command)
+    return TruthSpec(theta, steps, params, stuck_step, stuck_cmd)
+
+
+def _sensor_steps(sc: ModelScenario) -> tuple[int, float, int]:
+    dt = sc.model.solver_step_s
+    bias = next((f for f in sc.sensor_faults if isinstance(f, SensorBias)), None)
+    stuck = next((f for f in sc.sensor_faults if isinstance(f, StuckSensor)), None)
+    return (
+        -1 if bias is None else int(np.ceil(bias.start_s / dt - 1e-9)),
+        0.0 if bias is None else float(bias.bias_c),
+        -1 if stuck is None else int(np.ceil(stuck.start_s / dt - 1e-9)),
+    )
+
+
+@njit(cache=True, error_model="numpy")
+def _advance_paper(  # type: ignore[no-untyped-def]
+    f, fu, x: np.ndarray, cmd: np.ndarray, truth: TruthSpec, tm: np.ndarray, ts: np.ndarray, twin: PaperSpec,
+    mitigating: np.ndarray, k0: int, n_steps: int, h: float, last_reading: np.ndarray, events: np.ndarray,
+    resets: np.ndarray,
+) -> None:
+    """Truth and paper twin of every run over steps k0 .. k0 + n_steps − 1, MDTS resets between ticks.
+
+    The last step is the tick's: its reset (if any) is the caller's, with the tick's reading.
+    """
+    nx = x.shape[1]
+    nq = truth.change_steps.shape[0]
+    d = np.empty(nx)
+    dm = np.empty(nx)
+    ds = np.empty(nx)
+    meas = twin.measured
+    for r in range(x.shape[0]):
+        xr = x[r]
+        q = 0
+        while q < nq and truth.change_steps[q] <= k0:
+            q += 1
+        th = truth.theta[r] if q == 0 else truth.change_params[r, q - 1]
+        for k in range(k0, k0 + n_steps):
+            if q < nq and k >= truth.change_steps[q]:
+                th = truth.change_params[r, q]
+                q += 1
+            c_true = truth.stuck_cmd if (truth.stuck_step >= 0 and k >= truth.stuck_step) else cmd[r]
+            f(xr, c_true, th, d)
+            for j in range(nx):
+                xr[j] = xr[j] + h * d[j]
+            ureal_euler(fu, tm[r], ts[r], cmd[r], twin.mean[r], twin.sigma[r], h, twin.numerical_error, dm, ds)
+            if twin.mdts and mitigating[r] and k < k0 + n_steps - 1 and ts[r, meas] > twin.limit:
+                e_idx = events[r]
+                events[r] += 1
+                if e_idx < twin.event_u.shape[1]:
+                    y, err = sensor_read(xr[meas], twin.event_u[r, e_idx], twin.half_width, twin.quant)
+                else:
+                    y, err = xr[meas], 0.0
+                y, last_reading[r] = sensor_fault(y, k, twin.bias_step, twin.bias_c, twin.stuck_step, last_reading[r])
+                fx, fs = fuse(y, twin.sigma_reading, tm[r, meas], ts[r, meas])
+                for j in range(nx):
+                    if j != meas:
+                        sx, su = u_add(tm[r, j], ts[r, j], xr[j] + err, twin.sigma_reading)
+                        tm[r, j], ts[r, j] = u_div(sx, su, 2.0, 0.0)
+                tm[r, meas] = fx
+                ts[r, meas] = fs
+                resets[r] += 1
+
+
+class _Outputs(NamedTuple):
+    true_x: np.ndarray
+    perceived: np.ndarray
+    sigma: np.ndarray
+    reading: np.ndarray
+    model: np.ndarray
+    model_sigma: np.ndarray
+    fused: np.ndarray
+    innovation_var: np.ndarray
+    command: np.ndarray
+    syncs: np.ndarray
+
+
+def _outputs(n: int, nt: int) -> _Outputs:
+    return _Outputs(*(np.full((n, nt), np.nan) for _ in range(8)), np.zeros((n, nt), dtype=np.int8),
+                    np.zeros((n, nt), dtype=np.int64))
+
+
+def run_model(
+    sc: ModelScenario, name: str, code: int | None, estimator: TickEstimator | None, runs: np.ndarray, entropy: int,
+    detector: AnyDetector | None = None, aware: bool = False,
+) -> Trace:
+    """The given runs of one approach on ``sc``: a paper code (GT, PT, UAPT, UADT, MDTS) or an estimator.
+
+    ``aware`` is the controller of a paper code (the estimator's own ``uncertainty_aware`` otherwise).
+    A paper-semantics MDTS that draws more between-tick readings than pre-drawn reruns with a larger pool.
+    """
+    pool = 64
+    while True:
+        trace, used = _run(sc, name, code, estimator, np.asarray(runs, dtype=np.int64), int(entropy), detector, aware, pool)
+        if used <= pool:
+            return trace
+        pool = 2 * used
+
+
+def _run(  # noqa: C901 - one tick loop; the steps are the module docstring's 1-5
+    sc: ModelScenario, name: str, code: int | None, estimator: TickEstimator | None, runs: np.ndarray, entropy: int,
+    detector: AnyDetector | None, aware: bool, pool: int,
+) -> tuple[Trace, int]:
+    m = sc.model
+    det = detectors.no_detector() if detector is None else detector
+    n, nt, spt, h = len(runs), sc.n_ticks, m.steps_per_tick, m.solver_step_s
+    sensor, sr, meas = m.sensor, m.sigma_reading, m.measured
+    ticks = tick_uniforms(entropy, runs, nt, sensor.n_sensors)
+    truth = _schedule(sc, n)
+    bias_step, bias_c, stuck_step = _sensor_steps(sc)
+    paper = code is not None
+    twin_on = code in (lockstep.UADT, lockstep.MDTS)
+    if paper:
+        spec = PaperSpec(
+            np.ascontiguousarray(np.tile(m.twin_params(), (n, 1))), np.ascontiguousarray(np.tile(m.twin_sigmas(), (n, 1))),
+            float(h * h) if sc.numerical_error else 0.0, code == lockstep.MDTS, float(sc.reliability_limit), meas,
+            sr, float(sensor.half_width_c), float(sensor.quantisation_c), bias_step, bias_c, stuck_step,
+            event_uniforms(entropy, runs, pool, sensor.n_sensors),
+        )
+        tm = np.ascontiguousarray(np.tile(np.asarray(m.twin_x0, dtype=float), (n, 1)))
+        ts = np.ascontiguousarray(np.tile(np.asarray(m.twin_x0_sigma, dtype=float), (n, 1)))
+    else:
+        assert estimator is not None
+        state = initial_state(estimator, n, lambda: estimator_streams(entropy, runs))
+        aware = bool(estimator.uncertainty_aware)
+    x = np.ascontiguousarray(np.tile(np.asarray(m.truth_x0, dtype=float), (n, 1)))
+    cmd = m.command(np.zeros(n, dtype=bool))
+    raising = np.zeros(n, dtype=bool)
+    alarmed = np.zeros(n, dtype=bool)
+    alarm_tick = np.full(n, -1, dtype=np.int64)
+    last_reading = np.full(n, np.nan)
+    events = np.zeros(n, dtype=np.int64)
+    resets = np.zeros(n, dtype=np.int64)
+    det_state = det.init(n)
+    out = _outputs(n, nt)
+    for k in range(nt):
+        k0, steps = (0, 1) if k == 0 else ((k - 1) * spt + 1, spt)
+        resets[:] = 0
+        if paper:
+            _advance_paper(m.derivative, m.derivative_ureal, x, cmd, truth, tm, ts, spec, ~alarmed & spec.mdts,
+                           k0, steps, h, last_reading, events, resets)
+        else:
+            advance_truth_rows(m.derivative, x, cmd, truth.theta, truth.change_steps, truth.change_params,
+                               truth.stuck_step, truth.stuck_cmd, k0, steps, h)
+        step_k = k * spt
+        raw = sensor.read(x[:, meas], ticks[:, k])
+        reading = arith.sensor_fault_arrays(raw, step_k, bias_step, bias_c, stuck_step, last_reading)
+        if paper:
+            prior_x = tm[:, meas].copy() if twin_on else np.full(n, np.nan)
+            prior_s = ts[:, meas].copy() if twin_on else np.full(n, np.nan)
+            innov = prior_s**2 + sr**2
+            fx, fs = arith.fuse_arrays(reading, np.full(n, sr), tm[:, meas], ts[:, meas]) if twin_on else (prior_x, prior_s)
+        else:
+            state, est = estimator.step(state, reading, PlantInputs(command=cmd.copy()), 0.0 if k == 0 else float(m.control_period_s))  # type: ignore[union-attr]
+            prior_x, prior_s, innov = est.prior_x, est.prior_sigma, est.innovation_var
+        signals = DetectorSignals(tick=k, time_s=float(k * m.control_period_s), reading=reading, sigma_reading=sr,
+                                  prior_x=prior_x, prior_sigma=prior_s, innovation_var=innov)
+        det_state, alarm_now = det.step(det_state, signals)
+        fresh = alarm_now & ~alarmed
+        alarm_tick[fresh] = k
+        alarmed |= fresh
+        if paper:
+            px, ps, fused_sigma = _paper_perceived(code, x[:, meas], reading, sr, prior_x, prior_s, fx, fs, alarmed)
+            if code == lockstep.MDTS:
+                reset = ~alarmed & (prior_s > sc.reliability_limit)
+                _tick_reset(reset, tm, ts, x, raw - x[:, meas], fx, fs, meas, sr)
+                resets += reset
+        else:
+            px, ps = est.x, est.sigma
+            fused_sigma = np.where(est.synced, est.sigma, np.nan)
+            resets[:] = est.synced
+        raising = controllers.step(raising, px, ps, sc.controller, aware) & ~alarmed
+        cmd = m.command(raising)
+        out.true_x[:, k] = x[:, meas]
+        out.perceived[:, k] = px
+        out.sigma[:, k] = ps
+        out.reading[:, k] = reading
+        out.model[:, k] = prior_x
+        out.model_sigma[:, k] = prior_s
+        out.fused[:, k] = fused_sigma
+        out.innovation_var[:, k] = innov
+        out.command[:, k] = raising
+        out.syncs[:, k] = resets
+    final = ts.copy() if twin_on else np.full((n, m.n_x), np.nan)
+    trace = Trace(
+        approach=name, time_s=sc.tick_times_s, true_t=out.true_x, perceived_t=out.perceived, perceived_sigma=out.sigma,
+        command=out.command, sigma_reading=np.full((n, nt), sr if (not paper or code in (lockstep.UAPT, lockstep.MDTS, lockstep.PT)) else np.nan),
+        sigma_model=out.model_sigma, sigma_fused=out.fused, syncs=out.syncs, final_twin_sigma=final, reading=out.reading,
+        model_t=out.model, innovation_var=out.innovation_var, alarm_tick=alarm_tick, detector=det.name, fault=sc.label,
+    )
+    return trace, int(events.max(initial=0))
+
+
+def _paper_perceived(
+    code: int, true_m: np.ndarray, reading: np.ndarray, sr: float, tx: np.ndarray, ts: np.ndarray,
+    fx: np.ndarray, fs: np.ndarray, alarmed: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Step 3 for a paper code: (perceived, σ, fused σ or NaN)."""
+    n = reading.shape[0]
+    nan = np.full(n, np.nan)
+    if code == lockstep.GT:
+        return true_m.copy(), np.zeros(n), nan
+    if code == lockstep.PT:
+        return reading.copy(), np.zeros(n), nan
+    if code == lockstep.UAPT:
+        return reading.copy(), np.full(n, sr), nan
+    if code == lockstep.UADT:
+        return tx.copy(), ts.copy(), nan
+    return np.where(alarmed, tx, fx), np.where(alarmed, ts, fs), np.where(alarmed, np.nan, fs)
+
+
+def _tick_reset(
+    reset: np.ndarray, tm: np.ndarray, ts: np.ndarray, x: np.ndarray, err: np.ndarray, fx: np.ndarray, fs: np.ndarray,
+    meas: int, sr: float,
+) -> None:
+    """MDTS's reset at a tick for the runs ``reset`` (the rule of :func:`_advance_paper`), in place."""
+    if not reset.any():
+        return
+    for j in range(tm.shape[1]):
+        if j == meas:
+            continue
+        sx, su = arith.u_add.py_func(tm[reset, j], ts[reset, j], x[reset, j] + err[reset], sr)
+        tm[reset, j], ts[reset, j] = sx / 2.0, np.abs(su / 2.0)
+    tm[reset, meas] = fx[reset]
+    ts[reset, meas] = fs[reset]
+
+
+def model_work(sc: ModelScenario, n_runs: int) -> int:
+    """Run-steps of one approach (the cost figure the benchmark divides by)."""
+    return int(n_runs) * sc.n_steps
+
+
+
+def run(sc: ModelScenario, approach: Approach, n_runs: int, entropy: int, detector: AnyDetector | None = None) -> Trace:
+    """All ``n_runs`` runs of a registered approach on a plant model (one-line error if it does not apply)."""
+    from twinbench.engines.harness import check_runs
+
+    runs = np.arange(check_runs(n_runs))
+    if detector is not None and getattr(detector, "kind", None) != detectors.NONE and not approach.uses_twin:
+        raise TwinbenchError(f"approach {approach.name} has no model for detector {detector.name} to watch")
+    if approach.code is not None:
+        return run_model(sc, approach.name, approach.code, None, runs, int(entropy), detector, approach.uncertainty_aware)
+    return run_model(sc, approach.name, None, approach.make_model_estimator(sc.model), runs, int(entropy), detector)

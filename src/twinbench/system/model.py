@@ -1,0 +1,238 @@
+"""The plant-model protocol: what a plant other than the incubator provides to every engine.
+
+A :class:`PlantModel` is a frozen record: states, the one switched actuator, the measured and
+controlled state, parameters (truth, the twin's estimate and its σ's, each with a name and a
+source), the initial states, the clock, the controller band, the sensor, the plant's faults, and
+two compiled right-hand sides of dx/dt = f(x, c, θ) (c ∈ {0, 1} the actuator command):
+
+``derivative(x, c, theta, out)``
+    crisp f, for the true plant, the Kalman baselines and the linear twin (forward Euler at
+    ``solver_step_s``);
+``derivative_ureal(xm, xs, c, tm, ts, out_m, out_s)``
+    the same f evaluated in the paper's UReal arithmetic (:mod:`twinbench.core.arith`: every
+    operation independent, σ by root-sum-square), for the paper-semantics twin (UADT, MDTS).
+
+Both are numba ``cfunc`` objects of the signatures :data:`DERIVATIVE_SIG` and :data:`UREAL_SIG`
+(:func:`derivative` and :func:`derivative_ureal` wrap a plain Python function): the engines take
+them as first-class function arguments, so each kernel is compiled once for every plant and cached.
+Evaluated with all σ's zero, ``derivative_ureal`` must return ``derivative`` (tests check it per
+plant): the two are one model written twice, the second time with the paper's rules.
+
+The controller is the paper's bang-bang rule (:func:`twinbench.core.arith.switch`) on the measured
+state x_m with the band [lower, upper]: its state "raising" turns on at x_m ≤ lower (classical) or
+P(X_m ≤ lower) ≥ confidence (uncertainty-aware) and off at x_m ≥ upper / P(X_m ≥ upper) ≥
+confidence. ``command_raises`` maps it to the actuator: True (heater, pump) — c = raising; False
+(a drain valve) — c = not raising, so the valve opens at the upper level and closes at the lower.
+
+Faults (:class:`ParameterFault`, :class:`StuckActuator`) act on the true plant only; the sensor
+faults (bias, stuck reading) are the shared ones of :mod:`twinbench.system.faults`.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+from numba import cfunc, types
+
+from twinbench.core.errors import TwinbenchError, require_finite, require_non_negative, require_positive
+from twinbench.system.sensors import AveragedSensor
+
+DERIVATIVE_SIG = types.void(types.float64[::1], types.float64, types.float64[::1], types.float64[::1])
+"""``f(x, c, theta, out)``: x (n_x,), command c (0.0 / 1.0), parameters (n_θ,), writes dx/dt (n_x,)."""
+UREAL_SIG = types.void(
+    types.float64[::1], types.float64[::1], types.float64, types.float64[::1], types.float64[::1],
+    types.float64[::1], types.float64[::1],
+)
+"""``f(xm, xs, c, tm, ts, out_m, out_s)``: the derivative in UReal arithmetic (means and σ's)."""
+DERIVATIVE_TYPE = types.FunctionType(DERIVATIVE_SIG)
+UREAL_TYPE = types.FunctionType(UREAL_SIG)
+
+
+def derivative(py: Callable[..., None]) -> object:
+    """A crisp right-hand side compiled as a cached ``cfunc`` of :data:`DERIVATIVE_SIG`."""
+    return cfunc(DERIVATIVE_SIG, cache=True, error_model="numpy")(py)
+
+
+def derivative_ureal(py: Callable[..., None]) -> object:
+    """A UReal right-hand side compiled as a cached ``cfunc`` of :data:`UREAL_SIG`."""
+    return cfunc(UREAL_SIG, cache=True, error_model="numpy")(py)
+
+
+@dataclass(frozen=True)
+class ParameterFault:
+    """From ``start_s`` on, true parameter ``param`` becomes ``value`` (absolute) or ×``factor``."""
+
+    name: str
+    description: str
+    param: str
+    factor: float | None = None
+    value: float | None = None
+
+    def __post_init__(self) -> None:
+        if (self.factor is None) == (self.value is None):
+            raise TwinbenchError(f"fault {self.name}: give exactly one of factor and value")
+
+
+@dataclass(frozen=True)
+class StuckActuator:
+    """From ``start_s`` on, the true actuator stays at ``command`` (0 or 1) whatever is commanded."""
+
+    name: str
+    description: str
+    command: int
+
+    def __post_init__(self) -> None:
+        if self.command not in (0, 1):
+            raise TwinbenchError(f"fault {self.name}: command must be 0 or 1, got {self.command!r}")
+
+
+PlantFault = ParameterFault | StuckActuator
+
+
+@dataclass(frozen=True)
+class Parameter:
+    """One model parameter: its truth, the twin's estimate ± σ, its unit and where it comes from."""
+
+    name: str
+    unit: str
+    truth: float
+    twin: float
+    twin_sigma: float
+    source: str
+
+    def __post_init__(self) -> None:
+        require_finite(f"parameter {self.name} truth", self.truth)
+        require_finite(f"parameter {self.name} twin", self.twin)
+        require_non_negative(f"parameter {self.name} twin_sigma", self.twin_sigma)
+
+
+@dataclass(frozen=True)
+class PlantModel:
+    """A plant for the generic engines (see the module docstring). Lengths: n_x states, n_θ parameters."""
+
+    name: str
+    description: str
+    """One line (``twinbench list``)."""
+    source: str
+    """Where the model and its numbers come from."""
+    state_names: tuple[str, ...]
+    unit: str
+    """Unit of the states and of the reading (e.g. "m")."""
+    measured: int
+    """Index of the measured and controlled state."""
+    actuator: str
+    """Name of the switched input (e.g. "valve", "pump")."""
+    command_raises: bool
+    """True: c = 1 raises x_m (heater, pump); False: c = 1 lowers it (drain valve)."""
+    parameters: tuple[Parameter, ...]
+    truth_x0: tuple[float, ...]
+    twin_x0: tuple[float, ...]
+    twin_x0_sigma: tuple[float, ...]
+    solver_step_s: float
+    control_period_s: float
+    duration_s: float
+    lower: float
+    upper: float
+    sensor: AveragedSensor
+    reliability_limit: float
+    """MDTS resets when the twin's σ of x_m exceeds this (state unit)."""
+    derivative: object = field(repr=False)
+    derivative_ureal: object = field(repr=False)
+    faults: tuple[PlantFault, ...] = ()
+    fault_time_s: float = 0.0
+    """When the plant's faults start in the study (s)."""
+    confidence: float = 0.95
+    """Confidence c of the uncertainty-aware controller."""
+    q_model: tuple[float, ...] = ()
+    """Additive process noise of the Kalman baselines per control period (state unit², per state;
+    empty: none)."""
+
+    def __post_init__(self) -> None:
+        nx = len(self.state_names)
+        for label, v in (("truth_x0", self.truth_x0), ("twin_x0", self.twin_x0), ("twin_x0_sigma", self.twin_x0_sigma)):
+            if len(v) != nx:
+                raise TwinbenchError(f"plant {self.name}: {label} has {len(v)} values for {nx} states")
+        if self.q_model and len(self.q_model) != nx:
+            raise TwinbenchError(f"plant {self.name}: q_model has {len(self.q_model)} values for {nx} states")
+        if not 0 <= self.measured < nx:
+            raise TwinbenchError(f"plant {self.name}: measured={self.measured} is not a state index")
+        for label in ("solver_step_s", "control_period_s", "duration_s", "reliability_limit"):
+            require_positive(f"plant {self.name} {label}", getattr(self, label))
+        if not self.lower < self.upper:
+            raise TwinbenchError(f"plant {self.name}: lower={self.lower} must be below upper={self.upper}")
+        steps = self.control_period_s / self.solver_step_s
+        if abs(steps - round(steps)) > 1e-9 * steps:
+            raise TwinbenchError(f"plant {self.name}: control_period_s is not a whole number of solver steps")
+        names = [p.name for p in self.parameters]
+        for f in self.faults:
+            if isinstance(f, ParameterFault) and f.param not in names:
+                raise TwinbenchError(f"plant {self.name}: fault {f.name} names unknown parameter {f.param!r}")
+        for label, fn in (("derivative", self.derivative), ("derivative_ureal", self.derivative_ureal)):
+            if not hasattr(fn, "address"):
+                raise TwinbenchError(f"plant {self.name}: {label} must be a numba cfunc (twinbench.system.model.{label})")
+
+    # --- shapes and arrays --------------------------------------------------------------------
+
+    @property
+    def n_x(self) -> int:
+        return len(self.state_names)
+
+    @property
+    def param_names(self) -> tuple[str, ...]:
+        return tuple(p.name for p in self.parameters)
+
+    def truth_params(self) -> np.ndarray:
+        return np.array([p.truth for p in self.parameters])
+
+    def twin_params(self) -> np.ndarray:
+        return np.array([p.twin for p in self.parameters])
+
+    def twin_sigmas(self) -> np.ndarray:
+        return np.array([p.twin_sigma for p in self.parameters])
+
+    @property
+    def steps_per_tick(self) -> int:
+        return int(round(self.control_period_s / self.solver_step_s))
+
+    @property
+    def sigma_reading(self) -> float:
+        return float(self.sensor.sigma_c)
+
+    def fault(self, name: str) -> PlantFault:
+        """The plant's fault called ``name`` (one-line error naming the known ones)."""
+        for f in self.faults:
+            if f.name == name:
+                return f
+        known = ", ".join(f.name for f in self.faults) or "none"
+        raise TwinbenchError(f"plant {self.name}: unknown fault {name!r} (known: {known})")
+
+    def command(self, raising: np.ndarray) -> np.ndarray:
+        """Actuator command (0/1 float) of the controller state ``raising`` (bool)."""
+        return np.where(raising, 1.0, 0.0) if self.command_raises else np.where(raising, 0.0, 1.0)
+
+
+def reference_solution(
+    model: PlantModel, x0: np.ndarray, theta: np.ndarray, commands: np.ndarray, rtol: float = 1e-10, atol: float = 1e-12
+) -> np.ndarray:
+    """The true plant by an adaptive solver (scipy ``solve_ivp``, DOP853), command held per tick.
+
+    ``commands`` (n_ticks,) is the command over each control period; returns the state at the end
+    of each period, (n_ticks, n_x). The reference against which forward Euler is checked.
+    """
+    from scipy.integrate import solve_ivp
+
+    from twinbench.system import model_kernels
+
+    x = np.array(x0, dtype=float)
+    out = np.empty((len(commands), model.n_x))
+    th = np.ascontiguousarray(theta, dtype=float)
+    for k, c in enumerate(commands):
+        def fun(_t: float, y: np.ndarray, c: float = float(c)) -> np.ndarray:
+            return model_kernels.rhs_batch(model, y[None, :], np.array([c]), th[None, :])[0]
+
+        sol = solve_ivp(fun, (0.0, model.control_period_s), x, method="DOP853", rtol=rtol, atol=atol)
+        x = sol.y[:, -1]
+        out[k] = x
+    return out

@@ -1,0 +1,114 @@
+"""Compiled building blocks on a :class:`~twinbench.system.model.PlantModel`'s right-hand sides.
+
+Every function takes the plant's ``cfunc`` (crisp ``derivative`` or ``derivative_ureal``) as a
+first-class function argument, so each is compiled once for all plants and cached (numba types the
+argument by its signature, not by the function). Rows are runs (or sigma points, or Monte Carlo
+samples): x (m, n_x), c (m,), theta (m, n_θ), all C-contiguous float64.
+
+* forward Euler of the crisp model, x ← x + h f(x, c, θ), the one definition used by the true
+  plant, the Kalman baselines, the linear twin and the Monte Carlo check: :func:`euler_rows`,
+  and with the fault schedule of the true plant: :func:`advance_truth_rows`;
+* one Euler step in UReal arithmetic (the paper's twin), x ± σ ← (x ± σ) + (f ± σ_f)·h, then the
+  authors' numerical-error term added to every σ: :func:`ureal_euler`.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+from twinbench.core.arith import u_add, u_scale
+
+
+@njit(cache=True, error_model="numpy")
+def rhs_rows(f, x: np.ndarray, c: np.ndarray, theta: np.ndarray) -> np.ndarray:  # type: ignore[no-untyped-def]
+    """dx/dt for every row: (m, n_x)."""
+    out = np.empty_like(x)
+    for i in range(x.shape[0]):
+        f(x[i], c[i], theta[i], out[i])
+    return out
+
+
+@njit(cache=True, error_model="numpy")
+def euler_rows(f, x: np.ndarray, c: np.ndarray, theta: np.ndarray, n_steps: int, h: float) -> np.ndarray:  # type: ignore[no-untyped-def]
+    """``n_steps`` forward-Euler steps of every row, command and parameters held: (m, n_x)."""
+    m, nx = x.shape
+    out = x.copy()
+    d = np.empty(nx)
+    for i in range(m):
+        xi = out[i]
+        for _ in range(n_steps):
+            f(xi, c[i], theta[i], d)
+            for j in range(nx):
+                xi[j] = xi[j] + h * d[j]
+    return out
+
+
+@njit(cache=True, error_model="numpy")
+def advance_truth_rows(  # type: ignore[no-untyped-def]
+    f, x: np.ndarray, c: np.ndarray, theta: np.ndarray, change_steps: np.ndarray, change_params: np.ndarray,
+    stuck_step: int, stuck_cmd: float, k0: int, n_steps: int, h: float,
+) -> None:
+    """The true plant of every run over solver steps k0 .. k0 + n_steps − 1, in place.
+
+    From step ``change_steps[q]`` on run r's parameters are ``change_params[r, q]`` (else
+    ``theta[r]``); from ``stuck_step`` on (−1: never) the actuator is ``stuck_cmd`` whatever ``c``.
+    """
+    nx = x.shape[1]
+    nq = change_steps.shape[0]
+    d = np.empty(nx)
+    for r in range(x.shape[0]):
+        xr = x[r]
+        q = 0
+        while q < nq and change_steps[q] <= k0:
+            q += 1
+        th = theta[r] if q == 0 else change_params[r, q - 1]
+        for k in range(k0, k0 + n_steps):
+            if q < nq and k >= change_steps[q]:
+                th = change_params[r, q]
+                q += 1
+            cmd = stuck_cmd if (stuck_step >= 0 and k >= stuck_step) else c[r]
+            f(xr, cmd, th, d)
+            for j in range(nx):
+                xr[j] = xr[j] + h * d[j]
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def ureal_euler(  # type: ignore[no-untyped-def]
+    fu, xm: np.ndarray, xs: np.ndarray, c: float, tm: np.ndarray, ts: np.ndarray, h: float,
+    numerical_error: float, dm: np.ndarray, ds: np.ndarray,
+) -> None:
+    """One Euler step of one twin in UReal arithmetic, in place (``dm``, ``ds``: scratch (n_x,))."""
+    fu(xm, xs, c, tm, ts, dm, ds)
+    for j in range(xm.shape[0]):
+        ax, au = u_scale(dm[j], ds[j], h)
+        xm[j], s = u_add(xm[j], xs[j], ax, au)
+        xs[j] = s + numerical_error
+
+
+@njit(cache=True, error_model="numpy")
+def ureal_euler_rows(  # type: ignore[no-untyped-def]
+    fu, xm: np.ndarray, xs: np.ndarray, c: np.ndarray, tm: np.ndarray, ts: np.ndarray, n_steps: int, h: float,
+    numerical_error: float,
+) -> None:
+    """``n_steps`` UReal Euler steps of every row, in place (UADT's open-loop propagation)."""
+    nx = xm.shape[1]
+    dm = np.empty(nx)
+    ds = np.empty(nx)
+    for i in range(xm.shape[0]):
+        for _ in range(n_steps):
+            ureal_euler(fu, xm[i], xs[i], c[i], tm[i], ts[i], h, numerical_error, dm, ds)
+
+
+def rhs_batch(model: object, x: np.ndarray, c: np.ndarray, theta: np.ndarray) -> np.ndarray:
+    """:func:`rhs_rows` of a :class:`~twinbench.system.model.PlantModel` (contiguous float copies)."""
+    return rhs_rows(model.derivative, _c2(x), np.ascontiguousarray(c, dtype=float), _c2(theta))  # type: ignore[attr-defined]
+
+
+def euler_batch(model: object, x: np.ndarray, c: np.ndarray, theta: np.ndarray, n_steps: int, h: float) -> np.ndarray:
+    """:func:`euler_rows` of a plant model."""
+    return euler_rows(model.derivative, _c2(x), np.ascontiguousarray(c, dtype=float), _c2(theta), int(n_steps), float(h))  # type: ignore[attr-defined]
+
+
+def _c2(a: np.ndarray) -> np.ndarray:
+    return np.ascontiguousarray(np.atleast_2d(a), dtype=float)

@@ -1,0 +1,238 @@
+"""Two more plants through the plant-model protocol (:mod:`twinbench.system.model`).
+
+``water-tank`` — the INTO-CPS single water tank
+    Source: INTO-CPS-Association/example-single_watertank, the OpenModelica port of its 20-sim
+    tank (package ``WaterTank``, model ``SingleWaterTank``: area 1 m², gravity 9.81, density 1,
+    inflow ``fs_phi`` 1.0, drain resistance ``drain_r`` 9; ``der(volume) = fs_phi −
+    valve · g ρ volume / drain_r``), and the controller thresholds of its multi-model
+    ``Multi-models/mm-OM/.../mm.json`` (``minlevel`` 1, ``maxlevel`` 2: the valve opens at the
+    upper level and closes below the lower one). With h = volume / area::
+
+        dh/dt = q_in / A − c · (g ρ / r) · h − k_leak · h                                 (W1)
+
+    linear in h (so its Kalman filter is exact); c = 1 is the open drain valve (it *lowers* the
+    level: ``command_raises=False``). k_leak (1/s, 0 nominal) is the leak fault's parameter.
+
+``three-tank`` — three cylindrical tanks in series with Torricelli outflows (DTS200-type)
+    The classic fault-diagnosis benchmark (Amira DTS200 laboratory plant). Tank 1 is filled by a
+    switched pump; water flows 1 → 2 → 3 → out through pipes of cross-section S_n::
+
+        q_ij  = a_ij S_n sgn(h_i − h_j) √(2 g |h_i − h_j|),   q_3 = a_3 S_n √(2 g h_3)
+        q_L   = k_L S_n √(2 g h_1)                                   (leak of tank 1, 0 nominal)
+        A dh_1/dt = c Q_p − q_12 − q_L,  A dh_2/dt = q_12 − q_23,  A dh_3/dt = q_23 − q_3      (T1)
+
+    A = 0.0154 m², S_n = 5·10⁻⁵ m², Q_p = 10⁻⁴ m³/s: the DTS200's values as quoted throughout the
+    fault-diagnosis literature (e.g. Theilliol, Noura & Ponsart 2002, ISA Transactions 41(3)); the
+    outflow coefficients a_ij differ between papers and set-ups; 0.5, 0.5 and 0.6 here are a
+    choice in the quoted range. The DTS200 measures all three levels and has two pumps; this
+    plant keeps one pump and measures (and controls) h_1 only — the protocol's single measured
+    output — so h_2 and h_3 are hidden states, like the incubator's heater temperature. The band
+    0.40–0.50 m keeps h_1 under the 0.62 m tank height.
+
+Choices, not data, as for the incubator (:func:`twinbench.system.plants.incubator`): the twin's
+parameter estimates (off the truth by about one σ, like the paper's twin), their σ's, the
+initial-state σ's, the sensors (two averaged level sensors with uniform error), the reliability
+limits (≈ 1.5 σ_reading, the paper's 0.3 °C against its 0.204 °C reading), control periods and
+run lengths, the faults' sizes and the Kalman baselines' additive process noise.
+
+UReal forms: every operation is a :mod:`twinbench.core.arith` UReal operation; divisions are
+written as products with 1/A and 1/r, as the paper's reference writes the incubator (1/C), which
+keeps away from UReal's general-division quirk (:func:`twinbench.core.arith.u_div`). Each crisp
+form evaluates the same operations in the same order, so with σ = 0 the two agree bit for bit.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from twinbench.core.arith import u_abs, u_div, u_mul, u_scale, u_sqrt, u_sub
+from twinbench.system.model import (
+    Parameter, ParameterFault, PlantModel, StuckActuator, derivative, derivative_ureal,
+)
+from twinbench.system.sensors import AveragedSensor
+
+G_M_S2 = 9.81
+"""Gravity (m/s²), as in the INTO-CPS model; crisp."""
+RHO = 1.0
+"""Liquid density of the INTO-CPS tank (its ``liquid_density`` = 1); crisp."""
+_TWO_G = 2.0 * G_M_S2
+
+
+@derivative
+def water_tank_f(x: np.ndarray, c: float, th: np.ndarray, out: np.ndarray) -> None:
+    inv_a = 1.0 / th[1]
+    a = th[0] * inv_a
+    b = (1.0 / th[2]) * (G_M_S2 * RHO)
+    drain = (b * x[0]) * c
+    leak = th[3] * x[0]
+    out[0] = (a - drain) - leak
+
+
+@derivative_ureal
+def water_tank_fu(
+    xm: np.ndarray, xs: np.ndarray, c: float, tm: np.ndarray, ts: np.ndarray, om: np.ndarray, os: np.ndarray
+) -> None:
+    ia_x, ia_u = u_div(1.0, 0.0, tm[1], ts[1])
+    a_x, a_u = u_mul(tm[0], ts[0], ia_x, ia_u)
+    ir_x, ir_u = u_div(1.0, 0.0, tm[2], ts[2])
+    b_x, b_u = u_scale(ir_x, ir_u, G_M_S2 * RHO)
+    bh_x, bh_u = u_mul(b_x, b_u, xm[0], xs[0])
+    d_x, d_u = u_scale(bh_x, bh_u, c)
+    l_x, l_u = u_mul(tm[3], ts[3], xm[0], xs[0])
+    s_x, s_u = u_sub(a_x, a_u, d_x, d_u)
+    om[0], os[0] = u_sub(s_x, s_u, l_x, l_u)
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _sign(d: float) -> float:
+    return 1.0 if d > 0.0 else (-1.0 if d < 0.0 else 0.0)
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _u_pipe(kx: float, ku: float, dx: float, du: float) -> tuple[float, float]:
+    """k · sgn(d) √(2g|d|) in UReal arithmetic (k = a·S_n)."""
+    ax, au = u_abs(dx, du)
+    sx, su = u_scale(ax, au, _TWO_G)
+    rx, ru = u_sqrt(sx, su)
+    rx, ru = u_scale(rx, ru, _sign(dx))
+    return u_mul(kx, ku, rx, ru)
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _u_outlet(kx: float, ku: float, hx: float, hu: float) -> tuple[float, float]:
+    """k √(2g max(h, 0)) in UReal arithmetic."""
+    sx, su = u_scale(max(hx, 0.0), hu, _TWO_G)
+    rx, ru = u_sqrt(sx, su)
+    return u_mul(kx, ku, rx, ru)
+
+
+@derivative
+def three_tank_f(x: np.ndarray, c: float, th: np.ndarray, out: np.ndarray) -> None:
+    # th = [A, S_n, a12, a23, a3, Q_p, k_L]
+    inv_a = 1.0 / th[0]
+    q12 = (th[2] * th[1]) * (math.sqrt(abs(x[0] - x[1]) * _TWO_G) * _sign(x[0] - x[1]))
+    q23 = (th[3] * th[1]) * (math.sqrt(abs(x[1] - x[2]) * _TWO_G) * _sign(x[1] - x[2]))
+    q3 = (th[4] * th[1]) * math.sqrt(max(x[2], 0.0) * _TWO_G)
+    ql = (th[6] * th[1]) * math.sqrt(max(x[0], 0.0) * _TWO_G)
+    pump = th[5] * c
+    out[0] = inv_a * ((pump - q12) - ql)
+    out[1] = inv_a * (q12 - q23)
+    out[2] = inv_a * (q23 - q3)
+
+
+@derivative_ureal
+def three_tank_fu(
+    xm: np.ndarray, xs: np.ndarray, c: float, tm: np.ndarray, ts: np.ndarray, om: np.ndarray, os: np.ndarray
+) -> None:
+    ia_x, ia_u = u_div(1.0, 0.0, tm[0], ts[0])
+    k12_x, k12_u = u_mul(tm[2], ts[2], tm[1], ts[1])
+    k23_x, k23_u = u_mul(tm[3], ts[3], tm[1], ts[1])
+    k3_x, k3_u = u_mul(tm[4], ts[4], tm[1], ts[1])
+    kl_x, kl_u = u_mul(tm[6], ts[6], tm[1], ts[1])
+    d12_x, d12_u = u_sub(xm[0], xs[0], xm[1], xs[1])
+    d23_x, d23_u = u_sub(xm[1], xs[1], xm[2], xs[2])
+    q12_x, q12_u = _u_pipe(k12_x, k12_u, d12_x, d12_u)
+    q23_x, q23_u = _u_pipe(k23_x, k23_u, d23_x, d23_u)
+    q3_x, q3_u = _u_outlet(k3_x, k3_u, xm[2], xs[2])
+    ql_x, ql_u = _u_outlet(kl_x, kl_u, xm[0], xs[0])
+    p_x, p_u = u_scale(tm[5], ts[5], c)
+    n1_x, n1_u = u_sub(p_x, p_u, q12_x, q12_u)
+    n1_x, n1_u = u_sub(n1_x, n1_u, ql_x, ql_u)
+    n2_x, n2_u = u_sub(q12_x, q12_u, q23_x, q23_u)
+    n3_x, n3_u = u_sub(q23_x, q23_u, q3_x, q3_u)
+    om[0], os[0] = u_mul(ia_x, ia_u, n1_x, n1_u)
+    om[1], os[1] = u_mul(ia_x, ia_u, n2_x, n2_u)
+    om[2], os[2] = u_mul(ia_x, ia_u, n3_x, n3_u)
+
+
+def water_tank() -> PlantModel:
+    """The INTO-CPS single water tank: level kept between 1 and 2 m by an on/off drain valve."""
+    f, fu = water_tank_f, water_tank_fu
+    src = "INTO-CPS-Association/example-single_watertank (WaterTank.SingleWaterTank, mm-OM mm.json)"
+    return PlantModel(
+        name="water-tank",
+        description="INTO-CPS single water tank: level (m) kept in 1-2 m by an on/off drain valve; linear (W1)",
+        source=src,
+        state_names=("level",),
+        unit="m",
+        measured=0,
+        actuator="valve",
+        command_raises=False,
+        parameters=(
+            Parameter("q_in_m3_per_s", "m³/s", 1.0, 1.01, 0.01, f"{src}: fs_phi = 1.0; twin ± 1 % (choice)"),
+            Parameter("area_m2", "m²", 1.0, 1.0, 0.005, f"{src}: area = 1.0; twin ± 0.5 % (choice)"),
+            Parameter("drain_r", "Pa·s/m³", 9.0, 9.1, 0.18, f"{src}: drain_r = 9; twin ± 2 % (choice)"),
+            Parameter("leak_per_s", "1/s", 0.0, 0.0, 0.0, "leak fault's parameter; 0 nominal"),
+        ),
+        truth_x0=(1.5,),
+        twin_x0=(1.5,),
+        twin_x0_sigma=(0.01,),
+        solver_step_s=0.001,
+        control_period_s=0.1,
+        duration_s=100.0,
+        lower=1.0,
+        upper=2.0,
+        sensor=AveragedSensor(half_width_c=0.02, n_sensors=2, quantisation_c=0.0),
+        reliability_limit=0.012,
+        derivative=f,
+        derivative_ureal=fu,
+        faults=(
+            ParameterFault("leak", "a leak draining 0.2 h m/s from the tank", "leak_per_s", value=0.2),
+            ParameterFault("clogged-drain", "the drain's resistance tripled", "drain_r", factor=3.0),
+            StuckActuator("stuck-valve", "the drain valve stuck closed", command=0),
+        ),
+        fault_time_s=50.0,
+        q_model=(1e-3**2,),
+    )
+
+
+def three_tank() -> PlantModel:
+    """Three tanks in series (DTS200-type), Torricelli outflows; pump on/off keeps h1 in 0.40-0.50 m."""
+    f, fu = three_tank_f, three_tank_fu
+    dts = "DTS200 three-tank system (Amira), values as quoted in e.g. Theilliol, Noura & Ponsart 2002"
+    return PlantModel(
+        name="three-tank",
+        description="three tanks in series (DTS200-type), Torricelli outflows (T1), pump on/off keeps h1 in 0.40-0.50 m; nonlinear",
+        source=dts,
+        state_names=("h1", "h2", "h3"),
+        unit="m",
+        measured=0,
+        actuator="pump",
+        command_raises=True,
+        parameters=(
+            Parameter("area_m2", "m²", 0.0154, 0.0154, 0.0154 * 0.005, f"{dts}: A = 0.0154 m²; twin ± 0.5 % (choice)"),
+            Parameter("pipe_area_m2", "m²", 5e-5, 5e-5, 5e-7, f"{dts}: S_n = 5e-5 m²; twin ± 1 % (choice)"),
+            Parameter("a12", "1", 0.5, 0.51, 0.01, "outflow coefficient 1→2, choice in the quoted range; twin ± 2 %"),
+            Parameter("a23", "1", 0.5, 0.5, 0.01, "outflow coefficient 2→3, choice; twin ± 2 %"),
+            Parameter("a3", "1", 0.6, 0.6, 0.012, "outflow coefficient of tank 3, choice; twin ± 2 %"),
+            Parameter("pump_m3_per_s", "m³/s", 1e-4, 1.01e-4, 1e-6, f"{dts}: Q_max = 1e-4 m³/s; twin ± 1 % (choice)"),
+            Parameter("leak1", "1", 0.0, 0.0, 0.0, "leak fault's parameter (a hole of k_L S_n in tank 1); 0 nominal"),
+        ),
+        truth_x0=(0.40, 0.25, 0.10),
+        twin_x0=(0.40, 0.25, 0.10),
+        twin_x0_sigma=(0.002, 0.005, 0.005),
+        solver_step_s=0.001,
+        control_period_s=1.0,
+        duration_s=1200.0,
+        lower=0.40,
+        upper=0.50,
+        sensor=AveragedSensor(half_width_c=0.005, n_sensors=2, quantisation_c=0.0),
+        reliability_limit=0.003,
+        derivative=f,
+        derivative_ureal=fu,
+        faults=(
+            ParameterFault("leak", "a leak in tank 1 (a hole of 0.3 S_n)", "leak1", value=0.3),
+            ParameterFault("clogged-pipe", "the pipe 1→2 clogged to 30 % of its flow", "a12", factor=0.3),
+            ParameterFault("pump-loss", "the pump delivers half its flow", "pump_m3_per_s", factor=0.5),
+            StuckActuator("stuck-pump", "the pump stuck off", command=0),
+        ),
+        fault_time_s=600.0,
+        q_model=(2e-4**2, 2e-4**2, 2e-4**2),
+    )
+
+
+MODELS = {"water-tank": water_tank, "three-tank": three_tank}
+"""The plant models defined here: name -> factory."""
