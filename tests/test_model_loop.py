@@ -105,3 +105,19 @@ def test_bad_scenarios_are_one_line_errors() -> None:
         ml.ModelScenario(m, 10.0, 0.01, fault="leak", fault_start_s=20.0)
     with pytest.raises(TwinbenchError, match="lower"):
         dataclasses.replace(m, lower=3.0)
+
+
+@pytest.mark.parametrize("code_name", ["GT", "PT", "UAPT", "UADT", "MDTS"])
+@pytest.mark.parametrize("make", [tanks.water_tank, tanks.three_tank])
+def test_compiled_paper_loop_equals_the_stepwise_loop(make, code_name: str) -> None:  # type: ignore[no-untyped-def]
+    from twinbench.detectors import base as detectors
+
+    m = make()
+    sc = _short(make, 20.0 if m.name == "water-tank" else 200.0, fault=m.faults[0].name,
+                fault_start_s=10.0 if m.name == "water-tank" else 100.0)
+    a = approach(code_name)
+    det = detectors.detector("nis") if a.uses_twin else None
+    fast = ml.run_model(sc, a.name, a.code, None, np.arange(3), 3, det, a.uncertainty_aware)
+    slow = ml.run_model(sc, a.name, a.code, None, np.arange(3), 3, det, a.uncertainty_aware, stepwise=True)
+    for f in ("true_t", "perceived_t", "perceived_sigma", "command", "syncs", "model_t", "alarm_tick", "reading"):
+        assert np.allclose(getattr(fast, f), getattr(slow, f), rtol=1e-12, atol=1e-12, equal_nan=True), f

@@ -34,7 +34,8 @@ import numpy as np
 from numba import njit
 
 from twinbench.core import arith
-from twinbench.core.arith import fuse, sensor_fault, sensor_read, u_add, u_div
+from twinbench.core.arith import fuse, sensor_fault, sensor_read, switch, u_add, u_div
+from twinbench.detectors.base import detector_tick
 from twinbench.core.errors import TwinbenchError
 from twinbench.detectors import base as detectors
 from twinbench.detectors.base import AnyDetector, DetectorSignals
@@ -213,6 +214,189 @@ def _advance_paper(  # type: ignore[no-untyped-def]
                 resets[r] += 1
 
 
+class PaperLoop(NamedTuple):
+    """Clock, controller and approach of :func:`_paper_kernel`."""
+
+    code: int
+    n_steps: int
+    steps_per_tick: int
+    h: float
+    lower: float
+    upper: float
+    aware: bool
+    confidence: float
+    command_raises: bool
+
+
+class PaperOut(NamedTuple):
+    """Per tick (n_runs, n_ticks) unless said; written, never read."""
+
+    true_x: np.ndarray
+    perceived: np.ndarray
+    sigma: np.ndarray
+    reading: np.ndarray
+    model: np.ndarray
+    model_sigma: np.ndarray
+    fused: np.ndarray
+    command: np.ndarray
+    syncs: np.ndarray
+    alarm_tick: np.ndarray
+    """(n_runs,)"""
+    final_sigma: np.ndarray
+    """(n_runs, n_x)"""
+    events_used: np.ndarray
+    """(n_runs,)"""
+
+
+@njit(cache=True, error_model="numpy")
+def _paper_kernel(  # type: ignore[no-untyped-def]
+    f, fu, x0: np.ndarray, truth: TruthSpec, tx0: np.ndarray, ts0: np.ndarray, twin: PaperSpec, loop: PaperLoop,
+    tick_u: np.ndarray, det: lockstep.DetectorSpec, out: PaperOut,
+) -> None:
+    """The whole closed loop of a paper code, compiled (steps 1-5 of the module docstring, every
+    solver step of every run): the lock-step semantics of :mod:`twinbench.engines.lockstep` for
+    any plant. Same numbers as stepping :func:`_advance_paper` tick by tick."""
+    n, nx = x0.shape
+    nq = truth.change_steps.shape[0]
+    meas = twin.measured
+    code = loop.code
+    twin_on = code == lockstep.UADT or code == lockstep.MDTS
+    d = np.empty(nx)
+    dm = np.empty(nx)
+    ds = np.empty(nx)
+    for r in range(n):
+        xr = x0[r].copy()
+        tm = tx0[r].copy()
+        ts = ts0[r].copy()
+        raising = False
+        cmd = 1.0 if (raising == loop.command_raises) else 0.0
+        alarmed = False
+        last = np.nan
+        events = 0
+        count = 0
+        gp = 0.0
+        gn = 0.0
+        out.alarm_tick[r] = -1
+        q = 0
+        th = truth.theta[r]
+        for k in range(loop.n_steps):
+            if q < nq and k >= truth.change_steps[q]:
+                th = truth.change_params[r, q]
+                q += 1
+            c_true = truth.stuck_cmd if (truth.stuck_step >= 0 and k >= truth.stuck_step) else cmd
+            f(xr, c_true, th, d)
+            for j in range(nx):
+                xr[j] = xr[j] + loop.h * d[j]
+            if twin_on:
+                ureal_euler(fu, tm, ts, cmd, twin.mean[r], twin.sigma[r], loop.h, twin.numerical_error, dm, ds)
+            tick = k % loop.steps_per_tick == 0
+            mitigating = code == lockstep.MDTS and not alarmed
+            reset = mitigating and ts[meas] > twin.limit
+            if not (tick or reset):
+                continue
+            kt = k // loop.steps_per_tick
+            if tick:
+                y, err = sensor_read(xr[meas], tick_u[r, kt], twin.half_width, twin.quant)
+            else:
+                if events < twin.event_u.shape[1]:
+                    y, err = sensor_read(xr[meas], twin.event_u[r, events], twin.half_width, twin.quant)
+                else:
+                    y, err = xr[meas], 0.0
+                events += 1
+            y, last = sensor_fault(y, k, twin.bias_step, twin.bias_c, twin.stuck_step, last)
+            fx, fs = 0.0, 0.0
+            if twin_on:
+                fx, fs = fuse(y, twin.sigma_reading, tm[meas], ts[meas])
+            if tick:
+                if code == lockstep.GT:
+                    px, ps = xr[meas], 0.0
+                elif code == lockstep.PT:
+                    px, ps = y, 0.0
+                elif code == lockstep.UAPT:
+                    px, ps = y, twin.sigma_reading
+                elif code == lockstep.UADT or not mitigating:
+                    px, ps = tm[meas], ts[meas]
+                else:
+                    px, ps = fx, fs
+                if not alarmed:
+                    a, count, gp, gn = detector_tick(
+                        det.kind, det.p1, det.p2, det.n_consecutive, tm[meas] if twin_on else np.nan, ts[meas], y,
+                        twin.sigma_reading, ts[meas] * ts[meas] + twin.sigma_reading * twin.sigma_reading, count, gp, gn,
+                    )
+                    if a:
+                        alarmed = True
+                        out.alarm_tick[r] = kt
+                        if code == lockstep.MDTS:
+                            px, ps = tm[meas], ts[meas]
+                            mitigating = False
+                            reset = False
+                raising = False if alarmed else switch(raising, px, ps, loop.lower, loop.upper, loop.aware, loop.confidence)
+                cmd = 1.0 if (raising == loop.command_raises) else 0.0
+                out.true_x[r, kt] = xr[meas]
+                out.reading[r, kt] = y
+                out.model[r, kt] = tm[meas] if twin_on else np.nan
+                out.model_sigma[r, kt] = ts[meas] if twin_on else np.nan
+                out.perceived[r, kt] = px
+                out.sigma[r, kt] = ps
+                out.fused[r, kt] = fs if mitigating else np.nan
+                out.command[r, kt] = 1 if raising else 0
+            if reset:
+                for j in range(nx):
+                    if j != meas:
+                        sx, su = u_add(tm[j], ts[j], xr[j] + err, twin.sigma_reading)
+                        tm[j], ts[j] = u_div(sx, su, 2.0, 0.0)
+                tm[meas] = fx
+                ts[meas] = fs
+                out.syncs[r, kt] += 1
+        for j in range(nx):
+            out.final_sigma[r, j] = ts[j] if twin_on else np.nan
+        out.events_used[r] = events
+
+
+def _run_paper(
+    sc: ModelScenario, name: str, code: int, runs: np.ndarray, entropy: int, detector: AnyDetector | None,
+    aware: bool, pool: int,
+) -> tuple[Trace, int]:
+    """A paper code through :func:`_paper_kernel` (built-in detectors only, as the incubator's kernel)."""
+    from twinbench.detectors.base import Detector
+
+    m = sc.model
+    det = detectors.no_detector() if detector is None else detector
+    if not isinstance(det, Detector):
+        raise TwinbenchError(
+            f"detector {det.name} is a plug-in: it runs on per-tick estimators, not on {name}'s compiled kernel "
+            "(paper semantics); use a per-tick approach (e.g. MDTS-L, EKF)"
+        )
+    n, nt = len(runs), sc.n_ticks
+    sensor, sr = m.sensor, m.sigma_reading
+    bias_step, bias_c, stuck_step = _sensor_steps(sc)
+    spec = PaperSpec(
+        np.ascontiguousarray(np.tile(m.twin_params(), (n, 1))), np.ascontiguousarray(np.tile(m.twin_sigmas(), (n, 1))),
+        float(m.solver_step_s**2) if sc.numerical_error else 0.0, code == lockstep.MDTS, float(sc.reliability_limit),
+        m.measured, sr, float(sensor.half_width_c), float(sensor.quantisation_c), bias_step, bias_c, stuck_step,
+        event_uniforms(entropy, runs, pool, sensor.n_sensors),
+    )
+    loop = PaperLoop(int(code), sc.n_steps, m.steps_per_tick, float(m.solver_step_s), float(m.lower), float(m.upper),
+                     bool(aware), float(m.confidence), bool(m.command_raises))
+    out = PaperOut(*(np.full((n, nt), np.nan) for _ in range(7)), np.zeros((n, nt), dtype=np.int8),
+                   np.zeros((n, nt), dtype=np.int64), np.full(n, -1, dtype=np.int64), np.full((n, m.n_x), np.nan),
+                   np.zeros(n, dtype=np.int64))
+    tile = lambda v: np.ascontiguousarray(np.tile(np.asarray(v, dtype=float), (n, 1)))  # noqa: E731
+    _paper_kernel(m.derivative, m.derivative_ureal, tile(m.truth_x0), _schedule(sc, n), tile(m.twin_x0),
+                  tile(m.twin_x0_sigma), spec, loop, tick_uniforms(entropy, runs, nt, sensor.n_sensors),
+                  lockstep.DetectorSpec(int(det.kind), float(det.p1), float(det.p2), int(det.n_consecutive)), out)
+    twin_on = code in (lockstep.UADT, lockstep.MDTS)
+    uses_reading = code in (lockstep.PT, lockstep.UAPT, lockstep.MDTS)
+    trace = Trace(
+        approach=name, time_s=sc.tick_times_s, true_t=out.true_x, perceived_t=out.perceived, perceived_sigma=out.sigma,
+        command=out.command, sigma_reading=np.full((n, nt), sr if uses_reading else np.nan), sigma_model=out.model_sigma,
+        sigma_fused=out.fused, syncs=out.syncs, final_twin_sigma=out.final_sigma, reading=out.reading, model_t=out.model,
+        innovation_var=out.model_sigma**2 + sr**2 if twin_on else np.full((n, nt), np.nan), alarm_tick=out.alarm_tick,
+        detector=det.name, fault=sc.label,
+    )
+    return trace, int(out.events_used.max(initial=0))
+
+
 class _Outputs(NamedTuple):
     true_x: np.ndarray
     perceived: np.ndarray
@@ -233,16 +417,24 @@ def _outputs(n: int, nt: int) -> _Outputs:
 
 def run_model(
     sc: ModelScenario, name: str, code: int | None, estimator: TickEstimator | None, runs: np.ndarray, entropy: int,
-    detector: AnyDetector | None = None, aware: bool = False,
+    detector: AnyDetector | None = None, aware: bool = False, stepwise: bool = False,
 ) -> Trace:
     """The given runs of one approach on ``sc``: a paper code (GT, PT, UAPT, UADT, MDTS) or an estimator.
+
+    A paper code runs in the compiled :func:`_paper_kernel`; ``stepwise=True`` runs it through the
+    per-tick Python loop instead (:func:`_advance_paper` between ticks, plug-in detectors allowed):
+    the same numbers, tested.
 
     ``aware`` is the controller of a paper code (the estimator's own ``uncertainty_aware`` otherwise).
     A paper-semantics MDTS that draws more between-tick readings than pre-drawn reruns with a larger pool.
     """
     pool = 64
     while True:
-        trace, used = _run(sc, name, code, estimator, np.asarray(runs, dtype=np.int64), int(entropy), detector, aware, pool)
+        runs = np.asarray(runs, dtype=np.int64)
+        if code is not None and not stepwise:
+            trace, used = _run_paper(sc, name, code, runs, int(entropy), detector, aware, pool)
+        else:
+            trace, used = _run(sc, name, code, estimator, runs, int(entropy), detector, aware, pool)
         if used <= pool:
             return trace
         pool = 2 * used
@@ -290,6 +482,9 @@ def _run(  # noqa: C901 - one tick loop; the steps are the module docstring's 1-
         if paper:
             _advance_paper(m.derivative, m.derivative_ureal, x, cmd, truth, tm, ts, spec, ~alarmed & spec.mdts,
                            k0, steps, h, last_reading, events, resets)
+            if k > 0:  # between-tick resets count at the tick before them (k // steps_per_tick, as lockstep)
+                out.syncs[:, k - 1] += resets
+            resets[:] = 0
         else:
             advance_truth_rows(m.derivative, x, cmd, truth.theta, truth.change_steps, truth.change_params,
                                truth.stuck_step, truth.stuck_cmd, k0, steps, h)
