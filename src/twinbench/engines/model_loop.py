@@ -279,6 +279,8 @@ def _paper_kernel(  # type: ignore[no-untyped-def]
         out.alarm_tick[r] = -1
         q = 0
         th = truth.theta[r]
+        pm = twin.mean[r]
+        pu = twin.sigma[r]
         for k in range(loop.n_steps):
             if q < nq and k >= truth.change_steps[q]:
                 th = truth.change_params[r, q]
@@ -288,7 +290,7 @@ def _paper_kernel(  # type: ignore[no-untyped-def]
             for j in range(nx):
                 xr[j] = xr[j] + loop.h * d[j]
             if twin_on:
-                ureal_euler(fu, tm, ts, cmd, twin.mean[r], twin.sigma[r], loop.h, twin.numerical_error, dm, ds)
+                ureal_euler(fu, tm, ts, cmd, pm, pu, loop.h, twin.numerical_error, dm, ds)
             tick = k % loop.steps_per_tick == 0
             mitigating = code == lockstep.MDTS and not alarmed
             reset = mitigating and ts[meas] > twin.limit

@@ -348,11 +348,11 @@ DESCRIPTION = (
 def add_arguments(p: argparse.ArgumentParser) -> None:
     """The options of ``reproduce plants``."""
     p.add_argument("--runs", type=base.runs, default=100, help="Monte Carlo runs per approach and plant (default 100)")
-    p.add_argument("--fault-runs", type=base.count("--fault-runs"), default=20,
+    p.add_argument("--fault-runs", type=base.whole("--fault-runs", 0), default=20,
                    help="runs per fault x detector x approach (default 20; 0: skip)")
-    p.add_argument("--front-runs", type=base.count("--front-runs"), default=20,
+    p.add_argument("--front-runs", type=base.whole("--front-runs", 0), default=20,
                    help="runs per point of the communication-accuracy front (default 20; 0: skip)")
-    p.add_argument("--mc-samples", type=base.count("--mc-samples"), default=500,
+    p.add_argument("--mc-samples", type=base.whole("--mc-samples", 0), default=500,
                    help="Monte Carlo samples of the sigma check (default 500; 0: skip)")
     p.add_argument("--plants", default=",".join(PLANTS), help=f"comma-separated (default {','.join(PLANTS)})")
     p.add_argument("--seed", type=base.seed, default=0, help="experiment seed (default 0)")

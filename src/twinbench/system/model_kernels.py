@@ -96,8 +96,9 @@ def ureal_euler_rows(  # type: ignore[no-untyped-def]
     dm = np.empty(nx)
     ds = np.empty(nx)
     for i in range(xm.shape[0]):
+        xi, si, ti, ui, ci = xm[i], xs[i], tm[i], ts[i], c[i]
         for _ in range(n_steps):
-            ureal_euler(fu, xm[i], xs[i], c[i], tm[i], ts[i], h, numerical_error, dm, ds)
+            ureal_euler(fu, xi, si, ci, ti, ui, h, numerical_error, dm, ds)
 
 
 def rhs_batch(model: object, x: np.ndarray, c: np.ndarray, theta: np.ndarray) -> np.ndarray:
