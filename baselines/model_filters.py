@@ -276,3 +276,61 @@ def make_ekf(model: PlantModel) -> BatchEKF:
 def make_ukf(model: PlantModel) -> BatchUKF:
     """UKF on a plant model (batched; filterpy's equations)."""
     return BatchUKF(model)
+
+
+# --- the event-triggered Kalman filters on a plant model ---------------------------------------
+
+
+@dataclass(frozen=True)
+class TriggeredEKF:
+    """The EKF taking the reading only where a trigger fires (:mod:`twinbench.baselines.triggered_kf`'s
+    (T1) VKF: P⁻_mm ≥ threshold²; (T2) IKF: |y − x⁻_m| ≥ threshold; (T4) PKF: every ``period``-th tick).
+
+    The update is computed for every run and selected, so a trigger that always fires is the EKF
+    bit for bit; elsewhere the posterior is the prior (no "no news" correction).
+    """
+
+    model: PlantModel
+    trigger: str
+    """"VKF", "IKF" or "PKF"."""
+    threshold: float
+    period: int = 10
+    name: str = "VKF"
+    uncertainty_aware: bool = True
+
+    def init(self, n_runs: int) -> tuple[FilterState, int]:
+        return _initial(self.model, n_runs), 0
+
+    def step(self, state: tuple[FilterState, int], reading: np.ndarray, inputs: PlantInputs,
+             interval_s: float) -> tuple[tuple[FilterState, int], TickEstimate]:
+        ekf = BatchEKF(self.model)
+        fs, tick = state
+        prior = ekf.predict(fs, np.asarray(inputs.command, dtype=float), interval_s)
+        post, est = ekf.step(fs, reading, inputs, interval_s)
+        i = self.model.measured
+        if self.trigger == "VKF":
+            fire = prior.p[:, i, i] >= self.threshold**2
+        elif self.trigger == "IKF":
+            fire = np.abs(reading - prior.x[:, i]) >= self.threshold
+        else:
+            fire = np.full(reading.shape, (tick + 1) % self.period == 0)
+        x = np.where(fire[:, None], post.x, prior.x)
+        p = np.where(fire[:, None, None], post.p, prior.p)
+        out = TickEstimate(x=x[:, i].copy(), sigma=np.sqrt(p[:, i, i]), synced=fire, prior_x=est.prior_x,
+                           prior_sigma=est.prior_sigma, innovation_var=est.innovation_var)
+        return (FilterState(x, p), tick + 1), out
+
+
+def make_vkf(model: PlantModel) -> TriggeredEKF:
+    """Variance-triggered EKF: updated when its prior σ of the measured state reaches MDTS's limit."""
+    return TriggeredEKF(model, "VKF", model.reliability_limit, name="VKF")
+
+
+def make_ikf(model: PlantModel) -> TriggeredEKF:
+    """Innovation-triggered EKF: updated when |y − x⁻| ≥ 2.45 σ_reading (the incubator's 0.5 °C over 0.204 °C)."""
+    return TriggeredEKF(model, "IKF", 2.45 * model.sigma_reading, name="IKF")
+
+
+def make_pkf(model: PlantModel) -> TriggeredEKF:
+    """Periodic EKF: updated every 10th tick."""
+    return TriggeredEKF(model, "PKF", 0.0, period=10, name="PKF")

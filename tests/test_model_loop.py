@@ -77,7 +77,7 @@ def test_mdts_resets_and_fuses_below_both() -> None:
 
 def test_incubator_only_approaches_say_so_in_one_line() -> None:
     sc = _short(tanks.three_tank, 10.0)
-    for name in ("KF", "EnKF", "PF", "VKF"):
+    for name in ("KF", "EnKF", "PF", "BUKF"):
         with pytest.raises(TwinbenchError, match=f"approach {name} does not apply to plant three-tank"):
             ml.run(sc, approach(name), 1, 0)
     from twinbench.detectors import base as detectors

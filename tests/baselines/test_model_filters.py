@@ -33,3 +33,21 @@ def test_batched_filter_equals_filterpy(make, pair) -> None:  # type: ignore[no-
         worst = max(worst, float(np.abs(sf.x - full).max()))
         worst = max(worst, float(np.abs(sf.p - np.array([f.P for f in sr])).max()))
     assert worst < 1e-9
+
+
+def test_triggered_ekf_always_firing_is_the_ekf_and_never_firing_is_open_loop() -> None:
+    from twinbench.baselines.model_filters import TriggeredEKF
+
+    m = tanks.three_tank()
+    ekf, always, never = BatchEKF(m), TriggeredEKF(m, "VKF", 0.0), TriggeredEKF(m, "IKF", np.inf)
+    se, sa, sn = ekf.init(2), always.init(2), never.init(2)
+    rng = np.random.default_rng(3)
+    for k in range(30):
+        y = 0.45 + 0.01 * rng.standard_normal(2)
+        c = PlantInputs(command=np.array([1.0, 0.0]))
+        dt = 0.0 if k == 0 else m.control_period_s
+        se, ee = ekf.step(se, y, c, dt)
+        sa, ea = always.step(sa, y, c, dt)
+        sn, en = never.step(sn, y, c, dt)
+        assert np.array_equal(ee.x, ea.x) and ea.synced.all()
+        assert not en.synced.any() and np.array_equal(en.x, en.prior_x)

@@ -76,7 +76,7 @@ class Approach:
         if self.model_factory is None:
             raise TwinbenchError(
                 f"approach {self.name} does not apply to plant {model.name}: it is written for the incubator's "
-                "model (applicable: GT, PT, UAPT, UADT, MDTS, UADT-L, MDTS-L, EKF, UKF)"
+                "model (applicable: GT, PT, UAPT, UADT, MDTS, UADT-L, MDTS-L, EKF, UKF, VKF, IKF, PKF)"
             )
         if self.builtin:
             assert isinstance(self.model_factory, str)
@@ -179,16 +179,19 @@ APPROACHES: dict[str, Approach] = {
             "VKF", "variance-triggered KF (Trimpe & D'Andrea 2014): BKF updated only when H P⁻ Hᵀ ≥ (0.3 °C)²",
             "as KF; the reading is sent only when requested by the filter's own prediction variance",
             None, True, True, True, factory="twinbench.baselines.triggered_kf:make_vkf",
+            model_factory="twinbench.baselines.model_filters:make_vkf",
         ),
         Approach(
             "IKF", "innovation-triggered (send-on-delta) KF: BKF updated only when |y − H x⁻| ≥ 0.5 °C",
             "as KF; no update (and no 'no news' correction) between triggers",
             None, True, True, True, factory="twinbench.baselines.triggered_kf:make_ikf",
+            model_factory="twinbench.baselines.model_filters:make_ikf",
         ),
         Approach(
             "PKF", "periodic KF: BKF updated every 10th tick (30 s at the paper's 3 s period)",
             "as KF; open-loop prediction between updates",
             None, True, True, True, factory="twinbench.baselines.triggered_kf:make_pkf",
+            model_factory="twinbench.baselines.model_filters:make_pkf",
         ),
         Approach(
             "VKF-F", "VKF whose output fuses every reading (state updated only when H P⁻ Hᵀ ≥ (0.3 °C)²): MDTS's pattern as a KF",

@@ -11,8 +11,9 @@ tank and the three-tank (:mod:`twinbench.system.tanks`, through :mod:`twinbench.
 3. every fault of the plant from its fault time, watched by the consistency, NIS and CUSUM
    detectors on MDTS and on the EKF: detection rate and latency; false alarms per hour on the
    nominal runs;
-4. the communication–accuracy front: MDTS at reliability limits × (0.5, 1, 2, 4), beside UADT
-   (no syncs) and the EKF (a sync every tick): syncs per hour against mean |switch error|;
+4. the communication–accuracy front: MDTS at reliability limits × (0.5, 1, 2, 4), beside MDTS-L,
+   UADT (no syncs), the EKF (a sync every tick) and the event-triggered EKFs VKF, IKF, PKF
+   (:class:`twinbench.baselines.model_filters.TriggeredEKF`): syncs per hour against mean |switch error|;
 5. the twin's σ against Monte Carlo (:func:`coverage_check`): open loop under a recorded command
    sequence, the parameters and initial state drawn from the twin's belief; coverage of the linear
    twin's and the paper twin's ±2σ of the measured state.
@@ -209,6 +210,7 @@ def front(p: _Plant, runs: int, seed: int, progress: ProgressFn | None) -> list[
     rows = []
     for label, name, factor in (
         *(("MDTS", "MDTS", f) for f in LIMIT_FACTORS), ("MDTS-L", "MDTS-L", 1.0), ("UADT", "UADT", 1.0), ("EKF", "EKF", 1.0),
+        ("VKF", "VKF", 1.0), ("IKF", "IKF", 1.0), ("PKF", "PKF", 1.0),
     ):
         if progress is not None:
             progress(f"{p.name}: front {label} x{factor:g}")
@@ -306,7 +308,7 @@ def run_study(protocol: PlantsProtocol, progress: ProgressFn | None) -> dict[str
     return out
 
 
-def figure(name: str, by: dict[str, Trace], unit: str, out_dir: Path) -> Path:
+def figure(name: str, by: dict[str, Trace], unit: str, state: str, out_dir: Path) -> Path:
     """One plant's figure in the paper's style: |switch error| per approach, and run 0 of MDTS."""
     import matplotlib
 
@@ -321,15 +323,16 @@ def figure(name: str, by: dict[str, Trace], unit: str, out_dir: Path) -> Path:
     ax1.set_ylabel(f"|perceived − true| at switches ({unit})")
     ax1.set_title(f"{name}: error at switches")
     tr = by["MDTS"]
-    t = tr.time_s
-    ax2.plot(t, tr.true_t[0], color="k", lw=1, label="true")
-    ax2.plot(t, tr.perceived_t[0], color="tab:blue", lw=0.8, label="MDTS perceived")
-    ax2.fill_between(t, tr.perceived_t[0] - 2 * tr.perceived_sigma[0], tr.perceived_t[0] + 2 * tr.perceived_sigma[0],
+    w = tr.time_s <= tr.time_s[-1] / 10  # the first tenth of the run: the ±2σ band is visible
+    t = tr.time_s[w]
+    ax2.plot(t, tr.true_t[0, w], color="k", lw=1, label="true")
+    ax2.plot(t, tr.perceived_t[0, w], color="tab:blue", lw=0.8, label="MDTS perceived")
+    ax2.fill_between(t, tr.perceived_t[0, w] - 2 * tr.perceived_sigma[0, w], tr.perceived_t[0, w] + 2 * tr.perceived_sigma[0, w],
                      color="tab:blue", alpha=0.25, label="±2σ")
     ax2.set_xlabel("time (s)")
-    ax2.set_ylabel(f"measured state ({unit})")
-    ax2.set_title("run 0, MDTS (paper semantics)")
-    ax2.legend(loc="lower right", fontsize=8)
+    ax2.set_ylabel(f"{state} ({unit})")
+    ax2.set_title(f"run 0, MDTS (paper semantics), first {t[-1]:g} s")
+    ax2.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8)
     path = out_dir / f"plant_{name}.png"
     fig.savefig(path, dpi=120)
     plt.close(fig)
@@ -392,8 +395,12 @@ def run_command(args: argparse.Namespace, argv: list[str]) -> int:
         results.write_text(tmp, "summary.json", results.dumps(summary))
         results.write_text(tmp, "manifest.json", results.dumps(results.manifest(protocol, args.seed, ["twinbench", *argv])))
         for name, by in res["traces"].items():  # type: ignore[union-attr]
-            unit = "°C" if name == "incubator" else plants.plant_model(name).unit
-            figure(name, by, unit, tmp)
+            if name == "incubator":
+                unit, state = "°C", "box temperature T"
+            else:
+                pm = plants.plant_model(name)
+                unit, state = pm.unit, f"{pm.state_names[pm.measured]} (measured)"
+            figure(name, by, unit, state, tmp)
     print(table(rows, res["paired"]))  # type: ignore[arg-type]
     for note in res["notes"]:  # type: ignore[union-attr]
         print(f"note: {note}")
