@@ -23,6 +23,7 @@ unscented transform of Φ plus Q; the sigma points are redrawn from (x⁻, P⁻)
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import NamedTuple
 
@@ -81,22 +82,24 @@ class BatchEKF:
         p = f @ state.p @ np.transpose(f, (0, 2, 1)) + _q(m, g)
         return FilterState(phi, p)
 
-    def step(self, state: FilterState, reading: np.ndarray, inputs: PlantInputs, interval_s: float) -> tuple[FilterState, TickEstimate]:
+    def update(self, prior: FilterState, reading: np.ndarray) -> tuple[FilterState, TickEstimate]:
+        """The Joseph-form update of every run with its reading (the prior is not modified)."""
         m = self.model
         i = m.measured
-        x, p = self.predict(state, np.asarray(inputs.command, dtype=float), interval_s)
+        x, p = prior
         r = m.sigma_reading ** 2
         s = p[:, i, i] + r
         k = p[:, :, i] / s[:, None]
-        nu = reading - x[:, i]
-        x_post = x + k * nu[:, None]
-        nx = m.n_x
-        ikh = np.tile(np.eye(nx), (x.shape[0], 1, 1))
+        x_post = x + k * (reading - x[:, i])[:, None]
+        ikh = np.tile(np.eye(m.n_x), (x.shape[0], 1, 1))
         ikh[:, :, i] -= k
         p_post = ikh @ p @ np.transpose(ikh, (0, 2, 1)) + r * k[:, :, None] * k[:, None, :]
         est = TickEstimate(x=x_post[:, i].copy(), sigma=np.sqrt(p_post[:, i, i]), synced=np.ones(x.shape[0], dtype=bool),
                            prior_x=x[:, i].copy(), prior_sigma=np.sqrt(p[:, i, i]), innovation_var=s)
         return FilterState(x_post, p_post), est
+
+    def step(self, state: FilterState, reading: np.ndarray, inputs: PlantInputs, interval_s: float) -> tuple[FilterState, TickEstimate]:
+        return self.update(self.predict(state, np.asarray(inputs.command, dtype=float), interval_s), reading)
 
 
 def _merwe(n: int, alpha: float = 0.5, beta: float = 2.0, kappa: float = 0.0) -> tuple[float, np.ndarray, np.ndarray]:
@@ -174,6 +177,23 @@ class _EKF(ExtendedKalmanFilter):  # type: ignore[misc]
         self.x = self.phi(self.x[:, 0])[:, None]  # type: ignore[operator]
 
 
+def _per_run(
+    filters: list, reading: np.ndarray, inputs: PlantInputs, model: PlantModel,
+    predict: Callable[[object, float], None], update: Callable[[object, float], None],
+) -> TickEstimate:
+    """One tick of a list of filterpy filters (one per run): ``predict(f, c)``, then ``update(f, y)``;
+    the estimate read from each filter's x (1-D or column), P and S."""
+    i = model.measured
+    est = {k: np.empty(len(filters)) for k in ("x", "s", "px", "ps", "iv")}
+    for r, f in enumerate(filters):
+        predict(f, float(np.asarray(inputs.command)[r]))
+        est["px"][r], est["ps"][r] = np.ravel(f.x)[i], np.sqrt(f.P[i, i])
+        update(f, float(reading[r]))
+        est["x"][r], est["s"][r], est["iv"][r] = np.ravel(f.x)[i], np.sqrt(f.P[i, i]), f.S[0, 0]
+    return TickEstimate(x=est["x"], sigma=est["s"], synced=np.ones(len(filters), dtype=bool), prior_x=est["px"],
+                        prior_sigma=est["ps"], innovation_var=est["iv"])
+
+
 @dataclass(frozen=True)
 class FilterpyEKF:
     """filterpy's ``ExtendedKalmanFilter`` per run, F and Q from the batched code's Jacobians (reference)."""
@@ -196,25 +216,22 @@ class FilterpyEKF:
 
     def step(self, state: list[_EKF], reading: np.ndarray, inputs: PlantInputs, interval_s: float) -> tuple[list[_EKF], TickEstimate]:
         m = self.model
-        i = m.measured
         hm = np.zeros((1, m.n_x))
-        hm[0, i] = 1.0
-        est = {k: np.empty(len(state)) for k in ("x", "s", "px", "ps", "iv")}
-        for r, f in enumerate(state):
-            c = float(np.asarray(inputs.command)[r])
+        hm[0, m.measured] = 1.0
+        th = _theta(m, 1)
+
+        def predict(f: _EKF, c: float) -> None:
             if interval_s > 0.0:
-                th = _theta(m, 1)
                 _, jf, jg = jacobians(m, f.x[:, 0][None, :], np.array([c]), th, interval_s, active_params(m), self.substeps)
                 f.F = jf[0]
                 f.Q = _q(m, jg)[0]
-                f.phi = lambda x, c=c, th=th: tick_map(m, x[None, :], np.array([c]), th, interval_s, self.substeps)[0]
+                f.phi = lambda x: tick_map(m, x[None, :], np.array([c]), th, interval_s, self.substeps)[0]
                 f.predict()
-            est["px"][r], est["ps"][r] = f.x[i, 0], np.sqrt(f.P[i, i])
-            f.update(np.array([reading[r]]), HJacobian=lambda _x: hm, Hx=lambda x: x[[i]])
-            est["x"][r], est["s"][r], est["iv"][r] = f.x[i, 0], np.sqrt(f.P[i, i]), f.S[0, 0]
-        n = len(state)
-        return state, TickEstimate(x=est["x"], sigma=est["s"], synced=np.ones(n, dtype=bool), prior_x=est["px"],
-                                   prior_sigma=est["ps"], innovation_var=est["iv"])
+
+        def update(f: _EKF, y: float) -> None:
+            f.update(np.array([y]), HJacobian=lambda _x: hm, Hx=lambda x: x[[m.measured]])
+
+        return state, _per_run(state, reading, inputs, m, predict, update)
 
 
 @dataclass(frozen=True)
@@ -243,29 +260,26 @@ class FilterpyUKF:
     def step(self, state: list[UnscentedKalmanFilter], reading: np.ndarray, inputs: PlantInputs,
              interval_s: float) -> tuple[list[UnscentedKalmanFilter], TickEstimate]:
         m = self.model
-        i = m.measured
-        est = {k: np.empty(len(state)) for k in ("x", "s", "px", "ps", "iv")}
-        for r, f in enumerate(state):
-            c = float(np.asarray(inputs.command)[r])
-            th = _theta(m, 1)
-            if interval_s > 0.0:
-                def fx(x: np.ndarray, dt: float, c: float = c) -> np.ndarray:
-                    return tick_map(m, x[None, :], np.array([c]), th, dt, self.substeps)[0]
+        th = _theta(m, 1)
 
-                # Q at the prior mean, as the batched filter: the mean of the propagated points first
-                pts = f.points_fn.sigma_points(f.x, f.P)
-                prior = np.array([fx(p, interval_s) for p in pts]).T @ f.Wm
-                _, _, jg = jacobians(m, prior[None, :], np.array([c]), th, interval_s, active_params(m), self.substeps)
-                f.Q = _q(m, jg)[0]
-                f.predict(dt=interval_s, fx=fx)
-            else:  # no prediction at the first tick: filterpy's update reads sigmas_f, so draw them from (x, P)
+        def predict(f: UnscentedKalmanFilter, c: float) -> None:
+            if interval_s <= 0.0:  # no prediction at the first tick: filterpy's update reads sigmas_f
                 f.sigmas_f = f.points_fn.sigma_points(f.x, f.P)
-            est["px"][r], est["ps"][r] = f.x[i], np.sqrt(f.P[i, i])
-            f.update(np.array([reading[r]]))
-            est["x"][r], est["s"][r], est["iv"][r] = f.x[i], np.sqrt(f.P[i, i]), f.S[0, 0]
-        n = len(state)
-        return state, TickEstimate(x=est["x"], sigma=est["s"], synced=np.ones(n, dtype=bool), prior_x=est["px"],
-                                   prior_sigma=est["ps"], innovation_var=est["iv"])
+                return
+
+            def fx(x: np.ndarray, dt: float) -> np.ndarray:
+                return tick_map(m, x[None, :], np.array([c]), th, dt, self.substeps)[0]
+
+            # Q at the prior mean, as the batched filter: the mean of the propagated points first
+            prior = np.array([fx(p, interval_s) for p in f.points_fn.sigma_points(f.x, f.P)]).T @ f.Wm
+            _, _, jg = jacobians(m, prior[None, :], np.array([c]), th, interval_s, active_params(m), self.substeps)
+            f.Q = _q(m, jg)[0]
+            f.predict(dt=interval_s, fx=fx)
+
+        def update(f: UnscentedKalmanFilter, y: float) -> None:
+            f.update(np.array([y]))
+
+        return state, _per_run(state, reading, inputs, m, predict, update)
 
 
 def make_ekf(model: PlantModel) -> BatchEKF:
@@ -306,7 +320,7 @@ class TriggeredEKF:
         ekf = BatchEKF(self.model)
         fs, tick = state
         prior = ekf.predict(fs, np.asarray(inputs.command, dtype=float), interval_s)
-        post, est = ekf.step(fs, reading, inputs, interval_s)
+        post, est = ekf.update(prior, reading)
         i = self.model.measured
         if self.trigger == "VKF":
             fire = prior.p[:, i, i] >= self.threshold**2
