@@ -5,11 +5,19 @@ every run: if interval_s > 0, ``predict(u, B, F, Q)`` with u = [heater, T_room] 
 Q = Q(x̂, u) of (M3) in :mod:`twinbench.baselines.model` (evaluated at the posterior mean before
 the prediction); the prior T, its σ and S = H P⁻ Hᵀ + R are recorded; then ``update(z=reading)``
 (filterpy's Joseph-form update). The reading is used at every tick, so synced is True throughout.
+
+:class:`StackedKF` (the ``KF`` approach) does the same filterpy operations for every run at once:
+each ``numpy.dot`` of filterpy's ``predict`` / ``update`` becomes one ``numpy.matmul`` over a
+stack of the same (2, 2), (2, 1), (1, 2) operands, in the same order, with the same ``inv`` of
+the 1 × 1 S. ``matmul`` runs the BLAS kernel of ``dot`` on each slice, so every run's numbers are
+those of its own filterpy ``KalmanFilter`` to the last bit (``tests/baselines/test_kf.py`` checks
+this step by step and in closed loop); :class:`FilterpyKF` stays as the reference.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 from filterpy.kalman import KalmanFilter
@@ -80,5 +88,76 @@ class FilterpyKF:
 
 
 def make_kf(scenario: Scenario, config: KFConfig = KFConfig()) -> FilterpyKF:
-    """The KF approach's estimator for ``scenario`` (factory of ``approaches.APPROACHES['KF']``)."""
+    """The reference KF: one filterpy ``KalmanFilter`` per run."""
     return FilterpyKF(scenario, config, mdl.build(scenario, config))
+
+
+class StackedState(NamedTuple):
+    """Every run's filterpy state: x (n, 2, 1), P (n, 2, 2), as filterpy keeps them."""
+
+    x: np.ndarray
+    p: np.ndarray
+
+
+@dataclass(frozen=True)
+class StackedKF:
+    """The KF approach: filterpy's ``predict`` / ``update`` for all runs at once (see the module
+    docstring); bit-identical to :class:`FilterpyKF` run by run."""
+
+    scenario: Scenario
+    config: KFConfig
+    model: LinearModel
+    name: str = "KF"
+    uncertainty_aware: bool = True
+
+    def model_for(self, interval_s: float) -> LinearModel:
+        """The model over ``interval_s`` (the prebuilt one for the control period)."""
+        if abs(interval_s - self.model.dt_s) <= 1e-12 * self.model.dt_s:
+            return self.model
+        return mdl.build(self.scenario, self.config, interval_s)
+
+    def init(self, n_runs: int) -> StackedState:
+        m = self.model
+        return StackedState(np.tile(m.x0.reshape(2, 1), (n_runs, 1, 1)), np.tile(m.p0, (n_runs, 1, 1)))
+
+    def step(
+        self, state: StackedState, reading: np.ndarray, inputs: KnownInputs | np.ndarray, interval_s: float
+    ) -> tuple[StackedState, TickEstimate]:
+        heater = heater_of(inputs)
+        x, p = state
+        n = x.shape[0]
+        if interval_s > 0:  # filterpy predict(u, B, F, Q): x = F x + B u; P = 1.0 * (F P) Fᵀ + Q
+            m = self.model_for(interval_s)
+            u = m.inputs(heater)
+            q = m.q(x[:, :, 0], u)
+            x = np.matmul(m.f, x) + np.matmul(m.b, u[:, :, None])
+            p = 1.0 * np.matmul(np.matmul(m.f, p), m.f.T) + q
+        prior_x = x[:, 0, 0].copy()
+        prior_sigma = np.sqrt(p[:, 0, 0])
+        s_rec = p[:, 0, 0] + self.model.r_c2
+        # filterpy update(z): y = z − H x; PHT = P Hᵀ; S = H PHT + R; K = PHT S⁻¹; x = x + K y;
+        # P = (I − K H) P (I − K H)ᵀ + (K R) Kᵀ
+        h = mdl.H
+        r = np.array([[self.model.r_c2]])
+        z = np.asarray(reading, dtype=float).reshape(n, 1, 1)
+        y = z - np.matmul(h, x)
+        pht = np.matmul(p, h.T)
+        s = np.matmul(h, pht) + r
+        k = np.matmul(pht, np.linalg.inv(s))
+        x = x + np.matmul(k, y)
+        i_kh = np.eye(2) - np.matmul(k, h)
+        p = np.matmul(np.matmul(i_kh, p), np.swapaxes(i_kh, -1, -2)) + np.matmul(np.matmul(k, r), np.swapaxes(k, -1, -2))
+        est = TickEstimate(
+            x=x[:, 0, 0].copy(),
+            sigma=np.sqrt(p[:, 0, 0]),
+            synced=np.ones(n, dtype=bool),
+            prior_x=prior_x,
+            prior_sigma=prior_sigma,
+            innovation_var=s_rec,
+        )
+        return StackedState(x, p), est
+
+
+def make_stacked_kf(scenario: Scenario, config: KFConfig = KFConfig()) -> StackedKF:
+    """The KF approach's estimator for ``scenario`` (factory of ``approaches.APPROACHES['KF']``)."""
+    return StackedKF(scenario, config, mdl.build(scenario, config))

@@ -73,3 +73,41 @@ def test_registered_baselines_build_their_estimators() -> None:
         assert a.code is None and a.uncertainty_aware
         est = a.make_estimator(sc)
         assert est.name == name and est.uncertainty_aware
+
+
+def _same_trace(a: Trace, b: Trace) -> bool:
+    return all(
+        np.array_equal(getattr(a, f), getattr(b, f), equal_nan=True)
+        for f in ("true_t", "perceived_t", "perceived_sigma", "command", "model_t", "innovation_var", "syncs", "alarm_tick")
+    )
+
+
+@pytest.mark.parametrize("n_runs", [1, 5])
+def test_stacked_kf_is_filterpy_bit_for_bit_step_by_step(n_runs: int) -> None:
+    """StackedKF (the KF approach) = one filterpy KalmanFilter per run, every tick, to the last bit."""
+    sc = harness.paper_scenario(plants.paper(), 60.0)
+    ref, new = kf.make_kf(sc), kf.make_stacked_kf(sc)
+    rs, ns = ref.init(n_runs), new.init(n_runs)
+    rng = np.random.default_rng(3)
+    for tick in range(40):
+        z = 21.0 + rng.normal(0.0, 0.5, n_runs)
+        heat = rng.integers(0, 2, n_runs).astype(float)
+        rs, a = ref.step(rs, z, heat, 0.0 if tick == 0 else 3.0)
+        ns, b = new.step(ns, z, heat, 0.0 if tick == 0 else 3.0)
+        for fa, fb in zip(a, b):
+            assert np.array_equal(fa, fb)
+        assert np.array_equal(np.stack([f.x for f in rs]), ns.x)
+        assert np.array_equal(np.stack([f.P for f in rs]), ns.p)
+
+
+def test_stacked_kf_closed_loop_with_fault_and_detector_equals_filterpy() -> None:
+    """Closed loop, insulation fault, NIS detector: the same traces as the filterpy KF."""
+    from twinbench.detectors import base as detectors
+    from twinbench.system.faults import InsulationLoss
+    import dataclasses
+
+    sc = dataclasses.replace(harness.paper_scenario(plants.paper(), 300.0), faults=(InsulationLoss(start_s=100.0, g_box_factor=2.0),))
+    det = detectors.detector("nis")
+    a = harness.run_tick(sc, kf.make_kf(sc), np.arange(6), 0, det)
+    b = harness.run_tick(sc, kf.make_stacked_kf(sc), np.arange(6), 0, det)
+    assert _same_trace(a, b)

@@ -125,10 +125,10 @@ APPROACHES: dict[str, Approach] = {
             "twin and reading independent and consistent", lockstep.MDTS, True, True, True,
         ),
         Approach(
-            "KF", "Kalman filter (filterpy, one per run) on the twin's ZOH model, updated with every reading",
+            "KF", "Kalman filter (filterpy's arithmetic, batched over runs: bit-identical to one filterpy KF per run) on the twin's ZOH model, updated with every reading",
             "linear model; parameter error first-order and white per tick (Q = J Σθ Jᵀ + Q_model); "
             "sensor noise white with known σ (treated as Gaussian)",
-            None, True, True, True, factory="twinbench.baselines.kf:make_kf",
+            None, True, True, True, factory="twinbench.baselines.kf:make_stacked_kf",
         ),
         Approach(
             "UKF", "unscented Kalman filter (filterpy, one per run) estimating T, Th and G_box",
