@@ -140,3 +140,24 @@ def test_truth_is_forward_euler_under_the_recorded_commands():
     expected = plants.simulate(x0, heater, plant.t_room_c, ad, bd)[0, :, 0]
     assert set(np.unique(tr.command[0])) == {0, 1}  # it switched, so the commands matter
     assert np.allclose(tr.true_t[0], expected, rtol=1e-12, atol=1e-12)
+
+
+def test_blocked_and_parallel_truth_equal_the_per_run_loop_bit_for_bit() -> None:
+    """advance_truth's blocked (interleaved) and threaded kernels = the per-run reference loop,
+    across parameter changes (two at the same step, one inside the interval, one before it)."""
+    from twinbench.engines import lockstep as ls
+
+    rng = np.random.default_rng(0)
+    n = 19
+    truth = np.tile([243.45, 0.74, 243.46, 0.87, 12.16, 10.45], (n, 1)) * (1 + 0.01 * rng.random((n, 6)))
+    cs = np.array([50, 400, 400, 700], dtype=np.int64)
+    cp = truth[:, None, :] * (1 + 0.2 * rng.random((n, 4, 6)))
+    x0 = 21.0 + rng.random((n, 2))
+    heat = rng.integers(0, 2, n).astype(float)
+    for k0 in (0, 1, 301, 399, 400, 601, 1000):
+        ref = x0.copy()
+        ls._advance_truth_serial(ref, heat, truth, cs, cp, k0, 300, 21.0, 1e-3)
+        for kernel in (ls._advance_truth_blocked, ls._advance_truth_parallel):
+            x = x0.copy()
+            kernel(x, heat, truth, cs, cp, k0, 300, 21.0, 1e-3)
+            assert np.array_equal(x, ref), (kernel, k0)

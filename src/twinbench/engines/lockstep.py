@@ -151,8 +151,65 @@ def _advance_truth_serial(
     x: np.ndarray, heat: np.ndarray, truth: np.ndarray, change_steps: np.ndarray, change_params: np.ndarray,
     k0: int, n_steps: int, t_room: float, dt: float,
 ) -> None:
+    """Reference: :func:`advance_truth` one run after the other (kept for the tests)."""
     for r in range(x.shape[0]):
         _advance_run(x, heat, truth, change_steps, change_params, k0, n_steps, t_room, dt, r)
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _advance_block(
+    x: np.ndarray, heat: np.ndarray, truth: np.ndarray, change_steps: np.ndarray, change_params: np.ndarray,
+    k0: int, n_steps: int, t_room: float, dt: float, r0: int, nb: int,
+) -> None:
+    """Runs r0 .. r0 + nb - 1 of :func:`advance_truth`, interleaved: the same steps as
+    :func:`_advance_run` for each run (same parameter changes at the same steps), with the
+    runs of the block advanced together in the inner loop so their independent Euler chains
+    overlap in the CPU (the step is latency-bound). Bit-identical to :func:`_advance_run`."""
+    n_changes = change_steps.shape[0]
+    tt = np.empty(BLOCK)
+    th = np.empty(BLOCK)
+    hh = np.zeros(BLOCK)
+    pr = np.zeros((5, BLOCK))
+    c = 0
+    while c < n_changes and change_steps[c] <= k0:
+        c += 1
+    for j in range(nb):
+        r = r0 + j
+        tt[j] = x[r, 0]
+        th[j] = x[r, 1]
+        hh[j] = heat[r]
+        if c == 0:
+            _set_truth(pr, j, truth[r])
+        else:
+            _set_truth(pr, j, change_params[r, c - 1])
+    k = k0
+    end = k0 + n_steps
+    while k < end:
+        if c < n_changes and k >= change_steps[c]:  # one change per step, as _advance_run
+            for j in range(nb):
+                _set_truth(pr, j, change_params[r0 + j, c])
+            c += 1
+        stop = end
+        if c < n_changes:
+            stop = min(end, max(change_steps[c], k + 1))
+        for _ in range(k, stop):
+            for j in range(nb):
+                tt[j], th[j] = _truth_step(tt[j], th[j], hh[j], pr[0, j], pr[1, j], pr[2, j], pr[3, j], pr[4, j], t_room, dt)
+        k = stop
+    for j in range(nb):
+        x[r0 + j, 0] = tt[j]
+        x[r0 + j, 1] = th[j]
+
+
+@njit(cache=True, error_model="numpy")
+def _advance_truth_blocked(
+    x: np.ndarray, heat: np.ndarray, truth: np.ndarray, change_steps: np.ndarray, change_params: np.ndarray,
+    k0: int, n_steps: int, t_room: float, dt: float,
+) -> None:
+    n = x.shape[0]
+    for blk in range((n + BLOCK - 1) // BLOCK):
+        r0 = blk * BLOCK
+        _advance_block(x, heat, truth, change_steps, change_params, k0, n_steps, t_room, dt, r0, min(r0 + BLOCK, n) - r0)
 
 
 @njit(parallel=True, cache=True, error_model="numpy")
@@ -160,13 +217,18 @@ def _advance_truth_parallel(
     x: np.ndarray, heat: np.ndarray, truth: np.ndarray, change_steps: np.ndarray, change_params: np.ndarray,
     k0: int, n_steps: int, t_room: float, dt: float,
 ) -> None:
-    for r in prange(x.shape[0]):
-        _advance_run(x, heat, truth, change_steps, change_params, k0, n_steps, t_room, dt, r)
+    n = x.shape[0]
+    for blk in prange((n + BLOCK - 1) // BLOCK):
+        r0 = blk * BLOCK
+        _advance_block(x, heat, truth, change_steps, change_params, k0, n_steps, t_room, dt, r0, min(r0 + BLOCK, n) - r0)
 
 
-PARALLEL_MIN_RUN_STEPS = 200_000
-"""Below this many run-steps per call, :func:`advance_truth` stays on one thread (a thread launch
-per control tick costs more than the work; milliseconds on a busy machine)."""
+PARALLEL_MIN_RUN_STEPS = 20_000_000
+"""Below this many run-steps per call, :func:`advance_truth` stays on one thread. Measured
+2026-12-15 on the 2-core machine (loaded by other jobs), one control period (3000 steps): the
+threaded kernel costs ~13 ms per call whatever the size, the blocked serial one 0.64 ms for 100
+runs and 7.3 ms for 1200 (the old per-run loop: 3.3 ms and 42 ms); a thread launch per tick
+costs more than the work. Use processes (``--workers``) for both cores."""
 
 
 def advance_truth(
@@ -187,7 +249,7 @@ def advance_truth(
     Bit-identical to the truth inside :func:`run_lockstep` (same function, same order), and the
     same whether it runs on one thread or several (runs are independent).
     """
-    kernel = _advance_truth_parallel if x.shape[0] * n_steps >= PARALLEL_MIN_RUN_STEPS else _advance_truth_serial
+    kernel = _advance_truth_parallel if x.shape[0] * n_steps >= PARALLEL_MIN_RUN_STEPS else _advance_truth_blocked
     kernel(x, heat, truth, change_steps, change_params, k0, n_steps, t_room, dt)
 
 
