@@ -37,6 +37,7 @@ detectors' input), ``prior_x`` / ``prior_sigma`` the prior's T and √P⁻₀₀
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 from typing import NamedTuple, Protocol
@@ -166,7 +167,7 @@ class TriggeredKF:
 
     kf: BatchKF
     """The per-step filter whose model, noise and (K1)-(K3) are used."""
-    trigger: VKFConfig | IKFConfig | PKFConfig
+    trigger: VKFConfig | IKFConfig | PKFConfig | RowTrigger
     name: str
     uncertainty_aware: bool = True
     fuse_output: bool = False
@@ -203,6 +204,61 @@ class TriggeredKF:
             innovation_var=s,
         )
         return TriggeredState(x_new, p_new, tick + 1), est
+
+
+@dataclass(frozen=True)
+class RowTrigger:
+    """The triggers of several filters side by side: row i fires by (T1), (T2) or (T4) with its
+    own threshold (:func:`stack`). Every comparison is the single filter's, element by element,
+    so each row block's numbers are those of its filter run alone, to the last bit."""
+
+    vkf_threshold_c2: np.ndarray
+    """(n_rows,) (T1) thresholds, +inf on rows of other kinds."""
+    ikf_delta_c: np.ndarray
+    """(n_rows,) (T2) thresholds, +inf on rows of other kinds."""
+    pkf_period_ticks: np.ndarray
+    """(n_rows,) int64 (T4) periods, 0 on rows of other kinds."""
+
+    def fires(self, prior_var_t: np.ndarray, innovation: np.ndarray, tick: int) -> np.ndarray:
+        periodic = self.pkf_period_ticks > 0
+        due = (tick + 1) % np.where(periodic, self.pkf_period_ticks, 1) == 0
+        return (prior_var_t >= self.vkf_threshold_c2) | (np.abs(innovation) >= self.ikf_delta_c) | (periodic & due)
+
+    def silent(self, p_prior: np.ndarray, s: np.ndarray) -> np.ndarray:
+        return p_prior
+
+
+def _same_filter(a: BatchKF, b: BatchKF) -> bool:
+    """The two BKFs have the same model and noise (field by field, arrays by value)."""
+    if a.config != b.config:
+        return False
+    for f in dataclasses.fields(a.model):
+        x, y = getattr(a.model, f.name), getattr(b.model, f.name)
+        if not (np.array_equal(x, y) if isinstance(x, np.ndarray) else x == y):
+            return False
+    return True
+
+
+def stack(filters: list[TriggeredKF], n_runs: int) -> TriggeredKF:
+    """One filter running ``filters`` side by side, ``n_runs`` rows each, in order (for
+    :func:`twinbench.engines.harness.run_tick` with the run indices tiled ``len(filters)`` times,
+    then :func:`twinbench.engines.harness.split`). All must share the BKF and ``fuse_output``; the
+    IKF's "no news" update is not stacked."""
+    if not filters:
+        raise TwinbenchError("no filters to stack")
+    first = filters[0]
+    v, d, n = [], [], []
+    for f in filters:
+        if not _same_filter(f.kf, first.kf) or f.fuse_output != first.fuse_output or f.uncertainty_aware != first.uncertainty_aware:
+            raise TwinbenchError(f"cannot stack {f.name} with {first.name}: different filter or output")
+        t = f.trigger
+        v.append(t.threshold_c2 if isinstance(t, VKFConfig) else math.inf)
+        if isinstance(t, IKFConfig) and t.no_news_update:
+            raise TwinbenchError("the IKF's no-news update is not stacked; run it alone")
+        d.append(t.delta_c if isinstance(t, IKFConfig) else math.inf)
+        n.append(int(t.period_ticks) if isinstance(t, PKFConfig) else 0)
+    trig = RowTrigger(np.repeat(v, n_runs), np.repeat(d, n_runs), np.repeat(np.asarray(n, dtype=np.int64), n_runs))
+    return TriggeredKF(first.kf, trig, "stacked", first.uncertainty_aware, first.fuse_output)
 
 
 def vkf(scenario: Scenario, threshold_c2: float, config: KFConfig = KFConfig()) -> TriggeredKF:

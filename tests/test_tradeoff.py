@@ -221,3 +221,36 @@ def test_runner_uses_the_file_thresholds(tmp_path) -> None:
     assert out[(first, "PKF")].syncs.sum(axis=1).tolist() == [n, n]
     assert out[(second, "PKF")].syncs.sum(axis=1).tolist() == [n // 4] * 2
     assert np.array_equal(out[(first, "VKF")].perceived_t, out[(first, "PKF")].perceived_t)  # both the BKF
+
+
+def _same(a, b) -> bool:  # type: ignore[no-untyped-def]
+    import dataclasses as dc
+
+    return all(
+        np.array_equal(getattr(a, f.name), getattr(b, f.name), equal_nan=True) if isinstance(getattr(a, f.name), np.ndarray)
+        else getattr(a, f.name) == getattr(b, f.name)
+        for f in dc.fields(a)
+    )
+
+
+def test_side_by_side_passes_equal_one_run_per_filter_bit_for_bit(monkeypatch: pytest.MonkeyPatch) -> None:
+    """run_triggered / run_mdts_l (filters side by side, split into groups) = one run_tick each."""
+    import dataclasses as dc
+
+    from twinbench.baselines import triggered_kf as tkf
+    from twinbench.engines import harness as hn
+    from twinbench.estimators.approaches import APPROACHES as apps
+    from twinbench.studies import tradeoff as to
+    from twinbench.system import plants as pl
+
+    monkeypatch.setattr(to, "MAX_STACKED_ROWS", 8)  # 3 runs: groups of 2 filters
+    sc = hn.paper_scenario(pl.paper(), 120.0)
+    filters = [tkf.vkf(sc, 0.0), tkf.vkf(sc, 0.03), tkf.ikf(sc, 0.2), tkf.pkf(sc, 1), tkf.pkf(sc, 7)]
+    got = to.run_triggered(sc, filters, 3, 5)
+    assert len(got) == len(filters)
+    for f, tr in zip(filters, got):
+        assert _same(tr, hn.run_tick(sc, f, np.arange(3), 5))
+    limits = (0.01, 0.02, 0.7)
+    for lim, tr in zip(limits, to.run_mdts_l(sc, limits, 3, 5)):
+        ref = hn.run(dc.replace(sc, reliability_limit_c=lim), apps["MDTS-L"], 3, 5)
+        assert _same(tr, ref)

@@ -366,6 +366,23 @@ def run_indices(
     return tr if tr.approach == approach.name else dataclasses.replace(tr, approach=approach.name)
 
 
+def split(trace: Trace, names: list[str]) -> list[Trace]:
+    """A trace of ``len(names)`` equal row blocks (estimators run side by side) cut into one trace
+    per block, named ``names``: the inverse of :func:`concat` for equal blocks."""
+    n = trace.n_runs // len(names)
+    if n * len(names) != trace.n_runs:
+        raise TwinbenchError(f"{trace.n_runs} rows do not split into {len(names)} equal blocks")
+    out: list[Trace] = []
+    for i, name in enumerate(names):
+        part: dict[str, object] = {}
+        for f in dataclasses.fields(Trace):
+            v = getattr(trace, f.name)
+            part[f.name] = v[i * n:(i + 1) * n].copy() if isinstance(v, np.ndarray) and f.name != "time_s" else v
+        part["approach"] = name
+        out.append(Trace(**part))  # type: ignore[arg-type]
+    return out
+
+
 def concat(traces: list[Trace]) -> Trace:
     """Traces of consecutive run blocks of one approach joined along the run axis."""
     first = traces[0]

@@ -185,8 +185,41 @@ def point(trace: Trace, scenario: Scenario, semantics: str, parameter: str, valu
     )
 
 
-def _tick(scenario: Scenario, est: tkf.TriggeredKF, runs: int, seed: int) -> Trace:
-    return harness.run_tick(scenario, est, np.arange(runs), seed)
+MAX_STACKED_ROWS = 4000
+"""Rows (filters × runs) advanced side by side in one closed-loop pass (memory: ~0.1 MB per row
+at 834 ticks); more filters are split into several passes."""
+
+
+def _groups(n_items: int, runs: int) -> list[range]:
+    """Consecutive groups of items with at most :data:`MAX_STACKED_ROWS` rows (one item at least)."""
+    per = max(1, MAX_STACKED_ROWS // max(runs, 1))
+    return [range(i, min(i + per, n_items)) for i in range(0, n_items, per)]
+
+
+def run_triggered(sc: Scenario, filters: list[tkf.TriggeredKF], runs: int, seed: int) -> list[Trace]:
+    """Each triggered filter's trace over runs 0 .. runs - 1, the filters side by side in one
+    closed-loop pass per group (:func:`twinbench.baselines.triggered_kf.stack`): the same traces,
+    bit for bit, as one :func:`~twinbench.engines.harness.run_tick` per filter (tested)."""
+    out: list[Trace] = []
+    for g in _groups(len(filters), runs):
+        part = [filters[i] for i in g]
+        tr = harness.run_tick(sc, tkf.stack(part, runs), np.tile(np.arange(runs), len(part)), seed)
+        out += harness.split(tr, [f.name for f in part])
+    return out
+
+
+def run_mdts_l(sc: Scenario, limits: tuple[float, ...], runs: int, seed: int) -> list[Trace]:
+    """MDTS-L at each reliability limit, side by side (one row block per limit, the limit per
+    row): the traces of one run per limit, bit for bit (the estimator's arithmetic is row-wise)."""
+    from twinbench.estimators import linear_twin
+
+    out: list[Trace] = []
+    for g in _groups(len(limits), runs):
+        part = [float(limits[i]) for i in g]
+        est = dataclasses.replace(linear_twin.make_mdts_l(sc), reliability_limit_c=np.repeat(part, runs))
+        tr = harness.run_tick(sc, est, np.tile(np.arange(runs), len(part)), seed)
+        out += harness.split(tr, ["MDTS-L"] * len(part))
+    return out
 
 
 def run_front(protocol: TradeoffProtocol, progress: ProgressFn | None = None) -> list[FrontPoint]:
@@ -204,25 +237,30 @@ def run_front(protocol: TradeoffProtocol, progress: ProgressFn | None = None) ->
     shared: list[tuple[Trace, str, float]] = []
     say("BKF (every tick)")
     shared.append((harness.run(sc, APPROACHES["BKF"], runs, seed), "none", float("nan")))
-    for v in protocol.vkf_thresholds_c2:
-        say(f"VKF threshold {v:g} °C²")
-        shared.append((_tick(sc, tkf.vkf(sc, v), runs, seed), "threshold_c2", v))
-    for v in protocol.ikf_deltas_c:
-        say(f"IKF delta {v:g} °C")
-        shared.append((_tick(sc, tkf.ikf(sc, v), runs, seed), "delta_c", v))
-    for n in protocol.pkf_periods:
-        say(f"PKF period {n} ticks")
-        shared.append((_tick(sc, tkf.pkf(sc, int(n)), runs, seed), "period_ticks", float(n)))
+    grid: list[tuple[tkf.TriggeredKF, str, float]] = (
+        [(tkf.vkf(sc, v), "threshold_c2", v) for v in protocol.vkf_thresholds_c2]
+        + [(tkf.ikf(sc, v), "delta_c", v) for v in protocol.ikf_deltas_c]
+        + [(tkf.pkf(sc, int(n)), "period_ticks", float(n)) for n in protocol.pkf_periods]
+    )
+    say(f"VKF, IKF, PKF: {len(grid)} thresholds side by side")
+    traces = run_triggered(sc, [f for f, _, _ in grid], runs, seed)
+    shared += [(tr, p, v) for tr, (_, p, v) in zip(traces, grid)]
     out: list[FrontPoint] = []
     for sem in protocol.semantics:
         base = dataclasses.replace(sc, numerical_error=sem == "paper")
         out += [point(tr, base, sem, p, v, seed) for tr, p, v in shared]
         mdts, uadt = TWIN[sem]
         limits = protocol.mdts_limits_c if sem == "paper" else protocol.mdts_l_limits_c
-        for lim in limits:
-            say(f"{mdts} reliability limit {lim:g} °C")
-            s = dataclasses.replace(base, reliability_limit_c=lim)
-            out.append(point(harness.run(s, APPROACHES[mdts], runs, seed), s, sem, "reliability_limit_c", lim, seed))
+        if mdts == "MDTS-L" and APPROACHES[mdts].factory == "twinbench.estimators.linear_twin:make_mdts_l":
+            say(f"{mdts}: {len(limits)} reliability limits side by side")
+            for lim, tr in zip(limits, run_mdts_l(base, limits, runs, seed)):
+                s = dataclasses.replace(base, reliability_limit_c=lim)
+                out.append(point(tr, s, sem, "reliability_limit_c", lim, seed))
+        else:
+            for lim in limits:
+                say(f"{mdts} reliability limit {lim:g} °C")
+                s = dataclasses.replace(base, reliability_limit_c=lim)
+                out.append(point(harness.run(s, APPROACHES[mdts], runs, seed), s, sem, "reliability_limit_c", lim, seed))
         say(f"{uadt} (no sync)")
         out.append(point(harness.run(base, APPROACHES[uadt], runs, seed), base, sem, "none", float("nan"), seed))
     return out
