@@ -161,3 +161,20 @@ def test_swept_detector_kinds():
     assert failure.swept_detector("consistency", 0.4).p2 == 0.4
     assert failure.swept_detector("nis", 3.0).p1 == 3.0
     assert failure.swept_detector("cusum", 2.0).p1 == 2.0
+
+
+def test_sweep_by_replayed_alarms_equals_one_run_per_threshold(monkeypatch: pytest.MonkeyPatch) -> None:
+    """failure.tradeoff (detectors replayed on detector-free runs) = one closed loop per threshold."""
+    import dataclasses as dc
+
+    from twinbench.engines import harness as hn
+    from twinbench.studies import failure as fl
+    from twinbench.system import plants as pl
+
+    monkeypatch.setattr(fl, "SWEEPS", {"consistency": ("r", (0.05, 0.9)), "nis": ("gate", (1.0, 6.635)),
+                                       "cusum": ("h", (0.5, 8.0))})
+    sc = hn.paper_scenario(pl.paper(), 750.0)
+    pairs = (("MDTS", "consistency"), ("MDTS", "cusum"), ("BKF", "nis"), ("BKF", "cusum"))
+    fast = fl.tradeoff(sc, pairs, 3, 2)
+    assert fast == fl.tradeoff_full(sc, pairs, 3, 2)
+    assert any(r["detected"] for r in fast) and any(r["false_alarms_per_hour"] for r in fast)

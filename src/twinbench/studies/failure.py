@@ -117,18 +117,83 @@ def swept_detector(kind: str, value: float) -> Detector:
     return d.with_threshold(value)
 
 
+def first_alarms(trace: Trace, det: Detector, sigma_reading: float, lockstep_signals: bool) -> np.ndarray:
+    """(n_runs,) tick of ``det``'s first alarm replayed on a detector-free trace, -1: none.
+
+    A latching detector changes nothing in the closed loop before its first alarm, so the loop
+    with the detector equals the detector-free one up to that tick and the detector's first alarm
+    is found by stepping it over the detector-free trace's signals (reading, model T ± σ,
+    innovation variance) — the alarm tick of the run with the detector, exactly: the same
+    compiled detector on the same numbers. ``lockstep_signals``: the trace is of the compiled
+    paper-semantics kernel, whose detector gets σ_T·σ_T + σ′·σ′ as the innovation variance.
+    """
+    state = det.init(trace.n_runs)
+    first = np.full(trace.n_runs, -1, dtype=np.int64)
+    period = float(trace.time_s[1] - trace.time_s[0]) if len(trace.time_s) > 1 else 0.0
+    for k in range(trace.time_s.shape[0]):
+        sm = trace.sigma_model[:, k]
+        inn = sm * sm + sigma_reading * sigma_reading if lockstep_signals else trace.innovation_var[:, k]
+        sig = detectors.DetectorSignals(
+            tick=k, time_s=float(k * period), reading=trace.reading[:, k], sigma_reading=sigma_reading,
+            prior_x=trace.model_t[:, k], prior_sigma=sm, innovation_var=inn,
+        )
+        state, alarm = det.step(state, sig)
+        first = np.where((first < 0) & alarm, k, first)
+    return first
+
+
 def tradeoff(
     base: Scenario, pairs: tuple[tuple[str, str], ...], runs: int, seed: int, progress: ProgressFn | None = None
 ) -> list[dict[str, object]]:
-    """Latency on the small fault vs false alarms per hour, per (approach, detector kind) and threshold."""
+    """Latency on the small fault vs false alarms per hour, per (approach, detector kind) and threshold.
+
+    Each approach runs once fault-free and once with the small fault, without a detector; every
+    threshold's alarms are then replayed on those traces (:func:`first_alarms`), which gives the
+    figures of one closed-loop run per threshold (alarm ticks identical, tested) at the cost of one.
+    """
+    clean = dataclasses.replace(base, faults=())
+    faulty = dataclasses.replace(base, faults=(small_fault(),))
+    sigma = float(base.sensor.sigma_c)
+    free: dict[tuple[str, str], Trace] = {}
+    out: list[dict[str, object]] = []
+    for app, kind in pairs:
+        for case, sc in (("clean", clean), ("faulty", faulty)):
+            if (app, case) not in free:
+                if progress is not None:
+                    progress(f"trade-off: {app} {case}, no detector, {runs} runs")
+                free[(app, case)] = harness.run(sc, approach(app), runs, seed)
+        lockstep_signals = approach(app).code is not None
+        pname, grid = SWEEPS[kind]
+        for v in grid:
+            det = swept_detector(kind, v)
+            tr_c, tr_f = free[(app, "clean")], free[(app, "faulty")]
+            fa = alarms.false_alarm_summary(
+                dataclasses.replace(tr_c, alarm_tick=first_alarms(tr_c, det, sigma, lockstep_signals), detector=det.name))
+            ds = alarms.detection_summary(
+                dataclasses.replace(tr_f, alarm_tick=first_alarms(tr_f, det, sigma, lockstep_signals), detector=det.name),
+                faulty, DEADLINE_S)
+            out.append(
+                {
+                    "approach": app, "detector": kind, "parameter": pname, "value": v,
+                    "false_alarms_per_hour": fa["false_alarms_per_hour"],
+                    "latency_median_s": ds["latency_median_s"],
+                    "detected": ds["detected_within_deadline"], "missed": ds["missed"],
+                    "alarms_before_fault": ds["alarms_before_fault"], "runs": runs,
+                }
+            )
+    return out
+
+
+def tradeoff_full(
+    base: Scenario, pairs: tuple[tuple[str, str], ...], runs: int, seed: int
+) -> list[dict[str, object]]:
+    """Reference for :func:`tradeoff`: one closed-loop run per threshold with the detector in the loop."""
     clean = dataclasses.replace(base, faults=())
     faulty = dataclasses.replace(base, faults=(small_fault(),))
     out: list[dict[str, object]] = []
     for app, kind in pairs:
         pname, grid = SWEEPS[kind]
         for v in grid:
-            if progress is not None:
-                progress(f"trade-off: {app} {kind} {pname}={v:g}")
             det = swept_detector(kind, v)
             fa = alarms.false_alarm_summary(harness.run(clean, approach(app), runs, seed, det))
             ds = alarms.detection_summary(harness.run(faulty, approach(app), runs, seed, det), faulty, DEADLINE_S)
