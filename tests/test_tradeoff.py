@@ -254,3 +254,21 @@ def test_side_by_side_passes_equal_one_run_per_filter_bit_for_bit(monkeypatch: p
     for lim, tr in zip(limits, to.run_mdts_l(sc, limits, 3, 5)):
         ref = hn.run(dc.replace(sc, reliability_limit_c=lim), apps["MDTS-L"], 3, 5)
         assert _same(tr, ref)
+
+
+def test_cost_rows_and_folder(tmp_path) -> None:  # type: ignore[no-untyped-def]
+    """cost.csv: one row per registered cost approach, errors equal to a plain run, wall times > 0."""
+    from twinbench.studies import tradeoff as to
+
+    sc = dataclasses.replace(harness.paper_scenario(plants.paper(), 60.0), numerical_error=False)
+    rows = to.run_cost(sc, 2, 0)
+    assert [r["approach"] for r in rows] == [a for a in to.COST_APPROACHES if a in APPROACHES]
+    kf = next(r for r in rows if r["approach"] == "KF")
+    ref = to.point(harness.run(sc, APPROACHES["KF"], 2, 0), sc, "linear", "none", float("nan"), 0)
+    assert kf["mean_abs_switch_error_c"] == ref.mean_abs_switch_error_c or math.isnan(ref.mean_abs_switch_error_c)
+    assert all(float(r["filter_us_per_run_step"]) > 0 and float(r["closed_loop_s"]) > 0 for r in rows)  # type: ignore[arg-type]
+    text = to.cost_csv(rows)
+    assert text.splitlines()[0] == ",".join(to.COST_COLUMNS) and len(text.splitlines()) == len(rows) + 1
+    from twinbench.output import figures
+
+    assert figures.tradeoff_cost_figure(rows, tmp_path).exists()

@@ -279,3 +279,27 @@ def tradeoff_front_figure(points: list[dict[str, object]], out: Path, stem: str 
         axes[1, j].set_xlabel("syncs per hour (log; 1200/h = every 3 s tick)")
     fig.suptitle("Communication against accuracy: MDTS vs triggered Kalman filters (same seeds)")
     return _save(fig, out, stem)
+
+
+def tradeoff_cost_figure(rows: list[dict[str, object]], out: Path, stem: str = "tradeoff_cost") -> Path:
+    """Cost against accuracy: mean |switch error| (95 % CI) and RMSE against the filter's wall time
+    per run and tick (log), one marker per approach (rows of ``twinbench.studies.tradeoff.run_cost``)."""
+    fig, axes = plt.subplots(1, 2, figsize=(12, 4.5), squeeze=False)
+    for i, (key, lo_k, hi_k, ylabel) in enumerate((("mean_abs_switch_error_c", "ci_lo", "ci_hi", "mean |switch error| (°C)"),
+                                                   ("rmse_c", None, None, "RMSE over all ticks (°C)"))):
+        ax = axes[0, i]
+        for j, r in enumerate(rows):
+            x, y = float(r["filter_us_per_run_step"]), float(r[key])  # type: ignore[arg-type]
+            yerr = None
+            if lo_k is not None:
+                yerr = [[max(y - float(r[lo_k]), 0.0)], [max(float(r[hi_k]) - y, 0.0)]]  # type: ignore[arg-type]
+            ax.errorbar([x], [y], yerr=yerr, marker="o", ms=6, ls="none", capsize=3, color=f"C{j % 10}", label=str(r["approach"]))
+            ax.annotate(str(r["approach"]), (x, y), textcoords="offset points", xytext=(4, 4), fontsize=8)
+        ax.set_xscale("log")
+        ax.set_xlabel("filter wall time per run and tick (µs, this machine)")
+        ax.set_ylabel(ylabel)
+        ax.grid(alpha=0.3, which="both")
+    axes[0, 0].legend(fontsize=7)
+    fig.suptitle("cost against accuracy (per-tick filters, closed loop, same seeds)")
+    fig.tight_layout()
+    return _save(fig, out, stem)

@@ -266,6 +266,78 @@ def run_front(protocol: TradeoffProtocol, progress: ProgressFn | None = None) ->
     return out
 
 
+COST_APPROACHES: tuple[str, ...] = ("BKF", "KF", "BUKF", "EnKF", "PF", "VKF", "MDTS-L", "UADT-L")
+"""Per-tick estimators placed at (cost, error) in ``cost.csv`` (their registered defaults)."""
+COST_COLUMNS = (
+    "approach", "syncs_per_hour", "readings_per_hour", "mean_abs_switch_error_c", "ci_lo", "ci_hi", "rmse_c",
+    "coverage_2sigma", "runs", "filter_us_per_run_step", "closed_loop_s",
+)
+"""``cost.csv``: the figures of :class:`FrontPoint` and two wall times (non-deterministic, so in
+their own file, not in front.csv / summary.json): the estimator's ``step`` alone replayed on the
+closed loop's readings and held commands, per run and tick (µs), and the closed loop (s)."""
+
+
+def filter_wall_s(est: object, trace: Trace, period_s: float, room_c: float, seed: int) -> float:
+    """Wall time of ``est.step`` over every tick of ``trace`` for all its runs at once (the filter
+    alone: readings and held heater commands of the closed loop, fresh random streams)."""
+    from twinbench.estimators.base import KnownInputs, initial_state
+
+    n, nt = trace.reading.shape
+    held = np.concatenate([np.zeros((n, 1)), trace.command[:, :-1].astype(float)], axis=1)
+    room = np.full(n, float(room_c))
+    runs = np.arange(n)
+    t0 = time.perf_counter()
+    state = initial_state(est, n, lambda: harness.estimator_streams(seed, runs))  # type: ignore[arg-type]
+    for k in range(nt):
+        state, _ = est.step(state, trace.reading[:, k], KnownInputs(held[:, k], room), 0.0 if k == 0 else period_s)  # type: ignore[attr-defined]
+    return time.perf_counter() - t0
+
+
+def run_cost(scenario: Scenario, runs: int, seed: int, progress: ProgressFn | None = None) -> list[dict[str, object]]:
+    """Rows of ``cost.csv``: each of :data:`COST_APPROACHES` (registered) in the closed loop, its
+    error figures and its wall times (see :data:`COST_COLUMNS`)."""
+    rows: list[dict[str, object]] = []
+    nt = scenario.n_ticks
+    for name in COST_APPROACHES:
+        if name not in APPROACHES:
+            continue
+        if progress is not None:
+            progress(f"cost: {name}, {runs} runs")
+        a = APPROACHES[name]
+        t0 = time.perf_counter()
+        tr = harness.run(scenario, a, runs, seed)
+        closed = time.perf_counter() - t0
+        p = point(tr, scenario, "linear", "none", float("nan"), seed)
+        wall = filter_wall_s(a.make_estimator(scenario), tr, float(scenario.plant.control_period_s), float(scenario.plant.t_room_c), seed)
+        row: dict[str, object] = {c: getattr(p, c) for c in COST_COLUMNS if hasattr(p, c)}
+        row.update({"approach": name, "filter_us_per_run_step": wall / (runs * nt) * 1e6, "closed_loop_s": closed})
+        rows.append(row)
+    return rows
+
+
+def cost_csv(rows: list[dict[str, object]]) -> str:
+    """The text of ``cost.csv`` (columns :data:`COST_COLUMNS`)."""
+    buf = io.StringIO()
+    buf.write(",".join(COST_COLUMNS) + "\n")
+    for r in rows:
+        buf.write(",".join(_fmt(r[c]) for c in COST_COLUMNS) + "\n")
+    return buf.getvalue()
+
+
+def cost_table(rows: list[dict[str, object]]) -> str:
+    """The printed cost table: error against the filter's wall time per run and tick."""
+    head = f"{'approach':<8} {'reads/h':>8} {'mean|sw err|':>12} {'95% CI':>17} {'rmse':>7} {'us/run-step':>11} {'loop s':>7}"
+    lines = [head, "-" * len(head)]
+    for r in rows:
+        f = {k: float(r[k]) for k in COST_COLUMNS[1:]}  # type: ignore[arg-type]
+        lines.append(
+            f"{r['approach']!s:<8} {f['readings_per_hour']:8.1f} {_num(f['mean_abs_switch_error_c'], 12)} "
+            f"[{_num(f['ci_lo'], 7)},{_num(f['ci_hi'], 7)}] {_num(f['rmse_c'], 7)} {f['filter_us_per_run_step']:11.3f} "
+            f"{f['closed_loop_s']:7.2f}"
+        )
+    return "\n".join(lines)
+
+
 def curves(points: list[FrontPoint]) -> dict[tuple[str, str], list[FrontPoint]]:
     """The swept points grouped by (semantics, approach), end points left out, in sweep order."""
     out: dict[tuple[str, str], list[FrontPoint]] = {}
@@ -389,8 +461,9 @@ def summary(points: list[FrontPoint], rows: list[dict[str, object]]) -> dict[str
 
 
 def write_folder(out: Path, points: list[FrontPoint], rows: list[dict[str, object]],
-                 protocol: TradeoffProtocol, command: list[str]) -> None:
-    """Write front.csv, matched.csv, summary.json, manifest.json and the figure, atomically."""
+                 protocol: TradeoffProtocol, command: list[str], cost: list[dict[str, object]] | None = None) -> None:
+    """Write front.csv, matched.csv, summary.json, manifest.json and the figure, atomically (with
+    ``cost``: cost.csv and the tradeoff_cost figure too)."""
     from twinbench.output import figures
 
     with results.atomic_dir(Path(out)) as tmp:
@@ -399,6 +472,9 @@ def write_folder(out: Path, points: list[FrontPoint], rows: list[dict[str, objec
         results.write_text(tmp, "summary.json", results.dumps(summary(points, rows)))
         results.write_text(tmp, "manifest.json", results.dumps(results.manifest(protocol, protocol.seed, command)))
         figures.tradeoff_front_figure([dataclasses.asdict(p) for p in points], tmp)
+        if cost:
+            results.write_text(tmp, "cost.csv", cost_csv(cost))
+            figures.tradeoff_cost_figure(cost, tmp)
 
 
 # --- the `twinbench reproduce tradeoff` subcommand ------------------------------------------------
@@ -408,8 +484,9 @@ DESCRIPTION = (
     "semantics) / MDTS-L (linear) over the reliability limit, with the per-step KF and the "
     "never-syncing twin as end points, on the same seeds: syncs per hour against mean |switch "
     "error| (95% CI), RMSE and coverage; the approaches at 5, 20 and 100 syncs per hour by "
-    "interpolation. Writes front.csv, matched.csv, summary.json, manifest.json and "
-    "tradeoff_front.png/svg to --out."
+    "interpolation; and (unless --no-cost) the per-tick filters' error against their wall time per step. "
+    "Writes front.csv, matched.csv, summary.json, manifest.json, tradeoff_front.png/svg, cost.csv and "
+    "tradeoff_cost.png/svg to --out."
 )
 
 
@@ -420,6 +497,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", type=Path, default=None, help="results folder (default: a fresh one under results/)")
     p.add_argument("--semantics", default="paper,linear", help="comma-separated: paper, linear (default paper,linear)")
     p.add_argument("--duration", type=base.positive, default=None, help="seconds per run (default: the preset's)")
+    p.add_argument("--no-cost", action="store_true",
+                   help="skip cost.csv (the per-tick filters' error against their wall time per step)")
     p.add_argument("--quiet", action="store_true", help="no progress output")
 
 
@@ -438,12 +517,16 @@ def run_command(args: argparse.Namespace, argv: list[str]) -> int:
     display = console.progress(args.quiet)
     t0 = time.perf_counter()
     points = run_front(protocol, display)
+    cost = None if args.no_cost else run_cost(dataclasses.replace(scenario, numerical_error=False), args.runs, args.seed, display)
     console.done(display)
     rows = matched(points, protocol.targets_per_hour)
-    write_folder(out, points, rows, protocol, ["twinbench", *argv])
+    write_folder(out, points, rows, protocol, ["twinbench", *argv], cost)
     print(front_table(points))
     print("\nat matched sync rates (interpolated in log syncs/h between bracketing points; '-': outside the curve)")
     print(matched_table(rows))
+    if cost:
+        print("\ncost: the per-tick filters' error against the filter's wall time per run and tick (cost.csv; machine-dependent)")
+        print(cost_table(cost))
     print(f"\n{args.runs} runs x {scenario.duration_s:g} s per point, seed {args.seed}, "
           f"{time.perf_counter() - t0:.1f} s wall; results in {out}")
     return 0
