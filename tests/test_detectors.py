@@ -347,3 +347,11 @@ def test_alarm_tick_is_reproducible_and_batch_independent(reference_scenario):
     assert whole.alarm_tick[2] == alone.alarm_tick[0]
     assert np.array_equal(whole.command[2], alone.command[0])
     assert math.isfinite(float(whole.alarm_tick[2])) and whole.alarm_tick[2] > FAULT_TICK
+
+
+def test_nis_gate_constant_is_scipys_chi2_quantile() -> None:
+    from scipy.stats import chi2
+
+    from twinbench.detectors import base as det_base
+
+    assert det_base.CHI2_1_099 == float(chi2.ppf(0.99, 1))

@@ -14,7 +14,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.stats import chi2
 
 from twinbench.engines.harness import Trace
 
@@ -126,6 +125,8 @@ def _consistency(err: np.ndarray, var: np.ndarray) -> Consistency | None:
     n = err.shape[0]
     per = np.full(err.shape[1], np.nan)
     per[full] = np.mean(err[:, full] ** 2 / var[:, full], axis=0)
+    from scipy.stats import chi2  # imported on use: scipy.stats costs a second at start-up
+
     lo, hi = (float(v) for v in chi2.ppf([0.025, 0.975], n) / n)
     inside = (per[full] >= lo) & (per[full] <= hi)
     return Consistency(per, float(np.mean(per[full])), (lo, hi), float(np.mean(inside)), n)

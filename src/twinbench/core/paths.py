@@ -8,6 +8,11 @@ Nothing is ever written into the installed package (a ``pip install .`` followed
   on macOS, ``%LOCALAPPDATA%`` on Windows), subfolder ``numba``. An explicit ``NUMBA_CACHE_DIR``
   wins over both. If that folder cannot be written, a per-user folder under the system's
   temporary directory is used instead.
+  Kernels of twinbench's own modules are keyed by a hash of the package's sources
+  (:func:`source_key`), not by numba's default (the source file's path and mtime): a reinstall, a
+  second virtual environment or a read-only install of the same sources finds the kernels compiled
+  before, and any change of any twinbench source compiles afresh (numba's default misses a change
+  in an inlined callee's file) (:func:`install_cache_locator`).
 * **Recordings** of the real incubator, looked for in this order (:func:`data_search_dirs`):
   ``$TWINBENCH_DATA``; the ``../shared/data/incubator`` beside a source checkout; the per-user
   data directory (``$XDG_DATA_HOME/twinbench/incubator``, default
@@ -16,6 +21,8 @@ Nothing is ever written into the installed package (a ``pip install .`` followed
 
 from __future__ import annotations
 
+import hashlib
+import importlib.util
 import os
 import sys
 import tempfile
@@ -95,7 +102,81 @@ def configure_numba_cache() -> Path:
         config = sys.modules["numba.core.config"] if "numba.core.config" in sys.modules else None
         if config is not None:
             config.CACHE_DIR = str(folder)
+    install_cache_locator()
     return folder
+
+
+_SOURCE_KEY: list[str] = []
+
+
+def source_key() -> str:
+    """SHA-256 of every ``.py`` file of twinbench and twinbench.baselines (relative path and
+    bytes, in sorted order): the key of the compiled-kernel cache. Computed once per process."""
+    if _SOURCE_KEY:
+        return _SOURCE_KEY[0]
+    roots = [Path(__file__).resolve().parents[1]]
+    spec = importlib.util.find_spec("twinbench.baselines")
+    if spec is not None and spec.submodule_search_locations:
+        roots += [Path(p).resolve() for p in spec.submodule_search_locations]
+    h = hashlib.sha256()
+    for i, root in enumerate(dict.fromkeys(roots)):
+        for f in sorted(root.rglob("*.py")):
+            h.update(f"{i}/{f.relative_to(root).as_posix()}\0".encode())
+            h.update(f.read_bytes())
+    _SOURCE_KEY.append(h.hexdigest())
+    return _SOURCE_KEY[0]
+
+
+def install_cache_locator() -> bool:
+    """Put :class:`SourceKeyedLocator` first in numba's cache locators (True if installed).
+
+    numba picks a function's locator when the function is decorated, so this runs when
+    :mod:`twinbench` is imported, before any kernel module. It uses numba internals
+    (``numba.core.caching``); if they are not as expected numba's own locators stay in charge.
+    """
+    try:
+        from numba.core import caching, config
+    except ImportError:  # pragma: no cover - numba is a dependency
+        return False
+    base = getattr(caching, "_CacheLocator", None)
+    impl = getattr(caching, "CacheImpl", getattr(caching, "_CacheImpl", None))
+    if base is None or impl is None or not isinstance(getattr(impl, "_locator_classes", None), list):
+        return False
+    if any(getattr(c, "__name__", "") == "SourceKeyedLocator" for c in impl._locator_classes):
+        return True
+
+    class SourceKeyedLocator(base):  # type: ignore[misc, valid-type]
+        """twinbench's kernels under ``CACHE_DIR/twinbench-<key>/<module>``, stamped by the key."""
+
+        def __init__(self, py_func: object, key: str) -> None:
+            self._lineno = py_func.__code__.co_firstlineno  # type: ignore[attr-defined]
+            module = str(py_func.__module__)  # type: ignore[attr-defined]
+            self._key = key
+            self._cache_path = os.path.join(str(config.CACHE_DIR), f"twinbench-{key[:20]}", module)
+
+        def get_cache_path(self) -> str:
+            return self._cache_path
+
+        def get_source_stamp(self) -> str:
+            return self._key
+
+        def get_disambiguator(self) -> str:
+            return str(self._lineno)
+
+        @classmethod
+        def from_function(cls, py_func: object, py_file: str) -> object:
+            module = str(getattr(py_func, "__module__", ""))
+            if not config.CACHE_DIR or not (module == "twinbench" or module.startswith("twinbench.")):
+                return None
+            try:
+                self = cls(py_func, source_key())
+                self.ensure_cache_path()
+            except OSError:
+                return None
+            return self
+
+    impl._locator_classes.insert(0, SourceKeyedLocator)
+    return True
 
 
 def source_checkout_data_dir() -> Path | None:

@@ -38,7 +38,6 @@ from typing import Any, NamedTuple, Protocol
 
 import numpy as np
 from numba import njit
-from scipy.stats import chi2
 
 from twinbench.core import registry
 from twinbench.core.arith import consistency_degree
@@ -182,7 +181,12 @@ def consistency(k: float = 2.0, r: float = 0.05, n_consecutive: int = 5, name: s
     return Detector(name, CONSISTENCY, float(k), float(r), int(n_consecutive))
 
 
-def nis(gate: float = float(chi2.ppf(0.99, 1)), n_consecutive: int = 3, name: str = "nis") -> Detector:
+CHI2_1_099 = 6.6348966010212145
+"""The χ²(1) 0.99 quantile, ``float(scipy.stats.chi2.ppf(0.99, 1))`` (scipy 1.x; checked in
+tests/test_detectors.py), spelled out so that importing the detectors does not import scipy.stats."""
+
+
+def nis(gate: float = CHI2_1_099, n_consecutive: int = 3, name: str = "nis") -> Detector:
     """NIS ν²/S above ``gate`` (default χ²₁ 0.99 quantile = 6.635) for n consecutive ticks."""
     require_positive("nis gate", gate)
     return Detector(name, NIS, float(gate), 0.0, int(n_consecutive))

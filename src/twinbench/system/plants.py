@@ -26,7 +26,6 @@ from dataclasses import MISSING, dataclass, fields
 from pathlib import Path
 from typing import TYPE_CHECKING, Union
 
-import control
 import numpy as np
 from scipy.linalg import expm
 
@@ -37,6 +36,8 @@ from twinbench.core.errors import TwinbenchError, require_finite, require_non_ne
 from twinbench.core.textfiles import read_toml
 
 if TYPE_CHECKING:
+    import control
+
     from twinbench.system.model import PlantModel
 
 
@@ -538,6 +539,8 @@ def continuous_derivatives(p: IncubatorParams) -> tuple[np.ndarray, np.ndarray]:
 
 def state_space(p: IncubatorParams) -> control.StateSpace:
     """The plant as a python-control system with named signals (inputs heater, T_room)."""
+    import control  # imported here: it imports matplotlib.pyplot (seconds at start-up)
+
     a, b = continuous_matrices(p)
     return control.ss(
         a, b, np.eye(2), np.zeros((2, 2)),
