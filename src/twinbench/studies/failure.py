@@ -157,14 +157,14 @@ def tradeoff(
     free: dict[tuple[str, str], Trace] = {}
     out: list[dict[str, object]] = []
     for app, kind in pairs:
-        for case, sc in (("clean", clean), ("faulty", faulty)):
-            if (app, case) not in free:
-                if progress is not None:
-                    progress(f"trade-off: {app} {case}, no detector, {runs} runs")
-                free[(app, case)] = harness.run(sc, approach(app), runs, seed)
         lockstep_signals = approach(app).code is not None
         pname, grid = SWEEPS[kind]
         for v in grid:
+            if progress is not None:
+                progress(f"trade-off: {app} {kind} {pname}={v:g}")
+            for case, sc in (("clean", clean), ("faulty", faulty)):
+                if (app, case) not in free:  # once per approach: the detector-free runs
+                    free[(app, case)] = harness.run(sc, approach(app), runs, seed)
             det = swept_detector(kind, v)
             tr_c, tr_f = free[(app, "clean")], free[(app, "faulty")]
             fa = alarms.false_alarm_summary(
