@@ -283,13 +283,16 @@ def filter_wall_s(est: object, trace: Trace, period_s: float, room_c: float, see
     from twinbench.estimators.base import KnownInputs, initial_state
 
     n, nt = trace.reading.shape
-    held = np.concatenate([np.zeros((n, 1)), trace.command[:, :-1].astype(float)], axis=1)
+    # tick-major copies: each tick's arrays contiguous, as in the closed loop (a strided view
+    # would make a compiled filter compile another specialisation inside the timing)
+    held = np.ascontiguousarray(np.concatenate([np.zeros((n, 1)), trace.command[:, :-1].astype(float)], axis=1).T)
+    reading = np.ascontiguousarray(trace.reading.T)
     room = np.full(n, float(room_c))
     runs = np.arange(n)
     t0 = time.perf_counter()
     state = initial_state(est, n, lambda: harness.estimator_streams(seed, runs))  # type: ignore[arg-type]
     for k in range(nt):
-        state, _ = est.step(state, trace.reading[:, k], KnownInputs(held[:, k], room), 0.0 if k == 0 else period_s)  # type: ignore[attr-defined]
+        state, _ = est.step(state, reading[k], KnownInputs(held[k].copy(), room.copy()), 0.0 if k == 0 else period_s)  # type: ignore[attr-defined]
     return time.perf_counter() - t0
 
 
