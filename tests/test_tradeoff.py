@@ -221,3 +221,54 @@ def test_runner_uses_the_file_thresholds(tmp_path) -> None:
     assert out[(first, "PKF")].syncs.sum(axis=1).tolist() == [n, n]
     assert out[(second, "PKF")].syncs.sum(axis=1).tolist() == [n // 4] * 2
     assert np.array_equal(out[(first, "VKF")].perceived_t, out[(first, "PKF")].perceived_t)  # both the BKF
+
+
+def _same(a, b) -> bool:  # type: ignore[no-untyped-def]
+    import dataclasses as dc
+
+    return all(
+        np.array_equal(getattr(a, f.name), getattr(b, f.name), equal_nan=True) if isinstance(getattr(a, f.name), np.ndarray)
+        else getattr(a, f.name) == getattr(b, f.name)
+        for f in dc.fields(a)
+    )
+
+
+def test_side_by_side_passes_equal_one_run_per_filter_bit_for_bit(monkeypatch: pytest.MonkeyPatch) -> None:
+    """run_triggered / run_mdts_l (filters side by side, split into groups) = one run_tick each."""
+    import dataclasses as dc
+
+    from twinbench.baselines import triggered_kf as tkf
+    from twinbench.engines import harness as hn
+    from twinbench.estimators.approaches import APPROACHES as apps
+    from twinbench.studies import tradeoff as to
+    from twinbench.system import plants as pl
+
+    monkeypatch.setattr(to, "MAX_STACKED_ROWS", 8)  # 3 runs: groups of 2 filters
+    sc = hn.paper_scenario(pl.paper(), 120.0)
+    filters = [tkf.vkf(sc, 0.0), tkf.vkf(sc, 0.03), tkf.ikf(sc, 0.2), tkf.pkf(sc, 1), tkf.pkf(sc, 7)]
+    got = to.run_triggered(sc, filters, 3, 5)
+    assert len(got) == len(filters)
+    for f, tr in zip(filters, got):
+        assert _same(tr, hn.run_tick(sc, f, np.arange(3), 5))
+    limits = (0.01, 0.02, 0.7)
+    for lim, tr in zip(limits, to.run_mdts_l(sc, limits, 3, 5)):
+        ref = hn.run(dc.replace(sc, reliability_limit_c=lim), apps["MDTS-L"], 3, 5)
+        assert _same(tr, ref)
+
+
+def test_cost_rows_and_folder(tmp_path) -> None:  # type: ignore[no-untyped-def]
+    """cost.csv: one row per registered cost approach, errors equal to a plain run, wall times > 0."""
+    from twinbench.studies import tradeoff as to
+
+    sc = dataclasses.replace(harness.paper_scenario(plants.paper(), 60.0), numerical_error=False)
+    rows = to.run_cost(sc, 2, 0)
+    assert [r["approach"] for r in rows] == [a for a in to.COST_APPROACHES if a in APPROACHES]
+    kf = next(r for r in rows if r["approach"] == "KF")
+    ref = to.point(harness.run(sc, APPROACHES["KF"], 2, 0), sc, "linear", "none", float("nan"), 0)
+    assert kf["mean_abs_switch_error_c"] == ref.mean_abs_switch_error_c or math.isnan(ref.mean_abs_switch_error_c)
+    assert all(float(r["filter_us_per_run_step"]) > 0 and float(r["closed_loop_s"]) > 0 for r in rows)  # type: ignore[arg-type]
+    text = to.cost_csv(rows)
+    assert text.splitlines()[0] == ",".join(to.COST_COLUMNS) and len(text.splitlines()) == len(rows) + 1
+    from twinbench.output import figures
+
+    assert figures.tradeoff_cost_figure(rows, tmp_path).exists()
