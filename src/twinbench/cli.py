@@ -129,6 +129,8 @@ def _add_run_commands(sub) -> None:  # type: ignore[no-untyped-def]
     cmp_.add_argument("folders", type=Path, nargs="+", help="results folders")
     cmp_.add_argument("--reference", default=None, help="reference label (default: the first); e.g. MDTS or DIR:MDTS")
     cmp_.add_argument("--json", type=Path, default=None, help="also write the comparison as JSON here")
+    cmp_.add_argument("--format", default="text", choices=("text", "markdown", "latex", "csv", "json"),
+                      help="what to print: text (default), markdown, latex (booktabs), csv or json")
 
     rpt = sub.add_parser(
         "report",
@@ -185,7 +187,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
     result = compare.compare(list(args.folders), args.reference)
     for warning in compare.pairing_warnings(list(args.folders)):
         print(f"warning: {warning}", file=sys.stderr)
-    print(compare.table(result))
+    print(compare.render(result, args.format))
     if args.json is not None:
         results.write_new_file(args.json, results.dumps(result), "--json")
     return 0

@@ -8,6 +8,9 @@ index, i.e. the same sensor errors: common random numbers), with its bootstrap C
 
 from __future__ import annotations
 
+import csv
+import io
+import math
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -18,6 +21,33 @@ from twinbench.core.textfiles import cell_number, read_csv_rows, read_json
 
 METRICS = ("mean_abs_switch_error_c", "rmse_c", "coverage_2sigma", "syncs", "alarm_time_s")
 """Metrics compared (columns of ``runs.csv``)."""
+
+METRIC_INFO: dict[str, tuple[str, str]] = {
+    "mean_abs_switch_error_c": ("mean |switch error| (°C)",
+                                "mean over the run's heater switches of |perceived − true box temperature| (°C)"),
+    "rmse_c": ("RMSE (°C)", "root mean square of perceived − true box temperature over every control tick (°C)"),
+    "coverage_2sigma": ("coverage ±2σ", "fraction of control ticks with the true temperature inside perceived ± 2σ"),
+    "syncs": ("syncs per run", "control ticks at which the estimator used the reading (MDTS: resets; a KF: every tick)"),
+    "alarm_time_s": ("first alarm (s)", "time of the run's first detector alarm (s); runs without an alarm are left out"),
+}
+"""Per metric: (short heading, what one run's value is) — for tables, reports and the docs."""
+
+FORMATS = ("text", "markdown", "latex", "csv", "json")
+"""Output formats of ``twinbench compare --format``."""
+
+CSV_COLUMNS = ("metric", "label", "mean", "ci95_lo", "ci95_hi", "n", "diff", "diff_ci95_lo", "diff_ci95_hi",
+               "n_paired", "reference")
+"""Columns of ``compare --format csv`` (one row per metric and label; blank where undefined)."""
+
+COLUMN_INFO: dict[str, str] = {
+    "label": "approach[/detector][@swept key=value], prefixed by FOLDER: when several folders are compared",
+    "mean": "mean of the metric over the label's runs",
+    "95% CI": "95 % percentile bootstrap interval of that mean (2000 resamples of the runs)",
+    "diff vs ref": "mean over common runs (same seed and run index) of label − reference: the paired difference",
+    "diff 95% CI": "95 % percentile bootstrap interval of the paired difference; excluding 0 = a difference",
+    "n": "runs with a finite value (n_paired: runs paired with the reference)",
+}
+"""What every column of a comparison table means (shown in reports and the docs)."""
 
 
 @dataclass(frozen=True)
@@ -152,3 +182,156 @@ def table(result: dict[str, object]) -> str:
                 dci, diff = f"{'':>21}", f"{'(ref)' if label == ref else '':>11}"
             lines.append(f"  {label:<34} {r['mean']:9.4f} {ci} {diff} {dci} {r['n']:5d}")
     return "\n".join(lines)
+
+
+def decimals_for(lo: float, hi: float, default: int = 4) -> int:
+    """Decimal places that show a CI of width ``hi - lo`` to two significant figures (the usual
+    rule for reporting an uncertainty: JCGM 100:2008 (GUM) 7.2.6); ``default`` for a zero or
+    undefined width, at most 8."""
+    width = hi - lo
+    if not (math.isfinite(width) and width > 0):
+        return default
+    return int(min(8, max(0, 1 - math.floor(math.log10(width)))))
+
+
+def _rows(result: dict[str, object]) -> list[tuple[str, str, dict[str, object]]]:
+    """(metric, label, row) of a comparison in order."""
+    out = []
+    for m, block in result.items():
+        if m == "reference":
+            continue
+        assert isinstance(block, dict)
+        for label, r in block.items():
+            out.append((m, label, r))
+    return out
+
+
+def _f(x: object, nd: int) -> str:
+    return "–" if not isinstance(x, (int, float)) or not math.isfinite(x) else f"{x:.{nd}f}"
+
+
+def _decimals(r: dict[str, object]) -> int:
+    lo, hi = r["ci95"]  # type: ignore[misc]
+    nd = decimals_for(float(lo), float(hi))
+    if "diff_ci95" in r:
+        dlo, dhi = r["diff_ci95"]  # type: ignore[misc]
+        nd = max(nd, decimals_for(float(dlo), float(dhi), nd))
+    return nd
+
+
+def markdown(result: dict[str, object]) -> str:
+    """GitHub-flavoured Markdown: one table per metric, decimals from each row's CI widths."""
+    ref = result["reference"]
+    lines = [f"Reference: **{ref}** (paired differences on common seeds and runs).", ""]
+    for m, block in result.items():
+        if m == "reference":
+            continue
+        assert isinstance(block, dict)
+        lines += [f"**{METRIC_INFO.get(m, (m, ''))[0]}** (`{m}`)", "",
+                  "| label | mean | 95% CI | diff vs ref | diff 95% CI | n |", "|---|---:|---:|---:|---:|---:|"]
+        for label, r in block.items():
+            nd = _decimals(r)
+            ci = f"[{_f(r['ci95'][0], nd)}, {_f(r['ci95'][1], nd)}]"
+            if "diff" in r:
+                diff, dci = _f(r["diff"], nd), f"[{_f(r['diff_ci95'][0], nd)}, {_f(r['diff_ci95'][1], nd)}]"
+            else:
+                diff, dci = ("(ref)" if label == ref else ""), ""
+            name = label.replace("|", "\\|")
+            lines.append(f"| {name} | {_f(r['mean'], nd)} | {ci} | {diff} | {dci} | {r['n']} |")
+        lines.append("")
+    return "\n".join(lines)
+
+
+_TEX = {"\\": r"\textbackslash{}", "&": r"\&", "%": r"\%", "$": r"\$", "#": r"\#", "_": r"\_",
+        "{": r"\{", "}": r"\}", "~": r"\textasciitilde{}", "^": r"\textasciicircum{}"}
+
+
+def tex_escape(text: str) -> str:
+    """``text`` with LaTeX's special characters escaped."""
+    return "".join(_TEX.get(c, c) for c in text)
+
+
+def _tex_unit(text: str) -> str:
+    return tex_escape(text).replace("°C", r"\si{\degreeCelsius}").replace("±2σ", r"$\pm 2\sigma$").replace(
+        "|", r"$|$")
+
+
+def latex(result: dict[str, object]) -> str:
+    """A LaTeX ``table`` with booktabs rules (``\\usepackage{booktabs,siunitx}``): per metric a block
+    of rows label, mean, 95 % CI, paired difference against the reference and its CI, n. Decimals
+    per row from the CI widths (:func:`decimals_for`)."""
+    ref = str(result["reference"])
+    out = [
+        "% twinbench compare --format latex; needs \\usepackage{booktabs} and \\usepackage{siunitx}",
+        "\\begin{table}[t]",
+        "  \\centering",
+        "  \\small",
+        "  \\begin{tabular}{lrrrrr}",
+        "    \\toprule",
+        f"    label & mean & 95\\,\\% CI & $\\Delta$ vs {tex_escape(ref)} & 95\\,\\% CI of $\\Delta$ & $n$ \\\\",
+    ]
+    for m, block in result.items():
+        if m == "reference":
+            continue
+        assert isinstance(block, dict)
+        out.append("    \\midrule")
+        out.append(f"    \\multicolumn{{6}}{{l}}{{\\textit{{{_tex_unit(METRIC_INFO.get(m, (m, ''))[0])}}}}} \\\\")
+        for label, r in block.items():
+            nd = _decimals(r)
+            ci = f"[{_f(r['ci95'][0], nd)}, {_f(r['ci95'][1], nd)}]"
+            if "diff" in r:
+                diff, dci = _f(r["diff"], nd), f"[{_f(r['diff_ci95'][0], nd)}, {_f(r['diff_ci95'][1], nd)}]"
+            else:
+                diff, dci = ("(ref.)" if label == ref else ""), ""
+            cells = [tex_escape(label), _f(r["mean"], nd), ci, diff, dci, str(r["n"])]
+            out.append("    " + " & ".join(c.replace("–", "--") for c in cells) + " \\\\")
+    out += [
+        "    \\bottomrule",
+        "  \\end{tabular}",
+        f"  \\caption{{Mean over runs with 95\\,\\% bootstrap CI; $\\Delta$: paired difference against "
+        f"{tex_escape(ref)} on common seeds and runs, with its 95\\,\\% bootstrap CI.}}",
+        "  \\label{tab:twinbench-compare}",
+        "\\end{table}",
+    ]
+    return "\n".join(out)
+
+
+def csv_text(result: dict[str, object]) -> str:
+    """One row per metric and label (:data:`CSV_COLUMNS`), full precision, blank where undefined."""
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(CSV_COLUMNS)
+
+    def num(x: object) -> str:
+        return "" if not isinstance(x, (int, float)) or not math.isfinite(x) else repr(x)
+
+    ref = str(result["reference"])
+    for m, label, r in _rows(result):
+        d_ci = r.get("diff_ci95", [None, None])
+        w.writerow([m, label, num(r["mean"]), num(r["ci95"][0]), num(r["ci95"][1]), r["n"],  # type: ignore[index]
+                    num(r.get("diff")), num(d_ci[0]), num(d_ci[1]), r.get("n_paired", ""), ref])  # type: ignore[index]
+    return buf.getvalue()
+
+
+def render(result: dict[str, object], fmt: str) -> str:
+    """The comparison in one of :data:`FORMATS` (``json``: the dict as JSON)."""
+    if fmt == "text":
+        return table(result)
+    if fmt == "markdown":
+        return markdown(result)
+    if fmt == "latex":
+        return latex(result)
+    if fmt == "csv":
+        return csv_text(result).rstrip("\n")
+    if fmt == "json":
+        import json
+
+        def clean(o: object) -> object:
+            if isinstance(o, dict):
+                return {k: clean(v) for k, v in o.items()}
+            if isinstance(o, list):
+                return [clean(v) for v in o]
+            return None if isinstance(o, float) and not math.isfinite(o) else o
+
+        return json.dumps(clean(result), indent=2, allow_nan=False)
+    raise TwinbenchError(f"--format {fmt!r}: expected one of {', '.join(FORMATS)}")

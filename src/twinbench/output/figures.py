@@ -1,11 +1,16 @@
 """Figures (matplotlib, Agg): kept out of the numerical core, imported only by the commands that plot.
 
-Each function writes PNG and SVG next to each other and returns the PNG path.
+Each function writes its figure in the formats of a :class:`Style` (``SCREEN``: PNG and SVG at
+screen sizes; ``PAPER``: PDF, SVG and PNG sized for one column of a two-column paper) and returns
+the PNG path. Styles are passed, never set globally (``matplotlib.rc_context`` per figure).
 """
 
 from __future__ import annotations
 
+from contextlib import contextmanager
+from dataclasses import dataclass
 from pathlib import Path
+from typing import Iterator
 
 import matplotlib
 
@@ -16,100 +21,207 @@ import numpy as np  # noqa: E402
 from twinbench.engines.harness import Trace  # noqa: E402
 
 
-def _save(fig: plt.Figure, out: Path, stem: str) -> Path:
+@dataclass(frozen=True)
+class Style:
+    """How figures are sized and saved."""
+
+    name: str
+    width_in: float | None
+    """Figure width in inches (None: each figure's screen size)."""
+    font_pt: float
+    formats: tuple[str, ...]
+    dpi: int
+
+
+SCREEN = Style("screen", None, 10.0, ("png", "svg"), 120)
+"""Screen figures: each figure's own size, PNG at 120 dpi and SVG."""
+PAPER = Style("paper", 3.5, 8.0, ("pdf", "svg", "png"), 300)
+"""One column of a two-column paper: 3.5 in wide (IEEE and ACM two-column templates: 3.5 in /
+88.9 mm column width), 8 pt fonts, vector PDF and SVG (PNG at 300 dpi for previews)."""
+STYLES = {"screen": SCREEN, "paper": PAPER}
+
+
+@contextmanager
+def _rc(style: Style) -> Iterator[None]:
+    with plt.rc_context({"font.size": style.font_pt, "axes.titlesize": style.font_pt + 1,
+                         "axes.labelsize": style.font_pt, "legend.fontsize": style.font_pt - 1,
+                         "xtick.labelsize": style.font_pt - 1, "ytick.labelsize": style.font_pt - 1,
+                         "pdf.fonttype": 42, "svg.fonttype": "none"}):
+        yield
+
+
+def _size(style: Style, w: float, h: float, columns: int = 1) -> tuple[float, float]:
+    """The screen size (w, h) in inches, or the style's width (``columns`` = 2: a figure across both
+    columns, 7.16 in in the IEEE template) with the aspect kept, 15 % taller for the larger fonts."""
+    if style.width_in is None:
+        return (w, h)
+    width = style.width_in if columns == 1 else 7.16
+    return (width, min(width * h / w * 1.15, 1.6 * style.width_in))
+
+
+def _save(fig: plt.Figure, out: Path, stem: str, style: Style = SCREEN) -> Path:
     png = Path(out) / f"{stem}.png"
-    fig.savefig(png, dpi=120, bbox_inches="tight")
-    fig.savefig(Path(out) / f"{stem}.svg", bbox_inches="tight")
+    for fmt in style.formats:
+        path = Path(out) / f"{stem}.{fmt}"
+        fig.savefig(path, dpi=style.dpi if fmt == "png" else None, bbox_inches="tight")
+    if "png" not in style.formats:
+        fig.savefig(png, dpi=style.dpi, bbox_inches="tight")
     plt.close(fig)
     return png
 
 
-def failure_figure(traces: dict[str, Trace], run: int, fault_time_s: float, out: Path, stem: str = "failure") -> Path:
-    """True box temperature and heater command of one run for each labelled trace (paper Fig. 15)."""
-    fig, (ax_t, ax_h) = plt.subplots(2, 1, figsize=(9, 6), sharex=True, height_ratios=(3, 1))
-    for i, (name, tr) in enumerate(traces.items()):
-        ax_t.plot(tr.time_s, tr.true_t[run], label=f"{name}: true T", lw=1.2)
-        ax_h.step(tr.time_s, tr.command[run] + 1.1 * i, where="post", label=name, lw=1.0)
-        if tr.alarm_tick[run] >= 0:
-            t_a = tr.time_s[tr.alarm_tick[run]]
-            ax_t.axvline(t_a, ls=":", color=f"C{i}", lw=1)
-            ax_t.annotate(f"{name} alarm {t_a - fault_time_s:.0f} s after fault", (t_a, ax_t.get_ylim()[1]),
-                          fontsize=8, color=f"C{i}", va="top", ha="left", rotation=90)
-    for ax in (ax_t, ax_h):
-        ax.axvline(fault_time_s, color="k", ls="--", lw=1)
-    ax_t.set_ylabel("box temperature (°C)")
-    ax_h.set_ylabel("heater (stacked)")
-    ax_h.set_xlabel("time (s)")
-    ax_t.legend(fontsize=8, loc="lower right")
-    ax_h.legend(fontsize=8, loc="upper right", ncol=3)
-    ax_t.set_title(f"Failure at {fault_time_s:g} s (run {run}): dashed line; dotted: alarms")
-    return _save(fig, out, stem)
+def failure_figure(traces: dict[str, Trace], run: int, fault_time_s: float, out: Path, stem: str = "failure",
+                   style: Style = SCREEN) -> Path:
+    """True box temperature of one run for each labelled trace and, below, each trace's heater in its
+    own lane (shaded: on), the fault and each alarm marked (paper Fig. 15)."""
+    with _rc(style):
+        n = max(1, len(traces))
+        fig, (ax_t, ax_h) = plt.subplots(2, 1, figsize=_size(style, 9, 6), sharex=True,
+                                         height_ratios=(3, 0.6 + 0.5 * n))
+        ax_t.axvline(fault_time_s, color="k", ls="--", lw=1, label=f"fault at {fault_time_s:g} s")
+        ax_h.axvline(fault_time_s, color="k", ls="--", lw=1)
+        t_end = 0.0
+        for i, (name, tr) in enumerate(traces.items()):
+            c = f"C{i}"
+            t_end = max(t_end, float(tr.time_s[-1]))
+            ax_t.plot(tr.time_s, tr.true_t[run], label=f"{name}: true T", lw=1.2, color=c)
+            lane = n - 1 - i
+            on = np.asarray(tr.command[run], dtype=float) > 0.5
+            ax_h.fill_between(tr.time_s, lane + 0.1, lane + 0.9, where=on, step="post", color=c, alpha=0.8, lw=0)
+            ax_h.axhline(lane + 0.1, color=c, lw=0.5)
+            if tr.alarm_tick[run] >= 0:
+                t_a = float(tr.time_s[tr.alarm_tick[run]])
+                ax_t.axvline(t_a, ls=":", color=c, lw=1.2, label=f"{name}: alarm {t_a - fault_time_s:.0f} s after the fault")
+        ax_h.set_yticks([n - 1 - i + 0.5 for i in range(n)], list(traces))
+        ax_h.set_ylim(0, n)
+        ax_h.set_ylabel("heater on")
+        ax_h.set_xlabel("time (s)")
+        ax_t.set_ylabel("true box temperature (°C)")
+        ax_t.legend(loc="upper right")
+        ax_t.set_title(f"Box broken at {fault_time_s:g} s (run {run}); an alarm turns the heater off")
+        return _save(fig, out, stem, style)
 
 
-def tradeoff_figure(rows: list[dict[str, object]], out: Path, stem: str = "detector_tradeoff") -> Path:
-    """Median detection latency against false alarms per hour, one curve per approach/detector."""
-    fig, ax = plt.subplots(figsize=(7, 5))
-    keys = sorted({(str(r["approach"]), str(r["detector"])) for r in rows})
-    for app, det in keys:
-        pts = [r for r in rows if r["approach"] == app and r["detector"] == det and r["latency_median_s"] is not None]
-        if not pts:
-            continue
-        fa = np.array([float(r["false_alarms_per_hour"] or 0.0) for r in pts])
-        lat = np.array([float(r["latency_median_s"]) for r in pts])
-        order = np.argsort(fa)
-        ax.plot(fa[order], lat[order], marker="o", label=f"{app} / {det}")
-    ax.set_xscale("symlog", linthresh=0.01)
-    ax.set_xlabel("false alarms per hour (fault-free runs)")
-    ax.set_ylabel("median detection latency (s), small fault")
-    ax.set_title("Detector trade-off: G_box × 1.5 at 600 s")
-    ax.legend(fontsize=8)
-    ax.grid(alpha=0.3)
-    return _save(fig, out, stem)
+def tradeoff_figure(rows: list[dict[str, object]], out: Path, stem: str = "detector_tradeoff",
+                    style: Style = SCREEN) -> Path:
+    """Median detection latency against false alarms per hour, one curve per approach/detector.
+
+    A setting that detected the small fault in no run (every run alarmed before the fault or
+    missed it) has no latency: it is drawn as a hollow marker on the "not detected" line above the
+    plot, so no approach/detector disappears from the figure."""
+    with _rc(style):
+        fig, ax = plt.subplots(figsize=_size(style, 7, 5))
+        keys = sorted({(str(r["approach"]), str(r["detector"])) for r in rows})
+        lats = [float(r["latency_median_s"]) for r in rows if r["latency_median_s"] is not None]  # type: ignore[arg-type]
+        top = 1.15 * max(lats) if lats else 1.0
+        any_missing = False
+        for i, (app, det) in enumerate(keys):
+            c = f"C{i % 10}"
+            mine = [r for r in rows if r["approach"] == app and r["detector"] == det]
+            pts = [r for r in mine if r["latency_median_s"] is not None]
+            none = [r for r in mine if r["latency_median_s"] is None]
+            label = f"{app} / {det}" + ("" if pts else " (never detected)")
+            if pts:
+                fa = np.array([float(r["false_alarms_per_hour"] or 0.0) for r in pts])  # type: ignore[arg-type]
+                lat = np.array([float(r["latency_median_s"]) for r in pts])  # type: ignore[arg-type]
+                order = np.argsort(fa)
+                ax.plot(fa[order], lat[order], marker="o", color=c, label=label)
+            if none:
+                any_missing = True
+                fa = np.array([float(r["false_alarms_per_hour"] or 0.0) for r in none])  # type: ignore[arg-type]
+                ax.plot(fa, np.full(fa.size, top), ls="none", marker="o", mfc="none", color=c,
+                        label=None if pts else label)
+        if any_missing:
+            ax.axhline(top, color="0.5", ls=":", lw=1, label="not detected (hollow: no latency)")
+        ax.set_xscale("symlog", linthresh=0.01)
+        fas = [float(r["false_alarms_per_hour"] or 0.0) for r in rows]  # type: ignore[arg-type]
+        ax.set_xlim(-0.004, 2.0 * max(fas + [1.0]))
+        ax.set_ylim(top=1.06 * top if any_missing else None)
+        ax.set_xlabel("false alarms per hour (fault-free runs)")
+        ax.set_ylabel("median detection latency (s), small fault")
+        ax.set_title("Detector trade-off: G_box × 1.5 at 600 s")
+        ax.legend(fontsize="small")
+        ax.grid(alpha=0.3)
+        return _save(fig, out, stem, style)
 
 
-def switch_error_violins(errors: dict[str, np.ndarray], out: Path, stem: str = "switch_errors") -> Path:
-    """Violin plot of perceived − true temperature at heater switches per approach (paper Fig. 12)."""
-    fig, ax = plt.subplots(figsize=(max(5, 1.3 * len(errors) + 2), 4.5))
-    names = [k for k, v in errors.items() if len(v)]
-    ax.violinplot([errors[k] for k in names], showmedians=True, showextrema=True)
-    ax.set_xticks(range(1, len(names) + 1), names, rotation=20)
-    ax.axhline(0.0, color="k", lw=0.8)
-    ax.set_ylabel("perceived − true T at switch (°C)")
-    ax.set_title("Error at heater switches")
-    ax.grid(alpha=0.3, axis="y")
-    return _save(fig, out, stem)
+def switch_error_violins(errors: dict[str, np.ndarray], out: Path, stem: str = "switch_errors",
+                         style: Style = SCREEN) -> Path:
+    """Violin plot of the *signed* error perceived − true temperature at heater switches per
+    approach (paper Fig. 12), with the mean |error| the tables report marked on each violin."""
+    with _rc(style):
+        names = [k for k, v in errors.items() if len(v)]
+        fig, ax = plt.subplots(figsize=_size(style, max(5, 1.3 * len(errors) + 2), 4.5))
+        parts = ax.violinplot([errors[k] for k in names], showmedians=True, showextrema=True)
+        pos = np.arange(1, len(names) + 1)
+        ax.plot(pos, [float(np.mean(np.abs(errors[k]))) for k in names], ls="none", marker="D", color="C3",
+                label="mean |error| (the tables' figure)")
+        ax.plot([], [], color=parts["cmedians"].get_color()[0], label="median signed error; bars: extremes")
+        ax.set_xticks(pos, names, rotation=20)
+        ax.axhline(0.0, color="k", lw=0.8)
+        ax.set_ylabel("perceived − true T at switch (°C)")
+        ax.set_title("Signed error at heater switches")
+        ax.grid(alpha=0.3, axis="y")
+        ax.legend(loc="lower left", fontsize="small")
+        return _save(fig, out, stem, style)
 
 
-def uncertainty_violins(sigmas: dict[str, np.ndarray], out: Path, stem: str = "uncertainties") -> Path:
-    """Violin plot of U′ (reading σ), U (twin σ) and μ (fused σ) over all ticks (paper Fig. 13)."""
-    fig, ax = plt.subplots(figsize=(6, 4.5))
-    names = [k for k, v in sigmas.items() if len(v)]
-    ax.violinplot([sigmas[k] for k in names], showmedians=True, showextrema=True)
-    ax.set_xticks(range(1, len(names) + 1), names)
-    ax.set_ylabel("standard uncertainty (°C)")
-    ax.set_title("Uncertainties at every control tick")
-    ax.grid(alpha=0.3, axis="y")
-    return _save(fig, out, stem)
+def uncertainty_violins(sigmas: dict[str, np.ndarray], out: Path, stem: str = "uncertainties",
+                        approach: str = "MDTS", style: Style = SCREEN) -> Path:
+    """Violin plot of U′ (reading σ), U (twin σ) and μ (fused σ) over all control ticks (paper
+    Fig. 13); ``approach`` names whose twin U and fused μ are shown (U′ is the reading's)."""
+    with _rc(style):
+        fig, ax = plt.subplots(figsize=_size(style, 6, 4.5))
+        names = [k for k, v in sigmas.items() if len(v)]
+        ax.violinplot([sigmas[k] for k in names], showmedians=True, showextrema=True)
+        ax.set_xticks(range(1, len(names) + 1), names)
+        ax.set_ylabel("standard uncertainty (°C)")
+        ax.set_title(f"Uncertainties of {approach} at every control tick")
+        ax.grid(alpha=0.3, axis="y")
+        return _save(fig, out, stem, style)
 
 
 def flow_pipe(
     time_s: np.ndarray, true_t: np.ndarray, perceived: np.ndarray, sigma: np.ndarray, command: np.ndarray,
-    label: str, out: Path, stem: str = "flow_pipe",
+    label: str, out: Path, stem: str = "flow_pipe", style: Style = SCREEN,
 ) -> Path:
-    """One run: true T, perceived T ± 2σ (the flow pipe) and the heater command (paper Fig. 7)."""
-    fig, (ax, ax_h) = plt.subplots(2, 1, figsize=(9, 5.5), sharex=True, height_ratios=(3, 1))
-    ax.plot(time_s, true_t, color="C3", lw=1.0, label="true T")
-    ax.plot(time_s, perceived, color="C0", lw=1.0, label=f"{label}: perceived T")
-    ok = np.isfinite(sigma)
-    ax.fill_between(time_s, np.where(ok, perceived - 2 * sigma, np.nan), np.where(ok, perceived + 2 * sigma, np.nan),
-                    color="C0", alpha=0.25, label="± 2σ")
-    ax.set_ylabel("box temperature (°C)")
-    ax.legend(fontsize=8)
-    ax_h.step(time_s, command, where="post", color="C1")
-    ax_h.set_ylabel("heater")
-    ax_h.set_xlabel("time (s)")
-    ax.set_title(f"Flow pipe of one run: {label}")
-    return _save(fig, out, stem)
+    """One run: true T, perceived T ± 2σ (the flow pipe) and the heater command (paper Fig. 7), with
+    a zoomed inset of 60 s around the largest 2σ where the band is visible."""
+    with _rc(style):
+        fig, (ax, ax_h) = plt.subplots(2, 1, figsize=_size(style, 9, 5.5), sharex=True, height_ratios=(3, 1))
+        ok = np.isfinite(sigma)
+        lo = np.where(ok, perceived - 2 * sigma, np.nan)
+        hi = np.where(ok, perceived + 2 * sigma, np.nan)
+
+        def draw(a: plt.Axes, with_labels: bool) -> None:
+            a.plot(time_s, true_t, color="C3", lw=1.0, label="true T" if with_labels else None)
+            a.plot(time_s, perceived, color="C0", lw=1.0, label=f"{label}: perceived T" if with_labels else None)
+            a.fill_between(time_s, lo, hi, color="C0", alpha=0.25, lw=0, label="± 2σ" if with_labels else None)
+
+        draw(ax, True)
+        ax.set_ylabel("box temperature (°C)")
+        if ok.any() and len(time_s) > 2:
+            k = int(np.nanargmax(np.where(ok, sigma, -np.inf)))
+            half = min(30.0, 0.5 * float(time_s[-1] - time_s[0]))
+            t0 = min(max(float(time_s[k]) - half, float(time_s[0])), float(time_s[-1]) - 2 * half)
+            sel = (time_s >= t0) & (time_s <= t0 + 2 * half)
+            ins = ax.inset_axes((0.38, 0.55, 0.3, 0.4))
+            draw(ins, False)
+            y = np.concatenate([lo[sel], hi[sel], true_t[sel]])
+            y = y[np.isfinite(y)]
+            pad = 0.1 * (float(y.max() - y.min()) or 1.0)
+            ins.set_xlim(t0, t0 + 2 * half)
+            ins.set_ylim(float(y.min()) - pad, float(y.max()) + pad)
+            ins.set_title(f"zoom: {2 * half:.0f} s around the largest σ", fontsize="small")
+            ins.tick_params(labelsize="x-small")
+            ax.indicate_inset_zoom(ins, edgecolor="0.3")
+        ax.legend(loc="lower right", fontsize="small")
+        ax_h.step(time_s, command, where="post", color="C1")
+        ax_h.set_yticks([0, 1], ["off", "on"])
+        ax_h.set_ylabel("heater")
+        ax_h.set_xlabel("time (s)")
+        ax.set_title(f"Flow pipe of one run: {label}")
+        return _save(fig, out, stem, style)
 
 
 def replay_figure(
@@ -179,7 +291,8 @@ def flow_pipes_figure(
     return _save(fig, out, stem)
 
 
-def tradeoff_front_figure(points: list[dict[str, object]], out: Path, stem: str = "tradeoff_front") -> Path:
+def tradeoff_front_figure(points: list[dict[str, object]], out: Path, stem: str = "tradeoff_front",
+                          style: Style = SCREEN) -> Path:
     """Communication against accuracy: error vs syncs per hour (log), one curve per approach.
 
     ``points`` are rows of :class:`twinbench.studies.tradeoff.FrontPoint` as dicts. One column of panels per
@@ -187,45 +300,46 @@ def tradeoff_front_figure(points: list[dict[str, object]], out: Path, stem: str 
     (parameter "none") are markers; one with no syncs is drawn as a dotted line across the panel
     with its marker at the left edge (log x has no 0).
     """
-    sems = list(dict.fromkeys(str(p["semantics"]) for p in points))
-    apps = list(dict.fromkeys(str(p["approach"]) for p in points))
-    colour = {a: f"C{i % 10}" for i, a in enumerate(apps)}
-    pos = [float(p["syncs_per_hour"]) for p in points if float(p["syncs_per_hour"]) > 0]  # type: ignore[arg-type]
-    x_zero = 0.5 * min(pos) if pos else 1.0
-    metrics_ = (("mean_abs_switch_error_c", "ci_lo", "ci_hi", "mean |switch error| (°C)"),
-                ("rmse_c", "rmse_ci_lo", "rmse_ci_hi", "RMSE over all ticks (°C)"))
-    fig, axes = plt.subplots(2, len(sems), figsize=(6.5 * len(sems), 8), sharex=True, squeeze=False)
-    for j, sem in enumerate(sems):
-        rows = [p for p in points if p["semantics"] == sem]
-        for i, (key, lo_k, hi_k, ylabel) in enumerate(metrics_):
-            ax = axes[i, j]
-            for app in dict.fromkeys(str(p["approach"]) for p in rows):
-                pts = [p for p in rows if p["approach"] == app]
-                x = np.array([float(p["syncs_per_hour"]) for p in pts])  # type: ignore[arg-type]
-                y = np.array([float(p[key]) for p in pts])  # type: ignore[arg-type]
-                lo = np.array([float(p[lo_k]) for p in pts])  # type: ignore[arg-type]
-                hi = np.array([float(p[hi_k]) for p in pts])  # type: ignore[arg-type]
-                err = np.vstack([np.maximum(y - lo, 0.0), np.maximum(hi - y, 0.0)])
-                if all(p["parameter"] == "none" for p in pts):
-                    for xk, yk, ek in zip(x, y, err.T):
-                        if xk > 0:
-                            ax.errorbar([xk], [yk], yerr=ek[:, None], marker="*", ms=12, ls="none",
-                                        color=colour[app], label=f"{app} (end point)")
-                        else:
-                            ax.axhline(yk, color=colour[app], ls=":", lw=1.2)
-                            ax.errorbar([x_zero], [yk], yerr=ek[:, None], marker="D", ms=7, ls="none",
-                                        color=colour[app], label=f"{app} (no sync; drawn at left edge)")
-                    continue
-                ok = x > 0
-                order = np.argsort(x[ok])
-                ax.errorbar(x[ok][order], y[ok][order], yerr=err[:, ok][:, order], marker="o", ms=4, lw=1.2,
-                            capsize=2, color=colour[app], label=app)
-            ax.set_xscale("log")
-            ax.set_ylabel(ylabel)
-            ax.grid(alpha=0.3, which="both")
-            if i == 0:
-                ax.set_title(f"{sem} semantics")
-                ax.legend(fontsize=7, loc="best")
-        axes[1, j].set_xlabel("syncs per hour (log; 1200/h = every 3 s tick)")
-    fig.suptitle("Communication against accuracy: MDTS vs triggered Kalman filters (same seeds)")
-    return _save(fig, out, stem)
+    with _rc(style):
+        sems = list(dict.fromkeys(str(p["semantics"]) for p in points))
+        apps = list(dict.fromkeys(str(p["approach"]) for p in points))
+        colour = {a: f"C{i % 10}" for i, a in enumerate(apps)}
+        pos = [float(p["syncs_per_hour"]) for p in points if float(p["syncs_per_hour"]) > 0]  # type: ignore[arg-type]
+        x_zero = 0.5 * min(pos) if pos else 1.0
+        metrics_ = (("mean_abs_switch_error_c", "ci_lo", "ci_hi", "mean |switch error| (°C)"),
+                    ("rmse_c", "rmse_ci_lo", "rmse_ci_hi", "RMSE over all ticks (°C)"))
+        fig, axes = plt.subplots(2, len(sems), figsize=_size(style, 6.5 * len(sems), 8, columns=min(2, len(sems))), sharex=True, squeeze=False)
+        for j, sem in enumerate(sems):
+            rows = [p for p in points if p["semantics"] == sem]
+            for i, (key, lo_k, hi_k, ylabel) in enumerate(metrics_):
+                ax = axes[i, j]
+                for app in dict.fromkeys(str(p["approach"]) for p in rows):
+                    pts = [p for p in rows if p["approach"] == app]
+                    x = np.array([float(p["syncs_per_hour"]) for p in pts])  # type: ignore[arg-type]
+                    y = np.array([float(p[key]) for p in pts])  # type: ignore[arg-type]
+                    lo = np.array([float(p[lo_k]) for p in pts])  # type: ignore[arg-type]
+                    hi = np.array([float(p[hi_k]) for p in pts])  # type: ignore[arg-type]
+                    err = np.vstack([np.maximum(y - lo, 0.0), np.maximum(hi - y, 0.0)])
+                    if all(p["parameter"] == "none" for p in pts):
+                        for xk, yk, ek in zip(x, y, err.T):
+                            if xk > 0:
+                                ax.errorbar([xk], [yk], yerr=ek[:, None], marker="*", ms=12, ls="none",
+                                            color=colour[app], label=f"{app} (end point)")
+                            else:
+                                ax.axhline(yk, color=colour[app], ls=":", lw=1.2)
+                                ax.errorbar([x_zero], [yk], yerr=ek[:, None], marker="D", ms=7, ls="none",
+                                            color=colour[app], label=f"{app} (no sync; drawn at left edge)")
+                        continue
+                    ok = x > 0
+                    order = np.argsort(x[ok])
+                    ax.errorbar(x[ok][order], y[ok][order], yerr=err[:, ok][:, order], marker="o", ms=4, lw=1.2,
+                                capsize=2, color=colour[app], label=app)
+                ax.set_xscale("log")
+                ax.set_ylabel(ylabel)
+                ax.grid(alpha=0.3, which="both")
+                if i == 0:
+                    ax.set_title(f"{sem} semantics")
+                    ax.legend(fontsize=7, loc="best")
+            axes[1, j].set_xlabel("syncs per hour (log; 1200/h = every 3 s tick)")
+        fig.suptitle("Communication against accuracy: MDTS vs triggered Kalman filters (same seeds)")
+        return _save(fig, out, stem, style)
