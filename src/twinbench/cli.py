@@ -135,9 +135,12 @@ def _add_run_commands(sub) -> None:  # type: ignore[no-untyped-def]
     rpt = sub.add_parser(
         "report",
         help="figures and a Markdown report of a results folder",
-        description="Write figures/ (PNG and SVG) and report.md into a results folder, from its data files.",
+        description=("Write figures/ and report.md into a results folder of any kind (run, reproduce paper, failure, "
+                     "uncertainty, tradeoff, replay): its tables with every column explained, and its figures."),
     )
     rpt.add_argument("folder", type=Path, help="a results folder")
+    rpt.add_argument("--style", default="screen", choices=("screen", "paper"),
+                     help="figures for the screen (PNG, SVG; default) or a two-column paper (PDF, SVG, PNG; 3.5 in, 8 pt)")
 
 
 def cmd_run(args: argparse.Namespace, argv: list[str]) -> int:
@@ -196,7 +199,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
 def cmd_report(args: argparse.Namespace) -> int:
     from twinbench.output import report
 
-    path = report.build(args.folder)
+    path = report.build(args.folder, args.style)
     print(f"wrote {path} and {path.parent / 'figures'}")
     return 0
 

@@ -162,7 +162,8 @@ def switch_error_violins(errors: dict[str, np.ndarray], out: Path, stem: str = "
         ax.set_ylabel("perceived − true T at switch (°C)")
         ax.set_title("Signed error at heater switches")
         ax.grid(alpha=0.3, axis="y")
-        ax.legend(loc="lower left", fontsize="small")
+        ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.14), ncol=1 if style.width_in else 2, fontsize="small",
+                  frameon=False)
         return _save(fig, out, stem, style)
 
 
@@ -186,41 +187,40 @@ def flow_pipe(
     label: str, out: Path, stem: str = "flow_pipe", style: Style = SCREEN,
 ) -> Path:
     """One run: true T, perceived T ± 2σ (the flow pipe) and the heater command (paper Fig. 7), with
-    a zoomed inset of 60 s around the largest 2σ where the band is visible."""
+    a zoom panel of 60 s around the largest σ, where the ±2σ band is visible (at the full run's
+    scale it is thinner than the line); the zoomed window is shaded in the top panel."""
     with _rc(style):
-        fig, (ax, ax_h) = plt.subplots(2, 1, figsize=_size(style, 9, 5.5), sharex=True, height_ratios=(3, 1))
+        fig, (ax, ax_z, ax_h) = plt.subplots(3, 1, figsize=_size(style, 9, 7), height_ratios=(3, 2, 0.8))
+        ax_h.sharex(ax)
         ok = np.isfinite(sigma)
         lo = np.where(ok, perceived - 2 * sigma, np.nan)
         hi = np.where(ok, perceived + 2 * sigma, np.nan)
-
-        def draw(a: plt.Axes, with_labels: bool) -> None:
-            a.plot(time_s, true_t, color="C3", lw=1.0, label="true T" if with_labels else None)
-            a.plot(time_s, perceived, color="C0", lw=1.0, label=f"{label}: perceived T" if with_labels else None)
-            a.fill_between(time_s, lo, hi, color="C0", alpha=0.25, lw=0, label="± 2σ" if with_labels else None)
-
-        draw(ax, True)
-        ax.set_ylabel("box temperature (°C)")
-        if ok.any() and len(time_s) > 2:
-            k = int(np.nanargmax(np.where(ok, sigma, -np.inf)))
-            half = min(30.0, 0.5 * float(time_s[-1] - time_s[0]))
-            t0 = min(max(float(time_s[k]) - half, float(time_s[0])), float(time_s[-1]) - 2 * half)
-            sel = (time_s >= t0) & (time_s <= t0 + 2 * half)
-            ins = ax.inset_axes((0.38, 0.55, 0.3, 0.4))
-            draw(ins, False)
-            y = np.concatenate([lo[sel], hi[sel], true_t[sel]])
-            y = y[np.isfinite(y)]
+        for a in (ax, ax_z):
+            a.plot(time_s, true_t, color="C3", lw=1.0, label="true T")
+            a.plot(time_s, perceived, color="C0", lw=1.0, label=f"{label}: perceived T")
+            a.fill_between(time_s, lo, hi, color="C0", alpha=0.25, lw=0, label="± 2σ")
+            a.set_ylabel("box T (°C)")
+        k = int(np.argmax(np.where(ok, sigma, -np.inf))) if ok.any() else len(time_s) // 2
+        half = min(30.0, 0.5 * float(time_s[-1] - time_s[0])) or 1.0
+        t0 = min(max(float(time_s[k]) - half, float(time_s[0])), float(time_s[-1]) - 2 * half)
+        sel = (time_s >= t0) & (time_s <= t0 + 2 * half)
+        y = np.concatenate([lo[sel], hi[sel], true_t[sel], perceived[sel]])
+        y = y[np.isfinite(y)]
+        if y.size:
             pad = 0.1 * (float(y.max() - y.min()) or 1.0)
-            ins.set_xlim(t0, t0 + 2 * half)
-            ins.set_ylim(float(y.min()) - pad, float(y.max()) + pad)
-            ins.set_title(f"zoom: {2 * half:.0f} s around the largest σ", fontsize="small")
-            ins.tick_params(labelsize="x-small")
-            ax.indicate_inset_zoom(ins, edgecolor="0.3")
-        ax.legend(loc="lower right", fontsize="small")
+            ax_z.set_ylim(float(y.min()) - pad, float(y.max()) + pad)
+        ax_z.set_xlim(t0, t0 + 2 * half)
+        ax.axvspan(t0, t0 + 2 * half, color="0.6", alpha=0.4, lw=0, label="zoomed below")
+        ax_z.set_title(f"zoom: {2 * half:.0f} s around the largest σ", fontsize="small")
+        ax_z.set_xlabel("time (s)")
+        ax.legend(loc="lower center", bbox_to_anchor=(0.5, 1.0), ncol=2 if style.width_in else 4,
+                  fontsize="small", frameon=False)
         ax_h.step(time_s, command, where="post", color="C1")
         ax_h.set_yticks([0, 1], ["off", "on"])
         ax_h.set_ylabel("heater")
         ax_h.set_xlabel("time (s)")
-        ax.set_title(f"Flow pipe of one run: {label}")
+        fig.suptitle(f"Flow pipe of one run: {label}")
+        fig.tight_layout()
         return _save(fig, out, stem, style)
 
 

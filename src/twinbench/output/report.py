@@ -1,12 +1,18 @@
-"""``twinbench report DIR``: the figures of a results folder and a Markdown report beside them.
+"""``twinbench report DIR``: the tables and figures of a results folder, in a Markdown report.
 
-Reads what the folder has — ``switch_errors.csv``, ``uncertainty.csv``, ``trace_run0.csv``,
-``tradeoff.csv``, ``summary.json`` — and writes ``figures/`` (PNG and SVG) and ``report.md``.
-Every figure is regenerated from the data files, so a figure is one command from a results folder.
+Every kind of results folder is handled (:func:`kind_of`): a ``reproduce paper`` folder
+(``nominal``), a ``twinbench run`` folder (``run``), ``reproduce failure`` (``failure``),
+``reproduce uncertainty`` (``uncertainty``), ``reproduce tradeoff`` (``tradeoff``) and ``replay``
+(``replay``). The report has the folder's tables, each followed by what every column means
+(:data:`COLUMN_DOCS`, also in the docs' results page), and its figures: those that can be drawn
+from the data files are redrawn into ``figures/`` (PNG and SVG, or with ``style="paper"`` PDF, SVG
+and PNG sized for a two-column paper); those a study drew from data it does not store (the
+failure runs' traces, the replay bands, the Monte Carlo flow pipes) are shown from the folder.
 """
 
 from __future__ import annotations
 
+import math
 import os
 import shutil
 from pathlib import Path
@@ -17,24 +23,114 @@ from twinbench.core import writes
 from twinbench.core.errors import TwinbenchError
 from twinbench.core.textfiles import cell_number, read_csv_rows, read_json
 
-
-def _rows(path: Path, required: tuple[str, ...]) -> list[dict[str, str]]:
-    return read_csv_rows(path, required)
-
-
-def _label(row: dict[str, str]) -> str:
-    det = row["detector"] if "detector" in row else "none"
-    return row["approach"] if det == "none" else f"{row['approach']}/{det}"
-
+KINDS = ("nominal", "run", "failure", "uncertainty", "tradeoff", "replay")
+"""The results-folder kinds a report knows (anything else gets its figures only)."""
 
 FILES: dict[str, tuple[str, ...]] = {
     "switch_errors.csv": ("approach", "error"),
     "uncertainty.csv": ("approach", "sigma_reading", "sigma_model", "sigma_fused"),
     "trace_run0.csv": ("approach", "time_s", "true_t", "perceived_t", "perceived_sigma", "command"),
-    "tradeoff.csv": ("approach", "detector", "parameter"),
+    "tradeoff.csv": ("approach", "detector", "parameter", "value", "false_alarms_per_hour", "latency_median_s"),
     "runs.csv": ("approach", "detector", "run"),
+    "ablation.csv": ("table", "approach", "reliability_limit_c", "mean_abs_switch_error_c", "ci95_lo", "ci95_hi",
+                     "syncs_per_run", "coverage_2sigma"),
+    "front.csv": ("semantics", "approach", "parameter", "value", "syncs_per_hour", "mean_abs_switch_error_c",
+                  "ci_lo", "ci_hi", "rmse_c", "rmse_ci_lo", "rmse_ci_hi", "coverage_2sigma", "runs"),
+    "events.csv": ("event", "kind", "time_s"),
 }
 """The data files a report reads (when present) and the columns each must have."""
+
+STUDY_FIGURES = (
+    ("failure.png", "Failure of the box: true temperature and heater of run 0"),
+    ("flow_pipes.png", "Open-loop flow pipes of the three propagation rules"),
+    ("replay.png", "Replay of the recording: prior T ± 2σ and alarms"),
+)
+"""Figures a study draws from data its folder does not keep: shown from the folder as they are."""
+
+COLUMN_DOCS: dict[str, tuple[tuple[str, str], ...]] = {
+    "nominal": (
+        ("approach", "the approach (PT, UAPT, UADT, MDTS, KF, …; README \"Approaches\")"),
+        ("mean |switch error| (°C)", "mean over runs and heater switches of |perceived − true box temperature| at the switch"),
+        ("95% CI", "95 % percentile bootstrap interval of that mean over runs"),
+        ("median (°C)", "median of |perceived − true| over all switches"),
+        ("coverage ±2σ", "fraction of control ticks with the true temperature inside perceived ± 2σ (– : no σ)"),
+        ("syncs/run", "times per run the twin took information from the plant (MDTS resets; a KF: every tick)"),
+        ("σ_T end (°C)", "the twin's σ of T after the last step (– : no twin)"),
+    ),
+    "failure-detection": (
+        ("fault", "the fault case: reference (G_box 0.74 → 6 W/K and C_heater 243.46 → 153.46 J/K at 600 s) or small (G_box × 1.5 at 600 s)"),
+        ("approach/detector", "the approach and the detector watching it (PT/none: no detector)"),
+        ("runs", "Monte Carlo runs of the case"),
+        ("detected", "runs whose first alarm came after the fault and within the deadline (300 s); CLI column `detected`"),
+        ("missed", "runs with no alarm within the deadline after the fault; CLI column `missed`"),
+        ("early", "runs that alarmed before the fault (false alarms: safe mode from then on); CLI column `early`"),
+        ("latency median (s)", "median over the detected runs of alarm time − fault time; CLI column `lat med`"),
+        ("latency range (s)", "smallest and largest latency of the detected runs"),
+        ("max T after fault (°C)", "highest true box temperature of any run from the fault on; CLI column `maxT`"),
+        ("heater energy after fault (kJ)", "mean over runs of the heater energy spent from the fault on, Σ command × P_on × control period; CLI column `E kJ`"),
+    ),
+    "failure-false-alarms": (
+        ("approach/detector", "the approach and its detector, on fault-free runs"),
+        ("false alarms", "runs that alarmed (an alarm latches: at most one per run)"),
+        ("hours monitored", "hours of run time until each run's alarm, or to its end"),
+        ("false alarms per hour", "false alarms / hours monitored; CLI column `FA/h` (rows `none`)"),
+        ("mean run length (h)", "hours monitored / false alarms; with no alarm the hours monitored, a lower bound (≥)"),
+    ),
+    "failure-sweep": (
+        ("approach/detector", "one trade-off curve"),
+        ("parameter = value", "the detector's threshold (r: consistency degree, gate: NIS χ² gate, h: CUSUM threshold)"),
+        ("false alarms per hour", "on fault-free runs at that threshold"),
+        ("latency median (s)", "on the small fault; – : no run detected it (all early or missed)"),
+        ("detected / missed / early", "runs of the small fault, as in the detection table"),
+    ),
+    "run": (
+        ("label", "approach[/detector][@swept key=value] of the experiment"),
+        ("mean", "mean of the metric over the label's runs"),
+        ("95% CI", "95 % percentile bootstrap interval of that mean (2000 resamples of the runs)"),
+        ("diff vs ref", "mean over common runs (same seed and run index: the same sensor errors) of label − reference"),
+        ("diff 95% CI", "95 % bootstrap interval of the paired difference; one excluding 0 is a difference"),
+        ("n", "runs with a finite value of the metric"),
+    ),
+    "uncertainty-sigma": (
+        ("rule", "how the twin's σ is propagated: paper (the authors' rules, with the dt² term), paper without dt², linear (first order with correlations), Monte Carlo (parameter draws)"),
+        ("σ_T at end (°C)", "σ of the twin's T after the last step of the schedule"),
+        ("max σ_T (°C)", "largest σ of T over the schedule"),
+        ("coverage vs MC", "fraction of time steps where mean ± 2σ covers the Monte Carlo spread's nominal 95.4 %"),
+        ("coverage vs truth", "fraction of time steps with the true plant inside mean ± 2σ"),
+    ),
+    "uncertainty-ablation": (
+        ("approach", "approach in the closed loop (-L: the linear twin)"),
+        ("limit (°C)", "MDTS's reliability limit on the twin's σ_T (– : not MDTS)"),
+        ("mean |switch error| (°C)", "as in the nominal table"),
+        ("95% CI", "bootstrap interval of that mean over runs"),
+        ("syncs/run", "resets (MDTS) or updates (KF) per run"),
+        ("coverage ±2σ", "fraction of ticks with the true temperature inside perceived ± 2σ"),
+    ),
+    "tradeoff": (
+        ("semantics", "paper or linear: which twin MDTS uses (the Kalman filters do not depend on it)"),
+        ("approach", "MDTS / MDTS-L, the triggered Kalman filters VKF, IKF, PKF and the end points BKF, UADT"),
+        ("parameter = value", "the swept threshold (none: an end point)"),
+        ("syncs/h", "mean syncs per run / run duration in hours (1200/h: every 3 s tick)"),
+        ("mean |switch error| (°C)", "with its 95 % run-bootstrap CI"),
+        ("RMSE (°C)", "root mean square of perceived − true over all ticks, with its CI"),
+        ("coverage ±2σ", "fraction of ticks with the true temperature inside perceived ± 2σ"),
+        ("runs", "Monte Carlo runs of the point"),
+    ),
+    "replay": (
+        ("approach / detector", "the approach replayed over the recording and the detector watching it"),
+        ("threshold", "the detector's threshold (! : no clean setting on the tuning run)"),
+        ("latency opening k (s)", "first alarm after lid opening k minus its opening time; miss: none in the window"),
+        ("false alarms", "alarms outside the lid-open windows (each with its margin)"),
+        ("false alarms per hour", "false alarms / hours of recording outside the windows"),
+        ("resets", "twin resets (MDTS) over the recording"),
+    ),
+}
+"""What each column of each report table means (the docs' results page lists the same)."""
+
+
+def _label(row: dict[str, str]) -> str:
+    det = row["detector"] if "detector" in row else "none"
+    return row["approach"] if det == "none" else f"{row['approach']}/{det}"
 
 
 def _load(folder: Path) -> tuple[dict[str, list[dict[str, str]]], dict[str, object]]:
@@ -46,25 +142,215 @@ def _load(folder: Path) -> tuple[dict[str, list[dict[str, str]]], dict[str, obje
     summary = read_json(folder / "summary.json")
     if not isinstance(summary, dict):
         raise TwinbenchError(f"{folder / 'summary.json'}: expected a JSON object")
-    tables = {name: _rows(folder / name, cols) for name, cols in FILES.items() if (folder / name).is_file()}
+    tables = {name: read_csv_rows(folder / name, cols) for name, cols in FILES.items() if (folder / name).is_file()}
     return tables, summary
+
+
+def kind_of(folder: Path, summary: dict[str, object]) -> str:
+    """Which command made the folder: one of :data:`KINDS`, or ``other``."""
+    if (folder / "front.csv").is_file():
+        return "tradeoff"
+    if "recording" in summary and "results" in summary:
+        return "replay"
+    if "calibration" in summary and "ablation" in summary:
+        return "uncertainty"
+    if isinstance(summary.get("reference"), dict) and "none" in summary:
+        return "failure"
+    if (folder / "runs.csv").is_file():
+        return "run"
+    if "approaches" in summary:
+        return "nominal"
+    return "other"
 
 
 def _num(path: Path, i: int, column: str, row: dict[str, str]) -> float:
     return cell_number(path, i, column, row[column])
 
 
-def build(folder: Path) -> Path:
+def _opt(path: Path, i: int, column: str, row: dict[str, str]) -> float:
+    return math.nan if row.get(column, "") == "" else cell_number(path, i, column, row[column])
+
+
+def _g(x: object, digits: int = 4) -> str:
+    """A table cell: ints as they are, floats to ``digits`` significant figures, – for none."""
+    if x is None or (isinstance(x, float) and not math.isfinite(x)):
+        return "–"
+    if isinstance(x, bool):
+        return "yes" if x else "no"
+    if isinstance(x, int):
+        return str(x)
+    if isinstance(x, float):
+        return f"{x:.{digits}g}"
+    return str(x).replace("|", "\\|")
+
+
+def _ci(lo: object, hi: object) -> str:
+    """[lo, hi] with decimals from the CI width (:func:`twinbench.analysis.compare.decimals_for`)."""
+    from twinbench.analysis.compare import decimals_for
+
+    if not isinstance(lo, (int, float)) or not isinstance(hi, (int, float)) or not math.isfinite(lo + hi):
+        return "–"
+    nd = decimals_for(float(lo), float(hi))
+    return f"[{lo:.{nd}f}, {hi:.{nd}f}]"
+
+
+def _table(headers: list[str], rows: list[list[str]]) -> list[str]:
+    heads = [h.replace("|", "\\|") for h in headers]
+    return ["| " + " | ".join(heads) + " |", "|" + "---|" * len(headers),
+            *("| " + " | ".join(r) + " |" for r in rows)]
+
+
+def _columns(key: str) -> list[str]:
+    return ["", "Columns:", "", *(f"- **{name}**: {what}" for name, what in COLUMN_DOCS[key]), ""]
+
+
+def _metrics_of(summary: dict[str, object]) -> dict[str, dict[str, object]]:
+    if isinstance(summary.get("metrics"), dict):
+        return summary["metrics"]  # type: ignore[return-value]
+    m: dict[str, dict[str, object]] = {}
+    if isinstance(summary.get("approaches"), dict):
+        for app, s in summary["approaches"].items():  # type: ignore[union-attr]
+            for k, v in s.items():
+                m.setdefault(k, {})[app] = v
+    return m
+
+
+def _nominal_section(summary: dict[str, object]) -> list[str]:
+    m = _metrics_of(summary)
+    if "mean_abs_switch_error_c" not in m:
+        return []
+    rows = []
+    for label, v in m["mean_abs_switch_error_c"].items():
+        def get(key: str) -> object:
+            return m.get(key, {}).get(label)
+        rows.append([label, _g(v["value"]), _ci(*v["ci95"]), _g(get("median_abs_switch_error_c")),  # type: ignore[index]
+                     _g(get("coverage_2sigma"), 3), _g(get("syncs_per_run")), _g(get("final_twin_sigma_t_c"))])
+    heads = [h for h, _ in COLUMN_DOCS["nominal"]]
+    return ["## Errors at heater switches", "", *_table(heads, rows), *_columns("nominal")]
+
+
+def _run_section(folder: Path) -> list[str]:
+    from twinbench.analysis import compare
+
+    labels = list(compare.read_runs(folder))
+    ref = "MDTS" if "MDTS" in labels else labels[0]
+    result = compare.compare([folder], ref)
+    return ["## Comparison on common seeds", "", f"`twinbench compare {folder.name} --reference {ref} --format markdown`:",
+            "", compare.markdown(result), *_columns("run"),
+            "Metrics: " + "; ".join(f"`{k}`: {v[1]}" for k, v in compare.METRIC_INFO.items()) + ".", ""]
+
+
+def _failure_section(summary: dict[str, object], tables: dict[str, list[dict[str, str]]]) -> list[str]:
+    out = ["## Detection of the fault", ""]
+    rows = []
+    for case in ("reference", "small"):
+        block = summary.get(case)
+        if not isinstance(block, dict):
+            continue
+        for key, s in block.items():
+            lr = s.get("latency_range_s")
+            rows.append([case, key, _g(s.get("runs")), _g(s.get("detected_within_deadline")), _g(s.get("missed")),
+                         _g(s.get("alarms_before_fault")), _g(s.get("latency_median_s")),
+                         "–" if not lr else f"{lr[0]:g}–{lr[1]:g}", _g(s.get("max_true_t_after_fault_c"), 3),
+                         _g(s.get("heater_energy_after_fault_kj_mean"), 3)])
+    out += [*_table([h for h, _ in COLUMN_DOCS["failure-detection"]], rows), *_columns("failure-detection")]
+    block = summary.get("none")
+    if isinstance(block, dict):
+        rows = []
+        for key, s in block.items():
+            mrl = s.get("mean_run_length_h")
+            lb = s.get("mean_run_length_lower_bound_h")
+            rows.append([key, _g(s.get("false_alarms")), _g(s.get("hours_monitored"), 3),
+                         _g(s.get("false_alarms_per_hour"), 3), _g(mrl, 3) if mrl is not None else f"≥ {_g(lb, 3)}"])
+        out += ["## False alarms on fault-free runs", "",
+                *_table([h for h, _ in COLUMN_DOCS["failure-false-alarms"]], rows), *_columns("failure-false-alarms")]
+    if "tradeoff.csv" in tables:
+        rows = [[f"{r['approach']}/{r['detector']}", f"{r['parameter']} = {r['value']}", _g(_float(r["false_alarms_per_hour"]), 3),
+                 _g(_float(r["latency_median_s"])), f"{r.get('detected', '')} / {r.get('missed', '')} / {r.get('alarms_before_fault', '')}"]
+                for r in tables["tradeoff.csv"]]
+        out += ["## Threshold sweep (trade-off curves)", "",
+                *_table([h for h, _ in COLUMN_DOCS["failure-sweep"]], rows), *_columns("failure-sweep")]
+    return out
+
+
+def _float(text: str) -> float:
+    try:
+        return float(text) if text != "" else math.nan
+    except ValueError:
+        return math.nan
+
+
+def _uncertainty_section(summary: dict[str, object], tables: dict[str, list[dict[str, str]]]) -> list[str]:
+    cal = summary["calibration"]
+    assert isinstance(cal, dict)
+    end, mx = cal.get("sigma_at_end_c", {}), cal.get("sigma_max_c", {})
+    cov_mc, cov_t = cal.get("coverage_vs_mc", {}), cal.get("coverage_vs_truth", {})
+    rows = [[name, _g(end.get(k)), _g(mx.get(k)), _g(cov_mc.get(k), 3), _g(cov_t.get(k), 3)]
+            for name, k in (("paper", "paper"), ("paper without dt²", "paper_without_dt2"), ("linear", "linear"),
+                            ("Monte Carlo", "mc"))]
+    out = ["## The twin's σ under each propagation rule", "",
+           *_table([h for h, _ in COLUMN_DOCS["uncertainty-sigma"]], rows), *_columns("uncertainty-sigma")]
+    if "ablation.csv" in tables:
+        rows = []
+        for r in tables["ablation.csv"]:
+            rows.append([r["approach"] + (" (sweep)" if r["table"] == "sweep" else ""), _g(_float(r["reliability_limit_c"]), 3),
+                         _g(_float(r["mean_abs_switch_error_c"])), _ci(_float(r["ci95_lo"]), _float(r["ci95_hi"])),
+                         _g(_float(r["syncs_per_run"])), _g(_float(r["coverage_2sigma"]), 3)])
+        out += ["## Closed loop with each twin, and MDTS-L's limit swept", "",
+                *_table([h for h, _ in COLUMN_DOCS["uncertainty-ablation"]], rows), *_columns("uncertainty-ablation")]
+    findings = summary.get("findings")
+    if isinstance(findings, list) and findings:
+        out += ["## Findings", "", *(f"- {f}" for f in findings), ""]
+    return out
+
+
+def _tradeoff_section(tables: dict[str, list[dict[str, str]]]) -> list[str]:
+    rows = []
+    for r in tables["front.csv"]:
+        par = "none" if r["parameter"] == "none" else f"{r['parameter']} = {r['value']}"
+        rows.append([r["semantics"], r["approach"], par, _g(_float(r["syncs_per_hour"])),
+                     f"{_g(_float(r['mean_abs_switch_error_c']))} {_ci(_float(r['ci_lo']), _float(r['ci_hi']))}",
+                     f"{_g(_float(r['rmse_c']))} {_ci(_float(r['rmse_ci_lo']), _float(r['rmse_ci_hi']))}",
+                     _g(_float(r["coverage_2sigma"]), 3), r["runs"]])
+    return ["## Communication against accuracy (front.csv)", "",
+            *_table([h for h, _ in COLUMN_DOCS["tradeoff"]], rows), *_columns("tradeoff"),
+            "`matched.csv` has every curve interpolated at common sync rates (same columns).", ""]
+
+
+def _replay_section(summary: dict[str, object]) -> list[str]:
+    results = summary["results"]
+    assert isinstance(results, list)
+    n_open = max((len(r.get("openings", [])) for r in results), default=0)
+    heads = ["approach / detector", "threshold", *(f"latency opening {k + 1} (s)" for k in range(n_open)),
+             "false alarms", "false alarms per hour", "resets"]
+    rows = []
+    for r in results:
+        lat = [("miss" if o.get("latency_s") is None else f"{o['latency_s']:.1f}") for o in r.get("openings", [])]
+        lat += [""] * (n_open - len(lat))
+        thr = f"{r.get('threshold_name', '')}={_g(r.get('threshold'))}" + ("" if r.get("setting_clean", True) else " !")
+        rows.append([f"{r['approach']} / {r['detector']}", thr, *lat, _g(r.get("false_alarms")),
+                     _g(r.get("false_alarms_per_hour"), 3), _g(r.get("resets"))])
+    head = [f"Recording `{Path(str(summary.get('recording', ''))).name}`, {summary.get('n_samples', '?')} samples, "
+            f"preset `{summary.get('preset', '?')}`.", ""]
+    return ["## Detections on the recording", "", *head, *_table(heads, rows), *_columns("replay")]
+
+
+def build(folder: Path, style: str = "screen") -> Path:
     """Write ``figures/`` and ``report.md`` into ``folder``; returns the report path.
 
-    Every input is read and checked first; the figures are drawn into a hidden scratch folder that
-    replaces ``figures/`` only when all are drawn, and ``report.md`` is written last, atomically: a
-    failure leaves the folder as it was.
+    ``style``: ``screen`` (PNG and SVG) or ``paper`` (PDF, SVG and PNG for a two-column paper;
+    :data:`twinbench.output.figures.PAPER`). Every input is read and checked first; the figures are
+    drawn into a hidden scratch folder that replaces ``figures/`` only when all are drawn, and
+    ``report.md`` is written last, atomically: a failure leaves the folder as it was.
     """
     from twinbench.output import figures
 
+    if style not in figures.STYLES:
+        raise TwinbenchError(f"--style {style!r}: expected one of {', '.join(figures.STYLES)}")
+    sty = figures.STYLES[style]
     folder = Path(folder)
     tables, summary = _load(folder)
+    kind = kind_of(folder, summary)
     writes.clean_leftovers(folder)  # scratch of a killed earlier report
     series: dict[str, object] = {}
     if "switch_errors.csv" in tables:
@@ -75,17 +361,19 @@ def build(folder: Path) -> Path:
         series["switch"] = {k: np.array(v) for k, v in errs.items()}
     if "uncertainty.csv" in tables:
         path = folder / "uncertainty.csv"
+        apps = {r["approach"] for r in tables["uncertainty.csv"]}
+        twin = next((a for a in ("MDTS", "MDTS-L") if a in apps), None)
         sig: dict[str, list[float]] = {"U′ (reading)": [], "U (twin)": [], "μ (fused)": []}
         for i, r in enumerate(tables["uncertainty.csv"], start=2):
             if r["approach"] == "UAPT" and r["sigma_reading"]:
                 sig["U′ (reading)"].append(_num(path, i, "sigma_reading", r))
-            if r["approach"] in ("MDTS", "MDTS-L"):
+            if r["approach"] == twin:
                 if r["sigma_model"]:
                     sig["U (twin)"].append(_num(path, i, "sigma_model", r))
                 if r["sigma_fused"]:
                     sig["μ (fused)"].append(_num(path, i, "sigma_fused", r))
         if any(sig.values()):
-            series["uncertainty"] = {k: np.array(v) for k, v in sig.items()}
+            series["uncertainty"] = (twin or "UAPT", {k: np.array(v) for k, v in sig.items()})
     if "trace_run0.csv" in tables:
         path = folder / "trace_run0.csv"
         per: dict[str, list[tuple[int, dict[str, str]]]] = {}
@@ -102,7 +390,26 @@ def build(folder: Path) -> Path:
             {k: (None if v == "" else (v if k in text_cols else cell_number(path, i, k, v))) for k, v in r.items()}
             for i, r in enumerate(tables["tradeoff.csv"], start=2)
         ]
-    table = _summary_table(summary)
+    if "front.csv" in tables:
+        path = folder / "front.csv"
+        text_cols = ("semantics", "approach", "parameter")
+        series["front"] = [
+            {k: (v if k in text_cols else _opt(path, i, k, r)) for k, v in r.items()}
+            for i, r in enumerate(tables["front.csv"], start=2)
+        ]
+    sections: list[str] = []
+    if kind == "nominal":
+        sections = _nominal_section(summary)
+    elif kind == "run":
+        sections = _run_section(folder) + _nominal_section(summary)
+    elif kind == "failure":
+        sections = _failure_section(summary, tables)
+    elif kind == "uncertainty":
+        sections = _uncertainty_section(summary, tables)
+    elif kind == "tradeoff":
+        sections = _tradeoff_section(tables)
+    elif kind == "replay":
+        sections = _replay_section(summary)
 
     fig_dir = folder / "figures"
     scratch = writes.partial_name(fig_dir)
@@ -111,24 +418,34 @@ def build(folder: Path) -> Path:
     made: list[tuple[str, str]] = []
     try:
         if "switch" in series:
-            made.append(("Error at heater switches", figures.switch_error_violins(series["switch"], scratch).name))  # type: ignore[arg-type]
+            made.append(("Signed error at heater switches (◆: mean |error| of the tables)", "figures/" + figures.switch_error_violins(
+                series["switch"], scratch, style=sty).name))  # type: ignore[arg-type]
         if "uncertainty" in series:
-            made.append(("Uncertainties U′, U, μ", figures.uncertainty_violins(series["uncertainty"], scratch).name))  # type: ignore[arg-type]
+            twin_name, sig_series = series["uncertainty"]  # type: ignore[misc]
+            made.append((f"Uncertainties U′ (reading), U and μ of {twin_name}", "figures/" + figures.uncertainty_violins(
+                sig_series, scratch, approach=twin_name, style=sty).name))
         if "flow" in series:
             pick, col = series["flow"]  # type: ignore[misc]
-            made.append((f"Flow pipe of run 0 ({pick})", figures.flow_pipe(
-                col["time_s"], col["true_t"], col["perceived_t"], col["perceived_sigma"], col["command"], pick, scratch).name))
+            made.append((f"Flow pipe of run 0 ({pick})", "figures/" + figures.flow_pipe(
+                col["time_s"], col["true_t"], col["perceived_t"], col["perceived_sigma"], col["command"], pick, scratch,
+                style=sty).name))
         if "tradeoff" in series:
-            made.append(("Detector trade-off", figures.tradeoff_figure(series["tradeoff"], scratch).name))  # type: ignore[arg-type]
+            made.append(("Detector trade-off (small fault)", "figures/" + figures.tradeoff_figure(
+                series["tradeoff"], scratch, style=sty).name))  # type: ignore[arg-type]
+        if "front" in series:
+            made.append(("Communication against accuracy", "figures/" + figures.tradeoff_front_figure(
+                series["front"], scratch, style=sty).name))  # type: ignore[arg-type]
     except BaseException:
         shutil.rmtree(scratch, ignore_errors=True)
         raise
-    lines = [f"# Results: {folder.name}", ""]
-    if table:
-        lines += ["## Summary", "", *table, ""]
+    made += [(title, name) for name, title in STUDY_FIGURES if (folder / name).is_file()]
+    lines = [f"# Results: {folder.name}", "", f"Kind: `{kind}` (twinbench report; columns explained under each table).", ""]
+    lines += sections
     lines += ["## Figures", ""]
+    if style == "paper":
+        lines += ["Redrawn figures are in `figures/` as PDF and SVG (vector, 3.5 in wide, 8 pt) and PNG.", ""]
     for title, png in made:
-        lines += [f"### {title}", "", f"![{title}](figures/{png})", ""]
+        lines += [f"### {title}", "", f"![{title}]({png})", ""]
     old = folder / f".figures.old.partial-{os.getpid()}"
     if fig_dir.exists():
         os.rename(fig_dir, old)  # the figures report itself drew last time
@@ -138,28 +455,4 @@ def build(folder: Path) -> Path:
     tmp = writes.partial_name(out)
     tmp.write_text("\n".join(lines), encoding="utf-8")
     os.replace(tmp, out)
-    return out
-
-
-def _summary_table(summary: dict[str, object]) -> list[str]:
-    """Markdown rows: mean |switch error| with CI, coverage, syncs per label."""
-    if "metrics" in summary and isinstance(summary["metrics"], dict):
-        m = summary["metrics"]
-    elif "approaches" in summary and isinstance(summary["approaches"], dict):
-        m = {}
-        for app, s in summary["approaches"].items():
-            for k, v in s.items():
-                m.setdefault(k, {})[app] = v
-    else:
-        return []
-    if "mean_abs_switch_error_c" not in m:
-        return []
-    out = ["| approach | mean \\|switch error\\| (°C) | 95% CI | coverage ±2σ | syncs/run |", "|---|---|---|---|---|"]
-    for label, v in m["mean_abs_switch_error_c"].items():
-        cov = m["coverage_2sigma"][label] if "coverage_2sigma" in m else None
-        syncs = m["syncs_per_run"][label] if "syncs_per_run" in m else None
-        out.append(
-            f"| {label} | {v['value']:.4f} | [{v['ci95'][0]:.4f}, {v['ci95'][1]:.4f}] | "
-            f"{'-' if cov is None else f'{cov:.3f}'} | {'-' if syncs is None else f'{syncs:.1f}'} |"
-        )
     return out
