@@ -29,7 +29,9 @@ def _runs_folder(path: Path) -> Path:
             lines.append(f"{app},none,{run},0,{e},8.0,17.0,0.95,{e * 1.1},")
     (path / "runs.csv").write_text("\n".join(lines) + "\n", encoding="utf-8")
     metrics = {"mean_abs_switch_error_c": {a: {"value": 0.1, "ci95": [0.09, 0.11]} for a in ("MDTS", "KF", "my_est")}}
-    (path / "summary.json").write_text(json.dumps({"experiment": "x", "points": [], "metrics": metrics}), encoding="utf-8")
+    (path / "summary.json").write_text(
+        json.dumps({"experiment": "x", "points": [], "metrics": metrics}), encoding="utf-8"
+    )
     return path
 
 
@@ -48,51 +50,85 @@ def _nominal_folder(path: Path) -> Path:
     (path / "switch_errors.csv").write_text("\n".join(se) + "\n", encoding="utf-8")
     (path / "uncertainty.csv").write_text("\n".join(un) + "\n", encoding="utf-8")
     (path / "trace_run0.csv").write_text("\n".join(tr) + "\n", encoding="utf-8")
-    approaches = {a: {"mean_abs_switch_error_c": {"value": 0.13, "ci95": [0.124, 0.135]}, "median_abs_switch_error_c": 0.12,
-                      "coverage_2sigma": 0.95, "syncs_per_run": 17.0, "final_twin_sigma_t_c": 0.29} for a in ("UAPT", "MDTS")}
+    approaches = {
+        a: {
+            "mean_abs_switch_error_c": {"value": 0.13, "ci95": [0.124, 0.135]},
+            "median_abs_switch_error_c": 0.12,
+            "coverage_2sigma": 0.95,
+            "syncs_per_run": 17.0,
+            "final_twin_sigma_t_c": 0.29,
+        }
+        for a in ("UAPT", "MDTS")
+    }
     (path / "summary.json").write_text(json.dumps({"approaches": approaches}), encoding="utf-8")
     return path
 
 
 def _failure_folder(path: Path) -> Path:
     path.mkdir()
-    det = {"runs": 4, "detected_within_deadline": 4, "missed": 0, "alarms_before_fault": 0, "deadline_s": 300.0,
-           "latency_median_s": 15.0, "latency_mean_s": 15.0, "latency_range_s": [15.0, 15.0],
-           "max_true_t_after_fault_c": 39.5, "final_true_t_mean_c": 21.0, "heater_energy_after_fault_kj_mean": 1.5}
-    fa = {"false_alarms": 0, "hours_monitored": 2.78, "false_alarms_per_hour": 0.0, "mean_run_length_h": None,
-          "mean_run_length_lower_bound_h": 2.78}
+    det = {
+        "runs": 4,
+        "detected_within_deadline": 4,
+        "missed": 0,
+        "alarms_before_fault": 0,
+        "deadline_s": 300.0,
+        "latency_median_s": 15.0,
+        "latency_mean_s": 15.0,
+        "latency_range_s": [15.0, 15.0],
+        "max_true_t_after_fault_c": 39.5,
+        "final_true_t_mean_c": 21.0,
+        "heater_energy_after_fault_kj_mean": 1.5,
+    }
+    fa = {
+        "false_alarms": 0,
+        "hours_monitored": 2.78,
+        "false_alarms_per_hour": 0.0,
+        "mean_run_length_h": None,
+        "mean_run_length_lower_bound_h": 2.78,
+    }
     summary = {"reference": {"MDTS/nis": det}, "none": {"MDTS/nis": fa}, "small": {"MDTS/nis": det}, "tradeoff": []}
     (path / "summary.json").write_text(json.dumps(summary), encoding="utf-8")
     (path / "tradeoff.csv").write_text(
         "approach,detector,parameter,value,false_alarms_per_hour,latency_median_s,detected,missed,alarms_before_fault,runs\n"
         "MDTS,nis,gate,4.0,0.0,9.0,2,0,0,2\nMDTS,nis,gate,6.6,0.0,9.0,2,0,0,2\n"
-        "MDTS,cusum,h,8.0,45.0,,0,0,2,2\n", encoding="utf-8")
+        "MDTS,cusum,h,8.0,45.0,,0,0,2,2\n",
+        encoding="utf-8",
+    )
     (path / "failure.png").write_bytes(b"\x89PNG\r\n\x1a\n")
     return path
 
 
 def _uncertainty_folder(path: Path) -> Path:
     path.mkdir()
-    cal = {"sigma_at_end_c": {"paper": 2.519, "paper_without_dt2": 0.0706, "linear": 0.385, "mc": 0.41},
-           "sigma_max_c": {"paper": 2.519, "linear": 0.73, "mc": 0.757},
-           "coverage_vs_mc": {"paper": 0.93, "linear": 0.956}, "coverage_vs_truth": {"paper": 0.94, "linear": 0.999, "mc": 0.999}}
+    cal = {
+        "sigma_at_end_c": {"paper": 2.519, "paper_without_dt2": 0.0706, "linear": 0.385, "mc": 0.41},
+        "sigma_max_c": {"paper": 2.519, "linear": 0.73, "mc": 0.757},
+        "coverage_vs_mc": {"paper": 0.93, "linear": 0.956},
+        "coverage_vs_truth": {"paper": 0.94, "linear": 0.999, "mc": 0.999},
+    }
     summary = {"calibration": cal, "ablation": [], "findings": ["linear matches MC"]}
     (path / "summary.json").write_text(json.dumps(summary), encoding="utf-8")
     (path / "ablation.csv").write_text(
         "table,approach,reliability_limit_c,runs,mean_abs_switch_error_c,ci95_lo,ci95_hi,median_abs_switch_error_c,"
         "switches_per_run,syncs_per_run,coverage_2sigma,nis_mean,sigma_model_max_c\n"
         "ablation,MDTS,0.3,4,0.132,0.106,0.159,0.126,8,17,0.945,0.655,0.3\n"
-        "sweep,MDTS-L,0.1,4,0.085,0.074,0.0997,0.074,8,826,0.93,1.02,0.25\n", encoding="utf-8")
+        "sweep,MDTS-L,0.1,4,0.085,0.074,0.0997,0.074,8,826,0.93,1.02,0.25\n",
+        encoding="utf-8",
+    )
     return path
 
 
 def _tradeoff_folder(path: Path) -> Path:
     path.mkdir()
-    head = ("semantics,approach,parameter,value,syncs_per_hour,mean_abs_switch_error_c,ci_lo,ci_hi,rmse_c,rmse_ci_lo,"
-            "rmse_ci_hi,coverage_2sigma,runs,readings_per_hour")
+    head = (
+        "semantics,approach,parameter,value,syncs_per_hour,mean_abs_switch_error_c,ci_lo,ci_hi,rmse_c,rmse_ci_lo,"
+        "rmse_ci_hi,coverage_2sigma,runs,readings_per_hour"
+    )
     rows = [head]
     for v, s in ((0.1, 500.0), (0.3, 20.0), (0.6, 5.0)):
-        rows.append(f"paper,MDTS,reliability_limit_c,{v},{s},{0.1 + v / 10},{0.09 + v / 10},{0.11 + v / 10},0.13,0.12,0.14,0.95,4,1200")
+        rows.append(
+            f"paper,MDTS,reliability_limit_c,{v},{s},{0.1 + v / 10},{0.09 + v / 10},{0.11 + v / 10},0.13,0.12,0.14,0.95,4,1200"
+        )
     rows.append("paper,BKF,none,,1200,0.09,0.085,0.095,0.11,0.10,0.12,0.95,4,1200")
     rows.append("paper,UADT,none,,0,0.27,0.27,0.27,0.3,0.3,0.3,0.94,4,0")
     (path / "front.csv").write_text("\n".join(rows) + "\n", encoding="utf-8")
@@ -102,9 +138,20 @@ def _tradeoff_folder(path: Path) -> Path:
 
 def _replay_folder(path: Path) -> Path:
     path.mkdir()
-    res = [{"approach": "MDTS", "detector": "nis", "threshold_name": "gate", "threshold": 6.63, "setting_clean": True,
-            "resets": 87, "alarms": 2, "openings": [{"opening": 1, "latency_s": 13.0}, {"opening": 2, "latency_s": None}],
-            "false_alarms": 0, "false_alarms_per_hour": 0.0}]
+    res = [
+        {
+            "approach": "MDTS",
+            "detector": "nis",
+            "threshold_name": "gate",
+            "threshold": 6.63,
+            "setting_clean": True,
+            "resets": 87,
+            "alarms": 2,
+            "openings": [{"opening": 1, "latency_s": 13.0}, {"opening": 2, "latency_s": None}],
+            "false_alarms": 0,
+            "false_alarms_per_hour": 0.0,
+        }
+    ]
     summary = {"recording": "/x/lid.csv", "n_samples": 467, "preset": "incubator-2021", "results": res}
     (path / "summary.json").write_text(json.dumps(summary), encoding="utf-8")
     (path / "events.csv").write_text("event,kind,time_s\n1,open,659\n2,close,719\n", encoding="utf-8")
@@ -113,8 +160,14 @@ def _replay_folder(path: Path) -> Path:
     return path
 
 
-MAKERS = {"run": _runs_folder, "nominal": _nominal_folder, "failure": _failure_folder,
-          "uncertainty": _uncertainty_folder, "tradeoff": _tradeoff_folder, "replay": _replay_folder}
+MAKERS = {
+    "run": _runs_folder,
+    "nominal": _nominal_folder,
+    "failure": _failure_folder,
+    "uncertainty": _uncertainty_folder,
+    "tradeoff": _tradeoff_folder,
+    "replay": _replay_folder,
+}
 
 
 # ---------------------------------------------------------------------------------------------
@@ -146,8 +199,15 @@ def test_every_format_prints(runs_folder, capsys, fmt):
         assert "| label | mean | 95% CI | diff vs ref | diff 95% CI | n |" in text
         assert "| MDTS |" in text and "(ref)" in text
     elif fmt == "latex":
-        for needle in ("\\begin{tabular}", "\\toprule", "\\midrule", "\\bottomrule", "\\end{table}",
-                       "my\\_est", "$\\Delta$ vs MDTS"):
+        for needle in (
+            "\\begin{tabular}",
+            "\\toprule",
+            "\\midrule",
+            "\\bottomrule",
+            "\\end{table}",
+            "my\\_est",
+            "$\\Delta$ vs MDTS",
+        ):
             assert needle in text
         assert text.count("\\midrule") == sum(1 for k in result if k != "reference")
         row = next(line for line in text.splitlines() if line.strip().startswith("KF &"))
@@ -213,9 +273,14 @@ def test_report_of_every_kind(tmp_path, capsys, kind):
     assert not missing, f"columns without an explanation: {missing}"
     for png in re.findall(r"\]\(([^)]+\.png)\)", md):
         assert (folder / png).is_file(), png
-    expected = {"nominal": {"figures/switch_errors.png", "figures/uncertainties.png", "figures/flow_pipe.png"},
-                "run": set(), "failure": {"figures/detector_tradeoff.png", "failure.png"},
-                "uncertainty": set(), "tradeoff": {"figures/tradeoff_front.png"}, "replay": {"replay.png"}}[kind]
+    expected = {
+        "nominal": {"figures/switch_errors.png", "figures/uncertainties.png", "figures/flow_pipe.png"},
+        "run": set(),
+        "failure": {"figures/detector_tradeoff.png", "failure.png"},
+        "uncertainty": set(),
+        "tradeoff": {"figures/tradeoff_front.png"},
+        "replay": {"replay.png"},
+    }[kind]
     assert expected <= set(re.findall(r"\]\(([^)]+\.png)\)", md))
     if kind == "failure":
         for cli_col in ("`early`", "`maxT`", "`E kJ`", "`lat med`", "`FA/h`"):
@@ -290,10 +355,13 @@ def test_figures_have_units_legends_and_stay_in_frame(tmp_path, captured, trace_
     figures.switch_error_violins({"MDTS": rng.normal(0, 0.1, 50), "KF": rng.normal(0, 0.05, 50)}, tmp_path, style=sty)
     figures.uncertainty_violins({"U′ (reading)": np.full(9, 0.2), "U (twin)": rng.random(9)}, tmp_path, style=sty)
     t = np.arange(0, 900, 3.0)
-    figures.flow_pipe(t, 30 + np.sin(t / 100), 30 + np.sin(t / 100), np.full(t.size, 0.05), (t // 90) % 2, "MDTS",
-                      tmp_path, style=sty)
-    rows = [{"approach": "MDTS", "detector": "nis", "false_alarms_per_hour": 0.0, "latency_median_s": 9.0},
-            {"approach": "MDTS", "detector": "cusum", "false_alarms_per_hour": 40.0, "latency_median_s": None}]
+    figures.flow_pipe(
+        t, 30 + np.sin(t / 100), 30 + np.sin(t / 100), np.full(t.size, 0.05), (t // 90) % 2, "MDTS", tmp_path, style=sty
+    )
+    rows = [
+        {"approach": "MDTS", "detector": "nis", "false_alarms_per_hour": 0.0, "latency_median_s": 9.0},
+        {"approach": "MDTS", "detector": "cusum", "false_alarms_per_hour": 40.0, "latency_median_s": None},
+    ]
     figures.tradeoff_figure(rows, tmp_path, style=sty)
     cmd = ((t // 90) % 2).astype(np.int8)[None]
     pt = trace_factory(command=cmd, time_s=t, true_t=(30 + t / 100)[None])
@@ -314,3 +382,57 @@ def test_tradeoff_figure_keeps_a_never_detecting_detector(tmp_path, monkeypatch)
     rows = [{"approach": "MDTS", "detector": "cusum", "false_alarms_per_hour": 40.0, "latency_median_s": None}]
     figures.tradeoff_figure(rows, tmp_path)
     assert any("MDTS / cusum" in t for t in seen[0])
+
+
+# ---------------------------------------------------------------------------------------------
+# JSON Schemas of summary.json and manifest.json (shipped in twinbench.output.schemas)
+
+TINY = """\
+name = "tiny"
+runs = 2
+seed = 1
+duration_s = 120.0
+approaches = ["PT", "MDTS", "BKF"]
+detectors = ["nis"]
+"""
+
+
+def _validate(folder: Path) -> None:
+    jsonschema = pytest.importorskip("jsonschema")
+    from twinbench.output import schemas
+
+    for name in schemas.NAMES:
+        path = folder / f"{name}.json"
+        if name == "manifest" and not path.is_file():
+            continue  # the synthetic folders have no manifest
+        jsonschema.validate(json.loads(path.read_text(encoding="utf-8")), schemas.load(name))
+
+
+def test_schemas_are_valid_and_not_vacuous():
+    jsonschema = pytest.importorskip("jsonschema")
+    from twinbench.output import schemas
+
+    for name in schemas.NAMES:
+        jsonschema.Draft202012Validator.check_schema(schemas.load(name))
+    with pytest.raises(jsonschema.ValidationError):
+        jsonschema.validate({"points": 3, "approaches": []}, schemas.load("summary"))
+    with pytest.raises(jsonschema.ValidationError):
+        jsonschema.validate({"package": "twinbench"}, schemas.load("manifest"))
+
+
+@pytest.mark.parametrize("kind", list(MAKERS))
+def test_synthetic_folders_match_the_summary_schema(tmp_path, kind):
+    _validate(MAKERS[kind](tmp_path / kind))
+
+
+def test_real_folders_match_the_schemas(tmp_path, capsys):
+    exp = tmp_path / "tiny.toml"
+    exp.write_text(TINY, encoding="utf-8")
+    assert cli.main(["run", str(exp), "--out", str(tmp_path / "run"), "--quiet"]) == 0
+    assert cli.main(["reproduce", "paper", "--runs", "2", "--out", str(tmp_path / "paper"), "--quiet"]) == 0
+    capsys.readouterr()
+    for name in ("run", "paper"):
+        _validate(tmp_path / name)
+        assert cli.main(["report", str(tmp_path / name)]) == 0
+    assert "Kind: `run`" in (tmp_path / "run" / "report.md").read_text(encoding="utf-8")
+    assert "Kind: `nominal`" in (tmp_path / "paper" / "report.md").read_text(encoding="utf-8")

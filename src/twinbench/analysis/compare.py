@@ -1,7 +1,7 @@
 """``twinbench compare DIR [DIR ...]``: a table per metric with honest statistics.
 
-Reads ``runs.csv`` of each results folder (``twinbench run``). For every label (folder:approach
-[/detector][@point]) and metric: the mean over runs with a 95 % percentile bootstrap CI, and the
+Reads ``runs.csv`` of each results folder (``twinbench run``). For every label
+(``folder:approach[/detector][@point]``) and metric: the mean over runs with a 95 % percentile bootstrap CI, and the
 paired difference against a reference label on the runs both share (same seed entropy and run
 index, i.e. the same sensor errors: common random numbers), with its bootstrap CI.
 """
@@ -23,31 +23,41 @@ METRICS = ("mean_abs_switch_error_c", "rmse_c", "coverage_2sigma", "syncs", "ala
 """Metrics compared (columns of ``runs.csv``)."""
 
 METRIC_INFO: dict[str, tuple[str, str]] = {
-    "mean_abs_switch_error_c": ("mean |switch error| (°C)",
-                                "mean over the run's heater switches of |perceived − true box temperature| (°C)"),
+    "mean_abs_switch_error_c": (
+        "mean |switch error| (°C)",
+        "mean over the run's heater switches of |perceived − true box temperature| (°C)",
+    ),
     "rmse_c": ("RMSE (°C)", "root mean square of perceived − true box temperature over every control tick (°C)"),
     "coverage_2sigma": ("coverage ±2σ", "fraction of control ticks with the true temperature inside perceived ± 2σ"),
-    "syncs": ("syncs per run", "control ticks at which the estimator used the reading (MDTS: resets; a KF: every tick)"),
-    "alarm_time_s": ("first alarm (s)", "time of the run's first detector alarm (s); runs without an alarm are left out"),
+    "syncs": (
+        "syncs per run",
+        "control ticks at which the estimator used the reading (MDTS: resets; a KF: every tick)",
+    ),
+    "alarm_time_s": (
+        "first alarm (s)",
+        "time of the run's first detector alarm (s); runs without an alarm are left out",
+    ),
 }
 """Per metric: (short heading, what one run's value is) — for tables, reports and the docs."""
 
 FORMATS = ("text", "markdown", "latex", "csv", "json")
 """Output formats of ``twinbench compare --format``."""
 
-CSV_COLUMNS = ("metric", "label", "mean", "ci95_lo", "ci95_hi", "n", "diff", "diff_ci95_lo", "diff_ci95_hi",
-               "n_paired", "reference")
+CSV_COLUMNS = (
+    "metric",
+    "label",
+    "mean",
+    "ci95_lo",
+    "ci95_hi",
+    "n",
+    "diff",
+    "diff_ci95_lo",
+    "diff_ci95_hi",
+    "n_paired",
+    "reference",
+)
 """Columns of ``compare --format csv`` (one row per metric and label; blank where undefined)."""
 
-COLUMN_INFO: dict[str, str] = {
-    "label": "approach[/detector][@swept key=value], prefixed by FOLDER: when several folders are compared",
-    "mean": "mean of the metric over the label's runs",
-    "95% CI": "95 % percentile bootstrap interval of that mean (2000 resamples of the runs)",
-    "diff vs ref": "mean over common runs (same seed and run index) of label − reference: the paired difference",
-    "diff 95% CI": "95 % percentile bootstrap interval of the paired difference; excluding 0 = a difference",
-    "n": "runs with a finite value (n_paired: runs paired with the reference)",
-}
-"""What every column of a comparison table means (shown in reports and the docs)."""
 
 
 @dataclass(frozen=True)
@@ -212,7 +222,9 @@ def _f(x: object, nd: int) -> str:
 
 def _decimals(r: dict[str, object]) -> int:
     lo, hi = r["ci95"]  # type: ignore[misc]
-    nd = decimals_for(float(lo), float(hi))
+    mean = r["mean"]
+    whole = isinstance(mean, (int, float)) and math.isfinite(mean) and float(mean).is_integer()
+    nd = decimals_for(float(lo), float(hi), 0 if whole else 4)  # a constant count: no decimals
     if "diff_ci95" in r:
         dlo, dhi = r["diff_ci95"]  # type: ignore[misc]
         nd = max(nd, decimals_for(float(dlo), float(dhi), nd))
@@ -227,8 +239,12 @@ def markdown(result: dict[str, object]) -> str:
         if m == "reference":
             continue
         assert isinstance(block, dict)
-        lines += [f"**{METRIC_INFO.get(m, (m, ''))[0]}** (`{m}`)", "",
-                  "| label | mean | 95% CI | diff vs ref | diff 95% CI | n |", "|---|---:|---:|---:|---:|---:|"]
+        lines += [
+            f"**{METRIC_INFO.get(m, (m, ''))[0]}** (`{m}`)",
+            "",
+            "| label | mean | 95% CI | diff vs ref | diff 95% CI | n |",
+            "|---|---:|---:|---:|---:|---:|",
+        ]
         for label, r in block.items():
             nd = _decimals(r)
             ci = f"[{_f(r['ci95'][0], nd)}, {_f(r['ci95'][1], nd)}]"
@@ -242,8 +258,18 @@ def markdown(result: dict[str, object]) -> str:
     return "\n".join(lines)
 
 
-_TEX = {"\\": r"\textbackslash{}", "&": r"\&", "%": r"\%", "$": r"\$", "#": r"\#", "_": r"\_",
-        "{": r"\{", "}": r"\}", "~": r"\textasciitilde{}", "^": r"\textasciicircum{}"}
+_TEX = {
+    "\\": r"\textbackslash{}",
+    "&": r"\&",
+    "%": r"\%",
+    "$": r"\$",
+    "#": r"\#",
+    "_": r"\_",
+    "{": r"\{",
+    "}": r"\}",
+    "~": r"\textasciitilde{}",
+    "^": r"\textasciicircum{}",
+}
 
 
 def tex_escape(text: str) -> str:
@@ -252,8 +278,7 @@ def tex_escape(text: str) -> str:
 
 
 def _tex_unit(text: str) -> str:
-    return tex_escape(text).replace("°C", r"\si{\degreeCelsius}").replace("±2σ", r"$\pm 2\sigma$").replace(
-        "|", r"$|$")
+    return tex_escape(text).replace("°C", r"\si{\degreeCelsius}").replace("±2σ", r"$\pm 2\sigma$").replace("|", r"$|$")
 
 
 def latex(result: dict[str, object]) -> str:
@@ -308,8 +333,21 @@ def csv_text(result: dict[str, object]) -> str:
     ref = str(result["reference"])
     for m, label, r in _rows(result):
         d_ci = r.get("diff_ci95", [None, None])
-        w.writerow([m, label, num(r["mean"]), num(r["ci95"][0]), num(r["ci95"][1]), r["n"],  # type: ignore[index]
-                    num(r.get("diff")), num(d_ci[0]), num(d_ci[1]), r.get("n_paired", ""), ref])  # type: ignore[index]
+        w.writerow(
+            [
+                m,
+                label,
+                num(r["mean"]),
+                num(r["ci95"][0]),
+                num(r["ci95"][1]),
+                r["n"],  # type: ignore[index]
+                num(r.get("diff")),
+                num(d_ci[0]),
+                num(d_ci[1]),
+                r.get("n_paired", ""),
+                ref,
+            ]
+        )  # type: ignore[index]
     return buf.getvalue()
 
 

@@ -15,7 +15,7 @@ import numpy as np
 def mv(m: np.ndarray, x: np.ndarray) -> np.ndarray:
     """Batched matrix-vector product: m (j, k) or (n, j, k), x (n, k) -> (n, j)."""
     k = x.shape[-1]
-    acc = m[..., 0] * x[:, None, 0]
+    acc: np.ndarray = m[..., 0] * x[:, None, 0]
     for i in range(1, k):
         acc = acc + m[..., i] * x[:, None, i]
     return acc
@@ -24,7 +24,7 @@ def mv(m: np.ndarray, x: np.ndarray) -> np.ndarray:
 def mm(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Batched matrix product: a (…, i, k), b (…, k, j) -> (…, i, j); either may be shared (2-D)."""
     k = a.shape[-1]
-    acc = a[..., :, 0, None] * b[..., None, 0, :]
+    acc: np.ndarray = a[..., :, 0, None] * b[..., None, 0, :]
     for t in range(1, k):
         acc = acc + a[..., :, t, None] * b[..., None, t, :]
     return acc

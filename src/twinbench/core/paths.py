@@ -19,6 +19,7 @@ from __future__ import annotations
 import os
 import sys
 import tempfile
+from typing import Any
 from pathlib import Path
 
 CACHE_ENV = "TWINBENCH_CACHE_DIR"
@@ -92,7 +93,7 @@ def configure_numba_cache() -> Path:
     folder = numba_cache_dir()
     if _env_path(NUMBA_ENV) is None:
         os.environ[NUMBA_ENV] = str(folder)
-        config = sys.modules["numba.core.config"] if "numba.core.config" in sys.modules else None
+        config: Any = sys.modules["numba.core.config"] if "numba.core.config" in sys.modules else None
         if config is not None:
             config.CACHE_DIR = str(folder)
     return folder

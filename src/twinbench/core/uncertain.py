@@ -26,7 +26,8 @@ authors' crossing-point semantics of UReal.calculate() (0.639 for that example).
 
 from __future__ import annotations
 
-from typing import Literal, Union
+from collections.abc import Callable
+from typing import TYPE_CHECKING, Any, Literal, Union, cast
 
 import numpy as np
 
@@ -37,6 +38,12 @@ Semantics = Literal["paper", "linear"]
 SEMANTICS: tuple[str, ...] = ("paper", "linear")
 ComparisonMethod = Literal["exact", "crossing"]
 Crisp = Union[float, int, np.ndarray]
+
+_PairOp = Callable[[np.ndarray, np.ndarray, np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]
+# The UReal kernels of core.arith, uncompiled: annotated for scalars, they broadcast over arrays.
+_U_ADD = cast(_PairOp, arith.u_add.py_func)
+_U_SUB = cast(_PairOp, arith.u_sub.py_func)
+_U_MUL = cast(_PairOp, arith.u_mul.py_func)
 
 
 def _check_sigma(sigma: np.ndarray) -> np.ndarray:
@@ -76,7 +83,8 @@ class UBool:
 
     def holds(self, level: float) -> np.ndarray:
         """True where the confidence reaches ``level`` (the controller's test c ≥ level)."""
-        return self.confidence >= level
+        out: np.ndarray = self.confidence >= level
+        return out
 
     def __repr__(self) -> str:
         return f"UBool({self.confidence!r})"
@@ -87,6 +95,11 @@ class Uncertain:
 
     semantics: str
 
+    if TYPE_CHECKING:  # arithmetic every semantics implements (declared for the type checker only)
+        def __add__(self, other: Any) -> Uncertain: ...
+        def __sub__(self, other: Any) -> Uncertain: ...
+        def __mul__(self, other: Any) -> Uncertain: ...
+
     @property
     def x(self) -> np.ndarray:  # pragma: no cover - overridden
         raise AttributeError
@@ -96,16 +109,16 @@ class Uncertain:
         raise AttributeError
 
     # Comparisons -------------------------------------------------------------------------
-    def __lt__(self, other: Uncertain | Crisp) -> UBool:
+    def __lt__(self, other: Uncertain | Crisp) -> UBool:  # type: ignore[misc]  # ndarray's reflected comparison overlaps
         return prob_lt(self, other)
 
-    def __le__(self, other: Uncertain | Crisp) -> UBool:
+    def __le__(self, other: Uncertain | Crisp) -> UBool:  # type: ignore[misc]  # ndarray's reflected comparison overlaps
         return prob_le(self, other)
 
-    def __gt__(self, other: Uncertain | Crisp) -> UBool:
+    def __gt__(self, other: Uncertain | Crisp) -> UBool:  # type: ignore[misc]  # ndarray's reflected comparison overlaps
         return prob_lt(other, self)
 
-    def __ge__(self, other: Uncertain | Crisp) -> UBool:
+    def __ge__(self, other: Uncertain | Crisp) -> UBool:  # type: ignore[misc]  # ndarray's reflected comparison overlaps
         return prob_le(other, self)
 
     __hash__ = object.__hash__
@@ -118,7 +131,7 @@ class PaperUncertain(Uncertain):
     """x ± σ with the UReal (independent, root-sum-square) rules; see the module docstring."""
 
     semantics = "paper"
-    __slots__ = ("_x", "_sigma")
+    __slots__ = ("_sigma", "_x")
 
     def __init__(self, x: np.ndarray | float, sigma: np.ndarray | float) -> None:
         self._x = _check_x(np.asarray(x, dtype=float))
@@ -143,7 +156,7 @@ class PaperUncertain(Uncertain):
 
     def __add__(self, other: PaperUncertain | Crisp) -> PaperUncertain:
         bx, bs = self._parts(other)
-        return PaperUncertain(*arith.u_add.py_func(self._x, self._sigma, bx, bs))
+        return PaperUncertain(*_U_ADD(self._x, self._sigma, bx, bs))
 
     __radd__ = __add__
 
@@ -151,15 +164,15 @@ class PaperUncertain(Uncertain):
         bx, bs = self._parts(other)
         if other is self:  # UReal.minus: r == this -> 0 ± 0
             return PaperUncertain(self._x - bx, np.zeros_like(self._x))
-        return PaperUncertain(*arith.u_sub.py_func(self._x, self._sigma, bx, bs))
+        return PaperUncertain(*_U_SUB(self._x, self._sigma, bx, bs))
 
     def __rsub__(self, other: Crisp) -> PaperUncertain:
         ax, asg = self._parts(other)
-        return PaperUncertain(*arith.u_sub.py_func(ax, asg, self._x, self._sigma))
+        return PaperUncertain(*_U_SUB(ax, asg, self._x, self._sigma))
 
     def __mul__(self, other: PaperUncertain | Crisp) -> PaperUncertain:
         bx, bs = self._parts(other)
-        return PaperUncertain(*arith.u_mul.py_func(self._x, self._sigma, bx, bs))
+        return PaperUncertain(*_U_MUL(self._x, self._sigma, bx, bs))
 
     __rmul__ = __mul__
 
@@ -182,7 +195,7 @@ class PaperUncertain(Uncertain):
     def __neg__(self) -> PaperUncertain:
         return PaperUncertain(-self._x, self._sigma)
 
-    def __getitem__(self, index: object) -> PaperUncertain:
+    def __getitem__(self, index: Any) -> PaperUncertain:
         return PaperUncertain(self._x[index], self._sigma[index])
 
 
@@ -216,7 +229,8 @@ class LinearUncertain(Uncertain):
         var = np.zeros_like(self._x)
         for d in self.sensitivities.values():
             var = var + d * d
-        return np.sqrt(var)
+        out: np.ndarray = np.sqrt(var)
+        return out
 
     @staticmethod
     def _parts(v: LinearUncertain | Crisp) -> tuple[np.ndarray, dict[object, np.ndarray]]:
@@ -272,7 +286,7 @@ class LinearUncertain(Uncertain):
     def __neg__(self) -> LinearUncertain:
         return LinearUncertain(-self._x, {k: -d for k, d in self.sensitivities.items()})
 
-    def __getitem__(self, index: object) -> LinearUncertain:
+    def __getitem__(self, index: Any) -> LinearUncertain:
         shape = self._x.shape
         return LinearUncertain(
             self._x[index], {k: np.broadcast_to(d, shape)[index] for k, d in self.sensitivities.items()}

@@ -7,18 +7,18 @@ the PNG path. Styles are passed, never set globally (``matplotlib.rc_context`` p
 
 from __future__ import annotations
 
+from collections.abc import Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Iterator
 
 import matplotlib
 
 matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
+import matplotlib.pyplot as plt
+import numpy as np
 
-from twinbench.engines.harness import Trace  # noqa: E402
+from twinbench.engines.harness import Trace
 
 
 @dataclass(frozen=True)
@@ -43,10 +43,18 @@ STYLES = {"screen": SCREEN, "paper": PAPER}
 
 @contextmanager
 def _rc(style: Style) -> Iterator[None]:
-    with plt.rc_context({"font.size": style.font_pt, "axes.titlesize": style.font_pt + 1,
-                         "axes.labelsize": style.font_pt, "legend.fontsize": style.font_pt - 1,
-                         "xtick.labelsize": style.font_pt - 1, "ytick.labelsize": style.font_pt - 1,
-                         "pdf.fonttype": 42, "svg.fonttype": "none"}):
+    with plt.rc_context(
+        {
+            "font.size": style.font_pt,
+            "axes.titlesize": style.font_pt + 1,
+            "axes.labelsize": style.font_pt,
+            "legend.fontsize": style.font_pt - 1,
+            "xtick.labelsize": style.font_pt - 1,
+            "ytick.labelsize": style.font_pt - 1,
+            "pdf.fonttype": 42,
+            "svg.fonttype": "none",
+        }
+    ):
         yield
 
 
@@ -70,14 +78,16 @@ def _save(fig: plt.Figure, out: Path, stem: str, style: Style = SCREEN) -> Path:
     return png
 
 
-def failure_figure(traces: dict[str, Trace], run: int, fault_time_s: float, out: Path, stem: str = "failure",
-                   style: Style = SCREEN) -> Path:
+def failure_figure(
+    traces: dict[str, Trace], run: int, fault_time_s: float, out: Path, stem: str = "failure", style: Style = SCREEN
+) -> Path:
     """True box temperature of one run for each labelled trace and, below, each trace's heater in its
     own lane (shaded: on), the fault and each alarm marked (paper Fig. 15)."""
     with _rc(style):
         n = max(1, len(traces))
-        fig, (ax_t, ax_h) = plt.subplots(2, 1, figsize=_size(style, 9, 6), sharex=True,
-                                         height_ratios=(3, 0.6 + 0.5 * n))
+        fig, (ax_t, ax_h) = plt.subplots(
+            2, 1, figsize=_size(style, 9, 6), sharex=True, height_ratios=(3, 0.6 + 0.5 * n)
+        )
         ax_t.axvline(fault_time_s, color="k", ls="--", lw=1, label=f"fault at {fault_time_s:g} s")
         ax_h.axvline(fault_time_s, color="k", ls="--", lw=1)
         t_end = 0.0
@@ -91,7 +101,9 @@ def failure_figure(traces: dict[str, Trace], run: int, fault_time_s: float, out:
             ax_h.axhline(lane + 0.1, color=c, lw=0.5)
             if tr.alarm_tick[run] >= 0:
                 t_a = float(tr.time_s[tr.alarm_tick[run]])
-                ax_t.axvline(t_a, ls=":", color=c, lw=1.2, label=f"{name}: alarm {t_a - fault_time_s:.0f} s after the fault")
+                ax_t.axvline(
+                    t_a, ls=":", color=c, lw=1.2, label=f"{name}: alarm {t_a - fault_time_s:.0f} s after the fault"
+                )
         ax_h.set_yticks([n - 1 - i + 0.5 for i in range(n)], list(traces))
         ax_h.set_ylim(0, n)
         ax_h.set_ylabel("heater on")
@@ -102,8 +114,9 @@ def failure_figure(traces: dict[str, Trace], run: int, fault_time_s: float, out:
         return _save(fig, out, stem, style)
 
 
-def tradeoff_figure(rows: list[dict[str, object]], out: Path, stem: str = "detector_tradeoff",
-                    style: Style = SCREEN) -> Path:
+def tradeoff_figure(
+    rows: list[dict[str, object]], out: Path, stem: str = "detector_tradeoff", style: Style = SCREEN
+) -> Path:
     """Median detection latency against false alarms per hour, one curve per approach/detector.
 
     A setting that detected the small fault in no run (every run alarmed before the fault or
@@ -129,8 +142,9 @@ def tradeoff_figure(rows: list[dict[str, object]], out: Path, stem: str = "detec
             if none:
                 any_missing = True
                 fa = np.array([float(r["false_alarms_per_hour"] or 0.0) for r in none])  # type: ignore[arg-type]
-                ax.plot(fa, np.full(fa.size, top), ls="none", marker="o", mfc="none", color=c,
-                        label=None if pts else label)
+                ax.plot(
+                    fa, np.full(fa.size, top), ls="none", marker="o", mfc="none", color=c, label=None if pts else label
+                )
         if any_missing:
             ax.axhline(top, color="0.5", ls=":", lw=1, label="not detected (hollow: no latency)")
         ax.set_xscale("symlog", linthresh=0.01)
@@ -145,8 +159,9 @@ def tradeoff_figure(rows: list[dict[str, object]], out: Path, stem: str = "detec
         return _save(fig, out, stem, style)
 
 
-def switch_error_violins(errors: dict[str, np.ndarray], out: Path, stem: str = "switch_errors",
-                         style: Style = SCREEN) -> Path:
+def switch_error_violins(
+    errors: dict[str, np.ndarray], out: Path, stem: str = "switch_errors", style: Style = SCREEN
+) -> Path:
     """Violin plot of the *signed* error perceived − true temperature at heater switches per
     approach (paper Fig. 12), with the mean |error| the tables report marked on each violin."""
     with _rc(style):
@@ -154,21 +169,33 @@ def switch_error_violins(errors: dict[str, np.ndarray], out: Path, stem: str = "
         fig, ax = plt.subplots(figsize=_size(style, max(5, 1.3 * len(errors) + 2), 4.5))
         parts = ax.violinplot([errors[k] for k in names], showmedians=True, showextrema=True)
         pos = np.arange(1, len(names) + 1)
-        ax.plot(pos, [float(np.mean(np.abs(errors[k]))) for k in names], ls="none", marker="D", color="C3",
-                label="mean |error| (the tables' figure)")
+        ax.plot(
+            pos,
+            [float(np.mean(np.abs(errors[k]))) for k in names],
+            ls="none",
+            marker="D",
+            color="C3",
+            label="mean |error| (the tables' figure)",
+        )
         ax.plot([], [], color=parts["cmedians"].get_color()[0], label="median signed error; bars: extremes")
         ax.set_xticks(pos, names, rotation=20)
         ax.axhline(0.0, color="k", lw=0.8)
         ax.set_ylabel("perceived − true T at switch (°C)")
         ax.set_title("Signed error at heater switches")
         ax.grid(alpha=0.3, axis="y")
-        ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.14), ncol=1 if style.width_in else 2, fontsize="small",
-                  frameon=False)
+        ax.legend(
+            loc="upper center",
+            bbox_to_anchor=(0.5, -0.14),
+            ncol=1 if style.width_in else 2,
+            fontsize="small",
+            frameon=False,
+        )
         return _save(fig, out, stem, style)
 
 
-def uncertainty_violins(sigmas: dict[str, np.ndarray], out: Path, stem: str = "uncertainties",
-                        approach: str = "MDTS", style: Style = SCREEN) -> Path:
+def uncertainty_violins(
+    sigmas: dict[str, np.ndarray], out: Path, stem: str = "uncertainties", approach: str = "MDTS", style: Style = SCREEN
+) -> Path:
     """Violin plot of U′ (reading σ), U (twin σ) and μ (fused σ) over all control ticks (paper
     Fig. 13); ``approach`` names whose twin U and fused μ are shown (U′ is the reading's)."""
     with _rc(style):
@@ -183,8 +210,15 @@ def uncertainty_violins(sigmas: dict[str, np.ndarray], out: Path, stem: str = "u
 
 
 def flow_pipe(
-    time_s: np.ndarray, true_t: np.ndarray, perceived: np.ndarray, sigma: np.ndarray, command: np.ndarray,
-    label: str, out: Path, stem: str = "flow_pipe", style: Style = SCREEN,
+    time_s: np.ndarray,
+    true_t: np.ndarray,
+    perceived: np.ndarray,
+    sigma: np.ndarray,
+    command: np.ndarray,
+    label: str,
+    out: Path,
+    stem: str = "flow_pipe",
+    style: Style = SCREEN,
 ) -> Path:
     """One run: true T, perceived T ± 2σ (the flow pipe) and the heater command (paper Fig. 7), with
     a zoom panel of 60 s around the largest σ, where the ±2σ band is visible (at the full run's
@@ -213,8 +247,13 @@ def flow_pipe(
         ax.axvspan(t0, t0 + 2 * half, color="0.6", alpha=0.4, lw=0, label="zoomed below")
         ax_z.set_title(f"zoom: {2 * half:.0f} s around the largest σ", fontsize="small")
         ax_z.set_xlabel("time (s)")
-        ax.legend(loc="lower center", bbox_to_anchor=(0.5, 1.0), ncol=2 if style.width_in else 4,
-                  fontsize="small", frameon=False)
+        ax.legend(
+            loc="lower center",
+            bbox_to_anchor=(0.5, 1.0),
+            ncol=2 if style.width_in else 4,
+            fontsize="small",
+            frameon=False,
+        )
         ax_h.step(time_s, command, where="post", color="C1")
         ax_h.set_yticks([0, 1], ["off", "on"])
         ax_h.set_ylabel("heater")
@@ -249,8 +288,15 @@ def replay_figure(
             t_a = alarms.get(f"{name}/{det}")
             if t_a is None or len(t_a) == 0:
                 continue
-            ax.plot(t_a, np.full(len(t_a), hi + span * (0.06 + 0.06 * j)), ls="none", marker="|", ms=8,
-                    color=f"C{j + 1}", label=f"alarm: {det}")
+            ax.plot(
+                t_a,
+                np.full(len(t_a), hi + span * (0.06 + 0.06 * j)),
+                ls="none",
+                marker="|",
+                ms=8,
+                color=f"C{j + 1}",
+                label=f"alarm: {det}",
+            )
         for w0, w1 in windows_s or ():
             ax.axvspan(w0, min(w1, float(time_s[-1])), color="0.85", zorder=0)
         ax.set_ylim(lo - 0.1 * span, hi + span * (0.12 + 0.06 * len(dets)))
@@ -291,8 +337,9 @@ def flow_pipes_figure(
     return _save(fig, out, stem)
 
 
-def tradeoff_front_figure(points: list[dict[str, object]], out: Path, stem: str = "tradeoff_front",
-                          style: Style = SCREEN) -> Path:
+def tradeoff_front_figure(
+    points: list[dict[str, object]], out: Path, stem: str = "tradeoff_front", style: Style = SCREEN
+) -> Path:
     """Communication against accuracy: error vs syncs per hour (log), one curve per approach.
 
     ``points`` are rows of :class:`twinbench.studies.tradeoff.FrontPoint` as dicts. One column of panels per
@@ -306,9 +353,17 @@ def tradeoff_front_figure(points: list[dict[str, object]], out: Path, stem: str 
         colour = {a: f"C{i % 10}" for i, a in enumerate(apps)}
         pos = [float(p["syncs_per_hour"]) for p in points if float(p["syncs_per_hour"]) > 0]  # type: ignore[arg-type]
         x_zero = 0.5 * min(pos) if pos else 1.0
-        metrics_ = (("mean_abs_switch_error_c", "ci_lo", "ci_hi", "mean |switch error| (°C)"),
-                    ("rmse_c", "rmse_ci_lo", "rmse_ci_hi", "RMSE over all ticks (°C)"))
-        fig, axes = plt.subplots(2, len(sems), figsize=_size(style, 6.5 * len(sems), 8, columns=min(2, len(sems))), sharex=True, squeeze=False)
+        metrics_ = (
+            ("mean_abs_switch_error_c", "ci_lo", "ci_hi", "mean |switch error| (°C)"),
+            ("rmse_c", "rmse_ci_lo", "rmse_ci_hi", "RMSE over all ticks (°C)"),
+        )
+        fig, axes = plt.subplots(
+            2,
+            len(sems),
+            figsize=_size(style, 6.5 * len(sems), 8, columns=min(2, len(sems))),
+            sharex=True,
+            squeeze=False,
+        )
         for j, sem in enumerate(sems):
             rows = [p for p in points if p["semantics"] == sem]
             for i, (key, lo_k, hi_k, ylabel) in enumerate(metrics_):
@@ -323,17 +378,42 @@ def tradeoff_front_figure(points: list[dict[str, object]], out: Path, stem: str 
                     if all(p["parameter"] == "none" for p in pts):
                         for xk, yk, ek in zip(x, y, err.T):
                             if xk > 0:
-                                ax.errorbar([xk], [yk], yerr=ek[:, None], marker="*", ms=12, ls="none",
-                                            color=colour[app], label=f"{app} (end point)")
+                                ax.errorbar(
+                                    [xk],
+                                    [yk],
+                                    yerr=ek[:, None],
+                                    marker="*",
+                                    ms=12,
+                                    ls="none",
+                                    color=colour[app],
+                                    label=f"{app} (end point)",
+                                )
                             else:
                                 ax.axhline(yk, color=colour[app], ls=":", lw=1.2)
-                                ax.errorbar([x_zero], [yk], yerr=ek[:, None], marker="D", ms=7, ls="none",
-                                            color=colour[app], label=f"{app} (no sync; drawn at left edge)")
+                                ax.errorbar(
+                                    [x_zero],
+                                    [yk],
+                                    yerr=ek[:, None],
+                                    marker="D",
+                                    ms=7,
+                                    ls="none",
+                                    color=colour[app],
+                                    label=f"{app} (no sync; drawn at left edge)",
+                                )
                         continue
                     ok = x > 0
                     order = np.argsort(x[ok])
-                    ax.errorbar(x[ok][order], y[ok][order], yerr=err[:, ok][:, order], marker="o", ms=4, lw=1.2,
-                                capsize=2, color=colour[app], label=app)
+                    ax.errorbar(
+                        x[ok][order],
+                        y[ok][order],
+                        yerr=err[:, ok][:, order],
+                        marker="o",
+                        ms=4,
+                        lw=1.2,
+                        capsize=2,
+                        color=colour[app],
+                        label=app,
+                    )
                 ax.set_xscale("log")
                 ax.set_ylabel(ylabel)
                 ax.grid(alpha=0.3, which="both")

@@ -32,10 +32,31 @@ FILES: dict[str, tuple[str, ...]] = {
     "trace_run0.csv": ("approach", "time_s", "true_t", "perceived_t", "perceived_sigma", "command"),
     "tradeoff.csv": ("approach", "detector", "parameter", "value", "false_alarms_per_hour", "latency_median_s"),
     "runs.csv": ("approach", "detector", "run"),
-    "ablation.csv": ("table", "approach", "reliability_limit_c", "mean_abs_switch_error_c", "ci95_lo", "ci95_hi",
-                     "syncs_per_run", "coverage_2sigma"),
-    "front.csv": ("semantics", "approach", "parameter", "value", "syncs_per_hour", "mean_abs_switch_error_c",
-                  "ci_lo", "ci_hi", "rmse_c", "rmse_ci_lo", "rmse_ci_hi", "coverage_2sigma", "runs"),
+    "ablation.csv": (
+        "table",
+        "approach",
+        "reliability_limit_c",
+        "mean_abs_switch_error_c",
+        "ci95_lo",
+        "ci95_hi",
+        "syncs_per_run",
+        "coverage_2sigma",
+    ),
+    "front.csv": (
+        "semantics",
+        "approach",
+        "parameter",
+        "value",
+        "syncs_per_hour",
+        "mean_abs_switch_error_c",
+        "ci_lo",
+        "ci_hi",
+        "rmse_c",
+        "rmse_ci_lo",
+        "rmse_ci_hi",
+        "coverage_2sigma",
+        "runs",
+    ),
     "events.csv": ("event", "kind", "time_s"),
 }
 """The data files a report reads (when present) and the columns each must have."""
@@ -49,8 +70,11 @@ STUDY_FIGURES = (
 
 COLUMN_DOCS: dict[str, tuple[tuple[str, str], ...]] = {
     "nominal": (
-        ("approach", "the approach (PT, UAPT, UADT, MDTS, KF, …; README \"Approaches\")"),
-        ("mean |switch error| (°C)", "mean over runs and heater switches of |perceived − true box temperature| at the switch"),
+        ("approach", 'the approach (PT, UAPT, UADT, MDTS, KF, …; README "Approaches")'),
+        (
+            "mean |switch error| (°C)",
+            "mean over runs and heater switches of |perceived − true box temperature| at the switch",
+        ),
         ("95% CI", "95 % percentile bootstrap interval of that mean over runs"),
         ("median (°C)", "median of |perceived − true| over all switches"),
         ("coverage ±2σ", "fraction of control ticks with the true temperature inside perceived ± 2σ (– : no σ)"),
@@ -58,16 +82,25 @@ COLUMN_DOCS: dict[str, tuple[tuple[str, str], ...]] = {
         ("σ_T end (°C)", "the twin's σ of T after the last step (– : no twin)"),
     ),
     "failure-detection": (
-        ("fault", "the fault case: reference (G_box 0.74 → 6 W/K and C_heater 243.46 → 153.46 J/K at 600 s) or small (G_box × 1.5 at 600 s)"),
+        (
+            "fault",
+            "the fault case: reference (G_box 0.74 → 6 W/K and C_heater 243.46 → 153.46 J/K at 600 s) or small (G_box × 1.5 at 600 s)",
+        ),
         ("approach/detector", "the approach and the detector watching it (PT/none: no detector)"),
         ("runs", "Monte Carlo runs of the case"),
-        ("detected", "runs whose first alarm came after the fault and within the deadline (300 s); CLI column `detected`"),
+        (
+            "detected",
+            "runs whose first alarm came after the fault and within the deadline (300 s); CLI column `detected`",
+        ),
         ("missed", "runs with no alarm within the deadline after the fault; CLI column `missed`"),
         ("early", "runs that alarmed before the fault (false alarms: safe mode from then on); CLI column `early`"),
         ("latency median (s)", "median over the detected runs of alarm time − fault time; CLI column `lat med`"),
         ("latency range (s)", "smallest and largest latency of the detected runs"),
         ("max T after fault (°C)", "highest true box temperature of any run from the fault on; CLI column `maxT`"),
-        ("heater energy after fault (kJ)", "mean over runs of the heater energy spent from the fault on, Σ command × P_on × control period; CLI column `E kJ`"),
+        (
+            "heater energy after fault (kJ)",
+            "mean over runs of the heater energy spent from the fault on, Σ command × P_on × control period; CLI column `E kJ`",
+        ),
     ),
     "failure-false-alarms": (
         ("approach/detector", "the approach and its detector, on fault-free runs"),
@@ -78,13 +111,16 @@ COLUMN_DOCS: dict[str, tuple[tuple[str, str], ...]] = {
     ),
     "failure-sweep": (
         ("approach/detector", "one trade-off curve"),
-        ("parameter = value", "the detector's threshold (r: consistency degree, gate: NIS χ² gate, h: CUSUM threshold)"),
+        (
+            "parameter = value",
+            "the detector's threshold (r: consistency degree, gate: NIS χ² gate, h: CUSUM threshold)",
+        ),
         ("false alarms per hour", "on fault-free runs at that threshold"),
         ("latency median (s)", "on the small fault; – : no run detected it (all early or missed)"),
         ("detected / missed / early", "runs of the small fault, as in the detection table"),
     ),
     "run": (
-        ("label", "approach[/detector][@swept key=value] of the experiment"),
+        ("label", "`approach[/detector][@swept key=value]` of the experiment"),
         ("mean", "mean of the metric over the label's runs"),
         ("95% CI", "95 % percentile bootstrap interval of that mean (2000 resamples of the runs)"),
         ("diff vs ref", "mean over common runs (same seed and run index: the same sensor errors) of label − reference"),
@@ -92,7 +128,10 @@ COLUMN_DOCS: dict[str, tuple[tuple[str, str], ...]] = {
         ("n", "runs with a finite value of the metric"),
     ),
     "uncertainty-sigma": (
-        ("rule", "how the twin's σ is propagated: paper (the authors' rules, with the dt² term), paper without dt², linear (first order with correlations), Monte Carlo (parameter draws)"),
+        (
+            "rule",
+            "how the twin's σ is propagated: paper (the authors' rules, with the dt² term), paper without dt², linear (first order with correlations), Monte Carlo (parameter draws)",
+        ),
         ("σ_T at end (°C)", "σ of the twin's T after the last step of the schedule"),
         ("max σ_T (°C)", "largest σ of T over the schedule"),
         ("coverage vs MC", "fraction of time steps where mean ± 2σ covers the Monte Carlo spread's nominal 95.4 %"),
@@ -196,8 +235,7 @@ def _ci(lo: object, hi: object) -> str:
 
 def _table(headers: list[str], rows: list[list[str]]) -> list[str]:
     heads = [h.replace("|", "\\|") for h in headers]
-    return ["| " + " | ".join(heads) + " |", "|" + "---|" * len(headers),
-            *("| " + " | ".join(r) + " |" for r in rows)]
+    return ["| " + " | ".join(heads) + " |", "|" + "---|" * len(headers), *("| " + " | ".join(r) + " |" for r in rows)]
 
 
 def _columns(key: str) -> list[str]:
@@ -221,10 +259,21 @@ def _nominal_section(summary: dict[str, object]) -> list[str]:
         return []
     rows = []
     for label, v in m["mean_abs_switch_error_c"].items():
-        def get(key: str) -> object:
+
+        def get(key: str, label: str = label) -> object:
             return m.get(key, {}).get(label)
-        rows.append([label, _g(v["value"]), _ci(*v["ci95"]), _g(get("median_abs_switch_error_c")),  # type: ignore[index]
-                     _g(get("coverage_2sigma"), 3), _g(get("syncs_per_run")), _g(get("final_twin_sigma_t_c"))])
+
+        rows.append(
+            [
+                label,
+                _g(v["value"]),
+                _ci(*v["ci95"]),
+                _g(get("median_abs_switch_error_c")),  # type: ignore[index]
+                _g(get("coverage_2sigma"), 3),
+                _g(get("syncs_per_run")),
+                _g(get("final_twin_sigma_t_c")),
+            ]
+        )
     heads = [h for h, _ in COLUMN_DOCS["nominal"]]
     return ["## Errors at heater switches", "", *_table(heads, rows), *_columns("nominal")]
 
@@ -235,9 +284,16 @@ def _run_section(folder: Path) -> list[str]:
     labels = list(compare.read_runs(folder))
     ref = "MDTS" if "MDTS" in labels else labels[0]
     result = compare.compare([folder], ref)
-    return ["## Comparison on common seeds", "", f"`twinbench compare {folder.name} --reference {ref} --format markdown`:",
-            "", compare.markdown(result), *_columns("run"),
-            "Metrics: " + "; ".join(f"`{k}`: {v[1]}" for k, v in compare.METRIC_INFO.items()) + ".", ""]
+    return [
+        "## Comparison on common seeds",
+        "",
+        f"`twinbench compare {folder.name} --reference {ref} --format markdown`:",
+        "",
+        compare.markdown(result),
+        *_columns("run"),
+        "Metrics: " + "; ".join(f"`{k}`: {v[1]}" for k, v in compare.METRIC_INFO.items()) + ".",
+        "",
+    ]
 
 
 def _failure_section(summary: dict[str, object], tables: dict[str, list[dict[str, str]]]) -> list[str]:
@@ -249,10 +305,20 @@ def _failure_section(summary: dict[str, object], tables: dict[str, list[dict[str
             continue
         for key, s in block.items():
             lr = s.get("latency_range_s")
-            rows.append([case, key, _g(s.get("runs")), _g(s.get("detected_within_deadline")), _g(s.get("missed")),
-                         _g(s.get("alarms_before_fault")), _g(s.get("latency_median_s")),
-                         "–" if not lr else f"{lr[0]:g}–{lr[1]:g}", _g(s.get("max_true_t_after_fault_c"), 3),
-                         _g(s.get("heater_energy_after_fault_kj_mean"), 3)])
+            rows.append(
+                [
+                    case,
+                    key,
+                    _g(s.get("runs")),
+                    _g(s.get("detected_within_deadline")),
+                    _g(s.get("missed")),
+                    _g(s.get("alarms_before_fault")),
+                    _g(s.get("latency_median_s")),
+                    "–" if not lr else f"{lr[0]:g}–{lr[1]:g}",
+                    _g(s.get("max_true_t_after_fault_c"), 3),
+                    _g(s.get("heater_energy_after_fault_kj_mean"), 3),
+                ]
+            )
     out += [*_table([h for h, _ in COLUMN_DOCS["failure-detection"]], rows), *_columns("failure-detection")]
     block = summary.get("none")
     if isinstance(block, dict):
@@ -260,16 +326,38 @@ def _failure_section(summary: dict[str, object], tables: dict[str, list[dict[str
         for key, s in block.items():
             mrl = s.get("mean_run_length_h")
             lb = s.get("mean_run_length_lower_bound_h")
-            rows.append([key, _g(s.get("false_alarms")), _g(s.get("hours_monitored"), 3),
-                         _g(s.get("false_alarms_per_hour"), 3), _g(mrl, 3) if mrl is not None else f"≥ {_g(lb, 3)}"])
-        out += ["## False alarms on fault-free runs", "",
-                *_table([h for h, _ in COLUMN_DOCS["failure-false-alarms"]], rows), *_columns("failure-false-alarms")]
+            rows.append(
+                [
+                    key,
+                    _g(s.get("false_alarms")),
+                    _g(s.get("hours_monitored"), 3),
+                    _g(s.get("false_alarms_per_hour"), 3),
+                    _g(mrl, 3) if mrl is not None else f"≥ {_g(lb, 3)}",
+                ]
+            )
+        out += [
+            "## False alarms on fault-free runs",
+            "",
+            *_table([h for h, _ in COLUMN_DOCS["failure-false-alarms"]], rows),
+            *_columns("failure-false-alarms"),
+        ]
     if "tradeoff.csv" in tables:
-        rows = [[f"{r['approach']}/{r['detector']}", f"{r['parameter']} = {r['value']}", _g(_float(r["false_alarms_per_hour"]), 3),
-                 _g(_float(r["latency_median_s"])), f"{r.get('detected', '')} / {r.get('missed', '')} / {r.get('alarms_before_fault', '')}"]
-                for r in tables["tradeoff.csv"]]
-        out += ["## Threshold sweep (trade-off curves)", "",
-                *_table([h for h, _ in COLUMN_DOCS["failure-sweep"]], rows), *_columns("failure-sweep")]
+        rows = [
+            [
+                f"{r['approach']}/{r['detector']}",
+                f"{r['parameter']} = {r['value']}",
+                _g(_float(r["false_alarms_per_hour"]), 3),
+                _g(_float(r["latency_median_s"])),
+                f"{r.get('detected', '')} / {r.get('missed', '')} / {r.get('alarms_before_fault', '')}",
+            ]
+            for r in tables["tradeoff.csv"]
+        ]
+        out += [
+            "## Threshold sweep (trade-off curves)",
+            "",
+            *_table([h for h, _ in COLUMN_DOCS["failure-sweep"]], rows),
+            *_columns("failure-sweep"),
+        ]
     return out
 
 
@@ -285,19 +373,40 @@ def _uncertainty_section(summary: dict[str, object], tables: dict[str, list[dict
     assert isinstance(cal, dict)
     end, mx = cal.get("sigma_at_end_c", {}), cal.get("sigma_max_c", {})
     cov_mc, cov_t = cal.get("coverage_vs_mc", {}), cal.get("coverage_vs_truth", {})
-    rows = [[name, _g(end.get(k)), _g(mx.get(k)), _g(cov_mc.get(k), 3), _g(cov_t.get(k), 3)]
-            for name, k in (("paper", "paper"), ("paper without dt²", "paper_without_dt2"), ("linear", "linear"),
-                            ("Monte Carlo", "mc"))]
-    out = ["## The twin's σ under each propagation rule", "",
-           *_table([h for h, _ in COLUMN_DOCS["uncertainty-sigma"]], rows), *_columns("uncertainty-sigma")]
+    rows = [
+        [name, _g(end.get(k)), _g(mx.get(k)), _g(cov_mc.get(k), 3), _g(cov_t.get(k), 3)]
+        for name, k in (
+            ("paper", "paper"),
+            ("paper without dt²", "paper_without_dt2"),
+            ("linear", "linear"),
+            ("Monte Carlo", "mc"),
+        )
+    ]
+    out = [
+        "## The twin's σ under each propagation rule",
+        "",
+        *_table([h for h, _ in COLUMN_DOCS["uncertainty-sigma"]], rows),
+        *_columns("uncertainty-sigma"),
+    ]
     if "ablation.csv" in tables:
         rows = []
         for r in tables["ablation.csv"]:
-            rows.append([r["approach"] + (" (sweep)" if r["table"] == "sweep" else ""), _g(_float(r["reliability_limit_c"]), 3),
-                         _g(_float(r["mean_abs_switch_error_c"])), _ci(_float(r["ci95_lo"]), _float(r["ci95_hi"])),
-                         _g(_float(r["syncs_per_run"])), _g(_float(r["coverage_2sigma"]), 3)])
-        out += ["## Closed loop with each twin, and MDTS-L's limit swept", "",
-                *_table([h for h, _ in COLUMN_DOCS["uncertainty-ablation"]], rows), *_columns("uncertainty-ablation")]
+            rows.append(
+                [
+                    r["approach"] + (" (sweep)" if r["table"] == "sweep" else ""),
+                    _g(_float(r["reliability_limit_c"]), 3),
+                    _g(_float(r["mean_abs_switch_error_c"])),
+                    _ci(_float(r["ci95_lo"]), _float(r["ci95_hi"])),
+                    _g(_float(r["syncs_per_run"])),
+                    _g(_float(r["coverage_2sigma"]), 3),
+                ]
+            )
+        out += [
+            "## Closed loop with each twin, and MDTS-L's limit swept",
+            "",
+            *_table([h for h, _ in COLUMN_DOCS["uncertainty-ablation"]], rows),
+            *_columns("uncertainty-ablation"),
+        ]
     findings = summary.get("findings")
     if isinstance(findings, list) and findings:
         out += ["## Findings", "", *(f"- {f}" for f in findings), ""]
@@ -308,30 +417,60 @@ def _tradeoff_section(tables: dict[str, list[dict[str, str]]]) -> list[str]:
     rows = []
     for r in tables["front.csv"]:
         par = "none" if r["parameter"] == "none" else f"{r['parameter']} = {r['value']}"
-        rows.append([r["semantics"], r["approach"], par, _g(_float(r["syncs_per_hour"])),
-                     f"{_g(_float(r['mean_abs_switch_error_c']))} {_ci(_float(r['ci_lo']), _float(r['ci_hi']))}",
-                     f"{_g(_float(r['rmse_c']))} {_ci(_float(r['rmse_ci_lo']), _float(r['rmse_ci_hi']))}",
-                     _g(_float(r["coverage_2sigma"]), 3), r["runs"]])
-    return ["## Communication against accuracy (front.csv)", "",
-            *_table([h for h, _ in COLUMN_DOCS["tradeoff"]], rows), *_columns("tradeoff"),
-            "`matched.csv` has every curve interpolated at common sync rates (same columns).", ""]
+        rows.append(
+            [
+                r["semantics"],
+                r["approach"],
+                par,
+                _g(_float(r["syncs_per_hour"])),
+                f"{_g(_float(r['mean_abs_switch_error_c']))} {_ci(_float(r['ci_lo']), _float(r['ci_hi']))}",
+                f"{_g(_float(r['rmse_c']))} {_ci(_float(r['rmse_ci_lo']), _float(r['rmse_ci_hi']))}",
+                _g(_float(r["coverage_2sigma"]), 3),
+                r["runs"],
+            ]
+        )
+    return [
+        "## Communication against accuracy (front.csv)",
+        "",
+        *_table([h for h, _ in COLUMN_DOCS["tradeoff"]], rows),
+        *_columns("tradeoff"),
+        "`matched.csv` has every curve interpolated at common sync rates (same columns).",
+        "",
+    ]
 
 
 def _replay_section(summary: dict[str, object]) -> list[str]:
     results = summary["results"]
     assert isinstance(results, list)
     n_open = max((len(r.get("openings", [])) for r in results), default=0)
-    heads = ["approach / detector", "threshold", *(f"latency opening {k + 1} (s)" for k in range(n_open)),
-             "false alarms", "false alarms per hour", "resets"]
+    heads = [
+        "approach / detector",
+        "threshold",
+        *(f"latency opening {k + 1} (s)" for k in range(n_open)),
+        "false alarms",
+        "false alarms per hour",
+        "resets",
+    ]
     rows = []
     for r in results:
         lat = [("miss" if o.get("latency_s") is None else f"{o['latency_s']:.1f}") for o in r.get("openings", [])]
         lat += [""] * (n_open - len(lat))
         thr = f"{r.get('threshold_name', '')}={_g(r.get('threshold'))}" + ("" if r.get("setting_clean", True) else " !")
-        rows.append([f"{r['approach']} / {r['detector']}", thr, *lat, _g(r.get("false_alarms")),
-                     _g(r.get("false_alarms_per_hour"), 3), _g(r.get("resets"))])
-    head = [f"Recording `{Path(str(summary.get('recording', ''))).name}`, {summary.get('n_samples', '?')} samples, "
-            f"preset `{summary.get('preset', '?')}`.", ""]
+        rows.append(
+            [
+                f"{r['approach']} / {r['detector']}",
+                thr,
+                *lat,
+                _g(r.get("false_alarms")),
+                _g(r.get("false_alarms_per_hour"), 3),
+                _g(r.get("resets")),
+            ]
+        )
+    head = [
+        f"Recording `{Path(str(summary.get('recording', ''))).name}`, {summary.get('n_samples', '?')} samples, "
+        f"preset `{summary.get('preset', '?')}`.",
+        "",
+    ]
     return ["## Detections on the recording", "", *head, *_table(heads, rows), *_columns("replay")]
 
 
@@ -418,28 +557,62 @@ def build(folder: Path, style: str = "screen") -> Path:
     made: list[tuple[str, str]] = []
     try:
         if "switch" in series:
-            made.append(("Signed error at heater switches (◆: mean |error| of the tables)", "figures/" + figures.switch_error_violins(
-                series["switch"], scratch, style=sty).name))  # type: ignore[arg-type]
+            made.append(
+                (
+                    "Signed error at heater switches (◆: mean |error| of the tables)",
+                    "figures/" + figures.switch_error_violins(series["switch"], scratch, style=sty).name,
+                )
+            )  # type: ignore[arg-type]
         if "uncertainty" in series:
             twin_name, sig_series = series["uncertainty"]  # type: ignore[misc]
-            made.append((f"Uncertainties U′ (reading), U and μ of {twin_name}", "figures/" + figures.uncertainty_violins(
-                sig_series, scratch, approach=twin_name, style=sty).name))
+            made.append(
+                (
+                    f"Uncertainties U′ (reading), U and μ of {twin_name}",
+                    "figures/" + figures.uncertainty_violins(sig_series, scratch, approach=twin_name, style=sty).name,
+                )
+            )
         if "flow" in series:
             pick, col = series["flow"]  # type: ignore[misc]
-            made.append((f"Flow pipe of run 0 ({pick})", "figures/" + figures.flow_pipe(
-                col["time_s"], col["true_t"], col["perceived_t"], col["perceived_sigma"], col["command"], pick, scratch,
-                style=sty).name))
+            made.append(
+                (
+                    f"Flow pipe of run 0 ({pick})",
+                    "figures/"
+                    + figures.flow_pipe(
+                        col["time_s"],
+                        col["true_t"],
+                        col["perceived_t"],
+                        col["perceived_sigma"],
+                        col["command"],
+                        pick,
+                        scratch,
+                        style=sty,
+                    ).name,
+                )
+            )
         if "tradeoff" in series:
-            made.append(("Detector trade-off (small fault)", "figures/" + figures.tradeoff_figure(
-                series["tradeoff"], scratch, style=sty).name))  # type: ignore[arg-type]
+            made.append(
+                (
+                    "Detector trade-off (small fault)",
+                    "figures/" + figures.tradeoff_figure(series["tradeoff"], scratch, style=sty).name,
+                )
+            )  # type: ignore[arg-type]
         if "front" in series:
-            made.append(("Communication against accuracy", "figures/" + figures.tradeoff_front_figure(
-                series["front"], scratch, style=sty).name))  # type: ignore[arg-type]
+            made.append(
+                (
+                    "Communication against accuracy",
+                    "figures/" + figures.tradeoff_front_figure(series["front"], scratch, style=sty).name,
+                )
+            )  # type: ignore[arg-type]
     except BaseException:
         shutil.rmtree(scratch, ignore_errors=True)
         raise
     made += [(title, name) for name, title in STUDY_FIGURES if (folder / name).is_file()]
-    lines = [f"# Results: {folder.name}", "", f"Kind: `{kind}` (twinbench report; columns explained under each table).", ""]
+    lines = [
+        f"# Results: {folder.name}",
+        "",
+        f"Kind: `{kind}` (twinbench report; columns explained under each table).",
+        "",
+    ]
     lines += sections
     lines += ["## Figures", ""]
     if style == "paper":
