@@ -214,7 +214,7 @@ def test_every_format_prints(runs_folder, capsys, fmt):
         cells = [c.strip() for c in row.rstrip("\\ ").split("&")]
         r = result["mean_abs_switch_error_c"]["KF"]  # type: ignore[index]
         nd = max(compare.decimals_for(*r["ci95"]), compare.decimals_for(*r["diff_ci95"]))
-        assert cells[1] == f"{r['mean']:.{nd}f}" and cells[3] == f"{r['diff']:.{nd}f}"
+        assert cells[1] == f"{r['mean']:.{nd}f}".replace("-", "$-$") and cells[3] == f"{r['diff']:.{nd}f}".replace("-", "$-$")
         assert cells[2].startswith("[") and cells[4].startswith("[")
     elif fmt == "csv":
         rows = list(csv.DictReader(io.StringIO(text)))

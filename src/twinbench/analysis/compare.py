@@ -309,6 +309,7 @@ def latex(result: dict[str, object]) -> str:
             else:
                 diff, dci = ("(ref.)" if label == ref else ""), ""
             cells = [tex_escape(label), _f(r["mean"], nd), ci, diff, dci, str(r["n"])]
+            cells[1:5] = [c.replace("-", "$-$") for c in cells[1:5]]  # a minus sign, not a hyphen
             out.append("    " + " & ".join(c.replace("–", "--") for c in cells) + " \\\\")
     out += [
         "    \\bottomrule",

@@ -204,7 +204,7 @@ def uncertainty_violins(
         ax.violinplot([sigmas[k] for k in names], showmedians=True, showextrema=True)
         ax.set_xticks(range(1, len(names) + 1), names)
         ax.set_ylabel("standard uncertainty (°C)")
-        ax.set_title(f"Uncertainties of {approach} at every control tick")
+        ax.set_title(f"U′ of the reading; U and μ of {approach}, at every control tick")
         ax.grid(alpha=0.3, axis="y")
         return _save(fig, out, stem, style)
 
