@@ -71,6 +71,8 @@ def test_built_wheel_ships_baselines(tmp_path):
     assert "twinbench/cli.py" in names and "twinbench/engines/lockstep.py" in names
     for role in ("core", "system", "estimators", "detectors", "engines", "experiments", "analysis", "studies", "data", "output"):
         assert f"twinbench/{role}/__init__.py" in names, role
+    assert "twinbench/py.typed" in names  # PEP 561: the package's type hints are usable
+    assert {"twinbench/output/schemas/summary.schema.json", "twinbench/output/schemas/manifest.schema.json"} <= names
     assert not any(n.startswith(("baselines/", "src/", "tests/")) for n in names), sorted(names)
     assert "twinbench = twinbench.cli:main" in entry_points
 

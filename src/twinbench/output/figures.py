@@ -108,9 +108,22 @@ def failure_figure(
         ax_h.set_ylim(0, n)
         ax_h.set_ylabel("heater on")
         ax_h.set_xlabel("time (s)")
-        ax_t.set_ylabel("true box temperature (°C)")
-        ax_t.legend(loc="upper right")
-        ax_t.set_title(f"Box broken at {fault_time_s:g} s (run {run}); an alarm turns the heater off")
+        ax_t.set_ylabel("true box T (°C)")
+        fig.tight_layout()
+        handles, labels = ax_t.get_legend_handles_labels()
+        fig.legend(
+            handles,
+            labels,
+            loc="upper center",
+            bbox_to_anchor=(0.5, 0.0),
+            ncol=1 if style.width_in else 2,
+            frameon=False,
+            fontsize="small",
+        )
+        ax_t.set_title(
+            f"Box broken at {fault_time_s:g} s (run {run}); an alarm turns the heater off",
+            fontsize="medium" if style.width_in else None,
+        )
         return _save(fig, out, stem, style)
 
 
@@ -154,7 +167,7 @@ def tradeoff_figure(
         ax.set_xlabel("false alarms per hour (fault-free runs)")
         ax.set_ylabel("median detection latency (s), small fault")
         ax.set_title("Detector trade-off: G_box × 1.5 at 600 s")
-        ax.legend(fontsize="small")
+        ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.14), ncol=2, fontsize="small", frameon=False)
         ax.grid(alpha=0.3)
         return _save(fig, out, stem, style)
 
