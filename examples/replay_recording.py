@@ -26,10 +26,25 @@ def main() -> None:
     args = ap.parse_args()
     data, events = recordings.known_path("lid-2021"), recordings.known_path("lid-2021-events")
     if not data.is_file():
-        raise SystemExit(f"{data}: not here; run `twinbench data fetch lid-2021` and `twinbench data fetch lid-2021-events`")
+        raise SystemExit(
+            f"{data}: not here; run `twinbench data fetch lid-2021` and `twinbench data fetch lid-2021-events`"
+        )
     out = (args.out or Path(tempfile.mkdtemp(prefix="twinbench-example-"))) / "replay"
-    code = cli.main(["replay", str(data), "--events", str(events), "--preset", "incubator-2021",
-                     "--approaches", args.approaches, "--out", str(out), "--quiet"])
+    code = cli.main(
+        [
+            "replay",
+            str(data),
+            "--events",
+            str(events),
+            "--preset",
+            "incubator-2021",
+            "--approaches",
+            args.approaches,
+            "--out",
+            str(out),
+            "--quiet",
+        ]
+    )
     assert code == 0
     summary = json.loads((out / "summary.json").read_text(encoding="utf-8"))
     print("\nlatency per lid opening (s; '-' = missed) and false alarms, per approach/detector:")

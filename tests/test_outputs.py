@@ -132,7 +132,7 @@ def _tradeoff_folder(path: Path) -> Path:
     rows.append("paper,BKF,none,,1200,0.09,0.085,0.095,0.11,0.10,0.12,0.95,4,1200")
     rows.append("paper,UADT,none,,0,0.27,0.27,0.27,0.3,0.3,0.3,0.94,4,0")
     (path / "front.csv").write_text("\n".join(rows) + "\n", encoding="utf-8")
-    (path / "summary.json").write_text(json.dumps({"points": [], "matched": []}), encoding="utf-8")
+    (path / "summary.json").write_text(json.dumps({"front": [], "matched": [], "notes": []}), encoding="utf-8")
     return path
 
 
@@ -185,6 +185,7 @@ def test_decimals_follow_the_ci_width():
     assert compare.decimals_for(10.0, 12.0) == 1
     assert compare.decimals_for(10.0, 30.0) == 0
     assert compare.decimals_for(0.27, 0.27) == 4  # zero width: the default
+    assert compare.decimals_for(0.2717212202927825, 0.2717212202927826) == 4  # zero up to rounding
     assert compare.decimals_for(float("nan"), 1.0, default=2) == 2
 
 
@@ -214,7 +215,9 @@ def test_every_format_prints(runs_folder, capsys, fmt):
         cells = [c.strip() for c in row.rstrip("\\ ").split("&")]
         r = result["mean_abs_switch_error_c"]["KF"]  # type: ignore[index]
         nd = max(compare.decimals_for(*r["ci95"]), compare.decimals_for(*r["diff_ci95"]))
-        assert cells[1] == f"{r['mean']:.{nd}f}".replace("-", "$-$") and cells[3] == f"{r['diff']:.{nd}f}".replace("-", "$-$")
+        assert cells[1] == f"{r['mean']:.{nd}f}".replace("-", "$-$") and cells[3] == f"{r['diff']:.{nd}f}".replace(
+            "-", "$-$"
+        )
         assert cells[2].startswith("[") and cells[4].startswith("[")
     elif fmt == "csv":
         rows = list(csv.DictReader(io.StringIO(text)))

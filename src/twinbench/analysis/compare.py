@@ -59,7 +59,6 @@ CSV_COLUMNS = (
 """Columns of ``compare --format csv`` (one row per metric and label; blank where undefined)."""
 
 
-
 @dataclass(frozen=True)
 class Column:
     """One label's per-run values of one metric, keyed by (seed, run)."""
@@ -197,9 +196,9 @@ def table(result: dict[str, object]) -> str:
 def decimals_for(lo: float, hi: float, default: int = 4) -> int:
     """Decimal places that show a CI of width ``hi - lo`` to two significant figures (the usual
     rule for reporting an uncertainty: JCGM 100:2008 (GUM) 7.2.6); ``default`` for a zero or
-    undefined width, at most 8."""
+    undefined width (a CI narrower than 1e-9 relative is zero: a constant over runs), at most 8."""
     width = hi - lo
-    if not (math.isfinite(width) and width > 0):
+    if not (math.isfinite(width) and width > 1e-9 * max(1.0, abs(hi))):  # zero up to rounding: a constant
         return default
     return int(min(8, max(0, 1 - math.floor(math.log10(width)))))
 

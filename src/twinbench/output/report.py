@@ -233,6 +233,17 @@ def _ci(lo: object, hi: object) -> str:
     return f"[{lo:.{nd}f}, {hi:.{nd}f}]"
 
 
+def _mean(v: object, lo: object, hi: object) -> str:
+    """A mean shown to the decimals of its CI (:func:`_ci`)."""
+    from twinbench.analysis.compare import decimals_for
+
+    if not isinstance(v, (int, float)) or not math.isfinite(v):
+        return "–"
+    if not isinstance(lo, (int, float)) or not isinstance(hi, (int, float)) or not math.isfinite(lo + hi):
+        return _g(v)
+    return f"{v:.{decimals_for(float(lo), float(hi))}f}"
+
+
 def _table(headers: list[str], rows: list[list[str]]) -> list[str]:
     heads = [h.replace("|", "\\|") for h in headers]
     return ["| " + " | ".join(heads) + " |", "|" + "---|" * len(headers), *("| " + " | ".join(r) + " |" for r in rows)]
@@ -266,7 +277,7 @@ def _nominal_section(summary: dict[str, object]) -> list[str]:
         rows.append(
             [
                 label,
-                _g(v["value"]),
+                _mean(v["value"], *v["ci95"]),  # type: ignore[index]
                 _ci(*v["ci95"]),
                 _g(get("median_abs_switch_error_c")),  # type: ignore[index]
                 _g(get("coverage_2sigma"), 3),
@@ -395,7 +406,7 @@ def _uncertainty_section(summary: dict[str, object], tables: dict[str, list[dict
                 [
                     r["approach"] + (" (sweep)" if r["table"] == "sweep" else ""),
                     _g(_float(r["reliability_limit_c"]), 3),
-                    _g(_float(r["mean_abs_switch_error_c"])),
+                    _mean(_float(r["mean_abs_switch_error_c"]), _float(r["ci95_lo"]), _float(r["ci95_hi"])),
                     _ci(_float(r["ci95_lo"]), _float(r["ci95_hi"])),
                     _g(_float(r["syncs_per_run"])),
                     _g(_float(r["coverage_2sigma"]), 3),
@@ -423,8 +434,10 @@ def _tradeoff_section(tables: dict[str, list[dict[str, str]]]) -> list[str]:
                 r["approach"],
                 par,
                 _g(_float(r["syncs_per_hour"])),
-                f"{_g(_float(r['mean_abs_switch_error_c']))} {_ci(_float(r['ci_lo']), _float(r['ci_hi']))}",
-                f"{_g(_float(r['rmse_c']))} {_ci(_float(r['rmse_ci_lo']), _float(r['rmse_ci_hi']))}",
+                f"{_mean(_float(r['mean_abs_switch_error_c']), _float(r['ci_lo']), _float(r['ci_hi']))} "
+                f"{_ci(_float(r['ci_lo']), _float(r['ci_hi']))}",
+                f"{_mean(_float(r['rmse_c']), _float(r['rmse_ci_lo']), _float(r['rmse_ci_hi']))} "
+                f"{_ci(_float(r['rmse_ci_lo']), _float(r['rmse_ci_hi']))}",
                 _g(_float(r["coverage_2sigma"]), 3),
                 r["runs"],
             ]
