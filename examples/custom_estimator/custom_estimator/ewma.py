@@ -54,16 +54,21 @@ class EWMA:
     def init(self, n_runs: int) -> np.ndarray:
         return np.full(n_runs, np.nan)  # no reading yet
 
-    def step(self, state: np.ndarray, reading: np.ndarray, inputs: KnownInputs,
-             interval_s: float) -> tuple[np.ndarray, TickEstimate]:
+    def step(
+        self, state: np.ndarray, reading: np.ndarray, inputs: KnownInputs, interval_s: float
+    ) -> tuple[np.ndarray, TickEstimate]:
         y = np.asarray(reading, dtype=float)
         first = np.isnan(state)
         prior = np.where(first, np.nan, state)
         x = np.where(first, y, state + self.alpha * (y - state))  # (E1)
         sx = np.full(y.shape, self.sigma_c)
         return x, TickEstimate(
-            x=x, sigma=sx, synced=np.ones(y.shape, dtype=bool), prior_x=prior,
-            prior_sigma=np.where(first, np.nan, sx), innovation_var=np.full(y.shape, self.sigma_reading_c**2 + self.sigma_c**2),
+            x=x,
+            sigma=sx,
+            synced=np.ones(y.shape, dtype=bool),
+            prior_x=prior,
+            prior_sigma=np.where(first, np.nan, sx),
+            innovation_var=np.full(y.shape, self.sigma_reading_c**2 + self.sigma_c**2),
         )
 
     def resync(self, state: np.ndarray, reading: np.ndarray, sigma_reading: float, where: np.ndarray) -> np.ndarray:
