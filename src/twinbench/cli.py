@@ -129,13 +129,18 @@ def _add_run_commands(sub) -> None:  # type: ignore[no-untyped-def]
     cmp_.add_argument("folders", type=Path, nargs="+", help="results folders")
     cmp_.add_argument("--reference", default=None, help="reference label (default: the first); e.g. MDTS or DIR:MDTS")
     cmp_.add_argument("--json", type=Path, default=None, help="also write the comparison as JSON here")
+    cmp_.add_argument("--format", default="text", choices=("text", "markdown", "latex", "csv", "json"),
+                      help="what to print: text (default), markdown, latex (booktabs), csv or json")
 
     rpt = sub.add_parser(
         "report",
         help="figures and a Markdown report of a results folder",
-        description="Write figures/ (PNG and SVG) and report.md into a results folder, from its data files.",
+        description=("Write figures/ and report.md into a results folder of any kind (run, reproduce paper, failure, "
+                     "uncertainty, tradeoff, replay): its tables with every column explained, and its figures."),
     )
     rpt.add_argument("folder", type=Path, help="a results folder")
+    rpt.add_argument("--style", default="screen", choices=("screen", "paper"),
+                     help="figures for the screen (PNG, SVG; default) or a two-column paper (PDF, SVG, PNG; 3.5 in, 8 pt)")
 
 
 def cmd_run(args: argparse.Namespace, argv: list[str]) -> int:
@@ -185,7 +190,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
     result = compare.compare(list(args.folders), args.reference)
     for warning in compare.pairing_warnings(list(args.folders)):
         print(f"warning: {warning}", file=sys.stderr)
-    print(compare.table(result))
+    print(compare.render(result, args.format))
     if args.json is not None:
         results.write_new_file(args.json, results.dumps(result), "--json")
     return 0
@@ -194,7 +199,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
 def cmd_report(args: argparse.Namespace) -> int:
     from twinbench.output import report
 
-    path = report.build(args.folder)
+    path = report.build(args.folder, args.style)
     print(f"wrote {path} and {path.parent / 'figures'}")
     return 0
 
