@@ -34,6 +34,15 @@ def test_reproduce_plants_writes_every_table(tmp_path: Path, capsys) -> None:  #
     assert (out / "plant_water-tank.png").stat().st_size > 0
     assert json.loads((out / "summary.json").read_text())["rows"][0]["plant"] == "water-tank"
     assert "MDTS - UAPT" in capsys.readouterr().out
+    # the folder's report and its schemas
+    assert main(["report", str(out)]) == 0
+    md = (out / "report.md").read_text(encoding="utf-8")
+    assert "Kind: `plants`" in md and "mean_abs_switch_error" in md and "plant_water-tank.png" in md
+    jsonschema = __import__("pytest").importorskip("jsonschema")
+    from twinbench.output import schemas
+
+    for name in schemas.NAMES:
+        jsonschema.validate(json.loads((out / f"{name}.json").read_text(encoding="utf-8")), schemas.load(name))
 
 
 def test_unknown_plant_is_one_line(capsys) -> None:  # type: ignore[no-untyped-def]

@@ -2,8 +2,8 @@
 
 Every kind of results folder is handled (:func:`kind_of`): a ``reproduce paper`` folder
 (``nominal``), a ``twinbench run`` folder (``run``), ``reproduce failure`` (``failure``),
-``reproduce uncertainty`` (``uncertainty``), ``reproduce tradeoff`` (``tradeoff``) and ``replay``
-(``replay``). The report has the folder's tables, each followed by what every column means
+``reproduce uncertainty`` (``uncertainty``), ``reproduce tradeoff`` (``tradeoff``), ``replay``
+(``replay``) and ``reproduce plants`` (``plants``). The report has the folder's tables, each followed by what every column means
 (:data:`COLUMN_DOCS`, also in the docs' results page), and its figures: those that can be drawn
 from the data files are redrawn into ``figures/`` (PNG and SVG, or with ``style="paper"`` PDF, SVG
 and PNG sized for a two-column paper); those a study drew from data it does not store (the
@@ -23,7 +23,7 @@ from twinbench.core import writes
 from twinbench.core.errors import TwinbenchError
 from twinbench.core.textfiles import cell_number, read_csv_rows, read_json
 
-KINDS = ("nominal", "run", "failure", "uncertainty", "tradeoff", "replay")
+KINDS = ("nominal", "run", "failure", "uncertainty", "tradeoff", "replay", "plants")
 """The results-folder kinds a report knows (anything else gets its figures only)."""
 
 FILES: dict[str, tuple[str, ...]] = {
@@ -164,7 +164,32 @@ COLUMN_DOCS: dict[str, tuple[tuple[str, str], ...]] = {
         ("resets", "twin resets (MDTS) over the recording"),
     ),
 }
+COLUMN_DOCS["plants"] = (
+    ("plant", "the plant (incubator: °C; water-tank, three-tank: m)"),
+    ("approach", "the approach (on the incubator EKF is the KF, BKF, and UKF is BUKF)"),
+    ("mean_abs_switch_error", "mean |perceived − true| of the measured state at controller switches, in the plant's unit"),
+    ("ci95_lo, ci95_hi", "its 95 % run-bootstrap CI"),
+    ("switches_per_h, syncs_per_h", "controller switches and syncs (twin resets, Kalman updates) per hour of run"),
+    ("coverage_2sigma", "fraction of ticks with the true value inside perceived ± 2σ (ideal 0.95)"),
+    ("nees_mean, nis_mean", "mean NEES and NIS of the approach's model (ideal 1)"),
+    ("wall_s", "wall time of the approach's runs on this machine (not a result)"),
+)
+COLUMN_DOCS["plants_other"] = (
+    ("paired.csv", "difference of per-run mean |switch error| (first − second) with its bootstrap CI; negative: the first is better"),
+    ("faults.csv", "per approach, detector and fault: runs, detected (alarm at or after the fault), early_alarms (before it), latency mean/max (s), false_alarms_per_h on fault-free runs"),
+    ("front.csv", "syncs per hour against mean |switch error| (with CI): MDTS at reliability limits × limit_factor, MDTS-L, UADT, the EKF and the triggered EKFs"),
+    ("coverage.csv", "open loop, Monte Carlo over the twin's parameter and initial-state belief: fraction inside the linear twin's and the paper twin's ±2σ; σ_linear / σ_MC at the end"),
+)
 """What each column of each report table means (the docs' results page lists the same)."""
+
+PLANT_FILES: dict[str, tuple[str, ...]] = {
+    "plants.csv": ("plant", "approach", "mean_abs_switch_error", "ci95_lo", "ci95_hi", "syncs_per_h"),
+    "paired.csv": ("plant", "difference", "mean", "ci95_lo", "ci95_hi"),
+    "faults.csv": ("plant", "approach", "detector", "fault", "detected"),
+    "front.csv": ("plant", "approach", "limit_factor", "syncs_per_h", "mean_abs_switch_error"),
+    "coverage.csv": ("plant", "coverage_linear_2sigma", "coverage_paper_2sigma"),
+}
+"""The data files of a ``reproduce plants`` folder and the columns each must have."""
 
 
 def _label(row: dict[str, str]) -> str:
@@ -181,12 +206,15 @@ def _load(folder: Path) -> tuple[dict[str, list[dict[str, str]]], dict[str, obje
     summary = read_json(folder / "summary.json")
     if not isinstance(summary, dict):
         raise TwinbenchError(f"{folder / 'summary.json'}: expected a JSON object")
-    tables = {name: read_csv_rows(folder / name, cols) for name, cols in FILES.items() if (folder / name).is_file()}
+    files = PLANT_FILES if (folder / "plants.csv").is_file() else FILES
+    tables = {name: read_csv_rows(folder / name, cols) for name, cols in files.items() if (folder / name).is_file()}
     return tables, summary
 
 
 def kind_of(folder: Path, summary: dict[str, object]) -> str:
     """Which command made the folder: one of :data:`KINDS`, or ``other``."""
+    if (folder / "plants.csv").is_file():
+        return "plants"
     if (folder / "front.csv").is_file():
         return "tradeoff"
     if "recording" in summary and "results" in summary:
@@ -487,6 +515,20 @@ def _replay_section(summary: dict[str, object]) -> list[str]:
     return ["## Detections on the recording", "", *head, *_table(heads, rows), *_columns("replay")]
 
 
+def _plants_section(tables: dict[str, list[dict[str, str]]]) -> list[str]:
+    """The cross-plant table, then the other tables of a ``reproduce plants`` folder as they are."""
+    rows = [[r["plant"], r["approach"], f"{_g(_float(r['mean_abs_switch_error']))} {_ci(_float(r['ci95_lo']), _float(r['ci95_hi']))}",
+             _g(_float(r["syncs_per_h"])), r.get("coverage_2sigma", "") or "–"] for r in tables["plants.csv"]]
+    out = ["## Every approach on every plant (plants.csv)", "",
+           *_table(["plant", "approach", "mean |switch error| [95 % CI]", "syncs/h", "coverage ±2σ"], rows),
+           *_columns("plants")]
+    for name in ("paired.csv", "faults.csv", "front.csv", "coverage.csv"):
+        if name in tables and tables[name]:
+            cols = list(tables[name][0])
+            out += [f"## {name}", "", *_table(cols, [[r[c] or "–" for c in cols] for r in tables[name]]), ""]
+    return [*out, *_columns("plants_other")]
+
+
 def build(folder: Path, style: str = "screen") -> Path:
     """Write ``figures/`` and ``report.md`` into ``folder``; returns the report path.
 
@@ -542,7 +584,7 @@ def build(folder: Path, style: str = "screen") -> Path:
             {k: (None if v == "" else (v if k in text_cols else cell_number(path, i, k, v))) for k, v in r.items()}
             for i, r in enumerate(tables["tradeoff.csv"], start=2)
         ]
-    if "front.csv" in tables:
+    if "front.csv" in tables and kind == "tradeoff":
         path = folder / "front.csv"
         text_cols = ("semantics", "approach", "parameter")
         series["front"] = [
@@ -562,6 +604,8 @@ def build(folder: Path, style: str = "screen") -> Path:
         sections = _tradeoff_section(tables)
     elif kind == "replay":
         sections = _replay_section(summary)
+    elif kind == "plants":
+        sections = _plants_section(tables)
 
     fig_dir = folder / "figures"
     scratch = writes.partial_name(fig_dir)
@@ -620,6 +664,8 @@ def build(folder: Path, style: str = "screen") -> Path:
         shutil.rmtree(scratch, ignore_errors=True)
         raise
     made += [(title, name) for name, title in STUDY_FIGURES if (folder / name).is_file()]
+    made += [(f"Plant {p.stem[len('plant_'):]}: error at switches and MDTS ± 2σ", p.name)
+             for p in sorted(folder.glob("plant_*.png"))]
     lines = [
         f"# Results: {folder.name}",
         "",
