@@ -17,11 +17,11 @@ from typing import NamedTuple
 
 import numpy as np
 
-from twinbench.core import batchops
 from twinbench.baselines import model as mdl
 from twinbench.baselines.model import KFConfig, LinearModel
-from twinbench.estimators.base import KnownInputs, TickEstimate, heater_of
+from twinbench.core import batchops
 from twinbench.engines.harness import Scenario
+from twinbench.estimators.base import KnownInputs, TickEstimate, heater_of
 
 
 class BatchState(NamedTuple):
@@ -67,7 +67,9 @@ class BatchKF:
     def init(self, n_runs: int) -> BatchState:
         return BatchState(np.tile(self.model.x0, (n_runs, 1)), np.tile(self.model.p0, (n_runs, 1, 1)))
 
-    def step(self, state: BatchState, reading: np.ndarray, inputs: KnownInputs | np.ndarray, interval_s: float) -> tuple[BatchState, TickEstimate]:
+    def step(
+        self, state: BatchState, reading: np.ndarray, inputs: KnownInputs | np.ndarray, interval_s: float
+    ) -> tuple[BatchState, TickEstimate]:
         heater = heater_of(inputs)
         x, p = state
         if interval_s > 0:

@@ -29,12 +29,12 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
-from twinbench.core.arith import expm2_terms, incubator_ab
 from twinbench.baselines import model as mdl
 from twinbench.baselines.model import LinearModel
 from twinbench.baselines.ukf import UKFConfig, make_ukf, state_block_mask
-from twinbench.estimators.base import KnownInputs, TickEstimate, heater_of
+from twinbench.core.arith import expm2_terms, incubator_ab
 from twinbench.engines.harness import Scenario
+from twinbench.estimators.base import KnownInputs, TickEstimate, heater_of
 
 
 class UKFState(NamedTuple):
@@ -45,8 +45,18 @@ class UKFState(NamedTuple):
 
 
 @njit(cache=True, inline="always", error_model="numpy")
-def _zoh(t: float, th: float, heater: float, t_room: float, c_air: float, g_box: float, c_heater: float,
-         g_heater: float, p_on: float, dt: float) -> tuple[float, float]:
+def _zoh(
+    t: float,
+    th: float,
+    heater: float,
+    t_room: float,
+    c_air: float,
+    g_box: float,
+    c_heater: float,
+    g_heater: float,
+    p_on: float,
+    dt: float,
+) -> tuple[float, float]:
     """:func:`twinbench.baselines.ukf.zoh_propagate` compiled: the same A, B
     (:func:`twinbench.core.arith.incubator_ab`) and exponential (:func:`twinbench.core.arith.expm2_terms`),
     combined in the same order (the filterpy UKF runs that function interpreted, per sigma point)."""
@@ -59,7 +69,9 @@ def _zoh(t: float, th: float, heater: float, t_room: float, c_air: float, g_box:
     e, ch, sh, tau = expm2_terms(a00, a01, a10, a11, dt)
     d0 = t - ss0
     d1 = th - ss1
-    return ss0 + e * (ch * d0 + sh * ((a00 - tau) * d0 + a01 * d1)), ss1 + e * (ch * d1 + sh * (a10 * d0 + (a11 - tau) * d1))
+    return ss0 + e * (ch * d0 + sh * ((a00 - tau) * d0 + a01 * d1)), ss1 + e * (
+        ch * d1 + sh * (a10 * d0 + (a11 - tau) * d1)
+    )
 
 
 @njit(cache=True, inline="always", error_model="numpy")
@@ -130,9 +142,22 @@ def _q(xr: np.ndarray, heater: float, t_room: float, qm: QModel, out: np.ndarray
 
 @njit(cache=True, error_model="numpy")
 def ukf_tick(
-    x: np.ndarray, p: np.ndarray, qm: QModel, heater: np.ndarray, reading: np.ndarray, theta: np.ndarray,
-    t_room: float, dt: float, augment_c_air: bool, wm: np.ndarray, wc: np.ndarray, scale: float, r: float,
-    prior_x: np.ndarray, prior_var: np.ndarray, innov_var: np.ndarray,
+    x: np.ndarray,
+    p: np.ndarray,
+    qm: QModel,
+    heater: np.ndarray,
+    reading: np.ndarray,
+    theta: np.ndarray,
+    t_room: float,
+    dt: float,
+    augment_c_air: bool,
+    wm: np.ndarray,
+    wc: np.ndarray,
+    scale: float,
+    r: float,
+    prior_x: np.ndarray,
+    prior_var: np.ndarray,
+    innov_var: np.ndarray,
 ) -> None:
     """One tick for every run, in place: (P1)-(P2) when ``dt`` > 0, then (U1)-(U3).
 
@@ -153,8 +178,18 @@ def ukf_tick(
             _sigma_points(xr, pr, scale, chi)
             for i in range(k_pts):
                 ca = chi[i, 3] if augment_c_air else theta[0]
-                t, th = _zoh(chi[i, 0], chi[i, 1], heater[run], t_room, ca, chi[i, 2], theta[2], theta[3],
-                             theta[4] * theta[5], dt)
+                t, th = _zoh(
+                    chi[i, 0],
+                    chi[i, 1],
+                    heater[run],
+                    t_room,
+                    ca,
+                    chi[i, 2],
+                    theta[2],
+                    theta[3],
+                    theta[4] * theta[5],
+                    dt,
+                )
                 for j in range(n):
                     chi_f[i, j] = chi[i, j]
                 chi_f[i, 0] = t
@@ -225,8 +260,9 @@ class BatchUKF:
     def init(self, n_runs: int) -> UKFState:
         return UKFState(np.tile(self.x0, (n_runs, 1)), np.tile(self.p0, (n_runs, 1, 1)))
 
-    def step(self, state: UKFState, reading: np.ndarray, inputs: KnownInputs | np.ndarray,
-             interval_s: float) -> tuple[UKFState, TickEstimate]:
+    def step(
+        self, state: UKFState, reading: np.ndarray, inputs: KnownInputs | np.ndarray, interval_s: float
+    ) -> tuple[UKFState, TickEstimate]:
         x, p = state.x.copy(), state.p.copy()
         n_runs, nx = x.shape
         heater = np.asarray(heater_of(inputs), dtype=float)
@@ -236,12 +272,31 @@ class BatchUKF:
         prior_x, prior_var, s = np.empty(n_runs), np.empty(n_runs), np.empty(n_runs)
         plant = self.scenario.plant
         t_room = float(m.t_room_c)
-        ukf_tick(x, p, qm, heater, np.asarray(reading, dtype=float), plant.twin.as_array(), t_room,
-                 float(interval_s), self.config.augment_c_air, wm, wc, float(scale), float(self.model.r_c2),
-                 prior_x, prior_var, s)
+        ukf_tick(
+            x,
+            p,
+            qm,
+            heater,
+            np.asarray(reading, dtype=float),
+            plant.twin.as_array(),
+            t_room,
+            float(interval_s),
+            self.config.augment_c_air,
+            wm,
+            wc,
+            float(scale),
+            float(self.model.r_c2),
+            prior_x,
+            prior_var,
+            s,
+        )
         est = TickEstimate(
-            x=x[:, 0].copy(), sigma=np.sqrt(p[:, 0, 0]), synced=np.ones(n_runs, dtype=bool),
-            prior_x=prior_x, prior_sigma=np.sqrt(prior_var), innovation_var=s,
+            x=x[:, 0].copy(),
+            sigma=np.sqrt(p[:, 0, 0]),
+            synced=np.ones(n_runs, dtype=bool),
+            prior_x=prior_x,
+            prior_sigma=np.sqrt(prior_var),
+            innovation_var=s,
         )
         return UKFState(x, p), est
 

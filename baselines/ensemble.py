@@ -91,11 +91,14 @@ class NormalStreams:
 
     def take(self, k: int) -> np.ndarray:
         if self.pos + k > self.buf.shape[1]:
-            rest = self.buf[:, self.pos:]
+            rest = self.buf[:, self.pos :]
             more = max(self.block, k - rest.shape[1])
-            self.buf = np.concatenate([rest, np.stack([g.random(more) if self.uniform else g.standard_normal(more) for g in self.rngs])], axis=1)
+            self.buf = np.concatenate(
+                [rest, np.stack([g.random(more) if self.uniform else g.standard_normal(more) for g in self.rngs])],
+                axis=1,
+            )
             self.pos = 0
-        out = self.buf[:, self.pos:self.pos + k]
+        out = self.buf[:, self.pos : self.pos + k]
         self.pos += k
         return out
 
@@ -132,9 +135,22 @@ class EnKFState(NamedTuple):
 
 @njit(cache=True, error_model="numpy")
 def enkf_tick(
-    ens: np.ndarray, x: np.ndarray, p: np.ndarray, qm: bu.QModel, heater: np.ndarray, reading: np.ndarray,
-    theta: np.ndarray, t_room: float, dt: float, augment_c_air: bool, r: float, zq: np.ndarray, zr: np.ndarray,
-    prior_x: np.ndarray, prior_var: np.ndarray, innov_var: np.ndarray,
+    ens: np.ndarray,
+    x: np.ndarray,
+    p: np.ndarray,
+    qm: bu.QModel,
+    heater: np.ndarray,
+    reading: np.ndarray,
+    theta: np.ndarray,
+    t_room: float,
+    dt: float,
+    augment_c_air: bool,
+    r: float,
+    zq: np.ndarray,
+    zr: np.ndarray,
+    prior_x: np.ndarray,
+    prior_var: np.ndarray,
+    innov_var: np.ndarray,
 ) -> None:
     """One tick for every run, in place: (E1) when ``dt`` > 0 (normals ``zq`` (m, N·n)), then
     (E2)-(E4) (normals ``zr`` (m, N)); writes the prior T, its variance and P⁻₀₀ + R."""
@@ -150,8 +166,9 @@ def enkf_tick(
             f = factor(q)
             for i in range(nm):
                 ca = e[i, 3] if augment_c_air else theta[0]
-                t, th = bu._zoh(e[i, 0], e[i, 1], heater[run], t_room, ca, e[i, 2], theta[2], theta[3],
-                                theta[4] * theta[5], dt)
+                t, th = bu._zoh(
+                    e[i, 0], e[i, 1], heater[run], t_room, ca, e[i, 2], theta[2], theta[3], theta[4] * theta[5], dt
+                )
                 e[i, 0] = t
                 e[i, 1] = th
                 for b in range(n):
@@ -226,8 +243,9 @@ class BatchEnKF:
         m = len(rngs)
         return EnKFState(np.ascontiguousarray(ens), np.tile(self.x0, (m, 1)), np.tile(self.p0, (m, 1, 1)), normals)
 
-    def step(self, state: EnKFState, reading: np.ndarray, inputs: KnownInputs | np.ndarray,
-             interval_s: float) -> tuple[EnKFState, TickEstimate]:
+    def step(
+        self, state: EnKFState, reading: np.ndarray, inputs: KnownInputs | np.ndarray, interval_s: float
+    ) -> tuple[EnKFState, TickEstimate]:
         ens, x, p = state.ens.copy(), state.x.copy(), state.p.copy()
         n_runs, nm, n = ens.shape
         heater = np.asarray(heater_of(inputs), dtype=float)
@@ -236,12 +254,31 @@ class BatchEnKF:
         zq = state.normals.take(nm * n) if interval_s > 0 else np.zeros((n_runs, 0))
         zr = state.normals.take(nm)
         prior_x, prior_var, s = np.empty(n_runs), np.empty(n_runs), np.empty(n_runs)
-        enkf_tick(ens, x, p, qm, heater, np.asarray(reading, dtype=float), self.scenario.plant.twin.as_array(),
-                  float(m.t_room_c), float(interval_s), self.config.ukf.augment_c_air, float(self.model.r_c2),
-                  np.ascontiguousarray(zq), np.ascontiguousarray(zr), prior_x, prior_var, s)
+        enkf_tick(
+            ens,
+            x,
+            p,
+            qm,
+            heater,
+            np.asarray(reading, dtype=float),
+            self.scenario.plant.twin.as_array(),
+            float(m.t_room_c),
+            float(interval_s),
+            self.config.ukf.augment_c_air,
+            float(self.model.r_c2),
+            np.ascontiguousarray(zq),
+            np.ascontiguousarray(zr),
+            prior_x,
+            prior_var,
+            s,
+        )
         est = TickEstimate(
-            x=x[:, 0].copy(), sigma=np.sqrt(np.maximum(p[:, 0, 0], 0.0)), synced=np.ones(n_runs, dtype=bool),
-            prior_x=prior_x, prior_sigma=np.sqrt(prior_var), innovation_var=s,
+            x=x[:, 0].copy(),
+            sigma=np.sqrt(np.maximum(p[:, 0, 0], 0.0)),
+            synced=np.ones(n_runs, dtype=bool),
+            prior_x=prior_x,
+            prior_sigma=np.sqrt(prior_var),
+            innovation_var=s,
         )
         return EnKFState(ens, x, p, state.normals), est
 
@@ -304,14 +341,22 @@ class FilterpyEnKF:
         out = []
         for g in rngs:
             with filterpy_draws_from(g):
-                kf = EnsembleKalmanFilter(x=b.x0.copy(), P=b.p0.copy(), dim_z=1, dt=plant.control_period_s,
-                                          N=b.config.members, hx=measure, fx=lambda s, dt: s)
+                kf = EnsembleKalmanFilter(
+                    x=b.x0.copy(),
+                    P=b.p0.copy(),
+                    dim_z=1,
+                    dt=plant.control_period_s,
+                    N=b.config.members,
+                    hx=measure,
+                    fx=lambda s, dt: s,
+                )
             kf.R = np.array([[b.model.r_c2]])
             out.append(_RunFilter(kf, g))
         return out
 
-    def step(self, state: list[_RunFilter], reading: np.ndarray, inputs: KnownInputs | np.ndarray,
-             interval_s: float) -> tuple[list[_RunFilter], TickEstimate]:
+    def step(
+        self, state: list[_RunFilter], reading: np.ndarray, inputs: KnownInputs | np.ndarray, interval_s: float
+    ) -> tuple[list[_RunFilter], TickEstimate]:
         b = self.batch
         heater = np.asarray(heater_of(inputs), dtype=float)
         theta = b.scenario.plant.twin.as_array()
@@ -324,7 +369,7 @@ class FilterpyEnKF:
             with filterpy_draws_from(g):
                 if interval_s > 0:
                     q = np.zeros((b.x0.shape[0],) * 2)
-                    q[:2, :2] = m.q(kf.x[None, :2], m.inputs(heater[r:r + 1]))[0]
+                    q[:2, :2] = m.q(kf.x[None, :2], m.inputs(heater[r : r + 1]))[0]
                     q[2:, 2:] = np.diag(b.q_rw)
                     kf.Q = q
                     kf.dt = interval_s
@@ -332,8 +377,18 @@ class FilterpyEnKF:
                     def fx(s: np.ndarray, dt: float, h: float = float(heater[r])) -> np.ndarray:
                         ca = float(s[3]) if aug else float(theta[0])
                         out = s.copy()
-                        out[0], out[1] = zoh_propagate(float(s[0]), float(s[1]), h, t_room, ca, float(s[2]),
-                                                       float(theta[2]), float(theta[3]), float(theta[4] * theta[5]), dt)
+                        out[0], out[1] = zoh_propagate(
+                            float(s[0]),
+                            float(s[1]),
+                            h,
+                            t_room,
+                            ca,
+                            float(s[2]),
+                            float(theta[2]),
+                            float(theta[3]),
+                            float(theta[4] * theta[5]),
+                            dt,
+                        )
                         return out
 
                     kf.fx = fx
@@ -341,8 +396,11 @@ class FilterpyEnKF:
                 prior_x[r], prior_var[r] = kf.x[0], kf.P[0, 0]
                 kf.update(np.array([float(reading[r])]))
         est = TickEstimate(
-            x=np.array([f.kf.x[0] for f in state]), sigma=np.sqrt(np.maximum([f.kf.P[0, 0] for f in state], 0.0)),
-            synced=np.ones(n, dtype=bool), prior_x=prior_x, prior_sigma=np.sqrt(prior_var),
+            x=np.array([f.kf.x[0] for f in state]),
+            sigma=np.sqrt(np.maximum([f.kf.P[0, 0] for f in state], 0.0)),
+            synced=np.ones(n, dtype=bool),
+            prior_x=prior_x,
+            prior_sigma=np.sqrt(prior_var),
             innovation_var=prior_var + b.model.r_c2,
         )
         return state, est

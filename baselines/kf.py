@@ -24,8 +24,8 @@ from filterpy.kalman import KalmanFilter
 
 from twinbench.baselines import model as mdl
 from twinbench.baselines.model import KFConfig, LinearModel
-from twinbench.estimators.base import KnownInputs, TickEstimate, heater_of
 from twinbench.engines.harness import Scenario
+from twinbench.estimators.base import KnownInputs, TickEstimate, heater_of
 
 
 def new_filter(m: LinearModel) -> KalmanFilter:
@@ -146,7 +146,9 @@ class StackedKF:
         k = np.matmul(pht, np.linalg.inv(s))
         x = x + np.matmul(k, y)
         i_kh = np.eye(2) - np.matmul(k, h)
-        p = np.matmul(np.matmul(i_kh, p), np.swapaxes(i_kh, -1, -2)) + np.matmul(np.matmul(k, r), np.swapaxes(k, -1, -2))
+        p = np.matmul(np.matmul(i_kh, p), np.swapaxes(i_kh, -1, -2)) + np.matmul(
+            np.matmul(k, r), np.swapaxes(k, -1, -2)
+        )
         est = TickEstimate(
             x=x[:, 0, 0].copy(),
             sigma=np.sqrt(p[:, 0, 0]),

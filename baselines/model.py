@@ -43,9 +43,9 @@ import numpy as np
 from scipy.linalg import expm_frechet
 
 from twinbench.core import batchops
-from twinbench.system import plants
 from twinbench.core.errors import require_non_negative, require_positive
 from twinbench.engines.harness import Scenario
+from twinbench.system import plants
 from twinbench.system.plants import IncubatorParams
 
 H = np.array([[1.0, 0.0]])

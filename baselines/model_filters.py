@@ -87,18 +87,26 @@ class BatchEKF:
         m = self.model
         i = m.measured
         x, p = prior
-        r = m.sigma_reading ** 2
+        r = m.sigma_reading**2
         s = p[:, i, i] + r
         k = p[:, :, i] / s[:, None]
         x_post = x + k * (reading - x[:, i])[:, None]
         ikh = np.tile(np.eye(m.n_x), (x.shape[0], 1, 1))
         ikh[:, :, i] -= k
         p_post = ikh @ p @ np.transpose(ikh, (0, 2, 1)) + r * k[:, :, None] * k[:, None, :]
-        est = TickEstimate(x=x_post[:, i].copy(), sigma=np.sqrt(p_post[:, i, i]), synced=np.ones(x.shape[0], dtype=bool),
-                           prior_x=x[:, i].copy(), prior_sigma=np.sqrt(p[:, i, i]), innovation_var=s)
+        est = TickEstimate(
+            x=x_post[:, i].copy(),
+            sigma=np.sqrt(p_post[:, i, i]),
+            synced=np.ones(x.shape[0], dtype=bool),
+            prior_x=x[:, i].copy(),
+            prior_sigma=np.sqrt(p[:, i, i]),
+            innovation_var=s,
+        )
         return FilterState(x_post, p_post), est
 
-    def step(self, state: FilterState, reading: np.ndarray, inputs: PlantInputs, interval_s: float) -> tuple[FilterState, TickEstimate]:
+    def step(
+        self, state: FilterState, reading: np.ndarray, inputs: PlantInputs, interval_s: float
+    ) -> tuple[FilterState, TickEstimate]:
         return self.update(self.predict(state, np.asarray(inputs.command, dtype=float), interval_s), reading)
 
 
@@ -134,7 +142,9 @@ class BatchUKF:
     def init(self, n_runs: int) -> FilterState:
         return _initial(self.model, n_runs)
 
-    def step(self, state: FilterState, reading: np.ndarray, inputs: PlantInputs, interval_s: float) -> tuple[FilterState, TickEstimate]:
+    def step(
+        self, state: FilterState, reading: np.ndarray, inputs: PlantInputs, interval_s: float
+    ) -> tuple[FilterState, TickEstimate]:
         m = self.model
         nx, i = m.n_x, m.measured
         n = state.x.shape[0]
@@ -143,8 +153,14 @@ class BatchUKF:
         if interval_s > 0.0:
             sig = _sigmas(state.x, state.p, lam)
             npts = sig.shape[1]
-            sf = tick_map(m, sig.reshape(-1, nx), np.repeat(c, npts), np.repeat(_theta(m, n), npts, axis=0),
-                          interval_s, self.substeps).reshape(n, npts, nx)
+            sf = tick_map(
+                m,
+                sig.reshape(-1, nx),
+                np.repeat(c, npts),
+                np.repeat(_theta(m, n), npts, axis=0),
+                interval_s,
+                self.substeps,
+            ).reshape(n, npts, nx)
             x = np.einsum("k,nkj->nj", wm, sf)
             y = sf - x[:, None, :]
             _, _, g = jacobians(m, x, c, _theta(m, n), interval_s, active_params(m), self.substeps)
@@ -155,13 +171,19 @@ class BatchUKF:
         h = sig[:, :, i]
         zp = h @ wm
         dz = h - zp[:, None]
-        s = dz**2 @ wc + m.sigma_reading ** 2
+        s = dz**2 @ wc + m.sigma_reading**2
         pxz = np.einsum("k,nkj,nk->nj", wc, sig - x[:, None, :], dz)
         k = pxz / s[:, None]
         x_post = x + k * (reading - zp)[:, None]
         p_post = p - s[:, None, None] * k[:, :, None] * k[:, None, :]
-        est = TickEstimate(x=x_post[:, i].copy(), sigma=np.sqrt(p_post[:, i, i]), synced=np.ones(n, dtype=bool),
-                           prior_x=zp, prior_sigma=np.sqrt(p[:, i, i]), innovation_var=s)
+        est = TickEstimate(
+            x=x_post[:, i].copy(),
+            sigma=np.sqrt(p_post[:, i, i]),
+            synced=np.ones(n, dtype=bool),
+            prior_x=zp,
+            prior_sigma=np.sqrt(p[:, i, i]),
+            innovation_var=s,
+        )
         return FilterState(x_post, p_post), est
 
 
@@ -178,8 +200,12 @@ class _EKF(ExtendedKalmanFilter):  # type: ignore[misc]
 
 
 def _per_run(
-    filters: list, reading: np.ndarray, inputs: PlantInputs, model: PlantModel,
-    predict: Callable[[object, float], None], update: Callable[[object, float], None],
+    filters: list,
+    reading: np.ndarray,
+    inputs: PlantInputs,
+    model: PlantModel,
+    predict: Callable[[object, float], None],
+    update: Callable[[object, float], None],
 ) -> TickEstimate:
     """One tick of a list of filterpy filters (one per run): ``predict(f, c)``, then ``update(f, y)``;
     the estimate read from each filter's x (1-D or column), P and S."""
@@ -190,8 +216,14 @@ def _per_run(
         est["px"][r], est["ps"][r] = np.ravel(f.x)[i], np.sqrt(f.P[i, i])
         update(f, float(reading[r]))
         est["x"][r], est["s"][r], est["iv"][r] = np.ravel(f.x)[i], np.sqrt(f.P[i, i]), f.S[0, 0]
-    return TickEstimate(x=est["x"], sigma=est["s"], synced=np.ones(len(filters), dtype=bool), prior_x=est["px"],
-                        prior_sigma=est["ps"], innovation_var=est["iv"])
+    return TickEstimate(
+        x=est["x"],
+        sigma=est["s"],
+        synced=np.ones(len(filters), dtype=bool),
+        prior_x=est["px"],
+        prior_sigma=est["ps"],
+        innovation_var=est["iv"],
+    )
 
 
 @dataclass(frozen=True)
@@ -210,11 +242,13 @@ class FilterpyEKF:
             f = _EKF(dim_x=self.model.n_x, dim_z=1)
             f.x = s0.x[0][:, None].copy()
             f.P = s0.p[0].copy()
-            f.R = np.array([[self.model.sigma_reading ** 2]])
+            f.R = np.array([[self.model.sigma_reading**2]])
             out.append(f)
         return out
 
-    def step(self, state: list[_EKF], reading: np.ndarray, inputs: PlantInputs, interval_s: float) -> tuple[list[_EKF], TickEstimate]:
+    def step(
+        self, state: list[_EKF], reading: np.ndarray, inputs: PlantInputs, interval_s: float
+    ) -> tuple[list[_EKF], TickEstimate]:
         m = self.model
         hm = np.zeros((1, m.n_x))
         hm[0, m.measured] = 1.0
@@ -222,7 +256,9 @@ class FilterpyEKF:
 
         def predict(f: _EKF, c: float) -> None:
             if interval_s > 0.0:
-                _, jf, jg = jacobians(m, f.x[:, 0][None, :], np.array([c]), th, interval_s, active_params(m), self.substeps)
+                _, jf, jg = jacobians(
+                    m, f.x[:, 0][None, :], np.array([c]), th, interval_s, active_params(m), self.substeps
+                )
                 f.F = jf[0]
                 f.Q = _q(m, jg)[0]
                 f.phi = lambda x: tick_map(m, x[None, :], np.array([c]), th, interval_s, self.substeps)[0]
@@ -249,16 +285,23 @@ class FilterpyUKF:
         out = []
         for _ in range(n_runs):
             pts = MerweScaledSigmaPoints(m.n_x, alpha=0.5, beta=2.0, kappa=0.0)
-            f = UnscentedKalmanFilter(dim_x=m.n_x, dim_z=1, dt=m.control_period_s, fx=lambda x, dt: x,
-                                      hx=lambda x: x[[m.measured]], points=pts)
+            f = UnscentedKalmanFilter(
+                dim_x=m.n_x,
+                dim_z=1,
+                dt=m.control_period_s,
+                fx=lambda x, dt: x,
+                hx=lambda x: x[[m.measured]],
+                points=pts,
+            )
             f.x = s0.x[0].copy()
             f.P = s0.p[0].copy()
-            f.R = np.array([[m.sigma_reading ** 2]])
+            f.R = np.array([[m.sigma_reading**2]])
             out.append(f)
         return out
 
-    def step(self, state: list[UnscentedKalmanFilter], reading: np.ndarray, inputs: PlantInputs,
-             interval_s: float) -> tuple[list[UnscentedKalmanFilter], TickEstimate]:
+    def step(
+        self, state: list[UnscentedKalmanFilter], reading: np.ndarray, inputs: PlantInputs, interval_s: float
+    ) -> tuple[list[UnscentedKalmanFilter], TickEstimate]:
         m = self.model
         th = _theta(m, 1)
 
@@ -315,8 +358,9 @@ class TriggeredEKF:
     def init(self, n_runs: int) -> tuple[FilterState, int]:
         return _initial(self.model, n_runs), 0
 
-    def step(self, state: tuple[FilterState, int], reading: np.ndarray, inputs: PlantInputs,
-             interval_s: float) -> tuple[tuple[FilterState, int], TickEstimate]:
+    def step(
+        self, state: tuple[FilterState, int], reading: np.ndarray, inputs: PlantInputs, interval_s: float
+    ) -> tuple[tuple[FilterState, int], TickEstimate]:
         ekf = BatchEKF(self.model)
         fs, tick = state
         prior = ekf.predict(fs, np.asarray(inputs.command, dtype=float), interval_s)
@@ -330,8 +374,14 @@ class TriggeredEKF:
             fire = np.full(reading.shape, (tick + 1) % self.period == 0)
         x = np.where(fire[:, None], post.x, prior.x)
         p = np.where(fire[:, None, None], post.p, prior.p)
-        out = TickEstimate(x=x[:, i].copy(), sigma=np.sqrt(p[:, i, i]), synced=fire, prior_x=est.prior_x,
-                           prior_sigma=est.prior_sigma, innovation_var=est.innovation_var)
+        out = TickEstimate(
+            x=x[:, i].copy(),
+            sigma=np.sqrt(p[:, i, i]),
+            synced=fire,
+            prior_x=est.prior_x,
+            prior_sigma=est.prior_sigma,
+            innovation_var=est.innovation_var,
+        )
         return (FilterState(x, p), tick + 1), out
 
 

@@ -100,9 +100,22 @@ def systematic_indices(w: np.ndarray, u: float, out: np.ndarray) -> None:
 
 @njit(cache=True, error_model="numpy")
 def pf_tick(
-    parts: np.ndarray, x: np.ndarray, qm: bu.QModel, heater: np.ndarray, reading: np.ndarray, theta: np.ndarray,
-    t_room: float, dt: float, augment_c_air: bool, r: float, zq: np.ndarray, u: np.ndarray,
-    post_x: np.ndarray, post_var: np.ndarray, prior_x: np.ndarray, prior_var: np.ndarray,
+    parts: np.ndarray,
+    x: np.ndarray,
+    qm: bu.QModel,
+    heater: np.ndarray,
+    reading: np.ndarray,
+    theta: np.ndarray,
+    t_room: float,
+    dt: float,
+    augment_c_air: bool,
+    r: float,
+    zq: np.ndarray,
+    u: np.ndarray,
+    post_x: np.ndarray,
+    post_var: np.ndarray,
+    prior_x: np.ndarray,
+    prior_var: np.ndarray,
 ) -> None:
     """One tick for every run, in place: (B1) when ``dt`` > 0 (normals ``zq`` (m, N·n)), (B2)-(B4)
     (uniform ``u`` (m,)); writes the posterior and prior T and their variances."""
@@ -119,8 +132,9 @@ def pf_tick(
             f = factor(q)
             for i in range(npt):
                 ca = p[i, 3] if augment_c_air else theta[0]
-                t, th = bu._zoh(p[i, 0], p[i, 1], heater[run], t_room, ca, p[i, 2], theta[2], theta[3],
-                                theta[4] * theta[5], dt)
+                t, th = bu._zoh(
+                    p[i, 0], p[i, 1], heater[run], t_room, ca, p[i, 2], theta[2], theta[3], theta[4] * theta[5], dt
+                )
                 p[i, 0] = t
                 p[i, 1] = th
                 for b in range(n):
@@ -194,8 +208,9 @@ class BatchPF:
         parts = np.ascontiguousarray(self.x0 + z @ factor(self.p0))  # (B0)
         return PFState(parts, np.tile(self.x0, (len(rngs), 1)), normals, uniforms)
 
-    def step(self, state: PFState, reading: np.ndarray, inputs: KnownInputs | np.ndarray,
-             interval_s: float) -> tuple[PFState, TickEstimate]:
+    def step(
+        self, state: PFState, reading: np.ndarray, inputs: KnownInputs | np.ndarray, interval_s: float
+    ) -> tuple[PFState, TickEstimate]:
         parts, x = state.particles.copy(), state.x.copy()
         n_runs, npt, n = parts.shape
         heater = np.asarray(heater_of(inputs), dtype=float)
@@ -204,18 +219,41 @@ class BatchPF:
         zq = state.normals.take(npt * n) if interval_s > 0 else np.zeros((n_runs, 0))
         u = state.uniforms.take(1)[:, 0]
         post_x, post_var, prior_x, prior_var = (np.empty(n_runs) for _ in range(4))
-        pf_tick(parts, x, qm, heater, np.asarray(reading, dtype=float), self.scenario.plant.twin.as_array(),
-                float(m.t_room_c), float(interval_s), self.config.ukf.augment_c_air, float(self.model.r_c2),
-                np.ascontiguousarray(zq), np.ascontiguousarray(u), post_x, post_var, prior_x, prior_var)
+        pf_tick(
+            parts,
+            x,
+            qm,
+            heater,
+            np.asarray(reading, dtype=float),
+            self.scenario.plant.twin.as_array(),
+            float(m.t_room_c),
+            float(interval_s),
+            self.config.ukf.augment_c_air,
+            float(self.model.r_c2),
+            np.ascontiguousarray(zq),
+            np.ascontiguousarray(u),
+            post_x,
+            post_var,
+            prior_x,
+            prior_var,
+        )
         est = TickEstimate(
-            x=post_x, sigma=np.sqrt(post_var), synced=np.ones(n_runs, dtype=bool),
-            prior_x=prior_x, prior_sigma=np.sqrt(prior_var), innovation_var=prior_var + self.model.r_c2,
+            x=post_x,
+            sigma=np.sqrt(post_var),
+            synced=np.ones(n_runs, dtype=bool),
+            prior_x=prior_x,
+            prior_sigma=np.sqrt(prior_var),
+            innovation_var=prior_var + self.model.r_c2,
         )
         return PFState(parts, x, state.normals, state.uniforms), est
 
 
-def make_pf_n(scenario: Scenario, particles: int, ukf: UKFConfig = UKFConfig(),
-              g_box_jitter_w_per_k: float | None = PFConfig.g_box_jitter_w_per_k) -> BatchPF:
+def make_pf_n(
+    scenario: Scenario,
+    particles: int,
+    ukf: UKFConfig = UKFConfig(),
+    g_box_jitter_w_per_k: float | None = PFConfig.g_box_jitter_w_per_k,
+) -> BatchPF:
     """The bootstrap PF with ``particles`` particles on the UKF's model, initial state and noise
     (G_box jittered by ``g_box_jitter_w_per_k`` per tick; None: the UKF's random walk)."""
     cfg = PFConfig(ukf, check_count("particles", particles), g_box_jitter_w_per_k)

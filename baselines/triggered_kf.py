@@ -49,8 +49,8 @@ from twinbench.baselines import batch_kf
 from twinbench.baselines.batch_kf import BatchKF
 from twinbench.baselines.model import KFConfig
 from twinbench.core.errors import TwinbenchError
-from twinbench.estimators.base import KnownInputs, TickEstimate, heater_of
 from twinbench.engines.harness import Scenario
+from twinbench.estimators.base import KnownInputs, TickEstimate, heater_of
 
 TRIGGERED: tuple[str, ...] = ("VKF", "IKF", "PKF")
 """Names of the triggered filters (approaches.APPROACHES keys)."""
@@ -249,7 +249,11 @@ def stack(filters: list[TriggeredKF], n_runs: int) -> TriggeredKF:
     first = filters[0]
     v, d, n = [], [], []
     for f in filters:
-        if not _same_filter(f.kf, first.kf) or f.fuse_output != first.fuse_output or f.uncertainty_aware != first.uncertainty_aware:
+        if (
+            not _same_filter(f.kf, first.kf)
+            or f.fuse_output != first.fuse_output
+            or f.uncertainty_aware != first.uncertainty_aware
+        ):
             raise TwinbenchError(f"cannot stack {f.name} with {first.name}: different filter or output")
         t = f.trigger
         v.append(t.threshold_c2 if isinstance(t, VKFConfig) else math.inf)
@@ -266,9 +270,7 @@ def vkf(scenario: Scenario, threshold_c2: float, config: KFConfig = KFConfig()) 
     return TriggeredKF(batch_kf.make_batch_kf(scenario, config), VKFConfig(threshold_c2), "VKF")
 
 
-def ikf(
-    scenario: Scenario, delta_c: float, config: KFConfig = KFConfig(), no_news_update: bool = False
-) -> TriggeredKF:
+def ikf(scenario: Scenario, delta_c: float, config: KFConfig = KFConfig(), no_news_update: bool = False) -> TriggeredKF:
     """The IKF with threshold ``delta_c`` (°C, inf: never) — for sweeps."""
     return TriggeredKF(batch_kf.make_batch_kf(scenario, config), IKFConfig(delta_c, no_news_update), "IKF")
 

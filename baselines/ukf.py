@@ -22,12 +22,12 @@ from dataclasses import dataclass, field
 import numpy as np
 from filterpy.kalman import MerweScaledSigmaPoints, UnscentedKalmanFilter
 
-from twinbench.core.arith import expm2_terms, incubator_ab
 from twinbench.baselines import model as mdl
 from twinbench.baselines.model import KFConfig, LinearModel
+from twinbench.core.arith import expm2_terms, incubator_ab
 from twinbench.core.errors import require_non_negative, require_positive
-from twinbench.estimators.base import KnownInputs, TickEstimate, heater_of
 from twinbench.engines.harness import Scenario
+from twinbench.estimators.base import KnownInputs, TickEstimate, heater_of
 
 
 @dataclass(frozen=True)
@@ -70,8 +70,16 @@ class UKFConfig:
 
 
 def zoh_propagate(
-    t: float, th: float, heater: float, t_room: float,
-    c_air: float, g_box: float, c_heater: float, g_heater: float, p_on: float, dt: float,
+    t: float,
+    th: float,
+    heater: float,
+    t_room: float,
+    c_air: float,
+    g_box: float,
+    c_heater: float,
+    g_heater: float,
+    p_on: float,
+    dt: float,
 ) -> tuple[float, float]:
     """(U1)-(U2): the exact ZOH state after ``dt`` seconds with the heater held (scalars).
 
@@ -105,8 +113,16 @@ class Transition:
     def __call__(self, s: np.ndarray, dt: float, heater: float) -> np.ndarray:
         ca = float(s[3]) if self.augment_c_air else float(self.theta[0])
         t, th = zoh_propagate(
-            float(s[0]), float(s[1]), heater, self.t_room_c,
-            ca, float(s[2]), float(self.theta[2]), float(self.theta[3]), float(self.theta[4] * self.theta[5]), dt,
+            float(s[0]),
+            float(s[1]),
+            heater,
+            self.t_room_c,
+            ca,
+            float(s[2]),
+            float(self.theta[2]),
+            float(self.theta[3]),
+            float(self.theta[4] * self.theta[5]),
+            dt,
         )
         out = s.copy()
         out[0] = t
@@ -154,7 +170,9 @@ class FilterpyUKF:
         s0 = [c.g_box_sigma0_w_per_k if c.g_box_sigma0_w_per_k is not None else scale * p.twin_sigma.g_box_w_per_k]
         if c.augment_c_air:
             x0.append(p.twin.c_air_j_per_k)
-            s0.append(c.c_air_sigma0_j_per_k if c.c_air_sigma0_j_per_k is not None else scale * p.twin_sigma.c_air_j_per_k)
+            s0.append(
+                c.c_air_sigma0_j_per_k if c.c_air_sigma0_j_per_k is not None else scale * p.twin_sigma.c_air_j_per_k
+            )
         ukf.x = np.array(x0, dtype=float)
         p0 = np.zeros((n, n))
         p0[:2, :2] = self.model.p0
@@ -167,7 +185,11 @@ class FilterpyUKF:
         return [self.new_filter() for _ in range(n_runs)]
 
     def step(
-        self, state: list[UnscentedKalmanFilter], reading: np.ndarray, inputs: KnownInputs | np.ndarray, interval_s: float
+        self,
+        state: list[UnscentedKalmanFilter],
+        reading: np.ndarray,
+        inputs: KnownInputs | np.ndarray,
+        interval_s: float,
     ) -> tuple[list[UnscentedKalmanFilter], TickEstimate]:
         heater = heater_of(inputs)
         n = len(state)

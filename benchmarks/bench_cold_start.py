@@ -50,8 +50,13 @@ def timed_paper(twinbench: Path, cache: Path, out: Path, runs: int) -> tuple[flo
     env = dict(os.environ, TWINBENCH_CACHE_DIR=str(cache), NUMBA_DEBUG_CACHE="1")
     env.pop("NUMBA_CACHE_DIR", None)
     cpu0, t0 = _child_cpu(), time.perf_counter()
-    proc = subprocess.run([str(twinbench), "reproduce", "paper", "--runs", str(runs), "--out", str(out), "--quiet"],
-                          env=env, cwd=str(out.parent), capture_output=True, text=True)
+    proc = subprocess.run(
+        [str(twinbench), "reproduce", "paper", "--runs", str(runs), "--out", str(out), "--quiet"],
+        env=env,
+        cwd=str(out.parent),
+        capture_output=True,
+        text=True,
+    )
     wall, cpu = time.perf_counter() - t0, _child_cpu() - cpu0
     if proc.returncode != 0:
         raise SystemExit(f"reproduce paper failed:\n{proc.stderr[-2000:]}")
@@ -75,8 +80,10 @@ def main() -> None:
             shutil.rmtree(work / d)
     print(f"tree {args.tree}; load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores")
     tb_a = fresh_env(work / "venv-a", args.tree)
-    rows = [("venv A, first run (empty cache)", *timed_paper(tb_a, cache, work / "out1", args.runs)),
-            ("venv A, second run", *timed_paper(tb_a, cache, work / "out2", args.runs))]
+    rows = [
+        ("venv A, first run (empty cache)", *timed_paper(tb_a, cache, work / "out1", args.runs)),
+        ("venv A, second run", *timed_paper(tb_a, cache, work / "out2", args.runs)),
+    ]
     tb_b = fresh_env(work / "venv-b", args.tree)
     rows.append(("venv B (new install, same cache), first run", *timed_paper(tb_b, cache, work / "out3", args.runs)))
     print(f"{'reproduce paper --runs ' + str(args.runs):<46} {'wall s':>7} {'CPU s':>7} {'compiled':>8}")

@@ -51,8 +51,10 @@ def accuracy(trace: Trace) -> str:
     se = metrics.switch_errors(trace)
     mean, lo, hi = metrics.bootstrap_mean_ci(np.abs(se.error), se.run, np.random.default_rng(0))
     rmse = float(np.sqrt(np.mean((trace.perceived_t - trace.true_t) ** 2)))
-    return (f"mean|err| {mean:.4f} [{lo:.4f}, {hi:.4f}]  rmse(all ticks) {rmse:.4f}  "
-            f"mean σ {float(np.nanmean(trace.perceived_sigma)):.4f}")
+    return (
+        f"mean|err| {mean:.4f} [{lo:.4f}, {hi:.4f}]  rmse(all ticks) {rmse:.4f}  "
+        f"mean σ {float(np.nanmean(trace.perceived_sigma)):.4f}"
+    )
 
 
 def alone(scenario: Scenario, est: TickEstimator, trace: Trace, rngs_seed: int = 0) -> tuple[float, float]:
@@ -82,8 +84,10 @@ def main() -> None:
     parser.add_argument("--filterpy-runs", type=int, default=3)
     args = parser.parse_args()
     counts = [int(c) for c in args.counts.split(",") if c.strip()]
-    print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
-          f"Python {platform.python_version()}, load average {os.getloadavg()[0]:.2f}")
+    print(
+        f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
+        f"Python {platform.python_version()}, load average {os.getloadavg()[0]:.2f}"
+    )
     scenario = harness.paper_scenario(plants.paper())
     runs = np.arange(args.runs)
     t0 = time.perf_counter()
@@ -93,7 +97,9 @@ def main() -> None:
     print(f"kernel compile or cache load: {time.perf_counter() - t0:.2f} s")
     floor, _ = best_of(args.repeats, lambda: run_est(scenario, ReadingEstimator(scenario.sensor.sigma_c), runs))
     print(f"harness floor (truth 1 ms Euler + sensor + controller, reading as estimator): {floor:.3f} s")
-    print(f"{args.runs} runs x {scenario.duration_s:g} s ({scenario.n_ticks} ticks), closed loop, best of {args.repeats}:")
+    print(
+        f"{args.runs} runs x {scenario.duration_s:g} s ({scenario.n_ticks} ticks), closed loop, best of {args.repeats}:"
+    )
     for name in ("BKF", "BUKF", "MDTS", "EnKF", "PF"):
         a = approach(name)
         t, tr = best_of(args.repeats, lambda: harness.run(scenario, a, args.runs, 0))
@@ -101,25 +107,34 @@ def main() -> None:
         if name in ("EnKF", "PF"):
             est = a.make_estimator(scenario)
             t_alone, dev = min(alone(scenario, est, tr) for _ in range(args.repeats))
-            verdict = (f"  target <= 5 s {'met' if t <= 5.0 else 'NOT met'}; filter alone {t_alone:.3f} s "
-                       f"({1e6 * t_alone / (args.runs * scenario.n_ticks):.2f} µs per run-tick, replay max |Δx| {dev:.0e})")
+            verdict = (
+                f"  target <= 5 s {'met' if t <= 5.0 else 'NOT met'}; filter alone {t_alone:.3f} s "
+                f"({1e6 * t_alone / (args.runs * scenario.n_ticks):.2f} µs per run-tick, replay max |Δx| {dev:.0e})"
+            )
         print(f"  {name:<5} {t:7.3f} s  {accuracy(tr)}{verdict}")
     print("by member / particle count (one closed loop each):")
     for n in counts:
-        for label, est in (("EnKF", ensemble.make_enkf_n(scenario, n)), ("PF", particle.make_pf_n(scenario, n)),
-                           ("PF-rw", particle.make_pf_n(scenario, n, g_box_jitter_w_per_k=None))):
+        for label, est in (
+            ("EnKF", ensemble.make_enkf_n(scenario, n)),
+            ("PF", particle.make_pf_n(scenario, n)),
+            ("PF-rw", particle.make_pf_n(scenario, n, g_box_jitter_w_per_k=None)),
+        ):
             t, tr = best_of(1, lambda: run_est(scenario, est, runs))
-            print(f"  {label:<5} N={n:<5} {t:7.3f} s ({1e6 * (t - floor) / (args.runs * scenario.n_ticks):6.2f} µs "
-                  f"per run-tick over the floor)  {accuracy(tr)}")
+            print(
+                f"  {label:<5} N={n:<5} {t:7.3f} s ({1e6 * (t - floor) / (args.runs * scenario.n_ticks):6.2f} µs "
+                f"per run-tick over the floor)  {accuracy(tr)}"
+            )
     k = args.filterpy_runs
     if k > 0:
         fast = ensemble.make_enkf_n(scenario, ensemble.DEFAULT_MEMBERS)
         t_ref, ref = best_of(1, lambda: run_est(scenario, ensemble.FilterpyEnKF(fast), np.arange(k)))
         t_fast, mine = best_of(1, lambda: run_est(scenario, fast, np.arange(k)))
         same = bool((ref.command == mine.command).all())
-        print(f"filterpy EnsembleKalmanFilter, {k} runs: {t_ref:.2f} s ({t_ref / k:.2f} s per run) vs batched "
-              f"{t_fast:.3f} s; same heater commands: {same}; max |Δx| "
-              f"{float(np.max(np.abs(ref.perceived_t - mine.perceived_t))):.1e} °C")
+        print(
+            f"filterpy EnsembleKalmanFilter, {k} runs: {t_ref:.2f} s ({t_ref / k:.2f} s per run) vs batched "
+            f"{t_fast:.3f} s; same heater commands: {same}; max |Δx| "
+            f"{float(np.max(np.abs(ref.perceived_t - mine.perceived_t))):.1e} °C"
+        )
 
 
 if __name__ == "__main__":

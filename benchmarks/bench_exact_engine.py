@@ -52,9 +52,11 @@ def main() -> None:
         m = measure(n, 10_000)
         print(f"  {n:>7} runs: {m['wall_s']:6.1f} s, peak RSS {m['peak_rss_mb']:.0f} MB")
     m = measure(args.runs, 10_000)
-    print(f"{args.runs} runs x 2500 s MDTS-L: {m['wall_s']:.1f} s wall ({m['runs_per_s']:.0f} runs/s), "
-          f"peak RSS {m['peak_rss_mb']:.0f} MB, mean |switch error| {m['mean_abs_switch_error_c']:.4f} °C, "
-          f"{m['syncs_per_run']:.1f} syncs/run (target < 60 s)")
+    print(
+        f"{args.runs} runs x 2500 s MDTS-L: {m['wall_s']:.1f} s wall ({m['runs_per_s']:.0f} runs/s), "
+        f"peak RSS {m['peak_rss_mb']:.0f} MB, mean |switch error| {m['mean_abs_switch_error_c']:.4f} °C, "
+        f"{m['syncs_per_run']:.1f} syncs/run (target < 60 s)"
+    )
 
 
 if __name__ == "__main__":

@@ -21,10 +21,10 @@ import time
 import numpy as np
 
 from twinbench.engines import harness
-from twinbench.system import plants
+from twinbench.engines.harness import Scenario, Trace
 from twinbench.estimators.approaches import approach
 from twinbench.estimators.base import ReadingEstimator, TickEstimator
-from twinbench.engines.harness import Scenario, Trace
+from twinbench.system import plants
 
 
 def replay(scenario: Scenario, est: TickEstimator, trace: Trace) -> tuple[float, np.ndarray]:
@@ -55,8 +55,10 @@ def main() -> None:
     parser.add_argument("--runs", type=int, default=100)
     parser.add_argument("--repeats", type=int, default=3)
     args = parser.parse_args()
-    print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
-          f"Python {platform.python_version()}")
+    print(
+        f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
+        f"Python {platform.python_version()}"
+    )
     scenario = harness.paper_scenario(plants.paper())
     runs = np.arange(args.runs)
 
@@ -64,7 +66,9 @@ def main() -> None:
     harness.run(harness.paper_scenario(plants.paper(), 3.0), approach("BKF"), 1, 0)
     print(f"kernel compile or cache load: {time.perf_counter() - t0:.2f} s")
 
-    floor, _ = best_of(args.repeats, lambda: harness.run_tick(scenario, ReadingEstimator(scenario.sensor.sigma_c), runs, 0))
+    floor, _ = best_of(
+        args.repeats, lambda: harness.run_tick(scenario, ReadingEstimator(scenario.sensor.sigma_c), runs, 0)
+    )
     print(f"harness floor (truth 1 ms Euler + sensor + controller, reading as estimator): {floor:.3f} s")
     print(f"{args.runs} runs x {scenario.duration_s:g} s ({scenario.n_ticks} ticks):")
     closed_of: dict[str, tuple[float, Trace]] = {}
@@ -78,18 +82,24 @@ def main() -> None:
             t, x = replay(scenario, est, trace)
             alone = min(alone, t)
         dev = float(np.max(np.abs(x - trace.perceived_t)))
-        print(f"  {name:<4} closed loop {closed:7.3f} s (floor {floor:.3f} s + filter ~{closed - floor:.3f} s); "
-              f"filter alone {alone:7.3f} s ({1e6 * alone / (args.runs * scenario.n_ticks):.2f} µs per run-tick); "
-              f"replay max |Δx| {dev:.1e}")
+        print(
+            f"  {name:<4} closed loop {closed:7.3f} s (floor {floor:.3f} s + filter ~{closed - floor:.3f} s); "
+            f"filter alone {alone:7.3f} s ({1e6 * alone / (args.runs * scenario.n_ticks):.2f} µs per run-tick); "
+            f"replay max |Δx| {dev:.1e}"
+        )
         closed_of[name] = (closed, trace)
         if name == "BKF":
-            print(f"       BKF target < 0.5 s: filter alone {'met' if alone < 0.5 else 'NOT met'}, "
-                  f"closed loop {'met' if closed < 0.5 else 'NOT met'}")
+            print(
+                f"       BKF target < 0.5 s: filter alone {'met' if alone < 0.5 else 'NOT met'}, "
+                f"closed loop {'met' if closed < 0.5 else 'NOT met'}"
+            )
     (t_fast, fast), (t_ref, ref) = closed_of["BUKF"], closed_of["UKF"]
     same = bool((fast.command == ref.command).all())
     delta = float(np.max(np.abs(fast.perceived_t - ref.perceived_t)))
-    print(f"  BUKF vs UKF: closed loop {t_fast:.3f} s vs {t_ref:.3f} s ({t_ref / t_fast:.1f}x), target <= 1.5 s "
-          f"{'met' if t_fast <= 1.5 else 'NOT met'}; same heater commands: {same}; max |ΔUKF| {delta:.1e} °C")
+    print(
+        f"  BUKF vs UKF: closed loop {t_fast:.3f} s vs {t_ref:.3f} s ({t_ref / t_fast:.1f}x), target <= 1.5 s "
+        f"{'met' if t_fast <= 1.5 else 'NOT met'}; same heater commands: {same}; max |ΔUKF| {delta:.1e} °C"
+    )
 
 
 if __name__ == "__main__":

@@ -41,7 +41,9 @@ def main() -> None:
         harness.run(sc, a, 2, 0)  # compile
         wall = _best(lambda a=a: harness.run(sc, a, args.runs, 0), args.repeats)
         steps = args.runs * sc.n_steps
-        print(f"{'incubator':<11} {name:<7} {wall:8.2f} {steps:11.3g} {1e9 * wall / steps:12.1f} {1e6 * wall / (args.runs * sc.n_ticks):12.1f}")
+        print(
+            f"{'incubator':<11} {name:<7} {wall:8.2f} {steps:11.3g} {1e9 * wall / steps:12.1f} {1e6 * wall / (args.runs * sc.n_ticks):12.1f}"
+        )
     for plant in ("water-tank", "three-tank"):
         msc = model_loop.default_scenario(plants.plant_model(plant))
         for name in names:
@@ -49,7 +51,9 @@ def main() -> None:
             model_loop.run(msc, a, 2, 0)  # compile
             wall = _best(lambda a=a: model_loop.run(msc, a, args.runs, 0), args.repeats)
             steps = args.runs * msc.n_steps
-            print(f"{plant:<11} {name:<7} {wall:8.2f} {steps:11.3g} {1e9 * wall / steps:12.1f} {1e6 * wall / (args.runs * msc.n_ticks):12.1f}")
+            print(
+                f"{plant:<11} {name:<7} {wall:8.2f} {steps:11.3g} {1e9 * wall / steps:12.1f} {1e6 * wall / (args.runs * msc.n_ticks):12.1f}"
+            )
 
 
 if __name__ == "__main__":

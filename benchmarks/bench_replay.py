@@ -84,8 +84,10 @@ def main() -> None:
     parser.add_argument("--hours", type=float, default=24.0)
     parser.add_argument("--repeats", type=int, default=3)
     args = parser.parse_args()
-    print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
-          f"load average {os.getloadavg()[0]:.2f}, Python {platform.python_version()}")
+    print(
+        f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
+        f"load average {os.getloadavg()[0]:.2f}, Python {platform.python_version()}"
+    )
     preset = plants.incubator_2021()
     approaches = replay.all_approaches()
     n_det = len(det_mod.DETECTORS)
@@ -100,13 +102,17 @@ def main() -> None:
     for rec in recs:
         wall, sigs = best_of(args.repeats, lambda: replay_all(rec, preset, approaches))
         alarms = sum(int(s.alarm.sum()) for s in sigs)
-        print(f"{rec.name}: {rec.n_samples} samples ({rec.time_s[-1] / 3600:.2f} h), {len(approaches)} approaches x "
-              f"{n_det} detectors + {len(approaches)} alarm-free = {len(sigs)} passes: {wall:.3f} s "
-              f"({alarms} alarms)")
+        print(
+            f"{rec.name}: {rec.n_samples} samples ({rec.time_s[-1] / 3600:.2f} h), {len(approaches)} approaches x "
+            f"{n_det} detectors + {len(approaches)} alarm-free = {len(sigs)} passes: {wall:.3f} s "
+            f"({alarms} alarms)"
+        )
         per = {}
         for a in approaches:
             c = replay.model_cache(preset, a)
-            per[a], _ = best_of(args.repeats, lambda: replay.run(rec, preset, a, det_mod.detector("nis"), replay.ReplayConfig(), c))
+            per[a], _ = best_of(
+                args.repeats, lambda: replay.run(rec, preset, a, det_mod.detector("nis"), replay.ReplayConfig(), c)
+            )
         print("  one pass (nis), s: " + "  ".join(f"{a} {v:.4f}" for a, v in per.items()))
     lid = recs[0]
     cfg = replay.ReplayConfig()
@@ -115,7 +121,10 @@ def main() -> None:
     for name in det_mod.DETECTORS:
         det = det_mod.detector(name)
         assert isinstance(det, det_mod.Detector)
-        for a, ref_fn, fast_fn in (("KF", replay.run_kf, replay.run_kf_fast), ("UKF", replay.run_ukf, replay.run_ukf_fast)):
+        for a, ref_fn, fast_fn in (
+            ("KF", replay.run_kf, replay.run_kf_fast),
+            ("UKF", replay.run_ukf, replay.run_ukf_fast),
+        ):
             c = replay.model_cache(preset, a, cfg)
             t0 = time.perf_counter()
             ref = ref_fn(lid, preset, det, cfg, c)  # type: ignore[operator]
@@ -124,9 +133,11 @@ def main() -> None:
             if not np.array_equal(ref.alarm, fast.alarm):
                 raise SystemExit(f"{a}/{name}: alarms differ from the reference")
             worst[a] = max(worst[a], max(float(np.max(np.abs(getattr(ref, f) - getattr(fast, f)))) for f in FIELDS))
-    print(f"{lid.name}, per-sample references over the {n_det} detectors: run_kf {ref_wall['KF']:.2f} s, "
-          f"run_ukf (filterpy) {ref_wall['UKF']:.2f} s; max |compiled - reference|: KF {worst['KF']:.1e}, "
-          f"UKF {worst['UKF']:.1e} (target 1e-9)")
+    print(
+        f"{lid.name}, per-sample references over the {n_det} detectors: run_kf {ref_wall['KF']:.2f} s, "
+        f"run_ukf (filterpy) {ref_wall['UKF']:.2f} s; max |compiled - reference|: KF {worst['KF']:.1e}, "
+        f"UKF {worst['UKF']:.1e} (target 1e-9)"
+    )
 
 
 if __name__ == "__main__":

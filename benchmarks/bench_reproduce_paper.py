@@ -18,9 +18,9 @@ import time
 from pathlib import Path
 
 from twinbench.engines import harness
-from twinbench.system import plants
-from twinbench.studies import paper as reproduce
 from twinbench.estimators.approaches import PAPER_APPROACHES, approach
+from twinbench.studies import paper as reproduce
+from twinbench.system import plants
 
 
 def main() -> None:
@@ -29,8 +29,10 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=3)
     args = parser.parse_args()
 
-    print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
-          f"Python {platform.python_version()}")
+    print(
+        f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
+        f"Python {platform.python_version()}"
+    )
     scenario = harness.paper_scenario(plants.paper())
     chosen = tuple(approach(a) for a in PAPER_APPROACHES)
 
@@ -49,8 +51,10 @@ def main() -> None:
         best = min(best, total)
         per = ", ".join(f"{k} {v:.2f} s" for k, v in timings.items())
         print(f"repeat {rep}: simulation {sim:.2f} s ({per}); with results folder {total:.2f} s")
-    print(f"best of {args.repeats}: {best:.2f} s for {len(chosen)} approaches x {args.runs} runs x "
-          f"{scenario.duration_s:g} s (target <= 10 s)")
+    print(
+        f"best of {args.repeats}: {best:.2f} s for {len(chosen)} approaches x {args.runs} runs x "
+        f"{scenario.duration_s:g} s (target <= 10 s)"
+    )
 
 
 if __name__ == "__main__":

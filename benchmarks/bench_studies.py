@@ -111,8 +111,10 @@ def main() -> None:
         line = f"{name:<10} new {best['new'][0]:7.1f} s wall ({best['new'][1]:.1f} s CPU), target {TARGET_S[name]:g} s"
         if "old" in best:
             diff = same_tables(work / f"{name}-old", work / f"{name}-new")
-            line += (f"; old {best['old'][0]:.1f} s ({best['old'][1]:.1f} s CPU), ratio {best['old'][0] / best['new'][0]:.1f}x wall, "
-                     f"{best['old'][1] / best['new'][1]:.1f}x CPU; tables {'identical' if not diff else 'DIFFER: ' + ', '.join(diff)}")
+            line += (
+                f"; old {best['old'][0]:.1f} s ({best['old'][1]:.1f} s CPU), ratio {best['old'][0] / best['new'][0]:.1f}x wall, "
+                f"{best['old'][1] / best['new'][1]:.1f}x CPU; tables {'identical' if not diff else 'DIFFER: ' + ', '.join(diff)}"
+            )
         print(line, flush=True)
     print(f"load average after {os.getloadavg()[0]:.1f}")
 

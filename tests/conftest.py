@@ -12,9 +12,7 @@ from twinbench.engines import harness
 from twinbench.system import plants
 
 # No deadlines: the suite asserts results, never timings (the first call into numba compiles).
-settings.register_profile(
-    "twinbench", deadline=None, max_examples=150, suppress_health_check=[HealthCheck.too_slow]
-)
+settings.register_profile("twinbench", deadline=None, max_examples=150, suppress_health_check=[HealthCheck.too_slow])
 settings.load_profile("twinbench")
 
 

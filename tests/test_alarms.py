@@ -12,8 +12,8 @@ import pytest
 from twinbench.analysis import alarms
 from twinbench.detectors import base as detectors
 from twinbench.engines import harness
-from twinbench.system import plants
 from twinbench.estimators.approaches import approach
+from twinbench.system import plants
 from twinbench.system.faults import HeaterPowerLoss, InsulationLoss
 
 PERIOD = 3.0
@@ -35,8 +35,11 @@ def trace(trace_factory, alarm_tick, command=None, **more) -> harness.Trace:
         command = np.ones((n, N_TICKS), dtype=np.int8)
     true_t = more.pop("true_t", np.tile(np.linspace(30.0, 39.0, N_TICKS), (n, 1)))
     tr = trace_factory(
-        command=command, alarm_tick=np.asarray(alarm_tick, dtype=np.int64), true_t=true_t,
-        time_s=np.arange(N_TICKS) * PERIOD, **more,
+        command=command,
+        alarm_tick=np.asarray(alarm_tick, dtype=np.int64),
+        true_t=true_t,
+        time_s=np.arange(N_TICKS) * PERIOD,
+        **more,
     )
     return tr
 
@@ -178,8 +181,9 @@ def test_stopped_fusing(trace_factory):
 
 
 def test_detections_csv_by_hand(trace_factory):
-    faulty = dataclasses.replace(trace(trace_factory, [5, -1, 1]), approach="MDTS", detector="consistency",
-                                 fault="insulation_loss")
+    faulty = dataclasses.replace(
+        trace(trace_factory, [5, -1, 1]), approach="MDTS", detector="consistency", fault="insulation_loss"
+    )
     clean = dataclasses.replace(trace(trace_factory, [-1, 2]), approach="KF", detector="nis")
     text = alarms.detections_csv([(faulty, FAULT_S), (clean, None)])
     lines = text.splitlines()

@@ -12,8 +12,7 @@ from hypothesis import strategies as st
 from scipy.linalg import expm
 
 from twinbench.core import arith
-from twinbench.system import plants
-from twinbench.system import sensors
+from twinbench.system import plants, sensors
 
 finite = st.floats(-1e3, 1e3, allow_nan=False)
 sigma = st.floats(1e-3, 1e2, allow_nan=False)

@@ -11,10 +11,9 @@ from pathlib import Path
 
 import pytest
 
-from twinbench.experiments import backends
-from twinbench.experiments import spec as experiments
-from twinbench.experiments import runner
 from twinbench.cli import main
+from twinbench.experiments import backends, runner
+from twinbench.experiments import spec as experiments
 
 SWEEP = """
 name = "tiny-sweep"
@@ -68,8 +67,17 @@ def test_dask_local_cluster_gives_identical_tables(sweep_file: Path, tmp_path: P
     with distributed.LocalCluster(
         n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1", dashboard_address=None
     ) as cluster:
-        code = _run([str(sweep_file), "--out", str(tmp_path / "dask"), "--scheduler", cluster.scheduler_address,
-                     "--task-runs", "2"])
+        code = _run(
+            [
+                str(sweep_file),
+                "--out",
+                str(tmp_path / "dask"),
+                "--scheduler",
+                cluster.scheduler_address,
+                "--task-runs",
+                "2",
+            ]
+        )
     assert code == 0
     assert _tables(tmp_path / "ref") == _tables(tmp_path / "dask")
 
@@ -113,9 +121,12 @@ def test_dask_worker_killed_mid_sweep_is_retried(sweep_file: Path, tmp_path: Pat
     assert _run([str(sweep_file), "--out", str(tmp_path / "ref"), "--task-runs", "1"]) == 0
     out = tmp_path / "killed"
     store = tmp_path / ".killed.tasks"
-    with distributed.LocalCluster(
-        n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1", dashboard_address=None
-    ) as cluster, distributed.Client(cluster) as client:
+    with (
+        distributed.LocalCluster(
+            n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1", dashboard_address=None
+        ) as cluster,
+        distributed.Client(cluster) as client,
+    ):
         pids = client.run(os.getpid)
         codes: list[int] = []
         worker = threading.Thread(

@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 from twinbench.engines import harness
-from twinbench.system import plants
 from twinbench.estimators.approaches import APPROACHES, approach
+from twinbench.system import plants
 
 
 @pytest.mark.parametrize("name", sorted(APPROACHES))
@@ -17,8 +17,10 @@ def test_split_batches_equal_one_batch(name: str) -> None:
     sc = harness.paper_scenario(plants.paper(), 60.0)
     whole = harness.run_indices(sc, approach(name), np.arange(4), 11)
     parts = harness.concat(
-        [harness.run_indices(sc, approach(name), np.array([0]), 11),
-         harness.run_indices(sc, approach(name), np.array([1, 2, 3]), 11)]
+        [
+            harness.run_indices(sc, approach(name), np.array([0]), 11),
+            harness.run_indices(sc, approach(name), np.array([1, 2, 3]), 11),
+        ]
     )
     for f in dataclasses.fields(whole):
         a, b = getattr(whole, f.name), getattr(parts, f.name)

@@ -8,9 +8,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from twinbench.studies import calibration as C
 from twinbench import cli
 from twinbench.data import recordings as data
+from twinbench.studies import calibration as C
 from twinbench.system import plants
 
 DATA_DIR = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "incubator"
@@ -30,7 +30,7 @@ def _template(n: int, seed: int) -> data.Recording:
     k, on = 0, 1
     while k < n:
         length = int(rng.integers(10, 60))
-        h[k:k + length] = on
+        h[k : k + length] = on
         on, k = 1 - on, k + length
     room = 21.0 + 3.0 * np.sign(np.sin(2 * np.pi * t / 1200.0 + 0.3))
     return data.Recording("template", t, np.full(n, 22.0), room, h, Path("synthetic"), 0, data.LAYOUTS["cal2023"])
@@ -89,8 +89,12 @@ def test_cli_calibrate_writes_a_loadable_preset(tmp_path: Path, capsys: pytest.C
     csv = tmp_path / "run.csv"
     _write_2023_csv(csv, rec)
     out = tmp_path / "cal.toml"
-    assert cli.main(["calibrate", str(csv), "--layout", "cal2023", "--out", str(out), "--check", str(csv),
-                     "--horizons", "1,10"]) == 0
+    assert (
+        cli.main(
+            ["calibrate", str(csv), "--layout", "cal2023", "--out", str(out), "--check", str(csv), "--horizons", "1,10"]
+        )
+        == 0
+    )
     text = capsys.readouterr().out
     assert "g_box_w_per_k" in text and "correlations" in text and "h=10:" in text
     p = plants.load_preset_file(out)

@@ -13,7 +13,7 @@ from twinbench.studies import calibration as C
 from twinbench.system import plants
 
 sys.path.insert(0, str(Path(__file__).parent))
-from test_calibration import TH0, TRUTH, _template, _write_2023_csv  # noqa: E402
+from test_calibration import TH0, TRUTH, _template, _write_2023_csv
 
 NOISE_C = 0.05
 REC_A = C.simulate_recording(_template(500, 11), TRUTH, TH0, NOISE_C, 11, "a")
@@ -75,8 +75,24 @@ def test_cli_calibrate_two_recordings_writes_the_covariance(tmp_path: Path, caps
     _write_2023_csv(a, REC_A)
     _write_2023_csv(b, REC_B)
     out = tmp_path / "cal.toml"
-    assert cli.main(["calibrate", str(a), str(b), "--layout", "cal2023", "--out", str(out), "--check", str(b),
-                     "--horizons", "1,10"]) == 0
+    assert (
+        cli.main(
+            [
+                "calibrate",
+                str(a),
+                str(b),
+                "--layout",
+                "cal2023",
+                "--out",
+                str(out),
+                "--check",
+                str(b),
+                "--horizons",
+                "1,10",
+            ]
+        )
+        == 0
+    )
     text = capsys.readouterr().out
     assert "joint fit on" in text and "process noise" in text and "coverage" in text
     p = plants.load_preset_file(out)

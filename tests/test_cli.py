@@ -37,8 +37,8 @@ def warm_kernel():
     """Compile the lock-step kernel once in this process first: numba's on-disk cache then serves
     the subprocesses below (a cold cache would otherwise be compiled twice, here and there)."""
     from twinbench.engines import harness
-    from twinbench.system import plants
     from twinbench.estimators.approaches import approach
+    from twinbench.system import plants
 
     harness.run(harness.paper_scenario(plants.paper(), 3.0), approach("MDTS"), 1, 0)
 
@@ -66,8 +66,9 @@ def test_version(tmp_path):
 
 def test_reproduce_paper_writes_results_folder(tmp_path):
     out = tmp_path / "res"
-    proc = run(module_cmd("reproduce", "paper", "--runs", "2", "--duration", "60", "--out", str(out), "--quiet"),
-               tmp_path)
+    proc = run(
+        module_cmd("reproduce", "paper", "--runs", "2", "--duration", "60", "--out", str(out), "--quiet"), tmp_path
+    )
     assert proc.returncode == 0, proc.stderr
     assert "Traceback" not in proc.stderr
     assert {p.name for p in out.iterdir()} == FILES
@@ -91,8 +92,21 @@ def test_reproduce_paper_in_process_seed(tmp_path, capsys):
     """The seed is recorded and drives the sensor errors (in-process: the kernel is warm)."""
     a, b = tmp_path / "a", tmp_path / "b"
     for out, seed in ((a, "7"), (b, "8")):
-        argv = ["reproduce", "paper", "--runs", "1", "--duration", "30", "--approaches", "PT,MDTS",
-                "--seed", seed, "--out", str(out), "--quiet"]
+        argv = [
+            "reproduce",
+            "paper",
+            "--runs",
+            "1",
+            "--duration",
+            "30",
+            "--approaches",
+            "PT,MDTS",
+            "--seed",
+            seed,
+            "--out",
+            str(out),
+            "--quiet",
+        ]
         assert cli.main(argv) == 0
     captured = capsys.readouterr()
     assert captured.err == ""
@@ -138,8 +152,12 @@ def bad_runs(tmp_path_factory):
         full.mkdir()
         (full / "keep.txt").write_text("precious")
         cmd = module_cmd(*[a.replace("{full}", str(full)) for a in args])
-        procs[case] = (cwd, subprocess.Popen(cmd, cwd=cwd, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                                             stdin=subprocess.DEVNULL, text=True))
+        procs[case] = (
+            cwd,
+            subprocess.Popen(
+                cmd, cwd=cwd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, stdin=subprocess.DEVNULL, text=True
+            ),
+        )
     done = {}
     for case, (cwd, p) in procs.items():
         out, err = p.communicate(timeout=300)

@@ -8,9 +8,9 @@ import scipy.stats
 from hypothesis import assume, given
 from hypothesis import strategies as st
 
+from twinbench.core.errors import TwinbenchError
 from twinbench.system import controllers
 from twinbench.system.controllers import BangBang
-from twinbench.core.errors import TwinbenchError
 
 CFG = BangBang(lower_c=35.0, upper_c=55.0, confidence=0.95)
 
@@ -63,8 +63,14 @@ def test_probabilities():
 
 @pytest.mark.parametrize(
     "kwargs",
-    [{"lower_c": 55.0, "upper_c": 35.0}, {"lower_c": 40.0, "upper_c": 40.0}, {"confidence": 0.0},
-     {"confidence": 1.5}, {"lower_c": float("nan")}, {"upper_c": float("inf")}],
+    [
+        {"lower_c": 55.0, "upper_c": 35.0},
+        {"lower_c": 40.0, "upper_c": 40.0},
+        {"confidence": 0.0},
+        {"confidence": 1.5},
+        {"lower_c": float("nan")},
+        {"upper_c": float("inf")},
+    ],
 )
 def test_bad_config_raises(kwargs):
     with pytest.raises(TwinbenchError):

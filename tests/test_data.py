@@ -7,8 +7,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from twinbench.data import recordings as data
 from twinbench.core.errors import TwinbenchError
+from twinbench.data import recordings as data
 
 DATA_DIR = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "incubator"
 needs_data = pytest.mark.skipif(not DATA_DIR.is_dir(), reason=f"recordings not found at {DATA_DIR}")
@@ -94,8 +94,9 @@ def test_lid_events_pair_into_two_openings() -> None:
 
 def test_ns_and_s_files_and_overrides(tmp_path: Path) -> None:
     t0 = 1_611_326_938_720_290_000
-    lines = [HEADER_2021] + [_row_2021(t0 + k * 3_000_000_000, 21.0, 30.0 + k, 32.0 + k, "True" if k % 2 else "False")
-                             for k in range(4)]
+    lines = [HEADER_2021] + [
+        _row_2021(t0 + k * 3_000_000_000, 21.0, 30.0 + k, 32.0 + k, "True" if k % 2 else "False") for k in range(4)
+    ]
     p = _write(tmp_path, "a.csv", lines)
     rec = data.load(p, layout="lid2021")
     np.testing.assert_allclose(rec.time_s, [0.0, 3.0, 6.0, 9.0])
@@ -131,13 +132,13 @@ def test_malformed_files_give_one_line_errors_naming_file_and_row(tmp_path: Path
     # text in a number
     bad = list(good)
     bad[2] = _row_2021(t0 + 6_000_000_000, 21.0, "abc", 31.0)
-    _one_line_error(_write(tmp_path, "text.csv", [HEADER_2021] + bad), "row 3, column t2: 'abc' is not a number",
-                    layout="lid2021")
+    _one_line_error(
+        _write(tmp_path, "text.csv", [HEADER_2021] + bad), "row 3, column t2: 'abc' is not a number", layout="lid2021"
+    )
     # time going backwards
     bad = list(good)
     bad[3] = _row_2021(t0 + 1_000_000_000, 21.0, 30.0, 31.0)
-    _one_line_error(_write(tmp_path, "back.csv", [HEADER_2021] + bad), "row 4: time goes backwards",
-                    layout="lid2021")
+    _one_line_error(_write(tmp_path, "back.csv", [HEADER_2021] + bad), "row 4: time goes backwards", layout="lid2021")
     # empty file, header only
     _one_line_error(_write(tmp_path, "empty.csv", []), "empty file")
     _one_line_error(_write(tmp_path, "header.csv", [HEADER_2021]), "no data rows")
@@ -156,8 +157,10 @@ def test_malformed_files_give_one_line_errors_naming_file_and_row(tmp_path: Path
 
 def test_malformed_events(tmp_path: Path) -> None:
     t0 = 1_611_326_938_720_290_000
-    rec = data.load(_write(tmp_path, "r.csv", [HEADER_2021] + [_row_2021(t0 + k * 3_000_000_000, 21, 30, 31)
-                                                               for k in range(3)]), layout="lid2021")
+    rec = data.load(
+        _write(tmp_path, "r.csv", [HEADER_2021] + [_row_2021(t0 + k * 3_000_000_000, 21, 30, 31) for k in range(3)]),
+        layout="lid2021",
+    )
     p = _write(tmp_path, "ev.csv", ["time,event", f'{t0 + 1_000_000_000},"Lid Closed"'])
     with pytest.raises(TwinbenchError, match=r"row 1: lid close event, expected open"):
         data.load_events(p, rec)

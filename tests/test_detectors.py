@@ -12,14 +12,13 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from twinbench.analysis import alarms
-from twinbench.detectors import base as detectors
-from twinbench.system import faults
-from twinbench.engines import harness
-from twinbench.system import plants
-from twinbench.estimators.approaches import approach
-from twinbench.detectors.base import CONSISTENCY, CUSUM, NIS, NONE, detector_tick
 from twinbench.core.errors import TwinbenchError
 from twinbench.core.uncertain import consistency_arrays
+from twinbench.detectors import base as detectors
+from twinbench.detectors.base import CONSISTENCY, CUSUM, NIS, NONE, detector_tick
+from twinbench.engines import harness
+from twinbench.estimators.approaches import approach
+from twinbench.system import faults, plants
 
 NAN = float("nan")
 
@@ -34,11 +33,32 @@ def one_numba_thread():
     numba.set_num_threads(old)
 
 
-def tick(det: detectors.Detector, prior_x, prior_sigma, reading, sigma_reading, innovation_var=None,
-         count=0, g_pos=0.0, g_neg=0.0):
+def tick(
+    det: detectors.Detector,
+    prior_x,
+    prior_sigma,
+    reading,
+    sigma_reading,
+    innovation_var=None,
+    count=0,
+    g_pos=0.0,
+    g_neg=0.0,
+):
     s = innovation_var if innovation_var is not None else prior_sigma**2 + sigma_reading**2
-    return detector_tick(det.kind, det.p1, det.p2, det.n_consecutive, float(prior_x), float(prior_sigma),
-                         float(reading), float(sigma_reading), float(s), count, g_pos, g_neg)
+    return detector_tick(
+        det.kind,
+        det.p1,
+        det.p2,
+        det.n_consecutive,
+        float(prior_x),
+        float(prior_sigma),
+        float(reading),
+        float(sigma_reading),
+        float(s),
+        count,
+        g_pos,
+        g_neg,
+    )
 
 
 def run_sequence(det: detectors.Detector, signals) -> list[bool]:
@@ -73,7 +93,9 @@ def test_identical_intervals_have_degree_one():
 def test_disjoint_and_touching_intervals_have_degree_zero():
     assert detectors.consistency_degree(30.0, 0.1, 31.0, 0.1, 2.0) == 0.0
     assert detectors.consistency_degree(30.0, 0.25, 31.0, 0.25, 2.0) == 0.0  # [29.5, 30.5] and [30.5, 31.5]
-    got = consistency_arrays(np.array([30.0, 30.0]), np.array([0.1, 0.25]), np.array([31.0, 31.0]), np.array([0.1, 0.25]))
+    got = consistency_arrays(
+        np.array([30.0, 30.0]), np.array([0.1, 0.25]), np.array([31.0, 31.0]), np.array([0.1, 0.25])
+    )
     assert got.tolist() == [0.0, 0.0]
 
 
@@ -247,11 +269,19 @@ def test_detector_batch_equals_detector_tick():
     y = px + rng.normal(0, 1, n)
     s = ps**2 + 0.04
     px[3] = np.nan
-    for det in (detectors.consistency(n_consecutive=2), detectors.nis(gate=1.0, n_consecutive=1), detectors.cusum(h=0.5)):
+    for det in (
+        detectors.consistency(n_consecutive=2),
+        detectors.nis(gate=1.0, n_consecutive=1),
+        detectors.cusum(h=0.5),
+    ):
         count = rng.integers(0, 3, n).astype(np.int64)
         gp, gn = rng.uniform(0, 1, n), rng.uniform(0, 1, n)
-        expect = [detector_tick(det.kind, det.p1, det.p2, det.n_consecutive, px[r], ps[r], y[r], 0.2, s[r],
-                                int(count[r]), gp[r], gn[r]) for r in range(n)]
+        expect = [
+            detector_tick(
+                det.kind, det.p1, det.p2, det.n_consecutive, px[r], ps[r], y[r], 0.2, s[r], int(count[r]), gp[r], gn[r]
+            )
+            for r in range(n)
+        ]
         alarm = np.zeros(n, dtype=np.bool_)
         detectors.detector_batch(det.kind, det.p1, det.p2, det.n_consecutive, px, ps, y, 0.2, s, count, gp, gn, alarm)
         assert alarm.tolist() == [bool(e[0]) for e in expect]

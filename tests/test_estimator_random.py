@@ -7,13 +7,13 @@ from dataclasses import dataclass
 
 import numpy as np
 import pytest
+from tests.test_replay import PRESET, _synthetic
 
 from twinbench.core.errors import TwinbenchError
 from twinbench.engines import harness
 from twinbench.estimators.base import KnownInputs, PluginEstimator, TickEstimate, check_estimator, initial_state
 from twinbench.studies import replay
 from twinbench.system import plants
-from tests.test_replay import PRESET, _synthetic
 
 
 @dataclass(frozen=True)
@@ -29,8 +29,9 @@ class Dice:
     def init_random(self, rngs: Sequence[np.random.Generator]) -> list[np.random.Generator]:
         return list(rngs)
 
-    def step(self, state: list[np.random.Generator], reading: np.ndarray, inputs: KnownInputs,
-             interval_s: float) -> tuple[list[np.random.Generator], TickEstimate]:
+    def step(
+        self, state: list[np.random.Generator], reading: np.ndarray, inputs: KnownInputs, interval_s: float
+    ) -> tuple[list[np.random.Generator], TickEstimate]:
         u = np.array([g.random() for g in state])
         nan = np.full(reading.shape, np.nan)
         return state, TickEstimate(reading + u, np.ones_like(u), np.zeros(u.shape, bool), nan, nan, nan)

@@ -4,11 +4,11 @@ from __future__ import annotations
 
 import numpy as np
 
+from twinbench.analysis import metrics
 from twinbench.engines import exact as exact_engine
 from twinbench.engines import harness
-from twinbench.analysis import metrics
-from twinbench.system import plants
 from twinbench.estimators.approaches import approach
+from twinbench.system import plants
 
 
 def _scenario(duration_s: float = 600.0) -> harness.Scenario:
@@ -23,8 +23,11 @@ def test_euler_converges_to_the_exact_engine_linearly() -> None:
     for step in (0.1, 0.05, 0.025, 0.0125):
         eul = exact_engine.run(sc, 2, 0, mitigate=False, solver="euler", solver_step_s=step, schedule=schedule)
         errors.append(
-            max(abs(eul.final_true_t_c[0] - exact.final_true_t_c[0]), abs(eul.final_twin_t_c[0] - exact.final_twin_t_c[0]),
-                abs(eul.final_twin_sigma_c[0] - exact.final_twin_sigma_c[0]))
+            max(
+                abs(eul.final_true_t_c[0] - exact.final_true_t_c[0]),
+                abs(eul.final_twin_t_c[0] - exact.final_twin_t_c[0]),
+                abs(eul.final_twin_sigma_c[0] - exact.final_twin_sigma_c[0]),
+            )
         )
     ratios = np.array(errors[:-1]) / np.array(errors[1:])
     assert errors[-1] < errors[0] / 6

@@ -9,9 +9,9 @@ from pathlib import Path
 
 import pytest
 
+from twinbench.core.errors import TwinbenchError
 from twinbench.experiments import spec as experiments
 from twinbench.system import faults
-from twinbench.core.errors import TwinbenchError
 
 ROOT = Path(__file__).resolve().parents[1]
 BENCH = ROOT / "benchmarks" / "experiments"
@@ -39,8 +39,12 @@ approaches = ["PT", "MDTS"]
 
 def test_there_are_experiment_files():
     assert {p.name for p in FILES} >= {
-        "paper_failure.toml", "paper_nominal.toml", "quantised_sensor.toml", "sweep_fault_size.toml",
-        "sweep_reliability_limit.toml", "sweep_sensor_sigma.toml",
+        "paper_failure.toml",
+        "paper_nominal.toml",
+        "quantised_sensor.toml",
+        "sweep_fault_size.toml",
+        "sweep_reliability_limit.toml",
+        "sweep_sensor_sigma.toml",
     }
 
 
@@ -87,12 +91,19 @@ def test_quantised_sensor():
 @pytest.mark.parametrize(
     "stem, key, grid, get",
     [
-        ("sweep_fault_size", "faults.0.g_box_factor", [1.1, 1.25, 1.5, 2.0, 4.0],
-         lambda e: e.scenario.faults[0].g_box_factor),
-        ("sweep_reliability_limit", "mdts.reliability_limit_c", [0.1, 0.2, 0.3, 0.5, 1.0],
-         lambda e: e.scenario.reliability_limit_c),
-        ("sweep_sensor_sigma", "sensor.half_width_c", [0.25, 0.5, 1.0, 2.0],
-         lambda e: e.scenario.sensor.half_width_c),
+        (
+            "sweep_fault_size",
+            "faults.0.g_box_factor",
+            [1.1, 1.25, 1.5, 2.0, 4.0],
+            lambda e: e.scenario.faults[0].g_box_factor,
+        ),
+        (
+            "sweep_reliability_limit",
+            "mdts.reliability_limit_c",
+            [0.1, 0.2, 0.3, 0.5, 1.0],
+            lambda e: e.scenario.reliability_limit_c,
+        ),
+        ("sweep_sensor_sigma", "sensor.half_width_c", [0.25, 0.5, 1.0, 2.0], lambda e: e.scenario.sensor.half_width_c),
     ],
 )
 def test_sweeps_expand_to_their_grid(stem, key, grid, get):
@@ -105,11 +116,15 @@ def test_sweeps_expand_to_their_grid(stem, key, grid, get):
 
 
 def test_two_key_sweep_is_a_product(tmp_path):
-    path = write(tmp_path, GOOD + """
+    path = write(
+        tmp_path,
+        GOOD
+        + """
 [sweep]
 "mdts.reliability_limit_c" = [0.2, 0.4]
 "sensor.n_sensors" = [1, 2, 4]
-""")
+""",
+    )
     exps = experiments.load(path)
     assert len(exps) == 6
     got = [(e.scenario.reliability_limit_c, e.scenario.sensor.n_sensors) for e in exps]
@@ -130,20 +145,27 @@ def test_defaults_and_overrides(tmp_path):
 
 
 def test_linear_semantics_maps_the_twins(tmp_path):
-    (e,) = experiments.load(write(tmp_path, GOOD.replace('["PT", "MDTS"]', '["PT", "UADT", "MDTS"]')
-                                  + 'semantics = "linear"\n'))
+    (e,) = experiments.load(
+        write(tmp_path, GOOD.replace('["PT", "MDTS"]', '["PT", "UADT", "MDTS"]') + 'semantics = "linear"\n')
+    )
     assert e.approaches == ("PT", "UADT-L", "MDTS-L")
     assert e.scenario.numerical_error is False
 
 
 def test_plant_overrides(tmp_path):
-    (e,) = experiments.load(write(tmp_path, GOOD + """
+    (e,) = experiments.load(
+        write(
+            tmp_path,
+            GOOD
+            + """
 [plant]
 preset = "paper"
 t_room_c = 19.5
 [plant.truth]
 g_box_w_per_k = 0.8
-"""))
+""",
+        )
+    )
     assert e.scenario.plant.truth.g_box_w_per_k == 0.8
     assert e.scenario.plant.truth.c_air_j_per_k == 20.0  # the rest from the preset
     assert e.scenario.plant.t_room_c == 19.5
@@ -168,16 +190,24 @@ BAD: dict[str, tuple[str, tuple[str, ...]]] = {
     "approach-twice": (GOOD.replace('["PT", "MDTS"]', '["PT", "pt"]'), ("approaches[1]", "twice")),
     "approaches-empty": (GOOD.replace('["PT", "MDTS"]', "[]"), ("approaches",)),
     "unknown-detector": (GOOD + 'detectors = ["nope"]\n', ("detectors[0]", "nope")),
-    "detectors-only-pt": (GOOD.replace('["PT", "MDTS"]', '["PT"]') + 'detectors = ["consistency"]\n',
-                          ("detectors", "model")),
+    "detectors-only-pt": (
+        GOOD.replace('["PT", "MDTS"]', '["PT"]') + 'detectors = ["consistency"]\n',
+        ("detectors", "model"),
+    ),
     "unknown-fault-kind": (GOOD + '[[faults]]\nkind = "meteor"\nstart_s = 1.0\n', ("faults[0].kind", "meteor")),
-    "fault-no-kind": (GOOD + '[[faults]]\nstart_s = 1.0\n', ("faults[0].kind",)),
-    "fault-missing-key": (GOOD + '[[faults]]\nkind = "insulation_loss"\nstart_s = 600.0\n',
-                          ("faults[0].g_box_factor", "missing")),
-    "fault-unknown-key": (GOOD + '[[faults]]\nkind = "sensor_bias"\nstart_s = 6.0\nbias_c = 1.0\ncolour = 2\n',
-                          ("faults[0].colour", "unknown key")),
-    "fault-bad-value": (GOOD + '[[faults]]\nkind = "lid_open"\nstart_s = 6.0\nend_s = 3.0\ng_box_factor = 2.0\n',
-                        ("faults[0]", "end_s")),
+    "fault-no-kind": (GOOD + "[[faults]]\nstart_s = 1.0\n", ("faults[0].kind",)),
+    "fault-missing-key": (
+        GOOD + '[[faults]]\nkind = "insulation_loss"\nstart_s = 600.0\n',
+        ("faults[0].g_box_factor", "missing"),
+    ),
+    "fault-unknown-key": (
+        GOOD + '[[faults]]\nkind = "sensor_bias"\nstart_s = 6.0\nbias_c = 1.0\ncolour = 2\n',
+        ("faults[0].colour", "unknown key"),
+    ),
+    "fault-bad-value": (
+        GOOD + '[[faults]]\nkind = "lid_open"\nstart_s = 6.0\nend_s = 3.0\ng_box_factor = 2.0\n',
+        ("faults[0]", "end_s"),
+    ),
     "fault-wrong-type": (GOOD + '[[faults]]\nkind = "stuck_sensor"\nstart_s = "soon"\n', ("faults[0].start_s",)),
     "confidence-out-of-range": (GOOD + "[controller]\nconfidence = 1.5\n", ("controller", "confidence")),
     "half-width-negative": (GOOD + "[sensor]\nhalf_width_c = -1.0\n", ("sensor", "half_width_c")),
@@ -189,10 +219,16 @@ BAD: dict[str, tuple[str, tuple[str, ...]]] = {
     "plant-truth-negative": (GOOD + "[plant.truth]\ng_box_w_per_k = -0.74\n", ("plant.truth", "g_box_w_per_k")),
     "semantics-quantum": (GOOD + 'semantics = "quantum"\n', ("semantics", "quantum")),
     "sweep-not-sweepable": (GOOD + '[sweep]\n"runs" = [1, 2]\n', ("sweep.runs", "not sweepable")),
-    "sweep-empty": (GOOD + '[sweep]\n"mdts.reliability_limit_c" = []\n', ("sweep.mdts.reliability_limit_c", "non-empty")),
+    "sweep-empty": (
+        GOOD + '[sweep]\n"mdts.reliability_limit_c" = []\n',
+        ("sweep.mdts.reliability_limit_c", "non-empty"),
+    ),
     "sweep-not-a-list": (GOOD + '[sweep]\n"duration_s" = 30.0\n', ("sweep.duration_s",)),
     "sweep-string-value": (GOOD + '[sweep]\n"duration_s" = [30.0, "x"]\n', ("sweep.duration_s[1]",)),
-    "sweep-fault-without-faults": (GOOD + '[sweep]\n"faults.0.start_s" = [1.0]\n', ("sweep.faults.0.start_s", "faults")),
+    "sweep-fault-without-faults": (
+        GOOD + '[sweep]\n"faults.0.start_s" = [1.0]\n',
+        ("sweep.faults.0.start_s", "faults"),
+    ),
     "sweep-bad-point": (GOOD + '[sweep]\n"mdts.reliability_limit_c" = [0.3, -1.0]\n', ("reliability_limit_c",)),
     "invalid-toml": ('name = "t"\napproaches = ["PT"\n', ("not valid TOML",)),
     "not-utf8": (None, ("not valid TOML",)),  # written as bytes below
@@ -245,7 +281,11 @@ def test_bad_file_via_cli(tmp_path, case):
     out = tmp_path / "out"
     proc = subprocess.run(
         [sys.executable, "-m", "twinbench", "run", str(path), "--out", str(out), "--quiet"],
-        cwd=tmp_path, capture_output=True, text=True, timeout=120, stdin=subprocess.DEVNULL,
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        timeout=120,
+        stdin=subprocess.DEVNULL,
     )
     assert proc.returncode == 2, proc.stderr
     assert "Traceback" not in proc.stderr
@@ -257,8 +297,11 @@ def test_bad_file_via_cli(tmp_path, case):
 
 
 def test_two_sensor_bias_faults_rejected_at_load(tmp_path):
-    path = write(tmp_path, GOOD + '[[faults]]\nkind = "sensor_bias"\nstart_s = 3.0\nbias_c = 1.0\n'
-                 '[[faults]]\nkind = "sensor_bias"\nstart_s = 6.0\nbias_c = 1.0\n')
+    path = write(
+        tmp_path,
+        GOOD + '[[faults]]\nkind = "sensor_bias"\nstart_s = 3.0\nbias_c = 1.0\n'
+        '[[faults]]\nkind = "sensor_bias"\nstart_s = 6.0\nbias_c = 1.0\n',
+    )
     with pytest.raises(TwinbenchError) as info:
         experiments.load(path)
     assert str(path) in str(info.value) and "faults" in str(info.value)

@@ -18,8 +18,8 @@ import pytest
 
 from twinbench import cli
 from twinbench.analysis import alarms
-from twinbench.studies import failure
 from twinbench.engines import harness
+from twinbench.studies import failure
 from twinbench.system import plants
 
 TINY = {"consistency": ("r", (0.05,)), "nis": ("gate", (6.635,)), "cusum": ("h", (8.0,))}
@@ -60,8 +60,14 @@ def test_failure_command_writes_its_folder(failure_run):
     assert err == ""
     names = {p.name for p in folder.iterdir()}
     assert names == {
-        "detections.csv", "tradeoff.csv", "summary.json", "manifest.json",
-        "failure.png", "failure.svg", "detector_tradeoff.png", "detector_tradeoff.svg",
+        "detections.csv",
+        "tradeoff.csv",
+        "summary.json",
+        "manifest.json",
+        "failure.png",
+        "failure.svg",
+        "detector_tradeoff.png",
+        "detector_tradeoff.svg",
     }
     for png in ("failure.png", "detector_tradeoff.png"):
         assert (folder / png).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
@@ -140,7 +146,10 @@ def test_tradeoff_tiny_grid(monkeypatch):
     notes: list[str] = []
     out = failure.tradeoff(base, (("MDTS", "consistency"), ("MDTS", "nis")), 2, 0, notes.append)
     assert [(r["detector"], r["parameter"], r["value"]) for r in out] == [
-        ("consistency", "r", 0.05), ("consistency", "r", 0.5), ("nis", "gate", 2.0), ("nis", "gate", 6.635),
+        ("consistency", "r", 0.05),
+        ("consistency", "r", 0.5),
+        ("nis", "gate", 2.0),
+        ("nis", "gate", 6.635),
     ]
     assert len(notes) == 4 and all("trade-off" in n for n in notes)
     for r in out:
@@ -165,14 +174,14 @@ def test_swept_detector_kinds():
 
 def test_sweep_by_replayed_alarms_equals_one_run_per_threshold(monkeypatch: pytest.MonkeyPatch) -> None:
     """failure.tradeoff (detectors replayed on detector-free runs) = one closed loop per threshold."""
-    import dataclasses as dc
 
     from twinbench.engines import harness as hn
     from twinbench.studies import failure as fl
     from twinbench.system import plants as pl
 
-    monkeypatch.setattr(fl, "SWEEPS", {"consistency": ("r", (0.05, 0.9)), "nis": ("gate", (1.0, 6.635)),
-                                       "cusum": ("h", (0.5, 8.0))})
+    monkeypatch.setattr(
+        fl, "SWEEPS", {"consistency": ("r", (0.05, 0.9)), "nis": ("gate", (1.0, 6.635)), "cusum": ("h", (0.5, 8.0))}
+    )
     sc = hn.paper_scenario(pl.paper(), 750.0)
     pairs = (("MDTS", "consistency"), ("MDTS", "cusum"), ("BKF", "nis"), ("BKF", "cusum"))
     fast = fl.tradeoff(sc, pairs, 3, 2)

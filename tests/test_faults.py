@@ -8,12 +8,11 @@ import numba
 import numpy as np
 import pytest
 
-from twinbench.system import faults
-from twinbench.engines import harness
-from twinbench.system import plants
-from twinbench.estimators.approaches import approach
 from twinbench.core.errors import TwinbenchError
+from twinbench.engines import harness
+from twinbench.estimators.approaches import approach
 from twinbench.estimators.base import ReadingEstimator
+from twinbench.system import faults, plants
 from twinbench.system.faults import HeaterPowerLoss, InsulationLoss, LidOpen, SensorBias, StuckSensor
 
 DT = 0.001
@@ -59,10 +58,24 @@ def one_numba_thread():
         lambda: StuckSensor(start_s=-1.0),
     ],
     ids=[
-        "ins-neg-start", "ins-g0", "ins-gneg", "ins-c0", "ins-nan-start", "ins-inf-g",
-        "lid-neg-start", "lid-end-eq-start", "lid-end-before", "lid-inf-end", "lid-g0",
-        "power-neg-start", "power-1", "power-1.5", "power-neg",
-        "bias-neg-start", "bias-nan", "stuck-neg-start",
+        "ins-neg-start",
+        "ins-g0",
+        "ins-gneg",
+        "ins-c0",
+        "ins-nan-start",
+        "ins-inf-g",
+        "lid-neg-start",
+        "lid-end-eq-start",
+        "lid-end-before",
+        "lid-inf-end",
+        "lid-g0",
+        "power-neg-start",
+        "power-1",
+        "power-1.5",
+        "power-neg",
+        "bias-neg-start",
+        "bias-nan",
+        "stuck-neg-start",
     ],
 )
 def test_fault_records_validate(make):
@@ -196,7 +209,10 @@ def hand_truth(command: np.ndarray, params_at, n_steps: int, spt: int, p: plants
         c_air, g_box, c_heater, g_heater, v, i = params_at(k)
         pth = g_heater * (th - t)
         pob = g_box * (t - p.t_room_c)
-        t, th = t + (1.0 / c_air) * (pth - pob) * p.solver_step_s, th + (1.0 / c_heater) * (heat * (v * i) - pth) * p.solver_step_s
+        t, th = (
+            t + (1.0 / c_air) * (pth - pob) * p.solver_step_s,
+            th + (1.0 / c_heater) * (heat * (v * i) - pth) * p.solver_step_s,
+        )
         if k % spt == 0:
             out.append(t)
             heat = float(command[k // spt])

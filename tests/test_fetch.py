@@ -12,15 +12,15 @@ from pathlib import Path
 import pytest
 
 from twinbench import cli
+from twinbench.core.errors import TwinbenchError
 from twinbench.data import fetch
 from twinbench.data.recordings import RECORDINGS, KnownRecording
-from twinbench.core.errors import TwinbenchError
 
 DATA_DIR = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "incubator"
 
 
 class _QuietHandler(http.server.SimpleHTTPRequestHandler):
-    def log_message(self, format: str, *args: object) -> None:  # noqa: A002
+    def log_message(self, format: str, *args: object) -> None:
         pass
 
 
@@ -106,7 +106,9 @@ def test_pinned_hashes_match_the_shared_copies() -> None:
     )
 
 
-def test_cli_fetch_real_name_from_loopback(server: tuple[str, Path], tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+def test_cli_fetch_real_name_from_loopback(
+    server: tuple[str, Path], tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     if not DATA_DIR.is_dir():
         pytest.skip(f"recordings not found at {DATA_DIR}")
     url, root = server

@@ -12,8 +12,8 @@ from pathlib import Path
 import pytest
 
 from twinbench import cli
-from twinbench.data import recordings as data
 from twinbench.core import paths
+from twinbench.data import recordings as data
 from twinbench.output import results
 
 PACKAGE_DIR = Path(__file__).resolve().parents[1] / "src" / "twinbench"
@@ -23,8 +23,14 @@ SMALL = 'name = "tiny"\nruns = 2\nseed = 0\nduration_s = 30.0\napproaches = ["PT
 def _python(code: str, env: dict[str, str]) -> subprocess.CompletedProcess[str]:
     full = {k: v for k, v in os.environ.items() if k not in ("NUMBA_CACHE_DIR", paths.CACHE_ENV)}
     full.update(env)
-    return subprocess.run([sys.executable, "-c", textwrap.dedent(code)], capture_output=True, text=True,
-                          env=full, timeout=300, stdin=subprocess.DEVNULL)
+    return subprocess.run(
+        [sys.executable, "-c", textwrap.dedent(code)],
+        capture_output=True,
+        text=True,
+        env=full,
+        timeout=300,
+        stdin=subprocess.DEVNULL,
+    )
 
 
 # --- the compiled-kernel cache -----------------------------------------------------------------
@@ -53,8 +59,10 @@ def test_numba_cache_goes_to_the_user_cache_dir_never_the_package(tmp_path: Path
 
 
 def test_an_explicit_numba_cache_dir_wins(tmp_path: Path) -> None:
-    proc = _python("import numba, twinbench; print(numba.config.CACHE_DIR)",
-                   {"NUMBA_CACHE_DIR": str(tmp_path / "mine"), paths.CACHE_ENV: str(tmp_path / "cache")})
+    proc = _python(
+        "import numba, twinbench; print(numba.config.CACHE_DIR)",
+        {"NUMBA_CACHE_DIR": str(tmp_path / "mine"), paths.CACHE_ENV: str(tmp_path / "cache")},
+    )
     assert proc.returncode == 0, proc.stderr
     assert proc.stdout.strip() == str(tmp_path / "mine")
 
@@ -118,7 +126,9 @@ def test_data_list_shows_the_search_order_and_where_each_copy_is(
 # --- progress when stderr is a log file -------------------------------------------------------
 
 
-def test_progress_in_a_log_is_throttled_lines(capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch) -> None:
+def test_progress_in_a_log_is_throttled_lines(
+    capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
     clock = iter([0.0, 0.0, 1.0, 2.0, 6.0, 7.0, 7.5])
     monkeypatch.setattr(cli.time, "perf_counter", lambda: next(clock))
     p = cli._progress(False)
@@ -183,8 +193,11 @@ def test_output_checks_create_nothing(tmp_path: Path) -> None:
 
 def test_a_recording_with_a_byte_order_mark_loads(tmp_path: Path) -> None:
     head = "time,t1,time_t1,t2,time_t2,t3,time_t3,average_temperature,heater_on,fan_on,execution_interval,elapsed"
-    rows = [f"{1611326938720290000 + 3_000_000_000 * k},21.3,0,{25 + 0.1 * k:.2f},0,{25.1 + 0.1 * k:.2f},0,25,"
-            f"{'True' if k % 4 < 2 else 'False'},False,3,0.1" for k in range(12)]
+    rows = [
+        f"{1611326938720290000 + 3_000_000_000 * k},21.3,0,{25 + 0.1 * k:.2f},0,{25.1 + 0.1 * k:.2f},0,25,"
+        f"{'True' if k % 4 < 2 else 'False'},False,3,0.1"
+        for k in range(12)
+    ]
     text = "\n".join([head, *rows]) + "\n"
     plain, bom = tmp_path / "plain.csv", tmp_path / "bom.csv"
     plain.write_text(text, encoding="utf-8")
@@ -200,8 +213,9 @@ def test_events_outside_the_recording_are_warned_not_lost(tmp_path: Path, capsys
     (tmp_path / "rec.csv").write_text("\n".join([head, *rows]) + "\n", encoding="utf-8")
     rec = data.load(tmp_path / "rec.csv")
     # seconds instead of ns: every event lands in 1970, before the recording
-    (tmp_path / "ev.csv").write_text(f'time,event\n{t0 // 10**9 + 3},"Lid Opened"\n{t0 // 10**9 + 9},"Lid Closed"\n',
-                                     encoding="utf-8")
+    (tmp_path / "ev.csv").write_text(
+        f'time,event\n{t0 // 10**9 + 3},"Lid Opened"\n{t0 // 10**9 + 9},"Lid Closed"\n', encoding="utf-8"
+    )
     events = data.load_events(tmp_path / "ev.csv", rec)
     assert len(events.kind) == 2
     err = capsys.readouterr().err.strip().splitlines()

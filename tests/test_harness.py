@@ -7,10 +7,10 @@ import dataclasses
 import numpy as np
 import pytest
 
-from twinbench.engines import harness
-from twinbench.system import plants
-from twinbench.estimators.approaches import APPROACHES, approach
 from twinbench.core.errors import TwinbenchError
+from twinbench.engines import harness
+from twinbench.estimators.approaches import APPROACHES, approach
+from twinbench.system import plants
 from twinbench.system.sensors import AveragedSensor
 
 
@@ -138,7 +138,9 @@ def test_batching_with_event_pool_redraw():
     a larger prefix of the same stream, so the result still does not depend on the batch."""
     plant = plants.paper()
     sc = harness.Scenario(
-        plant=plant, sensor=AveragedSensor(half_width_c=1e-6, n_sensors=2), reliability_limit_c=5e-6,
+        plant=plant,
+        sensor=AveragedSensor(half_width_c=1e-6, n_sensors=2),
+        reliability_limit_c=5e-6,
         duration_s=9.0,
     )
     a = approach("MDTS")

@@ -7,8 +7,16 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1] / "src" / "twinbench"
 LAYERS = {
-    "core": 0, "system": 1, "data": 1, "detectors": 2, "estimators": 3, "engines": 3,
-    "analysis": 4, "output": 5, "studies": 6, "experiments": 7,
+    "core": 0,
+    "system": 1,
+    "data": 1,
+    "detectors": 2,
+    "estimators": 3,
+    "engines": 3,
+    "analysis": 4,
+    "output": 5,
+    "studies": 6,
+    "experiments": 7,
 }
 """Rank of each role folder: a module may import (at run time) only roles of lower or equal rank."""
 ALLOWED_UP = {("estimators/approaches.py", "engines")}

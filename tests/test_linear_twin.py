@@ -7,23 +7,21 @@ import dataclasses
 import numpy as np
 import pytest
 
-from twinbench.engines import harness
-from twinbench.engines import lockstep
-from twinbench.engines import montecarlo
-from twinbench.system import plants
+from twinbench.core.errors import TwinbenchError
+from twinbench.engines import harness, lockstep, montecarlo
 from twinbench.estimators import linear_twin as lt
 from twinbench.estimators.approaches import APPROACHES, approach
-from twinbench.core.errors import TwinbenchError
+from twinbench.system import plants
 
 
 def scalar_decay(a: float) -> lt.ContinuousModel:
     """dx/dt = -a x, θ = [a], no input (nu = 1, B = 0)."""
-    return lt.ContinuousModel(
-        a=np.array([[-a]]), b=np.zeros((1, 1)), da=np.array([[[-1.0]]]), db=np.zeros((1, 1, 1))
-    )
+    return lt.ContinuousModel(a=np.array([[-a]]), b=np.zeros((1, 1)), da=np.array([[[-1.0]]]), db=np.zeros((1, 1, 1)))
 
 
-def propagate_scalar(disc: lt.Discretisation, x0: float, a: float, s0: float, sa: float, k: int) -> tuple[np.ndarray, np.ndarray]:
+def propagate_scalar(
+    disc: lt.Discretisation, x0: float, a: float, s0: float, sa: float, k: int
+) -> tuple[np.ndarray, np.ndarray]:
     mean = np.array([[x0, a]])
     cov = np.diag([s0**2, sa**2])[None]
     u = np.zeros((1, 1))
@@ -80,8 +78,15 @@ def test_euler_variant_is_the_kernels_euler_stepping(paper_preset):
     want = x @ tw.disc.ad.T + tw.inputs(heat) @ tw.disc.bd.T
     got = x.copy()
     lockstep.advance_truth(
-        got, heat, np.tile(p.truth.as_array(), (2, 1)), np.zeros(0, dtype=np.int64), np.zeros((2, 0, 6)),
-        0, 3000, p.t_room_c, p.solver_step_s,
+        got,
+        heat,
+        np.tile(p.truth.as_array(), (2, 1)),
+        np.zeros(0, dtype=np.int64),
+        np.zeros((2, 0, 6)),
+        0,
+        3000,
+        p.t_room_c,
+        p.solver_step_s,
     )
     np.testing.assert_allclose(got, want, rtol=0, atol=1e-9)
 

@@ -20,11 +20,10 @@ import dataclasses
 import numpy as np
 import pytest
 
-from twinbench.system import controllers
-from twinbench.engines import harness
-from twinbench.system import plants
-from twinbench.estimators.approaches import approach
 from twinbench.core.uncertain import PaperUncertain
+from twinbench.engines import harness
+from twinbench.estimators.approaches import approach
+from twinbench.system import controllers, plants
 
 
 def hand_uadt(scenario: harness.Scenario, commands: np.ndarray):
@@ -77,8 +76,13 @@ def custom_plant(shared: bool) -> plants.PlantPreset:
     sigma = plants.ParamUncertainty(0.5, 0.05, 5.0, 0.08, 0.2, 0.3)
     initial = plants.InitialState(20.0, 20.0, 0.1, 0.1) if shared else plants.InitialState(22.0, 30.0, 0.05, 0.2)
     return dataclasses.replace(
-        base, solver_step_s=0.5, control_period_s=1.0, duration_s=20.0, twin_sigma=sigma,
-        twin_initial=initial, shared_initial_object=shared,
+        base,
+        solver_step_s=0.5,
+        control_period_s=1.0,
+        duration_s=20.0,
+        twin_sigma=sigma,
+        twin_initial=initial,
+        shared_initial_object=shared,
     )
 
 
@@ -92,7 +96,9 @@ CASES = {
     ),
     # a band the twin reaches, so the heater switches off again
     "coarse-switching": lambda: harness.Scenario(
-        plant=custom_plant(False), duration_s=20.0, numerical_error=False,
+        plant=custom_plant(False),
+        duration_s=20.0,
+        numerical_error=False,
         controller=controllers.BangBang(lower_c=22.5, upper_c=23.5, confidence=0.9),
     ),
 }

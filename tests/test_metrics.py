@@ -129,8 +129,12 @@ def test_approach_summary_of_hand_trace(trace):
 def test_approach_summary_fused_below_both(trace_factory):
     ones = np.ones((1, 3))
     tr = trace_factory(
-        command=np.array([[1, 1, 0]]), true_t=ones, perceived_t=ones, sigma_reading=0.2 * ones,
-        sigma_model=0.3 * ones, sigma_fused=np.array([[0.1, 0.15, 0.2]]),
+        command=np.array([[1, 1, 0]]),
+        true_t=ones,
+        perceived_t=ones,
+        sigma_reading=0.2 * ones,
+        sigma_model=0.3 * ones,
+        sigma_fused=np.array([[0.1, 0.15, 0.2]]),
     )
     s = metrics.approach_summary(tr, np.random.default_rng(0))
     assert s["fused_sigma_below_both"] is False  # 0.2 is not below min(0.3, 0.2)

@@ -19,8 +19,15 @@ def _short(make, duration: float, **kw) -> ml.ModelScenario:  # type: ignore[no-
     return ml.ModelScenario(m, duration, m.reliability_limit, **kw)
 
 
-@pytest.mark.parametrize("make,fault", [(tanks.water_tank, "leak"), (tanks.water_tank, "stuck-valve"),
-                                        (tanks.three_tank, "clogged-pipe"), (tanks.three_tank, "pump-loss")])
+@pytest.mark.parametrize(
+    "make,fault",
+    [
+        (tanks.water_tank, "leak"),
+        (tanks.water_tank, "stuck-valve"),
+        (tanks.three_tank, "clogged-pipe"),
+        (tanks.three_tank, "pump-loss"),
+    ],
+)
 def test_faults_change_only_the_true_plant(make, fault) -> None:  # type: ignore[no-untyped-def]
     """UADT never reads the plant: with a fault its twin, commands and perceived values are unchanged;
     only the true state departs, and only after the fault time."""
@@ -94,7 +101,7 @@ def test_a_detector_latches_the_safe_state_after_a_fault() -> None:
     assert np.all(tr.alarm_tick >= 0)
     assert np.all(tr.alarm_tick * sc.model.control_period_s >= 30.0)
     for r in range(3):
-        assert np.all(tr.command[r, tr.alarm_tick[r]:] == 0)  # raising off: the drain valve open
+        assert np.all(tr.command[r, tr.alarm_tick[r] :] == 0)  # raising off: the drain valve open
 
 
 def test_bad_scenarios_are_one_line_errors() -> None:
@@ -113,8 +120,12 @@ def test_compiled_paper_loop_equals_the_stepwise_loop(make, code_name: str) -> N
     from twinbench.detectors import base as detectors
 
     m = make()
-    sc = _short(make, 20.0 if m.name == "water-tank" else 200.0, fault=m.faults[0].name,
-                fault_start_s=10.0 if m.name == "water-tank" else 100.0)
+    sc = _short(
+        make,
+        20.0 if m.name == "water-tank" else 200.0,
+        fault=m.faults[0].name,
+        fault_start_s=10.0 if m.name == "water-tank" else 100.0,
+    )
     a = approach(code_name)
     det = detectors.detector("nis") if a.uses_twin else None
     fast = ml.run_model(sc, a.name, a.code, None, np.arange(3), 3, det, a.uncertainty_aware)

@@ -8,14 +8,16 @@ import numpy as np
 import pytest
 from scipy.linalg import expm
 
+from twinbench.core.errors import TwinbenchError
 from twinbench.engines import montecarlo as mc
 from twinbench.estimators import linear_twin as lt
 from twinbench.system import plants
-from twinbench.core.errors import TwinbenchError
 
 
 def test_expm_batch_matches_scipy():
-    m = np.random.Generator(np.random.PCG64(5)).standard_normal((20, 4, 4)) * np.array([0.01, 1.0, 5.0, 20.0])[:, None, None].repeat(5, 0)
+    m = np.random.Generator(np.random.PCG64(5)).standard_normal((20, 4, 4)) * np.array([0.01, 1.0, 5.0, 20.0])[
+        :, None, None
+    ].repeat(5, 0)
     np.testing.assert_allclose(mc.expm_batch(m), expm(m), rtol=1e-11, atol=1e-13 * np.abs(expm(m)).max())
 
 

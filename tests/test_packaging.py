@@ -19,8 +19,18 @@ import pytest
 
 REPO = Path(__file__).resolve().parents[1]
 JUNK = shutil.ignore_patterns(
-    ".git", "build", "dist", "*.egg-info", "__pycache__", "*.pyc", "*.nbi", "*.nbc", ".pytest_cache",
-    ".hypothesis", "results", ".venv",
+    ".git",
+    "build",
+    "dist",
+    "*.egg-info",
+    "__pycache__",
+    "*.pyc",
+    "*.nbi",
+    "*.nbc",
+    ".pytest_cache",
+    ".hypothesis",
+    "results",
+    ".venv",
 )
 
 
@@ -58,7 +68,10 @@ def test_built_wheel_ships_baselines(tmp_path):
     dist = tmp_path / "dist"
     build = subprocess.run(
         [sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation", "-w", str(dist), str(src)],
-        capture_output=True, text=True, timeout=600, stdin=subprocess.DEVNULL,
+        capture_output=True,
+        text=True,
+        timeout=600,
+        stdin=subprocess.DEVNULL,
     )
     assert build.returncode == 0, build.stdout[-3000:] + build.stderr[-3000:]
     wheels = list(dist.glob("twinbench-*.whl"))
@@ -69,7 +82,18 @@ def test_built_wheel_ships_baselines(tmp_path):
     assert "twinbench/__init__.py" in names
     assert "twinbench/baselines/__init__.py" in names
     assert "twinbench/cli.py" in names and "twinbench/engines/lockstep.py" in names
-    for role in ("core", "system", "estimators", "detectors", "engines", "experiments", "analysis", "studies", "data", "output"):
+    for role in (
+        "core",
+        "system",
+        "estimators",
+        "detectors",
+        "engines",
+        "experiments",
+        "analysis",
+        "studies",
+        "data",
+        "output",
+    ):
         assert f"twinbench/{role}/__init__.py" in names, role
     assert "twinbench/py.typed" in names  # PEP 561: the package's type hints are usable
     assert {"twinbench/output/schemas/summary.schema.json", "twinbench/output/schemas/manifest.schema.json"} <= names
@@ -79,7 +103,10 @@ def test_built_wheel_ships_baselines(tmp_path):
     site = tmp_path / "site"
     install = subprocess.run(
         [sys.executable, "-m", "pip", "install", "--no-deps", "--no-index", "--target", str(site), str(wheels[0])],
-        capture_output=True, text=True, timeout=600, stdin=subprocess.DEVNULL,
+        capture_output=True,
+        text=True,
+        timeout=600,
+        stdin=subprocess.DEVNULL,
     )
     assert install.returncode == 0, install.stdout[-3000:] + install.stderr[-3000:]
 
@@ -92,7 +119,12 @@ def test_built_wheel_ships_baselines(tmp_path):
         "print(twinbench.cli.__file__)\n"
     )
     proc = subprocess.run(
-        [sys.executable, "-c", code], cwd=tmp_path, env=env, capture_output=True, text=True, timeout=300,
+        [sys.executable, "-c", code],
+        cwd=tmp_path,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=300,
         stdin=subprocess.DEVNULL,
     )
     assert proc.returncode == 0, proc.stderr

@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 import scipy.linalg
 
-from twinbench.system import plants
 from twinbench.core.errors import TwinbenchError
+from twinbench.system import plants
 
 TRUTH = plants.paper().truth
 X0 = np.array([[20.0, 20.0]])

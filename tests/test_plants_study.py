@@ -20,8 +20,27 @@ def test_list_shows_the_three_plants(capsys) -> None:  # type: ignore[no-untyped
 
 def test_reproduce_plants_writes_every_table(tmp_path: Path, capsys) -> None:  # type: ignore[no-untyped-def]
     out = tmp_path / "p"
-    rc = main(["reproduce", "plants", "--plants", "water-tank", "--runs", "2", "--fault-runs", "1",
-               "--front-runs", "1", "--mc-samples", "20", "--duration", "6", "--out", str(out), "--quiet"])
+    rc = main(
+        [
+            "reproduce",
+            "plants",
+            "--plants",
+            "water-tank",
+            "--runs",
+            "2",
+            "--fault-runs",
+            "1",
+            "--front-runs",
+            "1",
+            "--mc-samples",
+            "20",
+            "--duration",
+            "6",
+            "--out",
+            str(out),
+            "--quiet",
+        ]
+    )
     assert rc == 0
     rows = list(csv.DictReader((out / "plants.csv").open()))
     assert [r["approach"] for r in rows] == ["PT", "UAPT", "UADT", "MDTS", "UADT-L", "MDTS-L", "EKF", "UKF"]
@@ -89,8 +108,27 @@ def test_a_plug_in_plant_runs_without_editing_twinbench(tmp_path: Path, monkeypa
     (tmp_path / "myplant.py").write_text(PLUGIN, encoding="utf-8")
     monkeypatch.syspath_prepend(str(tmp_path))
     out = tmp_path / "p"
-    rc = main(["reproduce", "plants", "--plants", "myplant:cup", "--runs", "2", "--fault-runs", "0",
-               "--front-runs", "0", "--mc-samples", "0", "--duration", "60", "--out", str(out), "--quiet"])
+    rc = main(
+        [
+            "reproduce",
+            "plants",
+            "--plants",
+            "myplant:cup",
+            "--runs",
+            "2",
+            "--fault-runs",
+            "0",
+            "--front-runs",
+            "0",
+            "--mc-samples",
+            "0",
+            "--duration",
+            "60",
+            "--out",
+            str(out),
+            "--quiet",
+        ]
+    )
     assert rc == 0, capsys.readouterr().err
     rows = list(csv.DictReader((out / "plants.csv").open()))
     assert {r["plant"] for r in rows} == {"myplant:cup"} and len(rows) == 8

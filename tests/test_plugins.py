@@ -23,14 +23,14 @@ import numpy as np
 import pytest
 
 from twinbench import cli
-from twinbench.estimators import approaches
-from twinbench.detectors import base as detectors
-from twinbench.engines import harness
-from twinbench.system import plants
 from twinbench.core import registry
-from twinbench.studies import replay
-from twinbench.detectors.base import DetectorSignals
 from twinbench.core.errors import TwinbenchError
+from twinbench.detectors import base as detectors
+from twinbench.detectors.base import DetectorSignals
+from twinbench.engines import harness
+from twinbench.estimators import approaches
+from twinbench.studies import replay
+from twinbench.system import plants
 
 ROOT = Path(__file__).resolve().parents[1]
 EXAMPLE = ROOT / "examples" / "custom_estimator"
@@ -149,8 +149,9 @@ def test_list_shows_the_example_beside_the_builtins(example: Path, capsys: pytes
     assert len(kf) == 1 and "plug-in" not in kf[0]
 
 
-def test_example_experiment_runs_and_compares(example: Path, tmp_path: Path,
-                                              capsys: pytest.CaptureFixture[str]) -> None:
+def test_example_experiment_runs_and_compares(
+    example: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     exp = _small_experiment(tmp_path, ["MDTS", "KF", "EWMA"], ["nis", "residual"])
     out = tmp_path / "out"
     assert cli.main(["run", str(exp), "--out", str(out), "--quiet"]) == 0
@@ -181,12 +182,23 @@ def test_example_estimator_sigma_is_its_steady_state_noise(example: Path) -> Non
 
 
 @pytest.mark.skipif(not LID.is_dir(), reason=f"recorded incubator data not found at {LID}")
-def test_example_replays_with_its_detector(example: Path, tmp_path: Path,
-                                           capsys: pytest.CaptureFixture[str]) -> None:
+def test_example_replays_with_its_detector(example: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     out = tmp_path / "replay"
-    argv = ["replay", str(LID / "lid_opening_experiment_jan_2021.csv"), "--events", str(LID / "events.csv"),
-            "--preset", "incubator-2021", "--approaches", "MDTS,KF,EWMA", "--detectors", "nis,residual",
-            "--out", str(out), "--quiet"]
+    argv = [
+        "replay",
+        str(LID / "lid_opening_experiment_jan_2021.csv"),
+        "--events",
+        str(LID / "events.csv"),
+        "--preset",
+        "incubator-2021",
+        "--approaches",
+        "MDTS,KF,EWMA",
+        "--detectors",
+        "nis,residual",
+        "--out",
+        str(out),
+        "--quiet",
+    ]
     assert cli.main(argv) == 0
     table = capsys.readouterr().out
     pairs = {tuple(line.split()[:2]) for line in table.splitlines()[1:] if line and not line.startswith(("lid", " "))}
@@ -195,14 +207,28 @@ def test_example_replays_with_its_detector(example: Path, tmp_path: Path,
     assert (out / "alarms.csv").read_text(encoding="utf-8").startswith("approach,detector,time_s")
 
 
-def test_example_installs_with_pip(tmp_path: Path, monkeypatch: pytest.MonkeyPatch, fresh_registries: None,
-                                   capsys: pytest.CaptureFixture[str]) -> None:
+def test_example_installs_with_pip(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, fresh_registries: None, capsys: pytest.CaptureFixture[str]
+) -> None:
     """The example's pyproject.toml is a real package: pip installs it offline, its entry points load."""
     target = tmp_path / "target"
     proc = subprocess.run(
-        [sys.executable, "-m", "pip", "install", "-q", "--no-deps", "--no-build-isolation", "--no-index",
-         "--target", str(target), str(EXAMPLE)],
-        capture_output=True, text=True, timeout=300,
+        [
+            sys.executable,
+            "-m",
+            "pip",
+            "install",
+            "-q",
+            "--no-deps",
+            "--no-build-isolation",
+            "--no-index",
+            "--target",
+            str(target),
+            str(EXAMPLE),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=300,
     )
     assert proc.returncode == 0, proc.stderr
     shutil_build = EXAMPLE / "build"
@@ -219,16 +245,33 @@ def test_example_installs_with_pip(tmp_path: Path, monkeypatch: pytest.MonkeyPat
     registry.refresh_all()
     a = approaches.approach("ewma")
     assert a.name == "EWMA" and "twinbench-custom-estimator 0.1.0" in a.origin
-    assert cli.main(["reproduce", "paper", "--approaches", "KF,EWMA", "--runs", "2", "--duration", "30",
-                     "--out", str(tmp_path / "paper"), "--quiet"]) == 0
+    assert (
+        cli.main(
+            [
+                "reproduce",
+                "paper",
+                "--approaches",
+                "KF,EWMA",
+                "--runs",
+                "2",
+                "--duration",
+                "30",
+                "--out",
+                str(tmp_path / "paper"),
+                "--quiet",
+            ]
+        )
+        == 0
+    )
     assert "EWMA" in capsys.readouterr().out
 
 
 # --- "module:factory" strings ---------------------------------------------------------------------
 
 
-def test_module_factory_strings_in_an_experiment(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
-                                                 fresh_registries: None) -> None:
+def test_module_factory_strings_in_an_experiment(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, fresh_registries: None
+) -> None:
     monkeypatch.syspath_prepend(str(EXAMPLE))  # importable, no entry points
     est, det = "custom_estimator.ewma:make_ewma", "custom_estimator.residual:ResidualDetector"
     exp = _small_experiment(tmp_path, ["KF", est], [det])
@@ -237,10 +280,12 @@ def test_module_factory_strings_in_an_experiment(tmp_path: Path, monkeypatch: py
     assert _runs_labels(out) == {"KF", f"KF/{det}", est, f"{est}/{det}"}
 
 
-def test_module_factory_strings_on_the_command_line(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
-                                                    fresh_registries: None, capsys: pytest.CaptureFixture[str]) -> None:
+def test_module_factory_strings_on_the_command_line(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, fresh_registries: None, capsys: pytest.CaptureFixture[str]
+) -> None:
     monkeypatch.syspath_prepend(str(EXAMPLE))
-    (tmp_path / "hot_preset.py").write_text(textwrap.dedent('''
+    (tmp_path / "hot_preset.py").write_text(
+        textwrap.dedent('''
         """A plant-preset plug-in: the paper's incubator in a 30 C room."""
         import dataclasses
         from twinbench.system import plants
@@ -248,37 +293,58 @@ def test_module_factory_strings_on_the_command_line(tmp_path: Path, monkeypatch:
         def hot():
             """paper preset, room at 30 C"""
             return dataclasses.replace(plants.paper(), name="hot", t_room_c=30.0)
-    '''), encoding="utf-8")
+    '''),
+        encoding="utf-8",
+    )
     monkeypatch.syspath_prepend(str(tmp_path))
     assert plants.preset("hot_preset:hot").t_room_c == 30.0
-    argv = ["reproduce", "paper", "--approaches", "PT,custom_estimator.ewma:make_ewma", "--preset", "hot_preset:hot",
-            "--runs", "2", "--duration", "30", "--out", str(tmp_path / "paper"), "--quiet"]
+    argv = [
+        "reproduce",
+        "paper",
+        "--approaches",
+        "PT,custom_estimator.ewma:make_ewma",
+        "--preset",
+        "hot_preset:hot",
+        "--runs",
+        "2",
+        "--duration",
+        "30",
+        "--out",
+        str(tmp_path / "paper"),
+        "--quiet",
+    ]
     assert cli.main(argv) == 0
     assert "custom_estimator.ewma:make_ewma" in capsys.readouterr().out
 
 
-def test_plant_preset_entry_point(tmp_path: Path, monkeypatch: pytest.MonkeyPatch, fresh_registries: None,
-                                  capsys: pytest.CaptureFixture[str]) -> None:
-    (tmp_path / "warm_room.py").write_text(textwrap.dedent('''
+def test_plant_preset_entry_point(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, fresh_registries: None, capsys: pytest.CaptureFixture[str]
+) -> None:
+    (tmp_path / "warm_room.py").write_text(
+        textwrap.dedent('''
         import dataclasses
         from twinbench.system import plants
 
         def warm():
             """the paper's incubator in a 25 C room"""
             return dataclasses.replace(plants.paper(), name="warm", t_room_c=25.0)
-    '''), encoding="utf-8")
+    '''),
+        encoding="utf-8",
+    )
     _dist_info(tmp_path / "site", "warm-room", {"twinbench.plants": {"warm": "warm_room:warm"}})
     monkeypatch.syspath_prepend(str(tmp_path))
     monkeypatch.syspath_prepend(str(tmp_path / "site"))
     importlib.invalidate_caches()
     assert plants.preset("warm").t_room_c == 25.0
     assert cli.main(["list"]) == 0
-    assert "the paper's incubator in a 25 C room  [plug-in: entry point warm = warm_room:warm" in capsys.readouterr().out
+    assert (
+        "the paper's incubator in a 25 C room  [plug-in: entry point warm = warm_room:warm" in capsys.readouterr().out
+    )
 
 
-def test_plugin_detector_on_the_lockstep_kernel_is_refused(monkeypatch: pytest.MonkeyPatch,
-                                                           fresh_registries: None,
-                                                           short_paper_scenario) -> None:  # type: ignore[no-untyped-def]
+def test_plugin_detector_on_the_lockstep_kernel_is_refused(
+    monkeypatch: pytest.MonkeyPatch, fresh_registries: None, short_paper_scenario
+) -> None:  # type: ignore[no-untyped-def]
     monkeypatch.syspath_prepend(str(EXAMPLE))
     det = detectors.detector("custom_estimator.residual:ResidualDetector")
     with pytest.raises(TwinbenchError, match="plug-in: it runs on per-tick estimators, not on MDTS"):
@@ -288,8 +354,8 @@ def test_plugin_detector_on_the_lockstep_kernel_is_refused(monkeypatch: pytest.M
 
 
 def test_plugin_detector_with_only_lockstep_approaches_is_an_experiment_error(
-        tmp_path: Path, monkeypatch: pytest.MonkeyPatch, fresh_registries: None,
-        capsys: pytest.CaptureFixture[str]) -> None:
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, fresh_registries: None, capsys: pytest.CaptureFixture[str]
+) -> None:
     monkeypatch.syspath_prepend(str(EXAMPLE))
     exp = _small_experiment(tmp_path, ["PT", "MDTS"], ["custom_estimator.residual:ResidualDetector"])
     assert cli.main(["run", str(exp), "--out", str(tmp_path / "out"), "--quiet"]) == 2
@@ -352,8 +418,19 @@ def _with_entry_points(site_root: Path, monkeypatch: pytest.MonkeyPatch, groups:
 
 def test_missing_module(bad: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]) -> None:
     _with_entry_points(bad, monkeypatch, {"twinbench.estimators": {"GHOST": "no_such_module_xyz:make"}})
-    argv = ["reproduce", "paper", "--approaches", "PT,ghost", "--runs", "1", "--duration", "30",
-            "--out", str(bad / "out"), "--quiet"]
+    argv = [
+        "reproduce",
+        "paper",
+        "--approaches",
+        "PT,ghost",
+        "--runs",
+        "1",
+        "--duration",
+        "30",
+        "--out",
+        str(bad / "out"),
+        "--quiet",
+    ]
     assert cli.main(argv) == 2
     _one_line_error(capsys, "'GHOST'", "entry point GHOST = no_such_module_xyz:make", "cannot import module")
     assert cli.main(["list"]) == 2
@@ -388,8 +465,9 @@ def test_step_returning_junk(bad: Path, tmp_path: Path, capsys: pytest.CaptureFi
     _one_line_error(capsys, "badplug:returns_junk", "step's estimate has no x")
 
 
-def test_name_clash_with_a_builtin(bad: Path, monkeypatch: pytest.MonkeyPatch,
-                                   capsys: pytest.CaptureFixture[str]) -> None:
+def test_name_clash_with_a_builtin(
+    bad: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
     _with_entry_points(bad, monkeypatch, {"twinbench.estimators": {"kf": "badplug:raising"}})
     assert cli.main(["list"]) == 2
     _one_line_error(capsys, "approach plug-in 'kf'", "clashes with a built-in approach")
@@ -401,8 +479,16 @@ def test_name_clash_with_a_builtin(bad: Path, monkeypatch: pytest.MonkeyPatch,
 
 def test_plugin_approach_record() -> None:
     """An entry point may name a full Approach record; it is registered under the entry's name."""
-    rec = approaches.Approach("x", "UAPT as a plug-in record", "as UAPT", None, True, True, False,
-                              factory="twinbench.estimators.base:ReadingEstimator")
+    rec = approaches.Approach(
+        "x",
+        "UAPT as a plug-in record",
+        "as UAPT",
+        None,
+        True,
+        True,
+        False,
+        factory="twinbench.estimators.base:ReadingEstimator",
+    )
     a = approaches._plugin(rec, "MYUAPT", "entry point MYUAPT = m:rec (d 1)")
     assert dataclasses.replace(a, name="x", origin=registry.BUILT_IN) == rec
     with pytest.raises(TwinbenchError, match="a plug-in Approach needs code=None"):

@@ -110,16 +110,20 @@ def test_two_column_form(tmp_path: Path) -> None:
 def test_three_column_form_lid_object_and_set_point(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     """The shape of upstream's 20210321 file (an object added while the lid is open) and the tempeh set point."""
     rec = _rec(tmp_path)
-    p = _events(tmp_path, "ev.csv", [
-        "time,event,code",
-        f'{_s(30)},"Lid Opened","lid_open"',
-        f'{_s(31)},"Added a cup of water","object_add"',
-        f'{_s(90)},"Lid Closed","lid_close"',
-        f'{_s(120)},"Set temp desired","set_temperature_desired"',
-        f'{_s(200)},"Lid Opened","lid_open"',
-        f'{_s(201)},"Added a cup of water","object_remove"',  # upstream's text, its code says remove
-        f'{_s(240)},"Lid Closed","lid_close"',
-    ])
+    p = _events(
+        tmp_path,
+        "ev.csv",
+        [
+            "time,event,code",
+            f'{_s(30)},"Lid Opened","lid_open"',
+            f'{_s(31)},"Added a cup of water","object_add"',
+            f'{_s(90)},"Lid Closed","lid_close"',
+            f'{_s(120)},"Set temp desired","set_temperature_desired"',
+            f'{_s(200)},"Lid Opened","lid_open"',
+            f'{_s(201)},"Added a cup of water","object_remove"',  # upstream's text, its code says remove
+            f'{_s(240)},"Lid Closed","lid_close"',
+        ],
+    )
     ev = data.load_events(p, rec)
     assert capsys.readouterr().err == ""
     assert ev.kind == ("open", "add", "close", "note", "open", "remove", "close")
@@ -133,13 +137,17 @@ def test_three_column_form_lid_object_and_set_point(tmp_path: Path, capsys: pyte
 
 def test_unknown_code_is_kept_with_one_warning(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     rec = _rec(tmp_path)
-    p = _events(tmp_path, "ev.csv", [
-        "time,event,code",
-        f'{_s(10)},"Fan swapped","fan_change"',
-        f'{_s(30)},"Lid Opened","lid_open"',
-        f'{_s(40)},"Fan swapped back","fan_change"',
-        f'{_s(60)},"Lid Closed","lid_close"',
-    ])
+    p = _events(
+        tmp_path,
+        "ev.csv",
+        [
+            "time,event,code",
+            f'{_s(10)},"Fan swapped","fan_change"',
+            f'{_s(30)},"Lid Opened","lid_open"',
+            f'{_s(40)},"Fan swapped back","fan_change"',
+            f'{_s(60)},"Lid Closed","lid_close"',
+        ],
+    )
     ev = data.load_events(p, rec)
     err = capsys.readouterr().err.splitlines()
     assert len(err) == 1 and err[0].startswith("warning: ") and "'fan_change'" in err[0] and "rows 1, 3" in err[0]
@@ -155,13 +163,17 @@ def test_unknown_code_is_kept_with_one_warning(tmp_path: Path, capsys: pytest.Ca
 
 def test_events_outside_the_recording_are_warned_not_lost(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     rec = _rec(tmp_path, n=20)  # 57 s long
-    p = _events(tmp_path, "ev.csv", [
-        "time,event,code",
-        f'{_s(30)},"Lid Opened","lid_open"',
-        f'{_s(50)},"Lid Closed","lid_close"',
-        f'{_s(600)},"Set temp desired","set_temperature_desired"',
-        f'{_s(700)},"Added a cup of water","object_add"',
-    ])
+    p = _events(
+        tmp_path,
+        "ev.csv",
+        [
+            "time,event,code",
+            f'{_s(30)},"Lid Opened","lid_open"',
+            f'{_s(50)},"Lid Closed","lid_close"',
+            f'{_s(600)},"Set temp desired","set_temperature_desired"',
+            f'{_s(700)},"Added a cup of water","object_add"',
+        ],
+    )
     ev = data.load_events(p, rec)
     err = capsys.readouterr().err.splitlines()
     assert len(err) == 1 and err[0].startswith("warning: ") and "2 of 4 events lie outside" in err[0]

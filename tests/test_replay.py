@@ -10,19 +10,19 @@ import numpy as np
 import pytest
 
 from twinbench import cli
-from twinbench.studies import calibration
 from twinbench.data import recordings as data
-from twinbench.detectors import base as detectors
-from twinbench.system import plants
-from twinbench.studies import replay
 from twinbench.data.recordings import Events
+from twinbench.detectors import base as detectors
+from twinbench.studies import calibration, replay
+from twinbench.system import plants
 
 PRESET = plants.incubator()
 WINDOWS = ((300.0, 360.0), (600.0, 660.0))
 
 
-def _synthetic(n: int = 300, seed: int = 0, windows: tuple[tuple[float, float], ...] = WINDOWS,
-               drop_c: float = 3.0) -> data.Recording:
+def _synthetic(
+    n: int = 300, seed: int = 0, windows: tuple[tuple[float, float], ...] = WINDOWS, drop_c: float = 3.0
+) -> data.Recording:
     """The preset's true plant (exact ZOH) under a random heater schedule, read by the averaged
     DS18S20 pair (mean of two U(±0.5) errors) every 3 s with one 9 s gap at sample 50 (two missing
     ticks); readings ``drop_c`` lower inside ``windows``. Few distinct intervals: the Kalman
@@ -35,10 +35,11 @@ def _synthetic(n: int = 300, seed: int = 0, windows: tuple[tuple[float, float], 
     k, on = 0, 1
     while k < n:
         length = int(rng.integers(10, 40))
-        h[k:k + length] = on
+        h[k : k + length] = on
         on, k = 1 - on, k + length
-    tmpl = data.Recording("synthetic", t, np.full(n, 30.0), np.full(n, 21.0), h, Path("synthetic"), 0,
-                          data.LAYOUTS["cal2023"])
+    tmpl = data.Recording(
+        "synthetic", t, np.full(n, 30.0), np.full(n, 21.0), h, Path("synthetic"), 0, data.LAYOUTS["cal2023"]
+    )
     rec = calibration.simulate_recording(tmpl, PRESET.truth, 30.0, 0.0, seed)
     y = rec.box_c + rng.uniform(-0.5, 0.5, (n, 2)).mean(axis=1)
     for lo, hi in windows:
@@ -103,8 +104,10 @@ def test_choose_settings_gives_no_alarm_on_the_tuning_run(caches: dict[str, obje
     clean = _synthetic(n=200, seed=3, windows=())
     settings = replay.choose_settings(clean, PRESET, ("MDTS", "KF"), CONFIG)
     assert set(settings) == {(a, d) for a in ("MDTS", "KF") for d in detectors.DETECTORS}
-    free = {a: replay.run(clean, PRESET, a, detectors.no_detector(), CONFIG, caches[a])  # type: ignore[arg-type]
-            for a in ("MDTS", "KF")}
+    free = {
+        a: replay.run(clean, PRESET, a, detectors.no_detector(), CONFIG, caches[a])  # type: ignore[arg-type]
+        for a in ("MDTS", "KF")
+    }
     for (a, d), s in settings.items():
         if s.clean:
             assert replay.first_alarm(free[a], s.detector, CONFIG.sensor.sigma_c) == -1
@@ -140,11 +143,26 @@ def test_cli_replay_writes_the_results_folder(tmp_path: Path, capsys: pytest.Cap
     csv = tmp_path / "run.csv"
     t0 = _write_csv(csv, rec)
     ev = tmp_path / "events.csv"
-    ev.write_text("time,event\n" + "".join(f'{t0 + int(a * 1e9)},"Lid Opened"\n{t0 + int(b * 1e9)},"Lid Closed"\n'
-                                           for a, b in WINDOWS))
+    ev.write_text(
+        "time,event\n"
+        + "".join(f'{t0 + int(a * 1e9)},"Lid Opened"\n{t0 + int(b * 1e9)},"Lid Closed"\n' for a, b in WINDOWS)
+    )
     out = tmp_path / "out"
-    argv = ["replay", str(csv), "--events", str(ev), "--layout", "lid2021", "--approaches", "MDTS,KF",
-            "--th0", "30", "--out", str(out), "--quiet"]
+    argv = [
+        "replay",
+        str(csv),
+        "--events",
+        str(ev),
+        "--layout",
+        "lid2021",
+        "--approaches",
+        "MDTS,KF",
+        "--th0",
+        "30",
+        "--out",
+        str(out),
+        "--quiet",
+    ]
     assert cli.main(argv) == 0
     assert "MDTS" in capsys.readouterr().out
     for f in ("alarms.csv", "summary.json", "manifest.json", "events.csv", "replay.png", "replay.svg"):

@@ -13,16 +13,22 @@ from twinbench.data.recordings import Events
 from twinbench.studies import replay
 
 sys.path.insert(0, str(Path(__file__).parent))
-from test_replay import _synthetic, _write_csv  # noqa: E402
+from test_replay import _synthetic, _write_csv
 
-EVENTS = Events(np.array([100.0, 160.0, 400.0, 600.0, 800.0]), ("open", "close", "add", "remove", "note"),
-                Path("events"), ("lid_open", "lid_close", "object_add", "object_remove", "set_temperature_desired"))
+EVENTS = Events(
+    np.array([100.0, 160.0, 400.0, 600.0, 800.0]),
+    ("open", "close", "add", "remove", "note"),
+    Path("events"),
+    ("lid_open", "lid_close", "object_add", "object_remove", "set_temperature_desired"),
+)
 
 
 def _signals(approach: str, alarm_at: tuple[float, ...], resets_at: tuple[float, ...] = ()) -> replay.Signals:
     t = np.arange(0.0, 3600.0 + 1.0, 5.0)
     z = np.zeros(t.shape)
-    return replay.Signals(approach, "nis", t, z, z, z, z, z, z, np.isin(t, alarm_at), np.isin(t, resets_at).astype(np.int64))
+    return replay.Signals(
+        approach, "nis", t, z, z, z, z, z, z, np.isin(t, alarm_at), np.isin(t, resets_at).astype(np.int64)
+    )
 
 
 def test_latency_per_lid_and_object_window_and_false_alarms_outside_all() -> None:
@@ -51,13 +57,32 @@ def test_cli_replay_new_approaches_metrics_files_and_table(tmp_path: Path, capsy
     csv = tmp_path / "run.csv"
     t0 = _write_csv(csv, rec)
     ev = tmp_path / "events.csv"
-    rows = [(300.0, "lid_open"), (360.0, "lid_close"), (600.0, "object_add"), (660.0, "object_remove"),
-            (700.0, "set_temperature_desired")]
+    rows = [
+        (300.0, "lid_open"),
+        (360.0, "lid_close"),
+        (600.0, "object_add"),
+        (660.0, "object_remove"),
+        (700.0, "set_temperature_desired"),
+    ]
     ev.write_text("time,event,code\n" + "".join(f"{t0 + int(t * 1e9)},{c},{c}\n" for t, c in rows))
     out = tmp_path / "out"
     approaches = "MDTS,KF,UADT-L,MDTS-L,VKF,IKF,PKF"
-    argv = ["replay", str(csv), "--events", str(ev), "--layout", "lid2021", "--approaches", approaches,
-            "--th0", "30", "--out", str(out), "--quiet", "--per-event"]
+    argv = [
+        "replay",
+        str(csv),
+        "--events",
+        str(ev),
+        "--layout",
+        "lid2021",
+        "--approaches",
+        approaches,
+        "--th0",
+        "30",
+        "--out",
+        str(out),
+        "--quiet",
+        "--per-event",
+    ]
     assert cli.main(argv) == 0
     text = capsys.readouterr().out
     assert "syncs/h" in text and "obj det" in text

@@ -109,9 +109,17 @@ def test_compiled_first_alarm_equals_the_loop() -> None:
             d = replay.with_threshold(name, v)
             state, loop = replay._detector_state(d), -1
             for k in range(REC.n_samples):
-                state, a = replay._detect(d, state, k, float(free.time_s[k]), float(free.prior_x[k]),
-                                          float(free.prior_sigma[k]), float(free.reading[k]), CONFIG.sensor.sigma_c,
-                                          float(free.innovation_var[k]))
+                state, a = replay._detect(
+                    d,
+                    state,
+                    k,
+                    float(free.time_s[k]),
+                    float(free.prior_x[k]),
+                    float(free.prior_sigma[k]),
+                    float(free.reading[k]),
+                    CONFIG.sensor.sigma_c,
+                    float(free.innovation_var[k]),
+                )
                 if a:
                     loop = k
                     break

@@ -14,9 +14,20 @@ def _figure():  # type: ignore[no-untyped-def]
     y = 30.0 + np.sin(t / 300.0)
     y[(t >= 600) & (t < 700)] -= 4.0  # a lid dip
     models = {a: (y + 0.1, np.full(t.shape, 0.3)) for a in ("MDTS", "KF")}
-    alarms = {"MDTS/nis": np.array([610.0, 640.0]), "MDTS/cusum": np.array([615.0]), "KF/nis": np.array([620.0, 2500.0])}
-    return figures.replay_axes(t, y, models, alarms, ((600.0, 700.0),), object_windows_s=((1500.0, 2000.0),),
-                               annotations=((2200.0, "set_temperature_desired 38"),))
+    alarms = {
+        "MDTS/nis": np.array([610.0, 640.0]),
+        "MDTS/cusum": np.array([615.0]),
+        "KF/nis": np.array([620.0, 2500.0]),
+    }
+    return figures.replay_axes(
+        t,
+        y,
+        models,
+        alarms,
+        ((600.0, 700.0),),
+        object_windows_s=((1500.0, 2000.0),),
+        annotations=((2200.0, "set_temperature_desired 38"),),
+    )
 
 
 def _labelled(ax) -> set[str]:  # type: ignore[no-untyped-def]
@@ -30,8 +41,16 @@ def test_axis_labels_carry_units_and_every_series_has_a_legend_entry() -> None:
     assert all("(°C)" in ax.get_ylabel() for ax in axes)
     assert "(s)" in axes[-1].get_xlabel()
     drawn = set().union(*(_labelled(ax) for ax in axes))
-    assert {"reading", "prior T (alarm-free run)", "prior T ± 2σ", "alarm: nis", "alarm: cusum", "lid open",
-            "object in the box", "annotation"} <= drawn
+    assert {
+        "reading",
+        "prior T (alarm-free run)",
+        "prior T ± 2σ",
+        "alarm: nis",
+        "alarm: cusum",
+        "lid open",
+        "object in the box",
+        "annotation",
+    } <= drawn
     (legend,) = fig.legends
     entries = [t.get_text() for t in legend.get_texts()]
     assert sorted(entries) == sorted(drawn) and len(entries) == len(set(entries))

@@ -9,8 +9,8 @@ import json
 import numpy as np
 import pytest
 
-from twinbench.output import results
 from twinbench.core.errors import TwinbenchError
+from twinbench.output import results
 
 SWITCH_HEADER = "approach,run,switch,time_s,perceived,actual,error"
 UNCERTAINTY_HEADER = "approach,run,time_s,sigma_reading,sigma_model,sigma_fused"
@@ -112,7 +112,11 @@ def test_switch_errors_csv(traces):
     assert ",".join(results.SWITCH_COLUMNS) == SWITCH_HEADER
     rows = list(csv.DictReader(io.StringIO(text)))
     assert [(r["approach"], r["run"], r["switch"]) for r in rows] == [
-        ("PT", "0", "0"), ("PT", "0", "1"), ("PT", "1", "0"), ("MDTS", "0", "0"), ("MDTS", "0", "1"),
+        ("PT", "0", "0"),
+        ("PT", "0", "1"),
+        ("PT", "1", "0"),
+        ("MDTS", "0", "0"),
+        ("MDTS", "0", "1"),
     ]
     first = rows[0]
     assert float(first["time_s"]) == 0.0
@@ -155,8 +159,12 @@ def test_dumps_converts_nan_arrays_and_dataclasses():
 
     text = results.dumps({"a": np.array([1.0, 2.0]), "b": float("nan"), "c": np.float64(3.5), "s": AveragedSensor()})
     obj = json.loads(text)
-    assert obj == {"a": [1.0, 2.0], "b": None, "c": 3.5,
-                   "s": {"half_width_c": 0.5, "n_sensors": 2, "quantisation_c": 0.0}}
+    assert obj == {
+        "a": [1.0, 2.0],
+        "b": None,
+        "c": 3.5,
+        "s": {"half_width_c": 0.5, "n_sensors": 2, "quantisation_c": 0.0},
+    }
 
 
 def test_manifest_records_seed_and_versions():

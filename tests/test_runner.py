@@ -99,7 +99,14 @@ def test_run_each_experiment_file(bench_runs, stem):
     code, text, folder = bench_runs[stem]
     assert code == 0
     names = {p.name for p in folder.iterdir()}
-    assert {"switch_errors.csv", "runs.csv", "summary.json", "manifest.json", "uncertainty.csv", "trace_run0.csv"} <= names
+    assert {
+        "switch_errors.csv",
+        "runs.csv",
+        "summary.json",
+        "manifest.json",
+        "uncertainty.csv",
+        "trace_run0.csv",
+    } <= names
     assert ("detections.csv" in names) == (stem in WITH_DETECTORS)
     assert not any(n.startswith(".") for n in names)
     # the folder is alone: no scratch or task store left beside it
@@ -110,7 +117,7 @@ def test_run_each_experiment_file(bench_runs, stem):
     runs_lines = (folder / "runs.csv").read_text(encoding="utf-8").splitlines()
     assert runs_lines[0].startswith(RUNS_HEAD)
     summary = json.loads((folder / "summary.json").read_text(encoding="utf-8"))
-    assert "points" in summary and summary["points"]
+    assert summary.get("points")
     manifest = json.loads((folder / "manifest.json").read_text(encoding="utf-8"))
     assert manifest["command"][:2] == ["twinbench", "run"]
     assert manifest["seed_entropy"] == 0
@@ -349,9 +356,12 @@ def test_compare_folders_with_the_same_name(bench_runs, tmp_path):
 
 def test_run_time_error_leaves_nothing_behind(tmp_path, capsys):
     bad = tmp_path / "two.toml"
-    bad.write_text('name = "two"\nruns = 1\nduration_s = 30.0\napproaches = ["PT"]\n'
-                   '[[faults]]\nkind = "sensor_bias"\nstart_s = 3.0\nbias_c = 1.0\n'
-                   '[[faults]]\nkind = "sensor_bias"\nstart_s = 6.0\nbias_c = 1.0\n', encoding="utf-8")
+    bad.write_text(
+        'name = "two"\nruns = 1\nduration_s = 30.0\napproaches = ["PT"]\n'
+        '[[faults]]\nkind = "sensor_bias"\nstart_s = 3.0\nbias_c = 1.0\n'
+        '[[faults]]\nkind = "sensor_bias"\nstart_s = 6.0\nbias_c = 1.0\n',
+        encoding="utf-8",
+    )
     out = tmp_path / "res"
     assert cli.main(["run", str(bad), "--out", str(out), "--quiet"]) == 2
     assert len(capsys.readouterr().err.strip().splitlines()) == 1

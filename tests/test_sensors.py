@@ -70,8 +70,14 @@ def test_quantisation_rounds_each_sensor():
 
 
 @pytest.mark.parametrize(
-    "kwargs", [{"n_sensors": 0}, {"n_sensors": 1.5}, {"half_width_c": -0.1}, {"quantisation_c": -1.0},
-               {"half_width_c": float("nan")}]
+    "kwargs",
+    [
+        {"n_sensors": 0},
+        {"n_sensors": 1.5},
+        {"half_width_c": -0.1},
+        {"quantisation_c": -1.0},
+        {"half_width_c": float("nan")},
+    ],
 )
 def test_bad_sensor_raises(kwargs):
     with pytest.raises(TwinbenchError):

@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from twinbench.estimators import linear_twin as lt
 from twinbench.analysis import solver_error as se
+from twinbench.estimators import linear_twin as lt
 
 
 @pytest.mark.parametrize("step_s", [0.1, 0.001])
@@ -38,7 +38,9 @@ def test_error_budget_components_add_in_variance(paper_preset):
     heater = np.r_[np.ones(30), np.zeros(30)]
     dts = np.full(heater.size, 3.0)
     b = se.error_budget(paper_preset, heater, dts, lt.LinearTwinConfig(q_model_t_c2=1e-4))
-    np.testing.assert_allclose(b.sigma_linear**2, b.sigma_params**2 + b.sigma_initial**2 + b.sigma_process**2, rtol=1e-9)
+    np.testing.assert_allclose(
+        b.sigma_linear**2, b.sigma_params**2 + b.sigma_initial**2 + b.sigma_process**2, rtol=1e-9
+    )
     assert b.sigma_process[-1] > 0
     assert b.solver_error.max() < 1e-3  # Euler at 1 ms: far below the paper's h² term
     assert b.paper_dt2[-1] == pytest.approx((180.0 / 0.001 + 1) * 1e-6)

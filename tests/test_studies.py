@@ -72,8 +72,9 @@ def test_registry_lists_the_built_in_studies() -> None:
         assert study.name == name and study.help == base.HELP[name] and study.description
 
 
-def test_entry_point_study_is_a_reproduce_subcommand(toy: Path, tmp_path: Path,
-                                                     capsys: pytest.CaptureFixture[str]) -> None:
+def test_entry_point_study_is_a_reproduce_subcommand(
+    toy: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     _dist_info(toy, {"twinbench.studies": {"toy": "toy_study:study"}})
     assert "toy" in base.REGISTRY.names()
     out = tmp_path / "argv.txt"
@@ -107,8 +108,9 @@ def test_study_clashing_with_a_builtin(toy: Path, capsys: pytest.CaptureFixture[
     assert "clashes with a built-in study" in capsys.readouterr().err
 
 
-def test_other_commands_do_not_load_study_plugins(toy: Path, monkeypatch: pytest.MonkeyPatch,
-                                                  capsys: pytest.CaptureFixture[str]) -> None:
+def test_other_commands_do_not_load_study_plugins(
+    toy: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
     _dist_info(toy, {"twinbench.studies": {"toy": "toy_study:study"}})
     monkeypatch.delitem(sys.modules, "toy_study", raising=False)
     assert cli.main(["data", "list", "--dir", str(toy)]) == 0
@@ -121,6 +123,8 @@ def test_list_shows_the_studies(toy: Path, capsys: pytest.CaptureFixture[str]) -
     _dist_info(toy, {"twinbench.studies": {"toy": "toy_study:study"}})
     assert cli.main(["list"]) == 0
     out = capsys.readouterr().out
-    studies = out[out.index("studies (twinbench reproduce NAME):"):].splitlines()[1:]
+    studies = out[out.index("studies (twinbench reproduce NAME):") :].splitlines()[1:]
     assert [line.split()[0] for line in studies] == ["paper", "failure", "uncertainty", "tradeoff", "plants", "toy"]
-    assert studies[-1].split(None, 1)[1] == "a toy study  [plug-in: entry point toy = toy_study:study (toy-studies 0.1.0)]"
+    assert (
+        studies[-1].split(None, 1)[1] == "a toy study  [plug-in: entry point toy = toy_study:study (toy-studies 0.1.0)]"
+    )

@@ -32,7 +32,9 @@ def test_ureal_form_with_zero_sigma_is_the_crisp_model(make) -> None:  # type: i
         for c in (0.0, 1.0):
             crisp = mk.rhs_batch(m, x[None, :], np.array([c]), th[None, :])[0]
             xm, xs = x[None, :].copy(), np.zeros((1, m.n_x))
-            mk.ureal_euler_rows(m.derivative_ureal, xm, xs, np.array([c]), th[None, :], np.zeros((1, len(th))), 1, 1e-3, 0.0)
+            mk.ureal_euler_rows(
+                m.derivative_ureal, xm, xs, np.array([c]), th[None, :], np.zeros((1, len(th))), 1, 1e-3, 0.0
+            )
             euler = mk.euler_batch(m, x[None, :], np.array([c]), th[None, :], 1, 1e-3)
             assert np.array_equal(xm, euler)
             assert np.all(xs == 0.0)

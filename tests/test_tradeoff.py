@@ -11,11 +11,11 @@ import numpy as np
 import pytest
 
 from twinbench import cli
-from twinbench.engines import harness
-from twinbench.system import plants
-from twinbench.studies import tradeoff
-from twinbench.estimators.approaches import APPROACHES
 from twinbench.core.errors import TwinbenchError
+from twinbench.engines import harness
+from twinbench.estimators.approaches import APPROACHES
+from twinbench.studies import tradeoff
+from twinbench.system import plants
 
 
 def test_interpolation_is_linear_in_log_rate() -> None:
@@ -37,9 +37,20 @@ def test_interpolation_drops_zero_rates_and_averages_ties() -> None:
 
 def fp(sem: str, app: str, param: str, value: float, rate: float, err: float) -> tradeoff.FrontPoint:
     return tradeoff.FrontPoint(
-        semantics=sem, approach=app, parameter=param, value=value, syncs_per_hour=rate,
-        mean_abs_switch_error_c=err, ci_lo=err - 0.1, ci_hi=err + 0.1, rmse_c=2 * err, rmse_ci_lo=2 * err - 0.2,
-        rmse_ci_hi=2 * err + 0.2, coverage_2sigma=0.9, runs=3, readings_per_hour=rate,
+        semantics=sem,
+        approach=app,
+        parameter=param,
+        value=value,
+        syncs_per_hour=rate,
+        mean_abs_switch_error_c=err,
+        ci_lo=err - 0.1,
+        ci_hi=err + 0.1,
+        rmse_c=2 * err,
+        rmse_ci_lo=2 * err - 0.2,
+        rmse_ci_hi=2 * err + 0.2,
+        coverage_2sigma=0.9,
+        runs=3,
+        readings_per_hour=rate,
     )
 
 
@@ -55,7 +66,13 @@ def test_matched_rows_on_a_hand_made_front() -> None:
     ]
     rows = tradeoff.matched(pts, (5.0, 20.0, 100.0))
     assert [(r["approach"], r["syncs_per_hour"]) for r in rows] == [
-        ("VKF", 5.0), ("VKF", 20.0), ("VKF", 100.0), ("MDTS", 5.0), ("MDTS", 20.0), ("MDTS", 100.0)]
+        ("VKF", 5.0),
+        ("VKF", 20.0),
+        ("VKF", 100.0),
+        ("MDTS", 5.0),
+        ("MDTS", 20.0),
+        ("MDTS", 100.0),
+    ]
     f = math.log(5.0 / 1.2) / math.log(12.0 / 1.2)
     assert rows[0]["mean_abs_switch_error_c"] == pytest.approx(0.5 + f * (0.4 - 0.5))
     assert rows[0]["ci_lo"] == pytest.approx(0.4 + f * (0.3 - 0.4))
@@ -69,7 +86,10 @@ def test_matched_rows_on_a_hand_made_front() -> None:
 
 
 def test_front_csv_columns_and_blanks() -> None:
-    pts = [fp("paper", "BKF", "none", float("nan"), 1200.96, 0.1), fp("linear", "PKF", "period_ticks", 10.0, 120.0, 0.2)]
+    pts = [
+        fp("paper", "BKF", "none", float("nan"), 1200.96, 0.1),
+        fp("linear", "PKF", "period_ticks", 10.0, 120.0, 0.2),
+    ]
     back = list(csv.DictReader(io.StringIO(tradeoff.front_csv(pts))))
     assert tuple(back[0]) == tradeoff.FRONT_COLUMNS
     assert back[0]["value"] == "" and back[0]["runs"] == "3" and float(back[0]["syncs_per_hour"]) == 1200.96
@@ -80,8 +100,15 @@ def test_front_csv_columns_and_blanks() -> None:
 def tiny_front() -> tuple[tradeoff.TradeoffProtocol, list[tradeoff.FrontPoint]]:
     sc = harness.paper_scenario(plants.paper(), 45.0)
     protocol = tradeoff.TradeoffProtocol(
-        scenario=sc, runs=2, seed=4, vkf_thresholds_c2=(0.0, math.inf), ikf_deltas_c=(0.0,), pkf_periods=(1, 5),
-        mdts_limits_c=(0.3,), mdts_l_limits_c=(0.3,), targets_per_hour=(100.0,),
+        scenario=sc,
+        runs=2,
+        seed=4,
+        vkf_thresholds_c2=(0.0, math.inf),
+        ikf_deltas_c=(0.0,),
+        pkf_periods=(1, 5),
+        mdts_limits_c=(0.3,),
+        mdts_l_limits_c=(0.3,),
+        targets_per_hour=(100.0,),
     )
     return protocol, tradeoff.run_front(protocol)
 
@@ -120,7 +147,14 @@ def test_tiny_front_folder(tiny_front, tmp_path) -> None:
     out = tmp_path / "front"
     tradeoff.write_folder(out, pts, rows, protocol, ["twinbench", "test"])
     names = {p.name for p in out.iterdir()}
-    assert {"front.csv", "matched.csv", "summary.json", "manifest.json", "tradeoff_front.png", "tradeoff_front.svg"} <= names
+    assert {
+        "front.csv",
+        "matched.csv",
+        "summary.json",
+        "manifest.json",
+        "tradeoff_front.png",
+        "tradeoff_front.svg",
+    } <= names
     assert len((out / "front.csv").read_text().splitlines()) == len(pts) + 1
 
 
@@ -165,19 +199,20 @@ def test_shipped_front_file_is_the_paper_sweep() -> None:
     assert [e.scenario.reliability_limit_c for e in exps] == list(tradeoff.MDTS_LIMITS_C)
     assert all(isinstance(e.triggers.pkf_period_ticks, int) for e in exps)
     base = harness.paper_scenario(plants.paper())
-    assert all(e.scenario == dataclasses.replace(base, reliability_limit_c=e.scenario.reliability_limit_c) for e in exps)
+    assert all(
+        e.scenario == dataclasses.replace(base, reliability_limit_c=e.scenario.reliability_limit_c) for e in exps
+    )
 
 
 def test_zip_and_triggers_errors(tmp_path) -> None:
     from twinbench.experiments import spec as experiments
 
     cases = {
-        'sweep_mode = "zip"\n[sweep]\n"mdts.reliability_limit_c" = [0.2, 0.3]\n"triggers.ikf_delta_c" = [0.1]\n':
-            "sweep.triggers.ikf_delta_c: sweep_mode 'zip' needs arrays of equal length",
+        'sweep_mode = "zip"\n[sweep]\n"mdts.reliability_limit_c" = [0.2, 0.3]\n"triggers.ikf_delta_c" = [0.1]\n': "sweep.triggers.ikf_delta_c: sweep_mode 'zip' needs arrays of equal length",
         'sweep_mode = "diagonal"\n': "sweep_mode: expected 'product' or 'zip'",
-        '[triggers]\nvkf_threshold_c2 = -1.0\n': "triggers: threshold_c2 must be a number >= 0",
-        '[triggers]\nfoo = 1.0\n': "triggers.foo: unknown key",
-        '[triggers]\npkf_period_ticks = 2.5\n': "triggers.pkf_period_ticks: expected a whole number",
+        "[triggers]\nvkf_threshold_c2 = -1.0\n": "triggers: threshold_c2 must be a number >= 0",
+        "[triggers]\nfoo = 1.0\n": "triggers.foo: unknown key",
+        "[triggers]\npkf_period_ticks = 2.5\n": "triggers.pkf_period_ticks: expected a whole number",
         '[sweep]\n"triggers.pkf_period_ticks" = [1, 2.5]\n': "sweep.triggers.pkf_period_ticks[1]: expected a whole number",
     }
     for extra, msg in cases.items():
@@ -187,7 +222,7 @@ def test_zip_and_triggers_errors(tmp_path) -> None:
             experiments.load(path)
         assert msg in str(exc.value) and "\n" not in str(exc.value), str(exc.value)
     path = tmp_path / "e.toml"
-    path.write_text(TRIGGERED_FILE.replace('"VKF", "PKF", ', "") + '[triggers]\nikf_delta_c = 0.3\n', encoding="utf-8")
+    path.write_text(TRIGGERED_FILE.replace('"VKF", "PKF", ', "") + "[triggers]\nikf_delta_c = 0.3\n", encoding="utf-8")
     with pytest.raises(TwinbenchError, match="no listed approach is a triggered filter"):
         experiments.load(path)
 
@@ -196,22 +231,33 @@ def test_product_stays_the_default(tmp_path) -> None:
     from twinbench.experiments import spec as experiments
 
     path = tmp_path / "e.toml"
-    path.write_text(TRIGGERED_FILE + '[sweep]\n"mdts.reliability_limit_c" = [0.2, 0.3]\n"triggers.pkf_period_ticks" = [1, 2, 3]\n',
-                    encoding="utf-8")
+    path.write_text(
+        TRIGGERED_FILE + '[sweep]\n"mdts.reliability_limit_c" = [0.2, 0.3]\n"triggers.pkf_period_ticks" = [1, 2, 3]\n',
+        encoding="utf-8",
+    )
     exps = experiments.load(path)
     assert [(e.scenario.reliability_limit_c, e.triggers.pkf_period_ticks) for e in exps] == [
-        (0.2, 1), (0.2, 2), (0.2, 3), (0.3, 1), (0.3, 2), (0.3, 3)]
+        (0.2, 1),
+        (0.2, 2),
+        (0.2, 3),
+        (0.3, 1),
+        (0.3, 2),
+        (0.3, 3),
+    ]
     path.write_text(TRIGGERED_FILE, encoding="utf-8")
     assert experiments.load(path)[0].triggers is None
 
 
 def test_runner_uses_the_file_thresholds(tmp_path) -> None:
-    from twinbench.experiments import spec as experiments
     from twinbench.experiments import runner
+    from twinbench.experiments import spec as experiments
 
     path = tmp_path / "e.toml"
-    path.write_text(TRIGGERED_FILE + 'sweep_mode = "zip"\n[sweep]\n"triggers.vkf_threshold_c2" = [0.0, inf]\n'
-                    '"triggers.pkf_period_ticks" = [1, 4]\n', encoding="utf-8")
+    path.write_text(
+        TRIGGERED_FILE + 'sweep_mode = "zip"\n[sweep]\n"triggers.vkf_threshold_c2" = [0.0, inf]\n'
+        '"triggers.pkf_period_ticks" = [1, 4]\n',
+        encoding="utf-8",
+    )
     exps = experiments.load(path)
     out = {(o.point, o.trace.approach): o.trace for o in runner.run_experiments(exps)}
     n = exps[0].scenario.n_ticks
@@ -227,7 +273,8 @@ def _same(a, b) -> bool:  # type: ignore[no-untyped-def]
     import dataclasses as dc
 
     return all(
-        np.array_equal(getattr(a, f.name), getattr(b, f.name), equal_nan=True) if isinstance(getattr(a, f.name), np.ndarray)
+        np.array_equal(getattr(a, f.name), getattr(b, f.name), equal_nan=True)
+        if isinstance(getattr(a, f.name), np.ndarray)
         else getattr(a, f.name) == getattr(b, f.name)
         for f in dc.fields(a)
     )

@@ -211,9 +211,16 @@ def test_linear_indexing_keeps_correlation():
 def test_mixing_semantics_raises_type_error():
     p, lin = uncertain(1.0, 0.1, "paper"), uncertain(1.0, 0.1, "linear")
     for op in (
-        lambda: p + lin, lambda: lin + p, lambda: p - lin, lambda: lin - p,
-        lambda: p * lin, lambda: lin * p, lambda: p / lin, lambda: lin / p,
-        lambda: p < lin, lambda: fuse(p, lin),
+        lambda: p + lin,
+        lambda: lin + p,
+        lambda: p - lin,
+        lambda: lin - p,
+        lambda: p * lin,
+        lambda: lin * p,
+        lambda: p / lin,
+        lambda: lin / p,
+        lambda: p < lin,
+        lambda: fuse(p, lin),
     ):
         with pytest.raises(TypeError):
             op()
@@ -224,7 +231,9 @@ def test_mixing_semantics_raises_type_error():
 
 
 @pytest.mark.parametrize("semantics", ["paper", "linear"])
-@pytest.mark.parametrize("x, sigma", [(1.0, -0.1), (1.0, float("nan")), (float("nan"), 0.1), (np.array([1.0, 2.0]), np.array([0.1, -1e-9]))])
+@pytest.mark.parametrize(
+    "x, sigma", [(1.0, -0.1), (1.0, float("nan")), (float("nan"), 0.1), (np.array([1.0, 2.0]), np.array([0.1, -1e-9]))]
+)
 def test_bad_values_raise(semantics, x, sigma):
     with pytest.raises(TwinbenchError):
         uncertain(x, sigma, semantics)

@@ -8,10 +8,10 @@ import numpy as np
 import pytest
 
 from twinbench import cli
-from twinbench.engines import harness
 from twinbench.analysis import solver_error as se
-from twinbench.studies import uncertainty as us
+from twinbench.engines import harness
 from twinbench.estimators.approaches import APPROACHES
+from twinbench.studies import uncertainty as us
 
 
 def test_paper_open_loop_reproduces_the_kernels_twin(short_paper_scenario):
@@ -55,14 +55,24 @@ def test_calibration_csv_and_summary(short_paper_scenario):
 
 def test_small_study_writes_its_folder(short_paper_scenario, tmp_path):
     proto = us.UncertaintyProtocol(
-        scenario=short_paper_scenario(90.0), samples=300, runs=3, sweep_runs=2, seed=1,
-        approaches=("UAPT", "UADT", "MDTS", "UADT-L", "MDTS-L"), limits_c=(0.05, 0.3),
+        scenario=short_paper_scenario(90.0),
+        samples=300,
+        runs=3,
+        sweep_runs=2,
+        seed=1,
+        approaches=("UAPT", "UADT", "MDTS", "UADT-L", "MDTS-L"),
+        limits_c=(0.05, 0.3),
     )
     res = us.run_study(proto)
     out = tmp_path / "unc"
     us.write_folder(out, res, proto, ["twinbench", "test"])
     assert {p.name for p in out.iterdir()} >= {
-        "summary.json", "manifest.json", "sigma_t.csv", "ablation.csv", "flow_pipes.png", "flow_pipes.svg"
+        "summary.json",
+        "manifest.json",
+        "sigma_t.csv",
+        "ablation.csv",
+        "flow_pipes.png",
+        "flow_pipes.svg",
     }
     summary = json.loads((out / "summary.json").read_text())
     assert [r["approach"] for r in summary["ablation"]] == list(proto.approaches)
@@ -77,11 +87,14 @@ def test_small_study_writes_its_folder(short_paper_scenario, tmp_path):
     assert manifest["resolved"]["samples"] == 300
 
 
-@pytest.mark.parametrize("argv", [
-    ["reproduce", "uncertainty", "--samples", "0"],
-    ["reproduce", "uncertainty", "--runs", "x"],
-    ["reproduce", "uncertainty", "--bogus"],
-])
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["reproduce", "uncertainty", "--samples", "0"],
+        ["reproduce", "uncertainty", "--runs", "x"],
+        ["reproduce", "uncertainty", "--bogus"],
+    ],
+)
 def test_cli_bad_input_is_one_line_exit_2(argv, capsys):
     assert cli.main(argv) == 2
     err = capsys.readouterr().err.strip().splitlines()

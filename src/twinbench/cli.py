@@ -72,7 +72,9 @@ def _add_reproduce(sub, extra_studies: tuple[str, ...], plugins: bool) -> None: 
     """``reproduce NAME`` for every study of :data:`twinbench.studies.base.REGISTRY` (built-ins, the
     ``twinbench.studies`` entry points) and ``extra_studies``. A plug-in that fails to load (or a
     broken entry-point scan) fails only ``reproduce``, with its one-line error."""
-    rep = sub.add_parser("reproduce", help="reproduce a study of the paper", description="Reproduce a study of the paper.")
+    rep = sub.add_parser(
+        "reproduce", help="reproduce a study of the paper", description="Reproduce a study of the paper."
+    )
     rep_sub = rep.add_subparsers(dest="study", required=True, parser_class=_Parser)
     reg = studies_base.REGISTRY
     try:
@@ -112,10 +114,16 @@ def _add_run_commands(sub) -> None:  # type: ignore[no-untyped-def]
     runp.add_argument("--seed", type=_seed, default=None, help="override the file's seed")
     runp.add_argument("--out", type=Path, default=None, help="results folder (default: a fresh one under results/)")
     runp.add_argument("--quiet", action="store_true", help="no progress output")
-    runp.add_argument("--workers", type=_count("--workers"), default=None, help="run tasks in a local pool of N processes")
+    runp.add_argument(
+        "--workers", type=_count("--workers"), default=None, help="run tasks in a local pool of N processes"
+    )
     runp.add_argument("--scheduler", default=None, help="run tasks on a dask.distributed scheduler (tcp://HOST:PORT)")
-    runp.add_argument("--task-runs", type=_count("--task-runs"), default=None,
-                      help="runs per task (default: all runs of a point in-process, 25 with --workers/--scheduler)")
+    runp.add_argument(
+        "--task-runs",
+        type=_count("--task-runs"),
+        default=None,
+        help="runs per task (default: all runs of a point in-process, 25 with --workers/--scheduler)",
+    )
 
     cmp_ = sub.add_parser(
         "compare",
@@ -129,38 +137,56 @@ def _add_run_commands(sub) -> None:  # type: ignore[no-untyped-def]
     cmp_.add_argument("folders", type=Path, nargs="+", help="results folders")
     cmp_.add_argument("--reference", default=None, help="reference label (default: the first); e.g. MDTS or DIR:MDTS")
     cmp_.add_argument("--json", type=Path, default=None, help="also write the comparison as JSON here")
-    cmp_.add_argument("--format", default="text", choices=("text", "markdown", "latex", "csv", "json"),
-                      help="what to print: text (default), markdown, latex (booktabs), csv or json")
+    cmp_.add_argument(
+        "--format",
+        default="text",
+        choices=("text", "markdown", "latex", "csv", "json"),
+        help="what to print: text (default), markdown, latex (booktabs), csv or json",
+    )
 
     rpt = sub.add_parser(
         "report",
         help="figures and a Markdown report of a results folder",
-        description=("Write figures/ and report.md into a results folder of any kind (run, reproduce paper, failure, "
-                     "uncertainty, tradeoff, replay): its tables with every column explained, and its figures."),
+        description=(
+            "Write figures/ and report.md into a results folder of any kind (run, reproduce paper, failure, "
+            "uncertainty, tradeoff, replay): its tables with every column explained, and its figures."
+        ),
     )
     rpt.add_argument("folder", type=Path, help="a results folder")
-    rpt.add_argument("--style", default="screen", choices=("screen", "paper"),
-                     help="figures for the screen (PNG, SVG; default) or a two-column paper (PDF, SVG, PNG; 3.5 in, 8 pt)")
+    rpt.add_argument(
+        "--style",
+        default="screen",
+        choices=("screen", "paper"),
+        help="figures for the screen (PNG, SVG; default) or a two-column paper (PDF, SVG, PNG; 3.5 in, 8 pt)",
+    )
 
 
 def cmd_run(args: argparse.Namespace, argv: list[str]) -> int:
-    from twinbench.experiments import backends
-    from twinbench.experiments import spec as experiments
     from twinbench.core import limits
+    from twinbench.experiments import backends, runner
+    from twinbench.experiments import spec as experiments
     from twinbench.output import results
-    from twinbench.experiments import runner
 
     if args.workers is not None and args.scheduler is not None:
         raise TwinbenchError("--workers and --scheduler exclude each other")
     exps = experiments.with_overrides(experiments.load(args.experiment), args.runs, args.seed)
-    block = args.task_runs if args.task_runs is not None else (None if args.workers is None and args.scheduler is None else 25)
+    block = (
+        args.task_runs
+        if args.task_runs is not None
+        else (None if args.workers is None and args.scheduler is None else 25)
+    )
     fp = runner.fingerprint(exps, block)
     resumed = runner.find_resumable(Path("results"), exps[0].name, fp) if args.out is None else None
     out = results.output_dir(args.out if resumed is None else resumed, exps[0].name)
-    limits.check(limits.Work(
-        str(args.experiment), sum(e.runs for e in exps), max(e.scenario.n_ticks for e in exps),
-        max(len(backends.configs(e)) for e in exps), max(e.scenario.n_steps for e in exps),
-    ))
+    limits.check(
+        limits.Work(
+            str(args.experiment),
+            sum(e.runs for e in exps),
+            max(e.scenario.n_ticks for e in exps),
+            max(len(backends.configs(e)) for e in exps),
+            max(e.scenario.n_steps for e in exps),
+        )
+    )
     backend: backends.Backend = backends.InProcess()
     if args.workers is not None:
         backend = backends.ProcessPool(args.workers)
@@ -176,8 +202,10 @@ def cmd_run(args: argparse.Namespace, argv: list[str]) -> int:
     summary = runner.write_results(out, exps, outcomes, ["twinbench", *argv])
     shutil.rmtree(store, ignore_errors=True)
     print(runner.table(summary))
-    print(f"{exps[0].name}: {len(exps)} point(s), {exps[0].runs} runs, seed {exps[0].seed}, "
-          f"{time.perf_counter() - t0:.1f} s wall; results in {out}")
+    print(
+        f"{exps[0].name}: {len(exps)} point(s), {exps[0].runs} runs, seed {exps[0].seed}, "
+        f"{time.perf_counter() - t0:.1f} s wall; results in {out}"
+    )
     return 0
 
 
@@ -214,8 +242,8 @@ def _listed(entry: object, width: int) -> str:
 
 
 def cmd_list() -> int:
-    from twinbench.estimators import approaches
     from twinbench.detectors import base as detectors
+    from twinbench.estimators import approaches
     from twinbench.system import plants
     from twinbench.system.faults import FAULT_DESCRIPTIONS
 
@@ -225,7 +253,9 @@ def cmd_list() -> int:
         if e.name in plants.PRESETS or (not e.builtin and isinstance(e.load(), plants.PlantPreset)):
             print(_listed(e, 16))
     print("plants:")
-    print(f"  {'incubator':<16} the heated incubator of the paper (two-state Newton cooling, bang-bang heater); presets above")
+    print(
+        f"  {'incubator':<16} the heated incubator of the paper (two-state Newton cooling, bang-bang heater); presets above"
+    )
     for e in entries:
         if e.name not in plants.PRESETS and (e.builtin or not isinstance(e.load(), plants.PlantPreset)):
             print(_listed(e, 16))
@@ -286,21 +316,28 @@ def _number(text: str) -> float:
 
 
 def _add_layout_args(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--layout", default="auto",
-                   help="column layout: auto (known file names, else room = the steadiest of t1..t3), "
-                        "lid2021 (box t2,t3; room t1; ns), cal2023 (box t1,t2; room t3; ns), y2020 (box t2,t3; room t1; s), "
-                        "uniform2020 (box t1,t2,t3; no room sensor; s)")
+    p.add_argument(
+        "--layout",
+        default="auto",
+        help="column layout: auto (known file names, else room = the steadiest of t1..t3), "
+        "lid2021 (box t2,t3; room t1; ns), cal2023 (box t1,t2; room t3; ns), y2020 (box t2,t3; room t1; s), "
+        "uniform2020 (box t1,t2,t3; no room sensor; s)",
+    )
     p.add_argument("--box-columns", type=_columns, default=None, help="override: comma-separated box sensor columns")
     p.add_argument("--room-column", default=None, help="override: the room sensor column")
 
 
 def _add_data_commands(sub) -> None:  # type: ignore[no-untyped-def]
     """The real-data subcommands: data fetch/list, calibrate, replay."""
-    dat = sub.add_parser("data", help="recorded runs of the real incubator: list, fetch",
-                         description="Recorded runs of the real incubator (INTO-CPS-Association/example_digital-twin_incubator).")
+    dat = sub.add_parser(
+        "data",
+        help="recorded runs of the real incubator: list, fetch",
+        description="Recorded runs of the real incubator (INTO-CPS-Association/example_digital-twin_incubator).",
+    )
     dat_sub = dat.add_subparsers(dest="data_command", required=True, parser_class=_Parser)
     fetch = dat_sub.add_parser(
-        "fetch", help="download a recording (hash-pinned) from the upstream repository",
+        "fetch",
+        help="download a recording (hash-pinned) from the upstream repository",
         description=(
             "Download the named recording from INTO-CPS-Association/example_digital-twin_incubator at "
             "commit 2f08c4f6916258582715e6fc705b4c315d55baaa into DEST/<folder>/<file>, check its pinned "
@@ -309,20 +346,34 @@ def _add_data_commands(sub) -> None:  # type: ignore[no-untyped-def]
         ),
     )
     fetch.add_argument("name", help="recording name (see 'twinbench data list')")
-    fetch.add_argument("--dest", type=Path, default=None,
-                       help="destination folder (default: $TWINBENCH_DATA if set, else the per-user data folder; "
-                            "'twinbench data list' shows it)")
-    fetch.add_argument("--base-url", default=None, help="download from BASE/<folder>/<file> instead of GitHub (a mirror)")
+    fetch.add_argument(
+        "--dest",
+        type=Path,
+        default=None,
+        help="destination folder (default: $TWINBENCH_DATA if set, else the per-user data folder; "
+        "'twinbench data list' shows it)",
+    )
+    fetch.add_argument(
+        "--base-url", default=None, help="download from BASE/<folder>/<file> instead of GitHub (a mirror)"
+    )
     fetch.add_argument("--timeout", type=_positive, default=30.0, help="network timeout in seconds (default 30)")
-    lst = dat_sub.add_parser("list", help="known recordings with sizes and SHA-256",
-                             description="List every upstream recording: name, size, SHA-256, upstream path, whether a copy "
-                                         "is present, kind and layout (box/room sensor columns, time unit), its events file.")
-    lst.add_argument("--dir", type=Path, default=None,
-                     help="look for copies only here (default: $TWINBENCH_DATA, the source checkout's "
-                          "../shared/data/incubator, the per-user data folder, in that order)")
+    lst = dat_sub.add_parser(
+        "list",
+        help="known recordings with sizes and SHA-256",
+        description="List every upstream recording: name, size, SHA-256, upstream path, whether a copy "
+        "is present, kind and layout (box/room sensor columns, time unit), its events file.",
+    )
+    lst.add_argument(
+        "--dir",
+        type=Path,
+        default=None,
+        help="look for copies only here (default: $TWINBENCH_DATA, the source checkout's "
+        "../shared/data/incubator, the per-user data folder, in that order)",
+    )
 
     cal = sub.add_parser(
-        "calibrate", help="fit the two-state model to a recording; print parameters +- sigma; write a preset",
+        "calibrate",
+        help="fit the two-state model to a recording; print parameters +- sigma; write a preset",
         description=(
             "Fit C_air, G_box, C_heater, G_heater (and the unknown initial heater temperature) of the "
             "two-state model by least squares on the open-loop prediction of the box temperature, driven "
@@ -332,24 +383,48 @@ def _add_data_commands(sub) -> None:  # type: ignore[no-untyped-def]
             "correlations; --out writes a preset TOML (twin = truth = fitted, twin_sigma = fitted sigmas)."
         ),
     )
-    cal.add_argument("data", type=Path, metavar="DATA.csv", nargs="+",
-                     help="recording CSV; several: one joint fit (one parameter set, a Th(0) per recording)")
-    cal.add_argument("--out", type=Path, default=None, metavar="PRESET.toml",
-                     help="write the calibrated preset here (TOML; must not exist): parameters, their sigmas and "
-                          "correlations, and the process noise (maximum likelihood of the model's Kalman filter)")
-    cal.add_argument("--noise", action="store_true",
-                     help="also estimate and print the process noise (implied by --out, --check and several DATA)")
-    cal.add_argument("--start", default="incubator",
-                     help="start values and V, I: incubator, incubator-2021, paper or a .toml (default incubator)")
-    cal.add_argument("--check", action="append", default=[], metavar="DATA.csv[,EVENTS.csv]",
-                     help="also report h-step-ahead prediction errors on this recording (lid-open windows of "
-                          "EVENTS.csv left out; layout auto), and the +-2 sigma coverage of the twin's and the "
-                          "Kalman filter's h-step predictions; repeatable")
-    cal.add_argument("--horizons", type=_horizons, default=(1, 100), help="prediction horizons in samples (default 1,100)")
+    cal.add_argument(
+        "data",
+        type=Path,
+        metavar="DATA.csv",
+        nargs="+",
+        help="recording CSV; several: one joint fit (one parameter set, a Th(0) per recording)",
+    )
+    cal.add_argument(
+        "--out",
+        type=Path,
+        default=None,
+        metavar="PRESET.toml",
+        help="write the calibrated preset here (TOML; must not exist): parameters, their sigmas and "
+        "correlations, and the process noise (maximum likelihood of the model's Kalman filter)",
+    )
+    cal.add_argument(
+        "--noise",
+        action="store_true",
+        help="also estimate and print the process noise (implied by --out, --check and several DATA)",
+    )
+    cal.add_argument(
+        "--start",
+        default="incubator",
+        help="start values and V, I: incubator, incubator-2021, paper or a .toml (default incubator)",
+    )
+    cal.add_argument(
+        "--check",
+        action="append",
+        default=[],
+        metavar="DATA.csv[,EVENTS.csv]",
+        help="also report h-step-ahead prediction errors on this recording (lid-open windows of "
+        "EVENTS.csv left out; layout auto), and the +-2 sigma coverage of the twin's and the "
+        "Kalman filter's h-step predictions; repeatable",
+    )
+    cal.add_argument(
+        "--horizons", type=_horizons, default=(1, 100), help="prediction horizons in samples (default 1,100)"
+    )
     _add_layout_args(cal)
 
     rp = sub.add_parser(
-        "replay", help="replay a recording open loop: UADT, MDTS, KF, UKF with every detector",
+        "replay",
+        help="replay a recording open loop: UADT, MDTS, KF, UKF with every detector",
         description=(
             "Replay a recording open loop (the recorded heater command is the input): UADT and MDTS in the "
             "paper's semantics and the KF/UKF baselines follow the readings; every detector watches each "
@@ -362,27 +437,54 @@ def _add_data_commands(sub) -> None:  # type: ignore[no-untyped-def]
         ),
     )
     rp.add_argument("data", type=Path, metavar="DATA.csv", help="recording CSV")
-    rp.add_argument("--events", type=Path, default=None, metavar="EVENTS.csv", help="events.csv with the lid openings (time in ns, event)")
-    rp.add_argument("--preset", default="incubator",
-                    help="plant preset: incubator, incubator-2021 (the 2020-2021 hardware), paper, or a .toml (default incubator)")
+    rp.add_argument(
+        "--events",
+        type=Path,
+        default=None,
+        metavar="EVENTS.csv",
+        help="events.csv with the lid openings (time in ns, event)",
+    )
+    rp.add_argument(
+        "--preset",
+        default="incubator",
+        help="plant preset: incubator, incubator-2021 (the 2020-2021 hardware), paper, or a .toml (default incubator)",
+    )
     rp.add_argument("--out", type=Path, default=None, help="results folder (default: a fresh one under results/)")
-    rp.add_argument("--approaches", default="UADT,MDTS,KF,UKF",
-                    help="comma-separated (default UADT,MDTS,KF,UKF; also UADT-L, MDTS-L (linear twin), VKF, IKF, PKF "
-                         "(event-triggered KFs)); also plug-in estimators or 'package.module:factory'")
-    rp.add_argument("--detectors", default=None,
-                    help="comma-separated detectors (default: every built-in); also plug-ins or 'package.module:factory' "
-                         "(plug-ins run on KF, UKF and plug-in estimators)")
-    rp.add_argument("--th0", type=_number, default=None, help="heater temperature at the first sample, C (default: the first reading)")
-    rp.add_argument("--tune-on", type=Path, default=None,
-                    metavar="CAL.csv",
-                    help="choose each detector's threshold as the most sensitive one with no alarm on this lid-closed "
-                         "recording (layout auto; default: the detectors' defaults)")
+    rp.add_argument(
+        "--approaches",
+        default="UADT,MDTS,KF,UKF",
+        help="comma-separated (default UADT,MDTS,KF,UKF; also UADT-L, MDTS-L (linear twin), VKF, IKF, PKF "
+        "(event-triggered KFs)); also plug-in estimators or 'package.module:factory'",
+    )
+    rp.add_argument(
+        "--detectors",
+        default=None,
+        help="comma-separated detectors (default: every built-in); also plug-ins or 'package.module:factory' "
+        "(plug-ins run on KF, UKF and plug-in estimators)",
+    )
+    rp.add_argument(
+        "--th0",
+        type=_number,
+        default=None,
+        help="heater temperature at the first sample, C (default: the first reading)",
+    )
+    rp.add_argument(
+        "--tune-on",
+        type=Path,
+        default=None,
+        metavar="CAL.csv",
+        help="choose each detector's threshold as the most sensitive one with no alarm on this lid-closed "
+        "recording (layout auto; default: the detectors' defaults)",
+    )
     rp.add_argument("--tune-preset", default=None, help="preset for --tune-on (default: --preset)")
     rp.add_argument("--tune-th0", type=_number, default=None, help="--th0 for the --tune-on recording")
     _add_layout_args(rp)
-    rp.add_argument("--per-event", action="store_true",
-                    help="also print the per-event table of metrics.csv: syncs per hour, lid and object windows "
-                         "detected and mean latency, false alarms per hour outside every window")
+    rp.add_argument(
+        "--per-event",
+        action="store_true",
+        help="also print the per-event table of metrics.csv: syncs per hour, lid and object windows "
+        "detected and mean latency, false alarms per hour outside every window",
+    )
     rp.add_argument("--quiet", action="store_true", help="no progress output")
 
 
@@ -393,8 +495,8 @@ def _load_recording(args: argparse.Namespace, path: Path, purpose: str):  # type
 
 
 def cmd_data_fetch(args: argparse.Namespace) -> int:
-    from twinbench.data import fetch
     from twinbench.core import paths
+    from twinbench.data import fetch
 
     dest = args.dest if args.dest is not None else paths.default_fetch_dir()
     got = fetch.fetch(args.name, dest, args.base_url or fetch.BASE_URL, args.timeout)
@@ -404,17 +506,19 @@ def cmd_data_fetch(args: argparse.Namespace) -> int:
 
 
 def cmd_data_list(args: argparse.Namespace) -> int:
-    from twinbench.data import recordings as data
-    from twinbench.data import fetch
     from twinbench.core import paths
+    from twinbench.data import fetch
+    from twinbench.data import recordings as data
 
     where = (("--dir", args.dir),) if args.dir is not None else paths.data_search_dirs()
     print("copies are looked for in (first match wins):")
     for what, folder in where:
         print(f"  {what:<16} {folder}{'' if folder.is_dir() else '  (no such folder)'}")
     known = sorted(data.RECORDINGS.values(), key=lambda r: (r.folder, r.file))  # the order of UPSTREAM.sha256
-    print(f"recordings (upstream commit {fetch.COMMIT}; {len(known)} files, "
-          f"{sum(r.upstream_only for r in known)} upstream only):")
+    print(
+        f"recordings (upstream commit {fetch.COMMIT}; {len(known)} files, "
+        f"{sum(r.upstream_only for r in known)} upstream only):"
+    )
     width = max(len(r.name) for r in known)
     for r in known:
         state = "absent" + (", upstream only: 'twinbench data fetch' needs the network" if r.upstream_only else "")
@@ -424,17 +528,18 @@ def cmd_data_list(args: argparse.Namespace) -> int:
                 ok = fetch.sha256_file(path) == r.sha256
                 state = f"present ({what}){'' if ok else ', HASH DIFFERS'}"
                 break
-        print(f"  {r.name:<{width}} {r.size_bytes:>7} B  sha256 {r.sha256}  {r.folder}/{r.file}  [{state}]  "
-              f"{r.kind}: {r.describe_layout()}{f'; events {r.events}' if r.events else ''}  {r.what}")
+        print(
+            f"  {r.name:<{width}} {r.size_bytes:>7} B  sha256 {r.sha256}  {r.folder}/{r.file}  [{state}]  "
+            f"{r.kind}: {r.describe_layout()}{f'; events {r.events}' if r.events else ''}  {r.what}"
+        )
     return 0
 
 
 def cmd_calibrate(args: argparse.Namespace) -> int:
-    from twinbench.studies import calibration
     from twinbench.data import recordings as data
-    from twinbench.system import plants
-    from twinbench.studies import replay
     from twinbench.output import results
+    from twinbench.studies import calibration, replay
+    from twinbench.system import plants
 
     if args.out is not None:
         results.new_file(args.out, "--out")
@@ -459,18 +564,26 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
         noise = calibration.process_noise(tuple(recs), joint.params, joint.th0_c)
         print(("\n" if len(recs) == 1 else "") + calibration.joint_table(joint, noise))
     if checks:
-        print(f"\nh-step-ahead prediction errors of the calibrated model (RMSE / mean, C; horizons {args.horizons} samples):")
+        print(
+            f"\nh-step-ahead prediction errors of the calibrated model (RMSE / mean, C; horizons {args.horizons} samples):"
+        )
         for other, windows in checks:
             pe = calibration.prediction_errors(other, joint.params, args.horizons, windows)
-            cells = "  ".join(f"h={h}: {r:.3f} / {b:+.3f} (n={n})"
-                              for h, r, b, n in zip(pe.horizon_steps, pe.rmse_c, pe.bias_c, pe.n_predictions))
+            cells = "  ".join(
+                f"h={h}: {r:.3f} / {b:+.3f} (n={n})"
+                for h, r, b, n in zip(pe.horizon_steps, pe.rmse_c, pe.bias_c, pe.n_predictions)
+            )
             print(f"  {other.name}: {cells}")
         assert noise is not None
-        print(f"\n+-2 sigma coverage of h-step-ahead predictions (twin: parameter covariance + process noise; "
-              f"KF: process noise only; horizons {args.horizons} samples):")
+        print(
+            f"\n+-2 sigma coverage of h-step-ahead predictions (twin: parameter covariance + process noise; "
+            f"KF: process noise only; horizons {args.horizons} samples):"
+        )
         for other, windows in checks:
             cv = calibration.coverage(other, joint.params, calibration.param_cov4(joint), noise, args.horizons, windows)
-            cells = "  ".join(f"h={h}: twin {a:.3f} KF {b:.3f} (n={n})" for h, a, b, n in zip(cv.horizon_steps, cv.twin, cv.kf, cv.n))
+            cells = "  ".join(
+                f"h={h}: twin {a:.3f} KF {b:.3f} (n={n})" for h, a, b, n in zip(cv.horizon_steps, cv.twin, cv.kf, cv.n)
+            )
             print(f"  {other.name}: {cells}")
     if args.out is not None:
         assert noise is not None
@@ -484,8 +597,8 @@ def cmd_replay(args: argparse.Namespace, argv: list[str]) -> int:
     import dataclasses
 
     from twinbench.data import recordings as data
-    from twinbench.studies import replay
     from twinbench.output import results
+    from twinbench.studies import replay
 
     approaches = replay.parse_approaches(args.approaches)
     detector_names = replay.parse_detectors(args.detectors)
@@ -501,8 +614,9 @@ def cmd_replay(args: argparse.Namespace, argv: list[str]) -> int:
         tune_preset = replay.resolve_preset(args.tune_preset) if args.tune_preset else preset
         if progress:
             progress(f"choosing thresholds on {tune_rec.name} ...")
-        settings = replay.choose_settings(tune_rec, tune_preset, approaches, dataclasses.replace(config, th0_c=args.tune_th0),
-                                          detector_names)
+        settings = replay.choose_settings(
+            tune_rec, tune_preset, approaches, dataclasses.replace(config, th0_c=args.tune_th0), detector_names
+        )
     else:
         settings = replay.default_settings(approaches, detector_names)
     if progress:
@@ -514,8 +628,10 @@ def cmd_replay(args: argparse.Namespace, argv: list[str]) -> int:
     print(replay.table(summ))
     if args.per_event:
         print("\n" + replay.metrics_table(signals, settings, events))
-    print(f"\n{rec.name}: {rec.n_samples} samples, preset {preset.name}, "
-          f"{time.perf_counter() - t0:.1f} s wall; results in {out}  (! = no clean threshold on the tuning run)")
+    print(
+        f"\n{rec.name}: {rec.n_samples} samples, preset {preset.name}, "
+        f"{time.perf_counter() - t0:.1f} s wall; results in {out}  (! = no clean threshold on the tuning run)"
+    )
     return 0
 
 

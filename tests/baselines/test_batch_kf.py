@@ -5,10 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from twinbench.engines import harness
-from twinbench.system import plants
 from twinbench.baselines import batch_kf, kf
 from twinbench.baselines import model as mdl
+from twinbench.engines import harness
+from twinbench.system import plants
 
 
 @pytest.mark.parametrize("param_noise", [True, False])

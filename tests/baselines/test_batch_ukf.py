@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from twinbench.baselines import batch_ukf, ukf
 from twinbench.engines import harness
 from twinbench.system import plants
-from twinbench.baselines import batch_ukf, ukf
 
 TOL = 1e-9
 

@@ -19,8 +19,9 @@ def test_coverage_counts_only_stated_sigmas(trace_factory) -> None:
     )
     assert metrics.coverage(tr, 2.0) == 0.5
     assert metrics.coverage(tr, 3.0) == 1.0
-    none = trace_factory(command=np.zeros((2, 3)), true_t=np.zeros((2, 3)), perceived_t=np.ones((2, 3)),
-                         perceived_sigma=np.zeros((2, 3)))
+    none = trace_factory(
+        command=np.zeros((2, 3)), true_t=np.zeros((2, 3)), perceived_t=np.ones((2, 3)), perceived_sigma=np.zeros((2, 3))
+    )
     assert math.isnan(metrics.coverage(none))
 
 
@@ -28,8 +29,13 @@ def test_nees_nis_per_tick_average_and_band(trace_factory) -> None:
     n = 4
     err = np.array([[1.0, 2.0], [0.0, 2.0], [1.0, 0.0], [0.0, 0.0]])
     tr = trace_factory(
-        command=np.zeros((n, 2)), true_t=np.zeros((n, 2)), perceived_t=err, perceived_sigma=np.ones((n, 2)),
-        reading=err, model_t=np.zeros((n, 2)), innovation_var=np.full((n, 2), 4.0),
+        command=np.zeros((n, 2)),
+        true_t=np.zeros((n, 2)),
+        perceived_t=err,
+        perceived_sigma=np.ones((n, 2)),
+        reading=err,
+        model_t=np.zeros((n, 2)),
+        innovation_var=np.full((n, 2), 4.0),
     )
     ne = metrics.nees(tr)
     np.testing.assert_allclose(ne.per_tick, [0.5, 2.0])
@@ -48,8 +54,12 @@ def test_syncs_per_run(trace_factory) -> None:
 
 def test_paired_difference(trace_factory) -> None:
     cmd = np.array([[1, 1, 0], [1, 0, 0], [0, 0, 0]])  # run 2 never switches
-    a = trace_factory(command=cmd, true_t=np.zeros((3, 3)), perceived_t=np.array([[1.0, 0, 3.0], [2.0, 0, 0], [0, 0, 0]]))
-    b = trace_factory(command=cmd, true_t=np.zeros((3, 3)), perceived_t=np.array([[1.0, 0, 1.0], [1.0, 1.0, 0], [0, 0, 0]]))
+    a = trace_factory(
+        command=cmd, true_t=np.zeros((3, 3)), perceived_t=np.array([[1.0, 0, 3.0], [2.0, 0, 0], [0, 0, 0]])
+    )
+    b = trace_factory(
+        command=cmd, true_t=np.zeros((3, 3)), perceived_t=np.array([[1.0, 0, 1.0], [1.0, 1.0, 0], [0, 0, 0]])
+    )
     np.testing.assert_allclose(metrics.per_run_mean_abs_switch_error(a), [2.0, 1.0, np.nan])
     mean, lo, hi = metrics.paired_difference(a, b, np.random.default_rng(0))
     assert mean == 0.5  # per-run differences 1.0 and 0.0

@@ -6,13 +6,13 @@ import control
 import numpy as np
 import pytest
 
-from twinbench.engines import harness
 from twinbench.analysis import metrics
-from twinbench.system import plants
-from twinbench.estimators.approaches import APPROACHES
 from twinbench.baselines import kf
 from twinbench.baselines import model as mdl
+from twinbench.engines import harness
 from twinbench.engines.harness import Trace
+from twinbench.estimators.approaches import APPROACHES
+from twinbench.system import plants
 
 
 @pytest.mark.parametrize("q", [1e-4, 1e-2])
@@ -78,7 +78,16 @@ def test_registered_baselines_build_their_estimators() -> None:
 def _same_trace(a: Trace, b: Trace) -> bool:
     return all(
         np.array_equal(getattr(a, f), getattr(b, f), equal_nan=True)
-        for f in ("true_t", "perceived_t", "perceived_sigma", "command", "model_t", "innovation_var", "syncs", "alarm_tick")
+        for f in (
+            "true_t",
+            "perceived_t",
+            "perceived_sigma",
+            "command",
+            "model_t",
+            "innovation_var",
+            "syncs",
+            "alarm_tick",
+        )
     )
 
 
@@ -102,11 +111,14 @@ def test_stacked_kf_is_filterpy_bit_for_bit_step_by_step(n_runs: int) -> None:
 
 def test_stacked_kf_closed_loop_with_fault_and_detector_equals_filterpy() -> None:
     """Closed loop, insulation fault, NIS detector: the same traces as the filterpy KF."""
-    from twinbench.detectors import base as detectors
-    from twinbench.system.faults import InsulationLoss
     import dataclasses
 
-    sc = dataclasses.replace(harness.paper_scenario(plants.paper(), 300.0), faults=(InsulationLoss(start_s=100.0, g_box_factor=2.0),))
+    from twinbench.detectors import base as detectors
+    from twinbench.system.faults import InsulationLoss
+
+    sc = dataclasses.replace(
+        harness.paper_scenario(plants.paper(), 300.0), faults=(InsulationLoss(start_s=100.0, g_box_factor=2.0),)
+    )
     det = detectors.detector("nis")
     a = harness.run_tick(sc, kf.make_kf(sc), np.arange(6), 0, det)
     b = harness.run_tick(sc, kf.make_stacked_kf(sc), np.arange(6), 0, det)

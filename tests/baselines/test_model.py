@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 import scipy.linalg
 
+from twinbench.baselines import model as mdl
 from twinbench.engines import harness
 from twinbench.system import plants
-from twinbench.baselines import model as mdl
 from twinbench.system.plants import IncubatorParams
 
 

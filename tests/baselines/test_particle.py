@@ -76,6 +76,8 @@ def test_bad_counts() -> None:
 def test_jitter_choice() -> None:
     sc = harness.paper_scenario(plants.paper(), 30.0)
     assert particle.make_pf(sc).q_rw[0] == pytest.approx(1e-6)
-    assert particle.make_pf_n(sc, 10, g_box_jitter_w_per_k=None).q_rw[0] == pytest.approx(ukf.UKFConfig().g_box_rw_w_per_k**2)
+    assert particle.make_pf_n(sc, 10, g_box_jitter_w_per_k=None).q_rw[0] == pytest.approx(
+        ukf.UKFConfig().g_box_rw_w_per_k ** 2
+    )
     aug = particle.make_pf_n(sc, 10, ukf.UKFConfig(augment_c_air=True))
-    assert aug.q_rw.shape == (2,) and aug.q_rw[1] == pytest.approx(ukf.UKFConfig().c_air_rw_j_per_k**2)
+    assert aug.q_rw.shape == (2,) and aug.q_rw[1] == pytest.approx(ukf.UKFConfig().c_air_rw_j_per_k ** 2)

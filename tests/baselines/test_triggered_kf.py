@@ -8,13 +8,13 @@ import numpy as np
 import pytest
 from scipy.stats import truncnorm
 
-from twinbench.engines import harness
-from twinbench.system import plants
-from twinbench.estimators.approaches import APPROACHES
 from twinbench.baselines import batch_kf
 from twinbench.baselines import model as mdl
 from twinbench.baselines import triggered_kf as tk
 from twinbench.core.errors import TwinbenchError
+from twinbench.engines import harness
+from twinbench.estimators.approaches import APPROACHES
+from twinbench.system import plants
 
 RUNS = 3
 SEED = 5
@@ -34,12 +34,28 @@ def closed_loop(scenario: harness.Scenario, est: tk.TriggeredKF) -> harness.Trac
     return harness.run_tick(scenario, est, np.arange(RUNS), SEED)
 
 
-@pytest.mark.parametrize("make", [lambda s: tk.vkf(s, 0.0), lambda s: tk.ikf(s, 0.0), lambda s: tk.pkf(s, 1),
-                                  lambda s: tk.ikf(s, 0.0, no_news_update=True)],
-                         ids=["VKF-0", "IKF-0", "PKF-1", "IKF-0-no-news"])
+@pytest.mark.parametrize(
+    "make",
+    [
+        lambda s: tk.vkf(s, 0.0),
+        lambda s: tk.ikf(s, 0.0),
+        lambda s: tk.pkf(s, 1),
+        lambda s: tk.ikf(s, 0.0, no_news_update=True),
+    ],
+    ids=["VKF-0", "IKF-0", "PKF-1", "IKF-0-no-news"],
+)
 def test_threshold_zero_is_the_per_step_kf(scenario: harness.Scenario, bkf_trace: harness.Trace, make) -> None:
     tr = closed_loop(scenario, make(scenario))
-    for f in ("perceived_t", "perceived_sigma", "command", "model_t", "sigma_model", "innovation_var", "syncs", "true_t"):
+    for f in (
+        "perceived_t",
+        "perceived_sigma",
+        "command",
+        "model_t",
+        "sigma_model",
+        "innovation_var",
+        "syncs",
+        "true_t",
+    ):
         assert np.array_equal(getattr(tr, f), getattr(bkf_trace, f)), f
     assert tr.syncs.all()
 
@@ -57,9 +73,16 @@ def open_loop(scenario: harness.Scenario, command: np.ndarray) -> tuple[np.ndarr
     return np.stack(ts, axis=1), np.stack(ss, axis=1)
 
 
-@pytest.mark.parametrize("make", [lambda s: tk.vkf(s, math.inf), lambda s: tk.ikf(s, math.inf),
-                                  lambda s: tk.pkf(s, 10**6), lambda s: tk.ikf(s, math.inf, no_news_update=True)],
-                         ids=["VKF-inf", "IKF-inf", "PKF-long", "IKF-inf-no-news"])
+@pytest.mark.parametrize(
+    "make",
+    [
+        lambda s: tk.vkf(s, math.inf),
+        lambda s: tk.ikf(s, math.inf),
+        lambda s: tk.pkf(s, 10**6),
+        lambda s: tk.ikf(s, math.inf, no_news_update=True),
+    ],
+    ids=["VKF-inf", "IKF-inf", "PKF-long", "IKF-inf-no-news"],
+)
 def test_infinite_threshold_is_open_loop(scenario: harness.Scenario, make) -> None:
     tr = closed_loop(scenario, make(scenario))
     assert tr.syncs.sum() == 0
@@ -75,8 +98,18 @@ def hand_model(scenario: harness.Scenario, x0: float, p0: float, q: float, r: fl
     predict: P + q, update: P R / (P + R))."""
     z = np.zeros((6, 2, 2))
     m = mdl.LinearModel(
-        dt_s=3.0, f=np.eye(2), b=np.zeros((2, 2)), df=z, db=z, theta_var=np.zeros(6), q_model=q * np.eye(2),
-        r_c2=r, x0=np.array([x0, x0]), p0=p0 * np.eye(2), t_room_c=20.0, param_noise=False,
+        dt_s=3.0,
+        f=np.eye(2),
+        b=np.zeros((2, 2)),
+        df=z,
+        db=z,
+        theta_var=np.zeros(6),
+        q_model=q * np.eye(2),
+        r_c2=r,
+        x0=np.array([x0, x0]),
+        p0=p0 * np.eye(2),
+        t_room_c=20.0,
+        param_noise=False,
     )
     return batch_kf.BatchKF(scenario, mdl.KFConfig(), m)
 
@@ -96,7 +129,9 @@ def test_vkf_hand_made_variance_sequence(scenario: harness.Scenario) -> None:
     est = tk.TriggeredKF(hand_model(scenario, 0.0, 1.0, 1.0, 1.0), tk.VKFConfig(1.7), "VKF")
     es = drive(est, [0.3] * 9)
     assert [bool(e.synced[0]) for e in es] == [False, True, False, True, True, False, True, True, False]
-    np.testing.assert_allclose([e.prior_sigma[0] ** 2 for e in es][:5], [1.0, 2.0, 5 / 3, 8 / 3, 1 + 8 / 11], rtol=1e-12)
+    np.testing.assert_allclose(
+        [e.prior_sigma[0] ** 2 for e in es][:5], [1.0, 2.0, 5 / 3, 8 / 3, 1 + 8 / 11], rtol=1e-12
+    )
     for e in es:
         np.testing.assert_allclose(e.innovation_var, e.prior_sigma**2 + 1.0, rtol=1e-12)
         if not e.synced[0]:
@@ -169,9 +204,18 @@ def test_factories_and_registration(scenario: harness.Scenario) -> None:
         tk.build("BKF", scenario, s)
 
 
-@pytest.mark.parametrize("bad", [lambda: tk.VKFConfig(-1.0), lambda: tk.VKFConfig(float("nan")), lambda: tk.IKFConfig(-0.1),
-                                 lambda: tk.PKFConfig(0), lambda: tk.PKFConfig(2.5), lambda: tk.PKFConfig(True),
-                                 lambda: tk.TriggerSettings(pkf_period_ticks=0)])
+@pytest.mark.parametrize(
+    "bad",
+    [
+        lambda: tk.VKFConfig(-1.0),
+        lambda: tk.VKFConfig(float("nan")),
+        lambda: tk.IKFConfig(-0.1),
+        lambda: tk.PKFConfig(0),
+        lambda: tk.PKFConfig(2.5),
+        lambda: tk.PKFConfig(True),
+        lambda: tk.TriggerSettings(pkf_period_ticks=0),
+    ],
+)
 def test_bad_configs_are_one_line_errors(bad) -> None:
     with pytest.raises(TwinbenchError):
         bad()
@@ -183,10 +227,10 @@ def test_vkf_fused_output_is_the_update_state_only_at_syncs() -> None:
 
     import numpy as _np
 
-    from twinbench.engines import harness as _h
-    from twinbench.system import plants as _p
     from twinbench.baselines import batch_kf as _bkf
     from twinbench.baselines import triggered_kf as _tk
+    from twinbench.engines import harness as _h
+    from twinbench.system import plants as _p
 
     sc = _h.paper_scenario(_p.paper(), 300.0)
     plain = _tk.vkf(sc, 0.03)
@@ -213,10 +257,10 @@ def test_vkf_fused_output_is_the_update_state_only_at_syncs() -> None:
 def test_vkf_fused_with_threshold_zero_is_the_bkf() -> None:
     import numpy as _np
 
-    from twinbench.engines import harness as _h
-    from twinbench.system import plants as _p
-    from twinbench.estimators.approaches import approach as _approach
     from twinbench.baselines import triggered_kf as _tk
+    from twinbench.engines import harness as _h
+    from twinbench.estimators.approaches import approach as _approach
+    from twinbench.system import plants as _p
 
     sc = _h.paper_scenario(_p.paper(), 600.0)
     a = _h.run_tick(sc, _tk.vkf_fused(sc, 0.0), _np.arange(3), 2)

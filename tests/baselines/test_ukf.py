@@ -8,16 +8,22 @@ import numpy as np
 from hypothesis import given
 from hypothesis import strategies as st
 
-from twinbench.engines import harness
-from twinbench.system import plants
 from twinbench.baselines import kf, ukf
 from twinbench.baselines import model as mdl
+from twinbench.engines import harness
+from twinbench.system import plants
 from twinbench.system.plants import IncubatorParams
 
 
 @given(
-    ca=st.floats(1.0, 500.0), gb=st.floats(0.05, 5.0), ch=st.floats(1.0, 500.0), gh=st.floats(0.05, 5.0),
-    heater=st.sampled_from([0.0, 1.0]), t=st.floats(0.0, 80.0), th=st.floats(0.0, 150.0), dt=st.floats(0.1, 10.0),
+    ca=st.floats(1.0, 500.0),
+    gb=st.floats(0.05, 5.0),
+    ch=st.floats(1.0, 500.0),
+    gh=st.floats(0.05, 5.0),
+    heater=st.sampled_from([0.0, 1.0]),
+    t=st.floats(0.0, 80.0),
+    th=st.floats(0.0, 150.0),
+    dt=st.floats(0.1, 10.0),
 )
 def test_closed_form_zoh_matches_c2d(
     ca: float, gb: float, ch: float, gh: float, heater: float, t: float, th: float, dt: float

@@ -18,8 +18,8 @@ import io
 
 import numpy as np
 
-from twinbench.system.faults import first_fault_time
 from twinbench.engines.harness import Scenario, Trace
+from twinbench.system.faults import first_fault_time
 
 DETECTION_COLUMNS = ("approach", "detector", "run", "fault", "fault_time_s", "alarm_time_s", "latency_s")
 

@@ -191,9 +191,7 @@ def approach_summary(trace: Trace, rng: np.random.Generator) -> dict[str, object
     fused_below = None
     if np.isfinite(trace.sigma_fused).any():
         ok = np.isfinite(trace.sigma_fused)
-        fused_below = bool(
-            np.all(trace.sigma_fused[ok] < np.minimum(trace.sigma_model[ok], trace.sigma_reading[ok]))
-        )
+        fused_below = bool(np.all(trace.sigma_fused[ok] < np.minimum(trace.sigma_model[ok], trace.sigma_reading[ok])))
     final = trace.final_twin_sigma[:, 0]
     ne, ni = nees(trace), nis(trace)
     return {

@@ -27,9 +27,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from twinbench.estimators import linear_twin as lt
 from twinbench.core.errors import require_positive
 from twinbench.engines.montecarlo import simulate
+from twinbench.estimators import linear_twin as lt
 from twinbench.system.plants import PlantPreset
 
 

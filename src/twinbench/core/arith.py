@@ -258,8 +258,12 @@ def incubator_ab(
     Branch-free: ``incubator_ab.py_func`` takes parameter arrays too.
     """
     return (
-        -(g_heater + g_box) / c_air, g_heater / c_air, g_heater / c_heater, -g_heater / c_heater,
-        g_box / c_air, p_on / c_heater,
+        -(g_heater + g_box) / c_air,
+        g_heater / c_air,
+        g_heater / c_heater,
+        -g_heater / c_heater,
+        g_box / c_air,
+        p_on / c_heater,
     )
 
 
@@ -345,7 +349,13 @@ def _fault_loop(
 
 @njit(cache=True, error_model="numpy")
 def _switch_loop(
-    heating: np.ndarray, x: np.ndarray, s: np.ndarray, lower: float, upper: float, aware: bool, conf: float,
+    heating: np.ndarray,
+    x: np.ndarray,
+    s: np.ndarray,
+    lower: float,
+    upper: float,
+    aware: bool,
+    conf: float,
     out: np.ndarray,
 ) -> None:
     for i in range(heating.shape[0]):

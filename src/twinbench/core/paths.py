@@ -26,8 +26,8 @@ import importlib.util
 import os
 import sys
 import tempfile
-from typing import Any
 from pathlib import Path
+from typing import Any
 
 CACHE_ENV = "TWINBENCH_CACHE_DIR"
 """Environment variable: the folder for twinbench's compiled-kernel cache."""
@@ -151,9 +151,9 @@ def install_cache_locator() -> bool:
 
         def __init__(self, py_func: object, key: str) -> None:
             self._lineno = py_func.__code__.co_firstlineno  # type: ignore[attr-defined]
-            module = str(py_func.__module__)  # type: ignore[attr-defined]
+            module = str(py_func.__module__)
             self._key = key
-            self._cache_path = os.path.join(str(config.CACHE_DIR), f"twinbench-{key[:20]}", module)
+            self._cache_path = os.path.join(str(getattr(config, "CACHE_DIR", "")), f"twinbench-{key[:20]}", module)
 
         def get_cache_path(self) -> str:
             return self._cache_path
@@ -167,7 +167,7 @@ def install_cache_locator() -> bool:
         @classmethod
         def from_function(cls, py_func: object, py_file: str) -> object:
             module = str(getattr(py_func, "__module__", ""))
-            if not config.CACHE_DIR or not (module == "twinbench" or module.startswith("twinbench.")):
+            if not getattr(config, "CACHE_DIR", "") or not (module == "twinbench" or module.startswith("twinbench.")):
                 return None
             try:
                 self = cls(py_func, source_key())

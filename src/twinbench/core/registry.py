@@ -34,8 +34,12 @@ from twinbench.core.errors import TwinbenchError
 T = TypeVar("T")
 
 BUILT_IN = "built-in"
-GROUPS = {"approach": "twinbench.estimators", "detector": "twinbench.detectors", "plant preset": "twinbench.plants",
-          "study": "twinbench.studies"}
+GROUPS = {
+    "approach": "twinbench.estimators",
+    "detector": "twinbench.detectors",
+    "plant preset": "twinbench.plants",
+    "study": "twinbench.studies",
+}
 """Entry-point group of each registry kind (names fixed by issue 13: a contract with plug-in
 packages, not module paths; ``twinbench.studies``: the ``reproduce`` subcommands)."""
 
@@ -79,8 +83,10 @@ def import_object(spec: str, what: str) -> object:
     module_name, _, attr = spec.partition(":")
     try:
         obj: object = importlib.import_module(module_name.strip())
-    except Exception as exc:  # noqa: BLE001 - any import failure of third-party code is reported
-        raise TwinbenchError(f"{what}: cannot import module {module_name.strip()!r}: {type(exc).__name__}: {exc}") from None
+    except Exception as exc:
+        raise TwinbenchError(
+            f"{what}: cannot import module {module_name.strip()!r}: {type(exc).__name__}: {exc}"
+        ) from None
     for part in attr.strip().split("."):
         if not hasattr(obj, part):
             raise TwinbenchError(f"{what}: module {module_name.strip()!r} has no attribute {attr.strip()!r}")
@@ -102,7 +108,7 @@ def call_factory(factory: object, args: tuple[object, ...], what: str) -> object
         return factory(*args)
     except TwinbenchError as exc:
         raise TwinbenchError(f"{what}: {exc}") from None
-    except Exception as exc:  # noqa: BLE001 - third-party code: report, never a traceback
+    except Exception as exc:
         raise TwinbenchError(f"{what}: factory raised {type(exc).__name__}: {exc}") from None
 
 
@@ -156,13 +162,18 @@ class Registry(Generic[T]):
                 entry = self._plugin_entry(ep)
                 key = self._key(ep.name)
                 if key in builtin:
-                    raise TwinbenchError(f"{self.kind} plug-in {ep.name!r} ({entry.origin}): "
-                                         f"the name clashes with a built-in {self.kind}")
+                    raise TwinbenchError(
+                        f"{self.kind} plug-in {ep.name!r} ({entry.origin}): "
+                        f"the name clashes with a built-in {self.kind}"
+                    )
                 if key in found and found[key].origin != entry.origin:
-                    raise TwinbenchError(f"{self.kind} plug-in {ep.name!r}: registered twice "
-                                         f"({found[key].origin}; {entry.origin})")
+                    raise TwinbenchError(
+                        f"{self.kind} plug-in {ep.name!r}: registered twice ({found[key].origin}; {entry.origin})"
+                    )
                 if is_spec(ep.name):
-                    raise TwinbenchError(f"{self.kind} plug-in {ep.name!r} ({entry.origin}): a name may not contain ':'")
+                    raise TwinbenchError(
+                        f"{self.kind} plug-in {ep.name!r} ({entry.origin}): a name may not contain ':'"
+                    )
                 found[key] = entry
             self._scanned = found
         return self._scanned

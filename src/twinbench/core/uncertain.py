@@ -96,6 +96,7 @@ class Uncertain:
     semantics: str
 
     if TYPE_CHECKING:  # arithmetic every semantics implements (declared for the type checker only)
+
         def __add__(self, other: Any) -> Uncertain: ...
         def __sub__(self, other: Any) -> Uncertain: ...
         def __mul__(self, other: Any) -> Uncertain: ...
@@ -396,9 +397,7 @@ def prob_le(a: Uncertain | Crisp, b: Uncertain | Crisp, method: ComparisonMethod
     return UBool(arith.prob_le_arrays(d, s, 0.0))
 
 
-def fuse_arrays(
-    xp: np.ndarray, sp: np.ndarray, xd: np.ndarray, sd: np.ndarray
-) -> tuple[np.ndarray, np.ndarray]:
+def fuse_arrays(xp: np.ndarray, sp: np.ndarray, xd: np.ndarray, sd: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Inverse-variance fusion of two independent estimates (paper, Sec. 4.2), elementwise:
 
     x = (σd² xp + σp² xd) / (σp² + σd²),  σ² = σp² σd² / (σp² + σd²).
@@ -425,9 +424,7 @@ def fuse(physical: Uncertain, digital: Uncertain) -> Uncertain:
     return physical * w + digital * (1.0 - w)
 
 
-def consistency_arrays(
-    xa: np.ndarray, sa: np.ndarray, xb: np.ndarray, sb: np.ndarray, k: float = 2.0
-) -> np.ndarray:
+def consistency_arrays(xa: np.ndarray, sa: np.ndarray, xb: np.ndarray, sb: np.ndarray, k: float = 2.0) -> np.ndarray:
     """Degree of consistency of [xa ± k σa] and [xb ± k σb] (paper, Sec. 4.3, operator ≎),
     elementwise: 1 if one interval contains the other, 0 if they are disjoint (or only touch),
     otherwise |intersection| / |union|. The one definition is :func:`twinbench.core.arith.consistency_degree`.

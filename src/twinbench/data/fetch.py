@@ -20,9 +20,9 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 
-from twinbench.data.recordings import RECORDINGS, KnownRecording
 from twinbench.core.errors import TwinbenchError
 from twinbench.core.writes import clean_leftovers, partial_name
+from twinbench.data.recordings import RECORDINGS, KnownRecording
 
 COMMIT = "2f08c4f6916258582715e6fc705b4c315d55baaa"
 BASE_URL = (
@@ -69,7 +69,10 @@ def url_for(rec: KnownRecording, base_url: str = BASE_URL) -> str:
 
 
 def fetch(
-    name: str, dest: str | Path, base_url: str = BASE_URL, timeout_s: float = 30.0,
+    name: str,
+    dest: str | Path,
+    base_url: str = BASE_URL,
+    timeout_s: float = 30.0,
     recordings: Mapping[str, KnownRecording] = RECORDINGS,
 ) -> Fetched:
     """Download recording ``name`` to ``dest/<folder>/<file>`` and check its pinned SHA-256.
@@ -110,10 +113,14 @@ def fetch(
         except (urllib.error.URLError, OSError) as exc:
             reason = getattr(exc, "reason", exc)
             hint = (
-                f"; {name} is upstream only (no copy ships with the shared data), so it needs the network: "
-                f"fetch it where {url.split('/')[2] if '//' in url else url} is reachable, or put the file "
-                f"(sha256 {rec.sha256}, {rec.size_bytes} bytes) at {target}"
-            ) if rec.upstream_only else ""
+                (
+                    f"; {name} is upstream only (no copy ships with the shared data), so it needs the network: "
+                    f"fetch it where {url.split('/')[2] if '//' in url else url} is reachable, or put the file "
+                    f"(sha256 {rec.sha256}, {rec.size_bytes} bytes) at {target}"
+                )
+                if rec.upstream_only
+                else ""
+            )
             raise TwinbenchError(f"{url}: download failed ({reason}){hint}") from None
         got = h.hexdigest()
         if got != rec.sha256 or size != rec.size_bytes:

@@ -33,10 +33,10 @@ from __future__ import annotations
 
 import csv
 import math
-from dataclasses import dataclass
-from typing import NamedTuple
-from pathlib import Path
 from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 
@@ -141,8 +141,18 @@ class KnownRecording:
         return LAYOUTS[self.layout].describe()
 
 
-def _k(name: str, folder: str, file: str, sha256: str, size: int, layout: str | None, what: str,
-       kind: str = "recording", events: str | None = None, upstream_only: bool = False) -> KnownRecording:
+def _k(
+    name: str,
+    folder: str,
+    file: str,
+    sha256: str,
+    size: int,
+    layout: str | None,
+    what: str,
+    kind: str = "recording",
+    events: str | None = None,
+    upstream_only: bool = False,
+) -> KnownRecording:
     return KnownRecording(name, folder, file, sha256, size, layout, what, kind, events, upstream_only)
 
 
@@ -157,59 +167,170 @@ RECORDINGS: dict[str, KnownRecording] = {
     r.name: r
     for r in (
         # the five names of the first release (contracts), then the rest in UPSTREAM.sha256 order
-        _k("lid-2021", _LID_JAN, "lid_opening_experiment_jan_2021.csv",
-           "b8cc1857a3830ba882175081bb6cc1c3f4f7fce6bc52680e7011ee5a277759e8", 62223, "lid2021",
-           "closed-loop run, lid opened twice (467 rows)", events="lid-2021-events"),
-        _k("lid-2021-events", _LID_JAN, "events.csv",
-           "a91c3213b6fcd69f060a102ef8ea7ace842f0d619035cf7afd97f28250a8d507", 148, None,
-           "lid open/close times of lid-2021 (4 events)", kind="events"),
-        _k("calibration-2023", "20230501_calibration_empty_system", "20230501_calibration_empty_system.csv",
-           "f9a0a4dcc71ba2b5636ab827f43ae6d94cd3d8b64bfb52c363ae48a81dbb14dc", 313839, "cal2023",
-           "heating/cooling for calibration, lid closed (2216 rows, 5 gaps)"),
-        _k("tuning-2020", _TUNING, "exp2_ht20_hg30.csv",
-           "42e96a99f6ee4b3fdd56d34faf14c0256fb2ad16afe341641f48d78ed0237bb4", 144136, "y2020",
-           "bang-bang run, desired 35, lower 30, heating time 30 s, gap 20 (1121 rows)"),
-        _k("ramp-2020", _FAN12, "ramp_up_cool_down.csv",
-           "670b262635fc8388c9431523cd8b3c4a75bbd4bc21fc4b55e56c38ebd6a9a477", 252448, "y2020",
-           "ramp up then cool down (1962 rows)"),
-        _k("uniform-2020", _UNIFORM, "uniform_temperature.csv",
-           "4b8bd793a612f1ac98c644b86af15e48b857b61800b735eddd2bae6626068f90", 58300, "uniform2020",
-           "temperature uniformity test, 12 V fan, step input; all sensors in the box (454 rows)"),
-        _k("uniform-2020-better-fan", _UNIFORM, "uniform_temperature_better_fan.csv",
-           "de55904ec049ca0eaad163dda36897432659be5bacaae5fe145250560513725f", 31218, "uniform2020",
-           "temperature uniformity test, 18 V fan, step input; all sensors in the box (243 rows)"),
-        _k("random-2020", _FAN12, "random_on_off_sequences.csv",
-           "e3818a4ed8f7f30f34369971f5202710111c846394b61dfd824cdda65b27b6e1", 39542, "y2020",
-           "heater switched on/off at random, main set (611 rows)"),
-        _k("random-2020-1", _FAN12, "random_on_off_sequences_1.csv",
-           "cd2606de8da7bf8f1bfe5c596a248cb0326343c56e7b297407855e3d223114c3", 196058, "y2020",
-           "heater switched on/off at random, extended set 1 (1529 rows)"),
-        _k("random-2020-2", _FAN12, "random_on_off_sequences_2.csv",
-           "feac7646265c35117b735568dd9a914f7f9968390379724571b512f1750a8b2a", 65147, "y2020",
-           "heater switched on/off at random, extended set 2 (506 rows)"),
-        _k("semi-random-2020", "20200918_calibration_fan_24V", "semi_random_movement.csv",
-           "5ed02f670a938b9b07a3b5ec0e776fdd0fee1f74849d1eb4c52c4d34dde4982e", 301379, "y2020",
-           "24 V fan, semi-random heater sequence (2348 rows)"),
-        _k("tuning-2020-ht3", _TUNING, "exp1_ht3_hg2.csv",
-           "2c629c44b3bf3b454a4a3ca7b9a92a310e5f2ff7777db3810228a8d8fddb42bf", 126079, "y2020",
-           "bang-bang run, desired 35, lower 30, heating time 3 s, gap 2 (979 rows)"),
-        _k("lid-2021-mar", _LID_MAR, "lid_opening_experiment_mar_2021.csv",
-           "d77e0dd13660c93b00ff0597962007f9e29263980bc6c8479058ffd73a9281d5", 898903, "lid2021",
-           "closed loop, lid opened 7 times, a cup of water added and removed", events="lid-2021-mar-events",
-           upstream_only=True),
-        _k("lid-2021-mar-events", _LID_MAR, "events.csv",
-           "5bd90a17ef631c29d3ee20687803678f0166ec64df2f11b262fcf3d1a01afd37", 753, None,
-           "lid and object events of lid-2021-mar (16 events, time,event,code)", kind="events", upstream_only=True),
-        _k("tempeh-2023", _TEMPEH, "rec_2023-05-01__08_09_06.csv",
-           "1e8258286c3a7e7808809f15b68d9f3d0ab798c69e058d7f601da75dc93dcc8c", 3743020, "cal2023",
-           "tempeh batch, closed loop at 38 C then set to 30 C; gaps from network drops",
-           events="tempeh-2023-events", upstream_only=True),
-        _k("tempeh-2023-events", _TEMPEH, "events.csv",
-           "e5c536e25c69248d44e0cb336b877d0a7eb337a025f3f735ab6765eda45ffd15", 83, None,
-           "set-point change of tempeh-2023 (1 event, time,event,code)", kind="events", upstream_only=True),
-        _k("currents-2023", "20230605_measure_voltage_current", "currents.csv",
-           "647c0537972afbc0c4938857606473e34c9405c169bfb70a387371d53cbd075e", 311, None,
-           "heater current under load, 12.16 V supply (11 rows; not a temperature recording)", kind="currents"),
+        _k(
+            "lid-2021",
+            _LID_JAN,
+            "lid_opening_experiment_jan_2021.csv",
+            "b8cc1857a3830ba882175081bb6cc1c3f4f7fce6bc52680e7011ee5a277759e8",
+            62223,
+            "lid2021",
+            "closed-loop run, lid opened twice (467 rows)",
+            events="lid-2021-events",
+        ),
+        _k(
+            "lid-2021-events",
+            _LID_JAN,
+            "events.csv",
+            "a91c3213b6fcd69f060a102ef8ea7ace842f0d619035cf7afd97f28250a8d507",
+            148,
+            None,
+            "lid open/close times of lid-2021 (4 events)",
+            kind="events",
+        ),
+        _k(
+            "calibration-2023",
+            "20230501_calibration_empty_system",
+            "20230501_calibration_empty_system.csv",
+            "f9a0a4dcc71ba2b5636ab827f43ae6d94cd3d8b64bfb52c363ae48a81dbb14dc",
+            313839,
+            "cal2023",
+            "heating/cooling for calibration, lid closed (2216 rows, 5 gaps)",
+        ),
+        _k(
+            "tuning-2020",
+            _TUNING,
+            "exp2_ht20_hg30.csv",
+            "42e96a99f6ee4b3fdd56d34faf14c0256fb2ad16afe341641f48d78ed0237bb4",
+            144136,
+            "y2020",
+            "bang-bang run, desired 35, lower 30, heating time 30 s, gap 20 (1121 rows)",
+        ),
+        _k(
+            "ramp-2020",
+            _FAN12,
+            "ramp_up_cool_down.csv",
+            "670b262635fc8388c9431523cd8b3c4a75bbd4bc21fc4b55e56c38ebd6a9a477",
+            252448,
+            "y2020",
+            "ramp up then cool down (1962 rows)",
+        ),
+        _k(
+            "uniform-2020",
+            _UNIFORM,
+            "uniform_temperature.csv",
+            "4b8bd793a612f1ac98c644b86af15e48b857b61800b735eddd2bae6626068f90",
+            58300,
+            "uniform2020",
+            "temperature uniformity test, 12 V fan, step input; all sensors in the box (454 rows)",
+        ),
+        _k(
+            "uniform-2020-better-fan",
+            _UNIFORM,
+            "uniform_temperature_better_fan.csv",
+            "de55904ec049ca0eaad163dda36897432659be5bacaae5fe145250560513725f",
+            31218,
+            "uniform2020",
+            "temperature uniformity test, 18 V fan, step input; all sensors in the box (243 rows)",
+        ),
+        _k(
+            "random-2020",
+            _FAN12,
+            "random_on_off_sequences.csv",
+            "e3818a4ed8f7f30f34369971f5202710111c846394b61dfd824cdda65b27b6e1",
+            39542,
+            "y2020",
+            "heater switched on/off at random, main set (611 rows)",
+        ),
+        _k(
+            "random-2020-1",
+            _FAN12,
+            "random_on_off_sequences_1.csv",
+            "cd2606de8da7bf8f1bfe5c596a248cb0326343c56e7b297407855e3d223114c3",
+            196058,
+            "y2020",
+            "heater switched on/off at random, extended set 1 (1529 rows)",
+        ),
+        _k(
+            "random-2020-2",
+            _FAN12,
+            "random_on_off_sequences_2.csv",
+            "feac7646265c35117b735568dd9a914f7f9968390379724571b512f1750a8b2a",
+            65147,
+            "y2020",
+            "heater switched on/off at random, extended set 2 (506 rows)",
+        ),
+        _k(
+            "semi-random-2020",
+            "20200918_calibration_fan_24V",
+            "semi_random_movement.csv",
+            "5ed02f670a938b9b07a3b5ec0e776fdd0fee1f74849d1eb4c52c4d34dde4982e",
+            301379,
+            "y2020",
+            "24 V fan, semi-random heater sequence (2348 rows)",
+        ),
+        _k(
+            "tuning-2020-ht3",
+            _TUNING,
+            "exp1_ht3_hg2.csv",
+            "2c629c44b3bf3b454a4a3ca7b9a92a310e5f2ff7777db3810228a8d8fddb42bf",
+            126079,
+            "y2020",
+            "bang-bang run, desired 35, lower 30, heating time 3 s, gap 2 (979 rows)",
+        ),
+        _k(
+            "lid-2021-mar",
+            _LID_MAR,
+            "lid_opening_experiment_mar_2021.csv",
+            "d77e0dd13660c93b00ff0597962007f9e29263980bc6c8479058ffd73a9281d5",
+            898903,
+            "lid2021",
+            "closed loop, lid opened 7 times, a cup of water added and removed",
+            events="lid-2021-mar-events",
+            upstream_only=True,
+        ),
+        _k(
+            "lid-2021-mar-events",
+            _LID_MAR,
+            "events.csv",
+            "5bd90a17ef631c29d3ee20687803678f0166ec64df2f11b262fcf3d1a01afd37",
+            753,
+            None,
+            "lid and object events of lid-2021-mar (16 events, time,event,code)",
+            kind="events",
+            upstream_only=True,
+        ),
+        _k(
+            "tempeh-2023",
+            _TEMPEH,
+            "rec_2023-05-01__08_09_06.csv",
+            "1e8258286c3a7e7808809f15b68d9f3d0ab798c69e058d7f601da75dc93dcc8c",
+            3743020,
+            "cal2023",
+            "tempeh batch, closed loop at 38 C then set to 30 C; gaps from network drops",
+            events="tempeh-2023-events",
+            upstream_only=True,
+        ),
+        _k(
+            "tempeh-2023-events",
+            _TEMPEH,
+            "events.csv",
+            "e5c536e25c69248d44e0cb336b877d0a7eb337a025f3f735ab6765eda45ffd15",
+            83,
+            None,
+            "set-point change of tempeh-2023 (1 event, time,event,code)",
+            kind="events",
+            upstream_only=True,
+        ),
+        _k(
+            "currents-2023",
+            "20230605_measure_voltage_current",
+            "currents.csv",
+            "647c0537972afbc0c4938857606473e34c9405c169bfb70a387371d53cbd075e",
+            311,
+            None,
+            "heater current under load, 12.16 V supply (11 rows; not a temperature recording)",
+            kind="currents",
+        ),
     )
 }
 """Every CSV of the upstream repository at commit 2f08c4f6916258582715e6fc705b4c315d55baaa,
@@ -314,7 +435,9 @@ def _time_ns(path: Path, row: int, text: str, unit: str) -> int:
     else:
         value = _number(path, row, TIME_COLUMN, t) * 1e9
     if not 0.0 <= value < 2.0**63:
-        raise TwinbenchError(f"{path}: row {row}, column {TIME_COLUMN}: {t!r} is not a time stamp in 1970-2262 ({unit})")
+        raise TwinbenchError(
+            f"{path}: row {row}, column {TIME_COLUMN}: {t!r} is not a time stamp in 1970-2262 ({unit})"
+        )
     return ns if unit == "ns" and ns is not None else int(round(value))
 
 
@@ -366,8 +489,13 @@ def load(
     if not rows:
         raise TwinbenchError(f"{path}: no data rows after the header")
     chosen = _layout_for(path, layout)
-    if (chosen is not None and chosen.room_column is None and room_column is not None and box_columns is None
-            and room_column in chosen.box_columns):
+    if (
+        chosen is not None
+        and chosen.room_column is None
+        and room_column is not None
+        and box_columns is None
+        and room_column in chosen.box_columns
+    ):
         # a room sensor named for a layout that has every sensor in the box: the others are the box
         box_columns = tuple(c for c in chosen.box_columns if c != room_column)
     needed = [TIME_COLUMN, HEATER_COLUMN]
@@ -516,8 +644,11 @@ class Events:
     @property
     def annotations(self) -> tuple[Annotation, ...]:
         """The events that open no window, in file order."""
-        return tuple(Annotation(t, c, x) for t, k, c, x in zip(self.time_s.tolist(), self.kind, self.code, self.text)
-                     if k == "note")
+        return tuple(
+            Annotation(t, c, x)
+            for t, k, c, x in zip(self.time_s.tolist(), self.kind, self.code, self.text)
+            if k == "note"
+        )
 
 
 def _csv_with_header(path: Path) -> tuple[list[str], Iterator[list[str]]]:

@@ -124,10 +124,19 @@ class Detector:
         """:func:`detector_batch` (compiled) on the signals; updates ``state`` in place."""
         alarm = np.zeros(state.count.shape[0], dtype=np.bool_)
         detector_batch(
-            self.kind, self.p1, self.p2, self.n_consecutive, np.ascontiguousarray(signals.prior_x, dtype=float),
-            np.ascontiguousarray(signals.prior_sigma, dtype=float), np.ascontiguousarray(signals.reading, dtype=float),
-            float(signals.sigma_reading), np.ascontiguousarray(signals.innovation_var, dtype=float),
-            state.count, state.g_pos, state.g_neg, alarm,
+            self.kind,
+            self.p1,
+            self.p2,
+            self.n_consecutive,
+            np.ascontiguousarray(signals.prior_x, dtype=float),
+            np.ascontiguousarray(signals.prior_sigma, dtype=float),
+            np.ascontiguousarray(signals.reading, dtype=float),
+            float(signals.sigma_reading),
+            np.ascontiguousarray(signals.innovation_var, dtype=float),
+            state.count,
+            state.g_pos,
+            state.g_neg,
+            alarm,
         )
         return state, alarm
 
@@ -151,13 +160,13 @@ class PluginDetector:
     def init(self, n_runs: int) -> Any:
         try:
             return self.impl.init(n_runs)
-        except Exception as exc:  # noqa: BLE001 - third-party code: one line, no traceback
+        except Exception as exc:
             raise TwinbenchError(f"{self.what}: init raised {type(exc).__name__}: {exc}") from None
 
     def step(self, state: Any, signals: DetectorSignals) -> tuple[Any, np.ndarray]:
         try:
             out = self.impl.step(state, signals)
-        except Exception as exc:  # noqa: BLE001
+        except Exception as exc:
             raise TwinbenchError(f"{self.what}: step raised {type(exc).__name__}: {exc}") from None
         if not isinstance(out, tuple) or len(out) != 2:
             raise TwinbenchError(f"{self.what}: step must return (state, alarm array), got {type(out).__name__}")
@@ -252,9 +261,18 @@ def no_detector() -> Detector:
 
 @njit(cache=True, inline="always", error_model="numpy")
 def detector_tick(
-    kind: int, p1: float, p2: float, n_consecutive: int,
-    prior_x: float, prior_sigma: float, reading: float, sigma_reading: float, innovation_var: float,
-    count: int, g_pos: float, g_neg: float,
+    kind: int,
+    p1: float,
+    p2: float,
+    n_consecutive: int,
+    prior_x: float,
+    prior_sigma: float,
+    reading: float,
+    sigma_reading: float,
+    innovation_var: float,
+    count: int,
+    g_pos: float,
+    g_neg: float,
 ) -> tuple[bool, int, float, float]:
     """One tick of a detector: (alarm now, count, g⁺, g⁻). Non-finite signals count as no evidence."""
     if kind == NONE or not (math.isfinite(prior_x) and math.isfinite(reading)):
@@ -278,15 +296,35 @@ def detector_tick(
 
 @njit(cache=True, error_model="numpy")
 def detector_batch(
-    kind: int, p1: float, p2: float, n_consecutive: int,
-    prior_x: np.ndarray, prior_sigma: np.ndarray, reading: np.ndarray, sigma_reading: float,
-    innovation_var: np.ndarray, count: np.ndarray, g_pos: np.ndarray, g_neg: np.ndarray, alarm: np.ndarray,
+    kind: int,
+    p1: float,
+    p2: float,
+    n_consecutive: int,
+    prior_x: np.ndarray,
+    prior_sigma: np.ndarray,
+    reading: np.ndarray,
+    sigma_reading: float,
+    innovation_var: np.ndarray,
+    count: np.ndarray,
+    g_pos: np.ndarray,
+    g_neg: np.ndarray,
+    alarm: np.ndarray,
 ) -> None:
     """:func:`detector_tick` for every run in place (the tick engine's call; serial: tiny work)."""
     for r in range(prior_x.shape[0]):
         a, c, gp, gn = detector_tick(
-            kind, p1, p2, n_consecutive, prior_x[r], prior_sigma[r], reading[r], sigma_reading,
-            innovation_var[r], count[r], g_pos[r], g_neg[r],
+            kind,
+            p1,
+            p2,
+            n_consecutive,
+            prior_x[r],
+            prior_sigma[r],
+            reading[r],
+            sigma_reading,
+            innovation_var[r],
+            count[r],
+            g_pos[r],
+            g_neg[r],
         )
         alarm[r] = a
         count[r] = c

@@ -36,11 +36,11 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit, prange
 
-from twinbench.engines import harness
-from twinbench.system import plants
 from twinbench.core.arith import fuse_weighted, sensor_read, switch
+from twinbench.engines import harness
 from twinbench.engines.harness import Scenario
 from twinbench.estimators.linear_twin import discretise, incubator_model
+from twinbench.system import plants
 
 N_PARAMS = 6
 
@@ -125,8 +125,15 @@ class ExactOut(NamedTuple):
 
 @njit(cache=True, inline="always", error_model="numpy")
 def _predict(
-    md: ExactModel, h: float, m0: float, m1: float, p00: float, p01: float, p11: float,
-    pxt: np.ndarray, jac: np.ndarray,
+    md: ExactModel,
+    h: float,
+    m0: float,
+    m1: float,
+    p00: float,
+    p01: float,
+    p11: float,
+    pxt: np.ndarray,
+    jac: np.ndarray,
 ) -> tuple[float, float, float, float, float]:
     """The twin over one period, heater h held: J (L4), then (E1) and the mean (L3); updates Pxθ
     in place and returns (m0, m1, p00, p01, p11)."""
@@ -242,8 +249,14 @@ def _run_one(r: int, n_ticks: int, md: ExactModel, rule: ExactRule, uniforms: np
 
 
 def run(
-    scenario: Scenario, n_runs: int, entropy: int, mitigate: bool = True, chunk_runs: int = 20_000,
-    solver: str = "zoh", solver_step_s: float | None = None, schedule: np.ndarray | None = None,
+    scenario: Scenario,
+    n_runs: int,
+    entropy: int,
+    mitigate: bool = True,
+    chunk_runs: int = 20_000,
+    solver: str = "zoh",
+    solver_step_s: float | None = None,
+    schedule: np.ndarray | None = None,
 ) -> ExactResult:
     """MDTS-L (``mitigate``) or UADT-L for ``n_runs`` runs, in chunks of ``chunk_runs``.
 
@@ -264,23 +277,38 @@ def run(
     sched = np.zeros(0) if schedule is None else np.asarray(schedule, dtype=float)
     outs = {k: np.empty(n_runs) for k in ("abs", "sw", "sy", "cov", "sq", "true", "twin", "sig")}
     md = ExactModel(
-        ad_t, bd_t, np.array([p.truth_initial.t_c, p.truth_initial.th_c]), twin_disc.ad, twin_disc.bd,
-        twin_disc.dad, twin_disc.dbd, np.array([tw.t_c, tw.th_c]), np.array([tw.t_sigma_c**2, tw.th_sigma_c**2]),
-        p.twin_sigma.as_array() ** 2, float(p.t_room_c),
+        ad_t,
+        bd_t,
+        np.array([p.truth_initial.t_c, p.truth_initial.th_c]),
+        twin_disc.ad,
+        twin_disc.bd,
+        twin_disc.dad,
+        twin_disc.dbd,
+        np.array([tw.t_c, tw.th_c]),
+        np.array([tw.t_sigma_c**2, tw.th_sigma_c**2]),
+        p.twin_sigma.as_array() ** 2,
+        float(p.t_room_c),
     )
     ctl, sensor = scenario.controller, scenario.sensor
     rule = ExactRule(
-        float(sensor.sigma_c), float(sensor.half_width_c), float(sensor.quantisation_c),
-        float(scenario.reliability_limit_c), bool(mitigate), float(ctl.lower_c), float(ctl.upper_c),
-        float(ctl.confidence), sched,
+        float(sensor.sigma_c),
+        float(sensor.half_width_c),
+        float(sensor.quantisation_c),
+        float(scenario.reliability_limit_c),
+        bool(mitigate),
+        float(ctl.lower_c),
+        float(ctl.upper_c),
+        float(ctl.confidence),
+        sched,
     )
     for start in range(0, n_runs, chunk_runs):
         runs = np.arange(start, min(start + chunk_runs, n_runs))
         u = harness.tick_uniforms(int(entropy), runs, nt, sensor.n_sensors)
         sl = slice(start, start + len(runs))
         _run(nt, md, rule, u, ExactOut(*(outs[k][sl] for k in ("abs", "sw", "sy", "cov", "sq", "true", "twin", "sig"))))
-    return ExactResult(outs["abs"], outs["sw"], outs["sy"], outs["cov"], outs["sq"], outs["true"], outs["twin"],
-                       outs["sig"], nt)
+    return ExactResult(
+        outs["abs"], outs["sw"], outs["sy"], outs["cov"], outs["sq"], outs["true"], outs["twin"], outs["sig"], nt
+    )
 
 
 def timed(scenario: Scenario, n_runs: int, entropy: int, chunk_runs: int) -> tuple[ExactResult, float]:

@@ -19,15 +19,15 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from twinbench.core import arith
-from twinbench.system import controllers
+from twinbench.core.errors import TwinbenchError, require_non_negative, require_positive
 from twinbench.detectors import base as detectors
+from twinbench.detectors.base import AnyDetector, Detector, DetectorSignals
 from twinbench.engines import lockstep
 from twinbench.estimators.approaches import Approach
-from twinbench.system.controllers import BangBang
-from twinbench.detectors.base import AnyDetector, Detector, DetectorSignals
 from twinbench.estimators.base import KnownInputs, TickEstimator, initial_state
+from twinbench.system import controllers
+from twinbench.system.controllers import BangBang
 from twinbench.system.faults import CompiledFaults, Fault, compile_faults, label
-from twinbench.core.errors import TwinbenchError, require_non_negative, require_positive
 from twinbench.system.plants import PlantPreset
 from twinbench.system.sensors import AveragedSensor
 
@@ -185,30 +185,58 @@ def run_paper(
     ticks = tick_uniforms(entropy, runs, nt, sensor.n_sensors)
     tw = p.twin_initial
     plant = lockstep.TruePlant(
-        _tile(p.truth.as_array(), n), _tile([p.truth_initial.t_c, p.truth_initial.th_c], n), cf.change_steps,
-        np.ascontiguousarray(np.broadcast_to(cf.change_params, (n, *cf.change_params.shape))), float(p.t_room_c),
+        _tile(p.truth.as_array(), n),
+        _tile([p.truth_initial.t_c, p.truth_initial.th_c], n),
+        cf.change_steps,
+        np.ascontiguousarray(np.broadcast_to(cf.change_params, (n, *cf.change_params.shape))),
+        float(p.t_room_c),
     )
     twin = lockstep.PaperTwin(
-        _tile(p.twin.as_array(), n), _tile(p.twin_sigma.as_array(), n), _tile([tw.t_c, tw.th_c], n),
-        _tile([tw.t_sigma_c, tw.th_sigma_c], n), bool(p.shared_initial_object),
+        _tile(p.twin.as_array(), n),
+        _tile(p.twin_sigma.as_array(), n),
+        _tile([tw.t_c, tw.th_c], n),
+        _tile([tw.t_sigma_c, tw.th_sigma_c], n),
+        bool(p.shared_initial_object),
         float(p.solver_step_s**2) if scenario.numerical_error else 0.0,
     )
     ctl = scenario.controller
     loop = lockstep.LoopSpec(
-        approach.code, float(p.solver_step_s), scenario.n_steps, scenario.steps_per_tick, float(ctl.lower_c),
-        float(ctl.upper_c), bool(approach.uncertainty_aware), float(ctl.confidence), float(scenario.reliability_limit_c),
+        approach.code,
+        float(p.solver_step_s),
+        scenario.n_steps,
+        scenario.steps_per_tick,
+        float(ctl.lower_c),
+        float(ctl.upper_c),
+        bool(approach.uncertainty_aware),
+        float(ctl.confidence),
+        float(scenario.reliability_limit_c),
     )
     spec = lockstep.DetectorSpec(int(det.kind), float(det.p1), float(det.p2), int(det.n_consecutive))
     pool = 64
     while True:
         sens = lockstep.SensorSpec(
-            float(sensor.half_width_c), float(sensor.quantisation_c), float(sensor.sigma_c), int(cf.bias_step),
-            float(cf.bias_c), int(cf.stuck_step), ticks, event_uniforms(entropy, runs, pool, sensor.n_sensors),
+            float(sensor.half_width_c),
+            float(sensor.quantisation_c),
+            float(sensor.sigma_c),
+            int(cf.bias_step),
+            float(cf.bias_c),
+            int(cf.stuck_step),
+            ticks,
+            event_uniforms(entropy, runs, pool, sensor.n_sensors),
         )
         out = lockstep.LockstepOut(
-            np.empty((n, nt)), np.empty((n, nt)), np.empty((n, nt)), np.zeros((n, nt), dtype=np.int8),
-            np.empty((n, nt)), np.empty((n, nt)), np.zeros((n, nt), dtype=np.int32), np.empty((n, 2)),
-            np.zeros(n, dtype=np.int64), np.empty((n, nt)), np.empty((n, nt)), np.empty(n, dtype=np.int64),
+            np.empty((n, nt)),
+            np.empty((n, nt)),
+            np.empty((n, nt)),
+            np.zeros((n, nt), dtype=np.int8),
+            np.empty((n, nt)),
+            np.empty((n, nt)),
+            np.zeros((n, nt), dtype=np.int32),
+            np.empty((n, 2)),
+            np.zeros(n, dtype=np.int64),
+            np.empty((n, nt)),
+            np.empty((n, nt)),
+            np.empty(n, dtype=np.int64),
         )
         lockstep.run_lockstep(plant, twin, loop, sens, spec, out)
         if out.events_used.max(initial=0) <= pool:
@@ -278,8 +306,15 @@ def run_tick(
     for k in range(nt):
         k0 = 0 if k == 0 else (k - 1) * spt + 1
         lockstep.advance_truth(
-            x, heat, truth, cf.change_steps, change_params, k0, 1 if k == 0 else spt,
-            float(p.t_room_c), float(p.solver_step_s),
+            x,
+            heat,
+            truth,
+            cf.change_steps,
+            change_params,
+            k0,
+            1 if k == 0 else spt,
+            float(p.t_room_c),
+            float(p.solver_step_s),
         )
         step_k = k * spt
         reading = arith.sensor_fault_arrays(
@@ -288,8 +323,13 @@ def run_tick(
         inputs = KnownInputs(heater=heat.copy(), room_c=room.copy())
         state, est = estimator.step(state, reading, inputs, 0.0 if k == 0 else float(p.control_period_s))
         signals = DetectorSignals(
-            tick=k, time_s=float(k * p.control_period_s), reading=reading, sigma_reading=float(sensor.sigma_c),
-            prior_x=est.prior_x, prior_sigma=est.prior_sigma, innovation_var=est.innovation_var,
+            tick=k,
+            time_s=float(k * p.control_period_s),
+            reading=reading,
+            sigma_reading=float(sensor.sigma_c),
+            prior_x=est.prior_x,
+            prior_sigma=est.prior_sigma,
+            innovation_var=est.innovation_var,
         )
         det_state, alarm_now = det.step(det_state, signals)
         fresh = alarm_now & ~alarmed
@@ -377,7 +417,7 @@ def split(trace: Trace, names: list[str]) -> list[Trace]:
         part: dict[str, object] = {}
         for f in dataclasses.fields(Trace):
             v = getattr(trace, f.name)
-            part[f.name] = v[i * n:(i + 1) * n].copy() if isinstance(v, np.ndarray) and f.name != "time_s" else v
+            part[f.name] = v[i * n : (i + 1) * n].copy() if isinstance(v, np.ndarray) and f.name != "time_s" else v
         part["approach"] = name
         out.append(Trace(**part))  # type: ignore[arg-type]
     return out

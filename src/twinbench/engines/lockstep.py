@@ -46,8 +46,16 @@ BLOCK = 8
 
 @njit(cache=True, inline="always", error_model="numpy")
 def _truth_step(
-    t: float, th: float, heat: float, inv_ca: float, gb: float, inv_ch: float, gh: float, p_on: float,
-    t_room: float, dt: float,
+    t: float,
+    th: float,
+    heat: float,
+    inv_ca: float,
+    gb: float,
+    inv_ch: float,
+    gh: float,
+    p_on: float,
+    t_room: float,
+    dt: float,
 ) -> tuple[float, float]:
     """One forward-Euler step of the crisp plant, in the reference's order of operations."""
     pth = gh * (th - t)
@@ -85,8 +93,16 @@ def twin_params(mean: np.ndarray, sigma: np.ndarray) -> TwinParams:
 
 @njit(cache=True, inline="always", error_model="numpy")
 def twin_step_paper(
-    heat: float, mt: float, st: float, mth: float, sth: float, tp: TwinParams,
-    t_room: float, dt: float, numerical_error: float, same_object: bool,
+    heat: float,
+    mt: float,
+    st: float,
+    mth: float,
+    sth: float,
+    tp: TwinParams,
+    t_room: float,
+    dt: float,
+    numerical_error: float,
+    same_object: bool,
 ) -> tuple[float, float, float, float]:
     """One Euler step of the twin in UReal arithmetic (``UncertainPlantModel.doStep``).
 
@@ -123,8 +139,16 @@ def _load_truth(params: np.ndarray) -> tuple[float, float, float, float, float]:
 
 @njit(cache=True, inline="always", error_model="numpy")
 def _advance_run(
-    x: np.ndarray, heat: np.ndarray, truth: np.ndarray, change_steps: np.ndarray, change_params: np.ndarray,
-    k0: int, n_steps: int, t_room: float, dt: float, r: int,
+    x: np.ndarray,
+    heat: np.ndarray,
+    truth: np.ndarray,
+    change_steps: np.ndarray,
+    change_params: np.ndarray,
+    k0: int,
+    n_steps: int,
+    t_room: float,
+    dt: float,
+    r: int,
 ) -> None:
     """Run r of :func:`advance_truth`."""
     n_changes = change_steps.shape[0]
@@ -148,8 +172,15 @@ def _advance_run(
 
 @njit(cache=True, error_model="numpy")
 def _advance_truth_serial(
-    x: np.ndarray, heat: np.ndarray, truth: np.ndarray, change_steps: np.ndarray, change_params: np.ndarray,
-    k0: int, n_steps: int, t_room: float, dt: float,
+    x: np.ndarray,
+    heat: np.ndarray,
+    truth: np.ndarray,
+    change_steps: np.ndarray,
+    change_params: np.ndarray,
+    k0: int,
+    n_steps: int,
+    t_room: float,
+    dt: float,
 ) -> None:
     """Reference: :func:`advance_truth` one run after the other (kept for the tests)."""
     for r in range(x.shape[0]):
@@ -158,8 +189,17 @@ def _advance_truth_serial(
 
 @njit(cache=True, inline="always", error_model="numpy")
 def _advance_block(
-    x: np.ndarray, heat: np.ndarray, truth: np.ndarray, change_steps: np.ndarray, change_params: np.ndarray,
-    k0: int, n_steps: int, t_room: float, dt: float, r0: int, nb: int,
+    x: np.ndarray,
+    heat: np.ndarray,
+    truth: np.ndarray,
+    change_steps: np.ndarray,
+    change_params: np.ndarray,
+    k0: int,
+    n_steps: int,
+    t_room: float,
+    dt: float,
+    r0: int,
+    nb: int,
 ) -> None:
     """Runs r0 .. r0 + nb - 1 of :func:`advance_truth`, interleaved: the same steps as
     :func:`_advance_run` for each run (same parameter changes at the same steps), with the
@@ -194,7 +234,9 @@ def _advance_block(
             stop = min(end, max(change_steps[c], k + 1))
         for _ in range(k, stop):
             for j in range(nb):
-                tt[j], th[j] = _truth_step(tt[j], th[j], hh[j], pr[0, j], pr[1, j], pr[2, j], pr[3, j], pr[4, j], t_room, dt)
+                tt[j], th[j] = _truth_step(
+                    tt[j], th[j], hh[j], pr[0, j], pr[1, j], pr[2, j], pr[3, j], pr[4, j], t_room, dt
+                )
         k = stop
     for j in range(nb):
         x[r0 + j, 0] = tt[j]
@@ -203,24 +245,42 @@ def _advance_block(
 
 @njit(cache=True, error_model="numpy")
 def _advance_truth_blocked(
-    x: np.ndarray, heat: np.ndarray, truth: np.ndarray, change_steps: np.ndarray, change_params: np.ndarray,
-    k0: int, n_steps: int, t_room: float, dt: float,
+    x: np.ndarray,
+    heat: np.ndarray,
+    truth: np.ndarray,
+    change_steps: np.ndarray,
+    change_params: np.ndarray,
+    k0: int,
+    n_steps: int,
+    t_room: float,
+    dt: float,
 ) -> None:
     n = x.shape[0]
     for blk in range((n + BLOCK - 1) // BLOCK):
         r0 = blk * BLOCK
-        _advance_block(x, heat, truth, change_steps, change_params, k0, n_steps, t_room, dt, r0, min(r0 + BLOCK, n) - r0)
+        _advance_block(
+            x, heat, truth, change_steps, change_params, k0, n_steps, t_room, dt, r0, min(r0 + BLOCK, n) - r0
+        )
 
 
 @njit(parallel=True, cache=True, error_model="numpy")
 def _advance_truth_parallel(
-    x: np.ndarray, heat: np.ndarray, truth: np.ndarray, change_steps: np.ndarray, change_params: np.ndarray,
-    k0: int, n_steps: int, t_room: float, dt: float,
+    x: np.ndarray,
+    heat: np.ndarray,
+    truth: np.ndarray,
+    change_steps: np.ndarray,
+    change_params: np.ndarray,
+    k0: int,
+    n_steps: int,
+    t_room: float,
+    dt: float,
 ) -> None:
     n = x.shape[0]
     for blk in prange((n + BLOCK - 1) // BLOCK):
         r0 = blk * BLOCK
-        _advance_block(x, heat, truth, change_steps, change_params, k0, n_steps, t_room, dt, r0, min(r0 + BLOCK, n) - r0)
+        _advance_block(
+            x, heat, truth, change_steps, change_params, k0, n_steps, t_room, dt, r0, min(r0 + BLOCK, n) - r0
+        )
 
 
 PARALLEL_MIN_RUN_STEPS = 20_000_000
@@ -375,10 +435,22 @@ class _Block(NamedTuple):
 def _new_block(r0: int, nb: int, plant: TruePlant, twin: PaperTwin) -> _Block:
     """Allocate a block and load its runs' initial states and parameters."""
     b = _Block(
-        np.empty(nb), np.empty(nb), np.empty(nb), np.empty(nb), np.empty(nb), np.empty(nb), np.zeros(nb),
-        np.zeros(nb, dtype=np.bool_), np.zeros(nb, dtype=np.int64), np.full(nb, np.nan),
-        np.zeros(nb, dtype=np.int64), np.zeros(nb), np.zeros(nb), np.zeros(nb, dtype=np.bool_),
-        np.empty((5, nb)), np.empty((10, nb)),
+        np.empty(nb),
+        np.empty(nb),
+        np.empty(nb),
+        np.empty(nb),
+        np.empty(nb),
+        np.empty(nb),
+        np.zeros(nb),
+        np.zeros(nb, dtype=np.bool_),
+        np.zeros(nb, dtype=np.int64),
+        np.full(nb, np.nan),
+        np.zeros(nb, dtype=np.int64),
+        np.zeros(nb),
+        np.zeros(nb),
+        np.zeros(nb, dtype=np.bool_),
+        np.empty((5, nb)),
+        np.empty((10, nb)),
     )
     for j in range(nb):
         r = r0 + j
@@ -402,7 +474,9 @@ def _set_truth(truth: np.ndarray, j: int, params: np.ndarray) -> None:
 
 @njit(cache=True, inline="always", error_model="numpy")
 def _twin_of(tw: np.ndarray, j: int) -> TwinParams:
-    return TwinParams(tw[0, j], tw[1, j], tw[2, j], tw[3, j], tw[4, j], tw[5, j], tw[6, j], tw[7, j], tw[8, j], tw[9, j])
+    return TwinParams(
+        tw[0, j], tw[1, j], tw[2, j], tw[3, j], tw[4, j], tw[5, j], tw[6, j], tw[7, j], tw[8, j], tw[9, j]
+    )
 
 
 @njit(cache=True, inline="always", error_model="numpy")
@@ -428,8 +502,19 @@ def _measure(j: int, r: int, k: int, n: int, tick: bool, b: _Block, sensor: Sens
 
 @njit(cache=True, inline="always", error_model="numpy")
 def _tick_run(
-    j: int, r: int, k: int, n: int, tick: bool, mitigating: bool, reset: bool, twin_on: bool,
-    b: _Block, loop: LoopSpec, sensor: SensorSpec, det: DetectorSpec, out: LockstepOut,
+    j: int,
+    r: int,
+    k: int,
+    n: int,
+    tick: bool,
+    mitigating: bool,
+    reset: bool,
+    twin_on: bool,
+    b: _Block,
+    loop: LoopSpec,
+    sensor: SensorSpec,
+    det: DetectorSpec,
+    out: LockstepOut,
 ) -> None:
     """Step 3 and 4 of the module docstring for run r = r0 + j at step k (tick n if ``tick``)."""
     reading, err = _measure(j, r, k, n, tick, b, sensor)
@@ -451,10 +536,18 @@ def _tick_run(
             px, ps = fx, fs
         if not b.alarmed[j]:
             a, b.det_count[j], b.det_gp[j], b.det_gn[j] = detector_tick(
-                det.kind, det.p1, det.p2, det.n_consecutive,
-                b.mt[j] if twin_on else np.nan, b.st[j], reading, sensor.sigma,
+                det.kind,
+                det.p1,
+                det.p2,
+                det.n_consecutive,
+                b.mt[j] if twin_on else np.nan,
+                b.st[j],
+                reading,
+                sensor.sigma,
                 b.st[j] * b.st[j] + sensor.sigma * sensor.sigma,
-                b.det_count[j], b.det_gp[j], b.det_gn[j],
+                b.det_count[j],
+                b.det_gp[j],
+                b.det_gn[j],
             )
             if a:
                 b.alarmed[j] = True
@@ -488,15 +581,27 @@ def _tick_run(
 
 @njit(cache=True, error_model="numpy")
 def _run_block(
-    r0: int, nb: int, plant: TruePlant, twin: PaperTwin, loop: LoopSpec, sensor: SensorSpec,
-    det: DetectorSpec, out: LockstepOut,
+    r0: int,
+    nb: int,
+    plant: TruePlant,
+    twin: PaperTwin,
+    loop: LoopSpec,
+    sensor: SensorSpec,
+    det: DetectorSpec,
+    out: LockstepOut,
 ) -> None:
     """Runs r0 .. r0 + nb - 1 of :func:`run_lockstep` (the hot loop: steps 0-2 for every run of
     the block, then the per-run tick work only on ticks and MDTS resets)."""
     approach = loop.approach
     twin_on = approach == UADT or approach == MDTS
     n_changes = plant.change_steps.shape[0]
-    t_room, dt, ne, limit, spt = plant.t_room, loop.dt, twin.numerical_error, loop.reliability_limit, loop.steps_per_tick
+    t_room, dt, ne, limit, spt = (
+        plant.t_room,
+        loop.dt,
+        twin.numerical_error,
+        loop.reliability_limit,
+        loop.steps_per_tick,
+    )
     b = _new_block(r0, nb, plant, twin)
     tt, th, mt, mth, st, sth, heat, tr, tw = b.tt, b.th, b.mt, b.mth, b.st, b.sth, b.heat, b.truth, b.twin
     for j in range(nb):
@@ -510,7 +615,9 @@ def _run_block(
             c += 1
         # 1. true plant, one Euler step
         for j in range(nb):
-            tt[j], th[j] = _truth_step(tt[j], th[j], heat[j], tr[0, j], tr[1, j], tr[2, j], tr[3, j], tr[4, j], t_room, dt)
+            tt[j], th[j] = _truth_step(
+                tt[j], th[j], heat[j], tr[0, j], tr[1, j], tr[2, j], tr[3, j], tr[4, j], t_room, dt
+            )
         # 2. the twin, one Euler step in UReal arithmetic
         if twin_on and twin.shared_initial and k == 0:
             for j in range(nb):

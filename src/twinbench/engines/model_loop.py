@@ -35,10 +35,9 @@ from numba import njit
 
 from twinbench.core import arith
 from twinbench.core.arith import fuse, sensor_fault, sensor_read, switch, u_add, u_div
-from twinbench.detectors.base import detector_tick
 from twinbench.core.errors import TwinbenchError
 from twinbench.detectors import base as detectors
-from twinbench.detectors.base import AnyDetector, DetectorSignals
+from twinbench.detectors.base import AnyDetector, DetectorSignals, detector_tick
 from twinbench.engines import lockstep
 from twinbench.engines.harness import Trace, estimator_streams, event_uniforms, tick_uniforms
 from twinbench.estimators.base import PlantInputs, TickEstimator, initial_state
@@ -72,7 +71,9 @@ class ModelScenario:
         if self.fault is not None:
             self.model.fault(self.fault)
             if not 0.0 <= self.fault_start_s < self.duration_s:
-                raise TwinbenchError(f"fault_start_s={self.fault_start_s:g} is not inside the run (0, {self.duration_s:g})")
+                raise TwinbenchError(
+                    f"fault_start_s={self.fault_start_s:g} is not inside the run (0, {self.duration_s:g})"
+                )
 
     @property
     def n_steps(self) -> int:
@@ -100,8 +101,13 @@ class ModelScenario:
 
 def default_scenario(model: PlantModel, fault: str | None = None) -> ModelScenario:
     """The model's own run length and limit; a fault at the model's ``fault_time_s``."""
-    return ModelScenario(model, model.duration_s, model.reliability_limit, fault=fault,
-                         fault_start_s=model.fault_time_s if fault else 0.0)
+    return ModelScenario(
+        model,
+        model.duration_s,
+        model.reliability_limit,
+        fault=fault,
+        fault_start_s=model.fault_time_s if fault else 0.0,
+    )
 
 
 class TruthSpec(NamedTuple):
@@ -167,8 +173,20 @@ def _sensor_steps(sc: ModelScenario) -> tuple[int, float, int]:
 
 @njit(cache=True, error_model="numpy")
 def _advance_paper(  # type: ignore[no-untyped-def]
-    f, fu, x: np.ndarray, cmd: np.ndarray, truth: TruthSpec, tm: np.ndarray, ts: np.ndarray, twin: PaperSpec,
-    mitigating: np.ndarray, k0: int, n_steps: int, h: float, last_reading: np.ndarray, events: np.ndarray,
+    f,
+    fu,
+    x: np.ndarray,
+    cmd: np.ndarray,
+    truth: TruthSpec,
+    tm: np.ndarray,
+    ts: np.ndarray,
+    twin: PaperSpec,
+    mitigating: np.ndarray,
+    k0: int,
+    n_steps: int,
+    h: float,
+    last_reading: np.ndarray,
+    events: np.ndarray,
     resets: np.ndarray,
 ) -> None:
     """Truth and paper twin of every run over steps k0 .. k0 + n_steps − 1, MDTS resets between ticks.
@@ -250,8 +268,17 @@ class PaperOut(NamedTuple):
 
 @njit(cache=True, error_model="numpy")
 def _paper_kernel(  # type: ignore[no-untyped-def]
-    f, fu, x0: np.ndarray, truth: TruthSpec, tx0: np.ndarray, ts0: np.ndarray, twin: PaperSpec, loop: PaperLoop,
-    tick_u: np.ndarray, det: lockstep.DetectorSpec, out: PaperOut,
+    f,
+    fu,
+    x0: np.ndarray,
+    truth: TruthSpec,
+    tx0: np.ndarray,
+    ts0: np.ndarray,
+    twin: PaperSpec,
+    loop: PaperLoop,
+    tick_u: np.ndarray,
+    det: lockstep.DetectorSpec,
+    out: PaperOut,
 ) -> None:
     """The whole closed loop of a paper code, compiled (steps 1-5 of the module docstring, every
     solver step of every run): the lock-step semantics of :mod:`twinbench.engines.lockstep` for
@@ -322,8 +349,18 @@ def _paper_kernel(  # type: ignore[no-untyped-def]
                     px, ps = fx, fs
                 if not alarmed:
                     a, count, gp, gn = detector_tick(
-                        det.kind, det.p1, det.p2, det.n_consecutive, tm[meas] if twin_on else np.nan, ts[meas], y,
-                        twin.sigma_reading, ts[meas] * ts[meas] + twin.sigma_reading * twin.sigma_reading, count, gp, gn,
+                        det.kind,
+                        det.p1,
+                        det.p2,
+                        det.n_consecutive,
+                        tm[meas] if twin_on else np.nan,
+                        ts[meas],
+                        y,
+                        twin.sigma_reading,
+                        ts[meas] * ts[meas] + twin.sigma_reading * twin.sigma_reading,
+                        count,
+                        gp,
+                        gn,
                     )
                     if a:
                         alarmed = True
@@ -332,7 +369,9 @@ def _paper_kernel(  # type: ignore[no-untyped-def]
                             px, ps = tm[meas], ts[meas]
                             mitigating = False
                             reset = False
-                raising = False if alarmed else switch(raising, px, ps, loop.lower, loop.upper, loop.aware, loop.confidence)
+                raising = (
+                    False if alarmed else switch(raising, px, ps, loop.lower, loop.upper, loop.aware, loop.confidence)
+                )
                 cmd = 1.0 if (raising == loop.command_raises) else 0.0
                 out.true_x[r, kt] = xr[meas]
                 out.reading[r, kt] = y
@@ -356,8 +395,14 @@ def _paper_kernel(  # type: ignore[no-untyped-def]
 
 
 def _run_paper(
-    sc: ModelScenario, name: str, code: int, runs: np.ndarray, entropy: int, detector: AnyDetector | None,
-    aware: bool, pool: int,
+    sc: ModelScenario,
+    name: str,
+    code: int,
+    runs: np.ndarray,
+    entropy: int,
+    detector: AnyDetector | None,
+    aware: bool,
+    pool: int,
 ) -> tuple[Trace, int]:
     """A paper code through :func:`_paper_kernel` (built-in detectors only, as the incubator's kernel)."""
     from twinbench.detectors.base import Detector
@@ -373,28 +418,73 @@ def _run_paper(
     sensor, sr = m.sensor, m.sigma_reading
     bias_step, bias_c, stuck_step = _sensor_steps(sc)
     spec = PaperSpec(
-        np.ascontiguousarray(np.tile(m.twin_params(), (n, 1))), np.ascontiguousarray(np.tile(m.twin_sigmas(), (n, 1))),
-        float(m.solver_step_s**2) if sc.numerical_error else 0.0, code == lockstep.MDTS, float(sc.reliability_limit),
-        m.measured, sr, float(sensor.half_width_c), float(sensor.quantisation_c), bias_step, bias_c, stuck_step,
+        np.ascontiguousarray(np.tile(m.twin_params(), (n, 1))),
+        np.ascontiguousarray(np.tile(m.twin_sigmas(), (n, 1))),
+        float(m.solver_step_s**2) if sc.numerical_error else 0.0,
+        code == lockstep.MDTS,
+        float(sc.reliability_limit),
+        m.measured,
+        sr,
+        float(sensor.half_width_c),
+        float(sensor.quantisation_c),
+        bias_step,
+        bias_c,
+        stuck_step,
         event_uniforms(entropy, runs, pool, sensor.n_sensors),
     )
-    loop = PaperLoop(int(code), sc.n_steps, m.steps_per_tick, float(m.solver_step_s), float(m.lower), float(m.upper),
-                     bool(aware), float(m.confidence), bool(m.command_raises))
-    out = PaperOut(*(np.full((n, nt), np.nan) for _ in range(7)), np.zeros((n, nt), dtype=np.int8),
-                   np.zeros((n, nt), dtype=np.int64), np.full(n, -1, dtype=np.int64), np.full((n, m.n_x), np.nan),
-                   np.zeros(n, dtype=np.int64))
-    tile = lambda v: np.ascontiguousarray(np.tile(np.asarray(v, dtype=float), (n, 1)))  # noqa: E731
-    _paper_kernel(m.derivative, m.derivative_ureal, tile(m.truth_x0), _schedule(sc, n), tile(m.twin_x0),
-                  tile(m.twin_x0_sigma), spec, loop, tick_uniforms(entropy, runs, nt, sensor.n_sensors),
-                  lockstep.DetectorSpec(int(det.kind), float(det.p1), float(det.p2), int(det.n_consecutive)), out)
+    loop = PaperLoop(
+        int(code),
+        sc.n_steps,
+        m.steps_per_tick,
+        float(m.solver_step_s),
+        float(m.lower),
+        float(m.upper),
+        bool(aware),
+        float(m.confidence),
+        bool(m.command_raises),
+    )
+    out = PaperOut(
+        *(np.full((n, nt), np.nan) for _ in range(7)),
+        np.zeros((n, nt), dtype=np.int8),
+        np.zeros((n, nt), dtype=np.int64),
+        np.full(n, -1, dtype=np.int64),
+        np.full((n, m.n_x), np.nan),
+        np.zeros(n, dtype=np.int64),
+    )
+    tile = lambda v: np.ascontiguousarray(np.tile(np.asarray(v, dtype=float), (n, 1)))
+    _paper_kernel(
+        m.derivative,
+        m.derivative_ureal,
+        tile(m.truth_x0),
+        _schedule(sc, n),
+        tile(m.twin_x0),
+        tile(m.twin_x0_sigma),
+        spec,
+        loop,
+        tick_uniforms(entropy, runs, nt, sensor.n_sensors),
+        lockstep.DetectorSpec(int(det.kind), float(det.p1), float(det.p2), int(det.n_consecutive)),
+        out,
+    )
     twin_on = code in (lockstep.UADT, lockstep.MDTS)
     uses_reading = code in (lockstep.PT, lockstep.UAPT, lockstep.MDTS)
     trace = Trace(
-        approach=name, time_s=sc.tick_times_s, true_t=out.true_x, perceived_t=out.perceived, perceived_sigma=out.sigma,
-        command=out.command, sigma_reading=np.full((n, nt), sr if uses_reading else np.nan), sigma_model=out.model_sigma,
-        sigma_fused=out.fused, syncs=out.syncs, final_twin_sigma=out.final_sigma, reading=out.reading, model_t=out.model,
-        innovation_var=out.model_sigma**2 + sr**2 if twin_on else np.full((n, nt), np.nan), alarm_tick=out.alarm_tick,
-        detector=det.name, fault=sc.label,
+        approach=name,
+        time_s=sc.tick_times_s,
+        true_t=out.true_x,
+        perceived_t=out.perceived,
+        perceived_sigma=out.sigma,
+        command=out.command,
+        sigma_reading=np.full((n, nt), sr if uses_reading else np.nan),
+        sigma_model=out.model_sigma,
+        sigma_fused=out.fused,
+        syncs=out.syncs,
+        final_twin_sigma=out.final_sigma,
+        reading=out.reading,
+        model_t=out.model,
+        innovation_var=out.model_sigma**2 + sr**2 if twin_on else np.full((n, nt), np.nan),
+        alarm_tick=out.alarm_tick,
+        detector=det.name,
+        fault=sc.label,
     )
     return trace, int(out.events_used.max(initial=0))
 
@@ -413,13 +503,23 @@ class _Outputs(NamedTuple):
 
 
 def _outputs(n: int, nt: int) -> _Outputs:
-    return _Outputs(*(np.full((n, nt), np.nan) for _ in range(8)), np.zeros((n, nt), dtype=np.int8),
-                    np.zeros((n, nt), dtype=np.int64))
+    return _Outputs(
+        *(np.full((n, nt), np.nan) for _ in range(8)),
+        np.zeros((n, nt), dtype=np.int8),
+        np.zeros((n, nt), dtype=np.int64),
+    )
 
 
 def run_model(
-    sc: ModelScenario, name: str, code: int | None, estimator: TickEstimator | None, runs: np.ndarray, entropy: int,
-    detector: AnyDetector | None = None, aware: bool = False, stepwise: bool = False,
+    sc: ModelScenario,
+    name: str,
+    code: int | None,
+    estimator: TickEstimator | None,
+    runs: np.ndarray,
+    entropy: int,
+    detector: AnyDetector | None = None,
+    aware: bool = False,
+    stepwise: bool = False,
 ) -> Trace:
     """The given runs of one approach on ``sc``: a paper code (GT, PT, UAPT, UADT, MDTS) or an estimator.
 
@@ -442,9 +542,16 @@ def run_model(
         pool = 2 * used
 
 
-def _run(  # noqa: C901 - one tick loop; the steps are the module docstring's 1-5
-    sc: ModelScenario, name: str, code: int | None, estimator: TickEstimator | None, runs: np.ndarray, entropy: int,
-    detector: AnyDetector | None, aware: bool, pool: int,
+def _run(
+    sc: ModelScenario,
+    name: str,
+    code: int | None,
+    estimator: TickEstimator | None,
+    runs: np.ndarray,
+    entropy: int,
+    detector: AnyDetector | None,
+    aware: bool,
+    pool: int,
 ) -> tuple[Trace, int]:
     m = sc.model
     det = detectors.no_detector() if detector is None else detector
@@ -457,9 +564,18 @@ def _run(  # noqa: C901 - one tick loop; the steps are the module docstring's 1-
     twin_on = code in (lockstep.UADT, lockstep.MDTS)
     if paper:
         spec = PaperSpec(
-            np.ascontiguousarray(np.tile(m.twin_params(), (n, 1))), np.ascontiguousarray(np.tile(m.twin_sigmas(), (n, 1))),
-            float(h * h) if sc.numerical_error else 0.0, code == lockstep.MDTS, float(sc.reliability_limit), meas,
-            sr, float(sensor.half_width_c), float(sensor.quantisation_c), bias_step, bias_c, stuck_step,
+            np.ascontiguousarray(np.tile(m.twin_params(), (n, 1))),
+            np.ascontiguousarray(np.tile(m.twin_sigmas(), (n, 1))),
+            float(h * h) if sc.numerical_error else 0.0,
+            code == lockstep.MDTS,
+            float(sc.reliability_limit),
+            meas,
+            sr,
+            float(sensor.half_width_c),
+            float(sensor.quantisation_c),
+            bias_step,
+            bias_c,
+            stuck_step,
             event_uniforms(entropy, runs, pool, sensor.n_sensors),
         )
         tm = np.ascontiguousarray(np.tile(np.asarray(m.twin_x0, dtype=float), (n, 1)))
@@ -482,14 +598,40 @@ def _run(  # noqa: C901 - one tick loop; the steps are the module docstring's 1-
         k0, steps = (0, 1) if k == 0 else ((k - 1) * spt + 1, spt)
         resets[:] = 0
         if paper:
-            _advance_paper(m.derivative, m.derivative_ureal, x, cmd, truth, tm, ts, spec, ~alarmed & spec.mdts,
-                           k0, steps, h, last_reading, events, resets)
+            _advance_paper(
+                m.derivative,
+                m.derivative_ureal,
+                x,
+                cmd,
+                truth,
+                tm,
+                ts,
+                spec,
+                ~alarmed & spec.mdts,
+                k0,
+                steps,
+                h,
+                last_reading,
+                events,
+                resets,
+            )
             if k > 0:  # between-tick resets count at the tick before them (k // steps_per_tick, as lockstep)
                 out.syncs[:, k - 1] += resets
             resets[:] = 0
         else:
-            advance_truth_rows(m.derivative, x, cmd, truth.theta, truth.change_steps, truth.change_params,
-                               truth.stuck_step, truth.stuck_cmd, k0, steps, h)
+            advance_truth_rows(
+                m.derivative,
+                x,
+                cmd,
+                truth.theta,
+                truth.change_steps,
+                truth.change_params,
+                truth.stuck_step,
+                truth.stuck_cmd,
+                k0,
+                steps,
+                h,
+            )
         step_k = k * spt
         raw = sensor.read(x[:, meas], ticks[:, k])
         reading = arith.sensor_fault_arrays(raw, step_k, bias_step, bias_c, stuck_step, last_reading)
@@ -497,12 +639,23 @@ def _run(  # noqa: C901 - one tick loop; the steps are the module docstring's 1-
             prior_x = tm[:, meas].copy() if twin_on else np.full(n, np.nan)
             prior_s = ts[:, meas].copy() if twin_on else np.full(n, np.nan)
             innov = prior_s**2 + sr**2
-            fx, fs = arith.fuse_arrays(reading, np.full(n, sr), tm[:, meas], ts[:, meas]) if twin_on else (prior_x, prior_s)
+            fx, fs = (
+                arith.fuse_arrays(reading, np.full(n, sr), tm[:, meas], ts[:, meas]) if twin_on else (prior_x, prior_s)
+            )
         else:
-            state, est = estimator.step(state, reading, PlantInputs(command=cmd.copy()), 0.0 if k == 0 else float(m.control_period_s))  # type: ignore[union-attr]
+            state, est = estimator.step(
+                state, reading, PlantInputs(command=cmd.copy()), 0.0 if k == 0 else float(m.control_period_s)
+            )  # type: ignore[union-attr]
             prior_x, prior_s, innov = est.prior_x, est.prior_sigma, est.innovation_var
-        signals = DetectorSignals(tick=k, time_s=float(k * m.control_period_s), reading=reading, sigma_reading=sr,
-                                  prior_x=prior_x, prior_sigma=prior_s, innovation_var=innov)
+        signals = DetectorSignals(
+            tick=k,
+            time_s=float(k * m.control_period_s),
+            reading=reading,
+            sigma_reading=sr,
+            prior_x=prior_x,
+            prior_sigma=prior_s,
+            innovation_var=innov,
+        )
         det_state, alarm_now = det.step(det_state, signals)
         fresh = alarm_now & ~alarmed
         alarm_tick[fresh] = k
@@ -531,17 +684,39 @@ def _run(  # noqa: C901 - one tick loop; the steps are the module docstring's 1-
         out.syncs[:, k] = resets
     final = ts.copy() if twin_on else np.full((n, m.n_x), np.nan)
     trace = Trace(
-        approach=name, time_s=sc.tick_times_s, true_t=out.true_x, perceived_t=out.perceived, perceived_sigma=out.sigma,
-        command=out.command, sigma_reading=np.full((n, nt), sr if (not paper or code in (lockstep.UAPT, lockstep.MDTS, lockstep.PT)) else np.nan),
-        sigma_model=out.model_sigma, sigma_fused=out.fused, syncs=out.syncs, final_twin_sigma=final, reading=out.reading,
-        model_t=out.model, innovation_var=out.innovation_var, alarm_tick=alarm_tick, detector=det.name, fault=sc.label,
+        approach=name,
+        time_s=sc.tick_times_s,
+        true_t=out.true_x,
+        perceived_t=out.perceived,
+        perceived_sigma=out.sigma,
+        command=out.command,
+        sigma_reading=np.full(
+            (n, nt), sr if (not paper or code in (lockstep.UAPT, lockstep.MDTS, lockstep.PT)) else np.nan
+        ),
+        sigma_model=out.model_sigma,
+        sigma_fused=out.fused,
+        syncs=out.syncs,
+        final_twin_sigma=final,
+        reading=out.reading,
+        model_t=out.model,
+        innovation_var=out.innovation_var,
+        alarm_tick=alarm_tick,
+        detector=det.name,
+        fault=sc.label,
     )
     return trace, int(events.max(initial=0))
 
 
 def _paper_perceived(
-    code: int, true_m: np.ndarray, reading: np.ndarray, sr: float, tx: np.ndarray, ts: np.ndarray,
-    fx: np.ndarray, fs: np.ndarray, alarmed: np.ndarray,
+    code: int,
+    true_m: np.ndarray,
+    reading: np.ndarray,
+    sr: float,
+    tx: np.ndarray,
+    ts: np.ndarray,
+    fx: np.ndarray,
+    fs: np.ndarray,
+    alarmed: np.ndarray,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Step 3 for a paper code: (perceived, σ, fused σ or NaN)."""
     n = reading.shape[0]
@@ -558,8 +733,15 @@ def _paper_perceived(
 
 
 def _tick_reset(
-    reset: np.ndarray, tm: np.ndarray, ts: np.ndarray, x: np.ndarray, err: np.ndarray, fx: np.ndarray, fs: np.ndarray,
-    meas: int, sr: float,
+    reset: np.ndarray,
+    tm: np.ndarray,
+    ts: np.ndarray,
+    x: np.ndarray,
+    err: np.ndarray,
+    fx: np.ndarray,
+    fs: np.ndarray,
+    meas: int,
+    sr: float,
 ) -> None:
     """MDTS's reset at a tick for the runs ``reset`` (the rule of :func:`_advance_paper`), in place."""
     if not reset.any():
@@ -578,7 +760,6 @@ def model_work(sc: ModelScenario, n_runs: int) -> int:
     return int(n_runs) * sc.n_steps
 
 
-
 def run(sc: ModelScenario, approach: Approach, n_runs: int, entropy: int, detector: AnyDetector | None = None) -> Trace:
     """All ``n_runs`` runs of a registered approach on a plant model (one-line error if it does not apply)."""
     from twinbench.engines.harness import check_runs
@@ -587,5 +768,7 @@ def run(sc: ModelScenario, approach: Approach, n_runs: int, entropy: int, detect
     if detector is not None and getattr(detector, "kind", None) != detectors.NONE and not approach.uses_twin:
         raise TwinbenchError(f"approach {approach.name} has no model for detector {detector.name} to watch")
     if approach.code is not None:
-        return run_model(sc, approach.name, approach.code, None, runs, int(entropy), detector, approach.uncertainty_aware)
+        return run_model(
+            sc, approach.name, approach.code, None, runs, int(entropy), detector, approach.uncertainty_aware
+        )
     return run_model(sc, approach.name, None, approach.make_model_estimator(sc.model), runs, int(entropy), detector)

@@ -3,27 +3,27 @@ re-exported here), the approach registry (:mod:`~twinbench.estimators.approaches
 twin (:mod:`~twinbench.estimators.linear_twin`)."""
 
 from twinbench.estimators.base import (  # the public API of this role, importable as twinbench.estimators
+    ESTIMATE_FIELDS,
     KnownInputs,
-    heater_of,
+    PluginEstimator,
+    ReadingEstimator,
+    Resyncable,
     TickEstimate,
     TickEstimator,
-    Resyncable,
-    ESTIMATE_FIELDS,
-    PluginEstimator,
-    out_state_estimate,
     check_estimator,
-    ReadingEstimator,
+    heater_of,
+    out_state_estimate,
 )
 
 __all__ = [
+    "ESTIMATE_FIELDS",
     "KnownInputs",
-    "heater_of",
+    "PluginEstimator",
+    "ReadingEstimator",
+    "Resyncable",
     "TickEstimate",
     "TickEstimator",
-    "Resyncable",
-    "ESTIMATE_FIELDS",
-    "PluginEstimator",
-    "out_state_estimate",
     "check_estimator",
-    "ReadingEstimator",
+    "heater_of",
+    "out_state_estimate",
 ]

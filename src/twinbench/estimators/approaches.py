@@ -19,13 +19,13 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
-from twinbench.engines import lockstep
 from twinbench.core import registry
 from twinbench.core.errors import TwinbenchError
+from twinbench.engines import lockstep
 
 if TYPE_CHECKING:
-    from twinbench.estimators.base import TickEstimator
     from twinbench.engines.harness import Scenario
+    from twinbench.estimators.base import TickEstimator
     from twinbench.system.model import PlantModel
 
 Factory = Callable[["Scenario"], "TickEstimator"]
@@ -55,7 +55,7 @@ class Approach:
     lazily) or, for a plug-in, the function itself; None for a lock-step approach."""
     origin: str = registry.BUILT_IN
     """``"built-in"``, or how the plug-in was found (entry point / "module:factory" string)."""
-    model_factory: str | Callable[["PlantModel"], "TickEstimator"] | None = None
+    model_factory: str | Callable[[PlantModel], TickEstimator] | None = None
     """Builds the per-tick estimator for a generic plant model (:mod:`twinbench.system.model`:
     water-tank, three-tank, plug-in plants); None: the approach is written for the incubator only.
     A lock-step approach (``code``) runs on every plant through :mod:`twinbench.engines.model_loop`."""
@@ -82,7 +82,11 @@ class Approach:
             assert isinstance(self.model_factory, str)
             return registry.import_object(self.model_factory, f"approach {self.name}")(model)  # type: ignore[operator, no-any-return]
         what = registry.plugin_what("approach", self.name, self.origin)
-        factory = registry.import_object(self.model_factory, what) if isinstance(self.model_factory, str) else self.model_factory
+        factory = (
+            registry.import_object(self.model_factory, what)
+            if isinstance(self.model_factory, str)
+            else self.model_factory
+        )
         est = check_estimator(registry.call_factory(factory, (model,), what), what)
         return PluginEstimator(self.name, est, what)  # type: ignore[return-value]
 
@@ -105,98 +109,190 @@ APPROACHES: dict[str, Approach] = {
     a.name: a
     for a in (
         Approach(
-            "GT", "ground truth: the true box temperature, perfect sensing, classical controller",
-            "a perfect sensor (unreachable; the reference line)", lockstep.GT, False, False, False,
+            "GT",
+            "ground truth: the true box temperature, perfect sensing, classical controller",
+            "a perfect sensor (unreachable; the reference line)",
+            lockstep.GT,
+            False,
+            False,
+            False,
         ),
         Approach(
-            "PT", "physical twin: the noisy averaged reading, its σ ignored, classical controller",
-            "nothing about noise", lockstep.PT, False, True, False,
+            "PT",
+            "physical twin: the noisy averaged reading, its σ ignored, classical controller",
+            "nothing about noise",
+            lockstep.PT,
+            False,
+            True,
+            False,
         ),
         Approach(
-            "UAPT", "uncertainty-aware physical twin: the reading ± σ_reading, uncertainty-aware controller",
-            "sensor errors independent, σ known", lockstep.UAPT, True, True, False,
+            "UAPT",
+            "uncertainty-aware physical twin: the reading ± σ_reading, uncertainty-aware controller",
+            "sensor errors independent, σ known",
+            lockstep.UAPT,
+            True,
+            True,
+            False,
         ),
         Approach(
-            "UADT", "uncertainty-aware digital twin: the model stepped with uncertain parameters, its σ grows",
-            "the model is right up to its parameter σ's; never looks at the plant", lockstep.UADT, True, False, True,
+            "UADT",
+            "uncertainty-aware digital twin: the model stepped with uncertain parameters, its σ grows",
+            "the model is right up to its parameter σ's; never looks at the plant",
+            lockstep.UADT,
+            True,
+            False,
+            True,
         ),
         Approach(
-            "MDTS", "mitigated DTS: reading and twin fused by inverse variance; twin reset when σ > limit",
-            "twin and reading independent and consistent", lockstep.MDTS, True, True, True,
+            "MDTS",
+            "mitigated DTS: reading and twin fused by inverse variance; twin reset when σ > limit",
+            "twin and reading independent and consistent",
+            lockstep.MDTS,
+            True,
+            True,
+            True,
         ),
         Approach(
-            "KF", "Kalman filter (filterpy's arithmetic, batched over runs: bit-identical to one filterpy KF per run) on the twin's ZOH model, updated with every reading",
+            "KF",
+            "Kalman filter (filterpy's arithmetic, batched over runs: bit-identical to one filterpy KF per run) on the twin's ZOH model, updated with every reading",
             "linear model; parameter error first-order and white per tick (Q = J Σθ Jᵀ + Q_model); "
             "sensor noise white with known σ (treated as Gaussian)",
-            None, True, True, True, factory="twinbench.baselines.kf:make_stacked_kf",
+            None,
+            True,
+            True,
+            True,
+            factory="twinbench.baselines.kf:make_stacked_kf",
         ),
         Approach(
-            "UKF", "unscented Kalman filter (filterpy, one per run) estimating T, Th and G_box",
+            "UKF",
+            "unscented Kalman filter (filterpy, one per run) estimating T, Th and G_box",
             "G_box a slow random walk; the other parameters' error first-order and white per tick; "
             "sensor noise white with known σ (treated as Gaussian)",
-            None, True, True, True, factory="twinbench.baselines.ukf:make_ukf",
+            None,
+            True,
+            True,
+            True,
+            factory="twinbench.baselines.ukf:make_ukf",
             model_factory="twinbench.baselines.model_filters:make_ukf",
         ),
         Approach(
-            "EKF", "extended Kalman filter; on the incubator (linear) it is the KF (BKF), on other plants "
+            "EKF",
+            "extended Kalman filter; on the incubator (linear) it is the KF (BKF), on other plants "
             "filterpy's EKF equations batched",
             "model linearised per tick; parameter error first-order and white per tick (Q = G Σθ Gᵀ + Q_model); "
             "sensor noise white with known σ (treated as Gaussian)",
-            None, True, True, True, factory="twinbench.baselines.batch_kf:make_batch_kf",
+            None,
+            True,
+            True,
+            True,
+            factory="twinbench.baselines.batch_kf:make_batch_kf",
             model_factory="twinbench.baselines.model_filters:make_ekf",
         ),
         Approach(
-            "BKF", "the KF vectorised over runs in numpy (same math as KF)",
-            "as KF", None, True, True, True, factory="twinbench.baselines.batch_kf:make_batch_kf",
+            "BKF",
+            "the KF vectorised over runs in numpy (same math as KF)",
+            "as KF",
+            None,
+            True,
+            True,
+            True,
+            factory="twinbench.baselines.batch_kf:make_batch_kf",
         ),
         Approach(
-            "BUKF", "the UKF batched over runs in one compiled pass per tick (same filter as UKF, within 1e-9)",
-            "as UKF", None, True, True, True, factory="twinbench.baselines.batch_ukf:make_batch_ukf",
+            "BUKF",
+            "the UKF batched over runs in one compiled pass per tick (same filter as UKF, within 1e-9)",
+            "as UKF",
+            None,
+            True,
+            True,
+            True,
+            factory="twinbench.baselines.batch_ukf:make_batch_ukf",
         ),
         Approach(
-            "EnKF", "ensemble Kalman filter (100 members, perturbed observations) estimating T, Th and G_box, batched",
+            "EnKF",
+            "ensemble Kalman filter (100 members, perturbed observations) estimating T, Th and G_box, batched",
             "as UKF; the ensemble's mean and covariance stand for the posterior (Monte Carlo error ~ 1/√N)",
-            None, True, True, True, factory="twinbench.baselines.ensemble:make_enkf",
+            None,
+            True,
+            True,
+            True,
+            factory="twinbench.baselines.ensemble:make_enkf",
         ),
         Approach(
-            "PF", "bootstrap particle filter (100 particles, systematic resampling) over T, Th and a jittered G_box, batched",
+            "PF",
+            "bootstrap particle filter (100 particles, systematic resampling) over T, Th and a jittered G_box, batched",
             "as UKF's model but G_box jittered by 1e-3 W/K per tick (10x the UKF's walk, against sample impoverishment); noise Gaussian; no linearisation, Monte Carlo error ~ 1/√N",
-            None, True, True, True, factory="twinbench.baselines.particle:make_pf",
+            None,
+            True,
+            True,
+            True,
+            factory="twinbench.baselines.particle:make_pf",
         ),
         Approach(
-            "UADT-L", "UADT with 'linear' propagation: twin state and parameters one Gaussian, exact ZOH, no dt² term",
+            "UADT-L",
+            "UADT with 'linear' propagation: twin state and parameters one Gaussian, exact ZOH, no dt² term",
             "the model is right up to its parameter σ's (first order in them); never looks at the plant",
-            None, True, False, True, factory="twinbench.estimators.linear_twin:make_uadt_l",
+            None,
+            True,
+            False,
+            True,
+            factory="twinbench.estimators.linear_twin:make_uadt_l",
             model_factory="twinbench.estimators.model_linear:make_uadt_l",
         ),
         Approach(
-            "MDTS-L", "MDTS on the linear twin: fused by inverse variance; T reset with its exact covariance when σ > limit",
+            "MDTS-L",
+            "MDTS on the linear twin: fused by inverse variance; T reset with its exact covariance when σ > limit",
             "twin and reading independent; first order in the parameters; the reset corrects T only (not a Kalman update)",
-            None, True, True, True, factory="twinbench.estimators.linear_twin:make_mdts_l",
+            None,
+            True,
+            True,
+            True,
+            factory="twinbench.estimators.linear_twin:make_mdts_l",
             model_factory="twinbench.estimators.model_linear:make_mdts_l",
         ),
         Approach(
-            "VKF", "variance-triggered KF (Trimpe & D'Andrea 2014): BKF updated only when H P⁻ Hᵀ ≥ (0.3 °C)²",
+            "VKF",
+            "variance-triggered KF (Trimpe & D'Andrea 2014): BKF updated only when H P⁻ Hᵀ ≥ (0.3 °C)²",
             "as KF; the reading is sent only when requested by the filter's own prediction variance",
-            None, True, True, True, factory="twinbench.baselines.triggered_kf:make_vkf",
+            None,
+            True,
+            True,
+            True,
+            factory="twinbench.baselines.triggered_kf:make_vkf",
             model_factory="twinbench.baselines.model_filters:make_vkf",
         ),
         Approach(
-            "IKF", "innovation-triggered (send-on-delta) KF: BKF updated only when |y − H x⁻| ≥ 0.5 °C",
+            "IKF",
+            "innovation-triggered (send-on-delta) KF: BKF updated only when |y − H x⁻| ≥ 0.5 °C",
             "as KF; no update (and no 'no news' correction) between triggers",
-            None, True, True, True, factory="twinbench.baselines.triggered_kf:make_ikf",
+            None,
+            True,
+            True,
+            True,
+            factory="twinbench.baselines.triggered_kf:make_ikf",
             model_factory="twinbench.baselines.model_filters:make_ikf",
         ),
         Approach(
-            "PKF", "periodic KF: BKF updated every 10th tick (30 s at the paper's 3 s period)",
+            "PKF",
+            "periodic KF: BKF updated every 10th tick (30 s at the paper's 3 s period)",
             "as KF; open-loop prediction between updates",
-            None, True, True, True, factory="twinbench.baselines.triggered_kf:make_pkf",
+            None,
+            True,
+            True,
+            True,
+            factory="twinbench.baselines.triggered_kf:make_pkf",
             model_factory="twinbench.baselines.model_filters:make_pkf",
         ),
         Approach(
-            "VKF-F", "VKF whose output fuses every reading (state updated only when H P⁻ Hᵀ ≥ (0.3 °C)²): MDTS's pattern as a KF",
+            "VKF-F",
+            "VKF whose output fuses every reading (state updated only when H P⁻ Hᵀ ≥ (0.3 °C)²): MDTS's pattern as a KF",
             "as KF; the controller sees the one-step update every tick, the state keeps it only at syncs",
-            None, True, True, True, factory="twinbench.baselines.triggered_kf:make_vkf_fused",
+            None,
+            True,
+            True,
+            True,
+            factory="twinbench.baselines.triggered_kf:make_vkf_fused",
         ),
     )
 }
@@ -213,11 +309,19 @@ def _plugin(obj: object, name: str, origin: str) -> Approach:
             raise TwinbenchError(f"{what}: a plug-in Approach needs code=None and a factory")
         return dataclasses.replace(obj, name=name, origin=origin)
     if not callable(obj):
-        raise TwinbenchError(f"{what}: expected a factory f(scenario) -> TickEstimator or an Approach, "
-                             f"got {type(obj).__name__}")
+        raise TwinbenchError(
+            f"{what}: expected a factory f(scenario) -> TickEstimator or an Approach, got {type(obj).__name__}"
+        )
     return Approach(
-        name, registry.first_doc_line(obj, "(plug-in estimator, no description)"),
-        "see the plug-in's documentation", None, True, True, True, factory=obj, origin=origin,  # type: ignore[arg-type]
+        name,
+        registry.first_doc_line(obj, "(plug-in estimator, no description)"),
+        "see the plug-in's documentation",
+        None,
+        True,
+        True,
+        True,
+        factory=obj,
+        origin=origin,  # type: ignore[arg-type]
     )
 
 

@@ -39,8 +39,8 @@ scenario's constant one); :func:`heater_of` is that adapter. Plug-ins always get
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 from typing import Any, NamedTuple, Protocol
 
 import numpy as np
@@ -169,7 +169,7 @@ class PluginEstimator:
             return self.impl.init(n_runs)
         except TwinbenchError:
             raise
-        except Exception as exc:  # noqa: BLE001 - third-party code: one line, no traceback
+        except Exception as exc:
             raise TwinbenchError(f"{self.what}: init raised {type(exc).__name__}: {exc}") from None
 
     def init_random(self, rngs: Sequence[np.random.Generator]) -> Any:
@@ -181,7 +181,7 @@ class PluginEstimator:
             return hook(rngs)
         except TwinbenchError:
             raise
-        except Exception as exc:  # noqa: BLE001
+        except Exception as exc:
             raise TwinbenchError(f"{self.what}: init_random raised {type(exc).__name__}: {exc}") from None
 
     def step(self, state: Any, reading: np.ndarray, inputs: KnownInputs, interval_s: float) -> tuple[Any, TickEstimate]:
@@ -189,7 +189,7 @@ class PluginEstimator:
             out = self.impl.step(state, reading, inputs, interval_s)
         except TwinbenchError:
             raise
-        except Exception as exc:  # noqa: BLE001
+        except Exception as exc:
             raise TwinbenchError(f"{self.what}: step raised {type(exc).__name__}: {exc}") from None
         return out_state_estimate(out, reading.shape, self.what)
 
@@ -199,7 +199,7 @@ class PluginEstimator:
             return state
         try:
             return hook(state, reading, sigma_reading, where)
-        except Exception as exc:  # noqa: BLE001
+        except Exception as exc:
             raise TwinbenchError(f"{self.what}: resync raised {type(exc).__name__}: {exc}") from None
 
 
@@ -247,7 +247,9 @@ class ReadingEstimator:
     def init(self, n_runs: int) -> None:
         return None
 
-    def step(self, state: None, reading: np.ndarray, inputs: KnownInputs | np.ndarray, interval_s: float) -> tuple[None, TickEstimate]:
+    def step(
+        self, state: None, reading: np.ndarray, inputs: KnownInputs | np.ndarray, interval_s: float
+    ) -> tuple[None, TickEstimate]:
         nan = np.full(reading.shape, np.nan)
         return None, TickEstimate(
             x=reading.copy(),

@@ -53,7 +53,12 @@ from twinbench.core.arith import fuse_weighted_arrays
 from twinbench.core.errors import TwinbenchError, require_non_negative, require_positive
 from twinbench.estimators.base import KnownInputs, TickEstimate, heater_of
 from twinbench.system.plants import (
-    IncubatorParams, PlantPreset, augmented_matrix, continuous_derivatives, continuous_matrices, zoh,
+    IncubatorParams,
+    PlantPreset,
+    augmented_matrix,
+    continuous_derivatives,
+    continuous_matrices,
+    zoh,
 )
 
 if TYPE_CHECKING:
@@ -135,7 +140,9 @@ def euler_steps(period_s: float, step_s: float) -> int:
     return int(round(k))
 
 
-def discretise(model: ContinuousModel, period_s: float, solver: Solver = "zoh", solver_step_s: float | None = None) -> Discretisation:
+def discretise(
+    model: ContinuousModel, period_s: float, solver: Solver = "zoh", solver_step_s: float | None = None
+) -> Discretisation:
     """(Ad, Bd) and their exact derivatives over ``period_s``: (L1) or (L2), derivatives by (L6).
 
     (L1) is :func:`twinbench.system.plants.zoh`, the one ZOH of a single model.
@@ -164,12 +171,17 @@ def discretise(model: ContinuousModel, period_s: float, solver: Solver = "zoh", 
         big[:, :n, n:] = e * step
         out = np.linalg.matrix_power(big, k) if model.n_params else np.zeros((0, 2 * n, 2 * n))
         full = np.linalg.matrix_power(nm, k)
-        ad, bd = full[:model.nx, :model.nx], full[:model.nx, model.nx:]
+        ad, bd = full[: model.nx, : model.nx], full[: model.nx, model.nx :]
     nx = model.nx
     d = out[:, :n, n:]
     return Discretisation(
-        period_s=float(period_s), solver=solver, solver_step_s=step,
-        ad=ad, bd=bd, dad=d[:, :nx, :nx], dbd=d[:, :nx, nx:],
+        period_s=float(period_s),
+        solver=solver,
+        solver_step_s=step,
+        ad=ad,
+        bd=bd,
+        dad=d[:, :nx, :nx],
+        dbd=d[:, :nx, nx:],
     )
 
 
@@ -288,7 +300,9 @@ class LinearTwin:
         h = np.asarray(heater, dtype=float)
         return np.stack([h, np.full(h.shape, self.t_room_c)], axis=-1)
 
-    def predict(self, mean: np.ndarray, cov: np.ndarray, heater: np.ndarray, interval_s: float) -> tuple[np.ndarray, np.ndarray]:
+    def predict(
+        self, mean: np.ndarray, cov: np.ndarray, heater: np.ndarray, interval_s: float
+    ) -> tuple[np.ndarray, np.ndarray]:
         """(L3)-(L5) over ``interval_s`` with the heater (n,) held."""
         q = self.q_for(interval_s)
         return predict(mean, cov, self.inputs(heater), self.discretisation(interval_s), q if q.any() else None)
@@ -386,14 +400,20 @@ class UADTLinear:
     def init(self, n_runs: int) -> TwinState:
         return TwinState(*self.twin.initial(n_runs))
 
-    def step(self, state: TwinState, reading: np.ndarray, inputs: KnownInputs | np.ndarray, interval_s: float) -> tuple[TwinState, TickEstimate]:
+    def step(
+        self, state: TwinState, reading: np.ndarray, inputs: KnownInputs | np.ndarray, interval_s: float
+    ) -> tuple[TwinState, TickEstimate]:
         heater = heater_of(inputs)
         mean, cov = predicted(self.twin, state, heater, interval_s)
         x = mean[:, 0].copy()
         var = cov[:, 0, 0].copy()
         est = TickEstimate(
-            x=x, sigma=np.sqrt(var), synced=np.zeros(x.shape, dtype=bool), prior_x=x.copy(),
-            prior_sigma=np.sqrt(var), innovation_var=var + self.sigma_reading_c**2,
+            x=x,
+            sigma=np.sqrt(var),
+            synced=np.zeros(x.shape, dtype=bool),
+            prior_x=x.copy(),
+            prior_sigma=np.sqrt(var),
+            innovation_var=var + self.sigma_reading_c**2,
         )
         return TwinState(mean, cov), est
 
@@ -436,7 +456,9 @@ class MDTSLinear:
     def init(self, n_runs: int) -> TwinState:
         return TwinState(*self.twin.initial(n_runs))
 
-    def step(self, state: TwinState, reading: np.ndarray, inputs: KnownInputs | np.ndarray, interval_s: float) -> tuple[TwinState, TickEstimate]:
+    def step(
+        self, state: TwinState, reading: np.ndarray, inputs: KnownInputs | np.ndarray, interval_s: float
+    ) -> tuple[TwinState, TickEstimate]:
         heater = heater_of(inputs)
         mean, cov = predicted(self.twin, state, heater, interval_s)
         prior_x = mean[:, 0].copy()
@@ -453,8 +475,12 @@ class MDTSLinear:
             cov[r, :, 0] *= scale[:, None]
             cov[r, 0, 0] += w[r] ** 2 * var_p
         est = TickEstimate(
-            x=fused, sigma=np.sqrt(fused_var), synced=reset, prior_x=prior_x,
-            prior_sigma=np.sqrt(var_d), innovation_var=total,
+            x=fused,
+            sigma=np.sqrt(fused_var),
+            synced=reset,
+            prior_x=prior_x,
+            prior_sigma=np.sqrt(var_d),
+            innovation_var=total,
         )
         return TwinState(mean, cov), est
 

@@ -41,12 +41,19 @@ def n_sub(model: PlantModel, interval_s: float, substeps: int = SUBSTEPS) -> int
     return max(1, int(round(substeps * interval_s / model.control_period_s)))
 
 
-def tick_map(model: PlantModel, x: np.ndarray, c: np.ndarray, theta: np.ndarray, interval_s: float,
-             substeps: int = SUBSTEPS) -> np.ndarray:
+def tick_map(
+    model: PlantModel, x: np.ndarray, c: np.ndarray, theta: np.ndarray, interval_s: float, substeps: int = SUBSTEPS
+) -> np.ndarray:
     """Φ of (G1) for every row: x (m, n_x), c (m,), theta (m, n_θ) -> (m, n_x)."""
     k = n_sub(model, interval_s, substeps)
-    return euler_rows(model.derivative, np.ascontiguousarray(x, dtype=float), np.ascontiguousarray(c, dtype=float),
-                      np.ascontiguousarray(theta, dtype=float), k, interval_s / k)
+    return euler_rows(
+        model.derivative,
+        np.ascontiguousarray(x, dtype=float),
+        np.ascontiguousarray(c, dtype=float),
+        np.ascontiguousarray(theta, dtype=float),
+        k,
+        interval_s / k,
+    )
 
 
 def active_params(model: PlantModel) -> np.ndarray:
@@ -54,8 +61,15 @@ def active_params(model: PlantModel) -> np.ndarray:
     return np.nonzero(model.twin_sigmas() > 0.0)[0]
 
 
-def jacobians(model: PlantModel, x: np.ndarray, c: np.ndarray, theta: np.ndarray, interval_s: float,
-              active: np.ndarray, substeps: int = SUBSTEPS) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def jacobians(
+    model: PlantModel,
+    x: np.ndarray,
+    c: np.ndarray,
+    theta: np.ndarray,
+    interval_s: float,
+    active: np.ndarray,
+    substeps: int = SUBSTEPS,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(Φ, F, G) at every run: (n, n_x), (n, n_x, n_x), (n, n_x, len(active)) — central differences."""
     n, nx = x.shape
     na = len(active)
@@ -70,8 +84,14 @@ def jacobians(model: PlantModel, x: np.ndarray, c: np.ndarray, theta: np.ndarray
                 rows_x[:, s, i] += sign * eps[:, i]
             else:
                 rows_t[:, s, active[i - nx]] += sign * eps[:, i]
-    out = tick_map(model, rows_x.reshape(-1, nx), np.repeat(c, 2 * nz + 1), rows_t.reshape(n * (2 * nz + 1), -1),
-                   interval_s, substeps).reshape(n, 2 * nz + 1, nx)
+    out = tick_map(
+        model,
+        rows_x.reshape(-1, nx),
+        np.repeat(c, 2 * nz + 1),
+        rows_t.reshape(n * (2 * nz + 1), -1),
+        interval_s,
+        substeps,
+    ).reshape(n, 2 * nz + 1, nx)
     d = (out[:, 1::2, :] - out[:, 2::2, :]) / (2.0 * eps[:, :, None])  # (n, nz, nx)
     jac = np.transpose(d, (0, 2, 1))
     return out[:, 0, :], jac[:, :, :nx], jac[:, :, nx:]
@@ -119,17 +139,25 @@ class ModelLinearTwin:
         mean[:, :nx] = phi
         return TwinState(mean, jac @ state.cov @ np.transpose(jac, (0, 2, 1)))
 
-    def step(self, state: TwinState, reading: np.ndarray, inputs: PlantInputs, interval_s: float) -> tuple[TwinState, TickEstimate]:
+    def step(
+        self, state: TwinState, reading: np.ndarray, inputs: PlantInputs, interval_s: float
+    ) -> tuple[TwinState, TickEstimate]:
         pred = self._predict(state, np.asarray(inputs.command, dtype=float), interval_s)
         i = self.model.measured
         mean, cov = pred
         prior_x = mean[:, i].copy()
         var_d = cov[:, i, i].copy()
-        var_p = self.model.sigma_reading ** 2
+        var_p = self.model.sigma_reading**2
         n = reading.shape[0]
         if not self.mitigate:
-            est = TickEstimate(x=prior_x, sigma=np.sqrt(var_d), synced=np.zeros(n, dtype=bool), prior_x=prior_x,
-                               prior_sigma=np.sqrt(var_d), innovation_var=var_d + var_p)
+            est = TickEstimate(
+                x=prior_x,
+                sigma=np.sqrt(var_d),
+                synced=np.zeros(n, dtype=bool),
+                prior_x=prior_x,
+                prior_sigma=np.sqrt(var_d),
+                innovation_var=var_d + var_p,
+            )
             return pred, est
         fused, fused_var, w = fuse_weighted_arrays(prior_x, var_d, reading, var_p)  # (R1)
         reset = np.sqrt(var_d) > self.reliability_limit
@@ -140,8 +168,14 @@ class ModelLinearTwin:
             cov[r, i, :] *= scale[:, None]
             cov[r, :, i] *= scale[:, None]
             cov[r, i, i] += w[r] ** 2 * var_p
-        est = TickEstimate(x=fused, sigma=np.sqrt(fused_var), synced=reset, prior_x=prior_x,
-                           prior_sigma=np.sqrt(var_d), innovation_var=var_d + var_p)
+        est = TickEstimate(
+            x=fused,
+            sigma=np.sqrt(fused_var),
+            synced=reset,
+            prior_x=prior_x,
+            prior_sigma=np.sqrt(var_d),
+            innovation_var=var_d + var_p,
+        )
         return TwinState(mean, cov), est
 
 

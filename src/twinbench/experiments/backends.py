@@ -13,22 +13,22 @@ number of workers.
 
 from __future__ import annotations
 
+import dataclasses
+import multiprocessing
 from collections.abc import Iterable, Iterator
 from concurrent.futures import ProcessPoolExecutor, as_completed
-import dataclasses
 from dataclasses import dataclass
 from typing import Protocol
 
-import multiprocessing
 import numpy as np
 
-from twinbench.detectors import base as detectors
-from twinbench.engines import harness
-from twinbench.estimators.approaches import approach
 from twinbench.baselines import ensemble, triggered_kf
 from twinbench.core.errors import TwinbenchError
-from twinbench.experiments.spec import Experiment, runs_detector
+from twinbench.detectors import base as detectors
+from twinbench.engines import harness
 from twinbench.engines.harness import Trace
+from twinbench.estimators.approaches import approach
+from twinbench.experiments.spec import Experiment, runs_detector
 
 
 @dataclass(frozen=True)
@@ -134,7 +134,8 @@ class Dask:
 
     def run(self, tasks: Iterable[Task]) -> Iterator[tuple[Task, list[Trace]]]:
         try:
-            from distributed import Client, as_completed as dask_completed
+            from distributed import Client
+            from distributed import as_completed as dask_completed
         except ImportError:
             raise TwinbenchError("--scheduler needs dask.distributed: pip install 'twinbench[distributed]'") from None
         try:
@@ -143,8 +144,10 @@ class Dask:
             raise TwinbenchError(f"cannot reach the dask scheduler at {self.address}: {exc}") from None
         try:
             task_list = list(tasks)
-            futures = [client.submit(compute, t, key=f"twinbench-{t.key}-{id(t)}", retries=self.retries, pure=False)
-                       for t in task_list]
+            futures = [
+                client.submit(compute, t, key=f"twinbench-{t.key}-{id(t)}", retries=self.retries, pure=False)
+                for t in task_list
+            ]
             by_key = {f.key: t for f, t in zip(futures, task_list)}
             for f in dask_completed(futures):
                 yield by_key[f.key], f.result()

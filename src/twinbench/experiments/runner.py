@@ -24,28 +24,35 @@ import io
 import os
 import pickle
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable
 
 import numpy as np
 
-from twinbench.analysis import alarms
-from twinbench.engines import harness
-from twinbench.analysis import metrics
-from twinbench.output import results
-from twinbench.experiments.backends import Backend, InProcess, configs, tasks_of
+from twinbench.analysis import alarms, metrics
 from twinbench.core.errors import TwinbenchError
-from twinbench.experiments.spec import Experiment
-from twinbench.system.faults import first_fault_time
+from twinbench.engines import harness
 from twinbench.engines.harness import Trace
+from twinbench.experiments.backends import Backend, InProcess, configs, tasks_of
+from twinbench.experiments.spec import Experiment
+from twinbench.output import results
 from twinbench.studies.paper import bootstrap_rng
+from twinbench.system.faults import first_fault_time
 
 ProgressFn = Callable[[str], None]
 
 RUNS_COLUMNS = (
-    "approach", "detector", "run", "seed", "mean_abs_switch_error_c", "switches", "syncs",
-    "coverage_2sigma", "rmse_c", "alarm_time_s",
+    "approach",
+    "detector",
+    "run",
+    "seed",
+    "mean_abs_switch_error_c",
+    "switches",
+    "syncs",
+    "coverage_2sigma",
+    "rmse_c",
+    "alarm_time_s",
 )
 
 
@@ -76,8 +83,12 @@ def per_run(trace: Trace) -> dict[str, np.ndarray]:
     period = float(trace.time_s[1] - trace.time_s[0]) if len(trace.time_s) > 1 else 0.0
     alarm = np.where(trace.alarm_tick >= 0, trace.alarm_tick * period, np.nan)
     return {
-        "mean_abs_switch_error_c": mean_abs, "switches": n_sw.astype(float), "syncs": trace.syncs.sum(axis=1).astype(float),
-        "coverage_2sigma": cov, "rmse_c": rmse, "alarm_time_s": alarm,
+        "mean_abs_switch_error_c": mean_abs,
+        "switches": n_sw.astype(float),
+        "syncs": trace.syncs.sum(axis=1).astype(float),
+        "coverage_2sigma": cov,
+        "rmse_c": rmse,
+        "alarm_time_s": alarm,
     }
 
 
@@ -156,8 +167,10 @@ def run_experiments(
         if store is not None:
             _atomic_bytes(store / f"{task.key}.pkl", pickle.dumps(traces, protocol=pickle.HIGHEST_PROTOCOL))
         if progress is not None:
-            progress(f"[{len(done)}/{len(tasks)} tasks] point {task.point_index}, runs {task.run_start}-"
-                     f"{task.run_stop - 1} ({backend.name})  {time.perf_counter() - t0:.0f} s")
+            progress(
+                f"[{len(done)}/{len(tasks)} tasks] point {task.point_index}, runs {task.run_start}-"
+                f"{task.run_stop - 1} ({backend.name})  {time.perf_counter() - t0:.0f} s"
+            )
     out: list[Outcome] = []
     for p, e in enumerate(exps):
         blocks = sorted((t for t in tasks if t.point_index == p), key=lambda t: t.block_index)
@@ -175,7 +188,9 @@ def _point_head(exps: list[Experiment]) -> str:
     return "".join(f",{k}" for k, _ in exps[0].point)
 
 
-def write_results(out_dir: Path, exps: list[Experiment], outcomes: list[Outcome], command: list[str]) -> dict[str, object]:
+def write_results(
+    out_dir: Path, exps: list[Experiment], outcomes: list[Outcome], command: list[str]
+) -> dict[str, object]:
     """Write the results folder atomically; return the summary."""
     head_pt = _point_head(exps)
     sw = io.StringIO()

@@ -61,40 +61,70 @@ import itertools
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 
-from twinbench.estimators import approaches as approaches_mod
-from twinbench.detectors import base as detectors_mod
-from twinbench.system import plants
-from twinbench.core import writes
-from twinbench.estimators.approaches import approach
 from twinbench.baselines.ensemble import SAMPLING, EnsembleSettings
 from twinbench.baselines.triggered_kf import TRIGGERED, TriggerSettings
-from twinbench.system.controllers import BangBang
+from twinbench.core import writes
 from twinbench.core.errors import TwinbenchError
 from twinbench.core.registry import Registry
-from twinbench.system.faults import FAULT_KINDS, Fault
-from twinbench.engines.harness import Scenario
-from twinbench.system.sensors import AveragedSensor
 from twinbench.core.textfiles import read_toml
+from twinbench.detectors import base as detectors_mod
+from twinbench.engines.harness import Scenario
+from twinbench.estimators import approaches as approaches_mod
+from twinbench.estimators.approaches import approach
+from twinbench.system import plants
+from twinbench.system.controllers import BangBang
+from twinbench.system.faults import FAULT_KINDS, Fault
+from twinbench.system.sensors import AveragedSensor
 
 SEMANTICS_MAP = {"linear": {"UADT": "UADT-L", "MDTS": "MDTS-L"}}
 """Approach names that change implementation with the semantics."""
 
 TOP_KEYS = {
-    "name": str, "description": str, "runs": int, "seed": int, "duration_s": float, "semantics": str,
-    "approaches": list, "detectors": list, "plant": dict, "sensor": dict, "controller": dict,
-    "mdts": dict, "faults": list, "sweep": dict, "numerical_error": bool, "triggers": dict, "sweep_mode": str,
+    "name": str,
+    "description": str,
+    "runs": int,
+    "seed": int,
+    "duration_s": float,
+    "semantics": str,
+    "approaches": list,
+    "detectors": list,
+    "plant": dict,
+    "sensor": dict,
+    "controller": dict,
+    "mdts": dict,
+    "faults": list,
+    "sweep": dict,
+    "numerical_error": bool,
+    "triggers": dict,
+    "sweep_mode": str,
     "ensemble": dict,
 }
 DEFAULTS: dict[str, object] = {
-    "runs": 100, "seed": 0, "semantics": "paper", "description": "", "preset": "paper", "sweep_mode": "product",
+    "runs": 100,
+    "seed": 0,
+    "semantics": "paper",
+    "description": "",
+    "preset": "paper",
+    "sweep_mode": "product",
 }
 """Values of the optional top-level keys (and ``plant.preset``) when a file leaves them out."""
 
 SWEEPABLE = (
-    "mdts.reliability_limit_c", "controller.confidence", "sensor.half_width_c", "sensor.n_sensors",
-    "sensor.quantisation_c", "duration_s", "faults.0.g_box_factor", "faults.0.start_s",
-    "faults.0.bias_c", "faults.0.power_factor", "triggers.vkf_threshold_c2", "triggers.ikf_delta_c",
-    "triggers.pkf_period_ticks", "ensemble.members", "ensemble.particles",
+    "mdts.reliability_limit_c",
+    "controller.confidence",
+    "sensor.half_width_c",
+    "sensor.n_sensors",
+    "sensor.quantisation_c",
+    "duration_s",
+    "faults.0.g_box_factor",
+    "faults.0.start_s",
+    "faults.0.bias_c",
+    "faults.0.power_factor",
+    "triggers.vkf_threshold_c2",
+    "triggers.ikf_delta_c",
+    "triggers.pkf_period_ticks",
+    "ensemble.members",
+    "ensemble.particles",
 )
 """Key paths a ``[sweep]`` table may list."""
 WHOLE_SWEEPS = ("sensor.n_sensors", "triggers.pkf_period_ticks", "ensemble.members", "ensemble.particles")
@@ -185,8 +215,10 @@ def _plant(table: object, where: str, here: Path) -> plants.PlantPreset:
         raise _err(f"{where}.preset", str(exc)) from None
     changes: dict[str, object] = {}
     for k, cls in (
-        ("truth", plants.IncubatorParams), ("twin", plants.IncubatorParams),
-        ("twin_sigma", plants.ParamUncertainty), ("truth_initial", plants.InitialState),
+        ("truth", plants.IncubatorParams),
+        ("twin", plants.IncubatorParams),
+        ("twin_sigma", plants.ParamUncertainty),
+        ("truth_initial", plants.InitialState),
         ("twin_initial", plants.InitialState),
     ):
         if k in table:
@@ -241,7 +273,10 @@ def _check_fault_path(data: dict[str, object], path: str, where: str) -> None:
     _, index, key = path.split(".")
     items = data["faults"] if "faults" in data else []
     if not isinstance(items, list) or int(index) >= len(items) or not isinstance(items[int(index)], dict):
-        raise _err(where, f"sweeps fault {index} but the experiment lists {len(items) if isinstance(items, list) else 0} [[faults]]")
+        raise _err(
+            where,
+            f"sweeps fault {index} but the experiment lists {len(items) if isinstance(items, list) else 0} [[faults]]",
+        )
     kind = items[int(index)]["kind"] if "kind" in items[int(index)] else None
     if kind in FAULT_KINDS and key not in {f.name for f in fields(FAULT_KINDS[str(kind)])}:
         raise _err(where, f"fault {index} is a {kind}, which has no {key}")
@@ -295,7 +330,9 @@ def resolve(data: dict[str, object], where: str, here: Path, point: tuple[tuple[
     plant = _plant(data["plant"], f"{where}: plant", here) if "plant" in data else plants.paper()
     sensor = _record(AveragedSensor, data["sensor"], f"{where}: sensor") if "sensor" in data else AveragedSensor()
     ctrl_base = BangBang(lower_c=plant.lower_c, upper_c=plant.upper_c, confidence=0.95)
-    controller = _record(BangBang, data["controller"], f"{where}: controller", ctrl_base) if "controller" in data else ctrl_base
+    controller = (
+        _record(BangBang, data["controller"], f"{where}: controller", ctrl_base) if "controller" in data else ctrl_base
+    )
     limit = 0.3
     if "mdts" in data:
         m = data["mdts"]
@@ -311,7 +348,11 @@ def resolve(data: dict[str, object], where: str, here: Path, point: tuple[tuple[
     faults = _faults(data["faults"], f"{where}: faults") if "faults" in data else ()
     try:
         scenario = Scenario(
-            plant=plant, sensor=sensor, controller=controller, reliability_limit_c=limit, duration_s=duration,
+            plant=plant,
+            sensor=sensor,
+            controller=controller,
+            reliability_limit_c=limit,
+            duration_s=duration,
             numerical_error=bool(data["numerical_error"]) if "numerical_error" in data else semantics == "paper",
             faults=faults,
         )
@@ -326,12 +367,18 @@ def resolve(data: dict[str, object], where: str, here: Path, point: tuple[tuple[
     names = tuple(mapping[n] if n in mapping else n for n in names)
     for i, n in enumerate(names):
         approaches_mod.check(approach(n, f"{where}: approaches[{i}]"), scenario, f"{where}: approaches[{i}]")
-    dets = (_names(data["detectors"], f"{where}: detectors", detectors_mod.REGISTRY)  # type: ignore[arg-type]
-            if "detectors" in data else ())
+    dets = (
+        _names(data["detectors"], f"{where}: detectors", detectors_mod.REGISTRY)  # type: ignore[arg-type]
+        if "detectors" in data
+        else ()
+    )
     for i, d in enumerate(dets):
         if not any(runs_detector(approach(n), d) for n in names):
-            raise _err(f"{where}: detectors[{i}]", f"no listed approach can run {d} (a plug-in detector runs on "
-                                                   "per-tick approaches with a model, not the lock-step UADT/MDTS)")
+            raise _err(
+                f"{where}: detectors[{i}]",
+                f"no listed approach can run {d} (a plug-in detector runs on "
+                "per-tick approaches with a model, not the lock-step UADT/MDTS)",
+            )
     triggers = None
     if "triggers" in data:
         triggers = _record(TriggerSettings, data["triggers"], f"{where}: triggers")
@@ -348,8 +395,15 @@ def resolve(data: dict[str, object], where: str, here: Path, point: tuple[tuple[
     if dets and not any(approach(n).uses_twin for n in names):
         raise _err(f"{where}: detectors", "no listed approach has a model for a detector to watch")
     return Experiment(
-        name=str(data["name"]), description=str(_opt(data, "description")),
-        scenario=scenario, approaches=names, detectors=dets, runs=runs, seed=seed, semantics=semantics, point=point,
+        name=str(data["name"]),
+        description=str(_opt(data, "description")),
+        scenario=scenario,
+        approaches=names,
+        detectors=dets,
+        runs=runs,
+        seed=seed,
+        semantics=semantics,
+        point=point,
         triggers=triggers,  # type: ignore[arg-type]
         ensemble=sampling,  # type: ignore[arg-type]
     )
@@ -383,10 +437,12 @@ def expand(data: dict[str, object], where: str, here: Path) -> list[Experiment]:
     if zipped:
         for k, g in zip(keys, grids):
             if len(g) != len(grids[0]):
-                raise _err(f"{where}: sweep.{k}", f"sweep_mode 'zip' needs arrays of equal length "
-                                                   f"({len(g)} values, {keys[0]} has {len(grids[0])})")
+                raise _err(
+                    f"{where}: sweep.{k}",
+                    f"sweep_mode 'zip' needs arrays of equal length ({len(g)} values, {keys[0]} has {len(grids[0])})",
+                )
     out = []
-    for combo in (zip(*grids) if zipped else itertools.product(*grids)):
+    for combo in zip(*grids) if zipped else itertools.product(*grids):
         d = base
         for k, v in zip(keys, combo):
             value: object = int(v) if k in WHOLE_SWEEPS else v

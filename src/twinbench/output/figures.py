@@ -308,40 +308,72 @@ def replay_axes(
     for ax, name in zip(axes[:, 0], names):
         mean, sigma = models[name]
         handles["reading"] = ax.plot(time_s, reading_c, color="k", lw=0.8, label="reading")[0]
-        handles["prior T (alarm-free run)"] = ax.plot(time_s, mean, color="C0", lw=1.0, label="prior T (alarm-free run)")[0]
-        handles["prior T ± 2σ"] = ax.fill_between(time_s, mean - 2 * sigma, mean + 2 * sigma, color="C0", alpha=0.2,
-                                                   lw=0, label="prior T ± 2σ")
+        handles["prior T (alarm-free run)"] = ax.plot(
+            time_s, mean, color="C0", lw=1.0, label="prior T (alarm-free run)"
+        )[0]
+        handles["prior T ± 2σ"] = ax.fill_between(
+            time_s, mean - 2 * sigma, mean + 2 * sigma, color="C0", alpha=0.2, lw=0, label="prior T ± 2σ"
+        )
         for j, det in enumerate(dets):
             t_a = alarms.get(f"{name}/{det}")
             if t_a is None or len(t_a) == 0:
                 continue
             handles[f"alarm: {det}"] = ax.plot(
-                t_a, np.full(len(t_a), hi + span * (0.08 + 0.07 * j)), ls="none", marker="|", ms=7,
-                color=f"C{j + 1}", label=f"alarm: {det}")[0]
+                t_a,
+                np.full(len(t_a), hi + span * (0.08 + 0.07 * j)),
+                ls="none",
+                marker="|",
+                ms=7,
+                color=f"C{j + 1}",
+                label=f"alarm: {det}",
+            )[0]
         for label, wins in (("lid", windows_s or ()), ("object", object_windows_s)):
             st = REPLAY_EVENT_STYLE[label]
             for w0, w1 in wins:
                 if w0 > t_end or min(w1, t_end) < float(time_s[0]):
                     continue
-                handles[st["label"]] = ax.axvspan(max(w0, float(time_s[0])), min(w1, t_end), color=st["color"],
-                                                  zorder=0, lw=0, label=st["label"])
+                handles[st["label"]] = ax.axvspan(
+                    max(w0, float(time_s[0])), min(w1, t_end), color=st["color"], zorder=0, lw=0, label=st["label"]
+                )
         for t_n, text in annotations:
             if not float(time_s[0]) <= t_n <= t_end:
                 continue
             handles["annotation"] = ax.axvline(t_n, color="C7", ls="--", lw=0.9, label="annotation")
-            ax.text(t_n, 0.03, f" {text}", transform=ax.get_xaxis_transform(), fontsize=7, color="C7",
-                    rotation=90, va="bottom", ha="left", clip_on=True)
+            ax.text(
+                t_n,
+                0.03,
+                f" {text}",
+                transform=ax.get_xaxis_transform(),
+                fontsize=7,
+                color="C7",
+                rotation=90,
+                va="bottom",
+                ha="left",
+                clip_on=True,
+            )
         ax.set_ylim(lo - 0.12 * span, hi + span * (0.14 + 0.07 * len(dets)))
         ax.set_xlim(float(time_s[0]), t_end)
         ax.set_ylabel("box T (°C)")
         ax.set_title(f"{name}: prior of the alarm-free run; markers: alarms with the re-arm rule", fontsize=9, pad=3)
     axes[-1, 0].set_xlabel("time from first sample (s)")
-    order = ["reading", "prior T (alarm-free run)", "prior T ± 2σ", *(f"alarm: {d}" for d in dets),
-             *(st["label"] for st in REPLAY_EVENT_STYLE.values()), "annotation"]
+    order = [
+        "reading",
+        "prior T (alarm-free run)",
+        "prior T ± 2σ",
+        *(f"alarm: {d}" for d in dets),
+        *(st["label"] for st in REPLAY_EVENT_STYLE.values()),
+        "annotation",
+    ]
     labels = [k for k in order if k in handles]
-    fig.legend([handles[k] for k in labels], labels,
-               loc="upper center", bbox_to_anchor=(0.5, 1.0 - 0.08 / height), ncol=min(5, len(labels)),
-               fontsize=8, frameon=False)
+    fig.legend(
+        [handles[k] for k in labels],
+        labels,
+        loc="upper center",
+        bbox_to_anchor=(0.5, 1.0 - 0.08 / height),
+        ncol=min(5, len(labels)),
+        fontsize=8,
+        frameon=False,
+    )
     return fig
 
 
@@ -485,15 +517,29 @@ def tradeoff_cost_figure(rows: list[dict[str, object]], out: Path, stem: str = "
     """Cost against accuracy: mean |switch error| (95 % CI) and RMSE against the filter's wall time
     per run and tick (log), one marker per approach (rows of ``twinbench.studies.tradeoff.run_cost``)."""
     fig, axes = plt.subplots(1, 2, figsize=(12, 4.5), squeeze=False)
-    for i, (key, lo_k, hi_k, ylabel) in enumerate((("mean_abs_switch_error_c", "ci_lo", "ci_hi", "mean |switch error| (°C)"),
-                                                   ("rmse_c", None, None, "RMSE over all ticks (°C)"))):
+    for i, (key, lo_k, hi_k, ylabel) in enumerate(
+        (
+            ("mean_abs_switch_error_c", "ci_lo", "ci_hi", "mean |switch error| (°C)"),
+            ("rmse_c", None, None, "RMSE over all ticks (°C)"),
+        )
+    ):
         ax = axes[0, i]
         for j, r in enumerate(rows):
             x, y = float(r["filter_us_per_run_step"]), float(r[key])  # type: ignore[arg-type]
             yerr = None
             if lo_k is not None:
                 yerr = [[max(y - float(r[lo_k]), 0.0)], [max(float(r[hi_k]) - y, 0.0)]]  # type: ignore[arg-type]
-            ax.errorbar([x], [y], yerr=yerr, marker="o", ms=6, ls="none", capsize=3, color=f"C{j % 10}", label=str(r["approach"]))
+            ax.errorbar(
+                [x],
+                [y],
+                yerr=yerr,
+                marker="o",
+                ms=6,
+                ls="none",
+                capsize=3,
+                color=f"C{j % 10}",
+                label=str(r["approach"]),
+            )
             ax.annotate(str(r["approach"]), (x, y), textcoords="offset points", xytext=(4, 4), fontsize=8)
         ax.set_xscale("log")
         ax.set_xlabel("filter wall time per run and tick (µs, this machine)")

@@ -167,7 +167,10 @@ COLUMN_DOCS: dict[str, tuple[tuple[str, str], ...]] = {
 COLUMN_DOCS["plants"] = (
     ("plant", "the plant (incubator: °C; water-tank, three-tank: m)"),
     ("approach", "the approach (on the incubator EKF is the KF, BKF, and UKF is BUKF)"),
-    ("mean_abs_switch_error", "mean |perceived − true| of the measured state at controller switches, in the plant's unit"),
+    (
+        "mean_abs_switch_error",
+        "mean |perceived − true| of the measured state at controller switches, in the plant's unit",
+    ),
     ("ci95_lo, ci95_hi", "its 95 % run-bootstrap CI"),
     ("switches_per_h, syncs_per_h", "controller switches and syncs (twin resets, Kalman updates) per hour of run"),
     ("coverage_2sigma", "fraction of ticks with the true value inside perceived ± 2σ (ideal 0.95)"),
@@ -175,10 +178,22 @@ COLUMN_DOCS["plants"] = (
     ("wall_s", "wall time of the approach's runs on this machine (not a result)"),
 )
 COLUMN_DOCS["plants_other"] = (
-    ("paired.csv", "difference of per-run mean |switch error| (first − second) with its bootstrap CI; negative: the first is better"),
-    ("faults.csv", "per approach, detector and fault: runs, detected (alarm at or after the fault), early_alarms (before it), latency mean/max (s), false_alarms_per_h on fault-free runs"),
-    ("front.csv", "syncs per hour against mean |switch error| (with CI): MDTS at reliability limits × limit_factor, MDTS-L, UADT, the EKF and the triggered EKFs"),
-    ("coverage.csv", "open loop, Monte Carlo over the twin's parameter and initial-state belief: fraction inside the linear twin's and the paper twin's ±2σ; σ_linear / σ_MC at the end"),
+    (
+        "paired.csv",
+        "difference of per-run mean |switch error| (first − second) with its bootstrap CI; negative: the first is better",
+    ),
+    (
+        "faults.csv",
+        "per approach, detector and fault: runs, detected (alarm at or after the fault), early_alarms (before it), latency mean/max (s), false_alarms_per_h on fault-free runs",
+    ),
+    (
+        "front.csv",
+        "syncs per hour against mean |switch error| (with CI): MDTS at reliability limits × limit_factor, MDTS-L, UADT, the EKF and the triggered EKFs",
+    ),
+    (
+        "coverage.csv",
+        "open loop, Monte Carlo over the twin's parameter and initial-state belief: fraction inside the linear twin's and the paper twin's ±2σ; σ_linear / σ_MC at the end",
+    ),
 )
 """What each column of each report table means (the docs' results page lists the same)."""
 
@@ -517,13 +532,24 @@ def _replay_section(summary: dict[str, object]) -> list[str]:
 
 def _plants_section(tables: dict[str, list[dict[str, str]]]) -> list[str]:
     """The cross-plant table, then the other tables of a ``reproduce plants`` folder as they are."""
-    rows = [[r["plant"], r["approach"], f"{_g(_float(r['mean_abs_switch_error']))} {_ci(_float(r['ci95_lo']), _float(r['ci95_hi']))}",
-             _g(_float(r["syncs_per_h"])), r.get("coverage_2sigma", "") or "–"] for r in tables["plants.csv"]]
-    out = ["## Every approach on every plant (plants.csv)", "",
-           *_table(["plant", "approach", "mean |switch error| [95 % CI]", "syncs/h", "coverage ±2σ"], rows),
-           *_columns("plants")]
+    rows = [
+        [
+            r["plant"],
+            r["approach"],
+            f"{_g(_float(r['mean_abs_switch_error']))} {_ci(_float(r['ci95_lo']), _float(r['ci95_hi']))}",
+            _g(_float(r["syncs_per_h"])),
+            r.get("coverage_2sigma", "") or "–",
+        ]
+        for r in tables["plants.csv"]
+    ]
+    out = [
+        "## Every approach on every plant (plants.csv)",
+        "",
+        *_table(["plant", "approach", "mean |switch error| [95 % CI]", "syncs/h", "coverage ±2σ"], rows),
+        *_columns("plants"),
+    ]
     for name in ("paired.csv", "faults.csv", "front.csv", "coverage.csv"):
-        if name in tables and tables[name]:
+        if tables.get(name):
             cols = list(tables[name][0])
             out += [f"## {name}", "", *_table(cols, [[r[c] or "–" for c in cols] for r in tables[name]]), ""]
     return [*out, *_columns("plants_other")]
@@ -664,8 +690,10 @@ def build(folder: Path, style: str = "screen") -> Path:
         shutil.rmtree(scratch, ignore_errors=True)
         raise
     made += [(title, name) for name, title in STUDY_FIGURES if (folder / name).is_file()]
-    made += [(f"Plant {p.stem[len('plant_'):]}: error at switches and MDTS ± 2σ", p.name)
-             for p in sorted(folder.glob("plant_*.png"))]
+    made += [
+        (f"Plant {p.stem[len('plant_') :]}: error at switches and MDTS ± 2σ", p.name)
+        for p in sorted(folder.glob("plant_*.png"))
+    ]
     lines = [
         f"# Results: {folder.name}",
         "",

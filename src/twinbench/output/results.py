@@ -26,13 +26,21 @@ from pathlib import Path
 
 import numpy as np
 
-from twinbench.core.errors import TwinbenchError
+from twinbench.analysis.metrics import switch_errors
 from twinbench.core.writes import (  # noqa: F401  (re-exported: the results API)
-    NAME_MAX, NAME_PATTERN, atomic_dir, check_name, check_writable, clean_leftovers, existing_ancestor, new_file,
-    partial_name, require_free, write_new_file,
+    NAME_MAX,
+    NAME_PATTERN,
+    atomic_dir,
+    check_name,
+    check_writable,
+    clean_leftovers,
+    existing_ancestor,
+    new_file,
+    partial_name,
+    require_free,
+    write_new_file,
 )
 from twinbench.engines.harness import Trace
-from twinbench.analysis.metrics import switch_errors
 
 SWITCH_COLUMNS = ("approach", "run", "switch", "time_s", "perceived", "actual", "error")
 TRACE_COLUMNS = ("approach", "detector", "time_s", "true_t", "perceived_t", "perceived_sigma", "command", "reading")
@@ -53,7 +61,12 @@ def switch_errors_csv(traces: list[Trace]) -> str:
     buf.write(",".join(SWITCH_COLUMNS) + "\n")
     for tr in traces:
         se = switch_errors(tr)
-        cols = [format_numbers(se.time_s), format_numbers(se.perceived), format_numbers(se.actual), format_numbers(se.error)]
+        cols = [
+            format_numbers(se.time_s),
+            format_numbers(se.perceived),
+            format_numbers(se.actual),
+            format_numbers(se.error),
+        ]
         for i in range(len(se.run)):
             buf.write(f"{tr.approach},{se.run[i]},{se.switch[i]},{cols[0][i]},{cols[1][i]},{cols[2][i]},{cols[3][i]}\n")
     return buf.getvalue()
@@ -78,11 +91,18 @@ def trace_run_csv(traces: list[Trace], run: int = 0, header: bool = True) -> str
     if header:
         buf.write(",".join(TRACE_COLUMNS) + "\n")
     for tr in traces:
-        cols = [format_numbers(tr.time_s), format_numbers(tr.true_t[run]), format_numbers(tr.perceived_t[run]), format_numbers(tr.perceived_sigma[run]),
-                format_numbers(tr.reading[run])]
+        cols = [
+            format_numbers(tr.time_s),
+            format_numbers(tr.true_t[run]),
+            format_numbers(tr.perceived_t[run]),
+            format_numbers(tr.perceived_sigma[run]),
+            format_numbers(tr.reading[run]),
+        ]
         for k in range(len(tr.time_s)):
-            buf.write(f"{tr.approach},{tr.detector},{cols[0][k]},{cols[1][k]},{cols[2][k]},{cols[3][k]},"
-                      f"{int(tr.command[run, k])},{cols[4][k]}\n")
+            buf.write(
+                f"{tr.approach},{tr.detector},{cols[0][k]},{cols[1][k]},{cols[2][k]},{cols[3][k]},"
+                f"{int(tr.command[run, k])},{cols[4][k]}\n"
+            )
     return buf.getvalue()
 
 
@@ -143,7 +163,7 @@ def manifest(resolved: object, entropy: int, command: list[str]) -> dict[str, ob
         "platform": platform.platform(),
         "machine": platform.machine(),
         "cpu_count": os.cpu_count(),
-        "created_utc": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
+        "created_utc": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
     }
 
 

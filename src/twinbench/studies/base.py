@@ -73,8 +73,10 @@ def _builtin_loader(name: str, spec: str) -> Callable[[], Study]:
 
 
 def _builtins() -> dict[str, registry.Entry[Study]]:
-    return {k: registry.Entry(k, HELP[k], registry.BUILT_IN, _builtin_loader(k, spec))
-            for k, spec in BUILT_IN_STUDIES.items()}
+    return {
+        k: registry.Entry(k, HELP[k], registry.BUILT_IN, _builtin_loader(k, spec))
+        for k, spec in BUILT_IN_STUDIES.items()
+    }
 
 
 REGISTRY: registry.Registry[Study] = registry.track(registry.Registry("study", _builtins, _adapt))

@@ -52,10 +52,10 @@ import numpy as np
 from numba import njit
 from scipy.optimize import least_squares
 
-from twinbench.system import plants
 from twinbench.core.arith import expm2, incubator_ab
-from twinbench.data.recordings import Recording
 from twinbench.core.errors import TwinbenchError
+from twinbench.data.recordings import Recording
+from twinbench.system import plants
 from twinbench.system.plants import IncubatorParams, ParamUncertainty, PlantPreset
 from twinbench.system.sensors import AveragedSensor
 
@@ -122,8 +122,16 @@ def simulate(ad: np.ndarray, bd: np.ndarray, x0: np.ndarray, heater: np.ndarray,
 
 @njit(cache=True, error_model="numpy")
 def observer(
-    ad: np.ndarray, bd: np.ndarray, x0: np.ndarray, p0: np.ndarray, heater: np.ndarray, room: np.ndarray,
-    y: np.ndarray, r_c2: float, q_t: float, q_th: float,
+    ad: np.ndarray,
+    bd: np.ndarray,
+    x0: np.ndarray,
+    p0: np.ndarray,
+    heater: np.ndarray,
+    room: np.ndarray,
+    y: np.ndarray,
+    r_c2: float,
+    q_t: float,
+    q_th: float,
 ) -> np.ndarray:
     """Kalman-filter posterior means (n, 2) with H = [1, 0]: predict with (C1), update with y_k."""
     n = y.shape[0]
@@ -273,7 +281,9 @@ def calibrate(rec: Recording, start: IncubatorParams | None = None) -> Calibrati
         try:
             cov = s2 * np.linalg.inv(jtj)
         except np.linalg.LinAlgError:
-            raise TwinbenchError(f"{rec.source}: the parameters are not identifiable from this recording (JᵀJ singular)") from None
+            raise TwinbenchError(
+                f"{rec.source}: the parameters are not identifiable from this recording (JᵀJ singular)"
+            ) from None
         sd = np.sqrt(np.diag(cov))
         corr = cov / np.outer(sd, sd)
     if not (np.all(np.isfinite(cov)) and np.all(np.isfinite(corr)) and np.all(sd > 0)):
@@ -286,15 +296,25 @@ def calibrate(rec: Recording, start: IncubatorParams | None = None) -> Calibrati
         fitted = _params_from_z(z, base)
         sig = {k: float(getattr(fitted, k)) * float(sd[i]) for i, k in enumerate(FITTED)}
         sigma = ParamUncertainty(
-            **sig, v_heater_v=start_sigma.v_heater_v * base.v_heater_v / plants.incubator().twin.v_heater_v,
+            **sig,
+            v_heater_v=start_sigma.v_heater_v * base.v_heater_v / plants.incubator().twin.v_heater_v,
             i_heater_a=start_sigma.i_heater_a * base.i_heater_a / plants.incubator().twin.i_heater_a,
         )
     except (TwinbenchError, OverflowError) as exc:
         raise TwinbenchError(f"{rec.source}: the parameters are not identifiable from this recording ({exc})") from None
     return Calibration(
-        recording=rec.name, params=fitted, sigma=sigma, th0_c=float(z[4]), th0_sigma_c=float(sd[4]),
-        correlation=corr, residual_rms_c=float(math.sqrt(float(r @ r) / n)), n_samples=n, n_fitted=p,
-        start=base, nfev=int(sol.nfev), converged=bool(sol.success),
+        recording=rec.name,
+        params=fitted,
+        sigma=sigma,
+        th0_c=float(z[4]),
+        th0_sigma_c=float(sd[4]),
+        correlation=corr,
+        residual_rms_c=float(math.sqrt(float(r @ r) / n)),
+        n_samples=n,
+        n_fitted=p,
+        start=base,
+        nfev=int(sol.nfev),
+        converged=bool(sol.success),
     )
 
 
@@ -319,16 +339,22 @@ def calibrated_preset(cal: Calibration, source: str) -> PlantPreset:
 
 def table(cal: Calibration) -> str:
     """Text table: each parameter ± σ (and relative σ), start value, then the correlation matrix."""
-    lines = [f"calibrated on {cal.recording}: {cal.n_samples} samples, {cal.n_fitted} fitted, "
-             f"residual RMS {cal.residual_rms_c:.4f} °C, {cal.nfev} evaluations"
-             + ("" if cal.converged else " — WARNING: stopped at the evaluation limit, not converged"),
-             f"{'parameter':<18} {'value':>14} {'± σ':>12} {'σ/value':>9} {'start':>14}"]
+    lines = [
+        f"calibrated on {cal.recording}: {cal.n_samples} samples, {cal.n_fitted} fitted, "
+        f"residual RMS {cal.residual_rms_c:.4f} °C, {cal.nfev} evaluations"
+        + ("" if cal.converged else " — WARNING: stopped at the evaluation limit, not converged"),
+        f"{'parameter':<18} {'value':>14} {'± σ':>12} {'σ/value':>9} {'start':>14}",
+    ]
     for f in fields(IncubatorParams):
         v = float(getattr(cal.params, f.name))
         s = float(getattr(cal.sigma, f.name))
         tag = "" if f.name in FITTED else "  (fixed)"
-        lines.append(f"{f.name:<18} {v:>14.6g} {s:>12.3g} {s / v:>9.2%} {float(getattr(cal.start, f.name)):>14.6g}{tag}")
-    lines.append(f"{'th0_c':<18} {cal.th0_c:>14.6g} {cal.th0_sigma_c:>12.3g} {'':>9} {'':>14}  (nuisance: Th at the first sample)")
+        lines.append(
+            f"{f.name:<18} {v:>14.6g} {s:>12.3g} {s / v:>9.2%} {float(getattr(cal.start, f.name)):>14.6g}{tag}"
+        )
+    lines.append(
+        f"{'th0_c':<18} {cal.th0_c:>14.6g} {cal.th0_sigma_c:>12.3g} {'':>9} {'':>14}  (nuisance: Th at the first sample)"
+    )
     short = ("C_air", "G_box", "C_heater", "G_heater", "Th0")
     lines.append("correlations (of ln C_air, ln G_box, ln C_heater, ln G_heater, Th0):")
     lines.append(" " * 10 + "".join(f"{s:>10}" for s in short))
@@ -389,8 +415,9 @@ def prediction_errors(
             continue
         p0 = np.diag([sensor.sigma_c**2, OBSERVER_TH_SIGMA0_C**2])
         a_s, b_s = ad[seg], bd[seg]
-        xpost = observer(a_s, b_s, np.array([ys[0], ys[0]]), p0, heater[seg], room[seg], ys, sensor.sigma_c**2,
-                         *OBSERVER_Q_C2)
+        xpost = observer(
+            a_s, b_s, np.array([ys[0], ys[0]]), p0, heater[seg], room[seg], ys, sensor.sigma_c**2, *OBSERVER_Q_C2
+        )
         for h in errors:
             e = ahead_errors(a_s, b_s, xpost, heater[seg], room[seg], ys, h)[burn_in:]
             errors[h].append(e[np.isfinite(e)])
@@ -403,8 +430,9 @@ def prediction_errors(
     return PredictionErrors(rec.name, tuple(errors), tuple(rmse), tuple(bias), tuple(count), tuple(exclude_s))
 
 
-def persistence_errors(rec: Recording, horizon_steps: int, exclude_s: tuple[tuple[float, float], ...] = (),
-                       margin_s: float = 60.0) -> float:
+def persistence_errors(
+    rec: Recording, horizon_steps: int, exclude_s: tuple[tuple[float, float], ...] = (), margin_s: float = 60.0
+) -> float:
     """RMSE of the naive forecast y_{k+h} ≈ y_k on the same kept samples (a reference for the model's)."""
     t = rec.time_s
     keep = np.ones(t.shape, dtype=bool)
@@ -493,10 +521,14 @@ def calibrate_joint(recs: tuple[Recording, ...], start: IncubatorParams | None =
         try:
             cov = s2 * np.linalg.inv(jac.T @ jac)
         except np.linalg.LinAlgError:
-            raise TwinbenchError(f"{', '.join(x.name for x in recs)}: the parameters are not identifiable (JᵀJ singular)") from None
+            raise TwinbenchError(
+                f"{', '.join(x.name for x in recs)}: the parameters are not identifiable (JᵀJ singular)"
+            ) from None
     sd = np.sqrt(np.diag(cov))
     if not (np.all(np.isfinite(z)) and np.all(np.isfinite(cov)) and np.all(sd > 0)):
-        raise TwinbenchError(f"{', '.join(x.name for x in recs)}: the parameters are not identifiable from these recordings")
+        raise TwinbenchError(
+            f"{', '.join(x.name for x in recs)}: the parameters are not identifiable from these recordings"
+        )
     fitted = _params_from_z(z, base)
     inc = plants.incubator()
     sigma = ParamUncertainty(
@@ -505,15 +537,34 @@ def calibrate_joint(recs: tuple[Recording, ...], start: IncubatorParams | None =
         i_heater_a=inc.twin_sigma.i_heater_a * base.i_heater_a / inc.twin.i_heater_a,
     )
     c4 = cov[:4, :4] / np.outer(sd[:4], sd[:4])
-    return JointCalibration(tuple(x.name for x in recs), fitted, sigma, c4, tuple(float(v) for v in z[4:]),
-                            float(math.sqrt(float(r @ r) / n)), n, bool(sol.success))
+    return JointCalibration(
+        tuple(x.name for x in recs),
+        fitted,
+        sigma,
+        c4,
+        tuple(float(v) for v in z[4:]),
+        float(math.sqrt(float(r @ r) / n)),
+        n,
+        bool(sol.success),
+    )
 
 
 @njit(cache=True, error_model="numpy")
 def kalman_pass(
-    ad: np.ndarray, bd: np.ndarray, dt: np.ndarray, x0: np.ndarray, p0: np.ndarray, heater: np.ndarray,
-    room: np.ndarray, y: np.ndarray, r_c2: float, q_t: float, q_th: float, period_s: float,
-    out_x: np.ndarray, out_p: np.ndarray,
+    ad: np.ndarray,
+    bd: np.ndarray,
+    dt: np.ndarray,
+    x0: np.ndarray,
+    p0: np.ndarray,
+    heater: np.ndarray,
+    room: np.ndarray,
+    y: np.ndarray,
+    r_c2: float,
+    q_t: float,
+    q_th: float,
+    period_s: float,
+    out_x: np.ndarray,
+    out_p: np.ndarray,
 ) -> float:
     """The observer's Kalman filter with Q = diag(q_t, q_th)·Δ/period: posterior means (n, 2) and
     covariances (n, 2, 2) into out_x / out_p; returns the innovations' Gaussian log-likelihood
@@ -563,15 +614,28 @@ class ProcessNoise(NamedTuple):
     log_likelihood: float
 
 
-def _pass(rec: Recording, params: IncubatorParams, th0_c: float, r_c2: float, q_t: float, q_th: float
-          ) -> tuple[float, np.ndarray, np.ndarray]:
+def _pass(
+    rec: Recording, params: IncubatorParams, th0_c: float, r_c2: float, q_t: float, q_th: float
+) -> tuple[float, np.ndarray, np.ndarray]:
     ad, bd = discretise(model_vector(params), rec.intervals_s)
     y = np.ascontiguousarray(rec.box_c, dtype=np.float64)
     xs, ps = np.empty((rec.n_samples, 2)), np.empty((rec.n_samples, 2, 2))
-    ll = kalman_pass(ad, bd, np.ascontiguousarray(rec.intervals_s), np.array([y[0], th0_c]),
-                     np.diag([r_c2, OBSERVER_TH_SIGMA0_C**2]), rec.heater.astype(np.float64),
-                     np.ascontiguousarray(rec.room_c, dtype=np.float64), y, r_c2, q_t, q_th, PROCESS_NOISE_PERIOD_S,
-                     xs, ps)
+    ll = kalman_pass(
+        ad,
+        bd,
+        np.ascontiguousarray(rec.intervals_s),
+        np.array([y[0], th0_c]),
+        np.diag([r_c2, OBSERVER_TH_SIGMA0_C**2]),
+        rec.heater.astype(np.float64),
+        np.ascontiguousarray(rec.room_c, dtype=np.float64),
+        y,
+        r_c2,
+        q_t,
+        q_th,
+        PROCESS_NOISE_PERIOD_S,
+        xs,
+        ps,
+    )
     return ll, xs, ps
 
 
@@ -602,9 +666,16 @@ class Coverage(NamedTuple):
     n: tuple[int, ...]
 
 
-def coverage(rec: Recording, params: IncubatorParams, param_cov4: np.ndarray, noise: ProcessNoise,
-             horizon_steps: tuple[int, ...] = (1, 10, 100), exclude_s: tuple[tuple[float, float], ...] = (),
-             margin_s: float = 60.0, burn_in: int = 20) -> Coverage:
+def coverage(
+    rec: Recording,
+    params: IncubatorParams,
+    param_cov4: np.ndarray,
+    noise: ProcessNoise,
+    horizon_steps: tuple[int, ...] = (1, 10, 100),
+    exclude_s: tuple[tuple[float, float], ...] = (),
+    margin_s: float = 60.0,
+    burn_in: int = 20,
+) -> Coverage:
     """±2σ coverage of h-step-ahead predictions of the reading on ``rec`` (not used in the fit).
 
     From the filter's posterior at every kept sample k (after ``burn_in``), predict y_{k+h} with
@@ -635,13 +706,22 @@ def coverage(rec: Recording, params: IncubatorParams, param_cov4: np.ndarray, no
     for h in horizon_steps:
         e = ahead_errors(ad, bd, xs, heater, room, y, int(h))
         var = _ahead_var(ad, ps, dt, noise.q_t_c2, noise.q_th_c2, PROCESS_NOISE_PERIOD_S, int(h)) + noise.r_c2
-        g = np.stack([(ahead_errors(m[0], m[1], xs, heater, room, y, int(h))
-                       - ahead_errors(p_[0], p_[1], xs, heater, room, y, int(h))) / d for p_, m, d in grads], axis=1)
+        g = np.stack(
+            [
+                (
+                    ahead_errors(m[0], m[1], xs, heater, room, y, int(h))
+                    - ahead_errors(p_[0], p_[1], xs, heater, room, y, int(h))
+                )
+                / d
+                for p_, m, d in grads
+            ],
+            axis=1,
+        )
         # e = y − T̂, so ∂T̂/∂θ = −∂e/∂θ = (e(θ−) − e(θ+))/(2h): the sign cancels in g Σ gᵀ
         var_twin = var + np.einsum("ni,ij,nj->n", g, param_cov4, g)
         ok = keep.copy()
-        ok[len(ok) - int(h):] = False
-        ok[: len(ok) - int(h)] &= keep[int(h):]
+        ok[len(ok) - int(h) :] = False
+        ok[: len(ok) - int(h)] &= keep[int(h) :]
         ok &= np.isfinite(e)
         sel = np.flatnonzero(ok)
         out_n.append(int(sel.size))
@@ -651,8 +731,9 @@ def coverage(rec: Recording, params: IncubatorParams, param_cov4: np.ndarray, no
 
 
 @njit(cache=True, error_model="numpy")
-def _ahead_var(ad: np.ndarray, ps: np.ndarray, dt: np.ndarray, q_t: float, q_th: float, period_s: float,
-               h: int) -> np.ndarray:
+def _ahead_var(
+    ad: np.ndarray, ps: np.ndarray, dt: np.ndarray, q_t: float, q_th: float, period_s: float, h: int
+) -> np.ndarray:
     """P_TT(k+h|k) for every k: the posterior P_k propagated h intervals with Q (NaN past the end)."""
     n = ps.shape[0]
     out = np.full(n, np.nan)
@@ -682,16 +763,27 @@ def joint_preset(cal: JointCalibration, noise: ProcessNoise, source: str) -> pla
     corr[:4, :4] = 0.5 * (cal.correlation + cal.correlation.T)
     np.fill_diagonal(corr, 1.0)
     fields_ = {f.name: getattr(inc, f.name) for f in fields(inc)}
-    fields_.update(name=f"calibrated-{'+'.join(cal.recordings)}", source=source, truth=cal.params, twin=cal.params,
-                   twin_sigma=cal.sigma)
-    return plants.CalibratedPreset(**fields_, twin_correlation=tuple(tuple(float(v) for v in row) for row in corr),
-                                   process_noise_t_c2=noise.q_t_c2, process_noise_th_c2=noise.q_th_c2)
+    fields_.update(
+        name=f"calibrated-{'+'.join(cal.recordings)}",
+        source=source,
+        truth=cal.params,
+        twin=cal.params,
+        twin_sigma=cal.sigma,
+    )
+    return plants.CalibratedPreset(
+        **fields_,
+        twin_correlation=tuple(tuple(float(v) for v in row) for row in corr),
+        process_noise_t_c2=noise.q_t_c2,
+        process_noise_th_c2=noise.q_th_c2,
+    )
 
 
 def joint_table(cal: JointCalibration, noise: ProcessNoise | None) -> str:
     """Text: the joint fit's parameters ± σ, correlations, Th(0)'s and the process noise."""
-    lines = [f"joint fit on {', '.join(cal.recordings)}: {cal.n_samples} samples, residual RMS {cal.residual_rms_c:.4f} °C"
-             + ("" if cal.converged else " — WARNING: not converged")]
+    lines = [
+        f"joint fit on {', '.join(cal.recordings)}: {cal.n_samples} samples, residual RMS {cal.residual_rms_c:.4f} °C"
+        + ("" if cal.converged else " — WARNING: not converged")
+    ]
     for k in FITTED:
         v, s = float(getattr(cal.params, k)), float(getattr(cal.sigma, k))
         lines.append(f"  {k:<18} {v:>12.6g} ± {s:<10.3g} ({s / v:.2%})")
@@ -700,13 +792,23 @@ def joint_table(cal: JointCalibration, noise: ProcessNoise | None) -> str:
     for row in cal.correlation:
         lines.append("   " + "".join(f"{v:>9.3f}" for v in row))
     if noise is not None:
-        lines.append(f"  process noise (ML of the KF, per {PROCESS_NOISE_PERIOD_S:g} s): q_T = {noise.q_t_c2:.3g} °C², "
-                     f"q_Th = {noise.q_th_c2:.3g} °C²; reading noise R = {noise.r_c2:.3g} °C² "
-                     f"(σ {math.sqrt(noise.r_c2):.3f} °C); log-likelihood {noise.log_likelihood:.1f}")
+        lines.append(
+            f"  process noise (ML of the KF, per {PROCESS_NOISE_PERIOD_S:g} s): q_T = {noise.q_t_c2:.3g} °C², "
+            f"q_Th = {noise.q_th_c2:.3g} °C²; reading noise R = {noise.r_c2:.3g} °C² "
+            f"(σ {math.sqrt(noise.r_c2):.3f} °C); log-likelihood {noise.log_likelihood:.1f}"
+        )
     return "\n".join(lines)
 
 
 def joint_from_single(cal: Calibration) -> JointCalibration:
     """A one-recording :class:`Calibration` as a :class:`JointCalibration` (the same fit)."""
-    return JointCalibration((cal.recording,), cal.params, cal.sigma, np.array(cal.correlation[:4, :4]), (cal.th0_c,),
-                            cal.residual_rms_c, cal.n_samples, cal.converged)
+    return JointCalibration(
+        (cal.recording,),
+        cal.params,
+        cal.sigma,
+        np.array(cal.correlation[:4, :4]),
+        (cal.th0_c,),
+        cal.residual_rms_c,
+        cal.n_samples,
+        cal.converged,
+    )

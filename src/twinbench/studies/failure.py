@@ -17,25 +17,25 @@ import argparse
 import dataclasses
 import io
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable
 
 import numpy as np
 
 from twinbench.analysis import alarms
-from twinbench.detectors import base as detectors
-from twinbench.engines import harness
-from twinbench.estimators.approaches import APPROACHES, approach
-from twinbench.detectors.base import Detector
-from twinbench.core.errors import TwinbenchError
-from twinbench.system.faults import Fault, InsulationLoss, first_fault_time, reference_fault
-from twinbench.engines.harness import Scenario, Trace
 from twinbench.core import limits
-from twinbench.output import results
+from twinbench.core.errors import TwinbenchError
+from twinbench.detectors import base as detectors
+from twinbench.detectors.base import Detector
+from twinbench.engines import harness
+from twinbench.engines.harness import Scenario, Trace
+from twinbench.estimators.approaches import APPROACHES, approach
 from twinbench.output import progress as console
+from twinbench.output import results
 from twinbench.studies import base
 from twinbench.system import plants
+from twinbench.system.faults import Fault, InsulationLoss, first_fault_time, reference_fault
 
 ProgressFn = Callable[[str], None]
 
@@ -134,8 +134,13 @@ def first_alarms(trace: Trace, det: Detector, sigma_reading: float, lockstep_sig
         sm = trace.sigma_model[:, k]
         inn = sm * sm + sigma_reading * sigma_reading if lockstep_signals else trace.innovation_var[:, k]
         sig = detectors.DetectorSignals(
-            tick=k, time_s=float(k * period), reading=trace.reading[:, k], sigma_reading=sigma_reading,
-            prior_x=trace.model_t[:, k], prior_sigma=sm, innovation_var=inn,
+            tick=k,
+            time_s=float(k * period),
+            reading=trace.reading[:, k],
+            sigma_reading=sigma_reading,
+            prior_x=trace.model_t[:, k],
+            prior_sigma=sm,
+            innovation_var=inn,
         )
         state, alarm = det.step(state, sig)
         first = np.where((first < 0) & alarm, k, first)
@@ -168,25 +173,35 @@ def tradeoff(
             det = swept_detector(kind, v)
             tr_c, tr_f = free[(app, "clean")], free[(app, "faulty")]
             fa = alarms.false_alarm_summary(
-                dataclasses.replace(tr_c, alarm_tick=first_alarms(tr_c, det, sigma, lockstep_signals), detector=det.name))
+                dataclasses.replace(
+                    tr_c, alarm_tick=first_alarms(tr_c, det, sigma, lockstep_signals), detector=det.name
+                )
+            )
             ds = alarms.detection_summary(
-                dataclasses.replace(tr_f, alarm_tick=first_alarms(tr_f, det, sigma, lockstep_signals), detector=det.name),
-                faulty, DEADLINE_S)
+                dataclasses.replace(
+                    tr_f, alarm_tick=first_alarms(tr_f, det, sigma, lockstep_signals), detector=det.name
+                ),
+                faulty,
+                DEADLINE_S,
+            )
             out.append(
                 {
-                    "approach": app, "detector": kind, "parameter": pname, "value": v,
+                    "approach": app,
+                    "detector": kind,
+                    "parameter": pname,
+                    "value": v,
                     "false_alarms_per_hour": fa["false_alarms_per_hour"],
                     "latency_median_s": ds["latency_median_s"],
-                    "detected": ds["detected_within_deadline"], "missed": ds["missed"],
-                    "alarms_before_fault": ds["alarms_before_fault"], "runs": runs,
+                    "detected": ds["detected_within_deadline"],
+                    "missed": ds["missed"],
+                    "alarms_before_fault": ds["alarms_before_fault"],
+                    "runs": runs,
                 }
             )
     return out
 
 
-def tradeoff_full(
-    base: Scenario, pairs: tuple[tuple[str, str], ...], runs: int, seed: int
-) -> list[dict[str, object]]:
+def tradeoff_full(base: Scenario, pairs: tuple[tuple[str, str], ...], runs: int, seed: int) -> list[dict[str, object]]:
     """Reference for :func:`tradeoff`: one closed-loop run per threshold with the detector in the loop."""
     clean = dataclasses.replace(base, faults=())
     faulty = dataclasses.replace(base, faults=(small_fault(),))
@@ -199,19 +214,32 @@ def tradeoff_full(
             ds = alarms.detection_summary(harness.run(faulty, approach(app), runs, seed, det), faulty, DEADLINE_S)
             out.append(
                 {
-                    "approach": app, "detector": kind, "parameter": pname, "value": v,
+                    "approach": app,
+                    "detector": kind,
+                    "parameter": pname,
+                    "value": v,
                     "false_alarms_per_hour": fa["false_alarms_per_hour"],
                     "latency_median_s": ds["latency_median_s"],
-                    "detected": ds["detected_within_deadline"], "missed": ds["missed"],
-                    "alarms_before_fault": ds["alarms_before_fault"], "runs": runs,
+                    "detected": ds["detected_within_deadline"],
+                    "missed": ds["missed"],
+                    "alarms_before_fault": ds["alarms_before_fault"],
+                    "runs": runs,
                 }
             )
     return out
 
 
 TRADEOFF_COLUMNS = (
-    "approach", "detector", "parameter", "value", "false_alarms_per_hour", "latency_median_s",
-    "detected", "missed", "alarms_before_fault", "runs",
+    "approach",
+    "detector",
+    "parameter",
+    "value",
+    "false_alarms_per_hour",
+    "latency_median_s",
+    "detected",
+    "missed",
+    "alarms_before_fault",
+    "runs",
 )
 
 
@@ -262,7 +290,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--runs", type=base.runs, default=100, help="Monte Carlo runs per case (default 100)")
     p.add_argument("--seed", type=base.seed, default=0, help="experiment seed (default 0)")
     p.add_argument("--out", type=Path, default=None, help="results folder (default: a fresh one under results/)")
-    p.add_argument("--sweep-runs", type=base.count("--sweep-runs"), default=None, help="runs per trade-off point (default: --runs)")
+    p.add_argument(
+        "--sweep-runs", type=base.count("--sweep-runs"), default=None, help="runs per trade-off point (default: --runs)"
+    )
     p.add_argument("--no-sweep", action="store_true", help="skip the trade-off curves")
     p.add_argument("--quiet", action="store_true", help="no progress output")
 
@@ -287,8 +317,13 @@ def run_command(args: argparse.Namespace, argv: list[str]) -> int:
         sweep = tradeoff(scenario, tuple(pairs), args.sweep_runs or args.runs, args.seed, display)
         summary["tradeoff"] = sweep
     console.done(display)
-    protocol = {"scenario": scenario, "configs": configs, "runs": args.runs, "seed": args.seed,
-                "deadline_s": DEADLINE_S}
+    protocol = {
+        "scenario": scenario,
+        "configs": configs,
+        "runs": args.runs,
+        "seed": args.seed,
+        "deadline_s": DEADLINE_S,
+    }
     with results.atomic_dir(out) as tmp:
         results.write_text(tmp, "detections.csv", alarms.detections_csv(rows))
         if sweep:
@@ -297,7 +332,9 @@ def run_command(args: argparse.Namespace, argv: list[str]) -> int:
         shown = {k: v for k, v in ref.items() if k in ("PT/none", "MDTS/consistency")}
         figures.failure_figure(shown, 0, 600.0, tmp)
         results.write_text(tmp, "summary.json", results.dumps(summary))
-        results.write_text(tmp, "manifest.json", results.dumps(results.manifest(protocol, args.seed, ["twinbench", *argv])))
+        results.write_text(
+            tmp, "manifest.json", results.dumps(results.manifest(protocol, args.seed, ["twinbench", *argv]))
+        )
     print(table(summary))
     print(f"\n{args.runs} runs per case, seed {args.seed}, {time.perf_counter() - t0:.1f} s wall; results in {out}")
     return 0

@@ -9,21 +9,21 @@ from __future__ import annotations
 
 import argparse
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable
 
 import numpy as np
 
-from twinbench.engines import harness
 from twinbench.analysis import metrics
-from twinbench.output import results
 from twinbench.core import limits
+from twinbench.engines import harness
+from twinbench.engines.harness import Scenario, Trace
 from twinbench.estimators.approaches import Approach, check, parse_approaches
 from twinbench.output import progress as console
+from twinbench.output import results
 from twinbench.studies import base
 from twinbench.system import plants
-from twinbench.engines.harness import Scenario, Trace
 
 ProgressFn = Callable[[str], None]
 
@@ -118,10 +118,16 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--runs", type=base.runs, default=100, help="Monte Carlo runs (default 100)")
     p.add_argument("--seed", type=base.seed, default=0, help="experiment seed, the SeedSequence entropy (default 0)")
     p.add_argument("--out", type=Path, default=None, help="results folder (default: a fresh one under results/)")
-    p.add_argument("--approaches", default="PT,UAPT,UADT,MDTS",
-                   help="comma-separated (default PT,UAPT,UADT,MDTS); also plug-ins or 'package.module:factory'")
-    p.add_argument("--preset", default="paper",
-                   help="plant preset (default paper; see 'twinbench list'), a plug-in, 'package.module:factory' or a .toml")
+    p.add_argument(
+        "--approaches",
+        default="PT,UAPT,UADT,MDTS",
+        help="comma-separated (default PT,UAPT,UADT,MDTS); also plug-ins or 'package.module:factory'",
+    )
+    p.add_argument(
+        "--preset",
+        default="paper",
+        help="plant preset (default paper; see 'twinbench list'), a plug-in, 'package.module:factory' or a .toml",
+    )
     p.add_argument("--duration", type=base.positive, default=None, help="seconds per run (default: the preset's)")
     p.add_argument("--quiet", action="store_true", help="no progress output")
 
@@ -142,8 +148,10 @@ def run_command(args: argparse.Namespace, argv: list[str]) -> int:
     summary["wall_time_s"] = {k: round(v, 3) for k, v in timings.items()}
     write_folder(out, traces, summary, protocol, args.seed, ["twinbench", *argv])
     print(table(summary))
-    print(f"\n{args.runs} runs x {scenario.duration_s:g} s, seed {args.seed}, "
-          f"{time.perf_counter() - t0:.1f} s wall; results in {out}")
+    print(
+        f"\n{args.runs} runs x {scenario.duration_s:g} s, seed {args.seed}, "
+        f"{time.perf_counter() - t0:.1f} s wall; results in {out}"
+    )
     return 0
 
 

@@ -27,9 +27,9 @@ from __future__ import annotations
 
 import argparse
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable
 
 import numpy as np
 
@@ -97,8 +97,15 @@ class _Plant:
             self.fault_time_s = self.model.fault_time_s if duration_s is None else duration_s / 2
             self.fault_names = tuple(f.name for f in self.model.faults)
 
-    def run(self, name: str, runs: int, seed: int, detector: str | None = None, fault: str | None = None,
-            limit_factor: float = 1.0) -> Trace:
+    def run(
+        self,
+        name: str,
+        runs: int,
+        seed: int,
+        detector: str | None = None,
+        fault: str | None = None,
+        limit_factor: float = 1.0,
+    ) -> Trace:
         det = None if detector is None else detectors.detector(detector)
         if self.model is None:
             a = approach(INCUBATOR_ENGINE.get(name, name))
@@ -148,7 +155,9 @@ def _nonfinite_note(tr: Trace) -> str | None:
     return f"{tr.approach}: sigma non-finite in {runs} runs from t = {tr.time_s[first]:g} s"
 
 
-def nominal(p: _Plant, runs: int, seed: int, progress: ProgressFn | None) -> tuple[list[Trace], list[dict[str, object]], list[str]]:
+def nominal(
+    p: _Plant, runs: int, seed: int, progress: ProgressFn | None
+) -> tuple[list[Trace], list[dict[str, object]], list[str]]:
     traces, rows, notes = [], [], []
     for name in APPROACHES:
         if progress is not None:
@@ -158,12 +167,21 @@ def nominal(p: _Plant, runs: int, seed: int, progress: ProgressFn | None) -> tup
         wall = time.perf_counter() - t0
         s = metrics.approach_summary(tr, bootstrap_rng(seed))
         mean, lo, hi = _ci(s)
-        rows.append({
-            "plant": p.name, "approach": name, "mean_abs_switch_error": mean, "ci95_lo": lo, "ci95_hi": hi,
-            "switches_per_h": s["switches_per_run"] / _hours(p), "syncs_per_h": s["syncs_per_run"] / _hours(p),  # type: ignore[operator]
-            "coverage_2sigma": s["coverage_2sigma"], "nees_mean": s["nees_mean"], "nis_mean": s["nis_mean"],
-            "wall_s": wall,
-        })
+        rows.append(
+            {
+                "plant": p.name,
+                "approach": name,
+                "mean_abs_switch_error": mean,
+                "ci95_lo": lo,
+                "ci95_hi": hi,
+                "switches_per_h": s["switches_per_run"] / _hours(p),
+                "syncs_per_h": s["syncs_per_run"] / _hours(p),  # type: ignore[operator]
+                "coverage_2sigma": s["coverage_2sigma"],
+                "nees_mean": s["nees_mean"],
+                "nis_mean": s["nis_mean"],
+                "wall_s": wall,
+            }
+        )
         note = _nonfinite_note(tr)
         if note:
             notes.append(f"{p.name}: {note}")
@@ -180,8 +198,9 @@ def paired(p: _Plant, traces: list[Trace], seed: int) -> list[dict[str, object]]
     return out
 
 
-def fault_rows(p: _Plant, nominal_traces: dict[str, Trace], fault_runs: int, seed: int,
-               progress: ProgressFn | None) -> list[dict[str, object]]:
+def fault_rows(
+    p: _Plant, nominal_traces: dict[str, Trace], fault_runs: int, seed: int, progress: ProgressFn | None
+) -> list[dict[str, object]]:
     rows = []
     period = p.period_s
     for a in DETECTOR_APPROACHES:
@@ -196,30 +215,50 @@ def fault_rows(p: _Plant, nominal_traces: dict[str, Trace], fault_runs: int, see
                 detected = (tr.alarm_tick >= 0) & (t_alarm >= p.fault_time_s)
                 early = (tr.alarm_tick >= 0) & (t_alarm < p.fault_time_s)
                 lat = t_alarm[detected] - p.fault_time_s
-                rows.append({
-                    "plant": p.name, "approach": a, "detector": d, "fault": fname, "runs": fault_runs,
-                    "detected": int(detected.sum()), "early_alarms": int(early.sum()),
-                    "latency_mean_s": float(lat.mean()) if lat.size else None,
-                    "latency_max_s": float(lat.max()) if lat.size else None,
-                    "false_alarms_per_h": fa / (fault_runs * _hours(p)),
-                })
+                rows.append(
+                    {
+                        "plant": p.name,
+                        "approach": a,
+                        "detector": d,
+                        "fault": fname,
+                        "runs": fault_runs,
+                        "detected": int(detected.sum()),
+                        "early_alarms": int(early.sum()),
+                        "latency_mean_s": float(lat.mean()) if lat.size else None,
+                        "latency_max_s": float(lat.max()) if lat.size else None,
+                        "false_alarms_per_h": fa / (fault_runs * _hours(p)),
+                    }
+                )
     return rows
 
 
 def front(p: _Plant, runs: int, seed: int, progress: ProgressFn | None) -> list[dict[str, object]]:
     rows = []
     for label, name, factor in (
-        *(("MDTS", "MDTS", f) for f in LIMIT_FACTORS), ("MDTS-L", "MDTS-L", 1.0), ("UADT", "UADT", 1.0), ("EKF", "EKF", 1.0),
-        ("VKF", "VKF", 1.0), ("IKF", "IKF", 1.0), ("PKF", "PKF", 1.0),
+        *(("MDTS", "MDTS", f) for f in LIMIT_FACTORS),
+        ("MDTS-L", "MDTS-L", 1.0),
+        ("UADT", "UADT", 1.0),
+        ("EKF", "EKF", 1.0),
+        ("VKF", "VKF", 1.0),
+        ("IKF", "IKF", 1.0),
+        ("PKF", "PKF", 1.0),
     ):
         if progress is not None:
             progress(f"{p.name}: front {label} x{factor:g}")
         tr = p.run(name, runs, seed, limit_factor=factor)
         s = metrics.approach_summary(tr, bootstrap_rng(seed))
         mean, lo, hi = _ci(s)
-        rows.append({"plant": p.name, "approach": label, "limit_factor": factor,
-                     "syncs_per_h": s["syncs_per_run"] / _hours(p), "mean_abs_switch_error": mean,  # type: ignore[operator]
-                     "ci95_lo": lo, "ci95_hi": hi})
+        rows.append(
+            {
+                "plant": p.name,
+                "approach": label,
+                "limit_factor": factor,
+                "syncs_per_h": s["syncs_per_run"] / _hours(p),
+                "mean_abs_switch_error": mean,  # type: ignore[operator]
+                "ci95_lo": lo,
+                "ci95_hi": hi,
+            }
+        )
     return rows
 
 
@@ -248,18 +287,31 @@ def coverage_check(model: PlantModel, commands: np.ndarray, samples: int, seed: 
     for k, c in enumerate(commands):
         x = tick_map(model, x, np.full(samples, float(c)), theta, model.control_period_s)
         st, est = lt.step(st, x[:1, i], PlantInputs(command=np.array([float(c)])), model.control_period_s)
-        model_kernels.ureal_euler_rows(model.derivative_ureal, um, us, np.array([float(c)]),
-                                       model.twin_params()[None, :], model.twin_sigmas()[None, :],
-                                       model.steps_per_tick, model.solver_step_s, 0.0)
+        model_kernels.ureal_euler_rows(
+            model.derivative_ureal,
+            um,
+            us,
+            np.array([float(c)]),
+            model.twin_params()[None, :],
+            model.twin_sigmas()[None, :],
+            model.steps_per_tick,
+            model.solver_step_s,
+            0.0,
+        )
         xm = x[:, i]
         inside_l += int((np.abs(xm - est.prior_x[0]) <= 2 * est.prior_sigma[0]).sum())
         inside_p += int((np.abs(xm - um[0, i]) <= 2 * us[0, i]).sum())
         total += samples
         if k == len(commands) - 1:
             ratio_last = float(est.prior_sigma[0] / xm.std(ddof=1)) if xm.std() > 0 else float("nan")
-    return {"plant": model.name, "samples": samples, "ticks": len(commands),
-            "coverage_linear_2sigma": inside_l / total, "coverage_paper_2sigma": inside_p / total,
-            "sigma_ratio_linear_to_mc_end": ratio_last}
+    return {
+        "plant": model.name,
+        "samples": samples,
+        "ticks": len(commands),
+        "coverage_linear_2sigma": inside_l / total,
+        "coverage_paper_2sigma": inside_p / total,
+        "sigma_ratio_linear_to_mc_end": ratio_last,
+    }
 
 
 def _csv(rows: list[dict[str, object]]) -> str:
@@ -268,7 +320,9 @@ def _csv(rows: list[dict[str, object]]) -> str:
     cols = list(rows[0])
     lines = [",".join(cols)]
     for r in rows:
-        lines.append(",".join("" if r[c] is None else (f"{r[c]:.6g}" if isinstance(r[c], float) else str(r[c])) for c in cols))
+        lines.append(
+            ",".join("" if r[c] is None else (f"{r[c]:.6g}" if isinstance(r[c], float) else str(r[c])) for c in cols)
+        )
     return "\n".join(lines) + "\n"
 
 
@@ -279,17 +333,29 @@ def table(rows: list[dict[str, object]], pairs: list[dict[str, object]]) -> str:
     for r in rows:
         cov = "-" if r["coverage_2sigma"] is None else f"{r['coverage_2sigma']:.3f}"
         nis = "-" if r["nis_mean"] is None else f"{r['nis_mean']:.2f}"
-        lines.append(f"{r['plant']:<11} {r['approach']:<7} {r['mean_abs_switch_error']:10.5f} "
-                     f"[{r['ci95_lo']:.5f}, {r['ci95_hi']:.5f}] {r['switches_per_h']:7.1f} {r['syncs_per_h']:8.1f} {cov:>6} {nis:>6}")
+        lines.append(
+            f"{r['plant']:<11} {r['approach']:<7} {r['mean_abs_switch_error']:10.5f} "
+            f"[{r['ci95_lo']:.5f}, {r['ci95_hi']:.5f}] {r['switches_per_h']:7.1f} {r['syncs_per_h']:8.1f} {cov:>6} {nis:>6}"
+        )
     lines.append("")
     lines.append("paired differences of per-run mean |switch error| (negative: the first is better)")
     for p in pairs:
-        lines.append(f"  {p['plant']:<11} {p['difference']:<14} {p['mean']:+.5f} [{p['ci95_lo']:+.5f}, {p['ci95_hi']:+.5f}]")
+        lines.append(
+            f"  {p['plant']:<11} {p['difference']:<14} {p['mean']:+.5f} [{p['ci95_lo']:+.5f}, {p['ci95_hi']:+.5f}]"
+        )
     return "\n".join(lines)
 
 
 def run_study(protocol: PlantsProtocol, progress: ProgressFn | None) -> dict[str, object]:
-    out: dict[str, object] = {"rows": [], "paired": [], "faults": [], "front": [], "coverage": [], "notes": [], "traces": {}}
+    out: dict[str, object] = {
+        "rows": [],
+        "paired": [],
+        "faults": [],
+        "front": [],
+        "coverage": [],
+        "notes": [],
+        "traces": {},
+    }
     for name in protocol.plants:
         p = _Plant(name, protocol.duration_s)
         traces, rows, notes = nominal(p, protocol.runs, protocol.seed, progress)
@@ -327,8 +393,14 @@ def figure(name: str, by: dict[str, Trace], unit: str, state: str, out_dir: Path
     t = tr.time_s[w]
     ax2.plot(t, tr.true_t[0, w], color="k", lw=1, label="true")
     ax2.plot(t, tr.perceived_t[0, w], color="tab:blue", lw=0.8, label="MDTS perceived")
-    ax2.fill_between(t, tr.perceived_t[0, w] - 2 * tr.perceived_sigma[0, w], tr.perceived_t[0, w] + 2 * tr.perceived_sigma[0, w],
-                     color="tab:blue", alpha=0.25, label="±2σ")
+    ax2.fill_between(
+        t,
+        tr.perceived_t[0, w] - 2 * tr.perceived_sigma[0, w],
+        tr.perceived_t[0, w] + 2 * tr.perceived_sigma[0, w],
+        color="tab:blue",
+        alpha=0.25,
+        label="±2σ",
+    )
     ax2.set_xlabel("time (s)")
     ax2.set_ylabel(f"{state} ({unit})")
     ax2.set_title(f"run 0, MDTS (paper semantics), first {t[-1]:g} s")
@@ -351,16 +423,32 @@ DESCRIPTION = (
 def add_arguments(p: argparse.ArgumentParser) -> None:
     """The options of ``reproduce plants``."""
     p.add_argument("--runs", type=base.runs, default=100, help="Monte Carlo runs per approach and plant (default 100)")
-    p.add_argument("--fault-runs", type=base.whole("--fault-runs", 0), default=20,
-                   help="runs per fault x detector x approach (default 20; 0: skip)")
-    p.add_argument("--front-runs", type=base.whole("--front-runs", 0), default=20,
-                   help="runs per point of the communication-accuracy front (default 20; 0: skip)")
-    p.add_argument("--mc-samples", type=base.whole("--mc-samples", 0), default=500,
-                   help="Monte Carlo samples of the sigma check (default 500; 0: skip)")
+    p.add_argument(
+        "--fault-runs",
+        type=base.whole("--fault-runs", 0),
+        default=20,
+        help="runs per fault x detector x approach (default 20; 0: skip)",
+    )
+    p.add_argument(
+        "--front-runs",
+        type=base.whole("--front-runs", 0),
+        default=20,
+        help="runs per point of the communication-accuracy front (default 20; 0: skip)",
+    )
+    p.add_argument(
+        "--mc-samples",
+        type=base.whole("--mc-samples", 0),
+        default=500,
+        help="Monte Carlo samples of the sigma check (default 500; 0: skip)",
+    )
     p.add_argument("--plants", default=",".join(PLANTS), help=f"comma-separated (default {','.join(PLANTS)})")
     p.add_argument("--seed", type=base.seed, default=0, help="experiment seed (default 0)")
-    p.add_argument("--duration", type=base.positive, default=None,
-                   help="seconds per run for every plant (default: each plant's own; faults then start at half of it)")
+    p.add_argument(
+        "--duration",
+        type=base.positive,
+        default=None,
+        help="seconds per run for every plant (default: each plant's own; faults then start at half of it)",
+    )
     p.add_argument("--out", type=Path, default=None, help="results folder (default: a fresh one under results/)")
     p.add_argument("--quiet", action="store_true", help="no progress output")
 
@@ -377,8 +465,16 @@ def _plants(text: str) -> tuple[str, ...]:
 
 def run_command(args: argparse.Namespace, argv: list[str]) -> int:
     """``reproduce plants``: run, write the folder, print the table."""
-    protocol = PlantsProtocol(_plants(args.plants), APPROACHES, args.runs, args.fault_runs, args.front_runs,
-                              args.mc_samples, args.seed, args.duration)
+    protocol = PlantsProtocol(
+        _plants(args.plants),
+        APPROACHES,
+        args.runs,
+        args.fault_runs,
+        args.front_runs,
+        args.mc_samples,
+        args.seed,
+        args.duration,
+    )
     out = results.output_dir(args.out, "plants")
     display = console.progress(args.quiet)
     t0 = time.perf_counter()
@@ -393,7 +489,9 @@ def run_command(args: argparse.Namespace, argv: list[str]) -> int:
         results.write_text(tmp, "front.csv", _csv(res["front"]))  # type: ignore[arg-type]
         results.write_text(tmp, "coverage.csv", _csv(res["coverage"]))  # type: ignore[arg-type]
         results.write_text(tmp, "summary.json", results.dumps(summary))
-        results.write_text(tmp, "manifest.json", results.dumps(results.manifest(protocol, args.seed, ["twinbench", *argv])))
+        results.write_text(
+            tmp, "manifest.json", results.dumps(results.manifest(protocol, args.seed, ["twinbench", *argv]))
+        )
         for name, by in res["traces"].items():  # type: ignore[union-attr]
             if name == "incubator":
                 unit, state = "°C", "box temperature T"
@@ -404,11 +502,12 @@ def run_command(args: argparse.Namespace, argv: list[str]) -> int:
     print(table(rows, res["paired"]))  # type: ignore[arg-type]
     for note in res["notes"]:  # type: ignore[union-attr]
         print(f"note: {note}")
-    print(f"\n{args.runs} runs per approach and plant, seed {args.seed}, {time.perf_counter() - t0:.1f} s wall; results in {out}")
+    print(
+        f"\n{args.runs} runs per approach and plant, seed {args.seed}, {time.perf_counter() - t0:.1f} s wall; results in {out}"
+    )
     return 0
 
 
 def study() -> base.Study:
     """The study on every plant (issue 14)."""
     return base.Study("plants", base.HELP["plants"], DESCRIPTION, add_arguments, run_command)
-

@@ -69,16 +69,16 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
-from twinbench.estimators import approaches as approaches_mod
-from twinbench.detectors import base as det_mod
 from twinbench.core import registry
-from twinbench.data.recordings import Events, Recording
-from twinbench.detectors.base import AnyDetector, Detector, DetectorSignals, detector_tick
-from twinbench.core.errors import TwinbenchError, require_non_negative, require_positive
 from twinbench.core.arith import fuse, fuse_weighted_arrays
-from twinbench.estimators.base import KnownInputs, initial_state
+from twinbench.core.errors import TwinbenchError, require_non_negative, require_positive
+from twinbench.data.recordings import Events, Recording
+from twinbench.detectors import base as det_mod
+from twinbench.detectors.base import AnyDetector, Detector, DetectorSignals, detector_tick
 from twinbench.engines import harness
 from twinbench.engines.lockstep import twin_params, twin_step_paper
+from twinbench.estimators import approaches as approaches_mod
+from twinbench.estimators.base import KnownInputs, initial_state
 from twinbench.system.plants import PlantPreset
 from twinbench.system.sensors import AveragedSensor
 
@@ -159,12 +159,30 @@ def resolve_preset(name: str) -> PlantPreset:
 
 @njit(cache=True, error_model="numpy")
 def _twin_replay_lanes(
-    mdts: np.ndarray, time_s: np.ndarray, y: np.ndarray, heater: np.ndarray, room: np.ndarray,
-    theta: np.ndarray, theta_sigma: np.ndarray, th0: float, sth0: float,
-    dt_solver: float, numerical_error: bool, sigma_reading: float, limit: float,
-    det_kind: np.ndarray, det_p1: np.ndarray, det_p2: np.ndarray, det_n: np.ndarray,
-    out_prior_x: np.ndarray, out_prior_s: np.ndarray, out_innov: np.ndarray,
-    out_px: np.ndarray, out_ps: np.ndarray, out_alarm: np.ndarray, out_resets: np.ndarray,
+    mdts: np.ndarray,
+    time_s: np.ndarray,
+    y: np.ndarray,
+    heater: np.ndarray,
+    room: np.ndarray,
+    theta: np.ndarray,
+    theta_sigma: np.ndarray,
+    th0: float,
+    sth0: float,
+    dt_solver: float,
+    numerical_error: bool,
+    sigma_reading: float,
+    limit: float,
+    det_kind: np.ndarray,
+    det_p1: np.ndarray,
+    det_p2: np.ndarray,
+    det_n: np.ndarray,
+    out_prior_x: np.ndarray,
+    out_prior_s: np.ndarray,
+    out_innov: np.ndarray,
+    out_px: np.ndarray,
+    out_ps: np.ndarray,
+    out_alarm: np.ndarray,
+    out_resets: np.ndarray,
 ) -> None:
     """UADT/MDTS over the samples with the re-arm rule (module docstring) for L (approach, detector)
     lanes at once: lane j is UADT (mdts[j] False) or MDTS with detector j; out_ arrays (L, n_samples).
@@ -190,14 +208,27 @@ def _twin_replay_lanes(
             rk = room[k - 1]
             for _ in range(n):
                 for j in range(n_lanes):
-                    mt[j], st[j], mth[j], sth[j] = twin_step_paper(hk, mt[j], st[j], mth[j], sth[j], tp, rk, h, ne, False)
+                    mt[j], st[j], mth[j], sth[j] = twin_step_paper(
+                        hk, mt[j], st[j], mth[j], sth[j], tp, rk, h, ne, False
+                    )
         for j in range(n_lanes):
             out_prior_x[j, k] = mt[j]
             out_prior_s[j, k] = st[j]
             s_var = st[j] * st[j] + vr
             out_innov[j, k] = s_var
             alarm, c, g1, g2 = detector_tick(
-                det_kind[j], det_p1[j], det_p2[j], det_n[j], mt[j], st[j], y[k], sigma_reading, s_var, count[j], gp[j], gn[j]
+                det_kind[j],
+                det_p1[j],
+                det_p2[j],
+                det_n[j],
+                mt[j],
+                st[j],
+                y[k],
+                sigma_reading,
+                s_var,
+                count[j],
+                gp[j],
+                gn[j],
             )
             count[j] = c
             gp[j] = g1
@@ -228,16 +259,19 @@ def _twin_replay_lanes(
                 out_ps[j, k] = st[j]
 
 
-def run_twins(rec: Recording, preset: PlantPreset, lanes: list[tuple[str, Detector]], config: ReplayConfig
-              ) -> list[Signals]:
+def run_twins(
+    rec: Recording, preset: PlantPreset, lanes: list[tuple[str, Detector]], config: ReplayConfig
+) -> list[Signals]:
     """UADT / MDTS for several (approach, built-in detector) pairs in one compiled pass
     (:func:`_twin_replay_lanes`); the same signals as one call per pair."""
     for a, det in lanes:
         if a not in ("UADT", "MDTS"):
             raise TwinbenchError(f"run_twins: approach must be UADT or MDTS, got {a!r}")
         if not isinstance(det, Detector):
-            raise TwinbenchError(f"detector {det.name} is a plug-in: replay's compiled {a} twin runs the built-in "
-                                 "detectors only (plug-in detectors run on KF, UKF and plug-in estimators)")
+            raise TwinbenchError(
+                f"detector {det.name} is a plug-in: replay's compiled {a} twin runs the built-in "
+                "detectors only (plug-in detectors run on KF, UKF and plug-in estimators)"
+            )
     if not lanes:
         return []
     n, m = rec.n_samples, len(lanes)
@@ -246,24 +280,46 @@ def run_twins(rec: Recording, preset: PlantPreset, lanes: list[tuple[str, Detect
     o["resets"] = np.zeros((m, n), dtype=np.int64)
     t, y, heater, room = _inputs(rec)
     _twin_replay_lanes(
-        np.array([a == "MDTS" for a, _ in lanes]), t, y, heater, room,
-        preset.twin.as_array(), preset.twin_sigma.as_array(), _th0(rec, config), float(preset.twin_initial.th_sigma_c),
-        float(preset.solver_step_s), bool(config.numerical_error), float(config.sensor.sigma_c),
-        float(config.reliability_limit_c), np.array([int(d.kind) for _, d in lanes], dtype=np.int64),
-        np.array([float(d.p1) for _, d in lanes]), np.array([float(d.p2) for _, d in lanes]),
+        np.array([a == "MDTS" for a, _ in lanes]),
+        t,
+        y,
+        heater,
+        room,
+        preset.twin.as_array(),
+        preset.twin_sigma.as_array(),
+        _th0(rec, config),
+        float(preset.twin_initial.th_sigma_c),
+        float(preset.solver_step_s),
+        bool(config.numerical_error),
+        float(config.sensor.sigma_c),
+        float(config.reliability_limit_c),
+        np.array([int(d.kind) for _, d in lanes], dtype=np.int64),
+        np.array([float(d.p1) for _, d in lanes]),
+        np.array([float(d.p2) for _, d in lanes]),
         np.array([int(d.n_consecutive) for _, d in lanes], dtype=np.int64),
-        o["prior_x"], o["prior_sigma"], o["innovation_var"], o["perceived_x"], o["perceived_sigma"],
-        o["alarm"], o["resets"],
+        o["prior_x"],
+        o["prior_sigma"],
+        o["innovation_var"],
+        o["perceived_x"],
+        o["perceived_sigma"],
+        o["alarm"],
+        o["resets"],
     )
-    return [Signals(a, d.name, rec.time_s, rec.box_c, **{k: v[j].copy() for k, v in o.items()})
-            for j, (a, d) in enumerate(lanes)]
+    return [
+        Signals(a, d.name, rec.time_s, rec.box_c, **{k: v[j].copy() for k, v in o.items()})
+        for j, (a, d) in enumerate(lanes)
+    ]
 
 
 def _empty(n: int) -> dict[str, np.ndarray]:
     return {
-        "prior_x": np.empty(n), "prior_sigma": np.empty(n), "innovation_var": np.empty(n),
-        "perceived_x": np.empty(n), "perceived_sigma": np.empty(n),
-        "alarm": np.zeros(n, dtype=np.bool_), "resets": np.zeros(n, dtype=np.int64),
+        "prior_x": np.empty(n),
+        "prior_sigma": np.empty(n),
+        "innovation_var": np.empty(n),
+        "perceived_x": np.empty(n),
+        "perceived_sigma": np.empty(n),
+        "alarm": np.zeros(n, dtype=np.bool_),
+        "resets": np.zeros(n, dtype=np.int64),
     }
 
 
@@ -282,17 +338,45 @@ def run_twin(rec: Recording, preset: PlantPreset, approach: str, det: AnyDetecto
 # --- the Kalman baselines and plug-in estimators -------------------------------------------------
 
 
-def _detect(det: AnyDetector, state: object, k: int, time_s: float, prior_x: float, prior_sigma: float,
-            reading: float, sigma_reading: float, innovation_var: float) -> tuple[object, bool]:
+def _detect(
+    det: AnyDetector,
+    state: object,
+    k: int,
+    time_s: float,
+    prior_x: float,
+    prior_sigma: float,
+    reading: float,
+    sigma_reading: float,
+    innovation_var: float,
+) -> tuple[object, bool]:
     """One sample of ``det`` for one run: the compiled :func:`detector_tick` for a built-in (its
     state a (count, g⁺, g⁻) tuple), the protocol's ``step`` for a plug-in."""
     if isinstance(det, Detector):
         count, gp, gn = state  # type: ignore[misc]
-        alarm, count, gp, gn = detector_tick(det.kind, det.p1, det.p2, det.n_consecutive, prior_x, prior_sigma,
-                                             reading, sigma_reading, innovation_var, count, gp, gn)
+        alarm, count, gp, gn = detector_tick(
+            det.kind,
+            det.p1,
+            det.p2,
+            det.n_consecutive,
+            prior_x,
+            prior_sigma,
+            reading,
+            sigma_reading,
+            innovation_var,
+            count,
+            gp,
+            gn,
+        )
         return (count, gp, gn), bool(alarm)
-    sig = DetectorSignals(k, time_s, np.array([reading]), sigma_reading, np.array([prior_x]),
-                          np.array([prior_sigma]), np.array([innovation_var]))
+    sig = DetectorSignals(
+        k,
+        time_s,
+        np.array([reading]),
+        sigma_reading,
+        np.array([prior_x]),
+        np.array([prior_sigma]),
+        np.array([innovation_var]),
+    )
     state, alarm = det.step(state, sig)
     return state, bool(alarm[0])
 
@@ -300,7 +384,6 @@ def _detect(det: AnyDetector, state: object, k: int, time_s: float, prior_x: flo
 def _detector_state(det: AnyDetector) -> object:
     """A fresh (re-armed) detector state for one run."""
     return (0, 0.0, 0.0) if isinstance(det, Detector) else det.init(1)
-
 
 
 @dataclass
@@ -314,7 +397,7 @@ class _ModelCache:
     models: dict[int, object] = field(default_factory=dict)
     memo: dict[str, object] = field(default_factory=dict)
     """Other per-preset pieces built once (the compiled UKF's start and weights)."""
-    base: "_ModelCache | None" = None
+    base: _ModelCache | None = None
     """A cache of the same scenario and noise settings without ``mask``: models are taken from it with
     Σ_θ masked (``baselines/model.py`` ``build`` does exactly that), so each interval's matrices
     are built once for KF, the triggered KFs and the UKF."""
@@ -342,8 +425,9 @@ def _initial_cov(preset: PlantPreset, config: ReplayConfig) -> np.ndarray:
     return np.diag([config.sensor.sigma_c**2, max(preset.twin_initial.th_sigma_c**2, 1e-6)])
 
 
-def run_kf(rec: Recording, preset: PlantPreset, det: AnyDetector, config: ReplayConfig,
-           cache: _ModelCache | None = None) -> Signals:
+def run_kf(
+    rec: Recording, preset: PlantPreset, det: AnyDetector, config: ReplayConfig, cache: _ModelCache | None = None
+) -> Signals:
     """The KF baseline (``baselines/batch_kf.py`` predict/update) over ``rec`` with detector ``det``."""
     from twinbench.baselines import batch_kf
 
@@ -377,8 +461,9 @@ def run_kf(rec: Recording, preset: PlantPreset, det: AnyDetector, config: Replay
     return Signals("KF", det.name, rec.time_s, rec.box_c, **o)
 
 
-def run_ukf(rec: Recording, preset: PlantPreset, det: AnyDetector, config: ReplayConfig,
-            cache: _ModelCache | None = None) -> Signals:
+def run_ukf(
+    rec: Recording, preset: PlantPreset, det: AnyDetector, config: ReplayConfig, cache: _ModelCache | None = None
+) -> Signals:
     """The UKF baseline (``baselines/ukf.py``: T, Th, G_box) over ``rec`` with detector ``det``."""
     from twinbench.baselines import ukf as ukf_mod
 
@@ -462,15 +547,25 @@ def _stacked(rec: Recording, cache: _ModelCache) -> _Stacked:
     key = np.zeros(rec.n_samples, dtype=np.int64)
     key[1:] = inv
     m0 = models[0]
-    return _Stacked(key, np.stack([m.f for m in models]), np.stack([m.b for m in models]),
-                    np.stack([m.df for m in models]), np.stack([m.db for m in models]),
-                    np.asarray(m0.theta_var, dtype=np.float64), np.asarray(m0.q_model, dtype=np.float64),
-                    bool(m0.param_noise))
+    return _Stacked(
+        key,
+        np.stack([m.f for m in models]),
+        np.stack([m.b for m in models]),
+        np.stack([m.df for m in models]),
+        np.stack([m.db for m in models]),
+        np.asarray(m0.theta_var, dtype=np.float64),
+        np.asarray(m0.q_model, dtype=np.float64),
+        bool(m0.param_noise),
+    )
 
 
 def _inputs(rec: Recording) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    return (np.ascontiguousarray(rec.time_s, dtype=np.float64), np.ascontiguousarray(rec.box_c, dtype=np.float64),
-            rec.heater.astype(np.float64), np.ascontiguousarray(rec.room_c, dtype=np.float64))
+    return (
+        np.ascontiguousarray(rec.time_s, dtype=np.float64),
+        np.ascontiguousarray(rec.box_c, dtype=np.float64),
+        rec.heater.astype(np.float64),
+        np.ascontiguousarray(rec.room_c, dtype=np.float64),
+    )
 
 
 TRIGGERED_APPROACHES: tuple[str, ...] = ("VKF", "IKF", "PKF")
@@ -493,8 +588,14 @@ def _trigger(approach: str) -> tuple[int, float]:
     raise TwinbenchError(f"not a compiled Kalman replay approach: {approach!r}")
 
 
-def run_kf_fast(rec: Recording, preset: PlantPreset, det: Detector, config: ReplayConfig,
-                cache: _ModelCache | None = None, approach: str = "KF") -> Signals:
+def run_kf_fast(
+    rec: Recording,
+    preset: PlantPreset,
+    det: Detector,
+    config: ReplayConfig,
+    cache: _ModelCache | None = None,
+    approach: str = "KF",
+) -> Signals:
     """:func:`run_kf` compiled (:func:`twinbench.studies.replay_kernels.kf_replay`), built-in detectors;
     ``approach`` VKF / IKF / PKF: the triggered KF (update only where its trigger fires; ``resets``
     counts those updates), with the same initial state, model and re-arm rule."""
@@ -510,18 +611,44 @@ def run_kf_fast(rec: Recording, preset: PlantPreset, det: Detector, config: Repl
     syncs = np.zeros(n, dtype=np.int64)
     _, y, heater, room = _inputs(rec)
     r_c2 = float(config.sensor.sigma_c**2)
-    rk.kf_replay(y, heater, room, st.key, st.f, st.b, st.df, st.db, st.theta_var, st.q_model, st.param_noise,
-                 np.array([y[0], _th0(rec, config)]), _initial_cov(preset, config), r_c2, float(config.sensor.sigma_c),
-                 trig, value, int(det.kind), float(det.p1), float(det.p2), int(det.n_consecutive),
-                 o["prior_x"], o["prior_sigma"], o["innovation_var"], o["perceived_x"], o["perceived_sigma"],
-                 o["alarm"], syncs)
+    rk.kf_replay(
+        y,
+        heater,
+        room,
+        st.key,
+        st.f,
+        st.b,
+        st.df,
+        st.db,
+        st.theta_var,
+        st.q_model,
+        st.param_noise,
+        np.array([y[0], _th0(rec, config)]),
+        _initial_cov(preset, config),
+        r_c2,
+        float(config.sensor.sigma_c),
+        trig,
+        value,
+        int(det.kind),
+        float(det.p1),
+        float(det.p2),
+        int(det.n_consecutive),
+        o["prior_x"],
+        o["prior_sigma"],
+        o["innovation_var"],
+        o["perceived_x"],
+        o["perceived_sigma"],
+        o["alarm"],
+        syncs,
+    )
     if approach != "KF":  # the KF's "resets" stay 0 (a per-step filter has no resets); syncs: its updates
         o["resets"] = syncs
     return Signals(approach, det.name, rec.time_s, rec.box_c, **o)
 
 
-def run_ukf_fast(rec: Recording, preset: PlantPreset, det: Detector, config: ReplayConfig,
-                 cache: _ModelCache | None = None) -> Signals:
+def run_ukf_fast(
+    rec: Recording, preset: PlantPreset, det: Detector, config: ReplayConfig, cache: _ModelCache | None = None
+) -> Signals:
     """:func:`run_ukf` compiled (:func:`twinbench.studies.replay_kernels.ukf_replay`), built-in detectors."""
     from twinbench.baselines import batch_ukf
     from twinbench.baselines import ukf as ukf_mod
@@ -548,12 +675,38 @@ def run_ukf_fast(rec: Recording, preset: PlantPreset, det: Detector, config: Rep
     n = rec.n_samples
     o = _empty(n)
     t, y, heater, room = _inputs(rec)
-    rk.ukf_replay(t, y, heater, room, st.key, st.df, st.db, st.theta_var, st.q_model, st.param_noise,
-                  np.asarray(bu.q_rw, dtype=np.float64), preset.twin.as_array(), bool(ucfg.augment_c_air),
-                  wm, wc, float(scale), x0, p0, float(config.sensor.sigma_c**2), float(config.sensor.sigma_c),
-                  int(det.kind), float(det.p1), float(det.p2), int(det.n_consecutive),
-                  o["prior_x"], o["prior_sigma"], o["innovation_var"], o["perceived_x"], o["perceived_sigma"],
-                  o["alarm"])
+    rk.ukf_replay(
+        t,
+        y,
+        heater,
+        room,
+        st.key,
+        st.df,
+        st.db,
+        st.theta_var,
+        st.q_model,
+        st.param_noise,
+        np.asarray(bu.q_rw, dtype=np.float64),
+        preset.twin.as_array(),
+        bool(ucfg.augment_c_air),
+        wm,
+        wc,
+        float(scale),
+        x0,
+        p0,
+        float(config.sensor.sigma_c**2),
+        float(config.sensor.sigma_c),
+        int(det.kind),
+        float(det.p1),
+        float(det.p2),
+        int(det.n_consecutive),
+        o["prior_x"],
+        o["prior_sigma"],
+        o["innovation_var"],
+        o["perceived_x"],
+        o["perceived_sigma"],
+        o["alarm"],
+    )
     return Signals("UKF", det.name, rec.time_s, rec.box_c, **o)
 
 
@@ -614,8 +767,14 @@ def _param_cov(preset: PlantPreset) -> np.ndarray:
     return np.diag(preset.twin_sigma.as_array() ** 2)
 
 
-def run_linear(rec: Recording, preset: PlantPreset, approach: str, det: AnyDetector, config: ReplayConfig,
-               cache: _LinearCache | None = None) -> Signals:
+def run_linear(
+    rec: Recording,
+    preset: PlantPreset,
+    approach: str,
+    det: AnyDetector,
+    config: ReplayConfig,
+    cache: _LinearCache | None = None,
+) -> Signals:
     """UADT-L or MDTS-L over ``rec``, per sample in numpy (the reference of :func:`run_linear_fast`).
 
     The linear twin's (L3)-(L5) over each interval (rounded as the KF's) with the recorded heater
@@ -672,8 +831,14 @@ def run_linear(rec: Recording, preset: PlantPreset, approach: str, det: AnyDetec
     return Signals(approach, det.name, rec.time_s, rec.box_c, **o)
 
 
-def run_linear_fast(rec: Recording, preset: PlantPreset, approach: str, det: Detector, config: ReplayConfig,
-                    cache: _LinearCache | None = None) -> Signals:
+def run_linear_fast(
+    rec: Recording,
+    preset: PlantPreset,
+    approach: str,
+    det: Detector,
+    config: ReplayConfig,
+    cache: _LinearCache | None = None,
+) -> Signals:
     """:func:`run_linear` compiled (:func:`twinbench.studies.replay_kernels.linear_replay`), built-in detectors."""
     from twinbench.estimators import linear_twin as lt
     from twinbench.studies import replay_kernels as rk
@@ -697,20 +862,45 @@ def run_linear_fast(rec: Recording, preset: PlantPreset, approach: str, det: Det
     n = rec.n_samples
     o = _empty(n)
     _, y, heater, room = _inputs(rec)
-    rk.linear_replay(approach == "MDTS-L", y, heater, room, key,
-                     np.stack([d.ad for d in discs]), np.stack([d.bd for d in discs]),
-                     np.ascontiguousarray(np.stack([d.dad for d in discs])),
-                     np.ascontiguousarray(np.stack([d.dbd for d in discs])),
-                     np.ascontiguousarray(qs[:, 0]), np.ascontiguousarray(qs[:, 1]), z0, p0,
-                     float(config.sensor.sigma_c), float(config.reliability_limit_c),
-                     int(det.kind), float(det.p1), float(det.p2), int(det.n_consecutive),
-                     o["prior_x"], o["prior_sigma"], o["innovation_var"], o["perceived_x"], o["perceived_sigma"],
-                     o["alarm"], o["resets"])
+    rk.linear_replay(
+        approach == "MDTS-L",
+        y,
+        heater,
+        room,
+        key,
+        np.stack([d.ad for d in discs]),
+        np.stack([d.bd for d in discs]),
+        np.ascontiguousarray(np.stack([d.dad for d in discs])),
+        np.ascontiguousarray(np.stack([d.dbd for d in discs])),
+        np.ascontiguousarray(qs[:, 0]),
+        np.ascontiguousarray(qs[:, 1]),
+        z0,
+        p0,
+        float(config.sensor.sigma_c),
+        float(config.reliability_limit_c),
+        int(det.kind),
+        float(det.p1),
+        float(det.p2),
+        int(det.n_consecutive),
+        o["prior_x"],
+        o["prior_sigma"],
+        o["innovation_var"],
+        o["perceived_x"],
+        o["perceived_sigma"],
+        o["alarm"],
+        o["resets"],
+    )
     return Signals(approach, det.name, rec.time_s, rec.box_c, **o)
 
 
-def run_estimator(rec: Recording, preset: PlantPreset, approach: approaches_mod.Approach, det: AnyDetector,
-                  config: ReplayConfig, seed: int = ESTIMATOR_SEED) -> Signals:
+def run_estimator(
+    rec: Recording,
+    preset: PlantPreset,
+    approach: approaches_mod.Approach,
+    det: AnyDetector,
+    config: ReplayConfig,
+    seed: int = ESTIMATOR_SEED,
+) -> Signals:
     """A per-tick (plug-in) estimator over ``rec``, one run, with detector ``det`` and the re-arm rule.
 
     Sample k: ``step`` with the reading, the heater command and room temperature recorded at
@@ -761,13 +951,15 @@ def model_cache(preset: PlantPreset, approach: str, config: ReplayConfig = Repla
         return _LinearCache(lt.linear_twin(preset, linear_config(preset)), config.kf_interval_resolution_s)  # type: ignore[return-value]
     if approach == "UKF":
         ucfg = ukf_mod.UKFConfig()
-        return _ModelCache(_scenario(preset, config), config.kf_interval_resolution_s,
-                           ukf_mod.state_block_mask(ucfg), ucfg.kf)
+        return _ModelCache(
+            _scenario(preset, config), config.kf_interval_resolution_s, ukf_mod.state_block_mask(ucfg), ucfg.kf
+        )
     return None
 
 
-def model_caches(preset: PlantPreset, approaches: tuple[str, ...], config: ReplayConfig = ReplayConfig()
-                 ) -> dict[str, object]:
+def model_caches(
+    preset: PlantPreset, approaches: tuple[str, ...], config: ReplayConfig = ReplayConfig()
+) -> dict[str, object]:
     """:func:`model_cache` for each approach, shared where the models are the same: one for KF and
     the triggered KFs, the UKF's taken from it (Σ_θ masked), one for UADT-L and MDTS-L."""
     from twinbench.baselines import ukf as ukf_mod
@@ -794,8 +986,14 @@ def model_caches(preset: PlantPreset, approaches: tuple[str, ...], config: Repla
     return out
 
 
-def run(rec: Recording, preset: PlantPreset, approach: str, det: AnyDetector, config: ReplayConfig = ReplayConfig(),
-        cache: _ModelCache | None = None) -> Signals:
+def run(
+    rec: Recording,
+    preset: PlantPreset,
+    approach: str,
+    det: AnyDetector,
+    config: ReplayConfig = ReplayConfig(),
+    cache: _ModelCache | None = None,
+) -> Signals:
     """One approach with one detector over ``rec`` (dispatch to run_twin / run_kf / run_ukf, or
     :func:`run_estimator` for a plug-in); ``cache``: from :func:`model_cache` for the same preset
     and approach, or None."""
@@ -811,8 +1009,10 @@ def run(rec: Recording, preset: PlantPreset, approach: str, det: AnyDetector, co
         return run_ukf(rec, preset, det, config, cache)
     if approach in TRIGGERED_APPROACHES:
         if not isinstance(det, Detector):
-            raise TwinbenchError(f"detector {det.name} is a plug-in: replay's compiled {approach} runs the built-in "
-                                 "detectors only (plug-in detectors run on KF, UKF and plug-in estimators)")
+            raise TwinbenchError(
+                f"detector {det.name} is a plug-in: replay's compiled {approach} runs the built-in "
+                "detectors only (plug-in detectors run on KF, UKF and plug-in estimators)"
+            )
         return run_kf_fast(rec, preset, det, config, cache, approach)
     if approach in LINEAR_APPROACHES:
         if isinstance(det, Detector):
@@ -830,8 +1030,9 @@ def all_approaches() -> tuple[str, ...]:
 def replay_approach(name: str) -> approaches_mod.Approach:
     """A plug-in approach for replay; built-ins other than :func:`all_approaches` are refused."""
     if not registry.is_spec(name) and approaches_mod.REGISTRY.entry(name, "replay").builtin:
-        raise TwinbenchError(f"unknown replay approach {name!r} (known: {', '.join(all_approaches())}, "
-                             "or a plug-in estimator)")
+        raise TwinbenchError(
+            f"unknown replay approach {name!r} (known: {', '.join(all_approaches())}, or a plug-in estimator)"
+        )
     return approaches_mod.approach(name, "replay")
 
 
@@ -900,15 +1101,32 @@ def first_alarm(sig: Signals, d: AnyDetector, sigma_reading: float) -> int:
     if isinstance(d, Detector):
         from twinbench.studies import replay_kernels as rk
 
-        return int(rk.first_alarm(int(d.kind), float(d.p1), float(d.p2), int(d.n_consecutive),
-                                  np.ascontiguousarray(sig.prior_x, dtype=np.float64),
-                                  np.ascontiguousarray(sig.prior_sigma, dtype=np.float64),
-                                  np.ascontiguousarray(sig.reading, dtype=np.float64), float(sigma_reading),
-                                  np.ascontiguousarray(sig.innovation_var, dtype=np.float64)))
+        return int(
+            rk.first_alarm(
+                int(d.kind),
+                float(d.p1),
+                float(d.p2),
+                int(d.n_consecutive),
+                np.ascontiguousarray(sig.prior_x, dtype=np.float64),
+                np.ascontiguousarray(sig.prior_sigma, dtype=np.float64),
+                np.ascontiguousarray(sig.reading, dtype=np.float64),
+                float(sigma_reading),
+                np.ascontiguousarray(sig.innovation_var, dtype=np.float64),
+            )
+        )
     state = _detector_state(d)
     for k in range(sig.time_s.shape[0]):
-        state, a = _detect(d, state, k, float(sig.time_s[k]), float(sig.prior_x[k]), float(sig.prior_sigma[k]),
-                           float(sig.reading[k]), sigma_reading, float(sig.innovation_var[k]))
+        state, a = _detect(
+            d,
+            state,
+            k,
+            float(sig.time_s[k]),
+            float(sig.prior_x[k]),
+            float(sig.prior_sigma[k]),
+            float(sig.reading[k]),
+            sigma_reading,
+            float(sig.innovation_var[k]),
+        )
         if a:
             return k
     return -1
@@ -930,7 +1148,10 @@ class Setting:
 
 
 def choose_settings(
-    rec: Recording, preset: PlantPreset, approaches: tuple[str, ...], config: ReplayConfig = ReplayConfig(),
+    rec: Recording,
+    preset: PlantPreset,
+    approaches: tuple[str, ...],
+    config: ReplayConfig = ReplayConfig(),
     detector_names: tuple[str, ...] | None = None,
 ) -> dict[tuple[str, str], Setting]:
     """Per approach and detector, the most sensitive grid threshold (:data:`SWEEP_GRIDS`) with no
@@ -958,14 +1179,19 @@ def choose_settings(
                     break
             clean = chosen is not None
             value = chosen if chosen is not None else grid[0]
-            how = (f"most sensitive {key} on the grid with no alarm on {rec.name}" if clean
-                   else f"every {key} on the grid alarms on {rec.name}; least sensitive kept")
+            how = (
+                f"most sensitive {key} on the grid with no alarm on {rec.name}"
+                if clean
+                else f"every {key} on the grid alarms on {rec.name}; least sensitive kept"
+            )
             out[(a, name)] = Setting(a, with_threshold(name, value), key, float(value), clean, how)
     return out
 
 
-def default_settings(approaches: tuple[str, ...], detector_names: tuple[str, ...] | None = None,
-                     ) -> dict[tuple[str, str], Setting]:
+def default_settings(
+    approaches: tuple[str, ...],
+    detector_names: tuple[str, ...] | None = None,
+) -> dict[tuple[str, str], Setting]:
     """Every detector of ``detector_names`` (None: the built-ins, :data:`twinbench.detectors.base.DETECTORS`)
     at its default for every approach that runs it (:func:`runs_detector`)."""
     names = tuple(det_mod.DETECTORS) if detector_names is None else detector_names
@@ -983,7 +1209,10 @@ def default_settings(approaches: tuple[str, ...], detector_names: tuple[str, ...
 
 
 def replay(
-    rec: Recording, preset: PlantPreset, settings: dict[tuple[str, str], Setting], config: ReplayConfig = ReplayConfig(),
+    rec: Recording,
+    preset: PlantPreset,
+    settings: dict[tuple[str, str], Setting],
+    config: ReplayConfig = ReplayConfig(),
     caches: dict[str, object] | None = None,
 ) -> list[Signals]:
     """Every (approach, detector) of ``settings`` over ``rec``, in the settings' order; ``caches``:
@@ -991,23 +1220,35 @@ def replay(
     if caches is None:
         caches = model_caches(preset, tuple(dict.fromkeys(a for a, _ in settings)), config)
     twins = [(key, s) for key, s in settings.items() if key[0] in ("UADT", "MDTS") and isinstance(s.detector, Detector)]
-    done = dict(zip((key for key, _ in twins),
-                    run_twins(rec, preset, [(a, s.detector) for (a, _), s in twins], config)))  # type: ignore[misc]
-    return [replace(done[(a, name)] if (a, name) in done else run(rec, preset, a, s.detector, config, caches[a]),  # type: ignore[arg-type]
-                    detector=name)
-            for (a, name), s in settings.items()]
+    done = dict(
+        zip((key for key, _ in twins), run_twins(rec, preset, [(a, s.detector) for (a, _), s in twins], config))
+    )  # type: ignore[misc]
+    return [
+        replace(
+            done[(a, name)] if (a, name) in done else run(rec, preset, a, s.detector, config, caches[a]),  # type: ignore[arg-type]
+            detector=name,
+        )
+        for (a, name), s in settings.items()
+    ]
 
 
-def alarm_free(rec: Recording, preset: PlantPreset, approaches: tuple[str, ...], config: ReplayConfig = ReplayConfig(),
-               caches: dict[str, object] | None = None) -> dict[str, Signals]:
+def alarm_free(
+    rec: Recording,
+    preset: PlantPreset,
+    approaches: tuple[str, ...],
+    config: ReplayConfig = ReplayConfig(),
+    caches: dict[str, object] | None = None,
+) -> dict[str, Signals]:
     """Each approach without a detector (the figure's lines, :func:`choose_settings`' signals);
     UADT and MDTS in one compiled pass."""
     if caches is None:
         caches = model_caches(preset, approaches, config)
     twins = [a for a in approaches if a in ("UADT", "MDTS")]
     done = dict(zip(twins, run_twins(rec, preset, [(a, det_mod.no_detector()) for a in twins], config)))
-    return {a: done[a] if a in done else run(rec, preset, a, det_mod.no_detector(), config, caches.get(a))  # type: ignore[arg-type]
-            for a in approaches}
+    return {
+        a: done[a] if a in done else run(rec, preset, a, det_mod.no_detector(), config, caches.get(a))  # type: ignore[arg-type]
+        for a in approaches
+    }
 
 
 # --- metrics and output ----------------------------------------------------------------------------
@@ -1041,8 +1282,11 @@ def event_metrics(sig: Signals, events: Events | None, margin_s: float = EVENT_M
     t = sig.alarm_times_s
     total_s = float(sig.time_s[-1] - sig.time_s[0])
     if events is None:
-        return {"alarms": int(t.size), "false_alarms": int(t.size),
-                "false_alarms_per_hour": (t.size / (total_s / 3600.0)) if total_s > 0 else None}
+        return {
+            "alarms": int(t.size),
+            "false_alarms": int(t.size),
+            "false_alarms_per_hour": (t.size / (total_s / 3600.0)) if total_s > 0 else None,
+        }
     inside = np.zeros(t.shape, dtype=bool)
     per_event = []
     covered = 0.0
@@ -1052,12 +1296,23 @@ def event_metrics(sig: Signals, events: Events | None, margin_s: float = EVENT_M
         inside |= w
         covered += max(0.0, min(end, float(sig.time_s[-1])) - max(lo, float(sig.time_s[0])))
         first = float(t[w][0] - lo) if w.any() else None
-        per_event.append({"opening": i + 1, "open_s": lo, "close_s": hi if math.isfinite(hi) else None,
-                          "latency_s": first, "alarms_in_window": int(w.sum())})
+        per_event.append(
+            {
+                "opening": i + 1,
+                "open_s": lo,
+                "close_s": hi if math.isfinite(hi) else None,
+                "latency_s": first,
+                "alarms_in_window": int(w.sum()),
+            }
+        )
     outside_s = max(total_s - covered, 0.0)
     fa = int((~inside).sum())
-    return {"alarms": int(t.size), "openings": per_event, "false_alarms": fa,
-            "false_alarms_per_hour": (fa / (outside_s / 3600.0)) if outside_s > 0 else None}
+    return {
+        "alarms": int(t.size),
+        "openings": per_event,
+        "false_alarms": fa,
+        "false_alarms_per_hour": (fa / (outside_s / 3600.0)) if outside_s > 0 else None,
+    }
 
 
 def syncs_of(sig: Signals) -> int:
@@ -1141,21 +1396,45 @@ def window_metrics(sig: Signals, events: Events | None, margin_s: float = EVENT_
                 a, b = max(lo, t0), min(end, t1)
                 if b > a:
                     spans.append((a, b))
-                rows.append(WindowLatency(label, i + 1, float(lo), float(hi),
-                                          float(t[w][0] - lo) if w.any() else None, int(w.sum())))
+                rows.append(
+                    WindowLatency(
+                        label, i + 1, float(lo), float(hi), float(t[w][0] - lo) if w.any() else None, int(w.sum())
+                    )
+                )
     outside_s = max(total_s - _union_length(spans), 0.0)
     fa = int((~inside).sum())
     n_sync = syncs_of(sig)
     return WindowMetrics(
-        tuple(rows), int(t.size), fa, outside_s / 3600.0, (fa / (outside_s / 3600.0)) if outside_s > 0 else None,
-        n_sync, (n_sync / (total_s / 3600.0)) if total_s > 0 else None, total_s / 3600.0,
+        tuple(rows),
+        int(t.size),
+        fa,
+        outside_s / 3600.0,
+        (fa / (outside_s / 3600.0)) if outside_s > 0 else None,
+        n_sync,
+        (n_sync / (total_s / 3600.0)) if total_s > 0 else None,
+        total_s / 3600.0,
     )
 
 
 METRIC_COLUMNS = (
-    "approach", "detector", "threshold_name", "threshold", "duration_h", "alarms", "resets", "syncs", "syncs_per_hour",
-    "lid_windows", "lid_detected", "lid_latency_mean_s", "object_windows", "object_detected",
-    "object_latency_mean_s", "false_alarms", "outside_h", "false_alarms_per_hour",
+    "approach",
+    "detector",
+    "threshold_name",
+    "threshold",
+    "duration_h",
+    "alarms",
+    "resets",
+    "syncs",
+    "syncs_per_hour",
+    "lid_windows",
+    "lid_detected",
+    "lid_latency_mean_s",
+    "object_windows",
+    "object_detected",
+    "object_latency_mean_s",
+    "false_alarms",
+    "outside_h",
+    "false_alarms_per_hour",
 )
 """Columns of ``metrics.csv`` (one row per approach and detector)."""
 LATENCY_COLUMNS = ("approach", "detector", "label", "window", "start_s", "end_s", "latency_s", "alarms_in_window")
@@ -1166,8 +1445,12 @@ def _g(v: float | None) -> str:
     return "" if v is None or not math.isfinite(v) else f"{v:.15g}"
 
 
-def metrics_csv(signals: list[Signals], settings: dict[tuple[str, str], Setting], events: Events | None,
-                margin_s: float = EVENT_MARGIN_S) -> tuple[str, str]:
+def metrics_csv(
+    signals: list[Signals],
+    settings: dict[tuple[str, str], Setting],
+    events: Events | None,
+    margin_s: float = EVENT_MARGIN_S,
+) -> tuple[str, str]:
     """``metrics.csv`` and ``window_latency.csv`` (columns :data:`METRIC_COLUMNS`, :data:`LATENCY_COLUMNS`;
     blank: none / missed / not applicable)."""
     lines = [",".join(METRIC_COLUMNS)]
@@ -1175,24 +1458,42 @@ def metrics_csv(signals: list[Signals], settings: dict[tuple[str, str], Setting]
     for s in signals:
         st = settings[(s.approach, s.detector)]
         m = window_metrics(s, events, margin_s)
-        cells: list[str] = [s.approach, s.detector, st.threshold_name, _g(st.threshold), _g(m.duration_h),
-                            str(m.alarms), str(int(s.resets.sum())), str(m.syncs), _g(m.syncs_per_hour)]
+        cells: list[str] = [
+            s.approach,
+            s.detector,
+            st.threshold_name,
+            _g(st.threshold),
+            _g(m.duration_h),
+            str(m.alarms),
+            str(int(s.resets.sum())),
+            str(m.syncs),
+            _g(m.syncs_per_hour),
+        ]
         for label in ("lid", "object"):
             ws = [w for w in m.windows if w.label == label]
             got = [w.latency_s for w in ws if w.latency_s is not None]
             cells += [str(len(ws)), str(len(got)), _g(float(np.mean(got)) if got else None)]
         cells += [str(m.false_alarms), _g(m.outside_h), _g(m.false_alarms_per_hour)]
         lines.append(",".join(cells))
-        lat += [f"{s.approach},{s.detector},{w.label},{w.index},{_g(w.start_s)},{_g(w.end_s)},{_g(w.latency_s)},"
-                f"{w.alarms_in_window}" for w in m.windows]
+        lat += [
+            f"{s.approach},{s.detector},{w.label},{w.index},{_g(w.start_s)},{_g(w.end_s)},{_g(w.latency_s)},"
+            f"{w.alarms_in_window}"
+            for w in m.windows
+        ]
     return "\n".join(lines) + "\n", "\n".join(lat) + "\n"
 
 
-def metrics_table(signals: list[Signals], settings: dict[tuple[str, str], Setting], events: Events | None,
-                  margin_s: float = EVENT_MARGIN_S) -> str:
+def metrics_table(
+    signals: list[Signals],
+    settings: dict[tuple[str, str], Setting],
+    events: Events | None,
+    margin_s: float = EVENT_MARGIN_S,
+) -> str:
     """Text table of ``metrics.csv``: syncs per hour, lid and object detection, false alarms per hour."""
-    head = (f"{'approach':<7} {'detector':<20} {'syncs/h':>8} {'lid det':>8} {'lid lat':>8} {'obj det':>8} "
-            f"{'obj lat':>8} {'FA/h':>7}")
+    head = (
+        f"{'approach':<7} {'detector':<20} {'syncs/h':>8} {'lid det':>8} {'lid lat':>8} {'obj det':>8} "
+        f"{'obj lat':>8} {'FA/h':>7}"
+    )
     lines = [head]
     for s in signals:
         m = window_metrics(s, events, margin_s)
@@ -1203,29 +1504,56 @@ def metrics_table(signals: list[Signals], settings: dict[tuple[str, str], Settin
             cells += [f"{len(got)}/{len(ws)}" if ws else "-", f"{np.mean(got):.0f} s" if got else "-"]
         fah = "-" if m.false_alarms_per_hour is None else f"{m.false_alarms_per_hour:.1f}"
         sph = "-" if m.syncs_per_hour is None else f"{m.syncs_per_hour:.0f}"
-        lines.append(f"{s.approach:<7} {s.detector:<20} {sph:>8} {cells[0]:>8} {cells[1]:>8} {cells[2]:>8} "
-                     f"{cells[3]:>8} {fah:>7}")
+        lines.append(
+            f"{s.approach:<7} {s.detector:<20} {sph:>8} {cells[0]:>8} {cells[1]:>8} {cells[2]:>8} "
+            f"{cells[3]:>8} {fah:>7}"
+        )
     return "\n".join(lines)
 
 
-def summary(rec: Recording, preset: PlantPreset, settings: dict[tuple[str, str], Setting], signals: list[Signals],
-            events: Events | None, config: ReplayConfig, margin_s: float = EVENT_MARGIN_S) -> dict[str, object]:
+def summary(
+    rec: Recording,
+    preset: PlantPreset,
+    settings: dict[tuple[str, str], Setting],
+    signals: list[Signals],
+    events: Events | None,
+    config: ReplayConfig,
+    margin_s: float = EVENT_MARGIN_S,
+) -> dict[str, object]:
     """``summary.json`` content: inputs, settings and per (approach, detector) metrics."""
     rows = []
     for s in signals:
         st = settings[(s.approach, s.detector)]
         m = event_metrics(s, events, margin_s)
-        rows.append({"approach": s.approach, "detector": s.detector, "threshold_name": st.threshold_name,
-                     "threshold": st.threshold, "setting_clean": st.clean, "setting_how": st.how,
-                     "n_consecutive": st.detector.n_consecutive if isinstance(st.detector, Detector) else None, "resets": int(s.resets.sum()), **m})
+        rows.append(
+            {
+                "approach": s.approach,
+                "detector": s.detector,
+                "threshold_name": st.threshold_name,
+                "threshold": st.threshold,
+                "setting_clean": st.clean,
+                "setting_how": st.how,
+                "n_consecutive": st.detector.n_consecutive if isinstance(st.detector, Detector) else None,
+                "resets": int(s.resets.sum()),
+                **m,
+            }
+        )
     return {
-        "recording": str(rec.source), "n_samples": rec.n_samples, "duration_s": float(rec.time_s[-1]),
-        "layout": rec.layout, "preset": preset.name, "preset_source": preset.source,
-        "sigma_reading_c": config.sensor.sigma_c, "config": config,
-        "events": None if events is None else {"file": str(events.source), "intervals_s": events.intervals,
-                                               "margin_s": margin_s},
-        "re_arm_rule": ("on alarm: T := reading, sigma_T := sigma_reading, Th shifted by the same amount, "
-                        "detector state zeroed; the next alarm can fire from the next sample"),
+        "recording": str(rec.source),
+        "n_samples": rec.n_samples,
+        "duration_s": float(rec.time_s[-1]),
+        "layout": rec.layout,
+        "preset": preset.name,
+        "preset_source": preset.source,
+        "sigma_reading_c": config.sensor.sigma_c,
+        "config": config,
+        "events": None
+        if events is None
+        else {"file": str(events.source), "intervals_s": events.intervals, "margin_s": margin_s},
+        "re_arm_rule": (
+            "on alarm: T := reading, sigma_T := sigma_reading, Th shifted by the same amount, "
+            "detector state zeroed; the next alarm can fire from the next sample"
+        ),
         "results": rows,
     }
 
@@ -1235,8 +1563,11 @@ def table(summ: dict[str, object]) -> str:
     rows = summ["results"]
     assert isinstance(rows, list)
     n_open = max((len(r.get("openings", [])) for r in rows), default=0)
-    head = f"{'approach':<6} {'detector':<20} {'threshold':>12}" + "".join(
-        f" {'lat' + str(i + 1) + ' (s)':>9}" for i in range(n_open)) + f" {'false':>6} {'FA/h':>7} {'resets':>6}"
+    head = (
+        f"{'approach':<6} {'detector':<20} {'threshold':>12}"
+        + "".join(f" {'lat' + str(i + 1) + ' (s)':>9}" for i in range(n_open))
+        + f" {'false':>6} {'FA/h':>7} {'resets':>6}"
+    )
     lines = [head]
     for r in rows:
         lat = ""
@@ -1245,18 +1576,28 @@ def table(summ: dict[str, object]) -> str:
             lat += f" {('miss' if v is None else f'{v:.0f}'):>9}"
         fah = r["false_alarms_per_hour"]
         thr = (f"{r['threshold_name']}={r['threshold']:g}" if r["threshold_name"] else "-") + (
-            "" if r["setting_clean"] else "!")
-        lines.append(f"{r['approach']:<6} {r['detector']:<20} {thr:>12}{lat} {r['false_alarms']:>6} "
-                     f"{('-' if fah is None else f'{fah:.1f}'):>7} {r['resets']:>6}")
+            "" if r["setting_clean"] else "!"
+        )
+        lines.append(
+            f"{r['approach']:<6} {r['detector']:<20} {thr:>12}{lat} {r['false_alarms']:>6} "
+            f"{('-' if fah is None else f'{fah:.1f}'):>7} {r['resets']:>6}"
+        )
     return "\n".join(lines)
 
 
-def write_folder(out: Path, rec: Recording, preset: PlantPreset, settings: dict[tuple[str, str], Setting],
-                 signals: list[Signals], events: Events | None, config: ReplayConfig, command: list[str],
-                 caches: dict[str, object] | None = None) -> dict[str, object]:
+def write_folder(
+    out: Path,
+    rec: Recording,
+    preset: PlantPreset,
+    settings: dict[tuple[str, str], Setting],
+    signals: list[Signals],
+    events: Events | None,
+    config: ReplayConfig,
+    command: list[str],
+    caches: dict[str, object] | None = None,
+) -> dict[str, object]:
     """Write alarms.csv, summary.json, manifest.json, (events.csv) and the figure atomically to ``out``."""
-    from twinbench.output import figures
-    from twinbench.output import results
+    from twinbench.output import figures, results
 
     summ = summary(rec, preset, settings, signals, events, config)
     names = tuple(dict.fromkeys(s.approach for s in signals))
@@ -1272,14 +1613,20 @@ def write_folder(out: Path, rec: Recording, preset: PlantPreset, settings: dict[
         results.write_text(tmp, "metrics.csv", per_run)
         if events is not None:
             results.write_text(tmp, "window_latency.csv", per_window)
-        resolved = {"recording": str(rec.source), "preset": preset, "config": config,
-                    "settings": {f"{a}/{d}": s for (a, d), s in settings.items()}}
+        resolved = {
+            "recording": str(rec.source),
+            "preset": preset,
+            "config": config,
+            "settings": {f"{a}/{d}": s for (a, d), s in settings.items()},
+        }
         results.write_text(tmp, "manifest.json", results.dumps(results.manifest(resolved, 0, command)))
         figures.replay_figure(
-            rec.time_s, rec.box_c,
+            rec.time_s,
+            rec.box_c,
             {a: (s.prior_x, s.prior_sigma) for a, s in free.items()},
             {f"{s.approach}/{s.detector}": s.alarm_times_s for s in signals},
-            None if events is None else events.intervals, tmp,
+            None if events is None else events.intervals,
+            tmp,
             object_windows_s=() if events is None else events.windows("object"),
             annotations=() if events is None else tuple((a.time_s, a.text or a.code) for a in events.annotations),
         )

@@ -39,8 +39,18 @@ TRIGGER_PERIODIC = 3
 
 
 @njit(cache=True, inline="always", error_model="numpy")
-def _kf_q(x0: float, x1: float, u0: float, u1: float, df: np.ndarray, db: np.ndarray, theta_var: np.ndarray,
-          q_model: np.ndarray, param_noise: bool, out: np.ndarray) -> None:
+def _kf_q(
+    x0: float,
+    x1: float,
+    u0: float,
+    u1: float,
+    df: np.ndarray,
+    db: np.ndarray,
+    theta_var: np.ndarray,
+    q_model: np.ndarray,
+    param_noise: bool,
+    out: np.ndarray,
+) -> None:
     """Q = J Σ_θ Jᵀ + Q_model (M3) at x, u; ``LinearModel.q``'s operations in its order."""
     for a in range(2):
         for b in range(2):
@@ -70,13 +80,34 @@ def _sandwich2(a: np.ndarray, p: np.ndarray, out: np.ndarray) -> None:
 
 @njit(cache=True, error_model="numpy")
 def kf_replay(
-    y: np.ndarray, heater: np.ndarray, room: np.ndarray, key: np.ndarray,
-    f: np.ndarray, b: np.ndarray, df: np.ndarray, db: np.ndarray, theta_var: np.ndarray, q_model: np.ndarray,
-    param_noise: bool, x0: np.ndarray, p0: np.ndarray, r: float, sigma_reading: float,
-    trigger: int, trigger_value: float,
-    det_kind: int, det_p1: float, det_p2: float, det_n: int,
-    out_prior_x: np.ndarray, out_prior_s: np.ndarray, out_innov: np.ndarray,
-    out_px: np.ndarray, out_ps: np.ndarray, out_alarm: np.ndarray, out_syncs: np.ndarray,
+    y: np.ndarray,
+    heater: np.ndarray,
+    room: np.ndarray,
+    key: np.ndarray,
+    f: np.ndarray,
+    b: np.ndarray,
+    df: np.ndarray,
+    db: np.ndarray,
+    theta_var: np.ndarray,
+    q_model: np.ndarray,
+    param_noise: bool,
+    x0: np.ndarray,
+    p0: np.ndarray,
+    r: float,
+    sigma_reading: float,
+    trigger: int,
+    trigger_value: float,
+    det_kind: int,
+    det_p1: float,
+    det_p2: float,
+    det_n: int,
+    out_prior_x: np.ndarray,
+    out_prior_s: np.ndarray,
+    out_innov: np.ndarray,
+    out_px: np.ndarray,
+    out_ps: np.ndarray,
+    out_alarm: np.ndarray,
+    out_syncs: np.ndarray,
 ) -> None:
     """The KF (or a triggered KF) over the samples with detector ``det_*`` and the re-arm rule.
 
@@ -113,8 +144,9 @@ def kf_replay(
         out_prior_x[k] = px
         out_prior_s[k] = math.sqrt(p[0, 0])
         out_innov[k] = s
-        alarm, count, gp, gn = detector_tick(det_kind, det_p1, det_p2, det_n, px, out_prior_s[k], y[k],
-                                             sigma_reading, s, count, gp, gn)
+        alarm, count, gp, gn = detector_tick(
+            det_kind, det_p1, det_p2, det_n, px, out_prior_s[k], y[k], sigma_reading, s, count, gp, gn
+        )
         out_alarm[k] = alarm
         out_syncs[k] = 0
         if alarm:
@@ -157,13 +189,36 @@ def kf_replay(
 
 @njit(cache=True, error_model="numpy")
 def ukf_replay(
-    time_s: np.ndarray, y: np.ndarray, heater: np.ndarray, room: np.ndarray, key: np.ndarray,
-    df: np.ndarray, db: np.ndarray, theta_var: np.ndarray, q_model: np.ndarray, param_noise: bool,
-    q_rw: np.ndarray, theta: np.ndarray, augment_c_air: bool, wm: np.ndarray, wc: np.ndarray, scale: float,
-    x0: np.ndarray, p0: np.ndarray, r: float, sigma_reading: float,
-    det_kind: int, det_p1: float, det_p2: float, det_n: int,
-    out_prior_x: np.ndarray, out_prior_s: np.ndarray, out_innov: np.ndarray,
-    out_px: np.ndarray, out_ps: np.ndarray, out_alarm: np.ndarray,
+    time_s: np.ndarray,
+    y: np.ndarray,
+    heater: np.ndarray,
+    room: np.ndarray,
+    key: np.ndarray,
+    df: np.ndarray,
+    db: np.ndarray,
+    theta_var: np.ndarray,
+    q_model: np.ndarray,
+    param_noise: bool,
+    q_rw: np.ndarray,
+    theta: np.ndarray,
+    augment_c_air: bool,
+    wm: np.ndarray,
+    wc: np.ndarray,
+    scale: float,
+    x0: np.ndarray,
+    p0: np.ndarray,
+    r: float,
+    sigma_reading: float,
+    det_kind: int,
+    det_p1: float,
+    det_p2: float,
+    det_n: int,
+    out_prior_x: np.ndarray,
+    out_prior_s: np.ndarray,
+    out_innov: np.ndarray,
+    out_px: np.ndarray,
+    out_ps: np.ndarray,
+    out_alarm: np.ndarray,
 ) -> None:
     """The UKF (T, Th, G_box[, C_air]) over the samples with detector ``det_*`` and the re-arm rule.
 
@@ -201,8 +256,9 @@ def ukf_replay(
             _sigma_points(x, p, scale, chi)
             for i in range(k_pts):
                 ca = chi[i, 3] if augment_c_air else theta[0]
-                t, th = _zoh(chi[i, 0], chi[i, 1], h, t_room, ca, chi[i, 2], theta[2], theta[3],
-                             theta[4] * theta[5], dt)
+                t, th = _zoh(
+                    chi[i, 0], chi[i, 1], h, t_room, ca, chi[i, 2], theta[2], theta[3], theta[4] * theta[5], dt
+                )
                 for j in range(n):
                     chi_f[i, j] = chi[i, j]
                 chi_f[i, 0] = t
@@ -224,8 +280,9 @@ def ukf_replay(
         out_prior_x[k] = px
         out_prior_s[k] = math.sqrt(p[0, 0])
         out_innov[k] = sv
-        alarm, count, gp, gn = detector_tick(det_kind, det_p1, det_p2, det_n, px, out_prior_s[k], y[k],
-                                             sigma_reading, sv, count, gp, gn)
+        alarm, count, gp, gn = detector_tick(
+            det_kind, det_p1, det_p2, det_n, px, out_prior_s[k], y[k], sigma_reading, sv, count, gp, gn
+        )
         out_alarm[k] = alarm
         if alarm:
             x[1] = x[1] + (y[k] - px)
@@ -262,16 +319,35 @@ def ukf_replay(
 
 @njit(cache=True, error_model="numpy")
 def first_alarm(
-    det_kind: int, det_p1: float, det_p2: float, det_n: int, prior_x: np.ndarray, prior_sigma: np.ndarray,
-    reading: np.ndarray, sigma_reading: float, innovation_var: np.ndarray,
+    det_kind: int,
+    det_p1: float,
+    det_p2: float,
+    det_n: int,
+    prior_x: np.ndarray,
+    prior_sigma: np.ndarray,
+    reading: np.ndarray,
+    sigma_reading: float,
+    innovation_var: np.ndarray,
 ) -> int:
     """Index of the first sample where the built-in detector fires on the signals (-1: never)."""
     count = 0
     gp = 0.0
     gn = 0.0
     for k in range(prior_x.shape[0]):
-        alarm, count, gp, gn = detector_tick(det_kind, det_p1, det_p2, det_n, prior_x[k], prior_sigma[k],
-                                             reading[k], sigma_reading, innovation_var[k], count, gp, gn)
+        alarm, count, gp, gn = detector_tick(
+            det_kind,
+            det_p1,
+            det_p2,
+            det_n,
+            prior_x[k],
+            prior_sigma[k],
+            reading[k],
+            sigma_reading,
+            innovation_var[k],
+            count,
+            gp,
+            gn,
+        )
         if alarm:
             return k
     return -1
@@ -297,12 +373,32 @@ def _sandwich_n(g: np.ndarray, p: np.ndarray, tmp: np.ndarray, out: np.ndarray) 
 
 @njit(cache=True, error_model="numpy")
 def linear_replay(
-    mdts: bool, y: np.ndarray, heater: np.ndarray, room: np.ndarray, key: np.ndarray,
-    ad: np.ndarray, bd: np.ndarray, dad: np.ndarray, dbd: np.ndarray, q_t: np.ndarray, q_th: np.ndarray,
-    m0: np.ndarray, p0: np.ndarray, sigma_reading: float, limit: float,
-    det_kind: int, det_p1: float, det_p2: float, det_n: int,
-    out_prior_x: np.ndarray, out_prior_s: np.ndarray, out_innov: np.ndarray,
-    out_px: np.ndarray, out_ps: np.ndarray, out_alarm: np.ndarray, out_resets: np.ndarray,
+    mdts: bool,
+    y: np.ndarray,
+    heater: np.ndarray,
+    room: np.ndarray,
+    key: np.ndarray,
+    ad: np.ndarray,
+    bd: np.ndarray,
+    dad: np.ndarray,
+    dbd: np.ndarray,
+    q_t: np.ndarray,
+    q_th: np.ndarray,
+    m0: np.ndarray,
+    p0: np.ndarray,
+    sigma_reading: float,
+    limit: float,
+    det_kind: int,
+    det_p1: float,
+    det_p2: float,
+    det_n: int,
+    out_prior_x: np.ndarray,
+    out_prior_s: np.ndarray,
+    out_innov: np.ndarray,
+    out_px: np.ndarray,
+    out_ps: np.ndarray,
+    out_alarm: np.ndarray,
+    out_resets: np.ndarray,
 ) -> None:
     """UADT-L / MDTS-L (``estimators/linear_twin.py`` (L3)-(L5), (R1)-(R2)) over the samples, z = [T, Th, θ].
 
@@ -334,7 +430,9 @@ def linear_replay(
                 g[a, 0] = ad[m, a, 0]
                 g[a, 1] = ad[m, a, 1]
                 for i in range(npar):
-                    g[a, 2 + i] = (dad[m, i, a, 0] * x0 + dad[m, i, a, 1] * x1) + (dbd[m, i, a, 0] * u0 + dbd[m, i, a, 1] * u1)
+                    g[a, 2 + i] = (dad[m, i, a, 0] * x0 + dad[m, i, a, 1] * x1) + (
+                        dbd[m, i, a, 0] * u0 + dbd[m, i, a, 1] * u1
+                    )
             z[0] = (ad[m, 0, 0] * x0 + ad[m, 0, 1] * x1) + (bd[m, 0, 0] * u0 + bd[m, 0, 1] * u1)
             z[1] = (ad[m, 1, 0] * x0 + ad[m, 1, 1] * x1) + (bd[m, 1, 0] * u0 + bd[m, 1, 1] * u1)
             _sandwich_n(g, p, tmp, newp)
@@ -350,8 +448,9 @@ def linear_replay(
         out_prior_x[k] = px
         out_prior_s[k] = math.sqrt(vd)
         out_innov[k] = tot
-        alarm, count, gp, gn = detector_tick(det_kind, det_p1, det_p2, det_n, px, out_prior_s[k], y[k],
-                                             sigma_reading, tot, count, gp, gn)
+        alarm, count, gp, gn = detector_tick(
+            det_kind, det_p1, det_p2, det_n, px, out_prior_s[k], y[k], sigma_reading, tot, count, gp, gn
+        )
         out_alarm[k] = alarm
         out_resets[k] = 0
         if alarm:

@@ -38,37 +38,65 @@ import dataclasses
 import io
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable
 
 import numpy as np
 
-from twinbench.engines import harness
 from twinbench.analysis import metrics
-from twinbench.output import results
-from twinbench.estimators.approaches import APPROACHES
 from twinbench.baselines import triggered_kf as tkf
-from twinbench.core.errors import TwinbenchError
-from twinbench.engines.harness import Scenario, Trace
-from twinbench.studies.paper import bootstrap_rng
 from twinbench.core import limits as work_limits
+from twinbench.core.errors import TwinbenchError
+from twinbench.engines import harness
+from twinbench.engines.harness import Scenario, Trace
+from twinbench.estimators.approaches import APPROACHES
 from twinbench.output import progress as console
+from twinbench.output import results
 from twinbench.studies import base
+from twinbench.studies.paper import bootstrap_rng
 from twinbench.system import plants
 
 ProgressFn = Callable[[str], None]
 
 FRONT_COLUMNS = (
-    "semantics", "approach", "parameter", "value", "syncs_per_hour", "mean_abs_switch_error_c", "ci_lo",
-    "ci_hi", "rmse_c", "rmse_ci_lo", "rmse_ci_hi", "coverage_2sigma", "runs",
+    "semantics",
+    "approach",
+    "parameter",
+    "value",
+    "syncs_per_hour",
+    "mean_abs_switch_error_c",
+    "ci_lo",
+    "ci_hi",
+    "rmse_c",
+    "rmse_ci_lo",
+    "rmse_ci_hi",
+    "coverage_2sigma",
+    "runs",
 )
 MATCHED_COLUMNS = (
-    "semantics", "approach", "syncs_per_hour", "parameter", "value", "mean_abs_switch_error_c", "ci_lo",
-    "ci_hi", "rmse_c", "rmse_ci_lo", "rmse_ci_hi", "coverage_2sigma",
+    "semantics",
+    "approach",
+    "syncs_per_hour",
+    "parameter",
+    "value",
+    "mean_abs_switch_error_c",
+    "ci_lo",
+    "ci_hi",
+    "rmse_c",
+    "rmse_ci_lo",
+    "rmse_ci_hi",
+    "coverage_2sigma",
 )
 INTERPOLATED = (
-    "value", "mean_abs_switch_error_c", "ci_lo", "ci_hi", "rmse_c", "rmse_ci_lo", "rmse_ci_hi", "coverage_2sigma",
+    "value",
+    "mean_abs_switch_error_c",
+    "ci_lo",
+    "ci_hi",
+    "rmse_c",
+    "rmse_ci_lo",
+    "rmse_ci_hi",
+    "coverage_2sigma",
 )
 """The figures of a front point interpolated at a matched rate."""
 
@@ -177,11 +205,20 @@ def point(trace: Trace, scenario: Scenario, semantics: str, parameter: str, valu
     else:
         reads = float(trace.syncs.astype(bool).sum(axis=1).mean())
     return FrontPoint(
-        semantics=semantics, approach=trace.approach, parameter=parameter, value=float(value),
+        semantics=semantics,
+        approach=trace.approach,
+        parameter=parameter,
+        value=float(value),
         syncs_per_hour=float(trace.syncs.sum(axis=1).mean()) / hours,
-        mean_abs_switch_error_c=mean, ci_lo=lo, ci_hi=hi,
-        rmse_c=math.sqrt(m_mse), rmse_ci_lo=math.sqrt(lo_mse), rmse_ci_hi=math.sqrt(hi_mse),
-        coverage_2sigma=metrics.coverage(trace, 2.0), runs=trace.n_runs, readings_per_hour=reads / hours,
+        mean_abs_switch_error_c=mean,
+        ci_lo=lo,
+        ci_hi=hi,
+        rmse_c=math.sqrt(m_mse),
+        rmse_ci_lo=math.sqrt(lo_mse),
+        rmse_ci_hi=math.sqrt(hi_mse),
+        coverage_2sigma=metrics.coverage(trace, 2.0),
+        runs=trace.n_runs,
+        readings_per_hour=reads / hours,
     )
 
 
@@ -260,7 +297,9 @@ def run_front(protocol: TradeoffProtocol, progress: ProgressFn | None = None) ->
             for lim in limits:
                 say(f"{mdts} reliability limit {lim:g} °C")
                 s = dataclasses.replace(base, reliability_limit_c=lim)
-                out.append(point(harness.run(s, APPROACHES[mdts], runs, seed), s, sem, "reliability_limit_c", lim, seed))
+                out.append(
+                    point(harness.run(s, APPROACHES[mdts], runs, seed), s, sem, "reliability_limit_c", lim, seed)
+                )
         say(f"{uadt} (no sync)")
         out.append(point(harness.run(base, APPROACHES[uadt], runs, seed), base, sem, "none", float("nan"), seed))
     return out
@@ -269,8 +308,17 @@ def run_front(protocol: TradeoffProtocol, progress: ProgressFn | None = None) ->
 COST_APPROACHES: tuple[str, ...] = ("BKF", "KF", "BUKF", "EnKF", "PF", "VKF", "MDTS-L", "UADT-L")
 """Per-tick estimators placed at (cost, error) in ``cost.csv`` (their registered defaults)."""
 COST_COLUMNS = (
-    "approach", "syncs_per_hour", "readings_per_hour", "mean_abs_switch_error_c", "ci_lo", "ci_hi", "rmse_c",
-    "coverage_2sigma", "runs", "filter_us_per_run_step", "closed_loop_s",
+    "approach",
+    "syncs_per_hour",
+    "readings_per_hour",
+    "mean_abs_switch_error_c",
+    "ci_lo",
+    "ci_hi",
+    "rmse_c",
+    "coverage_2sigma",
+    "runs",
+    "filter_us_per_run_step",
+    "closed_loop_s",
 )
 """``cost.csv``: the figures of :class:`FrontPoint` and two wall times (non-deterministic, so in
 their own file, not in front.csv / summary.json): the estimator's ``step`` alone replayed on the
@@ -311,7 +359,9 @@ def run_cost(scenario: Scenario, runs: int, seed: int, progress: ProgressFn | No
         tr = harness.run(scenario, a, runs, seed)
         closed = time.perf_counter() - t0
         p = point(tr, scenario, "linear", "none", float("nan"), seed)
-        wall = filter_wall_s(a.make_estimator(scenario), tr, float(scenario.plant.control_period_s), float(scenario.plant.t_room_c), seed)
+        wall = filter_wall_s(
+            a.make_estimator(scenario), tr, float(scenario.plant.control_period_s), float(scenario.plant.t_room_c), seed
+        )
         row: dict[str, object] = {c: getattr(p, c) for c in COST_COLUMNS if hasattr(p, c)}
         row.update({"approach": name, "filter_us_per_run_step": wall / (runs * nt) * 1e6, "closed_loop_s": closed})
         rows.append(row)
@@ -383,8 +433,12 @@ def matched(points: list[FrontPoint], targets: tuple[float, ...] = TARGETS_PER_H
         vals = {k: np.array([getattr(p, k) for p in pts], dtype=float) for k in INTERPOLATED}
         got = interpolate_curve(x, vals, targets)
         for i, target in enumerate(targets):
-            row: dict[str, object] = {"semantics": sem, "approach": app, "syncs_per_hour": float(target),
-                                      "parameter": pts[0].parameter}
+            row: dict[str, object] = {
+                "semantics": sem,
+                "approach": app,
+                "syncs_per_hour": float(target),
+                "parameter": pts[0].parameter,
+            }
             row.update({k: float(got[k][i]) for k in INTERPOLATED})
             rows.append(row)
     return rows
@@ -422,8 +476,10 @@ def _num(v: float, width: int, digits: int = 4) -> str:
 
 def front_table(points: list[FrontPoint]) -> str:
     """The printed front: one line per point."""
-    head = (f"{'sem':<6} {'approach':<8} {'parameter':<19} {'value':>7} {'syncs/h':>8} {'reads/h':>8} "
-            f"{'mean|sw err|':>12} {'95% CI':>17} {'rmse':>7} {'95% CI':>17} {'cov2s':>6}")
+    head = (
+        f"{'sem':<6} {'approach':<8} {'parameter':<19} {'value':>7} {'syncs/h':>8} {'reads/h':>8} "
+        f"{'mean|sw err|':>12} {'95% CI':>17} {'rmse':>7} {'95% CI':>17} {'cov2s':>6}"
+    )
     lines = [head, "-" * len(head)]
     for p in points:
         lines.append(
@@ -436,8 +492,10 @@ def front_table(points: list[FrontPoint]) -> str:
 
 def matched_table(rows: list[dict[str, object]]) -> str:
     """The printed matched-rate table (interpolated; '-' outside a curve's range)."""
-    head = (f"{'sem':<6} {'approach':<8} {'syncs/h':>7} {'parameter':<19} {'value':>7} {'mean|sw err|':>12} "
-            f"{'95% CI':>17} {'rmse':>7} {'95% CI':>17} {'cov2s':>6}")
+    head = (
+        f"{'sem':<6} {'approach':<8} {'syncs/h':>7} {'parameter':<19} {'value':>7} {'mean|sw err|':>12} "
+        f"{'95% CI':>17} {'rmse':>7} {'95% CI':>17} {'cov2s':>6}"
+    )
     lines = [head, "-" * len(head)]
     for r in rows:
         f = {k: float(r[k]) for k in INTERPOLATED}  # type: ignore[arg-type]
@@ -463,8 +521,14 @@ def summary(points: list[FrontPoint], rows: list[dict[str, object]]) -> dict[str
     }
 
 
-def write_folder(out: Path, points: list[FrontPoint], rows: list[dict[str, object]],
-                 protocol: TradeoffProtocol, command: list[str], cost: list[dict[str, object]] | None = None) -> None:
+def write_folder(
+    out: Path,
+    points: list[FrontPoint],
+    rows: list[dict[str, object]],
+    protocol: TradeoffProtocol,
+    command: list[str],
+    cost: list[dict[str, object]] | None = None,
+) -> None:
     """Write front.csv, matched.csv, summary.json, manifest.json and the figure, atomically (with
     ``cost``: cost.csv and the tradeoff_cost figure too)."""
     from twinbench.output import figures
@@ -500,8 +564,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", type=Path, default=None, help="results folder (default: a fresh one under results/)")
     p.add_argument("--semantics", default="paper,linear", help="comma-separated: paper, linear (default paper,linear)")
     p.add_argument("--duration", type=base.positive, default=None, help="seconds per run (default: the preset's)")
-    p.add_argument("--no-cost", action="store_true",
-                   help="skip cost.csv (the per-tick filters' error against their wall time per step)")
+    p.add_argument(
+        "--no-cost",
+        action="store_true",
+        help="skip cost.csv (the per-tick filters' error against their wall time per step)",
+    )
     p.add_argument("--quiet", action="store_true", help="no progress output")
 
 
@@ -510,17 +577,30 @@ def run_command(args: argparse.Namespace, argv: list[str]) -> int:
     semantics = parse_semantics(args.semantics)
     missing = missing_approaches(semantics)
     if missing:
-        raise TwinbenchError(f"--semantics {','.join(semantics)} needs approach(es) {', '.join(missing)}, not registered")
+        raise TwinbenchError(
+            f"--semantics {','.join(semantics)} needs approach(es) {', '.join(missing)}, not registered"
+        )
     scenario = harness.paper_scenario(plants.paper(), args.duration)
     protocol = TradeoffProtocol(scenario=scenario, runs=args.runs, seed=args.seed, semantics=semantics)
     out = results.output_dir(args.out, "tradeoff")
-    series = (1 + len(protocol.vkf_thresholds_c2) + len(protocol.ikf_deltas_c) + len(protocol.pkf_periods)
-              + len(protocol.mdts_limits_c) + len(protocol.mdts_l_limits_c) + 2)
+    series = (
+        1
+        + len(protocol.vkf_thresholds_c2)
+        + len(protocol.ikf_deltas_c)
+        + len(protocol.pkf_periods)
+        + len(protocol.mdts_limits_c)
+        + len(protocol.mdts_l_limits_c)
+        + 2
+    )
     work_limits.check(base.closed_loop_work("reproduce tradeoff", scenario, args.runs, series))  # type: ignore[arg-type]
     display = console.progress(args.quiet)
     t0 = time.perf_counter()
     points = run_front(protocol, display)
-    cost = None if args.no_cost else run_cost(dataclasses.replace(scenario, numerical_error=False), args.runs, args.seed, display)
+    cost = (
+        None
+        if args.no_cost
+        else run_cost(dataclasses.replace(scenario, numerical_error=False), args.runs, args.seed, display)
+    )
     console.done(display)
     rows = matched(points, protocol.targets_per_hour)
     write_folder(out, points, rows, protocol, ["twinbench", *argv], cost)
@@ -528,10 +608,14 @@ def run_command(args: argparse.Namespace, argv: list[str]) -> int:
     print("\nat matched sync rates (interpolated in log syncs/h between bracketing points; '-': outside the curve)")
     print(matched_table(rows))
     if cost:
-        print("\ncost: the per-tick filters' error against the filter's wall time per run and tick (cost.csv; machine-dependent)")
+        print(
+            "\ncost: the per-tick filters' error against the filter's wall time per run and tick (cost.csv; machine-dependent)"
+        )
         print(cost_table(cost))
-    print(f"\n{args.runs} runs x {scenario.duration_s:g} s per point, seed {args.seed}, "
-          f"{time.perf_counter() - t0:.1f} s wall; results in {out}")
+    print(
+        f"\n{args.runs} runs x {scenario.duration_s:g} s per point, seed {args.seed}, "
+        f"{time.perf_counter() - t0:.1f} s wall; results in {out}"
+    )
     return 0
 
 

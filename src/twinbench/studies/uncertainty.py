@@ -28,29 +28,26 @@ import dataclasses
 import io
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable
 
 import numpy as np
 from numba import njit
 
-from twinbench.engines import harness
-from twinbench.engines import lockstep
-from twinbench.analysis import metrics
-from twinbench.engines import montecarlo
-from twinbench.output import results
-from twinbench.analysis import solver_error
-from twinbench.estimators import linear_twin as lt
-from twinbench.estimators.approaches import APPROACHES
-from twinbench.engines.harness import Scenario, Trace
-from twinbench.system.plants import PlantPreset
-from twinbench.studies.paper import bootstrap_rng
+from twinbench.analysis import metrics, solver_error
 from twinbench.core import limits
 from twinbench.core.errors import TwinbenchError
+from twinbench.engines import harness, lockstep, montecarlo
+from twinbench.engines.harness import Scenario, Trace
+from twinbench.estimators import linear_twin as lt
+from twinbench.estimators.approaches import APPROACHES
 from twinbench.output import progress as console
+from twinbench.output import results
 from twinbench.studies import base
+from twinbench.studies.paper import bootstrap_rng
 from twinbench.system import plants
+from twinbench.system.plants import PlantPreset
 
 ProgressFn = Callable[[str], None]
 
@@ -111,8 +108,17 @@ def uadt_schedule(scenario: Scenario, seed: int) -> tuple[Schedule, Trace]:
 
 @njit(cache=True, error_model="numpy")
 def _paper_open_loop(
-    commands: np.ndarray, n_steps: int, steps_per_tick: int, twin: np.ndarray, twin_sigma: np.ndarray,
-    x0: np.ndarray, s0: np.ndarray, t_room: float, dt: float, numerical_error: float, shared_initial: bool,
+    commands: np.ndarray,
+    n_steps: int,
+    steps_per_tick: int,
+    twin: np.ndarray,
+    twin_sigma: np.ndarray,
+    x0: np.ndarray,
+    s0: np.ndarray,
+    t_room: float,
+    dt: float,
+    numerical_error: float,
+    shared_initial: bool,
     out: np.ndarray,
 ) -> None:
     """The kernel's twin (UADT) alone: step k uses the command of the last tick before it."""
@@ -150,9 +156,18 @@ def paper_open_loop(
     out = np.empty((schedule.heater.size + 1, 2))
     tw = preset.twin_initial
     _paper_open_loop(
-        np.ascontiguousarray(schedule.heater, dtype=float), n_steps, spt, preset.twin.as_array(),
-        preset.twin_sigma.as_array(), np.array([tw.t_c, tw.th_c]), np.array([tw.t_sigma_c, tw.th_sigma_c]),
-        float(preset.t_room_c), h, h * h if numerical_error else 0.0, bool(preset.shared_initial_object), out,
+        np.ascontiguousarray(schedule.heater, dtype=float),
+        n_steps,
+        spt,
+        preset.twin.as_array(),
+        preset.twin_sigma.as_array(),
+        np.array([tw.t_c, tw.th_c]),
+        np.array([tw.t_sigma_c, tw.th_sigma_c]),
+        float(preset.t_room_c),
+        h,
+        h * h if numerical_error else 0.0,
+        bool(preset.shared_initial_object),
+        out,
     )
     return out[:, 0], out[:, 1]
 
@@ -197,29 +212,49 @@ def calibrate(scenario: Scenario, samples: int, seed: int, k_sigma: float = 2.0)
     mean_p, sig_p = paper_open_loop(p, sched, True)
     _, sig_p0 = paper_open_loop(p, sched, False)
     sig_p10 = (
-        paper_open_loop(p, sched, False, step_s=0.01)[1] if _divides(p.control_period_s, 0.01) else np.full_like(sig_p, np.nan)
+        paper_open_loop(p, sched, False, step_s=0.01)[1]
+        if _divides(p.control_period_s, 0.01)
+        else np.full_like(sig_p, np.nan)
     )
     ol = lt.open_loop(lt.linear_twin(p), sched.heater, sched.intervals_s)
     mc = montecarlo.run_mc(p, sched.heater, sched.intervals_s, samples, montecarlo.mc_seed(seed))
-    mc_e = montecarlo.run_mc(p, sched.heater, sched.intervals_s, samples, montecarlo.mc_seed(seed), "euler", p.solver_step_s)
+    mc_e = montecarlo.run_mc(
+        p, sched.heater, sched.intervals_s, samples, montecarlo.mc_seed(seed), "euler", p.solver_step_s
+    )
     truth = montecarlo.simulate(
-        p.truth.as_array()[None, :], np.array([[p.truth_initial.t_c, p.truth_initial.th_c]]),
-        sched.heater, sched.intervals_s, p.t_room_c, "euler", p.solver_step_s,
+        p.truth.as_array()[None, :],
+        np.array([[p.truth_initial.t_c, p.truth_initial.th_c]]),
+        sched.heater,
+        sched.intervals_s,
+        p.t_room_c,
+        "euler",
+        p.solver_step_s,
     )[0, :, 0]
     m_lin, s_lin = ol.t_mean[0], ol.t_sigma[0]
     m_mc, s_mc = mc.mean[:, 0], mc.sigma[:, 0]
     k = k_sigma
     return Calibration(
-        time_s=sched.time_s, true_t=truth,
-        mean_paper=mean_p, sigma_paper=sig_p, sigma_paper_nodt2=sig_p0, sigma_paper_nodt2_10ms=sig_p10,
-        mean_linear=m_lin, sigma_linear=s_lin,
-        mean_mc=m_mc, sigma_mc=s_mc, sigma_mc_se=mc.sigma_se[:, 0], sigma_mc_euler=mc_e.sigma[:, 0],
-        coverage_mc_paper=mc.coverage(mean_p, sig_p, k), coverage_mc_linear=mc.coverage(m_lin, s_lin, k),
+        time_s=sched.time_s,
+        true_t=truth,
+        mean_paper=mean_p,
+        sigma_paper=sig_p,
+        sigma_paper_nodt2=sig_p0,
+        sigma_paper_nodt2_10ms=sig_p10,
+        mean_linear=m_lin,
+        sigma_linear=s_lin,
+        mean_mc=m_mc,
+        sigma_mc=s_mc,
+        sigma_mc_se=mc.sigma_se[:, 0],
+        sigma_mc_euler=mc_e.sigma[:, 0],
+        coverage_mc_paper=mc.coverage(mean_p, sig_p, k),
+        coverage_mc_linear=mc.coverage(m_lin, s_lin, k),
         truth_in_paper=np.abs(truth - mean_p) <= k * sig_p,
         truth_in_linear=np.abs(truth - m_lin) <= k * s_lin,
         truth_in_mc=np.abs(truth - m_mc) <= k * s_mc,
         budget=solver_error.error_budget(p, sched.heater, sched.intervals_s),
-        samples=int(samples), k_sigma=float(k), schedule=sched,
+        samples=int(samples),
+        k_sigma=float(k),
+        schedule=sched,
     )
 
 
@@ -239,8 +274,11 @@ def calibration_summary(cal: Calibration) -> dict[str, object]:
     rel = np.abs(cal.sigma_linear - cal.sigma_mc) / cal.sigma_mc
     b = cal.budget
     return {
-        "schedule": {"source": cal.schedule.source, "intervals": int(cal.schedule.heater.size),
-                     "heater_on_fraction": float(np.sum(cal.schedule.heater * cal.schedule.intervals_s) / t_end)},
+        "schedule": {
+            "source": cal.schedule.source,
+            "intervals": int(cal.schedule.heater.size),
+            "heater_on_fraction": float(np.sum(cal.schedule.heater * cal.schedule.intervals_s) / t_end),
+        },
         "mc_samples": cal.samples,
         "k_sigma": cal.k_sigma,
         "sigma_at_end_c": {
@@ -253,8 +291,11 @@ def calibration_summary(cal: Calibration) -> dict[str, object]:
             "mc_standard_error": float(cal.sigma_mc_se[-1]),
             "mc_euler_1ms": float(cal.sigma_mc_euler[-1]),
         },
-        "sigma_max_c": {"paper": float(cal.sigma_paper.max()), "linear": float(cal.sigma_linear.max()),
-                        "mc": float(cal.sigma_mc.max())},
+        "sigma_max_c": {
+            "paper": float(cal.sigma_paper.max()),
+            "linear": float(cal.sigma_linear.max()),
+            "mc": float(cal.sigma_mc.max()),
+        },
         "linear_vs_mc": {
             "max_relative_deviation_sigma": float(rel.max()),
             "max_relative_deviation_sigma_t_gt_0": float(rel[late].max()),
@@ -263,14 +304,22 @@ def calibration_summary(cal: Calibration) -> dict[str, object]:
             "max_abs_mean_difference_c": float(np.max(np.abs(cal.mean_linear - cal.mean_mc))),
             "within_5_percent": bool(rel.max() <= 0.05),
         },
-        "paper_vs_mc_sigma_ratio": {"at_end": float(cal.sigma_paper[-1] / cal.sigma_mc[-1]),
-                                    "median": float(np.median(cal.sigma_paper[late] / cal.sigma_mc[late]))},
-        "coverage_vs_mc": {"paper": float(cal.coverage_mc_paper.mean()), "linear": float(cal.coverage_mc_linear.mean()),
-                           "linear_min_over_time": float(cal.coverage_mc_linear.min()),
-                           "nominal": float(math.erf(cal.k_sigma / math.sqrt(2.0)))},
-        "coverage_vs_truth": {"paper": float(cal.truth_in_paper.mean()), "linear": float(cal.truth_in_linear.mean()),
-                              "mc": float(cal.truth_in_mc.mean()),
-                              "max_abs_truth_minus_linear_mean_c": float(np.max(np.abs(cal.true_t - cal.mean_linear)))},
+        "paper_vs_mc_sigma_ratio": {
+            "at_end": float(cal.sigma_paper[-1] / cal.sigma_mc[-1]),
+            "median": float(np.median(cal.sigma_paper[late] / cal.sigma_mc[late])),
+        },
+        "coverage_vs_mc": {
+            "paper": float(cal.coverage_mc_paper.mean()),
+            "linear": float(cal.coverage_mc_linear.mean()),
+            "linear_min_over_time": float(cal.coverage_mc_linear.min()),
+            "nominal": float(math.erf(cal.k_sigma / math.sqrt(2.0))),
+        },
+        "coverage_vs_truth": {
+            "paper": float(cal.truth_in_paper.mean()),
+            "linear": float(cal.truth_in_linear.mean()),
+            "mc": float(cal.truth_in_mc.mean()),
+            "max_abs_truth_minus_linear_mean_c": float(np.max(np.abs(cal.true_t - cal.mean_linear))),
+        },
         "error_budget_at_end_c": {
             "parameter_sigma_linear_exact": float(b.sigma_params[-1]),
             "initial_state_sigma": float(b.sigma_initial[-1]),
@@ -289,15 +338,37 @@ def calibration_summary(cal: Calibration) -> dict[str, object]:
             "solver_error_richardson_estimate": float(b.solver_error_richardson.max()),
             "paper_dt2_term": float(b.paper_dt2.max()),
         },
-        "sigma_at_c": {f"{w:g}s": {"paper": _at(cal.time_s, cal.sigma_paper, w), "linear": _at(cal.time_s, cal.sigma_linear, w),
-                                   "mc": _at(cal.time_s, cal.sigma_mc, w)} for w in (300.0, 1000.0, t_end)},
+        "sigma_at_c": {
+            f"{w:g}s": {
+                "paper": _at(cal.time_s, cal.sigma_paper, w),
+                "linear": _at(cal.time_s, cal.sigma_linear, w),
+                "mc": _at(cal.time_s, cal.sigma_mc, w),
+            }
+            for w in (300.0, 1000.0, t_end)
+        },
     }
 
 
 SIGMA_COLUMNS = (
-    "time_s", "sigma_paper", "sigma_linear", "sigma_mc", "sigma_mc_se", "sigma_paper_nodt2", "paper_dt2_term",
-    "mean_paper", "mean_linear", "mean_mc", "true_t", "coverage_mc_paper", "coverage_mc_linear",
-    "truth_in_paper", "truth_in_linear", "truth_in_mc", "solver_error", "solver_error_richardson", "heater",
+    "time_s",
+    "sigma_paper",
+    "sigma_linear",
+    "sigma_mc",
+    "sigma_mc_se",
+    "sigma_paper_nodt2",
+    "paper_dt2_term",
+    "mean_paper",
+    "mean_linear",
+    "mean_mc",
+    "true_t",
+    "coverage_mc_paper",
+    "coverage_mc_linear",
+    "truth_in_paper",
+    "truth_in_linear",
+    "truth_in_mc",
+    "solver_error",
+    "solver_error_richardson",
+    "heater",
 )
 """Columns of ``sigma_t.csv`` (coverage_*: fraction of MC samples within the rule's ±kσ at that
 time; truth_in_*: 1 if the true plant is within it; heater: the command held *after* the time)."""
@@ -307,10 +378,25 @@ def sigma_csv(cal: Calibration) -> str:
     """The text of ``sigma_t.csv``, one row per grid time."""
     heater = np.concatenate([cal.schedule.heater, [np.nan]])
     cols = [
-        cal.time_s, cal.sigma_paper, cal.sigma_linear, cal.sigma_mc, cal.sigma_mc_se, cal.sigma_paper_nodt2,
-        cal.budget.paper_dt2, cal.mean_paper, cal.mean_linear, cal.mean_mc, cal.true_t, cal.coverage_mc_paper,
-        cal.coverage_mc_linear, cal.truth_in_paper.astype(float), cal.truth_in_linear.astype(float),
-        cal.truth_in_mc.astype(float), cal.budget.solver_error, cal.budget.solver_error_richardson, heater,
+        cal.time_s,
+        cal.sigma_paper,
+        cal.sigma_linear,
+        cal.sigma_mc,
+        cal.sigma_mc_se,
+        cal.sigma_paper_nodt2,
+        cal.budget.paper_dt2,
+        cal.mean_paper,
+        cal.mean_linear,
+        cal.mean_mc,
+        cal.true_t,
+        cal.coverage_mc_paper,
+        cal.coverage_mc_linear,
+        cal.truth_in_paper.astype(float),
+        cal.truth_in_linear.astype(float),
+        cal.truth_in_mc.astype(float),
+        cal.budget.solver_error,
+        cal.budget.solver_error_richardson,
+        heater,
     ]
     text = [[f"{v:.15g}" if math.isfinite(v) else "" for v in np.asarray(c, dtype=float).tolist()] for c in cols]
     buf = io.StringIO()
@@ -329,10 +415,17 @@ def _row(name: str, tr: Trace, seed: int, limit: float | None) -> dict[str, obje
     m = s["mean_abs_switch_error_c"]
     assert isinstance(m, dict)
     return {
-        "approach": name, "reliability_limit_c": limit, "runs": tr.n_runs,
-        "mean_abs_switch_error_c": m["value"], "ci95_lo": m["ci95"][0], "ci95_hi": m["ci95"][1],
-        "median_abs_switch_error_c": s["median_abs_switch_error_c"], "switches_per_run": s["switches_per_run"],
-        "syncs_per_run": s["syncs_per_run"], "coverage_2sigma": s["coverage_2sigma"], "nis_mean": s["nis_mean"],
+        "approach": name,
+        "reliability_limit_c": limit,
+        "runs": tr.n_runs,
+        "mean_abs_switch_error_c": m["value"],
+        "ci95_lo": m["ci95"][0],
+        "ci95_hi": m["ci95"][1],
+        "median_abs_switch_error_c": s["median_abs_switch_error_c"],
+        "switches_per_run": s["switches_per_run"],
+        "syncs_per_run": s["syncs_per_run"],
+        "coverage_2sigma": s["coverage_2sigma"],
+        "nis_mean": s["nis_mean"],
         "sigma_model_max_c": None if s["sigma_model_range_c"] is None else s["sigma_model_range_c"][1],  # type: ignore[index]
         "fused_sigma_below_both": s["fused_sigma_below_both"],
     }
@@ -370,7 +463,12 @@ def limit_sweep(
 
 
 PAIRS: tuple[tuple[str, str], ...] = (
-    ("MDTS-L", "UAPT"), ("MDTS", "UAPT"), ("MDTS-L", "MDTS"), ("UADT-L", "UADT"), ("KF", "MDTS-L"), ("UAPT", "PT"),
+    ("MDTS-L", "UAPT"),
+    ("MDTS", "UAPT"),
+    ("MDTS-L", "MDTS"),
+    ("UADT-L", "UADT"),
+    ("KF", "MDTS-L"),
+    ("UAPT", "PT"),
 )
 """Paired differences of per-run mean |switch error| reported (a − b; negative: a better)."""
 
@@ -386,8 +484,18 @@ def paired(traces: dict[str, Trace], seed: int) -> list[dict[str, object]]:
 
 
 ABLATION_COLUMNS = (
-    "table", "approach", "reliability_limit_c", "runs", "mean_abs_switch_error_c", "ci95_lo", "ci95_hi",
-    "median_abs_switch_error_c", "switches_per_run", "syncs_per_run", "coverage_2sigma", "nis_mean",
+    "table",
+    "approach",
+    "reliability_limit_c",
+    "runs",
+    "mean_abs_switch_error_c",
+    "ci95_lo",
+    "ci95_hi",
+    "median_abs_switch_error_c",
+    "switches_per_run",
+    "syncs_per_run",
+    "coverage_2sigma",
+    "nis_mean",
     "sigma_model_max_c",
 )
 """Columns of ``ablation.csv``: table is ``ablation`` (the comparison) or ``sweep`` (MDTS-L limits)."""
@@ -411,8 +519,12 @@ def ablation_csv(rows: list[dict[str, object]], sweep: list[dict[str, object]]) 
     return buf.getvalue()
 
 
-def findings(cal: dict[str, object], rows: list[dict[str, object]], sweep: list[dict[str, object]],
-             pairs: list[dict[str, object]]) -> list[str]:
+def findings(
+    cal: dict[str, object],
+    rows: list[dict[str, object]],
+    sweep: list[dict[str, object]],
+    pairs: list[dict[str, object]],
+) -> list[str]:
     """One sentence per finding, numbers filled in from the results."""
     out: list[str] = []
     se = cal["sigma_at_end_c"]
@@ -449,7 +561,9 @@ def findings(cal: dict[str, object], rows: list[dict[str, object]], sweep: list[
         return f"paired {a} − {b} = {p['mean_difference_c']:+.3f} [{ci[0]:+.3f}, {ci[1]:+.3f}] °C ({verdict})"
 
     if all(k in by for k in ("MDTS-L", "UAPT")) and ("MDTS-L", "UAPT") in pd:
-        out.append(f"MDTS beats UAPT with the linear twin too? {fmt('MDTS-L')} vs {fmt('UAPT')}; {diff('MDTS-L', 'UAPT')}.")
+        out.append(
+            f"MDTS beats UAPT with the linear twin too? {fmt('MDTS-L')} vs {fmt('UAPT')}; {diff('MDTS-L', 'UAPT')}."
+        )
     if all(k in by for k in ("MDTS", "MDTS-L")) and ("MDTS-L", "MDTS") in pd:
         out.append(
             f"Resets: MDTS-L {by['MDTS-L']['syncs_per_run']:.1f} per run vs paper MDTS {by['MDTS']['syncs_per_run']:.1f} "
@@ -506,7 +620,9 @@ def run_study(protocol: UncertaintyProtocol, progress: ProgressFn | None = None)
     traces, rows, tim = ablation(sc, protocol.approaches, protocol.runs, protocol.seed, progress)
     timings.update(tim)
     t1 = time.perf_counter()
-    sweep = limit_sweep(sc, protocol.limits_c, protocol.sweep_runs, protocol.seed, progress) if protocol.limits_c else []
+    sweep = (
+        limit_sweep(sc, protocol.limits_c, protocol.sweep_runs, protocol.seed, progress) if protocol.limits_c else []
+    )
     timings["sweep"] = time.perf_counter() - t1
     pairs = paired(traces, protocol.seed)
     summary: dict[str, object] = {
@@ -568,9 +684,15 @@ def write_folder(out: Path, result: StudyResult, protocol: UncertaintyProtocol, 
         results.write_text(tmp, "ablation.csv", ablation_csv(result.rows, result.sweep))
         c = result.calibration
         figures.flow_pipes_figure(
-            c.time_s, c.true_t,
-            {"paper": (c.mean_paper, c.sigma_paper), "linear": (c.mean_linear, c.sigma_linear), "MC": (c.mean_mc, c.sigma_mc)},
-            tmp, k_sigma=c.k_sigma,
+            c.time_s,
+            c.true_t,
+            {
+                "paper": (c.mean_paper, c.sigma_paper),
+                "linear": (c.mean_linear, c.sigma_linear),
+                "MC": (c.mean_mc, c.sigma_mc),
+            },
+            tmp,
+            k_sigma=c.k_sigma,
         )
         results.write_text(tmp, "summary.json", results.dumps(result.summary))
         results.write_text(tmp, "manifest.json", results.dumps(results.manifest(protocol, protocol.seed, command)))
@@ -590,8 +712,12 @@ DESCRIPTION = (
 def add_arguments(p: argparse.ArgumentParser) -> None:
     """The options of ``reproduce uncertainty``."""
     p.add_argument("--out", type=Path, default=None, help="results folder (default: a fresh one under results/)")
-    p.add_argument("--samples", type=base.count("--samples"), default=10_000, help="Monte Carlo samples (default 10000)")
-    p.add_argument("--runs", type=base.runs, default=100, help="closed-loop runs per approach and per limit (default 100)")
+    p.add_argument(
+        "--samples", type=base.count("--samples"), default=10_000, help="Monte Carlo samples (default 10000)"
+    )
+    p.add_argument(
+        "--runs", type=base.runs, default=100, help="closed-loop runs per approach and per limit (default 100)"
+    )
     p.add_argument("--seed", type=base.seed, default=0, help="experiment seed (default 0)")
     p.add_argument("--quiet", action="store_true", help="no progress output")
 
@@ -605,18 +731,31 @@ def run_command(args: argparse.Namespace, argv: list[str]) -> int:
         scenario=scenario, samples=args.samples, runs=args.runs, sweep_runs=args.runs, seed=args.seed
     )
     out = results.output_dir(args.out, "uncertainty")
-    limits.check(limits.Work("reproduce uncertainty (Monte Carlo)", args.samples, scenario.n_ticks, 2,
-                             scenario.n_steps, bytes_per_item=64))
-    limits.check(base.closed_loop_work("reproduce uncertainty", scenario, args.runs,
-                                       len(protocol.approaches) + len(protocol.limits_c)))  # type: ignore[arg-type]
+    limits.check(
+        limits.Work(
+            "reproduce uncertainty (Monte Carlo)",
+            args.samples,
+            scenario.n_ticks,
+            2,
+            scenario.n_steps,
+            bytes_per_item=64,
+        )
+    )
+    limits.check(
+        base.closed_loop_work(
+            "reproduce uncertainty", scenario, args.runs, len(protocol.approaches) + len(protocol.limits_c)
+        )
+    )  # type: ignore[arg-type]
     display = console.progress(args.quiet)
     t0 = time.perf_counter()
     result = run_study(protocol, display)
     console.done(display)
     write_folder(out, result, protocol, ["twinbench", *argv])
     print(table(result.summary))
-    print(f"\n{args.samples} MC samples, {args.runs} runs, seed {args.seed}, "
-          f"{time.perf_counter() - t0:.1f} s wall; results in {out}")
+    print(
+        f"\n{args.samples} MC samples, {args.runs} runs, seed {args.seed}, "
+        f"{time.perf_counter() - t0:.1f} s wall; results in {out}"
+    )
     return 0
 
 

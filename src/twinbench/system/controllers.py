@@ -47,8 +47,6 @@ def prob_ge(x: np.ndarray, sigma: np.ndarray, c: float) -> np.ndarray:
     return arith.prob_ge_arrays(x, sigma, c)
 
 
-def step(
-    heating: np.ndarray, x: np.ndarray, sigma: np.ndarray, config: BangBang, aware: bool
-) -> np.ndarray:
+def step(heating: np.ndarray, x: np.ndarray, sigma: np.ndarray, config: BangBang, aware: bool) -> np.ndarray:
     """Next heater state for a batch (bool arrays, run axis first): :func:`twinbench.core.arith.switch`."""
     return arith.switch_arrays(heating, x, sigma, config.lower_c, config.upper_c, aware, config.confidence)

@@ -42,8 +42,13 @@ from twinbench.system.sensors import AveragedSensor
 DERIVATIVE_SIG = types.void(types.float64[::1], types.float64, types.float64[::1], types.float64[::1])
 """``f(x, c, theta, out)``: x (n_x,), command c (0.0 / 1.0), parameters (n_θ,), writes dx/dt (n_x,)."""
 UREAL_SIG = types.void(
-    types.float64[::1], types.float64[::1], types.float64, types.float64[::1], types.float64[::1],
-    types.float64[::1], types.float64[::1],
+    types.float64[::1],
+    types.float64[::1],
+    types.float64,
+    types.float64[::1],
+    types.float64[::1],
+    types.float64[::1],
+    types.float64[::1],
 )
 """``f(xm, xs, c, tm, ts, out_m, out_s)``: the derivative in UReal arithmetic (means and σ's)."""
 DERIVATIVE_TYPE = types.FunctionType(DERIVATIVE_SIG)
@@ -171,7 +176,9 @@ class PlantModel:
                 raise TwinbenchError(f"plant {self.name}: fault {f.name} names unknown parameter {f.param!r}")
         for label, fn in (("derivative", self.derivative), ("derivative_ureal", self.derivative_ureal)):
             if not hasattr(fn, "address"):
-                raise TwinbenchError(f"plant {self.name}: {label} must be a numba cfunc (twinbench.system.model.{label})")
+                raise TwinbenchError(
+                    f"plant {self.name}: {label} must be a numba cfunc (twinbench.system.model.{label})"
+                )
 
     # --- shapes and arrays --------------------------------------------------------------------
 
@@ -229,6 +236,7 @@ def reference_solution(
     out = np.empty((len(commands), model.n_x))
     th = np.ascontiguousarray(theta, dtype=float)
     for k, c in enumerate(commands):
+
         def fun(_t: float, y: np.ndarray, c: float = float(c)) -> np.ndarray:
             return model_kernels.rhs_batch(model, y[None, :], np.array([c]), th[None, :])[0]
 

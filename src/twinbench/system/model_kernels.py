@@ -46,8 +46,17 @@ def euler_rows(f, x: np.ndarray, c: np.ndarray, theta: np.ndarray, n_steps: int,
 
 @njit(cache=True, error_model="numpy")
 def advance_truth_rows(  # type: ignore[no-untyped-def]
-    f, x: np.ndarray, c: np.ndarray, theta: np.ndarray, change_steps: np.ndarray, change_params: np.ndarray,
-    stuck_step: int, stuck_cmd: float, k0: int, n_steps: int, h: float,
+    f,
+    x: np.ndarray,
+    c: np.ndarray,
+    theta: np.ndarray,
+    change_steps: np.ndarray,
+    change_params: np.ndarray,
+    stuck_step: int,
+    stuck_cmd: float,
+    k0: int,
+    n_steps: int,
+    h: float,
 ) -> None:
     """The true plant of every run over solver steps k0 .. k0 + n_steps − 1, in place.
 
@@ -75,8 +84,16 @@ def advance_truth_rows(  # type: ignore[no-untyped-def]
 
 @njit(cache=True, inline="always", error_model="numpy")
 def ureal_euler(  # type: ignore[no-untyped-def]
-    fu, xm: np.ndarray, xs: np.ndarray, c: float, tm: np.ndarray, ts: np.ndarray, h: float,
-    numerical_error: float, dm: np.ndarray, ds: np.ndarray,
+    fu,
+    xm: np.ndarray,
+    xs: np.ndarray,
+    c: float,
+    tm: np.ndarray,
+    ts: np.ndarray,
+    h: float,
+    numerical_error: float,
+    dm: np.ndarray,
+    ds: np.ndarray,
 ) -> None:
     """One Euler step of one twin in UReal arithmetic, in place (``dm``, ``ds``: scratch (n_x,))."""
     fu(xm, xs, c, tm, ts, dm, ds)
@@ -88,7 +105,14 @@ def ureal_euler(  # type: ignore[no-untyped-def]
 
 @njit(cache=True, error_model="numpy")
 def ureal_euler_rows(  # type: ignore[no-untyped-def]
-    fu, xm: np.ndarray, xs: np.ndarray, c: np.ndarray, tm: np.ndarray, ts: np.ndarray, n_steps: int, h: float,
+    fu,
+    xm: np.ndarray,
+    xs: np.ndarray,
+    c: np.ndarray,
+    tm: np.ndarray,
+    ts: np.ndarray,
+    n_steps: int,
+    h: float,
     numerical_error: float,
 ) -> None:
     """``n_steps`` UReal Euler steps of every row, in place (UADT's open-loop propagation)."""
@@ -108,7 +132,9 @@ def rhs_batch(model: object, x: np.ndarray, c: np.ndarray, theta: np.ndarray) ->
 
 def euler_batch(model: object, x: np.ndarray, c: np.ndarray, theta: np.ndarray, n_steps: int, h: float) -> np.ndarray:
     """:func:`euler_rows` of a plant model."""
-    return euler_rows(model.derivative, _c2(x), np.ascontiguousarray(c, dtype=float), _c2(theta), int(n_steps), float(h))  # type: ignore[attr-defined]
+    return euler_rows(
+        model.derivative, _c2(x), np.ascontiguousarray(c, dtype=float), _c2(theta), int(n_steps), float(h)
+    )  # type: ignore[attr-defined]
 
 
 def _c2(a: np.ndarray) -> np.ndarray:

@@ -29,8 +29,7 @@ from typing import TYPE_CHECKING, Union
 import numpy as np
 from scipy.linalg import expm
 
-from twinbench.core import limits
-from twinbench.core import registry
+from twinbench.core import limits, registry
 from twinbench.core.arith import incubator_ab
 from twinbench.core.errors import TwinbenchError, require_finite, require_non_negative, require_positive
 from twinbench.core.textfiles import read_toml
@@ -144,16 +143,12 @@ class PlantPreset:
         require_finite("upper_c", self.upper_c)
         limits.check_steps_per_tick(self.control_period_s, self.solver_step_s)
         if not self.lower_c < self.upper_c:
-            raise TwinbenchError(
-                f"controller band lower_c={self.lower_c} must be below upper_c={self.upper_c}"
-            )
+            raise TwinbenchError(f"controller band lower_c={self.lower_c} must be below upper_c={self.upper_c}")
         steps = self.control_period_s / self.solver_step_s
         if abs(steps - round(steps)) > 1e-9 * steps:
             raise TwinbenchError(
-                f"control_period_s={self.control_period_s} is not a whole number of "
-                f"solver_step_s={self.solver_step_s}"
+                f"control_period_s={self.control_period_s} is not a whole number of solver_step_s={self.solver_step_s}"
             )
-
 
 
 @dataclass(frozen=True)
@@ -181,13 +176,16 @@ class CalibratedPreset(PlantPreset):
         if not np.allclose(r, r.T, atol=1e-9) or not np.allclose(np.diag(r), 1.0, atol=1e-9):
             raise TwinbenchError("twin_correlation: must be symmetric with unit diagonal")
         if np.any(np.abs(r) > 1.0 + 1e-9) or np.linalg.eigvalsh(0.5 * (r + r.T)).min() < -1e-9:
-            raise TwinbenchError("twin_correlation: not a correlation matrix (entries beyond ±1 or not positive semi-definite)")
+            raise TwinbenchError(
+                "twin_correlation: not a correlation matrix (entries beyond ±1 or not positive semi-definite)"
+            )
 
     @property
     def twin_cov(self) -> np.ndarray:
         """Σ_θ = D R D, (6, 6), in the units of :class:`IncubatorParams` squared."""
         d = self.twin_sigma.as_array()
         return np.array(self.twin_correlation, dtype=float) * np.outer(d, d)
+
 
 def paper() -> PlantPreset:
     """The paper's synthetic incubator.
@@ -270,10 +268,13 @@ def incubator_2021() -> PlantPreset:
     p = IncubatorParams(177.62927865, 0.77307655, 239.61236331, 2.31872819, 12.0, 10.45)
     rel = np.array([0.01, 0.01, 0.01, 0.01, 0.001, 0.001])
     return dataclasses.replace(
-        inc, name="incubator-2021",
+        inc,
+        name="incubator-2021",
         source="INTO-CPS-Association/example_digital-twin_incubator, datasets/20210122_lid_opening_kalman/README.md "
-               "(four-parameter model), V = 12.0 V, I = 10.45 A",
-        truth=p, twin=p, twin_sigma=ParamUncertainty(*(rel * p.as_array()).tolist()),
+        "(four-parameter model), V = 12.0 V, I = 10.45 A",
+        truth=p,
+        twin=p,
+        twin_sigma=ParamUncertainty(*(rel * p.as_array()).tolist()),
     )
 
 
@@ -312,8 +313,13 @@ def _builtins() -> dict[str, registry.Entry[AnyPlant]]:
         k: registry.Entry(k, registry.first_doc_line(f, k), registry.BUILT_IN, f) for k, f in PRESETS.items()
     }
     for k, spec in MODELS.items():
-        out[k] = registry.Entry(k, MODEL_DESCRIPTIONS[k], registry.BUILT_IN,
-                                (lambda spec=spec, k=k: registry.import_object(spec, f"plant {k}")()), spec)
+        out[k] = registry.Entry(
+            k,
+            MODEL_DESCRIPTIONS[k],
+            registry.BUILT_IN,
+            (lambda spec=spec, k=k: registry.import_object(spec, f"plant {k}")()),
+            spec,
+        )
     return out
 
 
@@ -336,10 +342,20 @@ def plant_model(name: str, where: str = "") -> PlantModel:
 
 
 PRESET_FILE_KEYS: dict[str, object] = {
-    "name": str, "source": str, "t_room_c": float, "solver_step_s": float, "duration_s": float,
-    "control_period_s": float, "lower_c": float, "upper_c": float, "shared_initial_object": bool,
-    "truth": IncubatorParams, "truth_initial": InitialState, "twin": IncubatorParams,
-    "twin_sigma": ParamUncertainty, "twin_initial": InitialState,
+    "name": str,
+    "source": str,
+    "t_room_c": float,
+    "solver_step_s": float,
+    "duration_s": float,
+    "control_period_s": float,
+    "lower_c": float,
+    "upper_c": float,
+    "shared_initial_object": bool,
+    "truth": IncubatorParams,
+    "truth_initial": InitialState,
+    "twin": IncubatorParams,
+    "twin_sigma": ParamUncertainty,
+    "twin_initial": InitialState,
 }
 """Keys of a preset file (TOML): scalars at the top level, one table per record."""
 CALIBRATED_FILE_KEYS: tuple[str, ...] = ("twin_correlation", "process_noise")
@@ -376,7 +392,9 @@ def load_preset_file(path: str | Path) -> PlantPreset:
     data = read_toml(path, "preset file")
     for k in data:
         if k not in PRESET_FILE_KEYS and k not in CALIBRATED_FILE_KEYS:
-            raise TwinbenchError(f"{path}: {k}: unknown key (known: {', '.join((*PRESET_FILE_KEYS, *CALIBRATED_FILE_KEYS))})")
+            raise TwinbenchError(
+                f"{path}: {k}: unknown key (known: {', '.join((*PRESET_FILE_KEYS, *CALIBRATED_FILE_KEYS))})"
+            )
     values: dict[str, object] = {}
     for k, kind in PRESET_FILE_KEYS.items():
         if k not in data:
@@ -427,8 +445,11 @@ def _calibrated_tables(data: dict[str, object], path: Path) -> dict[str, object]
             row = corr.get(k)
             if row is None:
                 raise TwinbenchError(f"{path}: twin_correlation.{k}: missing")
-            if (not isinstance(row, list) or len(row) != n
-                    or any(isinstance(v, bool) or not isinstance(v, (int, float)) for v in row)):
+            if (
+                not isinstance(row, list)
+                or len(row) != n
+                or any(isinstance(v, bool) or not isinstance(v, (int, float)) for v in row)
+            ):
                 raise TwinbenchError(f"{path}: twin_correlation.{k}: expected a list of {n} numbers, got {row!r}")
             rows.append(tuple(float(v) for v in row))
         out["twin_correlation"] = tuple(rows)
@@ -543,8 +564,14 @@ def state_space(p: IncubatorParams) -> control.StateSpace:
 
     a, b = continuous_matrices(p)
     return control.ss(
-        a, b, np.eye(2), np.zeros((2, 2)),
-        inputs=["heater", "T_room"], outputs=["T", "Th"], states=["T", "Th"], name="incubator",
+        a,
+        b,
+        np.eye(2),
+        np.zeros((2, 2)),
+        inputs=["heater", "T_room"],
+        outputs=["T", "Th"],
+        states=["T", "Th"],
+        name="incubator",
     )
 
 
@@ -566,9 +593,7 @@ def step(x: np.ndarray, u: np.ndarray, ad: np.ndarray, bd: np.ndarray) -> np.nda
     return x @ ad.T + u @ bd.T
 
 
-def simulate(
-    x0: np.ndarray, heater: np.ndarray, t_room_c: float, ad: np.ndarray, bd: np.ndarray
-) -> np.ndarray:
+def simulate(x0: np.ndarray, heater: np.ndarray, t_room_c: float, ad: np.ndarray, bd: np.ndarray) -> np.ndarray:
     """Open-loop trajectory for a batch: x0 (n, 2), heater (n_steps,) or (n, n_steps) in {0,1}.
 
     Returns the states after each step, shape (n, n_steps, 2).

@@ -17,7 +17,6 @@ import numpy as np
 from twinbench.core import arith
 from twinbench.core.errors import TwinbenchError, require_non_negative
 
-
 MAX_SENSORS = 1000
 """Most sensors one averaged reading may combine (each adds a random draw per run and tick)."""
 
@@ -37,7 +36,9 @@ class AveragedSensor:
         require_non_negative("sensor half_width_c", self.half_width_c)
         require_non_negative("sensor quantisation_c", self.quantisation_c)
         if int(self.n_sensors) != self.n_sensors or not 1 <= self.n_sensors <= MAX_SENSORS:
-            raise TwinbenchError(f"sensor n_sensors must be a whole number from 1 to {MAX_SENSORS}, got {self.n_sensors!r}")
+            raise TwinbenchError(
+                f"sensor n_sensors must be a whole number from 1 to {MAX_SENSORS}, got {self.n_sensors!r}"
+            )
 
     @property
     def sigma_c(self) -> float:

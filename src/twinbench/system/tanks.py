@@ -50,7 +50,12 @@ from numba import njit
 
 from twinbench.core.arith import u_abs, u_div, u_mul, u_scale, u_sqrt, u_sub
 from twinbench.system.model import (
-    Parameter, ParameterFault, PlantModel, StuckActuator, derivative, derivative_ureal,
+    Parameter,
+    ParameterFault,
+    PlantModel,
+    StuckActuator,
+    derivative,
+    derivative_ureal,
 )
 from twinbench.system.sensors import AveragedSensor
 
