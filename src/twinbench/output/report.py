@@ -164,6 +164,7 @@ COLUMN_DOCS: dict[str, tuple[tuple[str, str], ...]] = {
         ("resets", "twin resets (MDTS) over the recording"),
     ),
 }
+"""What each column of each report table means (the docs' results page lists the same)."""
 COLUMN_DOCS["plants"] = (
     ("plant", "the plant (incubator: °C; water-tank, three-tank: m)"),
     ("approach", "the approach (on the incubator EKF is the KF, BKF, and UKF is BUKF)"),
@@ -195,7 +196,6 @@ COLUMN_DOCS["plants_other"] = (
         "open loop, Monte Carlo over the twin's parameter and initial-state belief: fraction inside the linear twin's and the paper twin's ±2σ; σ_linear / σ_MC at the end",
     ),
 )
-"""What each column of each report table means (the docs' results page lists the same)."""
 
 PLANT_FILES: dict[str, tuple[str, ...]] = {
     "plants.csv": ("plant", "approach", "mean_abs_switch_error", "ci95_lo", "ci95_hi", "syncs_per_h"),
