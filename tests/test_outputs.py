@@ -439,3 +439,22 @@ def test_real_folders_match_the_schemas(tmp_path, capsys):
         assert cli.main(["report", str(tmp_path / name)]) == 0
     assert "Kind: `run`" in (tmp_path / "run" / "report.md").read_text(encoding="utf-8")
     assert "Kind: `nominal`" in (tmp_path / "paper" / "report.md").read_text(encoding="utf-8")
+
+
+def test_study_drawn_figures_take_the_paper_style(tmp_path):
+    """failure, flow pipes and replay figures (drawn by their studies) in the paper style: PDF too."""
+    from twinbench.output import figures as figs
+
+    t = np.linspace(0.0, 100.0, 51)
+    figs.flow_pipes_figure(t, 30 + 0.1 * t, {"linear": (30 + 0.1 * t, 0.1 + 0 * t)}, tmp_path, style=figs.PAPER)
+    figs.replay_figure(
+        t,
+        30 + 0.1 * t,
+        {"KF": (30 + 0.1 * t, 0.1 + 0 * t)},
+        {"KF/nis": np.array([50.0])},
+        ((20.0, 30.0),),
+        tmp_path,
+        style=figs.PAPER,
+    )
+    for stem in ("flow_pipes", "replay"):
+        assert (tmp_path / f"{stem}.pdf").stat().st_size > 0 and (tmp_path / f"{stem}.svg").is_file()

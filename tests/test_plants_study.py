@@ -36,6 +36,8 @@ def test_reproduce_plants_writes_every_table(tmp_path: Path, capsys) -> None:  #
             "20",
             "--duration",
             "6",
+            "--style",
+            "paper",
             "--out",
             str(out),
             "--quiet",
@@ -51,6 +53,7 @@ def test_reproduce_plants_writes_every_table(tmp_path: Path, capsys) -> None:  #
     cov = list(csv.DictReader((out / "coverage.csv").open()))
     assert 0.0 <= float(cov[0]["coverage_linear_2sigma"]) <= 1.0
     assert (out / "plant_water-tank.png").stat().st_size > 0
+    assert (out / "plant_water-tank.pdf").stat().st_size > 0  # --style paper: vector
     assert json.loads((out / "summary.json").read_text())["rows"][0]["plant"] == "water-tank"
     assert "MDTS - UAPT" in capsys.readouterr().out
     # the folder's report and its schemas

@@ -485,6 +485,12 @@ def _add_data_commands(sub) -> None:  # type: ignore[no-untyped-def]
         help="also print the per-event table of metrics.csv: syncs per hour, lid and object windows "
         "detected and mean latency, false alarms per hour outside every window",
     )
+    rp.add_argument(
+        "--style",
+        choices=("screen", "paper"),
+        default="screen",
+        help="figure: screen (PNG, SVG) or paper (PDF, SVG, PNG sized for a two-column paper)",
+    )
     rp.add_argument("--quiet", action="store_true", help="no progress output")
 
 
@@ -624,7 +630,9 @@ def cmd_replay(args: argparse.Namespace, argv: list[str]) -> int:
     caches = replay.model_caches(preset, approaches, config)
     signals = replay.replay(rec, preset, settings, config, caches)
     _done(progress)
-    summ = replay.write_folder(out, rec, preset, settings, signals, events, config, ["twinbench", *argv], caches)
+    summ = replay.write_folder(
+        out, rec, preset, settings, signals, events, config, ["twinbench", *argv], caches, args.style
+    )
     print(replay.table(summ))
     if args.per_event:
         print("\n" + replay.metrics_table(signals, settings, events))

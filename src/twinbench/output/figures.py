@@ -387,12 +387,18 @@ def replay_figure(
     stem: str = "replay",
     object_windows_s: tuple[tuple[float, float], ...] = (),
     annotations: tuple[tuple[float, str], ...] = (),
+    style: Style = SCREEN,
 ) -> Path:
     """Replay of a recording: per approach, the reading and the model's prior T ± 2σ (alarm-free run),
     with each detector's alarms of that approach as markers; lid openings shaded grey, objects in
     the box shaded orange, annotations (set-point changes, unknown codes) as dashed lines with
     their text."""
-    return _save(replay_axes(time_s, reading_c, models, alarms, windows_s, object_windows_s, annotations), out, stem)
+    with _rc(style):
+        fig = replay_axes(time_s, reading_c, models, alarms, windows_s, object_windows_s, annotations)
+        if style.width_in is not None:  # across both columns of a paper, the aspect kept
+            w, h = fig.get_size_inches()
+            fig.set_size_inches(*_size(style, float(w), float(h), columns=2))
+        return _save(fig, out, stem, style)
 
 
 def flow_pipes_figure(
@@ -402,9 +408,23 @@ def flow_pipes_figure(
     out: Path,
     k_sigma: float = 2.0,
     stem: str = "flow_pipes",
+    style: Style = SCREEN,
 ) -> Path:
     """Flow pipes mean ± k σ of T for each propagation rule on one plot, truth on top; σ(t) below."""
-    fig, (ax_t, ax_s) = plt.subplots(2, 1, figsize=(9, 7), sharex=True, height_ratios=(3, 2))
+    with _rc(style):
+        return _flow_pipes(time_s, true_t, pipes, out, k_sigma, stem, style)
+
+
+def _flow_pipes(
+    time_s: np.ndarray,
+    true_t: np.ndarray,
+    pipes: dict[str, tuple[np.ndarray, np.ndarray]],
+    out: Path,
+    k_sigma: float,
+    stem: str,
+    style: Style,
+) -> Path:
+    fig, (ax_t, ax_s) = plt.subplots(2, 1, figsize=_size(style, 9, 7), sharex=True, height_ratios=(3, 2))
     styles = ("-", "--", ":", "-.")
     for i, (name, (mean, sigma)) in enumerate(pipes.items()):
         c, ls = f"C{i}", styles[i % len(styles)]
@@ -422,7 +442,7 @@ def flow_pipes_figure(
     ax_s.set_xlabel("time (s)")
     ax_s.legend(fontsize=8)
     ax_s.grid(alpha=0.3, which="both")
-    return _save(fig, out, stem)
+    return _save(fig, out, stem, style)
 
 
 def tradeoff_front_figure(
@@ -549,3 +569,28 @@ def tradeoff_cost_figure(rows: list[dict[str, object]], out: Path, stem: str = "
     fig.suptitle("cost against accuracy (per-tick filters, closed loop, same seeds)")
     fig.tight_layout()
     return _save(fig, out, stem)
+
+
+def plant_figure(name: str, traces: dict[str, Trace], unit: str, state: str, out: Path, style: Style = SCREEN) -> Path:
+    """One plant of ``reproduce plants`` in the paper's style: |switch error| per approach (box plots,
+    no fliers), and run 0 of MDTS over the first tenth of the run with its ±2σ band."""
+    from twinbench.analysis.metrics import switch_errors
+
+    with _rc(style):
+        fig, (ax1, ax2) = plt.subplots(1, 2, figsize=_size(style, 10, 3.6, columns=2), constrained_layout=True)
+        names = list(traces)
+        ax1.boxplot([np.abs(switch_errors(traces[n]).error) for n in names], showfliers=False)
+        ax1.set_xticks(range(1, len(names) + 1), names, rotation=45)
+        ax1.set_ylabel(f"|perceived − true| at switches ({unit})")
+        ax1.set_title(f"{name}: error at switches")
+        tr = traces["MDTS"]
+        w = tr.time_s <= tr.time_s[-1] / 10  # the first tenth of the run: the ±2σ band is visible
+        t, x, s = tr.time_s[w], tr.perceived_t[0, w], tr.perceived_sigma[0, w]
+        ax2.plot(t, tr.true_t[0, w], color="k", lw=1, label="true")
+        ax2.plot(t, x, color="tab:blue", lw=0.8, label="MDTS perceived")
+        ax2.fill_between(t, x - 2 * s, x + 2 * s, color="tab:blue", alpha=0.25, label="±2σ")
+        ax2.set_xlabel("time (s)")
+        ax2.set_ylabel(f"{state} ({unit})")
+        ax2.set_title(f"run 0, MDTS (paper semantics), first {t[-1]:g} s")
+        ax2.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0))
+        return _save(fig, out, f"plant_{name}", style)

@@ -294,6 +294,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "--sweep-runs", type=base.count("--sweep-runs"), default=None, help="runs per trade-off point (default: --runs)"
     )
     p.add_argument("--no-sweep", action="store_true", help="skip the trade-off curves")
+    p.add_argument(
+        "--style",
+        choices=("screen", "paper"),
+        default="screen",
+        help="figures: screen (PNG, SVG) or paper (PDF, SVG, PNG sized for a two-column paper)",
+    )
     p.add_argument("--quiet", action="store_true", help="no progress output")
 
 
@@ -328,9 +334,9 @@ def run_command(args: argparse.Namespace, argv: list[str]) -> int:
         results.write_text(tmp, "detections.csv", alarms.detections_csv(rows))
         if sweep:
             results.write_text(tmp, "tradeoff.csv", tradeoff_csv(sweep))
-            figures.tradeoff_figure(sweep, tmp)
+            figures.tradeoff_figure(sweep, tmp, style=figures.STYLES[args.style])
         shown = {k: v for k, v in ref.items() if k in ("PT/none", "MDTS/consistency")}
-        figures.failure_figure(shown, 0, 600.0, tmp)
+        figures.failure_figure(shown, 0, 600.0, tmp, style=figures.STYLES[args.style])
         results.write_text(tmp, "summary.json", results.dumps(summary))
         results.write_text(
             tmp, "manifest.json", results.dumps(results.manifest(protocol, args.seed, ["twinbench", *argv]))

@@ -39,8 +39,8 @@ from twinbench.detectors import base as detectors
 from twinbench.engines import harness, model_loop
 from twinbench.engines.harness import Trace
 from twinbench.estimators.approaches import approach
+from twinbench.output import figures, results
 from twinbench.output import progress as console
-from twinbench.output import results
 from twinbench.studies import base
 from twinbench.system import faults, model_kernels, plants
 from twinbench.system.model import PlantModel
@@ -374,43 +374,6 @@ def run_study(protocol: PlantsProtocol, progress: ProgressFn | None) -> dict[str
     return out
 
 
-def figure(name: str, by: dict[str, Trace], unit: str, state: str, out_dir: Path) -> Path:
-    """One plant's figure in the paper's style: |switch error| per approach, and run 0 of MDTS."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(10, 3.6), constrained_layout=True)
-    names = list(by)
-    data = [np.abs(metrics.switch_errors(by[n]).error) for n in names]
-    ax1.boxplot(data, showfliers=False)
-    ax1.set_xticks(range(1, len(names) + 1), names, rotation=45)
-    ax1.set_ylabel(f"|perceived − true| at switches ({unit})")
-    ax1.set_title(f"{name}: error at switches")
-    tr = by["MDTS"]
-    w = tr.time_s <= tr.time_s[-1] / 10  # the first tenth of the run: the ±2σ band is visible
-    t = tr.time_s[w]
-    ax2.plot(t, tr.true_t[0, w], color="k", lw=1, label="true")
-    ax2.plot(t, tr.perceived_t[0, w], color="tab:blue", lw=0.8, label="MDTS perceived")
-    ax2.fill_between(
-        t,
-        tr.perceived_t[0, w] - 2 * tr.perceived_sigma[0, w],
-        tr.perceived_t[0, w] + 2 * tr.perceived_sigma[0, w],
-        color="tab:blue",
-        alpha=0.25,
-        label="±2σ",
-    )
-    ax2.set_xlabel("time (s)")
-    ax2.set_ylabel(f"{state} ({unit})")
-    ax2.set_title(f"run 0, MDTS (paper semantics), first {t[-1]:g} s")
-    ax2.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8)
-    path = out_dir / f"plant_{name}.png"
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    return path
-
-
 DESCRIPTION = (
     "Run the study on every plant (incubator, water-tank, three-tank): the approaches' switch errors "
     "with CIs, syncs, coverage and NIS; paired MDTS - UAPT and MDTS - EKF; each plant's faults under "
@@ -450,6 +413,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="seconds per run for every plant (default: each plant's own; faults then start at half of it)",
     )
     p.add_argument("--out", type=Path, default=None, help="results folder (default: a fresh one under results/)")
+    p.add_argument(
+        "--style",
+        choices=("screen", "paper"),
+        default="screen",
+        help="figures: screen (PNG, SVG) or paper (PDF, SVG, PNG sized for a two-column paper)",
+    )
     p.add_argument("--quiet", action="store_true", help="no progress output")
 
 
@@ -498,7 +467,7 @@ def run_command(args: argparse.Namespace, argv: list[str]) -> int:
             else:
                 pm = plants.plant_model(name)
                 unit, state = pm.unit, f"{pm.state_names[pm.measured]} (measured)"
-            figure(name, by, unit, state, tmp)
+            figures.plant_figure(name, by, unit, state, tmp, style=figures.STYLES[args.style])
     print(table(rows, res["paired"]))  # type: ignore[arg-type]
     for note in res["notes"]:  # type: ignore[union-attr]
         print(f"note: {note}")

@@ -1595,8 +1595,10 @@ def write_folder(
     config: ReplayConfig,
     command: list[str],
     caches: dict[str, object] | None = None,
+    style: str = "screen",
 ) -> dict[str, object]:
-    """Write alarms.csv, summary.json, manifest.json, (events.csv) and the figure atomically to ``out``."""
+    """Write alarms.csv, summary.json, manifest.json, (events.csv) and the figure atomically to ``out``
+    (``style``: the figure's, screen or paper)."""
     from twinbench.output import figures, results
 
     summ = summary(rec, preset, settings, signals, events, config)
@@ -1629,5 +1631,6 @@ def write_folder(
             tmp,
             object_windows_s=() if events is None else events.windows("object"),
             annotations=() if events is None else tuple((a.time_s, a.text or a.code) for a in events.annotations),
+            style=figures.STYLES[style],
         )
     return summ

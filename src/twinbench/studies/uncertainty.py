@@ -675,7 +675,9 @@ def table(summary: dict[str, object]) -> str:
     return "\n".join(lines)
 
 
-def write_folder(out: Path, result: StudyResult, protocol: UncertaintyProtocol, command: list[str]) -> None:
+def write_folder(
+    out: Path, result: StudyResult, protocol: UncertaintyProtocol, command: list[str], style: str = "screen"
+) -> None:
     """Write summary.json, manifest.json, sigma_t.csv, ablation.csv and the figure, atomically."""
     from twinbench.output import figures
 
@@ -693,6 +695,7 @@ def write_folder(out: Path, result: StudyResult, protocol: UncertaintyProtocol, 
             },
             tmp,
             k_sigma=c.k_sigma,
+            style=figures.STYLES[style],
         )
         results.write_text(tmp, "summary.json", results.dumps(result.summary))
         results.write_text(tmp, "manifest.json", results.dumps(results.manifest(protocol, protocol.seed, command)))
@@ -719,6 +722,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "--runs", type=base.runs, default=100, help="closed-loop runs per approach and per limit (default 100)"
     )
     p.add_argument("--seed", type=base.seed, default=0, help="experiment seed (default 0)")
+    p.add_argument(
+        "--style",
+        choices=("screen", "paper"),
+        default="screen",
+        help="figures: screen (PNG, SVG) or paper (PDF, SVG, PNG sized for a two-column paper)",
+    )
     p.add_argument("--quiet", action="store_true", help="no progress output")
 
 
@@ -750,7 +759,7 @@ def run_command(args: argparse.Namespace, argv: list[str]) -> int:
     t0 = time.perf_counter()
     result = run_study(protocol, display)
     console.done(display)
-    write_folder(out, result, protocol, ["twinbench", *argv])
+    write_folder(out, result, protocol, ["twinbench", *argv], args.style)
     print(table(result.summary))
     print(
         f"\n{args.samples} MC samples, {args.runs} runs, seed {args.seed}, "
