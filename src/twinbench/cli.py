@@ -153,12 +153,7 @@ def _add_run_commands(sub) -> None:  # type: ignore[no-untyped-def]
         ),
     )
     rpt.add_argument("folder", type=Path, help="a results folder")
-    rpt.add_argument(
-        "--style",
-        default="screen",
-        choices=("screen", "paper"),
-        help="figures for the screen (PNG, SVG; default) or a two-column paper (PDF, SVG, PNG; 3.5 in, 8 pt)",
-    )
+    studies_base.add_style(rpt)
 
 
 def cmd_run(args: argparse.Namespace, argv: list[str]) -> int:
@@ -485,12 +480,7 @@ def _add_data_commands(sub) -> None:  # type: ignore[no-untyped-def]
         help="also print the per-event table of metrics.csv: syncs per hour, lid and object windows "
         "detected and mean latency, false alarms per hour outside every window",
     )
-    rp.add_argument(
-        "--style",
-        choices=("screen", "paper"),
-        default="screen",
-        help="figure: screen (PNG, SVG) or paper (PDF, SVG, PNG sized for a two-column paper)",
-    )
+    studies_base.add_style(rp)
     rp.add_argument("--quiet", action="store_true", help="no progress output")
 
 

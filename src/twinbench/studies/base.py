@@ -126,3 +126,13 @@ def closed_loop_work(what: str, scenario: object, n_runs: int, series: int) -> o
     from twinbench.core import limits
 
     return limits.Work(what, n_runs, scenario.n_ticks, series, scenario.n_steps)  # type: ignore[attr-defined]
+
+
+def add_style(p: argparse.ArgumentParser) -> None:
+    """The ``--style`` option of every command that draws figures (``report``, the studies, ``replay``)."""
+    p.add_argument(
+        "--style",
+        choices=("screen", "paper"),
+        default="screen",
+        help="figures for the screen (PNG, SVG; default) or a two-column paper (PDF, SVG, PNG; 3.5 in, 8 pt)",
+    )

@@ -294,12 +294,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "--sweep-runs", type=base.count("--sweep-runs"), default=None, help="runs per trade-off point (default: --runs)"
     )
     p.add_argument("--no-sweep", action="store_true", help="skip the trade-off curves")
-    p.add_argument(
-        "--style",
-        choices=("screen", "paper"),
-        default="screen",
-        help="figures: screen (PNG, SVG) or paper (PDF, SVG, PNG sized for a two-column paper)",
-    )
+    base.add_style(p)
     p.add_argument("--quiet", action="store_true", help="no progress output")
 
 

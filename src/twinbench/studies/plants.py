@@ -42,6 +42,7 @@ from twinbench.estimators.approaches import approach
 from twinbench.output import figures, results
 from twinbench.output import progress as console
 from twinbench.studies import base
+from twinbench.studies.paper import bootstrap_rng
 from twinbench.system import faults, model_kernels, plants
 from twinbench.system.model import PlantModel
 
@@ -69,10 +70,6 @@ class PlantsProtocol:
     seed: int
     duration_s: float | None = None
     """Seconds per run (None: each plant's own; the faults then start at half of it)."""
-
-
-def bootstrap_rng(entropy: int) -> np.random.Generator:
-    return np.random.Generator(np.random.PCG64(np.random.SeedSequence([int(entropy), 0xB0075])))
 
 
 class _Plant:
@@ -413,12 +410,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="seconds per run for every plant (default: each plant's own; faults then start at half of it)",
     )
     p.add_argument("--out", type=Path, default=None, help="results folder (default: a fresh one under results/)")
-    p.add_argument(
-        "--style",
-        choices=("screen", "paper"),
-        default="screen",
-        help="figures: screen (PNG, SVG) or paper (PDF, SVG, PNG sized for a two-column paper)",
-    )
+    base.add_style(p)
     p.add_argument("--quiet", action="store_true", help="no progress output")
 
 

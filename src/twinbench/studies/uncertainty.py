@@ -722,12 +722,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "--runs", type=base.runs, default=100, help="closed-loop runs per approach and per limit (default 100)"
     )
     p.add_argument("--seed", type=base.seed, default=0, help="experiment seed (default 0)")
-    p.add_argument(
-        "--style",
-        choices=("screen", "paper"),
-        default="screen",
-        help="figures: screen (PNG, SVG) or paper (PDF, SVG, PNG sized for a two-column paper)",
-    )
+    base.add_style(p)
     p.add_argument("--quiet", action="store_true", help="no progress output")
 
 
