@@ -14,22 +14,20 @@ run i reads the same streams, so the approaches see the same sensor errors at th
 from __future__ import annotations
 
 import dataclasses
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
 from twinbench.core import arith
-from twinbench.core.errors import TwinbenchError, require_non_negative, require_positive
+from twinbench.core.errors import TwinbenchError, require_non_negative
 from twinbench.detectors import base as detectors
 from twinbench.detectors.base import AnyDetector, Detector, DetectorSignals
 from twinbench.engines import lockstep
 from twinbench.estimators.approaches import Approach
 from twinbench.estimators.base import KnownInputs, TickEstimator, initial_state
 from twinbench.system import controllers
-from twinbench.system.controllers import BangBang
-from twinbench.system.faults import CompiledFaults, Fault, compile_faults, label
-from twinbench.system.plants import PlantPreset
-from twinbench.system.sensors import AveragedSensor
+from twinbench.system.faults import label
+from twinbench.system.scenario import Scenario, paper_scenario  # noqa: F401 (re-exported: its former home)
 
 STREAM_TICK_READINGS = 0
 """Per-run stream of the sensor uniforms read at control ticks, shape (n_ticks, n_sensors)."""
@@ -37,65 +35,6 @@ STREAM_EVENT_READINGS = 1
 """Per-run stream of the sensor uniforms read between ticks (MDTS resets), drawn in order."""
 STREAM_ESTIMATOR = 2
 """Per-run stream handed to a stochastic estimator (``init_random``: ensemble, particle filters)."""
-
-
-@dataclass(frozen=True)
-class Scenario:
-    """Everything a closed-loop run needs except the approach, the number of runs and the seed."""
-
-    plant: PlantPreset
-    sensor: AveragedSensor = field(default_factory=AveragedSensor)
-    controller: BangBang = field(default_factory=BangBang)
-    reliability_limit_c: float = 0.3
-    """MDTS resets its twin when the twin's σ_T exceeds this (°C); paper: 0.3."""
-    duration_s: float = 2500.0
-    numerical_error: bool = True
-    """Paper semantics: add dt² to the twin's σ after every Euler step (the authors' term)."""
-    faults: tuple[Fault, ...] = ()
-    """Faults of the true plant and its sensor (none by default)."""
-
-    def __post_init__(self) -> None:
-        require_positive("reliability_limit_c", self.reliability_limit_c)
-        require_positive("duration_s", self.duration_s)
-        if self.duration_s < self.plant.solver_step_s:
-            raise TwinbenchError(f"duration_s={self.duration_s} is shorter than one solver step")
-        for i, f in enumerate(self.faults):
-            if f.start_s >= self.duration_s:
-                raise TwinbenchError(
-                    f"faults[{i}].start_s={f.start_s:g} is not before the end of the run "
-                    f"(duration_s={self.duration_s:g}): the fault would never act"
-                )
-
-    @property
-    def steps_per_tick(self) -> int:
-        return int(round(self.plant.control_period_s / self.plant.solver_step_s))
-
-    @property
-    def n_steps(self) -> int:
-        """Solver steps: t = 0, dt, ..., duration (the reference's ``while (time <= simulationTime)``)."""
-        return int(round(self.duration_s / self.plant.solver_step_s)) + 1
-
-    @property
-    def n_ticks(self) -> int:
-        return (self.n_steps - 1) // self.steps_per_tick + 1
-
-    @property
-    def tick_times_s(self) -> np.ndarray:
-        return np.arange(self.n_ticks) * self.plant.control_period_s
-
-    def compiled_faults(self) -> CompiledFaults:
-        return compile_faults(self.faults, self.plant.truth, self.plant.solver_step_s)
-
-
-def paper_scenario(plant: PlantPreset, duration_s: float | None = None) -> Scenario:
-    """The paper's set-up for a plant preset: averaged DS18S20 pair, band from the preset, c = 0.95."""
-    return Scenario(
-        plant=plant,
-        sensor=AveragedSensor(half_width_c=0.5, n_sensors=2, quantisation_c=0.0),
-        controller=BangBang(lower_c=plant.lower_c, upper_c=plant.upper_c, confidence=0.95),
-        reliability_limit_c=0.3,
-        duration_s=plant.duration_s if duration_s is None else duration_s,
-    )
 
 
 @dataclass(frozen=True)

@@ -24,9 +24,9 @@ from twinbench.core.errors import TwinbenchError
 from twinbench.engines import lockstep
 
 if TYPE_CHECKING:
-    from twinbench.engines.harness import Scenario
     from twinbench.estimators.base import TickEstimator
     from twinbench.system.model import PlantModel
+    from twinbench.system.scenario import Scenario
 
 Factory = Callable[["Scenario"], "TickEstimator"]
 

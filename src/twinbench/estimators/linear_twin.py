@@ -62,7 +62,7 @@ from twinbench.system.plants import (
 )
 
 if TYPE_CHECKING:
-    from twinbench.engines.harness import Scenario
+    from twinbench.system.scenario import Scenario
 
 Solver = Literal["zoh", "euler"]
 SOLVERS: tuple[str, ...] = ("zoh", "euler")
