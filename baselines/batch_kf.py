@@ -89,6 +89,8 @@ class BatchKF:
         return BatchState(x, p), est
 
 
-def make_batch_kf(scenario: Scenario, config: KFConfig = KFConfig()) -> BatchKF:
-    """The BKF approach's estimator for ``scenario`` (factory of ``approaches.APPROACHES['BKF']``)."""
+def make_batch_kf(scenario: Scenario, config: KFConfig | None = None) -> BatchKF:
+    """The BKF approach's estimator for ``scenario`` (factory of ``approaches.APPROACHES['BKF']``;
+    ``config`` None: :func:`~twinbench.baselines.model.kf_config`)."""
+    config = mdl.kf_config(scenario.plant) if config is None else config
     return BatchKF(scenario, config, mdl.build(scenario, config))

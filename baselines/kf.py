@@ -87,8 +87,9 @@ class FilterpyKF:
         return state, est
 
 
-def make_kf(scenario: Scenario, config: KFConfig = KFConfig()) -> FilterpyKF:
-    """The reference KF: one filterpy ``KalmanFilter`` per run."""
+def make_kf(scenario: Scenario, config: KFConfig | None = None) -> FilterpyKF:
+    """The reference KF: one filterpy ``KalmanFilter`` per run (``config`` None: :func:`~twinbench.baselines.model.kf_config`)."""
+    config = mdl.kf_config(scenario.plant) if config is None else config
     return FilterpyKF(scenario, config, mdl.build(scenario, config))
 
 
@@ -160,6 +161,7 @@ class StackedKF:
         return StackedState(x, p), est
 
 
-def make_stacked_kf(scenario: Scenario, config: KFConfig = KFConfig()) -> StackedKF:
+def make_stacked_kf(scenario: Scenario, config: KFConfig | None = None) -> StackedKF:
     """The KF approach's estimator for ``scenario`` (factory of ``approaches.APPROACHES['KF']``)."""
+    config = mdl.kf_config(scenario.plant) if config is None else config
     return StackedKF(scenario, config, mdl.build(scenario, config))

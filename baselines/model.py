@@ -37,6 +37,7 @@ All batch functions take the run axis first: x, u (n, 2) -> (n, 2) and covarianc
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
@@ -147,6 +148,20 @@ class LinearModel:
             for i in range(j.shape[-1]):  # Σ_i J[:, :, i] var_i J[:, :, i]ᵀ, in a fixed order
                 out = out + self.theta_var[i] * j[:, :, i, None] * j[:, None, :, i]
         return out
+
+
+def kf_config(plant: plants.PlantPreset, base: KFConfig = KFConfig()) -> KFConfig:
+    """The Kalman baselines' noise model for ``plant``: ``base`` for a plain preset (every existing
+    preset: numbers unchanged); for a :class:`~twinbench.system.plants.CalibratedPreset` with process
+    noise, Q = its ``[process_noise]`` (q_T, q_Th per control period, used per tick) and no Q_param —
+    the calibration's maximum-likelihood noise is that of the model's KF with θ known
+    (``studies/calibration.py`` :func:`~twinbench.studies.calibration.kalman_pass`), so adding
+    J Σ_θ Jᵀ would count the parameter error twice."""
+    if isinstance(plant, plants.CalibratedPreset) and (plant.process_noise_t_c2 > 0 or plant.process_noise_th_c2 > 0):
+        return dataclasses.replace(
+            base, q_model_t_c2=plant.process_noise_t_c2, q_model_th_c2=plant.process_noise_th_c2, param_noise=False
+        )
+    return base
 
 
 def build(

@@ -265,22 +265,22 @@ def stack(filters: list[TriggeredKF], n_runs: int) -> TriggeredKF:
     return TriggeredKF(first.kf, trig, "stacked", first.uncertainty_aware, first.fuse_output)
 
 
-def vkf(scenario: Scenario, threshold_c2: float, config: KFConfig = KFConfig()) -> TriggeredKF:
+def vkf(scenario: Scenario, threshold_c2: float, config: KFConfig | None = None) -> TriggeredKF:
     """The VKF with threshold ``threshold_c2`` (°C², inf: never) — for sweeps."""
     return TriggeredKF(batch_kf.make_batch_kf(scenario, config), VKFConfig(threshold_c2), "VKF")
 
 
-def ikf(scenario: Scenario, delta_c: float, config: KFConfig = KFConfig(), no_news_update: bool = False) -> TriggeredKF:
+def ikf(scenario: Scenario, delta_c: float, config: KFConfig | None = None, no_news_update: bool = False) -> TriggeredKF:
     """The IKF with threshold ``delta_c`` (°C, inf: never) — for sweeps."""
     return TriggeredKF(batch_kf.make_batch_kf(scenario, config), IKFConfig(delta_c, no_news_update), "IKF")
 
 
-def pkf(scenario: Scenario, period_ticks: int, config: KFConfig = KFConfig()) -> TriggeredKF:
+def pkf(scenario: Scenario, period_ticks: int, config: KFConfig | None = None) -> TriggeredKF:
     """The PKF updating every ``period_ticks`` ticks — for sweeps."""
     return TriggeredKF(batch_kf.make_batch_kf(scenario, config), PKFConfig(period_ticks), "PKF")
 
 
-def vkf_fused(scenario: Scenario, threshold_c2: float, config: KFConfig = KFConfig()) -> TriggeredKF:
+def vkf_fused(scenario: Scenario, threshold_c2: float, config: KFConfig | None = None) -> TriggeredKF:
     """The VKF whose output fuses the current reading at every tick (``fuse_output``) — for sweeps."""
     return TriggeredKF(batch_kf.make_batch_kf(scenario, config), VKFConfig(threshold_c2), "VKF-F", fuse_output=True)
 

@@ -17,7 +17,7 @@ augmented parameters removed from Σ_θ, plus Q_model — the same white-per-tic
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from filterpy.kalman import MerweScaledSigmaPoints, UnscentedKalmanFilter
@@ -28,6 +28,7 @@ from twinbench.core.arith import expm2_terms, incubator_ab
 from twinbench.core.errors import require_non_negative, require_positive
 from twinbench.engines.harness import Scenario
 from twinbench.estimators.base import KnownInputs, TickEstimate, heater_of
+from twinbench.system.plants import PlantPreset
 
 
 @dataclass(frozen=True)
@@ -236,6 +237,15 @@ def state_block_mask(config: UKFConfig) -> np.ndarray:
     return keep
 
 
-def make_ukf(scenario: Scenario, config: UKFConfig = UKFConfig()) -> FilterpyUKF:
-    """The UKF approach's estimator for ``scenario`` (factory of ``approaches.APPROACHES['UKF']``)."""
+def ukf_config(plant: PlantPreset, base: UKFConfig = UKFConfig()) -> UKFConfig:
+    """``base`` with the [T, Th] noise of :func:`twinbench.baselines.model.kf_config` (a calibrated
+    preset's process noise instead of Q from the σ's; unchanged for a plain preset)."""
+    kf = mdl.kf_config(plant, base.kf)
+    return base if kf == base.kf else replace(base, kf=kf)
+
+
+def make_ukf(scenario: Scenario, config: UKFConfig | None = None) -> FilterpyUKF:
+    """The UKF approach's estimator for ``scenario`` (factory of ``approaches.APPROACHES['UKF']``;
+    ``config`` None: :func:`ukf_config`)."""
+    config = ukf_config(scenario.plant) if config is None else config
     return FilterpyUKF(scenario, config, mdl.build(scenario, config.kf, None, state_block_mask(config)))

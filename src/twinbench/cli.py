@@ -399,9 +399,20 @@ def _add_data_commands(sub) -> None:  # type: ignore[no-untyped-def]
         help="also estimate and print the process noise (implied by --out, --check and several DATA)",
     )
     cal.add_argument(
+        "--method",
+        choices=("least-squares", "kalman"),
+        default="least-squares",
+        help="least-squares (default): open-loop least squares, then the noise by maximum likelihood; "
+        "kalman: parameters and noise together by maximum likelihood of the model's Kalman filter "
+        "(one-step prediction errors), within physical bounds, Th(0) estimated by the filter: "
+        "well-posed on the 2020 recordings, where the open-loop fit degenerates (default start "
+        "incubator-2021 for this method)",
+    )
+    cal.add_argument(
         "--start",
-        default="incubator",
-        help="start values and V, I: incubator, incubator-2021, paper or a .toml (default incubator)",
+        default=None,
+        help="start values and V, I: incubator, incubator-2021, paper or a .toml (default incubator; "
+        "incubator-2021 with --method kalman)",
     )
     cal.add_argument(
         "--check",
@@ -541,7 +552,9 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
         results.new_file(args.out, "--out")
     recs = [_load_recording(args, path, "calibrate the model") for path in args.data]
     rec = recs[0]
-    start = replay.resolve_preset(args.start)
+    start = replay.resolve_preset(
+        args.start if args.start is not None else ("incubator-2021" if args.method == "kalman" else "incubator")
+    )
     checks = []
     for spec in args.check:
         parts = spec.split(",")
@@ -549,14 +562,17 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
             raise TwinbenchError(f"--check {spec!r}: expected DATA.csv or DATA.csv,EVENTS.csv")
         other = data.load(parts[0])
         checks.append((other, data.load_events(parts[1], other).intervals if len(parts) == 2 else ()))
-    if len(recs) == 1:
+    noise = None
+    if args.method == "kalman":
+        joint, noise = calibration.calibrate_ml(tuple(recs), start.twin)
+        print(calibration.joint_table(joint, noise, method="kalman"))
+    elif len(recs) == 1:
         cal = calibration.calibrate(rec, start.twin)
         print(calibration.table(cal))
         joint = calibration.joint_from_single(cal)
     else:
         joint = calibration.calibrate_joint(tuple(recs), start.twin)
-    noise = None
-    if args.noise or args.out is not None or checks or len(recs) > 1:
+    if args.method != "kalman" and (args.noise or args.out is not None or checks or len(recs) > 1):
         noise = calibration.process_noise(tuple(recs), joint.params, joint.th0_c)
         print(("\n" if len(recs) == 1 else "") + calibration.joint_table(joint, noise))
     if checks:
@@ -583,7 +599,10 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
             print(f"  {other.name}: {cells}")
     if args.out is not None:
         assert noise is not None
-        preset = calibration.joint_preset(joint, noise, "twinbench calibrate " + " ".join(str(p) for p in args.data))
+        how = " --method kalman" if args.method == "kalman" else ""
+        preset = calibration.joint_preset(
+            joint, noise, "twinbench calibrate" + how + " " + " ".join(str(p) for p in args.data)
+        )
         results.write_new_file(args.out, plants.dump_preset_file(preset), "--out")
         print(f"\npreset written to {args.out}")
     return 0

@@ -778,11 +778,15 @@ def joint_preset(cal: JointCalibration, noise: ProcessNoise, source: str) -> pla
     )
 
 
-def joint_table(cal: JointCalibration, noise: ProcessNoise | None) -> str:
-    """Text: the joint fit's parameters ± σ, correlations, Th(0)'s and the process noise."""
+def joint_table(cal: JointCalibration, noise: ProcessNoise | None, method: str = "least-squares") -> str:
+    """Text: the joint fit's parameters ± σ, correlations, Th(0)'s and the process noise
+    (``method`` "kalman": :func:`calibrate_ml`'s, whose residual is the one-step prediction error)."""
+    what = "residual RMS" if method != "kalman" else "ML of the Kalman filter; one-step prediction RMS"
+    bound = at_bounds(cal) if method == "kalman" else ()
     lines = [
-        f"joint fit on {', '.join(cal.recordings)}: {cal.n_samples} samples, residual RMS {cal.residual_rms_c:.4f} °C"
+        f"joint fit on {', '.join(cal.recordings)}: {cal.n_samples} samples, {what} {cal.residual_rms_c:.4f} °C"
         + ("" if cal.converged else " — WARNING: not converged")
+        + (f" — WARNING: at a physical bound: {', '.join(bound)}" if bound else "")
     ]
     for k in FITTED:
         v, s = float(getattr(cal.params, k)), float(getattr(cal.sigma, k))
@@ -812,3 +816,153 @@ def joint_from_single(cal: Calibration) -> JointCalibration:
         cal.n_samples,
         cal.converged,
     )
+
+
+# --- the well-posed fit: maximum likelihood of the model's Kalman filter, bounded (issue 15) -------
+
+SEARCH_FACTOR = 4.0
+"""The physical search box of the thermal parameters: each within [lo/4, hi·4], [lo, hi] the two
+upstream calibrations of this incubator (INTO-CPS-Association/example_digital-twin_incubator: the
+2021 four-parameter fit, :func:`twinbench.system.plants.incubator_2021`, and the 2023-06-05 one,
+:func:`twinbench.system.plants.incubator`), which differ by up to 1.4× among themselves. A choice:
+wide enough that no bound is active at the 2020 fit, narrow enough to exclude the degenerate
+C_heater → 0 (a heater without mass) and G_heater → 0 (a heater insulated from the air)."""
+R_BOUNDS_C2 = ((0.0625 / math.sqrt(12.0)) ** 2 / 2.0, 0.5**2)
+"""Reading-noise variance bounds, °C²: from the quantisation of the averaged DS18S20 pair (0.0625 °C
+steps, σ = 0.0625/√12/√2) to the sensor's ±0.5 °C accuracy as a σ (DS18S20 data sheet)."""
+Q_BOUNDS_C2 = (1e-9, 1.0)
+"""Process-noise bounds on T and Th, °C² per 3 s: 1 °C per control period is an order of magnitude
+above the fastest change in these recordings (0.16 °C/s while heating); the floor keeps the logarithm
+finite (a choice)."""
+
+
+def physical_bounds() -> tuple[np.ndarray, np.ndarray]:
+    """(lo, hi) of the four fitted parameters (:data:`FITTED` order), from :data:`SEARCH_FACTOR`."""
+    a = np.array([[getattr(plants.incubator_2021().twin, k), getattr(plants.incubator().twin, k)] for k in FITTED])
+    return a.min(axis=1) / SEARCH_FACTOR, a.max(axis=1) * SEARCH_FACTOR
+
+
+def _ml_unpack(w: np.ndarray, base: IncubatorParams) -> tuple[IncubatorParams, float, float, float]:
+    return _params_from_z(w[:4], base), float(math.exp(w[4])), float(math.exp(w[5])), float(math.exp(w[6]))
+
+
+def _hessian(f, w: np.ndarray, free: np.ndarray, step: float = 1e-3) -> np.ndarray:  # type: ignore[no-untyped-def]
+    """Central-difference Hessian of f at w over the indices ``free``."""
+    idx = np.flatnonzero(free)
+    h = np.empty((idx.size, idx.size))
+    f0 = f(w)
+    for a, i in enumerate(idx):
+        for b, j in enumerate(idx[: a + 1]):
+            if i == j:
+                wp, wm = w.copy(), w.copy()
+                wp[i] += step
+                wm[i] -= step
+                h[a, a] = (f(wp) - 2 * f0 + f(wm)) / step**2
+            else:
+                v = []
+                for si, sj in ((1, 1), (1, -1), (-1, 1), (-1, -1)):
+                    ww = w.copy()
+                    ww[i] += si * step
+                    ww[j] += sj * step
+                    v.append(f(ww))
+                h[a, b] = h[b, a] = (v[0] - v[1] - v[2] + v[3]) / (4 * step**2)
+    return h
+
+
+def calibrate_ml(
+    recs: tuple[Recording, ...], start: IncubatorParams | None = None
+) -> tuple[JointCalibration, ProcessNoise]:
+    """Fit C_air, G_box, C_heater, G_heater *and* the noise (q_T, q_Th, R) to ``recs`` jointly by
+    maximum likelihood of the model's Kalman filter (the prediction-error method; the innovations'
+    log-likelihood of :func:`kalman_pass`), within :func:`physical_bounds`, :data:`Q_BOUNDS_C2`,
+    :data:`R_BOUNDS_C2`; P_on fixed at ``start``'s V·I as in :func:`calibrate`.
+
+    Th(0) of each recording is not a free nuisance here: the filter starts from Th(0) = T(0) ±
+    :data:`OBSERVER_TH_SIGMA0_C` and estimates it from the first readings, so an unphysical Th(0) of
+    hundreds of °C (what the open-loop fit reaches on the 2020 recordings) is excluded by the prior.
+    L-BFGS-B on the logarithms, then a Nelder-Mead polish and L-BFGS-B again (scipy).
+
+    Covariance: the inverse of the negative log-likelihood's Hessian (central differences, in the
+    logarithms) over the parameters not at a bound, the 4×4 block of the thermal ones taken as
+    their marginal covariance (first order: σ(θ_i) = θ_i σ(ln θ_i)). Th(0)'s returned are the
+    filter's estimates one sample in (:data:`OBSERVER_TH_SIGMA0_C` prior)."""
+    from scipy.optimize import minimize
+
+    if not recs:
+        raise TwinbenchError("calibrate: no recording given")
+    base = plants.incubator_2021().twin if start is None else start
+    n = sum(r.n_samples for r in recs)
+    if n <= 8:
+        raise TwinbenchError(f"{recs[0].source}: {n} samples are too few to fit 7 parameters")
+    lo, hi = physical_bounds()
+    lo_w = np.r_[np.log(lo), np.log([Q_BOUNDS_C2[0], Q_BOUNDS_C2[0], R_BOUNDS_C2[0]])]
+    hi_w = np.r_[np.log(hi), np.log([Q_BOUNDS_C2[1], Q_BOUNDS_C2[1], R_BOUNDS_C2[1]])]
+
+    def nll(w: np.ndarray) -> float:
+        p, q_t, q_th, r = _ml_unpack(np.clip(w, lo_w, hi_w), base)
+        tot = -sum(_pass(rec, p, float(rec.box_c[0]), r, q_t, q_th)[0] for rec in recs)
+        return float(tot) if math.isfinite(tot) else 1e300
+
+    w0 = np.clip(
+        np.r_[np.log([getattr(base, k) for k in FITTED]), np.log([1e-4, 1e-3, 0.01])], lo_w + 1e-9, hi_w - 1e-9
+    )
+    bounds = list(zip(lo_w.tolist(), hi_w.tolist()))
+    with np.errstate(all="ignore"):
+        sol = minimize(nll, w0, method="L-BFGS-B", bounds=bounds)
+        sol = minimize(
+            nll, sol.x, method="Nelder-Mead", bounds=bounds, options={"maxfev": 3000, "xatol": 1e-5, "fatol": 1e-5}
+        )
+        sol = minimize(nll, sol.x, method="L-BFGS-B", bounds=bounds)
+        w = np.clip(sol.x, lo_w, hi_w)
+        free = (w > lo_w + 1e-3) & (w < hi_w - 1e-3)
+        free[:4] = True
+        hess = _hessian(nll, w, free)
+        try:
+            cov_free = np.linalg.inv(hess)
+        except np.linalg.LinAlgError:
+            raise TwinbenchError(
+                f"{', '.join(x.name for x in recs)}: the parameters are not identifiable (singular Hessian)"
+            ) from None
+    cov4 = cov_free[:4, :4]
+    sd = np.sqrt(np.diag(cov4))
+    if not (np.all(np.isfinite(cov4)) and np.all(sd > 0)):
+        raise TwinbenchError(
+            f"{', '.join(x.name for x in recs)}: the parameters are not identifiable from these recordings "
+            "(the likelihood's curvature is not positive)"
+        )
+    fitted, q_t, q_th, r = _ml_unpack(w, base)
+    inc = plants.incubator()
+    sigma = ParamUncertainty(
+        **{k: float(getattr(fitted, k)) * float(sd[i]) for i, k in enumerate(FITTED)},
+        v_heater_v=inc.twin_sigma.v_heater_v * base.v_heater_v / inc.twin.v_heater_v,
+        i_heater_a=inc.twin_sigma.i_heater_a * base.i_heater_a / inc.twin.i_heater_a,
+    )
+    th0, sq = [], 0.0
+    for rec in recs:
+        _, xs, _ = _pass(rec, fitted, float(rec.box_c[0]), r, q_t, q_th)
+        th0.append(float(xs[min(1, rec.n_samples - 1), 1]))
+        e = ahead_errors(*discretise(model_vector(fitted), rec.intervals_s), xs, rec.heater.astype(np.float64),
+                         np.ascontiguousarray(rec.room_c, dtype=np.float64), np.ascontiguousarray(rec.box_c), 1)
+        sq += float(np.nansum(e**2))
+    cal = JointCalibration(
+        tuple(x.name for x in recs),
+        fitted,
+        sigma,
+        cov4 / np.outer(sd, sd),
+        tuple(th0),
+        float(math.sqrt(sq / max(1, n - len(recs)))),
+        n,
+        bool(sol.success),
+    )
+    return cal, ProcessNoise(q_t, q_th, r, float(-sol.fun))
+
+
+def at_bounds(cal: JointCalibration) -> tuple[str, ...]:
+    """The fitted parameters within 0.1 % of a bound of :func:`physical_bounds`."""
+    lo, hi = physical_bounds()
+    out = []
+    for i, k in enumerate(FITTED):
+        v = float(getattr(cal.params, k))
+        if v <= lo[i] * 1.001 or v >= hi[i] / 1.001:
+            out.append(k)
+    return tuple(out)

@@ -467,7 +467,7 @@ def run_ukf(
     """The UKF baseline (``baselines/ukf.py``: T, Th, G_box) over ``rec`` with detector ``det``."""
     from twinbench.baselines import ukf as ukf_mod
 
-    ucfg = ukf_mod.UKFConfig()
+    ucfg = ukf_mod.ukf_config(preset)
     scenario = _scenario(preset, config)
     if cache is None:
         cache = model_cache(preset, "UKF", config)
@@ -654,7 +654,7 @@ def run_ukf_fast(
     from twinbench.baselines import ukf as ukf_mod
     from twinbench.studies import replay_kernels as rk
 
-    ucfg = ukf_mod.UKFConfig()
+    ucfg = ukf_mod.ukf_config(preset)
     scenario = _scenario(preset, config)
     if cache is None:
         cache = model_cache(preset, "UKF", config)
@@ -941,16 +941,16 @@ def run_estimator(
 def model_cache(preset: PlantPreset, approach: str, config: ReplayConfig = ReplayConfig()) -> _ModelCache | None:
     """A cache of Kalman models for one preset and approach (None for the twins), to share across runs."""
     from twinbench.baselines import ukf as ukf_mod
-    from twinbench.baselines.model import KFConfig
+    from twinbench.baselines.model import kf_config
 
     if approach in ("KF", *TRIGGERED_APPROACHES):
-        return _ModelCache(_scenario(preset, config), config.kf_interval_resolution_s, None, KFConfig())
+        return _ModelCache(_scenario(preset, config), config.kf_interval_resolution_s, None, kf_config(preset))
     if approach in LINEAR_APPROACHES:
         from twinbench.estimators import linear_twin as lt
 
         return _LinearCache(lt.linear_twin(preset, linear_config(preset)), config.kf_interval_resolution_s)  # type: ignore[return-value]
     if approach == "UKF":
-        ucfg = ukf_mod.UKFConfig()
+        ucfg = ukf_mod.ukf_config(preset)
         return _ModelCache(
             _scenario(preset, config), config.kf_interval_resolution_s, ukf_mod.state_block_mask(ucfg), ucfg.kf
         )
@@ -963,7 +963,7 @@ def model_caches(
     """:func:`model_cache` for each approach, shared where the models are the same: one for KF and
     the triggered KFs, the UKF's taken from it (Σ_θ masked), one for UADT-L and MDTS-L."""
     from twinbench.baselines import ukf as ukf_mod
-    from twinbench.baselines.model import KFConfig
+    from twinbench.baselines.model import kf_config
 
     out: dict[str, object] = {}
     kf: _ModelCache | None = None
@@ -975,7 +975,7 @@ def model_caches(
             if a == "UKF":
                 uc = model_cache(preset, "UKF", config)
                 assert uc is not None
-                out[a] = replace(uc, base=kf) if ukf_mod.UKFConfig().kf == KFConfig() else uc
+                out[a] = replace(uc, base=kf) if ukf_mod.ukf_config(preset).kf == kf_config(preset) else uc
             else:
                 out[a] = kf
         elif a in LINEAR_APPROACHES:

@@ -278,7 +278,65 @@ def incubator_2021() -> PlantPreset:
     )
 
 
-PRESETS = {"paper": paper, "incubator": incubator, "incubator-2021": incubator_2021}
+CALIBRATION_2020_FILES = (
+    "20200917_calibration_fan_12v/random_on_off_sequences.csv",
+    "20200917_calibration_fan_12v/random_on_off_sequences_1.csv",
+    "20200917_calibration_fan_12v/random_on_off_sequences_2.csv",
+    "20200917_calibration_fan_12v/ramp_up_cool_down.csv",
+    "20200918_calibration_fan_24V/semi_random_movement.csv",
+    "20201221_controller_tunning/exp1_ht3_hg2.csv",
+    "20201221_controller_tunning/exp2_ht20_hg30.csv",
+)
+"""The recordings :func:`incubator_2020_calibrated` is fitted on (under ``../shared/data/incubator/``):
+every 2020 recording with a room sensor; not the January 2021 lid run (the run replay reports), not
+the 2020 uniformity runs (no room sensor)."""
+
+
+def incubator_2020_calibrated() -> CalibratedPreset:
+    """The 2020–2021 incubator calibrated on its 2020 recordings, with covariance and process noise.
+
+    Source: ``twinbench calibrate --method kalman`` on :data:`CALIBRATION_2020_FILES` (maximum
+    likelihood of the model's Kalman filter, physical bounds; ``studies/calibration.py``
+    ``calibrate_ml``; V = 12.0 V, I = 10.45 A fixed as in :func:`incubator_2021`). Fitted:
+    C_air 355 ± 41 J/K, G_box 0.834 ± 0.010 W/K, C_heater 128 ± 34 J/K, G_heater 1.89 ± 0.29 W/K
+    (C_air, C_heater, G_heater correlated at |ρ| ≥ 0.98), process noise q_T ≈ 0 (at its 1e-9 floor),
+    q_Th = 0.054 °C² per 3 s, reading noise (0.017 °C)²; no parameter at a bound.
+    ``tests/test_calibration_ml.py`` regenerates it. Everything else is :func:`incubator_2021`'s.
+    """
+    p = IncubatorParams(355.355953757245, 0.8338666397404566, 127.54826940401854, 1.8943979312238715, 12.0, 10.45)
+    sigma = ParamUncertainty(
+        40.71443033349692, 0.010053699739629813, 34.11657242676755, 0.29140076767931067, 0.012, 0.01045
+    )
+    r4 = (
+        (1.0, -0.02876908106304783, -0.9955453498869579, -0.9841435331221364),
+        (-0.02876908106304783, 1.0, 0.006212687194765099, -0.019199329208990992),
+        (-0.9955453498869579, 0.006212687194765099, 1.0, 0.9958755591675816),
+        (-0.9841435331221364, -0.019199329208990992, 0.9958755591675816, 1.0),
+    )
+    corr = tuple(tuple(row) + (0.0, 0.0) for row in r4) + ((0.0,) * 4 + (1.0, 0.0), (0.0,) * 5 + (1.0,))
+    base = incubator_2021()
+    fields_ = {f.name: getattr(base, f.name) for f in fields(base)}
+    fields_.update(
+        name="incubator-2020-calibrated",
+        source="twinbench calibrate --method kalman " + " ".join(CALIBRATION_2020_FILES),
+        truth=p,
+        twin=p,
+        twin_sigma=sigma,
+    )
+    return CalibratedPreset(
+        **fields_,
+        twin_correlation=corr,
+        process_noise_t_c2=1.0000086772374633e-09,
+        process_noise_th_c2=0.053913402837389636,
+    )
+
+
+PRESETS = {
+    "paper": paper,
+    "incubator": incubator,
+    "incubator-2021": incubator_2021,
+    "incubator-2020-calibrated": incubator_2020_calibrated,
+}
 """Named presets: name -> factory. Each factory's docstring gives the source of its numbers."""
 
 
