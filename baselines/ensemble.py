@@ -35,7 +35,7 @@ from numba import njit
 
 from twinbench.baselines import batch_ukf as bu
 from twinbench.baselines.model import LinearModel
-from twinbench.baselines.ukf import UKFConfig, measure, zoh_propagate
+from twinbench.baselines.ukf import UKFConfig, measure, ukf_config, zoh_propagate
 from twinbench.core.errors import TwinbenchError
 from twinbench.engines.harness import Scenario
 from twinbench.estimators.base import KnownInputs, TickEstimate, heater_of
@@ -283,8 +283,10 @@ class BatchEnKF:
         return EnKFState(ens, x, p, state.normals), est
 
 
-def make_enkf_n(scenario: Scenario, members: int, ukf: UKFConfig = UKFConfig()) -> BatchEnKF:
-    """The EnKF with ``members`` members on the UKF's model, initial state and noise."""
+def make_enkf_n(scenario: Scenario, members: int, ukf: UKFConfig | None = None) -> BatchEnKF:
+    """The EnKF with ``members`` members on the UKF's model, initial state and noise (``ukf`` None:
+    :func:`twinbench.baselines.ukf.ukf_config` of the scenario's preset)."""
+    ukf = ukf_config(scenario.plant) if ukf is None else ukf
     cfg = EnKFConfig(ukf, check_count("members", members))
     start = bu.ukf_start(scenario, ukf)
     return BatchEnKF(scenario, cfg, start.model, start.x0, start.p0, start.q_rw)

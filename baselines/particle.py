@@ -41,7 +41,7 @@ from numba import njit
 from twinbench.baselines import batch_ukf as bu
 from twinbench.baselines.ensemble import NormalStreams, check_count, factor
 from twinbench.baselines.model import LinearModel
-from twinbench.baselines.ukf import UKFConfig
+from twinbench.baselines.ukf import UKFConfig, ukf_config
 from twinbench.core.errors import TwinbenchError, require_non_negative
 from twinbench.engines.harness import Scenario
 from twinbench.estimators.base import KnownInputs, TickEstimate, heater_of
@@ -251,11 +251,13 @@ class BatchPF:
 def make_pf_n(
     scenario: Scenario,
     particles: int,
-    ukf: UKFConfig = UKFConfig(),
+    ukf: UKFConfig | None = None,
     g_box_jitter_w_per_k: float | None = PFConfig.g_box_jitter_w_per_k,
 ) -> BatchPF:
     """The bootstrap PF with ``particles`` particles on the UKF's model, initial state and noise
-    (G_box jittered by ``g_box_jitter_w_per_k`` per tick; None: the UKF's random walk)."""
+    (G_box jittered by ``g_box_jitter_w_per_k`` per tick; None: the UKF's random walk; ``ukf`` None:
+    :func:`twinbench.baselines.ukf.ukf_config` of the scenario's preset)."""
+    ukf = ukf_config(scenario.plant) if ukf is None else ukf
     cfg = PFConfig(ukf, check_count("particles", particles), g_box_jitter_w_per_k)
     start = bu.ukf_start(scenario, ukf)
     return BatchPF(scenario, cfg, start.model, start.x0, start.p0, cfg.q_rw(start.q_rw))

@@ -270,7 +270,9 @@ def vkf(scenario: Scenario, threshold_c2: float, config: KFConfig | None = None)
     return TriggeredKF(batch_kf.make_batch_kf(scenario, config), VKFConfig(threshold_c2), "VKF")
 
 
-def ikf(scenario: Scenario, delta_c: float, config: KFConfig | None = None, no_news_update: bool = False) -> TriggeredKF:
+def ikf(
+    scenario: Scenario, delta_c: float, config: KFConfig | None = None, no_news_update: bool = False
+) -> TriggeredKF:
     """The IKF with threshold ``delta_c`` (°C, inf: never) — for sweeps."""
     return TriggeredKF(batch_kf.make_batch_kf(scenario, config), IKFConfig(delta_c, no_news_update), "IKF")
 

@@ -842,6 +842,89 @@ def physical_bounds() -> tuple[np.ndarray, np.ndarray]:
     return a.min(axis=1) / SEARCH_FACTOR, a.max(axis=1) * SEARCH_FACTOR
 
 
+@njit(cache=True, error_model="numpy")
+def kalman_nll(
+    params: np.ndarray,
+    dt: np.ndarray,
+    t0: float,
+    th0: float,
+    th_var0: float,
+    heater: np.ndarray,
+    room: np.ndarray,
+    y: np.ndarray,
+    r_c2: float,
+    q_t: float,
+    q_th: float,
+    period_s: float,
+) -> float:
+    """−log-likelihood of :func:`kalman_pass` (same filter: P(0) = diag(R, th_var0), Q = diag(q_t,
+    q_th)·Δ/period, Joseph update), without its stored states and with every 2×2 product written
+    out; (C1)-(C2) discretised on the fly (params (5,) as :func:`discretise`). Equal to −kalman_pass
+    to rounding (tests/test_calibration_ml.py); what :func:`calibrate_ml` evaluates ~10³ times."""
+    a00, a01, a10, a11, b01, b10 = incubator_ab(params[0], params[1], params[2], params[3], params[4])
+    det = a00 * a11 - a01 * a10
+    i00 = a11 / det
+    i01 = -a01 / det
+    i10 = -a10 / det
+    i11 = a00 / det
+    x0 = t0
+    x1 = th0
+    p00 = r_c2
+    p01 = 0.0
+    p11 = th_var0
+    nll = 0.0
+    last = -1.0
+    e00 = e01 = e10 = e11 = 0.0
+    g00 = g01 = g10 = g11 = 0.0
+    n = y.shape[0]
+    for k in range(n):
+        if k > 0:
+            j = k - 1
+            d = dt[j]
+            if d != last:
+                e00, e01, e10, e11 = expm2(a00, a01, a10, a11, d)
+                m00 = i00 * (e00 - 1.0) + i01 * e10
+                m01 = i00 * e01 + i01 * (e11 - 1.0)
+                m10 = i10 * (e00 - 1.0) + i11 * e10
+                m11 = i10 * e01 + i11 * (e11 - 1.0)
+                g00 = m01 * b10  # Bd[:, 0] (heater) = A^{-1}(e^{AΔ} - I) B[:, 0], B[0, 0] = 0
+                g10 = m11 * b10
+                g01 = m00 * b01  # Bd[:, 1] (room), B[1, 1] = 0
+                g11 = m10 * b01
+                last = d
+            u0 = heater[j]
+            u1 = room[j]
+            n0 = e00 * x0 + e01 * x1 + g00 * u0 + g01 * u1
+            n1 = e10 * x0 + e11 * x1 + g10 * u0 + g11 * u1
+            x0 = n0
+            x1 = n1
+            # P = E P Eᵀ + Q
+            q00 = e00 * p00 + e01 * p01
+            q01 = e00 * p01 + e01 * p11
+            q10 = e10 * p00 + e11 * p01
+            q11 = e10 * p01 + e11 * p11
+            sc = d / period_s
+            p00 = q00 * e00 + q01 * e01 + q_t * sc
+            p01 = q00 * e10 + q01 * e11
+            p11 = q10 * e10 + q11 * e11 + q_th * sc
+        s = p00 + r_c2
+        nu = y[k] - x0
+        nll += 0.5 * (math.log(2.0 * math.pi * s) + nu * nu / s)
+        k0 = p00 / s
+        k1 = p01 / s
+        x0 += k0 * nu
+        x1 += k1 * nu
+        # Joseph: (I - K H) P (I - K H)ᵀ + R K Kᵀ, H = [1, 0]
+        c = 1.0 - k0
+        np00 = c * c * p00 + r_c2 * k0 * k0
+        np01 = c * (p01 - k1 * p00) + r_c2 * k0 * k1
+        np11 = p11 - 2.0 * k1 * p01 + k1 * k1 * p00 + r_c2 * k1 * k1
+        p00 = np00
+        p01 = np01
+        p11 = np11
+    return nll
+
+
 def _ml_unpack(w: np.ndarray, base: IncubatorParams) -> tuple[IncubatorParams, float, float, float]:
     return _params_from_z(w[:4], base), float(math.exp(w[4])), float(math.exp(w[5])), float(math.exp(w[6]))
 
@@ -898,9 +981,25 @@ def calibrate_ml(
     lo_w = np.r_[np.log(lo), np.log([Q_BOUNDS_C2[0], Q_BOUNDS_C2[0], R_BOUNDS_C2[0]])]
     hi_w = np.r_[np.log(hi), np.log([Q_BOUNDS_C2[1], Q_BOUNDS_C2[1], R_BOUNDS_C2[1]])]
 
+    data_ = [
+        (
+            np.ascontiguousarray(rec.intervals_s),
+            float(rec.box_c[0]),
+            rec.heater.astype(np.float64),
+            np.ascontiguousarray(rec.room_c, dtype=np.float64),
+            np.ascontiguousarray(rec.box_c, dtype=np.float64),
+        )
+        for rec in recs
+    ]
+
     def nll(w: np.ndarray) -> float:
         p, q_t, q_th, r = _ml_unpack(np.clip(w, lo_w, hi_w), base)
-        tot = -sum(_pass(rec, p, float(rec.box_c[0]), r, q_t, q_th)[0] for rec in recs)
+        theta = model_vector(p)
+        tot = 0.0
+        for dt, t0, heater, room, y in data_:
+            tot += kalman_nll(
+                theta, dt, t0, t0, OBSERVER_TH_SIGMA0_C**2, heater, room, y, r, q_t, q_th, PROCESS_NOISE_PERIOD_S
+            )
         return float(tot) if math.isfinite(tot) else 1e300
 
     w0 = np.clip(
@@ -941,8 +1040,14 @@ def calibrate_ml(
     for rec in recs:
         _, xs, _ = _pass(rec, fitted, float(rec.box_c[0]), r, q_t, q_th)
         th0.append(float(xs[min(1, rec.n_samples - 1), 1]))
-        e = ahead_errors(*discretise(model_vector(fitted), rec.intervals_s), xs, rec.heater.astype(np.float64),
-                         np.ascontiguousarray(rec.room_c, dtype=np.float64), np.ascontiguousarray(rec.box_c), 1)
+        e = ahead_errors(
+            *discretise(model_vector(fitted), rec.intervals_s),
+            xs,
+            rec.heater.astype(np.float64),
+            np.ascontiguousarray(rec.room_c, dtype=np.float64),
+            np.ascontiguousarray(rec.box_c),
+            1,
+        )
         sq += float(np.nansum(e**2))
     cal = JointCalibration(
         tuple(x.name for x in recs),

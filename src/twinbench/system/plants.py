@@ -296,22 +296,22 @@ def incubator_2020_calibrated() -> CalibratedPreset:
     """The 2020–2021 incubator calibrated on its 2020 recordings, with covariance and process noise.
 
     Source: ``twinbench calibrate --method kalman`` on :data:`CALIBRATION_2020_FILES` (maximum
-    likelihood of the model's Kalman filter, physical bounds; ``studies/calibration.py``
+    likelihood of the model's Kalman filter within physical bounds, ``studies/calibration.py``
     ``calibrate_ml``; V = 12.0 V, I = 10.45 A fixed as in :func:`incubator_2021`). Fitted:
     C_air 355 ± 41 J/K, G_box 0.834 ± 0.010 W/K, C_heater 128 ± 34 J/K, G_heater 1.89 ± 0.29 W/K
     (C_air, C_heater, G_heater correlated at |ρ| ≥ 0.98), process noise q_T ≈ 0 (at its 1e-9 floor),
     q_Th = 0.054 °C² per 3 s, reading noise (0.017 °C)²; no parameter at a bound.
-    ``tests/test_calibration_ml.py`` regenerates it. Everything else is :func:`incubator_2021`'s.
+    ``tests/test_calibration_ml.py`` refits it and compares. Everything else is :func:`incubator_2021`'s.
     """
-    p = IncubatorParams(355.355953757245, 0.8338666397404566, 127.54826940401854, 1.8943979312238715, 12.0, 10.45)
+    p = IncubatorParams(355.35282865167255, 0.8338666342736543, 127.55032597289853, 1.8944121063376471, 12.0, 10.45)
     sigma = ParamUncertainty(
-        40.71443033349692, 0.010053699739629813, 34.11657242676755, 0.29140076767931067, 0.012, 0.01045
+        40.732517459785576, 0.010053683207227498, 34.13165053431773, 0.2915192289224206, 0.012, 0.01045
     )
     r4 = (
-        (1.0, -0.02876908106304783, -0.9955453498869579, -0.9841435331221364),
-        (-0.02876908106304783, 1.0, 0.006212687194765099, -0.019199329208990992),
-        (-0.9955453498869579, 0.006212687194765099, 1.0, 0.9958755591675816),
-        (-0.9841435331221364, -0.019199329208990992, 0.9958755591675816, 1.0),
+        (1.0, -0.028774122827044113, -0.9955492843870266, -0.9841566796618402),
+        (-0.028774122827044113, 1.0, 0.006227421754220244, -0.019174948026402187),
+        (-0.9955492843870266, 0.006227421754220244, 1.0, 0.9958787784225243),
+        (-0.9841566796618402, -0.019174948026402187, 0.9958787784225243, 1.0),
     )
     corr = tuple(tuple(row) + (0.0, 0.0) for row in r4) + ((0.0,) * 4 + (1.0, 0.0), (0.0,) * 5 + (1.0,))
     base = incubator_2021()
@@ -326,8 +326,8 @@ def incubator_2020_calibrated() -> CalibratedPreset:
     return CalibratedPreset(
         **fields_,
         twin_correlation=corr,
-        process_noise_t_c2=1.0000086772374633e-09,
-        process_noise_th_c2=0.053913402837389636,
+        process_noise_t_c2=1.0000000424906845e-09,
+        process_noise_th_c2=0.053911423991754734,
     )
 
 
