@@ -75,3 +75,21 @@ def test_nothing_outside_the_frame_and_the_legend_covers_no_panel(tmp_path: Path
             assert a.y0 - 1 <= e.y0 and e.y1 <= a.y1 + 1
     png = figures._save(fig, tmp_path, "replay")
     assert png.is_file() and (tmp_path / "replay.svg").is_file()
+
+
+def test_replay_figure_writes_png_and_svg_by_default_one_drawing_each(tmp_path: Path) -> None:
+    """The files of today (replay.png, replay.svg) at the figure's own size: the screen layout is
+    explicit, so no tight-bbox pass (a second drawing per file); ``formats`` narrows the set."""
+    import matplotlib.image as mpimg
+
+    t = np.arange(0.0, 600.0, 3.0)
+    y = 30.0 + np.sin(t / 60.0)
+    models = {"MDTS": (y, np.full(t.shape, 0.3))}
+    png = figures.replay_figure(t, y, models, {"MDTS/nis": np.array([300.0])}, ((200.0, 260.0),), tmp_path)
+    assert png == tmp_path / "replay.png" and (tmp_path / "replay.svg").is_file()
+    h, w = mpimg.imread(png).shape[:2]
+    assert (w, h) == (10 * figures.SCREEN.dpi, round((1.0 + 2.3) * figures.SCREEN.dpi))
+    only = tmp_path / "only"
+    only.mkdir()
+    figures.replay_figure(t, y, models, {}, None, only, formats=("png",))
+    assert sorted(p.name for p in only.iterdir()) == ["replay.png"]

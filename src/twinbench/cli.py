@@ -672,10 +672,11 @@ def main(argv: list[str] | None = None) -> int:
             return cmd_data_fetch(args)
         if args.command == "data" and args.data_command == "list":
             return cmd_data_list(args)
-        if args.command == "calibrate":
-            return cmd_calibrate(args)
-        if args.command == "replay":
-            return cmd_replay(args, argv)
+        if args.command in ("calibrate", "replay"):
+            from twinbench.core import blas
+
+            with blas.threads(1):  # their BLAS calls are 2x2 and 4x4: threads only contend (core/blas.py)
+                return cmd_calibrate(args) if args.command == "calibrate" else cmd_replay(args, argv)
         if args.command == "list":
             return cmd_list()
         raise TwinbenchError(f"unknown command {args.command!r}")

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from collections.abc import Iterator
 from contextlib import contextmanager
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import matplotlib
@@ -354,7 +354,11 @@ def replay_axes(
         ax.set_ylim(lo - 0.12 * span, hi + span * (0.14 + 0.07 * len(dets)))
         ax.set_xlim(float(time_s[0]), t_end)
         ax.set_ylabel("box T (°C)")
-        ax.set_title(f"{name}: prior of the alarm-free run; markers: alarms with the re-arm rule", fontsize=9, pad=3)
+        # y fixed at the top (where matplotlib's automatic placement puts it: no top axis here) spares
+        # the per-draw search for overlapping artists, a third of the figure's drawing time
+        ax.set_title(
+            f"{name}: prior of the alarm-free run; markers: alarms with the re-arm rule", fontsize=9, pad=3, y=1.0
+        )
     axes[-1, 0].set_xlabel("time from first sample (s)")
     order = [
         "reading",
@@ -388,17 +392,27 @@ def replay_figure(
     object_windows_s: tuple[tuple[float, float], ...] = (),
     annotations: tuple[tuple[float, str], ...] = (),
     style: Style = SCREEN,
+    formats: tuple[str, ...] | None = None,
 ) -> Path:
     """Replay of a recording: per approach, the reading and the model's prior T ± 2σ (alarm-free run),
     with each detector's alarms of that approach as markers; lid openings shaded grey, objects in
     the box shaded orange, annotations (set-point changes, unknown codes) as dashed lines with
-    their text."""
+    their text.
+
+    ``formats``: the files to write (default: the style's; PNG is always written). The screen
+    style's layout is explicit (:func:`replay_axes` places panels and legend inside the frame), so
+    its files are saved without a tight bounding box: one drawing per file instead of two."""
     with _rc(style):
         fig = replay_axes(time_s, reading_c, models, alarms, windows_s, object_windows_s, annotations)
         if style.width_in is not None:  # across both columns of a paper, the aspect kept
             w, h = fig.get_size_inches()
             fig.set_size_inches(*_size(style, float(w), float(h), columns=2))
-        return _save(fig, out, stem, style)
+            return _save(fig, out, stem, style if formats is None else replace(style, formats=formats))
+        png = Path(out) / f"{stem}.png"
+        for fmt in dict.fromkeys(("png", *(style.formats if formats is None else formats))):
+            fig.savefig(Path(out) / f"{stem}.{fmt}", dpi=style.dpi if fmt == "png" else None)
+        plt.close(fig)
+        return png
 
 
 def flow_pipes_figure(
