@@ -97,10 +97,16 @@ def test_the_shipped_preset_is_a_fresh_fit_of_the_2020_recordings() -> None:
 @pytest.mark.skipif(not _have(plants.CALIBRATION_2020_FILES[0]), reason=f"2020 recordings not found under {DATA}")
 def test_cli_kalman_method_on_a_small_2020_file_is_physical(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     out = tmp_path / "p.toml"
-    argv = ["calibrate", "--method", "kalman", str(DATA / plants.CALIBRATION_2020_FILES[0]), "--out", str(out)]
+    small = str(DATA / plants.CALIBRATION_2020_FILES[0])
+    other = str(DATA / plants.CALIBRATION_2020_FILES[-1])
+    assert cli.main(["calibrate", small, "--compare", "incubator-2021"]) == 2  # --compare needs --check
+    assert "--compare: needs --check" in capsys.readouterr().err
+    argv = ["calibrate", "--method", "kalman", small, "--out", str(out)]
+    argv += ["--check", other, "--compare", "incubator-2021", "--horizons", "1,10"]
     assert cli.main(argv) == 0
     text = capsys.readouterr().out
     assert "ML of the Kalman filter" in text and "process noise" in text
+    assert "exp2_ht20_hg30 [incubator-2021]: h=1:" in text and "coverage" in text
     p = plants.preset(str(out))
     assert isinstance(p, plants.CalibratedPreset) and "--method kalman" in p.source
     lo, hi = C.physical_bounds()

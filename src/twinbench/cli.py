@@ -424,6 +424,14 @@ def _add_data_commands(sub) -> None:  # type: ignore[no-untyped-def]
         "Kalman filter's h-step predictions; repeatable",
     )
     cal.add_argument(
+        "--compare",
+        action="append",
+        default=[],
+        metavar="PRESET",
+        help="with --check: also the h-step-ahead prediction errors of this preset's model on each checked "
+        "recording (which hardware a recording needs); repeatable",
+    )
+    cal.add_argument(
         "--horizons", type=_horizons, default=(1, 100), help="prediction horizons in samples (default 1,100)"
     )
     _add_layout_args(cal)
@@ -562,6 +570,9 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
             raise TwinbenchError(f"--check {spec!r}: expected DATA.csv or DATA.csv,EVENTS.csv")
         other = data.load(parts[0])
         checks.append((other, data.load_events(parts[1], other).intervals if len(parts) == 2 else ()))
+    if args.compare and not checks:
+        raise TwinbenchError("--compare: needs --check (the recordings to compare the presets on)")
+    compared = [(name, replay.resolve_preset(name).twin) for name in args.compare]
     noise = None
     if args.method == "kalman":
         joint, noise = calibration.calibrate_ml(tuple(recs), start.twin)
@@ -580,12 +591,13 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
             f"\nh-step-ahead prediction errors of the calibrated model (RMSE / mean, C; horizons {args.horizons} samples):"
         )
         for other, windows in checks:
-            pe = calibration.prediction_errors(other, joint.params, args.horizons, windows)
-            cells = "  ".join(
-                f"h={h}: {r:.3f} / {b:+.3f} (n={n})"
-                for h, r, b, n in zip(pe.horizon_steps, pe.rmse_c, pe.bias_c, pe.n_predictions)
-            )
-            print(f"  {other.name}: {cells}")
+            for label, params in (("", joint.params), *((f" [{n}]", p) for n, p in compared)):
+                pe = calibration.prediction_errors(other, params, args.horizons, windows)
+                cells = "  ".join(
+                    f"h={h}: {r:.3f} / {b:+.3f} (n={n})"
+                    for h, r, b, n in zip(pe.horizon_steps, pe.rmse_c, pe.bias_c, pe.n_predictions)
+                )
+                print(f"  {other.name}{label}: {cells}")
         assert noise is not None
         print(
             f"\n+-2 sigma coverage of h-step-ahead predictions (twin: parameter covariance + process noise; "
