@@ -1,6 +1,6 @@
 """Benchmark: replay of every approach × every built-in detector, compiled, on the January 2021 lid run and a 24 h recording.
 
-Run:  python benchmarks/bench_replay.py [--hours 24] [--repeats 3]
+Run:  python benchmarks/bench_replay.py [--hours 24] [--repeats 3] [--cli]
 
 No recording of a day is offline (the longest copied one, semi-random-2020, is 2348 samples ≈ 2 h;
 the 22 h upstream tempeh-2023 is "upstream only"), so the 24 h one is synthesised from the model:
@@ -17,6 +17,8 @@ after one warm-up (numba's first compile, ~30 s, is cached on disk and not count
 per-sample references on the lid run (``run_kf``: batch_kf per sample; ``run_ukf``: filterpy's UKF)
 and the largest difference of the compiled filters from them over every detector.
 Targets (issue 15 item 4): 24 h ≤ 10 s, the 467-sample run ≤ 1 s, compiled = reference to 1e-9.
+``--cli`` also times the ``twinbench replay`` command on the lid run end to end (imports, kernels
+loaded from the cache, figure, folder), wall and CPU of a fresh process.
 """
 
 from __future__ import annotations
@@ -79,10 +81,42 @@ def best_of(repeats: int, fn):  # type: ignore[no-untyped-def]
     return best, result
 
 
+def cli_cost(lid_path: Path, repeats: int, twinbench: str) -> None:
+    """``twinbench replay`` of the lid run end to end (default approaches and detectors, figure, the
+    results folder), each run a fresh process: best wall and best CPU (user + sys of the child) of
+    ``repeats``, after one warm-up (kernels compiled, files cached)."""
+    import resource
+    import subprocess
+    import tempfile
+
+    events = lid_path.parent / "events.csv"
+    walls, cpus = [], []
+    for i in range(repeats + 1):
+        with tempfile.TemporaryDirectory() as tmp:
+            argv = [twinbench, "replay", str(lid_path), "--events", str(events), "--preset", "incubator-2021"]
+            before = resource.getrusage(resource.RUSAGE_CHILDREN)
+            t0 = time.perf_counter()
+            subprocess.run([*argv, "--out", str(Path(tmp) / "out"), "--quiet"], check=True, capture_output=True)
+            wall = time.perf_counter() - t0
+            after = resource.getrusage(resource.RUSAGE_CHILDREN)
+        if i:
+            walls.append(wall)
+            cpus.append(after.ru_utime - before.ru_utime + after.ru_stime - before.ru_stime)
+    print(
+        f"twinbench replay {lid_path.name} (CLI, fresh process each, best of {repeats}): "
+        f"{min(walls):.2f} s wall, {min(cpus):.2f} s CPU (load average {os.getloadavg()[0]:.2f})"
+    )
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--hours", type=float, default=24.0)
     parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument(
+        "--cli",
+        action="store_true",
+        help="also time the twinbench replay command end to end on the lid run (the twinbench beside this Python)",
+    )
     args = parser.parse_args()
     print(
         f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
@@ -97,6 +131,10 @@ def main() -> None:
         recs.append(data.load(lid_path))
     else:
         print(f"(lid-2021 not found at {lid_path}: skipped)")
+    if args.cli and lid_path.is_file():
+        import sys
+
+        cli_cost(lid_path, args.repeats, str(Path(sys.executable).parent / "twinbench"))
     recs.append(synthetic_day(preset, args.hours))
     replay_all(recs[0], preset, approaches)  # warm-up: numba cache load / compile
     for rec in recs:

@@ -375,7 +375,9 @@ def _add_data_commands(sub) -> None:  # type: ignore[no-untyped-def]
             "by the recorded heater command and room temperature (exact ZOH over the actual sample "
             "intervals). P_on = V*I is fixed at the start preset's (the overall scale of C, G and P is not "
             "identifiable). Prints each parameter +- its standard uncertainty (s^2 (J^T J)^-1) and the "
-            "correlations; --out writes a preset TOML (twin = truth = fitted, twin_sigma = fitted sigmas)."
+            "correlations; --out writes a preset TOML (twin = truth = fitted, twin_sigma = fitted sigmas). "
+            "--method kalman fits parameters and noise together by maximum likelihood of the model's Kalman "
+            "filter within physical bounds (the 2020 recordings: see the preset incubator-2020-calibrated)."
         ),
     )
     cal.add_argument(

@@ -37,6 +37,13 @@ Uncertainty: cov(z) = s² (JᵀJ)⁻¹ with J the central-difference Jacobian of
 s² = Σr²/(n − p); σ(θ_i) = θ_i σ(ln θ_i) (first order). The residuals are autocorrelated (model
 error, 0.0625 °C quantisation), so these σ's are the textbook lower bound, not a coverage guarantee.
 
+The well-posed fit (:func:`calibrate_ml`, ``calibrate --method kalman``): on the 2020 recordings the
+open-loop fit above degenerates (C_heater → 0, Th(0) of hundreds of °C, residual 1.0 °C from either
+start preset): the heater state absorbs what the two-state model cannot explain. Maximizing instead
+the likelihood of the model's Kalman filter (the prediction-error method), with the process noise
+fitted alongside, within physical bounds (:func:`physical_bounds`) and with Th(0) estimated by the
+filter, gives a physical point with no bound active (:func:`twinbench.system.plants.incubator_2020_calibrated`).
+
 Prediction errors (:func:`prediction_errors`): h-step-ahead prediction of the box reading from the
 state estimate at sample k of a Kalman filter with the calibrated model (the prediction-error
 method's predictor; R = σ_reading² of the averaged DS18S20 pair, Q = :data:`OBSERVER_Q_C2`).
