@@ -164,3 +164,28 @@ def test_paper_twins_sigmas_are_the_covariance_diagonal() -> None:
     ):
         np.testing.assert_array_equal(got.prior_sigma, ref.prior_sigma)
         np.testing.assert_array_equal(got.perceived_x, ref.perceived_x)
+
+
+LID = DATA / "20210122_lid_opening_kalman"
+
+
+@pytest.mark.skipif(not (LID / "events.csv").is_file(), reason=f"January 2021 lid run not found under {LID}")
+def test_january_replay_with_the_calibrated_preset_resyncs_the_linear_twin() -> None:
+    """The README's replay finding: with the measured covariance and process noise MDTS-L resets
+    (tens per hour) and detects both lid openings; with the chosen 1 % σ's and no process noise it
+    never reaches the limit (it is UADT-L)."""
+    from twinbench.studies import replay
+
+    rec = data.load(LID / "lid_opening_experiment_jan_2021.csv")
+    events = data.load_events(LID / "events.csv", rec)
+    resets = {}
+    for name in ("incubator-2021", "incubator-2020-calibrated"):
+        preset = plants.preset(name)
+        settings = replay.default_settings(("MDTS-L", "KF"), ("nis",))
+        sigs = replay.replay(rec, preset, settings, replay.ReplayConfig())
+        by = {s.approach: s for s in sigs}
+        resets[name] = int(by["MDTS-L"].resets.sum())
+        for s in sigs:
+            lids = [w for w in replay.window_metrics(s, events).windows if w.label == "lid"]
+            assert len(lids) == 2 and all(w.latency_s is not None for w in lids), (name, s.approach)
+    assert resets["incubator-2021"] == 0 and 5 <= resets["incubator-2020-calibrated"] <= 30
