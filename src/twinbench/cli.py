@@ -375,7 +375,9 @@ def _add_data_commands(sub) -> None:  # type: ignore[no-untyped-def]
             "by the recorded heater command and room temperature (exact ZOH over the actual sample "
             "intervals). P_on = V*I is fixed at the start preset's (the overall scale of C, G and P is not "
             "identifiable). Prints each parameter +- its standard uncertainty (s^2 (J^T J)^-1) and the "
-            "correlations; --out writes a preset TOML (twin = truth = fitted, twin_sigma = fitted sigmas)."
+            "correlations; --out writes a preset TOML (twin = truth = fitted, twin_sigma = fitted sigmas). "
+            "--method kalman fits parameters and noise together by maximum likelihood of the model's Kalman "
+            "filter within physical bounds (the 2020 recordings: see the preset incubator-2020-calibrated)."
         ),
     )
     cal.add_argument(
@@ -399,9 +401,20 @@ def _add_data_commands(sub) -> None:  # type: ignore[no-untyped-def]
         help="also estimate and print the process noise (implied by --out, --check and several DATA)",
     )
     cal.add_argument(
+        "--method",
+        choices=("least-squares", "kalman"),
+        default="least-squares",
+        help="least-squares (default): open-loop least squares, then the noise by maximum likelihood; "
+        "kalman: parameters and noise together by maximum likelihood of the model's Kalman filter "
+        "(one-step prediction errors), within physical bounds, Th(0) estimated by the filter: "
+        "well-posed on the 2020 recordings, where the open-loop fit degenerates (default start "
+        "incubator-2021 for this method)",
+    )
+    cal.add_argument(
         "--start",
-        default="incubator",
-        help="start values and V, I: incubator, incubator-2021, paper or a .toml (default incubator)",
+        default=None,
+        help="start values and V, I: incubator, incubator-2021, paper or a .toml (default incubator; "
+        "incubator-2021 with --method kalman)",
     )
     cal.add_argument(
         "--check",
@@ -411,6 +424,14 @@ def _add_data_commands(sub) -> None:  # type: ignore[no-untyped-def]
         help="also report h-step-ahead prediction errors on this recording (lid-open windows of "
         "EVENTS.csv left out; layout auto), and the +-2 sigma coverage of the twin's and the "
         "Kalman filter's h-step predictions; repeatable",
+    )
+    cal.add_argument(
+        "--compare",
+        action="append",
+        default=[],
+        metavar="PRESET",
+        help="with --check: also the h-step-ahead prediction errors of this preset's model on each checked "
+        "recording (which hardware a recording needs); repeatable",
     )
     cal.add_argument(
         "--horizons", type=_horizons, default=(1, 100), help="prediction horizons in samples (default 1,100)"
@@ -541,7 +562,9 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
         results.new_file(args.out, "--out")
     recs = [_load_recording(args, path, "calibrate the model") for path in args.data]
     rec = recs[0]
-    start = replay.resolve_preset(args.start)
+    start = replay.resolve_preset(
+        args.start if args.start is not None else ("incubator-2021" if args.method == "kalman" else "incubator")
+    )
     checks = []
     for spec in args.check:
         parts = spec.split(",")
@@ -549,14 +572,20 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
             raise TwinbenchError(f"--check {spec!r}: expected DATA.csv or DATA.csv,EVENTS.csv")
         other = data.load(parts[0])
         checks.append((other, data.load_events(parts[1], other).intervals if len(parts) == 2 else ()))
-    if len(recs) == 1:
+    if args.compare and not checks:
+        raise TwinbenchError("--compare: needs --check (the recordings to compare the presets on)")
+    compared = [(name, replay.resolve_preset(name).twin) for name in args.compare]
+    noise = None
+    if args.method == "kalman":
+        joint, noise = calibration.calibrate_ml(tuple(recs), start.twin)
+        print(calibration.joint_table(joint, noise, method="kalman"))
+    elif len(recs) == 1:
         cal = calibration.calibrate(rec, start.twin)
         print(calibration.table(cal))
         joint = calibration.joint_from_single(cal)
     else:
         joint = calibration.calibrate_joint(tuple(recs), start.twin)
-    noise = None
-    if args.noise or args.out is not None or checks or len(recs) > 1:
+    if args.method != "kalman" and (args.noise or args.out is not None or checks or len(recs) > 1):
         noise = calibration.process_noise(tuple(recs), joint.params, joint.th0_c)
         print(("\n" if len(recs) == 1 else "") + calibration.joint_table(joint, noise))
     if checks:
@@ -564,12 +593,13 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
             f"\nh-step-ahead prediction errors of the calibrated model (RMSE / mean, C; horizons {args.horizons} samples):"
         )
         for other, windows in checks:
-            pe = calibration.prediction_errors(other, joint.params, args.horizons, windows)
-            cells = "  ".join(
-                f"h={h}: {r:.3f} / {b:+.3f} (n={n})"
-                for h, r, b, n in zip(pe.horizon_steps, pe.rmse_c, pe.bias_c, pe.n_predictions)
-            )
-            print(f"  {other.name}: {cells}")
+            for label, params in (("", joint.params), *((f" [{n}]", p) for n, p in compared)):
+                pe = calibration.prediction_errors(other, params, args.horizons, windows)
+                cells = "  ".join(
+                    f"h={h}: {r:.3f} / {b:+.3f} (n={n})"
+                    for h, r, b, n in zip(pe.horizon_steps, pe.rmse_c, pe.bias_c, pe.n_predictions)
+                )
+                print(f"  {other.name}{label}: {cells}")
         assert noise is not None
         print(
             f"\n+-2 sigma coverage of h-step-ahead predictions (twin: parameter covariance + process noise; "
@@ -583,7 +613,10 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
             print(f"  {other.name}: {cells}")
     if args.out is not None:
         assert noise is not None
-        preset = calibration.joint_preset(joint, noise, "twinbench calibrate " + " ".join(str(p) for p in args.data))
+        how = " --method kalman" if args.method == "kalman" else ""
+        preset = calibration.joint_preset(
+            joint, noise, "twinbench calibrate" + how + " " + " ".join(str(p) for p in args.data)
+        )
         results.write_new_file(args.out, plants.dump_preset_file(preset), "--out")
         print(f"\npreset written to {args.out}")
     return 0
@@ -653,10 +686,11 @@ def main(argv: list[str] | None = None) -> int:
             return cmd_data_fetch(args)
         if args.command == "data" and args.data_command == "list":
             return cmd_data_list(args)
-        if args.command == "calibrate":
-            return cmd_calibrate(args)
-        if args.command == "replay":
-            return cmd_replay(args, argv)
+        if args.command in ("calibrate", "replay"):
+            from twinbench.core import blas
+
+            with blas.threads(1):  # their BLAS calls are 2x2 and 4x4: threads only contend (core/blas.py)
+                return cmd_calibrate(args) if args.command == "calibrate" else cmd_replay(args, argv)
         if args.command == "list":
             return cmd_list()
         raise TwinbenchError(f"unknown command {args.command!r}")
