@@ -1,4 +1,4 @@
-"""core/blas.py: the OpenBLAS thread count is set for a block and restored after it."""
+"""core/blas.py: the BLAS thread count is set for a block and restored after it."""
 
 from __future__ import annotations
 
@@ -11,17 +11,16 @@ from twinbench.core import blas
 def test_threads_are_set_inside_and_restored_after(monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.delenv("OPENBLAS_NUM_THREADS", raising=False)
     np.dot(np.eye(2), np.eye(2))  # numpy's BLAS loaded
-    libs = blas._openblas()
-    before = [g() for g, _ in libs]
+    before = blas.blas_threads()
+    assert before, "numpy's wheel bundles a BLAS that threadpoolctl finds"
     with blas.threads(1) as n:
-        assert n == len(libs)
-        assert all(g() == 1 for g, _ in libs)
-    assert [g() for g, _ in libs] == before
+        assert n == len(before)
+        assert blas.blas_threads() == [1] * n
+    assert blas.blas_threads() == before
 
 
 def test_the_users_setting_wins(monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setenv("OPENBLAS_NUM_THREADS", "2")
-    libs = blas._openblas()
-    before = [g() for g, _ in libs]
+    before = blas.blas_threads()
     with blas.threads(1) as n:
-        assert n == 0 and [g() for g, _ in libs] == before
+        assert n == 0 and blas.blas_threads() == before

@@ -1,4 +1,4 @@
-"""The BLAS thread count of the OpenBLAS libraries numpy and scipy bundle, set for a block of work.
+"""The BLAS thread count, set for a block of work (through threadpoolctl).
 
 Replay's and calibration's BLAS calls are 2×2 and 4×4 (the Kalman models' matrix exponentials and
 Fréchet derivatives, scipy ``expm_frechet``): too small for threads to share, and OpenBLAS's
@@ -7,62 +7,30 @@ load of ~3 (``twinbench replay`` of the January 2021 lid run, CPU time): 5.2 s w
 threads against 3.2 s with one; the numbers are the same (the per-element order of a BLAS product
 does not depend on the thread count, and these products run single-threaded anyway).
 
-Only the scipy-openblas builds of the numpy/scipy wheels are handled (found among the loaded
-libraries by name, ``/proc/self/maps``); elsewhere (MKL, a system BLAS, no ``/proc``) this does
-nothing. ``OPENBLAS_NUM_THREADS`` set by the user wins: then nothing is changed either.
+threadpoolctl (scikit-learn's package) finds every BLAS library loaded in the process (OpenBLAS,
+MKL, BLIS) on every platform; a user's ``OPENBLAS_NUM_THREADS`` wins: then nothing is changed.
 """
 
 from __future__ import annotations
 
-import ctypes
 import os
-import re
 from collections.abc import Iterator
 from contextlib import contextmanager
 
-_SYMBOLS = (
-    ("scipy_openblas_get_num_threads64_", "scipy_openblas_set_num_threads64_"),
-    ("scipy_openblas_get_num_threads", "scipy_openblas_set_num_threads"),
-    ("openblas_get_num_threads", "openblas_set_num_threads"),
-)
+from threadpoolctl import threadpool_info, threadpool_limits
 
 
-def _openblas() -> list[tuple[ctypes._CFuncPtr, ctypes._CFuncPtr]]:  # type: ignore[name-defined]
-    """(get, set) of every OpenBLAS library loaded in this process."""
-    try:
-        with open("/proc/self/maps", encoding="utf-8") as f:
-            paths = sorted(set(re.findall(r"(/\S*openblas\S*\.so\S*)", f.read())))
-    except OSError:
-        return []
-    out = []
-    for p in paths:
-        try:
-            lib = ctypes.CDLL(p)
-        except OSError:
-            continue
-        for get, set_ in _SYMBOLS:
-            if hasattr(lib, get) and hasattr(lib, set_):
-                g, s = getattr(lib, get), getattr(lib, set_)
-                g.restype = ctypes.c_int
-                s.argtypes = [ctypes.c_int]
-                out.append((g, s))
-                break
-    return out
+def blas_threads() -> list[int]:
+    """The thread count of every BLAS library loaded in this process."""
+    return [int(d["num_threads"]) for d in threadpool_info() if d["user_api"] == "blas"]
 
 
 @contextmanager
 def threads(n: int) -> Iterator[int]:
-    """Run the block with ``n`` OpenBLAS threads and restore the previous counts after it; yields
-    how many libraries were set (0: none found, or ``OPENBLAS_NUM_THREADS`` is set)."""
+    """Run the block with ``n`` BLAS threads and restore the previous counts after it; yields how
+    many libraries were set (0: none loaded, or ``OPENBLAS_NUM_THREADS`` is set)."""
     if "OPENBLAS_NUM_THREADS" in os.environ:
         yield 0
         return
-    libs = _openblas()
-    before = [int(g()) for g, _ in libs]
-    for _, s in libs:
-        s(int(n))
-    try:
-        yield len(libs)
-    finally:
-        for (_, s), b in zip(libs, before):
-            s(b)
+    with threadpool_limits(limits=int(n), user_api="blas"):
+        yield len(blas_threads())
