@@ -243,20 +243,23 @@ def cmd_list() -> int:
     from twinbench.system.faults import FAULT_DESCRIPTIONS
 
     entries = plants.REGISTRY.entries()
+    approach_entries = approaches.REGISTRY.entries()
+    width = max(16, *(len(e.name) for e in [*entries, *approach_entries]))  # one column for the three
     print("presets:")
     for e in entries:
         if e.name in plants.PRESETS or (not e.builtin and isinstance(e.load(), plants.PlantPreset)):
-            print(_listed(e, 16))
+            print(_listed(e, width))
     print("plants:")
     print(
-        f"  {'incubator':<16} the heated incubator of the paper (two-state Newton cooling, bang-bang heater); presets above"
+        f"  {'incubator':<{width}} the heated incubator of the paper (two-state Newton cooling, bang-bang heater); "
+        "presets above"
     )
     for e in entries:
         if e.name not in plants.PRESETS and (e.builtin or not isinstance(e.load(), plants.PlantPreset)):
-            print(_listed(e, 16))
+            print(_listed(e, width))
     print("approaches:")
-    for e in approaches.REGISTRY.entries():
-        print(_listed(e, 16))
+    for e in approach_entries:
+        print(_listed(e, width))
     print("detectors:")
     for e in detectors.REGISTRY.entries():
         print(_listed(e, 20))
