@@ -27,11 +27,12 @@ the state's unit) is on by default, as in the incubator's paper semantics.
 
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
-from numba import njit
+from numba import njit, prange
 
 from twinbench.core import arith
 from twinbench.core.arith import fuse, sensor_fault, sensor_read, switch, u_add, u_div
@@ -266,7 +267,187 @@ class PaperOut(NamedTuple):
     """(n_runs,)"""
 
 
+BLOCK = lockstep.BLOCK
+"""Runs advanced together in :func:`_paper_block` (their independent steps overlap in the CPU)."""
+
+
+@njit(inline="always", error_model="numpy")
+def _paper_block(  # type: ignore[no-untyped-def]
+    f,
+    fu,
+    r0: int,
+    nb: int,
+    x0: np.ndarray,
+    truth: TruthSpec,
+    tx0: np.ndarray,
+    ts0: np.ndarray,
+    twin: PaperSpec,
+    loop: PaperLoop,
+    tick_u: np.ndarray,
+    det: lockstep.DetectorSpec,
+    out: PaperOut,
+) -> None:
+    """Runs r0 .. r0 + nb − 1 of the whole closed loop of a paper code (steps 1-5 of the module
+    docstring, every solver step): the lock-step semantics of :mod:`twinbench.engines.lockstep` for
+    any plant, the runs of the block interleaved step by step as in its ``_run_block``. Same numbers
+    as stepping :func:`_advance_paper` tick by tick (each run's operations are in the same order).
+
+    ``f``/``fu`` are the plant's right-hand sides: its cfuncs (:func:`_paper_kernel`, any plant) or
+    plain jitted functions of them (:func:`specialised_kernel`; inlined, as this function is into
+    its caller, so no dispatcher is ever passed as a value, which numba could not cache). Block state is (nb, ·):
+    row j is run r0 + j, so ``x[j]`` is a contiguous (n_x,) row as the right-hand sides take it.
+    """
+    nx = x0.shape[1]
+    nq = truth.change_steps.shape[0]
+    meas = twin.measured
+    code = loop.code
+    twin_on = code == lockstep.UADT or code == lockstep.MDTS
+    mdts = code == lockstep.MDTS
+    h, spt, ne, limit, sr = loop.h, loop.steps_per_tick, twin.numerical_error, twin.limit, twin.sigma_reading
+    x = x0[r0 : r0 + nb].copy()
+    tm = tx0[r0 : r0 + nb].copy()
+    ts = ts0[r0 : r0 + nb].copy()
+    th = truth.theta[r0 : r0 + nb].copy()
+    pm = twin.mean[r0 : r0 + nb].copy()
+    pu = twin.sigma[r0 : r0 + nb].copy()
+    d = np.empty((nb, nx))
+    dm = np.empty((nb, nx))
+    ds = np.empty((nb, nx))
+    raising = np.zeros(nb, dtype=np.bool_)
+    cmd = np.full(nb, 0.0 if loop.command_raises else 1.0)  # the command of raising = False
+    alarmed = np.zeros(nb, dtype=np.bool_)
+    last = np.full(nb, np.nan)
+    events = np.zeros(nb, dtype=np.int64)
+    count = np.zeros(nb, dtype=np.int64)
+    gp = np.zeros(nb)
+    gn = np.zeros(nb)
+    for j in range(nb):
+        out.alarm_tick[r0 + j] = -1
+    q = 0
+    for k in range(loop.n_steps):
+        if q < nq and k >= truth.change_steps[q]:
+            for j in range(nb):
+                th[j, :] = truth.change_params[r0 + j, q]
+            q += 1
+        stuck = truth.stuck_step >= 0 and k >= truth.stuck_step
+        for j in range(nb):
+            f(x[j], truth.stuck_cmd if stuck else cmd[j], th[j], d[j])
+            for i in range(nx):
+                x[j, i] = x[j, i] + h * d[j, i]
+        if twin_on:
+            for j in range(nb):
+                ureal_euler(fu, tm[j], ts[j], cmd[j], pm[j], pu[j], h, ne, dm[j], ds[j])
+        tick = k % spt == 0
+        if not tick:
+            if not mdts:
+                continue
+            over = False
+            for j in range(nb):
+                over = over or (not alarmed[j] and ts[j, meas] > limit)
+            if not over:
+                continue
+        kt = k // spt
+        for j in range(nb):
+            r = r0 + j
+            mitigating = mdts and not alarmed[j]
+            reset = mitigating and ts[j, meas] > limit
+            if not (tick or reset):
+                continue
+            if tick:
+                y, err = sensor_read(x[j, meas], tick_u[r, kt], twin.half_width, twin.quant)
+            else:
+                if events[j] < twin.event_u.shape[1]:
+                    y, err = sensor_read(x[j, meas], twin.event_u[r, events[j]], twin.half_width, twin.quant)
+                else:
+                    y, err = x[j, meas], 0.0
+                events[j] += 1
+            y, last[j] = sensor_fault(y, k, twin.bias_step, twin.bias_c, twin.stuck_step, last[j])
+            fx, fs = 0.0, 0.0
+            if twin_on:
+                fx, fs = fuse(y, sr, tm[j, meas], ts[j, meas])
+            if tick:
+                if code == lockstep.GT:
+                    px, ps = x[j, meas], 0.0
+                elif code == lockstep.PT:
+                    px, ps = y, 0.0
+                elif code == lockstep.UAPT:
+                    px, ps = y, sr
+                elif code == lockstep.UADT or not mitigating:
+                    px, ps = tm[j, meas], ts[j, meas]
+                else:
+                    px, ps = fx, fs
+                if not alarmed[j]:
+                    a, count[j], gp[j], gn[j] = detector_tick(
+                        det.kind,
+                        det.p1,
+                        det.p2,
+                        det.n_consecutive,
+                        tm[j, meas] if twin_on else np.nan,
+                        ts[j, meas],
+                        y,
+                        sr,
+                        ts[j, meas] * ts[j, meas] + sr * sr,
+                        count[j],
+                        gp[j],
+                        gn[j],
+                    )
+                    if a:
+                        alarmed[j] = True
+                        out.alarm_tick[r] = kt
+                        if mdts:
+                            px, ps = tm[j, meas], ts[j, meas]
+                            mitigating = False
+                            reset = False
+                raising[j] = (
+                    False
+                    if alarmed[j]
+                    else switch(raising[j], px, ps, loop.lower, loop.upper, loop.aware, loop.confidence)
+                )
+                cmd[j] = 1.0 if (raising[j] == loop.command_raises) else 0.0
+                out.true_x[r, kt] = x[j, meas]
+                out.reading[r, kt] = y
+                out.model[r, kt] = tm[j, meas] if twin_on else np.nan
+                out.model_sigma[r, kt] = ts[j, meas] if twin_on else np.nan
+                out.perceived[r, kt] = px
+                out.sigma[r, kt] = ps
+                out.fused[r, kt] = fs if mitigating else np.nan
+                out.command[r, kt] = 1 if raising[j] else 0
+            if reset:
+                for i in range(nx):
+                    if i != meas:
+                        sx, su = u_add(tm[j, i], ts[j, i], x[j, i] + err, sr)
+                        tm[j, i], ts[j, i] = u_div(sx, su, 2.0, 0.0)
+                tm[j, meas] = fx
+                ts[j, meas] = fs
+                out.syncs[r, kt] += 1
+    for j in range(nb):
+        for i in range(nx):
+            out.final_sigma[r0 + j, i] = ts[j, i] if twin_on else np.nan
+        out.events_used[r0 + j] = events[j]
+
+
 @njit(cache=True, error_model="numpy")
+def _paper_block_fp(  # type: ignore[no-untyped-def]
+    f,
+    fu,
+    r0: int,
+    nb: int,
+    x0: np.ndarray,
+    truth: TruthSpec,
+    tx0: np.ndarray,
+    ts0: np.ndarray,
+    twin: PaperSpec,
+    loop: PaperLoop,
+    tick_u: np.ndarray,
+    det: lockstep.DetectorSpec,
+    out: PaperOut,
+) -> None:
+    """:func:`_paper_block` on cfunc pointers (a function of its own: stores through NamedTuple
+    members directly in a prange body are dropped by numba 0.68, numba/numba#7135)."""
+    _paper_block(f, fu, r0, nb, x0, truth, tx0, ts0, twin, loop, tick_u, det, out)
+
+
+@njit(cache=True, parallel=True, error_model="numpy")
 def _paper_kernel(  # type: ignore[no-untyped-def]
     f,
     fu,
@@ -280,118 +461,115 @@ def _paper_kernel(  # type: ignore[no-untyped-def]
     det: lockstep.DetectorSpec,
     out: PaperOut,
 ) -> None:
-    """The whole closed loop of a paper code, compiled (steps 1-5 of the module docstring, every
-    solver step of every run): the lock-step semantics of :mod:`twinbench.engines.lockstep` for
-    any plant. Same numbers as stepping :func:`_advance_paper` tick by tick."""
-    n, nx = x0.shape
-    nq = truth.change_steps.shape[0]
-    meas = twin.measured
-    code = loop.code
-    twin_on = code == lockstep.UADT or code == lockstep.MDTS
-    d = np.empty(nx)
-    dm = np.empty(nx)
-    ds = np.empty(nx)
-    for r in range(n):
-        xr = x0[r].copy()
-        tm = tx0[r].copy()
-        ts = ts0[r].copy()
-        raising = False
-        cmd = 1.0 if (raising == loop.command_raises) else 0.0
-        alarmed = False
-        last = np.nan
-        events = 0
-        count = 0
-        gp = 0.0
-        gn = 0.0
-        out.alarm_tick[r] = -1
-        q = 0
-        th = truth.theta[r]
-        pm = twin.mean[r]
-        pu = twin.sigma[r]
-        for k in range(loop.n_steps):
-            if q < nq and k >= truth.change_steps[q]:
-                th = truth.change_params[r, q]
-                q += 1
-            c_true = truth.stuck_cmd if (truth.stuck_step >= 0 and k >= truth.stuck_step) else cmd
-            f(xr, c_true, th, d)
-            for j in range(nx):
-                xr[j] = xr[j] + loop.h * d[j]
-            if twin_on:
-                ureal_euler(fu, tm, ts, cmd, pm, pu, loop.h, twin.numerical_error, dm, ds)
-            tick = k % loop.steps_per_tick == 0
-            mitigating = code == lockstep.MDTS and not alarmed
-            reset = mitigating and ts[meas] > twin.limit
-            if not (tick or reset):
-                continue
-            kt = k // loop.steps_per_tick
-            if tick:
-                y, err = sensor_read(xr[meas], tick_u[r, kt], twin.half_width, twin.quant)
-            else:
-                if events < twin.event_u.shape[1]:
-                    y, err = sensor_read(xr[meas], twin.event_u[r, events], twin.half_width, twin.quant)
-                else:
-                    y, err = xr[meas], 0.0
-                events += 1
-            y, last = sensor_fault(y, k, twin.bias_step, twin.bias_c, twin.stuck_step, last)
-            fx, fs = 0.0, 0.0
-            if twin_on:
-                fx, fs = fuse(y, twin.sigma_reading, tm[meas], ts[meas])
-            if tick:
-                if code == lockstep.GT:
-                    px, ps = xr[meas], 0.0
-                elif code == lockstep.PT:
-                    px, ps = y, 0.0
-                elif code == lockstep.UAPT:
-                    px, ps = y, twin.sigma_reading
-                elif code == lockstep.UADT or not mitigating:
-                    px, ps = tm[meas], ts[meas]
-                else:
-                    px, ps = fx, fs
-                if not alarmed:
-                    a, count, gp, gn = detector_tick(
-                        det.kind,
-                        det.p1,
-                        det.p2,
-                        det.n_consecutive,
-                        tm[meas] if twin_on else np.nan,
-                        ts[meas],
-                        y,
-                        twin.sigma_reading,
-                        ts[meas] * ts[meas] + twin.sigma_reading * twin.sigma_reading,
-                        count,
-                        gp,
-                        gn,
-                    )
-                    if a:
-                        alarmed = True
-                        out.alarm_tick[r] = kt
-                        if code == lockstep.MDTS:
-                            px, ps = tm[meas], ts[meas]
-                            mitigating = False
-                            reset = False
-                raising = (
-                    False if alarmed else switch(raising, px, ps, loop.lower, loop.upper, loop.aware, loop.confidence)
-                )
-                cmd = 1.0 if (raising == loop.command_raises) else 0.0
-                out.true_x[r, kt] = xr[meas]
-                out.reading[r, kt] = y
-                out.model[r, kt] = tm[meas] if twin_on else np.nan
-                out.model_sigma[r, kt] = ts[meas] if twin_on else np.nan
-                out.perceived[r, kt] = px
-                out.sigma[r, kt] = ps
-                out.fused[r, kt] = fs if mitigating else np.nan
-                out.command[r, kt] = 1 if raising else 0
-            if reset:
-                for j in range(nx):
-                    if j != meas:
-                        sx, su = u_add(tm[j], ts[j], xr[j] + err, twin.sigma_reading)
-                        tm[j], ts[j] = u_div(sx, su, 2.0, 0.0)
-                tm[meas] = fx
-                ts[meas] = fs
-                out.syncs[r, kt] += 1
-        for j in range(nx):
-            out.final_sigma[r, j] = ts[j] if twin_on else np.nan
-        out.events_used[r] = events
+    """The closed loop of a paper code on any plant (its right-hand sides called through their
+    cfunc pointers): blocks of :data:`BLOCK` runs (:func:`_paper_block`) in parallel."""
+    n = x0.shape[0]
+    for blk in prange((n + BLOCK - 1) // BLOCK):
+        r0 = blk * BLOCK
+        _paper_block_fp(f, fu, r0, min(r0 + BLOCK, n) - r0, x0, truth, tx0, ts0, twin, loop, tick_u, det, out)
+
+
+_GENERATED = '''"""Generated by twinbench.engines.model_loop.specialised_kernel (key {key}); do not edit.
+
+The paper loop of :func:`twinbench.engines.model_loop._paper_block` with the plant's right-hand
+sides {f_mod}.{f_name} and {fu_mod}.{fu_name} as module globals, so numba inlines them and caches
+this kernel (a kernel closed over a dispatcher would recompile in every process).
+"""
+
+from numba import njit, prange
+
+from twinbench.engines.model_loop import BLOCK, _paper_block
+from {f_mod} import {f_name} as _f_cfunc
+from {fu_mod} import {fu_name} as _fu_cfunc
+
+_f = njit(error_model="numpy")(_f_cfunc._pyfunc)
+_fu = njit(error_model="numpy")(_fu_cfunc._pyfunc)
+
+
+@njit(cache=True, error_model="numpy")
+def _block(r0, nb, x0, truth, tx0, ts0, twin, loop, tick_u, det, out):
+    _paper_block(_f, _fu, r0, nb, x0, truth, tx0, ts0, twin, loop, tick_u, det, out)
+
+
+@njit(cache=True, parallel=True, error_model="numpy")
+def kernel(x0, truth, tx0, ts0, twin, loop, tick_u, det, out):
+    n = x0.shape[0]
+    for blk in prange((n + BLOCK - 1) // BLOCK):
+        r0 = blk * BLOCK
+        _block(r0, min(r0 + BLOCK, n) - r0, x0, truth, tx0, ts0, twin, loop, tick_u, det, out)
+'''
+
+
+def _importable(fn: object) -> tuple[str, str] | None:
+    """(module, name) under which the cfunc ``fn`` is a module global, or None."""
+    py = getattr(fn, "_pyfunc", None)
+    mod, name = getattr(py, "__module__", None), getattr(py, "__qualname__", "")
+    if py is None or not mod or mod == "__main__" or "." in name or "<" in name:
+        return None
+    import sys
+
+    return (mod, name) if getattr(sys.modules.get(mod), name, None) is fn else None
+
+
+_SPECIALISED: dict[tuple[int, int], object] = {}
+"""Memo of :func:`specialised_kernel` per (derivative, derivative_ureal) (the loaded kernels)."""
+
+
+def specialised_kernel(m: PlantModel) -> object | None:
+    """The paper loop compiled for this plant's own right-hand sides, or None (then
+    :func:`_paper_kernel` calls them through their cfunc pointers: same numbers, slower).
+
+    Both right-hand sides must be module-level cfuncs of an importable module (as
+    :func:`twinbench.system.model.derivative` makes them). A small module naming them is written
+    to ``<user cache>/kernels/paper_<key>.py`` (:func:`twinbench.core.paths.user_cache_dir`) and
+    imported; its kernel is cached by numba like twinbench's own. The key is a SHA-256 of the
+    generated text, the plant modules' source files and :func:`twinbench.core.paths.source_key`
+    (all twinbench sources), so any change of either compiles afresh. Any failure to write or
+    import it gives None.
+    """
+    memo = (id(m.derivative), id(m.derivative_ureal))
+    if memo in _SPECIALISED:
+        return _SPECIALISED[memo]
+    _SPECIALISED[memo] = kernel = _load_specialised(m)
+    return kernel
+
+
+def _load_specialised(m: PlantModel) -> object | None:
+    import hashlib
+    import importlib.util
+    import sys
+
+    from twinbench.core import paths
+
+    f, fu = _importable(m.derivative), _importable(m.derivative_ureal)
+    if f is None or fu is None:
+        return None
+    h = hashlib.sha256(paths.source_key().encode())
+    text = _GENERATED.format(key="{key}", f_mod=f[0], f_name=f[1], fu_mod=fu[0], fu_name=fu[1])
+    h.update(text.encode())
+    for mod in dict.fromkeys((f[0], fu[0])):
+        origin = getattr(importlib.util.find_spec(mod), "origin", None)
+        h.update(open(origin, "rb").read() if origin and origin.endswith(".py") else mod.encode())
+    key = h.hexdigest()[:24]
+    name = f"twinbench._kernels.paper_{key}"
+    try:
+        folder = paths.user_cache_dir() / "kernels"
+        folder.mkdir(parents=True, exist_ok=True)
+        path = folder / f"paper_{key}.py"
+        if not path.is_file():
+            tmp = folder / f".paper_{key}.{os.getpid()}.tmp"
+            tmp.write_text(text.replace("{key}", key), encoding="utf-8")
+            os.replace(tmp, path)
+        spec = importlib.util.spec_from_file_location(name, path)
+        if spec is None or spec.loader is None:
+            return None
+        module = importlib.util.module_from_spec(spec)
+        sys.modules[name] = module
+        spec.loader.exec_module(module)
+    except (OSError, ImportError, SyntaxError):
+        sys.modules.pop(name, None)
+        return None
+    return module.kernel
 
 
 def _run_paper(
@@ -403,8 +581,10 @@ def _run_paper(
     detector: AnyDetector | None,
     aware: bool,
     pool: int,
+    specialised: bool = True,
 ) -> tuple[Trace, int]:
-    """A paper code through :func:`_paper_kernel` (built-in detectors only, as the incubator's kernel)."""
+    """A paper code through :func:`specialised_kernel` if the plant allows it, else
+    :func:`_paper_kernel` (built-in detectors only, as the incubator's kernel)."""
     from twinbench.detectors.base import Detector
 
     m = sc.model
@@ -452,9 +632,7 @@ def _run_paper(
         np.zeros(n, dtype=np.int64),
     )
     tile = lambda v: np.ascontiguousarray(np.tile(np.asarray(v, dtype=float), (n, 1)))
-    _paper_kernel(
-        m.derivative,
-        m.derivative_ureal,
+    args = (
         tile(m.truth_x0),
         _schedule(sc, n),
         tile(m.twin_x0),
@@ -465,6 +643,11 @@ def _run_paper(
         lockstep.DetectorSpec(int(det.kind), float(det.p1), float(det.p2), int(det.n_consecutive)),
         out,
     )
+    kernel = specialised_kernel(m) if specialised else None
+    if kernel is not None:
+        kernel(*args)  # type: ignore[operator]
+    else:
+        _paper_kernel(m.derivative, m.derivative_ureal, *args)
     twin_on = code in (lockstep.UADT, lockstep.MDTS)
     uses_reading = code in (lockstep.PT, lockstep.UAPT, lockstep.MDTS)
     trace = Trace(
@@ -520,21 +703,25 @@ def run_model(
     detector: AnyDetector | None = None,
     aware: bool = False,
     stepwise: bool = False,
+    specialised: bool = True,
 ) -> Trace:
     """The given runs of one approach on ``sc``: a paper code (GT, PT, UAPT, UADT, MDTS) or an estimator.
 
     A paper code runs in the compiled :func:`_paper_kernel`; ``stepwise=True`` runs it through the
     per-tick Python loop instead (:func:`_advance_paper` between ticks, plug-in detectors allowed):
-    the same numbers, tested.
+    the same numbers, tested. ``specialised=False`` keeps the compiled loop on the plant's cfunc
+    pointers (:func:`_paper_kernel`) instead of :func:`specialised_kernel`: bit for bit the same.
 
     ``aware`` is the controller of a paper code (the estimator's own ``uncertainty_aware`` otherwise).
-    A paper-semantics MDTS that draws more between-tick readings than pre-drawn reruns with a larger pool.
+    A paper-semantics MDTS that draws more between-tick readings than pre-drawn reruns with a larger
+    pool; its first pool is one reading per tick, which covers the shipped plants (the draws are a
+    prefix of one stream per run, so the pool's size never changes a number, only whether a rerun is needed).
     """
-    pool = 64
+    pool = max(64, sc.n_ticks) if code == lockstep.MDTS else 64
     while True:
         runs = np.asarray(runs, dtype=np.int64)
         if code is not None and not stepwise:
-            trace, used = _run_paper(sc, name, code, runs, int(entropy), detector, aware, pool)
+            trace, used = _run_paper(sc, name, code, runs, int(entropy), detector, aware, pool, specialised)
         else:
             trace, used = _run(sc, name, code, estimator, runs, int(entropy), detector, aware, pool)
         if used <= pool:
