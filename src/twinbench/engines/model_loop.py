@@ -33,9 +33,10 @@ from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
 from numba import njit, prange
+from numba.extending import overload
 
 from twinbench.core import arith
-from twinbench.core.arith import fuse, sensor_fault, sensor_read, switch, u_add, u_div
+from twinbench.core.arith import fuse, sensor_fault, sensor_read, switch, u_add, u_div, u_scale
 from twinbench.core.errors import TwinbenchError
 from twinbench.detectors import base as detectors
 from twinbench.detectors.base import AnyDetector, DetectorSignals, detector_tick
@@ -268,7 +269,52 @@ class PaperOut(NamedTuple):
 
 
 BLOCK = lockstep.BLOCK
-"""Runs advanced together in :func:`_paper_block` (their independent steps overlap in the CPU)."""
+"""Runs advanced together in :func:`_paper_block` (one vector lane each where the plant's
+right-hand sides are inlined)."""
+
+
+def _rhs(f, x, c, th, d, j, xr, tr, dr):  # type: ignore[no-untyped-def]  # pragma: no cover - compiled only
+    """d[:, j] = f(x[:, j], c, th[:, j]) for a block stored run-last, (n_x, nb) (see the overload)."""
+
+
+def _rhs_ureal(fu, xm, xs, c, tm, ts, dm, ds, j, mr, sr, pr, ur, omr, osr):  # type: ignore[no-untyped-def]  # pragma: no cover
+    """dm[:, j], ds[:, j] = fu(xm[:, j], xs[:, j], c, tm[:, j], ts[:, j]) (see the overload)."""
+
+
+@overload(_rhs, inline="always")
+def _rhs_impl(f, x, c, th, d, j, xr, tr, dr):  # type: ignore[no-untyped-def]
+    """A cfunc takes contiguous rows: column j copied in and out (a generated module replaces
+    this with a direct, inlined call on the column views: :func:`specialised_kernel`)."""
+    def copied(f, x, c, th, d, j, xr, tr, dr):  # type: ignore[no-untyped-def]
+        nx, nth = x.shape[0], th.shape[0]
+        for i in range(nx):
+            xr[i] = x[i, j]
+        for i in range(nth):
+            tr[i] = th[i, j]
+        f(xr, c, tr, dr)
+        for i in range(nx):
+            d[i, j] = dr[i]
+
+    return copied
+
+
+@overload(_rhs_ureal, inline="always")
+def _rhs_ureal_impl(fu, xm, xs, c, tm, ts, dm, ds, j, mr, sr, pr, ur, omr, osr):  # type: ignore[no-untyped-def]
+    """As :func:`_rhs_impl`, for the UReal right-hand side."""
+    def copied(fu, xm, xs, c, tm, ts, dm, ds, j, mr, sr, pr, ur, omr, osr):  # type: ignore[no-untyped-def]
+        nx, nth = xm.shape[0], tm.shape[0]
+        for i in range(nx):
+            mr[i] = xm[i, j]
+            sr[i] = xs[i, j]
+        for i in range(nth):
+            pr[i] = tm[i, j]
+            ur[i] = ts[i, j]
+        fu(mr, sr, c, pr, ur, omr, osr)
+        for i in range(nx):
+            dm[i, j] = omr[i]
+            ds[i, j] = osr[i]
+
+    return copied
 
 
 @njit(inline="always", error_model="numpy")
@@ -294,8 +340,9 @@ def _paper_block(  # type: ignore[no-untyped-def]
 
     ``f``/``fu`` are the plant's right-hand sides: its cfuncs (:func:`_paper_kernel`, any plant) or
     plain jitted functions of them (:func:`specialised_kernel`; inlined, as this function is into
-    its caller, so no dispatcher is ever passed as a value, which numba could not cache). Block state is (nb, ·):
-    row j is run r0 + j, so ``x[j]`` is a contiguous (n_x,) row as the right-hand sides take it.
+    its caller, so no dispatcher is ever passed as a value, which numba could not cache). Block
+    state is stored run-last, (n, nb): column j is run r0 + j, so one operation of the plant's
+    step on all runs is a contiguous vector (:func:`_rhs`).
     """
     nx = x0.shape[1]
     nq = truth.change_steps.shape[0]
@@ -304,15 +351,28 @@ def _paper_block(  # type: ignore[no-untyped-def]
     twin_on = code == lockstep.UADT or code == lockstep.MDTS
     mdts = code == lockstep.MDTS
     h, spt, ne, limit, sr = loop.h, loop.steps_per_tick, twin.numerical_error, twin.limit, twin.sigma_reading
-    x = x0[r0 : r0 + nb].copy()
-    tm = tx0[r0 : r0 + nb].copy()
-    ts = ts0[r0 : r0 + nb].copy()
-    th = truth.theta[r0 : r0 + nb].copy()
-    pm = twin.mean[r0 : r0 + nb].copy()
-    pu = twin.sigma[r0 : r0 + nb].copy()
-    d = np.empty((nb, nx))
-    dm = np.empty((nb, nx))
-    ds = np.empty((nb, nx))
+    nth = truth.theta.shape[1]
+    x = np.empty((nx, nb))
+    tm = np.empty((nx, nb))
+    ts = np.empty((nx, nb))
+    th = np.empty((nth, nb))
+    pm = np.empty((nth, nb))
+    pu = np.empty((nth, nb))
+    for j in range(nb):
+        for i in range(nx):
+            x[i, j] = x0[r0 + j, i]
+            tm[i, j] = tx0[r0 + j, i]
+            ts[i, j] = ts0[r0 + j, i]
+        for i in range(nth):
+            th[i, j] = truth.theta[r0 + j, i]
+            pm[i, j] = twin.mean[r0 + j, i]
+            pu[i, j] = twin.sigma[r0 + j, i]
+    d = np.empty((nx, nb))
+    dm = np.empty((nx, nb))
+    ds = np.empty((nx, nb))
+    # scratch rows of a cfunc call (_rhs, _rhs_ureal)
+    xr, tr, dr, sr_, ur = np.empty(nx), np.empty(nth), np.empty(nx), np.empty(nx), np.empty(nth)
+    omr, osr = np.empty(nx), np.empty(nx)
     raising = np.zeros(nb, dtype=np.bool_)
     cmd = np.full(nb, 0.0 if loop.command_raises else 1.0)  # the command of raising = False
     alarmed = np.zeros(nb, dtype=np.bool_)
@@ -327,53 +387,60 @@ def _paper_block(  # type: ignore[no-untyped-def]
     for k in range(loop.n_steps):
         if q < nq and k >= truth.change_steps[q]:
             for j in range(nb):
-                th[j, :] = truth.change_params[r0 + j, q]
+                for i in range(nth):
+                    th[i, j] = truth.change_params[r0 + j, q, i]
             q += 1
         stuck = truth.stuck_step >= 0 and k >= truth.stuck_step
         for j in range(nb):
-            f(x[j], truth.stuck_cmd if stuck else cmd[j], th[j], d[j])
-            for i in range(nx):
-                x[j, i] = x[j, i] + h * d[j, i]
+            _rhs(f, x, truth.stuck_cmd if stuck else cmd[j], th, d, j, xr, tr, dr)
+        for i in range(nx):
+            for j in range(nb):
+                x[i, j] = x[i, j] + h * d[i, j]
         if twin_on:
             for j in range(nb):
-                ureal_euler(fu, tm[j], ts[j], cmd[j], pm[j], pu[j], h, ne, dm[j], ds[j])
+                _rhs_ureal(fu, tm, ts, cmd[j], pm, pu, dm, ds, j, xr, sr_, tr, ur, omr, osr)
+            for i in range(nx):  # ureal_euler of every run
+                for j in range(nb):
+                    ax, au = u_scale(dm[i, j], ds[i, j], h)
+                    tm[i, j], sg = u_add(tm[i, j], ts[i, j], ax, au)
+                    ts[i, j] = sg + ne
         tick = k % spt == 0
         if not tick:
             if not mdts:
                 continue
             over = False
             for j in range(nb):
-                over = over or (not alarmed[j] and ts[j, meas] > limit)
+                over = over or (not alarmed[j] and ts[meas, j] > limit)
             if not over:
                 continue
         kt = k // spt
         for j in range(nb):
             r = r0 + j
             mitigating = mdts and not alarmed[j]
-            reset = mitigating and ts[j, meas] > limit
+            reset = mitigating and ts[meas, j] > limit
             if not (tick or reset):
                 continue
             if tick:
-                y, err = sensor_read(x[j, meas], tick_u[r, kt], twin.half_width, twin.quant)
+                y, err = sensor_read(x[meas, j], tick_u[r, kt], twin.half_width, twin.quant)
             else:
                 if events[j] < twin.event_u.shape[1]:
-                    y, err = sensor_read(x[j, meas], twin.event_u[r, events[j]], twin.half_width, twin.quant)
+                    y, err = sensor_read(x[meas, j], twin.event_u[r, events[j]], twin.half_width, twin.quant)
                 else:
-                    y, err = x[j, meas], 0.0
+                    y, err = x[meas, j], 0.0
                 events[j] += 1
             y, last[j] = sensor_fault(y, k, twin.bias_step, twin.bias_c, twin.stuck_step, last[j])
             fx, fs = 0.0, 0.0
             if twin_on:
-                fx, fs = fuse(y, sr, tm[j, meas], ts[j, meas])
+                fx, fs = fuse(y, sr, tm[meas, j], ts[meas, j])
             if tick:
                 if code == lockstep.GT:
-                    px, ps = x[j, meas], 0.0
+                    px, ps = x[meas, j], 0.0
                 elif code == lockstep.PT:
                     px, ps = y, 0.0
                 elif code == lockstep.UAPT:
                     px, ps = y, sr
                 elif code == lockstep.UADT or not mitigating:
-                    px, ps = tm[j, meas], ts[j, meas]
+                    px, ps = tm[meas, j], ts[meas, j]
                 else:
                     px, ps = fx, fs
                 if not alarmed[j]:
@@ -382,11 +449,11 @@ def _paper_block(  # type: ignore[no-untyped-def]
                         det.p1,
                         det.p2,
                         det.n_consecutive,
-                        tm[j, meas] if twin_on else np.nan,
-                        ts[j, meas],
+                        tm[meas, j] if twin_on else np.nan,
+                        ts[meas, j],
                         y,
                         sr,
-                        ts[j, meas] * ts[j, meas] + sr * sr,
+                        ts[meas, j] * ts[meas, j] + sr * sr,
                         count[j],
                         gp[j],
                         gn[j],
@@ -395,7 +462,7 @@ def _paper_block(  # type: ignore[no-untyped-def]
                         alarmed[j] = True
                         out.alarm_tick[r] = kt
                         if mdts:
-                            px, ps = tm[j, meas], ts[j, meas]
+                            px, ps = tm[meas, j], ts[meas, j]
                             mitigating = False
                             reset = False
                 raising[j] = (
@@ -404,10 +471,10 @@ def _paper_block(  # type: ignore[no-untyped-def]
                     else switch(raising[j], px, ps, loop.lower, loop.upper, loop.aware, loop.confidence)
                 )
                 cmd[j] = 1.0 if (raising[j] == loop.command_raises) else 0.0
-                out.true_x[r, kt] = x[j, meas]
+                out.true_x[r, kt] = x[meas, j]
                 out.reading[r, kt] = y
-                out.model[r, kt] = tm[j, meas] if twin_on else np.nan
-                out.model_sigma[r, kt] = ts[j, meas] if twin_on else np.nan
+                out.model[r, kt] = tm[meas, j] if twin_on else np.nan
+                out.model_sigma[r, kt] = ts[meas, j] if twin_on else np.nan
                 out.perceived[r, kt] = px
                 out.sigma[r, kt] = ps
                 out.fused[r, kt] = fs if mitigating else np.nan
@@ -415,14 +482,14 @@ def _paper_block(  # type: ignore[no-untyped-def]
             if reset:
                 for i in range(nx):
                     if i != meas:
-                        sx, su = u_add(tm[j, i], ts[j, i], x[j, i] + err, sr)
-                        tm[j, i], ts[j, i] = u_div(sx, su, 2.0, 0.0)
-                tm[j, meas] = fx
-                ts[j, meas] = fs
+                        sx, su = u_add(tm[i, j], ts[i, j], x[i, j] + err, sr)
+                        tm[i, j], ts[i, j] = u_div(sx, su, 2.0, 0.0)
+                tm[meas, j] = fx
+                ts[meas, j] = fs
                 out.syncs[r, kt] += 1
     for j in range(nb):
         for i in range(nx):
-            out.final_sigma[r0 + j, i] = ts[j, i] if twin_on else np.nan
+            out.final_sigma[r0 + j, i] = ts[i, j] if twin_on else np.nan
         out.events_used[r0 + j] = events[j]
 
 
@@ -472,23 +539,38 @@ def _paper_kernel(  # type: ignore[no-untyped-def]
 _GENERATED = '''"""Generated by twinbench.engines.model_loop.specialised_kernel (key {key}); do not edit.
 
 The paper loop of :func:`twinbench.engines.model_loop._paper_block` with the plant's right-hand
-sides {f_mod}.{f_name} and {fu_mod}.{fu_name} as module globals, so numba inlines them and caches
-this kernel (a kernel closed over a dispatcher would recompile in every process).
+sides {f_mod}.{f_name} and {fu_mod}.{fu_name} as module globals, so numba inlines them (the runs of
+a block become vector lanes) and caches this kernel (a kernel given a jitted function as an argument,
+or closed over one, would be compiled again in every process).
 """
 
 from numba import njit, prange
 
-from twinbench.engines.model_loop import BLOCK, _paper_block
+from twinbench.engines import model_loop as _ml
 from {f_mod} import {f_name} as _f_cfunc
 from {fu_mod} import {fu_name} as _fu_cfunc
 
-_f = njit(error_model="numpy")(_f_cfunc._pyfunc)
-_fu = njit(error_model="numpy")(_fu_cfunc._pyfunc)
+BLOCK = _ml.BLOCK
+_f = njit(inline="always", error_model="numpy")(_f_cfunc._pyfunc)
+_fu = njit(inline="always", error_model="numpy")(_fu_cfunc._pyfunc)
+
+
+@njit(inline="always", error_model="numpy")
+def _rhs(f, x, c, th, d, j, xr, tr, dr):
+    _f(x[:, j], c, th[:, j], d[:, j])
+
+
+@njit(inline="always", error_model="numpy")
+def _rhs_ureal(fu, xm, xs, c, tm, ts, dm, ds, j, mr, sr, pr, ur, omr, osr):
+    _fu(xm[:, j], xs[:, j], c, tm[:, j], ts[:, j], dm[:, j], ds[:, j])
+
+
+_paper_block = njit(inline="always", error_model="numpy")(_ml.rebound(_ml._paper_block, __name__, _rhs, _rhs_ureal))
 
 
 @njit(cache=True, error_model="numpy")
 def _block(r0, nb, x0, truth, tx0, ts0, twin, loop, tick_u, det, out):
-    _paper_block(_f, _fu, r0, nb, x0, truth, tx0, ts0, twin, loop, tick_u, det, out)
+    _paper_block(None, None, r0, nb, x0, truth, tx0, ts0, twin, loop, tick_u, det, out)
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
@@ -498,6 +580,16 @@ def kernel(x0, truth, tx0, ts0, twin, loop, tick_u, det, out):
         r0 = blk * BLOCK
         _block(r0, min(r0 + BLOCK, n) - r0, x0, truth, tx0, ts0, twin, loop, tick_u, det, out)
 '''
+
+
+def rebound(fn: object, module: str, rhs: object, rhs_ureal: object) -> object:
+    """The Python function of the jitted ``fn`` (:func:`_paper_block`) with its globals ``_rhs`` and
+    ``_rhs_ureal`` replaced (a generated module's, calling its plant's functions directly)."""
+    import types as pytypes
+
+    py = fn.py_func  # type: ignore[attr-defined]
+    ns = dict(py.__globals__, __name__=module, _rhs=rhs, _rhs_ureal=rhs_ureal)
+    return pytypes.FunctionType(py.__code__, ns, py.__name__, py.__defaults__, py.__closure__)
 
 
 def _importable(fn: object) -> tuple[str, str] | None:
