@@ -1,11 +1,15 @@
 """Speed of the closed loop on every plant: wall time of 100 runs per approach, and per run-step.
 
-    python benchmarks/bench_plants.py [--runs 100] [--repeats 1]
+    python benchmarks/bench_plants.py [--runs 100] [--repeats 1] [--approaches PT,...] [--plants ...]
 
 Prints, per plant and approach, the best wall time over the repeats, the run-steps (runs × solver
-steps) and the nanoseconds per run-step, and per run-tick; the incubator's lock-step MDTS and its
-per-tick BKF are the reference rows (the issue's target: a new plant's closed loop not more than
-2× slower per run-step than the incubator's).
+steps), the nanoseconds per run-step (wall, and CPU time of all threads: on a shared machine the
+CPU figure is the steadier one), per run-tick, and the **ratio to the incubator** per run-step: a
+paper code (GT, PT, UAPT, UADT, MDTS) against the incubator's lock-step MDTS, a per-tick estimator
+against the incubator's per-tick BKF. Issue 14's target: a new plant's closed loop not more than 2×
+slower per run-step than the incubator's (ratio ≤ 2). The kernels are compiled (or loaded from the
+cache) before the timing; the paper codes on a tank run the plant-specialised kernel
+(:func:`twinbench.engines.model_loop.specialised_kernel`).
 """
 
 from __future__ import annotations
@@ -18,13 +22,25 @@ from twinbench.estimators.approaches import approach
 from twinbench.system import plants
 
 
-def _best(fn, repeats: int) -> float:  # type: ignore[no-untyped-def]
-    best = float("inf")
+def _best(fn, repeats: int) -> tuple[float, float]:  # type: ignore[no-untyped-def]
+    """Best wall and best CPU seconds of ``fn()`` over the repeats."""
+    wall = cpu = float("inf")
     for _ in range(repeats):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         fn()
-        best = min(best, time.perf_counter() - t0)
-    return best
+        wall, cpu = min(wall, time.perf_counter() - t0), min(cpu, time.process_time() - c0)
+    return wall, cpu
+
+
+def _row(plant: str, name: str, wall: float, cpu: float, steps: int, ticks: int, ref: float | None) -> float:
+    ns = 1e9 * wall / steps
+    ratio = f"{ns / ref:7.2f}" if ref else f"{'ref':>7}"
+    print(
+        f"{plant:<11} {name:<7} {wall:8.2f} {steps:11.3g} {ns:12.1f} {1e9 * cpu / steps:12.1f} "
+        f"{1e6 * wall / ticks:12.1f} {ratio}",
+        flush=True,
+    )
+    return ns
 
 
 def main() -> None:
@@ -32,28 +48,28 @@ def main() -> None:
     ap.add_argument("--runs", type=int, default=100)
     ap.add_argument("--repeats", type=int, default=1)
     ap.add_argument("--approaches", default="PT,UAPT,UADT,MDTS,UADT-L,MDTS-L,EKF,UKF")
+    ap.add_argument("--plants", default="water-tank,three-tank")
     args = ap.parse_args()
     names = [a for a in args.approaches.split(",") if a]
-    print(f"{'plant':<11} {'approach':<7} {'wall s':>8} {'run-steps':>11} {'ns/run-step':>12} {'us/run-tick':>12}")
+    print(
+        f"{'plant':<11} {'approach':<7} {'wall s':>8} {'run-steps':>11} {'ns/run-step':>12} "
+        f"{'cpu ns/step':>12} {'us/run-tick':>12} {'ratio':>7}"
+    )
     sc = harness.paper_scenario(plants.preset("paper"))
+    ref: dict[str, float] = {}
     for name in ("MDTS", "BKF"):
         a = approach(name)
         harness.run(sc, a, 2, 0)  # compile
-        wall = _best(lambda a=a: harness.run(sc, a, args.runs, 0), args.repeats)
-        steps = args.runs * sc.n_steps
-        print(
-            f"{'incubator':<11} {name:<7} {wall:8.2f} {steps:11.3g} {1e9 * wall / steps:12.1f} {1e6 * wall / (args.runs * sc.n_ticks):12.1f}"
-        )
-    for plant in ("water-tank", "three-tank"):
+        wall, cpu = _best(lambda a=a: harness.run(sc, a, args.runs, 0), args.repeats)
+        ref[name] = _row("incubator", name, wall, cpu, args.runs * sc.n_steps, args.runs * sc.n_ticks, None)
+    for plant in [p for p in args.plants.split(",") if p]:
         msc = model_loop.default_scenario(plants.plant_model(plant))
         for name in names:
             a = approach(name)
             model_loop.run(msc, a, 2, 0)  # compile
-            wall = _best(lambda a=a: model_loop.run(msc, a, args.runs, 0), args.repeats)
-            steps = args.runs * msc.n_steps
-            print(
-                f"{plant:<11} {name:<7} {wall:8.2f} {steps:11.3g} {1e9 * wall / steps:12.1f} {1e6 * wall / (args.runs * msc.n_ticks):12.1f}"
-            )
+            wall, cpu = _best(lambda a=a: model_loop.run(msc, a, args.runs, 0), args.repeats)
+            against = ref["MDTS"] if a.code is not None else ref["BKF"]
+            _row(plant, name, wall, cpu, args.runs * msc.n_steps, args.runs * msc.n_ticks, against)
 
 
 if __name__ == "__main__":

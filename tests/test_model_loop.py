@@ -132,3 +132,94 @@ def test_compiled_paper_loop_equals_the_stepwise_loop(make, code_name: str) -> N
     slow = ml.run_model(sc, a.name, a.code, None, np.arange(3), 3, det, a.uncertainty_aware, stepwise=True)
     for f in ("true_t", "perceived_t", "perceived_sigma", "command", "syncs", "model_t", "alarm_tick", "reading"):
         assert np.allclose(getattr(fast, f), getattr(slow, f), rtol=1e-12, atol=1e-12, equal_nan=True), f
+
+
+_FIELDS = (
+    "true_t",
+    "perceived_t",
+    "perceived_sigma",
+    "command",
+    "syncs",
+    "model_t",
+    "sigma_model",
+    "sigma_fused",
+    "alarm_tick",
+    "reading",
+    "final_twin_sigma",
+)
+
+
+@pytest.mark.parametrize("code_name", ["PT", "UADT", "MDTS"])
+def test_specialised_kernel_equals_the_cfunc_kernel_bit_for_bit(code_name: str) -> None:
+    from twinbench.detectors import base as detectors
+
+    sc = _short(tanks.water_tank, 20.0, fault="clogged-drain", fault_start_s=10.0)
+    assert ml.specialised_kernel(sc.model) is not None
+    a = approach(code_name)
+    det = detectors.detector("nis") if a.uses_twin else None
+    runs = np.arange(11)  # a full block of 8 and a part block
+    fast = ml.run_model(sc, a.name, a.code, None, runs, 5, det, a.uncertainty_aware)
+    generic = ml.run_model(sc, a.name, a.code, None, runs, 5, det, a.uncertainty_aware, specialised=False)
+    for f in _FIELDS:
+        assert np.array_equal(getattr(fast, f), getattr(generic, f), equal_nan=True), f
+    assert code_name != "MDTS" or fast.syncs.sum() > 0
+
+
+def test_a_plant_without_importable_functions_runs_the_generic_kernel() -> None:
+    from twinbench.core.arith import u_scale, u_sub
+    from twinbench.system.model import derivative, derivative_ureal
+
+    @derivative
+    def f(x, c, th, out):  # type: ignore[no-untyped-def]
+        out[0] = th[0] - th[2] * x[0] * c - th[3] * x[0]
+
+    @derivative_ureal
+    def fu(xm, xs, c, tm, ts, om, os):  # type: ignore[no-untyped-def]
+        dx, du = u_scale(xm[0], xs[0], c / 9.0)
+        om[0], os[0] = u_sub(tm[0], ts[0], dx, du)
+
+    m = dataclasses.replace(tanks.water_tank(), derivative=f, derivative_ureal=fu)
+    assert ml.specialised_kernel(m) is None
+    sc = ml.ModelScenario(m, 5.0, m.reliability_limit)
+    a = approach("MDTS")
+    fast = ml.run_model(sc, a.name, a.code, None, np.arange(3), 1, None, False)
+    slow = ml.run_model(sc, a.name, a.code, None, np.arange(3), 1, None, False, stepwise=True)
+    for name in ("true_t", "perceived_t", "perceived_sigma", "syncs"):
+        assert np.allclose(getattr(fast, name), getattr(slow, name), rtol=1e-12, atol=1e-12), name
+
+
+_PLANT = """
+from twinbench.core.arith import u_scale
+from twinbench.system.model import derivative, derivative_ureal
+
+
+@derivative
+def f(x, c, th, out):
+    out[0] = th[0] * c - {k} * x[0]
+
+
+@derivative_ureal
+def fu(xm, xs, c, tm, ts, om, os):
+    om[0], os[0] = u_scale(tm[0], ts[0], c)
+"""
+
+
+def test_the_generated_module_is_keyed_by_the_plant_source(tmp_path, monkeypatch) -> None:  # type: ignore[no-untyped-def]
+    import importlib
+    import sys
+
+    monkeypatch.setenv("TWINBENCH_CACHE_DIR", str(tmp_path / "cache"))
+    monkeypatch.syspath_prepend(str(tmp_path))
+    files = []
+    for i, k in enumerate(("0.1", "0.2")):
+        (tmp_path / f"plant_src_{i}.py").write_text(_PLANT.format(k=k), encoding="utf-8")
+        mod = importlib.import_module(f"plant_src_{i}")
+        m = dataclasses.replace(tanks.water_tank(), derivative=mod.f, derivative_ureal=mod.fu)
+        kernel = ml.specialised_kernel(m)
+        assert kernel is not None and ml.specialised_kernel(m) is kernel  # loaded once per process
+        files.append(sys.modules[kernel.__module__].__file__)
+        sys.modules.pop(f"plant_src_{i}")
+    generated = sorted((tmp_path / "cache" / "kernels").glob("paper_*.py"))
+    assert len(generated) == 2 and sorted(files) == [str(p) for p in generated]
+    text = generated[0].read_text(encoding="utf-8")
+    assert "from plant_src_" in text and "import f as _f_cfunc" in text and "import fu as _fu_cfunc" in text

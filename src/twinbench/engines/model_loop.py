@@ -285,6 +285,7 @@ def _rhs_ureal(fu, xm, xs, c, tm, ts, dm, ds, j, mr, sr, pr, ur, omr, osr):  # t
 def _rhs_impl(f, x, c, th, d, j, xr, tr, dr):  # type: ignore[no-untyped-def]
     """A cfunc takes contiguous rows: column j copied in and out (a generated module replaces
     this with a direct, inlined call on the column views: :func:`specialised_kernel`)."""
+
     def copied(f, x, c, th, d, j, xr, tr, dr):  # type: ignore[no-untyped-def]
         nx, nth = x.shape[0], th.shape[0]
         for i in range(nx):
@@ -301,6 +302,7 @@ def _rhs_impl(f, x, c, th, d, j, xr, tr, dr):  # type: ignore[no-untyped-def]
 @overload(_rhs_ureal, inline="always")
 def _rhs_ureal_impl(fu, xm, xs, c, tm, ts, dm, ds, j, mr, sr, pr, ur, omr, osr):  # type: ignore[no-untyped-def]
     """As :func:`_rhs_impl`, for the UReal right-hand side."""
+
     def copied(fu, xm, xs, c, tm, ts, dm, ds, j, mr, sr, pr, ur, omr, osr):  # type: ignore[no-untyped-def]
         nx, nth = xm.shape[0], tm.shape[0]
         for i in range(nx):
