@@ -605,8 +605,9 @@ def _importable(fn: object) -> tuple[str, str] | None:
     return (mod, name) if getattr(sys.modules.get(mod), name, None) is fn else None
 
 
-_SPECIALISED: dict[tuple[int, int], object] = {}
-"""Memo of :func:`specialised_kernel` per (derivative, derivative_ureal) (the loaded kernels)."""
+_SPECIALISED: dict[tuple[int, int], tuple[object, object, object | None]] = {}
+"""Memo of :func:`specialised_kernel`: (id, id) of (derivative, derivative_ureal) -> (derivative,
+derivative_ureal, kernel); holding the functions keeps their ids from being reused."""
 
 
 def specialised_kernel(m: PlantModel) -> object | None:
@@ -622,10 +623,9 @@ def specialised_kernel(m: PlantModel) -> object | None:
     import it gives None.
     """
     memo = (id(m.derivative), id(m.derivative_ureal))
-    if memo in _SPECIALISED:
-        return _SPECIALISED[memo]
-    _SPECIALISED[memo] = kernel = _load_specialised(m)
-    return kernel
+    if memo not in _SPECIALISED:
+        _SPECIALISED[memo] = (m.derivative, m.derivative_ureal, _load_specialised(m))
+    return _SPECIALISED[memo][2]
 
 
 def _load_specialised(m: PlantModel) -> object | None:
