@@ -148,10 +148,12 @@ def test_truth_is_forward_euler_under_the_recorded_commands():
     assert np.allclose(tr.true_t[0], expected, rtol=1e-12, atol=1e-12)
 
 
-def test_blocked_and_parallel_truth_equal_the_per_run_loop_bit_for_bit() -> None:
-    """advance_truth's blocked (interleaved) and threaded kernels = the per-run reference loop,
-    across parameter changes (two at the same step, one inside the interval, one before it)."""
+def test_blocked_and_threaded_truth_equal_the_per_run_loop_bit_for_bit() -> None:
+    """advance_truth's blocked (interleaved) kernel, on one thread and split over two or three
+    (uneven shares), = the per-run reference loop, across parameter changes (two at the same step,
+    one inside the interval, one before it)."""
     from twinbench.engines import lockstep as ls
+    from twinbench.engines.threads import run_split
 
     rng = np.random.default_rng(0)
     n = 19
@@ -160,10 +162,20 @@ def test_blocked_and_parallel_truth_equal_the_per_run_loop_bit_for_bit() -> None
     cp = truth[:, None, :] * (1 + 0.2 * rng.random((n, 4, 6)))
     x0 = 21.0 + rng.random((n, 2))
     heat = rng.integers(0, 2, n).astype(float)
+    n_blocks = (n + ls.BLOCK - 1) // ls.BLOCK
     for k0 in (0, 1, 301, 399, 400, 601, 1000):
         ref = x0.copy()
         ls._advance_truth_serial(ref, heat, truth, cs, cp, k0, 300, 21.0, 1e-3)
-        for kernel in (ls._advance_truth_blocked, ls._advance_truth_parallel):
+        for threads in (1, 2, 3):
             x = x0.copy()
-            kernel(x, heat, truth, cs, cp, k0, 300, 21.0, 1e-3)
-            assert np.array_equal(x, ref), (kernel, k0)
+            run_split(
+                n_blocks,
+                threads,
+                lambda b0, b1, x=x, k0=k0: ls._advance_truth_blocks(
+                    b0, b1, x, heat, truth, cs, cp, k0, 300, 21.0, 1e-3
+                ),
+            )
+            assert np.array_equal(x, ref), (threads, k0)
+        x = x0.copy()
+        ls.advance_truth(x, heat, truth, cs, cp, k0, 300, 21.0, 1e-3)
+        assert np.array_equal(x, ref), k0

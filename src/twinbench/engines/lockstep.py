@@ -36,6 +36,7 @@ from numba import njit, prange
 
 from twinbench.core.arith import fuse, sensor_fault, sensor_read, switch, u_add, u_div, u_mul, u_scale, u_sub
 from twinbench.detectors.base import detector_tick
+from twinbench.engines.threads import run_split
 
 GT, PT, UAPT, UADT, MDTS = 0, 1, 2, 3, 4
 """Approach codes understood by :func:`run_lockstep`."""
@@ -243,8 +244,10 @@ def _advance_block(
         x[r0 + j, 1] = th[j]
 
 
-@njit(cache=True, error_model="numpy")
-def _advance_truth_blocked(
+@njit(cache=True, nogil=True, error_model="numpy")
+def _advance_truth_blocks(
+    b0: int,
+    b1: int,
     x: np.ndarray,
     heat: np.ndarray,
     truth: np.ndarray,
@@ -255,28 +258,10 @@ def _advance_truth_blocked(
     t_room: float,
     dt: float,
 ) -> None:
+    """Blocks b0 .. b1 - 1 (runs b·BLOCK .. (b + 1)·BLOCK - 1) of :func:`advance_truth`, without the
+    GIL (one thread's share); each block is :func:`_advance_block`."""
     n = x.shape[0]
-    for blk in range((n + BLOCK - 1) // BLOCK):
-        r0 = blk * BLOCK
-        _advance_block(
-            x, heat, truth, change_steps, change_params, k0, n_steps, t_room, dt, r0, min(r0 + BLOCK, n) - r0
-        )
-
-
-@njit(parallel=True, cache=True, error_model="numpy")
-def _advance_truth_parallel(
-    x: np.ndarray,
-    heat: np.ndarray,
-    truth: np.ndarray,
-    change_steps: np.ndarray,
-    change_params: np.ndarray,
-    k0: int,
-    n_steps: int,
-    t_room: float,
-    dt: float,
-) -> None:
-    n = x.shape[0]
-    for blk in prange((n + BLOCK - 1) // BLOCK):
+    for blk in range(b0, b1):
         r0 = blk * BLOCK
         _advance_block(
             x, heat, truth, change_steps, change_params, k0, n_steps, t_room, dt, r0, min(r0 + BLOCK, n) - r0
@@ -307,10 +292,18 @@ def advance_truth(
     ``x`` (n_runs, 2) = [T, Th]; ``heat`` (n_runs,) in {0, 1}; ``truth`` (n_runs, 6) parameters
     before any fault; from step ``change_steps[c]`` on the parameters are ``change_params[r, c]``.
     Bit-identical to the truth inside :func:`run_lockstep` (same function, same order), and the
-    same whether it runs on one thread or several (runs are independent).
+    same whether it runs on one thread or several (runs are independent): above
+    :data:`PARALLEL_MIN_RUN_STEPS` the blocks are split over :func:`~twinbench.engines.threads.default_threads`
+    threads (:func:`~twinbench.engines.threads.run_split`).
     """
-    kernel = _advance_truth_parallel if x.shape[0] * n_steps >= PARALLEL_MIN_RUN_STEPS else _advance_truth_blocked
-    kernel(x, heat, truth, change_steps, change_params, k0, n_steps, t_room, dt)
+    n_blocks = (x.shape[0] + BLOCK - 1) // BLOCK
+    run_split(
+        n_blocks,
+        None if x.shape[0] * n_steps >= PARALLEL_MIN_RUN_STEPS else 1,
+        lambda b0, b1: _advance_truth_blocks(
+            b0, b1, x, heat, truth, change_steps, change_params, k0, n_steps, t_room, dt
+        ),
+    )
 
 
 class TruePlant(NamedTuple):
@@ -580,7 +573,7 @@ def _tick_run(
 
 
 @njit(cache=True, error_model="numpy")
-def _run_block(
+def _run_block_reference(
     r0: int,
     nb: int,
     plant: TruePlant,
@@ -652,22 +645,231 @@ def _run_block(
         out.events_used[r] = b.events[j]
 
 
+# rows of a block's state array (:func:`_new_lanes`): one (N_ROWS, LANES) array, so the hot loop
+# reads and writes one base pointer at constant offsets (no aliasing for LLVM to check at run time)
+_TT, _TH, _MT, _MTH, _ST, _STH, _HEAT = 0, 1, 2, 3, 4, 5, 6
+_TRUTH = 7
+"""Rows 7..11: 1/C_air, G_box, 1/C_heater, G_heater, P_on of the true plant now."""
+_TWIN = 12
+"""Rows 12..21: the twin's :class:`TwinParams`."""
+_N_ROWS = 22
+
+LANES = 16
+"""Runs advanced together in the hot loop of :func:`_run_lanes` (a compile-time constant: four
+AVX2 vectors of doubles; a block of fewer runs is padded with copies of its first run, whose
+results are discarded)."""
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _new_lanes(r0: int, nb: int, plant: TruePlant, twin: PaperTwin) -> tuple[np.ndarray, _Block]:
+    """A block's state: the (N_ROWS, LANES) array of the hot loop and the :class:`_Block` of the
+    tick work, whose float members are views of its rows. Lanes nb .. LANES - 1 copy run r0."""
+    s = np.empty((_N_ROWS, LANES))
+    s[_HEAT] = 0.0
+    b = _Block(
+        s[_TT],
+        s[_TH],
+        s[_MT],
+        s[_MTH],
+        s[_ST],
+        s[_STH],
+        s[_HEAT],
+        np.zeros(LANES, dtype=np.bool_),
+        np.zeros(LANES, dtype=np.int64),
+        np.full(LANES, np.nan),
+        np.zeros(LANES, dtype=np.int64),
+        np.zeros(LANES),
+        np.zeros(LANES),
+        np.zeros(LANES, dtype=np.bool_),
+        s[_TRUTH : _TRUTH + 5],
+        s[_TWIN : _TWIN + 10],
+    )
+    for j in range(LANES):
+        r = r0 + j if j < nb else r0
+        s[_TT, j] = plant.x0[r, 0]
+        s[_TH, j] = plant.x0[r, 1]
+        _set_truth(b.truth, j, plant.params[r])
+        s[_MT, j] = twin.x0[r, 0]
+        s[_MTH, j] = twin.x0[r, 1]
+        s[_ST, j] = twin.s0[r, 0]
+        s[_STH, j] = twin.s0[r, 1]
+        tp = twin_params(twin.mean[r], twin.sigma[r])
+        for i in range(10):
+            s[_TWIN + i, j] = tp[i]
+    return s, b
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _lanes_step(s: np.ndarray, twin_on: bool, same_object: bool, t_room: float, dt: float, ne: float) -> None:
+    """Steps 1-2 of the module docstring for every lane: the true plant's Euler step, then the
+    twin's (same functions and operation order as :func:`_run_block_reference`)."""
+    if twin_on:
+        for j in range(LANES):
+            s[_TT, j], s[_TH, j] = _truth_step(
+                s[_TT, j],
+                s[_TH, j],
+                s[_HEAT, j],
+                s[_TRUTH, j],
+                s[_TRUTH + 1, j],
+                s[_TRUTH + 2, j],
+                s[_TRUTH + 3, j],
+                s[_TRUTH + 4, j],
+                t_room,
+                dt,
+            )
+            s[_MT, j], s[_ST, j], s[_MTH, j], s[_STH, j] = twin_step_paper(
+                s[_HEAT, j],
+                s[_MT, j],
+                s[_ST, j],
+                s[_MTH, j],
+                s[_STH, j],
+                TwinParams(
+                    s[_TWIN, j],
+                    s[_TWIN + 1, j],
+                    s[_TWIN + 2, j],
+                    s[_TWIN + 3, j],
+                    s[_TWIN + 4, j],
+                    s[_TWIN + 5, j],
+                    s[_TWIN + 6, j],
+                    s[_TWIN + 7, j],
+                    s[_TWIN + 8, j],
+                    s[_TWIN + 9, j],
+                ),
+                t_room,
+                dt,
+                ne,
+                same_object,
+            )
+    else:
+        for j in range(LANES):
+            s[_TT, j], s[_TH, j] = _truth_step(
+                s[_TT, j],
+                s[_TH, j],
+                s[_HEAT, j],
+                s[_TRUTH, j],
+                s[_TRUTH + 1, j],
+                s[_TRUTH + 2, j],
+                s[_TRUTH + 3, j],
+                s[_TRUTH + 4, j],
+                t_room,
+                dt,
+            )
+
+
+@njit(cache=True, error_model="numpy")
+def _run_block(
+    r0: int,
+    nb: int,
+    plant: TruePlant,
+    twin: PaperTwin,
+    loop: LoopSpec,
+    sensor: SensorSpec,
+    det: DetectorSpec,
+    out: LockstepOut,
+) -> None:
+    """Runs r0 .. r0 + nb - 1 (nb <= :data:`LANES`) of :func:`run_lockstep`: steps 0-2 for every
+    lane, then the per-run tick work only on ticks and MDTS resets, for the real runs only."""
+    approach = loop.approach
+    twin_on = approach == UADT or approach == MDTS
+    n_changes = plant.change_steps.shape[0]
+    t_room, dt, ne, limit, spt = (
+        plant.t_room,
+        loop.dt,
+        twin.numerical_error,
+        loop.reliability_limit,
+        loop.steps_per_tick,
+    )
+    s, b = _new_lanes(r0, nb, plant, twin)
+    tr = b.truth
+    for j in range(nb):
+        out.alarm_tick[r0 + j] = -1
+    c = 0
+    first_shared = twin.shared_initial
+    for k in range(loop.n_steps):
+        # 0. faults of the true plant scheduled for this step
+        if c < n_changes and k >= plant.change_steps[c]:
+            for j in range(LANES):
+                _set_truth(tr, j, plant.change_params[r0 + j if j < nb else r0, c])
+            c += 1
+        # 1-2. true plant and twin, one Euler step each (same_object only at the very first step)
+        if first_shared and k == 0:
+            _lanes_step(s, twin_on, True, t_room, dt, ne)
+        else:
+            _lanes_step(s, twin_on, False, t_room, dt, ne)
+        # 3. control tick (and MDTS resets): skip the per-run work on the other steps
+        tick = k % spt == 0
+        if not tick:
+            if approach != MDTS:
+                continue
+            over = False
+            for j in range(nb):
+                over |= s[_ST, j] > limit
+            if not over:
+                continue
+        n = k // spt
+        for j in range(nb):
+            mitigating = approach == MDTS and not b.alarmed[j]
+            reset = mitigating and s[_ST, j] > limit
+            if tick or reset:
+                _tick_run(j, r0 + j, k, n, tick, mitigating, reset, twin_on, b, loop, sensor, det, out)
+    for j in range(nb):
+        r = r0 + j
+        out.final_sigma[r, 0] = s[_ST, j] if twin_on else np.nan
+        out.final_sigma[r, 1] = s[_STH, j] if twin_on else np.nan
+        out.events_used[r] = b.events[j]
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def run_lockstep_blocks(
+    b0: int,
+    b1: int,
+    plant: TruePlant,
+    twin: PaperTwin,
+    loop: LoopSpec,
+    sensor: SensorSpec,
+    det: DetectorSpec,
+    out: LockstepOut,
+) -> None:
+    """Blocks b0 .. b1 - 1 (runs b·LANES .. (b + 1)·LANES - 1) of :func:`run_lockstep`, without the GIL."""
+    n_runs = plant.params.shape[0]
+    for blk in range(b0, b1):
+        r0 = blk * LANES
+        _run_block(r0, min(r0 + LANES, n_runs) - r0, plant, twin, loop, sensor, det, out)
+
+
 @njit(parallel=True, cache=True, error_model="numpy")
-def run_lockstep(
+def run_lockstep_reference(
     plant: TruePlant, twin: PaperTwin, loop: LoopSpec, sensor: SensorSpec, det: DetectorSpec, out: LockstepOut
 ) -> None:
-    """Run ``loop.n_steps`` Euler steps of one approach for every run (see the module docstring).
-
-    Runs may differ in every per-run array; blocks of :data:`BLOCK` runs advance together in the
-    inner loop and blocks run in parallel. The sensor is read at every tick whatever the approach
-    (``out.reading``: an approach that ignores it still has a sensor, which detectors may watch);
-    ``out.model_t`` is the twin's mean. ``out.events_used[r]`` > n_events means the event pool ran
-    out (the caller redraws a larger one).
-    """
+    """The previous kernel (blocks of :data:`BLOCK` runs of :func:`_run_block_reference` over
+    ``prange``), kept as the reference :func:`run_lockstep` is tested and benchmarked against."""
     n_runs = plant.params.shape[0]
     n_blocks = (n_runs + BLOCK - 1) // BLOCK
     # the block is a separate function: stores through NamedTuple members directly in a prange
     # body are dropped by numba 0.68 (numba/numba#7135)
     for blk in prange(n_blocks):
         r0 = blk * BLOCK
-        _run_block(r0, min(r0 + BLOCK, n_runs) - r0, plant, twin, loop, sensor, det, out)
+        _run_block_reference(r0, min(r0 + BLOCK, n_runs) - r0, plant, twin, loop, sensor, det, out)
+
+
+def run_lockstep(
+    plant: TruePlant,
+    twin: PaperTwin,
+    loop: LoopSpec,
+    sensor: SensorSpec,
+    det: DetectorSpec,
+    out: LockstepOut,
+    threads: int | None = None,
+) -> None:
+    """Run ``loop.n_steps`` Euler steps of one approach for every run (see the module docstring).
+
+    Runs may differ in every per-run array; blocks of :data:`LANES` runs advance together in the
+    hot loop (:func:`run_lockstep_blocks`), and the blocks are split into ``threads`` contiguous
+    shares run on a thread pool (default: :func:`twinbench.engines.threads.default_threads`).
+    Runs are independent, so the numbers are the same bits whatever the split. The sensor is read
+    at every tick whatever the approach (``out.reading``: an approach that ignores it still has a
+    sensor, which detectors may watch); ``out.model_t`` is the twin's mean. ``out.events_used[r]``
+    > n_events means the event pool ran out (the caller redraws a larger one).
+    """
+    n_blocks = (plant.params.shape[0] + LANES - 1) // LANES
+    run_split(n_blocks, threads, lambda b0, b1: run_lockstep_blocks(b0, b1, plant, twin, loop, sensor, det, out))
