@@ -424,7 +424,7 @@ class _Block(NamedTuple):
     """(10, nb): the twin's :class:`TwinParams`."""
 
 
-@njit(cache=True, inline="always", error_model="numpy")
+@njit(cache=True, error_model="numpy")
 def _new_block(r0: int, nb: int, plant: TruePlant, twin: PaperTwin) -> _Block:
     """Allocate a block and load its runs' initial states and parameters."""
     b = _Block(
@@ -472,7 +472,7 @@ def _twin_of(tw: np.ndarray, j: int) -> TwinParams:
     )
 
 
-@njit(cache=True, inline="always", error_model="numpy")
+@njit(cache=True, error_model="numpy")
 def _measure(j: int, r: int, k: int, n: int, tick: bool, b: _Block, sensor: SensorSpec) -> tuple[float, float]:
     """The reading of run r at step k (tick n, or a between-tick reset) after the sensor faults,
     and the mean sensor error (the reference reuses it for its heater "reading")."""
@@ -493,7 +493,7 @@ def _measure(j: int, r: int, k: int, n: int, tick: bool, b: _Block, sensor: Sens
     return reading, err
 
 
-@njit(cache=True, inline="always", error_model="numpy")
+@njit(cache=True, error_model="numpy")
 def _tick_run(
     j: int,
     r: int,
@@ -653,6 +653,7 @@ _TRUTH = 7
 _TWIN = 12
 """Rows 12..21: the twin's :class:`TwinParams`."""
 _N_ROWS = 22
+"""Rows of the hot loop; three more hold the tick work's floats (last reading, CUSUM sums)."""
 
 LANES = 16
 """Runs advanced together in the hot loop of :func:`_run_lanes` (a compile-time constant: four
@@ -660,12 +661,15 @@ AVX2 vectors of doubles; a block of fewer runs is padded with copies of its firs
 results are discarded)."""
 
 
-@njit(cache=True, inline="always", error_model="numpy")
+@njit(cache=True, error_model="numpy")
 def _new_lanes(r0: int, nb: int, plant: TruePlant, twin: PaperTwin) -> tuple[np.ndarray, _Block]:
     """A block's state: the (N_ROWS, LANES) array of the hot loop and the :class:`_Block` of the
-    tick work, whose float members are views of its rows. Lanes nb .. LANES - 1 copy run r0."""
-    s = np.empty((_N_ROWS, LANES))
-    s[_HEAT] = 0.0
+    tick work, whose members are views of its rows and of two small arrays (integers, flags).
+    Lanes nb .. LANES - 1 copy run r0."""
+    s = np.zeros((_N_ROWS + 3, LANES))
+    s[_N_ROWS] = np.nan  # last reading: none yet
+    counts = np.zeros((2, LANES), dtype=np.int64)
+    flags = np.zeros((2, LANES), dtype=np.bool_)
     b = _Block(
         s[_TT],
         s[_TH],
@@ -674,13 +678,13 @@ def _new_lanes(r0: int, nb: int, plant: TruePlant, twin: PaperTwin) -> tuple[np.
         s[_ST],
         s[_STH],
         s[_HEAT],
-        np.zeros(LANES, dtype=np.bool_),
-        np.zeros(LANES, dtype=np.int64),
-        np.full(LANES, np.nan),
-        np.zeros(LANES, dtype=np.int64),
-        np.zeros(LANES),
-        np.zeros(LANES),
-        np.zeros(LANES, dtype=np.bool_),
+        flags[0],
+        counts[0],
+        s[_N_ROWS],
+        counts[1],
+        s[_N_ROWS + 1],
+        s[_N_ROWS + 2],
+        flags[1],
         s[_TRUTH : _TRUTH + 5],
         s[_TWIN : _TWIN + 10],
     )
@@ -688,7 +692,7 @@ def _new_lanes(r0: int, nb: int, plant: TruePlant, twin: PaperTwin) -> tuple[np.
         r = r0 + j if j < nb else r0
         s[_TT, j] = plant.x0[r, 0]
         s[_TH, j] = plant.x0[r, 1]
-        _set_truth(b.truth, j, plant.params[r])
+        _set_truth(s[_TRUTH : _TRUTH + 5], j, plant.params[r])
         s[_MT, j] = twin.x0[r, 0]
         s[_MTH, j] = twin.x0[r, 1]
         s[_ST, j] = twin.s0[r, 0]
@@ -792,10 +796,7 @@ def _run_block(
                 _set_truth(tr, j, plant.change_params[r0 + j if j < nb else r0, c])
             c += 1
         # 1-2. true plant and twin, one Euler step each (same_object only at the very first step)
-        if first_shared and k == 0:
-            _lanes_step(s, twin_on, True, t_room, dt, ne)
-        else:
-            _lanes_step(s, twin_on, False, t_room, dt, ne)
+        _lanes_step(s, twin_on, first_shared and k == 0, t_room, dt, ne)
         # 3. control tick (and MDTS resets): skip the per-run work on the other steps
         tick = k % spt == 0
         if not tick:
