@@ -319,3 +319,16 @@ def test_cost_rows_and_folder(tmp_path) -> None:  # type: ignore[no-untyped-def]
     from twinbench.output import figures
 
     assert figures.tradeoff_cost_figure(rows, tmp_path).exists()
+
+
+def test_cost_timing_inside_the_closed_loop_keeps_the_trace() -> None:
+    """The cost rows' closed loop with the filter's steps timed (TimedSteps) = harness.run, bit for
+    bit, for a plain and a random-drawing (init_random) estimator; the filter's time is > 0 and at
+    most the closed loop's."""
+    from twinbench.studies import tradeoff as to
+
+    sc = dataclasses.replace(harness.paper_scenario(plants.paper(), 30.0), numerical_error=False)
+    for name in ("BKF", "PF", "MDTS-L"):
+        tr, closed, wall = to._closed_loop_timed(sc, APPROACHES[name], 3, 4)
+        assert _same(tr, harness.run(sc, APPROACHES[name], 3, 4)), name
+        assert 0.0 < wall <= closed, name

@@ -50,7 +50,7 @@ from twinbench.core import limits as work_limits
 from twinbench.core.errors import TwinbenchError
 from twinbench.engines import harness
 from twinbench.engines.harness import Scenario, Trace
-from twinbench.estimators.approaches import APPROACHES
+from twinbench.estimators.approaches import APPROACHES, Approach
 from twinbench.output import progress as console
 from twinbench.output import results
 from twinbench.studies import base
@@ -344,9 +344,55 @@ def filter_wall_s(est: object, trace: Trace, period_s: float, room_c: float, see
     return time.perf_counter() - t0
 
 
+class TimedSteps:
+    """A per-tick estimator whose ``step`` calls are timed: every other attribute is the wrapped
+    estimator's; ``seconds`` is the wall time spent in ``step`` so far. The closed loop then gives
+    :func:`filter_wall_s`'s figure (the filter alone, on the closed loop's readings and held
+    commands) without replaying the filter a second time."""
+
+    def __init__(self, est: object) -> None:
+        self.wrapped = est
+        self.seconds = 0.0
+
+    def __getattr__(self, name: str) -> object:
+        return getattr(self.wrapped, name)
+
+    def step(self, state: object, reading: np.ndarray, inputs: object, interval_s: float) -> object:
+        t0 = time.perf_counter()
+        out = self.wrapped.step(state, reading, inputs, interval_s)  # type: ignore[attr-defined]
+        self.seconds += time.perf_counter() - t0
+        return out
+
+
+def _closed_loop_timed(scenario: Scenario, a: Approach, runs: int, seed: int) -> tuple[Trace, float, float]:
+    """(trace, closed-loop wall s, wall s in the filter's step) of ``a`` over runs 0 .. runs - 1.
+
+    A built-in per-tick estimator is timed inside the closed loop (:class:`TimedSteps`), after a
+    3-tick warm-up on one run so that no compilation or cache load falls inside the timing; a
+    plug-in estimator is replayed (:func:`filter_wall_s`). The trace is
+    :func:`twinbench.engines.harness.run`'s, bit for bit (the wrapper only times the calls)."""
+    from twinbench.estimators.base import PluginEstimator
+
+    est = a.make_estimator(scenario)  # a lock-step approach has none: a one-line error
+    if isinstance(est, PluginEstimator):
+        t0 = time.perf_counter()
+        tr = harness.run(scenario, a, runs, seed)
+        closed = time.perf_counter() - t0
+        wall = filter_wall_s(est, tr, float(scenario.plant.control_period_s), float(scenario.plant.t_room_c), seed)
+        return tr, closed, wall
+    period = float(scenario.plant.control_period_s)
+    harness.run_tick(dataclasses.replace(scenario, duration_s=2.0 * period), est, np.arange(1), seed)
+    timed = TimedSteps(est)
+    t0 = time.perf_counter()
+    tr = harness.run_tick(scenario, timed, np.arange(harness.check_runs(runs)), seed)  # type: ignore[arg-type]
+    closed = time.perf_counter() - t0
+    return (tr if tr.approach == a.name else dataclasses.replace(tr, approach=a.name)), closed, timed.seconds
+
+
 def run_cost(scenario: Scenario, runs: int, seed: int, progress: ProgressFn | None = None) -> list[dict[str, object]]:
     """Rows of ``cost.csv``: each of :data:`COST_APPROACHES` (registered) in the closed loop, its
-    error figures and its wall times (see :data:`COST_COLUMNS`)."""
+    error figures and its wall times (see :data:`COST_COLUMNS`; the filter's time is measured in
+    that closed loop, :func:`_closed_loop_timed`)."""
     rows: list[dict[str, object]] = []
     nt = scenario.n_ticks
     for name in COST_APPROACHES:
@@ -354,14 +400,8 @@ def run_cost(scenario: Scenario, runs: int, seed: int, progress: ProgressFn | No
             continue
         if progress is not None:
             progress(f"cost: {name}, {runs} runs")
-        a = APPROACHES[name]
-        t0 = time.perf_counter()
-        tr = harness.run(scenario, a, runs, seed)
-        closed = time.perf_counter() - t0
+        tr, closed, wall = _closed_loop_timed(scenario, APPROACHES[name], runs, seed)
         p = point(tr, scenario, "linear", "none", float("nan"), seed)
-        wall = filter_wall_s(
-            a.make_estimator(scenario), tr, float(scenario.plant.control_period_s), float(scenario.plant.t_room_c), seed
-        )
         row: dict[str, object] = {c: getattr(p, c) for c in COST_COLUMNS if hasattr(p, c)}
         row.update({"approach": name, "filter_us_per_run_step": wall / (runs * nt) * 1e6, "closed_loop_s": closed})
         rows.append(row)
