@@ -16,7 +16,9 @@ What it does, as a new user would (issue 16, item 4):
 Prints, per run, the wall time and the CPU time (user + system of the child) — on a machine shared
 with other jobs the CPU time is the steadier figure — and the number of kernels compiled
 (``[cache] data saved`` lines of ``NUMBA_DEBUG_CACHE=1``). Targets: first ≤ 12 s, second ≤ 7 s.
-pip's own time is not counted.
+pip's own time is not counted. With ``--old-tree OLD`` (e.g. a ``git archive main`` of today's
+code) steps 1-3 are repeated for that tree with its own empty cache, after this one,
+and the ratios old/new are printed.
 """
 
 from __future__ import annotations
@@ -64,31 +66,41 @@ def timed_paper(twinbench: Path, cache: Path, out: Path, runs: int) -> tuple[flo
     return wall, cpu, compiled
 
 
+def protocol(tree: Path, work: Path, runs: int, label: str) -> list[tuple[str, float, float, int]]:
+    """Steps 1-3 of the module docstring for one tree under ``work/label``: its result rows."""
+    base = work / label
+    base.mkdir(parents=True, exist_ok=True)
+    cache = base / "cache"
+    for d in ("cache", "out1", "out2", "out3"):
+        if (base / d).exists():
+            shutil.rmtree(base / d)
+    tb_a = fresh_env(base / "venv-a", tree)
+    rows = [
+        (f"{label}: venv A, first run (empty cache)", *timed_paper(tb_a, cache, base / "out1", runs)),
+        (f"{label}: venv A, second run", *timed_paper(tb_a, cache, base / "out2", runs)),
+    ]
+    tb_b = fresh_env(base / "venv-b", tree)
+    rows.append((f"{label}: venv B (new install, same cache)", *timed_paper(tb_b, cache, base / "out3", runs)))
+    return rows
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--tree", type=Path, default=Path(__file__).resolve().parents[1])
+    ap.add_argument("--old-tree", type=Path, default=None, help="another source tree (today's code) to compare")
     ap.add_argument("--workdir", type=Path, default=Path("/tmp/twinbench-cold"))
     ap.add_argument("--runs", type=int, default=100)
     args = ap.parse_args()
     work = args.workdir
     work.mkdir(parents=True, exist_ok=True)
-    cache = work / "cache"
-    if cache.exists():
-        shutil.rmtree(cache)
-    for d in ("out1", "out2", "out3"):
-        if (work / d).exists():
-            shutil.rmtree(work / d)
     print(f"tree {args.tree}; load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores")
-    tb_a = fresh_env(work / "venv-a", args.tree)
-    rows = [
-        ("venv A, first run (empty cache)", *timed_paper(tb_a, cache, work / "out1", args.runs)),
-        ("venv A, second run", *timed_paper(tb_a, cache, work / "out2", args.runs)),
-    ]
-    tb_b = fresh_env(work / "venv-b", args.tree)
-    rows.append(("venv B (new install, same cache), first run", *timed_paper(tb_b, cache, work / "out3", args.runs)))
-    print(f"{'reproduce paper --runs ' + str(args.runs):<46} {'wall s':>7} {'CPU s':>7} {'compiled':>8}")
-    for name, wall, cpu, n in rows:
-        print(f"{name:<46} {wall:7.1f} {cpu:7.1f} {n:8d}")
+    rows = protocol(args.tree, work, args.runs, "new")
+    old = [] if args.old_tree is None else protocol(args.old_tree, work, args.runs, "old")
+    print(f"{'reproduce paper --runs ' + str(args.runs):<52} {'wall s':>7} {'CPU s':>7} {'compiled':>8}")
+    for name, wall, cpu, n in rows + old:
+        print(f"{name:<52} {wall:7.1f} {cpu:7.1f} {n:8d}")
+    for (name, wall, cpu, _), (_, o_wall, o_cpu, _) in zip(rows, old, strict=False):
+        print(f"ratio old/new, {name.split(': ', 1)[1]:<40} {o_wall / wall:5.2f}x wall, {o_cpu / cpu:5.2f}x CPU")
     print(f"load average after: {os.getloadavg()[0]:.1f}")
 
 
