@@ -12,7 +12,8 @@ with this interpreter's twinbench (``python -m twinbench``), kernels already com
 untimed warm-up call each). With ``--old TWINBENCH`` the same commands of another installation
 (today's code) are timed alternately with the new ones in the same session — the machine may be
 shared, so the ratio old/new is the figure to read — and the result folders are compared: every
-CSV byte for byte (``cmp``) and ``summary.json`` with its wall times (``wall_time_s``) removed.
+CSV byte for byte (``cmp``; ``cost.csv`` without its two wall-time columns) and ``summary.json``
+with its wall times (``wall_time_s``) removed.
 Each run prints its wall time and the CPU time of the child (user + system), the steadier figure
 on a loaded machine.
 """
@@ -69,12 +70,26 @@ def _strip(o: object) -> object:
     return o
 
 
+TIMED_CSV = {"cost.csv": ("filter_us_per_run_step", "closed_loop_s")}
+"""CSVs with wall-time columns (compared without them)."""
+
+
+def _untimed(path: Path, timed: tuple[str, ...]) -> list[list[str]]:
+    """The rows of a CSV without its wall-time columns."""
+    rows = [line.split(",") for line in path.read_text().splitlines()]
+    keep = [i for i, c in enumerate(rows[0]) if c not in timed]
+    return [[r[i] for i in keep] for r in rows]
+
+
 def same_tables(a: Path, b: Path) -> list[str]:
     """Data files of ``a`` that differ in ``b`` (CSVs byte for byte, summary.json without wall times)."""
     bad = []
     for f in sorted(a.rglob("*")):
         rel = f.relative_to(a)
-        if f.suffix == ".csv":
+        if f.name in TIMED_CSV:
+            if not (b / rel).exists() or _untimed(f, TIMED_CSV[f.name]) != _untimed(b / rel, TIMED_CSV[f.name]):
+                bad.append(str(rel))
+        elif f.suffix == ".csv":
             if not (b / rel).exists() or not filecmp.cmp(f, b / rel, shallow=False):
                 bad.append(str(rel))
         elif f.name == "summary.json":
