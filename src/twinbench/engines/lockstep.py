@@ -656,9 +656,9 @@ _N_ROWS = 22
 """Rows of the hot loop; three more hold the tick work's floats (last reading, CUSUM sums)."""
 
 LANES = 16
-"""Runs advanced together in the hot loop of :func:`_run_lanes` (a compile-time constant: four
-AVX2 vectors of doubles; a block of fewer runs is padded with copies of its first run, whose
-results are discarded)."""
+"""Runs per block of :func:`_run_block` (a compile-time constant: the block's state is one
+(rows, 16) array, four AVX2 vectors of doubles per quantity). A last block of fewer runs steps
+them padded to whole vectors of 4 with copies of its first run, whose results are discarded."""
 
 
 @njit(cache=True, error_model="numpy")
@@ -704,11 +704,11 @@ def _new_lanes(r0: int, nb: int, plant: TruePlant, twin: PaperTwin) -> tuple[np.
 
 
 @njit(cache=True, inline="always", error_model="numpy")
-def _lanes_step(s: np.ndarray, twin_on: bool, same_object: bool, t_room: float, dt: float, ne: float) -> None:
+def _lanes_step(s: np.ndarray, nl: int, twin_on: bool, same_object: bool, t_room: float, dt: float, ne: float) -> None:
     """Steps 1-2 of the module docstring for every lane: the true plant's Euler step, then the
     twin's (same functions and operation order as :func:`_run_block_reference`)."""
     if twin_on:
-        for j in range(LANES):
+        for j in range(nl):
             s[_TT, j], s[_TH, j] = _truth_step(
                 s[_TT, j],
                 s[_TH, j],
@@ -745,7 +745,7 @@ def _lanes_step(s: np.ndarray, twin_on: bool, same_object: bool, t_room: float, 
                 same_object,
             )
     else:
-        for j in range(LANES):
+        for j in range(nl):
             s[_TT, j], s[_TH, j] = _truth_step(
                 s[_TT, j],
                 s[_TH, j],
@@ -784,6 +784,7 @@ def _run_block(
         loop.steps_per_tick,
     )
     s, b = _new_lanes(r0, nb, plant, twin)
+    nl = min(LANES, (nb + 3) // 4 * 4)  # lanes stepped: the runs, padded to whole AVX2 vectors
     tr = b.truth
     for j in range(nb):
         out.alarm_tick[r0 + j] = -1
@@ -796,7 +797,7 @@ def _run_block(
                 _set_truth(tr, j, plant.change_params[r0 + j if j < nb else r0, c])
             c += 1
         # 1-2. true plant and twin, one Euler step each (same_object only at the very first step)
-        _lanes_step(s, twin_on, first_shared and k == 0, t_room, dt, ne)
+        _lanes_step(s, nl, twin_on, first_shared and k == 0, t_room, dt, ne)
         # 3. control tick (and MDTS resets): skip the per-run work on the other steps
         tick = k % spt == 0
         if not tick:
