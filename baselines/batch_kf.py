@@ -20,8 +20,8 @@ import numpy as np
 from twinbench.baselines import model as mdl
 from twinbench.baselines.model import KFConfig, LinearModel
 from twinbench.core import batchops
-from twinbench.engines.harness import Scenario
 from twinbench.estimators.base import KnownInputs, TickEstimate, heater_of
+from twinbench.system.scenario import Scenario
 
 
 class BatchState(NamedTuple):

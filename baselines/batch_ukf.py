@@ -33,8 +33,8 @@ from twinbench.baselines import model as mdl
 from twinbench.baselines.model import LinearModel
 from twinbench.baselines.ukf import UKFConfig, make_ukf, state_block_mask, ukf_config
 from twinbench.core.arith import expm2_terms, incubator_ab
-from twinbench.engines.harness import Scenario
 from twinbench.estimators.base import KnownInputs, TickEstimate, heater_of
+from twinbench.system.scenario import Scenario
 
 
 class UKFState(NamedTuple):

@@ -37,8 +37,8 @@ from twinbench.baselines import batch_ukf as bu
 from twinbench.baselines.model import LinearModel
 from twinbench.baselines.ukf import UKFConfig, measure, ukf_config, zoh_propagate
 from twinbench.core.errors import TwinbenchError
-from twinbench.engines.harness import Scenario
 from twinbench.estimators.base import KnownInputs, TickEstimate, heater_of
+from twinbench.system.scenario import Scenario
 
 DEFAULT_MEMBERS = 100
 """Ensemble members by default (the issue's benchmark size)."""

@@ -24,8 +24,8 @@ from filterpy.kalman import KalmanFilter
 
 from twinbench.baselines import model as mdl
 from twinbench.baselines.model import KFConfig, LinearModel
-from twinbench.engines.harness import Scenario
 from twinbench.estimators.base import KnownInputs, TickEstimate, heater_of
+from twinbench.system.scenario import Scenario
 
 
 def new_filter(m: LinearModel) -> KalmanFilter:

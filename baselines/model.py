@@ -45,9 +45,9 @@ from scipy.linalg import expm_frechet
 
 from twinbench.core import batchops
 from twinbench.core.errors import require_non_negative, require_positive
-from twinbench.engines.harness import Scenario
 from twinbench.system import plants
 from twinbench.system.plants import IncubatorParams
+from twinbench.system.scenario import Scenario
 
 H = np.array([[1.0, 0.0]])
 """Measurement matrix: the box sensor reads T."""

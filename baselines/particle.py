@@ -43,8 +43,8 @@ from twinbench.baselines.ensemble import NormalStreams, check_count, factor
 from twinbench.baselines.model import LinearModel
 from twinbench.baselines.ukf import UKFConfig, ukf_config
 from twinbench.core.errors import TwinbenchError, require_non_negative
-from twinbench.engines.harness import Scenario
 from twinbench.estimators.base import KnownInputs, TickEstimate, heater_of
+from twinbench.system.scenario import Scenario
 
 DEFAULT_PARTICLES = 100
 """Particles by default (the issue's benchmark size)."""

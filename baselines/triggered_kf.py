@@ -49,8 +49,8 @@ from twinbench.baselines import batch_kf
 from twinbench.baselines.batch_kf import BatchKF
 from twinbench.baselines.model import KFConfig
 from twinbench.core.errors import TwinbenchError
-from twinbench.engines.harness import Scenario
 from twinbench.estimators.base import KnownInputs, TickEstimate, heater_of
+from twinbench.system.scenario import Scenario
 
 TRIGGERED: tuple[str, ...] = ("VKF", "IKF", "PKF")
 """Names of the triggered filters (approaches.APPROACHES keys)."""
@@ -115,7 +115,7 @@ class IKFConfig:
 
     delta_c: float = 0.5
     """°C. Default 0.5 °C: the DS18S20's stated accuracy, ±0.5 °C (Maxim datasheet; the
-    sensor half-width of :func:`twinbench.engines.harness.paper_scenario`), ≈ 2.4 σ_reading of the pair."""
+    sensor half-width of :func:`twinbench.system.scenario.paper_scenario`), ≈ 2.4 σ_reading of the pair."""
     no_news_update: bool = False
     """True: apply Wu et al.'s variance correction (T3) at ticks without a trigger (default off:
     the plain send-on-delta filter)."""

@@ -26,9 +26,9 @@ from twinbench.baselines import model as mdl
 from twinbench.baselines.model import KFConfig, LinearModel
 from twinbench.core.arith import expm2_terms, incubator_ab
 from twinbench.core.errors import require_non_negative, require_positive
-from twinbench.engines.harness import Scenario
 from twinbench.estimators.base import KnownInputs, TickEstimate, heater_of
 from twinbench.system.plants import PlantPreset
+from twinbench.system.scenario import Scenario
 
 
 @dataclass(frozen=True)

@@ -31,10 +31,11 @@ import numpy as np
 from twinbench.analysis import metrics
 from twinbench.baselines import ensemble, particle
 from twinbench.engines import harness
-from twinbench.engines.harness import Scenario, Trace
+from twinbench.engines.harness import Trace
 from twinbench.estimators.approaches import approach
 from twinbench.estimators.base import ReadingEstimator, TickEstimator
 from twinbench.system import plants
+from twinbench.system.scenario import Scenario, paper_scenario
 
 
 def best_of(repeats: int, fn: Callable[[], Trace]) -> tuple[float, Trace]:
@@ -88,10 +89,10 @@ def main() -> None:
         f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
         f"Python {platform.python_version()}, load average {os.getloadavg()[0]:.2f}"
     )
-    scenario = harness.paper_scenario(plants.paper())
+    scenario = paper_scenario(plants.paper())
     runs = np.arange(args.runs)
     t0 = time.perf_counter()
-    short = harness.paper_scenario(plants.paper(), 9.0)
+    short = paper_scenario(plants.paper(), 9.0)
     for est in (ensemble.make_enkf_n(short, 5), particle.make_pf_n(short, 5)):
         run_est(short, est, np.arange(1))
     print(f"kernel compile or cache load: {time.perf_counter() - t0:.2f} s")

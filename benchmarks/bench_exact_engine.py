@@ -21,7 +21,7 @@ from twinbench.engines import exact as exact_engine
 from twinbench.engines import harness
 from twinbench.system import plants
 n, chunk = int(sys.argv[1]), int(sys.argv[2])
-sc = harness.paper_scenario(plants.paper())
+sc = paper_scenario(plants.paper())
 exact_engine.run(sc, 8, 0, chunk_runs=8)          # compile or load the kernel
 t0 = time.perf_counter()
 res = exact_engine.run(sc, n, 0, chunk_runs=chunk)

@@ -21,10 +21,11 @@ import time
 import numpy as np
 
 from twinbench.engines import harness
-from twinbench.engines.harness import Scenario, Trace
+from twinbench.engines.harness import Trace
 from twinbench.estimators.approaches import approach
 from twinbench.estimators.base import ReadingEstimator, TickEstimator
 from twinbench.system import plants
+from twinbench.system.scenario import Scenario, paper_scenario
 
 
 def replay(scenario: Scenario, est: TickEstimator, trace: Trace) -> tuple[float, np.ndarray]:
@@ -59,11 +60,11 @@ def main() -> None:
         f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
         f"Python {platform.python_version()}"
     )
-    scenario = harness.paper_scenario(plants.paper())
+    scenario = paper_scenario(plants.paper())
     runs = np.arange(args.runs)
 
     t0 = time.perf_counter()
-    harness.run(harness.paper_scenario(plants.paper(), 3.0), approach("BKF"), 1, 0)
+    harness.run(paper_scenario(plants.paper(), 3.0), approach("BKF"), 1, 0)
     print(f"kernel compile or cache load: {time.perf_counter() - t0:.2f} s")
 
     floor, _ = best_of(

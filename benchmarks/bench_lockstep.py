@@ -22,9 +22,10 @@ import numpy as np
 from twinbench.engines import harness, lockstep
 from twinbench.estimators.approaches import approach
 from twinbench.system import plants
+from twinbench.system.scenario import Scenario, paper_scenario
 
 
-def captured_inputs(scenario: harness.Scenario, name: str, n: int) -> tuple[Any, ...]:
+def captured_inputs(scenario: Scenario, name: str, n: int) -> tuple[Any, ...]:
     """The arguments :func:`harness.run_paper` passes to the kernel (its output arrays included)."""
     seen: list[tuple[Any, ...]] = []
     kernel = lockstep.run_lockstep
@@ -58,7 +59,7 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--threads", type=int, default=2)
     args = ap.parse_args()
-    sc = harness.paper_scenario(plants.paper(), args.duration)
+    sc = paper_scenario(plants.paper(), args.duration)
     print(
         f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores; numba threads "
         f"{numba.get_num_threads()}; {args.runs} runs x {sc.n_steps} steps; best of {args.repeats}"

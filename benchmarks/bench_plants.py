@@ -20,6 +20,7 @@ import time
 from twinbench.engines import harness, model_loop
 from twinbench.estimators.approaches import approach
 from twinbench.system import plants
+from twinbench.system.scenario import paper_scenario
 
 
 def _best(fn, repeats: int) -> tuple[float, float]:  # type: ignore[no-untyped-def]
@@ -55,7 +56,7 @@ def main() -> None:
         f"{'plant':<11} {'approach':<7} {'wall s':>8} {'run-steps':>11} {'ns/run-step':>12} "
         f"{'cpu ns/step':>12} {'us/run-tick':>12} {'ratio':>7}"
     )
-    sc = harness.paper_scenario(plants.preset("paper"))
+    sc = paper_scenario(plants.preset("paper"))
     ref: dict[str, float] = {}
     for name in ("MDTS", "BKF"):
         a = approach(name)

@@ -21,6 +21,7 @@ from twinbench.engines import harness
 from twinbench.estimators.approaches import PAPER_APPROACHES, approach
 from twinbench.studies import paper as reproduce
 from twinbench.system import plants
+from twinbench.system.scenario import paper_scenario
 
 
 def main() -> None:
@@ -33,11 +34,11 @@ def main() -> None:
         f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
         f"Python {platform.python_version()}"
     )
-    scenario = harness.paper_scenario(plants.paper())
+    scenario = paper_scenario(plants.paper())
     chosen = tuple(approach(a) for a in PAPER_APPROACHES)
 
     t0 = time.perf_counter()
-    harness.run(harness.paper_scenario(plants.paper(), 3.0), approach("MDTS"), 1, 0)
+    harness.run(paper_scenario(plants.paper(), 3.0), approach("MDTS"), 1, 0)
     print(f"kernel compile or cache load: {time.perf_counter() - t0:.2f} s")
 
     best = float("inf")

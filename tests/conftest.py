@@ -10,6 +10,7 @@ from hypothesis import HealthCheck, settings
 
 from twinbench.engines import harness
 from twinbench.system import plants
+from twinbench.system.scenario import Scenario, paper_scenario
 
 # No deadlines: the suite asserts results, never timings (the first call into numba compiles).
 settings.register_profile("twinbench", deadline=None, max_examples=150, suppress_health_check=[HealthCheck.too_slow])
@@ -26,8 +27,8 @@ def paper_preset() -> plants.PlantPreset:
 def short_paper_scenario(paper_preset: plants.PlantPreset):
     """A factory: the paper's scenario shortened to ``duration_s`` (default 60 s)."""
 
-    def make(duration_s: float = 60.0, **changes: object) -> harness.Scenario:
-        sc = harness.paper_scenario(paper_preset, duration_s)
+    def make(duration_s: float = 60.0, **changes: object) -> Scenario:
+        sc = paper_scenario(paper_preset, duration_s)
         return dataclasses.replace(sc, **changes) if changes else sc
 
     return make

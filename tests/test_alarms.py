@@ -15,6 +15,7 @@ from twinbench.engines import harness
 from twinbench.estimators.approaches import approach
 from twinbench.system import plants
 from twinbench.system.faults import HeaterPowerLoss, InsulationLoss
+from twinbench.system.scenario import Scenario, paper_scenario
 
 PERIOD = 3.0
 N_TICKS = 10  # ticks at 0, 3, ..., 27 s
@@ -22,9 +23,9 @@ FAULT_S = 9.0  # tick 3
 HEADER = "approach,detector,run,fault,fault_time_s,alarm_time_s,latency_s"
 
 
-def scenario(*faults) -> harness.Scenario:
+def scenario(*faults) -> Scenario:
     """The paper's plant over 27 s (10 ticks), with the given faults."""
-    sc = harness.paper_scenario(plants.paper(), 27.0)
+    sc = paper_scenario(plants.paper(), 27.0)
     assert sc.n_ticks == N_TICKS
     return dataclasses.replace(sc, faults=tuple(faults))
 
@@ -206,7 +207,7 @@ def test_detections_csv_empty():
 
 
 def test_detections_csv_from_a_real_run():
-    sc = harness.paper_scenario(plants.paper(), 60.0)
+    sc = paper_scenario(plants.paper(), 60.0)
     tr = harness.run(sc, approach("MDTS"), 2, 0, detectors.detector("consistency"))
     lines = alarms.detections_csv([(tr, None)]).splitlines()
     assert lines[0] == HEADER

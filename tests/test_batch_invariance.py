@@ -10,11 +10,12 @@ import pytest
 from twinbench.engines import harness
 from twinbench.estimators.approaches import APPROACHES, approach
 from twinbench.system import plants
+from twinbench.system.scenario import paper_scenario
 
 
 @pytest.mark.parametrize("name", sorted(APPROACHES))
 def test_split_batches_equal_one_batch(name: str) -> None:
-    sc = harness.paper_scenario(plants.paper(), 60.0)
+    sc = paper_scenario(plants.paper(), 60.0)
     whole = harness.run_indices(sc, approach(name), np.arange(4), 11)
     parts = harness.concat(
         [

@@ -14,9 +14,9 @@ from twinbench import cli
 from twinbench.baselines import model as mdl
 from twinbench.baselines import ukf as ukf_mod
 from twinbench.data import recordings as data
-from twinbench.engines.harness import Scenario
 from twinbench.studies import calibration as C
 from twinbench.system import plants
+from twinbench.system.scenario import Scenario
 from twinbench.system.sensors import AveragedSensor
 
 sys.path.insert(0, str(Path(__file__).parent))

@@ -13,6 +13,7 @@ from pathlib import Path
 import pytest
 
 from twinbench import cli
+from twinbench.system.scenario import paper_scenario
 
 CONSOLE_SCRIPT = Path(sys.executable).with_name("twinbench")
 FILES = {"switch_errors.csv", "uncertainty.csv", "summary.json", "manifest.json", "trace_run0.csv"}
@@ -40,7 +41,7 @@ def warm_kernel():
     from twinbench.estimators.approaches import approach
     from twinbench.system import plants
 
-    harness.run(harness.paper_scenario(plants.paper(), 3.0), approach("MDTS"), 1, 0)
+    harness.run(paper_scenario(plants.paper(), 3.0), approach("MDTS"), 1, 0)
 
 
 # ---------------------------------------------------------------------------------------------

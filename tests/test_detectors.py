@@ -19,6 +19,7 @@ from twinbench.detectors.base import CONSISTENCY, CUSUM, NIS, NONE, detector_tic
 from twinbench.engines import harness
 from twinbench.estimators.approaches import approach
 from twinbench.system import faults, plants
+from twinbench.system.scenario import paper_scenario
 
 NAN = float("nan")
 
@@ -296,7 +297,7 @@ def test_detector_batch_equals_detector_tick():
 @pytest.fixture(scope="module")
 def reference_scenario():
     """The paper's scenario with its reference fault at 600 s, shortened to 900 s."""
-    sc = harness.paper_scenario(plants.paper(), 900.0)
+    sc = paper_scenario(plants.paper(), 900.0)
     return dataclasses.replace(sc, faults=(faults.reference_fault(),))
 
 
@@ -363,7 +364,7 @@ def test_detector_on_an_approach_without_a_model(short_paper_scenario, name):
 
 @pytest.mark.parametrize("name", ["consistency", "consistency-authors", "nis"])
 def test_fault_free_mdts_no_false_alarms(name):
-    sc = harness.paper_scenario(plants.paper(), 900.0)
+    sc = paper_scenario(plants.paper(), 900.0)
     tr = harness.run(sc, approach("MDTS"), 3, 0, detectors.detector(name))
     assert np.all(tr.alarm_tick == -1)
     assert alarms.stopped_fusing(tr) is None

@@ -14,6 +14,7 @@ from twinbench.engines import harness
 from twinbench.estimators.base import KnownInputs, PluginEstimator, TickEstimate, check_estimator, initial_state
 from twinbench.studies import replay
 from twinbench.system import plants
+from twinbench.system.scenario import Scenario, paper_scenario
 
 
 @dataclass(frozen=True)
@@ -37,8 +38,8 @@ class Dice:
         return state, TickEstimate(reading + u, np.ones_like(u), np.zeros(u.shape, bool), nan, nan, nan)
 
 
-def _sc() -> harness.Scenario:
-    return harness.paper_scenario(plants.paper(), 30.0)
+def _sc() -> Scenario:
+    return paper_scenario(plants.paper(), 30.0)
 
 
 def test_streams_are_keyed_by_the_global_run_index() -> None:

@@ -9,10 +9,11 @@ from twinbench.engines import exact as exact_engine
 from twinbench.engines import harness
 from twinbench.estimators.approaches import approach
 from twinbench.system import plants
+from twinbench.system.scenario import Scenario, paper_scenario
 
 
-def _scenario(duration_s: float = 600.0) -> harness.Scenario:
-    return harness.paper_scenario(plants.paper(), duration_s)
+def _scenario(duration_s: float = 600.0) -> Scenario:
+    return paper_scenario(plants.paper(), duration_s)
 
 
 def test_euler_converges_to_the_exact_engine_linearly() -> None:

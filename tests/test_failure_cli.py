@@ -21,6 +21,7 @@ from twinbench.analysis import alarms
 from twinbench.engines import harness
 from twinbench.studies import failure
 from twinbench.system import plants
+from twinbench.system.scenario import paper_scenario
 
 TINY = {"consistency": ("r", (0.05,)), "nis": ("gate", (6.635,)), "cusum": ("h", (8.0,))}
 DETECTIONS_HEAD = "approach,detector,run,fault,fault_time_s,alarm_time_s,latency_s"
@@ -142,7 +143,7 @@ def test_tradeoff_tiny_grid(monkeypatch):
     """failure.tradeoff on a 2-point grid of two MDTS detectors, checked against direct runs."""
     grid = {"consistency": ("r", (0.05, 0.5)), "nis": ("gate", (2.0, 6.635))}
     monkeypatch.setattr(failure, "SWEEPS", grid)
-    base = harness.paper_scenario(plants.paper(), 900.0)
+    base = paper_scenario(plants.paper(), 900.0)
     notes: list[str] = []
     out = failure.tradeoff(base, (("MDTS", "consistency"), ("MDTS", "nis")), 2, 0, notes.append)
     assert [(r["detector"], r["parameter"], r["value"]) for r in out] == [

@@ -11,6 +11,7 @@ from twinbench.core.errors import TwinbenchError
 from twinbench.engines import harness
 from twinbench.estimators.approaches import APPROACHES, approach
 from twinbench.system import plants
+from twinbench.system.scenario import Scenario, paper_scenario
 from twinbench.system.sensors import AveragedSensor
 
 
@@ -42,23 +43,23 @@ def concat_traces(parts: list[harness.Trace]) -> dict[str, np.ndarray]:
 
 
 def test_scenario_step_and_tick_counts(paper_preset):
-    sc = harness.paper_scenario(paper_preset)
+    sc = paper_scenario(paper_preset)
     assert sc.duration_s == 2500.0
     assert sc.steps_per_tick == 3000
     assert sc.n_steps == 2_500_001  # t = 0, dt, ..., 2500 s
     assert sc.n_ticks == 834  # ticks at 0, 3, ..., 2499 s
     assert sc.tick_times_s[-1] == 2499.0
-    short = harness.paper_scenario(paper_preset, 60.0)
+    short = paper_scenario(paper_preset, 60.0)
     assert short.n_ticks == 21 and short.tick_times_s[-1] == 60.0
 
 
 def test_scenario_validation(paper_preset):
     with pytest.raises(TwinbenchError):
-        harness.paper_scenario(paper_preset, 0.0001)  # shorter than one solver step
+        paper_scenario(paper_preset, 0.0001)  # shorter than one solver step
     with pytest.raises(TwinbenchError):
-        harness.paper_scenario(paper_preset, -5.0)
+        paper_scenario(paper_preset, -5.0)
     with pytest.raises(TwinbenchError):
-        harness.Scenario(plant=paper_preset, reliability_limit_c=0.0)
+        Scenario(plant=paper_preset, reliability_limit_c=0.0)
 
 
 @pytest.mark.parametrize("bad", [0, -1, 1.5, True])
@@ -97,7 +98,7 @@ def test_run_streams_are_seedsequence_children():
 
 
 def test_uadt_sigma_at_2500s_is_the_papers(paper_preset):
-    sc = harness.paper_scenario(paper_preset)
+    sc = paper_scenario(paper_preset)
     tr = harness.run(sc, approach("UADT"), 1, 0)
     assert abs(tr.final_twin_sigma[0, 0] - 2.52) <= 0.01
     # the twin never looks at the plant: its σ only grows
@@ -137,7 +138,7 @@ def test_batching_with_event_pool_redraw():
     """MDTS resetting every few steps overflows the first event pool (64): the harness redraws
     a larger prefix of the same stream, so the result still does not depend on the batch."""
     plant = plants.paper()
-    sc = harness.Scenario(
+    sc = Scenario(
         plant=plant,
         sensor=AveragedSensor(half_width_c=1e-6, n_sensors=2),
         reliability_limit_c=5e-6,

@@ -12,6 +12,7 @@ from twinbench.engines import harness, lockstep, montecarlo
 from twinbench.estimators import linear_twin as lt
 from twinbench.estimators.approaches import APPROACHES, approach
 from twinbench.system import plants
+from twinbench.system.scenario import paper_scenario
 
 
 def scalar_decay(a: float) -> lt.ContinuousModel:
@@ -173,7 +174,7 @@ def test_approaches_registered():
     for name, cls in (("UADT-L", lt.UADTLinear), ("MDTS-L", lt.MDTSLinear)):
         a = approach(name.lower())
         assert a is APPROACHES[name] and a.code is None and a.uses_twin and a.uncertainty_aware
-    sc = harness.paper_scenario(plants.paper(), 30.0)
+    sc = paper_scenario(plants.paper(), 30.0)
     assert isinstance(APPROACHES["UADT-L"].make_estimator(sc), lt.UADTLinear)
     m = APPROACHES["MDTS-L"].make_estimator(sc)
     assert isinstance(m, lt.MDTSLinear) and m.reliability_limit_c == sc.reliability_limit_c

@@ -24,9 +24,10 @@ from twinbench.core.uncertain import PaperUncertain
 from twinbench.engines import harness
 from twinbench.estimators.approaches import approach
 from twinbench.system import controllers, plants
+from twinbench.system.scenario import Scenario, paper_scenario
 
 
-def hand_uadt(scenario: harness.Scenario, commands: np.ndarray):
+def hand_uadt(scenario: Scenario, commands: np.ndarray):
     """The UADT twin of one run in PaperUncertain arithmetic.
 
     ``commands`` are the heater commands the kernel decided at each tick (the twin has no sensor,
@@ -88,14 +89,12 @@ def custom_plant(shared: bool) -> plants.PlantPreset:
 
 CASES = {
     # the paper preset itself, 11 steps of 1 ms (one tick, at t = 0)
-    "paper-0.01s": lambda: harness.paper_scenario(plants.paper(), 0.01),
-    "coarse-shared": lambda: harness.Scenario(plant=custom_plant(True), duration_s=20.0),
-    "coarse-separate": lambda: harness.Scenario(plant=custom_plant(False), duration_s=20.0),
-    "coarse-no-numerical-error": lambda: harness.Scenario(
-        plant=custom_plant(False), duration_s=20.0, numerical_error=False
-    ),
+    "paper-0.01s": lambda: paper_scenario(plants.paper(), 0.01),
+    "coarse-shared": lambda: Scenario(plant=custom_plant(True), duration_s=20.0),
+    "coarse-separate": lambda: Scenario(plant=custom_plant(False), duration_s=20.0),
+    "coarse-no-numerical-error": lambda: Scenario(plant=custom_plant(False), duration_s=20.0, numerical_error=False),
     # a band the twin reaches, so the heater switches off again
-    "coarse-switching": lambda: harness.Scenario(
+    "coarse-switching": lambda: Scenario(
         plant=custom_plant(False),
         duration_s=20.0,
         numerical_error=False,
@@ -128,7 +127,7 @@ def test_switching_case_really_switches():
 
 def test_shared_initial_object_changes_the_first_step():
     """The paper's quirk: Th - T at the first step is the same object, so it has σ = 0."""
-    sc = harness.paper_scenario(plants.paper(), 0.001)
+    sc = paper_scenario(plants.paper(), 0.001)
     shared = harness.run(sc, approach("UADT"), 1, 0).final_twin_sigma[0]
     sc2 = dataclasses.replace(sc, plant=dataclasses.replace(sc.plant, shared_initial_object=False))
     separate = harness.run(sc2, approach("UADT"), 1, 0).final_twin_sigma[0]
@@ -138,7 +137,7 @@ def test_shared_initial_object_changes_the_first_step():
 def test_truth_is_forward_euler_under_the_recorded_commands():
     """GT with ticks at every step: the recorded true T is the Euler trajectory of plants."""
     plant = dataclasses.replace(plants.paper(), solver_step_s=0.5, control_period_s=0.5)
-    sc = harness.Scenario(plant=plant, duration_s=300.0, controller=controllers.BangBang(22.0, 24.0, 0.95))
+    sc = Scenario(plant=plant, duration_s=300.0, controller=controllers.BangBang(22.0, 24.0, 0.95))
     tr = harness.run(sc, approach("GT"), 1, 0)
     ad, bd = plants.euler_matrices(plant.truth, 0.5)
     heater = np.concatenate([[0], tr.command[0, :-1]])  # the step at tick n uses tick n-1's command

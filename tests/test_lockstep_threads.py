@@ -18,12 +18,13 @@ from twinbench.engines import harness, lockstep
 from twinbench.engines.threads import default_threads, run_split, shares
 from twinbench.estimators.approaches import approach
 from twinbench.system import faults, plants
+from twinbench.system.scenario import paper_scenario
 
 
 def _inputs(name: str, n_runs: int, fault: bool) -> tuple[object, ...]:
     """The kernel arguments harness.run_paper builds (a short paper scenario; with ``fault`` an open
     lid, a sensor bias and the CUSUM detector), captured from its call."""
-    sc = harness.paper_scenario(plants.paper(), 60.0)
+    sc = paper_scenario(plants.paper(), 60.0)
     if fault:
         sc = dataclasses.replace(
             sc,

@@ -16,6 +16,7 @@ from twinbench.engines import harness
 from twinbench.estimators.approaches import APPROACHES
 from twinbench.studies import tradeoff
 from twinbench.system import plants
+from twinbench.system.scenario import paper_scenario
 
 
 def test_interpolation_is_linear_in_log_rate() -> None:
@@ -98,7 +99,7 @@ def test_front_csv_columns_and_blanks() -> None:
 
 @pytest.fixture(scope="module")
 def tiny_front() -> tuple[tradeoff.TradeoffProtocol, list[tradeoff.FrontPoint]]:
-    sc = harness.paper_scenario(plants.paper(), 45.0)
+    sc = paper_scenario(plants.paper(), 45.0)
     protocol = tradeoff.TradeoffProtocol(
         scenario=sc,
         runs=2,
@@ -198,7 +199,7 @@ def test_shipped_front_file_is_the_paper_sweep() -> None:
     assert [e.triggers.pkf_period_ticks for e in exps] == list(tradeoff.PKF_PERIODS)
     assert [e.scenario.reliability_limit_c for e in exps] == list(tradeoff.MDTS_LIMITS_C)
     assert all(isinstance(e.triggers.pkf_period_ticks, int) for e in exps)
-    base = harness.paper_scenario(plants.paper())
+    base = paper_scenario(plants.paper())
     assert all(
         e.scenario == dataclasses.replace(base, reliability_limit_c=e.scenario.reliability_limit_c) for e in exps
     )
@@ -307,7 +308,7 @@ def test_cost_rows_and_folder(tmp_path) -> None:  # type: ignore[no-untyped-def]
     """cost.csv: one row per registered cost approach, errors equal to a plain run, wall times > 0."""
     from twinbench.studies import tradeoff as to
 
-    sc = dataclasses.replace(harness.paper_scenario(plants.paper(), 60.0), numerical_error=False)
+    sc = dataclasses.replace(paper_scenario(plants.paper(), 60.0), numerical_error=False)
     rows = to.run_cost(sc, 2, 0)
     assert [r["approach"] for r in rows] == [a for a in to.COST_APPROACHES if a in APPROACHES]
     kf = next(r for r in rows if r["approach"] == "KF")
@@ -327,7 +328,7 @@ def test_cost_timing_inside_the_closed_loop_keeps_the_trace() -> None:
     most the closed loop's."""
     from twinbench.studies import tradeoff as to
 
-    sc = dataclasses.replace(harness.paper_scenario(plants.paper(), 30.0), numerical_error=False)
+    sc = dataclasses.replace(paper_scenario(plants.paper(), 30.0), numerical_error=False)
     for name in ("BKF", "PF", "MDTS-L"):
         tr, closed, wall = to._closed_loop_timed(sc, APPROACHES[name], 3, 4)
         assert _same(tr, harness.run(sc, APPROACHES[name], 3, 4)), name

@@ -7,13 +7,13 @@ import pytest
 
 from twinbench.baselines import batch_kf, kf
 from twinbench.baselines import model as mdl
-from twinbench.engines import harness
 from twinbench.system import plants
+from twinbench.system.scenario import paper_scenario
 
 
 @pytest.mark.parametrize("param_noise", [True, False])
 def test_batch_equals_filterpy_step_by_step(param_noise: bool) -> None:
-    sc = harness.paper_scenario(plants.paper())
+    sc = paper_scenario(plants.paper())
     cfg = mdl.KFConfig(param_noise=param_noise)
     a, b = kf.make_kf(sc, cfg), batch_kf.make_batch_kf(sc, cfg)
     rng = np.random.default_rng(3)
@@ -38,7 +38,7 @@ def test_batch_equals_filterpy_step_by_step(param_noise: bool) -> None:
 
 
 def test_batch_shapes_run_axis_first() -> None:
-    sc = harness.paper_scenario(plants.paper())
+    sc = paper_scenario(plants.paper())
     b = batch_kf.make_batch_kf(sc)
     s = b.init(4)
     assert s.x.shape == (4, 2) and s.p.shape == (4, 2, 2)
@@ -48,7 +48,7 @@ def test_batch_shapes_run_axis_first() -> None:
 
 
 def test_other_interval_uses_its_own_discretisation() -> None:
-    sc = harness.paper_scenario(plants.paper())
+    sc = paper_scenario(plants.paper())
     b = batch_kf.make_batch_kf(sc)
     m6 = b.model_for(6.0)
     np.testing.assert_allclose(m6.f, b.model.f @ b.model.f, rtol=1e-12)

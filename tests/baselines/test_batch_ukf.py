@@ -8,12 +8,13 @@ import pytest
 from twinbench.baselines import batch_ukf, ukf
 from twinbench.engines import harness
 from twinbench.system import plants
+from twinbench.system.scenario import paper_scenario
 
 TOL = 1e-9
 
 
 def _pair(config: ukf.UKFConfig, duration_s: float = 2500.0):  # type: ignore[no-untyped-def]
-    sc = harness.paper_scenario(plants.paper(), duration_s)
+    sc = paper_scenario(plants.paper(), duration_s)
     return ukf.make_ukf(sc, config), batch_ukf.make_batch_ukf(sc, config)
 
 

@@ -9,6 +9,7 @@ from twinbench.baselines import ensemble, ukf
 from twinbench.core.errors import TwinbenchError
 from twinbench.engines import harness
 from twinbench.system import plants
+from twinbench.system.scenario import paper_scenario
 
 TOL = 1e-9
 
@@ -21,7 +22,7 @@ def _streams(n: int, seed: int = 5) -> list[np.random.Generator]:
 def test_step_by_step_equal_to_filterpy(config: ukf.UKFConfig) -> None:
     """Same readings, heater commands and generators, 120 ticks (an irregular interval now and then):
     every output, the ensemble, x and P within 1e-9 of filterpy's at every tick."""
-    sc = harness.paper_scenario(plants.paper(), 2500.0)
+    sc = paper_scenario(plants.paper(), 2500.0)
     fast = ensemble.make_enkf_n(sc, 20, config)
     ref = ensemble.FilterpyEnKF(fast)
     n = 3
@@ -43,7 +44,7 @@ def test_step_by_step_equal_to_filterpy(config: ukf.UKFConfig) -> None:
 
 def test_closed_loop_equal_to_filterpy_and_batch_invariant() -> None:
     """Closed loop: same commands and estimates as filterpy's (1e-9); run 2 alone equals run 2 of a batch."""
-    sc = harness.paper_scenario(plants.paper(), 150.0)
+    sc = paper_scenario(plants.paper(), 150.0)
     fast = ensemble.make_enkf_n(sc, 10)
     a = harness.run_tick(sc, ensemble.FilterpyEnKF(fast), np.arange(3), 7)
     b = harness.run_tick(sc, fast, np.arange(3), 7)
@@ -75,7 +76,7 @@ def test_normal_streams_do_not_depend_on_blocks() -> None:
 
 
 def test_bad_counts_and_init() -> None:
-    sc = harness.paper_scenario(plants.paper(), 30.0)
+    sc = paper_scenario(plants.paper(), 30.0)
     for bad in (1, 0, 2.5, True):
         with pytest.raises(TwinbenchError, match="members"):
             ensemble.make_enkf_n(sc, bad)  # type: ignore[arg-type]

@@ -13,6 +13,7 @@ from twinbench.engines import harness
 from twinbench.engines.harness import Trace
 from twinbench.estimators.approaches import APPROACHES
 from twinbench.system import plants
+from twinbench.system.scenario import paper_scenario
 
 
 @pytest.mark.parametrize("q", [1e-4, 1e-2])
@@ -22,7 +23,7 @@ def test_steady_state_gain_matches_dlqe(q: float) -> None:
     dlqe's estimator is x̂⁻_{k+1} = F x̂⁻_k + B u + L (y_k − H x̂⁻_k), so L = F P Hᵀ S⁻¹ = F K
     with P the steady prior covariance, which is dlqe's P.
     """
-    sc = harness.paper_scenario(plants.paper())
+    sc = paper_scenario(plants.paper())
     m = mdl.build(sc, mdl.KFConfig(q_model_t_c2=q, q_model_th_c2=q, param_noise=False))
     f = kf.new_filter(m)
     for _ in range(2000):
@@ -37,7 +38,7 @@ def test_steady_state_gain_matches_dlqe(q: float) -> None:
 @pytest.fixture(scope="module")
 def kf_trace() -> Trace:
     """KF in the closed loop on the paper preset: 20 runs x 600 s."""
-    sc = harness.paper_scenario(plants.paper(), 600.0)
+    sc = paper_scenario(plants.paper(), 600.0)
     return harness.run(sc, APPROACHES["KF"], 20, 0)
 
 
@@ -67,7 +68,7 @@ def test_syncs_every_tick(kf_trace: Trace) -> None:
 
 
 def test_registered_baselines_build_their_estimators() -> None:
-    sc = harness.paper_scenario(plants.paper(), 30.0)
+    sc = paper_scenario(plants.paper(), 30.0)
     for name in ("KF", "UKF", "BKF"):
         a = APPROACHES[name]
         assert a.code is None and a.uncertainty_aware
@@ -94,7 +95,7 @@ def _same_trace(a: Trace, b: Trace) -> bool:
 @pytest.mark.parametrize("n_runs", [1, 5])
 def test_stacked_kf_is_filterpy_bit_for_bit_step_by_step(n_runs: int) -> None:
     """StackedKF (the KF approach) = one filterpy KalmanFilter per run, every tick, to the last bit."""
-    sc = harness.paper_scenario(plants.paper(), 60.0)
+    sc = paper_scenario(plants.paper(), 60.0)
     ref, new = kf.make_kf(sc), kf.make_stacked_kf(sc)
     rs, ns = ref.init(n_runs), new.init(n_runs)
     rng = np.random.default_rng(3)
@@ -117,7 +118,7 @@ def test_stacked_kf_closed_loop_with_fault_and_detector_equals_filterpy() -> Non
     from twinbench.system.faults import InsulationLoss
 
     sc = dataclasses.replace(
-        harness.paper_scenario(plants.paper(), 300.0), faults=(InsulationLoss(start_s=100.0, g_box_factor=2.0),)
+        paper_scenario(plants.paper(), 300.0), faults=(InsulationLoss(start_s=100.0, g_box_factor=2.0),)
     )
     det = detectors.detector("nis")
     a = harness.run_tick(sc, kf.make_kf(sc), np.arange(6), 0, det)

@@ -9,9 +9,9 @@ import pytest
 import scipy.linalg
 
 from twinbench.baselines import model as mdl
-from twinbench.engines import harness
 from twinbench.system import plants
 from twinbench.system.plants import IncubatorParams
+from twinbench.system.scenario import paper_scenario
 
 
 def augmented_expm(p: IncubatorParams, dt: float) -> np.ndarray:
@@ -26,7 +26,7 @@ def augmented_expm(p: IncubatorParams, dt: float) -> np.ndarray:
 @pytest.mark.parametrize("dt", [0.5, 3.0, 10.0])
 def test_f_b_equal_expm_of_augmented_matrix(preset: str, dt: float) -> None:
     pre = plants.preset(preset)
-    m = mdl.build(harness.paper_scenario(pre), dt_s=dt)
+    m = mdl.build(paper_scenario(pre), dt_s=dt)
     e = augmented_expm(pre.twin, dt)
     np.testing.assert_allclose(m.f, e[:2, :2], rtol=1e-12, atol=1e-14)
     np.testing.assert_allclose(m.b, e[:2, 2:], rtol=1e-12, atol=1e-14)
@@ -53,7 +53,7 @@ def test_parameter_derivatives_match_central_differences(preset: str) -> None:
 def test_jacobian_is_linearisation_of_the_step() -> None:
     """J δ ≈ [F(θ+δ) − F(θ)] x + [B(θ+δ) − B(θ)] u for a small δ (M2)."""
     pre = plants.paper()
-    m = mdl.build(harness.paper_scenario(pre))
+    m = mdl.build(paper_scenario(pre))
     x = np.array([[44.0, 70.0]])
     u = m.inputs(np.array([1.0]))
     delta = 1e-3 * pre.twin_sigma.as_array()
@@ -66,7 +66,7 @@ def test_jacobian_is_linearisation_of_the_step() -> None:
 @pytest.mark.parametrize("scale,q", [(1.0, 0.0), (1.0, 1e-4), (10.0, 0.0), (0.0, 1e-4)])
 def test_q_is_symmetric_positive_semidefinite(preset: str, scale: float, q: float) -> None:
     cfg = mdl.KFConfig(q_model_t_c2=q, q_model_th_c2=q, param_sigma_scale=scale)
-    m = mdl.build(harness.paper_scenario(plants.preset(preset)), cfg)
+    m = mdl.build(paper_scenario(plants.preset(preset)), cfg)
     rng = np.random.default_rng(1)
     x = np.column_stack([rng.uniform(0.0, 80.0, 500), rng.uniform(0.0, 150.0, 500)])
     qm = m.q(x, m.inputs(rng.integers(0, 2, 500)))
@@ -80,17 +80,17 @@ def test_q_is_symmetric_positive_semidefinite(preset: str, scale: float, q: floa
 
 def test_q_without_param_noise_is_q_model() -> None:
     cfg = mdl.KFConfig(q_model_t_c2=0.02, q_model_th_c2=0.03, param_noise=False)
-    m = mdl.build(harness.paper_scenario(plants.paper()), cfg)
+    m = mdl.build(paper_scenario(plants.paper()), cfg)
     qm = m.q(np.array([[40.0, 60.0], [30.0, 30.0]]), m.inputs(np.array([1.0, 0.0])))
     np.testing.assert_array_equal(qm, np.broadcast_to(np.diag([0.02, 0.03]), (2, 2, 2)))
 
 
 def test_initial_state_and_floor() -> None:
     pre = plants.paper()
-    m = mdl.build(harness.paper_scenario(pre))
+    m = mdl.build(paper_scenario(pre))
     np.testing.assert_array_equal(m.x0, [20.01, 20.01])
     np.testing.assert_allclose(np.diag(m.p0), [0.006**2, 0.006**2])
     exact = dataclasses.replace(pre, twin_initial=plants.InitialState(21.0, 21.0))
-    m0 = mdl.build(harness.paper_scenario(exact), mdl.KFConfig(p0_floor_c2=1e-6))
+    m0 = mdl.build(paper_scenario(exact), mdl.KFConfig(p0_floor_c2=1e-6))
     np.testing.assert_array_equal(np.diag(m0.p0), [1e-6, 1e-6])
     assert m.r_c2 == pytest.approx((0.5 / np.sqrt(3.0)) ** 2 / 2)

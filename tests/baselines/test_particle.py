@@ -11,6 +11,7 @@ from twinbench.baselines import batch_ukf, particle, ukf
 from twinbench.core.errors import TwinbenchError
 from twinbench.engines import harness
 from twinbench.system import plants
+from twinbench.system.scenario import paper_scenario
 
 
 @settings(max_examples=200, deadline=None)
@@ -31,7 +32,7 @@ def test_approaches_the_kalman_posterior() -> None:
     KF posterior; with 20 000 particles the PF's mean and σ of T are within Monte Carlo error of it
     over 40 ticks (shared readings, drawn from the KF's predictive distribution, and heater commands; 2 runs)."""
     cfg = ukf.UKFConfig(g_box_rw_w_per_k=0.0, g_box_sigma0_w_per_k=1e-9)
-    sc = harness.paper_scenario(plants.paper(), 2500.0)
+    sc = paper_scenario(plants.paper(), 2500.0)
     kf = batch_ukf.make_batch_ukf(sc, cfg)
     pf = particle.make_pf_n(sc, 20000, cfg, g_box_jitter_w_per_k=None)
     n = 2
@@ -52,7 +53,7 @@ def test_approaches_the_kalman_posterior() -> None:
 
 
 def test_batch_invariance_and_seed() -> None:
-    sc = harness.paper_scenario(plants.paper(), 150.0)
+    sc = paper_scenario(plants.paper(), 150.0)
     pf = particle.make_pf_n(sc, 30)
     b = harness.run_tick(sc, pf, np.arange(3), 7)
     c = harness.run_tick(sc, pf, np.array([2]), 7)
@@ -63,7 +64,7 @@ def test_batch_invariance_and_seed() -> None:
 
 
 def test_bad_counts() -> None:
-    sc = harness.paper_scenario(plants.paper(), 30.0)
+    sc = paper_scenario(plants.paper(), 30.0)
     for bad in (1, -3, 7.0, None):
         with pytest.raises(TwinbenchError, match="particles"):
             particle.make_pf_n(sc, bad)  # type: ignore[arg-type]
@@ -74,7 +75,7 @@ def test_bad_counts() -> None:
 
 
 def test_jitter_choice() -> None:
-    sc = harness.paper_scenario(plants.paper(), 30.0)
+    sc = paper_scenario(plants.paper(), 30.0)
     assert particle.make_pf(sc).q_rw[0] == pytest.approx(1e-6)
     assert particle.make_pf_n(sc, 10, g_box_jitter_w_per_k=None).q_rw[0] == pytest.approx(
         ukf.UKFConfig().g_box_rw_w_per_k ** 2

@@ -15,22 +15,23 @@ from twinbench.core.errors import TwinbenchError
 from twinbench.engines import harness
 from twinbench.estimators.approaches import APPROACHES
 from twinbench.system import plants
+from twinbench.system.scenario import Scenario, paper_scenario
 
 RUNS = 3
 SEED = 5
 
 
 @pytest.fixture(scope="module")
-def scenario() -> harness.Scenario:
-    return harness.paper_scenario(plants.paper(), 150.0)
+def scenario() -> Scenario:
+    return paper_scenario(plants.paper(), 150.0)
 
 
 @pytest.fixture(scope="module")
-def bkf_trace(scenario: harness.Scenario) -> harness.Trace:
+def bkf_trace(scenario: Scenario) -> harness.Trace:
     return harness.run(scenario, APPROACHES["BKF"], RUNS, SEED)
 
 
-def closed_loop(scenario: harness.Scenario, est: tk.TriggeredKF) -> harness.Trace:
+def closed_loop(scenario: Scenario, est: tk.TriggeredKF) -> harness.Trace:
     return harness.run_tick(scenario, est, np.arange(RUNS), SEED)
 
 
@@ -44,7 +45,7 @@ def closed_loop(scenario: harness.Scenario, est: tk.TriggeredKF) -> harness.Trac
     ],
     ids=["VKF-0", "IKF-0", "PKF-1", "IKF-0-no-news"],
 )
-def test_threshold_zero_is_the_per_step_kf(scenario: harness.Scenario, bkf_trace: harness.Trace, make) -> None:
+def test_threshold_zero_is_the_per_step_kf(scenario: Scenario, bkf_trace: harness.Trace, make) -> None:
     tr = closed_loop(scenario, make(scenario))
     for f in (
         "perceived_t",
@@ -60,7 +61,7 @@ def test_threshold_zero_is_the_per_step_kf(scenario: harness.Scenario, bkf_trace
     assert tr.syncs.all()
 
 
-def open_loop(scenario: harness.Scenario, command: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def open_loop(scenario: Scenario, command: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """The BKF's prediction alone under the held commands: T and σ_T at every tick."""
     kf = batch_kf.make_batch_kf(scenario)
     x, p = kf.init(command.shape[0])
@@ -83,7 +84,7 @@ def open_loop(scenario: harness.Scenario, command: np.ndarray) -> tuple[np.ndarr
     ],
     ids=["VKF-inf", "IKF-inf", "PKF-long", "IKF-inf-no-news"],
 )
-def test_infinite_threshold_is_open_loop(scenario: harness.Scenario, make) -> None:
+def test_infinite_threshold_is_open_loop(scenario: Scenario, make) -> None:
     tr = closed_loop(scenario, make(scenario))
     assert tr.syncs.sum() == 0
     assert np.array_equal(tr.perceived_t, tr.model_t)
@@ -93,7 +94,7 @@ def test_infinite_threshold_is_open_loop(scenario: harness.Scenario, make) -> No
     assert np.array_equal(tr.perceived_sigma, s)
 
 
-def hand_model(scenario: harness.Scenario, x0: float, p0: float, q: float, r: float) -> batch_kf.BatchKF:
+def hand_model(scenario: Scenario, x0: float, p0: float, q: float, r: float) -> batch_kf.BatchKF:
     """A BKF on a hand-made model: F = I, B = 0, no parameter noise, Q = q I, R = r (so P₀₀ evolves as
     predict: P + q, update: P R / (P + R))."""
     z = np.zeros((6, 2, 2))
@@ -123,7 +124,7 @@ def drive(est: tk.TriggeredKF, readings: list[float], interval_s: float = 3.0) -
     return out
 
 
-def test_vkf_hand_made_variance_sequence(scenario: harness.Scenario) -> None:
+def test_vkf_hand_made_variance_sequence(scenario: Scenario) -> None:
     # P0 = 1, q = 1, R = 1, threshold 1.7: priors 1, 2 (update -> 2/3), 1.667, 2.667 (-> 0.727),
     # 1.727 (-> 0.633), 1.633, 2.633 (-> 0.725), 1.725 (-> 0.633), 1.633
     est = tk.TriggeredKF(hand_model(scenario, 0.0, 1.0, 1.0, 1.0), tk.VKFConfig(1.7), "VKF")
@@ -138,7 +139,7 @@ def test_vkf_hand_made_variance_sequence(scenario: harness.Scenario) -> None:
             assert e.x[0] == e.prior_x[0] and e.sigma[0] == e.prior_sigma[0]
 
 
-def test_ikf_hand_made_readings(scenario: harness.Scenario) -> None:
+def test_ikf_hand_made_readings(scenario: Scenario) -> None:
     # F = I, x0 = 0, P0 = 1, q = 1, R = 1, δ = 0.5. Tick 2: prior P 3, K = 3/4, x -> 0.525.
     est = tk.TriggeredKF(hand_model(scenario, 0.0, 1.0, 1.0, 1.0), tk.IKFConfig(0.5), "IKF")
     es = drive(est, [0.2, -0.3, 0.7, 0.9, -0.1, 0.3])
@@ -147,13 +148,13 @@ def test_ikf_hand_made_readings(scenario: harness.Scenario) -> None:
     assert es[3].prior_x[0] == pytest.approx(0.525, abs=1e-12)
 
 
-def test_pkf_hand_made_ticks(scenario: harness.Scenario) -> None:
+def test_pkf_hand_made_ticks(scenario: Scenario) -> None:
     est = tk.TriggeredKF(hand_model(scenario, 0.0, 1.0, 1.0, 1.0), tk.PKFConfig(3), "PKF")
     es = drive(est, [0.0] * 10)
     assert [k for k, e in enumerate(es) if e.synced[0]] == [2, 5, 8]
 
 
-def test_sync_counts_in_closed_loop(scenario: harness.Scenario) -> None:
+def test_sync_counts_in_closed_loop(scenario: Scenario) -> None:
     tr = harness.run(scenario, APPROACHES["PKF"], 2, SEED)
     n = scenario.n_ticks
     assert tr.syncs.sum(axis=1).tolist() == [n // 10] * 2
@@ -177,7 +178,7 @@ def test_no_news_beta_limits() -> None:
     assert np.all(np.diff(tk.no_news_beta(grid)) <= 0)
 
 
-def test_no_news_update_shrinks_variance_only(scenario: harness.Scenario) -> None:
+def test_no_news_update_shrinks_variance_only(scenario: Scenario) -> None:
     plain = tk.TriggeredKF(hand_model(scenario, 0.0, 1.0, 1.0, 1.0), tk.IKFConfig(0.5), "IKF")
     news = tk.TriggeredKF(hand_model(scenario, 0.0, 1.0, 1.0, 1.0), tk.IKFConfig(0.5, True), "IKF")
     readings = [0.2, -0.3]
@@ -191,7 +192,7 @@ def test_no_news_update_shrinks_variance_only(scenario: harness.Scenario) -> Non
     assert en[1].sigma[0] < ep[1].sigma[0]
 
 
-def test_factories_and_registration(scenario: harness.Scenario) -> None:
+def test_factories_and_registration(scenario: Scenario) -> None:
     for name, cfg in (("VKF", tk.VKFConfig()), ("IKF", tk.IKFConfig()), ("PKF", tk.PKFConfig())):
         est = APPROACHES[name].make_estimator(scenario)
         assert isinstance(est, tk.TriggeredKF) and est.name == name and est.trigger == cfg

@@ -10,9 +10,9 @@ from hypothesis import strategies as st
 
 from twinbench.baselines import kf, ukf
 from twinbench.baselines import model as mdl
-from twinbench.engines import harness
 from twinbench.system import plants
 from twinbench.system.plants import IncubatorParams
+from twinbench.system.scenario import paper_scenario
 
 
 @given(
@@ -39,7 +39,7 @@ def test_ukf_with_fixed_parameter_matches_kf() -> None:
     """G_box known (σ0 = 1e-9 W/K, no random walk) in the UKF and σ_G_box = 0 in the KF."""
     pre = plants.paper()
     pre = dataclasses.replace(pre, twin_sigma=dataclasses.replace(pre.twin_sigma, g_box_w_per_k=0.0))
-    sc = harness.paper_scenario(pre)
+    sc = paper_scenario(pre)
     cfg = ukf.UKFConfig(g_box_rw_w_per_k=0.0, g_box_sigma0_w_per_k=1e-9)
     u_est, k_est = ukf.make_ukf(sc, cfg), kf.make_kf(sc, cfg.kf)
     rng = np.random.default_rng(5)
@@ -60,7 +60,7 @@ def test_ukf_with_fixed_parameter_matches_kf() -> None:
 
 
 def test_ukf_state_layout_and_c_air_option() -> None:
-    sc = harness.paper_scenario(plants.paper())
+    sc = paper_scenario(plants.paper())
     for aug, dim in ((False, 3), (True, 4)):
         est = ukf.make_ukf(sc, ukf.UKFConfig(augment_c_air=aug))
         s = est.init(2)

@@ -27,8 +27,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from twinbench.engines.harness import Scenario
 from twinbench.estimators import KnownInputs, TickEstimate
+from twinbench.system.scenario import Scenario
 
 
 @dataclass(frozen=True)

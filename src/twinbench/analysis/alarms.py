@@ -18,8 +18,9 @@ import io
 
 import numpy as np
 
-from twinbench.engines.harness import Scenario, Trace
+from twinbench.engines.harness import Trace
 from twinbench.system.faults import first_fault_time
+from twinbench.system.scenario import Scenario
 
 DETECTION_COLUMNS = ("approach", "detector", "run", "fault", "fault_time_s", "alarm_time_s", "latency_s")
 

@@ -38,9 +38,9 @@ from numba import njit, prange
 
 from twinbench.core.arith import fuse_weighted, sensor_read, switch
 from twinbench.engines import harness
-from twinbench.engines.harness import Scenario
 from twinbench.estimators.linear_twin import discretise, incubator_model
 from twinbench.system import plants
+from twinbench.system.scenario import Scenario
 
 N_PARAMS = 6
 

@@ -68,12 +68,12 @@ from twinbench.core.errors import TwinbenchError
 from twinbench.core.registry import Registry
 from twinbench.core.textfiles import read_toml
 from twinbench.detectors import base as detectors_mod
-from twinbench.engines.harness import Scenario
 from twinbench.estimators import approaches as approaches_mod
 from twinbench.estimators.approaches import approach
 from twinbench.system import plants
 from twinbench.system.controllers import BangBang
 from twinbench.system.faults import FAULT_KINDS, Fault
+from twinbench.system.scenario import Scenario
 from twinbench.system.sensors import AveragedSensor
 
 SEMANTICS_MAP = {"linear": {"UADT": "UADT-L", "MDTS": "MDTS-L"}}

@@ -29,13 +29,14 @@ from twinbench.core.errors import TwinbenchError
 from twinbench.detectors import base as detectors
 from twinbench.detectors.base import Detector
 from twinbench.engines import harness
-from twinbench.engines.harness import Scenario, Trace
+from twinbench.engines.harness import Trace
 from twinbench.estimators.approaches import APPROACHES, approach
 from twinbench.output import progress as console
 from twinbench.output import results
 from twinbench.studies import base
 from twinbench.system import plants
 from twinbench.system.faults import Fault, InsulationLoss, first_fault_time, reference_fault
+from twinbench.system.scenario import Scenario, paper_scenario
 
 ProgressFn = Callable[[str], None]
 
@@ -302,7 +303,7 @@ def run_command(args: argparse.Namespace, argv: list[str]) -> int:
     """``reproduce failure``: every case and the threshold sweeps, the folder written, the table printed."""
     from twinbench.output import figures  # matplotlib: imported only when the figures are drawn
 
-    scenario = harness.paper_scenario(plants.paper())
+    scenario = paper_scenario(plants.paper())
     out = results.output_dir(args.out, "failure")
     configs = default_configs()
     limits.check(base.closed_loop_work("reproduce failure", scenario, args.runs, 3 * len(configs)))  # type: ignore[arg-type]

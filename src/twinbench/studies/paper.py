@@ -18,12 +18,13 @@ import numpy as np
 from twinbench.analysis import metrics
 from twinbench.core import limits
 from twinbench.engines import harness
-from twinbench.engines.harness import Scenario, Trace
+from twinbench.engines.harness import Trace
 from twinbench.estimators.approaches import Approach, check, parse_approaches
 from twinbench.output import progress as console
 from twinbench.output import results
 from twinbench.studies import base
 from twinbench.system import plants
+from twinbench.system.scenario import Scenario, paper_scenario
 
 ProgressFn = Callable[[str], None]
 
@@ -135,7 +136,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 def run_command(args: argparse.Namespace, argv: list[str]) -> int:
     """``reproduce paper``: the protocol of the options, run, written to the folder, the table printed."""
     chosen = parse_approaches(args.approaches)
-    scenario = harness.paper_scenario(plants.preset(args.preset), args.duration)
+    scenario = paper_scenario(plants.preset(args.preset), args.duration)
     for a in chosen:
         check(a, scenario, "--approaches")
     protocol = PaperProtocol(scenario, tuple(a.name for a in chosen), args.runs, args.seed)

@@ -45,6 +45,7 @@ from twinbench.studies import base
 from twinbench.studies.paper import bootstrap_rng
 from twinbench.system import faults, model_kernels, plants
 from twinbench.system.model import PlantModel
+from twinbench.system.scenario import paper_scenario
 
 APPROACHES = ("PT", "UAPT", "UADT", "MDTS", "UADT-L", "MDTS-L", "EKF", "UKF")
 """The approaches run on every plant (row labels of ``plants.csv``)."""
@@ -78,7 +79,7 @@ class _Plant:
     def __init__(self, name: str, duration_s: float | None = None) -> None:
         self.name = name
         if name == "incubator":
-            self.scenario = harness.paper_scenario(plants.preset("paper"), duration_s)
+            self.scenario = paper_scenario(plants.preset("paper"), duration_s)
             self.model: PlantModel | None = None
             self.period_s = self.scenario.plant.control_period_s
             self.duration_s = self.scenario.duration_s

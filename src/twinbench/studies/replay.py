@@ -416,7 +416,7 @@ class _ModelCache:
 
 
 def _scenario(preset: PlantPreset, config: ReplayConfig):  # type: ignore[no-untyped-def]
-    from twinbench.engines.harness import Scenario
+    from twinbench.system.scenario import Scenario
 
     return Scenario(plant=preset, sensor=config.sensor, reliability_limit_c=config.reliability_limit_c)
 

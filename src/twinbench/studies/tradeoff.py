@@ -49,13 +49,14 @@ from twinbench.baselines import triggered_kf as tkf
 from twinbench.core import limits as work_limits
 from twinbench.core.errors import TwinbenchError
 from twinbench.engines import harness
-from twinbench.engines.harness import Scenario, Trace
+from twinbench.engines.harness import Trace
 from twinbench.estimators.approaches import APPROACHES, Approach
 from twinbench.output import progress as console
 from twinbench.output import results
 from twinbench.studies import base
 from twinbench.studies.paper import bootstrap_rng
 from twinbench.system import plants
+from twinbench.system.scenario import Scenario, paper_scenario
 
 ProgressFn = Callable[[str], None]
 
@@ -620,7 +621,7 @@ def run_command(args: argparse.Namespace, argv: list[str]) -> int:
         raise TwinbenchError(
             f"--semantics {','.join(semantics)} needs approach(es) {', '.join(missing)}, not registered"
         )
-    scenario = harness.paper_scenario(plants.paper(), args.duration)
+    scenario = paper_scenario(plants.paper(), args.duration)
     protocol = TradeoffProtocol(scenario=scenario, runs=args.runs, seed=args.seed, semantics=semantics)
     out = results.output_dir(args.out, "tradeoff")
     series = (

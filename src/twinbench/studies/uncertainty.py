@@ -39,7 +39,7 @@ from twinbench.analysis import metrics, solver_error
 from twinbench.core import limits
 from twinbench.core.errors import TwinbenchError
 from twinbench.engines import harness, lockstep, montecarlo
-from twinbench.engines.harness import Scenario, Trace
+from twinbench.engines.harness import Trace
 from twinbench.estimators import linear_twin as lt
 from twinbench.estimators.approaches import APPROACHES
 from twinbench.output import progress as console
@@ -48,6 +48,7 @@ from twinbench.studies import base
 from twinbench.studies.paper import bootstrap_rng
 from twinbench.system import plants
 from twinbench.system.plants import PlantPreset
+from twinbench.system.scenario import Scenario, paper_scenario
 
 ProgressFn = Callable[[str], None]
 
@@ -730,7 +731,7 @@ def run_command(args: argparse.Namespace, argv: list[str]) -> int:
     """``reproduce uncertainty``: calibration, ablation and limit sweep, the folder written, the table printed."""
     if args.samples < 2:
         raise TwinbenchError(f"--samples must be >= 2, got {args.samples}")
-    scenario = harness.paper_scenario(plants.paper())
+    scenario = paper_scenario(plants.paper())
     protocol = UncertaintyProtocol(
         scenario=scenario, samples=args.samples, runs=args.runs, sweep_runs=args.runs, seed=args.seed
     )
