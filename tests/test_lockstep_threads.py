@@ -1,4 +1,4 @@
-"""The lock-step kernel's driver: fixed-width lanes with a padded tail, blocks split over threads.
+"""The lock-step kernel's driver: fixed-width lanes with a padded tail, runs split over threads.
 
 :func:`twinbench.engines.lockstep.run_lockstep` must give the same bits as the previous kernel
 (:func:`~twinbench.engines.lockstep.run_lockstep_reference`, blocks of 8 runs over numba's

@@ -822,9 +822,9 @@ def _run_block(
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def run_lockstep_blocks(
-    b0: int,
-    b1: int,
+def run_lockstep_runs(
+    r_start: int,
+    r_stop: int,
     plant: TruePlant,
     twin: PaperTwin,
     loop: LoopSpec,
@@ -832,11 +832,10 @@ def run_lockstep_blocks(
     det: DetectorSpec,
     out: LockstepOut,
 ) -> None:
-    """Blocks b0 .. b1 - 1 (runs b·LANES .. (b + 1)·LANES - 1) of :func:`run_lockstep`, without the GIL."""
-    n_runs = plant.params.shape[0]
-    for blk in range(b0, b1):
-        r0 = blk * LANES
-        _run_block(r0, min(r0 + LANES, n_runs) - r0, plant, twin, loop, sensor, det, out)
+    """Runs r_start .. r_stop - 1 of :func:`run_lockstep` in blocks of :data:`LANES` (the last one
+    partial), without the GIL."""
+    for r0 in range(r_start, r_stop, LANES):
+        _run_block(r0, min(r0 + LANES, r_stop) - r0, plant, twin, loop, sensor, det, out)
 
 
 @njit(parallel=True, cache=True, error_model="numpy")
@@ -865,13 +864,14 @@ def run_lockstep(
 ) -> None:
     """Run ``loop.n_steps`` Euler steps of one approach for every run (see the module docstring).
 
-    Runs may differ in every per-run array; blocks of :data:`LANES` runs advance together in the
-    hot loop (:func:`run_lockstep_blocks`), and the blocks are split into ``threads`` contiguous
-    shares run on a thread pool (default: :func:`twinbench.engines.threads.default_threads`).
+    Runs may differ in every per-run array. The runs are split into ``threads`` contiguous shares
+    of equal size (±1) run on a thread pool (default: :func:`twinbench.engines.threads.default_threads`),
+    and each share advances in blocks of :data:`LANES` runs (:func:`run_lockstep_runs`): splitting
+    runs rather than whole blocks keeps the threads' work equal (100 runs on 2 threads: 3 blocks
+    and 2 runs each, not 4 blocks against 3).
     Runs are independent, so the numbers are the same bits whatever the split. The sensor is read
     at every tick whatever the approach (``out.reading``: an approach that ignores it still has a
     sensor, which detectors may watch); ``out.model_t`` is the twin's mean. ``out.events_used[r]``
     > n_events means the event pool ran out (the caller redraws a larger one).
     """
-    n_blocks = (plant.params.shape[0] + LANES - 1) // LANES
-    run_split(n_blocks, threads, lambda b0, b1: run_lockstep_blocks(b0, b1, plant, twin, loop, sensor, det, out))
+    run_split(plant.params.shape[0], threads, lambda a, b: run_lockstep_runs(a, b, plant, twin, loop, sensor, det, out))
