@@ -704,23 +704,29 @@ def _new_lanes(r0: int, nb: int, plant: TruePlant, twin: PaperTwin) -> tuple[np.
 
 
 @njit(cache=True, inline="always", error_model="numpy")
+def _lane_truth(s: np.ndarray, j: int, t_room: float, dt: float) -> None:
+    """The true plant's Euler step (:func:`_truth_step`) for lane j of the state array."""
+    s[_TT, j], s[_TH, j] = _truth_step(
+        s[_TT, j],
+        s[_TH, j],
+        s[_HEAT, j],
+        s[_TRUTH, j],
+        s[_TRUTH + 1, j],
+        s[_TRUTH + 2, j],
+        s[_TRUTH + 3, j],
+        s[_TRUTH + 4, j],
+        t_room,
+        dt,
+    )
+
+
+@njit(cache=True, inline="always", error_model="numpy")
 def _lanes_step(s: np.ndarray, nl: int, twin_on: bool, same_object: bool, t_room: float, dt: float, ne: float) -> None:
     """Steps 1-2 of the module docstring for every lane: the true plant's Euler step, then the
     twin's (same functions and operation order as :func:`_run_block_reference`)."""
     if twin_on:
         for j in range(nl):
-            s[_TT, j], s[_TH, j] = _truth_step(
-                s[_TT, j],
-                s[_TH, j],
-                s[_HEAT, j],
-                s[_TRUTH, j],
-                s[_TRUTH + 1, j],
-                s[_TRUTH + 2, j],
-                s[_TRUTH + 3, j],
-                s[_TRUTH + 4, j],
-                t_room,
-                dt,
-            )
+            _lane_truth(s, j, t_room, dt)
             s[_MT, j], s[_ST, j], s[_MTH, j], s[_STH, j] = twin_step_paper(
                 s[_HEAT, j],
                 s[_MT, j],
@@ -746,18 +752,7 @@ def _lanes_step(s: np.ndarray, nl: int, twin_on: bool, same_object: bool, t_room
             )
     else:
         for j in range(nl):
-            s[_TT, j], s[_TH, j] = _truth_step(
-                s[_TT, j],
-                s[_TH, j],
-                s[_HEAT, j],
-                s[_TRUTH, j],
-                s[_TRUTH + 1, j],
-                s[_TRUTH + 2, j],
-                s[_TRUTH + 3, j],
-                s[_TRUTH + 4, j],
-                t_room,
-                dt,
-            )
+            _lane_truth(s, j, t_room, dt)
 
 
 @njit(cache=True, error_model="numpy")
