@@ -148,8 +148,8 @@ def test_truth_is_forward_euler_under_the_recorded_commands():
 
 
 def test_blocked_and_threaded_truth_equal_the_per_run_loop_bit_for_bit() -> None:
-    """advance_truth's blocked (interleaved) kernel, on one thread and split over two or three
-    (uneven shares), = the per-run reference loop, across parameter changes (two at the same step,
+    """advance_truth's blocked (interleaved) kernel, on one thread and its runs split over two or three
+    threads (shares that end inside a block), = the per-run reference loop, across parameter changes (two at the same step,
     one inside the interval, one before it)."""
     from twinbench.engines import lockstep as ls
     from twinbench.engines.threads import run_split
@@ -161,18 +161,15 @@ def test_blocked_and_threaded_truth_equal_the_per_run_loop_bit_for_bit() -> None
     cp = truth[:, None, :] * (1 + 0.2 * rng.random((n, 4, 6)))
     x0 = 21.0 + rng.random((n, 2))
     heat = rng.integers(0, 2, n).astype(float)
-    n_blocks = (n + ls.BLOCK - 1) // ls.BLOCK
     for k0 in (0, 1, 301, 399, 400, 601, 1000):
         ref = x0.copy()
         ls._advance_truth_serial(ref, heat, truth, cs, cp, k0, 300, 21.0, 1e-3)
         for threads in (1, 2, 3):
             x = x0.copy()
             run_split(
-                n_blocks,
+                n,
                 threads,
-                lambda b0, b1, x=x, k0=k0: ls._advance_truth_blocks(
-                    b0, b1, x, heat, truth, cs, cp, k0, 300, 21.0, 1e-3
-                ),
+                lambda a, b, x=x, k0=k0: ls._advance_truth_runs(a, b, x, heat, truth, cs, cp, k0, 300, 21.0, 1e-3),
             )
             assert np.array_equal(x, ref), (threads, k0)
         x = x0.copy()

@@ -245,9 +245,9 @@ def _advance_block(
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def _advance_truth_blocks(
-    b0: int,
-    b1: int,
+def _advance_truth_runs(
+    r_start: int,
+    r_stop: int,
     x: np.ndarray,
     heat: np.ndarray,
     truth: np.ndarray,
@@ -258,22 +258,19 @@ def _advance_truth_blocks(
     t_room: float,
     dt: float,
 ) -> None:
-    """Blocks b0 .. b1 - 1 (runs b·BLOCK .. (b + 1)·BLOCK - 1) of :func:`advance_truth`, without the
-    GIL (one thread's share); each block is :func:`_advance_block`."""
-    n = x.shape[0]
-    for blk in range(b0, b1):
-        r0 = blk * BLOCK
+    """Runs r_start .. r_stop - 1 of :func:`advance_truth` (one thread's share), without the GIL,
+    in blocks of :data:`BLOCK` (:func:`_advance_block`; the last one partial)."""
+    for r0 in range(r_start, r_stop, BLOCK):
         _advance_block(
-            x, heat, truth, change_steps, change_params, k0, n_steps, t_room, dt, r0, min(r0 + BLOCK, n) - r0
+            x, heat, truth, change_steps, change_params, k0, n_steps, t_room, dt, r0, min(r0 + BLOCK, r_stop) - r0
         )
 
 
 PARALLEL_MIN_RUN_STEPS = 20_000_000
-"""Below this many run-steps per call, :func:`advance_truth` stays on one thread. Measured
-2026-12-15 on the 2-core machine (loaded by other jobs), one control period (3000 steps): the
-threaded kernel costs ~13 ms per call whatever the size, the blocked serial one 0.64 ms for 100
-runs and 7.3 ms for 1200 (the old per-run loop: 3.3 ms and 42 ms); a thread launch per tick
-costs more than the work. Use processes (``--workers``) for both cores."""
+"""Below this many run-steps per call, :func:`advance_truth` stays on one thread: the per-tick
+engine calls it once per control period (3000 steps), where a thread hand-off costs more than the
+work. Measured 2026-12-15 on the 2-core machine under load, 100 runs × one period: 0.88 ms on one
+thread against 2.0–3.9 ms on two. Use processes (``--workers``) for both cores there."""
 
 
 def advance_truth(
@@ -293,16 +290,13 @@ def advance_truth(
     before any fault; from step ``change_steps[c]`` on the parameters are ``change_params[r, c]``.
     Bit-identical to the truth inside :func:`run_lockstep` (same function, same order), and the
     same whether it runs on one thread or several (runs are independent): above
-    :data:`PARALLEL_MIN_RUN_STEPS` the blocks are split over :func:`~twinbench.engines.threads.default_threads`
+    :data:`PARALLEL_MIN_RUN_STEPS` the runs are split into equal shares over :func:`~twinbench.engines.threads.default_threads`
     threads (:func:`~twinbench.engines.threads.run_split`).
     """
-    n_blocks = (x.shape[0] + BLOCK - 1) // BLOCK
     run_split(
-        n_blocks,
+        x.shape[0],
         None if x.shape[0] * n_steps >= PARALLEL_MIN_RUN_STEPS else 1,
-        lambda b0, b1: _advance_truth_blocks(
-            b0, b1, x, heat, truth, change_steps, change_params, k0, n_steps, t_room, dt
-        ),
+        lambda a, b: _advance_truth_runs(a, b, x, heat, truth, change_steps, change_params, k0, n_steps, t_room, dt),
     )
 
 
