@@ -127,7 +127,6 @@ def simulate(ad: np.ndarray, bd: np.ndarray, x0: np.ndarray, heater: np.ndarray,
     return x
 
 
-@njit(cache=True, error_model="numpy")
 def observer(
     ad: np.ndarray,
     bd: np.ndarray,
@@ -140,38 +139,14 @@ def observer(
     q_t: float,
     q_th: float,
 ) -> np.ndarray:
-    """Kalman-filter posterior means (n, 2) with H = [1, 0]: predict with (C1), update with y_k."""
+    """Kalman-filter posterior means (n, 2) with H = [1, 0]: predict with (C1), Q = diag(q_t, q_th)
+    per sample, update with y_k. The filter of :func:`kalman_pass` with every interval scaled to one
+    period (Q·1.0 = Q exactly, so the same numbers as a filter written for a constant Q)."""
     n = y.shape[0]
-    out = np.empty((n, 2))
-    x = x0.copy()
-    p = p0.copy()
-    for k in range(n):
-        if k > 0:
-            j = k - 1
-            h = heater[j]
-            rr = room[j]
-            x0n = ad[j, 0, 0] * x[0] + ad[j, 0, 1] * x[1] + bd[j, 0, 0] * h + bd[j, 0, 1] * rr
-            x1n = ad[j, 1, 0] * x[0] + ad[j, 1, 1] * x[1] + bd[j, 1, 0] * h + bd[j, 1, 1] * rr
-            x[0] = x0n
-            x[1] = x1n
-            p = ad[j] @ p @ ad[j].T
-            p[0, 0] += q_t
-            p[1, 1] += q_th
-        s = p[0, 0] + r_c2
-        k0 = p[0, 0] / s
-        k1 = p[1, 0] / s
-        nu = y[k] - x[0]
-        x[0] += k0 * nu
-        x[1] += k1 * nu
-        # Joseph form with H = [1, 0]
-        ikh = np.eye(2)
-        ikh[0, 0] -= k0
-        ikh[1, 0] -= k1
-        kk = np.array([[k0 * k0, k0 * k1], [k1 * k0, k1 * k1]])
-        p = ikh @ p @ ikh.T + r_c2 * kk
-        out[k, 0] = x[0]
-        out[k, 1] = x[1]
-    return out
+    out_x = np.empty((n, 2))
+    out_p = np.empty((n, 2, 2))
+    kalman_pass(ad, bd, np.ones(max(n - 1, 0)), x0, p0, heater, room, y, r_c2, q_t, q_th, 1.0, out_x, out_p)
+    return out_x
 
 
 @njit(cache=True, error_model="numpy")
