@@ -67,6 +67,34 @@ def test_an_explicit_numba_cache_dir_wins(tmp_path: Path) -> None:
     assert proc.stdout.strip() == str(tmp_path / "mine")
 
 
+def test_a_kernel_numba_cannot_cache_warns_not_crashes(tmp_path: Path) -> None:
+    """numba's "cannot cache" warning reads the locator's ``_py_file``: twinbench's own locator has
+    it, so a twinbench kernel that uses a dynamic global (a ctypes pointer) warns and still runs."""
+    proc = _python(
+        """
+        import warnings
+        import twinbench
+        from numba import cfunc, njit
+        from numba.core.errors import NumbaWarning
+
+        add_one = cfunc("float64(float64)")(lambda v: v + 1.0)
+        fn = add_one.ctypes
+
+        def probe(v):
+            return fn(v)
+
+        probe.__module__ = "twinbench.core.paths"  # what twinbench's locator takes over
+        with warnings.catch_warnings(record=True) as seen:
+            warnings.simplefilter("always")
+            print(njit(cache=True)(probe)(1.0))
+        print(any(issubclass(w.category, NumbaWarning) and "Cannot cache" in str(w.message) for w in seen))
+        """,
+        {paths.CACHE_ENV: str(tmp_path / "cache")},
+    )
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.split() == ["2.0", "True"]
+
+
 def test_default_cache_dir_follows_xdg(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> None:
     monkeypatch.delenv(paths.CACHE_ENV, raising=False)
     monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "xdg"))

@@ -149,8 +149,9 @@ def install_cache_locator() -> bool:
     class SourceKeyedLocator(base):  # type: ignore[misc, valid-type]
         """twinbench's kernels under ``CACHE_DIR/twinbench-<key>/<module>``, stamped by the key."""
 
-        def __init__(self, py_func: object, key: str) -> None:
+        def __init__(self, py_func: object, py_file: str, key: str) -> None:
             self._lineno = py_func.__code__.co_firstlineno  # type: ignore[attr-defined]
+            self._py_file = py_file  # numba's "cannot cache" warning names the function by it
             module = str(py_func.__module__)
             self._key = key
             self._cache_path = os.path.join(str(getattr(config, "CACHE_DIR", "")), f"twinbench-{key[:20]}", module)
@@ -170,7 +171,7 @@ def install_cache_locator() -> bool:
             if not getattr(config, "CACHE_DIR", "") or not (module == "twinbench" or module.startswith("twinbench.")):
                 return None
             try:
-                self = cls(py_func, source_key())
+                self = cls(py_func, py_file, source_key())
                 self.ensure_cache_path()
             except OSError:
                 return None
