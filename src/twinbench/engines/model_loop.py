@@ -32,6 +32,7 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
+import numba
 from numba import njit, prange
 from numba.extending import overload
 
@@ -268,8 +269,21 @@ class PaperOut(NamedTuple):
     """(n_runs,)"""
 
 
-BLOCK = lockstep.BLOCK
-"""Runs advanced together in :func:`_paper_block` (their independent steps overlap in the CPU)."""
+LANES = lockstep.LANES
+"""Runs advanced together in :func:`_paper_block` (a compile-time constant: lanes of one
+(rows, 16) state array, four AVX2 vectors of doubles per quantity, as the incubator's kernel)."""
+
+
+@njit(inline="always", error_model="numpy")
+def _dims(nx: int, nth: int) -> tuple[int, int]:
+    """(n_x, n_θ) of :func:`_paper_block`: the arrays' (a generated module's are constants)."""
+    return nx, nth
+
+
+@njit(inline="always", error_model="numpy")
+def _share(t: int, n_shares: int, n: int) -> tuple[int, int]:
+    """Runs (start, stop) of share t of n_shares: contiguous, sizes differing by at most one."""
+    return t * n // n_shares, (t + 1) * n // n_shares
 
 
 def _rhs(f, x, c, th, d, j, xr, tr, dr):  # type: ignore[no-untyped-def]  # pragma: no cover - compiled only
@@ -346,37 +360,46 @@ def _paper_block(  # type: ignore[no-untyped-def]
     the block's runs are independent instruction streams the CPU overlaps (the square roots and
     divisions of the UReal step are mostly scalar: LLVM does not vectorise them).
     """
-    nx = x0.shape[1]
+    nx, nth = _dims(x0.shape[1], truth.theta.shape[1])
     nq = truth.change_steps.shape[0]
     meas = twin.measured
     code = loop.code
     twin_on = code == lockstep.UADT or code == lockstep.MDTS
     mdts = code == lockstep.MDTS
     h, spt, ne, limit, sr = loop.h, loop.steps_per_tick, twin.numerical_error, twin.limit, twin.sigma_reading
-    nth = truth.theta.shape[1]
-    x = np.empty((nx, nb))
-    tm = np.empty((nx, nb))
-    ts = np.empty((nx, nb))
-    th = np.empty((nth, nb))
-    pm = np.empty((nth, nb))
-    pu = np.empty((nth, nb))
-    for j in range(nb):
-        for i in range(nx):
-            x[i, j] = x0[r0 + j, i]
-            tm[i, j] = tx0[r0 + j, i]
-            ts[i, j] = ts0[r0 + j, i]
-        for i in range(nth):
-            th[i, j] = truth.theta[r0 + j, i]
-            pm[i, j] = twin.mean[r0 + j, i]
-            pu[i, j] = twin.sigma[r0 + j, i]
-    d = np.empty((nx, nb))
-    dm = np.empty((nx, nb))
-    ds = np.empty((nx, nb))
+    # one (rows, LANES) array holds the block's state (one base pointer; with the generated
+    # module's constant n_x, n_θ every row is at a constant offset, so LLVM proves the lanes
+    # independent and vectorises the loops over them)
+    s = np.empty((6 * nx + 3 * nth + 1, LANES))
+    x = s[0:nx]
+    tm = s[nx : 2 * nx]
+    ts = s[2 * nx : 3 * nx]
+    d = s[3 * nx : 4 * nx]
+    dm = s[4 * nx : 5 * nx]
+    ds = s[5 * nx : 6 * nx]
+    th = s[6 * nx : 6 * nx + nth]
+    pm = s[6 * nx + nth : 6 * nx + 2 * nth]
+    pu = s[6 * nx + 2 * nth : 6 * nx + 3 * nth]
+    cmd = s[6 * nx + 3 * nth]
     # scratch rows of a cfunc call (_rhs, _rhs_ureal)
-    xr, tr, dr, sr_, ur = np.empty(nx), np.empty(nth), np.empty(nx), np.empty(nx), np.empty(nth)
-    omr, osr = np.empty(nx), np.empty(nx)
+    xr, sr_, dr, omr, osr = np.empty(nx), np.empty(nx), np.empty(nx), np.empty(nx), np.empty(nx)
+    tr, ur = np.empty(nth), np.empty(nth)
+    nl = min(LANES, (nb + 3) // 4 * 4)  # lanes stepped: the runs, padded to whole AVX2 vectors
+    for j in range(LANES):  # lanes nb .. LANES - 1 copy run r0 (their results are discarded)
+        r = r0 + j if j < nb else r0
+        for i in range(nx):
+            x[i, j] = x0[r, i]
+            tm[i, j] = tx0[r, i]
+            ts[i, j] = ts0[r, i]
+            d[i, j] = 0.0
+            dm[i, j] = 0.0
+            ds[i, j] = 0.0
+        for i in range(nth):
+            th[i, j] = truth.theta[r, i]
+            pm[i, j] = twin.mean[r, i]
+            pu[i, j] = twin.sigma[r, i]
+        cmd[j] = 0.0 if loop.command_raises else 1.0  # the command of raising = False
     raising = np.zeros(nb, dtype=np.bool_)
-    cmd = np.full(nb, 0.0 if loop.command_raises else 1.0)  # the command of raising = False
     alarmed = np.zeros(nb, dtype=np.bool_)
     last = np.full(nb, np.nan)
     events = np.zeros(nb, dtype=np.int64)
@@ -388,21 +411,21 @@ def _paper_block(  # type: ignore[no-untyped-def]
     q = 0
     for k in range(loop.n_steps):
         if q < nq and k >= truth.change_steps[q]:
-            for j in range(nb):
+            for j in range(LANES):
                 for i in range(nth):
-                    th[i, j] = truth.change_params[r0 + j, q, i]
+                    th[i, j] = truth.change_params[r0 + j if j < nb else r0, q, i]
             q += 1
         stuck = truth.stuck_step >= 0 and k >= truth.stuck_step
-        for j in range(nb):
+        for j in range(nl):
             _rhs(f, x, truth.stuck_cmd if stuck else cmd[j], th, d, j, xr, tr, dr)
         for i in range(nx):
-            for j in range(nb):
+            for j in range(nl):
                 x[i, j] = x[i, j] + h * d[i, j]
         if twin_on:
-            for j in range(nb):
+            for j in range(nl):
                 _rhs_ureal(fu, tm, ts, cmd[j], pm, pu, dm, ds, j, xr, sr_, tr, ur, omr, osr)
             for i in range(nx):  # ureal_euler of every run
-                for j in range(nb):
+                for j in range(nl):
                     ax, au = u_scale(dm[i, j], ds[i, j], h)
                     tm[i, j], sg = u_add(tm[i, j], ts[i, j], ax, au)
                     ts[i, j] = sg + ne
@@ -520,6 +543,7 @@ def _paper_block_fp(  # type: ignore[no-untyped-def]
 def _paper_kernel(  # type: ignore[no-untyped-def]
     f,
     fu,
+    n_shares: int,
     x0: np.ndarray,
     truth: TruthSpec,
     tx0: np.ndarray,
@@ -531,11 +555,14 @@ def _paper_kernel(  # type: ignore[no-untyped-def]
     out: PaperOut,
 ) -> None:
     """The closed loop of a paper code on any plant (its right-hand sides called through their
-    cfunc pointers): blocks of :data:`BLOCK` runs (:func:`_paper_block`) in parallel."""
+    cfunc pointers): the runs cut into ``n_shares`` equal shares, one per thread (:func:`_share`;
+    numba's thread count, read by the caller: read in here it would make the kernel uncachable),
+    each advanced in blocks of :data:`LANES` runs (:func:`_paper_block`)."""
     n = x0.shape[0]
-    for blk in prange((n + BLOCK - 1) // BLOCK):
-        r0 = blk * BLOCK
-        _paper_block_fp(f, fu, r0, min(r0 + BLOCK, n) - r0, x0, truth, tx0, ts0, twin, loop, tick_u, det, out)
+    for t in prange(n_shares):
+        a, b = _share(t, n_shares, n)
+        for r0 in range(a, b, LANES):
+            _paper_block_fp(f, fu, r0, min(r0 + LANES, b) - r0, x0, truth, tx0, ts0, twin, loop, tick_u, det, out)
 
 
 _GENERATED = '''"""Generated by twinbench.engines.model_loop.specialised_kernel (key {key}); do not edit.
@@ -552,22 +579,50 @@ from twinbench.engines import model_loop as _ml
 from {f_mod} import {f_name} as _f_cfunc
 from {fu_mod} import {fu_name} as _fu_cfunc
 
-BLOCK = _ml.BLOCK
+LANES = _ml.LANES
 _f = njit(inline="always", error_model="numpy")(_f_cfunc._pyfunc)
 _fu = njit(inline="always", error_model="numpy")(_fu_cfunc._pyfunc)
 
 
-@njit(inline="always", error_model="numpy")
-def _rhs(f, x, c, th, d, j, xr, tr, dr):
-    _f(x[:, j], c, th[:, j], d[:, j])
+_f_lanes = _ml.lanes_function(_f_cfunc, 1)
+_fu_lanes = _ml.lanes_function(_fu_cfunc, 2)
+
+if _f_lanes is not None:
+    _fl = njit(inline="always", error_model="numpy")(_f_lanes)
+
+    @njit(inline="always", error_model="numpy")
+    def _rhs(f, x, c, th, d, j, xr, tr, dr):
+        _fl(x, c, th, d, j)
+
+else:
+
+    @njit(inline="always", error_model="numpy")
+    def _rhs(f, x, c, th, d, j, xr, tr, dr):
+        _f(x[:, j], c, th[:, j], d[:, j])
+
+
+if _fu_lanes is not None:
+    _ful = njit(inline="always", error_model="numpy")(_fu_lanes)
+
+    @njit(inline="always", error_model="numpy")
+    def _rhs_ureal(fu, xm, xs, c, tm, ts, dm, ds, j, mr, sr, pr, ur, omr, osr):
+        _ful(xm, xs, c, tm, ts, dm, ds, j)
+
+else:
+
+    @njit(inline="always", error_model="numpy")
+    def _rhs_ureal(fu, xm, xs, c, tm, ts, dm, ds, j, mr, sr, pr, ur, omr, osr):
+        _fu(xm[:, j], xs[:, j], c, tm[:, j], ts[:, j], dm[:, j], ds[:, j])
 
 
 @njit(inline="always", error_model="numpy")
-def _rhs_ureal(fu, xm, xs, c, tm, ts, dm, ds, j, mr, sr, pr, ur, omr, osr):
-    _fu(xm[:, j], xs[:, j], c, tm[:, j], ts[:, j], dm[:, j], ds[:, j])
+def _dims(nx, nth):
+    return {nx}, {nth}
 
 
-_paper_block = njit(inline="always", error_model="numpy")(_ml.rebound(_ml._paper_block, __name__, _rhs, _rhs_ureal))
+_paper_block = njit(inline="always", error_model="numpy")(
+    _ml.rebound(_ml._paper_block, __name__, _rhs, _rhs_ureal, {{"_dims": _dims}})
+)
 
 
 @njit(cache=True, error_model="numpy")
@@ -576,22 +631,103 @@ def _block(r0, nb, x0, truth, tx0, ts0, twin, loop, tick_u, det, out):
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
-def kernel(x0, truth, tx0, ts0, twin, loop, tick_u, det, out):
+def kernel(n_shares, x0, truth, tx0, ts0, twin, loop, tick_u, det, out):
     n = x0.shape[0]
-    for blk in prange((n + BLOCK - 1) // BLOCK):
-        r0 = blk * BLOCK
-        _block(r0, min(r0 + BLOCK, n) - r0, x0, truth, tx0, ts0, twin, loop, tick_u, det, out)
+    for t in prange(n_shares):
+        a, b = _ml._share(t, n_shares, n)
+        for r0 in range(a, b, LANES):
+            _block(r0, min(r0 + LANES, b) - r0, x0, truth, tx0, ts0, twin, loop, tick_u, det, out)
 '''
 
 
-def rebound(fn: object, module: str, rhs: object, rhs_ureal: object) -> object:
+def rebound(
+    fn: object, module: str, rhs: object, rhs_ureal: object, more: dict[str, object] | None = None
+) -> object:
     """The Python function of the jitted ``fn`` (:func:`_paper_block`) with its globals ``_rhs`` and
-    ``_rhs_ureal`` replaced (a generated module's, calling its plant's functions directly)."""
+    ``_rhs_ureal`` replaced (a generated module's, calling its plant's functions directly), and
+    any others named in ``more`` (:func:`_dims`: the plant's constant sizes)."""
     import types as pytypes
 
     py = fn.py_func  # type: ignore[attr-defined]
     ns = dict(py.__globals__, __name__=module, _rhs=rhs, _rhs_ureal=rhs_ureal)
+    ns.update(more or {})
     return pytypes.FunctionType(py.__code__, ns, py.__name__, py.__defaults__, py.__closure__)
+
+
+_LANE = "_lane_j"
+"""The lane-index parameter :func:`lanes_function` appends."""
+
+
+def lanes_function(fn: object, scalar: int) -> object | None:
+    """The Python function of the right-hand side ``fn`` (a cfunc of
+    :mod:`twinbench.system.model`) rewritten for one lane of a block: each of its array parameters
+    becomes 2-D, (n, lanes), every ``a[i]`` of them reads or writes ``a[i, _lane_j]``, and the lane
+    index ``_lane_j`` is a last parameter; ``scalar`` is the position of the one float parameter
+    (the command). The same operations in the same order on the same numbers, so the same bits.
+
+    Called on views of the block's state array made once, no view is made per lane and step (a
+    view's reference count is a call LLVM cannot vectorise), so the loop over a block's lanes
+    vectorises (:func:`specialised_kernel`). None, and the caller keeps its column views, when
+    the function's source is not available or uses an array other than by one subscript (passed
+    on, sliced, ``len``), or has defaults, a closure or a nested function or lambda.
+    """
+    import ast
+    import inspect
+    import textwrap
+    import types as pytypes
+
+    py = getattr(fn, "_pyfunc", None)
+    if not isinstance(py, pytypes.FunctionType) or py.__closure__ or py.__defaults__ or py.__kwdefaults__:
+        return None
+    try:
+        tree = ast.parse(textwrap.dedent(inspect.getsource(py)))
+    except (OSError, TypeError, SyntaxError):
+        return None
+    fdef = tree.body[0] if len(tree.body) == 1 else None
+    if not isinstance(fdef, ast.FunctionDef):
+        return None
+    a = fdef.args
+    names = [p.arg for p in a.args]
+    if a.posonlyargs or a.vararg or a.kwonlyargs or a.kwarg or not 0 <= scalar < len(names):
+        return None
+    arrays = set(names) - {names[scalar]}
+    clean = [True]
+
+    class _Lanes(ast.NodeTransformer):
+        def visit_Subscript(self, node: ast.Subscript) -> ast.AST:
+            if isinstance(node.value, ast.Name) and node.value.id in arrays:
+                if isinstance(node.slice, (ast.Slice, ast.Tuple)):
+                    clean[0] = False
+                    return node
+                lane = ast.Name(_LANE, ast.Load())
+                node.slice = ast.Tuple([self.visit(node.slice), lane], ast.Load())
+                return node
+            return self.generic_visit(node)
+
+        def visit_Name(self, node: ast.Name) -> ast.AST:
+            if node.id in arrays or node.id == _LANE:  # an array used other than by one subscript
+                clean[0] = False
+            return node
+
+        def visit_Lambda(self, node: ast.Lambda) -> ast.AST:
+            clean[0] = False
+            return node
+
+        def visit_FunctionDef(self, node: ast.FunctionDef) -> ast.AST:
+            clean[0] = False
+            return node
+
+    fdef.body = [_Lanes().visit(stmt) for stmt in fdef.body]
+    if not clean[0]:
+        return None
+    fdef.decorator_list = []
+    fdef.returns = None
+    for arg in a.args:
+        arg.annotation = None
+    a.args.append(ast.arg(_LANE))
+    code = compile(ast.fix_missing_locations(tree), inspect.getsourcefile(py) or "<lanes>", "exec")
+    fcode = next(c for c in code.co_consts if isinstance(c, pytypes.CodeType))
+    return pytypes.FunctionType(fcode, py.__globals__, py.__name__)
 
 
 def _importable(fn: object) -> tuple[str, str] | None:
@@ -639,7 +775,9 @@ def _load_specialised(m: PlantModel) -> object | None:
     if f is None or fu is None:
         return None
     h = hashlib.sha256(paths.source_key().encode())
-    text = _GENERATED.format(key="{key}", f_mod=f[0], f_name=f[1], fu_mod=fu[0], fu_name=fu[1])
+    text = _GENERATED.format(
+        key="{key}", f_mod=f[0], f_name=f[1], fu_mod=fu[0], fu_name=fu[1], nx=m.n_x, nth=len(m.parameters)
+    )
     h.update(text.encode())
     for mod in dict.fromkeys((f[0], fu[0])):
         origin = getattr(importlib.util.find_spec(mod), "origin", None)
@@ -738,10 +876,11 @@ def _run_paper(
         out,
     )
     kernel = specialised_kernel(m) if specialised else None
+    n_shares = max(1, min(numba.get_num_threads(), n))
     if kernel is not None:
-        kernel(*args)  # type: ignore[operator]
+        kernel(n_shares, *args)  # type: ignore[operator]
     else:
-        _paper_kernel(m.derivative, m.derivative_ureal, *args)
+        _paper_kernel(m.derivative, m.derivative_ureal, n_shares, *args)
     twin_on = code in (lockstep.UADT, lockstep.MDTS)
     uses_reading = code in (lockstep.PT, lockstep.UAPT, lockstep.MDTS)
     trace = Trace(

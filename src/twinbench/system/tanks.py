@@ -97,6 +97,14 @@ def _sign(d: float) -> float:
 
 
 @njit(cache=True, inline="always", error_model="numpy")
+def _pos(h: float) -> float:
+    """max(h, 0.0), as Python and numba evaluate it (h unless 0 > h: NaN and −0.0 stay), written
+    as a compare so it inlines into a loop over runs (numba's ``max`` is a call LLVM's loop
+    vectoriser sees before it is inlined, which kept such loops scalar)."""
+    return 0.0 if 0.0 > h else h
+
+
+@njit(cache=True, inline="always", error_model="numpy")
 def _u_pipe(kx: float, ku: float, dx: float, du: float) -> tuple[float, float]:
     """k · sgn(d) √(2g|d|) in UReal arithmetic (k = a·S_n)."""
     ax, au = u_abs(dx, du)
@@ -109,7 +117,7 @@ def _u_pipe(kx: float, ku: float, dx: float, du: float) -> tuple[float, float]:
 @njit(cache=True, inline="always", error_model="numpy")
 def _u_outlet(kx: float, ku: float, hx: float, hu: float) -> tuple[float, float]:
     """k √(2g max(h, 0)) in UReal arithmetic."""
-    sx, su = u_scale(max(hx, 0.0), hu, _TWO_G)
+    sx, su = u_scale(_pos(hx), hu, _TWO_G)
     rx, ru = u_sqrt(sx, su)
     return u_mul(kx, ku, rx, ru)
 
@@ -120,8 +128,8 @@ def three_tank_f(x: np.ndarray, c: float, th: np.ndarray, out: np.ndarray) -> No
     inv_a = 1.0 / th[0]
     q12 = (th[2] * th[1]) * (math.sqrt(abs(x[0] - x[1]) * _TWO_G) * _sign(x[0] - x[1]))
     q23 = (th[3] * th[1]) * (math.sqrt(abs(x[1] - x[2]) * _TWO_G) * _sign(x[1] - x[2]))
-    q3 = (th[4] * th[1]) * math.sqrt(max(x[2], 0.0) * _TWO_G)
-    ql = (th[6] * th[1]) * math.sqrt(max(x[0], 0.0) * _TWO_G)
+    q3 = (th[4] * th[1]) * math.sqrt(_pos(x[2]) * _TWO_G)
+    ql = (th[6] * th[1]) * math.sqrt(_pos(x[0]) * _TWO_G)
     pump = th[5] * c
     out[0] = inv_a * ((pump - q12) - ql)
     out[1] = inv_a * (q12 - q23)
