@@ -275,9 +275,10 @@ LANES = lockstep.LANES
 
 
 @njit(inline="always", error_model="numpy")
-def _dims(nx: int, nth: int) -> tuple[int, int]:
-    """(n_x, n_θ) of :func:`_paper_block`: the arrays' (a generated module's are constants)."""
-    return nx, nth
+def _dims(nx: int, nth: int) -> tuple[int, int, int, int]:
+    """(n_x, n_θ, rows of :func:`_pre`'s values, of :func:`_pre_ureal`'s) of :func:`_paper_block`:
+    the arrays' sizes and none (a generated module's are its constants)."""
+    return nx, nth, 0, 0
 
 
 @njit(inline="always", error_model="numpy")
@@ -286,20 +287,32 @@ def _share(t: int, n_shares: int, n: int) -> tuple[int, int]:
     return t * n // n_shares, (t + 1) * n // n_shares
 
 
-def _rhs(f, x, c, th, d, j, xr, tr, dr):  # type: ignore[no-untyped-def]  # pragma: no cover - compiled only
-    """d[:, j] = f(x[:, j], c, th[:, j]) for a block stored run-last, (n_x, nb) (see the overload)."""
+def _rhs(f, x, c, th, d, j, xr, tr, dr, inv):  # type: ignore[no-untyped-def]  # pragma: no cover - compiled only
+    """d[:, j] = f(x[:, j], c, th[:, j]) for a block stored run-last, (n_x, nb) (see the overload);
+    ``inv``: rows of values :func:`_pre` computed (a generated module's; none here)."""
 
 
-def _rhs_ureal(fu, xm, xs, c, tm, ts, dm, ds, j, mr, sr, pr, ur, omr, osr):  # type: ignore[no-untyped-def]  # pragma: no cover
+def _rhs_ureal(fu, xm, xs, c, tm, ts, dm, ds, j, mr, sr, pr, ur, omr, osr, inv):  # type: ignore[no-untyped-def]  # pragma: no cover
     """dm[:, j], ds[:, j] = fu(xm[:, j], xs[:, j], c, tm[:, j], ts[:, j]) (see the overload)."""
 
 
+@njit(inline="always", error_model="numpy")
+def _pre(f, th, inv, j):  # type: ignore[no-untyped-def]
+    """Lane j's values of ``f`` that depend on the parameters only, into rows ``inv`` (a generated
+    module's hoisted statements, :func:`lane_functions`; nothing here)."""
+
+
+@njit(inline="always", error_model="numpy")
+def _pre_ureal(fu, tm, ts, inv, j):  # type: ignore[no-untyped-def]
+    """As :func:`_pre`, for the UReal right-hand side and the twin's parameters."""
+
+
 @overload(_rhs, inline="always")
-def _rhs_impl(f, x, c, th, d, j, xr, tr, dr):  # type: ignore[no-untyped-def]
+def _rhs_impl(f, x, c, th, d, j, xr, tr, dr, inv):  # type: ignore[no-untyped-def]
     """A cfunc takes contiguous rows: column j copied in and out (a generated module replaces
     this with a direct, inlined call on the column views: :func:`specialised_kernel`)."""
 
-    def copied(f, x, c, th, d, j, xr, tr, dr):  # type: ignore[no-untyped-def]
+    def copied(f, x, c, th, d, j, xr, tr, dr, inv):  # type: ignore[no-untyped-def]
         nx, nth = x.shape[0], th.shape[0]
         for i in range(nx):
             xr[i] = x[i, j]
@@ -313,10 +326,10 @@ def _rhs_impl(f, x, c, th, d, j, xr, tr, dr):  # type: ignore[no-untyped-def]
 
 
 @overload(_rhs_ureal, inline="always")
-def _rhs_ureal_impl(fu, xm, xs, c, tm, ts, dm, ds, j, mr, sr, pr, ur, omr, osr):  # type: ignore[no-untyped-def]
+def _rhs_ureal_impl(fu, xm, xs, c, tm, ts, dm, ds, j, mr, sr, pr, ur, omr, osr, inv):  # type: ignore[no-untyped-def]
     """As :func:`_rhs_impl`, for the UReal right-hand side."""
 
-    def copied(fu, xm, xs, c, tm, ts, dm, ds, j, mr, sr, pr, ur, omr, osr):  # type: ignore[no-untyped-def]
+    def copied(fu, xm, xs, c, tm, ts, dm, ds, j, mr, sr, pr, ur, omr, osr, inv):  # type: ignore[no-untyped-def]
         nx, nth = xm.shape[0], tm.shape[0]
         for i in range(nx):
             mr[i] = xm[i, j]
@@ -360,7 +373,7 @@ def _paper_block(  # type: ignore[no-untyped-def]
     the block's runs are independent instruction streams the CPU overlaps (the square roots and
     divisions of the UReal step are mostly scalar: LLVM does not vectorise them).
     """
-    nx, nth = _dims(x0.shape[1], truth.theta.shape[1])
+    nx, nth, ni, niu = _dims(x0.shape[1], truth.theta.shape[1])
     nq = truth.change_steps.shape[0]
     meas = twin.measured
     code = loop.code
@@ -370,7 +383,7 @@ def _paper_block(  # type: ignore[no-untyped-def]
     # one (rows, LANES) array holds the block's state (one base pointer; with the generated
     # module's constant n_x, n_θ every row is at a constant offset, so LLVM proves the lanes
     # independent and vectorises the loops over them)
-    s = np.empty((6 * nx + 3 * nth + 1, LANES))
+    s = np.empty((6 * nx + 3 * nth + 1 + ni + niu, LANES))
     x = s[0:nx]
     tm = s[nx : 2 * nx]
     ts = s[2 * nx : 3 * nx]
@@ -381,6 +394,8 @@ def _paper_block(  # type: ignore[no-untyped-def]
     pm = s[6 * nx + nth : 6 * nx + 2 * nth]
     pu = s[6 * nx + 2 * nth : 6 * nx + 3 * nth]
     cmd = s[6 * nx + 3 * nth]
+    inv = s[6 * nx + 3 * nth + 1 : 6 * nx + 3 * nth + 1 + ni]  # the true plant's hoisted values
+    invu = s[6 * nx + 3 * nth + 1 + ni : 6 * nx + 3 * nth + 1 + ni + niu]  # the twin's
     # scratch rows of a cfunc call (_rhs, _rhs_ureal)
     xr, sr_, dr, omr, osr = np.empty(nx), np.empty(nx), np.empty(nx), np.empty(nx), np.empty(nx)
     tr, ur = np.empty(nth), np.empty(nth)
@@ -399,6 +414,11 @@ def _paper_block(  # type: ignore[no-untyped-def]
             pm[i, j] = twin.mean[r, i]
             pu[i, j] = twin.sigma[r, i]
         cmd[j] = 0.0 if loop.command_raises else 1.0  # the command of raising = False
+        for i in range(ni + niu):
+            s[6 * nx + 3 * nth + 1 + i, j] = 0.0
+    for j in range(nl):
+        _pre(f, th, inv, j)
+        _pre_ureal(fu, pm, pu, invu, j)
     raising = np.zeros(nb, dtype=np.bool_)
     alarmed = np.zeros(nb, dtype=np.bool_)
     last = np.full(nb, np.nan)
@@ -414,16 +434,18 @@ def _paper_block(  # type: ignore[no-untyped-def]
             for j in range(LANES):
                 for i in range(nth):
                     th[i, j] = truth.change_params[r0 + j if j < nb else r0, q, i]
+            for j in range(nl):
+                _pre(f, th, inv, j)
             q += 1
         stuck = truth.stuck_step >= 0 and k >= truth.stuck_step
         for j in range(nl):
-            _rhs(f, x, truth.stuck_cmd if stuck else cmd[j], th, d, j, xr, tr, dr)
+            _rhs(f, x, truth.stuck_cmd if stuck else cmd[j], th, d, j, xr, tr, dr, inv)
         for i in range(nx):
             for j in range(nl):
                 x[i, j] = x[i, j] + h * d[i, j]
         if twin_on:
             for j in range(nl):
-                _rhs_ureal(fu, tm, ts, cmd[j], pm, pu, dm, ds, j, xr, sr_, tr, ur, omr, osr)
+                _rhs_ureal(fu, tm, ts, cmd[j], pm, pu, dm, ds, j, xr, sr_, tr, ur, omr, osr, invu)
             for i in range(nx):  # ureal_euler of every run
                 for j in range(nl):
                     ax, au = u_scale(dm[i, j], ds[i, j], h)
@@ -584,44 +606,61 @@ _f = njit(inline="always", error_model="numpy")(_f_cfunc._pyfunc)
 _fu = njit(inline="always", error_model="numpy")(_fu_cfunc._pyfunc)
 
 
-_f_lanes = _ml.lanes_function(_f_cfunc, 1)
-_fu_lanes = _ml.lanes_function(_fu_cfunc, 2)
+_f_lanes = _ml.lane_functions(_f_cfunc, 1, (2,))
+_fu_lanes = _ml.lane_functions(_fu_cfunc, 2, (3, 4))
+_NI = 0 if _f_lanes is None else _f_lanes.n_inv
+_NIU = 0 if _fu_lanes is None else _fu_lanes.n_inv
+_pre, _pre_ureal = _ml._pre, _ml._pre_ureal
 
 if _f_lanes is not None:
-    _fl = njit(inline="always", error_model="numpy")(_f_lanes)
+    _fl = njit(inline="always", error_model="numpy")(_f_lanes.main)
 
     @njit(inline="always", error_model="numpy")
-    def _rhs(f, x, c, th, d, j, xr, tr, dr):
-        _fl(x, c, th, d, j)
+    def _rhs(f, x, c, th, d, j, xr, tr, dr, inv):
+        _fl(x, c, th, d, inv, j)
+
+    if _f_lanes.pre is not None:
+        _flp = njit(inline="always", error_model="numpy")(_f_lanes.pre)
+
+        @njit(inline="always", error_model="numpy")
+        def _pre(f, th, inv, j):
+            _flp(th, inv, j)
 
 else:
 
     @njit(inline="always", error_model="numpy")
-    def _rhs(f, x, c, th, d, j, xr, tr, dr):
+    def _rhs(f, x, c, th, d, j, xr, tr, dr, inv):
         _f(x[:, j], c, th[:, j], d[:, j])
 
 
 if _fu_lanes is not None:
-    _ful = njit(inline="always", error_model="numpy")(_fu_lanes)
+    _ful = njit(inline="always", error_model="numpy")(_fu_lanes.main)
 
     @njit(inline="always", error_model="numpy")
-    def _rhs_ureal(fu, xm, xs, c, tm, ts, dm, ds, j, mr, sr, pr, ur, omr, osr):
-        _ful(xm, xs, c, tm, ts, dm, ds, j)
+    def _rhs_ureal(fu, xm, xs, c, tm, ts, dm, ds, j, mr, sr, pr, ur, omr, osr, inv):
+        _ful(xm, xs, c, tm, ts, dm, ds, inv, j)
+
+    if _fu_lanes.pre is not None:
+        _fulp = njit(inline="always", error_model="numpy")(_fu_lanes.pre)
+
+        @njit(inline="always", error_model="numpy")
+        def _pre_ureal(fu, tm, ts, inv, j):
+            _fulp(tm, ts, inv, j)
 
 else:
 
     @njit(inline="always", error_model="numpy")
-    def _rhs_ureal(fu, xm, xs, c, tm, ts, dm, ds, j, mr, sr, pr, ur, omr, osr):
+    def _rhs_ureal(fu, xm, xs, c, tm, ts, dm, ds, j, mr, sr, pr, ur, omr, osr, inv):
         _fu(xm[:, j], xs[:, j], c, tm[:, j], ts[:, j], dm[:, j], ds[:, j])
 
 
 @njit(inline="always", error_model="numpy")
 def _dims(nx, nth):
-    return {nx}, {nth}
+    return {nx}, {nth}, _NI, _NIU
 
 
 _paper_block = njit(inline="always", error_model="numpy")(
-    _ml.rebound(_ml._paper_block, __name__, _rhs, _rhs_ureal, {{"_dims": _dims}})
+    _ml.rebound(_ml._paper_block, __name__, _rhs, _rhs_ureal, {{"_dims": _dims, "_pre": _pre, "_pre_ureal": _pre_ureal}})
 )
 
 
@@ -655,10 +694,26 @@ def rebound(
 
 
 _LANE = "_lane_j"
-"""The lane-index parameter :func:`lanes_function` appends."""
+"""The lane-index parameter :func:`lane_functions` appends."""
+_INV = "_lane_inv"
+"""The rows of hoisted values :func:`lane_functions` adds."""
+_HOISTABLE_CALLS = ("u_add", "u_sub", "u_mul", "u_scale", "u_div", "u_sqrt", "u_abs")
+"""UReal operations of :mod:`twinbench.core.arith` (pure; float operands give two floats)."""
 
 
-def lanes_function(fn: object, scalar: int) -> object | None:
+class LaneFunctions(NamedTuple):
+    """A right-hand side rewritten for the lanes of a block (:func:`lane_functions`)."""
+
+    pre: object | None
+    """``pre(*invariant arrays, _lane_inv, _lane_j)``: the hoisted statements, their values stored
+    in rows of ``_lane_inv`` (None: nothing to hoist)."""
+    main: object
+    """``main(*parameters, _lane_inv, _lane_j)``: the rest, the hoisted values read from the rows."""
+    n_inv: int
+    """Rows of ``_lane_inv``."""
+
+
+def lane_functions(fn: object, scalar: int, invariant: tuple[int, ...] = ()) -> LaneFunctions | None:
     """The Python function of the right-hand side ``fn`` (a cfunc of
     :mod:`twinbench.system.model`) rewritten for one lane of a block: each of its array parameters
     becomes 2-D, (n, lanes), every ``a[i]`` of them reads or writes ``a[i, _lane_j]``, and the lane
@@ -667,14 +722,26 @@ def lanes_function(fn: object, scalar: int) -> object | None:
 
     Called on views of the block's state array made once, no view is made per lane and step (a
     view's reference count is a call LLVM cannot vectorise), so the loop over a block's lanes
-    vectorises (:func:`specialised_kernel`). None, and the caller keeps its column views, when
-    the function's source is not available or uses an array other than by one subscript (passed
-    on, sliced, ``len``), or has defaults, a closure or a nested function or lambda.
+    vectorises (:func:`specialised_kernel`).
+
+    Loop-invariant work is split off into ``pre``: a top-level statement ``name = e`` or
+    ``a, b = u_op(...)`` whose names are bound once, whose expression reads only the parameter
+    arrays at positions ``invariant`` (never written), float constants, earlier such names, and
+    ``+ − × /`` and :data:`_HOISTABLE_CALLS` of them, and so is a float (or two) that is the same
+    at every step while those arrays are (the twin's parameters, the true plant's between fault
+    changes). The caller evaluates ``pre`` once per run (and per parameter change) and ``main``
+    every step: the same computation done less often, so the same bits. LLVM cannot hoist it
+    itself (the parameter and state rows are one array it sees written every step).
+
+    None, and the caller keeps its column views, when the function's source is not available or
+    uses an array other than by one subscript (passed on, sliced, ``len``), or has defaults, a
+    closure or a nested function or lambda.
     """
     import ast
     import inspect
     import textwrap
     import types as pytypes
+    from collections import Counter
 
     py = getattr(fn, "_pyfunc", None)
     if not isinstance(py, pytypes.FunctionType) or py.__closure__ or py.__defaults__ or py.__kwdefaults__:
@@ -691,6 +758,7 @@ def lanes_function(fn: object, scalar: int) -> object | None:
     if a.posonlyargs or a.vararg or a.kwonlyargs or a.kwarg or not 0 <= scalar < len(names):
         return None
     arrays = set(names) - {names[scalar]}
+    fixed = {names[i] for i in invariant if 0 <= i < len(names) and i != scalar}
     clean = [True]
 
     class _Lanes(ast.NodeTransformer):
@@ -699,13 +767,12 @@ def lanes_function(fn: object, scalar: int) -> object | None:
                 if isinstance(node.slice, (ast.Slice, ast.Tuple)):
                     clean[0] = False
                     return node
-                lane = ast.Name(_LANE, ast.Load())
-                node.slice = ast.Tuple([self.visit(node.slice), lane], ast.Load())
+                node.slice = ast.Tuple([self.visit(node.slice), ast.Name(_LANE, ast.Load())], ast.Load())
                 return node
             return self.generic_visit(node)
 
         def visit_Name(self, node: ast.Name) -> ast.AST:
-            if node.id in arrays or node.id == _LANE:  # an array used other than by one subscript
+            if node.id in arrays or node.id in (_LANE, _INV):  # an array used other than by one subscript
                 clean[0] = False
             return node
 
@@ -717,17 +784,106 @@ def lanes_function(fn: object, scalar: int) -> object | None:
             clean[0] = False
             return node
 
-    fdef.body = [_Lanes().visit(stmt) for stmt in fdef.body]
+    # --- which top-level statements are loop-invariant
+    bound = Counter(n.id for n in ast.walk(fdef) if isinstance(n, ast.Name) and isinstance(n.ctx, ast.Store))
+    written = any(
+        isinstance(n, ast.Subscript)
+        and isinstance(n.ctx, ast.Store)
+        and isinstance(n.value, ast.Name)
+        and n.value.id in fixed
+        for n in ast.walk(fdef)
+    )
+    hoisted_names: list[str] = []
+
+    def kind(e: ast.expr) -> str | None:
+        """'float', 'const' (a Python float) or None (not known invariant and float)."""
+        if isinstance(e, ast.Constant):
+            return "const" if type(e.value) is float else None
+        if isinstance(e, ast.Name):
+            if e.id in hoisted_names:
+                return "float"
+            if e.id not in bound and e.id not in names and type(py.__globals__.get(e.id)) is float:
+                return "const"
+            return None
+        if isinstance(e, ast.Subscript):
+            ok = isinstance(e.value, ast.Name) and e.value.id in fixed
+            idx = e.slice
+            return "float" if ok and isinstance(idx, ast.Constant) and type(idx.value) is int else None
+        if isinstance(e, ast.UnaryOp) and isinstance(e.op, ast.USub):
+            return kind(e.operand)
+        if isinstance(e, ast.BinOp) and isinstance(e.op, (ast.Add, ast.Sub, ast.Mult, ast.Div)):
+            k1, k2 = kind(e.left), kind(e.right)
+            if k1 is None or k2 is None:
+                return None
+            return "float" if "float" in (k1, k2) else "const"
+        return None
+
+    def is_pair_call(e: ast.expr) -> bool:
+        if not (isinstance(e, ast.Call) and isinstance(e.func, ast.Name) and not e.keywords):
+            return False
+        target = py.__globals__.get(e.func.id)
+        if e.func.id in bound or getattr(arith, e.func.id, None) is not target or e.func.id not in _HOISTABLE_CALLS:
+            return False
+        ks = [kind(x) for x in e.args]
+        return all(k is not None for k in ks) and "float" in ks
+
+    pre_body: list[ast.stmt] = []
+    main_body: list[ast.stmt] = []
+    for stmt in fdef.body:
+        target = stmt.targets[0] if isinstance(stmt, ast.Assign) and len(stmt.targets) == 1 else None
+        if isinstance(target, ast.Name):
+            tnames = [target.id]
+        elif isinstance(target, ast.Tuple) and all(isinstance(t, ast.Name) for t in target.elts):
+            tnames = [t.id for t in target.elts]  # type: ignore[attr-defined]
+        else:
+            tnames = []
+        hoist = (
+            fixed
+            and not written
+            and tnames
+            and all(bound[n] == 1 and n not in names for n in tnames)
+            and (
+                (len(tnames) == 1 and kind(stmt.value) == "float")  # type: ignore[union-attr]
+                or (len(tnames) == 2 and is_pair_call(stmt.value))  # type: ignore[union-attr]
+            )
+        )
+        if hoist:
+            pre_body.append(stmt)
+            hoisted_names.extend(tnames)
+        else:
+            main_body.append(stmt)
+    pre_body = [_Lanes().visit(stmt) for stmt in pre_body]
+    main_body = [_Lanes().visit(stmt) for stmt in main_body]
     if not clean[0]:
         return None
-    fdef.decorator_list = []
-    fdef.returns = None
-    for arg in a.args:
-        arg.annotation = None
-    a.args.append(ast.arg(_LANE))
-    code = compile(ast.fix_missing_locations(tree), inspect.getsourcefile(py) or "<lanes>", "exec")
-    fcode = next(c for c in code.co_consts if isinstance(c, pytypes.CodeType))
-    return pytypes.FunctionType(fcode, py.__globals__, py.__name__)
+
+    def row(i: int, ctx: ast.expr_context) -> ast.Subscript:
+        slot = ast.Tuple([ast.Constant(i), ast.Name(_LANE, ast.Load())], ast.Load())
+        return ast.Subscript(ast.Name(_INV, ast.Load()), slot, ctx)
+
+    def build(name: str, params: list[str], body: list[ast.stmt]) -> object:
+        args = [ast.arg(p) for p in params + [_INV, _LANE]]
+        f = ast.FunctionDef(
+            name=name,
+            args=ast.arguments(posonlyargs=[], args=args, kwonlyargs=[], kw_defaults=[], defaults=[]),
+            body=body or [ast.Pass()],
+            decorator_list=[],
+            returns=None,
+        )
+        if "type_params" in ast.FunctionDef._fields:  # Python >= 3.12
+            f.type_params = []
+        mod = ast.fix_missing_locations(ast.Module(body=[f], type_ignores=[]))
+        code = compile(mod, inspect.getsourcefile(py) or "<lanes>", "exec")
+        fcode = next(c for c in code.co_consts if isinstance(c, pytypes.CodeType))
+        return pytypes.FunctionType(fcode, py.__globals__, name)
+
+    loads = [ast.Assign([ast.Name(n, ast.Store())], row(i, ast.Load())) for i, n in enumerate(hoisted_names)]
+    stores = [ast.Assign([row(i, ast.Store())], ast.Name(n, ast.Load())) for i, n in enumerate(hoisted_names)]
+    main = build(py.__name__, names, loads + main_body)
+    if not hoisted_names:
+        return LaneFunctions(None, main, 0)
+    pre = build(py.__name__ + "_pre", [names[i] for i in sorted(invariant)], pre_body + stores)
+    return LaneFunctions(pre, main, len(hoisted_names))
 
 
 def _importable(fn: object) -> tuple[str, str] | None:
