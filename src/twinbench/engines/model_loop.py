@@ -457,7 +457,7 @@ def _paper_block(  # type: ignore[no-untyped-def]
                 continue
             over = False
             for j in range(nb):
-                over = over or (not alarmed[j] and ts[meas, j] > limit)
+                over = over | ((ts[meas, j] > limit) & (not alarmed[j]))  # no branch per lane
             if not over:
                 continue
         kt = k // spt
