@@ -149,15 +149,26 @@ _FIELDS = (
 )
 
 
-@pytest.mark.parametrize("code_name", ["PT", "UADT", "MDTS"])
-def test_specialised_kernel_equals_the_cfunc_kernel_bit_for_bit(code_name: str) -> None:
+@pytest.mark.parametrize(
+    "make,fault,dur,code_name",
+    [
+        (tanks.water_tank, "clogged-drain", 20.0, "PT"),
+        (tanks.water_tank, "clogged-drain", 20.0, "UADT"),
+        (tanks.water_tank, "clogged-drain", 20.0, "MDTS"),
+        (tanks.three_tank, "clogged-pipe", 60.0, "UADT"),
+        (tanks.three_tank, "clogged-pipe", 60.0, "MDTS"),
+    ],
+)
+def test_specialised_kernel_equals_the_cfunc_kernel_bit_for_bit(make, fault, dur, code_name: str) -> None:  # type: ignore[no-untyped-def]
+    """The generated kernel (lanes vectorised, parameter-only work hoisted and redone at the
+    fault's parameter change) gives the cfunc kernel's bits."""
     from twinbench.detectors import base as detectors
 
-    sc = _short(tanks.water_tank, 20.0, fault="clogged-drain", fault_start_s=10.0)
+    sc = _short(make, dur, fault=fault, fault_start_s=dur / 2)
     assert ml.specialised_kernel(sc.model) is not None
     a = approach(code_name)
     det = detectors.detector("nis") if a.uses_twin else None
-    runs = np.arange(11)  # a full block of 8 and a part block
+    runs = np.arange(19)  # a full block of 16 lanes, a part block padded to 4 lanes (one share)
     fast = ml.run_model(sc, a.name, a.code, None, runs, 5, det, a.uncertainty_aware)
     generic = ml.run_model(sc, a.name, a.code, None, runs, 5, det, a.uncertainty_aware, specialised=False)
     for f in _FIELDS:
@@ -223,3 +234,41 @@ def test_the_generated_module_is_keyed_by_the_plant_source(tmp_path, monkeypatch
     assert len(generated) == 2 and sorted(files) == [str(p) for p in generated]
     text = generated[0].read_text(encoding="utf-8")
     assert "from plant_src_" in text and "import f as _f_cfunc" in text and "import fu as _fu_cfunc" in text
+
+
+def test_lane_functions_hoist_the_parameter_only_statements() -> None:
+    """The three-tank's UReal right-hand side: 1/A and the four k = a S_n (ten floats) move to
+    ``pre``; the pipe flows, which read the levels, stay; the lane rewrite gives its numbers."""
+    lanes = ml.lane_functions(tanks.three_tank_fu, 2, (3, 4))
+    assert lanes is not None and lanes.n_inv == 10 and lanes.pre is not None
+    assert lanes.pre.__code__.co_varnames[:4] == ("tm", "ts", "_lane_inv", "_lane_j")
+    assert "q12_x" in lanes.main.__code__.co_varnames and "q12_x" not in lanes.pre.__code__.co_varnames
+    m = tanks.three_tank()
+    rng = np.random.default_rng(3)
+    xm, xs = rng.uniform(0.1, 0.5, (3, 4)), rng.uniform(0.0, 0.01, (3, 4))
+    tm, ts = np.tile(m.twin_params()[:, None], (1, 4)), np.tile(m.twin_sigmas()[:, None], (1, 4))
+    inv, om, os = np.zeros((10, 4)), np.zeros((3, 4)), np.zeros((3, 4))
+    for j in range(4):
+        lanes.pre(tm, ts, inv, j)  # type: ignore[operator]
+        lanes.main(xm, xs, 1.0, tm, ts, om, os, inv, j)  # type: ignore[operator]
+        want_m, want_s = np.zeros(3), np.zeros(3)
+        tanks.three_tank_fu._pyfunc(xm[:, j], xs[:, j], 1.0, tm[:, j], ts[:, j], want_m, want_s)
+        assert np.array_equal(om[:, j], want_m) and np.array_equal(os[:, j], want_s)
+
+
+def test_lane_functions_refuse_what_they_cannot_rewrite() -> None:
+    """An array passed on whole keeps the column views (None); a function without parameter-only
+    statements has no ``pre``."""
+
+    def passes_on(x, c, th, out):  # type: ignore[no-untyped-def]
+        out[0] = helper(x) * c  # noqa: F821
+
+    def state_only(xm, xs, c, tm, ts, om, os):  # type: ignore[no-untyped-def]
+        om[0] = xm[0] * c
+        os[0] = xs[0] * c
+
+    from types import SimpleNamespace
+
+    assert ml.lane_functions(SimpleNamespace(_pyfunc=passes_on), 1, (2,)) is None
+    lanes = ml.lane_functions(SimpleNamespace(_pyfunc=state_only), 2, (3, 4))
+    assert lanes is not None and lanes.pre is None and lanes.n_inv == 0

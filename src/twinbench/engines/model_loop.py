@@ -369,9 +369,11 @@ def _paper_block(  # type: ignore[no-untyped-def]
     ``f``/``fu`` are the plant's right-hand sides: its cfuncs (:func:`_paper_kernel`, any plant) or
     plain jitted functions of them (:func:`specialised_kernel`; inlined, as this function is into
     its caller, so no dispatcher is ever passed as a value, which numba could not cache). Block
-    state is stored run-last, (n, nb): column j is run r0 + j (:func:`_rhs`); inlined, the steps of
-    the block's runs are independent instruction streams the CPU overlaps (the square roots and
-    divisions of the UReal step are mostly scalar: LLVM does not vectorise them).
+    state is one (rows, :data:`LANES`) array, run-last: column j is run r0 + j (:func:`_rhs`); a
+    part block steps its runs padded to whole AVX2 vectors with copies of run r0 (results
+    discarded). With a generated module's lane functions and constant sizes (:func:`_dims`), the
+    loops over lanes vectorise (packed square roots and divisions) and :func:`_pre` /
+    :func:`_pre_ureal` evaluate the parameter-only work once per run and parameter change.
     """
     nx, nth, ni, niu = _dims(x0.shape[1], truth.theta.shape[1])
     nq = truth.change_steps.shape[0]

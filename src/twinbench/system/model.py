@@ -18,6 +18,22 @@ them as first-class function arguments, so each kernel is compiled once for ever
 Evaluated with all σ's zero, ``derivative_ureal`` must return ``derivative`` (tests check it per
 plant): the two are one model written twice, the second time with the paper's rules.
 
+Fast on the paper-semantics kernel (optional; any plant runs, the numbers are the same either
+way). When both functions are module-level functions of an importable module, the paper codes run
+a kernel generated for the plant (:func:`twinbench.engines.model_loop.specialised_kernel`), which
+rewrites each function's Python source for the lanes of a block of runs
+(:func:`twinbench.engines.model_loop.lane_functions`: ``x[i]`` becomes ``x[i, lane]``) so the loop
+over runs vectorises, and evaluates once per run (and per fault's parameter change) the top-level
+statements that read only the parameters. The rewrite applies when the arrays are used only by
+one subscript each (``x[0]``, never passed on whole, sliced or measured with ``len``) and the
+function has no closure, defaults or nested functions; the hoisting takes statements
+``name = expr`` or ``a_x, a_u = u_op(...)`` (one of the UReal operations of
+:mod:`twinbench.core.arith`) whose names are bound once and whose expressions are ``+ − × /`` of
+parameter subscripts, float constants and earlier such names — so write those first, as the
+tanks' ``1/A`` and ``k = a S_n`` are (:mod:`twinbench.system.tanks`). Calls of functions numba
+compiles separately, as the builtin ``max``, keep a loop over runs scalar: ``0.0 if 0.0 > h else
+h`` is ``max(h, 0.0)`` as Python and numba evaluate it (``tanks._pos``).
+
 The controller is the paper's bang-bang rule (:func:`twinbench.core.arith.switch`) on the measured
 state x_m with the band [lower, upper]: its state "raising" turns on at x_m ≤ lower (classical) or
 P(X_m ≤ lower) ≥ confidence (uncertainty-aware) and off at x_m ≥ upper / P(X_m ≥ upper) ≥
