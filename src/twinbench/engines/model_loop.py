@@ -31,8 +31,8 @@ import os
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, NamedTuple
 
-import numpy as np
 import numba
+import numpy as np
 from numba import njit, prange
 from numba.extending import overload
 
@@ -681,9 +681,7 @@ def kernel(n_shares, x0, truth, tx0, ts0, twin, loop, tick_u, det, out):
 '''
 
 
-def rebound(
-    fn: object, module: str, rhs: object, rhs_ureal: object, more: dict[str, object] | None = None
-) -> object:
+def rebound(fn: object, module: str, rhs: object, rhs_ureal: object, more: dict[str, object] | None = None) -> object:
     """The Python function of the jitted ``fn`` (:func:`_paper_block`) with its globals ``_rhs`` and
     ``_rhs_ureal`` replaced (a generated module's, calling its plant's functions directly), and
     any others named in ``more`` (:func:`_dims`: the plant's constant sizes)."""
