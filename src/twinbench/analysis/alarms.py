@@ -80,8 +80,20 @@ def heater_power_w(scenario: Scenario) -> np.ndarray:
 
 
 def detection_summary(trace: Trace, scenario: Scenario, deadline_s: float) -> dict[str, object]:
-    """Latency, misses and the safety figures of a trace of faulty runs."""
+    """Latency, misses and the safety figures of a trace of faulty runs of the incubator."""
     t_f = first_fault_time(scenario.faults)
+    return detection_summary_at(trace, t_f, deadline_s, None if t_f is None else heater_power_w(scenario))
+
+
+def detection_summary_at(
+    trace: Trace, t_f: float | None, deadline_s: float, power_w: np.ndarray | None
+) -> dict[str, object]:
+    """:func:`detection_summary` for a fault at ``t_f`` (None: the false alarms of fault-free runs).
+
+    ``power_w`` is the true actuator power per tick (the incubator's heater, W); None for a plant
+    model, whose ``heater_energy_after_fault_kj_mean`` is then null and whose ``_c`` figures
+    (``max_true_t_after_fault_c``, ``final_true_t_mean_c``) are its measured state, in its unit.
+    """
     if t_f is None:
         return false_alarm_summary(trace)
     alarms = alarm_times_s(trace)
@@ -91,7 +103,7 @@ def detection_summary(trace: Trace, scenario: Scenario, deadline_s: float) -> di
     lat_ok = latency[detected]
     after = trace.time_s >= t_f
     period = _period(trace)
-    energy = (trace.command[:, after] * heater_power_w(scenario)[after] * period).sum(axis=1)
+    energy = None if power_w is None else (trace.command[:, after] * power_w[after] * period).sum(axis=1)
     out: dict[str, object] = {
         "runs": trace.n_runs,
         "detected_within_deadline": int(detected.sum()),
@@ -103,7 +115,7 @@ def detection_summary(trace: Trace, scenario: Scenario, deadline_s: float) -> di
         "latency_range_s": [float(lat_ok.min()), float(lat_ok.max())] if lat_ok.size else None,
         "max_true_t_after_fault_c": float(trace.true_t[:, after].max()) if after.any() else None,
         "final_true_t_mean_c": float(trace.true_t[:, -1].mean()),
-        "heater_energy_after_fault_kj_mean": float(energy.mean() / 1000.0),
+        "heater_energy_after_fault_kj_mean": None if energy is None else float(energy.mean() / 1000.0),
     }
     if np.isfinite(trace.sigma_fused).any() or trace.syncs.any():
         out["stopped_fusing_after_alarm"] = stopped_fusing(trace)

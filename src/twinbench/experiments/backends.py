@@ -25,10 +25,10 @@ import numpy as np
 from twinbench.baselines import ensemble, triggered_kf
 from twinbench.core.errors import TwinbenchError
 from twinbench.detectors import base as detectors
-from twinbench.engines import harness
+from twinbench.engines import harness, model_loop
 from twinbench.engines.harness import Trace
 from twinbench.estimators.approaches import approach
-from twinbench.experiments.spec import Experiment, runs_detector
+from twinbench.experiments.spec import Experiment, ModelSetup, runs_detector
 
 
 @dataclass(frozen=True)
@@ -61,6 +61,8 @@ def compute(task: Task) -> list[Trace]:
     """The traces of every (approach, detector) of the task's point for its runs, in :func:`configs` order."""
     e = task.experiment
     runs = np.arange(task.run_start, task.run_stop)
+    if isinstance(e.scenario, ModelSetup):
+        return _compute_model(e, e.scenario, runs)
     out = []
     for name, d in configs(e):
         det = None if d == "none" else detectors.detector(d)
@@ -71,6 +73,22 @@ def compute(task: Task) -> list[Trace]:
             tr = harness.run_tick(e.scenario, ensemble.build(name, e.scenario, e.ensemble), runs, e.seed, det)
         else:
             tr = harness.run_indices(e.scenario, approach(name), runs, e.seed, det)
+        out.append(tr if tr.detector == d or d == "none" else dataclasses.replace(tr, detector=d))
+    return out
+
+
+def _compute_model(e: Experiment, setup: ModelSetup, runs: np.ndarray) -> list[Trace]:
+    """:func:`compute` on a plant model: what :func:`twinbench.engines.model_loop.run` does, for the
+    task's runs (run i's numbers depend only on (seed, i): equal to the same rows of ``run``)."""
+    sc = setup.build()
+    out = []
+    for name, d in configs(e):
+        a = approach(name)
+        det = None if d == "none" else detectors.detector(d)
+        if a.code is not None:
+            tr = model_loop.run_model(sc, a.name, a.code, None, runs, e.seed, det, a.uncertainty_aware)
+        else:
+            tr = model_loop.run_model(sc, a.name, None, a.make_model_estimator(sc.model), runs, e.seed, det)
         out.append(tr if tr.detector == d or d == "none" else dataclasses.replace(tr, detector=d))
     return out
 

@@ -35,7 +35,7 @@ from twinbench.core.errors import TwinbenchError
 from twinbench.engines import harness
 from twinbench.engines.harness import Trace
 from twinbench.experiments.backends import Backend, InProcess, configs, tasks_of
-from twinbench.experiments.spec import Experiment
+from twinbench.experiments.spec import Experiment, ModelSetup
 from twinbench.output import results
 from twinbench.studies.paper import bootstrap_rng
 from twinbench.system.faults import first_fault_time
@@ -174,7 +174,7 @@ def run_experiments(
     out: list[Outcome] = []
     for p, e in enumerate(exps):
         blocks = sorted((t for t in tasks if t.point_index == p), key=lambda t: t.block_index)
-        t_f = first_fault_time(e.scenario.faults)
+        t_f = e.scenario.first_fault_time() if isinstance(e.scenario, ModelSetup) else first_fault_time(e.scenario.faults)
         for ci, _ in enumerate(configs(e)):
             out.append(Outcome(e.point, harness.concat([done[t.key][ci] for t in blocks]), t_f))
     return out
@@ -226,7 +226,11 @@ def write_results(
         s["rmse_c"] = {"value": rmse_mean, "ci95": [rmse_lo, rmse_hi]}
         if tr.detector != "none":
             exp = next(e for e in exps if e.point == o.point)
-            s["detection"] = alarms.detection_summary(tr, exp.scenario, 300.0)
+            s["detection"] = (
+                alarms.detection_summary_at(tr, o.fault_time_s, 300.0, None)
+                if isinstance(exp.scenario, ModelSetup)
+                else alarms.detection_summary(tr, exp.scenario, 300.0)
+            )
         mt = block["metrics"]
         assert isinstance(mt, dict)
         for key, value in s.items():

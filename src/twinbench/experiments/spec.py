@@ -51,6 +51,26 @@ approaches and detectors to compare, faults, runs, duration, seed and the propag
                                    # grids) or "zip" (grids of equal length, point i takes the
                                    # i-th value of each: one 1-D sweep per approach side by side)
 
+A plant model (:mod:`twinbench.system.model`: ``water-tank``, ``three-tank``, a plug-in or
+``"module:factory"``) is named with ``model`` instead of ``preset``; it runs in
+:mod:`twinbench.engines.model_loop`, with overrides by the model's own names (see
+:class:`ModelSetup`, ``docs/experiments.md``)::
+
+    [plant]
+    model = "three-tank"
+    solver_step_s = 0.001          # optional
+    [plant.truth]                  # optional: parameters by name (truth, twin, twin_sigma)
+    a12 = 0.45
+    [plant.twin_initial]           # optional: states by name (truth_initial, twin_initial,
+    h1 = 0.41                      # twin_initial_sigma)
+
+    [controller]                   # lower_c, upper_c, confidence; [sensor], [mdts] as above:
+    upper_c = 0.52                 # every "_c" key is in the model's unit (m for the tanks)
+
+    [[faults]]                     # one of the plant's faults by name (twinbench list), and/or the
+    kind = "leak"                  # shared sensor_bias / stuck_sensor
+    start_s = 600.0                # optional: default the model's fault time
+
 Unknown keys, wrong types and out-of-range values give one line naming the key path (exit 2).
 """
 
@@ -69,10 +89,12 @@ from twinbench.core.registry import Registry
 from twinbench.core.textfiles import read_toml
 from twinbench.detectors import base as detectors_mod
 from twinbench.estimators import approaches as approaches_mod
+from twinbench.engines.model_loop import ModelScenario
 from twinbench.estimators.approaches import approach
 from twinbench.system import plants
 from twinbench.system.controllers import BangBang
-from twinbench.system.faults import FAULT_KINDS, Fault
+from twinbench.system.faults import FAULT_KINDS, Fault, SensorBias, StuckSensor
+from twinbench.system.model import PlantModel
 from twinbench.system.scenario import Scenario
 from twinbench.system.sensors import AveragedSensor
 
@@ -132,13 +154,109 @@ WHOLE_SWEEPS = ("sensor.n_sensors", "triggers.pkf_period_ticks", "ensemble.membe
 SWEEP_MODES = ("product", "zip")
 
 
+MODEL_PLANT_KEYS = (
+    "model",
+    "truth",
+    "twin",
+    "twin_sigma",
+    "truth_initial",
+    "twin_initial",
+    "twin_initial_sigma",
+    "solver_step_s",
+)
+"""Keys of ``[plant]`` when it names a plant model (``model = NAME``)."""
+SENSOR_FAULTS: dict[str, type] = {"sensor_bias": SensorBias, "stuck_sensor": StuckSensor}
+"""The shared fault kinds that act on a plant model (its sensor); its other faults are its own, by name."""
+
+Pairs = tuple[tuple[str, float], ...]
+
+
+@dataclass(frozen=True)
+class ModelSetup:
+    """A plant model as an experiment file sets it up, every value resolved (picklable: a task
+    rebuilds the :class:`~twinbench.engines.model_loop.ModelScenario` with :meth:`build`).
+
+    ``plant`` is the name the file gives (registry name or ``"module:factory"``); the name-value
+    pairs hold every parameter and state of the model, in its order, overridden or not.
+    """
+
+    plant: str
+    unit: str
+    """The model's state unit (every ``_c`` key and column reads in it); for readers of manifest.json."""
+    truth: Pairs
+    twin: Pairs
+    twin_sigma: Pairs
+    truth_initial: Pairs
+    twin_initial: Pairs
+    twin_initial_sigma: Pairs
+    solver_step_s: float
+    sensor: AveragedSensor
+    lower_c: float
+    upper_c: float
+    confidence: float
+    reliability_limit_c: float
+    duration_s: float
+    numerical_error: bool
+    fault: str | None = None
+    """One of the plant's faults (:attr:`PlantModel.faults`) by name, from ``fault_start_s``."""
+    fault_start_s: float = 0.0
+    sensor_faults: tuple[SensorBias | StuckSensor, ...] = ()
+
+    def model(self) -> PlantModel:
+        """The plant model with the overrides applied."""
+        m = plants.plant_model(self.plant)
+        params = tuple(
+            dataclasses.replace(p, truth=dict(self.truth)[p.name], twin=dict(self.twin)[p.name],
+                                twin_sigma=dict(self.twin_sigma)[p.name])
+            for p in m.parameters
+        )
+        return dataclasses.replace(
+            m,
+            parameters=params,
+            truth_x0=tuple(v for _, v in self.truth_initial),
+            twin_x0=tuple(v for _, v in self.twin_initial),
+            twin_x0_sigma=tuple(v for _, v in self.twin_initial_sigma),
+            solver_step_s=self.solver_step_s,
+            sensor=self.sensor,
+            lower=self.lower_c,
+            upper=self.upper_c,
+            confidence=self.confidence,
+        )
+
+    def build(self) -> ModelScenario:
+        """The closed-loop set-up :func:`twinbench.engines.model_loop.run` takes."""
+        return ModelScenario(
+            self.model(),
+            self.duration_s,
+            self.reliability_limit_c,
+            numerical_error=self.numerical_error,
+            fault=self.fault,
+            fault_start_s=self.fault_start_s,
+            sensor_faults=self.sensor_faults,
+        )
+
+    @property
+    def n_steps(self) -> int:
+        return int(round(self.duration_s / self.solver_step_s)) + 1
+
+    @property
+    def n_ticks(self) -> int:
+        return self.build().n_ticks
+
+    def first_fault_time(self) -> float | None:
+        """The earliest start of the plant's and the sensor faults (None: fault-free)."""
+        starts = [f.start_s for f in self.sensor_faults] + ([self.fault_start_s] if self.fault else [])
+        return min(starts, default=None)
+
+
 @dataclass(frozen=True)
 class Experiment:
     """A resolved experiment: one grid point (``point`` holds the swept values, if any)."""
 
     name: str
     description: str
-    scenario: Scenario
+    scenario: Scenario | ModelSetup
+    """The incubator's scenario (``[plant] preset``), or a plant model's set-up (``[plant] model``)."""
     approaches: tuple[str, ...]
     detectors: tuple[str, ...]
     runs: int
@@ -207,6 +325,8 @@ def _plant(table: object, where: str, here: Path) -> plants.PlantPreset:
             raise _err(f"{where}.{k}", f"unknown key (known: {', '.join(sorted(allowed))})")
     name = table["preset"] if "preset" in table else DEFAULTS["preset"]
     _check_type(f"{where}.preset", name, str)
+    if not str(name).endswith(".toml") and str(name) in plants.MODELS:
+        raise _err(f"{where}.preset", f"{name!r} is a plant model, not an incubator preset: write model = {name!r}")
     if str(name).endswith(".toml") and not Path(str(name)).is_absolute():
         name = str(here / str(name))
     try:
@@ -228,6 +348,179 @@ def _plant(table: object, where: str, here: Path) -> plants.PlantPreset:
             changes[k] = _check_type(f"{where}.{k}", table[k], float)
     try:
         return dataclasses.replace(p, **changes)  # type: ignore[arg-type]
+    except TwinbenchError as exc:
+        raise _err(where, str(exc)) from None
+
+
+def _limit(data: dict[str, object], where: str, default: float) -> float:
+    """``[mdts] reliability_limit_c`` (> 0), or ``default``."""
+    limit = default
+    if "mdts" in data:
+        m = data["mdts"]
+        assert isinstance(m, dict)
+        for k in m:
+            if k != "reliability_limit_c":
+                raise _err(f"{where}: mdts.{k}", "unknown key (known: reliability_limit_c)")
+        if "reliability_limit_c" in m:
+            limit = float(_check_type(f"{where}: mdts.reliability_limit_c", m["reliability_limit_c"], float))  # type: ignore[arg-type]
+            if not limit > 0:
+                raise _err(f"{where}: mdts.reliability_limit_c", f"must be > 0, got {limit!r}")
+    return limit
+
+
+def _incubator_scenario(data: dict[str, object], where: str, here: Path, semantics: str) -> Scenario:
+    """The incubator's scenario of a file whose ``[plant]`` names a preset (or is absent)."""
+    plant = _plant(data["plant"], f"{where}: plant", here) if "plant" in data else plants.paper()
+    sensor = _record(AveragedSensor, data["sensor"], f"{where}: sensor") if "sensor" in data else AveragedSensor()
+    ctrl_base = BangBang(lower_c=plant.lower_c, upper_c=plant.upper_c, confidence=0.95)
+    controller = (
+        _record(BangBang, data["controller"], f"{where}: controller", ctrl_base) if "controller" in data else ctrl_base
+    )
+    limit = _limit(data, where, 0.3)
+    duration = float(data["duration_s"]) if "duration_s" in data else plant.duration_s  # type: ignore[arg-type]
+    faults = _faults(data["faults"], f"{where}: faults") if "faults" in data else ()
+    try:
+        scenario = Scenario(
+            plant=plant,
+            sensor=sensor,
+            controller=controller,
+            reliability_limit_c=limit,
+            duration_s=duration,
+            numerical_error=bool(data["numerical_error"]) if "numerical_error" in data else semantics == "paper",
+            faults=faults,
+        )
+    except TwinbenchError as exc:
+        raise _err(where, str(exc)) from None
+    try:
+        scenario.compiled_faults()
+    except TwinbenchError as exc:
+        raise _err(f"{where}: faults", str(exc)) from None
+    return scenario
+
+
+def _pairs(table: object, where: str, names: tuple[str, ...], base: Pairs, what: str) -> Pairs:
+    """``base`` (name-value pairs in the model's order) with the numbers of a TOML table by name."""
+    if not isinstance(table, dict):
+        raise _err(where, "expected a table")
+    values = dict(base)
+    for k, v in table.items():
+        if k not in values:
+            raise _err(f"{where}.{k}", f"unknown {what} (known: {', '.join(names)})")
+        values[k] = float(_check_type(f"{where}.{k}", v, float))  # type: ignore[arg-type]
+    return tuple((n, values[n]) for n in names)
+
+
+def _model_faults(
+    items: object, where: str, model: PlantModel
+) -> tuple[str | None, float, tuple[SensorBias | StuckSensor, ...]]:
+    """``[[faults]]`` on a plant model: at most one of its own faults by name (``kind``, optional
+    ``start_s``: default the model's fault time) and the shared sensor faults (one of each kind)."""
+    if not isinstance(items, list):
+        raise _err(where, "expected an array of tables ([[faults]])")
+    own = tuple(f.name for f in model.faults)
+    fault: str | None = None
+    start = 0.0
+    sensor: list[SensorBias | StuckSensor] = []
+    for i, item in enumerate(items):
+        w = f"{where}[{i}]"
+        if not isinstance(item, dict):
+            raise _err(w, "expected a table")
+        kind = item["kind"] if "kind" in item else None
+        rest = {k: v for k, v in item.items() if k != "kind"}
+        if isinstance(kind, str) and kind in own:
+            if fault is not None:
+                raise _err(f"{w}.kind", f"plant {model.name} runs one of its faults at a time ({fault} is listed)")
+            for k in rest:
+                if k != "start_s":
+                    raise _err(f"{w}.{k}", f"unknown key (known: kind, start_s; {kind} is sized by the plant)")
+            start = float(_check_type(f"{w}.start_s", rest["start_s"], float)) if "start_s" in rest else model.fault_time_s  # type: ignore[arg-type]
+            fault = kind
+        elif isinstance(kind, str) and kind in SENSOR_FAULTS:
+            if any(isinstance(f, SENSOR_FAULTS[kind]) for f in sensor):
+                raise _err(f"{w}.kind", f"{kind} listed twice (one of each sensor fault)")
+            sensor.append(_record(SENSOR_FAULTS[kind], rest, w))  # type: ignore[arg-type]
+        else:
+            raise _err(
+                f"{w}.kind",
+                f"plant {model.name} has no fault {kind!r} (its own: {', '.join(own) or 'none'}; "
+                f"shared: {', '.join(SENSOR_FAULTS)})",
+            )
+    return fault, start, tuple(sensor)
+
+
+def _model_setup(data: dict[str, object], where: str, semantics: str) -> ModelSetup:
+    """The set-up of a file whose ``[plant]`` names a plant model (``model = NAME``)."""
+    table = data["plant"]
+    assert isinstance(table, dict)
+    w = f"{where}: plant"
+    for k in table:
+        if k not in MODEL_PLANT_KEYS:
+            raise _err(f"{w}.{k}", f"unknown key for a plant model (known: {', '.join(MODEL_PLANT_KEYS)})")
+    if "preset" in table:
+        raise _err(f"{w}.preset", "give either preset (the incubator) or model (a plant model), not both")
+    name = str(_check_type(f"{w}.model", table["model"], str))
+    try:
+        m = plants.plant_model(name)
+    except TwinbenchError as exc:
+        raise _err(f"{w}.model", str(exc)) from None
+    pn, sn = m.param_names, m.state_names
+    pairs: dict[str, Pairs] = {
+        "truth": tuple(zip(pn, (p.truth for p in m.parameters))),
+        "twin": tuple(zip(pn, (p.twin for p in m.parameters))),
+        "twin_sigma": tuple(zip(pn, (p.twin_sigma for p in m.parameters))),
+        "truth_initial": tuple(zip(sn, m.truth_x0)),
+        "twin_initial": tuple(zip(sn, m.twin_x0)),
+        "twin_initial_sigma": tuple(zip(sn, m.twin_x0_sigma)),
+    }
+    for k in pairs:
+        if k in table:
+            names, what = (pn, "parameter") if k in ("truth", "twin", "twin_sigma") else (sn, "state")
+            pairs[k] = _pairs(table[k], f"{w}.{k}", names, pairs[k], what)
+    step = float(_check_type(f"{w}.solver_step_s", table["solver_step_s"], float)) if "solver_step_s" in table else m.solver_step_s  # type: ignore[arg-type]
+    sensor = _record(AveragedSensor, data["sensor"], f"{where}: sensor", m.sensor) if "sensor" in data else m.sensor
+    ctrl_base = BangBang(lower_c=m.lower, upper_c=m.upper, confidence=m.confidence)
+    ctrl = _record(BangBang, data["controller"], f"{where}: controller", ctrl_base) if "controller" in data else ctrl_base
+    assert isinstance(sensor, AveragedSensor) and isinstance(ctrl, BangBang)
+    fault, start, sensor_faults = (
+        _model_faults(data["faults"], f"{where}: faults", m) if "faults" in data else (None, 0.0, ())
+    )
+    duration = float(data["duration_s"]) if "duration_s" in data else m.duration_s  # type: ignore[arg-type]
+    if not duration > 0:
+        raise _err(f"{where}: duration_s", f"must be > 0, got {duration!r}")
+    setup = ModelSetup(
+        plant=name,
+        unit=m.unit,
+        truth=pairs["truth"],
+        twin=pairs["twin"],
+        twin_sigma=pairs["twin_sigma"],
+        truth_initial=pairs["truth_initial"],
+        twin_initial=pairs["twin_initial"],
+        twin_initial_sigma=pairs["twin_initial_sigma"],
+        solver_step_s=step,
+        sensor=sensor,
+        lower_c=ctrl.lower_c,
+        upper_c=ctrl.upper_c,
+        confidence=ctrl.confidence,
+        reliability_limit_c=_limit(data, where, m.reliability_limit),
+        duration_s=duration,
+        numerical_error=bool(data["numerical_error"]) if "numerical_error" in data else semantics == "paper",
+        fault=fault,
+        fault_start_s=start,
+        sensor_faults=sensor_faults,
+    )
+    try:
+        setup.build()  # every check of the model and the scenario, before anything runs
+    except TwinbenchError as exc:
+        raise _err(f"{where}: plant", str(exc)) from None
+    return setup
+
+
+def _check_on_model(a: approaches_mod.Approach, setup: ModelSetup, where: str) -> None:
+    """An approach must apply to the plant model (one line if not); a plug-in's estimator is built once."""
+    if a.code is not None or (a.builtin and a.model_factory is not None):
+        return
+    try:
+        a.make_model_estimator(setup.model())
     except TwinbenchError as exc:
         raise _err(where, str(exc)) from None
 
@@ -327,46 +620,19 @@ def resolve(data: dict[str, object], where: str, here: Path, point: tuple[tuple[
     semantics = str(_opt(data, "semantics"))
     if semantics not in ("paper", "linear"):
         raise _err(f"{where}: semantics", f"expected 'paper' or 'linear', got {semantics!r}")
-    plant = _plant(data["plant"], f"{where}: plant", here) if "plant" in data else plants.paper()
-    sensor = _record(AveragedSensor, data["sensor"], f"{where}: sensor") if "sensor" in data else AveragedSensor()
-    ctrl_base = BangBang(lower_c=plant.lower_c, upper_c=plant.upper_c, confidence=0.95)
-    controller = (
-        _record(BangBang, data["controller"], f"{where}: controller", ctrl_base) if "controller" in data else ctrl_base
-    )
-    limit = 0.3
-    if "mdts" in data:
-        m = data["mdts"]
-        assert isinstance(m, dict)
-        for k in m:
-            if k != "reliability_limit_c":
-                raise _err(f"{where}: mdts.{k}", "unknown key (known: reliability_limit_c)")
-        if "reliability_limit_c" in m:
-            limit = float(_check_type(f"{where}: mdts.reliability_limit_c", m["reliability_limit_c"], float))  # type: ignore[arg-type]
-            if not limit > 0:
-                raise _err(f"{where}: mdts.reliability_limit_c", f"must be > 0, got {limit!r}")
-    duration = float(data["duration_s"]) if "duration_s" in data else plant.duration_s  # type: ignore[arg-type]
-    faults = _faults(data["faults"], f"{where}: faults") if "faults" in data else ()
-    try:
-        scenario = Scenario(
-            plant=plant,
-            sensor=sensor,
-            controller=controller,
-            reliability_limit_c=limit,
-            duration_s=duration,
-            numerical_error=bool(data["numerical_error"]) if "numerical_error" in data else semantics == "paper",
-            faults=faults,
-        )
-    except TwinbenchError as exc:
-        raise _err(where, str(exc)) from None
-    try:
-        scenario.compiled_faults()
-    except TwinbenchError as exc:
-        raise _err(f"{where}: faults", str(exc)) from None
+    scenario: Scenario | ModelSetup
+    if isinstance(data.get("plant"), dict) and "model" in data["plant"]:  # type: ignore[operator]
+        scenario = _model_setup(data, where, semantics)
+    else:
+        scenario = _incubator_scenario(data, where, here, semantics)
     names = _names(data["approaches"], f"{where}: approaches", approaches_mod.REGISTRY)  # type: ignore[arg-type]
     mapping = SEMANTICS_MAP[semantics] if semantics in SEMANTICS_MAP else {}
     names = tuple(mapping[n] if n in mapping else n for n in names)
     for i, n in enumerate(names):
-        approaches_mod.check(approach(n, f"{where}: approaches[{i}]"), scenario, f"{where}: approaches[{i}]")
+        if isinstance(scenario, ModelSetup):
+            _check_on_model(approach(n, f"{where}: approaches[{i}]"), scenario, f"{where}: approaches[{i}]")
+        else:
+            approaches_mod.check(approach(n, f"{where}: approaches[{i}]"), scenario, f"{where}: approaches[{i}]")
     dets = (
         _names(data["detectors"], f"{where}: detectors", detectors_mod.REGISTRY)  # type: ignore[arg-type]
         if "detectors" in data
@@ -378,6 +644,13 @@ def resolve(data: dict[str, object], where: str, here: Path, point: tuple[tuple[
                 f"{where}: detectors[{i}]",
                 f"no listed approach can run {d} (a plug-in detector runs on "
                 "per-tick approaches with a model, not the lock-step UADT/MDTS)",
+            )
+    for k in ("triggers", "ensemble"):
+        if k in data and isinstance(scenario, ModelSetup):
+            raise _err(
+                f"{where}: {k}",
+                f"applies to the incubator's filters only, not to plant model {scenario.plant} "
+                "(its VKF, IKF, PKF run with their default thresholds)",
             )
     triggers = None
     if "triggers" in data:
