@@ -174,7 +174,9 @@ def run_experiments(
     out: list[Outcome] = []
     for p, e in enumerate(exps):
         blocks = sorted((t for t in tasks if t.point_index == p), key=lambda t: t.block_index)
-        t_f = e.scenario.first_fault_time() if isinstance(e.scenario, ModelSetup) else first_fault_time(e.scenario.faults)
+        t_f = (
+            e.scenario.first_fault_time() if isinstance(e.scenario, ModelSetup) else first_fault_time(e.scenario.faults)
+        )
         for ci, _ in enumerate(configs(e)):
             out.append(Outcome(e.point, harness.concat([done[t.key][ci] for t in blocks]), t_f))
     return out

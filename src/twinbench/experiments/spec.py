@@ -88,8 +88,8 @@ from twinbench.core.errors import TwinbenchError
 from twinbench.core.registry import Registry
 from twinbench.core.textfiles import read_toml
 from twinbench.detectors import base as detectors_mod
-from twinbench.estimators import approaches as approaches_mod
 from twinbench.engines.model_loop import ModelScenario
+from twinbench.estimators import approaches as approaches_mod
 from twinbench.estimators.approaches import approach
 from twinbench.system import plants
 from twinbench.system.controllers import BangBang
@@ -206,8 +206,12 @@ class ModelSetup:
         """The plant model with the overrides applied."""
         m = plants.plant_model(self.plant)
         params = tuple(
-            dataclasses.replace(p, truth=dict(self.truth)[p.name], twin=dict(self.twin)[p.name],
-                                twin_sigma=dict(self.twin_sigma)[p.name])
+            dataclasses.replace(
+                p,
+                truth=dict(self.truth)[p.name],
+                twin=dict(self.twin)[p.name],
+                twin_sigma=dict(self.twin_sigma)[p.name],
+            )
             for p in m.parameters
         )
         return dataclasses.replace(
@@ -433,7 +437,9 @@ def _model_faults(
             for k in rest:
                 if k != "start_s":
                     raise _err(f"{w}.{k}", f"unknown key (known: kind, start_s; {kind} is sized by the plant)")
-            start = float(_check_type(f"{w}.start_s", rest["start_s"], float)) if "start_s" in rest else model.fault_time_s  # type: ignore[arg-type]
+            start = (
+                float(_check_type(f"{w}.start_s", rest["start_s"], float)) if "start_s" in rest else model.fault_time_s
+            )  # type: ignore[arg-type]
             fault = kind
         elif isinstance(kind, str) and kind in SENSOR_FAULTS:
             if any(isinstance(f, SENSOR_FAULTS[kind]) for f in sensor):
@@ -476,10 +482,16 @@ def _model_setup(data: dict[str, object], where: str, semantics: str) -> ModelSe
         if k in table:
             names, what = (pn, "parameter") if k in ("truth", "twin", "twin_sigma") else (sn, "state")
             pairs[k] = _pairs(table[k], f"{w}.{k}", names, pairs[k], what)
-    step = float(_check_type(f"{w}.solver_step_s", table["solver_step_s"], float)) if "solver_step_s" in table else m.solver_step_s  # type: ignore[arg-type]
+    step = (
+        float(_check_type(f"{w}.solver_step_s", table["solver_step_s"], float))
+        if "solver_step_s" in table
+        else m.solver_step_s
+    )  # type: ignore[arg-type]
     sensor = _record(AveragedSensor, data["sensor"], f"{where}: sensor", m.sensor) if "sensor" in data else m.sensor
     ctrl_base = BangBang(lower_c=m.lower, upper_c=m.upper, confidence=m.confidence)
-    ctrl = _record(BangBang, data["controller"], f"{where}: controller", ctrl_base) if "controller" in data else ctrl_base
+    ctrl = (
+        _record(BangBang, data["controller"], f"{where}: controller", ctrl_base) if "controller" in data else ctrl_base
+    )
     assert isinstance(sensor, AveragedSensor) and isinstance(ctrl, BangBang)
     fault, start, sensor_faults = (
         _model_faults(data["faults"], f"{where}: faults", m) if "faults" in data else (None, 0.0, ())
