@@ -415,7 +415,7 @@ def _pairs(table: object, where: str, names: tuple[str, ...], base: Pairs, what:
 
 
 def _model_faults(
-    items: object, where: str, model: PlantModel
+    items: object, where: str, model: PlantModel, duration_s: float
 ) -> tuple[str | None, float, tuple[SensorBias | StuckSensor, ...]]:
     """``[[faults]]`` on a plant model: at most one of its own faults by name (``kind``, optional
     ``start_s``: default the model's fault time) and the shared sensor faults (one of each kind)."""
@@ -437,9 +437,11 @@ def _model_faults(
             for k in rest:
                 if k != "start_s":
                     raise _err(f"{w}.{k}", f"unknown key (known: kind, start_s; {kind} is sized by the plant)")
-            start = (
-                float(_check_type(f"{w}.start_s", rest["start_s"], float)) if "start_s" in rest else model.fault_time_s
-            )  # type: ignore[arg-type]
+            start = model.fault_time_s
+            if "start_s" in rest:
+                start = float(_check_type(f"{w}.start_s", rest["start_s"], float))  # type: ignore[arg-type]
+            if not 0.0 <= start < duration_s:
+                raise _err(f"{w}.start_s", f"{start:g} is not inside the run [0, {duration_s:g}) s")
             fault = kind
         elif isinstance(kind, str) and kind in SENSOR_FAULTS:
             if any(isinstance(f, SENSOR_FAULTS[kind]) for f in sensor):
@@ -459,11 +461,11 @@ def _model_setup(data: dict[str, object], where: str, semantics: str) -> ModelSe
     table = data["plant"]
     assert isinstance(table, dict)
     w = f"{where}: plant"
+    if "preset" in table:
+        raise _err(f"{w}.preset", "give either preset (the incubator) or model (a plant model), not both")
     for k in table:
         if k not in MODEL_PLANT_KEYS:
             raise _err(f"{w}.{k}", f"unknown key for a plant model (known: {', '.join(MODEL_PLANT_KEYS)})")
-    if "preset" in table:
-        raise _err(f"{w}.preset", "give either preset (the incubator) or model (a plant model), not both")
     name = str(_check_type(f"{w}.model", table["model"], str))
     try:
         m = plants.plant_model(name)
@@ -493,12 +495,12 @@ def _model_setup(data: dict[str, object], where: str, semantics: str) -> ModelSe
         _record(BangBang, data["controller"], f"{where}: controller", ctrl_base) if "controller" in data else ctrl_base
     )
     assert isinstance(sensor, AveragedSensor) and isinstance(ctrl, BangBang)
-    fault, start, sensor_faults = (
-        _model_faults(data["faults"], f"{where}: faults", m) if "faults" in data else (None, 0.0, ())
-    )
     duration = float(data["duration_s"]) if "duration_s" in data else m.duration_s  # type: ignore[arg-type]
     if not duration > 0:
         raise _err(f"{where}: duration_s", f"must be > 0, got {duration!r}")
+    fault, start, sensor_faults = (
+        _model_faults(data["faults"], f"{where}: faults", m, duration) if "faults" in data else (None, 0.0, ())
+    )
     setup = ModelSetup(
         plant=name,
         unit=m.unit,

@@ -1,0 +1,313 @@
+"""Experiment files on a plant model (``[plant] model = NAME``): resolution, overrides, one-line
+errors, and results equal to :func:`twinbench.engines.model_loop.run` on the same scenario and seed."""
+
+from __future__ import annotations
+
+import contextlib
+import csv
+import io
+import pickle
+import textwrap
+from pathlib import Path
+
+import numba
+import numpy as np
+import pytest
+
+from twinbench import cli
+from twinbench.core.errors import TwinbenchError
+from twinbench.detectors import base as detectors
+from twinbench.engines import model_loop
+from twinbench.estimators.approaches import approach
+from twinbench.experiments import backends, runner
+from twinbench.experiments import spec as experiments
+from twinbench.output import results
+from twinbench.system.faults import SensorBias
+
+SMALL = """\
+name = "tank-small"
+runs = 3
+seed = 7
+duration_s = 40.0
+approaches = ["PT", "MDTS", "EKF"]
+detectors = ["nis"]
+
+[plant]
+model = "three-tank"
+
+[[faults]]
+kind = "leak"
+start_s = 20.0
+"""
+
+
+def write(tmp_path: Path, text: str, name: str = "exp.toml") -> Path:
+    path = tmp_path / name
+    path.write_text(textwrap.dedent(text), encoding="utf-8")
+    return path
+
+
+@pytest.fixture(scope="module", autouse=True)
+def one_numba_thread():
+    old = numba.get_num_threads()
+    numba.set_num_threads(1)
+    yield
+    numba.set_num_threads(old)
+
+
+def test_a_model_file_resolves_to_the_model_defaults(tmp_path):
+    (e,) = experiments.load(write(tmp_path, 'name = "t"\napproaches = ["MDTS"]\n[plant]\nmodel = "water-tank"\n'))
+    s = e.scenario
+    assert isinstance(s, experiments.ModelSetup)
+    sc = s.build()
+    ref = model_loop.default_scenario(sc.model)
+    assert sc.duration_s == ref.duration_s == 100.0 and sc.reliability_limit == ref.reliability_limit
+    assert sc.fault is None and sc.sensor_faults == () and sc.numerical_error is True
+    assert sc.model.parameters == ref.model.parameters and sc.model.sensor == ref.model.sensor
+    assert (sc.model.lower, sc.model.upper, sc.model.confidence) == (1.0, 2.0, 0.95)
+    assert s.unit == "m" and s.n_steps == sc.n_steps and s.n_ticks == sc.n_ticks
+    assert pickle.loads(pickle.dumps(e)) == e  # tasks travel to process pools and dask workers
+
+
+def test_overrides_by_the_models_names(tmp_path):
+    text = """\
+    name = "t"
+    approaches = ["PT", "UADT"]
+    duration_s = 700.0
+    semantics = "linear"
+    [plant]
+    model = "three-tank"
+    solver_step_s = 0.002
+    [plant.truth]
+    a12 = 0.45
+    [plant.twin]
+    pump_m3_per_s = 1.0e-4
+    [plant.twin_sigma]
+    a3 = 0.02
+    [plant.truth_initial]
+    h2 = 0.3
+    [plant.twin_initial]
+    h1 = 0.41
+    [plant.twin_initial_sigma]
+    h3 = 0.01
+    [sensor]
+    half_width_c = 0.004
+    [controller]
+    upper_c = 0.52
+    confidence = 0.9
+    [mdts]
+    reliability_limit_c = 0.006
+    [[faults]]
+    kind = "clogged-pipe"
+    [[faults]]
+    kind = "sensor_bias"
+    start_s = 10.0
+    bias_c = 0.01
+    """
+    (e,) = experiments.load(write(tmp_path, text))
+    assert e.approaches == ("PT", "UADT-L")
+    sc = e.scenario.build()  # type: ignore[union-attr]
+    m = sc.model
+    p = {q.name: q for q in m.parameters}
+    assert p["a12"].truth == 0.45 and p["a12"].twin == 0.51  # only the named value changes
+    assert p["pump_m3_per_s"].twin == 1.0e-4 and p["a3"].twin_sigma == 0.02
+    assert m.truth_x0 == (0.40, 0.3, 0.10) and m.twin_x0 == (0.41, 0.25, 0.10)
+    assert m.twin_x0_sigma == (0.002, 0.005, 0.01) and m.solver_step_s == 0.002
+    assert m.sensor.half_width_c == 0.004 and m.sensor.n_sensors == 2
+    assert (m.lower, m.upper, m.confidence) == (0.40, 0.52, 0.9)
+    assert sc.reliability_limit == 0.006 and sc.duration_s == 700.0 and sc.numerical_error is False
+    # a plant fault without start_s starts at the model's fault time; the sensor fault is shared
+    assert sc.fault == "clogged-pipe" and sc.fault_start_s == m.fault_time_s == 600.0
+    assert sc.sensor_faults == (SensorBias(start_s=10.0, bias_c=0.01),)
+
+
+def test_sweeps_on_a_model(tmp_path):
+    text = SMALL + '\n[sweep]\n"faults.0.start_s" = [10.0, 30.0]\n"mdts.reliability_limit_c" = [0.002, 0.004]\n'
+    exps = experiments.load(write(tmp_path, text))
+    got = [(e.scenario.fault_start_s, e.scenario.reliability_limit_c) for e in exps]  # type: ignore[union-attr]
+    assert got == [(10.0, 0.002), (10.0, 0.004), (30.0, 0.002), (30.0, 0.004)]
+
+
+def _same(a: np.ndarray, b: np.ndarray) -> bool:
+    return np.array_equal(np.asarray(a), np.asarray(b), equal_nan=True)
+
+
+def test_results_equal_model_loop_run_for_the_same_scenario_and_seed(tmp_path):
+    (e,) = experiments.load(write(tmp_path, SMALL))
+    sc = e.scenario.build()  # type: ignore[union-attr]
+    outcomes = runner.run_experiments([e], block_runs=2)  # blocks of 2 + 1 runs
+    labels = [(o.trace.approach, o.trace.detector) for o in outcomes]
+    assert (
+        labels
+        == backends.configs(e)
+        == [
+            ("PT", "none"),
+            ("MDTS", "none"),
+            ("MDTS", "nis"),
+            ("EKF", "none"),
+            ("EKF", "nis"),
+        ]
+    )
+    for o in outcomes:
+        det = None if o.trace.detector == "none" else detectors.detector(o.trace.detector)
+        ref = model_loop.run(sc, approach(o.trace.approach), 3, 7, det)
+        for f in ("true_t", "perceived_t", "perceived_sigma", "command", "reading", "syncs", "alarm_tick"):
+            assert _same(getattr(o.trace, f), getattr(ref, f)), (o.label, f)
+        assert o.trace.fault == ref.fault == "leak" and o.fault_time_s == 20.0
+        assert results.switch_errors_csv([o.trace]) == results.switch_errors_csv([ref])
+    assert any(o.trace.alarm_tick.max() >= 0 for o in outcomes if o.trace.detector == "nis")
+
+
+def test_run_writes_the_incubators_files_and_columns(tmp_path):
+    path = write(tmp_path, SMALL)
+    buf = io.StringIO()
+    with contextlib.redirect_stdout(buf):
+        assert cli.main(["run", str(path), "--out", str(tmp_path / "r"), "--quiet"]) == 0
+    out = tmp_path / "r"
+    assert sorted(p.name for p in out.iterdir()) == [
+        "detections.csv",
+        "manifest.json",
+        "runs.csv",
+        "summary.json",
+        "switch_errors.csv",
+        "trace_run0.csv",
+        "uncertainty.csv",
+    ]
+    head = (out / "runs.csv").read_text(encoding="utf-8").splitlines()[0]
+    assert head == ",".join(runner.RUNS_COLUMNS)
+    assert (out / "switch_errors.csv").read_text().splitlines()[0] == ",".join(results.SWITCH_COLUMNS) + ",detector"
+    det = list(csv.DictReader((out / "detections.csv").open()))
+    assert {r["fault"] for r in det} == {"leak"} and {r["fault_time_s"] for r in det} == {"20"}
+    import json
+
+    summary = json.loads((out / "summary.json").read_text(encoding="utf-8"))
+    d = summary["metrics"]["detection"]["EKF/nis"]
+    assert d["runs"] == 3 and d["heater_energy_after_fault_kj_mean"] is None
+    manifest = json.loads((out / "manifest.json").read_text(encoding="utf-8"))
+    resolved = manifest["resolved"][0]["scenario"]
+    assert resolved["plant"] == "three-tank" and resolved["unit"] == "m" and resolved["fault"] == "leak"
+    assert dict(resolved["truth"])["a12"] == 0.5
+    jsonschema = pytest.importorskip("jsonschema")
+    from twinbench.output import schemas
+
+    for name in schemas.NAMES:
+        jsonschema.validate(json.loads((out / f"{name}.json").read_text(encoding="utf-8")), schemas.load(name))
+
+
+BAD = [
+    ('[plant]\nmodel = "moon-base"\n', "plant.model", "moon-base"),
+    ('[plant]\nmodel = "paper"\n', "plant.model", "incubator preset"),
+    ('[plant]\npreset = "three-tank"\n', "plant.preset", "model = 'three-tank'"),
+    ('[plant]\nmodel = "three-tank"\npreset = "paper"\n', "plant.preset", "not both"),
+    ('[plant]\nmodel = "three-tank"\nt_room_c = 20.0\n', "plant.t_room_c", "unknown key"),
+    ('[plant]\nmodel = "three-tank"\n[plant.truth]\ng_box_w_per_k = 1.0\n', "plant.truth.g_box_w_per_k", "a12"),
+    ('[plant]\nmodel = "three-tank"\n[plant.twin]\na12 = "big"\n', "plant.twin.a12", "'big'"),
+    ('[plant]\nmodel = "three-tank"\n[plant.twin_sigma]\na12 = -1.0\n', "plant", "twin_sigma"),
+    ('[plant]\nmodel = "three-tank"\n[plant.truth_initial]\nh4 = 0.1\n', "plant.truth_initial.h4", "h1, h2, h3"),
+    ('[plant]\nmodel = "three-tank"\n[controller]\nlower_c = 0.6\n', "controller", "lower_c=0.6"),
+    ('[plant]\nmodel = "three-tank"\n[mdts]\nreliability_limit_c = 0.0\n', "mdts.reliability_limit_c", "0.0"),
+    ('[plant]\nmodel = "three-tank"\n[[faults]]\nkind = "insulation_loss"\nstart_s = 5.0\n', "faults[0].kind", "leak"),
+    ('[plant]\nmodel = "three-tank"\n[[faults]]\nkind = "leak"\nfactor = 2.0\n', "faults[0].factor", "unknown"),
+    (
+        '[plant]\nmodel = "three-tank"\n[[faults]]\nkind = "leak"\nstart_s = 90.0\n',
+        "faults[0].start_s",
+        "90 is not inside",
+    ),
+    (
+        '[plant]\nmodel = "three-tank"\n[[faults]]\nkind = "leak"\nstart_s = 10.0\n[[faults]]\nkind = "pump-loss"\n',
+        "faults[1].kind",
+        "one of its faults",
+    ),
+    ('[plant]\nmodel = "three-tank"\n[triggers]\nikf_delta_c = 0.1\n', "triggers", "three-tank"),
+    ('duration_s = -1.0\n[plant]\nmodel = "three-tank"\n', "duration_s", "-1.0"),
+]
+
+
+@pytest.mark.parametrize("body, key, value", BAD, ids=[b[1] + "-" + str(i) for i, b in enumerate(BAD)])
+def test_bad_model_file_is_one_line_naming_file_key_value(tmp_path, body, key, value):
+    head = 'name = "t"\napproaches = ["MDTS"]\n' + ("" if "duration_s" in body else "duration_s = 60.0\n")
+    path = write(tmp_path, head + body)
+    with pytest.raises(TwinbenchError) as info:
+        experiments.load(path)
+    msg = str(info.value)
+    assert "\n" not in msg and str(path) in msg and key in msg and value in msg, msg
+
+
+def test_an_incubator_only_approach_says_so_in_one_line(tmp_path, capsys):
+    path = write(tmp_path, 'name = "t"\napproaches = ["PT", "KF"]\n[plant]\nmodel = "water-tank"\n')
+    assert cli.main(["run", str(path), "--out", str(tmp_path / "r"), "--quiet"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("error: ") and "approaches[1]" in err[0]
+    assert "KF does not apply to plant water-tank" in err[0] and not (tmp_path / "r").exists()
+
+
+PLUGIN = '''
+"""A third party's plant: a cup of coffee cooling, heated by a switched plate (one state)."""
+import numpy as np
+from twinbench.core.arith import u_mul, u_scale, u_sub
+from twinbench.system.model import Parameter, PlantModel, ParameterFault, derivative, derivative_ureal
+from twinbench.system.sensors import AveragedSensor
+
+
+@derivative
+def f(x, c, th, out):
+    out[0] = th[1] * c - th[0] * (x[0] - 20.0)
+
+
+@derivative_ureal
+def fu(xm, xs, c, tm, ts, om, os):
+    px, pu = u_scale(tm[1], ts[1], c)
+    lx, lu = u_mul(tm[0], ts[0], xm[0] - 20.0, xs[0])
+    om[0], os[0] = u_sub(px, pu, lx, lu)
+
+
+def cup():
+    """a cup of coffee on a switched hot plate (test plug-in)"""
+    return PlantModel(
+        name="cup", description="a cup of coffee on a switched hot plate", source="test", state_names=("T",),
+        unit="°C", measured=0, actuator="plate", command_raises=True,
+        parameters=(Parameter("k_per_s", "1/s", 0.01, 0.0102, 0.0002, "test"),
+                    Parameter("heat_k_per_s", "K/s", 1.0, 1.0, 0.01, "test")),
+        truth_x0=(60.0,), twin_x0=(60.0,), twin_x0_sigma=(0.1,), solver_step_s=0.01, control_period_s=1.0,
+        duration_s=200.0, lower=60.0, upper=65.0, sensor=AveragedSensor(0.5, 2, 0.0), reliability_limit=0.3,
+        derivative=f, derivative_ureal=fu,
+        faults=(ParameterFault("draught", "the cup in a draught", "k_per_s", factor=3.0),),
+        fault_time_s=100.0,
+    )
+'''
+
+
+def test_a_plug_in_plant_by_module_factory(tmp_path, monkeypatch):
+    (tmp_path / "mycup.py").write_text(PLUGIN, encoding="utf-8")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    text = """\
+    name = "cup"
+    runs = 2
+    seed = 3
+    duration_s = 60.0
+    approaches = ["UAPT", "MDTS-L"]
+    detectors = ["cusum"]
+    [plant]
+    model = "mycup:cup"
+    [plant.truth]
+    heat_k_per_s = 1.2
+    [[faults]]
+    kind = "draught"
+    start_s = 30.0
+    """
+    (e,) = experiments.load(write(tmp_path, text))
+    sc = e.scenario.build()  # type: ignore[union-attr]
+    assert sc.model.name == "cup" and sc.model.truth_params()[1] == 1.2 and sc.fault == "draught"
+    outcomes = runner.run_experiments([e])
+    assert [(o.trace.approach, o.trace.detector) for o in outcomes] == [
+        ("UAPT", "none"),
+        ("MDTS-L", "none"),
+        ("MDTS-L", "cusum"),
+    ]
+    for o in outcomes:
+        det = None if o.trace.detector == "none" else detectors.detector(o.trace.detector)
+        ref = model_loop.run(sc, approach(o.trace.approach), 2, 3, det)
+        assert _same(o.trace.perceived_t, ref.perceived_t) and _same(o.trace.alarm_tick, ref.alarm_tick)
+    bad = write(tmp_path, text.replace('kind = "draught"', 'kind = "leak"'), "bad.toml")
+    with pytest.raises(TwinbenchError, match=r"faults\[0\]\.kind.*no fault 'leak'.*draught"):
+        experiments.load(bad)
