@@ -45,6 +45,10 @@ def test_there_are_experiment_files():
         "sweep_fault_size.toml",
         "sweep_reliability_limit.toml",
         "sweep_sensor_sigma.toml",
+        "water_tank_nominal.toml",
+        "three_tank_nominal.toml",
+        "water_tank_leak.toml",
+        "three_tank_leak.toml",
     }
 
 
@@ -69,6 +73,30 @@ def test_paper_nominal():
     assert e.scenario.numerical_error is True
     assert e.scenario.plant.name == "paper"
     assert (e.scenario.controller.lower_c, e.scenario.controller.upper_c) == (35.0, 55.0)
+
+
+@pytest.mark.parametrize("plant", ["water-tank", "three-tank"])
+def test_tank_files_are_the_plants_studys_set_up(plant):
+    """The shipped tank files run each model as ``reproduce plants`` does: its own duration, limit,
+    sensor and band, seed 0; the nominal file 100 runs, the leak file 20 (the study's fault runs)."""
+    from twinbench.engines import model_loop
+    from twinbench.system import plants
+
+    stem = plant.replace("-", "_")
+    (nominal,) = experiments.load(BENCH / f"{stem}_nominal.toml")
+    (leak,) = experiments.load(BENCH / f"{stem}_leak.toml")
+    study = model_loop.default_scenario(plants.plant_model(plant), "leak")
+    for e, runs in ((nominal, 100), (leak, 20)):
+        assert isinstance(e.scenario, experiments.ModelSetup) and e.scenario.plant == plant
+        assert e.runs == runs and e.seed == 0 and e.semantics == "paper"
+        sc = e.scenario.build()
+        assert sc.model == study.model and sc.duration_s == study.duration_s
+        assert sc.reliability_limit == study.reliability_limit and sc.numerical_error == study.numerical_error
+    assert nominal.approaches == ("PT", "UAPT", "UADT", "MDTS", "UADT-L", "MDTS-L", "EKF", "UKF")
+    assert nominal.scenario.build().fault is None  # type: ignore[union-attr]
+    sc = leak.scenario.build()  # type: ignore[union-attr]
+    assert (sc.fault, sc.fault_start_s) == ("leak", study.fault_start_s)
+    assert leak.approaches == ("PT", "MDTS", "EKF") and leak.detectors == ("consistency", "nis", "cusum")
 
 
 def test_paper_failure_is_the_reference_fault():

@@ -31,7 +31,7 @@ SWEEPS = {
     "sweep_reliability_limit": ("mdts.reliability_limit_c", ["0.1", "0.2", "0.3", "0.5", "1"]),
     "sweep_sensor_sigma": ("sensor.half_width_c", ["0.25", "0.5", "1", "2"]),
 }
-WITH_DETECTORS = {"paper_failure", "sweep_fault_size"}
+WITH_DETECTORS = {"paper_failure", "sweep_fault_size", "water_tank_leak", "three_tank_leak"}
 
 SMALL = """\
 name = "small"
