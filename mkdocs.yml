@@ -10,6 +10,7 @@ nav:
   - Getting started: index.md
   - Concepts: concepts.md
   - Worked examples: examples.md
+  - Experiment files: experiments.md
   - Results folders and their columns: results.md
   - Findings: findings.md
   - Architecture: architecture.md
