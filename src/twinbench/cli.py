@@ -106,7 +106,9 @@ def _add_run_commands(sub) -> None:  # type: ignore[no-untyped-def]
         description=(
             "Run an experiment file: every grid point x approach x detector on the same seeds. Writes "
             "switch_errors.csv, uncertainty.csv, runs.csv, trace_run0.csv, detections.csv (with "
-            "detectors or faults), summary.json and manifest.json to --out. Examples: benchmarks/experiments/*.toml."
+            "detectors or faults), summary.json and manifest.json to --out. The plant is the incubator "
+            "([plant] preset = NAME) or a plant model ([plant] model = water-tank, three-tank, a plug-in). "
+            "Examples: benchmarks/experiments/*.toml."
         ),
     )
     runp.add_argument("experiment", type=Path, help="the experiment file (TOML)")
