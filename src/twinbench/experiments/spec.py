@@ -80,6 +80,7 @@ import dataclasses
 import itertools
 from dataclasses import dataclass, field, fields
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from twinbench.baselines.ensemble import SAMPLING, EnsembleSettings
 from twinbench.baselines.triggered_kf import TRIGGERED, TriggerSettings
@@ -88,7 +89,6 @@ from twinbench.core.errors import TwinbenchError
 from twinbench.core.registry import Registry
 from twinbench.core.textfiles import read_toml
 from twinbench.detectors import base as detectors_mod
-from twinbench.engines.model_loop import ModelScenario
 from twinbench.estimators import approaches as approaches_mod
 from twinbench.estimators.approaches import approach
 from twinbench.system import plants
@@ -97,6 +97,9 @@ from twinbench.system.faults import FAULT_KINDS, Fault, SensorBias, StuckSensor
 from twinbench.system.model import PlantModel
 from twinbench.system.scenario import Scenario
 from twinbench.system.sensors import AveragedSensor
+
+if TYPE_CHECKING:
+    from twinbench.engines.model_loop import ModelScenario
 
 SEMANTICS_MAP = {"linear": {"UADT": "UADT-L", "MDTS": "MDTS-L"}}
 """Approach names that change implementation with the semantics."""
@@ -229,6 +232,8 @@ class ModelSetup:
 
     def build(self) -> ModelScenario:
         """The closed-loop set-up :func:`twinbench.engines.model_loop.run` takes."""
+        from twinbench.engines.model_loop import ModelScenario  # here: incubator files never import it
+
         return ModelScenario(
             self.model(),
             self.duration_s,
