@@ -1100,6 +1100,9 @@ def run_model(
     per-tick Python loop instead (:func:`_advance_paper` between ticks, plug-in detectors allowed):
     the same numbers, tested. ``specialised=False`` keeps the compiled loop on the plant's cfunc
     pointers (:func:`_paper_kernel`) instead of :func:`specialised_kernel`: bit for bit the same.
+    A built-in per-tick estimator (EKF, UKF, UADT-L, MDTS-L, VKF, IKF, PKF) with a built-in
+    detector runs in the plant's compiled tick loop (:func:`twinbench.engines.tick_loop.run_compiled`);
+    ``stepwise=True``, and every case that loop does not cover, runs the per-tick numpy loop.
 
     ``aware`` is the controller of a paper code (the estimator's own ``uncertainty_aware`` otherwise).
     A paper-semantics MDTS that draws more between-tick readings than pre-drawn reruns with a larger
@@ -1111,11 +1114,31 @@ def run_model(
         runs = np.asarray(runs, dtype=np.int64)
         if code is not None and not stepwise:
             trace, used = _run_paper(sc, name, code, runs, int(entropy), detector, aware, pool, specialised)
+        elif (
+            code is None
+            and not stepwise
+            and (fast := _run_compiled(sc, name, estimator, runs, entropy, detector)) is not None
+        ):
+            return fast
         else:
             trace, used = _run(sc, name, code, estimator, runs, int(entropy), detector, aware, pool)
         if used <= pool:
             return trace
         pool = 2 * used
+
+
+def _run_compiled(
+    sc: ModelScenario,
+    name: str,
+    estimator: TickEstimator | None,
+    runs: np.ndarray,
+    entropy: int,
+    detector: AnyDetector | None,
+) -> Trace | None:
+    """:func:`twinbench.engines.tick_loop.run_compiled`, or None where it does not apply."""
+    from twinbench.engines import tick_loop
+
+    return tick_loop.run_compiled(sc, name, estimator, runs, int(entropy), detector)
 
 
 def _run(
