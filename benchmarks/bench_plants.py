@@ -1,6 +1,6 @@
 """Speed of the closed loop on every plant: wall time of 100 runs per approach, and per run-step.
 
-    python benchmarks/bench_plants.py [--runs 100] [--repeats 1] [--approaches PT,...] [--plants ...]
+    python benchmarks/bench_plants.py [--runs 100] [--repeats 1] [--approaches PT,...] [--plants ...] [--numpy]
 
 Prints, per plant and approach, the best wall time over the repeats, the run-steps (runs × solver
 steps), the nanoseconds per run-step (wall, and CPU time of all threads: on a shared machine the
@@ -9,13 +9,18 @@ paper code (GT, PT, UAPT, UADT, MDTS) against the incubator's lock-step MDTS, a 
 against the incubator's per-tick BKF. Issue 14's target: a new plant's closed loop not more than 2×
 slower per run-step than the incubator's (ratio ≤ 2). The kernels are compiled (or loaded from the
 cache) before the timing; the paper codes on a tank run the plant-specialised kernel
-(:func:`twinbench.engines.model_loop.specialised_kernel`).
+(:func:`twinbench.engines.model_loop.specialised_kernel`), the per-tick estimators the plant's
+compiled tick loop (:mod:`twinbench.engines.tick_loop`), as the study does. ``--numpy`` adds, after
+each per-tick estimator, a row ``NAME/np``: the same runs through the per-tick numpy loop (the
+reference, ``stepwise=True``), timed alternately with it (best of the repeats each).
 """
 
 from __future__ import annotations
 
 import argparse
 import time
+
+import numpy as np
 
 from twinbench.engines import harness, model_loop
 from twinbench.estimators.approaches import approach
@@ -50,6 +55,7 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=1)
     ap.add_argument("--approaches", default="PT,UAPT,UADT,MDTS,UADT-L,MDTS-L,EKF,UKF")
     ap.add_argument("--plants", default="water-tank,three-tank")
+    ap.add_argument("--numpy", action="store_true", help="also time the per-tick numpy loop of the estimators")
     args = ap.parse_args()
     names = [a for a in args.approaches.split(",") if a]
     print(
@@ -68,9 +74,22 @@ def main() -> None:
         for name in names:
             a = approach(name)
             model_loop.run(msc, a, 2, 0)  # compile
-            wall, cpu = _best(lambda a=a: model_loop.run(msc, a, args.runs, 0), args.repeats)
             against = ref["MDTS"] if a.code is not None else ref["BKF"]
-            _row(plant, name, wall, cpu, args.runs * msc.n_steps, args.runs * msc.n_ticks, against)
+            work = (args.runs * msc.n_steps, args.runs * msc.n_ticks)
+            if not (args.numpy and a.code is None):
+                wall, cpu = _best(lambda a=a: model_loop.run(msc, a, args.runs, 0), args.repeats)
+                _row(plant, name, wall, cpu, *work, against)
+                continue
+            est, runs = a.make_model_estimator(msc.model), np.arange(args.runs)
+            fns = (
+                lambda a=a: model_loop.run(msc, a, args.runs, 0),
+                lambda: model_loop.run_model(msc, name, None, est, runs, 0, stepwise=True),
+            )
+            best = [(float("inf"), float("inf"))] * 2
+            for _ in range(args.repeats):  # interleaved: compiled, numpy, compiled, ...
+                best = [tuple(map(min, b, _best(fn, 1))) for b, fn in zip(best, fns)]  # type: ignore[misc]
+            _row(plant, name, *best[0], *work, against)
+            _row(plant, f"{name}/np", *best[1], *work, against)
 
 
 if __name__ == "__main__":

@@ -547,7 +547,9 @@ def rebind(module: str, rhs: object) -> object:
     for name in _REBOUND:
         py = globals()[name].py_func
         fn = pytypes.FunctionType(py.__code__, ns, py.__name__, py.__defaults__, py.__closure__)
-        ns[name] = njit(inline="always", error_model="numpy")(fn)
+        # the plant's function inlined; the loop's pieces called (numba-level inlining of all of
+        # them multiplies the compile time)
+        ns[name] = njit(inline="always" if name == "_block" else "never", error_model="numpy")(fn)
     return ns["_block"]
 
 
