@@ -50,8 +50,8 @@ EKF, UKF, LINEAR = 0, 1, 2
 """Estimator kinds of :class:`EstimatorSpec`."""
 ALWAYS, VKF, IKF, PKF = 0, 1, 2, 3
 """Triggers of the EKF's update: every tick, (T1) variance, (T2) innovation, (T4) periodic."""
-BLOCK = 4
-"""Runs per parallel work item."""
+BLOCK = 8
+"""Runs per parallel work item, their true plants stepped together (:func:`_block`)."""
 
 
 class EstimatorSpec(NamedTuple):
@@ -296,228 +296,208 @@ def _sigma_points(x, p, lam, chol, pts):  # type: ignore[no-untyped-def]
             pts[1 + nx + k, j] = x[j] - chol[j, k]
 
 
-@njit(inline="always", error_model="numpy")
-def _run_one(f, r, x0, est, loop, truth, tick_u, det, out, w):  # type: ignore[no-untyped-def]
-    """Every tick of run ``r`` (``w``: the block's scratch arrays)."""
-    (x, d, xe, pe, xp, pp, fj, gj, tmp, tmp2, ikh, kg, xs, ths, ds, eps, phi, chol, pts, th, dzs) = w
+@njit(error_model="numpy")
+def _tick(f, r, k, xt, xe, pe, fl, st, est, loop, tick_u, det, out, w):  # type: ignore[no-untyped-def]
+    """Steps 2-5 of run ``r`` at tick ``k``: its true state ``xt``, estimator state ``xe``, ``pe``,
+    loop state ``fl`` (command, last reading, CUSUM g⁺, g⁻) and ``st`` (raising, alarmed, count,
+    estimator ticks), all updated in place (``w``: scratch arrays)."""
+    (xp, pp, fj, gj, tmp, tmp2, ikh, kg, xs, ths, ds, eps, phi, chol, pts, th, dzs) = w
+    x = xt
     nx = x.shape[0]
     nz = est.mean0.shape[0]
     meas = loop.measured
-    spt, h = loop.steps_per_tick, loop.h
-    nq = truth.change_steps.shape[0]
+    spt = loop.steps_per_tick
     nth = th.shape[0]
     na = est.active.shape[0]
     n_sub = est.substeps
     hs = est.hs
-    for j in range(nx):
-        x[j] = x0[r, j]
-    for j in range(nz):
-        xe[j] = est.mean0[j]
-        for i in range(nz):
-            pe[j, i] = est.var0[j] if i == j else 0.0
+    cmd, last, gp, gn = fl[0], fl[1], fl[2], fl[3]
+    raising, alarmed, count, tick_no = st[0] != 0, st[1] != 0, st[2], st[3]
     for j in range(nth):
         th[j] = est.theta[j]
-    raising = False
-    alarmed = False
-    cmd = 0.0 if loop.command_raises else 1.0
-    last = np.nan
-    count, gp, gn = 0, 0.0, 0.0
-    q = 0
-    th_true = truth.theta[r]
-    tick_no = 0
-    out.alarm_tick[r] = -1
-    for k in range(loop.n_ticks):
-        # 1. the true plant
-        k0, steps = (0, 1) if k == 0 else ((k - 1) * spt + 1, spt)
-        for kk in range(k0, k0 + steps):
-            if q < nq and kk >= truth.change_steps[q]:
-                th_true = truth.change_params[r, q]
-                q += 1
-            c_true = truth.stuck_cmd if (truth.stuck_step >= 0 and kk >= truth.stuck_step) else cmd
-            _rhs(f, x, c_true, th_true, d)
+    # 2. the sensor
+    raw, _err = sensor_read(x[meas], tick_u[r, k], loop.half_width, loop.quant)
+    y, last = sensor_fault(raw, k * spt, loop.bias_step, loop.bias_c, loop.stuck_step, last)
+    # 3. the estimator
+    predict = k > 0
+    if est.kind == LINEAR:
+        if predict:
+            for a in range(na):
+                th[est.active[a]] = xe[nx + a]
+            _jacobians(f, xe[:nx], cmd, th, est.active, n_sub, hs, xs, ths, ds, eps, phi, fj, gj)
+            for i in range(nz):  # J = [[F, G], [0, I]]
+                for j in range(nz):
+                    if i < nx:
+                        tmp2[i, j] = fj[i, j] if j < nx else gj[i, j - nx]
+                    else:
+                        tmp2[i, j] = 1.0 if i == j else 0.0
+            _mm(tmp2, pe, tmp, False)
+            _mm(tmp, tmp2, pe, True)
             for j in range(nx):
-                x[j] = x[j] + h * d[j]
-        # 2. the sensor
-        raw, _err = sensor_read(x[meas], tick_u[r, k], loop.half_width, loop.quant)
-        y, last = sensor_fault(raw, k * spt, loop.bias_step, loop.bias_c, loop.stuck_step, last)
-        # 3. the estimator
-        predict = k > 0
-        if est.kind == LINEAR:
-            if predict:
-                for a in range(na):
-                    th[est.active[a]] = xe[nx + a]
-                _jacobians(f, xe[:nx], cmd, th, est.active, n_sub, hs, xs, ths, ds, eps, phi, fj, gj)
-                for i in range(nz):  # J = [[F, G], [0, I]]
-                    for j in range(nz):
-                        if i < nx:
-                            tmp2[i, j] = fj[i, j] if j < nx else gj[i, j - nx]
-                        else:
-                            tmp2[i, j] = 1.0 if i == j else 0.0
-                _mm(tmp2, pe, tmp, False)
-                _mm(tmp, tmp2, pe, True)
+                xe[j] = phi[j]
+        prior_x = xe[meas]
+        var_d = pe[meas, meas]
+        prior_s = np.sqrt(var_d)
+        innov = var_d + est.r
+        if est.mitigate:
+            fx, fv, wgt = fuse_weighted(prior_x, var_d, y, est.r)  # (R1)
+            synced = prior_s > est.limit
+            if synced:  # (R2)
+                scale = 1.0 - wgt
+                xe[meas] = fx
+                for j in range(nz):
+                    pe[meas, j] *= scale
+                for j in range(nz):
+                    pe[j, meas] *= scale
+                pe[meas, meas] += wgt**2 * est.r
+            px, ps = fx, np.sqrt(fv)
+        else:
+            synced = False
+            px, ps = prior_x, prior_s
+    elif est.kind == EKF:
+        for j in range(nx):
+            xp[j] = xe[j]
+            for i in range(nx):
+                pp[j, i] = pe[j, i]
+        if predict:
+            _jacobians(f, xe, cmd, th, est.active, n_sub, hs, xs, ths, ds, eps, xp, fj, gj)
+            _mm(fj, pe, tmp, False)
+            _mm(tmp, fj, pp, True)
+            _add_q(gj, est.var_a, est.has_q, est.q_model, pp)
+        # the Joseph-form update
+        s = pp[meas, meas] + est.r
+        for j in range(nx):
+            kg[j] = pp[j, meas] / s
+        nu = y - xp[meas]
+        for j in range(nx):
+            for i in range(nx):
+                ikh[j, i] = (1.0 if i == j else 0.0) - (kg[j] if i == meas else 0.0)
+        _mm(ikh, pp, tmp, False)
+        _mm(tmp, ikh, tmp2, True)
+        for j in range(nx):
+            for i in range(nx):
+                tmp2[j, i] = tmp2[j, i] + est.r * kg[j] * kg[i]
+        prior_x = xp[meas]
+        prior_s = np.sqrt(pp[meas, meas])
+        innov = s
+        if est.trigger == VKF:
+            synced = pp[meas, meas] >= est.threshold
+        elif est.trigger == IKF:
+            synced = abs(y - xp[meas]) >= est.threshold
+        elif est.trigger == PKF:
+            synced = (tick_no + 1) % est.period == 0
+        else:
+            synced = True
+        tick_no += 1
+        if synced:
+            for j in range(nx):
+                xe[j] = xp[j] + kg[j] * nu
+                for i in range(nx):
+                    pe[j, i] = tmp2[j, i]
+        else:
+            for j in range(nx):
+                xe[j] = xp[j]
+                for i in range(nx):
+                    pe[j, i] = pp[j, i]
+        px, ps = xe[meas], np.sqrt(pe[meas, meas])
+    else:  # UKF
+        npts = 2 * nx + 1
+        if predict:
+            _sigma_points(xe, pe, est.lam, chol, pts)
+            for s in range(npts):
+                for j in range(nth):
+                    ths[s, j] = th[j]
+            _map_rows(f, pts, cmd, ths, ds, npts, n_sub, hs)
+            for j in range(nx):
+                xp[j] = _wsum(est.wm, pts, j)
+            for s in range(npts):
                 for j in range(nx):
-                    xe[j] = phi[j]
-            prior_x = xe[meas]
-            var_d = pe[meas, meas]
-            prior_s = np.sqrt(var_d)
-            innov = var_d + est.r
-            if est.mitigate:
-                fx, fv, wgt = fuse_weighted(prior_x, var_d, y, est.r)  # (R1)
-                synced = prior_s > est.limit
-                if synced:  # (R2)
-                    scale = 1.0 - wgt
-                    xe[meas] = fx
-                    for j in range(nz):
-                        pe[meas, j] *= scale
-                    for j in range(nz):
-                        pe[j, meas] *= scale
-                    pe[meas, meas] += wgt**2 * est.r
-                px, ps = fx, np.sqrt(fv)
-            else:
-                synced = False
-                px, ps = prior_x, prior_s
-        elif est.kind == EKF:
+                    pts[s, j] = pts[s, j] - xp[j]
+            for i in range(nx):
+                for j in range(nx):
+                    acc = 0.0
+                    for s in range(npts):
+                        acc += est.wc[s] * pts[s, i] * pts[s, j]
+                    pp[i, j] = acc
+            _jacobians(f, xp, cmd, th, est.active, n_sub, hs, xs, ths, ds, eps, phi, fj, gj)
+            _add_q(gj, est.var_a, est.has_q, est.q_model, pp)
+        else:
             for j in range(nx):
                 xp[j] = xe[j]
                 for i in range(nx):
                     pp[j, i] = pe[j, i]
-            if predict:
-                _jacobians(f, xe, cmd, th, est.active, n_sub, hs, xs, ths, ds, eps, xp, fj, gj)
-                _mm(fj, pe, tmp, False)
-                _mm(tmp, fj, pp, True)
-                _add_q(gj, est.var_a, est.has_q, est.q_model, pp)
-            # the Joseph-form update
-            s = pp[meas, meas] + est.r
-            for j in range(nx):
-                kg[j] = pp[j, meas] / s
-            nu = y - xp[meas]
-            for j in range(nx):
-                for i in range(nx):
-                    ikh[j, i] = (1.0 if i == j else 0.0) - (kg[j] if i == meas else 0.0)
-            _mm(ikh, pp, tmp, False)
-            _mm(tmp, ikh, tmp2, True)
-            for j in range(nx):
-                for i in range(nx):
-                    tmp2[j, i] = tmp2[j, i] + est.r * kg[j] * kg[i]
-            prior_x = xp[meas]
-            prior_s = np.sqrt(pp[meas, meas])
-            innov = s
-            if est.trigger == VKF:
-                synced = pp[meas, meas] >= est.threshold
-            elif est.trigger == IKF:
-                synced = abs(y - xp[meas]) >= est.threshold
-            elif est.trigger == PKF:
-                synced = (tick_no + 1) % est.period == 0
-            else:
-                synced = True
-            tick_no += 1
-            if synced:
-                for j in range(nx):
-                    xe[j] = xp[j] + kg[j] * nu
-                    for i in range(nx):
-                        pe[j, i] = tmp2[j, i]
-            else:
-                for j in range(nx):
-                    xe[j] = xp[j]
-                    for i in range(nx):
-                        pe[j, i] = pp[j, i]
-            px, ps = xe[meas], np.sqrt(pe[meas, meas])
-        else:  # UKF
-            npts = 2 * nx + 1
-            if predict:
-                _sigma_points(xe, pe, est.lam, chol, pts)
-                for s in range(npts):
-                    for j in range(nth):
-                        ths[s, j] = th[j]
-                _map_rows(f, pts, cmd, ths, ds, npts, n_sub, hs)
-                for j in range(nx):
-                    xp[j] = _wsum(est.wm, pts, j)
-                for s in range(npts):
-                    for j in range(nx):
-                        pts[s, j] = pts[s, j] - xp[j]
-                for i in range(nx):
-                    for j in range(nx):
-                        acc = 0.0
-                        for s in range(npts):
-                            acc += est.wc[s] * pts[s, i] * pts[s, j]
-                        pp[i, j] = acc
-                _jacobians(f, xp, cmd, th, est.active, n_sub, hs, xs, ths, ds, eps, phi, fj, gj)
-                _add_q(gj, est.var_a, est.has_q, est.q_model, pp)
-            else:
-                for j in range(nx):
-                    xp[j] = xe[j]
-                    for i in range(nx):
-                        pp[j, i] = pe[j, i]
-            _sigma_points(xp, pp, est.lam, chol, pts)  # redrawn from the prior before the update
+        _sigma_points(xp, pp, est.lam, chol, pts)  # redrawn from the prior before the update
+        for t in range(npts):
+            dzs[t] = pts[t, meas]
+        zp = _gemv(dzs, est.wm, True)
+        for t in range(npts):
+            dzs[t] = (pts[t, meas] - zp) ** 2
+        s = _gemv(dzs, est.wc, True) + est.r
+        for j in range(nx):
+            acc = 0.0
             for t in range(npts):
-                dzs[t] = pts[t, meas]
-            zp = _gemv(dzs, est.wm, True)
-            for t in range(npts):
-                dzs[t] = (pts[t, meas] - zp) ** 2
-            s = _gemv(dzs, est.wc, True) + est.r
-            for j in range(nx):
-                acc = 0.0
-                for t in range(npts):
-                    acc += est.wc[t] * (pts[t, j] - xp[j]) * (pts[t, meas] - zp)
-                kg[j] = acc / s
-            nu = y - zp
-            for j in range(nx):
-                xe[j] = xp[j] + kg[j] * nu
-                for i in range(nx):
-                    pe[j, i] = pp[j, i] - s * kg[j] * kg[i]
-            prior_x, prior_s, innov = zp, np.sqrt(pp[meas, meas]), s
-            synced = True
-            px, ps = xe[meas], np.sqrt(pe[meas, meas])
-        # 4. the detector (latching)
-        if not alarmed:
-            a_now, count, gp, gn = detector_tick(
-                det.kind,
-                det.p1,
-                det.p2,
-                det.n_consecutive,
-                prior_x,
-                prior_s,
-                y,
-                loop.sigma_reading,
-                innov,
-                count,
-                gp,
-                gn,
-            )
-            if a_now:
-                alarmed = True
-                out.alarm_tick[r] = k
-        # 5. the controller
-        raising = False if alarmed else switch(raising, px, ps, loop.lower, loop.upper, loop.aware, loop.confidence)
-        cmd = 1.0 if (raising == loop.command_raises) else 0.0
-        out.true_x[r, k] = x[meas]
-        out.perceived[r, k] = px
-        out.sigma[r, k] = ps
-        out.reading[r, k] = y
-        out.model[r, k] = prior_x
-        out.model_sigma[r, k] = prior_s
-        out.fused[r, k] = ps if synced else np.nan
-        out.innovation_var[r, k] = innov
-        out.command[r, k] = 1 if raising else 0
-        out.syncs[r, k] = 1 if synced else 0
+                acc += est.wc[t] * (pts[t, j] - xp[j]) * (pts[t, meas] - zp)
+            kg[j] = acc / s
+        nu = y - zp
+        for j in range(nx):
+            xe[j] = xp[j] + kg[j] * nu
+            for i in range(nx):
+                pe[j, i] = pp[j, i] - s * kg[j] * kg[i]
+        prior_x, prior_s, innov = zp, np.sqrt(pp[meas, meas]), s
+        synced = True
+        px, ps = xe[meas], np.sqrt(pe[meas, meas])
+    # 4. the detector (latching)
+    if not alarmed:
+        a_now, count, gp, gn = detector_tick(
+            det.kind,
+            det.p1,
+            det.p2,
+            det.n_consecutive,
+            prior_x,
+            prior_s,
+            y,
+            loop.sigma_reading,
+            innov,
+            count,
+            gp,
+            gn,
+        )
+        if a_now:
+            alarmed = True
+            out.alarm_tick[r] = k
+    # 5. the controller
+    raising = False if alarmed else switch(raising, px, ps, loop.lower, loop.upper, loop.aware, loop.confidence)
+    cmd = 1.0 if (raising == loop.command_raises) else 0.0
+    out.true_x[r, k] = x[meas]
+    out.perceived[r, k] = px
+    out.sigma[r, k] = ps
+    out.reading[r, k] = y
+    out.model[r, k] = prior_x
+    out.model_sigma[r, k] = prior_s
+    out.fused[r, k] = ps if synced else np.nan
+    out.innovation_var[r, k] = innov
+    out.command[r, k] = 1 if raising else 0
+    out.syncs[r, k] = 1 if synced else 0
+    fl[0], fl[1], fl[2], fl[3] = cmd, last, gp, gn
+    st[0], st[1], st[2], st[3] = 1 if raising else 0, 1 if alarmed else 0, count, tick_no
 
 
 @njit(inline="always", error_model="numpy")
 def _block(f, r0, r1, x0, est, loop, truth, tick_u, det, out):  # type: ignore[no-untyped-def]
-    """Runs r0 .. r1 − 1 (:func:`_run_one`), scratch allocated once."""
+    """Runs r0 .. r1 − 1, tick by tick: the true plants of the block stepped together (independent
+    chains the CPU overlaps; each run's operations in the order of ``advance_truth_rows``), then
+    each run's :func:`_tick`."""
+    nb = r1 - r0
     nx = x0.shape[1]
     nz = est.mean0.shape[0]
     nth = est.theta.shape[0]
-    n_rows = 2 * (nx + est.active.shape[0]) + 1
+    na = est.active.shape[0]
+    n_rows = 2 * (nx + na) + 1
     w = (
         np.empty(nx),
-        np.empty(nx),
-        np.empty(nz),
-        np.empty((nz, nz)),
-        np.empty(nx),
         np.empty((nx, nx)),
         np.empty((nx, nx)),
-        np.empty((nx, est.active.shape[0])),
+        np.empty((nx, na)),
         np.empty((nz, nz)),
         np.empty((nz, nz)),
         np.empty((nx, nx)),
@@ -525,18 +505,56 @@ def _block(f, r0, r1, x0, est, loop, truth, tick_u, det, out):  # type: ignore[n
         np.empty((n_rows, nx)),
         np.empty((n_rows, nth)),
         np.empty((n_rows, nx)),
-        np.empty(nx + est.active.shape[0]),
+        np.empty(nx + na),
         np.empty(nx),
         np.empty((nx, nx)),
         np.empty((2 * nx + 1, nx)),
         np.empty(nth),
         np.empty(2 * nx + 1),
     )
-    for r in range(r0, r1):
-        _run_one(f, r, x0, est, loop, truth, tick_u, det, out, w)
+    xt = np.empty((nx, nb))  # run-last, as model_loop._paper_block: the update vectorises across runs
+    dt = np.empty((nx, nb))
+    tht = np.empty((truth.theta.shape[1], nb))
+    xe = np.empty((nb, nz))
+    pe = np.zeros((nb, nz, nz))
+    fl = np.empty((nb, 4))
+    st = np.zeros((nb, 4), dtype=np.int64)
+    for j in range(nb):
+        for i in range(nx):
+            xt[i, j] = x0[r0 + j, i]
+        for i in range(tht.shape[0]):
+            tht[i, j] = truth.theta[r0 + j, i]
+        for i in range(nz):
+            xe[j, i] = est.mean0[i]
+            pe[j, i, i] = est.var0[i]
+        fl[j, 0] = 0.0 if loop.command_raises else 1.0
+        fl[j, 1] = np.nan
+        fl[j, 2] = 0.0
+        fl[j, 3] = 0.0
+        out.alarm_tick[r0 + j] = -1
+    spt, h = loop.steps_per_tick, loop.h
+    nq = truth.change_steps.shape[0]
+    q = 0
+    for k in range(loop.n_ticks):
+        # 1. the true plants
+        k0, steps = (0, 1) if k == 0 else ((k - 1) * spt + 1, spt)
+        for kk in range(k0, k0 + steps):
+            if q < nq and kk >= truth.change_steps[q]:
+                for j in range(nb):
+                    for i in range(tht.shape[0]):
+                        tht[i, j] = truth.change_params[r0 + j, q, i]
+                q += 1
+            stuck = truth.stuck_step >= 0 and kk >= truth.stuck_step
+            for j in range(nb):
+                _rhs(f, xt[:, j], truth.stuck_cmd if stuck else fl[j, 0], tht[:, j], dt[:, j])
+            for i in range(nx):
+                for j in range(nb):
+                    xt[i, j] = xt[i, j] + h * dt[i, j]
+        for j in range(nb):
+            _tick(f, r0 + j, k, xt[:, j], xe[j], pe[j], fl[j], st[j], est, loop, tick_u, det, out, w)
 
 
-_REBOUND = ("_map_rows", "_jacobians", "_run_one", "_block")
+_REBOUND = ("_map_rows", "_jacobians", "_tick", "_block")
 """The functions that reach :func:`_rhs`: rebound in a generated module to call its plant directly."""
 
 
