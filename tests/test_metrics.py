@@ -139,3 +139,22 @@ def test_approach_summary_fused_below_both(trace_factory):
     s = metrics.approach_summary(tr, np.random.default_rng(0))
     assert s["fused_sigma_below_both"] is False  # 0.2 is not below min(0.3, 0.2)
     assert s["sigma_fused_range_c"] == [0.1, 0.2]
+
+
+def test_final_twin_sigma_is_the_measured_states() -> None:
+    """``final_twin_sigma_t_c`` is the σ of the measured state: column ``measured_state`` of the
+    trace (a plant model's ``measured``), not always column 0."""
+    import dataclasses
+
+    from twinbench.engines import model_loop
+    from twinbench.estimators.approaches import approach
+    from twinbench.system import tanks
+
+    m = tanks.three_tank()
+    tr = model_loop.run(model_loop.ModelScenario(m, 20.0, m.reliability_limit), approach("UADT"), 2, 0)
+    assert tr.measured_state == m.measured
+    rng = np.random.default_rng(0)
+    for col in range(m.n_x):
+        got = metrics.approach_summary(dataclasses.replace(tr, measured_state=col), rng)["final_twin_sigma_t_c"]
+        assert got == pytest.approx(float(np.mean(tr.final_twin_sigma[:, col])), rel=1e-15)
+    assert len({float(np.mean(tr.final_twin_sigma[:, c])) for c in range(m.n_x)}) == m.n_x  # the columns differ

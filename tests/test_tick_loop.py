@@ -48,19 +48,17 @@ def _both(make, seconds, fault, det, name, runs=3):  # type: ignore[no-untyped-d
 @pytest.mark.parametrize("case", CASES, ids=lambda c: f"{c[0].__name__}-{c[2]}-{c[3]}")
 @pytest.mark.parametrize("name", ESTIMATORS)
 def test_compiled_tick_loop_equals_the_numpy_loop(case, name: str) -> None:  # type: ignore[no-untyped-def]
-    """Every output within 1e-12 relative, the decisions exactly; bit for bit except the
-    three-tank's linear twins (9 × 9 products: OpenBLAS's edge kernel, last bits)."""
+    """Every output within 1e-12 relative, the decisions exactly. (On the project's machine the
+    values are bit for bit too, except the three-tank's linear twins: the compiled loop follows
+    the summation order of the OpenBLAS kernels numpy picks there, an order another CPU's kernels
+    need not share, so bit-identity is not asserted.)"""
     fast, slow = _both(*case, name)
     assert fast is not None
     for f in ("command", "syncs", "alarm_tick"):
         assert np.array_equal(getattr(fast, f), getattr(slow, f)), f
-    exact = not (case[0] is tanks.three_tank and name.endswith("-L"))
     for f in FIELDS:
         a, b = getattr(fast, f), getattr(slow, f)
-        if exact:
-            assert np.array_equal(a, b, equal_nan=True), f
-        else:
-            np.testing.assert_allclose(a, b, rtol=1e-12, atol=0.0, err_msg=f)
+        np.testing.assert_allclose(a, b, rtol=1e-12, atol=0.0, err_msg=f)
     assert (fast.detector, fast.fault, fast.approach) == (slow.detector, slow.fault, slow.approach)
     if case[3] is not None and case[2] is not None:
         assert (fast.alarm_tick >= 0).any() or name != "EKF"  # the EKF's detector sees the fault

@@ -192,7 +192,7 @@ def approach_summary(trace: Trace, rng: np.random.Generator) -> dict[str, object
     if np.isfinite(trace.sigma_fused).any():
         ok = np.isfinite(trace.sigma_fused)
         fused_below = bool(np.all(trace.sigma_fused[ok] < np.minimum(trace.sigma_model[ok], trace.sigma_reading[ok])))
-    final = trace.final_twin_sigma[:, 0]
+    final = trace.final_twin_sigma[:, trace.measured_state]
     ne, ni = nees(trace), nis(trace)
     return {
         "mean_abs_switch_error_c": {"value": mean, "ci95": [lo, hi]},

@@ -70,6 +70,9 @@ class Trace:
     """(n_runs,) tick index of the detector's (latching) alarm, -1 for none."""
     detector: str = "none"
     fault: str = "none"
+    measured_state: int = 0
+    """Column of ``final_twin_sigma`` that is the measured state (0: the incubator's T; a plant
+    model's ``measured``)."""
 
     @property
     def n_runs(self) -> int:

@@ -1057,6 +1057,7 @@ def _run_paper(
         alarm_tick=out.alarm_tick,
         detector=det.name,
         fault=sc.label,
+        measured_state=m.measured,
     )
     return trace, int(out.events_used.max(initial=0))
 
@@ -1302,6 +1303,7 @@ def _run(
         alarm_tick=alarm_tick,
         detector=det.name,
         fault=sc.label,
+        measured_state=m.measured,
     )
     return trace, int(events.max(initial=0))
 

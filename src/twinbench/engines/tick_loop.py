@@ -796,4 +796,5 @@ def run_compiled(
         alarm_tick=out.alarm_tick,
         detector=det.name,
         fault=sc.label,
+        measured_state=m.measured,
     )
