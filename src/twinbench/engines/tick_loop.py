@@ -297,13 +297,12 @@ def _sigma_points(x, p, lam, chol, pts):  # type: ignore[no-untyped-def]
 
 
 @njit(error_model="numpy")
-def _tick(f, r, k, xt, xe, pe, fl, st, est, loop, tick_u, det, out, w):  # type: ignore[no-untyped-def]
-    """Steps 2-5 of run ``r`` at tick ``k``: its true state ``xt``, estimator state ``xe``, ``pe``,
+def _tick(f, r, k, xm, xe, pe, fl, st, est, loop, tick_u, det, out, w):  # type: ignore[no-untyped-def]
+    """Steps 2-5 of run ``r`` at tick ``k``: its true measured state ``xm``, estimator state ``xe``, ``pe``,
     loop state ``fl`` (command, last reading, CUSUM g⁺, g⁻) and ``st`` (raising, alarmed, count,
     estimator ticks), all updated in place (``w``: scratch arrays)."""
     (xp, pp, fj, gj, tmp, tmp2, ikh, kg, xs, ths, ds, eps, phi, chol, pts, th, dzs) = w
-    x = xt
-    nx = x.shape[0]
+    nx = xp.shape[0]
     nz = est.mean0.shape[0]
     meas = loop.measured
     spt = loop.steps_per_tick
@@ -316,7 +315,7 @@ def _tick(f, r, k, xt, xe, pe, fl, st, est, loop, tick_u, det, out, w):  # type:
     for j in range(nth):
         th[j] = est.theta[j]
     # 2. the sensor
-    raw, _err = sensor_read(x[meas], tick_u[r, k], loop.half_width, loop.quant)
+    raw, _err = sensor_read(xm, tick_u[r, k], loop.half_width, loop.quant)
     y, last = sensor_fault(raw, k * spt, loop.bias_step, loop.bias_c, loop.stuck_step, last)
     # 3. the estimator
     predict = k > 0
@@ -468,7 +467,7 @@ def _tick(f, r, k, xt, xe, pe, fl, st, est, loop, tick_u, det, out, w):  # type:
     # 5. the controller
     raising = False if alarmed else switch(raising, px, ps, loop.lower, loop.upper, loop.aware, loop.confidence)
     cmd = 1.0 if (raising == loop.command_raises) else 0.0
-    out.true_x[r, k] = x[meas]
+    out.true_x[r, k] = xm
     out.perceived[r, k] = px
     out.sigma[r, k] = ps
     out.reading[r, k] = y
@@ -483,12 +482,34 @@ def _tick(f, r, k, xt, xe, pe, fl, st, est, loop, tick_u, det, out, w):  # type:
 
 
 @njit(inline="always", error_model="numpy")
+def _dims(nx: int, nth: int) -> tuple[int, int, int]:
+    """(n_x, n_θ, rows of :func:`_truth_pre`'s values) of :func:`_block`: the arrays' sizes and none
+    (a generated module's are its constants, so the block's rows sit at constant offsets)."""
+    return nx, nth, 0
+
+
+@njit(inline="always", error_model="numpy")
+def _truth_rhs(f, x, c, th, d, inv, j):  # type: ignore[no-untyped-def]
+    """d[:, j] = f(x[:, j], c, th[:, j]) for lane j of the block's (rows, :data:`BLOCK`) truth
+    (a generated module's lane function, :func:`twinbench.engines.model_loop.lane_functions`,
+    reads and writes the rows directly; this fallback passes column views)."""
+    _rhs(f, x[:, j], c, th[:, j], d[:, j])
+
+
+@njit(inline="always", error_model="numpy")
+def _truth_pre(f, th, inv, j):  # type: ignore[no-untyped-def]
+    """Lane j's parameter-only values of the true plant into rows ``inv`` (a generated module's
+    hoisted statements; nothing here)."""
+
+
+@njit(inline="always", error_model="numpy")
 def _block(f, r0, r1, x0, est, loop, truth, tick_u, det, out):  # type: ignore[no-untyped-def]
-    """Runs r0 .. r1 − 1, tick by tick: the true plants of the block stepped together (independent
-    chains the CPU overlaps; each run's operations in the order of ``advance_truth_rows``), then
-    each run's :func:`_tick`."""
+    """Runs r0 .. r1 − 1, tick by tick: the true plants of the block stepped together as the lanes
+    of one (rows, :data:`BLOCK`) array, run-last (each run's operations in the order of
+    ``advance_truth_rows``; a part block pads its lanes to whole AVX2 vectors with copies of run r0,
+    results discarded, as ``model_loop._paper_block``), then each run's :func:`_tick`."""
     nb = r1 - r0
-    nx = x0.shape[1]
+    nx, nth_t, ni = _dims(x0.shape[1], truth.theta.shape[1])
     nz = est.mean0.shape[0]
     nth = est.theta.shape[0]
     na = est.active.shape[0]
@@ -512,56 +533,77 @@ def _block(f, r0, r1, x0, est, loop, truth, tick_u, det, out):  # type: ignore[n
         np.empty(nth),
         np.empty(2 * nx + 1),
     )
-    xt = np.empty((nx, nb))  # run-last, as model_loop._paper_block: the update vectorises across runs
-    dt = np.empty((nx, nb))
-    tht = np.empty((truth.theta.shape[1], nb))
+    # one array holds the block's truth (one base pointer; with the generated module's constant
+    # n_x, n_θ every row is at a constant offset, so LLVM proves the lanes independent)
+    sb = np.empty((2 * nx + nth_t + 1 + ni, BLOCK))
+    xt = sb[0:nx]
+    dt = sb[nx : 2 * nx]
+    tht = sb[2 * nx : 2 * nx + nth_t]
+    cmd = sb[2 * nx + nth_t]
+    inv = sb[2 * nx + nth_t + 1 : 2 * nx + nth_t + 1 + ni]
+    nl = min(BLOCK, (nb + 3) // 4 * 4)  # lanes stepped: the runs, padded to whole AVX2 vectors
     xe = np.empty((nb, nz))
     pe = np.zeros((nb, nz, nz))
     fl = np.empty((nb, 4))
     st = np.zeros((nb, 4), dtype=np.int64)
-    for j in range(nb):
+    for j in range(BLOCK):  # lanes nb .. BLOCK - 1 copy run r0 (their results are discarded)
+        r = r0 + j if j < nb else r0
         for i in range(nx):
-            xt[i, j] = x0[r0 + j, i]
-        for i in range(tht.shape[0]):
-            tht[i, j] = truth.theta[r0 + j, i]
+            xt[i, j] = x0[r, i]
+            dt[i, j] = 0.0
+        for i in range(nth_t):
+            tht[i, j] = truth.theta[r, i]
+        cmd[j] = 0.0 if loop.command_raises else 1.0
+        for i in range(ni):
+            inv[i, j] = 0.0
+    for j in range(nb):
         for i in range(nz):
             xe[j, i] = est.mean0[i]
             pe[j, i, i] = est.var0[i]
-        fl[j, 0] = 0.0 if loop.command_raises else 1.0
+        fl[j, 0] = cmd[j]
         fl[j, 1] = np.nan
         fl[j, 2] = 0.0
         fl[j, 3] = 0.0
         out.alarm_tick[r0 + j] = -1
+    for j in range(nl):
+        _truth_pre(f, tht, inv, j)
     spt, h = loop.steps_per_tick, loop.h
     nq = truth.change_steps.shape[0]
+    meas = loop.measured
     q = 0
     for k in range(loop.n_ticks):
         # 1. the true plants
         k0, steps = (0, 1) if k == 0 else ((k - 1) * spt + 1, spt)
         for kk in range(k0, k0 + steps):
             if q < nq and kk >= truth.change_steps[q]:
-                for j in range(nb):
-                    for i in range(tht.shape[0]):
-                        tht[i, j] = truth.change_params[r0 + j, q, i]
+                for j in range(BLOCK):
+                    for i in range(nth_t):
+                        tht[i, j] = truth.change_params[r0 + j if j < nb else r0, q, i]
+                for j in range(nl):
+                    _truth_pre(f, tht, inv, j)
                 q += 1
             stuck = truth.stuck_step >= 0 and kk >= truth.stuck_step
-            for j in range(nb):
-                _rhs(f, xt[:, j], truth.stuck_cmd if stuck else fl[j, 0], tht[:, j], dt[:, j])
+            for j in range(nl):
+                _truth_rhs(f, xt, truth.stuck_cmd if stuck else cmd[j], tht, dt, inv, j)
             for i in range(nx):
-                for j in range(nb):
+                for j in range(nl):
                     xt[i, j] = xt[i, j] + h * dt[i, j]
         for j in range(nb):
-            _tick(f, r0 + j, k, xt[:, j], xe[j], pe[j], fl[j], st[j], est, loop, tick_u, det, out, w)
+            _tick(f, r0 + j, k, xt[meas, j], xe[j], pe[j], fl[j], st[j], est, loop, tick_u, det, out, w)
+            cmd[j] = fl[j, 0]
 
 
 _REBOUND = ("_map_rows", "_jacobians", "_tick", "_block")
 """The functions that reach :func:`_rhs`: rebound in a generated module to call its plant directly."""
 
 
-def rebind(module: str, rhs: object) -> object:
+def rebind(module: str, rhs: object, more: dict[str, object] | None = None) -> object:
     """:func:`_block` with :func:`_rhs` replaced by ``rhs`` in it and in every function it reaches
-    that calls it (:data:`_REBOUND`), as jitted functions of the module ``module``."""
+    that calls it (:data:`_REBOUND`), as jitted functions of the module ``module``; and any other
+    globals named in ``more`` (:func:`_dims`, :func:`_truth_rhs`, :func:`_truth_pre`: the plant's
+    constant sizes and lane functions)."""
     ns = dict(globals(), __name__=module, _rhs=rhs)
+    ns.update(more or {})
     for name in _REBOUND:
         py = globals()[name].py_func
         fn = pytypes.FunctionType(py.__code__, ns, py.__name__, py.__defaults__, py.__closure__)
@@ -580,6 +622,7 @@ kernel.
 
 from numba import njit, prange
 
+from twinbench.engines import model_loop as _ml
 from twinbench.engines import tick_loop as _tl
 from {f_mod} import {f_name} as _f_cfunc
 
@@ -592,7 +635,37 @@ def _rhs(f, x, c, th, d):
     _f(x, c, th, d)
 
 
-_block = _tl.rebind(__name__, _rhs)
+_f_lanes = _ml.lane_functions(_f_cfunc, 1, (2,))
+_NI = 0 if _f_lanes is None else _f_lanes.n_inv
+_truth_pre = _tl._truth_pre
+
+if _f_lanes is not None:
+    _fl = njit(inline="always", error_model="numpy")(_f_lanes.main)
+
+    @njit(inline="always", error_model="numpy")
+    def _truth_rhs(f, x, c, th, d, inv, j):
+        _fl(x, c, th, d, inv, j)
+
+    if _f_lanes.pre is not None:
+        _flp = njit(inline="always", error_model="numpy")(_f_lanes.pre)
+
+        @njit(inline="always", error_model="numpy")
+        def _truth_pre(f, th, inv, j):
+            _flp(th, inv, j)
+
+else:
+
+    @njit(inline="always", error_model="numpy")
+    def _truth_rhs(f, x, c, th, d, inv, j):
+        _f(x[:, j], c, th[:, j], d[:, j])
+
+
+@njit(inline="always", error_model="numpy")
+def _dims(nx, nth):
+    return {nx}, {nth}, _NI
+
+
+_block = _tl.rebind(__name__, _rhs, {{"_dims": _dims, "_truth_rhs": _truth_rhs, "_truth_pre": _truth_pre}})
 
 
 @njit(cache=True, error_model="numpy")
@@ -638,7 +711,7 @@ def _load(model: PlantModel) -> object | None:
     if f is None:
         return None
     h = hashlib.sha256(paths.source_key().encode())
-    text = _GENERATED.format(key="{key}", f_mod=f[0], f_name=f[1])
+    text = _GENERATED.format(key="{key}", f_mod=f[0], f_name=f[1], nx=model.n_x, nth=len(model.parameters))
     h.update(text.encode())
     origin = getattr(importlib.util.find_spec(f[0]), "origin", None)
     h.update(open(origin, "rb").read() if origin and origin.endswith(".py") else f[0].encode())
