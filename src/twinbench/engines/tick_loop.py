@@ -143,22 +143,41 @@ def _rhs(f, x, c, th, d):  # type: ignore[no-untyped-def]
 
 
 @njit(inline="always", error_model="numpy")
-def _map_rows(f, xs, c, ths, ds, n_rows, n_sub, hs):  # type: ignore[no-untyped-def]
-    """Φ of (G1) for rows 0 .. n_rows − 1 of ``xs`` in place (``euler_rows``'s operations; the
-    rows interleaved step by step so that their independent steps overlap)."""
-    nx = xs.shape[1]
-    for _ in range(n_sub):
-        for s in range(n_rows):
-            _rhs(f, xs[s], c, ths[s], ds[s])
-        for s in range(n_rows):
-            for j in range(nx):
-                xs[s, j] = xs[s, j] + hs * ds[s, j]
+def _lane_rhs(f, x, c, th, d, inv, j):  # type: ignore[no-untyped-def]
+    """d[:, j] = f(x[:, j], c, th[:, j]) for lane j of states stored run-last, (n_x, lanes): the
+    block's truth, the Jacobians' rows (a generated module's lane function,
+    :func:`twinbench.engines.model_loop.lane_functions`, reads and writes the rows directly, no
+    view per lane and step; this fallback passes column views)."""
+    _rhs(f, x[:, j], c, th[:, j], d[:, j])
 
 
 @njit(inline="always", error_model="numpy")
-def _jacobians(f, x, c, th, act, n_sub, hs, xs, ths, ds, eps, phi, fj, gj):  # type: ignore[no-untyped-def]
-    """(Φ, F, G) of ``model_linear.jacobians`` at one run: central differences into phi, fj, gj."""
-    nx = x.shape[0]
+def _lane_pre(f, th, inv, j):  # type: ignore[no-untyped-def]
+    """Lane j's parameter-only values of the plant into rows ``inv`` (a generated module's hoisted
+    statements; nothing here)."""
+
+
+@njit(inline="always", error_model="numpy")
+def _map_rows(f, xs, c, ths, ds, inv, n_rows, n_sub, hs):  # type: ignore[no-untyped-def]
+    """Φ of (G1) for columns 0 .. n_rows − 1 of ``xs`` (n_x, rows), parameters ``ths`` (n_θ, rows),
+    in place (``euler_rows``'s operations; the rows interleaved step by step so that their
+    independent steps overlap; each row's parameter-only values computed once, :func:`_lane_pre`)."""
+    nx = xs.shape[0]
+    for s in range(n_rows):
+        _lane_pre(f, ths, inv, s)
+    for _ in range(n_sub):
+        for s in range(n_rows):
+            _lane_rhs(f, xs, c, ths, ds, inv, s)
+        for j in range(nx):
+            for s in range(n_rows):
+                xs[j, s] = xs[j, s] + hs * ds[j, s]
+
+
+@njit(inline="always", error_model="numpy")
+def _jacobians(f, x, c, th, act, n_sub, hs, xs, ths, ds, inv, eps, phi, fj, gj):  # type: ignore[no-untyped-def]
+    """(Φ, F, G) of ``model_linear.jacobians`` at one run: central differences into phi, fj, gj
+    (x: its first n_x entries; the rows stored run-last in xs, ths, ds, :func:`_map_rows`)."""
+    nx = fj.shape[0]
     na = act.shape[0]
     nz = nx + na
     for i in range(nz):
@@ -167,22 +186,22 @@ def _jacobians(f, x, c, th, act, n_sub, hs, xs, ths, ds, eps, phi, fj, gj):  # t
     n_rows = 2 * nz + 1
     for s in range(n_rows):
         for j in range(nx):
-            xs[s, j] = x[j]
+            xs[j, s] = x[j]
         for j in range(th.shape[0]):
-            ths[s, j] = th[j]
+            ths[j, s] = th[j]
     for i in range(nz):
         for s, sign in ((1 + 2 * i, 1.0), (2 + 2 * i, -1.0)):
             if i < nx:
-                xs[s, i] = xs[s, i] + sign * eps[i]
+                xs[i, s] = xs[i, s] + sign * eps[i]
             else:
-                ths[s, act[i - nx]] = ths[s, act[i - nx]] + sign * eps[i]
-    _map_rows(f, xs, c, ths, ds, n_rows, n_sub, hs)
+                ths[act[i - nx], s] = ths[act[i - nx], s] + sign * eps[i]
+    _map_rows(f, xs, c, ths, ds, inv, n_rows, n_sub, hs)
     for j in range(nx):
-        phi[j] = xs[0, j]
+        phi[j] = xs[j, 0]
     for i in range(nz):
         two = 2.0 * eps[i]
         for j in range(nx):
-            dd = (xs[1 + 2 * i, j] - xs[2 + 2 * i, j]) / two
+            dd = (xs[j, 1 + 2 * i] - xs[j, 2 + 2 * i]) / two
             if i < nx:
                 fj[j, i] = dd
             else:
@@ -301,7 +320,7 @@ def _tick(f, r, k, xm, xe, pe, fl, st, est, loop, tick_u, det, out, w):  # type:
     """Steps 2-5 of run ``r`` at tick ``k``: its true measured state ``xm``, estimator state ``xe``, ``pe``,
     loop state ``fl`` (command, last reading, CUSUM g⁺, g⁻) and ``st`` (raising, alarmed, count,
     estimator ticks), all updated in place (``w``: scratch arrays)."""
-    (xp, pp, fj, gj, tmp, tmp2, ikh, kg, xs, ths, ds, eps, phi, chol, pts, th, dzs) = w
+    (xp, pp, fj, gj, tmp, tmp2, ikh, kg, xs, ths, ds, jinv, eps, phi, chol, pts, th, dzs) = w
     nx = xp.shape[0]
     nz = est.mean0.shape[0]
     meas = loop.measured
@@ -323,7 +342,7 @@ def _tick(f, r, k, xm, xe, pe, fl, st, est, loop, tick_u, det, out, w):  # type:
         if predict:
             for a in range(na):
                 th[est.active[a]] = xe[nx + a]
-            _jacobians(f, xe[:nx], cmd, th, est.active, n_sub, hs, xs, ths, ds, eps, phi, fj, gj)
+            _jacobians(f, xe, cmd, th, est.active, n_sub, hs, xs, ths, ds, jinv, eps, phi, fj, gj)
             for i in range(nz):  # J = [[F, G], [0, I]]
                 for j in range(nz):
                     if i < nx:
@@ -359,7 +378,7 @@ def _tick(f, r, k, xm, xe, pe, fl, st, est, loop, tick_u, det, out, w):  # type:
             for i in range(nx):
                 pp[j, i] = pe[j, i]
         if predict:
-            _jacobians(f, xe, cmd, th, est.active, n_sub, hs, xs, ths, ds, eps, xp, fj, gj)
+            _jacobians(f, xe, cmd, th, est.active, n_sub, hs, xs, ths, ds, jinv, eps, xp, fj, gj)
             _mm(fj, pe, tmp, False)
             _mm(tmp, fj, pp, True)
             _add_q(gj, est.var_a, est.has_q, est.q_model, pp)
@@ -403,10 +422,15 @@ def _tick(f, r, k, xm, xe, pe, fl, st, est, loop, tick_u, det, out, w):  # type:
         npts = 2 * nx + 1
         if predict:
             _sigma_points(xe, pe, est.lam, chol, pts)
-            for s in range(npts):
+            for s in range(npts):  # the points run-last (_map_rows)
+                for j in range(nx):
+                    xs[j, s] = pts[s, j]
                 for j in range(nth):
-                    ths[s, j] = th[j]
-            _map_rows(f, pts, cmd, ths, ds, npts, n_sub, hs)
+                    ths[j, s] = th[j]
+            _map_rows(f, xs, cmd, ths, ds, jinv, npts, n_sub, hs)
+            for s in range(npts):
+                for j in range(nx):
+                    pts[s, j] = xs[j, s]
             for j in range(nx):
                 xp[j] = _wsum(est.wm, pts, j)
             for s in range(npts):
@@ -418,7 +442,7 @@ def _tick(f, r, k, xm, xe, pe, fl, st, est, loop, tick_u, det, out, w):  # type:
                     for s in range(npts):
                         acc += est.wc[s] * pts[s, i] * pts[s, j]
                     pp[i, j] = acc
-            _jacobians(f, xp, cmd, th, est.active, n_sub, hs, xs, ths, ds, eps, phi, fj, gj)
+            _jacobians(f, xp, cmd, th, est.active, n_sub, hs, xs, ths, ds, jinv, eps, phi, fj, gj)
             _add_q(gj, est.var_a, est.has_q, est.q_model, pp)
         else:
             for j in range(nx):
@@ -483,23 +507,9 @@ def _tick(f, r, k, xm, xe, pe, fl, st, est, loop, tick_u, det, out, w):  # type:
 
 @njit(inline="always", error_model="numpy")
 def _dims(nx: int, nth: int) -> tuple[int, int, int]:
-    """(n_x, n_θ, rows of :func:`_truth_pre`'s values) of :func:`_block`: the arrays' sizes and none
+    """(n_x, n_θ, rows of :func:`_lane_pre`'s values) of :func:`_block`: the arrays' sizes and none
     (a generated module's are its constants, so the block's rows sit at constant offsets)."""
     return nx, nth, 0
-
-
-@njit(inline="always", error_model="numpy")
-def _truth_rhs(f, x, c, th, d, inv, j):  # type: ignore[no-untyped-def]
-    """d[:, j] = f(x[:, j], c, th[:, j]) for lane j of the block's (rows, :data:`BLOCK`) truth
-    (a generated module's lane function, :func:`twinbench.engines.model_loop.lane_functions`,
-    reads and writes the rows directly; this fallback passes column views)."""
-    _rhs(f, x[:, j], c, th[:, j], d[:, j])
-
-
-@njit(inline="always", error_model="numpy")
-def _truth_pre(f, th, inv, j):  # type: ignore[no-untyped-def]
-    """Lane j's parameter-only values of the true plant into rows ``inv`` (a generated module's
-    hoisted statements; nothing here)."""
 
 
 @njit(inline="always", error_model="numpy")
@@ -523,9 +533,10 @@ def _block(f, r0, r1, x0, est, loop, truth, tick_u, det, out):  # type: ignore[n
         np.empty((nz, nz)),
         np.empty((nx, nx)),
         np.empty(nx),
-        np.empty((n_rows, nx)),
-        np.empty((n_rows, nth)),
-        np.empty((n_rows, nx)),
+        np.empty((nx, n_rows)),
+        np.empty((nth, n_rows)),
+        np.empty((nx, n_rows)),
+        np.zeros((ni, n_rows)),
         np.empty(nx + na),
         np.empty(nx),
         np.empty((nx, nx)),
@@ -566,7 +577,7 @@ def _block(f, r0, r1, x0, est, loop, truth, tick_u, det, out):  # type: ignore[n
         fl[j, 3] = 0.0
         out.alarm_tick[r0 + j] = -1
     for j in range(nl):
-        _truth_pre(f, tht, inv, j)
+        _lane_pre(f, tht, inv, j)
     spt, h = loop.steps_per_tick, loop.h
     nq = truth.change_steps.shape[0]
     meas = loop.measured
@@ -580,11 +591,11 @@ def _block(f, r0, r1, x0, est, loop, truth, tick_u, det, out):  # type: ignore[n
                     for i in range(nth_t):
                         tht[i, j] = truth.change_params[r0 + j if j < nb else r0, q, i]
                 for j in range(nl):
-                    _truth_pre(f, tht, inv, j)
+                    _lane_pre(f, tht, inv, j)
                 q += 1
             stuck = truth.stuck_step >= 0 and kk >= truth.stuck_step
             for j in range(nl):
-                _truth_rhs(f, xt, truth.stuck_cmd if stuck else cmd[j], tht, dt, inv, j)
+                _lane_rhs(f, xt, truth.stuck_cmd if stuck else cmd[j], tht, dt, inv, j)
             for i in range(nx):
                 for j in range(nl):
                     xt[i, j] = xt[i, j] + h * dt[i, j]
@@ -600,7 +611,7 @@ _REBOUND = ("_map_rows", "_jacobians", "_tick", "_block")
 def rebind(module: str, rhs: object, more: dict[str, object] | None = None) -> object:
     """:func:`_block` with :func:`_rhs` replaced by ``rhs`` in it and in every function it reaches
     that calls it (:data:`_REBOUND`), as jitted functions of the module ``module``; and any other
-    globals named in ``more`` (:func:`_dims`, :func:`_truth_rhs`, :func:`_truth_pre`: the plant's
+    globals named in ``more`` (:func:`_dims`, :func:`_lane_rhs`, :func:`_lane_pre`: the plant's
     constant sizes and lane functions)."""
     ns = dict(globals(), __name__=module, _rhs=rhs)
     ns.update(more or {})
@@ -637,26 +648,26 @@ def _rhs(f, x, c, th, d):
 
 _f_lanes = _ml.lane_functions(_f_cfunc, 1, (2,))
 _NI = 0 if _f_lanes is None else _f_lanes.n_inv
-_truth_pre = _tl._truth_pre
+_lane_pre = _tl._lane_pre
 
 if _f_lanes is not None:
     _fl = njit(inline="always", error_model="numpy")(_f_lanes.main)
 
     @njit(inline="always", error_model="numpy")
-    def _truth_rhs(f, x, c, th, d, inv, j):
+    def _lane_rhs(f, x, c, th, d, inv, j):
         _fl(x, c, th, d, inv, j)
 
     if _f_lanes.pre is not None:
         _flp = njit(inline="always", error_model="numpy")(_f_lanes.pre)
 
         @njit(inline="always", error_model="numpy")
-        def _truth_pre(f, th, inv, j):
+        def _lane_pre(f, th, inv, j):
             _flp(th, inv, j)
 
 else:
 
     @njit(inline="always", error_model="numpy")
-    def _truth_rhs(f, x, c, th, d, inv, j):
+    def _lane_rhs(f, x, c, th, d, inv, j):
         _f(x[:, j], c, th[:, j], d[:, j])
 
 
@@ -665,7 +676,7 @@ def _dims(nx, nth):
     return {nx}, {nth}, _NI
 
 
-_block = _tl.rebind(__name__, _rhs, {{"_dims": _dims, "_truth_rhs": _truth_rhs, "_truth_pre": _truth_pre}})
+_block = _tl.rebind(__name__, _rhs, {{"_dims": _dims, "_lane_rhs": _lane_rhs, "_lane_pre": _lane_pre}})
 
 
 @njit(cache=True, error_model="numpy")
