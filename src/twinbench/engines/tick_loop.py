@@ -331,8 +331,9 @@ def _tick(f, r, k, xm, xe, pe, fl, st, est, loop, tick_u, det, out, w):  # type:
     hs = est.hs
     cmd, last, gp, gn = fl[0], fl[1], fl[2], fl[3]
     raising, alarmed, count, tick_no = st[0] != 0, st[1] != 0, st[2], st[3]
+    theta, active, wm, wc = est.theta, est.active, est.wm, est.wc  # one reference each (no refcount per use)
     for j in range(nth):
-        th[j] = est.theta[j]
+        th[j] = theta[j]
     # 2. the sensor
     raw, _err = sensor_read(xm, tick_u[r, k], loop.half_width, loop.quant)
     y, last = sensor_fault(raw, k * spt, loop.bias_step, loop.bias_c, loop.stuck_step, last)
@@ -341,8 +342,8 @@ def _tick(f, r, k, xm, xe, pe, fl, st, est, loop, tick_u, det, out, w):  # type:
     if est.kind == LINEAR:
         if predict:
             for a in range(na):
-                th[est.active[a]] = xe[nx + a]
-            _jacobians(f, xe, cmd, th, est.active, n_sub, hs, xs, ths, ds, jinv, eps, phi, fj, gj)
+                th[active[a]] = xe[nx + a]
+            _jacobians(f, xe, cmd, th, active, n_sub, hs, xs, ths, ds, jinv, eps, phi, fj, gj)
             for i in range(nz):  # J = [[F, G], [0, I]]
                 for j in range(nz):
                     if i < nx:
@@ -378,7 +379,7 @@ def _tick(f, r, k, xm, xe, pe, fl, st, est, loop, tick_u, det, out, w):  # type:
             for i in range(nx):
                 pp[j, i] = pe[j, i]
         if predict:
-            _jacobians(f, xe, cmd, th, est.active, n_sub, hs, xs, ths, ds, jinv, eps, xp, fj, gj)
+            _jacobians(f, xe, cmd, th, active, n_sub, hs, xs, ths, ds, jinv, eps, xp, fj, gj)
             _mm(fj, pe, tmp, False)
             _mm(tmp, fj, pp, True)
             _add_q(gj, est.var_a, est.has_q, est.q_model, pp)
@@ -432,7 +433,7 @@ def _tick(f, r, k, xm, xe, pe, fl, st, est, loop, tick_u, det, out, w):  # type:
                 for j in range(nx):
                     pts[s, j] = xs[j, s]
             for j in range(nx):
-                xp[j] = _wsum(est.wm, pts, j)
+                xp[j] = _wsum(wm, pts, j)
             for s in range(npts):
                 for j in range(nx):
                     pts[s, j] = pts[s, j] - xp[j]
@@ -440,9 +441,9 @@ def _tick(f, r, k, xm, xe, pe, fl, st, est, loop, tick_u, det, out, w):  # type:
                 for j in range(nx):
                     acc = 0.0
                     for s in range(npts):
-                        acc += est.wc[s] * pts[s, i] * pts[s, j]
+                        acc += wc[s] * pts[s, i] * pts[s, j]
                     pp[i, j] = acc
-            _jacobians(f, xp, cmd, th, est.active, n_sub, hs, xs, ths, ds, jinv, eps, phi, fj, gj)
+            _jacobians(f, xp, cmd, th, active, n_sub, hs, xs, ths, ds, jinv, eps, phi, fj, gj)
             _add_q(gj, est.var_a, est.has_q, est.q_model, pp)
         else:
             for j in range(nx):
@@ -452,14 +453,14 @@ def _tick(f, r, k, xm, xe, pe, fl, st, est, loop, tick_u, det, out, w):  # type:
         _sigma_points(xp, pp, est.lam, chol, pts)  # redrawn from the prior before the update
         for t in range(npts):
             dzs[t] = pts[t, meas]
-        zp = _gemv(dzs, est.wm, True)
+        zp = _gemv(dzs, wm, True)
         for t in range(npts):
             dzs[t] = (pts[t, meas] - zp) ** 2
-        s = _gemv(dzs, est.wc, True) + est.r
+        s = _gemv(dzs, wc, True) + est.r
         for j in range(nx):
             acc = 0.0
             for t in range(npts):
-                acc += est.wc[t] * (pts[t, j] - xp[j]) * (pts[t, meas] - zp)
+                acc += wc[t] * (pts[t, j] - xp[j]) * (pts[t, meas] - zp)
             kg[j] = acc / s
         nu = y - zp
         for j in range(nx):
@@ -620,7 +621,7 @@ def rebind(module: str, rhs: object, more: dict[str, object] | None = None) -> o
         fn = pytypes.FunctionType(py.__code__, ns, py.__name__, py.__defaults__, py.__closure__)
         # the plant's function inlined; the loop's pieces called (numba-level inlining of all of
         # them multiplies the compile time)
-        ns[name] = njit(inline="always" if name == "_block" else "never", error_model="numpy")(fn)
+        ns[name] = njit(inline="always" if name in ("_block", "_map_rows") else "never", error_model="numpy")(fn)
     return ns["_block"]
 
 
