@@ -143,22 +143,41 @@ def _rhs(f, x, c, th, d):  # type: ignore[no-untyped-def]
 
 
 @njit(inline="always", error_model="numpy")
-def _map_rows(f, xs, c, ths, ds, n_rows, n_sub, hs):  # type: ignore[no-untyped-def]
-    """Φ of (G1) for rows 0 .. n_rows − 1 of ``xs`` in place (``euler_rows``'s operations; the
-    rows interleaved step by step so that their independent steps overlap)."""
-    nx = xs.shape[1]
-    for _ in range(n_sub):
-        for s in range(n_rows):
-            _rhs(f, xs[s], c, ths[s], ds[s])
-        for s in range(n_rows):
-            for j in range(nx):
-                xs[s, j] = xs[s, j] + hs * ds[s, j]
+def _lane_rhs(f, x, c, th, d, inv, j):  # type: ignore[no-untyped-def]
+    """d[:, j] = f(x[:, j], c, th[:, j]) for lane j of states stored run-last, (n_x, lanes): the
+    block's truth, the Jacobians' rows (a generated module's lane function,
+    :func:`twinbench.engines.model_loop.lane_functions`, reads and writes the rows directly, no
+    view per lane and step; this fallback passes column views)."""
+    _rhs(f, x[:, j], c, th[:, j], d[:, j])
 
 
 @njit(inline="always", error_model="numpy")
-def _jacobians(f, x, c, th, act, n_sub, hs, xs, ths, ds, eps, phi, fj, gj):  # type: ignore[no-untyped-def]
-    """(Φ, F, G) of ``model_linear.jacobians`` at one run: central differences into phi, fj, gj."""
-    nx = x.shape[0]
+def _lane_pre(f, th, inv, j):  # type: ignore[no-untyped-def]
+    """Lane j's parameter-only values of the plant into rows ``inv`` (a generated module's hoisted
+    statements; nothing here)."""
+
+
+@njit(inline="always", error_model="numpy")
+def _map_rows(f, xs, c, ths, ds, inv, n_rows, n_sub, hs):  # type: ignore[no-untyped-def]
+    """Φ of (G1) for columns 0 .. n_rows − 1 of ``xs`` (n_x, rows), parameters ``ths`` (n_θ, rows),
+    in place (``euler_rows``'s operations; the rows interleaved step by step so that their
+    independent steps overlap; each row's parameter-only values computed once, :func:`_lane_pre`)."""
+    nx = xs.shape[0]
+    for s in range(n_rows):
+        _lane_pre(f, ths, inv, s)
+    for _ in range(n_sub):
+        for s in range(n_rows):
+            _lane_rhs(f, xs, c, ths, ds, inv, s)
+        for j in range(nx):
+            for s in range(n_rows):
+                xs[j, s] = xs[j, s] + hs * ds[j, s]
+
+
+@njit(inline="always", error_model="numpy")
+def _jacobians(f, x, c, th, act, n_sub, hs, xs, ths, ds, inv, eps, phi, fj, gj):  # type: ignore[no-untyped-def]
+    """(Φ, F, G) of ``model_linear.jacobians`` at one run: central differences into phi, fj, gj
+    (x: its first n_x entries; the rows stored run-last in xs, ths, ds, :func:`_map_rows`)."""
+    nx = fj.shape[0]
     na = act.shape[0]
     nz = nx + na
     for i in range(nz):
@@ -167,22 +186,22 @@ def _jacobians(f, x, c, th, act, n_sub, hs, xs, ths, ds, eps, phi, fj, gj):  # t
     n_rows = 2 * nz + 1
     for s in range(n_rows):
         for j in range(nx):
-            xs[s, j] = x[j]
+            xs[j, s] = x[j]
         for j in range(th.shape[0]):
-            ths[s, j] = th[j]
+            ths[j, s] = th[j]
     for i in range(nz):
         for s, sign in ((1 + 2 * i, 1.0), (2 + 2 * i, -1.0)):
             if i < nx:
-                xs[s, i] = xs[s, i] + sign * eps[i]
+                xs[i, s] = xs[i, s] + sign * eps[i]
             else:
-                ths[s, act[i - nx]] = ths[s, act[i - nx]] + sign * eps[i]
-    _map_rows(f, xs, c, ths, ds, n_rows, n_sub, hs)
+                ths[act[i - nx], s] = ths[act[i - nx], s] + sign * eps[i]
+    _map_rows(f, xs, c, ths, ds, inv, n_rows, n_sub, hs)
     for j in range(nx):
-        phi[j] = xs[0, j]
+        phi[j] = xs[j, 0]
     for i in range(nz):
         two = 2.0 * eps[i]
         for j in range(nx):
-            dd = (xs[1 + 2 * i, j] - xs[2 + 2 * i, j]) / two
+            dd = (xs[j, 1 + 2 * i] - xs[j, 2 + 2 * i]) / two
             if i < nx:
                 fj[j, i] = dd
             else:
@@ -297,13 +316,12 @@ def _sigma_points(x, p, lam, chol, pts):  # type: ignore[no-untyped-def]
 
 
 @njit(error_model="numpy")
-def _tick(f, r, k, xt, xe, pe, fl, st, est, loop, tick_u, det, out, w):  # type: ignore[no-untyped-def]
-    """Steps 2-5 of run ``r`` at tick ``k``: its true state ``xt``, estimator state ``xe``, ``pe``,
+def _tick(f, r, k, xm, xe, pe, fl, st, est, loop, tick_u, det, out, w):  # type: ignore[no-untyped-def]
+    """Steps 2-5 of run ``r`` at tick ``k``: its true measured state ``xm``, estimator state ``xe``, ``pe``,
     loop state ``fl`` (command, last reading, CUSUM g⁺, g⁻) and ``st`` (raising, alarmed, count,
     estimator ticks), all updated in place (``w``: scratch arrays)."""
-    (xp, pp, fj, gj, tmp, tmp2, ikh, kg, xs, ths, ds, eps, phi, chol, pts, th, dzs) = w
-    x = xt
-    nx = x.shape[0]
+    (xp, pp, fj, gj, tmp, tmp2, ikh, kg, xs, ths, ds, jinv, eps, phi, chol, pts, th, dzs) = w
+    nx = xp.shape[0]
     nz = est.mean0.shape[0]
     meas = loop.measured
     spt = loop.steps_per_tick
@@ -313,18 +331,19 @@ def _tick(f, r, k, xt, xe, pe, fl, st, est, loop, tick_u, det, out, w):  # type:
     hs = est.hs
     cmd, last, gp, gn = fl[0], fl[1], fl[2], fl[3]
     raising, alarmed, count, tick_no = st[0] != 0, st[1] != 0, st[2], st[3]
+    theta, active, wm, wc = est.theta, est.active, est.wm, est.wc  # one reference each (no refcount per use)
     for j in range(nth):
-        th[j] = est.theta[j]
+        th[j] = theta[j]
     # 2. the sensor
-    raw, _err = sensor_read(x[meas], tick_u[r, k], loop.half_width, loop.quant)
+    raw, _err = sensor_read(xm, tick_u[r, k], loop.half_width, loop.quant)
     y, last = sensor_fault(raw, k * spt, loop.bias_step, loop.bias_c, loop.stuck_step, last)
     # 3. the estimator
     predict = k > 0
     if est.kind == LINEAR:
         if predict:
             for a in range(na):
-                th[est.active[a]] = xe[nx + a]
-            _jacobians(f, xe[:nx], cmd, th, est.active, n_sub, hs, xs, ths, ds, eps, phi, fj, gj)
+                th[active[a]] = xe[nx + a]
+            _jacobians(f, xe, cmd, th, active, n_sub, hs, xs, ths, ds, jinv, eps, phi, fj, gj)
             for i in range(nz):  # J = [[F, G], [0, I]]
                 for j in range(nz):
                     if i < nx:
@@ -360,7 +379,7 @@ def _tick(f, r, k, xt, xe, pe, fl, st, est, loop, tick_u, det, out, w):  # type:
             for i in range(nx):
                 pp[j, i] = pe[j, i]
         if predict:
-            _jacobians(f, xe, cmd, th, est.active, n_sub, hs, xs, ths, ds, eps, xp, fj, gj)
+            _jacobians(f, xe, cmd, th, active, n_sub, hs, xs, ths, ds, jinv, eps, xp, fj, gj)
             _mm(fj, pe, tmp, False)
             _mm(tmp, fj, pp, True)
             _add_q(gj, est.var_a, est.has_q, est.q_model, pp)
@@ -404,12 +423,17 @@ def _tick(f, r, k, xt, xe, pe, fl, st, est, loop, tick_u, det, out, w):  # type:
         npts = 2 * nx + 1
         if predict:
             _sigma_points(xe, pe, est.lam, chol, pts)
-            for s in range(npts):
+            for s in range(npts):  # the points run-last (_map_rows)
+                for j in range(nx):
+                    xs[j, s] = pts[s, j]
                 for j in range(nth):
-                    ths[s, j] = th[j]
-            _map_rows(f, pts, cmd, ths, ds, npts, n_sub, hs)
+                    ths[j, s] = th[j]
+            _map_rows(f, xs, cmd, ths, ds, jinv, npts, n_sub, hs)
+            for s in range(npts):
+                for j in range(nx):
+                    pts[s, j] = xs[j, s]
             for j in range(nx):
-                xp[j] = _wsum(est.wm, pts, j)
+                xp[j] = _wsum(wm, pts, j)
             for s in range(npts):
                 for j in range(nx):
                     pts[s, j] = pts[s, j] - xp[j]
@@ -417,9 +441,9 @@ def _tick(f, r, k, xt, xe, pe, fl, st, est, loop, tick_u, det, out, w):  # type:
                 for j in range(nx):
                     acc = 0.0
                     for s in range(npts):
-                        acc += est.wc[s] * pts[s, i] * pts[s, j]
+                        acc += wc[s] * pts[s, i] * pts[s, j]
                     pp[i, j] = acc
-            _jacobians(f, xp, cmd, th, est.active, n_sub, hs, xs, ths, ds, eps, phi, fj, gj)
+            _jacobians(f, xp, cmd, th, active, n_sub, hs, xs, ths, ds, jinv, eps, phi, fj, gj)
             _add_q(gj, est.var_a, est.has_q, est.q_model, pp)
         else:
             for j in range(nx):
@@ -429,14 +453,14 @@ def _tick(f, r, k, xt, xe, pe, fl, st, est, loop, tick_u, det, out, w):  # type:
         _sigma_points(xp, pp, est.lam, chol, pts)  # redrawn from the prior before the update
         for t in range(npts):
             dzs[t] = pts[t, meas]
-        zp = _gemv(dzs, est.wm, True)
+        zp = _gemv(dzs, wm, True)
         for t in range(npts):
             dzs[t] = (pts[t, meas] - zp) ** 2
-        s = _gemv(dzs, est.wc, True) + est.r
+        s = _gemv(dzs, wc, True) + est.r
         for j in range(nx):
             acc = 0.0
             for t in range(npts):
-                acc += est.wc[t] * (pts[t, j] - xp[j]) * (pts[t, meas] - zp)
+                acc += wc[t] * (pts[t, j] - xp[j]) * (pts[t, meas] - zp)
             kg[j] = acc / s
         nu = y - zp
         for j in range(nx):
@@ -468,7 +492,7 @@ def _tick(f, r, k, xt, xe, pe, fl, st, est, loop, tick_u, det, out, w):  # type:
     # 5. the controller
     raising = False if alarmed else switch(raising, px, ps, loop.lower, loop.upper, loop.aware, loop.confidence)
     cmd = 1.0 if (raising == loop.command_raises) else 0.0
-    out.true_x[r, k] = x[meas]
+    out.true_x[r, k] = xm
     out.perceived[r, k] = px
     out.sigma[r, k] = ps
     out.reading[r, k] = y
@@ -483,12 +507,20 @@ def _tick(f, r, k, xt, xe, pe, fl, st, est, loop, tick_u, det, out, w):  # type:
 
 
 @njit(inline="always", error_model="numpy")
+def _dims(nx: int, nth: int) -> tuple[int, int, int]:
+    """(n_x, n_θ, rows of :func:`_lane_pre`'s values) of :func:`_block`: the arrays' sizes and none
+    (a generated module's are its constants, so the block's rows sit at constant offsets)."""
+    return nx, nth, 0
+
+
+@njit(inline="always", error_model="numpy")
 def _block(f, r0, r1, x0, est, loop, truth, tick_u, det, out):  # type: ignore[no-untyped-def]
-    """Runs r0 .. r1 − 1, tick by tick: the true plants of the block stepped together (independent
-    chains the CPU overlaps; each run's operations in the order of ``advance_truth_rows``), then
-    each run's :func:`_tick`."""
+    """Runs r0 .. r1 − 1, tick by tick: the true plants of the block stepped together as the lanes
+    of one (rows, :data:`BLOCK`) array, run-last (each run's operations in the order of
+    ``advance_truth_rows``; a part block pads its lanes to whole AVX2 vectors with copies of run r0,
+    results discarded, as ``model_loop._paper_block``), then each run's :func:`_tick`."""
     nb = r1 - r0
-    nx = x0.shape[1]
+    nx, nth_t, ni = _dims(x0.shape[1], truth.theta.shape[1])
     nz = est.mean0.shape[0]
     nth = est.theta.shape[0]
     na = est.active.shape[0]
@@ -502,9 +534,10 @@ def _block(f, r0, r1, x0, est, loop, truth, tick_u, det, out):  # type: ignore[n
         np.empty((nz, nz)),
         np.empty((nx, nx)),
         np.empty(nx),
-        np.empty((n_rows, nx)),
-        np.empty((n_rows, nth)),
-        np.empty((n_rows, nx)),
+        np.empty((nx, n_rows)),
+        np.empty((nth, n_rows)),
+        np.empty((nx, n_rows)),
+        np.zeros((ni, n_rows)),
         np.empty(nx + na),
         np.empty(nx),
         np.empty((nx, nx)),
@@ -512,62 +545,83 @@ def _block(f, r0, r1, x0, est, loop, truth, tick_u, det, out):  # type: ignore[n
         np.empty(nth),
         np.empty(2 * nx + 1),
     )
-    xt = np.empty((nx, nb))  # run-last, as model_loop._paper_block: the update vectorises across runs
-    dt = np.empty((nx, nb))
-    tht = np.empty((truth.theta.shape[1], nb))
+    # one array holds the block's truth (one base pointer; with the generated module's constant
+    # n_x, n_θ every row is at a constant offset, so LLVM proves the lanes independent)
+    sb = np.empty((2 * nx + nth_t + 1 + ni, BLOCK))
+    xt = sb[0:nx]
+    dt = sb[nx : 2 * nx]
+    tht = sb[2 * nx : 2 * nx + nth_t]
+    cmd = sb[2 * nx + nth_t]
+    inv = sb[2 * nx + nth_t + 1 : 2 * nx + nth_t + 1 + ni]
+    nl = min(BLOCK, (nb + 3) // 4 * 4)  # lanes stepped: the runs, padded to whole AVX2 vectors
     xe = np.empty((nb, nz))
     pe = np.zeros((nb, nz, nz))
     fl = np.empty((nb, 4))
     st = np.zeros((nb, 4), dtype=np.int64)
-    for j in range(nb):
+    for j in range(BLOCK):  # lanes nb .. BLOCK - 1 copy run r0 (their results are discarded)
+        r = r0 + j if j < nb else r0
         for i in range(nx):
-            xt[i, j] = x0[r0 + j, i]
-        for i in range(tht.shape[0]):
-            tht[i, j] = truth.theta[r0 + j, i]
+            xt[i, j] = x0[r, i]
+            dt[i, j] = 0.0
+        for i in range(nth_t):
+            tht[i, j] = truth.theta[r, i]
+        cmd[j] = 0.0 if loop.command_raises else 1.0
+        for i in range(ni):
+            inv[i, j] = 0.0
+    for j in range(nb):
         for i in range(nz):
             xe[j, i] = est.mean0[i]
             pe[j, i, i] = est.var0[i]
-        fl[j, 0] = 0.0 if loop.command_raises else 1.0
+        fl[j, 0] = cmd[j]
         fl[j, 1] = np.nan
         fl[j, 2] = 0.0
         fl[j, 3] = 0.0
         out.alarm_tick[r0 + j] = -1
+    for j in range(nl):
+        _lane_pre(f, tht, inv, j)
     spt, h = loop.steps_per_tick, loop.h
     nq = truth.change_steps.shape[0]
+    meas = loop.measured
     q = 0
     for k in range(loop.n_ticks):
         # 1. the true plants
         k0, steps = (0, 1) if k == 0 else ((k - 1) * spt + 1, spt)
         for kk in range(k0, k0 + steps):
             if q < nq and kk >= truth.change_steps[q]:
-                for j in range(nb):
-                    for i in range(tht.shape[0]):
-                        tht[i, j] = truth.change_params[r0 + j, q, i]
+                for j in range(BLOCK):
+                    for i in range(nth_t):
+                        tht[i, j] = truth.change_params[r0 + j if j < nb else r0, q, i]
+                for j in range(nl):
+                    _lane_pre(f, tht, inv, j)
                 q += 1
             stuck = truth.stuck_step >= 0 and kk >= truth.stuck_step
-            for j in range(nb):
-                _rhs(f, xt[:, j], truth.stuck_cmd if stuck else fl[j, 0], tht[:, j], dt[:, j])
+            for j in range(nl):
+                _lane_rhs(f, xt, truth.stuck_cmd if stuck else cmd[j], tht, dt, inv, j)
             for i in range(nx):
-                for j in range(nb):
+                for j in range(nl):
                     xt[i, j] = xt[i, j] + h * dt[i, j]
         for j in range(nb):
-            _tick(f, r0 + j, k, xt[:, j], xe[j], pe[j], fl[j], st[j], est, loop, tick_u, det, out, w)
+            _tick(f, r0 + j, k, xt[meas, j], xe[j], pe[j], fl[j], st[j], est, loop, tick_u, det, out, w)
+            cmd[j] = fl[j, 0]
 
 
 _REBOUND = ("_map_rows", "_jacobians", "_tick", "_block")
 """The functions that reach :func:`_rhs`: rebound in a generated module to call its plant directly."""
 
 
-def rebind(module: str, rhs: object) -> object:
+def rebind(module: str, rhs: object, more: dict[str, object] | None = None) -> object:
     """:func:`_block` with :func:`_rhs` replaced by ``rhs`` in it and in every function it reaches
-    that calls it (:data:`_REBOUND`), as jitted functions of the module ``module``."""
+    that calls it (:data:`_REBOUND`), as jitted functions of the module ``module``; and any other
+    globals named in ``more`` (:func:`_dims`, :func:`_lane_rhs`, :func:`_lane_pre`: the plant's
+    constant sizes and lane functions)."""
     ns = dict(globals(), __name__=module, _rhs=rhs)
+    ns.update(more or {})
     for name in _REBOUND:
         py = globals()[name].py_func
         fn = pytypes.FunctionType(py.__code__, ns, py.__name__, py.__defaults__, py.__closure__)
         # the plant's function inlined; the loop's pieces called (numba-level inlining of all of
         # them multiplies the compile time)
-        ns[name] = njit(inline="always" if name == "_block" else "never", error_model="numpy")(fn)
+        ns[name] = njit(inline="always" if name in ("_block", "_map_rows") else "never", error_model="numpy")(fn)
     return ns["_block"]
 
 
@@ -580,6 +634,7 @@ kernel.
 
 from numba import njit, prange
 
+from twinbench.engines import model_loop as _ml
 from twinbench.engines import tick_loop as _tl
 from {f_mod} import {f_name} as _f_cfunc
 
@@ -592,7 +647,37 @@ def _rhs(f, x, c, th, d):
     _f(x, c, th, d)
 
 
-_block = _tl.rebind(__name__, _rhs)
+_f_lanes = _ml.lane_functions(_f_cfunc, 1, (2,))
+_NI = 0 if _f_lanes is None else _f_lanes.n_inv
+_lane_pre = _tl._lane_pre
+
+if _f_lanes is not None:
+    _fl = njit(inline="always", error_model="numpy")(_f_lanes.main)
+
+    @njit(inline="always", error_model="numpy")
+    def _lane_rhs(f, x, c, th, d, inv, j):
+        _fl(x, c, th, d, inv, j)
+
+    if _f_lanes.pre is not None:
+        _flp = njit(inline="always", error_model="numpy")(_f_lanes.pre)
+
+        @njit(inline="always", error_model="numpy")
+        def _lane_pre(f, th, inv, j):
+            _flp(th, inv, j)
+
+else:
+
+    @njit(inline="always", error_model="numpy")
+    def _lane_rhs(f, x, c, th, d, inv, j):
+        _f(x[:, j], c, th[:, j], d[:, j])
+
+
+@njit(inline="always", error_model="numpy")
+def _dims(nx, nth):
+    return {nx}, {nth}, _NI
+
+
+_block = _tl.rebind(__name__, _rhs, {{"_dims": _dims, "_lane_rhs": _lane_rhs, "_lane_pre": _lane_pre}})
 
 
 @njit(cache=True, error_model="numpy")
@@ -638,7 +723,7 @@ def _load(model: PlantModel) -> object | None:
     if f is None:
         return None
     h = hashlib.sha256(paths.source_key().encode())
-    text = _GENERATED.format(key="{key}", f_mod=f[0], f_name=f[1])
+    text = _GENERATED.format(key="{key}", f_mod=f[0], f_name=f[1], nx=model.n_x, nth=len(model.parameters))
     h.update(text.encode())
     origin = getattr(importlib.util.find_spec(f[0]), "origin", None)
     h.update(open(origin, "rb").read() if origin and origin.endswith(".py") else f[0].encode())
