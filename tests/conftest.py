@@ -77,3 +77,50 @@ def trace_factory():
 
 def pytest_configure(config: pytest.Config) -> None:
     config.addinivalue_line("markers", "slow: a test that takes several seconds (builds a wheel)")
+
+
+CUP_PLUGIN = '''
+"""A third party's plant: a cup of coffee cooling, heated by a switched plate (one state)."""
+import numpy as np
+from twinbench.core.arith import u_mul, u_scale, u_sub
+from twinbench.system.model import Parameter, PlantModel, ParameterFault, derivative, derivative_ureal
+from twinbench.system.sensors import AveragedSensor
+
+
+@derivative
+def f(x, c, th, out):
+    out[0] = th[1] * c - th[0] * (x[0] - 20.0)
+
+
+@derivative_ureal
+def fu(xm, xs, c, tm, ts, om, os):
+    px, pu = u_scale(tm[1], ts[1], c)
+    lx, lu = u_mul(tm[0], ts[0], xm[0] - 20.0, xs[0])
+    om[0], os[0] = u_sub(px, pu, lx, lu)
+
+
+def cup():
+    """a cup of coffee on a switched hot plate (test plug-in)"""
+    return PlantModel(
+        name="cup", description="a cup of coffee on a switched hot plate", source="test", state_names=("T",),
+        unit="°C", measured=0, actuator="plate", command_raises=True,
+        parameters=(Parameter("k_per_s", "1/s", 0.01, 0.0102, 0.0002, "test"),
+                    Parameter("heat_k_per_s", "K/s", 1.0, 1.0, 0.01, "test")),
+        truth_x0=(60.0,), twin_x0=(60.0,), twin_x0_sigma=(0.1,), solver_step_s=0.01, control_period_s=1.0,
+        duration_s=200.0, lower=60.0, upper=65.0, sensor=AveragedSensor(0.5, 2, 0.0), reliability_limit=0.3,
+        derivative=f, derivative_ureal=fu,
+        faults=(ParameterFault("draught", "the cup in a draught", "k_per_s", factor=3.0),),
+        fault_time_s=100.0,
+    )
+'''
+CUP_MODULE = "mycup"
+"""The module name the plug-in is written under: one name and one source for every test that uses
+it, so the plant-specialised kernels generated for it (keyed by its source) compile once per suite."""
+
+
+@pytest.fixture
+def cup_plugin(tmp_path, monkeypatch) -> str:  # type: ignore[no-untyped-def]
+    """A third party's plant module written to ``tmp_path`` and importable: returns ``"mycup:cup"``."""
+    (tmp_path / f"{CUP_MODULE}.py").write_text(CUP_PLUGIN, encoding="utf-8")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    return f"{CUP_MODULE}:cup"

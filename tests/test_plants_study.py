@@ -73,50 +73,14 @@ def test_unknown_plant_is_one_line(capsys) -> None:  # type: ignore[no-untyped-d
     assert len(err) == 1 and "moon-base" in err[0]
 
 
-PLUGIN = '''
-"""A third party's plant: a cup of coffee cooling, heated by a switched plate (one state)."""
-import numpy as np
-from twinbench.core.arith import u_mul, u_scale, u_sub
-from twinbench.system.model import Parameter, PlantModel, derivative, derivative_ureal
-from twinbench.system.sensors import AveragedSensor
-
-
-@derivative
-def f(x, c, th, out):
-    out[0] = th[1] * c - th[0] * (x[0] - 20.0)
-
-
-@derivative_ureal
-def fu(xm, xs, c, tm, ts, om, os):
-    px, pu = u_scale(tm[1], ts[1], c)
-    lx, lu = u_mul(tm[0], ts[0], xm[0] - 20.0, xs[0])
-    om[0], os[0] = u_sub(px, pu, lx, lu)
-
-
-def cup():
-    """a cup of coffee on a switched hot plate (test plug-in)"""
-    return PlantModel(
-        name="cup", description="a cup of coffee on a switched hot plate", source="test", state_names=("T",),
-        unit="°C", measured=0, actuator="plate", command_raises=True,
-        parameters=(Parameter("k_per_s", "1/s", 0.01, 0.0102, 0.0002, "test"),
-                    Parameter("heat_k_per_s", "K/s", 1.0, 1.0, 0.01, "test")),
-        truth_x0=(60.0,), twin_x0=(60.0,), twin_x0_sigma=(0.1,), solver_step_s=0.01, control_period_s=1.0,
-        duration_s=200.0, lower=60.0, upper=65.0, sensor=AveragedSensor(0.5, 2, 0.0), reliability_limit=0.3,
-        derivative=f, derivative_ureal=fu,
-    )
-'''
-
-
-def test_a_plug_in_plant_runs_without_editing_twinbench(tmp_path: Path, monkeypatch, capsys) -> None:  # type: ignore[no-untyped-def]
-    (tmp_path / "myplant.py").write_text(PLUGIN, encoding="utf-8")
-    monkeypatch.syspath_prepend(str(tmp_path))
+def test_a_plug_in_plant_runs_without_editing_twinbench(tmp_path: Path, cup_plugin: str, capsys) -> None:  # type: ignore[no-untyped-def]
     out = tmp_path / "p"
     rc = main(
         [
             "reproduce",
             "plants",
             "--plants",
-            "myplant:cup",
+            cup_plugin,
             "--runs",
             "2",
             "--fault-runs",
@@ -134,7 +98,7 @@ def test_a_plug_in_plant_runs_without_editing_twinbench(tmp_path: Path, monkeypa
     )
     assert rc == 0, capsys.readouterr().err
     rows = list(csv.DictReader((out / "plants.csv").open()))
-    assert {r["plant"] for r in rows} == {"myplant:cup"} and len(rows) == 8
+    assert {r["plant"] for r in rows} == {cup_plugin} and len(rows) == 8
     assert float(rows[3]["syncs_per_h"]) > 0  # MDTS resets on the plug-in plant
 
 
