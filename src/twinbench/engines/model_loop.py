@@ -27,7 +27,6 @@ the state's unit) is on by default, as in the incubator's paper semantics.
 
 from __future__ import annotations
 
-import os
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, NamedTuple
 
@@ -921,43 +920,16 @@ def specialised_kernel(m: PlantModel) -> object | None:
 
 
 def _load_specialised(m: PlantModel) -> object | None:
-    import hashlib
-    import importlib.util
-    import sys
-
-    from twinbench.core import paths
+    from twinbench.engines import codegen
 
     f, fu = _importable(m.derivative), _importable(m.derivative_ureal)
     if f is None or fu is None:
         return None
-    h = hashlib.sha256(paths.source_key().encode())
     text = _GENERATED.format(
         key="{key}", f_mod=f[0], f_name=f[1], fu_mod=fu[0], fu_name=fu[1], nx=m.n_x, nth=len(m.parameters)
     )
-    h.update(text.encode())
-    for mod in dict.fromkeys((f[0], fu[0])):
-        origin = getattr(importlib.util.find_spec(mod), "origin", None)
-        h.update(open(origin, "rb").read() if origin and origin.endswith(".py") else mod.encode())
-    key = h.hexdigest()[:24]
-    name = f"twinbench._kernels.paper_{key}"
-    try:
-        folder = paths.user_cache_dir() / "kernels"
-        folder.mkdir(parents=True, exist_ok=True)
-        path = folder / f"paper_{key}.py"
-        if not path.is_file():
-            tmp = folder / f".paper_{key}.{os.getpid()}.tmp"
-            tmp.write_text(text.replace("{key}", key), encoding="utf-8")
-            os.replace(tmp, path)
-        spec = importlib.util.spec_from_file_location(name, path)
-        if spec is None or spec.loader is None:
-            return None
-        module = importlib.util.module_from_spec(spec)
-        sys.modules[name] = module
-        spec.loader.exec_module(module)
-    except (OSError, ImportError, SyntaxError):
-        sys.modules.pop(name, None)
-        return None
-    return module.kernel
+    module = codegen.load_generated("paper", text, (f[0], fu[0]))
+    return None if module is None else module.kernel
 
 
 def _run_paper(

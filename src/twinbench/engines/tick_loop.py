@@ -28,7 +28,6 @@ the 9 × 9 products of the three-tank's linear twin, may differ from LAPACK/BLAS
 
 from __future__ import annotations
 
-import os
 import types as pytypes
 from typing import TYPE_CHECKING, NamedTuple
 
@@ -712,41 +711,15 @@ def kernel(model: PlantModel) -> object | None:
 
 
 def _load(model: PlantModel) -> object | None:
-    import hashlib
-    import importlib.util
-    import sys
-
-    from twinbench.core import paths
+    from twinbench.engines import codegen
     from twinbench.engines.model_loop import _importable
 
     f = _importable(model.derivative)
     if f is None:
         return None
-    h = hashlib.sha256(paths.source_key().encode())
     text = _GENERATED.format(key="{key}", f_mod=f[0], f_name=f[1], nx=model.n_x, nth=len(model.parameters))
-    h.update(text.encode())
-    origin = getattr(importlib.util.find_spec(f[0]), "origin", None)
-    h.update(open(origin, "rb").read() if origin and origin.endswith(".py") else f[0].encode())
-    key = h.hexdigest()[:24]
-    name = f"twinbench._kernels.tick_{key}"
-    try:
-        folder = paths.user_cache_dir() / "kernels"
-        folder.mkdir(parents=True, exist_ok=True)
-        path = folder / f"tick_{key}.py"
-        if not path.is_file():
-            tmp = folder / f".tick_{key}.{os.getpid()}.tmp"
-            tmp.write_text(text.replace("{key}", key), encoding="utf-8")
-            os.replace(tmp, path)
-        spec = importlib.util.spec_from_file_location(name, path)
-        if spec is None or spec.loader is None:
-            return None
-        module = importlib.util.module_from_spec(spec)
-        sys.modules[name] = module
-        spec.loader.exec_module(module)
-    except (OSError, ImportError, SyntaxError):
-        sys.modules.pop(name, None)
-        return None
-    return module.kernel
+    module = codegen.load_generated("tick", text, (f[0],))
+    return None if module is None else module.kernel
 
 
 def estimator_spec(model: PlantModel, estimator: object) -> EstimatorSpec | None:
