@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 
+import numba
 import numpy as np
 import pytest
 from hypothesis import HealthCheck, settings
@@ -15,6 +16,17 @@ from twinbench.system.scenario import Scenario, paper_scenario
 # No deadlines: the suite asserts results, never timings (the first call into numba compiles).
 settings.register_profile("twinbench", deadline=None, max_examples=150, suppress_health_check=[HealthCheck.too_slow])
 settings.load_profile("twinbench")
+
+
+@pytest.fixture(scope="module")
+def one_numba_thread():  # type: ignore[no-untyped-def]
+    """Kernels single-threaded for a module (``pytestmark = pytest.mark.usefixtures(...)``): the tick
+    engine launches parallel kernels every tick, which on a small shared machine costs far more
+    than it saves (results do not depend on it)."""
+    old = numba.get_num_threads()
+    numba.set_num_threads(1)
+    yield
+    numba.set_num_threads(old)
 
 
 @pytest.fixture

@@ -5,7 +5,6 @@ from __future__ import annotations
 import dataclasses
 import math
 
-import numba
 import numpy as np
 import pytest
 from hypothesis import given
@@ -24,14 +23,7 @@ from twinbench.system.scenario import paper_scenario
 NAN = float("nan")
 
 
-@pytest.fixture(scope="module", autouse=True)
-def one_numba_thread():
-    """Kernels single-threaded: the tick engine launches parallel kernels every tick, which on a
-    small shared machine costs far more than it saves (results do not depend on it)."""
-    old = numba.get_num_threads()
-    numba.set_num_threads(1)
-    yield
-    numba.set_num_threads(old)
+pytestmark = pytest.mark.usefixtures("one_numba_thread")
 
 
 def tick(

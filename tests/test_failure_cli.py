@@ -13,7 +13,6 @@ import csv
 import io
 import json
 
-import numba
 import pytest
 
 from twinbench import cli
@@ -27,12 +26,7 @@ TINY = {"consistency": ("r", (0.05,)), "nis": ("gate", (6.635,)), "cusum": ("h",
 DETECTIONS_HEAD = "approach,detector,run,fault,fault_time_s,alarm_time_s,latency_s"
 
 
-@pytest.fixture(scope="module", autouse=True)
-def one_numba_thread():
-    old = numba.get_num_threads()
-    numba.set_num_threads(1)
-    yield
-    numba.set_num_threads(old)
+pytestmark = pytest.mark.usefixtures("one_numba_thread")
 
 
 @pytest.fixture(scope="module")

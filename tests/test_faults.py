@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import dataclasses
 
-import numba
 import numpy as np
 import pytest
 
@@ -21,14 +20,7 @@ BASE = TRUTH.as_array()
 C_AIR, G_BOX, C_HEATER, G_HEATER, V, I = range(6)
 
 
-@pytest.fixture(scope="module", autouse=True)
-def one_numba_thread():
-    """Kernels single-threaded: the tick engine launches parallel kernels every tick, which on a
-    small shared machine costs far more than it saves (results do not depend on it)."""
-    old = numba.get_num_threads()
-    numba.set_num_threads(1)
-    yield
-    numba.set_num_threads(old)
+pytestmark = pytest.mark.usefixtures("one_numba_thread")
 
 
 # ---------------------------------------------------------------------------------------------

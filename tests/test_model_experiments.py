@@ -10,7 +10,6 @@ import pickle
 import textwrap
 from pathlib import Path
 
-import numba
 import numpy as np
 import pytest
 
@@ -47,12 +46,7 @@ def write(tmp_path: Path, text: str, name: str = "exp.toml") -> Path:
     return path
 
 
-@pytest.fixture(scope="module", autouse=True)
-def one_numba_thread():
-    old = numba.get_num_threads()
-    numba.set_num_threads(1)
-    yield
-    numba.set_num_threads(old)
+pytestmark = pytest.mark.usefixtures("one_numba_thread")
 
 
 def test_a_model_file_resolves_to_the_model_defaults(tmp_path):

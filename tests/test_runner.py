@@ -14,7 +14,6 @@ import json
 import shutil
 from pathlib import Path
 
-import numba
 import pytest
 
 from twinbench import cli
@@ -51,12 +50,7 @@ g_box_factor = 4.0
 """
 
 
-@pytest.fixture(scope="module", autouse=True)
-def one_numba_thread():
-    old = numba.get_num_threads()
-    numba.set_num_threads(1)
-    yield
-    numba.set_num_threads(old)
+pytestmark = pytest.mark.usefixtures("one_numba_thread")
 
 
 def main_quiet(argv: list[str]) -> tuple[int, str]:
