@@ -1034,7 +1034,10 @@ def _run_paper(
     return trace, int(out.events_used.max(initial=0))
 
 
-class _Outputs(NamedTuple):
+class TickOutputs(NamedTuple):
+    """What the per-tick loops (the numpy reference here and :mod:`twinbench.engines.tick_loop`)
+    write: (n_runs, n_ticks) per tick unless said; the columns of their trace."""
+
     true_x: np.ndarray
     perceived: np.ndarray
     sigma: np.ndarray
@@ -1045,13 +1048,17 @@ class _Outputs(NamedTuple):
     innovation_var: np.ndarray
     command: np.ndarray
     syncs: np.ndarray
+    alarm_tick: np.ndarray
+    """(n_runs,): the tick of the detector's first alarm, -1 for none."""
 
 
-def _outputs(n: int, nt: int) -> _Outputs:
-    return _Outputs(
+def tick_outputs(n: int, nt: int) -> TickOutputs:
+    """:class:`TickOutputs` for ``n`` runs of ``nt`` ticks: NaN values, zero commands and syncs, no alarm."""
+    return TickOutputs(
         *(np.full((n, nt), np.nan) for _ in range(8)),
         np.zeros((n, nt), dtype=np.int8),
         np.zeros((n, nt), dtype=np.int64),
+        np.full(n, -1, dtype=np.int64),
     )
 
 
@@ -1160,12 +1167,11 @@ def _run(
     cmd = m.command(np.zeros(n, dtype=bool))
     raising = np.zeros(n, dtype=bool)
     alarmed = np.zeros(n, dtype=bool)
-    alarm_tick = np.full(n, -1, dtype=np.int64)
     last_reading = np.full(n, np.nan)
     events = np.zeros(n, dtype=np.int64)
     resets = np.zeros(n, dtype=np.int64)
     det_state = det.init(n)
-    out = _outputs(n, nt)
+    out = tick_outputs(n, nt)
     for k in range(nt):
         k0, steps = (0, 1) if k == 0 else ((k - 1) * spt + 1, spt)
         resets[:] = 0
@@ -1230,7 +1236,7 @@ def _run(
         )
         det_state, alarm_now = det.step(det_state, signals)
         fresh = alarm_now & ~alarmed
-        alarm_tick[fresh] = k
+        out.alarm_tick[fresh] = k
         alarmed |= fresh
         if paper:
             px, ps, fused_sigma = _paper_perceived(code, x[:, meas], reading, sr, prior_x, prior_s, fx, fs, alarmed)
@@ -1272,7 +1278,7 @@ def _run(
         reading=out.reading,
         model_t=out.model,
         innovation_var=out.innovation_var,
-        alarm_tick=alarm_tick,
+        alarm_tick=out.alarm_tick,
         detector=det.name,
         fault=sc.label,
         measured_state=m.measured,

@@ -107,23 +107,6 @@ class TickLoop(NamedTuple):
     command_raises: bool
 
 
-class TickOut(NamedTuple):
-    """(n_runs, n_ticks) per tick unless said; the columns of the per-tick loop's trace."""
-
-    true_x: np.ndarray
-    perceived: np.ndarray
-    sigma: np.ndarray
-    reading: np.ndarray
-    model: np.ndarray
-    model_sigma: np.ndarray
-    fused: np.ndarray
-    innovation_var: np.ndarray
-    command: np.ndarray
-    syncs: np.ndarray
-    alarm_tick: np.ndarray
-    """(n_runs,)"""
-
-
 @intrinsic
 def fma(typingctx, a, b, c):  # type: ignore[no-untyped-def]
     """a·b + c rounded once (LLVM's ``llvm.fma.f64``)."""
@@ -789,7 +772,7 @@ def run_compiled(
 ) -> Trace | None:
     """The runs of a per-tick estimator through the compiled loop, or None where it does not cover
     the case (see the module docstring): the caller then runs the per-tick numpy loop."""
-    from twinbench.engines.model_loop import _schedule, _sensor_steps
+    from twinbench.engines.model_loop import _schedule, _sensor_steps, tick_outputs
 
     m = sc.model
     det = detectors.no_detector() if detector is None else detector
@@ -821,12 +804,7 @@ def run_compiled(
         confidence=float(m.confidence),
         command_raises=bool(m.command_raises),
     )
-    out = TickOut(
-        *(np.full((n, nt), np.nan) for _ in range(8)),
-        np.zeros((n, nt), dtype=np.int8),
-        np.zeros((n, nt), dtype=np.int64),
-        np.full(n, -1, dtype=np.int64),
-    )
+    out = tick_outputs(n, nt)
     kern(  # type: ignore[operator]
         np.ascontiguousarray(np.tile(np.asarray(m.truth_x0, dtype=float), (n, 1))),
         est,
