@@ -188,6 +188,41 @@ def test_run_writes_the_incubators_files_and_columns(tmp_path):
         jsonschema.validate(json.loads((out / f"{name}.json").read_text(encoding="utf-8")), schemas.load(name))
 
 
+INCUBATOR_SMALL = """\
+name = "incubator-small"
+runs = 2
+seed = 7
+duration_s = 60.0
+approaches = ["PT"]
+"""
+
+
+def test_report_and_compare_of_a_tank_folder_speak_its_unit(tmp_path, capsys):
+    """A tank folder's report and compare tables are in metres of the measured state, not °C of the
+    box; a tank folder and an incubator folder are not compared."""
+    out = tmp_path / "r"
+    assert cli.main(["run", str(write(tmp_path, SMALL)), "--out", str(out), "--quiet"]) == 0
+    assert cli.main(["report", str(out)]) == 0
+    text = (out / "report.md").read_text(encoding="utf-8")
+    assert "**mean |switch error| (m)** (`mean_abs_switch_error_c`)" in text
+    assert "## Errors at controller switches" in text and "| σ end (m) |" in text
+    assert "true measured state of three-tank" in text
+    for word in ("°C", "temperature", "heater"):
+        assert word not in text, word
+    capsys.readouterr()
+    assert cli.main(["compare", str(out), "--format", "latex"]) == 0
+    tex = capsys.readouterr().out
+    assert "mean $|$switch error$|$ (m)" in tex and "degreeCelsius" not in tex
+    inc = tmp_path / "i"
+    assert cli.main(["run", str(write(tmp_path, INCUBATOR_SMALL, "inc.toml")), "--out", str(inc), "--quiet"]) == 0
+    capsys.readouterr()
+    assert cli.main(["compare", str(inc), "--format", "markdown"]) == 0
+    assert "**mean |switch error| (°C)**" in capsys.readouterr().out
+    assert cli.main(["compare", str(out), str(inc)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "three-tank (m)" in err[0] and "incubator (°C)" in err[0], err
+
+
 BAD = [
     ('[plant]\nmodel = "moon-base"\n', "plant.model", "moon-base"),
     ('[plant]\nmodel = "paper"\n', "plant.model", "incubator preset"),

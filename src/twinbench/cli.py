@@ -212,10 +212,11 @@ def cmd_compare(args: argparse.Namespace) -> int:
 
     if args.json is not None:
         results.new_file(args.json, "--json")
+    quantity = compare.quantity_of(list(args.folders))
     result = compare.compare(list(args.folders), args.reference)
     for warning in compare.pairing_warnings(list(args.folders)):
         print(f"warning: {warning}", file=sys.stderr)
-    print(compare.render(result, args.format))
+    print(compare.render(result, args.format, quantity))
     if args.json is not None:
         results.write_new_file(args.json, results.dumps(result), "--json")
     return 0

@@ -13,6 +13,7 @@ import io
 import math
 from dataclasses import dataclass
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 
@@ -22,23 +23,85 @@ from twinbench.core.textfiles import cell_number, read_csv_rows, read_json
 METRICS = ("mean_abs_switch_error_c", "rmse_c", "coverage_2sigma", "syncs", "alarm_time_s")
 """Metrics compared (columns of ``runs.csv``)."""
 
-METRIC_INFO: dict[str, tuple[str, str]] = {
-    "mean_abs_switch_error_c": (
-        "mean |switch error| (°C)",
-        "mean over the run's heater switches of |perceived − true box temperature| (°C)",
-    ),
-    "rmse_c": ("RMSE (°C)", "root mean square of perceived − true box temperature over every control tick (°C)"),
-    "coverage_2sigma": ("coverage ±2σ", "fraction of control ticks with the true temperature inside perceived ± 2σ"),
-    "syncs": (
-        "syncs per run",
-        "control ticks at which the estimator used the reading (MDTS: resets; a KF: every tick)",
-    ),
-    "alarm_time_s": (
-        "first alarm (s)",
-        "time of the run's first detector alarm (s); runs without an alarm are left out",
-    ),
-}
-"""Per metric: (short heading, what one run's value is) — for tables, reports and the docs."""
+
+class Quantity(NamedTuple):
+    """What a results folder's ``_c`` metrics measure, for their labels: the incubator's box
+    temperature in °C (:data:`INCUBATOR`), or a plant model's measured state in its unit
+    (:func:`quantity_of`)."""
+
+    unit: str
+    """The unit of the metrics (°C, m, …)."""
+    name: str
+    """The measured quantity, as in "|perceived − true NAME|"."""
+    short: str
+    """Its short name, as in "the true SHORT inside perceived ± 2σ"."""
+    switches: str
+    """What switches ("heater switches")."""
+    symbol: str
+    """Its symbol in figure labels ("T")."""
+    actuator: str
+    """What the command switches ("heater")."""
+
+
+INCUBATOR = Quantity("°C", "box temperature", "temperature", "heater switches", "T", "heater")
+"""The incubator's: the box temperature."""
+
+
+def metric_info(q: Quantity) -> dict[str, tuple[str, str]]:
+    """Per metric: (short heading, what one run's value is), in ``q``'s words and unit."""
+    return {
+        "mean_abs_switch_error_c": (
+            f"mean |switch error| ({q.unit})",
+            f"mean over the run's {q.switches} of |perceived − true {q.name}| ({q.unit})",
+        ),
+        "rmse_c": (
+            f"RMSE ({q.unit})",
+            f"root mean square of perceived − true {q.name} over every control tick ({q.unit})",
+        ),
+        "coverage_2sigma": ("coverage ±2σ", f"fraction of control ticks with the true {q.short} inside perceived ± 2σ"),
+        "syncs": (
+            "syncs per run",
+            "control ticks at which the estimator used the reading (MDTS: resets; a KF: every tick)",
+        ),
+        "alarm_time_s": (
+            "first alarm (s)",
+            "time of the run's first detector alarm (s); runs without an alarm are left out",
+        ),
+    }
+
+
+METRIC_INFO: dict[str, tuple[str, str]] = metric_info(INCUBATOR)
+"""Per metric: (short heading, what one run's value is) — for tables, reports and the docs (the
+incubator's words; a plant model's folder: :func:`metric_info` of :func:`quantity_of`)."""
+
+
+def quantity_of(folders: list[Path]) -> Quantity:
+    """The quantity the folders' metrics measure, from each ``manifest.json``'s resolved scenarios:
+    a plant model's (its ``plant`` name and ``unit``: "the measured state of water-tank", m) or the
+    incubator's (no ``unit``; also for a folder without a manifest). Folders of different plants
+    are refused: their metrics are in different units."""
+    seen: dict[tuple[str, str], Path] = {}
+    for f in folders:
+        path = Path(f) / "manifest.json"
+        m = read_json(path) if path.is_file() else None
+        resolved = m.get("resolved") if isinstance(m, dict) else None
+        for point in resolved if isinstance(resolved, list) else []:
+            sc = point.get("scenario") if isinstance(point, dict) else None
+            if isinstance(sc, dict) and isinstance(sc.get("unit"), str) and isinstance(sc.get("plant"), str):
+                seen.setdefault((sc["plant"], sc["unit"]), Path(f))
+            else:
+                seen.setdefault(("incubator", INCUBATOR.unit), Path(f))
+    if len(seen) > 1:
+        (a, fa), (b, fb) = list(seen.items())[:2]
+        raise TwinbenchError(
+            f"{fb} is plant {b[0]} ({b[1]}), {fa} is plant {a[0]} ({a[1]}): their metrics are in different "
+            "units; compare folders of one plant"
+        )
+    if not seen or next(iter(seen))[0] == "incubator":
+        return INCUBATOR
+    plant, unit = next(iter(seen))
+    return Quantity(unit, f"measured state of {plant}", "measured state", "controller switches", "y", "command")
+
 
 FORMATS = ("text", "markdown", "latex", "csv", "json")
 """Output formats of ``twinbench compare --format``."""
@@ -230,8 +293,10 @@ def _decimals(r: dict[str, object]) -> int:
     return nd
 
 
-def markdown(result: dict[str, object]) -> str:
-    """GitHub-flavoured Markdown: one table per metric, decimals from each row's CI widths."""
+def markdown(result: dict[str, object], quantity: Quantity = INCUBATOR) -> str:
+    """GitHub-flavoured Markdown: one table per metric, decimals from each row's CI widths; headings
+    in ``quantity``'s unit (:func:`quantity_of`)."""
+    info = metric_info(quantity)
     ref = result["reference"]
     lines = [f"Reference: **{ref}** (paired differences on common seeds and runs).", ""]
     for m, block in result.items():
@@ -239,7 +304,7 @@ def markdown(result: dict[str, object]) -> str:
             continue
         assert isinstance(block, dict)
         lines += [
-            f"**{METRIC_INFO.get(m, (m, ''))[0]}** (`{m}`)",
+            f"**{info.get(m, (m, ''))[0]}** (`{m}`)",
             "",
             "| label | mean | 95% CI | diff vs ref | diff 95% CI | n |",
             "|---|---:|---:|---:|---:|---:|",
@@ -280,10 +345,11 @@ def _tex_unit(text: str) -> str:
     return tex_escape(text).replace("°C", r"\si{\degreeCelsius}").replace("±2σ", r"$\pm 2\sigma$").replace("|", r"$|$")
 
 
-def latex(result: dict[str, object]) -> str:
+def latex(result: dict[str, object], quantity: Quantity = INCUBATOR) -> str:
     """A LaTeX ``table`` with booktabs rules (``\\usepackage{booktabs,siunitx}``): per metric a block
     of rows label, mean, 95 % CI, paired difference against the reference and its CI, n. Decimals
-    per row from the CI widths (:func:`decimals_for`)."""
+    per row from the CI widths (:func:`decimals_for`); headings in ``quantity``'s unit."""
+    info = metric_info(quantity)
     ref = str(result["reference"])
     out = [
         "% twinbench compare --format latex; needs \\usepackage{booktabs} and \\usepackage{siunitx}",
@@ -299,7 +365,7 @@ def latex(result: dict[str, object]) -> str:
             continue
         assert isinstance(block, dict)
         out.append("    \\midrule")
-        out.append(f"    \\multicolumn{{6}}{{l}}{{\\textit{{{_tex_unit(METRIC_INFO.get(m, (m, ''))[0])}}}}} \\\\")
+        out.append(f"    \\multicolumn{{6}}{{l}}{{\\textit{{{_tex_unit(info.get(m, (m, ''))[0])}}}}} \\\\")
         for label, r in block.items():
             nd = _decimals(r)
             ci = f"[{_f(r['ci95'][0], nd)}, {_f(r['ci95'][1], nd)}]"
@@ -351,14 +417,15 @@ def csv_text(result: dict[str, object]) -> str:
     return buf.getvalue()
 
 
-def render(result: dict[str, object], fmt: str) -> str:
-    """The comparison in one of :data:`FORMATS` (``json``: the dict as JSON)."""
+def render(result: dict[str, object], fmt: str, quantity: Quantity = INCUBATOR) -> str:
+    """The comparison in one of :data:`FORMATS` (``json``: the dict as JSON); Markdown and LaTeX
+    headings in ``quantity``'s unit (:func:`quantity_of`)."""
     if fmt == "text":
         return table(result)
     if fmt == "markdown":
-        return markdown(result)
+        return markdown(result, quantity)
     if fmt == "latex":
-        return latex(result)
+        return latex(result, quantity)
     if fmt == "csv":
         return csv_text(result).rstrip("\n")
     if fmt == "json":

@@ -18,6 +18,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 
+from twinbench.analysis.compare import INCUBATOR, Quantity
 from twinbench.engines.harness import Trace
 
 
@@ -173,10 +174,15 @@ def tradeoff_figure(
 
 
 def switch_error_violins(
-    errors: dict[str, np.ndarray], out: Path, stem: str = "switch_errors", style: Style = SCREEN
+    errors: dict[str, np.ndarray],
+    out: Path,
+    stem: str = "switch_errors",
+    style: Style = SCREEN,
+    quantity: Quantity = INCUBATOR,
 ) -> Path:
     """Violin plot of the *signed* error perceived − true temperature at heater switches per
-    approach (paper Fig. 12), with the mean |error| the tables report marked on each violin."""
+    approach (paper Fig. 12), with the mean |error| the tables report marked on each violin
+    (``quantity``: a plant model's measured state instead, in its unit)."""
     with _rc(style):
         names = [k for k, v in errors.items() if len(v)]
         fig, ax = plt.subplots(figsize=_size(style, max(5, 1.3 * len(errors) + 2), 4.5))
@@ -193,8 +199,8 @@ def switch_error_violins(
         ax.plot([], [], color=parts["cmedians"].get_color()[0], label="median signed error; bars: extremes")
         ax.set_xticks(pos, names, rotation=20)
         ax.axhline(0.0, color="k", lw=0.8)
-        ax.set_ylabel("perceived − true T at switch (°C)")
-        ax.set_title("Signed error at heater switches")
+        ax.set_ylabel(f"perceived − true {quantity.symbol} at switch ({quantity.unit})")
+        ax.set_title(f"Signed error at {quantity.switches}")
         ax.grid(alpha=0.3, axis="y")
         ax.legend(
             loc="upper center",
@@ -207,16 +213,22 @@ def switch_error_violins(
 
 
 def uncertainty_violins(
-    sigmas: dict[str, np.ndarray], out: Path, stem: str = "uncertainties", approach: str = "MDTS", style: Style = SCREEN
+    sigmas: dict[str, np.ndarray],
+    out: Path,
+    stem: str = "uncertainties",
+    approach: str = "MDTS",
+    style: Style = SCREEN,
+    quantity: Quantity = INCUBATOR,
 ) -> Path:
     """Violin plot of U′ (reading σ), U (twin σ) and μ (fused σ) over all control ticks (paper
-    Fig. 13); ``approach`` names whose twin U and fused μ are shown (U′ is the reading's)."""
+    Fig. 13); ``approach`` names whose twin U and fused μ are shown (U′ is the reading's);
+    ``quantity``: the unit of the σ's."""
     with _rc(style):
         fig, ax = plt.subplots(figsize=_size(style, 6, 4.5))
         names = [k for k, v in sigmas.items() if len(v)]
         ax.violinplot([sigmas[k] for k in names], showmedians=True, showextrema=True)
         ax.set_xticks(range(1, len(names) + 1), names)
-        ax.set_ylabel("standard uncertainty (°C)")
+        ax.set_ylabel(f"standard uncertainty ({quantity.unit})")
         ax.set_title(f"U′ of the reading; U and μ of {approach}, at every control tick")
         ax.grid(alpha=0.3, axis="y")
         return _save(fig, out, stem, style)
@@ -232,10 +244,12 @@ def flow_pipe(
     out: Path,
     stem: str = "flow_pipe",
     style: Style = SCREEN,
+    quantity: Quantity = INCUBATOR,
 ) -> Path:
     """One run: true T, perceived T ± 2σ (the flow pipe) and the heater command (paper Fig. 7), with
     a zoom panel of 60 s around the largest σ, where the ±2σ band is visible (at the full run's
-    scale it is thinner than the line); the zoomed window is shaded in the top panel."""
+    scale it is thinner than the line); the zoomed window is shaded in the top panel
+    (``quantity``: a plant model's measured state and command instead)."""
     with _rc(style):
         fig, (ax, ax_z, ax_h) = plt.subplots(3, 1, figsize=_size(style, 9, 7), height_ratios=(3, 2, 0.8))
         ax_h.sharex(ax)
@@ -243,10 +257,11 @@ def flow_pipe(
         lo = np.where(ok, perceived - 2 * sigma, np.nan)
         hi = np.where(ok, perceived + 2 * sigma, np.nan)
         for a in (ax, ax_z):
-            a.plot(time_s, true_t, color="C3", lw=1.0, label="true T")
-            a.plot(time_s, perceived, color="C0", lw=1.0, label=f"{label}: perceived T")
+            sym = quantity.symbol
+            a.plot(time_s, true_t, color="C3", lw=1.0, label=f"true {sym}")
+            a.plot(time_s, perceived, color="C0", lw=1.0, label=f"{label}: perceived {sym}")
             a.fill_between(time_s, lo, hi, color="C0", alpha=0.25, lw=0, label="± 2σ")
-            a.set_ylabel("box T (°C)")
+            a.set_ylabel(f"box T ({quantity.unit})" if quantity == INCUBATOR else f"{sym} ({quantity.unit})")
         k = int(np.argmax(np.where(ok, sigma, -np.inf))) if ok.any() else len(time_s) // 2
         half = min(30.0, 0.5 * float(time_s[-1] - time_s[0])) or 1.0
         t0 = min(max(float(time_s[k]) - half, float(time_s[0])), float(time_s[-1]) - 2 * half)
@@ -269,7 +284,7 @@ def flow_pipe(
         )
         ax_h.step(time_s, command, where="post", color="C1")
         ax_h.set_yticks([0, 1], ["off", "on"])
-        ax_h.set_ylabel("heater")
+        ax_h.set_ylabel(quantity.actuator)
         ax_h.set_xlabel("time (s)")
         fig.suptitle(f"Flow pipe of one run: {label}")
         fig.tight_layout()

@@ -19,6 +19,8 @@ from pathlib import Path
 
 import numpy as np
 
+from twinbench.analysis import compare
+from twinbench.analysis.compare import Quantity
 from twinbench.core import writes
 from twinbench.core.errors import TwinbenchError
 from twinbench.core.textfiles import cell_number, read_csv_rows, read_json
@@ -69,18 +71,7 @@ STUDY_FIGURES = (
 """Figures a study draws from data its folder does not keep: shown from the folder as they are."""
 
 COLUMN_DOCS: dict[str, tuple[tuple[str, str], ...]] = {
-    "nominal": (
-        ("approach", 'the approach (PT, UAPT, UADT, MDTS, KF, …; README "Approaches")'),
-        (
-            "mean |switch error| (°C)",
-            "mean over runs and heater switches of |perceived − true box temperature| at the switch",
-        ),
-        ("95% CI", "95 % percentile bootstrap interval of that mean over runs"),
-        ("median (°C)", "median of |perceived − true| over all switches"),
-        ("coverage ±2σ", "fraction of control ticks with the true temperature inside perceived ± 2σ (– : no σ)"),
-        ("syncs/run", "times per run the twin took information from the plant (MDTS resets; a KF: every tick)"),
-        ("σ_T end (°C)", "the twin's σ of T after the last step (– : no twin)"),
-    ),
+    "nominal": (),  # nominal_docs(compare.INCUBATOR), below
     "failure-detection": (
         (
             "fault",
@@ -165,6 +156,28 @@ COLUMN_DOCS: dict[str, tuple[tuple[str, str], ...]] = {
     ),
 }
 """What each column of each report table means (the docs' results page lists the same)."""
+
+
+def nominal_docs(q: Quantity) -> tuple[tuple[str, str], ...]:
+    """The columns of the errors table in ``q``'s words and unit (a plant model's ``run`` folder:
+    its measured state; :func:`twinbench.analysis.compare.quantity_of`)."""
+    sigma = "σ_T" if q == compare.INCUBATOR else "σ"
+    of = "T" if q == compare.INCUBATOR else "the measured state"
+    return (
+        ("approach", 'the approach (PT, UAPT, UADT, MDTS, KF, …; README "Approaches")'),
+        (
+            f"mean |switch error| ({q.unit})",
+            f"mean over runs and {q.switches} of |perceived − true {q.name}| at the switch",
+        ),
+        ("95% CI", "95 % percentile bootstrap interval of that mean over runs"),
+        (f"median ({q.unit})", "median of |perceived − true| over all switches"),
+        ("coverage ±2σ", f"fraction of control ticks with the true {q.short} inside perceived ± 2σ (– : no σ)"),
+        ("syncs/run", "times per run the twin took information from the plant (MDTS resets; a KF: every tick)"),
+        (f"{sigma} end ({q.unit})", f"the twin's σ of {of} after the last step (– : no twin)"),
+    )
+
+
+COLUMN_DOCS["nominal"] = nominal_docs(compare.INCUBATOR)
 COLUMN_DOCS["plants"] = (
     ("plant", "the plant (incubator: °C; water-tank, three-tank: m)"),
     ("approach", "the approach (on the incubator EKF is the KF, BKF, and UKF is BUKF)"),
@@ -268,23 +281,19 @@ def _g(x: object, digits: int = 4) -> str:
 
 def _ci(lo: object, hi: object) -> str:
     """[lo, hi] with decimals from the CI width (:func:`twinbench.analysis.compare.decimals_for`)."""
-    from twinbench.analysis.compare import decimals_for
-
     if not isinstance(lo, (int, float)) or not isinstance(hi, (int, float)) or not math.isfinite(lo + hi):
         return "–"
-    nd = decimals_for(float(lo), float(hi))
+    nd = compare.decimals_for(float(lo), float(hi))
     return f"[{lo:.{nd}f}, {hi:.{nd}f}]"
 
 
 def _mean(v: object, lo: object, hi: object) -> str:
     """A mean shown to the decimals of its CI (:func:`_ci`)."""
-    from twinbench.analysis.compare import decimals_for
-
     if not isinstance(v, (int, float)) or not math.isfinite(v):
         return "–"
     if not isinstance(lo, (int, float)) or not isinstance(hi, (int, float)) or not math.isfinite(lo + hi):
         return _g(v)
-    return f"{v:.{decimals_for(float(lo), float(hi))}f}"
+    return f"{v:.{compare.decimals_for(float(lo), float(hi))}f}"
 
 
 def _table(headers: list[str], rows: list[list[str]]) -> list[str]:
@@ -292,8 +301,9 @@ def _table(headers: list[str], rows: list[list[str]]) -> list[str]:
     return ["| " + " | ".join(heads) + " |", "|" + "---|" * len(headers), *("| " + " | ".join(r) + " |" for r in rows)]
 
 
-def _columns(key: str) -> list[str]:
-    return ["", "Columns:", "", *(f"- **{name}**: {what}" for name, what in COLUMN_DOCS[key]), ""]
+def _columns(key: str, docs: tuple[tuple[str, str], ...] | None = None) -> list[str]:
+    """The "Columns:" list of table ``key`` (or of ``docs``, its columns in a plant's words)."""
+    return ["", "Columns:", "", *(f"- **{name}**: {what}" for name, what in (docs or COLUMN_DOCS[key])), ""]
 
 
 def _metrics_of(summary: dict[str, object]) -> dict[str, dict[str, object]]:
@@ -307,7 +317,7 @@ def _metrics_of(summary: dict[str, object]) -> dict[str, dict[str, object]]:
     return m
 
 
-def _nominal_section(summary: dict[str, object]) -> list[str]:
+def _nominal_section(summary: dict[str, object], q: Quantity) -> list[str]:
     m = _metrics_of(summary)
     if "mean_abs_switch_error_c" not in m:
         return []
@@ -328,13 +338,12 @@ def _nominal_section(summary: dict[str, object]) -> list[str]:
                 _g(get("final_twin_sigma_t_c")),
             ]
         )
-    heads = [h for h, _ in COLUMN_DOCS["nominal"]]
-    return ["## Errors at heater switches", "", *_table(heads, rows), *_columns("nominal")]
+    docs = nominal_docs(q)
+    title = "## Errors at heater switches" if q == compare.INCUBATOR else "## Errors at controller switches"
+    return [title, "", *_table([h for h, _ in docs], rows), *_columns("nominal", docs)]
 
 
-def _run_section(folder: Path) -> list[str]:
-    from twinbench.analysis import compare
-
+def _run_section(folder: Path, q: Quantity) -> list[str]:
     labels = list(compare.read_runs(folder))
     ref = "MDTS" if "MDTS" in labels else labels[0]
     result = compare.compare([folder], ref)
@@ -343,9 +352,9 @@ def _run_section(folder: Path) -> list[str]:
         "",
         f"`twinbench compare {folder.name} --reference {ref} --format markdown`:",
         "",
-        compare.markdown(result),
+        compare.markdown(result, q),
         *_columns("run"),
-        "Metrics: " + "; ".join(f"`{k}`: {v[1]}" for k, v in compare.METRIC_INFO.items()) + ".",
+        "Metrics: " + "; ".join(f"`{k}`: {v[1]}" for k, v in compare.metric_info(q).items()) + ".",
         "",
     ]
 
@@ -618,10 +627,11 @@ def build(folder: Path, style: str = "screen") -> Path:
             for i, r in enumerate(tables["front.csv"], start=2)
         ]
     sections: list[str] = []
+    q = compare.quantity_of([folder]) if kind == "run" else compare.INCUBATOR
     if kind == "nominal":
-        sections = _nominal_section(summary)
+        sections = _nominal_section(summary, q)
     elif kind == "run":
-        sections = _run_section(folder) + _nominal_section(summary)
+        sections = _run_section(folder, q) + _nominal_section(summary, q)
     elif kind == "failure":
         sections = _failure_section(summary, tables)
     elif kind == "uncertainty":
@@ -642,8 +652,8 @@ def build(folder: Path, style: str = "screen") -> Path:
         if "switch" in series:
             made.append(
                 (
-                    "Signed error at heater switches (◆: mean |error| of the tables)",
-                    "figures/" + figures.switch_error_violins(series["switch"], scratch, style=sty).name,
+                    f"Signed error at {q.switches} (◆: mean |error| of the tables)",
+                    "figures/" + figures.switch_error_violins(series["switch"], scratch, style=sty, quantity=q).name,
                 )
             )  # type: ignore[arg-type]
         if "uncertainty" in series:
@@ -651,7 +661,8 @@ def build(folder: Path, style: str = "screen") -> Path:
             made.append(
                 (
                     f"Uncertainties U′ (reading), U and μ of {twin_name}",
-                    "figures/" + figures.uncertainty_violins(sig_series, scratch, approach=twin_name, style=sty).name,
+                    "figures/"
+                    + figures.uncertainty_violins(sig_series, scratch, approach=twin_name, style=sty, quantity=q).name,
                 )
             )
         if "flow" in series:
@@ -669,6 +680,7 @@ def build(folder: Path, style: str = "screen") -> Path:
                         pick,
                         scratch,
                         style=sty,
+                        quantity=q,
                     ).name,
                 )
             )
