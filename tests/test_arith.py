@@ -162,3 +162,47 @@ def test_zoh_is_what_control_c2d_computes_bit_for_bit() -> None:
             sysd = control.c2d(plants.state_space(preset.twin), dt, method="zoh")
             ad, bd = plants.zoh_matrices(preset.twin, dt)
             assert np.array_equal(ad, sysd.A) and np.array_equal(bd, sysd.B)
+
+
+# --- the variance twins of the UReal operations --------------------------------------------------
+
+value = st.floats(-1e3, 1e3, allow_nan=False).filter(lambda v: abs(v) > 1e-3 or v == 0.0)
+sig0 = st.one_of(st.just(0.0), sigma)
+_ULPS = 8 * np.finfo(float).eps  # a few ulps: σ² rounds once per operation, σ's square twice more
+
+
+def _same(u: tuple[float, float], v: tuple[float, float]) -> None:
+    """The value bit for bit, the variance the σ's square to a few ulps (both 0, inf or NaN alike)."""
+    assert v[0] == u[0] or (math.isnan(v[0]) and math.isnan(u[0]))
+    want = u[1] * u[1]
+    if math.isnan(want) or math.isinf(want) or want == 0.0:
+        assert v[1] == want or (math.isnan(v[1]) and math.isnan(want))
+    else:
+        assert v[1] == pytest.approx(want, rel=_ULPS, abs=0.0)
+
+
+@given(value, sig0, value, sig0)
+def test_variance_twins_square_the_sigma_rules(ax: float, au: float, bx: float, bu: float) -> None:
+    for name in ("u_add", "u_sub", "u_mul"):
+        _same(getattr(arith, name)(ax, au, bx, bu), arith.V_OPS[name](ax, au * au, bx, bu * bu))
+    _same(arith.u_scale(ax, au, bx), arith.v_scale(ax, au * au, bx))
+    _same(arith.u_abs(ax, au), arith.v_abs(ax, au * au))
+    if bx != 0.0:  # all three branches of UReal.divideBy, quirks included
+        _same(arith.u_div(ax, au, bx, bu), arith.v_div(ax, au * au, bx, bu * bu))
+        _same(arith.u_div(1.0, 0.0, bx, bu), arith.v_div(1.0, 0.0, bx, bu * bu))
+        _same(arith.u_div(ax, au, bx, 0.0), arith.v_div(ax, au * au, bx, 0.0))
+
+
+@given(st.floats(0.0, 1e3, allow_nan=False), sig0)
+def test_variance_sqrt_squares_the_first_order_sigma(ax: float, au: float) -> None:
+    _same(arith.u_sqrt(ax, au), arith.v_sqrt(ax, au * au))
+
+
+def test_variance_twins_keep_the_edge_cases() -> None:
+    assert arith.v_sqrt(0.0, 0.0) == (0.0, 0.0)  # the exact-zero case
+    assert arith.v_sqrt(0.0, 0.01) == (0.0, math.inf)  # infinite first-order σ at 0, as u_sqrt
+    assert all(math.isnan(v) for v in arith.v_sqrt(-1.0, 0.01)) and math.isnan(arith.u_sqrt(-1.0, 0.1)[1])
+    assert arith.v_div(2.0, 0.0, 4.0, 0.25) == (0.5, 0.25 / 256.0)  # σa = 0: σb²/b⁴, no a²
+    assert arith.v_div(2.0, 0.09, 4.0, 0.25) == (0.5, 0.09 / 4.0 + 4.0 * 0.25 / 256.0)  # σa²/|b|
+    assert arith.v_abs(-2.0, 0.04) == (2.0, 0.04)
+    assert set(arith.V_OPS) == set(arith.SIGMA_OPERANDS)

@@ -12,7 +12,8 @@ Paper: Deantoni et al. 2024 (``../shared/paper/``); equations cited by section.
 * UReal (paper semantics, Sec. 2.1; the authors' ``UReal.java``): every operation treats its
   operands as independent, σ by root-sum-square — :func:`u_add`, :func:`u_sub`, :func:`u_mul`,
   :func:`u_scale`, :func:`u_div` (with UReal's two division quirks, see there), :func:`u_sqrt`, :func:`u_abs`. Branch-free ones also work on numpy
-  arrays through their ``py_func``.
+  arrays through their ``py_func``. Their variance twins :func:`v_add` ... :func:`v_abs` take and
+  return (x, σ²): the square of each σ rule, for the plant-specialised kernel.
 * Probabilistic comparisons P(X ≤ c), P(X ≥ c), P(X < c) for X ~ N(x, σ²), exact normal CDF
   (Sec. 2.1): :func:`prob_le`, :func:`prob_ge`, :func:`prob_lt`.
 * Inverse-variance fusion (Sec. 4.2): :func:`fuse` (the paper's formula) and
@@ -95,6 +96,80 @@ def u_sqrt(ax: float, au: float) -> tuple[float, float]:
 def u_abs(ax: float, au: float) -> tuple[float, float]:
     """|a ± σa| = |a| ± σa (UReal.abs: the value's magnitude, the σ unchanged)."""
     return abs(ax), au
+
+
+# --- the UReal operations on variances (the plant-specialised kernel's fast path) ---------------
+#
+# Each v_op takes and returns (x, σ²) where its u_op takes and returns (x, σ): the value is
+# computed by the same expression (same bits), the variance is the square of the u_op's σ rule in
+# real arithmetic — the same first-order propagation with the same independence assumption and
+# quirks, without the square root. A chain of v_ops rounds once per operation on σ² instead of
+# σ, so it agrees with the u_op chain to a few ulps, not bit for bit
+# (:func:`twinbench.engines.model_loop.lane_functions` with ``variance=True``).
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def v_add(ax: float, av: float, bx: float, bv: float) -> tuple[float, float]:
+    """:func:`u_add` on variances: σ² = σa² + σb² (the square of √(σa² + σb²))."""
+    return ax + bx, av + bv
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def v_sub(ax: float, av: float, bx: float, bv: float) -> tuple[float, float]:
+    """:func:`u_sub` on variances: σ² = σa² + σb² (the square of √(σa² + σb²))."""
+    return ax - bx, av + bv
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def v_mul(ax: float, av: float, bx: float, bv: float) -> tuple[float, float]:
+    """:func:`u_mul` on variances: σ² = b²σa² + a²σb² (the square of √(b²σa² + a²σb²))."""
+    return ax * bx, bx * bx * av + ax * ax * bv
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def v_scale(ax: float, av: float, c: float) -> tuple[float, float]:
+    """:func:`u_scale` on variances: σ² = c²σa² (the square of √(c²σa²))."""
+    return ax * c, c * c * av
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def v_div(ax: float, av: float, bx: float, bv: float) -> tuple[float, float]:
+    """:func:`u_div` on variances, its three branches squared, quirks included:
+
+    σb = 0: σ² = σa²/b² (of |σa / b|); σa = 0: σ² = σb²/b⁴ (of |σb / b²|, no factor a²); otherwise
+    σ² = σa²/|b| + a²σb²/b⁴ (UReal.divideBy's σa²/|b|, kept).
+    """
+    x = ax / bx
+    if bv == 0.0:
+        return x, av / (bx * bx)
+    b2 = bx * bx
+    if av == 0.0:
+        return x, bv / (b2 * b2)
+    return x, av / abs(bx) + ax * ax * bv / (b2 * b2)
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def v_sqrt(ax: float, av: float) -> tuple[float, float]:
+    """:func:`u_sqrt` on variances: σ² = σa² / (2√a)² (the square of σa / (2√a)); (0 ± 0) gives
+    (0 ± 0), a < 0 NaN and a = 0 with σa > 0 an infinite σ², as :func:`u_sqrt`."""
+    if ax == 0.0 and av == 0.0:
+        return 0.0, 0.0
+    r = math.sqrt(ax)
+    t = 2.0 * r
+    return r, av / (t * t)
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def v_abs(ax: float, av: float) -> tuple[float, float]:
+    """:func:`u_abs` on variances: |a|, the variance unchanged."""
+    return abs(ax), av
+
+
+V_OPS = {"u_add": v_add, "u_sub": v_sub, "u_mul": v_mul, "u_scale": v_scale, "u_div": v_div, "u_sqrt": v_sqrt, "u_abs": v_abs}
+"""Each UReal operation's variance twin, by the UReal operation's name."""
+SIGMA_OPERANDS = {"u_add": (1, 3), "u_sub": (1, 3), "u_mul": (1, 3), "u_scale": (1,), "u_div": (1, 3), "u_sqrt": (1,), "u_abs": (1,)}
+"""The σ operands' positions of each UReal operation (the others are values or, for
+:func:`u_scale`'s third, a crisp factor)."""
 
 
 # --- probabilistic comparisons -------------------------------------------------------------------
