@@ -149,6 +149,17 @@ _FIELDS = (
 )
 
 
+_DECISIONS = ("command", "syncs", "alarm_tick", "true_t", "reading")
+_TWIN = ("perceived_t", "perceived_sigma", "model_t", "sigma_model", "sigma_fused", "final_twin_sigma")
+
+
+def _rel(a: np.ndarray, b: np.ndarray) -> float:
+    """Max |a − b| / |b| over the finite entries (NaN where one is must be NaN in the other)."""
+    assert np.array_equal(np.isnan(a), np.isnan(b))
+    ok = ~np.isnan(b)
+    return float(np.max(np.abs(a[ok] - b[ok]) / np.maximum(np.abs(b[ok]), 1e-300), initial=0.0))
+
+
 @pytest.mark.parametrize(
     "make,fault,dur,code_name",
     [
@@ -159,9 +170,12 @@ _FIELDS = (
         (tanks.three_tank, "clogged-pipe", 60.0, "MDTS"),
     ],
 )
-def test_specialised_kernel_equals_the_cfunc_kernel_bit_for_bit(make, fault, dur, code_name: str) -> None:  # type: ignore[no-untyped-def]
+def test_specialised_kernel_makes_the_cfunc_kernels_decisions_and_sigmas_to_rounding(make, fault, dur, code_name: str) -> None:  # type: ignore[no-untyped-def]
     """The generated kernel (lanes vectorised, parameter-only work hoisted and redone at the
-    fault's parameter change) gives the cfunc kernel's bits."""
+    fault's parameter change, the twin's σ's carried as variances) against the cfunc kernel (σ
+    operation by operation): the same decisions (commands, syncs, alarms, between-tick readings
+    used), the same truth and readings, UADT's twin means bit for bit, σ's and MDTS's fused
+    means within 1e-12 relative (observed: a few 1e-16 on the tanks)."""
     from twinbench.detectors import base as detectors
 
     sc = _short(make, dur, fault=fault, fault_start_s=dur / 2)
@@ -169,10 +183,16 @@ def test_specialised_kernel_equals_the_cfunc_kernel_bit_for_bit(make, fault, dur
     a = approach(code_name)
     det = detectors.detector("nis") if a.uses_twin else None
     runs = np.arange(19)  # a full block of 16 lanes, a part block padded to 4 lanes (one share)
-    fast = ml.run_model(sc, a.name, a.code, None, runs, 5, det, a.uncertainty_aware)
-    generic = ml.run_model(sc, a.name, a.code, None, runs, 5, det, a.uncertainty_aware, specialised=False)
-    for f in _FIELDS:
+    pool = sc.n_ticks
+    fast, fast_used = ml._run_paper(sc, a.name, a.code, runs, 5, det, a.uncertainty_aware, pool, True)
+    generic, generic_used = ml._run_paper(sc, a.name, a.code, runs, 5, det, a.uncertainty_aware, pool, False)
+    assert fast_used == generic_used
+    for f in _DECISIONS:
         assert np.array_equal(getattr(fast, f), getattr(generic, f), equal_nan=True), f
+    for f in _TWIN:
+        assert _rel(getattr(fast, f), getattr(generic, f)) <= 1e-12, f
+    if code_name == "UADT":  # σ does not feed the mean without resets
+        assert np.array_equal(fast.model_t, generic.model_t) and np.array_equal(fast.perceived_t, generic.perceived_t)
     assert code_name != "MDTS" or fast.syncs.sum() > 0
 
 
@@ -211,7 +231,8 @@ def f(x, c, th, out):
 
 @derivative_ureal
 def fu(xm, xs, c, tm, ts, om, os):
-    om[0], os[0] = u_scale(tm[0], ts[0], c)
+    om[0], s = u_scale(tm[0], ts[0], c)
+    os[0] = {sigma}
 """
 
 
@@ -222,13 +243,25 @@ def test_the_generated_module_is_keyed_by_the_plant_source(tmp_path, monkeypatch
     monkeypatch.setenv("TWINBENCH_CACHE_DIR", str(tmp_path / "cache"))
     monkeypatch.syspath_prepend(str(tmp_path))
     files = []
-    for i, k in enumerate(("0.1", "0.2")):
-        (tmp_path / f"plant_src_{i}.py").write_text(_PLANT.format(k=k), encoding="utf-8")
+    # the second plant's fu is refused by the variance form (arithmetic on a σ): it keeps the σ
+    # form and runs the cfunc kernel's bits
+    for i, (k, sigma) in enumerate((("0.1", "s"), ("0.2", "1.0 * s"))):
+        (tmp_path / f"plant_src_{i}.py").write_text(_PLANT.format(k=k, sigma=sigma), encoding="utf-8")
         mod = importlib.import_module(f"plant_src_{i}")
         m = dataclasses.replace(tanks.water_tank(), derivative=mod.f, derivative_ureal=mod.fu)
         kernel = ml.specialised_kernel(m)
         assert kernel is not None and ml.specialised_kernel(m) is kernel  # loaded once per process
-        files.append(sys.modules[kernel.__module__].__file__)
+        generated = sys.modules[kernel.__module__]
+        assert generated._twin_euler is (ml._twin_euler if i else ml._twin_euler_variance)
+        files.append(generated.__file__)
+        if i:
+            sc = ml.ModelScenario(m, 4.0, m.reliability_limit, fault="clogged-drain", fault_start_s=2.0)
+            a = approach("MDTS")
+            fast = ml.run_model(sc, a.name, a.code, None, np.arange(5), 1, None, True)
+            generic = ml.run_model(sc, a.name, a.code, None, np.arange(5), 1, None, True, specialised=False)
+            assert fast.syncs.sum() > 0
+            for f in _DECISIONS + _TWIN:
+                assert np.array_equal(getattr(fast, f), getattr(generic, f), equal_nan=True), f
         sys.modules.pop(f"plant_src_{i}")
     generated = sorted((tmp_path / "cache" / "kernels").glob("paper_*.py"))
     assert len(generated) == 2 and sorted(files) == [str(p) for p in generated]
@@ -272,3 +305,70 @@ def test_lane_functions_refuse_what_they_cannot_rewrite() -> None:
     assert ml.lane_functions(SimpleNamespace(_pyfunc=passes_on), 1, (2,)) is None
     lanes = ml.lane_functions(SimpleNamespace(_pyfunc=state_only), 2, (3, 4))
     assert lanes is not None and lanes.pre is None and lanes.n_inv == 0
+
+
+def test_variance_form_takes_both_tanks() -> None:
+    """Both tanks' UReal right-hand sides (the three-tank's through its helpers _u_pipe and
+    _u_outlet) in variance form: the same values bit for bit, σ² the σ form's square to a few ulps;
+    the lane rewrite of it hoists the same ten parameter-only floats of the three-tank."""
+    from numba import njit
+
+    rng = np.random.default_rng(7)
+    for make, fu in ((tanks.water_tank, tanks.water_tank_fu), (tanks.three_tank, tanks.three_tank_fu)):
+        m = make()
+        vf = ml.variance_form(fu)
+        assert vf is not None
+        vj = njit(vf)
+        tm, ts = m.twin_params(), m.twin_sigmas()
+        for c in (0.0, 1.0):
+            xm, xs = rng.uniform(0.05, 0.5, m.n_x), rng.uniform(0.0, 0.01, m.n_x)
+            om, os, vm, vv = (np.zeros(m.n_x) for _ in range(4))
+            fu._pyfunc(xm, xs, c, tm, ts, om, os)
+            vj(xm, xs, c, tm, ts, vm, vv)
+            assert np.array_equal(vm, om)
+            assert np.allclose(vv, os * os, rtol=1e-14, atol=0.0)
+    lanes = ml.lane_functions(tanks.three_tank_fu, 2, (3, 4), variance=True)
+    assert lanes is not None and lanes.n_inv == 10 and lanes.pre is not None
+
+
+def _sigma_twice(d: float, s: float) -> tuple[float, float]:
+    return d, 2.0 * s
+
+
+def test_variance_form_refuses_a_sigma_it_cannot_follow() -> None:
+    """A σ used other than as a σ operand, in a rename or stored to ``os`` gives None: the kernel
+    keeps the σ form (tested bit for bit in the generated-module test)."""
+    import math
+
+    from numba import njit
+
+    from twinbench.core.arith import u_add, u_mul, u_scale
+
+    helper = njit(_sigma_twice)
+    glb = {"u_add": u_add, "u_mul": u_mul, "u_scale": u_scale, "helper": helper, "math": math}
+
+    def fn(body: str):  # type: ignore[no-untyped-def]
+        src = "def fu(xm, xs, c, tm, ts, om, os):\n" + "".join(f"    {line.strip()}\n" for line in body.split(";"))
+        import linecache
+
+        name = f"<variance-test-{abs(hash(src))}>"
+        linecache.cache[name] = (len(src), None, src.splitlines(True), name)
+        ns = dict(glb)
+        exec(compile(src, name, "exec"), ns)
+        return ns["fu"]
+
+    ok = fn("x, s = u_add(xm[0], xs[0], tm[0], ts[0]); t = s; om[0], os[0] = u_scale(x, t, c)")
+    assert ml.variance_form(ok) is not None
+    refused = {
+        "arithmetic on a σ": "x, s = u_add(xm[0], xs[0], tm[0], ts[0]); om[0] = x; os[0] = 2.0 * s",
+        "a σ in a value position": "x, s = u_add(xm[0], xs[0], tm[0], ts[0]); om[0], os[0] = u_mul(s, 0.0, x, s)",
+        "a σ as the crisp factor": "x, s = u_add(xm[0], xs[0], tm[0], ts[0]); om[0], os[0] = u_scale(x, s, s)",
+        "a σ passed to a function": "x, s = u_add(xm[0], xs[0], tm[0], ts[0]); om[0] = x; os[0] = math.fabs(s)",
+        "a helper computing on a σ": "x, s = helper(xm[0], xs[0]); om[0] = x; os[0] = s",
+        "a σ array read as a value": "om[0] = xm[0] * xs[0]; os[0] = ts[0]",
+        "a σ name reused for a value": "x, s = u_add(xm[0], xs[0], tm[0], ts[0]); s = x; om[0] = x; os[0] = 0.0",
+        "control flow on a σ": "x, s = u_add(xm[0], xs[0], tm[0], ts[0]); om[0] = x if s > 0.0 else 0.0; os[0] = s",
+        "a value stored to os": "om[0] = xm[0]; os[0] = xm[0]",
+    }
+    for why, body in refused.items():
+        assert ml.variance_form(fn(body)) is None, why

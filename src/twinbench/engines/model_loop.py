@@ -27,6 +27,7 @@ the state's unit) is on by default, as in the incubator's paper semantics.
 
 from __future__ import annotations
 
+import ast
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, NamedTuple
 
@@ -36,7 +37,7 @@ from numba import njit, prange
 from numba.extending import overload
 
 from twinbench.core import arith
-from twinbench.core.arith import fuse, sensor_fault, sensor_read, switch, u_add, u_div, u_scale
+from twinbench.core.arith import fuse, sensor_fault, sensor_read, switch, u_add, u_div, u_scale, v_add, v_scale
 from twinbench.core.errors import TwinbenchError
 from twinbench.detectors import base as detectors
 from twinbench.detectors.base import AnyDetector, DetectorSignals, detector_tick
@@ -345,6 +346,30 @@ def _rhs_ureal_impl(fu, xm, xs, c, tm, ts, dm, ds, j, mr, sr, pr, ur, omr, osr, 
 
 
 @njit(inline="always", error_model="numpy")
+def _twin_euler(tm, ts, dm, ds, nx, nl, h, ne):  # type: ignore[no-untyped-def]
+    """The twin's Euler step of every lane, σ form (:func:`twinbench.system.model_kernels.ureal_euler`):
+    x + h·f ± (√(σ² + (h σ_f)²) + numerical error), by :func:`u_scale` then :func:`u_add`."""
+    for i in range(nx):
+        for j in range(nl):
+            ax, au = u_scale(dm[i, j], ds[i, j], h)
+            tm[i, j], sg = u_add(tm[i, j], ts[i, j], ax, au)
+            ts[i, j] = sg + ne
+
+
+@njit(inline="always", error_model="numpy")
+def _twin_euler_variance(tm, ts, dm, ds, nx, nl, h, ne):  # type: ignore[no-untyped-def]
+    """:func:`_twin_euler` with the right-hand side's σ's given as variances (``ds`` holds σ_f²,
+    :func:`variance_form`): the same rule, :func:`~twinbench.core.arith.v_scale` then
+    :func:`~twinbench.core.arith.v_add`, one √ per state, σ_new = √(σ² + h² σ_f²) + numerical
+    error (the paper's linear term, where it was). Same means, bit for bit; σ to a few ulps."""
+    for i in range(nx):
+        for j in range(nl):
+            ax, av = v_scale(dm[i, j], ds[i, j], h)
+            tm[i, j], vg = v_add(tm[i, j], ts[i, j] * ts[i, j], ax, av)
+            ts[i, j] = np.sqrt(vg) + ne
+
+
+@njit(inline="always", error_model="numpy")
 def _paper_block(  # type: ignore[no-untyped-def]
     f,
     fu,
@@ -447,11 +472,7 @@ def _paper_block(  # type: ignore[no-untyped-def]
         if twin_on:
             for j in range(nl):
                 _rhs_ureal(fu, tm, ts, cmd[j], pm, pu, dm, ds, j, xr, sr_, tr, ur, omr, osr, invu)
-            for i in range(nx):  # ureal_euler of every run
-                for j in range(nl):
-                    ax, au = u_scale(dm[i, j], ds[i, j], h)
-                    tm[i, j], sg = u_add(tm[i, j], ts[i, j], ax, au)
-                    ts[i, j] = sg + ne
+            _twin_euler(tm, ts, dm, ds, nx, nl, h, ne)
         tick = k % spt == 0
         if not tick:
             if not mdts:
@@ -608,7 +629,11 @@ _fu = njit(inline="always", error_model="numpy")(_fu_cfunc._pyfunc)
 
 
 _f_lanes = _ml.lane_functions(_f_cfunc, 1, (2,))
-_fu_lanes = _ml.lane_functions(_fu_cfunc, 2, (3, 4))
+_fu_lanes = _ml.lane_functions(_fu_cfunc, 2, (3, 4), variance=True)  # os gets variances
+_twin_euler = _ml._twin_euler_variance
+if _fu_lanes is None:  # the variance form refused: the sigma form, as the cfunc kernel
+    _fu_lanes = _ml.lane_functions(_fu_cfunc, 2, (3, 4))
+    _twin_euler = _ml._twin_euler
 _NI = 0 if _f_lanes is None else _f_lanes.n_inv
 _NIU = 0 if _fu_lanes is None else _fu_lanes.n_inv
 _pre, _pre_ureal = _ml._pre, _ml._pre_ureal
@@ -661,7 +686,7 @@ def _dims(nx, nth):
 
 
 _paper_block = njit(inline="always", error_model="numpy")(
-    _ml.rebound(_ml._paper_block, __name__, _rhs, _rhs_ureal, {{"_dims": _dims, "_pre": _pre, "_pre_ureal": _pre_ureal}})
+    _ml.rebound(_ml._paper_block, __name__, _rhs, _rhs_ureal, {{"_dims": _dims, "_pre": _pre, "_pre_ureal": _pre_ureal, "_twin_euler": _twin_euler}})
 )
 
 
@@ -700,6 +725,334 @@ _HOISTABLE_CALLS = ("u_add", "u_sub", "u_mul", "u_scale", "u_div", "u_sqrt", "u_
 """UReal operations of :mod:`twinbench.core.arith` (pure; float operands give two floats)."""
 
 
+_UREAL_SIGMA_IN = (1, 4)
+"""Positions of the σ arrays (``xs``, ``ts``) in a UReal right-hand side ``fu(xm, xs, c, tm, ts, om, os)``."""
+_UREAL_SIGMA_OUT = 6
+"""Position of its σ output (``os``)."""
+_V_NAMES = {"_tb_" + arith.V_OPS[n].__name__: arith.V_OPS[n] for n in _HOISTABLE_CALLS}
+"""The variance operations under the names :func:`variance_form` calls them by (``_tb_v_add``, ...:
+names a plant module does not use)."""
+_HELPER_DEPTH = 4
+"""Nesting of UReal helper functions :func:`variance_form` follows before it refuses."""
+
+
+class _Refused(Exception):
+    """A σ used where the variance form cannot follow it (:func:`variance_form`)."""
+
+
+def _function_tree(py: object) -> ast.FunctionDef | None:
+    """The parsed definition of the plain Python function ``py`` (no closure, no defaults), or None."""
+    import inspect
+    import textwrap
+    import types as pytypes
+
+    if not isinstance(py, pytypes.FunctionType) or py.__closure__ or py.__defaults__ or py.__kwdefaults__:
+        return None
+    try:
+        tree = ast.parse(textwrap.dedent(inspect.getsource(py)))
+    except (OSError, TypeError, SyntaxError):
+        return None
+    fdef = tree.body[0] if len(tree.body) == 1 else None
+    if not isinstance(fdef, ast.FunctionDef):
+        return None
+    a = fdef.args
+    if a.posonlyargs or a.vararg or a.kwonlyargs or a.kwarg:
+        return None
+    return fdef
+
+
+def _sigma_free(disp: object, depth: int) -> bool:
+    """Whether the compiled helper ``disp`` is a plain value function: its source calls no UReal
+    operation and only σ-free helpers (``_sign``, ``_pos`` of the tanks); False if unknown."""
+    py = getattr(disp, "py_func", None)
+    fdef = _function_tree(py)
+    if fdef is None or depth >= _HELPER_DEPTH:
+        return False
+    for n in ast.walk(fdef):
+        if isinstance(n, ast.Call) and isinstance(n.func, ast.Name):
+            target = py.__globals__.get(n.func.id)  # type: ignore[union-attr]
+            if any(target is getattr(arith, u) for u in _HOISTABLE_CALLS):
+                return False
+            if hasattr(target, "py_func") and not _sigma_free(target, depth + 1):
+                return False
+    return True
+
+
+class _VarianceForm:
+    """One function's variance rewrite (:func:`variance_form`): which names hold a σ, and the new tree.
+
+    ``kinds`` maps each local name to "sigma" (it holds a σ: the second result of a UReal
+    operation, a σ parameter of a helper, a rename of either) or "value"; one kind per name over
+    the whole function, or it is refused. After the rewrite a "sigma" name holds σ².
+    """
+
+    def __init__(self, glb: dict[str, object], sig_arrays: set[str], sig_out: str | None, depth: int) -> None:
+        self.glb = dict(glb)
+        self.sig_arrays = sig_arrays
+        self.sig_out = sig_out
+        self.depth = depth
+        self.kinds: dict[str, str] = {}
+        self.params: set[str] = set()
+        self.helpers: dict[tuple[int, tuple[int, ...]], tuple[str, tuple[bool, ...]]] = {}
+
+    # --- what an expression is
+    def sigma_related(self, e: ast.AST) -> bool:
+        """Whether ``e`` reads a σ name or any σ array, or calls a UReal operation or helper."""
+        for n in ast.walk(e):
+            if isinstance(n, ast.Name) and (
+                self.kinds.get(n.id) == "sigma" or n.id in self.sig_arrays or n.id == self.sig_out
+            ):
+                return True
+            if isinstance(n, ast.Call) and self.ureal_call(n) is not None:
+                return True
+        return False
+
+    def ureal_call(self, e: ast.AST) -> tuple[str, object] | None:
+        """:meth:`pair_call`, except a σ-free helper (a plain value function, :func:`_sigma_free`)."""
+        what = self.pair_call(e)
+        if what is not None and what[0] == "helper" and _sigma_free(what[1], self.depth):
+            return None
+        return what
+
+    def pair_call(self, e: ast.AST) -> tuple[str, object] | None:
+        """("op", name) for a UReal operation of :mod:`twinbench.core.arith`, ("helper", function)
+        for a compiled helper (a numba dispatcher of a plain function), else None."""
+        if not (isinstance(e, ast.Call) and isinstance(e.func, ast.Name)):
+            return None
+        name = e.func.id
+        if name in self.kinds or name in self.params:
+            return None
+        target = self.glb.get(name)
+        if name in _HOISTABLE_CALLS and target is getattr(arith, name):
+            return "op", name
+        if target is not None and hasattr(target, "py_func") and not any(
+            target is getattr(arith, n) for n in _HOISTABLE_CALLS
+        ):
+            return "helper", target
+        return None
+
+    def value(self, e: ast.expr) -> ast.expr:
+        """A value position: no σ in it."""
+        if self.sigma_related(e):
+            raise _Refused
+        return e
+
+    def sigma_operand(self, e: ast.expr) -> ast.expr:
+        """A σ operand, rewritten to its variance: a σ name (already σ²), ``xs[i]`` → ``xs[i] * xs[i]``,
+        a numeric constant c → c²."""
+        import copy
+
+        if isinstance(e, ast.Name) and self.kinds.get(e.id) == "sigma":
+            return e
+        if (
+            isinstance(e, ast.Subscript)
+            and isinstance(e.value, ast.Name)
+            and e.value.id in self.sig_arrays
+            and not self.sigma_related(e.slice)
+        ):
+            return ast.copy_location(ast.BinOp(e, ast.Mult(), copy.deepcopy(e)), e)
+        if isinstance(e, ast.Constant) and type(e.value) in (int, float):
+            return ast.copy_location(ast.Constant(float(e.value) * float(e.value)), e)
+        raise _Refused
+
+    # --- calls
+    def call(self, e: ast.Call) -> tuple[ast.Call, tuple[bool, ...]]:
+        """A UReal operation or helper call rewritten; its results' σ mask."""
+        what = self.pair_call(e)
+        if what is None or e.keywords or any(isinstance(x, ast.Starred) for x in e.args):
+            raise _Refused
+        kind, obj = what
+        if kind == "op":
+            name = str(obj)
+            arity = 3 if name == "u_scale" else 2 if name in ("u_sqrt", "u_abs") else 4
+            if len(e.args) != arity:
+                raise _Refused
+            sig = arith.SIGMA_OPERANDS[name]
+            args = [self.sigma_operand(x) if i in sig else self.value(x) for i, x in enumerate(e.args)]
+            fname = "_tb_" + arith.V_OPS[name].__name__
+            self.glb[fname] = _V_NAMES[fname]
+            return ast.copy_location(ast.Call(ast.Name(fname, ast.Load()), args, []), e), (False, True)
+        args, sig_pos = [], []
+        for i, x in enumerate(e.args):
+            if isinstance(x, ast.Constant):  # a constant argument is a value (its σ, if any, refused)
+                args.append(x)
+                continue
+            try:
+                args.append(self.sigma_operand(x))
+                sig_pos.append(i)
+            except _Refused:
+                args.append(self.value(x))
+        memo = (id(obj), tuple(sig_pos))
+        if memo not in self.helpers:
+            self.helpers[memo] = self.helper(obj, tuple(sig_pos))
+        fname, mask = self.helpers[memo]
+        return ast.copy_location(ast.Call(ast.Name(fname, ast.Load()), args, []), e), mask
+
+    def helper(self, disp: object, sig_pos: tuple[int, ...]) -> tuple[str, tuple[bool, ...]]:
+        """The variance form of a compiled helper with σ parameters at ``sig_pos``: its name in
+        these globals (compiled inline, as the helper) and its results' σ mask."""
+        import types as pytypes
+
+        py = getattr(disp, "py_func", None)
+        fdef = _function_tree(py)
+        if fdef is None or self.depth >= _HELPER_DEPTH:
+            raise _Refused
+        names = [p.arg for p in fdef.args.args]
+        if any(i >= len(names) for i in sig_pos):
+            raise _Refused
+        sub = _VarianceForm(py.__globals__, set(), None, self.depth + 1)  # type: ignore[union-attr]
+        sub.params = set(names)
+        for i, n in enumerate(names):
+            sub.kinds[n] = "sigma" if i in sig_pos else "value"
+        body = fdef.body
+        if not body or not isinstance(body[-1], ast.Return) or body[-1].value is None:
+            raise _Refused
+        new_body = [s for st in body[:-1] for s in sub.stmt(st)]
+        ret = body[-1].value
+        if isinstance(ret, ast.Call) and sub.ureal_call(ret) is not None:
+            rv, mask = sub.call(ret)
+        elif isinstance(ret, ast.Tuple):
+            elts, bits = [], []
+            for x in ret.elts:
+                if isinstance(x, ast.Name) and sub.kinds.get(x.id) == "sigma":
+                    elts.append(x)
+                    bits.append(True)
+                else:
+                    elts.append(sub.value(x))
+                    bits.append(False)
+            rv, mask = ast.Tuple(elts, ast.Load()), tuple(bits)
+        else:
+            raise _Refused
+        new_body.append(ast.copy_location(ast.Return(rv), body[-1]))
+        fname = f"_tb_v{len(self.helpers)}_{py.__name__}"  # type: ignore[union-attr]
+        fdef.body = new_body
+        fdef.name = fname
+        fdef.decorator_list = []
+        mod = ast.fix_missing_locations(ast.Module(body=[fdef], type_ignores=[]))
+        code = compile(mod, py.__code__.co_filename, "exec")  # type: ignore[union-attr]
+        fcode = next(c for c in code.co_consts if isinstance(c, pytypes.CodeType))
+        self.glb[fname] = njit(inline="always", error_model="numpy")(pytypes.FunctionType(fcode, sub.glb, fname))
+        return fname, mask
+
+    # --- statements
+    def bind(self, name: str, kind: str) -> None:
+        if self.kinds.get(name, kind) != kind:
+            raise _Refused
+        if name in self.sig_arrays or name == self.sig_out:
+            raise _Refused
+        self.kinds[name] = kind
+
+    def store(self, t: ast.expr, sigma: bool) -> None:
+        """Check an assignment target receiving a σ (now σ²) or a value."""
+        if isinstance(t, ast.Name):
+            self.bind(t.id, "sigma" if sigma else "value")
+            return
+        if isinstance(t, ast.Subscript) and isinstance(t.value, ast.Name) and not self.sigma_related(t.slice):
+            arr = t.value.id
+            if sigma and arr == self.sig_out:
+                return
+            if not sigma and arr != self.sig_out and arr not in self.sig_arrays and self.kinds.get(arr) != "sigma":
+                return
+        raise _Refused
+
+    def stmt(self, st: ast.stmt) -> list[ast.stmt]:
+        """The statement rewritten (σ operands read as variances, UReal operations as theirs)."""
+        if isinstance(st, ast.Pass) or (isinstance(st, ast.Expr) and isinstance(st.value, ast.Constant)):
+            return [st]
+        if isinstance(st, ast.Assign) and len(st.targets) == 1:
+            t, v = st.targets[0], st.value
+            if isinstance(v, ast.Call) and self.ureal_call(v) is not None:
+                if not isinstance(t, ast.Tuple):
+                    raise _Refused
+                nv, mask = self.call(v)
+                if len(mask) != len(t.elts):
+                    raise _Refused
+                for x, bit in zip(t.elts, mask):
+                    self.store(x, bit)
+                st.value = nv
+                return [st]
+            if isinstance(v, ast.Name) and self.kinds.get(v.id) == "sigma":  # a rename
+                self.store(t, True)
+                return [st]
+            if isinstance(v, ast.Constant) and type(v.value) in (int, float) and isinstance(t, ast.Subscript):
+                if isinstance(t.value, ast.Name) and t.value.id == self.sig_out:  # os[i] = c
+                    self.store(t, True)
+                    st.value = self.sigma_operand(v)
+                    return [st]
+            self.value(v)
+            for x in t.elts if isinstance(t, ast.Tuple) else [t]:
+                self.store(x, False)
+            return [st]
+        if isinstance(st, (ast.Global, ast.Nonlocal, ast.Return)) or self.sigma_related(st):
+            raise _Refused
+        for n in ast.walk(st):  # a statement with no σ in it: whatever it binds is a value
+            if isinstance(n, ast.Name) and isinstance(n.ctx, ast.Store):
+                self.bind(n.id, "value")
+            if isinstance(n, ast.Subscript) and isinstance(n.ctx, ast.Store):
+                self.store(n, False)
+        return [st]
+
+
+def _variance_tree(
+    fdef: ast.FunctionDef, glb: dict[str, object], sig_in: tuple[int, ...], sig_out: int
+) -> tuple[ast.FunctionDef, dict[str, object]] | None:
+    """The variance form of a UReal right-hand side's parsed definition (:func:`variance_form`) and
+    the globals it needs (the plant module's, plus the variance operations and helpers), or None."""
+    import copy
+
+    names = [p.arg for p in fdef.args.args]
+    if len(names) <= max(*sig_in, sig_out):
+        return None
+    fdef = copy.deepcopy(fdef)
+    vf = _VarianceForm(glb, {names[i] for i in sig_in}, names[sig_out], 0)
+    vf.params = set(names)
+    for i, n in enumerate(names):
+        if i not in sig_in and i != sig_out:
+            vf.kinds[n] = "value"
+    try:
+        fdef.body = [s for st in fdef.body for s in vf.stmt(st)]
+    except _Refused:
+        return None
+    return fdef, vf.glb
+
+
+def variance_form(fn: object) -> object | None:
+    """The UReal right-hand side ``fu(xm, xs, c, tm, ts, om, os)`` (a cfunc of
+    :func:`twinbench.system.model.derivative_ureal`, or its Python function) with every σ carried as
+    a variance: each :mod:`twinbench.core.arith` UReal operation becomes its variance twin
+    (:func:`twinbench.core.arith.v_add` ...), each σ operand ``xs[i]``, ``ts[i]`` is read as
+    ``xs[i] * xs[i]``, a constant σ c as c², and ``os[i]`` receives σ². The same first-order rules
+    and independence assumptions, without the square roots of the σ's (the values' √ of
+    :func:`~twinbench.core.arith.u_sqrt` stay); rounded once per operation on σ² instead of σ, so
+    σ² agrees with the σ form's square to a few ulps per operation, and the values are the same bits.
+
+    Conservative: a name holds a σ if it is the second result of a UReal operation, a σ parameter
+    of a helper or a rename of one. A σ may be used only as a σ operand of a UReal operation, as an
+    argument of a compiled helper (a numba function of plain Python whose body follows the same
+    rules and ends in ``return u_op(...)`` or ``return x, s``: rewritten the same way), in a plain
+    rename, or stored by ``os[i] = s`` / ``om[i], os[i] = u_op(...)``. Anything else — arithmetic
+    on a σ (``2.0 * s``), a σ in a value position, a σ passed to any other function, a σ array
+    used other than ``xs[i]`` at a σ operand, control flow around σ's — gives None (the caller
+    keeps the σ form).
+    """
+    import inspect
+    import types as pytypes
+
+    py = getattr(fn, "_pyfunc", fn)
+    fdef = _function_tree(py)
+    if fdef is None:
+        return None
+    form = _variance_tree(fdef, py.__globals__, _UREAL_SIGMA_IN, _UREAL_SIGMA_OUT)  # type: ignore[union-attr]
+    if form is None:
+        return None
+    vdef, glb = form
+    vdef.decorator_list = []
+    mod = ast.fix_missing_locations(ast.Module(body=[vdef], type_ignores=[]))
+    code = compile(mod, inspect.getsourcefile(py) or "<variance>", "exec")  # type: ignore[arg-type]
+    fcode = next(c for c in code.co_consts if isinstance(c, pytypes.CodeType))
+    return pytypes.FunctionType(fcode, glb, vdef.name)
+
+
 class LaneFunctions(NamedTuple):
     """A right-hand side rewritten for the lanes of a block (:func:`lane_functions`)."""
 
@@ -712,7 +1065,9 @@ class LaneFunctions(NamedTuple):
     """Rows of ``_lane_inv``."""
 
 
-def lane_functions(fn: object, scalar: int, invariant: tuple[int, ...] = ()) -> LaneFunctions | None:
+def lane_functions(
+    fn: object, scalar: int, invariant: tuple[int, ...] = (), variance: bool = False
+) -> LaneFunctions | None:
     """The Python function of the right-hand side ``fn`` (a cfunc of
     :mod:`twinbench.system.model`) rewritten for one lane of a block: each of its array parameters
     becomes 2-D, (n, lanes), every ``a[i]`` of them reads or writes ``a[i, _lane_j]``, and the lane
@@ -735,23 +1090,25 @@ def lane_functions(fn: object, scalar: int, invariant: tuple[int, ...] = ()) -> 
     None, and the caller keeps its column views, when the function's source is not available or
     uses an array other than by one subscript (passed on, sliced, ``len``), or has defaults, a
     closure or a nested function or lambda.
+
+    ``variance=True`` (a UReal right-hand side ``fu(xm, xs, c, tm, ts, om, os)`` only) first
+    rewrites it into its variance form (:func:`variance_form`): ``os`` receives σ², not σ; None if
+    that form refuses the function.
     """
-    import ast
     import inspect
-    import textwrap
     import types as pytypes
     from collections import Counter
 
     py = getattr(fn, "_pyfunc", None)
-    if not isinstance(py, pytypes.FunctionType) or py.__closure__ or py.__defaults__ or py.__kwdefaults__:
+    fdef = _function_tree(py)
+    if fdef is None:
         return None
-    try:
-        tree = ast.parse(textwrap.dedent(inspect.getsource(py)))
-    except (OSError, TypeError, SyntaxError):
-        return None
-    fdef = tree.body[0] if len(tree.body) == 1 else None
-    if not isinstance(fdef, ast.FunctionDef):
-        return None
+    glb: dict[str, object] = py.__globals__
+    if variance:
+        form = _variance_tree(fdef, glb, _UREAL_SIGMA_IN, _UREAL_SIGMA_OUT)
+        if form is None:
+            return None
+        fdef, glb = form
     a = fdef.args
     names = [p.arg for p in a.args]
     if a.posonlyargs or a.vararg or a.kwonlyargs or a.kwarg or not 0 <= scalar < len(names):
@@ -801,7 +1158,7 @@ def lane_functions(fn: object, scalar: int, invariant: tuple[int, ...] = ()) -> 
         if isinstance(e, ast.Name):
             if e.id in hoisted_names:
                 return "float"
-            if e.id not in bound and e.id not in names and type(py.__globals__.get(e.id)) is float:
+            if e.id not in bound and e.id not in names and type(glb.get(e.id)) is float:
                 return "const"
             return None
         if isinstance(e, ast.Subscript):
@@ -820,8 +1177,9 @@ def lane_functions(fn: object, scalar: int, invariant: tuple[int, ...] = ()) -> 
     def is_pair_call(e: ast.expr) -> bool:
         if not (isinstance(e, ast.Call) and isinstance(e.func, ast.Name) and not e.keywords):
             return False
-        target = py.__globals__.get(e.func.id)
-        if e.func.id in bound or getattr(arith, e.func.id, None) is not target or e.func.id not in _HOISTABLE_CALLS:
+        target = glb.get(e.func.id)
+        ureal = e.func.id in _HOISTABLE_CALLS and getattr(arith, e.func.id, None) is target
+        if e.func.id in bound or not (ureal or (target is not None and _V_NAMES.get(e.func.id) is target)):
             return False
         ks = [kind(x) for x in e.args]
         return all(k is not None for k in ks) and "float" in ks
@@ -874,7 +1232,7 @@ def lane_functions(fn: object, scalar: int, invariant: tuple[int, ...] = ()) -> 
         mod = ast.fix_missing_locations(ast.Module(body=[f], type_ignores=[]))
         code = compile(mod, inspect.getsourcefile(py) or "<lanes>", "exec")
         fcode = next(c for c in code.co_consts if isinstance(c, pytypes.CodeType))
-        return pytypes.FunctionType(fcode, py.__globals__, name)
+        return pytypes.FunctionType(fcode, glb, name)
 
     loads = [ast.Assign([ast.Name(n, ast.Store())], row(i, ast.Load())) for i, n in enumerate(hoisted_names)]
     stores = [ast.Assign([row(i, ast.Store())], ast.Name(n, ast.Load())) for i, n in enumerate(hoisted_names)]
