@@ -170,7 +170,9 @@ def _rel(a: np.ndarray, b: np.ndarray) -> float:
         (tanks.three_tank, "clogged-pipe", 60.0, "MDTS"),
     ],
 )
-def test_specialised_kernel_makes_the_cfunc_kernels_decisions_and_sigmas_to_rounding(make, fault, dur, code_name: str) -> None:  # type: ignore[no-untyped-def]
+def test_specialised_kernel_makes_the_cfunc_kernels_decisions_and_sigmas_to_rounding(
+    make, fault, dur, code_name: str
+) -> None:  # type: ignore[no-untyped-def]
     """The generated kernel (lanes vectorised, parameter-only work hoisted and redone at the
     fault's parameter change, the twin's σ's carried as variances) against the cfunc kernel (σ
     operation by operation): the same decisions (commands, syncs, alarms, between-tick readings

@@ -165,9 +165,25 @@ def v_abs(ax: float, av: float) -> tuple[float, float]:
     return abs(ax), av
 
 
-V_OPS = {"u_add": v_add, "u_sub": v_sub, "u_mul": v_mul, "u_scale": v_scale, "u_div": v_div, "u_sqrt": v_sqrt, "u_abs": v_abs}
+V_OPS = {
+    "u_add": v_add,
+    "u_sub": v_sub,
+    "u_mul": v_mul,
+    "u_scale": v_scale,
+    "u_div": v_div,
+    "u_sqrt": v_sqrt,
+    "u_abs": v_abs,
+}
 """Each UReal operation's variance twin, by the UReal operation's name."""
-SIGMA_OPERANDS = {"u_add": (1, 3), "u_sub": (1, 3), "u_mul": (1, 3), "u_scale": (1,), "u_div": (1, 3), "u_sqrt": (1,), "u_abs": (1,)}
+SIGMA_OPERANDS = {
+    "u_add": (1, 3),
+    "u_sub": (1, 3),
+    "u_mul": (1, 3),
+    "u_scale": (1,),
+    "u_div": (1, 3),
+    "u_sqrt": (1,),
+    "u_abs": (1,),
+}
 """The σ operands' positions of each UReal operation (the others are values or, for
 :func:`u_scale`'s third, a crisp factor)."""
 

@@ -825,8 +825,10 @@ class _VarianceForm:
         target = self.glb.get(name)
         if name in _HOISTABLE_CALLS and target is getattr(arith, name):
             return "op", name
-        if target is not None and hasattr(target, "py_func") and not any(
-            target is getattr(arith, n) for n in _HOISTABLE_CALLS
+        if (
+            target is not None
+            and hasattr(target, "py_func")
+            and not any(target is getattr(arith, n) for n in _HOISTABLE_CALLS)
         ):
             return "helper", target
         return None

@@ -18,7 +18,7 @@ them as first-class function arguments, so each kernel is compiled once for ever
 Evaluated with all σ's zero, ``derivative_ureal`` must return ``derivative`` (tests check it per
 plant): the two are one model written twice, the second time with the paper's rules.
 
-Fast on the paper-semantics kernel (optional; any plant runs, the numbers are the same either
+Fast on the paper-semantics kernel (optional; any plant runs, with the same decisions either
 way). When both functions are module-level functions of an importable module, the paper codes run
 a kernel generated for the plant (:func:`twinbench.engines.model_loop.specialised_kernel`), which
 rewrites each function's Python source for the lanes of a block of runs
@@ -33,6 +33,23 @@ parameter subscripts, float constants and earlier such names — so write those 
 tanks' ``1/A`` and ``k = a S_n`` are (:mod:`twinbench.system.tanks`). Calls of functions numba
 compiles separately, as the builtin ``max``, keep a loop over runs scalar: ``0.0 if 0.0 > h else
 h`` is ``max(h, 0.0)`` as Python and numba evaluate it (``tanks._pos``).
+
+The generated kernel also carries the twin's σ's as **variances** inside ``derivative_ureal``
+(:func:`twinbench.engines.model_loop.variance_form`): each UReal operation becomes its variance
+twin (:func:`twinbench.core.arith.v_add` ...: the square of its σ rule, the same first-order
+propagation with the same independence assumption and the same quirks), so only the values'
+square roots (√h of :func:`~twinbench.core.arith.u_sqrt`) and one per state in the Euler step
+(σ_new = √(σ² + h²σ_f²) + numerical error) remain: 7 of the three-tank's 30 per twin step. It rounds
+σ² once per step where the reference (the cfunc kernel, the per-tick numpy loop) rounds σ per
+operation, so the fast path agrees with it to ~1e-15 relative in the σ's (and MDTS's fused
+values), not bit for bit; the values of UADT's twin and every decision (commands, syncs, alarms)
+are the same. It applies when every σ (the second result of a UReal operation, ``xs[i]``,
+``ts[i]``) is used only as a σ operand of a UReal operation, as an argument of a compiled helper
+that follows the same rules (the tanks' ``_u_pipe``), in a plain rename, or stored by
+``os[i] = s`` / ``om[i], os[i] = u_op(...)``; otherwise (``2.0 * s``, a σ in a value position or
+passed to another function) the kernel keeps the σ form, bit for bit the reference's numbers.
+This is the paper ("UReal") semantics throughout; the ``linear`` semantics (UADT-L, MDTS-L) are
+a different propagation and untouched by it.
 
 The controller is the paper's bang-bang rule (:func:`twinbench.core.arith.switch`) on the measured
 state x_m with the band [lower, upper]: its state "raising" turns on at x_m ≤ lower (classical) or
