@@ -337,6 +337,12 @@ def _sigma_twice(d: float, s: float) -> tuple[float, float]:
     return d, 2.0 * s
 
 
+def _pair(x: float) -> tuple[float, float]:
+    from twinbench.core import arith
+
+    return arith.u_add(x, 0.01, x, 0.01)
+
+
 def test_variance_form_refuses_a_sigma_it_cannot_follow() -> None:
     """A σ used other than as a σ operand, in a rename or stored to ``os`` gives None: the kernel
     keeps the σ form (tested bit for bit in the generated-module test)."""
@@ -346,8 +352,8 @@ def test_variance_form_refuses_a_sigma_it_cannot_follow() -> None:
 
     from twinbench.core.arith import u_add, u_mul, u_scale
 
-    helper = njit(_sigma_twice)
-    glb = {"u_add": u_add, "u_mul": u_mul, "u_scale": u_scale, "helper": helper, "math": math}
+    helper, pair = njit(_sigma_twice), njit(_pair)
+    glb = {"u_add": u_add, "u_mul": u_mul, "u_scale": u_scale, "helper": helper, "pair": pair, "math": math}
 
     def fn(body: str):  # type: ignore[no-untyped-def]
         src = "def fu(xm, xs, c, tm, ts, om, os):\n" + "".join(f"    {line.strip()}\n" for line in body.split(";"))
@@ -371,6 +377,7 @@ def test_variance_form_refuses_a_sigma_it_cannot_follow() -> None:
         "a σ name reused for a value": "x, s = u_add(xm[0], xs[0], tm[0], ts[0]); s = x; om[0] = x; os[0] = 0.0",
         "control flow on a σ": "x, s = u_add(xm[0], xs[0], tm[0], ts[0]); om[0] = x if s > 0.0 else 0.0; os[0] = s",
         "a value stored to os": "om[0] = xm[0]; os[0] = xm[0]",
+        "a helper's σ read as a value": "om[0] = pair(xm[0])[1]; os[0] = ts[0]",
     }
     for why, body in refused.items():
         assert ml.variance_form(fn(body)) is None, why

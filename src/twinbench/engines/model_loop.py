@@ -762,19 +762,34 @@ def _function_tree(py: object) -> ast.FunctionDef | None:
 
 
 def _sigma_free(disp: object, depth: int) -> bool:
-    """Whether the compiled helper ``disp`` is a plain value function: its source calls no UReal
-    operation and only σ-free helpers (``_sign``, ``_pos`` of the tanks); False if unknown."""
+    """Whether the compiled helper ``disp`` is a plain value function (``_sign``, ``_pos`` of the
+    tanks): it calls only ``abs``/``min``/``max``/``float``, ``math.*``/``np.*`` and σ-free helpers;
+    False if unknown."""
+    import builtins
+    import math
+
     py = getattr(disp, "py_func", None)
     fdef = _function_tree(py)
     if fdef is None or depth >= _HELPER_DEPTH:
         return False
-    for n in ast.walk(fdef):
-        if isinstance(n, ast.Call) and isinstance(n.func, ast.Name):
-            target = py.__globals__.get(n.func.id)  # type: ignore[union-attr]
-            if any(target is getattr(arith, u) for u in _HOISTABLE_CALLS):
+    glb = py.__globals__  # type: ignore[union-attr]
+    for n in (n for st in fdef.body for n in ast.walk(st)):  # the body: not the decorator's call
+        if not isinstance(n, ast.Call):
+            continue
+        fn = n.func
+        if isinstance(fn, ast.Attribute) and isinstance(fn.value, ast.Name):
+            if glb.get(fn.value.id) not in (math, np):
                 return False
-            if hasattr(target, "py_func") and not _sigma_free(target, depth + 1):
+        elif isinstance(fn, ast.Name):
+            target = glb.get(fn.id, getattr(builtins, fn.id, None))
+            if target in (abs, min, max, float):
+                continue
+            if any(target is getattr(arith, u) for u in _HOISTABLE_CALLS):  # a UReal operation
                 return False
+            if not (hasattr(target, "py_func") and _sigma_free(target, depth + 1)):
+                return False
+        else:
+            return False
     return True
 
 
