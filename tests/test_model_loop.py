@@ -180,8 +180,11 @@ def test_specialised_kernel_makes_the_cfunc_kernels_decisions_and_sigmas_to_roun
     means within 1e-12 relative (observed: a few 1e-16 on the tanks)."""
     from twinbench.detectors import base as detectors
 
+    import sys
+
     sc = _short(make, dur, fault=fault, fault_start_s=dur / 2)
-    assert ml.specialised_kernel(sc.model) is not None
+    kernel = ml.specialised_kernel(sc.model)
+    assert kernel is not None and sys.modules[kernel.__module__]._twin_euler is ml._twin_euler_variance
     a = approach(code_name)
     det = detectors.detector("nis") if a.uses_twin else None
     runs = np.arange(19)  # a full block of 16 lanes, a part block padded to 4 lanes (one share)

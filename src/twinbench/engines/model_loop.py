@@ -397,7 +397,9 @@ def _paper_block(  # type: ignore[no-untyped-def]
     part block steps its runs padded to whole AVX2 vectors with copies of run r0 (results
     discarded). With a generated module's lane functions and constant sizes (:func:`_dims`), the
     loops over lanes vectorise (packed square roots and divisions) and :func:`_pre` /
-    :func:`_pre_ureal` evaluate the parameter-only work once per run and parameter change.
+    :func:`_pre_ureal` evaluate the parameter-only work once per run and parameter change; with a
+    variance-form twin (:func:`variance_form`) ``ds`` holds σ_f² and :func:`_twin_euler` is bound to
+    :func:`_twin_euler_variance`: the same decisions and UADT means, the σ's to ~1e-15 relative.
     """
     nx, nth, ni, niu = _dims(x0.shape[1], truth.theta.shape[1])
     nq = truth.change_steps.shape[0]
@@ -1278,7 +1280,10 @@ derivative_ureal, kernel); holding the functions keeps their ids from being reus
 
 def specialised_kernel(m: PlantModel) -> object | None:
     """The paper loop compiled for this plant's own right-hand sides, or None (then
-    :func:`_paper_kernel` calls them through their cfunc pointers: same numbers, slower).
+    :func:`_paper_kernel` calls them through their cfunc pointers, σ operation by operation:
+    the same decisions, slower). Its twin carries the σ's as variances where :func:`variance_form`
+    takes the UReal right-hand side (σ's within ~1e-15 of the cfunc kernel's), else the σ form
+    (bit for bit).
 
     Both right-hand sides must be module-level cfuncs of an importable module (as
     :func:`twinbench.system.model.derivative` makes them). A small module naming them is written
@@ -1454,7 +1459,9 @@ def run_model(
     A paper code runs in the compiled :func:`_paper_kernel`; ``stepwise=True`` runs it through the
     per-tick Python loop instead (:func:`_advance_paper` between ticks, plug-in detectors allowed):
     the same numbers, tested. ``specialised=False`` keeps the compiled loop on the plant's cfunc
-    pointers (:func:`_paper_kernel`) instead of :func:`specialised_kernel`: bit for bit the same.
+    pointers (:func:`_paper_kernel`) instead of :func:`specialised_kernel`: the same decisions and
+    UADT means, the twin's σ's (and MDTS's fused values) to ~1e-15 relative where the generated
+    kernel carries them as variances (:func:`variance_form`), else bit for bit.
     A built-in per-tick estimator (EKF, UKF, UADT-L, MDTS-L, VKF, IKF, PKF) with a built-in
     detector runs in the plant's compiled tick loop (:func:`twinbench.engines.tick_loop.run_compiled`);
     ``stepwise=True``, and every case that loop does not cover, runs the per-tick numpy loop.
