@@ -177,10 +177,10 @@ def test_specialised_kernel_makes_the_cfunc_kernels_decisions_and_sigmas_to_roun
     fault's parameter change, the twin's σ's carried as variances) against the cfunc kernel (σ
     operation by operation): the same decisions (commands, syncs, alarms, between-tick readings
     used), the same truth and readings, UADT's twin means bit for bit, σ's and MDTS's fused
-    means within 1e-12 relative (observed: a few 1e-16 on the tanks)."""
-    from twinbench.detectors import base as detectors
-
+    means within 1e-12 relative (observed: at most 3e-15, most σ's bit for bit)."""
     import sys
+
+    from twinbench.detectors import base as detectors
 
     sc = _short(make, dur, fault=fault, fault_start_s=dur / 2)
     kernel = ml.specialised_kernel(sc.model)
