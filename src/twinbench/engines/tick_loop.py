@@ -298,11 +298,16 @@ def _sigma_points(x, p, lam, chol, pts):  # type: ignore[no-untyped-def]
 
 
 @njit(error_model="numpy")
-def _tick(f, r, k, xm, xe, pe, fl, st, est, loop, tick_u, det, out, w):  # type: ignore[no-untyped-def]
-    """Steps 2-5 of run ``r`` at tick ``k``: its true measured state ``xm``, estimator state ``xe``, ``pe``,
-    loop state ``fl`` (command, last reading, CUSUM g⁺, g⁻) and ``st`` (raising, alarmed, count,
-    estimator ticks), all updated in place (``w``: scratch arrays)."""
-    (xp, pp, fj, gj, tmp, tmp2, ikh, kg, xs, ths, ds, jinv, eps, phi, chol, pts, th, dzs) = w
+def _ticks(f, r0, nb, k, xt, xb, pb, fl, st, est, loop, tick_u, det, out, w):  # type: ignore[no-untyped-def]
+    """Steps 2-5 of the block's runs r0 .. r0 + nb − 1 at tick ``k``, one run after the other: run b's
+    true measured state ``xt[measured, b]``, estimator state ``xb[b]``, ``pb[b]``, loop state
+    ``fl[b]`` (command, last reading, CUSUM g⁺, g⁻) and ``st[b]`` (raising, alarmed, count,
+    estimator ticks), all updated in place (``w``: scratch arrays). One call per block and tick,
+    not per run: the ~40 reference-counted arrays that cross a call (the NamedTuples' members,
+    ``w``) are paid once for the block's runs; the block's arrays are indexed by run, and each
+    run's mean and covariance copied (exactly) into the scratch ``xe``, ``pe`` and back, so no
+    per-run view is made."""
+    (xp, pp, fj, gj, tmp, tmp2, ikh, kg, xs, ths, ds, jinv, eps, phi, chol, pts, th, dzs, xe, pe) = w
     nx = xp.shape[0]
     nz = est.mean0.shape[0]
     meas = loop.measured
@@ -311,181 +316,196 @@ def _tick(f, r, k, xm, xe, pe, fl, st, est, loop, tick_u, det, out, w):  # type:
     na = est.active.shape[0]
     n_sub = est.substeps
     hs = est.hs
-    cmd, last, gp, gn = fl[0], fl[1], fl[2], fl[3]
-    raising, alarmed, count, tick_no = st[0] != 0, st[1] != 0, st[2], st[3]
-    theta, active, wm, wc = est.theta, est.active, est.wm, est.wc  # one reference each (no refcount per use)
-    for j in range(nth):
-        th[j] = theta[j]
-    # 2. the sensor
-    raw, _err = sensor_read(xm, tick_u[r, k], loop.half_width, loop.quant)
-    y, last = sensor_fault(raw, k * spt, loop.bias_step, loop.bias_c, loop.stuck_step, last)
-    # 3. the estimator
-    predict = k > 0
-    if est.kind == LINEAR:
-        if predict:
-            for a in range(na):
-                th[active[a]] = xe[nx + a]
-            _jacobians(f, xe, cmd, th, active, n_sub, hs, xs, ths, ds, jinv, eps, phi, fj, gj)
-            for i in range(nz):  # J = [[F, G], [0, I]]
-                for j in range(nz):
-                    if i < nx:
-                        tmp2[i, j] = fj[i, j] if j < nx else gj[i, j - nx]
-                    else:
-                        tmp2[i, j] = 1.0 if i == j else 0.0
-            _mm(tmp2, pe, tmp, False)
-            _mm(tmp, tmp2, pe, True)
-            for j in range(nx):
-                xe[j] = phi[j]
-        prior_x = xe[meas]
-        var_d = pe[meas, meas]
-        prior_s = np.sqrt(var_d)
-        innov = var_d + est.r
-        if est.mitigate:
-            fx, fv, wgt = fuse_weighted(prior_x, var_d, y, est.r)  # (R1)
-            synced = prior_s > est.limit
-            if synced:  # (R2)
-                scale = 1.0 - wgt
-                xe[meas] = fx
-                for j in range(nz):
-                    pe[meas, j] *= scale
-                for j in range(nz):
-                    pe[j, meas] *= scale
-                pe[meas, meas] += wgt**2 * est.r
-            px, ps = fx, np.sqrt(fv)
-        else:
-            synced = False
-            px, ps = prior_x, prior_s
-    elif est.kind == EKF:
-        for j in range(nx):
-            xp[j] = xe[j]
-            for i in range(nx):
-                pp[j, i] = pe[j, i]
-        if predict:
-            _jacobians(f, xe, cmd, th, active, n_sub, hs, xs, ths, ds, jinv, eps, xp, fj, gj)
-            _mm(fj, pe, tmp, False)
-            _mm(tmp, fj, pp, True)
-            _add_q(gj, est.var_a, est.has_q, est.q_model, pp)
-        # the Joseph-form update
-        s = pp[meas, meas] + est.r
-        for j in range(nx):
-            kg[j] = pp[j, meas] / s
-        nu = y - xp[meas]
-        for j in range(nx):
-            for i in range(nx):
-                ikh[j, i] = (1.0 if i == j else 0.0) - (kg[j] if i == meas else 0.0)
-        _mm(ikh, pp, tmp, False)
-        _mm(tmp, ikh, tmp2, True)
-        for j in range(nx):
-            for i in range(nx):
-                tmp2[j, i] = tmp2[j, i] + est.r * kg[j] * kg[i]
-        prior_x = xp[meas]
-        prior_s = np.sqrt(pp[meas, meas])
-        innov = s
-        if est.trigger == VKF:
-            synced = pp[meas, meas] >= est.threshold
-        elif est.trigger == IKF:
-            synced = abs(y - xp[meas]) >= est.threshold
-        elif est.trigger == PKF:
-            synced = (tick_no + 1) % est.period == 0
-        else:
-            synced = True
-        tick_no += 1
-        if synced:
-            for j in range(nx):
-                xe[j] = xp[j] + kg[j] * nu
-                for i in range(nx):
-                    pe[j, i] = tmp2[j, i]
-        else:
-            for j in range(nx):
-                xe[j] = xp[j]
-                for i in range(nx):
-                    pe[j, i] = pp[j, i]
-        px, ps = xe[meas], np.sqrt(pe[meas, meas])
-    else:  # UKF
-        npts = 2 * nx + 1
-        if predict:
-            _sigma_points(xe, pe, est.lam, chol, pts)
-            for s in range(npts):  # the points run-last (_map_rows)
+    # one reference each (no refcount per use)
+    theta, active, wm, wc, var_a, q_model = est.theta, est.active, est.wm, est.wc, est.var_a, est.q_model
+    o_alarm, o_true, o_perc, o_sigma = out.alarm_tick, out.true_x, out.perceived, out.sigma
+    o_read, o_model, o_msig, o_fused = out.reading, out.model, out.model_sigma, out.fused
+    o_innov, o_cmd, o_syncs = out.innovation_var, out.command, out.syncs
+    for b in range(nb):
+        r = r0 + b
+        xm = xt[meas, b]
+        for i in range(nz):
+            xe[i] = xb[b, i]
+            for j in range(nz):
+                pe[i, j] = pb[b, i, j]
+        cmd, last, gp, gn = fl[b, 0], fl[b, 1], fl[b, 2], fl[b, 3]
+        raising, alarmed, count, tick_no = st[b, 0] != 0, st[b, 1] != 0, st[b, 2], st[b, 3]
+        for j in range(nth):
+            th[j] = theta[j]
+        # 2. the sensor
+        raw, _err = sensor_read(xm, tick_u[r, k], loop.half_width, loop.quant)
+        y, last = sensor_fault(raw, k * spt, loop.bias_step, loop.bias_c, loop.stuck_step, last)
+        # 3. the estimator
+        predict = k > 0
+        if est.kind == LINEAR:
+            if predict:
+                for a in range(na):
+                    th[active[a]] = xe[nx + a]
+                _jacobians(f, xe, cmd, th, active, n_sub, hs, xs, ths, ds, jinv, eps, phi, fj, gj)
+                for i in range(nz):  # J = [[F, G], [0, I]]
+                    for j in range(nz):
+                        if i < nx:
+                            tmp2[i, j] = fj[i, j] if j < nx else gj[i, j - nx]
+                        else:
+                            tmp2[i, j] = 1.0 if i == j else 0.0
+                _mm(tmp2, pe, tmp, False)
+                _mm(tmp, tmp2, pe, True)
                 for j in range(nx):
-                    xs[j, s] = pts[s, j]
-                for j in range(nth):
-                    ths[j, s] = th[j]
-            _map_rows(f, xs, cmd, ths, ds, jinv, npts, n_sub, hs)
-            for s in range(npts):
-                for j in range(nx):
-                    pts[s, j] = xs[j, s]
-            for j in range(nx):
-                xp[j] = _wsum(wm, pts, j)
-            for s in range(npts):
-                for j in range(nx):
-                    pts[s, j] = pts[s, j] - xp[j]
-            for i in range(nx):
-                for j in range(nx):
-                    acc = 0.0
-                    for s in range(npts):
-                        acc += wc[s] * pts[s, i] * pts[s, j]
-                    pp[i, j] = acc
-            _jacobians(f, xp, cmd, th, active, n_sub, hs, xs, ths, ds, jinv, eps, phi, fj, gj)
-            _add_q(gj, est.var_a, est.has_q, est.q_model, pp)
-        else:
+                    xe[j] = phi[j]
+            prior_x = xe[meas]
+            var_d = pe[meas, meas]
+            prior_s = np.sqrt(var_d)
+            innov = var_d + est.r
+            if est.mitigate:
+                fx, fv, wgt = fuse_weighted(prior_x, var_d, y, est.r)  # (R1)
+                synced = prior_s > est.limit
+                if synced:  # (R2)
+                    scale = 1.0 - wgt
+                    xe[meas] = fx
+                    for j in range(nz):
+                        pe[meas, j] *= scale
+                    for j in range(nz):
+                        pe[j, meas] *= scale
+                    pe[meas, meas] += wgt**2 * est.r
+                px, ps = fx, np.sqrt(fv)
+            else:
+                synced = False
+                px, ps = prior_x, prior_s
+        elif est.kind == EKF:
             for j in range(nx):
                 xp[j] = xe[j]
                 for i in range(nx):
                     pp[j, i] = pe[j, i]
-        _sigma_points(xp, pp, est.lam, chol, pts)  # redrawn from the prior before the update
-        for t in range(npts):
-            dzs[t] = pts[t, meas]
-        zp = _gemv(dzs, wm, True)
-        for t in range(npts):
-            dzs[t] = (pts[t, meas] - zp) ** 2
-        s = _gemv(dzs, wc, True) + est.r
-        for j in range(nx):
-            acc = 0.0
+            if predict:
+                _jacobians(f, xe, cmd, th, active, n_sub, hs, xs, ths, ds, jinv, eps, xp, fj, gj)
+                _mm(fj, pe, tmp, False)
+                _mm(tmp, fj, pp, True)
+                _add_q(gj, var_a, est.has_q, q_model, pp)
+            # the Joseph-form update
+            s = pp[meas, meas] + est.r
+            for j in range(nx):
+                kg[j] = pp[j, meas] / s
+            nu = y - xp[meas]
+            for j in range(nx):
+                for i in range(nx):
+                    ikh[j, i] = (1.0 if i == j else 0.0) - (kg[j] if i == meas else 0.0)
+            _mm(ikh, pp, tmp, False)
+            _mm(tmp, ikh, tmp2, True)
+            for j in range(nx):
+                for i in range(nx):
+                    tmp2[j, i] = tmp2[j, i] + est.r * kg[j] * kg[i]
+            prior_x = xp[meas]
+            prior_s = np.sqrt(pp[meas, meas])
+            innov = s
+            if est.trigger == VKF:
+                synced = pp[meas, meas] >= est.threshold
+            elif est.trigger == IKF:
+                synced = abs(y - xp[meas]) >= est.threshold
+            elif est.trigger == PKF:
+                synced = (tick_no + 1) % est.period == 0
+            else:
+                synced = True
+            tick_no += 1
+            if synced:
+                for j in range(nx):
+                    xe[j] = xp[j] + kg[j] * nu
+                    for i in range(nx):
+                        pe[j, i] = tmp2[j, i]
+            else:
+                for j in range(nx):
+                    xe[j] = xp[j]
+                    for i in range(nx):
+                        pe[j, i] = pp[j, i]
+            px, ps = xe[meas], np.sqrt(pe[meas, meas])
+        else:  # UKF
+            npts = 2 * nx + 1
+            if predict:
+                _sigma_points(xe, pe, est.lam, chol, pts)
+                for s in range(npts):  # the points run-last (_map_rows)
+                    for j in range(nx):
+                        xs[j, s] = pts[s, j]
+                    for j in range(nth):
+                        ths[j, s] = th[j]
+                _map_rows(f, xs, cmd, ths, ds, jinv, npts, n_sub, hs)
+                for s in range(npts):
+                    for j in range(nx):
+                        pts[s, j] = xs[j, s]
+                for j in range(nx):
+                    xp[j] = _wsum(wm, pts, j)
+                for s in range(npts):
+                    for j in range(nx):
+                        pts[s, j] = pts[s, j] - xp[j]
+                for i in range(nx):
+                    for j in range(nx):
+                        acc = 0.0
+                        for s in range(npts):
+                            acc += wc[s] * pts[s, i] * pts[s, j]
+                        pp[i, j] = acc
+                _jacobians(f, xp, cmd, th, active, n_sub, hs, xs, ths, ds, jinv, eps, phi, fj, gj)
+                _add_q(gj, var_a, est.has_q, q_model, pp)
+            else:
+                for j in range(nx):
+                    xp[j] = xe[j]
+                    for i in range(nx):
+                        pp[j, i] = pe[j, i]
+            _sigma_points(xp, pp, est.lam, chol, pts)  # redrawn from the prior before the update
             for t in range(npts):
-                acc += wc[t] * (pts[t, j] - xp[j]) * (pts[t, meas] - zp)
-            kg[j] = acc / s
-        nu = y - zp
-        for j in range(nx):
-            xe[j] = xp[j] + kg[j] * nu
-            for i in range(nx):
-                pe[j, i] = pp[j, i] - s * kg[j] * kg[i]
-        prior_x, prior_s, innov = zp, np.sqrt(pp[meas, meas]), s
-        synced = True
-        px, ps = xe[meas], np.sqrt(pe[meas, meas])
-    # 4. the detector (latching)
-    if not alarmed:
-        a_now, count, gp, gn = detector_tick(
-            det.kind,
-            det.p1,
-            det.p2,
-            det.n_consecutive,
-            prior_x,
-            prior_s,
-            y,
-            loop.sigma_reading,
-            innov,
-            count,
-            gp,
-            gn,
-        )
-        if a_now:
-            alarmed = True
-            out.alarm_tick[r] = k
-    # 5. the controller
-    raising = False if alarmed else switch(raising, px, ps, loop.lower, loop.upper, loop.aware, loop.confidence)
-    cmd = 1.0 if (raising == loop.command_raises) else 0.0
-    out.true_x[r, k] = xm
-    out.perceived[r, k] = px
-    out.sigma[r, k] = ps
-    out.reading[r, k] = y
-    out.model[r, k] = prior_x
-    out.model_sigma[r, k] = prior_s
-    out.fused[r, k] = ps if synced else np.nan
-    out.innovation_var[r, k] = innov
-    out.command[r, k] = 1 if raising else 0
-    out.syncs[r, k] = 1 if synced else 0
-    fl[0], fl[1], fl[2], fl[3] = cmd, last, gp, gn
-    st[0], st[1], st[2], st[3] = 1 if raising else 0, 1 if alarmed else 0, count, tick_no
+                dzs[t] = pts[t, meas]
+            zp = _gemv(dzs, wm, True)
+            for t in range(npts):
+                dzs[t] = (pts[t, meas] - zp) ** 2
+            s = _gemv(dzs, wc, True) + est.r
+            for j in range(nx):
+                acc = 0.0
+                for t in range(npts):
+                    acc += wc[t] * (pts[t, j] - xp[j]) * (pts[t, meas] - zp)
+                kg[j] = acc / s
+            nu = y - zp
+            for j in range(nx):
+                xe[j] = xp[j] + kg[j] * nu
+                for i in range(nx):
+                    pe[j, i] = pp[j, i] - s * kg[j] * kg[i]
+            prior_x, prior_s, innov = zp, np.sqrt(pp[meas, meas]), s
+            synced = True
+            px, ps = xe[meas], np.sqrt(pe[meas, meas])
+        # 4. the detector (latching)
+        if not alarmed:
+            a_now, count, gp, gn = detector_tick(
+                det.kind,
+                det.p1,
+                det.p2,
+                det.n_consecutive,
+                prior_x,
+                prior_s,
+                y,
+                loop.sigma_reading,
+                innov,
+                count,
+                gp,
+                gn,
+            )
+            if a_now:
+                alarmed = True
+                o_alarm[r] = k
+        # 5. the controller
+        raising = False if alarmed else switch(raising, px, ps, loop.lower, loop.upper, loop.aware, loop.confidence)
+        cmd = 1.0 if (raising == loop.command_raises) else 0.0
+        o_true[r, k] = xm
+        o_perc[r, k] = px
+        o_sigma[r, k] = ps
+        o_read[r, k] = y
+        o_model[r, k] = prior_x
+        o_msig[r, k] = prior_s
+        o_fused[r, k] = ps if synced else np.nan
+        o_innov[r, k] = innov
+        o_cmd[r, k] = 1 if raising else 0
+        o_syncs[r, k] = 1 if synced else 0
+        for i in range(nz):
+            xb[b, i] = xe[i]
+            for j in range(nz):
+                pb[b, i, j] = pe[i, j]
+        fl[b, 0], fl[b, 1], fl[b, 2], fl[b, 3] = cmd, last, gp, gn
+        st[b, 0], st[b, 1], st[b, 2], st[b, 3] = 1 if raising else 0, 1 if alarmed else 0, count, tick_no
 
 
 @njit(inline="always", error_model="numpy")
@@ -500,7 +520,8 @@ def _block(f, r0, r1, x0, est, loop, truth, tick_u, det, out):  # type: ignore[n
     """Runs r0 .. r1 − 1, tick by tick: the true plants of the block stepped together as the lanes
     of one (rows, :data:`BLOCK`) array, run-last (each run's operations in the order of
     ``advance_truth_rows``; a part block pads its lanes to whole AVX2 vectors with copies of run r0,
-    results discarded, as ``model_loop._paper_block``), then each run's :func:`_tick`."""
+    results discarded, as ``model_loop._paper_block``), then the block's estimators, detectors and
+    controllers in one :func:`_ticks`."""
     nb = r1 - r0
     nx, nth_t, ni = _dims(x0.shape[1], truth.theta.shape[1])
     nz = est.mean0.shape[0]
@@ -526,6 +547,8 @@ def _block(f, r0, r1, x0, est, loop, truth, tick_u, det, out):  # type: ignore[n
         np.empty((2 * nx + 1, nx)),
         np.empty(nth),
         np.empty(2 * nx + 1),
+        np.empty(nz),
+        np.empty((nz, nz)),
     )
     # one array holds the block's truth (one base pointer; with the generated module's constant
     # n_x, n_θ every row is at a constant offset, so LLVM proves the lanes independent)
@@ -563,7 +586,6 @@ def _block(f, r0, r1, x0, est, loop, truth, tick_u, det, out):  # type: ignore[n
         _lane_pre(f, tht, inv, j)
     spt, h = loop.steps_per_tick, loop.h
     nq = truth.change_steps.shape[0]
-    meas = loop.measured
     q = 0
     for k in range(loop.n_ticks):
         # 1. the true plants
@@ -582,12 +604,12 @@ def _block(f, r0, r1, x0, est, loop, truth, tick_u, det, out):  # type: ignore[n
             for i in range(nx):
                 for j in range(nl):
                     xt[i, j] = xt[i, j] + h * dt[i, j]
+        _ticks(f, r0, nb, k, xt, xe, pe, fl, st, est, loop, tick_u, det, out, w)
         for j in range(nb):
-            _tick(f, r0 + j, k, xt[meas, j], xe[j], pe[j], fl[j], st[j], est, loop, tick_u, det, out, w)
             cmd[j] = fl[j, 0]
 
 
-_REBOUND = ("_map_rows", "_jacobians", "_tick", "_block")
+_REBOUND = ("_map_rows", "_jacobians", "_ticks", "_block")
 """The functions that reach :func:`_rhs`: rebound in a generated module to call its plant directly."""
 
 
