@@ -31,6 +31,11 @@ SWEEPS = {
     "sweep_sensor_sigma": ("sensor.half_width_c", ["0.25", "0.5", "1", "2"]),
 }
 WITH_DETECTORS = {"paper_failure", "sweep_fault_size", "water_tank_leak", "three_tank_leak"}
+SHORTENED = {"tradeoff_front": ("duration_s = 2500.0", "duration_s = 600.0")}
+"""Files run at a shorter duration here (their own file is still loaded, configs counted from it,
+by test_runs_csv_has_every_config_and_run): tradeoff_front's 48 grid points x 5 approaches at
+2500 s took 27 s of the suite; what these tests check of its folder (files, headers, a switch row,
+one row per config and run, the points) does not depend on the length, and 600 s keep switches."""
 
 SMALL = """\
 name = "small"
@@ -72,7 +77,14 @@ def bench_runs(tmp_path_factory, one_numba_thread):
     out = {}
     for f in FILES:
         folder = base / f.stem
-        code, text = main_quiet(["run", str(f), "--runs", "2", "--out", str(folder), "--quiet"])
+        path = f
+        if f.stem in SHORTENED:  # a copy that differs only in duration_s (asserted)
+            text = f.read_text(encoding="utf-8")
+            old, new = SHORTENED[f.stem]
+            assert text.count(old) == 1
+            path = base / f.name
+            path.write_text(text.replace(old, new), encoding="utf-8")
+        code, text = main_quiet(["run", str(path), "--runs", "2", "--out", str(folder), "--quiet"])
         out[f.stem] = (code, text, folder)
     return out
 
