@@ -46,6 +46,13 @@ def _inputs(name: str, n_runs: int, fault: bool) -> tuple[object, ...]:
     return seen[-1]
 
 
+def _writable(spec: tuple[object, ...]) -> tuple[object, ...]:
+    """A copy of a kernel argument record with every array a fresh writable copy: the reference
+    kernel then compiles once, not a second time for the one-run inputs (harness.run_paper's
+    ``ascontiguousarray(broadcast_to(...))`` of a single run is the read-only view itself)."""
+    return type(spec)(*(np.array(a) if isinstance(a, np.ndarray) else a for a in spec))
+
+
 def _fresh(out: lockstep.LockstepOut) -> lockstep.LockstepOut:
     return lockstep.LockstepOut(*(np.full_like(a, 7) for a in out))
 
@@ -56,7 +63,7 @@ def test_run_lockstep_equals_the_reference_kernel_whatever_the_split(name: str, 
     plant, twin, loop, sens, det, out = _inputs(name, n_runs, fault=name == "MDTS")
     ref = _fresh(out)
     ref.resets[:] = 0
-    lockstep.run_lockstep_reference(plant, twin, loop, sens, det, ref)
+    lockstep.run_lockstep_reference(*(_writable(a) for a in (plant, twin, loop, sens, det)), ref)  # type: ignore[arg-type]
     if name == "MDTS":  # the case exercises resets, the parameter changes and latching alarms
         assert ref.resets.sum() > 0 and (ref.alarm_tick >= 0).any()
     for threads in (1, 2, 3):
