@@ -303,18 +303,33 @@ def test_sweep_n_sensors_must_be_whole(tmp_path):
 # through the command line: exit 2, one line, no traceback, nothing written
 
 
-@pytest.mark.parametrize("case", ["fault-missing-key", "invalid-toml", "missing"])
-def test_bad_file_via_cli(tmp_path, case):
-    path = tmp_path / "absent.toml" if case == "missing" else bad_file(tmp_path, case)
+CLI_CASES = ("fault-missing-key", "invalid-toml", "missing")
+
+
+@pytest.fixture(scope="module")
+def cli_runs(tmp_path_factory):  # type: ignore[no-untyped-def]
+    """case -> (folder, path, CompletedProcess) of ``twinbench run FILE`` for every CLI_CASES
+    case, started at once (interpreter start-up dominates, as test_cli's bad_runs), then collected."""
+    procs = {}
+    for case in CLI_CASES:
+        tmp_path = tmp_path_factory.mktemp(case)
+        path = tmp_path / "absent.toml" if case == "missing" else bad_file(tmp_path, case)
+        args = [sys.executable, "-m", "twinbench", "run", str(path), "--out", str(tmp_path / "out"), "--quiet"]
+        p = subprocess.Popen(
+            args, cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE, stdin=subprocess.DEVNULL, text=True
+        )
+        procs[case] = (tmp_path, path, p, args)
+    done = {}
+    for case, (tmp_path, path, p, args) in procs.items():
+        out, err = p.communicate(timeout=120)
+        done[case] = (tmp_path, path, subprocess.CompletedProcess(args, p.returncode, out, err))
+    return done
+
+
+@pytest.mark.parametrize("case", CLI_CASES)
+def test_bad_file_via_cli(cli_runs, case):  # type: ignore[no-untyped-def]
+    tmp_path, path, proc = cli_runs[case]
     out = tmp_path / "out"
-    proc = subprocess.run(
-        [sys.executable, "-m", "twinbench", "run", str(path), "--out", str(out), "--quiet"],
-        cwd=tmp_path,
-        capture_output=True,
-        text=True,
-        timeout=120,
-        stdin=subprocess.DEVNULL,
-    )
     assert proc.returncode == 2, proc.stderr
     assert "Traceback" not in proc.stderr
     lines = proc.stderr.strip().splitlines()

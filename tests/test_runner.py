@@ -31,11 +31,16 @@ SWEEPS = {
     "sweep_sensor_sigma": ("sensor.half_width_c", ["0.25", "0.5", "1", "2"]),
 }
 WITH_DETECTORS = {"paper_failure", "sweep_fault_size", "water_tank_leak", "three_tank_leak"}
-SHORTENED = {"tradeoff_front": ("duration_s = 2500.0", "duration_s = 600.0")}
-"""Files run at a shorter duration here (their own file is still loaded, configs counted from it,
-by test_runs_csv_has_every_config_and_run): tradeoff_front's 48 grid points x 5 approaches at
-2500 s took 27 s of the suite; what these tests check of its folder (files, headers, a switch row,
-one row per config and run, the points) does not depend on the length, and 600 s keep switches."""
+SHORTENED = {
+    "tradeoff_front": ("duration_s = 2500.0", "duration_s = 600.0"),
+    "sweep_sensor_sigma": ("duration_s = 2500.0", "duration_s = 600.0"),
+    "sweep_fault_size": ("duration_s = 1500.0", "duration_s = 900.0"),  # the fault at 600 s stays inside
+}
+"""Sweep files run at a shorter duration here (their own file is still loaded, configs counted
+from it, by test_runs_csv_has_every_config_and_run): at full length tradeoff_front's 48 points x 5
+approaches took 27 s of the suite, the other two 11 s; what these tests check of their folders
+(files, headers, switch rows, detections.csv, one row per config and run, the grid as columns,
+the points) does not depend on the length."""
 
 SMALL = """\
 name = "small"
