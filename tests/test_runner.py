@@ -31,6 +31,16 @@ SWEEPS = {
     "sweep_sensor_sigma": ("sensor.half_width_c", ["0.25", "0.5", "1", "2"]),
 }
 WITH_DETECTORS = {"paper_failure", "sweep_fault_size", "water_tank_leak", "three_tank_leak"}
+SHORTENED = {
+    "tradeoff_front": ("duration_s = 2500.0", "duration_s = 600.0"),
+    "sweep_sensor_sigma": ("duration_s = 2500.0", "duration_s = 600.0"),
+    "sweep_fault_size": ("duration_s = 1500.0", "duration_s = 900.0"),  # the fault at 600 s stays inside
+}
+"""Sweep files run at a shorter duration here (their own file is still loaded, configs counted
+from it, by test_runs_csv_has_every_config_and_run): at full length tradeoff_front's 48 points x 5
+approaches took 27 s of the suite, the other two 11 s; what these tests check of their folders
+(files, headers, switch rows, detections.csv, one row per config and run, the grid as columns,
+the points) does not depend on the length."""
 
 SMALL = """\
 name = "small"
@@ -72,7 +82,14 @@ def bench_runs(tmp_path_factory, one_numba_thread):
     out = {}
     for f in FILES:
         folder = base / f.stem
-        code, text = main_quiet(["run", str(f), "--runs", "2", "--out", str(folder), "--quiet"])
+        path = f
+        if f.stem in SHORTENED:  # a copy that differs only in duration_s (asserted)
+            text = f.read_text(encoding="utf-8")
+            old, new = SHORTENED[f.stem]
+            assert text.count(old) == 1
+            path = base / f.name
+            path.write_text(text.replace(old, new), encoding="utf-8")
+        code, text = main_quiet(["run", str(path), "--runs", "2", "--out", str(folder), "--quiet"])
         out[f.stem] = (code, text, folder)
     return out
 
