@@ -130,7 +130,8 @@ def run_paper(
         _tile(p.truth.as_array(), n),
         _tile([p.truth_initial.t_c, p.truth_initial.th_c], n),
         cf.change_steps,
-        np.ascontiguousarray(np.broadcast_to(cf.change_params, (n, *cf.change_params.shape))),
+        # a writable copy for any n (a one-run broadcast is read-only: another type, a second compile)
+        np.array(np.broadcast_to(cf.change_params, (n, *cf.change_params.shape))),
         float(p.t_room_c),
     )
     twin = lockstep.PaperTwin(
@@ -231,7 +232,7 @@ def run_tick(
     spt = scenario.steps_per_tick
     ticks = tick_uniforms(entropy, runs, nt, sensor.n_sensors)
     truth = _tile(p.truth.as_array(), n)
-    change_params = np.ascontiguousarray(np.broadcast_to(cf.change_params, (n, *cf.change_params.shape)))
+    change_params = np.array(np.broadcast_to(cf.change_params, (n, *cf.change_params.shape)))
     det_state = det.init(n)
     room = np.full(n, float(p.t_room_c))
     alarmed = np.zeros(n, dtype=bool)
