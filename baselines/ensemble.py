@@ -411,32 +411,3 @@ class FilterpyEnKF:
 def make_enkf_filterpy(scenario: Scenario, members: int = DEFAULT_MEMBERS) -> FilterpyEnKF:
     """filterpy's EnsembleKalmanFilter (one per run) on the EnKF's model: the reference implementation."""
     return FilterpyEnKF(make_enkf_n(scenario, members))
-
-
-SAMPLING = ("EnKF", "PF")
-"""The approaches whose member / particle count ``[ensemble]`` of an experiment file sets."""
-
-
-@dataclass(frozen=True)
-class EnsembleSettings:
-    """Member and particle counts in one record (experiment files' ``[ensemble]``)."""
-
-    members: int = DEFAULT_MEMBERS
-    """EnKF members."""
-    particles: int = 100
-    """PF particles (the PF's default, :data:`twinbench.baselines.particle.DEFAULT_PARTICLES`)."""
-
-    def __post_init__(self) -> None:
-        check_count("ensemble members", self.members)
-        check_count("ensemble particles", self.particles)
-
-
-def build(name: str, scenario: Scenario, settings: EnsembleSettings) -> object:
-    """The sampling filter ``name`` (EnKF or PF) with the counts of ``settings``."""
-    if name == "EnKF":
-        return make_enkf_n(scenario, settings.members)
-    if name == "PF":
-        from twinbench.baselines.particle import make_pf_n
-
-        return make_pf_n(scenario, settings.particles)
-    raise TwinbenchError(f"{name!r} is not a sampling filter (known: {', '.join(SAMPLING)})")

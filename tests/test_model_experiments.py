@@ -302,3 +302,39 @@ def test_a_plug_in_plant_by_module_factory(tmp_path, cup_plugin):
     bad = write(tmp_path, text.replace('kind = "draught"', 'kind = "leak"'), "bad.toml")
     with pytest.raises(TwinbenchError, match=r"faults\[0\]\.kind.*no fault 'leak'.*draught"):
         experiments.load(bad)
+
+
+def test_mdts_l_on_a_plant_model_takes_the_files_reliability_limit(tmp_path):
+    """``[mdts] reliability_limit_c`` reaches MDTS-L on a plant model (its one home is the run's
+    limit; the estimator built from the model reads the same): a tiny limit resets at every tick,
+    a huge one never, the model's own limit somewhere between."""
+    syncs = {}
+    for limit in (1e-4, 0.012, 1.0):
+        text = (
+            f'name = "t"\nruns = 2\nseed = 3\nduration_s = 20.0\napproaches = ["MDTS-L"]\n'
+            f'[plant]\nmodel = "water-tank"\n[mdts]\nreliability_limit_c = {limit!r}\n'
+        )
+        (e,) = experiments.load(write(tmp_path, text, f"l{limit}.toml"))
+        assert isinstance(e.scenario, experiments.ModelSetup)
+        sc = e.scenario.build()
+        assert e.scenario.model().reliability_limit == sc.reliability_limit == sc.model.reliability_limit == limit
+        est = approach("MDTS-L").make_model_estimator(sc.model)
+        assert est.reliability_limit == limit  # type: ignore[attr-defined]
+        tr = model_loop.run(sc, approach("MDTS-L"), 2, 3)
+        syncs[limit] = int(np.asarray(tr.syncs).sum())
+    ticks = 2 * (model_loop.ModelScenario(sc.model, 20.0, 1.0).n_ticks - 1)
+    assert syncs[1e-4] >= ticks - 2 and syncs[1.0] == 0
+    assert 0 < syncs[0.012] < syncs[1e-4]
+
+
+def test_a_scenario_s_limit_is_its_models_limit():
+    """``dataclasses.replace`` of a scenario's limit (the plants study's trade-off front does it)
+    carries the model's limit along."""
+    import dataclasses
+
+    from twinbench.system import plants
+
+    sc = model_loop.default_scenario(plants.plant_model("three-tank"))
+    half = dataclasses.replace(sc, reliability_limit=sc.reliability_limit / 2)
+    assert half.model.reliability_limit == half.reliability_limit == sc.reliability_limit / 2
+    assert sc.model.reliability_limit == sc.reliability_limit

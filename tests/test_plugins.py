@@ -12,6 +12,7 @@ from __future__ import annotations
 import csv
 import dataclasses
 import importlib
+import re
 import subprocess
 import sys
 import textwrap
@@ -493,3 +494,42 @@ def test_plugin_approach_record() -> None:
     assert dataclasses.replace(a, name="x", origin=registry.BUILT_IN) == rec
     with pytest.raises(TwinbenchError, match="a plug-in Approach needs code=None"):
         approaches._plugin(approaches.APPROACHES["MDTS"], "M2", "entry point M2 = m:x (d 1)")
+
+
+def test_approach_params_reach_a_plugin_factory_and_sweep(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, fresh_registries: None
+) -> None:
+    """``[approach_params.NAME]`` are the plug-in factory's keyword arguments, checked against its
+    signature when the file loads; ``approach_params.NAME.KEY`` sweeps like any key."""
+    from twinbench.core.errors import TwinbenchError
+    from twinbench.experiments import spec
+
+    monkeypatch.syspath_prepend(str(EXAMPLE))
+    est = "custom_estimator.ewma:make_ewma"
+    base = _small_experiment(tmp_path, ["KF", est], ["nis"]).read_text(encoding="utf-8")
+
+    def load(extra: str) -> list[spec.Experiment]:
+        path = tmp_path / "p.toml"
+        path.write_text(base + "\n" + textwrap.dedent(extra), encoding="utf-8")
+        return spec.load(path)
+
+    (e,) = load(f'[approach_params."{est}"]\nalpha = 0.6\n')
+    assert e.approach(est).params == (("alpha", 0.6),)
+    assert e.approach(est).make_estimator(e.scenario).impl.alpha == 0.6  # type: ignore[attr-defined]
+    assert e.approach("KF") is approaches.approach("KF")
+    points = load(f'[sweep]\n"approach_params.{est}.alpha" = [0.2, 0.9]\n')
+    assert [p.approach(est).make_estimator(p.scenario).impl.alpha for p in points] == [0.2, 0.9]  # type: ignore[attr-defined]
+    assert [p.point for p in points] == [
+        ((f"approach_params.{est}.alpha", 0.2),),
+        ((f"approach_params.{est}.alpha", 0.9),),
+    ]
+    for extra, says in (
+        (f'[approach_params."{est}"]\nbeta = 1.0\n', "does not take these parameters"),
+        ("[approach_params.KF]\nalpha = 1.0\n", "built in and takes no factory parameters"),
+        ("[approach_params.UKF]\nalpha = 1.0\n", "UKF is not listed in approaches"),
+        (f'[approach_params."{est}"]\nalpha = 7.0\n', "alpha must be in (0, 1]"),
+    ):
+        with pytest.raises(TwinbenchError, match=re.escape(says)) as info:
+            load(extra)
+        msg = str(info.value)
+        assert "\n" not in msg and ("approach_params" in msg or "approaches[1]" in msg), msg

@@ -75,6 +75,9 @@ class EWMA:
         return np.where(where, np.asarray(reading, dtype=float), state)
 
 
-def make_ewma(scenario: Scenario) -> EWMA:
-    """exponential smoothing of the reading (α = 0.3), σ from the smoother's steady-state noise variance"""
-    return EWMA(alpha=0.3, sigma_reading_c=scenario.sensor.sigma_c)
+def make_ewma(scenario: Scenario, alpha: float = 0.3) -> EWMA:
+    """exponential smoothing of the reading (α = 0.3), σ from the smoother's steady-state noise variance
+
+    ``alpha`` is set from an experiment file by ``[approach_params.EWMA] alpha = 0.5`` (and swept
+    by ``"approach_params.EWMA.alpha" = [...]`` in ``[sweep]``)."""
+    return EWMA(alpha=alpha, sigma_reading_c=scenario.sensor.sigma_c)

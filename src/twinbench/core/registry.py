@@ -100,12 +100,14 @@ def first_doc_line(obj: object, fallback: str) -> str:
     return doc.splitlines()[0].strip() if doc else fallback
 
 
-def call_factory(factory: object, args: tuple[object, ...], what: str) -> object:
-    """``factory(*args)``; a factory that is not callable or raises gives a one-line error."""
+def call_factory(
+    factory: object, args: tuple[object, ...], what: str, params: tuple[tuple[str, object], ...] = ()
+) -> object:
+    """``factory(*args, **dict(params))``; a factory that is not callable or raises gives a one-line error."""
     if not callable(factory):
         raise TwinbenchError(f"{what}: {factory!r} is not callable")
     try:
-        return factory(*args)
+        return factory(*args, **dict(params))
     except TwinbenchError as exc:
         raise TwinbenchError(f"{what}: {exc}") from None
     except Exception as exc:

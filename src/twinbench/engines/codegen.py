@@ -61,3 +61,12 @@ def load_generated(kind: str, text: str, modules: tuple[str, ...]) -> ModuleType
         sys.modules.pop(name, None)
         return None
     return module
+
+
+def importable(fn: object) -> tuple[str, str] | None:
+    """(module, name) under which the cfunc ``fn`` is a module global, or None."""
+    py = getattr(fn, "_pyfunc", None)
+    mod, name = getattr(py, "__module__", None), getattr(py, "__qualname__", "")
+    if py is None or not mod or mod == "__main__" or "." in name or "<" in name:
+        return None
+    return (mod, name) if getattr(sys.modules.get(mod), name, None) is fn else None

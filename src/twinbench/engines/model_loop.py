@@ -28,7 +28,6 @@ the state's unit) is on by default, as in the incubator's paper semantics.
 from __future__ import annotations
 
 import ast
-from dataclasses import dataclass
 from typing import TYPE_CHECKING, NamedTuple
 
 import numba
@@ -42,85 +41,21 @@ from twinbench.core.errors import TwinbenchError
 from twinbench.detectors import base as detectors
 from twinbench.detectors.base import AnyDetector, DetectorSignals, detector_tick
 from twinbench.engines import lockstep
+from twinbench.engines.codegen import importable
 from twinbench.engines.harness import Trace, estimator_streams, event_uniforms, tick_uniforms
+from twinbench.engines.model_scenario import ModelScenario as ModelScenario  # re-exported: the public home
+from twinbench.engines.model_scenario import TickOutputs as TickOutputs
+from twinbench.engines.model_scenario import TruthSpec, schedule, sensor_steps, tick_outputs
+from twinbench.engines.model_scenario import default_scenario as default_scenario
 from twinbench.estimators.base import PlantInputs, TickEstimator, initial_state
 from twinbench.system import controllers
-from twinbench.system.controllers import BangBang
-from twinbench.system.faults import SensorBias, StuckSensor
-from twinbench.system.model import ParameterFault, PlantModel, StuckActuator
+from twinbench.system.model import PlantModel
 from twinbench.system.model_kernels import advance_truth_rows, ureal_euler
 
 if TYPE_CHECKING:
     from twinbench.estimators.approaches import Approach
 
 PAPER_CODES = (lockstep.GT, lockstep.PT, lockstep.UAPT, lockstep.UADT, lockstep.MDTS)
-
-
-@dataclass(frozen=True)
-class ModelScenario:
-    """A closed-loop set-up of a plant model: its clock and limits, the faults of the run."""
-
-    model: PlantModel
-    duration_s: float
-    reliability_limit: float
-    numerical_error: bool = True
-    """Paper semantics: add dt² to the twin's σ's after every Euler step (the authors' term)."""
-    fault: str | None = None
-    """Name of one of the plant's faults (:attr:`PlantModel.faults`), acting from ``fault_start_s``."""
-    fault_start_s: float = 0.0
-    sensor_faults: tuple[SensorBias | StuckSensor, ...] = ()
-
-    def __post_init__(self) -> None:
-        if self.fault is not None:
-            self.model.fault(self.fault)
-            if not 0.0 <= self.fault_start_s < self.duration_s:
-                raise TwinbenchError(
-                    f"fault_start_s={self.fault_start_s:g} is not inside the run (0, {self.duration_s:g})"
-                )
-
-    @property
-    def n_steps(self) -> int:
-        return int(round(self.duration_s / self.model.solver_step_s)) + 1
-
-    @property
-    def n_ticks(self) -> int:
-        return (self.n_steps - 1) // self.model.steps_per_tick + 1
-
-    @property
-    def tick_times_s(self) -> np.ndarray:
-        return np.arange(self.n_ticks) * self.model.control_period_s
-
-    @property
-    def controller(self) -> BangBang:
-        m = self.model
-        return BangBang(lower_c=m.lower, upper_c=m.upper, confidence=m.confidence)
-
-    @property
-    def label(self) -> str:
-        parts = [self.fault] if self.fault else []
-        parts += [type(f).__name__ for f in self.sensor_faults]
-        return "+".join(parts) or "none"
-
-
-def default_scenario(model: PlantModel, fault: str | None = None) -> ModelScenario:
-    """The model's own run length and limit; a fault at the model's ``fault_time_s``."""
-    return ModelScenario(
-        model,
-        model.duration_s,
-        model.reliability_limit,
-        fault=fault,
-        fault_start_s=model.fault_time_s if fault else 0.0,
-    )
-
-
-class TruthSpec(NamedTuple):
-    """The true plant of every run and its fault schedule (solver-step indices; −1: never)."""
-
-    theta: np.ndarray
-    change_steps: np.ndarray
-    change_params: np.ndarray
-    stuck_step: int
-    stuck_cmd: float
 
 
 class PaperSpec(NamedTuple):
@@ -141,37 +76,6 @@ class PaperSpec(NamedTuple):
     stuck_step: int
     event_u: np.ndarray
     """(n_runs, n_events, n_sensors) uniforms of between-tick readings."""
-
-
-def _schedule(sc: ModelScenario, n: int) -> TruthSpec:
-    m = sc.model
-    theta = np.ascontiguousarray(np.tile(m.truth_params(), (n, 1)))
-    steps = np.zeros(0, dtype=np.int64)
-    params = np.zeros((n, 0, len(m.parameters)))
-    stuck_step, stuck_cmd = -1, 0.0
-    if sc.fault is not None:
-        f = m.fault(sc.fault)
-        k = int(np.ceil(sc.fault_start_s / m.solver_step_s - 1e-9))
-        if isinstance(f, ParameterFault):
-            p = m.truth_params()
-            i = m.param_names.index(f.param)
-            p[i] = f.value if f.value is not None else p[i] * float(f.factor)  # type: ignore[arg-type]
-            steps = np.array([k], dtype=np.int64)
-            params = np.ascontiguousarray(np.tile(p, (n, 1, 1)))
-        elif isinstance(f, StuckActuator):
-            stuck_step, stuck_cmd = k, float(f.command)
-    return TruthSpec(theta, steps, params, stuck_step, stuck_cmd)
-
-
-def _sensor_steps(sc: ModelScenario) -> tuple[int, float, int]:
-    dt = sc.model.solver_step_s
-    bias = next((f for f in sc.sensor_faults if isinstance(f, SensorBias)), None)
-    stuck = next((f for f in sc.sensor_faults if isinstance(f, StuckSensor)), None)
-    return (
-        -1 if bias is None else int(np.ceil(bias.start_s / dt - 1e-9)),
-        0.0 if bias is None else float(bias.bias_c),
-        -1 if stuck is None else int(np.ceil(stuck.start_s / dt - 1e-9)),
-    )
 
 
 @njit(cache=True, error_model="numpy")
@@ -1262,17 +1166,6 @@ def lane_functions(
     return LaneFunctions(pre, main, len(hoisted_names))
 
 
-def _importable(fn: object) -> tuple[str, str] | None:
-    """(module, name) under which the cfunc ``fn`` is a module global, or None."""
-    py = getattr(fn, "_pyfunc", None)
-    mod, name = getattr(py, "__module__", None), getattr(py, "__qualname__", "")
-    if py is None or not mod or mod == "__main__" or "." in name or "<" in name:
-        return None
-    import sys
-
-    return (mod, name) if getattr(sys.modules.get(mod), name, None) is fn else None
-
-
 _SPECIALISED: dict[tuple[int, int], tuple[object, object, object | None]] = {}
 """Memo of :func:`specialised_kernel`: (id, id) of (derivative, derivative_ureal) -> (derivative,
 derivative_ureal, kernel); holding the functions keeps their ids from being reused."""
@@ -1302,7 +1195,7 @@ def specialised_kernel(m: PlantModel) -> object | None:
 def _load_specialised(m: PlantModel) -> object | None:
     from twinbench.engines import codegen
 
-    f, fu = _importable(m.derivative), _importable(m.derivative_ureal)
+    f, fu = importable(m.derivative), importable(m.derivative_ureal)
     if f is None or fu is None:
         return None
     text = _GENERATED.format(
@@ -1336,7 +1229,7 @@ def _run_paper(
         )
     n, nt = len(runs), sc.n_ticks
     sensor, sr = m.sensor, m.sigma_reading
-    bias_step, bias_c, stuck_step = _sensor_steps(sc)
+    bias_step, bias_c, stuck_step = sensor_steps(sc)
     spec = PaperSpec(
         np.ascontiguousarray(np.tile(m.twin_params(), (n, 1))),
         np.ascontiguousarray(np.tile(m.twin_sigmas(), (n, 1))),
@@ -1374,7 +1267,7 @@ def _run_paper(
     tile = lambda v: np.ascontiguousarray(np.tile(np.asarray(v, dtype=float), (n, 1)))
     args = (
         tile(m.truth_x0),
-        _schedule(sc, n),
+        schedule(sc, n),
         tile(m.twin_x0),
         tile(m.twin_x0_sigma),
         spec,
@@ -1412,34 +1305,6 @@ def _run_paper(
         measured_state=m.measured,
     )
     return trace, int(out.events_used.max(initial=0))
-
-
-class TickOutputs(NamedTuple):
-    """What the per-tick loops (the numpy reference here and :mod:`twinbench.engines.tick_loop`)
-    write: (n_runs, n_ticks) per tick unless said; the columns of their trace."""
-
-    true_x: np.ndarray
-    perceived: np.ndarray
-    sigma: np.ndarray
-    reading: np.ndarray
-    model: np.ndarray
-    model_sigma: np.ndarray
-    fused: np.ndarray
-    innovation_var: np.ndarray
-    command: np.ndarray
-    syncs: np.ndarray
-    alarm_tick: np.ndarray
-    """(n_runs,): the tick of the detector's first alarm, -1 for none."""
-
-
-def tick_outputs(n: int, nt: int) -> TickOutputs:
-    """:class:`TickOutputs` for ``n`` runs of ``nt`` ticks: NaN values, zero commands and syncs, no alarm."""
-    return TickOutputs(
-        *(np.full((n, nt), np.nan) for _ in range(8)),
-        np.zeros((n, nt), dtype=np.int8),
-        np.zeros((n, nt), dtype=np.int64),
-        np.full(n, -1, dtype=np.int64),
-    )
 
 
 def run_model(
@@ -1519,8 +1384,8 @@ def _run(
     n, nt, spt, h = len(runs), sc.n_ticks, m.steps_per_tick, m.solver_step_s
     sensor, sr, meas = m.sensor, m.sigma_reading, m.measured
     ticks = tick_uniforms(entropy, runs, nt, sensor.n_sensors)
-    truth = _schedule(sc, n)
-    bias_step, bias_c, stuck_step = _sensor_steps(sc)
+    truth = schedule(sc, n)
+    bias_step, bias_c, stuck_step = sensor_steps(sc)
     paper = code is not None
     twin_on = code in (lockstep.UADT, lockstep.MDTS)
     if paper:

@@ -29,7 +29,7 @@ the 9 × 9 products of the three-tank's linear twin, may differ from LAPACK/BLAS
 from __future__ import annotations
 
 import types as pytypes
-from typing import TYPE_CHECKING, NamedTuple
+from typing import NamedTuple
 
 import numpy as np
 from numba import njit, types
@@ -39,11 +39,10 @@ from twinbench.core.arith import fuse_weighted, sensor_fault, sensor_read, switc
 from twinbench.detectors import base as detectors
 from twinbench.detectors.base import AnyDetector, Detector, detector_tick
 from twinbench.engines import lockstep
+from twinbench.engines.codegen import importable
 from twinbench.engines.harness import Trace, tick_uniforms
+from twinbench.engines.model_scenario import ModelScenario, schedule, sensor_steps, tick_outputs
 from twinbench.system.model import PlantModel
-
-if TYPE_CHECKING:
-    from twinbench.engines.model_loop import ModelScenario
 
 EKF, UKF, LINEAR = 0, 1, 2
 """Estimator kinds of :class:`EstimatorSpec`."""
@@ -717,9 +716,8 @@ def kernel(model: PlantModel) -> object | None:
 
 def _load(model: PlantModel) -> object | None:
     from twinbench.engines import codegen
-    from twinbench.engines.model_loop import _importable
 
-    f = _importable(model.derivative)
+    f = importable(model.derivative)
     if f is None:
         return None
     text = _GENERATED.format(key="{key}", f_mod=f[0], f_name=f[1], nx=model.n_x, nth=len(model.parameters))
@@ -794,7 +792,6 @@ def run_compiled(
 ) -> Trace | None:
     """The runs of a per-tick estimator through the compiled loop, or None where it does not cover
     the case (see the module docstring): the caller then runs the per-tick numpy loop."""
-    from twinbench.engines.model_loop import _schedule, _sensor_steps, tick_outputs
 
     m = sc.model
     det = detectors.no_detector() if detector is None else detector
@@ -808,7 +805,7 @@ def run_compiled(
         return None
     n, nt = len(runs), sc.n_ticks
     sensor, sr = m.sensor, m.sigma_reading
-    bias_step, bias_c, stuck_step = _sensor_steps(sc)
+    bias_step, bias_c, stuck_step = sensor_steps(sc)
     loop = TickLoop(
         n_ticks=nt,
         steps_per_tick=m.steps_per_tick,
@@ -831,7 +828,7 @@ def run_compiled(
         np.ascontiguousarray(np.tile(np.asarray(m.truth_x0, dtype=float), (n, 1))),
         est,
         loop,
-        _schedule(sc, n),
+        schedule(sc, n),
         tick_uniforms(entropy, runs, nt, sensor.n_sensors),
         lockstep.DetectorSpec(int(det.kind), float(det.p1), float(det.p2), int(det.n_consecutive)),
         out,

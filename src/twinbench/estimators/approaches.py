@@ -28,7 +28,10 @@ if TYPE_CHECKING:
     from twinbench.system.model import PlantModel
     from twinbench.system.scenario import Scenario
 
-Factory = Callable[["Scenario"], "TickEstimator"]
+Factory = Callable[..., "TickEstimator"]
+"""``f(scenario, **params)``: builds a per-tick estimator (``params``: :attr:`Approach.params`)."""
+ParamValue = bool | int | float | str | tuple[float, ...]
+"""A value of a plug-in factory's parameter in an experiment file (TOML scalars, arrays of numbers)."""
 
 
 @dataclass(frozen=True)
@@ -59,10 +62,43 @@ class Approach:
     """Builds the per-tick estimator for a generic plant model (:mod:`twinbench.system.model`:
     water-tank, three-tank, plug-in plants); None: the approach is written for the incubator only.
     A lock-step approach (``code``) runs on every plant through :mod:`twinbench.engines.model_loop`."""
+    params: tuple[tuple[str, ParamValue], ...] = ()
+    """Keyword arguments of a plug-in's factory, ``factory(scenario, **dict(params))``: an
+    experiment file's ``[approach_params.NAME]`` (:meth:`with_params`); empty for the built-ins."""
 
     @property
     def builtin(self) -> bool:
         return self.origin == registry.BUILT_IN
+
+    @property
+    def runs_in_lockstep(self) -> bool:
+        """True for a paper-semantics approach of the compiled lock-step kernels (``code`` set)."""
+        return self.code is not None
+
+    def with_params(self, params: tuple[tuple[str, ParamValue], ...], where: str = "") -> Approach:
+        """This plug-in with its factory's keyword arguments set (checked against the factory's
+        signature: a one-line error naming an unknown or missing one); a built-in takes none."""
+        if not params:
+            return self
+        if self.builtin:
+            raise TwinbenchError(
+                f"{where}: {self.name} is built in and takes no factory parameters (its settings are "
+                "[mdts], [triggers] and [ensemble]); approach_params are for plug-in approaches"
+            )
+        import inspect
+
+        what = registry.plugin_what("approach", self.name, self.origin)
+        for label, fac in (("factory", self.factory), ("model_factory", self.model_factory)):
+            if fac is None:
+                continue
+            fn = registry.import_object(fac, what) if isinstance(fac, str) else fac
+            try:
+                inspect.signature(fn).bind(None, **dict(params))  # type: ignore[arg-type]
+            except TypeError as exc:
+                raise TwinbenchError(f"{where}: {what} {label} does not take these parameters: {exc}") from None
+            except ValueError:  # no signature (a builtin or C function): the call will tell
+                pass
+        return dataclasses.replace(self, params=tuple(params))
 
     def applies_to_models(self) -> bool:
         """True if the approach runs on generic plant models (a paper code or a ``model_factory``)."""
@@ -87,7 +123,7 @@ class Approach:
             if isinstance(self.model_factory, str)
             else self.model_factory
         )
-        est = check_estimator(registry.call_factory(factory, (model,), what), what)
+        est = check_estimator(registry.call_factory(factory, (model,), what, self.params), what)
         return PluginEstimator(self.name, est, what)  # type: ignore[return-value]
 
     def make_estimator(self, scenario: Scenario) -> TickEstimator:
@@ -101,7 +137,7 @@ class Approach:
             return registry.import_object(self.factory, f"approach {self.name}")(scenario)  # type: ignore[operator, no-any-return]
         what = registry.plugin_what("approach", self.name, self.origin)
         factory = registry.import_object(self.factory, what) if isinstance(self.factory, str) else self.factory
-        est = check_estimator(registry.call_factory(factory, (scenario,), what), what)
+        est = check_estimator(registry.call_factory(factory, (scenario,), what, self.params), what)
         return PluginEstimator(self.name, est, what)  # type: ignore[return-value]
 
 
@@ -109,189 +145,189 @@ APPROACHES: dict[str, Approach] = {
     a.name: a
     for a in (
         Approach(
-            "GT",
-            "ground truth: the true box temperature, perfect sensing, classical controller",
-            "a perfect sensor (unreachable; the reference line)",
-            lockstep.GT,
-            False,
-            False,
-            False,
+            name="GT",
+            description="ground truth: the true box temperature, perfect sensing, classical controller",
+            assumes="a perfect sensor (unreachable; the reference line)",
+            code=lockstep.GT,
+            uncertainty_aware=False,
+            uses_reading=False,
+            uses_twin=False,
         ),
         Approach(
-            "PT",
-            "physical twin: the noisy averaged reading, its σ ignored, classical controller",
-            "nothing about noise",
-            lockstep.PT,
-            False,
-            True,
-            False,
+            name="PT",
+            description="physical twin: the noisy averaged reading, its σ ignored, classical controller",
+            assumes="nothing about noise",
+            code=lockstep.PT,
+            uncertainty_aware=False,
+            uses_reading=True,
+            uses_twin=False,
         ),
         Approach(
-            "UAPT",
-            "uncertainty-aware physical twin: the reading ± σ_reading, uncertainty-aware controller",
-            "sensor errors independent, σ known",
-            lockstep.UAPT,
-            True,
-            True,
-            False,
+            name="UAPT",
+            description="uncertainty-aware physical twin: the reading ± σ_reading, uncertainty-aware controller",
+            assumes="sensor errors independent, σ known",
+            code=lockstep.UAPT,
+            uncertainty_aware=True,
+            uses_reading=True,
+            uses_twin=False,
         ),
         Approach(
-            "UADT",
-            "uncertainty-aware digital twin: the model stepped with uncertain parameters, its σ grows",
-            "the model is right up to its parameter σ's; never looks at the plant",
-            lockstep.UADT,
-            True,
-            False,
-            True,
+            name="UADT",
+            description="uncertainty-aware digital twin: the model stepped with uncertain parameters, its σ grows",
+            assumes="the model is right up to its parameter σ's; never looks at the plant",
+            code=lockstep.UADT,
+            uncertainty_aware=True,
+            uses_reading=False,
+            uses_twin=True,
         ),
         Approach(
-            "MDTS",
-            "mitigated DTS: reading and twin fused by inverse variance; twin reset when σ > limit",
-            "twin and reading independent and consistent",
-            lockstep.MDTS,
-            True,
-            True,
-            True,
+            name="MDTS",
+            description="mitigated DTS: reading and twin fused by inverse variance; twin reset when σ > limit",
+            assumes="twin and reading independent and consistent",
+            code=lockstep.MDTS,
+            uncertainty_aware=True,
+            uses_reading=True,
+            uses_twin=True,
         ),
         Approach(
-            "KF",
-            "Kalman filter (filterpy's arithmetic, batched over runs: bit-identical to one filterpy KF per run) on the twin's ZOH model, updated with every reading",
-            "linear model; parameter error first-order and white per tick (Q = J Σθ Jᵀ + Q_model); "
+            name="KF",
+            description="Kalman filter (filterpy's arithmetic, batched over runs: bit-identical to one filterpy KF per run) on the twin's ZOH model, updated with every reading",
+            assumes="linear model; parameter error first-order and white per tick (Q = J Σθ Jᵀ + Q_model); "
             "sensor noise white with known σ (treated as Gaussian)",
-            None,
-            True,
-            True,
-            True,
+            code=None,
+            uncertainty_aware=True,
+            uses_reading=True,
+            uses_twin=True,
             factory="twinbench.baselines.kf:make_stacked_kf",
         ),
         Approach(
-            "UKF",
-            "unscented Kalman filter (filterpy, one per run) estimating T, Th and G_box",
-            "G_box a slow random walk; the other parameters' error first-order and white per tick; "
+            name="UKF",
+            description="unscented Kalman filter (filterpy, one per run) estimating T, Th and G_box",
+            assumes="G_box a slow random walk; the other parameters' error first-order and white per tick; "
             "sensor noise white with known σ (treated as Gaussian)",
-            None,
-            True,
-            True,
-            True,
+            code=None,
+            uncertainty_aware=True,
+            uses_reading=True,
+            uses_twin=True,
             factory="twinbench.baselines.ukf:make_ukf",
             model_factory="twinbench.baselines.model_filters:make_ukf",
         ),
         Approach(
-            "EKF",
-            "extended Kalman filter; on the incubator (linear) it is the KF (BKF), on other plants "
+            name="EKF",
+            description="extended Kalman filter; on the incubator (linear) it is the KF (BKF), on other plants "
             "filterpy's EKF equations batched",
-            "model linearised per tick; parameter error first-order and white per tick (Q = G Σθ Gᵀ + Q_model); "
+            assumes="model linearised per tick; parameter error first-order and white per tick (Q = G Σθ Gᵀ + Q_model); "
             "sensor noise white with known σ (treated as Gaussian)",
-            None,
-            True,
-            True,
-            True,
+            code=None,
+            uncertainty_aware=True,
+            uses_reading=True,
+            uses_twin=True,
             factory="twinbench.baselines.batch_kf:make_batch_kf",
             model_factory="twinbench.baselines.model_filters:make_ekf",
         ),
         Approach(
-            "BKF",
-            "the KF vectorised over runs in numpy (same math as KF)",
-            "as KF",
-            None,
-            True,
-            True,
-            True,
+            name="BKF",
+            description="the KF vectorised over runs in numpy (same math as KF)",
+            assumes="as KF",
+            code=None,
+            uncertainty_aware=True,
+            uses_reading=True,
+            uses_twin=True,
             factory="twinbench.baselines.batch_kf:make_batch_kf",
         ),
         Approach(
-            "BUKF",
-            "the UKF batched over runs in one compiled pass per tick (same filter as UKF, within 1e-9)",
-            "as UKF",
-            None,
-            True,
-            True,
-            True,
+            name="BUKF",
+            description="the UKF batched over runs in one compiled pass per tick (same filter as UKF, within 1e-9)",
+            assumes="as UKF",
+            code=None,
+            uncertainty_aware=True,
+            uses_reading=True,
+            uses_twin=True,
             factory="twinbench.baselines.batch_ukf:make_batch_ukf",
         ),
         Approach(
-            "EnKF",
-            "ensemble Kalman filter (100 members, perturbed observations) estimating T, Th and G_box, batched",
-            "as UKF; the ensemble's mean and covariance stand for the posterior (Monte Carlo error ~ 1/√N)",
-            None,
-            True,
-            True,
-            True,
+            name="EnKF",
+            description="ensemble Kalman filter (100 members, perturbed observations) estimating T, Th and G_box, batched",
+            assumes="as UKF; the ensemble's mean and covariance stand for the posterior (Monte Carlo error ~ 1/√N)",
+            code=None,
+            uncertainty_aware=True,
+            uses_reading=True,
+            uses_twin=True,
             factory="twinbench.baselines.ensemble:make_enkf",
         ),
         Approach(
-            "PF",
-            "bootstrap particle filter (100 particles, systematic resampling) over T, Th and a jittered G_box, batched",
-            "as UKF's model but G_box jittered by 1e-3 W/K per tick (10x the UKF's walk, against sample impoverishment); noise Gaussian; no linearisation, Monte Carlo error ~ 1/√N",
-            None,
-            True,
-            True,
-            True,
+            name="PF",
+            description="bootstrap particle filter (100 particles, systematic resampling) over T, Th and a jittered G_box, batched",
+            assumes="as UKF's model but G_box jittered by 1e-3 W/K per tick (10x the UKF's walk, against sample impoverishment); noise Gaussian; no linearisation, Monte Carlo error ~ 1/√N",
+            code=None,
+            uncertainty_aware=True,
+            uses_reading=True,
+            uses_twin=True,
             factory="twinbench.baselines.particle:make_pf",
         ),
         Approach(
-            "UADT-L",
-            "UADT with 'linear' propagation: twin state and parameters one Gaussian, exact ZOH, no dt² term",
-            "the model is right up to its parameter σ's (first order in them); never looks at the plant",
-            None,
-            True,
-            False,
-            True,
+            name="UADT-L",
+            description="UADT with 'linear' propagation: twin state and parameters one Gaussian, exact ZOH, no dt² term",
+            assumes="the model is right up to its parameter σ's (first order in them); never looks at the plant",
+            code=None,
+            uncertainty_aware=True,
+            uses_reading=False,
+            uses_twin=True,
             factory="twinbench.estimators.linear_twin:make_uadt_l",
             model_factory="twinbench.estimators.model_linear:make_uadt_l",
         ),
         Approach(
-            "MDTS-L",
-            "MDTS on the linear twin: fused by inverse variance; T reset with its exact covariance when σ > limit",
-            "twin and reading independent; first order in the parameters; the reset corrects T only (not a Kalman update)",
-            None,
-            True,
-            True,
-            True,
+            name="MDTS-L",
+            description="MDTS on the linear twin: fused by inverse variance; T reset with its exact covariance when σ > limit",
+            assumes="twin and reading independent; first order in the parameters; the reset corrects T only (not a Kalman update)",
+            code=None,
+            uncertainty_aware=True,
+            uses_reading=True,
+            uses_twin=True,
             factory="twinbench.estimators.linear_twin:make_mdts_l",
             model_factory="twinbench.estimators.model_linear:make_mdts_l",
         ),
         Approach(
-            "VKF",
-            "variance-triggered KF (Trimpe & D'Andrea 2014): BKF updated only when H P⁻ Hᵀ ≥ (0.3 °C)²",
-            "as KF; the reading is sent only when requested by the filter's own prediction variance",
-            None,
-            True,
-            True,
-            True,
+            name="VKF",
+            description="variance-triggered KF (Trimpe & D'Andrea 2014): BKF updated only when H P⁻ Hᵀ ≥ (0.3 °C)²",
+            assumes="as KF; the reading is sent only when requested by the filter's own prediction variance",
+            code=None,
+            uncertainty_aware=True,
+            uses_reading=True,
+            uses_twin=True,
             factory="twinbench.baselines.triggered_kf:make_vkf",
             model_factory="twinbench.baselines.model_filters:make_vkf",
         ),
         Approach(
-            "IKF",
-            "innovation-triggered (send-on-delta) KF: BKF updated only when |y − H x⁻| ≥ 0.5 °C",
-            "as KF; no update (and no 'no news' correction) between triggers",
-            None,
-            True,
-            True,
-            True,
+            name="IKF",
+            description="innovation-triggered (send-on-delta) KF: BKF updated only when |y − H x⁻| ≥ 0.5 °C",
+            assumes="as KF; no update (and no 'no news' correction) between triggers",
+            code=None,
+            uncertainty_aware=True,
+            uses_reading=True,
+            uses_twin=True,
             factory="twinbench.baselines.triggered_kf:make_ikf",
             model_factory="twinbench.baselines.model_filters:make_ikf",
         ),
         Approach(
-            "PKF",
-            "periodic KF: BKF updated every 10th tick (30 s at the paper's 3 s period)",
-            "as KF; open-loop prediction between updates",
-            None,
-            True,
-            True,
-            True,
+            name="PKF",
+            description="periodic KF: BKF updated every 10th tick (30 s at the paper's 3 s period)",
+            assumes="as KF; open-loop prediction between updates",
+            code=None,
+            uncertainty_aware=True,
+            uses_reading=True,
+            uses_twin=True,
             factory="twinbench.baselines.triggered_kf:make_pkf",
             model_factory="twinbench.baselines.model_filters:make_pkf",
         ),
         Approach(
-            "VKF-F",
-            "VKF whose output fuses every reading (state updated only when H P⁻ Hᵀ ≥ (0.3 °C)²): MDTS's pattern as a KF",
-            "as KF; the controller sees the one-step update every tick, the state keeps it only at syncs",
-            None,
-            True,
-            True,
-            True,
+            name="VKF-F",
+            description="VKF whose output fuses every reading (state updated only when H P⁻ Hᵀ ≥ (0.3 °C)²): MDTS's pattern as a KF",
+            assumes="as KF; the controller sees the one-step update every tick, the state keeps it only at syncs",
+            code=None,
+            uncertainty_aware=True,
+            uses_reading=True,
+            uses_twin=True,
             factory="twinbench.baselines.triggered_kf:make_vkf_fused",
         ),
     )
@@ -313,13 +349,13 @@ def _plugin(obj: object, name: str, origin: str) -> Approach:
             f"{what}: expected a factory f(scenario) -> TickEstimator or an Approach, got {type(obj).__name__}"
         )
     return Approach(
-        name,
-        registry.first_doc_line(obj, "(plug-in estimator, no description)"),
-        "see the plug-in's documentation",
-        None,
-        True,
-        True,
-        True,
+        name=name,
+        description=registry.first_doc_line(obj, "(plug-in estimator, no description)"),
+        assumes="see the plug-in's documentation",
+        code=None,
+        uncertainty_aware=True,
+        uses_reading=True,
+        uses_twin=True,
         factory=obj,
         origin=origin,  # type: ignore[arg-type]
     )

@@ -22,7 +22,7 @@ from typing import Protocol
 
 import numpy as np
 
-from twinbench.baselines import ensemble, triggered_kf
+from twinbench.baselines import sampling, triggered_kf
 from twinbench.core.errors import TwinbenchError
 from twinbench.detectors import base as detectors
 from twinbench.engines import harness, model_loop
@@ -69,10 +69,10 @@ def compute(task: Task) -> list[Trace]:
         if e.triggers is not None and name in triggered_kf.TRIGGERED:  # [triggers]: thresholds of the file
             est = triggered_kf.build(name, e.scenario, e.triggers)
             tr = harness.run_tick(e.scenario, est, runs, e.seed, det)
-        elif e.ensemble is not None and name in ensemble.SAMPLING:  # [ensemble]: counts of the file
-            tr = harness.run_tick(e.scenario, ensemble.build(name, e.scenario, e.ensemble), runs, e.seed, det)
+        elif e.ensemble is not None and name in sampling.SAMPLING:  # [ensemble]: counts of the file
+            tr = harness.run_tick(e.scenario, sampling.build(name, e.scenario, e.ensemble), runs, e.seed, det)
         else:
-            tr = harness.run_indices(e.scenario, approach(name), runs, e.seed, det)
+            tr = harness.run_indices(e.scenario, e.approach(name), runs, e.seed, det)
         out.append(tr if tr.detector == d or d == "none" else dataclasses.replace(tr, detector=d))
     return out
 
@@ -83,7 +83,7 @@ def _compute_model(e: Experiment, setup: ModelSetup, runs: np.ndarray) -> list[T
     sc = setup.build()
     out = []
     for name, d in configs(e):
-        a = approach(name)
+        a = e.approach(name)
         det = None if d == "none" else detectors.detector(d)
         if a.code is not None:
             tr = model_loop.run_model(sc, a.name, a.code, None, runs, e.seed, det, a.uncertainty_aware)

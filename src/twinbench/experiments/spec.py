@@ -82,7 +82,7 @@ from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from twinbench.baselines.ensemble import SAMPLING, EnsembleSettings
+from twinbench.baselines.sampling import SAMPLING, EnsembleSettings
 from twinbench.baselines.triggered_kf import TRIGGERED, TriggerSettings
 from twinbench.core import writes
 from twinbench.core.errors import TwinbenchError
@@ -90,7 +90,7 @@ from twinbench.core.registry import Registry
 from twinbench.core.textfiles import read_toml
 from twinbench.detectors import base as detectors_mod
 from twinbench.estimators import approaches as approaches_mod
-from twinbench.estimators.approaches import approach
+from twinbench.estimators.approaches import ParamValue, approach
 from twinbench.system import plants
 from twinbench.system.controllers import BangBang
 from twinbench.system.faults import FAULT_KINDS, Fault, SensorBias, StuckSensor
@@ -123,6 +123,7 @@ TOP_KEYS = {
     "triggers": dict,
     "sweep_mode": str,
     "ensemble": dict,
+    "approach_params": dict,
 }
 DEFAULTS: dict[str, object] = {
     "runs": 100,
@@ -228,6 +229,7 @@ class ModelSetup:
             lower=self.lower_c,
             upper=self.upper_c,
             confidence=self.confidence,
+            reliability_limit=self.reliability_limit_c,
         )
 
     def build(self) -> ModelScenario:
@@ -276,6 +278,13 @@ class Experiment:
     """Thresholds of the triggered filters (VKF, IKF, PKF) from ``[triggers]``; None: their defaults."""
     ensemble: EnsembleSettings | None = None
     """Member / particle counts of EnKF and PF from ``[ensemble]``; None: their defaults."""
+    approach_params: tuple[tuple[str, tuple[tuple[str, ParamValue], ...]], ...] = ()
+    """``[approach_params.NAME]``: keyword arguments of plug-in approaches' factories, by approach."""
+
+    def approach(self, name: str) -> approaches_mod.Approach:
+        """The listed approach ``name`` with its ``[approach_params.NAME]`` bound (:meth:`Approach.with_params`)."""
+        params = dict(self.approach_params)
+        return approach(name).with_params(params[name]) if name in params else approach(name)
 
 
 def _opt(data: dict[str, object], key: str) -> object:
@@ -385,7 +394,7 @@ def _incubator_scenario(data: dict[str, object], where: str, here: Path, semanti
     controller = (
         _record(BangBang, data["controller"], f"{where}: controller", ctrl_base) if "controller" in data else ctrl_base
     )
-    limit = _limit(data, where, 0.3)
+    limit = _limit(data, where, plants.RELIABILITY_LIMIT_C)
     duration = float(data["duration_s"]) if "duration_s" in data else plant.duration_s  # type: ignore[arg-type]
     faults = _faults(data["faults"], f"{where}: faults") if "faults" in data else ()
     try:
@@ -609,6 +618,8 @@ def _set_path(data: dict[str, object], path: str, value: object) -> dict[str, ob
     out = copy.deepcopy(data)
     node: object = out
     parts = path.split(".")
+    if _is_param_path(path):  # approach_params.NAME.KEY, NAME possibly "package.module:factory"
+        parts = [parts[0], ".".join(parts[1:-1]), parts[-1]]
     for p in parts[:-1]:
         if isinstance(node, list):
             node = node[int(p)]
@@ -647,11 +658,19 @@ def resolve(data: dict[str, object], where: str, here: Path, point: tuple[tuple[
     names = _names(data["approaches"], f"{where}: approaches", approaches_mod.REGISTRY)  # type: ignore[arg-type]
     mapping = SEMANTICS_MAP[semantics] if semantics in SEMANTICS_MAP else {}
     names = tuple(mapping[n] if n in mapping else n for n in names)
+    params = (
+        _approach_params(data["approach_params"], f"{where}: approach_params", names)
+        if "approach_params" in data
+        else ()
+    )
+    bound = dict(params)
     for i, n in enumerate(names):
+        w = f"{where}: approaches[{i}]"
+        a = approach(n, w).with_params(bound[n], f"{where}: approach_params.{n}") if n in bound else approach(n, w)
         if isinstance(scenario, ModelSetup):
-            _check_on_model(approach(n, f"{where}: approaches[{i}]"), scenario, f"{where}: approaches[{i}]")
+            _check_on_model(a, scenario, w)
         else:
-            approaches_mod.check(approach(n, f"{where}: approaches[{i}]"), scenario, f"{where}: approaches[{i}]")
+            approaches_mod.check(a, scenario, w)
     dets = (
         _names(data["detectors"], f"{where}: detectors", detectors_mod.REGISTRY)  # type: ignore[arg-type]
         if "detectors" in data
@@ -698,7 +717,37 @@ def resolve(data: dict[str, object], where: str, here: Path, point: tuple[tuple[
         point=point,
         triggers=triggers,  # type: ignore[arg-type]
         ensemble=sampling,  # type: ignore[arg-type]
+        approach_params=params,
     )
+
+
+def _param_value(where: str, v: object) -> ParamValue:
+    """A TOML scalar or an array of numbers, as a plug-in factory's argument."""
+    if isinstance(v, bool | int | str):
+        return v
+    if isinstance(v, float):
+        return float(_check_type(where, v, float))  # type: ignore[arg-type]
+    if isinstance(v, list):
+        return tuple(float(_check_type(f"{where}[{i}]", x, float)) for i, x in enumerate(v))  # type: ignore[arg-type]
+    raise _err(where, f"expected a number, a string, a boolean or an array of numbers, got {v!r}")
+
+
+def _approach_params(
+    table: object, where: str, names: tuple[str, ...]
+) -> tuple[tuple[str, tuple[tuple[str, ParamValue], ...]], ...]:
+    """``[approach_params.NAME]`` tables: NAME a listed approach, each value a factory argument."""
+    if not isinstance(table, dict):
+        raise _err(where, "expected a table of tables ([approach_params.NAME])")
+    out = []
+    for key, sub in table.items():
+        w = f"{where}.{key}"
+        name = approach(key, w).name
+        if name not in names:
+            raise _err(w, f"{name} is not listed in approaches ({', '.join(names)})")
+        if not isinstance(sub, dict):
+            raise _err(w, "expected a table of the factory's parameters")
+        out.append((name, tuple((k, _param_value(f"{w}.{k}", v)) for k, v in sub.items())))
+    return tuple(out)
 
 
 def expand(data: dict[str, object], where: str, here: Path) -> list[Experiment]:
@@ -710,10 +759,11 @@ def expand(data: dict[str, object], where: str, here: Path) -> list[Experiment]:
     base = {k: v for k, v in data.items() if k != "sweep"}
     keys: list[str] = []
     grids: list[list[float]] = []
+    whole: set[str] = set()
     for k, v in sweep.items():
         w = f"{where}: sweep.{k}"
-        if k not in SWEEPABLE:
-            raise _err(w, f"not sweepable (sweepable: {', '.join(SWEEPABLE)})")
+        if k not in SWEEPABLE and not _is_param_path(k):
+            raise _err(w, f"not sweepable (sweepable: {', '.join(SWEEPABLE)}, approach_params.NAME.KEY)")
         if not isinstance(v, list) or not v:
             raise _err(w, "expected a non-empty array of values")
         vals = [_check_type(f"{w}[{i}]", x, float) for i, x in enumerate(v)]
@@ -723,6 +773,8 @@ def expand(data: dict[str, object], where: str, here: Path) -> list[Experiment]:
             for i, x in enumerate(vals):
                 if not float(x).is_integer():  # type: ignore[arg-type]
                     raise _err(f"{w}[{i}]", f"expected a whole number, got {x!r}")
+        if _is_param_path(k) and all(isinstance(x, int) and not isinstance(x, bool) for x in v):
+            whole.add(k)  # a plug-in's whole-number parameter stays an int
         keys.append(k)
         grids.append(vals)  # type: ignore[arg-type]
     zipped = "sweep_mode" in base and base["sweep_mode"] == "zip"
@@ -737,10 +789,16 @@ def expand(data: dict[str, object], where: str, here: Path) -> list[Experiment]:
     for combo in zip(*grids) if zipped else itertools.product(*grids):
         d = base
         for k, v in zip(keys, combo):
-            value: object = int(v) if k in WHOLE_SWEEPS else v
+            value: object = int(v) if k in WHOLE_SWEEPS or (_is_param_path(k) and k in whole) else v
             d = _set_path(d, k, value)
         out.append(resolve(d, where, here, tuple(zip(keys, combo))))
     return out
+
+
+def _is_param_path(path: str) -> bool:
+    """``approach_params.NAME.KEY``: a plug-in factory's parameter, sweepable like any key."""
+    parts = path.split(".")
+    return len(parts) >= 3 and parts[0] == "approach_params" and all(parts)
 
 
 def load(path: str | Path) -> list[Experiment]:

@@ -79,7 +79,7 @@ from twinbench.engines import harness
 from twinbench.engines.lockstep import twin_params, twin_step_paper
 from twinbench.estimators import approaches as approaches_mod
 from twinbench.estimators.base import KnownInputs, initial_state
-from twinbench.system.plants import PlantPreset
+from twinbench.system.plants import RELIABILITY_LIMIT_C, PlantPreset
 from twinbench.system.sensors import AveragedSensor
 
 APPROACHES: tuple[str, ...] = ("UADT", "MDTS", "KF", "UKF")
@@ -99,7 +99,7 @@ class ReplayConfig:
 
     sensor: AveragedSensor = field(default_factory=AveragedSensor)
     """The averaged DS18S20 pair: σ_y = 0.5/√3/√2 ≈ 0.204 °C (paper Sec. 3.1)."""
-    reliability_limit_c: float = 0.3
+    reliability_limit_c: float = RELIABILITY_LIMIT_C
     """MDTS resets when σ_T exceeds this (paper: 0.3 °C)."""
     numerical_error: bool = True
     """Paper semantics: add step² to the twin's σ's after every Euler step."""

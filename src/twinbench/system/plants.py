@@ -187,6 +187,12 @@ class CalibratedPreset(PlantPreset):
         return np.array(self.twin_correlation, dtype=float) * np.outer(d, d)
 
 
+RELIABILITY_LIMIT_C = 0.3
+"""The incubator twin's reliability limit (°C): MDTS resets its twin when σ_T exceeds it. Paper
+Sec. 5.1: "the maximum we defined for its reliability, i.e. 0.3 in this experiment". The one
+default of every incubator scenario, experiment file and replay."""
+
+
 def paper() -> PlantPreset:
     """The paper's synthetic incubator.
 

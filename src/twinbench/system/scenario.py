@@ -15,7 +15,7 @@ import numpy as np
 from twinbench.core.errors import TwinbenchError, require_positive
 from twinbench.system.controllers import BangBang
 from twinbench.system.faults import CompiledFaults, Fault, compile_faults
-from twinbench.system.plants import PlantPreset
+from twinbench.system.plants import RELIABILITY_LIMIT_C, PlantPreset
 from twinbench.system.sensors import AveragedSensor
 
 
@@ -26,7 +26,7 @@ class Scenario:
     plant: PlantPreset
     sensor: AveragedSensor = field(default_factory=AveragedSensor)
     controller: BangBang = field(default_factory=BangBang)
-    reliability_limit_c: float = 0.3
+    reliability_limit_c: float = RELIABILITY_LIMIT_C
     """MDTS resets its twin when the twin's σ_T exceeds this (°C); paper: 0.3."""
     duration_s: float = 2500.0
     numerical_error: bool = True
@@ -73,6 +73,6 @@ def paper_scenario(plant: PlantPreset, duration_s: float | None = None) -> Scena
         plant=plant,
         sensor=AveragedSensor(half_width_c=0.5, n_sensors=2, quantisation_c=0.0),
         controller=BangBang(lower_c=plant.lower_c, upper_c=plant.upper_c, confidence=0.95),
-        reliability_limit_c=0.3,
+        reliability_limit_c=RELIABILITY_LIMIT_C,
         duration_s=plant.duration_s if duration_s is None else duration_s,
     )
