@@ -392,16 +392,19 @@ REGISTRY: registry.Registry[AnyPlant] = registry.track(registry.Registry("plant 
 
 
 def plant_model(name: str, where: str = "") -> PlantModel:
-    """The generic plant model called ``name`` (built-in, plug-in or "module:factory"); one-line errors."""
+    """The plant model called ``name`` (built-in, plug-in or "module:factory"); one-line errors.
+
+    An incubator preset's name (``paper``, ``incubator``, ...; a plug-in preset too) gives the
+    incubator model with that preset's numbers (:func:`twinbench.system.incubator_model.from_preset`)."""
     from twinbench.system.model import PlantModel
 
     value = REGISTRY.get(name, where)
-    if not isinstance(value, PlantModel):
-        prefix = f"{where}: " if where else ""
-        raise TwinbenchError(
-            f"{prefix}plant {name!r} is an incubator preset, not a generic plant model "
-            f"(models: {', '.join(n for n in REGISTRY.names() if n not in PRESETS)})"
-        )
+    if isinstance(value, PlantPreset):  # a preset is a parameter set of the incubator model
+        from twinbench.system.incubator_model import from_preset
+
+        return from_preset(value)
+    if not isinstance(value, PlantModel):  # pragma: no cover - the registry admits these two only
+        raise TwinbenchError(f"{where}: plant {name!r} is neither a preset nor a plant model")
     return value
 
 

@@ -1,0 +1,115 @@
+"""The incubator as a plant model of the one protocol (:mod:`twinbench.system.model`).
+
+Its presets (:data:`twinbench.system.plants.PRESETS`) are parameter sets of one model: the
+two-state Newton-cooling box of the paper (Sec. 3), with the reference's order of operations::
+
+    P_th = G_heater (Th − T),  P_ob = G_box (T − T_room)
+    dT/dt  = (1/C_air) (P_th − P_ob)                                                     (I1)
+    dTh/dt = (1/C_heater) (c V I − P_th)                                                  (I2)
+
+θ = (C_air, G_box, C_heater, G_heater, V, I, T_room): the six parameters of
+:class:`~twinbench.system.plants.IncubatorParams` in their order, then the room temperature (°C,
+crisp: σ 0). The crisp form is ``lockstep._truth_step``'s arithmetic and the UReal form
+``lockstep.twin_step_paper``'s (1/C as ``(1, 0).divideBy(C)``, P_on = V·I, the heater power as
+c·P_on), so the generic engines step the same numbers as the incubator's own kernels.
+
+What the model does not carry (yet): the paper preset's shared-initial-object quirk (at the very
+first step T and Th are one UReal object, so Th − T has σ 0: ``shared_initial_object``), the
+lid-opening fault (an interval), and a calibrated preset's parameter correlations and process
+noise (the paper twin ignores them; the Kalman baselines of the model use ``q_model``).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from twinbench.core.arith import u_div, u_mul, u_scale, u_sub
+from twinbench.system.model import Parameter, ParameterFault, PlantModel, derivative, derivative_ureal
+from twinbench.system.plants import PARAM_NAMES, RELIABILITY_LIMIT_C, PlantPreset
+from twinbench.system.sensors import AveragedSensor
+
+UNITS = {
+    "c_air_j_per_k": "J/K",
+    "g_box_w_per_k": "W/K",
+    "c_heater_j_per_k": "J/K",
+    "g_heater_w_per_k": "W/K",
+    "v_heater_v": "V",
+    "i_heater_a": "A",
+}
+"""Units of the six parameters (their names carry them too)."""
+
+
+@derivative
+def incubator_f(x: np.ndarray, c: float, th: np.ndarray, out: np.ndarray) -> None:
+    inv_ca = 1.0 / th[0]
+    inv_ch = 1.0 / th[2]
+    p_on = th[4] * th[5]
+    pth = th[3] * (x[1] - x[0])
+    pob = th[1] * (x[0] - th[6])
+    out[0] = inv_ca * (pth - pob)
+    out[1] = inv_ch * (c * p_on - pth)
+
+
+@derivative_ureal
+def incubator_fu(
+    xm: np.ndarray, xs: np.ndarray, c: float, tm: np.ndarray, ts: np.ndarray, om: np.ndarray, os: np.ndarray
+) -> None:
+    ca_x, ca_u = u_div(1.0, 0.0, tm[0], ts[0])
+    ch_x, ch_u = u_div(1.0, 0.0, tm[2], ts[2])
+    p_x, p_u = u_mul(tm[4], ts[4], tm[5], ts[5])
+    hp_x, hp_u = u_scale(p_x, p_u, c)
+    d_x, d_u = u_sub(xm[1], xs[1], xm[0], xs[0])
+    pth_x, pth_u = u_mul(tm[3], ts[3], d_x, d_u)
+    tph_x, tph_u = u_sub(hp_x, hp_u, pth_x, pth_u)
+    pob_x, pob_u = u_mul(tm[1], ts[1], xm[0] - tm[6], xs[0])
+    tpb_x, tpb_u = u_sub(pth_x, pth_u, pob_x, pob_u)
+    om[0], os[0] = u_mul(ca_x, ca_u, tpb_x, tpb_u)
+    om[1], os[1] = u_mul(ch_x, ch_u, tph_x, tph_u)
+
+
+def from_preset(
+    preset: PlantPreset, sensor: AveragedSensor | None = None, reliability_limit_c: float = RELIABILITY_LIMIT_C
+) -> PlantModel:
+    """The incubator model with ``preset``'s numbers (its clock, band, initial states, truth, twin ± σ);
+    the paper's sensor (two averaged DS18S20, ±0.5 °C) unless ``sensor`` is given."""
+    truth, twin, sig = preset.truth.as_array(), preset.twin.as_array(), preset.twin_sigma.as_array()
+    params = tuple(
+        Parameter(n, UNITS[n], float(truth[i]), float(twin[i]), float(sig[i]), preset.source)
+        for i, n in enumerate(PARAM_NAMES)
+    ) + (Parameter("t_room_c", "°C", preset.t_room_c, preset.t_room_c, 0.0, f"{preset.name}: T_room, crisp"),)
+    ti, wi = preset.truth_initial, preset.twin_initial
+    return PlantModel(
+        name="incubator" if preset.name == "paper" else f"incubator:{preset.name}",
+        description="the heated incubator of the paper (two-state Newton cooling, bang-bang heater) (I1)-(I2)",
+        source=preset.source,
+        state_names=("T", "Th"),
+        unit="°C",
+        measured=0,
+        actuator="heater",
+        command_raises=True,
+        parameters=params,
+        truth_x0=(ti.t_c, ti.th_c),
+        twin_x0=(wi.t_c, wi.th_c),
+        twin_x0_sigma=(wi.t_sigma_c, wi.th_sigma_c),
+        solver_step_s=preset.solver_step_s,
+        control_period_s=preset.control_period_s,
+        duration_s=preset.duration_s,
+        lower=preset.lower_c,
+        upper=preset.upper_c,
+        sensor=AveragedSensor(half_width_c=0.5, n_sensors=2, quantisation_c=0.0) if sensor is None else sensor,
+        reliability_limit=reliability_limit_c,
+        derivative=incubator_f,
+        derivative_ureal=incubator_fu,
+        faults=(
+            ParameterFault("insulation-loss", "G_box × 2: the box's insulation breaks", "g_box_w_per_k", factor=2.0),
+            ParameterFault("heater-power-loss", "the heater current halves", "i_heater_a", factor=0.5),
+        ),
+        fault_time_s=preset.duration_s / 2,
+    )
+
+
+def incubator() -> PlantModel:
+    """The incubator model with the paper preset's numbers (``[plant] model = "incubator"``)."""
+    from twinbench.system import plants
+
+    return from_preset(plants.paper())

@@ -1,0 +1,104 @@
+"""The incubator as a plant model of the one protocol: its presets are parameter sets of one model,
+and the generic engines step the same numbers as the incubator's own lock-step kernels."""
+
+from __future__ import annotations
+
+import textwrap
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from twinbench.engines import harness, model_loop
+from twinbench.estimators.approaches import approach
+from twinbench.experiments import spec
+from twinbench.system import plants
+from twinbench.system.incubator_model import from_preset
+from twinbench.system.model_kernels import rhs_batch
+from twinbench.system.scenario import paper_scenario
+
+FIELDS = (
+    "true_t",
+    "perceived_t",
+    "perceived_sigma",
+    "command",
+    "syncs",
+    "reading",
+    "model_t",
+    "sigma_model",
+    "sigma_fused",
+    "alarm_tick",
+    "final_twin_sigma",
+)
+
+pytestmark = pytest.mark.usefixtures("one_numba_thread")
+
+
+def _pair(preset: str, name: str, duration_s: float, runs: int) -> tuple[harness.Trace, harness.Trace]:
+    p = plants.preset(preset)
+    sc = paper_scenario(p, duration_s)
+    msc = model_loop.ModelScenario(from_preset(p), duration_s, sc.reliability_limit_c)
+    a = approach(name)
+    new = model_loop.run_model(msc, name, a.code, None, np.arange(runs), 5, None, a.uncertainty_aware, stepwise=True)
+    return harness.run(sc, a, runs, 5), new
+
+
+@pytest.mark.parametrize("preset", ["incubator", "incubator-2021"])
+@pytest.mark.parametrize("name", ["PT", "UAPT", "UADT", "MDTS"])
+def test_the_generic_loop_equals_the_lockstep_kernel_bit_for_bit(preset: str, name: str) -> None:
+    """Same seeds, same numbers: truth, readings, twin, fusion, resets and commands, to the bit."""
+    ref, new = _pair(preset, name, 900.0, 3)
+    for f in FIELDS:
+        np.testing.assert_array_equal(np.asarray(getattr(new, f)), np.asarray(getattr(ref, f)), err_msg=f)
+    if name == "MDTS":
+        assert int(np.asarray(ref.syncs).sum()) > 0  # the reset rule is exercised
+
+
+def test_the_paper_presets_shared_object_quirk_is_the_one_difference() -> None:
+    """The paper preset's first step takes Th − T with σ 0 (one UReal object, ``shared_initial_object``);
+    the model does not: σ's differ by ~1e-9 relative, the decisions and the means do not."""
+    ref, new = _pair("paper", "MDTS", 300.0, 2)
+    for f in ("command", "syncs", "alarm_tick", "true_t", "reading"):
+        np.testing.assert_array_equal(np.asarray(getattr(new, f)), np.asarray(getattr(ref, f)), err_msg=f)
+    np.testing.assert_allclose(new.model_t, ref.model_t, rtol=1e-12)
+    np.testing.assert_allclose(new.sigma_model, ref.sigma_model, rtol=1e-8)
+    assert not np.array_equal(new.sigma_model, ref.sigma_model)
+
+
+def test_the_models_right_hand_side_is_the_two_state_model() -> None:
+    """(I1)-(I2) against a hand evaluation at a point, heater on and off."""
+    p = plants.incubator()
+    m = from_preset(p)
+    t = p.truth
+    x = np.array([30.0, 45.0])
+    for c in (0.0, 1.0):
+        want_t = (t.g_heater_w_per_k * (45.0 - 30.0) - t.g_box_w_per_k * (30.0 - p.t_room_c)) / t.c_air_j_per_k
+        want_th = (c * t.v_heater_v * t.i_heater_a - t.g_heater_w_per_k * (45.0 - 30.0)) / t.c_heater_j_per_k
+        got = rhs_batch(m, x[None, :], np.array([c]), m.truth_params()[None, :])[0]
+        np.testing.assert_allclose(got, [want_t, want_th], rtol=1e-14)
+
+
+def test_a_preset_is_a_plant_model_in_an_experiment_file(tmp_path: Path) -> None:
+    """``[plant] model = PRESET`` runs the incubator through the plant-model path, overrides by name."""
+    path = tmp_path / "e.toml"
+    path.write_text(
+        textwrap.dedent("""\
+        name = "inc"
+        approaches = ["MDTS", "MDTS-L", "EKF"]
+        duration_s = 600.0
+        [plant]
+        model = "incubator-2021"
+        [plant.twin_sigma]
+        g_box_w_per_k = 0.02
+        [mdts]
+        reliability_limit_c = 0.25
+        """),
+        encoding="utf-8",
+    )
+    (e,) = spec.load(path)
+    assert isinstance(e.scenario, spec.ModelSetup)
+    sc = e.scenario.build()
+    assert sc.model.state_names == ("T", "Th") and sc.model.unit == "°C"
+    assert sc.model.twin_sigmas()[1] == 0.02 and sc.reliability_limit == sc.model.reliability_limit == 0.25
+    assert sc.model.param_names[-1] == "t_room_c" and sc.model.truth_params()[-1] == plants.incubator_2021().t_room_c
+    assert plants.plant_model("paper").solver_step_s == 0.001
