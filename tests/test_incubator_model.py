@@ -43,24 +43,32 @@ def _pair(preset: str, name: str, duration_s: float, runs: int) -> tuple[harness
     return harness.run(sc, a, runs, 5), new
 
 
-@pytest.mark.parametrize("preset", ["incubator", "incubator-2021"])
+@pytest.mark.parametrize(("preset", "duration_s"), [("paper", 300.0), ("incubator", 900.0), ("incubator-2021", 900.0)])
 @pytest.mark.parametrize("name", ["PT", "UAPT", "UADT", "MDTS"])
-def test_the_generic_loop_equals_the_lockstep_kernel_bit_for_bit(preset: str, name: str) -> None:
-    """Same seeds, same numbers: truth, readings, twin, fusion, resets and commands, to the bit."""
-    ref, new = _pair(preset, name, 900.0, 3)
+def test_the_generic_loop_equals_the_lockstep_kernel_bit_for_bit(preset: str, duration_s: float, name: str) -> None:
+    """Same seeds, same numbers: truth, readings, twin, fusion, resets and commands, to the bit (the
+    paper preset's shared-initial-object quirk included: ``incubator_fu_shared``)."""
+    ref, new = _pair(preset, name, duration_s, 3)
     for f in FIELDS:
         np.testing.assert_array_equal(np.asarray(getattr(new, f)), np.asarray(getattr(ref, f)), err_msg=f)
     if name == "MDTS":
         assert int(np.asarray(ref.syncs).sum()) > 0  # the reset rule is exercised
 
 
-def test_the_paper_presets_shared_object_quirk_is_the_one_difference() -> None:
-    """The paper preset's first step takes Th − T with σ 0 (one UReal object, ``shared_initial_object``);
-    the model does not: σ's differ by ~1e-9 relative, the decisions and the means do not."""
-    ref, new = _pair("paper", "MDTS", 300.0, 2)
-    for f in ("command", "syncs", "alarm_tick", "true_t", "reading"):
-        np.testing.assert_array_equal(np.asarray(getattr(new, f)), np.asarray(getattr(ref, f)), err_msg=f)
-    np.testing.assert_allclose(new.model_t, ref.model_t, rtol=1e-12)
+def test_without_the_quirk_the_paper_preset_differs_in_sigma_only() -> None:
+    """The quirk matters: the plain right-hand side gives the paper preset's σ's ~1e-9 apart."""
+    import dataclasses
+
+    from twinbench.system.incubator_model import incubator_fu
+
+    p = plants.paper()
+    sc = paper_scenario(p, 300.0)
+    m = dataclasses.replace(from_preset(p), derivative_ureal=incubator_fu)
+    msc = model_loop.ModelScenario(m, 300.0, sc.reliability_limit_c)
+    a = approach("UADT")
+    new = model_loop.run_model(msc, "UADT", a.code, None, np.arange(2), 5, None, True, stepwise=True)
+    ref = harness.run(sc, a, 2, 5)
+    np.testing.assert_array_equal(new.model_t, ref.model_t)
     np.testing.assert_allclose(new.sigma_model, ref.sigma_model, rtol=1e-8)
     assert not np.array_equal(new.sigma_model, ref.sigma_model)
 
@@ -102,3 +110,35 @@ def test_a_preset_is_a_plant_model_in_an_experiment_file(tmp_path: Path) -> None
     assert sc.model.twin_sigmas()[1] == 0.02 and sc.reliability_limit == sc.model.reliability_limit == 0.25
     assert sc.model.param_names[-1] == "t_room_c" and sc.model.truth_params()[-1] == plants.incubator_2021().t_room_c
     assert plants.plant_model("paper").solver_step_s == 0.001
+
+
+def test_a_plugin_written_for_plant_models_runs_on_the_incubators_own_engines() -> None:
+    """An approach with only a ``model_factory`` (the plant-model protocol) runs on an incubator
+    scenario too: its factory is given the scenario's incubator model (sensor, band, limit)."""
+    import dataclasses
+
+    from twinbench.core import registry
+    from twinbench.estimators import approaches
+    from twinbench.system.incubator_model import from_scenario
+
+    rec = approaches.Approach(
+        name="x",
+        description="EKF written once, for plant models",
+        assumes="as EKF",
+        code=None,
+        uncertainty_aware=True,
+        uses_reading=True,
+        uses_twin=True,
+        model_factory="twinbench.baselines.model_filters:make_ekf",
+    )
+    a = approaches._plugin(rec, "MYEKF", "entry point MYEKF = m:rec (d 1)")
+    sc = dataclasses.replace(paper_scenario(plants.incubator(), 120.0), reliability_limit_c=0.2)
+    m = from_scenario(sc)
+    assert (m.lower, m.upper, m.sensor, m.reliability_limit) == (35.0, 40.0, sc.sensor, 0.2)
+    tr = harness.run_indices(sc, a, np.arange(2), 3)
+    assert tr.approach == "MYEKF" and np.isfinite(tr.perceived_t).all()
+    assert a.origin != registry.BUILT_IN
+    # the same estimator on the plant-model engines reads the same plant: equal readings and truth
+    ref = model_loop.run(model_loop.ModelScenario(m, 120.0, 0.2), a, 2, 3)
+    np.testing.assert_array_equal(ref.reading, tr.reading)
+    np.testing.assert_array_equal(ref.true_t, tr.true_t)

@@ -130,6 +130,11 @@ class Approach:
         """The per-tick estimator of this approach for ``scenario`` (a plug-in's checked and wrapped)."""
         from twinbench.estimators.base import PluginEstimator, check_estimator
 
+        if self.factory is None and self.model_factory is not None:
+            # Written against the plant-model protocol only: the incubator is such a plant too.
+            from twinbench.system.incubator_model import from_scenario
+
+            return self.make_model_estimator(from_scenario(scenario))
         if self.factory is None:
             raise TwinbenchError(f"approach {self.name} is not a per-tick estimator")
         if self.builtin:
@@ -341,8 +346,8 @@ def _plugin(obj: object, name: str, origin: str) -> Approach:
     """A plug-in's loaded object as an :class:`Approach` (see the module docstring)."""
     what = registry.plugin_what("approach", name, origin)
     if isinstance(obj, Approach):
-        if obj.code is not None or obj.factory is None:
-            raise TwinbenchError(f"{what}: a plug-in Approach needs code=None and a factory")
+        if obj.code is not None or (obj.factory is None and obj.model_factory is None):
+            raise TwinbenchError(f"{what}: a plug-in Approach needs code=None and a factory or a model_factory")
         return dataclasses.replace(obj, name=name, origin=origin)
     if not callable(obj):
         raise TwinbenchError(

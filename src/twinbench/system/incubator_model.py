@@ -13,13 +13,16 @@ crisp: σ 0). The crisp form is ``lockstep._truth_step``'s arithmetic and the UR
 ``lockstep.twin_step_paper``'s (1/C as ``(1, 0).divideBy(C)``, P_on = V·I, the heater power as
 c·P_on), so the generic engines step the same numbers as the incubator's own kernels.
 
-What the model does not carry (yet): the paper preset's shared-initial-object quirk (at the very
-first step T and Th are one UReal object, so Th − T has σ 0: ``shared_initial_object``), the
-lid-opening fault (an interval), and a calibrated preset's parameter correlations and process
-noise (the paper twin ignores them; the Kalman baselines of the model use ``q_model``).
+A preset with ``shared_initial_object`` (the paper's) takes :func:`incubator_fu_shared`, which
+reproduces the reference's first step (T and Th one UReal object, so Th − T has σ 0). What the
+model does not carry (yet): the lid-opening fault (an interval), and a calibrated preset's
+parameter correlations and process noise (the paper twin ignores them).
 """
 
 from __future__ import annotations
+
+import dataclasses
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -27,6 +30,9 @@ from twinbench.core.arith import u_div, u_mul, u_scale, u_sub
 from twinbench.system.model import Parameter, ParameterFault, PlantModel, derivative, derivative_ureal
 from twinbench.system.plants import PARAM_NAMES, RELIABILITY_LIMIT_C, PlantPreset
 from twinbench.system.sensors import AveragedSensor
+
+if TYPE_CHECKING:
+    from twinbench.system.scenario import Scenario
 
 UNITS = {
     "c_air_j_per_k": "J/K",
@@ -67,6 +73,29 @@ def incubator_fu(
     om[1], os[1] = u_mul(ch_x, ch_u, tph_x, tph_u)
 
 
+@derivative_ureal
+def incubator_fu_shared(
+    xm: np.ndarray, xs: np.ndarray, c: float, tm: np.ndarray, ts: np.ndarray, om: np.ndarray, os: np.ndarray
+) -> None:
+    """:func:`incubator_fu` with the reference's shared-initial-object quirk: while T and Th are
+    one UReal (the paper preset's start, ``setT(CAir); setTHeater(CAir)``), Th − T has σ 0 (UReal's
+    ``r == this`` rule). Equal mean and σ stand for "one object": they coincide only at the start."""
+    ca_x, ca_u = u_div(1.0, 0.0, tm[0], ts[0])
+    ch_x, ch_u = u_div(1.0, 0.0, tm[2], ts[2])
+    p_x, p_u = u_mul(tm[4], ts[4], tm[5], ts[5])
+    hp_x, hp_u = u_scale(p_x, p_u, c)
+    if xm[1] == xm[0] and xs[1] == xs[0]:
+        d_x, d_u = xm[1] - xm[0], 0.0
+    else:
+        d_x, d_u = u_sub(xm[1], xs[1], xm[0], xs[0])
+    pth_x, pth_u = u_mul(tm[3], ts[3], d_x, d_u)
+    tph_x, tph_u = u_sub(hp_x, hp_u, pth_x, pth_u)
+    pob_x, pob_u = u_mul(tm[1], ts[1], xm[0] - tm[6], xs[0])
+    tpb_x, tpb_u = u_sub(pth_x, pth_u, pob_x, pob_u)
+    om[0], os[0] = u_mul(ca_x, ca_u, tpb_x, tpb_u)
+    om[1], os[1] = u_mul(ch_x, ch_u, tph_x, tph_u)
+
+
 def from_preset(
     preset: PlantPreset, sensor: AveragedSensor | None = None, reliability_limit_c: float = RELIABILITY_LIMIT_C
 ) -> PlantModel:
@@ -99,13 +128,22 @@ def from_preset(
         sensor=AveragedSensor(half_width_c=0.5, n_sensors=2, quantisation_c=0.0) if sensor is None else sensor,
         reliability_limit=reliability_limit_c,
         derivative=incubator_f,
-        derivative_ureal=incubator_fu,
+        derivative_ureal=incubator_fu_shared if preset.shared_initial_object else incubator_fu,
         faults=(
             ParameterFault("insulation-loss", "G_box × 2: the box's insulation breaks", "g_box_w_per_k", factor=2.0),
             ParameterFault("heater-power-loss", "the heater current halves", "i_heater_a", factor=0.5),
         ),
         fault_time_s=preset.duration_s / 2,
     )
+
+
+def from_scenario(scenario: Scenario) -> PlantModel:
+    """The incubator model of an incubator :class:`~twinbench.system.scenario.Scenario`: its preset,
+    sensor, controller band and confidence, and reliability limit (what a plug-in written against
+    the plant-model protocol, ``model_factory(model)``, is given on the incubator's own engines)."""
+    m = from_preset(scenario.plant, scenario.sensor, scenario.reliability_limit_c)
+    c = scenario.controller
+    return dataclasses.replace(m, lower=c.lower_c, upper=c.upper_c, confidence=c.confidence)
 
 
 def incubator() -> PlantModel:
