@@ -40,6 +40,7 @@ import numpy as np
 from numba import njit
 
 from twinbench.core import registry
+from twinbench.core.arith import consistency_arrays as arith_consistency
 from twinbench.core.arith import consistency_degree
 from twinbench.core.errors import TwinbenchError, require_non_negative, require_positive
 
@@ -176,7 +177,79 @@ class PluginDetector:
         return out[0], alarm.astype(bool)
 
 
-AnyDetector = Detector | PluginDetector
+class TraceState(NamedTuple):
+    """State of :class:`TraceConsistency` per run: the last ``window`` verdicts (ring), its next
+    slot, the instants seen (with evidence) and the consistent ones among those counted."""
+
+    ring: np.ndarray
+    pos: np.ndarray
+    seen: np.ndarray
+    good: np.ndarray
+
+
+@dataclass(frozen=True)
+class TraceConsistency:
+    """Trace (behaviour) consistency as a detector (paper Sec. 4.3.1): at each tick the verdict
+    (x⁻ ± kσ⁻) ≎ (y ± kσ_y) ≥ ``c``; alarm when the share of consistent ticks among the last
+    ``window`` ticks (``window`` 0: all ticks so far) falls below ``min_share``. ``window`` 0 with
+    ``min_share`` 1 is the paper's X ≎ Y: an alarm at the first tick whose degree is below c.
+
+    Ticks with non-finite signals are no evidence (skipped); a windowed alarm needs ``window``
+    ticks of evidence. Runs in the per-tick engines (Python protocol, as a plug-in does); the
+    compiled lock-step kernels run :class:`Detector` kinds only. Shares: :func:`twinbench.core.trace.trailing_share`.
+    """
+
+    name: str
+    k: float
+    c: float
+    window: int
+    min_share: float
+
+    def __post_init__(self) -> None:
+        require_positive(f"detector {self.name}: k", self.k)
+        if not 0.0 < self.c < 1.0:
+            raise TwinbenchError(f"detector {self.name}: c must be in (0, 1), got {self.c!r}")
+        if int(self.window) != self.window or self.window < 0:
+            raise TwinbenchError(f"detector {self.name}: window must be a whole number >= 0, got {self.window!r}")
+        object.__setattr__(self, "window", int(self.window))
+        if not 0.0 < self.min_share <= 1.0:
+            raise TwinbenchError(f"detector {self.name}: min_share must be in (0, 1], got {self.min_share!r}")
+
+    @property
+    def builtin(self) -> bool:
+        return True
+
+    def init(self, n_runs: int) -> TraceState:
+        z = np.zeros(n_runs, dtype=np.int64)
+        return TraceState(np.zeros((n_runs, max(int(self.window), 1)), dtype=np.bool_), z, z.copy(), z.copy())
+
+    def step(self, state: TraceState, signals: DetectorSignals) -> tuple[TraceState, np.ndarray]:
+        """One tick for every run; updates ``state`` in place."""
+        x = np.asarray(signals.prior_x, dtype=float)
+        s = np.asarray(signals.prior_sigma, dtype=float)
+        y = np.asarray(signals.reading, dtype=float)
+        ev = np.isfinite(x) & np.isfinite(s) & np.isfinite(y)
+        ok = np.zeros(x.shape[0], dtype=np.bool_)
+        if ev.any():
+            sy = np.full(int(ev.sum()), float(signals.sigma_reading))
+            ok[ev] = arith_consistency(x[ev], s[ev], y[ev], sy, float(self.k)) >= self.c
+        if self.window == 0:
+            state.good[ev] += ok[ev]
+            state.seen[ev] += 1
+            n = state.seen
+        else:
+            rows = np.flatnonzero(ev)
+            slot = state.pos[rows]
+            state.good[rows] += ok[rows].astype(np.int64) - state.ring[rows, slot]
+            state.ring[rows, slot] = ok[rows]
+            state.pos[rows] = (slot + 1) % self.window
+            state.seen[rows] += 1
+            n = np.where(state.seen >= self.window, self.window, 0)
+        alarm = (n > 0) & (state.good < self.min_share * n)
+        return state, alarm
+
+
+AnyDetector = Detector | PluginDetector | TraceConsistency
 
 
 def consistency(k: float = 2.0, r: float = 0.05, n_consecutive: int = 5, name: str = "consistency") -> Detector:
@@ -229,6 +302,34 @@ DETECTOR_DESCRIPTIONS = {
 }
 
 
+def trace_consistency(
+    k: float = 2.0, c: float = 0.95, window: int = 0, min_share: float = 1.0, name: str = "trace-consistency"
+) -> TraceConsistency:
+    """Trace consistency (paper Sec. 4.3.1) as a detector, see :class:`TraceConsistency`."""
+    return TraceConsistency(name, float(k), float(c), window, float(min_share))
+
+
+TRACE_SHARE_C, TRACE_SHARE_WINDOW, TRACE_SHARE_MIN = 0.05, 20, 0.5
+"""``trace-window``: level c (the paper's R = 0.05 of Sec. 4.3.2 as the level), window 20 ticks (60 s),
+minimum share 0.5 — twinbench's choice: on 20 fault-free paper runs (seed 1234) the lowest 20-tick
+share is 0.80 (BKF) and 1.00 (MDTS-L), no alarm; both detect the reference fault (~633 s, 600 s
+onset) and the small one (~690 s)."""
+
+TRACE_DETECTORS = {
+    "trace-consistency": lambda: trace_consistency(),
+    "trace-window": lambda: trace_consistency(
+        c=TRACE_SHARE_C, window=TRACE_SHARE_WINDOW, min_share=TRACE_SHARE_MIN, name="trace-window"
+    ),
+}
+"""Built-in detectors of the per-tick engines only (Python :class:`TraceConsistency`); not in
+:data:`DETECTORS`, which the compiled kernels and replay's defaults run."""
+TRACE_DETECTOR_DESCRIPTIONS = {
+    "trace-consistency": "paper Sec. 4.3.1 as stated: alarm at the first tick with degree (K=2) < c=0.95; "
+    "alarms in the first ticks of fault-free runs too (per-tick approaches)",
+    "trace-window": "fewer than half of the last 20 ticks with degree (K=2) >= 0.05 (per-tick approaches)",
+}
+
+
 def _plugin(obj: object, name: str, origin: str) -> PluginDetector:
     """A plug-in's loaded object (a class or factory of no arguments, or an instance) as a detector."""
     what = registry.plugin_what("detector", name, origin)
@@ -242,7 +343,13 @@ def _plugin(obj: object, name: str, origin: str) -> PluginDetector:
 
 
 def _builtins() -> dict[str, registry.Entry[AnyDetector]]:
-    return {k: registry.Entry(k, DETECTOR_DESCRIPTIONS[k], registry.BUILT_IN, f) for k, f in DETECTORS.items()}
+    out: dict[str, registry.Entry[AnyDetector]] = {
+        k: registry.Entry(k, DETECTOR_DESCRIPTIONS[k], registry.BUILT_IN, f) for k, f in DETECTORS.items()
+    }
+    out.update(
+        (k, registry.Entry(k, TRACE_DETECTOR_DESCRIPTIONS[k], registry.BUILT_IN, f)) for k, f in TRACE_DETECTORS.items()
+    )
+    return out
 
 
 REGISTRY: registry.Registry[AnyDetector] = registry.track(registry.Registry("detector", _builtins, _plugin))

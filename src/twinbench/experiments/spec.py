@@ -596,10 +596,12 @@ def _check_fault_path(data: dict[str, object], path: str, where: str) -> None:
 
 def runs_detector(a: approaches_mod.Approach, detector_name: str) -> bool:
     """True if approach ``a`` runs detector ``detector_name`` in an experiment: it has a model, and a
-    plug-in detector needs a per-tick approach (the lock-step kernel runs the built-ins only)."""
+    plug-in detector (or a per-tick built-in, e.g. trace-consistency) needs a per-tick approach (the
+    lock-step kernel runs the compiled built-ins, :data:`twinbench.detectors.base.DETECTORS`, only)."""
     if not a.uses_twin:
         return False
-    return a.code is None or detectors_mod.REGISTRY.entry(detector_name).builtin
+    entry = detectors_mod.REGISTRY.entry(detector_name)
+    return a.code is None or (entry.builtin and detector_name in detectors_mod.DETECTORS)
 
 
 def _set_path(data: dict[str, object], path: str, value: object) -> dict[str, object]:
