@@ -83,7 +83,7 @@ class VKFConfig:
     """Variance trigger (T1): update iff P⁻₀₀ ≥ ``threshold_c2``."""
 
     threshold_c2: float = 0.3**2
-    """°C². Default (0.3 °C)²: the paper's MDTS reliability limit (Sec. 4.2) squared, so the
+    """°C². Default (0.3 °C)²: the paper's MDTS reliability limit (Secs. 4.2, 5.1) squared, so the
     default VKF syncs on the same σ_T rule as the paper's MDTS (its filter's σ, not the twin's)."""
 
     def __post_init__(self) -> None:

@@ -20,7 +20,7 @@ Paper: Deantoni et al. 2024 (``../shared/paper/``); equations cited by section.
   :func:`fuse_weighted` (the same estimate as a weight w on the reading, which the linear twin's
   covariance reset needs); the consistency degree ≎ (Sec. 4.3): :func:`consistency_degree`.
 * The averaged sensor read (Sec. 3.1): :func:`sensor_read`; the sensor faults: :func:`sensor_fault`.
-* The bang-bang rule, classical and uncertainty-aware (Sec. 3.2): :func:`switch`.
+* The bang-bang rule, classical and uncertainty-aware (Secs. 2.2, 3 and 4.1): :func:`switch`.
 * The incubator model matrices of equations (1)-(2) of :mod:`twinbench.system.plants`:
   :func:`incubator_ab`, and the closed-form 2×2 exponential of its ZOH discretisation:
   :func:`expm2_terms`, :func:`expm2`.
@@ -319,7 +319,7 @@ def sensor_fault(
 
 @njit(cache=True, inline="always", error_model="numpy")
 def switch(heating: bool, x: float, s: float, lower: float, upper: float, aware: bool, conf: float) -> bool:
-    """Next state of the bang-bang controller CoolingDown ⇄ Heating (paper Sec. 3.2).
+    """Next state of the bang-bang controller CoolingDown ⇄ Heating (paper Secs. 2.2, 3 and 4.1).
 
     Classical: on when x ≤ lower, off when x ≥ upper. Uncertainty-aware (X ~ N(x, s²)): on when
     P(X ≤ lower) ≥ conf, off when P(X ≥ upper) ≥ conf.

@@ -6,7 +6,7 @@ the innovation variance S the approach assigns to ν = y − x⁻. In closed loo
 the controller goes to its safe state (heater off) until the end of the run, and MDTS stops fusing
 and resetting.
 
-* ``consistency`` (paper Sec. 4.3–4.4): degree (x⁻ ± Kσ⁻) ≎ (y ± Kσ_y) ≤ R for n consecutive
+* ``consistency`` (paper Secs. 4.3, 4.3.2): degree (x⁻ ± Kσ⁻) ≎ (y ± Kσ_y) ≤ R for n consecutive
   ticks. Paper: K = 2, R = 0.05. Variant ``consistency-authors``: K = 3, R = 0.1, 5 consecutive
   (``MitigatedControlFailureComparisonRun.java`` in atenearesearchgroup/uncertainty-mitigation-dts).
 * ``nis``: ν²/S above the χ²(1) gate (default its 0.99 quantile, 6.635) for n consecutive ticks.

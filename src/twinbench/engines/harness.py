@@ -1,7 +1,7 @@
 """The closed-loop harness: seeds, per-run random streams, and one trace per approach.
 
 The true plant is driven by the heater command of the approach under study (the paper's
-error-measurement architecture, Fig. 11). All runs of a batch advance together.
+error-measurement architecture, Fig. 10). All runs of a batch advance together.
 
 Randomness: one :class:`numpy.random.SeedSequence` per experiment; run i uses its child
 ``SeedSequence(entropy, spawn_key=(i,))`` (what ``root.spawn(n)[i]`` returns) and, under it, one

@@ -83,7 +83,7 @@ def failure_figure(
     traces: dict[str, Trace], run: int, fault_time_s: float, out: Path, stem: str = "failure", style: Style = SCREEN
 ) -> Path:
     """True box temperature of one run for each labelled trace and, below, each trace's heater in its
-    own lane (shaded: on), the fault and each alarm marked (paper Fig. 15)."""
+    own lane (shaded: on), the fault and each alarm marked (paper Fig. 13)."""
     with _rc(style):
         n = max(1, len(traces))
         fig, (ax_t, ax_h) = plt.subplots(
@@ -181,7 +181,7 @@ def switch_error_violins(
     quantity: Quantity = INCUBATOR,
 ) -> Path:
     """Violin plot of the *signed* error perceived − true temperature at heater switches per
-    approach (paper Fig. 12), with the mean |error| the tables report marked on each violin
+    approach (paper Fig. 11), with the mean |error| the tables report marked on each violin
     (``quantity``: a plant model's measured state instead, in its unit)."""
     with _rc(style):
         names = [k for k, v in errors.items() if len(v)]
@@ -221,7 +221,7 @@ def uncertainty_violins(
     quantity: Quantity = INCUBATOR,
 ) -> Path:
     """Violin plot of U′ (reading σ), U (twin σ) and μ (fused σ) over all control ticks (paper
-    Fig. 13); ``approach`` names whose twin U and fused μ are shown (U′ is the reading's);
+    Fig. 12); ``approach`` names whose twin U and fused μ are shown (U′ is the reading's);
     ``quantity``: the unit of the σ's."""
     with _rc(style):
         fig, ax = plt.subplots(figsize=_size(style, 6, 4.5))
@@ -246,7 +246,7 @@ def flow_pipe(
     style: Style = SCREEN,
     quantity: Quantity = INCUBATOR,
 ) -> Path:
-    """One run: true T, perceived T ± 2σ (the flow pipe) and the heater command (paper Fig. 7), with
+    """One run: true T, perceived T ± 2σ (the flow pipe) and the heater command (paper Fig. 5), with
     a zoom panel of 60 s around the largest σ, where the ±2σ band is visible (at the full run's
     scale it is thinner than the line); the zoomed window is shaded in the top panel
     (``quantity``: a plant model's measured state and command instead)."""

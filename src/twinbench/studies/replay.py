@@ -98,7 +98,7 @@ class ReplayConfig:
     """Choices of the replay; defaults documented per field."""
 
     sensor: AveragedSensor = field(default_factory=AveragedSensor)
-    """The averaged DS18S20 pair: σ_y = 0.5/√3/√2 ≈ 0.204 °C (paper Sec. 3.1)."""
+    """The averaged DS18S20 pair: σ_y = 0.5/√3/√2 ≈ 0.204 °C (paper Secs. 3.1, 4.1)."""
     reliability_limit_c: float = 0.3
     """MDTS resets when σ_T exceeds this (paper: 0.3 °C)."""
     numerical_error: bool = True

@@ -4,7 +4,7 @@ Each sensor reads T + e_i with e_i ~ U(-a, a) (a = accuracy half-width; DS18S20 
 Maxim/Analog Devices: ±0.5 °C), optionally quantised to the resolution q (0.0625 °C for the
 DS18S20's extended-resolution reading). The reported box temperature is the mean of n sensors, so
 its standard uncertainty is (a / √3) / √n — for the paper's pair, 0.5 / √3 / √2 ≈ 0.204 (paper,
-Sec. 3.1; the reference code types in 0.204, here it is computed).
+Secs. 3.1, 4.1; the reference code types in 0.204, here it is computed).
 """
 
 from __future__ import annotations
