@@ -13,6 +13,7 @@ nav:
   - Experiment files: experiments.md
   - Results folders and their columns: results.md
   - Findings: findings.md
+  - Deviations from the paper: deviations.md
   - Architecture: architecture.md
   - API reference: api.md
 validation:

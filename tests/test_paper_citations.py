@@ -20,7 +20,7 @@ Citation rules (what the test reads as a citation of the paper):
 * C2 A citation is another work's, not the paper's, if its parenthetical group (or, outside
   parentheses, its line) names one of :data:`OTHER_WORKS`; every other citation is the paper's.
 * C3 Subjects the test can tell (:data:`SUBJECTS`): a figure citation whose preceding text, in the
-  same sentence, names a figure's subject (violins of switch errors, of σ's, the failure run, the
+  same sentence (or table cell), names a figure's subject (violins of switch errors, of σ's, the failure run, the
   flow pipe, the error-measurement architecture) must cite that figure's number; likewise a section
   citation after a number the paper states in one place (0.204 in Sec. 4.1, 0.893 in Sec. 2.1), or
   after "bang-bang" (Sec. 2.2 defines it; Sec. 3.2 is "Digital Twin Uncertainty").
@@ -115,7 +115,7 @@ def _group(text: str, start: int, end: int) -> str:
 def _sentence_before(text: str, start: int) -> str:
     """Text from the start of the sentence (or paragraph) up to ``start``: rule C3's context."""
     head = text[max(0, start - 300) : start]
-    head = head.split("\n\n")[-1]
+    head = head.split("\n\n")[-1].split("|")[-1]  # a paragraph, a table cell
     cuts = [m.end() for m in re.finditer(r"(?<!Fig)(?<!Sec)(?<!e\.g)(?<!i\.e)(?<!Figs)(?<!Secs)\.\s", head)]
     return " ".join(head[cuts[-1] if cuts else 0 :].split())
 
