@@ -11,6 +11,7 @@ from twinbench.detectors.base import (  # the public API of this role, importabl
     DetectorSignals,
     PluginDetector,
     TickDetector,
+    TraceConsistency,
     consistency,
     cusum,
     detector,
@@ -18,6 +19,7 @@ from twinbench.detectors.base import (  # the public API of this role, importabl
     detector_tick,
     nis,
     no_detector,
+    trace_consistency,
 )
 
 __all__ = [
@@ -30,6 +32,7 @@ __all__ = [
     "DetectorSignals",
     "PluginDetector",
     "TickDetector",
+    "TraceConsistency",
     "consistency",
     "cusum",
     "detector",
@@ -37,4 +40,5 @@ __all__ = [
     "detector_tick",
     "nis",
     "no_detector",
+    "trace_consistency",
 ]

@@ -1,7 +1,8 @@
 """The approaches compared: what each one perceives, with which σ, and which controller it feeds.
 
 The paper's five (Sec. 4.1–4.2): ground truth, physical twin, uncertainty-aware physical twin,
-uncertainty-aware digital twin and the mitigated digital twin system, then the Kalman baselines
+uncertainty-aware digital twin and the mitigated digital twin system, the model-based classical
+controller DT of Fig. 7 (:mod:`twinbench.estimators.crisp_twin`), then the Kalman baselines
 and the linear twins. Each is a record; the paper-semantics ones run on the lock-step kernel
 (:mod:`twinbench.engines.lockstep`, which reads ``code``), the others are per-tick estimators
 (:mod:`twinbench.estimators.base`) built by ``factory`` and run by :func:`twinbench.engines.harness.run_tick`.
@@ -152,6 +153,16 @@ APPROACHES: dict[str, Approach] = {
             True,
             True,
             True,
+        ),
+        Approach(
+            "DT",
+            "digital twin (paper Fig. 7): the twin stepped with its crisp parameter means, no σ, classical controller",
+            "the model and its parameter means are right; never looks at the plant",
+            None,
+            False,
+            False,
+            True,
+            factory="twinbench.estimators.crisp_twin:make_dt",
         ),
         Approach(
             "KF",
