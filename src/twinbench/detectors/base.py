@@ -311,9 +311,11 @@ def trace_consistency(
 
 TRACE_SHARE_C, TRACE_SHARE_WINDOW, TRACE_SHARE_MIN = 0.05, 20, 0.5
 """``trace-window``: level c (the paper's R = 0.05 of Sec. 4.3.2 as the level), window 20 ticks (60 s),
-minimum share 0.5 — twinbench's choice: on 20 fault-free paper runs (seed 1234) the lowest 20-tick
-share is 0.80 (BKF) and 1.00 (MDTS-L), no alarm; both detect the reference fault (~633 s, 600 s
-onset) and the small one (~690 s)."""
+minimum share 0.5 — twinbench's choice. Measured with :func:`twinbench.engines.harness.run`, 20 runs,
+seed 1234, on ``paper_scenario`` of the ``paper`` preset (and of ``incubator``): fault-free, the
+lowest 20-tick share is 0.90 for BKF and MDTS-L (incubator: 0.80 and 1.00), no alarm; every run
+alarms on the reference fault (600 s onset) at 630–633 s, and on the small fault at 633–636 s
+(incubator: 675–695 s)."""
 
 TRACE_DETECTORS = {
     "trace-consistency": lambda: trace_consistency(),
