@@ -315,7 +315,7 @@ minimum share 0.5 — twinbench's choice. Measured with :func:`twinbench.engines
 seed 1234, on ``paper_scenario`` of the ``paper`` preset (and of ``incubator``): fault-free, the
 lowest 20-tick share is 0.90 for BKF and MDTS-L (incubator: 0.80 and 1.00), no alarm; every run
 alarms on the reference fault (600 s onset) at 630–633 s, and on the small fault at 633–636 s
-(incubator: 675–695 s)."""
+(incubator: from 675 s, medians 686 s MDTS-L and 695 s BKF)."""
 
 TRACE_DETECTORS = {
     "trace-consistency": lambda: trace_consistency(),
