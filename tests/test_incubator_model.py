@@ -142,3 +142,23 @@ def test_a_plugin_written_for_plant_models_runs_on_the_incubators_own_engines() 
     ref = model_loop.run(model_loop.ModelScenario(m, 120.0, 0.2), a, 2, 3)
     np.testing.assert_array_equal(ref.reading, tr.reading)
     np.testing.assert_array_equal(ref.true_t, tr.true_t)
+
+
+def test_the_public_step_helper_is_the_true_plants_integrator() -> None:
+    """``model_kernels.advance`` steps a model as the engines step the truth (one tick: equal to
+    the generic loop's GT truth after the first tick), and refuses a fractional step count."""
+    from twinbench.core.errors import TwinbenchError
+    from twinbench.system.model_kernels import advance
+
+    m = from_preset(plants.incubator())
+    x0 = np.array([[21.0, 21.0], [30.0, 50.0]])
+    one = advance(m, x0, np.array([1.0, 0.0]), m.truth_params(), m.solver_step_s)
+    f = rhs_batch(m, x0, np.array([1.0, 0.0]), np.tile(m.truth_params(), (2, 1)))
+    np.testing.assert_array_equal(one, x0 + m.solver_step_s * f)
+    tick = advance(m, x0[:1], 0.0, m.truth_params(), m.control_period_s)
+    manual = x0[:1].copy()
+    for _ in range(m.steps_per_tick):
+        manual = manual + m.solver_step_s * rhs_batch(m, manual, np.array([0.0]), m.truth_params()[None, :])
+    np.testing.assert_array_equal(tick, manual)
+    with pytest.raises(TwinbenchError, match="not a whole number"):
+        advance(m, x0, 1.0, m.truth_params(), 0.0155)

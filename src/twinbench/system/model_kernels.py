@@ -137,5 +137,23 @@ def euler_batch(model: object, x: np.ndarray, c: np.ndarray, theta: np.ndarray, 
     )  # type: ignore[attr-defined]
 
 
+def advance(model: object, x: np.ndarray, command: np.ndarray, theta: np.ndarray, interval_s: float) -> np.ndarray:
+    """The public helper for an estimator that steps its plant's model: the states ``x`` (n_runs,
+    n_x) after ``interval_s`` of forward Euler at the model's solver step, each run's ``command``
+    (n_runs,) and parameters ``theta`` (n_runs, n_θ) held — the true plant's own integrator
+    (:func:`euler_rows`). ``interval_s`` must be a whole number of solver steps (≥ 0)."""
+    h = float(model.solver_step_s)  # type: ignore[attr-defined]
+    steps = float(interval_s) / h
+    n = int(round(steps))
+    if n < 0 or abs(steps - n) > 1e-9 * max(1.0, steps):
+        from twinbench.core.errors import TwinbenchError
+
+        raise TwinbenchError(f"interval_s={interval_s!r} is not a whole number (>= 0) of solver steps of {h:g} s")
+    x2 = _c2(x)
+    c = np.array(np.broadcast_to(np.asarray(command, dtype=float), (x2.shape[0],)))
+    th = np.array(np.broadcast_to(np.asarray(theta, dtype=float), (x2.shape[0], np.shape(theta)[-1])))
+    return euler_batch(model, x2, c, th, n, h)
+
+
 def _c2(a: np.ndarray) -> np.ndarray:
     return np.ascontiguousarray(np.atleast_2d(a), dtype=float)
