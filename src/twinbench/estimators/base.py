@@ -49,34 +49,43 @@ from twinbench.core.errors import TwinbenchError
 
 
 @dataclass(frozen=True)
-class KnownInputs:
-    """The plant's known inputs over the interval that just ended, each of shape (n_runs,)."""
-
-    heater: np.ndarray
-    """Heater command held over the interval (0/1, float)."""
-    room_c: np.ndarray
-    """Room temperature over the interval (°C): the scenario's constant in closed loop, the
-    recorded (held) value in replay."""
-
-    @property
-    def command(self) -> np.ndarray:
-        """The switched actuator's command (the heater), as :class:`PlantInputs` names it."""
-        return self.heater
-
-
-@dataclass(frozen=True)
-class PlantInputs:
-    """The known input of a :class:`~twinbench.system.model.PlantModel` over the interval that just
-    ended: the actuator command held (0/1 float, shape (n_runs,)); the plant's other inputs are
-    constants of the model (its parameters)."""
+class Inputs:
+    """The plant's known inputs over the interval that just ended, each of shape (n_runs,): the one
+    record every engine hands an estimator, on every plant (the incubator's engines build it as
+    :class:`KnownInputs`, the plant-model engines as :class:`PlantInputs`; both are ``Inputs``)."""
 
     command: np.ndarray
+    """The switched actuator's command held over the interval (0/1, float): the incubator's heater."""
+    room_c: np.ndarray | None = None
+    """The incubator's room temperature over the interval (°C): the scenario's constant in closed
+    loop, the recorded (held) value in replay; None on a plant whose other inputs are constants of
+    its model (its parameters)."""
+
+    @property
+    def heater(self) -> np.ndarray:
+        """The incubator's name for :attr:`command`."""
+        return self.command
 
 
-def heater_of(inputs: KnownInputs | np.ndarray) -> np.ndarray:
-    """The heater command of ``inputs`` (a :class:`KnownInputs`, or a bare heater array: the
+class KnownInputs(Inputs):
+    """:class:`Inputs` on the incubator, built as ``KnownInputs(heater=..., room_c=...)``."""
+
+    def __init__(self, heater: np.ndarray, room_c: np.ndarray) -> None:
+        super().__init__(command=heater, room_c=room_c)
+
+
+class PlantInputs(Inputs):
+    """:class:`Inputs` on a :class:`~twinbench.system.model.PlantModel`: the actuator command held
+    (the plant's other inputs are constants of the model, its parameters)."""
+
+    def __init__(self, command: np.ndarray) -> None:
+        super().__init__(command=command, room_c=None)
+
+
+def heater_of(inputs: Inputs | np.ndarray) -> np.ndarray:
+    """The heater command of ``inputs`` (an :class:`Inputs`, or a bare heater array: the
     signature of ``step`` before the record, kept for the built-in estimators' callers)."""
-    return inputs.heater if isinstance(inputs, KnownInputs) else np.asarray(inputs)
+    return inputs.command if isinstance(inputs, Inputs) else np.asarray(inputs)
 
 
 class TickEstimate(NamedTuple):
