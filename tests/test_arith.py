@@ -206,3 +206,15 @@ def test_variance_twins_keep_the_edge_cases() -> None:
     assert arith.v_div(2.0, 0.09, 4.0, 0.25) == (0.5, 0.09 / 4.0 + 4.0 * 0.25 / 256.0)  # σa²/|b|
     assert arith.v_abs(-2.0, 0.04) == (2.0, 0.04)
     assert set(arith.V_OPS) == set(arith.SIGMA_OPERANDS)
+
+
+def test_mdts_reset_hidden_is_the_average_with_the_read_true_state() -> None:
+    """((x ± σ) + (true + e ± σ_y)) / 2 = ((x + true + e)/2 ± √(σ² + σ_y²)/2), elementwise the same."""
+    import math
+
+    from twinbench.core.arith import mdts_reset_hidden, mdts_reset_hidden_arrays
+
+    x, s = mdts_reset_hidden(40.0, 0.3, 44.0, -0.1, 0.2)
+    assert x == (40.0 + (44.0 - 0.1)) / 2.0 and s == math.sqrt(0.3**2 + 0.2**2) / 2.0
+    xs, ss = mdts_reset_hidden_arrays(np.array([40.0, 1.0]), np.array([0.3, 0.0]), np.array([44.0, 2.0]), -0.1, 0.2)
+    assert (xs[0], ss[0]) == (x, s) and xs[1] == (1.0 + 1.9) / 2.0 and ss[1] == 0.1

@@ -254,6 +254,17 @@ def fuse_weighted(xd: float, vd: float, y: float, vp: float) -> tuple[float, flo
 
 
 @njit(cache=True, inline="always", error_model="numpy")
+def mdts_reset_hidden(xm: float, xs: float, true_x: float, err: float, sr: float) -> tuple[float, float]:
+    """MDTS's reset of a state the sensor does not measure (the reference's rule, a quirk kept):
+    the twin's x ± σ averaged with the *true* state plus the box sensor's error at that instant,
+    read as (true + e) ± σ_reading — ((x ± σ) + (true + e ± σ_y)) / 2 in UReal arithmetic
+    (``UReal.add``, then ``divideBy(2)``). The measured state is reset to the fused value
+    (:func:`fuse`). The one definition of the rule: every paper-semantics engine calls it."""
+    sx, su = u_add(xm, xs, true_x + err, sr)
+    return u_div(sx, su, 2.0, 0.0)
+
+
+@njit(cache=True, inline="always", error_model="numpy")
 def consistency_degree(xa: float, sa: float, xb: float, sb: float, k: float) -> float:
     """Degree of consistency (xa ± k σa) ≎ (xb ± k σb) (paper, Sec. 4.3).
 
@@ -458,6 +469,24 @@ def _flat(*arrays: object) -> tuple[tuple[int, ...], list[np.ndarray]]:
     ops = [np.asarray(a, dtype=float) for a in arrays]
     shape = np.broadcast_shapes(*[a.shape for a in ops])
     return shape, [np.array(np.broadcast_to(a, shape), dtype=float).reshape(-1) for a in ops]
+
+
+@njit(cache=True, error_model="numpy")
+def _reset_loop(
+    a: np.ndarray, b: np.ndarray, c: np.ndarray, d: np.ndarray, sr: float, ox: np.ndarray, os: np.ndarray
+) -> None:
+    for i in range(a.shape[0]):
+        ox[i], os[i] = mdts_reset_hidden(a[i], b[i], c[i], d[i], sr)
+
+
+def mdts_reset_hidden_arrays(
+    xm: object, xs: object, true_x: object, err: object, sr: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`mdts_reset_hidden` elementwise (broadcasting): (x, σ)."""
+    shape, (a, b, c, d) = _flat(xm, xs, true_x, err)
+    ox, os = np.empty(a.size), np.empty(a.size)
+    _reset_loop(a, b, c, d, float(sr), ox, os)
+    return ox.reshape(shape), os.reshape(shape)
 
 
 def fuse_arrays(xp: object, sp: object, xd: object, sd: object) -> tuple[np.ndarray, np.ndarray]:

@@ -34,7 +34,18 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit, prange
 
-from twinbench.core.arith import fuse, sensor_fault, sensor_read, switch, u_add, u_div, u_mul, u_scale, u_sub
+from twinbench.core.arith import (
+    fuse,
+    mdts_reset_hidden,
+    sensor_fault,
+    sensor_read,
+    switch,
+    u_add,
+    u_div,
+    u_mul,
+    u_scale,
+    u_sub,
+)
 from twinbench.detectors.base import detector_tick
 from twinbench.engines.threads import run_split
 
@@ -559,8 +570,7 @@ def _tick_run(
         out.sigma_fused[r, n] = fs if mitigating else np.nan
     if reset:
         # 4. MDTS reliability reset. Th_read = (Th + e) ± sigma_reading; Th := (Th_twin + Th_read) / 2
-        mx, mu = u_add(b.mth[j], b.sth[j], b.th[j] + err, sensor.sigma)
-        b.mth[j], b.sth[j] = u_div(mx, mu, 2.0, 0.0)
+        b.mth[j], b.sth[j] = mdts_reset_hidden(b.mth[j], b.sth[j], b.th[j], err, sensor.sigma)
         b.mt[j] = fx
         b.st[j] = fs
         out.resets[r, n] += 1

@@ -36,7 +36,17 @@ from numba import njit, prange
 from numba.extending import overload
 
 from twinbench.core import arith
-from twinbench.core.arith import fuse, sensor_fault, sensor_read, switch, u_add, u_div, u_scale, v_add, v_scale
+from twinbench.core.arith import (
+    fuse,
+    mdts_reset_hidden,
+    sensor_fault,
+    sensor_read,
+    switch,
+    u_add,
+    u_scale,
+    v_add,
+    v_scale,
+)
 from twinbench.core.errors import TwinbenchError
 from twinbench.detectors import base as detectors
 from twinbench.detectors.base import AnyDetector, DetectorSignals, detector_tick
@@ -132,8 +142,7 @@ def _advance_paper(  # type: ignore[no-untyped-def]
                 fx, fs = fuse(y, twin.sigma_reading, tm[r, meas], ts[r, meas])
                 for j in range(nx):
                     if j != meas:
-                        sx, su = u_add(tm[r, j], ts[r, j], xr[j] + err, twin.sigma_reading)
-                        tm[r, j], ts[r, j] = u_div(sx, su, 2.0, 0.0)
+                        tm[r, j], ts[r, j] = mdts_reset_hidden(tm[r, j], ts[r, j], xr[j], err, twin.sigma_reading)
                 tm[r, meas] = fx
                 ts[r, meas] = fs
                 resets[r] += 1
@@ -457,8 +466,7 @@ def _paper_block(  # type: ignore[no-untyped-def]
             if reset:
                 for i in range(nx):
                     if i != meas:
-                        sx, su = u_add(tm[i, j], ts[i, j], x[i, j] + err, sr)
-                        tm[i, j], ts[i, j] = u_div(sx, su, 2.0, 0.0)
+                        tm[i, j], ts[i, j] = mdts_reset_hidden(tm[i, j], ts[i, j], x[i, j], err, sr)
                 tm[meas, j] = fx
                 ts[meas, j] = fs
                 out.syncs[r, kt] += 1
@@ -1575,8 +1583,9 @@ def _tick_reset(
     for j in range(tm.shape[1]):
         if j == meas:
             continue
-        sx, su = arith.u_add.py_func(tm[reset, j], ts[reset, j], x[reset, j] + err[reset], sr)
-        tm[reset, j], ts[reset, j] = sx / 2.0, np.abs(su / 2.0)
+        tm[reset, j], ts[reset, j] = arith.mdts_reset_hidden_arrays(
+            tm[reset, j], ts[reset, j], x[reset, j], err[reset], sr
+        )
     tm[reset, meas] = fx[reset]
     ts[reset, meas] = fs[reset]
 
