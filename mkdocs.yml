@@ -8,13 +8,18 @@ theme:
   features: [navigation.sections, content.code.copy]
 nav:
   - Getting started: index.md
+  - Using twinbench: usage.md
   - Concepts: concepts.md
   - Worked examples: examples.md
   - Experiment files: experiments.md
   - Results folders and their columns: results.md
+  - Recordings, calibration and replay: data.md
+  - More plants: plants.md
   - Findings: findings.md
+  - Performance: performance.md
+  - Plug-ins: plugins.md
   - Architecture: architecture.md
-  - API reference: api.md
+  - Python API and reference: api.md
 validation:
   omitted_files: warn
   absolute_links: warn
