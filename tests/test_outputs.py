@@ -213,9 +213,12 @@ def test_every_format_prints(runs_folder, capsys, fmt):
         assert text.count("\\midrule") == sum(1 for k in result if k != "reference")
         row = next(line for line in text.splitlines() if line.strip().startswith("KF &"))
         cells = [c.strip() for c in row.rstrip("\\ ").split("&")]
-        r = result["mean_abs_switch_error_c"]["KF"]  # type: ignore[index]
-        nd = max(compare.decimals_for(*r["ci95"]), compare.decimals_for(*r["diff_ci95"]))
-        assert cells[1] == f"{r['mean']:.{nd}f}".replace("-", "$-$") and cells[3] == f"{r['diff']:.{nd}f}".replace(
+        block = result["mean_abs_switch_error_c"]  # type: ignore[index]
+        r = block["KF"]
+        # one number of decimals per column: the finest any row's CI needs (two significant figures)
+        nd = max(compare.decimals_for(*x["ci95"], -1) for x in block.values())
+        dnd = max(compare.decimals_for(*x["diff_ci95"], -1) for x in block.values() if "diff_ci95" in x)
+        assert cells[1] == f"{r['mean']:.{nd}f}".replace("-", "$-$") and cells[3] == f"{r['diff']:.{dnd}f}".replace(
             "-", "$-$"
         )
         assert cells[2].startswith("[") and cells[4].startswith("[")

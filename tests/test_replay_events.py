@@ -92,6 +92,9 @@ def test_cli_replay_new_approaches_metrics_files_and_table(tmp_path: Path, capsy
     rows_ = [dict(zip(replay.METRIC_COLUMNS, line.split(","))) for line in lines[1:]]
     assert {r["approach"] for r in rows_} == set(approaches.split(","))
     assert all(r["syncs_per_hour"] != "" for r in rows_)
+    # resets: one definition for every approach (a per-sample KF's updates count, as a plug-in's do)
+    assert all(r["resets"] == r["syncs"] for r in rows_)
+    assert all(int(r["resets"]) > 0 for r in rows_ if r["approach"] in ("KF", "UKF"))
     assert all(r["lid_windows"] == "1" and r["object_windows"] == "1" for r in rows_)
     lat = (out / "window_latency.csv").read_text().splitlines()
     assert lat[0].split(",") == list(replay.LATENCY_COLUMNS) and len(lat) == 1 + 7 * 4 * 2

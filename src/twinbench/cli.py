@@ -47,6 +47,11 @@ def build_parser(extra_studies: tuple[str, ...] = (), study_plugins: bool = True
         description="Benchmarks of digital-twin uncertainty mitigation (MDTS) against its baselines.",
     )
     parser.add_argument("--version", action="version", version=f"twinbench {__version__}")
+    parser.add_argument(
+        "--debug",
+        action="store_true",
+        help="on an error, print the full traceback (a plug-in's own stack included) before the one-line message",
+    )
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
     _add_reproduce(sub, extra_studies, study_plugins)
     _add_run_commands(sub)
@@ -140,6 +145,19 @@ def _add_run_commands(sub) -> None:  # type: ignore[no-untyped-def]
     cmp_.add_argument("--reference", default=None, help="reference label (default: the first); e.g. MDTS or DIR:MDTS")
     cmp_.add_argument("--json", type=Path, default=None, help="also write the comparison as JSON here")
     cmp_.add_argument(
+        "--labels",
+        type=_names,
+        default=None,
+        help="comma-separated labels to show, in this order (default: every label; e.g. MDTS,KF)",
+    )
+    cmp_.add_argument(
+        "--metrics",
+        type=_names,
+        default=None,
+        help="comma-separated metrics to show, in this order (default: all: "
+        "mean_abs_switch_error_c,rmse_c,coverage_2sigma,syncs,alarm_time_s)",
+    )
+    cmp_.add_argument(
         "--format",
         default="text",
         choices=("text", "markdown", "latex", "csv", "json"),
@@ -213,7 +231,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
     if args.json is not None:
         results.new_file(args.json, "--json")
     quantity = compare.quantity_of(list(args.folders))
-    result = compare.compare(list(args.folders), args.reference)
+    result = compare.compare(list(args.folders), args.reference, labels=args.labels, metrics=args.metrics)
     for warning in compare.pairing_warnings(list(args.folders)):
         print(f"warning: {warning}", file=sys.stderr)
     print(compare.render(result, args.format, quantity))
@@ -244,6 +262,7 @@ def cmd_list() -> int:
     from twinbench.estimators import approaches
     from twinbench.system import plants
     from twinbench.system.faults import FAULT_DESCRIPTIONS
+    from twinbench.system.model import PlantModel
 
     entries = plants.REGISTRY.entries()
     approach_entries = approaches.REGISTRY.entries()
@@ -260,13 +279,16 @@ def cmd_list() -> int:
     for e in entries:
         if e.name not in plants.PRESETS and (e.builtin or not isinstance(e.load(), plants.PlantPreset)):
             print(_listed(e, width))
+            model = e.load()  # a PlantModel: its own faults ([[faults]] kind = NAME on this plant)
+            for f in model.faults if isinstance(model, PlantModel) else ():
+                print(f"  {'':<{width}}   fault {f.name}: {f.description}")
     print("approaches:")
     for e in approach_entries:
         print(_listed(e, width))
     print("detectors:")
     for e in detectors.REGISTRY.entries():
         print(_listed(e, 20))
-    print("faults:")
+    print("faults (the incubator's; sensor_bias and stuck_sensor on every plant; a plant model's own: above):")
     for name, text in FAULT_DESCRIPTIONS.items():
         print(f"  {name:<18} {text}")
     print("metrics:")
@@ -287,6 +309,14 @@ METRIC_DESCRIPTIONS = {
     "latency_s": "alarm time - fault time (detections.csv)",
     "false_alarms_per_hour": "alarms on fault-free runs per monitored hour",
 }
+
+
+def _names(text: str) -> list[str]:
+    """A comma-separated list of names (``compare --labels``, ``--metrics``)."""
+    names = [n.strip() for n in text.split(",")]
+    if not all(names):
+        raise argparse.ArgumentTypeError(f"expected comma-separated names, got {text!r}")
+    return names
 
 
 def _columns(text: str) -> tuple[str, ...]:
@@ -469,7 +499,9 @@ def _add_data_commands(sub) -> None:  # type: ignore[no-untyped-def]
     rp.add_argument(
         "--preset",
         default="incubator",
-        help="plant preset: incubator, incubator-2021 (the 2020-2021 hardware), paper, or a .toml (default incubator)",
+        help="plant preset: incubator (the 2023 hardware), incubator-2021 (the 2020-2021 hardware), "
+        "incubator-2020-calibrated (the 2020-2021 hardware with its covariance and process noise), paper, "
+        "a plug-in's name, 'module:factory' or a .toml (default incubator)",
     )
     rp.add_argument("--out", type=Path, default=None, help="results folder (default: a fresh one under results/)")
     rp.add_argument(
@@ -672,8 +704,29 @@ def cmd_replay(args: argparse.Namespace, argv: list[str]) -> int:
     return 0
 
 
+def _print_traceback(exc: BaseException) -> None:
+    """``--debug``: the traceback of ``exc`` and of every exception it was raised from or while
+    handling — also where a one-line error suppressed it (``raise ... from None``: a plug-in's own
+    exception is the context of the :class:`TwinbenchError` that names it), innermost first."""
+    import traceback
+
+    chain: list[BaseException] = []
+    cur: BaseException | None = exc
+    while cur is not None and all(cur is not c for c in chain):
+        chain.append(cur)
+        cur = cur.__cause__ if cur.__cause__ is not None else cur.__context__
+    for i, e in enumerate(reversed(chain)):
+        if i:
+            print("\nwhich led to:\n", file=sys.stderr)
+        print("".join(traceback.format_exception(type(e), e, e.__traceback__, chain=False)), end="", file=sys.stderr)
+
+
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
+    debug = False
+    while argv[:1] == ["--debug"]:  # the global flag, before the command (build_parser lists it)
+        debug = True
+        argv.pop(0)
     try:
         reproducing = argv[:1] == ["reproduce"]
         extra = (argv[1],) if reproducing and len(argv) > 1 and registry.is_spec(argv[1]) else ()
@@ -701,6 +754,8 @@ def main(argv: list[str] | None = None) -> int:
             return cmd_list()
         raise TwinbenchError(f"unknown command {args.command!r}")
     except TwinbenchError as exc:
+        if debug:
+            _print_traceback(exc)
         print(f"error: {exc}", file=sys.stderr)
         return exc.exit_code
     except KeyboardInterrupt:
@@ -711,9 +766,13 @@ def main(argv: list[str] | None = None) -> int:
         os.dup2(devnull, sys.stdout.fileno())
         return 141
     except OSError as exc:  # the machine, not the input: a full disk, a folder removed mid-run
+        if debug:
+            _print_traceback(exc)
         where = f"{exc.filename}: " if exc.filename else ""
         print(f"error: {where}{exc.strerror or exc} (nothing was left half-written)", file=sys.stderr)
         return 1
-    except MemoryError:
+    except MemoryError as exc:
+        if debug:
+            _print_traceback(exc)
         print("error: out of memory (use fewer runs or a shorter duration; nothing was written)", file=sys.stderr)
         return 1

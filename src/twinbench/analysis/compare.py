@@ -24,6 +24,17 @@ METRICS = ("mean_abs_switch_error_c", "rmse_c", "coverage_2sigma", "syncs", "ala
 """Metrics compared (columns of ``runs.csv``)."""
 
 
+BOOTSTRAP_TAG = 0xB0075
+"""Spawn key word of the analysis stream (bootstrap resampling), apart from every run's streams."""
+
+
+def bootstrap_rng(entropy: int) -> np.random.Generator:
+    """The bootstrap stream of one CI: a fresh generator from the experiment seed alone, made anew
+    for every label and quantity, so a label's CI depends on its own runs and the seed only — not
+    on which other labels share its table, nor their order."""
+    return np.random.Generator(np.random.PCG64(np.random.SeedSequence([int(entropy), BOOTSTRAP_TAG])))
+
+
 class Quantity(NamedTuple):
     """What a results folder's ``_c`` metrics measure, for their labels: the incubator's box
     temperature in °C (:data:`INCUBATOR`), or a plant model's measured state in its unit
@@ -118,6 +129,7 @@ CSV_COLUMNS = (
     "diff_ci95_hi",
     "n_paired",
     "reference",
+    "same_as",
 )
 """Columns of ``compare --format csv`` (one row per metric and label; blank where undefined)."""
 
@@ -189,8 +201,36 @@ def _boot(values: np.ndarray, rng: np.random.Generator, n_boot: int = 2000) -> t
     return m, min(float(lo), m), max(float(hi), m)
 
 
-def compare(folders: list[Path], reference: str | None, seed: int = 0) -> dict[str, object]:
-    """The comparison as a dict: metric → label → {mean, ci95, n, diff, diff_ci95, n_paired}."""
+def _label_seed(keys: object, fallback: int) -> int:
+    """The seed entropy of a label's runs (the ``seed`` column of ``runs.csv``): its CIs' stream
+    (:func:`bootstrap_rng`) — as the ``run`` that wrote the folder used; ``fallback`` if mixed."""
+    seeds = {k[0] for k in keys}  # type: ignore[attr-defined]
+    return next(iter(seeds)) if len(seeds) == 1 else int(fallback)
+
+
+def _same_key(vals: dict[tuple[int, int], float]) -> tuple[tuple[tuple[int, int], str], ...]:
+    return tuple((k, float(vals[k]).hex()) for k in sorted(vals))
+
+
+def compare(
+    folders: list[Path],
+    reference: str | None,
+    seed: int = 0,
+    labels: list[str] | None = None,
+    metrics: list[str] | None = None,
+) -> dict[str, object]:
+    """The comparison as a dict: metric → label → {mean, ci95, n, diff, diff_ci95, n_paired[, same_as]}.
+
+    Every CI is the percentile bootstrap (2000 replicates) of a stream made afresh for that label
+    and quantity from the seed of its runs (:func:`bootstrap_rng`): a label's CI is the same in
+    every table it appears in, whatever else is compared, and equals the CI of the ``twinbench
+    run`` that wrote it when each run has as many switches. A row whose runs are identical to an
+    earlier row's (the same values on the same seeds and runs, e.g. MDTS and MDTS/nis without a
+    fault) gets ``same_as``: that row's label (the text, Markdown and LaTeX tables print them as
+    one row). ``labels`` / ``metrics``: only these, in this order (the reference is still
+    compared against if left out); unknown ones give a one-line error. ``seed``: the stream of a
+    label whose runs have several seeds.
+    """
     data: dict[str, dict[str, dict[tuple[int, int], float]]] = {}
     multi = len(folders) > 1
     names = [Path(f).name for f in folders]
@@ -203,20 +243,31 @@ def compare(folders: list[Path], reference: str | None, seed: int = 0) -> dict[s
             data[f"{name}:{label}" if multi else label] = d
     if not data:
         raise TwinbenchError("nothing to compare: the folders hold no runs")
-    labels = list(data)
-    ref = labels[0] if reference is None else reference
+    all_labels = list(data)
+    if labels is not None:
+        unknown = [x for x in labels if x not in data]
+        if unknown:
+            raise TwinbenchError(f"--labels: {', '.join(map(repr, unknown))} not among: {', '.join(all_labels)}")
+    shown = all_labels if labels is None else list(dict.fromkeys(labels))
+    if metrics is not None:
+        unknown = [x for x in metrics if x not in METRICS]
+        if unknown:
+            raise TwinbenchError(f"--metrics: {', '.join(map(repr, unknown))} not among: {', '.join(METRICS)}")
+    shown_metrics = METRICS if metrics is None else tuple(dict.fromkeys(metrics))
+    ref = shown[0] if reference is None else reference
     if ref not in data:
-        raise TwinbenchError(f"--reference {ref!r} is not one of: {', '.join(labels)}")
-    rng = np.random.Generator(np.random.PCG64(np.random.SeedSequence([seed, 0xC0B9])))
+        raise TwinbenchError(f"--reference {ref!r} is not one of: {', '.join(all_labels)}")
     out: dict[str, object] = {"reference": ref}
-    for m in METRICS:
+    for m in shown_metrics:
         block: dict[str, object] = {}
-        for label in labels:
+        first_of: dict[tuple[tuple[tuple[int, int], str], ...], str] = {}
+        for label in shown:
             if m not in data[label]:
                 continue
             vals = data[label][m]
-            arr = np.array(list(vals.values()))
-            mean, lo, hi = _boot(arr, rng)
+            keys = sorted(vals)
+            arr = np.array([vals[k] for k in keys])
+            mean, lo, hi = _boot(arr, bootstrap_rng(_label_seed(keys, seed)))
             row: dict[str, object] = {"mean": mean, "ci95": [lo, hi], "n": int(np.isfinite(arr).sum())}
             if label != ref and m in data[ref]:
                 common = sorted(set(vals) & set(data[ref][m]))
@@ -226,12 +277,43 @@ def compare(folders: list[Path], reference: str | None, seed: int = 0) -> dict[s
                         "nothing to pair; compare folders run with the same seed"
                     )
                 d = np.array([vals[k] - data[ref][m][k] for k in common])
-                dm, dlo, dhi = _boot(d, rng)
+                dm, dlo, dhi = _boot(d, bootstrap_rng(_label_seed(common, seed)))
                 row.update({"diff": dm, "diff_ci95": [dlo, dhi], "n_paired": int(np.isfinite(d).sum())})
+            key = _same_key(vals)
+            if key in first_of and label != ref:
+                row["same_as"] = first_of[key]
+            elif key not in first_of or label == ref:
+                first_of[key] = label
             block[label] = row
         if any(np.isfinite(r["mean"]) for r in block.values()):  # type: ignore[index]
             out[m] = block
     return out
+
+
+def _shown(block: dict[str, object]) -> list[tuple[str, dict[str, object]]]:
+    """The rows a printed table shows: a row with ``same_as`` folded into that row's label
+    ("MDTS = MDTS/nis": identical runs, one row)."""
+    names: dict[str, list[str]] = {}
+    for label, r in block.items():
+        assert isinstance(r, dict)
+        names.setdefault(str(r["same_as"]) if "same_as" in r else label, []).append(label)
+    return [(" = ".join(names[label]), r) for label, r in block.items() if isinstance(r, dict) and "same_as" not in r]
+
+
+def _column_decimals(block: dict[str, object]) -> tuple[int, int]:
+    """Decimals of a metric's mean column and its difference column: the finest that any row's CI
+    needs to show its width to two significant figures (:func:`decimals_for`), so a column keeps
+    one number of decimals; a column of zero-width CIs only (a constant) gets 4, or 0 for whole
+    numbers."""
+    rows = [r for r in block.values() if isinstance(r, dict)]
+    means = [r["mean"] for r in rows if isinstance(r["mean"], (int, float)) and math.isfinite(r["mean"])]
+    whole = bool(means) and all(float(v).is_integer() for v in means)
+    default = 0 if whole else 4
+    nd = [decimals_for(float(r["ci95"][0]), float(r["ci95"][1]), -1) for r in rows]
+    nd_diff = [decimals_for(float(r["diff_ci95"][0]), float(r["diff_ci95"][1]), -1) for r in rows if "diff_ci95" in r]
+    mean_nd = max(nd, default=-1)
+    diff_nd = max(nd_diff, default=-1)
+    return (default if mean_nd < 0 else mean_nd), (default if diff_nd < 0 else diff_nd)
 
 
 def table(result: dict[str, object]) -> str:
@@ -245,13 +327,13 @@ def table(result: dict[str, object]) -> str:
         lines.append(f"\n{m}")
         head = f"  {'label':<34} {'mean':>9} {'95% CI':>21} {'diff vs ref':>11} {'95% CI':>21} {'n':>5}"
         lines.append(head)
-        for label, r in block.items():
+        for label, r in _shown(block):
             ci = f"[{r['ci95'][0]:9.4f},{r['ci95'][1]:9.4f}]"
             if "diff" in r:
                 dci = f"[{r['diff_ci95'][0]:9.4f},{r['diff_ci95'][1]:9.4f}]"
                 diff = f"{r['diff']:11.4f}"
             else:
-                dci, diff = f"{'':>21}", f"{'(ref)' if label == ref else '':>11}"
+                dci, diff = f"{'':>21}", f"{'(ref)' if ref in label.split(' = ') else '':>11}"
             lines.append(f"  {label:<34} {r['mean']:9.4f} {ci} {diff} {dci} {r['n']:5d}")
     return "\n".join(lines)
 
@@ -282,19 +364,8 @@ def _f(x: object, nd: int) -> str:
     return "–" if not isinstance(x, (int, float)) or not math.isfinite(x) else f"{x:.{nd}f}"
 
 
-def _decimals(r: dict[str, object]) -> int:
-    lo, hi = r["ci95"]  # type: ignore[misc]
-    mean = r["mean"]
-    whole = isinstance(mean, (int, float)) and math.isfinite(mean) and float(mean).is_integer()
-    nd = decimals_for(float(lo), float(hi), 0 if whole else 4)  # a constant count: no decimals
-    if "diff_ci95" in r:
-        dlo, dhi = r["diff_ci95"]  # type: ignore[misc]
-        nd = max(nd, decimals_for(float(dlo), float(dhi), nd))
-    return nd
-
-
 def markdown(result: dict[str, object], quantity: Quantity = INCUBATOR) -> str:
-    """GitHub-flavoured Markdown: one table per metric, decimals from each row's CI widths; headings
+    """GitHub-flavoured Markdown: one table per metric, each column's decimals from its CI widths (:func:`_column_decimals`); headings
     in ``quantity``'s unit (:func:`quantity_of`)."""
     info = metric_info(quantity)
     ref = result["reference"]
@@ -309,13 +380,13 @@ def markdown(result: dict[str, object], quantity: Quantity = INCUBATOR) -> str:
             "| label | mean | 95% CI | diff vs ref | diff 95% CI | n |",
             "|---|---:|---:|---:|---:|---:|",
         ]
-        for label, r in block.items():
-            nd = _decimals(r)
+        nd, dnd = _column_decimals(block)
+        for label, r in _shown(block):
             ci = f"[{_f(r['ci95'][0], nd)}, {_f(r['ci95'][1], nd)}]"
             if "diff" in r:
-                diff, dci = _f(r["diff"], nd), f"[{_f(r['diff_ci95'][0], nd)}, {_f(r['diff_ci95'][1], nd)}]"
+                diff, dci = _f(r["diff"], dnd), f"[{_f(r['diff_ci95'][0], dnd)}, {_f(r['diff_ci95'][1], dnd)}]"
             else:
-                diff, dci = ("(ref)" if label == ref else ""), ""
+                diff, dci = ("(ref)" if ref in label.split(" = ") else ""), ""
             name = label.replace("|", "\\|")
             lines.append(f"| {name} | {_f(r['mean'], nd)} | {ci} | {diff} | {dci} | {r['n']} |")
         lines.append("")
@@ -348,7 +419,7 @@ def _tex_unit(text: str) -> str:
 def latex(result: dict[str, object], quantity: Quantity = INCUBATOR) -> str:
     """A LaTeX ``table`` with booktabs rules (``\\usepackage{booktabs,siunitx}``): per metric a block
     of rows label, mean, 95 % CI, paired difference against the reference and its CI, n. Decimals
-    per row from the CI widths (:func:`decimals_for`); headings in ``quantity``'s unit."""
+    per column from its CI widths (:func:`_column_decimals`); identical rows as one; headings in ``quantity``'s unit."""
     info = metric_info(quantity)
     ref = str(result["reference"])
     out = [
@@ -366,13 +437,13 @@ def latex(result: dict[str, object], quantity: Quantity = INCUBATOR) -> str:
         assert isinstance(block, dict)
         out.append("    \\midrule")
         out.append(f"    \\multicolumn{{6}}{{l}}{{\\textit{{{_tex_unit(info.get(m, (m, ''))[0])}}}}} \\\\")
-        for label, r in block.items():
-            nd = _decimals(r)
+        nd, dnd = _column_decimals(block)
+        for label, r in _shown(block):
             ci = f"[{_f(r['ci95'][0], nd)}, {_f(r['ci95'][1], nd)}]"
             if "diff" in r:
-                diff, dci = _f(r["diff"], nd), f"[{_f(r['diff_ci95'][0], nd)}, {_f(r['diff_ci95'][1], nd)}]"
+                diff, dci = _f(r["diff"], dnd), f"[{_f(r['diff_ci95'][0], dnd)}, {_f(r['diff_ci95'][1], dnd)}]"
             else:
-                diff, dci = ("(ref.)" if label == ref else ""), ""
+                diff, dci = ("(ref.)" if ref in label.split(" = ") else ""), ""
             cells = [tex_escape(label), _f(r["mean"], nd), ci, diff, dci, str(r["n"])]
             cells[1:5] = [c.replace("-", "$-$") for c in cells[1:5]]  # a minus sign, not a hyphen
             out.append("    " + " & ".join(c.replace("–", "--") for c in cells) + " \\\\")
@@ -412,6 +483,7 @@ def csv_text(result: dict[str, object]) -> str:
                 num(d_ci[1]),
                 r.get("n_paired", ""),
                 ref,
+                r.get("same_as", ""),
             ]
         )  # type: ignore[index]
     return buf.getvalue()

@@ -14,7 +14,8 @@ Nothing is ever written into the installed package (a ``pip install .`` followed
   before, and any change of any twinbench source compiles afresh (numba's default misses a change
   in an inlined callee's file) (:func:`install_cache_locator`).
 * **Recordings** of the real incubator, looked for in this order (:func:`data_search_dirs`):
-  ``$TWINBENCH_DATA``; the ``../shared/data/incubator`` beside a source checkout; the per-user
+  ``$TWINBENCH_DATA``; the ``../shared/data/incubator`` beside the source checkout the package runs
+  from; the same beside the checkout holding the working folder (whatever the install); the per-user
   data directory (``$XDG_DATA_HOME/twinbench/incubator``, default
   ``~/.local/share/twinbench/incubator``), which is where ``twinbench data fetch`` writes by default.
 """
@@ -191,8 +192,39 @@ def source_checkout_data_dir() -> Path | None:
     return root.parent / "shared" / "data" / "incubator"
 
 
-def data_search_dirs() -> tuple[tuple[str, Path], ...]:
-    """Where recordings are looked for, first match wins: (what, folder) pairs in order."""
+def _is_twinbench_project(pyproject: Path) -> bool:
+    """True if ``pyproject`` is a readable TOML file whose ``[project] name`` is ``twinbench``."""
+    import tomllib
+
+    try:
+        with pyproject.open("rb") as fh:
+            data = tomllib.load(fh)
+    except (OSError, tomllib.TOMLDecodeError, UnicodeDecodeError):
+        return False
+    project = data["project"] if isinstance(data, dict) and "project" in data else None
+    return isinstance(project, dict) and "name" in project and project["name"] == "twinbench"
+
+
+def working_checkout_data_dir(cwd: Path | None = None) -> Path | None:
+    """``../shared/data/incubator`` beside the twinbench checkout that holds the working folder
+    ``cwd`` (default: the current one) — the folder itself or its nearest parent with a
+    ``pyproject.toml`` of the project ``twinbench`` — whatever the install (a plain ``pip install .``
+    from the checkout included); None outside a checkout."""
+    try:
+        start = (Path.cwd() if cwd is None else cwd).resolve()
+    except OSError:  # the working folder was removed
+        return None
+    for folder in (start, *start.parents):
+        if _is_twinbench_project(folder / "pyproject.toml"):
+            return folder.parent / "shared" / "data" / "incubator"
+    return None
+
+
+def data_search_dirs(cwd: Path | None = None) -> tuple[tuple[str, Path], ...]:
+    """Where recordings are looked for, first match wins: (what, folder) pairs in order —
+    ``$TWINBENCH_DATA``, the checkout the package runs from (an editable install), the checkout
+    holding the working folder ``cwd`` (:func:`working_checkout_data_dir`; default the current
+    folder), the per-user data folder."""
     found: list[tuple[str, Path]] = []
     env = _env_path(DATA_ENV)
     if env is not None:
@@ -200,6 +232,9 @@ def data_search_dirs() -> tuple[tuple[str, Path], ...]:
     checkout = source_checkout_data_dir()
     if checkout is not None:
         found.append(("source checkout", checkout))
+    working = working_checkout_data_dir(cwd)
+    if working is not None and all(working != folder for _, folder in found):
+        found.append(("working checkout", working))
     found.append(("user data dir", user_data_dir()))
     return tuple(found)
 

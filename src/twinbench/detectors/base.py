@@ -16,7 +16,7 @@ and resetting.
 The per-tick logic of the built-ins is :func:`detector_tick`, compiled, and shared by every engine
 (inside the lock-step and replay kernels, and through :meth:`Detector.step` in the tick engine).
 
-Plug-in detectors (entry points of the group ``twinbench.detectors.base``, or a
+Plug-in detectors (entry points of the group ``twinbench.detectors``, or a
 ``"package.module:factory"`` string; :data:`REGISTRY`) are plain Python objects with the
 :class:`TickDetector` protocol over the run axis::
 
@@ -246,7 +246,7 @@ def _builtins() -> dict[str, registry.Entry[AnyDetector]]:
 
 
 REGISTRY: registry.Registry[AnyDetector] = registry.track(registry.Registry("detector", _builtins, _plugin))
-"""Built-in detectors (:data:`DETECTORS`, at their defaults) and plug-ins (group ``twinbench.detectors.base``)."""
+"""Built-in detectors (:data:`DETECTORS`, at their defaults) and plug-ins (group ``twinbench.detectors``)."""
 
 
 def detector(name: str, where: str = "") -> AnyDetector:

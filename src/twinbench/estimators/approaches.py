@@ -7,7 +7,7 @@ and the linear twins. Each is a record; the paper-semantics ones run on the lock
 (:mod:`twinbench.estimators.base`) built by ``factory`` and run by :func:`twinbench.engines.harness.run_tick`.
 
 :data:`REGISTRY` holds the built-ins (:data:`APPROACHES`) and plug-ins: entry points of the group
-``twinbench.estimators.base`` and ``"package.module:factory"`` strings (:mod:`twinbench.core.registry`). A
+``twinbench.estimators`` and ``"package.module:factory"`` strings (:mod:`twinbench.core.registry`). A
 plug-in names either a factory ``f(scenario) -> TickEstimator`` (its docstring's first line is the
 description) or an :class:`Approach` record with ``code=None`` and a ``factory``.
 """
@@ -330,7 +330,7 @@ def _builtins() -> dict[str, registry.Entry[Approach]]:
 
 
 REGISTRY: registry.Registry[Approach] = registry.track(registry.Registry("approach", _builtins, _plugin, casefold=True))
-"""Built-in approaches and plug-ins (group ``twinbench.estimators.base``)."""
+"""Built-in approaches and plug-ins (group ``twinbench.estimators``)."""
 
 
 def approach(name: str, where: str = "") -> Approach:

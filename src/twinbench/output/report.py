@@ -152,7 +152,10 @@ COLUMN_DOCS: dict[str, tuple[tuple[str, str], ...]] = {
         ("latency opening k (s)", "first alarm after lid opening k minus its opening time; miss: none in the window"),
         ("false alarms", "alarms outside the lid-open windows (each with its margin)"),
         ("false alarms per hour", "false alarms / hours of recording outside the windows"),
-        ("resets", "twin resets (MDTS) over the recording"),
+        (
+            "resets",
+            "samples at which the approach took the reading into its state by its own rule (MDTS/MDTS-L resets, the KFs' and plug-ins' updates; UADT none), as syncs in metrics.csv",
+        ),
     ),
 }
 """What each column of each report table means (the docs' results page lists the same)."""

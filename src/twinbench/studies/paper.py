@@ -13,9 +13,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
-import numpy as np
-
-from twinbench.analysis import metrics
+from twinbench.analysis import compare, metrics
 from twinbench.core import limits
 from twinbench.engines import harness
 from twinbench.engines.harness import Trace
@@ -40,9 +38,8 @@ class PaperProtocol:
     semantics: str = "paper"
 
 
-def bootstrap_rng(entropy: int) -> np.random.Generator:
-    """The analysis stream (bootstrap resampling), separate from every run's streams."""
-    return np.random.Generator(np.random.PCG64(np.random.SeedSequence([int(entropy), 0xB0075])))
+bootstrap_rng = compare.bootstrap_rng
+"""The analysis stream (:func:`twinbench.analysis.compare.bootstrap_rng`), fresh per label."""
 
 
 def run_protocol(

@@ -30,7 +30,7 @@ Approaches (:data:`APPROACHES`):
 * ``VKF``, ``IKF``, ``PKF`` (:data:`TRIGGERED_APPROACHES`): the KF above updated only where the trigger
   of ``baselines/triggered_kf.py`` fires (defaults: P⁻₀₀ ≥ (0.3 °C)², |ν| ≥ 0.5 °C, every 10th
   sample); ``resets`` counts those updates.
-* plug-in estimators (an entry point of ``twinbench.estimators.base`` or a "module:factory" string,
+* plug-in estimators (an entry point of the group ``twinbench.estimators`` or a "module:factory" string,
   :mod:`twinbench.core.registry`): the per-tick protocol (:mod:`twinbench.estimators.base`) with one run,
   built for the preset's scenario, fed the recorded heater and room temperature held over each
   actual interval (:class:`~twinbench.estimators.base.KnownInputs`) — :func:`run_estimator`.
@@ -1465,7 +1465,7 @@ def metrics_csv(
             _g(st.threshold),
             _g(m.duration_h),
             str(m.alarms),
-            str(int(s.resets.sum())),
+            str(syncs_of(s)),  # resets: the syncs of every approach (a KF's updates too, as a plug-in's)
             str(m.syncs),
             _g(m.syncs_per_hour),
         ]
@@ -1534,7 +1534,7 @@ def summary(
                 "setting_clean": st.clean,
                 "setting_how": st.how,
                 "n_consecutive": st.detector.n_consecutive if isinstance(st.detector, Detector) else None,
-                "resets": int(s.resets.sum()),
+                "resets": syncs_of(s),
                 **m,
             }
         )
