@@ -46,7 +46,7 @@ def _runtime_imports(path: Path) -> set[str]:
 
 def test_every_module_sits_in_a_role_folder() -> None:
     top = sorted(p.name for p in ROOT.glob("*.py"))
-    assert top == ["__init__.py", "__main__.py", "cli.py"]
+    assert top == ["__init__.py", "__main__.py", "api.py", "cli.py"]  # api.py, like cli.py, on top of every role
     assert sorted(p.name for p in ROOT.iterdir() if p.is_dir() and p.name != "__pycache__") == sorted(LAYERS)
 
 
