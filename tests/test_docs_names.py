@@ -215,3 +215,35 @@ def test_the_suites_own_checkout_is_not_listed_twice() -> None:
     order = paths.data_search_dirs(ROOT)
     folders = [f for _, f in order]
     assert len(folders) == len(set(folders))
+
+
+# --- the README's plug-in ----------------------------------------------------------------------
+
+
+def test_the_readme_plugin_is_the_examples_ewma(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The README's 20-line estimator runs and gives the numbers of examples/custom_estimator's EWMA."""
+    import numpy as np
+
+    from twinbench.estimators import KnownInputs
+    from twinbench.system import plants as plant_presets
+    from twinbench.system.scenario import paper_scenario
+
+    text = (ROOT / "README.md").read_text(encoding="utf-8")
+    (block,) = [b for b in re.findall(r"```python\n(.*?)```", text, re.S) if "TickEstimate" in b]
+    ns: dict[str, object] = {}
+    exec(compile(block, "README.md", "exec"), ns)
+    monkeypatch.syspath_prepend(str(ROOT / "examples" / "custom_estimator"))
+    from custom_estimator.ewma import make_ewma
+
+    scenario = paper_scenario(plant_presets.PRESETS["paper"]())
+    mine, theirs = ns["make_ewma"](scenario), make_ewma(scenario)  # type: ignore[operator]
+    rng = np.random.default_rng(0)
+    sa, sb = mine.init(5), theirs.init(5)
+    inputs = KnownInputs(heater=np.ones(5), room_c=np.full(5, 21.0))
+    for k in range(6):
+        y = 35.0 + 0.1 * k + 0.2 * rng.standard_normal(5)
+        sa, ea = mine.step(sa, y, inputs, 3.0 if k else 0.0)
+        sb, eb = theirs.step(sb, y, inputs, 3.0 if k else 0.0)
+        for field in ea._fields:
+            np.testing.assert_allclose(getattr(ea, field), getattr(eb, field), rtol=1e-12, equal_nan=True)
+    assert mine.name == "EWMA" and mine.uncertainty_aware
