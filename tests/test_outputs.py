@@ -281,7 +281,7 @@ def test_report_of_every_kind(tmp_path, capsys, kind):
         assert (folder / png).is_file(), png
     expected = {
         "nominal": {"figures/switch_errors.png", "figures/uncertainties.png", "figures/flow_pipe.png"},
-        "run": set(),
+        "run": {"figures/paired_differences.png"},  # the forest plot of compare's paired differences
         "failure": {"figures/detector_tradeoff.png", "failure.png"},
         "uncertainty": set(),
         "tradeoff": {"figures/tradeoff_front.png"},
@@ -373,7 +373,38 @@ def test_figures_have_units_legends_and_stay_in_frame(tmp_path, captured, trace_
     pt = trace_factory(command=cmd, time_s=t, true_t=(30 + t / 100)[None])
     mdts = trace_factory(command=cmd, time_s=t, true_t=(30 - t / 200)[None], alarm_tick=np.array([205]))
     figures.failure_figure({"PT/none": pt, "MDTS/consistency": mdts}, 0, 600.0, tmp_path, style=sty)
-    assert captured == ["switch_errors", "uncertainties", "flow_pipe", "detector_tradeoff", "failure"]
+    folder = _runs_folder(tmp_path / f"runs-{style}")
+    block = compare.compare([folder], "MDTS")["mean_abs_switch_error_c"]
+    figures.paired_forest(block, "MDTS", tmp_path, style=sty)  # type: ignore[arg-type]
+    assert captured == [
+        "switch_errors",
+        "uncertainties",
+        "flow_pipe",
+        "detector_tradeoff",
+        "failure",
+        "paired_differences",
+    ]
+
+
+def test_the_forest_plot_draws_each_paired_difference_with_its_ci(tmp_path, monkeypatch):
+    folder = _runs_folder(tmp_path / "runs")
+    block = compare.compare([folder], "MDTS")["mean_abs_switch_error_c"]
+    drawn: dict[str, tuple[float, float, float]] = {}
+
+    def keep(fig, out, stem, style=figures.SCREEN):  # type: ignore[no-untyped-def]
+        ax = fig.axes[0]
+        at = {float(y): t.get_text() for y, t in zip(ax.get_yticks(), ax.get_yticklabels())}
+        (bars,) = [c for c in ax.collections if len(c.get_segments())]
+        for x, y, seg in zip(ax.lines[0].get_xdata(), ax.lines[0].get_ydata(), bars.get_segments()):
+            drawn[at[float(y)]] = (float(x), float(min(seg[:, 0])), float(max(seg[:, 0])))
+        return Path(out) / f"{stem}.png"
+
+    monkeypatch.setattr(figures, "_save", keep)
+    figures.paired_forest(block, "MDTS", tmp_path)  # type: ignore[arg-type]
+    want = {k: (r["diff"], *r["diff_ci95"]) for k, r in block.items() if "diff" in r}  # type: ignore[union-attr]
+    assert set(drawn) == set(want) == {"KF", "my_est"}
+    for k in want:
+        assert drawn[k] == pytest.approx(want[k])
 
 
 def test_tradeoff_figure_keeps_a_never_detecting_detector(tmp_path, monkeypatch):

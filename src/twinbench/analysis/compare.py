@@ -111,7 +111,22 @@ def quantity_of(folders: list[Path]) -> Quantity:
     if not seen or next(iter(seen))[0] == "incubator":
         return INCUBATOR
     plant, unit = next(iter(seen))
-    return Quantity(unit, f"measured state of {plant}", "measured state", "controller switches", "y", "command")
+    return Quantity(
+        unit, f"measured state of {plant}", "measured state", "controller switches", _state_name(plant), "command"
+    )
+
+
+def _state_name(plant: str) -> str:
+    """The name of a plant model's measured state (``h1``, ``level``) for axis labels; ``y`` if the
+    plant cannot be loaded here (a plug-in not installed)."""
+    from twinbench.system import plants
+    from twinbench.system.model import PlantModel
+
+    try:
+        model = plants.REGISTRY.get(plant)
+    except TwinbenchError:
+        return "y"
+    return model.state_names[model.measured] if isinstance(model, PlantModel) else "y"
 
 
 FORMATS = ("text", "markdown", "latex", "csv", "json")
@@ -290,7 +305,7 @@ def compare(
     return out
 
 
-def _shown(block: dict[str, object]) -> list[tuple[str, dict[str, object]]]:
+def shown_rows(block: dict[str, object]) -> list[tuple[str, dict[str, object]]]:
     """The rows a printed table shows: a row with ``same_as`` folded into that row's label
     ("MDTS = MDTS/nis": identical runs, one row)."""
     names: dict[str, list[str]] = {}
@@ -327,7 +342,7 @@ def table(result: dict[str, object]) -> str:
         lines.append(f"\n{m}")
         head = f"  {'label':<34} {'mean':>9} {'95% CI':>21} {'diff vs ref':>11} {'95% CI':>21} {'n':>5}"
         lines.append(head)
-        for label, r in _shown(block):
+        for label, r in shown_rows(block):
             ci = f"[{r['ci95'][0]:9.4f},{r['ci95'][1]:9.4f}]"
             if "diff" in r:
                 dci = f"[{r['diff_ci95'][0]:9.4f},{r['diff_ci95'][1]:9.4f}]"
@@ -381,7 +396,7 @@ def markdown(result: dict[str, object], quantity: Quantity = INCUBATOR) -> str:
             "|---|---:|---:|---:|---:|---:|",
         ]
         nd, dnd = _column_decimals(block)
-        for label, r in _shown(block):
+        for label, r in shown_rows(block):
             ci = f"[{_f(r['ci95'][0], nd)}, {_f(r['ci95'][1], nd)}]"
             if "diff" in r:
                 diff, dci = _f(r["diff"], dnd), f"[{_f(r['diff_ci95'][0], dnd)}, {_f(r['diff_ci95'][1], dnd)}]"
@@ -438,7 +453,7 @@ def latex(result: dict[str, object], quantity: Quantity = INCUBATOR) -> str:
         out.append("    \\midrule")
         out.append(f"    \\multicolumn{{6}}{{l}}{{\\textit{{{_tex_unit(info.get(m, (m, ''))[0])}}}}} \\\\")
         nd, dnd = _column_decimals(block)
-        for label, r in _shown(block):
+        for label, r in shown_rows(block):
             ci = f"[{_f(r['ci95'][0], nd)}, {_f(r['ci95'][1], nd)}]"
             if "diff" in r:
                 diff, dci = _f(r["diff"], dnd), f"[{_f(r['diff_ci95'][0], dnd)}, {_f(r['diff_ci95'][1], dnd)}]"

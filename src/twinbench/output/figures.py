@@ -16,6 +16,7 @@ import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
+import matplotlib.ticker
 import numpy as np
 
 from twinbench.analysis.compare import INCUBATOR, Quantity
@@ -180,27 +181,29 @@ def switch_error_violins(
     style: Style = SCREEN,
     quantity: Quantity = INCUBATOR,
 ) -> Path:
-    """Violin plot of the *signed* error perceived − true temperature at heater switches per
-    approach (paper Fig. 12), with the mean |error| the tables report marked on each violin
-    (``quantity``: a plant model's measured state instead, in its unit)."""
+    """Violin plot of |perceived − true| at the switches per approach — the quantity every table
+    averages (the paper's Fig. 12 shows the signed error) — with its median and the mean |error|
+    of the tables marked on each violin (``quantity``: a plant model's measured state, in its unit).
+    ``errors`` holds the signed errors per approach; their magnitudes are drawn."""
     with _rc(style):
         names = [k for k, v in errors.items() if len(v)]
+        mags = {k: np.abs(np.asarray(errors[k], dtype=float)) for k in names}
         fig, ax = plt.subplots(figsize=_size(style, max(5, 1.3 * len(errors) + 2), 4.5))
-        parts = ax.violinplot([errors[k] for k in names], showmedians=True, showextrema=True)
+        parts = ax.violinplot([mags[k] for k in names], showmedians=True, showextrema=True)
         pos = np.arange(1, len(names) + 1)
         ax.plot(
             pos,
-            [float(np.mean(np.abs(errors[k]))) for k in names],
+            [float(np.mean(mags[k])) for k in names],
             ls="none",
             marker="D",
             color="C3",
             label="mean |error| (the tables' figure)",
         )
-        ax.plot([], [], color=parts["cmedians"].get_color()[0], label="median signed error; bars: extremes")
+        ax.plot([], [], color=parts["cmedians"].get_color()[0], label="median |error|; bars: extremes")
         ax.set_xticks(pos, names, rotation=20)
-        ax.axhline(0.0, color="k", lw=0.8)
-        ax.set_ylabel(f"perceived − true {quantity.symbol} at switch ({quantity.unit})")
-        ax.set_title(f"Signed error at {quantity.switches}")
+        ax.set_ylim(bottom=0.0)
+        ax.set_ylabel(f"|perceived − true {quantity.symbol}| at switch ({quantity.unit})")
+        ax.set_title(f"|Error| at {quantity.switches}")
         ax.grid(alpha=0.3, axis="y")
         ax.legend(
             loc="upper center",
@@ -209,6 +212,37 @@ def switch_error_violins(
             fontsize="small",
             frameon=False,
         )
+        return _save(fig, out, stem, style)
+
+
+def paired_forest(
+    block: dict[str, object],
+    reference: str,
+    out: Path,
+    stem: str = "paired_differences",
+    style: Style = SCREEN,
+    quantity: Quantity = INCUBATOR,
+) -> Path:
+    """Forest plot of ``compare``'s headline: each label's paired difference in mean |switch
+    error| against ``reference`` on common seeds, with its 95 % bootstrap CI (``block``: one
+    metric of :func:`twinbench.analysis.compare.compare`; rows of identical runs as one)."""
+    from twinbench.analysis.compare import shown_rows
+
+    rows = [(label, r) for label, r in shown_rows(block) if isinstance(r, dict) and "diff" in r]
+    with _rc(style):
+        fig, ax = plt.subplots(figsize=_size(style, 6, 0.9 + 0.45 * max(len(rows), 1)))
+        y = np.arange(len(rows))[::-1]
+        d = np.array([float(r["diff"]) for _, r in rows])  # type: ignore[arg-type]
+        lo = np.array([float(r["diff_ci95"][0]) for _, r in rows])  # type: ignore[index]
+        hi = np.array([float(r["diff_ci95"][1]) for _, r in rows])  # type: ignore[index]
+        ax.errorbar(d, y, xerr=[d - lo, hi - d], fmt="o", color="C0", ecolor="C0", capsize=3, ms=4)
+        ax.axvline(0.0, color="k", lw=0.8)
+        ax.set_yticks(y, [label for label, _ in rows])
+        ax.xaxis.set_major_locator(matplotlib.ticker.MaxNLocator(5))
+        ax.set_xlabel(f"Δ mean |switch error| ({quantity.unit}), 95 % CI; < 0: better than {reference}")
+        ax.set_title(f"Paired difference against {reference}, common seeds")
+        ax.grid(alpha=0.3, axis="x")
+        fig.tight_layout()
         return _save(fig, out, stem, style)
 
 

@@ -655,10 +655,22 @@ def build(folder: Path, style: str = "screen") -> Path:
         if "switch" in series:
             made.append(
                 (
-                    f"Signed error at {q.switches} (◆: mean |error| of the tables)",
+                    f"|Error| at {q.switches} (◆: mean |error| of the tables)",
                     "figures/" + figures.switch_error_violins(series["switch"], scratch, style=sty, quantity=q).name,
                 )
             )  # type: ignore[arg-type]
+        if kind == "run":  # the paired differences, compare's headline, against MDTS (or the first label)
+            labels = list(compare.read_runs(folder))
+            ref = "MDTS" if "MDTS" in labels else labels[0]
+            res = compare.compare([folder], ref, metrics=["mean_abs_switch_error_c"])
+            block = res["mean_abs_switch_error_c"] if "mean_abs_switch_error_c" in res else {}
+            if isinstance(block, dict) and any(isinstance(r, dict) and "diff" in r for r in block.values()):
+                made.append(
+                    (
+                        f"Paired differences in mean |switch error| against {ref} (95 % CI)",
+                        "figures/" + figures.paired_forest(block, ref, scratch, style=sty, quantity=q).name,
+                    )
+                )
         if "uncertainty" in series:
             twin_name, sig_series = series["uncertainty"]  # type: ignore[misc]
             made.append(
