@@ -186,6 +186,10 @@ class PlantModel:
     q_model: tuple[float, ...] = ()
     """Additive process noise of the Kalman baselines per control period (state unit², per state;
     empty: none)."""
+    rhs: object = field(default=None, repr=False, compare=False)
+    """The single-source definition the two functions were generated from
+    (:class:`twinbench.system.expr.RightHandSide`: its analytic Jacobians), or None (a hand-written
+    pair)."""
 
     def __post_init__(self) -> None:
         nx = len(self.state_names)
@@ -212,6 +216,12 @@ class PlantModel:
                 raise TwinbenchError(
                     f"plant {self.name}: {label} must be a numba cfunc (twinbench.system.model.{label})"
                 )
+        if self.rhs is not None and (
+            getattr(self.rhs, "derivative", None) is not self.derivative
+            or getattr(self.rhs, "derivative_ureal", None) is not self.derivative_ureal
+        ):
+            raise TwinbenchError(f"plant {self.name}: rhs is not the definition of derivative and derivative_ureal")
+        check_derivatives(self)
 
     # --- shapes and arrays --------------------------------------------------------------------
 
@@ -251,6 +261,70 @@ class PlantModel:
     def command(self, raising: np.ndarray) -> np.ndarray:
         """Actuator command (0/1 float) of the controller state ``raising`` (bool)."""
         return np.where(raising, 1.0, 0.0) if self.command_raises else np.where(raising, 0.0, 1.0)
+
+
+_CHECKED: dict[tuple[int, int, bytes], tuple[object, object]] = {}
+"""Memo of :func:`check_derivatives`: (id, id, sample points) -> the checked functions (held, so
+their ids are not reused)."""
+CHECK_RTOL = 1e-9
+"""Relative tolerance of :func:`check_derivatives` per state (of the larger magnitude; or 1e-14 of
+the largest derivative at that point, for a state whose derivative is ~0)."""
+
+
+def check_points(model: PlantModel) -> tuple[tuple[str, np.ndarray, np.ndarray], ...]:
+    """The deterministic sample points of :func:`check_derivatives`: (label, x, θ) — the truth's
+    and the twin's initial states and parameters, and two perturbed points (each coordinate moved
+    by a few %, a zero parameter set to 10⁻³ so the terms it multiplies are exercised)."""
+    xt, xw = np.asarray(model.truth_x0, dtype=float), np.asarray(model.twin_x0, dtype=float)
+    tt, tw = model.truth_params(), model.twin_params()
+    ix, it = np.arange(1, model.n_x + 1), np.arange(1, len(tt) + 1)
+    t_up = np.where(tw != 0.0, tw * (1.0 + 0.02 * it), 1e-3)
+    t_down = np.where(tt != 0.0, tt * (1.0 - 0.01 * it), 1e-3)
+    return (
+        ("truth", xt, tt),
+        ("twin", xw, tw),
+        ("perturbed", xw * (1.0 + 0.05 * ix), t_up),
+        ("perturbed", xt * (1.0 - 0.03 * ix), t_down),
+    )
+
+
+def check_derivatives(model: PlantModel) -> None:
+    """Refuse a plant whose ``derivative_ureal`` with every σ zero is not its ``derivative``.
+
+    The two right-hand sides are one model written twice (the module docstring); this evaluates
+    both at :func:`check_points` with commands 0 and 1 (one compiled call each,
+    :func:`twinbench.system.model_kernels.rhs_rows` and :func:`~twinbench.system.model_kernels.
+    ureal_rhs_rows`) and compares every state to :data:`CHECK_RTOL` (NaN on both sides agrees).
+    A disagreement is a one-line :class:`~twinbench.core.errors.TwinbenchError` naming the plant,
+    the state, the command and both values. Run by :class:`PlantModel` when it is built, once per
+    pair of functions and sample points.
+    """
+    from twinbench.system import model_kernels
+
+    points = check_points(model)
+    rows = [(label, x, th, c) for label, x, th in points for c in (0.0, 1.0)]
+    xs = np.array([r[1] for r in rows], dtype=float)
+    ths = np.array([r[2] for r in rows], dtype=float).reshape(len(rows), -1)
+    cs = np.array([r[3] for r in rows], dtype=float)
+    memo = (id(model.derivative), id(model.derivative_ureal), xs.tobytes() + ths.tobytes())
+    if memo in _CHECKED:
+        return
+    crisp = model_kernels.rhs_rows(model.derivative, xs, cs, ths)
+    mean, _ = model_kernels.ureal_rhs_rows(model.derivative_ureal, xs, np.zeros_like(xs), cs, ths, np.zeros_like(ths))
+    with np.errstate(invalid="ignore"):
+        scale = np.nanmax(np.abs(crisp), axis=1, initial=0.0)
+    for r, (label, _x, _th, c) in enumerate(rows):
+        for j, name in enumerate(model.state_names):
+            a, b = float(crisp[r, j]), float(mean[r, j])
+            if (np.isnan(a) and np.isnan(b)) or a == b:
+                continue
+            if abs(a - b) <= CHECK_RTOL * max(abs(a), abs(b)) or abs(a - b) <= 1e-14 * scale[r]:
+                continue
+            raise TwinbenchError(
+                f"plant {model.name}: derivative_ureal disagrees with derivative at σ = 0 for state {name} "
+                f"(command {int(c)}, {label} point): {b:.6g} (derivative_ureal) vs {a:.6g} (derivative)"
+            )
+    _CHECKED[memo] = (model.derivative, model.derivative_ureal)
 
 
 def reference_solution(

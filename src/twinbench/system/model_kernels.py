@@ -30,6 +30,18 @@ def rhs_rows(f, x: np.ndarray, c: np.ndarray, theta: np.ndarray) -> np.ndarray: 
 
 
 @njit(cache=True, error_model="numpy")
+def ureal_rhs_rows(  # type: ignore[no-untyped-def]
+    fu, xm: np.ndarray, xs: np.ndarray, c: np.ndarray, tm: np.ndarray, ts: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """The UReal dx/dt (means, σ's) for every row: two (m, n_x) arrays."""
+    om = np.empty_like(xm)
+    os = np.empty_like(xm)
+    for i in range(xm.shape[0]):
+        fu(xm[i], xs[i], c[i], tm[i], ts[i], om[i], os[i])
+    return om, os
+
+
+@njit(cache=True, error_model="numpy")
 def euler_rows(f, x: np.ndarray, c: np.ndarray, theta: np.ndarray, n_steps: int, h: float) -> np.ndarray:  # type: ignore[no-untyped-def]
     """``n_steps`` forward-Euler steps of every row, command and parameters held: (m, n_x)."""
     m, nx = x.shape

@@ -35,28 +35,19 @@ initial-state σ's, the sensors (two averaged level sensors with uniform error),
 limits (≈ 1.5 σ_reading, the paper's 0.3 °C against its 0.204 °C reading), control periods and
 run lengths, the faults' sizes and the Kalman baselines' additive process noise.
 
-UReal forms: every operation is a :mod:`twinbench.core.arith` UReal operation; divisions are
-written as products with 1/A and 1/r, as the paper's reference writes the incubator (1/C), which
-keeps away from UReal's general-division quirk (:func:`twinbench.core.arith.u_div`). Each crisp
-form evaluates the same operations in the same order, so with σ = 0 the two agree bit for bit.
+Each right-hand side is written once (:mod:`twinbench.system.expr`), its crisp and UReal forms
+generated from it: the UReal form applies each operation's :mod:`twinbench.core.arith` UReal rule
+in the written order, so with σ = 0 the two agree bit for bit. Divisions are written as products
+with 1/A and 1/r, as the paper's reference writes the incubator (1/C), which keeps away from
+UReal's general-division quirk (:func:`twinbench.core.arith.u_div`).
 """
 
 from __future__ import annotations
 
-import math
+from collections.abc import Sequence
 
-import numpy as np
-from numba import njit
-
-from twinbench.core.arith import u_abs, u_div, u_mul, u_scale, u_sqrt, u_sub
-from twinbench.system.model import (
-    Parameter,
-    ParameterFault,
-    PlantModel,
-    StuckActuator,
-    derivative,
-    derivative_ureal,
-)
+from twinbench.system.expr import Expr, define, pos, sign, sqrt
+from twinbench.system.model import Parameter, ParameterFault, PlantModel, StuckActuator
 from twinbench.system.sensors import AveragedSensor
 
 G_M_S2 = 9.81
@@ -66,104 +57,41 @@ RHO = 1.0
 _TWO_G = 2.0 * G_M_S2
 
 
-@derivative
-def water_tank_f(x: np.ndarray, c: float, th: np.ndarray, out: np.ndarray) -> None:
+def water_tank_rhs(x: Sequence[Expr], c: Expr, th: Sequence[Expr]) -> list[Expr]:
+    """(W1), th = [q_in, A, r, k_leak]; divisions as products with 1/A and 1/r."""
     inv_a = 1.0 / th[1]
     a = th[0] * inv_a
     b = (1.0 / th[2]) * (G_M_S2 * RHO)
     drain = (b * x[0]) * c
     leak = th[3] * x[0]
-    out[0] = (a - drain) - leak
+    return [(a - drain) - leak]
 
 
-@derivative_ureal
-def water_tank_fu(
-    xm: np.ndarray, xs: np.ndarray, c: float, tm: np.ndarray, ts: np.ndarray, om: np.ndarray, os: np.ndarray
-) -> None:
-    ia_x, ia_u = u_div(1.0, 0.0, tm[1], ts[1])
-    a_x, a_u = u_mul(tm[0], ts[0], ia_x, ia_u)
-    ir_x, ir_u = u_div(1.0, 0.0, tm[2], ts[2])
-    b_x, b_u = u_scale(ir_x, ir_u, G_M_S2 * RHO)
-    bh_x, bh_u = u_mul(b_x, b_u, xm[0], xs[0])
-    d_x, d_u = u_scale(bh_x, bh_u, c)
-    l_x, l_u = u_mul(tm[3], ts[3], xm[0], xs[0])
-    s_x, s_u = u_sub(a_x, a_u, d_x, d_u)
-    om[0], os[0] = u_sub(s_x, s_u, l_x, l_u)
-
-
-@njit(cache=True, inline="always", error_model="numpy")
-def _sign(d: float) -> float:
-    return 1.0 if d > 0.0 else (-1.0 if d < 0.0 else 0.0)
-
-
-@njit(cache=True, inline="always", error_model="numpy")
-def _pos(h: float) -> float:
-    """max(h, 0.0), as Python and numba evaluate it (h unless 0 > h: NaN and −0.0 stay), written
-    as a compare so it inlines into a loop over runs (numba's ``max`` is a call LLVM's loop
-    vectoriser sees before it is inlined, which kept such loops scalar)."""
-    return 0.0 if 0.0 > h else h
-
-
-@njit(cache=True, inline="always", error_model="numpy")
-def _u_pipe(kx: float, ku: float, dx: float, du: float) -> tuple[float, float]:
-    """k · sgn(d) √(2g|d|) in UReal arithmetic (k = a·S_n)."""
-    ax, au = u_abs(dx, du)
-    sx, su = u_scale(ax, au, _TWO_G)
-    rx, ru = u_sqrt(sx, su)
-    rx, ru = u_scale(rx, ru, _sign(dx))
-    return u_mul(kx, ku, rx, ru)
-
-
-@njit(cache=True, inline="always", error_model="numpy")
-def _u_outlet(kx: float, ku: float, hx: float, hu: float) -> tuple[float, float]:
-    """k √(2g max(h, 0)) in UReal arithmetic."""
-    sx, su = u_scale(_pos(hx), hu, _TWO_G)
-    rx, ru = u_sqrt(sx, su)
-    return u_mul(kx, ku, rx, ru)
-
-
-@derivative
-def three_tank_f(x: np.ndarray, c: float, th: np.ndarray, out: np.ndarray) -> None:
-    # th = [A, S_n, a12, a23, a3, Q_p, k_L]
+def three_tank_rhs(x: Sequence[Expr], c: Expr, th: Sequence[Expr]) -> list[Expr]:
+    """(T1), th = [A, S_n, a12, a23, a3, Q_p, k_L]; q = k · sgn(d) √(2g|d|), k = a S_n."""
     inv_a = 1.0 / th[0]
-    q12 = (th[2] * th[1]) * (math.sqrt(abs(x[0] - x[1]) * _TWO_G) * _sign(x[0] - x[1]))
-    q23 = (th[3] * th[1]) * (math.sqrt(abs(x[1] - x[2]) * _TWO_G) * _sign(x[1] - x[2]))
-    q3 = (th[4] * th[1]) * math.sqrt(_pos(x[2]) * _TWO_G)
-    ql = (th[6] * th[1]) * math.sqrt(_pos(x[0]) * _TWO_G)
+    k12, k23, k3, kl = th[2] * th[1], th[3] * th[1], th[4] * th[1], th[6] * th[1]
+    d12, d23 = x[0] - x[1], x[1] - x[2]
+    q12 = k12 * (sqrt(abs(d12) * _TWO_G) * sign(d12))
+    q23 = k23 * (sqrt(abs(d23) * _TWO_G) * sign(d23))
+    q3 = k3 * sqrt(pos(x[2]) * _TWO_G)
+    ql = kl * sqrt(pos(x[0]) * _TWO_G)
     pump = th[5] * c
-    out[0] = inv_a * ((pump - q12) - ql)
-    out[1] = inv_a * (q12 - q23)
-    out[2] = inv_a * (q23 - q3)
+    return [inv_a * ((pump - q12) - ql), inv_a * (q12 - q23), inv_a * (q23 - q3)]
 
 
-@derivative_ureal
-def three_tank_fu(
-    xm: np.ndarray, xs: np.ndarray, c: float, tm: np.ndarray, ts: np.ndarray, om: np.ndarray, os: np.ndarray
-) -> None:
-    ia_x, ia_u = u_div(1.0, 0.0, tm[0], ts[0])
-    k12_x, k12_u = u_mul(tm[2], ts[2], tm[1], ts[1])
-    k23_x, k23_u = u_mul(tm[3], ts[3], tm[1], ts[1])
-    k3_x, k3_u = u_mul(tm[4], ts[4], tm[1], ts[1])
-    kl_x, kl_u = u_mul(tm[6], ts[6], tm[1], ts[1])
-    d12_x, d12_u = u_sub(xm[0], xs[0], xm[1], xs[1])
-    d23_x, d23_u = u_sub(xm[1], xs[1], xm[2], xs[2])
-    q12_x, q12_u = _u_pipe(k12_x, k12_u, d12_x, d12_u)
-    q23_x, q23_u = _u_pipe(k23_x, k23_u, d23_x, d23_u)
-    q3_x, q3_u = _u_outlet(k3_x, k3_u, xm[2], xs[2])
-    ql_x, ql_u = _u_outlet(kl_x, kl_u, xm[0], xs[0])
-    p_x, p_u = u_scale(tm[5], ts[5], c)
-    n1_x, n1_u = u_sub(p_x, p_u, q12_x, q12_u)
-    n1_x, n1_u = u_sub(n1_x, n1_u, ql_x, ql_u)
-    n2_x, n2_u = u_sub(q12_x, q12_u, q23_x, q23_u)
-    n3_x, n3_u = u_sub(q23_x, q23_u, q3_x, q3_u)
-    om[0], os[0] = u_mul(ia_x, ia_u, n1_x, n1_u)
-    om[1], os[1] = u_mul(ia_x, ia_u, n2_x, n2_u)
-    om[2], os[2] = u_mul(ia_x, ia_u, n3_x, n3_u)
+WATER_TANK = define("water_tank", water_tank_rhs, n_x=1, n_theta=4)
+"""The water tank's right-hand side, written once (:mod:`twinbench.system.expr`)."""
+THREE_TANK = define("three_tank", three_tank_rhs, n_x=3, n_theta=7)
+"""The three-tank's right-hand side, written once."""
+water_tank_f, water_tank_fu = WATER_TANK.derivative, WATER_TANK.derivative_ureal
+three_tank_f, three_tank_fu = THREE_TANK.derivative, THREE_TANK.derivative_ureal
 
 
 def water_tank() -> PlantModel:
     """The INTO-CPS single water tank: level kept between 1 and 2 m by an on/off drain valve."""
-    f, fu = water_tank_f, water_tank_fu
+    rhs = WATER_TANK
+    f, fu = rhs.derivative, rhs.derivative_ureal
     src = "INTO-CPS-Association/example-single_watertank (WaterTank.SingleWaterTank, mm-OM mm.json)"
     return PlantModel(
         name="water-tank",
@@ -192,6 +120,7 @@ def water_tank() -> PlantModel:
         reliability_limit=0.012,
         derivative=f,
         derivative_ureal=fu,
+        rhs=rhs,
         faults=(
             ParameterFault("leak", "a leak draining 0.2 h m/s from the tank", "leak_per_s", value=0.2),
             ParameterFault("clogged-drain", "the drain's resistance tripled", "drain_r", factor=3.0),
@@ -204,7 +133,8 @@ def water_tank() -> PlantModel:
 
 def three_tank() -> PlantModel:
     """Three tanks in series (DTS200-type), Torricelli outflows; pump on/off keeps h1 in 0.40-0.50 m."""
-    f, fu = three_tank_f, three_tank_fu
+    rhs = THREE_TANK
+    f, fu = rhs.derivative, rhs.derivative_ureal
     dts = "DTS200 three-tank system (Amira), values as quoted in e.g. Theilliol, Noura & Ponsart 2002"
     return PlantModel(
         name="three-tank",
@@ -236,6 +166,7 @@ def three_tank() -> PlantModel:
         reliability_limit=0.003,
         derivative=f,
         derivative_ureal=fu,
+        rhs=rhs,
         faults=(
             ParameterFault("leak", "a leak in tank 1 (a hole of 0.3 S_n)", "leak1", value=0.3),
             ParameterFault("clogged-pipe", "the pipe 1→2 clogged to 30 % of its flow", "a12", factor=0.3),
