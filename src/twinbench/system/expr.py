@@ -14,7 +14,7 @@ value), returning one expression per state::
 :func:`define` calls it once with traced values, which record each operation in the order written
 (:class:`Trace`), and derives from that one record:
 
-* the crisp ``derivative(x, c, th, out)`` (plain float operations);
+* the crisp ``derivative(x, c, th, out)``;
 * the paper's UReal ``derivative_ureal(xm, xs, c, tm, ts, om, os)``: each operation on an
   uncertain operand is the :mod:`twinbench.core.arith` UReal operation a hand-written form would
   use, in the written order — node ± node :func:`~twinbench.core.arith.u_add` /
@@ -26,25 +26,23 @@ value), returning one expression per state::
   :func:`~twinbench.core.arith.u_abs`; :func:`pos` clamps the value and keeps the σ, :func:`sign`
   is crisp. States and parameters are uncertain (σ = ``xs[i]``, ``ts[i]``), the command and
   constants crisp. With every σ zero it computes the crisp function's operations: the same bits;
-* the variance form ``(xm, xs, c, tm, ts, om, ov)`` with the :mod:`twinbench.core.arith` v-ops
-  (σ's in, σ²'s out), what :func:`twinbench.engines.model_loop.variance_form` makes of the UReal
-  form;
+* the variance form ``(xm, xs, c, tm, ts, om, os)`` with the :mod:`twinbench.core.arith` v-ops
+  (σ's in, σ²'s out to ``os``), what :func:`twinbench.engines.model_loop.variance_form` makes of
+  the UReal form;
 * the analytic Jacobians ∂f/∂x, ∂f/∂θ (:meth:`RightHandSide.jacobians`, forward-mode over the
   record; sign′ = 0, pos′ = step) and the one-tick Euler map's (:func:`euler_jacobians`).
 
-The crisp and UReal forms are printed as Python source in the plain style the fast paper kernel
-rewrites (:func:`twinbench.engines.model_loop.lane_functions`: parameter-only statements first,
-so they are hoisted; only UReal operations and renames, so ``variance_form`` takes it), written as
-a module to the user cache (:mod:`twinbench.core.generated`) and compiled with
-:func:`twinbench.system.model.derivative` / :func:`~twinbench.system.model.derivative_ureal`, so
-numba caches them and ``inspect.getsource`` reads them. Nothing here rewrites user code: it traces
-and prints.
+The forms are printed as Python source in the plain style the fast paper kernel rewrites
+(:func:`twinbench.engines.model_loop.lane_functions`: parameter-only statements first, hoisted;
+only UReal operations and renames, so ``variance_form`` takes it), written to the user cache
+(:mod:`twinbench.core.generated`: numba caches them, ``inspect.getsource`` reads them) and
+compiled with :func:`twinbench.system.model.derivative` / ``derivative_ureal``. Nothing here
+rewrites user code: it traces and prints.
 """
 
 from __future__ import annotations
 
 import math
-import sys
 import types as pytypes
 from collections import Counter
 from collections.abc import Callable, Sequence
@@ -75,6 +73,15 @@ _BINARY = {"add": "+", "sub": "-", "mul": "*", "div": "/"}
 _CRISP_CALL = {"sqrt": "math.sqrt", "abs": "abs", "sign": "_sign", "pos": "_pos"}
 
 
+def _operator(op: str, reflected: bool = False) -> Callable[[Expr, object], Expr]:
+    """The method ``a <op> b`` (``b <op> a`` if ``reflected``) of :class:`Expr`."""
+
+    def method(self: Expr, other: object) -> Expr:
+        return self._bin(op, other, reflected)
+
+    return method
+
+
 class Expr:
     """One traced value: a leaf (``x``, ``th`` with an index; ``c``; ``const`` with a value) or an
     operation (``add sub mul div neg sqrt abs sign pos``) on earlier ones, appended to its tape."""
@@ -98,29 +105,10 @@ class Expr:
         o = self._lift(other)
         return Expr(self.tape, op, (o, self) if reflected else (self, o))
 
-    def __add__(self, o: object) -> Expr:
-        return self._bin("add", o)
-
-    def __radd__(self, o: object) -> Expr:
-        return self._bin("add", o, True)
-
-    def __sub__(self, o: object) -> Expr:
-        return self._bin("sub", o)
-
-    def __rsub__(self, o: object) -> Expr:
-        return self._bin("sub", o, True)
-
-    def __mul__(self, o: object) -> Expr:
-        return self._bin("mul", o)
-
-    def __rmul__(self, o: object) -> Expr:
-        return self._bin("mul", o, True)
-
-    def __truediv__(self, o: object) -> Expr:
-        return self._bin("div", o)
-
-    def __rtruediv__(self, o: object) -> Expr:
-        return self._bin("div", o, True)
+    __add__, __radd__ = _operator("add"), _operator("add", True)
+    __sub__, __rsub__ = _operator("sub"), _operator("sub", True)
+    __mul__, __rmul__ = _operator("mul"), _operator("mul", True)
+    __truediv__, __rtruediv__ = _operator("div"), _operator("div", True)
 
     def __neg__(self) -> Expr:
         return Expr(self.tape, "neg", (self,))
@@ -181,10 +169,6 @@ class Trace:
     n_theta: int
 
 
-def _param_only(n: Expr) -> bool:
-    return n.op in ("th", "const") or (bool(n.args) and all(_param_only(a) for a in n.args))
-
-
 def trace(rhs: Callable[..., Sequence[object]], n_x: int, n_theta: int) -> Trace:
     """Call ``rhs(x, c, th)`` once with traced values and record what it computes."""
     tape: list[Expr] = []
@@ -193,18 +177,16 @@ def trace(rhs: Callable[..., Sequence[object]], n_x: int, n_theta: int) -> Trace
     if len(result) != n_x:
         raise TwinbenchError(f"right-hand side: {len(result)} derivatives for {n_x} states")
     outs = tuple(c._lift(r) for r in result)
-    seen: set[int] = set()
-
-    def mark(n: Expr) -> None:
-        if id(n) not in seen:
-            seen.add(id(n))
-            for a in n.args:
-                mark(a)
-
-    for o in outs:
-        mark(o)
+    seen = {id(o) for o in outs}
+    for n in reversed(tape):  # the tape is in the order computed: operands before results
+        if id(n) in seen:
+            seen.update(id(a) for a in n.args)
     ops = [n for n in tape if id(n) in seen and n.args]
-    nodes = [n for n in ops if _param_only(n)] + [n for n in ops if not _param_only(n)]
+    fixed = {id(n) for n in tape if n.op in ("th", "const")}
+    for n in ops:
+        if all(id(a) in fixed for a in n.args):
+            fixed.add(id(n))
+    nodes = [n for n in ops if id(n) in fixed] + [n for n in ops if id(n) not in fixed]
     return Trace(tuple(nodes), outs, n_x, n_theta)
 
 
@@ -243,13 +225,12 @@ def _emit(t: Trace, form: str) -> list[str]:
             vals = [a[0] for a in args]
             expr = f"{vals[0]} {_BINARY[n.op]} {vals[1]}" if n.op in _BINARY else ""
             expr = expr or (f"-{vals[0]}" if n.op == "neg" else f"{_CRISP_CALL[n.op]}({vals[0]})")
-            target = f"out[{direct[id(n)]}]" if form == "crisp" and id(n) in direct else name
-            if form != "crisp" and id(n) in direct:
-                target, sname = f"om[{direct[id(n)]}]", f"os[{direct[id(n)]}] = 0.0"
-                lines += [f"{target} = {expr}", sname]
-                continue
-            lines.append(f"{target} = {expr}")
-            ref[id(n)] = (name, None)
+            j = direct.get(id(n))
+            if j is None:
+                lines.append(f"{name} = {expr}")
+                ref[id(n)] = (name, None)
+            else:
+                lines += [f"out[{j}] = {expr}"] if form == "crisp" else [f"om[{j}] = {expr}", f"os[{j}] = 0.0"]
             continue
         if n.op == "pos":
             lines.append(f"{name}_x = _pos({args[0][0]})")
@@ -313,7 +294,7 @@ class RightHandSide:
     derivative_ureal: object = field(repr=False)
     """UReal cfunc of :data:`twinbench.system.model.UREAL_SIG`."""
     variance: Callable[..., None] = field(repr=False)
-    """Plain Python ``(xm, xs, c, tm, ts, om, ov)``: σ's in, σ²'s out (njit it to run fast)."""
+    """Plain Python ``(xm, xs, c, tm, ts, om, os)``: σ's in, σ²'s out (njit it to run fast)."""
 
     def jacobians(self, x: np.ndarray, c: np.ndarray, theta: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(f, ∂f/∂x, ∂f/∂θ) at every row: x (m, n_x), c (m,), θ (m, n_θ) -> (m, n_x),
@@ -389,7 +370,6 @@ def define(name: str, rhs: Callable[..., Sequence[object]], n_x: int, n_theta: i
     t = trace(rhs, n_x, n_theta)
     text = source(t, name)
     module = _compile(text, name)
-    sys.modules.setdefault(module.__name__, module)
     return RightHandSide(
         name,
         t,

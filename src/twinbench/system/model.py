@@ -15,11 +15,27 @@ two compiled right-hand sides of dx/dt = f(x, c, θ) (c ∈ {0, 1} the actuator 
 Both are numba ``cfunc`` objects of the signatures :data:`DERIVATIVE_SIG` and :data:`UREAL_SIG`
 (:func:`derivative` and :func:`derivative_ureal` wrap a plain Python function): the engines take
 them as first-class function arguments, so each kernel is compiled once for every plant and cached.
-Evaluated with all σ's zero, ``derivative_ureal`` must return ``derivative`` (tests check it per
-plant): the two are one model written twice, the second time with the paper's rules.
+
+**Write the right-hand side once** (recommended): a plain Python function ``rhs(x, c, th)``
+returning one expression per state, with ``+ − × /``, unary ``−``, ``abs`` and
+:func:`twinbench.system.expr.sqrt`, :func:`~twinbench.system.expr.sign`,
+:func:`~twinbench.system.expr.pos` (max(·, 0)), given to :func:`twinbench.system.expr.define`,
+which traces it once and generates both functions (and the variance form and the analytic
+Jacobians) from that one record, in the form the fast kernel below takes; pass
+``derivative=d.derivative, derivative_ureal=d.derivative_ureal, rhs=d``. The tanks
+(:mod:`twinbench.system.tanks`) are written so. Each operation on an uncertain value (a state, a
+parameter, a result of those) becomes the :mod:`twinbench.core.arith` UReal operation a
+hand-written form would use, in the written order, so write it as the paper's reference would
+(divisions as products with 1/A: ``1.0 / th[1]`` is ``u_div(1.0, 0.0, tm[1], ts[1])``).
+
+**A hand-written pair** stays accepted. Evaluated with all σ's zero, ``derivative_ureal`` must
+return ``derivative``: every :class:`PlantModel` is checked when it is built
+(:func:`check_derivatives`, at the initial states and parameters and two perturbed points, both
+commands), and a pair that disagrees is refused in one line naming the state.
 
 Fast on the paper-semantics kernel (optional; any plant runs, with the same decisions either
-way). When both functions are module-level functions of an importable module, the paper codes run
+way; a generated pair always takes the fast path). When both functions are module-level
+functions of an importable module, the paper codes run
 a kernel generated for the plant (:func:`twinbench.engines.model_loop.specialised_kernel`), which
 rewrites each function's Python source for the lanes of a block of runs
 (:func:`twinbench.engines.model_loop.lane_functions`: ``x[i]`` becomes ``x[i, lane]``) so the loop
@@ -29,10 +45,10 @@ one subscript each (``x[0]``, never passed on whole, sliced or measured with ``l
 function has no closure, defaults or nested functions; the hoisting takes statements
 ``name = expr`` or ``a_x, a_u = u_op(...)`` (one of the UReal operations of
 :mod:`twinbench.core.arith`) whose names are bound once and whose expressions are ``+ − × /`` of
-parameter subscripts, float constants and earlier such names — so write those first, as the
-tanks' ``1/A`` and ``k = a S_n`` are (:mod:`twinbench.system.tanks`). Calls of functions numba
-compiles separately, as the builtin ``max``, keep a loop over runs scalar: ``0.0 if 0.0 > h else
-h`` is ``max(h, 0.0)`` as Python and numba evaluate it (``tanks._pos``).
+parameter subscripts, float constants and earlier such names — so write those first (a
+generated form puts them first). Calls of functions numba compiles separately, as the builtin
+``max``, keep a loop over runs scalar: ``0.0 if 0.0 > h else h`` is ``max(h, 0.0)`` as Python and
+numba evaluate it (``twinbench.system.expr._pos``).
 
 The generated kernel also carries the twin's σ's as **variances** inside ``derivative_ureal``
 (:func:`twinbench.engines.model_loop.variance_form`): each UReal operation becomes its variance
@@ -45,7 +61,7 @@ operation, so the fast path agrees with it to ~1e-15 relative in the σ's (and M
 values), not bit for bit; the values of UADT's twin and every decision (commands, syncs, alarms)
 are the same. It applies when every σ (the second result of a UReal operation, ``xs[i]``,
 ``ts[i]``) is used only as a σ operand of a UReal operation, as an argument of a compiled helper
-that follows the same rules (the tanks' ``_u_pipe``), in a plain rename, or stored by
+that follows the same rules, in a plain rename, or stored by
 ``os[i] = s`` / ``om[i], os[i] = u_op(...)``; otherwise (``2.0 * s``, a σ in a value position or
 passed to another function) the kernel keeps the σ form, bit for bit the reference's numbers.
 This is the paper ("UReal") semantics throughout; the ``linear`` semantics (UADT-L, MDTS-L) are
