@@ -308,9 +308,8 @@ def check_derivatives(model: PlantModel) -> None:
     """Refuse a plant whose ``derivative_ureal`` with every σ zero is not its ``derivative``.
 
     The two right-hand sides are one model written twice (the module docstring); this evaluates
-    both at :func:`check_points` with commands 0 and 1 (one compiled call each,
-    :func:`twinbench.system.model_kernels.rhs_rows` and :func:`~twinbench.system.model_kernels.
-    ureal_rhs_rows`) and compares every state to :data:`CHECK_RTOL` (NaN on both sides agrees).
+    both at :func:`check_points` with commands 0 and 1 (one compiled call,
+    :func:`twinbench.system.model_kernels.sigma_zero_rows`) and compares every state to :data:`CHECK_RTOL` (NaN on both sides agrees).
     A disagreement is a one-line :class:`~twinbench.core.errors.TwinbenchError` naming the plant,
     the state, the command and both values. Run by :class:`PlantModel` when it is built, once per
     pair of functions and sample points.
@@ -325,8 +324,7 @@ def check_derivatives(model: PlantModel) -> None:
     memo = (id(model.derivative), id(model.derivative_ureal), xs.tobytes() + ths.tobytes())
     if memo in _CHECKED:
         return
-    crisp = model_kernels.rhs_rows(model.derivative, xs, cs, ths)
-    mean, _ = model_kernels.ureal_rhs_rows(model.derivative_ureal, xs, np.zeros_like(xs), cs, ths, np.zeros_like(ths))
+    crisp, mean = model_kernels.sigma_zero_rows(model.derivative, model.derivative_ureal, xs, cs, ths)
     with np.errstate(invalid="ignore"):
         scale = np.nanmax(np.abs(crisp), axis=1, initial=0.0)
     for r, (label, _x, _th, c) in enumerate(rows):

@@ -42,6 +42,21 @@ def ureal_rhs_rows(  # type: ignore[no-untyped-def]
 
 
 @njit(cache=True, error_model="numpy")
+def sigma_zero_rows(f, fu, x: np.ndarray, c: np.ndarray, theta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:  # type: ignore[no-untyped-def]
+    """dx/dt for every row by the crisp ``f`` and by the UReal ``fu`` with every σ zero (its means):
+    the load-time check of :func:`twinbench.system.model.check_derivatives`, one compiled call."""
+    crisp = np.empty_like(x)
+    mean = np.empty_like(x)
+    sx = np.zeros(x.shape[1])
+    st = np.zeros(theta.shape[1])
+    so = np.empty(x.shape[1])
+    for i in range(x.shape[0]):
+        f(x[i], c[i], theta[i], crisp[i])
+        fu(x[i], sx, c[i], theta[i], st, mean[i], so)
+    return crisp, mean
+
+
+@njit(cache=True, error_model="numpy")
 def euler_rows(f, x: np.ndarray, c: np.ndarray, theta: np.ndarray, n_steps: int, h: float) -> np.ndarray:  # type: ignore[no-untyped-def]
     """``n_steps`` forward-Euler steps of every row, command and parameters held: (m, n_x)."""
     m, nx = x.shape
