@@ -277,6 +277,26 @@ def test_shipped_plants_pass_the_check() -> None:
         model.check_derivatives(m)  # raises on disagreement
 
 
+def test_a_plant_written_once_without_parameters() -> None:
+    """n_θ = 0: the generated forms, the check and the Jacobians take an empty parameter vector."""
+    import dataclasses
+
+    d = expr.define("decay_test", lambda x, c, th: [c - 0.5 * x[0]], 1, 0)
+    m = dataclasses.replace(
+        tanks.water_tank(),
+        parameters=(),
+        faults=(),
+        derivative=d.derivative,
+        derivative_ureal=d.derivative_ureal,
+        rhs=d,
+    )
+    f, a, b = d.jacobians(np.array([[2.0]]), np.array([1.0]), np.zeros((1, 0)))
+    assert m.n_x == 1 and f[0, 0] == 0.0 and a[0, 0, 0] == -0.5 and b.shape == (1, 1, 0)
+    assert m.rhs is d
+    swapped = dataclasses.replace(tanks.water_tank(), derivative=hand_water_tank_f)
+    assert swapped.rhs is None  # the definition is not that of the functions any more
+
+
 def test_check_names_the_state_and_command() -> None:
     """A three-tank whose UReal form has h2's outflow with the wrong sign is refused, naming h2."""
 

@@ -280,7 +280,10 @@ def test_lane_functions_hoist_the_parameter_only_statements() -> None:
     lanes = ml.lane_functions(tanks.three_tank_fu, 2, (3, 4))
     assert lanes is not None and lanes.n_inv == 10 and lanes.pre is not None
     assert lanes.pre.__code__.co_varnames[:4] == ("tm", "ts", "_lane_inv", "_lane_j")
-    assert "q12_x" in lanes.main.__code__.co_varnames and "q12_x" not in lanes.pre.__code__.co_varnames
+    hoisted = {f"v{k}_{s}" for k in range(5) for s in "xu"}  # generated first (twinbench.system.expr)
+    assert hoisted <= set(lanes.pre.__code__.co_varnames)
+    q12 = "v12_x"  # the pipe flow 1 -> 2 of the generated form: reads the levels
+    assert q12 in lanes.main.__code__.co_varnames and q12 not in lanes.pre.__code__.co_varnames
     m = tanks.three_tank()
     rng = np.random.default_rng(3)
     xm, xs = rng.uniform(0.1, 0.5, (3, 4)), rng.uniform(0.0, 0.01, (3, 4))

@@ -205,7 +205,7 @@ class PlantModel:
     rhs: object = field(default=None, repr=False, compare=False)
     """The single-source definition the two functions were generated from
     (:class:`twinbench.system.expr.RightHandSide`: its analytic Jacobians), or None (a hand-written
-    pair)."""
+    pair; set to None when the functions are not its own, e.g. replaced in a copy)."""
 
     def __post_init__(self) -> None:
         nx = len(self.state_names)
@@ -235,8 +235,8 @@ class PlantModel:
         if self.rhs is not None and (
             getattr(self.rhs, "derivative", None) is not self.derivative
             or getattr(self.rhs, "derivative_ureal", None) is not self.derivative_ureal
-        ):
-            raise TwinbenchError(f"plant {self.name}: rhs is not the definition of derivative and derivative_ureal")
+        ):  # a copy with other functions (dataclasses.replace): the definition is not theirs
+            object.__setattr__(self, "rhs", None)
         check_derivatives(self)
 
     # --- shapes and arrays --------------------------------------------------------------------
@@ -319,7 +319,7 @@ def check_derivatives(model: PlantModel) -> None:
     points = check_points(model)
     rows = [(label, x, th, c) for label, x, th in points for c in (0.0, 1.0)]
     xs = np.array([r[1] for r in rows], dtype=float)
-    ths = np.array([r[2] for r in rows], dtype=float).reshape(len(rows), -1)
+    ths = np.array([r[2] for r in rows], dtype=float).reshape(len(rows), len(model.parameters))
     cs = np.array([r[3] for r in rows], dtype=float)
     memo = (id(model.derivative), id(model.derivative_ureal), xs.tobytes() + ths.tobytes())
     if memo in _CHECKED:
