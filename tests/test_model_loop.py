@@ -206,8 +206,8 @@ def test_a_plant_without_importable_functions_runs_the_generic_kernel() -> None:
     from twinbench.system.model import derivative, derivative_ureal
 
     @derivative
-    def f(x, c, th, out):  # type: ignore[no-untyped-def]
-        out[0] = th[0] - th[2] * x[0] * c - th[3] * x[0]
+    def f(x, c, th, out):  # type: ignore[no-untyped-def]  # fu's model (the σ = 0 check at load)
+        out[0] = th[0] - x[0] * (c / 9.0)
 
     @derivative_ureal
     def fu(xm, xs, c, tm, ts, om, os):  # type: ignore[no-untyped-def]
@@ -236,7 +236,8 @@ def f(x, c, th, out):
 
 @derivative_ureal
 def fu(xm, xs, c, tm, ts, om, os):
-    om[0], s = u_scale(tm[0], ts[0], c)
+    px, s = u_scale(tm[0], ts[0], c)
+    om[0] = px - {k} * xm[0]
     os[0] = {sigma}
 """
 

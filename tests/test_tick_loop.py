@@ -104,8 +104,9 @@ def test_cases_it_does_not_cover_keep_the_numpy_loop() -> None:
     assert tl.run_compiled(sc, "EKF", BatchEKF(tanks.water_tank()), runs, 1, None) is None  # another model
 
     @derivative
-    def f(x, c, th, out):  # type: ignore[no-untyped-def]
-        out[0] = th[0] - th[2] * x[0] * c
+    def f(x, c, th, out):  # type: ignore[no-untyped-def]  # the water tank's (the σ = 0 check at load)
+        b = (1.0 / th[2]) * 9.81
+        out[0] = (th[0] * (1.0 / th[1]) - (b * x[0]) * c) - th[3] * x[0]
 
     local = dataclasses.replace(m, derivative=f)
     assert tl.kernel(local) is None  # not importable: the numpy loop runs it
