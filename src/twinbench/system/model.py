@@ -15,11 +15,27 @@ two compiled right-hand sides of dx/dt = f(x, c, θ) (c ∈ {0, 1} the actuator 
 Both are numba ``cfunc`` objects of the signatures :data:`DERIVATIVE_SIG` and :data:`UREAL_SIG`
 (:func:`derivative` and :func:`derivative_ureal` wrap a plain Python function): the engines take
 them as first-class function arguments, so each kernel is compiled once for every plant and cached.
-Evaluated with all σ's zero, ``derivative_ureal`` must return ``derivative`` (tests check it per
-plant): the two are one model written twice, the second time with the paper's rules.
+
+**Write the right-hand side once** (recommended): a plain Python function ``rhs(x, c, th)``
+returning one expression per state, with ``+ − × /``, unary ``−``, ``abs`` and
+:func:`twinbench.system.expr.sqrt`, :func:`~twinbench.system.expr.sign`,
+:func:`~twinbench.system.expr.pos` (max(·, 0)), given to :func:`twinbench.system.expr.define`,
+which traces it once and generates both functions (and the variance form and the analytic
+Jacobians) from that one record, in the form the fast kernel below takes; pass
+``derivative=d.derivative, derivative_ureal=d.derivative_ureal, rhs=d``. The tanks
+(:mod:`twinbench.system.tanks`) are written so. Each operation on an uncertain value (a state, a
+parameter, a result of those) becomes the :mod:`twinbench.core.arith` UReal operation a
+hand-written form would use, in the written order, so write it as the paper's reference would
+(divisions as products with 1/A: ``1.0 / th[1]`` is ``u_div(1.0, 0.0, tm[1], ts[1])``).
+
+**A hand-written pair** stays accepted. Evaluated with all σ's zero, ``derivative_ureal`` must
+return ``derivative``: every :class:`PlantModel` is checked when it is built
+(:func:`check_derivatives`, at the initial states and parameters and two perturbed points, both
+commands), and a pair that disagrees is refused in one line naming the state.
 
 Fast on the paper-semantics kernel (optional; any plant runs, with the same decisions either
-way). When both functions are module-level functions of an importable module, the paper codes run
+way; a generated pair always takes the fast path). When both functions are module-level
+functions of an importable module, the paper codes run
 a kernel generated for the plant (:func:`twinbench.engines.model_loop.specialised_kernel`), which
 rewrites each function's Python source for the lanes of a block of runs
 (:func:`twinbench.engines.model_loop.lane_functions`: ``x[i]`` becomes ``x[i, lane]``) so the loop
@@ -29,10 +45,10 @@ one subscript each (``x[0]``, never passed on whole, sliced or measured with ``l
 function has no closure, defaults or nested functions; the hoisting takes statements
 ``name = expr`` or ``a_x, a_u = u_op(...)`` (one of the UReal operations of
 :mod:`twinbench.core.arith`) whose names are bound once and whose expressions are ``+ − × /`` of
-parameter subscripts, float constants and earlier such names — so write those first, as the
-tanks' ``1/A`` and ``k = a S_n`` are (:mod:`twinbench.system.tanks`). Calls of functions numba
-compiles separately, as the builtin ``max``, keep a loop over runs scalar: ``0.0 if 0.0 > h else
-h`` is ``max(h, 0.0)`` as Python and numba evaluate it (``tanks._pos``).
+parameter subscripts, float constants and earlier such names — so write those first (a
+generated form puts them first). Calls of functions numba compiles separately, as the builtin
+``max``, keep a loop over runs scalar: ``0.0 if 0.0 > h else h`` is ``max(h, 0.0)`` as Python and
+numba evaluate it (``twinbench.system.expr._pos``).
 
 The generated kernel also carries the twin's σ's as **variances** inside ``derivative_ureal``
 (:func:`twinbench.engines.model_loop.variance_form`): each UReal operation becomes its variance
@@ -45,7 +61,7 @@ operation, so the fast path agrees with it to ~1e-15 relative in the σ's (and M
 values), not bit for bit; the values of UADT's twin and every decision (commands, syncs, alarms)
 are the same. It applies when every σ (the second result of a UReal operation, ``xs[i]``,
 ``ts[i]``) is used only as a σ operand of a UReal operation, as an argument of a compiled helper
-that follows the same rules (the tanks' ``_u_pipe``), in a plain rename, or stored by
+that follows the same rules, in a plain rename, or stored by
 ``os[i] = s`` / ``om[i], os[i] = u_op(...)``; otherwise (``2.0 * s``, a σ in a value position or
 passed to another function) the kernel keeps the σ form, bit for bit the reference's numbers.
 This is the paper ("UReal") semantics throughout; the ``linear`` semantics (UADT-L, MDTS-L) are
@@ -186,6 +202,10 @@ class PlantModel:
     q_model: tuple[float, ...] = ()
     """Additive process noise of the Kalman baselines per control period (state unit², per state;
     empty: none)."""
+    rhs: object = field(default=None, repr=False, compare=False)
+    """The single-source definition the two functions were generated from
+    (:class:`twinbench.system.expr.RightHandSide`: its analytic Jacobians), or None (a hand-written
+    pair; set to None when the functions are not its own, e.g. replaced in a copy)."""
 
     def __post_init__(self) -> None:
         nx = len(self.state_names)
@@ -212,6 +232,12 @@ class PlantModel:
                 raise TwinbenchError(
                     f"plant {self.name}: {label} must be a numba cfunc (twinbench.system.model.{label})"
                 )
+        if self.rhs is not None and (
+            getattr(self.rhs, "derivative", None) is not self.derivative
+            or getattr(self.rhs, "derivative_ureal", None) is not self.derivative_ureal
+        ):  # a copy with other functions (dataclasses.replace): the definition is not theirs
+            object.__setattr__(self, "rhs", None)
+        check_derivatives(self)
 
     # --- shapes and arrays --------------------------------------------------------------------
 
@@ -251,6 +277,68 @@ class PlantModel:
     def command(self, raising: np.ndarray) -> np.ndarray:
         """Actuator command (0/1 float) of the controller state ``raising`` (bool)."""
         return np.where(raising, 1.0, 0.0) if self.command_raises else np.where(raising, 0.0, 1.0)
+
+
+_CHECKED: dict[tuple[int, int, bytes], tuple[object, object]] = {}
+"""Memo of :func:`check_derivatives`: (id, id, sample points) -> the checked functions (held, so
+their ids are not reused)."""
+CHECK_RTOL = 1e-9
+"""Relative tolerance of :func:`check_derivatives` per state (of the larger magnitude; or 1e-14 of
+the largest derivative at that point, for a state whose derivative is ~0)."""
+
+
+def check_points(model: PlantModel) -> tuple[tuple[str, np.ndarray, np.ndarray], ...]:
+    """The deterministic sample points of :func:`check_derivatives`: (label, x, θ) — the truth's
+    and the twin's initial states and parameters, and two perturbed points (each coordinate moved
+    by a few %, a zero parameter set to 10⁻³ so the terms it multiplies are exercised)."""
+    xt, xw = np.asarray(model.truth_x0, dtype=float), np.asarray(model.twin_x0, dtype=float)
+    tt, tw = model.truth_params(), model.twin_params()
+    ix, it = np.arange(1, model.n_x + 1), np.arange(1, len(tt) + 1)
+    t_up = np.where(tw != 0.0, tw * (1.0 + 0.02 * it), 1e-3)
+    t_down = np.where(tt != 0.0, tt * (1.0 - 0.01 * it), 1e-3)
+    return (
+        ("truth", xt, tt),
+        ("twin", xw, tw),
+        ("perturbed", xw * (1.0 + 0.05 * ix), t_up),
+        ("perturbed", xt * (1.0 - 0.03 * ix), t_down),
+    )
+
+
+def check_derivatives(model: PlantModel) -> None:
+    """Refuse a plant whose ``derivative_ureal`` with every σ zero is not its ``derivative``.
+
+    The two right-hand sides are one model written twice (the module docstring); this evaluates
+    both at :func:`check_points` with commands 0 and 1 (one compiled call,
+    :func:`twinbench.system.model_kernels.sigma_zero_rows`) and compares every state to :data:`CHECK_RTOL` (NaN on both sides agrees).
+    A disagreement is a one-line :class:`~twinbench.core.errors.TwinbenchError` naming the plant,
+    the state, the command and both values. Run by :class:`PlantModel` when it is built, once per
+    pair of functions and sample points.
+    """
+    from twinbench.system import model_kernels
+
+    points = check_points(model)
+    rows = [(label, x, th, c) for label, x, th in points for c in (0.0, 1.0)]
+    xs = np.array([r[1] for r in rows], dtype=float)
+    ths = np.array([r[2] for r in rows], dtype=float).reshape(len(rows), len(model.parameters))
+    cs = np.array([r[3] for r in rows], dtype=float)
+    memo = (id(model.derivative), id(model.derivative_ureal), xs.tobytes() + ths.tobytes())
+    if memo in _CHECKED:
+        return
+    crisp, mean = model_kernels.sigma_zero_rows(model.derivative, model.derivative_ureal, xs, cs, ths)
+    with np.errstate(invalid="ignore"):
+        scale = np.nanmax(np.abs(crisp), axis=1, initial=0.0)
+    for r, (label, _x, _th, c) in enumerate(rows):
+        for j, name in enumerate(model.state_names):
+            a, b = float(crisp[r, j]), float(mean[r, j])
+            if (np.isnan(a) and np.isnan(b)) or a == b:
+                continue
+            if abs(a - b) <= CHECK_RTOL * max(abs(a), abs(b)) or abs(a - b) <= 1e-14 * scale[r]:
+                continue
+            raise TwinbenchError(
+                f"plant {model.name}: derivative_ureal disagrees with derivative at σ = 0 for state {name} "
+                f"(command {int(c)}, {label} point): {b:.6g} (derivative_ureal) vs {a:.6g} (derivative)"
+            )
+    _CHECKED[memo] = (model.derivative, model.derivative_ureal)
 
 
 def reference_solution(
