@@ -32,7 +32,19 @@ RECORDING = ROOT.parent / "shared" / "data" / "incubator" / "20210122_lid_openin
 
 SKIP_NAMES = {"wall_s", "wall_time_s", "elapsed_s", "created", "created_utc", "timestamp", "started", "finished"}
 """Columns and JSON keys whose values differ between identical runs (times, dates)."""
-SKIP_JSON = {"argv", "versions", "python", "platform", "machine", "git", "git_sha", "timings", "timings_s", "host", "command"}
+SKIP_JSON = {
+    "argv",
+    "versions",
+    "python",
+    "platform",
+    "machine",
+    "git",
+    "git_sha",
+    "timings",
+    "timings_s",
+    "host",
+    "command",
+}
 """manifest.json keys that describe the invocation, not the result."""
 
 

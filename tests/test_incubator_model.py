@@ -13,7 +13,7 @@ from twinbench.engines import harness, model_loop
 from twinbench.estimators.approaches import approach
 from twinbench.experiments import spec
 from twinbench.system import plants
-from twinbench.system.incubator_model import from_preset
+from twinbench.system.incubator_model import from_preset as _from_preset
 from twinbench.system.model_kernels import rhs_batch
 from twinbench.system.scenario import paper_scenario
 
@@ -32,6 +32,10 @@ FIELDS = (
 )
 
 pytestmark = pytest.mark.usefixtures("one_numba_thread")
+
+
+def from_preset(p: plants.PlantPreset) -> object:
+    return _from_preset(p, reliability_limit_c=plants.RELIABILITY_LIMIT_C)
 
 
 def _pair(preset: str, name: str, duration_s: float, runs: int) -> tuple[harness.Trace, harness.Trace]:

@@ -28,10 +28,10 @@ import numpy as np
 
 from twinbench.core.arith import u_div, u_mul, u_scale, u_sub
 from twinbench.system.model import Parameter, ParameterFault, PlantModel, derivative, derivative_ureal
-from twinbench.system.plants import PARAM_NAMES, RELIABILITY_LIMIT_C, PlantPreset
 from twinbench.system.sensors import AveragedSensor
 
 if TYPE_CHECKING:
+    from twinbench.system.plants import PlantPreset
     from twinbench.system.scenario import Scenario
 
 UNITS = {
@@ -96,15 +96,15 @@ def incubator_fu_shared(
     om[1], os[1] = u_mul(ch_x, ch_u, tph_x, tph_u)
 
 
-def from_preset(
-    preset: PlantPreset, sensor: AveragedSensor | None = None, reliability_limit_c: float = RELIABILITY_LIMIT_C
-) -> PlantModel:
-    """The incubator model with ``preset``'s numbers (its clock, band, initial states, truth, twin ± σ);
-    the paper's sensor (two averaged DS18S20, ±0.5 °C) unless ``sensor`` is given."""
+def from_preset(preset: PlantPreset, *, reliability_limit_c: float, sensor: AveragedSensor | None = None) -> PlantModel:
+    """The incubator model with ``preset``'s numbers (its clock, band, initial states, truth, twin ± σ)
+    and MDTS's limit (°C; :data:`twinbench.system.plants.RELIABILITY_LIMIT_C` is the paper's); the
+    paper's sensor (two averaged DS18S20, ±0.5 °C) unless ``sensor`` is given."""
     truth, twin, sig = preset.truth.as_array(), preset.twin.as_array(), preset.twin_sigma.as_array()
+    names = [f.name for f in dataclasses.fields(preset.truth)]
     params = tuple(
         Parameter(n, UNITS[n], float(truth[i]), float(twin[i]), float(sig[i]), preset.source)
-        for i, n in enumerate(PARAM_NAMES)
+        for i, n in enumerate(names)
     ) + (Parameter("t_room_c", "°C", preset.t_room_c, preset.t_room_c, 0.0, f"{preset.name}: T_room, crisp"),)
     ti, wi = preset.truth_initial, preset.twin_initial
     return PlantModel(
@@ -141,13 +141,6 @@ def from_scenario(scenario: Scenario) -> PlantModel:
     """The incubator model of an incubator :class:`~twinbench.system.scenario.Scenario`: its preset,
     sensor, controller band and confidence, and reliability limit (what a plug-in written against
     the plant-model protocol, ``model_factory(model)``, is given on the incubator's own engines)."""
-    m = from_preset(scenario.plant, scenario.sensor, scenario.reliability_limit_c)
+    m = from_preset(scenario.plant, reliability_limit_c=scenario.reliability_limit_c, sensor=scenario.sensor)
     c = scenario.controller
     return dataclasses.replace(m, lower=c.lower_c, upper=c.upper_c, confidence=c.confidence)
-
-
-def incubator() -> PlantModel:
-    """The incubator model with the paper preset's numbers (``[plant] model = "incubator"``)."""
-    from twinbench.system import plants
-
-    return from_preset(plants.paper())

@@ -402,7 +402,7 @@ def plant_model(name: str, where: str = "") -> PlantModel:
     if isinstance(value, PlantPreset):  # a preset is a parameter set of the incubator model
         from twinbench.system.incubator_model import from_preset
 
-        return from_preset(value)
+        return from_preset(value, reliability_limit_c=RELIABILITY_LIMIT_C)
     if not isinstance(value, PlantModel):  # pragma: no cover - the registry admits these two only
         raise TwinbenchError(f"{where}: plant {name!r} is neither a preset nor a plant model")
     return value
