@@ -225,7 +225,7 @@ def test_report_and_compare_of_a_tank_folder_speak_its_unit(tmp_path, capsys):
 
 BAD = [
     ('[plant]\nmodel = "moon-base"\n', "plant.model", "moon-base"),
-    ('[plant]\nmodel = "paper"\n', "plant.model", "incubator preset"),
+    ('[plant]\nmodel = "paper"\n[plant.truth]\ng_box = 1.0\n', "plant.truth.g_box", "g_box_w_per_k"),
     ('[plant]\npreset = "three-tank"\n', "plant.preset", "model = 'three-tank'"),
     ('[plant]\nmodel = "three-tank"\npreset = "paper"\n', "plant.preset", "not both"),
     ('[plant]\nmodel = "three-tank"\nt_room_c = 20.0\n', "plant.t_room_c", "unknown key"),

@@ -81,8 +81,8 @@ def test_registry_lists_the_plants_and_refuses_mixups() -> None:
     assert plants.plant_model("three-tank").n_x == 3
     with pytest.raises(TwinbenchError, match="generic plant model"):
         plants.preset("water-tank")
-    with pytest.raises(TwinbenchError, match="incubator preset"):
-        plants.plant_model("paper")
+    inc = plants.plant_model("paper")  # a preset is a parameter set of the incubator model
+    assert inc.state_names == ("T", "Th") and inc.solver_step_s == plants.paper().solver_step_s
     with pytest.raises(TwinbenchError, match="unknown fault"):
         tanks.three_tank().fault("meteor")
 
