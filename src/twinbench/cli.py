@@ -717,3 +717,7 @@ def main(argv: list[str] | None = None) -> int:
     except MemoryError:
         print("error: out of memory (use fewer runs or a shorter duration; nothing was written)", file=sys.stderr)
         return 1
+    finally:
+        from twinbench.core import writes
+
+        writes.release_locks()  # the output locks of this command (core/writes.py)

@@ -76,6 +76,12 @@ def is_spec(name: str) -> bool:
     return bool(sep) and bool(module.strip()) and bool(attr.strip())
 
 
+PLUGIN_FAULTS: tuple[type[BaseException], ...] = (Exception, SystemExit, KeyboardInterrupt)
+"""What a plug-in's code may raise that twinbench turns into a one-line error naming the plug-in:
+any exception, and also ``sys.exit()`` and ``KeyboardInterrupt`` raised *by the plug-in* (which
+would otherwise end twinbench silently with exit 0 or a traceback)."""
+
+
 def import_object(spec: str, what: str) -> object:
     """The object named by ``"package.module:attr[.attr...]"``; one-line error naming ``what``."""
     if not is_spec(spec):
@@ -83,7 +89,7 @@ def import_object(spec: str, what: str) -> object:
     module_name, _, attr = spec.partition(":")
     try:
         obj: object = importlib.import_module(module_name.strip())
-    except Exception as exc:
+    except PLUGIN_FAULTS as exc:
         raise TwinbenchError(
             f"{what}: cannot import module {module_name.strip()!r}: {type(exc).__name__}: {exc}"
         ) from None
@@ -101,14 +107,15 @@ def first_doc_line(obj: object, fallback: str) -> str:
 
 
 def call_factory(factory: object, args: tuple[object, ...], what: str) -> object:
-    """``factory(*args)``; a factory that is not callable or raises gives a one-line error."""
+    """``factory(*args)``; a factory that is not callable or raises (:data:`PLUGIN_FAULTS`) gives a
+    one-line error."""
     if not callable(factory):
         raise TwinbenchError(f"{what}: {factory!r} is not callable")
     try:
         return factory(*args)
     except TwinbenchError as exc:
         raise TwinbenchError(f"{what}: {exc}") from None
-    except Exception as exc:
+    except PLUGIN_FAULTS as exc:
         raise TwinbenchError(f"{what}: factory raised {type(exc).__name__}: {exc}") from None
 
 

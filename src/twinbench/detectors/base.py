@@ -160,20 +160,43 @@ class PluginDetector:
     def init(self, n_runs: int) -> Any:
         try:
             return self.impl.init(n_runs)
-        except Exception as exc:
+        except TwinbenchError:
+            raise
+        except registry.PLUGIN_FAULTS as exc:
             raise TwinbenchError(f"{self.what}: init raised {type(exc).__name__}: {exc}") from None
 
     def step(self, state: Any, signals: DetectorSignals) -> tuple[Any, np.ndarray]:
+        """The plug-in's step, guarded (:data:`twinbench.core.registry.PLUGIN_FAULTS`), its alarm
+        checked by :func:`check_alarm`."""
         try:
             out = self.impl.step(state, signals)
-        except Exception as exc:
-            raise TwinbenchError(f"{self.what}: step raised {type(exc).__name__}: {exc}") from None
+        except TwinbenchError:
+            raise
+        except registry.PLUGIN_FAULTS as exc:
+            raise TwinbenchError(
+                f"{self.what}: step raised {type(exc).__name__}: {exc} (at tick {signals.tick})"
+            ) from None
         if not isinstance(out, tuple) or len(out) != 2:
-            raise TwinbenchError(f"{self.what}: step must return (state, alarm array), got {type(out).__name__}")
-        alarm = np.asarray(out[1])
-        if alarm.shape != signals.reading.shape:
-            raise TwinbenchError(f"{self.what}: step's alarm has shape {alarm.shape}, expected {signals.reading.shape}")
-        return out[0], alarm.astype(bool)
+            raise TwinbenchError(
+                f"{self.what}: step must return (state, alarm array), got {type(out).__name__} at tick {signals.tick}"
+            )
+        return out[0], check_alarm(out[1], signals.reading.shape, self.what, signals.tick)
+
+
+def check_alarm(alarm: object, shape: tuple[int, ...], what: str, tick: int) -> np.ndarray:
+    """The one validation of a plug-in detector's alarm: booleans (bool dtype: not 0/1, ``"yes"``
+    or NaN, which would all read as True or False silently) of shape ``shape``; one-line error
+    naming the plug-in, the field and the tick."""
+    try:
+        a = np.asarray(alarm)
+    except Exception:
+        raise TwinbenchError(f"{what}: step's alarm is not an array ({type(alarm).__name__}) at tick {tick}") from None
+    if a.shape != shape:
+        raise TwinbenchError(f"{what}: step's alarm has shape {a.shape}, expected {shape} at tick {tick}")
+    if a.dtype.kind != "b":
+        first = f" ({a.flat[0].item()!r}, ...)" if a.size else ""
+        raise TwinbenchError(f"{what}: step's alarm must be booleans, got {a.dtype} values{first} at tick {tick}")
+    return a
 
 
 AnyDetector = Detector | PluginDetector

@@ -47,7 +47,7 @@ from twinbench.estimators.base import PlantInputs, TickEstimator, initial_state
 from twinbench.system import controllers
 from twinbench.system.controllers import BangBang
 from twinbench.system.faults import SensorBias, StuckSensor
-from twinbench.system.model import ParameterFault, PlantModel, StuckActuator
+from twinbench.system.model import ParameterFault, PlantModel, StuckActuator, check_clock, check_fault_value
 from twinbench.system.model_kernels import advance_truth_rows, ureal_euler
 
 if TYPE_CHECKING:
@@ -71,8 +71,10 @@ class ModelScenario:
     sensor_faults: tuple[SensorBias | StuckSensor, ...] = ()
 
     def __post_init__(self) -> None:
+        m = self.model
+        check_clock(m.name, m.solver_step_s, m.control_period_s, self.duration_s)
         if self.fault is not None:
-            self.model.fault(self.fault)
+            check_fault_value(m, self.model.fault(self.fault))
             if not 0.0 <= self.fault_start_s < self.duration_s:
                 raise TwinbenchError(
                     f"fault_start_s={self.fault_start_s:g} is not inside the run (0, {self.duration_s:g})"

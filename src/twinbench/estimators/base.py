@@ -46,6 +46,7 @@ from typing import Any, NamedTuple, Protocol
 import numpy as np
 
 from twinbench.core.errors import TwinbenchError
+from twinbench.core.registry import PLUGIN_FAULTS
 
 
 @dataclass(frozen=True)
@@ -148,11 +149,22 @@ def initial_state(estimator: Any, n_runs: int, rngs: Callable[[], Sequence[np.ra
 ESTIMATE_FIELDS = TickEstimate._fields
 
 
+class PluginState(NamedTuple):
+    """The state :class:`PluginEstimator` threads through the engine: the plug-in's own state and
+    the index of the next tick (so that a bad value is reported with its tick)."""
+
+    tick: int
+    inner: Any
+
+
 @dataclass(frozen=True)
 class PluginEstimator:
     """A third-party estimator behind the protocol's checks: wrong return values give one line.
 
     ``name`` is the registered name (results are labelled with it), ``impl`` the plug-in's object.
+    Every call into the plug-in is guarded (:data:`twinbench.core.registry.PLUGIN_FAULTS`) and
+    every estimate it returns is validated (:func:`check_tick_estimate`); the state it returns is
+    wrapped in :class:`PluginState` (the tick counter), unwrapped again before each call.
     """
 
     name: str
@@ -164,60 +176,98 @@ class PluginEstimator:
     def uncertainty_aware(self) -> bool:
         return bool(self.impl.uncertainty_aware)
 
-    def init(self, n_runs: int) -> Any:
+    def _call(self, method: str, *args: Any) -> Any:
         try:
-            return self.impl.init(n_runs)
+            return getattr(self.impl, method)(*args)
         except TwinbenchError:
             raise
-        except Exception as exc:
-            raise TwinbenchError(f"{self.what}: init raised {type(exc).__name__}: {exc}") from None
+        except PLUGIN_FAULTS as exc:
+            raise TwinbenchError(f"{self.what}: {method} raised {type(exc).__name__}: {exc}") from None
 
-    def init_random(self, rngs: Sequence[np.random.Generator]) -> Any:
+    def init(self, n_runs: int) -> PluginState:
+        return PluginState(0, self._call("init", n_runs))
+
+    def init_random(self, rngs: Sequence[np.random.Generator]) -> PluginState:
         """The plug-in's ``init_random`` (or ``init(len(rngs))`` if it has none), errors in one line."""
-        hook = getattr(self.impl, "init_random", None)
-        if hook is None:
+        if getattr(self.impl, "init_random", None) is None:
             return self.init(len(rngs))
-        try:
-            return hook(rngs)
-        except TwinbenchError:
-            raise
-        except Exception as exc:
-            raise TwinbenchError(f"{self.what}: init_random raised {type(exc).__name__}: {exc}") from None
+        return PluginState(0, self._call("init_random", rngs))
 
-    def step(self, state: Any, reading: np.ndarray, inputs: KnownInputs, interval_s: float) -> tuple[Any, TickEstimate]:
-        try:
-            out = self.impl.step(state, reading, inputs, interval_s)
-        except TwinbenchError:
-            raise
-        except Exception as exc:
-            raise TwinbenchError(f"{self.what}: step raised {type(exc).__name__}: {exc}") from None
-        return out_state_estimate(out, reading.shape, self.what)
+    def step(
+        self, state: PluginState, reading: np.ndarray, inputs: KnownInputs, interval_s: float
+    ) -> tuple[PluginState, TickEstimate]:
+        out = self._call("step", state.inner, reading, inputs, interval_s)
+        inner, est = out_state_estimate(out, reading.shape, self.what, state.tick)
+        return PluginState(state.tick + 1, inner), est
 
-    def resync(self, state: Any, reading: np.ndarray, sigma_reading: float, where: np.ndarray) -> Any:
-        hook = getattr(self.impl, "resync", None)
-        if hook is None:
+    def resync(self, state: PluginState, reading: np.ndarray, sigma_reading: float, where: np.ndarray) -> PluginState:
+        if getattr(self.impl, "resync", None) is None:
             return state
-        try:
-            return hook(state, reading, sigma_reading, where)
-        except Exception as exc:
-            raise TwinbenchError(f"{self.what}: resync raised {type(exc).__name__}: {exc}") from None
+        return PluginState(state.tick, self._call("resync", state.inner, reading, sigma_reading, where))
 
 
-def out_state_estimate(out: object, shape: tuple[int, ...], what: str) -> tuple[Any, TickEstimate]:
-    """``step``'s return value checked: (state, estimate with the six fields of shape ``shape``)."""
-    if not isinstance(out, tuple) or len(out) != 2:
-        raise TwinbenchError(f"{what}: step must return (state, TickEstimate), got {type(out).__name__}")
-    state, est = out
+FINITE_FIELDS = ("x", "sigma")
+"""Estimate fields that must be finite at every tick (the controller acts on them)."""
+SIGMA_FIELDS = ("sigma", "prior_sigma")
+"""Estimate fields that are standard deviations (≥ 0)."""
+
+
+def _kind(v: np.ndarray) -> str:
+    """How a message names what an array holds: its dtype and first value, e.g. ``<U5 ('yes')``."""
+    first = v.flat[0].item() if v.size else None
+    return f"{v.dtype} values ({first!r}, ...)" if v.size else f"{v.dtype} values"
+
+
+def check_tick_estimate(est: object, shape: tuple[int, ...], what: str, tick: int | None = None) -> TickEstimate:
+    """The one validation of what a plug-in estimator returns at a tick (every engine and study
+    calls plug-ins through :class:`PluginEstimator`, which calls this): the six fields of
+    :class:`TickEstimate`, each of shape ``shape``; ``synced`` booleans (bool dtype, not 0/1, text
+    or NaN); the others real numbers (no complex, text or objects); ``x`` and ``sigma`` finite;
+    ``prior_x``, ``prior_sigma`` and ``innovation_var`` finite or NaN ("no model"); σ's and the
+    innovation variance ≥ 0. A violation is a one-line error naming the plug-in, the field and the
+    tick. Built-in estimators are not checked (their outputs are tested)."""
+    at = f" at tick {tick}" if tick is not None else ""
     missing = [f for f in ESTIMATE_FIELDS if not hasattr(est, f)]
     if missing:
-        raise TwinbenchError(f"{what}: step's estimate has no {', '.join(missing)} (expected a TickEstimate)")
+        raise TwinbenchError(f"{what}: step's estimate has no {', '.join(missing)} (expected a TickEstimate){at}")
     values = {}
     for f in ESTIMATE_FIELDS:
-        v = np.asarray(getattr(est, f), dtype=bool if f == "synced" else float)
+        raw = getattr(est, f)
+        try:
+            v = np.asarray(raw)
+        except Exception:  # an object numpy cannot hold as an array
+            raise TwinbenchError(f"{what}: step's {f} is not an array ({type(raw).__name__}){at}") from None
         if v.shape != shape:
-            raise TwinbenchError(f"{what}: step's {f} has shape {v.shape}, expected {shape}")
+            raise TwinbenchError(f"{what}: step's {f} has shape {v.shape}, expected {shape}{at}")
+        if f == "synced":
+            if v.dtype.kind != "b":
+                raise TwinbenchError(f"{what}: step's synced must be booleans, got {_kind(v)}{at}")
+            values[f] = v
+            continue
+        if v.dtype.kind not in "biuf":
+            raise TwinbenchError(f"{what}: step's {f} must be real numbers, got {_kind(v)}{at}")
+        v = v.astype(float, copy=False)
+        nan = np.isnan(v)
+        if f in FINITE_FIELDS and nan.any():
+            raise TwinbenchError(f"{what}: step's {f} is NaN (run {int(np.argmax(nan))}){at}")
+        if np.isinf(v).any():
+            raise TwinbenchError(f"{what}: step's {f} is infinite (run {int(np.argmax(np.isinf(v)))}){at}")
+        if (f in SIGMA_FIELDS or f == "innovation_var") and (v < 0).any():
+            raise TwinbenchError(f"{what}: step's {f} is negative ({float(v[v < 0].flat[0])!r}, must be >= 0){at}")
         values[f] = v
-    return state, TickEstimate(**values)
+    return TickEstimate(**values)
+
+
+def out_state_estimate(
+    out: object, shape: tuple[int, ...], what: str, tick: int | None = None
+) -> tuple[Any, TickEstimate]:
+    """``step``'s return value checked: (state, estimate) with the estimate validated by
+    :func:`check_tick_estimate`."""
+    at = f" at tick {tick}" if tick is not None else ""
+    if not isinstance(out, tuple) or len(out) != 2:
+        raise TwinbenchError(f"{what}: step must return (state, TickEstimate), got {type(out).__name__}{at}")
+    state, est = out
+    return state, check_tick_estimate(est, shape, what, tick)
 
 
 def check_estimator(obj: object, what: str) -> object:

@@ -580,6 +580,7 @@ def build(folder: Path, style: str = "screen") -> Path:
     folder = Path(folder)
     tables, summary = _load(folder)
     kind = kind_of(folder, summary)
+    check_replaceable(folder)
     writes.clean_leftovers(folder)  # scratch of a killed earlier report
     series: dict[str, object] = {}
     if "switch_errors.csv" in tables:
@@ -644,9 +645,7 @@ def build(folder: Path, style: str = "screen") -> Path:
         sections = _plants_section(tables)
 
     fig_dir = folder / "figures"
-    scratch = writes.partial_name(fig_dir)
-    shutil.rmtree(scratch, ignore_errors=True)
-    scratch.mkdir()
+    scratch = writes.scratch_dir(fig_dir)
     made: list[tuple[str, str]] = []
     try:
         if "switch" in series:
@@ -707,6 +706,7 @@ def build(folder: Path, style: str = "screen") -> Path:
         for p in sorted(folder.glob("plant_*.png"))
     ]
     lines = [
+        REPORT_MARKER,
         f"# Results: {folder.name}",
         "",
         f"Kind: `{kind}` (twinbench report; columns explained under each table).",
@@ -718,13 +718,53 @@ def build(folder: Path, style: str = "screen") -> Path:
         lines += ["Redrawn figures are in `figures/` as PDF and SVG (vector, 3.5 in wide, 8 pt) and PNG.", ""]
     for title, png in made:
         lines += [f"### {title}", "", f"![{title}]({png})", ""]
-    old = folder / f".figures.old.partial-{os.getpid()}"
+    old = writes.partial_name(folder / "figures.old")
     if fig_dir.exists():
-        os.rename(fig_dir, old)  # the figures report itself drew last time
-    os.rename(scratch, fig_dir)
+        os.rename(fig_dir, old)  # the figures report itself drew last time (check_replaceable)
+        (old / writes.SCRATCH_MARKER).write_text("twinbench scratch folder\n")
+    (scratch / FIGURES_MARKER).write_text("figures drawn by twinbench report; it replaces this folder\n")
+    writes.commit_dir(scratch, fig_dir)
     shutil.rmtree(old, ignore_errors=True)
     out = folder / "report.md"
     tmp = writes.partial_name(out)
     tmp.write_text("\n".join(lines), encoding="utf-8")
     os.replace(tmp, out)
     return out
+
+
+REPORT_MARKER = "<!-- written by twinbench report: it replaces this file only while this line is first -->"
+"""The first line of every ``report.md`` twinbench writes; a ``report.md`` without it is the user's."""
+FIGURES_MARKER = ".twinbench-report"
+"""The marker file inside the ``figures/`` folder ``report`` draws; a ``figures/`` without it is the user's."""
+
+
+def _ours(report_md: Path) -> bool:
+    """True if ``report_md`` was written by ``twinbench report``: its first line is
+    :data:`REPORT_MARKER`, or (a report of an earlier version, before the marker) its first and third
+    lines are ``# Results: NAME`` and ``Kind: `KIND` (twinbench report; ...``."""
+    try:
+        with report_md.open(encoding="utf-8") as f:
+            head = [f.readline().rstrip("\n") for _ in range(3)]
+    except (OSError, UnicodeDecodeError):
+        return False
+    if head[0] == REPORT_MARKER:
+        return True
+    return head[0].startswith("# Results: ") and head[2].startswith("Kind: `") and "(twinbench report;" in head[2]
+
+
+def check_replaceable(folder: Path) -> None:
+    """Refuse (one line) to build a report into ``folder`` if its ``report.md`` or ``figures/`` is
+    not one ``twinbench report`` wrote (:func:`_ours`, :data:`FIGURES_MARKER`): never replace the
+    user's files."""
+    report_md = folder / "report.md"
+    if report_md.is_symlink() or (report_md.exists() and not (report_md.is_file() and _ours(report_md))):
+        raise TwinbenchError(
+            f"{report_md} exists and was not written by twinbench report; move it away to write a report here"
+        )
+    fig_dir = folder / "figures"
+    if fig_dir.is_symlink() or (fig_dir.exists() and not fig_dir.is_dir()):
+        raise TwinbenchError(f"{fig_dir} exists and is not a folder twinbench report drew; move it away")
+    if fig_dir.is_dir() and not (fig_dir / FIGURES_MARKER).is_file() and not (report_md.is_file() and _ours(report_md)):
+        raise TwinbenchError(
+            f"{fig_dir} exists and was not drawn by twinbench report; move it away to write a report here"
+        )

@@ -1,6 +1,6 @@
 """Results folders: tidy CSVs, ``summary.json`` and ``manifest.json``, written atomically.
 
-A results folder is assembled in a hidden sibling ``.NAME.partial-PID`` and renamed into place
+A results folder is assembled in a hidden scratch sibling (:data:`twinbench.core.writes.SCRATCH`) and renamed into place
 only when every file is written (:mod:`twinbench.core.writes`), so an interrupted run never leaves a
 folder that looks complete.
 
@@ -27,6 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from twinbench.analysis.metrics import switch_errors
+from twinbench.core.errors import TwinbenchError
 from twinbench.core.writes import (  # noqa: F401  (re-exported: the results API)
     NAME_MAX,
     NAME_PATTERN,
@@ -35,9 +36,11 @@ from twinbench.core.writes import (  # noqa: F401  (re-exported: the results API
     check_writable,
     clean_leftovers,
     existing_ancestor,
+    lock_output,
     new_file,
     partial_name,
     require_free,
+    resolve_output,
     write_new_file,
 )
 from twinbench.engines.harness import Trace
@@ -173,24 +176,40 @@ def dumps(obj: object) -> str:
 
 
 def default_out_dir(kind: str) -> Path:
-    """A fresh folder name under ``results/``: results/KIND-YYYYmmdd-HHMMSS[-N]."""
+    """A fresh folder name under ``results/``: results/KIND-YYYYmmdd-HHMMSS[-N] (the first that
+    neither exists nor is locked by another run, :func:`twinbench.core.writes.lock_output`)."""
     stamp = _dt.datetime.now().strftime("%Y%m%d-%H%M%S")
     base = Path("results") / f"{kind}-{stamp}"
     out, n = base, 1
-    while out.exists():
+    while out.exists() or out.is_symlink() or _locked_elsewhere(out):
         n += 1
         out = base.with_name(f"{base.name}-{n}")
     return out
 
 
+def _locked_elsewhere(target: Path) -> bool:
+    """True if another process holds the output lock of ``target`` (taken here if free)."""
+    try:
+        lock_output(target.absolute())
+    except TwinbenchError:
+        return True
+    return False
+
+
 def output_dir(out: Path | None, kind: str) -> Path:
     """The results folder of a command: ``--out`` if given, else a fresh one (:func:`default_out_dir`),
-    checked up front — free (:func:`require_free`) and writable (:func:`check_writable`) — so a run
-    never starts towards a folder it cannot write; leftovers of killed writes beside it are removed."""
-    target = require_free(Path(out) if out is not None else default_out_dir(kind))
+    checked up front — a resolved plain path (:func:`twinbench.core.writes.resolve_output`), free
+    (:func:`require_free`), writable (:func:`check_writable`) and locked for this run
+    (:func:`twinbench.core.writes.lock_output`: a second run with the same ``--out`` refuses at
+    once) — so a run never starts towards a folder it cannot write; leftovers of killed writes
+    beside it are removed."""
+    given = Path(out) if out is not None else default_out_dir(kind)
+    target = resolve_output(given, "--out" if out is not None else "output")
+    require_free(target)
     check_writable(target)
+    lock_output(target)
     clean_leftovers(existing_ancestor(target.parent))
-    return target
+    return given
 
 
 def write_text(folder: Path, name: str, text: str) -> None:

@@ -63,12 +63,14 @@ faults (bias, stuck reading) are the shared ones of :mod:`twinbench.system.fault
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
 from numba import cfunc, types
 
+from twinbench.core import limits
 from twinbench.core.errors import TwinbenchError, require_finite, require_non_negative, require_positive
 from twinbench.system.sensors import AveragedSensor
 
@@ -131,7 +133,11 @@ PlantFault = ParameterFault | StuckActuator
 
 @dataclass(frozen=True)
 class Parameter:
-    """One model parameter: its truth, the twin's estimate ± σ, its unit and where it comes from."""
+    """One model parameter: its truth, the twin's estimate ± σ, its unit and where it comes from,
+    and its physical range (``lower`` .. ``upper`` in ``unit``; ``lower_open``: the lower bound
+    itself excluded, as for an area > 0). Truth and twin must lie in the range (checked here, so for
+    every plant, plug-ins included, and for every override of an experiment file or preset); a
+    fault's changed value is checked when a scenario is built (:func:`check_fault_value`)."""
 
     name: str
     unit: str
@@ -139,11 +145,42 @@ class Parameter:
     twin: float
     twin_sigma: float
     source: str
+    lower: float = -math.inf
+    upper: float = math.inf
+    lower_open: bool = False
 
     def __post_init__(self) -> None:
         require_finite(f"parameter {self.name} truth", self.truth)
         require_finite(f"parameter {self.name} twin", self.twin)
         require_non_negative(f"parameter {self.name} twin_sigma", self.twin_sigma)
+        if not (self.lower <= self.upper) or math.isnan(self.lower) or math.isnan(self.upper):
+            raise TwinbenchError(f"parameter {self.name}: range [{self.lower}, {self.upper}] is empty")
+        for label in ("truth", "twin"):
+            self.check_value(getattr(self, label), label)
+
+    @property
+    def range_text(self) -> str:
+        """The range as a message shows it, e.g. ``> 0 m²`` or ``in [0, 10] m``."""
+        unit = f" {self.unit}" if self.unit and self.unit != "1" else ""
+        low = ("> " if self.lower_open else ">= ") + f"{self.lower:g}"
+        if math.isinf(self.upper):
+            return f"{low}{unit}"
+        if math.isinf(self.lower):
+            return f"<= {self.upper:g}{unit}"
+        return f"{low} and <= {self.upper:g}{unit}"
+
+    def contains(self, value: float) -> bool:
+        """True if ``value`` lies in the parameter's physical range."""
+        above = value > self.lower if self.lower_open else value >= self.lower
+        return bool(above and value <= self.upper)
+
+    def check_value(self, value: float, label: str) -> float:
+        """``value`` if in the range, else a one-line error naming the parameter, ``label`` and the range."""
+        if not self.contains(value):
+            raise TwinbenchError(
+                f"parameter {self.name} {label} = {value!r} is outside its physical range ({self.range_text})"
+            )
+        return value
 
 
 @dataclass(frozen=True)
@@ -186,18 +223,24 @@ class PlantModel:
     q_model: tuple[float, ...] = ()
     """Additive process noise of the Kalman baselines per control period (state unit², per state;
     empty: none)."""
+    state_lower: tuple[float, ...] = ()
+    """Physical lower bound of each state (state unit; empty: unbounded), e.g. a level ≥ 0."""
+    state_upper: tuple[float, ...] = ()
+    """Physical upper bound of each state (state unit; empty: unbounded), e.g. the tank's height."""
 
     def __post_init__(self) -> None:
         nx = len(self.state_names)
         for label, v in (("truth_x0", self.truth_x0), ("twin_x0", self.twin_x0), ("twin_x0_sigma", self.twin_x0_sigma)):
             if len(v) != nx:
                 raise TwinbenchError(f"plant {self.name}: {label} has {len(v)} values for {nx} states")
+        self._check_states()
         if self.q_model and len(self.q_model) != nx:
             raise TwinbenchError(f"plant {self.name}: q_model has {len(self.q_model)} values for {nx} states")
         if not 0 <= self.measured < nx:
             raise TwinbenchError(f"plant {self.name}: measured={self.measured} is not a state index")
         for label in ("solver_step_s", "control_period_s", "duration_s", "reliability_limit"):
             require_positive(f"plant {self.name} {label}", getattr(self, label))
+        check_clock(self.name, self.solver_step_s, self.control_period_s, self.duration_s)
         if not self.lower < self.upper:
             raise TwinbenchError(f"plant {self.name}: lower={self.lower} must be below upper={self.upper}")
         steps = self.control_period_s / self.solver_step_s
@@ -212,6 +255,24 @@ class PlantModel:
                 raise TwinbenchError(
                     f"plant {self.name}: {label} must be a numba cfunc (twinbench.system.model.{label})"
                 )
+
+    def _check_states(self) -> None:
+        """Initial states finite and inside :attr:`state_lower` .. :attr:`state_upper`, their σ's ≥ 0."""
+        nx = len(self.state_names)
+        for label, bounds in (("state_lower", self.state_lower), ("state_upper", self.state_upper)):
+            if bounds and len(bounds) != nx:
+                raise TwinbenchError(f"plant {self.name}: {label} has {len(bounds)} values for {nx} states")
+        lo = self.state_lower or (-math.inf,) * nx
+        hi = self.state_upper or (math.inf,) * nx
+        for i, state in enumerate(self.state_names):
+            for label, values in (("truth_x0", self.truth_x0), ("twin_x0", self.twin_x0)):
+                v = require_finite(f"plant {self.name}: {label} of {state}", values[i])
+                if not lo[i] <= v <= hi[i]:
+                    raise TwinbenchError(
+                        f"plant {self.name}: {label} of {state} = {v!r} {self.unit} is outside its physical "
+                        f"range [{lo[i]:g}, {hi[i]:g}] {self.unit}"
+                    )
+            require_non_negative(f"plant {self.name}: twin_x0_sigma of {state}", self.twin_x0_sigma[i])
 
     # --- shapes and arrays --------------------------------------------------------------------
 
@@ -251,6 +312,38 @@ class PlantModel:
     def command(self, raising: np.ndarray) -> np.ndarray:
         """Actuator command (0/1 float) of the controller state ``raising`` (bool)."""
         return np.where(raising, 1.0, 0.0) if self.command_raises else np.where(raising, 0.0, 1.0)
+
+
+def check_clock(plant: str, solver_step_s: float, control_period_s: float, duration_s: float) -> None:
+    """Duration and step limits of every plant: all finite and > 0, at least one control period long
+    (a shorter run has no switch and no table row), a solver step no longer than the control period
+    and within :data:`twinbench.core.limits.MAX_STEPS_PER_TICK` steps per period; one-line errors."""
+    for label, v in (
+        ("solver_step_s", solver_step_s),
+        ("control_period_s", control_period_s),
+        ("duration_s", duration_s),
+    ):
+        require_positive(f"plant {plant}: {label}", v)
+    if solver_step_s > control_period_s:
+        raise TwinbenchError(
+            f"plant {plant}: solver_step_s={solver_step_s:g} is longer than the control period ({control_period_s:g} s)"
+        )
+    if duration_s < control_period_s:
+        raise TwinbenchError(
+            f"plant {plant}: duration_s={duration_s:g} is shorter than one control period ({control_period_s:g} s)"
+        )
+    limits.check_steps_per_tick(control_period_s, solver_step_s)
+
+
+def check_fault_value(model: PlantModel, fault: PlantFault) -> None:
+    """A :class:`ParameterFault`'s changed true value must stay in the parameter's physical range."""
+    if not isinstance(fault, ParameterFault):
+        return
+    p = next(q for q in model.parameters if q.name == fault.param)
+    value = p.truth * fault.factor if fault.factor is not None else fault.value
+    assert value is not None
+    require_finite(f"plant {model.name}: fault {fault.name} value of {p.name}", value)
+    p.check_value(float(value), f"under fault {fault.name}")
 
 
 def reference_solution(

@@ -39,6 +39,11 @@ class Scenario:
         require_positive("duration_s", self.duration_s)
         if self.duration_s < self.plant.solver_step_s:
             raise TwinbenchError(f"duration_s={self.duration_s} is shorter than one solver step")
+        if self.duration_s < self.plant.control_period_s:
+            raise TwinbenchError(
+                f"duration_s={self.duration_s:g} is shorter than one control period "
+                f"({self.plant.control_period_s:g} s): the run would have no switch and no table row"
+            )
         for i, f in enumerate(self.faults):
             if f.start_s >= self.duration_s:
                 raise TwinbenchError(

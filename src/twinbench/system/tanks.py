@@ -161,6 +161,14 @@ def three_tank_fu(
     om[2], os[2] = u_mul(ia_x, ia_u, n3_x, n3_u)
 
 
+WATER_TANK_MAX_LEVEL_M = 10.0
+"""Highest sane level of the single water tank (m): a choice, five times its 2 m upper threshold (the
+INTO-CPS model gives no height); an initial level above it is refused as a typo."""
+THREE_TANK_HEIGHT_M = 0.62
+"""Height of each DTS200 tank (m), as quoted with its other values (module docstring); an initial
+level above it would overflow the tank."""
+
+
 def water_tank() -> PlantModel:
     """The INTO-CPS single water tank: level kept between 1 and 2 m by an on/off drain valve."""
     f, fu = water_tank_f, water_tank_fu
@@ -175,12 +183,32 @@ def water_tank() -> PlantModel:
         actuator="valve",
         command_raises=False,
         parameters=(
-            Parameter("q_in_m3_per_s", "m³/s", 1.0, 1.01, 0.01, f"{src}: fs_phi = 1.0; twin ± 1 % (choice)"),
-            Parameter("area_m2", "m²", 1.0, 1.0, 0.005, f"{src}: area = 1.0; twin ± 0.5 % (choice)"),
-            Parameter("drain_r", "Pa·s/m³", 9.0, 9.1, 0.18, f"{src}: drain_r = 9; twin ± 2 % (choice)"),
-            Parameter("leak_per_s", "1/s", 0.0, 0.0, 0.0, "leak fault's parameter; 0 nominal"),
+            Parameter("q_in_m3_per_s", "m³/s", 1.0, 1.01, 0.01, f"{src}: fs_phi = 1.0; twin ± 1 % (choice)", lower=0.0),
+            Parameter(
+                "area_m2",
+                "m²",
+                1.0,
+                1.0,
+                0.005,
+                f"{src}: area = 1.0; twin ± 0.5 % (choice)",
+                lower=0.0,
+                lower_open=True,
+            ),
+            Parameter(
+                "drain_r",
+                "Pa·s/m³",
+                9.0,
+                9.1,
+                0.18,
+                f"{src}: drain_r = 9; twin ± 2 % (choice)",
+                lower=0.0,
+                lower_open=True,
+            ),
+            Parameter("leak_per_s", "1/s", 0.0, 0.0, 0.0, "leak fault's parameter; 0 nominal", lower=0.0),
         ),
         truth_x0=(1.5,),
+        state_lower=(0.0,),
+        state_upper=(WATER_TANK_MAX_LEVEL_M,),
         twin_x0=(1.5,),
         twin_x0_sigma=(0.01,),
         solver_step_s=0.001,
@@ -216,15 +244,59 @@ def three_tank() -> PlantModel:
         actuator="pump",
         command_raises=True,
         parameters=(
-            Parameter("area_m2", "m²", 0.0154, 0.0154, 0.0154 * 0.005, f"{dts}: A = 0.0154 m²; twin ± 0.5 % (choice)"),
-            Parameter("pipe_area_m2", "m²", 5e-5, 5e-5, 5e-7, f"{dts}: S_n = 5e-5 m²; twin ± 1 % (choice)"),
-            Parameter("a12", "1", 0.5, 0.51, 0.01, "outflow coefficient 1→2, choice in the quoted range; twin ± 2 %"),
-            Parameter("a23", "1", 0.5, 0.5, 0.01, "outflow coefficient 2→3, choice; twin ± 2 %"),
-            Parameter("a3", "1", 0.6, 0.6, 0.012, "outflow coefficient of tank 3, choice; twin ± 2 %"),
-            Parameter("pump_m3_per_s", "m³/s", 1e-4, 1.01e-4, 1e-6, f"{dts}: Q_max = 1e-4 m³/s; twin ± 1 % (choice)"),
-            Parameter("leak1", "1", 0.0, 0.0, 0.0, "leak fault's parameter (a hole of k_L S_n in tank 1); 0 nominal"),
+            Parameter(
+                "area_m2",
+                "m²",
+                0.0154,
+                0.0154,
+                0.0154 * 0.005,
+                f"{dts}: A = 0.0154 m²; twin ± 0.5 % (choice)",
+                lower=0.0,
+                lower_open=True,
+            ),
+            Parameter(
+                "pipe_area_m2",
+                "m²",
+                5e-5,
+                5e-5,
+                5e-7,
+                f"{dts}: S_n = 5e-5 m²; twin ± 1 % (choice)",
+                lower=0.0,
+                lower_open=True,
+            ),
+            Parameter(
+                "a12",
+                "1",
+                0.5,
+                0.51,
+                0.01,
+                "outflow coefficient 1→2, choice in the quoted range; twin ± 2 %",
+                lower=0.0,
+            ),
+            Parameter("a23", "1", 0.5, 0.5, 0.01, "outflow coefficient 2→3, choice; twin ± 2 %", lower=0.0),
+            Parameter("a3", "1", 0.6, 0.6, 0.012, "outflow coefficient of tank 3, choice; twin ± 2 %", lower=0.0),
+            Parameter(
+                "pump_m3_per_s",
+                "m³/s",
+                1e-4,
+                1.01e-4,
+                1e-6,
+                f"{dts}: Q_max = 1e-4 m³/s; twin ± 1 % (choice)",
+                lower=0.0,
+            ),
+            Parameter(
+                "leak1",
+                "1",
+                0.0,
+                0.0,
+                0.0,
+                "leak fault's parameter (a hole of k_L S_n in tank 1); 0 nominal",
+                lower=0.0,
+            ),
         ),
         truth_x0=(0.40, 0.25, 0.10),
+        state_lower=(0.0, 0.0, 0.0),
+        state_upper=(THREE_TANK_HEIGHT_M,) * 3,
         twin_x0=(0.40, 0.25, 0.10),
         twin_x0_sigma=(0.002, 0.005, 0.005),
         solver_step_s=0.001,
