@@ -121,6 +121,12 @@ def _add_run_commands(sub) -> None:  # type: ignore[no-untyped-def]
     )
     runp.add_argument("--scheduler", default=None, help="run tasks on a dask.distributed scheduler (tcp://HOST:PORT)")
     runp.add_argument(
+        "--scheduler-timeout",
+        type=_number,
+        default=None,
+        help="seconds to wait for the scheduler to answer and for its first worker (default 20)",
+    )
+    runp.add_argument(
         "--task-runs",
         type=_count("--task-runs"),
         default=None,
@@ -166,6 +172,16 @@ def cmd_run(args: argparse.Namespace, argv: list[str]) -> int:
 
     if args.workers is not None and args.scheduler is not None:
         raise TwinbenchError("--workers and --scheduler exclude each other")
+    if args.scheduler_timeout is not None and args.scheduler is None:
+        raise TwinbenchError("--scheduler-timeout needs --scheduler")
+    dask = (
+        backends.Dask(
+            args.scheduler,
+            timeout_s=backends.SCHEDULER_TIMEOUT_S if args.scheduler_timeout is None else args.scheduler_timeout,
+        )
+        if args.scheduler is not None
+        else None
+    )  # the address checked before anything is read or computed
     exps = experiments.with_overrides(experiments.load(args.experiment), args.runs, args.seed)
     block = (
         args.task_runs
@@ -187,8 +203,8 @@ def cmd_run(args: argparse.Namespace, argv: list[str]) -> int:
     backend: backends.Backend = backends.InProcess()
     if args.workers is not None:
         backend = backends.ProcessPool(args.workers)
-    elif args.scheduler is not None:
-        backend = backends.Dask(args.scheduler)
+    elif dask is not None:
+        backend = dask
     store = out.parent / f".{out.name}.tasks"
     progress = _progress(args.quiet)
     if resumed is not None and progress is not None:

@@ -15,10 +15,11 @@ from __future__ import annotations
 
 import dataclasses
 import multiprocessing
+import threading
 from collections.abc import Iterable, Iterator
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
-from typing import Protocol
+from typing import Any, Protocol
 
 import numpy as np
 
@@ -144,11 +145,84 @@ class ProcessPool:
                 yield futures[f], f.result()
 
 
+SCHEDULER_SCHEMES = ("tcp",)
+"""Address schemes ``--scheduler`` accepts: ``tcp://HOST:PORT`` (or ``HOST:PORT``). ``inproc://``
+names a scheduler inside this very process (none exists in a command-line run), ``tls://`` needs
+certificates twinbench does not configure, ``ucx://`` needs UCX, and ``http(s)://`` is the
+dashboard's address, not the scheduler's."""
+SCHEDULER_TIMEOUT_S = 20.0
+"""Default seconds to wait for the scheduler to answer, and again for its first worker."""
+
+
+def check_scheduler_address(address: str) -> str:
+    """``address`` as ``tcp://HOST:PORT`` if it is one twinbench can use (:data:`SCHEDULER_SCHEMES`),
+    else a one-line error naming it; checked before anything is computed."""
+    text = address.strip()
+    if not text:
+        raise TwinbenchError("--scheduler: an empty address; give tcp://HOST:PORT of a dask scheduler")
+    scheme, sep, rest = text.partition("://")
+    if not sep:
+        scheme, rest = "tcp", text
+    scheme = scheme.lower()
+    if scheme not in SCHEDULER_SCHEMES:
+        why = {
+            "inproc": "an in-process scheduler does not exist in a command-line run",
+            "tls": "TLS needs certificates twinbench does not configure",
+            "ucx": "UCX transport is not supported",
+            "http": "that is a web address (the dashboard?), not the scheduler's",
+            "https": "that is a web address (the dashboard?), not the scheduler's",
+        }
+        reason = why[scheme] if scheme in why else "unknown scheme"
+        raise TwinbenchError(f"--scheduler {address!r}: {reason}; give tcp://HOST:PORT")
+    host, colon, port = rest.rstrip("/").rpartition(":")
+    if not colon or not host.strip("[]") or not port.isdigit() or not 0 < int(port) < 65536 or "/" in host:
+        raise TwinbenchError(f"--scheduler {address!r}: expected tcp://HOST:PORT (a port 1-65535)")
+    return f"tcp://{host}:{int(port)}"
+
+
+def _connect(client_type: Any, address: str, timeout_s: float) -> Any:
+    """A dask ``Client`` of the scheduler at ``address``, or a one-line error after ``timeout_s``.
+
+    dask's own ``timeout`` bounds the TCP connect but not the handshake: a port that accepts and
+    never answers (not a dask scheduler) would hang. So the client is made in a daemon thread that
+    is given ``timeout_s`` (plus a second) in all; one that is still waiting is abandoned."""
+    wait = f"{timeout_s:g} s"
+    made: list[Any] = []
+    failed: list[BaseException] = []
+
+    def connect() -> None:
+        try:
+            made.append(client_type(address, timeout=f"{timeout_s}s", set_as_default=False))
+        except BaseException as exc:  # reported below, in the caller's thread
+            failed.append(exc)
+
+    worker = threading.Thread(target=connect, name="twinbench-dask-connect", daemon=True)
+    worker.start()
+    worker.join(timeout_s + 1.0)
+    if made:
+        return made[0]
+    if failed:
+        exc = failed[0]
+        detail = f"{type(exc).__name__}: {exc}".replace("\n", " ")
+        raise TwinbenchError(f"cannot reach a dask scheduler at {address} within {wait}: {detail}")
+    raise TwinbenchError(f"no dask scheduler answered at {address} within {wait} (is it a dask scheduler's port?)")
+
+
 @dataclass(frozen=True)
 class Dask:
+    """A running dask.distributed scheduler at ``address`` (checked when built,
+    :func:`check_scheduler_address`); connecting and waiting for a first worker each give up after
+    ``timeout_s`` with one line naming the address."""
+
     address: str
     retries: int = 3
     name: str = "dask"
+    timeout_s: float = SCHEDULER_TIMEOUT_S
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "address", check_scheduler_address(self.address))
+        if not (0 < self.timeout_s < 86400):
+            raise TwinbenchError(f"--scheduler-timeout must be in (0, 86400) s, got {self.timeout_s!r}")
 
     def run(self, tasks: Iterable[Task]) -> Iterator[tuple[Task, list[Trace]]]:
         try:
@@ -156,11 +230,15 @@ class Dask:
             from distributed import as_completed as dask_completed
         except ImportError:
             raise TwinbenchError("--scheduler needs dask.distributed: pip install 'twinbench[distributed]'") from None
+        wait = f"{self.timeout_s:g} s"
+        client = _connect(Client, self.address, self.timeout_s)
         try:
-            client = Client(self.address, timeout="20s")
-        except (OSError, TimeoutError) as exc:
-            raise TwinbenchError(f"cannot reach the dask scheduler at {self.address}: {exc}") from None
-        try:
+            try:
+                client.wait_for_workers(1, timeout=self.timeout_s)
+            except Exception:
+                raise TwinbenchError(
+                    f"the dask scheduler at {self.address} has no workers (none joined within {wait})"
+                ) from None
             task_list = list(tasks)
             futures = [
                 client.submit(compute, t, key=f"twinbench-{t.key}-{id(t)}", retries=self.retries, pure=False)
