@@ -309,6 +309,9 @@ def _columns(text: str) -> tuple[str, ...]:
     cols = tuple(c.strip() for c in text.split(",") if c.strip())
     if not cols:
         raise argparse.ArgumentTypeError(f"expected comma-separated column names, got {text!r}")
+    twice = sorted({c for i, c in enumerate(cols) if c in cols[:i]})
+    if twice:
+        raise argparse.ArgumentTypeError(f"column {twice[0]} listed twice in {text!r}")
     return cols
 
 
@@ -319,6 +322,8 @@ def _horizons(text: str) -> tuple[int, ...]:
         raise argparse.ArgumentTypeError(f"horizons must be whole numbers >= 1, got {text!r}") from None
     if not hs or min(hs) < 1:
         raise argparse.ArgumentTypeError(f"horizons must be whole numbers >= 1, got {text!r}")
+    if len(set(hs)) != len(hs):
+        raise argparse.ArgumentTypeError(f"a horizon is listed twice in {text!r}")
     return hs
 
 

@@ -298,6 +298,11 @@ REPLAY_EVENT_STYLE = {
 """Shading of the labelled windows in the replay figure."""
 
 
+ANNOTATION_TEXTS_MAX = 40
+"""Most annotations whose text the replay figure writes beside their line; with more, the lines
+alone (the texts would overlap into a grey band, and each costs a text layout per file)."""
+
+
 def replay_axes(
     time_s: np.ndarray,
     reading_c: np.ndarray,
@@ -350,10 +355,13 @@ def replay_axes(
                 handles[st["label"]] = ax.axvspan(
                     max(w0, float(time_s[0])), min(w1, t_end), color=st["color"], zorder=0, lw=0, label=st["label"]
                 )
-        for t_n, text in annotations:
-            if not float(time_s[0]) <= t_n <= t_end:
-                continue
-            handles["annotation"] = ax.axvline(t_n, color="C7", ls="--", lw=0.9, label="annotation")
+        shown = [(t_n, text) for t_n, text in annotations if float(time_s[0]) <= t_n <= t_end]
+        if shown:  # one collection for every line (a line and a text per annotation made 50 000 slow)
+            handles["annotation"] = ax.vlines(
+                [t for t, _ in shown], 0, 1, transform=ax.get_xaxis_transform(), colors="C7", linestyles="--",
+                lw=0.9, label="annotation",
+            )
+        for t_n, text in shown if len(shown) <= ANNOTATION_TEXTS_MAX else ():
             ax.text(
                 t_n,
                 0.03,

@@ -51,6 +51,7 @@ method's predictor; R = σ_reading² of the averaged DS18S20 pair, Q = :data:`OB
 
 from __future__ import annotations
 
+import hashlib
 import math
 from dataclasses import dataclass, fields, replace
 from typing import NamedTuple
@@ -238,12 +239,42 @@ def _central_jacobian(f, z: np.ndarray, rel: float = 1e-5) -> np.ndarray:  # typ
     return np.stack(cols, axis=1)
 
 
+def check_identifiable(recs: tuple[Recording, ...]) -> None:
+    """Refuse (one line naming the file) recordings no calibration method can identify the model
+    from — checked up front by every method (:func:`calibrate`, :func:`calibrate_joint`,
+    :func:`calibrate_ml`), so none returns confident σ's on them: a heater that never switches
+    (C_heater and G_heater act only through the switching: a constant recording, a sawtooth with
+    the heater held), or a box temperature that never changes; and the same recording given twice
+    (same samples: it would shrink every σ by √2 without adding information)."""
+    seen: dict[bytes, Recording] = {}
+    for rec in recs:
+        heater = np.asarray(rec.heater, dtype=bool)
+        if heater.size and (heater.all() or not heater.any()):
+            state = "on" if heater.all() else "off"
+            raise TwinbenchError(
+                f"{rec.source}: the parameters are not identifiable from this recording (the heater is {state} "
+                "throughout; the heater's C and G act only through its switching)"
+            )
+        box = np.asarray(rec.box_c, dtype=float)
+        if box.size and float(np.nanmax(box) - np.nanmin(box)) == 0.0:
+            raise TwinbenchError(
+                f"{rec.source}: the parameters are not identifiable from this recording (the box temperature is constant)"
+            )
+        key = hashlib.sha256(np.ascontiguousarray(rec.time_s).tobytes() + box.tobytes()).digest()
+        if key in seen:
+            raise TwinbenchError(
+                f"{rec.source}: the same recording as {seen[key].source} (the same samples); give each recording once"
+            )
+        seen[key] = rec
+
+
 def calibrate(rec: Recording, start: IncubatorParams | None = None) -> Calibration:
     """Fit C_air, G_box, C_heater, G_heater and Th(0) to ``rec`` (see the module docstring).
 
     Starts from ``start`` (default: the 'incubator' preset, :func:`twinbench.system.plants.incubator`);
     V and I stay at the start values.
     """
+    check_identifiable((rec,))
     base = plants.incubator().twin if start is None else start
     n = rec.n_samples
     p = len(Z_NAMES)
@@ -482,6 +513,7 @@ def calibrate_joint(recs: tuple[Recording, ...], start: IncubatorParams | None =
     cov(z) = s² (JᵀJ)⁻¹ over z = (ln θ, Th0_1, ..., Th0_m); σ(θ_i) = θ_i σ(ln θ_i)."""
     if not recs:
         raise TwinbenchError("calibrate: no recording given")
+    check_identifiable(recs)
     base = plants.incubator().twin if start is None else start
     fns = [_residual_fn(r, base) for r in recs]
     m = len(recs)
@@ -955,6 +987,7 @@ def calibrate_ml(
 
     if not recs:
         raise TwinbenchError("calibrate: no recording given")
+    check_identifiable(recs)
     base = plants.incubator_2021().twin if start is None else start
     n = sum(r.n_samples for r in recs)
     if n <= 8:

@@ -419,10 +419,33 @@ def _plants(text: str) -> tuple[str, ...]:
     names = tuple(t.strip() for t in text.split(",") if t.strip())
     if not names:
         raise TwinbenchError("--plants is empty")
-    for n in names:
+    for i, n in enumerate(names):
+        if n in names[:i]:
+            raise TwinbenchError(f"--plants: {n} listed twice")
         if n != "incubator":
             plants.plant_model(n)
     return names
+
+
+def check_work(protocol: PlantsProtocol) -> None:
+    """The up-front work estimate of ``reproduce plants`` (:func:`twinbench.core.limits.check`), per
+    plant: its fault-free, fault and front runs and Monte Carlo samples, of every approach, at the
+    plant's ticks and solver steps; refused in one line before anything runs or is written."""
+    from twinbench.core import limits
+
+    for name in protocol.plants:
+        p = _Plant(name, protocol.duration_s)
+        sc = p.scenario if p.model is None else p.sc
+        runs = protocol.runs + protocol.fault_runs * max(1, len(p.fault_names)) + protocol.front_runs
+        limits.check(
+            limits.Work(
+                f"reproduce plants ({name})",
+                runs + protocol.mc_samples,
+                sc.n_ticks,
+                len(protocol.approaches),
+                sc.n_steps,
+            )
+        )
 
 
 def run_command(args: argparse.Namespace, argv: list[str]) -> int:
@@ -437,6 +460,7 @@ def run_command(args: argparse.Namespace, argv: list[str]) -> int:
         args.seed,
         args.duration,
     )
+    check_work(protocol)
     out = results.output_dir(args.out, "plants")
     display = console.progress(args.quiet)
     t0 = time.perf_counter()
