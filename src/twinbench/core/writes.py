@@ -153,28 +153,37 @@ def resolve_output(out: Path | str, what: str = "--out") -> Path:
     path = Path(text).expanduser()
     if path.name in ("", ".", "..") or text.rstrip("/\\").endswith(("/.", "/..")) or text in (".", ".."):
         raise TwinbenchError(f"{what} {text!r}: names an existing folder itself; give a new folder's name")
-    if path.is_symlink():
+    for part in path.parts:  # pure checks first: the file system refuses such names with OSError
+        size = len(part.encode("utf-8", "surrogateescape"))
+        if size > NAME_BYTES_MAX:
+            raise TwinbenchError(
+                f"{what} {text[:60]}...: a name component is {size} bytes long, at most {NAME_BYTES_MAX} allowed"
+            )
+    size = len(os.fsencode(os.path.abspath(path)))
+    if size > PATH_BYTES_MAX - PATH_ROOM:
+        raise TwinbenchError(
+            f"{what} {text[:60]}...: the path is {size} bytes long, at most {PATH_BYTES_MAX - PATH_ROOM} allowed"
+        )
+    try:
+        link = path.is_symlink()
+    except OSError as exc:
+        raise TwinbenchError(f"{what} {text[:60]}: cannot be used ({exc.strerror or exc})") from None
+    if link:
         try:
             dest = os.readlink(path)
         except OSError:
             dest = "?"
         state = "a dangling symbolic link" if not path.exists() else "a symbolic link"
         raise TwinbenchError(f"{what} {text}: is {state} (to {dest}); give a plain path")
-    for part in path.parts:
-        if len(part.encode("utf-8", "surrogateescape")) > NAME_BYTES_MAX:
-            raise TwinbenchError(
-                f"{what} {text[:60]}...: a name component is {len(part.encode('utf-8', 'surrogateescape'))} bytes "
-                f"long, at most {NAME_BYTES_MAX} allowed"
-            )
     try:
         parent = path.parent.resolve(strict=False)
     except (RuntimeError, OSError) as exc:  # a symbolic-link loop (RuntimeError before Python 3.13)
         raise TwinbenchError(f"{what} {text}: cannot resolve the folders above it ({exc})") from None
     resolved = parent / path.name
-    size = len(str(resolved).encode("utf-8", "surrogateescape"))
+    size = len(os.fsencode(resolved))
     if size > PATH_BYTES_MAX - PATH_ROOM:
         raise TwinbenchError(
-            f"{what} {text[:60]}...: the path is {size} bytes long, at most {PATH_BYTES_MAX - PATH_ROOM} allowed"
+            f"{what} {text[:60]}...: the resolved path is {size} bytes long, at most {PATH_BYTES_MAX - PATH_ROOM} allowed"
         )
     for anc in (parent, *parent.parents):
         if anc.is_symlink() and not anc.exists():

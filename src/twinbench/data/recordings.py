@@ -670,7 +670,8 @@ def load_events(path: str | Path, recording: Recording) -> Events:
     ``time`` is ns since the epoch. Lid openings and object changes become windows
     (:meth:`Events.windows`); each label's starts and ends must alternate, starting with a start.
     A code never seen before is kept as an annotation with one ``warning:`` line per code; events
-    outside the recording are kept with a warning. Errors name file and row.
+    outside the recording are kept with a warning; a text that names another known code than the
+    row's code (``lid_open`` with "Lid Closed") gives one ``warning:`` line (the code is used). Errors name file and row.
     """
     path = Path(path)
     header, reader = _csv_with_header(path)
@@ -686,6 +687,7 @@ def load_events(path: str | Path, recording: Recording) -> Events:
     texts: list[str] = []
     last: dict[str, str] = {}
     unknown: dict[str, list[int]] = {}
+    contradict: list[int] = []
     prev_ns: int | None = None
     for i, r in enumerate(r for r in reader if r and any(c.strip() for c in r)):
         row = i + 1
@@ -698,6 +700,9 @@ def load_events(path: str | Path, recording: Recording) -> Events:
         text = r[ie].strip() if ie is not None else ""
         raw = r[ic].strip() if ic is not None and r[ic].strip() else text
         code = _ALIASES.get(raw.lower(), raw.lower())
+        said = _ALIASES.get(text.lower(), text.lower()) if text and raw != text else ""
+        if said in CODES and code in CODES and said != code:
+            contradict.append(row)
         if code in CODES:
             label, kind = CODES[code]
         else:
@@ -721,6 +726,13 @@ def load_events(path: str | Path, recording: Recording) -> Events:
             f"{path}: unknown event code {raw!r} (row{'s' if len(rows) > 1 else ''} "
             f"{', '.join(map(str, rows[:5]))}{', ...' if len(rows) > 5 else ''}): kept as an annotation "
             f"(known: {', '.join(CODES)})"
+        )
+    if contradict:
+        rows = contradict
+        warn(
+            f"{path}: the event text contradicts the code in row{'s' if len(rows) > 1 else ''} "
+            f"{', '.join(map(str, rows[:5]))}{', ...' if len(rows) > 5 else ''} (e.g. code lid_open, text "
+            "'Lid Closed'): the code is used"
         )
     span = float(recording.time_s[-1])
     outside = [t for t in times if not 0.0 <= t <= span]

@@ -194,7 +194,9 @@ def check_alarm(alarm: object, shape: tuple[int, ...], what: str, tick: int) -> 
     if a.shape != shape:
         raise TwinbenchError(f"{what}: step's alarm has shape {a.shape}, expected {shape} at tick {tick}")
     if a.dtype.kind != "b":
-        first = f" ({a.flat[0].item()!r}, ...)" if a.size else ""
+        v = a.flat[0] if a.size else None
+        v = v.item() if isinstance(v, np.generic) else v
+        first = f" ({str(v)[:40]!r}, ...)" if a.size else ""
         raise TwinbenchError(f"{what}: step's alarm must be booleans, got {a.dtype} values{first} at tick {tick}")
     return a
 

@@ -214,8 +214,11 @@ SIGMA_FIELDS = ("sigma", "prior_sigma")
 
 def _kind(v: np.ndarray) -> str:
     """How a message names what an array holds: its dtype and first value, e.g. ``<U5 ('yes')``."""
-    first = v.flat[0].item() if v.size else None
-    return f"{v.dtype} values ({first!r}, ...)" if v.size else f"{v.dtype} values"
+    if not v.size:
+        return f"{v.dtype} values"
+    first = v.flat[0]
+    first = first.item() if isinstance(first, np.generic) else first
+    return f"{v.dtype} values ({str(first)[:40]!r}, ...)"
 
 
 def check_tick_estimate(est: object, shape: tuple[int, ...], what: str, tick: int | None = None) -> TickEstimate:

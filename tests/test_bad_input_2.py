@@ -1,0 +1,833 @@
+"""Bad input, round two (issue 29): files that are not twinbench's, plug-in results, plant physics,
+the distributed backend, output paths and concurrency, study inputs.
+
+Every case exits 2 with exactly one line ``error: ...`` on stderr naming what is wrong, no
+traceback, and leaves the file system as it was (every file, folder and symbolic link under the
+case's folder, by content). Most cases run in-process (``cli.main``, as tests/test_bad_input.py);
+the ones that need a second process (the output lock, a process exit from a plug-in) or wait on
+the network (the dask backend, loopback only, each bounded by ``--scheduler-timeout``) run as
+subprocesses, all started at once (as tests/test_cli.py's ``bad_runs``).
+
+Each case is (id, class, argv, expected text in the error, files, setup). ``{tmp}`` in argv is the
+case's folder; ``setup(tmp)`` makes what files cannot (symbolic links).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import socket
+import subprocess
+import sys
+import textwrap
+import threading
+import time
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import pytest
+
+from twinbench import cli
+from twinbench.core import writes
+
+SRC = Path(__file__).resolve().parents[1] / "src"
+sys.path.insert(0, str(Path(__file__).parent))
+from test_bad_input import HEADER, T0_NS, recording  # noqa: E402  (the first round's recordings)
+
+PLUG = textwrap.dedent(
+    '''
+    """Plug-ins that return or do the wrong thing (tests/test_bad_input_2.py)."""
+    import sys
+    import numpy as np
+    from twinbench.estimators.base import TickEstimate
+
+    class Est:
+        name = "bad"
+        uncertainty_aware = True
+
+        def __init__(self, field, value, at_tick=0):
+            self.field, self.value, self.at_tick = field, value, at_tick
+
+        def init(self, n):
+            return 0
+
+        def step(self, k, y, inputs, dt):
+            n = y.shape
+            f = dict(x=y.copy(), sigma=np.full(n, 0.2), synced=np.zeros(n, bool), prior_x=np.full(n, np.nan),
+                     prior_sigma=np.full(n, np.nan), innovation_var=np.full(n, np.nan))
+            if k >= self.at_tick:
+                if self.field == "exit":
+                    sys.exit(0)
+                if self.field == "interrupt":
+                    raise KeyboardInterrupt
+                f[self.field] = self.value(n)
+            return k + 1, TickEstimate(**f)
+
+    def _make(field, value, at_tick=0):
+        return lambda scenario: Est(field, value, at_tick)
+
+    nan_x = _make("x", lambda n: np.full(n, np.nan))
+    inf_x = _make("x", lambda n: np.full(n, np.inf), at_tick=3)
+    nan_sigma = _make("sigma", lambda n: np.full(n, np.nan))
+    inf_sigma = _make("sigma", lambda n: np.full(n, np.inf))
+    neg_sigma = _make("sigma", lambda n: np.full(n, -0.1), at_tick=2)
+    neg_prior_sigma = _make("prior_sigma", lambda n: np.full(n, -1.0))
+    neg_innov = _make("innovation_var", lambda n: np.full(n, -1.0))
+    inf_innov = _make("innovation_var", lambda n: np.full(n, np.inf))
+    complex_x = _make("x", lambda n: np.full(n, 1 + 2j))
+    text_x = _make("x", lambda n: np.array(["warm"] * n[0]))
+    object_sigma = _make("sigma", lambda n: np.array([object()] * n[0]))
+    synced_maybe = _make("synced", lambda n: np.array(["maybe"] * n[0]))
+    synced_float = _make("synced", lambda n: np.ones(n))
+    synced_nan = _make("synced", lambda n: np.full(n, np.nan))
+    exit_step = _make("exit", None)
+    interrupt_step = _make("interrupt", None, at_tick=1)
+
+    def exit_factory(scenario):
+        sys.exit(0)
+
+    def interrupt_factory(scenario):
+        raise KeyboardInterrupt
+
+    class Det:
+        def __init__(self, value):
+            self.value = value
+
+        def init(self, n):
+            return None
+
+        def step(self, state, signals):
+            if self.value == "exit":
+                sys.exit(3)
+            return None, self.value(signals.reading.shape)
+
+    def det_yes():
+        return Det(lambda n: np.full(n, "yes"))
+
+    def det_nan():
+        return Det(lambda n: np.full(n, np.nan))
+
+    def det_int():
+        return Det(lambda n: np.ones(n, dtype=int))
+
+    def det_exit():
+        return Det("exit")
+    '''
+)
+EXIT_ON_IMPORT = "import sys\nsys.exit(0)\n"
+
+
+def exp(approaches: str = '["PT"]', extra: str = "", head: str = "duration_s = 30.0\n") -> str:
+    """A small experiment file (2 runs)."""
+    return f'name = "tiny"\nruns = 2\nseed = 0\n{head}approaches = {approaches}\n{extra}'
+
+
+def tank(plant: str, table: str = "", head: str = "") -> str:
+    """An experiment file on a tank model with ``table`` under [plant]."""
+    return f'name = "t"\nruns = 2\nseed = 0\n{head}approaches = ["MDTS"]\n[plant]\nmodel = "{plant}"\n{table}'
+
+
+def plug(name: str) -> dict[str, str]:
+    """Files of a run of the plug-in estimator ``plug_bad:NAME``."""
+    return {"plug_bad.py": PLUG, "exp.toml": exp(f'["plug_bad:{name}"]')}
+
+
+def plug_det(name: str) -> dict[str, str]:
+    return {"plug_bad.py": PLUG, "exp.toml": exp('["KF"]', f'detectors = ["plug_bad:{name}"]\n')}
+
+
+def sawtooth(n: int = 60) -> str:
+    """A sawtooth box temperature with the heater held off: nothing identifies the heater."""
+    lines = [HEADER]
+    for k in range(n):
+        t = T0_NS + 3_000_000_000 * k
+        box = 25.0 + 0.5 * (k % 10)
+        lines.append(f"{t},21.3,{t},{box:.3f},{t},{box + 0.1:.3f},{t},{box + 0.05:.3f},False,False,3,0.1")
+    return "\n".join(lines) + "\n"
+
+
+def _symlink(rel: str, dest: str) -> Callable[[Path], None]:
+    def make(tmp: Path) -> None:
+        (tmp / rel).parent.mkdir(parents=True, exist_ok=True)
+        os.symlink(dest, tmp / rel)
+
+    return make
+
+
+def _loop(tmp: Path) -> None:
+    os.symlink("loop_b", tmp / "loop_a")
+    os.symlink("loop_a", tmp / "loop_b")
+
+
+def _empty_dir_link(tmp: Path) -> None:
+    (tmp / "real").mkdir()
+    os.symlink("real", tmp / "link")
+
+
+def _deep_path(tmp: Path) -> str:
+    """A path of more than 4096 bytes under ``tmp`` (components of 200 bytes, none created)."""
+    parts = ["d" * 200] * (4200 // 201 + 1)
+    return str(tmp.joinpath(*parts, "out"))
+
+
+@dataclass(frozen=True)
+class Case:
+    id: str
+    kind: str
+    argv: tuple[str, ...]
+    expect: str
+    files: dict[str, str] = field(default_factory=dict)
+    setup: Callable[[Path], None] | None = None
+    results: bool = False
+    """Copy in a valid small 'twinbench run' folder as ``good/`` (built once per module)."""
+
+
+RUN = ("run", "exp.toml", "--quiet", "--out", "out")
+PLANTS = ("reproduce", "plants", "--runs", "2", "--fault-runs", "2", "--front-runs", "2", "--quiet")
+REC, REC2 = "rec.csv", "rec2.csv"
+
+CASES: list[Case] = [
+    # --- files that are not twinbench's: report, scratch look-alikes ------------------------------
+    Case(
+        "report-user-report-md",
+        "not ours",
+        ("report", "good"),
+        "not written by twinbench report",
+        {"good/report.md": "# my notes\n\nprecious\n"},
+        results=True,
+    ),
+    Case(
+        "report-user-figures",
+        "not ours",
+        ("report", "good"),
+        "not drawn by twinbench report",
+        {"good/figures/mine.png": "not a png\n"},
+        results=True,
+    ),
+    Case(
+        "report-md-symlink",
+        "not ours",
+        ("report", "good"),
+        "report.md",
+        {"notes.md": "precious\n"},
+        setup=_symlink("good/report.md", "../notes.md"),
+        results=True,
+    ),
+    Case(
+        "report-figures-file",
+        "not ours",
+        ("report", "good"),
+        "figures",
+        {"good/figures": "a file, not a folder\n"},
+        results=True,
+    ),
+    Case(
+        "scratch-user-partial-kept",
+        "not ours",
+        RUN,
+        "runs",
+        {
+            ".thesis.partial-999999": "my thesis\n",
+            ".out.partial-999999/x.txt": "mine\n",
+            "exp.toml": exp(head="duration_s = 1e9\n"),
+        },
+    ),
+    Case(
+        "scratch-lookalike-kept",
+        "not ours",
+        RUN,
+        "runs",
+        {
+            ".out.twinbench-scratch-999999-0123456789ab/notes.txt": "no marker: not a scratch folder\n",
+            "exp.toml": exp(head="duration_s = 1e9\n"),
+        },
+    ),
+    # --- plug-in results -----------------------------------------------------------------------------
+    Case("plugin-nan-x", "plug-in", RUN, "step's x is NaN (run 0) at tick 0", plug("nan_x")),
+    Case("plugin-inf-x", "plug-in", RUN, "step's x is infinite (run 0) at tick 3", plug("inf_x")),
+    Case("plugin-nan-sigma", "plug-in", RUN, "step's sigma is NaN", plug("nan_sigma")),
+    Case("plugin-inf-sigma", "plug-in", RUN, "step's sigma is infinite", plug("inf_sigma")),
+    Case(
+        "plugin-negative-sigma", "plug-in", RUN, "sigma is negative (-0.1, must be >= 0) at tick 2", plug("neg_sigma")
+    ),
+    Case("plugin-negative-prior-sigma", "plug-in", RUN, "prior_sigma is negative", plug("neg_prior_sigma")),
+    Case("plugin-negative-innovation", "plug-in", RUN, "innovation_var is negative", plug("neg_innov")),
+    Case("plugin-inf-innovation", "plug-in", RUN, "innovation_var is infinite", plug("inf_innov")),
+    Case("plugin-complex-x", "plug-in", RUN, "x must be real numbers, got complex128", plug("complex_x")),
+    Case("plugin-text-x", "plug-in", RUN, "x must be real numbers", plug("text_x")),
+    Case("plugin-object-sigma", "plug-in", RUN, "sigma must be real numbers, got object", plug("object_sigma")),
+    Case("plugin-synced-maybe", "plug-in", RUN, "synced must be booleans", plug("synced_maybe")),
+    Case("plugin-synced-float", "plug-in", RUN, "synced must be booleans, got float64", plug("synced_float")),
+    Case("plugin-synced-nan", "plug-in", RUN, "synced must be booleans", plug("synced_nan")),
+    Case("plugin-step-exit", "plug-in", RUN, "step raised SystemExit", plug("exit_step")),
+    Case("plugin-step-interrupt", "plug-in", RUN, "step raised KeyboardInterrupt", plug("interrupt_step")),
+    Case("plugin-factory-exit", "plug-in", RUN, "factory raised SystemExit", plug("exit_factory")),
+    Case("plugin-factory-interrupt", "plug-in", RUN, "factory raised KeyboardInterrupt", plug("interrupt_factory")),
+    Case(
+        "plugin-import-exit",
+        "plug-in",
+        RUN,
+        "cannot import module 'plug_exit'",
+        {"plug_exit.py": EXIT_ON_IMPORT, "exp.toml": exp('["plug_exit:make"]')},
+    ),
+    Case("detector-alarm-yes", "plug-in", RUN, "alarm must be booleans, got <U3 values ('yes'", plug_det("det_yes")),
+    Case(
+        "detector-alarm-nan", "plug-in", RUN, "alarm must be booleans, got float64 values ('nan'", plug_det("det_nan")
+    ),
+    Case("detector-alarm-int", "plug-in", RUN, "alarm must be booleans, got int", plug_det("det_int")),
+    Case("detector-step-exit", "plug-in", RUN, "step raised SystemExit: 3 (at tick 0)", plug_det("det_exit")),
+    # --- plant physics ---------------------------------------------------------------------------------
+    Case(
+        "tank-area-zero",
+        "plant physics",
+        RUN,
+        "area_m2 truth = 0.0",
+        {"exp.toml": tank("water-tank", "[plant.truth]\narea_m2 = 0.0\n")},
+    ),
+    Case(
+        "tank-area-negative",
+        "plant physics",
+        RUN,
+        "> 0 m²",
+        {"exp.toml": tank("water-tank", "[plant.twin]\narea_m2 = -1.0\n")},
+    ),
+    Case(
+        "tank-drain-negative",
+        "plant physics",
+        RUN,
+        "drain_r",
+        {"exp.toml": tank("water-tank", "[plant.truth]\ndrain_r = -9.0\n")},
+    ),
+    Case(
+        "tank-pipe-area-zero",
+        "plant physics",
+        RUN,
+        "pipe_area_m2",
+        {"exp.toml": tank("three-tank", "[plant.truth]\npipe_area_m2 = 0.0\n")},
+    ),
+    Case(
+        "tank-coefficient-negative",
+        "plant physics",
+        RUN,
+        "a12 twin = -0.5",
+        {"exp.toml": tank("three-tank", "[plant.twin]\na12 = -0.5\n")},
+    ),
+    Case(
+        "tank-level-negative",
+        "plant physics",
+        RUN,
+        "truth_x0 of level = -1.0",
+        {"exp.toml": tank("water-tank", "[plant.truth_initial]\nlevel = -1.0\n")},
+    ),
+    Case(
+        "tank-level-huge",
+        "plant physics",
+        RUN,
+        "level",
+        {"exp.toml": tank("water-tank", "[plant.twin_initial]\nlevel = 1e300\n")},
+    ),
+    Case(
+        "tank-level-above-height",
+        "plant physics",
+        RUN,
+        "h2 = 0.7",
+        {"exp.toml": tank("three-tank", "[plant.truth_initial]\nh2 = 0.7\n")},
+    ),
+    Case(
+        "tank-initial-sigma-negative",
+        "plant physics",
+        RUN,
+        "twin_x0_sigma of level",
+        {"exp.toml": tank("water-tank", "[plant.twin_initial_sigma]\nlevel = -0.01\n")},
+    ),
+    Case(
+        "tank-param-sigma-negative",
+        "plant physics",
+        RUN,
+        "twin_sigma",
+        {"exp.toml": tank("water-tank", "[plant.twin_sigma]\narea_m2 = -0.01\n")},
+    ),
+    Case(
+        "tank-duration-inf",
+        "plant physics",
+        RUN,
+        "duration_s must be a finite number",
+        {"exp.toml": tank("water-tank", head="duration_s = inf\n")},
+    ),
+    Case(
+        "tank-duration-huge",
+        "plant physics",
+        RUN,
+        "duration_s",
+        {"exp.toml": tank("three-tank", head="duration_s = 1e300\n")},
+    ),
+    Case(
+        "tank-shorter-than-period",
+        "plant physics",
+        RUN,
+        "shorter than one control period",
+        {"exp.toml": tank("water-tank", head="duration_s = 0.05\n")},
+    ),
+    Case(
+        "tank-step-above-period",
+        "plant physics",
+        RUN,
+        "longer than the control period",
+        {"exp.toml": tank("water-tank", "solver_step_s = 0.5\n")},
+    ),
+    Case(
+        "incubator-shorter-than-period",
+        "plant physics",
+        RUN,
+        "shorter than one control period",
+        {"exp.toml": exp(head="duration_s = 1.0\n")},
+    ),
+    Case(
+        "plants-shorter-than-period",
+        "plant physics",
+        (*PLANTS, "--plants", "water-tank", "--duration", "0.05", "--out", "o"),
+        "shorter than one control period",
+    ),
+    # --- the dask backend: addresses refused before anything is read or computed -----------------
+    Case("dask-empty", "distributed", (*RUN, *("--scheduler", "")), "empty address", {"exp.toml": exp()}),
+    Case(
+        "dask-inproc",
+        "distributed",
+        (*RUN, *("--scheduler", "inproc://127.0.0.1/1/1")),
+        "in-process scheduler",
+        {"exp.toml": exp()},
+    ),
+    Case("dask-tls", "distributed", (*RUN, *("--scheduler", "tls://127.0.0.1:8786")), "TLS", {"exp.toml": exp()}),
+    Case("dask-ucx", "distributed", (*RUN, *("--scheduler", "ucx://127.0.0.1:8786")), "UCX", {"exp.toml": exp()}),
+    Case(
+        "dask-http",
+        "distributed",
+        (*RUN, *("--scheduler", "http://127.0.0.1:8787/status")),
+        "web address",
+        {"exp.toml": exp()},
+    ),
+    Case(
+        "dask-no-port",
+        "distributed",
+        (*RUN, *("--scheduler", "tcp://127.0.0.1")),
+        "tcp://HOST:PORT",
+        {"exp.toml": exp()},
+    ),
+    # --- output paths ---------------------------------------------------------------------------------------
+    Case(
+        "out-dangling-symlink",
+        "output path",
+        ("run", "exp.toml", "--quiet", "--out", "gone"),
+        "dangling symbolic link",
+        {"exp.toml": exp()},
+        setup=_symlink("gone", "nowhere"),
+    ),
+    Case(
+        "out-symlink-loop",
+        "output path",
+        ("run", "exp.toml", "--quiet", "--out", "loop_a/x"),
+        "loop_a",
+        {"exp.toml": exp()},
+        setup=_loop,
+    ),
+    Case(
+        "out-symlink-to-empty",
+        "output path",
+        ("run", "exp.toml", "--quiet", "--out", "link"),
+        "symbolic link",
+        {"exp.toml": exp()},
+        setup=_empty_dir_link,
+    ),
+    Case("out-dot", "output path", ("run", "exp.toml", "--quiet", "--out", "."), "'.'", {"exp.toml": exp()}),
+    Case("out-empty", "output path", ("run", "exp.toml", "--quiet", "--out", ""), "--out", {"exp.toml": exp()}),
+    Case(
+        "out-dotdot",
+        "output path",
+        ("run", "exp.toml", "--quiet", "--out", "sub/.."),
+        "existing folder",
+        {"exp.toml": exp(), "sub/keep.txt": "x\n"},
+    ),
+    Case(
+        "out-long-component",
+        "output path",
+        ("run", "exp.toml", "--quiet", "--out", "x" * 260 + "/out"),
+        "260 bytes",
+        {"exp.toml": exp()},
+    ),
+    Case(
+        "out-4096-bytes",
+        "output path",
+        ("run", "exp.toml", "--quiet", "--out", "{deep}"),
+        "bytes long",
+        {"exp.toml": exp()},
+    ),
+    Case("plants-out-dot", "output path", (*PLANTS, "--plants", "water-tank", "--out", "."), "'.'"),
+    Case(
+        "replay-out-dangling",
+        "output path",
+        ("replay", REC, "--quiet", "--out", "gone"),
+        "dangling",
+        {REC: recording()},
+        setup=_symlink("gone", "nowhere"),
+    ),
+    # --- study inputs -----------------------------------------------------------------------------------
+    Case(
+        "calibrate-kalman-constant",
+        "study input",
+        ("calibrate", REC, "--method", "kalman"),
+        "not identifiable",
+        {REC: recording(constant=True)},
+    ),
+    Case(
+        "calibrate-kalman-sawtooth",
+        "study input",
+        ("calibrate", REC, "--method", "kalman"),
+        "heater is off throughout",
+        {REC: sawtooth()},
+    ),
+    Case("calibrate-sawtooth", "study input", ("calibrate", REC), "not identifiable", {REC: sawtooth()}),
+    Case("calibrate-same-file-twice", "study input", ("calibrate", REC, REC), "the same recording", {REC: recording()}),
+    Case(
+        "calibrate-kalman-same-twice",
+        "study input",
+        ("calibrate", REC, REC2, "--method", "kalman"),
+        "the same recording",
+        {REC: recording(), REC2: recording()},
+    ),
+    Case("plants-duplicate", "study input", (*PLANTS, "--plants", "water-tank,water-tank"), "water-tank listed twice"),
+    Case(
+        "plants-duplicate-incubator",
+        "study input",
+        (*PLANTS, "--plants", "incubator,three-tank,incubator"),
+        "incubator listed twice",
+    ),
+    Case("plants-huge-duration", "study input", (*PLANTS, "--plants", "water-tank", "--duration", "1e9"), "memory"),
+    Case(
+        "calibrate-box-columns-twice",
+        "study input",
+        ("calibrate", REC, "--box-columns", "t2,t2"),
+        "t2 listed twice",
+        {REC: recording()},
+    ),
+    Case(
+        "calibrate-horizons-twice",
+        "study input",
+        ("calibrate", REC, "--horizons", "1,1"),
+        "listed twice",
+        {REC: recording()},
+    ),
+]
+
+
+def _tree(root: Path) -> dict[str, str]:
+    """Every file, folder and symbolic link under ``root`` (links not followed) with its content."""
+    out: dict[str, str] = {}
+    for dirpath, dirnames, filenames in os.walk(root, followlinks=False):
+        for name in dirnames + filenames:
+            p = Path(dirpath) / name
+            rel = str(p.relative_to(root))
+            if p.is_symlink():
+                out[rel] = "link:" + os.readlink(p)
+            elif p.is_dir():
+                out[rel] = "dir"
+            else:
+                out[rel] = hashlib.sha256(p.read_bytes()).hexdigest()
+    return out
+
+
+def _prepare(case: Case, tmp: Path, good: Path | None) -> list[str]:
+    import shutil
+
+    for rel, text in case.files.items():
+        (tmp / rel).parent.mkdir(parents=True, exist_ok=True)
+        (tmp / rel).write_text(text, encoding="utf-8")
+    if case.results:
+        assert good is not None
+        shutil.copytree(good, tmp / "good", dirs_exist_ok=True)
+    if case.setup is not None:
+        case.setup(tmp)
+    return [a.replace("{tmp}", str(tmp)).replace("{deep}", _deep_path(tmp)) for a in case.argv]
+
+
+@pytest.fixture(scope="module")
+def good_folder(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A small valid 'twinbench run' folder (PT, 2 runs of 30 s)."""
+    base = tmp_path_factory.mktemp("good")
+    (base / "exp.toml").write_text(exp(), encoding="utf-8")
+    assert cli.main(["run", str(base / "exp.toml"), "--out", str(base / "good"), "--quiet"]) == 0
+    return base / "good"
+
+
+def _check_one_line(code: int, out: str, err: str, expect: str) -> None:
+    assert code == 2, f"exit {code}; stderr: {err!r}"
+    lines = err.strip().splitlines()
+    assert len(lines) == 1, f"expected one line on stderr, got {err!r}"
+    assert lines[0].startswith("error: ")
+    assert "Traceback" not in out + err
+    assert expect in lines[0], f"{expect!r} not in {lines[0]!r}"
+
+
+@pytest.mark.parametrize("case", CASES, ids=[c.id for c in CASES])
+def test_bad_input_2(
+    case: Case,
+    tmp_path: Path,
+    monkeypatch: pytest.MonkeyPatch,
+    capsys: pytest.CaptureFixture[str],
+    request: pytest.FixtureRequest,
+) -> None:
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setenv("TWINBENCH_DATA", str(tmp_path / "no-data-here"))
+    monkeypatch.syspath_prepend(str(tmp_path))
+    monkeypatch.setattr(sys, "dont_write_bytecode", True)
+    for mod in ("plug_bad", "plug_exit"):
+        monkeypatch.delitem(sys.modules, mod, raising=False)
+    good = request.getfixturevalue("good_folder") if case.results else None
+    argv = _prepare(case, tmp_path, good)
+    before = _tree(tmp_path)
+    capsys.readouterr()
+    code = cli.main(argv)
+    out, err = capsys.readouterr()
+    _check_one_line(code, out, err, case.expect)
+    assert _tree(tmp_path) == before, "the file system changed"
+
+
+# --- subprocess cases: a second process, a real process exit, the network ------------------------------
+
+
+def _silent_port() -> Iterator[int]:
+    """A loopback port that accepts connections and never answers (not a dask scheduler)."""
+    srv = socket.socket()
+    srv.bind(("127.0.0.1", 0))
+    srv.listen(8)
+    conns: list[socket.socket] = []
+    stop = threading.Event()
+
+    def serve() -> None:
+        srv.settimeout(0.2)
+        while not stop.is_set():
+            try:
+                conns.append(srv.accept()[0])
+            except OSError:
+                pass
+
+    t = threading.Thread(target=serve, daemon=True)
+    t.start()
+    try:
+        yield srv.getsockname()[1]
+    finally:
+        stop.set()
+        t.join(2)
+        for c in conns:
+            c.close()
+        srv.close()
+
+
+SCHEDULER = textwrap.dedent(
+    """
+    import asyncio, sys
+    from distributed import Scheduler
+
+    async def main():
+        async with Scheduler(host="127.0.0.1", port=0, dashboard_address=None) as s:
+            print(s.address, flush=True)
+            await asyncio.sleep(float(sys.argv[1]))
+
+    asyncio.run(main())
+    """
+)
+"""A dask scheduler on loopback with no workers, for a bounded time."""
+
+SUB_CASES: dict[str, tuple[str, tuple[str, ...], str]] = {
+    # id: (class, scheduler address or a marker, expected text)
+    "dask-refused": (
+        "distributed",
+        ("--scheduler", "tcp://127.0.0.1:9", "--scheduler-timeout", "2"),
+        "tcp://127.0.0.1:9",
+    ),
+    "dask-silent-port": (
+        "distributed",
+        ("--scheduler", "{silent}", "--scheduler-timeout", "2"),
+        "no dask scheduler answered",
+    ),
+    "dask-no-workers": ("distributed", ("--scheduler", "{scheduler}", "--scheduler-timeout", "10"), "has no workers"),
+    "out-locked": ("concurrency", ("--out", "locked"), "another twinbench run is writing it"),
+    "plugin-exit-process": ("plug-in", ("--plugin-exit",), "factory raised SystemExit"),
+}
+
+
+@pytest.fixture(scope="module")
+def sub_runs(
+    tmp_path_factory: pytest.TempPathFactory,
+) -> Iterator[dict[str, tuple[Path, dict[str, str], int, str, str]]]:
+    """Every subprocess case, started at once, then collected (each bounded in time)."""
+    sched = subprocess.Popen(
+        [sys.executable, "-c", SCHEDULER, "60"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.DEVNULL,
+        stdin=subprocess.DEVNULL,
+        text=True,
+    )
+    silent = _silent_port()
+    port = next(silent)
+    env = {**os.environ, "PYTHONDONTWRITEBYTECODE": "1", "PYTHONPATH": str(SRC)}
+    procs: dict[str, tuple[Path, dict[str, str], subprocess.Popen[str]]] = {}
+    try:
+        assert sched.stdout is not None
+        address = ""
+        deadline = time.monotonic() + 60
+        while not address.startswith("tcp://") and time.monotonic() < deadline:
+            address = sched.stdout.readline().strip()
+        assert address.startswith("tcp://127.0.0.1:"), address
+        held = None
+        for case, (_, extra, _) in SUB_CASES.items():
+            cwd = tmp_path_factory.mktemp(case)
+            (cwd / "exp.toml").write_text(exp(), encoding="utf-8")
+            args = [a.replace("{silent}", f"tcp://127.0.0.1:{port}").replace("{scheduler}", address) for a in extra]
+            if case == "out-locked":  # this process holds the lock a first run would hold
+                held = writes.lock_output((cwd / "locked").absolute())
+                assert held is not None
+            if case == "plugin-exit-process":
+                (cwd / "plug_bad.py").write_text(PLUG, encoding="utf-8")
+                (cwd / "exp.toml").write_text(exp('["plug_bad:exit_factory"]'), encoding="utf-8")
+                args = []
+            cmd = [sys.executable, "-m", "twinbench", "run", "exp.toml", "--quiet", *args]
+            if "--out" not in args:
+                cmd += ["--out", "out"]
+            sub_env = {**env, "PYTHONPATH": f"{cwd}{os.pathsep}{SRC}"}
+            before = _tree(cwd)
+            procs[case] = (
+                cwd,
+                before,
+                subprocess.Popen(
+                    cmd,
+                    cwd=cwd,
+                    env=sub_env,
+                    stdout=subprocess.PIPE,
+                    stderr=subprocess.PIPE,
+                    stdin=subprocess.DEVNULL,
+                    text=True,
+                ),
+            )
+        done = {}
+        for case, (cwd, before, p) in procs.items():
+            out, err = p.communicate(timeout=120)
+            done[case] = (cwd, before, p.returncode, out, err)
+        writes.release_locks()
+        yield done
+    finally:
+        for _, _, p in procs.values():
+            if p.poll() is None:
+                p.kill()
+        sched.kill()
+        sched.wait(10)
+        next(silent, None)
+
+
+@pytest.mark.parametrize("case", sorted(SUB_CASES))
+def test_bad_input_2_subprocess(case: str, sub_runs: dict[str, tuple[Path, dict[str, str], int, str, str]]) -> None:
+    cwd, before, code, out, err = sub_runs[case]
+    _check_one_line(code, out, err, SUB_CASES[case][2])
+    assert _tree(cwd) == before, "the file system changed"
+
+
+# --- the rules behind the cases ----------------------------------------------------------------------------
+
+
+def test_cleanup_removes_only_twinbench_scratch(tmp_path: Path) -> None:
+    """A dead process's scratch (marker inside, or a scratch file) is removed; look-alikes stay."""
+    dead = 999_999_999
+    ours_dir = tmp_path / f".out.twinbench-scratch-{dead}-0123456789ab"
+    ours_dir.mkdir()
+    (ours_dir / writes.SCRATCH_MARKER).write_text("x")
+    ours_file = tmp_path / f".p.toml.twinbench-scratch-{dead}-abcdef012345"
+    ours_file.write_text("x")
+    alive = tmp_path / f".q.twinbench-scratch-{os.getpid()}-abcdef012345"
+    alive.write_text("x")
+    keep = [
+        tmp_path / f".thesis.partial-{dead}",
+        tmp_path / f".nomarker.twinbench-scratch-{dead}-0123456789ab",
+        tmp_path / f".short.twinbench-scratch-{dead}-0123",
+    ]
+    keep[0].write_text("mine")
+    keep[1].mkdir()
+    keep[2].write_text("mine")
+    removed = writes.clean_leftovers(tmp_path)
+    assert sorted(removed) == sorted([ours_dir, ours_file])
+    assert all(p.exists() for p in [*keep, alive])
+    assert writes.SCRATCH.fullmatch(writes.partial_name(tmp_path / "x").name)
+
+
+def test_report_replaces_its_own_report(good_folder: Path, tmp_path: Path) -> None:
+    """``report`` twice: the second replaces the first (its marker line), figures/ included."""
+    import shutil
+
+    folder = tmp_path / "good"
+    shutil.copytree(good_folder, folder)
+    assert cli.main(["report", str(folder)]) == 0
+    first = (folder / "report.md").read_text(encoding="utf-8")
+    assert first.splitlines()[0].startswith("<!-- written by twinbench report")
+    assert cli.main(["report", str(folder)]) == 0
+    assert (folder / "report.md").read_text(encoding="utf-8") == first
+    assert not [p for p in folder.iterdir() if writes.SCRATCH.fullmatch(p.name)]
+
+
+def test_default_folders_differ_within_a_second(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """While one process holds results/KIND-STAMP (its lock), another picks a different default name
+    (KIND-STAMP-2 in the same second) and cannot take the first one's lock."""
+    from twinbench.output import results
+
+    monkeypatch.chdir(tmp_path)
+    first = results.default_out_dir("x")  # takes the lock of its name
+    child = textwrap.dedent(
+        f"""
+        from pathlib import Path
+        from twinbench.core import writes
+        from twinbench.core.errors import TwinbenchError
+        from twinbench.output import results
+        print(results.default_out_dir("x"))
+        try:
+            writes.lock_output(Path({str(first.absolute())!r}))
+        except TwinbenchError as exc:
+            print(exc)
+        """
+    )
+    try:
+        proc = subprocess.run(
+            [sys.executable, "-c", child],
+            cwd=tmp_path,
+            env={**os.environ, "PYTHONPATH": str(SRC)},
+            capture_output=True,
+            text=True,
+            timeout=60,
+        )
+    finally:
+        writes.release_locks()
+    name, message = proc.stdout.strip().splitlines()
+    assert Path(name) != first
+    if Path(name).name.startswith(first.name):
+        assert Path(name).name == f"{first.name}-2"
+    assert "another twinbench run is writing it" in message
+    assert not (tmp_path / "results").exists()  # choosing a name creates nothing
+
+
+def test_events_text_contradicting_code_warns(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    from twinbench.data import recordings
+
+    (tmp_path / REC).write_text(recording(), encoding="utf-8")
+    t = T0_NS + 30_000_000_000
+    (tmp_path / "ev.csv").write_text(
+        f"time,event,code\n{t},Lid Closed,lid_open\n{t + 9_000_000_000},Lid Closed,lid_close\n", encoding="utf-8"
+    )
+    rec = recordings.load(tmp_path / REC)
+    ev = recordings.load_events(tmp_path / "ev.csv", rec)
+    assert ev.kind == ("open", "close")
+    err = capsys.readouterr().err
+    assert "contradicts the code in row 1" in err and err.count("warning:") == 1
+
+
+def test_cases_cover_every_class() -> None:
+    kinds = {c.kind for c in CASES} | {k for k, _, _ in SUB_CASES.values()}
+    assert kinds == {"not ours", "plug-in", "plant physics", "distributed", "output path", "concurrency", "study input"}
+    assert len(CASES) + len(SUB_CASES) >= 40
+    assert len({c.id for c in CASES} | set(SUB_CASES)) == len(CASES) + len(SUB_CASES)
