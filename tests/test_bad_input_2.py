@@ -650,7 +650,7 @@ SUB_CASES: dict[str, tuple[str, tuple[str, ...], str]] = {
         ("--scheduler", "{silent}", "--scheduler-timeout", "2"),
         "no dask scheduler answered",
     ),
-    "dask-no-workers": ("distributed", ("--scheduler", "{scheduler}", "--scheduler-timeout", "10"), "has no workers"),
+    "dask-no-workers": ("distributed", ("--scheduler", "{scheduler}", "--scheduler-timeout", "8"), "has no workers"),
     "out-locked": ("concurrency", ("--out", "locked"), "another twinbench run is writing it"),
     "plugin-exit-process": ("plug-in", ("--plugin-exit",), "factory raised SystemExit"),
 }
@@ -673,14 +673,17 @@ def sub_runs(
     env = {**os.environ, "PYTHONDONTWRITEBYTECODE": "1", "PYTHONPATH": str(SRC)}
     procs: dict[str, tuple[Path, dict[str, str], subprocess.Popen[str]]] = {}
     try:
-        assert sched.stdout is not None
         address = ""
-        deadline = time.monotonic() + 60
-        while not address.startswith("tcp://") and time.monotonic() < deadline:
-            address = sched.stdout.readline().strip()
-        assert address.startswith("tcp://127.0.0.1:"), address
         held = None
-        for case, (_, extra, _) in SUB_CASES.items():
+        order = [c for c in SUB_CASES if c != "dask-no-workers"] + ["dask-no-workers"]  # the scheduler starts meanwhile
+        for case in order:
+            extra = SUB_CASES[case][1]
+            if case == "dask-no-workers":
+                assert sched.stdout is not None
+                deadline = time.monotonic() + 60
+                while not address.startswith("tcp://") and time.monotonic() < deadline:
+                    address = sched.stdout.readline().strip()
+                assert address.startswith("tcp://127.0.0.1:"), address
             cwd = tmp_path_factory.mktemp(case)
             (cwd / "exp.toml").write_text(exp(), encoding="utf-8")
             args = [a.replace("{silent}", f"tcp://127.0.0.1:{port}").replace("{scheduler}", address) for a in extra]

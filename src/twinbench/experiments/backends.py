@@ -192,7 +192,7 @@ def _connect(client_type: Any, address: str, timeout_s: float) -> Any:
 
     def connect() -> None:
         try:
-            made.append(client_type(address, timeout=f"{timeout_s}s", set_as_default=False))
+            made.append(client_type(address, timeout=f"{timeout_s}s"))
         except BaseException as exc:  # reported below, in the caller's thread
             failed.append(exc)
 
