@@ -356,11 +356,18 @@ def replay_axes(
                     max(w0, float(time_s[0])), min(w1, t_end), color=st["color"], zorder=0, lw=0, label=st["label"]
                 )
         shown = [(t_n, text) for t_n, text in annotations if float(time_s[0]) <= t_n <= t_end]
-        if shown:  # one collection for every line (a line and a text per annotation made 50 000 slow)
-            handles["annotation"] = ax.vlines(
-                [t for t, _ in shown], 0, 1, transform=ax.get_xaxis_transform(), colors="C7", linestyles="--",
-                lw=0.9, label="annotation",
-            )
+        if shown:  # one path for every line: a line and a text per annotation made 50 000 slow
+            ts = np.array([t for t, _ in shown], dtype=float)
+            nan = np.full(ts.shape, np.nan)
+            handles["annotation"] = ax.plot(
+                np.column_stack([ts, ts, nan]).ravel(),
+                np.tile([0.0, 1.0, np.nan], ts.size),
+                transform=ax.get_xaxis_transform(),
+                color="C7",
+                ls="--",
+                lw=0.9,
+                label="annotation",
+            )[0]
         for t_n, text in shown if len(shown) <= ANNOTATION_TEXTS_MAX else ():
             ax.text(
                 t_n,
