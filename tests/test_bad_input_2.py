@@ -471,6 +471,22 @@ CASES: list[Case] = [
         {REC: recording()},
         setup=_symlink("gone", "nowhere"),
     ),
+    Case(
+        "calibrate-out-long-name",
+        "output path",
+        ("calibrate", REC, "--out", "p" * 300 + ".toml"),
+        "305 bytes",
+        {REC: recording()},
+    ),
+    Case("calibrate-out-dot", "output path", ("calibrate", REC, "--out", "."), "'.'", {REC: recording()}),
+    Case(
+        "compare-json-in-loop",
+        "output path",
+        ("compare", "good", "--json", "loop_a/x.json"),
+        "loop_a",
+        setup=_loop,
+        results=True,
+    ),
     # --- study inputs -----------------------------------------------------------------------------------
     Case(
         "calibrate-kalman-constant",

@@ -304,8 +304,13 @@ def new_file(path: Path, what: str) -> Path:
     """``path`` for a file the user asked for (``--json``, a preset): it must not exist yet (twinbench
     never replaces a file) and its folder must be writable; checked before any work is done."""
     path = Path(path)
-    if path.exists() or path.is_symlink():
+    try:
+        taken = path.name not in ("", ".", "..") and (path.exists() or path.is_symlink())
+    except OSError:  # a name too long, say: resolve_output says so in one line
+        taken = False
+    if taken:
         raise TwinbenchError(f"{what} {path} already exists; twinbench does not overwrite files")
+    resolve_output(path, what)
     return check_writable(path, what)
 
 

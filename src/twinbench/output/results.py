@@ -190,7 +190,7 @@ def default_out_dir(kind: str) -> Path:
 def _locked_elsewhere(target: Path) -> bool:
     """True if another process holds the output lock of ``target`` (taken here if free)."""
     try:
-        lock_output(target.absolute())
+        lock_output(resolve_output(target, "output"))
     except TwinbenchError:
         return True
     return False
