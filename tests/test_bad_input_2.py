@@ -785,7 +785,7 @@ def test_report_replaces_its_own_report(good_folder: Path, tmp_path: Path) -> No
     shutil.copytree(good_folder, folder)
     assert cli.main(["report", str(folder)]) == 0
     first = (folder / "report.md").read_text(encoding="utf-8")
-    assert first.splitlines()[0].startswith("<!-- written by twinbench report")
+    assert first.startswith("# Results: good") and first.splitlines()[-1].startswith("<!-- written by twinbench report")
     assert cli.main(["report", str(folder)]) == 0
     assert (folder / "report.md").read_text(encoding="utf-8") == first
     assert not [p for p in folder.iterdir() if writes.SCRATCH.fullmatch(p.name)]

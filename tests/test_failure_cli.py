@@ -67,7 +67,7 @@ def test_failure_command_writes_its_folder(failure_run):
     for png in ("failure.png", "detector_tradeoff.png"):
         assert (folder / png).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert "reference" in out and "MDTS/consistency" in out and "results in" in out
-    assert not [p for p in folder.parent.iterdir() if ".partial" in p.name]
+    assert not [p for p in folder.parent.iterdir() if ".twinbench-scratch-" in p.name]
 
 
 def test_failure_detections(failure_run):

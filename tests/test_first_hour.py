@@ -201,16 +201,23 @@ def test_rerun_without_out_resumes_the_interrupted_run(
 
 
 def test_leftovers_of_a_killed_write_are_removed_by_the_next_run(tmp_path: Path) -> None:
-    dead = tmp_path / ".old.partial-999999999"  # no such process
+    from twinbench.core import writes
+
+    dead = tmp_path / ".old.twinbench-scratch-999999999-0123456789ab"  # no such process
     dead.mkdir()
+    (dead / writes.SCRATCH_MARKER).write_text("", encoding="utf-8")
     (dead / "switch_errors.csv").write_text("half", encoding="utf-8")
-    alive = tmp_path / f".other.partial-{os.getppid()}"  # a running process: its write is in progress
+    alive = tmp_path / f".other.twinbench-scratch-{os.getppid()}-0123456789ab"  # a running process: in progress
     alive.mkdir()
+    (alive / writes.SCRATCH_MARKER).write_text("", encoding="utf-8")
+    users = tmp_path / ".thesis.partial-999999999"  # named like the scratch of earlier versions: the user's
+    users.write_text("precious", encoding="utf-8")
     with results.atomic_dir(tmp_path / "new") as scratch:
         results.write_text(scratch, "a.txt", "ok")
     assert not dead.exists()
-    assert alive.exists()
-    assert sorted(p.name for p in tmp_path.iterdir()) == sorted([alive.name, "new"])
+    assert alive.exists() and users.exists()
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted([alive.name, users.name, "new"])
+    assert sorted(p.name for p in (tmp_path / "new").iterdir()) == ["a.txt"]  # the marker is gone
 
 
 def test_output_checks_create_nothing(tmp_path: Path) -> None:
@@ -271,7 +278,7 @@ def test_compare_warns_when_folders_are_different_experiments(
 def test_single_file_writes_leave_no_scratch_and_clean_old_ones(tmp_path: Path) -> None:
     from twinbench.core import writes
 
-    stale = tmp_path / ".p.toml.partial-999999999"
+    stale = tmp_path / ".p.toml.twinbench-scratch-999999999-abcdef012345"
     stale.write_text("half a preset", encoding="utf-8")
     writes.write_new_file(tmp_path / "p.toml", "x = 1\n", "--out")
     assert sorted(p.name for p in tmp_path.iterdir()) == ["p.toml"]
@@ -293,4 +300,4 @@ def test_a_failing_disk_is_one_line_not_a_traceback(
     err = capsys.readouterr().err.strip().splitlines()
     assert code == 1 and len(err) == 1 and "No space left on device" in err[0]
     assert not (tmp_path / "res").exists()
-    assert not [p for p in tmp_path.iterdir() if ".partial-" in p.name]
+    assert not [p for p in tmp_path.iterdir() if ".twinbench-scratch-" in p.name]

@@ -40,7 +40,7 @@ def test_atomic_dir_leaves_nothing_on_error(tmp_path):
             results.write_text(scratch, "a.txt", "half")
             raise RuntimeError("boom")
     assert not target.exists()
-    assert leftovers(tmp_path) == []  # no hidden .out.partial-* either
+    assert leftovers(tmp_path) == []  # no hidden scratch (.out.twinbench-scratch-*) either
 
 
 def test_atomic_dir_leaves_nothing_on_keyboard_interrupt(tmp_path):

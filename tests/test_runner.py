@@ -326,7 +326,7 @@ def test_interrupted_write_leaves_no_folder(tmp_path, small_file, small_runs, mo
     assert len(written) == 1  # it really was cut after the first file
     assert not out.exists()
     left = sorted(p.name for p in tmp_path.iterdir())
-    assert not any(".partial" in n for n in left), left
+    assert not any(".twinbench-scratch-" in n for n in left), left
     assert set(left) <= {"small.toml", ".res.tasks"}, left  # at most the resumable task store
 
     # a rerun completes (resuming from the task store) and equals an uninterrupted run

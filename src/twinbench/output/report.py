@@ -706,7 +706,6 @@ def build(folder: Path, style: str = "screen") -> Path:
         for p in sorted(folder.glob("plant_*.png"))
     ]
     lines = [
-        REPORT_MARKER,
         f"# Results: {folder.name}",
         "",
         f"Kind: `{kind}` (twinbench report; columns explained under each table).",
@@ -727,28 +726,29 @@ def build(folder: Path, style: str = "screen") -> Path:
     shutil.rmtree(old, ignore_errors=True)
     out = folder / "report.md"
     tmp = writes.partial_name(out)
-    tmp.write_text("\n".join(lines), encoding="utf-8")
+    tmp.write_text("\n".join([*lines, REPORT_MARKER, ""]), encoding="utf-8")
     os.replace(tmp, out)
     return out
 
 
-REPORT_MARKER = "<!-- written by twinbench report: it replaces this file only while this line is first -->"
-"""The first line of every ``report.md`` twinbench writes; a ``report.md`` without it is the user's."""
+REPORT_MARKER = "<!-- written by twinbench report: it replaces this file only while this line is last -->"
+"""The last line of every ``report.md`` twinbench writes; a ``report.md`` without it is the user's."""
 FIGURES_MARKER = ".twinbench-report"
 """The marker file inside the ``figures/`` folder ``report`` draws; a ``figures/`` without it is the user's."""
 
 
 def _ours(report_md: Path) -> bool:
-    """True if ``report_md`` was written by ``twinbench report``: its first line is
+    """True if ``report_md`` was written by ``twinbench report``: its last line is
     :data:`REPORT_MARKER`, or (a report of an earlier version, before the marker) its first and third
     lines are ``# Results: NAME`` and ``Kind: `KIND` (twinbench report; ...``."""
     try:
-        with report_md.open(encoding="utf-8") as f:
-            head = [f.readline().rstrip("\n") for _ in range(3)]
+        text = report_md.read_text(encoding="utf-8")
     except (OSError, UnicodeDecodeError):
         return False
-    if head[0] == REPORT_MARKER:
+    lines = text.splitlines()
+    if lines and lines[-1] == REPORT_MARKER:
         return True
+    head = [*lines[:3], "", "", ""][:3]
     return head[0].startswith("# Results: ") and head[2].startswith("Kind: `") and "(twinbench report;" in head[2]
 
 
