@@ -126,6 +126,12 @@ def _add_run_commands(sub) -> None:  # type: ignore[no-untyped-def]
     )
     runp.add_argument("--scheduler", default=None, help="run tasks on a dask.distributed scheduler (tcp://HOST:PORT)")
     runp.add_argument(
+        "--scheduler-timeout",
+        type=_number,
+        default=None,
+        help="seconds to wait for the scheduler to answer and for its first worker (default 20)",
+    )
+    runp.add_argument(
         "--task-runs",
         type=_count("--task-runs"),
         default=None,
@@ -184,6 +190,16 @@ def cmd_run(args: argparse.Namespace, argv: list[str]) -> int:
 
     if args.workers is not None and args.scheduler is not None:
         raise TwinbenchError("--workers and --scheduler exclude each other")
+    if args.scheduler_timeout is not None and args.scheduler is None:
+        raise TwinbenchError("--scheduler-timeout needs --scheduler")
+    dask = (
+        backends.Dask(
+            args.scheduler,
+            timeout_s=backends.SCHEDULER_TIMEOUT_S if args.scheduler_timeout is None else args.scheduler_timeout,
+        )
+        if args.scheduler is not None
+        else None
+    )  # the address checked before anything is read or computed
     exps = experiments.with_overrides(experiments.load(args.experiment), args.runs, args.seed)
     block = (
         args.task_runs
@@ -205,8 +221,8 @@ def cmd_run(args: argparse.Namespace, argv: list[str]) -> int:
     backend: backends.Backend = backends.InProcess()
     if args.workers is not None:
         backend = backends.ProcessPool(args.workers)
-    elif args.scheduler is not None:
-        backend = backends.Dask(args.scheduler)
+    elif dask is not None:
+        backend = dask
     store = out.parent / f".{out.name}.tasks"
     progress = _progress(args.quiet)
     if resumed is not None and progress is not None:
@@ -323,6 +339,9 @@ def _columns(text: str) -> tuple[str, ...]:
     cols = tuple(c.strip() for c in text.split(",") if c.strip())
     if not cols:
         raise argparse.ArgumentTypeError(f"expected comma-separated column names, got {text!r}")
+    twice = sorted({c for i, c in enumerate(cols) if c in cols[:i]})
+    if twice:
+        raise argparse.ArgumentTypeError(f"column {twice[0]} listed twice in {text!r}")
     return cols
 
 
@@ -333,6 +352,8 @@ def _horizons(text: str) -> tuple[int, ...]:
         raise argparse.ArgumentTypeError(f"horizons must be whole numbers >= 1, got {text!r}") from None
     if not hs or min(hs) < 1:
         raise argparse.ArgumentTypeError(f"horizons must be whole numbers >= 1, got {text!r}")
+    if len(set(hs)) != len(hs):
+        raise argparse.ArgumentTypeError(f"a horizon is listed twice in {text!r}")
     return hs
 
 
@@ -776,3 +797,7 @@ def main(argv: list[str] | None = None) -> int:
             _print_traceback(exc)
         print("error: out of memory (use fewer runs or a shorter duration; nothing was written)", file=sys.stderr)
         return 1
+    finally:
+        from twinbench.core import writes
+
+        writes.release_locks()  # the output locks of this command (core/writes.py)

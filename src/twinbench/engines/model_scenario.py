@@ -13,7 +13,7 @@ import numpy as np
 from twinbench.core.errors import TwinbenchError
 from twinbench.system.controllers import BangBang
 from twinbench.system.faults import SensorBias, StuckSensor
-from twinbench.system.model import ParameterFault, PlantModel, StuckActuator
+from twinbench.system.model import ParameterFault, PlantModel, StuckActuator, check_clock, check_fault_value
 
 
 @dataclass(frozen=True)
@@ -31,12 +31,14 @@ class ModelScenario:
     sensor_faults: tuple[SensorBias | StuckSensor, ...] = ()
 
     def __post_init__(self) -> None:
+        m = self.model
+        check_clock(m.name, m.solver_step_s, m.control_period_s, self.duration_s)
         if self.model.reliability_limit != self.reliability_limit:
             # One home for the limit: the run's. Estimators built from ``model`` (MDTS-L's
             # ``make_mdts_l``, plug-ins) read the model's, so it carries the run's too.
             object.__setattr__(self, "model", dataclasses.replace(self.model, reliability_limit=self.reliability_limit))
         if self.fault is not None:
-            self.model.fault(self.fault)
+            check_fault_value(self.model, self.model.fault(self.fault))
             if not 0.0 <= self.fault_start_s < self.duration_s:
                 raise TwinbenchError(
                     f"fault_start_s={self.fault_start_s:g} is not inside the run (0, {self.duration_s:g})"

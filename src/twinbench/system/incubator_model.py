@@ -103,7 +103,9 @@ def from_preset(preset: PlantPreset, *, reliability_limit_c: float, sensor: Aver
     truth, twin, sig = preset.truth.as_array(), preset.twin.as_array(), preset.twin_sigma.as_array()
     names = [f.name for f in dataclasses.fields(preset.truth)]
     params = tuple(
-        Parameter(n, UNITS[n], float(truth[i]), float(twin[i]), float(sig[i]), preset.source)
+        Parameter(
+            n, UNITS[n], float(truth[i]), float(twin[i]), float(sig[i]), preset.source, lower=0.0, lower_open=True
+        )  # heat capacities, conductances, voltage and current: > 0
         for i, n in enumerate(names)
     ) + (Parameter("t_room_c", "°C", preset.t_room_c, preset.t_room_c, 0.0, f"{preset.name}: T_room, crisp"),)
     ti, wi = preset.truth_initial, preset.twin_initial
