@@ -69,7 +69,8 @@ def test_plugin_wrapper_passes_streams_and_keeps_init_for_the_others() -> None:
 
     calls: list[int] = []
     plain = PluginEstimator("plain", Plain(calls), "approach plain")
-    assert initial_state(plain, 3, lambda: pytest.fail("no streams for an estimator without init_random")) == "state"
+    state = initial_state(plain, 3, lambda: pytest.fail("no streams for an estimator without init_random"))
+    assert state.inner == "state"  # the wrapper keeps the plug-in's own state (and the tick, for its checks)
     assert calls == [3]
 
 

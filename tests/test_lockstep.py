@@ -88,8 +88,8 @@ def custom_plant(shared: bool) -> plants.PlantPreset:
 
 
 CASES = {
-    # the paper preset itself, 11 steps of 1 ms (one tick, at t = 0)
-    "paper-0.01s": lambda: paper_scenario(plants.paper(), 0.01),
+    # the paper preset itself, 11 steps of 1 ms, ticking at every step (a run is at least one control period)
+    "paper-0.01s": lambda: paper_scenario(dataclasses.replace(plants.paper(), control_period_s=0.001), 0.01),
     "coarse-shared": lambda: Scenario(plant=custom_plant(True), duration_s=20.0),
     "coarse-separate": lambda: Scenario(plant=custom_plant(False), duration_s=20.0),
     "coarse-no-numerical-error": lambda: Scenario(plant=custom_plant(False), duration_s=20.0, numerical_error=False),
@@ -127,7 +127,7 @@ def test_switching_case_really_switches():
 
 def test_shared_initial_object_changes_the_first_step():
     """The paper's quirk: Th - T at the first step is the same object, so it has σ = 0."""
-    sc = paper_scenario(plants.paper(), 0.001)
+    sc = paper_scenario(dataclasses.replace(plants.paper(), control_period_s=0.001), 0.001)  # one step, one tick
     shared = harness.run(sc, approach("UADT"), 1, 0).final_twin_sigma[0]
     sc2 = dataclasses.replace(sc, plant=dataclasses.replace(sc.plant, shared_initial_object=False))
     separate = harness.run(sc2, approach("UADT"), 1, 0).final_twin_sigma[0]
