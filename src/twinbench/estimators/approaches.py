@@ -71,11 +71,6 @@ class Approach:
     def builtin(self) -> bool:
         return self.origin == registry.BUILT_IN
 
-    @property
-    def runs_in_lockstep(self) -> bool:
-        """True for a paper-semantics approach of the compiled lock-step kernels (``code`` set)."""
-        return self.code is not None
-
     def with_params(self, params: tuple[tuple[str, ParamValue], ...], where: str = "") -> Approach:
         """This plug-in with its factory's keyword arguments set (checked against the factory's
         signature: a one-line error naming an unknown or missing one); a built-in takes none."""
