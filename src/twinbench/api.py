@@ -36,6 +36,7 @@ from pathlib import Path
 
 import numpy as np
 
+from twinbench.analysis import compare as compare_mod
 from twinbench.core.errors import TwinbenchError
 
 __all__ = ["Comparison", "Results", "Table", "compare", "load", "plot", "run"]
@@ -241,32 +242,14 @@ def run(
 
 def load(folder: str | Path) -> Results:
     """A results folder (its ``summary.json`` read and checked; one-line errors as the CLI's)."""
-    from twinbench.core.textfiles import read_json
     from twinbench.output import report
 
     path = Path(folder)
-    if not path.is_dir():
-        raise TwinbenchError(f"{path}: no such results folder")
-    if not (path / "summary.json").is_file():
-        raise TwinbenchError(f"{path}: no summary.json (not a complete results folder)")
-    summary = read_json(path / "summary.json")
-    if not isinstance(summary, dict):
-        raise TwinbenchError(f"{path / 'summary.json'}: expected a JSON object")
+    summary = report.read_summary(path)
     return Results(path, summary, report.kind_of(path, summary))
 
 
-COMPARE_COLUMNS = (
-    "label",
-    "mean",
-    "ci95_lo",
-    "ci95_hi",
-    "n",
-    "diff",
-    "diff_ci95_lo",
-    "diff_ci95_hi",
-    "n_paired",
-    "same_as",
-)
+COMPARE_COLUMNS = tuple(c for c in compare_mod.CSV_COLUMNS if c not in ("metric", "reference"))
 """Columns of :meth:`Comparison.table` (those of ``compare --format csv`` after ``metric``)."""
 
 
@@ -315,9 +298,7 @@ class Comparison:
 
     def render(self, fmt: str = "text") -> str:
         """The comparison as ``compare --format FMT`` prints it (text, markdown, latex, csv, json)."""
-        from twinbench.analysis import compare as cmp
-
-        return cmp.render(dict(self.result), fmt, cmp.quantity_of(list(self.folders)))
+        return compare_mod.render(dict(self.result), fmt, compare_mod.quantity_of(list(self.folders)))
 
     def __str__(self) -> str:
         return self.render("text")
@@ -335,21 +316,19 @@ def compare(
 ) -> Comparison:
     """``twinbench compare DIR ... [--reference R] [--labels ...] [--metrics ...]`` of results
     (:class:`Results` or folders)."""
-    from twinbench.analysis import compare as cmp
-
     if not sources:
         raise TwinbenchError("compare: give at least one results folder")
     if isinstance(labels, str) or isinstance(metrics, str):
         raise TwinbenchError("compare: labels and metrics are lists of names, not one string")
     folders = [_folder(s) for s in sources]
-    cmp.quantity_of(folders)  # folders of different plants: the CLI's one-line error
-    result = cmp.compare(
+    compare_mod.quantity_of(folders)  # folders of different plants: the CLI's one-line error
+    result = compare_mod.compare(
         folders,
         reference,
         labels=None if labels is None else list(labels),
         metrics=None if metrics is None else list(metrics),
     )
-    return Comparison(result, tuple(folders), tuple(cmp.pairing_warnings(folders)))
+    return Comparison(result, tuple(folders), tuple(compare_mod.pairing_warnings(folders)))
 
 
 def plot(source: Results | str | Path, style: str = "screen") -> list[Path]:

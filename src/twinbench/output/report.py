@@ -228,8 +228,8 @@ def _label(row: dict[str, str]) -> str:
     return row["approach"] if det == "none" else f"{row['approach']}/{det}"
 
 
-def _load(folder: Path) -> tuple[dict[str, list[dict[str, str]]], dict[str, object]]:
-    """Every data file of ``folder`` and its summary, read and checked before anything is written."""
+def read_summary(folder: Path) -> dict[str, object]:
+    """The ``summary.json`` of a results folder, checked (one-line errors naming the folder or file)."""
     if not folder.is_dir():
         raise TwinbenchError(f"{folder}: no such results folder")
     if not (folder / "summary.json").is_file():
@@ -237,6 +237,12 @@ def _load(folder: Path) -> tuple[dict[str, list[dict[str, str]]], dict[str, obje
     summary = read_json(folder / "summary.json")
     if not isinstance(summary, dict):
         raise TwinbenchError(f"{folder / 'summary.json'}: expected a JSON object")
+    return summary
+
+
+def _load(folder: Path) -> tuple[dict[str, list[dict[str, str]]], dict[str, object]]:
+    """Every data file of ``folder`` and its summary, read and checked before anything is written."""
+    summary = read_summary(folder)
     files = PLANT_FILES if (folder / "plants.csv").is_file() else FILES
     tables = {name: read_csv_rows(folder / name, cols) for name, cols in files.items() if (folder / name).is_file()}
     return tables, summary
