@@ -30,6 +30,7 @@ from typing import NamedTuple
 import numpy as np
 from filterpy.kalman import ExtendedKalmanFilter, MerweScaledSigmaPoints, UnscentedKalmanFilter
 
+from twinbench.core.errors import TwinbenchError
 from twinbench.estimators.base import PlantInputs, TickEstimate
 from twinbench.estimators.model_linear import SUBSTEPS, active_params, jacobians, tick_map
 from twinbench.system.model import PlantModel
@@ -83,24 +84,21 @@ class BatchEKF:
         return FilterState(phi, p)
 
     def update(self, prior: FilterState, reading: np.ndarray) -> tuple[FilterState, TickEstimate]:
-        """The Joseph-form update of every run with its reading (the prior is not modified)."""
+        """The Joseph-form update of every run with its readings (the prior is not modified):
+        ``reading`` (n,) for one output, (n, m) for m (every output y_j = x[o_j], R = σ_y² I)."""
         m = self.model
-        i = m.measured
+        idx = list(m.output_states)
         x, p = prior
+        n, nm = x.shape[0], len(idx)
         r = m.sigma_reading**2
-        s = p[:, i, i] + r
-        k = p[:, :, i] / s[:, None]
-        x_post = x + k * (reading - x[:, i])[:, None]
-        ikh = np.tile(np.eye(m.n_x), (x.shape[0], 1, 1))
-        ikh[:, :, i] -= k
-        p_post = ikh @ p @ np.transpose(ikh, (0, 2, 1)) + r * k[:, :, None] * k[:, None, :]
-        est = TickEstimate(
-            x=x_post[:, i].copy(),
-            sigma=np.sqrt(p_post[:, i, i]),
-            synced=np.ones(x.shape[0], dtype=bool),
-            prior_x=x[:, i].copy(),
-            prior_sigma=np.sqrt(p[:, i, i]),
-            innovation_var=s,
+        s = p[:, idx][:, :, idx] + r * np.eye(nm)
+        k = gain(p[:, :, idx], s)
+        x_post = x + np.einsum("nim,nm->ni", k, np.reshape(reading, (n, nm)) - x[:, idx])
+        ikh = np.tile(np.eye(m.n_x), (n, 1, 1))
+        ikh[:, :, idx] -= k
+        p_post = ikh @ p @ np.transpose(ikh, (0, 2, 1)) + (r * k) @ np.transpose(k, (0, 2, 1))
+        est = outputs_estimate(
+            x_post[:, idx], _diag(p_post, idx), np.ones(n, dtype=bool), x[:, idx], _diag(p, idx), _diag(s, range(nm))
         )
         return FilterState(x_post, p_post), est
 
@@ -108,6 +106,36 @@ class BatchEKF:
         self, state: FilterState, reading: np.ndarray, inputs: PlantInputs, interval_s: float
     ) -> tuple[FilterState, TickEstimate]:
         return self.update(self.predict(state, np.asarray(inputs.command, dtype=float), interval_s), reading)
+
+
+def gain(pht: np.ndarray, s: np.ndarray) -> np.ndarray:
+    """The Kalman gain K = P Hᵀ S⁻¹ of every run: P Hᵀ (n, n_x, m), S (n, m, m) symmetric."""
+    if s.shape[1] == 1:
+        return pht / s[:, :, 0][:, None, :]
+    return np.transpose(np.linalg.solve(s, np.transpose(pht, (0, 2, 1))), (0, 2, 1))
+
+
+def _diag(a: np.ndarray, idx: object) -> np.ndarray:
+    """a[:, i, i] for i in ``idx``: (n, len(idx))."""
+    ii = list(idx)  # type: ignore[call-overload]
+    return a[:, ii, ii]
+
+
+def outputs_estimate(
+    x: np.ndarray, var: np.ndarray, synced: np.ndarray, prior_x: np.ndarray, prior_var: np.ndarray, innov: np.ndarray
+) -> TickEstimate:
+    """The estimate of every run's outputs from (n, m) arrays (variances; σ = √): (n,) each for one
+    output (the protocol's single-output shape), else (n, m)."""
+    one = x.shape[1] == 1
+    shape = (lambda a: a[:, 0].copy()) if one else (lambda a: a.copy())
+    return TickEstimate(
+        x=shape(x),
+        sigma=shape(np.sqrt(var)),
+        synced=synced,
+        prior_x=shape(prior_x),
+        prior_sigma=shape(np.sqrt(prior_var)),
+        innovation_var=shape(innov),
+    )
 
 
 def _merwe(n: int, alpha: float = 0.5, beta: float = 2.0, kappa: float = 0.0) -> tuple[float, np.ndarray, np.ndarray]:
@@ -146,7 +174,7 @@ class BatchUKF:
         self, state: FilterState, reading: np.ndarray, inputs: PlantInputs, interval_s: float
     ) -> tuple[FilterState, TickEstimate]:
         m = self.model
-        nx, i = m.n_x, m.measured
+        nx = m.n_x
         n = state.x.shape[0]
         lam, wm, wc = _merwe(nx, self.alpha, self.beta, self.kappa)
         c = np.asarray(inputs.command, dtype=float)
@@ -168,21 +196,17 @@ class BatchUKF:
         else:
             x, p = state.x.copy(), state.p.copy()
         sig = _sigmas(x, p, lam)  # filterpy redraws from the prior before the update
-        h = sig[:, :, i]
-        zp = h @ wm
-        dz = h - zp[:, None]
-        s = dz**2 @ wc + m.sigma_reading**2
-        pxz = np.einsum("k,nkj,nk->nj", wc, sig - x[:, None, :], dz)
-        k = pxz / s[:, None]
-        x_post = x + k * (reading - zp)[:, None]
-        p_post = p - s[:, None, None] * k[:, :, None] * k[:, None, :]
-        est = TickEstimate(
-            x=x_post[:, i].copy(),
-            sigma=np.sqrt(p_post[:, i, i]),
-            synced=np.ones(n, dtype=bool),
-            prior_x=zp,
-            prior_sigma=np.sqrt(p[:, i, i]),
-            innovation_var=s,
+        idx = list(m.output_states)
+        h = sig[:, :, idx]  # (n, points, m)
+        zp = np.einsum("k,nkm->nm", wm, h)
+        dz = h - zp[:, None, :]
+        s = np.einsum("k,nki,nkj->nij", wc, dz, dz) + m.sigma_reading**2 * np.eye(len(idx))
+        pxz = np.einsum("k,nkj,nkm->njm", wc, sig - x[:, None, :], dz)
+        k = gain(pxz, s)
+        x_post = x + np.einsum("njm,nm->nj", k, np.reshape(reading, zp.shape) - zp)
+        p_post = p - k @ s @ np.transpose(k, (0, 2, 1))
+        est = outputs_estimate(
+            x_post[:, idx], _diag(p_post, idx), np.ones(n, dtype=bool), zp, _diag(p, idx), _diag(s, range(len(idx)))
         )
         return FilterState(x_post, p_post), est
 
@@ -354,6 +378,12 @@ class TriggeredEKF:
     period: int = 10
     name: str = "VKF"
     uncertainty_aware: bool = True
+
+    def __post_init__(self) -> None:
+        if self.model.n_outputs != 1:
+            raise TwinbenchError(
+                f"approach {self.name} triggers on one output; plant {self.model.name} has {self.model.n_outputs}"
+            )
 
     def init(self, n_runs: int) -> tuple[FilterState, int]:
         return _initial(self.model, n_runs), 0

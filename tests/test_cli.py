@@ -79,7 +79,7 @@ def test_reproduce_paper_writes_results_folder(tmp_path):
     summary = json.loads((out / "summary.json").read_text())
     assert set(summary["approaches"]) == {"PT", "UAPT", "UADT", "MDTS"}
     header = (out / "switch_errors.csv").read_text().splitlines()[0]
-    assert header == "approach,run,switch,time_s,perceived,actual,error"
+    assert header == "approach,run,switch,time_s,perceived,actual,error,actuator"
     lines = (out / "uncertainty.csv").read_text().splitlines()
     assert lines[0] == "approach,run,time_s,sigma_reading,sigma_model,sigma_fused"
     assert len(lines) == 1 + 4 * 2 * 21  # 4 approaches x 2 runs x 21 ticks (0, 3, ..., 60 s)

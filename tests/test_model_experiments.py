@@ -169,7 +169,9 @@ def test_run_writes_the_incubators_files_and_columns(tmp_path):
     ]
     head = (out / "runs.csv").read_text(encoding="utf-8").splitlines()[0]
     assert head == ",".join(runner.RUNS_COLUMNS)
-    assert (out / "switch_errors.csv").read_text().splitlines()[0] == ",".join(results.SWITCH_COLUMNS) + ",detector"
+    assert (out / "switch_errors.csv").read_text().splitlines()[0] == ",".join(
+        results.SWITCH_COLUMNS
+    ) + ",detector,actuator"
     det = list(csv.DictReader((out / "detections.csv").open()))
     assert {r["fault"] for r in det} == {"leak"} and {r["fault_time_s"] for r in det} == {"20"}
     import json

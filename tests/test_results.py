@@ -108,7 +108,7 @@ def traces(trace_factory):
 def test_switch_errors_csv(traces):
     text = results.switch_errors_csv(traces)
     lines = text.splitlines()
-    assert lines[0] == SWITCH_HEADER
+    assert lines[0] == SWITCH_HEADER + ",actuator"  # the actuator column extends the contract at the end
     assert ",".join(results.SWITCH_COLUMNS) == SWITCH_HEADER
     rows = list(csv.DictReader(io.StringIO(text)))
     assert [(r["approach"], r["run"], r["switch"]) for r in rows] == [
@@ -146,7 +146,7 @@ def test_uncertainty_csv_with_blank_fields(traces):
 
 
 def test_csv_of_no_traces_is_the_header():
-    assert results.switch_errors_csv([]) == SWITCH_HEADER + "\n"
+    assert results.switch_errors_csv([]) == SWITCH_HEADER + ",actuator\n"
     assert results.uncertainty_csv([]) == UNCERTAINTY_HEADER + "\n"
 
 

@@ -27,6 +27,8 @@ class SwitchErrors:
     time_s: np.ndarray
     perceived: np.ndarray
     actual: np.ndarray
+    actuator: np.ndarray
+    """Name of the switching actuator of each row (text; blank for the incubator's engines)."""
 
     @property
     def error(self) -> np.ndarray:
@@ -40,7 +42,18 @@ def switch_mask(command: np.ndarray) -> np.ndarray:
 
 
 def switch_errors(trace: Trace, run_ids: np.ndarray | None = None) -> SwitchErrors:
-    """All switch errors of a trace, in run then time order."""
+    """All switch errors of a trace, in run then time order; with several actuators
+    (:attr:`~twinbench.engines.harness.Trace.channels`) each actuator's switches on its controlled
+    output, actuator by actuator, each in run then time order."""
+    parts = [_switch_errors(t, run_ids) for t in (trace, *trace.channels)]
+    if len(parts) == 1:
+        return parts[0]
+    cat = lambda name: np.concatenate([getattr(p, name) for p in parts])
+    return SwitchErrors(*(cat(f) for f in ("run", "switch", "time_s", "perceived", "actual", "actuator")))
+
+
+def _switch_errors(trace: Trace, run_ids: np.ndarray | None) -> SwitchErrors:
+    """The switch errors of one actuator's channel."""
     mask = switch_mask(trace.command)
     runs, ticks = np.nonzero(mask)
     ids = np.arange(trace.n_runs) if run_ids is None else np.asarray(run_ids)
@@ -51,6 +64,7 @@ def switch_errors(trace: Trace, run_ids: np.ndarray | None = None) -> SwitchErro
         time_s=trace.time_s[ticks],
         perceived=trace.perceived_t[runs, ticks],
         actual=trace.true_t[runs, ticks],
+        actuator=np.full(len(runs), trace.actuator, dtype=object),
     )
 
 

@@ -421,7 +421,8 @@ def fuse(physical: Uncertain, digital: Uncertain) -> Uncertain:
     if isinstance(physical, PaperUncertain):
         return PaperUncertain(x, sigma)
     w = arith.fuse_weighted_arrays(0.0, digital.sigma**2, 0.0, physical.sigma**2)[2]
-    return physical * w + digital * (1.0 - w)
+    fused: Uncertain = physical * w + digital * (1.0 - w)
+    return fused
 
 
 def consistency_arrays(xa: np.ndarray, sa: np.ndarray, xb: np.ndarray, sb: np.ndarray, k: float = 2.0) -> np.ndarray:

@@ -73,6 +73,12 @@ class Trace:
     measured_state: int = 0
     """Column of ``final_twin_sigma`` that is the measured state (0: the incubator's T; a plant
     model's ``measured``)."""
+    actuator: str = ""
+    """Name of the actuator whose commands and controlled output this trace holds (blank: the
+    incubator's engines, the one heater)."""
+    channels: tuple[Trace, ...] = ()
+    """A plant with several actuators: the traces of the others (each its actuator's commands and
+    the output its controller watches; alarms, syncs and final σ's are the run's), this one the first's."""
 
     @property
     def n_runs(self) -> int:
@@ -362,6 +368,7 @@ def split(trace: Trace, names: list[str]) -> list[Trace]:
             v = getattr(trace, f.name)
             part[f.name] = v[i * n : (i + 1) * n].copy() if isinstance(v, np.ndarray) and f.name != "time_s" else v
         part["approach"] = name
+        part["channels"] = tuple(split(c, names)[i] for c in trace.channels)
         out.append(Trace(**part))  # type: ignore[arg-type]
     return out
 
@@ -378,4 +385,5 @@ def concat(traces: list[Trace]) -> Trace:
             joined[f.name] = np.concatenate([getattr(t, f.name) for t in traces], axis=0)
         else:
             joined[f.name] = v
+    joined["channels"] = tuple(concat([t.channels[i] for t in traces]) for i in range(len(first.channels)))
     return Trace(**joined)  # type: ignore[arg-type]

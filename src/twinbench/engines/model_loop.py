@@ -28,6 +28,7 @@ the state's unit) is on by default, as in the incubator's paper semantics.
 from __future__ import annotations
 
 import ast
+import dataclasses
 from typing import TYPE_CHECKING, NamedTuple
 
 import numba
@@ -57,10 +58,10 @@ from twinbench.engines.model_scenario import ModelScenario as ModelScenario  # r
 from twinbench.engines.model_scenario import TickOutputs as TickOutputs
 from twinbench.engines.model_scenario import TruthSpec, schedule, sensor_steps, tick_outputs
 from twinbench.engines.model_scenario import default_scenario as default_scenario
-from twinbench.estimators.base import PlantInputs, TickEstimator, initial_state
+from twinbench.estimators.base import PlantInputs, TickEstimate, TickEstimator, initial_state
 from twinbench.system import controllers
 from twinbench.system.model import PlantModel
-from twinbench.system.model_kernels import advance_truth_rows, ureal_euler
+from twinbench.system.model_kernels import advance_truth_rows, stuck_command, ureal_euler
 
 if TYPE_CHECKING:
     from twinbench.estimators.approaches import Approach
@@ -88,64 +89,112 @@ class PaperSpec(NamedTuple):
     """(n_runs, n_events, n_sensors) uniforms of between-tick readings."""
 
 
+class Channels(NamedTuple):
+    """The outputs and actuators of :func:`_advance_paper` and :func:`_run` (y ∈ ℝ^m, u ∈ {0, 1}^p)."""
+
+    outputs: np.ndarray
+    """(m,) int64 state index of each output; the first is the primary (sensor faults, hidden resets)."""
+    limits: np.ndarray
+    """(m,) MDTS's reliability limit of each output (state unit)."""
+    n_sensors: int
+    """Sensors averaged per output: output j's uniforms are columns j·n .. (j+1)·n − 1."""
+
+
+class RunState(NamedTuple):
+    """What :func:`_advance_paper` advances in place, run axis first."""
+
+    x: np.ndarray
+    """(n, n_x) true states."""
+    cmd: np.ndarray
+    """(n,) held command code."""
+    tm: np.ndarray
+    """(n, n_x) twin means."""
+    ts: np.ndarray
+    """(n, n_x) twin σ's."""
+    last_reading: np.ndarray
+    """(n,) the primary output's last reading (stuck-sensor fault)."""
+    events: np.ndarray
+    """(n,) between-tick readings drawn."""
+    resets: np.ndarray
+    """(n,) resets in the current interval (any output)."""
+
+
 @njit(cache=True, error_model="numpy")
 def _advance_paper(  # type: ignore[no-untyped-def]
     f,
     fu,
-    x: np.ndarray,
-    cmd: np.ndarray,
+    st: RunState,
     truth: TruthSpec,
-    tm: np.ndarray,
-    ts: np.ndarray,
     twin: PaperSpec,
+    chans: Channels,
     mitigating: np.ndarray,
     k0: int,
     n_steps: int,
     h: float,
-    last_reading: np.ndarray,
-    events: np.ndarray,
-    resets: np.ndarray,
 ) -> None:
     """Truth and paper twin of every run over steps k0 .. k0 + n_steps − 1, MDTS resets between ticks.
 
-    The last step is the tick's: its reset (if any) is the caller's, with the tick's reading.
+    At any step (but the tick's) where the twin's σ of output j exceeds its limit, output j is
+    read (its sensors, the sensor faults on the primary output only) and reset to the fused value;
+    a reset of the primary output also resets the states no output reads
+    (:func:`~twinbench.core.arith.mdts_reset_hidden` with its error). The last step is the tick's:
+    its reset (if any) is the caller's, with the tick's reading.
     """
+    x, tm, ts = st.x, st.tm, st.ts
     nx = x.shape[1]
     nq = truth.change_steps.shape[0]
+    ns = chans.n_sensors
     d = np.empty(nx)
     dm = np.empty(nx)
     ds = np.empty(nx)
-    meas = twin.measured
+    read = np.ones(nx, dtype=np.bool_)
+    for j in range(nx):
+        read[j] = False
+    for o in chans.outputs:
+        read[o] = True
     for r in range(x.shape[0]):
         xr = x[r]
         q = 0
         while q < nq and truth.change_steps[q] <= k0:
             q += 1
         th = truth.theta[r] if q == 0 else truth.change_params[r, q - 1]
+        c = st.cmd[r]
         for k in range(k0, k0 + n_steps):
             if q < nq and k >= truth.change_steps[q]:
                 th = truth.change_params[r, q]
                 q += 1
-            c_true = truth.stuck_cmd if (truth.stuck_step >= 0 and k >= truth.stuck_step) else cmd[r]
+            stuck = truth.stuck_step >= 0 and k >= truth.stuck_step
+            c_true = stuck_command(c, truth.stuck_cmd, truth.stuck_mask) if stuck else c
             f(xr, c_true, th, d)
             for j in range(nx):
                 xr[j] = xr[j] + h * d[j]
-            ureal_euler(fu, tm[r], ts[r], cmd[r], twin.mean[r], twin.sigma[r], h, twin.numerical_error, dm, ds)
-            if twin.mdts and mitigating[r] and k < k0 + n_steps - 1 and ts[r, meas] > twin.limit:
-                e_idx = events[r]
-                events[r] += 1
+            ureal_euler(fu, tm[r], ts[r], c, twin.mean[r], twin.sigma[r], h, twin.numerical_error, dm, ds)
+            if not (twin.mdts and mitigating[r] and k < k0 + n_steps - 1):
+                continue
+            for jo in range(chans.outputs.shape[0]):
+                o = chans.outputs[jo]
+                if not ts[r, o] > chans.limits[jo]:
+                    continue
+                e_idx = st.events[r]
+                st.events[r] += 1
                 if e_idx < twin.event_u.shape[1]:
-                    y, err = sensor_read(xr[meas], twin.event_u[r, e_idx], twin.half_width, twin.quant)
+                    y, err = sensor_read(
+                        xr[o], twin.event_u[r, e_idx, jo * ns : (jo + 1) * ns], twin.half_width, twin.quant
+                    )
                 else:
-                    y, err = xr[meas], 0.0
-                y, last_reading[r] = sensor_fault(y, k, twin.bias_step, twin.bias_c, twin.stuck_step, last_reading[r])
-                fx, fs = fuse(y, twin.sigma_reading, tm[r, meas], ts[r, meas])
-                for j in range(nx):
-                    if j != meas:
-                        tm[r, j], ts[r, j] = mdts_reset_hidden(tm[r, j], ts[r, j], xr[j], err, twin.sigma_reading)
-                tm[r, meas] = fx
-                ts[r, meas] = fs
-                resets[r] += 1
+                    y, err = xr[o], 0.0
+                if jo == 0:
+                    y, st.last_reading[r] = sensor_fault(
+                        y, k, twin.bias_step, twin.bias_c, twin.stuck_step, st.last_reading[r]
+                    )
+                fx, fs = fuse(y, twin.sigma_reading, tm[r, o], ts[r, o])
+                if jo == 0:
+                    for j in range(nx):
+                        if not read[j]:
+                            tm[r, j], ts[r, j] = mdts_reset_hidden(tm[r, j], ts[r, j], xr[j], err, twin.sigma_reading)
+                tm[r, o] = fx
+                ts[r, o] = fs
+                st.resets[r] += 1
 
 
 class PaperLoop(NamedTuple):
@@ -1311,6 +1360,7 @@ def _run_paper(
         detector=det.name,
         fault=sc.label,
         measured_state=m.measured,
+        actuator=m.actuator,
     )
     return trace, int(out.events_used.max(initial=0))
 
@@ -1345,6 +1395,7 @@ def run_model(
     prefix of one stream per run, so the pool's size never changes a number, only whether a rerun is needed).
     """
     pool = max(64, sc.n_ticks) if code == lockstep.MDTS else 64
+    stepwise = stepwise or not sc.model.single_channel  # several outputs or actuators: the reference loop
     while True:
         runs = np.asarray(runs, dtype=np.int64)
         if code is not None and not stepwise:
@@ -1376,6 +1427,83 @@ def _run_compiled(
     return tick_loop.run_compiled(sc, name, estimator, runs, int(entropy), detector)
 
 
+def channels(m: PlantModel, limit: float) -> Channels:
+    """The :class:`Channels` of a plant: its outputs, every output at the run's reliability limit."""
+    return Channels(
+        np.asarray(m.output_states, dtype=np.int64), np.full(m.n_outputs, float(limit)), int(m.sensor.n_sensors)
+    )
+
+
+class _Tick(NamedTuple):
+    """One tick of :func:`_run`, every array (n, m): per output."""
+
+    raw: np.ndarray
+    reading: np.ndarray
+    prior_x: np.ndarray
+    prior_s: np.ndarray
+    innov: np.ndarray
+    fx: np.ndarray
+    fs: np.ndarray
+
+
+def _read(
+    sc: ModelScenario, x: np.ndarray, u: np.ndarray, step_k: int, last: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """(raw, reading) of every output at solver step ``step_k``, (n, m): output j's sensors read
+    its uniforms ``u[:, j·n_s .. (j+1)·n_s − 1]``; the sensor faults act on the primary output."""
+    m = sc.model
+    ns = m.sensor.n_sensors
+    raw = np.stack([m.sensor.read(x[:, o], u[:, j * ns : (j + 1) * ns]) for j, o in enumerate(m.output_states)], axis=1)
+    bias_step, bias_c, stuck_step = sensor_steps(sc)
+    reading = raw.copy()
+    reading[:, 0] = arith.sensor_fault_arrays(raw[:, 0], step_k, bias_step, bias_c, stuck_step, last)
+    return raw, reading
+
+
+def _paper_tick(code: int, st: RunState, raw: np.ndarray, reading: np.ndarray, m: PlantModel) -> _Tick:
+    """Step 3's inputs for a paper code: the twin's prior per output and the fused values."""
+    n, nm = reading.shape
+    sr = m.sigma_reading
+    if code in (lockstep.UADT, lockstep.MDTS):
+        outs = list(m.output_states)
+        prior_x, prior_s = st.tm[:, outs].copy(), st.ts[:, outs].copy()
+        fx, fs = arith.fuse_arrays(reading, np.full((n, nm), sr), prior_x, prior_s)
+    else:
+        prior_x = prior_s = fx = fs = np.full((n, nm), np.nan)
+    return _Tick(raw, reading, prior_x, prior_s, prior_s**2 + sr**2, fx, fs)
+
+
+def _estimator_tick(
+    estimator: TickEstimator, state: object, raw: np.ndarray, reading: np.ndarray, cmd: np.ndarray, interval_s: float
+) -> tuple[object, _Tick, TickEstimate]:
+    """One step of a per-tick estimator: its readings (n,) for one output, else (n, m)."""
+    n, nm = reading.shape
+    state, est = estimator.step(
+        state, reading[:, 0] if nm == 1 else reading, PlantInputs(command=cmd.copy()), interval_s
+    )
+    col = lambda a: np.asarray(a, dtype=float).reshape(n, nm)
+    nan = np.full((n, nm), np.nan)
+    return state, _Tick(raw, reading, col(est.prior_x), col(est.prior_sigma), col(est.innovation_var), nan, nan), est
+
+
+def _detect(det: AnyDetector, det_state: object, k: int, m: PlantModel, t: _Tick) -> tuple[object, np.ndarray]:
+    """The detector on every run's outputs as n·m lanes (its state was made for n·m); an alarm of
+    any output is the run's, (n,)."""
+    n, nm = t.reading.shape
+    flat = lambda a: np.ascontiguousarray(a).reshape(n * nm)
+    signals = DetectorSignals(
+        tick=k,
+        time_s=float(k * m.control_period_s),
+        reading=flat(t.reading),
+        sigma_reading=m.sigma_reading,
+        prior_x=flat(t.prior_x),
+        prior_sigma=flat(t.prior_s),
+        innovation_var=flat(t.innov),
+    )
+    det_state, alarm = det.step(det_state, signals)
+    return det_state, np.asarray(alarm, dtype=bool).reshape(n, nm).any(axis=1)
+
+
 def _run(
     sc: ModelScenario,
     name: str,
@@ -1387,145 +1515,160 @@ def _run(
     aware: bool,
     pool: int,
 ) -> tuple[Trace, int]:
+    """The per-tick numpy reference loop of a paper code or an estimator, any number of outputs
+    and actuators (the module docstring's steps 1-5): the trace and the between-tick readings drawn."""
     m = sc.model
     det = detectors.no_detector() if detector is None else detector
-    n, nt, spt, h = len(runs), sc.n_ticks, m.steps_per_tick, m.solver_step_s
-    sensor, sr, meas = m.sensor, m.sigma_reading, m.measured
-    ticks = tick_uniforms(entropy, runs, nt, sensor.n_sensors)
+    n, nt, spt, h, nm = len(runs), sc.n_ticks, m.steps_per_tick, m.solver_step_s, m.n_outputs
+    ticks = tick_uniforms(entropy, runs, nt, m.sensor.n_sensors * nm)
     truth = schedule(sc, n)
-    bias_step, bias_c, stuck_step = sensor_steps(sc)
+    chans = channels(m, sc.reliability_limit)
     paper = code is not None
-    twin_on = code in (lockstep.UADT, lockstep.MDTS)
+    tile = lambda v: np.ascontiguousarray(np.tile(np.asarray(v, dtype=float), (n, 1)))
+    st = RunState(
+        tile(m.truth_x0),
+        m.command_code(np.zeros((n, m.n_actuators), dtype=bool)),
+        tile(m.twin_x0),
+        tile(m.twin_x0_sigma),
+        np.full(n, np.nan),
+        np.zeros(n, dtype=np.int64),
+        np.zeros(n, dtype=np.int64),
+    )
     if paper:
-        spec = PaperSpec(
-            np.ascontiguousarray(np.tile(m.twin_params(), (n, 1))),
-            np.ascontiguousarray(np.tile(m.twin_sigmas(), (n, 1))),
-            float(h * h) if sc.numerical_error else 0.0,
-            code == lockstep.MDTS,
-            float(sc.reliability_limit),
-            meas,
-            sr,
-            float(sensor.half_width_c),
-            float(sensor.quantisation_c),
-            bias_step,
-            bias_c,
-            stuck_step,
-            event_uniforms(entropy, runs, pool, sensor.n_sensors),
-        )
-        tm = np.ascontiguousarray(np.tile(np.asarray(m.twin_x0, dtype=float), (n, 1)))
-        ts = np.ascontiguousarray(np.tile(np.asarray(m.twin_x0_sigma, dtype=float), (n, 1)))
+        spec = _paper_spec(sc, code, n, event_uniforms(entropy, runs, pool, m.sensor.n_sensors * nm))
     else:
         assert estimator is not None
         state = initial_state(estimator, n, lambda: estimator_streams(entropy, runs))
         aware = bool(estimator.uncertainty_aware)
-    x = np.ascontiguousarray(np.tile(np.asarray(m.truth_x0, dtype=float), (n, 1)))
-    cmd = m.command(np.zeros(n, dtype=bool))
-    raising = np.zeros(n, dtype=bool)
+    raising = np.zeros((n, m.n_actuators), dtype=bool)
     alarmed = np.zeros(n, dtype=bool)
-    last_reading = np.full(n, np.nan)
-    events = np.zeros(n, dtype=np.int64)
-    resets = np.zeros(n, dtype=np.int64)
-    det_state = det.init(n)
-    out = tick_outputs(n, nt)
+    det_state = det.init(n * nm)
+    outs = [tick_outputs(n, nt) for _ in range(m.n_actuators)]
     for k in range(nt):
         k0, steps = (0, 1) if k == 0 else ((k - 1) * spt + 1, spt)
-        resets[:] = 0
+        st.resets[:] = 0
         if paper:
-            _advance_paper(
-                m.derivative,
-                m.derivative_ureal,
-                x,
-                cmd,
-                truth,
-                tm,
-                ts,
-                spec,
-                ~alarmed & spec.mdts,
-                k0,
-                steps,
-                h,
-                last_reading,
-                events,
-                resets,
-            )
+            _advance_paper(m.derivative, m.derivative_ureal, st, truth, spec, chans, ~alarmed & spec.mdts, k0, steps, h)
             if k > 0:  # between-tick resets count at the tick before them (k // steps_per_tick, as lockstep)
-                out.syncs[:, k - 1] += resets
-            resets[:] = 0
+                for out in outs:
+                    out.syncs[:, k - 1] += st.resets
+            st.resets[:] = 0
         else:
             advance_truth_rows(
                 m.derivative,
-                x,
-                cmd,
+                st.x,
+                st.cmd,
                 truth.theta,
                 truth.change_steps,
                 truth.change_params,
                 truth.stuck_step,
                 truth.stuck_cmd,
+                truth.stuck_mask,
                 k0,
                 steps,
                 h,
             )
-        step_k = k * spt
-        raw = sensor.read(x[:, meas], ticks[:, k])
-        reading = arith.sensor_fault_arrays(raw, step_k, bias_step, bias_c, stuck_step, last_reading)
+        raw, reading = _read(sc, st.x, ticks[:, k], k * spt, st.last_reading)
         if paper:
-            prior_x = tm[:, meas].copy() if twin_on else np.full(n, np.nan)
-            prior_s = ts[:, meas].copy() if twin_on else np.full(n, np.nan)
-            innov = prior_s**2 + sr**2
-            fx, fs = (
-                arith.fuse_arrays(reading, np.full(n, sr), tm[:, meas], ts[:, meas]) if twin_on else (prior_x, prior_s)
-            )
+            t = _paper_tick(code, st, raw, reading, m)  # type: ignore[arg-type]
         else:
-            state, est = estimator.step(
-                state, reading, PlantInputs(command=cmd.copy()), 0.0 if k == 0 else float(m.control_period_s)
-            )  # type: ignore[union-attr]
-            prior_x, prior_s, innov = est.prior_x, est.prior_sigma, est.innovation_var
-        signals = DetectorSignals(
-            tick=k,
-            time_s=float(k * m.control_period_s),
-            reading=reading,
-            sigma_reading=sr,
-            prior_x=prior_x,
-            prior_sigma=prior_s,
-            innovation_var=innov,
-        )
-        det_state, alarm_now = det.step(det_state, signals)
+            state, t, est = _estimator_tick(
+                estimator,  # type: ignore[arg-type]
+                state,
+                raw,
+                reading,
+                st.cmd,
+                0.0 if k == 0 else float(m.control_period_s),
+            )
+        det_state, alarm_now = _detect(det, det_state, k, m, t)
         fresh = alarm_now & ~alarmed
-        out.alarm_tick[fresh] = k
+        for out in outs:
+            out.alarm_tick[fresh] = k
         alarmed |= fresh
         if paper:
-            px, ps, fused_sigma = _paper_perceived(code, x[:, meas], reading, sr, prior_x, prior_s, fx, fs, alarmed)
+            px, ps, fused_sigma = _paper_perceived(code, st.x[:, list(m.output_states)], t, m.sigma_reading, alarmed)  # type: ignore[arg-type]
             if code == lockstep.MDTS:
-                reset = ~alarmed & (prior_s > sc.reliability_limit)
-                _tick_reset(reset, tm, ts, x, raw - x[:, meas], fx, fs, meas, sr)
-                resets += reset
+                reset = ~alarmed[:, None] & (t.prior_s > chans.limits)
+                _tick_reset(reset, st, t, chans, m.sigma_reading)
+                st.resets[:] = reset.sum(axis=1)
         else:
-            px, ps = est.x, est.sigma
-            fused_sigma = np.where(est.synced, est.sigma, np.nan)
-            resets[:] = est.synced
-        raising = controllers.step(raising, px, ps, sc.controller, aware) & ~alarmed
-        cmd = m.command(raising)
-        out.true_x[:, k] = x[:, meas]
-        out.perceived[:, k] = px
-        out.sigma[:, k] = ps
-        out.reading[:, k] = reading
-        out.model[:, k] = prior_x
-        out.model_sigma[:, k] = prior_s
-        out.fused[:, k] = fused_sigma
-        out.innovation_var[:, k] = innov
-        out.command[:, k] = raising
-        out.syncs[:, k] = resets
-    final = ts.copy() if twin_on else np.full((n, m.n_x), np.nan)
-    trace = Trace(
+            px, ps = (np.asarray(v, dtype=float).reshape(n, nm) for v in (est.x, est.sigma))
+            fused_sigma = np.where(np.asarray(est.synced).reshape(n, -1), ps, np.nan)
+            st.resets[:] = np.asarray(est.synced).reshape(n, -1).any(axis=1)
+        for a, ctrl in enumerate(sc.controllers):
+            j = m.actuator_output(a)
+            raising[:, a] = controllers.step(raising[:, a], px[:, j], ps[:, j], ctrl, aware) & ~alarmed
+        st.cmd[:] = m.command_code(raising)
+        for a, out in enumerate(outs):
+            j = m.actuator_output(a)
+            _record(out, k, st.x[:, m.output_states[j]], px[:, j], ps[:, j], t, j, fused_sigma[:, j], raising[:, a])
+            out.syncs[:, k] = st.resets
+    final = st.ts.copy() if code in (lockstep.UADT, lockstep.MDTS) else np.full((n, m.n_x), np.nan)
+    uses_reading = not paper or code in (lockstep.UAPT, lockstep.MDTS, lockstep.PT)
+    traces = [
+        _trace(sc, name, out, final, det.name, m.actuator_list[a].name, m.sigma_reading if uses_reading else np.nan)
+        for a, out in enumerate(outs)
+    ]
+    return dataclasses.replace(traces[0], channels=tuple(traces[1:])), int(st.events.max(initial=0))
+
+
+def _paper_spec(sc: ModelScenario, code: int | None, n: int, event_u: np.ndarray) -> PaperSpec:
+    """The paper twin of ``n`` runs (its parameter estimates and σ's, the MDTS rule's sensor)."""
+    m = sc.model
+    bias_step, bias_c, stuck_step = sensor_steps(sc)
+    return PaperSpec(
+        np.ascontiguousarray(np.tile(m.twin_params(), (n, 1))),
+        np.ascontiguousarray(np.tile(m.twin_sigmas(), (n, 1))),
+        float(m.solver_step_s * m.solver_step_s) if sc.numerical_error else 0.0,
+        code == lockstep.MDTS,
+        float(sc.reliability_limit),
+        m.measured,
+        m.sigma_reading,
+        float(m.sensor.half_width_c),
+        float(m.sensor.quantisation_c),
+        bias_step,
+        bias_c,
+        stuck_step,
+        event_u,
+    )
+
+
+def _record(
+    out: TickOutputs,
+    k: int,
+    true_x: np.ndarray,
+    px: np.ndarray,
+    ps: np.ndarray,
+    t: _Tick,
+    j: int,
+    fused_sigma: np.ndarray,
+    raising: np.ndarray,
+) -> None:
+    """Tick k of one actuator's channel: its output ``j``'s values."""
+    out.true_x[:, k] = true_x
+    out.perceived[:, k] = px
+    out.sigma[:, k] = ps
+    out.reading[:, k] = t.reading[:, j]
+    out.model[:, k] = t.prior_x[:, j]
+    out.model_sigma[:, k] = t.prior_s[:, j]
+    out.fused[:, k] = fused_sigma
+    out.innovation_var[:, k] = t.innov[:, j]
+    out.command[:, k] = raising
+
+
+def _trace(
+    sc: ModelScenario, name: str, out: TickOutputs, final: np.ndarray, detector: str, actuator: str, sr: float
+) -> Trace:
+    """The :class:`~twinbench.engines.harness.Trace` of one actuator's channel."""
+    n, nt = out.true_x.shape
+    return Trace(
         approach=name,
         time_s=sc.tick_times_s,
         true_t=out.true_x,
         perceived_t=out.perceived,
         perceived_sigma=out.sigma,
         command=out.command,
-        sigma_reading=np.full(
-            (n, nt), sr if (not paper or code in (lockstep.UAPT, lockstep.MDTS, lockstep.PT)) else np.nan
-        ),
+        sigma_reading=np.full((n, nt), sr),
         sigma_model=out.model_sigma,
         sigma_fused=out.fused,
         syncs=out.syncs,
@@ -1534,60 +1677,47 @@ def _run(
         model_t=out.model,
         innovation_var=out.innovation_var,
         alarm_tick=out.alarm_tick,
-        detector=det.name,
+        detector=detector,
         fault=sc.label,
-        measured_state=m.measured,
+        measured_state=sc.model.measured,
+        actuator=actuator,
     )
-    return trace, int(events.max(initial=0))
 
 
 def _paper_perceived(
-    code: int,
-    true_m: np.ndarray,
-    reading: np.ndarray,
-    sr: float,
-    tx: np.ndarray,
-    ts: np.ndarray,
-    fx: np.ndarray,
-    fs: np.ndarray,
-    alarmed: np.ndarray,
+    code: int, true_x: np.ndarray, t: _Tick, sr: float, alarmed: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Step 3 for a paper code: (perceived, σ, fused σ or NaN)."""
-    n = reading.shape[0]
-    nan = np.full(n, np.nan)
+    """Step 3 for a paper code, per output (n, m): (perceived, σ, fused σ or NaN)."""
+    nan = np.full(t.reading.shape, np.nan)
     if code == lockstep.GT:
-        return true_m.copy(), np.zeros(n), nan
+        return true_x.copy(), np.zeros(t.reading.shape), nan
     if code == lockstep.PT:
-        return reading.copy(), np.zeros(n), nan
+        return t.reading.copy(), np.zeros(t.reading.shape), nan
     if code == lockstep.UAPT:
-        return reading.copy(), np.full(n, sr), nan
+        return t.reading.copy(), np.full(t.reading.shape, sr), nan
     if code == lockstep.UADT:
-        return tx.copy(), ts.copy(), nan
-    return np.where(alarmed, tx, fx), np.where(alarmed, ts, fs), np.where(alarmed, np.nan, fs)
+        return t.prior_x.copy(), t.prior_s.copy(), nan
+    a = alarmed[:, None]
+    return np.where(a, t.prior_x, t.fx), np.where(a, t.prior_s, t.fs), np.where(a, np.nan, t.fs)
 
 
-def _tick_reset(
-    reset: np.ndarray,
-    tm: np.ndarray,
-    ts: np.ndarray,
-    x: np.ndarray,
-    err: np.ndarray,
-    fx: np.ndarray,
-    fs: np.ndarray,
-    meas: int,
-    sr: float,
-) -> None:
-    """MDTS's reset at a tick for the runs ``reset`` (the rule of :func:`_advance_paper`), in place."""
-    if not reset.any():
-        return
-    for j in range(tm.shape[1]):
-        if j == meas:
+def _tick_reset(reset: np.ndarray, st: RunState, t: _Tick, chans: Channels, sr: float) -> None:
+    """MDTS's reset at a tick (the rule of :func:`_advance_paper`), in place: output j of the runs
+    ``reset[:, j]`` to its fused value; with the primary output, the states no output reads."""
+    outs = [int(o) for o in chans.outputs]
+    for jo, o in enumerate(outs):
+        r = reset[:, jo]
+        if not r.any():
             continue
-        tm[reset, j], ts[reset, j] = arith.mdts_reset_hidden_arrays(
-            tm[reset, j], ts[reset, j], x[reset, j], err[reset], sr
-        )
-    tm[reset, meas] = fx[reset]
-    ts[reset, meas] = fs[reset]
+        if jo == 0:
+            err = t.raw[r, 0] - st.x[r, o]
+            for j in range(st.tm.shape[1]):
+                if j not in outs:
+                    st.tm[r, j], st.ts[r, j] = arith.mdts_reset_hidden_arrays(
+                        st.tm[r, j], st.ts[r, j], st.x[r, j], err, sr
+                    )
+        st.tm[r, o] = t.fx[r, jo]
+        st.ts[r, o] = t.fs[r, jo]
 
 
 def model_work(sc: ModelScenario, n_runs: int) -> int:

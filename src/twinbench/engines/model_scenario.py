@@ -62,6 +62,12 @@ class ModelScenario:
         return BangBang(lower_c=m.lower, upper_c=m.upper, confidence=m.confidence)
 
     @property
+    def controllers(self) -> tuple[BangBang, ...]:
+        """The controller of each actuator (its band on its output, the model's confidence)."""
+        m = self.model
+        return tuple(BangBang(lower_c=a.lower, upper_c=a.upper, confidence=m.confidence) for a in m.actuator_list)
+
+    @property
     def label(self) -> str:
         parts = [self.fault] if self.fault else []
         parts += [type(f).__name__ for f in self.sensor_faults]
@@ -87,6 +93,9 @@ class TruthSpec(NamedTuple):
     change_params: np.ndarray
     stuck_step: int
     stuck_cmd: float
+    """The stuck actuators' bits of the command code (:func:`twinbench.system.model_kernels.stuck_command`)."""
+    stuck_mask: int = 1
+    """Bits of the command code that stick (1: the first or only actuator)."""
 
 
 def schedule(sc: ModelScenario, n: int) -> TruthSpec:
@@ -95,7 +104,7 @@ def schedule(sc: ModelScenario, n: int) -> TruthSpec:
     theta = np.ascontiguousarray(np.tile(m.truth_params(), (n, 1)))
     steps = np.zeros(0, dtype=np.int64)
     params = np.zeros((n, 0, len(m.parameters)))
-    stuck_step, stuck_cmd = -1, 0.0
+    stuck_step, stuck_cmd, stuck_mask = -1, 0.0, 1
     if sc.fault is not None:
         f = m.fault(sc.fault)
         k = int(np.ceil(sc.fault_start_s / m.solver_step_s - 1e-9))
@@ -106,8 +115,10 @@ def schedule(sc: ModelScenario, n: int) -> TruthSpec:
             steps = np.array([k], dtype=np.int64)
             params = np.ascontiguousarray(np.tile(p, (n, 1, 1)))
         elif isinstance(f, StuckActuator):
-            stuck_step, stuck_cmd = k, float(f.command)
-    return TruthSpec(theta, steps, params, stuck_step, stuck_cmd)
+            names = [a.name for a in m.actuator_list]
+            stuck_mask = 2 ** (names.index(f.actuator) if f.actuator else 0)
+            stuck_step, stuck_cmd = k, float(f.command * stuck_mask)
+    return TruthSpec(theta, steps, params, stuck_step, stuck_cmd, stuck_mask)
 
 
 def sensor_steps(sc: ModelScenario) -> tuple[int, float, int]:

@@ -795,7 +795,7 @@ def run_compiled(
 
     m = sc.model
     det = detectors.no_detector() if detector is None else detector
-    if not isinstance(det, Detector):
+    if not isinstance(det, Detector) or not m.single_channel:
         return None
     est = estimator_spec(m, estimator)
     if est is None:
@@ -852,4 +852,5 @@ def run_compiled(
         detector=det.name,
         fault=sc.label,
         measured_state=m.measured,
+        actuator=m.actuator,
     )

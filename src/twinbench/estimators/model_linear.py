@@ -143,38 +143,42 @@ class ModelLinearTwin:
         self, state: TwinState, reading: np.ndarray, inputs: PlantInputs, interval_s: float
     ) -> tuple[TwinState, TickEstimate]:
         pred = self._predict(state, np.asarray(inputs.command, dtype=float), interval_s)
-        i = self.model.measured
+        idx = list(self.model.output_states)
         mean, cov = pred
-        prior_x = mean[:, i].copy()
-        var_d = cov[:, i, i].copy()
+        n, nm = mean.shape[0], len(idx)
+        prior_x = mean[:, idx].copy()
+        var_d = cov[:, idx, idx].copy()
         var_p = self.model.sigma_reading**2
-        n = reading.shape[0]
+        shape = (lambda a: a[:, 0].copy()) if nm == 1 else (lambda a: a)
         if not self.mitigate:
             est = TickEstimate(
-                x=prior_x,
-                sigma=np.sqrt(var_d),
+                x=shape(prior_x),
+                sigma=shape(np.sqrt(var_d)),
                 synced=np.zeros(n, dtype=bool),
-                prior_x=prior_x,
-                prior_sigma=np.sqrt(var_d),
-                innovation_var=var_d + var_p,
+                prior_x=shape(prior_x),
+                prior_sigma=shape(np.sqrt(var_d)),
+                innovation_var=shape(var_d + var_p),
             )
             return pred, est
-        fused, fused_var, w = fuse_weighted_arrays(prior_x, var_d, reading, var_p)  # (R1)
+        y = np.reshape(reading, (n, nm))
+        fused, fused_var, w = fuse_weighted_arrays(prior_x, var_d, y, var_p)  # (R1), per output
         reset = np.sqrt(var_d) > self.reliability_limit
-        if reset.any():  # (R2)
-            r = np.nonzero(reset)[0]
-            scale = 1.0 - w[r]
-            mean[r, i] = fused[r]
+        for j, i in enumerate(idx):  # (R2), output by output, every fusion from the prior
+            r = np.nonzero(reset[:, j])[0]
+            if r.size == 0:
+                continue
+            scale = 1.0 - w[r, j]
+            mean[r, i] = fused[r, j]
             cov[r, i, :] *= scale[:, None]
             cov[r, :, i] *= scale[:, None]
-            cov[r, i, i] += w[r] ** 2 * var_p
+            cov[r, i, i] += w[r, j] ** 2 * var_p
         est = TickEstimate(
-            x=fused,
-            sigma=np.sqrt(fused_var),
-            synced=reset,
-            prior_x=prior_x,
-            prior_sigma=np.sqrt(var_d),
-            innovation_var=var_d + var_p,
+            x=shape(fused),
+            sigma=shape(np.sqrt(fused_var)),
+            synced=reset.any(axis=1),
+            prior_x=shape(prior_x),
+            prior_sigma=shape(np.sqrt(var_d)),
+            innovation_var=shape(var_d + var_p),
         )
         return TwinState(mean, cov), est
 

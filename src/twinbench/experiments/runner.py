@@ -3,8 +3,9 @@
 Every grid point × approach × detector ("none", then each listed detector on each approach that
 has a model) is run on the same seeds. The folder holds:
 
-* ``switch_errors.csv``: ``approach,run,switch,time_s,perceived,actual,error`` then ``detector``
-  and one column per swept key;
+* ``switch_errors.csv``: ``approach,run,switch,time_s,perceived,actual,error`` then ``detector``,
+  ``actuator`` (the switching actuator's name; blank on the incubator's engines) and one column
+  per swept key;
 * ``uncertainty.csv``: ``approach,run,time_s,sigma_reading,sigma_model,sigma_fused`` (then the
   swept keys), for the detector-free runs;
 * ``runs.csv``: one row per approach, detector and run: ``approach,detector,run,seed,
@@ -70,16 +71,21 @@ class Outcome:
 
 
 def per_run(trace: Trace) -> dict[str, np.ndarray]:
-    """Per-run metrics of a trace (arrays of shape (n_runs,))."""
-    mask = metrics.switch_mask(trace.command)
-    err = np.abs(trace.perceived_t - trace.true_t)
+    """Per-run metrics of a trace (arrays of shape (n_runs,)); with several actuators, over every
+    actuator's switches and controlled output's ticks (:attr:`Trace.channels`)."""
+    chans = (trace, *trace.channels)
+    joined = lambda f: np.concatenate([f(t) for t in chans], axis=1)
+    mask = joined(lambda t: metrics.switch_mask(t.command))
+    diff = joined(lambda t: t.perceived_t - t.true_t)
+    sigma = joined(lambda t: t.perceived_sigma)
+    err = np.abs(diff)
     n_sw = mask.sum(axis=1)
     with np.errstate(invalid="ignore", divide="ignore"):
         mean_abs = np.where(n_sw > 0, (err * mask).sum(axis=1) / np.maximum(n_sw, 1), np.nan)
-        ok = np.isfinite(trace.perceived_sigma) & (trace.perceived_sigma > 0)
-        inside = (err <= 2.0 * trace.perceived_sigma) & ok
+        ok = np.isfinite(sigma) & (sigma > 0)
+        inside = (err <= 2.0 * sigma) & ok
         cov = np.where(ok.any(axis=1), inside.sum(axis=1) / np.maximum(ok.sum(axis=1), 1), np.nan)
-    rmse = np.sqrt(np.mean((trace.perceived_t - trace.true_t) ** 2, axis=1))
+    rmse = np.sqrt(np.mean(diff**2, axis=1))
     period = float(trace.time_s[1] - trace.time_s[0]) if len(trace.time_s) > 1 else 0.0
     alarm = np.where(trace.alarm_tick >= 0, trace.alarm_tick * period, np.nan)
     return {
@@ -196,7 +202,7 @@ def write_results(
     """Write the results folder atomically; return the summary."""
     head_pt = _point_head(exps)
     sw = io.StringIO()
-    sw.write(",".join(results.SWITCH_COLUMNS) + ",detector" + head_pt + "\n")
+    sw.write(",".join(results.SWITCH_COLUMNS) + ",detector,actuator" + head_pt + "\n")
     unc = io.StringIO()
     unc.write(",".join(results.UNCERTAINTY_COLUMNS) + head_pt + "\n")
     runs_csv = io.StringIO()
@@ -208,8 +214,8 @@ def write_results(
     seed = exps[0].seed
     for o in outcomes:
         tr, pc = o.trace, _point_cols(o.point)
-        for line in results.switch_errors_csv([tr]).splitlines()[1:]:
-            sw.write(f"{line},{tr.detector}{pc}\n")
+        for line, actuator in results.switch_error_lines(tr):
+            sw.write(f"{line},{tr.detector},{actuator}{pc}\n")
         if tr.detector == "none":
             for line in results.uncertainty_csv([tr]).splitlines()[1:]:
                 unc.write(f"{line}{pc}\n")

@@ -6,7 +6,8 @@ folder that looks complete.
 
 Columns (contracts other tools read; extend, never rename):
 
-* ``switch_errors.csv``: ``approach,run,switch,time_s,perceived,actual,error``
+* ``switch_errors.csv``: ``approach,run,switch,time_s,perceived,actual,error,actuator`` (the
+  switching actuator's name: the plant model's actuator; blank on the incubator's own engines)
 * ``uncertainty.csv``: ``approach,run,time_s,sigma_reading,sigma_model,sigma_fused``
   (blank where an approach has no such σ)
 """
@@ -20,6 +21,7 @@ import os
 import platform
 import subprocess
 import sys
+from collections.abc import Iterator
 from dataclasses import asdict, is_dataclass
 from importlib import metadata
 from pathlib import Path
@@ -58,20 +60,29 @@ def format_numbers(a: np.ndarray) -> np.ndarray:
     return out.reshape(np.shape(a))
 
 
+def switch_error_lines(tr: Trace) -> Iterator[tuple[str, str]]:
+    """(row of :data:`SWITCH_COLUMNS`, actuator name) of every switch of a trace, its channels' too."""
+    se = switch_errors(tr)
+    cols = [
+        format_numbers(se.time_s),
+        format_numbers(se.perceived),
+        format_numbers(se.actual),
+        format_numbers(se.error),
+    ]
+    for i in range(len(se.run)):
+        yield (
+            f"{tr.approach},{se.run[i]},{se.switch[i]},{cols[0][i]},{cols[1][i]},{cols[2][i]},{cols[3][i]}",
+            str(se.actuator[i]),
+        )
+
+
 def switch_errors_csv(traces: list[Trace]) -> str:
-    """The text of ``switch_errors.csv`` for the given traces."""
+    """The text of ``switch_errors.csv`` for the given traces (:data:`SWITCH_COLUMNS`, then ``actuator``)."""
     buf = io.StringIO()
-    buf.write(",".join(SWITCH_COLUMNS) + "\n")
+    buf.write(",".join(SWITCH_COLUMNS) + ",actuator\n")
     for tr in traces:
-        se = switch_errors(tr)
-        cols = [
-            format_numbers(se.time_s),
-            format_numbers(se.perceived),
-            format_numbers(se.actual),
-            format_numbers(se.error),
-        ]
-        for i in range(len(se.run)):
-            buf.write(f"{tr.approach},{se.run[i]},{se.switch[i]},{cols[0][i]},{cols[1][i]},{cols[2][i]},{cols[3][i]}\n")
+        for line, actuator in switch_error_lines(tr):
+            buf.write(f"{line},{actuator}\n")
     return buf.getvalue()
 
 

@@ -62,6 +62,12 @@ def _sign(d: float) -> float:
 
 
 @njit(cache=True, inline="always", error_model="numpy")
+def _bit(c: float, k: int) -> float:
+    """Actuator k's 0/1 command: bit k of the command code c = Σ_k 2^k u_k."""
+    return float((int(c) >> k) & 1)
+
+
+@njit(cache=True, inline="always", error_model="numpy")
 def _pos(h: float) -> float:
     """max(h, 0.0), as Python and numba evaluate it (h unless 0 > h: NaN and −0.0 stay), written
     as a compare so it inlines into a loop over runs (numba's ``max`` is a call LLVM's loop
@@ -90,7 +96,7 @@ class Expr:
 
     def __init__(self, tape: list[Expr], op: str, args: tuple[Expr, ...] = (), index: int = -1, value: float = 0.0):
         self.tape, self.op, self.args, self.index, self.value = tape, op, args, index, value
-        self.crisp: bool = op in ("c", "const", "sign") or (bool(args) and all(a.crisp for a in args))
+        self.crisp: bool = op in ("c", "u", "const", "sign") or (bool(args) and all(a.crisp for a in args))
         """True: no σ (the command, a constant, a sign, or operations of those only)."""
         tape.append(self)
 
@@ -169,11 +175,13 @@ class Trace:
     n_theta: int
 
 
-def trace(rhs: Callable[..., Sequence[object]], n_x: int, n_theta: int) -> Trace:
-    """Call ``rhs(x, c, th)`` once with traced values and record what it computes."""
+def trace(rhs: Callable[..., Sequence[object]], n_x: int, n_theta: int, n_u: int = 1) -> Trace:
+    """Call ``rhs(x, c, th)`` once with traced values and record what it computes; with ``n_u`` > 1
+    actuators ``c`` is a sequence of their 0/1 commands u_k (bit k of the command code)."""
     tape: list[Expr] = []
-    x, th, c = _Leaves(tape, "x", n_x), _Leaves(tape, "th", n_theta), Expr(tape, "c")
-    result = list(rhs(x, c, th))
+    x, th = _Leaves(tape, "x", n_x), _Leaves(tape, "th", n_theta)
+    c: Expr = Expr(tape, "c")
+    result = list(rhs(x, c if n_u == 1 else _Leaves(tape, "u", n_u), th))
     if len(result) != n_x:
         raise TwinbenchError(f"right-hand side: {len(result)} derivatives for {n_x} states")
     outs = tuple(c._lift(r) for r in result)
@@ -205,6 +213,8 @@ def _emit(t: Trace, form: str) -> list[str]:
             return repr(n.value), None
         if n.op == "c":
             return "c", None
+        if n.op == "u":
+            return f"_bit(c, {n.index})", None
         if n.op in ("x", "th"):
             v, s = (xa, xsa) if n.op == "x" else (ta, tsa)
             if s is None:
@@ -261,7 +271,7 @@ import math
 
 from twinbench.core.arith import u_abs, u_add, u_div, u_mul, u_scale, u_sqrt, u_sub
 from twinbench.core.arith import v_abs, v_add, v_div, v_mul, v_scale, v_sqrt, v_sub
-from twinbench.system.expr import _pos, _sign
+from twinbench.system.expr import _bit, _pos, _sign
 '''
 
 
@@ -314,6 +324,8 @@ class RightHandSide:
                 return (x[:, n.index] if n.op == "x" else th[:, n.index]), g
             if n.op in ("c", "const"):
                 return (c if n.op == "c" else np.full(m, n.value)), np.zeros((m, nz))
+            if n.op == "u":
+                return ((c.astype(np.int64) >> n.index) & 1).astype(float), np.zeros((m, nz))
             return val[id(n)]
 
         with np.errstate(divide="ignore", invalid="ignore"):
@@ -362,12 +374,16 @@ def _compile(text: str, name: str) -> pytypes.ModuleType:
     return module
 
 
-def define(name: str, rhs: Callable[..., Sequence[object]], n_x: int, n_theta: int) -> RightHandSide:
+def define(name: str, rhs: Callable[..., Sequence[object]], n_x: int, n_theta: int, n_u: int = 1) -> RightHandSide:
     """Trace ``rhs(x, c, th)`` (see the module docstring) and compile its forms; ``name`` (a Python
-    identifier) names the generated functions ``<name>_f``, ``<name>_fu``, ``<name>_fv``."""
+    identifier) names the generated functions ``<name>_f``, ``<name>_fu``, ``<name>_fv``. With
+    ``n_u`` > 1 switched actuators, ``c`` is the sequence u_0 .. u_{p-1} of their 0/1 commands, each
+    the bit of the command code c = Σ_k 2^k u_k the engines pass (:meth:`PlantModel.command_code`)."""
     if not name.isidentifier():
         raise TwinbenchError(f"right-hand side: name {name!r} is not a Python identifier")
-    t = trace(rhs, n_x, n_theta)
+    if not isinstance(n_u, int) or n_u < 1:
+        raise TwinbenchError(f"right-hand side {name}: n_u must be a whole number >= 1, got {n_u!r}")
+    t = trace(rhs, n_x, n_theta, n_u)
     text = source(t, name)
     module = _compile(text, name)
     return RightHandSide(

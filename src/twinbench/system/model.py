@@ -138,6 +138,8 @@ class StuckActuator:
     name: str
     description: str
     command: int
+    actuator: str = ""
+    """The actuator that sticks (its :class:`Actuator` name; blank: the plant's first)."""
 
     def __post_init__(self) -> None:
         if self.command not in (0, 1):
@@ -200,6 +202,43 @@ class Parameter:
 
 
 @dataclass(frozen=True)
+class Output:
+    """One measured output y_j = x[state] (state unit), read by the plant's sensor (one averaged
+    sensor set per output, all of the plant's :class:`~twinbench.system.sensors.AveragedSensor`)."""
+
+    name: str
+    state: int
+    """Index of the state the output reads."""
+
+
+@dataclass(frozen=True)
+class Actuator:
+    """One switched actuator u_k ∈ {0, 1} with its bang-bang controller on a named output.
+
+    ``command_raises``: True (a pump) — u = the controller's "raising" state; False (a drain valve)
+    — u = not raising. The band is [lower, upper] in the output's unit.
+    """
+
+    name: str
+    output: str
+    """Name of the :class:`Output` the controller watches."""
+    lower: float
+    upper: float
+    command_raises: bool = True
+
+    def __post_init__(self) -> None:
+        require_finite(f"actuator {self.name} lower", self.lower)
+        require_finite(f"actuator {self.name} upper", self.upper)
+        if not self.lower < self.upper:
+            raise TwinbenchError(f"actuator {self.name}: lower={self.lower} must be below upper={self.upper}")
+
+
+MAX_ACTUATORS = 16
+"""Most switched actuators of one plant: their 0/1 commands travel as the bits of one float
+(:meth:`PlantModel.command_code`), exact up to 2⁵³."""
+
+
+@dataclass(frozen=True)
 class PlantModel:
     """A plant for the generic engines (see the module docstring). Lengths: n_x states, n_θ parameters."""
 
@@ -247,6 +286,15 @@ class PlantModel:
     """Physical lower bound of each state (state unit; empty: unbounded), e.g. a level ≥ 0."""
     state_upper: tuple[float, ...] = ()
     """Physical upper bound of each state (state unit; empty: unbounded), e.g. the tank's height."""
+    outputs: tuple[Output, ...] = ()
+    """The measured outputs y = h(x) ∈ ℝ^m (empty: the one output ``measured``). The first is the
+    primary output: ``measured`` must be its state."""
+    actuators: tuple[Actuator, ...] = ()
+    """The switched actuators u ∈ {0, 1}^p, each with its controller band on a named output (empty:
+    the one actuator ``actuator`` on ``measured`` with ``lower`` .. ``upper`` and
+    ``command_raises``). The first is the primary actuator: its band and sense must be those fields.
+    The right-hand side's command argument carries them as bits, c = Σ_k 2^k u_k
+    (:meth:`command_code`; :func:`twinbench.system.expr.define` with ``n_u``)."""
 
     def __post_init__(self) -> None:
         nx = len(self.state_names)
@@ -270,6 +318,8 @@ class PlantModel:
         for f in self.faults:
             if isinstance(f, ParameterFault) and f.param not in names:
                 raise TwinbenchError(f"plant {self.name}: fault {f.name} names unknown parameter {f.param!r}")
+            if isinstance(f, StuckActuator) and f.actuator and f.actuator not in [a.name for a in self.actuator_list]:
+                raise TwinbenchError(f"plant {self.name}: fault {f.name} names unknown actuator {f.actuator!r}")
         for label, fn in (("derivative", self.derivative), ("derivative_ureal", self.derivative_ureal)):
             if not hasattr(fn, "address"):
                 raise TwinbenchError(
@@ -280,7 +330,39 @@ class PlantModel:
             or getattr(self.rhs, "derivative_ureal", None) is not self.derivative_ureal
         ):  # a copy with other functions (dataclasses.replace): the definition is not theirs
             object.__setattr__(self, "rhs", None)
+        self._check_channels()
         check_derivatives(self)
+
+    def _check_channels(self) -> None:
+        """Outputs: distinct names, state indices; the first reads ``measured``. Actuators: distinct
+        names, each on a known output; the first is ``actuator`` with the model's band and sense."""
+        outs, acts = self.output_list, self.actuator_list
+        names = [o.name for o in outs]
+        if len(set(names)) != len(names) or len({o.state for o in outs}) != len(outs):
+            raise TwinbenchError(f"plant {self.name}: outputs repeat a name or a state ({', '.join(names)})")
+        for o in outs:
+            if not 0 <= o.state < self.n_x:
+                raise TwinbenchError(f"plant {self.name}: output {o.name} reads state {o.state}, not a state index")
+        if outs[0].state != self.measured:
+            raise TwinbenchError(f"plant {self.name}: the first output must read measured={self.measured}")
+        if not 1 <= len(acts) <= MAX_ACTUATORS or len({a.name for a in acts}) != len(acts):
+            raise TwinbenchError(f"plant {self.name}: 1 to {MAX_ACTUATORS} actuators with distinct names")
+        for a in acts:
+            if a.output not in names:
+                raise TwinbenchError(
+                    f"plant {self.name}: actuator {a.name} watches unknown output {a.output!r} (known: {', '.join(names)})"
+                )
+        first = acts[0]
+        if (first.name, first.lower, first.upper, first.command_raises) != (
+            self.actuator,
+            self.lower,
+            self.upper,
+            self.command_raises,
+        ) or first.output != outs[0].name:
+            raise TwinbenchError(
+                f"plant {self.name}: the first actuator must be {self.actuator} on the first output with "
+                "the model's lower, upper and command_raises"
+            )
 
     def _check_states(self) -> None:
         """Initial states finite and inside :attr:`state_lower` .. :attr:`state_upper`, their σ's ≥ 0."""
@@ -339,6 +421,54 @@ class PlantModel:
         """Actuator command (0/1 float) of the controller state ``raising`` (bool)."""
         return np.where(raising, 1.0, 0.0) if self.command_raises else np.where(raising, 0.0, 1.0)
 
+    # --- outputs and actuators (y ∈ ℝ^m, u ∈ {0, 1}^p) --------------------------------------
+
+    @property
+    def output_list(self) -> tuple[Output, ...]:
+        """The outputs: :attr:`outputs`, or the one output ``measured``."""
+        return self.outputs or (Output(self.state_names[self.measured], self.measured),)
+
+    @property
+    def actuator_list(self) -> tuple[Actuator, ...]:
+        """The actuators: :attr:`actuators`, or the one actuator of the model's band."""
+        return self.actuators or (
+            Actuator(self.actuator, self.output_list[0].name, self.lower, self.upper, self.command_raises),
+        )
+
+    @property
+    def output_states(self) -> tuple[int, ...]:
+        """State index of each output."""
+        return tuple(o.state for o in self.output_list)
+
+    @property
+    def n_outputs(self) -> int:
+        return len(self.output_list)
+
+    @property
+    def n_actuators(self) -> int:
+        return len(self.actuator_list)
+
+    @property
+    def single_channel(self) -> bool:
+        """True for the m = p = 1 case (one output, one actuator)."""
+        return self.n_outputs == 1 and self.n_actuators == 1
+
+    def actuator_output(self, k: int) -> int:
+        """Index into :attr:`output_list` of the output actuator ``k``'s controller watches."""
+        name = self.actuator_list[k].output
+        return next(j for j, o in enumerate(self.output_list) if o.name == name)
+
+    def command_code(self, raising: np.ndarray) -> np.ndarray:
+        """The command argument of the right-hand side for controller states ``raising`` (n, p) bool:
+        c = Σ_k 2^k u_k with u_k = raising_k (or its negation where the actuator lowers its output);
+        for one actuator it is :meth:`command` of ``raising[:, 0]``."""
+        r = np.asarray(raising, dtype=bool).reshape(raising.shape[0], -1)
+        code = np.zeros(r.shape[0])
+        for k, a in enumerate(self.actuator_list):
+            u = r[:, k] if a.command_raises else ~r[:, k]
+            code += np.where(u, float(2**k), 0.0)
+        return code
+
 
 _CHECKED: dict[tuple[int, int, bytes], tuple[object, object]] = {}
 """Memo of :func:`check_derivatives`: (id, id, sample points) -> the checked functions (held, so
@@ -378,7 +508,8 @@ def check_derivatives(model: PlantModel) -> None:
     from twinbench.system import model_kernels
 
     points = check_points(model)
-    rows = [(label, x, th, c) for label, x, th in points for c in (0.0, 1.0)]
+    codes = tuple(float(c) for c in range(2 ** min(model.n_actuators, 4)))  # every command of ≤ 4 actuators
+    rows = [(label, x, th, c) for label, x, th in points for c in codes]
     xs = np.array([r[1] for r in rows], dtype=float)
     ths = np.array([r[2] for r in rows], dtype=float).reshape(len(rows), len(model.parameters))
     cs = np.array([r[3] for r in rows], dtype=float)

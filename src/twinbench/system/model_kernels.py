@@ -71,6 +71,13 @@ def euler_rows(f, x: np.ndarray, c: np.ndarray, theta: np.ndarray, n_steps: int,
     return out
 
 
+@njit(cache=True, inline="always", error_model="numpy")
+def stuck_command(c: float, stuck_cmd: float, stuck_mask: int) -> float:
+    """The command code c (Σ_k 2^k u_k) with the actuators of the bits ``stuck_mask`` replaced by
+    those of ``stuck_cmd``; for one actuator (mask 1) it is ``stuck_cmd``."""
+    return float((int(c) & ~stuck_mask) | (int(stuck_cmd) & stuck_mask))
+
+
 @njit(cache=True, error_model="numpy")
 def advance_truth_rows(  # type: ignore[no-untyped-def]
     f,
@@ -81,6 +88,7 @@ def advance_truth_rows(  # type: ignore[no-untyped-def]
     change_params: np.ndarray,
     stuck_step: int,
     stuck_cmd: float,
+    stuck_mask: int,
     k0: int,
     n_steps: int,
     h: float,
@@ -88,7 +96,8 @@ def advance_truth_rows(  # type: ignore[no-untyped-def]
     """The true plant of every run over solver steps k0 .. k0 + n_steps − 1, in place.
 
     From step ``change_steps[q]`` on run r's parameters are ``change_params[r, q]`` (else
-    ``theta[r]``); from ``stuck_step`` on (−1: never) the actuator is ``stuck_cmd`` whatever ``c``.
+    ``theta[r]``); from ``stuck_step`` on (−1: never) the actuators of the bits ``stuck_mask`` of
+    the command code are those of ``stuck_cmd`` whatever ``c`` (:func:`stuck_command`).
     """
     nx = x.shape[1]
     nq = change_steps.shape[0]
@@ -103,7 +112,7 @@ def advance_truth_rows(  # type: ignore[no-untyped-def]
             if q < nq and k >= change_steps[q]:
                 th = change_params[r, q]
                 q += 1
-            cmd = stuck_cmd if (stuck_step >= 0 and k >= stuck_step) else c[r]
+            cmd = stuck_command(c[r], stuck_cmd, stuck_mask) if (stuck_step >= 0 and k >= stuck_step) else c[r]
             f(xr, cmd, th, d)
             for j in range(nx):
                 xr[j] = xr[j] + h * d[j]

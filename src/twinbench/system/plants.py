@@ -346,11 +346,16 @@ PRESETS = {
 """Named presets: name -> factory. Each factory's docstring gives the source of its numbers."""
 
 
-MODELS = {"water-tank": "twinbench.system.tanks:water_tank", "three-tank": "twinbench.system.tanks:three_tank"}
+MODELS = {
+    "water-tank": "twinbench.system.tanks:water_tank",
+    "three-tank": "twinbench.system.tanks:three_tank",
+    "dts200": "twinbench.system.tanks:dts200",
+}
 """Built-in plant models of the generic protocol (:mod:`twinbench.system.model`): name -> factory."""
 MODEL_DESCRIPTIONS = {
     "water-tank": "INTO-CPS single water tank: level (m) kept in 1-2 m by an on/off drain valve; linear",
     "three-tank": "three tanks in series (DTS200-type), Torricelli outflows; pump on/off keeps h1 in 0.40-0.50 m; nonlinear",
+    "dts200": "DTS200 three-tank: pumps on tanks 1 and 3, three level sensors, h1 and h3 controlled; nonlinear",
 }
 """One line each, here so listing the plants imports (and compiles) none of them."""
 

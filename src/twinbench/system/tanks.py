@@ -47,7 +47,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 from twinbench.system.expr import Expr, define, pos, sign, sqrt
-from twinbench.system.model import Parameter, ParameterFault, PlantModel, StuckActuator
+from twinbench.system.model import Actuator, Output, Parameter, ParameterFault, PlantModel, StuckActuator
 from twinbench.system.sensors import AveragedSensor
 
 G_M_S2 = 9.81
@@ -80,12 +80,27 @@ def three_tank_rhs(x: Sequence[Expr], c: Expr, th: Sequence[Expr]) -> list[Expr]
     return [inv_a * ((pump - q12) - ql), inv_a * (q12 - q23), inv_a * (q23 - q3)]
 
 
+def dts200_rhs(x: Sequence[Expr], u: Sequence[Expr], th: Sequence[Expr]) -> list[Expr]:
+    """(D1), th = [A, S_n, a12, a23, a3, Q_1, Q_2, k_L]; u = [pump 1, pump 2]."""
+    inv_a = 1.0 / th[0]
+    k12, k23, k3, kl = th[2] * th[1], th[3] * th[1], th[4] * th[1], th[7] * th[1]
+    d12, d23 = x[0] - x[1], x[1] - x[2]
+    q12 = k12 * (sqrt(abs(d12) * _TWO_G) * sign(d12))
+    q23 = k23 * (sqrt(abs(d23) * _TWO_G) * sign(d23))
+    q3 = k3 * sqrt(pos(x[2]) * _TWO_G)
+    ql = kl * sqrt(pos(x[0]) * _TWO_G)
+    pump1, pump2 = th[5] * u[0], th[6] * u[1]
+    return [inv_a * ((pump1 - q12) - ql), inv_a * (q12 - q23), inv_a * ((pump2 + q23) - q3)]
+
+
 WATER_TANK = define("water_tank", water_tank_rhs, n_x=1, n_theta=4)
 """The water tank's right-hand side, written once (:mod:`twinbench.system.expr`)."""
 THREE_TANK = define("three_tank", three_tank_rhs, n_x=3, n_theta=7)
 """The three-tank's right-hand side, written once."""
 water_tank_f, water_tank_fu = WATER_TANK.derivative, WATER_TANK.derivative_ureal
 three_tank_f, three_tank_fu = THREE_TANK.derivative, THREE_TANK.derivative_ureal
+DTS200 = define("dts200", dts200_rhs, n_x=3, n_theta=8, n_u=2)
+"""The DTS200's right-hand side (two pumps: the command's bits 0 and 1), written once."""
 
 
 WATER_TANK_MAX_LEVEL_M = 10.0
@@ -250,5 +265,67 @@ def three_tank() -> PlantModel:
     )
 
 
-MODELS = {"water-tank": water_tank, "three-tank": three_tank}
+def dts200() -> PlantModel:
+    """The DTS200 three-tank: two pumps keep h1 in 0.40-0.50 m and h3 in 0.20-0.30 m, three level sensors."""
+    rhs = DTS200
+    dts = "DTS200 three-tank system (Amira), values as quoted in e.g. Theilliol, Noura & Ponsart 2002"
+    three = three_tank()
+    by_name = {q.name: q for q in three.parameters}
+    pump = by_name["pump_m3_per_s"]
+    return PlantModel(
+        name="dts200",
+        description="DTS200 three-tank (Amira): pumps on tanks 1 and 3, all three levels measured, h1 and h3 controlled; nonlinear (D1)",
+        source=dts,
+        state_names=("h1", "h2", "h3"),
+        unit="m",
+        measured=0,
+        actuator="pump1",
+        command_raises=True,
+        parameters=(
+            by_name["area_m2"],
+            by_name["pipe_area_m2"],
+            by_name["a12"],
+            by_name["a23"],
+            by_name["a3"],
+            Parameter("pump1_m3_per_s", "m³/s", pump.truth, pump.twin, pump.twin_sigma, pump.source, lower=0.0),
+            Parameter(
+                "pump2_m3_per_s",
+                "m³/s",
+                1e-4,
+                0.99e-4,
+                1e-6,
+                f"{dts}: Q_max = 1e-4 m³/s; twin ± 1 % (choice)",
+                lower=0.0,
+            ),
+            Parameter("leak1", "1", 0.0, 0.0, 0.0, by_name["leak1"].source, lower=0.0),
+        ),
+        truth_x0=(0.42, 0.33, 0.22),
+        state_lower=(0.0, 0.0, 0.0),
+        state_upper=(THREE_TANK_HEIGHT_M,) * 3,
+        twin_x0=(0.42, 0.33, 0.22),
+        twin_x0_sigma=(0.002, 0.005, 0.002),
+        solver_step_s=0.001,
+        control_period_s=1.0,
+        duration_s=1200.0,
+        lower=0.40,
+        upper=0.50,
+        sensor=AveragedSensor(half_width_c=0.005, n_sensors=2, quantisation_c=0.0),
+        reliability_limit=0.003,
+        derivative=rhs.derivative,
+        derivative_ureal=rhs.derivative_ureal,
+        rhs=rhs,
+        outputs=(Output("h1", 0), Output("h2", 1), Output("h3", 2)),
+        actuators=(Actuator("pump1", "h1", 0.40, 0.50), Actuator("pump2", "h3", 0.20, 0.30)),
+        faults=(
+            ParameterFault("leak", "a leak in tank 1 (a hole of 0.3 S_n)", "leak1", value=0.3),
+            ParameterFault("clogged-pipe", "the pipe 1→2 clogged to 30 % of its flow", "a12", factor=0.3),
+            ParameterFault("pump1-loss", "pump 1 delivers half its flow", "pump1_m3_per_s", factor=0.5),
+            StuckActuator("stuck-pump2", "pump 2 stuck off", command=0, actuator="pump2"),
+        ),
+        fault_time_s=600.0,
+        q_model=(2e-4**2, 2e-4**2, 2e-4**2),
+    )
+
+
+MODELS = {"water-tank": water_tank, "three-tank": three_tank, "dts200": dts200}
 """The plant models defined here: name -> factory."""
