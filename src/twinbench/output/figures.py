@@ -672,3 +672,93 @@ def plant_figure(name: str, traces: dict[str, Trace], unit: str, state: str, out
         ax2.set_title(f"run 0, MDTS (paper semantics), first {t[-1]:g} s")
         ax2.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0))
         return _save(fig, out, f"plant_{name}", style)
+
+
+@dataclass(frozen=True)
+class PaperLine:
+    """One approach in a figure of ``reproduce figures``: the T its controller uses (drawn solid,
+    ± 2σ shaded where ``sigma`` is given), the true T of the plant it drives (thin, dashed) and its
+    heater command (a lane below)."""
+
+    label: str
+    color: str
+    perceived: np.ndarray
+    true_t: np.ndarray | None
+    sigma: np.ndarray | None
+    command: np.ndarray
+    what: str = "T used by its controller"
+    """The legend's name of the solid line."""
+
+
+def paper_comparison(
+    time_s: np.ndarray,
+    lines: tuple[PaperLine, ...],
+    title: str,
+    out: Path,
+    stem: str,
+    style: Style = SCREEN,
+    window: tuple[float, float] | None = None,
+    thresholds: tuple[float, ...] = (),
+) -> Path:
+    """One run of each approach: the temperature its controller uses (± 2σ for the uncertainty-
+    aware ones), its plant's true temperature, and each heater in its own lane below (paper Figs.
+    3, 4, 6, 7 and 9); ``window``: only that time span (a zoom); ``thresholds``: dotted levels."""
+    sel = np.ones(time_s.shape, dtype=bool) if window is None else (time_s >= window[0]) & (time_s <= window[1])
+    t = time_s[sel]
+    with _rc(style):
+        n = len(lines)
+        fig, (ax_t, ax_h) = plt.subplots(
+            2, 1, figsize=_size(style, 9, 5.5), sharex=True, height_ratios=(3, 0.6 + 0.45 * n)
+        )
+        for level in thresholds:
+            ax_t.axhline(level, color="0.4", ls=":", lw=0.9)
+        for i, ln in enumerate(lines):
+            x = ln.perceived[sel]
+            if ln.sigma is not None:
+                s = ln.sigma[sel]
+                ax_t.fill_between(t, x - 2 * s, x + 2 * s, color=ln.color, alpha=0.2, lw=0, label=f"{ln.label}: ± 2σ")
+            marker = "." if window is not None else None
+            ax_t.plot(t, x, color=ln.color, lw=1.1, marker=marker, ms=3, label=f"{ln.label}: {ln.what}")
+            if ln.true_t is not None:
+                ax_t.plot(t, ln.true_t[sel], color=ln.color, lw=0.8, ls="--", alpha=0.8, label=f"{ln.label}: true T")
+            lane = n - 1 - i
+            on = np.asarray(ln.command[sel], dtype=float) > 0.5
+            ax_h.fill_between(t, lane + 0.1, lane + 0.9, where=on, step="post", color=ln.color, alpha=0.8, lw=0)
+            ax_h.axhline(lane + 0.1, color=ln.color, lw=0.5)
+        ax_h.set_yticks([n - 1 - i + 0.5 for i in range(n)], [ln.label for ln in lines])
+        ax_h.set_ylim(0, n)
+        ax_h.set_ylabel("heater on")
+        ax_h.set_xlabel("time (s)")
+        ax_t.set_ylabel("box T (°C)")
+        ax_t.set_title(title, fontsize="medium" if style.width_in else None)
+        ax_t.grid(alpha=0.3)
+        fig.tight_layout()
+        handles, labels = ax_t.get_legend_handles_labels()
+        fig.legend(
+            handles,
+            labels,
+            loc="upper center",
+            bbox_to_anchor=(0.5, 0.0),
+            ncol=1 if style.width_in else 2,
+            frameon=False,
+            fontsize="small",
+        )
+        return _save(fig, out, stem, style)
+
+
+def paper_violins(
+    values: dict[str, np.ndarray], ylabel: str, title: str, out: Path, stem: str, style: Style = SCREEN
+) -> Path:
+    """Violins of the values of each label as they are (signed), medians and extremes marked, a
+    zero line (paper Figs. 11 and 12)."""
+    with _rc(style):
+        names = [k for k, v in values.items() if len(v)]
+        fig, ax = plt.subplots(figsize=_size(style, max(5.0, 1.3 * len(names) + 2), 4.5))
+        if names:
+            ax.violinplot([np.asarray(values[k], dtype=float) for k in names], showmedians=True, showextrema=True)
+        ax.axhline(0.0, color="k", lw=0.6)
+        ax.set_xticks(range(1, len(names) + 1), names)
+        ax.set_ylabel(ylabel)
+        ax.set_title(title, fontsize="medium" if style.width_in else None)
+        ax.grid(alpha=0.3, axis="y")
+        return _save(fig, out, stem, style)
