@@ -15,6 +15,7 @@ nav:
   - Results folders and their columns: results.md
   - Recordings, calibration and replay: data.md
   - More plants: plants.md
+  - The paper's figures: figures.md
   - Findings: findings.md
   - Deviations from the paper: deviations.md
   - Performance: performance.md

@@ -1,12 +1,15 @@
 """``twinbench reproduce figures``: every data figure of the paper, regenerated from one seeded run each.
 
 The paper's LaTeX source numbers its figures 1-13 in the order they begin (one counter for
-``figure``, ``figure*`` and ``wrapfigure``); 1, 2, 8 and 10 are a photo and diagrams, the others
-show data: the physical twin's noisy run (Fig. 3) and its early switch (Fig. 4) in Sec. 3.1, the
-digital twin's growing uncertainty (Fig. 5, Sec. 3.2), GT against PT and UAPT (Fig. 6) and against
-DT and UADT (Fig. 7) in Sec. 4.1, GT against PT and MDTS (Fig. 9, Sec. 4.2), the violins of the
-switch errors (Fig. 11) and of the uncertainties (Fig. 12) in Sec. 5.1, and the failure run
-(Fig. 13, Sec. 5.2).
+``figure``, ``figure*`` and ``wrapfigure``); 1, 2, 8 and 10 are a photo and diagrams. The others
+show data:
+
+* Sec. 3.1: the physical twin's noisy run (Fig. 3) and its early switch (Fig. 4).
+* Sec. 3.2: the digital twin's growing uncertainty (Fig. 5).
+* Sec. 4.1: GT against PT and UAPT (Fig. 6), and against DT and UADT (Fig. 7).
+* Sec. 4.2: GT against PT and MDTS (Fig. 9).
+* Sec. 5.1: the violins of the switch errors (Fig. 11). The violins of the uncertainties (Fig. 12).
+* Sec. 5.2: the failure run, the heater turned off by the alarm (Fig. 13).
 
 Single-run figures show run 0 of the experiment seed (the same run as ``trace_run0.csv`` of
 ``reproduce paper`` and ``failure.png`` of ``reproduce failure`` on that seed: a run's numbers
@@ -251,6 +254,8 @@ def wide_csv(columns: dict[str, np.ndarray]) -> str:
 def _cols(name: str, tr: Trace, sigma: bool = False, true: bool = True) -> dict[str, np.ndarray]:
     """The columns of one approach's run 0: perceived T (and σ), the true T of its plant, its command."""
     p = name.lower()
+    if name == "GT":  # the ground truth perceives the true T
+        return {"gt_true_t": tr.true_t[0], "gt_command": tr.command[0]}
     out = {f"{p}_perceived_t": tr.perceived_t[0]}
     if sigma:
         out[f"{p}_perceived_sigma"] = tr.perceived_sigma[0]
@@ -302,7 +307,7 @@ def _switch_stats(tr: Trace) -> str:
 
 def _common(sc: Scenario) -> str:
     return (
-        f"Both the paper's and these runs: bang-bang band {sc.controller.lower_c:g}–{sc.controller.upper_c:g} °C "
+        f"Both the paper's and these runs: the controller's band {sc.controller.lower_c:g}–{sc.controller.upper_c:g} °C "
         "(authors' code, `ControllerModel*.java`), a control tick every 3 s, 1 ms Euler steps (Sec. 3.1, 4.1)"
     )
 
@@ -610,7 +615,7 @@ def fig12(spec: PaperFigure, runs: Runs, protocol: FiguresProtocol) -> Made:
         _runs_note(protocol) + ".",
         "U is the twin of MDTS: the paper's text says U is UADT's, but the range it gives (up to the reliability "
         "limit 0.3) is that of a twin that is reset; UADT's own σ_T reaches "
-        f"{float(np.nanmax(u.sigma_model)):.3f} °C at the ticks of these runs (source: twinbench's reading of Sec. 5.1).",
+        f"{float(np.nanmax(u.sigma_model)):.3f} °C at the ticks of these runs (docs/deviations.md row 20; source: twinbench's reading of Sec. 5.1).",
         "The lowest U is 0.006, not the paper's 0.005 (docs/deviations.md row 3; source: authors' code).",
     )
     return Made(spec, csv, draw, matches, differs)
