@@ -275,6 +275,7 @@ def _line(name: str, tr: Trace, sigma: bool = False, true: bool = True) -> Paper
         tr.true_t[0] if true else None,
         tr.perceived_sigma[0] if sigma else None,
         tr.command[0],
+        "true T, used by its controller" if name == "GT" else "T used by its controller",
     )
 
 
@@ -333,7 +334,7 @@ def _one_run_note(protocol: FiguresProtocol) -> str:
 def fig03(spec: PaperFigure, runs: Runs, protocol: FiguresProtocol) -> Made:
     """PT's one run: the noisy averaged reading its controller uses and its heater."""
     pt = runs.one["PT"]
-    csv, draw = _comparison(spec, runs, (("PT", False, True),), "Physical twin (classical control): one run")
+    csv, draw = _comparison(spec, runs, (("PT", False, True),), "PT (classical control), one run")
     sd = float(np.std(pt.perceived_t[0] - pt.true_t[0]))
     matches = (
         _common(protocol.scenario) + "; the classical controller on the average of two sensors, each uniform ± 0.5 °C "
@@ -398,7 +399,7 @@ def fig04(spec: PaperFigure, runs: Runs, protocol: FiguresProtocol) -> Made:
             figures.PaperLine("PT", COLORS["PT"], pt.perceived_t[0], None, None, pt.command[0]),
             figures.PaperLine("measurand", COLORS["GT"], pt.true_t[0], None, None, rule, "true T of PT's plant"),
         )
-        title = f"Physical twin against the true T of its plant ({lo:g}–{hi:g} s)"
+        title = f"PT against the true T of its plant ({lo:g}–{hi:g} s)"
         levels = (ctl.upper_c if k is None or pt.command[0, k] == 0 else ctl.lower_c,)
         return figures.paper_comparison(t, shown, title, out, spec.stem, figures.STYLES[style], (lo, hi), levels)
 
@@ -469,7 +470,7 @@ def fig05(spec: PaperFigure, runs: Runs, protocol: FiguresProtocol) -> Made:
 
 def fig06(spec: PaperFigure, runs: Runs, protocol: FiguresProtocol) -> Made:
     """GT, PT and UAPT in one run each, same sensor errors."""
-    title = "Ground truth, physical twin and uncertainty-aware physical twin (c = 0.95): one run"
+    title = "GT, PT and UAPT (c = 0.95), one run"
     csv, draw = _comparison(spec, runs, (("GT", False, False), ("PT", False, True), ("UAPT", True, True)), title)
     matches = (
         _common(protocol.scenario) + "; GT red, PT green, UAPT blue; UAPT's controller switches when "
@@ -488,7 +489,7 @@ def fig06(spec: PaperFigure, runs: Runs, protocol: FiguresProtocol) -> Made:
 
 def fig07(spec: PaperFigure, runs: Runs, protocol: FiguresProtocol) -> Made:
     """GT, DT (the crisp twin, classical controller) and UADT (its mean ± 2σ, aware controller)."""
-    title = "Ground truth, digital twin and uncertainty-aware digital twin (c = 0.95): one run"
+    title = "GT, DT and UADT (c = 0.95), one run"
     csv, draw = _comparison(spec, runs, (("GT", False, False), ("DT", False, True), ("UADT", True, True)), title)
     dt, u = runs.one["DT"], runs.one["UADT"]
     differ = np.flatnonzero(dt.command[0] != u.command[0])
@@ -515,7 +516,7 @@ def fig07(spec: PaperFigure, runs: Runs, protocol: FiguresProtocol) -> Made:
 
 def fig09(spec: PaperFigure, runs: Runs, protocol: FiguresProtocol) -> Made:
     """GT, PT and MDTS in one run each."""
-    title = "Ground truth, physical twin and mitigated digital twin system (c = 0.95): one run"
+    title = "GT, PT and MDTS (c = 0.95), one run"
     csv, draw = _comparison(spec, runs, (("GT", False, False), ("PT", False, True), ("MDTS", True, True)), title)
     m = runs.one["MDTS"]
     mu = m.perceived_sigma[0]
