@@ -766,7 +766,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seed", type=base.seed, default=0, help="experiment seed, the SeedSequence entropy (default 0)")
     p.add_argument("--out", type=Path, default=None, help="results folder (default: a fresh one under results/)")
     p.add_argument(
-        "--duration", type=base.positive, default=None, help="seconds per run (default 2500, the paper's; > 600)"
+        "--duration",
+        type=base.positive,
+        default=None,
+        help="seconds per run (default 2500, the paper's; over 603: Fig. 13's fault is at 600 s)",
     )
     base.add_style(p)
     p.add_argument("--quiet", action="store_true", help="no progress output")
