@@ -29,6 +29,17 @@
     output — so h_2 and h_3 are hidden states, like the incubator's heater temperature. The band
     0.40–0.50 m keeps h_1 under the 0.62 m tank height.
 
+``dts200`` — the DTS200 three-tank with its two pumps and three level sensors
+    The same tanks and pipes as ``three-tank`` (same values), as the laboratory plant is run in
+    the fault-diagnosis literature: pump 1 fills tank 1 and pump 2 tank 3, all three levels are
+    measured, and h1 and h3 are each kept in a band by their own pump's bang-bang controller
+    (0.40–0.50 m and 0.20–0.30 m, a choice)::
+
+        A dh_1/dt = u_1 Q_1 − q_12 − q_L,  A dh_2/dt = q_12 − q_23,  A dh_3/dt = u_2 Q_2 + q_23 − q_3   (D1)
+
+    Q_2 = 10⁻⁴ m³/s as Q_1 (the DTS200's pumps are alike). u = (u_1, u_2) are bits 0 and 1 of the
+    command code (:meth:`twinbench.system.model.PlantModel.command_code`).
+
 Choices, not data, as for the incubator (:func:`twinbench.system.plants.incubator`): the twin's
 parameter estimates (off the truth by about one σ, like the paper's twin), their σ's, the
 initial-state σ's, the sensors (two averaged level sensors with uniform error), the reliability
