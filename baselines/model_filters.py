@@ -138,6 +138,26 @@ def outputs_estimate(
     )
 
 
+def _unscented_measurement(
+    sig: np.ndarray, x: np.ndarray, idx: list[int], wm: np.ndarray, wc: np.ndarray, r: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The unscented transform of y = x[idx] + v: predicted ẑ (n, m), S (n, m, m), P_xz (n, n_x, m).
+    One output is summed in the order of the compiled tick loop (:mod:`twinbench.engines.tick_loop`),
+    so the two agree to rounding."""
+    if len(idx) == 1:
+        h = sig[:, :, idx[0]]
+        zp = h @ wm
+        dz = h - zp[:, None]
+        s = dz**2 @ wc + r
+        pxz = np.einsum("k,nkj,nk->nj", wc, sig - x[:, None, :], dz)
+        return zp[:, None], s[:, None, None], pxz[:, :, None]
+    h = sig[:, :, idx]  # (n, points, m)
+    zp = np.einsum("k,nkm->nm", wm, h)
+    dz = h - zp[:, None, :]
+    s = np.einsum("k,nki,nkj->nij", wc, dz, dz) + r * np.eye(len(idx))
+    return zp, s, np.einsum("k,nkj,nkm->njm", wc, sig - x[:, None, :], dz)
+
+
 def _merwe(n: int, alpha: float = 0.5, beta: float = 2.0, kappa: float = 0.0) -> tuple[float, np.ndarray, np.ndarray]:
     """(λ, Wm, Wc) of Merwe's scaled sigma points (filterpy's ``MerweScaledSigmaPoints``)."""
     lam = alpha**2 * (n + kappa) - n
@@ -197,11 +217,7 @@ class BatchUKF:
             x, p = state.x.copy(), state.p.copy()
         sig = _sigmas(x, p, lam)  # filterpy redraws from the prior before the update
         idx = list(m.output_states)
-        h = sig[:, :, idx]  # (n, points, m)
-        zp = np.einsum("k,nkm->nm", wm, h)
-        dz = h - zp[:, None, :]
-        s = np.einsum("k,nki,nkj->nij", wc, dz, dz) + m.sigma_reading**2 * np.eye(len(idx))
-        pxz = np.einsum("k,nkj,nkm->njm", wc, sig - x[:, None, :], dz)
+        zp, s, pxz = _unscented_measurement(sig, x, idx, wm, wc, m.sigma_reading**2)
         k = gain(pxz, s)
         x_post = x + np.einsum("njm,nm->nj", k, np.reshape(reading, zp.shape) - zp)
         p_post = p - k @ s @ np.transpose(k, (0, 2, 1))

@@ -254,6 +254,23 @@ def fuse_weighted(xd: float, vd: float, y: float, vp: float) -> tuple[float, flo
 
 
 @njit(cache=True, inline="always", error_model="numpy")
+def mdtsl_reset(z: np.ndarray, p: np.ndarray, i: int, fx: float, w: float, vp: float) -> None:
+    """MDTS-L's reset (R2) of one twin in place (:class:`twinbench.estimators.linear_twin.MDTSLinear`):
+    the mean's component i becomes the fused value ``fx`` (R1, :func:`fuse_weighted`'s weight
+    ``w``), row and column i of the covariance are scaled by 1 − w and P_ii gains w² σp² — the
+    covariance of (1 − w) x_i + w y with y independent of the twin. The one definition of the rule:
+    every linear-semantics engine calls it (:func:`mdtsl_reset_rows` for a batch)."""
+    s = 1.0 - w
+    z[i] = fx
+    n = p.shape[0]
+    for j in range(n):
+        p[i, j] *= s
+    for j in range(n):
+        p[j, i] *= s
+    p[i, i] += w**2 * vp
+
+
+@njit(cache=True, inline="always", error_model="numpy")
 def mdts_reset_hidden(xm: float, xs: float, true_x: float, err: float, sr: float) -> tuple[float, float]:
     """MDTS's reset of a state the sensor does not measure (the reference's rule, a quirk kept):
     the twin's x ± σ averaged with the *true* state plus the box sensor's error at that instant,
@@ -411,6 +428,14 @@ def _fuse_weighted_loop(
 
 
 @njit(cache=True, error_model="numpy")
+def _mdtsl_reset_loop(
+    z: np.ndarray, p: np.ndarray, rows: np.ndarray, i: int, fx: np.ndarray, w: np.ndarray, vp: float
+) -> None:
+    for k in range(rows.shape[0]):
+        mdtsl_reset(z[rows[k]], p[rows[k]], i, fx[k], w[k], vp)
+
+
+@njit(cache=True, error_model="numpy")
 def _consistency_loop(
     xa: np.ndarray, sa: np.ndarray, xb: np.ndarray, sb: np.ndarray, k: float, out: np.ndarray
 ) -> None:
@@ -503,6 +528,24 @@ def fuse_weighted_arrays(xd: object, vd: object, y: object, vp: object) -> tuple
     ox, ov, ow = np.empty(a.size), np.empty(a.size), np.empty(a.size)
     _fuse_weighted_loop(a, b, c, d, ox, ov, ow)
     return ox.reshape(shape), ov.reshape(shape), ow.reshape(shape)
+
+
+def mdtsl_reset_rows(
+    z: np.ndarray, p: np.ndarray, rows: np.ndarray, i: int, fx: np.ndarray, w: np.ndarray, vp: float
+) -> None:
+    """:func:`mdtsl_reset` of the runs ``rows`` in place: z (n, n_z), p (n, n_z, n_z) float arrays
+    (C-contiguous), ``fx`` and ``w`` one value per reset run."""
+    if len(rows) == 0:
+        return
+    _mdtsl_reset_loop(
+        z,
+        p,
+        np.asarray(rows, dtype=np.int64),
+        int(i),
+        np.asarray(fx, dtype=float),
+        np.asarray(w, dtype=float),
+        float(vp),
+    )
 
 
 def consistency_arrays(xa: object, sa: object, xb: object, sb: object, k: float = 2.0) -> np.ndarray:

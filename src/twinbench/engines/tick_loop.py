@@ -35,7 +35,7 @@ import numpy as np
 from numba import njit, types
 from numba.extending import intrinsic
 
-from twinbench.core.arith import fuse_weighted, sensor_fault, sensor_read, switch
+from twinbench.core.arith import fuse_weighted, mdtsl_reset, sensor_fault, sensor_read, switch
 from twinbench.detectors import base as detectors
 from twinbench.detectors.base import AnyDetector, Detector, detector_tick
 from twinbench.engines import lockstep
@@ -359,13 +359,7 @@ def _ticks(f, r0, nb, k, xt, xb, pb, fl, st, est, loop, tick_u, det, out, w):  #
                 fx, fv, wgt = fuse_weighted(prior_x, var_d, y, est.r)  # (R1)
                 synced = prior_s > est.limit
                 if synced:  # (R2)
-                    scale = 1.0 - wgt
-                    xe[meas] = fx
-                    for j in range(nz):
-                        pe[meas, j] *= scale
-                    for j in range(nz):
-                        pe[j, meas] *= scale
-                    pe[meas, meas] += wgt**2 * est.r
+                    mdtsl_reset(xe, pe, meas, fx, wgt, est.r)
                 px, ps = fx, np.sqrt(fv)
             else:
                 synced = False

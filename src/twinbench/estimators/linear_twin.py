@@ -49,7 +49,7 @@ import numpy as np
 from scipy.linalg import expm
 
 from twinbench.core import batchops
-from twinbench.core.arith import fuse_weighted_arrays
+from twinbench.core.arith import fuse_weighted_arrays, mdtsl_reset_rows
 from twinbench.core.errors import TwinbenchError, require_non_negative, require_positive
 from twinbench.estimators.base import KnownInputs, TickEstimate, heater_of
 from twinbench.system.plants import (
@@ -467,13 +467,8 @@ class MDTSLinear:
         fused, fused_var, w = fuse_weighted_arrays(prior_x, var_d, reading, var_p)  # (R1)
         total = var_d + var_p
         reset = np.sqrt(var_d) > self.reliability_limit_c
-        if reset.any():
-            r = np.nonzero(reset)[0]
-            scale = 1.0 - w[r]
-            mean[r, 0] = fused[r]
-            cov[r, 0, :] *= scale[:, None]
-            cov[r, :, 0] *= scale[:, None]
-            cov[r, 0, 0] += w[r] ** 2 * var_p
+        r = np.nonzero(reset)[0]
+        mdtsl_reset_rows(mean, cov, r, 0, fused[r], w[r], var_p)  # (R2)
         est = TickEstimate(
             x=fused,
             sigma=np.sqrt(fused_var),

@@ -26,7 +26,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from twinbench.core.arith import fuse_weighted_arrays
+from twinbench.core.arith import fuse_weighted_arrays, mdtsl_reset_rows
 from twinbench.estimators.base import PlantInputs, TickEstimate
 from twinbench.system.model import PlantModel
 from twinbench.system.model_kernels import euler_rows
@@ -165,13 +165,7 @@ class ModelLinearTwin:
         reset = np.sqrt(var_d) > self.reliability_limit
         for j, i in enumerate(idx):  # (R2), output by output, every fusion from the prior
             r = np.nonzero(reset[:, j])[0]
-            if r.size == 0:
-                continue
-            scale = 1.0 - w[r, j]
-            mean[r, i] = fused[r, j]
-            cov[r, i, :] *= scale[:, None]
-            cov[r, :, i] *= scale[:, None]
-            cov[r, i, i] += w[r, j] ** 2 * var_p
+            mdtsl_reset_rows(mean, cov, r, i, fused[r, j], w[r, j], var_p)
         est = TickEstimate(
             x=shape(fused),
             sigma=shape(np.sqrt(fused_var)),

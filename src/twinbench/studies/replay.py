@@ -70,7 +70,7 @@ import numpy as np
 from numba import njit
 
 from twinbench.core import registry
-from twinbench.core.arith import fuse, fuse_weighted_arrays
+from twinbench.core.arith import fuse, fuse_weighted_arrays, mdtsl_reset_rows
 from twinbench.core.errors import TwinbenchError, require_non_negative, require_positive
 from twinbench.data.recordings import Events, Recording
 from twinbench.detectors import base as det_mod
@@ -821,10 +821,7 @@ def run_linear(
             fx, fv, w = (float(v[0]) for v in fuse_weighted_arrays(np.array([px]), np.array([vd]), np.array([y]), vp))
             o["perceived_x"][k], o["perceived_sigma"][k] = fx, math.sqrt(fv)
             if math.sqrt(vd) > config.reliability_limit_c:
-                mean[0, 0] = fx
-                cov[0, 0, :] *= 1.0 - w
-                cov[0, :, 0] *= 1.0 - w
-                cov[0, 0, 0] += w**2 * vp
+                mdtsl_reset_rows(mean, cov, np.zeros(1, dtype=np.int64), 0, np.array([fx]), np.array([w]), vp)  # (R2)
                 o["resets"][k] = 1
         else:
             o["perceived_x"][k], o["perceived_sigma"][k] = px, math.sqrt(vd)

@@ -26,6 +26,7 @@ import numpy as np
 from numba import njit
 
 from twinbench.baselines.batch_ukf import _sigma_points, _zoh
+from twinbench.core.arith import fuse_weighted, mdtsl_reset
 from twinbench.detectors.base import detector_tick
 
 TRIGGER_EVERY = 0
@@ -467,19 +468,11 @@ def linear_replay(
             out_ps[k] = sigma_reading
             continue
         if mdts:
-            w = vd / tot if tot > 0.0 else 0.5
-            fx = (1.0 - w) * px + w * y[k]
-            fv = vd * vp / tot if tot > 0.0 else 0.0
+            fx, fv, w = fuse_weighted(px, vd, y[k], vp)  # (R1)
             out_px[k] = fx
             out_ps[k] = math.sqrt(fv)
             if math.sqrt(vd) > limit:  # (R2)
-                sc = 1.0 - w
-                z[0] = fx
-                for j in range(nz):
-                    p[0, j] *= sc
-                for j in range(nz):
-                    p[j, 0] *= sc
-                p[0, 0] += w**2 * vp
+                mdtsl_reset(z, p, 0, fx, w, vp)
                 out_resets[k] = 1
         else:
             out_px[k] = px
