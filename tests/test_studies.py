@@ -66,7 +66,7 @@ def toy(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Iterator[Path]:
 
 def test_registry_lists_the_built_in_studies() -> None:
     names = list(base.REGISTRY.builtins())
-    assert names == ["paper", "failure", "uncertainty", "tradeoff", "plants"]
+    assert names == ["paper", "failure", "uncertainty", "tradeoff", "plants", "realdata"]
     for name in names:
         study = base.REGISTRY.get(name)
         assert study.name == name and study.help == base.HELP[name] and study.description
@@ -124,7 +124,7 @@ def test_list_shows_the_studies(toy: Path, capsys: pytest.CaptureFixture[str]) -
     assert cli.main(["list"]) == 0
     out = capsys.readouterr().out
     studies = out[out.index("studies (twinbench reproduce NAME):") :].splitlines()[1:]
-    assert [line.split()[0] for line in studies] == ["paper", "failure", "uncertainty", "tradeoff", "plants", "toy"]
+    assert [line.split()[0] for line in studies] == ["paper", "failure", "uncertainty", "tradeoff", "plants", "realdata", "toy"]
     assert (
         studies[-1].split(None, 1)[1] == "a toy study  [plug-in: entry point toy = toy_study:study (toy-studies 0.1.0)]"
     )

@@ -1,5 +1,6 @@
 """Fault detectors: the per-tick protocol a plug-in implements and the built-ins (consistency, NIS,
-CUSUM) with their registry, in :mod:`twinbench.detectors.base` (re-exported here)."""
+CUSUM; the per-tick trace and upstream rules) with their registry, in :mod:`twinbench.detectors.base`
+(re-exported here)."""
 
 from twinbench.detectors.base import (  # the public API of this role, importable as twinbench.detectors
     DETECTOR_DESCRIPTIONS,
@@ -12,6 +13,7 @@ from twinbench.detectors.base import (  # the public API of this role, importabl
     PluginDetector,
     TickDetector,
     TraceConsistency,
+    UpstreamResidual,
     consistency,
     cusum,
     detector,
@@ -20,6 +22,7 @@ from twinbench.detectors.base import (  # the public API of this role, importabl
     nis,
     no_detector,
     trace_consistency,
+    upstream,
 )
 
 __all__ = [
@@ -33,6 +36,7 @@ __all__ = [
     "PluginDetector",
     "TickDetector",
     "TraceConsistency",
+    "UpstreamResidual",
     "consistency",
     "cusum",
     "detector",
@@ -41,4 +45,5 @@ __all__ = [
     "nis",
     "no_detector",
     "trace_consistency",
+    "upstream",
 ]

@@ -12,6 +12,8 @@ and resetting.
 * ``nis``: ν²/S above the χ²(1) gate (default its 0.99 quantile, 6.635) for n consecutive ticks.
 * ``cusum``: two-sided CUSUM on z = ν/√S (Page 1954): g⁺ = max(0, g⁺ + z − k),
   g⁻ = max(0, g⁻ − z − k); alarm when either exceeds h.
+* ``upstream``: the incubator's deployed rule, |y − x⁺| ≥ 2 °C on 2 consecutive samples, x⁺ the
+  Kalman posterior (:class:`UpstreamResidual`; per-tick approaches only, as ``trace-window``).
 
 The per-tick logic of the built-ins is :func:`detector_tick`, compiled, and shared by every engine
 (inside the lock-step and replay kernels, and through :meth:`Detector.step` in the tick engine).
@@ -274,7 +276,83 @@ class TraceConsistency:
         return state, alarm
 
 
-AnyDetector = Detector | PluginDetector | TraceConsistency
+class UpstreamState(NamedTuple):
+    """State of :class:`UpstreamResidual` per run: samples in a row with |y − x⁺| ≥ the threshold."""
+
+    count: np.ndarray
+
+
+@dataclass(frozen=True)
+class UpstreamResidual:
+    """The incubator's deployed anomaly rule (INTO-CPS-Association/example_digital-twin_incubator,
+    ``software/incubator/self_adaptation/self_adaptation_manager.py``, ``SelfAdaptationManager.step``,
+    with ``anomaly_threshold = 2.0`` and ``ensure_anomaly_timer = 1`` set in
+    ``software/digital_twin/self_adaptation/self_adaptation_manager_server.py``): an anomaly when
+    |average temperature − the Kalman filter's T| ≥ ``threshold_c`` on ``n_consecutive`` samples in a
+    row (the first sample at or above the threshold arms it, the next one at or above declares it,
+    one below disarms it; upstream's T is the filter's posterior, published by
+    ``software/digital_twin/monitoring/kalman_filter_plant_server.py`` after ``update``).
+
+    Here the posterior residual is computed from what every approach hands a detector: for a prior
+    x⁻ with innovation variance S = σ⁻² + σ_y² the Kalman update leaves y − x⁺ = (σ_y²/S)·(y − x⁻)
+    (a scalar reading of T). For the Kalman filters (KF, UKF, BKF ...) that is their own posterior
+    residual; for the twins it is the residual such an update of their prediction would leave.
+    ``posterior`` False: the prior residual y − x⁻ instead. Upstream then gathers data,
+    recalibrates and cools down before listening again; that is not modelled — in closed loop the
+    alarm latches, in replay the re-arm rule re-synchronises the approach (``studies/replay.py``).
+    Ticks with non-finite signals or S ≤ 0 are no evidence (the count is held). Python protocol:
+    runs in the per-tick engines, as :class:`TraceConsistency` does.
+    """
+
+    name: str
+    threshold_c: float
+    n_consecutive: int
+    posterior: bool = True
+
+    def __post_init__(self) -> None:
+        require_positive(f"detector {self.name}: threshold_c", self.threshold_c)
+        if int(self.n_consecutive) != self.n_consecutive or self.n_consecutive < 1:
+            raise TwinbenchError(
+                f"detector {self.name}: n_consecutive must be a whole number >= 1, got {self.n_consecutive!r}"
+            )
+        object.__setattr__(self, "n_consecutive", int(self.n_consecutive))
+
+    @property
+    def builtin(self) -> bool:
+        return True
+
+    def init(self, n_runs: int) -> UpstreamState:
+        return UpstreamState(np.zeros(n_runs, dtype=np.int64))
+
+    def residual(self, signals: DetectorSignals) -> np.ndarray:
+        """|y − x⁺| (or |y − x⁻|) of every run, NaN where there is no evidence."""
+        x = np.asarray(signals.prior_x, dtype=float)
+        y = np.asarray(signals.reading, dtype=float)
+        s = np.asarray(signals.innovation_var, dtype=float)
+        ok = np.isfinite(x) & np.isfinite(y) & np.isfinite(s) & (s > 0.0)
+        nu = np.full(x.shape, np.nan)
+        nu[ok] = y[ok] - x[ok]
+        if self.posterior:
+            nu[ok] *= float(signals.sigma_reading) ** 2 / s[ok]
+        return np.abs(nu)
+
+    def step(self, state: UpstreamState, signals: DetectorSignals) -> tuple[UpstreamState, np.ndarray]:
+        """One tick for every run; updates ``state`` in place."""
+        r = self.residual(signals)
+        ev = np.isfinite(r)
+        over = ev & (r >= self.threshold_c)
+        state.count[over] += 1
+        state.count[ev & ~over] = 0
+        return state, state.count >= self.n_consecutive
+
+
+def upstream(threshold_c: float = 2.0, n_consecutive: int = 2, name: str = "upstream") -> UpstreamResidual:
+    """The incubator's deployed rule, see :class:`UpstreamResidual` (defaults: upstream's 2 °C and
+    two consecutive samples, ``ensure_anomaly_timer = 1``)."""
+    return UpstreamResidual(name, float(threshold_c), n_consecutive)
+
+
+AnyDetector = Detector | PluginDetector | TraceConsistency | UpstreamResidual
 
 
 def consistency(k: float = 2.0, r: float = 0.05, n_consecutive: int = 5, name: str = "consistency") -> Detector:
@@ -356,6 +434,13 @@ TRACE_DETECTOR_DESCRIPTIONS = {
     "trace-window": "fewer than half of the last 20 ticks with degree (K=2) >= 0.05 (per-tick approaches)",
 }
 
+PYTHON_DETECTORS = {"upstream": lambda: upstream()}
+"""Other built-in detectors of the per-tick engines only (Python protocol), beside :data:`TRACE_DETECTORS`."""
+PYTHON_DETECTOR_DESCRIPTIONS = {
+    "upstream": "the incubator's deployed rule: |reading - KF posterior T| >= 2 C on 2 consecutive samples "
+    "(per-tick approaches)",
+}
+
 
 def _plugin(obj: object, name: str, origin: str) -> PluginDetector:
     """A plug-in's loaded object (a class or factory of no arguments, or an instance) as a detector."""
@@ -375,6 +460,10 @@ def _builtins() -> dict[str, registry.Entry[AnyDetector]]:
     }
     out.update(
         (k, registry.Entry(k, TRACE_DETECTOR_DESCRIPTIONS[k], registry.BUILT_IN, f)) for k, f in TRACE_DETECTORS.items()
+    )
+    out.update(
+        (k, registry.Entry(k, PYTHON_DETECTOR_DESCRIPTIONS[k], registry.BUILT_IN, f))
+        for k, f in PYTHON_DETECTORS.items()
     )
     return out
 

@@ -15,6 +15,7 @@ from pathlib import Path
 import matplotlib
 
 matplotlib.use("Agg")
+import matplotlib.colors
 import matplotlib.pyplot as plt
 import matplotlib.ticker
 import numpy as np
@@ -647,6 +648,54 @@ def tradeoff_cost_figure(rows: list[dict[str, object]], out: Path, stem: str = "
     fig.suptitle("cost against accuracy (per-tick filters, closed loop, same seeds)")
     fig.tight_layout()
     return _save(fig, out, stem)
+
+
+def realdata_figure(
+    cells: list[tuple[str, str, float | None, float | None]],
+    approaches: tuple[str, ...],
+    detectors: tuple[str, ...],
+    out: Path,
+    stem: str = "realdata",
+    style: Style = SCREEN,
+) -> Path:
+    """Two heat maps, approach (rows) × detector (columns), over every replayed recording: the share
+    of event windows detected and the false alarms per hour outside them (pooled totals; square-root
+    colour scale; grey "–": not run or nothing to score). ``cells``: (approach, detector, detected
+    share, false alarms per h)."""
+    share = np.full((len(approaches), len(detectors)), np.nan)
+    fa = np.full_like(share, np.nan)
+    for a, d, s, f in cells:
+        i, j = approaches.index(a), detectors.index(d)
+        share[i, j] = np.nan if s is None else s
+        fa[i, j] = np.nan if f is None else f
+    top = max(1.0, float(np.nanmax(fa))) if np.isfinite(fa).any() else 1.0
+    panels = (
+        (share, "event windows detected (share)", "viridis", matplotlib.colors.Normalize(0.0, 1.0), "{:.2f}"),
+        (
+            fa,
+            "false alarms per hour outside the windows",
+            "magma_r",
+            matplotlib.colors.PowerNorm(0.5, 0.0, top),
+            "{:.1f}",
+        ),
+    )
+    with _rc(style):
+        w = 3.0 + 0.75 * len(detectors)
+        fig, axes = plt.subplots(1, 2, figsize=_size(style, 2 * w, 1.5 + 0.42 * len(approaches), 2), squeeze=False)
+        for ax, (m, title, cmap, norm, fmt) in zip(axes[0], panels):
+            cm = plt.get_cmap(cmap).with_extremes(bad="0.85")
+            im = ax.imshow(np.ma.masked_invalid(m), cmap=cm, norm=norm, aspect="auto")
+            for (i, j), v in np.ndenumerate(m):
+                r, g, b, _ = cm(norm(v)) if np.isfinite(v) else (1.0, 1.0, 1.0, 1.0)
+                dark = 0.299 * r + 0.587 * g + 0.114 * b < 0.5
+                text = fmt.format(v) if np.isfinite(v) else "–"
+                ax.text(j, i, text, ha="center", va="center", fontsize="x-small", color="w" if dark else "k")
+            ax.set_xticks(range(len(detectors)), detectors, rotation=45, ha="right")
+            ax.set_yticks(range(len(approaches)), approaches)
+            ax.set_title(title)
+            fig.colorbar(im, ax=ax, shrink=0.8)
+        fig.tight_layout()
+        return _save(fig, out, stem, style)
 
 
 def plant_figure(name: str, traces: dict[str, Trace], unit: str, state: str, out: Path, style: Style = SCREEN) -> Path:

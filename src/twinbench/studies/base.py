@@ -44,6 +44,7 @@ BUILT_IN_STUDIES = {
     "uncertainty": "twinbench.studies.uncertainty:study",
     "tradeoff": "twinbench.studies.tradeoff:study",
     "plants": "twinbench.studies.plants:study",
+    "realdata": "twinbench.studies.realdata:study",
 }
 """The built-in studies, in ``reproduce --help`` order (each module's ``study()`` factory)."""
 
@@ -53,6 +54,7 @@ HELP = {
     "uncertainty": "is the twin's sigma trustworthy: paper vs linear vs Monte Carlo, and the ablation",
     "tradeoff": "communication against accuracy: MDTS vs variance-, innovation-triggered and periodic KFs",
     "plants": "does the result generalise: every approach on the incubator, water-tank and three-tank",
+    "realdata": "every recorded incubator run replayed with every approach and detector: realdata.csv",
 }
 """The built-ins' one-line help, here so listing the studies imports none of them."""
 
