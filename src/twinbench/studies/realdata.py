@@ -80,7 +80,13 @@ class Item:
 
 def _load(known: data.KnownRecording) -> Item:
     """Load a present recording and its events file; one-line errors (no room sensor, events absent)."""
-    rec = data.require_samples(data.load(data.known_path(known.name), name=known.name), "replay it")
+    rec = data.load(data.known_path(known.name), name=known.name)
+    if rec.layout.room_column is None:
+        raise TwinbenchError(
+            f"{known.name}: no room sensor ({', '.join(rec.layout.box_columns)} all in the box, layout "
+            f"{rec.layout.name}); the model needs the room temperature, so it cannot be replayed"
+        )
+    rec = data.require_samples(rec, "replay it")
     events = None
     if known.events is not None:
         path = data.known_path(known.events)
@@ -343,9 +349,10 @@ def run_command(args: argparse.Namespace, argv: list[str]) -> int:
     print(table(pool))
     for n in notes:
         print(f"note: {n}")
+    hours = sum(float(it.rec.time_s[-1] - it.rec.time_s[0]) for it in items) / 3600.0
     print(
-        f"\n{len(items)} recordings x {len(approaches)} approaches x {len(detectors)} detectors, "
-        f"{time.perf_counter() - t0:.1f} s wall; results in {out}"
+        f"\n{len(items)} recordings ({hours:.1f} h) x {len(approaches)} approaches x {len(detectors)} detectors, "
+        f"pooled over the recordings; {time.perf_counter() - t0:.1f} s wall; results in {out}"
     )
     return 0
 
