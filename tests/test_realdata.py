@@ -100,7 +100,7 @@ def test_registered_where_the_python_detectors_run() -> None:
     up = detectors.detector("upstream")
     assert replay.runs_detector("KF", up) and replay.runs_detector("MDTS-L", up)
     assert not replay.runs_detector("MDTS", up) and not replay.runs_detector("VKF", up)
-    assert "upstream" in realdata.default_detectors()
+    assert {"upstream", "upstream-noreinit"} <= set(realdata.default_detectors())
 
 
 @needs_data
@@ -110,6 +110,30 @@ def test_in_replay_it_reads_the_kfs_posterior() -> None:
     over = np.abs(sig.reading - sig.perceived_x) >= 2.0  # the posterior residual, straight from the filter
     first = int(np.flatnonzero(over[1:] & over[:-1])[0]) + 1
     assert replay.first_alarm(sig, detectors.detector("upstream"), 0.5 / math.sqrt(3) / math.sqrt(2)) == first
+
+
+@needs_data
+def test_without_reinitialisation_the_filter_runs_as_if_unwatched() -> None:
+    """``upstream-noreinit``: an alarm only re-arms the detector, so the KF is the alarm-free KF and
+    the alarms are the rule applied to its posterior residual, the count restarting after each."""
+    rec = data.load(DATA_DIR / "20210122_lid_opening_kalman" / "lid_opening_experiment_jan_2021.csv")
+    preset = plants.preset("incubator-2021")
+    free = replay.alarm_free(rec, preset, ("KF",))["KF"]
+    plain = detectors.detector("upstream-noreinit")
+    assert isinstance(plain, detectors.UpstreamResidual) and not plain.resync_on_alarm
+    got = replay.run(rec, preset, "KF", plain)
+    assert np.array_equal(got.perceived_x, free.perceived_x) and np.array_equal(got.prior_x, free.prior_x)
+    want, count = [], 0
+    for k, r in enumerate(np.abs(free.reading - free.perceived_x).tolist()):
+        count = count + 1 if r >= 2.0 else 0
+        if count >= 2:
+            want.append(k)
+            count = 0
+    assert np.flatnonzero(got.alarm).tolist() == want and len(want) >= 2
+    reinit = replay.run(rec, preset, "KF", detectors.detector("upstream"))
+    first = want[0]
+    assert np.flatnonzero(reinit.alarm)[0] == first and reinit.perceived_x[first] == rec.box_c[first]
+    assert got.perceived_x[first] != rec.box_c[first]
 
 
 SUBSET = "lid-2021,random-2020-2"

@@ -299,7 +299,8 @@ class UpstreamResidual:
     residual; for the twins it is the residual such an update of their prediction would leave.
     ``posterior`` False: the prior residual y − x⁻ instead. Upstream then gathers data,
     recalibrates and cools down before listening again; that is not modelled — in closed loop the
-    alarm latches, in replay the re-arm rule re-synchronises the approach (``studies/replay.py``).
+    alarm latches, in replay the re-arm rule re-synchronises the approach (``studies/replay.py``),
+    or with ``resync_on_alarm`` False only re-arms the detector.
     Ticks with non-finite signals or S ≤ 0 are no evidence (the count is held). Python protocol:
     runs in the per-tick engines, as :class:`TraceConsistency` does.
     """
@@ -308,6 +309,10 @@ class UpstreamResidual:
     threshold_c: float
     n_consecutive: int
     posterior: bool = True
+    resync_on_alarm: bool = True
+    """Replay: an alarm re-synchronises the approach with the reading (the re-arm rule, as upstream
+    re-initialises its filter at the reading after recalibrating); False (``upstream-noreinit``): the
+    detector is re-armed and the approach keeps its state. Closed loop: the alarm latches either way."""
 
     def __post_init__(self) -> None:
         require_positive(f"detector {self.name}: threshold_c", self.threshold_c)
@@ -346,10 +351,12 @@ class UpstreamResidual:
         return state, state.count >= self.n_consecutive
 
 
-def upstream(threshold_c: float = 2.0, n_consecutive: int = 2, name: str = "upstream") -> UpstreamResidual:
+def upstream(
+    threshold_c: float = 2.0, n_consecutive: int = 2, name: str = "upstream", resync_on_alarm: bool = True
+) -> UpstreamResidual:
     """The incubator's deployed rule, see :class:`UpstreamResidual` (defaults: upstream's 2 °C and
     two consecutive samples, ``ensure_anomaly_timer = 1``)."""
-    return UpstreamResidual(name, float(threshold_c), n_consecutive)
+    return UpstreamResidual(name, float(threshold_c), n_consecutive, True, bool(resync_on_alarm))
 
 
 AnyDetector = Detector | PluginDetector | TraceConsistency | UpstreamResidual
@@ -434,11 +441,15 @@ TRACE_DETECTOR_DESCRIPTIONS = {
     "trace-window": "fewer than half of the last 20 ticks with degree (K=2) >= 0.05 (per-tick approaches)",
 }
 
-PYTHON_DETECTORS = {"upstream": lambda: upstream()}
+PYTHON_DETECTORS = {
+    "upstream": lambda: upstream(),
+    "upstream-noreinit": lambda: upstream(name="upstream-noreinit", resync_on_alarm=False),
+}
 """Other built-in detectors of the per-tick engines only (Python protocol), beside :data:`TRACE_DETECTORS`."""
 PYTHON_DETECTOR_DESCRIPTIONS = {
     "upstream": "the incubator's deployed rule: |reading - KF posterior T| >= 2 C on 2 consecutive samples "
     "(per-tick approaches)",
+    "upstream-noreinit": "upstream, and in replay an alarm does not re-synchronise the approach (per-tick approaches)",
 }
 
 

@@ -46,7 +46,9 @@ alarm the approach is re-synchronised with the reading — T := y, σ_T := σ_y,
 (the model's T − Th kept), σ_Th kept, and for a Kalman filter the T row/column of P replaced by
 (σ_y², 0); a plug-in estimator through its optional ``resync`` hook, applied after its step — and
 the detector's state (consecutive count, CUSUM sums; a plug-in's ``init``) is reset. The next alarm can
-fire from the next sample on. Until the first alarm a run is identical to the alarm-free run, which
+fire from the next sample on. A detector with ``resync_on_alarm`` False (``upstream-noreinit``, the
+Python loops only) re-arms without re-synchronising: the approach keeps its own state. Until the
+first alarm a run is identical to the alarm-free run, which
 is what :func:`choose_settings` uses.
 
 Gaps (missing ticks) are predicted across with the recorded heater and room temperature held.
@@ -386,6 +388,12 @@ def _detector_state(det: AnyDetector) -> object:
     return (0, 0.0, 0.0) if isinstance(det, Detector) else det.init(1)
 
 
+def _resyncs(det: AnyDetector) -> bool:
+    """True if an alarm of ``det`` re-synchronises the approach (the re-arm rule); False for a
+    detector built with ``resync_on_alarm`` False (``upstream-noreinit``): only the detector is re-armed."""
+    return bool(getattr(det, "resync_on_alarm", True))
+
+
 @dataclass
 class _ModelCache:
     """Kalman models per rounded interval, built on demand (a per-replay cache, not global)."""
@@ -440,6 +448,7 @@ def run_kf(
     x = np.array([[rec.box_c[0], _th0(rec, config)]])
     p = _initial_cov(preset, config)[None]
     dstate = _detector_state(det)
+    resync = _resyncs(det)
     for k in range(n):
         y = float(rec.box_c[k])
         if k > 0:
@@ -452,9 +461,10 @@ def run_kf(
         dstate, alarm = _detect(det, dstate, k, float(rec.time_s[k]), px, ps, y, config.sensor.sigma_c, s_var)
         o["alarm"][k] = alarm
         if alarm:
+            dstate = _detector_state(det)
+        if alarm and resync:
             x = np.array([[y, float(x[0, 1]) + (y - px)]])
             p = np.array([[[r_c2, 0.0], [0.0, float(p[0, 1, 1])]]])
-            dstate = _detector_state(det)
         else:
             x, p, _ = batch_kf.update(x, p, np.array([y]), r_c2)
         o["perceived_x"][k], o["perceived_sigma"][k] = float(x[0, 0]), math.sqrt(float(p[0, 0, 0]))
@@ -486,6 +496,7 @@ def run_ukf(
     n = rec.n_samples
     o = _empty(n)
     dstate = _detector_state(det)
+    resync = _resyncs(det)
     for k in range(n):
         y = float(rec.box_c[k])
         if k > 0:
@@ -508,12 +519,13 @@ def run_ukf(
         dstate, alarm = _detect(det, dstate, k, float(rec.time_s[k]), px, ps, y, config.sensor.sigma_c, s_var)
         o["alarm"][k] = alarm
         if alarm:
+            dstate = _detector_state(det)
+        if alarm and resync:
             f.x[1] = f.x[1] + (y - px)
             f.x[0] = y
             f.P[0, :] = 0.0
             f.P[:, 0] = 0.0
             f.P[0, 0] = r_c2
-            dstate = _detector_state(det)
         else:
             f.update(np.array([y]))
         o["perceived_x"][k], o["perceived_sigma"][k] = float(f.x[0]), math.sqrt(float(f.P[0, 0]))
@@ -796,6 +808,7 @@ def run_linear(
     n = rec.n_samples
     o = _empty(n)
     dstate = _detector_state(det)
+    resync = _resyncs(det)
     for k in range(n):
         y = float(rec.box_c[k])
         if k > 0:
@@ -809,13 +822,14 @@ def run_linear(
         dstate, alarm = _detect(det, dstate, k, float(rec.time_s[k]), px, math.sqrt(vd), y, sr, vd + vp)
         o["alarm"][k] = alarm
         if alarm:
+            dstate = _detector_state(det)
+        if alarm and resync:
             mean[0, 1] += y - px
             mean[0, 0] = y
             cov[0, 0, :] = 0.0
             cov[0, :, 0] = 0.0
             cov[0, 0, 0] = vp
             o["perceived_x"][k], o["perceived_sigma"][k] = y, sr
-            dstate = _detector_state(det)
             continue
         if approach == "MDTS-L":
             fx, fv, w = (float(v[0]) for v in fuse_weighted_arrays(np.array([px]), np.array([vd]), np.array([y]), vp))
@@ -931,7 +945,7 @@ def run_estimator(
         o["resets"][k] = int(bool(e.synced[0]))
         o["perceived_x"][k], o["perceived_sigma"][k] = float(e.x[0]), float(e.sigma[0])
         if alarm:
-            if resync is not None:
+            if resync is not None and _resyncs(det):
                 state = resync(state, y, sr, np.array([True]))
                 o["perceived_x"][k], o["perceived_sigma"][k] = float(y[0]), sr
             dstate = _detector_state(det)
