@@ -134,6 +134,9 @@ def test_without_reinitialisation_the_filter_runs_as_if_unwatched() -> None:
     first = want[0]
     assert np.flatnonzero(reinit.alarm)[0] == first and reinit.perceived_x[first] == rec.box_c[first]
     assert got.perceived_x[first] != rec.box_c[first]
+    # the filter updated at every sample, alarms included; with the re-arm rule not at the alarms
+    assert replay.syncs_of(got) == rec.n_samples
+    assert replay.syncs_of(reinit) == rec.n_samples - int(reinit.alarm.sum())
 
 
 SUBSET = "lid-2021,random-2020-2"

@@ -136,6 +136,9 @@ class Signals:
     """bool: the detector fired at the sample (then the re-arm rule re-synchronised the approach)."""
     resets: np.ndarray
     """int: MDTS reliability resets at the sample (0 elsewhere)."""
+    alarm_resyncs: bool = True
+    """An alarm re-synchronised the approach instead of its own update (the re-arm rule); False for a
+    detector with ``resync_on_alarm`` False, where a Kalman filter updates at the alarm too."""
 
     @property
     def alarm_times_s(self) -> np.ndarray:
@@ -468,7 +471,7 @@ def run_kf(
         else:
             x, p, _ = batch_kf.update(x, p, np.array([y]), r_c2)
         o["perceived_x"][k], o["perceived_sigma"][k] = float(x[0, 0]), math.sqrt(float(p[0, 0, 0]))
-    return Signals("KF", det.name, rec.time_s, rec.box_c, **o)
+    return Signals("KF", det.name, rec.time_s, rec.box_c, **o, alarm_resyncs=resync)
 
 
 def run_ukf(
@@ -529,7 +532,7 @@ def run_ukf(
         else:
             f.update(np.array([y]))
         o["perceived_x"][k], o["perceived_sigma"][k] = float(f.x[0]), math.sqrt(float(f.P[0, 0]))
-    return Signals("UKF", det.name, rec.time_s, rec.box_c, **o)
+    return Signals("UKF", det.name, rec.time_s, rec.box_c, **o, alarm_resyncs=resync)
 
 
 # --- the compiled Kalman paths (studies/replay_kernels.py); run_kf / run_ukf are their reference ------
@@ -1331,11 +1334,11 @@ def event_metrics(sig: Signals, events: Events | None, margin_s: float = EVENT_M
 
 def syncs_of(sig: Signals) -> int:
     """Samples at which the approach took the reading into its state by its own rule: KF and UKF
-    every sample without an alarm (their update), MDTS / MDTS-L their reliability resets, the
+    every sample without an alarm (their update; every sample where an alarm does not re-synchronise), MDTS / MDTS-L their reliability resets, the
     triggered KFs their triggered updates, a plug-in estimator its ``synced`` ticks, UADT / UADT-L
     none. The re-arm rule's re-synchronisations are the alarms, counted apart."""
     if sig.approach in ("KF", "UKF"):
-        return int((~sig.alarm).sum())
+        return int((~sig.alarm).sum()) if sig.alarm_resyncs else int(sig.alarm.shape[0])
     return int(sig.resets.sum())
 
 
