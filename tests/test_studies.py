@@ -124,7 +124,15 @@ def test_list_shows_the_studies(toy: Path, capsys: pytest.CaptureFixture[str]) -
     assert cli.main(["list"]) == 0
     out = capsys.readouterr().out
     studies = out[out.index("studies (twinbench reproduce NAME):") :].splitlines()[1:]
-    assert [line.split()[0] for line in studies] == ["paper", "failure", "uncertainty", "tradeoff", "plants", "realdata", "toy"]
+    assert [line.split()[0] for line in studies] == [
+        "paper",
+        "failure",
+        "uncertainty",
+        "tradeoff",
+        "plants",
+        "realdata",
+        "toy",
+    ]
     assert (
         studies[-1].split(None, 1)[1] == "a toy study  [plug-in: entry point toy = toy_study:study (toy-studies 0.1.0)]"
     )
