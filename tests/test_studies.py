@@ -66,7 +66,7 @@ def toy(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Iterator[Path]:
 
 def test_registry_lists_the_built_in_studies() -> None:
     names = list(base.REGISTRY.builtins())
-    assert names == ["paper", "failure", "uncertainty", "tradeoff", "plants", "figures"]
+    assert names == ["paper", "failure", "uncertainty", "tradeoff", "plants", "figures", "realdata"]
     for name in names:
         study = base.REGISTRY.get(name)
         assert study.name == name and study.help == base.HELP[name] and study.description
@@ -131,6 +131,7 @@ def test_list_shows_the_studies(toy: Path, capsys: pytest.CaptureFixture[str]) -
         "tradeoff",
         "plants",
         "figures",
+        "realdata",
         "toy",
     ]
     assert (
