@@ -7,7 +7,8 @@ Run:  python benchmarks/golden.py make OUT [--quick]      # OUT must not exist
       python benchmarks/golden.py compare BEFORE AFTER [--rtol 1e-9]
 
 ``compare`` reads every ``.csv`` and ``.json`` file present in either folder: the same files, the
-same headers and the same number of rows; every integer cell and every non-numeric cell exactly
+same headers (or the after-file's extending the before's: added columns are noted, the others
+compared by name) and the same number of rows; every integer cell and every non-numeric cell exactly
 equal (so every discrete event — a switch, a sync, an alarm, a detection tick — is the same); every
 other numeric cell equal to ``rtol`` relative (with an absolute floor of ``rtol`` × 1e-3 for cells
 near zero). Wall-time columns and keys, versions, dates and paths are skipped. It prints one line
@@ -120,21 +121,33 @@ def _same(a: str, b: str, rtol: float) -> bool:
     return math.isclose(x, y, rel_tol=rtol, abs_tol=rtol * 1e-3)
 
 
+ADDED: list[str] = []
+"""Notes of :func:`_csv`: files whose after-header extends the before-header (columns added)."""
+
+
 def _csv(a: Path, b: Path, rtol: float) -> list[str]:
+    """Differences of two CSV files. Columns the after-file adds (its header holds the before's
+    columns in the same order, and more) are an extension, noted in :data:`ADDED`; the before's
+    columns are compared by name."""
     ra = list(csv.reader(a.open(newline="")))
     rb = list(csv.reader(b.open(newline="")))
     if not ra or not rb:
         return [] if ra == rb else ["one file is empty"]
+    cols = ra[0]
     if ra[0] != rb[0]:
-        return [f"header {ra[0]} != {rb[0]}"]
+        where = {h: i for i, h in enumerate(rb[0])}
+        if not all(h in where for h in cols) or [where[h] for h in cols] != sorted(where[h] for h in cols):
+            return [f"header {ra[0]} != {rb[0]}"]
+        ADDED.append(f"{a.name}: columns added {[h for h in rb[0] if h not in cols]}")
+        rb = [rb[0]] + [[row[where[h]] for h in cols] for row in rb[1:]]
     if len(ra) != len(rb):
         return [f"{len(ra) - 1} rows != {len(rb) - 1} rows"]
-    skip = {i for i, h in enumerate(ra[0]) if h in SKIP_NAMES}
+    skip = {i for i, h in enumerate(cols) if h in SKIP_NAMES}
     diffs = []
     for r, (x, y) in enumerate(zip(ra[1:], rb[1:]), start=2):
         for c, (u, v) in enumerate(zip(x, y)):
             if c not in skip and not _same(u, v, rtol):
-                diffs.append(f"row {r} {ra[0][c]}: {u} != {v}")
+                diffs.append(f"row {r} {cols[c]}: {u} != {v}")
     return diffs
 
 
@@ -168,11 +181,15 @@ def compare(before: Path, after: Path, rtol: float) -> int:
         | {p.relative_to(after) for p in after.rglob("*") if p.suffix in (".csv", ".json")}
     )
     bad = 0
+    new: list[str] = []
     for rel in files:
         a, b = before / rel, after / rel
-        if not a.exists() or not b.exists():
-            print(f"{rel}: only in {'after' if not a.exists() else 'before'}")
+        if not b.exists():
+            print(f"{rel}: only in before")
             bad += 1
+            continue
+        if not a.exists():
+            new.append(str(rel))
             continue
         if rel.suffix == ".csv":
             diffs = _csv(a, b, rtol)
@@ -183,7 +200,11 @@ def compare(before: Path, after: Path, rtol: float) -> int:
             print(f"{rel}: {len(diffs)} differences")
             for d in diffs[:20]:
                 print(f"    {d}")
-    print(f"{len(files)} files compared at rtol {rtol:g}: {bad} differ")
+    if new:
+        print(f"new files (an extension, not a difference): {', '.join(new)}")
+    for note in sorted(set(ADDED)):
+        print(f"extended: {note}")
+    print(f"{len(files) - len(new)} files compared at rtol {rtol:g}: {bad} differ")
     return 1 if bad else 0
 
 
