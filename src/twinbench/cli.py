@@ -381,6 +381,13 @@ def _add_layout_args(p: argparse.ArgumentParser) -> None:
 
 def _add_data_commands(sub) -> None:  # type: ignore[no-untyped-def]
     """The real-data subcommands: data fetch/list, calibrate, replay."""
+    _add_data_command(sub)
+    _add_calibrate_command(sub)
+    _add_replay_command(sub)
+
+
+def _add_data_command(sub) -> None:  # type: ignore[no-untyped-def]
+    """``data fetch`` and ``data list``."""
     dat = sub.add_parser(
         "data",
         help="recorded runs of the real incubator: list, fetch",
@@ -423,6 +430,9 @@ def _add_data_commands(sub) -> None:  # type: ignore[no-untyped-def]
         "../shared/data/incubator, the per-user data folder, in that order)",
     )
 
+
+def _add_calibrate_command(sub) -> None:  # type: ignore[no-untyped-def]
+    """``calibrate``: fit the incubator's model to a recording."""
     cal = sub.add_parser(
         "calibrate",
         help="fit the two-state model to a recording; print parameters +- sigma; write a preset",
@@ -495,6 +505,9 @@ def _add_data_commands(sub) -> None:  # type: ignore[no-untyped-def]
     )
     _add_layout_args(cal)
 
+
+def _add_replay_command(sub) -> None:  # type: ignore[no-untyped-def]
+    """``replay``: a recording open loop with every approach and detector."""
     rp = sub.add_parser(
         "replay",
         help="replay a recording open loop: UADT, MDTS, KF, UKF with every detector",

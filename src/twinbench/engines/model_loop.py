@@ -1595,10 +1595,7 @@ def _run(
             px, ps = (np.asarray(v, dtype=float).reshape(n, nm) for v in (est.x, est.sigma))
             fused_sigma = np.where(np.asarray(est.synced).reshape(n, -1), ps, np.nan)
             st.resets[:] = np.asarray(est.synced).reshape(n, -1).any(axis=1)
-        for a, ctrl in enumerate(sc.controllers):
-            j = m.actuator_output(a)
-            raising[:, a] = controllers.step(raising[:, a], px[:, j], ps[:, j], ctrl, aware) & ~alarmed
-        st.cmd[:] = m.command_code(raising)
+        st.cmd[:] = _control(sc, raising, px, ps, aware, alarmed)
         for a, out in enumerate(outs):
             j = m.actuator_output(a)
             _record(out, k, st.x[:, m.output_states[j]], px[:, j], ps[:, j], t, j, fused_sigma[:, j], raising[:, a])
@@ -1610,6 +1607,18 @@ def _run(
         for a, out in enumerate(outs)
     ]
     return dataclasses.replace(traces[0], channels=tuple(traces[1:])), int(st.events.max(initial=0))
+
+
+def _control(
+    sc: ModelScenario, raising: np.ndarray, px: np.ndarray, ps: np.ndarray, aware: bool, alarmed: np.ndarray
+) -> np.ndarray:
+    """Step 5: each actuator's controller on its output's perceived value (``raising`` (n, p)
+    updated in place; an alarm holds every actuator in the safe state); the new command code."""
+    m = sc.model
+    for a, ctrl in enumerate(sc.controllers):
+        j = m.actuator_output(a)
+        raising[:, a] = controllers.step(raising[:, a], px[:, j], ps[:, j], ctrl, aware) & ~alarmed
+    return m.command_code(raising)
 
 
 def _paper_spec(sc: ModelScenario, code: int | None, n: int, event_u: np.ndarray) -> PaperSpec:
