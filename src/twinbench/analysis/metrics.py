@@ -139,9 +139,10 @@ def _consistency(err: np.ndarray, var: np.ndarray) -> Consistency | None:
     n = err.shape[0]
     per = np.full(err.shape[1], np.nan)
     per[full] = np.mean(err[:, full] ** 2 / var[:, full], axis=0)
-    from scipy.stats import chi2  # imported on use: scipy.stats costs a second at start-up
+    from scipy.special import gammaincinv  # on use; lighter than scipy.stats
 
-    lo, hi = (float(v) for v in chi2.ppf([0.025, 0.975], n) / n)
+    # the χ²(n) quantiles as scipy.stats.chi2.ppf computes them (its _ppf: 2·gammaincinv(n/2, q))
+    lo, hi = (float(v) for v in 2.0 * gammaincinv(n / 2.0, np.array([0.025, 0.975])) / n)
     inside = (per[full] >= lo) & (per[full] <= hi)
     return Consistency(per, float(np.mean(per[full])), (lo, hi), float(np.mean(inside)), n)
 

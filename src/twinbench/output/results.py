@@ -17,6 +17,7 @@ from __future__ import annotations
 import datetime as _dt
 import io
 import json
+import math
 import os
 import platform
 import subprocess
@@ -55,9 +56,11 @@ DEPENDENCIES = ("numpy", "scipy", "filterpy", "control", "numba", "matplotlib")
 
 def format_numbers(a: np.ndarray) -> np.ndarray:
     """Numbers as text that reads back to the same float (shortest repr); NaN as an empty field."""
-    flat = np.asarray(a, dtype=float).ravel()
-    out = np.array([repr(v) if v == v and abs(v) != float("inf") else "" for v in flat.tolist()], dtype=object)
-    return out.reshape(np.shape(a))
+    flat = np.ascontiguousarray(np.asarray(a, dtype=float).ravel())
+    # one repr per distinct bit pattern (σ's repeat a lot; -0.0 and 0.0 stay apart)
+    bits, inverse = np.unique(flat.view(np.int64), return_inverse=True)
+    words = np.array([repr(v) if math.isfinite(v) else "" for v in bits.view(np.float64).tolist()], dtype=object)
+    return words[inverse].reshape(np.shape(a))
 
 
 def switch_error_lines(tr: Trace) -> Iterator[tuple[str, str]]:
