@@ -35,12 +35,15 @@ _progress = console.progress
 _done = console.done
 
 
-def build_parser(extra_studies: tuple[str, ...] = (), study_plugins: bool = True) -> argparse.ArgumentParser:
+def build_parser(
+    extra_studies: tuple[str, ...] = (), study_plugins: bool = True, only_study: str | None = None
+) -> argparse.ArgumentParser:
     """The argument parser of every command (``reproduce``'s subcommands: the study registry).
 
     ``extra_studies``: ``"package.module:factory"`` strings added as ``reproduce`` subcommands;
     ``study_plugins``: False leaves the ``twinbench.studies`` entry points unscanned and unimported
-    (:func:`main` for every command but ``reproduce``).
+    (:func:`main` for every command but ``reproduce``); ``only_study``: the built-in study being
+    run (:func:`main`), the only one whose module is imported.
     """
     parser = _Parser(
         prog="twinbench",
@@ -53,7 +56,7 @@ def build_parser(extra_studies: tuple[str, ...] = (), study_plugins: bool = True
         help="on an error, print the full traceback (a plug-in's own stack included) before the one-line message",
     )
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
-    _add_reproduce(sub, extra_studies, study_plugins)
+    _add_reproduce(sub, extra_studies, study_plugins, only_study)
     _add_run_commands(sub)
     _add_data_commands(sub)
     sub.add_parser(
@@ -73,10 +76,12 @@ def _broken_study(exc: TwinbenchError) -> Callable[[argparse.Namespace, list[str
     return run
 
 
-def _add_reproduce(sub, extra_studies: tuple[str, ...], plugins: bool) -> None:  # type: ignore[no-untyped-def]
+def _add_reproduce(sub, extra_studies: tuple[str, ...], plugins: bool, only: str | None) -> None:  # type: ignore[no-untyped-def]
     """``reproduce NAME`` for every study of :data:`twinbench.studies.base.REGISTRY` (built-ins, the
     ``twinbench.studies`` entry points) and ``extra_studies``. A plug-in that fails to load (or a
-    broken entry-point scan) fails only ``reproduce``, with its one-line error."""
+    broken entry-point scan) fails only ``reproduce``, with its one-line error. ``only``: the
+    built-in study the command line asks for; the other built-ins are then listed without being
+    imported."""
     rep = sub.add_parser(
         "reproduce", help="reproduce a study of the paper", description="Reproduce a study of the paper."
     )
@@ -89,6 +94,10 @@ def _add_reproduce(sub, extra_studies: tuple[str, ...], plugins: bool) -> None: 
         rep.set_defaults(study_error=exc)
         entries = list(reg.builtins().values())
     for entry in entries:
+        if only is not None and entry.name != only and entry.builtin:
+            # another built-in than the one asked for: listed, not imported (start-up time)
+            rep_sub.add_parser(entry.name, help=entry.description, add_help=False)
+            continue
         try:
             study = entry.load()
         except TwinbenchError as exc:
@@ -764,7 +773,8 @@ def main(argv: list[str] | None = None) -> int:
     try:
         reproducing = argv[:1] == ["reproduce"]
         extra = (argv[1],) if reproducing and len(argv) > 1 and registry.is_spec(argv[1]) else ()
-        args = build_parser(extra, reproducing).parse_args(argv)
+        only = argv[1] if reproducing and len(argv) > 1 and argv[1] in studies_base.BUILT_IN_STUDIES else None
+        args = build_parser(extra, reproducing, only).parse_args(argv)
         if args.command == "reproduce":
             if getattr(args, "study_error", None) is not None:
                 raise args.study_error
