@@ -35,6 +35,7 @@ SHORTENED = {
     "tradeoff_front": ("duration_s = 2500.0", "duration_s = 600.0"),
     "sweep_sensor_sigma": ("duration_s = 2500.0", "duration_s = 600.0"),
     "sweep_fault_size": ("duration_s = 1500.0", "duration_s = 900.0"),  # the fault at 600 s stays inside
+    "dts200_nominal": ("duration_s = 1200.0", "duration_s = 300.0"),  # the per-tick loop: 50 s at full length
 }
 """Sweep files run at a shorter duration here (their own file is still loaded, configs counted
 from it, by test_runs_csv_has_every_config_and_run): at full length tradeoff_front's 48 points x 5
