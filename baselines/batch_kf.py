@@ -89,8 +89,11 @@ class BatchKF:
         return BatchState(x, p), est
 
 
-def make_batch_kf(scenario: Scenario, config: KFConfig | None = None) -> BatchKF:
+def make_batch_kf(
+    scenario: Scenario, config: KFConfig | None = None, q_scale: float = 1.0, r_scale: float = 1.0
+) -> BatchKF:
     """The BKF approach's estimator for ``scenario`` (factory of ``approaches.APPROACHES['BKF']``;
-    ``config`` None: :func:`~twinbench.baselines.model.kf_config`)."""
-    config = mdl.kf_config(scenario.plant) if config is None else config
+    ``config`` None: :func:`~twinbench.baselines.model.kf_config`; ``q_scale`` / ``r_scale`` multiply
+    its Q and R)."""
+    config = mdl.scaled(mdl.kf_config(scenario.plant) if config is None else config, q_scale, r_scale)
     return BatchKF(scenario, config, mdl.build(scenario, config))

@@ -31,7 +31,7 @@ from numba import njit
 
 from twinbench.baselines import model as mdl
 from twinbench.baselines.model import LinearModel
-from twinbench.baselines.ukf import UKFConfig, make_ukf, state_block_mask, ukf_config
+from twinbench.baselines.ukf import UKFConfig, make_ukf, scaled, state_block_mask, ukf_config
 from twinbench.core.arith import expm2_terms, incubator_ab
 from twinbench.estimators.base import KnownInputs, TickEstimate, heater_of
 from twinbench.system.scenario import Scenario
@@ -333,8 +333,11 @@ def q_model(m: LinearModel, q_rw: np.ndarray) -> QModel:
     return QModel(m.df, m.db, m.theta_var, m.q_model, q_rw, bool(m.param_noise))
 
 
-def make_batch_ukf(scenario: Scenario, config: UKFConfig | None = None) -> BatchUKF:
-    """The BUKF approach's estimator: the filterpy UKF's model, initial state and noise, batched."""
-    config = ukf_config(scenario.plant) if config is None else config
+def make_batch_ukf(
+    scenario: Scenario, config: UKFConfig | None = None, q_scale: float = 1.0, r_scale: float = 1.0
+) -> BatchUKF:
+    """The BUKF approach's estimator: the filterpy UKF's model, initial state and noise, batched
+    (``q_scale`` / ``r_scale`` as for :func:`~twinbench.baselines.ukf.make_ukf`)."""
+    config = scaled(ukf_config(scenario.plant) if config is None else config, q_scale, r_scale)
     start = ukf_start(scenario, config)
     return BatchUKF(scenario, config, start.model, start.x0, start.p0, start.q_rw)

@@ -161,7 +161,11 @@ class StackedKF:
         return StackedState(x, p), est
 
 
-def make_stacked_kf(scenario: Scenario, config: KFConfig | None = None) -> StackedKF:
-    """The KF approach's estimator for ``scenario`` (factory of ``approaches.APPROACHES['KF']``)."""
-    config = mdl.kf_config(scenario.plant) if config is None else config
+def make_stacked_kf(
+    scenario: Scenario, config: KFConfig | None = None, q_scale: float = 1.0, r_scale: float = 1.0
+) -> StackedKF:
+    """The KF approach's estimator for ``scenario`` (factory of ``approaches.APPROACHES['KF']``);
+    ``q_scale`` / ``r_scale`` multiply its Q and R (:class:`~twinbench.baselines.model.KFConfig`;
+    ``[approach_params.KF]``, ``twinbench tune``)."""
+    config = mdl.scaled(mdl.kf_config(scenario.plant) if config is None else config, q_scale, r_scale)
     return StackedKF(scenario, config, mdl.build(scenario, config))

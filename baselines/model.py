@@ -73,12 +73,21 @@ class KFConfig:
     p0_floor_c2: float = 1e-6
     """Floor of the initial variances, °C², to keep P0 positive definite (paper σ0 = 0.006 °C
     gives 3.6e-5, above the floor)."""
+    q_scale: float = 1.0
+    """Multiplies the whole process noise of the [T, Th] block, Q = q_scale (Q_param + Q_model)
+    (1: unchanged; ``twinbench tune`` chooses it). The UKF's random walks of its augmented
+    parameters are not scaled."""
+    r_scale: float = 1.0
+    """Multiplies the reading noise the filter assumes, R = r_scale σ_reading² (1: unchanged; the
+    simulated sensor is not changed)."""
 
     def __post_init__(self) -> None:
         require_non_negative("q_model_t_c2", self.q_model_t_c2)
         require_non_negative("q_model_th_c2", self.q_model_th_c2)
         require_non_negative("param_sigma_scale", self.param_sigma_scale)
         require_positive("p0_floor_c2", self.p0_floor_c2)
+        require_positive("q_scale", self.q_scale)
+        require_positive("r_scale", self.r_scale)
 
 
 def continuous_derivatives(p: IncubatorParams) -> tuple[np.ndarray, np.ndarray]:
@@ -164,6 +173,13 @@ def kf_config(plant: plants.PlantPreset, base: KFConfig = KFConfig()) -> KFConfi
     return base
 
 
+def scaled(config: KFConfig, q_scale: float, r_scale: float) -> KFConfig:
+    """``config`` with its Q and R scales set (``config`` itself when both are 1: no change at all)."""
+    if q_scale == 1.0 and r_scale == 1.0:
+        return config
+    return dataclasses.replace(config, q_scale=float(q_scale), r_scale=float(r_scale))
+
+
 def build(
     scenario: Scenario, config: KFConfig = KFConfig(), dt_s: float | None = None, theta_mask: np.ndarray | None = None
 ) -> LinearModel:
@@ -179,6 +195,13 @@ def build(
     var = (config.param_sigma_scale * p.twin_sigma.as_array()) ** 2
     if theta_mask is not None:
         var = np.where(np.asarray(theta_mask, dtype=bool), var, 0.0)
+    q_model = np.diag([config.q_model_t_c2, config.q_model_th_c2])
+    r_c2 = scenario.sensor.sigma_c**2
+    if config.q_scale != 1.0:  # the defaults leave every number as it was (no multiplication at all)
+        var = var * config.q_scale
+        q_model = q_model * config.q_scale
+    if config.r_scale != 1.0:
+        r_c2 = r_c2 * config.r_scale
     tw = p.twin_initial
     p0 = np.diag(np.maximum([tw.t_sigma_c**2, tw.th_sigma_c**2], config.p0_floor_c2))
     return LinearModel(
@@ -188,8 +211,8 @@ def build(
         df=df,
         db=db,
         theta_var=var,
-        q_model=np.diag([config.q_model_t_c2, config.q_model_th_c2]),
-        r_c2=scenario.sensor.sigma_c**2,
+        q_model=q_model,
+        r_c2=r_c2,
         x0=np.array([tw.t_c, tw.th_c], dtype=float),
         p0=p0,
         t_room_c=float(p.t_room_c),

@@ -244,8 +244,17 @@ def ukf_config(plant: PlantPreset, base: UKFConfig = UKFConfig()) -> UKFConfig:
     return base if kf == base.kf else replace(base, kf=kf)
 
 
-def make_ukf(scenario: Scenario, config: UKFConfig | None = None) -> FilterpyUKF:
+def scaled(config: UKFConfig, q_scale: float, r_scale: float) -> UKFConfig:
+    """``config`` with the Q / R scales of its [T, Th] block set (itself when both are 1)."""
+    kf = mdl.scaled(config.kf, q_scale, r_scale)
+    return config if kf is config.kf else replace(config, kf=kf)
+
+
+def make_ukf(
+    scenario: Scenario, config: UKFConfig | None = None, q_scale: float = 1.0, r_scale: float = 1.0
+) -> FilterpyUKF:
     """The UKF approach's estimator for ``scenario`` (factory of ``approaches.APPROACHES['UKF']``;
-    ``config`` None: :func:`ukf_config`)."""
-    config = ukf_config(scenario.plant) if config is None else config
+    ``config`` None: :func:`ukf_config`; ``q_scale`` / ``r_scale`` multiply the [T, Th] block of Q
+    and R, :class:`~twinbench.baselines.model.KFConfig`)."""
+    config = scaled(ukf_config(scenario.plant) if config is None else config, q_scale, r_scale)
     return FilterpyUKF(scenario, config, mdl.build(scenario, config.kf, None, state_block_mask(config)))

@@ -56,12 +56,25 @@ def build_parser(extra_studies: tuple[str, ...] = (), study_plugins: bool = True
     _add_reproduce(sub, extra_studies, study_plugins)
     _add_run_commands(sub)
     _add_data_commands(sub)
+    _add_tune(sub)
     sub.add_parser(
         "list",
         help="list presets, approaches, detectors, faults, metrics and studies",
         description="List presets, approaches, detectors, faults, metrics and studies, one line each.",
     )
     return parser
+
+
+def _add_tune(sub) -> None:  # type: ignore[no-untyped-def]
+    """``tune``: the baselines' noise and the detectors' thresholds on training seeds (studies/tune.py)."""
+    from twinbench.studies import tune
+
+    p = sub.add_parser(
+        "tune",
+        help="tune the Kalman baselines' noise and the detectors' thresholds on training seeds",
+        description=tune.DESCRIPTION,
+    )
+    tune.add_arguments(p)
 
 
 def _broken_study(exc: TwinbenchError) -> Callable[[argparse.Namespace, list[str]], int]:
@@ -771,6 +784,10 @@ def main(argv: list[str] | None = None) -> int:
 
             with blas.threads(1):  # their BLAS calls are 2x2 and 4x4: threads only contend (core/blas.py)
                 return cmd_calibrate(args) if args.command == "calibrate" else cmd_replay(args, argv)
+        if args.command == "tune":
+            from twinbench.studies import tune
+
+            return tune.run_command(args, argv)
         if args.command == "list":
             return cmd_list()
         raise TwinbenchError(f"unknown command {args.command!r}")

@@ -65,7 +65,8 @@ class Approach:
     A lock-step approach (``code``) runs on every plant through :mod:`twinbench.engines.model_loop`."""
     params: tuple[tuple[str, ParamValue], ...] = ()
     """Keyword arguments of a plug-in's factory, ``factory(scenario, **dict(params))``: an
-    experiment file's ``[approach_params.NAME]`` (:meth:`with_params`); empty for the built-ins."""
+    experiment file's ``[approach_params.NAME]`` (:meth:`with_params`); for the built-in Kalman
+    filters only :data:`NOISE_SCALES` (empty by default: today's settings)."""
 
     @property
     def builtin(self) -> bool:
@@ -73,15 +74,26 @@ class Approach:
 
     def with_params(self, params: tuple[tuple[str, ParamValue], ...], where: str = "") -> Approach:
         """This plug-in with its factory's keyword arguments set (checked against the factory's
-        signature: a one-line error naming an unknown or missing one); a built-in takes none."""
+        signature: a one-line error naming an unknown or missing one); a built-in takes only its
+        :func:`builtin_params` (the Kalman filters' ``q_scale``, ``r_scale``: numbers > 0)."""
         if not params:
             return self
-        if self.builtin:
-            raise TwinbenchError(
-                f"{where}: {self.name} is built in and takes no factory parameters (its settings are "
-                "[mdts], [triggers] and [ensemble]); approach_params are for plug-in approaches"
-            )
         import inspect
+
+        if self.builtin:
+            takes = builtin_params(self)
+            unknown = [k for k, _ in params if k not in takes]
+            if unknown:
+                also = f"; it takes {', '.join(takes)}" if takes else ""
+                raise TwinbenchError(
+                    f"{where}: {self.name} is built in and takes no factory parameters {', '.join(unknown)} "
+                    f"(its settings are [mdts], [triggers] and [ensemble]){also}; other approach_params are "
+                    "for plug-in approaches"
+                )
+            bad = [k for k, v in params if isinstance(v, bool) or not isinstance(v, int | float) or not v > 0]
+            if bad:
+                raise TwinbenchError(f"{where}: {self.name} {bad[0]} must be a number > 0")
+            return dataclasses.replace(self, params=tuple((k, float(v)) for k, v in params))  # type: ignore[arg-type]
 
         what = registry.plugin_what("approach", self.name, self.origin)
         for label, fac in (("factory", self.factory), ("model_factory", self.model_factory)):
@@ -112,6 +124,11 @@ class Approach:
             )
         if self.builtin:
             assert isinstance(self.model_factory, str)
+            if self.params:
+                raise TwinbenchError(
+                    f"approach {self.name}: its parameters ({', '.join(k for k, _ in self.params)}) apply to "
+                    f"the incubator only, not to plant {model.name}"
+                )
             return registry.import_object(self.model_factory, f"approach {self.name}")(model)  # type: ignore[operator, no-any-return]
         what = registry.plugin_what("approach", self.name, self.origin)
         factory = (
@@ -135,11 +152,23 @@ class Approach:
             raise TwinbenchError(f"approach {self.name} is not a per-tick estimator")
         if self.builtin:
             assert isinstance(self.factory, str)
-            return registry.import_object(self.factory, f"approach {self.name}")(scenario)  # type: ignore[operator, no-any-return]
+            made = registry.import_object(self.factory, f"approach {self.name}")
+            return made(scenario, **dict(self.params))  # type: ignore[operator, no-any-return]
         what = registry.plugin_what("approach", self.name, self.origin)
         factory = registry.import_object(self.factory, what) if isinstance(self.factory, str) else self.factory
         est = check_estimator(registry.call_factory(factory, (scenario,), what, self.params), what)
         return PluginEstimator(self.name, est, what)  # type: ignore[return-value]
+
+
+NOISE_SCALES: tuple[str, ...] = ("q_scale", "r_scale")
+"""The keyword parameters of the built-in Kalman filters' incubator factories (KF, BKF, EKF, UKF,
+BUKF): Q and R multiplied (:class:`twinbench.baselines.model.KFConfig`); ``twinbench tune`` sets them."""
+NOISE_SCALED: frozenset[str] = frozenset({"KF", "BKF", "EKF", "UKF", "BUKF"})
+
+
+def builtin_params(a: Approach) -> tuple[str, ...]:
+    """The ``[approach_params.NAME]`` keys a built-in approach takes (none for most)."""
+    return NOISE_SCALES if a.name in NOISE_SCALED else ()
 
 
 APPROACHES: dict[str, Approach] = {
