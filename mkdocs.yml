@@ -12,6 +12,7 @@ nav:
   - Concepts: concepts.md
   - Worked examples: examples.md
   - Experiment files: experiments.md
+  - Tuning the baselines: tuning.md
   - Results folders and their columns: results.md
   - Recordings, calibration and replay: data.md
   - More plants: plants.md
