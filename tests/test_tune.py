@@ -51,6 +51,12 @@ def test_a_grid_edge_is_one_error_line_exit_2(tmp_path: Path, capsys: pytest.Cap
                  "--cusum-h", "1000,2000", "--out", str(tmp_path / "b")])  # fmt: skip
     assert code == 2
     assert "cusum" in _one_error(capsys)
+    # --extend-grid is bounded: 8 halvings of 1e6 still keep every alarm away
+    code = main(["tune", *SMALL, "--detectors", "cusum", "--q-scales", "1", "--r-scales", "1",
+                 "--cusum-h", "1e6,2e6", "--extend-grid", "--out", str(tmp_path / "c")])  # fmt: skip
+    assert code == 2
+    assert "after 8 extensions: not tuned" in _one_error(capsys)
+    assert not (tmp_path / "c").exists()
 
 
 @pytest.fixture(scope="module")
@@ -145,3 +151,12 @@ def test_builtin_params_checked() -> None:
         approach("UKF").with_params((("q_scale", 0.0),))
     with pytest.raises(TwinbenchError, match="takes no factory parameters"):
         approach("MDTS").with_params((("q_scale", 2.0),))
+
+
+def test_a_one_value_grid_is_fixed_not_tuned(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    argv = ["tune", *SMALL, "--detectors", "none", "--q-scales", "1", "--r-scales", "1", "--objective", "nis"]
+    assert main([*argv, "--out", str(tmp_path / "o")]) == 0
+    out = capsys.readouterr().out
+    assert "KF: q_scale = 1 (fixed), r_scale = 1 (fixed)" in out and "(tuned)" not in out
+    assert "not tuned" in (tmp_path / "o" / "tuned.toml").read_text()
+    assert "|mean NIS - 1|" in json.loads((tmp_path / "o" / "manifest.json").read_text())["objective"]

@@ -427,6 +427,9 @@ def tuned_toml(protocol: TuneProtocol, outcome: Outcome) -> str:
         "",
     ]
     for t in outcome.tuned:
+        fixed = [k for k, g in (("q_scale", protocol.q_scales), ("r_scale", protocol.r_scales)) if len(g) == 1]
+        if fixed:
+            lines.append(f"# {t.approach}: {', '.join(fixed)} fixed (a one-value grid), not tuned")
         lines += [
             f"[approach_params.{t.approach}]",
             f"q_scale = {t.noise.q_scale!r}",
@@ -599,6 +602,22 @@ def parse_names(approaches: str, dets: str) -> tuple[tuple[str, ...], tuple[str,
     return tuple(names), tuple(kinds)
 
 
+def chosen_line(protocol: TuneProtocol, t: Tuned) -> str:
+    """One line per approach: each scale tuned (interior of its grid) or fixed (a one-value grid)."""
+    scales = [
+        f"{name} = {v:g} ({'fixed' if len(grid) == 1 else 'tuned'})"
+        for name, v, grid in (
+            ("q_scale", t.noise.q_scale, protocol.q_scales),
+            ("r_scale", t.noise.r_scale, protocol.r_scales),
+        )
+    ]
+    thr = "".join(f"; {k} {THRESHOLDS[k][0]} = {v:g} (tuned)" for k, v in t.thresholds)
+    return (
+        f"{t.approach}: {', '.join(scales)}; training |switch error| {t.noise.mean_abs_switch_error_c:.4f} C, "
+        f"NIS {t.noise.nis_mean:.2f}{thr}"
+    )
+
+
 def run_command(args: argparse.Namespace, argv: list[str]) -> int:
     """``twinbench tune``: tune on training seeds, evaluate, write the folder, print the table."""
     names, kinds = parse_names(args.approaches, args.detectors)
@@ -626,11 +645,7 @@ def run_command(args: argparse.Namespace, argv: list[str]) -> int:
     write_folder(out, protocol, outcome, ["twinbench", *argv])
     print(f"objective: {objective_text(protocol)}")
     for t in outcome.tuned:
-        thr = ", ".join(f"{k} {THRESHOLDS[k][0]} = {v:g}" for k, v in t.thresholds)
-        print(
-            f"tuned {t.approach}: q_scale = {t.noise.q_scale:g}, r_scale = {t.noise.r_scale:g} (training |switch error| "
-            f"{t.noise.mean_abs_switch_error_c:.4f} C, NIS {t.noise.nis_mean:.2f}){'; ' + thr if thr else ''}"
-        )
+        print(chosen_line(protocol, t))
     print("\n" + table(protocol, outcome.eval_rows))
     print(f"\n{time.perf_counter() - t0:.1f} s wall; results in {out}")
     return 0
