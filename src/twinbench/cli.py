@@ -59,7 +59,7 @@ def build_parser(
     _add_reproduce(sub, extra_studies, study_plugins, only_study)
     _add_run_commands(sub)
     _add_data_commands(sub)
-    _add_tune(sub)
+    _add_tune(sub, only_study is not None)
     sub.add_parser(
         "list",
         help="list presets, approaches, detectors, faults, metrics and studies",
@@ -68,13 +68,18 @@ def build_parser(
     return parser
 
 
-def _add_tune(sub) -> None:  # type: ignore[no-untyped-def]
-    """``tune``: the baselines' noise and the detectors' thresholds on training seeds (studies/tune.py)."""
+def _add_tune(sub, listed_only: bool) -> None:  # type: ignore[no-untyped-def]
+    """``tune``: the baselines' noise and the detectors' thresholds on training seeds (studies/tune.py);
+    ``listed_only`` (another command, ``reproduce NAME``, is run): listed, its module not imported."""
+    help_ = "tune the Kalman baselines' noise and the detectors' thresholds on training seeds"
+    if listed_only:
+        sub.add_parser("tune", help=help_, add_help=False)
+        return
     from twinbench.studies import tune
 
     p = sub.add_parser(
         "tune",
-        help="tune the Kalman baselines' noise and the detectors' thresholds on training seeds",
+        help=help_,
         description=tune.DESCRIPTION,
     )
     tune.add_arguments(p)
