@@ -154,7 +154,9 @@ def test_builtin_params_checked() -> None:
 
 
 def test_a_one_value_grid_is_fixed_not_tuned(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    # no detectors: no fault runs, so a run shorter than the fault's start is fine
     argv = ["tune", *SMALL, "--detectors", "none", "--q-scales", "1", "--r-scales", "1", "--objective", "nis"]
+    argv += ["--duration", "300"]
     assert main([*argv, "--out", str(tmp_path / "o")]) == 0
     out = capsys.readouterr().out
     assert "KF: q_scale = 1 (fixed), r_scale = 1 (fixed)" in out and "(tuned)" not in out

@@ -289,7 +289,7 @@ def evaluate(protocol: TuneProtocol, a: Approach, tuned: Tuned, progress: Progre
     """Default against tuned on the evaluation seeds: switch error (95 % CI), NIS, the paired
     difference; per detector false alarms per hour (fault-free) and detection of the small fault."""
     sc, runs, seed = protocol.scenario, protocol.runs, protocol.seed
-    faulty_sc = dataclasses.replace(sc, faults=(small_fault(),))
+    faulty_sc = dataclasses.replace(sc, faults=(small_fault(),)) if tuned.thresholds else sc
     rows: list[dict[str, object]] = []
     traces: dict[str, tuple[Trace, Trace]] = {}
     for setting, (q, r) in (("default", (1.0, 1.0)), ("tuned", (tuned.noise.q_scale, tuned.noise.r_scale))):
