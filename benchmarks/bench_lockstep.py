@@ -1,11 +1,11 @@
-"""Benchmark: the paper-semantics kernel, new (:func:`run_lockstep`) against the previous one
-(:func:`run_lockstep_reference`), in the same process, interleaved, best of ``--repeats``.
+"""Benchmark: the incubator's paper-semantics kernel (:func:`run_lockstep`) on one thread and on
+``--threads`` threads, in the same process, interleaved, best of ``--repeats``.
 
 Run:  python benchmarks/bench_lockstep.py [--runs 100] [--duration 500] [--repeats 3]
 
-For MDTS, UADT and PT (paper preset, dt = 1 ms) prints the CPU time per run-step of each kernel
-on one thread and on ``--threads`` threads (the reference on numba's threads: set
-``NUMBA_NUM_THREADS`` to match), their ratio, and checks the outputs are bit-identical. CPU time
+For MDTS, UADT and PT (paper preset, dt = 1 ms) prints the CPU time per run-step on one thread and
+on ``--threads`` threads, their ratio, and checks the outputs are bit-identical (the generic
+plant-model kernel on the same runs: ``bench_incubator_model.py``). CPU time
 is the steadier figure on a shared machine; the wall time of the threaded calls is printed too.
 """
 
@@ -74,7 +74,6 @@ def main() -> None:
             f"new {args.threads} threads": lambda o: lockstep.run_lockstep(
                 plant, twin, loop, sens, det, o, threads=args.threads
             ),
-            "reference": lambda o: lockstep.run_lockstep_reference(plant, twin, loop, sens, det, o),
         }
         for _ in range(args.repeats):
             for label, call in calls.items():
@@ -85,16 +84,16 @@ def main() -> None:
                 if label not in best or cpu < best[label][0]:
                     best[label] = (cpu, wall)
         same = all(
-            all(np.array_equal(a, b, equal_nan=True) for a, b in zip(outs[label], outs["reference"], strict=True))
+            all(np.array_equal(a, b, equal_nan=True) for a, b in zip(outs[label], outs["new 1 thread"], strict=True))
             for label in calls
         )
-        ref_cpu = best["reference"][0]
+        ref_cpu = best["new 1 thread"][0]
         for label, (cpu, wall) in best.items():
             print(
                 f"{name:<5} {label:<16} {cpu / rs * 1e9:6.2f} ns CPU/run-step ({cpu:.2f} s CPU, {wall:.2f} s wall)"
-                f"  reference/this CPU {ref_cpu / cpu:.2f}x"
+                f"  1 thread/this CPU {ref_cpu / cpu:.2f}x"
             )
-        print(f"{name:<5} outputs bit-identical to the reference: {same}")
+        print(f"{name:<5} outputs bit-identical across thread counts: {same}")
     print(f"load average after {os.getloadavg()[0]:.1f}")
 
 

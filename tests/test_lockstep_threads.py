@@ -1,9 +1,10 @@
 """The lock-step kernel's driver: fixed-width lanes with a padded tail, runs split over threads.
 
-:func:`twinbench.engines.lockstep.run_lockstep` must give the same bits as the previous kernel
-(:func:`~twinbench.engines.lockstep.run_lockstep_reference`, blocks of 8 runs over numba's
-``prange``) whatever the number of runs (a multiple of the lane width or not: the tail block is
-padded with copies of its first run, whose results are discarded) and whatever the thread split.
+:func:`twinbench.engines.lockstep.run_lockstep` must give every run the bits it gets alone (its
+own stream, a block of one padded with copies of it) whatever the number of runs in the batch (a
+multiple of the lane width or not: the tail block is padded with copies of its first run, whose
+results are discarded) and whatever the thread split. (That per-run result is also the generic
+plant-model loop's, bit for bit: ``tests/test_incubator_model.py``.)
 """
 
 from __future__ import annotations
@@ -21,7 +22,7 @@ from twinbench.system import faults, plants
 from twinbench.system.scenario import paper_scenario
 
 
-def _inputs(name: str, n_runs: int, fault: bool) -> tuple[object, ...]:
+def _inputs(name: str, runs: np.ndarray, fault: bool) -> tuple[object, ...]:
     """The kernel arguments harness.run_paper builds (a short paper scenario; with ``fault`` an open
     lid, a sensor bias and the CUSUM detector), captured from its call."""
     sc = paper_scenario(plants.paper(), 60.0)
@@ -40,38 +41,44 @@ def _inputs(name: str, n_runs: int, fault: bool) -> tuple[object, ...]:
 
     lockstep.run_lockstep = spy  # type: ignore[assignment]
     try:
-        harness.run_paper(sc, approach(name), np.arange(n_runs), 3, detectors.cusum() if fault else None)
+        harness.run_paper(sc, approach(name), runs, 3, detectors.cusum() if fault else None)
     finally:
         lockstep.run_lockstep = kernel  # type: ignore[assignment]
     return seen[-1]
-
-
-def _writable(spec: tuple[object, ...]) -> tuple[object, ...]:
-    """A copy of a kernel argument record with every array a fresh writable copy: the reference
-    kernel then compiles once, not a second time for the one-run inputs (harness.run_paper's
-    ``ascontiguousarray(broadcast_to(...))`` of a single run is the read-only view itself)."""
-    return type(spec)(*(np.array(a) if isinstance(a, np.ndarray) else a for a in spec))
 
 
 def _fresh(out: lockstep.LockstepOut) -> lockstep.LockstepOut:
     return lockstep.LockstepOut(*(np.full_like(a, 7) for a in out))
 
 
+def _run(inputs: tuple[object, ...], threads: int) -> lockstep.LockstepOut:
+    plant, twin, loop, sens, det, out = inputs
+    got = _fresh(out)  # type: ignore[arg-type]
+    got.resets[:] = 0
+    lockstep.run_lockstep(plant, twin, loop, sens, det, got, threads=threads)  # type: ignore[arg-type]
+    return got
+
+
 @pytest.mark.parametrize("name", ["MDTS", "UADT", "PT"])
 @pytest.mark.parametrize("n_runs", [1, 15, 16, 17, 37])
-def test_run_lockstep_equals_the_reference_kernel_whatever_the_split(name: str, n_runs: int) -> None:
-    plant, twin, loop, sens, det, out = _inputs(name, n_runs, fault=name == "MDTS")
-    ref = _fresh(out)
-    ref.resets[:] = 0
-    lockstep.run_lockstep_reference(*(_writable(a) for a in (plant, twin, loop, sens, det)), ref)  # type: ignore[arg-type]
-    if name == "MDTS":  # the case exercises resets, the parameter changes and latching alarms
-        assert ref.resets.sum() > 0 and (ref.alarm_tick >= 0).any()
+def test_run_lockstep_gives_each_run_its_own_result_whatever_the_batch_and_split(name: str, n_runs: int) -> None:
+    fault = name == "MDTS"
+    alone = [_run(_inputs(name, np.array([r]), fault), threads=1) for r in range(n_runs)]
+    if fault:  # the case exercises resets, the parameter changes and latching alarms
+        assert sum(int(a.resets.sum()) for a in alone) > 0 and any((a.alarm_tick >= 0).any() for a in alone)
+    batch = _inputs(name, np.arange(n_runs), fault)
     for threads in (1, 2, 3):
-        got = _fresh(out)
-        got.resets[:] = 0
-        lockstep.run_lockstep(plant, twin, loop, sens, det, got, threads=threads)
-        for field, a, b in zip(lockstep.LockstepOut._fields, got, ref, strict=True):
-            assert np.array_equal(a, b, equal_nan=True), (name, n_runs, threads, field)
+        got = _run(batch, threads)
+        for field in lockstep.LockstepOut._fields:
+            a = getattr(got, field)
+            for r in range(n_runs):
+                assert np.array_equal(a[r], getattr(alone[r], field)[0], equal_nan=True), (
+                    name,
+                    n_runs,
+                    threads,
+                    field,
+                    r,
+                )
 
 
 def test_shares_cover_the_range_once_in_order() -> None:

@@ -32,7 +32,7 @@ from __future__ import annotations
 from typing import NamedTuple
 
 import numpy as np
-from numba import njit, prange
+from numba import njit
 
 from twinbench.core.arith import (
     fuse,
@@ -429,52 +429,9 @@ class _Block(NamedTuple):
     """(10, nb): the twin's :class:`TwinParams`."""
 
 
-@njit(cache=True, error_model="numpy")
-def _new_block(r0: int, nb: int, plant: TruePlant, twin: PaperTwin) -> _Block:
-    """Allocate a block and load its runs' initial states and parameters."""
-    b = _Block(
-        np.empty(nb),
-        np.empty(nb),
-        np.empty(nb),
-        np.empty(nb),
-        np.empty(nb),
-        np.empty(nb),
-        np.zeros(nb),
-        np.zeros(nb, dtype=np.bool_),
-        np.zeros(nb, dtype=np.int64),
-        np.full(nb, np.nan),
-        np.zeros(nb, dtype=np.int64),
-        np.zeros(nb),
-        np.zeros(nb),
-        np.zeros(nb, dtype=np.bool_),
-        np.empty((5, nb)),
-        np.empty((10, nb)),
-    )
-    for j in range(nb):
-        r = r0 + j
-        b.tt[j] = plant.x0[r, 0]
-        b.th[j] = plant.x0[r, 1]
-        _set_truth(b.truth, j, plant.params[r])
-        b.mt[j] = twin.x0[r, 0]
-        b.mth[j] = twin.x0[r, 1]
-        b.st[j] = twin.s0[r, 0]
-        b.sth[j] = twin.s0[r, 1]
-        tp = twin_params(twin.mean[r], twin.sigma[r])
-        b.twin[0, j], b.twin[1, j], b.twin[2, j], b.twin[3, j], b.twin[4, j] = tp[0], tp[1], tp[2], tp[3], tp[4]
-        b.twin[5, j], b.twin[6, j], b.twin[7, j], b.twin[8, j], b.twin[9, j] = tp[5], tp[6], tp[7], tp[8], tp[9]
-    return b
-
-
 @njit(cache=True, inline="always", error_model="numpy")
 def _set_truth(truth: np.ndarray, j: int, params: np.ndarray) -> None:
     truth[0, j], truth[1, j], truth[2, j], truth[3, j], truth[4, j] = _load_truth(params)
-
-
-@njit(cache=True, inline="always", error_model="numpy")
-def _twin_of(tw: np.ndarray, j: int) -> TwinParams:
-    return TwinParams(
-        tw[0, j], tw[1, j], tw[2, j], tw[3, j], tw[4, j], tw[5, j], tw[6, j], tw[7, j], tw[8, j], tw[9, j]
-    )
 
 
 @njit(cache=True, error_model="numpy")
@@ -576,79 +533,6 @@ def _tick_run(
         out.resets[r, n] += 1
 
 
-@njit(cache=True, error_model="numpy")
-def _run_block_reference(
-    r0: int,
-    nb: int,
-    plant: TruePlant,
-    twin: PaperTwin,
-    loop: LoopSpec,
-    sensor: SensorSpec,
-    det: DetectorSpec,
-    out: LockstepOut,
-) -> None:
-    """Runs r0 .. r0 + nb - 1 of :func:`run_lockstep` (the hot loop: steps 0-2 for every run of
-    the block, then the per-run tick work only on ticks and MDTS resets)."""
-    approach = loop.approach
-    twin_on = approach == UADT or approach == MDTS
-    n_changes = plant.change_steps.shape[0]
-    t_room, dt, ne, limit, spt = (
-        plant.t_room,
-        loop.dt,
-        twin.numerical_error,
-        loop.reliability_limit,
-        loop.steps_per_tick,
-    )
-    b = _new_block(r0, nb, plant, twin)
-    tt, th, mt, mth, st, sth, heat, tr, tw = b.tt, b.th, b.mt, b.mth, b.st, b.sth, b.heat, b.truth, b.twin
-    for j in range(nb):
-        out.alarm_tick[r0 + j] = -1
-    c = 0
-    for k in range(loop.n_steps):
-        # 0. faults of the true plant scheduled for this step
-        if c < n_changes and k >= plant.change_steps[c]:
-            for j in range(nb):
-                _set_truth(tr, j, plant.change_params[r0 + j, c])
-            c += 1
-        # 1. true plant, one Euler step
-        for j in range(nb):
-            tt[j], th[j] = _truth_step(
-                tt[j], th[j], heat[j], tr[0, j], tr[1, j], tr[2, j], tr[3, j], tr[4, j], t_room, dt
-            )
-        # 2. the twin, one Euler step in UReal arithmetic
-        if twin_on and twin.shared_initial and k == 0:
-            for j in range(nb):
-                mt[j], st[j], mth[j], sth[j] = twin_step_paper(
-                    heat[j], mt[j], st[j], mth[j], sth[j], _twin_of(tw, j), t_room, dt, ne, True
-                )
-        elif twin_on:  # the hot loop: same_object is a constant False here
-            for j in range(nb):
-                mt[j], st[j], mth[j], sth[j] = twin_step_paper(
-                    heat[j], mt[j], st[j], mth[j], sth[j], _twin_of(tw, j), t_room, dt, ne, False
-                )
-        # 3. control tick (and MDTS resets): skip the per-run work on the other steps
-        tick = k % spt == 0
-        if not tick:
-            if approach != MDTS:
-                continue
-            over = False
-            for j in range(nb):
-                over = over or st[j] > limit
-            if not over:
-                continue
-        n = k // spt
-        for j in range(nb):
-            mitigating = approach == MDTS and not b.alarmed[j]
-            reset = mitigating and st[j] > limit
-            if tick or reset:
-                _tick_run(j, r0 + j, k, n, tick, mitigating, reset, twin_on, b, loop, sensor, det, out)
-    for j in range(nb):
-        r = r0 + j
-        out.final_sigma[r, 0] = st[j] if twin_on else np.nan
-        out.final_sigma[r, 1] = sth[j] if twin_on else np.nan
-        out.events_used[r] = b.events[j]
-
-
 # rows of a block's state array (:func:`_new_lanes`): one (N_ROWS, LANES) array, so the hot loop
 # reads and writes one base pointer at constant offsets (no aliasing for LLVM to check at run time)
 _TT, _TH, _MT, _MTH, _ST, _STH, _HEAT = 0, 1, 2, 3, 4, 5, 6
@@ -727,7 +611,7 @@ def _lane_truth(s: np.ndarray, j: int, t_room: float, dt: float) -> None:
 @njit(cache=True, inline="always", error_model="numpy")
 def _lanes_step(s: np.ndarray, nl: int, twin_on: bool, same_object: bool, t_room: float, dt: float, ne: float) -> None:
     """Steps 1-2 of the module docstring for every lane: the true plant's Euler step, then the
-    twin's (same functions and operation order as :func:`_run_block_reference`)."""
+    twin's (:func:`_truth_step` and :func:`twin_step_paper`, in their operation order)."""
     if twin_on:
         for j in range(nl):
             _lane_truth(s, j, t_room, dt)
@@ -835,21 +719,6 @@ def run_lockstep_runs(
     partial), without the GIL."""
     for r0 in range(r_start, r_stop, LANES):
         _run_block(r0, min(r0 + LANES, r_stop) - r0, plant, twin, loop, sensor, det, out)
-
-
-@njit(parallel=True, cache=True, error_model="numpy")
-def run_lockstep_reference(
-    plant: TruePlant, twin: PaperTwin, loop: LoopSpec, sensor: SensorSpec, det: DetectorSpec, out: LockstepOut
-) -> None:
-    """The previous kernel (blocks of :data:`BLOCK` runs of :func:`_run_block_reference` over
-    ``prange``), kept as the reference :func:`run_lockstep` is tested and benchmarked against."""
-    n_runs = plant.params.shape[0]
-    n_blocks = (n_runs + BLOCK - 1) // BLOCK
-    # the block is a separate function: stores through NamedTuple members directly in a prange
-    # body are dropped by numba 0.68 (numba/numba#7135)
-    for blk in prange(n_blocks):
-        r0 = blk * BLOCK
-        _run_block_reference(r0, min(r0 + BLOCK, n_runs) - r0, plant, twin, loop, sensor, det, out)
 
 
 def run_lockstep(
