@@ -66,7 +66,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import NamedTuple
+from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
 from numba import njit
@@ -78,11 +78,14 @@ from twinbench.data.recordings import Events, Recording
 from twinbench.detectors import base as det_mod
 from twinbench.detectors.base import AnyDetector, Detector, DetectorSignals, detector_tick
 from twinbench.engines import harness
-from twinbench.engines.lockstep import twin_params, twin_step_paper
+from twinbench.engines.lockstep import DetectorSpec, twin_params, twin_step_paper
 from twinbench.estimators import approaches as approaches_mod
 from twinbench.estimators.base import KnownInputs, initial_state
 from twinbench.system.plants import RELIABILITY_LIMIT_C, PlantPreset
 from twinbench.system.sensors import AveragedSensor
+
+if TYPE_CHECKING:
+    from twinbench.studies import replay_kernels as rk
 
 APPROACHES: tuple[str, ...] = ("UADT", "MDTS", "KF", "UKF")
 EVENT_MARGIN_S = 60.0
@@ -627,38 +630,49 @@ def run_kf_fast(
     _, y, heater, room = _inputs(rec)
     r_c2 = float(config.sensor.sigma_c**2)
     rk.kf_replay(
-        y,
-        heater,
-        room,
-        st.key,
-        st.f,
-        st.b,
-        st.df,
-        st.db,
-        st.theta_var,
-        st.q_model,
-        st.param_noise,
-        np.array([y[0], _th0(rec, config)]),
-        _initial_cov(preset, config),
-        r_c2,
-        float(config.sensor.sigma_c),
-        trig,
-        value,
-        int(det.kind),
-        float(det.p1),
-        float(det.p2),
-        int(det.n_consecutive),
-        o["prior_x"],
-        o["prior_sigma"],
-        o["innovation_var"],
-        o["perceived_x"],
-        o["perceived_sigma"],
-        o["alarm"],
-        syncs,
+        _samples(rec, st.key),
+        rk.KFSpec(
+            st.f,
+            st.b,
+            st.df,
+            st.db,
+            st.theta_var,
+            st.q_model,
+            st.param_noise,
+            np.array([y[0], _th0(rec, config)]),
+            _initial_cov(preset, config),
+            r_c2,
+            float(config.sensor.sigma_c),
+            trig,
+            value,
+        ),
+        _detector_spec(det),
+        _replay_out(o, syncs),
     )
     if approach != "KF":  # the KF's "resets" stay 0 (a per-step filter has no resets); syncs: its updates
         o["resets"] = syncs
     return Signals(approach, det.name, rec.time_s, rec.box_c, **o)
+
+
+def _samples(rec: Recording, key: np.ndarray) -> rk.Samples:
+    """The recording as the replay kernels read it."""
+    from twinbench.studies import replay_kernels
+
+    t, y, heater, room = _inputs(rec)
+    return replay_kernels.Samples(t, y, heater, room, key)
+
+
+def _detector_spec(det: Detector) -> DetectorSpec:
+    return DetectorSpec(int(det.kind), float(det.p1), float(det.p2), int(det.n_consecutive))
+
+
+def _replay_out(o: dict[str, np.ndarray], events: np.ndarray) -> rk.ReplayOut:
+    """The kernels' outputs: views of the signal arrays ``o`` and ``events``."""
+    from twinbench.studies import replay_kernels
+
+    return replay_kernels.ReplayOut(
+        o["prior_x"], o["prior_sigma"], o["innovation_var"], o["perceived_x"], o["perceived_sigma"], o["alarm"], events
+    )
 
 
 def run_ukf_fast(
@@ -691,36 +705,26 @@ def run_ukf_fast(
     o = _empty(n)
     t, y, heater, room = _inputs(rec)
     rk.ukf_replay(
-        t,
-        y,
-        heater,
-        room,
-        st.key,
-        st.df,
-        st.db,
-        st.theta_var,
-        st.q_model,
-        st.param_noise,
-        np.asarray(bu.q_rw, dtype=np.float64),
-        preset.twin.as_array(),
-        bool(ucfg.augment_c_air),
-        wm,
-        wc,
-        float(scale),
-        x0,
-        p0,
-        float(config.sensor.sigma_c**2),
-        float(config.sensor.sigma_c),
-        int(det.kind),
-        float(det.p1),
-        float(det.p2),
-        int(det.n_consecutive),
-        o["prior_x"],
-        o["prior_sigma"],
-        o["innovation_var"],
-        o["perceived_x"],
-        o["perceived_sigma"],
-        o["alarm"],
+        _samples(rec, st.key),
+        rk.UKFSpec(
+            st.df,
+            st.db,
+            st.theta_var,
+            st.q_model,
+            st.param_noise,
+            np.asarray(bu.q_rw, dtype=np.float64),
+            preset.twin.as_array(),
+            bool(ucfg.augment_c_air),
+            wm,
+            wc,
+            float(scale),
+            x0,
+            p0,
+            float(config.sensor.sigma_c**2),
+            float(config.sensor.sigma_c),
+        ),
+        _detector_spec(det),
+        _replay_out(o, np.zeros(n, dtype=np.int64)),
     )
     return Signals("UKF", det.name, rec.time_s, rec.box_c, **o)
 
@@ -877,32 +881,22 @@ def run_linear_fast(
     o = _empty(n)
     _, y, heater, room = _inputs(rec)
     rk.linear_replay(
-        approach == "MDTS-L",
-        y,
-        heater,
-        room,
-        key,
-        np.stack([d.ad for d in discs]),
-        np.stack([d.bd for d in discs]),
-        np.ascontiguousarray(np.stack([d.dad for d in discs])),
-        np.ascontiguousarray(np.stack([d.dbd for d in discs])),
-        np.ascontiguousarray(qs[:, 0]),
-        np.ascontiguousarray(qs[:, 1]),
-        z0,
-        p0,
-        float(config.sensor.sigma_c),
-        float(config.reliability_limit_c),
-        int(det.kind),
-        float(det.p1),
-        float(det.p2),
-        int(det.n_consecutive),
-        o["prior_x"],
-        o["prior_sigma"],
-        o["innovation_var"],
-        o["perceived_x"],
-        o["perceived_sigma"],
-        o["alarm"],
-        o["resets"],
+        _samples(rec, key),
+        rk.LinearSpec(
+            approach == "MDTS-L",
+            np.stack([d.ad for d in discs]),
+            np.stack([d.bd for d in discs]),
+            np.ascontiguousarray(np.stack([d.dad for d in discs])),
+            np.ascontiguousarray(np.stack([d.dbd for d in discs])),
+            np.ascontiguousarray(qs[:, 0]),
+            np.ascontiguousarray(qs[:, 1]),
+            z0,
+            p0,
+            float(config.sensor.sigma_c),
+            float(config.reliability_limit_c),
+        ),
+        _detector_spec(det),
+        _replay_out(o, o["resets"]),
     )
     return Signals(approach, det.name, rec.time_s, rec.box_c, **o)
 

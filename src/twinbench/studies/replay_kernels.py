@@ -21,6 +21,7 @@ Models per interval: the Kalman matrices are built once per distinct interval ro
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numpy as np
 from numba import njit
@@ -28,6 +29,7 @@ from numba import njit
 from twinbench.baselines.batch_ukf import _sigma_points, _zoh
 from twinbench.core.arith import fuse_weighted, mdtsl_reset
 from twinbench.detectors.base import detector_tick
+from twinbench.engines.lockstep import DetectorSpec
 
 TRIGGER_EVERY = 0
 """KF: the update at every sample."""
@@ -37,6 +39,84 @@ TRIGGER_INNOVATION = 2
 """IKF (T2): update iff |y − x⁻₀| ≥ the threshold (°C)."""
 TRIGGER_PERIODIC = 3
 """PKF (T4): update at samples k with (k + 1) mod N = 0 (N the threshold, a whole number)."""
+
+
+class Samples(NamedTuple):
+    """A recording as the replay kernels read it: sample times (s), readings (°C), heater and room
+    of each sample, and ``key`` the model index of the interval ending at each sample."""
+
+    time_s: np.ndarray
+    y: np.ndarray
+    heater: np.ndarray
+    room: np.ndarray
+    key: np.ndarray
+
+
+class ReplayOut(NamedTuple):
+    """What a replay kernel writes per sample (n,)."""
+
+    prior_x: np.ndarray
+    prior_s: np.ndarray
+    innov: np.ndarray
+    px: np.ndarray
+    ps: np.ndarray
+    alarm: np.ndarray
+    events: np.ndarray
+    """1 where the filter's own update took the reading (KF) or the twin reset (MDTS-L); unused by the UKF."""
+
+
+class KFSpec(NamedTuple):
+    """The KF of :func:`kf_replay`: its models per interval, noise, start and trigger."""
+
+    f: np.ndarray
+    b: np.ndarray
+    df: np.ndarray
+    db: np.ndarray
+    theta_var: np.ndarray
+    q_model: np.ndarray
+    param_noise: bool
+    x0: np.ndarray
+    p0: np.ndarray
+    r: float
+    sigma_reading: float
+    trigger: int
+    trigger_value: float
+
+
+class UKFSpec(NamedTuple):
+    """The UKF of :func:`ukf_replay`: models, noise, sigma-point weights and start."""
+
+    df: np.ndarray
+    db: np.ndarray
+    theta_var: np.ndarray
+    q_model: np.ndarray
+    param_noise: bool
+    q_rw: np.ndarray
+    theta: np.ndarray
+    augment_c_air: bool
+    wm: np.ndarray
+    wc: np.ndarray
+    scale: float
+    x0: np.ndarray
+    p0: np.ndarray
+    r: float
+    sigma_reading: float
+
+
+class LinearSpec(NamedTuple):
+    """The linear twin of :func:`linear_replay` (MDTS-L when ``mdts``): models, noise, start, limit."""
+
+    mdts: bool
+    ad: np.ndarray
+    bd: np.ndarray
+    dad: np.ndarray
+    dbd: np.ndarray
+    q_t: np.ndarray
+    q_th: np.ndarray
+    m0: np.ndarray
+    p0: np.ndarray
+    sigma_reading: float
+    limit: float
 
 
 @njit(cache=True, inline="always", error_model="numpy")
@@ -80,42 +160,39 @@ def _sandwich2(a: np.ndarray, p: np.ndarray, out: np.ndarray) -> None:
 
 
 @njit(cache=True, error_model="numpy")
-def kf_replay(
-    y: np.ndarray,
-    heater: np.ndarray,
-    room: np.ndarray,
-    key: np.ndarray,
-    f: np.ndarray,
-    b: np.ndarray,
-    df: np.ndarray,
-    db: np.ndarray,
-    theta_var: np.ndarray,
-    q_model: np.ndarray,
-    param_noise: bool,
-    x0: np.ndarray,
-    p0: np.ndarray,
-    r: float,
-    sigma_reading: float,
-    trigger: int,
-    trigger_value: float,
-    det_kind: int,
-    det_p1: float,
-    det_p2: float,
-    det_n: int,
-    out_prior_x: np.ndarray,
-    out_prior_s: np.ndarray,
-    out_innov: np.ndarray,
-    out_px: np.ndarray,
-    out_ps: np.ndarray,
-    out_alarm: np.ndarray,
-    out_syncs: np.ndarray,
-) -> None:
+def kf_replay(samples: Samples, spec: KFSpec, det: DetectorSpec, out: ReplayOut) -> None:
     """The KF (or a triggered KF) over the samples with detector ``det_*`` and the re-arm rule.
 
     f, b (n_models, 2, 2), df, db (n_models, 6, 2, 2): the models; ``key`` (n,) the model index of
     the interval ending at each sample (key[0] unused). Writes the out_ arrays; ``out_syncs`` 1
     where the filter's own update took the reading.
     """
+    y, heater, room, key = samples.y, samples.heater, samples.room, samples.key
+    f, b, df, db, theta_var, q_model, param_noise, x0, p0, r, sigma_reading, trigger, trigger_value = (
+        spec.f,
+        spec.b,
+        spec.df,
+        spec.db,
+        spec.theta_var,
+        spec.q_model,
+        spec.param_noise,
+        spec.x0,
+        spec.p0,
+        spec.r,
+        spec.sigma_reading,
+        spec.trigger,
+        spec.trigger_value,
+    )
+    det_kind, det_p1, det_p2, det_n = det.kind, det.p1, det.p2, det.n_consecutive
+    out_prior_x, out_prior_s, out_innov, out_px, out_ps, out_alarm, out_syncs = (
+        out.prior_x,
+        out.prior_s,
+        out.innov,
+        out.px,
+        out.ps,
+        out.alarm,
+        out.events,
+    )
     x = np.empty(2)
     x[0] = x0[0]
     x[1] = x0[1]
@@ -189,44 +266,40 @@ def kf_replay(
 
 
 @njit(cache=True, error_model="numpy")
-def ukf_replay(
-    time_s: np.ndarray,
-    y: np.ndarray,
-    heater: np.ndarray,
-    room: np.ndarray,
-    key: np.ndarray,
-    df: np.ndarray,
-    db: np.ndarray,
-    theta_var: np.ndarray,
-    q_model: np.ndarray,
-    param_noise: bool,
-    q_rw: np.ndarray,
-    theta: np.ndarray,
-    augment_c_air: bool,
-    wm: np.ndarray,
-    wc: np.ndarray,
-    scale: float,
-    x0: np.ndarray,
-    p0: np.ndarray,
-    r: float,
-    sigma_reading: float,
-    det_kind: int,
-    det_p1: float,
-    det_p2: float,
-    det_n: int,
-    out_prior_x: np.ndarray,
-    out_prior_s: np.ndarray,
-    out_innov: np.ndarray,
-    out_px: np.ndarray,
-    out_ps: np.ndarray,
-    out_alarm: np.ndarray,
-) -> None:
+def ukf_replay(samples: Samples, spec: UKFSpec, det: DetectorSpec, out: ReplayOut) -> None:
     """The UKF (T, Th, G_box[, C_air]) over the samples with detector ``det_*`` and the re-arm rule.
 
     Prediction over the actual interval time_s[k] − time_s[k−1] with heater and room of sample
     k − 1; Q_param from the rounded interval's model ``key[k]`` at the posterior (T, Th), plus the
     random walks ``q_rw`` (the reference's ``f.Q``).
     """
+    time_s, y, heater, room, key = samples.time_s, samples.y, samples.heater, samples.room, samples.key
+    df, db, theta_var, q_model, param_noise, q_rw, theta, augment_c_air, wm, wc, scale, x0, p0, r, sigma_reading = (
+        spec.df,
+        spec.db,
+        spec.theta_var,
+        spec.q_model,
+        spec.param_noise,
+        spec.q_rw,
+        spec.theta,
+        spec.augment_c_air,
+        spec.wm,
+        spec.wc,
+        spec.scale,
+        spec.x0,
+        spec.p0,
+        spec.r,
+        spec.sigma_reading,
+    )
+    det_kind, det_p1, det_p2, det_n = det.kind, det.p1, det.p2, det.n_consecutive
+    out_prior_x, out_prior_s, out_innov, out_px, out_ps, out_alarm = (
+        out.prior_x,
+        out.prior_s,
+        out.innov,
+        out.px,
+        out.ps,
+        out.alarm,
+    )
     n = x0.shape[0]
     k_pts = 2 * n + 1
     x = x0.copy()
@@ -373,40 +446,37 @@ def _sandwich_n(g: np.ndarray, p: np.ndarray, tmp: np.ndarray, out: np.ndarray) 
 
 
 @njit(cache=True, error_model="numpy")
-def linear_replay(
-    mdts: bool,
-    y: np.ndarray,
-    heater: np.ndarray,
-    room: np.ndarray,
-    key: np.ndarray,
-    ad: np.ndarray,
-    bd: np.ndarray,
-    dad: np.ndarray,
-    dbd: np.ndarray,
-    q_t: np.ndarray,
-    q_th: np.ndarray,
-    m0: np.ndarray,
-    p0: np.ndarray,
-    sigma_reading: float,
-    limit: float,
-    det_kind: int,
-    det_p1: float,
-    det_p2: float,
-    det_n: int,
-    out_prior_x: np.ndarray,
-    out_prior_s: np.ndarray,
-    out_innov: np.ndarray,
-    out_px: np.ndarray,
-    out_ps: np.ndarray,
-    out_alarm: np.ndarray,
-    out_resets: np.ndarray,
-) -> None:
+def linear_replay(samples: Samples, spec: LinearSpec, det: DetectorSpec, out: ReplayOut) -> None:
     """UADT-L / MDTS-L (``estimators/linear_twin.py`` (L3)-(L5), (R1)-(R2)) over the samples, z = [T, Th, θ].
 
     ad, bd (n_models, 2, 2), dad, dbd (n_models, 6, 2, 2): the exact ZOH and its derivatives per
     interval model; q_t, q_th (n_models,) Q_model's diagonal over each. At an alarm the re-arm rule:
     T := y, the T row/column of P := (σ_y², 0), Th shifted by y − T⁻.
     """
+    y, heater, room, key = samples.y, samples.heater, samples.room, samples.key
+    mdts, ad, bd, dad, dbd, q_t, q_th, m0, p0, sigma_reading, limit = (
+        spec.mdts,
+        spec.ad,
+        spec.bd,
+        spec.dad,
+        spec.dbd,
+        spec.q_t,
+        spec.q_th,
+        spec.m0,
+        spec.p0,
+        spec.sigma_reading,
+        spec.limit,
+    )
+    det_kind, det_p1, det_p2, det_n = det.kind, det.p1, det.p2, det.n_consecutive
+    out_prior_x, out_prior_s, out_innov, out_px, out_ps, out_alarm, out_resets = (
+        out.prior_x,
+        out.prior_s,
+        out.innov,
+        out.px,
+        out.ps,
+        out.alarm,
+        out.events,
+    )
     nz = m0.shape[0]
     npar = nz - 2
     z = m0.copy()
