@@ -165,37 +165,46 @@ def resolve_preset(name: str) -> PlantPreset:
 # --- the twin (UADT, MDTS), compiled -----------------------------------------------------------
 
 
+class TwinLanes(NamedTuple):
+    """The paper twin of :func:`_twin_replay_lanes`: lane j is MDTS where ``mdts[j]``, else UADT."""
+
+    mdts: np.ndarray
+    theta: np.ndarray
+    theta_sigma: np.ndarray
+    th0: float
+    """The heater's initial temperature (°C) and its σ."""
+    sth0: float
+    dt_solver: float
+    numerical_error: bool
+    sigma_reading: float
+    limit: float
+
+
+class LaneDetectors(NamedTuple):
+    """The built-in detector of each lane (:class:`twinbench.engines.lockstep.DetectorSpec`'s fields, per lane)."""
+
+    kind: np.ndarray
+    p1: np.ndarray
+    p2: np.ndarray
+    n_consecutive: np.ndarray
+
+
 @njit(cache=True, error_model="numpy")
-def _twin_replay_lanes(
-    mdts: np.ndarray,
-    time_s: np.ndarray,
-    y: np.ndarray,
-    heater: np.ndarray,
-    room: np.ndarray,
-    theta: np.ndarray,
-    theta_sigma: np.ndarray,
-    th0: float,
-    sth0: float,
-    dt_solver: float,
-    numerical_error: bool,
-    sigma_reading: float,
-    limit: float,
-    det_kind: np.ndarray,
-    det_p1: np.ndarray,
-    det_p2: np.ndarray,
-    det_n: np.ndarray,
-    out_prior_x: np.ndarray,
-    out_prior_s: np.ndarray,
-    out_innov: np.ndarray,
-    out_px: np.ndarray,
-    out_ps: np.ndarray,
-    out_alarm: np.ndarray,
-    out_resets: np.ndarray,
-) -> None:
+def _twin_replay_lanes(samples: rk.Samples, spec: TwinLanes, det: LaneDetectors, out: rk.ReplayOut) -> None:
     """UADT/MDTS over the samples with the re-arm rule (module docstring) for L (approach, detector)
     lanes at once: lane j is UADT (mdts[j] False) or MDTS with detector j; out_ arrays (L, n_samples).
     Each lane's numbers are those of a pass of its own (tested); the lanes' independent Euler steps
     are interleaved, which the twin's chain of square roots (latency-bound alone) runs ~2.4x faster."""
+    time_s, y, heater, room = samples.time_s, samples.y, samples.heater, samples.room
+    mdts, theta, theta_sigma, th0, sth0 = spec.mdts, spec.theta, spec.theta_sigma, spec.th0, spec.sth0
+    dt_solver, numerical_error, sigma_reading, limit = (
+        spec.dt_solver,
+        spec.numerical_error,
+        spec.sigma_reading,
+        spec.limit,
+    )
+    det_kind, det_p1, det_p2, det_n = det.kind, det.p1, det.p2, det.n_consecutive
+    out_prior_x, out_prior_s, out_innov, out_px, out_ps, out_alarm, out_resets = out
     tp = twin_params(theta, theta_sigma)
     n_lanes = mdts.shape[0]
     mt = np.full(n_lanes, y[0])
@@ -286,32 +295,26 @@ def run_twins(
     o = {k: np.empty((m, n)) for k in ("prior_x", "prior_sigma", "innovation_var", "perceived_x", "perceived_sigma")}
     o["alarm"] = np.zeros((m, n), dtype=np.bool_)
     o["resets"] = np.zeros((m, n), dtype=np.int64)
-    t, y, heater, room = _inputs(rec)
     _twin_replay_lanes(
-        np.array([a == "MDTS" for a, _ in lanes]),
-        t,
-        y,
-        heater,
-        room,
-        preset.twin.as_array(),
-        preset.twin_sigma.as_array(),
-        _th0(rec, config),
-        float(preset.twin_initial.th_sigma_c),
-        float(preset.solver_step_s),
-        bool(config.numerical_error),
-        float(config.sensor.sigma_c),
-        float(config.reliability_limit_c),
-        np.array([int(d.kind) for _, d in lanes], dtype=np.int64),
-        np.array([float(d.p1) for _, d in lanes]),
-        np.array([float(d.p2) for _, d in lanes]),
-        np.array([int(d.n_consecutive) for _, d in lanes], dtype=np.int64),
-        o["prior_x"],
-        o["prior_sigma"],
-        o["innovation_var"],
-        o["perceived_x"],
-        o["perceived_sigma"],
-        o["alarm"],
-        o["resets"],
+        _samples(rec, np.zeros(0, dtype=np.int64)),
+        TwinLanes(
+            np.array([a == "MDTS" for a, _ in lanes]),
+            preset.twin.as_array(),
+            preset.twin_sigma.as_array(),
+            _th0(rec, config),
+            float(preset.twin_initial.th_sigma_c),
+            float(preset.solver_step_s),
+            bool(config.numerical_error),
+            float(config.sensor.sigma_c),
+            float(config.reliability_limit_c),
+        ),
+        LaneDetectors(
+            np.array([int(d.kind) for _, d in lanes], dtype=np.int64),
+            np.array([float(d.p1) for _, d in lanes]),
+            np.array([float(d.p2) for _, d in lanes]),
+            np.array([int(d.n_consecutive) for _, d in lanes], dtype=np.int64),
+        ),
+        _replay_out(o, o["resets"]),
     )
     return [
         Signals(a, d.name, rec.time_s, rec.box_c, **{k: v[j].copy() for k, v in o.items()})
