@@ -180,6 +180,12 @@ def _add_run_commands(sub) -> None:  # type: ignore[no-untyped-def]
     )
     rpt.add_argument("folder", type=Path, help="a results folder")
     studies_base.add_style(rpt)
+    rpt.add_argument(
+        "--approaches",
+        type=_names,
+        default=None,
+        help="comma-separated approaches the redrawn figures draw (default: every one in the folder)",
+    )
 
 
 def cmd_run(args: argparse.Namespace, argv: list[str]) -> int:
@@ -259,7 +265,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
 def cmd_report(args: argparse.Namespace) -> int:
     from twinbench.output import report
 
-    path = report.build(args.folder, args.style)
+    path = report.build(args.folder, args.style, None if args.approaches is None else tuple(args.approaches))
     print(f"wrote {path} and {path.parent / 'figures'}")
     return 0
 

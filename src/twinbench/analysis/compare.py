@@ -158,13 +158,35 @@ class Column:
     values: np.ndarray
 
 
+STUDY_FOLDERS: tuple[tuple[str, str, str], ...] = (
+    ("plants.csv", "reproduce plants", "plants.csv holds each plant's means and CIs, not runs"),
+    ("detections.csv", "reproduce failure", "detections.csv holds alarms per case, not the switch metrics"),
+    ("alarms.csv", "replay", "a replay is one recording, not Monte Carlo runs"),
+    ("front.csv", "reproduce tradeoff", "front.csv holds a point per setting, not runs"),
+    ("ablation.csv", "reproduce uncertainty", "ablation.csv holds a row per approach, not runs"),
+    ("captions.md", "reproduce figures", "it holds figures, not runs"),
+)
+"""Study folders ``compare`` refuses (marker file, command, why): they hold no per-run ``runs.csv``."""
+
+
+def missing_runs(folder: Path) -> str:
+    """Why ``folder`` cannot be compared: the kind of study folder it is and what it lacks."""
+    for marker, command, why in STUDY_FOLDERS:
+        if (folder / marker).is_file():
+            return (
+                f"a '{command}' folder has no runs.csv, the per-run metrics compare pairs ({why}); "
+                f"use 'twinbench report {folder}'"
+            )
+    return "no runs.csv (is it a 'twinbench run' results folder?)"
+
+
 def read_runs(folder: Path) -> dict[str, dict[str, dict[tuple[int, int], float]]]:
     """label → metric → {(seed, run): value} from ``folder/runs.csv``."""
     path = Path(folder) / "runs.csv"
     if not Path(folder).is_dir():
         raise TwinbenchError(f"{folder}: no such results folder")
     if not path.is_file():
-        raise TwinbenchError(f"{folder}: no runs.csv (is it a 'twinbench run' results folder?)")
+        raise TwinbenchError(f"{folder}: {missing_runs(Path(folder))}")
     rows = read_csv_rows(path, ("approach", "detector", "run", "seed"))
     out: dict[str, dict[str, dict[tuple[int, int], float]]] = {}
     fixed = {"approach", "detector", "run", "seed", *METRICS, "switches"}

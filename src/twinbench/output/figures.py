@@ -43,6 +43,99 @@ PAPER = Style("paper", 3.5, 8.0, ("pdf", "svg", "png"), 300)
 88.9 mm column width), 8 pt fonts, vector PDF and SVG (PNG at 300 dpi for previews)."""
 STYLES = {"screen": SCREEN, "paper": PAPER}
 
+# --- the one style of every figure: colours, line styles, marks, sizes ------------------------------
+
+APPROACH_COLORS: dict[str, str] = {
+    "GT": "#d62728",
+    "PT": "#2ca02c",
+    "DT": "#98df8a",
+    "UAPT": "#393b79",
+    "UADT": "#17becf",
+    "MDTS": "#1f77b4",
+    "UADT-L": "#9c9ede",
+    "MDTS-L": "#6b6ecf",
+    "KF": "#9467bd",
+    "BKF": "#9467bd",
+    "EKF": "#ff7f0e",
+    "UKF": "#8c564b",
+    "BUKF": "#8c564b",
+    "EnKF": "#e377c2",
+    "PF": "#bcbd22",
+    "VKF": "#7f7f7f",
+    "IKF": "#c49c94",
+    "PKF": "#f7b6d2",
+}
+"""Each approach's colour in every figure (``report``, the studies, ``reproduce figures``): the
+paper's families (Sec. 4.1: red the ground truth, green the classical control, blue the proposal),
+one shade per approach; the Kalman filters in the other tab10 colours (twinbench's choice)."""
+OTHER_COLORS = ("#aec7e8", "#ffbb78", "#c5b0d5", "#dbdb8d", "#9edae5", "#ff9896", "#c7c7c7")
+"""Colours of approaches not in :data:`APPROACH_COLORS` (plug-ins), picked by a hash of the name:
+the same approach has the same colour in every figure."""
+TRUTH_COLOR = APPROACH_COLORS["GT"]
+"""The true plant state (the ground truth's red)."""
+READING_COLOR = "k"
+"""A recorded or simulated sensor reading."""
+DETECTOR_LINESTYLES: dict[str, object] = {
+    "none": "-",
+    "consistency": "-",
+    "consistency-authors": (0, (5, 1)),
+    "nis": "--",
+    "cusum": ":",
+}
+"""Each detector's line style where lines of one approach differ by detector (other detectors: "-.")."""
+FAULT_LINE: dict[str, object] = {"color": "k", "ls": "--", "lw": 1.0}
+"""The vertical line at a fault's onset."""
+ALARM_MARK: dict[str, object] = {"marker": "v", "ms": 7, "ls": "none", "mec": "k", "mew": 0.6}
+"""The marker at an approach's (first) alarm, in the approach's colour."""
+SCREEN_SIZES: dict[str, tuple[float, float]] = {
+    "failure": (9.0, 6.0),
+    "tradeoff": (7.0, 5.0),
+    "violins": (6.0, 4.5),
+    "flow_pipe": (9.0, 7.0),
+    "flow_pipes": (9.0, 7.0),
+    "comparison": (9.0, 5.5),
+    "plant": (10.0, 3.6),
+    "cost": (12.0, 4.5),
+}
+"""Screen sizes (in) of the figures; the paper style keeps their aspect at its column width (:func:`_size`)."""
+
+
+def approach_of(label: str) -> str:
+    """The approach of a figure's label: ``MDTS/nis``, ``DIR:MDTS``, ``MDTS (consistency)``, ``MDTS@x=1`` → ``MDTS``."""
+    name = label.split("@", 1)[0].split("/", 1)[0].split(" (", 1)[0].strip()
+    return name.rsplit(":", 1)[-1] if ":" in name and not name.endswith(":") else name
+
+
+def approach_color(label: str) -> str:
+    """The colour of ``label``'s approach (:data:`APPROACH_COLORS`, else :data:`OTHER_COLORS`)."""
+    import zlib
+
+    name = approach_of(label)
+    for key, c in APPROACH_COLORS.items():
+        if key.casefold() == name.casefold():
+            return c
+    return OTHER_COLORS[zlib.crc32(name.encode()) % len(OTHER_COLORS)]
+
+
+def detector_linestyle(detector: str) -> object:
+    """The line style of a detector (:data:`DETECTOR_LINESTYLES`, else "-.")."""
+    return DETECTOR_LINESTYLES.get(detector, "-.")
+
+
+def mark_fault_and_alarms(
+    ax: plt.Axes,
+    fault_s: float | None,
+    alarms: dict[str, tuple[float, float]],
+    fault_label: bool = True,
+) -> None:
+    """The fault's onset as a vertical line and each approach's first alarm as a marker at (time,
+    value) in its colour, labelled for the legend (``alarms``: label → (time s, y))."""
+    if fault_s is not None:
+        ax.axvline(fault_s, **FAULT_LINE, label=f"fault onset at {fault_s:g} s" if fault_label else None)  # type: ignore[arg-type]
+    for name, (t_a, y) in alarms.items():
+        after = "" if fault_s is None else f", {t_a - fault_s:+.0f} s from the fault"
+        ax.plot([t_a], [y], color=approach_color(name), **ALARM_MARK, label=f"{name}: first alarm at {t_a:g} s{after}")  # type: ignore[arg-type]
+
 
 @contextmanager
 def _rc(style: Style) -> Iterator[None]:
@@ -81,6 +174,15 @@ def _save(fig: plt.Figure, out: Path, stem: str, style: Style = SCREEN) -> Path:
     return png
 
 
+def _colour_violins(parts: dict[str, object], names: list[str]) -> None:
+    """Each violin in its approach's colour (labels that are not approaches keep matplotlib's)."""
+    for body, name in zip(parts.get("bodies", []), names):  # type: ignore[attr-defined]
+        if approach_of(name).casefold() in {k.casefold() for k in APPROACH_COLORS}:
+            body.set_facecolor(approach_color(name))
+            body.set_edgecolor(approach_color(name))
+            body.set_alpha(0.5)
+
+
 def failure_figure(
     traces: dict[str, Trace], run: int, fault_time_s: float, out: Path, stem: str = "failure", style: Style = SCREEN
 ) -> Path:
@@ -89,13 +191,14 @@ def failure_figure(
     with _rc(style):
         n = max(1, len(traces))
         fig, (ax_t, ax_h) = plt.subplots(
-            2, 1, figsize=_size(style, 9, 6), sharex=True, height_ratios=(3, 0.6 + 0.5 * n)
+            2, 1, figsize=_size(style, *SCREEN_SIZES["failure"]), sharex=True, height_ratios=(3, 0.6 + 0.5 * n)
         )
-        ax_t.axvline(fault_time_s, color="k", ls="--", lw=1, label=f"fault at {fault_time_s:g} s")
-        ax_h.axvline(fault_time_s, color="k", ls="--", lw=1)
+        mark_fault_and_alarms(ax_t, fault_time_s, {})
+        ax_h.axvline(fault_time_s, **FAULT_LINE)  # type: ignore[arg-type]
         t_end = 0.0
+        alarms: dict[str, tuple[float, float]] = {}
         for i, (name, tr) in enumerate(traces.items()):
-            c = f"C{i}"
+            c = approach_color(name)
             t_end = max(t_end, float(tr.time_s[-1]))
             ax_t.plot(tr.time_s, tr.true_t[run], label=f"{name}: true T", lw=1.2, color=c)
             lane = n - 1 - i
@@ -103,10 +206,10 @@ def failure_figure(
             ax_h.fill_between(tr.time_s, lane + 0.1, lane + 0.9, where=on, step="post", color=c, alpha=0.8, lw=0)
             ax_h.axhline(lane + 0.1, color=c, lw=0.5)
             if tr.alarm_tick[run] >= 0:
-                t_a = float(tr.time_s[tr.alarm_tick[run]])
-                ax_t.axvline(
-                    t_a, ls=":", color=c, lw=1.2, label=f"{name}: alarm {t_a - fault_time_s:.0f} s after the fault"
-                )
+                k = int(tr.alarm_tick[run])
+                ax_t.axvline(float(tr.time_s[k]), ls=":", color=c, lw=1.0)
+                alarms[name] = (float(tr.time_s[k]), float(tr.true_t[run, k]))
+        mark_fault_and_alarms(ax_t, None, alarms)
         ax_h.set_yticks([n - 1 - i + 0.5 for i in range(n)], list(traces))
         ax_h.set_ylim(0, n)
         ax_h.set_ylabel("heater on")
@@ -139,13 +242,13 @@ def tradeoff_figure(
     missed it) has no latency: it is drawn as a hollow marker on the "not detected" line above the
     plot, so no approach/detector disappears from the figure."""
     with _rc(style):
-        fig, ax = plt.subplots(figsize=_size(style, 7, 5))
+        fig, ax = plt.subplots(figsize=_size(style, *SCREEN_SIZES["tradeoff"]))
         keys = sorted({(str(r["approach"]), str(r["detector"])) for r in rows})
         lats = [float(r["latency_median_s"]) for r in rows if r["latency_median_s"] is not None]  # type: ignore[arg-type]
         top = 1.15 * max(lats) if lats else 1.0
         any_missing = False
-        for i, (app, det) in enumerate(keys):
-            c = f"C{i % 10}"
+        for app, det in keys:
+            c, ls = approach_color(app), detector_linestyle(det)
             mine = [r for r in rows if r["approach"] == app and r["detector"] == det]
             pts = [r for r in mine if r["latency_median_s"] is not None]
             none = [r for r in mine if r["latency_median_s"] is None]
@@ -154,7 +257,7 @@ def tradeoff_figure(
                 fa = np.array([float(r["false_alarms_per_hour"] or 0.0) for r in pts])  # type: ignore[arg-type]
                 lat = np.array([float(r["latency_median_s"]) for r in pts])  # type: ignore[arg-type]
                 order = np.argsort(fa)
-                ax.plot(fa[order], lat[order], marker="o", color=c, label=label)
+                ax.plot(fa[order], lat[order], marker="o", color=c, ls=ls, label=label)
             if none:
                 any_missing = True
                 fa = np.array([float(r["false_alarms_per_hour"] or 0.0) for r in none])  # type: ignore[arg-type]
@@ -189,15 +292,16 @@ def switch_error_violins(
     with _rc(style):
         names = [k for k, v in errors.items() if len(v)]
         mags = {k: np.abs(np.asarray(errors[k], dtype=float)) for k in names}
-        fig, ax = plt.subplots(figsize=_size(style, max(5, 1.3 * len(errors) + 2), 4.5))
+        fig, ax = plt.subplots(figsize=_size(style, max(5, 1.3 * len(errors) + 2), SCREEN_SIZES["violins"][1]))
         parts = ax.violinplot([mags[k] for k in names], showmedians=True, showextrema=True)
+        _colour_violins(parts, names)
         pos = np.arange(1, len(names) + 1)
         ax.plot(
             pos,
             [float(np.mean(mags[k])) for k in names],
             ls="none",
             marker="D",
-            color="C3",
+            color="k",
             label="mean |error| (the tables' figure)",
         )
         ax.plot([], [], color=parts["cmedians"].get_color()[0], label="median |error|; bars: extremes")
@@ -236,7 +340,9 @@ def paired_forest(
         d = np.array([float(r["diff"]) for _, r in rows])  # type: ignore[arg-type]
         lo = np.array([float(r["diff_ci95"][0]) for _, r in rows])  # type: ignore[index]
         hi = np.array([float(r["diff_ci95"][1]) for _, r in rows])  # type: ignore[index]
-        ax.errorbar(d, y, xerr=[d - lo, hi - d], fmt="o", color="C0", ecolor="C0", capsize=3, ms=4)
+        for k, (label, _) in enumerate(rows):
+            c = approach_color(label)
+            ax.errorbar(d[k], y[k], xerr=[[d[k] - lo[k]], [hi[k] - d[k]]], fmt="o", color=c, ecolor=c, capsize=3, ms=4)
         ax.axvline(0.0, color="k", lw=0.8)
         ax.set_yticks(y, [label for label, _ in rows])
         ax.xaxis.set_major_locator(matplotlib.ticker.MaxNLocator(5))
@@ -259,7 +365,7 @@ def uncertainty_violins(
     Fig. 12); ``approach`` names whose twin U and fused μ are shown (U′ is the reading's);
     ``quantity``: the unit of the σ's."""
     with _rc(style):
-        fig, ax = plt.subplots(figsize=_size(style, 6, 4.5))
+        fig, ax = plt.subplots(figsize=_size(style, *SCREEN_SIZES["violins"]))
         names = [k for k, v in sigmas.items() if len(v)]
         ax.violinplot([sigmas[k] for k in names], showmedians=True, showextrema=True)
         ax.set_xticks(range(1, len(names) + 1), names)
@@ -280,22 +386,28 @@ def flow_pipe(
     stem: str = "flow_pipe",
     style: Style = SCREEN,
     quantity: Quantity = INCUBATOR,
+    fault_s: float | None = None,
+    alarm_s: float | None = None,
 ) -> Path:
     """One run: true T, perceived T ± 2σ (the flow pipe) and the heater command (paper Fig. 5), with
     a zoom panel of 60 s around the largest σ, where the ±2σ band is visible (at the full run's
     scale it is thinner than the line); the zoomed window is shaded in the top panel
-    (``quantity``: a plant model's measured state and command instead)."""
+    (``quantity``: a plant model's measured state and command instead). ``fault_s``: the fault's
+    onset (a vertical line); ``alarm_s``: the run's first alarm (a marker on the perceived T)."""
     with _rc(style):
-        fig, (ax, ax_z, ax_h) = plt.subplots(3, 1, figsize=_size(style, 9, 7), height_ratios=(3, 2, 0.8))
+        fig, (ax, ax_z, ax_h) = plt.subplots(
+            3, 1, figsize=_size(style, *SCREEN_SIZES["flow_pipe"]), height_ratios=(3, 2, 0.8)
+        )
         ax_h.sharex(ax)
         ok = np.isfinite(sigma)
         lo = np.where(ok, perceived - 2 * sigma, np.nan)
         hi = np.where(ok, perceived + 2 * sigma, np.nan)
         for a in (ax, ax_z):
             sym = quantity.symbol
-            a.plot(time_s, true_t, color="C3", lw=1.0, label=f"true {sym}")
-            a.plot(time_s, perceived, color="C0", lw=1.0, label=f"{label}: perceived {sym}")
-            a.fill_between(time_s, lo, hi, color="C0", alpha=0.25, lw=0, label="± 2σ")
+            c = approach_color(label)
+            a.plot(time_s, true_t, color=TRUTH_COLOR, lw=1.0, label=f"true {sym}")
+            a.plot(time_s, perceived, color=c, lw=1.0, label=f"{label}: perceived {sym}")
+            a.fill_between(time_s, lo, hi, color=c, alpha=0.25, lw=0, label="± 2σ")
             a.set_ylabel(f"box T ({quantity.unit})" if quantity == INCUBATOR else f"{sym} ({quantity.unit})")
         k = int(np.argmax(np.where(ok, sigma, -np.inf))) if ok.any() else len(time_s) // 2
         half = min(30.0, 0.5 * float(time_s[-1] - time_s[0])) or 1.0
@@ -308,6 +420,12 @@ def flow_pipe(
             ax_z.set_ylim(float(y.min()) - pad, float(y.max()) + pad)
         ax_z.set_xlim(t0, t0 + 2 * half)
         ax.axvspan(t0, t0 + 2 * half, color="0.6", alpha=0.4, lw=0, label="zoomed below")
+        if fault_s is not None or alarm_s is not None:
+            k_a = int(np.searchsorted(time_s, alarm_s)) if alarm_s is not None else 0
+            y_a = float(perceived[min(k_a, len(perceived) - 1)])
+            mark_fault_and_alarms(ax, fault_s, {} if alarm_s is None else {label: (float(alarm_s), y_a)})
+            if fault_s is not None:
+                ax_h.axvline(fault_s, **FAULT_LINE)  # type: ignore[arg-type]
         ax_z.set_title(f"zoom: {2 * half:.0f} s around the largest σ", fontsize="small")
         ax_z.set_xlabel("time (s)")
         ax.legend(
@@ -362,12 +480,18 @@ def replay_axes(
     handles: dict[str, object] = {}
     for ax, name in zip(axes[:, 0], names):
         mean, sigma = models[name]
-        handles["reading"] = ax.plot(time_s, reading_c, color="k", lw=0.8, label="reading")[0]
+        handles["reading"] = ax.plot(time_s, reading_c, color=READING_COLOR, lw=0.8, label="reading")[0]
         handles["prior T (alarm-free run)"] = ax.plot(
-            time_s, mean, color="C0", lw=1.0, label="prior T (alarm-free run)"
+            time_s, mean, color=approach_color(name), lw=1.0, label="prior T (alarm-free run)"
         )[0]
         handles["prior T ± 2σ"] = ax.fill_between(
-            time_s, mean - 2 * sigma, mean + 2 * sigma, color="C0", alpha=0.2, lw=0, label="prior T ± 2σ"
+            time_s,
+            mean - 2 * sigma,
+            mean + 2 * sigma,
+            color=approach_color(name),
+            alpha=0.2,
+            lw=0,
+            label="prior T ± 2σ",
         )
         for j, det in enumerate(dets):
             t_a = alarms.get(f"{name}/{det}")
@@ -409,7 +533,7 @@ def replay_axes(
                 0.03,
                 f" {text}",
                 transform=ax.get_xaxis_transform(),
-                fontsize=7,
+                fontsize="x-small",
                 color="C7",
                 rotation=90,
                 va="bottom",
@@ -422,7 +546,10 @@ def replay_axes(
         # y fixed at the top (where matplotlib's automatic placement puts it: no top axis here) spares
         # the per-draw search for overlapping artists, a third of the figure's drawing time
         ax.set_title(
-            f"{name}: prior of the alarm-free run; markers: alarms with the re-arm rule", fontsize=9, pad=3, y=1.0
+            f"{name}: prior of the alarm-free run; markers: alarms with the re-arm rule",
+            fontsize="medium",
+            pad=3,
+            y=1.0,
         )
     axes[-1, 0].set_xlabel("time from first sample (s)")
     order = [
@@ -440,7 +567,7 @@ def replay_axes(
         loc="upper center",
         bbox_to_anchor=(0.5, 1.0 - 0.08 / height),
         ncol=min(5, len(labels)),
-        fontsize=8,
+        fontsize="small",
         frameon=False,
     )
     return fig
@@ -503,7 +630,9 @@ def _flow_pipes(
     stem: str,
     style: Style,
 ) -> Path:
-    fig, (ax_t, ax_s) = plt.subplots(2, 1, figsize=_size(style, 9, 7), sharex=True, height_ratios=(3, 2))
+    fig, (ax_t, ax_s) = plt.subplots(
+        2, 1, figsize=_size(style, *SCREEN_SIZES["flow_pipes"]), sharex=True, height_ratios=(3, 2)
+    )
     styles = ("-", "--", ":", "-.")
     for i, (name, (mean, sigma)) in enumerate(pipes.items()):
         c, ls = f"C{i}", styles[i % len(styles)]
@@ -512,14 +641,14 @@ def _flow_pipes(
         ax_t.plot(time_s, lo, color=c, lw=1.0, ls=ls, label=f"{name}: mean ± {k_sigma:g}σ")
         ax_t.plot(time_s, hi, color=c, lw=1.0, ls=ls)
         ax_s.plot(time_s, sigma, color=c, lw=1.4, ls=ls, label=name)
-    ax_t.plot(time_s, true_t, color="k", lw=0.8, ls="--", label="true plant")
+    ax_t.plot(time_s, true_t, color=TRUTH_COLOR, lw=0.8, ls="--", label="true plant")
     ax_t.set_ylabel("box temperature (°C)")
-    ax_t.legend(fontsize=8, loc="lower right")
+    ax_t.legend(fontsize="small", loc="lower right")
     ax_t.set_title("Open-loop twin under one heater schedule: flow pipes of three propagation rules")
     ax_s.set_yscale("log")
     ax_s.set_ylabel("σ_T (°C)")
     ax_s.set_xlabel("time (s)")
-    ax_s.legend(fontsize=8)
+    ax_s.legend(fontsize="small")
     ax_s.grid(alpha=0.3, which="both")
     return _save(fig, out, stem, style)
 
@@ -537,7 +666,7 @@ def tradeoff_front_figure(
     with _rc(style):
         sems = list(dict.fromkeys(str(p["semantics"]) for p in points))
         apps = list(dict.fromkeys(str(p["approach"]) for p in points))
-        colour = {a: f"C{i % 10}" for i, a in enumerate(apps)}
+        colour = {a: approach_color(a) for a in apps}
         pos = [float(p["syncs_per_hour"]) for p in points if float(p["syncs_per_hour"]) > 0]  # type: ignore[arg-type]
         x_zero = 0.5 * min(pos) if pos else 1.0
         metrics_ = (
@@ -606,16 +735,23 @@ def tradeoff_front_figure(
                 ax.grid(alpha=0.3, which="both")
                 if i == 0:
                     ax.set_title(f"{sem} semantics")
-                    ax.legend(fontsize=7, loc="best")
+                    ax.legend(fontsize="x-small", loc="best")
             axes[1, j].set_xlabel("syncs per hour (log; 1200/h = every 3 s tick)")
         fig.suptitle("Communication against accuracy: MDTS vs triggered Kalman filters (same seeds)")
         return _save(fig, out, stem, style)
 
 
-def tradeoff_cost_figure(rows: list[dict[str, object]], out: Path, stem: str = "tradeoff_cost") -> Path:
+def tradeoff_cost_figure(
+    rows: list[dict[str, object]], out: Path, stem: str = "tradeoff_cost", style: Style = SCREEN
+) -> Path:
     """Cost against accuracy: mean |switch error| (95 % CI) and RMSE against the filter's wall time
     per run and tick (log), one marker per approach (rows of ``twinbench.studies.tradeoff.run_cost``)."""
-    fig, axes = plt.subplots(1, 2, figsize=(12, 4.5), squeeze=False)
+    with _rc(style):
+        return _tradeoff_cost(rows, out, stem, style)
+
+
+def _tradeoff_cost(rows: list[dict[str, object]], out: Path, stem: str, style: Style) -> Path:
+    fig, axes = plt.subplots(1, 2, figsize=_size(style, *SCREEN_SIZES["cost"], columns=2), squeeze=False)
     for i, (key, lo_k, hi_k, ylabel) in enumerate(
         (
             ("mean_abs_switch_error_c", "ci_lo", "ci_hi", "mean |switch error| (°C)"),
@@ -623,7 +759,7 @@ def tradeoff_cost_figure(rows: list[dict[str, object]], out: Path, stem: str = "
         )
     ):
         ax = axes[0, i]
-        for j, r in enumerate(rows):
+        for r in rows:
             x, y = float(r["filter_us_per_run_step"]), float(r[key])  # type: ignore[arg-type]
             yerr = None
             if lo_k is not None:
@@ -636,18 +772,18 @@ def tradeoff_cost_figure(rows: list[dict[str, object]], out: Path, stem: str = "
                 ms=6,
                 ls="none",
                 capsize=3,
-                color=f"C{j % 10}",
+                color=approach_color(str(r["approach"])),
                 label=str(r["approach"]),
             )
-            ax.annotate(str(r["approach"]), (x, y), textcoords="offset points", xytext=(4, 4), fontsize=8)
+            ax.annotate(str(r["approach"]), (x, y), textcoords="offset points", xytext=(4, 4), fontsize="x-small")
         ax.set_xscale("log")
         ax.set_xlabel("filter wall time per run and tick (µs, this machine)")
         ax.set_ylabel(ylabel)
         ax.grid(alpha=0.3, which="both")
-    axes[0, 0].legend(fontsize=7)
+    axes[0, 0].legend(fontsize="x-small")
     fig.suptitle("cost against accuracy (per-tick filters, closed loop, same seeds)")
     fig.tight_layout()
-    return _save(fig, out, stem)
+    return _save(fig, out, stem, style)
 
 
 def realdata_figure(
@@ -700,25 +836,34 @@ def realdata_figure(
 
 def plant_figure(name: str, traces: dict[str, Trace], unit: str, state: str, out: Path, style: Style = SCREEN) -> Path:
     """One plant of ``reproduce plants`` in the paper's style: |switch error| per approach (box plots,
-    no fliers), and run 0 of MDTS over the first tenth of the run with its ±2σ band."""
+    no fliers, each in its approach's colour), and run 0 of MDTS (else the first approach) over the
+    first tenth of the run with its ±2σ band."""
     from twinbench.analysis.metrics import switch_errors
 
     with _rc(style):
-        fig, (ax1, ax2) = plt.subplots(1, 2, figsize=_size(style, 10, 3.6, columns=2), constrained_layout=True)
+        fig, (ax1, ax2) = plt.subplots(
+            1, 2, figsize=_size(style, *SCREEN_SIZES["plant"], columns=2), constrained_layout=True
+        )
         names = list(traces)
-        ax1.boxplot([np.abs(switch_errors(traces[n]).error) for n in names], showfliers=False)
+        boxes = ax1.boxplot(
+            [np.abs(switch_errors(traces[n]).error) for n in names], showfliers=False, patch_artist=True
+        )
+        for patch, n in zip(boxes["boxes"], names):
+            patch.set_facecolor(approach_color(n))
+            patch.set_alpha(0.6)
         ax1.set_xticks(range(1, len(names) + 1), names, rotation=45)
         ax1.set_ylabel(f"|perceived − true| at switches ({unit})")
         ax1.set_title(f"{name}: error at switches")
-        tr = traces["MDTS"]
+        shown = "MDTS" if "MDTS" in traces else names[0]
+        tr, c = traces[shown], approach_color(shown)
         w = tr.time_s <= tr.time_s[-1] / 10  # the first tenth of the run: the ±2σ band is visible
         t, x, s = tr.time_s[w], tr.perceived_t[0, w], tr.perceived_sigma[0, w]
-        ax2.plot(t, tr.true_t[0, w], color="k", lw=1, label="true")
-        ax2.plot(t, x, color="tab:blue", lw=0.8, label="MDTS perceived")
-        ax2.fill_between(t, x - 2 * s, x + 2 * s, color="tab:blue", alpha=0.25, label="±2σ")
+        ax2.plot(t, tr.true_t[0, w], color=TRUTH_COLOR, lw=1, label="true")
+        ax2.plot(t, x, color=c, lw=0.8, label=f"{shown} perceived")
+        ax2.fill_between(t, x - 2 * s, x + 2 * s, color=c, alpha=0.25, label="±2σ")
         ax2.set_xlabel("time (s)")
         ax2.set_ylabel(f"{state} ({unit})")
-        ax2.set_title(f"run 0, MDTS (paper semantics), first {t[-1]:g} s")
+        ax2.set_title(f"run 0, {shown}{' (paper semantics)' if shown == 'MDTS' else ''}, first {t[-1]:g} s")
         ax2.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0))
         return _save(fig, out, f"plant_{name}", style)
 
@@ -757,7 +902,7 @@ def paper_comparison(
     with _rc(style):
         n = len(lines)
         fig, (ax_t, ax_h) = plt.subplots(
-            2, 1, figsize=_size(style, 9, 5.5), sharex=True, height_ratios=(3, 0.6 + 0.45 * n)
+            2, 1, figsize=_size(style, *SCREEN_SIZES["comparison"]), sharex=True, height_ratios=(3, 0.6 + 0.45 * n)
         )
         for level in thresholds:
             ax_t.axhline(level, color="0.4", ls=":", lw=0.9)
@@ -802,9 +947,12 @@ def paper_violins(
     zero line (paper Figs. 11 and 12)."""
     with _rc(style):
         names = [k for k, v in values.items() if len(v)]
-        fig, ax = plt.subplots(figsize=_size(style, max(5.0, 1.3 * len(names) + 2), 4.5))
+        fig, ax = plt.subplots(figsize=_size(style, max(5.0, 1.3 * len(names) + 2), SCREEN_SIZES["violins"][1]))
         if names:
-            ax.violinplot([np.asarray(values[k], dtype=float) for k in names], showmedians=True, showextrema=True)
+            parts = ax.violinplot(
+                [np.asarray(values[k], dtype=float) for k in names], showmedians=True, showextrema=True
+            )
+            _colour_violins(parts, names)
         ax.axhline(0.0, color="k", lw=0.6)
         ax.set_xticks(range(1, len(names) + 1), names)
         ax.set_ylabel(ylabel)

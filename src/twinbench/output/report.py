@@ -16,6 +16,7 @@ import math
 import os
 import shutil
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -24,6 +25,9 @@ from twinbench.analysis.compare import Quantity
 from twinbench.core import writes
 from twinbench.core.errors import TwinbenchError
 from twinbench.core.textfiles import cell_number, read_csv_rows, read_json
+
+if TYPE_CHECKING:
+    from twinbench.output.figures import Style
 
 KINDS = ("nominal", "run", "failure", "uncertainty", "tradeoff", "replay", "plants")
 """The results-folder kinds a report knows (anything else gets its figures only)."""
@@ -573,24 +577,54 @@ def _plants_section(tables: dict[str, list[dict[str, str]]]) -> list[str]:
     return [*out, *_columns("plants_other")]
 
 
-def build(folder: Path, style: str = "screen") -> Path:
-    """Write ``figures/`` and ``report.md`` into ``folder``; returns the report path.
+def fault_onset(folder: Path) -> float | None:
+    """The earliest fault onset (s) of the folder's experiment (``manifest.json``'s resolved
+    scenarios' faults, their ``start_s``), None without a fault or a manifest."""
+    path = folder / "manifest.json"
+    m = read_json(path) if path.is_file() else None
+    points = m.get("resolved") if isinstance(m, dict) else None
+    starts = []
+    for point in points if isinstance(points, list) else []:
+        sc = point.get("scenario") if isinstance(point, dict) else None
+        faults = sc.get("faults") if isinstance(sc, dict) else None
+        for f in faults if isinstance(faults, list) else []:
+            if isinstance(f, dict) and isinstance(f.get("start_s"), int | float):
+                starts.append(float(f["start_s"]))
+    return min(starts) if starts else None
 
-    ``style``: ``screen`` (PNG and SVG) or ``paper`` (PDF, SVG and PNG for a two-column paper;
-    :data:`twinbench.output.figures.PAPER`). Every input is read and checked first; the figures are
-    drawn into a hidden scratch folder that replaces ``figures/`` only when all are drawn, and
-    ``report.md`` is written last, atomically: a failure leaves the folder as it was.
-    """
-    from twinbench.output import figures
 
-    if style not in figures.STYLES:
-        raise TwinbenchError(f"--style {style!r}: expected one of {', '.join(figures.STYLES)}")
-    sty = figures.STYLES[style]
-    folder = Path(folder)
-    tables, summary = _load(folder)
-    kind = kind_of(folder, summary)
-    check_replaceable(folder)
-    writes.clean_leftovers(folder)  # scratch of a killed earlier report
+def first_alarm(folder: Path, label: str, run: int = 0) -> float | None:
+    """Run ``run``'s first alarm time (s) of ``label`` (``runs.csv``'s ``alarm_time_s``; the first
+    seed's row), None without one."""
+    path = folder / "runs.csv"
+    if not path.is_file():
+        return None
+    for i, r in enumerate(read_csv_rows(path, ("approach", "detector", "run")), start=2):
+        if _label(r) == label and r["run"] == str(run) and r.get("alarm_time_s", ""):
+            return cell_number(path, i, "alarm_time_s", r["alarm_time_s"])
+    return None
+
+
+def _only(
+    tables: dict[str, list[dict[str, str]]], approaches: tuple[str, ...] | None, folder: Path
+) -> dict[str, list[dict[str, str]]]:
+    """The rows of ``approaches`` only (``--approaches``; None: all), for the figures; an approach
+    the folder's tables do not hold gives a one-line error naming those they do."""
+    if approaches is None:
+        return tables
+    present = list(dict.fromkeys(r["approach"] for rows in tables.values() for r in rows if "approach" in r))
+    by = {a.casefold(): a for a in present}
+    missing = [a for a in approaches if a.casefold() not in by]
+    if missing:
+        raise TwinbenchError(
+            f"--approaches: {', '.join(missing)} not in {folder} (it has: {', '.join(present) or 'no approach'})"
+        )
+    keep = {by[a.casefold()] for a in approaches}
+    return {name: [r for r in rows if "approach" not in r or r["approach"] in keep] for name, rows in tables.items()}
+
+
+def _series(folder: Path, tables: dict[str, list[dict[str, str]]], kind: str) -> dict[str, object]:
+    """The data each redrawn figure draws, read from the folder's tables."""
     series: dict[str, object] = {}
     if "switch_errors.csv" in tables:
         path = folder / "switch_errors.csv"
@@ -618,7 +652,9 @@ def build(folder: Path, style: str = "screen") -> Path:
         per: dict[str, list[tuple[int, dict[str, str]]]] = {}
         for i, r in enumerate(tables["trace_run0.csv"], start=2):
             per.setdefault(_label(r), []).append((i, r))
-        pick = next((k for k in ("MDTS", "MDTS-L", "KF", "UADT") if k in per), next(iter(per), None))
+        pick = next(
+            (k for a in ("MDTS", "MDTS-L", "KF", "UADT") for k in per if k.split("/", 1)[0] == a), next(iter(per), None)
+        )
         if pick is not None:
             cols = ("time_s", "true_t", "perceived_t", "perceived_sigma", "command")
             series["flow"] = (pick, {k: np.array([_num(path, i, k, r) for i, r in per[pick]]) for k in cols})
@@ -636,6 +672,113 @@ def build(folder: Path, style: str = "screen") -> Path:
             {k: (v if k in text_cols else _opt(path, i, k, r)) for k, v in r.items()}
             for i, r in enumerate(tables["front.csv"], start=2)
         ]
+    return series
+
+
+def _drawn(
+    folder: Path,
+    kind: str,
+    series: dict[str, object],
+    scratch: Path,
+    sty: Style,
+    q: Quantity,
+    approaches: tuple[str, ...] | None,
+) -> list[tuple[str, str]]:
+    """Every redrawn figure into ``scratch``: (title, path relative to the folder)."""
+    from twinbench.output import figures
+
+    made: list[tuple[str, str]] = []
+    if "switch" in series:
+        made.append(
+            (
+                f"|Error| at {q.switches} (◆: mean |error| of the tables)",
+                "figures/" + figures.switch_error_violins(series["switch"], scratch, style=sty, quantity=q).name,
+            )
+        )  # type: ignore[arg-type]
+    if kind == "run":  # the paired differences, compare's headline, against MDTS (or the first label)
+        labels = list(compare.read_runs(folder))
+        if approaches is not None:
+            keep = {a.casefold() for a in approaches}
+            labels = [k for k in labels if figures.approach_of(k).casefold() in keep]
+        ref = "MDTS" if "MDTS" in labels else (labels[0] if labels else "")
+        res = compare.compare([folder], ref, metrics=["mean_abs_switch_error_c"], labels=labels) if labels else {}
+        block = res["mean_abs_switch_error_c"] if "mean_abs_switch_error_c" in res else {}
+        if isinstance(block, dict) and any(isinstance(r, dict) and "diff" in r for r in block.values()):
+            made.append(
+                (
+                    f"Paired differences in mean |switch error| against {ref} (95 % CI)",
+                    "figures/" + figures.paired_forest(block, ref, scratch, style=sty, quantity=q).name,
+                )
+            )
+    if "uncertainty" in series:
+        twin_name, sig_series = series["uncertainty"]  # type: ignore[misc]
+        made.append(
+            (
+                f"Uncertainties U′ (reading), U and μ of {twin_name}",
+                "figures/"
+                + figures.uncertainty_violins(sig_series, scratch, approach=twin_name, style=sty, quantity=q).name,
+            )
+        )
+    if "flow" in series:
+        pick, col = series["flow"]  # type: ignore[misc]
+        made.append(
+            (
+                f"Flow pipe of run 0 ({pick})",
+                "figures/"
+                + figures.flow_pipe(
+                    col["time_s"],
+                    col["true_t"],
+                    col["perceived_t"],
+                    col["perceived_sigma"],
+                    col["command"],
+                    pick,
+                    scratch,
+                    style=sty,
+                    quantity=q,
+                    fault_s=fault_onset(folder),
+                    alarm_s=first_alarm(folder, pick),
+                ).name,
+            )
+        )
+    if "tradeoff" in series:
+        made.append(
+            (
+                "Detector trade-off (small fault)",
+                "figures/" + figures.tradeoff_figure(series["tradeoff"], scratch, style=sty).name,
+            )
+        )  # type: ignore[arg-type]
+    if "front" in series:
+        made.append(
+            (
+                "Communication against accuracy",
+                "figures/" + figures.tradeoff_front_figure(series["front"], scratch, style=sty).name,
+            )
+        )  # type: ignore[arg-type]
+    return made
+
+
+def build(folder: Path, style: str = "screen", approaches: tuple[str, ...] | None = None) -> Path:
+    """Write ``figures/`` and ``report.md`` into ``folder``; returns the report path.
+
+    ``approaches``: only these are drawn in the redrawn figures (None: all; one the folder does not
+    hold: a one-line error); the tables of ``report.md`` keep every approach.
+
+    ``style``: ``screen`` (PNG and SVG) or ``paper`` (PDF, SVG and PNG for a two-column paper;
+    :data:`twinbench.output.figures.PAPER`). Every input is read and checked first; the figures are
+    drawn into a hidden scratch folder that replaces ``figures/`` only when all are drawn, and
+    ``report.md`` is written last, atomically: a failure leaves the folder as it was.
+    """
+    from twinbench.output import figures
+
+    if style not in figures.STYLES:
+        raise TwinbenchError(f"--style {style!r}: expected one of {', '.join(figures.STYLES)}")
+    sty = figures.STYLES[style]
+    folder = Path(folder)
+    tables, summary = _load(folder)
+    kind = kind_of(folder, summary)
+    check_replaceable(folder)
+    writes.clean_leftovers(folder)  # scratch of a killed earlier report
+    series = _series(folder, _only(tables, approaches, folder), kind)
     sections: list[str] = []
     q = compare.quantity_of([folder]) if kind == "run" else compare.INCUBATOR
     if kind == "nominal":
@@ -657,67 +800,7 @@ def build(folder: Path, style: str = "screen") -> Path:
     scratch = writes.scratch_dir(fig_dir)
     made: list[tuple[str, str]] = []
     try:
-        if "switch" in series:
-            made.append(
-                (
-                    f"|Error| at {q.switches} (◆: mean |error| of the tables)",
-                    "figures/" + figures.switch_error_violins(series["switch"], scratch, style=sty, quantity=q).name,
-                )
-            )  # type: ignore[arg-type]
-        if kind == "run":  # the paired differences, compare's headline, against MDTS (or the first label)
-            labels = list(compare.read_runs(folder))
-            ref = "MDTS" if "MDTS" in labels else labels[0]
-            res = compare.compare([folder], ref, metrics=["mean_abs_switch_error_c"])
-            block = res["mean_abs_switch_error_c"] if "mean_abs_switch_error_c" in res else {}
-            if isinstance(block, dict) and any(isinstance(r, dict) and "diff" in r for r in block.values()):
-                made.append(
-                    (
-                        f"Paired differences in mean |switch error| against {ref} (95 % CI)",
-                        "figures/" + figures.paired_forest(block, ref, scratch, style=sty, quantity=q).name,
-                    )
-                )
-        if "uncertainty" in series:
-            twin_name, sig_series = series["uncertainty"]  # type: ignore[misc]
-            made.append(
-                (
-                    f"Uncertainties U′ (reading), U and μ of {twin_name}",
-                    "figures/"
-                    + figures.uncertainty_violins(sig_series, scratch, approach=twin_name, style=sty, quantity=q).name,
-                )
-            )
-        if "flow" in series:
-            pick, col = series["flow"]  # type: ignore[misc]
-            made.append(
-                (
-                    f"Flow pipe of run 0 ({pick})",
-                    "figures/"
-                    + figures.flow_pipe(
-                        col["time_s"],
-                        col["true_t"],
-                        col["perceived_t"],
-                        col["perceived_sigma"],
-                        col["command"],
-                        pick,
-                        scratch,
-                        style=sty,
-                        quantity=q,
-                    ).name,
-                )
-            )
-        if "tradeoff" in series:
-            made.append(
-                (
-                    "Detector trade-off (small fault)",
-                    "figures/" + figures.tradeoff_figure(series["tradeoff"], scratch, style=sty).name,
-                )
-            )  # type: ignore[arg-type]
-        if "front" in series:
-            made.append(
-                (
-                    "Communication against accuracy",
-                    "figures/" + figures.tradeoff_front_figure(series["front"], scratch, style=sty).name,
-                )
-            )  # type: ignore[arg-type]
+        made = _drawn(folder, kind, series, scratch, sty, q, approaches)
     except BaseException:
         shutil.rmtree(scratch, ignore_errors=True)
         raise

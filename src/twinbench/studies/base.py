@@ -140,3 +140,36 @@ def add_style(p: argparse.ArgumentParser) -> None:
         default="screen",
         help="figures for the screen (PNG, SVG; default) or a two-column paper (PDF, SVG, PNG; 3.5 in, 8 pt)",
     )
+
+
+def approach_names(known: tuple[str, ...]) -> Callable[[str], tuple[str, ...]]:
+    """The parser of ``--approaches``: comma-separated names among ``known`` (any case; returned as
+    spelled in ``known``, in the order given), none twice, at least one; else a one-line error."""
+
+    def parse(text: str) -> tuple[str, ...]:
+        by = {k.casefold(): k for k in known}
+        names: list[str] = []
+        for t in (t.strip() for t in text.split(",")):
+            if not t:
+                continue
+            if t.casefold() not in by:
+                raise argparse.ArgumentTypeError(f"unknown approach {t!r} (known here: {', '.join(known)})")
+            if by[t.casefold()] in names:
+                raise argparse.ArgumentTypeError(f"approach {by[t.casefold()]} listed twice")
+            names.append(by[t.casefold()])
+        if not names:
+            raise argparse.ArgumentTypeError("no approach given")
+        return tuple(names)
+
+    return parse
+
+
+def add_approaches(p: argparse.ArgumentParser, known: tuple[str, ...], what: str = "run and drawn") -> None:
+    """The ``--approaches`` option of a command that draws figures: a subset of ``known`` (default
+    None: all of them, the command's output unchanged)."""
+    p.add_argument(
+        "--approaches",
+        type=approach_names(known),
+        default=None,
+        help=f"comma-separated approaches {what} (default: all, {','.join(known)})",
+    )

@@ -296,6 +296,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument("--no-sweep", action="store_true", help="skip the trade-off curves")
     base.add_style(p)
+    base.add_approaches(p, tuple(dict.fromkeys(c.approach for c in default_configs())))
     p.add_argument("--quiet", action="store_true", help="no progress output")
 
 
@@ -306,6 +307,8 @@ def run_command(args: argparse.Namespace, argv: list[str]) -> int:
     scenario = paper_scenario(plants.paper())
     out = results.output_dir(args.out, "failure")
     configs = default_configs()
+    if args.approaches is not None:  # only these run, are written and drawn
+        configs = tuple(c for c in configs if c.approach in args.approaches)
     limits.check(base.closed_loop_work("reproduce failure", scenario, args.runs, 3 * len(configs)))  # type: ignore[arg-type]
     display = console.progress(args.quiet)
     t0 = time.perf_counter()
@@ -316,6 +319,7 @@ def run_command(args: argparse.Namespace, argv: list[str]) -> int:
         pairs = [("MDTS", "consistency"), ("MDTS", "nis"), ("MDTS", "cusum")]
         if kf is not None:
             pairs += [(kf, "consistency"), (kf, "nis"), (kf, "cusum")]
+        pairs = [pr for pr in pairs if args.approaches is None or pr[0] in args.approaches]
         sweep = tradeoff(scenario, tuple(pairs), args.sweep_runs or args.runs, args.seed, display)
         summary["tradeoff"] = sweep
     console.done(display)
@@ -332,6 +336,11 @@ def run_command(args: argparse.Namespace, argv: list[str]) -> int:
             results.write_text(tmp, "tradeoff.csv", tradeoff_csv(sweep))
             figures.tradeoff_figure(sweep, tmp, style=figures.STYLES[args.style])
         shown = {k: v for k, v in ref.items() if k in ("PT/none", "MDTS/consistency")}
+        if not shown:  # --approaches without PT and MDTS: each one's first detector
+            firsts: dict[str, str] = {}
+            for k in ref:
+                firsts.setdefault(k.split("/")[0], k)
+            shown = {k: ref[k] for k in firsts.values()}
         figures.failure_figure(shown, 0, 600.0, tmp, style=figures.STYLES[args.style])
         results.write_text(tmp, "summary.json", results.dumps(summary))
         results.write_text(

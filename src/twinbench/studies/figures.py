@@ -159,15 +159,10 @@ VIOLINS = ("UAPT", "UADT", "MDTS")
 """Approaches run ``--runs`` times: the violins' three (Sec. 5.1); their run 0 serves the single-run figures."""
 FAILURE = (("PT", "none"), ("MDTS", "consistency"))
 """Approach and detector of the failure run (as ``reproduce failure``'s figure)."""
-COLORS = {
-    "GT": "tab:red",
-    "PT": "tab:green",
-    "DT": "tab:green",
-    "UAPT": "tab:blue",
-    "UADT": "tab:blue",
-    "MDTS": "tab:blue",
-}
-"""The paper's colours (Sec. 4.1): red the ground truth, green the classical control, blue the proposal."""
+APPROACHES = (*SINGLE, *VIOLINS)
+"""Every approach the figures draw (``--approaches`` selects among them); each is drawn in its colour
+of :data:`twinbench.output.figures.APPROACH_COLORS` (the paper's: red the ground truth, green the
+classical control, blue the proposal, Sec. 4.1)."""
 ZOOM_HALF_S = 30.0
 """Half-width of Fig. 4's window around the first switch-off, s (twinbench's choice)."""
 
@@ -193,6 +188,9 @@ class Runs:
     one: dict[str, Trace]
     many: dict[str, Trace]
     failure: dict[str, Trace]
+    shown: tuple[str, ...] = APPROACHES
+    """The approaches drawn and written to the figures' CSVs (``--approaches``); a figure with none
+    of its approaches is left out."""
 
 
 @dataclass(frozen=True)
@@ -266,11 +264,11 @@ def _cols(name: str, tr: Trace, sigma: bool = False, true: bool = True) -> dict[
 
 
 def _line(name: str, tr: Trace, sigma: bool = False, true: bool = True) -> PaperLine:
-    from twinbench.output.figures import PaperLine
+    from twinbench.output.figures import PaperLine, approach_color
 
     return PaperLine(
         name,
-        COLORS[name],
+        approach_color(name),
         tr.perceived_t[0],
         tr.true_t[0] if true else None,
         tr.perceived_sigma[0] if sigma else None,
@@ -279,10 +277,17 @@ def _line(name: str, tr: Trace, sigma: bool = False, true: bool = True) -> Paper
     )
 
 
+def _and(names: list[str] | tuple[str, ...]) -> str:
+    return names[0] if len(names) == 1 else ", ".join(names[:-1]) + " and " + names[-1]
+
+
 def _comparison(
     spec: PaperFigure, runs: Runs, lines: tuple[tuple[str, bool, bool], ...], title: str
 ) -> tuple[str, Callable[[Path, str], Path]]:
-    """CSV text and drawing of a single-run comparison; ``lines``: (approach, with σ, with true T)."""
+    """CSV text and drawing of a single-run comparison; ``lines``: (approach, with σ, with true T),
+    only those of ``runs.shown`` (``title``: ``{names}`` is replaced by theirs)."""
+    lines = tuple(ln for ln in lines if ln[0] in runs.shown)
+    title = title.replace("{names}", _and([n for n, _, _ in lines]))
     first = runs.one[lines[0][0]]
     cols: dict[str, np.ndarray] = {"time_s": first.time_s}
     for name, sig, true in lines:
@@ -396,8 +401,8 @@ def fig04(spec: PaperFigure, runs: Runs, protocol: FiguresProtocol) -> Made:
         from twinbench.output import figures
 
         shown = (
-            figures.PaperLine("PT", COLORS["PT"], pt.perceived_t[0], None, None, pt.command[0]),
-            figures.PaperLine("measurand", COLORS["GT"], pt.true_t[0], None, None, rule, "true T of PT's plant"),
+            figures.PaperLine("PT", figures.approach_color("PT"), pt.perceived_t[0], None, None, pt.command[0]),
+            figures.PaperLine("measurand", figures.TRUTH_COLOR, pt.true_t[0], None, None, rule, "true T of PT's plant"),
         )
         title = f"PT against the true T of its plant ({lo:g}–{hi:g} s)"
         levels = (ctl.upper_c if k is None or pt.command[0, k] == 0 else ctl.lower_c,)
@@ -470,7 +475,7 @@ def fig05(spec: PaperFigure, runs: Runs, protocol: FiguresProtocol) -> Made:
 
 def fig06(spec: PaperFigure, runs: Runs, protocol: FiguresProtocol) -> Made:
     """GT, PT and UAPT in one run each, same sensor errors."""
-    title = "GT, PT and UAPT (c = 0.95), one run"
+    title = "{names} (c = 0.95), one run"
     csv, draw = _comparison(spec, runs, (("GT", False, False), ("PT", False, True), ("UAPT", True, True)), title)
     matches = (
         _common(protocol.scenario) + "; GT red, PT green, UAPT blue; UAPT's controller switches when "
@@ -489,7 +494,7 @@ def fig06(spec: PaperFigure, runs: Runs, protocol: FiguresProtocol) -> Made:
 
 def fig07(spec: PaperFigure, runs: Runs, protocol: FiguresProtocol) -> Made:
     """GT, DT (the crisp twin, classical controller) and UADT (its mean ± 2σ, aware controller)."""
-    title = "GT, DT and UADT (c = 0.95), one run"
+    title = "{names} (c = 0.95), one run"
     csv, draw = _comparison(spec, runs, (("GT", False, False), ("DT", False, True), ("UADT", True, True)), title)
     dt, u = runs.one["DT"], runs.one["UADT"]
     differ = np.flatnonzero(dt.command[0] != u.command[0])
@@ -516,7 +521,7 @@ def fig07(spec: PaperFigure, runs: Runs, protocol: FiguresProtocol) -> Made:
 
 def fig09(spec: PaperFigure, runs: Runs, protocol: FiguresProtocol) -> Made:
     """GT, PT and MDTS in one run each."""
-    title = "GT, PT and MDTS (c = 0.95), one run"
+    title = "{names} (c = 0.95), one run"
     csv, draw = _comparison(spec, runs, (("GT", False, False), ("PT", False, True), ("MDTS", True, True)), title)
     m = runs.one["MDTS"]
     mu = m.perceived_sigma[0]
@@ -549,13 +554,14 @@ def _runs_note(protocol: FiguresProtocol) -> str:
 def fig11(spec: PaperFigure, runs: Runs, protocol: FiguresProtocol) -> Made:
     """Violins of the signed error perceived − true at every switch, per approach."""
     errs = {n: metrics.switch_errors(runs.many[n]).error for n in protocol.violins}
-    csv = results.switch_errors_csv([runs.many[n] for n in protocol.violins])
+    drawn = [n for n in protocol.violins if n in runs.shown]
+    csv = results.switch_errors_csv([runs.many[n] for n in drawn])
 
     def draw(out: Path, style: str) -> Path:
         from twinbench.output import figures
 
         return figures.paper_violins(
-            errs,
+            {n: errs[n] for n in drawn},
             "perceived − true box T at the switch (°C)",
             f"Error with respect to the true T at the heater switches, {protocol.runs} runs",
             out,
@@ -592,13 +598,15 @@ def fig12(spec: PaperFigure, runs: Runs, protocol: FiguresProtocol) -> Made:
         "U (MDTS's twin)": m.sigma_model[np.isfinite(m.sigma_model)],
         "μ (MDTS, fused)": m.sigma_fused[np.isfinite(m.sigma_fused)],
     }
-    csv = results.uncertainty_csv([ua, m])
+    whose = {"U′ (UAPT's reading)": "UAPT", "U (MDTS's twin)": "MDTS", "μ (MDTS, fused)": "MDTS"}
+    drawn = {k: v for k, v in vals.items() if whose[k] in runs.shown}
+    csv = results.uncertainty_csv([tr for tr in (ua, m) if tr.approach in runs.shown])
 
     def draw(out: Path, style: str) -> Path:
         from twinbench.output import figures
 
         return figures.paper_violins(
-            vals,
+            drawn,
             "standard uncertainty of the box T (°C)",
             f"U′, U and μ at every control tick, {protocol.runs} runs",
             out,
@@ -629,19 +637,17 @@ def fig13(spec: PaperFigure, runs: Runs, protocol: FiguresProtocol) -> Made:
     t = pt.time_s
     a = int(m.alarm_tick[0])
     alarm = (np.arange(t.size) >= a).astype(np.int64) if a >= 0 else np.zeros(t.size, dtype=np.int64)
-    cols = {
-        "time_s": t,
-        "pt_true_t": pt.true_t[0],
-        "pt_command": pt.command[0],
-        "mdts_true_t": m.true_t[0],
-        "mdts_command": m.command[0],
-        "mdts_alarm": alarm,
-    }
+    cols: dict[str, np.ndarray] = {"time_s": t}
+    if "PT" in runs.shown:
+        cols.update({"pt_true_t": pt.true_t[0], "pt_command": pt.command[0]})
+    if "MDTS" in runs.shown:
+        cols.update({"mdts_true_t": m.true_t[0], "mdts_command": m.command[0], "mdts_alarm": alarm})
 
     def draw(out: Path, style: str) -> Path:
         from twinbench.output import figures
 
-        shown = {"PT": pt, "MDTS (consistency)": m}
+        both = {"PT": pt, "MDTS (consistency)": m}
+        shown = {k: v for k, v in both.items() if k.split(" ", 1)[0] in runs.shown}
         return figures.failure_figure(shown, 0, fault_s, out, spec.stem, figures.STYLES[style])
 
     after = t >= fault_s
@@ -682,9 +688,23 @@ BUILDERS: dict[int, Callable[[PaperFigure, Runs, FiguresProtocol], Made]] = {
 """How each figure of :data:`FIGURES` is made, by number."""
 
 
+NEEDS: dict[int, tuple[str, ...]] = {
+    3: ("PT",),
+    4: ("PT",),
+    5: ("UADT",),
+    6: ("GT", "PT", "UAPT"),
+    7: ("GT", "DT", "UADT"),
+    9: ("GT", "PT", "MDTS"),
+    11: VIOLINS,
+    12: ("UAPT", "MDTS"),
+    13: ("PT", "MDTS"),
+}
+"""The approaches each figure draws: a figure is made if ``--approaches`` selects one of them."""
+
+
 def build(runs: Runs, protocol: FiguresProtocol) -> list[Made]:
-    """Every figure's data, drawing and caption lists."""
-    return [BUILDERS[f.number](f, runs, protocol) for f in FIGURES]
+    """Every figure's data, drawing and caption lists (the figures of ``runs.shown``'s approaches)."""
+    return [BUILDERS[f.number](f, runs, protocol) for f in FIGURES if set(NEEDS[f.number]) & set(runs.shown)]
 
 
 def captions_md(made: list[Made], protocol: FiguresProtocol, formats: tuple[str, ...]) -> str:
@@ -772,6 +792,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="seconds per run (default 2500, the paper's; over 603: Fig. 13's fault is at 600 s)",
     )
     base.add_style(p)
+    base.add_approaches(p, APPROACHES, "drawn (a figure with none of them is left out; every run is still made)")
     p.add_argument("--quiet", action="store_true", help="no progress output")
 
 
@@ -797,6 +818,8 @@ def run_command(args: argparse.Namespace, argv: list[str]) -> int:
     display = console.progress(args.quiet)
     t0 = time.perf_counter()
     runs = run_all(protocol, display)
+    if args.approaches is not None:
+        runs = dataclasses.replace(runs, shown=args.approaches)
     made = build(runs, protocol)
     console.done(display)
     write_folder(out, made, protocol, args.style, ["twinbench", *argv])

@@ -154,10 +154,10 @@ def _nonfinite_note(tr: Trace) -> str | None:
 
 
 def nominal(
-    p: _Plant, runs: int, seed: int, progress: ProgressFn | None
+    p: _Plant, runs: int, seed: int, progress: ProgressFn | None, approaches: tuple[str, ...] = APPROACHES
 ) -> tuple[list[Trace], list[dict[str, object]], list[str]]:
     traces, rows, notes = [], [], []
-    for name in APPROACHES:
+    for name in approaches:
         if progress is not None:
             progress(f"{p.name}: {name}, {runs} runs")
         t0 = time.perf_counter()
@@ -191,6 +191,8 @@ def paired(p: _Plant, traces: list[Trace], seed: int) -> list[dict[str, object]]
     by = {t.approach: t for t in traces}
     out = []
     for a, b in (("MDTS", "UAPT"), ("MDTS", "EKF"), ("MDTS-L", "EKF"), ("UKF", "EKF")):
+        if a not in by or b not in by:  # --approaches left one out
+            continue
         mean, lo, hi = metrics.paired_difference(by[a], by[b], bootstrap_rng(seed))
         out.append({"plant": p.name, "difference": f"{a} - {b}", "mean": mean, "ci95_lo": lo, "ci95_hi": hi})
     return out
@@ -201,7 +203,7 @@ def fault_rows(
 ) -> list[dict[str, object]]:
     rows = []
     period = p.period_s
-    for a in DETECTOR_APPROACHES:
+    for a in (a for a in DETECTOR_APPROACHES if a in nominal_traces):
         for d in DETECTORS:
             clean = p.run(a, fault_runs, seed, detector=d)
             fa = int((clean.alarm_tick >= 0).sum())
@@ -356,7 +358,7 @@ def run_study(protocol: PlantsProtocol, progress: ProgressFn | None) -> dict[str
     }
     for name in protocol.plants:
         p = _Plant(name, protocol.duration_s)
-        traces, rows, notes = nominal(p, protocol.runs, protocol.seed, progress)
+        traces, rows, notes = nominal(p, protocol.runs, protocol.seed, progress, protocol.approaches)
         out["rows"] += rows  # type: ignore[operator]
         out["notes"] += notes  # type: ignore[operator]
         out["paired"] += paired(p, traces, protocol.seed)  # type: ignore[operator]
@@ -366,7 +368,7 @@ def run_study(protocol: PlantsProtocol, progress: ProgressFn | None) -> dict[str
             out["faults"] += fault_rows(p, by, protocol.fault_runs, protocol.seed, progress)  # type: ignore[operator]
         if protocol.front_runs > 0:
             out["front"] += front(p, protocol.front_runs, protocol.seed, progress)  # type: ignore[operator]
-        if p.model is not None and protocol.mc_samples > 0:
+        if p.model is not None and protocol.mc_samples > 0 and "PT" in by:  # under PT's heater commands
             cmds = p.model.command(by["PT"].command[0].astype(bool))
             out["coverage"].append(coverage_check(p.model, cmds, protocol.mc_samples, protocol.seed))  # type: ignore[union-attr]
     return out
@@ -412,6 +414,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument("--out", type=Path, default=None, help="results folder (default: a fresh one under results/)")
     base.add_style(p)
+    base.add_approaches(
+        p, APPROACHES, "run, tabled and drawn (the paired rows, faults and σ check need theirs: MDTS, UAPT, EKF, PT)"
+    )
     p.add_argument("--quiet", action="store_true", help="no progress output")
 
 
@@ -452,7 +457,7 @@ def run_command(args: argparse.Namespace, argv: list[str]) -> int:
     """``reproduce plants``: run, write the folder, print the table."""
     protocol = PlantsProtocol(
         _plants(args.plants),
-        APPROACHES,
+        APPROACHES if args.approaches is None else args.approaches,
         args.runs,
         args.fault_runs,
         args.front_runs,

@@ -308,6 +308,10 @@ def run_front(protocol: TradeoffProtocol, progress: ProgressFn | None = None) ->
 
 COST_APPROACHES: tuple[str, ...] = ("BKF", "KF", "BUKF", "EnKF", "PF", "VKF", "MDTS-L", "UADT-L")
 """Per-tick estimators placed at (cost, error) in ``cost.csv`` (their registered defaults)."""
+DRAWN: tuple[str, ...] = tuple(
+    dict.fromkeys(("BKF", "VKF", "IKF", "PKF", "MDTS", "UADT", "MDTS-L", "UADT-L", *COST_APPROACHES))
+)
+"""The approaches of the front and cost figures (``--approaches`` selects among them)."""
 COST_COLUMNS = (
     "approach",
     "syncs_per_hour",
@@ -569,20 +573,29 @@ def write_folder(
     protocol: TradeoffProtocol,
     command: list[str],
     cost: list[dict[str, object]] | None = None,
+    style: str = "screen",
+    drawn: tuple[str, ...] | None = None,
 ) -> None:
     """Write front.csv, matched.csv, summary.json, manifest.json and the figure, atomically (with
-    ``cost``: cost.csv and the tradeoff_cost figure too)."""
+    ``cost``: cost.csv and the tradeoff_cost figure too). ``style``: the figures' (``--style``);
+    ``drawn``: the approaches the figures draw (``--approaches``; None: all; the CSVs hold all)."""
     from twinbench.output import figures
+
+    sty = figures.STYLES[style]
+    front_rows = [dataclasses.asdict(p) for p in points if drawn is None or p.approach in drawn]
+    cost_rows = [r for r in cost or [] if drawn is None or r["approach"] in drawn]
 
     with results.atomic_dir(Path(out)) as tmp:
         results.write_text(tmp, "front.csv", front_csv(points))
         results.write_text(tmp, "matched.csv", matched_csv(rows))
         results.write_text(tmp, "summary.json", results.dumps(summary(points, rows)))
         results.write_text(tmp, "manifest.json", results.dumps(results.manifest(protocol, protocol.seed, command)))
-        figures.tradeoff_front_figure([dataclasses.asdict(p) for p in points], tmp)
+        if front_rows:
+            figures.tradeoff_front_figure(front_rows, tmp, style=sty)
         if cost:
             results.write_text(tmp, "cost.csv", cost_csv(cost))
-            figures.tradeoff_cost_figure(cost, tmp)
+            if cost_rows:
+                figures.tradeoff_cost_figure(cost_rows, tmp, style=sty)
 
 
 # --- the `twinbench reproduce tradeoff` subcommand ------------------------------------------------
@@ -610,6 +623,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         action="store_true",
         help="skip cost.csv (the per-tick filters' error against their wall time per step)",
     )
+    base.add_style(p)
+    base.add_approaches(p, DRAWN, "drawn (every point is still run and written to the CSVs)")
     p.add_argument("--quiet", action="store_true", help="no progress output")
 
 
@@ -644,7 +659,7 @@ def run_command(args: argparse.Namespace, argv: list[str]) -> int:
     )
     console.done(display)
     rows = matched(points, protocol.targets_per_hour)
-    write_folder(out, points, rows, protocol, ["twinbench", *argv], cost)
+    write_folder(out, points, rows, protocol, ["twinbench", *argv], cost, args.style, args.approaches)
     print(front_table(points))
     print("\nat matched sync rates (interpolated in log syncs/h between bracketing points; '-': outside the curve)")
     print(matched_table(rows))

@@ -724,6 +724,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument("--seed", type=base.seed, default=0, help="experiment seed (default 0)")
     base.add_style(p)
+    base.add_approaches(p, ABLATION_APPROACHES, "of the ablation, run and tabled (the flow pipes are the twin's rules)")
     p.add_argument("--quiet", action="store_true", help="no progress output")
 
 
@@ -733,7 +734,12 @@ def run_command(args: argparse.Namespace, argv: list[str]) -> int:
         raise TwinbenchError(f"--samples must be >= 2, got {args.samples}")
     scenario = paper_scenario(plants.paper())
     protocol = UncertaintyProtocol(
-        scenario=scenario, samples=args.samples, runs=args.runs, sweep_runs=args.runs, seed=args.seed
+        scenario=scenario,
+        samples=args.samples,
+        runs=args.runs,
+        sweep_runs=args.runs,
+        seed=args.seed,
+        approaches=ABLATION_APPROACHES if args.approaches is None else args.approaches,
     )
     out = results.output_dir(args.out, "uncertainty")
     limits.check(
