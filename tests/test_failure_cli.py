@@ -182,3 +182,32 @@ def test_sweep_by_replayed_alarms_equals_one_run_per_threshold(monkeypatch: pyte
     fast = fl.tradeoff(sc, pairs, 3, 2)
     assert fast == fl.tradeoff_full(sc, pairs, 3, 2)
     assert any(r["detected"] for r in fast) and any(r["false_alarms_per_hour"] for r in fast)
+
+
+def test_approaches_run_only_those_with_the_same_numbers(failure_run, tmp_path, capsys):
+    out = tmp_path / "mdts"
+    mp = pytest.MonkeyPatch()
+    mp.setattr(failure, "SWEEPS", TINY)
+    try:
+        argv = ["reproduce", "failure", "--runs", "2", "--sweep-runs", "2", "--approaches", "mdts", "--out", str(out)]
+        assert cli.main([*argv, "--quiet"]) == 0
+    finally:
+        mp.undo()
+    capsys.readouterr()
+    assert {r["approach"] for r in rows(out / "detections.csv")} == {"MDTS"}
+    assert {r["approach"] for r in rows(out / "tradeoff.csv")} == {"MDTS"}
+    mine = json.loads((out / "summary.json").read_text(encoding="utf-8"))
+    full = json.loads((failure_run[3] / "summary.json").read_text(encoding="utf-8"))
+    for case in ("reference", "none", "small"):
+        assert set(mine[case]) == {k for k in full[case] if k.startswith("MDTS/")}
+        for k, s in mine[case].items():  # the same numbers as in the run of every approach
+            assert {a: v for a, v in s.items() if a != "wall_time_s"} == {
+                a: v for a, v in full[case][k].items() if a != "wall_time_s"
+            }
+    # a failure folder: report reads it, compare refuses it in one line
+    assert cli.main(["report", str(out)]) == 0
+    assert "Kind: `failure`" in (out / "report.md").read_text(encoding="utf-8")
+    capsys.readouterr()
+    assert cli.main(["compare", str(out)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "'reproduce failure' folder" in err[0] and "runs.csv" in err[0]

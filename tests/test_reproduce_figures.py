@@ -237,3 +237,32 @@ def test_refuses_a_non_empty_out(tmp_path: Path) -> None:
     code, _, err = _main(["reproduce", "figures", "--out", str(out), "--quiet", "--runs", "1", "--duration", "700"])
     assert code == 2 and err.startswith("error: ") and len(err.strip().splitlines()) == 1, err
     assert sorted(p.name for p in out.iterdir()) == ["keep.txt"]
+
+
+def test_approaches_select_the_figures_and_their_data(tmp_path: Path) -> None:
+    out = tmp_path / "sub"
+    code, stdout, err = _main(
+        [
+            "reproduce",
+            "figures",
+            "--runs",
+            "2",
+            "--duration",
+            "700",
+            "--approaches",
+            "pt,MDTS",
+            "--out",
+            str(out),
+            "--quiet",
+        ]
+    )
+    assert code == 0, err
+    assert sorted(int(p.name[3:5]) for p in out.glob("fig*.csv")) == [3, 4, 9, 11, 12, 13]  # no GT/DT/UADT/UAPT-only
+    assert sorted(int(p.name[3:5]) for p in out.glob("fig*.png")) == [3, 4, 9, 11, 12, 13]
+    (f09,) = out.glob("fig09_*.csv")
+    head = f09.read_text(encoding="utf-8").splitlines()[0].split(",")
+    assert {h.split("_", 1)[0] for h in head} == {"time", "pt", "mdts"}  # no GT column
+    (f11,) = out.glob("fig11_*.csv")
+    assert {r["approach"] for r in csv.DictReader(f11.open(encoding="utf-8"))} == {"MDTS"}
+    index = (out / "index.csv").read_text(encoding="utf-8")
+    assert [int(r["figure"]) for r in csv.DictReader(io.StringIO(index))] == [3, 4, 9, 11, 12, 13]

@@ -161,6 +161,7 @@ class Column:
 STUDY_FOLDERS: tuple[tuple[str, str, str], ...] = (
     ("plants.csv", "reproduce plants", "plants.csv holds each plant's means and CIs, not runs"),
     ("detections.csv", "reproduce failure", "detections.csv holds alarms per case, not the switch metrics"),
+    ("tradeoff.csv", "reproduce failure", "tradeoff.csv holds a point per detector threshold, not runs"),
     ("alarms.csv", "replay", "a replay is one recording, not Monte Carlo runs"),
     ("front.csv", "reproduce tradeoff", "front.csv holds a point per setting, not runs"),
     ("ablation.csv", "reproduce uncertainty", "ablation.csv holds a row per approach, not runs"),

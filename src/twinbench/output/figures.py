@@ -340,9 +340,7 @@ def paired_forest(
         d = np.array([float(r["diff"]) for _, r in rows])  # type: ignore[arg-type]
         lo = np.array([float(r["diff_ci95"][0]) for _, r in rows])  # type: ignore[index]
         hi = np.array([float(r["diff_ci95"][1]) for _, r in rows])  # type: ignore[index]
-        for k, (label, _) in enumerate(rows):
-            c = approach_color(label)
-            ax.errorbar(d[k], y[k], xerr=[[d[k] - lo[k]], [hi[k] - d[k]]], fmt="o", color=c, ecolor=c, capsize=3, ms=4)
+        ax.errorbar(d, y, xerr=[d - lo, hi - d], fmt="o", color="C0", ecolor="C0", capsize=3, ms=4)
         ax.axvline(0.0, color="k", lw=0.8)
         ax.set_yticks(y, [label for label, _ in rows])
         ax.xaxis.set_major_locator(matplotlib.ticker.MaxNLocator(5))
