@@ -108,3 +108,35 @@ def test_a_broken_plug_in_plant_is_one_line(tmp_path: Path, monkeypatch, capsys)
     assert main(["reproduce", "plants", "--plants", "badplant:cup", "--runs", "1"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "badplant:cup" in err[0] and "PlantModel" in err[0]
+
+
+def test_approaches_choose_the_rows_and_the_fault_figure_marks_onset_and_alarms(
+    tmp_path: Path, capsys, monkeypatch
+) -> None:  # type: ignore[no-untyped-def]
+    from twinbench.output import figures
+
+    drawn: dict[str, object] = {}
+    real = figures._save
+
+    def keep(fig, out, stem, style=figures.SCREEN):  # type: ignore[no-untyped-def]
+        drawn[stem] = {ln.get_label(): ln for ax in fig.axes for ln in ax.lines}
+        return real(fig, out, stem, style)
+
+    monkeypatch.setattr(figures, "_save", keep)
+    out = tmp_path / "p"
+    argv = ["reproduce", "plants", "--plants", "water-tank", "--runs", "2", "--fault-runs", "1", "--front-runs", "0"]
+    argv += ["--mc-samples", "0", "--duration", "6", "--approaches", "pt,MDTS", "--out", str(out), "--quiet"]
+    assert main(argv) == 0
+    rows = list(csv.DictReader((out / "plants.csv").open()))
+    assert [r["approach"] for r in rows] == ["PT", "MDTS"]
+    assert {f["approach"] for f in csv.DictReader((out / "faults.csv").open())} == {"MDTS"}
+    assert (out / "paired.csv").read_text() == ""  # MDTS - UAPT and the EKF pairs need approaches left out
+    assert (out / "fault_water-tank.png").stat().st_size > 0
+    lines = drawn["fault_water-tank"]
+    assert [k for k in lines if k.startswith("fault onset")] == ["fault onset at 3 s"]
+    assert {k.split(":")[0] for k in lines if k.endswith(": perceived")} == {
+        f"MDTS/{d}" for d in ("consistency", "nis", "cusum")
+    }
+    capsys.readouterr()
+    assert main(["report", str(out)]) == 0  # the empty tables of the parts left out are no table
+    assert "fault_water-tank.png" in (out / "report.md").read_text(encoding="utf-8")

@@ -257,12 +257,16 @@ def test_approaches_select_the_figures_and_their_data(tmp_path: Path) -> None:
         ]
     )
     assert code == 0, err
-    assert sorted(int(p.name[3:5]) for p in out.glob("fig*.csv")) == [3, 4, 9, 11, 12, 13]  # no GT/DT/UADT/UAPT-only
-    assert sorted(int(p.name[3:5]) for p in out.glob("fig*.png")) == [3, 4, 9, 11, 12, 13]
+    made = [3, 4, 6, 9, 11, 12, 13]  # Figs. 5 and 7 draw none of PT and MDTS
+    assert sorted(int(p.name[3:5]) for p in out.glob("fig*.csv")) == made
+    assert sorted(int(p.name[3:5]) for p in out.glob("fig*.png")) == made
     (f09,) = out.glob("fig09_*.csv")
     head = f09.read_text(encoding="utf-8").splitlines()[0].split(",")
     assert {h.split("_", 1)[0] for h in head} == {"time", "pt", "mdts"}  # no GT column
+    (f06,) = out.glob("fig06_*.csv")
+    assert {h.split("_", 1)[0] for h in f06.read_text(encoding="utf-8").splitlines()[0].split(",")} == {"time", "pt"}
     (f11,) = out.glob("fig11_*.csv")
     assert {r["approach"] for r in csv.DictReader(f11.open(encoding="utf-8"))} == {"MDTS"}
     index = (out / "index.csv").read_text(encoding="utf-8")
-    assert [int(r["figure"]) for r in csv.DictReader(io.StringIO(index))] == [3, 4, 9, 11, 12, 13]
+    assert [int(r["figure"]) for r in csv.DictReader(io.StringIO(index))] == made
+    assert "## Fig. 7" not in (out / "captions.md").read_text(encoding="utf-8")

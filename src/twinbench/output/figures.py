@@ -866,6 +866,45 @@ def plant_figure(name: str, traces: dict[str, Trace], unit: str, state: str, out
         return _save(fig, out, f"plant_{name}", style)
 
 
+def plant_fault_figure(
+    name: str,
+    fault: str,
+    traces: dict[str, Trace],
+    fault_s: float,
+    unit: str,
+    state: str,
+    out: Path,
+    style: Style = SCREEN,
+) -> Path:
+    """One plant's fault in ``reproduce plants``: run 0 of each approach/detector (``traces``), its
+    true and perceived measured state, the fault's onset and each one's first alarm marked
+    (``fault_<plant>.png``)."""
+    with _rc(style):
+        fig, ax = plt.subplots(figsize=_size(style, *SCREEN_SIZES["comparison"]))
+        alarms: dict[str, tuple[float, float]] = {}
+        for label, tr in traces.items():
+            c, ls = approach_color(label), detector_linestyle(label.split("/", 1)[-1])
+            ax.plot(tr.time_s, tr.perceived_t[0], color=c, ls=ls, lw=1.0, label=f"{label}: perceived")
+            if tr.alarm_tick[0] >= 0:
+                k = int(tr.alarm_tick[0])
+                alarms[label] = (float(tr.time_s[k]), float(tr.perceived_t[0, k]))
+        first = next(iter(traces.values()))
+        ax.plot(first.time_s, first.true_t[0], color=TRUTH_COLOR, lw=0.8, label="true (run 0)")
+        mark_fault_and_alarms(ax, fault_s, alarms)
+        ax.set_xlabel("time (s)")
+        ax.set_ylabel(f"{state} ({unit})")
+        ax.set_title(f"{name}: fault {fault} at {fault_s:g} s, run 0")
+        ax.grid(alpha=0.3)
+        ax.legend(
+            loc="upper center",
+            bbox_to_anchor=(0.5, -0.14),
+            ncol=1 if style.width_in else 2,
+            fontsize="small",
+            frameon=False,
+        )
+        return _save(fig, out, f"fault_{name}", style)
+
+
 @dataclass(frozen=True)
 class PaperLine:
     """One approach in a figure of ``reproduce figures``: the T its controller uses (drawn solid,

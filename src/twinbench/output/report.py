@@ -247,8 +247,13 @@ def read_summary(folder: Path) -> dict[str, object]:
 def _load(folder: Path) -> tuple[dict[str, list[dict[str, str]]], dict[str, object]]:
     """Every data file of ``folder`` and its summary, read and checked before anything is written."""
     summary = read_summary(folder)
-    files = PLANT_FILES if (folder / "plants.csv").is_file() else FILES
-    tables = {name: read_csv_rows(folder / name, cols) for name, cols in files.items() if (folder / name).is_file()}
+    plants = (folder / "plants.csv").is_file()
+    files = PLANT_FILES if plants else FILES
+
+    def present(path: Path) -> bool:  # reproduce plants writes an empty file for a part it skipped
+        return path.is_file() and not (plants and path.stat().st_size == 0)
+
+    tables = {name: read_csv_rows(folder / name, cols) for name, cols in files.items() if present(folder / name)}
     return tables, summary
 
 
@@ -809,6 +814,11 @@ def build(folder: Path, style: str = "screen", approaches: tuple[str, ...] | Non
         (f"Plant {p.stem[len('plant_') :]}: error at switches and MDTS ± 2σ", p.name)
         for p in sorted(folder.glob("plant_*.png"))
     ]
+    if kind == "plants":
+        made += [
+            (f"Plant {p.stem[len('fault_') :]}: its first fault, onset and first alarms marked", p.name)
+            for p in sorted(folder.glob("fault_*.png"))
+        ]
     lines = [
         f"# Results: {folder.name}",
         "",

@@ -199,8 +199,15 @@ def paired(p: _Plant, traces: list[Trace], seed: int) -> list[dict[str, object]]
 
 
 def fault_rows(
-    p: _Plant, nominal_traces: dict[str, Trace], fault_runs: int, seed: int, progress: ProgressFn | None
+    p: _Plant,
+    nominal_traces: dict[str, Trace],
+    fault_runs: int,
+    seed: int,
+    progress: ProgressFn | None,
+    shown: dict[str, Trace] | None = None,
 ) -> list[dict[str, object]]:
+    """One row per approach × detector × fault; ``shown`` collects the traces of the plant's first
+    fault (``approach/detector``) for its fault figure."""
     rows = []
     period = p.period_s
     for a in (a for a in DETECTOR_APPROACHES if a in nominal_traces):
@@ -211,6 +218,8 @@ def fault_rows(
                 if progress is not None:
                     progress(f"{p.name}: {a} + {d} on {fname}")
                 tr = p.run(a, fault_runs, seed, detector=d, fault=fname)
+                if shown is not None and fname == p.fault_names[0]:
+                    shown[f"{a}/{d}"] = tr
                 t_alarm = tr.alarm_tick * period
                 detected = (tr.alarm_tick >= 0) & (t_alarm >= p.fault_time_s)
                 early = (tr.alarm_tick >= 0) & (t_alarm < p.fault_time_s)
@@ -365,7 +374,10 @@ def run_study(protocol: PlantsProtocol, progress: ProgressFn | None) -> dict[str
         by = {t.approach: t for t in traces}
         out["traces"][name] = by  # type: ignore[index]
         if protocol.fault_runs > 0:
-            out["faults"] += fault_rows(p, by, protocol.fault_runs, protocol.seed, progress)  # type: ignore[operator]
+            shown: dict[str, Trace] = {}
+            out["faults"] += fault_rows(p, by, protocol.fault_runs, protocol.seed, progress, shown)  # type: ignore[operator]
+            if shown:
+                out.setdefault("fault_traces", {})[name] = (p.fault_names[0], p.fault_time_s, shown)  # type: ignore[union-attr]
         if protocol.front_runs > 0:
             out["front"] += front(p, protocol.front_runs, protocol.seed, progress)  # type: ignore[operator]
         if p.model is not None and protocol.mc_samples > 0 and "PT" in by:  # under PT's heater commands
@@ -490,6 +502,9 @@ def run_command(args: argparse.Namespace, argv: list[str]) -> int:
                 pm = plants.plant_model(name)
                 unit, state = pm.unit, f"{pm.state_names[pm.measured]} (measured)"
             figures.plant_figure(name, by, unit, state, tmp, style=figures.STYLES[args.style])
+            if name in res.get("fault_traces", {}):  # type: ignore[operator]
+                fname, fault_s, shown = res["fault_traces"][name]  # type: ignore[index]
+                figures.plant_fault_figure(name, fname, shown, fault_s, unit, state, tmp, figures.STYLES[args.style])
     print(table(rows, res["paired"]))  # type: ignore[arg-type]
     for note in res["notes"]:  # type: ignore[union-attr]
         print(f"note: {note}")
