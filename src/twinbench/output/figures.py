@@ -193,7 +193,6 @@ def failure_figure(
         fig, (ax_t, ax_h) = plt.subplots(
             2, 1, figsize=_size(style, *SCREEN_SIZES["failure"]), sharex=True, height_ratios=(3, 0.6 + 0.5 * n)
         )
-        mark_fault_and_alarms(ax_t, fault_time_s, {})
         ax_h.axvline(fault_time_s, **FAULT_LINE)  # type: ignore[arg-type]
         t_end = 0.0
         alarms: dict[str, tuple[float, float]] = {}
@@ -209,7 +208,7 @@ def failure_figure(
                 k = int(tr.alarm_tick[run])
                 ax_t.axvline(float(tr.time_s[k]), ls=":", color=c, lw=1.0)
                 alarms[name] = (float(tr.time_s[k]), float(tr.true_t[run, k]))
-        mark_fault_and_alarms(ax_t, None, alarms)
+        mark_fault_and_alarms(ax_t, fault_time_s, alarms)
         ax_h.set_yticks([n - 1 - i + 0.5 for i in range(n)], list(traces))
         ax_h.set_ylim(0, n)
         ax_h.set_ylabel("heater on")
@@ -476,20 +475,14 @@ def replay_axes(
     lo, hi = float(np.nanmin(reading_c)), float(np.nanmax(reading_c))
     span = hi - lo if hi > lo else 1.0
     handles: dict[str, object] = {}
+    pri, band = "prior T (alarm-free run)", "prior T ± 2σ"
     for ax, name in zip(axes[:, 0], names):
         mean, sigma = models[name]
+        c = approach_color(name)
         handles["reading"] = ax.plot(time_s, reading_c, color=READING_COLOR, lw=0.8, label="reading")[0]
-        handles["prior T (alarm-free run)"] = ax.plot(
-            time_s, mean, color=approach_color(name), lw=1.0, label="prior T (alarm-free run)"
-        )[0]
-        handles["prior T ± 2σ"] = ax.fill_between(
-            time_s,
-            mean - 2 * sigma,
-            mean + 2 * sigma,
-            color=approach_color(name),
-            alpha=0.2,
-            lw=0,
-            label="prior T ± 2σ",
+        handles[pri] = ax.plot(time_s, mean, color=c, lw=1.0, label=pri)[0]
+        handles[band] = ax.fill_between(
+            time_s, mean - 2 * sigma, mean + 2 * sigma, color=c, alpha=0.2, lw=0, label=band
         )
         for j, det in enumerate(dets):
             t_a = alarms.get(f"{name}/{det}")
@@ -543,17 +536,12 @@ def replay_axes(
         ax.set_ylabel("box T (°C)")
         # y fixed at the top (where matplotlib's automatic placement puts it: no top axis here) spares
         # the per-draw search for overlapping artists, a third of the figure's drawing time
-        ax.set_title(
-            f"{name}: prior of the alarm-free run; markers: alarms with the re-arm rule",
-            fontsize="medium",
-            pad=3,
-            y=1.0,
-        )
+        ax.set_title(f"{name}: prior of the alarm-free run; markers: alarms with the re-arm rule", pad=3, y=1.0)
     axes[-1, 0].set_xlabel("time from first sample (s)")
     order = [
         "reading",
-        "prior T (alarm-free run)",
-        "prior T ± 2σ",
+        pri,
+        band,
         *(f"alarm: {d}" for d in dets),
         *(st["label"] for st in REPLAY_EVENT_STYLE.values()),
         "annotation",

@@ -617,7 +617,11 @@ def _only(
     the folder's tables do not hold gives a one-line error naming those they do."""
     if approaches is None:
         return tables
-    present = list(dict.fromkeys(r["approach"] for rows in tables.values() for r in rows if "approach" in r))
+    known = [*tables.values()]
+    for name in ("detections.csv", "alarms.csv"):  # a study's approaches without a redrawn figure
+        if (folder / name).is_file():
+            known.append(read_csv_rows(folder / name, ("approach",)))
+    present = list(dict.fromkeys(r["approach"] for rows in known for r in rows if "approach" in r))
     by = {a.casefold(): a for a in present}
     missing = [a for a in approaches if a.casefold() not in by]
     if missing:
