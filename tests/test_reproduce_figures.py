@@ -179,7 +179,7 @@ def test_fig09_mu_below_the_reading(folder: Path) -> None:
 
 def test_fig11_signed_errors_and_run0_is_the_single_run(folder: Path) -> None:
     path = folder / "fig11_switch_error_violins.csv"
-    assert path.read_text(encoding="utf-8").splitlines()[0] == ",".join(results.SWITCH_COLUMNS)
+    assert path.read_text(encoding="utf-8").splitlines()[0] == ",".join((*results.SWITCH_COLUMNS, "actuator"))
     c = table(path)
     assert set(c["approach"]) == {"UAPT", "UADT", "MDTS"} and set(c["run"]) == {0.0, 1.0}
     np.testing.assert_allclose(c["error"], c["perceived"] - c["actual"], rtol=0, atol=1e-12)
