@@ -333,3 +333,17 @@ def test_cost_timing_inside_the_closed_loop_keeps_the_trace() -> None:
         tr, closed, wall = to._closed_loop_timed(sc, APPROACHES[name], 3, 4)
         assert _same(tr, harness.run(sc, APPROACHES[name], 3, 4)), name
         assert 0.0 < wall <= closed, name
+
+
+def test_approaches_choose_what_the_front_draws_not_the_csv(tiny_front, tmp_path, monkeypatch) -> None:
+    from twinbench.output import figures
+
+    protocol, pts = tiny_front
+    seen: dict[str, list[dict[str, object]]] = {}
+    monkeypatch.setattr(figures, "tradeoff_front_figure", lambda rows, out, style: seen.setdefault("front", rows))
+    out = tmp_path / "front"
+    tradeoff.write_folder(
+        out, pts, tradeoff.matched(pts, protocol.targets_per_hour), protocol, ["t"], None, "paper", ("MDTS", "BKF")
+    )
+    assert {r["approach"] for r in seen["front"]} == {"MDTS", "BKF"} < {p.approach for p in pts}
+    assert len((out / "front.csv").read_text().splitlines()) == len(pts) + 1  # every point still written
