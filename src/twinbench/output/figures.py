@@ -876,8 +876,8 @@ def plant_fault_figure(
             if tr.alarm_tick[0] >= 0:
                 k = int(tr.alarm_tick[0])
                 alarms[label] = (float(tr.time_s[k]), float(tr.perceived_t[0, k]))
-        first = next(iter(traces.values()))
-        ax.plot(first.time_s, first.true_t[0], color=TRUTH_COLOR, lw=0.8, label="true (run 0)")
+        label0, first = next(iter(traces.items()))  # each approach drives its own plant: one truth drawn
+        ax.plot(first.time_s, first.true_t[0], color=TRUTH_COLOR, lw=0.8, label=f"true, the plant {label0} drives")
         mark_fault_and_alarms(ax, fault_s, alarms)
         ax.set_xlabel("time (s)")
         ax.set_ylabel(f"{state} ({unit})")
