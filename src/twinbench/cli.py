@@ -59,12 +59,30 @@ def build_parser(
     _add_reproduce(sub, extra_studies, study_plugins, only_study)
     _add_run_commands(sub)
     _add_data_commands(sub)
+    _add_tune(sub, only_study is not None)
     sub.add_parser(
         "list",
         help="list presets, approaches, detectors, faults, metrics and studies",
         description="List presets, approaches, detectors, faults, metrics and studies, one line each.",
     )
     return parser
+
+
+def _add_tune(sub, listed_only: bool) -> None:  # type: ignore[no-untyped-def]
+    """``tune``: the baselines' noise and the detectors' thresholds on training seeds (studies/tune.py);
+    ``listed_only`` (another command, ``reproduce NAME``, is run): listed, its module not imported."""
+    help_ = "tune the Kalman baselines' noise and the detectors' thresholds on training seeds"
+    if listed_only:
+        sub.add_parser("tune", help=help_, add_help=False)
+        return
+    from twinbench.studies import tune
+
+    p = sub.add_parser(
+        "tune",
+        help=help_,
+        description=tune.DESCRIPTION,
+    )
+    tune.add_arguments(p)
 
 
 def _broken_study(exc: TwinbenchError) -> Callable[[argparse.Namespace, list[str]], int]:
@@ -800,6 +818,10 @@ def main(argv: list[str] | None = None) -> int:
 
             with blas.threads(1):  # their BLAS calls are 2x2 and 4x4: threads only contend (core/blas.py)
                 return cmd_calibrate(args) if args.command == "calibrate" else cmd_replay(args, argv)
+        if args.command == "tune":
+            from twinbench.studies import tune
+
+            return tune.run_command(args, argv)
         if args.command == "list":
             return cmd_list()
         raise TwinbenchError(f"unknown command {args.command!r}")
