@@ -1524,16 +1524,7 @@ def _run(
     truth = schedule(sc, n)
     chans = channels(m, sc.reliability_limit)
     paper = code is not None
-    tile = lambda v: np.ascontiguousarray(np.tile(np.asarray(v, dtype=float), (n, 1)))
-    st = RunState(
-        tile(m.truth_x0),
-        m.command_code(np.zeros((n, m.n_actuators), dtype=bool)),
-        tile(m.twin_x0),
-        tile(m.twin_x0_sigma),
-        np.full(n, np.nan),
-        np.zeros(n, dtype=np.int64),
-        np.zeros(n, dtype=np.int64),
-    )
+    st = _start(m, n)
     if paper:
         spec = _paper_spec(sc, code, n, event_uniforms(entropy, runs, pool, m.sensor.n_sensors * nm))
     else:
@@ -1619,6 +1610,20 @@ def _control(
         j = m.actuator_output(a)
         raising[:, a] = controllers.step(raising[:, a], px[:, j], ps[:, j], ctrl, aware) & ~alarmed
     return m.command_code(raising)
+
+
+def _start(m: PlantModel, n: int) -> RunState:
+    """``n`` runs at the start: truth and twin at their initial states, every actuator off."""
+    tile = lambda v: np.ascontiguousarray(np.tile(np.asarray(v, dtype=float), (n, 1)))
+    return RunState(
+        tile(m.truth_x0),
+        m.command_code(np.zeros((n, m.n_actuators), dtype=bool)),
+        tile(m.twin_x0),
+        tile(m.twin_x0_sigma),
+        np.full(n, np.nan),
+        np.zeros(n, dtype=np.int64),
+        np.zeros(n, dtype=np.int64),
+    )
 
 
 def _paper_spec(sc: ModelScenario, code: int | None, n: int, event_u: np.ndarray) -> PaperSpec:
