@@ -55,6 +55,7 @@ UReal's general-division quirk (:func:`twinbench.core.arith.u_div`).
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Sequence
 
 from twinbench.system.expr import Expr, define, pos, sign, sqrt
@@ -280,25 +281,17 @@ def dts200() -> PlantModel:
     """The DTS200 three-tank: two pumps keep h1 in 0.40-0.50 m and h3 in 0.20-0.30 m, three level sensors."""
     rhs = DTS200
     dts = "DTS200 three-tank system (Amira), values as quoted in e.g. Theilliol, Noura & Ponsart 2002"
-    three = three_tank()
+    three = three_tank()  # the same tanks, pipes, sensors, clock and limits
     by_name = {q.name: q for q in three.parameters}
     pump = by_name["pump_m3_per_s"]
-    return PlantModel(
+    return dataclasses.replace(
+        three,
         name="dts200",
         description="DTS200 three-tank (Amira): pumps on tanks 1 and 3, all three levels measured, h1 and h3 controlled; nonlinear (D1)",
-        source=dts,
-        state_names=("h1", "h2", "h3"),
-        unit="m",
-        measured=0,
         actuator="pump1",
-        command_raises=True,
         parameters=(
-            by_name["area_m2"],
-            by_name["pipe_area_m2"],
-            by_name["a12"],
-            by_name["a23"],
-            by_name["a3"],
-            Parameter("pump1_m3_per_s", "m³/s", pump.truth, pump.twin, pump.twin_sigma, pump.source, lower=0.0),
+            *(by_name[k] for k in ("area_m2", "pipe_area_m2", "a12", "a23", "a3")),
+            dataclasses.replace(pump, name="pump1_m3_per_s"),
             Parameter(
                 "pump2_m3_per_s",
                 "m³/s",
@@ -308,33 +301,21 @@ def dts200() -> PlantModel:
                 f"{dts}: Q_max = 1e-4 m³/s; twin ± 1 % (choice)",
                 lower=0.0,
             ),
-            Parameter("leak1", "1", 0.0, 0.0, 0.0, by_name["leak1"].source, lower=0.0),
+            by_name["leak1"],
         ),
         truth_x0=(0.42, 0.33, 0.22),
-        state_lower=(0.0, 0.0, 0.0),
-        state_upper=(THREE_TANK_HEIGHT_M,) * 3,
         twin_x0=(0.42, 0.33, 0.22),
         twin_x0_sigma=(0.002, 0.005, 0.002),
-        solver_step_s=0.001,
-        control_period_s=1.0,
-        duration_s=1200.0,
-        lower=0.40,
-        upper=0.50,
-        sensor=AveragedSensor(half_width_c=0.005, n_sensors=2, quantisation_c=0.0),
-        reliability_limit=0.003,
         derivative=rhs.derivative,
         derivative_ureal=rhs.derivative_ureal,
         rhs=rhs,
         outputs=(Output("h1", 0), Output("h2", 1), Output("h3", 2)),
         actuators=(Actuator("pump1", "h1", 0.40, 0.50), Actuator("pump2", "h3", 0.20, 0.30)),
         faults=(
-            ParameterFault("leak", "a leak in tank 1 (a hole of 0.3 S_n)", "leak1", value=0.3),
-            ParameterFault("clogged-pipe", "the pipe 1→2 clogged to 30 % of its flow", "a12", factor=0.3),
+            *(f for f in three.faults if f.name in ("leak", "clogged-pipe")),
             ParameterFault("pump1-loss", "pump 1 delivers half its flow", "pump1_m3_per_s", factor=0.5),
             StuckActuator("stuck-pump2", "pump 2 stuck off", command=0, actuator="pump2"),
         ),
-        fault_time_s=600.0,
-        q_model=(2e-4**2, 2e-4**2, 2e-4**2),
     )
 
 
