@@ -28,6 +28,7 @@ the 9 × 9 products of the three-tank's linear twin, may differ from LAPACK/BLAS
 
 from __future__ import annotations
 
+import sys
 import types as pytypes
 from typing import NamedTuple
 
@@ -43,6 +44,7 @@ from twinbench.engines.codegen import importable
 from twinbench.engines.harness import Trace, tick_uniforms
 from twinbench.engines.model_scenario import ModelScenario, schedule, sensor_steps, tick_outputs
 from twinbench.system.model import PlantModel
+from twinbench.system.model_kernels import euler_chain_step
 
 EKF, UKF, LINEAR = 0, 1, 2
 """Estimator kinds of :class:`EstimatorSpec`."""
@@ -154,11 +156,43 @@ def _map_rows(f, xs, c, ths, ds, inv, n_rows, n_sub, hs):  # type: ignore[no-unt
                 xs[j, s] = xs[j, s] + hs * ds[j, s]
 
 
+HAS_JAC = False
+"""True in a generated module whose plant has analytic Jacobians (its right-hand side defined once,
+:mod:`twinbench.system.expr`): :func:`_jacobians` then takes the chain rule on them, as
+``model_linear.jacobians`` does; here (and for a hand-written plant) central differences."""
+
+
+@njit(inline="always", error_model="numpy")
+def _rhs_jac(f, x, c, th, d, a, b):  # type: ignore[no-untyped-def]
+    """d = f(x, c, θ), a = ∂f/∂x, b = ∂f/∂θ (a generated module binds its plant's ``<name>_fj``)."""
+
+
 @njit(inline="always", error_model="numpy")
 def _jacobians(f, x, c, th, act, n_sub, hs, xs, ths, ds, inv, eps, phi, fj, gj):  # type: ignore[no-untyped-def]
-    """(Φ, F, G) of ``model_linear.jacobians`` at one run: central differences into phi, fj, gj
-    (x: its first n_x entries; the rows stored run-last in xs, ths, ds, :func:`_map_rows`)."""
+    """(Φ, F, G) of ``model_linear.jacobians`` at one run into phi, fj, gj: with analytic Jacobians
+    (:data:`HAS_JAC`) the chain rule of :func:`twinbench.system.model_kernels.euler_jacobian_rows`
+    (the same operations, so the same bits), else central differences (x: its first n_x entries;
+    the rows stored run-last in xs, ths, ds, :func:`_map_rows`)."""
     nx = fj.shape[0]
+    if HAS_JAC:
+        na = act.shape[0]
+        d = np.empty(nx)
+        a = np.empty((nx, nx))
+        b = np.empty((nx, th.shape[0]))
+        tf = np.empty((nx, nx))
+        tg = np.empty((nx, na))
+        for i in range(nx):
+            phi[i] = x[i]
+            for j in range(nx):
+                fj[i, j] = 1.0 if i == j else 0.0
+            for j in range(na):
+                gj[i, j] = 0.0
+        for _ in range(n_sub):
+            _rhs_jac(f, phi, c, th, d, a, b)
+            euler_chain_step(a, b, act, hs, fj, gj, tf, tg)
+            for j in range(nx):
+                phi[j] = phi[j] + hs * d[j]
+        return
     na = act.shape[0]
     nz = nx + na
     for i in range(nz):
@@ -674,7 +708,13 @@ def _dims(nx, nth):
     return {nx}, {nth}, _NI
 
 
-_block = _tl.rebind(__name__, _rhs, {{"_dims": _dims, "_lane_rhs": _lane_rhs, "_lane_pre": _lane_pre}})
+{jac_lines}
+
+_block = _tl.rebind(
+    __name__,
+    _rhs,
+    {{"_dims": _dims, "_lane_rhs": _lane_rhs, "_lane_pre": _lane_pre, "_rhs_jac": _rhs_jac, "HAS_JAC": _HAS_JAC}},
+)
 
 
 @njit(cache=True, error_model="numpy")
@@ -689,6 +729,19 @@ def kernel(x0, est, loop, truth, tick_u, det, out):
         r0 = b * BLOCK
         _runs(r0, min(r0 + BLOCK, n), x0, est, loop, truth, tick_u, det, out)
 '''
+
+_JAC_LINES = """from {f_mod} import {f_name}j as _fj_cfunc
+
+_fj = njit(inline="always", error_model="numpy")(_fj_cfunc._pyfunc)
+
+
+@njit(inline="always", error_model="numpy")
+def _rhs_jac(f, x, c, th, d, a, b):
+    _fj(x, c, th, d, a, b)
+
+
+_HAS_JAC = True"""
+"""The generated module's binding of its plant's analytic Jacobians (``<name>_fj``, :mod:`twinbench.system.expr`)."""
 
 _KERNELS: dict[int, tuple[object, object | None]] = {}
 """Memo of :func:`kernel`: id(derivative) -> (derivative, kernel or None); holding the function keeps its id."""
@@ -714,7 +767,11 @@ def _load(model: PlantModel) -> object | None:
     f = importable(model.derivative)
     if f is None:
         return None
-    text = _GENERATED.format(key="{key}", f_mod=f[0], f_name=f[1], nx=model.n_x, nth=len(model.parameters))
+    has_jac = getattr(model.rhs, "jacobian", None) is not None and hasattr(sys.modules.get(f[0]), f[1] + "j")
+    jac_lines = _JAC_LINES.format(f_mod=f[0], f_name=f[1]) if has_jac else "_rhs_jac = _tl._rhs_jac\n_HAS_JAC = False"
+    text = _GENERATED.format(
+        key="{key}", f_mod=f[0], f_name=f[1], nx=model.n_x, nth=len(model.parameters), jac_lines=jac_lines
+    )
     module = codegen.load_generated("tick", text, (f[0],))
     return None if module is None else module.kernel
 

@@ -29,7 +29,7 @@ import numpy as np
 from twinbench.core.arith import fuse_weighted_arrays, mdtsl_reset_rows
 from twinbench.estimators.base import PlantInputs, TickEstimate
 from twinbench.system.model import PlantModel
-from twinbench.system.model_kernels import euler_rows
+from twinbench.system.model_kernels import euler_jacobian_rows, euler_rows
 
 SUBSTEPS = 10
 """Euler steps of the estimators' model per control period (a choice: the tanks' time constants
@@ -70,7 +70,21 @@ def jacobians(
     active: np.ndarray,
     substeps: int = SUBSTEPS,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(Φ, F, G) at every run: (n, n_x), (n, n_x, n_x), (n, n_x, len(active)) — central differences."""
+    """(Φ, F, G) at every run: (n, n_x), (n, n_x, n_x), (n, n_x, len(active)): the chain rule on the
+    plant's analytic Jacobians where its right-hand side is defined once (``model.rhs``,
+    :func:`twinbench.system.model_kernels.euler_jacobian_rows`), else central differences."""
+    fj = getattr(model.rhs, "jacobian", None)
+    if fj is not None:
+        k = n_sub(model, interval_s, substeps)
+        return euler_jacobian_rows(
+            fj,
+            np.ascontiguousarray(x, dtype=float),
+            np.ascontiguousarray(c, dtype=float),
+            np.ascontiguousarray(theta, dtype=float),
+            np.ascontiguousarray(active, dtype=np.int64),
+            k,
+            interval_s / k,
+        )
     n, nx = x.shape
     na = len(active)
     nz = nx + na

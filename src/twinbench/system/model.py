@@ -102,6 +102,15 @@ UREAL_SIG = types.void(
     types.float64[::1],
 )
 """``f(xm, xs, c, tm, ts, out_m, out_s)``: the derivative in UReal arithmetic (means and σ's)."""
+JACOBIAN_SIG = types.void(
+    types.float64[::1],
+    types.float64,
+    types.float64[::1],
+    types.float64[::1],
+    types.float64[:, ::1],
+    types.float64[:, ::1],
+)
+"""``fj(x, c, theta, out, jx, jth)``: f into out (n_x,), ∂f/∂x into jx (n_x, n_x), ∂f/∂θ into jth (n_x, n_θ)."""
 DERIVATIVE_TYPE = types.FunctionType(DERIVATIVE_SIG)
 UREAL_TYPE = types.FunctionType(UREAL_SIG)
 

@@ -72,6 +72,68 @@ def euler_rows(f, x: np.ndarray, c: np.ndarray, theta: np.ndarray, n_steps: int,
 
 
 @njit(cache=True, inline="always", error_model="numpy")
+def euler_chain_step(
+    a: np.ndarray,
+    b: np.ndarray,
+    act: np.ndarray,
+    h: float,
+    f: np.ndarray,
+    g: np.ndarray,
+    tf: np.ndarray,
+    tg: np.ndarray,
+) -> None:
+    """One Euler step of the one-tick map's Jacobians, in place: F ← (I + h A) F and
+    G ← (I + h A) G + h B[:, act] (A = ∂f/∂x, B = ∂f/∂θ at the step's own state; ``tf``, ``tg`` scratch)."""
+    nx = f.shape[0]
+    na = act.shape[0]
+    for i in range(nx):
+        for j in range(nx):
+            acc = f[i, j]
+            for k in range(nx):
+                acc += h * a[i, k] * f[k, j]
+            tf[i, j] = acc
+        for j in range(na):
+            acc = g[i, j] + h * b[i, act[j]]
+            for k in range(nx):
+                acc += h * a[i, k] * g[k, j]
+            tg[i, j] = acc
+    for i in range(nx):
+        for j in range(nx):
+            f[i, j] = tf[i, j]
+        for j in range(na):
+            g[i, j] = tg[i, j]
+
+
+@njit(cache=True, error_model="numpy")
+def euler_jacobian_rows(  # type: ignore[no-untyped-def]
+    fj, x: np.ndarray, c: np.ndarray, theta: np.ndarray, act: np.ndarray, n_steps: int, h: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(Φ, F, G) of ``n_steps`` forward-Euler steps at every row by the chain rule on the analytic
+    Jacobians ``fj`` (:data:`twinbench.system.model.JACOBIAN_SIG`): Φ (m, n_x) the same bits as
+    :func:`euler_rows`, F = ∂Φ/∂x (m, n_x, n_x), G = ∂Φ/∂θ[act] (m, n_x, len(act))."""
+    m, nx = x.shape
+    na = act.shape[0]
+    phi = x.copy()
+    big_f = np.zeros((m, nx, nx))
+    big_g = np.zeros((m, nx, na))
+    d = np.empty(nx)
+    a = np.empty((nx, nx))
+    b = np.empty((nx, theta.shape[1]))
+    tf = np.empty((nx, nx))
+    tg = np.empty((nx, na))
+    for r in range(m):
+        xr = phi[r]
+        for i in range(nx):
+            big_f[r, i, i] = 1.0
+        for _ in range(n_steps):
+            fj(xr, c[r], theta[r], d, a, b)
+            euler_chain_step(a, b, act, h, big_f[r], big_g[r], tf, tg)
+            for j in range(nx):
+                xr[j] = xr[j] + h * d[j]
+    return phi, big_f, big_g
+
+
+@njit(cache=True, inline="always", error_model="numpy")
 def stuck_command(c: float, stuck_cmd: float, stuck_mask: int) -> float:
     """The command code c (Σ_k 2^k u_k) with the actuators of the bits ``stuck_mask`` replaced by
     those of ``stuck_cmd``; for one actuator (mask 1) it is ``stuck_cmd``."""
