@@ -7,9 +7,13 @@ covers)::
 
     x' = Φ(x, θ, c; Δ)                                                                    (G1)
 
-Its Jacobians F = ∂Φ/∂x and G = ∂Φ/∂θ (θ restricted to the parameters with σ > 0) are central
-finite differences, step ε_i = 10⁻⁶ max(|z_i|, 10⁻⁶) in each coordinate z_i, evaluated for all runs
-in one compiled call (:func:`twinbench.system.model_kernels.euler_rows`). The linear twin carries
+Its Jacobians F = ∂Φ/∂x and G = ∂Φ/∂θ (θ restricted to the parameters with σ > 0) are analytic
+where the plant's right-hand side is defined once (:mod:`twinbench.system.expr`): the chain rule
+F = Π (I + h ∂f/∂x), G ← (I + h ∂f/∂x) G + h ∂f/∂θ over the Euler substeps, each factor at the
+step's own state (:func:`twinbench.system.model_kernels.euler_jacobian_rows`). For a hand-written
+plant they are central finite differences, step ε_i = 10⁻⁶ max(|z_i|, 10⁻⁶) in each coordinate
+z_i, evaluated for all runs in one compiled call (:func:`twinbench.system.model_kernels.euler_rows`);
+the two agree to ~1e-10 (F) and ~2e-8 (G) relative on the shipped tanks. The linear twin carries
 z = [x, θ] ~ N(m, P) (parameters constant), the first-order propagation of the incubator's
 :mod:`twinbench.estimators.linear_twin` for a nonlinear model::
 
