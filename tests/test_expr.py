@@ -338,3 +338,35 @@ def test_a_plug_in_with_a_sign_error_is_refused_in_one_line(tmp_path: Path, monk
     assert len(err) == 1 and err[0].startswith("error: ")
     assert "plant cup: derivative_ureal disagrees with derivative at σ = 0 for state T (command 0" in err[0]
     assert not (tmp_path / "r").exists()
+
+
+@pytest.mark.parametrize("make", [tanks.water_tank, tanks.three_tank, tanks.dts200])
+def test_generated_jacobian_function_is_the_forward_mode_reference(make) -> None:  # type: ignore[no-untyped-def]
+    """``<name>_fj`` (compiled) against :meth:`RightHandSide.jacobians` (numpy), at random points and
+    every command code; and the chained one-tick map against :func:`expr.euler_jacobians`."""
+    from twinbench.system import model_kernels as mk
+    from twinbench.system.expr import euler_jacobians
+
+    m = make()
+    rhs = m.rhs
+    rng = np.random.default_rng(7)
+    codes = np.arange(2**m.n_actuators, dtype=float)
+    for _ in range(10):
+        x = np.asarray(m.truth_x0) * (1.0 + 0.2 * rng.random(m.n_x))
+        th = m.twin_params() * (1.0 + 0.05 * rng.random(len(m.parameters)))
+        for c in codes:
+            out, jx, jth = np.empty(m.n_x), np.empty((m.n_x, m.n_x)), np.empty((m.n_x, len(th)))
+            rhs.jacobian(x, float(c), th, out, jx, jth)
+            f, ax, ath = rhs.jacobians(x[None, :], np.array([c]), th[None, :])
+            assert np.array_equal(out, mk.rhs_batch(m, x[None, :], np.array([c]), th[None, :])[0])
+            np.testing.assert_allclose(jx, ax[0], rtol=1e-13, atol=1e-300)
+            np.testing.assert_allclose(jth, ath[0], rtol=1e-13, atol=1e-300)
+    act = np.arange(len(th), dtype=np.int64)
+    xs = np.tile(np.asarray(m.truth_x0, dtype=float), (2, 1))
+    ths = np.tile(m.twin_params(), (2, 1))
+    cs = np.array([0.0, codes[-1]])
+    phi, big_f, big_g = mk.euler_jacobian_rows(rhs.jacobian, xs, cs, ths, act, 5, 0.01)
+    ref = euler_jacobians(rhs, xs, cs, ths, 5, 0.01)
+    assert np.array_equal(phi, mk.euler_batch(m, xs, cs, ths, 5, 0.01))
+    np.testing.assert_allclose(big_f, ref[1], rtol=1e-12, atol=1e-300)
+    np.testing.assert_allclose(big_g, ref[2], rtol=1e-12, atol=1e-300)
