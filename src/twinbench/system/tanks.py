@@ -79,28 +79,29 @@ def water_tank_rhs(x: Sequence[Expr], c: Expr, th: Sequence[Expr]) -> list[Expr]
     return [(a - drain) - leak]
 
 
-def three_tank_rhs(x: Sequence[Expr], c: Expr, th: Sequence[Expr]) -> list[Expr]:
-    """(T1), th = [A, S_n, a12, a23, a3, Q_p, k_L]; q = k · sgn(d) √(2g|d|), k = a S_n."""
+def _series_flows(x: Sequence[Expr], th: Sequence[Expr], leak: int) -> tuple[Expr, ...]:
+    """1/A and the flows q_12, q_23, q_3, q_L of three tanks in series (T1), th[0..4] = A, S_n, a12,
+    a23, a3 and th[leak] = k_L; in the order the generated forms compute them."""
     inv_a = 1.0 / th[0]
-    k12, k23, k3, kl = th[2] * th[1], th[3] * th[1], th[4] * th[1], th[6] * th[1]
+    k12, k23, k3, kl = th[2] * th[1], th[3] * th[1], th[4] * th[1], th[leak] * th[1]
     d12, d23 = x[0] - x[1], x[1] - x[2]
     q12 = k12 * (sqrt(abs(d12) * _TWO_G) * sign(d12))
     q23 = k23 * (sqrt(abs(d23) * _TWO_G) * sign(d23))
     q3 = k3 * sqrt(pos(x[2]) * _TWO_G)
     ql = kl * sqrt(pos(x[0]) * _TWO_G)
+    return inv_a, q12, q23, q3, ql
+
+
+def three_tank_rhs(x: Sequence[Expr], c: Expr, th: Sequence[Expr]) -> list[Expr]:
+    """(T1), th = [A, S_n, a12, a23, a3, Q_p, k_L]; q = k · sgn(d) √(2g|d|), k = a S_n."""
+    inv_a, q12, q23, q3, ql = _series_flows(x, th, leak=6)
     pump = th[5] * c
     return [inv_a * ((pump - q12) - ql), inv_a * (q12 - q23), inv_a * (q23 - q3)]
 
 
 def dts200_rhs(x: Sequence[Expr], u: Sequence[Expr], th: Sequence[Expr]) -> list[Expr]:
     """(D1), th = [A, S_n, a12, a23, a3, Q_1, Q_2, k_L]; u = [pump 1, pump 2]."""
-    inv_a = 1.0 / th[0]
-    k12, k23, k3, kl = th[2] * th[1], th[3] * th[1], th[4] * th[1], th[7] * th[1]
-    d12, d23 = x[0] - x[1], x[1] - x[2]
-    q12 = k12 * (sqrt(abs(d12) * _TWO_G) * sign(d12))
-    q23 = k23 * (sqrt(abs(d23) * _TWO_G) * sign(d23))
-    q3 = k3 * sqrt(pos(x[2]) * _TWO_G)
-    ql = kl * sqrt(pos(x[0]) * _TWO_G)
+    inv_a, q12, q23, q3, ql = _series_flows(x, th, leak=7)
     pump1, pump2 = th[5] * u[0], th[6] * u[1]
     return [inv_a * ((pump1 - q12) - ql), inv_a * (q12 - q23), inv_a * ((pump2 + q23) - q3)]
 
