@@ -60,6 +60,7 @@ from twinbench.engines.model_scenario import TruthSpec, schedule, sensor_steps, 
 from twinbench.engines.model_scenario import default_scenario as default_scenario
 from twinbench.estimators.base import PlantInputs, TickEstimate, TickEstimator, initial_state
 from twinbench.system import controllers
+from twinbench.system.controllers import BangBang
 from twinbench.system.model import PlantModel
 from twinbench.system.model_kernels import advance_truth_rows, stuck_command, ureal_euler
 
@@ -1447,14 +1448,14 @@ class _Tick(NamedTuple):
 
 
 def _read(
-    sc: ModelScenario, x: np.ndarray, u: np.ndarray, step_k: int, last: np.ndarray
+    m: PlantModel, faults: tuple[int, float, int], x: np.ndarray, u: np.ndarray, step_k: int, last: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
     """(raw, reading) of every output at solver step ``step_k``, (n, m): output j's sensors read
-    its uniforms ``u[:, j·n_s .. (j+1)·n_s − 1]``; the sensor faults act on the primary output."""
-    m = sc.model
+    its uniforms ``u[:, j·n_s .. (j+1)·n_s − 1]``; the sensor faults (``faults``: :func:`sensor_steps`)
+    act on the primary output."""
     ns = m.sensor.n_sensors
     raw = np.stack([m.sensor.read(x[:, o], u[:, j * ns : (j + 1) * ns]) for j, o in enumerate(m.output_states)], axis=1)
-    bias_step, bias_c, stuck_step = sensor_steps(sc)
+    bias_step, bias_c, stuck_step = faults
     reading = raw.copy()
     reading[:, 0] = arith.sensor_fault_arrays(raw[:, 0], step_k, bias_step, bias_c, stuck_step, last)
     return raw, reading
@@ -1525,6 +1526,8 @@ def _run(
     chans = channels(m, sc.reliability_limit)
     paper = code is not None
     st = _start(m, n)
+    faults = sensor_steps(sc)
+    ctrls = tuple((ctrl, m.actuator_output(a)) for a, ctrl in enumerate(sc.controllers))
     if paper:
         spec = _paper_spec(sc, code, n, event_uniforms(entropy, runs, pool, m.sensor.n_sensors * nm))
     else:
@@ -1559,7 +1562,7 @@ def _run(
                 steps,
                 h,
             )
-        raw, reading = _read(sc, st.x, ticks[:, k], k * spt, st.last_reading)
+        raw, reading = _read(m, faults, st.x, ticks[:, k], k * spt, st.last_reading)
         if paper:
             t = _paper_tick(code, st, raw, reading, m)  # type: ignore[arg-type]
         else:
@@ -1586,9 +1589,8 @@ def _run(
             px, ps = (np.asarray(v, dtype=float).reshape(n, nm) for v in (est.x, est.sigma))
             fused_sigma = np.where(np.asarray(est.synced).reshape(n, -1), ps, np.nan)
             st.resets[:] = np.asarray(est.synced).reshape(n, -1).any(axis=1)
-        st.cmd[:] = _control(sc, raising, px, ps, aware, alarmed)
-        for a, out in enumerate(outs):
-            j = m.actuator_output(a)
+        st.cmd[:] = _control(m, ctrls, raising, px, ps, aware, alarmed)
+        for a, (out, (_, j)) in enumerate(zip(outs, ctrls, strict=True)):
             _record(out, k, st.x[:, m.output_states[j]], px[:, j], ps[:, j], t, j, fused_sigma[:, j], raising[:, a])
             out.syncs[:, k] = st.resets
     final = st.ts.copy() if code in (lockstep.UADT, lockstep.MDTS) else np.full((n, m.n_x), np.nan)
@@ -1601,13 +1603,18 @@ def _run(
 
 
 def _control(
-    sc: ModelScenario, raising: np.ndarray, px: np.ndarray, ps: np.ndarray, aware: bool, alarmed: np.ndarray
+    m: PlantModel,
+    ctrls: tuple[tuple[BangBang, int], ...],
+    raising: np.ndarray,
+    px: np.ndarray,
+    ps: np.ndarray,
+    aware: bool,
+    alarmed: np.ndarray,
 ) -> np.ndarray:
-    """Step 5: each actuator's controller on its output's perceived value (``raising`` (n, p)
-    updated in place; an alarm holds every actuator in the safe state); the new command code."""
-    m = sc.model
-    for a, ctrl in enumerate(sc.controllers):
-        j = m.actuator_output(a)
+    """Step 5: each actuator's controller (``ctrls``: its band and the index of its output) on its
+    output's perceived value (``raising`` (n, p) updated in place; an alarm holds every actuator in
+    the safe state); the new command code."""
+    for a, (ctrl, j) in enumerate(ctrls):
         raising[:, a] = controllers.step(raising[:, a], px[:, j], ps[:, j], ctrl, aware) & ~alarmed
     return m.command_code(raising)
 
