@@ -3,7 +3,7 @@
 A restructuring or speed-up must change no result beyond floating-point rounding (CONTRIBUTING.md):
 make a golden set with the code before, make another with the code after, and compare.
 
-Run:  python benchmarks/golden.py make OUT [--quick]      # OUT must not exist
+Run:  python benchmarks/golden.py make OUT [--quick] [--only NAME,...]   # OUT must not exist
       python benchmarks/golden.py compare BEFORE AFTER [--rtol 1e-9]
 
 ``compare`` reads every ``.csv`` and ``.json`` file present in either folder: the same files, the
@@ -78,14 +78,19 @@ def commands(quick: bool) -> list[tuple[str, list[str]]]:
     return out
 
 
-def make(out: Path, quick: bool) -> int:
+def make(out: Path, quick: bool, only: str | None = None) -> int:
+    picked = None if only is None else set(only.split(","))
+    todo = [(n, a) for n, a in commands(quick) if picked is None or n in picked]
+    if picked is not None and (unknown := picked - {n for n, _ in todo}):
+        print(f"error: --only: no command named {', '.join(sorted(unknown))}", file=sys.stderr)
+        return 2
     if out.exists():
         print(f"error: {out} exists", file=sys.stderr)
         return 2
     out.mkdir(parents=True)
     exe = Path(sys.executable).with_name("twinbench")
     failed = 0
-    for name, args in commands(quick):
+    for name, args in todo:
         t0 = time.perf_counter()
         target = out / name
         proc = subprocess.run(
@@ -214,6 +219,7 @@ def main() -> int:
     m = sub.add_parser("make")
     m.add_argument("out", type=Path)
     m.add_argument("--quick", action="store_true", help="20 runs of the paper study instead of 100")
+    m.add_argument("--only", help="comma-separated folder names (e.g. run_three_tank_leak,plants): these only")
     c = sub.add_parser("compare")
     c.add_argument("before", type=Path)
     c.add_argument("after", type=Path)
@@ -221,7 +227,7 @@ def main() -> int:
     args = parser.parse_args()
     os.environ.setdefault("PYTHONHASHSEED", "0")
     if args.cmd == "make":
-        return make(args.out, args.quick)
+        return make(args.out, args.quick, args.only)
     return compare(args.before, args.after, args.rtol)
 
 

@@ -33,7 +33,7 @@ from typing import TYPE_CHECKING, NamedTuple
 
 import numba
 import numpy as np
-from numba import njit, prange
+from numba import njit
 from numba.extending import overload
 
 from twinbench.core import arith
@@ -58,6 +58,7 @@ from twinbench.engines.model_scenario import ModelScenario as ModelScenario  # r
 from twinbench.engines.model_scenario import TickOutputs as TickOutputs
 from twinbench.engines.model_scenario import TruthSpec, schedule, sensor_steps, tick_outputs
 from twinbench.engines.model_scenario import default_scenario as default_scenario
+from twinbench.engines.threads import run_split
 from twinbench.estimators.base import PlantInputs, TickEstimate, TickEstimator, initial_state
 from twinbench.system import controllers
 from twinbench.system.controllers import BangBang
@@ -244,12 +245,6 @@ def _dims(nx: int, nth: int) -> tuple[int, int, int, int]:
     return nx, nth, 0, 0
 
 
-@njit(inline="always", error_model="numpy")
-def _share(t: int, n_shares: int, n: int) -> tuple[int, int]:
-    """Runs (start, stop) of share t of n_shares: contiguous, sizes differing by at most one."""
-    return t * n // n_shares, (t + 1) * n // n_shares
-
-
 def _rhs(f, x, c, th, d, j, xr, tr, dr, inv):  # type: ignore[no-untyped-def]  # pragma: no cover - compiled only
     """d[:, j] = f(x[:, j], c, th[:, j]) for a block stored run-last, (n_x, nb) (see the overload);
     ``inv``: rows of values :func:`_pre` computed (a generated module's; none here)."""
@@ -332,6 +327,130 @@ def _twin_euler_variance(tm, ts, dm, ds, nx, nl, h, ne):  # type: ignore[no-unty
             ts[i, j] = np.sqrt(vg) + ne
 
 
+class PaperLanes(NamedTuple):
+    """A block's state in :func:`_paper_block`: the lanes' rows (run-last, (n_x, LANES); column j is
+    run r0 + j) and each run's loop state ((nb,)), read and written by :func:`_block_tick`."""
+
+    x: np.ndarray
+    """True states."""
+    tm: np.ndarray
+    """Twin means."""
+    ts: np.ndarray
+    """Twin σ's."""
+    cmd: np.ndarray
+    """(LANES,) the command applied."""
+    raising: np.ndarray
+    alarmed: np.ndarray
+    last: np.ndarray
+    """The last reading (a stuck sensor repeats it)."""
+    events: np.ndarray
+    """Event uniforms used (reads between ticks)."""
+    count: np.ndarray
+    gp: np.ndarray
+    """CUSUM g⁺."""
+    gn: np.ndarray
+    """CUSUM g⁻."""
+
+
+@njit(cache=True, error_model="numpy")
+def _block_tick(  # type: ignore[no-untyped-def]
+    k: int,
+    r0: int,
+    nb: int,
+    lanes: PaperLanes,
+    twin: PaperSpec,
+    loop: PaperLoop,
+    tick_u: np.ndarray,
+    det: lockstep.DetectorSpec,
+    out: PaperOut,
+) -> None:
+    """Steps 2-5 of the block's runs at solver step ``k`` (a tick, or a step between ticks where an
+    MDTS twin's σ crossed the limit): the sensor read, the paper twin's fusion and MDTS reset, the
+    detector (latching), the controller, the tick's record. The same for every plant (no
+    right-hand side here): one compiled function, cached, shared by every plant's kernel."""
+    x, tm, ts, cmd = lanes.x, lanes.tm, lanes.ts, lanes.cmd
+    raising, alarmed, last, events = lanes.raising, lanes.alarmed, lanes.last, lanes.events
+    count, gp, gn = lanes.count, lanes.gp, lanes.gn
+    nx = x.shape[0]
+    meas = twin.measured
+    code = loop.code
+    twin_on = code == lockstep.UADT or code == lockstep.MDTS
+    mdts = code == lockstep.MDTS
+    spt, limit, sr = loop.steps_per_tick, twin.limit, twin.sigma_reading
+    tick = k % spt == 0
+    kt = k // spt
+    for j in range(nb):
+        r = r0 + j
+        mitigating = mdts and not alarmed[j]
+        reset = mitigating and ts[meas, j] > limit
+        if not (tick or reset):
+            continue
+        if tick:
+            y, err = sensor_read(x[meas, j], tick_u[r, kt], twin.half_width, twin.quant)
+        else:
+            if events[j] < twin.event_u.shape[1]:
+                y, err = sensor_read(x[meas, j], twin.event_u[r, events[j]], twin.half_width, twin.quant)
+            else:
+                y, err = x[meas, j], 0.0
+            events[j] += 1
+        y, last[j] = sensor_fault(y, k, twin.bias_step, twin.bias_c, twin.stuck_step, last[j])
+        fx, fs = 0.0, 0.0
+        if twin_on:
+            fx, fs = fuse(y, sr, tm[meas, j], ts[meas, j])
+        if tick:
+            if code == lockstep.GT:
+                px, ps = x[meas, j], 0.0
+            elif code == lockstep.PT:
+                px, ps = y, 0.0
+            elif code == lockstep.UAPT:
+                px, ps = y, sr
+            elif code == lockstep.UADT or not mitigating:
+                px, ps = tm[meas, j], ts[meas, j]
+            else:
+                px, ps = fx, fs
+            if not alarmed[j]:
+                a, count[j], gp[j], gn[j] = detector_tick(
+                    det.kind,
+                    det.p1,
+                    det.p2,
+                    det.n_consecutive,
+                    tm[meas, j] if twin_on else np.nan,
+                    ts[meas, j],
+                    y,
+                    sr,
+                    ts[meas, j] * ts[meas, j] + sr * sr,
+                    count[j],
+                    gp[j],
+                    gn[j],
+                )
+                if a:
+                    alarmed[j] = True
+                    out.alarm_tick[r] = kt
+                    if mdts:
+                        px, ps = tm[meas, j], ts[meas, j]
+                        mitigating = False
+                        reset = False
+            raising[j] = (
+                False if alarmed[j] else switch(raising[j], px, ps, loop.lower, loop.upper, loop.aware, loop.confidence)
+            )
+            cmd[j] = 1.0 if (raising[j] == loop.command_raises) else 0.0
+            out.true_x[r, kt] = x[meas, j]
+            out.reading[r, kt] = y
+            out.model[r, kt] = tm[meas, j] if twin_on else np.nan
+            out.model_sigma[r, kt] = ts[meas, j] if twin_on else np.nan
+            out.perceived[r, kt] = px
+            out.sigma[r, kt] = ps
+            out.fused[r, kt] = fs if mitigating else np.nan
+            out.command[r, kt] = 1 if raising[j] else 0
+        if reset:
+            for i in range(nx):
+                if i != meas:
+                    tm[i, j], ts[i, j] = mdts_reset_hidden(tm[i, j], ts[i, j], x[i, j], err, sr)
+            tm[meas, j] = fx
+            ts[meas, j] = fs
+            out.syncs[r, kt] += 1
+
+
 @njit(inline="always", error_model="numpy")
 def _paper_block(  # type: ignore[no-untyped-def]
     f,
@@ -370,7 +489,7 @@ def _paper_block(  # type: ignore[no-untyped-def]
     code = loop.code
     twin_on = code == lockstep.UADT or code == lockstep.MDTS
     mdts = code == lockstep.MDTS
-    h, spt, ne, limit, sr = loop.h, loop.steps_per_tick, twin.numerical_error, twin.limit, twin.sigma_reading
+    h, spt, ne, limit = loop.h, loop.steps_per_tick, twin.numerical_error, twin.limit
     # one (rows, LANES) array holds the block's state (one base pointer; with the generated
     # module's constant n_x, n_θ every row is at a constant offset, so LLVM proves the lanes
     # independent and vectorises the loops over them)
@@ -419,6 +538,7 @@ def _paper_block(  # type: ignore[no-untyped-def]
     gn = np.zeros(nb)
     for j in range(nb):
         out.alarm_tick[r0 + j] = -1
+    lanes = PaperLanes(x, tm, ts, cmd, raising, alarmed, last, events, count, gp, gn)
     q = 0
     for k in range(loop.n_steps):
         if q < nq and k >= truth.change_steps[q]:
@@ -447,111 +567,19 @@ def _paper_block(  # type: ignore[no-untyped-def]
                 over = over | ((ts[meas, j] > limit) & (not alarmed[j]))  # no branch per lane
             if not over:
                 continue
-        kt = k // spt
-        for j in range(nb):
-            r = r0 + j
-            mitigating = mdts and not alarmed[j]
-            reset = mitigating and ts[meas, j] > limit
-            if not (tick or reset):
-                continue
-            if tick:
-                y, err = sensor_read(x[meas, j], tick_u[r, kt], twin.half_width, twin.quant)
-            else:
-                if events[j] < twin.event_u.shape[1]:
-                    y, err = sensor_read(x[meas, j], twin.event_u[r, events[j]], twin.half_width, twin.quant)
-                else:
-                    y, err = x[meas, j], 0.0
-                events[j] += 1
-            y, last[j] = sensor_fault(y, k, twin.bias_step, twin.bias_c, twin.stuck_step, last[j])
-            fx, fs = 0.0, 0.0
-            if twin_on:
-                fx, fs = fuse(y, sr, tm[meas, j], ts[meas, j])
-            if tick:
-                if code == lockstep.GT:
-                    px, ps = x[meas, j], 0.0
-                elif code == lockstep.PT:
-                    px, ps = y, 0.0
-                elif code == lockstep.UAPT:
-                    px, ps = y, sr
-                elif code == lockstep.UADT or not mitigating:
-                    px, ps = tm[meas, j], ts[meas, j]
-                else:
-                    px, ps = fx, fs
-                if not alarmed[j]:
-                    a, count[j], gp[j], gn[j] = detector_tick(
-                        det.kind,
-                        det.p1,
-                        det.p2,
-                        det.n_consecutive,
-                        tm[meas, j] if twin_on else np.nan,
-                        ts[meas, j],
-                        y,
-                        sr,
-                        ts[meas, j] * ts[meas, j] + sr * sr,
-                        count[j],
-                        gp[j],
-                        gn[j],
-                    )
-                    if a:
-                        alarmed[j] = True
-                        out.alarm_tick[r] = kt
-                        if mdts:
-                            px, ps = tm[meas, j], ts[meas, j]
-                            mitigating = False
-                            reset = False
-                raising[j] = (
-                    False
-                    if alarmed[j]
-                    else switch(raising[j], px, ps, loop.lower, loop.upper, loop.aware, loop.confidence)
-                )
-                cmd[j] = 1.0 if (raising[j] == loop.command_raises) else 0.0
-                out.true_x[r, kt] = x[meas, j]
-                out.reading[r, kt] = y
-                out.model[r, kt] = tm[meas, j] if twin_on else np.nan
-                out.model_sigma[r, kt] = ts[meas, j] if twin_on else np.nan
-                out.perceived[r, kt] = px
-                out.sigma[r, kt] = ps
-                out.fused[r, kt] = fs if mitigating else np.nan
-                out.command[r, kt] = 1 if raising[j] else 0
-            if reset:
-                for i in range(nx):
-                    if i != meas:
-                        tm[i, j], ts[i, j] = mdts_reset_hidden(tm[i, j], ts[i, j], x[i, j], err, sr)
-                tm[meas, j] = fx
-                ts[meas, j] = fs
-                out.syncs[r, kt] += 1
+        _block_tick(k, r0, nb, lanes, twin, loop, tick_u, det, out)
     for j in range(nb):
         for i in range(nx):
             out.final_sigma[r0 + j, i] = ts[i, j] if twin_on else np.nan
         out.events_used[r0 + j] = events[j]
 
 
-@njit(cache=True, error_model="numpy")
-def _paper_block_fp(  # type: ignore[no-untyped-def]
-    f,
-    fu,
-    r0: int,
-    nb: int,
-    x0: np.ndarray,
-    truth: TruthSpec,
-    tx0: np.ndarray,
-    ts0: np.ndarray,
-    twin: PaperSpec,
-    loop: PaperLoop,
-    tick_u: np.ndarray,
-    det: lockstep.DetectorSpec,
-    out: PaperOut,
-) -> None:
-    """:func:`_paper_block` on cfunc pointers (a function of its own: stores through NamedTuple
-    members directly in a prange body are dropped by numba 0.68, numba/numba#7135)."""
-    _paper_block(f, fu, r0, nb, x0, truth, tx0, ts0, twin, loop, tick_u, det, out)
-
-
-@njit(cache=True, parallel=True, error_model="numpy")
+@njit(cache=True, nogil=True, error_model="numpy")
 def _paper_kernel(  # type: ignore[no-untyped-def]
     f,
     fu,
-    n_shares: int,
+    a: int,
+    b: int,
     x0: np.ndarray,
     truth: TruthSpec,
     tx0: np.ndarray,
@@ -563,14 +591,10 @@ def _paper_kernel(  # type: ignore[no-untyped-def]
     out: PaperOut,
 ) -> None:
     """The closed loop of a paper code on any plant (its right-hand sides called through their
-    cfunc pointers): the runs cut into ``n_shares`` equal shares, one per thread (:func:`_share`;
-    numba's thread count, read by the caller: read in here it would make the kernel uncachable),
-    each advanced in blocks of :data:`LANES` runs (:func:`_paper_block`)."""
-    n = x0.shape[0]
-    for t in prange(n_shares):
-        a, b = _share(t, n_shares, n)
-        for r0 in range(a, b, LANES):
-            _paper_block_fp(f, fu, r0, min(r0 + LANES, b) - r0, x0, truth, tx0, ts0, twin, loop, tick_u, det, out)
+    cfunc pointers): runs a .. b − 1 (one thread's share, :func:`run_paper_shares`) in blocks of
+    :data:`LANES` runs (:func:`_paper_block`)."""
+    for r0 in range(a, b, LANES):
+        _paper_block(f, fu, r0, min(r0 + LANES, b) - r0, x0, truth, tx0, ts0, twin, loop, tick_u, det, out)
 
 
 _GENERATED = '''"""Generated by twinbench.engines.model_loop.specialised_kernel (key {key}); do not edit.
@@ -581,7 +605,7 @@ block and caches this kernel (a kernel given a jitted function as an argument, o
 would be compiled again in every process).
 """
 
-from numba import njit, prange
+from numba import njit
 
 from twinbench.engines import model_loop as _ml
 from {f_mod} import {f_name} as _f_cfunc
@@ -654,18 +678,10 @@ _paper_block = njit(inline="always", error_model="numpy")(
 )
 
 
-@njit(cache=True, error_model="numpy")
-def _block(r0, nb, x0, truth, tx0, ts0, twin, loop, tick_u, det, out):
-    _paper_block(None, None, r0, nb, x0, truth, tx0, ts0, twin, loop, tick_u, det, out)
-
-
-@njit(cache=True, parallel=True, error_model="numpy")
-def kernel(n_shares, x0, truth, tx0, ts0, twin, loop, tick_u, det, out):
-    n = x0.shape[0]
-    for t in prange(n_shares):
-        a, b = _ml._share(t, n_shares, n)
-        for r0 in range(a, b, LANES):
-            _block(r0, min(r0 + LANES, b) - r0, x0, truth, tx0, ts0, twin, loop, tick_u, det, out)
+@njit(cache=True, nogil=True, error_model="numpy")
+def kernel(a, b, x0, truth, tx0, ts0, twin, loop, tick_u, det, out):
+    for r0 in range(a, b, LANES):
+        _paper_block(None, None, r0, min(r0 + LANES, b) - r0, x0, truth, tx0, ts0, twin, loop, tick_u, det, out)
 '''
 
 
@@ -1335,11 +1351,12 @@ def _run_paper(
         out,
     )
     kernel = specialised_kernel(m) if specialised else None
-    n_shares = max(1, min(numba.get_num_threads(), n))
+    # the runs shared over numba's thread count (runs are independent: the same bits whatever the
+    # split); serial nogil kernels compile in a fraction of a parfors one's time
     if kernel is not None:
-        kernel(n_shares, *args)  # type: ignore[operator]
+        run_split(n, numba.get_num_threads(), lambda a, b: kernel(a, b, *args))  # type: ignore[operator]
     else:
-        _paper_kernel(m.derivative, m.derivative_ureal, n_shares, *args)
+        run_split(n, numba.get_num_threads(), lambda a, b: _paper_kernel(m.derivative, m.derivative_ureal, a, b, *args))
     twin_on = code in (lockstep.UADT, lockstep.MDTS)
     uses_reading = code in (lockstep.PT, lockstep.UAPT, lockstep.MDTS)
     trace = Trace(

@@ -12,8 +12,9 @@ the built-in per-tick estimators of a :class:`~twinbench.system.model.PlantModel
 with the true plant and its faults, the averaged sensor and its faults (:mod:`twinbench.core.arith`,
 the same uniforms: :func:`twinbench.engines.harness.tick_uniforms`), the built-in detectors
 (:func:`twinbench.detectors.base.detector_tick`) and the bang-bang controller inlined. Runs are
-independent: each run's ticks are stepped in turn inside one compiled call, blocks of runs in
-parallel. The plant's right-hand side is a direct (inlined) call: :func:`kernel` writes a small
+independent: each run's ticks are stepped in turn inside one compiled call, shares of blocks of
+runs on numba's thread count of threads (:func:`twinbench.engines.threads.run_split`; a serial
+``nogil`` kernel, which compiles in a fraction of a ``parallel=True`` one's time). The plant's right-hand side is a direct (inlined) call: :func:`kernel` writes a small
 module to ``<user cache>/kernels/tick_<key>.py`` naming the plant's cfunc's Python function as a
 global (the pattern of :func:`twinbench.engines.model_loop.specialised_kernel`), so numba caches
 the kernel. Anything else (a plug-in estimator or detector, a plant whose functions are not
@@ -32,6 +33,7 @@ import sys
 import types as pytypes
 from typing import NamedTuple
 
+import numba
 import numpy as np
 from numba import njit, types
 from numba.extending import intrinsic
@@ -43,6 +45,7 @@ from twinbench.engines import lockstep
 from twinbench.engines.codegen import importable
 from twinbench.engines.harness import Trace, tick_uniforms
 from twinbench.engines.model_scenario import ModelScenario, schedule, sensor_steps, tick_outputs
+from twinbench.engines.threads import run_split
 from twinbench.system.model import PlantModel
 from twinbench.system.model_kernels import euler_chain_step
 
@@ -223,7 +226,7 @@ def _jacobians(f, x, c, th, act, n_sub, hs, xs, ths, ds, inv, eps, phi, fj, gj):
                 gj[j, i - nx] = dd
 
 
-@njit(inline="always", error_model="numpy")
+@njit(error_model="numpy")
 def _mm(a, b, out, bt):  # type: ignore[no-untyped-def]
     """out = a @ b (``bt``: a @ bᵀ), each sum a chain of fused multiply-adds in k order."""
     n, m = out.shape
@@ -236,7 +239,7 @@ def _mm(a, b, out, bt):  # type: ignore[no-untyped-def]
             out[i, j] = s
 
 
-@njit(inline="always", error_model="numpy")
+@njit(error_model="numpy")
 def _add_q(gj, var_a, has_q, q_model, p):  # type: ignore[no-untyped-def]
     """p += (E1): G Σ_θ Gᵀ (einsum's order: Σ_a (G_ia σ_a²) G_ja) + diag(q_model)."""
     nx, na = gj.shape
@@ -250,7 +253,7 @@ def _add_q(gj, var_a, has_q, q_model, p):  # type: ignore[no-untyped-def]
             p[i, j] = p[i, j] + s
 
 
-@njit(inline="always", error_model="numpy")
+@njit(error_model="numpy")
 def _wsum(w, pts, j):  # type: ignore[no-untyped-def]
     """Σ_k w_k pts[k, j] in the order of numpy's ``einsum("k,nkj->nj")``: sequential, except for
     three points of one state, where einsum's contiguous two-lane loop sums (t0 + t2) + t1."""
@@ -262,7 +265,7 @@ def _wsum(w, pts, j):  # type: ignore[no-untyped-def]
     return acc
 
 
-@njit(inline="always", error_model="numpy")
+@njit(error_model="numpy")
 def _gemv(v, w, blas):  # type: ignore[no-untyped-def]
     """Σ_k v_k w_k as numpy's ``(n, K) @ (K,)`` for n ≥ 2 runs, OpenBLAS's dgemv_t (``blas`` False:
     sequential, numpy's own loop). dgemv_t: blocks of four in
@@ -295,7 +298,7 @@ def _gemv(v, w, blas):  # type: ignore[no-untyped-def]
     return y
 
 
-@njit(inline="always", error_model="numpy")
+@njit(error_model="numpy")
 def _cholesky(a, scale, out):  # type: ignore[no-untyped-def]
     """out = lower Cholesky factor of scale·a (zero above the diagonal), in the order of OpenBLAS's
     potf2 (numpy's ``linalg.cholesky``): L_jj = √(a_jj − Σ_k L_jk²), the column below scaled by
@@ -317,7 +320,7 @@ def _cholesky(a, scale, out):  # type: ignore[no-untyped-def]
             out[i, j] = 0.0
 
 
-@njit(inline="always", error_model="numpy")
+@njit(error_model="numpy")
 def _sigma_points(x, p, lam, chol, pts):  # type: ignore[no-untyped-def]
     """Merwe's points of ``model_filters._sigmas``: x, x + L[:, k], x − L[:, k]."""
     nx = x.shape[0]
@@ -663,7 +666,7 @@ plant's right-hand side {f_mod}.{f_name} as a module global, so numba inlines it
 kernel.
 """
 
-from numba import njit, prange
+from numba import njit
 
 from twinbench.engines import model_loop as _ml
 from twinbench.engines import tick_loop as _tl
@@ -717,17 +720,12 @@ _block = _tl.rebind(
 )
 
 
-@njit(cache=True, error_model="numpy")
-def _runs(r0, r1, x0, est, loop, truth, tick_u, det, out):
-    _block(None, r0, r1, x0, est, loop, truth, tick_u, det, out)
-
-
-@njit(cache=True, parallel=True, error_model="numpy")
-def kernel(x0, est, loop, truth, tick_u, det, out):
+@njit(cache=True, nogil=True, error_model="numpy")
+def kernel(b0, b1, x0, est, loop, truth, tick_u, det, out):
     n = x0.shape[0]
-    for b in prange((n + BLOCK - 1) // BLOCK):
+    for b in range(b0, b1):
         r0 = b * BLOCK
-        _runs(r0, min(r0 + BLOCK, n), x0, est, loop, truth, tick_u, det, out)
+        _block(None, r0, min(r0 + BLOCK, n), x0, est, loop, truth, tick_u, det, out)
 '''
 
 _JAC_LINES = """from {f_mod} import {f_name}j as _fj_cfunc
@@ -875,7 +873,7 @@ def run_compiled(
         command_raises=bool(m.command_raises),
     )
     out = tick_outputs(n, nt)
-    kern(  # type: ignore[operator]
+    args = (
         np.ascontiguousarray(np.tile(np.asarray(m.truth_x0, dtype=float), (n, 1))),
         est,
         loop,
@@ -884,6 +882,9 @@ def run_compiled(
         lockstep.DetectorSpec(int(det.kind), float(det.p1), float(det.p2), int(det.n_consecutive)),
         out,
     )
+    # the blocks of runs shared over numba's thread count (runs are independent: the same bits
+    # whatever the split); a serial nogil kernel compiles in a fraction of a parfors one's time
+    run_split((n + BLOCK - 1) // BLOCK, numba.get_num_threads(), lambda b0, b1: kern(b0, b1, *args))  # type: ignore[operator]
     return Trace(
         approach=name,
         time_s=sc.tick_times_s,
