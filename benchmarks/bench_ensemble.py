@@ -20,12 +20,9 @@ Prints (paper preset, seed 0):
 
 from __future__ import annotations
 
-import argparse
-import os
-import platform
 import time
-from collections.abc import Callable
 
+import benchtools
 import numpy as np
 
 from twinbench.analysis import metrics
@@ -36,16 +33,6 @@ from twinbench.estimators.approaches import approach
 from twinbench.estimators.base import ReadingEstimator, TickEstimator
 from twinbench.system import plants
 from twinbench.system.scenario import Scenario, paper_scenario
-
-
-def best_of(repeats: int, fn: Callable[[], Trace]) -> tuple[float, Trace]:
-    best, result = float("inf"), None
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        result = fn()
-        best = min(best, time.perf_counter() - t0)
-    assert result is not None
-    return best, result
 
 
 def accuracy(trace: Trace) -> str:
@@ -61,16 +48,9 @@ def accuracy(trace: Trace) -> str:
 def alone(scenario: Scenario, est: TickEstimator, trace: Trace, rngs_seed: int = 0) -> tuple[float, float]:
     """Wall time of the estimator's own steps replayed on the trace's readings and held commands
     (the closed loop's streams, so the estimates must reproduce the trace's), and max |Δx|."""
-    n, nt = trace.reading.shape
-    held = np.concatenate([np.zeros((n, 1)), trace.command[:, :-1].astype(float)], axis=1)
-    period = float(scenario.plant.control_period_s)
-    out = np.empty((n, nt))
-    t0 = time.perf_counter()
-    state = est.init_random(harness.estimator_streams(rngs_seed, np.arange(n)))  # type: ignore[attr-defined]
-    for k in range(nt):
-        state, e = est.step(state, trace.reading[:, k], held[:, k], 0.0 if k == 0 else period)
-        out[:, k] = e.x
-    return time.perf_counter() - t0, float(np.max(np.abs(out - trace.perceived_t)))
+    init = lambda n: est.init_random(harness.estimator_streams(rngs_seed, np.arange(n)))  # type: ignore[attr-defined]
+    wall, out = benchtools.replay_steps(scenario, est, trace, init)
+    return wall, float(np.max(np.abs(out - trace.perceived_t)))
 
 
 def run_est(scenario: Scenario, est: TickEstimator, runs: np.ndarray) -> Trace:
@@ -78,17 +58,12 @@ def run_est(scenario: Scenario, est: TickEstimator, runs: np.ndarray) -> Trace:
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--runs", type=int, default=100)
-    parser.add_argument("--repeats", type=int, default=3)
+    parser = benchtools.parser(__doc__)
     parser.add_argument("--counts", default="10,30,100,300")
     parser.add_argument("--filterpy-runs", type=int, default=3)
     args = parser.parse_args()
     counts = [int(c) for c in args.counts.split(",") if c.strip()]
-    print(
-        f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
-        f"Python {platform.python_version()}, load average {os.getloadavg()[0]:.2f}"
-    )
+    print(benchtools.machine(load=True))
     scenario = paper_scenario(plants.paper())
     runs = np.arange(args.runs)
     t0 = time.perf_counter()
@@ -96,14 +71,16 @@ def main() -> None:
     for est in (ensemble.make_enkf_n(short, 5), particle.make_pf_n(short, 5)):
         run_est(short, est, np.arange(1))
     print(f"kernel compile or cache load: {time.perf_counter() - t0:.2f} s")
-    floor, _ = best_of(args.repeats, lambda: run_est(scenario, ReadingEstimator(scenario.sensor.sigma_c), runs))
+    floor, _ = benchtools.best_of(
+        args.repeats, lambda: run_est(scenario, ReadingEstimator(scenario.sensor.sigma_c), runs)
+    )
     print(f"harness floor (truth 1 ms Euler + sensor + controller, reading as estimator): {floor:.3f} s")
     print(
         f"{args.runs} runs x {scenario.duration_s:g} s ({scenario.n_ticks} ticks), closed loop, best of {args.repeats}:"
     )
     for name in ("BKF", "BUKF", "MDTS", "EnKF", "PF"):
         a = approach(name)
-        t, tr = best_of(args.repeats, lambda: harness.run(scenario, a, args.runs, 0))
+        t, tr = benchtools.best_of(args.repeats, lambda: harness.run(scenario, a, args.runs, 0))
         verdict = ""
         if name in ("EnKF", "PF"):
             est = a.make_estimator(scenario)
@@ -120,7 +97,7 @@ def main() -> None:
             ("PF", particle.make_pf_n(scenario, n)),
             ("PF-rw", particle.make_pf_n(scenario, n, g_box_jitter_w_per_k=None)),
         ):
-            t, tr = best_of(1, lambda: run_est(scenario, est, runs))
+            t, tr = benchtools.best_of(1, lambda: run_est(scenario, est, runs))
             print(
                 f"  {label:<5} N={n:<5} {t:7.3f} s ({1e6 * (t - floor) / (args.runs * scenario.n_ticks):6.2f} µs "
                 f"per run-tick over the floor)  {accuracy(tr)}"
@@ -128,8 +105,8 @@ def main() -> None:
     k = args.filterpy_runs
     if k > 0:
         fast = ensemble.make_enkf_n(scenario, ensemble.DEFAULT_MEMBERS)
-        t_ref, ref = best_of(1, lambda: run_est(scenario, ensemble.FilterpyEnKF(fast), np.arange(k)))
-        t_fast, mine = best_of(1, lambda: run_est(scenario, fast, np.arange(k)))
+        t_ref, ref = benchtools.best_of(1, lambda: run_est(scenario, ensemble.FilterpyEnKF(fast), np.arange(k)))
+        t_fast, mine = benchtools.best_of(1, lambda: run_est(scenario, fast, np.arange(k)))
         same = bool((ref.command == mine.command).all())
         print(
             f"filterpy EnsembleKalmanFilter, {k} runs: {t_ref:.2f} s ({t_ref / k:.2f} s per run) vs batched "

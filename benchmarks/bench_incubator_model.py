@@ -10,11 +10,9 @@ ns per run-step, after one warm-up call that compiles or loads both kernels.
 
 from __future__ import annotations
 
-import argparse
-import os
-import platform
 import time
 
+import benchtools
 import numpy as np
 
 from twinbench.engines import harness, model_loop
@@ -24,27 +22,12 @@ from twinbench.system.incubator_model import from_scenario
 from twinbench.system.scenario import paper_scenario
 
 
-def _best(fn: object, repeats: int) -> tuple[float, float]:
-    wall, cpu = float("inf"), float("inf")
-    for _ in range(repeats):
-        t0, c0 = time.perf_counter(), time.process_time()
-        fn()  # type: ignore[operator]
-        wall = min(wall, time.perf_counter() - t0)
-        cpu = min(cpu, time.process_time() - c0)
-    return wall, cpu
-
-
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--runs", type=int, default=100)
+    parser = benchtools.parser(__doc__)
     parser.add_argument("--duration", type=float, default=2500.0)
-    parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--preset", default="paper")
     args = parser.parse_args()
-    print(
-        f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
-        f"Python {platform.python_version()}; preset {args.preset}, {args.runs} runs x {args.duration:g} s"
-    )
+    print(f"{benchtools.machine()}; preset {args.preset}, {args.runs} runs x {args.duration:g} s")
     sc = paper_scenario(plants.preset(args.preset), args.duration)
     msc = model_loop.ModelScenario(from_scenario(sc), args.duration, sc.reliability_limit_c)
     steps = args.runs * sc.n_steps
@@ -62,8 +45,8 @@ def main() -> None:
             np.array_equal(np.asarray(getattr(ref, f)), np.asarray(getattr(new, f)), equal_nan=True)
             for f in ("perceived_t", "perceived_sigma", "command", "syncs")
         )
-        lw, lc = _best(lambda a=a: harness.run(sc, a, args.runs, 0), args.repeats)
-        mw, mc = _best(lambda a=a: model_loop.run(msc, a, args.runs, 0), args.repeats)
+        lw, lc = benchtools.best_wall_cpu(args.repeats, lambda a=a: harness.run(sc, a, args.runs, 0))
+        mw, mc = benchtools.best_wall_cpu(args.repeats, lambda a=a: model_loop.run(msc, a, args.runs, 0))
         print(
             f"{name:<8} {1e9 * lw / steps:10.2f} / {1e9 * lc / steps:6.2f}   {1e9 * mw / steps:9.2f} / "
             f"{1e9 * mc / steps:6.2f}   {mw / lw:10.2f}x  {'same numbers' if same else 'NUMBERS DIFFER'}"

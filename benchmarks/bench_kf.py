@@ -13,11 +13,7 @@ and equals the filterpy UKF within 1e-9 (issue 16; the agreement is printed as m
 
 from __future__ import annotations
 
-import argparse
-import os
-import platform
-import time
-
+import benchtools
 import numpy as np
 
 from twinbench.engines import harness
@@ -30,44 +26,17 @@ from twinbench.system.scenario import Scenario, paper_scenario
 
 def replay(scenario: Scenario, est: TickEstimator, trace: Trace) -> tuple[float, np.ndarray]:
     """Wall time of the estimator's steps on the trace's readings and held commands; its estimates."""
-    n, nt = trace.reading.shape
-    held = np.concatenate([np.zeros((n, 1)), trace.command[:, :-1].astype(float)], axis=1)
-    period = float(scenario.plant.control_period_s)
-    out = np.empty((n, nt))
-    t0 = time.perf_counter()
-    state = est.init(n)
-    for k in range(nt):
-        state, e = est.step(state, trace.reading[:, k], held[:, k], 0.0 if k == 0 else period)
-        out[:, k] = e.x
-    return time.perf_counter() - t0, out
-
-
-def best_of(repeats: int, fn):  # type: ignore[no-untyped-def]
-    best, result = float("inf"), None
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        result = fn()
-        best = min(best, time.perf_counter() - t0)
-    return best, result
+    return benchtools.replay_steps(scenario, est, trace, est.init)
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--runs", type=int, default=100)
-    parser.add_argument("--repeats", type=int, default=3)
-    args = parser.parse_args()
-    print(
-        f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
-        f"Python {platform.python_version()}"
-    )
+    args = benchtools.parser(__doc__).parse_args()
+    print(benchtools.machine())
     scenario = paper_scenario(plants.paper())
     runs = np.arange(args.runs)
+    benchtools.warm_up("BKF")
 
-    t0 = time.perf_counter()
-    harness.run(paper_scenario(plants.paper(), 3.0), approach("BKF"), 1, 0)
-    print(f"kernel compile or cache load: {time.perf_counter() - t0:.2f} s")
-
-    floor, _ = best_of(
+    floor, _ = benchtools.best_of(
         args.repeats, lambda: harness.run_tick(scenario, ReadingEstimator(scenario.sensor.sigma_c), runs, 0)
     )
     print(f"harness floor (truth 1 ms Euler + sensor + controller, reading as estimator): {floor:.3f} s")
@@ -76,7 +45,7 @@ def main() -> None:
     for name in ("BKF", "BUKF", "KF", "UKF"):
         a = approach(name)
         reps = args.repeats if name in ("BKF", "BUKF") else 1
-        closed, trace = best_of(reps, lambda: harness.run(scenario, a, args.runs, 0))
+        closed, trace = benchtools.best_of(reps, lambda: harness.run(scenario, a, args.runs, 0))
         est = a.make_estimator(scenario)
         alone = float("inf")
         for _ in range(reps):

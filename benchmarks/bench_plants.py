@@ -18,24 +18,14 @@ reference, ``stepwise=True``), timed alternately with it (best of the repeats ea
 from __future__ import annotations
 
 import argparse
-import time
 
+import benchtools
 import numpy as np
 
 from twinbench.engines import harness, model_loop
 from twinbench.estimators.approaches import approach
 from twinbench.system import plants
 from twinbench.system.scenario import paper_scenario
-
-
-def _best(fn, repeats: int) -> tuple[float, float]:  # type: ignore[no-untyped-def]
-    """Best wall and best CPU seconds of ``fn()`` over the repeats."""
-    wall = cpu = float("inf")
-    for _ in range(repeats):
-        t0, c0 = time.perf_counter(), time.process_time()
-        fn()
-        wall, cpu = min(wall, time.perf_counter() - t0), min(cpu, time.process_time() - c0)
-    return wall, cpu
 
 
 def _row(plant: str, name: str, wall: float, cpu: float, steps: int, ticks: int, ref: float | None) -> float:
@@ -67,7 +57,7 @@ def main() -> None:
     for name in ("MDTS", "BKF"):
         a = approach(name)
         harness.run(sc, a, 2, 0)  # compile
-        wall, cpu = _best(lambda a=a: harness.run(sc, a, args.runs, 0), args.repeats)
+        wall, cpu = benchtools.best_wall_cpu(args.repeats, lambda a=a: harness.run(sc, a, args.runs, 0))
         ref[name] = _row("incubator", name, wall, cpu, args.runs * sc.n_steps, args.runs * sc.n_ticks, None)
     for plant in [p for p in args.plants.split(",") if p]:
         msc = model_loop.default_scenario(plants.plant_model(plant))
@@ -77,7 +67,7 @@ def main() -> None:
             against = ref["MDTS"] if a.code is not None else ref["BKF"]
             work = (args.runs * msc.n_steps, args.runs * msc.n_ticks)
             if not (args.numpy and a.code is None):
-                wall, cpu = _best(lambda a=a: model_loop.run(msc, a, args.runs, 0), args.repeats)
+                wall, cpu = benchtools.best_wall_cpu(args.repeats, lambda a=a: model_loop.run(msc, a, args.runs, 0))
                 _row(plant, name, wall, cpu, *work, against)
                 continue
             est, runs = a.make_model_estimator(msc.model), np.arange(args.runs)
@@ -87,7 +77,7 @@ def main() -> None:
             )
             best = [(float("inf"), float("inf"))] * 2
             for _ in range(args.repeats):  # interleaved: compiled, numpy, compiled, ...
-                best = [tuple(map(min, b, _best(fn, 1))) for b, fn in zip(best, fns)]  # type: ignore[misc]
+                best = [tuple(map(min, b, benchtools.best_wall_cpu(1, fn))) for b, fn in zip(best, fns)]  # type: ignore[misc]
             _row(plant, name, *best[0], *work, against)
             _row(plant, f"{name}/np", *best[1], *work, against)
 

@@ -29,6 +29,7 @@ import platform
 import time
 from pathlib import Path
 
+import benchtools
 import numpy as np
 
 from twinbench.core import paths
@@ -70,15 +71,6 @@ def replay_all(rec: data.Recording, preset: plants.PlantPreset, approaches: tupl
     caches = replay.model_caches(preset, approaches)
     out = replay.replay(rec, preset, settings, replay.ReplayConfig(), caches)
     return out + list(replay.alarm_free(rec, preset, approaches, replay.ReplayConfig(), caches).values())
-
-
-def best_of(repeats: int, fn):  # type: ignore[no-untyped-def]
-    best, result = float("inf"), None
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        result = fn()
-        best = min(best, time.perf_counter() - t0)
-    return best, result
 
 
 def cli_cost(lid_path: Path, repeats: int, twinbench: str) -> None:
@@ -138,7 +130,7 @@ def main() -> None:
     recs.append(synthetic_day(preset, args.hours))
     replay_all(recs[0], preset, approaches)  # warm-up: numba cache load / compile
     for rec in recs:
-        wall, sigs = best_of(args.repeats, lambda: replay_all(rec, preset, approaches))
+        wall, sigs = benchtools.best_of(args.repeats, lambda: replay_all(rec, preset, approaches))
         alarms = sum(int(s.alarm.sum()) for s in sigs)
         print(
             f"{rec.name}: {rec.n_samples} samples ({rec.time_s[-1] / 3600:.2f} h), {len(approaches)} approaches x "
@@ -148,7 +140,7 @@ def main() -> None:
         per = {}
         for a in approaches:
             c = replay.model_cache(preset, a)
-            per[a], _ = best_of(
+            per[a], _ = benchtools.best_of(
                 args.repeats, lambda: replay.run(rec, preset, a, det_mod.detector("nis"), replay.ReplayConfig(), c)
             )
         print("  one pass (nis), s: " + "  ".join(f"{a} {v:.4f}" for a, v in per.items()))

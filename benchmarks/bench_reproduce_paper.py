@@ -10,14 +10,12 @@ the 2-core machine. For scale, the authors' Java implementation takes 103–138 
 
 from __future__ import annotations
 
-import argparse
-import os
-import platform
 import tempfile
 import time
 from pathlib import Path
 
-from twinbench.engines import harness
+import benchtools
+
 from twinbench.estimators.approaches import PAPER_APPROACHES, approach
 from twinbench.studies import paper as reproduce
 from twinbench.system import plants
@@ -25,21 +23,12 @@ from twinbench.system.scenario import paper_scenario
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--runs", type=int, default=100)
-    parser.add_argument("--repeats", type=int, default=3)
-    args = parser.parse_args()
+    args = benchtools.parser(__doc__).parse_args()
 
-    print(
-        f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
-        f"Python {platform.python_version()}"
-    )
+    print(benchtools.machine())
     scenario = paper_scenario(plants.paper())
     chosen = tuple(approach(a) for a in PAPER_APPROACHES)
-
-    t0 = time.perf_counter()
-    harness.run(paper_scenario(plants.paper(), 3.0), approach("MDTS"), 1, 0)
-    print(f"kernel compile or cache load: {time.perf_counter() - t0:.2f} s")
+    benchtools.warm_up("MDTS")
 
     best = float("inf")
     for rep in range(args.repeats):
