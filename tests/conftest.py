@@ -30,6 +30,15 @@ def one_numba_thread():  # type: ignore[no-untyped-def]
 
 
 @pytest.fixture
+def case_dir(tmp_path, monkeypatch):  # type: ignore[no-untyped-def]
+    """A bad-input case's folder (``tmp_path``): the working folder, where no recordings are found
+    by name (``TWINBENCH_DATA`` points at a folder that does not exist)."""
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setenv("TWINBENCH_DATA", str(tmp_path / "no-data-here"))
+    return tmp_path
+
+
+@pytest.fixture
 def paper_preset() -> plants.PlantPreset:
     """The paper's incubator preset (1 ms steps, 3 s control period)."""
     return plants.paper()
@@ -85,6 +94,33 @@ def make_trace(**arrays: object) -> harness.Trace:
 def trace_factory():
     """The :func:`make_trace` helper, as a fixture."""
     return make_trace
+
+
+def assert_steps_agree(ref, fast, states, n_ticks, irregular_every, same_state, tol=1e-9):  # type: ignore[no-untyped-def]
+    """Step a reference tick estimator and its fast reimplementation side by side, from the states
+    ``(ref_state, fast_state)`` (``n`` runs: ``len(ref_state)``, one filter a run), on the same
+    random readings (30 + N(0, 2) °C) and heater commands (a fair coin a run), one generator
+    seeded 11; the interval 3 s, 4.5 s at every ``irregular_every``-th tick, 0 at tick 0. At every
+    tick each field of the estimates agrees within ``tol`` and ``same_state(fast_state, ref_state)``
+    checks the states."""
+    sr, sf = states
+    n = len(sr)
+    rng = np.random.default_rng(11)
+    for k in range(n_ticks):
+        interval = 0.0 if k == 0 else (3.0 if k % irregular_every else 4.5)
+        heater = (rng.random(n) < 0.5).astype(float)
+        y = 30.0 + rng.normal(0.0, 2.0, n)
+        sr, er = ref.step(sr, y, heater, interval)
+        sf, ef = fast.step(sf, y, heater, interval)
+        for name, a, b in zip(er._fields, er, ef):
+            np.testing.assert_allclose(np.asarray(b, float), np.asarray(a, float), rtol=0, atol=tol, err_msg=name)
+        same_state(sf, sr)
+
+
+@pytest.fixture
+def steps_agree():  # type: ignore[no-untyped-def]
+    """The :func:`assert_steps_agree` helper, as a fixture (for tests/baselines)."""
+    return assert_steps_agree
 
 
 def pytest_configure(config: pytest.Config) -> None:

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import os
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -100,139 +101,87 @@ def _preset_with(line_from: str, line_to: str) -> str:
 REC = "rec.csv"
 RUN = ("run", "exp.toml", "--quiet")
 
+
+def run_case(
+    id_: str, kind: str, expect: str, toml: str, more: tuple[str, ...] = (), files: dict[str, str] | None = None
+) -> Case:
+    """``twinbench run exp.toml --quiet MORE`` on the experiment text ``toml`` (and other ``files``)."""
+    return Case(id_, kind, (*RUN, *more), expect, {"exp.toml": toml, **(files or {})})
+
+
+def preset_case(id_: str, expect: str, line_from: str, line_to: str) -> Case:
+    """``twinbench reproduce paper --preset p.toml`` on the paper's preset file with one line changed."""
+    return Case(
+        id_,
+        "user file",
+        ("reproduce", "paper", "--preset", "p.toml"),
+        expect,
+        {"p.toml": _preset_with(line_from, line_to)},
+    )
+
+
 CASES: list[Case] = [
     # --- experiment files (run) -----------------------------------------------------------
     Case("run-missing-file", "user file", ("run", "nope.toml"), "no such experiment file"),
-    Case("run-invalid-toml", "user file", RUN, "not valid TOML", {"exp.toml": "name = \n"}),
-    Case("run-unknown-key", "user file", RUN, "colour", {"exp.toml": experiment("colour = 1\n")}),
-    Case("run-runs-zero", "user file", RUN, "runs", {"exp.toml": experiment().replace("runs = 2", "runs = 0")}),
-    Case("run-name-dotdot", "output path", RUN, "name", {"exp.toml": experiment(name="../escape")}),
-    Case("run-name-slash", "output path", RUN, "name", {"exp.toml": experiment(name="a/b")}),
-    Case("run-name-too-long", "output path", RUN, "name", {"exp.toml": experiment(name="x" * 300)}),
-    Case("run-name-empty", "output path", RUN, "name", {"exp.toml": experiment(name="")}),
-    Case("run-name-hidden", "output path", RUN, "name", {"exp.toml": experiment(name=".hidden")}),
-    Case(
+    run_case("run-invalid-toml", "user file", "not valid TOML", "name = \n"),
+    run_case("run-unknown-key", "user file", "colour", experiment("colour = 1\n")),
+    run_case("run-runs-zero", "user file", "runs", experiment().replace("runs = 2", "runs = 0")),
+    run_case("run-name-dotdot", "output path", "name", experiment(name="../escape")),
+    run_case("run-name-slash", "output path", "name", experiment(name="a/b")),
+    run_case("run-name-too-long", "output path", "name", experiment(name="x" * 300)),
+    run_case("run-name-empty", "output path", "name", experiment(name="")),
+    run_case("run-name-hidden", "output path", "name", experiment(name=".hidden")),
+    run_case(
         "run-sweep-faults-empty",
         "user file",
-        RUN,
         "faults",
-        {"exp.toml": experiment('faults = []\n[sweep]\n"faults.0.g_box_factor" = [1.5, 2.0]\n')},
+        experiment('faults = []\n[sweep]\n"faults.0.g_box_factor" = [1.5, 2.0]\n'),
     ),
-    Case(
+    run_case(
         "run-sweep-fault-key-absent",
         "user file",
-        RUN,
         "faults.0.bias_c",
-        {
-            "exp.toml": experiment(
-                '[[faults]]\nkind = "insulation_loss"\nstart_s = 10.0\ng_box_factor = 2.0\n'
-                '[sweep]\n"faults.0.bias_c" = [0.5]\n'
-            )
-        },
+        experiment(
+            '[[faults]]\nkind = "insulation_loss"\nstart_s = 10.0\ng_box_factor = 2.0\n'
+            '[sweep]\n"faults.0.bias_c" = [0.5]\n'
+        ),
     ),
-    Case(
+    run_case(
         "run-fault-after-end",
         "silent nonsense",
-        RUN,
         "start_s",
-        {"exp.toml": experiment('[[faults]]\nkind = "insulation_loss"\nstart_s = 600.0\ng_box_factor = 2.0\n')},
+        experiment('[[faults]]\nkind = "insulation_loss"\nstart_s = 600.0\ng_box_factor = 2.0\n'),
     ),
-    Case(
-        "run-half-width-huge",
-        "overflow",
-        RUN,
-        "half_width_c",
-        {"exp.toml": experiment("[sensor]\nhalf_width_c = 1e300\n")},
-    ),
-    Case(
-        "run-half-width-negative",
-        "user file",
-        RUN,
-        "half_width_c",
-        {"exp.toml": experiment("[sensor]\nhalf_width_c = -1.0\n")},
-    ),
-    Case(
+    run_case("run-half-width-huge", "overflow", "half_width_c", experiment("[sensor]\nhalf_width_c = 1e300\n")),
+    run_case("run-half-width-negative", "user file", "half_width_c", experiment("[sensor]\nhalf_width_c = -1.0\n")),
+    run_case(
         "run-unknown-approach",
         "user file",
-        RUN,
         "FOO",
-        {"exp.toml": experiment(head=EXPERIMENT.replace('["PT", "MDTS"]', '["PT", "FOO"]'))},
+        experiment(head=EXPERIMENT.replace('["PT", "MDTS"]', '["PT", "FOO"]')),
     ),
-    Case(
-        "run-no-approaches",
-        "user file",
-        RUN,
-        "approaches",
-        {"exp.toml": experiment(head=EXPERIMENT.replace('["PT", "MDTS"]', "[]"))},
+    run_case(
+        "run-no-approaches", "user file", "approaches", experiment(head=EXPERIMENT.replace('["PT", "MDTS"]', "[]"))
     ),
-    Case(
-        "run-confidence", "user file", RUN, "confidence", {"exp.toml": experiment("[controller]\nconfidence = 1.5\n")}
-    ),
-    Case(
-        "run-limit-zero",
-        "user file",
-        RUN,
-        "reliability_limit_c",
-        {"exp.toml": experiment("[mdts]\nreliability_limit_c = 0.0\n")},
-    ),
-    Case(
-        "run-sweep-unknown",
-        "user file",
-        RUN,
-        "not sweepable",
-        {"exp.toml": experiment('[sweep]\n"plant.colour" = [1.0]\n')},
-    ),
-    Case(
-        "run-sweep-empty",
-        "user file",
-        RUN,
-        "non-empty",
-        {"exp.toml": experiment('[sweep]\n"mdts.reliability_limit_c" = []\n')},
-    ),
-    Case(
+    run_case("run-confidence", "user file", "confidence", experiment("[controller]\nconfidence = 1.5\n")),
+    run_case("run-limit-zero", "user file", "reliability_limit_c", experiment("[mdts]\nreliability_limit_c = 0.0\n")),
+    run_case("run-sweep-unknown", "user file", "not sweepable", experiment('[sweep]\n"plant.colour" = [1.0]\n')),
+    run_case("run-sweep-empty", "user file", "non-empty", experiment('[sweep]\n"mdts.reliability_limit_c" = []\n')),
+    run_case(
         "run-detector-no-model",
         "user file",
-        RUN,
         "detector",
-        {"exp.toml": experiment('detectors = ["consistency"]\n', head=EXPERIMENT.replace('["PT", "MDTS"]', '["PT"]'))},
+        experiment('detectors = ["consistency"]\n', head=EXPERIMENT.replace('["PT", "MDTS"]', '["PT"]')),
     ),
-    Case(
-        "run-missing-preset-file",
-        "user file",
-        RUN,
-        "nope.toml",
-        {"exp.toml": experiment('[plant]\npreset = "nope.toml"\n')},
-    ),
-    Case(
-        "run-n-sensors-fraction",
-        "user file",
-        RUN,
-        "whole",
-        {"exp.toml": experiment('[sweep]\n"sensor.n_sensors" = [1.5]\n')},
-    ),
-    Case("run-sensor-nan", "user file", RUN, "nan", {"exp.toml": experiment("[sensor]\nhalf_width_c = nan\n")}),
+    run_case("run-missing-preset-file", "user file", "nope.toml", experiment('[plant]\npreset = "nope.toml"\n')),
+    run_case("run-n-sensors-fraction", "user file", "whole", experiment('[sweep]\n"sensor.n_sensors" = [1.5]\n')),
+    run_case("run-sensor-nan", "user file", "nan", experiment("[sensor]\nhalf_width_c = nan\n")),
     # --- resources -------------------------------------------------------------------------
-    Case(
-        "run-runs-huge",
-        "resources",
-        RUN,
-        "memory",
-        {"exp.toml": experiment().replace("runs = 2", "runs = 1000000000000")},
+    run_case("run-runs-huge", "resources", "memory", experiment().replace("runs = 2", "runs = 1000000000000")),
+    run_case(
+        "run-duration-huge", "resources", "memory", experiment().replace("duration_s = 30.0", "duration_s = 1e12")
     ),
-    Case(
-        "run-duration-huge",
-        "resources",
-        RUN,
-        "memory",
-        {"exp.toml": experiment().replace("duration_s = 30.0", "duration_s = 1e12")},
-    ),
-    Case(
-        "run-solver-step-tiny",
-        "resources",
-        RUN,
-        "solver_step_s",
-        {"exp.toml": experiment("[plant]\nsolver_step_s = 1e-9\n")},
-    ),
+    run_case("run-solver-step-tiny", "resources", "solver_step_s", experiment("[plant]\nsolver_step_s = 1e-9\n")),
     Case("paper-runs-huge", "resources", ("reproduce", "paper", "--runs", "1000000000000", "--quiet"), "memory"),
     Case("paper-duration-huge", "resources", ("reproduce", "paper", "--duration", "1e12", "--quiet"), "memory"),
     Case("tradeoff-runs-huge", "resources", ("reproduce", "tradeoff", "--runs", "1000000000", "--quiet"), "memory"),
@@ -243,30 +192,21 @@ CASES: list[Case] = [
         "memory",
     ),
     # --- output paths ----------------------------------------------------------------------
-    Case(
-        "run-out-is-file",
-        "output path",
-        (*RUN, "--out", "taken.txt"),
-        "not a folder",
-        {"exp.toml": experiment(), "taken.txt": "mine\n"},
+    run_case(
+        "run-out-is-file", "output path", "not a folder", experiment(), ("--out", "taken.txt"), {"taken.txt": "mine\n"}
     ),
-    Case(
-        "run-out-not-empty",
-        "output path",
-        (*RUN, "--out", "full"),
-        "not empty",
-        {"exp.toml": experiment(), "full/keep.txt": "mine\n"},
+    run_case(
+        "run-out-not-empty", "output path", "not empty", experiment(), ("--out", "full"), {"full/keep.txt": "mine\n"}
     ),
-    Case(
+    run_case(
         "run-out-under-file",
         "output path",
-        (*RUN, "--out", "taken.txt/sub"),
         "taken.txt",
-        {"exp.toml": experiment(), "taken.txt": "mine\n"},
+        experiment(),
+        ("--out", "taken.txt/sub"),
+        {"taken.txt": "mine\n"},
     ),
-    Case(
-        "run-out-unwritable", "output path", (*RUN, "--out", "/proc/twinbench-out"), "/proc", {"exp.toml": experiment()}
-    ),
+    run_case("run-out-unwritable", "output path", "/proc", experiment(), ("--out", "/proc/twinbench-out")),
     Case(
         "paper-out-is-file",
         "output path",
@@ -330,16 +270,16 @@ CASES: list[Case] = [
         {REC: recording(), "taken.txt": "mine\n"},
     ),
     # --- command-line names and numbers ----------------------------------------------------
-    Case("run-workers-zero", "command line", (*RUN, "--workers", "0"), "workers", {"exp.toml": experiment()}),
-    Case(
+    run_case("run-workers-zero", "command line", "workers", experiment(), ("--workers", "0")),
+    run_case(
         "run-workers-and-scheduler",
         "command line",
-        (*RUN, "--workers", "2", "--scheduler", "tcp://127.0.0.1:1"),
         "exclude",
-        {"exp.toml": experiment()},
+        experiment(),
+        ("--workers", "2", "--scheduler", "tcp://127.0.0.1:1"),
     ),
-    Case("run-runs-text", "command line", (*RUN, "--runs", "abc"), "runs", {"exp.toml": experiment()}),
-    Case("run-task-runs-zero", "command line", (*RUN, "--task-runs", "0"), "task-runs", {"exp.toml": experiment()}),
+    run_case("run-runs-text", "command line", "runs", experiment(), ("--runs", "abc")),
+    run_case("run-task-runs-zero", "command line", "task-runs", experiment(), ("--task-runs", "0")),
     Case("paper-runs-zero", "command line", ("reproduce", "paper", "--runs", "0"), "runs"),
     Case("paper-unknown-approach", "command line", ("reproduce", "paper", "--approaches", "FOO"), "FOO"),
     Case("paper-unknown-preset", "command line", ("reproduce", "paper", "--preset", "nope"), "nope"),
@@ -363,13 +303,7 @@ CASES: list[Case] = [
         "p.toml",
         {"p.toml": _preset_with("upper_c = 55.0", "upper_c = inf")},
     ),
-    Case(
-        "preset-missing-key",
-        "user file",
-        ("reproduce", "paper", "--preset", "p.toml"),
-        "lower_c",
-        {"p.toml": _preset_with("lower_c = 35.0\n", "")},
-    ),
+    preset_case("preset-missing-key", "lower_c", "lower_c = 35.0\n", ""),
     Case(
         "preset-unknown-key",
         "user file",
@@ -377,27 +311,9 @@ CASES: list[Case] = [
         "colour",
         {"p.toml": "colour = 1\n" + preset_text()},
     ),
-    Case(
-        "preset-negative-sigma",
-        "user file",
-        ("reproduce", "paper", "--preset", "p.toml"),
-        "g_box_w_per_k",
-        {"p.toml": _preset_with("g_box_w_per_k = 0.015", "g_box_w_per_k = -0.015")},
-    ),
-    Case(
-        "preset-nan",
-        "user file",
-        ("reproduce", "paper", "--preset", "p.toml"),
-        "t_room_c",
-        {"p.toml": _preset_with("t_room_c = 21.0", "t_room_c = nan")},
-    ),
-    Case(
-        "preset-huge-step",
-        "user file",
-        ("reproduce", "paper", "--preset", "p.toml"),
-        "solver_step_s",
-        {"p.toml": _preset_with("solver_step_s = 0.001", "solver_step_s = 1e-12")},
-    ),
+    preset_case("preset-negative-sigma", "g_box_w_per_k", "g_box_w_per_k = 0.015", "g_box_w_per_k = -0.015"),
+    preset_case("preset-nan", "t_room_c", "t_room_c = 21.0", "t_room_c = nan"),
+    preset_case("preset-huge-step", "solver_step_s", "solver_step_s = 0.001", "solver_step_s = 1e-12"),
     # --- recordings and events (replay, calibrate) -----------------------------------------
     Case("replay-missing-recording", "user file", ("replay", "nope.csv"), "nope.csv"),
     Case("replay-one-row", "silent nonsense", ("replay", REC, "--quiet"), "rows", {REC: recording(n=1)}),
@@ -486,13 +402,47 @@ CASES: list[Case] = [
 ]
 
 
-def _tree(root: Path) -> dict[str, str]:
-    """Every file and folder under ``root`` with a hash of its bytes (folders: 'dir')."""
+def tree(root: Path) -> dict[str, str]:
+    """Every file, folder and symbolic link under ``root`` (links not followed) with its content."""
     out: dict[str, str] = {}
-    for p in sorted(root.rglob("*")):
-        rel = str(p.relative_to(root))
-        out[rel] = "dir" if p.is_dir() else hashlib.sha256(p.read_bytes()).hexdigest()
+    for dirpath, dirnames, filenames in os.walk(root, followlinks=False):
+        for name in dirnames + filenames:
+            p = Path(dirpath) / name
+            rel = str(p.relative_to(root))
+            if p.is_symlink():
+                out[rel] = "link:" + os.readlink(p)
+            elif p.is_dir():
+                out[rel] = "dir"
+            else:
+                out[rel] = hashlib.sha256(p.read_bytes()).hexdigest()
     return out
+
+
+def check_one_line(code: int, out: str, err: str, expect: str) -> None:
+    """Exit 2, one line ``error: ...`` on stderr containing ``expect``, no traceback anywhere."""
+    assert code == 2, f"exit {code}; stderr: {err!r}"
+    lines = err.strip().splitlines()
+    assert len(lines) == 1, f"expected one line on stderr, got {err!r}"
+    assert lines[0].startswith("error: ")
+    assert "Traceback" not in out + err
+    assert expect in lines[0], f"{expect!r} not in {lines[0]!r}"
+
+
+def write_files(root: Path, files: dict[str, str]) -> None:
+    """Each text at its path under ``root`` (folders made as needed)."""
+    for rel, text in files.items():
+        (root / rel).parent.mkdir(parents=True, exist_ok=True)
+        (root / rel).write_text(text, encoding="utf-8")
+
+
+def assert_refused(argv: list[str], root: Path, capsys: pytest.CaptureFixture[str], expect: str) -> None:
+    """``twinbench ARGV`` in-process is refused in one line naming ``expect`` and changes nothing under ``root``."""
+    before = tree(root)
+    capsys.readouterr()
+    code = cli.main(argv)
+    out, err = capsys.readouterr()
+    check_one_line(code, out, err, expect)
+    assert tree(root) == before, "the file system changed"
 
 
 @pytest.fixture(scope="module")
@@ -519,34 +469,16 @@ def results_folders(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]
 
 @pytest.mark.parametrize("case", CASES, ids=[c.id for c in CASES])
 def test_bad_input(
-    case: Case,
-    tmp_path: Path,
-    monkeypatch: pytest.MonkeyPatch,
-    capsys: pytest.CaptureFixture[str],
-    request: pytest.FixtureRequest,
+    case: Case, case_dir: Path, capsys: pytest.CaptureFixture[str], request: pytest.FixtureRequest
 ) -> None:
     import shutil
 
-    monkeypatch.chdir(tmp_path)
-    monkeypatch.setenv("TWINBENCH_DATA", str(tmp_path / "no-data-here"))
-    for rel, text in case.files.items():
-        (tmp_path / rel).parent.mkdir(parents=True, exist_ok=True)
-        (tmp_path / rel).write_text(text.replace("{tmp}", str(tmp_path)), encoding="utf-8")
+    write_files(case_dir, {rel: text.replace("{tmp}", str(case_dir)) for rel, text in case.files.items()})
     if case.results:
         folders = request.getfixturevalue("results_folders")
         for name in case.results:
-            shutil.copytree(folders[name], tmp_path / name)
-    before = _tree(tmp_path)
-    capsys.readouterr()
-    code = cli.main(list(case.argv))
-    out, err = capsys.readouterr()
-    assert code == 2, f"exit {code}; stderr: {err!r}"
-    lines = err.strip().splitlines()
-    assert len(lines) == 1, f"expected one line on stderr, got {err!r}"
-    assert lines[0].startswith("error: ")
-    assert "Traceback" not in out + err
-    assert case.expect in lines[0], f"{case.expect!r} not in {lines[0]!r}"
-    assert _tree(tmp_path) == before, "the file system changed"
+            shutil.copytree(folders[name], case_dir / name)
+    assert_refused(list(case.argv), case_dir, capsys, case.expect)
 
 
 def test_cases_cover_every_command() -> None:

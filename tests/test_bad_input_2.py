@@ -14,7 +14,6 @@ case's folder; ``setup(tmp)`` makes what files cannot (symbolic links).
 
 from __future__ import annotations
 
-import hashlib
 import os
 import socket
 import subprocess
@@ -33,7 +32,15 @@ from twinbench.core import writes
 
 SRC = Path(__file__).resolve().parents[1] / "src"
 sys.path.insert(0, str(Path(__file__).parent))
-from test_bad_input import HEADER, T0_NS, recording  # noqa: E402  (the first round's recordings)
+from test_bad_input import (  # noqa: E402  (the first round's recordings and checks)
+    HEADER,
+    T0_NS,
+    assert_refused,
+    check_one_line,
+    recording,
+    tree,
+    write_files,
+)
 
 PLUG = textwrap.dedent(
     '''
@@ -187,6 +194,31 @@ RUN = ("run", "exp.toml", "--quiet", "--out", "out")
 PLANTS = ("reproduce", "plants", "--runs", "2", "--fault-runs", "2", "--front-runs", "2", "--quiet")
 REC, REC2 = "rec.csv", "rec2.csv"
 
+
+def tank_case(id_: str, expect: str, plant: str, table: str = "", head: str = "") -> Case:
+    """``twinbench run`` of a tank experiment (:func:`tank`) with wrong physics."""
+    return Case(id_, "plant physics", RUN, expect, {"exp.toml": tank(plant, table, head)})
+
+
+def dask_case(id_: str, address: str, expect: str) -> Case:
+    """``twinbench run --scheduler ADDRESS`` of a small experiment: refused before anything runs."""
+    return Case(id_, "distributed", (*RUN, "--scheduler", address), expect, {"exp.toml": exp()})
+
+
+def out_case(
+    id_: str, out: str, expect: str, files: dict[str, str] | None = None, setup: Callable[[Path], None] | None = None
+) -> Case:
+    """``twinbench run exp.toml --quiet --out OUT`` of a small experiment (and other ``files``, ``setup``)."""
+    return Case(
+        id_,
+        "output path",
+        ("run", "exp.toml", "--quiet", "--out", out),
+        expect,
+        {"exp.toml": exp(), **(files or {})},
+        setup,
+    )
+
+
 CASES: list[Case] = [
     # --- files that are not twinbench's: report, scratch look-alikes ------------------------------
     Case(
@@ -278,104 +310,25 @@ CASES: list[Case] = [
     Case("detector-alarm-int", "plug-in", RUN, "alarm must be booleans, got int", plug_det("det_int")),
     Case("detector-step-exit", "plug-in", RUN, "step raised SystemExit: 3 (at tick 0)", plug_det("det_exit")),
     # --- plant physics ---------------------------------------------------------------------------------
-    Case(
-        "tank-area-zero",
-        "plant physics",
-        RUN,
-        "area_m2 truth = 0.0",
-        {"exp.toml": tank("water-tank", "[plant.truth]\narea_m2 = 0.0\n")},
-    ),
-    Case(
-        "tank-area-negative",
-        "plant physics",
-        RUN,
-        "> 0 m²",
-        {"exp.toml": tank("water-tank", "[plant.twin]\narea_m2 = -1.0\n")},
-    ),
-    Case(
-        "tank-drain-negative",
-        "plant physics",
-        RUN,
-        "drain_r",
-        {"exp.toml": tank("water-tank", "[plant.truth]\ndrain_r = -9.0\n")},
-    ),
-    Case(
-        "tank-pipe-area-zero",
-        "plant physics",
-        RUN,
-        "pipe_area_m2",
-        {"exp.toml": tank("three-tank", "[plant.truth]\npipe_area_m2 = 0.0\n")},
-    ),
-    Case(
-        "tank-coefficient-negative",
-        "plant physics",
-        RUN,
-        "a12 twin = -0.5",
-        {"exp.toml": tank("three-tank", "[plant.twin]\na12 = -0.5\n")},
-    ),
-    Case(
-        "tank-level-negative",
-        "plant physics",
-        RUN,
-        "truth_x0 of level = -1.0",
-        {"exp.toml": tank("water-tank", "[plant.truth_initial]\nlevel = -1.0\n")},
-    ),
-    Case(
-        "tank-level-huge",
-        "plant physics",
-        RUN,
-        "level",
-        {"exp.toml": tank("water-tank", "[plant.twin_initial]\nlevel = 1e300\n")},
-    ),
-    Case(
-        "tank-level-above-height",
-        "plant physics",
-        RUN,
-        "h2 = 0.7",
-        {"exp.toml": tank("three-tank", "[plant.truth_initial]\nh2 = 0.7\n")},
-    ),
-    Case(
+    tank_case("tank-area-zero", "area_m2 truth = 0.0", "water-tank", "[plant.truth]\narea_m2 = 0.0\n"),
+    tank_case("tank-area-negative", "> 0 m²", "water-tank", "[plant.twin]\narea_m2 = -1.0\n"),
+    tank_case("tank-drain-negative", "drain_r", "water-tank", "[plant.truth]\ndrain_r = -9.0\n"),
+    tank_case("tank-pipe-area-zero", "pipe_area_m2", "three-tank", "[plant.truth]\npipe_area_m2 = 0.0\n"),
+    tank_case("tank-coefficient-negative", "a12 twin = -0.5", "three-tank", "[plant.twin]\na12 = -0.5\n"),
+    tank_case("tank-level-negative", "truth_x0 of level = -1.0", "water-tank", "[plant.truth_initial]\nlevel = -1.0\n"),
+    tank_case("tank-level-huge", "level", "water-tank", "[plant.twin_initial]\nlevel = 1e300\n"),
+    tank_case("tank-level-above-height", "h2 = 0.7", "three-tank", "[plant.truth_initial]\nh2 = 0.7\n"),
+    tank_case(
         "tank-initial-sigma-negative",
-        "plant physics",
-        RUN,
         "twin_x0_sigma of level",
-        {"exp.toml": tank("water-tank", "[plant.twin_initial_sigma]\nlevel = -0.01\n")},
+        "water-tank",
+        "[plant.twin_initial_sigma]\nlevel = -0.01\n",
     ),
-    Case(
-        "tank-param-sigma-negative",
-        "plant physics",
-        RUN,
-        "twin_sigma",
-        {"exp.toml": tank("water-tank", "[plant.twin_sigma]\narea_m2 = -0.01\n")},
-    ),
-    Case(
-        "tank-duration-inf",
-        "plant physics",
-        RUN,
-        "duration_s must be a finite number",
-        {"exp.toml": tank("water-tank", head="duration_s = inf\n")},
-    ),
-    Case(
-        "tank-duration-huge",
-        "plant physics",
-        RUN,
-        "duration_s",
-        {"exp.toml": tank("three-tank", head="duration_s = 1e300\n")},
-    ),
-    Case(
-        "tank-shorter-than-period",
-        "plant physics",
-        RUN,
-        "shorter than one control period",
-        {"exp.toml": tank("water-tank", head="duration_s = 0.05\n")},
-    ),
-    Case(
-        "tank-step-above-period",
-        "plant physics",
-        RUN,
-        "longer than the control period",
-        {"exp.toml": tank("water-tank", "solver_step_s = 0.5\n")},
-    ),
+    tank_case("tank-param-sigma-negative", "twin_sigma", "water-tank", "[plant.twin_sigma]\narea_m2 = -0.01\n"),
+    tank_case("tank-duration-inf", "duration_s must be a finite number", "water-tank", head="duration_s = inf\n"),
+    tank_case("tank-duration-huge", "duration_s", "three-tank", head="duration_s = 1e300\n"),
+    tank_case("tank-shorter-than-period", "shorter than one control period", "water-tank", head="duration_s = 0.05\n"),
+    tank_case("tank-step-above-period", "longer than the control period", "water-tank", "solver_step_s = 0.5\n"),
     Case(
         "incubator-shorter-than-period",
         "plant physics",
@@ -390,78 +343,21 @@ CASES: list[Case] = [
         "shorter than one control period",
     ),
     # --- the dask backend: addresses refused before anything is read or computed -----------------
-    Case("dask-empty", "distributed", (*RUN, *("--scheduler", "")), "empty address", {"exp.toml": exp()}),
-    Case(
-        "dask-inproc",
-        "distributed",
-        (*RUN, *("--scheduler", "inproc://127.0.0.1/1/1")),
-        "in-process scheduler",
-        {"exp.toml": exp()},
-    ),
-    Case("dask-tls", "distributed", (*RUN, *("--scheduler", "tls://127.0.0.1:8786")), "TLS", {"exp.toml": exp()}),
-    Case("dask-ucx", "distributed", (*RUN, *("--scheduler", "ucx://127.0.0.1:8786")), "UCX", {"exp.toml": exp()}),
-    Case(
-        "dask-http",
-        "distributed",
-        (*RUN, *("--scheduler", "http://127.0.0.1:8787/status")),
-        "web address",
-        {"exp.toml": exp()},
-    ),
-    Case(
-        "dask-no-port",
-        "distributed",
-        (*RUN, *("--scheduler", "tcp://127.0.0.1")),
-        "tcp://HOST:PORT",
-        {"exp.toml": exp()},
-    ),
+    dask_case("dask-empty", "", "empty address"),
+    dask_case("dask-inproc", "inproc://127.0.0.1/1/1", "in-process scheduler"),
+    dask_case("dask-tls", "tls://127.0.0.1:8786", "TLS"),
+    dask_case("dask-ucx", "ucx://127.0.0.1:8786", "UCX"),
+    dask_case("dask-http", "http://127.0.0.1:8787/status", "web address"),
+    dask_case("dask-no-port", "tcp://127.0.0.1", "tcp://HOST:PORT"),
     # --- output paths ---------------------------------------------------------------------------------------
-    Case(
-        "out-dangling-symlink",
-        "output path",
-        ("run", "exp.toml", "--quiet", "--out", "gone"),
-        "dangling symbolic link",
-        {"exp.toml": exp()},
-        setup=_symlink("gone", "nowhere"),
-    ),
-    Case(
-        "out-symlink-loop",
-        "output path",
-        ("run", "exp.toml", "--quiet", "--out", "loop_a/x"),
-        "loop_a",
-        {"exp.toml": exp()},
-        setup=_loop,
-    ),
-    Case(
-        "out-symlink-to-empty",
-        "output path",
-        ("run", "exp.toml", "--quiet", "--out", "link"),
-        "symbolic link",
-        {"exp.toml": exp()},
-        setup=_empty_dir_link,
-    ),
-    Case("out-dot", "output path", ("run", "exp.toml", "--quiet", "--out", "."), "'.'", {"exp.toml": exp()}),
-    Case("out-empty", "output path", ("run", "exp.toml", "--quiet", "--out", ""), "--out", {"exp.toml": exp()}),
-    Case(
-        "out-dotdot",
-        "output path",
-        ("run", "exp.toml", "--quiet", "--out", "sub/.."),
-        "existing folder",
-        {"exp.toml": exp(), "sub/keep.txt": "x\n"},
-    ),
-    Case(
-        "out-long-component",
-        "output path",
-        ("run", "exp.toml", "--quiet", "--out", "x" * 260 + "/out"),
-        "260 bytes",
-        {"exp.toml": exp()},
-    ),
-    Case(
-        "out-4096-bytes",
-        "output path",
-        ("run", "exp.toml", "--quiet", "--out", "{deep}"),
-        "bytes long",
-        {"exp.toml": exp()},
-    ),
+    out_case("out-dangling-symlink", "gone", "dangling symbolic link", setup=_symlink("gone", "nowhere")),
+    out_case("out-symlink-loop", "loop_a/x", "loop_a", setup=_loop),
+    out_case("out-symlink-to-empty", "link", "symbolic link", setup=_empty_dir_link),
+    out_case("out-dot", ".", "'.'"),
+    out_case("out-empty", "", "--out"),
+    out_case("out-dotdot", "sub/..", "existing folder", files={"sub/keep.txt": "x\n"}),
+    out_case("out-long-component", "x" * 260 + "/out", "260 bytes"),
+    out_case("out-4096-bytes", "{deep}", "bytes long"),
     Case("plants-out-dot", "output path", (*PLANTS, "--plants", "water-tank", "--out", "."), "'.'"),
     Case(
         "replay-out-dangling",
@@ -536,28 +432,10 @@ CASES: list[Case] = [
 ]
 
 
-def _tree(root: Path) -> dict[str, str]:
-    """Every file, folder and symbolic link under ``root`` (links not followed) with its content."""
-    out: dict[str, str] = {}
-    for dirpath, dirnames, filenames in os.walk(root, followlinks=False):
-        for name in dirnames + filenames:
-            p = Path(dirpath) / name
-            rel = str(p.relative_to(root))
-            if p.is_symlink():
-                out[rel] = "link:" + os.readlink(p)
-            elif p.is_dir():
-                out[rel] = "dir"
-            else:
-                out[rel] = hashlib.sha256(p.read_bytes()).hexdigest()
-    return out
-
-
 def _prepare(case: Case, tmp: Path, good: Path | None) -> list[str]:
     import shutil
 
-    for rel, text in case.files.items():
-        (tmp / rel).parent.mkdir(parents=True, exist_ok=True)
-        (tmp / rel).write_text(text, encoding="utf-8")
+    write_files(tmp, case.files)
     if case.results:
         assert good is not None
         shutil.copytree(good, tmp / "good", dirs_exist_ok=True)
@@ -575,37 +453,20 @@ def good_folder(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return base / "good"
 
 
-def _check_one_line(code: int, out: str, err: str, expect: str) -> None:
-    assert code == 2, f"exit {code}; stderr: {err!r}"
-    lines = err.strip().splitlines()
-    assert len(lines) == 1, f"expected one line on stderr, got {err!r}"
-    assert lines[0].startswith("error: ")
-    assert "Traceback" not in out + err
-    assert expect in lines[0], f"{expect!r} not in {lines[0]!r}"
-
-
 @pytest.mark.parametrize("case", CASES, ids=[c.id for c in CASES])
 def test_bad_input_2(
     case: Case,
-    tmp_path: Path,
+    case_dir: Path,
     monkeypatch: pytest.MonkeyPatch,
     capsys: pytest.CaptureFixture[str],
     request: pytest.FixtureRequest,
 ) -> None:
-    monkeypatch.chdir(tmp_path)
-    monkeypatch.setenv("TWINBENCH_DATA", str(tmp_path / "no-data-here"))
-    monkeypatch.syspath_prepend(str(tmp_path))
+    monkeypatch.syspath_prepend(str(case_dir))
     monkeypatch.setattr(sys, "dont_write_bytecode", True)
     for mod in ("plug_bad", "plug_exit"):
         monkeypatch.delitem(sys.modules, mod, raising=False)
     good = request.getfixturevalue("good_folder") if case.results else None
-    argv = _prepare(case, tmp_path, good)
-    before = _tree(tmp_path)
-    capsys.readouterr()
-    code = cli.main(argv)
-    out, err = capsys.readouterr()
-    _check_one_line(code, out, err, case.expect)
-    assert _tree(tmp_path) == before, "the file system changed"
+    assert_refused(_prepare(case, case_dir, good), case_dir, capsys, case.expect)
 
 
 # --- subprocess cases: a second process, a real process exit, the network ------------------------------
@@ -714,7 +575,7 @@ def sub_runs(
             if "--out" not in args:
                 cmd += ["--out", "out"]
             sub_env = {**env, "PYTHONPATH": f"{cwd}{os.pathsep}{SRC}"}
-            before = _tree(cwd)
+            before = tree(cwd)
             procs[case] = (
                 cwd,
                 before,
@@ -746,8 +607,8 @@ def sub_runs(
 @pytest.mark.parametrize("case", sorted(SUB_CASES))
 def test_bad_input_2_subprocess(case: str, sub_runs: dict[str, tuple[Path, dict[str, str], int, str, str]]) -> None:
     cwd, before, code, out, err = sub_runs[case]
-    _check_one_line(code, out, err, SUB_CASES[case][2])
-    assert _tree(cwd) == before, "the file system changed"
+    check_one_line(code, out, err, SUB_CASES[case][2])
+    assert tree(cwd) == before, "the file system changed"
 
 
 # --- the rules behind the cases ----------------------------------------------------------------------------

@@ -18,6 +18,17 @@ TRUTH = plants.incubator().twin
 TH0 = 30.0
 
 
+def heater_blocks(rng: np.random.Generator, n: int, shortest: int, longest: int) -> np.ndarray:
+    """``n`` heater commands (int8) in blocks of ``shortest`` to ``longest - 1`` samples, on first."""
+    h = np.zeros(n, dtype=np.int8)
+    k, on = 0, 1
+    while k < n:
+        length = int(rng.integers(shortest, longest))
+        h[k : k + length] = on
+        on, k = 1 - on, k + length
+    return h
+
+
 def _template(n: int, seed: int) -> data.Recording:
     """Sample times 3 s ± 0.1 s (on a 10 ms grid: few distinct intervals to discretise), heater blocks of 30–180 s, room a ±3 °C square wave (period 1200 s).
 
@@ -26,12 +37,7 @@ def _template(n: int, seed: int) -> data.Recording:
     """
     rng = np.random.default_rng(seed)
     t = np.r_[0.0, np.cumsum(3.0 + 0.01 * rng.integers(-10, 11, n - 1))]
-    h = np.zeros(n, dtype=np.int8)
-    k, on = 0, 1
-    while k < n:
-        length = int(rng.integers(10, 60))
-        h[k : k + length] = on
-        on, k = 1 - on, k + length
+    h = heater_blocks(rng, n, 10, 60)
     room = 21.0 + 3.0 * np.sign(np.sin(2 * np.pi * t / 1200.0 + 0.3))
     return data.Recording("template", t, np.full(n, 22.0), room, h, Path("synthetic"), 0, data.LAYOUTS["cal2023"])
 

@@ -7,7 +7,7 @@ import contextlib
 import csv
 import io
 import pickle
-import textwrap
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -17,11 +17,15 @@ from twinbench import cli
 from twinbench.core.errors import TwinbenchError
 from twinbench.detectors import base as detectors
 from twinbench.engines import model_loop
+from twinbench.engines.harness import Trace
 from twinbench.estimators.approaches import approach
 from twinbench.experiments import backends, runner
 from twinbench.experiments import spec as experiments
 from twinbench.output import results
 from twinbench.system.faults import SensorBias
+
+sys.path.insert(0, str(Path(__file__).parent))
+from test_experiments import write
 
 SMALL = """\
 name = "tank-small"
@@ -38,12 +42,6 @@ model = "three-tank"
 kind = "leak"
 start_s = 20.0
 """
-
-
-def write(tmp_path: Path, text: str, name: str = "exp.toml") -> Path:
-    path = tmp_path / name
-    path.write_text(textwrap.dedent(text), encoding="utf-8")
-    return path
 
 
 pytestmark = pytest.mark.usefixtures("one_numba_thread")
@@ -122,6 +120,16 @@ def test_sweeps_on_a_model(tmp_path):
     assert got == [(10.0, 0.002), (10.0, 0.004), (30.0, 0.002), (30.0, 0.004)]
 
 
+def _labels(outcomes: list[runner.Outcome]) -> list[tuple[str, str]]:
+    return [(o.trace.approach, o.trace.detector) for o in outcomes]
+
+
+def _reference(sc: model_loop.ModelScenario, o: runner.Outcome, runs: int, seed: int) -> Trace:
+    """``model_loop.run`` of the outcome's approach and detector on the scenario: what it must equal."""
+    det = None if o.trace.detector == "none" else detectors.detector(o.trace.detector)
+    return model_loop.run(sc, approach(o.trace.approach), runs, seed, det)
+
+
 def _same(a: np.ndarray, b: np.ndarray) -> bool:
     return np.array_equal(np.asarray(a), np.asarray(b), equal_nan=True)
 
@@ -130,7 +138,7 @@ def test_results_equal_model_loop_run_for_the_same_scenario_and_seed(tmp_path):
     (e,) = experiments.load(write(tmp_path, SMALL))
     sc = e.scenario.build()  # type: ignore[union-attr]
     outcomes = runner.run_experiments([e], block_runs=2)  # blocks of 2 + 1 runs
-    labels = [(o.trace.approach, o.trace.detector) for o in outcomes]
+    labels = _labels(outcomes)
     assert (
         labels
         == backends.configs(e)
@@ -143,8 +151,7 @@ def test_results_equal_model_loop_run_for_the_same_scenario_and_seed(tmp_path):
         ]
     )
     for o in outcomes:
-        det = None if o.trace.detector == "none" else detectors.detector(o.trace.detector)
-        ref = model_loop.run(sc, approach(o.trace.approach), 3, 7, det)
+        ref = _reference(sc, o, 3, 7)
         for f in ("true_t", "perceived_t", "perceived_sigma", "command", "reading", "syncs", "alarm_tick"):
             assert _same(getattr(o.trace, f), getattr(ref, f)), (o.label, f)
         assert o.trace.fault == ref.fault == "leak" and o.fault_time_s == 20.0
@@ -292,14 +299,13 @@ def test_a_plug_in_plant_by_module_factory(tmp_path, cup_plugin):
     sc = e.scenario.build()  # type: ignore[union-attr]
     assert sc.model.name == "cup" and sc.model.truth_params()[1] == 1.2 and sc.fault == "draught"
     outcomes = runner.run_experiments([e])
-    assert [(o.trace.approach, o.trace.detector) for o in outcomes] == [
+    assert _labels(outcomes) == [
         ("UAPT", "none"),
         ("MDTS-L", "none"),
         ("MDTS-L", "cusum"),
     ]
     for o in outcomes:
-        det = None if o.trace.detector == "none" else detectors.detector(o.trace.detector)
-        ref = model_loop.run(sc, approach(o.trace.approach), 2, 3, det)
+        ref = _reference(sc, o, 2, 3)
         assert _same(o.trace.perceived_t, ref.perceived_t) and _same(o.trace.alarm_tick, ref.alarm_tick)
     bad = write(tmp_path, text.replace('kind = "draught"', 'kind = "leak"'), "bad.toml")
     with pytest.raises(TwinbenchError, match=r"faults\[0\]\.kind.*no fault 'leak'.*draught"):

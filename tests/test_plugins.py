@@ -92,6 +92,12 @@ def _small_experiment(tmp_path: Path, approaches_: list[str], detectors_: list[s
     return path
 
 
+def _paper_argv(approaches_: str, out: Path, *more: str, runs: int = 2) -> list[str]:
+    """``twinbench reproduce paper`` of 30 s with these approaches, quiet."""
+    size = ["--runs", str(runs), "--duration", "30", "--out", str(out), "--quiet"]
+    return ["reproduce", "paper", "--approaches", approaches_, *more, *size]
+
+
 def _runs_labels(folder: Path) -> set[str]:
     with open(folder / "runs.csv", encoding="utf-8") as f:
         return {r["approach"] + ("" if r["detector"] == "none" else "/" + r["detector"]) for r in csv.DictReader(f)}
@@ -246,24 +252,7 @@ def test_example_installs_with_pip(
     registry.refresh_all()
     a = approaches.approach("ewma")
     assert a.name == "EWMA" and "twinbench-custom-estimator 0.1.0" in a.origin
-    assert (
-        cli.main(
-            [
-                "reproduce",
-                "paper",
-                "--approaches",
-                "KF,EWMA",
-                "--runs",
-                "2",
-                "--duration",
-                "30",
-                "--out",
-                str(tmp_path / "paper"),
-                "--quiet",
-            ]
-        )
-        == 0
-    )
+    assert cli.main(_paper_argv("KF,EWMA", tmp_path / "paper")) == 0
     assert "EWMA" in capsys.readouterr().out
 
 
@@ -299,21 +288,7 @@ def test_module_factory_strings_on_the_command_line(
     )
     monkeypatch.syspath_prepend(str(tmp_path))
     assert plants.preset("hot_preset:hot").t_room_c == 30.0
-    argv = [
-        "reproduce",
-        "paper",
-        "--approaches",
-        "PT,custom_estimator.ewma:make_ewma",
-        "--preset",
-        "hot_preset:hot",
-        "--runs",
-        "2",
-        "--duration",
-        "30",
-        "--out",
-        str(tmp_path / "paper"),
-        "--quiet",
-    ]
+    argv = _paper_argv("PT,custom_estimator.ewma:make_ewma", tmp_path / "paper", "--preset", "hot_preset:hot")
     assert cli.main(argv) == 0
     assert "custom_estimator.ewma:make_ewma" in capsys.readouterr().out
 
@@ -419,19 +394,7 @@ def _with_entry_points(site_root: Path, monkeypatch: pytest.MonkeyPatch, groups:
 
 def test_missing_module(bad: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]) -> None:
     _with_entry_points(bad, monkeypatch, {"twinbench.estimators": {"GHOST": "no_such_module_xyz:make"}})
-    argv = [
-        "reproduce",
-        "paper",
-        "--approaches",
-        "PT,ghost",
-        "--runs",
-        "1",
-        "--duration",
-        "30",
-        "--out",
-        str(bad / "out"),
-        "--quiet",
-    ]
+    argv = _paper_argv("PT,ghost", bad / "out", runs=1)
     assert cli.main(argv) == 2
     _one_line_error(capsys, "'GHOST'", "entry point GHOST = no_such_module_xyz:make", "cannot import module")
     assert cli.main(["list"]) == 2

@@ -39,6 +39,11 @@ def _s(seconds: float) -> int:
     return T0 + int(seconds * 1e9)
 
 
+def _coded(tmp_path: Path, name: str, rows: list[tuple[float, str, str]]) -> Path:
+    """An events file in the three-column form: (seconds after :data:`T0`, text, code) a row."""
+    return _events(tmp_path, name, ["time,event,code"] + [f'{_s(t)},"{text}","{code}"' for t, text, code in rows])
+
+
 def test_table_knows_every_upstream_csv_once() -> None:
     names = set(data.RECORDINGS)
     assert len(data.RECORDINGS) == 17 and len({(r.folder, r.file) for r in data.RECORDINGS.values()}) == 17
@@ -110,18 +115,17 @@ def test_two_column_form(tmp_path: Path) -> None:
 def test_three_column_form_lid_object_and_set_point(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     """The shape of upstream's 20210321 file (an object added while the lid is open) and the tempeh set point."""
     rec = _rec(tmp_path)
-    p = _events(
+    p = _coded(
         tmp_path,
         "ev.csv",
         [
-            "time,event,code",
-            f'{_s(30)},"Lid Opened","lid_open"',
-            f'{_s(31)},"Added a cup of water","object_add"',
-            f'{_s(90)},"Lid Closed","lid_close"',
-            f'{_s(120)},"Set temp desired","set_temperature_desired"',
-            f'{_s(200)},"Lid Opened","lid_open"',
-            f'{_s(201)},"Added a cup of water","object_remove"',  # upstream's text, its code says remove
-            f'{_s(240)},"Lid Closed","lid_close"',
+            (30, "Lid Opened", "lid_open"),
+            (31, "Added a cup of water", "object_add"),
+            (90, "Lid Closed", "lid_close"),
+            (120, "Set temp desired", "set_temperature_desired"),
+            (200, "Lid Opened", "lid_open"),
+            (201, "Added a cup of water", "object_remove"),  # upstream's text, its code says remove
+            (240, "Lid Closed", "lid_close"),
         ],
     )
     ev = data.load_events(p, rec)
@@ -137,15 +141,14 @@ def test_three_column_form_lid_object_and_set_point(tmp_path: Path, capsys: pyte
 
 def test_unknown_code_is_kept_with_one_warning(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     rec = _rec(tmp_path)
-    p = _events(
+    p = _coded(
         tmp_path,
         "ev.csv",
         [
-            "time,event,code",
-            f'{_s(10)},"Fan swapped","fan_change"',
-            f'{_s(30)},"Lid Opened","lid_open"',
-            f'{_s(40)},"Fan swapped back","fan_change"',
-            f'{_s(60)},"Lid Closed","lid_close"',
+            (10, "Fan swapped", "fan_change"),
+            (30, "Lid Opened", "lid_open"),
+            (40, "Fan swapped back", "fan_change"),
+            (60, "Lid Closed", "lid_close"),
         ],
     )
     ev = data.load_events(p, rec)
@@ -163,15 +166,14 @@ def test_unknown_code_is_kept_with_one_warning(tmp_path: Path, capsys: pytest.Ca
 
 def test_events_outside_the_recording_are_warned_not_lost(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     rec = _rec(tmp_path, n=20)  # 57 s long
-    p = _events(
+    p = _coded(
         tmp_path,
         "ev.csv",
         [
-            "time,event,code",
-            f'{_s(30)},"Lid Opened","lid_open"',
-            f'{_s(50)},"Lid Closed","lid_close"',
-            f'{_s(600)},"Set temp desired","set_temperature_desired"',
-            f'{_s(700)},"Added a cup of water","object_add"',
+            (30, "Lid Opened", "lid_open"),
+            (50, "Lid Closed", "lid_close"),
+            (600, "Set temp desired", "set_temperature_desired"),
+            (700, "Added a cup of water", "object_add"),
         ],
     )
     ev = data.load_events(p, rec)
@@ -183,13 +185,13 @@ def test_events_outside_the_recording_are_warned_not_lost(tmp_path: Path, capsys
 
 def test_object_and_lid_order_errors_name_the_row(tmp_path: Path) -> None:
     rec = _rec(tmp_path)
-    p = _events(tmp_path, "ev.csv", ["time,event,code", f'{_s(1)},"Took it out","object_remove"'])
+    p = _coded(tmp_path, "ev.csv", [(1, "Took it out", "object_remove")])
     with pytest.raises(TwinbenchError, match=r"ev.csv: row 1: object remove event, expected add"):
         data.load_events(p, rec)
-    p = _events(tmp_path, "ev2.csv", ["time,event,code", f'{_s(1)},"x","lid_open"', f'{_s(2)},"y","lid_open"'])
+    p = _coded(tmp_path, "ev2.csv", [(1, "x", "lid_open"), (2, "y", "lid_open")])
     with pytest.raises(TwinbenchError, match=r"row 2: lid open event, expected close"):
         data.load_events(p, rec)
-    p = _events(tmp_path, "ev3.csv", ["time,event,code", f'{_s(1)},"Lid Opened",""'])  # empty code: the text
+    p = _coded(tmp_path, "ev3.csv", [(1, "Lid Opened", "")])  # empty code: the text
     assert data.load_events(p, rec).code == ("lid_open",)
 
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -15,6 +16,9 @@ from twinbench.data.recordings import Events
 from twinbench.detectors import base as detectors
 from twinbench.studies import calibration, replay
 from twinbench.system import plants
+
+sys.path.insert(0, str(Path(__file__).parent))
+from test_calibration import heater_blocks
 
 PRESET = plants.incubator()
 WINDOWS = ((300.0, 360.0), (600.0, 660.0))
@@ -31,12 +35,7 @@ def _synthetic(
     dt = np.full(n - 1, 3.0)
     dt[50] = 9.0
     t = np.r_[0.0, np.cumsum(dt)]
-    h = np.zeros(n, dtype=np.int8)
-    k, on = 0, 1
-    while k < n:
-        length = int(rng.integers(10, 40))
-        h[k : k + length] = on
-        on, k = 1 - on, k + length
+    h = heater_blocks(rng, n, 10, 40)
     tmpl = data.Recording(
         "synthetic", t, np.full(n, 30.0), np.full(n, 21.0), h, Path("synthetic"), 0, data.LAYOUTS["cal2023"]
     )
@@ -45,6 +44,13 @@ def _synthetic(
     for lo, hi in windows:
         y = np.where((t >= lo) & (t < hi), y - drop_c, y)
     return dataclasses.replace(rec, box_c=y)
+
+
+def replay_argv(csv: Path, events: Path, approaches: str, out: Path, *more: str) -> list[str]:
+    """``twinbench replay`` of a synthetic recording in the 2021 layout (``_write_csv``) with its
+    events, from 30 °C, quiet."""
+    args = ["--layout", "lid2021", "--approaches", approaches, "--th0", "30", "--out", str(out), "--quiet"]
+    return ["replay", str(csv), "--events", str(events), *args, *more]
 
 
 def _events(windows: tuple[tuple[float, float], ...] = WINDOWS) -> Events:
@@ -148,21 +154,7 @@ def test_cli_replay_writes_the_results_folder(tmp_path: Path, capsys: pytest.Cap
         + "".join(f'{t0 + int(a * 1e9)},"Lid Opened"\n{t0 + int(b * 1e9)},"Lid Closed"\n' for a, b in WINDOWS)
     )
     out = tmp_path / "out"
-    argv = [
-        "replay",
-        str(csv),
-        "--events",
-        str(ev),
-        "--layout",
-        "lid2021",
-        "--approaches",
-        "MDTS,KF",
-        "--th0",
-        "30",
-        "--out",
-        str(out),
-        "--quiet",
-    ]
+    argv = replay_argv(csv, ev, "MDTS,KF", out)
     assert cli.main(argv) == 0
     assert "MDTS" in capsys.readouterr().out
     for f in ("alarms.csv", "summary.json", "manifest.json", "events.csv", "replay.png", "replay.svg"):

@@ -13,7 +13,7 @@ from twinbench.data.recordings import Events
 from twinbench.studies import replay
 
 sys.path.insert(0, str(Path(__file__).parent))
-from test_replay import _synthetic, _write_csv
+from test_replay import _synthetic, _write_csv, replay_argv
 
 EVENTS = Events(
     np.array([100.0, 160.0, 400.0, 600.0, 800.0]),
@@ -67,22 +67,7 @@ def test_cli_replay_new_approaches_metrics_files_and_table(tmp_path: Path, capsy
     ev.write_text("time,event,code\n" + "".join(f"{t0 + int(t * 1e9)},{c},{c}\n" for t, c in rows))
     out = tmp_path / "out"
     approaches = "MDTS,KF,UADT-L,MDTS-L,VKF,IKF,PKF"
-    argv = [
-        "replay",
-        str(csv),
-        "--events",
-        str(ev),
-        "--layout",
-        "lid2021",
-        "--approaches",
-        approaches,
-        "--th0",
-        "30",
-        "--out",
-        str(out),
-        "--quiet",
-        "--per-event",
-    ]
+    argv = replay_argv(csv, ev, approaches, out, "--per-event")
     assert cli.main(argv) == 0
     text = capsys.readouterr().out
     assert "syncs/h" in text and "obj det" in text

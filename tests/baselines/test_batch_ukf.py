@@ -19,23 +19,18 @@ def _pair(config: ukf.UKFConfig, duration_s: float = 2500.0):  # type: ignore[no
 
 
 @pytest.mark.parametrize("config", [ukf.UKFConfig(), ukf.UKFConfig(augment_c_air=True)], ids=["G_box", "G_box+C_air"])
-def test_step_by_step_equal_to_filterpy(config: ukf.UKFConfig) -> None:
-    """Same readings and heater commands (random, so every branch of the heater is used), 300 ticks:
-    every output, the state and the covariance within 1e-9 of filterpy's at every tick."""
+def test_step_by_step_equal_to_filterpy(config: ukf.UKFConfig, steps_agree) -> None:  # type: ignore[no-untyped-def]
+    """Same readings and heater commands (random, so every branch of the heater is used), 300 ticks
+    (an irregular interval now and then): every output, the state and the covariance within 1e-9
+    of filterpy's at every tick."""
     ref, fast = _pair(config)
     n = 4
-    rng = np.random.default_rng(11)
-    sr, sf = ref.init(n), fast.init(n)
-    for k in range(300):
-        interval = 0.0 if k == 0 else (3.0 if k % 50 else 4.5)  # an irregular interval now and then
-        heater = (rng.random(n) < 0.5).astype(float)
-        y = 30.0 + rng.normal(0.0, 2.0, n)
-        sr, er = ref.step(sr, y, heater, interval)
-        sf, ef = fast.step(sf, y, heater, interval)
-        for name, a, b in zip(er._fields, er, ef):
-            np.testing.assert_allclose(np.asarray(b, float), np.asarray(a, float), rtol=0, atol=TOL, err_msg=name)
+
+    def same_state(sf, sr) -> None:  # type: ignore[no-untyped-def]
         np.testing.assert_allclose(sf.x, np.stack([f.x for f in sr]), rtol=0, atol=TOL)
         np.testing.assert_allclose(sf.p, np.stack([f.P for f in sr]), rtol=0, atol=TOL)
+
+    steps_agree(ref, fast, (ref.init(n), fast.init(n)), 300, 50, same_state, TOL)
 
 
 def test_numbers_do_not_depend_on_the_batch() -> None:

@@ -19,27 +19,22 @@ def _streams(n: int, seed: int = 5) -> list[np.random.Generator]:
 
 
 @pytest.mark.parametrize("config", [ukf.UKFConfig(), ukf.UKFConfig(augment_c_air=True)], ids=["G_box", "G_box+C_air"])
-def test_step_by_step_equal_to_filterpy(config: ukf.UKFConfig) -> None:
+def test_step_by_step_equal_to_filterpy(config: ukf.UKFConfig, steps_agree) -> None:  # type: ignore[no-untyped-def]
     """Same readings, heater commands and generators, 120 ticks (an irregular interval now and then):
     every output, the ensemble, x and P within 1e-9 of filterpy's at every tick."""
     sc = paper_scenario(plants.paper(), 2500.0)
     fast = ensemble.make_enkf_n(sc, 20, config)
     ref = ensemble.FilterpyEnKF(fast)
     n = 3
-    rng = np.random.default_rng(11)
     sr, sf = ref.init_random(_streams(n)), fast.init_random(_streams(n))
     np.testing.assert_allclose(sf.ens, np.stack([f.kf.sigmas for f in sr]), rtol=0, atol=TOL)
-    for k in range(120):
-        interval = 0.0 if k == 0 else (3.0 if k % 40 else 4.5)
-        heater = (rng.random(n) < 0.5).astype(float)
-        y = 30.0 + rng.normal(0.0, 2.0, n)
-        sr, er = ref.step(sr, y, heater, interval)
-        sf, ef = fast.step(sf, y, heater, interval)
-        for name, a, b in zip(er._fields, er, ef):
-            np.testing.assert_allclose(np.asarray(b, float), np.asarray(a, float), rtol=0, atol=TOL, err_msg=name)
+
+    def same_state(sf, sr) -> None:  # type: ignore[no-untyped-def]
         np.testing.assert_allclose(sf.ens, np.stack([f.kf.sigmas for f in sr]), rtol=0, atol=TOL)
         np.testing.assert_allclose(sf.x, np.stack([f.kf.x for f in sr]), rtol=0, atol=TOL)
         np.testing.assert_allclose(sf.p, np.stack([f.kf.P for f in sr]), rtol=0, atol=TOL)
+
+    steps_agree(ref, fast, (sr, sf), 120, 40, same_state, TOL)
 
 
 def test_closed_loop_equal_to_filterpy_and_batch_invariant() -> None:
