@@ -159,12 +159,18 @@ def test_results_equal_model_loop_run_for_the_same_scenario_and_seed(tmp_path):
     assert any(o.trace.alarm_tick.max() >= 0 for o in outcomes if o.trace.detector == "nis")
 
 
-def test_run_writes_the_incubators_files_and_columns(tmp_path):
-    path = write(tmp_path, SMALL)
+@pytest.fixture(scope="module")
+def small_folder(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """``twinbench run`` of :data:`SMALL`, once for the module (a test that writes into it copies it)."""
+    base = tmp_path_factory.mktemp("small")
     buf = io.StringIO()
     with contextlib.redirect_stdout(buf):
-        assert cli.main(["run", str(path), "--out", str(tmp_path / "r"), "--quiet"]) == 0
-    out = tmp_path / "r"
+        assert cli.main(["run", str(write(base, SMALL)), "--out", str(base / "r"), "--quiet"]) == 0
+    return base / "r"
+
+
+def test_run_writes_the_incubators_files_and_columns(small_folder):
+    out = small_folder
     assert sorted(p.name for p in out.iterdir()) == [
         "detections.csv",
         "manifest.json",
@@ -206,11 +212,13 @@ approaches = ["PT"]
 """
 
 
-def test_report_and_compare_of_a_tank_folder_speak_its_unit(tmp_path, capsys):
+def test_report_and_compare_of_a_tank_folder_speak_its_unit(tmp_path, capsys, small_folder):
     """A tank folder's report and compare tables are in metres of the measured state, not °C of the
     box; a tank folder and an incubator folder are not compared."""
+    import shutil
+
     out = tmp_path / "r"
-    assert cli.main(["run", str(write(tmp_path, SMALL)), "--out", str(out), "--quiet"]) == 0
+    shutil.copytree(small_folder, out)
     assert cli.main(["report", str(out)]) == 0
     text = (out / "report.md").read_text(encoding="utf-8")
     assert "**mean |switch error| (m)** (`mean_abs_switch_error_c`)" in text
