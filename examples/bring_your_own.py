@@ -12,12 +12,10 @@ built-in NIS detector; ``compare`` then pairs every label with MDTS on common se
 
 from __future__ import annotations
 
-import argparse
 import sys
-import tempfile
 from pathlib import Path
 
-from twinbench import cli
+import example_tools
 
 HERE = Path(__file__).resolve().parent
 EXPERIMENT = """\
@@ -37,18 +35,11 @@ c_heater_factor = 0.6303294175634601 # 153.46 / 243.46
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--runs", type=int, default=20)
-    ap.add_argument("--out", type=Path, default=None, help="parent folder of the results (default: a temporary one)")
-    args = ap.parse_args()
+    args, parent = example_tools.arguments(__doc__, runs=20)
     sys.path.insert(0, str(HERE / "custom_estimator"))  # the plug-in package, uninstalled
-    parent = args.out or Path(tempfile.mkdtemp(prefix="twinbench-example-"))
-    exp = parent / "byo.toml"
-    exp.write_text(EXPERIMENT.format(runs=args.runs), encoding="utf-8")
-    out = parent / "byo"
-    assert cli.main(["run", str(exp), "--out", str(out), "--quiet"]) == 0
-    print("\npaired against MDTS (Markdown):")
-    assert cli.main(["compare", str(out), "--reference", "MDTS", "--format", "markdown"]) == 0
+    text = EXPERIMENT.format(runs=args.runs)
+    heading = "\npaired against MDTS (Markdown):"
+    example_tools.run_and_compare(text, parent / "byo.toml", parent / "byo", heading, "markdown")
     print("\nRead the alarm_time_s table: an EWMA alarm at ~15 s is a false alarm (the fault is at 600 s):")
     print("the smoother has no model of the heater and lags the warm-up by far more than its σ.")
 

@@ -10,19 +10,13 @@ MDTS of two labels as a booktabs LaTeX table, and the report's figures.
 
 from __future__ import annotations
 
-import argparse
-import tempfile
-from pathlib import Path
+import example_tools
 
 from twinbench import api
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--runs", type=int, default=100)
-    ap.add_argument("--out", type=Path, default=None, help="parent folder of the results (default: a temporary one)")
-    args = ap.parse_args()
-    parent = args.out or Path(tempfile.mkdtemp(prefix="twinbench-api-"))
+    args, parent = example_tools.arguments(__doc__, runs=100, prefix="twinbench-api-")
 
     experiment = {  # the keys of an experiment file (twinbench.experiments.spec), checked the same way
         "name": "paper-and-kf",

@@ -10,10 +10,9 @@ approach, the twin's σ after 2500 s — and prints the paired comparison as LaT
 
 from __future__ import annotations
 
-import argparse
 import json
-import tempfile
-from pathlib import Path
+
+import example_tools
 
 from twinbench import cli
 
@@ -26,11 +25,7 @@ approaches = ["PT", "UAPT", "UADT", "MDTS", "KF"]
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--runs", type=int, default=100)
-    ap.add_argument("--out", type=Path, default=None, help="parent folder of the results (default: a temporary one)")
-    args = ap.parse_args()
-    parent = args.out or Path(tempfile.mkdtemp(prefix="twinbench-example-"))
+    args, parent = example_tools.arguments(__doc__, runs=100)
     paper = parent / "paper"
     assert cli.main(["reproduce", "paper", "--runs", str(args.runs), "--out", str(paper), "--quiet"]) == 0
 
@@ -42,12 +37,9 @@ def main() -> None:
         extra = "" if sigma is None else f"   twin σ_T at the end {sigma:.3f} °C (paper: 2.52)"
         print(f"  {name:<5} {m['value']:.4f} [{m['ci95'][0]:.4f}, {m['ci95'][1]:.4f}]{extra}")
 
-    exp = parent / "paper_and_kf.toml"
-    exp.write_text(EXPERIMENT.format(runs=args.runs), encoding="utf-8")
-    nominal = parent / "nominal"
-    assert cli.main(["run", str(exp), "--out", str(nominal), "--quiet"]) == 0
-    print("\nthe same approaches plus the KF, paired on common seeds against MDTS, as LaTeX:")
-    assert cli.main(["compare", str(nominal), "--reference", "MDTS", "--format", "latex"]) == 0
+    heading = "\nthe same approaches plus the KF, paired on common seeds against MDTS, as LaTeX:"
+    text = EXPERIMENT.format(runs=args.runs)
+    example_tools.run_and_compare(text, parent / "paper_and_kf.toml", parent / "nominal", heading, "latex")
     assert cli.main(["report", str(paper)]) == 0
 
 
