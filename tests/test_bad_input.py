@@ -13,6 +13,7 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -90,6 +91,8 @@ class Case:
     files: dict[str, str] = field(default_factory=dict)
     results: tuple[str, ...] = ()
     """Names of valid small results folders to copy in (built once per module)."""
+    setup: Callable[[Path], None] | None = None
+    """Makes in the case's folder what ``files`` cannot (symbolic links)."""
 
 
 def _preset_with(line_from: str, line_to: str) -> str:
@@ -107,6 +110,13 @@ def run_case(
 ) -> Case:
     """``twinbench run exp.toml --quiet MORE`` on the experiment text ``toml`` (and other ``files``)."""
     return Case(id_, kind, (*RUN, *more), expect, {"exp.toml": toml, **(files or {})})
+
+
+def rec_case(
+    id_: str, kind: str, argv: tuple[str, ...], expect: str, rec: str | None = None, files: dict[str, str] | None = None
+) -> Case:
+    """A case on the recording :data:`REC`: ``rec`` (default: a valid :func:`recording`), and other ``files``."""
+    return Case(id_, kind, argv, expect, {REC: recording() if rec is None else rec, **(files or {})})
 
 
 def preset_case(id_: str, expect: str, line_from: str, line_to: str) -> Case:
@@ -241,33 +251,29 @@ CASES: list[Case] = [
         "not a folder",
         {"taken.txt": "mine\n"},
     ),
-    Case(
+    rec_case(
         "replay-out-is-file",
         "output path",
         ("replay", REC, "--out", "taken.txt", "--quiet"),
         "not a folder",
-        {REC: recording(), "taken.txt": "mine\n"},
+        files={"taken.txt": "mine\n"},
     ),
-    Case(
-        "replay-out-unwritable",
-        "output path",
-        ("replay", REC, "--out", "/proc/twinbench-out", "--quiet"),
-        "/proc",
-        {REC: recording()},
+    rec_case(
+        "replay-out-unwritable", "output path", ("replay", REC, "--out", "/proc/twinbench-out", "--quiet"), "/proc"
     ),
-    Case(
+    rec_case(
         "calibrate-out-exists",
         "overwrite",
         ("calibrate", REC, "--out", "taken.toml"),
         "already exists",
-        {REC: recording(), "taken.toml": "mine\n"},
+        files={"taken.toml": "mine\n"},
     ),
-    Case(
+    rec_case(
         "calibrate-out-under-file",
         "output path",
         ("calibrate", REC, "--out", "taken.txt/p.toml"),
         "taken.txt",
-        {REC: recording(), "taken.txt": "mine\n"},
+        files={"taken.txt": "mine\n"},
     ),
     # --- command-line names and numbers ----------------------------------------------------
     run_case("run-workers-zero", "command line", "workers", experiment(), ("--workers", "0")),
@@ -286,13 +292,11 @@ CASES: list[Case] = [
     Case("paper-duration-negative", "command line", ("reproduce", "paper", "--duration", "-5"), "-5"),
     Case("uncertainty-samples-one", "command line", ("reproduce", "uncertainty", "--samples", "1"), "samples"),
     Case("tradeoff-semantics", "command line", ("reproduce", "tradeoff", "--semantics", "foo"), "foo"),
-    Case("replay-unknown-approach", "command line", ("replay", REC, "--approaches", "FOO"), "FOO", {REC: recording()}),
-    Case("replay-unknown-preset", "command line", ("replay", REC, "--preset", "nope"), "nope", {REC: recording()}),
-    Case("calibrate-unknown-start", "command line", ("calibrate", REC, "--start", "nope"), "nope", {REC: recording()}),
-    Case("calibrate-check-spec", "command line", ("calibrate", REC, "--check", "a,b,c"), "a,b,c", {REC: recording()}),
-    Case(
-        "calibrate-horizons-zero", "command line", ("calibrate", REC, "--horizons", "0"), "horizons", {REC: recording()}
-    ),
+    rec_case("replay-unknown-approach", "command line", ("replay", REC, "--approaches", "FOO"), "FOO"),
+    rec_case("replay-unknown-preset", "command line", ("replay", REC, "--preset", "nope"), "nope"),
+    rec_case("calibrate-unknown-start", "command line", ("calibrate", REC, "--start", "nope"), "nope"),
+    rec_case("calibrate-check-spec", "command line", ("calibrate", REC, "--check", "a,b,c"), "a,b,c"),
+    rec_case("calibrate-horizons-zero", "command line", ("calibrate", REC, "--horizons", "0"), "horizons"),
     Case("data-fetch-unknown", "command line", ("data", "fetch", "nope", "--dest", "d"), "nope"),
     Case("unknown-command", "command line", ("frobnicate",), "frobnicate"),
     # --- preset files ----------------------------------------------------------------------
@@ -316,46 +320,46 @@ CASES: list[Case] = [
     preset_case("preset-huge-step", "solver_step_s", "solver_step_s = 0.001", "solver_step_s = 1e-12"),
     # --- recordings and events (replay, calibrate) -----------------------------------------
     Case("replay-missing-recording", "user file", ("replay", "nope.csv"), "nope.csv"),
-    Case("replay-one-row", "silent nonsense", ("replay", REC, "--quiet"), "rows", {REC: recording(n=1)}),
-    Case("replay-huge-cell", "overflow", ("replay", REC, "--quiet"), "t2", {REC: recording(cell="1e300")}),
-    Case("replay-all-cells-huge", "overflow", ("replay", REC, "--quiet"), "t1", {REC: recording(every_cell="1e300")}),
-    Case("replay-text-cell", "user file", ("replay", REC, "--quiet"), "t2", {REC: recording(cell="warm")}),
-    Case("replay-nan-cell", "user file", ("replay", REC, "--quiet"), "t2", {REC: recording(cell="nan")}),
-    Case(
+    rec_case("replay-one-row", "silent nonsense", ("replay", REC, "--quiet"), "rows", rec=recording(n=1)),
+    rec_case("replay-huge-cell", "overflow", ("replay", REC, "--quiet"), "t2", rec=recording(cell="1e300")),
+    rec_case("replay-all-cells-huge", "overflow", ("replay", REC, "--quiet"), "t1", rec=recording(every_cell="1e300")),
+    rec_case("replay-text-cell", "user file", ("replay", REC, "--quiet"), "t2", rec=recording(cell="warm")),
+    rec_case("replay-nan-cell", "user file", ("replay", REC, "--quiet"), "t2", rec=recording(cell="nan")),
+    rec_case(
         "replay-missing-column",
         "user file",
         ("replay", REC, "--quiet"),
         "heater_on",
-        {REC: recording().replace("heater_on", "heater")},
+        rec=recording().replace("heater_on", "heater"),
     ),
-    Case(
-        "replay-time-backwards", "user file", ("replay", REC, "--quiet"), "backwards", {REC: recording(backwards_at=30)}
+    rec_case(
+        "replay-time-backwards", "user file", ("replay", REC, "--quiet"), "backwards", rec=recording(backwards_at=30)
     ),
-    Case(
+    rec_case(
         "replay-empty-events",
         "user file",
         ("replay", REC, "--events", "ev.csv", "--quiet"),
         "ev.csv",
-        {REC: recording(), "ev.csv": ""},
+        files={"ev.csv": ""},
     ),
-    Case(
+    rec_case(
         "replay-events-bad-order",
         "user file",
         ("replay", REC, "--events", "ev.csv", "--quiet"),
         "expected open",
-        {REC: recording(), "ev.csv": f'time,event\n{T0_NS + 30_000_000_000},"Lid Closed"\n'},
+        files={"ev.csv": f'time,event\n{T0_NS + 30_000_000_000},"Lid Closed"\n'},
     ),
-    Case(
+    rec_case(
         "replay-events-bad-time",
         "user file",
         ("replay", REC, "--events", "ev.csv", "--quiet"),
         "ev.csv",
-        {REC: recording(), "ev.csv": 'time,event\nsoon,"Lid Opened"\n'},
+        files={"ev.csv": 'time,event\nsoon,"Lid Opened"\n'},
     ),
-    Case("calibrate-unidentifiable", "overflow", ("calibrate", REC), REC, {REC: recording(constant=True)}),
-    Case("calibrate-huge-cell", "overflow", ("calibrate", REC), "t2", {REC: recording(cell="1e300")}),
-    Case("calibrate-empty-file", "user file", ("calibrate", REC), "empty", {REC: ""}),
-    Case("calibrate-header-only", "user file", ("calibrate", REC), "no data rows", {REC: HEADER + "\n"}),
+    rec_case("calibrate-unidentifiable", "overflow", ("calibrate", REC), REC, rec=recording(constant=True)),
+    rec_case("calibrate-huge-cell", "overflow", ("calibrate", REC), "t2", rec=recording(cell="1e300")),
+    rec_case("calibrate-empty-file", "user file", ("calibrate", REC), "empty", rec=""),
+    rec_case("calibrate-header-only", "user file", ("calibrate", REC), "no data rows", rec=HEADER + "\n"),
     # --- results folders read back (compare, report) ----------------------------------------
     Case("compare-missing-folder", "results read back", ("compare", "nope"), "nope"),
     Case("compare-no-runs-csv", "results read back", ("compare", "empty"), "runs.csv", {"empty/x.txt": "x\n"}),
@@ -478,6 +482,8 @@ def test_bad_input(
         folders = request.getfixturevalue("results_folders")
         for name in case.results:
             shutil.copytree(folders[name], case_dir / name)
+    if case.setup is not None:
+        case.setup(case_dir)
     assert_refused(list(case.argv), case_dir, capsys, case.expect)
 
 

@@ -22,7 +22,6 @@ import textwrap
 import threading
 import time
 from collections.abc import Callable, Iterator
-from dataclasses import dataclass, field
 from pathlib import Path
 
 import pytest
@@ -35,8 +34,10 @@ sys.path.insert(0, str(Path(__file__).parent))
 from test_bad_input import (  # noqa: E402  (the first round's recordings and checks)
     HEADER,
     T0_NS,
+    Case,
     assert_refused,
     check_one_line,
+    rec_case,
     recording,
     tree,
     write_files,
@@ -178,18 +179,8 @@ def _deep_path(tmp: Path) -> str:
     return str(tmp.joinpath(*parts, "out"))
 
 
-@dataclass(frozen=True)
-class Case:
-    id: str
-    kind: str
-    argv: tuple[str, ...]
-    expect: str
-    files: dict[str, str] = field(default_factory=dict)
-    setup: Callable[[Path], None] | None = None
-    results: bool = False
-    """Copy in a valid small 'twinbench run' folder as ``good/`` (built once per module)."""
-
-
+GOOD = ("good",)
+"""A case's ``results``: the valid small 'twinbench run' folder ``good/`` (built once per module)."""
 RUN = ("run", "exp.toml", "--quiet", "--out", "out")
 PLANTS = ("reproduce", "plants", "--runs", "2", "--fault-runs", "2", "--front-runs", "2", "--quiet")
 REC, REC2 = "rec.csv", "rec2.csv"
@@ -209,14 +200,8 @@ def out_case(
     id_: str, out: str, expect: str, files: dict[str, str] | None = None, setup: Callable[[Path], None] | None = None
 ) -> Case:
     """``twinbench run exp.toml --quiet --out OUT`` of a small experiment (and other ``files``, ``setup``)."""
-    return Case(
-        id_,
-        "output path",
-        ("run", "exp.toml", "--quiet", "--out", out),
-        expect,
-        {"exp.toml": exp(), **(files or {})},
-        setup,
-    )
+    argv = ("run", "exp.toml", "--quiet", "--out", out)
+    return Case(id_, "output path", argv, expect, {"exp.toml": exp(), **(files or {})}, setup=setup)
 
 
 CASES: list[Case] = [
@@ -227,7 +212,7 @@ CASES: list[Case] = [
         ("report", "good"),
         "not written by twinbench report",
         {"good/report.md": "# my notes\n\nprecious\n"},
-        results=True,
+        results=GOOD,
     ),
     Case(
         "report-user-figures",
@@ -235,7 +220,7 @@ CASES: list[Case] = [
         ("report", "good"),
         "not drawn by twinbench report",
         {"good/figures/mine.png": "not a png\n"},
-        results=True,
+        results=GOOD,
     ),
     Case(
         "report-md-symlink",
@@ -244,7 +229,7 @@ CASES: list[Case] = [
         "report.md",
         {"notes.md": "precious\n"},
         setup=_symlink("good/report.md", "../notes.md"),
-        results=True,
+        results=GOOD,
     ),
     Case(
         "report-figures-file",
@@ -252,7 +237,7 @@ CASES: list[Case] = [
         ("report", "good"),
         "figures",
         {"good/figures": "a file, not a folder\n"},
-        results=True,
+        results=GOOD,
     ),
     Case(
         "scratch-user-partial-kept",
@@ -367,45 +352,39 @@ CASES: list[Case] = [
         {REC: recording()},
         setup=_symlink("gone", "nowhere"),
     ),
-    Case(
-        "calibrate-out-long-name",
-        "output path",
-        ("calibrate", REC, "--out", "p" * 300 + ".toml"),
-        "305 bytes",
-        {REC: recording()},
-    ),
-    Case("calibrate-out-dot", "output path", ("calibrate", REC, "--out", "."), "'.'", {REC: recording()}),
+    rec_case("calibrate-out-long-name", "output path", ("calibrate", REC, "--out", "p" * 300 + ".toml"), "305 bytes"),
+    rec_case("calibrate-out-dot", "output path", ("calibrate", REC, "--out", "."), "'.'"),
     Case(
         "compare-json-in-loop",
         "output path",
         ("compare", "good", "--json", "loop_a/x.json"),
         "loop_a",
         setup=_loop,
-        results=True,
+        results=GOOD,
     ),
     # --- study inputs -----------------------------------------------------------------------------------
-    Case(
+    rec_case(
         "calibrate-kalman-constant",
         "study input",
         ("calibrate", REC, "--method", "kalman"),
         "not identifiable",
-        {REC: recording(constant=True)},
+        rec=recording(constant=True),
     ),
-    Case(
+    rec_case(
         "calibrate-kalman-sawtooth",
         "study input",
         ("calibrate", REC, "--method", "kalman"),
         "heater is off throughout",
-        {REC: sawtooth()},
+        rec=sawtooth(),
     ),
-    Case("calibrate-sawtooth", "study input", ("calibrate", REC), "not identifiable", {REC: sawtooth()}),
-    Case("calibrate-same-file-twice", "study input", ("calibrate", REC, REC), "the same recording", {REC: recording()}),
-    Case(
+    rec_case("calibrate-sawtooth", "study input", ("calibrate", REC), "not identifiable", rec=sawtooth()),
+    rec_case("calibrate-same-file-twice", "study input", ("calibrate", REC, REC), "the same recording"),
+    rec_case(
         "calibrate-kalman-same-twice",
         "study input",
         ("calibrate", REC, REC2, "--method", "kalman"),
         "the same recording",
-        {REC: recording(), REC2: recording()},
+        files={REC2: recording()},
     ),
     Case("plants-duplicate", "study input", (*PLANTS, "--plants", "water-tank,water-tank"), "water-tank listed twice"),
     Case(
@@ -415,20 +394,10 @@ CASES: list[Case] = [
         "incubator listed twice",
     ),
     Case("plants-huge-duration", "study input", (*PLANTS, "--plants", "water-tank", "--duration", "1e9"), "memory"),
-    Case(
-        "calibrate-box-columns-twice",
-        "study input",
-        ("calibrate", REC, "--box-columns", "t2,t2"),
-        "t2 listed twice",
-        {REC: recording()},
+    rec_case(
+        "calibrate-box-columns-twice", "study input", ("calibrate", REC, "--box-columns", "t2,t2"), "t2 listed twice"
     ),
-    Case(
-        "calibrate-horizons-twice",
-        "study input",
-        ("calibrate", REC, "--horizons", "1,1"),
-        "listed twice",
-        {REC: recording()},
-    ),
+    rec_case("calibrate-horizons-twice", "study input", ("calibrate", REC, "--horizons", "1,1"), "listed twice"),
 ]
 
 
