@@ -44,6 +44,16 @@ def _coded(tmp_path: Path, name: str, rows: list[tuple[float, str, str]]) -> Pat
     return _events(tmp_path, name, ["time,event,code"] + [f'{_s(t)},"{text}","{code}"' for t, text, code in rows])
 
 
+def _load_with_one_warning(
+    path: Path, rec: data.Recording, capsys: pytest.CaptureFixture[str]
+) -> tuple[data.Events, str]:
+    """The events file loaded against ``rec``, and the one line it printed: a warning."""
+    ev = data.load_events(path, rec)
+    err = capsys.readouterr().err.splitlines()
+    assert len(err) == 1 and err[0].startswith("warning: "), err
+    return ev, err[0]
+
+
 def test_table_knows_every_upstream_csv_once() -> None:
     names = set(data.RECORDINGS)
     assert len(data.RECORDINGS) == 17 and len({(r.folder, r.file) for r in data.RECORDINGS.values()}) == 17
@@ -141,19 +151,14 @@ def test_three_column_form_lid_object_and_set_point(tmp_path: Path, capsys: pyte
 
 def test_unknown_code_is_kept_with_one_warning(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     rec = _rec(tmp_path)
-    p = _coded(
-        tmp_path,
-        "ev.csv",
-        [
-            (10, "Fan swapped", "fan_change"),
-            (30, "Lid Opened", "lid_open"),
-            (40, "Fan swapped back", "fan_change"),
-            (60, "Lid Closed", "lid_close"),
-        ],
-    )
-    ev = data.load_events(p, rec)
-    err = capsys.readouterr().err.splitlines()
-    assert len(err) == 1 and err[0].startswith("warning: ") and "'fan_change'" in err[0] and "rows 1, 3" in err[0]
+    rows = [
+        (10, "Fan swapped", "fan_change"),
+        (30, "Lid Opened", "lid_open"),
+        (40, "Fan swapped back", "fan_change"),
+        (60, "Lid Closed", "lid_close"),
+    ]
+    ev, warning = _load_with_one_warning(_coded(tmp_path, "ev.csv", rows), rec, capsys)
+    assert "'fan_change'" in warning and "rows 1, 3" in warning
     assert [a.code for a in ev.annotations] == ["fan_change", "fan_change"]
     assert [a.text for a in ev.annotations] == ["Fan swapped", "Fan swapped back"]
     assert ev.intervals == ((30.0, 60.0),)
@@ -166,19 +171,14 @@ def test_unknown_code_is_kept_with_one_warning(tmp_path: Path, capsys: pytest.Ca
 
 def test_events_outside_the_recording_are_warned_not_lost(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     rec = _rec(tmp_path, n=20)  # 57 s long
-    p = _coded(
-        tmp_path,
-        "ev.csv",
-        [
-            (30, "Lid Opened", "lid_open"),
-            (50, "Lid Closed", "lid_close"),
-            (600, "Set temp desired", "set_temperature_desired"),
-            (700, "Added a cup of water", "object_add"),
-        ],
-    )
-    ev = data.load_events(p, rec)
-    err = capsys.readouterr().err.splitlines()
-    assert len(err) == 1 and err[0].startswith("warning: ") and "2 of 4 events lie outside" in err[0]
+    rows = [
+        (30, "Lid Opened", "lid_open"),
+        (50, "Lid Closed", "lid_close"),
+        (600, "Set temp desired", "set_temperature_desired"),
+        (700, "Added a cup of water", "object_add"),
+    ]
+    ev, warning = _load_with_one_warning(_coded(tmp_path, "ev.csv", rows), rec, capsys)
+    assert "2 of 4 events lie outside" in warning
     assert ev.time_s.tolist() == [30.0, 50.0, 600.0, 700.0]
     assert ev.windows("object") == ((700.0, float("inf")),) and ev.annotations[0].time_s == 600.0
 
