@@ -183,6 +183,36 @@ def _colour_violins(parts: dict[str, object], names: list[str]) -> None:
             body.set_alpha(0.5)
 
 
+def _heater_lane(ax: plt.Axes, time_s: np.ndarray, command: np.ndarray, lane: int, color: str) -> None:
+    """One heater's lane (``lane`` from the bottom) of the strip below a temperature panel: shaded while on."""
+    on = np.asarray(command, dtype=float) > 0.5
+    ax.fill_between(time_s, lane + 0.1, lane + 0.9, where=on, step="post", color=color, alpha=0.8, lw=0)
+    ax.axhline(lane + 0.1, color=color, lw=0.5)
+
+
+def _heater_axis(ax: plt.Axes, labels: list[str]) -> None:
+    """The axis of the heater strip: a lane per label, the first on top, the time below."""
+    n = len(labels)
+    ax.set_yticks([n - 1 - i + 0.5 for i in range(n)], labels)
+    ax.set_ylim(0, n)
+    ax.set_ylabel("heater on")
+    ax.set_xlabel("time (s)")
+
+
+def _legend_below(fig: plt.Figure, ax: plt.Axes, style: Style) -> None:
+    """The legend of ``ax``'s artists under the figure (one column on a paper, else two)."""
+    handles, labels = ax.get_legend_handles_labels()
+    fig.legend(
+        handles,
+        labels,
+        loc="upper center",
+        bbox_to_anchor=(0.5, 0.0),
+        ncol=1 if style.width_in else 2,
+        frameon=False,
+        fontsize="small",
+    )
+
+
 def failure_figure(
     traces: dict[str, Trace], run: int, fault_time_s: float, out: Path, stem: str = "failure", style: Style = SCREEN
 ) -> Path:
@@ -201,30 +231,16 @@ def failure_figure(
             t_end = max(t_end, float(tr.time_s[-1]))
             ax_t.plot(tr.time_s, tr.true_t[run], label=f"{name}: true T", lw=1.2, color=c)
             lane = n - 1 - i
-            on = np.asarray(tr.command[run], dtype=float) > 0.5
-            ax_h.fill_between(tr.time_s, lane + 0.1, lane + 0.9, where=on, step="post", color=c, alpha=0.8, lw=0)
-            ax_h.axhline(lane + 0.1, color=c, lw=0.5)
+            _heater_lane(ax_h, tr.time_s, tr.command[run], lane, c)
             if tr.alarm_tick[run] >= 0:
                 k = int(tr.alarm_tick[run])
                 ax_t.axvline(float(tr.time_s[k]), ls=":", color=c, lw=1.0)
                 alarms[name] = (float(tr.time_s[k]), float(tr.true_t[run, k]))
         mark_fault_and_alarms(ax_t, fault_time_s, alarms)
-        ax_h.set_yticks([n - 1 - i + 0.5 for i in range(n)], list(traces))
-        ax_h.set_ylim(0, n)
-        ax_h.set_ylabel("heater on")
-        ax_h.set_xlabel("time (s)")
+        _heater_axis(ax_h, list(traces))
         ax_t.set_ylabel("true box T (°C)")
         fig.tight_layout()
-        handles, labels = ax_t.get_legend_handles_labels()
-        fig.legend(
-            handles,
-            labels,
-            loc="upper center",
-            bbox_to_anchor=(0.5, 0.0),
-            ncol=1 if style.width_in else 2,
-            frameon=False,
-            fontsize="small",
-        )
+        _legend_below(fig, ax_t, style)
         ax_t.set_title(
             f"Box broken at {fault_time_s:g} s (run {run}); an alarm turns the heater off",
             fontsize="medium" if style.width_in else None,
@@ -453,6 +469,36 @@ ANNOTATION_TEXTS_MAX = 40
 alone (the texts would overlap into a grey band, and each costs a text layout per file)."""
 
 
+def _replay_annotations(ax: plt.Axes, shown: list[tuple[float, str]]) -> object:
+    """The annotations of a replay panel: a dashed line each, with its text while there are at most
+    :data:`ANNOTATION_TEXTS_MAX`; returns the lines' legend handle."""
+    ts = np.array([t for t, _ in shown], dtype=float)
+    nan = np.full(ts.shape, np.nan)
+    line = ax.plot(  # one path for every line: a line and a text per annotation made 50 000 slow
+        np.column_stack([ts, ts, nan]).ravel(),
+        np.tile([0.0, 1.0, np.nan], ts.size),
+        transform=ax.get_xaxis_transform(),
+        color="C7",
+        ls="--",
+        lw=0.9,
+        label="annotation",
+    )[0]
+    for t_n, text in shown if len(shown) <= ANNOTATION_TEXTS_MAX else ():
+        ax.text(
+            t_n,
+            0.03,
+            f" {text}",
+            transform=ax.get_xaxis_transform(),
+            fontsize="x-small",
+            color="C7",
+            rotation=90,
+            va="bottom",
+            ha="left",
+            clip_on=True,
+        )
+    return line
+
+
 def replay_axes(
     time_s: np.ndarray,
     reading_c: np.ndarray,
@@ -506,31 +552,8 @@ def replay_axes(
                     max(w0, float(time_s[0])), min(w1, t_end), color=st["color"], zorder=0, lw=0, label=st["label"]
                 )
         shown = [(t_n, text) for t_n, text in annotations if float(time_s[0]) <= t_n <= t_end]
-        if shown:  # one path for every line: a line and a text per annotation made 50 000 slow
-            ts = np.array([t for t, _ in shown], dtype=float)
-            nan = np.full(ts.shape, np.nan)
-            handles["annotation"] = ax.plot(
-                np.column_stack([ts, ts, nan]).ravel(),
-                np.tile([0.0, 1.0, np.nan], ts.size),
-                transform=ax.get_xaxis_transform(),
-                color="C7",
-                ls="--",
-                lw=0.9,
-                label="annotation",
-            )[0]
-        for t_n, text in shown if len(shown) <= ANNOTATION_TEXTS_MAX else ():
-            ax.text(
-                t_n,
-                0.03,
-                f" {text}",
-                transform=ax.get_xaxis_transform(),
-                fontsize="x-small",
-                color="C7",
-                rotation=90,
-                va="bottom",
-                ha="left",
-                clip_on=True,
-            )
+        if shown:
+            handles["annotation"] = _replay_annotations(ax, shown)
         ax.set_ylim(lo - 0.12 * span, hi + span * (0.14 + 0.07 * len(dets)))
         ax.set_xlim(float(time_s[0]), t_end)
         ax.set_ylabel("box T (°C)")
@@ -941,27 +964,13 @@ def paper_comparison(
             if ln.true_t is not None:
                 ax_t.plot(t, ln.true_t[sel], color=ln.color, lw=0.8, ls="--", alpha=0.8, label=f"{ln.label}: true T")
             lane = n - 1 - i
-            on = np.asarray(ln.command[sel], dtype=float) > 0.5
-            ax_h.fill_between(t, lane + 0.1, lane + 0.9, where=on, step="post", color=ln.color, alpha=0.8, lw=0)
-            ax_h.axhline(lane + 0.1, color=ln.color, lw=0.5)
-        ax_h.set_yticks([n - 1 - i + 0.5 for i in range(n)], [ln.label for ln in lines])
-        ax_h.set_ylim(0, n)
-        ax_h.set_ylabel("heater on")
-        ax_h.set_xlabel("time (s)")
+            _heater_lane(ax_h, t, ln.command[sel], lane, ln.color)
+        _heater_axis(ax_h, [ln.label for ln in lines])
         ax_t.set_ylabel("box T (°C)")
         ax_t.set_title(title, fontsize="medium" if style.width_in else None)
         ax_t.grid(alpha=0.3)
         fig.tight_layout()
-        handles, labels = ax_t.get_legend_handles_labels()
-        fig.legend(
-            handles,
-            labels,
-            loc="upper center",
-            bbox_to_anchor=(0.5, 0.0),
-            ncol=1 if style.width_in else 2,
-            frameon=False,
-            fontsize="small",
-        )
+        _legend_below(fig, ax_t, style)
         return _save(fig, out, stem, style)
 
 
