@@ -11,6 +11,7 @@ from __future__ import annotations
 import csv
 import io
 import math
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import NamedTuple
@@ -358,10 +359,7 @@ def table(result: dict[str, object]) -> str:
     """Printed tables, one per metric."""
     ref = result["reference"]
     lines = [f"reference: {ref} (paired differences on common seeds and runs)"]
-    for m, block in result.items():
-        if m == "reference":
-            continue
-        assert isinstance(block, dict)
+    for m, block in _blocks(result):
         lines.append(f"\n{m}")
         head = f"  {'label':<34} {'mean':>9} {'95% CI':>21} {'diff vs ref':>11} {'95% CI':>21} {'n':>5}"
         lines.append(head)
@@ -386,13 +384,19 @@ def decimals_for(lo: float, hi: float, default: int = 4) -> int:
     return int(min(8, max(0, 1 - math.floor(math.log10(width)))))
 
 
-def _rows(result: dict[str, object]) -> list[tuple[str, str, dict[str, object]]]:
-    """(metric, label, row) of a comparison in order."""
-    out = []
+def _blocks(result: dict[str, object]) -> Iterator[tuple[str, dict[str, dict[str, object]]]]:
+    """(metric, its rows by label) of a comparison in order, the reference's name left out."""
     for m, block in result.items():
         if m == "reference":
             continue
         assert isinstance(block, dict)
+        yield m, block
+
+
+def _rows(result: dict[str, object]) -> list[tuple[str, str, dict[str, object]]]:
+    """(metric, label, row) of a comparison in order."""
+    out = []
+    for m, block in _blocks(result):
         for label, r in block.items():
             out.append((m, label, r))
     return out
@@ -402,16 +406,27 @@ def _f(x: object, nd: int) -> str:
     return "–" if not isinstance(x, (int, float)) or not math.isfinite(x) else f"{x:.{nd}f}"
 
 
+def _number_cells(
+    r: dict[str, object], label: str, ref: str, decimals: tuple[int, int], ref_mark: str
+) -> tuple[str, str, str, str]:
+    """A row's mean, 95 % CI, paired difference against ``ref`` and its CI, formatted with
+    ``decimals`` (the means', the differences'); ``ref_mark`` as the difference of the reference's row."""
+    nd, dnd = decimals
+    ci = f"[{_f(r['ci95'][0], nd)}, {_f(r['ci95'][1], nd)}]"  # type: ignore[index]
+    if "diff" in r:
+        diff, dci = _f(r["diff"], dnd), f"[{_f(r['diff_ci95'][0], dnd)}, {_f(r['diff_ci95'][1], dnd)}]"  # type: ignore[index]
+    else:
+        diff, dci = (ref_mark if ref in label.split(" = ") else ""), ""
+    return _f(r["mean"], nd), ci, diff, dci
+
+
 def markdown(result: dict[str, object], quantity: Quantity = INCUBATOR) -> str:
     """GitHub-flavoured Markdown: one table per metric, each column's decimals from its CI widths (:func:`_column_decimals`); headings
     in ``quantity``'s unit (:func:`quantity_of`)."""
     info = metric_info(quantity)
     ref = result["reference"]
     lines = [f"Reference: **{ref}** (paired differences on common seeds and runs).", ""]
-    for m, block in result.items():
-        if m == "reference":
-            continue
-        assert isinstance(block, dict)
+    for m, block in _blocks(result):
         lines += [
             f"**{info.get(m, (m, ''))[0]}** (`{m}`)",
             "",
@@ -420,13 +435,9 @@ def markdown(result: dict[str, object], quantity: Quantity = INCUBATOR) -> str:
         ]
         nd, dnd = _column_decimals(block)
         for label, r in shown_rows(block):
-            ci = f"[{_f(r['ci95'][0], nd)}, {_f(r['ci95'][1], nd)}]"
-            if "diff" in r:
-                diff, dci = _f(r["diff"], dnd), f"[{_f(r['diff_ci95'][0], dnd)}, {_f(r['diff_ci95'][1], dnd)}]"
-            else:
-                diff, dci = ("(ref)" if ref in label.split(" = ") else ""), ""
+            mean, ci, diff, dci = _number_cells(r, label, str(ref), (nd, dnd), "(ref)")
             name = label.replace("|", "\\|")
-            lines.append(f"| {name} | {_f(r['mean'], nd)} | {ci} | {diff} | {dci} | {r['n']} |")
+            lines.append(f"| {name} | {mean} | {ci} | {diff} | {dci} | {r['n']} |")
         lines.append("")
     return "\n".join(lines)
 
@@ -469,20 +480,12 @@ def latex(result: dict[str, object], quantity: Quantity = INCUBATOR) -> str:
         "    \\toprule",
         f"    label & mean & 95\\,\\% CI & $\\Delta$ vs {tex_escape(ref)} & 95\\,\\% CI of $\\Delta$ & $n$ \\\\",
     ]
-    for m, block in result.items():
-        if m == "reference":
-            continue
-        assert isinstance(block, dict)
+    for m, block in _blocks(result):
         out.append("    \\midrule")
         out.append(f"    \\multicolumn{{6}}{{l}}{{\\textit{{{_tex_unit(info.get(m, (m, ''))[0])}}}}} \\\\")
         nd, dnd = _column_decimals(block)
         for label, r in shown_rows(block):
-            ci = f"[{_f(r['ci95'][0], nd)}, {_f(r['ci95'][1], nd)}]"
-            if "diff" in r:
-                diff, dci = _f(r["diff"], dnd), f"[{_f(r['diff_ci95'][0], dnd)}, {_f(r['diff_ci95'][1], dnd)}]"
-            else:
-                diff, dci = ("(ref.)" if ref in label.split(" = ") else ""), ""
-            cells = [tex_escape(label), _f(r["mean"], nd), ci, diff, dci, str(r["n"])]
+            cells = [tex_escape(label), *_number_cells(r, label, ref, (nd, dnd), "(ref.)"), str(r["n"])]
             cells[1:5] = [c.replace("-", "$-$") for c in cells[1:5]]  # a minus sign, not a hyphen
             out.append("    " + " & ".join(c.replace("–", "--") for c in cells) + " \\\\")
     out += [
