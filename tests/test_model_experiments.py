@@ -17,6 +17,7 @@ from twinbench import cli
 from twinbench.core.errors import TwinbenchError
 from twinbench.detectors import base as detectors
 from twinbench.engines import model_loop
+from twinbench.engines.harness import Trace
 from twinbench.estimators.approaches import approach
 from twinbench.experiments import backends, runner
 from twinbench.experiments import spec as experiments
@@ -126,6 +127,12 @@ def _same(a: np.ndarray, b: np.ndarray) -> bool:
     return np.array_equal(np.asarray(a), np.asarray(b), equal_nan=True)
 
 
+def _direct(sc: model_loop.ModelScenario, o: runner.Outcome, runs: int, seed: int) -> Trace:
+    """The trace of ``o``'s approach and detector run by :func:`model_loop.run` itself on ``sc``."""
+    det = None if o.trace.detector == "none" else detectors.detector(o.trace.detector)
+    return model_loop.run(sc, approach(o.trace.approach), runs, seed, det)
+
+
 def test_results_equal_model_loop_run_for_the_same_scenario_and_seed(tmp_path):
     (e,) = experiments.load(write(tmp_path, SMALL))
     sc = e.scenario.build()  # type: ignore[union-attr]
@@ -143,8 +150,7 @@ def test_results_equal_model_loop_run_for_the_same_scenario_and_seed(tmp_path):
         ]
     )
     for o in outcomes:
-        det = None if o.trace.detector == "none" else detectors.detector(o.trace.detector)
-        ref = model_loop.run(sc, approach(o.trace.approach), 3, 7, det)
+        ref = _direct(sc, o, 3, 7)
         for f in ("true_t", "perceived_t", "perceived_sigma", "command", "reading", "syncs", "alarm_tick"):
             assert _same(getattr(o.trace, f), getattr(ref, f)), (o.label, f)
         assert o.trace.fault == ref.fault == "leak" and o.fault_time_s == 20.0
@@ -298,8 +304,7 @@ def test_a_plug_in_plant_by_module_factory(tmp_path, cup_plugin):
         ("MDTS-L", "cusum"),
     ]
     for o in outcomes:
-        det = None if o.trace.detector == "none" else detectors.detector(o.trace.detector)
-        ref = model_loop.run(sc, approach(o.trace.approach), 2, 3, det)
+        ref = _direct(sc, o, 2, 3)
         assert _same(o.trace.perceived_t, ref.perceived_t) and _same(o.trace.alarm_tick, ref.alarm_tick)
     bad = write(tmp_path, text.replace('kind = "draught"', 'kind = "leak"'), "bad.toml")
     with pytest.raises(TwinbenchError, match=r"faults\[0\]\.kind.*no fault 'leak'.*draught"):
