@@ -146,8 +146,8 @@ def _add_run_commands(sub) -> None:  # type: ignore[no-untyped-def]
     runp.add_argument("experiment", type=Path, help="the experiment file (TOML)")
     runp.add_argument("--runs", type=_runs, default=None, help="override the file's runs")
     runp.add_argument("--seed", type=_seed, default=None, help="override the file's seed")
-    runp.add_argument("--out", type=Path, default=None, help="results folder (default: a fresh one under results/)")
-    runp.add_argument("--quiet", action="store_true", help="no progress output")
+    studies_base.add_out(runp)
+    studies_base.add_quiet(runp)
     runp.add_argument(
         "--workers", type=_count("--workers"), default=None, help="run tasks in a local pool of N processes"
     )
@@ -570,7 +570,7 @@ def _add_replay_command(sub) -> None:  # type: ignore[no-untyped-def]
         "incubator-2020-calibrated (the 2020-2021 hardware with its covariance and process noise), paper, "
         "a plug-in's name, 'module:factory' or a .toml (default incubator)",
     )
-    rp.add_argument("--out", type=Path, default=None, help="results folder (default: a fresh one under results/)")
+    studies_base.add_out(rp)
     rp.add_argument(
         "--approaches",
         default="UADT,MDTS,KF,UKF",
@@ -607,7 +607,7 @@ def _add_replay_command(sub) -> None:  # type: ignore[no-untyped-def]
         "detected and mean latency, false alarms per hour outside every window",
     )
     studies_base.add_style(rp)
-    rp.add_argument("--quiet", action="store_true", help="no progress output")
+    studies_base.add_quiet(rp)
 
 
 def _load_recording(args: argparse.Namespace, path: Path, purpose: str):  # type: ignore[no-untyped-def]

@@ -254,7 +254,7 @@ def write_results(
         if det_rows:
             results.write_text(tmp, "detections.csv", alarms.detections_csv(det_rows))
         results.write_text(tmp, "summary.json", results.dumps(summary))
-        results.write_text(tmp, "manifest.json", results.dumps(results.manifest(exps, seed, command)))
+        results.write_manifest(tmp, exps, seed, command)
     return summary
 
 

@@ -32,6 +32,22 @@ if TYPE_CHECKING:
 KINDS = ("nominal", "run", "failure", "uncertainty", "tradeoff", "replay", "plants")
 """The results-folder kinds a report knows (anything else gets its figures only)."""
 
+FRONT_INTERPOLATED = (
+    "value",
+    "mean_abs_switch_error_c",
+    "ci_lo",
+    "ci_hi",
+    "rmse_c",
+    "rmse_ci_lo",
+    "rmse_ci_hi",
+    "coverage_2sigma",
+)
+"""The figures of a point of a communication-accuracy front (``reproduce tradeoff``'s ``front.csv``)
+that its ``matched.csv`` interpolates at a sync rate."""
+FRONT_COLUMNS = ("semantics", "approach", "parameter", "value", "syncs_per_hour", *FRONT_INTERPOLATED[1:], "runs")
+"""The columns of ``reproduce tradeoff``'s ``front.csv`` (written by :mod:`twinbench.studies.tradeoff`)."""
+
+
 FILES: dict[str, tuple[str, ...]] = {
     "switch_errors.csv": ("approach", "error"),
     "uncertainty.csv": ("approach", "sigma_reading", "sigma_model", "sigma_fused"),
@@ -48,21 +64,7 @@ FILES: dict[str, tuple[str, ...]] = {
         "syncs_per_run",
         "coverage_2sigma",
     ),
-    "front.csv": (
-        "semantics",
-        "approach",
-        "parameter",
-        "value",
-        "syncs_per_hour",
-        "mean_abs_switch_error_c",
-        "ci_lo",
-        "ci_hi",
-        "rmse_c",
-        "rmse_ci_lo",
-        "rmse_ci_hi",
-        "coverage_2sigma",
-        "runs",
-    ),
+    "front.csv": FRONT_COLUMNS,
     "events.csv": ("event", "kind", "time_s"),
 }
 """The data files a report reads (when present) and the columns each must have."""

@@ -229,3 +229,8 @@ def output_dir(out: Path | None, kind: str) -> Path:
 def write_text(folder: Path, name: str, text: str) -> None:
     """Write one file of a results folder (inside :func:`atomic_dir`)."""
     (Path(folder) / name).write_text(text, encoding="utf-8")
+
+
+def write_manifest(folder: Path, resolved: object, entropy: int, command: list[str]) -> None:
+    """Write the folder's ``manifest.json`` (:func:`manifest` of ``resolved``, ``entropy`` and ``command``)."""
+    write_text(folder, "manifest.json", dumps(manifest(resolved, entropy, command)))

@@ -8,15 +8,17 @@ only when that study is loaded); third parties add one with an entry point in th
 returning a :class:`Study`) without editing twinbench. ``twinbench.cli`` builds ``reproduce``'s
 subcommands from :data:`REGISTRY`.
 
-The argparse types the studies share (``--runs``, ``--seed``, ``--duration`` ...) live here too, so
-a study's options are declared in its own file exactly as the CLI's others are.
+The argparse types and options the studies share (``--runs``, ``--seed``, ``--duration``, ``--out`` ...)
+live here too, so a study's options are declared in its own file exactly as the CLI's others are.
 """
 
 from __future__ import annotations
 
 import argparse
+import time
 from collections.abc import Callable
 from dataclasses import dataclass
+from pathlib import Path
 
 from twinbench.core import registry
 from twinbench.core.errors import TwinbenchError
@@ -87,6 +89,16 @@ REGISTRY: registry.Registry[Study] = registry.track(registry.Registry("study", _
 """Every study: the built-ins plus the entry points of ``twinbench.studies``."""
 
 
+def builtin(
+    name: str,
+    description: str,
+    add_arguments: Callable[[argparse.ArgumentParser], None],
+    run: Callable[[argparse.Namespace, list[str]], int],
+) -> Study:
+    """The :class:`Study` of the built-in ``name``, its one-line help from :data:`HELP`."""
+    return Study(name, HELP[name], description, add_arguments, run)
+
+
 # --- argparse types shared by the studies' options ------------------------------------------------
 
 
@@ -130,6 +142,45 @@ def closed_loop_work(what: str, scenario: object, n_runs: int, series: int) -> o
     from twinbench.core import limits
 
     return limits.Work(what, n_runs, scenario.n_ticks, series, scenario.n_steps)  # type: ignore[attr-defined]
+
+
+SEED_ENTROPY_HELP = "experiment seed, the SeedSequence entropy (default 0)"
+"""The ``--seed`` help of the paper's studies (``reproduce paper``, ``reproduce figures``)."""
+
+
+def add_seed(p: argparse.ArgumentParser, text: str = "experiment seed (default 0)") -> None:
+    """The ``--seed`` option: the experiment's SeedSequence entropy, a whole number >= 0."""
+    p.add_argument("--seed", type=seed, default=0, help=text)
+
+
+def add_run_options(
+    p: argparse.ArgumentParser, runs_default: int, runs_help: str, seed_help: str = "experiment seed (default 0)"
+) -> None:
+    """The ``--runs``, ``--seed`` and ``--out`` options of a study, in that order."""
+    p.add_argument("--runs", type=runs, default=runs_default, help=runs_help)
+    add_seed(p, seed_help)
+    add_out(p)
+
+
+def add_duration(p: argparse.ArgumentParser, text: str = "seconds per run (default: the preset's)") -> None:
+    """The ``--duration`` option: seconds per run, a finite number > 0 (default None: the command's own)."""
+    p.add_argument("--duration", type=positive, default=None, help=text)
+
+
+def add_out(p: argparse.ArgumentParser) -> None:
+    """The ``--out`` option of every command that writes a results folder."""
+    p.add_argument("--out", type=Path, default=None, help="results folder (default: a fresh one under results/)")
+
+
+def add_quiet(p: argparse.ArgumentParser) -> None:
+    """The ``--quiet`` option of every command that shows progress."""
+    p.add_argument("--quiet", action="store_true", help="no progress output")
+
+
+def closing_line(ran: str, t0: float, out: Path, where: str = "results", sep: str = ", ") -> str:
+    """The line a study prints last: what ``ran``, then (after ``sep``) the wall time since ``t0``
+    (a ``time.perf_counter()``) and the path ``out`` of its ``where`` (results, captions ...)."""
+    return f"\n{ran}{sep}{time.perf_counter() - t0:.1f} s wall; {where} in {out}"
 
 
 def add_style(p: argparse.ArgumentParser) -> None:

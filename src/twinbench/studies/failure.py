@@ -19,7 +19,6 @@ import io
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 
@@ -148,6 +147,24 @@ def first_alarms(trace: Trace, det: Detector, sigma_reading: float, lockstep_sig
     return first
 
 
+def _sweep_row(
+    app: str, kind: str, pname: str, v: float, fa: dict[str, object], ds: dict[str, object], runs: int
+) -> dict[str, object]:
+    """One row of ``tradeoff.csv``: a threshold's false alarms (``fa``) and detections (``ds``)."""
+    return {
+        "approach": app,
+        "detector": kind,
+        "parameter": pname,
+        "value": v,
+        "false_alarms_per_hour": fa["false_alarms_per_hour"],
+        "latency_median_s": ds["latency_median_s"],
+        "detected": ds["detected_within_deadline"],
+        "missed": ds["missed"],
+        "alarms_before_fault": ds["alarms_before_fault"],
+        "runs": runs,
+    }
+
+
 def tradeoff(
     base: Scenario, pairs: tuple[tuple[str, str], ...], runs: int, seed: int, progress: ProgressFn | None = None
 ) -> list[dict[str, object]]:
@@ -185,20 +202,7 @@ def tradeoff(
                 faulty,
                 DEADLINE_S,
             )
-            out.append(
-                {
-                    "approach": app,
-                    "detector": kind,
-                    "parameter": pname,
-                    "value": v,
-                    "false_alarms_per_hour": fa["false_alarms_per_hour"],
-                    "latency_median_s": ds["latency_median_s"],
-                    "detected": ds["detected_within_deadline"],
-                    "missed": ds["missed"],
-                    "alarms_before_fault": ds["alarms_before_fault"],
-                    "runs": runs,
-                }
-            )
+            out.append(_sweep_row(app, kind, pname, v, fa, ds, runs))
     return out
 
 
@@ -213,20 +217,7 @@ def tradeoff_full(base: Scenario, pairs: tuple[tuple[str, str], ...], runs: int,
             det = swept_detector(kind, v)
             fa = alarms.false_alarm_summary(harness.run(clean, approach(app), runs, seed, det))
             ds = alarms.detection_summary(harness.run(faulty, approach(app), runs, seed, det), faulty, DEADLINE_S)
-            out.append(
-                {
-                    "approach": app,
-                    "detector": kind,
-                    "parameter": pname,
-                    "value": v,
-                    "false_alarms_per_hour": fa["false_alarms_per_hour"],
-                    "latency_median_s": ds["latency_median_s"],
-                    "detected": ds["detected_within_deadline"],
-                    "missed": ds["missed"],
-                    "alarms_before_fault": ds["alarms_before_fault"],
-                    "runs": runs,
-                }
-            )
+            out.append(_sweep_row(app, kind, pname, v, fa, ds, runs))
     return out
 
 
@@ -288,16 +279,14 @@ DESCRIPTION = (
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     """The options of ``reproduce failure``."""
-    p.add_argument("--runs", type=base.runs, default=100, help="Monte Carlo runs per case (default 100)")
-    p.add_argument("--seed", type=base.seed, default=0, help="experiment seed (default 0)")
-    p.add_argument("--out", type=Path, default=None, help="results folder (default: a fresh one under results/)")
+    base.add_run_options(p, 100, "Monte Carlo runs per case (default 100)")
     p.add_argument(
         "--sweep-runs", type=base.count("--sweep-runs"), default=None, help="runs per trade-off point (default: --runs)"
     )
     p.add_argument("--no-sweep", action="store_true", help="skip the trade-off curves")
     base.add_style(p)
     base.add_approaches(p, tuple(dict.fromkeys(c.approach for c in default_configs())))
-    p.add_argument("--quiet", action="store_true", help="no progress output")
+    base.add_quiet(p)
 
 
 def run_command(args: argparse.Namespace, argv: list[str]) -> int:
@@ -343,14 +332,12 @@ def run_command(args: argparse.Namespace, argv: list[str]) -> int:
             shown = {k: ref[k] for k in firsts.values()}
         figures.failure_figure(shown, 0, 600.0, tmp, style=figures.STYLES[args.style])
         results.write_text(tmp, "summary.json", results.dumps(summary))
-        results.write_text(
-            tmp, "manifest.json", results.dumps(results.manifest(protocol, args.seed, ["twinbench", *argv]))
-        )
+        results.write_manifest(tmp, protocol, args.seed, ["twinbench", *argv])
     print(table(summary))
-    print(f"\n{args.runs} runs per case, seed {args.seed}, {time.perf_counter() - t0:.1f} s wall; results in {out}")
+    print(base.closing_line(f"{args.runs} runs per case, seed {args.seed}", t0, out))
     return 0
 
 
 def study() -> base.Study:
     """The paper's failure experiment (Sec. 5.2) with the detectors compared."""
-    return base.Study("failure", base.HELP["failure"], DESCRIPTION, add_arguments, run_command)
+    return base.builtin("failure", DESCRIPTION, add_arguments, run_command)

@@ -767,7 +767,7 @@ def write_folder(out: Path, made: list[Made], protocol: FiguresProtocol, style: 
             m.draw(tmp, style)
         results.write_text(tmp, "captions.md", captions_md(made, protocol, formats))
         results.write_text(tmp, "index.csv", index_csv(made))
-        results.write_text(tmp, "manifest.json", results.dumps(results.manifest(protocol, protocol.seed, command)))
+        results.write_manifest(tmp, protocol, protocol.seed, command)
 
 
 # --- the `twinbench reproduce figures` subcommand --------------------------------------------------
@@ -782,18 +782,16 @@ DESCRIPTION = (
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     """The options of ``reproduce figures``."""
-    p.add_argument("--runs", type=base.runs, default=10, help="runs of the violins, Figs. 11 and 12 (default 10)")
-    p.add_argument("--seed", type=base.seed, default=0, help="experiment seed, the SeedSequence entropy (default 0)")
-    p.add_argument("--out", type=Path, default=None, help="results folder (default: a fresh one under results/)")
-    p.add_argument(
-        "--duration",
-        type=base.positive,
-        default=None,
-        help="seconds per run (default 2500, the paper's; over 603: Fig. 13's fault is at 600 s)",
+    base.add_run_options(
+        p,
+        10,
+        "runs of the violins, Figs. 11 and 12 (default 10)",
+        base.SEED_ENTROPY_HELP,
     )
+    base.add_duration(p, "seconds per run (default 2500, the paper's; over 603: Fig. 13's fault is at 600 s)")
     base.add_style(p)
     base.add_approaches(p, APPROACHES, "drawn (a figure with none of them is left out; every run is still made)")
-    p.add_argument("--quiet", action="store_true", help="no progress output")
+    base.add_quiet(p)
 
 
 def protocol_of(args: argparse.Namespace) -> FiguresProtocol:
@@ -825,13 +823,11 @@ def run_command(args: argparse.Namespace, argv: list[str]) -> int:
     write_folder(out, made, protocol, args.style, ["twinbench", *argv])
     for m in made:
         print(f"Fig. {m.figure.number:>2}  {m.figure.stem}.png  ({m.figure.label}, Sec. {m.figure.section})")
-    print(
-        f"\n{len(made)} figures; violins on {args.runs} runs x {protocol.scenario.duration_s:g} s, seed {args.seed}, "
-        f"{time.perf_counter() - t0:.1f} s wall; captions in {out / 'captions.md'}"
-    )
+    ran = f"{len(made)} figures; violins on {args.runs} runs x {protocol.scenario.duration_s:g} s, seed {args.seed}"
+    print(base.closing_line(ran, t0, out / "captions.md", where="captions"))
     return 0
 
 
 def study() -> base.Study:
     """Every data figure of the paper, regenerated."""
-    return base.Study("figures", base.HELP["figures"], DESCRIPTION, add_arguments, run_command)
+    return base.builtin("figures", DESCRIPTION, add_arguments, run_command)

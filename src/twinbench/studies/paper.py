@@ -99,7 +99,7 @@ def write_folder(
         results.write_text(tmp, "uncertainty.csv", results.uncertainty_csv(traces))
         results.write_text(tmp, "trace_run0.csv", results.trace_run_csv(traces, 0))
         results.write_text(tmp, "summary.json", results.dumps(summary))
-        results.write_text(tmp, "manifest.json", results.dumps(results.manifest(protocol, seed, command)))
+        results.write_manifest(tmp, protocol, seed, command)
 
 
 # --- the `twinbench reproduce paper` subcommand ---------------------------------------------------
@@ -113,9 +113,7 @@ DESCRIPTION = (
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     """The options of ``reproduce paper``."""
-    p.add_argument("--runs", type=base.runs, default=100, help="Monte Carlo runs (default 100)")
-    p.add_argument("--seed", type=base.seed, default=0, help="experiment seed, the SeedSequence entropy (default 0)")
-    p.add_argument("--out", type=Path, default=None, help="results folder (default: a fresh one under results/)")
+    base.add_run_options(p, 100, "Monte Carlo runs (default 100)", base.SEED_ENTROPY_HELP)
     p.add_argument(
         "--approaches",
         default="PT,UAPT,UADT,MDTS",
@@ -126,8 +124,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         default="paper",
         help="plant preset (default paper; see 'twinbench list'), a plug-in, 'package.module:factory' or a .toml",
     )
-    p.add_argument("--duration", type=base.positive, default=None, help="seconds per run (default: the preset's)")
-    p.add_argument("--quiet", action="store_true", help="no progress output")
+    base.add_duration(p)
+    base.add_quiet(p)
 
 
 def run_command(args: argparse.Namespace, argv: list[str]) -> int:
@@ -146,13 +144,10 @@ def run_command(args: argparse.Namespace, argv: list[str]) -> int:
     summary["wall_time_s"] = {k: round(v, 3) for k, v in timings.items()}
     write_folder(out, traces, summary, protocol, args.seed, ["twinbench", *argv])
     print(table(summary))
-    print(
-        f"\n{args.runs} runs x {scenario.duration_s:g} s, seed {args.seed}, "
-        f"{time.perf_counter() - t0:.1f} s wall; results in {out}"
-    )
+    print(base.closing_line(f"{args.runs} runs x {scenario.duration_s:g} s, seed {args.seed}", t0, out))
     return 0
 
 
 def study() -> base.Study:
     """The paper's incubator study (Sec. 5.1)."""
-    return base.Study("paper", base.HELP["paper"], DESCRIPTION, add_arguments, run_command)
+    return base.builtin("paper", DESCRIPTION, add_arguments, run_command)

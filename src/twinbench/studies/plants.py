@@ -29,7 +29,6 @@ import argparse
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 
@@ -134,9 +133,15 @@ def _relabel(tr: Trace, name: str) -> Trace:
     return dataclasses.replace(tr, approach=name)
 
 
-def _ci(v: dict[str, object]) -> tuple[float, float, float]:
-    m = v["mean_abs_switch_error_c"]
-    return float(m["value"]), float(m["ci95"][0]), float(m["ci95"][1])  # type: ignore[index]
+def _summary(tr: Trace, seed: int) -> tuple[dict[str, object], dict[str, float]]:
+    """The approach summary of ``tr`` and its mean |switch error| with the 95 % CI, as row cells."""
+    s = metrics.approach_summary(tr, bootstrap_rng(seed))
+    m = s["mean_abs_switch_error_c"]
+    return s, {
+        "mean_abs_switch_error": float(m["value"]),  # type: ignore[index]
+        "ci95_lo": float(m["ci95"][0]),  # type: ignore[index]
+        "ci95_hi": float(m["ci95"][1]),  # type: ignore[index]
+    }
 
 
 def _hours(p: _Plant) -> float:
@@ -163,15 +168,12 @@ def nominal(
         t0 = time.perf_counter()
         tr = p.run(name, runs, seed)
         wall = time.perf_counter() - t0
-        s = metrics.approach_summary(tr, bootstrap_rng(seed))
-        mean, lo, hi = _ci(s)
+        s, error = _summary(tr, seed)
         rows.append(
             {
                 "plant": p.name,
                 "approach": name,
-                "mean_abs_switch_error": mean,
-                "ci95_lo": lo,
-                "ci95_hi": hi,
+                **error,
                 "switches_per_h": s["switches_per_run"] / _hours(p),
                 "syncs_per_h": s["syncs_per_run"] / _hours(p),  # type: ignore[operator]
                 "coverage_2sigma": s["coverage_2sigma"],
@@ -255,17 +257,14 @@ def front(p: _Plant, runs: int, seed: int, progress: ProgressFn | None) -> list[
         if progress is not None:
             progress(f"{p.name}: front {label} x{factor:g}")
         tr = p.run(name, runs, seed, limit_factor=factor)
-        s = metrics.approach_summary(tr, bootstrap_rng(seed))
-        mean, lo, hi = _ci(s)
+        s, error = _summary(tr, seed)
         rows.append(
             {
                 "plant": p.name,
                 "approach": label,
                 "limit_factor": factor,
-                "syncs_per_h": s["syncs_per_run"] / _hours(p),
-                "mean_abs_switch_error": mean,  # type: ignore[operator]
-                "ci95_lo": lo,
-                "ci95_hi": hi,
+                "syncs_per_h": s["syncs_per_run"] / _hours(p),  # type: ignore[operator]
+                **error,
             }
         )
     return rows
@@ -417,19 +416,14 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="Monte Carlo samples of the sigma check (default 500; 0: skip)",
     )
     p.add_argument("--plants", default=",".join(PLANTS), help=f"comma-separated (default {','.join(PLANTS)})")
-    p.add_argument("--seed", type=base.seed, default=0, help="experiment seed (default 0)")
-    p.add_argument(
-        "--duration",
-        type=base.positive,
-        default=None,
-        help="seconds per run for every plant (default: each plant's own; faults then start at half of it)",
-    )
-    p.add_argument("--out", type=Path, default=None, help="results folder (default: a fresh one under results/)")
+    base.add_seed(p)
+    base.add_duration(p, "seconds per run for every plant (default: each plant's own; faults then start at half of it)")
+    base.add_out(p)
     base.add_style(p)
     base.add_approaches(
         p, APPROACHES, "run, tabled and drawn (the paired rows, faults and σ check need theirs: MDTS, UAPT, EKF, PT)"
     )
-    p.add_argument("--quiet", action="store_true", help="no progress output")
+    base.add_quiet(p)
 
 
 def _plants(text: str) -> tuple[str, ...]:
@@ -492,9 +486,7 @@ def run_command(args: argparse.Namespace, argv: list[str]) -> int:
         results.write_text(tmp, "front.csv", _csv(res["front"]))  # type: ignore[arg-type]
         results.write_text(tmp, "coverage.csv", _csv(res["coverage"]))  # type: ignore[arg-type]
         results.write_text(tmp, "summary.json", results.dumps(summary))
-        results.write_text(
-            tmp, "manifest.json", results.dumps(results.manifest(protocol, args.seed, ["twinbench", *argv]))
-        )
+        results.write_manifest(tmp, protocol, args.seed, ["twinbench", *argv])
         for name, by in res["traces"].items():  # type: ignore[union-attr]
             if name == "incubator":
                 unit, state = "°C", "box temperature T"
@@ -508,12 +500,10 @@ def run_command(args: argparse.Namespace, argv: list[str]) -> int:
     print(table(rows, res["paired"]))  # type: ignore[arg-type]
     for note in res["notes"]:  # type: ignore[union-attr]
         print(f"note: {note}")
-    print(
-        f"\n{args.runs} runs per approach and plant, seed {args.seed}, {time.perf_counter() - t0:.1f} s wall; results in {out}"
-    )
+    print(base.closing_line(f"{args.runs} runs per approach and plant, seed {args.seed}", t0, out))
     return 0
 
 
 def study() -> base.Study:
     """The study on every plant (issue 14)."""
-    return base.Study("plants", base.HELP["plants"], DESCRIPTION, add_arguments, run_command)
+    return base.builtin("plants", DESCRIPTION, add_arguments, run_command)

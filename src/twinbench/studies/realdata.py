@@ -287,9 +287,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="comma-separated replay approaches (default: " + ",".join(replay.all_approaches()) + ")",
     )
     p.add_argument("--detectors", default=None, help="comma-separated detectors (default: every built-in)")
-    p.add_argument("--out", type=Path, default=None, help="results folder (default: a fresh one under results/)")
+    base.add_out(p)
     base.add_style(p)
-    p.add_argument("--quiet", action="store_true", help="no progress output")
+    base.add_quiet(p)
 
 
 def _manifest_inputs(
@@ -345,18 +345,16 @@ def run_command(args: argparse.Namespace, argv: list[str]) -> int:
             style=figures.STYLES[args.style],
         )
         resolved = _manifest_inputs(items, notes, approaches, detectors)
-        results.write_text(tmp, "manifest.json", results.dumps(results.manifest(resolved, 0, ["twinbench", *argv])))
+        results.write_manifest(tmp, resolved, 0, ["twinbench", *argv])
     print(table(pool))
     for n in notes:
         print(f"note: {n}")
     hours = sum(float(it.rec.time_s[-1] - it.rec.time_s[0]) for it in items) / 3600.0
-    print(
-        f"\n{len(items)} recordings ({hours:.1f} h) x {len(approaches)} approaches x {len(detectors)} detectors, "
-        f"pooled over the recordings; {time.perf_counter() - t0:.1f} s wall; results in {out}"
-    )
+    ran = f"{len(items)} recordings ({hours:.1f} h) x {len(approaches)} approaches x {len(detectors)} detectors"
+    print(base.closing_line(f"{ran}, pooled over the recordings", t0, out, sep="; "))
     return 0
 
 
 def study() -> base.Study:
     """Every recording replayed with every approach and detector (issue 26, item 6)."""
-    return base.Study("realdata", base.HELP["realdata"], DESCRIPTION, add_arguments, run_command)
+    return base.builtin("realdata", DESCRIPTION, add_arguments, run_command)

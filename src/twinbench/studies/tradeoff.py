@@ -37,10 +37,12 @@ import argparse
 import dataclasses
 import io
 import math
+import operator
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -52,7 +54,7 @@ from twinbench.engines import harness
 from twinbench.engines.harness import Trace
 from twinbench.estimators.approaches import APPROACHES, Approach
 from twinbench.output import progress as console
-from twinbench.output import results
+from twinbench.output import report, results
 from twinbench.studies import base
 from twinbench.studies.paper import bootstrap_rng
 from twinbench.system import plants
@@ -60,46 +62,10 @@ from twinbench.system.scenario import Scenario, paper_scenario
 
 ProgressFn = Callable[[str], None]
 
-FRONT_COLUMNS = (
-    "semantics",
-    "approach",
-    "parameter",
-    "value",
-    "syncs_per_hour",
-    "mean_abs_switch_error_c",
-    "ci_lo",
-    "ci_hi",
-    "rmse_c",
-    "rmse_ci_lo",
-    "rmse_ci_hi",
-    "coverage_2sigma",
-    "runs",
-)
-MATCHED_COLUMNS = (
-    "semantics",
-    "approach",
-    "syncs_per_hour",
-    "parameter",
-    "value",
-    "mean_abs_switch_error_c",
-    "ci_lo",
-    "ci_hi",
-    "rmse_c",
-    "rmse_ci_lo",
-    "rmse_ci_hi",
-    "coverage_2sigma",
-)
-INTERPOLATED = (
-    "value",
-    "mean_abs_switch_error_c",
-    "ci_lo",
-    "ci_hi",
-    "rmse_c",
-    "rmse_ci_lo",
-    "rmse_ci_hi",
-    "coverage_2sigma",
-)
+FRONT_COLUMNS = report.FRONT_COLUMNS
+INTERPOLATED = report.FRONT_INTERPOLATED
 """The figures of a front point interpolated at a matched rate."""
+MATCHED_COLUMNS = ("semantics", "approach", "syncs_per_hour", "parameter", *INTERPOLATED)
 
 SEMANTICS: tuple[str, ...] = ("paper", "linear")
 TWIN = {"paper": ("MDTS", "UADT"), "linear": ("MDTS-L", "UADT-L")}
@@ -415,11 +381,7 @@ def run_cost(scenario: Scenario, runs: int, seed: int, progress: ProgressFn | No
 
 def cost_csv(rows: list[dict[str, object]]) -> str:
     """The text of ``cost.csv`` (columns :data:`COST_COLUMNS`)."""
-    buf = io.StringIO()
-    buf.write(",".join(COST_COLUMNS) + "\n")
-    for r in rows:
-        buf.write(",".join(_fmt(r[c]) for c in COST_COLUMNS) + "\n")
-    return buf.getvalue()
+    return _csv(COST_COLUMNS, rows, operator.getitem)
 
 
 def cost_table(rows: list[dict[str, object]]) -> str:
@@ -497,22 +459,23 @@ def _fmt(v: object) -> str:
     return str(results.format_numbers(np.asarray([v], dtype=float))[0])
 
 
+def _csv(columns: tuple[str, ...], rows: Iterable[Any], cell: Callable[[Any, str], object]) -> str:
+    """CSV text: the header ``columns``, then a line per row of its ``cell(row, column)`` (:func:`_fmt`)."""
+    buf = io.StringIO()
+    buf.write(",".join(columns) + "\n")
+    for r in rows:
+        buf.write(",".join(_fmt(cell(r, c)) for c in columns) + "\n")
+    return buf.getvalue()
+
+
 def front_csv(points: list[FrontPoint]) -> str:
     """The text of ``front.csv`` (columns :data:`FRONT_COLUMNS`; NaN blank)."""
-    buf = io.StringIO()
-    buf.write(",".join(FRONT_COLUMNS) + "\n")
-    for p in points:
-        buf.write(",".join(_fmt(getattr(p, c)) for c in FRONT_COLUMNS) + "\n")
-    return buf.getvalue()
+    return _csv(FRONT_COLUMNS, points, getattr)
 
 
 def matched_csv(rows: list[dict[str, object]]) -> str:
     """The text of ``matched.csv`` (columns :data:`MATCHED_COLUMNS`; NaN blank)."""
-    buf = io.StringIO()
-    buf.write(",".join(MATCHED_COLUMNS) + "\n")
-    for r in rows:
-        buf.write(",".join(_fmt(r[c]) for c in MATCHED_COLUMNS) + "\n")
-    return buf.getvalue()
+    return _csv(MATCHED_COLUMNS, rows, operator.getitem)
 
 
 def _num(v: float, width: int, digits: int = 4) -> str:
@@ -589,7 +552,7 @@ def write_folder(
         results.write_text(tmp, "front.csv", front_csv(points))
         results.write_text(tmp, "matched.csv", matched_csv(rows))
         results.write_text(tmp, "summary.json", results.dumps(summary(points, rows)))
-        results.write_text(tmp, "manifest.json", results.dumps(results.manifest(protocol, protocol.seed, command)))
+        results.write_manifest(tmp, protocol, protocol.seed, command)
         if front_rows:
             figures.tradeoff_front_figure(front_rows, tmp, style=sty)
         if cost:
@@ -613,11 +576,9 @@ DESCRIPTION = (
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     """The options of ``reproduce tradeoff``."""
-    p.add_argument("--runs", type=base.runs, default=100, help="Monte Carlo runs per point (default 100)")
-    p.add_argument("--seed", type=base.seed, default=0, help="experiment seed (default 0)")
-    p.add_argument("--out", type=Path, default=None, help="results folder (default: a fresh one under results/)")
+    base.add_run_options(p, 100, "Monte Carlo runs per point (default 100)")
     p.add_argument("--semantics", default="paper,linear", help="comma-separated: paper, linear (default paper,linear)")
-    p.add_argument("--duration", type=base.positive, default=None, help="seconds per run (default: the preset's)")
+    base.add_duration(p)
     p.add_argument(
         "--no-cost",
         action="store_true",
@@ -625,7 +586,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     )
     base.add_style(p)
     base.add_approaches(p, DRAWN, "drawn (every point is still run and written to the CSVs)")
-    p.add_argument("--quiet", action="store_true", help="no progress output")
+    base.add_quiet(p)
 
 
 def run_command(args: argparse.Namespace, argv: list[str]) -> int:
@@ -668,13 +629,10 @@ def run_command(args: argparse.Namespace, argv: list[str]) -> int:
             "\ncost: the per-tick filters' error against the filter's wall time per run and tick (cost.csv; machine-dependent)"
         )
         print(cost_table(cost))
-    print(
-        f"\n{args.runs} runs x {scenario.duration_s:g} s per point, seed {args.seed}, "
-        f"{time.perf_counter() - t0:.1f} s wall; results in {out}"
-    )
+    print(base.closing_line(f"{args.runs} runs x {scenario.duration_s:g} s per point, seed {args.seed}", t0, out))
     return 0
 
 
 def study() -> base.Study:
     """Communication against accuracy: MDTS against the triggered Kalman filters."""
-    return base.Study("tradeoff", base.HELP["tradeoff"], DESCRIPTION, add_arguments, run_command)
+    return base.builtin("tradeoff", DESCRIPTION, add_arguments, run_command)

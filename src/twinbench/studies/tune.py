@@ -552,10 +552,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument("--runs", type=base.runs, default=20, help="evaluation runs (default 20)")
     p.add_argument("--train-runs", type=base.count("--train-runs"), default=20, help="training runs (default 20)")
-    p.add_argument("--seed", type=base.seed, default=0, help="evaluation seed (default 0)")
+    base.add_seed(p, "evaluation seed (default 0)")
     p.add_argument("--train-seed", type=base.whole("--train-seed", 0), default=None,
                    help="training seed entropy (default: a SeedSequence child of --seed; never equal to it)")  # fmt: skip
-    p.add_argument("--duration", type=base.positive, default=None, help="seconds per run (default: the preset's, 2500)")
+    base.add_duration(p, "seconds per run (default: the preset's, 2500)")
     p.add_argument(
         "--objective", choices=OBJECTIVES, default="switch-error", help="noise objective (default switch-error)"
     )
@@ -575,8 +575,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="target false alarms per hour on fault-free training runs (default 1.0)")  # fmt: skip
     p.add_argument("--extend-grid", action="store_true",
                    help=f"extend a grid geometrically past an edge choice (at most {MAX_EXTENSIONS} times per side)")  # fmt: skip
-    p.add_argument("--out", type=Path, default=None, help="results folder (default: a fresh one under results/)")
-    p.add_argument("--quiet", action="store_true", help="no progress output")
+    base.add_out(p)
+    base.add_quiet(p)
 
 
 def parse_names(approaches: str, dets: str) -> tuple[tuple[str, ...], tuple[str, ...]]:

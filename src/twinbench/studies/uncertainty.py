@@ -699,7 +699,7 @@ def write_folder(
             style=figures.STYLES[style],
         )
         results.write_text(tmp, "summary.json", results.dumps(result.summary))
-        results.write_text(tmp, "manifest.json", results.dumps(results.manifest(protocol, protocol.seed, command)))
+        results.write_manifest(tmp, protocol, protocol.seed, command)
 
 
 # --- the `twinbench reproduce uncertainty` subcommand ---------------------------------------------
@@ -715,17 +715,17 @@ DESCRIPTION = (
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     """The options of ``reproduce uncertainty``."""
-    p.add_argument("--out", type=Path, default=None, help="results folder (default: a fresh one under results/)")
+    base.add_out(p)
     p.add_argument(
         "--samples", type=base.count("--samples"), default=10_000, help="Monte Carlo samples (default 10000)"
     )
     p.add_argument(
         "--runs", type=base.runs, default=100, help="closed-loop runs per approach and per limit (default 100)"
     )
-    p.add_argument("--seed", type=base.seed, default=0, help="experiment seed (default 0)")
+    base.add_seed(p)
     base.add_style(p)
     base.add_approaches(p, ABLATION_APPROACHES, "of the ablation, run and tabled (the flow pipes are the twin's rules)")
-    p.add_argument("--quiet", action="store_true", help="no progress output")
+    base.add_quiet(p)
 
 
 def run_command(args: argparse.Namespace, argv: list[str]) -> int:
@@ -763,13 +763,10 @@ def run_command(args: argparse.Namespace, argv: list[str]) -> int:
     console.done(display)
     write_folder(out, result, protocol, ["twinbench", *argv], args.style)
     print(table(result.summary))
-    print(
-        f"\n{args.samples} MC samples, {args.runs} runs, seed {args.seed}, "
-        f"{time.perf_counter() - t0:.1f} s wall; results in {out}"
-    )
+    print(base.closing_line(f"{args.samples} MC samples, {args.runs} runs, seed {args.seed}", t0, out))
     return 0
 
 
 def study() -> base.Study:
     """Is the twin's σ trustworthy: paper vs linear vs Monte Carlo, and the ablation."""
-    return base.Study("uncertainty", base.HELP["uncertainty"], DESCRIPTION, add_arguments, run_command)
+    return base.builtin("uncertainty", DESCRIPTION, add_arguments, run_command)
