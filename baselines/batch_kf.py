@@ -59,10 +59,12 @@ class BatchKF:
     uncertainty_aware: bool = True
 
     def model_for(self, interval_s: float) -> LinearModel:
-        """The model over ``interval_s`` (the prebuilt one for the control period)."""
-        if abs(interval_s - self.model.dt_s) <= 1e-12 * self.model.dt_s:
-            return self.model
-        return mdl.build(self.scenario, self.config, interval_s)
+        """The model over ``interval_s`` > 0 (the prebuilt one for the control period)."""
+        return (
+            mdl.build(self.scenario, self.config, interval_s)
+            if mdl.other_interval(self.model, interval_s)
+            else self.model
+        )
 
     def init(self, n_runs: int) -> BatchState:
         return BatchState(np.tile(self.model.x0, (n_runs, 1)), np.tile(self.model.p0, (n_runs, 1, 1)))
@@ -78,14 +80,7 @@ class BatchKF:
         prior_x = x[:, 0].copy()
         prior_sigma = np.sqrt(p[:, 0, 0])
         x, p, s = update(x, p, np.asarray(reading, dtype=float), self.model.r_c2)
-        est = TickEstimate(
-            x=x[:, 0].copy(),
-            sigma=np.sqrt(p[:, 0, 0]),
-            synced=np.ones(x.shape[0], dtype=bool),
-            prior_x=prior_x,
-            prior_sigma=prior_sigma,
-            innovation_var=s,
-        )
+        est = mdl.every_tick(x[:, 0].copy(), np.sqrt(p[:, 0, 0]), prior_x, prior_sigma, s)
         return BatchState(x, p), est
 
 

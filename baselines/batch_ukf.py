@@ -114,120 +114,191 @@ class QModel(NamedTuple):
     param_noise: bool
 
 
+class TickModel(NamedTuple):
+    """What the tick kernels of BUKF, EnKF and PF read of the model over one interval."""
+
+    qm: QModel
+    theta: np.ndarray
+    """The twin's six parameters (PARAM_NAMES order); augmented ones are taken from the state."""
+    t_room: float
+    dt: float
+    """The interval, s (0: no prediction, the first tick)."""
+    augment_c_air: bool
+    r: float
+    """R = σ_reading², °C²."""
+
+
+class SigmaWeights(NamedTuple):
+    """(S2): W_m, W_c (2n + 1,) and the scale λ + n of (S1)."""
+
+    wm: np.ndarray
+    wc: np.ndarray
+    scale: float
+
+
+class TickOut(NamedTuple):
+    """What a tick kernel writes per run (m,): the prior T, its variance and H P⁻ Hᵀ + R."""
+
+    prior_x: np.ndarray
+    prior_var: np.ndarray
+    innov_var: np.ndarray
+
+
+class UKFWork(NamedTuple):
+    """Scratch arrays of one UKF: sigma points χ and f(χ) (2n + 1, n), Q (n, n), gain (n,)."""
+
+    chi: np.ndarray
+    chi_f: np.ndarray
+    q: np.ndarray
+    gain: np.ndarray
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def q_block(
+    x0: float,
+    x1: float,
+    u0: float,
+    u1: float,
+    df: np.ndarray,
+    db: np.ndarray,
+    theta_var: np.ndarray,
+    q_model: np.ndarray,
+    param_noise: bool,
+    out: np.ndarray,
+) -> None:
+    """The [T, Th] block out[:2, :2] = J Σ_θ Jᵀ + Q_model (M3) at x, u; the operations and their
+    order of ``LinearModel.q`` (batchops), so the numbers are the same."""
+    for a in range(2):
+        for b in range(2):
+            out[a, b] = q_model[a, b]
+    if param_noise:
+        for i in range(df.shape[0]):
+            j0 = (df[i, 0, 0] * x0 + df[i, 0, 1] * x1) + (db[i, 0, 0] * u0 + db[i, 0, 1] * u1)
+            j1 = (df[i, 1, 0] * x0 + df[i, 1, 1] * x1) + (db[i, 1, 0] * u0 + db[i, 1, 1] * u1)
+            out[0, 0] = out[0, 0] + theta_var[i] * j0 * j0
+            out[0, 1] = out[0, 1] + theta_var[i] * j0 * j1
+            out[1, 0] = out[1, 0] + theta_var[i] * j1 * j0
+            out[1, 1] = out[1, 1] + theta_var[i] * j1 * j1
+
+
 @njit(cache=True, inline="always", error_model="numpy")
 def _q(xr: np.ndarray, heater: float, t_room: float, qm: QModel, out: np.ndarray) -> None:
-    """Q = J Σ_θ Jᵀ + Q_model at the posterior (T, Th), u = (heater, T_room), then the random walks;
-    the operations and their order of ``LinearModel.q`` (batchops), so the numbers are the same."""
+    """Q = J Σ_θ Jᵀ + Q_model at the posterior (T, Th), u = (heater, T_room) (:func:`q_block`),
+    then the random walks."""
     n = out.shape[0]
     for a in range(n):
         for b in range(n):
             out[a, b] = 0.0
-    for a in range(2):
-        for b in range(2):
-            out[a, b] = qm.q_model[a, b]
-    if qm.param_noise:
-        j = np.empty((2, qm.df.shape[0]))
-        for i in range(qm.df.shape[0]):
-            for a in range(2):
-                jx = qm.df[i, a, 0] * xr[0] + qm.df[i, a, 1] * xr[1]
-                ju = qm.db[i, a, 0] * heater + qm.db[i, a, 1] * t_room
-                j[a, i] = jx + ju
-        for i in range(qm.df.shape[0]):
-            for a in range(2):
-                for b in range(2):
-                    out[a, b] = out[a, b] + qm.theta_var[i] * j[a, i] * j[b, i]
+    q_block(xr[0], xr[1], heater, t_room, qm.df, qm.db, qm.theta_var, qm.q_model, qm.param_noise, out)
     for k in range(qm.q_rw.shape[0]):
         out[2 + k, 2 + k] = qm.q_rw[k]
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def zoh_member(
+    s: np.ndarray, heater: float, t_room: float, dt: float, theta: np.ndarray, augment_c_air: bool
+) -> tuple[float, float]:
+    """(T, Th) of the state ``s`` (a sigma point, member or particle) after ``dt``: :func:`_zoh`
+    with its own G_box (and C_air when augmented), the other parameters the twin's ``theta``."""
+    ca = s[3] if augment_c_air else theta[0]
+    return _zoh(s[0], s[1], heater, t_room, ca, s[2], theta[2], theta[3], theta[4] * theta[5], dt)
+
+
+@njit(cache=True, error_model="numpy")
+def ukf_work(n: int) -> UKFWork:
+    """Scratch arrays for a UKF of n states."""
+    return UKFWork(np.empty((2 * n + 1, n)), np.empty((2 * n + 1, n)), np.zeros((n, n)), np.empty(n))
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def unscented_predict(
+    x: np.ndarray,
+    p: np.ndarray,
+    qm: QModel,
+    heater: float,
+    t_room: float,
+    dt: float,
+    theta: np.ndarray,
+    augment_c_air: bool,
+    w: SigmaWeights,
+    work: UKFWork,
+) -> None:
+    """(P1) in place: x, P (n,), (n, n) to the prior over ``dt``, Q at the posterior (:func:`_q`)."""
+    chi, chi_f, q = work.chi, work.chi_f, work.q
+    k_pts, n = chi.shape
+    _q(x, heater, t_room, qm, q)
+    _sigma_points(x, p, w.scale, chi)
+    for i in range(k_pts):
+        t, th = zoh_member(chi[i], heater, t_room, dt, theta, augment_c_air)
+        for j in range(n):
+            chi_f[i, j] = chi[i, j]
+        chi_f[i, 0] = t
+        chi_f[i, 1] = th
+    for j in range(n):
+        acc = 0.0
+        for i in range(k_pts):
+            acc += w.wm[i] * chi_f[i, j]
+        x[j] = acc
+    for a in range(n):
+        for b in range(n):
+            acc = 0.0
+            for i in range(k_pts):
+                acc += (chi_f[i, a] - x[a]) * w.wc[i] * (chi_f[i, b] - x[b])
+            p[a, b] = acc + q[a, b]
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def unscented_update(x: np.ndarray, p: np.ndarray, reading: float, r: float, w: SigmaWeights, work: UKFWork) -> None:
+    """(U1)-(U3) in place from the sigma points ``work.chi`` drawn from the prior (x, P)."""
+    chi, gain = work.chi, work.gain
+    k_pts, n = chi.shape
+    zp = 0.0
+    for i in range(k_pts):
+        zp += w.wm[i] * chi[i, 0]
+    s = 0.0
+    for i in range(k_pts):
+        s += (chi[i, 0] - zp) * w.wc[i] * (chi[i, 0] - zp)
+    s += r
+    for a in range(n):
+        acc = 0.0
+        for i in range(k_pts):
+            acc += w.wc[i] * (chi[i, a] - x[a]) * (chi[i, 0] - zp)
+        gain[a] = acc * (1.0 / s)
+    innov = reading - zp
+    for a in range(n):
+        x[a] = x[a] + gain[a] * innov
+    for a in range(n):
+        for b in range(n):
+            p[a, b] = p[a, b] - gain[a] * (s * gain[b])
 
 
 @njit(cache=True, error_model="numpy")
 def ukf_tick(
     x: np.ndarray,
     p: np.ndarray,
-    qm: QModel,
+    tm: TickModel,
     heater: np.ndarray,
     reading: np.ndarray,
-    theta: np.ndarray,
-    t_room: float,
-    dt: float,
-    augment_c_air: bool,
-    wm: np.ndarray,
-    wc: np.ndarray,
-    scale: float,
-    r: float,
-    prior_x: np.ndarray,
-    prior_var: np.ndarray,
-    innov_var: np.ndarray,
+    w: SigmaWeights,
+    out: TickOut,
 ) -> None:
-    """One tick for every run, in place: (P1)-(P2) when ``dt`` > 0, then (U1)-(U3).
+    """One tick for every run, in place: (P1)-(P2) when ``tm.dt`` > 0, then (U1)-(U3).
 
-    x (m, n), P (m, n, n), heater and reading (m,); theta the twin's six parameters; ``qm`` the
-    model of Q over ``dt``; writes the prior T, its variance and H P⁻ Hᵀ + R (as the filterpy UKF
-    reports it) into the (m,) outputs.
+    x (m, n), P (m, n, n), heater and reading (m,); ``tm`` the model over the interval; writes the
+    prior T, its variance and H P⁻ Hᵀ + R (as the filterpy UKF reports it) into ``out``.
     """
     m, n = x.shape
-    k_pts = 2 * n + 1
-    chi = np.empty((k_pts, n))
-    chi_f = np.empty((k_pts, n))
-    q = np.empty((n, n))
+    work = ukf_work(n)
     for run in range(m):
         xr = x[run]
         pr = p[run]
-        if dt > 0.0:
-            _q(xr, heater[run], t_room, qm, q)
-            _sigma_points(xr, pr, scale, chi)
-            for i in range(k_pts):
-                ca = chi[i, 3] if augment_c_air else theta[0]
-                t, th = _zoh(
-                    chi[i, 0],
-                    chi[i, 1],
-                    heater[run],
-                    t_room,
-                    ca,
-                    chi[i, 2],
-                    theta[2],
-                    theta[3],
-                    theta[4] * theta[5],
-                    dt,
-                )
-                for j in range(n):
-                    chi_f[i, j] = chi[i, j]
-                chi_f[i, 0] = t
-                chi_f[i, 1] = th
-            for j in range(n):
-                acc = 0.0
-                for i in range(k_pts):
-                    acc += wm[i] * chi_f[i, j]
-                xr[j] = acc
-            for a in range(n):
-                for b in range(n):
-                    acc = 0.0
-                    for i in range(k_pts):
-                        acc += (chi_f[i, a] - xr[a]) * wc[i] * (chi_f[i, b] - xr[b])
-                    pr[a, b] = acc + q[a, b]
-        _sigma_points(xr, pr, scale, chi)  # (P2), or straight from (x0, P0) at the first tick
-        prior_x[run] = xr[0]
-        prior_var[run] = pr[0, 0]
-        zp = 0.0
-        for i in range(k_pts):
-            zp += wm[i] * chi[i, 0]
-        s = 0.0
-        for i in range(k_pts):
-            s += (chi[i, 0] - zp) * wc[i] * (chi[i, 0] - zp)
-        s += r
-        innov_var[run] = pr[0, 0] + r  # what the filterpy UKF reports: H P⁻ Hᵀ + R
-        gain = np.empty(n)
-        for a in range(n):
-            acc = 0.0
-            for i in range(k_pts):
-                acc += wc[i] * (chi[i, a] - xr[a]) * (chi[i, 0] - zp)
-            gain[a] = acc * (1.0 / s)
-        innov = reading[run] - zp
-        for a in range(n):
-            xr[a] = xr[a] + gain[a] * innov
-        for a in range(n):
-            for b in range(n):
-                pr[a, b] = pr[a, b] - gain[a] * (s * gain[b])
+        if tm.dt > 0.0:
+            unscented_predict(xr, pr, tm.qm, heater[run], tm.t_room, tm.dt, tm.theta, tm.augment_c_air, w, work)
+        _sigma_points(xr, pr, w.scale, work.chi)  # (P2), or straight from (x0, P0) at the first tick
+        out.prior_x[run] = xr[0]
+        out.prior_var[run] = pr[0, 0]
+        out.innov_var[run] = pr[0, 0] + tm.r  # what the filterpy UKF reports: H P⁻ Hᵀ + R
+        unscented_update(xr, pr, reading[run], tm.r, w, work)
 
 
 @dataclass(frozen=True)
@@ -247,7 +318,7 @@ class BatchUKF:
     name: str = "BUKF"
     uncertainty_aware: bool = True
 
-    def weights(self) -> tuple[np.ndarray, np.ndarray, float]:
+    def weights(self) -> SigmaWeights:
         """(S2): W_m, W_c and λ + n."""
         c, n = self.config, self.config.dim_x
         lam = c.alpha**2 * (n + c.kappa) - n
@@ -255,7 +326,7 @@ class BatchUKF:
         wc = wm.copy()
         wc[0] = lam / (n + lam) + (1 - c.alpha**2 + c.beta)
         wm[0] = lam / (n + lam)
-        return wm, wc, lam + n
+        return SigmaWeights(wm, wc, float(lam + n))
 
     def init(self, n_runs: int) -> UKFState:
         return UKFState(np.tile(self.x0, (n_runs, 1)), np.tile(self.p0, (n_runs, 1, 1)))
@@ -264,40 +335,12 @@ class BatchUKF:
         self, state: UKFState, reading: np.ndarray, inputs: KnownInputs | np.ndarray, interval_s: float
     ) -> tuple[UKFState, TickEstimate]:
         x, p = state.x.copy(), state.p.copy()
-        n_runs, nx = x.shape
+        n_runs = x.shape[0]
         heater = np.asarray(heater_of(inputs), dtype=float)
-        m = model_over(self.scenario, self.config, self.model, interval_s)
-        qm = q_model(m, self.q_rw)
-        wm, wc, scale = self.weights()
-        prior_x, prior_var, s = np.empty(n_runs), np.empty(n_runs), np.empty(n_runs)
-        plant = self.scenario.plant
-        t_room = float(m.t_room_c)
-        ukf_tick(
-            x,
-            p,
-            qm,
-            heater,
-            np.asarray(reading, dtype=float),
-            plant.twin.as_array(),
-            t_room,
-            float(interval_s),
-            self.config.augment_c_air,
-            wm,
-            wc,
-            float(scale),
-            float(self.model.r_c2),
-            prior_x,
-            prior_var,
-            s,
-        )
-        est = TickEstimate(
-            x=x[:, 0].copy(),
-            sigma=np.sqrt(p[:, 0, 0]),
-            synced=np.ones(n_runs, dtype=bool),
-            prior_x=prior_x,
-            prior_sigma=np.sqrt(prior_var),
-            innovation_var=s,
-        )
+        tm = tick_model(self.scenario, self.config, self.model, self.q_rw, interval_s)
+        out = TickOut(np.empty(n_runs), np.empty(n_runs), np.empty(n_runs))
+        ukf_tick(x, p, tm, heater, np.asarray(reading, dtype=float), self.weights(), out)
+        est = mdl.every_tick(x[:, 0].copy(), np.sqrt(p[:, 0, 0]), out.prior_x, np.sqrt(out.prior_var), out.innov_var)
         return UKFState(x, p), est
 
 
@@ -323,7 +366,7 @@ def ukf_start(scenario: Scenario, config: UKFConfig) -> UKFStart:
 
 def model_over(scenario: Scenario, config: UKFConfig, model: LinearModel, interval_s: float) -> LinearModel:
     """``model`` (built for the control period), or the same model rebuilt for another interval."""
-    if interval_s > 0 and abs(interval_s - model.dt_s) > 1e-12 * model.dt_s:
+    if mdl.other_interval(model, interval_s):
         return mdl.build(scenario, config.kf, interval_s, state_block_mask(config))
     return model
 
@@ -331,6 +374,22 @@ def model_over(scenario: Scenario, config: UKFConfig, model: LinearModel, interv
 def q_model(m: LinearModel, q_rw: np.ndarray) -> QModel:
     """The kernels' record of Q for model ``m`` and the augmented parameters' walks ``q_rw``."""
     return QModel(m.df, m.db, m.theta_var, m.q_model, q_rw, bool(m.param_noise))
+
+
+def tick_model(
+    scenario: Scenario, config: UKFConfig, model: LinearModel, q_rw: np.ndarray, interval_s: float
+) -> TickModel:
+    """The tick kernels' model over ``interval_s`` (:func:`model_over`) with the walks ``q_rw``;
+    R that of ``model``."""
+    m = model_over(scenario, config, model, interval_s)
+    return TickModel(
+        q_model(m, q_rw),
+        scenario.plant.twin.as_array(),
+        float(m.t_room_c),
+        float(interval_s),
+        config.augment_c_air,
+        float(model.r_c2),
+    )
 
 
 def make_batch_ukf(

@@ -28,14 +28,16 @@ import math
 from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass, field
+from functools import partial
 from typing import Any, NamedTuple
 
 import numpy as np
 from numba import njit
 
 from twinbench.baselines import batch_ukf as bu
+from twinbench.baselines import model as mdl
 from twinbench.baselines.model import LinearModel
-from twinbench.baselines.ukf import UKFConfig, measure, ukf_config, zoh_propagate
+from twinbench.baselines.ukf import Transition, UKFConfig, measure, ukf_config
 from twinbench.core.errors import TwinbenchError
 from twinbench.estimators.base import KnownInputs, TickEstimate, heater_of
 from twinbench.system.scenario import Scenario
@@ -133,63 +135,73 @@ class EnKFState(NamedTuple):
     normals: NormalStreams
 
 
+@njit(cache=True, inline="always", error_model="numpy")
+def perturbed_predict(
+    e: np.ndarray, xr: np.ndarray, z: np.ndarray, heater: float, tm: bu.TickModel, q: np.ndarray
+) -> None:
+    """(E1) / the PF's (B1) for one run in place: each member (row of ``e``, (N, n)) through the ZOH
+    (:func:`twinbench.baselines.batch_ukf.zoh_member`), plus w = z_i F with z_i the i-th n normals
+    of ``z`` (N·n,) and F the upper factor of Q (:func:`twinbench.baselines.batch_ukf._q` at ``xr``)."""
+    nm, n = e.shape
+    bu._q(xr, heater, tm.t_room, tm.qm, q)
+    f = factor(q)
+    for i in range(nm):
+        t, th = bu.zoh_member(e[i], heater, tm.t_room, tm.dt, tm.theta, tm.augment_c_air)
+        e[i, 0] = t
+        e[i, 1] = th
+        for b in range(n):
+            w = 0.0
+            for a in range(n):
+                w += z[i * n + a] * f[a, b]
+            e[i, b] += w
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _mean_rows(e: np.ndarray, out: np.ndarray) -> None:
+    """out = the mean of the rows of ``e`` (N, n)."""
+    nm, n = e.shape
+    for a in range(n):
+        acc = 0.0
+        for i in range(nm):
+            acc += e[i, a]
+        out[a] = acc / nm
+
+
 @njit(cache=True, error_model="numpy")
 def enkf_tick(
     ens: np.ndarray,
     x: np.ndarray,
     p: np.ndarray,
-    qm: bu.QModel,
+    tm: bu.TickModel,
     heater: np.ndarray,
     reading: np.ndarray,
-    theta: np.ndarray,
-    t_room: float,
-    dt: float,
-    augment_c_air: bool,
-    r: float,
     zq: np.ndarray,
     zr: np.ndarray,
-    prior_x: np.ndarray,
-    prior_var: np.ndarray,
-    innov_var: np.ndarray,
+    out: bu.TickOut,
 ) -> None:
-    """One tick for every run, in place: (E1) when ``dt`` > 0 (normals ``zq`` (m, N·n)), then
-    (E2)-(E4) (normals ``zr`` (m, N)); writes the prior T, its variance and P⁻₀₀ + R."""
+    """One tick for every run, in place: (E1) when ``tm.dt`` > 0 (normals ``zq`` (m, N·n)), then
+    (E2)-(E4) (normals ``zr`` (m, N)); writes the prior T, its variance and P⁻₀₀ + R into ``out``."""
     m, nm, n = ens.shape
     q = np.empty((n, n))
+    gain = np.empty(n)
+    r = tm.r
     sr = math.sqrt(r)
     for run in range(m):
         e = ens[run]
         xr = x[run]
         pr = p[run]
-        if dt > 0.0:
-            bu._q(xr, heater[run], t_room, qm, q)
-            f = factor(q)
-            for i in range(nm):
-                ca = e[i, 3] if augment_c_air else theta[0]
-                t, th = bu._zoh(
-                    e[i, 0], e[i, 1], heater[run], t_room, ca, e[i, 2], theta[2], theta[3], theta[4] * theta[5], dt
-                )
-                e[i, 0] = t
-                e[i, 1] = th
-                for b in range(n):
-                    w = 0.0
-                    for a in range(n):
-                        w += zq[run, i * n + a] * f[a, b]
-                    e[i, b] += w
-            for a in range(n):
-                acc = 0.0
-                for i in range(nm):
-                    acc += e[i, a]
-                xr[a] = acc / nm
+        if tm.dt > 0.0:
+            perturbed_predict(e, xr, zq[run], heater[run], tm, q)
+            _mean_rows(e, xr)
             for a in range(n):
                 for b in range(n):
                     acc = 0.0
                     for i in range(nm):
                         acc += (e[i, a] - xr[a]) * (e[i, b] - xr[b])
                     pr[a, b] = acc / (nm - 1)
-        prior_x[run] = xr[0]
-        prior_var[run] = pr[0, 0]
-        innov_var[run] = pr[0, 0] + r
+        out.prior_x[run] = xr[0]
+        out.prior_var[run] = pr[0, 0]
+        out.innov_var[run] = pr[0, 0] + r
         hm = 0.0
         for i in range(nm):
             hm += e[i, 0]
@@ -198,7 +210,6 @@ def enkf_tick(
         for i in range(nm):
             s += (e[i, 0] - hm) * (e[i, 0] - hm)
         s = s / (nm - 1) + r
-        gain = np.empty(n)
         for a in range(n):
             acc = 0.0
             for i in range(nm):
@@ -208,14 +219,17 @@ def enkf_tick(
             innov = reading[run] + sr * zr[run, i] - e[i, 0]
             for a in range(n):
                 e[i, a] += gain[a] * innov
-        for a in range(n):
-            acc = 0.0
-            for i in range(nm):
-                acc += e[i, a]
-            xr[a] = acc / nm
+        _mean_rows(e, xr)
         for a in range(n):
             for b in range(n):
                 pr[a, b] = pr[a, b] - gain[a] * s * gain[b]
+
+
+def prediction_normals(normals: NormalStreams, count: int, interval_s: float) -> np.ndarray:
+    """The next ``count`` normals of every run for a prediction over ``interval_s`` (none at 0)."""
+    if interval_s > 0:
+        return np.ascontiguousarray(normals.take(count))
+    return np.zeros((len(normals.rngs), 0))
 
 
 @dataclass(frozen=True)
@@ -249,37 +263,13 @@ class BatchEnKF:
         ens, x, p = state.ens.copy(), state.x.copy(), state.p.copy()
         n_runs, nm, n = ens.shape
         heater = np.asarray(heater_of(inputs), dtype=float)
-        m = bu.model_over(self.scenario, self.config.ukf, self.model, interval_s)
-        qm = bu.q_model(m, self.q_rw)
-        zq = state.normals.take(nm * n) if interval_s > 0 else np.zeros((n_runs, 0))
+        tm = bu.tick_model(self.scenario, self.config.ukf, self.model, self.q_rw, interval_s)
+        zq = prediction_normals(state.normals, nm * n, interval_s)
         zr = state.normals.take(nm)
-        prior_x, prior_var, s = np.empty(n_runs), np.empty(n_runs), np.empty(n_runs)
-        enkf_tick(
-            ens,
-            x,
-            p,
-            qm,
-            heater,
-            np.asarray(reading, dtype=float),
-            self.scenario.plant.twin.as_array(),
-            float(m.t_room_c),
-            float(interval_s),
-            self.config.ukf.augment_c_air,
-            float(self.model.r_c2),
-            np.ascontiguousarray(zq),
-            np.ascontiguousarray(zr),
-            prior_x,
-            prior_var,
-            s,
-        )
-        est = TickEstimate(
-            x=x[:, 0].copy(),
-            sigma=np.sqrt(np.maximum(p[:, 0, 0], 0.0)),
-            synced=np.ones(n_runs, dtype=bool),
-            prior_x=prior_x,
-            prior_sigma=np.sqrt(prior_var),
-            innovation_var=s,
-        )
+        out = bu.TickOut(np.empty(n_runs), np.empty(n_runs), np.empty(n_runs))
+        enkf_tick(ens, x, p, tm, heater, np.asarray(reading, dtype=float), zq, np.ascontiguousarray(zr), out)
+        sigma = np.sqrt(np.maximum(p[:, 0, 0], 0.0))
+        est = mdl.every_tick(x[:, 0].copy(), sigma, out.prior_x, np.sqrt(out.prior_var), out.innov_var)
         return EnKFState(ens, x, p, state.normals), est
 
 
@@ -361,9 +351,7 @@ class FilterpyEnKF:
     ) -> tuple[list[_RunFilter], TickEstimate]:
         b = self.batch
         heater = np.asarray(heater_of(inputs), dtype=float)
-        theta = b.scenario.plant.twin.as_array()
-        t_room = float(b.scenario.plant.t_room_c)
-        aug = b.config.ukf.augment_c_air
+        fx = Transition(b.scenario.plant.twin.as_array(), float(b.scenario.plant.t_room_c), b.config.ukf.augment_c_air)
         n = len(state)
         prior_x, prior_var = np.empty(n), np.empty(n)
         m = bu.model_over(b.scenario, b.config.ukf, b.model, interval_s)
@@ -375,35 +363,16 @@ class FilterpyEnKF:
                     q[2:, 2:] = np.diag(b.q_rw)
                     kf.Q = q
                     kf.dt = interval_s
-
-                    def fx(s: np.ndarray, dt: float, h: float = float(heater[r])) -> np.ndarray:
-                        ca = float(s[3]) if aug else float(theta[0])
-                        out = s.copy()
-                        out[0], out[1] = zoh_propagate(
-                            float(s[0]),
-                            float(s[1]),
-                            h,
-                            t_room,
-                            ca,
-                            float(s[2]),
-                            float(theta[2]),
-                            float(theta[3]),
-                            float(theta[4] * theta[5]),
-                            dt,
-                        )
-                        return out
-
-                    kf.fx = fx
+                    kf.fx = partial(fx, heater=float(heater[r]))
                     kf.predict()
                 prior_x[r], prior_var[r] = kf.x[0], kf.P[0, 0]
                 kf.update(np.array([float(reading[r])]))
-        est = TickEstimate(
-            x=np.array([f.kf.x[0] for f in state]),
-            sigma=np.sqrt(np.maximum([f.kf.P[0, 0] for f in state], 0.0)),
-            synced=np.ones(n, dtype=bool),
-            prior_x=prior_x,
-            prior_sigma=np.sqrt(prior_var),
-            innovation_var=prior_var + b.model.r_c2,
+        est = mdl.every_tick(
+            np.array([f.kf.x[0] for f in state]),
+            np.sqrt(np.maximum([f.kf.P[0, 0] for f in state], 0.0)),
+            prior_x,
+            np.sqrt(prior_var),
+            prior_var + b.model.r_c2,
         )
         return state, est
 

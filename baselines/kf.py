@@ -52,10 +52,12 @@ class FilterpyKF:
     uncertainty_aware: bool = True
 
     def model_for(self, interval_s: float) -> LinearModel:
-        """The model over ``interval_s`` (the prebuilt one for the control period)."""
-        if abs(interval_s - self.model.dt_s) <= 1e-12 * self.model.dt_s:
-            return self.model
-        return mdl.build(self.scenario, self.config, interval_s)
+        """The model over ``interval_s`` > 0 (the prebuilt one for the control period)."""
+        return (
+            mdl.build(self.scenario, self.config, interval_s)
+            if mdl.other_interval(self.model, interval_s)
+            else self.model
+        )
 
     def init(self, n_runs: int) -> list[KalmanFilter]:
         return [new_filter(self.model) for _ in range(n_runs)]
@@ -64,7 +66,6 @@ class FilterpyKF:
         self, state: list[KalmanFilter], reading: np.ndarray, inputs: KnownInputs | np.ndarray, interval_s: float
     ) -> tuple[list[KalmanFilter], TickEstimate]:
         heater = heater_of(inputs)
-        n = len(state)
         if interval_s > 0:
             m = self.model_for(interval_s)
             u = m.inputs(heater)
@@ -76,13 +77,8 @@ class FilterpyKF:
         s = np.array([kf.P[0, 0] + self.model.r_c2 for kf in state])
         for r, kf in enumerate(state):
             kf.update(z=float(reading[r]))
-        est = TickEstimate(
-            x=np.array([kf.x[0, 0] for kf in state]),
-            sigma=np.sqrt([kf.P[0, 0] for kf in state]),
-            synced=np.ones(n, dtype=bool),
-            prior_x=prior_x,
-            prior_sigma=prior_sigma,
-            innovation_var=s,
+        est = mdl.every_tick(
+            np.array([kf.x[0, 0] for kf in state]), np.sqrt([kf.P[0, 0] for kf in state]), prior_x, prior_sigma, s
         )
         return state, est
 
@@ -112,10 +108,12 @@ class StackedKF:
     uncertainty_aware: bool = True
 
     def model_for(self, interval_s: float) -> LinearModel:
-        """The model over ``interval_s`` (the prebuilt one for the control period)."""
-        if abs(interval_s - self.model.dt_s) <= 1e-12 * self.model.dt_s:
-            return self.model
-        return mdl.build(self.scenario, self.config, interval_s)
+        """The model over ``interval_s`` > 0 (the prebuilt one for the control period)."""
+        return (
+            mdl.build(self.scenario, self.config, interval_s)
+            if mdl.other_interval(self.model, interval_s)
+            else self.model
+        )
 
     def init(self, n_runs: int) -> StackedState:
         m = self.model
@@ -150,14 +148,7 @@ class StackedKF:
         p = np.matmul(np.matmul(i_kh, p), np.swapaxes(i_kh, -1, -2)) + np.matmul(
             np.matmul(k, r), np.swapaxes(k, -1, -2)
         )
-        est = TickEstimate(
-            x=x[:, 0, 0].copy(),
-            sigma=np.sqrt(p[:, 0, 0]),
-            synced=np.ones(n, dtype=bool),
-            prior_x=prior_x,
-            prior_sigma=prior_sigma,
-            innovation_var=s_rec,
-        )
+        est = mdl.every_tick(x[:, 0, 0].copy(), np.sqrt(p[:, 0, 0]), prior_x, prior_sigma, s_rec)
         return StackedState(x, p), est
 
 

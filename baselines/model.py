@@ -45,6 +45,7 @@ from scipy.linalg import expm_frechet
 
 from twinbench.core import batchops
 from twinbench.core.errors import require_non_negative, require_positive
+from twinbench.estimators.base import TickEstimate
 from twinbench.system import plants
 from twinbench.system.plants import IncubatorParams
 from twinbench.system.scenario import Scenario
@@ -157,6 +158,26 @@ class LinearModel:
             for i in range(j.shape[-1]):  # Σ_i J[:, :, i] var_i J[:, :, i]ᵀ, in a fixed order
                 out = out + self.theta_var[i] * j[:, :, i, None] * j[:, None, :, i]
         return out
+
+
+def other_interval(model: LinearModel, interval_s: float) -> bool:
+    """True if ``interval_s`` > 0 is not the interval ``model`` was built for (to 1e-12 relative):
+    the filters then rebuild the model over it."""
+    return interval_s > 0 and abs(interval_s - model.dt_s) > 1e-12 * model.dt_s
+
+
+def every_tick(
+    x: np.ndarray, sigma: np.ndarray, prior_x: np.ndarray, prior_sigma: np.ndarray, innovation_var: np.ndarray
+) -> TickEstimate:
+    """The estimate of a filter that takes the reading at every tick (synced throughout), (n,) each."""
+    return TickEstimate(
+        x=x,
+        sigma=sigma,
+        synced=np.ones(x.shape[0], dtype=bool),
+        prior_x=prior_x,
+        prior_sigma=prior_sigma,
+        innovation_var=innovation_var,
+    )
 
 
 def kf_config(plant: plants.PlantPreset, base: KFConfig = KFConfig()) -> KFConfig:

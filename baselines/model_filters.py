@@ -25,7 +25,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import numpy as np
 from filterpy.kalman import ExtendedKalmanFilter, MerweScaledSigmaPoints, UnscentedKalmanFilter
@@ -239,6 +239,20 @@ class _EKF(ExtendedKalmanFilter):  # type: ignore[misc]
         self.x = self.phi(self.x[:, 0])[:, None]  # type: ignore[operator]
 
 
+def _filterpy_filters(model: PlantModel, n_runs: int, new: Callable[[], Any], column: bool) -> list[Any]:
+    """``n_runs`` filterpy filters from ``new()``, each at the model's initial state (x a column
+    vector when ``column``), P0 and R = σ_reading²."""
+    s0 = _initial(model, 1)
+    out = []
+    for _ in range(n_runs):
+        f = new()
+        f.x = s0.x[0][:, None].copy() if column else s0.x[0].copy()
+        f.P = s0.p[0].copy()
+        f.R = np.array([[model.sigma_reading**2]])
+        out.append(f)
+    return out
+
+
 def _per_run(
     filters: list,
     reading: np.ndarray,
@@ -276,15 +290,7 @@ class FilterpyEKF:
     uncertainty_aware: bool = True
 
     def init(self, n_runs: int) -> list[_EKF]:
-        s0 = _initial(self.model, 1)
-        out = []
-        for _ in range(n_runs):
-            f = _EKF(dim_x=self.model.n_x, dim_z=1)
-            f.x = s0.x[0][:, None].copy()
-            f.P = s0.p[0].copy()
-            f.R = np.array([[self.model.sigma_reading**2]])
-            out.append(f)
-        return out
+        return _filterpy_filters(self.model, n_runs, lambda: _EKF(dim_x=self.model.n_x, dim_z=1), column=True)
 
     def step(
         self, state: list[_EKF], reading: np.ndarray, inputs: PlantInputs, interval_s: float
@@ -321,11 +327,10 @@ class FilterpyUKF:
 
     def init(self, n_runs: int) -> list[UnscentedKalmanFilter]:
         m = self.model
-        s0 = _initial(m, 1)
-        out = []
-        for _ in range(n_runs):
+
+        def new() -> UnscentedKalmanFilter:
             pts = MerweScaledSigmaPoints(m.n_x, alpha=0.5, beta=2.0, kappa=0.0)
-            f = UnscentedKalmanFilter(
+            return UnscentedKalmanFilter(
                 dim_x=m.n_x,
                 dim_z=1,
                 dt=m.control_period_s,
@@ -333,11 +338,8 @@ class FilterpyUKF:
                 hx=lambda x: x[[m.measured]],
                 points=pts,
             )
-            f.x = s0.x[0].copy()
-            f.P = s0.p[0].copy()
-            f.R = np.array([[m.sigma_reading**2]])
-            out.append(f)
-        return out
+
+        return _filterpy_filters(m, n_runs, new, column=False)
 
     def step(
         self, state: list[UnscentedKalmanFilter], reading: np.ndarray, inputs: PlantInputs, interval_s: float

@@ -39,7 +39,8 @@ import numpy as np
 from numba import njit
 
 from twinbench.baselines import batch_ukf as bu
-from twinbench.baselines.ensemble import NormalStreams, check_count, factor
+from twinbench.baselines import model as mdl
+from twinbench.baselines.ensemble import NormalStreams, check_count, factor, perturbed_predict, prediction_normals
 from twinbench.baselines.model import LinearModel
 from twinbench.baselines.ukf import UKFConfig, ukf_config
 from twinbench.core.errors import TwinbenchError, require_non_negative
@@ -98,27 +99,58 @@ def systematic_indices(w: np.ndarray, u: float, out: np.ndarray) -> None:
         out[j] = i
 
 
+class PFOut(NamedTuple):
+    """What :func:`pf_tick` writes per run (m,): the posterior and prior T and their variances."""
+
+    post_x: np.ndarray
+    post_var: np.ndarray
+    prior_x: np.ndarray
+    prior_var: np.ndarray
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _weights(p: np.ndarray, reading: float, r: float, logw: np.ndarray, w: np.ndarray) -> None:
+    """(B2): the normalised weights ``w`` of the particles ``p`` (N, n) given the reading."""
+    npt = p.shape[0]
+    top = -np.inf
+    for i in range(npt):
+        d = reading - p[i, 0]
+        logw[i] = -0.5 * d * d / r
+        top = max(top, logw[i])
+    tot = 0.0
+    for i in range(npt):
+        w[i] = math.exp(logw[i] - top)
+        tot += w[i]
+    for i in range(npt):
+        w[i] /= tot
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _resample(p: np.ndarray, w: np.ndarray, u: float, idx: np.ndarray, tmp: np.ndarray) -> None:
+    """(B4) in place: the particles ``p`` (N, n) systematically resampled by the weights ``w``."""
+    npt, n = p.shape
+    systematic_indices(w, u, idx)
+    for j in range(npt):
+        for a in range(n):
+            tmp[j, a] = p[idx[j], a]
+    for j in range(npt):
+        for a in range(n):
+            p[j, a] = tmp[j, a]
+
+
 @njit(cache=True, error_model="numpy")
 def pf_tick(
     parts: np.ndarray,
     x: np.ndarray,
-    qm: bu.QModel,
+    tm: bu.TickModel,
     heater: np.ndarray,
     reading: np.ndarray,
-    theta: np.ndarray,
-    t_room: float,
-    dt: float,
-    augment_c_air: bool,
-    r: float,
     zq: np.ndarray,
     u: np.ndarray,
-    post_x: np.ndarray,
-    post_var: np.ndarray,
-    prior_x: np.ndarray,
-    prior_var: np.ndarray,
+    out: PFOut,
 ) -> None:
-    """One tick for every run, in place: (B1) when ``dt`` > 0 (normals ``zq`` (m, N·n)), (B2)-(B4)
-    (uniform ``u`` (m,)); writes the posterior and prior T and their variances."""
+    """One tick for every run, in place: (B1) when ``tm.dt`` > 0 (normals ``zq`` (m, N·n)), (B2)-(B4)
+    (uniform ``u`` (m,)); writes the posterior and prior T and their variances into ``out``."""
     m, npt, n = parts.shape
     q = np.empty((n, n))
     logw = np.empty(npt)
@@ -127,21 +159,8 @@ def pf_tick(
     tmp = np.empty((npt, n))
     for run in range(m):
         p = parts[run]
-        if dt > 0.0:
-            bu._q(x[run], heater[run], t_room, qm, q)
-            f = factor(q)
-            for i in range(npt):
-                ca = p[i, 3] if augment_c_air else theta[0]
-                t, th = bu._zoh(
-                    p[i, 0], p[i, 1], heater[run], t_room, ca, p[i, 2], theta[2], theta[3], theta[4] * theta[5], dt
-                )
-                p[i, 0] = t
-                p[i, 1] = th
-                for b in range(n):
-                    acc = 0.0
-                    for a in range(n):
-                        acc += zq[run, i * n + a] * f[a, b]
-                    p[i, b] += acc
+        if tm.dt > 0.0:
+            perturbed_predict(p, x[run], zq[run], heater[run], tm, q)
         mean = 0.0
         for i in range(npt):
             mean += p[i, 0]
@@ -149,19 +168,9 @@ def pf_tick(
         var = 0.0
         for i in range(npt):
             var += (p[i, 0] - mean) * (p[i, 0] - mean)
-        prior_x[run] = mean
-        prior_var[run] = var / npt
-        top = -np.inf
-        for i in range(npt):
-            d = reading[run] - p[i, 0]
-            logw[i] = -0.5 * d * d / r
-            top = max(top, logw[i])
-        tot = 0.0
-        for i in range(npt):
-            w[i] = math.exp(logw[i] - top)
-            tot += w[i]
-        for i in range(npt):
-            w[i] /= tot
+        out.prior_x[run] = mean
+        out.prior_var[run] = var / npt
+        _weights(p, reading[run], tm.r, logw, w)
         for a in range(n):
             acc = 0.0
             for i in range(npt):
@@ -170,15 +179,9 @@ def pf_tick(
         acc = 0.0
         for i in range(npt):
             acc += w[i] * (p[i, 0] - x[run, 0]) * (p[i, 0] - x[run, 0])
-        post_x[run] = x[run, 0]
-        post_var[run] = acc
-        systematic_indices(w, u[run], idx)
-        for j in range(npt):
-            for a in range(n):
-                tmp[j, a] = p[idx[j], a]
-        for j in range(npt):
-            for a in range(n):
-                p[j, a] = tmp[j, a]
+        out.post_x[run] = x[run, 0]
+        out.post_var[run] = acc
+        _resample(p, w, u[run], idx, tmp)
 
 
 @dataclass(frozen=True)
@@ -214,36 +217,13 @@ class BatchPF:
         parts, x = state.particles.copy(), state.x.copy()
         n_runs, npt, n = parts.shape
         heater = np.asarray(heater_of(inputs), dtype=float)
-        m = bu.model_over(self.scenario, self.config.ukf, self.model, interval_s)
-        qm = bu.q_model(m, self.q_rw)
-        zq = state.normals.take(npt * n) if interval_s > 0 else np.zeros((n_runs, 0))
+        tm = bu.tick_model(self.scenario, self.config.ukf, self.model, self.q_rw, interval_s)
+        zq = prediction_normals(state.normals, npt * n, interval_s)
         u = state.uniforms.take(1)[:, 0]
-        post_x, post_var, prior_x, prior_var = (np.empty(n_runs) for _ in range(4))
-        pf_tick(
-            parts,
-            x,
-            qm,
-            heater,
-            np.asarray(reading, dtype=float),
-            self.scenario.plant.twin.as_array(),
-            float(m.t_room_c),
-            float(interval_s),
-            self.config.ukf.augment_c_air,
-            float(self.model.r_c2),
-            np.ascontiguousarray(zq),
-            np.ascontiguousarray(u),
-            post_x,
-            post_var,
-            prior_x,
-            prior_var,
-        )
-        est = TickEstimate(
-            x=post_x,
-            sigma=np.sqrt(post_var),
-            synced=np.ones(n_runs, dtype=bool),
-            prior_x=prior_x,
-            prior_sigma=np.sqrt(prior_var),
-            innovation_var=prior_var + self.model.r_c2,
+        out = PFOut(*(np.empty(n_runs) for _ in range(4)))
+        pf_tick(parts, x, tm, heater, np.asarray(reading, dtype=float), zq, np.ascontiguousarray(u), out)
+        est = mdl.every_tick(
+            out.post_x, np.sqrt(out.post_var), out.prior_x, np.sqrt(out.prior_var), out.prior_var + self.model.r_c2
         )
         return PFState(parts, x, state.normals, state.uniforms), est
 

@@ -148,7 +148,8 @@ class FilterpyUKF:
     uncertainty_aware: bool = True
 
     def model_for(self, interval_s: float) -> LinearModel:
-        if abs(interval_s - self.model.dt_s) <= 1e-12 * self.model.dt_s:
+        """The model over ``interval_s`` > 0 (:func:`twinbench.baselines.batch_ukf.model_over`'s rule)."""
+        if not mdl.other_interval(self.model, interval_s):
             return self.model
         return mdl.build(self.scenario, self.config.kf, interval_s, state_block_mask(self.config))
 
@@ -193,7 +194,6 @@ class FilterpyUKF:
         interval_s: float,
     ) -> tuple[list[UnscentedKalmanFilter], TickEstimate]:
         heater = heater_of(inputs)
-        n = len(state)
         nx = self.config.dim_x
         if interval_s > 0:
             m = self.model_for(interval_s)
@@ -217,13 +217,8 @@ class FilterpyUKF:
         s = np.array([f.P[0, 0] + self.model.r_c2 for f in state])
         for r, f in enumerate(state):
             f.update(np.array([float(reading[r])]))
-        est = TickEstimate(
-            x=np.array([f.x[0] for f in state]),
-            sigma=np.sqrt([f.P[0, 0] for f in state]),
-            synced=np.ones(n, dtype=bool),
-            prior_x=prior_x,
-            prior_sigma=prior_sigma,
-            innovation_var=s,
+        est = mdl.every_tick(
+            np.array([f.x[0] for f in state]), np.sqrt([f.P[0, 0] for f in state]), prior_x, prior_sigma, s
         )
         return state, est
 

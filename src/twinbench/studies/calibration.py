@@ -53,6 +53,7 @@ from __future__ import annotations
 
 import hashlib
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, fields, replace
 from typing import NamedTuple
 
@@ -113,6 +114,35 @@ def discretise(params: np.ndarray, dt: np.ndarray) -> tuple[np.ndarray, np.ndarr
     return ad, bd
 
 
+class Series(NamedTuple):
+    """A recording as the calibration kernels read it (float64, contiguous): the sample intervals
+    dt (n − 1,), s, and per sample the heater command, the room temperature and the box reading y, °C."""
+
+    dt: np.ndarray
+    heater: np.ndarray
+    room: np.ndarray
+    y: np.ndarray
+
+
+def series(rec: Recording) -> Series:
+    """``rec``'s intervals, inputs and box readings as :class:`Series`."""
+    return Series(
+        np.ascontiguousarray(rec.intervals_s),
+        rec.heater.astype(np.float64),
+        np.ascontiguousarray(rec.room_c, dtype=np.float64),
+        np.ascontiguousarray(rec.box_c, dtype=np.float64),
+    )
+
+
+class FilterNoise(NamedTuple):
+    """The noise of :func:`kalman_pass`: R (°C²) and Q = diag(q_t, q_th) (°C²) per ``period_s``."""
+
+    r_c2: float
+    q_t: float
+    q_th: float
+    period_s: float
+
+
 @njit(cache=True, error_model="numpy")
 def simulate(ad: np.ndarray, bd: np.ndarray, x0: np.ndarray, heater: np.ndarray, room: np.ndarray) -> np.ndarray:
     """Open-loop states at every sample: x (n, 2), x[0] = x0, x[k+1] = Ad_k x_k + Bd_k u_k."""
@@ -146,7 +176,8 @@ def observer(
     n = y.shape[0]
     out_x = np.empty((n, 2))
     out_p = np.empty((n, 2, 2))
-    kalman_pass(ad, bd, np.ones(max(n - 1, 0)), x0, p0, heater, room, y, r_c2, q_t, q_th, 1.0, out_x, out_p)
+    data = Series(np.ones(max(n - 1, 0)), heater, room, y)
+    kalman_pass(ad, bd, x0, p0, data, FilterNoise(r_c2, q_t, q_th, 1.0), out_x, out_p)
     return out_x
 
 
@@ -210,6 +241,17 @@ class Calibration:
 
 def _params_from_z(z: np.ndarray, base: IncubatorParams) -> IncubatorParams:
     return replace(base, **{n: float(math.exp(v)) for n, v in zip(FITTED, z[:4])})
+
+
+def _fitted_sigma(fitted: IncubatorParams, sd: np.ndarray, base: IncubatorParams) -> ParamUncertainty:
+    """σ's of a fit: σ(θ_i) = θ_i σ(ln θ_i) of the four fitted (``sd`` their log-space σ's, FITTED
+    order); V and I the 'incubator' preset's σ's scaled to ``base``'s V and I."""
+    inc = plants.incubator()
+    return ParamUncertainty(
+        **{k: float(getattr(fitted, k)) * float(sd[i]) for i, k in enumerate(FITTED)},
+        v_heater_v=inc.twin_sigma.v_heater_v * base.v_heater_v / inc.twin.v_heater_v,
+        i_heater_a=inc.twin_sigma.i_heater_a * base.i_heater_a / inc.twin.i_heater_a,
+    )
 
 
 def _residual_fn(rec: Recording, base: IncubatorParams):  # type: ignore[no-untyped-def]
@@ -304,15 +346,9 @@ def calibrate(rec: Recording, start: IncubatorParams | None = None) -> Calibrati
             f"{rec.source}: the parameters are not identifiable from this recording (their covariance is not "
             "finite: does the heater switch and the temperature move?)"
         )
-    start_sigma = plants.incubator().twin_sigma
     try:
         fitted = _params_from_z(z, base)
-        sig = {k: float(getattr(fitted, k)) * float(sd[i]) for i, k in enumerate(FITTED)}
-        sigma = ParamUncertainty(
-            **sig,
-            v_heater_v=start_sigma.v_heater_v * base.v_heater_v / plants.incubator().twin.v_heater_v,
-            i_heater_a=start_sigma.i_heater_a * base.i_heater_a / plants.incubator().twin.i_heater_a,
-        )
+        sigma = _fitted_sigma(fitted, sd, base)
     except (TwinbenchError, OverflowError) as exc:
         raise TwinbenchError(f"{rec.source}: the parameters are not identifiable from this recording ({exc})") from None
     return Calibration(
@@ -544,12 +580,7 @@ def calibrate_joint(recs: tuple[Recording, ...], start: IncubatorParams | None =
             f"{', '.join(x.name for x in recs)}: the parameters are not identifiable from these recordings"
         )
     fitted = _params_from_z(z, base)
-    inc = plants.incubator()
-    sigma = ParamUncertainty(
-        **{k: float(getattr(fitted, k)) * float(sd[i]) for i, k in enumerate(FITTED)},
-        v_heater_v=inc.twin_sigma.v_heater_v * base.v_heater_v / inc.twin.v_heater_v,
-        i_heater_a=inc.twin_sigma.i_heater_a * base.i_heater_a / inc.twin.i_heater_a,
-    )
+    sigma = _fitted_sigma(fitted, sd, base)
     c4 = cov[:4, :4] / np.outer(sd[:4], sd[:4])
     return JointCalibration(
         tuple(x.name for x in recs),
@@ -567,22 +598,18 @@ def calibrate_joint(recs: tuple[Recording, ...], start: IncubatorParams | None =
 def kalman_pass(
     ad: np.ndarray,
     bd: np.ndarray,
-    dt: np.ndarray,
     x0: np.ndarray,
     p0: np.ndarray,
-    heater: np.ndarray,
-    room: np.ndarray,
-    y: np.ndarray,
-    r_c2: float,
-    q_t: float,
-    q_th: float,
-    period_s: float,
+    data: Series,
+    noise: FilterNoise,
     out_x: np.ndarray,
     out_p: np.ndarray,
 ) -> float:
-    """The observer's Kalman filter with Q = diag(q_t, q_th)·Δ/period: posterior means (n, 2) and
-    covariances (n, 2, 2) into out_x / out_p; returns the innovations' Gaussian log-likelihood
-    −½ Σ (ln 2πS_k + ν_k²/S_k)."""
+    """The observer's Kalman filter over ``data`` with Q = diag(q_t, q_th)·Δ/period: posterior means
+    (n, 2) and covariances (n, 2, 2) into out_x / out_p; returns the innovations' Gaussian
+    log-likelihood −½ Σ (ln 2πS_k + ν_k²/S_k)."""
+    dt, heater, room, y = data.dt, data.heater, data.room, data.y
+    r_c2, q_t, q_th, period_s = noise.r_c2, noise.q_t, noise.q_th, noise.period_s
     n = y.shape[0]
     x = x0.copy()
     p = p0.copy()
@@ -632,24 +659,11 @@ def _pass(
     rec: Recording, params: IncubatorParams, th0_c: float, r_c2: float, q_t: float, q_th: float
 ) -> tuple[float, np.ndarray, np.ndarray]:
     ad, bd = discretise(model_vector(params), rec.intervals_s)
-    y = np.ascontiguousarray(rec.box_c, dtype=np.float64)
+    data = series(rec)
     xs, ps = np.empty((rec.n_samples, 2)), np.empty((rec.n_samples, 2, 2))
-    ll = kalman_pass(
-        ad,
-        bd,
-        np.ascontiguousarray(rec.intervals_s),
-        np.array([y[0], th0_c]),
-        np.diag([r_c2, OBSERVER_TH_SIGMA0_C**2]),
-        rec.heater.astype(np.float64),
-        np.ascontiguousarray(rec.room_c, dtype=np.float64),
-        y,
-        r_c2,
-        q_t,
-        q_th,
-        PROCESS_NOISE_PERIOD_S,
-        xs,
-        ps,
-    )
+    x0 = np.array([data.y[0], th0_c])
+    p0 = np.diag([r_c2, OBSERVER_TH_SIGMA0_C**2])
+    ll = kalman_pass(ad, bd, x0, p0, data, FilterNoise(r_c2, q_t, q_th, PROCESS_NOISE_PERIOD_S), xs, ps)
     return ll, xs, ps
 
 
@@ -983,8 +997,6 @@ def calibrate_ml(
     logarithms) over the parameters not at a bound, the 4×4 block of the thermal ones taken as
     their marginal covariance (first order: σ(θ_i) = θ_i σ(ln θ_i)). Th(0)'s returned are the
     filter's estimates one sample in (:data:`OBSERVER_TH_SIGMA0_C` prior)."""
-    from scipy.optimize import minimize
-
     if not recs:
         raise TwinbenchError("calibrate: no recording given")
     check_identifiable(recs)
@@ -992,52 +1004,15 @@ def calibrate_ml(
     n = sum(r.n_samples for r in recs)
     if n <= 8:
         raise TwinbenchError(f"{recs[0].source}: {n} samples are too few to fit 7 parameters")
-    lo, hi = physical_bounds()
-    lo_w = np.r_[np.log(lo), np.log([Q_BOUNDS_C2[0], Q_BOUNDS_C2[0], R_BOUNDS_C2[0]])]
-    hi_w = np.r_[np.log(hi), np.log([Q_BOUNDS_C2[1], Q_BOUNDS_C2[1], R_BOUNDS_C2[1]])]
-
-    data_ = [
-        (
-            np.ascontiguousarray(rec.intervals_s),
-            float(rec.box_c[0]),
-            rec.heater.astype(np.float64),
-            np.ascontiguousarray(rec.room_c, dtype=np.float64),
-            np.ascontiguousarray(rec.box_c, dtype=np.float64),
-        )
-        for rec in recs
-    ]
-
-    def nll(w: np.ndarray) -> float:
-        p, q_t, q_th, r = _ml_unpack(np.clip(w, lo_w, hi_w), base)
-        theta = model_vector(p)
-        tot = 0.0
-        for dt, t0, heater, room, y in data_:
-            tot += kalman_nll(
-                theta, dt, t0, t0, OBSERVER_TH_SIGMA0_C**2, heater, room, y, r, q_t, q_th, PROCESS_NOISE_PERIOD_S
-            )
-        return float(tot) if math.isfinite(tot) else 1e300
-
+    lo_w, hi_w = _ml_bounds()
+    nll = _ml_objective(recs, base, lo_w, hi_w)
     w0 = np.clip(
         np.r_[np.log([getattr(base, k) for k in FITTED]), np.log([1e-4, 1e-3, 0.01])], lo_w + 1e-9, hi_w - 1e-9
     )
-    bounds = list(zip(lo_w.tolist(), hi_w.tolist()))
     with np.errstate(all="ignore"):
-        sol = minimize(nll, w0, method="L-BFGS-B", bounds=bounds)
-        sol = minimize(
-            nll, sol.x, method="Nelder-Mead", bounds=bounds, options={"maxfev": 3000, "xatol": 1e-5, "fatol": 1e-5}
-        )
-        sol = minimize(nll, sol.x, method="L-BFGS-B", bounds=bounds)
+        sol = _ml_minimise(nll, w0, list(zip(lo_w.tolist(), hi_w.tolist())))
         w = np.clip(sol.x, lo_w, hi_w)
-        free = (w > lo_w + 1e-3) & (w < hi_w - 1e-3)
-        free[:4] = True
-        hess = _hessian(nll, w, free)
-        try:
-            cov_free = np.linalg.inv(hess)
-        except np.linalg.LinAlgError:
-            raise TwinbenchError(
-                f"{', '.join(x.name for x in recs)}: the parameters are not identifiable (singular Hessian)"
-            ) from None
-    cov4 = cov_free[:4, :4]
+        cov4 = _ml_cov4(nll, w, lo_w, hi_w, recs)
     sd = np.sqrt(np.diag(cov4))
     if not (np.all(np.isfinite(cov4)) and np.all(sd > 0)):
         raise TwinbenchError(
@@ -1045,29 +1020,11 @@ def calibrate_ml(
             "(the likelihood's curvature is not positive)"
         )
     fitted, q_t, q_th, r = _ml_unpack(w, base)
-    inc = plants.incubator()
-    sigma = ParamUncertainty(
-        **{k: float(getattr(fitted, k)) * float(sd[i]) for i, k in enumerate(FITTED)},
-        v_heater_v=inc.twin_sigma.v_heater_v * base.v_heater_v / inc.twin.v_heater_v,
-        i_heater_a=inc.twin_sigma.i_heater_a * base.i_heater_a / inc.twin.i_heater_a,
-    )
-    th0, sq = [], 0.0
-    for rec in recs:
-        _, xs, _ = _pass(rec, fitted, float(rec.box_c[0]), r, q_t, q_th)
-        th0.append(float(xs[min(1, rec.n_samples - 1), 1]))
-        e = ahead_errors(
-            *discretise(model_vector(fitted), rec.intervals_s),
-            xs,
-            rec.heater.astype(np.float64),
-            np.ascontiguousarray(rec.room_c, dtype=np.float64),
-            np.ascontiguousarray(rec.box_c),
-            1,
-        )
-        sq += float(np.nansum(e**2))
+    th0, sq = _ml_filtered(recs, fitted, r, q_t, q_th)
     cal = JointCalibration(
         tuple(x.name for x in recs),
         fitted,
-        sigma,
+        _fitted_sigma(fitted, sd, base),
         cov4 / np.outer(sd, sd),
         tuple(th0),
         float(math.sqrt(sq / max(1, n - len(recs)))),
@@ -1075,6 +1032,88 @@ def calibrate_ml(
         bool(sol.success),
     )
     return cal, ProcessNoise(q_t, q_th, r, float(-sol.fun))
+
+
+def _ml_bounds() -> tuple[np.ndarray, np.ndarray]:
+    """Bounds of :func:`calibrate_ml`'s w = (ln θ of :data:`FITTED`, ln q_T, ln q_Th, ln R)."""
+    lo, hi = physical_bounds()
+    lo_w = np.r_[np.log(lo), np.log([Q_BOUNDS_C2[0], Q_BOUNDS_C2[0], R_BOUNDS_C2[0]])]
+    hi_w = np.r_[np.log(hi), np.log([Q_BOUNDS_C2[1], Q_BOUNDS_C2[1], R_BOUNDS_C2[1]])]
+    return lo_w, hi_w
+
+
+def _ml_objective(
+    recs: tuple[Recording, ...], base: IncubatorParams, lo_w: np.ndarray, hi_w: np.ndarray
+) -> Callable[[np.ndarray], float]:
+    """The joint −log-likelihood of w (clipped to the bounds) over ``recs`` (:func:`kalman_nll`; a
+    non-finite value as 1e300)."""
+    data_ = [(series(rec), float(rec.box_c[0])) for rec in recs]
+
+    def nll(w: np.ndarray) -> float:
+        p, q_t, q_th, r = _ml_unpack(np.clip(w, lo_w, hi_w), base)
+        theta = model_vector(p)
+        tot = 0.0
+        for s, t0 in data_:
+            tot += kalman_nll(
+                theta,
+                s.dt,
+                t0,
+                t0,
+                OBSERVER_TH_SIGMA0_C**2,
+                s.heater,
+                s.room,
+                s.y,
+                r,
+                q_t,
+                q_th,
+                PROCESS_NOISE_PERIOD_S,
+            )
+        return float(tot) if math.isfinite(tot) else 1e300
+
+    return nll
+
+
+def _ml_minimise(nll: Callable[[np.ndarray], float], w0: np.ndarray, bounds: list[tuple[float, float]]):  # type: ignore[no-untyped-def]
+    """L-BFGS-B from ``w0``, a Nelder-Mead polish and L-BFGS-B again (scipy): the last result."""
+    from scipy.optimize import minimize
+
+    sol = minimize(nll, w0, method="L-BFGS-B", bounds=bounds)
+    sol = minimize(
+        nll, sol.x, method="Nelder-Mead", bounds=bounds, options={"maxfev": 3000, "xatol": 1e-5, "fatol": 1e-5}
+    )
+    return minimize(nll, sol.x, method="L-BFGS-B", bounds=bounds)
+
+
+def _ml_cov4(
+    nll: Callable[[np.ndarray], float], w: np.ndarray, lo_w: np.ndarray, hi_w: np.ndarray, recs: tuple[Recording, ...]
+) -> np.ndarray:
+    """The 4×4 block of the thermal parameters of the inverse Hessian of ``nll`` at ``w`` over the
+    parameters not at a bound (the thermal ones always)."""
+    free = (w > lo_w + 1e-3) & (w < hi_w - 1e-3)
+    free[:4] = True
+    hess = _hessian(nll, w, free)
+    try:
+        cov_free = np.linalg.inv(hess)
+    except np.linalg.LinAlgError:
+        raise TwinbenchError(
+            f"{', '.join(x.name for x in recs)}: the parameters are not identifiable (singular Hessian)"
+        ) from None
+    return cov_free[:4, :4]
+
+
+def _ml_filtered(
+    recs: tuple[Recording, ...], fitted: IncubatorParams, r: float, q_t: float, q_th: float
+) -> tuple[list[float], float]:
+    """The fitted model's filter on each recording: its Th one sample in, and the sum of squared
+    one-step prediction errors over all."""
+    th0, sq = [], 0.0
+    for rec in recs:
+        _, xs, _ = _pass(rec, fitted, float(rec.box_c[0]), r, q_t, q_th)
+        th0.append(float(xs[min(1, rec.n_samples - 1), 1]))
+        data = series(rec)
+        e = ahead_errors(*discretise(model_vector(fitted), rec.intervals_s), xs, data.heater, data.room, data.y, 1)
+        sq += float(np.nansum(e**2))
+    return th0, sq
 
 
 def at_bounds(cal: JointCalibration) -> tuple[str, ...]:

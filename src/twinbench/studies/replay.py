@@ -480,26 +480,38 @@ def run_kf(
     return Signals("KF", det.name, rec.time_s, rec.box_c, **o, alarm_resyncs=resync)
 
 
+def _ukf_context(preset: PlantPreset, config: ReplayConfig, cache: _ModelCache | None):  # type: ignore[no-untyped-def]
+    """The UKF's settings for ``preset``, its scenario and the model cache (``cache`` or a new one)."""
+    from twinbench.baselines import ukf as ukf_mod
+
+    if cache is None:
+        cache = model_cache(preset, "UKF", config)
+    assert cache is not None
+    return ukf_mod.ukf_config(preset), _scenario(preset, config), cache
+
+
+def _ukf_start(rec: Recording, preset: PlantPreset, config: ReplayConfig, x: np.ndarray, p: np.ndarray) -> None:
+    """Replay's start of the UKF in place: T(0) the first reading, Th(0) :func:`_th0`, the [T, Th]
+    block of P :func:`_initial_cov`, uncorrelated with the parameters."""
+    x[0] = rec.box_c[0]
+    x[1] = _th0(rec, config)
+    p[:2, :2] = _initial_cov(preset, config)
+    p[:2, 2:] = 0.0
+    p[2:, :2] = 0.0
+
+
 def run_ukf(
     rec: Recording, preset: PlantPreset, det: AnyDetector, config: ReplayConfig, cache: _ModelCache | None = None
 ) -> Signals:
     """The UKF baseline (``baselines/ukf.py``: T, Th, G_box) over ``rec`` with detector ``det``."""
     from twinbench.baselines import ukf as ukf_mod
 
-    ucfg = ukf_mod.ukf_config(preset)
-    scenario = _scenario(preset, config)
-    if cache is None:
-        cache = model_cache(preset, "UKF", config)
-    assert cache is not None
+    ucfg, scenario, cache = _ukf_context(preset, config, cache)
     est = ukf_mod.make_ukf(scenario, ucfg)
     f = est.new_filter()
     nx = ucfg.dim_x
     r_c2 = config.sensor.sigma_c**2
-    f.x[0] = rec.box_c[0]
-    f.x[1] = _th0(rec, config)
-    f.P[:2, :2] = _initial_cov(preset, config)
-    f.P[:2, 2:] = 0.0
-    f.P[2:, :2] = 0.0
+    _ukf_start(rec, preset, config, f.x, f.P)
     theta = preset.twin.as_array()
     qp = np.diag(est.q_params())
     n = rec.n_samples
@@ -544,22 +556,12 @@ def run_ukf(
 # --- the compiled Kalman paths (studies/replay_kernels.py); run_kf / run_ukf are their reference ------
 
 
-class _Stacked(NamedTuple):
-    """The models of a recording's intervals, stacked for the kernels: ``key[k]`` indexes the model
-    of the interval ending at sample k (key[0] = 0, unused)."""
+def _stacked(rec: Recording, cache: _ModelCache) -> tuple[np.ndarray, rk.KalmanModels]:
+    """One model per distinct rounded interval of ``rec`` (from ``cache``, as the reference builds
+    them), stacked, and ``key``: key[k] indexes the model of the interval ending at sample k (key[0]
+    = 0, unused)."""
+    from twinbench.studies import replay_kernels
 
-    key: np.ndarray
-    f: np.ndarray
-    b: np.ndarray
-    df: np.ndarray
-    db: np.ndarray
-    theta_var: np.ndarray
-    q_model: np.ndarray
-    param_noise: bool
-
-
-def _stacked(rec: Recording, cache: _ModelCache) -> _Stacked:
-    """One model per distinct rounded interval of ``rec`` (from ``cache``, as the reference builds them)."""
     keys = np.maximum(1, np.rint(np.diff(rec.time_s) / cache.resolution_s).astype(np.int64))
     uniq, inv = np.unique(keys, return_inverse=True)
     models = [cache.get(float(u) * cache.resolution_s) for u in uniq.tolist()]
@@ -568,8 +570,7 @@ def _stacked(rec: Recording, cache: _ModelCache) -> _Stacked:
     key = np.zeros(rec.n_samples, dtype=np.int64)
     key[1:] = inv
     m0 = models[0]
-    return _Stacked(
-        key,
+    return key, replay_kernels.KalmanModels(
         np.stack([m.f for m in models]),
         np.stack([m.b for m in models]),
         np.stack([m.df for m in models]),
@@ -626,23 +627,16 @@ def run_kf_fast(
         cache = model_cache(preset, "KF", config)
     assert cache is not None
     trig, value = _trigger(approach)
-    st = _stacked(rec, cache)
+    key, models = _stacked(rec, cache)
     n = rec.n_samples
     o = _empty(n)
     syncs = np.zeros(n, dtype=np.int64)
-    _, y, heater, room = _inputs(rec)
     r_c2 = float(config.sensor.sigma_c**2)
     rk.kf_replay(
-        _samples(rec, st.key),
+        _samples(rec, key),
         rk.KFSpec(
-            st.f,
-            st.b,
-            st.df,
-            st.db,
-            st.theta_var,
-            st.q_model,
-            st.param_noise,
-            np.array([y[0], _th0(rec, config)]),
+            models,
+            np.array([float(rec.box_c[0]), _th0(rec, config)]),
             _initial_cov(preset, config),
             r_c2,
             float(config.sensor.sigma_c),
@@ -683,44 +677,27 @@ def run_ukf_fast(
 ) -> Signals:
     """:func:`run_ukf` compiled (:func:`twinbench.studies.replay_kernels.ukf_replay`), built-in detectors."""
     from twinbench.baselines import batch_ukf
-    from twinbench.baselines import ukf as ukf_mod
     from twinbench.studies import replay_kernels as rk
 
-    ucfg = ukf_mod.ukf_config(preset)
-    scenario = _scenario(preset, config)
-    if cache is None:
-        cache = model_cache(preset, "UKF", config)
-    assert cache is not None
+    ucfg, scenario, cache = _ukf_context(preset, config, cache)
     if "batch_ukf" not in cache.memo:
         cache.memo["batch_ukf"] = batch_ukf.make_batch_ukf(scenario, ucfg)
     bu = cache.memo["batch_ukf"]
     assert isinstance(bu, batch_ukf.BatchUKF)
-    wm, wc, scale = bu.weights()
     x0 = np.array(bu.x0, dtype=np.float64)
-    x0[0] = rec.box_c[0]
-    x0[1] = _th0(rec, config)
     p0 = np.array(bu.p0, dtype=np.float64)
-    p0[:2, :2] = _initial_cov(preset, config)
-    p0[:2, 2:] = 0.0
-    p0[2:, :2] = 0.0
-    st = _stacked(rec, cache)
+    _ukf_start(rec, preset, config, x0, p0)
+    key, models = _stacked(rec, cache)
     n = rec.n_samples
     o = _empty(n)
-    t, y, heater, room = _inputs(rec)
     rk.ukf_replay(
-        _samples(rec, st.key),
+        _samples(rec, key),
         rk.UKFSpec(
-            st.df,
-            st.db,
-            st.theta_var,
-            st.q_model,
-            st.param_noise,
+            models,
             np.asarray(bu.q_rw, dtype=np.float64),
             preset.twin.as_array(),
             bool(ucfg.augment_c_air),
-            wm,
-            wc,
-            float(scale),
+            bu.weights(),
             x0,
             p0,
             float(config.sensor.sigma_c**2),

@@ -11,7 +11,8 @@ against them to 1e-9 (``tests/test_replay_fast.py``).
   update taken where a trigger fires (``baselines/triggered_kf.py``): every sample (KF), (T1)
   P⁻₀₀ ≥ c (VKF), (T2) |y − x⁻| ≥ c (IKF), (T4) (k + 1) mod N = 0 (PKF).
 * :func:`ukf_replay` — the filterpy UKF step of ``baselines/batch_ukf.py`` ((S1)-(S2), (P1)-(P2),
-  (U1)-(U3)), predicting over each actual interval with the recorded room temperature.
+  (U1)-(U3); its kernels ``unscented_predict`` / ``unscented_update``), predicting over each actual
+  interval with the recorded room temperature.
 
 Models per interval: the Kalman matrices are built once per distinct interval rounded to
 ``ReplayConfig.kf_interval_resolution_s`` (the reference's ``_ModelCache``) and passed stacked, with
@@ -26,7 +27,15 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
-from twinbench.baselines.batch_ukf import _sigma_points, _zoh
+from twinbench.baselines.batch_ukf import (
+    QModel,
+    SigmaWeights,
+    _sigma_points,
+    q_block,
+    ukf_work,
+    unscented_predict,
+    unscented_update,
+)
 from twinbench.core.arith import fuse_weighted, mdtsl_reset
 from twinbench.detectors.base import detector_tick
 from twinbench.engines.lockstep import DetectorSpec
@@ -65,8 +74,10 @@ class ReplayOut(NamedTuple):
     """1 where the filter's own update took the reading (KF) or the twin reset (MDTS-L); unused by the UKF."""
 
 
-class KFSpec(NamedTuple):
-    """The KF of :func:`kf_replay`: its models per interval, noise, start and trigger."""
+class KalmanModels(NamedTuple):
+    """The Kalman models of a recording's intervals, stacked (``Samples.key`` indexes them): F, B
+    (n_models, 2, 2) and ∂F/∂θ, ∂B/∂θ (n_models, 6, 2, 2); Σ_θ's diagonal (6,), Q_model (2, 2) and
+    whether Q_param is added are the same for every interval."""
 
     f: np.ndarray
     b: np.ndarray
@@ -75,6 +86,12 @@ class KFSpec(NamedTuple):
     theta_var: np.ndarray
     q_model: np.ndarray
     param_noise: bool
+
+
+class KFSpec(NamedTuple):
+    """The KF of :func:`kf_replay`: its models per interval, noise, start and trigger."""
+
+    models: KalmanModels
     x0: np.ndarray
     p0: np.ndarray
     r: float
@@ -84,19 +101,14 @@ class KFSpec(NamedTuple):
 
 
 class UKFSpec(NamedTuple):
-    """The UKF of :func:`ukf_replay`: models, noise, sigma-point weights and start."""
+    """The UKF of :func:`ukf_replay`: models (Q_param's derivatives; F and B unused), the random
+    walks, the twin's parameters, sigma-point weights, start and noise."""
 
-    df: np.ndarray
-    db: np.ndarray
-    theta_var: np.ndarray
-    q_model: np.ndarray
-    param_noise: bool
+    models: KalmanModels
     q_rw: np.ndarray
     theta: np.ndarray
     augment_c_air: bool
-    wm: np.ndarray
-    wc: np.ndarray
-    scale: float
+    weights: SigmaWeights
     x0: np.ndarray
     p0: np.ndarray
     r: float
@@ -120,33 +132,6 @@ class LinearSpec(NamedTuple):
 
 
 @njit(cache=True, inline="always", error_model="numpy")
-def _kf_q(
-    x0: float,
-    x1: float,
-    u0: float,
-    u1: float,
-    df: np.ndarray,
-    db: np.ndarray,
-    theta_var: np.ndarray,
-    q_model: np.ndarray,
-    param_noise: bool,
-    out: np.ndarray,
-) -> None:
-    """Q = J Σ_θ Jᵀ + Q_model (M3) at x, u; ``LinearModel.q``'s operations in its order."""
-    for a in range(2):
-        for b in range(2):
-            out[a, b] = q_model[a, b]
-    if param_noise:
-        for i in range(df.shape[0]):
-            j0 = (df[i, 0, 0] * x0 + df[i, 0, 1] * x1) + (db[i, 0, 0] * u0 + db[i, 0, 1] * u1)
-            j1 = (df[i, 1, 0] * x0 + df[i, 1, 1] * x1) + (db[i, 1, 0] * u0 + db[i, 1, 1] * u1)
-            out[0, 0] = out[0, 0] + theta_var[i] * j0 * j0
-            out[0, 1] = out[0, 1] + theta_var[i] * j0 * j1
-            out[1, 0] = out[1, 0] + theta_var[i] * j1 * j0
-            out[1, 1] = out[1, 1] + theta_var[i] * j1 * j1
-
-
-@njit(cache=True, inline="always", error_model="numpy")
 def _sandwich2(a: np.ndarray, p: np.ndarray, out: np.ndarray) -> None:
     """a p aᵀ for 2×2 (``batchops.sandwich``'s order: (a p) then (a p) aᵀ)."""
     ap00 = a[0, 0] * p[0, 0] + a[0, 1] * p[1, 0]
@@ -159,44 +144,106 @@ def _sandwich2(a: np.ndarray, p: np.ndarray, out: np.ndarray) -> None:
     out[1, 1] = ap10 * a[1, 0] + ap11 * a[1, 1]
 
 
+@njit(cache=True, inline="always", error_model="numpy")
+def _observe(
+    det: DetectorSpec,
+    out: ReplayOut,
+    k: int,
+    px: float,
+    var: float,
+    y: float,
+    sigma_reading: float,
+    s: float,
+    count: int,
+    gp: float,
+    gn: float,
+) -> tuple[bool, int, float, float]:
+    """Sample k's prior (x⁻ = ``px``, σ⁻ = √``var``, S = ``s``) into ``out`` and the detector on it
+    (:func:`twinbench.detectors.base.detector_tick`): (alarm, its next state)."""
+    out.prior_x[k] = px
+    out.prior_s[k] = math.sqrt(var)
+    out.innov[k] = s
+    alarm, count, gp, gn = detector_tick(
+        det.kind, det.p1, det.p2, det.n_consecutive, px, out.prior_s[k], y, sigma_reading, s, count, gp, gn
+    )
+    out.alarm[k] = alarm
+    return alarm, count, gp, gn
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _rearm(x: np.ndarray, p: np.ndarray, y: float, px: float, var: float) -> None:
+    """The re-arm rule's re-synchronisation: T := y, Th shifted by y − T⁻ (= ``px``), the T row and
+    column of P := (``var``, 0)."""
+    x[1] = x[1] + (y - px)
+    x[0] = y
+    for a in range(x.shape[0]):
+        p[0, a] = 0.0
+        p[a, 0] = 0.0
+    p[0, 0] = var
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _kf_predict(
+    x: np.ndarray, p: np.ndarray, models: KalmanModels, m: int, u0: float, u1: float, q: np.ndarray, fp: np.ndarray
+) -> None:
+    """(K1) in place with model m and u = (u0, u1): x⁻ = F x + B u, P⁻ = F P Fᵀ + Q(x, u)."""
+    f, b = models.f, models.b
+    q_block(x[0], x[1], u0, u1, models.df[m], models.db[m], models.theta_var, models.q_model, models.param_noise, q)
+    n0 = (f[m, 0, 0] * x[0] + f[m, 0, 1] * x[1]) + (b[m, 0, 0] * u0 + b[m, 0, 1] * u1)
+    n1 = (f[m, 1, 0] * x[0] + f[m, 1, 1] * x[1]) + (b[m, 1, 0] * u0 + b[m, 1, 1] * u1)
+    x[0] = n0
+    x[1] = n1
+    _sandwich2(f[m], p, fp)
+    for i in range(2):
+        for j in range(2):
+            p[i, j] = fp[i, j] + q[i, j]
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _fires(trigger: int, value: float, prior_var: float, innov: float, k: int) -> bool:
+    """Whether the KF takes the reading at sample k (module docstring: KF, (T1), (T2), (T4))."""
+    if trigger == TRIGGER_EVERY:
+        return True
+    if trigger == TRIGGER_VARIANCE:
+        return prior_var >= value
+    if trigger == TRIGGER_INNOVATION:
+        return abs(innov) >= value
+    return (k + 1) % int(value) == 0
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _kf_update(x: np.ndarray, p: np.ndarray, y: float, s: float, r: float, ikh: np.ndarray, fp: np.ndarray) -> None:
+    """(K2)-(K3) in place: K = P⁻[:, 0] / S, x += K (y − x₀), P = (I − K H) P⁻ (I − K H)ᵀ + K R Kᵀ."""
+    k0 = p[0, 0] / s
+    k1 = p[1, 0] / s
+    nu = y - x[0]
+    x[0] = x[0] + k0 * nu
+    x[1] = x[1] + k1 * nu
+    ikh[0, 0] = 1.0 - k0
+    ikh[0, 1] = 0.0
+    ikh[1, 0] = 0.0 - k1
+    ikh[1, 1] = 1.0
+    _sandwich2(ikh, p, fp)
+    p[0, 0] = fp[0, 0] + r * k0 * k0
+    p[0, 1] = fp[0, 1] + r * k0 * k1
+    p[1, 0] = fp[1, 0] + r * k1 * k0
+    p[1, 1] = fp[1, 1] + r * k1 * k1
+
+
 @njit(cache=True, error_model="numpy")
 def kf_replay(samples: Samples, spec: KFSpec, det: DetectorSpec, out: ReplayOut) -> None:
-    """The KF (or a triggered KF) over the samples with detector ``det_*`` and the re-arm rule.
+    """The KF (or a triggered KF) over the samples with detector ``det`` and the re-arm rule.
 
-    f, b (n_models, 2, 2), df, db (n_models, 6, 2, 2): the models; ``key`` (n,) the model index of
-    the interval ending at each sample (key[0] unused). Writes the out_ arrays; ``out_syncs`` 1
-    where the filter's own update took the reading.
+    ``spec.models`` the models per interval; ``samples.key`` (n,) the model index of the interval
+    ending at each sample (key[0] unused). Writes ``out``; ``out.events`` 1 where the filter's own
+    update took the reading.
     """
     y, heater, room, key = samples.y, samples.heater, samples.room, samples.key
-    f, b, df, db, theta_var, q_model, param_noise, x0, p0, r, sigma_reading, trigger, trigger_value = (
-        spec.f,
-        spec.b,
-        spec.df,
-        spec.db,
-        spec.theta_var,
-        spec.q_model,
-        spec.param_noise,
-        spec.x0,
-        spec.p0,
-        spec.r,
-        spec.sigma_reading,
-        spec.trigger,
-        spec.trigger_value,
-    )
-    det_kind, det_p1, det_p2, det_n = det.kind, det.p1, det.p2, det.n_consecutive
-    out_prior_x, out_prior_s, out_innov, out_px, out_ps, out_alarm, out_syncs = (
-        out.prior_x,
-        out.prior_s,
-        out.innov,
-        out.px,
-        out.ps,
-        out.alarm,
-        out.events,
-    )
+    r = spec.r
     x = np.empty(2)
-    x[0] = x0[0]
-    x[1] = x0[1]
-    p = p0.copy()
+    x[0] = spec.x0[0]
+    x[1] = spec.x0[1]
+    p = spec.p0.copy()
     q = np.empty((2, 2))
     fp = np.empty((2, 2))
     ikh = np.empty((2, 2))
@@ -205,190 +252,58 @@ def kf_replay(samples: Samples, spec: KFSpec, det: DetectorSpec, out: ReplayOut)
     gn = 0.0
     for k in range(y.shape[0]):
         if k > 0:
-            m = key[k]
-            u0 = heater[k - 1]
-            u1 = room[k - 1]
-            _kf_q(x[0], x[1], u0, u1, df[m], db[m], theta_var, q_model, param_noise, q)
-            n0 = (f[m, 0, 0] * x[0] + f[m, 0, 1] * x[1]) + (b[m, 0, 0] * u0 + b[m, 0, 1] * u1)
-            n1 = (f[m, 1, 0] * x[0] + f[m, 1, 1] * x[1]) + (b[m, 1, 0] * u0 + b[m, 1, 1] * u1)
-            x[0] = n0
-            x[1] = n1
-            _sandwich2(f[m], p, fp)
-            for i in range(2):
-                for j in range(2):
-                    p[i, j] = fp[i, j] + q[i, j]
+            _kf_predict(x, p, spec.models, key[k], heater[k - 1], room[k - 1], q, fp)
         px = x[0]
         s = p[0, 0] + r
-        out_prior_x[k] = px
-        out_prior_s[k] = math.sqrt(p[0, 0])
-        out_innov[k] = s
-        alarm, count, gp, gn = detector_tick(
-            det_kind, det_p1, det_p2, det_n, px, out_prior_s[k], y[k], sigma_reading, s, count, gp, gn
-        )
-        out_alarm[k] = alarm
-        out_syncs[k] = 0
+        alarm, count, gp, gn = _observe(det, out, k, px, p[0, 0], y[k], spec.sigma_reading, s, count, gp, gn)
+        out.events[k] = 0
         if alarm:
-            x[1] = x[1] + (y[k] - px)
-            x[0] = y[k]
-            p[0, 0] = r
-            p[0, 1] = 0.0
-            p[1, 0] = 0.0
+            _rearm(x, p, y[k], px, r)
             count = 0
             gp = 0.0
             gn = 0.0
-        else:
-            if trigger == TRIGGER_EVERY:
-                fire = True
-            elif trigger == TRIGGER_VARIANCE:
-                fire = p[0, 0] >= trigger_value
-            elif trigger == TRIGGER_INNOVATION:
-                fire = abs(y[k] - px) >= trigger_value
-            else:
-                fire = (k + 1) % int(trigger_value) == 0
-            if fire:
-                k0 = p[0, 0] / s
-                k1 = p[1, 0] / s
-                nu = y[k] - x[0]
-                x[0] = x[0] + k0 * nu
-                x[1] = x[1] + k1 * nu
-                ikh[0, 0] = 1.0 - k0
-                ikh[0, 1] = 0.0
-                ikh[1, 0] = 0.0 - k1
-                ikh[1, 1] = 1.0
-                _sandwich2(ikh, p, fp)
-                p[0, 0] = fp[0, 0] + r * k0 * k0
-                p[0, 1] = fp[0, 1] + r * k0 * k1
-                p[1, 0] = fp[1, 0] + r * k1 * k0
-                p[1, 1] = fp[1, 1] + r * k1 * k1
-                out_syncs[k] = 1
-        out_px[k] = x[0]
-        out_ps[k] = math.sqrt(p[0, 0])
+        elif _fires(spec.trigger, spec.trigger_value, p[0, 0], y[k] - px, k):
+            _kf_update(x, p, y[k], s, r, ikh, fp)
+            out.events[k] = 1
+        out.px[k] = x[0]
+        out.ps[k] = math.sqrt(p[0, 0])
 
 
 @njit(cache=True, error_model="numpy")
 def ukf_replay(samples: Samples, spec: UKFSpec, det: DetectorSpec, out: ReplayOut) -> None:
-    """The UKF (T, Th, G_box[, C_air]) over the samples with detector ``det_*`` and the re-arm rule.
+    """The UKF (T, Th, G_box[, C_air]) over the samples with detector ``det`` and the re-arm rule.
 
     Prediction over the actual interval time_s[k] − time_s[k−1] with heater and room of sample
-    k − 1; Q_param from the rounded interval's model ``key[k]`` at the posterior (T, Th), plus the
-    random walks ``q_rw`` (the reference's ``f.Q``).
+    k − 1 (:func:`twinbench.baselines.batch_ukf.unscented_predict`); Q_param from the rounded
+    interval's model ``key[k]`` at the posterior (T, Th), plus the random walks ``q_rw`` (the
+    reference's ``f.Q``).
     """
     time_s, y, heater, room, key = samples.time_s, samples.y, samples.heater, samples.room, samples.key
-    df, db, theta_var, q_model, param_noise, q_rw, theta, augment_c_air, wm, wc, scale, x0, p0, r, sigma_reading = (
-        spec.df,
-        spec.db,
-        spec.theta_var,
-        spec.q_model,
-        spec.param_noise,
-        spec.q_rw,
-        spec.theta,
-        spec.augment_c_air,
-        spec.wm,
-        spec.wc,
-        spec.scale,
-        spec.x0,
-        spec.p0,
-        spec.r,
-        spec.sigma_reading,
-    )
-    det_kind, det_p1, det_p2, det_n = det.kind, det.p1, det.p2, det.n_consecutive
-    out_prior_x, out_prior_s, out_innov, out_px, out_ps, out_alarm = (
-        out.prior_x,
-        out.prior_s,
-        out.innov,
-        out.px,
-        out.ps,
-        out.alarm,
-    )
-    n = x0.shape[0]
-    k_pts = 2 * n + 1
-    x = x0.copy()
-    p = p0.copy()
-    chi = np.empty((k_pts, n))
-    chi_f = np.empty((k_pts, n))
-    q = np.zeros((n, n))
-    q2 = np.empty((2, 2))
-    gain = np.empty(n)
+    models, w, r = spec.models, spec.weights, spec.r
+    x = spec.x0.copy()
+    p = spec.p0.copy()
+    work = ukf_work(x.shape[0])
     count = 0
     gp = 0.0
     gn = 0.0
     for k in range(y.shape[0]):
         if k > 0:
             m = key[k]
-            h = heater[k - 1]
-            t_room = room[k - 1]
+            qm = QModel(models.df[m], models.db[m], models.theta_var, models.q_model, spec.q_rw, models.param_noise)
             dt = time_s[k] - time_s[k - 1]
-            _kf_q(x[0], x[1], h, t_room, df[m], db[m], theta_var, q_model, param_noise, q2)
-            for a in range(n):
-                for c in range(n):
-                    q[a, c] = 0.0
-            for a in range(2):
-                for c in range(2):
-                    q[a, c] = q2[a, c]
-            for i in range(q_rw.shape[0]):
-                q[2 + i, 2 + i] = q_rw[i]
-            _sigma_points(x, p, scale, chi)
-            for i in range(k_pts):
-                ca = chi[i, 3] if augment_c_air else theta[0]
-                t, th = _zoh(
-                    chi[i, 0], chi[i, 1], h, t_room, ca, chi[i, 2], theta[2], theta[3], theta[4] * theta[5], dt
-                )
-                for j in range(n):
-                    chi_f[i, j] = chi[i, j]
-                chi_f[i, 0] = t
-                chi_f[i, 1] = th
-            for j in range(n):
-                acc = 0.0
-                for i in range(k_pts):
-                    acc += wm[i] * chi_f[i, j]
-                x[j] = acc
-            for a in range(n):
-                for c in range(n):
-                    acc = 0.0
-                    for i in range(k_pts):
-                        acc += (chi_f[i, a] - x[a]) * wc[i] * (chi_f[i, c] - x[c])
-                    p[a, c] = acc + q[a, c]
-        _sigma_points(x, p, scale, chi)  # (P2), or from (x0, P0) at the first sample
+            unscented_predict(x, p, qm, heater[k - 1], room[k - 1], dt, spec.theta, spec.augment_c_air, w, work)
+        _sigma_points(x, p, w.scale, work.chi)  # (P2), or from (x0, P0) at the first sample
         px = x[0]
-        sv = p[0, 0] + r
-        out_prior_x[k] = px
-        out_prior_s[k] = math.sqrt(p[0, 0])
-        out_innov[k] = sv
-        alarm, count, gp, gn = detector_tick(
-            det_kind, det_p1, det_p2, det_n, px, out_prior_s[k], y[k], sigma_reading, sv, count, gp, gn
-        )
-        out_alarm[k] = alarm
+        alarm, count, gp, gn = _observe(det, out, k, px, p[0, 0], y[k], spec.sigma_reading, p[0, 0] + r, count, gp, gn)
         if alarm:
-            x[1] = x[1] + (y[k] - px)
-            x[0] = y[k]
-            for a in range(n):
-                p[0, a] = 0.0
-                p[a, 0] = 0.0
-            p[0, 0] = r
+            _rearm(x, p, y[k], px, r)
             count = 0
             gp = 0.0
             gn = 0.0
         else:
-            zp = 0.0
-            for i in range(k_pts):
-                zp += wm[i] * chi[i, 0]
-            s = 0.0
-            for i in range(k_pts):
-                s += (chi[i, 0] - zp) * wc[i] * (chi[i, 0] - zp)
-            s += r
-            for a in range(n):
-                acc = 0.0
-                for i in range(k_pts):
-                    acc += wc[i] * (chi[i, a] - x[a]) * (chi[i, 0] - zp)
-                gain[a] = acc * (1.0 / s)
-            innov = y[k] - zp
-            for a in range(n):
-                x[a] = x[a] + gain[a] * innov
-            for a in range(n):
-                for c in range(n):
-                    p[a, c] = p[a, c] - gain[a] * (s * gain[c])
-        out_px[k] = x[0]
-        out_ps[k] = math.sqrt(p[0, 0])
+            unscented_update(x, p, y[k], r, w, work)
+        out.px[k] = x[0]
+        out.ps[k] = math.sqrt(p[0, 0])
 
 
 @njit(cache=True, error_model="numpy")
@@ -445,6 +360,41 @@ def _sandwich_n(g: np.ndarray, p: np.ndarray, tmp: np.ndarray, out: np.ndarray) 
             out[i, j] = acc
 
 
+@njit(cache=True, inline="always", error_model="numpy")
+def _linear_predict(
+    z: np.ndarray,
+    p: np.ndarray,
+    spec: LinearSpec,
+    m: int,
+    u0: float,
+    u1: float,
+    g: np.ndarray,
+    tmp: np.ndarray,
+    newp: np.ndarray,
+) -> None:
+    """(L3)-(L5) in place with interval model m and u = (u0, u1): z⁻ = [Ad x + Bd u, θ], P⁻ = G P Gᵀ
+    + Q_model, symmetrised; ``g`` holds the identity on the parameters' block (the rest is set)."""
+    ad, bd, dad, dbd = spec.ad, spec.bd, spec.dad, spec.dbd
+    npar = z.shape[0] - 2
+    x0 = z[0]
+    x1 = z[1]
+    for a in range(2):
+        g[a, 0] = ad[m, a, 0]
+        g[a, 1] = ad[m, a, 1]
+        for i in range(npar):
+            g[a, 2 + i] = (dad[m, i, a, 0] * x0 + dad[m, i, a, 1] * x1) + (dbd[m, i, a, 0] * u0 + dbd[m, i, a, 1] * u1)
+    z[0] = (ad[m, 0, 0] * x0 + ad[m, 0, 1] * x1) + (bd[m, 0, 0] * u0 + bd[m, 0, 1] * u1)
+    z[1] = (ad[m, 1, 0] * x0 + ad[m, 1, 1] * x1) + (bd[m, 1, 0] * u0 + bd[m, 1, 1] * u1)
+    _sandwich_n(g, p, tmp, newp)
+    if spec.q_t[m] != 0.0 or spec.q_th[m] != 0.0:
+        newp[0, 0] += spec.q_t[m]
+        newp[1, 1] += spec.q_th[m]
+    nz = z.shape[0]
+    for i in range(nz):
+        for j in range(nz):
+            p[i, j] = 0.5 * (newp[i, j] + newp[j, i])
+
+
 @njit(cache=True, error_model="numpy")
 def linear_replay(samples: Samples, spec: LinearSpec, det: DetectorSpec, out: ReplayOut) -> None:
     """UADT-L / MDTS-L (``estimators/linear_twin.py`` (L3)-(L5), (R1)-(R2)) over the samples, z = [T, Th, θ].
@@ -454,96 +404,40 @@ def linear_replay(samples: Samples, spec: LinearSpec, det: DetectorSpec, out: Re
     T := y, the T row/column of P := (σ_y², 0), Th shifted by y − T⁻.
     """
     y, heater, room, key = samples.y, samples.heater, samples.room, samples.key
-    mdts, ad, bd, dad, dbd, q_t, q_th, m0, p0, sigma_reading, limit = (
-        spec.mdts,
-        spec.ad,
-        spec.bd,
-        spec.dad,
-        spec.dbd,
-        spec.q_t,
-        spec.q_th,
-        spec.m0,
-        spec.p0,
-        spec.sigma_reading,
-        spec.limit,
-    )
-    det_kind, det_p1, det_p2, det_n = det.kind, det.p1, det.p2, det.n_consecutive
-    out_prior_x, out_prior_s, out_innov, out_px, out_ps, out_alarm, out_resets = (
-        out.prior_x,
-        out.prior_s,
-        out.innov,
-        out.px,
-        out.ps,
-        out.alarm,
-        out.events,
-    )
-    nz = m0.shape[0]
-    npar = nz - 2
-    z = m0.copy()
-    p = p0.copy()
+    sr = spec.sigma_reading
+    nz = spec.m0.shape[0]
+    z = spec.m0.copy()
+    p = spec.p0.copy()
     g = np.zeros((nz, nz))
     for i in range(2, nz):
         g[i, i] = 1.0
     tmp = np.empty((nz, nz))
     newp = np.empty((nz, nz))
-    vp = sigma_reading * sigma_reading
+    vp = sr * sr
     count = 0
     gp = 0.0
     gn = 0.0
     for k in range(y.shape[0]):
         if k > 0:
-            m = key[k]
-            u0 = heater[k - 1]
-            u1 = room[k - 1]
-            x0 = z[0]
-            x1 = z[1]
-            for a in range(2):
-                g[a, 0] = ad[m, a, 0]
-                g[a, 1] = ad[m, a, 1]
-                for i in range(npar):
-                    g[a, 2 + i] = (dad[m, i, a, 0] * x0 + dad[m, i, a, 1] * x1) + (
-                        dbd[m, i, a, 0] * u0 + dbd[m, i, a, 1] * u1
-                    )
-            z[0] = (ad[m, 0, 0] * x0 + ad[m, 0, 1] * x1) + (bd[m, 0, 0] * u0 + bd[m, 0, 1] * u1)
-            z[1] = (ad[m, 1, 0] * x0 + ad[m, 1, 1] * x1) + (bd[m, 1, 0] * u0 + bd[m, 1, 1] * u1)
-            _sandwich_n(g, p, tmp, newp)
-            if q_t[m] != 0.0 or q_th[m] != 0.0:
-                newp[0, 0] += q_t[m]
-                newp[1, 1] += q_th[m]
-            for i in range(nz):
-                for j in range(nz):
-                    p[i, j] = 0.5 * (newp[i, j] + newp[j, i])
+            _linear_predict(z, p, spec, key[k], heater[k - 1], room[k - 1], g, tmp, newp)
         px = z[0]
         vd = p[0, 0]
-        tot = vd + vp
-        out_prior_x[k] = px
-        out_prior_s[k] = math.sqrt(vd)
-        out_innov[k] = tot
-        alarm, count, gp, gn = detector_tick(
-            det_kind, det_p1, det_p2, det_n, px, out_prior_s[k], y[k], sigma_reading, tot, count, gp, gn
-        )
-        out_alarm[k] = alarm
-        out_resets[k] = 0
+        alarm, count, gp, gn = _observe(det, out, k, px, vd, y[k], sr, vd + vp, count, gp, gn)
+        out.events[k] = 0
         if alarm:
-            z[1] = z[1] + (y[k] - px)
-            z[0] = y[k]
-            for j in range(nz):
-                p[0, j] = 0.0
-                p[j, 0] = 0.0
-            p[0, 0] = vp
+            _rearm(z, p, y[k], px, vp)
             count = 0
             gp = 0.0
             gn = 0.0
-            out_px[k] = y[k]
-            out_ps[k] = sigma_reading
-            continue
-        if mdts:
+            out.px[k] = y[k]
+            out.ps[k] = sr
+        elif spec.mdts:
             fx, fv, w = fuse_weighted(px, vd, y[k], vp)  # (R1)
-            out_px[k] = fx
-            out_ps[k] = math.sqrt(fv)
-            if math.sqrt(vd) > limit:  # (R2)
+            out.px[k] = fx
+            out.ps[k] = math.sqrt(fv)
+            if math.sqrt(vd) > spec.limit:  # (R2)
                 mdtsl_reset(z, p, 0, fx, w, vp)
-                out_resets[k] = 1
+                out.events[k] = 1
         else:
-            out_px[k] = px
-            out_ps[k] = math.sqrt(vd)
+            out.px[k] = px
+            out.ps[k] = math.sqrt(vd)
