@@ -18,7 +18,7 @@ from typing import NamedTuple
 import numpy as np
 
 from twinbench.baselines import model as mdl
-from twinbench.baselines.model import KFConfig, LinearModel
+from twinbench.baselines.model import KFConfig, LinearFilter, LinearModel
 from twinbench.core import batchops
 from twinbench.estimators.base import KnownInputs, TickEstimate, heater_of
 from twinbench.system.scenario import Scenario
@@ -49,22 +49,11 @@ def update(x: np.ndarray, p: np.ndarray, z: np.ndarray, r_c2: float) -> tuple[np
 
 
 @dataclass(frozen=True)
-class BatchKF:
+class BatchKF(LinearFilter):
     """The KF for all runs at once (TickEstimator protocol)."""
 
-    scenario: Scenario
-    config: KFConfig
-    model: LinearModel
     name: str = "BKF"
     uncertainty_aware: bool = True
-
-    def model_for(self, interval_s: float) -> LinearModel:
-        """The model over ``interval_s`` > 0 (the prebuilt one for the control period)."""
-        return (
-            mdl.build(self.scenario, self.config, interval_s)
-            if mdl.other_interval(self.model, interval_s)
-            else self.model
-        )
 
     def init(self, n_runs: int) -> BatchState:
         return BatchState(np.tile(self.model.x0, (n_runs, 1)), np.tile(self.model.p0, (n_runs, 1, 1)))

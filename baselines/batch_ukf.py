@@ -24,14 +24,14 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import NamedTuple
+from typing import Generic, NamedTuple, TypeVar
 
 import numpy as np
 from numba import njit
 
 from twinbench.baselines import model as mdl
 from twinbench.baselines.model import LinearModel
-from twinbench.baselines.ukf import UKFConfig, make_ukf, scaled, state_block_mask, ukf_config
+from twinbench.baselines.ukf import UKFConfig, make_ukf, model_over, scaled, ukf_config
 from twinbench.core.arith import expm2_terms, incubator_ab
 from twinbench.estimators.base import KnownInputs, TickEstimate, heater_of
 from twinbench.system.scenario import Scenario
@@ -301,12 +301,16 @@ def ukf_tick(
         unscented_update(xr, pr, reading[run], tm.r, w, work)
 
 
+C = TypeVar("C")
+
+
 @dataclass(frozen=True)
-class BatchUKF:
-    """The UKF for all runs at once (TickEstimator protocol); same filter as ``UKF``."""
+class OnUKFModel(Generic[C]):
+    """What the filters on the UKF's model hold (BUKF, EnKF, PF): the scenario, their settings and
+    the filterpy UKF's start (:func:`ukf_start`)."""
 
     scenario: Scenario
-    config: UKFConfig
+    config: C
     model: LinearModel
     """The linear model with the augmented parameters removed from Σ_θ (for Q_param), as UKF's."""
     x0: np.ndarray
@@ -314,7 +318,13 @@ class BatchUKF:
     p0: np.ndarray
     """Initial covariance (n, n), as the filterpy UKF's."""
     q_rw: np.ndarray
-    """Random-walk variances of the augmented parameters per tick."""
+    """Random-walk variances of the augmented parameters per tick (the PF's: its jitter)."""
+
+
+@dataclass(frozen=True)
+class BatchUKF(OnUKFModel[UKFConfig]):
+    """The UKF for all runs at once (TickEstimator protocol); same filter as ``UKF``."""
+
     name: str = "BUKF"
     uncertainty_aware: bool = True
 
@@ -362,13 +372,6 @@ def ukf_start(scenario: Scenario, config: UKFConfig) -> UKFStart:
     ref = make_ukf(scenario, config)
     f = ref.new_filter()
     return UKFStart(ref.model, np.array(f.x, dtype=float), np.array(f.P, dtype=float), ref.q_params())
-
-
-def model_over(scenario: Scenario, config: UKFConfig, model: LinearModel, interval_s: float) -> LinearModel:
-    """``model`` (built for the control period), or the same model rebuilt for another interval."""
-    if mdl.other_interval(model, interval_s):
-        return mdl.build(scenario, config.kf, interval_s, state_block_mask(config))
-    return model
 
 
 def q_model(m: LinearModel, q_rw: np.ndarray) -> QModel:

@@ -29,14 +29,13 @@ from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from functools import partial
-from typing import Any, NamedTuple
+from typing import Any, NamedTuple, NoReturn
 
 import numpy as np
 from numba import njit
 
 from twinbench.baselines import batch_ukf as bu
 from twinbench.baselines import model as mdl
-from twinbench.baselines.model import LinearModel
 from twinbench.baselines.ukf import Transition, UKFConfig, measure, ukf_config
 from twinbench.core.errors import TwinbenchError
 from twinbench.estimators.base import KnownInputs, TickEstimate, heater_of
@@ -225,6 +224,14 @@ def enkf_tick(
                 pr[a, b] = pr[a, b] - gain[a] * s * gain[b]
 
 
+def initial_draw(normals: NormalStreams, count: int, x0: np.ndarray, p0: np.ndarray) -> np.ndarray:
+    """(E0) / the PF's (B0): ``count`` members of every run from N(x0, P0) by :func:`draw`'s rule,
+    (n_runs, count, n), the normals the next count·n of each run's stream."""
+    n = x0.shape[0]
+    z = normals.take(count * n).reshape(len(normals.rngs), count, n)
+    return np.ascontiguousarray(x0 + z @ factor(p0))
+
+
 def prediction_normals(normals: NormalStreams, count: int, interval_s: float) -> np.ndarray:
     """The next ``count`` normals of every run for a prediction over ``interval_s`` (none at 0)."""
     if interval_s > 0:
@@ -232,30 +239,28 @@ def prediction_normals(normals: NormalStreams, count: int, interval_s: float) ->
     return np.zeros((len(normals.rngs), 0))
 
 
+class DrawsRandom:
+    """A filter that draws random numbers (EnKF, PF): it starts from ``init_random(rngs)`` only."""
+
+    name: str
+
+    def init(self, n_runs: int) -> NoReturn:
+        raise TwinbenchError(f"{self.name} draws random numbers: it needs init_random(rngs), not init(n_runs)")
+
+
 @dataclass(frozen=True)
-class BatchEnKF:
+class BatchEnKF(DrawsRandom, bu.OnUKFModel[EnKFConfig]):
     """The EnKF for all runs at once (TickEstimator protocol with ``init_random``)."""
 
-    scenario: Scenario
-    config: EnKFConfig
-    model: LinearModel
-    """The UKF's linear model (augmented parameters removed from Σ_θ, for Q_param)."""
-    x0: np.ndarray
-    p0: np.ndarray
-    q_rw: np.ndarray
     name: str = "EnKF"
     uncertainty_aware: bool = True
-
-    def init(self, n_runs: int) -> EnKFState:
-        raise TwinbenchError(f"{self.name} draws random numbers: it needs init_random(rngs), not init(n_runs)")
 
     def init_random(self, rngs: Sequence[np.random.Generator]) -> EnKFState:
         nm, n = self.config.members, self.x0.shape[0]
         normals = NormalStreams(rngs, 64 * nm * (n + 1))
-        z = normals.take(nm * n).reshape(len(rngs), nm, n)
-        ens = self.x0 + z @ factor(self.p0)  # (E0)
+        ens = initial_draw(normals, nm, self.x0, self.p0)  # (E0)
         m = len(rngs)
-        return EnKFState(np.ascontiguousarray(ens), np.tile(self.x0, (m, 1)), np.tile(self.p0, (m, 1, 1)), normals)
+        return EnKFState(ens, np.tile(self.x0, (m, 1)), np.tile(self.p0, (m, 1, 1)), normals)
 
     def step(
         self, state: EnKFState, reading: np.ndarray, inputs: KnownInputs | np.ndarray, interval_s: float
@@ -310,7 +315,7 @@ class _RunFilter(NamedTuple):
 
 
 @dataclass(frozen=True)
-class FilterpyEnKF:
+class FilterpyEnKF(DrawsRandom):
     """filterpy's ``EnsembleKalmanFilter``, one per run, on the same model (the reference of BatchEnKF).
 
     Its draws are routed to the run's generator (:func:`filterpy_draws_from`), never numpy's global
@@ -321,9 +326,6 @@ class FilterpyEnKF:
     batch: BatchEnKF
     name: str = "EnKF-filterpy"
     uncertainty_aware: bool = True
-
-    def init(self, n_runs: int) -> list[_RunFilter]:
-        raise TwinbenchError(f"{self.name} draws random numbers: it needs init_random(rngs), not init(n_runs)")
 
     def init_random(self, rngs: Sequence[np.random.Generator]) -> list[_RunFilter]:
         from filterpy.kalman import EnsembleKalmanFilter

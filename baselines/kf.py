@@ -23,7 +23,7 @@ import numpy as np
 from filterpy.kalman import KalmanFilter
 
 from twinbench.baselines import model as mdl
-from twinbench.baselines.model import KFConfig, LinearModel
+from twinbench.baselines.model import KFConfig, LinearFilter, LinearModel
 from twinbench.estimators.base import KnownInputs, TickEstimate, heater_of
 from twinbench.system.scenario import Scenario
 
@@ -42,22 +42,11 @@ def new_filter(m: LinearModel) -> KalmanFilter:
 
 
 @dataclass(frozen=True)
-class FilterpyKF:
+class FilterpyKF(LinearFilter):
     """The KF approach (TickEstimator protocol); its state is the list of per-run filters."""
 
-    scenario: Scenario
-    config: KFConfig
-    model: LinearModel
     name: str = "KF"
     uncertainty_aware: bool = True
-
-    def model_for(self, interval_s: float) -> LinearModel:
-        """The model over ``interval_s`` > 0 (the prebuilt one for the control period)."""
-        return (
-            mdl.build(self.scenario, self.config, interval_s)
-            if mdl.other_interval(self.model, interval_s)
-            else self.model
-        )
 
     def init(self, n_runs: int) -> list[KalmanFilter]:
         return [new_filter(self.model) for _ in range(n_runs)]
@@ -97,23 +86,12 @@ class StackedState(NamedTuple):
 
 
 @dataclass(frozen=True)
-class StackedKF:
+class StackedKF(LinearFilter):
     """The KF approach: filterpy's ``predict`` / ``update`` for all runs at once (see the module
     docstring); bit-identical to :class:`FilterpyKF` run by run."""
 
-    scenario: Scenario
-    config: KFConfig
-    model: LinearModel
     name: str = "KF"
     uncertainty_aware: bool = True
-
-    def model_for(self, interval_s: float) -> LinearModel:
-        """The model over ``interval_s`` > 0 (the prebuilt one for the control period)."""
-        return (
-            mdl.build(self.scenario, self.config, interval_s)
-            if mdl.other_interval(self.model, interval_s)
-            else self.model
-        )
 
     def init(self, n_runs: int) -> StackedState:
         m = self.model

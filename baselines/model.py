@@ -160,6 +160,22 @@ class LinearModel:
         return out
 
 
+@dataclass(frozen=True)
+class LinearFilter:
+    """What the Kalman baselines on the linear model (KF, BKF) hold: the scenario, the noise
+    settings and the model built for the control period."""
+
+    scenario: Scenario
+    config: KFConfig
+    model: LinearModel
+
+    def model_for(self, interval_s: float) -> LinearModel:
+        """The model over ``interval_s`` > 0 (the prebuilt one for the control period)."""
+        if other_interval(self.model, interval_s):
+            return build(self.scenario, self.config, interval_s)
+        return self.model
+
+
 def other_interval(model: LinearModel, interval_s: float) -> bool:
     """True if ``interval_s`` > 0 is not the interval ``model`` was built for (to 1e-12 relative):
     the filters then rebuild the model over it."""

@@ -239,6 +239,19 @@ class _EKF(ExtendedKalmanFilter):  # type: ignore[misc]
         self.x = self.phi(self.x[:, 0])[:, None]  # type: ignore[operator]
 
 
+def _one_run_phi(model: PlantModel, x: np.ndarray, c: float, th: np.ndarray, dt: float, substeps: int) -> np.ndarray:
+    """Φ(x) of one run (x (n_x,), command c, parameters ``th`` (1, n_θ)) over ``dt``."""
+    return tick_map(model, x[None, :], np.array([c]), th, dt, substeps)[0]
+
+
+def _one_run_fq(
+    model: PlantModel, x: np.ndarray, c: float, th: np.ndarray, dt: float, substeps: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """F = ∂Φ/∂x and Q (E1) of one run at x (n_x,) over ``dt``: the batched code's Jacobians."""
+    _, jf, jg = jacobians(model, x[None, :], np.array([c]), th, dt, active_params(model), substeps)
+    return jf[0], _q(model, jg)[0]
+
+
 def _filterpy_filters(model: PlantModel, n_runs: int, new: Callable[[], Any], column: bool) -> list[Any]:
     """``n_runs`` filterpy filters from ``new()``, each at the model's initial state (x a column
     vector when ``column``), P0 and R = σ_reading²."""
@@ -302,12 +315,8 @@ class FilterpyEKF:
 
         def predict(f: _EKF, c: float) -> None:
             if interval_s > 0.0:
-                _, jf, jg = jacobians(
-                    m, f.x[:, 0][None, :], np.array([c]), th, interval_s, active_params(m), self.substeps
-                )
-                f.F = jf[0]
-                f.Q = _q(m, jg)[0]
-                f.phi = lambda x: tick_map(m, x[None, :], np.array([c]), th, interval_s, self.substeps)[0]
+                f.F, f.Q = _one_run_fq(m, f.x[:, 0], c, th, interval_s, self.substeps)
+                f.phi = lambda x: _one_run_phi(m, x, c, th, interval_s, self.substeps)
                 f.predict()
 
         def update(f: _EKF, y: float) -> None:
@@ -353,12 +362,11 @@ class FilterpyUKF:
                 return
 
             def fx(x: np.ndarray, dt: float) -> np.ndarray:
-                return tick_map(m, x[None, :], np.array([c]), th, dt, self.substeps)[0]
+                return _one_run_phi(m, x, c, th, dt, self.substeps)
 
             # Q at the prior mean, as the batched filter: the mean of the propagated points first
             prior = np.array([fx(p, interval_s) for p in f.points_fn.sigma_points(f.x, f.P)]).T @ f.Wm
-            _, _, jg = jacobians(m, prior[None, :], np.array([c]), th, interval_s, active_params(m), self.substeps)
-            f.Q = _q(m, jg)[0]
+            f.Q = _one_run_fq(m, prior, c, th, interval_s, self.substeps)[1]
             f.predict(dt=interval_s, fx=fx)
 
         def update(f: UnscentedKalmanFilter, y: float) -> None:

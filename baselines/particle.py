@@ -40,10 +40,16 @@ from numba import njit
 
 from twinbench.baselines import batch_ukf as bu
 from twinbench.baselines import model as mdl
-from twinbench.baselines.ensemble import NormalStreams, check_count, factor, perturbed_predict, prediction_normals
-from twinbench.baselines.model import LinearModel
+from twinbench.baselines.ensemble import (
+    DrawsRandom,
+    NormalStreams,
+    check_count,
+    initial_draw,
+    perturbed_predict,
+    prediction_normals,
+)
 from twinbench.baselines.ukf import UKFConfig, ukf_config
-from twinbench.core.errors import TwinbenchError, require_non_negative
+from twinbench.core.errors import require_non_negative
 from twinbench.estimators.base import KnownInputs, TickEstimate, heater_of
 from twinbench.system.scenario import Scenario
 
@@ -185,30 +191,18 @@ def pf_tick(
 
 
 @dataclass(frozen=True)
-class BatchPF:
+class BatchPF(DrawsRandom, bu.OnUKFModel[PFConfig]):
     """The bootstrap particle filter for all runs at once (TickEstimator protocol with ``init_random``)."""
 
-    scenario: Scenario
-    config: PFConfig
-    model: LinearModel
-    """The UKF's linear model (augmented parameters removed from Σ_θ, for Q_param)."""
-    x0: np.ndarray
-    p0: np.ndarray
-    q_rw: np.ndarray
-    """Jitter variances of the augmented parameters per tick (the UKF's random walk)."""
     name: str = "PF"
     uncertainty_aware: bool = True
-
-    def init(self, n_runs: int) -> PFState:
-        raise TwinbenchError(f"{self.name} draws random numbers: it needs init_random(rngs), not init(n_runs)")
 
     def init_random(self, rngs: Sequence[np.random.Generator]) -> PFState:
         npt, n = self.config.particles, self.x0.shape[0]
         pairs = [g.spawn(2) for g in rngs]
         normals = NormalStreams([a for a, _ in pairs], 64 * npt * n)
         uniforms = NormalStreams([b for _, b in pairs], 256, uniform=True)
-        z = normals.take(npt * n).reshape(len(rngs), npt, n)
-        parts = np.ascontiguousarray(self.x0 + z @ factor(self.p0))  # (B0)
+        parts = initial_draw(normals, npt, self.x0, self.p0)  # (B0)
         return PFState(parts, np.tile(self.x0, (len(rngs), 1)), normals, uniforms)
 
     def step(

@@ -148,10 +148,8 @@ class FilterpyUKF:
     uncertainty_aware: bool = True
 
     def model_for(self, interval_s: float) -> LinearModel:
-        """The model over ``interval_s`` > 0 (:func:`twinbench.baselines.batch_ukf.model_over`'s rule)."""
-        if not mdl.other_interval(self.model, interval_s):
-            return self.model
-        return mdl.build(self.scenario, self.config.kf, interval_s, state_block_mask(self.config))
+        """The model over ``interval_s`` > 0 (:func:`model_over`)."""
+        return model_over(self.scenario, self.config, self.model, interval_s)
 
     def q_params(self) -> np.ndarray:
         """Random-walk variances of the augmented parameters per tick."""
@@ -230,6 +228,13 @@ def state_block_mask(config: UKFConfig) -> np.ndarray:
     if config.augment_c_air:
         keep[0] = False
     return keep
+
+
+def model_over(scenario: Scenario, config: UKFConfig, model: LinearModel, interval_s: float) -> LinearModel:
+    """``model`` (built for the control period), or the same model rebuilt for another interval."""
+    if mdl.other_interval(model, interval_s):
+        return mdl.build(scenario, config.kf, interval_s, state_block_mask(config))
+    return model
 
 
 def ukf_config(plant: PlantPreset, base: UKFConfig = UKFConfig()) -> UKFConfig:

@@ -255,10 +255,7 @@ def _fitted_sigma(fitted: IncubatorParams, sd: np.ndarray, base: IncubatorParams
 
 
 def _residual_fn(rec: Recording, base: IncubatorParams):  # type: ignore[no-untyped-def]
-    dt = rec.intervals_s
-    heater = rec.heater.astype(np.float64)
-    room = np.ascontiguousarray(rec.room_c, dtype=np.float64)
-    y = np.ascontiguousarray(rec.box_c, dtype=np.float64)
+    dt, heater, room, y = series(rec)
     p_on = base.heater_power_w
 
     def residual(z: np.ndarray) -> np.ndarray:
@@ -448,13 +445,8 @@ def prediction_errors(
         if int(h) != h or h < 1:
             raise TwinbenchError(f"horizon must be a whole number of samples >= 1, got {h!r}")
     ad, bd = discretise(model_vector(params), rec.intervals_s)
-    y = np.ascontiguousarray(rec.box_c, dtype=np.float64)
-    heater = rec.heater.astype(np.float64)
-    room = np.ascontiguousarray(rec.room_c, dtype=np.float64)
-    t = rec.time_s
-    keep = np.ones(t.shape, dtype=bool)
-    for lo, hi in exclude_s:
-        keep &= ~((t >= lo) & (t <= hi + margin_s))
+    _, heater, room, y = series(rec)
+    keep = _outside(rec.time_s, exclude_s, margin_s)
     edges = np.flatnonzero(np.diff(np.r_[0, keep.astype(np.int8), 0]))
     errors: dict[int, list[np.ndarray]] = {int(h): [] for h in hs}
     for i0, i1 in zip(edges[::2], edges[1::2]):
@@ -479,14 +471,19 @@ def prediction_errors(
     return PredictionErrors(rec.name, tuple(errors), tuple(rmse), tuple(bias), tuple(count), tuple(exclude_s))
 
 
+def _outside(t: np.ndarray, exclude_s: tuple[tuple[float, float], ...], margin_s: float) -> np.ndarray:
+    """Which sample times ``t`` lie outside every [lo, hi + ``margin_s``] of ``exclude_s``."""
+    keep = np.ones(t.shape, dtype=bool)
+    for lo, hi in exclude_s:
+        keep &= ~((t >= lo) & (t <= hi + margin_s))
+    return keep
+
+
 def persistence_errors(
     rec: Recording, horizon_steps: int, exclude_s: tuple[tuple[float, float], ...] = (), margin_s: float = 60.0
 ) -> float:
     """RMSE of the naive forecast y_{k+h} ≈ y_k on the same kept samples (a reference for the model's)."""
-    t = rec.time_s
-    keep = np.ones(t.shape, dtype=bool)
-    for lo, hi in exclude_s:
-        keep &= ~((t >= lo) & (t <= hi + margin_s))
+    keep = _outside(rec.time_s, exclude_s, margin_s)
     h = int(horizon_steps)
     ok = keep[:-h] & keep[h:]
     # both ends kept and nothing excluded in between
@@ -713,15 +710,9 @@ def coverage(
     ``exclude_s`` (lid open) + ``margin_s`` are left out as origin and target."""
     ll, xs, ps = _pass(rec, params, float(rec.box_c[0]), noise.r_c2, noise.q_t_c2, noise.q_th_c2)
     theta = model_vector(params)
-    dt = rec.intervals_s
+    dt, heater, room, y = series(rec)
     ad, bd = discretise(theta, dt)
-    y = np.ascontiguousarray(rec.box_c, dtype=np.float64)
-    heater = rec.heater.astype(np.float64)
-    room = np.ascontiguousarray(rec.room_c, dtype=np.float64)
-    t = rec.time_s
-    keep = np.ones(t.shape, dtype=bool)
-    for lo, hi in exclude_s:
-        keep &= ~((t >= lo) & (t <= hi + margin_s))
+    keep = _outside(rec.time_s, exclude_s, margin_s)
     keep[:burn_in] = False
     grads = []
     for i in range(4):

@@ -392,6 +392,31 @@ def _detect(
     return state, bool(alarm[0])
 
 
+def _watch(
+    det: AnyDetector,
+    state: object,
+    o: dict[str, np.ndarray],
+    k: int,
+    time_s: float,
+    prior_x: float,
+    prior_sigma: float,
+    reading: float,
+    sigma_reading: float,
+    innovation_var: float,
+) -> tuple[object, bool]:
+    """Sample k's prior into the signal arrays ``o`` and ``det`` on it (:func:`_detect`): the
+    detector's next state (re-armed at an alarm) and the alarm."""
+    o["prior_x"][k], o["prior_sigma"][k], o["innovation_var"][k] = prior_x, prior_sigma, innovation_var
+    state, alarm = _detect(det, state, k, time_s, prior_x, prior_sigma, reading, sigma_reading, innovation_var)
+    o["alarm"][k] = alarm
+    return (_detector_state(det) if alarm else state), alarm
+
+
+def _held(rec: Recording, k: int) -> tuple[float, np.ndarray]:
+    """The interval ending at sample k (k ≥ 1) and its held input u = [[heater, room]] of sample k − 1."""
+    return float(rec.time_s[k] - rec.time_s[k - 1]), np.array([[float(rec.heater[k - 1]), float(rec.room_c[k - 1])]])
+
+
 def _detector_state(det: AnyDetector) -> object:
     """A fresh (re-armed) detector state for one run."""
     return (0, 0.0, 0.0) if isinstance(det, Detector) else det.init(1)
@@ -461,16 +486,12 @@ def run_kf(
     for k in range(n):
         y = float(rec.box_c[k])
         if k > 0:
-            m = cache.get(float(rec.time_s[k] - rec.time_s[k - 1]))
-            u = np.array([[float(rec.heater[k - 1]), float(rec.room_c[k - 1])]])
+            d, u = _held(rec, k)
+            m = cache.get(d)
             x, p = batch_kf.predict(x, p, u, m)
         px, ps = float(x[0, 0]), math.sqrt(float(p[0, 0, 0]))
         s_var = float(p[0, 0, 0]) + r_c2
-        o["prior_x"][k], o["prior_sigma"][k], o["innovation_var"][k] = px, ps, s_var
-        dstate, alarm = _detect(det, dstate, k, float(rec.time_s[k]), px, ps, y, config.sensor.sigma_c, s_var)
-        o["alarm"][k] = alarm
-        if alarm:
-            dstate = _detector_state(det)
+        dstate, alarm = _watch(det, dstate, o, k, float(rec.time_s[k]), px, ps, y, config.sensor.sigma_c, s_var)
         if alarm and resync:
             x = np.array([[y, float(x[0, 1]) + (y - px)]])
             p = np.array([[[r_c2, 0.0], [0.0, float(p[0, 1, 1])]]])
@@ -521,9 +542,8 @@ def run_ukf(
     for k in range(n):
         y = float(rec.box_c[k])
         if k > 0:
-            d = float(rec.time_s[k] - rec.time_s[k - 1])
+            d, u = _held(rec, k)
             m = cache.get(d)
-            u = np.array([[float(rec.heater[k - 1]), float(rec.room_c[k - 1])]])
             q = np.zeros((nx, nx))
             q[:2, :2] = m.q(f.x[None, :2].copy(), u)[0]
             q[2:, 2:] = qp
@@ -536,11 +556,7 @@ def run_ukf(
             f.P_prior = f.P.copy()
         px, ps = float(f.x[0]), math.sqrt(float(f.P[0, 0]))
         s_var = float(f.P[0, 0]) + r_c2
-        o["prior_x"][k], o["prior_sigma"][k], o["innovation_var"][k] = px, ps, s_var
-        dstate, alarm = _detect(det, dstate, k, float(rec.time_s[k]), px, ps, y, config.sensor.sigma_c, s_var)
-        o["alarm"][k] = alarm
-        if alarm:
-            dstate = _detector_state(det)
+        dstate, alarm = _watch(det, dstate, o, k, float(rec.time_s[k]), px, ps, y, config.sensor.sigma_c, s_var)
         if alarm and resync:
             f.x[1] = f.x[1] + (y - px)
             f.x[0] = y
@@ -799,17 +815,12 @@ def run_linear(
     for k in range(n):
         y = float(rec.box_c[k])
         if k > 0:
-            d = float(rec.time_s[k] - rec.time_s[k - 1])
+            d, u = _held(rec, k)
             disc = cache.get(d)
             q = tw.q_for(max(1, int(round(d / cache.resolution_s))) * cache.resolution_s)
-            u = np.array([[float(rec.heater[k - 1]), float(rec.room_c[k - 1])]])
             mean, cov = lt.predict(mean, cov, u, disc, q if q.any() else None)
         px, vd = float(mean[0, 0]), float(cov[0, 0, 0])
-        o["prior_x"][k], o["prior_sigma"][k], o["innovation_var"][k] = px, math.sqrt(vd), vd + vp
-        dstate, alarm = _detect(det, dstate, k, float(rec.time_s[k]), px, math.sqrt(vd), y, sr, vd + vp)
-        o["alarm"][k] = alarm
-        if alarm:
-            dstate = _detector_state(det)
+        dstate, alarm = _watch(det, dstate, o, k, float(rec.time_s[k]), px, math.sqrt(vd), y, sr, vd + vp)
         if alarm and resync:
             mean[0, 1] += y - px
             mean[0, 0] = y
@@ -913,16 +924,12 @@ def run_estimator(
         interval = float(rec.time_s[k] - rec.time_s[k - 1]) if k > 0 else 0.0
         state, e = est.step(state, y, inputs, interval)
         px, ps, s_var = float(e.prior_x[0]), float(e.prior_sigma[0]), float(e.innovation_var[0])
-        o["prior_x"][k], o["prior_sigma"][k], o["innovation_var"][k] = px, ps, s_var
-        dstate, alarm = _detect(det, dstate, k, float(rec.time_s[k]), px, ps, float(y[0]), sr, s_var)
-        o["alarm"][k] = alarm
+        dstate, alarm = _watch(det, dstate, o, k, float(rec.time_s[k]), px, ps, float(y[0]), sr, s_var)
         o["resets"][k] = int(bool(e.synced[0]))
         o["perceived_x"][k], o["perceived_sigma"][k] = float(e.x[0]), float(e.sigma[0])
-        if alarm:
-            if resync is not None and _resyncs(det):
-                state = resync(state, y, sr, np.array([True]))
-                o["perceived_x"][k], o["perceived_sigma"][k] = float(y[0]), sr
-            dstate = _detector_state(det)
+        if alarm and resync is not None and _resyncs(det):
+            state = resync(state, y, sr, np.array([True]))
+            o["perceived_x"][k], o["perceived_sigma"][k] = float(y[0]), sr
     return Signals(approach.name, det.name, rec.time_s, rec.box_c, **o)
 
 

@@ -171,15 +171,16 @@ def _observe(
 
 
 @njit(cache=True, inline="always", error_model="numpy")
-def _rearm(x: np.ndarray, p: np.ndarray, y: float, px: float, var: float) -> None:
-    """The re-arm rule's re-synchronisation: T := y, Th shifted by y − T⁻ (= ``px``), the T row and
-    column of P := (``var``, 0)."""
+def _rearm(x: np.ndarray, p: np.ndarray, y: float, px: float, var: float) -> tuple[int, float, float]:
+    """The re-arm rule in place: T := y, Th shifted by y − T⁻ (= ``px``), the T row and column of
+    P := (``var``, 0); returns the re-armed detector state (count, g⁺, g⁻)."""
     x[1] = x[1] + (y - px)
     x[0] = y
     for a in range(x.shape[0]):
         p[0, a] = 0.0
         p[a, 0] = 0.0
     p[0, 0] = var
+    return 0, 0.0, 0.0
 
 
 @njit(cache=True, inline="always", error_model="numpy")
@@ -258,10 +259,7 @@ def kf_replay(samples: Samples, spec: KFSpec, det: DetectorSpec, out: ReplayOut)
         alarm, count, gp, gn = _observe(det, out, k, px, p[0, 0], y[k], spec.sigma_reading, s, count, gp, gn)
         out.events[k] = 0
         if alarm:
-            _rearm(x, p, y[k], px, r)
-            count = 0
-            gp = 0.0
-            gn = 0.0
+            count, gp, gn = _rearm(x, p, y[k], px, r)
         elif _fires(spec.trigger, spec.trigger_value, p[0, 0], y[k] - px, k):
             _kf_update(x, p, y[k], s, r, ikh, fp)
             out.events[k] = 1
@@ -296,10 +294,7 @@ def ukf_replay(samples: Samples, spec: UKFSpec, det: DetectorSpec, out: ReplayOu
         px = x[0]
         alarm, count, gp, gn = _observe(det, out, k, px, p[0, 0], y[k], spec.sigma_reading, p[0, 0] + r, count, gp, gn)
         if alarm:
-            _rearm(x, p, y[k], px, r)
-            count = 0
-            gp = 0.0
-            gn = 0.0
+            count, gp, gn = _rearm(x, p, y[k], px, r)
         else:
             unscented_update(x, p, y[k], r, w, work)
         out.px[k] = x[0]
@@ -425,10 +420,7 @@ def linear_replay(samples: Samples, spec: LinearSpec, det: DetectorSpec, out: Re
         alarm, count, gp, gn = _observe(det, out, k, px, vd, y[k], sr, vd + vp, count, gp, gn)
         out.events[k] = 0
         if alarm:
-            _rearm(z, p, y[k], px, vp)
-            count = 0
-            gp = 0.0
-            gn = 0.0
+            count, gp, gn = _rearm(z, p, y[k], px, vp)
             out.px[k] = y[k]
             out.ps[k] = sr
         elif spec.mdts:
