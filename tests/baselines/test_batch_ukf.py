@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import sys
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -10,7 +13,8 @@ from twinbench.engines import harness
 from twinbench.system import plants
 from twinbench.system.scenario import paper_scenario
 
-TOL = 1e-9
+sys.path.insert(0, str(Path(__file__).parent))
+from lockstep_pair import TOL, step_alike
 
 
 def _pair(config: ukf.UKFConfig, duration_s: float = 2500.0):  # type: ignore[no-untyped-def]
@@ -24,18 +28,12 @@ def test_step_by_step_equal_to_filterpy(config: ukf.UKFConfig) -> None:
     every output, the state and the covariance within 1e-9 of filterpy's at every tick."""
     ref, fast = _pair(config)
     n = 4
-    rng = np.random.default_rng(11)
-    sr, sf = ref.init(n), fast.init(n)
-    for k in range(300):
-        interval = 0.0 if k == 0 else (3.0 if k % 50 else 4.5)  # an irregular interval now and then
-        heater = (rng.random(n) < 0.5).astype(float)
-        y = 30.0 + rng.normal(0.0, 2.0, n)
-        sr, er = ref.step(sr, y, heater, interval)
-        sf, ef = fast.step(sf, y, heater, interval)
-        for name, a, b in zip(er._fields, er, ef):
-            np.testing.assert_allclose(np.asarray(b, float), np.asarray(a, float), rtol=0, atol=TOL, err_msg=name)
+
+    def same_state(sr: list, sf: batch_ukf.UKFState) -> None:
         np.testing.assert_allclose(sf.x, np.stack([f.x for f in sr]), rtol=0, atol=TOL)
         np.testing.assert_allclose(sf.p, np.stack([f.P for f in sr]), rtol=0, atol=TOL)
+
+    step_alike(ref, fast, (ref.init(n), fast.init(n)), n, 300, 50, same_state)  # an irregular interval now and then
 
 
 def test_numbers_do_not_depend_on_the_batch() -> None:

@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import sys
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -11,7 +14,8 @@ from twinbench.engines import harness
 from twinbench.system import plants
 from twinbench.system.scenario import paper_scenario
 
-TOL = 1e-9
+sys.path.insert(0, str(Path(__file__).parent))
+from lockstep_pair import TOL, step_alike
 
 
 def _streams(n: int, seed: int = 5) -> list[np.random.Generator]:
@@ -26,20 +30,15 @@ def test_step_by_step_equal_to_filterpy(config: ukf.UKFConfig) -> None:
     fast = ensemble.make_enkf_n(sc, 20, config)
     ref = ensemble.FilterpyEnKF(fast)
     n = 3
-    rng = np.random.default_rng(11)
     sr, sf = ref.init_random(_streams(n)), fast.init_random(_streams(n))
     np.testing.assert_allclose(sf.ens, np.stack([f.kf.sigmas for f in sr]), rtol=0, atol=TOL)
-    for k in range(120):
-        interval = 0.0 if k == 0 else (3.0 if k % 40 else 4.5)
-        heater = (rng.random(n) < 0.5).astype(float)
-        y = 30.0 + rng.normal(0.0, 2.0, n)
-        sr, er = ref.step(sr, y, heater, interval)
-        sf, ef = fast.step(sf, y, heater, interval)
-        for name, a, b in zip(er._fields, er, ef):
-            np.testing.assert_allclose(np.asarray(b, float), np.asarray(a, float), rtol=0, atol=TOL, err_msg=name)
+
+    def same_state(sr: list, sf: ensemble.EnKFState) -> None:
         np.testing.assert_allclose(sf.ens, np.stack([f.kf.sigmas for f in sr]), rtol=0, atol=TOL)
         np.testing.assert_allclose(sf.x, np.stack([f.kf.x for f in sr]), rtol=0, atol=TOL)
         np.testing.assert_allclose(sf.p, np.stack([f.kf.P for f in sr]), rtol=0, atol=TOL)
+
+    step_alike(ref, fast, (sr, sf), n, 120, 40, same_state)
 
 
 def test_closed_loop_equal_to_filterpy_and_batch_invariant() -> None:
