@@ -182,26 +182,45 @@ def q_block(
 
 
 @njit(cache=True, inline="always", error_model="numpy")
-def _q(xr: np.ndarray, heater: float, t_room: float, qm: QModel, out: np.ndarray) -> None:
-    """Q = J Σ_θ Jᵀ + Q_model at the posterior (T, Th), u = (heater, T_room) (:func:`q_block`),
-    then the random walks."""
+def q_full(
+    x0: float,
+    x1: float,
+    u0: float,
+    u1: float,
+    df: np.ndarray,
+    db: np.ndarray,
+    theta_var: np.ndarray,
+    q_model: np.ndarray,
+    param_noise: bool,
+    q_rw: np.ndarray,
+    out: np.ndarray,
+) -> None:
+    """The whole Q (n, n): the [T, Th] block of :func:`q_block` at x, u, the random walks ``q_rw``
+    of the augmented parameters on the rest of the diagonal, zero elsewhere."""
     n = out.shape[0]
     for a in range(n):
         for b in range(n):
             out[a, b] = 0.0
-    q_block(xr[0], xr[1], heater, t_room, qm.df, qm.db, qm.theta_var, qm.q_model, qm.param_noise, out)
-    for k in range(qm.q_rw.shape[0]):
-        out[2 + k, 2 + k] = qm.q_rw[k]
+    q_block(x0, x1, u0, u1, df, db, theta_var, q_model, param_noise, out)
+    for k in range(q_rw.shape[0]):
+        out[2 + k, 2 + k] = q_rw[k]
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _q(xr: np.ndarray, heater: float, t_room: float, qm: QModel, out: np.ndarray) -> None:
+    """Q = J Σ_θ Jᵀ + Q_model at the posterior (T, Th), u = (heater, T_room), then the random walks
+    (:func:`q_full` of the record ``qm``)."""
+    q_full(xr[0], xr[1], heater, t_room, qm.df, qm.db, qm.theta_var, qm.q_model, qm.param_noise, qm.q_rw, out)
 
 
 @njit(cache=True, inline="always", error_model="numpy")
 def zoh_member(
-    s: np.ndarray, heater: float, t_room: float, dt: float, theta: np.ndarray, augment_c_air: bool
+    s: np.ndarray, i: int, heater: float, t_room: float, dt: float, theta: np.ndarray, augment_c_air: bool
 ) -> tuple[float, float]:
-    """(T, Th) of the state ``s`` (a sigma point, member or particle) after ``dt``: :func:`_zoh`
+    """(T, Th) of the state s[i] (a sigma point, member or particle) after ``dt``: :func:`_zoh`
     with its own G_box (and C_air when augmented), the other parameters the twin's ``theta``."""
-    ca = s[3] if augment_c_air else theta[0]
-    return _zoh(s[0], s[1], heater, t_room, ca, s[2], theta[2], theta[3], theta[4] * theta[5], dt)
+    ca = s[i, 3] if augment_c_air else theta[0]
+    return _zoh(s[i, 0], s[i, 1], heater, t_room, ca, s[i, 2], theta[2], theta[3], theta[4] * theta[5], dt)
 
 
 @njit(cache=True, error_model="numpy")
@@ -214,7 +233,6 @@ def ukf_work(n: int) -> UKFWork:
 def unscented_predict(
     x: np.ndarray,
     p: np.ndarray,
-    qm: QModel,
     heater: float,
     t_room: float,
     dt: float,
@@ -223,13 +241,13 @@ def unscented_predict(
     w: SigmaWeights,
     work: UKFWork,
 ) -> None:
-    """(P1) in place: x, P (n,), (n, n) to the prior over ``dt``, Q at the posterior (:func:`_q`)."""
+    """(P1) in place: x, P (n,), (n, n) to the prior over ``dt``, Q the caller's ``work.q`` (at the
+    posterior: :func:`_q`, :func:`q_full`)."""
     chi, chi_f, q = work.chi, work.chi_f, work.q
     k_pts, n = chi.shape
-    _q(x, heater, t_room, qm, q)
     _sigma_points(x, p, w.scale, chi)
     for i in range(k_pts):
-        t, th = zoh_member(chi[i], heater, t_room, dt, theta, augment_c_air)
+        t, th = zoh_member(chi, i, heater, t_room, dt, theta, augment_c_air)
         for j in range(n):
             chi_f[i, j] = chi[i, j]
         chi_f[i, 0] = t
@@ -293,7 +311,8 @@ def ukf_tick(
         xr = x[run]
         pr = p[run]
         if tm.dt > 0.0:
-            unscented_predict(xr, pr, tm.qm, heater[run], tm.t_room, tm.dt, tm.theta, tm.augment_c_air, w, work)
+            _q(xr, heater[run], tm.t_room, tm.qm, work.q)
+            unscented_predict(xr, pr, heater[run], tm.t_room, tm.dt, tm.theta, tm.augment_c_air, w, work)
         _sigma_points(xr, pr, w.scale, work.chi)  # (P2), or straight from (x0, P0) at the first tick
         out.prior_x[run] = xr[0]
         out.prior_var[run] = pr[0, 0]

@@ -145,7 +145,7 @@ def perturbed_predict(
     bu._q(xr, heater, tm.t_room, tm.qm, q)
     f = factor(q)
     for i in range(nm):
-        t, th = bu.zoh_member(e[i], heater, tm.t_room, tm.dt, tm.theta, tm.augment_c_air)
+        t, th = bu.zoh_member(e, i, heater, tm.t_room, tm.dt, tm.theta, tm.augment_c_air)
         e[i, 0] = t
         e[i, 1] = th
         for b in range(n):

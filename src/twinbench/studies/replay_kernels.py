@@ -28,10 +28,10 @@ import numpy as np
 from numba import njit
 
 from twinbench.baselines.batch_ukf import (
-    QModel,
     SigmaWeights,
     _sigma_points,
     q_block,
+    q_full,
     ukf_work,
     unscented_predict,
     unscented_update,
@@ -145,29 +145,12 @@ def _sandwich2(a: np.ndarray, p: np.ndarray, out: np.ndarray) -> None:
 
 
 @njit(cache=True, inline="always", error_model="numpy")
-def _observe(
-    det: DetectorSpec,
-    out: ReplayOut,
-    k: int,
-    px: float,
-    var: float,
-    y: float,
-    sigma_reading: float,
-    s: float,
-    count: int,
-    gp: float,
-    gn: float,
+def _tick(
+    det: DetectorSpec, px: float, sd: float, y: float, sigma_reading: float, s: float, count: int, gp: float, gn: float
 ) -> tuple[bool, int, float, float]:
-    """Sample k's prior (x⁻ = ``px``, σ⁻ = √``var``, S = ``s``) into ``out`` and the detector on it
-    (:func:`twinbench.detectors.base.detector_tick`): (alarm, its next state)."""
-    out.prior_x[k] = px
-    out.prior_s[k] = math.sqrt(var)
-    out.innov[k] = s
-    alarm, count, gp, gn = detector_tick(
-        det.kind, det.p1, det.p2, det.n_consecutive, px, out.prior_s[k], y, sigma_reading, s, count, gp, gn
-    )
-    out.alarm[k] = alarm
-    return alarm, count, gp, gn
+    """The built-in detector ``det`` on one sample (:func:`twinbench.detectors.base.detector_tick`):
+    prior x⁻ = ``px`` ± ``sd``, reading ``y``, S = ``s``; (alarm, the detector's next state)."""
+    return detector_tick(det.kind, det.p1, det.p2, det.n_consecutive, px, sd, y, sigma_reading, s, count, gp, gn)
 
 
 @njit(cache=True, inline="always", error_model="numpy")
@@ -184,23 +167,6 @@ def _rearm(x: np.ndarray, p: np.ndarray, y: float, px: float, var: float) -> tup
 
 
 @njit(cache=True, inline="always", error_model="numpy")
-def _kf_predict(
-    x: np.ndarray, p: np.ndarray, models: KalmanModels, m: int, u0: float, u1: float, q: np.ndarray, fp: np.ndarray
-) -> None:
-    """(K1) in place with model m and u = (u0, u1): x⁻ = F x + B u, P⁻ = F P Fᵀ + Q(x, u)."""
-    f, b = models.f, models.b
-    q_block(x[0], x[1], u0, u1, models.df[m], models.db[m], models.theta_var, models.q_model, models.param_noise, q)
-    n0 = (f[m, 0, 0] * x[0] + f[m, 0, 1] * x[1]) + (b[m, 0, 0] * u0 + b[m, 0, 1] * u1)
-    n1 = (f[m, 1, 0] * x[0] + f[m, 1, 1] * x[1]) + (b[m, 1, 0] * u0 + b[m, 1, 1] * u1)
-    x[0] = n0
-    x[1] = n1
-    _sandwich2(f[m], p, fp)
-    for i in range(2):
-        for j in range(2):
-            p[i, j] = fp[i, j] + q[i, j]
-
-
-@njit(cache=True, inline="always", error_model="numpy")
 def _fires(trigger: int, value: float, prior_var: float, innov: float, k: int) -> bool:
     """Whether the KF takes the reading at sample k (module docstring: KF, (T1), (T2), (T4))."""
     if trigger == TRIGGER_EVERY:
@@ -212,35 +178,19 @@ def _fires(trigger: int, value: float, prior_var: float, innov: float, k: int) -
     return (k + 1) % int(value) == 0
 
 
-@njit(cache=True, inline="always", error_model="numpy")
-def _kf_update(x: np.ndarray, p: np.ndarray, y: float, s: float, r: float, ikh: np.ndarray, fp: np.ndarray) -> None:
-    """(K2)-(K3) in place: K = P⁻[:, 0] / S, x += K (y − x₀), P = (I − K H) P⁻ (I − K H)ᵀ + K R Kᵀ."""
-    k0 = p[0, 0] / s
-    k1 = p[1, 0] / s
-    nu = y - x[0]
-    x[0] = x[0] + k0 * nu
-    x[1] = x[1] + k1 * nu
-    ikh[0, 0] = 1.0 - k0
-    ikh[0, 1] = 0.0
-    ikh[1, 0] = 0.0 - k1
-    ikh[1, 1] = 1.0
-    _sandwich2(ikh, p, fp)
-    p[0, 0] = fp[0, 0] + r * k0 * k0
-    p[0, 1] = fp[0, 1] + r * k0 * k1
-    p[1, 0] = fp[1, 0] + r * k1 * k0
-    p[1, 1] = fp[1, 1] + r * k1 * k1
-
-
 @njit(cache=True, error_model="numpy")
 def kf_replay(samples: Samples, spec: KFSpec, det: DetectorSpec, out: ReplayOut) -> None:
     """The KF (or a triggered KF) over the samples with detector ``det`` and the re-arm rule.
 
     ``spec.models`` the models per interval; ``samples.key`` (n,) the model index of the interval
     ending at each sample (key[0] unused). Writes ``out``; ``out.events`` 1 where the filter's own
-    update took the reading.
+    update took the reading. (The per-sample work is spelled out here, arrays unpacked once: an
+    array handed to a helper costs a reference count per call, a measurable share of this loop.)
     """
     y, heater, room, key = samples.y, samples.heater, samples.room, samples.key
-    r = spec.r
+    f, b, df, db, theta_var, q_model, param_noise = spec.models
+    out_prior_x, out_prior_s, out_innov, out_px, out_ps, out_alarm, out_syncs = out
+    r, sr = spec.r, spec.sigma_reading
     x = np.empty(2)
     x[0] = spec.x0[0]
     x[1] = spec.x0[1]
@@ -248,23 +198,49 @@ def kf_replay(samples: Samples, spec: KFSpec, det: DetectorSpec, out: ReplayOut)
     q = np.empty((2, 2))
     fp = np.empty((2, 2))
     ikh = np.empty((2, 2))
-    count = 0
-    gp = 0.0
-    gn = 0.0
+    count, gp, gn = 0, 0.0, 0.0
     for k in range(y.shape[0]):
-        if k > 0:
-            _kf_predict(x, p, spec.models, key[k], heater[k - 1], room[k - 1], q, fp)
+        if k > 0:  # (K1)
+            m = key[k]
+            u0 = heater[k - 1]
+            u1 = room[k - 1]
+            q_block(x[0], x[1], u0, u1, df[m], db[m], theta_var, q_model, param_noise, q)
+            n0 = (f[m, 0, 0] * x[0] + f[m, 0, 1] * x[1]) + (b[m, 0, 0] * u0 + b[m, 0, 1] * u1)
+            n1 = (f[m, 1, 0] * x[0] + f[m, 1, 1] * x[1]) + (b[m, 1, 0] * u0 + b[m, 1, 1] * u1)
+            x[0] = n0
+            x[1] = n1
+            _sandwich2(f[m], p, fp)
+            for i in range(2):
+                for j in range(2):
+                    p[i, j] = fp[i, j] + q[i, j]
         px = x[0]
         s = p[0, 0] + r
-        alarm, count, gp, gn = _observe(det, out, k, px, p[0, 0], y[k], spec.sigma_reading, s, count, gp, gn)
-        out.events[k] = 0
+        out_prior_x[k] = px
+        out_prior_s[k] = math.sqrt(p[0, 0])
+        out_innov[k] = s
+        alarm, count, gp, gn = _tick(det, px, out_prior_s[k], y[k], sr, s, count, gp, gn)
+        out_alarm[k] = alarm
+        out_syncs[k] = 0
         if alarm:
             count, gp, gn = _rearm(x, p, y[k], px, r)
-        elif _fires(spec.trigger, spec.trigger_value, p[0, 0], y[k] - px, k):
-            _kf_update(x, p, y[k], s, r, ikh, fp)
-            out.events[k] = 1
-        out.px[k] = x[0]
-        out.ps[k] = math.sqrt(p[0, 0])
+        elif _fires(spec.trigger, spec.trigger_value, p[0, 0], y[k] - px, k):  # (K2)-(K3)
+            k0 = p[0, 0] / s
+            k1 = p[1, 0] / s
+            nu = y[k] - x[0]
+            x[0] = x[0] + k0 * nu
+            x[1] = x[1] + k1 * nu
+            ikh[0, 0] = 1.0 - k0
+            ikh[0, 1] = 0.0
+            ikh[1, 0] = 0.0 - k1
+            ikh[1, 1] = 1.0
+            _sandwich2(ikh, p, fp)
+            p[0, 0] = fp[0, 0] + r * k0 * k0
+            p[0, 1] = fp[0, 1] + r * k0 * k1
+            p[1, 0] = fp[1, 0] + r * k1 * k0
+            p[1, 1] = fp[1, 1] + r * k1 * k1
+            out_syncs[k] = 1
+        out_px[k] = x[0]
+        out_ps[k] = math.sqrt(p[0, 0])
 
 
 @njit(cache=True, error_model="numpy")
@@ -274,31 +250,39 @@ def ukf_replay(samples: Samples, spec: UKFSpec, det: DetectorSpec, out: ReplayOu
     Prediction over the actual interval time_s[k] − time_s[k−1] with heater and room of sample
     k − 1 (:func:`twinbench.baselines.batch_ukf.unscented_predict`); Q_param from the rounded
     interval's model ``key[k]`` at the posterior (T, Th), plus the random walks ``q_rw`` (the
-    reference's ``f.Q``).
+    reference's ``f.Q``, :func:`twinbench.baselines.batch_ukf.q_full`).
     """
     time_s, y, heater, room, key = samples.time_s, samples.y, samples.heater, samples.room, samples.key
-    models, w, r = spec.models, spec.weights, spec.r
+    _, _, df, db, theta_var, q_model, param_noise = spec.models
+    out_prior_x, out_prior_s, out_innov, out_px, out_ps, out_alarm, _ = out
+    w, r, sr, q_rw, theta = spec.weights, spec.r, spec.sigma_reading, spec.q_rw, spec.theta
     x = spec.x0.copy()
     p = spec.p0.copy()
     work = ukf_work(x.shape[0])
-    count = 0
-    gp = 0.0
-    gn = 0.0
+    q = work.q
+    chi = work.chi
+    count, gp, gn = 0, 0.0, 0.0
     for k in range(y.shape[0]):
         if k > 0:
             m = key[k]
-            qm = QModel(models.df[m], models.db[m], models.theta_var, models.q_model, spec.q_rw, models.param_noise)
-            dt = time_s[k] - time_s[k - 1]
-            unscented_predict(x, p, qm, heater[k - 1], room[k - 1], dt, spec.theta, spec.augment_c_air, w, work)
-        _sigma_points(x, p, w.scale, work.chi)  # (P2), or from (x0, P0) at the first sample
+            h = heater[k - 1]
+            t_room = room[k - 1]
+            q_full(x[0], x[1], h, t_room, df[m], db[m], theta_var, q_model, param_noise, q_rw, q)
+            unscented_predict(x, p, h, t_room, time_s[k] - time_s[k - 1], theta, spec.augment_c_air, w, work)
+        _sigma_points(x, p, w.scale, chi)  # (P2), or from (x0, P0) at the first sample
         px = x[0]
-        alarm, count, gp, gn = _observe(det, out, k, px, p[0, 0], y[k], spec.sigma_reading, p[0, 0] + r, count, gp, gn)
+        sv = p[0, 0] + r
+        out_prior_x[k] = px
+        out_prior_s[k] = math.sqrt(p[0, 0])
+        out_innov[k] = sv
+        alarm, count, gp, gn = _tick(det, px, out_prior_s[k], y[k], sr, sv, count, gp, gn)
+        out_alarm[k] = alarm
         if alarm:
             count, gp, gn = _rearm(x, p, y[k], px, r)
         else:
             unscented_update(x, p, y[k], r, w, work)
-        out.px[k] = x[0]
-        out.ps[k] = math.sqrt(p[0, 0])
+        out_px[k] = x[0]
+        out_ps[k] = math.sqrt(p[0, 0])
 
 
 @njit(cache=True, error_model="numpy")
@@ -355,41 +339,6 @@ def _sandwich_n(g: np.ndarray, p: np.ndarray, tmp: np.ndarray, out: np.ndarray) 
             out[i, j] = acc
 
 
-@njit(cache=True, inline="always", error_model="numpy")
-def _linear_predict(
-    z: np.ndarray,
-    p: np.ndarray,
-    spec: LinearSpec,
-    m: int,
-    u0: float,
-    u1: float,
-    g: np.ndarray,
-    tmp: np.ndarray,
-    newp: np.ndarray,
-) -> None:
-    """(L3)-(L5) in place with interval model m and u = (u0, u1): z⁻ = [Ad x + Bd u, θ], P⁻ = G P Gᵀ
-    + Q_model, symmetrised; ``g`` holds the identity on the parameters' block (the rest is set)."""
-    ad, bd, dad, dbd = spec.ad, spec.bd, spec.dad, spec.dbd
-    npar = z.shape[0] - 2
-    x0 = z[0]
-    x1 = z[1]
-    for a in range(2):
-        g[a, 0] = ad[m, a, 0]
-        g[a, 1] = ad[m, a, 1]
-        for i in range(npar):
-            g[a, 2 + i] = (dad[m, i, a, 0] * x0 + dad[m, i, a, 1] * x1) + (dbd[m, i, a, 0] * u0 + dbd[m, i, a, 1] * u1)
-    z[0] = (ad[m, 0, 0] * x0 + ad[m, 0, 1] * x1) + (bd[m, 0, 0] * u0 + bd[m, 0, 1] * u1)
-    z[1] = (ad[m, 1, 0] * x0 + ad[m, 1, 1] * x1) + (bd[m, 1, 0] * u0 + bd[m, 1, 1] * u1)
-    _sandwich_n(g, p, tmp, newp)
-    if spec.q_t[m] != 0.0 or spec.q_th[m] != 0.0:
-        newp[0, 0] += spec.q_t[m]
-        newp[1, 1] += spec.q_th[m]
-    nz = z.shape[0]
-    for i in range(nz):
-        for j in range(nz):
-            p[i, j] = 0.5 * (newp[i, j] + newp[j, i])
-
-
 @njit(cache=True, error_model="numpy")
 def linear_replay(samples: Samples, spec: LinearSpec, det: DetectorSpec, out: ReplayOut) -> None:
     """UADT-L / MDTS-L (``estimators/linear_twin.py`` (L3)-(L5), (R1)-(R2)) over the samples, z = [T, Th, θ].
@@ -399,8 +348,11 @@ def linear_replay(samples: Samples, spec: LinearSpec, det: DetectorSpec, out: Re
     T := y, the T row/column of P := (σ_y², 0), Th shifted by y − T⁻.
     """
     y, heater, room, key = samples.y, samples.heater, samples.room, samples.key
+    ad, bd, dad, dbd, q_t, q_th = spec.ad, spec.bd, spec.dad, spec.dbd, spec.q_t, spec.q_th
+    out_prior_x, out_prior_s, out_innov, out_px, out_ps, out_alarm, out_resets = out
     sr = spec.sigma_reading
     nz = spec.m0.shape[0]
+    npar = nz - 2
     z = spec.m0.copy()
     p = spec.p0.copy()
     g = np.zeros((nz, nz))
@@ -409,27 +361,50 @@ def linear_replay(samples: Samples, spec: LinearSpec, det: DetectorSpec, out: Re
     tmp = np.empty((nz, nz))
     newp = np.empty((nz, nz))
     vp = sr * sr
-    count = 0
-    gp = 0.0
-    gn = 0.0
+    count, gp, gn = 0, 0.0, 0.0
     for k in range(y.shape[0]):
-        if k > 0:
-            _linear_predict(z, p, spec, key[k], heater[k - 1], room[k - 1], g, tmp, newp)
+        if k > 0:  # (L3)-(L5): z⁻ = [Ad x + Bd u, θ], P⁻ = G P Gᵀ + Q_model, symmetrised
+            m = key[k]
+            u0 = heater[k - 1]
+            u1 = room[k - 1]
+            x0 = z[0]
+            x1 = z[1]
+            for a in range(2):
+                g[a, 0] = ad[m, a, 0]
+                g[a, 1] = ad[m, a, 1]
+                for i in range(npar):
+                    g[a, 2 + i] = (dad[m, i, a, 0] * x0 + dad[m, i, a, 1] * x1) + (
+                        dbd[m, i, a, 0] * u0 + dbd[m, i, a, 1] * u1
+                    )
+            z[0] = (ad[m, 0, 0] * x0 + ad[m, 0, 1] * x1) + (bd[m, 0, 0] * u0 + bd[m, 0, 1] * u1)
+            z[1] = (ad[m, 1, 0] * x0 + ad[m, 1, 1] * x1) + (bd[m, 1, 0] * u0 + bd[m, 1, 1] * u1)
+            _sandwich_n(g, p, tmp, newp)
+            if q_t[m] != 0.0 or q_th[m] != 0.0:
+                newp[0, 0] += q_t[m]
+                newp[1, 1] += q_th[m]
+            for i in range(nz):
+                for j in range(nz):
+                    p[i, j] = 0.5 * (newp[i, j] + newp[j, i])
         px = z[0]
         vd = p[0, 0]
-        alarm, count, gp, gn = _observe(det, out, k, px, vd, y[k], sr, vd + vp, count, gp, gn)
-        out.events[k] = 0
+        tot = vd + vp
+        out_prior_x[k] = px
+        out_prior_s[k] = math.sqrt(vd)
+        out_innov[k] = tot
+        alarm, count, gp, gn = _tick(det, px, out_prior_s[k], y[k], sr, tot, count, gp, gn)
+        out_alarm[k] = alarm
+        out_resets[k] = 0
         if alarm:
             count, gp, gn = _rearm(z, p, y[k], px, vp)
-            out.px[k] = y[k]
-            out.ps[k] = sr
+            out_px[k] = y[k]
+            out_ps[k] = sr
         elif spec.mdts:
             fx, fv, w = fuse_weighted(px, vd, y[k], vp)  # (R1)
-            out.px[k] = fx
-            out.ps[k] = math.sqrt(fv)
+            out_px[k] = fx
+            out_ps[k] = math.sqrt(fv)
             if math.sqrt(vd) > spec.limit:  # (R2)
                 mdtsl_reset(z, p, 0, fx, w, vp)
-                out.events[k] = 1
+                out_resets[k] = 1
         else:
-            out.px[k] = px
-            out.ps[k] = math.sqrt(vd)
+            out_px[k] = px
+            out_ps[k] = math.sqrt(vd)
