@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import cached_property
 from typing import Generic, NamedTuple, TypeVar
 
 import numpy as np
@@ -347,6 +348,10 @@ class BatchUKF(OnUKFModel[UKFConfig]):
     name: str = "BUKF"
     uncertainty_aware: bool = True
 
+    @cached_property
+    def _weights(self) -> SigmaWeights:
+        return self.weights()
+
     def weights(self) -> SigmaWeights:
         """(S2): W_m, W_c and λ + n."""
         c, n = self.config, self.config.dim_x
@@ -368,7 +373,7 @@ class BatchUKF(OnUKFModel[UKFConfig]):
         heater = np.asarray(heater_of(inputs), dtype=float)
         tm = tick_model(self.scenario, self.config, self.model, self.q_rw, interval_s)
         out = TickOut(np.empty(n_runs), np.empty(n_runs), np.empty(n_runs))
-        ukf_tick(x, p, tm, heater, np.asarray(reading, dtype=float), self.weights(), out)
+        ukf_tick(x, p, tm, heater, np.asarray(reading, dtype=float), self._weights, out)
         est = mdl.every_tick(x[:, 0].copy(), np.sqrt(p[:, 0, 0]), out.prior_x, np.sqrt(out.prior_var), out.innov_var)
         return UKFState(x, p), est
 
