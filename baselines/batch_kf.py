@@ -18,7 +18,7 @@ from typing import NamedTuple
 import numpy as np
 
 from twinbench.baselines import model as mdl
-from twinbench.baselines.model import KFConfig, LinearModel
+from twinbench.baselines.model import KFConfig, LinearFilter, LinearModel
 from twinbench.core import batchops
 from twinbench.estimators.base import KnownInputs, TickEstimate, heater_of
 from twinbench.system.scenario import Scenario
@@ -49,20 +49,11 @@ def update(x: np.ndarray, p: np.ndarray, z: np.ndarray, r_c2: float) -> tuple[np
 
 
 @dataclass(frozen=True)
-class BatchKF:
+class BatchKF(LinearFilter):
     """The KF for all runs at once (TickEstimator protocol)."""
 
-    scenario: Scenario
-    config: KFConfig
-    model: LinearModel
     name: str = "BKF"
     uncertainty_aware: bool = True
-
-    def model_for(self, interval_s: float) -> LinearModel:
-        """The model over ``interval_s`` (the prebuilt one for the control period)."""
-        if abs(interval_s - self.model.dt_s) <= 1e-12 * self.model.dt_s:
-            return self.model
-        return mdl.build(self.scenario, self.config, interval_s)
 
     def init(self, n_runs: int) -> BatchState:
         return BatchState(np.tile(self.model.x0, (n_runs, 1)), np.tile(self.model.p0, (n_runs, 1, 1)))
@@ -78,14 +69,7 @@ class BatchKF:
         prior_x = x[:, 0].copy()
         prior_sigma = np.sqrt(p[:, 0, 0])
         x, p, s = update(x, p, np.asarray(reading, dtype=float), self.model.r_c2)
-        est = TickEstimate(
-            x=x[:, 0].copy(),
-            sigma=np.sqrt(p[:, 0, 0]),
-            synced=np.ones(x.shape[0], dtype=bool),
-            prior_x=prior_x,
-            prior_sigma=prior_sigma,
-            innovation_var=s,
-        )
+        est = mdl.every_tick(x[:, 0].copy(), np.sqrt(p[:, 0, 0]), prior_x, prior_sigma, s)
         return BatchState(x, p), est
 
 

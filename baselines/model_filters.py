@@ -25,7 +25,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import numpy as np
 from filterpy.kalman import ExtendedKalmanFilter, MerweScaledSigmaPoints, UnscentedKalmanFilter
@@ -239,6 +239,33 @@ class _EKF(ExtendedKalmanFilter):  # type: ignore[misc]
         self.x = self.phi(self.x[:, 0])[:, None]  # type: ignore[operator]
 
 
+def _one_run_phi(model: PlantModel, x: np.ndarray, c: float, th: np.ndarray, dt: float, substeps: int) -> np.ndarray:
+    """Φ(x) of one run (x (n_x,), command c, parameters ``th`` (1, n_θ)) over ``dt``."""
+    return tick_map(model, x[None, :], np.array([c]), th, dt, substeps)[0]
+
+
+def _one_run_fq(
+    model: PlantModel, x: np.ndarray, c: float, th: np.ndarray, dt: float, substeps: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """F = ∂Φ/∂x and Q (E1) of one run at x (n_x,) over ``dt``: the batched code's Jacobians."""
+    _, jf, jg = jacobians(model, x[None, :], np.array([c]), th, dt, active_params(model), substeps)
+    return jf[0], _q(model, jg)[0]
+
+
+def _filterpy_filters(model: PlantModel, n_runs: int, new: Callable[[], Any], column: bool) -> list[Any]:
+    """``n_runs`` filterpy filters from ``new()``, each at the model's initial state (x a column
+    vector when ``column``), P0 and R = σ_reading²."""
+    s0 = _initial(model, 1)
+    out = []
+    for _ in range(n_runs):
+        f = new()
+        f.x = s0.x[0][:, None].copy() if column else s0.x[0].copy()
+        f.P = s0.p[0].copy()
+        f.R = np.array([[model.sigma_reading**2]])
+        out.append(f)
+    return out
+
+
 def _per_run(
     filters: list,
     reading: np.ndarray,
@@ -276,15 +303,7 @@ class FilterpyEKF:
     uncertainty_aware: bool = True
 
     def init(self, n_runs: int) -> list[_EKF]:
-        s0 = _initial(self.model, 1)
-        out = []
-        for _ in range(n_runs):
-            f = _EKF(dim_x=self.model.n_x, dim_z=1)
-            f.x = s0.x[0][:, None].copy()
-            f.P = s0.p[0].copy()
-            f.R = np.array([[self.model.sigma_reading**2]])
-            out.append(f)
-        return out
+        return _filterpy_filters(self.model, n_runs, lambda: _EKF(dim_x=self.model.n_x, dim_z=1), column=True)
 
     def step(
         self, state: list[_EKF], reading: np.ndarray, inputs: PlantInputs, interval_s: float
@@ -296,12 +315,8 @@ class FilterpyEKF:
 
         def predict(f: _EKF, c: float) -> None:
             if interval_s > 0.0:
-                _, jf, jg = jacobians(
-                    m, f.x[:, 0][None, :], np.array([c]), th, interval_s, active_params(m), self.substeps
-                )
-                f.F = jf[0]
-                f.Q = _q(m, jg)[0]
-                f.phi = lambda x: tick_map(m, x[None, :], np.array([c]), th, interval_s, self.substeps)[0]
+                f.F, f.Q = _one_run_fq(m, f.x[:, 0], c, th, interval_s, self.substeps)
+                f.phi = lambda x: _one_run_phi(m, x, c, th, interval_s, self.substeps)
                 f.predict()
 
         def update(f: _EKF, y: float) -> None:
@@ -321,11 +336,10 @@ class FilterpyUKF:
 
     def init(self, n_runs: int) -> list[UnscentedKalmanFilter]:
         m = self.model
-        s0 = _initial(m, 1)
-        out = []
-        for _ in range(n_runs):
+
+        def new() -> UnscentedKalmanFilter:
             pts = MerweScaledSigmaPoints(m.n_x, alpha=0.5, beta=2.0, kappa=0.0)
-            f = UnscentedKalmanFilter(
+            return UnscentedKalmanFilter(
                 dim_x=m.n_x,
                 dim_z=1,
                 dt=m.control_period_s,
@@ -333,11 +347,8 @@ class FilterpyUKF:
                 hx=lambda x: x[[m.measured]],
                 points=pts,
             )
-            f.x = s0.x[0].copy()
-            f.P = s0.p[0].copy()
-            f.R = np.array([[m.sigma_reading**2]])
-            out.append(f)
-        return out
+
+        return _filterpy_filters(m, n_runs, new, column=False)
 
     def step(
         self, state: list[UnscentedKalmanFilter], reading: np.ndarray, inputs: PlantInputs, interval_s: float
@@ -351,12 +362,11 @@ class FilterpyUKF:
                 return
 
             def fx(x: np.ndarray, dt: float) -> np.ndarray:
-                return tick_map(m, x[None, :], np.array([c]), th, dt, self.substeps)[0]
+                return _one_run_phi(m, x, c, th, dt, self.substeps)
 
             # Q at the prior mean, as the batched filter: the mean of the propagated points first
             prior = np.array([fx(p, interval_s) for p in f.points_fn.sigma_points(f.x, f.P)]).T @ f.Wm
-            _, _, jg = jacobians(m, prior[None, :], np.array([c]), th, interval_s, active_params(m), self.substeps)
-            f.Q = _q(m, jg)[0]
+            f.Q = _one_run_fq(m, prior, c, th, interval_s, self.substeps)[1]
             f.predict(dt=interval_s, fx=fx)
 
         def update(f: UnscentedKalmanFilter, y: float) -> None:

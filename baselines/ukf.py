@@ -148,9 +148,8 @@ class FilterpyUKF:
     uncertainty_aware: bool = True
 
     def model_for(self, interval_s: float) -> LinearModel:
-        if abs(interval_s - self.model.dt_s) <= 1e-12 * self.model.dt_s:
-            return self.model
-        return mdl.build(self.scenario, self.config.kf, interval_s, state_block_mask(self.config))
+        """The model over ``interval_s`` > 0 (:func:`model_over`)."""
+        return model_over(self.scenario, self.config, self.model, interval_s)
 
     def q_params(self) -> np.ndarray:
         """Random-walk variances of the augmented parameters per tick."""
@@ -193,7 +192,6 @@ class FilterpyUKF:
         interval_s: float,
     ) -> tuple[list[UnscentedKalmanFilter], TickEstimate]:
         heater = heater_of(inputs)
-        n = len(state)
         nx = self.config.dim_x
         if interval_s > 0:
             m = self.model_for(interval_s)
@@ -217,13 +215,8 @@ class FilterpyUKF:
         s = np.array([f.P[0, 0] + self.model.r_c2 for f in state])
         for r, f in enumerate(state):
             f.update(np.array([float(reading[r])]))
-        est = TickEstimate(
-            x=np.array([f.x[0] for f in state]),
-            sigma=np.sqrt([f.P[0, 0] for f in state]),
-            synced=np.ones(n, dtype=bool),
-            prior_x=prior_x,
-            prior_sigma=prior_sigma,
-            innovation_var=s,
+        est = mdl.every_tick(
+            np.array([f.x[0] for f in state]), np.sqrt([f.P[0, 0] for f in state]), prior_x, prior_sigma, s
         )
         return state, est
 
@@ -235,6 +228,13 @@ def state_block_mask(config: UKFConfig) -> np.ndarray:
     if config.augment_c_air:
         keep[0] = False
     return keep
+
+
+def model_over(scenario: Scenario, config: UKFConfig, model: LinearModel, interval_s: float) -> LinearModel:
+    """``model`` (built for the control period), or the same model rebuilt for another interval."""
+    if mdl.other_interval(model, interval_s):
+        return mdl.build(scenario, config.kf, interval_s, state_block_mask(config))
+    return model
 
 
 def ukf_config(plant: PlantPreset, base: UKFConfig = UKFConfig()) -> UKFConfig:

@@ -392,6 +392,31 @@ def _detect(
     return state, bool(alarm[0])
 
 
+def _watch(
+    det: AnyDetector,
+    state: object,
+    o: dict[str, np.ndarray],
+    k: int,
+    time_s: float,
+    prior_x: float,
+    prior_sigma: float,
+    reading: float,
+    sigma_reading: float,
+    innovation_var: float,
+) -> tuple[object, bool]:
+    """Sample k's prior into the signal arrays ``o`` and ``det`` on it (:func:`_detect`): the
+    detector's next state (re-armed at an alarm) and the alarm."""
+    o["prior_x"][k], o["prior_sigma"][k], o["innovation_var"][k] = prior_x, prior_sigma, innovation_var
+    state, alarm = _detect(det, state, k, time_s, prior_x, prior_sigma, reading, sigma_reading, innovation_var)
+    o["alarm"][k] = alarm
+    return (_detector_state(det) if alarm else state), alarm
+
+
+def _held(rec: Recording, k: int) -> tuple[float, np.ndarray]:
+    """The interval ending at sample k (k ≥ 1) and its held input u = [[heater, room]] of sample k − 1."""
+    return float(rec.time_s[k] - rec.time_s[k - 1]), np.array([[float(rec.heater[k - 1]), float(rec.room_c[k - 1])]])
+
+
 def _detector_state(det: AnyDetector) -> object:
     """A fresh (re-armed) detector state for one run."""
     return (0, 0.0, 0.0) if isinstance(det, Detector) else det.init(1)
@@ -461,16 +486,12 @@ def run_kf(
     for k in range(n):
         y = float(rec.box_c[k])
         if k > 0:
-            m = cache.get(float(rec.time_s[k] - rec.time_s[k - 1]))
-            u = np.array([[float(rec.heater[k - 1]), float(rec.room_c[k - 1])]])
+            d, u = _held(rec, k)
+            m = cache.get(d)
             x, p = batch_kf.predict(x, p, u, m)
         px, ps = float(x[0, 0]), math.sqrt(float(p[0, 0, 0]))
         s_var = float(p[0, 0, 0]) + r_c2
-        o["prior_x"][k], o["prior_sigma"][k], o["innovation_var"][k] = px, ps, s_var
-        dstate, alarm = _detect(det, dstate, k, float(rec.time_s[k]), px, ps, y, config.sensor.sigma_c, s_var)
-        o["alarm"][k] = alarm
-        if alarm:
-            dstate = _detector_state(det)
+        dstate, alarm = _watch(det, dstate, o, k, float(rec.time_s[k]), px, ps, y, config.sensor.sigma_c, s_var)
         if alarm and resync:
             x = np.array([[y, float(x[0, 1]) + (y - px)]])
             p = np.array([[[r_c2, 0.0], [0.0, float(p[0, 1, 1])]]])
@@ -480,26 +501,38 @@ def run_kf(
     return Signals("KF", det.name, rec.time_s, rec.box_c, **o, alarm_resyncs=resync)
 
 
+def _ukf_context(preset: PlantPreset, config: ReplayConfig, cache: _ModelCache | None):  # type: ignore[no-untyped-def]
+    """The UKF's settings for ``preset``, its scenario and the model cache (``cache`` or a new one)."""
+    from twinbench.baselines import ukf as ukf_mod
+
+    if cache is None:
+        cache = model_cache(preset, "UKF", config)
+    assert cache is not None
+    return ukf_mod.ukf_config(preset), _scenario(preset, config), cache
+
+
+def _ukf_start(rec: Recording, preset: PlantPreset, config: ReplayConfig, x: np.ndarray, p: np.ndarray) -> None:
+    """Replay's start of the UKF in place: T(0) the first reading, Th(0) :func:`_th0`, the [T, Th]
+    block of P :func:`_initial_cov`, uncorrelated with the parameters."""
+    x[0] = rec.box_c[0]
+    x[1] = _th0(rec, config)
+    p[:2, :2] = _initial_cov(preset, config)
+    p[:2, 2:] = 0.0
+    p[2:, :2] = 0.0
+
+
 def run_ukf(
     rec: Recording, preset: PlantPreset, det: AnyDetector, config: ReplayConfig, cache: _ModelCache | None = None
 ) -> Signals:
     """The UKF baseline (``baselines/ukf.py``: T, Th, G_box) over ``rec`` with detector ``det``."""
     from twinbench.baselines import ukf as ukf_mod
 
-    ucfg = ukf_mod.ukf_config(preset)
-    scenario = _scenario(preset, config)
-    if cache is None:
-        cache = model_cache(preset, "UKF", config)
-    assert cache is not None
+    ucfg, scenario, cache = _ukf_context(preset, config, cache)
     est = ukf_mod.make_ukf(scenario, ucfg)
     f = est.new_filter()
     nx = ucfg.dim_x
     r_c2 = config.sensor.sigma_c**2
-    f.x[0] = rec.box_c[0]
-    f.x[1] = _th0(rec, config)
-    f.P[:2, :2] = _initial_cov(preset, config)
-    f.P[:2, 2:] = 0.0
-    f.P[2:, :2] = 0.0
+    _ukf_start(rec, preset, config, f.x, f.P)
     theta = preset.twin.as_array()
     qp = np.diag(est.q_params())
     n = rec.n_samples
@@ -509,9 +542,8 @@ def run_ukf(
     for k in range(n):
         y = float(rec.box_c[k])
         if k > 0:
-            d = float(rec.time_s[k] - rec.time_s[k - 1])
+            d, u = _held(rec, k)
             m = cache.get(d)
-            u = np.array([[float(rec.heater[k - 1]), float(rec.room_c[k - 1])]])
             q = np.zeros((nx, nx))
             q[:2, :2] = m.q(f.x[None, :2].copy(), u)[0]
             q[2:, 2:] = qp
@@ -524,11 +556,7 @@ def run_ukf(
             f.P_prior = f.P.copy()
         px, ps = float(f.x[0]), math.sqrt(float(f.P[0, 0]))
         s_var = float(f.P[0, 0]) + r_c2
-        o["prior_x"][k], o["prior_sigma"][k], o["innovation_var"][k] = px, ps, s_var
-        dstate, alarm = _detect(det, dstate, k, float(rec.time_s[k]), px, ps, y, config.sensor.sigma_c, s_var)
-        o["alarm"][k] = alarm
-        if alarm:
-            dstate = _detector_state(det)
+        dstate, alarm = _watch(det, dstate, o, k, float(rec.time_s[k]), px, ps, y, config.sensor.sigma_c, s_var)
         if alarm and resync:
             f.x[1] = f.x[1] + (y - px)
             f.x[0] = y
@@ -544,22 +572,12 @@ def run_ukf(
 # --- the compiled Kalman paths (studies/replay_kernels.py); run_kf / run_ukf are their reference ------
 
 
-class _Stacked(NamedTuple):
-    """The models of a recording's intervals, stacked for the kernels: ``key[k]`` indexes the model
-    of the interval ending at sample k (key[0] = 0, unused)."""
+def _stacked(rec: Recording, cache: _ModelCache) -> tuple[np.ndarray, rk.KalmanModels]:
+    """One model per distinct rounded interval of ``rec`` (from ``cache``, as the reference builds
+    them), stacked, and ``key``: key[k] indexes the model of the interval ending at sample k (key[0]
+    = 0, unused)."""
+    from twinbench.studies import replay_kernels
 
-    key: np.ndarray
-    f: np.ndarray
-    b: np.ndarray
-    df: np.ndarray
-    db: np.ndarray
-    theta_var: np.ndarray
-    q_model: np.ndarray
-    param_noise: bool
-
-
-def _stacked(rec: Recording, cache: _ModelCache) -> _Stacked:
-    """One model per distinct rounded interval of ``rec`` (from ``cache``, as the reference builds them)."""
     keys = np.maximum(1, np.rint(np.diff(rec.time_s) / cache.resolution_s).astype(np.int64))
     uniq, inv = np.unique(keys, return_inverse=True)
     models = [cache.get(float(u) * cache.resolution_s) for u in uniq.tolist()]
@@ -568,8 +586,7 @@ def _stacked(rec: Recording, cache: _ModelCache) -> _Stacked:
     key = np.zeros(rec.n_samples, dtype=np.int64)
     key[1:] = inv
     m0 = models[0]
-    return _Stacked(
-        key,
+    return key, replay_kernels.KalmanModels(
         np.stack([m.f for m in models]),
         np.stack([m.b for m in models]),
         np.stack([m.df for m in models]),
@@ -626,23 +643,16 @@ def run_kf_fast(
         cache = model_cache(preset, "KF", config)
     assert cache is not None
     trig, value = _trigger(approach)
-    st = _stacked(rec, cache)
+    key, models = _stacked(rec, cache)
     n = rec.n_samples
     o = _empty(n)
     syncs = np.zeros(n, dtype=np.int64)
-    _, y, heater, room = _inputs(rec)
     r_c2 = float(config.sensor.sigma_c**2)
     rk.kf_replay(
-        _samples(rec, st.key),
+        _samples(rec, key),
         rk.KFSpec(
-            st.f,
-            st.b,
-            st.df,
-            st.db,
-            st.theta_var,
-            st.q_model,
-            st.param_noise,
-            np.array([y[0], _th0(rec, config)]),
+            models,
+            np.array([float(rec.box_c[0]), _th0(rec, config)]),
             _initial_cov(preset, config),
             r_c2,
             float(config.sensor.sigma_c),
@@ -683,44 +693,27 @@ def run_ukf_fast(
 ) -> Signals:
     """:func:`run_ukf` compiled (:func:`twinbench.studies.replay_kernels.ukf_replay`), built-in detectors."""
     from twinbench.baselines import batch_ukf
-    from twinbench.baselines import ukf as ukf_mod
     from twinbench.studies import replay_kernels as rk
 
-    ucfg = ukf_mod.ukf_config(preset)
-    scenario = _scenario(preset, config)
-    if cache is None:
-        cache = model_cache(preset, "UKF", config)
-    assert cache is not None
+    ucfg, scenario, cache = _ukf_context(preset, config, cache)
     if "batch_ukf" not in cache.memo:
         cache.memo["batch_ukf"] = batch_ukf.make_batch_ukf(scenario, ucfg)
     bu = cache.memo["batch_ukf"]
     assert isinstance(bu, batch_ukf.BatchUKF)
-    wm, wc, scale = bu.weights()
     x0 = np.array(bu.x0, dtype=np.float64)
-    x0[0] = rec.box_c[0]
-    x0[1] = _th0(rec, config)
     p0 = np.array(bu.p0, dtype=np.float64)
-    p0[:2, :2] = _initial_cov(preset, config)
-    p0[:2, 2:] = 0.0
-    p0[2:, :2] = 0.0
-    st = _stacked(rec, cache)
+    _ukf_start(rec, preset, config, x0, p0)
+    key, models = _stacked(rec, cache)
     n = rec.n_samples
     o = _empty(n)
-    t, y, heater, room = _inputs(rec)
     rk.ukf_replay(
-        _samples(rec, st.key),
+        _samples(rec, key),
         rk.UKFSpec(
-            st.df,
-            st.db,
-            st.theta_var,
-            st.q_model,
-            st.param_noise,
+            models,
             np.asarray(bu.q_rw, dtype=np.float64),
             preset.twin.as_array(),
             bool(ucfg.augment_c_air),
-            wm,
-            wc,
-            float(scale),
+            bu.weights(),
             x0,
             p0,
             float(config.sensor.sigma_c**2),
@@ -822,17 +815,12 @@ def run_linear(
     for k in range(n):
         y = float(rec.box_c[k])
         if k > 0:
-            d = float(rec.time_s[k] - rec.time_s[k - 1])
+            d, u = _held(rec, k)
             disc = cache.get(d)
             q = tw.q_for(max(1, int(round(d / cache.resolution_s))) * cache.resolution_s)
-            u = np.array([[float(rec.heater[k - 1]), float(rec.room_c[k - 1])]])
             mean, cov = lt.predict(mean, cov, u, disc, q if q.any() else None)
         px, vd = float(mean[0, 0]), float(cov[0, 0, 0])
-        o["prior_x"][k], o["prior_sigma"][k], o["innovation_var"][k] = px, math.sqrt(vd), vd + vp
-        dstate, alarm = _detect(det, dstate, k, float(rec.time_s[k]), px, math.sqrt(vd), y, sr, vd + vp)
-        o["alarm"][k] = alarm
-        if alarm:
-            dstate = _detector_state(det)
+        dstate, alarm = _watch(det, dstate, o, k, float(rec.time_s[k]), px, math.sqrt(vd), y, sr, vd + vp)
         if alarm and resync:
             mean[0, 1] += y - px
             mean[0, 0] = y
@@ -936,16 +924,12 @@ def run_estimator(
         interval = float(rec.time_s[k] - rec.time_s[k - 1]) if k > 0 else 0.0
         state, e = est.step(state, y, inputs, interval)
         px, ps, s_var = float(e.prior_x[0]), float(e.prior_sigma[0]), float(e.innovation_var[0])
-        o["prior_x"][k], o["prior_sigma"][k], o["innovation_var"][k] = px, ps, s_var
-        dstate, alarm = _detect(det, dstate, k, float(rec.time_s[k]), px, ps, float(y[0]), sr, s_var)
-        o["alarm"][k] = alarm
+        dstate, alarm = _watch(det, dstate, o, k, float(rec.time_s[k]), px, ps, float(y[0]), sr, s_var)
         o["resets"][k] = int(bool(e.synced[0]))
         o["perceived_x"][k], o["perceived_sigma"][k] = float(e.x[0]), float(e.sigma[0])
-        if alarm:
-            if resync is not None and _resyncs(det):
-                state = resync(state, y, sr, np.array([True]))
-                o["perceived_x"][k], o["perceived_sigma"][k] = float(y[0]), sr
-            dstate = _detector_state(det)
+        if alarm and resync is not None and _resyncs(det):
+            state = resync(state, y, sr, np.array([True]))
+            o["perceived_x"][k], o["perceived_sigma"][k] = float(y[0]), sr
     return Signals(approach.name, det.name, rec.time_s, rec.box_c, **o)
 
 
