@@ -327,6 +327,14 @@ def _twin_euler_variance(tm, ts, dm, ds, nx, nl, h, ne):  # type: ignore[no-unty
             ts[i, j] = np.sqrt(vg) + ne
 
 
+class PaperStarts(NamedTuple):
+    """Each run's initial states, (n_runs, n_x): the true plant's and the twin's mean and σ."""
+
+    truth_x0: np.ndarray
+    twin_mean0: np.ndarray
+    twin_sigma0: np.ndarray
+
+
 class PaperLanes(NamedTuple):
     """A block's state in :func:`_paper_block`: the lanes' rows (run-last, (n_x, LANES); column j is
     run r0 + j) and each run's loop state ((nb,)), read and written by :func:`_block_tick`."""
@@ -452,15 +460,59 @@ def _block_tick(  # type: ignore[no-untyped-def]
 
 
 @njit(inline="always", error_model="numpy")
+def _fill_lanes(r0, nb, states, params, rest, starts, truth, twin, loop):  # type: ignore[no-untyped-def]
+    """A block's lanes at the start: column j is run r0 + j (lanes nb .. LANES − 1 copy run r0;
+    their results are discarded). ``states`` = (x, tm, ts, d, dm, ds), ``params`` = (θ, twin's
+    mean, σ), ``rest``: the command row, then the hoisted values' rows (zero)."""
+    x, tm, ts, d, dm, ds = states
+    th, pm, pu = params
+    nx, nth = x.shape[0], th.shape[0]
+    for j in range(LANES):
+        r = r0 + j if j < nb else r0
+        for i in range(nx):
+            x[i, j] = starts.truth_x0[r, i]
+            tm[i, j] = starts.twin_mean0[r, i]
+            ts[i, j] = starts.twin_sigma0[r, i]
+            d[i, j] = 0.0
+            dm[i, j] = 0.0
+            ds[i, j] = 0.0
+        for i in range(nth):
+            th[i, j] = truth.theta[r, i]
+            pm[i, j] = twin.mean[r, i]
+            pu[i, j] = twin.sigma[r, i]
+        rest[0, j] = 0.0 if loop.command_raises else 1.0  # the command of raising = False
+        for i in range(1, rest.shape[0]):
+            rest[i, j] = 0.0
+
+
+@njit(inline="always", error_model="numpy")
+def _new_lanes(x, tm, ts, cmd, r0, nb, out):  # type: ignore[no-untyped-def]
+    """The block's :class:`PaperLanes` at the start (not raising, no alarm: ``out.alarm_tick`` −1)."""
+    for j in range(nb):
+        out.alarm_tick[r0 + j] = -1
+    return PaperLanes(
+        x,
+        tm,
+        ts,
+        cmd,
+        np.zeros(nb, dtype=np.bool_),
+        np.zeros(nb, dtype=np.bool_),
+        np.full(nb, np.nan),
+        np.zeros(nb, dtype=np.int64),
+        np.zeros(nb, dtype=np.int64),
+        np.zeros(nb),
+        np.zeros(nb),
+    )
+
+
+@njit(inline="always", error_model="numpy")
 def _paper_block(  # type: ignore[no-untyped-def]
     f,
     fu,
     r0: int,
     nb: int,
-    x0: np.ndarray,
+    starts: PaperStarts,
     truth: TruthSpec,
-    tx0: np.ndarray,
-    ts0: np.ndarray,
     twin: PaperSpec,
     loop: PaperLoop,
     tick_u: np.ndarray,
@@ -483,7 +535,7 @@ def _paper_block(  # type: ignore[no-untyped-def]
     variance-form twin (:func:`variance_form`) ``ds`` holds σ_f² and :func:`_twin_euler` is bound to
     :func:`_twin_euler_variance`: the same decisions and UADT means, the σ's to ~1e-15 relative.
     """
-    nx, nth, ni, niu = _dims(x0.shape[1], truth.theta.shape[1])
+    nx, nth, ni, niu = _dims(starts.truth_x0.shape[1], truth.theta.shape[1])
     nq = truth.change_steps.shape[0]
     meas = twin.measured
     code = loop.code
@@ -510,35 +562,12 @@ def _paper_block(  # type: ignore[no-untyped-def]
     xr, sr_, dr, omr, osr = np.empty(nx), np.empty(nx), np.empty(nx), np.empty(nx), np.empty(nx)
     tr, ur = np.empty(nth), np.empty(nth)
     nl = min(LANES, (nb + 3) // 4 * 4)  # lanes stepped: the runs, padded to whole AVX2 vectors
-    for j in range(LANES):  # lanes nb .. LANES - 1 copy run r0 (their results are discarded)
-        r = r0 + j if j < nb else r0
-        for i in range(nx):
-            x[i, j] = x0[r, i]
-            tm[i, j] = tx0[r, i]
-            ts[i, j] = ts0[r, i]
-            d[i, j] = 0.0
-            dm[i, j] = 0.0
-            ds[i, j] = 0.0
-        for i in range(nth):
-            th[i, j] = truth.theta[r, i]
-            pm[i, j] = twin.mean[r, i]
-            pu[i, j] = twin.sigma[r, i]
-        cmd[j] = 0.0 if loop.command_raises else 1.0  # the command of raising = False
-        for i in range(ni + niu):
-            s[6 * nx + 3 * nth + 1 + i, j] = 0.0
+    _fill_lanes(r0, nb, (x, tm, ts, d, dm, ds), (th, pm, pu), s[6 * nx + 3 * nth :], starts, truth, twin, loop)
     for j in range(nl):
         _pre(f, th, inv, j)
         _pre_ureal(fu, pm, pu, invu, j)
-    raising = np.zeros(nb, dtype=np.bool_)
-    alarmed = np.zeros(nb, dtype=np.bool_)
-    last = np.full(nb, np.nan)
-    events = np.zeros(nb, dtype=np.int64)
-    count = np.zeros(nb, dtype=np.int64)
-    gp = np.zeros(nb)
-    gn = np.zeros(nb)
-    for j in range(nb):
-        out.alarm_tick[r0 + j] = -1
-    lanes = PaperLanes(x, tm, ts, cmd, raising, alarmed, last, events, count, gp, gn)
+    lanes = _new_lanes(x, tm, ts, cmd, r0, nb, out)
+    alarmed = lanes.alarmed
     q = 0
     for k in range(loop.n_steps):
         if q < nq and k >= truth.change_steps[q]:
@@ -571,7 +600,7 @@ def _paper_block(  # type: ignore[no-untyped-def]
     for j in range(nb):
         for i in range(nx):
             out.final_sigma[r0 + j, i] = ts[i, j] if twin_on else np.nan
-        out.events_used[r0 + j] = events[j]
+        out.events_used[r0 + j] = lanes.events[j]
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
@@ -580,10 +609,8 @@ def _paper_kernel(  # type: ignore[no-untyped-def]
     fu,
     a: int,
     b: int,
-    x0: np.ndarray,
+    starts: PaperStarts,
     truth: TruthSpec,
-    tx0: np.ndarray,
-    ts0: np.ndarray,
     twin: PaperSpec,
     loop: PaperLoop,
     tick_u: np.ndarray,
@@ -594,7 +621,7 @@ def _paper_kernel(  # type: ignore[no-untyped-def]
     cfunc pointers): runs a .. b − 1 (one thread's share, :func:`run_paper_shares`) in blocks of
     :data:`LANES` runs (:func:`_paper_block`)."""
     for r0 in range(a, b, LANES):
-        _paper_block(f, fu, r0, min(r0 + LANES, b) - r0, x0, truth, tx0, ts0, twin, loop, tick_u, det, out)
+        _paper_block(f, fu, r0, min(r0 + LANES, b) - r0, starts, truth, twin, loop, tick_u, det, out)
 
 
 _GENERATED = '''"""Generated by twinbench.engines.model_loop.specialised_kernel (key {key}); do not edit.
@@ -679,9 +706,9 @@ _paper_block = njit(inline="always", error_model="numpy")(
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def kernel(a, b, x0, truth, tx0, ts0, twin, loop, tick_u, det, out):
+def kernel(a, b, starts, truth, twin, loop, tick_u, det, out):
     for r0 in range(a, b, LANES):
-        _paper_block(None, None, r0, min(r0 + LANES, b) - r0, x0, truth, tx0, ts0, twin, loop, tick_u, det, out)
+        _paper_block(None, None, r0, min(r0 + LANES, b) - r0, starts, truth, twin, loop, tick_u, det, out)
 '''
 
 
@@ -1340,10 +1367,8 @@ def _run_paper(
     )
     tile = lambda v: np.ascontiguousarray(np.tile(np.asarray(v, dtype=float), (n, 1)))
     args = (
-        tile(m.truth_x0),
+        PaperStarts(tile(m.truth_x0), tile(m.twin_x0), tile(m.twin_x0_sigma)),
         schedule(sc, n),
-        tile(m.twin_x0),
-        tile(m.twin_x0_sigma),
         spec,
         loop,
         tick_uniforms(entropy, runs, nt, sensor.n_sensors),
