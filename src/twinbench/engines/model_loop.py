@@ -1119,10 +1119,6 @@ def lane_functions(
     rewrites it into its variance form (:func:`variance_form`): ``os`` receives σ², not σ; None if
     that form refuses the function.
     """
-    import inspect
-    import types as pytypes
-    from collections import Counter
-
     py = getattr(fn, "_pyfunc", None)
     fdef = _function_tree(py)
     if fdef is None:
@@ -1137,134 +1133,162 @@ def lane_functions(
     names = [p.arg for p in a.args]
     if a.posonlyargs or a.vararg or a.kwonlyargs or a.kwarg or not 0 <= scalar < len(names):
         return None
-    arrays = set(names) - {names[scalar]}
     fixed = {names[i] for i in invariant if 0 <= i < len(names) and i != scalar}
-    clean = [True]
+    pre_body, main_body, hoisted_names = _Invariants(fdef, glb, names, fixed).split()
+    lanes = _Lanes(set(names) - {names[scalar]})
+    pre_body = [lanes.visit(stmt) for stmt in pre_body]
+    main_body = [lanes.visit(stmt) for stmt in main_body]
+    if not lanes.clean:
+        return None
+    loads = [ast.Assign([ast.Name(n, ast.Store())], _inv_row(i, ast.Load())) for i, n in enumerate(hoisted_names)]
+    stores = [ast.Assign([_inv_row(i, ast.Store())], ast.Name(n, ast.Load())) for i, n in enumerate(hoisted_names)]
+    main = _build(py, glb, py.__name__, names, loads + main_body)
+    if not hoisted_names:
+        return LaneFunctions(None, main, 0)
+    pre = _build(py, glb, py.__name__ + "_pre", [names[i] for i in sorted(invariant)], pre_body + stores)
+    return LaneFunctions(pre, main, len(hoisted_names))
 
-    class _Lanes(ast.NodeTransformer):
-        def visit_Subscript(self, node: ast.Subscript) -> ast.AST:
-            if isinstance(node.value, ast.Name) and node.value.id in arrays:
-                if isinstance(node.slice, (ast.Slice, ast.Tuple)):
-                    clean[0] = False
-                    return node
-                node.slice = ast.Tuple([self.visit(node.slice), ast.Name(_LANE, ast.Load())], ast.Load())
+
+class _Lanes(ast.NodeTransformer):
+    """Every ``a[i]`` of the array parameters ``arrays`` becomes ``a[i, _lane_j]``; ``clean`` turns
+    False where an array is used other than by one subscript, or a lambda or nested function is met."""
+
+    def __init__(self, arrays: set[str]) -> None:
+        self.arrays = arrays
+        self.clean = True
+
+    def visit_Subscript(self, node: ast.Subscript) -> ast.AST:
+        if isinstance(node.value, ast.Name) and node.value.id in self.arrays:
+            if isinstance(node.slice, (ast.Slice, ast.Tuple)):
+                self.clean = False
                 return node
-            return self.generic_visit(node)
-
-        def visit_Name(self, node: ast.Name) -> ast.AST:
-            if node.id in arrays or node.id in (_LANE, _INV):  # an array used other than by one subscript
-                clean[0] = False
+            node.slice = ast.Tuple([self.visit(node.slice), ast.Name(_LANE, ast.Load())], ast.Load())
             return node
+        return self.generic_visit(node)
 
-        def visit_Lambda(self, node: ast.Lambda) -> ast.AST:
-            clean[0] = False
-            return node
+    def visit_Name(self, node: ast.Name) -> ast.AST:
+        if node.id in self.arrays or node.id in (_LANE, _INV):  # an array used other than by one subscript
+            self.clean = False
+        return node
 
-        def visit_FunctionDef(self, node: ast.FunctionDef) -> ast.AST:
-            clean[0] = False
-            return node
+    def visit_Lambda(self, node: ast.Lambda) -> ast.AST:
+        self.clean = False
+        return node
 
-    # --- which top-level statements are loop-invariant
-    bound = Counter(n.id for n in ast.walk(fdef) if isinstance(n, ast.Name) and isinstance(n.ctx, ast.Store))
-    written = any(
-        isinstance(n, ast.Subscript)
-        and isinstance(n.ctx, ast.Store)
-        and isinstance(n.value, ast.Name)
-        and n.value.id in fixed
-        for n in ast.walk(fdef)
-    )
-    hoisted_names: list[str] = []
+    def visit_FunctionDef(self, node: ast.FunctionDef) -> ast.AST:
+        self.clean = False
+        return node
 
-    def kind(e: ast.expr) -> str | None:
+
+class _Invariants:
+    """Which top-level statements of a right-hand side are loop-invariant (:func:`lane_functions`):
+    bound once, reading only the never-written parameter arrays ``fixed``, float constants and
+    earlier such names, through ``+ − × /`` and :data:`_HOISTABLE_CALLS`."""
+
+    def __init__(self, fdef: ast.FunctionDef, glb: dict[str, object], names: list[str], fixed: set[str]) -> None:
+        from collections import Counter
+
+        self.fdef, self.glb, self.names, self.fixed = fdef, glb, names, fixed
+        self.bound = Counter(n.id for n in ast.walk(fdef) if isinstance(n, ast.Name) and isinstance(n.ctx, ast.Store))
+        self.written = any(
+            isinstance(n, ast.Subscript)
+            and isinstance(n.ctx, ast.Store)
+            and isinstance(n.value, ast.Name)
+            and n.value.id in fixed
+            for n in ast.walk(fdef)
+        )
+        self.hoisted: list[str] = []
+
+    def kind(self, e: ast.expr) -> str | None:
         """'float', 'const' (a Python float) or None (not known invariant and float)."""
         if isinstance(e, ast.Constant):
             return "const" if type(e.value) is float else None
         if isinstance(e, ast.Name):
-            if e.id in hoisted_names:
+            if e.id in self.hoisted:
                 return "float"
-            if e.id not in bound and e.id not in names and type(glb.get(e.id)) is float:
+            if e.id not in self.bound and e.id not in self.names and type(self.glb.get(e.id)) is float:
                 return "const"
             return None
         if isinstance(e, ast.Subscript):
-            ok = isinstance(e.value, ast.Name) and e.value.id in fixed
+            ok = isinstance(e.value, ast.Name) and e.value.id in self.fixed
             idx = e.slice
             return "float" if ok and isinstance(idx, ast.Constant) and type(idx.value) is int else None
         if isinstance(e, ast.UnaryOp) and isinstance(e.op, ast.USub):
-            return kind(e.operand)
+            return self.kind(e.operand)
         if isinstance(e, ast.BinOp) and isinstance(e.op, (ast.Add, ast.Sub, ast.Mult, ast.Div)):
-            k1, k2 = kind(e.left), kind(e.right)
+            k1, k2 = self.kind(e.left), self.kind(e.right)
             if k1 is None or k2 is None:
                 return None
             return "float" if "float" in (k1, k2) else "const"
         return None
 
-    def is_pair_call(e: ast.expr) -> bool:
+    def is_pair_call(self, e: ast.expr) -> bool:
+        """A UReal (or variance) operation of invariant floats, at least one not a constant."""
         if not (isinstance(e, ast.Call) and isinstance(e.func, ast.Name) and not e.keywords):
             return False
-        target = glb.get(e.func.id)
+        target = self.glb.get(e.func.id)
         ureal = e.func.id in _HOISTABLE_CALLS and getattr(arith, e.func.id, None) is target
-        if e.func.id in bound or not (ureal or (target is not None and _V_NAMES.get(e.func.id) is target)):
+        if e.func.id in self.bound or not (ureal or (target is not None and _V_NAMES.get(e.func.id) is target)):
             return False
-        ks = [kind(x) for x in e.args]
+        ks = [self.kind(x) for x in e.args]
         return all(k is not None for k in ks) and "float" in ks
 
-    pre_body: list[ast.stmt] = []
-    main_body: list[ast.stmt] = []
-    for stmt in fdef.body:
+    def hoistable(self, stmt: ast.stmt) -> list[str]:
+        """The names ``stmt`` binds if it is loop-invariant, else []."""
         target = stmt.targets[0] if isinstance(stmt, ast.Assign) and len(stmt.targets) == 1 else None
         if isinstance(target, ast.Name):
             tnames = [target.id]
         elif isinstance(target, ast.Tuple) and all(isinstance(t, ast.Name) for t in target.elts):
             tnames = [t.id for t in target.elts]  # type: ignore[attr-defined]
         else:
-            tnames = []
-        hoist = (
-            fixed
-            and not written
-            and tnames
-            and all(bound[n] == 1 and n not in names for n in tnames)
-            and (
-                (len(tnames) == 1 and kind(stmt.value) == "float")  # type: ignore[union-attr]
-                or (len(tnames) == 2 and is_pair_call(stmt.value))  # type: ignore[union-attr]
-            )
-        )
-        if hoist:
-            pre_body.append(stmt)
-            hoisted_names.extend(tnames)
-        else:
-            main_body.append(stmt)
-    pre_body = [_Lanes().visit(stmt) for stmt in pre_body]
-    main_body = [_Lanes().visit(stmt) for stmt in main_body]
-    if not clean[0]:
-        return None
+            return []
+        if not self.fixed or self.written or not all(self.bound[n] == 1 and n not in self.names for n in tnames):
+            return []
+        value = stmt.value  # type: ignore[attr-defined]
+        if (len(tnames) == 1 and self.kind(value) == "float") or (len(tnames) == 2 and self.is_pair_call(value)):
+            return tnames
+        return []
 
-    def row(i: int, ctx: ast.expr_context) -> ast.Subscript:
-        slot = ast.Tuple([ast.Constant(i), ast.Name(_LANE, ast.Load())], ast.Load())
-        return ast.Subscript(ast.Name(_INV, ast.Load()), slot, ctx)
+    def split(self) -> tuple[list[ast.stmt], list[ast.stmt], list[str]]:
+        """(the hoisted statements, the others, the hoisted names in order)."""
+        pre_body: list[ast.stmt] = []
+        main_body: list[ast.stmt] = []
+        for stmt in self.fdef.body:
+            tnames = self.hoistable(stmt)
+            if tnames:
+                pre_body.append(stmt)
+                self.hoisted.extend(tnames)
+            else:
+                main_body.append(stmt)
+        return pre_body, main_body, self.hoisted
 
-    def build(name: str, params: list[str], body: list[ast.stmt]) -> object:
-        args = [ast.arg(p) for p in params + [_INV, _LANE]]
-        f = ast.FunctionDef(
-            name=name,
-            args=ast.arguments(posonlyargs=[], args=args, kwonlyargs=[], kw_defaults=[], defaults=[]),
-            body=body or [ast.Pass()],
-            decorator_list=[],
-            returns=None,
-        )
-        if "type_params" in ast.FunctionDef._fields:  # Python >= 3.12
-            f.type_params = []
-        mod = ast.fix_missing_locations(ast.Module(body=[f], type_ignores=[]))
-        code = compile(mod, inspect.getsourcefile(py) or "<lanes>", "exec")
-        fcode = next(c for c in code.co_consts if isinstance(c, pytypes.CodeType))
-        return pytypes.FunctionType(fcode, glb, name)
 
-    loads = [ast.Assign([ast.Name(n, ast.Store())], row(i, ast.Load())) for i, n in enumerate(hoisted_names)]
-    stores = [ast.Assign([row(i, ast.Store())], ast.Name(n, ast.Load())) for i, n in enumerate(hoisted_names)]
-    main = build(py.__name__, names, loads + main_body)
-    if not hoisted_names:
-        return LaneFunctions(None, main, 0)
-    pre = build(py.__name__ + "_pre", [names[i] for i in sorted(invariant)], pre_body + stores)
-    return LaneFunctions(pre, main, len(hoisted_names))
+def _inv_row(i: int, ctx: ast.expr_context) -> ast.Subscript:
+    """``_lane_inv[i, _lane_j]``: the row of the i-th hoisted value."""
+    slot = ast.Tuple([ast.Constant(i), ast.Name(_LANE, ast.Load())], ast.Load())
+    return ast.Subscript(ast.Name(_INV, ast.Load()), slot, ctx)
+
+
+def _build(py: object, glb: dict[str, object], name: str, params: list[str], body: list[ast.stmt]) -> object:
+    """A function ``name(*params, _lane_inv, _lane_j)`` with ``body``, in the globals ``glb`` (``py``'s
+    source file named for its tracebacks)."""
+    import inspect
+    import types as pytypes
+
+    args = [ast.arg(p) for p in params + [_INV, _LANE]]
+    f = ast.FunctionDef(
+        name=name,
+        args=ast.arguments(posonlyargs=[], args=args, kwonlyargs=[], kw_defaults=[], defaults=[]),
+        body=body or [ast.Pass()],
+        decorator_list=[],
+        returns=None,
+    )
+    if "type_params" in ast.FunctionDef._fields:  # Python >= 3.12
+        f.type_params = []
+    mod = ast.fix_missing_locations(ast.Module(body=[f], type_ignores=[]))
+    code = compile(mod, inspect.getsourcefile(py) or "<lanes>", "exec")  # type: ignore[arg-type]
+    fcode = next(c for c in code.co_consts if isinstance(c, pytypes.CodeType))
+    return pytypes.FunctionType(fcode, glb, name)
 
 
 _SPECIALISED: dict[tuple[int, int], tuple[object, object, object | None]] = {}
