@@ -24,7 +24,7 @@ from twinbench.detectors import base as detectors
 from twinbench.detectors.base import AnyDetector, Detector, DetectorSignals
 from twinbench.engines import lockstep
 from twinbench.estimators.approaches import Approach
-from twinbench.estimators.base import KnownInputs, TickEstimator, initial_state
+from twinbench.estimators.base import KnownInputs, TickEstimate, TickEstimator, initial_state
 from twinbench.system import controllers
 from twinbench.system.faults import label
 from twinbench.system.scenario import Scenario, paper_scenario  # noqa: F401 (re-exported: its former home)
@@ -213,6 +213,20 @@ def run_paper(
     )
 
 
+def _record_tick(
+    out: dict[str, np.ndarray], k: int, true_t: np.ndarray, reading: np.ndarray, est: TickEstimate
+) -> None:
+    """Tick k's columns of :func:`run_tick`'s per-tick outputs (fused: the σ where the estimator synced)."""
+    out["true"][:, k] = true_t
+    out["perceived"][:, k] = est.x
+    out["sigma"][:, k] = est.sigma
+    out["reading"][:, k] = reading
+    out["model"][:, k] = est.prior_x
+    out["model_sigma"][:, k] = est.prior_sigma
+    out["fused"][:, k] = np.where(est.synced, est.sigma, np.nan)
+    out["innovation_var"][:, k] = est.innovation_var
+
+
 def run_tick(
     scenario: Scenario, estimator: TickEstimator, runs: np.ndarray, entropy: int, detector: AnyDetector | None = None
 ) -> Trace:
@@ -287,14 +301,7 @@ def run_tick(
         heating = controllers.step(heating, est.x, est.sigma, scenario.controller, estimator.uncertainty_aware)
         heating &= ~alarmed
         heat = heating.astype(float)
-        out["true"][:, k] = x[:, 0]
-        out["perceived"][:, k] = est.x
-        out["sigma"][:, k] = est.sigma
-        out["reading"][:, k] = reading
-        out["model"][:, k] = est.prior_x
-        out["model_sigma"][:, k] = est.prior_sigma
-        out["fused"][:, k] = np.where(est.synced, est.sigma, np.nan)
-        out["innovation_var"][:, k] = est.innovation_var
+        _record_tick(out, k, x[:, 0], reading, est)
         command[:, k] = heating
         syncs[:, k] = est.synced
     return Trace(
