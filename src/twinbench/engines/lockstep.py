@@ -461,17 +461,16 @@ def _tick_run(
     r: int,
     k: int,
     n: int,
-    tick: bool,
-    mitigating: bool,
-    reset: bool,
-    twin_on: bool,
+    flags: tuple[bool, bool, bool, bool],
     b: _Block,
     loop: LoopSpec,
     sensor: SensorSpec,
     det: DetectorSpec,
     out: LockstepOut,
 ) -> None:
-    """Step 3 and 4 of the module docstring for run r = r0 + j at step k (tick n if ``tick``)."""
+    """Step 3 and 4 of the module docstring for run r = r0 + j at step k (tick n if ``tick``);
+    ``flags`` = (tick, mitigating, reset, twin_on)."""
+    tick, mitigating, reset, twin_on = flags
     reading, err = _measure(j, r, k, n, tick, b, sensor)
     fx = 0.0
     fs = 0.0
@@ -696,7 +695,7 @@ def _run_block(
             mitigating = approach == MDTS and not b.alarmed[j]
             reset = mitigating and s[_ST, j] > limit
             if tick or reset:
-                _tick_run(j, r0 + j, k, n, tick, mitigating, reset, twin_on, b, loop, sensor, det, out)
+                _tick_run(j, r0 + j, k, n, (tick, mitigating, reset, twin_on), b, loop, sensor, det, out)
     for j in range(nb):
         r = r0 + j
         out.final_sigma[r, 0] = s[_ST, j] if twin_on else np.nan

@@ -250,8 +250,9 @@ def _rhs(f, x, c, th, d, j, xr, tr, dr, inv):  # type: ignore[no-untyped-def]  #
     ``inv``: rows of values :func:`_pre` computed (a generated module's; none here)."""
 
 
-def _rhs_ureal(fu, xm, xs, c, tm, ts, dm, ds, j, mr, sr, pr, ur, omr, osr, inv):  # type: ignore[no-untyped-def]  # pragma: no cover
-    """dm[:, j], ds[:, j] = fu(xm[:, j], xs[:, j], c, tm[:, j], ts[:, j]) (see the overload)."""
+def _rhs_ureal(fu, xm, xs, c, tm, ts, dm, ds, j, rows, inv):  # type: ignore[no-untyped-def]  # pragma: no cover
+    """dm[:, j], ds[:, j] = fu(xm[:, j], xs[:, j], c, tm[:, j], ts[:, j]) (see the overload; ``rows``: the
+    scratch rows (mean, σ, θ mean, θ σ, out mean, out σ) a cfunc call copies through)."""
 
 
 @njit(inline="always", error_model="numpy")
@@ -284,10 +285,11 @@ def _rhs_impl(f, x, c, th, d, j, xr, tr, dr, inv):  # type: ignore[no-untyped-de
 
 
 @overload(_rhs_ureal, inline="always")
-def _rhs_ureal_impl(fu, xm, xs, c, tm, ts, dm, ds, j, mr, sr, pr, ur, omr, osr, inv):  # type: ignore[no-untyped-def]
+def _rhs_ureal_impl(fu, xm, xs, c, tm, ts, dm, ds, j, rows, inv):  # type: ignore[no-untyped-def]
     """As :func:`_rhs_impl`, for the UReal right-hand side."""
 
-    def copied(fu, xm, xs, c, tm, ts, dm, ds, j, mr, sr, pr, ur, omr, osr, inv):  # type: ignore[no-untyped-def]
+    def copied(fu, xm, xs, c, tm, ts, dm, ds, j, rows, inv):  # type: ignore[no-untyped-def]
+        mr, sr, pr, ur, omr, osr = rows
         nx, nth = xm.shape[0], tm.shape[0]
         for i in range(nx):
             mr[i] = xm[i, j]
@@ -585,7 +587,7 @@ def _paper_block(  # type: ignore[no-untyped-def]
                 x[i, j] = x[i, j] + h * d[i, j]
         if twin_on:
             for j in range(nl):
-                _rhs_ureal(fu, tm, ts, cmd[j], pm, pu, dm, ds, j, xr, sr_, tr, ur, omr, osr, invu)
+                _rhs_ureal(fu, tm, ts, cmd[j], pm, pu, dm, ds, j, (xr, sr_, tr, ur, omr, osr), invu)
             _twin_euler(tm, ts, dm, ds, nx, nl, h, ne)
         tick = k % spt == 0
         if not tick:
@@ -678,7 +680,7 @@ if _fu_lanes is not None:
     _ful = njit(inline="always", error_model="numpy")(_fu_lanes.main)
 
     @njit(inline="always", error_model="numpy")
-    def _rhs_ureal(fu, xm, xs, c, tm, ts, dm, ds, j, mr, sr, pr, ur, omr, osr, inv):
+    def _rhs_ureal(fu, xm, xs, c, tm, ts, dm, ds, j, rows, inv):
         _ful(xm, xs, c, tm, ts, dm, ds, inv, j)
 
     if _fu_lanes.pre is not None:
@@ -691,7 +693,7 @@ if _fu_lanes is not None:
 else:
 
     @njit(inline="always", error_model="numpy")
-    def _rhs_ureal(fu, xm, xs, c, tm, ts, dm, ds, j, mr, sr, pr, ur, omr, osr, inv):
+    def _rhs_ureal(fu, xm, xs, c, tm, ts, dm, ds, j, rows, inv):
         _fu(xm[:, j], xs[:, j], c, tm[:, j], ts[:, j], dm[:, j], ds[:, j])
 
 
