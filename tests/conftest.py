@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import dataclasses
+import json
+import re
 
 import numba
 import numpy as np
@@ -16,6 +18,34 @@ from twinbench.system.scenario import Scenario, paper_scenario
 # No deadlines: the suite asserts results, never timings (the first call into numba compiles).
 settings.register_profile("twinbench", deadline=None, max_examples=150, suppress_health_check=[HealthCheck.too_slow])
 settings.load_profile("twinbench")
+
+
+def experiment_text(**keys: object) -> str:
+    """An experiment file's TOML text from its keys, in the order given: values as TOML
+    (``"str"``, ``3``, ``30.0``, ``["PT", "MDTS"]``, ``true``), a dict as a ``[table]`` and a list
+    of dicts as ``[[tables]]`` after the plain keys. ``experiment_text(name="t", runs=3)`` is
+    ``'name = "t"\nruns = 3\n'``; tests import it with ``from conftest import experiment_text``."""
+    return _toml_table(keys, "")
+
+
+def _toml_key(key: str) -> str:
+    return key if re.fullmatch(r"[A-Za-z0-9_-]+", key) else json.dumps(key)
+
+
+def _toml_table(table: dict[str, object], prefix: str) -> str:
+    def is_tables(v: object) -> bool:
+        return isinstance(v, list) and bool(v) and all(isinstance(x, dict) for x in v)
+
+    text = "".join(
+        f"{_toml_key(k)} = {json.dumps(v)}\n" for k, v in table.items() if not isinstance(v, dict) and not is_tables(v)
+    )
+    for k, v in table.items():
+        name = prefix + _toml_key(k)
+        if isinstance(v, dict):
+            text += f"\n[{name}]\n" + _toml_table(v, name + ".")
+        elif is_tables(v):
+            text += "".join(f"\n[[{name}]]\n" + _toml_table(x, name + ".") for x in v)  # type: ignore[union-attr]
+    return text
 
 
 @pytest.fixture(scope="module")

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -11,6 +12,9 @@ import pytest
 from twinbench import api, cli
 from twinbench.analysis import compare
 from twinbench.core.errors import TwinbenchError
+
+sys.path.insert(0, str(Path(__file__).parent))
+from conftest import experiment_text
 
 EXPERIMENT = {
     "name": "api-test",
@@ -21,16 +25,7 @@ EXPERIMENT = {
     "detectors": ["nis"],
     "plant": {"preset": "paper"},
 }
-TOML = """name = "api-test"
-runs = 3
-seed = 5
-duration_s = 300.0
-approaches = ["PT", "UAPT", "MDTS"]
-detectors = ["nis"]
-
-[plant]
-preset = "paper"
-"""
+TOML = experiment_text(**EXPERIMENT)
 DATA_FILES = ("switch_errors.csv", "uncertainty.csv", "runs.csv", "trace_run0.csv", "summary.json", "detections.csv")
 
 

@@ -15,17 +15,12 @@ from twinbench.cli import main
 from twinbench.experiments import backends, runner
 from twinbench.experiments import spec as experiments
 
-SWEEP = """
-name = "tiny-sweep"
-runs = 4
-seed = 7
-duration_s = 90.0
-approaches = ["UAPT", "MDTS", "BKF"]
-detectors = ["consistency"]
+sys.path.insert(0, str(Path(__file__).parent))
+from conftest import experiment_text
 
-[sweep]
-"mdts.reliability_limit_c" = [0.2, 0.3]
-"""
+SWEEP = experiment_text(
+    name="tiny-sweep", runs=4, seed=7, duration_s=90.0, approaches=["UAPT", "MDTS", "BKF"], detectors=["consistency"]
+) + experiment_text(sweep={"mdts.reliability_limit_c": [0.2, 0.3]})
 TABLES = ("switch_errors.csv", "runs.csv", "uncertainty.csv", "trace_run0.csv", "summary.json")
 
 

@@ -13,6 +13,9 @@ from twinbench.core.errors import TwinbenchError
 from twinbench.experiments import spec as experiments
 from twinbench.system import faults
 
+sys.path.insert(0, str(Path(__file__).parent))
+from conftest import experiment_text
+
 ROOT = Path(__file__).resolve().parents[1]
 BENCH = ROOT / "benchmarks" / "experiments"
 FILES = sorted(BENCH.glob("*.toml"))
@@ -24,13 +27,7 @@ def write(tmp_path: Path, text: str, name: str = "exp.toml") -> Path:
     return path
 
 
-GOOD = """\
-name = "t"
-runs = 3
-seed = 1
-duration_s = 30.0
-approaches = ["PT", "MDTS"]
-"""
+GOOD = experiment_text(name="t", runs=3, seed=1, duration_s=30.0, approaches=["PT", "MDTS"])
 
 
 # ---------------------------------------------------------------------------------------------

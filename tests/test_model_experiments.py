@@ -25,23 +25,12 @@ from twinbench.output import results
 from twinbench.system.faults import SensorBias
 
 sys.path.insert(0, str(Path(__file__).parent))
+from conftest import experiment_text
 from test_experiments import write
 
-SMALL = """\
-name = "tank-small"
-runs = 3
-seed = 7
-duration_s = 40.0
-approaches = ["PT", "MDTS", "EKF"]
-detectors = ["nis"]
-
-[plant]
-model = "three-tank"
-
-[[faults]]
-kind = "leak"
-start_s = 20.0
-"""
+SMALL = experiment_text(
+    name="tank-small", runs=3, seed=7, duration_s=40.0, approaches=["PT", "MDTS", "EKF"], detectors=["nis"]
+) + experiment_text(plant={"model": "three-tank"}, faults=[{"kind": "leak", "start_s": 20.0}])
 
 
 pytestmark = pytest.mark.usefixtures("one_numba_thread")
@@ -203,13 +192,7 @@ def test_run_writes_the_incubators_files_and_columns(small_folder):
         jsonschema.validate(json.loads((out / f"{name}.json").read_text(encoding="utf-8")), schemas.load(name))
 
 
-INCUBATOR_SMALL = """\
-name = "incubator-small"
-runs = 2
-seed = 7
-duration_s = 60.0
-approaches = ["PT"]
-"""
+INCUBATOR_SMALL = experiment_text(name="incubator-small", runs=2, seed=7, duration_s=60.0, approaches=["PT"])
 
 
 def test_report_and_compare_of_a_tank_folder_speak_its_unit(tmp_path, capsys, small_folder):
@@ -288,21 +271,11 @@ def test_an_incubator_only_approach_says_so_in_one_line(tmp_path, capsys):
 
 
 def test_a_plug_in_plant_by_module_factory(tmp_path, cup_plugin):
-    text = """\
-    name = "cup"
-    runs = 2
-    seed = 3
-    duration_s = 60.0
-    approaches = ["UAPT", "MDTS-L"]
-    detectors = ["cusum"]
-    [plant]
-    model = "mycup:cup"
-    [plant.truth]
-    heat_k_per_s = 1.2
-    [[faults]]
-    kind = "draught"
-    start_s = 30.0
-    """
+    text = experiment_text(
+        name="cup", runs=2, seed=3, duration_s=60.0, approaches=["UAPT", "MDTS-L"], detectors=["cusum"]
+    ) + experiment_text(
+        plant={"model": "mycup:cup", "truth": {"heat_k_per_s": 1.2}}, faults=[{"kind": "draught", "start_s": 30.0}]
+    )
     (e,) = experiments.load(write(tmp_path, text))
     sc = e.scenario.build()  # type: ignore[union-attr]
     assert sc.model.name == "cup" and sc.model.truth_params()[1] == 1.2 and sc.fault == "draught"

@@ -6,6 +6,7 @@ import csv
 import io
 import json
 import re
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -14,6 +15,9 @@ import pytest
 from twinbench import cli
 from twinbench.analysis import compare
 from twinbench.output import figures, report
+
+sys.path.insert(0, str(Path(__file__).parent))
+from conftest import experiment_text
 
 # ---------------------------------------------------------------------------------------------
 # synthetic results folders, one per kind (the structure each command writes; tiny)
@@ -424,14 +428,9 @@ def test_tradeoff_figure_keeps_a_never_detecting_detector(tmp_path, monkeypatch)
 # ---------------------------------------------------------------------------------------------
 # JSON Schemas of summary.json and manifest.json (shipped in twinbench.output.schemas)
 
-TINY = """\
-name = "tiny"
-runs = 2
-seed = 1
-duration_s = 120.0
-approaches = ["PT", "MDTS", "BKF"]
-detectors = ["nis"]
-"""
+TINY = experiment_text(
+    name="tiny", runs=2, seed=1, duration_s=120.0, approaches=["PT", "MDTS", "BKF"], detectors=["nis"]
+)
 
 
 def _validate(folder: Path) -> None:

@@ -12,12 +12,16 @@ import csv
 import io
 import json
 import shutil
+import sys
 from pathlib import Path
 
 import pytest
 
 from twinbench import cli
 from twinbench.output import results
+
+sys.path.insert(0, str(Path(__file__).parent))
+from conftest import experiment_text
 
 ROOT = Path(__file__).resolve().parents[1]
 BENCH = ROOT / "benchmarks" / "experiments"
@@ -43,22 +47,12 @@ approaches took 27 s of the suite, the other two 11 s; what these tests check of
 (files, headers, switch rows, detections.csv, one row per config and run, the grid as columns,
 the points) does not depend on the length."""
 
-SMALL = """\
-name = "small"
-runs = 3
-seed = 4
-duration_s = 660.0
-approaches = ["PT", "MDTS", "BKF"]
-detectors = ["consistency"]
-
-[[faults]]
-kind = "insulation_loss"
-start_s = 600.0
-g_box_factor = 4.0
-
-[sweep]
-"mdts.reliability_limit_c" = [0.2, 0.3]
-"""
+SMALL = experiment_text(
+    name="small", runs=3, seed=4, duration_s=660.0, approaches=["PT", "MDTS", "BKF"], detectors=["consistency"]
+) + experiment_text(
+    faults=[{"kind": "insulation_loss", "start_s": 600.0, "g_box_factor": 4.0}],
+    sweep={"mdts.reliability_limit_c": [0.2, 0.3]},
+)
 
 
 pytestmark = pytest.mark.usefixtures("one_numba_thread")

@@ -6,6 +6,8 @@ import csv
 import dataclasses
 import io
 import math
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -17,6 +19,9 @@ from twinbench.estimators.approaches import APPROACHES
 from twinbench.studies import tradeoff
 from twinbench.system import plants
 from twinbench.system.scenario import paper_scenario
+
+sys.path.insert(0, str(Path(__file__).parent))
+from conftest import experiment_text
 
 
 def test_interpolation_is_linear_in_log_rate() -> None:
@@ -180,13 +185,7 @@ def test_cli_rejects_bad_semantics(capsys) -> None:
 
 BENCH = __import__("pathlib").Path(__file__).resolve().parents[1] / "benchmarks" / "experiments"
 
-TRIGGERED_FILE = """\
-name = "t"
-runs = 2
-seed = 3
-duration_s = 30.0
-approaches = ["VKF", "PKF", "MDTS"]
-"""
+TRIGGERED_FILE = experiment_text(name="t", runs=2, seed=3, duration_s=30.0, approaches=["VKF", "PKF", "MDTS"])
 
 
 def test_shipped_front_file_is_the_paper_sweep() -> None:
