@@ -25,6 +25,7 @@ import dataclasses
 from typing import TYPE_CHECKING
 
 import numpy as np
+from numba import njit
 
 from twinbench.core.arith import u_div, u_mul, u_scale, u_sub
 from twinbench.system.model import Parameter, ParameterFault, PlantModel, derivative, derivative_ureal
@@ -56,21 +57,38 @@ def incubator_f(x: np.ndarray, c: float, th: np.ndarray, out: np.ndarray) -> Non
     out[1] = inv_ch * (c * p_on - pth)
 
 
-@derivative_ureal
-def incubator_fu(
-    xm: np.ndarray, xs: np.ndarray, c: float, tm: np.ndarray, ts: np.ndarray, om: np.ndarray, os: np.ndarray
+@njit(cache=True, inline="always", error_model="numpy")
+def _fu_given_difference(
+    xm: np.ndarray,
+    xs: np.ndarray,
+    c: float,
+    tm: np.ndarray,
+    ts: np.ndarray,
+    d_x: float,
+    d_u: float,
+    om: np.ndarray,
+    os: np.ndarray,
 ) -> None:
+    """The incubator's UReal right-hand side given Th − T as ``d_x ± d_u`` (the one step
+    :func:`incubator_fu` and :func:`incubator_fu_shared` take differently)."""
     ca_x, ca_u = u_div(1.0, 0.0, tm[0], ts[0])
     ch_x, ch_u = u_div(1.0, 0.0, tm[2], ts[2])
     p_x, p_u = u_mul(tm[4], ts[4], tm[5], ts[5])
     hp_x, hp_u = u_scale(p_x, p_u, c)
-    d_x, d_u = u_sub(xm[1], xs[1], xm[0], xs[0])
     pth_x, pth_u = u_mul(tm[3], ts[3], d_x, d_u)
     tph_x, tph_u = u_sub(hp_x, hp_u, pth_x, pth_u)
     pob_x, pob_u = u_mul(tm[1], ts[1], xm[0] - tm[6], xs[0])
     tpb_x, tpb_u = u_sub(pth_x, pth_u, pob_x, pob_u)
     om[0], os[0] = u_mul(ca_x, ca_u, tpb_x, tpb_u)
     om[1], os[1] = u_mul(ch_x, ch_u, tph_x, tph_u)
+
+
+@derivative_ureal
+def incubator_fu(
+    xm: np.ndarray, xs: np.ndarray, c: float, tm: np.ndarray, ts: np.ndarray, om: np.ndarray, os: np.ndarray
+) -> None:
+    d_x, d_u = u_sub(xm[1], xs[1], xm[0], xs[0])
+    _fu_given_difference(xm, xs, c, tm, ts, d_x, d_u, om, os)
 
 
 @derivative_ureal
@@ -80,20 +98,11 @@ def incubator_fu_shared(
     """:func:`incubator_fu` with the reference's shared-initial-object quirk: while T and Th are
     one UReal (the paper preset's start, ``setT(CAir); setTHeater(CAir)``), Th − T has σ 0 (UReal's
     ``r == this`` rule). Equal mean and σ stand for "one object": they coincide only at the start."""
-    ca_x, ca_u = u_div(1.0, 0.0, tm[0], ts[0])
-    ch_x, ch_u = u_div(1.0, 0.0, tm[2], ts[2])
-    p_x, p_u = u_mul(tm[4], ts[4], tm[5], ts[5])
-    hp_x, hp_u = u_scale(p_x, p_u, c)
     if xm[1] == xm[0] and xs[1] == xs[0]:
         d_x, d_u = xm[1] - xm[0], 0.0
     else:
         d_x, d_u = u_sub(xm[1], xs[1], xm[0], xs[0])
-    pth_x, pth_u = u_mul(tm[3], ts[3], d_x, d_u)
-    tph_x, tph_u = u_sub(hp_x, hp_u, pth_x, pth_u)
-    pob_x, pob_u = u_mul(tm[1], ts[1], xm[0] - tm[6], xs[0])
-    tpb_x, tpb_u = u_sub(pth_x, pth_u, pob_x, pob_u)
-    om[0], os[0] = u_mul(ca_x, ca_u, tpb_x, tpb_u)
-    om[1], os[1] = u_mul(ch_x, ch_u, tph_x, tph_u)
+    _fu_given_difference(xm, xs, c, tm, ts, d_x, d_u, om, os)
 
 
 def from_preset(preset: PlantPreset, *, reliability_limit_c: float, sensor: AveragedSensor | None = None) -> PlantModel:
