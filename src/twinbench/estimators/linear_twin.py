@@ -389,22 +389,31 @@ def predicted(twin: LinearTwin, state: TwinState, heater: np.ndarray, interval_s
 
 
 @dataclass(frozen=True)
-class UADTLinear:
-    """UADT-L: the linear twin alone feeds the uncertainty-aware controller (no syncs)."""
+class _LinearTwinEstimator:
+    """What UADT-L and MDTS-L share: the linear twin, the reading's σ (°C), the twin's initial
+    belief and its prediction over the interval that just ended."""
 
     twin: LinearTwin
     sigma_reading_c: float
-    name: str = "UADT-L"
-    uncertainty_aware: bool = True
 
     def init(self, n_runs: int) -> TwinState:
         return TwinState(*self.twin.initial(n_runs))
 
+    def prior(self, state: TwinState, inputs: KnownInputs | np.ndarray, interval_s: float) -> TwinState:
+        return predicted(self.twin, state, heater_of(inputs), interval_s)
+
+
+@dataclass(frozen=True)
+class UADTLinear(_LinearTwinEstimator):
+    """UADT-L: the linear twin alone feeds the uncertainty-aware controller (no syncs)."""
+
+    name: str = "UADT-L"
+    uncertainty_aware: bool = True
+
     def step(
         self, state: TwinState, reading: np.ndarray, inputs: KnownInputs | np.ndarray, interval_s: float
     ) -> tuple[TwinState, TickEstimate]:
-        heater = heater_of(inputs)
-        mean, cov = predicted(self.twin, state, heater, interval_s)
+        mean, cov = self.prior(state, inputs, interval_s)
         x = mean[:, 0].copy()
         var = cov[:, 0, 0].copy()
         est = TickEstimate(
@@ -419,7 +428,7 @@ class UADTLinear:
 
 
 @dataclass(frozen=True)
-class MDTSLinear:
+class MDTSLinear(_LinearTwinEstimator):
     """MDTS-L: the paper's mitigation rule (Sec. 4.2) with the linear twin's correct covariances.
 
     At every tick, after the prediction (prior m_T, σ_d² = P_TT):
@@ -447,20 +456,14 @@ class MDTSLinear:
     describe; this harness has no heater sensor).
     """
 
-    twin: LinearTwin
-    sigma_reading_c: float
     reliability_limit_c: float
     name: str = "MDTS-L"
     uncertainty_aware: bool = True
 
-    def init(self, n_runs: int) -> TwinState:
-        return TwinState(*self.twin.initial(n_runs))
-
     def step(
         self, state: TwinState, reading: np.ndarray, inputs: KnownInputs | np.ndarray, interval_s: float
     ) -> tuple[TwinState, TickEstimate]:
-        heater = heater_of(inputs)
-        mean, cov = predicted(self.twin, state, heater, interval_s)
+        mean, cov = self.prior(state, inputs, interval_s)
         prior_x = mean[:, 0].copy()
         var_d = cov[:, 0, 0].copy()
         var_p = self.sigma_reading_c**2
