@@ -41,8 +41,9 @@ if TYPE_CHECKING:
 
 
 @dataclass(frozen=True)
-class IncubatorParams:
-    """Physical parameters of the two-state incubator model (SI units in the names)."""
+class _SixParameters:
+    """The six parameters of the two-state incubator model, in this order (SI units in the names):
+    their values (:class:`IncubatorParams`) or their standard uncertainties (:class:`ParamUncertainty`)."""
 
     c_air_j_per_k: float
     """Heat capacity of the box air, J/K."""
@@ -57,13 +58,18 @@ class IncubatorParams:
     i_heater_a: float
     """Heater current when on, A."""
 
+    def as_array(self) -> np.ndarray:
+        """The six numbers in field order, shape (6,)."""
+        return np.array([getattr(self, f.name) for f in fields(self)], dtype=float)
+
+
+@dataclass(frozen=True)
+class IncubatorParams(_SixParameters):
+    """Physical parameters of the two-state incubator model (SI units in the names)."""
+
     def __post_init__(self) -> None:
         for f in fields(self):
             require_positive(f"plant parameter {f.name}", getattr(self, f.name))
-
-    def as_array(self) -> np.ndarray:
-        """The six parameters in field order, shape (6,)."""
-        return np.array([getattr(self, f.name) for f in fields(self)], dtype=float)
 
     @property
     def heater_power_w(self) -> float:
@@ -72,23 +78,12 @@ class IncubatorParams:
 
 
 @dataclass(frozen=True)
-class ParamUncertainty:
+class ParamUncertainty(_SixParameters):
     """Standard uncertainties (1 σ) of the six parameters, same units as :class:`IncubatorParams`."""
-
-    c_air_j_per_k: float
-    g_box_w_per_k: float
-    c_heater_j_per_k: float
-    g_heater_w_per_k: float
-    v_heater_v: float
-    i_heater_a: float
 
     def __post_init__(self) -> None:
         for f in fields(self):
             require_non_negative(f"parameter uncertainty {f.name}", getattr(self, f.name))
-
-    def as_array(self) -> np.ndarray:
-        """The six standard uncertainties in field order, shape (6,)."""
-        return np.array([getattr(self, f.name) for f in fields(self)], dtype=float)
 
 
 PARAM_NAMES: tuple[str, ...] = tuple(f.name for f in fields(IncubatorParams))
