@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import math
 import os
 import shutil
 import sys
@@ -391,13 +392,7 @@ def _horizons(text: str) -> tuple[int, ...]:
 
 
 def _number(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
-    if value != value or abs(value) == float("inf"):
-        raise argparse.ArgumentTypeError(f"expected a finite number, got {text!r}")
-    return value
+    return studies_base.number(text, "a number", math.isfinite, "a finite number")
 
 
 def _add_layout_args(p: argparse.ArgumentParser) -> None:

@@ -15,6 +15,7 @@ live here too, so a study's options are declared in its own file exactly as the 
 from __future__ import annotations
 
 import argparse
+import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -126,15 +127,21 @@ runs = count("runs")
 seed = whole("seed", 0)
 
 
-def positive(text: str) -> float:
-    """A finite number > 0 (durations, timeouts)."""
+def number(text: str, malformed: str, accept: Callable[[float], bool], rejected: str) -> float:
+    """``text`` as a float for an argparse type: "expected {malformed}" when it is no number,
+    "expected {rejected}" when ``accept`` refuses it (``accept`` sees NaN too)."""
     try:
         value = float(text)
     except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number > 0, got {text!r}") from None
-    if not value > 0 or value == float("inf"):
-        raise argparse.ArgumentTypeError(f"expected a finite number > 0, got {text!r}")
+        raise argparse.ArgumentTypeError(f"expected {malformed}, got {text!r}") from None
+    if not accept(value):
+        raise argparse.ArgumentTypeError(f"expected {rejected}, got {text!r}")
     return value
+
+
+def positive(text: str) -> float:
+    """A finite number > 0 (durations, timeouts)."""
+    return number(text, "a number > 0", lambda v: 0 < v < math.inf, "a finite number > 0")
 
 
 def closed_loop_work(what: str, scenario: object, n_runs: int, series: int) -> object:

@@ -531,13 +531,7 @@ def _scales(option: str) -> Callable[[str], tuple[float, ...]]:
 
 
 def _rate(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        v = -1.0
-    if not 0 <= v < math.inf:
-        raise argparse.ArgumentTypeError(f"expected a number >= 0, got {text!r}")
-    return v
+    return base.number(text, "a number >= 0", lambda v: 0 <= v < math.inf, "a number >= 0")
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
