@@ -125,16 +125,8 @@ def test_a_plugin_written_for_plant_models_runs_on_the_incubators_own_engines() 
     from twinbench.estimators import approaches
     from twinbench.system.incubator_model import from_scenario
 
-    rec = approaches.Approach(
-        name="x",
-        description="EKF written once, for plant models",
-        assumes="as EKF",
-        code=None,
-        uncertainty_aware=True,
-        uses_reading=True,
-        uses_twin=True,
-        model_factory="twinbench.baselines.model_filters:make_ekf",
-    )
+    rec = dataclasses.replace(approaches.APPROACHES["EKF"], factory=None)  # EKF written once, for plant models
+    assert rec.model_factory == "twinbench.baselines.model_filters:make_ekf"
     a = approaches._plugin(rec, "MYEKF", "entry point MYEKF = m:rec (d 1)")
     sc = dataclasses.replace(paper_scenario(plants.incubator(), 120.0), reliability_limit_c=0.2)
     m = from_scenario(sc)

@@ -171,6 +171,30 @@ def builtin_params(a: Approach) -> tuple[str, ...]:
     return NOISE_SCALES if a.name in NOISE_SCALED else ()
 
 
+def _estimator(
+    name: str,
+    description: str,
+    assumes: str,
+    factory: str | Factory,
+    model_factory: str | None = None,
+    origin: str = registry.BUILT_IN,
+) -> Approach:
+    """A per-tick estimator (no lock-step code) that reads the sensor, has a model a detector can
+    watch and drives the uncertainty-aware controller: every Kalman-type filter, MDTS-L, a plug-in."""
+    return Approach(
+        name=name,
+        description=description,
+        assumes=assumes,
+        code=None,
+        uncertainty_aware=True,
+        uses_reading=True,
+        uses_twin=True,
+        factory=factory,
+        origin=origin,
+        model_factory=model_factory,
+    )
+
+
 APPROACHES: dict[str, Approach] = {
     a.name: a
     for a in (
@@ -229,80 +253,52 @@ APPROACHES: dict[str, Approach] = {
             uses_twin=True,
             factory="twinbench.estimators.crisp_twin:make_dt",
         ),
-        Approach(
+        _estimator(
             name="KF",
             description="Kalman filter (filterpy's arithmetic, batched over runs: bit-identical to one filterpy KF per run) on the twin's ZOH model, updated with every reading",
             assumes="linear model; parameter error first-order and white per tick (Q = J Σθ Jᵀ + Q_model); "
             "sensor noise white with known σ (treated as Gaussian)",
-            code=None,
-            uncertainty_aware=True,
-            uses_reading=True,
-            uses_twin=True,
             factory="twinbench.baselines.kf:make_stacked_kf",
         ),
-        Approach(
+        _estimator(
             name="UKF",
             description="unscented Kalman filter (filterpy, one per run) estimating T, Th and G_box",
             assumes="G_box a slow random walk; the other parameters' error first-order and white per tick; "
             "sensor noise white with known σ (treated as Gaussian)",
-            code=None,
-            uncertainty_aware=True,
-            uses_reading=True,
-            uses_twin=True,
             factory="twinbench.baselines.ukf:make_ukf",
             model_factory="twinbench.baselines.model_filters:make_ukf",
         ),
-        Approach(
+        _estimator(
             name="EKF",
             description="extended Kalman filter; on the incubator (linear) it is the KF (BKF), on other plants "
             "filterpy's EKF equations batched",
             assumes="model linearised per tick; parameter error first-order and white per tick (Q = G Σθ Gᵀ + Q_model); "
             "sensor noise white with known σ (treated as Gaussian)",
-            code=None,
-            uncertainty_aware=True,
-            uses_reading=True,
-            uses_twin=True,
             factory="twinbench.baselines.batch_kf:make_batch_kf",
             model_factory="twinbench.baselines.model_filters:make_ekf",
         ),
-        Approach(
+        _estimator(
             name="BKF",
             description="the KF vectorised over runs in numpy (same math as KF)",
             assumes="as KF",
-            code=None,
-            uncertainty_aware=True,
-            uses_reading=True,
-            uses_twin=True,
             factory="twinbench.baselines.batch_kf:make_batch_kf",
         ),
-        Approach(
+        _estimator(
             name="BUKF",
             description="the UKF batched over runs in one compiled pass per tick (same filter as UKF, within 1e-9)",
             assumes="as UKF",
-            code=None,
-            uncertainty_aware=True,
-            uses_reading=True,
-            uses_twin=True,
             factory="twinbench.baselines.batch_ukf:make_batch_ukf",
         ),
-        Approach(
+        _estimator(
             name="EnKF",
             description="ensemble Kalman filter (100 members, perturbed observations) estimating T, Th and G_box, batched",
             assumes="as UKF; the ensemble's mean and covariance stand for the posterior (Monte Carlo error ~ 1/√N)",
-            code=None,
-            uncertainty_aware=True,
-            uses_reading=True,
-            uses_twin=True,
             factory="twinbench.baselines.ensemble:make_enkf",
         ),
-        Approach(
+        _estimator(
             name="PF",
             description="bootstrap particle filter (100 particles, systematic resampling) over T, Th and a jittered G_box, batched",
             assumes="as UKF's model but G_box jittered by 1e-3 W/K per tick (10x the UKF's walk, against sample impoverishment); noise Gaussian; no linearisation, Monte Carlo error ~ 1/√N",
-            code=None,
-            uncertainty_aware=True,
-            uses_reading=True,
-            uses_twin=True,
             factory="twinbench.baselines.particle:make_pf",
         ),
         Approach(
@@ -316,58 +312,38 @@ APPROACHES: dict[str, Approach] = {
             factory="twinbench.estimators.linear_twin:make_uadt_l",
             model_factory="twinbench.estimators.model_linear:make_uadt_l",
         ),
-        Approach(
+        _estimator(
             name="MDTS-L",
             description="MDTS on the linear twin: fused by inverse variance; T reset with its exact covariance when σ > limit",
             assumes="twin and reading independent; first order in the parameters; the reset corrects T only (not a Kalman update)",
-            code=None,
-            uncertainty_aware=True,
-            uses_reading=True,
-            uses_twin=True,
             factory="twinbench.estimators.linear_twin:make_mdts_l",
             model_factory="twinbench.estimators.model_linear:make_mdts_l",
         ),
-        Approach(
+        _estimator(
             name="VKF",
             description="variance-triggered KF (Trimpe & D'Andrea 2014): BKF updated only when H P⁻ Hᵀ ≥ (0.3 °C)²",
             assumes="as KF; the reading is sent only when requested by the filter's own prediction variance",
-            code=None,
-            uncertainty_aware=True,
-            uses_reading=True,
-            uses_twin=True,
             factory="twinbench.baselines.triggered_kf:make_vkf",
             model_factory="twinbench.baselines.model_filters:make_vkf",
         ),
-        Approach(
+        _estimator(
             name="IKF",
             description="innovation-triggered (send-on-delta) KF: BKF updated only when |y − H x⁻| ≥ 0.5 °C",
             assumes="as KF; no update (and no 'no news' correction) between triggers",
-            code=None,
-            uncertainty_aware=True,
-            uses_reading=True,
-            uses_twin=True,
             factory="twinbench.baselines.triggered_kf:make_ikf",
             model_factory="twinbench.baselines.model_filters:make_ikf",
         ),
-        Approach(
+        _estimator(
             name="PKF",
             description="periodic KF: BKF updated every 10th tick (30 s at the paper's 3 s period)",
             assumes="as KF; open-loop prediction between updates",
-            code=None,
-            uncertainty_aware=True,
-            uses_reading=True,
-            uses_twin=True,
             factory="twinbench.baselines.triggered_kf:make_pkf",
             model_factory="twinbench.baselines.model_filters:make_pkf",
         ),
-        Approach(
+        _estimator(
             name="VKF-F",
             description="VKF whose output fuses every reading (state updated only when H P⁻ Hᵀ ≥ (0.3 °C)²): MDTS's pattern as a KF",
             assumes="as KF; the controller sees the one-step update every tick, the state keeps it only at syncs",
-            code=None,
-            uncertainty_aware=True,
-            uses_reading=True,
-            uses_twin=True,
             factory="twinbench.baselines.triggered_kf:make_vkf_fused",
         ),
     )
@@ -388,16 +364,12 @@ def _plugin(obj: object, name: str, origin: str) -> Approach:
         raise TwinbenchError(
             f"{what}: expected a factory f(scenario) -> TickEstimator or an Approach, got {type(obj).__name__}"
         )
-    return Approach(
+    return _estimator(
         name=name,
         description=registry.first_doc_line(obj, "(plug-in estimator, no description)"),
         assumes="see the plug-in's documentation",
-        code=None,
-        uncertainty_aware=True,
-        uses_reading=True,
-        uses_twin=True,
-        factory=obj,
-        origin=origin,  # type: ignore[arg-type]
+        factory=obj,  # type: ignore[arg-type]
+        origin=origin,
     )
 
 

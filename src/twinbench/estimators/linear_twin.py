@@ -399,8 +399,13 @@ class _LinearTwinEstimator:
     def init(self, n_runs: int) -> TwinState:
         return TwinState(*self.twin.initial(n_runs))
 
-    def prior(self, state: TwinState, inputs: KnownInputs | np.ndarray, interval_s: float) -> TwinState:
-        return predicted(self.twin, state, heater_of(inputs), interval_s)
+    def prior(
+        self, state: TwinState, inputs: KnownInputs | np.ndarray, interval_s: float
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """The belief (mean, cov) after the interval that just ended, and copies of T's prior mean
+        and variance, each (n_runs,)."""
+        mean, cov = predicted(self.twin, state, heater_of(inputs), interval_s)
+        return mean, cov, mean[:, 0].copy(), cov[:, 0, 0].copy()
 
 
 @dataclass(frozen=True)
@@ -413,9 +418,7 @@ class UADTLinear(_LinearTwinEstimator):
     def step(
         self, state: TwinState, reading: np.ndarray, inputs: KnownInputs | np.ndarray, interval_s: float
     ) -> tuple[TwinState, TickEstimate]:
-        mean, cov = self.prior(state, inputs, interval_s)
-        x = mean[:, 0].copy()
-        var = cov[:, 0, 0].copy()
+        mean, cov, x, var = self.prior(state, inputs, interval_s)
         est = TickEstimate(
             x=x,
             sigma=np.sqrt(var),
@@ -463,9 +466,7 @@ class MDTSLinear(_LinearTwinEstimator):
     def step(
         self, state: TwinState, reading: np.ndarray, inputs: KnownInputs | np.ndarray, interval_s: float
     ) -> tuple[TwinState, TickEstimate]:
-        mean, cov = self.prior(state, inputs, interval_s)
-        prior_x = mean[:, 0].copy()
-        var_d = cov[:, 0, 0].copy()
+        mean, cov, prior_x, var_d = self.prior(state, inputs, interval_s)
         var_p = self.sigma_reading_c**2
         fused, fused_var, w = fuse_weighted_arrays(prior_x, var_d, reading, var_p)  # (R1)
         total = var_d + var_p
