@@ -43,8 +43,8 @@ def _toml_table(table: dict[str, object], prefix: str) -> str:
         name = prefix + _toml_key(k)
         if isinstance(v, dict):
             text += f"\n[{name}]\n" + _toml_table(v, name + ".")
-        elif is_tables(v):
-            text += "".join(f"\n[[{name}]]\n" + _toml_table(x, name + ".") for x in v)  # type: ignore[union-attr]
+        elif isinstance(v, list) and is_tables(v):
+            text += "".join(f"\n[[{name}]]\n" + _toml_table(x, name + ".") for x in v)
     return text
 
 
