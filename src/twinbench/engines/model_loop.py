@@ -56,7 +56,7 @@ from twinbench.engines.codegen import importable
 from twinbench.engines.harness import Trace, estimator_streams, event_uniforms, tick_uniforms
 from twinbench.engines.model_scenario import ModelScenario as ModelScenario  # re-exported: the public home
 from twinbench.engines.model_scenario import TickOutputs as TickOutputs
-from twinbench.engines.model_scenario import TruthSpec, schedule, sensor_steps, tick_outputs
+from twinbench.engines.model_scenario import TruthSpec, schedule, sensor_steps, tick_outputs, trace_of
 from twinbench.engines.model_scenario import default_scenario as default_scenario
 from twinbench.engines.threads import run_split
 from twinbench.estimators.base import PlantInputs, TickEstimate, TickEstimator, initial_state
@@ -213,24 +213,9 @@ class PaperLoop(NamedTuple):
     command_raises: bool
 
 
-class PaperOut(NamedTuple):
-    """Per tick (n_runs, n_ticks) unless said; written, never read."""
-
-    true_x: np.ndarray
-    perceived: np.ndarray
-    sigma: np.ndarray
-    reading: np.ndarray
-    model: np.ndarray
-    model_sigma: np.ndarray
-    fused: np.ndarray
-    command: np.ndarray
-    syncs: np.ndarray
-    alarm_tick: np.ndarray
-    """(n_runs,)"""
-    final_sigma: np.ndarray
-    """(n_runs, n_x)"""
-    events_used: np.ndarray
-    """(n_runs,)"""
+PaperOut = TickOutputs
+"""The paper kernel's outputs (:class:`~twinbench.engines.model_scenario.TickOutputs`; its
+``final_sigma`` and ``events_used`` are the paper twin's)."""
 
 
 LANES = lockstep.LANES
@@ -1383,14 +1368,7 @@ def _run_paper(
         float(m.confidence),
         bool(m.command_raises),
     )
-    out = PaperOut(
-        *(np.full((n, nt), np.nan) for _ in range(7)),
-        np.zeros((n, nt), dtype=np.int8),
-        np.zeros((n, nt), dtype=np.int64),
-        np.full(n, -1, dtype=np.int64),
-        np.full((n, m.n_x), np.nan),
-        np.zeros(n, dtype=np.int64),
-    )
+    out = tick_outputs(n, nt, m.n_x)
     tile = lambda v: np.ascontiguousarray(np.tile(np.asarray(v, dtype=float), (n, 1)))
     args = (
         PaperStarts(tile(m.truth_x0), tile(m.twin_x0), tile(m.twin_x0_sigma)),
@@ -1410,27 +1388,9 @@ def _run_paper(
         run_split(n, numba.get_num_threads(), lambda a, b: _paper_kernel(m.derivative, m.derivative_ureal, a, b, *args))
     twin_on = code in (lockstep.UADT, lockstep.MDTS)
     uses_reading = code in (lockstep.PT, lockstep.UAPT, lockstep.MDTS)
-    trace = Trace(
-        approach=name,
-        time_s=sc.tick_times_s,
-        true_t=out.true_x,
-        perceived_t=out.perceived,
-        perceived_sigma=out.sigma,
-        command=out.command,
-        sigma_reading=np.full((n, nt), sr if uses_reading else np.nan),
-        sigma_model=out.model_sigma,
-        sigma_fused=out.fused,
-        syncs=out.syncs,
-        final_twin_sigma=out.final_sigma,
-        reading=out.reading,
-        model_t=out.model,
-        innovation_var=out.model_sigma**2 + sr**2 if twin_on else np.full((n, nt), np.nan),
-        alarm_tick=out.alarm_tick,
-        detector=det.name,
-        fault=sc.label,
-        measured_state=m.measured,
-        actuator=m.actuator,
-    )
+    if twin_on:
+        out.innovation_var[:] = out.model_sigma**2 + sr**2
+    trace = trace_of(sc, name, out, det.name, m.actuator, sr if uses_reading else np.nan)
     return trace, int(out.events_used.max(initial=0))
 
 
@@ -1605,7 +1565,7 @@ def _run(
     raising = np.zeros((n, m.n_actuators), dtype=bool)
     alarmed = np.zeros(n, dtype=bool)
     det_state = det.init(n * nm)
-    outs = [tick_outputs(n, nt) for _ in range(m.n_actuators)]
+    outs = [tick_outputs(n, nt, m.n_x) for _ in range(m.n_actuators)]
     for k in range(nt):
         k0, steps = (0, 1) if k == 0 else ((k - 1) * spt + 1, spt)
         st.resets[:] = 0
@@ -1663,10 +1623,11 @@ def _run(
             out.syncs[:, k] = st.resets
     final = st.ts.copy() if code in (lockstep.UADT, lockstep.MDTS) else np.full((n, m.n_x), np.nan)
     uses_reading = not paper or code in (lockstep.UAPT, lockstep.MDTS, lockstep.PT)
-    traces = [
-        _trace(sc, name, out, final, det.name, m.actuator_list[a].name, m.sigma_reading if uses_reading else np.nan)
-        for a, out in enumerate(outs)
-    ]
+    traces = []
+    for a, out in enumerate(outs):
+        out.final_sigma[:] = final
+        sr = m.sigma_reading if uses_reading else np.nan
+        traces.append(trace_of(sc, name, out, det.name, m.actuator_list[a].name, sr))
     return dataclasses.replace(traces[0], channels=tuple(traces[1:])), int(st.events.max(initial=0))
 
 
@@ -1743,34 +1704,6 @@ def _record(
     out.fused[:, k] = fused_sigma
     out.innovation_var[:, k] = t.innov[:, j]
     out.command[:, k] = raising
-
-
-def _trace(
-    sc: ModelScenario, name: str, out: TickOutputs, final: np.ndarray, detector: str, actuator: str, sr: float
-) -> Trace:
-    """The :class:`~twinbench.engines.harness.Trace` of one actuator's channel."""
-    n, nt = out.true_x.shape
-    return Trace(
-        approach=name,
-        time_s=sc.tick_times_s,
-        true_t=out.true_x,
-        perceived_t=out.perceived,
-        perceived_sigma=out.sigma,
-        command=out.command,
-        sigma_reading=np.full((n, nt), sr),
-        sigma_model=out.model_sigma,
-        sigma_fused=out.fused,
-        syncs=out.syncs,
-        final_twin_sigma=final,
-        reading=out.reading,
-        model_t=out.model,
-        innovation_var=out.innovation_var,
-        alarm_tick=out.alarm_tick,
-        detector=detector,
-        fault=sc.label,
-        measured_state=sc.model.measured,
-        actuator=actuator,
-    )
 
 
 def _paper_perceived(

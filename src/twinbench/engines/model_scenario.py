@@ -11,6 +11,7 @@ from typing import NamedTuple
 import numpy as np
 
 from twinbench.core.errors import TwinbenchError
+from twinbench.engines.harness import Trace
 from twinbench.system.controllers import BangBang
 from twinbench.system.faults import SensorBias, StuckSensor
 from twinbench.system.model import ParameterFault, PlantModel, StuckActuator, check_clock, check_fault_value
@@ -134,8 +135,9 @@ def sensor_steps(sc: ModelScenario) -> tuple[int, float, int]:
 
 
 class TickOutputs(NamedTuple):
-    """What the per-tick loops (the numpy reference here and :mod:`twinbench.engines.tick_loop`)
-    write: (n_runs, n_ticks) per tick unless said; the columns of their trace."""
+    """What the closed loops of a plant model write (the numpy reference, the paper kernel of
+    :mod:`twinbench.engines.model_loop`, :mod:`twinbench.engines.tick_loop`): (n_runs, n_ticks)
+    per tick unless said; the columns of their trace. Written, never read, by the kernels."""
 
     true_x: np.ndarray
     perceived: np.ndarray
@@ -149,13 +151,49 @@ class TickOutputs(NamedTuple):
     syncs: np.ndarray
     alarm_tick: np.ndarray
     """(n_runs,): the tick of the detector's first alarm, -1 for none."""
+    final_sigma: np.ndarray
+    """(n_runs, n_x): the paper twin's σ's at the end (NaN: no such twin)."""
+    events_used: np.ndarray
+    """(n_runs,): the paper kernel's readings between ticks (MDTS resets)."""
 
 
-def tick_outputs(n: int, nt: int) -> TickOutputs:
-    """:class:`TickOutputs` for ``n`` runs of ``nt`` ticks: NaN values, zero commands and syncs, no alarm."""
+def tick_outputs(n: int, nt: int, nx: int) -> TickOutputs:
+    """:class:`TickOutputs` for ``n`` runs of ``nt`` ticks of a plant of ``nx`` states: NaN values,
+    zero commands and syncs, no alarm, no between-tick reading."""
     return TickOutputs(
         *(np.full((n, nt), np.nan) for _ in range(8)),
         np.zeros((n, nt), dtype=np.int8),
         np.zeros((n, nt), dtype=np.int64),
         np.full(n, -1, dtype=np.int64),
+        np.full((n, nx), np.nan),
+        np.zeros(n, dtype=np.int64),
+    )
+
+
+def trace_of(
+    sc: ModelScenario, name: str, out: TickOutputs, detector: str, actuator: str, sigma_reading: float
+) -> Trace:
+    """The :class:`~twinbench.engines.harness.Trace` of one actuator's channel of a closed loop's
+    outputs (``sigma_reading``: the reading's σ where the approach uses it, else NaN)."""
+    n, nt = out.true_x.shape
+    return Trace(
+        approach=name,
+        time_s=sc.tick_times_s,
+        true_t=out.true_x,
+        perceived_t=out.perceived,
+        perceived_sigma=out.sigma,
+        command=out.command,
+        sigma_reading=np.full((n, nt), sigma_reading),
+        sigma_model=out.model_sigma,
+        sigma_fused=out.fused,
+        syncs=out.syncs,
+        final_twin_sigma=out.final_sigma,
+        reading=out.reading,
+        model_t=out.model,
+        innovation_var=out.innovation_var,
+        alarm_tick=out.alarm_tick,
+        detector=detector,
+        fault=sc.label,
+        measured_state=sc.model.measured,
+        actuator=actuator,
     )

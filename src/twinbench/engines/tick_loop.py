@@ -44,7 +44,7 @@ from twinbench.detectors.base import AnyDetector, Detector, detector_tick
 from twinbench.engines import lockstep
 from twinbench.engines.codegen import importable
 from twinbench.engines.harness import Trace, tick_uniforms
-from twinbench.engines.model_scenario import ModelScenario, schedule, sensor_steps, tick_outputs
+from twinbench.engines.model_scenario import ModelScenario, schedule, sensor_steps, tick_outputs, trace_of
 from twinbench.engines.threads import run_split
 from twinbench.system.model import PlantModel
 from twinbench.system.model_kernels import euler_chain_step
@@ -924,7 +924,7 @@ def run_compiled(
         confidence=float(m.confidence),
         command_raises=bool(m.command_raises),
     )
-    out = tick_outputs(n, nt)
+    out = tick_outputs(n, nt, m.n_x)
     args = (
         np.ascontiguousarray(np.tile(np.asarray(m.truth_x0, dtype=float), (n, 1))),
         est,
@@ -937,24 +937,4 @@ def run_compiled(
     # the blocks of runs shared over numba's thread count (runs are independent: the same bits
     # whatever the split); a serial nogil kernel compiles in a fraction of a parfors one's time
     run_split((n + BLOCK - 1) // BLOCK, numba.get_num_threads(), lambda b0, b1: kern(b0, b1, *args))  # type: ignore[operator]
-    return Trace(
-        approach=name,
-        time_s=sc.tick_times_s,
-        true_t=out.true_x,
-        perceived_t=out.perceived,
-        perceived_sigma=out.sigma,
-        command=out.command,
-        sigma_reading=np.full((n, nt), sr),
-        sigma_model=out.model_sigma,
-        sigma_fused=out.fused,
-        syncs=out.syncs,
-        final_twin_sigma=np.full((n, m.n_x), np.nan),
-        reading=out.reading,
-        model_t=out.model,
-        innovation_var=out.innovation_var,
-        alarm_tick=out.alarm_tick,
-        detector=det.name,
-        fault=sc.label,
-        measured_state=m.measured,
-        actuator=m.actuator,
-    )
+    return trace_of(sc, name, out, det.name, m.actuator, float(sr))
