@@ -26,7 +26,7 @@ from twinbench.engines import lockstep
 from twinbench.estimators.approaches import Approach
 from twinbench.estimators.base import KnownInputs, TickEstimate, TickEstimator, initial_state
 from twinbench.system import controllers
-from twinbench.system.faults import label
+from twinbench.system.faults import CompiledFaults, label
 from twinbench.system.scenario import Scenario, paper_scenario  # noqa: F401 (re-exported: its former home)
 
 STREAM_TICK_READINGS = 0
@@ -119,18 +119,27 @@ def _tile(v: np.ndarray, n: int) -> np.ndarray:
     return np.ascontiguousarray(np.tile(np.asarray(v, dtype=float), (n, 1)))
 
 
+def _loop_inputs(
+    scenario: Scenario, runs: np.ndarray, entropy: int, detector: AnyDetector | None
+) -> tuple[AnyDetector, CompiledFaults, np.ndarray, np.ndarray]:
+    """What both incubator loops start from: the detector (none: :func:`~twinbench.detectors.base.no_detector`),
+    the compiled faults, the run indices (int64) and their sensor uniforms per tick."""
+    det = detectors.no_detector() if detector is None else detector
+    runs = np.asarray(runs, dtype=np.int64)
+    return (
+        det,
+        scenario.compiled_faults(),
+        runs,
+        tick_uniforms(entropy, runs, scenario.n_ticks, scenario.sensor.n_sensors),
+    )
+
+
 def run_paper(
     scenario: Scenario, approach: Approach, runs: np.ndarray, entropy: int, detector: Detector | None = None
 ) -> Trace:
     """Run one approach in the paper's lock-step semantics for the given run indices."""
-    det = detectors.no_detector() if detector is None else detector
-    cf = scenario.compiled_faults()
-    runs = np.asarray(runs, dtype=np.int64)
-    n = len(runs)
-    p = scenario.plant
-    sensor = scenario.sensor
-    nt = scenario.n_ticks
-    ticks = tick_uniforms(entropy, runs, nt, sensor.n_sensors)
+    det, cf, runs, ticks = _loop_inputs(scenario, runs, entropy, detector)
+    n, p, sensor, nt = len(runs), scenario.plant, scenario.sensor, scenario.n_ticks
     tw = p.twin_initial
     plant = lockstep.TruePlant(
         _tile(p.truth.as_array(), n),
@@ -242,15 +251,9 @@ def run_tick(
     from the same per-run streams, so a tick estimator and a lock-step approach of the same run see
     the same truth under the same commands and the same readings.
     """
-    det = detectors.no_detector() if detector is None else detector
-    cf = scenario.compiled_faults()
-    runs = np.asarray(runs, dtype=np.int64)
-    n = len(runs)
-    p = scenario.plant
-    sensor = scenario.sensor
-    nt = scenario.n_ticks
+    det, cf, runs, ticks = _loop_inputs(scenario, runs, entropy, detector)
+    n, p, sensor, nt = len(runs), scenario.plant, scenario.sensor, scenario.n_ticks
     spt = scenario.steps_per_tick
-    ticks = tick_uniforms(entropy, runs, nt, sensor.n_sensors)
     truth = _tile(p.truth.as_array(), n)
     change_params = np.array(np.broadcast_to(cf.change_params, (n, *cf.change_params.shape)))
     det_state = det.init(n)
