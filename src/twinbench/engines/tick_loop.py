@@ -171,12 +171,11 @@ def _rhs_jac(f, x, c, th, d, a, b):  # type: ignore[no-untyped-def]
 
 
 @njit(inline="always", error_model="numpy")
-def _jacobians(f, x, c, th, act, n_sub, hs, rows, phi, fj, gj):  # type: ignore[no-untyped-def]
+def _jacobians(f, x, c, th, act, n_sub, hs, xs, ths, ds, inv, eps, phi, fj, gj):  # type: ignore[no-untyped-def]
     """(Φ, F, G) of ``model_linear.jacobians`` at one run into phi, fj, gj: with analytic Jacobians
     (:data:`HAS_JAC`) the chain rule of :func:`twinbench.system.model_kernels.euler_jacobian_rows`
     (the same operations, so the same bits), else central differences (x: its first n_x entries;
-    the rows stored run-last in ``rows`` = (xs, ths, ds, inv, eps), :func:`_map_rows`)."""
-    xs, ths, ds, inv, eps = rows
+    the rows stored run-last in xs, ths, ds, :func:`_map_rows`)."""
     nx = fj.shape[0]
     if HAS_JAC:
         na = act.shape[0]
@@ -334,204 +333,30 @@ def _sigma_points(x, p, lam, chol, pts):  # type: ignore[no-untyped-def]
             pts[1 + nx + k, j] = x[j] - chol[j, k]
 
 
-class TickRuns(NamedTuple):
-    """A block's per-run state in :func:`_ticks` (row b: run r0 + b), updated in place."""
-
-    mean: np.ndarray
-    """(nb, n_z) estimator mean."""
-    cov: np.ndarray
-    """(nb, n_z, n_z) estimator covariance."""
-    loop: np.ndarray
-    """(nb, 4) command, last reading, CUSUM g⁺, g⁻."""
-    counts: np.ndarray
-    """(nb, 4) raising, alarmed, detector count, estimator ticks (int)."""
-
-
-@njit(inline="always", error_model="numpy")
-def _linear_predict(f, xe, pe, cmd, th, est, w):  # type: ignore[no-untyped-def]
-    """(G1)-(G2): the linear twin's mean and covariance one tick on, J = [[F, G], [0, I]]."""
-    (_xp, _pp, fj, gj, tmp, tmp2, _ikh, _kg, xs, ths, ds, jinv, eps, phi, _chol, _pts, _th, _dzs, _xe, _pe) = w
-    nx, nz, active = fj.shape[0], xe.shape[0], est.active
-    for a in range(active.shape[0]):
-        th[active[a]] = xe[nx + a]
-    _jacobians(f, xe, cmd, th, active, est.substeps, est.hs, (xs, ths, ds, jinv, eps), phi, fj, gj)
-    for i in range(nz):
-        for j in range(nz):
-            if i < nx:
-                tmp2[i, j] = fj[i, j] if j < nx else gj[i, j - nx]
-            else:
-                tmp2[i, j] = 1.0 if i == j else 0.0
-    _mm(tmp2, pe, tmp, False)
-    _mm(tmp, tmp2, pe, True)
-    for j in range(nx):
-        xe[j] = phi[j]
-
-
-@njit(inline="always", error_model="numpy")
-def _linear_update(xe, pe, meas, y, est):  # type: ignore[no-untyped-def]
-    """The linear twin's tick: its prior on the measured state and, for MDTS-L, the fusion (R1) and
-    the reset at the limit (R2). Returns (prior x, prior σ, innovation variance, synced, x, σ)."""
-    prior_x = xe[meas]
-    var_d = pe[meas, meas]
-    prior_s = np.sqrt(var_d)
-    innov = var_d + est.r
-    if not est.mitigate:
-        return prior_x, prior_s, innov, False, prior_x, prior_s
-    fx, fv, wgt = fuse_weighted(prior_x, var_d, y, est.r)  # (R1)
-    synced = prior_s > est.limit
-    if synced:  # (R2)
-        mdtsl_reset(xe, pe, meas, fx, wgt, est.r)
-    return prior_x, prior_s, innov, synced, fx, np.sqrt(fv)
-
-
-@njit(inline="always", error_model="numpy")
-def _ekf_predict(f, xe, pe, cmd, th, est, w, predict):  # type: ignore[no-untyped-def]
-    """The EKF's prior into w's xp, pp: x̂⁻ = Φ(x̂), P⁻ = F P Fᵀ + G Σ_θ Gᵀ + Q (the first tick: the prior is the start)."""
-    (xp, pp, fj, gj, tmp, _tmp2, _ikh, _kg, xs, ths, ds, jinv, eps, _phi, _chol, _pts, _th, _dzs, _xe, _pe) = w
-    nx = xp.shape[0]
-    for j in range(nx):
-        xp[j] = xe[j]
-        for i in range(nx):
-            pp[j, i] = pe[j, i]
-    if predict:
-        _jacobians(f, xe, cmd, th, est.active, est.substeps, est.hs, (xs, ths, ds, jinv, eps), xp, fj, gj)
-        _mm(fj, pe, tmp, False)
-        _mm(tmp, fj, pp, True)
-        _add_q(gj, est.var_a, est.has_q, est.q_model, pp)
-
-
-@njit(inline="always", error_model="numpy")
-def _ekf_update(xe, pe, meas, y, est, tick_no, w):  # type: ignore[no-untyped-def]
-    """The EKF's (Joseph-form) update of the prior in w, taken at every tick or when its trigger
-    fires (VKF (T1), IKF (T2), PKF (T4)). Returns (prior x, prior σ, innovation variance, synced, x, σ)."""
-    (xp, pp, _fj, _gj, tmp, tmp2, ikh, kg, _xs, _ths, _ds, _jinv, _eps, _phi, _chol, _pts, _th, _dzs, _xe, _pe) = w
-    nx = xp.shape[0]
-    s = pp[meas, meas] + est.r
-    for j in range(nx):
-        kg[j] = pp[j, meas] / s
-    nu = y - xp[meas]
-    for j in range(nx):
-        for i in range(nx):
-            ikh[j, i] = (1.0 if i == j else 0.0) - (kg[j] if i == meas else 0.0)
-    _mm(ikh, pp, tmp, False)
-    _mm(tmp, ikh, tmp2, True)
-    for j in range(nx):
-        for i in range(nx):
-            tmp2[j, i] = tmp2[j, i] + est.r * kg[j] * kg[i]
-    prior_x = xp[meas]
-    prior_s = np.sqrt(pp[meas, meas])
-    if est.trigger == VKF:
-        synced = pp[meas, meas] >= est.threshold
-    elif est.trigger == IKF:
-        synced = abs(y - xp[meas]) >= est.threshold
-    elif est.trigger == PKF:
-        synced = (tick_no + 1) % est.period == 0
-    else:
-        synced = True
-    post = tmp2 if synced else pp
-    for j in range(nx):
-        xe[j] = xp[j] + kg[j] * nu if synced else xp[j]
-        for i in range(nx):
-            pe[j, i] = post[j, i]
-    return prior_x, prior_s, s, synced, xe[meas], np.sqrt(pe[meas, meas])
-
-
-@njit(inline="always", error_model="numpy")
-def _ukf_predict(f, xe, pe, cmd, th, est, w, predict):  # type: ignore[no-untyped-def]
-    """The UKF's prior into w's xp, pp: Merwe's points through Φ, their weighted mean and
-    covariance, plus G Σ_θ Gᵀ + Q (the first tick: the prior is the start)."""
-    (xp, pp, fj, gj, _tmp, _tmp2, _ikh, _kg, xs, ths, ds, jinv, eps, phi, chol, pts, _th, _dzs, _xe, _pe) = w
-    nx, nth = xp.shape[0], th.shape[0]
-    wm, wc = est.wm, est.wc
-    npts = 2 * nx + 1
-    if not predict:
-        for j in range(nx):
-            xp[j] = xe[j]
-            for i in range(nx):
-                pp[j, i] = pe[j, i]
-        return
-    _sigma_points(xe, pe, est.lam, chol, pts)
-    for s in range(npts):  # the points run-last (_map_rows)
-        for j in range(nx):
-            xs[j, s] = pts[s, j]
-        for j in range(nth):
-            ths[j, s] = th[j]
-    _map_rows(f, xs, cmd, ths, ds, jinv, npts, est.substeps, est.hs)
-    for s in range(npts):
-        for j in range(nx):
-            pts[s, j] = xs[j, s]
-    for j in range(nx):
-        xp[j] = _wsum(wm, pts, j)
-    for s in range(npts):
-        for j in range(nx):
-            pts[s, j] = pts[s, j] - xp[j]
-    for i in range(nx):
-        for j in range(nx):
-            acc = 0.0
-            for s in range(npts):
-                acc += wc[s] * pts[s, i] * pts[s, j]
-            pp[i, j] = acc
-    _jacobians(f, xp, cmd, th, est.active, est.substeps, est.hs, (xs, ths, ds, jinv, eps), phi, fj, gj)
-    _add_q(gj, est.var_a, est.has_q, est.q_model, pp)
-
-
-@njit(inline="always", error_model="numpy")
-def _ukf_update(xe, pe, meas, y, est, w):  # type: ignore[no-untyped-def]
-    """The UKF's update of the prior in w, on points redrawn from it. Returns (prior x, prior σ,
-    innovation variance, synced, x, σ)."""
-    (xp, pp, _fj, _gj, _tmp, _tmp2, _ikh, kg, _xs, _ths, _ds, _jinv, _eps, _phi, chol, pts, _th, dzs, _xe, _pe) = w
-    nx = xp.shape[0]
-    npts = 2 * nx + 1
-    wm, wc = est.wm, est.wc
-    _sigma_points(xp, pp, est.lam, chol, pts)  # redrawn from the prior before the update
-    for t in range(npts):
-        dzs[t] = pts[t, meas]
-    zp = _gemv(dzs, wm, True)
-    for t in range(npts):
-        dzs[t] = (pts[t, meas] - zp) ** 2
-    s = _gemv(dzs, wc, True) + est.r
-    for j in range(nx):
-        acc = 0.0
-        for t in range(npts):
-            acc += wc[t] * (pts[t, j] - xp[j]) * (pts[t, meas] - zp)
-        kg[j] = acc / s
-    nu = y - zp
-    for j in range(nx):
-        xe[j] = xp[j] + kg[j] * nu
-        for i in range(nx):
-            pe[j, i] = pp[j, i] - s * kg[j] * kg[i]
-    return zp, np.sqrt(pp[meas, meas]), s, True, xe[meas], np.sqrt(pe[meas, meas])
-
-
-@njit(inline="always", error_model="numpy")
-def _record(out, r, k, xm, y, prior, px, ps, raising):  # type: ignore[no-untyped-def]
-    """Run r's tick k into the outputs; ``prior`` = (prior x, prior σ, innovation variance, synced)."""
-    prior_x, prior_s, innov, synced = prior
-    out.true_x[r, k] = xm
-    out.perceived[r, k] = px
-    out.sigma[r, k] = ps
-    out.reading[r, k] = y
-    out.model[r, k] = prior_x
-    out.model_sigma[r, k] = prior_s
-    out.fused[r, k] = ps if synced else np.nan
-    out.innovation_var[r, k] = innov
-    out.command[r, k] = 1 if raising else 0
-    out.syncs[r, k] = 1 if synced else 0
-
-
 @njit(error_model="numpy")
-def _ticks(f, r0, nb, k, xt, runs, est, loop, tick_u, det, out, w):  # type: ignore[no-untyped-def]
+def _ticks(f, r0, nb, k, xt, xb, pb, fl, st, est, loop, tick_u, det, out, w):  # type: ignore[no-untyped-def]
     """Steps 2-5 of the block's runs r0 .. r0 + nb − 1 at tick ``k``, one run after the other: run b's
-    true measured state ``xt[measured, b]`` and its row b of ``runs`` (:class:`TickRuns`), updated
-    in place (``w``: scratch arrays). One call per block and tick, not per run: the ~40
-    reference-counted arrays that cross a call (the NamedTuples' members, ``w``) are paid once for
-    the block's runs; each run's mean and covariance are copied (exactly) into the scratch ``xe``,
-    ``pe`` and back, so no per-run view is made. The estimators' steps are their functions above
-    (predict: this plant's right-hand side; update: plant-free)."""
-    th, xe, pe = w[16], w[18], w[19]
+    true measured state ``xt[measured, b]``, estimator state ``xb[b]``, ``pb[b]``, loop state
+    ``fl[b]`` (command, last reading, CUSUM g⁺, g⁻) and ``st[b]`` (raising, alarmed, count,
+    estimator ticks), all updated in place (``w``: scratch arrays). One call per block and tick,
+    not per run: the ~40 reference-counted arrays that cross a call (the NamedTuples' members,
+    ``w``) are paid once for the block's runs; the block's arrays are indexed by run, and each
+    run's mean and covariance copied (exactly) into the scratch ``xe``, ``pe`` and back, so no
+    per-run view is made."""
+    (xp, pp, fj, gj, tmp, tmp2, ikh, kg, xs, ths, ds, jinv, eps, phi, chol, pts, th, dzs, xe, pe) = w
+    nx = xp.shape[0]
     nz = est.mean0.shape[0]
     meas = loop.measured
-    xb, pb, fl, st = runs.mean, runs.cov, runs.loop, runs.counts
+    spt = loop.steps_per_tick
+    nth = th.shape[0]
+    na = est.active.shape[0]
+    n_sub = est.substeps
+    hs = est.hs
+    # one reference each (no refcount per use)
+    theta, active, wm, wc, var_a, q_model = est.theta, est.active, est.wm, est.wc, est.var_a, est.q_model
+    o_alarm, o_true, o_perc, o_sigma = out.alarm_tick, out.true_x, out.perceived, out.sigma
+    o_read, o_model, o_msig, o_fused = out.reading, out.model, out.model_sigma, out.fused
+    o_innov, o_cmd, o_syncs = out.innovation_var, out.command, out.syncs
     for b in range(nb):
         r = r0 + b
         xm = xt[meas, b]
@@ -541,23 +366,138 @@ def _ticks(f, r0, nb, k, xt, runs, est, loop, tick_u, det, out, w):  # type: ign
                 pe[i, j] = pb[b, i, j]
         cmd, last, gp, gn = fl[b, 0], fl[b, 1], fl[b, 2], fl[b, 3]
         raising, alarmed, count, tick_no = st[b, 0] != 0, st[b, 1] != 0, st[b, 2], st[b, 3]
-        for j in range(th.shape[0]):
-            th[j] = est.theta[j]
+        for j in range(nth):
+            th[j] = theta[j]
         # 2. the sensor
         raw, _err = sensor_read(xm, tick_u[r, k], loop.half_width, loop.quant)
-        y, last = sensor_fault(raw, k * loop.steps_per_tick, loop.bias_step, loop.bias_c, loop.stuck_step, last)
+        y, last = sensor_fault(raw, k * spt, loop.bias_step, loop.bias_c, loop.stuck_step, last)
         # 3. the estimator
+        predict = k > 0
         if est.kind == LINEAR:
-            if k > 0:
-                _linear_predict(f, xe, pe, cmd, th, est, w)
-            prior_x, prior_s, innov, synced, px, ps = _linear_update(xe, pe, meas, y, est)
+            if predict:
+                for a in range(na):
+                    th[active[a]] = xe[nx + a]
+                _jacobians(f, xe, cmd, th, active, n_sub, hs, xs, ths, ds, jinv, eps, phi, fj, gj)
+                for i in range(nz):  # J = [[F, G], [0, I]]
+                    for j in range(nz):
+                        if i < nx:
+                            tmp2[i, j] = fj[i, j] if j < nx else gj[i, j - nx]
+                        else:
+                            tmp2[i, j] = 1.0 if i == j else 0.0
+                _mm(tmp2, pe, tmp, False)
+                _mm(tmp, tmp2, pe, True)
+                for j in range(nx):
+                    xe[j] = phi[j]
+            prior_x = xe[meas]
+            var_d = pe[meas, meas]
+            prior_s = np.sqrt(var_d)
+            innov = var_d + est.r
+            if est.mitigate:
+                fx, fv, wgt = fuse_weighted(prior_x, var_d, y, est.r)  # (R1)
+                synced = prior_s > est.limit
+                if synced:  # (R2)
+                    mdtsl_reset(xe, pe, meas, fx, wgt, est.r)
+                px, ps = fx, np.sqrt(fv)
+            else:
+                synced = False
+                px, ps = prior_x, prior_s
         elif est.kind == EKF:
-            _ekf_predict(f, xe, pe, cmd, th, est, w, k > 0)
-            prior_x, prior_s, innov, synced, px, ps = _ekf_update(xe, pe, meas, y, est, tick_no, w)
+            for j in range(nx):
+                xp[j] = xe[j]
+                for i in range(nx):
+                    pp[j, i] = pe[j, i]
+            if predict:
+                _jacobians(f, xe, cmd, th, active, n_sub, hs, xs, ths, ds, jinv, eps, xp, fj, gj)
+                _mm(fj, pe, tmp, False)
+                _mm(tmp, fj, pp, True)
+                _add_q(gj, var_a, est.has_q, q_model, pp)
+            # the Joseph-form update
+            s = pp[meas, meas] + est.r
+            for j in range(nx):
+                kg[j] = pp[j, meas] / s
+            nu = y - xp[meas]
+            for j in range(nx):
+                for i in range(nx):
+                    ikh[j, i] = (1.0 if i == j else 0.0) - (kg[j] if i == meas else 0.0)
+            _mm(ikh, pp, tmp, False)
+            _mm(tmp, ikh, tmp2, True)
+            for j in range(nx):
+                for i in range(nx):
+                    tmp2[j, i] = tmp2[j, i] + est.r * kg[j] * kg[i]
+            prior_x = xp[meas]
+            prior_s = np.sqrt(pp[meas, meas])
+            innov = s
+            if est.trigger == VKF:
+                synced = pp[meas, meas] >= est.threshold
+            elif est.trigger == IKF:
+                synced = abs(y - xp[meas]) >= est.threshold
+            elif est.trigger == PKF:
+                synced = (tick_no + 1) % est.period == 0
+            else:
+                synced = True
             tick_no += 1
+            if synced:
+                for j in range(nx):
+                    xe[j] = xp[j] + kg[j] * nu
+                    for i in range(nx):
+                        pe[j, i] = tmp2[j, i]
+            else:
+                for j in range(nx):
+                    xe[j] = xp[j]
+                    for i in range(nx):
+                        pe[j, i] = pp[j, i]
+            px, ps = xe[meas], np.sqrt(pe[meas, meas])
         else:  # UKF
-            _ukf_predict(f, xe, pe, cmd, th, est, w, k > 0)
-            prior_x, prior_s, innov, synced, px, ps = _ukf_update(xe, pe, meas, y, est, w)
+            npts = 2 * nx + 1
+            if predict:
+                _sigma_points(xe, pe, est.lam, chol, pts)
+                for s in range(npts):  # the points run-last (_map_rows)
+                    for j in range(nx):
+                        xs[j, s] = pts[s, j]
+                    for j in range(nth):
+                        ths[j, s] = th[j]
+                _map_rows(f, xs, cmd, ths, ds, jinv, npts, n_sub, hs)
+                for s in range(npts):
+                    for j in range(nx):
+                        pts[s, j] = xs[j, s]
+                for j in range(nx):
+                    xp[j] = _wsum(wm, pts, j)
+                for s in range(npts):
+                    for j in range(nx):
+                        pts[s, j] = pts[s, j] - xp[j]
+                for i in range(nx):
+                    for j in range(nx):
+                        acc = 0.0
+                        for s in range(npts):
+                            acc += wc[s] * pts[s, i] * pts[s, j]
+                        pp[i, j] = acc
+                _jacobians(f, xp, cmd, th, active, n_sub, hs, xs, ths, ds, jinv, eps, phi, fj, gj)
+                _add_q(gj, var_a, est.has_q, q_model, pp)
+            else:
+                for j in range(nx):
+                    xp[j] = xe[j]
+                    for i in range(nx):
+                        pp[j, i] = pe[j, i]
+            _sigma_points(xp, pp, est.lam, chol, pts)  # redrawn from the prior before the update
+            for t in range(npts):
+                dzs[t] = pts[t, meas]
+            zp = _gemv(dzs, wm, True)
+            for t in range(npts):
+                dzs[t] = (pts[t, meas] - zp) ** 2
+            s = _gemv(dzs, wc, True) + est.r
+            for j in range(nx):
+                acc = 0.0
+                for t in range(npts):
+                    acc += wc[t] * (pts[t, j] - xp[j]) * (pts[t, meas] - zp)
+                kg[j] = acc / s
+            nu = y - zp
+            for j in range(nx):
+                xe[j] = xp[j] + kg[j] * nu
+                for i in range(nx):
+                    pe[j, i] = pp[j, i] - s * kg[j] * kg[i]
+            prior_x, prior_s, innov = zp, np.sqrt(pp[meas, meas]), s
+            synced = True
+            px, ps = xe[meas], np.sqrt(pe[meas, meas])
         # 4. the detector (latching)
         if not alarmed:
             a_now, count, gp, gn = detector_tick(
@@ -576,11 +516,20 @@ def _ticks(f, r0, nb, k, xt, runs, est, loop, tick_u, det, out, w):  # type: ign
             )
             if a_now:
                 alarmed = True
-                out.alarm_tick[r] = k
+                o_alarm[r] = k
         # 5. the controller
         raising = False if alarmed else switch(raising, px, ps, loop.lower, loop.upper, loop.aware, loop.confidence)
         cmd = 1.0 if (raising == loop.command_raises) else 0.0
-        _record(out, r, k, xm, y, (prior_x, prior_s, innov, synced), px, ps, raising)
+        o_true[r, k] = xm
+        o_perc[r, k] = px
+        o_sigma[r, k] = ps
+        o_read[r, k] = y
+        o_model[r, k] = prior_x
+        o_msig[r, k] = prior_s
+        o_fused[r, k] = ps if synced else np.nan
+        o_innov[r, k] = innov
+        o_cmd[r, k] = 1 if raising else 0
+        o_syncs[r, k] = 1 if synced else 0
         for i in range(nz):
             xb[b, i] = xe[i]
             for j in range(nz):
@@ -663,7 +612,6 @@ def _block(f, r0, r1, x0, est, loop, truth, tick_u, det, out):  # type: ignore[n
         fl[j, 2] = 0.0
         fl[j, 3] = 0.0
         out.alarm_tick[r0 + j] = -1
-    runs = TickRuns(xe, pe, fl, st)
     for j in range(nl):
         _lane_pre(f, tht, inv, j)
     spt, h = loop.steps_per_tick, loop.h
@@ -686,12 +634,12 @@ def _block(f, r0, r1, x0, est, loop, truth, tick_u, det, out):  # type: ignore[n
             for i in range(nx):
                 for j in range(nl):
                     xt[i, j] = xt[i, j] + h * dt[i, j]
-        _ticks(f, r0, nb, k, xt, runs, est, loop, tick_u, det, out, w)
+        _ticks(f, r0, nb, k, xt, xe, pe, fl, st, est, loop, tick_u, det, out, w)
         for j in range(nb):
             cmd[j] = fl[j, 0]
 
 
-_REBOUND = ("_map_rows", "_jacobians", "_linear_predict", "_ekf_predict", "_ukf_predict", "_ticks", "_block")
+_REBOUND = ("_map_rows", "_jacobians", "_ticks", "_block")
 """The functions that reach :func:`_rhs`: rebound in a generated module to call its plant directly."""
 
 
@@ -707,7 +655,7 @@ def rebind(module: str, rhs: object, more: dict[str, object] | None = None) -> o
         fn = pytypes.FunctionType(py.__code__, ns, py.__name__, py.__defaults__, py.__closure__)
         # the plant's function inlined; the loop's pieces called (numba-level inlining of all of
         # them multiplies the compile time)
-        ns[name] = njit(inline="never" if name in ("_jacobians", "_ticks") else "always", error_model="numpy")(fn)
+        ns[name] = njit(inline="always" if name in ("_block", "_map_rows") else "never", error_model="numpy")(fn)
     return ns["_block"]
 
 
