@@ -226,7 +226,7 @@ def _jacobians(f, x, c, th, act, n_sub, hs, xs, ths, ds, inv, eps, phi, fj, gj):
                 gj[j, i - nx] = dd
 
 
-@njit(error_model="numpy")
+@njit(inline="always", error_model="numpy")
 def _mm(a, b, out, bt):  # type: ignore[no-untyped-def]
     """out = a @ b (``bt``: a @ bᵀ), each sum a chain of fused multiply-adds in k order."""
     n, m = out.shape
@@ -239,7 +239,7 @@ def _mm(a, b, out, bt):  # type: ignore[no-untyped-def]
             out[i, j] = s
 
 
-@njit(error_model="numpy")
+@njit(inline="always", error_model="numpy")
 def _add_q(gj, var_a, has_q, q_model, p):  # type: ignore[no-untyped-def]
     """p += (E1): G Σ_θ Gᵀ (einsum's order: Σ_a (G_ia σ_a²) G_ja) + diag(q_model)."""
     nx, na = gj.shape
@@ -253,7 +253,7 @@ def _add_q(gj, var_a, has_q, q_model, p):  # type: ignore[no-untyped-def]
             p[i, j] = p[i, j] + s
 
 
-@njit(error_model="numpy")
+@njit(inline="always", error_model="numpy")
 def _wsum(w, pts, j):  # type: ignore[no-untyped-def]
     """Σ_k w_k pts[k, j] in the order of numpy's ``einsum("k,nkj->nj")``: sequential, except for
     three points of one state, where einsum's contiguous two-lane loop sums (t0 + t2) + t1."""
@@ -265,7 +265,7 @@ def _wsum(w, pts, j):  # type: ignore[no-untyped-def]
     return acc
 
 
-@njit(error_model="numpy")
+@njit(inline="always", error_model="numpy")
 def _gemv(v, w, blas):  # type: ignore[no-untyped-def]
     """Σ_k v_k w_k as numpy's ``(n, K) @ (K,)`` for n ≥ 2 runs, OpenBLAS's dgemv_t (``blas`` False:
     sequential, numpy's own loop). dgemv_t: blocks of four in
@@ -298,7 +298,7 @@ def _gemv(v, w, blas):  # type: ignore[no-untyped-def]
     return y
 
 
-@njit(error_model="numpy")
+@njit(inline="always", error_model="numpy")
 def _cholesky(a, scale, out):  # type: ignore[no-untyped-def]
     """out = lower Cholesky factor of scale·a (zero above the diagonal), in the order of OpenBLAS's
     potf2 (numpy's ``linalg.cholesky``): L_jj = √(a_jj − Σ_k L_jk²), the column below scaled by
@@ -320,7 +320,7 @@ def _cholesky(a, scale, out):  # type: ignore[no-untyped-def]
             out[i, j] = 0.0
 
 
-@njit(error_model="numpy")
+@njit(inline="always", error_model="numpy")
 def _sigma_points(x, p, lam, chol, pts):  # type: ignore[no-untyped-def]
     """Merwe's points of ``model_filters._sigmas``: x, x + L[:, k], x − L[:, k]."""
     nx = x.shape[0]
