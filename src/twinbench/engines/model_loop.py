@@ -347,7 +347,7 @@ class PaperLanes(NamedTuple):
     """CUSUM g⁻."""
 
 
-@njit(cache=True, error_model="numpy")
+@njit(inline="always", error_model="numpy")
 def _block_tick(  # type: ignore[no-untyped-def]
     k: int,
     r0: int,
@@ -362,7 +362,7 @@ def _block_tick(  # type: ignore[no-untyped-def]
     """Steps 2-5 of the block's runs at solver step ``k`` (a tick, or a step between ticks where an
     MDTS twin's σ crossed the limit): the sensor read, the paper twin's fusion and MDTS reset, the
     detector (latching), the controller, the tick's record. The same for every plant (no
-    right-hand side here): one compiled function, cached, shared by every plant's kernel."""
+    right-hand side here); inlined (called out of line it costs the water tank's MDTS ~10 %)."""
     x, tm, ts, cmd = lanes.x, lanes.tm, lanes.ts, lanes.cmd
     raising, alarmed, last, events = lanes.raising, lanes.alarmed, lanes.last, lanes.events
     count, gp, gn = lanes.count, lanes.gp, lanes.gn
