@@ -12,11 +12,11 @@ the built-in per-tick estimators of a :class:`~twinbench.system.model.PlantModel
 with the true plant and its faults, the averaged sensor and its faults (:mod:`twinbench.core.arith`,
 the same uniforms: :func:`twinbench.engines.harness.tick_uniforms`), the built-in detectors
 (:func:`twinbench.detectors.base.detector_tick`) and the bang-bang controller inlined. Runs are
-independent: each run's ticks are stepped in turn inside one compiled call, shares of blocks of
-runs on numba's thread count of threads (:func:`twinbench.engines.threads.run_split`; a serial
-``nogil`` kernel, which compiles in a fraction of a ``parallel=True`` one's time). The plant's right-hand side is a direct (inlined) call: :func:`kernel` writes a small
-module to ``<user cache>/kernels/tick_<key>.py`` naming the plant's cfunc's Python function as a
-global (the pattern of :func:`twinbench.engines.model_loop.specialised_kernel`), so numba caches
+independent: each run's ticks are stepped in turn inside one compiled call, the blocks of runs
+shared over numba's thread count (:func:`twinbench.engines.threads.run_split`; a serial ``nogil``
+kernel compiles in a fraction of a ``parallel=True`` one's time). The plant's right-hand side is
+a direct (inlined) call: :func:`kernel` writes a small module to
+``<user cache>/kernels/tick_<key>.py`` naming the plant's cfunc's Python function as a global (the pattern of :func:`twinbench.engines.model_loop.specialised_kernel`), so numba caches
 the kernel. Anything else (a plug-in estimator or detector, a plant whose functions are not
 importable module globals) keeps the per-tick numpy loop, the reference this one is tested against.
 
