@@ -333,261 +333,209 @@ def _sigma_points(x, p, lam, chol, pts):  # type: ignore[no-untyped-def]
             pts[1 + nx + k, j] = x[j] - chol[j, k]
 
 
-Y, PRIOR_X, PRIOR_S, INNOV, PX, PS, SYNCED = 0, 1, 2, 3, 4, 5, 6
-"""Columns of the block's per-run tick results ``res`` (:func:`_ticks`): the reading, the
-estimator's prior (measured mean, σ, innovation variance), its estimate (mean, σ), synced (1/0)."""
-N_RES = 7
-
-
-@njit(inline="always", error_model="numpy")
-def _load_run(xb, pb, b, xe, pe):  # type: ignore[no-untyped-def]
-    """Run b's mean and covariance copied (exactly) into the scratch ``xe``, ``pe`` (no per-run view)."""
-    nz = xe.shape[0]
-    for i in range(nz):
-        xe[i] = xb[b, i]
-        for j in range(nz):
-            pe[i, j] = pb[b, i, j]
-
-
-@njit(inline="always", error_model="numpy")
-def _store_run(xe, pe, b, xb, pb):  # type: ignore[no-untyped-def]
-    """The scratch ``xe``, ``pe`` copied back into run b's rows: the inverse of :func:`_load_run`."""
-    nz = xe.shape[0]
-    for i in range(nz):
-        xb[b, i] = xe[i]
-        for j in range(nz):
-            pb[b, i, j] = pe[i, j]
-
-
 @njit(error_model="numpy")
-def _read(r0, nb, k, xt, fl, res, loop, tick_u):  # type: ignore[no-untyped-def]
-    """Step 2, the sensor, for the block's runs: ``res[b, Y]`` the reading of run b's measured true
-    state, ``fl[b, 1]`` the last reading (a stuck sensor's)."""
-    for b in range(nb):
-        raw, _err = sensor_read(xt[loop.measured, b], tick_u[r0 + b, k], loop.half_width, loop.quant)
-        y, last = sensor_fault(raw, k * loop.steps_per_tick, loop.bias_step, loop.bias_c, loop.stuck_step, fl[b, 1])
-        res[b, Y] = y
-        fl[b, 1] = last
-
-
-@njit(error_model="numpy")
-def _linear_runs(f, nb, k, xb, pb, fl, res, est, meas, w):  # type: ignore[no-untyped-def]
-    """Step 3 for UADT-L / MDTS-L: (G1)-(G2) on z = [x, θ_active], then MDTS-L's (R1)-(R2)."""
-    (_xp, _pp, fj, gj, tmp, tmp2, _ikh, _kg, xs, ths, ds, jinv, eps, phi, _chol, _pts, th, _dzs, xe, pe) = w
-    nx = phi.shape[0]
-    nz = xe.shape[0]
-    active = est.active
-    theta = est.theta
-    for b in range(nb):
-        _load_run(xb, pb, b, xe, pe)
-        for j in range(th.shape[0]):
-            th[j] = theta[j]
-        if k > 0:
-            for a in range(active.shape[0]):
-                th[active[a]] = xe[nx + a]
-            _jacobians(f, xe, fl[b, 0], th, active, est.substeps, est.hs, xs, ths, ds, jinv, eps, phi, fj, gj)
-            for i in range(nz):  # J = [[F, G], [0, I]]
-                for j in range(nz):
-                    if i < nx:
-                        tmp2[i, j] = fj[i, j] if j < nx else gj[i, j - nx]
-                    else:
-                        tmp2[i, j] = 1.0 if i == j else 0.0
-            _mm(tmp2, pe, tmp, False)
-            _mm(tmp, tmp2, pe, True)
-            for j in range(nx):
-                xe[j] = phi[j]
-        y = res[b, Y]
-        prior_x = xe[meas]
-        var_d = pe[meas, meas]
-        prior_s = np.sqrt(var_d)
-        synced = False
-        px, ps = prior_x, prior_s
-        if est.mitigate:
-            fx, fv, wgt = fuse_weighted(prior_x, var_d, y, est.r)  # (R1)
-            synced = prior_s > est.limit
-            if synced:  # (R2)
-                mdtsl_reset(xe, pe, meas, fx, wgt, est.r)
-            px, ps = fx, np.sqrt(fv)
-        _store_run(xe, pe, b, xb, pb)
-        res[b, PRIOR_X], res[b, PRIOR_S], res[b, INNOV] = prior_x, prior_s, var_d + est.r
-        res[b, PX], res[b, PS], res[b, SYNCED] = px, ps, 1.0 if synced else 0.0
-
-
-@njit(inline="always", error_model="numpy")
-def _triggered(est, var_prior, nu, tick_no):  # type: ignore[no-untyped-def]
-    """Whether the EKF updates at this tick: always, or (T1) variance, (T2) innovation, (T4) period."""
-    if est.trigger == VKF:
-        return var_prior >= est.threshold
-    if est.trigger == IKF:
-        return abs(nu) >= est.threshold
-    if est.trigger == PKF:
-        return (tick_no + 1) % est.period == 0
-    return True
-
-
-@njit(error_model="numpy")
-def _ekf_runs(f, nb, k, xb, pb, fl, st, res, est, meas, w):  # type: ignore[no-untyped-def]
-    """Step 3 for the EKF and its event-triggered forms: predict (E1), the Joseph-form update where
-    :func:`_triggered` (``st[b, 3]``: the run's estimator ticks)."""
-    (xp, pp, fj, gj, tmp, tmp2, ikh, kg, xs, ths, ds, jinv, eps, _phi, _chol, _pts, th, _dzs, xe, pe) = w
+def _ticks(f, r0, nb, k, xt, xb, pb, fl, st, est, loop, tick_u, det, out, w):  # type: ignore[no-untyped-def]
+    """Steps 2-5 of the block's runs r0 .. r0 + nb − 1 at tick ``k``, one run after the other: run b's
+    true measured state ``xt[measured, b]``, estimator state ``xb[b]``, ``pb[b]``, loop state
+    ``fl[b]`` (command, last reading, CUSUM g⁺, g⁻) and ``st[b]`` (raising, alarmed, count,
+    estimator ticks), all updated in place (``w``: scratch arrays). One call per block and tick,
+    not per run: the ~40 reference-counted arrays that cross a call (the NamedTuples' members,
+    ``w``) are paid once for the block's runs; the block's arrays are indexed by run, and each
+    run's mean and covariance copied (exactly) into the scratch ``xe``, ``pe`` and back, so no
+    per-run view is made."""
+    (xp, pp, fj, gj, tmp, tmp2, ikh, kg, xs, ths, ds, jinv, eps, phi, chol, pts, th, dzs, xe, pe) = w
     nx = xp.shape[0]
-    theta = est.theta
-    for b in range(nb):
-        _load_run(xb, pb, b, xe, pe)
-        for j in range(th.shape[0]):
-            th[j] = theta[j]
-        for j in range(nx):
-            xp[j] = xe[j]
-            for i in range(nx):
-                pp[j, i] = pe[j, i]
-        if k > 0:
-            _jacobians(f, xe, fl[b, 0], th, est.active, est.substeps, est.hs, xs, ths, ds, jinv, eps, xp, fj, gj)
-            _mm(fj, pe, tmp, False)
-            _mm(tmp, fj, pp, True)
-            _add_q(gj, est.var_a, est.has_q, est.q_model, pp)
-        # the Joseph-form update
-        s = pp[meas, meas] + est.r
-        for j in range(nx):
-            kg[j] = pp[j, meas] / s
-        nu = res[b, Y] - xp[meas]
-        for j in range(nx):
-            for i in range(nx):
-                ikh[j, i] = (1.0 if i == j else 0.0) - (kg[j] if i == meas else 0.0)
-        _mm(ikh, pp, tmp, False)
-        _mm(tmp, ikh, tmp2, True)
-        for j in range(nx):
-            for i in range(nx):
-                tmp2[j, i] = tmp2[j, i] + est.r * kg[j] * kg[i]
-        synced = _triggered(est, pp[meas, meas], nu, st[b, 3])
-        st[b, 3] += 1
-        for j in range(nx):
-            xe[j] = xp[j] + kg[j] * nu if synced else xp[j]
-            for i in range(nx):
-                pe[j, i] = tmp2[j, i] if synced else pp[j, i]
-        _store_run(xe, pe, b, xb, pb)
-        res[b, PRIOR_X], res[b, PRIOR_S], res[b, INNOV] = xp[meas], np.sqrt(pp[meas, meas]), s
-        res[b, PX], res[b, PS], res[b, SYNCED] = xe[meas], np.sqrt(pe[meas, meas]), 1.0 if synced else 0.0
-
-
-@njit(error_model="numpy")
-def _ukf_runs(f, nb, k, xb, pb, fl, res, est, meas, w):  # type: ignore[no-untyped-def]
-    """Step 3 for the UKF: Merwe's points through the model (:func:`_map_rows`), the parameters'
-    noise by the Jacobian G (E1), the update from points redrawn from the prior."""
-    (xp, pp, fj, gj, _tmp, _tmp2, _ikh, kg, xs, ths, ds, jinv, eps, phi, chol, pts, th, dzs, xe, pe) = w
-    nx = xp.shape[0]
+    nz = est.mean0.shape[0]
+    meas = loop.measured
+    spt = loop.steps_per_tick
     nth = th.shape[0]
-    npts = 2 * nx + 1
-    wm, wc, theta = est.wm, est.wc, est.theta
+    na = est.active.shape[0]
+    n_sub = est.substeps
+    hs = est.hs
+    # one reference each (no refcount per use)
+    theta, active, wm, wc, var_a, q_model = est.theta, est.active, est.wm, est.wc, est.var_a, est.q_model
+    o_alarm, o_true, o_perc, o_sigma = out.alarm_tick, out.true_x, out.perceived, out.sigma
+    o_read, o_model, o_msig, o_fused = out.reading, out.model, out.model_sigma, out.fused
+    o_innov, o_cmd, o_syncs = out.innovation_var, out.command, out.syncs
     for b in range(nb):
-        _load_run(xb, pb, b, xe, pe)
+        r = r0 + b
+        xm = xt[meas, b]
+        for i in range(nz):
+            xe[i] = xb[b, i]
+            for j in range(nz):
+                pe[i, j] = pb[b, i, j]
+        cmd, last, gp, gn = fl[b, 0], fl[b, 1], fl[b, 2], fl[b, 3]
+        raising, alarmed, count, tick_no = st[b, 0] != 0, st[b, 1] != 0, st[b, 2], st[b, 3]
         for j in range(nth):
             th[j] = theta[j]
-        if k > 0:
-            _sigma_points(xe, pe, est.lam, chol, pts)
-            for s in range(npts):  # the points run-last (_map_rows)
+        # 2. the sensor
+        raw, _err = sensor_read(xm, tick_u[r, k], loop.half_width, loop.quant)
+        y, last = sensor_fault(raw, k * spt, loop.bias_step, loop.bias_c, loop.stuck_step, last)
+        # 3. the estimator
+        predict = k > 0
+        if est.kind == LINEAR:
+            if predict:
+                for a in range(na):
+                    th[active[a]] = xe[nx + a]
+                _jacobians(f, xe, cmd, th, active, n_sub, hs, xs, ths, ds, jinv, eps, phi, fj, gj)
+                for i in range(nz):  # J = [[F, G], [0, I]]
+                    for j in range(nz):
+                        if i < nx:
+                            tmp2[i, j] = fj[i, j] if j < nx else gj[i, j - nx]
+                        else:
+                            tmp2[i, j] = 1.0 if i == j else 0.0
+                _mm(tmp2, pe, tmp, False)
+                _mm(tmp, tmp2, pe, True)
                 for j in range(nx):
-                    xs[j, s] = pts[s, j]
-                for j in range(nth):
-                    ths[j, s] = th[j]
-            _map_rows(f, xs, fl[b, 0], ths, ds, jinv, npts, est.substeps, est.hs)
-            for s in range(npts):
-                for j in range(nx):
-                    pts[s, j] = xs[j, s]
-            for j in range(nx):
-                xp[j] = _wsum(wm, pts, j)
-            for s in range(npts):
-                for j in range(nx):
-                    pts[s, j] = pts[s, j] - xp[j]
-            for i in range(nx):
-                for j in range(nx):
-                    acc = 0.0
-                    for s in range(npts):
-                        acc += wc[s] * pts[s, i] * pts[s, j]
-                    pp[i, j] = acc
-            _jacobians(f, xp, fl[b, 0], th, est.active, est.substeps, est.hs, xs, ths, ds, jinv, eps, phi, fj, gj)
-            _add_q(gj, est.var_a, est.has_q, est.q_model, pp)
-        else:
+                    xe[j] = phi[j]
+            prior_x = xe[meas]
+            var_d = pe[meas, meas]
+            prior_s = np.sqrt(var_d)
+            innov = var_d + est.r
+            if est.mitigate:
+                fx, fv, wgt = fuse_weighted(prior_x, var_d, y, est.r)  # (R1)
+                synced = prior_s > est.limit
+                if synced:  # (R2)
+                    mdtsl_reset(xe, pe, meas, fx, wgt, est.r)
+                px, ps = fx, np.sqrt(fv)
+            else:
+                synced = False
+                px, ps = prior_x, prior_s
+        elif est.kind == EKF:
             for j in range(nx):
                 xp[j] = xe[j]
                 for i in range(nx):
                     pp[j, i] = pe[j, i]
-        _sigma_points(xp, pp, est.lam, chol, pts)  # redrawn from the prior before the update
-        for t in range(npts):
-            dzs[t] = pts[t, meas]
-        zp = _gemv(dzs, wm, True)
-        for t in range(npts):
-            dzs[t] = (pts[t, meas] - zp) ** 2
-        s = _gemv(dzs, wc, True) + est.r
-        for j in range(nx):
-            acc = 0.0
+            if predict:
+                _jacobians(f, xe, cmd, th, active, n_sub, hs, xs, ths, ds, jinv, eps, xp, fj, gj)
+                _mm(fj, pe, tmp, False)
+                _mm(tmp, fj, pp, True)
+                _add_q(gj, var_a, est.has_q, q_model, pp)
+            # the Joseph-form update
+            s = pp[meas, meas] + est.r
+            for j in range(nx):
+                kg[j] = pp[j, meas] / s
+            nu = y - xp[meas]
+            for j in range(nx):
+                for i in range(nx):
+                    ikh[j, i] = (1.0 if i == j else 0.0) - (kg[j] if i == meas else 0.0)
+            _mm(ikh, pp, tmp, False)
+            _mm(tmp, ikh, tmp2, True)
+            for j in range(nx):
+                for i in range(nx):
+                    tmp2[j, i] = tmp2[j, i] + est.r * kg[j] * kg[i]
+            prior_x = xp[meas]
+            prior_s = np.sqrt(pp[meas, meas])
+            innov = s
+            if est.trigger == VKF:
+                synced = pp[meas, meas] >= est.threshold
+            elif est.trigger == IKF:
+                synced = abs(y - xp[meas]) >= est.threshold
+            elif est.trigger == PKF:
+                synced = (tick_no + 1) % est.period == 0
+            else:
+                synced = True
+            tick_no += 1
+            if synced:
+                for j in range(nx):
+                    xe[j] = xp[j] + kg[j] * nu
+                    for i in range(nx):
+                        pe[j, i] = tmp2[j, i]
+            else:
+                for j in range(nx):
+                    xe[j] = xp[j]
+                    for i in range(nx):
+                        pe[j, i] = pp[j, i]
+            px, ps = xe[meas], np.sqrt(pe[meas, meas])
+        else:  # UKF
+            npts = 2 * nx + 1
+            if predict:
+                _sigma_points(xe, pe, est.lam, chol, pts)
+                for s in range(npts):  # the points run-last (_map_rows)
+                    for j in range(nx):
+                        xs[j, s] = pts[s, j]
+                    for j in range(nth):
+                        ths[j, s] = th[j]
+                _map_rows(f, xs, cmd, ths, ds, jinv, npts, n_sub, hs)
+                for s in range(npts):
+                    for j in range(nx):
+                        pts[s, j] = xs[j, s]
+                for j in range(nx):
+                    xp[j] = _wsum(wm, pts, j)
+                for s in range(npts):
+                    for j in range(nx):
+                        pts[s, j] = pts[s, j] - xp[j]
+                for i in range(nx):
+                    for j in range(nx):
+                        acc = 0.0
+                        for s in range(npts):
+                            acc += wc[s] * pts[s, i] * pts[s, j]
+                        pp[i, j] = acc
+                _jacobians(f, xp, cmd, th, active, n_sub, hs, xs, ths, ds, jinv, eps, phi, fj, gj)
+                _add_q(gj, var_a, est.has_q, q_model, pp)
+            else:
+                for j in range(nx):
+                    xp[j] = xe[j]
+                    for i in range(nx):
+                        pp[j, i] = pe[j, i]
+            _sigma_points(xp, pp, est.lam, chol, pts)  # redrawn from the prior before the update
             for t in range(npts):
-                acc += wc[t] * (pts[t, j] - xp[j]) * (pts[t, meas] - zp)
-            kg[j] = acc / s
-        nu = res[b, Y] - zp
-        for j in range(nx):
-            xe[j] = xp[j] + kg[j] * nu
-            for i in range(nx):
-                pe[j, i] = pp[j, i] - s * kg[j] * kg[i]
-        _store_run(xe, pe, b, xb, pb)
-        res[b, PRIOR_X], res[b, PRIOR_S], res[b, INNOV] = zp, np.sqrt(pp[meas, meas]), s
-        res[b, PX], res[b, PS], res[b, SYNCED] = xe[meas], np.sqrt(pe[meas, meas]), 1.0
-
-
-@njit(error_model="numpy")
-def _decide(r0, nb, k, xt, fl, st, res, det, loop, out):  # type: ignore[no-untyped-def]
-    """Steps 4-5 for the block's runs: the detector (latching; ``fl[b, 2:4]`` its CUSUM g⁺, g⁻,
-    ``st[b, 1:3]`` alarmed and count), the bang-bang controller (``st[b, 0]`` raising, ``fl[b, 0]``
-    the command) and tick k's outputs."""
-    for b in range(nb):
-        r = r0 + b
-        y, prior_x, prior_s, innov = res[b, Y], res[b, PRIOR_X], res[b, PRIOR_S], res[b, INNOV]
-        px, ps, synced = res[b, PX], res[b, PS], res[b, SYNCED] != 0.0
-        alarmed = st[b, 1] != 0
+                dzs[t] = pts[t, meas]
+            zp = _gemv(dzs, wm, True)
+            for t in range(npts):
+                dzs[t] = (pts[t, meas] - zp) ** 2
+            s = _gemv(dzs, wc, True) + est.r
+            for j in range(nx):
+                acc = 0.0
+                for t in range(npts):
+                    acc += wc[t] * (pts[t, j] - xp[j]) * (pts[t, meas] - zp)
+                kg[j] = acc / s
+            nu = y - zp
+            for j in range(nx):
+                xe[j] = xp[j] + kg[j] * nu
+                for i in range(nx):
+                    pe[j, i] = pp[j, i] - s * kg[j] * kg[i]
+            prior_x, prior_s, innov = zp, np.sqrt(pp[meas, meas]), s
+            synced = True
+            px, ps = xe[meas], np.sqrt(pe[meas, meas])
+        # 4. the detector (latching)
         if not alarmed:
             a_now, count, gp, gn = detector_tick(
-                det.kind, det.p1, det.p2, det.n_consecutive, prior_x, prior_s, y, loop.sigma_reading, innov,
-                st[b, 2], fl[b, 2], fl[b, 3],
-            )  # fmt: skip
-            st[b, 2], fl[b, 2], fl[b, 3] = count, gp, gn
+                det.kind,
+                det.p1,
+                det.p2,
+                det.n_consecutive,
+                prior_x,
+                prior_s,
+                y,
+                loop.sigma_reading,
+                innov,
+                count,
+                gp,
+                gn,
+            )
             if a_now:
                 alarmed = True
-                out.alarm_tick[r] = k
-        raising = (
-            False if alarmed else switch(st[b, 0] != 0, px, ps, loop.lower, loop.upper, loop.aware, loop.confidence)
-        )
-        fl[b, 0] = 1.0 if (raising == loop.command_raises) else 0.0
-        st[b, 0], st[b, 1] = 1 if raising else 0, 1 if alarmed else 0
-        out.true_x[r, k] = xt[loop.measured, b]
-        out.perceived[r, k] = px
-        out.sigma[r, k] = ps
-        out.reading[r, k] = y
-        out.model[r, k] = prior_x
-        out.model_sigma[r, k] = prior_s
-        out.fused[r, k] = ps if synced else np.nan
-        out.innovation_var[r, k] = innov
-        out.command[r, k] = 1 if raising else 0
-        out.syncs[r, k] = 1 if synced else 0
-
-
-@njit(error_model="numpy")
-def _ticks(f, r0, nb, k, xt, rs, est, loop, tick_u, det, out, w):  # type: ignore[no-untyped-def]
-    """Steps 2-5 of the block's runs r0 .. r0 + nb − 1 at tick ``k``, each a pass over the runs:
-    the sensor (:func:`_read`), the estimator (:func:`_linear_runs`, :func:`_ekf_runs`,
-    :func:`_ukf_runs`), the detector and controller (:func:`_decide`). ``xt``: the block's true
-    states; ``rs`` = (means, covariances, loop state ``fl`` (command, last reading, CUSUM g⁺, g⁻),
-    ``st`` (raising, alarmed, count, estimator ticks), results ``res``), updated in place; ``w``:
-    scratch arrays. One call per block and tick, not per run: the ~40 reference-counted arrays that
-    cross a call (the NamedTuples' members, ``w``) are paid once for the block's runs."""
-    xb, pb, fl, st, res = rs
-    meas = loop.measured
-    _read(r0, nb, k, xt, fl, res, loop, tick_u)
-    if est.kind == LINEAR:
-        _linear_runs(f, nb, k, xb, pb, fl, res, est, meas, w)
-    elif est.kind == EKF:
-        _ekf_runs(f, nb, k, xb, pb, fl, st, res, est, meas, w)
-    else:
-        _ukf_runs(f, nb, k, xb, pb, fl, res, est, meas, w)
-    _decide(r0, nb, k, xt, fl, st, res, det, loop, out)
+                o_alarm[r] = k
+        # 5. the controller
+        raising = False if alarmed else switch(raising, px, ps, loop.lower, loop.upper, loop.aware, loop.confidence)
+        cmd = 1.0 if (raising == loop.command_raises) else 0.0
+        o_true[r, k] = xm
+        o_perc[r, k] = px
+        o_sigma[r, k] = ps
+        o_read[r, k] = y
+        o_model[r, k] = prior_x
+        o_msig[r, k] = prior_s
+        o_fused[r, k] = ps if synced else np.nan
+        o_innov[r, k] = innov
+        o_cmd[r, k] = 1 if raising else 0
+        o_syncs[r, k] = 1 if synced else 0
+        for i in range(nz):
+            xb[b, i] = xe[i]
+            for j in range(nz):
+                pb[b, i, j] = pe[i, j]
+        fl[b, 0], fl[b, 1], fl[b, 2], fl[b, 3] = cmd, last, gp, gn
+        st[b, 0], st[b, 1], st[b, 2], st[b, 3] = 1 if raising else 0, 1 if alarmed else 0, count, tick_no
 
 
 @njit(inline="always", error_model="numpy")
@@ -645,7 +593,6 @@ def _block(f, r0, r1, x0, est, loop, truth, tick_u, det, out):  # type: ignore[n
     pe = np.zeros((nb, nz, nz))
     fl = np.empty((nb, 4))
     st = np.zeros((nb, 4), dtype=np.int64)
-    rs = (xe, pe, fl, st, np.empty((nb, N_RES)))
     for j in range(BLOCK):  # lanes nb .. BLOCK - 1 copy run r0 (their results are discarded)
         r = r0 + j if j < nb else r0
         for i in range(nx):
@@ -687,12 +634,12 @@ def _block(f, r0, r1, x0, est, loop, truth, tick_u, det, out):  # type: ignore[n
             for i in range(nx):
                 for j in range(nl):
                     xt[i, j] = xt[i, j] + h * dt[i, j]
-        _ticks(f, r0, nb, k, xt, rs, est, loop, tick_u, det, out, w)
+        _ticks(f, r0, nb, k, xt, xe, pe, fl, st, est, loop, tick_u, det, out, w)
         for j in range(nb):
             cmd[j] = fl[j, 0]
 
 
-_REBOUND = ("_map_rows", "_jacobians", "_linear_runs", "_ekf_runs", "_ukf_runs", "_ticks", "_block")
+_REBOUND = ("_map_rows", "_jacobians", "_ticks", "_block")
 """The functions that reach :func:`_rhs`: rebound in a generated module to call its plant directly."""
 
 
