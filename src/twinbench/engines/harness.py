@@ -119,6 +119,13 @@ def _tile(v: np.ndarray, n: int) -> np.ndarray:
     return np.ascontiguousarray(np.tile(np.asarray(v, dtype=float), (n, 1)))
 
 
+def _per_run(a: np.ndarray, n: int) -> np.ndarray:
+    """``a`` repeated for n runs, shape (n, *a.shape): a writable C-ordered copy for any n and
+    shape, so the kernels see one array type (``np.array`` of a broadcast keeps its strides' order:
+    F or non-contiguous for n > 1, read-only views for n = 1 — each another compile)."""
+    return np.broadcast_to(a, (n, *np.shape(a))).copy(order="C")
+
+
 def _loop_inputs(
     scenario: Scenario, runs: np.ndarray, entropy: int, detector: AnyDetector | None
 ) -> tuple[AnyDetector, CompiledFaults, np.ndarray, np.ndarray]:
@@ -145,8 +152,7 @@ def run_paper(
         _tile(p.truth.as_array(), n),
         _tile([p.truth_initial.t_c, p.truth_initial.th_c], n),
         cf.change_steps,
-        # a writable copy for any n (a one-run broadcast is read-only: another type, a second compile)
-        np.array(np.broadcast_to(cf.change_params, (n, *cf.change_params.shape))),
+        _per_run(cf.change_params, n),
         float(p.t_room_c),
     )
     twin = lockstep.PaperTwin(
@@ -255,7 +261,7 @@ def run_tick(
     n, p, sensor, nt = len(runs), scenario.plant, scenario.sensor, scenario.n_ticks
     spt = scenario.steps_per_tick
     truth = _tile(p.truth.as_array(), n)
-    change_params = np.array(np.broadcast_to(cf.change_params, (n, *cf.change_params.shape)))
+    change_params = _per_run(cf.change_params, n)
     det_state = det.init(n)
     room = np.full(n, float(p.t_room_c))
     alarmed = np.zeros(n, dtype=bool)

@@ -248,8 +248,9 @@ def advance(model: object, x: np.ndarray, command: np.ndarray, theta: np.ndarray
 
         raise TwinbenchError(f"interval_s={interval_s!r} is not a whole number (>= 0) of solver steps of {h:g} s")
     x2 = _c2(x)
-    c = np.array(np.broadcast_to(np.asarray(command, dtype=float), (x2.shape[0],)))
-    th = np.array(np.broadcast_to(np.asarray(theta, dtype=float), (x2.shape[0], np.shape(theta)[-1])))
+    # C-ordered copies (``np.array`` of a broadcast is F-ordered: another type, another compile)
+    c = np.broadcast_to(np.asarray(command, dtype=float), (x2.shape[0],)).copy(order="C")
+    th = np.broadcast_to(np.asarray(theta, dtype=float), (x2.shape[0], np.shape(theta)[-1])).copy(order="C")
     return euler_batch(model, x2, c, th, n, h)
 
 
