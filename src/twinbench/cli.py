@@ -147,6 +147,13 @@ def _add_run_commands(sub) -> None:  # type: ignore[no-untyped-def]
     runp.add_argument("experiment", type=Path, help="the experiment file (TOML)")
     runp.add_argument("--runs", type=_runs, default=None, help="override the file's runs")
     runp.add_argument("--seed", type=_seed, default=None, help="override the file's seed")
+    runp.add_argument(
+        "--fuse-when",
+        choices=("always", "consistent"),
+        default=None,
+        help="override the file's [mdts] fuse_when: MDTS fuses every reading (always, the authors' code) "
+        "or only consistent pairs (consistent, the paper's text)",
+    )
     studies_base.add_out(runp)
     studies_base.add_quiet(runp)
     runp.add_argument(
@@ -234,7 +241,7 @@ def cmd_run(args: argparse.Namespace, argv: list[str]) -> int:
         if args.scheduler is not None
         else None
     )  # the address checked before anything is read or computed
-    exps = experiments.with_overrides(experiments.load(args.experiment), args.runs, args.seed)
+    exps = experiments.with_overrides(experiments.load(args.experiment), args.runs, args.seed, args.fuse_when)
     block = (
         args.task_runs
         if args.task_runs is not None

@@ -299,6 +299,26 @@ def consistency_degree(xa: float, sa: float, xb: float, sb: float, k: float) -> 
     return (min(a_hi, b_hi) - max(a_lo, b_lo)) / (max(a_hi, b_hi) - min(a_lo, b_lo))
 
 
+CONSISTENCY_K = 2.0
+"""The paper's interval factor K of consistency, ±Kσ (Sec. 4.3: "the 68–95–99.7 rule")."""
+CONSISTENCY_R = 0.05
+"""The paper's level R: a degree ≤ R is an inconsistency (Sec. 4.3.2)."""
+
+FUSE_WHEN = ("always", "consistent")
+"""MDTS's choices of when to fuse (``[mdts] fuse_when``): ``always`` the authors' code (fuse at
+every reading, check afterwards), ``consistent`` the paper's text (check first, Secs. 4.2, 4.3.2)."""
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def mdts_may_fuse(y: float, sy: float, xm: float, sm: float, check_first: bool) -> bool:
+    """MDTS's gate before averaging reading y ± sy and twin xm ± sm: always open in the authors'
+    code (``check_first`` False); with ``check_first`` ("averaging makes sense only if applied to
+    values that are consistent", paper Sec. 4.2; "check the consistency ... before averaging",
+    Sec. 4.3.2) open only when their degree of consistency (K = :data:`CONSISTENCY_K`) exceeds
+    :data:`CONSISTENCY_R`. The one definition of the rule: every paper-semantics engine calls it."""
+    return (not check_first) or consistency_degree(y, sy, xm, sm, CONSISTENCY_K) > CONSISTENCY_R
+
+
 # --- the sensor, its faults, the controller ------------------------------------------------------
 
 
@@ -554,6 +574,13 @@ def consistency_arrays(xa: object, sa: object, xb: object, sb: object, k: float 
     out = np.empty(a.size)
     _consistency_loop(a, b, c, d, float(k), out)
     return out.reshape(shape)
+
+
+def mdts_may_fuse_arrays(y: object, sy: object, xm: object, sm: object, check_first: bool) -> np.ndarray:
+    """:func:`mdts_may_fuse` elementwise (broadcasting): bool array."""
+    if not check_first:
+        return np.ones(np.broadcast_shapes(*(np.shape(np.asarray(a)) for a in (y, sy, xm, sm))), dtype=bool)
+    return consistency_arrays(y, sy, xm, sm, CONSISTENCY_K) > CONSISTENCY_R
 
 
 def _prob(kind: int, x: object, s: object, c: object) -> np.ndarray:

@@ -42,8 +42,8 @@ import numpy as np
 from numba import njit
 
 from twinbench.core import registry
+from twinbench.core.arith import CONSISTENCY_K, CONSISTENCY_R, consistency_degree
 from twinbench.core.arith import consistency_arrays as arith_consistency
-from twinbench.core.arith import consistency_degree
 from twinbench.core.errors import TwinbenchError, require_non_negative, require_positive
 
 NONE, CONSISTENCY, NIS, CUSUM = 0, 1, 2, 3
@@ -362,7 +362,9 @@ def upstream(
 AnyDetector = Detector | PluginDetector | TraceConsistency | UpstreamResidual
 
 
-def consistency(k: float = 2.0, r: float = 0.05, n_consecutive: int = 5, name: str = "consistency") -> Detector:
+def consistency(
+    k: float = CONSISTENCY_K, r: float = CONSISTENCY_R, n_consecutive: int = 5, name: str = "consistency"
+) -> Detector:
     """The paper's consistency detector: degree ≤ ``r`` with ±``k``σ intervals, n ticks in a row.
 
     Paper: K = 2, R = 0.05 (Sec. 4.3). n = 5 as in the authors' failure run.

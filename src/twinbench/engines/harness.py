@@ -174,6 +174,7 @@ def run_paper(
         bool(approach.uncertainty_aware),
         float(ctl.confidence),
         float(scenario.reliability_limit_c),
+        scenario.fuse_when == "consistent",
     )
     spec = lockstep.DetectorSpec(int(det.kind), float(det.p1), float(det.p2), int(det.n_consecutive))
     pool = 64

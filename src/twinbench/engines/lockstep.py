@@ -36,6 +36,7 @@ from numba import njit
 
 from twinbench.core.arith import (
     fuse,
+    mdts_may_fuse,
     mdts_reset_hidden,
     sensor_fault,
     sensor_read,
@@ -355,6 +356,9 @@ class LoopSpec(NamedTuple):
     aware: bool
     confidence: float
     reliability_limit: float
+    check_first: bool
+    """MDTS fuses only consistent pairs (``fuse_when = "consistent"``,
+    :func:`~twinbench.core.arith.mdts_may_fuse`); False: at every reading (the authors' code)."""
 
 
 class SensorSpec(NamedTuple):
@@ -427,6 +431,8 @@ class _Block(NamedTuple):
     """(5, nb): 1/C_air, G_box, 1/C_heater, G_heater, P_on of the true plant now."""
     twin: np.ndarray
     """(10, nb): the twin's :class:`TwinParams`."""
+    hold: np.ndarray
+    """MDTS found reading and twin inconsistent at its last check: no reset before the next tick."""
 
 
 @njit(cache=True, inline="always", error_model="numpy")
@@ -472,6 +478,12 @@ def _tick_run(
     ``flags`` = (tick, mitigating, reset, twin_on)."""
     tick, mitigating, reset, twin_on = flags
     reading, err = _measure(j, r, k, n, tick, b, sensor)
+    if mitigating and not mdts_may_fuse(reading, sensor.sigma, b.mt[j], b.st[j], loop.check_first):
+        mitigating = False  # inconsistent: no fusion, no reset, no reset reads before the next tick
+        reset = False
+        b.hold[j] = True
+    elif tick:
+        b.hold[j] = False
     fx = 0.0
     fs = 0.0
     if mitigating:
@@ -556,7 +568,7 @@ def _new_lanes(r0: int, nb: int, plant: TruePlant, twin: PaperTwin) -> tuple[np.
     s = np.zeros((_N_ROWS + 3, LANES))
     s[_N_ROWS] = np.nan  # last reading: none yet
     counts = np.zeros((2, LANES), dtype=np.int64)
-    flags = np.zeros((2, LANES), dtype=np.bool_)
+    flags = np.zeros((3, LANES), dtype=np.bool_)
     b = _Block(
         s[_TT],
         s[_TH],
@@ -574,6 +586,7 @@ def _new_lanes(r0: int, nb: int, plant: TruePlant, twin: PaperTwin) -> tuple[np.
         flags[1],
         s[_TRUTH : _TRUTH + 5],
         s[_TWIN : _TWIN + 10],
+        flags[2],
     )
     for j in range(LANES):
         r = r0 + j if j < nb else r0
@@ -687,13 +700,13 @@ def _run_block(
                 continue
             over = False
             for j in range(nb):
-                over |= s[_ST, j] > limit
+                over |= (s[_ST, j] > limit) & (not b.hold[j])
             if not over:
                 continue
         n = k // spt
         for j in range(nb):
             mitigating = approach == MDTS and not b.alarmed[j]
-            reset = mitigating and s[_ST, j] > limit
+            reset = mitigating and (tick or not b.hold[j]) and s[_ST, j] > limit
             if tick or reset:
                 _tick_run(j, r0 + j, k, n, (tick, mitigating, reset, twin_on), b, loop, sensor, det, out)
     for j in range(nb):

@@ -39,6 +39,7 @@ from numba.extending import overload
 from twinbench.core import arith
 from twinbench.core.arith import (
     fuse,
+    mdts_may_fuse,
     mdts_reset_hidden,
     sensor_fault,
     sensor_read,
@@ -80,6 +81,8 @@ class PaperSpec(NamedTuple):
     numerical_error: float
     mdts: bool
     limit: float
+    check_first: bool
+    """MDTS fuses only consistent pairs (:func:`~twinbench.core.arith.mdts_may_fuse`)."""
     measured: int
     sigma_reading: float
     half_width: float
@@ -119,6 +122,9 @@ class RunState(NamedTuple):
     """(n,) between-tick readings drawn."""
     resets: np.ndarray
     """(n,) resets in the current interval (any output)."""
+    hold: np.ndarray
+    """(n, m) MDTS found output j's reading inconsistent with the twin at its last check: no
+    reset of it before the next tick (``check_first`` only)."""
 
 
 @njit(cache=True, error_model="numpy")
@@ -175,7 +181,7 @@ def _advance_paper(  # type: ignore[no-untyped-def]
                 continue
             for jo in range(chans.outputs.shape[0]):
                 o = chans.outputs[jo]
-                if not ts[r, o] > chans.limits[jo]:
+                if not ts[r, o] > chans.limits[jo] or st.hold[r, jo]:
                     continue
                 e_idx = st.events[r]
                 st.events[r] += 1
@@ -189,6 +195,9 @@ def _advance_paper(  # type: ignore[no-untyped-def]
                     y, st.last_reading[r] = sensor_fault(
                         y, k, twin.bias_step, twin.bias_c, twin.stuck_step, st.last_reading[r]
                     )
+                if not mdts_may_fuse(y, twin.sigma_reading, tm[r, o], ts[r, o], twin.check_first):
+                    st.hold[r, jo] = True
+                    continue
                 fx, fs = fuse(y, twin.sigma_reading, tm[r, o], ts[r, o])
                 if jo == 0:
                     for j in range(nx):
@@ -345,6 +354,8 @@ class PaperLanes(NamedTuple):
     """CUSUM g⁺."""
     gn: np.ndarray
     """CUSUM g⁻."""
+    hold: np.ndarray
+    """MDTS found reading and twin inconsistent at its last check: no reset before the next tick."""
 
 
 @njit(inline="always", error_model="numpy")
@@ -365,7 +376,7 @@ def _block_tick(  # type: ignore[no-untyped-def]
     right-hand side here); inlined (called out of line it costs the water tank's MDTS ~10 %)."""
     x, tm, ts, cmd = lanes.x, lanes.tm, lanes.ts, lanes.cmd
     raising, alarmed, last, events = lanes.raising, lanes.alarmed, lanes.last, lanes.events
-    count, gp, gn = lanes.count, lanes.gp, lanes.gn
+    count, gp, gn, hold = lanes.count, lanes.gp, lanes.gn, lanes.hold
     nx = x.shape[0]
     meas = twin.measured
     code = loop.code
@@ -377,7 +388,7 @@ def _block_tick(  # type: ignore[no-untyped-def]
     for j in range(nb):
         r = r0 + j
         mitigating = mdts and not alarmed[j]
-        reset = mitigating and ts[meas, j] > limit
+        reset = mitigating and (tick or not hold[j]) and ts[meas, j] > limit
         if not (tick or reset):
             continue
         if tick:
@@ -389,6 +400,12 @@ def _block_tick(  # type: ignore[no-untyped-def]
                 y, err = x[meas, j], 0.0
             events[j] += 1
         y, last[j] = sensor_fault(y, k, twin.bias_step, twin.bias_c, twin.stuck_step, last[j])
+        if mitigating and not mdts_may_fuse(y, sr, tm[meas, j], ts[meas, j], twin.check_first):
+            mitigating = False  # inconsistent: no fusion, no reset, no reset reads before the next tick
+            reset = False
+            hold[j] = True
+        elif tick:
+            hold[j] = False
         fx, fs = 0.0, 0.0
         if twin_on:
             fx, fs = fuse(y, sr, tm[meas, j], ts[meas, j])
@@ -489,6 +506,7 @@ def _new_lanes(x, tm, ts, cmd, r0, nb, out):  # type: ignore[no-untyped-def]
         np.zeros(nb, dtype=np.int64),
         np.zeros(nb),
         np.zeros(nb),
+        np.zeros(nb, dtype=np.bool_),
     )
 
 
@@ -580,7 +598,7 @@ def _paper_block(  # type: ignore[no-untyped-def]
                 continue
             over = False
             for j in range(nb):
-                over = over | ((ts[meas, j] > limit) & (not alarmed[j]))  # no branch per lane
+                over = over | ((ts[meas, j] > limit) & (not alarmed[j]) & (not lanes.hold[j]))  # no branch per lane
             if not over:
                 continue
         _block_tick(k, r0, nb, lanes, twin, loop, tick_u, det, out)
@@ -1341,22 +1359,7 @@ def _run_paper(
         )
     n, nt = len(runs), sc.n_ticks
     sensor, sr = m.sensor, m.sigma_reading
-    bias_step, bias_c, stuck_step = sensor_steps(sc)
-    spec = PaperSpec(
-        np.ascontiguousarray(np.tile(m.twin_params(), (n, 1))),
-        np.ascontiguousarray(np.tile(m.twin_sigmas(), (n, 1))),
-        float(m.solver_step_s**2) if sc.numerical_error else 0.0,
-        code == lockstep.MDTS,
-        float(sc.reliability_limit),
-        m.measured,
-        sr,
-        float(sensor.half_width_c),
-        float(sensor.quantisation_c),
-        bias_step,
-        bias_c,
-        stuck_step,
-        event_uniforms(entropy, runs, pool, sensor.n_sensors),
-    )
+    spec = _paper_spec(sc, code, n, event_uniforms(entropy, runs, pool, sensor.n_sensors))
     loop = PaperLoop(
         int(code),
         sc.n_steps,
@@ -1608,9 +1611,13 @@ def _run(
             out.alarm_tick[fresh] = k
         alarmed |= fresh
         if paper:
-            px, ps, fused_sigma = _paper_perceived(code, st.x[:, list(m.output_states)], t, m.sigma_reading, alarmed)  # type: ignore[arg-type]
+            fusing = ~alarmed[:, None] & arith.mdts_may_fuse_arrays(
+                t.reading, m.sigma_reading, t.prior_x, t.prior_s, spec.check_first
+            )
+            px, ps, fused_sigma = _paper_perceived(code, st.x[:, list(m.output_states)], t, m.sigma_reading, fusing)  # type: ignore[arg-type]
             if code == lockstep.MDTS:
-                reset = ~alarmed[:, None] & (t.prior_s > chans.limits)
+                st.hold[:] = ~alarmed[:, None] & ~fusing  # an inconsistent pair: no reset before the next tick
+                reset = fusing & (t.prior_s > chans.limits)
                 _tick_reset(reset, st, t, chans, m.sigma_reading)
                 st.resets[:] = reset.sum(axis=1)
         else:
@@ -1659,6 +1666,7 @@ def _start(m: PlantModel, n: int) -> RunState:
         np.full(n, np.nan),
         np.zeros(n, dtype=np.int64),
         np.zeros(n, dtype=np.int64),
+        np.zeros((n, m.n_outputs), dtype=np.bool_),
     )
 
 
@@ -1672,6 +1680,7 @@ def _paper_spec(sc: ModelScenario, code: int | None, n: int, event_u: np.ndarray
         float(m.solver_step_s * m.solver_step_s) if sc.numerical_error else 0.0,
         code == lockstep.MDTS,
         float(sc.reliability_limit),
+        sc.fuse_when == "consistent",
         m.measured,
         m.sigma_reading,
         float(m.sensor.half_width_c),
@@ -1707,9 +1716,10 @@ def _record(
 
 
 def _paper_perceived(
-    code: int, true_x: np.ndarray, t: _Tick, sr: float, alarmed: np.ndarray
+    code: int, true_x: np.ndarray, t: _Tick, sr: float, fusing: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Step 3 for a paper code, per output (n, m): (perceived, σ, fused σ or NaN)."""
+    """Step 3 for a paper code, per output (n, m): (perceived, σ, fused σ or NaN); MDTS perceives
+    the fused value where ``fusing`` (n, m) (no alarm, the pair may be fused), else the twin's."""
     nan = np.full(t.reading.shape, np.nan)
     if code == lockstep.GT:
         return true_x.copy(), np.zeros(t.reading.shape), nan
@@ -1719,8 +1729,7 @@ def _paper_perceived(
         return t.reading.copy(), np.full(t.reading.shape, sr), nan
     if code == lockstep.UADT:
         return t.prior_x.copy(), t.prior_s.copy(), nan
-    a = alarmed[:, None]
-    return np.where(a, t.prior_x, t.fx), np.where(a, t.prior_s, t.fs), np.where(a, np.nan, t.fs)
+    return np.where(fusing, t.fx, t.prior_x), np.where(fusing, t.fs, t.prior_s), np.where(fusing, t.fs, np.nan)
 
 
 def _tick_reset(reset: np.ndarray, st: RunState, t: _Tick, chans: Channels, sr: float) -> None:

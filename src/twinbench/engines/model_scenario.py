@@ -15,6 +15,7 @@ from twinbench.engines.harness import Trace
 from twinbench.system.controllers import BangBang
 from twinbench.system.faults import SensorBias, StuckSensor
 from twinbench.system.model import ParameterFault, PlantModel, StuckActuator, check_clock, check_fault_value
+from twinbench.system.scenario import check_fuse_when
 
 
 @dataclass(frozen=True)
@@ -30,8 +31,11 @@ class ModelScenario:
     """Name of one of the plant's faults (:attr:`PlantModel.faults`), acting from ``fault_start_s``."""
     fault_start_s: float = 0.0
     sensor_faults: tuple[SensorBias | StuckSensor, ...] = ()
+    fuse_when: str = "always"
+    """When MDTS fuses reading and twin, as :attr:`twinbench.system.scenario.Scenario.fuse_when`."""
 
     def __post_init__(self) -> None:
+        check_fuse_when(self.fuse_when)
         m = self.model
         check_clock(m.name, m.solver_step_s, m.control_period_s, self.duration_s)
         if self.model.reliability_limit != self.reliability_limit:

@@ -29,6 +29,8 @@ approaches and detectors to compare, faults, runs, duration, seed and the propag
 
     [mdts]
     reliability_limit_c = 0.3
+    fuse_when = "always"           # optional: "always" (authors' code) or "consistent" (the
+                                   # paper's text: fuse and reset only consistent pairs; MDTS only)
 
     [[faults]]                     # optional, any number
     kind = "insulation_loss"
@@ -85,6 +87,7 @@ from typing import TYPE_CHECKING
 from twinbench.baselines.sampling import SAMPLING, EnsembleSettings
 from twinbench.baselines.triggered_kf import TRIGGERED, TriggerSettings
 from twinbench.core import writes
+from twinbench.core.arith import FUSE_WHEN
 from twinbench.core.errors import TwinbenchError
 from twinbench.core.registry import Registry
 from twinbench.core.textfiles import read_toml
@@ -205,6 +208,8 @@ class ModelSetup:
     """One of the plant's faults (:attr:`PlantModel.faults`) by name, from ``fault_start_s``."""
     fault_start_s: float = 0.0
     sensor_faults: tuple[SensorBias | StuckSensor, ...] = ()
+    fuse_when: str = "always"
+    """``[mdts] fuse_when`` (:attr:`twinbench.system.scenario.Scenario.fuse_when`)."""
 
     def model(self) -> PlantModel:
         """The plant model with the overrides applied."""
@@ -244,6 +249,7 @@ class ModelSetup:
             fault=self.fault,
             fault_start_s=self.fault_start_s,
             sensor_faults=self.sensor_faults,
+            fuse_when=self.fuse_when,
         )
 
     @property
@@ -370,20 +376,43 @@ def _plant(table: object, where: str, here: Path) -> plants.PlantPreset:
         raise _err(where, str(exc)) from None
 
 
-def _limit(data: dict[str, object], where: str, default: float) -> float:
-    """``[mdts] reliability_limit_c`` (> 0), or ``default``."""
-    limit = default
+MDTS_KEYS = ("reliability_limit_c", "fuse_when")
+"""Keys of ``[mdts]``."""
+
+
+def _mdts(data: dict[str, object], where: str, default_limit: float) -> tuple[float, str]:
+    """``[mdts]``: (reliability_limit_c (> 0) or ``default_limit``, fuse_when or ``"always"``)."""
+    limit, fuse_when = default_limit, FUSE_WHEN[0]
     if "mdts" in data:
         m = data["mdts"]
         assert isinstance(m, dict)
         for k in m:
-            if k != "reliability_limit_c":
-                raise _err(f"{where}: mdts.{k}", "unknown key (known: reliability_limit_c)")
+            if k not in MDTS_KEYS:
+                raise _err(f"{where}: mdts.{k}", f"unknown key (known: {', '.join(MDTS_KEYS)})")
         if "reliability_limit_c" in m:
             limit = float(_check_type(f"{where}: mdts.reliability_limit_c", m["reliability_limit_c"], float))  # type: ignore[arg-type]
             if not limit > 0:
                 raise _err(f"{where}: mdts.reliability_limit_c", f"must be > 0, got {limit!r}")
-    return limit
+        if "fuse_when" in m:
+            fuse_when = str(_check_type(f"{where}: mdts.fuse_when", m["fuse_when"], str))
+            if fuse_when not in FUSE_WHEN:
+                raise _err(f"{where}: mdts.fuse_when", f"expected one of {', '.join(FUSE_WHEN)}, got {fuse_when!r}")
+    return limit, fuse_when
+
+
+def _check_fuse_when(fuse_when: str, names: tuple[str, ...], where: str) -> None:
+    """``fuse_when = "consistent"`` gates the paper-semantics MDTS only: refused (one line) for a
+    list without MDTS or with MDTS-L, whose linear twin fuses at every tick."""
+    if fuse_when == FUSE_WHEN[0]:
+        return
+    if "MDTS-L" in names:
+        raise _err(
+            where,
+            f"fuse_when = {fuse_when!r} gates the paper-semantics MDTS only, and MDTS-L is listed "
+            "(its linear twin fuses at every tick): run it from a file without fuse_when",
+        )
+    if "MDTS" not in names:
+        raise _err(where, f"fuse_when = {fuse_when!r}: no listed approach is MDTS, the one it applies to")
 
 
 def _incubator_scenario(data: dict[str, object], where: str, here: Path, semantics: str) -> Scenario:
@@ -394,7 +423,7 @@ def _incubator_scenario(data: dict[str, object], where: str, here: Path, semanti
     controller = (
         _record(BangBang, data["controller"], f"{where}: controller", ctrl_base) if "controller" in data else ctrl_base
     )
-    limit = _limit(data, where, plants.RELIABILITY_LIMIT_C)
+    limit, fuse_when = _mdts(data, where, plants.RELIABILITY_LIMIT_C)
     duration = float(data["duration_s"]) if "duration_s" in data else plant.duration_s  # type: ignore[arg-type]
     faults = _faults(data["faults"], f"{where}: faults") if "faults" in data else ()
     try:
@@ -406,6 +435,7 @@ def _incubator_scenario(data: dict[str, object], where: str, here: Path, semanti
             duration_s=duration,
             numerical_error=bool(data["numerical_error"]) if "numerical_error" in data else semantics == "paper",
             faults=faults,
+            fuse_when=fuse_when,
         )
     except TwinbenchError as exc:
         raise _err(where, str(exc)) from None
@@ -515,6 +545,7 @@ def _model_setup(data: dict[str, object], where: str, semantics: str) -> ModelSe
     fault, start, sensor_faults = (
         _model_faults(data["faults"], f"{where}: faults", m, duration) if "faults" in data else (None, 0.0, ())
     )
+    limit, fuse_when = _mdts(data, where, m.reliability_limit)
     setup = ModelSetup(
         plant=name,
         unit=m.unit,
@@ -529,12 +560,13 @@ def _model_setup(data: dict[str, object], where: str, semantics: str) -> ModelSe
         lower_c=ctrl.lower_c,
         upper_c=ctrl.upper_c,
         confidence=ctrl.confidence,
-        reliability_limit_c=_limit(data, where, m.reliability_limit),
+        reliability_limit_c=limit,
         duration_s=duration,
         numerical_error=bool(data["numerical_error"]) if "numerical_error" in data else semantics == "paper",
         fault=fault,
         fault_start_s=start,
         sensor_faults=sensor_faults,
+        fuse_when=fuse_when,
     )
     try:
         setup.build()  # every check of the model and the scenario, before anything runs
@@ -666,6 +698,7 @@ def resolve(data: dict[str, object], where: str, here: Path, point: tuple[tuple[
         else ()
     )
     bound = dict(params)
+    _check_fuse_when(scenario.fuse_when, names, f"{where}: mdts.fuse_when")
     for i, n in enumerate(names):
         w = f"{where}: approaches[{i}]"
         a = approach(n, w).with_params(bound[n], f"{where}: approach_params.{n}") if n in bound else approach(n, w)
@@ -809,9 +842,18 @@ def load(path: str | Path) -> list[Experiment]:
     return expand(read_toml(path, "experiment file"), str(path), path.parent)
 
 
-def with_overrides(exps: list[Experiment], runs: int | None, seed: int | None) -> list[Experiment]:
-    """The experiments with ``--runs`` / ``--seed`` from the command line applied."""
+def with_overrides(
+    exps: list[Experiment], runs: int | None, seed: int | None, fuse_when: str | None = None
+) -> list[Experiment]:
+    """The experiments with ``--runs`` / ``--seed`` / ``--fuse-when`` from the command line applied
+    (``--fuse-when`` checked as ``[mdts] fuse_when``, its error naming the flag)."""
     out = []
     for e in exps:
-        out.append(dataclasses.replace(e, runs=e.runs if runs is None else runs, seed=e.seed if seed is None else seed))
+        e = dataclasses.replace(e, runs=e.runs if runs is None else runs, seed=e.seed if seed is None else seed)
+        if fuse_when is not None:
+            if fuse_when not in FUSE_WHEN:
+                raise TwinbenchError(f"--fuse-when: expected one of {', '.join(FUSE_WHEN)}, got {fuse_when!r}")
+            _check_fuse_when(fuse_when, e.approaches, f"{e.name}: --fuse-when")
+            e = dataclasses.replace(e, scenario=dataclasses.replace(e.scenario, fuse_when=fuse_when))
+        out.append(e)
     return out

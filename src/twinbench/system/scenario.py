@@ -12,11 +12,18 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from twinbench.core.arith import FUSE_WHEN
 from twinbench.core.errors import TwinbenchError, require_positive
 from twinbench.system.controllers import BangBang
 from twinbench.system.faults import CompiledFaults, Fault, compile_faults
 from twinbench.system.plants import RELIABILITY_LIMIT_C, PlantPreset
 from twinbench.system.sensors import AveragedSensor
+
+
+def check_fuse_when(value: str) -> None:
+    """One-line error unless ``value`` is one of :data:`~twinbench.core.arith.FUSE_WHEN`."""
+    if value not in FUSE_WHEN:
+        raise TwinbenchError(f"fuse_when must be one of {', '.join(FUSE_WHEN)}, got {value!r}")
 
 
 @dataclass(frozen=True)
@@ -33,9 +40,13 @@ class Scenario:
     """Paper semantics: add dt² to the twin's σ after every Euler step (the authors' term)."""
     faults: tuple[Fault, ...] = ()
     """Faults of the true plant and its sensor (none by default)."""
+    fuse_when: str = "always"
+    """When MDTS fuses reading and twin (:data:`~twinbench.core.arith.FUSE_WHEN`): ``always`` (the
+    authors' code) or ``consistent`` (the paper's text: check first, Secs. 4.2, 4.3.2)."""
 
     def __post_init__(self) -> None:
         require_positive("reliability_limit_c", self.reliability_limit_c)
+        check_fuse_when(self.fuse_when)
         require_positive("duration_s", self.duration_s)
         if self.duration_s < self.plant.solver_step_s:
             raise TwinbenchError(f"duration_s={self.duration_s} is shorter than one solver step")
