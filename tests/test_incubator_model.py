@@ -158,3 +158,58 @@ def test_the_public_step_helper_is_the_true_plants_integrator() -> None:
     np.testing.assert_array_equal(tick, manual)
     with pytest.raises(TwinbenchError, match="not a whole number"):
         advance(m, x0, 1.0, m.truth_params(), 0.0155)
+
+
+def test_a_random_room_temperature_adds_its_variance_to_t_minus_t_room() -> None:
+    """The paper's Sec. 4.1 room temperature, T_room ± 0.289 °C in the twin
+    (``[plant.twin_sigma] t_room_c``): P_ob = G_box (T − T_room) carries √(σ_T² + σ_room²), the
+    closed form of UReal's product and difference; σ_room = 0 gives the crisp rule's bits."""
+    from twinbench.system.incubator_model import incubator_fu
+
+    p = plants.incubator()
+    m = from_preset(p)
+    tm, ts = np.array(m.twin_params()), np.array(m.twin_sigmas())
+    xm, xs = np.array([30.0, 40.0]), np.array([0.1, 0.2])
+    om, os_, om0, os0 = np.empty(2), np.empty(2), np.empty(2), np.empty(2)
+    assert ts[6] == 0.0
+    incubator_fu._pyfunc(xm, xs, 1.0, tm, ts, om0, os0)
+    sr = 0.289
+    ts[6] = sr
+    incubator_fu._pyfunc(xm, xs, 1.0, tm, ts, om, os_)
+    ca, gb, gh, ca_s, gb_s, gh_s = tm[0], tm[1], tm[3], ts[0], ts[1], ts[3]
+    d, d_s = xm[1] - xm[0], np.hypot(xs[1], xs[0])
+    pth, pth_s = gh * d, np.sqrt(d**2 * gh_s**2 + gh**2 * d_s**2)
+    dr = xm[0] - tm[6]
+    pob, pob_s = gb * dr, np.sqrt(dr**2 * gb_s**2 + gb**2 * (xs[0] ** 2 + sr**2))
+    inv, inv_s = 1.0 / ca, ca_s / ca**2  # UReal's (1, 0).divideBy(C_air): σ = σ_C / C²
+    tpb, tpb_s = pth - pob, np.hypot(pth_s, pob_s)
+    assert om[0] == om0[0]  # the means do not see σ
+    np.testing.assert_allclose(om[0], inv * tpb, rtol=1e-14)
+    np.testing.assert_allclose(os_[0], np.sqrt(tpb**2 * inv_s**2 + inv**2 * tpb_s**2), rtol=1e-12)
+    assert os_[0] > os0[0] and os_[1] == os0[1]  # dTh/dt does not read T_room
+
+
+def test_the_twin_with_a_random_room_temperature_is_less_certain(tmp_path: Path) -> None:
+    text = textwrap.dedent(
+        """
+        name = "room"
+        runs = 2
+        duration_s = 300.0
+        approaches = ["UADT"]
+        [plant]
+        model = "paper"
+        [plant.twin_sigma]
+        t_room_c = 0.289
+        """
+    )
+    (tmp_path / "room.toml").write_text(text, encoding="utf-8")
+    (e,) = spec.load(tmp_path / "room.toml")
+    msc = e.scenario.build()  # type: ignore[union-attr]
+    assert msc.model.twin_sigmas()[6] == 0.289
+    crisp = model_loop.ModelScenario(from_preset(plants.paper()), 300.0, msc.reliability_limit)
+    a = approach("UADT")
+    room, base = (
+        model_loop.run_model(s, "UADT", a.code, None, np.arange(2), 5, None, True, stepwise=True) for s in (msc, crisp)
+    )
+    np.testing.assert_array_equal(room.model_t, base.model_t)
+    assert (room.sigma_model[:, 1:] > base.sigma_model[:, 1:]).all()

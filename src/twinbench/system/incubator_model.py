@@ -8,8 +8,9 @@ two-state Newton-cooling box of the paper (Sec. 3), with the reference's order o
     dTh/dt = (1/C_heater) (c V I − P_th)                                                  (I2)
 
 θ = (C_air, G_box, C_heater, G_heater, V, I, T_room): the six parameters of
-:class:`~twinbench.system.plants.IncubatorParams` in their order, then the room temperature (°C,
-crisp: σ 0). The crisp form is ``lockstep._truth_step``'s arithmetic and the UReal form
+:class:`~twinbench.system.plants.IncubatorParams` in their order, then the room temperature (°C;
+crisp, σ 0, as the authors' code; ``[plant.twin_sigma] t_room_c = 0.289`` makes the twin's a
+random variable as the paper's Sec. 4.1, T − T_room then carrying √(σ_T² + σ_room²)). The crisp form is ``lockstep._truth_step``'s arithmetic and the UReal form
 ``lockstep.twin_step_paper``'s (1/C as ``(1, 0).divideBy(C)``, P_on = V·I, the heater power as
 c·P_on), so the generic engines step the same numbers as the incubator's own kernels.
 
@@ -77,7 +78,8 @@ def _fu_given_difference(
     hp_x, hp_u = u_scale(p_x, p_u, c)
     pth_x, pth_u = u_mul(tm[3], ts[3], d_x, d_u)
     tph_x, tph_u = u_sub(hp_x, hp_u, pth_x, pth_u)
-    pob_x, pob_u = u_mul(tm[1], ts[1], xm[0] - tm[6], xs[0])
+    dr_x, dr_u = u_sub(xm[0], xs[0], tm[6], ts[6])  # T − T_room: crisp T_room (σ 0) gives σ_T itself
+    pob_x, pob_u = u_mul(tm[1], ts[1], dr_x, dr_u)
     tpb_x, tpb_u = u_sub(pth_x, pth_u, pob_x, pob_u)
     om[0], os[0] = u_mul(ca_x, ca_u, tpb_x, tpb_u)
     om[1], os[1] = u_mul(ch_x, ch_u, tph_x, tph_u)
@@ -116,7 +118,16 @@ def from_preset(preset: PlantPreset, *, reliability_limit_c: float, sensor: Aver
             n, UNITS[n], float(truth[i]), float(twin[i]), float(sig[i]), preset.source, lower=0.0, lower_open=True
         )  # heat capacities, conductances, voltage and current: > 0
         for i, n in enumerate(names)
-    ) + (Parameter("t_room_c", "°C", preset.t_room_c, preset.t_room_c, 0.0, f"{preset.name}: T_room, crisp"),)
+    ) + (
+        Parameter(
+            "t_room_c",
+            "°C",
+            preset.t_room_c,
+            preset.t_room_c,
+            0.0,
+            f"{preset.name}: T_room, crisp (the paper's Sec. 4.1: σ 0.289 °C)",
+        ),
+    )
     ti, wi = preset.truth_initial, preset.twin_initial
     return PlantModel(
         name="incubator" if preset.name == "paper" else f"incubator:{preset.name}",
