@@ -21,7 +21,7 @@ import numpy as np
 from twinbench.core.errors import TwinbenchError
 from twinbench.core.textfiles import cell_number, read_csv_rows, read_json
 
-METRICS = ("mean_abs_switch_error_c", "rmse_c", "coverage_2sigma", "syncs", "alarm_time_s")
+METRICS = ("mean_abs_switch_error_c", "rmse_c", "coverage_2sigma", "syncs", "alarm_time_s", "reliable_share")
 """Metrics compared (columns of ``runs.csv``)."""
 
 
@@ -78,6 +78,12 @@ def metric_info(q: Quantity) -> dict[str, tuple[str, str]]:
         "alarm_time_s": (
             "first alarm (s)",
             "time of the run's first detector alarm (s); runs without an alarm are left out",
+        ),
+        "reliable_share": (
+            "reliable share",
+            f"fraction of control ticks at which the model's σ of the {q.short} (before the reading) is at "
+            "most the run's reliability limit: the paper's reliability verdict (Sec. 4.1); approaches "
+            "without a model are left out",
         ),
     }
 

@@ -9,8 +9,8 @@ has a model) is run on the same seeds. The folder holds:
 * ``uncertainty.csv``: ``approach,run,time_s,sigma_reading,sigma_model,sigma_fused`` (then the
   swept keys), for the detector-free runs;
 * ``runs.csv``: one row per approach, detector and run: ``approach,detector,run,seed,
-  mean_abs_switch_error_c,switches,syncs,coverage_2sigma,rmse_c,alarm_time_s`` (+ swept keys) —
-  what ``twinbench compare`` pairs on;
+  mean_abs_switch_error_c,switches,syncs,coverage_2sigma,rmse_c,alarm_time_s,reliable_share``
+  (+ swept keys) — what ``twinbench compare`` pairs on;
 * ``detections.csv`` (with detectors): ``approach,detector,run,fault,fault_time_s,alarm_time_s,latency_s``;
 * ``trace_run0.csv``: every tick of run 0 (``approach,detector,time_s,true_t,perceived_t,
   perceived_sigma,command,reading``), for the flow-pipe figure;
@@ -54,6 +54,7 @@ RUNS_COLUMNS = (
     "coverage_2sigma",
     "rmse_c",
     "alarm_time_s",
+    "reliable_share",
 )
 
 
@@ -70,9 +71,11 @@ class Outcome:
         return self.trace.approach if self.trace.detector == "none" else f"{self.trace.approach}/{self.trace.detector}"
 
 
-def per_run(trace: Trace) -> dict[str, np.ndarray]:
+def per_run(trace: Trace, reliability_limit: float) -> dict[str, np.ndarray]:
     """Per-run metrics of a trace (arrays of shape (n_runs,)); with several actuators, over every
-    actuator's switches and controlled output's ticks (:attr:`Trace.channels`)."""
+    actuator's switches and controlled output's ticks (:attr:`Trace.channels`).
+    ``reliable_share``: the share of ticks with the model's σ (``sigma_model``) at most
+    ``reliability_limit`` (NaN without a model)."""
     chans = (trace, *trace.channels)
     joined = lambda f: np.concatenate([f(t) for t in chans], axis=1)
     mask = joined(lambda t: metrics.switch_mask(t.command))
@@ -88,6 +91,11 @@ def per_run(trace: Trace) -> dict[str, np.ndarray]:
     rmse = np.sqrt(np.mean(diff**2, axis=1))
     period = float(trace.time_s[1] - trace.time_s[0]) if len(trace.time_s) > 1 else 0.0
     alarm = np.where(trace.alarm_tick >= 0, trace.alarm_tick * period, np.nan)
+    model_sigma = joined(lambda t: t.sigma_model)
+    has = np.isfinite(model_sigma)
+    with np.errstate(invalid="ignore"):
+        within = (model_sigma <= reliability_limit) & has
+    reliable = np.where(has.any(axis=1), within.sum(axis=1) / np.maximum(has.sum(axis=1), 1), np.nan)
     return {
         "mean_abs_switch_error_c": mean_abs,
         "switches": n_sw.astype(float),
@@ -95,6 +103,7 @@ def per_run(trace: Trace) -> dict[str, np.ndarray]:
         "coverage_2sigma": cov,
         "rmse_c": rmse,
         "alarm_time_s": alarm,
+        "reliable_share": reliable,
     }
 
 
@@ -223,7 +232,8 @@ def write_results(
                 trace0.write(f"{line}{pc}\n")
         if tr.detector != "none" or o.fault_time_s is not None:
             det_rows.append((tr, o.fault_time_s))
-        pr = per_run(tr)
+        exp = next(e for e in exps if e.point == o.point)
+        pr = per_run(tr, exp.scenario.reliability_limit_c)
         fm = {k: results.format_numbers(v) for k, v in pr.items()}
         for r in range(tr.n_runs):
             vals = ",".join(str(fm[k][r]) for k in RUNS_COLUMNS[4:])
@@ -233,7 +243,6 @@ def write_results(
         rmse_mean, rmse_lo, rmse_hi = metrics.bootstrap_mean_ci(pr["rmse_c"], np.arange(tr.n_runs), bootstrap_rng(seed))
         s["rmse_c"] = {"value": rmse_mean, "ci95": [rmse_lo, rmse_hi]}
         if tr.detector != "none":
-            exp = next(e for e in exps if e.point == o.point)
             s["detection"] = (
                 alarms.detection_summary_at(tr, o.fault_time_s, 300.0, None)
                 if isinstance(exp.scenario, ModelSetup)

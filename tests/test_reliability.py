@@ -1,0 +1,66 @@
+"""The reliability verdict (paper Sec. 4.1: a simulation is reliable while its output's
+uncertainty stays below an explicit limit): ``runs.csv``'s ``reliable_share``, the share of ticks
+with the model's σ at most the run's limit, and its way through ``compare``."""
+
+from __future__ import annotations
+
+import csv
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from twinbench import cli
+from twinbench.analysis import compare
+from twinbench.experiments import runner
+
+sys.path.insert(0, str(Path(__file__).parent))
+from conftest import experiment_text, make_trace
+
+pytestmark = pytest.mark.usefixtures("one_numba_thread")
+
+
+def test_the_share_counts_ticks_with_sigma_at_most_the_limit() -> None:
+    tr = make_trace(
+        command=np.zeros((3, 4)),
+        sigma_model=np.array(
+            [
+                [0.1, 0.2, 0.3, 0.4],  # 0.3 itself is within the limit
+                [0.5, np.nan, 0.1, np.nan],  # ticks without a σ are not counted
+                [np.nan] * 4,  # no model
+            ]
+        ),
+    )
+    got = runner.per_run(tr, 0.3)["reliable_share"]
+    np.testing.assert_array_equal(got[:2], [0.75, 0.5])
+    assert np.isnan(got[2])
+
+
+def test_uadt_becomes_unreliable_mdts_stays_reliable(tmp_path: Path, capsys) -> None:  # type: ignore[no-untyped-def]
+    """The paper's set-up for 600 s: UADT's σ_T grows by the dt² term (about 1 mK per second) past
+    0.3 °C near 300 s, so about half of its ticks are reliable; MDTS is reset at the limit, so it
+    is reliable at every tick; PT has no model."""
+    path = tmp_path / "r.toml"
+    path.write_text(
+        experiment_text(name="r", runs=2, seed=0, duration_s=600.0, approaches=["PT", "UADT", "MDTS"]),
+        encoding="utf-8",
+    )
+    assert cli.main(["run", str(path), "--out", str(tmp_path / "out"), "--quiet"]) == 0
+    rows = list(csv.DictReader((tmp_path / "out" / "runs.csv").open(encoding="utf-8")))
+    share = {(r["approach"], r["run"]): r["reliable_share"] for r in rows}
+    assert share[("PT", "0")] == ""
+    uadt = [float(share[("UADT", r)]) for r in "01"]
+    sigma = [
+        float(r["sigma_model"])
+        for r in csv.DictReader((tmp_path / "out" / "uncertainty.csv").open(encoding="utf-8"))
+        if r["approach"] == "UADT" and r["run"] == "0"
+    ]
+    assert uadt[0] == pytest.approx(np.mean(np.array(sigma) <= 0.3), abs=1e-12)
+    assert 0.3 < uadt[0] < 0.7
+    assert [float(share[("MDTS", r)]) for r in "01"] == [1.0, 1.0]
+    result = compare.compare([tmp_path / "out"], "MDTS", metrics=["reliable_share"])
+    block = result["reliable_share"]
+    assert isinstance(block, dict) and np.isnan(block["PT"]["mean"])  # PT has no model: no value
+    assert block["MDTS"]["mean"] == 1.0 and block["UADT"]["diff"] == pytest.approx(np.mean(uadt) - 1.0)
+    capsys.readouterr()
