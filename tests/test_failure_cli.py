@@ -13,17 +13,19 @@ import csv
 import io
 import json
 
+import numpy as np
 import pytest
 
 from twinbench import cli
 from twinbench.analysis import alarms
+from twinbench.core.errors import TwinbenchError
 from twinbench.engines import harness
 from twinbench.studies import failure
 from twinbench.system import plants
 from twinbench.system.scenario import paper_scenario
 
 TINY = {"consistency": ("r", (0.05,)), "nis": ("gate", (6.635,)), "cusum": ("h", (8.0,))}
-DETECTIONS_HEAD = "approach,detector,run,fault,fault_time_s,alarm_time_s,latency_s"
+DETECTIONS_HEAD = "approach,detector,run,fault,fault_time_s,alarm_time_s,latency_s,case"
 
 
 pytestmark = pytest.mark.usefixtures("one_numba_thread")
@@ -78,6 +80,8 @@ def test_failure_detections(failure_run):
     configs = failure.default_configs()
     assert len(det) == 3 * len(configs) * 2  # 3 cases x configs x 2 runs
     assert {r["fault"] for r in det} == {"insulation_loss", "none"}
+    assert {r["case"] for r in det} == {"reference", "none", "small"}  # the case names every row
+    assert all((r["case"] == "none") == (r["fault"] == "none") for r in det)
     for r in det:
         if r["fault"] == "none":
             assert r["fault_time_s"] == "" and r["latency_s"] == ""
@@ -204,10 +208,33 @@ def test_approaches_run_only_those_with_the_same_numbers(failure_run, tmp_path, 
             assert {a: v for a, v in s.items() if a != "wall_time_s"} == {
                 a: v for a, v in full[case][k].items() if a != "wall_time_s"
             }
-    # a failure folder: report reads it, compare refuses it in one line
+    # a failure folder: report reads it, compare pairs its detections
     assert cli.main(["report", str(out)]) == 0
     assert "Kind: `failure`" in (out / "report.md").read_text(encoding="utf-8")
     capsys.readouterr()
-    assert cli.main(["compare", str(out)]) == 2
-    err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and "'reproduce failure' folder" in err[0] and "runs.csv" in err[0]
+    assert cli.main(["compare", str(out)]) == 0
+    assert "MDTS/nis@case=reference" in capsys.readouterr().out
+
+
+def test_compare_pairs_a_failure_folders_latencies(failure_run) -> None:
+    """Per case, approach and detector, from detections.csv: latency = alarm − fault time, its
+    paired difference against a reference label on the same runs; fault-free runs have none."""
+    from twinbench.analysis import compare
+
+    folder = failure_run[3]
+    det = rows(folder / "detections.csv")
+    lat = {(r["approach"], r["detector"], r["case"], r["run"]): r["latency_s"] for r in det}
+    ref = "MDTS/consistency@case=reference"
+    res = compare.compare([folder], ref, metrics=["latency_s"])
+    block = res["latency_s"]
+    assert isinstance(block, dict)
+    for label in ("MDTS/nis@case=reference", "MDTS/consistency@case=small"):
+        app_det, case = label.split("@case=")
+        app, d = app_det.split("/")
+        got = [float(lat[(app, d, case, str(r))]) for r in range(2)]
+        want = [float(lat[("MDTS", "consistency", "reference", str(r))]) for r in range(2)]
+        assert block[label]["mean"] == pytest.approx(np.mean(got))
+        assert block[label]["diff"] == pytest.approx(np.mean(np.subtract(got, want)))
+    assert np.isnan(block["MDTS/nis@case=none"]["mean"])  # no fault: no latency
+    with pytest.raises(TwinbenchError, match="not among"):
+        compare.compare([folder], ref, metrics=["latency"])

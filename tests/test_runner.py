@@ -148,7 +148,9 @@ def test_runs_csv_has_every_config_and_run(bench_runs, stem):
 def test_sweep_results_carry_the_grid_as_columns(bench_runs, stem):
     key, grid = SWEEPS[stem]
     folder = bench_runs[stem][2]
-    for name in ("switch_errors.csv", "runs.csv", "uncertainty.csv", "trace_run0.csv"):
+    names = ["switch_errors.csv", "runs.csv", "uncertainty.csv", "trace_run0.csv"]
+    names += ["detections.csv"] if (folder / "detections.csv").is_file() else []  # sweep_fault_size's
+    for name in names:
         header = (folder / name).read_text(encoding="utf-8").splitlines()[0].split(",")
         assert header[-1] == key, name
         assert sorted({r[key] for r in rows(folder / name)}, key=float) == grid, name

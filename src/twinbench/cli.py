@@ -177,9 +177,10 @@ def _add_run_commands(sub) -> None:  # type: ignore[no-untyped-def]
         "compare",
         help="compare results folders: means, bootstrap CIs, paired differences",
         description=(
-            "Compare the runs.csv of one or more 'twinbench run' folders: for each metric and label "
-            "(approach[/detector]), the mean over runs with a 95% bootstrap CI, and the paired "
-            "difference against --reference on common seeds and runs."
+            "Compare the runs.csv of one or more 'twinbench run' folders (or the detections.csv of "
+            "'reproduce failure' folders): for each metric and label (approach[/detector]), the mean over "
+            "runs with a 95% bootstrap CI, and the paired difference against --reference on common seeds "
+            "and runs."
         ),
     )
     cmp_.add_argument("folders", type=Path, nargs="+", help="results folders")
@@ -196,7 +197,8 @@ def _add_run_commands(sub) -> None:  # type: ignore[no-untyped-def]
         type=_names,
         default=None,
         help="comma-separated metrics to show, in this order (default: all: "
-        "mean_abs_switch_error_c,rmse_c,coverage_2sigma,syncs,alarm_time_s)",
+        "mean_abs_switch_error_c,rmse_c,coverage_2sigma,syncs,alarm_time_s,reliable_share; "
+        "a failure folder's: latency_s,alarm_time_s)",
     )
     cmp_.add_argument(
         "--format",

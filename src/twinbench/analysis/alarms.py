@@ -9,7 +9,8 @@
   energy spent (Σ command × P_on(t) × control period over the ticks from the fault on);
 * whether MDTS stopped fusing once it alarmed (no reset and no fused value after the alarm).
 
-``detections.csv`` columns (a contract): ``approach,detector,run,fault,fault_time_s,alarm_time_s,latency_s``.
+``detections.csv`` columns (a contract): ``approach,detector,run,fault,fault_time_s,alarm_time_s,latency_s``,
+then a writer's own columns (``reproduce failure``: ``case``; ``twinbench run``: the swept keys).
 """
 
 from __future__ import annotations
@@ -34,18 +35,26 @@ def _period(trace: Trace) -> float:
     return float(trace.time_s[1] - trace.time_s[0]) if len(trace.time_s) > 1 else 0.0
 
 
-def detections_csv(traces: list[tuple[Trace, float | None]]) -> str:
-    """The text of ``detections.csv`` for (trace, fault time) pairs (None: fault-free)."""
+def detections_csv(
+    traces: list[tuple[Trace, float | None]],
+    columns: tuple[str, ...] = (),
+    values: list[tuple[str, ...]] | None = None,
+) -> str:
+    """The text of ``detections.csv`` for (trace, fault time) pairs (None: fault-free); ``columns``
+    after :data:`DETECTION_COLUMNS`, with ``values[i]`` the cells of trace i's rows."""
+    if values is not None and (len(values) != len(traces) or any(len(v) != len(columns) for v in values)):
+        raise ValueError("detections_csv: one value per column for every trace")
     buf = io.StringIO()
-    buf.write(",".join(DETECTION_COLUMNS) + "\n")
-    for tr, t_f in traces:
+    buf.write(",".join((*DETECTION_COLUMNS, *columns)) + "\n")
+    for i, (tr, t_f) in enumerate(traces):
         alarms = alarm_times_s(tr)
+        tail = "".join(f",{v}" for v in values[i]) if values is not None else ""
         for r in range(tr.n_runs):
             a = alarms[r]
             ft = "" if t_f is None else f"{t_f:g}"
             at = "" if np.isnan(a) else f"{a:g}"
             lat = "" if (np.isnan(a) or t_f is None) else f"{a - t_f:g}"
-            buf.write(f"{tr.approach},{tr.detector},{r},{tr.fault},{ft},{at},{lat}\n")
+            buf.write(f"{tr.approach},{tr.detector},{r},{tr.fault},{ft},{at},{lat}{tail}\n")
     return buf.getvalue()
 
 

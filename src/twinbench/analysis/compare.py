@@ -1,6 +1,8 @@
 """``twinbench compare DIR [DIR ...]``: a table per metric with honest statistics.
 
-Reads ``runs.csv`` of each results folder (``twinbench run``). For every label
+Reads ``runs.csv`` of each results folder (``twinbench run``), or the per-run ``detections.csv``
+of a ``reproduce failure`` folder (labels ``approach/detector@case=CASE``, metrics
+:data:`DETECTION_METRICS`). For every label
 (``folder:approach[/detector][@point]``) and metric: the mean over runs with a 95 % percentile bootstrap CI, and the
 paired difference against a reference label on the runs both share (same seed entropy and run
 index, i.e. the same sensor errors: common random numbers), with its bootstrap CI.
@@ -23,6 +25,10 @@ from twinbench.core.textfiles import cell_number, read_csv_rows, read_json
 
 METRICS = ("mean_abs_switch_error_c", "rmse_c", "coverage_2sigma", "syncs", "alarm_time_s", "reliable_share")
 """Metrics compared (columns of ``runs.csv``)."""
+DETECTION_METRICS = ("latency_s", "alarm_time_s")
+"""Metrics of a ``reproduce failure`` folder (columns of its ``detections.csv``)."""
+ALL_METRICS = (*METRICS, *(m for m in DETECTION_METRICS if m not in METRICS))
+"""Every metric ``--metrics`` may name, in the order tables show them."""
 
 
 BOOTSTRAP_TAG = 0xB0075
@@ -78,6 +84,11 @@ def metric_info(q: Quantity) -> dict[str, tuple[str, str]]:
         "alarm_time_s": (
             "first alarm (s)",
             "time of the run's first detector alarm (s); runs without an alarm are left out",
+        ),
+        "latency_s": (
+            "latency (s)",
+            "alarm time − fault time (s), negative for an alarm before the fault; runs without an alarm "
+            "or without a fault are left out",
         ),
         "reliable_share": (
             "reliable share",
@@ -167,7 +178,6 @@ class Column:
 
 STUDY_FOLDERS: tuple[tuple[str, str, str], ...] = (
     ("plants.csv", "reproduce plants", "plants.csv holds each plant's means and CIs, not runs"),
-    ("detections.csv", "reproduce failure", "detections.csv holds alarms per case, not the switch metrics"),
     ("tradeoff.csv", "reproduce failure", "tradeoff.csv holds a point per detector threshold, not runs"),
     ("alarms.csv", "replay", "a replay is one recording, not Monte Carlo runs"),
     ("front.csv", "reproduce tradeoff", "front.csv holds a point per setting, not runs"),
@@ -188,11 +198,40 @@ def missing_runs(folder: Path) -> str:
     return "no runs.csv (is it a 'twinbench run' results folder?)"
 
 
+def read_detections(folder: Path) -> dict[str, dict[str, dict[tuple[int, int], float]]]:
+    """label → metric → {(seed, run): value} from a ``reproduce failure`` folder's
+    ``detections.csv`` (label ``approach[/detector]@case=CASE``; the seed from ``manifest.json``)."""
+    path = Path(folder) / "detections.csv"
+    rows = read_csv_rows(path, ("approach", "detector", "run", "alarm_time_s", "latency_s"))
+    if rows and "case" not in rows[0]:
+        raise TwinbenchError(
+            f"{path}: no case column (written by an older twinbench): rerun 'twinbench reproduce failure'"
+        )
+    manifest = Path(folder) / "manifest.json"
+    meta = read_json(manifest) if manifest.is_file() else {}
+    seed = meta["seed_entropy"] if isinstance(meta, dict) and isinstance(meta.get("seed_entropy"), int) else 0
+    out: dict[str, dict[str, dict[tuple[int, int], float]]] = {}
+    for i, row in enumerate(rows, start=2):
+        label = row["approach"] + ("" if row["detector"] == "none" else f"/{row['detector']}") + f"@case={row['case']}"
+        try:
+            key = (int(seed), int(row["run"]))
+        except ValueError:
+            raise TwinbenchError(f"{path}: row {i}: run must be a whole number") from None
+        for m in DETECTION_METRICS:
+            out.setdefault(label, {}).setdefault(m, {})[key] = cell_number(path, i, m, row[m])
+    if not out:
+        raise TwinbenchError(f"{path}: no runs after the header")
+    return out
+
+
 def read_runs(folder: Path) -> dict[str, dict[str, dict[tuple[int, int], float]]]:
-    """label → metric → {(seed, run): value} from ``folder/runs.csv``."""
+    """label → metric → {(seed, run): value} from ``folder/runs.csv`` (a ``reproduce failure``
+    folder: :func:`read_detections`)."""
     path = Path(folder) / "runs.csv"
     if not Path(folder).is_dir():
         raise TwinbenchError(f"{folder}: no such results folder")
+    if not path.is_file() and (Path(folder) / "detections.csv").is_file():
+        return read_detections(Path(folder))
     if not path.is_file():
         raise TwinbenchError(f"{folder}: {missing_runs(Path(folder))}")
     rows = read_csv_rows(path, ("approach", "detector", "run", "seed"))
@@ -295,10 +334,10 @@ def compare(
             raise TwinbenchError(f"--labels: {', '.join(map(repr, unknown))} not among: {', '.join(all_labels)}")
     shown = all_labels if labels is None else list(dict.fromkeys(labels))
     if metrics is not None:
-        unknown = [x for x in metrics if x not in METRICS]
+        unknown = [x for x in metrics if x not in ALL_METRICS]
         if unknown:
-            raise TwinbenchError(f"--metrics: {', '.join(map(repr, unknown))} not among: {', '.join(METRICS)}")
-    shown_metrics = METRICS if metrics is None else tuple(dict.fromkeys(metrics))
+            raise TwinbenchError(f"--metrics: {', '.join(map(repr, unknown))} not among: {', '.join(ALL_METRICS)}")
+    shown_metrics = ALL_METRICS if metrics is None else tuple(dict.fromkeys(metrics))
     ref = shown[0] if reference is None else reference
     if ref not in data:
         raise TwinbenchError(f"--reference {ref!r} is not one of: {', '.join(all_labels)}")

@@ -11,7 +11,8 @@ has a model) is run on the same seeds. The folder holds:
 * ``runs.csv``: one row per approach, detector and run: ``approach,detector,run,seed,
   mean_abs_switch_error_c,switches,syncs,coverage_2sigma,rmse_c,alarm_time_s,reliable_share``
   (+ swept keys) — what ``twinbench compare`` pairs on;
-* ``detections.csv`` (with detectors): ``approach,detector,run,fault,fault_time_s,alarm_time_s,latency_s``;
+* ``detections.csv`` (with detectors): ``approach,detector,run,fault,fault_time_s,alarm_time_s,latency_s``
+  (+ swept keys);
 * ``trace_run0.csv``: every tick of run 0 (``approach,detector,time_s,true_t,perceived_t,
   perceived_sigma,command,reading``), for the flow-pipe figure;
 * ``summary.json``: ``metrics`` → label → {value, ci95} (label = approach[/detector]), per point;
@@ -219,6 +220,7 @@ def write_results(
     trace0 = io.StringIO()
     trace0.write(",".join(results.TRACE_COLUMNS) + head_pt + "\n")
     det_rows: list[tuple[Trace, float | None]] = []
+    det_points: list[tuple[str, ...]] = []
     points: dict[tuple[tuple[str, float], ...], dict[str, object]] = {}
     seed = exps[0].seed
     for o in outcomes:
@@ -232,6 +234,7 @@ def write_results(
                 trace0.write(f"{line}{pc}\n")
         if tr.detector != "none" or o.fault_time_s is not None:
             det_rows.append((tr, o.fault_time_s))
+            det_points.append(tuple(f"{v:g}" for _, v in o.point))
         exp = next(e for e in exps if e.point == o.point)
         pr = per_run(tr, exp.scenario.reliability_limit_c)
         fm = {k: results.format_numbers(v) for k, v in pr.items()}
@@ -261,7 +264,8 @@ def write_results(
         results.write_text(tmp, "runs.csv", runs_csv.getvalue())
         results.write_text(tmp, "trace_run0.csv", trace0.getvalue())
         if det_rows:
-            results.write_text(tmp, "detections.csv", alarms.detections_csv(det_rows))
+            keys = tuple(k for k, _ in exps[0].point)
+            results.write_text(tmp, "detections.csv", alarms.detections_csv(det_rows, keys, det_points))
         results.write_text(tmp, "summary.json", results.dumps(summary))
         results.write_manifest(tmp, exps, seed, command)
     return summary

@@ -77,11 +77,11 @@ def run_config(scenario: Scenario, cfg: Config, runs: int, seed: int) -> Trace:
 
 def run_failure(
     base: Scenario, configs: tuple[Config, ...], runs: int, seed: int, progress: ProgressFn | None = None
-) -> tuple[dict[str, object], list[tuple[Trace, float | None]], dict[str, Trace]]:
+) -> tuple[dict[str, object], list[tuple[Trace, float | None, str]], dict[str, Trace]]:
     """Every config on the reference fault, fault-free and the small fault (same seeds)."""
     cases: dict[str, tuple[Fault, ...]] = {"reference": (reference_fault(),), "none": (), "small": (small_fault(),)}
     summary: dict[str, object] = {}
-    rows: list[tuple[Trace, float | None]] = []
+    rows: list[tuple[Trace, float | None, str]] = []
     reference_traces: dict[str, Trace] = {}
     for case, faults in cases.items():
         sc = dataclasses.replace(base, faults=faults)
@@ -94,7 +94,7 @@ def run_failure(
             s = alarms.detection_summary(tr, sc, DEADLINE_S)
             s["wall_time_s"] = round(time.perf_counter() - t0, 3)
             block[f"{cfg.approach}/{cfg.detector}"] = s
-            rows.append((tr, first_fault_time(faults)))
+            rows.append((tr, first_fault_time(faults), case))
             if case == "reference":
                 reference_traces[f"{cfg.approach}/{cfg.detector}"] = tr
         summary[case] = block
@@ -320,7 +320,11 @@ def run_command(args: argparse.Namespace, argv: list[str]) -> int:
         "deadline_s": DEADLINE_S,
     }
     with results.atomic_dir(out) as tmp:
-        results.write_text(tmp, "detections.csv", alarms.detections_csv(rows))
+        results.write_text(
+            tmp,
+            "detections.csv",
+            alarms.detections_csv([(t, f) for t, f, _ in rows], ("case",), [(c,) for *_, c in rows]),
+        )
         if sweep:
             results.write_text(tmp, "tradeoff.csv", tradeoff_csv(sweep))
             figures.tradeoff_figure(sweep, tmp, style=figures.STYLES[args.style])
