@@ -18,6 +18,7 @@ import pytest
 
 from twinbench import cli
 from twinbench.analysis import compare, metrics
+from twinbench.core.errors import TwinbenchError
 
 HEAD = "approach,detector,run,seed,mean_abs_switch_error_c,switches,syncs,coverage_2sigma,rmse_c,alarm_time_s"
 
@@ -107,3 +108,19 @@ def test_a_column_keeps_one_number_of_decimals(tmp_path: Path, capsys: pytest.Ca
     rows = [line for line in capsys.readouterr().out.splitlines() if line.startswith("| ") and "label" not in line]
     means = [line.split("|")[2].strip() for line in rows]
     assert len(means) == 3 and len({len(m.split(".")[1]) for m in means}) == 1
+
+
+def test_study_folders_without_runs_are_refused_in_one_line(tmp_path: Path) -> None:
+    plants = tmp_path / "plants"
+    plants.mkdir()
+    (plants / "plants.csv").write_text("plant,approach\n", encoding="utf-8")
+    with pytest.raises(TwinbenchError, match=r"'reproduce plants' folder has no runs\.csv"):
+        compare.compare([plants], None)
+    old = tmp_path / "failure"  # a failure folder written before detections.csv had its case column
+    old.mkdir()
+    (old / "detections.csv").write_text(
+        "approach,detector,run,fault,fault_time_s,alarm_time_s,latency_s\nMDTS,nis,0,insulation_loss,600,609,9\n",
+        encoding="utf-8",
+    )
+    with pytest.raises(TwinbenchError, match="no case column"):
+        compare.compare([old], None)
