@@ -13,6 +13,7 @@ import pytest
 from twinbench import cli
 from twinbench.baselines import model as mdl
 from twinbench.baselines import ukf as ukf_mod
+from twinbench.core.errors import TwinbenchError
 from twinbench.data import recordings as data
 from twinbench.studies import calibration as C
 from twinbench.system import plants
@@ -86,6 +87,7 @@ def test_the_shipped_preset_is_a_fresh_fit_of_the_2020_recordings() -> None:
     np.testing.assert_allclose(cal.correlation, np.array(shipped.twin_correlation)[:4, :4], atol=1e-3)
     assert noise.q_th_c2 == pytest.approx(shipped.process_noise_th_c2, rel=1e-2)
     assert noise.q_t_c2 == pytest.approx(shipped.process_noise_t_c2, abs=1e-8)
+    assert noise.r_c2 == pytest.approx(shipped.reading_noise_c2, rel=1e-2)  # R = (0.017 °C)²
     # physical: every parameter inside its bounds, the heater has mass and touches the air
     lo, hi = C.physical_bounds()
     v = np.array([getattr(shipped.twin, k) for k in C.FITTED])
@@ -146,7 +148,8 @@ def test_kalman_baselines_take_a_calibrated_presets_process_noise() -> None:
 
 def test_paper_twins_sigmas_are_the_covariance_diagonal() -> None:
     """The paper-semantics twins (UADT, MDTS) have no correlations: they take σ_i = √Σ_θ[i, i], the
-    preset's twin_sigma, and run as on a plain preset with those σ's."""
+    preset's twin_sigma, and run as with uncorrelated parameters of those σ's (the same calibrated
+    reading noise R: a plain preset has none, and replays with the sensor's σ_y)."""
     import dataclasses
 
     from twinbench.detectors.base import DETECTORS
@@ -155,7 +158,8 @@ def test_paper_twins_sigmas_are_the_covariance_diagonal() -> None:
     cal = plants.preset("incubator-2020-calibrated")
     assert isinstance(cal, plants.CalibratedPreset)
     np.testing.assert_allclose(np.sqrt(np.diag(cal.twin_cov)), cal.twin_sigma.as_array(), rtol=1e-15)
-    plain = plants.PlantPreset(**{f.name: getattr(cal, f.name) for f in dataclasses.fields(plants.PlantPreset)})
+    n = len(plants.PARAM_NAMES)
+    plain = dataclasses.replace(cal, twin_correlation=tuple(tuple(float(i == j) for j in range(n)) for i in range(n)))
     rec = C.simulate_recording(_template(120, 5), cal.truth, 30.0, 0.1, 5, "short")
     lanes = [(a, DETECTORS["nis"]()) for a in ("UADT", "MDTS")]
     for got, ref in zip(
@@ -189,3 +193,34 @@ def test_january_replay_with_the_calibrated_preset_resyncs_the_linear_twin() -> 
             lids = [w for w in replay.window_metrics(s, events).windows if w.label == "lid"]
             assert len(lids) == 2 and all(w.latency_s is not None for w in lids), (name, s.approach)
     assert resets["incubator-2021"] == 0 and 5 <= resets["incubator-2020-calibrated"] <= 30
+
+
+def test_replay_reads_with_the_calibrated_reading_noise(tmp_path: Path) -> None:
+    """A calibrated preset stores R (``[reading_noise] r_c2``, read back from its file) and replay's
+    twins, filters and detectors read with σ_y = √R; a preset without R with the sensor's 0.204 °C."""
+    import dataclasses
+
+    from twinbench.studies import replay
+
+    cal = plants.preset("incubator-2020-calibrated")
+    assert isinstance(cal, plants.CalibratedPreset) and cal.reading_noise_c2 is not None
+    path = tmp_path / "cal.toml"
+    path.write_text(plants.dump_preset_file(cal), encoding="utf-8")
+    assert plants.load_preset_file(path).reading_noise_c2 == cal.reading_noise_c2  # type: ignore[attr-defined]
+    config = replay.ReplayConfig()
+    assert replay.sigma_y(cal, config) == pytest.approx(0.017, abs=5e-4)
+    without = dataclasses.replace(cal, reading_noise_c2=None)
+    assert replay.sigma_y(without, config) == config.sensor.sigma_c
+    rec = C.simulate_recording(_template(60, 5), cal.truth, 30.0, 0.1, 5, "short")
+    from twinbench.detectors.base import DETECTORS
+
+    (twin,) = replay.run_twins(rec, cal, [("MDTS", DETECTORS["nis"]())], config)
+    assert twin.prior_sigma[0] == pytest.approx(replay.sigma_y(cal, config))  # T(0) is read with σ_y
+    kf = replay.run_kf(rec, cal, DETECTORS["nis"](), config)
+    kf0 = replay.run_kf(rec, without, DETECTORS["nis"](), config)
+    assert kf.innovation_var[1] - kf.prior_sigma[1] ** 2 == pytest.approx(cal.reading_noise_c2)
+    assert kf0.innovation_var[1] - kf0.prior_sigma[1] ** 2 == pytest.approx(config.sensor.sigma_c**2)
+    bad = path.read_text(encoding="utf-8").replace("[reading_noise]\nr_c2", "[reading_noise]\nr")
+    path.write_text(bad, encoding="utf-8")
+    with pytest.raises(TwinbenchError, match=r"reading_noise\.r: unknown key"):
+        plants.load_preset_file(path)

@@ -794,6 +794,7 @@ def joint_preset(cal: JointCalibration, noise: ProcessNoise, source: str) -> pla
         twin_correlation=tuple(tuple(float(v) for v in row) for row in corr),
         process_noise_t_c2=noise.q_t_c2,
         process_noise_th_c2=noise.q_th_c2,
+        reading_noise_c2=noise.r_c2,
     )
 
 

@@ -148,6 +148,16 @@ class Signals:
         return self.time_s[self.alarm]
 
 
+def sigma_y(preset: PlantPreset, config: ReplayConfig) -> float:
+    """σ_y of a reading in replay (°C): √R of a calibrated preset
+    (:attr:`~twinbench.system.plants.CalibratedPreset.reading_noise_c2`, the Kalman filter's ML
+    fit, e.g. 0.017 °C for ``incubator-2020-calibrated``) where it has one, else the sensor's
+    (``config.sensor.sigma_c``, 0.204 °C for the paper's pair). The one place replay's reading
+    noise comes from: the twins' fusion, the filters' R and the detectors all take it."""
+    r = getattr(preset, "reading_noise_c2", None)
+    return math.sqrt(r) if r is not None else float(config.sensor.sigma_c)
+
+
 def preset_2021() -> PlantPreset:
     """The incubator of 2020–2021 (:func:`twinbench.system.plants.incubator_2021`)."""
     from twinbench.system import plants
@@ -305,7 +315,7 @@ def run_twins(
             float(preset.twin_initial.th_sigma_c),
             float(preset.solver_step_s),
             bool(config.numerical_error),
-            float(config.sensor.sigma_c),
+            float(sigma_y(preset, config)),
             float(config.reliability_limit_c),
         ),
         LaneDetectors(
@@ -458,13 +468,19 @@ class _ModelCache:
 
 
 def _scenario(preset: PlantPreset, config: ReplayConfig):  # type: ignore[no-untyped-def]
+    """The closed-loop description replay's models are built from; with a calibrated R the
+    sensor pair's uniform errors are scaled to it, so an estimator that reads
+    ``scenario.sensor.sigma_c`` sees :func:`sigma_y` (to rounding)."""
     from twinbench.system.scenario import Scenario
 
-    return Scenario(plant=preset, sensor=config.sensor, reliability_limit_c=config.reliability_limit_c)
+    sensor, sy = config.sensor, sigma_y(preset, config)
+    if sy != sensor.sigma_c:
+        sensor = AveragedSensor(half_width_c=sy * math.sqrt(3.0 * sensor.n_sensors), n_sensors=sensor.n_sensors)
+    return Scenario(plant=preset, sensor=sensor, reliability_limit_c=config.reliability_limit_c)
 
 
 def _initial_cov(preset: PlantPreset, config: ReplayConfig) -> np.ndarray:
-    return np.diag([config.sensor.sigma_c**2, max(preset.twin_initial.th_sigma_c**2, 1e-6)])
+    return np.diag([sigma_y(preset, config) ** 2, max(preset.twin_initial.th_sigma_c**2, 1e-6)])
 
 
 def run_kf(
@@ -478,7 +494,7 @@ def run_kf(
     assert cache is not None
     n = rec.n_samples
     o = _empty(n)
-    r_c2 = config.sensor.sigma_c**2
+    r_c2 = sigma_y(preset, config) ** 2
     x = np.array([[rec.box_c[0], _th0(rec, config)]])
     p = _initial_cov(preset, config)[None]
     dstate = _detector_state(det)
@@ -491,7 +507,7 @@ def run_kf(
             x, p = batch_kf.predict(x, p, u, m)
         px, ps = float(x[0, 0]), math.sqrt(float(p[0, 0, 0]))
         s_var = float(p[0, 0, 0]) + r_c2
-        dstate, alarm = _watch(det, dstate, o, k, float(rec.time_s[k]), px, ps, y, config.sensor.sigma_c, s_var)
+        dstate, alarm = _watch(det, dstate, o, k, float(rec.time_s[k]), px, ps, y, sigma_y(preset, config), s_var)
         if alarm and resync:
             x = np.array([[y, float(x[0, 1]) + (y - px)]])
             p = np.array([[[r_c2, 0.0], [0.0, float(p[0, 1, 1])]]])
@@ -531,7 +547,7 @@ def run_ukf(
     est = ukf_mod.make_ukf(scenario, ucfg)
     f = est.new_filter()
     nx = ucfg.dim_x
-    r_c2 = config.sensor.sigma_c**2
+    r_c2 = sigma_y(preset, config) ** 2
     _ukf_start(rec, preset, config, f.x, f.P)
     theta = preset.twin.as_array()
     qp = np.diag(est.q_params())
@@ -556,7 +572,7 @@ def run_ukf(
             f.P_prior = f.P.copy()
         px, ps = float(f.x[0]), math.sqrt(float(f.P[0, 0]))
         s_var = float(f.P[0, 0]) + r_c2
-        dstate, alarm = _watch(det, dstate, o, k, float(rec.time_s[k]), px, ps, y, config.sensor.sigma_c, s_var)
+        dstate, alarm = _watch(det, dstate, o, k, float(rec.time_s[k]), px, ps, y, sigma_y(preset, config), s_var)
         if alarm and resync:
             f.x[1] = f.x[1] + (y - px)
             f.x[0] = y
@@ -647,7 +663,7 @@ def run_kf_fast(
     n = rec.n_samples
     o = _empty(n)
     syncs = np.zeros(n, dtype=np.int64)
-    r_c2 = float(config.sensor.sigma_c**2)
+    r_c2 = float(sigma_y(preset, config) ** 2)
     rk.kf_replay(
         _samples(rec, key),
         rk.KFSpec(
@@ -655,7 +671,7 @@ def run_kf_fast(
             np.array([float(rec.box_c[0]), _th0(rec, config)]),
             _initial_cov(preset, config),
             r_c2,
-            float(config.sensor.sigma_c),
+            float(sigma_y(preset, config)),
             trig,
             value,
         ),
@@ -716,8 +732,8 @@ def run_ukf_fast(
             bu.weights(),
             x0,
             p0,
-            float(config.sensor.sigma_c**2),
-            float(config.sensor.sigma_c),
+            float(sigma_y(preset, config) ** 2),
+            float(sigma_y(preset, config)),
         ),
         _detector_spec(det),
         _replay_out(o, np.zeros(n, dtype=np.int64)),
@@ -757,7 +773,7 @@ def _linear_start(rec: Recording, preset: PlantPreset, config: ReplayConfig) -> 
     theta = preset.twin.as_array()
     z0 = np.concatenate([[float(rec.box_c[0]), _th0(rec, config)], theta])
     p0 = np.zeros((8, 8))
-    p0[0, 0] = config.sensor.sigma_c**2
+    p0[0, 0] = sigma_y(preset, config) ** 2
     p0[1, 1] = float(preset.twin_initial.th_sigma_c) ** 2
     p0[2:, 2:] = _param_cov(preset)
     return z0, p0
@@ -806,8 +822,8 @@ def run_linear(
     assert isinstance(tw, lt.LinearTwin)
     z0, p0 = _linear_start(rec, preset, config)
     mean, cov = z0[None].copy(), p0[None].copy()
-    vp = config.sensor.sigma_c**2
-    sr = float(config.sensor.sigma_c)
+    vp = sigma_y(preset, config) ** 2
+    sr = float(sigma_y(preset, config))
     n = rec.n_samples
     o = _empty(n)
     dstate = _detector_state(det)
@@ -883,7 +899,7 @@ def run_linear_fast(
             np.ascontiguousarray(qs[:, 1]),
             z0,
             p0,
-            float(config.sensor.sigma_c),
+            float(sigma_y(preset, config)),
             float(config.reliability_limit_c),
         ),
         _detector_spec(det),
@@ -912,7 +928,7 @@ def run_estimator(
     require_non_negative("seed", seed)
     est = approach.make_estimator(_scenario(preset, config))
     resync = getattr(est, "resync", None)
-    sr = float(config.sensor.sigma_c)
+    sr = float(sigma_y(preset, config))
     n = rec.n_samples
     o = _empty(n)
     state = initial_state(est, 1, lambda: harness.estimator_streams(seed, np.array([0])))
@@ -1168,7 +1184,7 @@ def choose_settings(
             key, grid = SWEEP_GRIDS[name]
             chosen: float | None = None
             for v in grid:
-                if first_alarm(sig, with_threshold(name, v), config.sensor.sigma_c) < 0:
+                if first_alarm(sig, with_threshold(name, v), sigma_y(preset, config)) < 0:
                     chosen = v
                 else:
                     break
@@ -1540,7 +1556,7 @@ def summary(
         "layout": rec.layout,
         "preset": preset.name,
         "preset_source": preset.source,
-        "sigma_reading_c": config.sensor.sigma_c,
+        "sigma_reading_c": sigma_y(preset, config),
         "config": config,
         "events": None
         if events is None

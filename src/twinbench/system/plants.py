@@ -159,11 +159,16 @@ class CalibratedPreset(PlantPreset):
     """Additive process noise on T, °C² per control period (white: variance ∝ time)."""
     process_noise_th_c2: float = 0.0
     """Additive process noise on Th, °C² per control period."""
+    reading_noise_c2: float | None = None
+    """The averaged reading's noise variance R, °C², as calibrated (the Kalman filter's ML fit);
+    None: not calibrated (replay then uses the sensor's σ_y)."""
 
     def __post_init__(self) -> None:
         super().__post_init__()
         require_non_negative("process_noise_t_c2", self.process_noise_t_c2)
         require_non_negative("process_noise_th_c2", self.process_noise_th_c2)
+        if self.reading_noise_c2 is not None:
+            require_positive("reading_noise_c2", self.reading_noise_c2)
         r = np.array(self.twin_correlation, dtype=float)
         n = len(PARAM_NAMES)
         if r.shape != (n, n) or not np.all(np.isfinite(r)):
@@ -329,6 +334,7 @@ def incubator_2020_calibrated() -> CalibratedPreset:
         twin_correlation=corr,
         process_noise_t_c2=1.0000000424906845e-09,
         process_noise_th_c2=0.053911423991754734,
+        reading_noise_c2=0.00028927380403429313,
     )
 
 
@@ -425,10 +431,11 @@ PRESET_FILE_KEYS: dict[str, object] = {
     "twin_initial": InitialState,
 }
 """Keys of a preset file (TOML): scalars at the top level, one table per record."""
-CALIBRATED_FILE_KEYS: tuple[str, ...] = ("twin_correlation", "process_noise")
+CALIBRATED_FILE_KEYS: tuple[str, ...] = ("twin_correlation", "process_noise", "reading_noise")
 """Optional tables of a calibrated preset file (:class:`CalibratedPreset`): ``[twin_correlation]`` one
 row per parameter (``c_air_j_per_k = [1.0, ...]``, :data:`PARAM_NAMES` order), ``[process_noise]``
-``t_c2`` and ``th_c2`` (°C² per control period). A file without them is a plain preset."""
+``t_c2`` and ``th_c2`` (°C² per control period), ``[reading_noise]`` ``r_c2`` (°C²). A file
+without them is a plain preset."""
 
 
 def _record(cls: type, table: object, where: str) -> object:
@@ -530,6 +537,15 @@ def _calibrated_tables(data: dict[str, object], path: Path) -> dict[str, object]
             raise TwinbenchError(f"{path}: process_noise.{k}: expected a number, got {v!r}")
     out["process_noise_t_c2"] = float(noise.get("t_c2", 0.0))
     out["process_noise_th_c2"] = float(noise.get("th_c2", 0.0))
+    reading = data.get("reading_noise", {})
+    if not isinstance(reading, dict):
+        raise TwinbenchError(f"{path}: reading_noise: expected a table")
+    for k, v in reading.items():
+        if k != "r_c2":
+            raise TwinbenchError(f"{path}: reading_noise.{k}: unknown key (known: r_c2)")
+        if isinstance(v, bool) or not isinstance(v, (int, float)):
+            raise TwinbenchError(f"{path}: reading_noise.{k}: expected a number, got {v!r}")
+    out["reading_noise_c2"] = float(reading["r_c2"]) if "r_c2" in reading else None
     return out
 
 
@@ -553,6 +569,9 @@ def dump_preset_file(p: PlantPreset) -> str:
         lines.append("\n[process_noise]")
         lines.append(f"t_c2 = {float(p.process_noise_t_c2)!r}")
         lines.append(f"th_c2 = {float(p.process_noise_th_c2)!r}")
+        if p.reading_noise_c2 is not None:
+            lines.append("\n[reading_noise]")
+            lines.append(f"r_c2 = {float(p.reading_noise_c2)!r}")
     return "\n".join(lines) + "\n"
 
 
