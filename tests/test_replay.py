@@ -165,5 +165,32 @@ def test_cli_replay_writes_the_results_folder(tmp_path: Path, capsys: pytest.Cap
     assert len(summ["results"]) == 2 * len(detectors.DETECTORS)
     kf_nis = next(r for r in summ["results"] if r["approach"] == "KF" and r["detector"] == "nis")
     assert [e["latency_s"] is not None for e in kf_nis["openings"]] == [True, True]
+    # the share of samples with a sync, per hour of the recording (one partial hour here)
+    share = (out / "reset_share.csv").read_text(encoding="utf-8").splitlines()
+    assert share[0] == ",".join(replay.RESET_SHARE_COLUMNS) and len(share) == 1 + 2 * len(detectors.DETECTORS)
+    for line in share[1:]:
+        app, det, hour, n, k, frac = line.split(",")
+        r = next(r for r in summ["results"] if r["approach"] == app and r["detector"] == det)
+        assert hour == "0" and int(n) == rec.n_samples and int(k) == r["resets"]
+        assert float(frac) == pytest.approx(int(k) / int(n)) and r["reset_share_by_hour"] == [
+            pytest.approx(float(frac))
+        ]
     assert cli.main(argv) == 2  # refuses a non-empty output folder
     assert cli.main(["replay", str(csv), "--approaches", "XX", "--out", str(tmp_path / "o2")]) == 2
+
+
+def test_reset_share_by_hour_counts_each_hours_synced_samples() -> None:
+    """Per whole hour from the first sample: MDTS its resets, the KF every sample its alarm does not
+    re-synchronise; the last, partial hour is its own row."""
+    t = np.arange(0.0, 3 * 3600.0, 600.0) + 100.0  # 18 samples, 6 an hour, from t = 100 s
+    resets = np.zeros(t.size, dtype=np.int64)
+    resets[[0, 6, 7, 8, 12, 13, 14, 15, 16, 17]] = 1
+    nan = np.full(t.size, np.nan)
+    alarm = np.zeros(t.size, dtype=bool)
+    alarm[[2, 3]] = True
+    kw = dict(reading=nan, prior_x=nan, prior_sigma=nan, innovation_var=nan, perceived_x=nan, perceived_sigma=nan)
+    mdts = replay.Signals("MDTS", "none", t, alarm=alarm, resets=resets, **kw)
+    assert replay.reset_share_by_hour(mdts) == [(0, 6, 1), (1, 6, 3), (2, 6, 6)]
+    kf = replay.Signals("KF", "nis", t, alarm=alarm, resets=np.zeros(t.size, dtype=np.int64), **kw)
+    assert replay.reset_share_by_hour(kf) == [(0, 6, 4), (1, 6, 6), (2, 6, 6)]
+    assert replay.syncs_of(kf) == 16

@@ -1326,14 +1326,46 @@ def event_metrics(sig: Signals, events: Events | None, margin_s: float = EVENT_M
     }
 
 
-def syncs_of(sig: Signals) -> int:
-    """Samples at which the approach took the reading into its state by its own rule: KF and UKF
-    every sample without an alarm (their update; every sample where an alarm does not re-synchronise), MDTS / MDTS-L their reliability resets, the
-    triggered KFs their triggered updates, a plug-in estimator its ``synced`` ticks, UADT / UADT-L
-    none. The re-arm rule's re-synchronisations are the alarms, counted apart."""
+def synced_samples(sig: Signals) -> np.ndarray:
+    """(n_samples,) bool: the samples at which the approach took the reading into its state by its
+    own rule — KF and UKF every sample without an alarm (their update; every sample where an alarm
+    does not re-synchronise), MDTS / MDTS-L their reliability resets, the triggered KFs their
+    triggered updates, a plug-in estimator its ``synced`` ticks, UADT / UADT-L none. The re-arm
+    rule's re-synchronisations are the alarms, counted apart."""
     if sig.approach in ("KF", "UKF"):
-        return int((~sig.alarm).sum()) if sig.alarm_resyncs else int(sig.alarm.shape[0])
+        return ~sig.alarm if sig.alarm_resyncs else np.ones(sig.alarm.shape[0], dtype=bool)
+    return np.asarray(sig.resets) > 0
+
+
+def syncs_of(sig: Signals) -> int:
+    """Samples with a sync (:func:`synced_samples`); a sample holds one reset at most."""
+    if sig.approach in ("KF", "UKF"):
+        return int(synced_samples(sig).sum())
     return int(sig.resets.sum())
+
+
+RESET_SHARE_COLUMNS = ("approach", "detector", "hour", "samples", "synced", "reset_share")
+"""Columns of ``reset_share.csv``: per approach, detector and hour of the recording (0-based, from
+its first sample), the samples, those with a sync (:func:`synced_samples`) and their share."""
+
+
+def reset_share_by_hour(sig: Signals) -> list[tuple[int, int, int]]:
+    """(hour, samples, synced samples) per whole hour of the recording from its first sample (the
+    last, partial hour included): how the share of samples with a reset grows as an approach's σ
+    stops shrinking (a share of 1: the twin reads the sensor at every sample and is no twin)."""
+    t = np.asarray(sig.time_s, dtype=float)
+    hour = np.floor((t - t[0]) / 3600.0).astype(np.int64) if t.size else np.zeros(0, dtype=np.int64)
+    synced = synced_samples(sig)
+    return [(int(h), int((hour == h).sum()), int(synced[hour == h].sum())) for h in np.unique(hour)]
+
+
+def reset_share_csv(signals: list[Signals]) -> str:
+    """The text of ``reset_share.csv`` (:data:`RESET_SHARE_COLUMNS`)."""
+    lines = [",".join(RESET_SHARE_COLUMNS)]
+    for s in signals:
+        for h, n, k in reset_share_by_hour(s):
+            lines.append(f"{s.approach},{s.detector},{h},{n},{k},{_g(k / n)}")
+    return "\n".join(lines) + "\n"
 
 
 class WindowLatency(NamedTuple):
@@ -1546,6 +1578,7 @@ def summary(
                 "setting_how": st.how,
                 "n_consecutive": st.detector.n_consecutive if isinstance(st.detector, Detector) else None,
                 "resets": syncs_of(s),
+                "reset_share_by_hour": [k / n for _, n, k in reset_share_by_hour(s)],
                 **m,
             }
         )
@@ -1624,6 +1657,7 @@ def write_folder(
         results.write_text(tmp, "summary.json", results.dumps(summ))
         per_run, per_window = metrics_csv(signals, settings, events)
         results.write_text(tmp, "metrics.csv", per_run)
+        results.write_text(tmp, "reset_share.csv", reset_share_csv(signals))
         if events is not None:
             results.write_text(tmp, "window_latency.csv", per_window)
         resolved = {
