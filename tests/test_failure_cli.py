@@ -235,6 +235,6 @@ def test_compare_pairs_a_failure_folders_latencies(failure_run) -> None:
         want = [float(lat[("MDTS", "consistency", "reference", str(r))]) for r in range(2)]
         assert block[label]["mean"] == pytest.approx(np.mean(got))
         assert block[label]["diff"] == pytest.approx(np.mean(np.subtract(got, want)))
-    assert np.isnan(block["MDTS/nis@case=none"]["mean"])  # no fault: no latency
+    assert "MDTS/nis@case=none" not in block  # no fault: no latency, no row
     with pytest.raises(TwinbenchError, match="not among"):
         compare.compare([folder], ref, metrics=["latency"])

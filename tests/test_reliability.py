@@ -61,6 +61,6 @@ def test_uadt_becomes_unreliable_mdts_stays_reliable(tmp_path: Path, capsys) -> 
     assert [float(share[("MDTS", r)]) for r in "01"] == [1.0, 1.0]
     result = compare.compare([tmp_path / "out"], "MDTS", metrics=["reliable_share"])
     block = result["reliable_share"]
-    assert isinstance(block, dict) and np.isnan(block["PT"]["mean"])  # PT has no model: no value
+    assert isinstance(block, dict) and "PT" not in block  # PT has no model: no row
     assert block["MDTS"]["mean"] == 1.0 and block["UADT"]["diff"] == pytest.approx(np.mean(uadt) - 1.0)
     capsys.readouterr()

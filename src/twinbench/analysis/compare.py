@@ -351,6 +351,8 @@ def compare(
             vals = data[label][m]
             keys = sorted(vals)
             arr = np.array([vals[k] for k in keys])
+            if label != ref and not np.isfinite(arr).any():
+                continue  # no value in any run (PT's model σ, a run set without alarms): no row
             mean, lo, hi = _boot(arr, bootstrap_rng(_label_seed(keys, seed)))
             row: dict[str, object] = {"mean": mean, "ci95": [lo, hi], "n": int(np.isfinite(arr).sum())}
             if label != ref and m in data[ref]:
