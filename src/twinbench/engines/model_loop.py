@@ -406,9 +406,7 @@ def _block_tick(  # type: ignore[no-untyped-def]
             hold[j] = True
         elif tick:
             hold[j] = False
-        fx, fs = 0.0, 0.0
-        if twin_on:
-            fx, fs = fuse(y, sr, tm[meas, j], ts[meas, j])
+        fx, fs = fuse(y, sr, tm[meas, j], ts[meas, j]) if twin_on else (0.0, 0.0)
         if tick:
             if code == lockstep.GT:
                 px, ps = x[meas, j], 0.0
