@@ -21,7 +21,7 @@ from twinbench.data import recordings
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--approaches", default="UADT,MDTS,KF,UKF")
+    ap.add_argument("--approaches", default="UADT,MDTS,MDTS-R,KF,UKF")
     ap.add_argument("--out", type=Path, default=None, help="parent folder of the results (default: a temporary one)")
     args = ap.parse_args()
     data, events = recordings.known_path("lid-2021"), recordings.known_path("lid-2021-events")

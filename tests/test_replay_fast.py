@@ -147,8 +147,8 @@ class _PlugIn:
 
 
 def test_twins_in_lanes_equal_one_pass_each() -> None:
-    lanes = [(a, detectors.detector(n)) for a in ("UADT", "MDTS") for n in detectors.DETECTORS]
-    lanes += [(a, detectors.no_detector()) for a in ("UADT", "MDTS")]
+    lanes = [(a, detectors.detector(n)) for a in replay.TWIN_APPROACHES for n in detectors.DETECTORS]
+    lanes += [(a, detectors.no_detector()) for a in replay.TWIN_APPROACHES]
     multi = replay.run_twins(REC, PRESET, lanes, CONFIG)  # type: ignore[arg-type]
     assert any(s.alarm.any() for s in multi) and any(s.resets.any() for s in multi)
     for (a, d), m in zip(lanes, multi):

@@ -543,14 +543,18 @@ def _add_calibrate_command(sub) -> None:  # type: ignore[no-untyped-def]
     _add_layout_args(cal)
 
 
+REPLAY_APPROACHES = "UADT,MDTS,MDTS-R,KF,UKF"
+"""``replay --approaches``'s default: :data:`twinbench.studies.replay.APPROACHES` (a test keeps them equal)."""
+
+
 def _add_replay_command(sub) -> None:  # type: ignore[no-untyped-def]
     """``replay``: a recording open loop with every approach and detector."""
     rp = sub.add_parser(
         "replay",
-        help="replay a recording open loop: UADT, MDTS, KF, UKF with every detector",
+        help="replay a recording open loop: UADT, MDTS, MDTS-R, KF, UKF with every detector",
         description=(
-            "Replay a recording open loop (the recorded heater command is the input): UADT and MDTS in the "
-            "paper's semantics and the KF/UKF baselines follow the readings; every detector watches each "
+            "Replay a recording open loop (the recorded heater command is the input): UADT, MDTS and MDTS-R "
+            "in the paper's semantics and the KF/UKF baselines follow the readings; every detector watches each "
             "approach. An alarm re-synchronises the approach with the reading and re-arms the detector. "
             "Writes alarms.csv (approach,detector,time_s), summary.json (with --events: latency per lid "
             "opening and false alarms outside [open, close + 60 s]), metrics.csv (per approach and detector: "
@@ -577,9 +581,16 @@ def _add_replay_command(sub) -> None:  # type: ignore[no-untyped-def]
     studies_base.add_out(rp)
     rp.add_argument(
         "--approaches",
-        default="UADT,MDTS,KF,UKF",
-        help="comma-separated (default UADT,MDTS,KF,UKF; also UADT-L, MDTS-L (linear twin), VKF, IKF, PKF "
-        "(event-triggered KFs)); also plug-in estimators or 'package.module:factory'",
+        default=REPLAY_APPROACHES,
+        help=f"comma-separated (default {REPLAY_APPROACHES}: MDTS-R is MDTS with a reliability limit on the "
+        "heater's sigma as well; also UADT-L, MDTS-L (linear twin), VKF, IKF, PKF (event-triggered KFs)); also "
+        "plug-in estimators or 'package.module:factory'",
+    )
+    rp.add_argument(
+        "--heater-limit",
+        type=_number,
+        default=None,
+        help="MDTS-R's reliability limit on the twin heater temperature's sigma, C (default 1)",
     )
     rp.add_argument(
         "--detectors",
@@ -744,6 +755,8 @@ def cmd_replay(args: argparse.Namespace, argv: list[str]) -> int:
     events = data.load_events(args.events, rec) if args.events is not None else None
     preset = replay.resolve_preset(args.preset)
     config = replay.ReplayConfig(th0_c=args.th0)
+    if args.heater_limit is not None:
+        config = dataclasses.replace(config, heater_reliability_limit_c=args.heater_limit)
     tune_rec = data.require_samples(data.load(args.tune_on), "tune on it") if args.tune_on is not None else None
     out = results.output_dir(args.out, "replay")
     progress = _progress(args.quiet)

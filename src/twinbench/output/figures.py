@@ -582,6 +582,28 @@ def replay_axes(
     return fig
 
 
+def reset_share_figure(
+    shares: dict[str, tuple[np.ndarray, np.ndarray]], out: Path, stem: str = "reset_share", style: Style = SCREEN
+) -> Path:
+    """The share of samples with a sync per hour of a recording, one step line per approach
+    (``shares``: approach → (hour start, h; share)), from 0 (the twin runs free) to 1 (it reads the
+    sensor at every sample: no twin)."""
+    with _rc(style):
+        fig, ax = plt.subplots(figsize=_size(style, 6.0, 3.2))
+        for name, (hours, share) in shares.items():
+            if hours.size == 0:
+                continue
+            x = np.r_[hours, hours[-1] + 1.0]
+            ax.step(x, np.r_[share, share[-1]], where="post", color=approach_color(name), label=name)
+        ax.set_xlabel("time in the recording (h)")
+        ax.set_ylabel("share of samples with a sync")
+        ax.set_ylim(-0.02, 1.02)
+        ax.grid(alpha=0.3)
+        ax.legend(loc="center left", bbox_to_anchor=(1.01, 0.5), frameon=False)
+        ax.set_title("Syncs per hour of the recording (alarm-free runs)")
+        return _save(fig, out, stem, style)
+
+
 def replay_figure(
     time_s: np.ndarray,
     reading_c: np.ndarray,

@@ -18,6 +18,19 @@ Approaches (:data:`APPROACHES`):
   The paper also resets Th to the mean of the twin's and a *heater reading*; the real incubator has
   no heater sensor, so Th is shifted by the same correction as T (the twin's T − Th is kept) and
   σ_Th is kept. Resets happen only at samples (there are no readings in between).
+* ``MDTS-R``: MDTS with a reliability limit per state (paper Sec. 4.1: an acceptable σ "on each
+  output random variable"): T is reset as MDTS's when σ_T exceeds the reliability limit, and Th
+  when σ_Th exceeds :attr:`ReplayConfig.heater_reliability_limit_c`. Without a heater sensor,
+  Th's reset value is a *soft reading* of the heater from the box readings through the twin's own
+  T equation integrated over the last :attr:`ReplayConfig.soft_reading_window_s` (samples i..k,
+  W = t_k − t_i; crisp twin parameters): C_air (y_k − y_i) = ∫ G_heater (Th − T) − G_box (T − T_room),
+  so the window's mean heater temperature is Th̄ = T̄ + (C_air (y_k − y_i)/W + G_box (T̄ − T̄_room))/G_heater
+  with T̄ the trapezoid mean of the readings and T̄_room the held room's mean; it is moved to t_k by
+  the twin's own modelled change (its Euler increments of Th, resets left out: their value at t_k
+  less their trapezoid mean over the window). Its σ is σ_y ‖c‖ for the readings' coefficients c
+  (the reading noise only, parameters crisp). Th := the inverse-variance fusion of the twin's Th
+  with that reading (in a T reset at the same sample Th is not shifted as well). ``MDTS`` keeps
+  the paper's T-only rule.
 * ``KF``: the linear Kalman filter of ``baselines/batch_kf.py`` ((K1)-(K3); model and Q of
   ``baselines/model.py``), predicting over each actual interval (its ZOH model is built per interval,
   rounded to :attr:`ReplayConfig.kf_interval_resolution_s`) with u = [heater, recorded T_room].
@@ -54,7 +67,7 @@ is what :func:`choose_settings` uses.
 Gaps (missing ticks) are predicted across with the recorded heater and room temperature held.
 
 Speed: every built-in approach with a built-in detector is one compiled pass over the samples
-(:mod:`twinbench.studies.replay_kernels` for the Kalman filters and the linear twin; UADT and MDTS
+(:mod:`twinbench.studies.replay_kernels` for the Kalman filters and the linear twin; UADT, MDTS and MDTS-R
 with all their detector settings in one pass of interleaved lanes, :func:`run_twins`); the
 per-sample :func:`run_kf`, :func:`run_ukf` (filterpy) and :func:`run_linear` are the references they
 are tested against (1e-9) and what plug-in detectors run on. Kalman models are built once per
@@ -81,13 +94,23 @@ from twinbench.engines import harness
 from twinbench.engines.lockstep import DetectorSpec, twin_params, twin_step_paper
 from twinbench.estimators import approaches as approaches_mod
 from twinbench.estimators.base import KnownInputs, initial_state
-from twinbench.system.plants import RELIABILITY_LIMIT_C, PlantPreset
+from twinbench.system.plants import HEATER_RELIABILITY_LIMIT_C, RELIABILITY_LIMIT_C, PlantPreset
 from twinbench.system.sensors import AveragedSensor
 
 if TYPE_CHECKING:
     from twinbench.studies import replay_kernels as rk
 
-APPROACHES: tuple[str, ...] = ("UADT", "MDTS", "KF", "UKF")
+APPROACHES: tuple[str, ...] = ("UADT", "MDTS", "MDTS-R", "KF", "UKF")
+SOFT_READING_WINDOW_S = 30.0
+"""MDTS-R's soft-reading window (s), twinbench's choice. Exact for the twin's own model (0.5 mK
+off the true Th on a noise-free 3 s plant, ``tests/test_replay_mdts_r.py``); the derivative's noise
+falls as 1/W: σ of the soft reading at 30 s is 0.24 °C on the paper preset, 0.74 on
+``incubator-2021``, 0.15 on ``incubator-2020-calibrated`` (σ_y 0.017) and 1.5 on ``incubator``
+(ten times that over one 3 s interval). 60 and 120 s gave lower σ but a larger one-step error
+|y − T⁻| on the recordings in ``../shared`` (lid-2021, semi-random-2020, calibration-2023), where
+the model is not the plant."""
+TWIN_APPROACHES: tuple[str, ...] = ("UADT", "MDTS", "MDTS-R")
+"""The paper twin's approaches, compiled together (:func:`run_twins`)."""
 EVENT_MARGIN_S = 60.0
 """An alarm up to this long after a lid closes still counts as detecting that opening (a choice)."""
 
@@ -106,6 +129,10 @@ class ReplayConfig:
     """The averaged DS18S20 pair: σ_y = 0.5/√3/√2 ≈ 0.204 °C (paper Secs. 3.1, 4.1)."""
     reliability_limit_c: float = RELIABILITY_LIMIT_C
     """MDTS resets when σ_T exceeds this (paper: 0.3 °C)."""
+    heater_reliability_limit_c: float = HEATER_RELIABILITY_LIMIT_C
+    """MDTS-R also resets Th when σ_Th exceeds this (°C; twinbench's choice, see the constant)."""
+    soft_reading_window_s: float = SOFT_READING_WINDOW_S
+    """MDTS-R's soft heater reading integrates the T equation over the last this many seconds."""
     numerical_error: bool = True
     """Paper semantics: add step² to the twin's σ's after every Euler step."""
     th0_c: float | None = None
@@ -116,6 +143,8 @@ class ReplayConfig:
 
     def __post_init__(self) -> None:
         require_positive("reliability_limit_c", self.reliability_limit_c)
+        require_positive("heater_reliability_limit_c", self.heater_reliability_limit_c)
+        require_positive("soft_reading_window_s", self.soft_reading_window_s)
         require_positive("kf_interval_resolution_s", self.kf_interval_resolution_s)
 
 
@@ -138,7 +167,7 @@ class Signals:
     alarm: np.ndarray
     """bool: the detector fired at the sample (then the re-arm rule re-synchronised the approach)."""
     resets: np.ndarray
-    """int: MDTS reliability resets at the sample (0 elsewhere)."""
+    """int: reliability resets at the sample (MDTS, MDTS-R, MDTS-L; 0 elsewhere)."""
     alarm_resyncs: bool = True
     """An alarm re-synchronised the approach instead of its own update (the re-arm rule); False for a
     detector with ``resync_on_alarm`` False, where a Kalman filter updates at the alarm too."""
@@ -176,9 +205,11 @@ def resolve_preset(name: str) -> PlantPreset:
 
 
 class TwinLanes(NamedTuple):
-    """The paper twin of :func:`_twin_replay_lanes`: lane j is MDTS where ``mdts[j]``, else UADT."""
+    """The paper twin of :func:`_twin_replay_lanes`: lane j is MDTS where ``mdts[j]``, else UADT,
+    and MDTS-R where ``per_state[j]`` as well."""
 
     mdts: np.ndarray
+    per_state: np.ndarray
     theta: np.ndarray
     theta_sigma: np.ndarray
     th0: float
@@ -188,6 +219,8 @@ class TwinLanes(NamedTuple):
     numerical_error: bool
     sigma_reading: float
     limit: float
+    heater_limit: float
+    window_s: float
 
 
 class LaneDetectors(NamedTuple):
@@ -202,11 +235,13 @@ class LaneDetectors(NamedTuple):
 @njit(cache=True, error_model="numpy")
 def _twin_replay_lanes(samples: rk.Samples, spec: TwinLanes, det: LaneDetectors, out: rk.ReplayOut) -> None:
     """UADT/MDTS over the samples with the re-arm rule (module docstring) for L (approach, detector)
-    lanes at once: lane j is UADT (mdts[j] False) or MDTS with detector j; out_ arrays (L, n_samples).
+    lanes at once: lane j is UADT (mdts[j] False), MDTS or MDTS-R (per_state[j]) with detector j;
+    out_ arrays (L, n_samples).
     Each lane's numbers are those of a pass of its own (tested); the lanes' independent Euler steps
     are interleaved, which the twin's chain of square roots (latency-bound alone) runs ~2.4x faster."""
     time_s, y, heater, room = samples.time_s, samples.y, samples.heater, samples.room
     mdts, theta, theta_sigma, th0, sth0 = spec.mdts, spec.theta, spec.theta_sigma, spec.th0, spec.sth0
+    per_state, heater_limit, window_s = spec.per_state, spec.heater_limit, spec.window_s
     dt_solver, numerical_error, sigma_reading, limit = (
         spec.dt_solver,
         spec.numerical_error,
@@ -224,6 +259,7 @@ def _twin_replay_lanes(samples: rk.Samples, spec: TwinLanes, det: LaneDetectors,
     count = np.zeros(n_lanes, dtype=np.int64)
     gp = np.zeros(n_lanes)
     gn = np.zeros(n_lanes)
+    drift = np.zeros((n_lanes, y.shape[0]))  # the twin's modelled Th change (Euler increments, not resets)
     vr = sigma_reading * sigma_reading
     for k in range(y.shape[0]):
         if k > 0:
@@ -233,11 +269,15 @@ def _twin_replay_lanes(samples: rk.Samples, spec: TwinLanes, det: LaneDetectors,
             ne = h * h if numerical_error else 0.0
             hk = heater[k - 1]
             rk = room[k - 1]
+            for j in range(n_lanes):
+                drift[j, k] = drift[j, k - 1] - mth[j]
             for _ in range(n):
                 for j in range(n_lanes):
                     mt[j], st[j], mth[j], sth[j] = twin_step_paper(
                         hk, mt[j], st[j], mth[j], sth[j], tp, rk, h, ne, False
                     )
+            for j in range(n_lanes):
+                drift[j, k] += mth[j]
         for j in range(n_lanes):
             out_prior_x[j, k] = mt[j]
             out_prior_s[j, k] = st[j]
@@ -276,8 +316,14 @@ def _twin_replay_lanes(samples: rk.Samples, spec: TwinLanes, det: LaneDetectors,
                 fx, fs = fuse(y[k], sigma_reading, mt[j], st[j])
                 out_px[j, k] = fx
                 out_ps[j, k] = fs
+                th_reset = per_state[j] and k > 0 and sth[j] > heater_limit
+                if th_reset:
+                    ox, os_ = heater_soft_reading(samples, drift[j], k, window_s, theta, sigma_reading)
+                    mth[j], sth[j] = fuse(ox, os_, mth[j], sth[j])
+                    out_resets[j, k] = 1
                 if st[j] > limit:
-                    mth[j] = mth[j] + (fx - mt[j])
+                    if not th_reset:
+                        mth[j] = mth[j] + (fx - mt[j])
                     mt[j] = fx
                     st[j] = fs
                     out_resets[j, k] = 1
@@ -286,14 +332,49 @@ def _twin_replay_lanes(samples: rk.Samples, spec: TwinLanes, det: LaneDetectors,
                 out_ps[j, k] = st[j]
 
 
+@njit(cache=True, error_model="numpy")
+def heater_soft_reading(
+    samples: rk.Samples, drift: np.ndarray, k: int, window_s: float, theta: np.ndarray, sigma_reading: float
+) -> tuple[float, float]:
+    """MDTS-R's soft reading of the heater at sample k ≥ 1 (module docstring): Th (°C) from the box
+    readings of the last ``window_s`` (at least one interval) through the twin's T equation (crisp
+    twin parameters θ, PARAM_NAMES order), moved to t_k by the twin's modelled change ``drift``
+    (per sample), and its σ from the readings' σ_y alone."""
+    time_s, y, room = samples.time_s, samples.y, samples.room
+    c_air, g_box, g_heater = theta[0], theta[1], theta[3]
+    i = k - 1
+    while i > 0 and time_s[k] - time_s[i] < window_s:
+        i -= 1
+    w = time_s[k] - time_s[i]
+    t_bar, room_bar, drift_bar = 0.0, 0.0, 0.0
+    for m in range(i + 1, k + 1):
+        d = time_s[m] - time_s[m - 1]
+        t_bar += 0.5 * d * (y[m - 1] + y[m]) / w
+        room_bar += d * room[m - 1] / w
+        drift_bar += 0.5 * d * (drift[m - 1] + drift[m]) / w
+    th_bar = t_bar + (c_air * (y[k] - y[i]) / w + g_box * (t_bar - room_bar)) / g_heater
+    # σ: Th̄ = Σ c_m y_m + const, c_m = (1 + G_box/G_heater) ∂T̄/∂y_m ± C_air/(G_heater W) at m = k, i.
+    g, slope = 1.0 + g_box / g_heater, c_air / (g_heater * w)
+    ss = 0.0
+    for m in range(i, k + 1):
+        wm = 0.0
+        if m > i:
+            wm += 0.5 * (time_s[m] - time_s[m - 1]) / w
+        if m < k:
+            wm += 0.5 * (time_s[m + 1] - time_s[m]) / w
+        c = g * wm + (slope if m == k else 0.0) - (slope if m == i else 0.0)
+        ss += c * c
+    return th_bar + (drift[k] - drift_bar), sigma_reading * math.sqrt(ss)
+
+
 def run_twins(
     rec: Recording, preset: PlantPreset, lanes: list[tuple[str, Detector]], config: ReplayConfig
 ) -> list[Signals]:
     """UADT / MDTS for several (approach, built-in detector) pairs in one compiled pass
     (:func:`_twin_replay_lanes`); the same signals as one call per pair."""
     for a, det in lanes:
-        if a not in ("UADT", "MDTS"):
-            raise TwinbenchError(f"run_twins: approach must be UADT or MDTS, got {a!r}")
+        if a not in TWIN_APPROACHES:
+            raise TwinbenchError(f"run_twins: approach must be one of {', '.join(TWIN_APPROACHES)}, got {a!r}")
         if not isinstance(det, Detector):
             raise TwinbenchError(
                 f"detector {det.name} is a plug-in: replay's compiled {a} twin runs the built-in "
@@ -308,7 +389,8 @@ def run_twins(
     _twin_replay_lanes(
         _samples(rec, np.zeros(0, dtype=np.int64)),
         TwinLanes(
-            np.array([a == "MDTS" for a, _ in lanes]),
+            np.array([a in ("MDTS", "MDTS-R") for a, _ in lanes]),
+            np.array([a == "MDTS-R" for a, _ in lanes]),
             preset.twin.as_array(),
             preset.twin_sigma.as_array(),
             _th0(rec, config),
@@ -317,6 +399,8 @@ def run_twins(
             bool(config.numerical_error),
             float(sigma_y(preset, config)),
             float(config.reliability_limit_c),
+            float(config.heater_reliability_limit_c),
+            float(config.soft_reading_window_s),
         ),
         LaneDetectors(
             np.array([int(d.kind) for _, d in lanes], dtype=np.int64),
@@ -351,8 +435,8 @@ def _th0(rec: Recording, config: ReplayConfig) -> float:
 def run_twin(rec: Recording, preset: PlantPreset, approach: str, det: AnyDetector, config: ReplayConfig) -> Signals:
     """UADT or MDTS over ``rec`` with detector ``det`` (see the module docstring): one lane of
     :func:`run_twins`."""
-    if approach not in ("UADT", "MDTS"):
-        raise TwinbenchError(f"run_twin: approach must be UADT or MDTS, got {approach!r}")
+    if approach not in TWIN_APPROACHES:
+        raise TwinbenchError(f"run_twin: approach must be one of {', '.join(TWIN_APPROACHES)}, got {approach!r}")
     return run_twins(rec, preset, [(approach, det)], config)[0]  # type: ignore[list-item]
 
 
@@ -1008,7 +1092,7 @@ def run(
     """One approach with one detector over ``rec`` (dispatch to run_twin / run_kf / run_ukf, or
     :func:`run_estimator` for a plug-in); ``cache``: from :func:`model_cache` for the same preset
     and approach, or None."""
-    if approach in ("UADT", "MDTS"):
+    if approach in TWIN_APPROACHES:
         return run_twin(rec, preset, approach, det, config)
     if approach == "KF":
         if isinstance(det, Detector):
@@ -1062,7 +1146,7 @@ def parse_approaches(text: str) -> tuple[str, ...]:
 
 def runs_detector(approach: str, det: AnyDetector) -> bool:
     """True if replay pairs ``approach`` with ``det`` (the compiled twins and triggered KFs run built-ins only)."""
-    return isinstance(det, Detector) or approach not in ("UADT", "MDTS", *TRIGGERED_APPROACHES)
+    return isinstance(det, Detector) or approach not in (*TWIN_APPROACHES, *TRIGGERED_APPROACHES)
 
 
 def parse_detectors(text: str | None) -> tuple[str, ...]:
@@ -1230,7 +1314,7 @@ def replay(
     from :func:`model_caches` for the same preset and config (None: built here)."""
     if caches is None:
         caches = model_caches(preset, tuple(dict.fromkeys(a for a, _ in settings)), config)
-    twins = [(key, s) for key, s in settings.items() if key[0] in ("UADT", "MDTS") and isinstance(s.detector, Detector)]
+    twins = [(key, s) for key, s in settings.items() if key[0] in TWIN_APPROACHES and isinstance(s.detector, Detector)]
     done = dict(
         zip((key for key, _ in twins), run_twins(rec, preset, [(a, s.detector) for (a, _), s in twins], config))
     )  # type: ignore[misc]
@@ -1254,7 +1338,7 @@ def alarm_free(
     UADT and MDTS in one compiled pass."""
     if caches is None:
         caches = model_caches(preset, approaches, config)
-    twins = [a for a in approaches if a in ("UADT", "MDTS")]
+    twins = [a for a in approaches if a in TWIN_APPROACHES]
     done = dict(zip(twins, run_twins(rec, preset, [(a, det_mod.no_detector()) for a in twins], config)))
     return {
         a: done[a] if a in done else run(rec, preset, a, det_mod.no_detector(), config, caches.get(a))  # type: ignore[arg-type]
@@ -1677,5 +1761,9 @@ def write_folder(
             object_windows_s=() if events is None else events.windows("object"),
             annotations=() if events is None else tuple((a.time_s, a.text or a.code) for a in events.annotations),
             style=figures.STYLES[style],
+        )
+        by_hour = {a: np.array(reset_share_by_hour(s), dtype=float).reshape(-1, 3) for a, s in free.items()}
+        figures.reset_share_figure(
+            {a: (h[:, 0], h[:, 2] / h[:, 1]) for a, h in by_hour.items()}, tmp, style=figures.STYLES[style]
         )
     return summ

@@ -192,6 +192,12 @@ RELIABILITY_LIMIT_C = 0.3
 Sec. 5.1: "the maximum we defined for its reliability, i.e. 0.3 in this experiment". The one
 default of every incubator scenario, experiment file and replay."""
 
+HEATER_RELIABILITY_LIMIT_C = 1.0
+"""MDTS-R's reliability limit on the twin's heater temperature σ_Th (°C), twinbench's choice: a σ_Th
+of 1 °C alone grows σ_T by about G_heater/C_air · 3 s · 1 °C ≈ 0.13 °C in a 3 s tick, under half of
+:data:`RELIABILITY_LIMIT_C`, so a twin within both limits lasts more than a tick between resets. The
+paper asks for a limit per output (Sec. 4.1) and names none for the heater."""
+
 
 def paper() -> PlantPreset:
     """The paper's synthetic incubator.
