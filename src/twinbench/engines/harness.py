@@ -186,8 +186,9 @@ def run_paper(
             int(cf.bias_step),
             float(cf.bias_c),
             int(cf.stuck_step),
-            ticks,
+            ticks if not scenario.sample_steps else tick_uniforms(entropy, runs, scenario.n_samples, sensor.n_sensors),
             event_uniforms(entropy, runs, pool, sensor.n_sensors),
+            scenario.sample_steps,
         )
         out = lockstep.LockstepOut(
             np.empty((n, nt)),
@@ -368,6 +369,11 @@ def run_indices(
                 "compiled lock-step kernel (paper semantics); use a per-tick approach (e.g. MDTS-L, KF)"
             )
         return run_paper(scenario, approach, runs, int(entropy), detector)
+    if scenario.sensor.period_s > 0:
+        raise TwinbenchError(
+            f"sensor period_s = {scenario.sensor.period_s:g}: a sensor period is modelled in the lock-step loop "
+            f"of GT, PT, UAPT, UADT and MDTS only, not for {approach.name}"
+        )
     tr = run_tick(scenario, approach.make_estimator(scenario), runs, int(entropy), detector)
     return tr if tr.approach == approach.name else dataclasses.replace(tr, approach=approach.name)
 

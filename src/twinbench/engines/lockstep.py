@@ -24,6 +24,13 @@ Sensor readings are drawn from per-run pre-drawn uniforms: ``tick_u`` (one set p
 and ``event_u`` (one set per reset that falls between ticks), so every approach of a run sees the
 same sensor errors at the same ticks (common random numbers).
 
+A sensor period (``SensorSpec.sample_steps`` > 0; the paper's DS18S20 "can be read only once every
+two seconds", Sec. 3.1) changes step 3 and 4: the sensor samples the true plant at every multiple of
+the period (``tick_u`` then holds one set per sample), a tick reads the latest sample (taken up to a
+period earlier), and MDTS's between-tick resets wait for the next sample instant and read it; the
+heater "reading" of a reset is the true heater temperature of that sample. 0 (the default): the
+sensor is read at any step the loop asks, as in the authors' code.
+
 All arrays have the run axis first. The kernel is pure: it writes only its output arrays.
 """
 
@@ -377,6 +384,8 @@ class SensorSpec(NamedTuple):
     """(n_runs, n_ticks, n_sensors) uniforms on [0, 1) read at the ticks."""
     event_u: np.ndarray
     """(n_runs, n_events, n_sensors) uniforms read between ticks (MDTS resets), in order."""
+    sample_steps: int
+    """Solver steps between the sensor's samples (the module docstring); 0: read whenever asked."""
 
 
 class DetectorSpec(NamedTuple):
@@ -433,6 +442,9 @@ class _Block(NamedTuple):
     """(10, nb): the twin's :class:`TwinParams`."""
     hold: np.ndarray
     """MDTS found reading and twin inconsistent at its last check: no reset before the next tick."""
+    held_t: np.ndarray
+    """The true T and Th at the sensor's last sample (a sensor period only)."""
+    held_th: np.ndarray
 
 
 @njit(cache=True, inline="always", error_model="numpy")
@@ -446,7 +458,12 @@ def _measure(j: int, r: int, k: int, n: int, tick: bool, b: _Block, sensor: Sens
     and the mean sensor error (the reference reuses it for its heater "reading")."""
     reading = 0.0
     err = 0.0
-    if tick:
+    fault_step = k
+    if sensor.sample_steps > 0:
+        i = k // sensor.sample_steps
+        reading, err = sensor_read(b.held_t[j], sensor.tick_u[r, i], sensor.half_width, sensor.quant)
+        fault_step = i * sensor.sample_steps
+    elif tick:
         reading, err = sensor_read(b.tt[j], sensor.tick_u[r, n], sensor.half_width, sensor.quant)
     else:
         e_idx = b.events[j]
@@ -456,7 +473,7 @@ def _measure(j: int, r: int, k: int, n: int, tick: bool, b: _Block, sensor: Sens
         else:
             reading, err = b.tt[j], 0.0
     reading, b.last_reading[j] = sensor_fault(
-        reading, k, sensor.bias_step, sensor.bias_c, sensor.stuck_step, b.last_reading[j]
+        reading, fault_step, sensor.bias_step, sensor.bias_c, sensor.stuck_step, b.last_reading[j]
     )
     return reading, err
 
@@ -538,7 +555,8 @@ def _tick_run(
         out.sigma_fused[r, n] = fs if mitigating else np.nan
     if reset:
         # 4. MDTS reliability reset. Th_read = (Th + e) ± sigma_reading; Th := (Th_twin + Th_read) / 2
-        b.mth[j], b.sth[j] = mdts_reset_hidden(b.mth[j], b.sth[j], b.th[j], err, sensor.sigma)
+        th_true = b.held_th[j] if sensor.sample_steps > 0 else b.th[j]
+        b.mth[j], b.sth[j] = mdts_reset_hidden(b.mth[j], b.sth[j], th_true, err, sensor.sigma)
         b.mt[j] = fx
         b.st[j] = fs
         out.resets[r, n] += 1
@@ -552,7 +570,8 @@ _TRUTH = 7
 _TWIN = 12
 """Rows 12..21: the twin's :class:`TwinParams`."""
 _N_ROWS = 22
-"""Rows of the hot loop; three more hold the tick work's floats (last reading, CUSUM sums)."""
+"""Rows of the hot loop; five more hold the tick work's floats (last reading, CUSUM sums, the
+sensor's last sample of T and Th)."""
 
 LANES = 16
 """Runs per block of :func:`_run_block` (a compile-time constant: the block's state is one
@@ -565,7 +584,7 @@ def _new_lanes(r0: int, nb: int, plant: TruePlant, twin: PaperTwin) -> tuple[np.
     """A block's state: the (N_ROWS, LANES) array of the hot loop and the :class:`_Block` of the
     tick work, whose members are views of its rows and of two small arrays (integers, flags).
     Lanes nb .. LANES - 1 copy run r0."""
-    s = np.zeros((_N_ROWS + 3, LANES))
+    s = np.zeros((_N_ROWS + 5, LANES))
     s[_N_ROWS] = np.nan  # last reading: none yet
     counts = np.zeros((2, LANES), dtype=np.int64)
     flags = np.zeros((3, LANES), dtype=np.bool_)
@@ -587,6 +606,8 @@ def _new_lanes(r0: int, nb: int, plant: TruePlant, twin: PaperTwin) -> tuple[np.
         s[_TRUTH : _TRUTH + 5],
         s[_TWIN : _TWIN + 10],
         flags[2],
+        s[_N_ROWS + 3],
+        s[_N_ROWS + 4],
     )
     for j in range(LANES):
         r = r0 + j if j < nb else r0
@@ -695,6 +716,14 @@ def _run_block(
         _lanes_step(s, nl, twin_on, first_shared and k == 0, t_room, dt, ne)
         # 3. control tick (and MDTS resets): skip the per-run work on the other steps
         tick = k % spt == 0
+        if sensor.sample_steps > 0:
+            sample = k % sensor.sample_steps == 0
+            if sample:
+                for j in range(nb):
+                    b.held_t[j] = s[_TT, j]
+                    b.held_th[j] = s[_TH, j]
+            if not (tick or sample):
+                continue
         if not tick:
             if approach != MDTS:
                 continue

@@ -38,6 +38,11 @@ class ModelScenario:
         check_fuse_when(self.fuse_when)
         m = self.model
         check_clock(m.name, m.solver_step_s, m.control_period_s, self.duration_s)
+        if m.sensor.period_s > 0:
+            raise TwinbenchError(
+                f"{m.name}: sensor period_s = {m.sensor.period_s:g}: a sensor period is modelled in the incubator "
+                "presets' lock-step loop only (GT, PT, UAPT, UADT, MDTS); plant models read at every tick"
+            )
         if self.model.reliability_limit != self.reliability_limit:
             # One home for the limit: the run's. Estimators built from ``model`` (MDTS-L's
             # ``make_mdts_l``, plug-ins) read the model's, so it carries the run's too.

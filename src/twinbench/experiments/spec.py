@@ -23,6 +23,9 @@ approaches and detectors to compare, faults, runs, duration, seed and the propag
     half_width_c = 0.5
     n_sensors = 2
     quantisation_c = 0.0
+    period_s = 0.0                 # optional: seconds between samples (the paper's DS18S20: 2);
+                                   # 0 reads at every tick and MDTS reset (the authors' code);
+                                   # GT, PT, UAPT, UADT and MDTS on an incubator preset only
 
     [controller]                   # optional; default band from the preset, confidence 0.95
     confidence = 0.95
@@ -144,6 +147,7 @@ SWEEPABLE = (
     "sensor.half_width_c",
     "sensor.n_sensors",
     "sensor.quantisation_c",
+    "sensor.period_s",
     "duration_s",
     "faults.0.g_box_factor",
     "faults.0.start_s",
@@ -413,6 +417,22 @@ def _check_fuse_when(fuse_when: str, names: tuple[str, ...], where: str) -> None
         )
     if "MDTS" not in names:
         raise _err(where, f"fuse_when = {fuse_when!r}: no listed approach is MDTS, the one it applies to")
+
+
+def _check_sensor_period(scenario: Scenario | ModelSetup, names: tuple[str, ...], where: str) -> None:
+    """A sensor period is modelled in the incubator's lock-step loop only: refused (one line) for a
+    listed approach that is not GT, PT, UAPT, UADT or the paper MDTS (a plant model refuses it
+    itself, :class:`~twinbench.engines.model_scenario.ModelScenario`)."""
+    period = scenario.sensor.period_s
+    if period == 0 or isinstance(scenario, ModelSetup):
+        return
+    other = [n for n in names if approach(n).code is None]
+    if other:
+        raise _err(
+            where,
+            f"{period:g}: a sensor period is modelled in the lock-step loop of GT, PT, UAPT, UADT and MDTS only; "
+            f"not for {', '.join(other)}",
+        )
 
 
 def _incubator_scenario(data: dict[str, object], where: str, here: Path, semantics: str) -> Scenario:
@@ -699,6 +719,7 @@ def resolve(data: dict[str, object], where: str, here: Path, point: tuple[tuple[
     )
     bound = dict(params)
     _check_fuse_when(scenario.fuse_when, names, f"{where}: mdts.fuse_when")
+    _check_sensor_period(scenario, names, f"{where}: sensor.period_s")
     for i, n in enumerate(names):
         w = f"{where}: approaches[{i}]"
         a = approach(n, w).with_params(bound[n], f"{where}: approach_params.{n}") if n in bound else approach(n, w)

@@ -55,6 +55,15 @@ class Scenario:
                 f"duration_s={self.duration_s:g} is shorter than one control period "
                 f"({self.plant.control_period_s:g} s): the run would have no switch and no table row"
             )
+        period = self.sensor.period_s
+        if period > 0:
+            steps = period / self.plant.solver_step_s
+            if period > self.plant.control_period_s or abs(steps - round(steps)) > 1e-9 * steps:
+                raise TwinbenchError(
+                    f"sensor period_s={period:g} must be at most the control period "
+                    f"({self.plant.control_period_s:g} s) and a whole number of solver steps "
+                    f"({self.plant.solver_step_s:g} s)"
+                )
         for i, f in enumerate(self.faults):
             if f.start_s >= self.duration_s:
                 raise TwinbenchError(
@@ -70,6 +79,16 @@ class Scenario:
     def n_steps(self) -> int:
         """Solver steps: t = 0, dt, ..., duration (the reference's ``while (time <= simulationTime)``)."""
         return int(round(self.duration_s / self.plant.solver_step_s)) + 1
+
+    @property
+    def sample_steps(self) -> int:
+        """Solver steps between the sensor's samples; 0: no sensor period (read when asked)."""
+        return int(round(self.sensor.period_s / self.plant.solver_step_s)) if self.sensor.period_s > 0 else 0
+
+    @property
+    def n_samples(self) -> int:
+        """The sensor's samples in a run with a sensor period (steps 0, p, 2p, ...)."""
+        return (self.n_steps - 1) // self.sample_steps + 1 if self.sample_steps else 0
 
     @property
     def n_ticks(self) -> int:

@@ -31,10 +31,16 @@ class AveragedSensor:
     """How many box sensors are averaged (paper: 2)."""
     quantisation_c: float = 0.0
     """Resolution each sensor rounds to, °C; 0 for none (DS18S20 extended: 0.0625)."""
+    period_s: float = 0.0
+    """Seconds between the sensor's samples; 0: read whenever the loop asks (every control tick and,
+    for the paper MDTS, each reset instant: the authors' code). The paper's DS18S20 "can be read
+    only once every two seconds" (Sec. 3.1): 2. Modelled in the incubator's lock-step loop
+    (:mod:`twinbench.engines.lockstep`); at most the control period."""
 
     def __post_init__(self) -> None:
         require_non_negative("sensor half_width_c", self.half_width_c)
         require_non_negative("sensor quantisation_c", self.quantisation_c)
+        require_non_negative("sensor period_s", self.period_s)
         if int(self.n_sensors) != self.n_sensors or not 1 <= self.n_sensors <= MAX_SENSORS:
             raise TwinbenchError(
                 f"sensor n_sensors must be a whole number from 1 to {MAX_SENSORS}, got {self.n_sensors!r}"
