@@ -37,10 +37,11 @@ def _labelled(ax) -> set[str]:  # type: ignore[no-untyped-def]
 
 def test_axis_labels_carry_units_and_every_series_has_a_legend_entry() -> None:
     fig = _figure()
-    axes = fig.axes
-    assert all("(°C)" in ax.get_ylabel() for ax in axes)
-    assert "(s)" in axes[-1].get_xlabel()
-    drawn = set().union(*(_labelled(ax) for ax in axes))
+    panels, zooms = fig.axes[:2], fig.axes[2:]
+    assert all("(°C)" in ax.get_ylabel() for ax in panels) and "(°C)" in zooms[0].get_ylabel()
+    assert "(min)" in panels[-1].get_xlabel()  # 50 min: minutes; over an hour: hours
+    assert [z.get_title() for z in zooms] == ["lid open at 10.0 min", "object in the box at 25.0 min"]
+    drawn = set().union(*(_labelled(ax) for ax in panels))
     assert {
         "reading",
         "prior T (alarm-free run)",
@@ -53,7 +54,21 @@ def test_axis_labels_carry_units_and_every_series_has_a_legend_entry() -> None:
     } <= drawn
     (legend,) = fig.legends
     entries = [t.get_text() for t in legend.get_texts()]
-    assert sorted(entries) == sorted(drawn) and len(entries) == len(set(entries))
+    kinds = ["alarm in a window", "false alarm"]  # the two marker shapes
+    assert sorted(entries) == sorted([*drawn, *kinds]) and len(entries) == len(set(entries))
+
+
+def test_alarms_in_a_window_and_false_alarms_are_marked_apart_on_hours() -> None:
+    t = np.arange(0.0, 3 * 3600.0, 3.0)
+    y = 30.0 + np.sin(t / 600.0)
+    alarms = {"KF/nis": np.array([3700.0, 3950.0, 9000.0])}  # two in [3600, 3900 + 60 s], one outside
+    fig = figures.replay_axes(t, y, {"KF": (y, np.full(t.shape, 0.2))}, alarms, ((3600.0, 3900.0),), scored="nis")
+    panel = fig.axes[0]
+    assert "(h)" in panel.get_xlabel() and panel.get_title().startswith("KF: prior of the run scored with nis")
+    marks = {ln.get_marker(): ln.get_xdata() for ln in panel.lines if ln.get_marker() in ("v", "x")}
+    np.testing.assert_allclose(marks["v"], [3700.0 / 3600.0, 3950.0 / 3600.0])
+    np.testing.assert_allclose(marks["x"], [9000.0 / 3600.0])
+    assert len(fig.axes) == 2  # one zoom panel for the one window
 
 
 def test_nothing_outside_the_frame_and_the_legend_covers_no_panel(tmp_path: Path) -> None:
@@ -88,7 +103,7 @@ def test_replay_figure_writes_png_and_svg_by_default_one_drawing_each(tmp_path: 
     png = figures.replay_figure(t, y, models, {"MDTS/nis": np.array([300.0])}, ((200.0, 260.0),), tmp_path)
     assert png == tmp_path / "replay.png" and (tmp_path / "replay.svg").is_file()
     h, w = mpimg.imread(png).shape[:2]
-    assert (w, h) == (10 * figures.SCREEN.dpi, round((1.0 + 2.3) * figures.SCREEN.dpi))
+    assert (w, h) == (10 * figures.SCREEN.dpi, round((1.0 + 2.3 + 2.2) * figures.SCREEN.dpi))  # + the zoom row
     only = tmp_path / "only"
     only.mkdir()
     figures.replay_figure(t, y, models, {}, None, only, formats=("png",))

@@ -19,6 +19,7 @@ import matplotlib.colors
 import matplotlib.pyplot as plt
 import matplotlib.ticker
 import numpy as np
+from matplotlib.lines import Line2D
 
 from twinbench.analysis.compare import INCUBATOR, Quantity
 from twinbench.engines.harness import Trace
@@ -499,6 +500,80 @@ def _replay_annotations(ax: plt.Axes, shown: list[tuple[float, str]]) -> object:
     return line
 
 
+ZOOMS_MAX = 6
+"""Most event windows the replay figure gives a zoom panel of (the first ones in time)."""
+
+
+def _time_unit(duration_s: float) -> tuple[float, str]:
+    """Seconds per unit of the replay figure's time axis and its name: hours for a recording over
+    an hour, minutes otherwise."""
+    return (3600.0, "h") if duration_s > 3600.0 else (60.0, "min")
+
+
+def _in_windows(t: np.ndarray, wins: list[tuple[float, float]], margin_s: float) -> np.ndarray:
+    """Which times fall in a window [start, end + margin] (replay's scoring windows)."""
+    inside = np.zeros(len(t), dtype=bool)
+    for w0, w1 in wins:
+        inside |= (t >= w0) & (t <= w1 + margin_s)
+    return inside
+
+
+def _alarm_marks(
+    ax: plt.Axes, t_s: np.ndarray, y: float, inside: np.ndarray, scale: float, colour: str
+) -> list[object]:
+    """An alarm strip at height y: detections (inside a window) as filled triangles, false alarms
+    (outside every window) as crosses; returns the artists drawn (detections first)."""
+    arts = []
+    for mask, marker, ms in ((inside, "v", 6), (~inside, "x", 6)):
+        if mask.any():
+            arts.append(
+                ax.plot(t_s[mask] / scale, np.full(int(mask.sum()), y), ls="none", marker=marker, ms=ms, color=colour)[
+                    0
+                ]
+            )
+    return arts
+
+
+def _replay_zoom(
+    ax: plt.Axes,
+    win: tuple[float, float],
+    label: str,
+    time_s: np.ndarray,
+    reading_c: np.ndarray,
+    models: dict[str, tuple[np.ndarray, np.ndarray]],
+    scored_alarms: dict[str, np.ndarray],
+    margin_s: float,
+) -> None:
+    """One event's zoom: from 2 min before it to 2 min after its scoring window, in minutes from
+    its start; the reading, each approach's prior and the scored detector's alarms per approach."""
+    w0, w1 = win
+    lo_t, hi_t = w0 - 120.0, w1 + margin_s + 120.0
+    sel = (time_s >= lo_t) & (time_s <= hi_t)
+    x = (time_s[sel] - w0) / 60.0
+    ax.axvspan(0.0, (w1 - w0) / 60.0, color=REPLAY_EVENT_STYLE[label]["color"], zorder=0, lw=0)
+    ax.plot(x, reading_c[sel], color=READING_COLOR, lw=0.8)
+    for name, (mean, _) in models.items():
+        ax.plot(x, mean[sel], color=approach_color(name), lw=0.9)
+    if sel.any():
+        lo, hi = float(np.nanmin(reading_c[sel])), float(np.nanmax(reading_c[sel]))
+        span = hi - lo if hi > lo else 1.0
+        for i, (name, t_a) in enumerate(scored_alarms.items()):
+            t_in = t_a[(t_a >= lo_t) & (t_a <= hi_t)]
+            ax.plot(
+                (t_in - w0) / 60.0,
+                np.full(t_in.size, hi + span * (0.1 + 0.12 * i)),
+                ls="none",
+                marker="v",
+                ms=5,
+                color=approach_color(name),
+            )
+        ax.set_ylim(lo - 0.1 * span, hi + span * (0.16 + 0.12 * len(scored_alarms)))
+    ax.set_xlim((lo_t - w0) / 60.0, (hi_t - w0) / 60.0)
+    ax.set_title(f"{REPLAY_EVENT_STYLE[label]['label']} at {w0 / 60.0:.1f} min", fontsize="small", pad=2)
+    ax.set_xlabel("min from its start", fontsize="small")
+    ax.tick_params(labelsize="x-small")
+
+
 def replay_axes(
     time_s: np.ndarray,
     reading_c: np.ndarray,
@@ -507,72 +582,103 @@ def replay_axes(
     windows_s: tuple[tuple[float, float], ...] | None,
     object_windows_s: tuple[tuple[float, float], ...] = (),
     annotations: tuple[tuple[float, str], ...] = (),
+    scored: str | None = None,
+    margin_s: float = 60.0,
 ) -> plt.Figure:
-    """The replay figure (see :func:`replay_figure`), not saved: one panel per approach, one legend
-    for the whole figure in a strip above the panels (so it never covers the data)."""
+    """The replay figure (see :func:`replay_figure`), not saved: one panel per approach, a row of
+    zoom panels, one per event window (at most :data:`ZOOMS_MAX`), and one legend for the whole
+    figure in a strip above the panels (so it never covers the data)."""
     names = list(models)
     n = len(names)
-    height = 1.0 + 2.3 * n
-    fig, axes = plt.subplots(n, 1, figsize=(10, height), sharex=True, squeeze=False)
+    events = sorted([(w, "lid") for w in windows_s or ()] + [(w, "object") for w in object_windows_s])
+    zooms = events[:ZOOMS_MAX]
+    height = 1.0 + 2.3 * n + (2.2 if zooms else 0.0)
+    fig = plt.figure(figsize=(10, height))
     top = 1.0 - 0.95 / height  # the legend strip: 0.95 in
-    fig.subplots_adjust(left=0.08, right=0.98, bottom=0.55 / height + 0.02, top=top, hspace=0.32)
+    gs = fig.add_gridspec(
+        n + (1 if zooms else 0),
+        max(1, len(zooms)),
+        left=0.08,
+        right=0.98,
+        bottom=0.55 / height + 0.02,
+        top=top,
+        hspace=0.42 if zooms else 0.32,
+        wspace=0.3,
+        height_ratios=[1.0] * n + ([0.9] if zooms else []),
+    )
+    axes = [fig.add_subplot(gs[0, :])]
+    axes += [fig.add_subplot(gs[i, :], sharex=axes[0]) for i in range(1, n)]
     dets = sorted({k.split("/", 1)[1] for k in alarms})
-    t_end = float(time_s[-1])
+    t0, t_end = float(time_s[0]), float(time_s[-1])
+    scale, unit = _time_unit(t_end - t0)
     lo, hi = float(np.nanmin(reading_c)), float(np.nanmax(reading_c))
     span = hi - lo if hi > lo else 1.0
     handles: dict[str, object] = {}
-    pri, band = "prior T (alarm-free run)", "prior T ± 2σ"
-    for ax, name in zip(axes[:, 0], names):
+    run = "alarm-free run" if scored is None else f"run scored with {scored}"
+    pri, band = "prior T (alarm-free run)" if scored is None else "prior T (scored run)", "prior T ± 2σ"
+    wins = [w for w, _ in events]
+    x = time_s / scale
+    for ax, name in zip(axes, names):
         mean, sigma = models[name]
         c = approach_color(name)
-        handles["reading"] = ax.plot(time_s, reading_c, color=READING_COLOR, lw=0.8, label="reading")[0]
-        handles[pri] = ax.plot(time_s, mean, color=c, lw=1.0, label=pri)[0]
-        handles[band] = ax.fill_between(
-            time_s, mean - 2 * sigma, mean + 2 * sigma, color=c, alpha=0.2, lw=0, label=band
-        )
+        handles["reading"] = ax.plot(x, reading_c, color=READING_COLOR, lw=0.8, label="reading")[0]
+        handles[pri] = ax.plot(x, mean, color=c, lw=1.0, label=pri)[0]
+        handles[band] = ax.fill_between(x, mean - 2 * sigma, mean + 2 * sigma, color=c, alpha=0.2, lw=0, label=band)
         for j, det in enumerate(dets):
             t_a = alarms.get(f"{name}/{det}")
             if t_a is None or len(t_a) == 0:
                 continue
-            handles[f"alarm: {det}"] = ax.plot(
-                t_a,
-                np.full(len(t_a), hi + span * (0.08 + 0.07 * j)),
-                ls="none",
-                marker="|",
-                ms=7,
-                color=f"C{j + 1}",
-                label=f"alarm: {det}",
-            )[0]
-        for label, wins in (("lid", windows_s or ()), ("object", object_windows_s)):
+            t_a = np.asarray(t_a, dtype=float)
+            arts = _alarm_marks(
+                ax, t_a, hi + span * (0.08 + 0.07 * j), _in_windows(t_a, wins, margin_s), scale, f"C{j + 1}"
+            )
+            arts[0].set_label(f"alarm: {det}")
+            handles[f"alarm: {det}"] = arts[0]
+        for label, ws in (("lid", windows_s or ()), ("object", object_windows_s)):
             st = REPLAY_EVENT_STYLE[label]
-            for w0, w1 in wins:
-                if w0 > t_end or min(w1, t_end) < float(time_s[0]):
+            for w0, w1 in ws:
+                if w0 > t_end or min(w1, t_end) < t0:
                     continue
                 handles[st["label"]] = ax.axvspan(
-                    max(w0, float(time_s[0])), min(w1, t_end), color=st["color"], zorder=0, lw=0, label=st["label"]
+                    max(w0, t0) / scale, min(w1, t_end) / scale, color=st["color"], zorder=0, lw=0, label=st["label"]
                 )
-        shown = [(t_n, text) for t_n, text in annotations if float(time_s[0]) <= t_n <= t_end]
+        shown = [(t_n / scale, text) for t_n, text in annotations if t0 <= t_n <= t_end]
         if shown:
             handles["annotation"] = _replay_annotations(ax, shown)
         ax.set_ylim(lo - 0.12 * span, hi + span * (0.14 + 0.07 * len(dets)))
-        ax.set_xlim(float(time_s[0]), t_end)
+        ax.set_xlim(t0 / scale, t_end / scale)
         ax.set_ylabel("box T (°C)")
         # y fixed at the top (where matplotlib's automatic placement puts it: no top axis here) spares
         # the per-draw search for overlapping artists, a third of the figure's drawing time
-        ax.set_title(f"{name}: prior of the alarm-free run; markers: alarms with the re-arm rule", pad=3, y=1.0)
-    axes[-1, 0].set_xlabel("time from first sample (s)")
+        ax.set_title(f"{name}: prior of the {run}; markers: alarms of each detector's run", pad=3, y=1.0)
+        if ax is not axes[-1]:
+            ax.tick_params(labelbottom=False)
+    axes[-1].set_xlabel(f"time from first sample ({unit})")
+    if any(len(v) for v in alarms.values()):
+        handles["detection"] = Line2D([], [], ls="none", marker="v", color="0.35", label="alarm in a window")
+        handles["false alarm"] = Line2D([], [], ls="none", marker="x", color="0.35", label="false alarm")
+    first = dets[0] if dets else None
+    key = scored if scored is not None else first
+    scored_alarms = {a: np.asarray(alarms[f"{a}/{key}"], dtype=float) for a in names if f"{a}/{key}" in alarms}
+    for i, (w, label) in enumerate(zooms):
+        zax = fig.add_subplot(gs[n, i])
+        _replay_zoom(zax, w, label, time_s, reading_c, models, scored_alarms, margin_s)
+        if i == 0:
+            zax.set_ylabel(f"box T (°C); ▼ {key}" if key else "box T (°C)", fontsize="small")
     order = [
         "reading",
         pri,
         band,
         *(f"alarm: {d}" for d in dets),
+        "detection",
+        "false alarm",
         *(st["label"] for st in REPLAY_EVENT_STYLE.values()),
         "annotation",
     ]
     labels = [k for k in order if k in handles]
     fig.legend(
         [handles[k] for k in labels],
-        labels,
+        [handles[k].get_label() for k in labels],  # type: ignore[attr-defined]
         loc="upper center",
         bbox_to_anchor=(0.5, 1.0 - 0.08 / height),
         ncol=min(5, len(labels)),
@@ -616,17 +722,23 @@ def replay_figure(
     annotations: tuple[tuple[float, str], ...] = (),
     style: Style = SCREEN,
     formats: tuple[str, ...] | None = None,
+    scored: str | None = None,
+    margin_s: float = 60.0,
 ) -> Path:
-    """Replay of a recording: per approach, the reading and the model's prior T ± 2σ (alarm-free run),
-    with each detector's alarms of that approach as markers; lid openings shaded grey, objects in
-    the box shaded orange, annotations (set-point changes, unknown codes) as dashed lines with
-    their text.
+    """Replay of a recording: per approach, the reading and the model's prior T ± 2σ of the run
+    scored with detector ``scored`` (None: the alarm-free run), with each detector's alarms of that
+    approach as markers — ▼ inside an event window [start, end + ``margin_s``], × outside every
+    window (the false alarms of replay's scoring); lid openings shaded grey, objects in the box
+    shaded orange, annotations (set-point changes, unknown codes) as dashed lines with their text;
+    time in minutes, or hours for a recording over an hour; below, one zoom panel per event window
+    (the first :data:`ZOOMS_MAX`) with the reading, every approach's prior and the ``scored``
+    detector's alarms (else the first detector's). σ bands are clipped to the panel.
 
     ``formats``: the files to write (default: the style's; PNG is always written). The screen
     style's layout is explicit (:func:`replay_axes` places panels and legend inside the frame), so
     its files are saved without a tight bounding box: one drawing per file instead of two."""
     with _rc(style):
-        fig = replay_axes(time_s, reading_c, models, alarms, windows_s, object_windows_s, annotations)
+        fig = replay_axes(time_s, reading_c, models, alarms, windows_s, object_windows_s, annotations, scored, margin_s)
         if style.width_in is not None:  # across both columns of a paper, the aspect kept
             w, h = fig.get_size_inches()
             fig.set_size_inches(*_size(style, float(w), float(h), columns=2))

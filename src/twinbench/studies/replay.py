@@ -1713,6 +1713,17 @@ def table(summ: dict[str, object]) -> str:
     return "\n".join(lines)
 
 
+FIGURE_DETECTOR = "nis"
+"""The detector whose scored runs the replay figure plots (when it ran; else the first one)."""
+
+
+def figure_detector(signals: list[Signals]) -> str | None:
+    """The detector of the runs the replay figure draws: :data:`FIGURE_DETECTOR` if it ran, else the
+    first detector of ``signals`` (None: no signals)."""
+    dets = list(dict.fromkeys(s.detector for s in signals))
+    return FIGURE_DETECTOR if FIGURE_DETECTOR in dets else (dets[0] if dets else None)
+
+
 def write_folder(
     out: Path,
     rec: Recording,
@@ -1751,16 +1762,23 @@ def write_folder(
             "settings": {f"{a}/{d}": s for (a, d), s in settings.items()},
         }
         results.write_text(tmp, "manifest.json", results.dumps(results.manifest(resolved, 0, command)))
+        scored = figure_detector(signals)
+        runs = {s.approach: s for s in signals if s.detector == scored}
         figures.replay_figure(
             rec.time_s,
             rec.box_c,
-            {a: (s.prior_x, s.prior_sigma) for a, s in free.items()},
+            {
+                a: (runs[a].prior_x, runs[a].prior_sigma) if a in runs else (f.prior_x, f.prior_sigma)
+                for a, f in free.items()
+            },
             {f"{s.approach}/{s.detector}": s.alarm_times_s for s in signals},
             None if events is None else events.intervals,
             tmp,
             object_windows_s=() if events is None else events.windows("object"),
             annotations=() if events is None else tuple((a.time_s, a.text or a.code) for a in events.annotations),
             style=figures.STYLES[style],
+            scored=scored,
+            margin_s=EVENT_MARGIN_S,
         )
         by_hour = {a: np.array(reset_share_by_hour(s), dtype=float).reshape(-1, 3) for a, s in free.items()}
         figures.reset_share_figure(
