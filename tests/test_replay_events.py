@@ -44,6 +44,16 @@ def test_latency_per_lid_and_object_window_and_false_alarms_outside_all() -> Non
     assert m.syncs == 3 and m.syncs_per_hour == pytest.approx(3.0)
 
 
+def test_summary_and_metrics_count_false_alarms_one_way() -> None:
+    """An alarm while an object is in the box is no false alarm in summary.json either (it was,
+    with the time the object was in counted as outside)."""
+    sig = _signals("MDTS", (50.0, 110.0, 450.0, 900.0))
+    summ, wm = replay.event_metrics(sig, EVENTS, margin_s=60.0), replay.window_metrics(sig, EVENTS, margin_s=60.0)
+    assert summ["false_alarms"] == wm.false_alarms == 2  # 50 and 900; 110 in the lid window, 450 the object's
+    assert summ["false_alarms_per_hour"] == pytest.approx(wm.false_alarms_per_hour)
+    assert [o["latency_s"] for o in summ["openings"]] == [10.0]  # type: ignore[union-attr]
+
+
 def test_a_missed_window_and_the_kalman_filters_syncs() -> None:
     kf = replay.window_metrics(_signals("KF", (450.0,)), EVENTS)
     assert kf.windows[0].latency_s is None and kf.windows[1].latency_s == 50.0

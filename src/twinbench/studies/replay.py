@@ -1368,46 +1368,33 @@ def events_csv(events: Events) -> str:
 
 
 def event_metrics(sig: Signals, events: Events | None, margin_s: float = EVENT_MARGIN_S) -> dict[str, object]:
-    """Latency per opening and false alarms.
+    """Latency per lid opening and false alarms (``summary.json``, the printed table).
 
     Window of opening i: [open_i, close_i + ``margin_s``]. Latency = first alarm in the window −
-    open_i (None: missed). False alarms = alarms outside every window; also given per hour of the
-    time outside the windows.
+    open_i (None: missed). False alarms and their rate per hour are those of :func:`window_metrics`
+    — the one definition, as in ``metrics.csv``: the alarms outside every lid *and object* window,
+    per hour of the time outside all of them.
     """
     t = sig.alarm_times_s
-    total_s = float(sig.time_s[-1] - sig.time_s[0])
-    if events is None:
-        return {
-            "alarms": int(t.size),
-            "false_alarms": int(t.size),
-            "false_alarms_per_hour": (t.size / (total_s / 3600.0)) if total_s > 0 else None,
-        }
-    inside = np.zeros(t.shape, dtype=bool)
-    per_event = []
-    covered = 0.0
-    for i, (lo, hi) in enumerate(events.intervals):
-        end = hi + margin_s
-        w = (t >= lo) & (t <= end)
-        inside |= w
-        covered += max(0.0, min(end, float(sig.time_s[-1])) - max(lo, float(sig.time_s[0])))
-        first = float(t[w][0] - lo) if w.any() else None
-        per_event.append(
-            {
-                "opening": i + 1,
-                "open_s": lo,
-                "close_s": hi if math.isfinite(hi) else None,
-                "latency_s": first,
-                "alarms_in_window": int(w.sum()),
-            }
-        )
-    outside_s = max(total_s - covered, 0.0)
-    fa = int((~inside).sum())
-    return {
-        "alarms": int(t.size),
-        "openings": per_event,
-        "false_alarms": fa,
-        "false_alarms_per_hour": (fa / (outside_s / 3600.0)) if outside_s > 0 else None,
-    }
+    wm = window_metrics(sig, events, margin_s)
+    out: dict[str, object] = {"alarms": int(t.size)}
+    if events is not None:
+        per_event = []
+        for i, (lo, hi) in enumerate(events.intervals):
+            w = (t >= lo) & (t <= hi + margin_s)
+            per_event.append(
+                {
+                    "opening": i + 1,
+                    "open_s": lo,
+                    "close_s": hi if math.isfinite(hi) else None,
+                    "latency_s": float(t[w][0] - lo) if w.any() else None,
+                    "alarms_in_window": int(w.sum()),
+                }
+            )
+        out["openings"] = per_event
+    out["false_alarms"] = wm.false_alarms
+    out["false_alarms_per_hour"] = wm.false_alarms_per_hour
+    return out
 
 
 def synced_samples(sig: Signals) -> np.ndarray:
