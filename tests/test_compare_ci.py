@@ -124,3 +124,46 @@ def test_study_folders_without_runs_are_refused_in_one_line(tmp_path: Path) -> N
     )
     with pytest.raises(TwinbenchError, match="no case column"):
         compare.compare([old], None)
+
+
+REALDATA_HEAD = "recording,approach,detector,events,detected,mean_latency_s,false_alarms_per_h,resets_per_h"
+
+
+def test_a_realdata_folder_compares_approaches_paired_by_recording(tmp_path: Path) -> None:
+    f = tmp_path / "realdata"
+    f.mkdir()
+    rows = [
+        "a,MDTS,nis,2,2,12,0,300",
+        "a,KF,nis,2,2,10,2.5,1200",
+        "a,MDTS,trace-window,0,,,,",  # a pair replay does not run: no values
+        "b,MDTS,nis,0,,,0,280",
+        "b,KF,nis,0,,,1.5,1190",
+    ]
+    (f / "realdata.csv").write_text("\n".join([REALDATA_HEAD, *rows]) + "\n", encoding="utf-8")
+    res = compare.compare([f], "MDTS/nis")
+    fa = res["false_alarms_per_h"]
+    assert fa["KF/nis"]["mean"] == pytest.approx(2.0) and fa["KF/nis"]["n_paired"] == 2  # type: ignore[index]
+    assert fa["KF/nis"]["diff"] == pytest.approx(2.0)  # type: ignore[index]
+    lat = res["mean_latency_s"]
+    assert lat["KF/nis"]["n"] == 1 and lat["KF/nis"]["diff"] == pytest.approx(-2.0)  # type: ignore[index]
+    assert "MDTS/trace-window" not in res["resets_per_h"]  # type: ignore[operator]
+    assert "KF/nis" in compare.latex(res)
+
+
+def test_a_replay_folder_is_one_recording(tmp_path: Path) -> None:
+    f = tmp_path / "replay"
+    f.mkdir()
+    cols = "approach,detector,lid_detected,lid_latency_mean_s,object_detected,object_latency_mean_s"
+    (f / "metrics.csv").write_text(
+        f"{cols},false_alarms_per_hour,syncs_per_hour\nMDTS,nis,2,13,1,40,0,300\nKF,nis,2,11,0,,3.0,1200\n",
+        encoding="utf-8",
+    )
+    (f / "alarms.csv").write_text("approach,detector,time_s\n", encoding="utf-8")
+    res = compare.compare([f], "MDTS/nis")
+    assert res["mean_latency_s"]["MDTS/nis"]["mean"] == pytest.approx((2 * 13 + 40) / 3)  # type: ignore[index]
+    assert res["false_alarms_per_h"]["KF/nis"]["diff"] == pytest.approx(3.0)  # type: ignore[index]
+    old = tmp_path / "old"  # a replay folder from before metrics.csv
+    old.mkdir()
+    (old / "alarms.csv").write_text("approach,detector,time_s\n", encoding="utf-8")
+    with pytest.raises(TwinbenchError, match="no metrics.csv"):
+        compare.compare([old], None)

@@ -178,9 +178,10 @@ def _add_run_commands(sub) -> None:  # type: ignore[no-untyped-def]
         help="compare results folders: means, bootstrap CIs, paired differences",
         description=(
             "Compare the runs.csv of one or more 'twinbench run' folders (or the detections.csv of "
-            "'reproduce failure' folders): for each metric and label (approach[/detector]), the mean over "
-            "runs with a 95% bootstrap CI, and the paired difference against --reference on common seeds "
-            "and runs."
+            "'reproduce failure' folders, the realdata.csv of 'reproduce realdata' folders, the metrics.csv "
+            "of 'replay' folders): for each metric and label (approach[/detector]), the mean over "
+            "runs (recordings) with a 95% bootstrap CI, and the paired difference against --reference on "
+            "common seeds and runs (the same recordings)."
         ),
     )
     cmp_.add_argument("folders", type=Path, nargs="+", help="results folders")
@@ -198,7 +199,8 @@ def _add_run_commands(sub) -> None:  # type: ignore[no-untyped-def]
         default=None,
         help="comma-separated metrics to show, in this order (default: all: "
         "mean_abs_switch_error_c,rmse_c,coverage_2sigma,syncs,alarm_time_s,reliable_share; "
-        "a failure folder's: latency_s,alarm_time_s)",
+        "a failure folder's: latency_s,alarm_time_s; a realdata or replay folder's: "
+        "mean_latency_s,false_alarms_per_h,resets_per_h)",
     )
     cmp_.add_argument(
         "--format",

@@ -2,7 +2,9 @@
 
 Reads ``runs.csv`` of each results folder (``twinbench run``), or the per-run ``detections.csv``
 of a ``reproduce failure`` folder (labels ``approach/detector@case=CASE``, metrics
-:data:`DETECTION_METRICS`). For every label
+:data:`DETECTION_METRICS`), or the per-recording rows of a ``reproduce realdata`` folder's
+``realdata.csv`` or a ``replay`` folder's ``metrics.csv`` (labels ``approach/detector``, metrics
+:data:`RECORDING_METRICS`, one "run" per recording, paired by recording). For every label
 (``folder:approach[/detector][@point]``) and metric: the mean over runs with a 95 % percentile bootstrap CI, and the
 paired difference against a reference label on the runs both share (same seed entropy and run
 index, i.e. the same sensor errors: common random numbers), with its bootstrap CI.
@@ -27,7 +29,9 @@ METRICS = ("mean_abs_switch_error_c", "rmse_c", "coverage_2sigma", "syncs", "ala
 """Metrics compared (columns of ``runs.csv``)."""
 DETECTION_METRICS = ("latency_s", "alarm_time_s")
 """Metrics of a ``reproduce failure`` folder (columns of its ``detections.csv``)."""
-ALL_METRICS = (*METRICS, *(m for m in DETECTION_METRICS if m not in METRICS))
+RECORDING_METRICS = ("mean_latency_s", "false_alarms_per_h", "resets_per_h")
+"""Metrics of a ``reproduce realdata`` or ``replay`` folder, per recording (``realdata.csv``'s columns)."""
+ALL_METRICS = (*METRICS, *(m for m in DETECTION_METRICS if m not in METRICS), *RECORDING_METRICS)
 """Every metric ``--metrics`` may name, in the order tables show them."""
 
 
@@ -89,6 +93,19 @@ def metric_info(q: Quantity) -> dict[str, tuple[str, str]]:
             "latency (s)",
             "alarm time − fault time (s), negative for an alarm before the fault; runs without an alarm "
             "or without a fault are left out",
+        ),
+        "mean_latency_s": (
+            "mean latency (s)",
+            "a recording's mean over its detected event windows of first alarm − window start (s); "
+            "recordings without a detected window are left out",
+        ),
+        "false_alarms_per_h": (
+            "false alarms per hour",
+            "a recording's alarms outside every lid and object window, per hour outside them",
+        ),
+        "resets_per_h": (
+            "syncs per hour",
+            "a recording's samples at which the approach took the reading by its own rule, per hour",
         ),
         "reliable_share": (
             "reliable share",
@@ -179,7 +196,7 @@ class Column:
 STUDY_FOLDERS: tuple[tuple[str, str, str], ...] = (
     ("plants.csv", "reproduce plants", "plants.csv holds each plant's means and CIs, not runs"),
     ("tradeoff.csv", "reproduce failure", "tradeoff.csv holds a point per detector threshold, not runs"),
-    ("alarms.csv", "replay", "a replay is one recording, not Monte Carlo runs"),
+    ("alarms.csv", "replay", "it has no metrics.csv (written by an older twinbench): rerun 'twinbench replay'"),
     ("front.csv", "reproduce tradeoff", "front.csv holds a point per setting, not runs"),
     ("ablation.csv", "reproduce uncertainty", "ablation.csv holds a row per approach, not runs"),
     ("captions.md", "reproduce figures", "it holds figures, not runs"),
@@ -224,14 +241,68 @@ def read_detections(folder: Path) -> dict[str, dict[str, dict[tuple[int, int], f
     return out
 
 
+def _recording_metric(path: Path, i: int, row: dict[str, str], column: str) -> float:
+    """A per-recording cell; blank (not run, nothing detected) is NaN."""
+    return math.nan if row[column] == "" else cell_number(path, i, column, row[column])
+
+
+def read_recordings(folder: Path) -> dict[str, dict[str, dict[tuple[int, int], float]]]:
+    """label → metric → {(0, recording index): value} (:data:`RECORDING_METRICS`) from a ``reproduce
+    realdata`` folder's ``realdata.csv`` (recordings in their first order) or a ``replay`` folder's
+    ``metrics.csv`` (one recording: index 0; the latency the mean over its detected lid and object
+    windows). Pairs that did not run (blank rows) have no values."""
+    out: dict[str, dict[str, dict[tuple[int, int], float]]] = {}
+    real = Path(folder) / "realdata.csv"
+    if real.is_file():
+        rows = read_csv_rows(real, ("recording", "approach", "detector", *RECORDING_METRICS))
+        index: dict[str, int] = {}
+        for i, row in enumerate(rows, start=2):
+            key = (0, index.setdefault(row["recording"], len(index)))
+            label = f"{row['approach']}/{row['detector']}"
+            if all(row[m] == "" for m in RECORDING_METRICS):
+                continue  # a pair replay does not run
+            for m in RECORDING_METRICS:
+                out.setdefault(label, {}).setdefault(m, {})[key] = _recording_metric(real, i, row, m)
+    else:
+        path = Path(folder) / "metrics.csv"
+        cols = (
+            "approach",
+            "detector",
+            "lid_detected",
+            "lid_latency_mean_s",
+            "object_detected",
+            "object_latency_mean_s",
+        )
+        for i, row in enumerate(read_csv_rows(path, (*cols, "false_alarms_per_hour", "syncs_per_hour")), start=2):
+            n_det, lat_sum = 0, 0.0
+            for kind in ("lid", "object"):
+                n = int(_recording_metric(path, i, row, f"{kind}_detected") or 0) if row[f"{kind}_detected"] else 0
+                if n:
+                    n_det += n
+                    lat_sum += n * _recording_metric(path, i, row, f"{kind}_latency_mean_s")
+            values = {
+                "mean_latency_s": lat_sum / n_det if n_det else math.nan,
+                "false_alarms_per_h": _recording_metric(path, i, row, "false_alarms_per_hour"),
+                "resets_per_h": _recording_metric(path, i, row, "syncs_per_hour"),
+            }
+            for m, v in values.items():
+                out.setdefault(f"{row['approach']}/{row['detector']}", {}).setdefault(m, {})[(0, 0)] = v
+    if not out:
+        raise TwinbenchError(f"{folder}: no (approach, detector) rows with values")
+    return out
+
+
 def read_runs(folder: Path) -> dict[str, dict[str, dict[tuple[int, int], float]]]:
     """label → metric → {(seed, run): value} from ``folder/runs.csv`` (a ``reproduce failure``
-    folder: :func:`read_detections`)."""
+    folder: :func:`read_detections`; a ``reproduce realdata`` or ``replay`` folder:
+    :func:`read_recordings`)."""
     path = Path(folder) / "runs.csv"
     if not Path(folder).is_dir():
         raise TwinbenchError(f"{folder}: no such results folder")
     if not path.is_file() and (Path(folder) / "detections.csv").is_file():
         return read_detections(Path(folder))
+    if not path.is_file() and any((Path(folder) / f).is_file() for f in ("realdata.csv", "metrics.csv")):
+        return read_recordings(Path(folder))
     if not path.is_file():
         raise TwinbenchError(f"{folder}: {missing_runs(Path(folder))}")
     rows = read_csv_rows(path, ("approach", "detector", "run", "seed"))
