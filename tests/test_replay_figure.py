@@ -62,7 +62,9 @@ def test_alarms_in_a_window_and_false_alarms_are_marked_apart_on_hours() -> None
     t = np.arange(0.0, 3 * 3600.0, 3.0)
     y = 30.0 + np.sin(t / 600.0)
     alarms = {"KF/nis": np.array([3700.0, 3950.0, 9000.0])}  # two in [3600, 3900 + 60 s], one outside
-    fig = figures.replay_axes(t, y, {"KF": (y, np.full(t.shape, 0.2))}, alarms, ((3600.0, 3900.0),), scored="nis")
+    fig = figures.replay_axes(
+        t, y, {"KF": (y, np.full(t.shape, 0.2))}, alarms, ((3600.0, 3900.0),), scoring=figures.ReplayScoring("nis")
+    )
     panel = fig.axes[0]
     assert "(h)" in panel.get_xlabel() and panel.get_title().startswith("KF: prior of the run scored with nis")
     marks = {ln.get_marker(): ln.get_xdata() for ln in panel.lines if ln.get_marker() in ("v", "x")}

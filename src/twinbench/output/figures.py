@@ -11,6 +11,7 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass, replace
 from pathlib import Path
+from typing import NamedTuple
 
 import matplotlib
 
@@ -500,6 +501,14 @@ def _replay_annotations(ax: plt.Axes, shown: list[tuple[float, str]]) -> object:
     return line
 
 
+class ReplayScoring(NamedTuple):
+    """What the replay figure marks as scored: the detector whose runs it draws (None: the alarm-free
+    runs) and the margin after each event window within which an alarm counts as a detection."""
+
+    scored: str | None = None
+    margin_s: float = 60.0
+
+
 ZOOMS_MAX = 6
 """Most event windows the replay figure gives a zoom panel of (the first ones in time)."""
 
@@ -582,12 +591,12 @@ def replay_axes(
     windows_s: tuple[tuple[float, float], ...] | None,
     object_windows_s: tuple[tuple[float, float], ...] = (),
     annotations: tuple[tuple[float, str], ...] = (),
-    scored: str | None = None,
-    margin_s: float = 60.0,
+    scoring: ReplayScoring = ReplayScoring(),
 ) -> plt.Figure:
     """The replay figure (see :func:`replay_figure`), not saved: one panel per approach, a row of
     zoom panels, one per event window (at most :data:`ZOOMS_MAX`), and one legend for the whole
     figure in a strip above the panels (so it never covers the data)."""
+    scored, margin_s = scoring
     names = list(models)
     n = len(names)
     events = sorted([(w, "lid") for w in windows_s or ()] + [(w, "object") for w in object_windows_s])
@@ -722,12 +731,11 @@ def replay_figure(
     annotations: tuple[tuple[float, str], ...] = (),
     style: Style = SCREEN,
     formats: tuple[str, ...] | None = None,
-    scored: str | None = None,
-    margin_s: float = 60.0,
+    scoring: ReplayScoring = ReplayScoring(),
 ) -> Path:
     """Replay of a recording: per approach, the reading and the model's prior T ± 2σ of the run
-    scored with detector ``scored`` (None: the alarm-free run), with each detector's alarms of that
-    approach as markers — ▼ inside an event window [start, end + ``margin_s``], × outside every
+    scored with detector ``scoring.scored`` (None: the alarm-free run), with each detector's alarms
+    of that approach as markers — ▼ inside an event window [start, end + ``scoring.margin_s``], × outside every
     window (the false alarms of replay's scoring); lid openings shaded grey, objects in the box
     shaded orange, annotations (set-point changes, unknown codes) as dashed lines with their text;
     time in minutes, or hours for a recording over an hour; below, one zoom panel per event window
@@ -738,7 +746,7 @@ def replay_figure(
     style's layout is explicit (:func:`replay_axes` places panels and legend inside the frame), so
     its files are saved without a tight bounding box: one drawing per file instead of two."""
     with _rc(style):
-        fig = replay_axes(time_s, reading_c, models, alarms, windows_s, object_windows_s, annotations, scored, margin_s)
+        fig = replay_axes(time_s, reading_c, models, alarms, windows_s, object_windows_s, annotations, scoring)
         if style.width_in is not None:  # across both columns of a paper, the aspect kept
             w, h = fig.get_size_inches()
             fig.set_size_inches(*_size(style, float(w), float(h), columns=2))

@@ -1764,8 +1764,7 @@ def write_folder(
             object_windows_s=() if events is None else events.windows("object"),
             annotations=() if events is None else tuple((a.time_s, a.text or a.code) for a in events.annotations),
             style=figures.STYLES[style],
-            scored=scored,
-            margin_s=EVENT_MARGIN_S,
+            scoring=figures.ReplayScoring(scored, EVENT_MARGIN_S),
         )
         by_hour = {a: np.array(reset_share_by_hour(s), dtype=float).reshape(-1, 3) for a, s in free.items()}
         figures.reset_share_figure(
