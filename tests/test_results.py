@@ -163,7 +163,7 @@ def test_dumps_converts_nan_arrays_and_dataclasses():
         "a": [1.0, 2.0],
         "b": None,
         "c": 3.5,
-        "s": {"half_width_c": 0.5, "n_sensors": 2, "quantisation_c": 0.0},
+        "s": {"half_width_c": 0.5, "n_sensors": 2, "quantisation_c": 0.0, "period_s": 0.0},
     }
 
 
