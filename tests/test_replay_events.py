@@ -34,7 +34,8 @@ def _signals(approach: str, alarm_at: tuple[float, ...], resets_at: tuple[float,
 def test_latency_per_lid_and_object_window_and_false_alarms_outside_all() -> None:
     sig = _signals("MDTS", (50.0, 110.0, 205.0, 450.0, 700.0, 900.0), resets_at=(5.0, 10.0, 15.0))
     m = replay.window_metrics(sig, EVENTS, margin_s=60.0)
-    lid, obj = (w for w in m.windows)
+    lid, obj, change = (w for w in m.windows)
+    assert (change.label, change.start_s, change.latency_s, change.alarms_in_window) == ("setpoint", 800.0, None, 0)
     assert (lid.label, lid.latency_s, lid.alarms_in_window) == ("lid", 10.0, 2)  # 110 and 205 (<= 160 + 60)
     assert (obj.label, obj.latency_s, obj.alarms_in_window) == ("object", 50.0, 1)  # 700 is after 600 + 60
     assert m.alarms == 6 and m.false_alarms == 3  # 50, 700, 900; the annotation at 800 opens no window
@@ -47,9 +48,12 @@ def test_latency_per_lid_and_object_window_and_false_alarms_outside_all() -> Non
 def test_summary_and_metrics_count_false_alarms_one_way() -> None:
     """An alarm while an object is in the box is no false alarm in summary.json either (it was,
     with the time the object was in counted as outside)."""
-    sig = _signals("MDTS", (50.0, 110.0, 450.0, 900.0))
+    sig = _signals("MDTS", (50.0, 110.0, 450.0, 830.0, 900.0))
     summ, wm = replay.event_metrics(sig, EVENTS, margin_s=60.0), replay.window_metrics(sig, EVENTS, margin_s=60.0)
-    assert summ["false_alarms"] == wm.false_alarms == 2  # 50 and 900; 110 in the lid window, 450 the object's
+    # 50, 830 and 900; 110 in the lid window, 450 the object's; 830 is scored with the set-point
+    # change at 800 (its first alarm, 30 s) and stays a false alarm: the model follows a set-point change
+    assert summ["false_alarms"] == wm.false_alarms == 3
+    assert [(w.label, w.latency_s) for w in wm.windows if w.label == "setpoint"] == [("setpoint", 30.0)]
     assert summ["false_alarms_per_hour"] == pytest.approx(wm.false_alarms_per_hour)
     assert [o["latency_s"] for o in summ["openings"]] == [10.0]  # type: ignore[union-attr]
 
@@ -92,4 +96,6 @@ def test_cli_replay_new_approaches_metrics_files_and_table(tmp_path: Path, capsy
     assert all(int(r["resets"]) > 0 for r in rows_ if r["approach"] in ("KF", "UKF"))
     assert all(r["lid_windows"] == "1" and r["object_windows"] == "1" for r in rows_)
     lat = (out / "window_latency.csv").read_text().splitlines()
-    assert lat[0].split(",") == list(replay.LATENCY_COLUMNS) and len(lat) == 1 + 7 * 4 * 2
+    # a lid, an object and a set-point window per (approach, detector)
+    assert lat[0].split(",") == list(replay.LATENCY_COLUMNS) and len(lat) == 1 + 7 * 4 * 3
+    assert {line.split(",")[2] for line in lat[1:]} == {"lid", "object", "setpoint"}

@@ -161,13 +161,16 @@ def _row(item: Item, approach: str, detector: str, sig: replay.Signals | None) -
     if sig is None:
         return Row(item.name, approach, detector, n_events, None, None, None, None, None, 0.0, duration_h, None)
     m = replay.window_metrics(sig, item.events)
-    lat = [w.latency_s for w in m.windows if w.latency_s is not None]
+    scored = [
+        w for w in m.windows if w.label in data.LABELS
+    ]  # lid and object windows (set-point changes are not faults)
+    lat = [w.latency_s for w in scored if w.latency_s is not None]
     return Row(
         item.name,
         approach,
         detector,
-        len(m.windows),
-        len(lat) if m.windows else None,
+        len(scored),
+        len(lat) if scored else None,
         float(np.mean(lat)) if lat else None,
         m.false_alarms_per_hour,
         m.syncs_per_hour,

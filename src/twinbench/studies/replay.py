@@ -1443,7 +1443,7 @@ class WindowLatency(NamedTuple):
     """Detection of one labelled window (a lid opening or an object in the box) by one detector."""
 
     label: str
-    """'lid' or 'object'."""
+    """'lid', 'object' or 'setpoint' (a set-point change: scored, never excluded from false alarms)."""
     index: int
     """1-based, per label."""
     start_s: float
@@ -1483,14 +1483,21 @@ def _union_length(spans: list[tuple[float, float]]) -> float:
     return total
 
 
+SETPOINT_CODE = "set_temperature_desired"
+"""The event code of a set-point change (upstream's events files), scored by :func:`window_metrics`."""
+
+
 def window_metrics(sig: Signals, events: Events | None, margin_s: float = EVENT_MARGIN_S) -> WindowMetrics:
     """Latency per lid opening and per object window, false alarms outside all of them, syncs.
 
     Window of a lid opening i: [open_i, close_i + ``margin_s``]; of object j: [add_j, remove_j +
     ``margin_s``] (the object changes the box's heat capacity and losses while it is in: the model
     is wrong all that time). Latency = first alarm in the window − its start (None: missed). False
-    alarms are the alarms outside every window, per hour of the time outside them; annotations
-    (set-point changes, unknown codes) open no window. Every detector is run with the same re-arm
+    alarms are the alarms outside every window, per hour of the time outside them. A set-point
+    change (code ``set_temperature_desired``) is scored as an event of its own — label
+    ``setpoint``, window [change, change + ``margin_s``], its first alarm and its alarms — but opens
+    no window: the recorded heater command is replay's input, so the model follows the change and
+    an alarm there is still a false alarm. Other annotations are not scored. Every detector is run with the same re-arm
     rule (module docstring), so the counts compare like with like.
     """
     t = sig.alarm_times_s
@@ -1515,6 +1522,11 @@ def window_metrics(sig: Signals, events: Events | None, margin_s: float = EVENT_
                         label, i + 1, float(lo), float(hi), float(t[w][0] - lo) if w.any() else None, int(w.sum())
                     )
                 )
+        changes = [a.time_s for a in events.annotations if a.code == SETPOINT_CODE]
+        for i, lo in enumerate(changes):
+            w = (t >= lo) & (t <= lo + margin_s)
+            first = float(t[w][0] - lo) if w.any() else None
+            rows.append(WindowLatency("setpoint", i + 1, float(lo), float(lo), first, int(w.sum())))
     outside_s = max(total_s - _union_length(spans), 0.0)
     fa = int((~inside).sum())
     n_sync = syncs_of(sig)
