@@ -204,6 +204,35 @@ def test_bad_input_is_one_line_and_exit_2(
     assert not (tmp_path / "o").exists()
 
 
+@needs_data
+def test_thresholds_tuned_on_training_recordings_are_bracketed_and_left_out_of_the_table(tmp_path: Path) -> None:
+    out = tmp_path / "tuned"
+    common = ["reproduce", "realdata", "--approaches", APPROACHES, "--detectors", DETECTORS, "--quiet"]
+    both = ["--recordings", SUBSET, "--tune-on", "random-2020-2", "--out", str(tmp_path / "no")]
+    assert cli.main([*common, *both]) == 2 and not (tmp_path / "no").exists()  # tune and evaluate apart
+    assert cli.main([*common, "--recordings", "lid-2021", "--tune-on", "random-2020-2", "--out", str(out)]) == 0
+    man = json.loads((out / "manifest.json").read_text(encoding="utf-8"))["resolved"]
+    assert [r["name"] for r in man["recordings"]] == ["lid-2021"] and man["settings"]["tuned_on"] == ["random-2020-2"]
+    tuned, not_tuned = man["settings"]["thresholds"], man["settings"]["not_tuned"]
+    rec = data.load(data.known_path("random-2020-2"))
+    preset = replay.resolve_preset("incubator-2021")
+    for label, t in tuned.items():
+        a, d = label.split("/")
+        if d not in replay.SWEEP_GRIDS:
+            continue  # no grid: the default, not a tuned value
+        grid = replay.SWEEP_GRIDS[d][1]
+        i = grid.index(t["threshold"])
+        free = replay.alarm_free(rec, preset, (a,))[a]
+        sy = replay.sigma_y(preset, replay.ReplayConfig())
+        # bracketed: no alarm on the training recording at the choice, one at the next grid value
+        assert replay.first_alarm(free, replay.with_threshold(d, grid[i]), sy) < 0
+        assert replay.first_alarm(free, replay.with_threshold(d, grid[i + 1]), sy) >= 0
+    rows = {(r["approach"], r["detector"]): r for r in csv.DictReader(open(out / "realdata.csv", encoding="utf-8"))}
+    for label in not_tuned:  # an edge is never reported as tuned: its row is blank
+        assert [rows[tuple(label.split("/"))][c] for c in realdata.COLUMNS[4:]] == ["", "", "", ""]  # type: ignore[index]
+    assert tuned or not_tuned
+
+
 def test_era_presets() -> None:
     by_name = {r.name: realdata.era_preset(r) for r in realdata.temperature_recordings()}
     assert by_name["lid-2021"] == by_name["tuning-2020"] == "incubator-2021"

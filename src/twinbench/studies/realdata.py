@@ -98,7 +98,7 @@ def _load(known: data.KnownRecording) -> Item:
     return Item(known.name, rec, events, era_preset(known))
 
 
-def select(names: str | None) -> tuple[list[Item], list[str]]:
+def select(names: str | None, flag: str = "--recordings") -> tuple[list[Item], list[str]]:
     """The recordings to replay and the notes on those skipped. ``names`` None: every present one
     (skipping, with a note, those that cannot be replayed); else the comma-separated names, each
     of which must be a present, replayable temperature recording."""
@@ -120,14 +120,14 @@ def select(names: str | None) -> tuple[list[Item], list[str]]:
     for n in (t.strip() for t in names.split(",") if t.strip()):
         if n not in allowed:
             what = "not a temperature recording" if n in data.RECORDINGS else "unknown recording"
-            raise TwinbenchError(f"--recordings: {what} {n!r} (known: {', '.join(allowed)})")
+            raise TwinbenchError(f"{flag}: {what} {n!r} (known: {', '.join(allowed)})")
         if n in picked:
-            raise TwinbenchError(f"--recordings: {n} listed twice")
+            raise TwinbenchError(f"{flag}: {n} listed twice")
         if not present(allowed[n]):
-            raise TwinbenchError(f"--recordings: {n} is absent ({data.known_path(n)}); 'twinbench data fetch {n}'")
+            raise TwinbenchError(f"{flag}: {n} is absent ({data.known_path(n)}); 'twinbench data fetch {n}'")
         picked.append(n)
     if not picked:
-        raise TwinbenchError("--recordings is empty")
+        raise TwinbenchError(f"{flag} is empty")
     return [_load(allowed[n]) for n in picked], []
 
 
@@ -181,14 +181,66 @@ def _row(item: Item, approach: str, detector: str, sig: replay.Signals | None) -
     )
 
 
-def replay_item(item: Item, approaches: tuple[str, ...], detectors: tuple[str, ...]) -> list[Row]:
-    """Every approach × detector over one recording (replay's defaults and re-arm rule)."""
+def replay_item(
+    item: Item,
+    approaches: tuple[str, ...],
+    detectors: tuple[str, ...],
+    settings: dict[tuple[str, str], replay.Setting] | None = None,
+) -> list[Row]:
+    """Every approach × detector over one recording (replay's re-arm rule) with ``settings``
+    (None: every detector at its default); a pair ``settings`` leaves out gets a blank row."""
     preset = replay.resolve_preset(item.preset)
     config = replay.ReplayConfig()
-    settings = replay.default_settings(approaches, detectors)
+    settings = replay.default_settings(approaches, detectors) if settings is None else settings
     caches = replay.model_caches(preset, approaches, config)
     done = {(s.approach, s.detector): s for s in replay.replay(item.rec, preset, settings, config, caches)}
     return [_row(item, a, d, done.get((a, d))) for a in approaches for d in detectors]
+
+
+@dataclass(frozen=True)
+class Tuned:
+    """Detector thresholds chosen on training recordings (:func:`tune_on`)."""
+
+    settings: dict[tuple[str, str], replay.Setting]
+    """The pairs replayed: tuned thresholds, and the detectors without a grid at their defaults."""
+    untuned: dict[tuple[str, str], str]
+    """The pairs left out of the evaluation, and why (a grid edge: no bracketed threshold)."""
+    training: tuple[str, ...]
+
+
+def tune_on(training: list[Item], approaches: tuple[str, ...], detectors: tuple[str, ...]) -> Tuned:
+    """Per (approach, detector) with a threshold grid (:data:`twinbench.studies.replay.SWEEP_GRIDS`),
+    the most sensitive threshold with no alarm on *every* training recording (each on its era's
+    preset; replay's :func:`~twinbench.studies.replay.choose_settings` per recording, the least
+    sensitive of their choices). Tuned only if bracketed — the next more sensitive grid value
+    alarms on a training recording; at a grid edge (every value alarms, or none does) the pair is
+    not tuned and left out. Detectors without a grid keep their defaults."""
+    config = replay.ReplayConfig()
+    per_rec = [
+        replay.choose_settings(it.rec, replay.resolve_preset(it.preset), approaches, config, detectors)
+        for it in training
+    ]
+    names = ", ".join(it.name for it in training)
+    settings: dict[tuple[str, str], replay.Setting] = {}
+    untuned: dict[tuple[str, str], str] = {}
+    for a in approaches:
+        for d in detectors:
+            if (a, d) not in per_rec[0]:
+                continue  # a pair replay does not run
+            if d not in replay.SWEEP_GRIDS:
+                settings[(a, d)] = per_rec[0][(a, d)]
+                continue
+            key, grid = replay.SWEEP_GRIDS[d]
+            if not all(r[(a, d)].clean for r in per_rec):
+                untuned[(a, d)] = f"every {key} on the grid alarms on a training recording ({names})"
+                continue
+            i = min(grid.index(r[(a, d)].threshold) for r in per_rec)
+            if i == len(grid) - 1:
+                untuned[(a, d)] = f"no {key} on the grid alarms on {names}: the most sensitive ({grid[i]:g}) is an edge"
+                continue
+            how = f"most sensitive {key} with no alarm on {names} (the next, {grid[i + 1]:g}, alarms)"
+            settings[(a, d)] = replay.Setting(a, replay.with_threshold(d, grid[i]), key, float(grid[i]), True, how)
+    return Tuned(settings, untuned, tuple(it.name for it in training))
 
 
 def _g(v: float | None) -> str:
@@ -290,13 +342,21 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="comma-separated replay approaches (default: " + ",".join(replay.all_approaches()) + ")",
     )
     p.add_argument("--detectors", default=None, help="comma-separated detectors (default: every built-in)")
+    p.add_argument(
+        "--tune-on",
+        default=None,
+        metavar="RECORDINGS",
+        help="comma-separated lid-closed 'data list' names to choose each detector's threshold on (the most "
+        "sensitive with no alarm on any of them, bracketed on its grid; pairs at a grid edge are left out); "
+        "they are then left out of the evaluation (default: every detector at its default)",
+    )
     base.add_out(p)
     base.add_style(p)
     base.add_quiet(p)
 
 
 def _manifest_inputs(
-    items: list[Item], notes: list[str], approaches: tuple[str, ...], detectors: tuple[str, ...]
+    items: list[Item], notes: list[str], approaches: tuple[str, ...], detectors: tuple[str, ...], tuned: Tuned | None
 ) -> dict[str, object]:
     from twinbench.data import fetch
 
@@ -317,7 +377,15 @@ def _manifest_inputs(
         "detectors": detectors,
         "config": replay.ReplayConfig(),
         "event_margin_s": replay.EVENT_MARGIN_S,
-        "settings": "every detector at its default (replay.default_settings)",
+        "settings": "every detector at its default (replay.default_settings)"
+        if tuned is None
+        else {
+            "tuned_on": list(tuned.training),
+            "thresholds": {
+                f"{a}/{d}": {"threshold": s.threshold, "how": s.how} for (a, d), s in tuned.settings.items()
+            },
+            "not_tuned": {f"{a}/{d}": why for (a, d), why in tuned.untuned.items()},
+        },
     }
 
 
@@ -328,14 +396,33 @@ def run_command(args: argparse.Namespace, argv: list[str]) -> int:
     approaches = replay.all_approaches() if args.approaches is None else replay.parse_approaches(args.approaches)
     detectors = default_detectors() if args.detectors is None else replay.parse_detectors(args.detectors)
     items, notes = select(args.recordings)
+    tuned: Tuned | None = None
+    if args.tune_on is not None:
+        training, _ = select(args.tune_on, "--tune-on")
+        train = {it.name for it in training}
+        if args.recordings is not None and train & {it.name for it in items}:
+            both = ", ".join(sorted(train & {it.name for it in items}))
+            raise TwinbenchError(
+                f"--tune-on and --recordings both name {both}: tune and evaluate on disjoint recordings"
+            )
+        items = [it for it in items if it.name not in train]
+        if not items:
+            raise TwinbenchError("--tune-on leaves no recording to evaluate on")
+        if any(it.events is not None for it in training):
+            named = ", ".join(it.name for it in training if it.events is not None)
+            raise TwinbenchError(f"--tune-on: {named} has events; tune on lid-closed recordings (every alarm false)")
     out = results.output_dir(args.out, "realdata")
     display = console.progress(args.quiet)
     t0 = time.perf_counter()
     rows: list[Row] = []
+    if args.tune_on is not None:
+        if display:
+            display(f"choosing thresholds on {args.tune_on} ...")
+        tuned = tune_on(training, approaches, detectors)
     for it in items:
         if display:
             display(f"replaying {it.name} ({it.rec.n_samples} samples, preset {it.preset}) ...")
-        rows += replay_item(it, approaches, detectors)
+        rows += replay_item(it, approaches, detectors, None if tuned is None else tuned.settings)
     console.done(display)
     pool = pooled(rows)
     with results.atomic_dir(out) as tmp:
@@ -347,11 +434,16 @@ def run_command(args: argparse.Namespace, argv: list[str]) -> int:
             tmp,
             style=figures.STYLES[args.style],
         )
-        resolved = _manifest_inputs(items, notes, approaches, detectors)
+        resolved = _manifest_inputs(items, notes, approaches, detectors, tuned)
         results.write_manifest(tmp, resolved, 0, ["twinbench", *argv])
     print(table(pool))
     for n in notes:
         print(f"note: {n}")
+    if tuned is not None:
+        print(
+            f"note: thresholds tuned on {', '.join(tuned.training)} (left out of the table); "
+            f"{len(tuned.untuned)} pairs at a grid edge not tuned and left out (manifest.json: not_tuned)"
+        )
     hours = sum(float(it.rec.time_s[-1] - it.rec.time_s[0]) for it in items) / 3600.0
     ran = f"{len(items)} recordings ({hours:.1f} h) x {len(approaches)} approaches x {len(detectors)} detectors"
     print(base.closing_line(f"{ran}, pooled over the recordings", t0, out, sep="; "))
