@@ -64,3 +64,28 @@ def test_uadt_becomes_unreliable_mdts_stays_reliable(tmp_path: Path, capsys) -> 
     assert isinstance(block, dict) and "PT" not in block  # PT has no model: no row
     assert block["MDTS"]["mean"] == 1.0 and block["UADT"]["diff"] == pytest.approx(np.mean(uadt) - 1.0)
     capsys.readouterr()
+
+
+def test_the_heater_states_verdict_is_its_own(tmp_path: Path) -> None:
+    """Per state (issue: "reliable share of time per state at its limit"): the twin's σ_Th at every
+    tick against its 1 °C limit. UADT's σ_Th grows by the dt² term as σ_T does (past 1 °C near
+    1000 s); MDTS's reset averages it with the heater "reading" and keeps it small; the KF records
+    none (blank)."""
+    from twinbench.engines import harness
+    from twinbench.estimators.approaches import approach
+    from twinbench.system import plants
+    from twinbench.system.scenario import paper_scenario
+
+    sc = paper_scenario(plants.paper())
+    uadt = harness.run(sc, approach("UADT"), 2, 0)
+    assert uadt.sigma_hidden is not None and uadt.sigma_hidden.shape == uadt.sigma_model.shape
+    share = runner.per_run(uadt, 0.3)["reliable_share_hidden"]
+    expected = np.mean(uadt.sigma_hidden <= plants.HEATER_RELIABILITY_LIMIT_C, axis=1)
+    np.testing.assert_allclose(share, expected, rtol=0, atol=0)
+    assert 0.2 < share[0] < 0.6  # reliable until σ_Th passes 1 °C, about 1000 s of 2500 s
+    # the last tick is at 2499 s, the final σ at 2500 s: one more second of the dt² term (1 mK)
+    np.testing.assert_allclose(uadt.sigma_hidden[:, -1], uadt.final_twin_sigma[:, 1] - 1e-3, rtol=0, atol=1e-5)
+    mdts = runner.per_run(harness.run(sc, approach("MDTS"), 2, 0), 0.3)["reliable_share_hidden"]
+    assert list(mdts) == [1.0, 1.0]
+    kf = runner.per_run(harness.run(sc, approach("KF"), 2, 0), 0.3)["reliable_share_hidden"]
+    assert np.isnan(kf).all()

@@ -27,7 +27,7 @@ ROOT = Path(__file__).resolve().parents[1]
 BENCH = ROOT / "benchmarks" / "experiments"
 FILES = sorted(BENCH.glob("*.toml"))
 SWITCH_HEAD = "approach,run,switch,time_s,perceived,actual,error"
-RUNS_HEAD = "approach,detector,run,seed,mean_abs_switch_error_c,switches,syncs,coverage_2sigma,rmse_c,alarm_time_s,reliable_share"
+RUNS_HEAD = "approach,detector,run,seed,mean_abs_switch_error_c,switches,syncs,coverage_2sigma,rmse_c,alarm_time_s,reliable_share,reliable_share_hidden"
 DETECTIONS_HEAD = "approach,detector,run,fault,fault_time_s,alarm_time_s,latency_s"
 SWEEPS = {
     "sweep_fault_size": ("faults.0.g_box_factor", ["1.1", "1.25", "1.5", "2", "4"]),

@@ -198,7 +198,7 @@ def _add_run_commands(sub) -> None:  # type: ignore[no-untyped-def]
         type=_names,
         default=None,
         help="comma-separated metrics to show, in this order (default: all: "
-        "mean_abs_switch_error_c,rmse_c,coverage_2sigma,syncs,alarm_time_s,reliable_share; "
+        "mean_abs_switch_error_c,rmse_c,coverage_2sigma,syncs,alarm_time_s,reliable_share,reliable_share_hidden; "
         "a failure folder's: latency_s,alarm_time_s; a realdata or replay folder's: "
         "mean_latency_s,false_alarms_per_h,resets_per_h)",
     )

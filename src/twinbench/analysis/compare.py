@@ -25,7 +25,15 @@ import numpy as np
 from twinbench.core.errors import TwinbenchError
 from twinbench.core.textfiles import cell_number, read_csv_rows, read_json
 
-METRICS = ("mean_abs_switch_error_c", "rmse_c", "coverage_2sigma", "syncs", "alarm_time_s", "reliable_share")
+METRICS = (
+    "mean_abs_switch_error_c",
+    "rmse_c",
+    "coverage_2sigma",
+    "syncs",
+    "alarm_time_s",
+    "reliable_share",
+    "reliable_share_hidden",
+)
 """Metrics compared (columns of ``runs.csv``)."""
 DETECTION_METRICS = ("latency_s", "alarm_time_s")
 """Metrics of a ``reproduce failure`` folder (columns of its ``detections.csv``)."""
@@ -93,6 +101,12 @@ def metric_info(q: Quantity) -> dict[str, tuple[str, str]]:
             "latency (s)",
             "alarm time − fault time (s), negative for an alarm before the fault; runs without an alarm "
             "or without a fault are left out",
+        ),
+        "reliable_share_hidden": (
+            "reliable share (hidden state)",
+            "fraction of control ticks at which the twin's σ of its unmeasured state (the incubator's heater "
+            "temperature) is at most its limit (1 °C, twinbench's choice): the verdict per state; blank where "
+            "not recorded (per-tick estimators, plant models)",
         ),
         "mean_latency_s": (
             "mean latency (s)",

@@ -79,6 +79,9 @@ class Trace:
     channels: tuple[Trace, ...] = ()
     """A plant with several actuators: the traces of the others (each its actuator's commands and
     the output its controller watches; alarms, syncs and final σ's are the run's), this one the first's."""
+    sigma_hidden: np.ndarray | None = None
+    """(n_runs, n_ticks) σ of the twin's unmeasured state at the tick (the incubator's heater
+    temperature Th; NaN without a twin); None: not recorded (per-tick estimators, plant models)."""
 
     @property
     def n_runs(self) -> int:
@@ -203,6 +206,7 @@ def run_paper(
             np.empty((n, nt)),
             np.empty((n, nt)),
             np.empty(n, dtype=np.int64),
+            np.empty((n, nt)),
         )
         lockstep.run_lockstep(plant, twin, loop, sens, spec, out)
         if out.events_used.max(initial=0) <= pool:
@@ -227,6 +231,7 @@ def run_paper(
         alarm_tick=out.alarm_tick,
         detector=det.name,
         fault=label(scenario.faults),
+        sigma_hidden=out.sigma_hidden,
     )
 
 

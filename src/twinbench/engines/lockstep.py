@@ -417,6 +417,8 @@ class LockstepOut(NamedTuple):
     model_t: np.ndarray
     alarm_tick: np.ndarray
     """(n_runs,) tick of the latching alarm, -1: none."""
+    sigma_hidden: np.ndarray
+    """The twin's σ_Th at the tick (NaN without a twin): the unmeasured state's reliability."""
 
 
 class _Block(NamedTuple):
@@ -552,6 +554,7 @@ def _tick_run(
         out.perceived_sigma[r, n] = ps
         out.command[r, n] = 1 if new else 0
         out.sigma_model[r, n] = b.st[j] if twin_on else np.nan
+        out.sigma_hidden[r, n] = b.sth[j] if twin_on else np.nan
         out.sigma_fused[r, n] = fs if mitigating else np.nan
     if reset:
         # 4. MDTS reliability reset. Th_read = (Th + e) ± sigma_reading; Th := (Th_twin + Th_read) / 2

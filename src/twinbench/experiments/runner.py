@@ -9,7 +9,8 @@ has a model) is run on the same seeds. The folder holds:
 * ``uncertainty.csv``: ``approach,run,time_s,sigma_reading,sigma_model,sigma_fused`` (then the
   swept keys), for the detector-free runs;
 * ``runs.csv``: one row per approach, detector and run: ``approach,detector,run,seed,
-  mean_abs_switch_error_c,switches,syncs,coverage_2sigma,rmse_c,alarm_time_s,reliable_share``
+  mean_abs_switch_error_c,switches,syncs,coverage_2sigma,rmse_c,alarm_time_s,reliable_share,
+  reliable_share_hidden``
   (+ swept keys) — what ``twinbench compare`` pairs on;
 * ``detections.csv`` (with detectors): ``approach,detector,run,fault,fault_time_s,alarm_time_s,latency_s``
   (+ swept keys);
@@ -41,6 +42,7 @@ from twinbench.experiments.spec import Experiment, ModelSetup
 from twinbench.output import results
 from twinbench.studies.paper import bootstrap_rng
 from twinbench.system.faults import first_fault_time
+from twinbench.system.plants import HEATER_RELIABILITY_LIMIT_C
 
 ProgressFn = Callable[[str], None]
 
@@ -56,6 +58,7 @@ RUNS_COLUMNS = (
     "rmse_c",
     "alarm_time_s",
     "reliable_share",
+    "reliable_share_hidden",
 )
 
 
@@ -76,7 +79,9 @@ def per_run(trace: Trace, reliability_limit: float) -> dict[str, np.ndarray]:
     """Per-run metrics of a trace (arrays of shape (n_runs,)); with several actuators, over every
     actuator's switches and controlled output's ticks (:attr:`Trace.channels`).
     ``reliable_share``: the share of ticks with the model's σ (``sigma_model``) at most
-    ``reliability_limit`` (NaN without a model)."""
+    ``reliability_limit`` (NaN without a model); ``reliable_share_hidden``: the same for the twin's
+    unmeasured state (``sigma_hidden``: the incubator's heater temperature) at
+    :data:`~twinbench.system.plants.HEATER_RELIABILITY_LIMIT_C` (NaN where it is not recorded)."""
     chans = (trace, *trace.channels)
     joined = lambda f: np.concatenate([f(t) for t in chans], axis=1)
     mask = joined(lambda t: metrics.switch_mask(t.command))
@@ -92,11 +97,6 @@ def per_run(trace: Trace, reliability_limit: float) -> dict[str, np.ndarray]:
     rmse = np.sqrt(np.mean(diff**2, axis=1))
     period = float(trace.time_s[1] - trace.time_s[0]) if len(trace.time_s) > 1 else 0.0
     alarm = np.where(trace.alarm_tick >= 0, trace.alarm_tick * period, np.nan)
-    model_sigma = joined(lambda t: t.sigma_model)
-    has = np.isfinite(model_sigma)
-    with np.errstate(invalid="ignore"):
-        within = (model_sigma <= reliability_limit) & has
-    reliable = np.where(has.any(axis=1), within.sum(axis=1) / np.maximum(has.sum(axis=1), 1), np.nan)
     return {
         "mean_abs_switch_error_c": mean_abs,
         "switches": n_sw.astype(float),
@@ -104,8 +104,20 @@ def per_run(trace: Trace, reliability_limit: float) -> dict[str, np.ndarray]:
         "coverage_2sigma": cov,
         "rmse_c": rmse,
         "alarm_time_s": alarm,
-        "reliable_share": reliable,
+        "reliable_share": _share_within(joined(lambda t: t.sigma_model), reliability_limit),
+        "reliable_share_hidden": _share_within(trace.sigma_hidden, HEATER_RELIABILITY_LIMIT_C, trace.n_runs),
     }
+
+
+def _share_within(sigma: np.ndarray | None, limit: float, n_runs: int = 0) -> np.ndarray:
+    """Per run, the share of ticks with a finite ``sigma`` at most ``limit`` (NaN: none finite, or
+    ``sigma`` None: ``n_runs`` NaNs)."""
+    if sigma is None:
+        return np.full(n_runs, np.nan)
+    has = np.isfinite(sigma)
+    with np.errstate(invalid="ignore"):
+        within = (sigma <= limit) & has
+    return np.where(has.any(axis=1), within.sum(axis=1) / np.maximum(has.sum(axis=1), 1), np.nan)
 
 
 def fingerprint(exps: list[Experiment], block_runs: int | None) -> str:
