@@ -104,9 +104,9 @@ def metric_info(q: Quantity) -> dict[str, tuple[str, str]]:
         ),
         "reliable_share_hidden": (
             "reliable share (hidden state)",
-            "fraction of control ticks at which the twin's σ of its unmeasured state (the incubator's heater "
-            "temperature) is at most its limit (1 °C, twinbench's choice): the verdict per state; blank where "
-            "not recorded (per-tick estimators, plant models)",
+            "fraction of control ticks at which the twin's σ of its unmeasured state is at most that state's "
+            "own limit (system.plants.HEATER_RELIABILITY_LIMIT_C, twinbench's choice): the verdict per state; "
+            "blank where not recorded (per-tick estimators, plant models)",
         ),
         "mean_latency_s": (
             "mean latency (s)",
