@@ -290,7 +290,8 @@ def read_recordings(folder: Path) -> dict[str, dict[str, dict[tuple[int, int], f
         for i, row in enumerate(read_csv_rows(path, (*cols, "false_alarms_per_hour", "syncs_per_hour")), start=2):
             n_det, lat_sum = 0, 0.0
             for kind in ("lid", "object"):
-                n = int(_recording_metric(path, i, row, f"{kind}_detected") or 0) if row[f"{kind}_detected"] else 0
+                col = f"{kind}_detected"
+                n = int(cell_number(path, i, col, row[col])) if row[col] else 0
                 if n:
                     n_det += n
                     lat_sum += n * _recording_metric(path, i, row, f"{kind}_latency_mean_s")

@@ -543,6 +543,22 @@ def _alarm_marks(
     return arts
 
 
+def _shade_events(
+    ax: plt.Axes, events: list[tuple[tuple[float, float], str]], t0: float, t_end: float, scale: float
+) -> dict[str, object]:
+    """Each event window (window, label) inside [t0, t_end] shaded in its label's colour, on a time
+    axis in units of ``scale`` s; returns one legend handle per label drawn."""
+    handles: dict[str, object] = {}
+    for (w0, w1), label in events:
+        if w0 > t_end or min(w1, t_end) < t0:
+            continue
+        st = REPLAY_EVENT_STYLE[label]
+        handles[st["label"]] = ax.axvspan(
+            max(w0, t0) / scale, min(w1, t_end) / scale, color=st["color"], zorder=0, lw=0, label=st["label"]
+        )
+    return handles
+
+
 def _replay_zoom(
     ax: plt.Axes,
     win: tuple[float, float],
@@ -634,23 +650,13 @@ def replay_axes(
         handles[pri] = ax.plot(x, mean, color=c, lw=1.0, label=pri)[0]
         handles[band] = ax.fill_between(x, mean - 2 * sigma, mean + 2 * sigma, color=c, alpha=0.2, lw=0, label=band)
         for j, det in enumerate(dets):
-            t_a = alarms.get(f"{name}/{det}")
-            if t_a is None or len(t_a) == 0:
-                continue
-            t_a = np.asarray(t_a, dtype=float)
-            arts = _alarm_marks(
-                ax, t_a, hi + span * (0.08 + 0.07 * j), _in_windows(t_a, wins, margin_s), scale, f"C{j + 1}"
-            )
-            arts[0].set_label(f"alarm: {det}")
-            handles[f"alarm: {det}"] = arts[0]
-        for label, ws in (("lid", windows_s or ()), ("object", object_windows_s)):
-            st = REPLAY_EVENT_STYLE[label]
-            for w0, w1 in ws:
-                if w0 > t_end or min(w1, t_end) < t0:
-                    continue
-                handles[st["label"]] = ax.axvspan(
-                    max(w0, t0) / scale, min(w1, t_end) / scale, color=st["color"], zorder=0, lw=0, label=st["label"]
-                )
+            t_a = np.asarray(alarms.get(f"{name}/{det}", ()), dtype=float)
+            if t_a.size:
+                marks = _in_windows(t_a, wins, margin_s)
+                arts = _alarm_marks(ax, t_a, hi + span * (0.08 + 0.07 * j), marks, scale, f"C{j + 1}")
+                arts[0].set_label(f"alarm: {det}")
+                handles[f"alarm: {det}"] = arts[0]
+        handles.update(_shade_events(ax, events, t0, t_end, scale))
         shown = [(t_n / scale, text) for t_n, text in annotations if t0 <= t_n <= t_end]
         if shown:
             handles["annotation"] = _replay_annotations(ax, shown)
@@ -674,11 +680,15 @@ def replay_axes(
         _replay_zoom(zax, w, label, time_s, reading_c, models, scored_alarms, margin_s)
         if i == 0:
             zax.set_ylabel(f"box T (°C); ▼ {key}" if key else "box T (°C)", fontsize="small")
+    _replay_legend(fig, handles, ["reading", pri, band, *(f"alarm: {d}" for d in dets)], height)
+    return fig
+
+
+def _replay_legend(fig: plt.Figure, handles: dict[str, object], first: list[str], height_in: float) -> None:
+    """The replay figure's one legend, in the strip above the panels: the series ``first``, then
+    the two alarm marks, the event shadings and the annotations, each that was drawn."""
     order = [
-        "reading",
-        pri,
-        band,
-        *(f"alarm: {d}" for d in dets),
+        *first,
         "detection",
         "false alarm",
         *(st["label"] for st in REPLAY_EVENT_STYLE.values()),
@@ -689,12 +699,11 @@ def replay_axes(
         [handles[k] for k in labels],
         [handles[k].get_label() for k in labels],  # type: ignore[attr-defined]
         loc="upper center",
-        bbox_to_anchor=(0.5, 1.0 - 0.08 / height),
+        bbox_to_anchor=(0.5, 1.0 - 0.08 / height_in),
         ncol=min(5, len(labels)),
         fontsize="small",
         frameon=False,
     )
-    return fig
 
 
 def reset_share_figure(
