@@ -161,9 +161,8 @@ def _row(item: Item, approach: str, detector: str, sig: replay.Signals | None) -
     if sig is None:
         return Row(item.name, approach, detector, n_events, None, None, None, None, None, 0.0, duration_h, None)
     m = replay.window_metrics(sig, item.events)
-    scored = [
-        w for w in m.windows if w.label in data.LABELS
-    ]  # lid and object windows (set-point changes are not faults)
+    # lid and object windows: a set-point change is scored in replay's files but is no fault
+    scored = [w for w in m.windows if w.label in data.LABELS]
     lat = [w.latency_s for w in scored if w.latency_s is not None]
     return Row(
         item.name,
