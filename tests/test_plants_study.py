@@ -6,6 +6,8 @@ import csv
 import json
 from pathlib import Path
 
+import pytest
+
 from twinbench.cli import main
 
 
@@ -60,11 +62,37 @@ def test_reproduce_plants_writes_every_table(tmp_path: Path, capsys) -> None:  #
     assert main(["report", str(out)]) == 0
     md = (out / "report.md").read_text(encoding="utf-8")
     assert "Kind: `plants`" in md and "mean_abs_switch_error" in md and "plant_water-tank.png" in md
-    jsonschema = __import__("pytest").importorskip("jsonschema")
+    jsonschema = pytest.importorskip("jsonschema")
     from twinbench.output import schemas
 
     for name in schemas.NAMES:
         jsonschema.validate(json.loads((out / f"{name}.json").read_text(encoding="utf-8")), schemas.load(name))
+    jsonschema.validate(json.loads((out / "water-tank" / "manifest.json").read_text()), schemas.load("manifest"))
+
+
+def test_a_plants_folder_is_compared_plant_by_plant(tmp_path: Path, capsys) -> None:  # type: ignore[no-untyped-def]
+    out = tmp_path / "p"
+    args = ["--plants", "water-tank", "--runs", "3", "--fault-runs", "0", "--front-runs", "0", "--mc-samples", "0"]
+    assert main(["reproduce", "plants", *args, "--duration", "6", "--out", str(out), "--quiet"]) == 0
+    capsys.readouterr()
+    # the parent holds no runs: a one-line pointer to the plant's own folder
+    assert main(["compare", str(out)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and f"twinbench compare {out / 'water-tank'}" in err
+    # the plant's folder pairs the same runs as the study's paired rows: MDTS - UAPT to 1e-12
+    assert main(["compare", str(out / "water-tank"), "--reference", "UAPT", "--format", "json"]) == 0
+    got = json.loads(capsys.readouterr().out)
+    # (the JSON's metric → label → figures; a plant model's metrics in its own unit, m)
+    row = got["mean_abs_switch_error_c"]["MDTS"]
+    paired = json.loads((out / "summary.json").read_text())["paired"]
+    want = next(r for r in paired if r["difference"] == "MDTS - UAPT")
+    assert row["n"] == row["n_paired"] == 3
+    assert row["diff"] == pytest.approx(want["mean"], rel=1e-12)
+    assert row["diff_ci95"] == pytest.approx([want["ci95_lo"], want["ci95_hi"]], rel=1e-12)
+    rows = list(csv.DictReader((out / "water-tank" / "runs.csv").open()))
+    assert [r["approach"] for r in rows[::3]] == ["PT", "UAPT", "UADT", "MDTS", "UADT-L", "MDTS-L", "EKF", "UKF"]
+    assert main(["report", str(out / "water-tank")]) == 0
+    assert "(m)" in (out / "water-tank" / "report.md").read_text(encoding="utf-8")
 
 
 def test_unknown_plant_is_one_line(capsys) -> None:  # type: ignore[no-untyped-def]

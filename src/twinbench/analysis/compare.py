@@ -208,7 +208,12 @@ class Column:
 
 
 STUDY_FOLDERS: tuple[tuple[str, str, str], ...] = (
-    ("plants.csv", "reproduce plants", "plants.csv holds each plant's means and CIs, not runs"),
+    (
+        "plants.csv",
+        "reproduce plants",
+        "plants.csv holds each plant's means and CIs, not runs (written by an older twinbench: "
+        "rerun 'twinbench reproduce plants' for a runs folder per plant)",
+    ),
     ("tradeoff.csv", "reproduce failure", "tradeoff.csv holds a point per detector threshold, not runs"),
     ("alarms.csv", "replay", "it has no metrics.csv (written by an older twinbench): rerun 'twinbench replay'"),
     ("front.csv", "reproduce tradeoff", "front.csv holds a point per setting, not runs"),
@@ -220,6 +225,12 @@ STUDY_FOLDERS: tuple[tuple[str, str, str], ...] = (
 
 def missing_runs(folder: Path) -> str:
     """Why ``folder`` cannot be compared: the kind of study folder it is and what it lacks."""
+    per_plant = sorted(r.parent.name for r in folder.glob("*/runs.csv"))
+    if (folder / "plants.csv").is_file() and per_plant:
+        return (
+            f"a 'reproduce plants' folder keeps each plant's runs in a folder of its own: compare one plant, "
+            f"e.g. 'twinbench compare {folder / per_plant[0]}' (plants: {', '.join(per_plant)})"
+        )
     for marker, command, why in STUDY_FOLDERS:
         if (folder / marker).is_file():
             return (

@@ -210,6 +210,16 @@ def run_experiments(
     return out
 
 
+def runs_lines(trace: Trace, seed: int, metrics_per_run: dict[str, np.ndarray]) -> list[str]:
+    """The ``runs.csv`` rows of one trace (:data:`RUNS_COLUMNS`, without a sweep point's columns):
+    ``metrics_per_run`` is its :func:`per_run`; ``seed`` the experiment's seed entropy."""
+    fm = {k: results.format_numbers(metrics_per_run[k]) for k in RUNS_COLUMNS[4:]}
+    return [
+        f"{trace.approach},{trace.detector},{r},{seed}," + ",".join(str(fm[k][r]) for k in RUNS_COLUMNS[4:])
+        for r in range(trace.n_runs)
+    ]
+
+
 def _point_cols(point: tuple[tuple[str, float], ...]) -> str:
     return "".join(f",{v:g}" for _, v in point)
 
@@ -249,10 +259,8 @@ def write_results(
             det_points.append(tuple(f"{v:g}" for _, v in o.point))
         exp = next(e for e in exps if e.point == o.point)
         pr = per_run(tr, exp.scenario.reliability_limit_c)
-        fm = {k: results.format_numbers(v) for k, v in pr.items()}
-        for r in range(tr.n_runs):
-            vals = ",".join(str(fm[k][r]) for k in RUNS_COLUMNS[4:])
-            runs_csv.write(f"{tr.approach},{tr.detector},{r},{seed},{vals}{pc}\n")
+        for line in runs_lines(tr, seed, pr):
+            runs_csv.write(f"{line}{pc}\n")
         block = points.setdefault(o.point, {"point": dict(o.point), "metrics": {}})
         s = metrics.approach_summary(tr, bootstrap_rng(seed))
         rmse_mean, rmse_lo, rmse_hi = metrics.bootstrap_mean_ci(pr["rmse_c"], np.arange(tr.n_runs), bootstrap_rng(seed))

@@ -19,8 +19,9 @@ tank and the three-tank (:mod:`twinbench.system.tanks`, through :mod:`twinbench.
    twin's and the paper twin's ±2σ of the measured state.
 
 Writes ``plants.csv`` (the cross-plant table), ``paired.csv``, ``faults.csv``, ``front.csv``,
-``coverage.csv``, ``summary.json``, ``manifest.json`` and one figure per plant
-(``plant_<name>.png``).
+``coverage.csv``, ``summary.json``, ``manifest.json``, one figure per plant
+(``plant_<name>.png``) and one folder per plant (``<name>/``: the fault-free runs' ``runs.csv``,
+read by ``compare``; :func:`write_runs_folder`).
 """
 
 from __future__ import annotations
@@ -29,6 +30,7 @@ import argparse
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
@@ -389,8 +391,8 @@ DESCRIPTION = (
     "Run the study on every plant (incubator, water-tank, three-tank): the approaches' switch errors "
     "with CIs, syncs, coverage and NIS; paired MDTS - UAPT and MDTS - EKF; each plant's faults under "
     "three detectors; the communication-accuracy front; the twin's sigma against Monte Carlo. Writes "
-    "plants.csv, paired.csv, faults.csv, front.csv, coverage.csv, summary.json, manifest.json and a "
-    "figure per plant to --out."
+    "plants.csv, paired.csv, faults.csv, front.csv, coverage.csv, summary.json, manifest.json, a "
+    "figure per plant and a folder per plant with its runs.csv (for 'twinbench compare') to --out."
 )
 
 
@@ -459,6 +461,39 @@ def check_work(protocol: PlantsProtocol) -> None:
         )
 
 
+def write_runs_folder(folder: Path, p: _Plant, traces: list[Trace], protocol: PlantsProtocol, argv: list[str]) -> None:
+    """One plant's fault-free runs as a ``twinbench run``-style folder, ``<out>/<plant>/``: its
+    ``runs.csv`` (:data:`twinbench.experiments.runner.RUNS_COLUMNS`, the per-run metrics
+    ``compare`` pairs), ``summary.json`` (``report``'s table) and a ``manifest.json`` naming the plant and its unit (``compare``'s
+    :func:`~twinbench.analysis.compare.quantity_of`)."""
+    from twinbench.experiments import runner
+
+    folder.mkdir()
+    limit = p.scenario.reliability_limit_c if p.model is None else p.sc.reliability_limit
+    lines = [",".join(runner.RUNS_COLUMNS)]
+    for tr in traces:
+        lines += runner.runs_lines(tr, protocol.seed, runner.per_run(tr, limit))
+    results.write_text(folder, "runs.csv", "\n".join(lines) + "\n")
+    mt: dict[str, dict[str, object]] = {}
+    for tr in traces:
+        for key, value in metrics.approach_summary(tr, bootstrap_rng(protocol.seed)).items():
+            mt.setdefault(key, {})[tr.approach] = value
+    summary = {"experiment": f"plants-{p.name}", "points": [{"point": {}, "metrics": mt}], "metrics": mt}
+    results.write_text(folder, "summary.json", results.dumps(summary))
+    scenario: dict[str, object] = {"plant": p.name, "duration_s": p.duration_s, "reliability_limit": limit}
+    if p.model is not None:  # the incubator's metrics are in °C, its quantity without a unit key
+        scenario["unit"] = p.model.unit
+    point = {
+        "name": f"plants-{p.name}",
+        "description": f"reproduce plants: the fault-free runs on {p.name}",
+        "scenario": scenario,
+        "approaches": [t.approach for t in traces],
+        "runs": protocol.runs,
+        "seed": protocol.seed,
+    }
+    results.write_manifest(folder, [point], protocol.seed, ["twinbench", *argv])
+
+
 def run_command(args: argparse.Namespace, argv: list[str]) -> int:
     """``reproduce plants``: run, write the folder, print the table."""
     protocol = PlantsProtocol(
@@ -488,6 +523,7 @@ def run_command(args: argparse.Namespace, argv: list[str]) -> int:
         results.write_text(tmp, "summary.json", results.dumps(summary))
         results.write_manifest(tmp, protocol, args.seed, ["twinbench", *argv])
         for name, by in res["traces"].items():  # type: ignore[union-attr]
+            write_runs_folder(tmp / name, _Plant(name, protocol.duration_s), list(by.values()), protocol, argv)
             if name == "incubator":
                 unit, state = "°C", "box temperature T"
             else:
