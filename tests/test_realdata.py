@@ -184,6 +184,26 @@ def test_realdata_rows_columns_and_values(realdata_out: Path) -> None:
 
 
 @needs_data
+def test_the_report_tables_the_pooled_figures(realdata_out: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    pool = json.loads((realdata_out / "summary.json").read_text(encoding="utf-8"))["realdata"]["pooled"]
+    rows = list(csv.DictReader((realdata_out / "realdata.csv").open(encoding="utf-8")))
+    kf = next(p for p in pool if (p["approach"], p["detector"]) == ("KF", "nis"))
+    per = [r for r in rows if (r["approach"], r["detector"]) == ("KF", "nis")]
+    assert kf["events"] == sum(int(r["events"]) for r in per) == 2  # the lid run's two windows
+    assert kf["false_alarms"] == pytest.approx(kf["false_alarms_per_h"] * kf["outside_h"])
+    assert cli.main(["report", str(realdata_out)]) == 0
+    md = (realdata_out / "report.md").read_text(encoding="utf-8")
+    assert "Kind: `realdata`" in md and "realdata.png" in md
+    line = next(x for x in md.splitlines() if x.startswith("| KF/nis |"))
+    assert line.split("|")[2].strip() == f"{kf['detected']}/2"
+    assert line.split("|")[4].strip() == f"{kf['false_alarms_per_h']:.2f}"
+    # its figure is the study's: --approaches there, a one-line refusal here
+    capsys.readouterr()
+    assert cli.main(["report", str(realdata_out), "--approaches", "KF"]) == 2
+    assert "redraws no figure of a 'realdata' folder" in capsys.readouterr().err
+
+
+@needs_data
 @pytest.mark.parametrize(
     ("argv", "match"),
     [

@@ -214,7 +214,8 @@ def _add_run_commands(sub) -> None:  # type: ignore[no-untyped-def]
         help="figures and a Markdown report of a results folder",
         description=(
             "Write figures/ and report.md into a results folder of any kind (run, reproduce paper, failure, "
-            "uncertainty, tradeoff, replay): its tables with every column explained, and its figures."
+            "uncertainty, tradeoff, plants and each plant's folder, realdata, replay): its tables with every "
+            "column explained, and its figures."
         ),
     )
     rpt.add_argument("folder", type=Path, help="a results folder")
@@ -223,7 +224,8 @@ def _add_run_commands(sub) -> None:  # type: ignore[no-untyped-def]
         "--approaches",
         type=_names,
         default=None,
-        help="comma-separated approaches the redrawn figures draw (default: every one in the folder)",
+        help="comma-separated approaches the redrawn figures draw (default: every one in the folder; a study "
+        "folder whose figures report does not redraw — failure, replay, realdata, plants — refuses it)",
     )
 
 

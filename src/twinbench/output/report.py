@@ -29,7 +29,7 @@ from twinbench.core.textfiles import cell_number, read_csv_rows, read_json
 if TYPE_CHECKING:
     from twinbench.output.figures import Style
 
-KINDS = ("nominal", "run", "failure", "uncertainty", "tradeoff", "replay", "plants")
+KINDS = ("nominal", "run", "failure", "uncertainty", "tradeoff", "replay", "realdata", "plants")
 """The results-folder kinds a report knows (anything else gets its figures only)."""
 
 FRONT_INTERPOLATED = (
@@ -73,6 +73,7 @@ STUDY_FIGURES = (
     ("failure.png", "Failure of the box: true temperature and heater of run 0"),
     ("flow_pipes.png", "Open-loop flow pipes of the three propagation rules"),
     ("replay.png", "Replay of the recording: prior T ± 2σ and alarms"),
+    ("realdata.png", "Every recording: windows detected and false alarms per hour, pooled"),
 )
 """Figures a study draws from data its folder does not keep: shown from the folder as they are."""
 
@@ -151,6 +152,13 @@ COLUMN_DOCS: dict[str, tuple[tuple[str, str], ...]] = {
         ("RMSE (°C)", "root mean square of perceived − true over all ticks, with its CI"),
         ("coverage ±2σ", "fraction of ticks with the true temperature inside perceived ± 2σ"),
         ("runs", "Monte Carlo runs of the point"),
+    ),
+    "realdata": (
+        ("approach / detector", "the approach replayed over every recording and the detector watching it"),
+        ("detected", "labelled event windows (lid opened, object placed) with an alarm, of all windows"),
+        ("latency (s)", "mean over the detected windows of the first alarm in the window minus its start"),
+        ("false alarms/h", "alarms outside every window per hour outside them, over every recording"),
+        ("resets/h", "syncs per hour (MDTS resets, a KF's updates)"),
     ),
     "replay": (
         ("approach / detector", "the approach replayed over the recording and the detector watching it"),
@@ -238,6 +246,8 @@ def read_summary(folder: Path) -> dict[str, object]:
     """The ``summary.json`` of a results folder, checked (one-line errors naming the folder or file)."""
     if not folder.is_dir():
         raise TwinbenchError(f"{folder}: no such results folder")
+    if not (folder / "summary.json").is_file() and (folder / "realdata.csv").is_file():
+        raise TwinbenchError(f"{folder}: no summary.json (written by an older twinbench): rerun 'twinbench reproduce realdata'")
     if not (folder / "summary.json").is_file():
         raise TwinbenchError(f"{folder}: no summary.json (not a complete results folder)")
     summary = read_json(folder / "summary.json")
@@ -265,6 +275,8 @@ def kind_of(folder: Path, summary: dict[str, object]) -> str:
         return "plants"
     if (folder / "front.csv").is_file():
         return "tradeoff"
+    if (folder / "realdata.csv").is_file() and isinstance(summary.get("realdata"), dict):
+        return "realdata"
     if "recording" in summary and "results" in summary:
         return "replay"
     if "calibration" in summary and "ablation" in summary:
@@ -559,6 +571,39 @@ def _replay_section(summary: dict[str, object]) -> list[str]:
     return ["## Detections on the recording", "", *head, *_table(heads, rows), *_columns("replay")]
 
 
+def _fixed(x: object, decimals: int) -> str:
+    """A number to ``decimals`` decimals (as the study's printed table), – for none."""
+    return f"{x:.{decimals}f}" if isinstance(x, int | float) and math.isfinite(x) else "–"
+
+
+def _realdata_section(summary: dict[str, object]) -> list[str]:
+    """The pooled table of a ``reproduce realdata`` folder (``summary.json``'s ``realdata.pooled``)."""
+    block = summary["realdata"]
+    assert isinstance(block, dict)
+    pool = block.get("pooled")
+    if not isinstance(pool, list) or not all(isinstance(r, dict) for r in pool):
+        raise TwinbenchError("summary.json: realdata.pooled must be a list of objects")
+    rows = [
+        [
+            f"{r['approach']}/{r['detector']}",
+            f"{r['detected']}/{r['events']}" if r["events"] else "–",
+            _fixed(r["mean_latency_s"], 0),
+            _fixed(r["false_alarms_per_h"], 2),
+            _fixed(r["resets_per_h"], 0),
+        ]
+        for r in pool
+    ]
+    names = ", ".join(f"`{n}`" for n in block.get("recordings", []))  # type: ignore[union-attr]
+    return [
+        "## Every recording, pooled",
+        "",
+        f"Recordings: {names}. Per recording: `realdata.csv`; paired per recording: `twinbench compare`.",
+        "",
+        *_table(["approach / detector", "detected", "latency (s)", "false alarms/h", "resets/h"], rows),
+        *_columns("realdata"),
+    ]
+
+
 def _plants_section(tables: dict[str, list[dict[str, str]]]) -> list[str]:
     """The cross-plant table, then the other tables of a ``reproduce plants`` folder as they are."""
     rows = [
@@ -620,7 +665,7 @@ def _only(
     if approaches is None:
         return tables
     known = [*tables.values()]
-    for name in ("detections.csv", "alarms.csv"):  # a study's approaches without a redrawn figure
+    for name in ("detections.csv", "alarms.csv", "realdata.csv"):  # a study's approaches without a redrawn figure
         if (folder / name).is_file():
             known.append(read_csv_rows(folder / name, ("approach",)))
     present = list(dict.fromkeys(r["approach"] for rows in known for r in rows if "approach" in r))
@@ -804,6 +849,8 @@ def build(folder: Path, style: str = "screen", approaches: tuple[str, ...] | Non
         sections = _tradeoff_section(tables)
     elif kind == "replay":
         sections = _replay_section(summary)
+    elif kind == "realdata":
+        sections = _realdata_section(summary)
     elif kind == "plants":
         sections = _plants_section(tables)
 
@@ -812,6 +859,11 @@ def build(folder: Path, style: str = "screen", approaches: tuple[str, ...] | Non
     made: list[tuple[str, str]] = []
     try:
         made = _drawn(folder, kind, series, scratch, sty, q, approaches)
+        if approaches is not None and not made:
+            raise TwinbenchError(
+                f"--approaches: report redraws no figure of a '{kind}' folder ({folder}); its figures are "
+                "the study's own: choose them with the study's --approaches"
+            )
     except BaseException:
         shutil.rmtree(scratch, ignore_errors=True)
         raise

@@ -23,6 +23,7 @@ from __future__ import annotations
 import argparse
 import math
 import time
+import dataclasses
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -305,6 +306,24 @@ def pooled(rows: list[Row]) -> list[Pooled]:
     return out
 
 
+def summary(items: list[Item], pool: list[Pooled]) -> dict[str, object]:
+    """``summary.json`` of a ``reproduce realdata`` folder: the recordings evaluated and the pooled
+    figures per approach and detector (:class:`Pooled`, with its two ratios), what ``report`` tables."""
+    return {
+        "realdata": {
+            "recordings": [it.name for it in items],
+            "pooled": [
+                {
+                    **dataclasses.asdict(p),
+                    "detected_share": p.detected_share,
+                    "false_alarms_per_h": p.false_alarms_per_h,
+                }
+                for p in pool
+            ],
+        }
+    }
+
+
 def table(pool: list[Pooled]) -> str:
     """The printed table: per approach and detector, over every recording."""
     lines = [f"{'approach':<8} {'detector':<20} {'detected':>9} {'lat (s)':>8} {'FA/h':>7} {'resets/h':>9}"]
@@ -324,7 +343,8 @@ DESCRIPTION = (
     "2020-2021, incubator for 2023) with every replay approach and every built-in detector at its "
     "default: recordings with events scored for windows detected and latency, every recording for false "
     "alarms per hour outside the windows. Writes realdata.csv (recording,approach,detector,events,detected,"
-    "mean_latency_s,false_alarms_per_h,resets_per_h), realdata.png/svg and manifest.json to --out."
+    "mean_latency_s,false_alarms_per_h,resets_per_h), the pooled table (summary.json), realdata.png/svg and "
+    "manifest.json to --out."
 )
 
 
@@ -426,6 +446,7 @@ def run_command(args: argparse.Namespace, argv: list[str]) -> int:
     pool = pooled(rows)
     with results.atomic_dir(out) as tmp:
         results.write_text(tmp, "realdata.csv", realdata_csv(rows))
+        results.write_text(tmp, "summary.json", results.dumps(summary(items, pool)))
         figures.realdata_figure(
             [(p.approach, p.detector, p.detected_share, p.false_alarms_per_h) for p in pool],
             approaches,
