@@ -247,7 +247,9 @@ def read_summary(folder: Path) -> dict[str, object]:
     if not folder.is_dir():
         raise TwinbenchError(f"{folder}: no such results folder")
     if not (folder / "summary.json").is_file() and (folder / "realdata.csv").is_file():
-        raise TwinbenchError(f"{folder}: no summary.json (written by an older twinbench): rerun 'twinbench reproduce realdata'")
+        raise TwinbenchError(
+            f"{folder}: no summary.json (written by an older twinbench): rerun 'twinbench reproduce realdata'"
+        )
     if not (folder / "summary.json").is_file():
         raise TwinbenchError(f"{folder}: no summary.json (not a complete results folder)")
     summary = read_json(folder / "summary.json")

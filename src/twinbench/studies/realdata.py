@@ -21,9 +21,9 @@ metrics blank.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import math
 import time
-import dataclasses
 from dataclasses import dataclass
 from pathlib import Path
 
