@@ -110,6 +110,29 @@ def test_a_column_keeps_one_number_of_decimals(tmp_path: Path, capsys: pytest.Ca
     assert len(means) == 3 and len({len(m.split(".")[1]) for m in means}) == 1
 
 
+def test_the_text_table_keeps_a_columns_decimals_and_names_identical_runs_once(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    f = _folder(tmp_path / "f", {("MDTS", "none"): 0.13, ("MDTS", "nis"): 0.13, ("KF", "none"): 9.0})
+    assert cli.main(["compare", str(f), "--reference", "KF", "--metrics", "rmse_c"]) == 0
+    out = capsys.readouterr().out.splitlines()
+    rows = [x.split() for x in out if x.startswith("  MDTS") or x.startswith("  KF")]
+    assert [r[0] for r in rows] == ["MDTS", "KF"] and rows[0][1:3] == ["(+1", "same)"]
+    means = [rows[0][3], rows[1][1]]  # the cell after the label
+    assert len({len(m.split(".")[1]) for m in means}) == 1
+    assert "  identical runs: MDTS = MDTS/nis" in out
+
+
+def test_the_default_reference_is_the_first_label_with_a_value(tmp_path: Path) -> None:
+    f = tmp_path / "f"
+    f.mkdir()
+    lines = [HEAD] + [f"PT,none,{r},3,0.2,8,0,0.9,0.3," for r in range(3)]
+    lines += [f"MDTS,nis,{r},3,0.1,8,9,0.95,0.2,{600.0 + r!r}" for r in range(3)]
+    (f / "runs.csv").write_text("\n".join(lines) + "\n", encoding="utf-8")
+    assert compare.compare([f], None, metrics=["alarm_time_s"])["reference"] == "MDTS/nis"  # PT: no alarm
+    assert compare.compare([f], None)["reference"] == "PT"  # PT has a value in another metric
+
+
 def test_study_folders_without_runs_are_refused_in_one_line(tmp_path: Path) -> None:
     plants = tmp_path / "plants"
     plants.mkdir()

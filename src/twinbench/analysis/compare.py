@@ -435,7 +435,11 @@ def compare(
         if unknown:
             raise TwinbenchError(f"--metrics: {', '.join(map(repr, unknown))} not among: {', '.join(ALL_METRICS)}")
     shown_metrics = ALL_METRICS if metrics is None else tuple(dict.fromkeys(metrics))
-    ref = shown[0] if reference is None else reference
+    if reference is None:  # the first label with a value to compare (a failure folder's PT detects nothing)
+        has_value = lambda x: any(math.isfinite(v) for m in shown_metrics for v in data[x].get(m, {}).values())
+        ref = next((x for x in shown if has_value(x)), shown[0])
+    else:
+        ref = reference
     if ref not in data:
         raise TwinbenchError(f"--reference {ref!r} is not one of: {', '.join(all_labels)}")
     out: dict[str, object] = {"reference": ref}
@@ -500,21 +504,27 @@ def _column_decimals(block: dict[str, object]) -> tuple[int, int]:
 
 
 def table(result: dict[str, object]) -> str:
-    """Printed tables, one per metric."""
-    ref = result["reference"]
+    """Printed tables, one per metric; each column's decimals from its CI widths
+    (:func:`_column_decimals`), each column as wide as its widest cell."""
+    ref = str(result["reference"])
     lines = [f"reference: {ref} (paired differences on common seeds and runs)"]
     for m, block in _blocks(result):
-        lines.append(f"\n{m}")
-        head = f"  {'label':<34} {'mean':>9} {'95% CI':>21} {'diff vs ref':>11} {'95% CI':>21} {'n':>5}"
-        lines.append(head)
+        decimals = _column_decimals(block)
+        rows, same = [], []
         for label, r in shown_rows(block):
-            ci = f"[{r['ci95'][0]:9.4f},{r['ci95'][1]:9.4f}]"
-            if "diff" in r:
-                dci = f"[{r['diff_ci95'][0]:9.4f},{r['diff_ci95'][1]:9.4f}]"
-                diff = f"{r['diff']:11.4f}"
-            else:
-                dci, diff = f"{'':>21}", f"{'(ref)' if ref in label.split(' = ') else '':>11}"
-            lines.append(f"  {label:<34} {r['mean']:9.4f} {ci} {diff} {dci} {r['n']:5d}")
+            names = label.split(" = ")
+            short = names[0] if len(names) == 1 else f"{names[0]} (+{len(names) - 1} same)"
+            rows.append([short, *_number_cells(r, label, ref, decimals, "(ref)"), str(r["n"])])
+            if len(names) > 1:
+                same.append(f"  identical runs: {label}")
+        head = ["label", "mean", "95% CI", "diff vs ref", "95% CI", "n"]
+        width = [max(len(c) for c in col) for col in zip(head, *rows)]
+        lines.append(f"\n{m}")
+        for cells in (head, *rows):
+            lines.append(
+                "  " + "  ".join(c.ljust(w) if i == 0 else c.rjust(w) for i, (c, w) in enumerate(zip(cells, width)))
+            )
+        lines += same
     return "\n".join(lines)
 
 
