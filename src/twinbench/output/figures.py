@@ -995,26 +995,27 @@ def realdata_figure(
 
 
 def plant_figure(name: str, traces: dict[str, Trace], unit: str, state: str, out: Path, style: Style = SCREEN) -> Path:
-    """One plant of ``reproduce plants`` in the paper's style: |switch error| per approach (box plots,
-    no fliers, each in its approach's colour), and run 0 of MDTS (else the first approach) over the
-    first tenth of the run with its ±2σ band."""
+    """One plant of ``reproduce plants`` in the paper's style: |switch error| per approach (violins in
+    each approach's colour with the median and the tables' mean |error| marked, as ``report``'s
+    :func:`switch_error_violins`), and run 0 of MDTS (else the first approach) over the first tenth
+    of the run with its ±2σ band."""
     from twinbench.analysis.metrics import switch_errors
 
     with _rc(style):
         fig, (ax1, ax2) = plt.subplots(
             1, 2, figsize=_size(style, *SCREEN_SIZES["plant"], columns=2), constrained_layout=True
         )
-        names = list(traces)
-        boxes = ax1.boxplot(
-            [np.abs(switch_errors(traces[n]).error) for n in names], showfliers=False, patch_artist=True
-        )
-        for patch, n in zip(boxes["boxes"], names):
-            patch.set_facecolor(approach_color(n))
-            patch.set_alpha(0.6)
-        ax1.set_xticks(range(1, len(names) + 1), names, rotation=45)
+        mags = {n: np.abs(switch_errors(tr).error) for n, tr in traces.items()}
+        names = [n for n in traces if mags[n].size]
+        pos = np.arange(1, len(names) + 1)
+        if names:
+            _colour_violins(ax1.violinplot([mags[n] for n in names], showmedians=True, showextrema=True), names)
+            ax1.plot(pos, [float(np.mean(mags[n])) for n in names], ls="none", marker="D", color="k", ms=3)
+        ax1.set_xticks(pos, names, rotation=45)
+        ax1.set_ylim(bottom=0.0)
         ax1.set_ylabel(f"|perceived − true| at switches ({unit})")
-        ax1.set_title(f"{name}: error at switches")
-        shown = "MDTS" if "MDTS" in traces else names[0]
+        ax1.set_title(f"{name}: |error| at switches (◆: mean)")
+        shown = "MDTS" if "MDTS" in traces else next(iter(traces))
         tr, c = traces[shown], approach_color(shown)
         w = tr.time_s <= tr.time_s[-1] / 10  # the first tenth of the run: the ±2σ band is visible
         t, x, s = tr.time_s[w], tr.perceived_t[0, w], tr.perceived_sigma[0, w]
