@@ -108,6 +108,11 @@ def test_cli_replay_runs_mdts_r_by_default_and_refuses_a_bad_heater_limit(
     rows = (tmp_path / "a" / "reset_share.csv").read_text(encoding="utf-8").splitlines()[1:]
     assert [r.split(",")[0] for r in rows] == list(replay.APPROACHES)
     assert (tmp_path / "a" / "reset_share.png").is_file()
+    # --no-figures: the same tables, no figure
+    assert cli.main([*base, "--no-figures", "--out", str(tmp_path / "c")]) == 0
+    assert not list((tmp_path / "c").glob("*.png")) and not list((tmp_path / "c").glob("*.svg"))
+    for name in ("alarms.csv", "metrics.csv", "reset_share.csv"):
+        assert (tmp_path / "c" / name).read_bytes() == (tmp_path / "a" / name).read_bytes()
     capsys.readouterr()
     assert cli.main([*base, "--heater-limit", "-1", "--out", str(tmp_path / "b")]) == 2
     err = capsys.readouterr().err.strip()

@@ -626,6 +626,7 @@ def _add_replay_command(sub) -> None:  # type: ignore[no-untyped-def]
         "detected and mean latency, false alarms per hour outside every window",
     )
     studies_base.add_style(rp)
+    studies_base.add_no_figures(rp)
     studies_base.add_quiet(rp)
 
 
@@ -780,7 +781,16 @@ def cmd_replay(args: argparse.Namespace, argv: list[str]) -> int:
     signals = replay.replay(rec, preset, settings, config, caches)
     _done(progress)
     summ = replay.write_folder(
-        out, rec, preset, settings, signals, events, config, ["twinbench", *argv], caches, args.style
+        out,
+        rec,
+        preset,
+        settings,
+        signals,
+        events,
+        config,
+        ["twinbench", *argv],
+        caches,
+        studies_base.figure_style(args),
     )
     print(replay.table(summ))
     if args.per_event:

@@ -200,6 +200,21 @@ def add_style(p: argparse.ArgumentParser) -> None:
     )
 
 
+def add_no_figures(p: argparse.ArgumentParser) -> None:
+    """The ``--no-figures`` option of a command whose figures are a pass that can be skipped: its
+    tables only, and matplotlib never imported (:func:`figure_style`)."""
+    p.add_argument(
+        "--no-figures",
+        action="store_true",
+        help="write the tables only: no figures (the same numbers; faster, matplotlib not imported)",
+    )
+
+
+def figure_style(args: argparse.Namespace) -> str | None:
+    """The style the figures are drawn in (``--style``), None with ``--no-figures``: none drawn."""
+    return None if args.no_figures else str(args.style)
+
+
 def approach_names(known: tuple[str, ...]) -> Callable[[str], tuple[str, ...]]:
     """The parser of ``--approaches``: comma-separated names among ``known`` (any case; returned as
     spelled in ``known``, in the order given), none twice, at least one; else a one-line error."""

@@ -19,6 +19,7 @@ import io
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
@@ -285,13 +286,29 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument("--no-sweep", action="store_true", help="skip the trade-off curves")
     base.add_style(p)
+    base.add_no_figures(p)
     base.add_approaches(p, tuple(dict.fromkeys(c.approach for c in default_configs())))
     base.add_quiet(p)
 
 
+def draw_figures(folder: Path, ref: dict[str, Trace], sweep: list[dict[str, object]], style: str) -> None:
+    """The figures of a ``reproduce failure`` folder: the sweep's trade-off (if swept) and run 0 of
+    the reference fault under PT and MDTS/consistency (else each approach's first detector)."""
+    from twinbench.output import figures  # matplotlib: imported only when the figures are drawn
+
+    if sweep:
+        figures.tradeoff_figure(sweep, folder, style=figures.STYLES[style])
+    shown = {k: v for k, v in ref.items() if k in ("PT/none", "MDTS/consistency")}
+    if not shown:  # --approaches without PT and MDTS: each one's first detector
+        firsts: dict[str, str] = {}
+        for k in ref:
+            firsts.setdefault(k.split("/")[0], k)
+        shown = {k: ref[k] for k in firsts.values()}
+    figures.failure_figure(shown, 0, 600.0, folder, style=figures.STYLES[style])
+
+
 def run_command(args: argparse.Namespace, argv: list[str]) -> int:
     """``reproduce failure``: every case and the threshold sweeps, the folder written, the table printed."""
-    from twinbench.output import figures  # matplotlib: imported only when the figures are drawn
 
     scenario = paper_scenario(plants.paper())
     out = results.output_dir(args.out, "failure")
@@ -327,14 +344,9 @@ def run_command(args: argparse.Namespace, argv: list[str]) -> int:
         )
         if sweep:
             results.write_text(tmp, "tradeoff.csv", tradeoff_csv(sweep))
-            figures.tradeoff_figure(sweep, tmp, style=figures.STYLES[args.style])
-        shown = {k: v for k, v in ref.items() if k in ("PT/none", "MDTS/consistency")}
-        if not shown:  # --approaches without PT and MDTS: each one's first detector
-            firsts: dict[str, str] = {}
-            for k in ref:
-                firsts.setdefault(k.split("/")[0], k)
-            shown = {k: ref[k] for k in firsts.values()}
-        figures.failure_figure(shown, 0, 600.0, tmp, style=figures.STYLES[args.style])
+        style = base.figure_style(args)
+        if style is not None:
+            draw_figures(tmp, ref, sweep, style)
         results.write_text(tmp, "summary.json", results.dumps(summary))
         results.write_manifest(tmp, protocol, args.seed, ["twinbench", *argv])
     print(table(summary))

@@ -40,8 +40,8 @@ from twinbench.detectors import base as detectors
 from twinbench.engines import harness, model_loop
 from twinbench.engines.harness import Trace
 from twinbench.estimators.approaches import approach
-from twinbench.output import figures, results
 from twinbench.output import progress as console
+from twinbench.output import results
 from twinbench.studies import base
 from twinbench.studies.paper import bootstrap_rng
 from twinbench.system import faults, model_kernels, plants
@@ -422,6 +422,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     base.add_duration(p, "seconds per run for every plant (default: each plant's own; faults then start at half of it)")
     base.add_out(p)
     base.add_style(p)
+    base.add_no_figures(p)
     base.add_approaches(
         p, APPROACHES, "run, tabled and drawn (the paired rows, faults and σ check need theirs: MDTS, UAPT, EKF, PT)"
     )
@@ -494,6 +495,22 @@ def write_runs_folder(folder: Path, p: _Plant, traces: list[Trace], protocol: Pl
     results.write_manifest(folder, [point], protocol.seed, ["twinbench", *argv])
 
 
+def draw_figures(folder: Path, res: dict[str, object], style: str) -> None:
+    """Each plant's figure (``plant_<name>``) and, with fault runs, its fault figure (``fault_<name>``)."""
+    from twinbench.output import figures  # matplotlib: imported only when the figures are drawn
+
+    for name, by in res["traces"].items():  # type: ignore[attr-defined]
+        if name == "incubator":
+            unit, state = "°C", "box temperature T"
+        else:
+            pm = plants.plant_model(name)
+            unit, state = pm.unit, f"{pm.state_names[pm.measured]} (measured)"
+        figures.plant_figure(name, by, unit, state, folder, style=figures.STYLES[style])
+        if name in res.get("fault_traces", {}):  # type: ignore[attr-defined]
+            fname, fault_s, shown = res["fault_traces"][name]  # type: ignore[index]
+            figures.plant_fault_figure(name, fname, shown, fault_s, unit, state, folder, figures.STYLES[style])
+
+
 def run_command(args: argparse.Namespace, argv: list[str]) -> int:
     """``reproduce plants``: run, write the folder, print the table."""
     protocol = PlantsProtocol(
@@ -524,15 +541,9 @@ def run_command(args: argparse.Namespace, argv: list[str]) -> int:
         results.write_manifest(tmp, protocol, args.seed, ["twinbench", *argv])
         for name, by in res["traces"].items():  # type: ignore[union-attr]
             write_runs_folder(tmp / name, _Plant(name, protocol.duration_s), list(by.values()), protocol, argv)
-            if name == "incubator":
-                unit, state = "°C", "box temperature T"
-            else:
-                pm = plants.plant_model(name)
-                unit, state = pm.unit, f"{pm.state_names[pm.measured]} (measured)"
-            figures.plant_figure(name, by, unit, state, tmp, style=figures.STYLES[args.style])
-            if name in res.get("fault_traces", {}):  # type: ignore[operator]
-                fname, fault_s, shown = res["fault_traces"][name]  # type: ignore[index]
-                figures.plant_fault_figure(name, fname, shown, fault_s, unit, state, tmp, figures.STYLES[args.style])
+        style = base.figure_style(args)
+        if style is not None:
+            draw_figures(tmp, res, style)
     print(table(rows, res["paired"]))  # type: ignore[arg-type]
     for note in res["notes"]:  # type: ignore[union-attr]
         print(f"note: {note}")

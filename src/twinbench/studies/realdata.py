@@ -371,6 +371,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     )
     base.add_out(p)
     base.add_style(p)
+    base.add_no_figures(p)
     base.add_quiet(p)
 
 
@@ -410,8 +411,6 @@ def _manifest_inputs(
 
 def run_command(args: argparse.Namespace, argv: list[str]) -> int:
     """``reproduce realdata``: every recording replayed, realdata.csv, the figure and the manifest written."""
-    from twinbench.output import figures  # matplotlib: imported only when the figures are drawn
-
     approaches = replay.all_approaches() if args.approaches is None else replay.parse_approaches(args.approaches)
     detectors = default_detectors() if args.detectors is None else replay.parse_detectors(args.detectors)
     items, notes = select(args.recordings)
@@ -447,13 +446,17 @@ def run_command(args: argparse.Namespace, argv: list[str]) -> int:
     with results.atomic_dir(out) as tmp:
         results.write_text(tmp, "realdata.csv", realdata_csv(rows))
         results.write_text(tmp, "summary.json", results.dumps(summary(items, pool)))
-        figures.realdata_figure(
-            [(p.approach, p.detector, p.detected_share, p.false_alarms_per_h) for p in pool],
-            approaches,
-            detectors,
-            tmp,
-            style=figures.STYLES[args.style],
-        )
+        style = base.figure_style(args)
+        if style is not None:
+            from twinbench.output import figures  # matplotlib: imported only when the figures are drawn
+
+            figures.realdata_figure(
+                [(p.approach, p.detector, p.detected_share, p.false_alarms_per_h) for p in pool],
+                approaches,
+                detectors,
+                tmp,
+                style=figures.STYLES[style],
+            )
         resolved = _manifest_inputs(items, notes, approaches, detectors, tuned)
         results.write_manifest(tmp, resolved, 0, ["twinbench", *argv])
     print(table(pool))

@@ -1733,17 +1733,13 @@ def write_folder(
     config: ReplayConfig,
     command: list[str],
     caches: dict[str, object] | None = None,
-    style: str = "screen",
+    style: str | None = "screen",
 ) -> dict[str, object]:
-    """Write alarms.csv, summary.json, manifest.json, (events.csv) and the figure atomically to ``out``
-    (``style``: the figure's, screen or paper)."""
-    from twinbench.output import figures, results
+    """Write alarms.csv, summary.json, manifest.json, (events.csv) and the figures atomically to ``out``
+    (``style``: the figures', screen or paper; None: no figures, ``--no-figures``)."""
+    from twinbench.output import results
 
     summ = summary(rec, preset, settings, signals, events, config)
-    names = tuple(dict.fromkeys(s.approach for s in signals))
-    if caches is None:
-        caches = model_caches(preset, names, config)
-    free = alarm_free(rec, preset, names, config, caches)
     with results.atomic_dir(out) as tmp:
         results.write_text(tmp, "alarms.csv", alarms_csv(signals))
         if events is not None:
@@ -1761,25 +1757,47 @@ def write_folder(
             "settings": {f"{a}/{d}": s for (a, d), s in settings.items()},
         }
         results.write_text(tmp, "manifest.json", results.dumps(results.manifest(resolved, 0, command)))
-        scored = figure_detector(signals)
-        runs = {s.approach: s for s in signals if s.detector == scored}
-        figures.replay_figure(
-            rec.time_s,
-            rec.box_c,
-            {
-                a: (runs[a].prior_x, runs[a].prior_sigma) if a in runs else (f.prior_x, f.prior_sigma)
-                for a, f in free.items()
-            },
-            {f"{s.approach}/{s.detector}": s.alarm_times_s for s in signals},
-            None if events is None else events.intervals,
-            tmp,
-            object_windows_s=() if events is None else events.windows("object"),
-            annotations=() if events is None else tuple((a.time_s, a.text or a.code) for a in events.annotations),
-            style=figures.STYLES[style],
-            scoring=figures.ReplayScoring(scored, EVENT_MARGIN_S),
-        )
-        by_hour = {a: np.array(reset_share_by_hour(s), dtype=float).reshape(-1, 3) for a, s in free.items()}
-        figures.reset_share_figure(
-            {a: (h[:, 0], h[:, 2] / h[:, 1]) for a, h in by_hour.items()}, tmp, style=figures.STYLES[style]
-        )
+        if style is not None:
+            draw_figures(tmp, rec, preset, signals, events, config, caches, style)
     return summ
+
+
+def draw_figures(
+    folder: Path,
+    rec: Recording,
+    preset: PlantPreset,
+    signals: list[Signals],
+    events: Events | None,
+    config: ReplayConfig,
+    caches: dict[str, object] | None,
+    style: str,
+) -> None:
+    """The replay figure (each approach's prior ± 2σ, alarms, event windows) and the reset shares by
+    hour; the alarm-free runs they draw are replayed here (``caches``: the models, None: made)."""
+    from twinbench.output import figures  # matplotlib: imported only when the figures are drawn
+
+    names = tuple(dict.fromkeys(s.approach for s in signals))
+    if caches is None:
+        caches = model_caches(preset, names, config)
+    free = alarm_free(rec, preset, names, config, caches)
+    scored = figure_detector(signals)
+    runs = {s.approach: s for s in signals if s.detector == scored}
+    figures.replay_figure(
+        rec.time_s,
+        rec.box_c,
+        {
+            a: (runs[a].prior_x, runs[a].prior_sigma) if a in runs else (f.prior_x, f.prior_sigma)
+            for a, f in free.items()
+        },
+        {f"{s.approach}/{s.detector}": s.alarm_times_s for s in signals},
+        None if events is None else events.intervals,
+        folder,
+        object_windows_s=() if events is None else events.windows("object"),
+        annotations=() if events is None else tuple((a.time_s, a.text or a.code) for a in events.annotations),
+        style=figures.STYLES[style],
+        scoring=figures.ReplayScoring(scored, EVENT_MARGIN_S),
+    )
+    by_hour = {a: np.array(reset_share_by_hour(s), dtype=float).reshape(-1, 3) for a, s in free.items()}
+    figures.reset_share_figure(
+        {a: (h[:, 0], h[:, 2] / h[:, 1]) for a, h in by_hour.items()}, folder, style=figures.STYLES[style]
+    )

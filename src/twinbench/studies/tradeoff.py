@@ -536,15 +536,13 @@ def write_folder(
     protocol: TradeoffProtocol,
     command: list[str],
     cost: list[dict[str, object]] | None = None,
-    style: str = "screen",
+    style: str | None = "screen",
     drawn: tuple[str, ...] | None = None,
 ) -> None:
     """Write front.csv, matched.csv, summary.json, manifest.json and the figure, atomically (with
-    ``cost``: cost.csv and the tradeoff_cost figure too). ``style``: the figures' (``--style``);
+    ``cost``: cost.csv and the tradeoff_cost figure too). ``style``: the figures' (``--style``; None:
+    no figures, ``--no-figures``);
     ``drawn``: the approaches the figures draw (``--approaches``; None: all; the CSVs hold all)."""
-    from twinbench.output import figures
-
-    sty = figures.STYLES[style]
     front_rows = [dataclasses.asdict(p) for p in points if drawn is None or p.approach in drawn]
     cost_rows = [r for r in cost or [] if drawn is None or r["approach"] in drawn]
 
@@ -553,12 +551,15 @@ def write_folder(
         results.write_text(tmp, "matched.csv", matched_csv(rows))
         results.write_text(tmp, "summary.json", results.dumps(summary(points, rows)))
         results.write_manifest(tmp, protocol, protocol.seed, command)
-        if front_rows:
-            figures.tradeoff_front_figure(front_rows, tmp, style=sty)
         if cost:
             results.write_text(tmp, "cost.csv", cost_csv(cost))
+        if style is not None:
+            from twinbench.output import figures  # matplotlib: imported only when the figures are drawn
+
+            if front_rows:
+                figures.tradeoff_front_figure(front_rows, tmp, style=figures.STYLES[style])
             if cost_rows:
-                figures.tradeoff_cost_figure(cost_rows, tmp, style=sty)
+                figures.tradeoff_cost_figure(cost_rows, tmp, style=figures.STYLES[style])
 
 
 # --- the `twinbench reproduce tradeoff` subcommand ------------------------------------------------
@@ -585,6 +586,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="skip cost.csv (the per-tick filters' error against their wall time per step)",
     )
     base.add_style(p)
+    base.add_no_figures(p)
     base.add_approaches(p, DRAWN, "drawn (every point is still run and written to the CSVs)")
     base.add_quiet(p)
 
@@ -620,7 +622,7 @@ def run_command(args: argparse.Namespace, argv: list[str]) -> int:
     )
     console.done(display)
     rows = matched(points, protocol.targets_per_hour)
-    write_folder(out, points, rows, protocol, ["twinbench", *argv], cost, args.style, args.approaches)
+    write_folder(out, points, rows, protocol, ["twinbench", *argv], cost, base.figure_style(args), args.approaches)
     print(front_table(points))
     print("\nat matched sync rates (interpolated in log syncs/h between bracketing points; '-': outside the curve)")
     print(matched_table(rows))

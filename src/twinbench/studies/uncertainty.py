@@ -677,29 +677,36 @@ def table(summary: dict[str, object]) -> str:
 
 
 def write_folder(
-    out: Path, result: StudyResult, protocol: UncertaintyProtocol, command: list[str], style: str = "screen"
+    out: Path, result: StudyResult, protocol: UncertaintyProtocol, command: list[str], style: str | None = "screen"
 ) -> None:
-    """Write summary.json, manifest.json, sigma_t.csv, ablation.csv and the figure, atomically."""
-    from twinbench.output import figures
-
+    """Write summary.json, manifest.json, sigma_t.csv, ablation.csv and the figure (``style``: its
+    style; None: none, ``--no-figures``), atomically."""
     with results.atomic_dir(out) as tmp:
         results.write_text(tmp, "sigma_t.csv", sigma_csv(result.calibration))
         results.write_text(tmp, "ablation.csv", ablation_csv(result.rows, result.sweep))
-        c = result.calibration
-        figures.flow_pipes_figure(
-            c.time_s,
-            c.true_t,
-            {
-                "paper": (c.mean_paper, c.sigma_paper),
-                "linear": (c.mean_linear, c.sigma_linear),
-                "MC": (c.mean_mc, c.sigma_mc),
-            },
-            tmp,
-            k_sigma=c.k_sigma,
-            style=figures.STYLES[style],
-        )
+        if style is not None:
+            _flow_pipes(result, tmp, style)
         results.write_text(tmp, "summary.json", results.dumps(result.summary))
         results.write_manifest(tmp, protocol, protocol.seed, command)
+
+
+def _flow_pipes(result: StudyResult, folder: Path, style: str) -> None:
+    """The study's figure: the three propagation rules' flow pipes against the true temperature."""
+    from twinbench.output import figures  # matplotlib: imported only when the figures are drawn
+
+    c = result.calibration
+    figures.flow_pipes_figure(
+        c.time_s,
+        c.true_t,
+        {
+            "paper": (c.mean_paper, c.sigma_paper),
+            "linear": (c.mean_linear, c.sigma_linear),
+            "MC": (c.mean_mc, c.sigma_mc),
+        },
+        folder,
+        k_sigma=c.k_sigma,
+        style=figures.STYLES[style],
+    )
 
 
 # --- the `twinbench reproduce uncertainty` subcommand ---------------------------------------------
@@ -724,6 +731,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     )
     base.add_seed(p)
     base.add_style(p)
+    base.add_no_figures(p)
     base.add_approaches(p, ABLATION_APPROACHES, "of the ablation, run and tabled (the flow pipes are the twin's rules)")
     base.add_quiet(p)
 
@@ -761,7 +769,7 @@ def run_command(args: argparse.Namespace, argv: list[str]) -> int:
     t0 = time.perf_counter()
     result = run_study(protocol, display)
     console.done(display)
-    write_folder(out, result, protocol, ["twinbench", *argv], args.style)
+    write_folder(out, result, protocol, ["twinbench", *argv], base.figure_style(args))
     print(table(result.summary))
     print(base.closing_line(f"{args.samples} MC samples, {args.runs} runs, seed {args.seed}", t0, out))
     return 0
