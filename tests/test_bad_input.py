@@ -71,9 +71,9 @@ approaches = ["PT", "MDTS"]
 """
 
 
-def experiment(extra: str = "", name: str = "tiny", head: str | None = None) -> str:
-    text = EXPERIMENT.replace('name = "tiny"', f"name = {json.dumps(name)}") if head is None else head
-    return text + extra
+def experiment(extra: str = "", name: str = "tiny", approaches: str = '["PT", "MDTS"]') -> str:
+    text = EXPERIMENT.replace('name = "tiny"', f"name = {json.dumps(name)}")
+    return text.replace('["PT", "MDTS"]', approaches) + extra
 
 
 def preset_text() -> str:
@@ -103,6 +103,8 @@ def _preset_with(line_from: str, line_to: str) -> str:
 
 REC = "rec.csv"
 RUN = ("run", "exp.toml", "--quiet")
+TAKEN = {"taken.txt": "mine\n"}
+"""A file of the user's where a command is told to write a folder (or under it)."""
 
 
 def run_case(
@@ -117,6 +119,13 @@ def rec_case(
 ) -> Case:
     """A case on the recording :data:`REC`: ``rec`` (default: a valid :func:`recording`), and other ``files``."""
     return Case(id_, kind, argv, expect, {REC: recording() if rec is None else rec, **(files or {})})
+
+
+def events_case(id_: str, expect: str, events: str) -> Case:
+    """``twinbench replay rec.csv --events ev.csv --quiet`` on a valid recording and the events text ``events``."""
+    return rec_case(
+        id_, "user file", ("replay", REC, "--events", "ev.csv", "--quiet"), expect, files={"ev.csv": events}
+    )
 
 
 def preset_case(id_: str, expect: str, line_from: str, line_to: str) -> Case:
@@ -164,15 +173,8 @@ CASES: list[Case] = [
     ),
     run_case("run-half-width-huge", "overflow", "half_width_c", experiment("[sensor]\nhalf_width_c = 1e300\n")),
     run_case("run-half-width-negative", "user file", "half_width_c", experiment("[sensor]\nhalf_width_c = -1.0\n")),
-    run_case(
-        "run-unknown-approach",
-        "user file",
-        "FOO",
-        experiment(head=EXPERIMENT.replace('["PT", "MDTS"]', '["PT", "FOO"]')),
-    ),
-    run_case(
-        "run-no-approaches", "user file", "approaches", experiment(head=EXPERIMENT.replace('["PT", "MDTS"]', "[]"))
-    ),
+    run_case("run-unknown-approach", "user file", "FOO", experiment(approaches='["PT", "FOO"]')),
+    run_case("run-no-approaches", "user file", "approaches", experiment(approaches="[]")),
     run_case("run-confidence", "user file", "confidence", experiment("[controller]\nconfidence = 1.5\n")),
     run_case("run-limit-zero", "user file", "reliability_limit_c", experiment("[mdts]\nreliability_limit_c = 0.0\n")),
     run_case("run-sweep-unknown", "user file", "not sweepable", experiment('[sweep]\n"plant.colour" = [1.0]\n')),
@@ -181,7 +183,7 @@ CASES: list[Case] = [
         "run-detector-no-model",
         "user file",
         "detector",
-        experiment('detectors = ["consistency"]\n', head=EXPERIMENT.replace('["PT", "MDTS"]', '["PT"]')),
+        experiment('detectors = ["consistency"]\n', approaches='["PT"]'),
     ),
     run_case("run-missing-preset-file", "user file", "nope.toml", experiment('[plant]\npreset = "nope.toml"\n')),
     run_case("run-n-sensors-fraction", "user file", "whole", experiment('[sweep]\n"sensor.n_sensors" = [1.5]\n')),
@@ -202,27 +204,18 @@ CASES: list[Case] = [
         "memory",
     ),
     # --- output paths ----------------------------------------------------------------------
-    run_case(
-        "run-out-is-file", "output path", "not a folder", experiment(), ("--out", "taken.txt"), {"taken.txt": "mine\n"}
-    ),
+    run_case("run-out-is-file", "output path", "not a folder", experiment(), ("--out", "taken.txt"), TAKEN),
     run_case(
         "run-out-not-empty", "output path", "not empty", experiment(), ("--out", "full"), {"full/keep.txt": "mine\n"}
     ),
-    run_case(
-        "run-out-under-file",
-        "output path",
-        "taken.txt",
-        experiment(),
-        ("--out", "taken.txt/sub"),
-        {"taken.txt": "mine\n"},
-    ),
+    run_case("run-out-under-file", "output path", "taken.txt", experiment(), ("--out", "taken.txt/sub"), TAKEN),
     run_case("run-out-unwritable", "output path", "/proc", experiment(), ("--out", "/proc/twinbench-out")),
     Case(
         "paper-out-is-file",
         "output path",
         ("reproduce", "paper", "--out", "taken.txt", "--quiet"),
         "not a folder",
-        {"taken.txt": "mine\n"},
+        TAKEN,
     ),
     Case(
         "paper-out-unwritable",
@@ -242,21 +235,21 @@ CASES: list[Case] = [
         "output path",
         ("reproduce", "uncertainty", "--out", "taken.txt/x", "--quiet"),
         "taken.txt",
-        {"taken.txt": "mine\n"},
+        TAKEN,
     ),
     Case(
         "tradeoff-out-is-file",
         "output path",
         ("reproduce", "tradeoff", "--out", "taken.txt", "--quiet"),
         "not a folder",
-        {"taken.txt": "mine\n"},
+        TAKEN,
     ),
     rec_case(
         "replay-out-is-file",
         "output path",
         ("replay", REC, "--out", "taken.txt", "--quiet"),
         "not a folder",
-        files={"taken.txt": "mine\n"},
+        files=TAKEN,
     ),
     rec_case(
         "replay-out-unwritable", "output path", ("replay", REC, "--out", "/proc/twinbench-out", "--quiet"), "/proc"
@@ -273,7 +266,7 @@ CASES: list[Case] = [
         "output path",
         ("calibrate", REC, "--out", "taken.txt/p.toml"),
         "taken.txt",
-        files={"taken.txt": "mine\n"},
+        files=TAKEN,
     ),
     # --- command-line names and numbers ----------------------------------------------------
     run_case("run-workers-zero", "command line", "workers", experiment(), ("--workers", "0")),
@@ -335,27 +328,9 @@ CASES: list[Case] = [
     rec_case(
         "replay-time-backwards", "user file", ("replay", REC, "--quiet"), "backwards", rec=recording(backwards_at=30)
     ),
-    rec_case(
-        "replay-empty-events",
-        "user file",
-        ("replay", REC, "--events", "ev.csv", "--quiet"),
-        "ev.csv",
-        files={"ev.csv": ""},
-    ),
-    rec_case(
-        "replay-events-bad-order",
-        "user file",
-        ("replay", REC, "--events", "ev.csv", "--quiet"),
-        "expected open",
-        files={"ev.csv": f'time,event\n{T0_NS + 30_000_000_000},"Lid Closed"\n'},
-    ),
-    rec_case(
-        "replay-events-bad-time",
-        "user file",
-        ("replay", REC, "--events", "ev.csv", "--quiet"),
-        "ev.csv",
-        files={"ev.csv": 'time,event\nsoon,"Lid Opened"\n'},
-    ),
+    events_case("replay-empty-events", "ev.csv", ""),
+    events_case("replay-events-bad-order", "expected open", f'time,event\n{T0_NS + 30_000_000_000},"Lid Closed"\n'),
+    events_case("replay-events-bad-time", "ev.csv", 'time,event\nsoon,"Lid Opened"\n'),
     rec_case("calibrate-unidentifiable", "overflow", ("calibrate", REC), REC, rec=recording(constant=True)),
     rec_case("calibrate-huge-cell", "overflow", ("calibrate", REC), "t2", rec=recording(cell="1e300")),
     rec_case("calibrate-empty-file", "user file", ("calibrate", REC), "empty", rec=""),
@@ -395,7 +370,7 @@ CASES: list[Case] = [
         "output path",
         ("data", "fetch", "lid-2021", "--dest", "taken.txt/d"),
         "taken.txt",
-        {"taken.txt": "mine\n"},
+        TAKEN,
     ),
     Case(
         "data-fetch-unreachable",

@@ -23,6 +23,7 @@ import threading
 import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
+from subprocess import DEVNULL, PIPE
 
 import pytest
 
@@ -136,15 +137,6 @@ def tank(plant: str, table: str = "", head: str = "") -> str:
     return f'name = "t"\nruns = 2\nseed = 0\n{head}approaches = ["MDTS"]\n[plant]\nmodel = "{plant}"\n{table}'
 
 
-def plug(name: str) -> dict[str, str]:
-    """Files of a run of the plug-in estimator ``plug_bad:NAME``."""
-    return {"plug_bad.py": PLUG, "exp.toml": exp(f'["plug_bad:{name}"]')}
-
-
-def plug_det(name: str) -> dict[str, str]:
-    return {"plug_bad.py": PLUG, "exp.toml": exp('["KF"]', f'detectors = ["plug_bad:{name}"]\n')}
-
-
 def sawtooth(n: int = 60) -> str:
     """A sawtooth box temperature with the heater held off: nothing identifies the heater."""
     lines = [HEADER]
@@ -184,6 +176,17 @@ GOOD = ("good",)
 RUN = ("run", "exp.toml", "--quiet", "--out", "out")
 PLANTS = ("reproduce", "plants", "--runs", "2", "--fault-runs", "2", "--front-runs", "2", "--quiet")
 REC, REC2 = "rec.csv", "rec2.csv"
+
+
+def plug_case(id_: str, expect: str, name: str) -> Case:
+    """``twinbench run`` of a small experiment with the plug-in estimator ``plug_bad:NAME`` (:data:`PLUG`)."""
+    return Case(id_, "plug-in", RUN, expect, {"plug_bad.py": PLUG, "exp.toml": exp(f'["plug_bad:{name}"]')})
+
+
+def detector_case(id_: str, expect: str, name: str) -> Case:
+    """``twinbench run`` of a small KF experiment with the plug-in detector ``plug_bad:NAME`` (:data:`PLUG`)."""
+    files = {"plug_bad.py": PLUG, "exp.toml": exp('["KF"]', f'detectors = ["plug_bad:{name}"]\n')}
+    return Case(id_, "plug-in", RUN, expect, files)
 
 
 def tank_case(id_: str, expect: str, plant: str, table: str = "", head: str = "") -> Case:
@@ -261,26 +264,24 @@ CASES: list[Case] = [
         },
     ),
     # --- plug-in results -----------------------------------------------------------------------------
-    Case("plugin-nan-x", "plug-in", RUN, "step's x is NaN (run 0) at tick 0", plug("nan_x")),
-    Case("plugin-inf-x", "plug-in", RUN, "step's x is infinite (run 0) at tick 3", plug("inf_x")),
-    Case("plugin-nan-sigma", "plug-in", RUN, "step's sigma is NaN", plug("nan_sigma")),
-    Case("plugin-inf-sigma", "plug-in", RUN, "step's sigma is infinite", plug("inf_sigma")),
-    Case(
-        "plugin-negative-sigma", "plug-in", RUN, "sigma is negative (-0.1, must be >= 0) at tick 2", plug("neg_sigma")
-    ),
-    Case("plugin-negative-prior-sigma", "plug-in", RUN, "prior_sigma is negative", plug("neg_prior_sigma")),
-    Case("plugin-negative-innovation", "plug-in", RUN, "innovation_var is negative", plug("neg_innov")),
-    Case("plugin-inf-innovation", "plug-in", RUN, "innovation_var is infinite", plug("inf_innov")),
-    Case("plugin-complex-x", "plug-in", RUN, "x must be real numbers, got complex128", plug("complex_x")),
-    Case("plugin-text-x", "plug-in", RUN, "x must be real numbers", plug("text_x")),
-    Case("plugin-object-sigma", "plug-in", RUN, "sigma must be real numbers, got object", plug("object_sigma")),
-    Case("plugin-synced-maybe", "plug-in", RUN, "synced must be booleans", plug("synced_maybe")),
-    Case("plugin-synced-float", "plug-in", RUN, "synced must be booleans, got float64", plug("synced_float")),
-    Case("plugin-synced-nan", "plug-in", RUN, "synced must be booleans", plug("synced_nan")),
-    Case("plugin-step-exit", "plug-in", RUN, "step raised SystemExit", plug("exit_step")),
-    Case("plugin-step-interrupt", "plug-in", RUN, "step raised KeyboardInterrupt", plug("interrupt_step")),
-    Case("plugin-factory-exit", "plug-in", RUN, "factory raised SystemExit", plug("exit_factory")),
-    Case("plugin-factory-interrupt", "plug-in", RUN, "factory raised KeyboardInterrupt", plug("interrupt_factory")),
+    plug_case("plugin-nan-x", "step's x is NaN (run 0) at tick 0", "nan_x"),
+    plug_case("plugin-inf-x", "step's x is infinite (run 0) at tick 3", "inf_x"),
+    plug_case("plugin-nan-sigma", "step's sigma is NaN", "nan_sigma"),
+    plug_case("plugin-inf-sigma", "step's sigma is infinite", "inf_sigma"),
+    plug_case("plugin-negative-sigma", "sigma is negative (-0.1, must be >= 0) at tick 2", "neg_sigma"),
+    plug_case("plugin-negative-prior-sigma", "prior_sigma is negative", "neg_prior_sigma"),
+    plug_case("plugin-negative-innovation", "innovation_var is negative", "neg_innov"),
+    plug_case("plugin-inf-innovation", "innovation_var is infinite", "inf_innov"),
+    plug_case("plugin-complex-x", "x must be real numbers, got complex128", "complex_x"),
+    plug_case("plugin-text-x", "x must be real numbers", "text_x"),
+    plug_case("plugin-object-sigma", "sigma must be real numbers, got object", "object_sigma"),
+    plug_case("plugin-synced-maybe", "synced must be booleans", "synced_maybe"),
+    plug_case("plugin-synced-float", "synced must be booleans, got float64", "synced_float"),
+    plug_case("plugin-synced-nan", "synced must be booleans", "synced_nan"),
+    plug_case("plugin-step-exit", "step raised SystemExit", "exit_step"),
+    plug_case("plugin-step-interrupt", "step raised KeyboardInterrupt", "interrupt_step"),
+    plug_case("plugin-factory-exit", "factory raised SystemExit", "exit_factory"),
+    plug_case("plugin-factory-interrupt", "factory raised KeyboardInterrupt", "interrupt_factory"),
     Case(
         "plugin-import-exit",
         "plug-in",
@@ -288,12 +289,10 @@ CASES: list[Case] = [
         "cannot import module 'plug_exit'",
         {"plug_exit.py": EXIT_ON_IMPORT, "exp.toml": exp('["plug_exit:make"]')},
     ),
-    Case("detector-alarm-yes", "plug-in", RUN, "alarm must be booleans, got <U3 values ('yes'", plug_det("det_yes")),
-    Case(
-        "detector-alarm-nan", "plug-in", RUN, "alarm must be booleans, got float64 values ('nan'", plug_det("det_nan")
-    ),
-    Case("detector-alarm-int", "plug-in", RUN, "alarm must be booleans, got int", plug_det("det_int")),
-    Case("detector-step-exit", "plug-in", RUN, "step raised SystemExit: 3 (at tick 0)", plug_det("det_exit")),
+    detector_case("detector-alarm-yes", "alarm must be booleans, got <U3 values ('yes'", "det_yes"),
+    detector_case("detector-alarm-nan", "alarm must be booleans, got float64 values ('nan'", "det_nan"),
+    detector_case("detector-alarm-int", "alarm must be booleans, got int", "det_int"),
+    detector_case("detector-step-exit", "step raised SystemExit: 3 (at tick 0)", "det_exit"),
     # --- plant physics ---------------------------------------------------------------------------------
     tank_case("tank-area-zero", "area_m2 truth = 0.0", "water-tank", "[plant.truth]\narea_m2 = 0.0\n"),
     tank_case("tank-area-negative", "> 0 m²", "water-tank", "[plant.twin]\narea_m2 = -1.0\n"),
@@ -508,11 +507,7 @@ def sub_runs(
 ) -> Iterator[dict[str, tuple[Path, dict[str, str], int, str, str]]]:
     """Every subprocess case, started at once, then collected (each bounded in time)."""
     sched = subprocess.Popen(
-        [sys.executable, "-c", SCHEDULER, "60"],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.DEVNULL,
-        stdin=subprocess.DEVNULL,
-        text=True,
+        [sys.executable, "-c", SCHEDULER, "60"], stdout=PIPE, stderr=DEVNULL, stdin=DEVNULL, text=True
     )
     silent = _silent_port()
     port = next(silent)
@@ -545,19 +540,8 @@ def sub_runs(
                 cmd += ["--out", "out"]
             sub_env = {**env, "PYTHONPATH": f"{cwd}{os.pathsep}{SRC}"}
             before = tree(cwd)
-            procs[case] = (
-                cwd,
-                before,
-                subprocess.Popen(
-                    cmd,
-                    cwd=cwd,
-                    env=sub_env,
-                    stdout=subprocess.PIPE,
-                    stderr=subprocess.PIPE,
-                    stdin=subprocess.DEVNULL,
-                    text=True,
-                ),
-            )
+            proc = subprocess.Popen(cmd, cwd=cwd, env=sub_env, stdout=PIPE, stderr=PIPE, stdin=DEVNULL, text=True)
+            procs[case] = (cwd, before, proc)
         done = {}
         for case, (cwd, before, p) in procs.items():
             out, err = p.communicate(timeout=120)

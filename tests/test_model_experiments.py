@@ -223,32 +223,31 @@ def test_report_and_compare_of_a_tank_folder_speak_its_unit(tmp_path, capsys, sm
     assert len(err) == 1 and "three-tank (m)" in err[0] and "incubator (°C)" in err[0], err
 
 
+THREE_TANK = '[plant]\nmodel = "three-tank"\n'
+"""The start of a model file on the three-tank model: the cases below add what is wrong."""
+
 BAD = [
     ('[plant]\nmodel = "moon-base"\n', "plant.model", "moon-base"),
     ('[plant]\nmodel = "paper"\n[plant.truth]\ng_box = 1.0\n', "plant.truth.g_box", "g_box_w_per_k"),
     ('[plant]\npreset = "three-tank"\n', "plant.preset", "model = 'three-tank'"),
-    ('[plant]\nmodel = "three-tank"\npreset = "paper"\n', "plant.preset", "not both"),
-    ('[plant]\nmodel = "three-tank"\nt_room_c = 20.0\n', "plant.t_room_c", "unknown key"),
-    ('[plant]\nmodel = "three-tank"\n[plant.truth]\ng_box_w_per_k = 1.0\n', "plant.truth.g_box_w_per_k", "a12"),
-    ('[plant]\nmodel = "three-tank"\n[plant.twin]\na12 = "big"\n', "plant.twin.a12", "'big'"),
-    ('[plant]\nmodel = "three-tank"\n[plant.twin_sigma]\na12 = -1.0\n', "plant", "twin_sigma"),
-    ('[plant]\nmodel = "three-tank"\n[plant.truth_initial]\nh4 = 0.1\n', "plant.truth_initial.h4", "h1, h2, h3"),
-    ('[plant]\nmodel = "three-tank"\n[controller]\nlower_c = 0.6\n', "controller", "lower_c=0.6"),
-    ('[plant]\nmodel = "three-tank"\n[mdts]\nreliability_limit_c = 0.0\n', "mdts.reliability_limit_c", "0.0"),
-    ('[plant]\nmodel = "three-tank"\n[[faults]]\nkind = "insulation_loss"\nstart_s = 5.0\n', "faults[0].kind", "leak"),
-    ('[plant]\nmodel = "three-tank"\n[[faults]]\nkind = "leak"\nfactor = 2.0\n', "faults[0].factor", "unknown"),
+    (THREE_TANK + 'preset = "paper"\n', "plant.preset", "not both"),
+    (THREE_TANK + "t_room_c = 20.0\n", "plant.t_room_c", "unknown key"),
+    (THREE_TANK + "[plant.truth]\ng_box_w_per_k = 1.0\n", "plant.truth.g_box_w_per_k", "a12"),
+    (THREE_TANK + '[plant.twin]\na12 = "big"\n', "plant.twin.a12", "'big'"),
+    (THREE_TANK + "[plant.twin_sigma]\na12 = -1.0\n", "plant", "twin_sigma"),
+    (THREE_TANK + "[plant.truth_initial]\nh4 = 0.1\n", "plant.truth_initial.h4", "h1, h2, h3"),
+    (THREE_TANK + "[controller]\nlower_c = 0.6\n", "controller", "lower_c=0.6"),
+    (THREE_TANK + "[mdts]\nreliability_limit_c = 0.0\n", "mdts.reliability_limit_c", "0.0"),
+    (THREE_TANK + '[[faults]]\nkind = "insulation_loss"\nstart_s = 5.0\n', "faults[0].kind", "leak"),
+    (THREE_TANK + '[[faults]]\nkind = "leak"\nfactor = 2.0\n', "faults[0].factor", "unknown"),
+    (THREE_TANK + '[[faults]]\nkind = "leak"\nstart_s = 90.0\n', "faults[0].start_s", "90 is not inside"),
     (
-        '[plant]\nmodel = "three-tank"\n[[faults]]\nkind = "leak"\nstart_s = 90.0\n',
-        "faults[0].start_s",
-        "90 is not inside",
-    ),
-    (
-        '[plant]\nmodel = "three-tank"\n[[faults]]\nkind = "leak"\nstart_s = 10.0\n[[faults]]\nkind = "pump-loss"\n',
+        THREE_TANK + '[[faults]]\nkind = "leak"\nstart_s = 10.0\n[[faults]]\nkind = "pump-loss"\n',
         "faults[1].kind",
         "one of its faults",
     ),
-    ('[plant]\nmodel = "three-tank"\n[triggers]\nikf_delta_c = 0.1\n', "triggers", "three-tank"),
-    ('duration_s = -1.0\n[plant]\nmodel = "three-tank"\n', "duration_s", "-1.0"),
+    (THREE_TANK + "[triggers]\nikf_delta_c = 0.1\n", "triggers", "three-tank"),
+    ("duration_s = -1.0\n" + THREE_TANK, "duration_s", "-1.0"),
 ]
 
 

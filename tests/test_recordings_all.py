@@ -45,10 +45,10 @@ def _coded(tmp_path: Path, name: str, rows: list[tuple[float, str, str]]) -> Pat
 
 
 def _load_with_one_warning(
-    path: Path, rec: data.Recording, capsys: pytest.CaptureFixture[str]
+    tmp_path: Path, rows: list[tuple[float, str, str]], rec: data.Recording, capsys: pytest.CaptureFixture[str]
 ) -> tuple[data.Events, str]:
-    """The events file loaded against ``rec``, and the one line it printed: a warning."""
-    ev = data.load_events(path, rec)
+    """The events file of ``rows`` (:func:`_coded`) loaded against ``rec``, and the one line it printed: a warning."""
+    ev = data.load_events(_coded(tmp_path, "ev.csv", rows), rec)
     err = capsys.readouterr().err.splitlines()
     assert len(err) == 1 and err[0].startswith("warning: "), err
     return ev, err[0]
@@ -157,7 +157,7 @@ def test_unknown_code_is_kept_with_one_warning(tmp_path: Path, capsys: pytest.Ca
         (40, "Fan swapped back", "fan_change"),
         (60, "Lid Closed", "lid_close"),
     ]
-    ev, warning = _load_with_one_warning(_coded(tmp_path, "ev.csv", rows), rec, capsys)
+    ev, warning = _load_with_one_warning(tmp_path, rows, rec, capsys)
     assert "'fan_change'" in warning and "rows 1, 3" in warning
     assert [a.code for a in ev.annotations] == ["fan_change", "fan_change"]
     assert [a.text for a in ev.annotations] == ["Fan swapped", "Fan swapped back"]
@@ -171,13 +171,9 @@ def test_unknown_code_is_kept_with_one_warning(tmp_path: Path, capsys: pytest.Ca
 
 def test_events_outside_the_recording_are_warned_not_lost(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     rec = _rec(tmp_path, n=20)  # 57 s long
-    rows = [
-        (30, "Lid Opened", "lid_open"),
-        (50, "Lid Closed", "lid_close"),
-        (600, "Set temp desired", "set_temperature_desired"),
-        (700, "Added a cup of water", "object_add"),
-    ]
-    ev, warning = _load_with_one_warning(_coded(tmp_path, "ev.csv", rows), rec, capsys)
+    inside = [(30, "Lid Opened", "lid_open"), (50, "Lid Closed", "lid_close")]
+    outside = [(600, "Set temp desired", "set_temperature_desired"), (700, "Added a cup of water", "object_add")]
+    ev, warning = _load_with_one_warning(tmp_path, inside + outside, rec, capsys)
     assert "2 of 4 events lie outside" in warning
     assert ev.time_s.tolist() == [30.0, 50.0, 600.0, 700.0]
     assert ev.windows("object") == ((700.0, float("inf")),) and ev.annotations[0].time_s == 600.0
