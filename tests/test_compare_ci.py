@@ -137,7 +137,7 @@ def test_study_folders_without_runs_are_refused_in_one_line(tmp_path: Path) -> N
     plants = tmp_path / "plants"
     plants.mkdir()
     (plants / "plants.csv").write_text("plant,approach\n", encoding="utf-8")
-    with pytest.raises(TwinbenchError, match=r"'reproduce plants' folder has no runs\.csv"):
+    with pytest.raises(TwinbenchError, match=r"'reproduce plants' folder has no runs\.csv.*no folder per plant"):
         compare.compare([plants], None)
     old = tmp_path / "failure"  # a failure folder written before detections.csv had its case column
     old.mkdir()

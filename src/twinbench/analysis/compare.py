@@ -208,12 +208,7 @@ class Column:
 
 
 STUDY_FOLDERS: tuple[tuple[str, str, str], ...] = (
-    (
-        "plants.csv",
-        "reproduce plants",
-        "plants.csv holds each plant's means and CIs, not runs (written by an older twinbench: "
-        "rerun 'twinbench reproduce plants' for a runs folder per plant)",
-    ),
+    ("plants.csv", "reproduce plants", "it has no folder per plant (written by an older twinbench): rerun it"),
     ("tradeoff.csv", "reproduce failure", "tradeoff.csv holds a point per detector threshold, not runs"),
     ("alarms.csv", "replay", "it has no metrics.csv (written by an older twinbench): rerun 'twinbench replay'"),
     ("front.csv", "reproduce tradeoff", "front.csv holds a point per setting, not runs"),
