@@ -853,29 +853,19 @@ def tradeoff_front_figure(
                     err = np.vstack([np.maximum(y - lo, 0.0), np.maximum(hi - y, 0.0)])
                     if all(p["parameter"] == "none" for p in pts):
                         for xk, yk, ek in zip(x, y, err.T):
-                            if xk > 0:
-                                ax.errorbar(
-                                    [xk],
-                                    [yk],
-                                    yerr=ek[:, None],
-                                    marker="*",
-                                    ms=12,
-                                    ls="none",
-                                    color=colour[app],
-                                    label=f"{app} (end point)",
-                                )
-                            else:
+                            end = xk > 0  # an end point (star); no sync: a line and a diamond at the left edge
+                            if not end:
                                 ax.axhline(yk, color=colour[app], ls=":", lw=1.2)
-                                ax.errorbar(
-                                    [x_zero],
-                                    [yk],
-                                    yerr=ek[:, None],
-                                    marker="D",
-                                    ms=7,
-                                    ls="none",
-                                    color=colour[app],
-                                    label=f"{app} (no sync; drawn at left edge)",
-                                )
+                            ax.errorbar(
+                                [xk if end else x_zero],
+                                [yk],
+                                yerr=ek[:, None],
+                                marker="*" if end else "D",
+                                ms=12 if end else 7,
+                                ls="none",
+                                color=colour[app],
+                                label=f"{app} (end point)" if end else f"{app} (no sync; drawn at left edge)",
+                            )
                         continue
                     ok = x > 0
                     order = np.argsort(x[ok])
