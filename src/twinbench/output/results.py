@@ -29,6 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
+from twinbench.analysis import metrics
 from twinbench.analysis.metrics import switch_errors
 from twinbench.core.errors import TwinbenchError
 from twinbench.core.writes import (  # noqa: F401  (re-exported: the results API)
@@ -47,6 +48,7 @@ from twinbench.core.writes import (  # noqa: F401  (re-exported: the results API
     write_new_file,
 )
 from twinbench.engines.harness import Trace
+from twinbench.system.plants import HEATER_RELIABILITY_LIMIT_C
 
 SWITCH_COLUMNS = ("approach", "run", "switch", "time_s", "perceived", "actual", "error")
 TRACE_COLUMNS = ("approach", "detector", "time_s", "true_t", "perceived_t", "perceived_sigma", "command", "reading")
@@ -235,3 +237,76 @@ def write_text(folder: Path, name: str, text: str) -> None:
 def write_manifest(folder: Path, resolved: object, entropy: int, command: list[str]) -> None:
     """Write the folder's ``manifest.json`` (:func:`manifest` of ``resolved``, ``entropy`` and ``command``)."""
     write_text(folder, "manifest.json", dumps(manifest(resolved, entropy, command)))
+
+
+# --- runs.csv: the per-run metrics compare pairs ----------------------------------------------
+
+RUNS_COLUMNS = (
+    "approach",
+    "detector",
+    "run",
+    "seed",
+    "mean_abs_switch_error_c",
+    "switches",
+    "syncs",
+    "coverage_2sigma",
+    "rmse_c",
+    "alarm_time_s",
+    "reliable_share",
+    "reliable_share_hidden",
+)
+
+
+def per_run(trace: Trace, reliability_limit: float) -> dict[str, np.ndarray]:
+    """Per-run metrics of a trace (arrays of shape (n_runs,)); with several actuators, over every
+    actuator's switches and controlled output's ticks (:attr:`Trace.channels`).
+    ``reliable_share``: the share of ticks with the model's σ (``sigma_model``) at most
+    ``reliability_limit`` (NaN without a model); ``reliable_share_hidden``: the same for the twin's
+    unmeasured state (``sigma_hidden``: the incubator's heater temperature) at
+    :data:`~twinbench.system.plants.HEATER_RELIABILITY_LIMIT_C` (NaN where it is not recorded)."""
+    chans = (trace, *trace.channels)
+    joined = lambda f: np.concatenate([f(t) for t in chans], axis=1)
+    mask = joined(lambda t: metrics.switch_mask(t.command))
+    diff = joined(lambda t: t.perceived_t - t.true_t)
+    sigma = joined(lambda t: t.perceived_sigma)
+    err = np.abs(diff)
+    n_sw = mask.sum(axis=1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        mean_abs = np.where(n_sw > 0, (err * mask).sum(axis=1) / np.maximum(n_sw, 1), np.nan)
+        ok = np.isfinite(sigma) & (sigma > 0)
+        inside = (err <= 2.0 * sigma) & ok
+        cov = np.where(ok.any(axis=1), inside.sum(axis=1) / np.maximum(ok.sum(axis=1), 1), np.nan)
+    rmse = np.sqrt(np.mean(diff**2, axis=1))
+    period = float(trace.time_s[1] - trace.time_s[0]) if len(trace.time_s) > 1 else 0.0
+    alarm = np.where(trace.alarm_tick >= 0, trace.alarm_tick * period, np.nan)
+    return {
+        "mean_abs_switch_error_c": mean_abs,
+        "switches": n_sw.astype(float),
+        "syncs": trace.syncs.sum(axis=1).astype(float),
+        "coverage_2sigma": cov,
+        "rmse_c": rmse,
+        "alarm_time_s": alarm,
+        "reliable_share": _share_within(joined(lambda t: t.sigma_model), reliability_limit),
+        "reliable_share_hidden": _share_within(trace.sigma_hidden, HEATER_RELIABILITY_LIMIT_C, trace.n_runs),
+    }
+
+
+def _share_within(sigma: np.ndarray | None, limit: float, n_runs: int = 0) -> np.ndarray:
+    """Per run, the share of ticks with a finite ``sigma`` at most ``limit`` (NaN: none finite, or
+    ``sigma`` None: ``n_runs`` NaNs)."""
+    if sigma is None:
+        return np.full(n_runs, np.nan)
+    has = np.isfinite(sigma)
+    with np.errstate(invalid="ignore"):
+        within = (sigma <= limit) & has
+    return np.where(has.any(axis=1), within.sum(axis=1) / np.maximum(has.sum(axis=1), 1), np.nan)
+
+
+def runs_lines(trace: Trace, seed: int, metrics_per_run: dict[str, np.ndarray]) -> list[str]:
+    """The ``runs.csv`` rows of one trace (:data:`RUNS_COLUMNS`, without a sweep point's columns):
+    ``metrics_per_run`` is its :func:`per_run`; ``seed`` the experiment's seed entropy."""
+    fm = {k: format_numbers(metrics_per_run[k]) for k in RUNS_COLUMNS[4:]}
+    return [
+        f"{trace.approach},{trace.detector},{r},{seed}," + ",".join(str(fm[k][r]) for k in RUNS_COLUMNS[4:])
+        for r in range(trace.n_runs)
+    ]

@@ -464,16 +464,14 @@ def check_work(protocol: PlantsProtocol) -> None:
 
 def write_runs_folder(folder: Path, p: _Plant, traces: list[Trace], protocol: PlantsProtocol, argv: list[str]) -> None:
     """One plant's fault-free runs as a ``twinbench run``-style folder, ``<out>/<plant>/``: its
-    ``runs.csv`` (:data:`twinbench.experiments.runner.RUNS_COLUMNS`, the per-run metrics
+    ``runs.csv`` (:data:`twinbench.output.results.RUNS_COLUMNS`, the per-run metrics
     ``compare`` pairs), ``summary.json`` (``report``'s table) and a ``manifest.json`` naming the plant and its unit (``compare``'s
     :func:`~twinbench.analysis.compare.quantity_of`)."""
-    from twinbench.experiments import runner
-
     folder.mkdir()
     limit = p.scenario.reliability_limit_c if p.model is None else p.sc.reliability_limit
-    lines = [",".join(runner.RUNS_COLUMNS)]
+    lines = [",".join(results.RUNS_COLUMNS)]
     for tr in traces:
-        lines += runner.runs_lines(tr, protocol.seed, runner.per_run(tr, limit))
+        lines += results.runs_lines(tr, protocol.seed, results.per_run(tr, limit))
     results.write_text(folder, "runs.csv", "\n".join(lines) + "\n")
     mt: dict[str, dict[str, object]] = {}
     for tr in traces:

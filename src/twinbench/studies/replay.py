@@ -434,9 +434,7 @@ def _th0(rec: Recording, config: ReplayConfig) -> float:
 
 def run_twin(rec: Recording, preset: PlantPreset, approach: str, det: AnyDetector, config: ReplayConfig) -> Signals:
     """UADT or MDTS over ``rec`` with detector ``det`` (see the module docstring): one lane of
-    :func:`run_twins`."""
-    if approach not in TWIN_APPROACHES:
-        raise TwinbenchError(f"run_twin: approach must be one of {', '.join(TWIN_APPROACHES)}, got {approach!r}")
+    :func:`run_twins` (which checks both)."""
     return run_twins(rec, preset, [(approach, det)], config)[0]  # type: ignore[list-item]
 
 
