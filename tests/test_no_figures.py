@@ -30,7 +30,7 @@ def test_every_command_with_a_figure_pass_can_skip_it(command: list[str], capsys
 
 
 def test_failure_without_figures_writes_the_same_tables_and_never_imports_matplotlib(tmp_path: Path) -> None:
-    argv = ["reproduce", "failure", "--runs", "2", "--no-sweep", "--quiet"]
+    argv = ["reproduce", "failure", "--runs", "2", "--no-sweep", "--approaches", "PT,MDTS", "--quiet"]
     bare, drawn = tmp_path / "bare", tmp_path / "drawn"
     code = (
         "import sys\nfrom twinbench.cli import main\n"
