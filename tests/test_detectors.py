@@ -276,7 +276,7 @@ def test_detector_batch_equals_detector_tick():
             for r in range(n)
         ]
         alarm = np.zeros(n, dtype=np.bool_)
-        detectors.detector_batch(det.kind, det.p1, det.p2, det.n_consecutive, px, ps, y, 0.2, s, count, gp, gn, alarm)
+        detectors.detector_batch(det.rule, px, ps, y, 0.2, s, detectors.BuiltinState(count, gp, gn), alarm)
         assert alarm.tolist() == [bool(e[0]) for e in expect]
         assert count.tolist() == [e[1] for e in expect]
         assert gp.tolist() == [e[2] for e in expect] and gn.tolist() == [e[3] for e in expect]

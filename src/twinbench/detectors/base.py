@@ -89,6 +89,19 @@ class BuiltinState(NamedTuple):
     g_neg: np.ndarray
 
 
+class DetectorRule(NamedTuple):
+    """A built-in detector's numbers as the compiled code takes them (:attr:`Detector.rule`)."""
+
+    kind: int
+    """CONSISTENCY, NIS or CUSUM (NONE: never alarms)."""
+    p1: float
+    """K (consistency), the gate (NIS), h (CUSUM)."""
+    p2: float
+    """r (consistency), the drift k (CUSUM)."""
+    n_consecutive: int
+    """Ticks in a row with evidence before an alarm (consistency, NIS)."""
+
+
 @dataclass(frozen=True)
 class Detector:
     """A built-in detector: its kind and three parameters (meaning per kind, see the factories)."""
@@ -106,6 +119,11 @@ class Detector:
     @property
     def builtin(self) -> bool:
         return True
+
+    @property
+    def rule(self) -> DetectorRule:
+        """Its kind and parameters for :func:`detector_batch`."""
+        return DetectorRule(int(self.kind), float(self.p1), float(self.p2), int(self.n_consecutive))
 
     @property
     def threshold_name(self) -> str:
@@ -127,18 +145,13 @@ class Detector:
         """:func:`detector_batch` (compiled) on the signals; updates ``state`` in place."""
         alarm = np.zeros(state.count.shape[0], dtype=np.bool_)
         detector_batch(
-            self.kind,
-            self.p1,
-            self.p2,
-            self.n_consecutive,
+            self.rule,
             np.ascontiguousarray(signals.prior_x, dtype=float),
             np.ascontiguousarray(signals.prior_sigma, dtype=float),
             np.ascontiguousarray(signals.reading, dtype=float),
             float(signals.sigma_reading),
             np.ascontiguousarray(signals.innovation_var, dtype=float),
-            state.count,
-            state.g_pos,
-            state.g_neg,
+            state,
             alarm,
         )
         return state, alarm
@@ -532,27 +545,24 @@ def detector_tick(
 
 @njit(cache=True, error_model="numpy")
 def detector_batch(
-    kind: int,
-    p1: float,
-    p2: float,
-    n_consecutive: int,
+    rule: DetectorRule,
     prior_x: np.ndarray,
     prior_sigma: np.ndarray,
     reading: np.ndarray,
     sigma_reading: float,
     innovation_var: np.ndarray,
-    count: np.ndarray,
-    g_pos: np.ndarray,
-    g_neg: np.ndarray,
+    state: BuiltinState,
     alarm: np.ndarray,
 ) -> None:
-    """:func:`detector_tick` for every run in place (the tick engine's call; serial: tiny work)."""
+    """:func:`detector_tick` for every run, ``state`` and ``alarm`` updated in place (the tick
+    engine's call; serial: tiny work)."""
+    count, g_pos, g_neg = state.count, state.g_pos, state.g_neg
     for r in range(prior_x.shape[0]):
         a, c, gp, gn = detector_tick(
-            kind,
-            p1,
-            p2,
-            n_consecutive,
+            rule.kind,
+            rule.p1,
+            rule.p2,
+            rule.n_consecutive,
             prior_x[r],
             prior_sigma[r],
             reading[r],
