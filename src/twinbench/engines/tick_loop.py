@@ -171,11 +171,12 @@ def _rhs_jac(f, x, c, th, d, a, b):  # type: ignore[no-untyped-def]
 
 
 @njit(inline="always", error_model="numpy")
-def _jacobians(f, x, c, th, act, n_sub, hs, xs, ths, ds, inv, eps, phi, fj, gj):  # type: ignore[no-untyped-def]
+def _jacobians(f, x, c, th, act, n_sub, hs, fd, phi, fj, gj):  # type: ignore[no-untyped-def]
     """(Φ, F, G) of ``model_linear.jacobians`` at one run into phi, fj, gj: with analytic Jacobians
     (:data:`HAS_JAC`) the chain rule of :func:`twinbench.system.model_kernels.euler_jacobian_rows`
     (the same operations, so the same bits), else central differences (x: its first n_x entries;
-    the rows stored run-last in xs, ths, ds, :func:`_map_rows`)."""
+    ``fd`` their scratch (xs, ths, ds, inv, eps): the rows stored run-last in xs, ths, ds,
+    :func:`_map_rows`)."""
     nx = fj.shape[0]
     if HAS_JAC:
         na = act.shape[0]
@@ -196,6 +197,7 @@ def _jacobians(f, x, c, th, act, n_sub, hs, xs, ths, ds, inv, eps, phi, fj, gj):
             for j in range(nx):
                 phi[j] = phi[j] + hs * d[j]
         return
+    xs, ths, ds, inv, eps = fd
     na = act.shape[0]
     nz = nx + na
     for i in range(nz):
@@ -344,6 +346,7 @@ def _ticks(f, r0, nb, k, xt, xb, pb, fl, st, est, loop, tick_u, det, out, w):  #
     run's mean and covariance copied (exactly) into the scratch ``xe``, ``pe`` and back, so no
     per-run view is made."""
     (xp, pp, fj, gj, tmp, tmp2, ikh, kg, xs, ths, ds, jinv, eps, phi, chol, pts, th, dzs, xe, pe) = w
+    fd = (xs, ths, ds, jinv, eps)  # the Jacobians' finite-difference scratch
     nx = xp.shape[0]
     nz = est.mean0.shape[0]
     meas = loop.measured
@@ -377,7 +380,7 @@ def _ticks(f, r0, nb, k, xt, xb, pb, fl, st, est, loop, tick_u, det, out, w):  #
             if predict:
                 for a in range(na):
                     th[active[a]] = xe[nx + a]
-                _jacobians(f, xe, cmd, th, active, n_sub, hs, xs, ths, ds, jinv, eps, phi, fj, gj)
+                _jacobians(f, xe, cmd, th, active, n_sub, hs, fd, phi, fj, gj)
                 for i in range(nz):  # J = [[F, G], [0, I]]
                     for j in range(nz):
                         if i < nx:
@@ -407,7 +410,7 @@ def _ticks(f, r0, nb, k, xt, xb, pb, fl, st, est, loop, tick_u, det, out, w):  #
                 for i in range(nx):
                     pp[j, i] = pe[j, i]
             if predict:
-                _jacobians(f, xe, cmd, th, active, n_sub, hs, xs, ths, ds, jinv, eps, xp, fj, gj)
+                _jacobians(f, xe, cmd, th, active, n_sub, hs, fd, xp, fj, gj)
                 _mm(fj, pe, tmp, False)
                 _mm(tmp, fj, pp, True)
                 _add_q(gj, var_a, est.has_q, q_model, pp)
@@ -471,7 +474,7 @@ def _ticks(f, r0, nb, k, xt, xb, pb, fl, st, est, loop, tick_u, det, out, w):  #
                         for s in range(npts):
                             acc += wc[s] * pts[s, i] * pts[s, j]
                         pp[i, j] = acc
-                _jacobians(f, xp, cmd, th, active, n_sub, hs, xs, ths, ds, jinv, eps, phi, fj, gj)
+                _jacobians(f, xp, cmd, th, active, n_sub, hs, fd, phi, fj, gj)
                 _add_q(gj, var_a, est.has_q, q_model, pp)
             else:
                 for j in range(nx):
