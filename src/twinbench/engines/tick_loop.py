@@ -336,15 +336,17 @@ def _sigma_points(x, p, lam, chol, pts):  # type: ignore[no-untyped-def]
 
 
 @njit(error_model="numpy")
-def _ticks(f, r0, nb, k, xt, xb, pb, fl, st, est, loop, tick_u, det, out, w):  # type: ignore[no-untyped-def]
-    """Steps 2-5 of the block's runs r0 .. r0 + nb − 1 at tick ``k``, one run after the other: run b's
-    true measured state ``xt[measured, b]``, estimator state ``xb[b]``, ``pb[b]``, loop state
-    ``fl[b]`` (command, last reading, CUSUM g⁺, g⁻) and ``st[b]`` (raising, alarmed, count,
-    estimator ticks), all updated in place (``w``: scratch arrays). One call per block and tick,
+def _ticks(f, r0, nb, k, blk, est, loop, tick_u, det, out, w):  # type: ignore[no-untyped-def]
+    """Steps 2-5 of the block's runs r0 .. r0 + nb − 1 at tick ``k``, one run after the other; ``blk``
+    holds the block's state (xt, xb, pb, fl, st): run b's true measured state ``xt[measured, b]``,
+    estimator state ``xb[b]``, ``pb[b]``, loop state ``fl[b]`` (command, last reading, CUSUM g⁺,
+    g⁻) and ``st[b]`` (raising, alarmed, count, estimator ticks), all updated in place (``w``:
+    scratch arrays). One call per block and tick,
     not per run: the ~40 reference-counted arrays that cross a call (the NamedTuples' members,
     ``w``) are paid once for the block's runs; the block's arrays are indexed by run, and each
     run's mean and covariance copied (exactly) into the scratch ``xe``, ``pe`` and back, so no
     per-run view is made."""
+    xt, xb, pb, fl, st = blk
     (xp, pp, fj, gj, tmp, tmp2, ikh, kg, xs, ths, ds, jinv, eps, phi, chol, pts, th, dzs, xe, pe) = w
     fd = (xs, ths, ds, jinv, eps)  # the Jacobians' finite-difference scratch
     nx = xp.shape[0]
@@ -617,6 +619,7 @@ def _block(f, r0, r1, x0, est, loop, truth, tick_u, det, out):  # type: ignore[n
         out.alarm_tick[r0 + j] = -1
     for j in range(nl):
         _lane_pre(f, tht, inv, j)
+    blk = (xt, xe, pe, fl, st)  # the block's state, one argument of _ticks
     spt, h = loop.steps_per_tick, loop.h
     nq = truth.change_steps.shape[0]
     q = 0
@@ -637,7 +640,7 @@ def _block(f, r0, r1, x0, est, loop, truth, tick_u, det, out):  # type: ignore[n
             for i in range(nx):
                 for j in range(nl):
                     xt[i, j] = xt[i, j] + h * dt[i, j]
-        _ticks(f, r0, nb, k, xt, xe, pe, fl, st, est, loop, tick_u, det, out, w)
+        _ticks(f, r0, nb, k, blk, est, loop, tick_u, det, out, w)
         for j in range(nb):
             cmd[j] = fl[j, 0]
 
