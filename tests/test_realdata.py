@@ -7,6 +7,7 @@ import csv
 import dataclasses
 import json
 import math
+import shutil
 from pathlib import Path
 
 import numpy as np
@@ -184,7 +185,9 @@ def test_realdata_rows_columns_and_values(realdata_out: Path) -> None:
 
 
 @needs_data
-def test_the_report_tables_the_pooled_figures(realdata_out: Path, capsys: pytest.CaptureFixture[str]) -> None:
+def test_the_report_tables_the_pooled_figures(
+    realdata_out: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     pool = json.loads((realdata_out / "summary.json").read_text(encoding="utf-8"))["realdata"]["pooled"]
     rows = list(csv.DictReader((realdata_out / "realdata.csv").open(encoding="utf-8")))
     kf = next(p for p in pool if (p["approach"], p["detector"]) == ("KF", "nis"))
@@ -201,6 +204,17 @@ def test_the_report_tables_the_pooled_figures(realdata_out: Path, capsys: pytest
     capsys.readouterr()
     assert cli.main(["report", str(realdata_out), "--approaches", "KF"]) == 2
     assert "redraws no figure of a 'realdata' folder" in capsys.readouterr().err
+    # a summary.json without a pooled figure: one line naming it, the copy's report not written
+    broken = tmp_path / "broken"
+    shutil.copytree(realdata_out, broken)
+    text = json.loads((broken / "summary.json").read_text(encoding="utf-8"))
+    del text["realdata"]["pooled"][0]["resets_per_h"]
+    (broken / "summary.json").write_text(json.dumps(text), encoding="utf-8")
+    (broken / "report.md").unlink()
+    assert cli.main(["report", str(broken)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "realdata.pooled" in err and "resets_per_h" in err
+    assert not (broken / "report.md").exists()
 
 
 @needs_data

@@ -583,8 +583,9 @@ def _realdata_section(summary: dict[str, object]) -> list[str]:
     block = summary["realdata"]
     assert isinstance(block, dict)
     pool = block.get("pooled")
-    if not isinstance(pool, list) or not all(isinstance(r, dict) for r in pool):
-        raise TwinbenchError("summary.json: realdata.pooled must be a list of objects")
+    keys = ("approach", "detector", "events", "detected", "mean_latency_s", "false_alarms_per_h", "resets_per_h")
+    if not isinstance(pool, list) or not all(isinstance(r, dict) and all(k in r for k in keys) for r in pool):
+        raise TwinbenchError(f"summary.json: realdata.pooled must be a list of objects with {', '.join(keys)}")
     rows = [
         [
             f"{r['approach']}/{r['detector']}",
