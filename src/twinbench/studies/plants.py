@@ -162,8 +162,11 @@ def _nonfinite_note(tr: Trace) -> str | None:
 
 def nominal(
     p: _Plant, runs: int, seed: int, progress: ProgressFn | None, approaches: tuple[str, ...] = APPROACHES
-) -> tuple[list[Trace], list[dict[str, object]], list[str]]:
+) -> tuple[list[Trace], list[dict[str, object]], list[str], dict[str, dict[str, object]]]:
+    """Every approach's fault-free runs on ``p``: the traces, the ``plants.csv`` rows, loud notes,
+    and each approach's summary (:func:`twinbench.analysis.metrics.approach_summary`)."""
     traces, rows, notes = [], [], []
+    summaries: dict[str, dict[str, object]] = {}
     for name in approaches:
         if progress is not None:
             progress(f"{p.name}: {name}, {runs} runs")
@@ -171,6 +174,7 @@ def nominal(
         tr = p.run(name, runs, seed)
         wall = time.perf_counter() - t0
         s, error = _summary(tr, seed)
+        summaries[name] = s
         rows.append(
             {
                 "plant": p.name,
@@ -188,7 +192,7 @@ def nominal(
         if note:
             notes.append(f"{p.name}: {note}")
         traces.append(tr)
-    return traces, rows, notes
+    return traces, rows, notes, summaries
 
 
 def paired(p: _Plant, traces: list[Trace], seed: int) -> list[dict[str, object]]:
@@ -365,10 +369,12 @@ def run_study(protocol: PlantsProtocol, progress: ProgressFn | None) -> dict[str
         "coverage": [],
         "notes": [],
         "traces": {},
+        "runs_folders": {},
     }
     for name in protocol.plants:
         p = _Plant(name, protocol.duration_s)
-        traces, rows, notes = nominal(p, protocol.runs, protocol.seed, progress, protocol.approaches)
+        traces, rows, notes, summaries = nominal(p, protocol.runs, protocol.seed, progress, protocol.approaches)
+        out["runs_folders"][name] = (p, traces, summaries)  # type: ignore[index]
         out["rows"] += rows  # type: ignore[operator]
         out["notes"] += notes  # type: ignore[operator]
         out["paired"] += paired(p, traces, protocol.seed)  # type: ignore[operator]
@@ -462,10 +468,18 @@ def check_work(protocol: PlantsProtocol) -> None:
         )
 
 
-def write_runs_folder(folder: Path, p: _Plant, traces: list[Trace], protocol: PlantsProtocol, argv: list[str]) -> None:
+def write_runs_folder(
+    folder: Path,
+    p: _Plant,
+    traces: list[Trace],
+    summaries: dict[str, dict[str, object]],
+    protocol: PlantsProtocol,
+    argv: list[str],
+) -> None:
     """One plant's fault-free runs as a ``twinbench run``-style folder, ``<out>/<plant>/``: its
     ``runs.csv`` (:data:`twinbench.output.results.RUNS_COLUMNS`, the per-run metrics
-    ``compare`` pairs), ``summary.json`` (``report``'s table) and a ``manifest.json`` naming the plant and its unit (``compare``'s
+    ``compare`` pairs), ``summary.json`` (``report``'s table: ``summaries``, each approach's, from
+    :func:`nominal`) and a ``manifest.json`` naming the plant and its unit (``compare``'s
     :func:`~twinbench.analysis.compare.quantity_of`)."""
     folder.mkdir()
     limit = p.scenario.reliability_limit_c if p.model is None else p.sc.reliability_limit
@@ -475,7 +489,7 @@ def write_runs_folder(folder: Path, p: _Plant, traces: list[Trace], protocol: Pl
     results.write_text(folder, "runs.csv", "\n".join(lines) + "\n")
     mt: dict[str, dict[str, object]] = {}
     for tr in traces:
-        for key, value in metrics.approach_summary(tr, bootstrap_rng(protocol.seed)).items():
+        for key, value in summaries[tr.approach].items():
             mt.setdefault(key, {})[tr.approach] = value
     summary = {"experiment": f"plants-{p.name}", "points": [{"point": {}, "metrics": mt}], "metrics": mt}
     results.write_text(folder, "summary.json", results.dumps(summary))
@@ -537,8 +551,8 @@ def run_command(args: argparse.Namespace, argv: list[str]) -> int:
         results.write_text(tmp, "coverage.csv", _csv(res["coverage"]))  # type: ignore[arg-type]
         results.write_text(tmp, "summary.json", results.dumps(summary))
         results.write_manifest(tmp, protocol, args.seed, ["twinbench", *argv])
-        for name, by in res["traces"].items():  # type: ignore[union-attr]
-            write_runs_folder(tmp / name, _Plant(name, protocol.duration_s), list(by.values()), protocol, argv)
+        for name, (p, traces, summaries) in res["runs_folders"].items():  # type: ignore[union-attr]
+            write_runs_folder(tmp / name, p, traces, summaries, protocol, argv)
         style = base.figure_style(args)
         if style is not None:
             draw_figures(tmp, res, style)
