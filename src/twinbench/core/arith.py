@@ -3,9 +3,12 @@
 Every engine (the lock-step kernel, the tick engine, the exact engine, the replay), every study and
 every baseline calls these; the Python-level API (:mod:`twinbench.core.uncertain`,
 :mod:`twinbench.system.sensors`, :mod:`twinbench.system.controllers`, :mod:`twinbench.system.plants`) re-exports them.
-The scalar functions are ``@njit(inline="always")``: inside a kernel they are inlined into the hot
-loop, so sharing them costs nothing. Each keeps the operation order of the kernel it came from, so
-the numbers of every engine are what they were (bit for bit).
+The UReal and variance operations (``u_*``, ``v_*``) are ``@njit(inline="always")``: numba inlines
+them into the kernels' loops over lanes, which then vectorise. The per-tick rules (comparisons,
+fusion, consistency, the sensor read and faults, the controller, the MDTS reset) are plain compiled
+functions the kernels call: inlining them at numba level cost a tank's paper kernel about a third of
+its compile time and bought nothing measurable at run time. Each keeps the operation order of the
+kernel it came from, so the numbers of every engine are what they were (bit for bit).
 
 Paper: Deantoni et al. 2024 (``../shared/paper/``); equations cited by section.
 
@@ -191,7 +194,7 @@ SIGMA_OPERANDS = {
 # --- probabilistic comparisons -------------------------------------------------------------------
 
 
-@njit(cache=True, inline="always", error_model="numpy")
+@njit(cache=True, error_model="numpy")
 def prob_le(x: float, s: float, c: float) -> float:
     """P(X ≤ c) for X ~ N(x, s²), exact: Φ((c − x)/s); crisp (s = 0): 1 if x ≤ c else 0."""
     if s > 0.0:
@@ -199,7 +202,7 @@ def prob_le(x: float, s: float, c: float) -> float:
     return 1.0 if x <= c else 0.0
 
 
-@njit(cache=True, inline="always", error_model="numpy")
+@njit(cache=True, error_model="numpy")
 def prob_ge(x: float, s: float, c: float) -> float:
     """P(X ≥ c) for X ~ N(x, s²), exact: Φ((x − c)/s); crisp (s = 0): 1 if x ≥ c else 0."""
     if s > 0.0:
@@ -207,7 +210,7 @@ def prob_ge(x: float, s: float, c: float) -> float:
     return 1.0 if x >= c else 0.0
 
 
-@njit(cache=True, inline="always", error_model="numpy")
+@njit(cache=True, error_model="numpy")
 def prob_lt(x: float, s: float, c: float) -> float:
     """P(X < c) for X ~ N(x, s²): equal to :func:`prob_le` for s > 0; crisp: 1 if x < c else 0."""
     if s > 0.0:
@@ -218,7 +221,7 @@ def prob_lt(x: float, s: float, c: float) -> float:
 # --- fusion and consistency ----------------------------------------------------------------------
 
 
-@njit(cache=True, inline="always", error_model="numpy")
+@njit(cache=True, error_model="numpy")
 def fuse(xp: float, sp: float, xd: float, sd: float) -> tuple[float, float]:
     """Inverse-variance fusion of two independent estimates (paper, Sec. 4.2):
 
@@ -237,7 +240,7 @@ def fuse(xp: float, sp: float, xd: float, sd: float) -> tuple[float, float]:
     return (xp * vd + xd * vp) / tot, math.sqrt((vp * vd) / tot)
 
 
-@njit(cache=True, inline="always", error_model="numpy")
+@njit(cache=True, error_model="numpy")
 def fuse_weighted(xd: float, vd: float, y: float, vp: float) -> tuple[float, float, float]:
     """The fusion of :func:`fuse` written with the reading's weight (paper Sec. 4.2; (R1) of
     :class:`twinbench.estimators.linear_twin.MDTSLinear`): w = σd²/(σd² + σp²),
@@ -270,7 +273,7 @@ def mdtsl_reset(z: np.ndarray, p: np.ndarray, i: int, fx: float, w: float, vp: f
     p[i, i] += w**2 * vp
 
 
-@njit(cache=True, inline="always", error_model="numpy")
+@njit(cache=True, error_model="numpy")
 def mdts_reset_hidden(xm: float, xs: float, true_x: float, err: float, sr: float) -> tuple[float, float]:
     """MDTS's reset of a state the sensor does not measure (the reference's rule, a quirk kept):
     the twin's x ± σ averaged with the *true* state plus the box sensor's error at that instant,
@@ -281,7 +284,7 @@ def mdts_reset_hidden(xm: float, xs: float, true_x: float, err: float, sr: float
     return u_div(sx, su, 2.0, 0.0)
 
 
-@njit(cache=True, inline="always", error_model="numpy")
+@njit(cache=True, error_model="numpy")
 def consistency_degree(xa: float, sa: float, xb: float, sb: float, k: float) -> float:
     """Degree of consistency (xa ± k σa) ≎ (xb ± k σb) (paper, Sec. 4.3).
 
@@ -309,7 +312,7 @@ FUSE_WHEN = ("always", "consistent")
 every reading, check afterwards), ``consistent`` the paper's text (check first, Secs. 4.2, 4.3.2)."""
 
 
-@njit(cache=True, inline="always", error_model="numpy")
+@njit(cache=True, error_model="numpy")
 def mdts_may_fuse(y: float, sy: float, xm: float, sm: float, check_first: bool) -> bool:
     """MDTS's gate before averaging reading y ± sy and twin xm ± sm: always open in the authors'
     code (``check_first`` False); with ``check_first`` ("averaging makes sense only if applied to
@@ -322,7 +325,7 @@ def mdts_may_fuse(y: float, sy: float, xm: float, sm: float, check_first: bool) 
 # --- the sensor, its faults, the controller ------------------------------------------------------
 
 
-@njit(cache=True, inline="always", error_model="numpy")
+@njit(cache=True, error_model="numpy")
 def sensor_read(true_t: float, u: np.ndarray, half_width: float, quant: float) -> tuple[float, float]:
     """Averaged reading of n sensors and its mean error (paper Sec. 3.1; :class:`~twinbench.system.sensors.AveragedSensor`).
 
@@ -346,7 +349,7 @@ def sensor_read(true_t: float, u: np.ndarray, half_width: float, quant: float) -
     return true_t + e, e
 
 
-@njit(cache=True, inline="always", error_model="numpy")
+@njit(cache=True, error_model="numpy")
 def sensor_fault(
     reading: float, step: int, bias_step: int, bias_c: float, stuck_step: int, last: float
 ) -> tuple[float, float]:
@@ -365,7 +368,7 @@ def sensor_fault(
     return reading, reading
 
 
-@njit(cache=True, inline="always", error_model="numpy")
+@njit(cache=True, error_model="numpy")
 def switch(heating: bool, x: float, s: float, lower: float, upper: float, aware: bool, conf: float) -> bool:
     """Next state of the bang-bang controller CoolingDown ⇄ Heating (paper Secs. 2.2, 3 and 4.1).
 

@@ -508,7 +508,7 @@ def no_detector() -> Detector:
     return Detector("none", NONE, 0.0, 0.0, 1)
 
 
-@njit(cache=True, inline="always", error_model="numpy")
+@njit(cache=True, error_model="numpy")
 def detector_tick(
     kind: int,
     p1: float,

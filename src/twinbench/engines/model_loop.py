@@ -461,7 +461,7 @@ def _block_tick(  # type: ignore[no-untyped-def]
             out.syncs[r, kt] += 1
 
 
-@njit(inline="always", error_model="numpy")
+@njit(error_model="numpy")
 def _fill_lanes(r0, nb, states, params, rest, starts, truth, twin, loop):  # type: ignore[no-untyped-def]
     """A block's lanes at the start: column j is run r0 + j (lanes nb .. LANES − 1 copy run r0;
     their results are discarded). ``states`` = (x, tm, ts, d, dm, ds), ``params`` = (θ, twin's
@@ -487,7 +487,7 @@ def _fill_lanes(r0, nb, states, params, rest, starts, truth, twin, loop):  # typ
             rest[i, j] = 0.0
 
 
-@njit(inline="always", error_model="numpy")
+@njit(error_model="numpy")
 def _new_lanes(x, tm, ts, cmd, r0, nb, out):  # type: ignore[no-untyped-def]
     """The block's :class:`PaperLanes` at the start (not raising, no alarm: ``out.alarm_tick`` −1)."""
     for j in range(nb):
