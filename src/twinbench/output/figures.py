@@ -165,6 +165,18 @@ def _size(style: Style, w: float, h: float, columns: int = 1) -> tuple[float, fl
     return (width, min(width * h / w * 1.15, 1.6 * style.width_in))
 
 
+def _axes_legend_below(ax: plt.Axes, style: Style) -> None:
+    """The legend of ``ax`` under the axes, frameless (one column on a paper, else two; cf.
+    :func:`_legend_below`, under the figure)."""
+    ax.legend(
+        loc="upper center",
+        bbox_to_anchor=(0.5, -0.14),
+        ncol=1 if style.width_in else 2,
+        fontsize="small",
+        frameon=False,
+    )
+
+
 def _save(fig: plt.Figure, out: Path, stem: str, style: Style = SCREEN) -> Path:
     png = Path(out) / f"{stem}.png"
     for fmt in style.formats:
@@ -327,13 +339,7 @@ def switch_error_violins(
         ax.set_ylabel(f"|perceived − true {quantity.symbol}| at switch ({quantity.unit})")
         ax.set_title(f"|Error| at {quantity.switches}")
         ax.grid(alpha=0.3, axis="y")
-        ax.legend(
-            loc="upper center",
-            bbox_to_anchor=(0.5, -0.14),
-            ncol=1 if style.width_in else 2,
-            fontsize="small",
-            frameon=False,
-        )
+        _axes_legend_below(ax, style)
         return _save(fig, out, stem, style)
 
 
@@ -1048,13 +1054,7 @@ def plant_fault_figure(
         ax.set_ylabel(f"{state} ({unit})")
         ax.set_title(f"{name}: fault {fault} at {fault_s:g} s, run 0")
         ax.grid(alpha=0.3)
-        ax.legend(
-            loc="upper center",
-            bbox_to_anchor=(0.5, -0.14),
-            ncol=1 if style.width_in else 2,
-            fontsize="small",
-            frameon=False,
-        )
+        _axes_legend_below(ax, style)
         return _save(fig, out, f"fault_{name}", style)
 
 
