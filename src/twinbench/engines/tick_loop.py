@@ -228,7 +228,7 @@ def _jacobians(f, x, c, th, act, n_sub, hs, fd, phi, fj, gj):  # type: ignore[no
                 gj[j, i - nx] = dd
 
 
-@njit(error_model="numpy")
+@njit(inline="always", error_model="numpy")
 def _mm(a, b, out, bt):  # type: ignore[no-untyped-def]
     """out = a @ b (``bt``: a @ bᵀ), each sum a chain of fused multiply-adds in k order."""
     n, m = out.shape
@@ -241,7 +241,7 @@ def _mm(a, b, out, bt):  # type: ignore[no-untyped-def]
             out[i, j] = s
 
 
-@njit(error_model="numpy")
+@njit(inline="always", error_model="numpy")
 def _add_q(gj, var_a, has_q, q_model, p):  # type: ignore[no-untyped-def]
     """p += (E1): G Σ_θ Gᵀ (einsum's order: Σ_a (G_ia σ_a²) G_ja) + diag(q_model)."""
     nx, na = gj.shape
