@@ -6,8 +6,8 @@ every baseline calls these; the Python-level API (:mod:`twinbench.core.uncertain
 The UReal and variance operations (``u_*``, ``v_*``) are ``@njit(inline="always")``: numba inlines
 them into the kernels' loops over lanes, which then vectorise. The per-tick rules (comparisons,
 fusion, consistency, the sensor read and faults, the controller, the MDTS reset) are plain compiled
-functions the kernels call: inlining them at numba level cost a tank's paper kernel about a third of
-its compile time and bought nothing measurable at run time. Each keeps the operation order of the
+functions the kernels call: inlining them at numba level cost a quarter to a third of a tank's
+paper-kernel compile time and bought nothing measurable at run time. Each keeps the operation order of the
 kernel it came from, so the numbers of every engine are what they were (bit for bit).
 
 Paper: Deantoni et al. 2024 (``../shared/paper/``); equations cited by section.
