@@ -3,11 +3,13 @@
 Every engine (the lock-step kernel, the tick engine, the exact engine, the replay), every study and
 every baseline calls these; the Python-level API (:mod:`twinbench.core.uncertain`,
 :mod:`twinbench.system.sensors`, :mod:`twinbench.system.controllers`, :mod:`twinbench.system.plants`) re-exports them.
-The UReal and variance operations (``u_*``, ``v_*``) are ``@njit(inline="always")``: numba inlines
-them into the kernels' loops over lanes, which then vectorise. The per-tick rules (comparisons,
-fusion, consistency, the sensor read and faults, the controller, the MDTS reset) are plain compiled
-functions the kernels call: inlining them at numba level cost a quarter to a third of a tank's
-paper-kernel compile time and bought nothing measurable at run time. Each keeps the operation order of the
+The UReal and variance operations (``u_*``, ``v_*``), MDTS-L's in-place reset :func:`mdtsl_reset`
+and the model matrices and ZOH exponential (:func:`incubator_ab`, :func:`expm2_terms`,
+:func:`expm2`) are ``@njit(inline="always")``: numba inlines them into the kernels' loops, which
+then vectorise. The scalar per-tick rules (comparisons, fusion, consistency, the sensor read and
+faults, the controller, MDTS's reset of an unmeasured state) are plain compiled functions the
+kernels call: inlining them at numba level cost a quarter to a third of a tank's paper-kernel
+compile time and bought nothing measurable at run time. Each keeps the operation order of the
 kernel it came from, so the numbers of every engine are what they were (bit for bit).
 
 Paper: Deantoni et al. 2024 (``../shared/paper/``); equations cited by section.

@@ -309,7 +309,6 @@ def draw_figures(folder: Path, ref: dict[str, Trace], sweep: list[dict[str, obje
 
 def run_command(args: argparse.Namespace, argv: list[str]) -> int:
     """``reproduce failure``: every case and the threshold sweeps, the folder written, the table printed."""
-
     scenario = paper_scenario(plants.paper())
     out = results.output_dir(args.out, "failure")
     configs = default_configs()
